@@ -16,6 +16,8 @@ from processing.models import CookTorrance  # noqa: E402
 from processing.textures import (  # noqa: E402
     INDEXING, TextureBRDF, from_images, read_textures, to_images, write_textures)
 
+from ..numerics import EPS64, assert_within, float32_texture_atol, product_sum_atol  # noqa: E402
+
 MODEL = CookTorrance(0.2, 0.7, 0.3, 1.5)
 
 
@@ -71,9 +73,11 @@ def test_texture_brdf_reproduces_g_h_at_the_cells_of_random_directions(tmp_path)
     inside = (ki >= 0) & (ko >= 0)
     assert 0.6 < inside.mean() < 0.9 and np.isnan(got[~inside]).all()  # beyond 80°: never measured
     t = read_textures(tmp_path / "t.exr")
-    np.testing.assert_allclose(got[inside], (t.g @ t.h.T)[ki[inside], ko[inside]], rtol=1e-12)
-    ref = f.reconstruct()[ki[inside], ko[inside]]
-    assert np.max(np.abs(got[inside] - ref)) < 1e-6 * np.max(np.abs(m))  # float32 textures
+    # the same (widened float32) textures, summed in another order (einsum vs BLAS)
+    rows, cols = ki[inside], ko[inside]
+    assert_within(got[inside], (t.g @ t.h.T)[rows, cols], product_sum_atol(t.g, t.h, EPS64)[rows, cols], "g @ h.T")
+    ref = f.reconstruct()[rows, cols]
+    assert_within(got[inside], ref, float32_texture_atol(f)[rows, cols], "float32 textures")
 
 
 def test_rgb_directory_round_trip_adds_a_channel_axis(tmp_path):
@@ -91,7 +95,7 @@ def test_rgb_directory_round_trip_adds_a_channel_axis(tmp_path):
     out = brdf.eval(w[:, None, :], w[None, :, :])
     assert out.shape == (4, 4, 3)
     for c in range(3):
-        np.testing.assert_allclose(out[..., c], facs[c].reconstruct()[np.ix_(k, k)], rtol=1e-5)
+        assert_within(out[..., c], facs[c].reconstruct()[np.ix_(k, k)], float32_texture_atol(facs[c], k, k), f"channel {c}")
 
 
 def test_log_domain_textures_reconstruct_in_the_linear_domain(tmp_path):
@@ -103,7 +107,7 @@ def test_log_domain_textures_reconstruct_in_the_linear_domain(tmp_path):
     assert t.domain == "log" and t.epsilon == f.epsilon
     grid = grid_for(R, 70.0)
     w = grid.directions()
-    np.testing.assert_allclose(TextureBRDF(t).eval(w[:, None], w[None, :]), f.reconstruct(), rtol=1e-5)
+    assert_within(TextureBRDF(t).eval(w[:, None], w[None, :]), f.reconstruct(), float32_texture_atol(f), "log domain")
 
 
 def test_bilinear_agrees_at_centres_wraps_in_phi_and_is_continuous(tmp_path):
@@ -114,7 +118,10 @@ def test_bilinear_agrees_at_centres_wraps_in_phi_and_is_continuous(tmp_path):
     near, bil = TextureBRDF(t), TextureBRDF(t, interpolation="bilinear")
     grid = grid_for(R)
     w = grid.directions()
-    np.testing.assert_allclose(bil.eval(w[:, None], w[None, :]), near.eval(w[:, None], w[None, :]), rtol=1e-12)
+    # at a centre the bilinear weights are 1 and 0 to within a few eps64 (the directions went
+    # through trigonometry and back), then the same J products are summed
+    assert_within(bil.eval(w[:, None], w[None, :]), near.eval(w[:, None], w[None, :]),
+                  product_sum_atol(t.g, t.h, 16 * EPS64), "bilinear at the centres")
     # Across φ = 0 (the seam between the last and first φ cells) bilinear is continuous …
     th = 0.6
     a = np.array([np.sin(th) * np.cos(-1e-9), np.sin(th) * np.sin(-1e-9), np.cos(th)])
@@ -125,8 +132,10 @@ def test_bilinear_agrees_at_centres_wraps_in_phi_and_is_continuous(tmp_path):
     mid = 0.5 * (grid.theta_centers[2] + grid.theta_centers[3])
     phi0 = grid.phi_centers[1]
     wm = np.array([np.sin(mid) * np.cos(phi0), np.sin(mid) * np.sin(phi0), np.cos(mid)])
-    expected = 0.5 * (f.reconstruct()[R + 2, 9] + f.reconstruct()[R + 3, 9])
-    assert float(bil.eval(wm, wo)) == pytest.approx(expected, rel=1e-5)
+    cells = np.array([R + 2, R + 3])
+    expected = 0.5 * f.reconstruct()[cells, 9].sum()
+    bound = 0.5 * float32_texture_atol(f)[cells, 9].sum() + product_sum_atol(t.g, t.h, 16 * EPS64)[cells, 9].sum()
+    assert_within(bil.eval(wm, wo), expected, bound, "bilinear halfway between centres")
 
 
 def test_below_horizon_is_zero_and_nan_stays_nan(tmp_path):
