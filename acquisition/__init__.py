@@ -14,16 +14,14 @@ The scripted API (what the CLI is built on)::
 ``Runner`` give full control (see ``examples/scripted_campaign.py``).
 """
 
-from drivers.rig import load_rig
+from processing.lazy import export_lazily
 
-from .bench import Bench, open_bench
-from .campaign import Campaign, Grid, load_campaign, parse_campaign
-from .planner import Plan, make_plan, plan_configurations
-from .runner import RunFault, RunInterrupted, Runner
-from .session import RunResult, export_csv, folder_status, run_campaign
-
-__all__ = [
-    "Bench", "Campaign", "Grid", "Plan", "RunFault", "RunInterrupted", "RunResult", "Runner", "export_csv",
-    "folder_status", "load_campaign", "load_rig", "make_plan", "open_bench", "parse_campaign", "plan_configurations",
-    "run_campaign",
-]
+# Loaded on first use (processing.lazy): ``import acquisition.cli`` stays lean.
+export_lazily(__name__, {
+    "drivers.rig": "load_rig",
+    ".bench": "Bench open_bench",
+    ".campaign": "Campaign Grid load_campaign parse_campaign",
+    ".planner": "Plan make_plan plan_configurations",
+    ".runner": "RunFault RunInterrupted Runner",
+    ".session": "RunResult export_csv folder_status run_campaign",
+})

@@ -19,9 +19,9 @@ log = logging.getLogger(__name__)
 SIMULATED_MIRROR_ROUGHNESS = 0.01
 
 
-def add_parser(sub) -> None:
+def add_parsers(sub) -> None:
     """Add ``calibrate`` and its subcommands to the ``gonio`` subparsers ``sub``."""
-    p = sub.add_parser("calibrate", help="geometric calibrations: camera intrinsics, sample pose, arm zero offsets",
+    p = sub.add_parser("calibrate",
                        description="Geometric and radiometric calibrations. Each writes a calibration file with an id (kind, UTC time, "
                                    "content hash), by default into calibrations/ beside the campaigns: camera "
                                    "(intrinsics and distortion from ChArUco images), pose (the sample's pose from a board "

@@ -7,12 +7,7 @@ import sys
 import time
 from pathlib import Path
 
-from drivers.rig import load_rig
-
-from .campaign import load_campaign
-from .journal import write_file_atomically
-from .planner import make_plan
-from .runner import RunFault, RunInterrupted
+# The planner, the runner and numpy load inside the commands: ``gonio --help`` stays lean.
 
 EXIT_INTERRUPTED = 130
 
@@ -25,7 +20,7 @@ def hms(seconds: float | None) -> str:
 
 
 def add_parsers(sub) -> None:
-    p = sub.add_parser("plan", help="plan a campaign on a rig: counts, order, estimated duration",
+    p = sub.add_parser("plan",
                        description="Plan CAMPAIGN on RIG: configurations in the full grid, left out by each reason "
                                    "(symmetry, max-zenith, joint-limits, occlusion, collision), to measure, and the "
                                    "estimated hardware duration against the naive order and a lower bound.")
@@ -35,7 +30,7 @@ def add_parsers(sub) -> None:
     p.add_argument("--out", type=Path, metavar="PLAN.json", help="write the ordered configurations and the estimate")
     p.set_defaults(func=cmd_plan)
 
-    p = sub.add_parser("run", help="run (or resume) a campaign into a folder",
+    p = sub.add_parser("run",
                        description="Run CAMPAIGN on RIG into DIR, one journalled transaction per sample. Running again "
                                    "on the same folder resumes with the first unmeasured configuration. Ctrl-C stops "
                                    "after the current sample (twice: at once), parks the arms and switches the light off.")
@@ -50,13 +45,19 @@ def add_parsers(sub) -> None:
                    help="a calibration in force (repeatable): its id is recorded with every sample")
     p.set_defaults(func=cmd_run)
 
-    p = sub.add_parser("export", help="export a campaign folder's samples")
+    p = sub.add_parser("export")
     p.add_argument("folder", type=Path, metavar="DIR")
     p.add_argument("--csv", required=True, type=Path, metavar="OUT.csv")
     p.set_defaults(func=cmd_export)
 
 
 def cmd_plan(args) -> int:
+    from drivers.rig import load_rig
+
+    from .campaign import load_campaign
+    from .journal import write_file_atomically
+    from .planner import make_plan
+
     campaign, rig = load_campaign(args.campaign), load_rig(args.rig)
     t0 = time.perf_counter()
     plan = make_plan(campaign, rig)
@@ -104,6 +105,10 @@ class Progress:
 
 
 def cmd_run(args) -> int:
+    from drivers.rig import load_rig
+
+    from .campaign import load_campaign
+    from .runner import RunFault, RunInterrupted
     from .session import run_campaign
 
     if args.speed < 0:

@@ -7,9 +7,10 @@ prints; errors from the library become one line on stderr and exit code 2.
 from __future__ import annotations
 
 import argparse
+import importlib
 import logging
 import sys
-from typing import Sequence
+from typing import Iterable, Sequence
 
 from drivers.errors import DeviceError, LimitError, NotConnectedError
 
@@ -18,27 +19,69 @@ EXIT_FAILED = 1
 EXIT_USAGE = 2
 
 
-def build_parser() -> argparse.ArgumentParser:
+#: Every command: the module that defines its arguments and runs it, and its line in
+#: ``gonio --help``. A module loads only when one of its commands is asked for, so ``gonio
+#: --help`` and ``gonio status`` import nothing of processing, SciPy or the camera stack.
+COMMANDS: dict[str, tuple[str, str]] = {
+    "demo": ("demo", "a complete simulated campaign: plan, run, process, report"),
+    "plan": ("campaign_cli", "plan a campaign on a rig: counts, order, estimated duration"),
+    "run": ("campaign_cli", "run (or resume) a campaign into a folder"),
+    "export": ("campaign_cli", "export a campaign folder's samples"),
+    "process": ("process", "turn a campaign folder into products/ (matrix, textures, fits, report)"),
+    "report": ("report_cli", "write DIR/products/report.md with figures (spectrum, errors, slices, textures)"),
+    "tradeoff": ("report_cli", "simulate a campaign at several resolutions: planned hours against error"),
+    "ports": ("manual", "list serial ports and their USB latency timers"),
+    "status": ("manual", "a rig's servos, meter and light (--rig), or a campaign folder's progress (DIR)"),
+    "move": ("manual", "move axes together to joint angles, verify, print the positions"),
+    "read": ("manual", "take N detector readings: mean and standard deviation"),
+    "park": ("manual", "move every axis to its park position"),
+    "emulate": ("emulate", "emulate the rig's serial devices on ptys, until interrupted"),
+    "calibrate": ("calibrate_cli", "geometric and radiometric calibrations: camera, pose, arm zeros, radiometry"),
+}
+
+
+class _Registrar:
+    """What a command module's ``add_parsers(sub)`` is given: the subparsers action, with
+    each command's help line taken from :data:`COMMANDS`."""
+
+    def __init__(self, sub: argparse._SubParsersAction):
+        self.sub = sub
+
+    def add_parser(self, name: str, **kwargs) -> argparse.ArgumentParser:
+        return self.sub.add_parser(name, help=COMMANDS[name][1], **kwargs)
+
+
+def build_parser(commands: Iterable[str] | None = None) -> argparse.ArgumentParser:
+    """The ``gonio`` parser, with the full arguments of ``commands`` (None: of every command).
+
+    The other commands are listed by name and help line only, without importing their module.
+    """
     parser = argparse.ArgumentParser(
         prog="gonio",
-        description="Acquisition and control for gonio-reflectometers.",
+        description="Acquisition and control for gonio-reflectometers. "
+                    "`gonio COMMAND --help` explains each command.",
     )
     parser.add_argument("-v", "--verbose", action="count", default=0, help="more log output (-vv for debug)")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
-    from . import calibrate_cli, campaign_cli, demo, emulate, manual, process, report_cli
-
-    demo.add_parser(sub)
-    campaign_cli.add_parsers(sub)
-    process.add_parser(sub)
-    report_cli.add_parsers(sub)
-    manual.add_parsers(sub)
-    emulate.add_parser(sub)
-    calibrate_cli.add_parser(sub)
+    full = {COMMANDS[c][0] for c in COMMANDS} if commands is None else {COMMANDS[c][0] for c in commands if c in COMMANDS}
+    registered: set[str] = set()
+    for name, (module, text) in COMMANDS.items():
+        if module not in full:
+            sub.add_parser(name, help=text, add_help=False)
+        elif module not in registered:
+            registered.add(module)
+            importlib.import_module(f".{module}", __package__).add_parsers(_Registrar(sub))
     return parser
 
 
+def _command_in(argv: Sequence[str]) -> str | None:
+    """The command named in ``argv``: its first word that is not an option (``-v`` takes no value)."""
+    return next((a for a in argv if not a.startswith("-")), None)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = build_parser()
+    argv = sys.argv[1:] if argv is None else list(argv)
+    parser = build_parser([_command_in(argv) or ""])
     try:
         args = parser.parse_args(argv)
     except SystemExit as exc:  # argparse exits 2 on usage errors, 0 on --help

@@ -11,23 +11,23 @@ checked against the analytic truth the simulator was given.
 from __future__ import annotations
 
 import argparse
+import tomllib
 from importlib import resources
 from pathlib import Path
-
-import numpy as np
 
 DEFAULTS = resources.files("acquisition") / "defaults"
 
 
-def add_parser(sub) -> None:
-    p = sub.add_parser("demo", help="a complete simulated campaign: plan, run, process, report",
-                       description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+def add_parsers(sub) -> None:
+    p = sub.add_parser("demo", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--out", type=Path, default=Path("gonio-demo"), metavar="DIR",
                    help="campaign folder (default ./gonio-demo; an existing demo run is resumed)")
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
+    import numpy as np
+
     from drivers.rig import parse_rig
     from processing.matrix import CellState, brdf_matrix
     from simulator.sample import sample_from_table
@@ -37,8 +37,6 @@ def run(args: argparse.Namespace) -> int:
     from .planner import make_plan
     from .process import ProcessSettings, process_folder
     from .session import run_campaign
-
-    import tomllib
 
     rig_text = (DEFAULTS / "demo_rig.toml").read_text()
     campaign_text = (DEFAULTS / "demo_campaign.toml").read_text()

@@ -19,9 +19,8 @@ from drivers.rig import dump_rig, load_rig
 from .journal import write_file_atomically
 
 
-def add_parser(sub) -> None:
-    p = sub.add_parser("emulate", help="emulate the rig's serial devices on ptys, until interrupted",
-                       description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+def add_parsers(sub) -> None:
+    p = sub.add_parser("emulate", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--rig", required=True, type=Path, metavar="RIG.toml")
     p.add_argument("--write-rig", required=True, type=Path, metavar="OUT.toml",
                    help="where to write the copy of the rig that points at the emulators")

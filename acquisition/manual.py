@@ -21,10 +21,10 @@ MOVE_TIMEOUT_S = 120.0
 
 
 def add_parsers(sub) -> None:
-    p = sub.add_parser("ports", help="list serial ports and their USB latency timers")
+    p = sub.add_parser("ports")
     p.set_defaults(func=cmd_ports)
 
-    p = sub.add_parser("status", help="a rig's servos, meter and light (--rig), or a campaign folder's progress (DIR)",
+    p = sub.add_parser("status",
                        description="gonio status --rig RIG: every servo pinged (model, firmware, position, temperature, "
                                    "error status), the meter's identity and one reading, the light's state; nothing "
                                    "moves. gonio status DIR: a campaign folder's progress, last sample, faults, time left.")
@@ -32,7 +32,7 @@ def add_parsers(sub) -> None:
     p.add_argument("--rig", type=Path, metavar="RIG.toml", help="the rig file")
     p.set_defaults(func=cmd_status)
 
-    p = sub.add_parser("move", help="move axes together to joint angles, verify, print the positions",
+    p = sub.add_parser("move",
                        description="Move the named axes simultaneously. Every target is checked against the "
                                    "axis's soft limits before anything is sent. Exit code 0 only when every "
                                    "axis arrived within its tolerance.")
@@ -41,7 +41,7 @@ def add_parsers(sub) -> None:
     p.add_argument("--timeout-s", type=float, default=MOVE_TIMEOUT_S, help="give up after this long (default %(default)g)")
     p.set_defaults(func=cmd_move)
 
-    p = sub.add_parser("read", help="take N detector readings: mean and standard deviation")
+    p = sub.add_parser("read")
     _rig_arg(p)
     p.add_argument("--n", type=int, default=10, help="number of readings (default %(default)d)")
     p.add_argument("--timeout-s", type=float, default=10.0, help="timeout per reading (default %(default)g)")
@@ -49,7 +49,7 @@ def add_parsers(sub) -> None:
                    help="switch the light (shutter) on or off for the readings (default on; off afterwards)")
     p.set_defaults(func=cmd_read)
 
-    p = sub.add_parser("park", help="move every axis to its park position")
+    p = sub.add_parser("park")
     _rig_arg(p)
     p.add_argument("--timeout-s", type=float, default=MOVE_TIMEOUT_S)
     p.set_defaults(func=cmd_park)

@@ -248,9 +248,8 @@ def _report(folder: Path, summary: dict) -> list[str]:
     return folder_report(folder, summary)
 
 
-def add_parser(sub) -> None:
-    p = sub.add_parser("process", help="turn a campaign folder into products/ (matrix, textures, fits, report)",
-                       description=__doc__, formatter_class=__import__("argparse").RawDescriptionHelpFormatter)
+def add_parsers(sub) -> None:
+    p = sub.add_parser("process", description=__doc__, formatter_class=__import__("argparse").RawDescriptionHelpFormatter)
     p.add_argument("folder", type=Path, metavar="DIR")
     g = p.add_mutually_exclusive_group()
     g.add_argument("--terms", type=int, default=None, metavar="J", help="texture pairs (default 4)")

@@ -275,15 +275,13 @@ def folder_report(folder: str | Path, summary: Mapping | None = None) -> list[st
 
 def add_parsers(sub) -> None:
     """Register ``report`` and ``tradeoff`` on the ``gonio`` subparsers."""
-    p = sub.add_parser("report", help="write DIR/products/report.md with figures (spectrum, errors, slices, textures)",
-                       description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = sub.add_parser("report", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("folder", type=Path, metavar="DIR")
     p.set_defaults(func=cmd_report)
 
     from .tradeoff import DEFAULT_MAX_SAMPLES, DEFAULT_REFERENCE_RESOLUTION, DEFAULT_RESOLUTIONS, SYMMETRY_CHOICES
 
-    p = sub.add_parser("tradeoff", help="simulate a campaign at several resolutions: planned hours against error",
-                       description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = sub.add_parser("tradeoff", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("campaign", type=Path, metavar="CAMPAIGN.toml")
     p.add_argument("--rig", required=True, type=Path, metavar="RIG.toml", help="the bench; its [sample] is the truth")
     p.add_argument("--resolutions", default=",".join(map(str, DEFAULT_RESOLUTIONS)), metavar="R,R,...",

@@ -23,15 +23,11 @@ that is nearest to a preferred (e.g. the current) position.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from typing import Mapping
 
 import numpy as np
 
-KINEMATICS_JOINTS = {
-    "two-arm": ("light_azimuth", "light_zenith", "detector_azimuth", "detector_zenith"),
-    "rotating-sample": ("sample_rotation", "light_zenith", "detector_azimuth", "detector_zenith"),
-}
+from .rig_geometry import KINEMATICS_JOINTS, CollisionRule, Geometry  # noqa: F401 (re-exported)
 
 #: Why a configuration is not measured, by code (0 = feasible). The planner counts these.
 REASONS = ("feasible", "max-zenith", "joint-limits", "occlusion", "collision")
@@ -171,55 +167,6 @@ def separation_deg(phi_i, theta_i, phi_o, theta_o) -> np.ndarray:
     """Angle [deg] between ωi and ωo (2·atan2(|a − b|, |a + b|): exact near 0 and 180)."""
     a, b = directions(phi_i, theta_i), directions(phi_o, theta_o)
     return np.degrees(2.0 * np.arctan2(np.linalg.norm(a - b, axis=-1), np.linalg.norm(a + b, axis=-1)))
-
-
-@dataclass(frozen=True)
-class CollisionRule:
-    """A forbidden box in joint space: every listed joint inside its range at once.
-
-    ``ranges`` maps a joint name (or ``"delta_azimuth"``, detector_azimuth − light_azimuth
-    wrapped to (−180, 180], for two-arm rigs) to (low_deg, high_deg).
-    """
-
-    name: str
-    ranges: Mapping[str, tuple[float, float]]
-
-    def hits(self, joints: Mapping[str, np.ndarray]) -> np.ndarray:
-        inside = None
-        for joint, (lo, hi) in self.ranges.items():
-            v = (wrap_deg(joints["detector_azimuth"] - joints["light_azimuth"]) if joint == "delta_azimuth" else joints[joint])
-            box = (v >= lo) & (v <= hi)
-            inside = box if inside is None else inside & box
-        return inside
-
-
-@dataclass(frozen=True)
-class Geometry:
-    """The rig's ``[geometry]`` table.
-
-    light_distance_m, detector_distance_m : distances from the sample centre [m].
-    detector_aperture_m : diameter of the detector's entrance aperture [m].
-    min_separation_deg : the detector head occludes the light below this angle between ωi and ωo.
-    max_zenith_deg : no direction beyond this zenith is measured.
-    collisions : forbidden joint-space boxes.
-    """
-
-    light_distance_m: float = 0.5
-    detector_distance_m: float = 0.3
-    detector_aperture_m: float = 0.005
-    min_separation_deg: float = 5.0
-    max_zenith_deg: float = 85.0
-    collisions: tuple[CollisionRule, ...] = ()
-
-    @property
-    def detector_solid_angle_sr(self) -> float:
-        """Solid angle of the circular aperture seen from the sample centre: 2π(1 − cos α)."""
-        half = np.arctan2(0.5 * self.detector_aperture_m, self.detector_distance_m)
-        return float(4.0 * np.pi * np.sin(0.5 * half) ** 2)  # = 2π(1 − cos α), without cancellation
-
-    @property
-    def detector_half_angle_rad(self) -> float:
-        return float(np.arctan2(0.5 * self.detector_aperture_m, self.detector_distance_m))
 
 
 def classify(kinematics: str, geometry: Geometry, limits: Mapping[str, tuple[float, float]],

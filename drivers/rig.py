@@ -42,8 +42,8 @@ from typing import Any, Mapping
 
 from .axis_config import AxisConfig, AxisConfigError
 from .config import REQUIRED, ConfigError, Table, load_toml, positive
-from .kinematics import KINEMATICS_JOINTS as KINEMATICS_AXES
-from .kinematics import CollisionRule, Geometry
+from .rig_geometry import KINEMATICS_JOINTS as KINEMATICS_AXES
+from .rig_geometry import CollisionRule, Geometry
 
 AXIS_NAMES = ("light_azimuth", "light_zenith", "detector_azimuth", "detector_zenith", "sample_rotation")
 

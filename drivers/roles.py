@@ -10,9 +10,10 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Mapping, Protocol, runtime_checkable
+from typing import TYPE_CHECKING, Any, Mapping, Protocol, runtime_checkable
 
-import numpy as np
+if TYPE_CHECKING:  # annotations only: a photocell bench never needs numpy here
+    import numpy as np
 
 
 @dataclass(frozen=True)

@@ -1,8 +1,6 @@
 """Shared fixtures: simulated calibration views with known intrinsics (rendered once per
 session) and ``gonio`` with the calibrate subcommands."""
 
-import argparse
-
 import pytest
 
 cv2 = pytest.importorskip("cv2")
@@ -36,23 +34,9 @@ def view_files(views, tmp_path_factory):
     return paths
 
 
-def _with_calibrate(build):
-    """``build_parser`` plus ``calibrate`` when acquisition.cli does not register it (yet)."""
-    def wrapped():
-        parser = build()
-        sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
-        if "calibrate" not in sub.choices:
-            from acquisition import calibrate_cli
-
-            calibrate_cli.add_parser(sub)
-        return parser
-    return wrapped
-
-
 @pytest.fixture
-def gonio(monkeypatch):
+def gonio():
     """``gonio`` as the console script runs it (acquisition.cli.main), returning the exit code."""
     from acquisition import cli
 
-    monkeypatch.setattr(cli, "build_parser", _with_calibrate(cli.build_parser))
     return cli.main

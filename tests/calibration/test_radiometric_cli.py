@@ -1,7 +1,6 @@
 """``gonio calibrate radiometric dark|linearity|flat|white|drift`` offline (files, journals)
 and live on simulated rigs, through ``gonio``'s own main (errors: one line, exit code 2)."""
 
-import argparse
 import tomllib
 from pathlib import Path
 
@@ -11,7 +10,7 @@ import pytest
 pytest.importorskip("rawpy")
 
 from acquisition.bench import open_bench  # noqa: E402
-from acquisition.calibrate_radiometric_cli import add_radiometric_parsers, capture_dark, read_dark  # noqa: E402
+from acquisition.calibrate_radiometric_cli import capture_dark, read_dark  # noqa: E402
 from acquisition.session import run_campaign  # noqa: E402
 from calibration.flatfield import load_flat, load_white  # noqa: E402
 from calibration.dark import CameraDark, MeterDark, load_dark  # noqa: E402
@@ -22,31 +21,6 @@ from drivers.rig import parse_rig  # noqa: E402
 from ..acquisition.test_manual import SIM_RIG  # noqa: E402
 from .test_radiometric import SENSOR, dark_files, hot_map, uniform_target_camera, write_frames  # noqa: E402
 from .test_radiometric_references import campaign, rig_with  # noqa: E402
-
-
-def _subparsers(parser):
-    return next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
-
-
-@pytest.fixture
-def gonio(monkeypatch):
-    """``gonio`` (acquisition.cli.main) with ``calibrate radiometric`` registered if it is not yet."""
-    from acquisition import calibrate_cli, cli
-
-    build = cli.build_parser
-
-    def wrapped():
-        parser = build()
-        sub = _subparsers(parser)
-        if "calibrate" not in sub.choices:
-            calibrate_cli.add_parser(sub)
-        cal = _subparsers(sub.choices["calibrate"])
-        if "radiometric" not in cal.choices:
-            add_radiometric_parsers(cal)
-        return parser
-
-    monkeypatch.setattr(cli, "build_parser", wrapped)
-    return cli.main
 
 
 def only_toml(folder):
