@@ -10,7 +10,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Iterable
 
-from ..errors import DeviceTimeoutError
+from ..errors import DeviceTimeoutError, ProtocolError
 from .control_table import (
     MODELS_BY_NUMBER,
     TICKS_PER_TURN,
@@ -64,16 +64,24 @@ class ServoStatus:
     hardware_errors: tuple[str, ...]
 
 
-def _read_raw(link: SdkLink, dxl_id: int, table=XM430_W350, timeout_s: float = 1.0) -> tuple[int, int, dict[str, int]]:
-    model_number, _ = link.ping(dxl_id, timeout_s)
-    table = MODELS_BY_NUMBER.get(model_number, table)
-    values: dict[str, int] = {}
-    for first, last in (("Firmware Version", "Firmware Version"), ("Torque Enable", "Hardware Error Status"),
-                        ("Present Position", "Present Temperature")):
-        a, b = table[first], table[last]
-        data, _ = link.read(dxl_id, a.address, b.address + b.size - a.address, timeout_s)
-        values.update(table.decode(a.address, data))
-    return model_number, values["Present Position"], values
+#: The registers a status report reads, as three contiguous blocks (the same addresses on
+#: every X-series model): Model Number … Firmware Version, Torque Enable … Hardware Error
+#: Status, Present Position … Present Temperature.
+_BLOCKS = (("Model Number", "Firmware Version"), ("Torque Enable", "Hardware Error Status"),
+           ("Present Position", "Present Temperature"))
+
+
+def _read_blocks(link: SdkLink, ids: list[int], timeout_s: float = 1.0) -> dict[int, dict[str, int]]:
+    """The status registers of every servo in ``ids``: one Sync Read per block for all of them
+    (3 round trips on the wire, where one read per block and servo would take 3 per servo)."""
+    values: dict[int, dict[str, int]] = {i: {} for i in ids}
+    for first, last in _BLOCKS:
+        a, b = XM430_W350[first], XM430_W350[last]
+        replies = link.sync_read(a.address, b.address + b.size - a.address, ids, timeout_s)
+        for dxl_id, (data, _) in replies.items():
+            table = MODELS_BY_NUMBER.get(values[dxl_id].get("Model Number", 0), XM430_W350)
+            values[dxl_id].update(table.decode(a.address, data))
+    return values
 
 
 def _status(axis: str | None, dxl_id: int, model_number: int, position_deg: float, v: dict[str, int]) -> ServoStatus:
@@ -88,8 +96,8 @@ def _status(axis: str | None, dxl_id: int, model_number: int, position_deg: floa
 
 def read_status(link: SdkLink, servo: "Servo", timeout_s: float = 1.0) -> ServoStatus:
     """Status of one configured servo (position in joint degrees)."""
-    model_number, raw, values = _read_raw(link, servo.id, servo.table, timeout_s)
-    return _status(servo.name, servo.id, model_number, servo.observe(raw), values)
+    v = _read_blocks(link, [servo.id], timeout_s)[servo.id]
+    return _status(servo.name, servo.id, v["Model Number"], servo.observe(v["Present Position"]), v)
 
 
 def ping_all(port: str, baudrate: int, ids: Iterable[int] | None = None, *, retries: int = 1) -> list[ServoStatus]:
@@ -102,8 +110,10 @@ def ping_all(port: str, baudrate: int, ids: Iterable[int] | None = None, *, retr
     baudrate : int
         Bits per second.
     ids : iterable of int, optional
-        Ids to ping one by one (each absent id costs about 35 ms per attempt); None sends one
-        broadcast ping (the SDK then waits its whole window, about 0.8 s at 1 Mbps).
+        Ids to report, read together (one Sync Read per register block); when one of them
+        does not answer, each is pinged to find which (an absent id costs about 35 ms per
+        attempt). None sends one broadcast ping (the SDK then waits its whole window, about
+        0.8 s at 1 Mbps).
     retries : int
         Extra attempts per missing reply.
 
@@ -119,17 +129,25 @@ def ping_all(port: str, baudrate: int, ids: Iterable[int] | None = None, *, retr
             if ids is None:
                 found = sorted(link.broadcast_ping())
             else:
-                found = []
-                for dxl_id in ids:
+                found = list(ids)
+                if found:
                     try:
-                        link.ping(dxl_id)
-                    except DeviceTimeoutError:
-                        continue
-                    found.append(dxl_id)
-            out = []
-            for dxl_id in found:
-                model_number, raw, values = _read_raw(link, dxl_id)
-                out.append(_status(None, dxl_id, model_number, raw * 360.0 / TICKS_PER_TURN, values))
-            return out
+                        return _reports(_read_blocks(link, found))
+                    except (DeviceTimeoutError, ProtocolError):  # someone is missing: find who answers
+                        found = [dxl_id for dxl_id in found if _answers(link, dxl_id)]
+            return _reports(_read_blocks(link, found)) if found else []
     finally:
         link.close()
+
+
+def _answers(link: SdkLink, dxl_id: int) -> bool:
+    try:
+        link.ping(dxl_id)
+    except DeviceTimeoutError:
+        return False
+    return True
+
+
+def _reports(values: dict[int, dict[str, int]]) -> list[ServoStatus]:
+    return [_status(None, dxl_id, v["Model Number"], v["Present Position"] * 360.0 / TICKS_PER_TURN, v)
+            for dxl_id, v in sorted(values.items())]
