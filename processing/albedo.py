@@ -17,6 +17,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from .geometry import as_cosines, as_directions
+
 #: Width of the first α panel [rad]. Lobes much narrower than this (roughness < 1e-6) would
 #: sit inside a single panel; MIN_ROUGHNESS keeps peaks >= 2e-7 rad wide and 24 nodes still
 #: integrate those accurately.
@@ -35,7 +37,9 @@ def directional_albedo(model, wi, n: int = 24) -> np.ndarray:
         Any model with ``eval(wi, wo)``; its ``albedo_space`` ("mirror", the default, or
         "half") says where its lobe is round.
     wi : array_like (..., 3)
-        Unit incident directions (pointing away from the surface).
+        Unit incident directions (pointing away from the surface), checked and renormalized
+        as by :func:`processing.geometry.as_directions` (far from unit length raises
+        ``ValueError``).
     n : int
         Gauss–Legendre order per α panel; the azimuth uses 2n nodes. The default costs
         about 30,000 model evaluations per direction.
@@ -43,17 +47,27 @@ def directional_albedo(model, wi, n: int = 24) -> np.ndarray:
     Returns
     -------
     ndarray (...,) or (..., C)
-        The directional albedo; 0 for ωi at or below the horizon.
+        The directional albedo (float64); exactly 0 for ωi at or below the horizon, NaN for
+        a NaN ωi (the models' convention).
     """
     if int(n) != n or n < 2:
         raise ValueError(f"directional_albedo: n must be an integer >= 2, got {n!r}")
-    wi = np.asarray(wi, dtype=float)
+    wi = np.asarray(wi)
     if wi.shape[-1:] != (3,):
         raise ValueError(f"directional_albedo: wi must have shape (..., 3), got {wi.shape}")
+    wi = as_directions(wi, "directional_albedo wi", dtype=np.float64)
     lead = wi.shape[:-1]
     flat = wi.reshape(-1, 3)
-    out = [_albedo_batch(model, flat[i : i + _BATCH], int(n)) for i in range(0, len(flat), _BATCH)]
-    result = np.concatenate(out, axis=0) if out else np.zeros((0,))
+    nan = np.isnan(flat).any(axis=-1)
+    above = flat[:, 2] > 0  # NaN compares False
+    # Only directions strictly above the horizon are integrated: no quadrature is set up
+    # around a direction at or below the surface (albedo 0) or a NaN one (albedo NaN).
+    pole = np.array([0.0, 0.0, 1.0])
+    result = np.zeros((len(flat),) + np.shape(model.eval(pole, pole)))  # (W,) or (W, C)
+    result[nan] = np.nan
+    todo = flat[above]
+    if len(todo):
+        result[above] = np.concatenate([_albedo_batch(model, todo[i : i + _BATCH], int(n)) for i in range(0, len(todo), _BATCH)])
     return result.reshape(lead + result.shape[1:])
 
 
@@ -65,7 +79,7 @@ def _panel_edges(cos_i: np.ndarray, alpha_max: float, half_space: bool) -> np.nd
         base.append(w)
         w *= 2.0
     base.append(alpha_max)
-    theta_i = np.arccos(np.clip(cos_i, -1.0, 1.0))
+    theta_i = np.arccos(as_cosines(cos_i, "directional_albedo: cos(theta_i)"))
     if half_space:  # rings start / stop crossing the horizon at α = (π/2 ∓ θi)/2
         breaks = [np.pi / 4 - theta_i / 2, np.pi / 4 + theta_i / 2]
     else:  # ... at α = π/2 ∓ θi; and max(r·ωo, 0) kinks at α = π/2
@@ -106,6 +120,8 @@ def _albedo_batch(model, wi: np.ndarray, n: int) -> np.ndarray:
     else:  # z(ωo) = cos α cos θi + sin α cos β sin θi   (c_z = cos θi, t_z = sin θi)
         num, den = -ca * cos_i[:, None], sa * sin_i[:, None]
     tilted = np.abs(den) > 1e-300
+    # num/den is not a rounded cosine: |num/den| > 1 says the whole ring lies above (β_max = π)
+    # or below (β_max = 0) the horizon, so this clip is the arc's definition, not a clamp.
     beta_max = np.where(
         tilted,
         np.arccos(np.clip(num / np.where(tilted, den, 1.0), -1.0, 1.0)),
@@ -127,6 +143,4 @@ def _albedo_batch(model, wi: np.ndarray, n: int) -> np.ndarray:
     weight = w_alpha[..., None] * w_beta * np.clip(wo[..., 2], 0.0, None) * jacobian  # (W, A, B)
     if f.ndim == weight.ndim + 1:
         weight = weight[..., None]
-    total = (f * weight).sum(axis=(1, 2))
-    above = cos_i > 0
-    return np.where(above.reshape((-1,) + (1,) * (total.ndim - 1)), total, 0.0)
+    return (f * weight).sum(axis=(1, 2))

@@ -12,25 +12,24 @@ from __future__ import annotations
 
 import numpy as np
 
-#: Cosines within this distance outside [0, 1] are rounding and are clipped; further out is an error.
-COS_TOLERANCE = 1e-6
+from .geometry import as_cosines
+
+#: Largest index (real part or extinction coefficient) accepted: far above any material's
+#: (metals in the far infrared reach k ~ 1e2), and small enough that n², k⁴ and η²k² stay
+#: far from overflow.
+MAX_INDEX = 1e10
 
 
 def _cosines(cos_theta) -> np.ndarray:
-    c = np.asarray(cos_theta, dtype=float)
-    bad = (c < -COS_TOLERANCE) | (c > 1 + COS_TOLERANCE)  # NaN compares False and passes
-    if np.any(bad):
-        raise ValueError(
-            f"fresnel: cos_theta must lie in [0, 1] (the cosine of an angle of incidence), "
-            f"got {c[bad].ravel()[0]!r}"
-        )
-    return np.clip(c, 0.0, 1.0)
+    """cos θ in [0, 1] up to rounding (clamped; further out raises, see :func:`as_cosines`), as float64."""
+    return as_cosines(cos_theta, "fresnel: cos_theta", lo=0.0, hi=1.0).astype(float, copy=False)
 
 
 def _positive(x, name: str) -> np.ndarray:
     x = np.asarray(x, dtype=float)
-    if np.any(x <= 0) or np.any(np.isinf(x)):
-        raise ValueError(f"fresnel: {name} must be finite and > 0, got {x.ravel()[np.argmax((x <= 0) | np.isinf(x))]!r}")
+    bad = (x <= 0) | (x > MAX_INDEX)  # NaN compares False and passes (NaN out)
+    if np.any(bad):
+        raise ValueError(f"fresnel: {name} must be > 0 and <= {MAX_INDEX:g}, got {x[bad].ravel()[0]!r}")
     return x
 
 
@@ -51,7 +50,13 @@ def fresnel_dielectric(cos_theta, ior) -> np.ndarray:
     Notes
     -----
     g − c is evaluated as (n² − 1)/(g + c), so that indices close to 1 keep their digits
-    (plain g − c cancels). The only 0/0 of the formula, n = 1 at c = 0, is the n = 1 case.
+    (plain g − c cancels), and the second ratio as (cg − s²)/(cg + s²), s² = 1 − c², which
+    equals it and does not cancel (c(g − c) + 1 is 1 − 1 at c = 1 for n → 0). Its
+    denominator is 0 only at c = 1 with g = 0 — n² lost to rounding in g² = n² − 1 + c²
+    for n < ~1e-8 —, where the ratio is its limit 1. The only 0/0 of the first ratio,
+    n = 1 at c = 0, is the n = 1 case.
+    Total internal reflection is masked before the divisions (there g = 0, and g + c = c
+    may be as small as a grazing cosine: (n² − 1)/c² would overflow).
     """
     c = _cosines(cos_theta)
     n = _positive(ior, "ior")
@@ -62,10 +67,13 @@ def fresnel_dielectric(cos_theta, ior) -> np.ndarray:
     g = np.sqrt(np.where(tir, 0.0, g2))
     gpc = g + c
     matched = n == 1.0
-    safe_gpc = np.where(matched | (gpc == 0), 1.0, gpc)
+    safe_gpc = np.where(matched | tir | (gpc == 0), 1.0, gpc)
     gmc = n2m1 / safe_gpc
     a = gmc / safe_gpc
-    b = (c * gpc - 1.0) / (c * gmc + 1.0)
+    s2 = (1.0 - c) * (1.0 + c)
+    cg = c * g
+    den_b = cg + s2
+    b = np.where(den_b > 0, (cg - s2) / np.where(den_b > 0, den_b, 1.0), 1.0)
     f = 0.5 * a * a * (1.0 + b * b)
     f = np.where(tir, 1.0, f)
     return np.where(matched, 0.0, np.clip(f, 0.0, 1.0))
@@ -83,10 +91,12 @@ def fresnel_schlick(cos_theta, ior) -> np.ndarray:
     n = _positive(ior, "ior")
     c, n = np.broadcast_arrays(c, n)
     f0 = ((n - 1.0) / (n + 1.0)) ** 2
-    sin2_t = (1.0 - c * c) / (n * n)
-    tir = (n < 1.0) & (sin2_t > 1.0)
-    cos_t = np.sqrt(np.clip(1.0 - sin2_t, 0.0, 1.0))
-    c_eff = np.where(n < 1.0, cos_t, c)
+    n2, s2 = n * n, 1.0 - c * c
+    dense = n < 1.0
+    tir = dense & (s2 > n2)  # sin²θt = s²/n² > 1, tested without dividing (n² may underflow)
+    sin2_t = s2 / np.where(dense & ~tir & (n2 > 0), n2, 1.0)  # only used where dense and not TIR
+    cos_t = np.sqrt(as_cosines(1.0 - sin2_t, "fresnel_schlick: cos²θt", lo=0.0, hi=1.0))
+    c_eff = np.where(dense & ~tir, cos_t, c)
     f = f0 + (1.0 - f0) * (1.0 - c_eff) ** 5
     f = np.where(tir, 1.0, f)
     return np.where(n == 1.0, 0.0, f)
@@ -106,8 +116,9 @@ def fresnel_conductor(cos_theta, eta, k) -> np.ndarray:
     c = _cosines(cos_theta)
     eta = _positive(eta, "eta")
     k = np.asarray(k, dtype=float)
-    if np.any(k < 0) or np.any(np.isinf(k)):
-        raise ValueError(f"fresnel: k must be finite and >= 0, got {k.ravel()[np.argmax((k < 0) | np.isinf(k))]!r}")
+    bad = (k < 0) | (k > MAX_INDEX)
+    if np.any(bad):
+        raise ValueError(f"fresnel: k must be >= 0 and <= {MAX_INDEX:g}, got {k[bad].ravel()[0]!r}")
     c, eta, k = np.broadcast_arrays(c, eta, k)
     c2 = c * c
     s2 = 1.0 - c2

@@ -12,6 +12,8 @@ from __future__ import annotations
 import numpy as np
 from scipy.special import erfc
 
+from .geometry import as_cosines
+
 #: Smallest roughness accepted. At 1e-7 the Beckmann peak 1/(π m²) ≈ 3e13 /sr is still a
 #: comfortable double, and a lobe 2e-7 rad wide is far below any gonio's resolution.
 MIN_ROUGHNESS = 1e-7
@@ -34,12 +36,16 @@ def check_roughness(m, where: str = "roughness") -> np.ndarray:
 
 
 def beckmann_from(cos2_h, sin2_h, m) -> np.ndarray:
-    """Normalized Beckmann D from cos²θh and sin²θh (kept apart so near-pole sin² keeps its digits)."""
-    ok = cos2_h > _MIN_COS_H**2
-    c2 = np.where(ok, cos2_h, 1.0)
+    """Normalized Beckmann D from cos²θh and sin²θh (kept apart so near-pole sin² keeps its digits).
+
+    D = 0 for cos²θh <= _MIN_COS_H² (a half vector at or below the horizon, where D is 0 to
+    double precision anyway), masked before the division; NaN in gives NaN out.
+    """
+    off = cos2_h <= _MIN_COS_H**2  # NaN compares False and propagates below
+    c2 = np.where(off, 1.0, cos2_h)
     m2 = m * m
     d = np.exp(-(sin2_h / c2) / m2) / (np.pi * m2 * c2 * c2)
-    return np.where(ok, d, 0.0)
+    return np.where(off, 0.0, d)
 
 
 def beckmann(cos_theta_h, m) -> np.ndarray:
@@ -51,14 +57,15 @@ def beckmann(cos_theta_h, m) -> np.ndarray:
     Parameters
     ----------
     cos_theta_h : array_like
-        cos γ, in [0, 1]; D = 0 for cos γ <= 0 (a half vector below the horizon).
+        cos γ, in [−1, 1] (rounding-sized excursions are clamped, larger ones raise
+        ``ValueError``); D = 0 for cos γ <= 0 (a half vector below the horizon). NaN gives NaN.
     m : array_like
         Roughness (RMS slope), in [MIN_ROUGHNESS, 1e3].
     """
-    c = np.asarray(cos_theta_h, dtype=float)
+    c = as_cosines(cos_theta_h, "beckmann: cos_theta_h").astype(float, copy=False)
     m = check_roughness(m)
-    c2 = np.where(c > 0, c * c, 0.0)
-    return beckmann_from(c2, np.clip(1.0 - c2, 0.0, 1.0), m)
+    c2 = np.where(c > 0, c * c, np.where(np.isnan(c), np.nan, 0.0))  # |c| <= 1, so 1 − c² is in [0, 1]
+    return beckmann_from(c2, 1.0 - c2, m)
 
 
 def gaussian_from(theta_h, m) -> np.ndarray:
@@ -73,43 +80,54 @@ def gaussian(cos_theta_h, m) -> np.ndarray:
     π/4), so a Cook–Torrance BRDF built on it loses most of its specular energy for smooth
     surfaces and can create energy for rough ones (m = 0.5 with the Smith term at
     θi = 85°: directional albedo 1.17 for a near-perfect conductor).
-    D = 0 for cos γ <= 0.
+    cos γ must lie in [−1, 1] up to rounding (further out raises ``ValueError``); D = 0 for
+    cos γ <= 0; NaN gives NaN.
     """
-    c = np.asarray(cos_theta_h, dtype=float)
+    c = as_cosines(cos_theta_h, "gaussian: cos_theta_h").astype(float, copy=False)
     m = check_roughness(m)
-    gamma = np.arccos(np.clip(c, -1.0, 1.0))
-    return np.where(c > 0, gaussian_from(gamma, m), 0.0)
+    return np.where(c <= 0, 0.0, gaussian_from(np.arccos(c), m))  # NaN compares False: NaN out
 
 
 def g_vcavity(wi, wo, h) -> np.ndarray:
     """Shadowing–masking of symmetric V-cavities (Cook & Torrance 1982).
 
     G = min{1, 2(n·h)(n·ωo)/(ωo·h), 2(n·h)(n·ωi)/(ωo·h)} (ωi·h = ωo·h for the half vector).
-    Returns 0 where either direction is at or below the horizon or ωo·h <= 0.
+    Returns 0 where either direction is at or below the horizon or ωo·h <= 0; NaN in gives
+    NaN out. The quotient is only formed where it is < 1, so a tiny ωo·h (both directions a
+    hair above the horizon) cannot overflow.
     """
     wi, wo, h = (np.asarray(a, dtype=float) for a in (wi, wo, h))
     nh, ni, no = h[..., 2], wi[..., 2], wo[..., 2]
     oh = np.einsum("...i,...i->...", wo, h)
-    ok = (ni > 0) & (no > 0) & (oh > 0) & (nh > 0)
-    inv = 2.0 * nh / np.where(ok, oh, 1.0)
-    return np.where(ok, np.minimum(1.0, np.minimum(inv * no, inv * ni)), 0.0)
+    off = (ni <= 0) | (no <= 0) | (oh <= 0) | (nh <= 0)
+    num = 2.0 * nh * np.minimum(ni, no)
+    full = num >= oh  # G = 1 (NaN compares False: NaN reaches the quotient)
+    g = num / np.where(off | full, 1.0, oh)
+    g = np.where(off, 0.0, np.where(full, 1.0, g))
+    return np.where(np.isnan(num + oh), np.nan, g)
 
 
 def smith_g1_from(cos_v, sin_v, m) -> np.ndarray:
-    """Exact Smith G1 for Beckmann from cos θv and sin θv (both >= 0): 1/(1 + Λ(a)).
+    """Exact Smith G1 for Beckmann from cos θv and sin θv (sin θv >= 0): 1/(1 + Λ(a)).
 
-    Λ(a) = (exp(−a²)/(a√π) − erfc(a)) / 2 with a = 1/(m tan θv) = cos θv/(m sin θv).
-    Written with erfc, not erf − 1, to avoid cancellation; a is capped where Λ is zero to
-    double precision, so that normal incidence (sin θv = 0) needs no division by zero.
+    Λ(a) = (exp(−a²)/(a√π) − erfc(a)) / 2 with a = 1/(m tan θv) = cos θv/(m sin θv), i.e.
+    G1 = 2a / (2a + exp(−a²)/√π − a·erfc(a)), which has no 1/a: directions a hair above the
+    horizon (a → 0, G1 → 0) cannot overflow. Written with erfc, not erf − 1, to avoid
+    cancellation. G1 = 0 for cos θv <= 0 (at or below the horizon), and G1 = 1 where
+    a >= _A_LARGE (Λ is zero to double precision there, e.g. normal incidence,
+    sin θv = 0); both cases are masked before the division cos θv/(m sin θv), which is
+    only formed where its divisor is > 0. A NaN cos θv gives NaN, and so does a NaN sin θv
+    unless cos θv <= 0 already makes G1 = 0.
     """
-    ok = cos_v > 0
+    cos_v, sin_v = np.asarray(cos_v, dtype=float), np.asarray(sin_v, dtype=float)
     msin = m * sin_v
-    small = msin * _A_LARGE > cos_v  # else a >= _A_LARGE
-    a = np.where(small, cos_v, _A_LARGE) / np.where(small, msin, 1.0)
-    a = np.where(ok, a, 1.0)
-    lam = 0.5 * (np.exp(-a * a) / (a * np.sqrt(np.pi)) - erfc(a))
-    lam = np.where(a >= _A_LARGE, 0.0, lam)
-    return np.where(ok, 1.0 / (1.0 + lam), 0.0)
+    below = cos_v <= 0
+    full = msin * _A_LARGE <= cos_v  # a >= _A_LARGE: G1 = 1
+    small = ~(below | full)  # 0 < a < _A_LARGE, so m sin θv > 0 (or NaN)
+    a = np.where(small, cos_v, 1.0) / np.where(small, msin, 1.0)
+    two_a = 2.0 * a
+    g1 = two_a / (two_a + np.exp(-a * a) / np.sqrt(np.pi) - a * erfc(a))
+    return np.where(below, 0.0, np.where(full, 1.0, g1))
 
 
 def g_smith_beckmann(wi, wo, m) -> np.ndarray:

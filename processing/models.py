@@ -23,8 +23,8 @@ from __future__ import annotations
 import numpy as np
 
 from .albedo import directional_albedo
-from .fresnel import fresnel_conductor, fresnel_dielectric, fresnel_schlick
-from .geometry import as_directions, mirror
+from .fresnel import MAX_INDEX, fresnel_conductor, fresnel_dielectric, fresnel_schlick
+from .geometry import as_cosines, as_directions, mirror
 from .microfacet import (
     MIN_ROUGHNESS,
     beckmann,
@@ -81,15 +81,16 @@ class BRDF:
             self._params[key] = arr
         self.channels = channels
 
-    def _real(self, key, value, *, low=0.0, low_open=False) -> np.ndarray:
+    def _real(self, key, value, *, low=0.0, low_open=False, high=np.inf) -> np.ndarray:
         arr = np.asarray(value)
         if np.iscomplexobj(arr) or not np.issubdtype(arr.dtype, np.number):
             raise ValueError(f"{type(self).__name__}: {key} must be a real number (or array), got {value!r}")
         arr = arr.astype(float)
-        bad = ~np.isfinite(arr) | ((arr <= low) if low_open else (arr < low))
+        bad = ~np.isfinite(arr) | ((arr <= low) if low_open else (arr < low)) | (arr > high)
         if np.any(bad):
             op = ">" if low_open else ">="
-            raise ValueError(f"{type(self).__name__}: {key} must be finite and {op} {low:g}, got {arr[bad].ravel()[0]!r}")
+            upto = f" and <= {high:g}" if np.isfinite(high) else ""
+            raise ValueError(f"{type(self).__name__}: {key} must be finite and {op} {low:g}{upto}, got {arr[bad].ravel()[0]!r}")
         return arr
 
     def _c(self, x: np.ndarray) -> np.ndarray:
@@ -199,6 +200,32 @@ class ModifiedPhong(BRDF):
         return p["kd"] / np.pi + p["ks"] * (n + 2.0) / (2.0 * np.pi) * lobe
 
 
+def _half_vector_and_cosine(wi, wo, above):
+    """h = (ωi + ωo)/|ωi + ωo| and c = ωi·h where ``above``; h = ωi + ωo and c = 1 elsewhere.
+
+    For unit vectors ωi·h = (1 + ωi·ωo)/|s| = |s|/2 exactly (s = ωi + ωo, |s|² = 2 + 2ωi·ωo),
+    so c is taken as |s|/2: non-negative by construction, and accurate where the dot
+    product is not — ωi ≈ −ωo, both a hair above the horizon, where ωi·s is the rounding
+    of 1 + ωi·ωo ≈ 0 divided by a tiny |s|. ``above`` ⇒ s_z > 0 ⇒ s ≠ 0; but |s|² underflows
+    to 0 when s_z < ~1e-154 and s is vertical (ωi, ωo at opposite azimuths, both within
+    1e-154 of the horizon), so those rows are normalized after scaling s by its largest
+    component (a rare path: it costs nothing unless some row needs it).
+    """
+    s = wi + wo
+    s2 = np.einsum("...i,...i->...", s, s)
+    tiny = above & (s2 < 1e-290)
+    if np.any(tiny):
+        scale = np.where(tiny, np.max(np.abs(s), axis=-1), 1.0)  # > 0 where tiny (s_z > 0)
+        t = s / scale[..., None]
+        length = np.sqrt(np.einsum("...i,...i->...", t, t)) * scale
+        h = np.where(above[..., None], t / np.where(above, length / scale, 1.0)[..., None], s)
+    else:
+        length = np.sqrt(np.where(above, s2, 1.0))
+        h = s / length[..., None]
+    c = as_cosines(np.where(above, 0.5 * length, 1.0), "CookTorrance: cos(wi, h)", lo=0.0, hi=1.0)
+    return h, c
+
+
 def _phong_lobe(wi, wo, n, chan):
     """max(r·ωo, 0)ⁿ, evaluated as exp(n · log1p(−|r − ωo|²/2)).
 
@@ -234,7 +261,8 @@ class CookTorrance(BRDF):
     ior : float, complex or array (C,)
         Relative index of refraction. Real and > 0 for ``fresnel`` "exact" / "schlick"
         (ior = 1 reflects nothing, ior < 1 gives total internal reflection); complex n + ik
-        (k >= 0) for "conductor".
+        (k >= 0) for "conductor". Real part and k at most
+        :data:`processing.fresnel.MAX_INDEX` (1e10).
     distribution : {"beckmann", "gaussian"}
     fresnel : {"exact", "schlick", "conductor"}
     geometry : {"v-cavity", "smith"}
@@ -261,15 +289,15 @@ class CookTorrance(BRDF):
         if fresnel == "conductor":
             if not np.issubdtype(ior.dtype, np.number):
                 raise ValueError(f"CookTorrance: ior must be a complex number n + ik, got {ior!r}")
-            eta = self._real("ior (real part)", ior.real, low=0.0, low_open=True)
-            k = self._real("ior (imaginary part k)", ior.imag)
+            eta = self._real("ior (real part)", ior.real, low=0.0, low_open=True, high=MAX_INDEX)
+            k = self._real("ior (imaginary part k)", ior.imag, high=MAX_INDEX)
             ior_params = {"eta": eta, "k": k}
         else:
             if np.iscomplexobj(ior) and np.any(ior.imag != 0):
                 raise ValueError(
                     f"CookTorrance: fresnel={fresnel!r} takes a real ior; got {ior.tolist()!r} (use fresnel='conductor' for n + ik)"
                 )
-            ior_params = {"ior": self._real("ior", np.real(ior), low=0.0, low_open=True)}
+            ior_params = {"ior": self._real("ior", np.real(ior), low=0.0, low_open=True, high=MAX_INDEX)}
         self._set_params(
             kd=self._real("kd", kd),
             ks=self._real("ks", ks),
@@ -292,13 +320,9 @@ class CookTorrance(BRDF):
     def _eval(self, wi, wo, cos_i, cos_o, above):
         p = self._params
         m = p["roughness"]
-        s = wi + wo
-        s2 = np.einsum("...i,...i->...", s, s)
-        inv_len = 1.0 / np.sqrt(np.where(above, s2, 1.0))  # above ⇒ ωi ≠ −ωo ⇒ s2 > 0
-        h = s * inv_len[..., None]
+        h, c = _half_vector_and_cosine(wi, wo, above)
         cos_h = h[..., 2]
         sin2_h = h[..., 0] ** 2 + h[..., 1] ** 2  # exact near the pole, unlike 1 − cos²
-        c = np.clip(np.einsum("...i,...i->...", wi, h), 0.0, 1.0)
         if self.distribution == "beckmann":
             d_n = beckmann_from(self._c(cos_h * cos_h), self._c(sin2_h), m)
         else:  # the slides' Gaussian in the slides' form: ks F G D / (π ci co) = ks F G (4D/π) / (4 ci co)
