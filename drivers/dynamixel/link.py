@@ -10,7 +10,11 @@ Everything that touches the SDK goes through :class:`SdkLink`, which adds what t
   servo id, the instruction and the SDK's result text;
 - status-packet ERR bytes surfaced instead of dropped (``GroupSyncRead.rxPacket`` discards
   them, so sync reads are received here with ``readRx`` to see each servo's alert bit);
-- signed values and whole-block reads decoded through :mod:`.control_table`.
+- signed values and whole-block reads decoded through :mod:`.control_table`;
+- over a pseudo-terminal (an emulator on this machine, not a wire), every reply window
+  stretched by :data:`PTY_REPLY_ALLOWANCE_S`: the SDK's window is a UART's (bytes x 10 /
+  baud + 2 x 16 ms latency timer + 2 ms), but an emulator's reply waits for the OS
+  scheduler, which a loaded machine can delay by a few hundred milliseconds.
 
 The SDK waits for replies by busy-polling the port, so this module never polls for motion:
 that is :mod:`.bus`'s job, which sleeps on the injected clock between polls.
@@ -19,6 +23,7 @@ that is :mod:`.bus`'s job, which sleeps on the injected clock between polls.
 from __future__ import annotations
 
 import logging
+import os
 import threading
 import time
 from typing import Callable, Mapping, Sequence, TypeVar
@@ -47,11 +52,43 @@ _RETRYABLE = (COMM_RX_TIMEOUT, COMM_RX_CORRUPT, COMM_RX_FAIL)
 # the input, so a reply that was merely late is not taken as the answer to the retry.
 _SETTLE_S = 0.035
 
+#: Added to every reply window (and to the settle before a retry) when the port is a
+#: pseudo-terminal. Its far end is then a program on this machine — an emulator — whose
+#: replies come when the scheduler runs it: on a loaded machine that can be hundreds of
+#: milliseconds, far beyond the 35 ms a wire allows. Costs nothing while replies come; a
+#: reply that never comes (an absent id, an injected drop) is waited for this much longer.
+PTY_REPLY_ALLOWANCE_S = 0.25
+
 try:  # pyserial's POSIX backend lets termios.error (not an OSError) escape, e.g. from tcflush
     import termios
     _IO_ERRORS: tuple[type[BaseException], ...] = (serial.SerialException, OSError, termios.error)
 except ImportError:  # pragma: no cover - not POSIX
     _IO_ERRORS = (serial.SerialException, OSError)
+
+
+def is_pseudo_terminal(port: str) -> bool:
+    """Whether ``port`` is a pty slave (``/dev/pts/N`` on Linux): an emulator, not a wire."""
+    try:
+        st = os.stat(port)
+    except OSError:
+        return False
+    # Linux: Unix98 pty slaves have majors 136-143; elsewhere fall back on the path.
+    return 136 <= os.major(st.st_rdev) <= 143 or os.path.realpath(port).startswith("/dev/pts/")
+
+
+class _PortHandler(PortHandler):
+    """The SDK's port handler with ``allowance_ms`` added to every reply window."""
+
+    def __init__(self, port_name: str, allowance_ms: float):
+        super().__init__(port_name)
+        self.allowance_ms = allowance_ms
+
+    def setPacketTimeout(self, packet_length):  # noqa: N802 - the SDK's name
+        super().setPacketTimeout(packet_length)
+        self.packet_timeout += self.allowance_ms
+
+    def setPacketTimeoutMillis(self, msec):  # noqa: N802 - the SDK's name
+        super().setPacketTimeoutMillis(msec + self.allowance_ms)
 
 
 class StatusRefused(ProtocolError):
@@ -75,17 +112,31 @@ class SdkLink:
         Extra attempts after a missing or corrupt reply (total attempts = retries + 1).
     names : mapping of int to str
         Axis name per servo id, used in error messages.
+    reply_allowance_s : float, optional
+        Extra seconds added to every reply window and to the settle before a retry
+        (:attr:`reply_window_extra_s`); default :data:`PTY_REPLY_ALLOWANCE_S` on a
+        pseudo-terminal, 0 on a real port.
     """
 
-    def __init__(self, port: str, baudrate: int, *, retries: int = 3, names: Mapping[int, str] | None = None):
+    def __init__(self, port: str, baudrate: int, *, retries: int = 3, names: Mapping[int, str] | None = None,
+                 reply_allowance_s: float | None = None):
         if retries < 0:
             raise ValueError(f"dynamixel bus {port}: retries {retries} must be >= 0")
+        if reply_allowance_s is None:
+            reply_allowance_s = PTY_REPLY_ALLOWANCE_S if is_pseudo_terminal(port) else 0.0
+        if not reply_allowance_s >= 0:
+            raise ValueError(f"dynamixel bus {port}: reply_allowance_s {reply_allowance_s} must be >= 0")
         self.port_name = port
         self.baudrate = baudrate
         self.retries = retries
         self.names = dict(names or {})
         self.lock = threading.RLock()
-        self.port = PortHandler(port)
+        self.reply_window_extra_s = float(reply_allowance_s)
+        #: Real seconds waited after a failed attempt before the input is flushed and the
+        #: instruction sent again: about one reply window, so that a reply that was merely
+        #: late lands (and is flushed) before the retry, not after it.
+        self.settle_s = _SETTLE_S + self.reply_window_extra_s
+        self.port = _PortHandler(port, 1000.0 * self.reply_window_extra_s)
         self.packets = PacketHandler(2.0)
         self.transactions = 0  # instruction packets sent, for diagnostics and benchmarks
 
@@ -134,10 +185,11 @@ class SdkLink:
 
         Returns the value and the status ERR byte (whose bit 7 is the hardware alert).
         ``timeout_s`` bounds the retries in real time: the SDK's own reply timeout is real time
-        (bytes x 10 / baud + 34 ms) whatever clock the caller uses.
+        (bytes x 10 / baud + 34 ms) whatever clock the caller uses. The reply allowance of a
+        pseudo-terminal stretches each attempt's window and settle, and so the bound as well.
         """
-        deadline = time.monotonic() + timeout_s
         attempts = self.retries + 1 if retry else 1
+        deadline = time.monotonic() + timeout_s + attempts * 2 * self.reply_window_extra_s
         result = COMM_SUCCESS
         for n in range(1, attempts + 1):
             with self.lock:
@@ -163,7 +215,7 @@ class SdkLink:
             if n < attempts and time.monotonic() < deadline:
                 log.debug("%s: %s failed (%s), attempt %d of %d", self.device(dxl_id), what,
                           self.packets.getTxRxResult(result), n, attempts)
-                time.sleep(_SETTLE_S)  # wire time, hence real time whatever the caller's clock
+                time.sleep(self.settle_s)  # wire time, hence real time whatever the caller's clock
                 with self.lock:
                     try:
                         self.port.clearPort()

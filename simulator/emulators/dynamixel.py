@@ -46,7 +46,10 @@ log = logging.getLogger(__name__)
 
 #: Packets kept in the emulator's log (for tests and diagnostics).
 LOG_PACKETS = 100_000
-_STALE_PARTIAL_S = 0.1  # a partial packet older than this is discarded (servos time out too)
+# A partial packet older than this is discarded (servos time out too). Generous: the sender is
+# a program on a possibly loaded machine, which the scheduler can stop half-way through a
+# packet written in pieces for hundreds of milliseconds.
+_STALE_PARTIAL_S = 1.0
 _TERMIOS_SPEEDS = {getattr(termios, n): int(n[1:]) for n in dir(termios) if n[:1] == "B" and n[1:].isdigit()}
 
 
@@ -191,7 +194,9 @@ class DynamixelEmulator(PtyEmulator):
     def delay_replies(self, delay_s: float, count: int = 1, dxl_id: int | None = None) -> None:
         """Hold the next ``count`` replies back by ``delay_s`` seconds of *real* time.
 
-        Real time, because the SDK's reply timeout (bytes x 10 / baud + 34 ms) is real time.
+        Real time, because the SDK's reply timeout (bytes x 10 / baud + 34 ms, plus the
+        driver's allowance over a pty, :data:`drivers.dynamixel.link.PTY_REPLY_ALLOWANCE_S`)
+        is real time.
         """
         self._arm("delay", dxl_id, [count, delay_s])
 

@@ -1,6 +1,8 @@
 """Faults: the real driver and SDK against injected emulator faults over a pty.
 
-Real time passes only in the SDK's reply timeouts (about 35 ms per missing reply).
+Real time passes only in the SDK's reply windows: about 35 ms per missing reply on a wire, plus
+:data:`drivers.dynamixel.link.PTY_REPLY_ALLOWANCE_S` over these ptys (an emulator's reply waits
+for the scheduler), and the settle before each retry.
 """
 
 import logging
@@ -11,6 +13,7 @@ from dynamixel_sdk import COMM_PORT_BUSY
 
 from drivers.axis_config import AxisConfig
 from drivers.dynamixel import DynamixelBus
+from drivers.dynamixel.link import PTY_REPLY_ALLOWANCE_S, SdkLink, is_pseudo_terminal
 from drivers.dynamixel.units import angle_to_ticks
 from drivers.errors import DeviceTimeoutError, HardwareFault, NotConnectedError, ProtocolError
 from simulator.clock import VirtualClock
@@ -88,14 +91,28 @@ def test_corrupt_crc_is_retried_and_persistent_corruption_is_a_protocol_error(bu
 
 
 def test_reply_delay_within_and_beyond_the_sdk_timeout(bus, emu):
-    emu.delay_replies(0.010, count=1)  # the SDK waits 11 bytes x 0.17 ms + 34 ms
+    link = bus._link
+    # the SDK waits 11 bytes x 0.17 ms + 34 ms for this status, plus the pty's allowance
+    window_s = 11 * 10 / BAUD + 0.034 + link.reply_window_extra_s
+    emu.delay_replies(0.010, count=1)
     assert bus.axes["zenith"].position_deg() == 0.0
     assert len(reads(emu)) == 1
-    emu.delay_replies(0.050, count=1)
+    # Beyond the window, but landing well before the retry is sent: ample margins both ways,
+    # since a loaded machine can only make the reply later and the retry later.
+    link.settle_s = 1.0
+    emu.delay_replies(window_s + 0.3, count=1)
     assert bus.axes["zenith"].position_deg() == 0.0
     assert len(reads(emu)) == 3  # the late reply was flushed, the retry answered
     emu.set_position(1, 100)
     assert bus.axes["zenith"].position_deg() == pytest.approx(100 * 360 / 4096)  # no stale reply left
+
+
+def test_a_pty_gets_the_scheduler_allowance_and_a_wire_does_not(bus, emu):
+    assert is_pseudo_terminal(emu.port) and bus._link.reply_window_extra_s == PTY_REPLY_ALLOWANCE_S > 0.2
+    assert bus._link.settle_s > PTY_REPLY_ALLOWANCE_S
+    wire = SdkLink("/dev/ttyUSB-gonio-none", BAUD)  # not opened: only its settings are looked at
+    assert not is_pseudo_terminal(wire.port_name) and wire.reply_window_extra_s == 0.0
+    assert SdkLink(emu.port, BAUD, reply_allowance_s=0.0).settle_s == pytest.approx(0.035)
 
 
 def test_stuck_is_using_flag_is_recovered(bus):

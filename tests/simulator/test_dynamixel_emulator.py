@@ -8,8 +8,12 @@ from simulator.emulators import dynamixel_protocol as p
 from simulator.emulators.dynamixel import DynamixelEmulator, SimServo
 from simulator.emulators.dynamixel_servo import OVERHEATING, OVERLOAD
 
+from ..waiting import REPLY_S, wait_until
+
 H = bytes.fromhex
-NO_REPLY_S = 0.05  # how long to listen for a reply that must not come
+# How long to listen for a reply that must not come, once the emulator has taken the packet
+# in (a reply would follow at once); a slow machine can only make it listen longer.
+NO_REPLY_S = 0.05
 
 
 @pytest.fixture
@@ -26,7 +30,7 @@ def emu(clock):
 
 @pytest.fixture
 def line(emu):
-    with serial.Serial(emu.port, 57600, timeout=1.0) as s:
+    with serial.Serial(emu.port, 57600, timeout=REPLY_S) as s:  # reads return once the bytes are in
         yield s
 
 
@@ -53,13 +57,22 @@ def read(line, dxl_id, address, length):
     return reply.params[0], reply.params[1:]
 
 
-def silent(line, packet):
+def taken_in(emu):
+    """Packets the emulator has parsed or rejected; once counted, a packet is fully handled."""
+    stats = emu.stats()
+    return stats["packets_in"] + stats["crc_errors"]
+
+
+def silent(emu, line, packet):
+    """Send ``packet``; True if no reply comes once the emulator has handled it."""
+    before = taken_in(emu)
     line.write(packet)
-    line.timeout = NO_REPLY_S
+    wait_until(lambda: taken_in(emu) > before, "the emulator to take the packet in")
+    timeout, line.timeout = line.timeout, NO_REPLY_S
     try:
         return line.read(1) == b""
     finally:
-        line.timeout = 1.0
+        line.timeout = timeout
 
 
 # -- the e-manual's byte vectors ---------------------------------------------------------------
@@ -90,7 +103,7 @@ def test_sync_read_vector_gets_one_status_per_id_in_order(line, emu):
 
 
 def test_sync_write_vector_sets_both_goals_without_reply(line, emu):
-    assert silent(line, H("FF FF FD 00 FE 11 00 83 74 00 04 00 01 96 00 00 00 02 AA 00 00 00 82 87"))
+    assert silent(emu, line, H("FF FF FD 00 FE 11 00 83 74 00 04 00 01 96 00 00 00 02 AA 00 00 00 82 87"))
     assert (emu.peek(1, "Goal Position"), emu.peek(2, "Goal Position")) == (150, 170)
 
 
@@ -98,7 +111,7 @@ def test_sync_write_vector_sets_both_goals_without_reply(line, emu):
 def test_bad_crc_is_dropped_silently_and_the_next_packet_is_answered(line, emu):
     bad = bytearray(H("FF FF FD 00 01 03 00 01 19 4E"))
     bad[-2] ^= 0xFF
-    assert silent(line, bytes(bad))
+    assert silent(emu, line, bytes(bad))
     assert emu.stats()["crc_errors"] == 1
     assert ask(line, H("FF FF FD 00 01 03 00 01 19 4E"), 14)[8] == 0x00
 
@@ -125,13 +138,13 @@ def test_unstuffed_params_accepted_and_reply_stuffed(line, emu):
 
 
 def test_baud_mismatch_is_not_heard(emu):
-    with serial.Serial(emu.port, 115200, timeout=1.0) as other:
-        assert silent(other, H("FF FF FD 00 01 03 00 01 19 4E"))
+    with serial.Serial(emu.port, 115200, timeout=REPLY_S) as other:
+        assert silent(emu, other, H("FF FF FD 00 01 03 00 01 19 4E"))
 
 
-def test_broadcast_read_gets_no_reply_and_unknown_id_none(line):
-    assert silent(line, p.build_packet(0xFE, p.READ, b"\x84\x00\x04\x00"))
-    assert silent(line, p.build_packet(9, p.PING))
+def test_broadcast_read_gets_no_reply_and_unknown_id_none(line, emu):
+    assert silent(emu, line, p.build_packet(0xFE, p.READ, b"\x84\x00\x04\x00"))
+    assert silent(emu, line, p.build_packet(9, p.PING))
 
 
 def test_broadcast_ping_answers_in_id_order(line):
@@ -150,7 +163,7 @@ def test_bulk_read_and_bulk_write(line, emu):
 def test_reg_write_takes_effect_on_action(line, emu):
     assert status(line, 1, p.REG_WRITE, b"\x41\x00\x01").params == b"\x00"
     assert emu.peek(1, "LED") == 0 and emu.peek(1, "Registered Instruction") == 1
-    assert silent(line, p.build_packet(0xFE, p.ACTION))
+    assert silent(emu, line, p.build_packet(0xFE, p.ACTION))
     assert emu.peek(1, "LED") == 1 and emu.peek(1, "Registered Instruction") == 0
 
 
@@ -186,18 +199,18 @@ def test_read_outside_table_is_refused(line):
 
 def test_status_return_level_is_honoured(line, emu):
     emu.poke(1, "Status Return Level", 0)
-    assert silent(line, p.build_packet(1, p.READ, b"\x84\x00\x04\x00"))
+    assert silent(emu, line, p.build_packet(1, p.READ, b"\x84\x00\x04\x00"))
     assert status(line, 1, p.PING).params[0] == 0  # ping always answers
     emu.poke(1, "Status Return Level", 1)
     assert read(line, 1, 132, 4) == (0, (166).to_bytes(4, "little"))
-    assert silent(line, p.build_packet(1, p.WRITE, b"\x41\x00\x01"))
+    assert silent(emu, line, p.build_packet(1, p.WRITE, b"\x41\x00\x01"))
     assert emu.peek(1, "LED") == 1
 
 
 # -- time: return delay, wire time, motion ---------------------------------------------------------
 def test_return_delay_and_wire_time_pass_on_the_virtual_clock(clock):
     with DynamixelEmulator({1: "XM430-W350"}, clock=clock, pace=False) as emu, \
-            serial.Serial(emu.port, 57600, timeout=1.0) as line:
+            serial.Serial(emu.port, 57600, timeout=REPLY_S) as line:
         t0 = clock.now()
         ask(line, H("FF FF FD 00 01 03 00 01 19 4E"), 14)
         assert clock.now() - t0 == pytest.approx(250 * 2e-6)
@@ -206,7 +219,7 @@ def test_return_delay_and_wire_time_pass_on_the_virtual_clock(clock):
         ask(line, H("FF FF FD 00 01 03 00 01 19 4E"), 14)
         assert clock.now() - t0 == 0
     with DynamixelEmulator({1: "XM430-W350"}, clock=clock) as emu, \
-            serial.Serial(emu.port, 57600, timeout=1.0) as line:
+            serial.Serial(emu.port, 57600, timeout=REPLY_S) as line:
         t0 = clock.now()
         ask(line, H("FF FF FD 00 01 03 00 01 19 4E"), 14)
         assert clock.now() - t0 == pytest.approx(500e-6 + (10 + 14) * 10 / 57600)
@@ -256,7 +269,7 @@ def test_latched_overload_sets_alert_ignores_goals_until_reboot(line, emu, clock
     clock.advance(1.0)
     assert emu.peek(1, "Present Position") == 166 and emu.peek(1, "Torque Enable") == 0
     assert status(line, 1, p.REBOOT).params == b"\x80"
-    assert silent(line, p.build_packet(1, p.PING))  # still booting
+    assert silent(emu, line, p.build_packet(1, p.PING))  # still booting
     clock.advance(emu.boot_time_s)
     assert read(line, 1, 70, 1) == (0, b"\x00")
 
@@ -314,12 +327,12 @@ def test_latch_on_next_move_stops_halfway(line, emu, clock):
 def test_drop_corrupt_and_delay_replies(line, emu):
     ping = H("FF FF FD 00 01 03 00 01 19 4E")
     emu.drop_replies(1, dxl_id=1)
-    assert silent(line, ping)
+    assert silent(emu, line, ping)
     emu.corrupt_replies(1)
     bad = ask(line, ping, 14)
     assert len(bad) == 14 and p.crc16(bad[:-2]) != int.from_bytes(bad[-2:], "little")
-    emu.delay_replies(0.1)
-    assert silent(line, ping)
+    emu.delay_replies(10 * NO_REPLY_S)  # far later than the listening: a slow machine only delays it more
+    assert silent(emu, line, ping)
     assert line.read(14) == H("FF FF FD 00 01 07 00 55 00 06 04 26 65 5D")
     stats = emu.stats()
     assert stats["replies_dropped"] == 1 and stats["packets_in"] == 3 and stats["packets_out"] == 2
