@@ -3,9 +3,9 @@
 import csv
 import os
 import signal
+import sqlite3
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -18,6 +18,7 @@ from acquisition.runner import RunInterrupted
 from acquisition.session import export_csv, run_campaign
 from drivers.rig import load_rig
 
+from ..waiting import wait_until
 from .campaign_examples import CAMPAIGN
 from .test_manual import SIM_RIG
 
@@ -57,6 +58,22 @@ def test_uninterrupted_run_measures_every_planned_configuration_once(campaign_fi
     assert again.steps_taken == 0
 
 
+def committed_rows(folder) -> int:
+    """Rows the journal holds now, read without writing: it is SQLite in WAL mode, so a
+    read-only reader sees every committed row and never gets in the writer's way."""
+    path = Journal.path_in(folder)
+    if not path.exists():
+        return 0
+    try:
+        conn = sqlite3.connect(f"{path.as_uri()}?mode=ro", uri=True)
+        try:
+            return int(conn.execute("SELECT count(*) FROM samples").fetchone()[0])
+        finally:
+            conn.close()
+    except sqlite3.OperationalError:  # being created (no table yet), or busy for a moment
+        return 0
+
+
 def test_sigkill_at_random_moments_then_resume_equals_an_uninterrupted_run(campaign_file, tmp_path):
     ref = tmp_path / "ref"
     assert main(["run", str(campaign_file), "--rig", str(SIM_RIG), "--out", str(ref), "--simulate"]) == 0
@@ -64,28 +81,35 @@ def test_sigkill_at_random_moments_then_resume_equals_an_uninterrupted_run(campa
     hardware_s = float(expected[-1][-1])
     out = tmp_path / "killed"
     rng = np.random.default_rng(5)
-    # at this speed the campaign takes ~6 s of real time, so kills land all through it
+    # Each run is killed once the journal has grown by 1-4 rows: the kills land all through the
+    # campaign (after samples and after references alike), whatever the machine's speed. The
+    # virtual clock then sleeps the campaign's hardware time in about 2 s of real time, so rows
+    # are tens of ms apart and a kill lands before the next row commits, in the step after it.
     cmd = [sys.executable, "-m", "acquisition.cli", "run", str(campaign_file), "--rig", str(SIM_RIG), "--out", str(out),
-           "--simulate", "--speed", f"{hardware_s / 6.0:.6g}"]
-    def runs_started():
-        if not Journal.path_in(out).exists():
-            return 0
-        with Journal.open(out) as j:
-            return len(j.runs())
-
+           "--simulate", "--speed", f"{hardware_s / 2.0:.6g}"]
     kills = 0
-    for _ in range(60):  # until 10 kills have landed inside a run
+    while True:  # each run makes progress (at least one row), so this ends with the campaign
+        if Journal.path_in(out).exists():
+            with Journal.open(out) as j:  # nobody else has it open now
+                before = len(list(j.rows()))
+        else:
+            before = 0
+        target = before + int(rng.integers(1, 5))
         proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-        time.sleep(rng.uniform(0.6, 1.3))  # the imports take ~0.5 s
-        finished = proc.poll() is not None
-        if not finished:
-            proc.send_signal(signal.SIGKILL)
-        proc.wait()
-        kills = runs_started()
-        if finished or kills >= 10:
+        try:
+            wait_until(lambda: proc.poll() is not None or committed_rows(out) >= target,
+                       f"run {kills + 1} to commit row {target} or finish")
+        finally:
+            proc.kill()  # SIGKILL; nothing if it has finished by itself
+            proc.wait()
+        if proc.returncode != -signal.SIGKILL:
+            assert proc.returncode == 0
             break
-    assert kills >= 10
-    assert subprocess.run(cmd[:-2], capture_output=True).returncode == 0  # finish at full speed
+        kills += 1
+    with Journal.open(out) as j:
+        killed_in_a_run = sum(r["status"] == "running" for r in j.runs())  # never got to end_run
+    assert kills >= killed_in_a_run >= 10  # a kill after the last row may land after end_run
+    assert subprocess.run(cmd[:-2], capture_output=True).returncode == 0  # a finished folder: nothing to do
     got = exported(out, tmp_path, "killed")
     assert got == expected
 
