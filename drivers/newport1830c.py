@@ -210,11 +210,20 @@ class Newport1830C:
             A reply that is not a number.
         """
         deadline = self._deadline(timeout_s)
+        busy_st = None  # the status byte of the last busy look, if the meter was busy
         with self._lock:
             self._setup(deadline)
             while True:
-                value = parse_power(self.device, self._line.query("D?", self._left(deadline)))
-                st = self.status(self._left(deadline))
+                try:
+                    value = parse_power(self.device, self._line.query("D?", self._left(deadline)))
+                    st = self.status(self._left(deadline))
+                except DeviceTimeoutError as exc:
+                    if busy_st is None:
+                        raise
+                    # The deadline passed during the look after a busy one: still busy, as far
+                    # as anyone can tell (which look ran out of time depends on the machine).
+                    raise DeviceTimeoutError(self.device, f"still busy (auto-ranging or settling) after {timeout_s:g} s; "
+                                                          f"status byte {busy_st}") from exc
                 if st & (ST_SATURATED | ST_OVER_RANGE):
                     self._line.write_line("C")
                     what = "saturates the detector" if st & ST_SATURATED else "exceeds the range"
@@ -224,6 +233,7 @@ class Newport1830C:
                     raise Newport1830CError(self.device, "D?", st)
                 if not st & ST_BUSY:
                     break
+                busy_st = st
                 if time.monotonic() + self.busy_poll_s >= deadline:
                     raise DeviceTimeoutError(self.device, f"still busy (auto-ranging or settling) after {timeout_s:g} s; status byte {st}")
                 self.clock.sleep(self.busy_poll_s)

@@ -32,6 +32,8 @@ from simulator.emulators.keithley6485 import Keithley6485Emulator
 from simulator.emulators.newport1830c import Newport1830CEmulator
 from simulator.emulators.shutter import ShutterEmulator
 
+from ..waiting import REPLY_S
+
 
 @dataclass
 class DetectorRig:
@@ -76,9 +78,9 @@ def keithley6485_rig() -> Iterator[DetectorRig]:
     clock = VirtualClock()
     signal = {"A": 0.0}
     with Keithley6485Emulator(lambda now_s: signal["A"], clock=clock, offset_a=2e-12) as emu:
-        dev = Keithley6485(emu.port, timeout_s=0.5, clock=clock, name="contract-pa")
+        dev = Keithley6485(emu.port, timeout_s=REPLY_S, clock=clock, name="contract-pa")
         with _closing(dev):
-            dev.zero_correct(timeout_s=2.0)
+            dev.zero_correct(timeout_s=REPLY_S)
             yield DetectorRig(dev, "A", lambda x: signal.__setitem__("A", x), in_range=1.234567e-7, over_range=1.0,
                               rel_tol=1e-6, drop_next_reply=emu.drop_next_reply)
         assert not emu.internal_errors
@@ -89,7 +91,7 @@ def newport1830c_rig() -> Iterator[DetectorRig]:
     clock = VirtualClock()
     signal = {"W": 0.0}
     with Newport1830CEmulator(lambda now_s: signal["W"], clock=clock) as emu:
-        dev = Newport1830C(emu.port, timeout_s=0.5, clock=clock, name="contract-pm")
+        dev = Newport1830C(emu.port, timeout_s=REPLY_S, clock=clock, name="contract-pm")
         with _closing(dev):
             yield DetectorRig(dev, "W", lambda x: signal.__setitem__("W", x), in_range=3.21e-6, over_range=1.0,
                               rel_tol=1e-3, drop_next_reply=emu.drop_next_reply)
@@ -107,7 +109,7 @@ def always_on_rig() -> Iterator[LightRig]:
 def serial_shutter_rig() -> Iterator[LightRig]:
     clock = VirtualClock()
     with ShutterEmulator(clock=clock, move_s=0.2) as emu:
-        dev = SerialShutter(emu.port, timeout_s=0.5, clock=clock, name="contract-shutter")
+        dev = SerialShutter(emu.port, timeout_s=REPLY_S, clock=clock, name="contract-shutter")
         with _closing(dev):
             yield LightRig(dev, can_switch_off=True, physically_on=lambda: emu.is_open)
         assert not emu.internal_errors
@@ -181,13 +183,13 @@ def test_detector_satisfies_the_role(det):
 
 
 def test_detector_identifies(det):
-    text = det.device.identify(timeout_s=0.5)
+    text = det.device.identify(timeout_s=REPLY_S)
     assert isinstance(text, str) and text.strip()
 
 
 def test_detector_reads_the_signal_in_si_units(det):
     det.set_signal(det.in_range)
-    r = det.device.read(timeout_s=0.5)
+    r = det.device.read(timeout_s=REPLY_S)
     assert isinstance(r, Reading)
     assert r.unit == det.unit
     assert r.value == pytest.approx(det.in_range, rel=det.rel_tol)
@@ -197,35 +199,35 @@ def test_detector_reads_the_signal_in_si_units(det):
 @pytest.mark.parametrize("fraction", [0.0, 0.01, 0.5, -0.001])
 def test_detector_follows_the_signal(det, fraction):
     det.set_signal(det.in_range * fraction)
-    assert det.device.read(timeout_s=0.5).value == pytest.approx(det.in_range * fraction, rel=det.rel_tol, abs=det.in_range * det.rel_tol * 1e-3)
+    assert det.device.read(timeout_s=REPLY_S).value == pytest.approx(det.in_range * fraction, rel=det.rel_tol, abs=det.in_range * det.rel_tol * 1e-3)
 
 
 def test_detector_reading_times_do_not_go_backwards(det):
     det.set_signal(det.in_range)
-    times = [det.device.read(timeout_s=0.5).time_s for _ in range(3)]
+    times = [det.device.read(timeout_s=REPLY_S).time_s for _ in range(3)]
     assert times == sorted(times)
 
 
 def test_detector_over_range_raises_then_recovers(det):
     det.set_signal(det.over_range)
     with pytest.raises(OverRangeError) as info:
-        det.device.read(timeout_s=0.5)
+        det.device.read(timeout_s=REPLY_S)
     assert det.device.name in str(info.value) and "range" in str(info.value)
     det.set_signal(det.in_range)
-    assert det.device.read(timeout_s=0.5).value == pytest.approx(det.in_range, rel=det.rel_tol)
+    assert det.device.read(timeout_s=REPLY_S).value == pytest.approx(det.in_range, rel=det.rel_tol)
 
 
 def test_detector_lost_reply_times_out_within_the_timeout(det):
     if det.drop_next_reply is None:
         pytest.skip("this implementation has no wire to lose a reply on")
     det.set_signal(det.in_range)
-    det.device.read(timeout_s=0.5)
+    det.device.read(timeout_s=REPLY_S)
     det.drop_next_reply()
     t0 = time.monotonic()
     with pytest.raises(DeviceTimeoutError):
         det.device.read(timeout_s=0.2)
-    assert time.monotonic() - t0 < 0.6
-    assert det.device.read(timeout_s=0.5).value == pytest.approx(det.in_range, rel=det.rel_tol)
+    assert time.monotonic() - t0 < REPLY_S / 2  # its own timeout, not the device's default (REPLY_S)
+    assert det.device.read(timeout_s=REPLY_S).value == pytest.approx(det.in_range, rel=det.rel_tol)
 
 
 @pytest.mark.parametrize("bad", [0.0, -1.0, math.nan, math.inf])
@@ -239,7 +241,7 @@ def test_detector_context_manager_and_close(det):
         assert d is det.device
     det.device.close()  # idempotent
     with pytest.raises(DeviceError):
-        det.device.read(timeout_s=0.5)
+        det.device.read(timeout_s=REPLY_S)
 
 
 # -- LightSource contract ----------------------------------------------------------------------------------
@@ -249,22 +251,22 @@ def test_light_satisfies_the_role(light):
 
 
 def test_light_on(light):
-    light.device.on(timeout_s=0.5)
-    light.device.on(timeout_s=0.5)  # repeatable
-    assert light.device.is_on(timeout_s=0.5) is True
+    light.device.on(timeout_s=REPLY_S)
+    light.device.on(timeout_s=REPLY_S)  # repeatable
+    assert light.device.is_on(timeout_s=REPLY_S) is True
     assert light.physically_on()
 
 
 def test_light_off_works_or_says_it_cannot(light):
     light.device.on()
     if light.can_switch_off:
-        light.device.off(timeout_s=0.5)
-        light.device.off(timeout_s=0.5)
+        light.device.off(timeout_s=REPLY_S)
+        light.device.off(timeout_s=REPLY_S)
         assert light.device.is_on() is False
         assert not light.physically_on()
     else:
         with pytest.raises(DeviceError, match="cannot be switched off"):
-            light.device.off(timeout_s=0.5)
+            light.device.off(timeout_s=REPLY_S)
         assert light.device.is_on() is True and light.physically_on()
 
 

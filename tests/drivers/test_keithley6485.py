@@ -25,6 +25,8 @@ from drivers.keithley6485 import RANGES_A, Keithley6485, Keithley6485Error, pars
 from simulator.clock import VirtualClock
 from simulator.emulators.keithley6485 import DEFAULT_IDN, Keithley6485Emulator
 
+from ..waiting import NO_REPLY_S, REPLY_S, wait_until
+
 NO_ERROR = ("SYST:ERR?", '0,"No error"')
 DEV = "keithley6485 test (/dev/null)"
 
@@ -44,7 +46,7 @@ def emu(clock):
 
 @pytest.fixture
 def meter(emu, clock):
-    m = Keithley6485(emu.port, timeout_s=0.5, clock=clock, name="pd")
+    m = Keithley6485(emu.port, timeout_s=REPLY_S, clock=clock, name="pd")
     yield m
     with contextlib.suppress(DeviceError):  # the port is closed even when close() raises
         m.close()
@@ -67,28 +69,28 @@ def test_identify_exchange(meter, emu):
 
 def test_identify_rejects_another_instrument(clock):
     with Keithley6485Emulator(clock=clock, idn="KEITHLEY INSTRUMENTS INC.,MODEL 2000,1,A01") as e:
-        with Keithley6485(e.port, timeout_s=0.5) as m:
+        with Keithley6485(e.port, timeout_s=REPLY_S) as m:
             with pytest.raises(ProtocolError, match="MODEL 2000"):
                 m.identify()
 
 
 def test_zero_correct_sends_the_documented_sequence_and_removes_the_offset(clock):
-    with Keithley6485Emulator(lambda t: 1e-9, clock=clock, offset_a=5e-12) as e, Keithley6485(e.port, timeout_s=0.5, clock=clock) as m:
+    with Keithley6485Emulator(lambda t: 1e-9, clock=clock, offset_a=5e-12) as e, Keithley6485(e.port, timeout_s=REPLY_S, clock=clock) as m:
         m.set_zero_check(False)
-        assert m.read(0.5).value == pytest.approx(1.005e-9, rel=1e-6)  # offset included
+        assert m.read(REPLY_S).value == pytest.approx(1.005e-9, rel=1e-6)  # offset included
         e.clear_log()
-        m.zero_correct(timeout_s=2.0)
+        m.zero_correct(timeout_s=REPLY_S)
         steps = ["*RST", "SYST:ZCH ON", "RANG 2e-9", "INIT", "SYST:ZCOR:ACQ", "SYST:ZCOR ON", "RANG:AUTO ON", "SYST:ZCH OFF"]
         expected = [x for step in steps for x in ((step, None), NO_ERROR)]
         assert [(x.command, x.reply) for x in e.exchanges] == expected
-        r = m.read(0.5)
+        r = m.read(REPLY_S)
         assert r.value == pytest.approx(1e-9, rel=1e-6)
         assert r.meta["zero_corrected"] is True and r.meta["range_a"] == "auto"
         assert e.zero_correct and not e.zero_check and e.auto_range
 
 
 def test_read_exchange_and_reading(measuring, emu, clock):
-    r = measuring.read(0.5)
+    r = measuring.read(REPLY_S)
     # Zero check off at t=0; READ? integrates NPLC 6 at 60 Hz = 0.1 s of virtual time.
     emu.expect_exchanges([("READ?", "+1.040564E-06A,+1.000000E-01,+0.000000E+00")])
     assert r.value == 1.040564e-6 and r.unit == "A"
@@ -98,7 +100,7 @@ def test_read_exchange_and_reading(measuring, emu, clock):
 
 def test_negative_current(measuring, emu):
     emu.reading_source = lambda t: -2.5e-10
-    assert measuring.read(0.5).value == pytest.approx(-2.5e-10)
+    assert measuring.read(REPLY_S).value == pytest.approx(-2.5e-10)
 
 
 def test_set_range_and_auto_exchanges(measuring, emu):
@@ -115,17 +117,17 @@ def test_set_nplc_exchange_and_integration_time_in_virtual_time(measuring, emu, 
     emu.expect_exchanges([("NPLC 60", None), NO_ERROR, ("NPLC?", "+6.000000E+01")])
     t0 = clock.now()
     real0 = time.monotonic()
-    measuring.read(2.0)
+    measuring.read(REPLY_S)
     assert clock.now() - t0 == pytest.approx(1.0)  # 60 cycles at 60 Hz
-    assert time.monotonic() - real0 < 0.5  # virtual: nobody waited a second
+    assert time.monotonic() - real0 < 1.0  # virtual: nobody waited the second (that alone would take 1 s)
 
 
 def test_integration_time_is_real_with_the_system_clock():
-    with Keithley6485Emulator(lambda t: 1e-9, clock=SYSTEM_CLOCK) as e, Keithley6485(e.port, timeout_s=1.0) as m:
+    with Keithley6485Emulator(lambda t: 1e-9, clock=SYSTEM_CLOCK) as e, Keithley6485(e.port, timeout_s=REPLY_S) as m:
         m.set_zero_check(False)
         m.set_nplc(12)  # 0.2 s at 60 Hz
         t0 = time.monotonic()
-        m.read(1.0)
+        m.read(REPLY_S)
         assert time.monotonic() - t0 >= 0.19
 
 
@@ -179,14 +181,14 @@ def test_overflow_on_fixed_range_names_the_range(measuring, emu):
     measuring.set_range(2e-9)
     emu.reading_source = lambda t: 1e-6
     with pytest.raises(OverRangeError, match=r"\+9\.900000E\+37 A on range 2e-09 A"):
-        measuring.read(0.5)
+        measuring.read(REPLY_S)
 
 
 def test_negative_overflow_under_auto_range(measuring, emu):
     measuring.set_range("auto")
     emu.reading_source = lambda t: -1.0
     with pytest.raises(OverRangeError, match=r"-9\.900000E\+37 A on auto range"):
-        measuring.read(0.5)
+        measuring.read(REPLY_S)
 
 
 def test_overflow_with_unknown_range_asks_the_instrument(measuring, emu):
@@ -194,7 +196,7 @@ def test_overflow_with_unknown_range_asks_the_instrument(measuring, emu):
     measuring.query("*OPC?")  # a raw query: the driver forgets what it knew
     measuring.set_zero_check(False)
     with pytest.raises(OverRangeError, match="auto range 0.02 A"):
-        measuring.read(0.5)
+        measuring.read(REPLY_S)
     emu.expect_exchanges(["READ?", ("RANG:AUTO?", "1"), ("RANG?", "+2.000000E-02")])
 
 
@@ -204,33 +206,32 @@ def test_dropped_reply_times_out_within_the_timeout(measuring, emu):
     t0 = time.monotonic()
     with pytest.raises(DeviceTimeoutError, match="READ") as info:
         measuring.read(0.2)
-    assert 0.19 <= time.monotonic() - t0 < 0.6
+    # its own timeout (not the meter's default, REPLY_S), and one attempt
+    assert 0.19 <= time.monotonic() - t0 < REPLY_S / 2
+    assert emu.commands.count("READ?") == 1
     assert emu.port in str(info.value)
-    assert measuring.read(0.5).value == 1.040564e-6  # the line recovers
+    assert measuring.read(REPLY_S).value == 1.040564e-6  # the line recovers
 
 
 def test_garbled_reply_is_a_protocol_error(measuring, emu):
     emu.garble_next_reply()
     with pytest.raises(ProtocolError, match="not ASCII"):
-        measuring.read(0.5)
+        measuring.read(REPLY_S)
     emu.garble_next_reply(b"+1.040564E-06A,,")
     with pytest.raises(ProtocolError, match="malformed"):
-        measuring.read(0.5)
+        measuring.read(REPLY_S)
 
 
 def test_late_reply_is_discarded_not_taken_for_the_next_answer(measuring, emu):
     emu.reading_source = lambda t: 1e-9
-    emu.reply_delay_s = 0.3
-    with pytest.raises(DeviceTimeoutError):
-        measuring.read(0.1)
-    emu.reply_delay_s = 0.0
+    emu.reply_delay_s = 5 * NO_REPLY_S  # far beyond the read's timeout: a slow machine only delays it more
     out = emu.bytes_out
-    deadline = time.monotonic() + 2.0
-    while emu.bytes_out == out and time.monotonic() < deadline:  # wait for the late reply to land
-        time.sleep(0.01)
-    assert emu.bytes_out > out
+    with pytest.raises(DeviceTimeoutError):
+        measuring.read(NO_REPLY_S)
+    emu.reply_delay_s = 0.0
+    wait_until(lambda: emu.bytes_out > out, "the late reply to land")
     emu.reading_source = lambda t: 2e-9
-    assert measuring.read(0.5).value == pytest.approx(2e-9)
+    assert measuring.read(REPLY_S).value == pytest.approx(2e-9)
 
 
 def test_instrument_error_is_raised_with_code_and_command(measuring, emu):
@@ -240,14 +241,14 @@ def test_instrument_error_is_raised_with_code_and_command(measuring, emu):
 
 
 def test_instrument_limit_at_50_hz_is_reported(clock):
-    with Keithley6485Emulator(clock=clock, line_frequency_hz=50) as e, Keithley6485(e.port, timeout_s=0.5) as m:
+    with Keithley6485Emulator(clock=clock, line_frequency_hz=50) as e, Keithley6485(e.port, timeout_s=REPLY_S) as m:
         with pytest.raises(Keithley6485Error, match=r"-222.*'NPLC 55'"):
             m.set_nplc(55)  # within the driver's 0.01 ... 60, beyond a 50 Hz instrument's 50
 
 
 def test_read_refuses_while_zero_check_is_on(meter, emu):
     with pytest.raises(DeviceError, match="zero check is ON") as info:
-        meter.read(0.5)
+        meter.read(REPLY_S)
     assert type(info.value) is DeviceError
     assert emu.commands == ["SYST:ZCH?"]  # asked, and no READ? sent
 
@@ -300,9 +301,9 @@ def test_missing_port_names_the_path():
 
 def test_ports_by_pyserial_url(emu, clock, tmp_path):
     traffic = tmp_path / "traffic.txt"
-    with Keithley6485(f"spy://{emu.port}?file={traffic}", timeout_s=0.5, clock=clock) as m:
+    with Keithley6485(f"spy://{emu.port}?file={traffic}", timeout_s=REPLY_S, clock=clock) as m:
         m.set_zero_check(False)
-        assert m.read(0.5).value == 1.040564e-6
+        assert m.read(REPLY_S).value == 1.040564e-6
     assert "READ?" in traffic.read_text()
     m = Keithley6485("loop://", timeout_s=0.2)  # a loopback: our own commands come back
     with pytest.raises(ProtocolError, match=r"\*IDN\? answered '\*IDN\?'"):
@@ -328,7 +329,7 @@ def test_close_leaves_zero_check_on_and_closes_the_port(measuring, emu):
     measuring.close()  # idempotent, sends nothing
     assert emu.commands[-1] == "SYST:ZCH?"
     with pytest.raises(NotConnectedError, match="closed"):
-        measuring.read(0.5)
+        measuring.read(REPLY_S)
 
 
 def test_close_on_a_silent_instrument_raises_but_closes_the_port(measuring, emu):

@@ -12,6 +12,8 @@ from drivers.light import AlwaysOnLight, SerialShutter
 from simulator.clock import VirtualClock
 from simulator.emulators.shutter import ShutterEmulator
 
+from ..waiting import REPLY_S
+
 
 @pytest.fixture
 def clock() -> VirtualClock:
@@ -28,7 +30,7 @@ def emu(clock):
 
 @pytest.fixture
 def shutter(emu, clock):
-    s = SerialShutter(emu.port, timeout_s=0.5, clock=clock, name="lamp shutter")
+    s = SerialShutter(emu.port, timeout_s=REPLY_S, clock=clock, name="lamp shutter")
     yield s
     with contextlib.suppress(DeviceError):
         s.close()
@@ -103,7 +105,9 @@ def test_dropped_reply_times_out(shutter, emu):
     t0 = time.monotonic()
     with pytest.raises(DeviceTimeoutError, match="OPEN"):
         shutter.on(timeout_s=0.2)
-    assert 0.19 <= time.monotonic() - t0 < 0.6
+    # its own timeout (not the shutter's default, REPLY_S), and one attempt
+    assert 0.19 <= time.monotonic() - t0 < REPLY_S / 2
+    assert emu.commands == ["OPEN"]
 
 
 # -- life cycle -----------------------------------------------------------------------------------
@@ -130,12 +134,12 @@ def test_close_with_a_stuck_shutter_raises_and_still_closes_the_port(shutter, em
 
 def test_context_manager_closes_the_shutter_and_keeps_the_original_error(emu, clock):
     with pytest.raises(KeyError):
-        with SerialShutter(emu.port, timeout_s=0.5, clock=clock) as s:
+        with SerialShutter(emu.port, timeout_s=REPLY_S, clock=clock) as s:
             s.on()
             emu.stuck = True  # close() will fail as well; the KeyError must win
             raise KeyError("original")
     emu.stuck = False
-    with SerialShutter(emu.port, timeout_s=0.5, clock=clock) as s:
+    with SerialShutter(emu.port, timeout_s=REPLY_S, clock=clock) as s:
         s.on()
     assert not emu.is_open
 
@@ -144,7 +148,7 @@ def test_settle_time_waits_on_the_clock(emu, clock):
     t0 = time.monotonic()
     with SerialShutter(emu.port, clock=clock, settle_s=2.0):
         assert clock.now() == pytest.approx(2.0)
-    assert time.monotonic() - t0 < 1.0
+    assert time.monotonic() - t0 < 2.0  # really settling would take 2 s by itself
 
 
 def test_missing_port_names_the_path():

@@ -13,6 +13,8 @@ from drivers.newport1830c import Newport1830C, Newport1830CError, parse_power
 from simulator.clock import VirtualClock
 from simulator.emulators.newport1830c import Newport1830CEmulator
 
+from ..waiting import REPLY_S
+
 DEV = "newport1830c test (/dev/null)"
 SETUP = [("C", None), ("U1", None), ("Q?", "128"), ("U?", "1")]
 
@@ -32,7 +34,7 @@ def emu(clock):
 
 @pytest.fixture
 def meter(emu, clock):
-    m = Newport1830C(emu.port, timeout_s=0.5, clock=clock, name="pm")
+    m = Newport1830C(emu.port, timeout_s=REPLY_S, clock=clock, name="pm")
     yield m
     with contextlib.suppress(DeviceError):
         m.close()
@@ -44,10 +46,10 @@ def pairs(emu):
 
 # -- exchanges ----------------------------------------------------------------------------------
 def test_first_read_sets_watts_then_reads_and_checks_status(meter, emu):
-    r = meter.read(0.5)
+    r = meter.read(REPLY_S)
     assert pairs(emu) == SETUP + [("D?", "+.15E-5"), ("Q?", "128")]
     assert r.value == 1.5e-6 and r.unit == "W" and r.meta["status"] == 128
-    meter.read(0.5)
+    meter.read(REPLY_S)
     assert pairs(emu)[len(SETUP) + 2:] == [("D?", "+.15E-5"), ("Q?", "128")]  # setup only once
 
 
@@ -73,11 +75,11 @@ def test_configuration_exchanges(meter, emu):
 def test_zero_correct_and_clear(meter, emu):
     emu.reading_source = lambda t: 2e-9  # the dark signal with the beam blocked
     meter.zero_correct()
-    assert meter.read(0.5).value == pytest.approx(0.0, abs=1e-15)
+    assert meter.read(REPLY_S).value == pytest.approx(0.0, abs=1e-15)
     emu.reading_source = lambda t: 1e-6
-    assert meter.read(0.5).value == pytest.approx(1e-6 - 2e-9, rel=1e-3)
+    assert meter.read(REPLY_S).value == pytest.approx(1e-6 - 2e-9, rel=1e-3)
     meter.clear_zero()
-    assert meter.read(0.5).value == pytest.approx(1e-6, rel=1e-3)
+    assert meter.read(REPLY_S).value == pytest.approx(1e-6, rel=1e-3)
     emu.expect_exchanges([("Z1", None), "Q?", ("Z?", "1"), ("Z0", None), "Q?", ("Z?", "0")])
 
 
@@ -100,37 +102,51 @@ def test_parse_power_rejects(reply):
 def test_over_range_on_a_fixed_range(meter, emu):
     meter.set_range(1)  # full scale 2 nW
     with pytest.raises(OverRangeError, match=r"exceeds the range .* on fixed range R1; status byte 136"):
-        meter.read(0.5)
+        meter.read(REPLY_S)
     emu.expect_exchanges(["D?", ("Q?", "136"), ("C", None), ("R?", "1")])
 
 
 def test_saturation_under_auto_range(meter, emu):
     emu.reading_source = lambda t: 1.0
     with pytest.raises(OverRangeError, match="saturates the detector"):
-        meter.read(0.5)
+        meter.read(REPLY_S)
     emu.reading_source = lambda t: 1e-6
-    assert meter.read(0.5).value == pytest.approx(1e-6)  # C cleared it
+    assert meter.read(REPLY_S).value == pytest.approx(1e-6)  # C cleared it
 
 
 def test_busy_meter_is_waited_for_in_clock_time(clock):
-    with Newport1830CEmulator(lambda t: 1e-6, clock=clock, busy_s=0.3) as e, Newport1830C(e.port, timeout_s=0.5, clock=clock) as m:
+    with Newport1830CEmulator(lambda t: 1e-6, clock=clock, busy_s=0.3) as e, Newport1830C(e.port, timeout_s=REPLY_S, clock=clock) as m:
         m.set_wavelength(900)
         t0 = clock.now()
-        assert m.read(1.0).value == pytest.approx(1e-6)
+        assert m.read(REPLY_S).value == pytest.approx(1e-6)
         assert clock.now() - t0 >= 0.3
         assert e.commands.count("D?") >= 2
 
 
 def test_meter_busy_past_the_deadline_times_out(clock):
-    with Newport1830CEmulator(lambda t: 1e-6, clock=clock, busy_s=1e9) as e, Newport1830C(e.port, timeout_s=0.5, clock=clock) as m:
+    with Newport1830CEmulator(lambda t: 1e-6, clock=clock, busy_s=1e9) as e, Newport1830C(e.port, timeout_s=REPLY_S, clock=clock) as m:
         m.set_wavelength(700)
         with pytest.raises(DeviceTimeoutError, match="still busy"):
             m.read(0.2)
 
 
+def test_meter_busy_until_the_deadline_runs_out_in_a_look_is_still_busy():
+    class SilencingClock(VirtualClock):  # the meter goes quiet while the driver waits on it
+        def sleep(self, seconds):
+            super().sleep(seconds)
+            e.drop_next_reply(1000)
+
+    with Newport1830CEmulator(lambda t: 1e-6, clock=VirtualClock(), busy_s=1e9) as e, \
+            Newport1830C(e.port, timeout_s=REPLY_S, clock=SilencingClock()) as m:
+        m.set_wavelength(700)
+        with pytest.raises(DeviceTimeoutError, match=r"still busy .* after 0.3 s; status byte"):
+            m.read(0.3)
+        e.clear_faults()
+
+
 def test_parameter_error_reported_by_the_meter(clock):
     # The driver allows 400 ... 1100 nm; this detector head only 400 ... 900.
-    with Newport1830CEmulator(clock=clock, wavelength_limits_nm=(400, 900)) as e, Newport1830C(e.port, timeout_s=0.5) as m:
+    with Newport1830CEmulator(clock=clock, wavelength_limits_nm=(400, 900)) as e, Newport1830C(e.port, timeout_s=REPLY_S) as m:
         with pytest.raises(Newport1830CError, match=r"status byte 129 reports parameter error after 'W1000'"):
             m.set_wavelength(1000)
         assert m.status() == 128  # cleared (and, being a query, the C is in the log by now)
@@ -138,32 +154,34 @@ def test_parameter_error_reported_by_the_meter(clock):
 
 
 def test_dropped_reply_times_out_within_the_timeout(meter, emu):
-    meter.read(0.5)
+    meter.read(REPLY_S)
     emu.drop_next_reply()
     t0 = time.monotonic()
     with pytest.raises(DeviceTimeoutError, match=r"'D\?'"):
         meter.read(0.2)
-    assert 0.19 <= time.monotonic() - t0 < 0.6
+    # its own timeout (not the meter's default, REPLY_S), and one attempt
+    assert 0.19 <= time.monotonic() - t0 < REPLY_S / 2
+    assert emu.commands.count("D?") == 2
 
 
 def test_garbled_and_wrong_replies(meter, emu):
-    meter.read(0.5)
+    meter.read(REPLY_S)
     emu.garble_next_reply()
     with pytest.raises(ProtocolError, match="not ASCII"):
-        meter.read(0.5)
+        meter.read(REPLY_S)
     emu.garble_next_reply(b"-15.24 dBm")
     with pytest.raises(ProtocolError, match="malformed"):
-        meter.read(0.5)
+        meter.read(REPLY_S)
     emu.garble_next_reply(b"")
     with pytest.raises(ProtocolError, match="empty"):
-        meter.read(0.5)
+        meter.read(REPLY_S)
 
 
 def test_units_not_watts_after_setup_is_refused(meter, emu):
     emu.garble_next_reply(b"128")  # Q? after U1: no error
     emu.garble_next_reply(b"3")  # U?: dBm, as if the meter ignored U1
     with pytest.raises(DeviceError, match=r"units read back 3 after 'U1'"):
-        meter.read(0.5)
+        meter.read(REPLY_S)
 
 
 # -- validation before anything is sent -----------------------------------------------------------
@@ -201,10 +219,10 @@ def test_missing_port_names_the_path():
 
 
 def test_close_is_idempotent_and_final(meter, emu):
-    meter.read(0.5)
+    meter.read(REPLY_S)
     n = len(emu.commands)
     meter.close()
     meter.close()
     assert len(emu.commands) == n  # a passive meter: nothing sent on close
     with pytest.raises(NotConnectedError, match="closed"):
-        meter.read(0.5)
+        meter.read(REPLY_S)

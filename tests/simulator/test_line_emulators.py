@@ -15,6 +15,8 @@ from simulator.emulators.line import Exchange
 from simulator.emulators.newport1830c import Newport1830CEmulator, fmt_watts
 from simulator.emulators.shutter import ShutterEmulator
 
+from ..waiting import HANG_S, NO_REPLY_S, REPLY_S, wait_until
+
 
 @contextlib.contextmanager
 def emulator(cls, *args, **kwargs):
@@ -28,16 +30,28 @@ def emulator(cls, *args, **kwargs):
 
 @contextlib.contextmanager
 def wire(port: str):
-    s = serial.Serial(port, 9600, timeout=0.2)  # readline gives b'' when no reply comes
+    s = serial.Serial(port, 9600, timeout=REPLY_S)  # readline returns as soon as the line is in
     try:
         yield s
     finally:
         s.close()
 
 
-def ask(s: serial.Serial, line: str) -> str:
-    s.write(line.encode("ascii") + b"\n")
-    return s.readline().decode("ascii").rstrip("\n")
+def ask(s: serial.Serial, line: str, timeout: float | None = None) -> str:
+    """Send ``line``, return the reply line ("" if none came within ``timeout``, default REPLY_S)."""
+    previous = s.timeout
+    if timeout is not None:
+        s.timeout = timeout
+    try:
+        s.write(line.encode("ascii") + b"\n")
+        return s.readline().decode("ascii").rstrip("\n")
+    finally:
+        s.timeout = previous
+
+
+def no_reply(s: serial.Serial, line: str) -> bool:
+    """Whether ``line`` gets no reply (listening NO_REPLY_S: a slow machine cannot make one come)."""
+    return ask(s, line, timeout=NO_REPLY_S) == ""
 
 
 @pytest.fixture
@@ -54,11 +68,13 @@ def keithley(clock):
 # -- framing ------------------------------------------------------------------------------------
 def test_a_command_split_over_chunks(keithley):
     e, s = keithley
+    sent = 0
     for part in (b"*I", b"DN", b"?"):
         s.write(part)
         s.flush()
-        time.sleep(0.01)  # make the chunks arrive separately
-    assert not e.wait_for_commands(1, timeout_s=0.05)  # no terminator yet: nothing dispatched
+        sent += len(part)
+        wait_until(lambda: e.bytes_in == sent, "the emulator to read the chunk")  # chunks arrive separately
+    assert not e.wait_for_commands(1, timeout_s=NO_REPLY_S)  # no terminator yet: nothing dispatched
     s.write(b"\n")
     assert s.readline() == DEFAULT_IDN.encode() + b"\n"
     assert e.commands == ["*IDN?"]
@@ -165,7 +181,7 @@ def test_integration_really_waits_with_the_system_clock():
 
 def test_init_then_fetch(keithley):
     e, s = keithley
-    assert ask(s, "FETC?") == ""  # no reading yet: no reply, an error instead
+    assert no_reply(s, "FETC?")  # no reading yet: no reply, an error instead
     assert ask(s, "SYST:ERR?") == '-230,"Data corrupt or stale"'
     s.write(b"SYST:ZCH OFF\nINIT\n")
     assert ask(s, "FETC?").startswith("+1.000000E-06A,")
@@ -175,7 +191,8 @@ def test_init_then_fetch(keithley):
 def test_drop_executes_and_logs_but_sends_nothing(keithley):
     e, s = keithley
     e.drop_next_reply()
-    assert ask(s, "*IDN?") == ""  # readline timed out
+    assert no_reply(s, "*IDN?")
+    assert e.wait_for_commands(1, timeout_s=HANG_S)
     assert e.exchanges == [Exchange("*IDN?", DEFAULT_IDN, "dropped")]
     assert ask(s, "*OPC?") == "1"
 
@@ -195,10 +212,10 @@ def test_reply_delay(keithley):
     e, s = keithley
     e.reply_delay_s = 0.1
     t0 = time.monotonic()
-    assert ask(s, "*OPC?") == "1"  # within the wire's 0.2 s timeout
+    assert ask(s, "*OPC?") == "1"  # within the wire's timeout
     assert time.monotonic() - t0 >= 0.09
-    e.reply_delay_s = 0.3
-    assert ask(s, "*OPC?") == ""  # later than the wire's timeout
+    e.reply_delay_s = 10 * NO_REPLY_S  # far beyond the listening: a slow machine only delays it more
+    assert no_reply(s, "*OPC?")
 
 
 def test_reading_source_failure_is_recorded(clock):
@@ -209,7 +226,8 @@ def test_reading_source_failure_is_recorded(clock):
     try:
         with wire(e.port) as s:
             s.write(b"SYST:ZCH OFF\n")
-            assert ask(s, "READ?") == ""
+            assert no_reply(s, "READ?")
+            assert e.wait_for_commands(2, timeout_s=HANG_S)  # logged after the error is recorded
             assert e.internal_errors and "model exploded" in e.internal_errors[0]
     finally:
         e.close()
