@@ -9,6 +9,7 @@ from drivers.rig import dump_rig, parse_rig
 from simulator.emulators.bench import EmulatedBench
 
 from ..drivers.rig_examples import GEOMETRY, RIG
+from ..waiting import HANG_S, wait_until
 
 
 @pytest.fixture
@@ -62,7 +63,6 @@ def test_servo_that_does_not_answer(bench, tmp_path, capsys):
 def test_gonio_emulate_writes_a_rig_that_every_command_can_use(tmp_path, capsys):
     import subprocess
     import sys
-    import time
 
     source = tmp_path / "bench.toml"
     source.write_text(RIG + GEOMETRY)
@@ -70,9 +70,8 @@ def test_gonio_emulate_writes_a_rig_that_every_command_can_use(tmp_path, capsys)
     proc = subprocess.Popen([sys.executable, "-m", "acquisition.cli", "emulate", "--rig", str(source), "--write-rig", str(out)],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
-        deadline = time.monotonic() + 20
-        while not out.exists() and time.monotonic() < deadline and proc.poll() is None:
-            time.sleep(0.05)
+        # the rig is written atomically once the emulators run (or emulate exits with an error)
+        wait_until(lambda: out.exists() or proc.poll() is not None, "gonio emulate to write the rig or exit")
         assert out.exists(), proc.stderr.read() if proc.poll() is not None else "emulate wrote no rig"
         assert "/dev/pts/" in out.read_text()
         assert main(["status", "--rig", str(out)]) == 0
@@ -80,5 +79,5 @@ def test_gonio_emulate_writes_a_rig_that_every_command_can_use(tmp_path, capsys)
         assert main(["read", "--rig", str(out), "--n", "2"]) == 0
     finally:
         proc.terminate()  # SIGTERM: the emulators stop cleanly
-        stdout, _ = proc.communicate(timeout=10)
+        stdout, _ = proc.communicate(timeout=HANG_S)
     assert proc.returncode == 0 and "emulators stopped" in stdout

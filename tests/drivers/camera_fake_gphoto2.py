@@ -45,7 +45,8 @@ def main(argv: list[str]) -> int:
             return 2
     for action, value in actions:
         if state.get("hang") == action:
-            time.sleep(60)
+            while True:  # until the driver kills it: no length of sleep is "long enough"
+                time.sleep(3600)
         if action == "--get-config":
             entry = state["config"][value]
             print(f"Label: {value}\nReadonly: {int(entry['readonly'])}\nType: RADIO\nCurrent: {entry['current']}")

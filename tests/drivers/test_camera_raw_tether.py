@@ -17,6 +17,8 @@ from drivers.errors import DeviceError, DeviceTimeoutError, LimitError, NotConne
 from drivers.roles import Camera, RawCapture
 from simulator.clock import VirtualClock
 
+from ..waiting import HANG_S
+
 FAKE_GPHOTO2 = Path(__file__).with_name("camera_fake_gphoto2.py")
 
 
@@ -37,7 +39,7 @@ class HandshakeClock(VirtualClock):
         super().sleep(seconds)
         if self.writer_active:
             self.polls.put(None)
-            self.acks.get(timeout=5)
+            self.acks.get(timeout=HANG_S)
 
 
 def start_writer(clock: HandshakeClock, path: Path, pieces: list[bytes], first_mode: str = "ab") -> threading.Thread:
@@ -47,7 +49,7 @@ def start_writer(clock: HandshakeClock, path: Path, pieces: list[bytes], first_m
     def run() -> None:
         try:
             for i, piece in enumerate(pieces):
-                clock.polls.get(timeout=5)
+                clock.polls.get(timeout=HANG_S)
                 with open(path, first_mode if i == 0 else "ab") as f:
                     f.write(piece)
                 if i == len(pieces) - 1:
@@ -65,7 +67,7 @@ def start_writer(clock: HandshakeClock, path: Path, pieces: list[bytes], first_m
 
 
 def join_writer(thread: threading.Thread) -> None:
-    thread.join(5)
+    thread.join(HANG_S)
     assert not thread.is_alive()
     assert not thread.errors  # type: ignore[attr-defined]
 
@@ -158,7 +160,7 @@ def test_folder_reports_a_file_still_growing_at_the_timeout(tmp_path: Path) -> N
         clock.writer_active = False
         for _ in range(len(PIECES)):
             clock.polls.put(None)  # let the writer finish its pieces
-        writer.join(5)
+        writer.join(HANG_S)
         assert not writer.is_alive()
 
 
@@ -257,7 +259,7 @@ def test_gphoto2_missing_is_not_connected(tmp_path: Path, monkeypatch: pytest.Mo
 def test_gphoto2_set_exposure_writes_and_reads_back(fake: FakeGPhoto2, tmp_path: Path) -> None:
     cam = open_camera("gphoto2", destination=tmp_path / "out", name="dslr", port="usb:001,004")
     assert isinstance(cam, GPhoto2Camera) and isinstance(cam, Camera)
-    assert cam.set_exposure(0.01, 200, timeout_s=10.0) == (0.01, 200.0)
+    assert cam.set_exposure(0.01, 200, timeout_s=HANG_S) == (0.01, 200.0)
     exe = str(fake.exe)
     assert fake.calls() == [
         ["--port", "usb:001,004", "--get-config", "shutterspeed"],
@@ -273,8 +275,8 @@ def test_gphoto2_capture_downloads_raw_and_companion(fake: FakeGPhoto2, tmp_path
     fake.update(capture_suffixes=["CR2", "JPG"])
     out = tmp_path / "out"
     cam = GPhoto2Camera(out, "dslr")
-    cam.set_exposure(0.25, 400, timeout_s=10.0)
-    cap = cam.capture(0.25, timeout_s=10.0)
+    cam.set_exposure(0.25, 400, timeout_s=HANG_S)
+    cap = cam.capture(0.25, timeout_s=HANG_S)
     # the exposure was already set: no further config calls, just the capture
     capture_call = fake.calls()[-1]
     assert len(fake.calls()) == 5
@@ -286,7 +288,7 @@ def test_gphoto2_capture_downloads_raw_and_companion(fake: FakeGPhoto2, tmp_path
     assert cap.exposure_s == 0.25 and cap.meta["shutterspeed"] == "1/4" and cap.meta["iso"] == 400.0
     assert sorted(p.name for p in out.iterdir()) == ["IMG_0042.CR2", "IMG_0042.JPG"]  # temp dir removed
     # a new exposure is set before the next capture, ISO kept
-    cap2 = cam.capture(1 / 125, timeout_s=10.0)
+    cap2 = cam.capture(1 / 125, timeout_s=HANG_S)
     assert cap2.exposure_s == pytest.approx(0.008) and cap2.path.name == "IMG_0043.CR2"
     assert ["--set-config-value", "shutterspeed=1/125", "--set-config-value", "iso=400"] in fake.calls()
 
@@ -295,16 +297,16 @@ def test_gphoto2_ignored_setting_fails_loudly(fake: FakeGPhoto2, tmp_path: Path)
     fake.update(ignore=["iso"])
     cam = GPhoto2Camera(tmp_path / "out", "dslr")
     with pytest.raises(DeviceError) as err:
-        cam.set_exposure(0.01, 400, timeout_s=10.0)
+        cam.set_exposure(0.01, 400, timeout_s=HANG_S)
     assert "iso requested '400', read back '100'" in str(err.value)
 
 
 def test_gphoto2_exposure_must_be_a_listed_speed(fake: FakeGPhoto2, tmp_path: Path) -> None:
     cam = GPhoto2Camera(tmp_path / "out", "dslr")
     with pytest.raises(DeviceError, match=r"0.009 s is not one of .* nearest: 1/100 \(0.01 s\), 1/125"):
-        cam.set_exposure(0.009, 100, timeout_s=10.0)
+        cam.set_exposure(0.009, 100, timeout_s=HANG_S)
     with pytest.raises(LimitError, match="exposure 60 s is outside the limits"):
-        cam.set_exposure(60.0, 100, timeout_s=10.0)
+        cam.set_exposure(60.0, 100, timeout_s=HANG_S)
     assert not any("--set-config-value" in call for call in fake.calls())  # nothing was written
 
 
@@ -314,24 +316,24 @@ def test_gphoto2_read_only_shutter_and_tool_errors(fake: FakeGPhoto2, tmp_path: 
     fake.write(state)
     cam = GPhoto2Camera(tmp_path / "out", "dslr")
     with pytest.raises(DeviceError, match="read-only: put the camera in manual"):
-        cam.set_exposure(0.01, 100, timeout_s=10.0)
+        cam.set_exposure(0.01, 100, timeout_s=HANG_S)
     fake.update(fail="Could not detect any camera")
     with pytest.raises(DeviceError, match=r"exit 1\): \*\*\* Error: Could not detect any camera"):
-        cam.set_exposure(0.01, 100, timeout_s=10.0)
+        cam.set_exposure(0.01, 100, timeout_s=HANG_S)
 
 
 def test_gphoto2_capture_without_raw_file(fake: FakeGPhoto2, tmp_path: Path) -> None:
     fake.update(capture_suffixes=["JPG"])
     cam = GPhoto2Camera(tmp_path / "out", "dslr")
     with pytest.raises(DeviceError, match="downloaded IMG_0042.JPG but no raw file"):
-        cam.capture(0.01, timeout_s=10.0)
+        cam.capture(0.01, timeout_s=HANG_S)
     assert list((tmp_path / "out").iterdir()) == []
 
 
 def test_gphoto2_hanging_capture_times_out(fake: FakeGPhoto2, tmp_path: Path) -> None:
     fake.update(hang="--capture-image-and-download")
     cam = GPhoto2Camera(tmp_path / "out", "dslr")
-    cam.set_exposure(0.01, 100, timeout_s=10.0)
+    cam.set_exposure(0.01, 100, timeout_s=HANG_S)
     with pytest.raises(DeviceTimeoutError, match="capture did not finish within"):
         cam.capture(0.01, timeout_s=0.2)
     assert list((tmp_path / "out").iterdir()) == []
