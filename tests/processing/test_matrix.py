@@ -220,13 +220,37 @@ def test_theta_beyond_a_smaller_grid_is_rejected():
 
 
 def test_from_samples_at_r32_is_vectorized():
-    import time
+    """Counted in Python lines executed, not in seconds: the count is the same on any machine.
+
+    Vectorized, a few hundred lines run (numpy's Python wrappers included); a loop over the
+    200 000 samples or the 1M cells would run at least that many. Tracing stops at the limit,
+    so a loop fails at once instead of crawling under the tracer.
+    """
+    import sys
 
     R = 32
     rng = np.random.default_rng(0)
     n = 200_000
-    t = time.perf_counter()
-    m = BRDFMatrix.from_samples(R, rng.uniform(0, 360, n), rng.uniform(0, 90, n), rng.uniform(0, 360, n),
-                                rng.uniform(0, 90, n), rng.random(n), isotropic=True, reciprocal=True)
-    assert time.perf_counter() - t < 10.0  # ~0.3 s vectorized; a loop over the 1M cells would take minutes
+    args = (R, rng.uniform(0, 360, n), rng.uniform(0, 90, n), rng.uniform(0, 360, n), rng.uniform(0, 90, n), rng.random(n))
+    limit, lines = 10_000, 0
+
+    class TooManyLines(Exception):
+        pass
+
+    def tracer(frame, event, arg):
+        nonlocal lines
+        if event == "line":
+            lines += 1
+            if lines > limit:
+                raise TooManyLines
+        return tracer
+
+    previous = sys.gettrace()
+    sys.settrace(tracer)
+    try:
+        m = BRDFMatrix.from_samples(*args, isotropic=True, reciprocal=True)
+    except TooManyLines:
+        pytest.fail(f"from_samples ran more than {limit} Python lines for {n} samples: a Python loop over them?")
+    finally:
+        sys.settrace(previous)
     assert m.values.shape == (R * R, R * R) and m.fraction(CellState.MISSING) == 0.0
