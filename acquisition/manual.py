@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 import statistics
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 from drivers.rig import CAMERA_DRIVERS, RigConfig, load_rig
@@ -100,49 +101,56 @@ def cmd_status(args) -> int:
         return cmd_folder_status(args.folder)
     rig = load_rig(args.rig)
     print(f"rig {rig.name} ({rig.kinematics}, {args.rig})")
-    ok = _servo_status(rig)
-    ok &= _detector_and_light_status(rig)
+    # Every serial port is its own wire: the buses and the meter and light are asked at once,
+    # and their reports printed in order.
+    tasks = [(_bus_status, rig, bus) for bus in rig.buses.values()] + [(_detector_and_light_status, rig)]
+    with ThreadPoolExecutor(max_workers=len(tasks)) as pool:
+        futures = [pool.submit(*task) for task in tasks]
+        ok = True
+        for future in futures:
+            lines, answered = future.result()
+            for line in lines:
+                print(line)
+            ok &= answered
     return 0 if ok else 1
 
 
-def _servo_status(rig: RigConfig) -> bool:
+def _bus_status(rig: RigConfig, bus) -> tuple[list[str], bool]:
+    """The report lines of one bus's servos, and whether all answered healthy and as the rig says."""
+    axes = [a for a in rig.axes.values() if a.bus == bus.name]
+    if bus.driver == "simulated":
+        return [f"  {a.name:<17} simulated             position {a.park_deg:9.3f} deg (at park)" for a in axes], True
     from drivers.dynamixel import ping_all
 
-    ok = True
-    for bus in rig.buses.values():
-        axes = [a for a in rig.axes.values() if a.bus == bus.name]
-        if bus.driver == "simulated":
-            for a in axes:
-                print(f"  {a.name:<17} simulated             position {a.park_deg:9.3f} deg (at park)")
+    found = {s.id: s for s in ping_all(bus.port, bus.baudrate, [a.id for a in axes])}
+    lines, ok = [], True
+    for a in axes:
+        s = found.get(a.id)
+        if s is None:
+            lines.append(f"  {a.name:<17} id {a.id:<3} NO REPLY on {bus.port} at {bus.baudrate} baud")
+            ok = False
             continue
-        found = {s.id: s for s in ping_all(bus.port, bus.baudrate, [a.id for a in axes])}
-        for a in axes:
-            s = found.get(a.id)
-            if s is None:
-                print(f"  {a.name:<17} id {a.id:<3} NO REPLY on {bus.port} at {bus.baudrate} baud")
-                ok = False
-                continue
-            joint = a.joint_deg(s.position_deg / 360.0)
-            errors = ", ".join(s.hardware_errors) or "ok"
-            model = s.model if s.model == a.model else f"{s.model} (rig says {a.model}!)"
-            ok &= s.model == a.model and not s.hardware_errors
-            print(f"  {a.name:<17} id {a.id:<3} {model:<11} fw {s.firmware:<3} position {joint:9.3f} deg  "
-                  f"{s.temperature_C:4.0f} °C  {s.voltage_V:4.1f} V  torque {'on' if s.torque_on else 'off'}  {errors}")
-    return ok
+        joint = a.joint_deg(s.position_deg / 360.0)
+        errors = ", ".join(s.hardware_errors) or "ok"
+        model = s.model if s.model == a.model else f"{s.model} (rig says {a.model}!)"
+        ok &= s.model == a.model and not s.hardware_errors
+        lines.append(f"  {a.name:<17} id {a.id:<3} {model:<11} fw {s.firmware:<3} position {joint:9.3f} deg  "
+                     f"{s.temperature_C:4.0f} °C  {s.voltage_V:4.1f} V  torque {'on' if s.torque_on else 'off'}  {errors}")
+    return lines, ok
 
 
-def _detector_and_light_status(rig: RigConfig) -> bool:
-    with open_bench(rig, axes=False) as bench:  # the servos were reported above, untouched
+def _detector_and_light_status(rig: RigConfig) -> tuple[list[str], bool]:
+    lines = []
+    with open_bench(rig, axes=False) as bench:  # the servos are reported by _bus_status, untouched
         if bench.detector is not None and rig.detector.driver in CAMERA_DRIVERS:
-            print(f"  detector {rig.detector.driver}: camera {bench.detector.name} opened")
+            lines.append(f"  detector {rig.detector.driver}: camera {bench.detector.name} opened")
         elif bench.detector is not None:
             ident = bench.detector.identify(5.0)
             reading = bench.detector.read(10.0)
-            text = f"{reading.value:.6g} {reading.unit}"
-            print(f"  detector {rig.detector.driver}: {ident}; one reading {text}")
+            lines.append(f"  detector {rig.detector.driver}: {ident}; one reading {reading.value:.6g} {reading.unit}")
         if bench.light is not None:
-            print(f"  light {rig.light.driver}: {'on' if bench.light.is_on() else 'off'}")
-    return True
+            lines.append(f"  light {rig.light.driver}: {'on' if bench.light.is_on() else 'off'}")
+    return lines, True
 
 
 # -- move / park / read -------------------------------------------------------------------------
