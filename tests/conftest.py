@@ -6,10 +6,12 @@ import pytest
 from hypothesis import HealthCheck, settings
 
 # "ci" (the default, used by `make test` and CI) is derandomized: the same examples every run.
-# HYPOTHESIS_PROFILE=dev explores new random examples.
-settings.register_profile("ci", derandomize=True, max_examples=60, deadline=None,
-                          suppress_health_check=[HealthCheck.too_slow])
-settings.register_profile("dev", max_examples=300, deadline=None)
+# HYPOTHESIS_PROFILE=dev explores new random examples. Neither times anything: no per-example
+# deadline and no too-slow health check, both of which fail on a slow or busy machine.
+# A @settings(...) in a test module inherits these (the profile is loaded before tests import).
+_UNTIMED = dict(deadline=None, suppress_health_check=[HealthCheck.too_slow])
+settings.register_profile("ci", derandomize=True, max_examples=60, **_UNTIMED)
+settings.register_profile("dev", max_examples=300, **_UNTIMED)
 settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "ci"))
 
 

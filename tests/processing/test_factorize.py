@@ -47,8 +47,8 @@ def test_svd_meets_eckart_young_and_the_others_come_within_one_percent(request, 
         if method == "svd":
             assert abs(f.relative_error - optimal) <= 1e-10
             assert f.spectrum.shape == (min(m.shape),)
-        else:
-            assert optimal <= f.relative_error * (1 + 1e-12) <= 1.01 * optimal
+        else:  # never below the optimum, but for rounding: both are O(eps·√N) off (absolute, as fractions of ‖M‖)
+            assert optimal - 1e-12 <= f.relative_error <= 1.01 * optimal
         assert f.seconds > 0 and np.all(np.diff(f.singular_values) <= 0)
 
 
