@@ -11,6 +11,8 @@ from processing.hdr import linearize, merge_hdr, recover_response
 from processing.raw import RawFormatError, RawImage, read_raw, roi_mean
 from simulator.dng import write_dng
 
+from ..numerics import EPS32
+
 H, W = 32, 48
 WHITE = 4095
 #: Black level per 2×2 pattern position (row-major), all different: LibRaw reports them per
@@ -45,7 +47,7 @@ def test_decode_normalizes_by_the_black_level_of_each_pixels_colour(tmp_path, pa
     img = read_raw(path)
     assert isinstance(img, RawImage) and img.path == path
     assert img.mosaic.dtype == np.float32 and img.mosaic.shape == (H, W)
-    np.testing.assert_allclose(img.mosaic, expected, rtol=0, atol=1e-6)  # float32 of the exact value
+    np.testing.assert_allclose(img.mosaic, expected, rtol=0, atol=EPS32)  # float32 of the exact value (<= 1)
     assert img.cfa_name == pattern and img.cfa_pattern.shape == (2, 2)
     assert img.white_level == WHITE
     # the colour at each position is the pattern's letter there; the black per colour index

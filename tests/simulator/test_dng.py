@@ -13,6 +13,8 @@ from simulator.clock import VirtualClock  # noqa: E402
 from simulator.dng import write_dng  # noqa: E402
 from simulator.render import Intrinsics, look_at  # noqa: E402
 
+from ..numerics import EPS32  # noqa: E402
+
 LINEAR = dict(gamma=(1, 1), no_auto_bright=True, output_bps=16, user_wb=[1, 1, 1, 1],
               output_color=rawpy.ColorSpace.raw, adjust_maximum_thr=0)
 H, W = 48, 64
@@ -45,7 +47,7 @@ def test_raw_data_pattern_and_levels_round_trip(tmp_path, pattern):
         # black_level_per_channel is ordered by LibRaw colour index, not by position
         by_index = {int(r.raw_pattern.ravel()[i]): black[i] for i in range(4)}
         assert list(r.black_level_per_channel) == [by_index[c] for c in range(4)]
-        assert r.other.shutter_speed == pytest.approx(1 / 125, rel=1e-6)
+        assert r.other.shutter_speed == pytest.approx(1 / 125, rel=EPS32)  # LibRaw keeps it as a float32
         assert r.other.iso_speed == 400
 
 
