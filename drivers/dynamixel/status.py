@@ -112,8 +112,8 @@ def ping_all(port: str, baudrate: int, ids: Iterable[int] | None = None, *, retr
     ids : iterable of int, optional
         Ids to report, read together (one Sync Read per register block); when one of them
         does not answer, each is pinged to find which (an absent id costs about 35 ms per
-        attempt on a wire, more over a pty: :data:`.link.PTY_REPLY_ALLOWANCE_S`). None sends one broadcast ping (the SDK then waits its whole window, about
-        0.8 s at 1 Mbps).
+        attempt on a wire, more over a pty: :data:`.link.PTY_REPLY_ALLOWANCE_S`). None sends
+        one broadcast ping (the SDK then waits its whole window, about 0.8 s at 1 Mbps).
     retries : int
         Extra attempts per missing reply.
 
