@@ -14,7 +14,7 @@ Everything that touches the SDK goes through :class:`SdkLink`, which adds what t
 - over a pseudo-terminal (an emulator on this machine, not a wire), every reply window
   stretched by :data:`PTY_REPLY_ALLOWANCE_S`: the SDK's window is a UART's (bytes x 10 /
   baud + 2 x 16 ms latency timer + 2 ms), but an emulator's reply waits for the OS
-  scheduler, which a loaded machine can delay by a few hundred milliseconds.
+  scheduler, which on a loaded machine can take a couple of hundred milliseconds.
 
 The SDK waits for replies by busy-polling the port, so this module never polls for motion:
 that is :mod:`.bus`'s job, which sleeps on the injected clock between polls.
@@ -54,9 +54,10 @@ _SETTLE_S = 0.035
 
 #: Added to every reply window (and to the settle before a retry) when the port is a
 #: pseudo-terminal. Its far end is then a program on this machine — an emulator — whose
-#: replies come when the scheduler runs it: on a loaded machine that can be hundreds of
-#: milliseconds, far beyond the 35 ms a wire allows. Costs nothing while replies come; a
-#: reply that never comes (an absent id, an injected drop) is waited for this much longer.
+#: replies come when the scheduler runs it: on a loaded machine that can take a couple of
+#: hundred milliseconds, far beyond the 35 ms a wire allows. Costs nothing while replies
+#: come; a reply that never comes (an absent id, an injected drop) is waited for this much
+#: longer, and so is the settle before its retry.
 PTY_REPLY_ALLOWANCE_S = 0.25
 
 try:  # pyserial's POSIX backend lets termios.error (not an OSError) escape, e.g. from tcflush
