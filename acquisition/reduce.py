@@ -9,6 +9,7 @@ journal; the arithmetic is processing's.
 from __future__ import annotations
 
 import logging
+import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -48,6 +49,22 @@ def _series(rows, readings) -> ReferenceSeries:
     return ReferenceSeries.from_repeats([r.t_start_s for r, good in zip(rows, ok) if good], readings[ok])
 
 
+def _darks_to_subtract(folder: Path, meta: dict, darks: list) -> list:
+    """The dark references to subtract: none when the journal has none (a light that cannot
+    be switched, ``dark_every = 0``) or when the rig's detector subtracts its own dark
+    (``dark_corrected = true``); either way it is said in the log."""
+    rig_text = meta.get("rig_text", "")
+    if rig_text:
+        if tomllib.loads(rig_text).get("detector", {}).get("dark_corrected", False):
+            log.info("%s: the detector subtracts its own dark (dark_corrected = true): no dark subtraction%s", folder,
+                     f"; {len(darks)} dark reference(s) in the journal left unused" if darks else "")
+            return []
+    if not darks:
+        log.info("%s: no dark references in the journal: no dark subtraction (readings taken as dark-corrected)",
+                 folder)
+    return darks
+
+
 def _rate_job(args):
     files, exposures, repeats, settings = args
     return capture_rate(files, exposures, repeats, settings)
@@ -83,8 +100,6 @@ def load_samples(folder: str | Path, *, scheduler=None, capture_settings: Captur
     with Journal.open(folder) as j:
         meta = j.meta()
         rows = list(j.rows())
-    import tomllib
-
     campaign = parse_campaign(tomllib.loads(meta["campaign_text"]), folder / "campaign.toml", meta["campaign_text"]) \
         if meta.get("campaign_text") else None
     samples = [r for r in rows if r.kind == "sample"]
@@ -92,12 +107,10 @@ def load_samples(folder: str | Path, *, scheduler=None, capture_settings: Captur
         raise ValueError(f"{folder}: the journal holds no samples yet")
     camera = any(isinstance(v, str) for r in samples[:1] for vals in r.readings for v in vals)
     whites = [r for r in rows if r.kind == "white"]
-    darks = [r for r in rows if r.kind == "dark"]
     if not whites:
         raise ValueError(f"{folder}: no white reference in the journal; absolute BRDF values need one "
                          "(set reference.white_every_s in the campaign)")
-    if not darks:
-        log.info("no dark references: readings are taken as dark-corrected")
+    darks = _darks_to_subtract(folder, meta, [r for r in rows if r.kind == "dark"])
     rho = campaign.white_reflectance if campaign else 0.99
     white_theta = whites[0].theta_i
     repeats = campaign.repeats if campaign else len(np.ravel(samples[0].readings))
@@ -110,14 +123,14 @@ def load_samples(folder: str | Path, *, scheduler=None, capture_settings: Captur
     else:
         readings = np.array([np.ravel(r.readings) for r in samples], dtype=float)
         white_readings = np.array([np.ravel(r.readings) for r in whites], dtype=float)
-        dark_readings = np.array([np.ravel(r.readings) for r in darks], dtype=float).reshape(len(darks), -1)
+        dark_readings = np.array([np.ravel(r.readings) for r in darks], dtype=float)
     t = np.array([r.t_start_s for r in samples])
     theta_i = np.array([r.theta_i for r in samples])
     white_series = _series(whites, white_readings)
     if len(white_series.t_s) == 0:
         raise ValueError(f"{folder}: no usable white reference (every one failed to decode or saturated)")
     brdf = photocell_brdf(readings, t, theta_i, whites=drift if drift is not None else white_series,
-                          darks=_series(darks, dark_readings) if darks else None,
+                          darks=_series(darks, dark_readings) if darks else None,  # none: nothing subtracted
                           white_reflectance=None if white is not None else rho, white_brf=white,
                           white_theta_i_deg=white_theta, white_theta_o_deg=whites[0].theta_o)
     return CampaignSamples(np.array([r.phi_i for r in samples]), theta_i, np.array([r.phi_o for r in samples]),

@@ -101,3 +101,31 @@ def test_white_brf_and_drift_calibrations_are_applied_by_gonio_process(tmp_path,
                  "--drift", str(drift)]) == 0
     summary = json.loads((tmp_path / "f" / "products" / "manifest.json").read_text())["summary"]
     assert summary["samples"] == int(base.brdf.valid.sum())
+
+
+@pytest.mark.parametrize("case", ["dark_every = 0", "light always on", "detector dark_corrected"])
+def test_photocell_campaign_without_darks_is_processed_end_to_end(case, tmp_path, caplog):
+    import logging
+
+    from acquisition.cli import main
+    from drivers.rig import dump_rig
+
+    text = CAMPAIGN.replace("dark_every = 10", "dark_every = 0") if case != "detector dark_corrected" else CAMPAIGN
+    campaign_file = tmp_path / "c.toml"
+    campaign_file.write_text(text)
+    rig = rig_with('model = "Lambert"\nalbedo = 0.3\nseed = 5\n',
+                   'driver = "always-on"' if case == "light always on" else 'driver = "simulated"')
+    rig_text = dump_rig(rig)
+    if case == "detector dark_corrected":
+        rig_text = rig_text.replace("dark_corrected = false", "dark_corrected = true")
+        assert "dark_corrected = true" in rig_text
+    rig_file = tmp_path / "rig.toml"
+    rig_file.write_text(rig_text)
+    folder = tmp_path / "f"
+    assert main(["run", str(campaign_file), "--rig", str(rig_file), "--out", str(folder), "--simulate"]) == 0
+    with caplog.at_level(logging.INFO, logger="acquisition.reduce"):
+        assert main(["process", str(folder), "--terms", "1"]) == 0
+    assert "no dark subtraction" in caplog.text
+    s = load_samples(folder)
+    assert np.all(s.brdf.valid)
+    assert abs(np.mean(s.brdf.f_r) / (0.3 / np.pi) - 1) < 5e-3
