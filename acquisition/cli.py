@@ -12,7 +12,7 @@ import logging
 import sys
 from typing import Iterable, Sequence
 
-from drivers.errors import DeviceError, LimitError, NotConnectedError
+from drivers.errors import DeviceError, LimitError
 
 EXIT_OK = 0
 EXIT_FAILED = 1
@@ -98,10 +98,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("gonio: interrupted", file=sys.stderr)
         return 130
-    except (LimitError, NotConnectedError) as exc:  # bad input, or a device that is not there
+    except LimitError as exc:  # bad input: a move outside the soft limits
         print(f"gonio {args.command}: {exc}", file=sys.stderr)
         return EXIT_USAGE
-    except DeviceError as exc:  # the hardware failed: timeouts, faults, protocol errors
+    except DeviceError as exc:  # the hardware failed: not there, timeouts, faults, protocol errors
         print(f"gonio {args.command}: {exc}", file=sys.stderr)
         return EXIT_FAILED
     except (ValueError, OSError, LookupError) as exc:

@@ -17,6 +17,11 @@ from pathlib import Path
 
 DEFAULTS = resources.files("acquisition") / "defaults"
 
+#: The check's bar: the measured matrix within 1 % (relative Frobenius error over the filled
+#: cells) of the analytic truth. The demo's photocell noise and lamp drift, corrected by the
+#: white references, leave a few hundredths of a percent; 1 % means something broke.
+CHECK_TOLERANCE = 0.01
+
 
 def add_parsers(sub) -> None:
     p = sub.add_parser("demo", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -69,7 +74,9 @@ def run(args: argparse.Namespace) -> int:
     measured = data["state"] != CellState.MISSING
     exact = brdf_matrix(truth, int(data["resolution"]), max_zenith_deg=float(data["max_zenith_deg"]))
     err = np.linalg.norm((data["values"] - exact)[measured]) / np.linalg.norm(exact[measured])
-    print(f"4. check: measured matrix against the analytic truth: relative error {err:.2%} over the filled cells")
+    passed = bool(err <= CHECK_TOLERANCE)
+    print(f"4. check: measured matrix against the analytic truth: relative error {err:.2%} over the filled cells "
+          f"({'within' if passed else 'FAILED: above'} the {CHECK_TOLERANCE:.0%} tolerance)")
     ct = summary["fits"].get("CookTorrance", {})
     if "params" in ct:
         fitted = ", ".join(f"{k} {np.round(v, 3).tolist()}" for k, v in ct["params"].items())
@@ -77,4 +84,4 @@ def run(args: argparse.Namespace) -> int:
     print(f"\nresults: {args.out}/journal.sqlite (samples), {args.out}/products/ (matrix.npz, textures.exr, "
           f"fits.json, report.md with figures/)")
     print(f"next: gonio status {args.out}; gonio export {args.out} --csv samples.csv; see README.md")
-    return 0
+    return 0 if passed else 1

@@ -119,7 +119,12 @@ def _bus_status(rig: RigConfig, bus) -> tuple[list[str], bool]:
     """The report lines of one bus's servos, and whether all answered healthy and as the rig says."""
     axes = [a for a in rig.axes.values() if a.bus == bus.name]
     if bus.driver == "simulated":
-        return [f"  {a.name:<17} simulated             position {a.park_deg:9.3f} deg (at park)" for a in axes], True
+        from simulator.bench import simulated_devices
+
+        _, group, _, _ = simulated_devices(rig)
+        with group:  # the simulated servos' own report, as a real bus's would be
+            at = group.positions_deg()
+        return [f"  {a.name:<17} simulated             position {at[a.name]:9.3f} deg" for a in axes], True
     from drivers.dynamixel import ping_all
 
     found = {s.id: s for s in ping_all(bus.port, bus.baudrate, [a.id for a in axes])}

@@ -283,7 +283,11 @@ def add_parsers(sub) -> None:
 
     p = sub.add_parser("tradeoff", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("campaign", type=Path, metavar="CAMPAIGN.toml")
-    p.add_argument("--rig", required=True, type=Path, metavar="RIG.toml", help="the bench; its [sample] is the truth")
+    p.add_argument("--rig", required=True, type=Path, metavar="RIG.toml",
+                   help="the bench; its [sample] is the truth (or --sample)")
+    p.add_argument("--sample", type=Path, metavar="SAMPLE.toml",
+                   help="a file with a [sample] table (the rig's keys: model and its parameters, or MERL), "
+                        "used as the truth in place of the rig's")
     p.add_argument("--resolutions", default=",".join(map(str, DEFAULT_RESOLUTIONS)), metavar="R,R,...",
                    help=f"grid resolutions (default {','.join(map(str, DEFAULT_RESOLUTIONS))})")
     p.add_argument("--symmetry", default="both", choices=SYMMETRY_CHOICES,
@@ -304,6 +308,25 @@ def cmd_report(args) -> int:
     return 0
 
 
+def _with_truth(rig, rig_path: Path, sample_path: Path | None):
+    """The rig with the sample the study takes as the truth: ``--sample``'s, else the rig's own."""
+    import dataclasses
+
+    from drivers.config import load_toml
+    from simulator.sample import sample_from_table
+
+    if sample_path is not None:
+        table = load_toml(sample_path).get("sample")
+        if not isinstance(table, dict):
+            raise ValueError(f"{sample_path}: no [sample] table (expected e.g. [sample] model = \"Lambert\" albedo = 0.5)")
+        rig = dataclasses.replace(rig, sample=table, path=str(sample_path))
+    elif rig.sample is None:
+        raise ValueError(f"{rig_path}: no [sample] table: the trade-off needs the material it simulates as the truth; "
+                         "add a [sample] to the rig or pass --sample SAMPLE.toml")
+    sample_from_table(rig.sample, rig.path)  # a bad table is refused before anything runs
+    return rig
+
+
 def cmd_tradeoff(args) -> int:
     from drivers.rig import load_rig
 
@@ -316,6 +339,7 @@ def cmd_tradeoff(args) -> int:
     if args.campaign.is_dir() or not args.campaign.exists():
         raise ValueError(f"{args.campaign}: no such campaign file")
     campaign, rig = load_campaign(args.campaign), load_rig(args.rig)
+    rig = _with_truth(rig, args.rig, args.sample)
     rows = tradeoff_study(campaign, rig, resolutions, symmetry=args.symmetry,
                           reference_resolution=args.reference_resolution, max_samples=args.max_samples,
                           progress=lambda line: print(line, file=sys.stderr, flush=True))

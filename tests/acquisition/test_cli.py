@@ -5,7 +5,7 @@ import sys
 from acquisition.cli import main
 
 
-def test_demo_runs_the_whole_job_and_resumes(tmp_path, capsys):
+def test_demo_runs_the_whole_job_and_resumes(tmp_path, capsys, monkeypatch):
     out = tmp_path / "demo"
     assert main(["demo", "--out", str(out)]) == 0
     text = capsys.readouterr().out
@@ -16,8 +16,14 @@ def test_demo_runs_the_whole_job_and_resumes(tmp_path, capsys):
         assert (out / "products" / name).exists()
     err = float(re.search(r"relative error ([0-9.]+)% over the filled cells", text).group(1))
     assert err < 1.0  # the simulated measurement reproduces the analytic truth
+    assert "within the 1% tolerance" in text
     assert main(["demo", "--out", str(out)]) == 0  # a second run resumes: nothing left to measure
     assert "(0 steps this time" in capsys.readouterr().out
+    from acquisition import demo
+
+    monkeypatch.setattr(demo, "CHECK_TOLERANCE", 0.0)  # a check that cannot pass makes the demo fail
+    assert main(["demo", "--out", str(out)]) == 1
+    assert "FAILED: above the 0% tolerance" in capsys.readouterr().out
 
 
 def test_usage_errors_exit_2(capsys):

@@ -43,7 +43,7 @@ def test_wrong_model_is_a_one_line_error(bench, tmp_path, capsys):
     wrong = tmp_path / "wrong.toml"
     wrong.write_text(rig.read_text().replace('model = "XL430-W250"', 'model = "XM430-W350"', 1))
     before = emu.buses["main"].stats()["packets_in"]
-    assert main(["move", "--rig", str(wrong), "light_zenith=12"]) == 2
+    assert main(["move", "--rig", str(wrong), "light_zenith=12"]) == 1  # the bench is not what the rig says
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "XL430-W250" in err and "Traceback" not in err
     assert emu.buses["main"].stats()["packets_in"] > before  # it did ask the servos
@@ -53,7 +53,7 @@ def test_servo_that_does_not_answer(bench, tmp_path, capsys):
     emu, rig = bench
     gone = tmp_path / "gone.toml"
     gone.write_text(rig.read_text().replace("id = 4", "id = 9", 1))
-    assert main(["move", "--rig", str(gone), "light_zenith=12"]) == 2
+    assert main(["move", "--rig", str(gone), "light_zenith=12"]) == 1  # a device failure
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "id 9" in err
     assert main(["status", "--rig", str(gone)]) == 1

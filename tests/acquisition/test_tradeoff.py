@@ -200,3 +200,27 @@ def test_tradeoff_without_matplotlib_writes_table_and_json(study, tmp_path, monk
     files = write_tradeoff(rows, tmp_path, title="t", reference_resolution=24)
     assert [f.name for f in files] == ["tradeoff.md", "tradeoff.json"] and not (tmp_path / "tradeoff.png").exists()
     assert "matplotlib is not installed" in (tmp_path / "tradeoff.md").read_text()
+
+
+def test_tradeoff_needs_a_sample_as_its_truth(tmp_path, capsys):
+    from acquisition.cli import main
+
+    campaign, rig = _demo()
+    c = tmp_path / "c.toml"
+    c.write_text(campaign.text)
+    r = tmp_path / "rig.toml"
+    r.write_text(dump_rig(dataclasses.replace(rig, sample=None)))
+    out = tmp_path / "out"
+    assert main(["tradeoff", str(c), "--rig", str(r), "--resolutions", "3", "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert "no [sample] table" in err and "--sample" in err and err.count("\n") == 1
+    assert not out.exists()  # nothing written
+    bad = tmp_path / "bad.toml"
+    bad.write_text('[sample]\nmodel = "Lambert"\nalbedo = 0.3\nroughness = 2\n')
+    assert main(["tradeoff", str(c), "--rig", str(r), "--sample", str(bad), "--out", str(out)]) == 2
+    assert "sample.roughness" in capsys.readouterr().err and not out.exists()
+    good = tmp_path / "sample.toml"
+    good.write_text("[sample]\n" + "\n".join(f"{k} = {json.dumps(v)}" for k, v in SMOOTH.items()) + "\n")
+    assert main(["tradeoff", str(c), "--rig", str(r), "--sample", str(good), "--resolutions", "3",
+                 "--symmetry", "declared", "--out", str(out)]) == 0
+    assert (out / "tradeoff.json").exists()
