@@ -25,7 +25,7 @@ from drivers.keithley6485 import RANGES_A, Keithley6485, Keithley6485Error, pars
 from simulator.clock import VirtualClock
 from simulator.emulators.keithley6485 import DEFAULT_IDN, Keithley6485Emulator
 
-from ..waiting import NO_REPLY_S, REPLY_S, wait_until
+from ..waiting import HANG_S, NO_REPLY_S, REPLY_S, wait_until
 
 NO_ERROR = ("SYST:ERR?", '0,"No error"')
 DEV = "keithley6485 test (/dev/null)"
@@ -208,7 +208,7 @@ def test_dropped_reply_times_out_within_the_timeout(measuring, emu):
         measuring.read(0.2)
     # its own timeout (not the meter's default, REPLY_S), and one attempt
     assert 0.19 <= time.monotonic() - t0 < REPLY_S / 2
-    assert emu.commands.count("READ?") == 1
+    assert emu.wait_for_commands(1, timeout_s=HANG_S) and emu.commands.count("READ?") == 1  # logged, however late
     assert emu.port in str(info.value)
     assert measuring.read(REPLY_S).value == 1.040564e-6  # the line recovers
 
@@ -225,11 +225,17 @@ def test_garbled_reply_is_a_protocol_error(measuring, emu):
 def test_late_reply_is_discarded_not_taken_for_the_next_answer(measuring, emu):
     emu.reading_source = lambda t: 1e-9
     emu.reply_delay_s = 5 * NO_REPLY_S  # far beyond the read's timeout: a slow machine only delays it more
-    out = emu.bytes_out
     with pytest.raises(DeviceTimeoutError):
         measuring.read(NO_REPLY_S)
     emu.reply_delay_s = 0.0
-    wait_until(lambda: emu.bytes_out > out, "the late reply to land")
+    # Landed means readable at the meter's end of the pty, all of it — not merely written at the
+    # emulator's end (the kernel hands the bytes across later), nor guessed from the emulator's
+    # byte counter (it counts a reply only after writing it, so it may still be counting the
+    # previous one).
+    late = wait_until(lambda: emu.exchanges, "the emulator to take READ? in")[-1]
+    assert late.command == "READ?"
+    port = measuring._line.require_open()
+    wait_until(lambda: port.in_waiting >= len(late.reply) + len(emu.reply_terminator), "the late reply to land")
     emu.reading_source = lambda t: 2e-9
     assert measuring.read(REPLY_S).value == pytest.approx(2e-9)
 

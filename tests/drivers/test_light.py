@@ -12,7 +12,7 @@ from drivers.light import AlwaysOnLight, SerialShutter
 from simulator.clock import VirtualClock
 from simulator.emulators.shutter import ShutterEmulator
 
-from ..waiting import REPLY_S
+from ..waiting import HANG_S, REPLY_S
 
 
 @pytest.fixture
@@ -107,7 +107,7 @@ def test_dropped_reply_times_out(shutter, emu):
         shutter.on(timeout_s=0.2)
     # its own timeout (not the shutter's default, REPLY_S), and one attempt
     assert 0.19 <= time.monotonic() - t0 < REPLY_S / 2
-    assert emu.commands == ["OPEN"]
+    assert emu.wait_for_commands(1, timeout_s=HANG_S) and emu.commands == ["OPEN"]  # logged, however late
 
 
 # -- life cycle -----------------------------------------------------------------------------------

@@ -13,7 +13,7 @@ from drivers.newport1830c import Newport1830C, Newport1830CError, parse_power
 from simulator.clock import VirtualClock
 from simulator.emulators.newport1830c import Newport1830CEmulator
 
-from ..waiting import REPLY_S
+from ..waiting import HANG_S, REPLY_S
 
 DEV = "newport1830c test (/dev/null)"
 SETUP = [("C", None), ("U1", None), ("Q?", "128"), ("U?", "1")]
@@ -161,7 +161,8 @@ def test_dropped_reply_times_out_within_the_timeout(meter, emu):
         meter.read(0.2)
     # its own timeout (not the meter's default, REPLY_S), and one attempt
     assert 0.19 <= time.monotonic() - t0 < REPLY_S / 2
-    assert emu.commands.count("D?") == 2
+    n = len(SETUP) + 3  # the first read's setup, D? and Q?, then this D?
+    assert emu.wait_for_commands(n, timeout_s=HANG_S) and emu.commands.count("D?") == 2  # logged, however late
 
 
 def test_garbled_and_wrong_replies(meter, emu):
