@@ -65,14 +65,32 @@ def _reorder(plan: Plan, order: list[int]) -> Plan:
                    grid_index=plan.grid_index[idx])
 
 
-def _move_aside(folder: Path) -> None:
-    stamp = datetime.now(timezone.utc).strftime("%Y%m%dT%H%M%SZ")
-    aside = folder / f"previous-{stamp}"
+#: What a run keeps in its folder; its products/ describe it, so they go with it.
+RUN_FILES = ("journal.sqlite", "journal.sqlite-wal", "journal.sqlite-shm", "captures", "campaign.toml", "rig.toml",
+             "products")
+
+#: Where a real run moves the dry run it finds in its folder.
+DRY_RUN = "dry-run"
+
+
+def _move_aside(folder: Path, aside: Path | None = None) -> Path:
+    """Move the run in ``folder`` into ``aside`` (default: a new ``previous-<UTC time>``)."""
+    if aside is None:
+        aside = folder / f"previous-{datetime.now(timezone.utc).strftime('%Y%m%dT%H%M%SZ')}"
     aside.mkdir()
-    for name in ("journal.sqlite", "journal.sqlite-wal", "journal.sqlite-shm", "captures", "campaign.toml", "rig.toml"):
+    for name in RUN_FILES:
         if (folder / name).exists():
             shutil.move(str(folder / name), str(aside / name))
     log.info("moved the previous run to %s", aside)
+    return aside
+
+
+def _check_sample(rig: RigConfig) -> None:
+    """A bad ``[sample]`` is an error in the rig file, found before anything is written."""
+    if rig.sample is not None:
+        from simulator.sample import sample_from_table
+
+        sample_from_table(rig.sample, rig.path)
 
 
 def rig_fingerprint(rig: RigConfig) -> str:
@@ -83,32 +101,48 @@ def rig_fingerprint(rig: RigConfig) -> str:
     return hashlib.sha256(dump_rig(anonymous).encode()).hexdigest()
 
 
+def _mismatch(meta: dict, campaign: Campaign, rig: RigConfig, simulate: bool) -> str | None:
+    """Why the journal's run cannot be resumed by this one, or None."""
+    if meta.get("campaign_fingerprint") != campaign.fingerprint:
+        return f"holds campaign {meta.get('campaign_name')!r} from a different or changed campaign file"
+    if meta.get("rig_fingerprint", rig_fingerprint(rig)) != rig_fingerprint(rig):
+        return "was run on a different or changed rig (limits, offsets, geometry or devices)"
+    if meta.get("simulated", str(simulate)) != str(simulate):
+        return f"holds a {'simulated' if meta.get('simulated') == 'True' else 'real'} run"
+    return None
+
+
 def open_folder(folder: str | Path, campaign: Campaign, rig: RigConfig, plan: Plan, *, new_run: bool = False,
                 simulate: bool = False) -> tuple[Journal, Plan]:
     """The folder's journal, created or checked against this campaign, rig and mode.
 
     A journal of a different or changed campaign, of another rig (limits, offsets, devices:
-    anything but the ports) or of the other mode (simulated / real) is refused — resuming
-    would mix incompatible samples — unless ``new_run``, which moves it aside.
+    anything but the ports), or a real run where a simulated one is asked for, is refused —
+    resuming would mix incompatible samples — unless ``new_run``, which moves it aside. A
+    real run that finds a dry run (simulated) in its folder moves it into ``DIR/dry-run/``
+    (replacing an older dry run there) and starts afresh: a real run never mixes with
+    simulated rows, and the README's "dry run first, then the real one, same folder" works.
+    Nothing is written before the rig's ``[sample]`` has been validated.
     """
     folder = Path(folder)
+    _check_sample(rig)
     if Journal.path_in(folder).exists():
         with Journal.open(folder) as j:
             meta = j.meta()
-        mismatch = None
-        if meta.get("campaign_fingerprint") != campaign.fingerprint:
-            mismatch = f"holds campaign {meta.get('campaign_name')!r} from a different or changed campaign file"
-        elif meta.get("rig_fingerprint", rig_fingerprint(rig)) != rig_fingerprint(rig):
-            mismatch = "was run on a different or changed rig (limits, offsets, geometry or devices)"
-        elif meta.get("simulated", str(simulate)) != str(simulate):
-            mismatch = f"holds a {'simulated' if meta.get('simulated') == 'True' else 'real'} run"
-        if mismatch and not new_run:
-            raise ValueError(f"{folder}: {mismatch}; refusing to mix them (use --new-run to move the old run aside)")
-        if mismatch or new_run:
-            _move_aside(folder)
+        if meta.get("simulated") == "True" and not simulate:
+            dry = folder / DRY_RUN
+            if dry.exists():
+                shutil.rmtree(dry)
+            log.warning("%s held a dry run: moved to %s; the real run starts afresh", folder, _move_aside(folder, dry))
         else:
-            journal = Journal.open(folder)
-            return journal, _reorder(plan, json.loads(journal.meta()["plan_order"]))
+            mismatch = _mismatch(meta, campaign, rig, simulate)
+            if mismatch and not new_run:
+                raise ValueError(f"{folder}: {mismatch}; refusing to mix them (use --new-run to move the old run aside)")
+            if mismatch or new_run:
+                _move_aside(folder)
+            else:
+                journal = Journal.open(folder)
+                return journal, _reorder(plan, json.loads(journal.meta()["plan_order"]))
     folder.mkdir(parents=True, exist_ok=True)
     if campaign.text:
         write_file_atomically(folder / "campaign.toml", campaign.text.encode())

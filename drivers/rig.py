@@ -41,6 +41,7 @@ from pathlib import Path
 from typing import Any, Mapping
 
 from .axis_config import AxisConfig, AxisConfigError
+from .dynamixel.control_table import MODELS as SERVO_MODELS
 from .config import REQUIRED, ConfigError, Table, load_toml, positive
 from .rig_geometry import KINEMATICS_JOINTS as KINEMATICS_AXES
 from .rig_geometry import CollisionRule, Geometry
@@ -183,6 +184,9 @@ def parse_rig(data: Mapping[str, Any], path: str | Path = "<rig>") -> RigConfig:
             raise ConfigError(path, f"axes.{axis_name}", str(exc)) from None
         if cfg.bus not in buses:
             raise t.error("bus", f"names no [bus.{cfg.bus}] table (buses: {', '.join(buses) or 'none'})")
+        if cfg.model not in SERVO_MODELS:
+            raise t.error("model", f"{cfg.model!r} is not a servo model the drivers know "
+                                   f"(known: {', '.join(SERVO_MODELS)})")
         axes[axis_name] = cfg
     needed = KINEMATICS_AXES[kinematics]
     missing = [a for a in needed if a not in axes]
@@ -243,6 +247,10 @@ def _geometry(doc: Table, joints: tuple[str, ...]) -> Geometry:
         r.finish()
         rules.append(CollisionRule(name, ranges))
     t.finish()
+    if g["detector_aperture_m"] >= g["detector_distance_m"]:
+        raise t.error("detector_aperture_m", f"{g['detector_aperture_m']:g} m is not smaller than detector_distance_m "
+                                             f"{g['detector_distance_m']:g} m: an aperture that wide is not a detector "
+                                             "seeing one direction (diameter and distance in metres?)")
     return Geometry(**g, collisions=tuple(rules))
 
 

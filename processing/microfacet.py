@@ -31,7 +31,7 @@ def check_roughness(m, where: str = "roughness") -> np.ndarray:
     m = np.asarray(m, dtype=float)
     if np.any(~np.isfinite(m)) or np.any(m < MIN_ROUGHNESS) or np.any(m > 1e3):
         bad = m.ravel()[np.argmax(~np.isfinite(m.ravel()) | (m.ravel() < MIN_ROUGHNESS) | (m.ravel() > 1e3))]
-        raise ValueError(f"{where}: roughness must be finite and in [{MIN_ROUGHNESS:g}, 1e3], got {bad!r}")
+        raise ValueError(f"{where}: roughness must be finite and in [{MIN_ROUGHNESS:g}, 1e3], got {float(bad)!r}")
     return m
 
 

@@ -90,7 +90,8 @@ class BRDF:
         if np.any(bad):
             op = ">" if low_open else ">="
             upto = f" and <= {high:g}" if np.isfinite(high) else ""
-            raise ValueError(f"{type(self).__name__}: {key} must be finite and {op} {low:g}{upto}, got {arr[bad].ravel()[0]!r}")
+            raise ValueError(f"{type(self).__name__}: {key} must be finite and {op} {low:g}{upto}, "
+                             f"got {float(arr[bad].ravel()[0])!r}")
         return arr
 
     def _c(self, x: np.ndarray) -> np.ndarray:

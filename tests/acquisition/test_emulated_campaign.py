@@ -101,3 +101,30 @@ def test_the_runner_opens_the_shutter_even_without_darks(tmp_path):
     with Journal.open(tmp_path / "run") as j:
         values = np.array([r.readings[0][0] for r in j.rows("sample")])
     assert np.all(values > 1e-10)  # lit (a dark reading is ~2e-13 A)
+
+
+def test_readme_dry_run_then_the_real_run_into_the_same_folder(tmp_path, capsys):
+    """The README's sequence: ``gonio run ... --simulate`` then ``gonio run ...`` into one DIR."""
+    from acquisition.cli import main
+    from drivers.rig import dump_rig
+
+    rig = parse_rig(tomllib.loads(RIG + GEOMETRY.replace('model = "Lambert"\nalbedo = [0.2, 0.5, 0.8]', 'model = "Lambert"\nalbedo = 0.8')), "rig.toml")
+    text = CAMPAIGN.replace("resolution = 3", "resolution = 2") + "white_every_s = 600\nwhite_config_deg = [0.0, 10.0, 90.0, 30.0]\n"
+    campaign_file = tmp_path / "paint.toml"
+    campaign_file.write_text(text)
+    out = tmp_path / "runs" / "paint"
+    with EmulatedBench(rig) as bench:
+        bench_file = tmp_path / "bench.toml"
+        bench_file.write_text(dump_rig(bench.rig))
+        run = ["run", str(campaign_file), "--rig", str(bench_file), "--out", str(out)]
+        assert main(run + ["--simulate"]) == 0                  # the dry run first
+        assert main(["process", str(out), "--terms", "1"]) == 0
+        assert main(run) == 0                                   # then the real one, same folder
+        assert main(run) == 0                                   # resumes: nothing left
+        assert "(0 steps this run" in capsys.readouterr().out
+        assert main(run + ["--simulate"]) == 2                  # a dry run never mixes with real rows
+        assert "holds a real run" in capsys.readouterr().err
+    with Journal.open(out) as real, Journal.open(out / "dry-run") as dry:
+        assert real.meta()["simulated"] == "False" and dry.meta()["simulated"] == "True"
+        assert real.count("sample") == dry.count("sample") > 0
+    assert (out / "dry-run" / "products").is_dir() and not (out / "products").exists()  # its products went with it

@@ -223,8 +223,10 @@ def test_resume_refuses_another_rig_or_mode_and_new_run_moves_it_aside(campaign_
     capsys.readouterr()
     assert main(["run", str(campaign_file), "--rig", str(other), "--out", str(out), "--simulate"]) == 2
     assert "different or changed rig" in capsys.readouterr().err
-    assert main(["run", str(campaign_file), "--rig", str(SIM_RIG), "--out", str(out)]) == 2  # the real bench now
-    assert "holds a simulated run" in capsys.readouterr().err
+    assert main(["run", str(campaign_file), "--rig", str(SIM_RIG), "--out", str(out)]) == 0  # the real bench now:
+    assert (out / "dry-run" / "journal.sqlite").exists()  # the dry run moved aside, the real one started afresh
+    assert main(["run", str(campaign_file), "--rig", str(SIM_RIG), "--out", str(out), "--simulate"]) == 2
+    assert "holds a real run" in capsys.readouterr().err  # a dry run never lands on real rows
     assert main(["run", str(campaign_file), "--rig", str(other), "--out", str(out), "--simulate", "--new-run"]) == 0
     assert sum(p.name.startswith("previous-") for p in out.iterdir()) == 1
     # ports do not count: an emulated bench gets new ptys every time
@@ -233,3 +235,13 @@ def test_resume_refuses_another_rig_or_mode_and_new_run_moves_it_aside(campaign_
     emulated = parse_rig(tomllib.loads(SIM_RIG.read_text().replace('[bus.main]\ndriver = "simulated"',
                                                                    '[bus.main]\nport = "/dev/pts/3"')), "x")
     assert rig_fingerprint(emulated) == rig_fingerprint(emulated.with_ports({"bus.main": "/dev/pts/9"}))
+
+
+def test_a_bad_sample_table_is_refused_before_anything_is_written(campaign_file, tmp_path, capsys):
+    rig = tmp_path / "rig.toml"
+    rig.write_text(SIM_RIG.read_text() + '\n[sample]\nmodel = "Lambert"\nalbedo = -0.25\n')
+    out = tmp_path / "run"
+    assert main(["run", str(campaign_file), "--rig", str(rig), "--out", str(out), "--simulate"]) == 2
+    err = capsys.readouterr().err
+    assert "sample" in err and "albedo" in err and "-0.25" in err and "np.float64" not in err and err.count("\n") == 1
+    assert not out.exists()

@@ -3,7 +3,7 @@ import pytest
 from drivers.config import ConfigError
 from drivers.rig import dump_rig, load_rig, parse_rig
 
-from .rig_examples import RIG
+from .rig_examples import GEOMETRY, RIG
 
 
 def write(tmp_path, text, name="rig.toml"):
@@ -49,6 +49,8 @@ def test_dump_round_trips_and_ports_can_be_replaced(tmp_path):
         (("park_deg = 10.0", "park_deg = 90.0"), "axes.light_zenith.park_deg", "outside the limits"),
         (('[light]\ndriver = "serial-shutter"\nport = "/dev/ttyUSB2"', '[light]\ndriver = "serial-shutter"'), "light.port", "is required"),
         (("[rig]\n", "[rig]\nlocation = 'lab'\n"), "rig.location", "unknown key"),
+        (('model = "XL430-W250"', 'model = "XQ999"'), "axes.detector_azimuth.model",
+         "'XQ999' is not a servo model the drivers know (known: XM430-W350"),
     ],
 )
 def test_bad_rig_files_name_file_key_and_expectation(tmp_path, change, key, expect):
@@ -108,3 +110,10 @@ def test_collision_rules_are_checked_against_kinematics_and_park(tmp_path):
     with pytest.raises(ConfigError, match=r"detector.integration_s: must be > 0"):
         load_rig(write(tmp_path, RIG.replace('driver = "keithley6485"\nport = "/dev/ttyUSB1"\nbaudrate = 9600\nnplc = 1.0',
                                              'driver = "simulated"\nintegration_s = 0.0')))
+
+
+def test_an_aperture_as_wide_as_its_distance_is_refused(tmp_path):
+    path = write(tmp_path, RIG + GEOMETRY.replace("detector_aperture_m = 0.004", "detector_aperture_m = 0.25"))
+    with pytest.raises(ConfigError, match=r"geometry.detector_aperture_m: 0.25 m is not smaller than "
+                                          r"detector_distance_m 0.25 m"):
+        load_rig(path)
