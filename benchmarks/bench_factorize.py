@@ -4,8 +4,11 @@
 
 Reports, all measured in the same run:
 
-- raw captures processed per second (decode, super-pixels, ROI rate) against bare rawpy
-  decoding of the same DNG files;
+- raw captures reduced per second (``capture_rate`` of one file: decode, super-pixels, ROI
+  rate) against the bare rawpy decode of the same DNG files (``rawpy.imread`` + LibRaw's
+  unpack, which the first ``raw_image_visible`` access triggers; no copy, no arithmetic:
+  the floor any reader pays), as the rate ratio ROI / bare (higher is better, 1 = the
+  reduction costs nothing beyond the decode; target >= 0.7);
 - seconds of numpy's full SVD (the baseline) and of every ``factorize`` method, their ratio
   to the baseline, and each method's relative error over the optimal (Eckart–Young) error
   √(Σ_{i>J} σ_i²)/‖M‖ from the baseline's singular values;
@@ -151,16 +154,28 @@ def memory(J: int) -> None:
               f"largest R ≈ {r_max} (N = {r_max ** 2}, M = {8 * r_max ** 4 / 1e9:.1f} GB)")
 
 
-def raw_throughput(n_files: int = 24, repeats: int = 3) -> None:
-    """Raw captures processed per second (decode + super-pixels + ROI rate, the first stage of
-    ``gonio process`` for cameras) against bare rawpy decoding of the same DNG files."""
+#: ROI reduction rate / bare decode rate the camera pipeline must reach (issue 11).
+RAW_RATE_TARGET = 0.7
+
+
+def raw_throughput(n_files: int = 24, repeats: int = 7) -> None:
+    """Raw captures reduced per second (decode + super-pixels + ROI rate, the first stage of
+    ``gonio process`` for cameras) against the bare rawpy decode of the same DNG files.
+
+    Every file is timed on its own, the variants one after the other in an order rotated
+    from repeat to repeat, and each file counts with its best of ``repeats``: a burst of load
+    on a shared machine would have to hit every repeat of a file to show. The files are in
+    the page cache for all variants (written just before, read by every one). Rates are
+    given in wall-clock and in process CPU time, which other processes disturb less (LibRaw
+    unpacks an uncompressed DNG on one thread, so the two agree on an idle machine); the
+    target must hold in both."""
     import tempfile
-    from pathlib import Path
 
     import rawpy
 
     from processing.captures import capture_rate
     from processing.models import Lambert
+    from processing.raw import read_raw
     from simulator.camera import SimulatedCamera
     from simulator.clock import VirtualClock
     from simulator.render import Intrinsics, PointLight, look_at
@@ -171,20 +186,44 @@ def raw_throughput(n_files: int = 24, repeats: int = 3) -> None:
                               intrinsics=Intrinsics.centred(1024, 768, 2400.0), folder=d)
         files = [str(cam.capture(0.01, 10.0).path) for _ in range(n_files)]
 
-        def bare():
-            for f in files:
-                with rawpy.imread(f) as raw:
-                    raw.raw_image_visible.copy()
+        def bare(f):  # open + unpack: the first raw_image_visible access unpacks; a view, not copied
+            with rawpy.imread(f) as raw:
+                raw.raw_image_visible
 
-        def pipeline():
-            for f in files:
-                capture_rate([f], [0.01], 1)
+        def bare_copy(f):  # what this benchmark called "bare decode" before: + a full-frame uint16 copy
+            with rawpy.imread(f) as raw:
+                raw.raw_image_visible.copy()
 
-        t_bare, t_ours = best_of(bare, repeats)[0], best_of(pipeline, repeats)[0]
-        print(f"\nraw captures (1024x768 DNG, {n_files} files, best of {repeats}):")
-        print(f"  bare rawpy decode          {n_files / t_bare:8.1f} files/s")
-        print(f"  decode + ROI rate          {n_files / t_ours:8.1f} files/s   ({t_ours / t_bare:.2f}x the bare decode)")
-        assert Path(files[0]).exists()
+        def roi(f):
+            capture_rate([f], [0.01], 1)
+
+        def whole(f):
+            read_raw(f)
+
+        runs = {"bare": bare, "bare_copy": bare_copy, "roi": roi, "whole": whole}
+        names = list(runs)
+        wall = {name: np.full((repeats, n_files), np.inf) for name in names}
+        cpu = {name: np.full((repeats, n_files), np.inf) for name in names}
+        for k in range(repeats):
+            for i, f in enumerate(files):
+                for name in names[k % len(names):] + names[:k % len(names)]:  # rotated: no variant always first
+                    t, c = time.perf_counter(), time.process_time()
+                    runs[name](f)
+                    cpu[name][k, i], wall[name][k, i] = time.process_time() - c, time.perf_counter() - t
+        # each file's best over the repeats, summed: a burst of load has to hit every repeat of
+        # a file to count
+        rate = {name: n_files / wall[name].min(axis=0).sum() for name in names}
+        rate_cpu = {name: n_files / cpu[name].min(axis=0).sum() for name in names}
+        ratio, ratio_cpu = rate["roi"] / rate["bare"], rate_cpu["roi"] / rate_cpu["bare"]
+        print(f"\nraw captures (1024x768 DNG, {n_files} files, each the best of {repeats}; wall-clock, CPU time):")
+        for name, label in (("bare", "bare decode: rawpy.imread + unpack (no copy)"),
+                            ("bare_copy", "bare decode + full-frame uint16 copy (former bare)"),
+                            ("roi", "ROI reduction: capture_rate, 1 exposure"),
+                            ("whole", "whole-frame read_raw (normalized mosaic, for scale)")):
+            print(f"  {label:52s} {rate[name]:8.1f} files/s  {rate_cpu[name]:8.1f} files/s CPU")
+        ok = min(ratio, ratio_cpu) >= RAW_RATE_TARGET
+        print(f"  ROI reduction rate / bare decode rate = {ratio:.3f} (CPU time {ratio_cpu:.3f}; higher is better, "
+              f"1 = no cost beyond the decode) -> {'MEETS' if ok else 'DOES NOT MEET'} the target >= {RAW_RATE_TARGET:g}")
 
 
 def main() -> None:

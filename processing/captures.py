@@ -12,6 +12,10 @@ saves for an OpenCV camera's 16-bit frames) are read too; 8-bit frames must be l
 first (:func:`processing.hdr.recover_response`, :func:`processing.hdr.linearize`). A file
 that cannot be decoded is reported by name and the capture set is marked invalid; the rest
 of the campaign is unaffected.
+
+:func:`capture_rate` decodes only its ROI (``read_raw(..., roi=...)``): LibRaw unpacks the
+whole file, but the normalization, super-pixels and saturation mask are computed on the
+ROI's slice of the mosaic alone, with the values a whole-frame decode gives there.
 """
 
 from __future__ import annotations
@@ -60,13 +64,18 @@ class _Frame:
     saturated: np.ndarray
     white_level: int = 65535
     black_levels: tuple = (0.0,)
+    frame_shape: tuple[int, int] | None = None
 
 
-def _read(path) -> "_Frame | object":
-    """A raw file through :func:`read_raw`, or a linear ``.npy`` frame (values in [0, 1])."""
+def _read(path, box=None) -> "_Frame | object":
+    """A raw file through :func:`read_raw`, or a linear ``.npy`` frame (values in [0, 1]).
+
+    ``box``: a function of the frame's (height, width) giving the (row0, row1, col0, col1)
+    to keep; the whole frame when None.
+    """
     path = Path(path)
     if path.suffix.lower() != ".npy":
-        return read_raw(path)
+        return read_raw(path, roi=box)
     try:
         data = np.load(path, allow_pickle=False)
     except (OSError, ValueError) as exc:
@@ -77,7 +86,11 @@ def _read(path) -> "_Frame | object":
     saturated = img >= 0.999
     if img.ndim == 3:  # a pixel with any clipped channel is saturated
         img, saturated = img.mean(axis=2), saturated.any(axis=2)
-    return _Frame(img, saturated)
+    shape = img.shape
+    if box is not None:
+        r0, r1, c0, c1 = box(*shape)
+        img, saturated = img[r0:r1, c0:c1], saturated[r0:r1, c0:c1]
+    return _Frame(img, saturated, frame_shape=shape)
 
 
 def _superpixels(mosaic: np.ndarray) -> np.ndarray:
@@ -86,10 +99,27 @@ def _superpixels(mosaic: np.ndarray) -> np.ndarray:
     return 0.25 * (m[0::2, 0::2] + m[0::2, 1::2] + m[1::2, 0::2] + m[1::2, 1::2])
 
 
+def _saturated_superpixels(saturated: np.ndarray) -> np.ndarray:
+    """Super-pixels with any saturated pixel (:func:`_superpixels` of the mask, > 0)."""
+    h, w = (saturated.shape[0] // 2) * 2, (saturated.shape[1] // 2) * 2
+    s = saturated[:h, :w]
+    return s[0::2, 0::2] | s[0::2, 1::2] | s[1::2, 0::2] | s[1::2, 1::2]
+
+
 def _roi(shape, fraction: float) -> tuple[slice, slice]:
     side = max(1, int(round(min(shape) * fraction)))
     r0, c0 = (shape[0] - side) // 2, (shape[1] - side) // 2
     return slice(r0, r0 + side), slice(c0, c0 + side)
+
+
+def _roi_box(fraction: float):
+    """The mosaic box (row0, row1, col0, col1) of the central ROI of super-pixels (:func:`_roi`
+    of the super-pixel grid), as a function of the frame's (height, width): super-pixel k is
+    mosaic rows/columns 2k, 2k + 1, so the box starts on a CFA cell."""
+    def box(height: int, width: int) -> tuple[int, int, int, int]:
+        rows, cols = _roi((height // 2, width // 2), fraction)
+        return 2 * rows.start, 2 * rows.stop, 2 * cols.start, 2 * cols.stop
+    return box
 
 
 def capture_rate(files: Sequence[str | Path], exposures_s: Sequence[float], repeats: int,
@@ -97,30 +127,36 @@ def capture_rate(files: Sequence[str | Path], exposures_s: Sequence[float], repe
     """The ROI signal rate of each repeat of a capture set.
 
     ``files`` are ordered exposure-major (exposure e, repeat r at index e·repeats + r), as the
-    runner writes them.
+    runner writes them. Only the ROI is decoded (module notes); a repeat whose files differ
+    in size is reported as a problem.
     """
     exposures = np.asarray(exposures_s, dtype=float)
     if len(files) != len(exposures) * repeats:
         return CaptureRate(np.full(repeats, np.nan), (f"expected {len(exposures) * repeats} files, found {len(files)}",), False)
     rates, problems = [], []
     merged = len(exposures) > 1
+    box = _roi_box(settings.roi_fraction)
     for r in range(repeats):
-        images, saturated, gain = [], [], None
+        images, saturated, shapes, gain = [], [], [], None
         try:
             for e in range(len(exposures)):
-                raw = _read(files[e * repeats + r])
+                raw = _read(files[e * repeats + r], box)  # the ROI's super-pixels only
                 images.append(_superpixels(raw.mosaic))
-                saturated.append(_superpixels(raw.saturated.astype(float)) > 0)
+                saturated.append(_saturated_superpixels(raw.saturated))
+                shapes.append(raw.frame_shape)
                 gain = (raw.white_level - float(np.mean(raw.black_levels))) * settings.e_per_dn
         except (RawFormatError, OSError) as exc:
             problems.append(str(exc))
             rates.append(np.nan)
             continue
-        stack = np.stack(images)
-        rows, cols = _roi(stack.shape[1:], settings.roi_fraction)
+        if len(set(shapes)) > 1:  # the same box of differently sized frames is not the same ROI
+            sizes = ", ".join(f"{files[e * repeats + r]} {h}×{w}" for e, (h, w) in enumerate(shapes))
+            problems.append(f"frames of one repeat differ in size: {sizes}")
+            rates.append(np.nan)
+            continue
+        stack, sat_stack = np.stack(images), np.stack(saturated)  # the ROI's super-pixels
         if merged:
-            hdr = merge_hdr(stack[:, rows, cols], exposures, read_noise=settings.read_noise_e, gain=gain,
-                            saturated=np.stack(saturated)[:, rows, cols])
+            hdr = merge_hdr(stack, exposures, read_noise=settings.read_noise_e, gain=gain, saturated=sat_stack)
             # averaging only the pixels that stayed below saturation would bias the ROI low
             if hdr.no_valid.any():
                 problems.append(f"{files[r]}: {int(hdr.no_valid.sum())} ROI pixel(s) saturated in every exposure; "
@@ -129,7 +165,7 @@ def capture_rate(files: Sequence[str | Path], exposures_s: Sequence[float], repe
                 continue
             rates.append(float(hdr.radiance.mean()))
         else:
-            roi, sat = stack[0, rows, cols], np.stack(saturated)[0, rows, cols]
+            roi, sat = stack[0], sat_stack[0]
             if sat.any():
                 problems.append(f"{files[r]}: {int(sat.sum())} ROI pixel(s) saturated; shorten the exposure")
                 rates.append(np.nan)

@@ -20,6 +20,21 @@ make the result exactly the per-colour normalization above, the mosaic handed to
 first rescaled per colour (raw' = black[c] + (raw − black[c]) · (white − min black)/(white − black[c])).
 Demosaiced values are clipped to [0, 1] by LibRaw.
 
+``roi=(row0, row1, col0, col1)`` decodes a box of the visible frame only — the fast path of
+an ROI average (:mod:`processing.captures`): LibRaw still unpacks the whole file (that is
+the decode every reader pays), but the colour indices, black-level subtraction,
+normalization and saturation mask are computed on the box's slice of the uint16 mosaic, and
+no full-frame array is made. The box may start at any row and column: its colours are the
+CFA pattern read from the box's offset (rawpy's ``raw_colors_visible`` is the pattern
+``raw_pattern`` tiled from the top-left corner of the *full* raw image, margins included),
+and the values are those of the full-frame decode at the same pixels, bit for bit.
+
+The normalization is computed in float32 when the levels are integers below 2²⁴ (LibRaw's
+always are): raw − black and white − black are then exact, and the correctly rounded
+float32 quotient equals the float64 quotient rounded to float32 — the quotient a/b of
+integers with b < 2²⁴ is never within a float64 rounding of a float32 rounding midpoint
+without being on it, so the two roundings cannot disagree.
+
 rawpy and cv2 are imported inside the functions that need them: importing
 :mod:`processing` must not pull in camera libraries.
 """
@@ -27,7 +42,9 @@ rawpy and cv2 are imported inside the functions that need them: importing
 from __future__ import annotations
 
 import logging
+import operator
 import os
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -74,6 +91,15 @@ class RawImage:
         ISO speed from EXIF.
     rgb : ndarray (H, W, 3) float32 or None
         Demosaiced, normalized linear image in camera RGB (``demosaic=True`` only).
+    roi : (row0, row1, col0, col1) or None
+        The box of the visible frame that ``mosaic``, ``colors``, ``saturated`` and ``rgb``
+        cover ((0, H, 0, W) for a whole-frame decode; None for an image made by hand,
+        meaning the whole frame).
+    frame_shape : (int, int) or None
+        (height, width) of the file's visible frame.
+
+    With ``read_raw(path, roi=...)`` the arrays are the box's only (H, W above are the box's
+    sides); :func:`roi_mean` takes its box in frame coordinates either way.
     """
 
     path: Path
@@ -88,6 +114,8 @@ class RawImage:
     exposure_s: float | None
     iso: float | None
     rgb: np.ndarray | None = None
+    roi: tuple[int, int, int, int] | None = None
+    frame_shape: tuple[int, int] | None = None
 
     def channel_of(self, letter: str) -> np.ndarray:
         """Mask (H, W) of the pixels whose colour is ``letter`` ("R", "G" or "B"; "G" covers both greens)."""
@@ -97,7 +125,9 @@ class RawImage:
         return np.isin(self.colors, idx)
 
 
-def read_raw(path: str | os.PathLike[str], *, demosaic: bool = False) -> RawImage:
+def read_raw(path: str | os.PathLike[str], *, demosaic: bool = False,
+             roi: tuple[int, int, int, int] | Callable[[int, int], tuple[int, int, int, int]] | None = None
+             ) -> RawImage:
     """Decode a camera raw file into normalized linear values (module notes).
 
     Parameters
@@ -105,7 +135,12 @@ def read_raw(path: str | os.PathLike[str], *, demosaic: bool = False) -> RawImag
     path : path-like
         A raw file LibRaw reads (DNG, CR2, NEF, ARW, …).
     demosaic : bool
-        Also compute the demosaiced linear RGB image (``RawImage.rgb``).
+        Also compute the demosaiced linear RGB image (``RawImage.rgb``; LibRaw demosaics
+        the whole frame, the box of ``roi`` is cut from it).
+    roi : (row0, row1, col0, col1) or callable, optional
+        Decode only this half-open box [row0, row1) × [col0, col1) of the visible frame
+        (module notes); a callable is given the frame's (height, width) and returns the box.
+        The RawImage's arrays then cover the box only (``RawImage.roi``).
 
     Returns
     -------
@@ -118,6 +153,8 @@ def read_raw(path: str | os.PathLike[str], *, demosaic: bool = False) -> RawImag
     RawFormatError
         LibRaw cannot open or unpack the file, or its levels make no sense (white level
         not above every black level); the message names the file.
+    ValueError
+        ``roi`` is empty or not inside the visible frame (the message names the file).
     """
     import rawpy  # deferred: processing must import without camera libraries
 
@@ -126,7 +163,7 @@ def read_raw(path: str | os.PathLike[str], *, demosaic: bool = False) -> RawImag
         raise FileNotFoundError(f"raw file {path}: no such file")
     try:
         with rawpy.imread(str(path)) as raw:
-            return _decode(raw, path, demosaic, rawpy)
+            return _decode(raw, path, demosaic, rawpy, roi)
     except rawpy.LibRawError as exc:
         raise RawFormatError(f"raw file {path}: LibRaw cannot decode it ({type(exc).__name__}: {_message(exc)}); "
                              "expected a camera raw or DNG file") from None
@@ -137,33 +174,70 @@ def _message(exc) -> str:
     return arg.decode(errors="replace") if isinstance(arg, bytes) else str(arg)
 
 
-def _decode(raw, path: Path, demosaic: bool, rawpy) -> RawImage:
-    visible = np.asarray(raw.raw_image_visible)
-    colors = np.asarray(raw.raw_colors_visible).astype(np.uint8)
+def _decode(raw, path: Path, demosaic: bool, rawpy, roi) -> RawImage:
+    visible = raw.raw_image_visible  # a view of LibRaw's buffer; the first access unpacks the file
+    h, w = visible.shape[:2]
+    box = _check_box(roi(h, w) if callable(roi) else roi, h, w, f"read_raw {path}") if roi is not None else (0, h, 0, w)
+    r0, r1, c0, c1 = box
+    pattern = raw.raw_pattern
+    if pattern is not None:
+        pattern = np.asarray(pattern).astype(np.uint8)
+        sizes = raw.sizes
+        at = (r0 + sizes.top_margin, c0 + sizes.left_margin, r1 - r0, c1 - c0)  # in the full raw image
+        colors = _tile(pattern, *at)
+    else:  # not a flat CFA image: rawpy raises its own error here, as it always did
+        colors = np.asarray(raw.raw_colors_visible)[r0:r1, c0:c1].astype(np.uint8)
     black = np.asarray(raw.black_level_per_channel, dtype=float)
     white = int(raw.white_level)
     if black.shape != (4,) or not np.all(white > black):
         raise RawFormatError(f"raw file {path}: white level {white} must exceed every black level {black.tolist()}")
     desc = raw.color_desc.decode(errors="replace") if isinstance(raw.color_desc, bytes) else str(raw.color_desc)
-    pattern = raw.raw_pattern
+    cfa_name = "".join(desc[i] for i in pattern.ravel()) if pattern is not None else ""
+    part = visible[r0:r1, c0:c1]  # uint16, no copy: everything below is the box's size
+    # Integer levels below 2**24 (LibRaw's are integers): raw − black and white − black are
+    # exact in float32 and the one rounding, of the quotient, is the float64 quotient's
+    # rounded to float32, bit for bit (module notes); anything else is computed in float64.
+    ftype = np.float32 if white < 2**24 and np.all(black == np.rint(black)) else np.float64
     if pattern is not None:
-        pattern = np.asarray(pattern).astype(np.uint8)
-        cfa_name = "".join(desc[i] for i in pattern.ravel())
+        pix_black = _tile(black.astype(ftype)[pattern], *at)  # = black[colors], without a gather
     else:
-        cfa_name = ""
-    pix_black = black[colors]
-    mosaic = ((visible - pix_black) / (white - pix_black)).astype(np.float32)
-    saturated = visible >= white
+        pix_black = black.astype(ftype)[colors]
+    mosaic = ((part - pix_black) / (white - pix_black)).astype(np.float32, copy=False)
+    saturated = part >= white
     other = raw.other
     exposure = _float32_value(other.shutter_speed)
     iso = _float32_value(other.iso_speed)
     rgb = None
     if demosaic:  # last: it rewrites LibRaw's buffer, which ``visible`` is a view of
         rgb = _demosaic(raw, black, white, rawpy)
-    log.debug("raw: read %s (%dx%d %s, black %s, white %d, exposure %s s)", path, visible.shape[1],
-              visible.shape[0], cfa_name or "mono", black.tolist(), white, exposure)
+        if box != (0, h, 0, w):
+            rgb = np.ascontiguousarray(rgb[r0:r1, c0:c1])
+    log.debug("raw: read %s (%dx%d %s, box %s, black %s, white %d, exposure %s s)", path, w, h, cfa_name or "mono",
+              box, black.tolist(), white, exposure)
     return RawImage(path=path, mosaic=mosaic, colors=colors, cfa_pattern=pattern, cfa_name=cfa_name, color_desc=desc,
-                    saturated=saturated, black_levels=black, white_level=white, exposure_s=exposure, iso=iso, rgb=rgb)
+                    saturated=saturated, black_levels=black, white_level=white, exposure_s=exposure, iso=iso, rgb=rgb,
+                    roi=box, frame_shape=(h, w))
+
+
+def _check_box(roi, h: int, w: int, where: str) -> tuple[int, int, int, int]:
+    """(row0, row1, col0, col1) as ints, a non-empty box inside h × w."""
+    try:
+        r0, r1, c0, c1 = (operator.index(v) for v in roi)
+    except (TypeError, ValueError):
+        raise ValueError(f"{where}: roi must be four integers (row0, row1, col0, col1), got {roi!r}") from None
+    if not (0 <= r0 < r1 <= h and 0 <= c0 < c1 <= w):
+        raise ValueError(f"{where}: roi (row0, row1, col0, col1) = {(r0, r1, c0, c1)} must be a non-empty box "
+                         f"inside the {h}×{w} visible frame")
+    return r0, r1, c0, c1
+
+
+def _tile(pattern: np.ndarray, row: int, col: int, height: int, width: int) -> np.ndarray:
+    """Colour indices of a height × width box whose top-left pixel is at (row, col) of the
+    full raw image: ``raw_pattern`` repeats from the full image's (0, 0) (rawpy's
+    ``raw_colors``), so the box starts at pattern cell (row mod n, col mod m)."""
+    n, m = pattern.shape
+    start = np.roll(pattern, (-(row % n), -(col % m)), axis=(0, 1))
+    return np.ascontiguousarray(np.tile(start, (-(-height // n), -(-width // m)))[:height, :width])
 
 
 def _float32_value(v) -> float | None:
@@ -219,7 +293,9 @@ def roi_mean(image, roi: tuple[int, int, int, int], *, saturated=None) -> RoiSta
         A decoded raw (averaged per colour R, G, B over its mosaic, both greens together,
         saturated pixels left out) or a normalized linear image.
     roi : (row0, row1, col0, col1)
-        Half-open pixel bounds [row0, row1) × [col0, col1), inside the image.
+        Half-open pixel bounds [row0, row1) × [col0, col1), inside the image; for a RawImage
+        in coordinates of the visible frame, inside the box it was decoded for
+        (``read_raw(path, roi=box)`` then ``roi_mean(image, box)`` is the fast path).
     saturated : array (H, W) bool, optional
         Pixels to leave out of an array image (a RawImage brings its own mask).
 
@@ -228,9 +304,12 @@ def roi_mean(image, roi: tuple[int, int, int, int], *, saturated=None) -> RoiSta
     ValueError
         ROI outside the image or empty, or a channel with no unsaturated pixel in it.
     """
+    box = None  # the part of the frame a RawImage decoded with read_raw(..., roi=...) holds
     if isinstance(image, RawImage):
         data, sat, where = image.mosaic, image.saturated, str(image.path)
         groups = [image.channel_of(ch) for ch in "RGB"] if image.cfa_name else [np.ones(data.shape, bool)]
+        if image.roi is not None and tuple(image.roi) != (0, data.shape[0], 0, data.shape[1]):
+            box = tuple(image.roi)
     else:
         data, where = np.asarray(image, dtype=float), "image"
         if data.ndim not in (2, 3):
@@ -241,7 +320,12 @@ def roi_mean(image, roi: tuple[int, int, int, int], *, saturated=None) -> RoiSta
         groups = None
     r0, r1, c0, c1 = (int(v) for v in roi)
     h, w = data.shape[:2]
-    if not (0 <= r0 < r1 <= h and 0 <= c0 < c1 <= w):
+    if box is not None:
+        r0, r1, c0, c1 = r0 - box[0], r1 - box[0], c0 - box[2], c1 - box[2]
+        if not (0 <= r0 < r1 <= h and 0 <= c0 < c1 <= w):
+            raise ValueError(f"roi_mean {where}: roi (row0, row1, col0, col1) = {tuple(roi)} must be a non-empty box "
+                             f"inside the box {box} this image was decoded for (read_raw(..., roi=...))")
+    elif not (0 <= r0 < r1 <= h and 0 <= c0 < c1 <= w):
         raise ValueError(f"roi_mean {where}: roi (row0, row1, col0, col1) = {tuple(roi)} must be a non-empty box inside {h}×{w}")
     d, s = data[r0:r1, c0:c1], sat[r0:r1, c0:c1]
     if groups is not None:

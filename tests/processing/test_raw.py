@@ -160,6 +160,131 @@ def test_roi_mean_errors():
         roi_mean(np.zeros((3, 4)), (0, 1, 0, 1), saturated=np.ones((3, 4), bool))
 
 
+# ---------------------------------------------------------------- ROI decoding (the fast path)
+
+#: Boxes (row0, row1, col0, col1) at even and odd offsets and sizes: an odd offset starts
+#: the box inside a CFA cell, so its colours (and black levels) are the pattern shifted.
+BOXES = [(0, H, 0, W), (4, 12, 6, 20), (3, 20, 5, 31), (1, 2, 1, 2), (7, 30, 0, 47), (0, 5, 43, 48), (31, 32, 0, W)]
+
+
+def mixed_fraction():
+    """Values across the range, with saturated (at and clipped above white) and dark (below
+    black) pixels spread over every colour."""
+    rng = np.random.default_rng(11)
+    fraction = rng.uniform(0.0, 0.999, (H, W))
+    fraction[rng.random((H, W)) < 0.08] = 1.0
+    fraction[rng.random((H, W)) < 0.04] = 1.4  # clipped to the white level in the file
+    fraction[rng.random((H, W)) < 0.08] = -0.02  # below black
+    return fraction
+
+
+def reference_decode(path, box):
+    """The straightforward computation: the whole visible frame in float64 from rawpy's own
+    per-pixel colours and black levels, normalized, then sliced."""
+    import rawpy
+
+    r0, r1, c0, c1 = box
+    with rawpy.imread(str(path)) as raw:
+        full = raw.raw_image_visible.astype(np.float64)
+        colors = np.asarray(raw.raw_colors_visible).copy()
+        black = np.asarray(raw.black_level_per_channel, dtype=float)
+        white = float(raw.white_level)
+    b = black[colors]
+    mosaic = ((full - b) / (white - b)).astype(np.float32)
+    return mosaic[r0:r1, c0:c1], (full >= white)[r0:r1, c0:c1], colors[r0:r1, c0:c1]
+
+
+@pytest.mark.parametrize("pattern", PATTERNS)
+def test_roi_decode_equals_the_whole_frame_reference(tmp_path, pattern):
+    path, raw, expected = make_dng(tmp_path / "m.dng", pattern, fraction=mixed_fraction())
+    whole = read_raw(path)
+    assert whole.roi == (0, H, 0, W) and whole.frame_shape == (H, W)
+    for box in BOXES:
+        r0, r1, c0, c1 = box
+        img = read_raw(path, roi=box)
+        ref_mosaic, ref_sat, ref_colors = reference_decode(path, box)
+        assert img.roi == box and img.frame_shape == (H, W)
+        assert img.mosaic.shape == img.saturated.shape == img.colors.shape == (r1 - r0, c1 - c0)
+        assert img.mosaic.dtype == np.float32
+        # bit for bit: the same float32 values as the float64 computation rounded once
+        np.testing.assert_array_equal(img.mosaic.view(np.int32), ref_mosaic.view(np.int32))
+        np.testing.assert_array_equal(img.mosaic, whole.mosaic[r0:r1, c0:c1])
+        np.testing.assert_array_equal(img.saturated, ref_sat)
+        np.testing.assert_array_equal(img.colors, ref_colors)
+        np.testing.assert_array_equal(img.colors, whole.colors[r0:r1, c0:c1])
+        # the colours and blacks of an odd offset are the pattern's there, independently of rawpy
+        letters = np.array(list(img.color_desc))[img.colors]
+        np.testing.assert_array_equal(letters, np.array(list(pattern))[position_map()][r0:r1, c0:c1])
+        black_here = np.asarray(BLACK_BY_POSITION)[position_map()][r0:r1, c0:c1]
+        np.testing.assert_array_equal(img.black_levels[img.colors], black_here)
+        np.testing.assert_allclose(img.mosaic, expected[r0:r1, c0:c1], rtol=0, atol=EPS32)
+        assert (img.cfa_name, img.color_desc, img.white_level) == (whole.cfa_name, whole.color_desc, whole.white_level)
+        np.testing.assert_array_equal(img.cfa_pattern, whole.cfa_pattern)
+        np.testing.assert_array_equal(img.black_levels, whole.black_levels)
+    # the mixture is what it claims to be: saturated and dark pixels of every colour
+    for ch in range(4):
+        assert whole.saturated[whole.colors == ch].any() and (whole.mosaic[whole.colors == ch] < 0).any()
+
+
+def test_roi_mean_of_a_roi_decode_equals_the_whole_frames(tmp_path):
+    path, _, _ = make_dng(tmp_path / "m.dng", "GBRG", fraction=mixed_fraction())
+    whole = read_raw(path)
+    for box in [(3, 20, 5, 31), (4, 12, 6, 20), (7, 30, 0, 47)]:
+        img = read_raw(path, roi=box)
+        for roi in (box, (box[0] + 1, box[1] - 2, box[2] + 3, box[3])):  # frame coordinates, inside the box
+            a, b = roi_mean(img, roi), roi_mean(whole, roi)
+            for field in ("mean", "std_error", "count", "saturated"):
+                np.testing.assert_array_equal(getattr(a, field), getattr(b, field))
+            assert a.saturated.sum() > 0  # saturated pixels were left out of both
+    with pytest.raises(ValueError, match=r"m\.dng.*inside the box \(3, 20, 5, 31\)"):
+        roi_mean(read_raw(path, roi=(3, 20, 5, 31)), (2, 20, 5, 31))
+
+
+def test_roi_decode_takes_a_function_of_the_frame_size(tmp_path):
+    path, _, _ = make_dng(tmp_path / "f.dng")
+    seen = []
+
+    def centre(h, w):
+        seen.append((h, w))
+        return h // 4, h - h // 4, w // 4 + 1, w - w // 4
+
+    img = read_raw(path, roi=centre)
+    assert seen == [(H, W)] and img.roi == centre(H, W)
+    np.testing.assert_array_equal(img.mosaic, read_raw(path).mosaic[8:24, 13:36])
+
+
+@pytest.mark.parametrize("box", [(0, H + 1, 0, W), (5, 5, 0, W), (-1, 4, 0, 4), (0, 4, 10, 2), (0, 4, 0)])
+def test_roi_decode_refuses_boxes_outside_the_frame(tmp_path, box):
+    path, _, _ = make_dng(tmp_path / "box.dng")
+    with pytest.raises(ValueError, match=r"box\.dng") as info:
+        read_raw(path, roi=box)
+    assert not isinstance(info.value, RawFormatError) and "\n" not in str(info.value)
+
+
+def test_roi_decode_names_missing_and_corrupt_files(tmp_path):
+    box = (2, 10, 3, 9)
+    with pytest.raises(FileNotFoundError, match="nothing.dng"):
+        read_raw(tmp_path / "nothing.dng", roi=box)
+    junk = tmp_path / "junk.dng"
+    junk.write_bytes(b"not a raw file at all" * 10)
+    with pytest.raises(RawFormatError, match=r"junk\.dng.*LibRaw cannot decode"):
+        read_raw(junk, roi=box)
+    path, _, _ = make_dng(tmp_path / "whole.dng")
+    cut = tmp_path / "cut.dng"
+    cut.write_bytes(path.read_bytes()[: len(path.read_bytes()) // 2])
+    with pytest.raises(RawFormatError, match=r"cut\.dng") as info:
+        read_raw(cut, roi=box)
+    assert "\n" not in str(info.value)
+
+
+def test_roi_decode_with_demosaic_cuts_the_box_from_the_whole_image(tmp_path):
+    path, _, _ = make_dng(tmp_path / "d.dng", "GBRG")
+    whole = read_raw(path, demosaic=True)
+    img = read_raw(path, demosaic=True, roi=(3, 20, 5, 31))
+    np.testing.assert_array_equal(img.rgb, whole.rgb[3:20, 5:31])
+    np.testing.assert_array_equal(img.mosaic, whole.mosaic[3:20, 5:31])  # read before LibRaw rewrote its buffer
+
+
 # ---------------------------------------------------------------- HDR merge
 
 GAIN_E = 20000.0  # electrons between black and white
