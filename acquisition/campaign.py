@@ -25,7 +25,15 @@ dark_every = 50                   # samples between dark measurements (light off
 white_every_s = 1800              # hardware seconds between white references; 0 = none
 white_reflectance = 0.99          # Spectralon
 white_config_deg = [0.0, 0.0, 180.0, 45.0]   # (φi, θi, φo, θo) of the white measurement
+white_mode = "changer"            # how the white standard gets into the beam (see below)
 ```
+
+``white_mode`` (with ``white_every_s`` > 0): ``"changer"`` — the rig's sample changer
+(``[axes.sample_changer]`` and ``[changer]`` in the rig) turns the standard into the beam for
+each white reference and the sample back after; ``"swap"`` — the simulated world swaps its
+sample for a white Lambertian (simulated benches only; their default). A real bench needs a
+mode: without one ``gonio run`` refuses to start. (``"operator"`` and ``"calibration"`` are
+planned, not yet built.)
 
 Validated on load: errors name the file, the key and what was expected; unknown keys are
 errors; contradictions (a resolution *and* explicit lists, a zenith beyond 90°) too.
@@ -40,6 +48,10 @@ from pathlib import Path
 from typing import Any, Mapping
 
 from drivers.config import Table, load_toml
+
+
+#: How a white standard gets into the beam (``[reference] white_mode``; acquisition.white).
+WHITE_MODES = ("changer", "swap")
 
 
 @dataclass(frozen=True)
@@ -78,6 +90,7 @@ class Campaign:
     white_every_s: float = 0.0
     white_reflectance: float = 0.99
     white_config_deg: tuple[float, float, float, float] = (0.0, 0.0, 180.0, 45.0)
+    white_mode: str | None = None
     path: str = "<campaign>"
     #: The file's exact text: a changed campaign file is a different campaign.
     text: str = ""
@@ -164,7 +177,7 @@ def parse_campaign(data: Mapping[str, Any], path: str | Path = "<campaign>", tex
         cap.finish()
 
     ref = doc.table("reference", None)
-    dark_every, white_every, rho, white_cfg = 0, 0.0, 0.99, (0.0, 0.0, 180.0, 45.0)
+    dark_every, white_every, rho, white_cfg, white_mode = 0, 0.0, 0.99, (0.0, 0.0, 180.0, 45.0), None
     if ref is not None:
         dark_every = ref.get("dark_every", int, 0, check=lambda v: None if v >= 0 else "must be >= 0 (0 = no darks)")
         white_every = ref.get("white_every_s", float, 0.0, check=lambda v: None if v >= 0 else "must be >= 0 (0 = no white references)")
@@ -175,7 +188,8 @@ def parse_campaign(data: Mapping[str, Any], path: str | Path = "<campaign>", tex
         if not (0 <= cfg[1] <= 90 and 0 <= cfg[3] <= 90):
             raise ref.error("white_config_deg", f"zenith angles must lie in [0, 90] deg; got {cfg!r}")
         white_cfg = tuple(float(v) for v in cfg)
+        white_mode = ref.get("white_mode", str, None, choices=WHITE_MODES)
         ref.finish()
     doc.finish()
     return Campaign(name, sample, seed, grid, isotropic, reciprocal, exposures, repeats, dark_every,
-                    white_every, rho, white_cfg, str(path), text)
+                    white_every, rho, white_cfg, white_mode, str(path), text)

@@ -119,6 +119,9 @@ class Runner:
         self._camera = bench.detector is not None and not hasattr(bench.detector, "read")
         from .planner import takes_darks
 
+        from .white import white_strategy
+
+        self.white = white_strategy(self.campaign, plan.rig, bench, MOVE_TIMEOUT_S)
         self._darks = takes_darks(self.campaign, plan.rig)
         if self.campaign.dark_every and not self._darks:
             log.info("dark references skipped: the detector declares itself dark-corrected")
@@ -138,6 +141,8 @@ class Runner:
         if world is None or last is None:
             return
         world.joints.update(last.joints)
+        if world.changer is not None:  # every committed step leaves the sample in the beam
+            world.joints[world.changer.axis] = world.changer.sample_deg
         world.clock.advance(last.t_end_s - world.clock.now())
         world.light_on = True
         world.light_on_since_s = last.device_state.get("light_on_since_s", world.light_on_since_s)
@@ -199,16 +204,18 @@ class Runner:
             from drivers.kinematics import solve_joints
 
             joints, _ = solve_joints(self.plan.rig.kinematics, *c.white_config_deg, self.plan.rig.limits)
-            targets = {k: float(v) for k, v in joints.items()}
+            targets = self.white.targets({k: float(v) for k, v in joints.items()})
             config = c.white_config_deg
         elif step.kind == "sample":
             targets, config = self.plan.targets(step.ordinal), self.plan.configuration(step.ordinal)
         else:
             targets, config = None, (None, None, None, None)
         world = bench.world
-        if world is not None and step.kind == "white":
-            world.sample, saved = world.reference_sample(c.white_reflectance, step.ordinal), world.sample
-        try:
+        if step.kind == "white":
+            with self.white.standard_in_beam(bench, step.ordinal):
+                positions = bench.axes.move(targets, MOVE_TIMEOUT_S)
+                readings, files = self._capture(seq)
+        else:
             positions = bench.axes.move(targets, MOVE_TIMEOUT_S) if targets else bench.axes.positions_deg()
             if step.kind == "dark":
                 bench.light.off()
@@ -218,9 +225,6 @@ class Runner:
                     bench.light.on()
             else:
                 readings, files = self._capture(seq)
-        finally:
-            if world is not None and step.kind == "white":
-                world.sample = saved
         state = {}
         if world is not None:
             state = {"light_on_since_s": world.light_on_since_s, "moves": world.moves}
@@ -252,6 +256,7 @@ class Runner:
                 self.bench.light.on(10.0)
             except DeviceError as exc:
                 raise RunFault(f"the light cannot be switched on ({exc}); nothing was measured") from exc
+        self.white.prepare(self.bench)
         run_id = self.journal.start_run(self.software_version)
         taken, total, t0 = 0, len(self.plan), time.monotonic()
         status, message = "complete", ""

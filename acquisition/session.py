@@ -170,6 +170,9 @@ def run_campaign(campaign: Campaign, rig: RigConfig, folder: str | Path, *, simu
     Raises :class:`~acquisition.runner.RunInterrupted` or :class:`~acquisition.runner.RunFault`
     with a resumable journal.
     """
+    from .white import check_white_mode
+
+    check_white_mode(campaign, rig, simulate)  # refused before anything is written
     plan = plan or make_plan(campaign, rig)
     journal, plan = open_folder(folder, campaign, rig, plan, new_run=new_run, simulate=simulate)
     with journal, open_bench(rig, simulate=simulate, clock=clock) as bench:

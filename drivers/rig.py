@@ -20,6 +20,21 @@ max_acceleration_deg_s2 = 120.0
 # optional: gear_ratio = 1.0, zero_offset_deg = 0.0, tolerance_deg = 0.2, park_deg = 0.0,
 #           on_close = "torque-off" | "park"
 
+[axes.sample_changer]           # optional: a sample changer, the white standard beside the sample
+bus = "main"                    # (an axis like the others; the campaign's reference.white_mode =
+id = 5                          #  "changer" moves it to white_deg for each white reference)
+model = "XL430-W250"
+min_deg = 0.0
+max_deg = 180.0
+max_velocity_deg_s = 90.0
+max_acceleration_deg_s2 = 180.0
+
+[changer]                       # required with [axes.sample_changer], and only with it
+sample_deg = 0.0                # the sample in the beam (inside the axis's limits)
+white_deg = 90.0                # the white standard in the beam (apart from sample_deg by more
+                                # than twice the axis's tolerance)
+white_reflectance = 0.99        # the standard's reflectance, for simulated and emulated benches
+
 [detector]
 driver = "keithley6485"         # newport1830c | opencv | raw-tether
 port = "/dev/ttyUSB1"
@@ -46,7 +61,9 @@ from .config import REQUIRED, ConfigError, Table, load_toml, positive
 from .rig_geometry import KINEMATICS_JOINTS as KINEMATICS_AXES
 from .rig_geometry import CollisionRule, Geometry
 
-AXIS_NAMES = ("light_azimuth", "light_zenith", "detector_azimuth", "detector_zenith", "sample_rotation")
+AXIS_NAMES = ("light_azimuth", "light_zenith", "detector_azimuth", "detector_zenith", "sample_rotation", "sample_changer")
+#: The sample changer's axis: not a joint of the kinematics; its positions are in ``[changer]``.
+CHANGER_AXIS = "sample_changer"
 
 #: Baud rates a Dynamixel X-series servo can be set to (its Baud Rate register's values).
 DYNAMIXEL_BAUDRATES = (9600, 57600, 115200, 1000000, 2000000, 3000000, 4000000, 4500000)
@@ -105,6 +122,16 @@ class DeviceConfig:
 
 
 @dataclass(frozen=True)
+class ChangerConfig:
+    """A sample changer (``[changer]``): the ``sample_changer`` axis's two positions [deg]."""
+
+    sample_deg: float
+    white_deg: float
+    white_reflectance: float = 0.99
+    axis: str = CHANGER_AXIS
+
+
+@dataclass(frozen=True)
 class RigConfig:
     """A whole bench, as read from a rig file."""
 
@@ -119,6 +146,7 @@ class RigConfig:
     #: The raw ``[sample]`` table (validated by the simulator, which knows the models).
     sample: Mapping[str, Any] | None = None
     path: str = "<rig>"
+    changer: ChangerConfig | None = None
 
     @property
     def limits(self) -> dict[str, tuple[float, float]]:
@@ -192,7 +220,7 @@ def parse_rig(data: Mapping[str, Any], path: str | Path = "<rig>") -> RigConfig:
     missing = [a for a in needed if a not in axes]
     if missing:
         raise ConfigError(path, "axes", f"kinematics {kinematics!r} needs [axes.{missing[0]}] (needs {', '.join(needed)})")
-    extra = [a for a in axes if a not in needed]
+    extra = [a for a in axes if a not in needed and a != CHANGER_AXIS]
     if extra:
         raise ConfigError(path, f"axes.{extra[0]}", f"is not a joint of kinematics {kinematics!r} (joints: {', '.join(needed)})")
     ids: dict[tuple[str, int], str] = {}
@@ -201,6 +229,7 @@ def parse_rig(data: Mapping[str, Any], path: str | Path = "<rig>") -> RigConfig:
         if other != cfg.name:
             raise ConfigError(path, f"axes.{cfg.name}.id", f"{cfg.id} is already used by axes.{other} on bus {cfg.bus!r}")
 
+    changer = _changer(doc, axes)
     detector = _device(doc, "detector", DETECTOR_DRIVERS)
     light = _device(doc, "light", LIGHT_DRIVERS)
     geometry = _geometry(doc, needed)
@@ -212,7 +241,31 @@ def parse_rig(data: Mapping[str, Any], path: str | Path = "<rig>") -> RigConfig:
     sample = doc.table("sample", None)
     sample = dict(sample.data) if sample is not None else None
     doc.finish()
-    return RigConfig(name, kinematics, buses, axes, detector, light, geometry, settle_s, sample, str(path))
+    return RigConfig(name, kinematics, buses, axes, detector, light, geometry, settle_s, sample, str(path), changer)
+
+
+def _changer(doc: Table, axes: Mapping[str, AxisConfig]) -> ChangerConfig | None:
+    t = doc.table("changer", None)
+    axis = axes.get(CHANGER_AXIS)
+    if t is None:
+        if axis is not None:
+            raise ConfigError(doc.path, f"axes.{CHANGER_AXIS}", "needs a [changer] table with sample_deg and white_deg")
+        return None
+    if axis is None:
+        raise ConfigError(doc.path, "changer", f"needs an [axes.{CHANGER_AXIS}] to move the changer")
+
+    def inside(v):
+        return None if axis.min_deg <= v <= axis.max_deg else \
+            f"must lie inside the limits of axes.{CHANGER_AXIS} [{axis.min_deg:g}, {axis.max_deg:g}] deg"
+
+    sample_deg = t.get("sample_deg", float, check=inside)
+    white_deg = t.get("white_deg", float, check=inside)
+    if abs(white_deg - sample_deg) <= 2 * axis.tolerance_deg:
+        raise t.error("white_deg", f"{white_deg:g} deg is not apart from sample_deg {sample_deg:g} deg "
+                                   f"(needs more than twice the axis's tolerance, {2 * axis.tolerance_deg:g} deg)")
+    rho = t.get("white_reflectance", float, 0.99, check=lambda v: None if 0 < v <= 1 else "must lie in (0, 1]")
+    t.finish()
+    return ChangerConfig(sample_deg, white_deg, rho)
 
 
 def _geometry(doc: Table, joints: tuple[str, ...]) -> Geometry:
@@ -319,6 +372,10 @@ def dump_rig(rig: RigConfig) -> str:
     for rule in g.collisions:
         lines += ["", "[[geometry.collision]]", f"name = {_toml(rule.name)}"]
         lines += [f"{j} = {_toml(list(r))}" for j, r in rule.ranges.items()]
+    if rig.changer is not None:
+        c = rig.changer
+        lines += ["", "[changer]", f"sample_deg = {_toml(c.sample_deg)}", f"white_deg = {_toml(c.white_deg)}",
+                  f"white_reflectance = {_toml(c.white_reflectance)}"]
     if rig.sample is not None:
         lines += ["", "[sample]"] + [f"{k} = {_toml(v)}" for k, v in rig.sample.items()]
     return "\n".join(lines) + "\n"

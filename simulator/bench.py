@@ -41,7 +41,7 @@ def lamp_model(rig: RigConfig) -> LampModel:
 
 def simulated_world(rig: RigConfig, clock: VirtualClock | None = None) -> World:
     sample = sample_from_table(rig.sample, rig.path)
-    return World(rig.kinematics, rig.axes, rig.geometry, sample, clock or VirtualClock(), lamp_model(rig), rig.settle_s)
+    return World(rig.kinematics, rig.axes, rig.geometry, sample, clock or VirtualClock(), lamp_model(rig), rig.settle_s, rig.changer)
 
 
 class _WorldModel:

@@ -49,8 +49,12 @@ class World:
     """The simulated bench's physical state, shared by its simulated devices."""
 
     def __init__(self, kinematics: str, axes: Mapping[str, AxisConfig], geometry: Geometry, sample: Sample,
-                 clock: VirtualClock | None = None, lamp: LampModel = LampModel(), settle_s: float = 0.0):
+                 clock: VirtualClock | None = None, lamp: LampModel = LampModel(), settle_s: float = 0.0,
+                 changer=None):
         self.kinematics = kinematics
+        #: A sample changer (drivers.rig.ChangerConfig) or None: with its axis at the white
+        #: position the optics see the white standard, else the sample.
+        self.changer = changer
         self.axes = dict(axes)
         self.geometry = geometry
         self.sample = sample
@@ -68,12 +72,24 @@ class World:
         self.light_on_since_s = self.clock.now()
         self.moves = 0  # changes of configuration, for the photocell's noise index
 
+    @property
+    def sample(self) -> Sample:
+        """What the optics see: the sample, or the changer's white standard in its place."""
+        c = self.changer
+        if c is not None and abs(self.joints[c.axis] - c.white_deg) < abs(self.joints[c.axis] - c.sample_deg):
+            return self.reference_sample(c.white_reflectance, self.moves)
+        return self._sample
+
+    @sample.setter
+    def sample(self, sample: Sample) -> None:
+        self._sample = sample
+
     def reference_sample(self, reflectance: float, ordinal: int = 0) -> Sample:
         """A white reference (a Lambertian of the given reflectance, e.g. Spectralon) to put
         in the sample's place; each reference measurement gets its own noise."""
         from processing.models import Lambert
 
-        return Sample(Lambert(reflectance), self.sample.seed + 1_000_003 * (ordinal + 1), f"white reference {reflectance:g}")
+        return Sample(Lambert(reflectance), self._sample.seed + 1_000_003 * (ordinal + 1), f"white reference {reflectance:g}")
 
     def physical_joints_deg(self) -> dict[str, float]:
         """Where the joints physically stand [deg] (see ``true_zero_offset_deg``)."""

@@ -108,8 +108,11 @@ def test_readme_dry_run_then_the_real_run_into_the_same_folder(tmp_path, capsys)
     from acquisition.cli import main
     from drivers.rig import dump_rig
 
-    rig = parse_rig(tomllib.loads(RIG + GEOMETRY.replace('model = "Lambert"\nalbedo = [0.2, 0.5, 0.8]', 'model = "Lambert"\nalbedo = 0.8')), "rig.toml")
-    text = CAMPAIGN.replace("resolution = 3", "resolution = 2") + "white_every_s = 600\nwhite_config_deg = [0.0, 10.0, 90.0, 30.0]\n"
+    from .test_white_reference import CHANGER
+
+    rig = parse_rig(tomllib.loads(RIG + CHANGER + GEOMETRY.replace('model = "Lambert"\nalbedo = [0.2, 0.5, 0.8]', 'model = "Lambert"\nalbedo = 0.8')), "rig.toml")
+    text = CAMPAIGN.replace("resolution = 3", "resolution = 2") + \
+        'white_every_s = 600\nwhite_config_deg = [0.0, 10.0, 90.0, 30.0]\nwhite_mode = "changer"\n'
     campaign_file = tmp_path / "paint.toml"
     campaign_file.write_text(text)
     out = tmp_path / "runs" / "paint"

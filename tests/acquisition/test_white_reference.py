@@ -1,0 +1,196 @@
+"""White references on real benches: through the real drivers on the wire-level emulated
+bench (a Dynamixel bus with a sample changer servo, a Keithley 6485, a serial shutter), then
+processing, against the analytic truth of the photocell (the aperture integral)."""
+
+import tomllib
+
+import numpy as np
+import pytest
+
+from acquisition.campaign import parse_campaign
+from acquisition.journal import Journal
+from acquisition.reduce import load_samples
+from acquisition.session import run_campaign
+from drivers.config import ConfigError
+from drivers.kinematics import directions
+from drivers.rig import dump_rig, parse_rig
+from simulator.bench import simulated_world
+from simulator.clock import VirtualClock
+from simulator.emulators.bench import EmulatedBench
+from simulator.photocell import aperture_integral
+
+from ..drivers.rig_examples import GEOMETRY, RIG
+
+CHANGER = """
+[axes.sample_changer]
+bus = "main"
+id = 5
+model = "XL430-W250"
+min_deg = 0.0
+max_deg = 180.0
+max_velocity_deg_s = 90.0
+max_acceleration_deg_s2 = 180.0
+tolerance_deg = 0.2
+
+[changer]
+sample_deg = 0.0
+white_deg = 90.0
+white_reflectance = 0.99
+"""
+
+CAMPAIGN = """
+[campaign]
+name = "white"
+[grid]
+resolution = 3
+max_zenith_deg = 70.0
+[symmetry]
+isotropic = true
+reciprocal = true
+[capture]
+exposures_s = [0.02]
+repeats = 2
+[reference]
+dark_every = 5
+white_every_s = 30
+white_reflectance = 0.99
+white_config_deg = [0.0, 10.0, 90.0, 30.0]
+"""
+
+LAMBERT = 'model = "Lambert"\nalbedo = 0.3\nseed = 3\n'
+GLOSSY = 'model = "CookTorrance"\nkd = 0.3\nks = 0.5\nroughness = 0.3\nior = 1.5\nseed = 4\n'
+
+
+def rig(sample: str, changer: bool = True):
+    geometry = GEOMETRY.split("[sample]")[0] + "[sample]\n" + sample
+    return parse_rig(tomllib.loads(RIG + (CHANGER if changer else "") + geometry), "rig.toml")
+
+
+def campaign(extra: str = ""):
+    text = CAMPAIGN + extra
+    return parse_campaign(tomllib.loads(text), "c.toml", text)
+
+
+def truth(r, s):
+    model = simulated_world(r).sample.model
+    g = r.geometry
+    return aperture_integral(model, directions(s.phi_i, s.theta_i), directions(s.phi_o, s.theta_o),
+                             g.detector_half_angle_rad) / g.detector_solid_angle_sr
+
+
+def run_emulated(r, c, folder, **kwargs):
+    clock = VirtualClock()
+    with EmulatedBench(r, clock=clock) as bench:
+        result = run_campaign(c, bench.rig, folder, clock=clock, **kwargs)
+        parked = bench.joints_deg()
+    return result, parked
+
+
+@pytest.mark.parametrize("sample", [LAMBERT, GLOSSY], ids=["lambert-0.3", "cook-torrance"])
+def test_changer_white_gives_absolute_brdf_through_the_real_drivers(sample, tmp_path):
+    r = rig(sample)
+    result, parked = run_emulated(r, campaign('white_mode = "changer"\n'), tmp_path / "run")
+    assert result.samples_done == result.samples_planned > 5
+    with Journal.open(tmp_path / "run") as j:
+        whites = list(j.rows("white"))
+    assert len(whites) >= 2
+    for w in whites:  # the changer stood at its white position for every white
+        assert abs(w.joints["sample_changer"] - 90.0) <= 0.2
+    assert abs(parked["sample_changer"] - 0.0) <= 0.2  # parked with the sample in the beam
+    s = load_samples(tmp_path / "run")
+    assert np.all(s.brdf.valid)
+    ratio = s.brdf.f_r / truth(r, s)
+    assert np.max(np.abs(ratio - 1)) < 0.03, ratio
+    if sample == LAMBERT:
+        assert abs(np.mean(s.brdf.f_r) * np.pi - 0.3) < 0.03 * 0.3
+
+
+def test_changer_run_resumes_after_a_fault_mid_white(tmp_path):
+    """A meter that goes silent while the standard is in the beam: the run stops, the
+    changer turns the sample back; after repair the run resumes and processes as if whole."""
+    from acquisition.runner import RunFault
+
+    r = rig(LAMBERT)
+    c = campaign('white_mode = "changer"\n')
+    clock = VirtualClock()
+    with EmulatedBench(r, clock=clock) as bench:
+        state = {"whites": 0, "white": False}
+        original = bench.detector.reading_source
+
+        def reading(now_s):
+            white = bench.joints_deg()["sample_changer"] > 45.0
+            if white and not state["white"]:
+                state["whites"] += 1
+                if state["whites"] == 2:  # the second white: the meter goes silent
+                    bench.detector.drop_next_reply(1000)
+            state["white"] = white
+            return original(now_s)
+
+        bench.detector.reading_source = reading
+        with pytest.raises(RunFault):
+            run_campaign(c, bench.rig, tmp_path / "run", clock=clock, retries=0)
+        assert abs(bench.joints_deg()["sample_changer"] - 0.0) <= 0.2  # the sample is back (park = 0)
+        bench.detector.clear_faults()
+        with Journal.open(tmp_path / "run") as j:
+            assert j.count("white") == 1 and j.runs()[-1]["status"] == "fault"
+        result = run_campaign(c, bench.rig, tmp_path / "run", clock=clock)
+        assert result.samples_done == result.samples_planned
+    with Journal.open(tmp_path / "run") as j:
+        assert j.count("white") >= 2
+    s = load_samples(tmp_path / "run")
+    assert np.max(np.abs(s.brdf.f_r * np.pi / 0.3 - 1)) < 0.03
+
+
+def test_a_real_bench_without_a_white_mode_refuses_to_start(tmp_path):
+    r = rig(LAMBERT)
+    with EmulatedBench(r, clock=VirtualClock()) as bench:
+        with pytest.raises(ValueError, match=r'white_mode.*"changer".*"operator".*"calibration"') as exc:
+            run_campaign(campaign(), bench.rig, tmp_path / "run")
+    assert "\n" not in str(exc.value)
+    assert not (tmp_path / "run").exists()  # nothing written
+
+
+def test_changer_mode_needs_a_changer_in_the_rig(tmp_path):
+    r = rig(LAMBERT, changer=False)
+    with EmulatedBench(r, clock=VirtualClock()) as bench:
+        with pytest.raises(ValueError, match=r"sample changer.*\[axes.sample_changer\]"):
+            run_campaign(campaign('white_mode = "changer"\n'), bench.rig, tmp_path / "run")
+
+
+def test_the_simulated_bench_keeps_its_swap_by_default(tmp_path):
+    r = rig(LAMBERT, changer=False)
+    run_campaign(campaign(), r, tmp_path / "run", simulate=True)
+    s = load_samples(tmp_path / "run")
+    assert np.max(np.abs(s.brdf.f_r * np.pi / 0.3 - 1)) < 0.03
+
+
+def test_the_simulated_bench_models_the_changer(tmp_path):
+    r = rig(LAMBERT)
+    c = campaign('white_mode = "changer"\n')
+    run_campaign(c, r, tmp_path / "run", simulate=True)
+    s = load_samples(tmp_path / "run")
+    assert np.max(np.abs(s.brdf.f_r * np.pi / 0.3 - 1)) < 0.03
+    with Journal.open(tmp_path / "run") as j:
+        assert all(abs(w.joints["sample_changer"] - 90.0) <= 0.2 for w in j.rows("white"))
+
+
+@pytest.mark.parametrize("changer, message", [
+    ("", "axes.sample_changer: needs a [changer] table"),
+    ("[changer]\nsample_deg = 0.0\nwhite_deg = 200.0\n", "changer.white_deg: must lie inside the limits"),
+    ("[changer]\nsample_deg = 0.0\nwhite_deg = 0.3\n", "changer.white_deg: 0.3 deg is not apart"),
+    ("[changer]\nsample_deg = 0.0\nwhite_deg = 90.0\nspeed = 3\n", "changer.speed"),
+])
+def test_the_changer_is_validated_on_load(changer, message):
+    axis = CHANGER.split("[changer]")[0]
+    with pytest.raises(ConfigError, match=message.replace("[", r"\[").replace(".", r"\.")):
+        parse_rig(tomllib.loads(RIG + axis + changer + GEOMETRY), "rig.toml")
+
+
+def test_a_changer_without_its_axis_is_refused():
+    with pytest.raises(ConfigError, match=r"changer: needs an \[axes.sample_changer\]"):
+        parse_rig(tomllib.loads(RIG + "[changer]\nsample_deg = 0.0\nwhite_deg = 90.0\n" + GEOMETRY), "rig.toml")
+
+
+def test_the_changer_round_trips_through_the_rig_file():
+    r = rig(LAMBERT)
+    assert parse_rig(tomllib.loads(dump_rig(r)), "rig.toml") == r
