@@ -12,6 +12,13 @@ Stages (each skipped when its inputs and settings are unchanged since the last r
 4. fits: modified Phong and Cook–Torrance parameters under the Ngan et al. metric
    (``fits.json``);
 5. report: ``report.md`` with figures in ``figures/`` (:mod:`acquisition.report_cli`).
+
+Calibrations: by default those in force at run time (the ids the journal records with every
+row, ``gonio run --calibration``), found by id in ``DIR/calibrations/`` (where ``gonio run``
+keeps a copy), then in the ``calibrations/`` folder beside DIR and in the working directory;
+``--camera``, ``--pose``, ``--white``, ``--drift``, ``--dark``, ``--linearity`` override one
+kind, ``--no-run-calibrations`` ignores them all. Products are reused when the journal and
+the calibration files' contents (not their paths) are unchanged.
 """
 
 from __future__ import annotations
@@ -46,6 +53,7 @@ class ProcessSettings:
     pixels: bool = False  # camera campaigns: every super-pixel a sample (else the central ROI)
     stride: int = 4  # with pixels: every stride-th super-pixel in each direction
     camera_file: str | None = None  # with pixels: the camera calibration (intrinsics)
+    pose_file: str | None = None  # with pixels: the sample's pose calibration (else the nominal pose)
     white_file: str | None = None  # a white calibration (constant or BRF table)
     drift_file: str | None = None  # a lamp-drift calibration (instead of interpolating the whites)
     dark_file: str | None = None  # camera: dark calibration (read noise)
@@ -53,10 +61,14 @@ class ProcessSettings:
     #: A fully filled matrix larger than this factorizes out of core (dask.array's
     #: randomized SVD); default: a quarter of the machine's memory.
     memory_limit_bytes: int | None = None
+    #: Use the calibrations in force at run time (the journal's ids) for the kinds not given.
+    run_calibrations: bool = True
 
     def __post_init__(self):
         if self.stride < 1:
             raise ValueError(f"--stride {self.stride}: must be >= 1")
+        if not self.pixels and (self.camera_file or self.pose_file):
+            raise ValueError("--camera and --pose apply to per-pixel processing (--pixels)")
         if self.pixels and (self.white_file or self.drift_file or self.dark_file or self.linearity_file):
             raise ValueError("--white, --drift, --dark and --linearity apply to the ROI reduction; "
                              "per-pixel processing (--pixels) does not take them yet")
@@ -66,6 +78,94 @@ class ProcessSettings:
             raise ValueError(f"--terms {self.terms}: need at least one texture pair")
         if self.target_error is not None and not 0 < self.target_error < 1:
             raise ValueError(f"--target-error {self.target_error}: expected a relative error in (0, 1)")
+
+
+#: Calibration kinds processing applies -> the setting (and ``gonio process`` flag) that names one.
+CALIBRATION_SETTINGS = {"camera": "camera_file", "pose": "pose_file", "white": "white_file", "drift": "drift_file",
+                        "dark": "dark_file", "linearity": "linearity_file"}
+_PIXEL_KINDS = ("camera", "pose")
+
+
+def calibration_search_path(folder: Path) -> list[Path]:
+    """Where the calibrations in force at run time are looked for, in order."""
+    from calibration.files import calibrations_folder
+
+    out = []
+    for p in (calibrations_folder(folder), calibrations_folder(folder.resolve().parent), calibrations_folder(Path.cwd())):
+        if p.resolve() not in [q.resolve() for q in out]:
+            out.append(p)
+    return out
+
+
+def find_calibration(cal_id: str, folders: list[Path]) -> Path | None:
+    """The file of calibration ``cal_id`` in ``folders``: ``<id>.toml``, else any ``*.toml``
+    whose header says that id."""
+    import tomllib
+
+    for f in folders:
+        if (f / f"{cal_id}.toml").is_file():
+            return f / f"{cal_id}.toml"
+    for f in folders:
+        for path in sorted(f.glob("*.toml")) if f.is_dir() else ():
+            try:
+                if tomllib.loads(path.read_text(encoding="utf-8")).get("calibration", {}).get("id") == cal_id:
+                    return path
+            except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError):
+                continue
+    return None
+
+
+def resolve_calibrations(folder: Path, settings: ProcessSettings) -> ProcessSettings:
+    """``settings`` with the calibrations in force at run time filled in for the kinds that
+    apply (camera and pose with ``pixels``, the radiometric ones without) and were not given."""
+    from dataclasses import replace
+
+    if not settings.run_calibrations:
+        return settings
+    with Journal.open(folder) as j:
+        ids = sorted({i for r in j.rows() for i in r.calibration_ids})
+    by_kind: dict[str, list[str]] = {}
+    for cal_id in ids:
+        by_kind.setdefault(cal_id.split("-", 1)[0], []).append(cal_id)
+    found = {}
+    folders = calibration_search_path(folder)
+    for kind, kind_ids in by_kind.items():
+        name = CALIBRATION_SETTINGS.get(kind)
+        flag = f"--{kind}"
+        if name is None or getattr(settings, name):
+            continue  # not one processing applies (e.g. zero offsets: in the rig already), or overridden
+        if (kind in _PIXEL_KINDS) != settings.pixels:
+            if kind not in _PIXEL_KINDS:
+                log.info("%s calibration %s (in force at run time) not applied: per-pixel processing does not take "
+                         "radiometric calibrations yet", kind, kind_ids[0])
+            continue
+        if len(kind_ids) > 1:
+            raise ValueError(f"{folder}: rows were measured under {len(kind_ids)} {kind} calibrations "
+                             f"({', '.join(kind_ids)}); give {flag} CAL.toml")
+        path = find_calibration(kind_ids[0], folders)
+        if path is None:
+            raise ValueError(f"{folder}: {kind} calibration {kind_ids[0]} (in force at run time) not found in "
+                             f"{', '.join(str(f) for f in folders)}; give {flag} CAL.toml (or --no-run-calibrations)")
+        log.info("%s calibration %s (in force at run time): %s", kind, kind_ids[0], path)
+        found[name] = str(path)
+    return replace(settings, **found) if found else settings
+
+
+def _file_digest(path: str) -> str:
+    try:
+        return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+    except OSError as exc:
+        raise ValueError(f"{path}: cannot read the calibration ({exc.strerror or exc})") from None
+
+
+def reuse_key(folder: Path, settings: ProcessSettings) -> str:
+    """What the products depend on: the journal's contents, the settings, and the calibration
+    files by content (the same file moved elsewhere is the same calibration; an edited one is not)."""
+    values = dict(settings.__dict__)
+    for name in CALIBRATION_SETTINGS.values():
+        if values[name]:
+            values[name] = "sha256:" + _file_digest(values[name])
+    return hashlib.sha256(json.dumps([_journal_digest(folder), values], sort_keys=True).encode()).hexdigest()
 
 
 def _journal_digest(folder: Path) -> str:
@@ -88,9 +188,10 @@ def process_folder(folder: str | Path, settings: ProcessSettings = ProcessSettin
     products.mkdir(exist_ok=True)
     manifest_path = products / "manifest.json"
     old = json.loads(manifest_path.read_text()) if manifest_path.exists() else {}
-    key = hashlib.sha256(json.dumps([_journal_digest(folder), settings.__dict__], sort_keys=True).encode()).hexdigest()
+    settings = resolve_calibrations(folder, settings)
+    key = reuse_key(folder, settings)
     if old.get("key") == key and all((products / f).exists() for f in old.get("files", [])):
-        log.info("products are up to date (same journal and settings): nothing to do")
+        log.info("products are up to date (same journal, settings and calibrations): nothing to do")
         return old["summary"]
 
     t0 = time.perf_counter()
@@ -209,7 +310,12 @@ def _pixel_samples(folder: Path, settings: ProcessSettings, scheduler) -> Campai
         from calibration.camera import load_camera
 
         camera = load_camera(settings.camera_file)
-    p = load_pixel_samples(folder, stride=settings.stride, camera=camera, scheduler=scheduler)
+    pose = None
+    if settings.pose_file:
+        from calibration.pose import load_pose
+
+        pose = load_pose(settings.pose_file)
+    p = load_pixel_samples(folder, stride=settings.stride, camera=camera, pose=pose, scheduler=scheduler)
     with Journal.open(folder) as j:
         meta = j.meta()
     sym = tomllib.loads(meta["campaign_text"]).get("symmetry", {})
@@ -259,7 +365,13 @@ def add_parsers(sub) -> None:
     p.add_argument("--pixels", action="store_true",
                    help="camera campaigns: every super-pixel is a BRDF sample with its own directions (default: the central ROI)")
     p.add_argument("--stride", type=int, default=4, help="with --pixels: use every N-th super-pixel (default %(default)d)")
-    p.add_argument("--camera", default=None, metavar="CAM.toml", help="with --pixels: the camera calibration")
+    p.add_argument("--camera", default=None, metavar="CAM.toml",
+                   help="with --pixels: the camera calibration (default: the one in force at run time)")
+    p.add_argument("--pose", default=None, metavar="POSE.toml",
+                   help="with --pixels: the sample's pose calibration (default: the one in force at run time, else "
+                        "the nominal pose)")
+    p.add_argument("--no-run-calibrations", dest="run_calibrations", action="store_false",
+                   help="ignore the calibrations in force at run time (the journal's ids); use only those given")
     p.add_argument("--white", default=None, metavar="CAL.toml", help="white-reference calibration (constant or BRF table)")
     p.add_argument("--drift", default=None, metavar="CAL.toml", help="lamp-drift calibration (instead of interpolating whites)")
     p.add_argument("--dark", default=None, metavar="CAL.toml", help="camera dark calibration (read noise)")
@@ -272,7 +384,8 @@ def add_parsers(sub) -> None:
 def cmd_process(args) -> int:
     terms = args.terms if args.terms is not None or args.target_error is not None else 4
     settings = ProcessSettings(terms, args.target_error, args.method, args.resolution, args.pixels, args.stride,
-                               str(args.camera) if args.camera else None, args.white, args.drift, args.dark, args.linearity)
+                               str(args.camera) if args.camera else None, args.pose, args.white, args.drift, args.dark,
+                               args.linearity, run_calibrations=args.run_calibrations)
     summary = process_folder(args.folder, settings, scheduler=args.scheduler)
     f = summary["factorization"]
     print(f"{summary['samples']} samples -> {args.folder / 'products'}: matrix R = {summary['resolution']}, "

@@ -10,6 +10,13 @@ and irradiance E(p) = I cos θi(p)/|L − P|². With the white reference imaged 
 
 — the pixel's own sensitivity (vignetting, flat field) cancels, and so does the lamp's
 power, interpolated in time between white references.
+
+With a ``pose`` calibration (:mod:`calibration.pose`) the directions are the sample's own:
+the pose, found with the detector arm at its ``detector_deg``, says where the sample frame
+sits relative to the nominal one (a tilt, a rotation about the normal, an offset —
+:meth:`calibration.pose.SamplePose.mount`), and every capture's camera and light are moved
+into that frame before :func:`calibration.pose.pixel_geometry` traces the pixels. Without
+it the sample is taken to be exactly where the rig's geometry puts it.
 """
 
 from __future__ import annotations
@@ -59,7 +66,7 @@ def _aim(position):
     return look_at(position).rotation
 
 
-def load_pixel_samples(folder: str | Path, *, stride: int = 2, camera=None, scheduler=None,
+def load_pixel_samples(folder: str | Path, *, stride: int = 2, camera=None, pose=None, scheduler=None,
                        capture_settings: CaptureSettings = CaptureSettings()) -> PixelSamples:
     """Per-pixel samples of a camera campaign folder (see the module notes).
 
@@ -69,6 +76,8 @@ def load_pixel_samples(folder: str | Path, *, stride: int = 2, camera=None, sche
         Use every ``stride``-th super-pixel in each direction (bounds the sample count).
     camera : calibration.camera.CameraCalibration, optional
         Intrinsics and distortion; default: the rig's ``simulated-camera`` options.
+    pose : calibration.pose.SamplePose, optional
+        The sample's calibrated pose; default: the nominal one (see the module notes).
     """
     from calibration.pose import pixel_geometry
 
@@ -97,6 +106,15 @@ def load_pixel_samples(folder: str | Path, *, stride: int = 2, camera=None, sche
         k = np.array([[f, 0, (width - 1) / 2], [0, f, (height - 1) / 2], [0, 0, 1.0]])
         dist = np.zeros(5)
     g = rig.geometry
+    mount = None
+    if pose is not None:
+        if tuple(pose.image_size) != (width, height):
+            raise ValueError(f"pose {pose.id}: found on {pose.image_size[0]}x{pose.image_size[1]} images, the camera "
+                             f"of {folder} is {width}x{height}")
+        at = directions(*pose.detector_deg) * g.detector_distance_m
+        mount = pose.mount(_aim(at), at)
+        log.info("pose %s: sample tilted %.3f deg from the nominal normal, offset %s mm", pose.id, mount.tilt_deg(),
+                 np.round(mount.translation_m * 1e3, 2).tolist())
     everything = samples + whites + darks
     jobs = [([str(folder / f) for f in r.files], r.exposures_s, repeats, capture_settings) for r in everything]
     with executor_for(len(jobs), scheduler) as pool:
@@ -111,7 +129,10 @@ def load_pixel_samples(folder: str | Path, *, stride: int = 2, camera=None, sche
     def geometry(row):
         cam = directions(row.phi_o, row.theta_o) * g.detector_distance_m
         light = directions(row.phi_i, row.theta_i) * g.light_distance_m
-        geo = pixel_geometry(k, dist, _aim(cam), cam, light, u_px=u_px, v_px=v_px)
+        rot = _aim(cam)
+        if mount is not None:  # into the sample's own frame
+            (rot, cam), light = mount.camera(rot, cam), mount.point(light)
+        geo = pixel_geometry(k, dist, rot, cam, light, u_px=u_px, v_px=v_px)
         d2 = np.sum((light - geo.point_m) ** 2, axis=-1)
         irradiance = np.clip(geo.wi[..., 2], 0.0, None) / d2  # per unit intensity
         return geo, irradiance

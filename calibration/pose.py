@@ -88,6 +88,9 @@ class SamplePose:
     camera_id: str | None
     board: BoardSpec
     id: str | None = None
+    #: (φo, θo) of the detector arm when the image was taken, deg: the nominal camera pose
+    #: the measured one is compared with (:meth:`mount`). Default: the camera on the normal.
+    detector_deg: tuple[float, float] = (0.0, 0.0)
 
     def to_body(self) -> dict[str, Any]:
         return {
@@ -97,6 +100,7 @@ class SamplePose:
             "board_rvec": [float(v) for v in self.board_rvec], "board_tvec_m": [float(v) for v in self.board_tvec_m],
             "rms_px": float(self.rms_px), "corners": int(self.corners),
             "conventions": "x_c = R (X_s - C); sample frame: board centre, +z out of the board, x along board x",
+            "detector_phi_deg": float(self.detector_deg[0]), "detector_theta_deg": float(self.detector_deg[1]),
             "board": self.board.to_body(),
         }
 
@@ -113,11 +117,25 @@ class SamplePose:
         rms = t.get("rms_px", float)
         corners = t.get("corners", int)
         t.get("conventions", str)
+        detector = (t.get("detector_phi_deg", float, 0.0),
+                    t.get("detector_theta_deg", float, 0.0, check=lambda v: None if 0 <= v < 90 else "expected [0, 90) deg"))
         board = BoardSpec.from_table(t.table("board"))
         t.finish()
         if np.abs(rot @ rot.T - np.eye(3)).max() > 1e-9 or np.linalg.det(rot) < 0:
             raise t.error("rotation", "is not a proper rotation matrix")
-        return cls(rot, c, rvec, tvec, rms, corners, size, camera_id or None, board, cal.id)
+        return cls(rot, c, rvec, tvec, rms, corners, size, camera_id or None, board, cal.id, detector)
+
+    def mount(self, nominal_rotation, nominal_position_m) -> "SampleMount":
+        """The sample frame's pose in the nominal (instrument) frame, from this pose and the
+        nominal camera pose at :attr:`detector_deg` (x_c = R_n (X_n − C_n), e.g. the rig's
+        camera aimed at the origin from the detector arm).
+
+        x_c = R_n (X_n − C_n) = R (X_s − C) for every point gives X_n = Q X_s + t with
+        Q = R_nᵀ R and t = C_n − Q C.
+        """
+        r_n = np.asarray(nominal_rotation, dtype=float)
+        q = r_n.T @ self.rotation
+        return SampleMount(q, np.asarray(nominal_position_m, dtype=float) - q @ self.position_m)
 
     def pixel_geometry(self, camera: CameraCalibration, light_position_m, **kwargs) -> "PixelGeometry":
         """:func:`pixel_geometry` for this pose and ``camera``."""
@@ -182,6 +200,26 @@ def estimate_pose(detection: Detection, camera: CameraCalibration, board: BoardS
 def pose_from_image(path: str | Path, camera: CameraCalibration, board: BoardSpec) -> SamplePose:
     """:func:`estimate_pose` on an image file."""
     return estimate_pose(detect(load_image(path), board, str(path)), camera, board)
+
+
+class SampleMount(NamedTuple):
+    """Where the sample sits in the nominal frame: X_nominal = rotation · X_sample + translation_m
+    (identity and zero for a sample exactly where the rig's geometry puts it)."""
+
+    rotation: np.ndarray  #: Q (3, 3), sample frame → nominal frame
+    translation_m: np.ndarray  #: t (3,), m
+
+    def point(self, x_nominal_m) -> np.ndarray:
+        """A nominal-frame point (a light, a camera centre) in the sample frame: Qᵀ (X − t)."""
+        return (np.asarray(x_nominal_m, dtype=float) - self.translation_m) @ self.rotation
+
+    def camera(self, nominal_rotation, nominal_position_m) -> tuple[np.ndarray, np.ndarray]:
+        """(R, C) in the sample frame of a camera whose nominal pose is (R_n, C_n): R = R_n Q."""
+        return np.asarray(nominal_rotation, dtype=float) @ self.rotation, self.point(nominal_position_m)
+
+    def tilt_deg(self) -> float:
+        """Angle between the sample's normal and the nominal one, deg."""
+        return float(np.degrees(np.arccos(np.clip(self.rotation[2, 2], -1.0, 1.0))))
 
 
 class PixelGeometry(NamedTuple):

@@ -166,3 +166,35 @@ def test_the_sample_frame_is_the_simulators(pose):
     # the camera seen from the board: CameraPose in the sample frame, as the renderer takes it
     CameraPose(pose.rotation, pose.position_m)  # a proper rotation
     assert pose.position_m[2] > 0.2 and pose.position_m[1] < 0  # above the board, on the −y side
+
+
+def test_the_mount_maps_the_sample_frame_into_the_nominal_one(tmp_path):
+    """A sample tilted by Q and raised by t: the pose found from the nominal camera gives Q and t
+    back, and moving any nominal camera and light into the sample frame reproduces the scene."""
+    from dataclasses import replace
+
+    from calibration.pose import SamplePose
+
+    a = np.radians(3.0)
+    q = np.array([[1.0, 0.0, 0.0], [0.0, np.cos(a), -np.sin(a)], [0.0, np.sin(a), np.cos(a)]])
+    t = np.array([0.001, -0.002, 0.004])
+    nominal = look_at([0.0, 0.0, 0.3])
+    # x_c = R_n (X_n − C_n) with X_n = Q X_s + t  =>  R = R_n Q, C = Qᵀ (C_n − t)
+    pose = SamplePose(nominal.rotation @ q, q.T @ (nominal.position_m - t), np.zeros(3), np.zeros(3), 0.1, 24,
+                      (640, 480), None, BOARD)
+    mount = pose.mount(nominal.rotation, nominal.position_m)
+    np.testing.assert_allclose(mount.rotation, q, atol=1e-12)
+    np.testing.assert_allclose(mount.translation_m, t, atol=1e-12)
+    assert mount.tilt_deg() == pytest.approx(3.0)
+    other = look_at([0.1, 0.05, 0.25])
+    r, c = mount.camera(other.rotation, other.position_m)
+    x_n = np.array([0.01, 0.02, 0.0])  # a nominal-frame point, seen by both cameras alike
+    np.testing.assert_allclose(r @ (mount.point(x_n) - c), other.rotation @ (x_n - other.position_m), atol=1e-12)
+    # the detector configuration is saved with the pose; a file without it means θo = 0
+    f = save_pose(replace(pose, detector_deg=(90.0, 15.0)), tmp_path / "p.toml")
+    assert load_pose(f.path).detector_deg == (90.0, 15.0)
+    body = dict(pose.to_body())
+    del body["detector_phi_deg"], body["detector_theta_deg"]
+    from calibration.files import write_calibration
+
+    assert load_pose(write_calibration("pose", body, tmp_path / "old.toml").path).detector_deg == (0.0, 0.0)
