@@ -32,7 +32,10 @@ white_mode = "changer"            # how the white standard gets into the beam (s
 (``[axes.sample_changer]`` and ``[changer]`` in the rig) turns the standard into the beam for
 each white reference and the sample back after; ``"swap"`` — the simulated world swaps its
 sample for a white Lambertian (simulated benches only; their default). A real bench needs a
-mode: without one ``gonio run`` refuses to start. (``"operator"`` and ``"calibration"`` are
+mode: without one ``gonio run`` refuses to start. ``"operator"`` — for each white the arms
+park and the terminal asks the operator to mount the standard (Enter), then, after the
+measurement, to remount the sample; it needs a terminal (stdin a TTY) and refuses to start
+without one; a dry run (``--simulate``) asks nothing and swaps. (``"calibration"`` is
 planned, not yet built.)
 
 Validated on load: errors name the file, the key and what was expected; unknown keys are
@@ -51,7 +54,7 @@ from drivers.config import Table, load_toml
 
 
 #: How a white standard gets into the beam (``[reference] white_mode``; acquisition.white).
-WHITE_MODES = ("changer", "swap")
+WHITE_MODES = ("changer", "operator", "swap")
 
 
 @dataclass(frozen=True)

@@ -127,6 +127,10 @@ class Journal:
     def meta(self) -> dict[str, str]:
         return dict(self.conn.execute("SELECT key, value FROM meta"))
 
+    def set_meta(self, key: str, value: str) -> None:
+        """Write one meta entry (committed at once)."""
+        self.conn.execute("INSERT OR REPLACE INTO meta(key, value) VALUES (?, ?)", (key, value))
+
     def start_run(self, software_version: str) -> int:
         cur = self.conn.execute("INSERT INTO runs(started_utc, status, software_version) VALUES (?, 'running', ?)",
                                 (utc_now(), software_version))

@@ -96,12 +96,15 @@ class Runner:
     retries : int
         Attempts per step after a device fault (the drivers' own recovery comes first).
     progress : callable(done, total, eta_s) or None
+    prompt : callable(action, message) or None
+        The operator's prompt in ``white_mode = "operator"`` (default: the terminal).
     calibration_ids : list of str
         Ids of the calibrations in force, recorded in every row.
     """
 
     def __init__(self, plan: Plan, bench, journal: Journal, *, retries: int = 2,
-                 progress: Callable[[int, int, float], None] | None = None, calibration_ids=(), software_version="0"):
+                 progress: Callable[[int, int, float], None] | None = None, calibration_ids=(), software_version="0",
+                 prompt: Callable[[str, str], None] | None = None):
         self.plan, self.bench, self.journal = plan, bench, journal
         self.campaign = plan.campaign
         self.retries = retries
@@ -121,7 +124,7 @@ class Runner:
 
         from .white import white_strategy
 
-        self.white = white_strategy(self.campaign, plan.rig, bench, MOVE_TIMEOUT_S)
+        self.white = white_strategy(self.campaign, plan.rig, bench, MOVE_TIMEOUT_S, journal=journal, prompt=prompt)
         self._darks = takes_darks(self.campaign, plan.rig)
         if self.campaign.dark_every and not self._darks:
             log.info("dark references skipped: the detector declares itself dark-corrected")
@@ -263,6 +266,7 @@ class Runner:
         try:
             with _StopFlag() as stop:
                 for step in self.steps_from(done, whites, darks):
+                    self.white.before(self.bench, step)
                     for attempt in range(self.retries + 1):
                         try:
                             self._do(step, seq, run_id)
@@ -274,6 +278,7 @@ class Runner:
                             if attempt == self.retries:
                                 raise RunFault(f"{exc} (after {self.retries + 1} attempts at {step.kind} {step.ordinal}; "
                                                "repair and run again to resume)") from exc
+                    self.white.after(self.bench, step)
                     seq += 1
                     taken += 1
                     if step.kind == "sample" and self.progress:
@@ -285,6 +290,7 @@ class Runner:
                         self.progress(finished, total, eta)
                     if stop.requested:
                         raise RunInterrupted(f"stopped after {step.kind} {step.ordinal}; run again to resume")
+                self.white.finish(self.bench)
         except KeyboardInterrupt:
             status, message = "interrupted", "abandoned the step in flight"
             raise RunInterrupted("interrupted; the step in flight was abandoned; run again to resume") from None

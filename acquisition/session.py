@@ -164,20 +164,21 @@ def open_folder(folder: str | Path, campaign: Campaign, rig: RigConfig, plan: Pl
 
 def run_campaign(campaign: Campaign, rig: RigConfig, folder: str | Path, *, simulate: bool = False,
                  new_run: bool = False, progress=None, clock=None, plan: Plan | None = None, retries: int = 2,
-                 calibration_ids=()) -> RunResult:
+                 calibration_ids=(), prompt=None) -> RunResult:
     """Plan (unless given), open the folder (resume or start), run to the end.
 
-    Raises :class:`~acquisition.runner.RunInterrupted` or :class:`~acquisition.runner.RunFault`
+    ``prompt(action, message)``: the operator's prompt in ``white_mode = "operator"`` (default:
+    Enter on the terminal). Raises :class:`~acquisition.runner.RunInterrupted` or :class:`~acquisition.runner.RunFault`
     with a resumable journal.
     """
     from .white import check_white_mode
 
-    check_white_mode(campaign, rig, simulate)  # refused before anything is written
+    check_white_mode(campaign, rig, simulate, prompt)  # refused before anything is written
     plan = plan or make_plan(campaign, rig)
     journal, plan = open_folder(folder, campaign, rig, plan, new_run=new_run, simulate=simulate)
     with journal, open_bench(rig, simulate=simulate, clock=clock) as bench:
         runner = Runner(plan, bench, journal, retries=retries, progress=progress, software_version=software_version(),
-                        calibration_ids=calibration_ids)
+                        calibration_ids=calibration_ids, prompt=prompt)
         taken = runner.run()
         last = journal.last()
         return RunResult(Path(folder), taken, journal.count("sample"), len(plan), last.t_end_s if last else 0.0)

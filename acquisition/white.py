@@ -8,7 +8,16 @@ the sample's place. Who puts it there is a strategy:
 - ``changer``: the rig's sample changer (``[axes.sample_changer]`` and ``[changer]``) turns
   to ``white_deg`` with the arms, the standard is measured, the changer turns back to
   ``sample_deg``. Every committed row leaves the changer at the sample, and every run starts
-  by turning it there, so a run killed anywhere resumes with the sample in the beam.
+  by turning it there, so a run killed anywhere resumes with the sample in the beam;
+- ``operator``: for each white the arms park and the operator is prompted to mount the
+  standard (Enter when done), the white is measured, the arms park and the operator is
+  prompted to remount the sample. What is mounted is journalled (meta ``white_standard``:
+  ``sample`` or ``standard``) before each prompt is answered on, so a run killed between the
+  prompts resumes at the right one: the standard still mounted, the white is measured (again,
+  if it was not committed) or the remount is asked for first. The prompt is a callable
+  ``prompt(action, message)`` (``action`` "standard" or "sample"); the default reads Enter on
+  the terminal, and without one (stdin not a TTY) the run refuses to start. On a simulated
+  bench (a dry run) the operator is not asked: the world swaps its sample.
 
 A real bench (no simulated world) with white references and no mode refuses to start
 (:func:`check_white_mode`), before anything is written into the folder.
@@ -27,7 +36,15 @@ NO_MODE = ("a real bench needs a way to put the white standard in the beam: set 
            "campaign to \"changer\" (a sample changer axis in the rig), \"operator\" (mount it by hand when "
            "prompted) or \"calibration\" (a white calibration measured beforehand, drift followed on the sample)")
 
-BUILT = ("changer", "swap")
+BUILT = ("changer", "operator", "swap")
+
+#: The journal meta entry saying what is mounted in operator mode.
+MOUNTED = "white_standard"
+
+
+def terminal_prompt(action: str, message: str) -> None:
+    """Say ``message`` on the terminal and wait for Enter."""
+    input(f"{message} — press Enter when done: ")
 
 
 def has_world(rig: RigConfig, simulate: bool) -> bool:
@@ -37,9 +54,10 @@ def has_world(rig: RigConfig, simulate: bool) -> bool:
         (rig.light is not None and rig.light.driver == "simulated")
 
 
-def check_white_mode(campaign: Campaign, rig: RigConfig, simulate: bool) -> str | None:
+def check_white_mode(campaign: Campaign, rig: RigConfig, simulate: bool, prompt=None) -> str | None:
     """The white mode this run uses (None: no white references); raises ValueError (one line)
-    when the campaign and the rig cannot measure a white."""
+    when the campaign and the rig cannot measure a white. ``prompt``: operator mode's prompt
+    (None: the terminal's, which needs stdin to be a TTY)."""
     if not campaign.white_every_s:
         return None
     mode = campaign.white_mode
@@ -49,7 +67,17 @@ def check_white_mode(campaign: Campaign, rig: RigConfig, simulate: bool) -> str 
             raise ValueError(f"{campaign.path}: reference.white_every_s: {NO_MODE}")
         return "swap"
     if mode not in BUILT:
-        raise ValueError(f"{campaign.path}: reference.white_mode: {mode!r} is not built yet; use \"changer\"")
+        raise ValueError(f"{campaign.path}: reference.white_mode: {mode!r} is not built yet; use \"changer\" or "
+                         "\"operator\"")
+    if mode == "operator" and world:
+        return "swap"  # a dry run: nobody to ask
+    if mode == "operator" and prompt is None:
+        import sys
+
+        if not sys.stdin.isatty():
+            raise ValueError(f"{campaign.path}: reference.white_mode: \"operator\" prompts on the terminal to mount "
+                             "the white standard, but stdin is not a terminal; run it from one, or use \"changer\" "
+                             "(a sample changer axis) or \"calibration\" (a white calibration measured beforehand)")
     if mode == "swap" and not world:
         raise ValueError(f"{campaign.path}: reference.white_mode: \"swap\" exists only on simulated benches "
                          "(the simulator swaps its sample); a real bench needs \"changer\"")
@@ -64,6 +92,15 @@ class NoWhite:
 
     def prepare(self, bench) -> None:
         pass
+
+    def before(self, bench, step) -> None:
+        """Before each step (references included), outside its retries."""
+
+    def after(self, bench, step) -> None:
+        """After each step's row is committed."""
+
+    def finish(self, bench) -> None:
+        """After the last step (also when a resumed run finds nothing left to measure)."""
 
     def targets(self, targets: dict[str, float]) -> dict[str, float]:
         return targets
@@ -111,11 +148,43 @@ class ChangerWhite(NoWhite):
             bench.axes.move({self.changer.axis: self.changer.sample_deg}, self.timeout_s)
 
 
-def white_strategy(campaign: Campaign, rig: RigConfig, bench, move_timeout_s: float):
+class OperatorWhite(NoWhite):
+    """The operator mounts the standard when prompted, and the sample back after."""
+
+    def __init__(self, journal, prompt, move_timeout_s: float):
+        self.journal, self.prompt, self.timeout_s = journal, prompt, move_timeout_s
+
+    @property
+    def mounted(self) -> str:
+        return self.journal.meta().get(MOUNTED, "sample")
+
+    def _ask(self, bench, action: str, message: str) -> None:
+        bench.axes.park(self.timeout_s)  # the arms out of the operator's way
+        self.prompt(action, message)
+        self.journal.set_meta(MOUNTED, action)  # said only once the operator said done
+
+    def before(self, bench, step) -> None:
+        if step.kind == "white" and self.mounted == "sample":
+            self._ask(bench, "standard", f"mount the white standard in the sample's place (white {step.ordinal})")
+        elif step.kind != "white" and self.mounted == "standard":
+            self._ask(bench, "sample", "remount the sample in place of the white standard")
+
+    def after(self, bench, step) -> None:
+        if step.kind == "white":
+            self._ask(bench, "sample", "remount the sample in place of the white standard")
+
+    def finish(self, bench) -> None:
+        if self.mounted == "standard":  # killed at the last remount prompt
+            self._ask(bench, "sample", "remount the sample in place of the white standard")
+
+
+def white_strategy(campaign: Campaign, rig: RigConfig, bench, move_timeout_s: float, *, journal=None, prompt=None):
     """The strategy for this campaign on this (open) bench."""
-    mode = check_white_mode(campaign, rig, bench.world is not None)
+    mode = check_white_mode(campaign, rig, bench.world is not None, prompt)
     if mode is None:
         return NoWhite()
     if mode == "changer":
         return ChangerWhite(rig, move_timeout_s)
+    if mode == "operator":
+        return OperatorWhite(journal, prompt or terminal_prompt, move_timeout_s)
     return SwapWhite(campaign.white_reflectance)

@@ -194,3 +194,80 @@ def test_a_changer_without_its_axis_is_refused():
 def test_the_changer_round_trips_through_the_rig_file():
     r = rig(LAMBERT)
     assert parse_rig(tomllib.loads(dump_rig(r)), "rig.toml") == r
+
+
+# -- operator mode ------------------------------------------------------------------------------
+
+class Operator:
+    """The operator at the emulated bench: mounts what is asked for in the emulated world;
+    ``fail_at`` (a prompt number, 1-based) raises instead, as a kill at that prompt would."""
+
+    def __init__(self, bench, fail_at=None):
+        self.world = bench._photocell.world  # the emulated world the photocell looks at
+        self.sample, self.standard = self.world.sample, self.world.reference_sample(0.99)
+        self.asked, self.fail_at = [], fail_at
+
+    def __call__(self, action, message):
+        self.asked.append(action)
+        if len(self.asked) == self.fail_at:
+            raise KeyboardInterrupt(f"killed at prompt {len(self.asked)} ({action})")
+        self.world.sample = self.standard if action == "standard" else self.sample
+
+
+@pytest.mark.parametrize("sample", [LAMBERT, GLOSSY], ids=["lambert-0.3", "cook-torrance"])
+def test_operator_white_gives_absolute_brdf_through_the_real_drivers(sample, tmp_path):
+    r = rig(sample, changer=False)
+    clock = VirtualClock()
+    with EmulatedBench(r, clock=clock) as bench:
+        operator = Operator(bench)
+        result = run_campaign(campaign('white_mode = "operator"\n'), bench.rig, tmp_path / "run", clock=clock,
+                              prompt=operator)
+    assert result.samples_done == result.samples_planned > 5
+    with Journal.open(tmp_path / "run") as j:
+        n_white = j.count("white")
+        assert j.meta()["white_standard"] == "sample"
+    assert n_white >= 2 and operator.asked == ["standard", "sample"] * n_white
+    s = load_samples(tmp_path / "run")
+    ratio = s.brdf.f_r / truth(r, s)
+    assert np.max(np.abs(ratio - 1)) < 0.03, ratio
+
+
+def test_operator_mode_without_a_terminal_refuses_to_start(tmp_path, monkeypatch):
+    import io
+
+    monkeypatch.setattr("sys.stdin", io.StringIO(""))  # not a TTY
+    r = rig(LAMBERT, changer=False)
+    with EmulatedBench(r, clock=VirtualClock()) as bench:
+        with pytest.raises(ValueError, match=r'stdin is not a terminal.*"changer".*"calibration"') as exc:
+            run_campaign(campaign('white_mode = "operator"\n'), bench.rig, tmp_path / "run")
+    assert "\n" not in str(exc.value)
+    assert not (tmp_path / "run").exists()
+
+
+@pytest.mark.parametrize("fail_at, first_after", [(1, "standard"), (2, "sample"), (4, "sample")],
+                         ids=["killed-at-mount", "killed-at-remount", "killed-at-second-remount"])
+def test_operator_run_killed_at_a_prompt_resumes_at_the_right_prompt(fail_at, first_after, tmp_path):
+    r = rig(LAMBERT, changer=False)
+    c = campaign('white_mode = "operator"\n')
+    clock = VirtualClock()
+    with EmulatedBench(r, clock=clock) as bench:
+        killed = Operator(bench, fail_at=fail_at)
+        from acquisition.runner import RunInterrupted
+
+        with pytest.raises(RunInterrupted):  # Ctrl-C at the prompt
+            run_campaign(c, bench.rig, tmp_path / "run", clock=clock, prompt=killed)
+        with Journal.open(tmp_path / "run") as j:
+            whites_before = j.count("white")
+        operator = Operator(bench)
+        operator.sample = killed.sample
+        result = run_campaign(c, bench.rig, tmp_path / "run", clock=clock, prompt=operator)
+    assert result.samples_done == result.samples_planned
+    assert operator.asked[0] == first_after  # resumed at the prompt it was killed at
+    assert whites_before == fail_at // 2      # a white is committed before its remount prompt
+    with Journal.open(tmp_path / "run") as j:
+        rows = list(j.rows())
+        assert j.meta()["white_standard"] == "sample"
+    # every sample measured once, every white with the standard mounted (the values say so)
+    assert sorted(r.ordinal for r in rows if r.kind == "sample") == list(range(result.samples_planned))
+    s = load_samples(tmp_path / "run")
+    assert np.max(np.abs(s.brdf.f_r * np.pi / 0.3 - 1)) < 0.03
