@@ -372,10 +372,10 @@ def add_parsers(sub) -> None:
                         "the nominal pose)")
     p.add_argument("--no-run-calibrations", dest="run_calibrations", action="store_false",
                    help="ignore the calibrations in force at run time (the journal's ids); use only those given")
-    p.add_argument("--white", default=None, metavar="CAL.toml", help="white-reference calibration (constant or BRF table)")
-    p.add_argument("--drift", default=None, metavar="CAL.toml", help="lamp-drift calibration (instead of interpolating whites)")
-    p.add_argument("--dark", default=None, metavar="CAL.toml", help="camera dark calibration (read noise)")
-    p.add_argument("--linearity", default=None, metavar="CAL.toml", help="camera linearity calibration (conversion gain)")
+    p.add_argument("--white", default=None, metavar="CAL.toml", help="white-reference calibration (constant or BRF table); default: the one in force at run time")
+    p.add_argument("--drift", default=None, metavar="CAL.toml", help="lamp-drift calibration (instead of interpolating whites); default: the one in force at run time")
+    p.add_argument("--dark", default=None, metavar="CAL.toml", help="camera dark calibration (read noise); default: the one in force at run time")
+    p.add_argument("--linearity", default=None, metavar="CAL.toml", help="camera linearity calibration (conversion gain); default: the one in force at run time")
     p.add_argument("--scheduler", default=None, metavar="ADDRESS",
                    help="run the per-capture work on a Dask distributed scheduler (default: the local cores)")
     p.set_defaults(func=cmd_process)

@@ -80,3 +80,31 @@ def test_a_matrix_beyond_the_memory_limit_factorizes_out_of_core(processed):
     from processing.factorize import factorize
 
     assert fac.relative_error <= factorize(filled, 4).relative_error * 1.01
+
+
+def test_the_white_calibration_in_force_at_run_time_is_applied_by_default(tmp_path, monkeypatch, capsys):
+    """A photocell run under a white calibration (a standard certified at 0.90, not the
+    campaign's 0.99): ``gonio process`` applies it without being told, from the run folder's copy."""
+    from acquisition.cli import main
+    from calibration.files import write_calibration
+
+    from .test_manual import SIM_RIG
+
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "rig.toml").write_text(SIM_RIG.read_text() + '\n[sample]\nmodel = "Lambert"\nalbedo = 0.5\nseed = 2\n')
+    (tmp_path / "c.toml").write_text('[campaign]\nname = "w"\n[grid]\nresolution = 2\nmax_zenith_deg = 60.0\n'
+                                     '[symmetry]\nisotropic = true\nreciprocal = true\n[reference]\nwhite_every_s = 30\n')
+    cal = write_calibration("white", {"name": "test standard", "reflectance": 0.90}, tmp_path / "lab")
+    folder = tmp_path / "f"
+    assert main(["run", "c.toml", "--rig", "rig.toml", "--out", str(folder), "--simulate", "--calibration", str(cal.path)]) == 0
+    cal.path.unlink()  # gone from where it was: the run folder's copy is found by id
+
+    def values(*extra):
+        assert main(["process", str(folder), "--terms", "1", *extra]) == 0, capsys.readouterr().err
+        capsys.readouterr()
+        data = np.load(folder / "products" / "matrix.npz")
+        return data["values"][data["state"] == CellState.MEASURED]
+
+    applied, plain = values(), values("--no-run-calibrations")
+    assert applied.size > 0
+    np.testing.assert_allclose(applied, plain * 0.90 / 0.99, rtol=1e-9)
