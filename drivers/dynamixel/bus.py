@@ -7,10 +7,18 @@ it would otherwise only show up as a timeout), then a sleep on the injected cloc
 predicted trapezoidal profile time (the SDK busy-waits on every reply, so polling a moving
 servo in a loop would burn a core), then Sync Reads of Moving and Present Position at
 ``poll_interval_s`` until every axis is within its tolerance and stopped, or the timeout
-passes. A servo whose status carries the
-hardware alert is examined; a latched error (overload, overheating, ...) is cleared by a
-reboot, the servo is reconfigured and the move retried once for it; a second fault raises
-:class:`~drivers.errors.HardwareFault`.
+passes.
+
+Every Sync Read (start positions, goals read back, arrival polls, positions, stop) is sent
+once, not retried: a servo whose reply is missing or garbled is then asked alone, with plain
+Reads (:data:`ALONE_ROUNDS` rounds of the link's retries). One bad reply among four servos
+so costs one plain Read, not the whole Sync Read again, and a noisy bus that spoils some
+reply of most Sync Reads still moves. Only a servo that answers neither way fails the move,
+and the error names it; :meth:`DynamixelBus.stop` still stops the servos that do answer.
+
+A servo whose status carries the hardware alert is examined; a latched error (overload,
+overheating, ...) is cleared by a reboot, the servo is reconfigured and the move retried
+once for it; a second fault raises :class:`~drivers.errors.HardwareFault`.
 
 Protocol facts: ROBOTIS e-manual, Protocol 2.0 and the X-series control tables; the SDK's
 behaviour: HARDWARE.md.
@@ -27,7 +35,7 @@ from ..clock import SYSTEM_CLOCK, Clock
 from ..errors import DeviceError, DeviceTimeoutError, LimitError, NotConnectedError, ProtocolError, check_timeout
 from .axis import DynamixelAxis
 from .control_table import ERR_ALERT, decode_hardware_error
-from .link import SdkLink
+from .link import SdkLink, StatusRefused
 from .servo import Recovery, Servo
 from .status import ServoStatus, read_status
 from .units import profile_time_s
@@ -36,6 +44,11 @@ log = logging.getLogger(__name__)
 
 _MOTION_FIRST, _MOTION_LAST = "Moving", "Present Position"  # 122..135, one block per poll
 _CLOSE_MARGIN_S = 2.0  # time allowed beyond the predicted profile when parking on close
+#: Rounds of plain Reads (each with the link's retries) for a servo whose reply to a Sync Read
+#: was missing or garbled, before it counts as not answering. Two: with 30 % of replies lost
+#: one round fails once in 120 (0.3 ** 4), and a move makes a dozen such reads; two rounds
+#: fail once in 15 000. A servo that is really gone costs 2 x (retries + 1) reply windows.
+ALONE_ROUNDS = 2
 
 
 @dataclass
@@ -69,6 +82,10 @@ class DynamixelBus:
         Extra attempts after a missing or corrupt reply.
     poll_interval_s : float
         Seconds between arrival polls once the predicted profile time has passed.
+    reply_allowance_s : float, optional
+        Extra real seconds for every reply window and retry settle
+        (:class:`~drivers.dynamixel.link.SdkLink`); by default the link's own choice, which
+        allows for the scheduler over a pseudo-terminal and nothing on a wire.
 
     Raises
     ------
@@ -82,7 +99,7 @@ class DynamixelBus:
     """
 
     def __init__(self, port: str, baudrate: int, axes: Iterable[AxisConfig], clock: Clock = SYSTEM_CLOCK,
-                 retries: int = 3, *, poll_interval_s: float = 0.02):
+                 retries: int = 3, *, poll_interval_s: float = 0.02, reply_allowance_s: float | None = None):
         configs = list(axes)
         if not configs:
             raise ValueError(f"dynamixel bus {port}: no axes given")
@@ -96,7 +113,8 @@ class DynamixelBus:
         self.poll_interval_s = float(poll_interval_s)
         self.recoveries: list[Recovery] = []
         self._closed = False
-        self._link = SdkLink(port, baudrate, retries=retries, names={s.id: s.name for s in self._servos.values()})
+        self._link = SdkLink(port, baudrate, retries=retries, names={s.id: s.name for s in self._servos.values()},
+                             reply_allowance_s=reply_allowance_s)
         self.axes: dict[str, DynamixelAxis] = {name: DynamixelAxis(self, s) for name, s in self._servos.items()}
         self._link.open()
         try:
@@ -208,13 +226,65 @@ class DynamixelBus:
         for s in servos:
             s.setpoint_deg = float(targets_deg[s.name])
 
+    def _read_each(self, address: int, length: int, servos: list[Servo],
+                   timeout_s: float = 1.0) -> tuple[dict[int, tuple[bytes, int]], list[tuple[Servo, DeviceError]]]:
+        """One Sync Read, then plain Reads (retried) of the servos whose reply was missing or
+        garbled: ``({id: (bytes, ERR byte)}, [(servo, error) for those that answered neither way])``.
+
+        Each such servo gets :data:`ALONE_ROUNDS` rounds of plain Reads (a refusal, one).
+        Nothing is raised for a servo (I/O errors of the port aside), so that the caller
+        knows every servo that answered.
+        """
+        replies, missing = self._link.sync_read_answers(address, length, [s.id for s in servos])
+        failed: list[tuple[Servo, DeviceError]] = []
+        for s in servos:
+            if s.id not in missing:
+                continue
+            for n in range(1, ALONE_ROUNDS + 1):
+                try:
+                    replies[s.id] = self._link.read(s.id, address, length, timeout_s)
+                    break
+                except (DeviceTimeoutError, ProtocolError) as exc:
+                    if n == ALONE_ROUNDS or isinstance(exc, StatusRefused):
+                        failed.append((s, exc))
+                        break
+                    log.info("%s: no valid reply to a sync read nor to a read alone (%s); asking again",
+                             self._link.device(s.id), exc)
+        return replies, failed
+
+    def _unanswered(self, address: int, length: int, servos: list[Servo],
+                    failed: list[tuple[Servo, DeviceError]]) -> DeviceError:
+        """The error for servos that answered neither a Sync Read nor plain Reads; names them."""
+        link = self._link
+        what = (f"sync read {length} byte(s) at {address} from ids {[s.id for s in servos]}: no valid reply, "
+                f"nor to {ALONE_ROUNDS} round(s) of reads alone; the last:")
+        details = [(s, str(exc)[len(exc.device) + 2:]) for s, exc in failed]
+        if len(failed) == 1:
+            (s, detail), = details
+            device = link.device(s.id)
+            message = f"{what} {detail}"
+        else:
+            device = (f"axes {', '.join(s.name for s, _ in failed)} (ids {', '.join(str(s.id) for s, _ in failed)} "
+                      f"on {self.port})")
+            message = f"{what} " + "; ".join(f"{s.name}: {detail}" for s, detail in details)
+        kind = type(failed[0][1])
+        return (ProtocolError if kind is StatusRefused else kind)(device, message)
+
+    def _sync_read(self, address: int, length: int, servos: list[Servo],
+                   timeout_s: float = 1.0) -> dict[int, tuple[bytes, int]]:
+        """:meth:`_read_each`, raising for the servos that answered neither way."""
+        replies, failed = self._read_each(address, length, servos, timeout_s)
+        if failed:
+            raise self._unanswered(address, length, servos, failed)
+        return replies
+
     def _confirm_goals(self, servos: list[Servo], targets_deg: Mapping[str, float]) -> None:
         """Read the goals back (one Sync Read): a Sync Write has no status, so a servo that
         missed it would otherwise only show up as a timeout. Resends once to the servos that
         disagree; a servo with the alert bit is left to the arrival poll (it ignores goals)."""
         item = servos[0].table["Goal Position"]
         for attempt in range(2):
-            replies = self._link.sync_read(item.address, item.size, [s.id for s in servos])
+            replies = self._sync_read(item.address, item.size, servos)
             wrong = [s for s in servos if not replies[s.id][1] & ERR_ALERT
                      and s.table.decode(item.address, replies[s.id][0])["Goal Position"] != s.goal_raw(targets_deg[s.name])]
             if not wrong:
@@ -229,7 +299,7 @@ class DynamixelBus:
         """One Sync Read of Moving..Present Position; handles alerts; {name: (moving, deg)}."""
         first, last = servos[0].table[_MOTION_FIRST], servos[0].table[_MOTION_LAST]
         length = last.address + last.size - first.address
-        replies = self._link.sync_read(first.address, length, [s.id for s in servos])
+        replies = self._sync_read(first.address, length, servos)
         state = {}
         for s in servos:
             data, err = replies[s.id]
@@ -286,28 +356,46 @@ class DynamixelBus:
         return self._positions(list(self._servos.values()), timeout_s)
 
     def _positions(self, servos: list[Servo], timeout_s: float = 1.0) -> dict[str, float]:
+        out, error = self._read_positions(servos, timeout_s)
+        if error is not None:
+            raise error
+        return out
+
+    def _read_positions(self, servos: list[Servo],
+                        timeout_s: float = 1.0) -> tuple[dict[str, float], DeviceError | None]:
+        """Positions of the servos that answer, and the error naming those that do not (or None)."""
         self._ensure_open()
         item = servos[0].table["Present Position"]
         with self._link.lock:
-            replies = self._link.sync_read(item.address, item.size, [s.id for s in servos], timeout_s)
+            replies, failed = self._read_each(item.address, item.size, servos, timeout_s)
         out = {}
         for s in servos:
+            if s.id not in replies:
+                continue
             data, err = replies[s.id]
             out[s.name] = s.observe(s.table.decode(item.address, data)["Present Position"])
             if err & ERR_ALERT:
                 log.warning("axis %s: the servo reports a hardware alert (see status())", s.name)
-        return out
+        return out, self._unanswered(item.address, item.size, servos, failed) if failed else None
 
     def stop(self, timeout_s: float = 1.0) -> None:
-        """Stop every axis where it is (goal := present position, one Sync Write)."""
+        """Stop every axis where it is (goal := present position, one Sync Write).
+
+        A servo that answers neither the Sync Read of the positions nor plain Reads cannot be
+        stopped where it is: the others are stopped all the same, then the error names it.
+        """
         self._stop(list(self._servos.values()), timeout_s)
 
     def _stop(self, servos: list[Servo], timeout_s: float = 1.0) -> None:
         with self._link.lock:
-            self._positions(servos, timeout_s)
-            item = servos[0].table["Goal Position"]
-            self._link.sync_write(item.address, item.size,
-                                  {s.id: item.to_bytes(s.last_raw) for s in servos})
+            positions, error = self._read_positions(servos, timeout_s)
+            answered = [s for s in servos if s.name in positions]
+            if answered:
+                item = servos[0].table["Goal Position"]
+                self._link.sync_write(item.address, item.size,
+                                      {s.id: item.to_bytes(s.last_raw) for s in answered})
+            if error is not None:
+                raise error
 
     def park(self, timeout_s: float) -> dict[str, float]:
         """Move every axis to its ``park_deg``; returns the read-back positions."""

@@ -39,6 +39,7 @@ from dynamixel_sdk import (
     PacketHandler,
     PortHandler,
 )
+from dynamixel_sdk.protocol2_packet_handler import PKT_ERROR, PKT_ID, PKT_PARAMETER0
 
 from ..errors import DeviceTimeoutError, NotConnectedError, ProtocolError
 from .control_table import decode_status_error
@@ -216,13 +217,7 @@ class SdkLink:
             if n < attempts and time.monotonic() < deadline:
                 log.debug("%s: %s failed (%s), attempt %d of %d", self.device(dxl_id), what,
                           self.packets.getTxRxResult(result), n, attempts)
-                time.sleep(self.settle_s)  # wire time, hence real time whatever the caller's clock
-                with self.lock:
-                    try:
-                        self.port.clearPort()
-                    except _IO_ERRORS as exc:
-                        raise NotConnectedError(self.device(dxl_id), f"{what}: serial I/O on "
-                                                f"{self.port_name} failed: {exc}") from exc
+                self._settle(what, dxl_id)
             else:
                 break
         text = self.packets.getTxRxResult(result) or f"result {result}"
@@ -232,6 +227,16 @@ class SdkLink:
         if result in (COMM_RX_CORRUPT, COMM_RX_FAIL):
             raise ProtocolError(self.device(dxl_id), message)
         raise NotConnectedError(self.device(dxl_id), message)
+
+    def _settle(self, what: str, dxl_id: int | None) -> None:
+        """Wait out a reply that may merely be late, then flush the input."""
+        time.sleep(self.settle_s)  # wire time, hence real time whatever the caller's clock
+        with self.lock:
+            try:
+                self.port.clearPort()
+            except _IO_ERRORS as exc:
+                raise NotConnectedError(self.device(dxl_id), f"{what}: serial I/O on "
+                                        f"{self.port_name} failed: {exc}") from exc
 
     # -- instructions ---------------------------------------------------------------------------
     def ping(self, dxl_id: int, timeout_s: float = 1.0) -> tuple[int, int]:
@@ -328,3 +333,52 @@ class SdkLink:
                 raise
             # Re-raise naming the servo that did not answer, not just the bus.
             raise type(exc)(self.device(failed[0]), str(exc).split(": ", 1)[1]) from exc
+
+    def sync_read_answers(self, address: int, length: int,
+                          ids: Sequence[int]) -> tuple[dict[int, tuple[bytes, int]], list[int]]:
+        """One Sync Read (0x82), not retried: the replies that came, and the ids that gave none.
+
+        Returns ``({id: (bytes, ERR byte)}, [ids without a valid reply])``. Unlike
+        :meth:`sync_read`, a missing or corrupt reply does not end the receiving: the replies
+        after it are still taken (by id), so that only the servos that failed need asking
+        again, on their own. Every reply accounted for (valid or garbled), it returns at
+        once; if the reply window ran out instead (a servo silent), it settles and flushes
+        as before a retry, so a reply that was merely late cannot answer the next instruction.
+        """
+        group = GroupSyncRead(self.port, self.packets, address, length)
+        for dxl_id in ids:
+            group.addParam(dxl_id)
+        wanted = set(ids)
+        what = f"sync read {length} byte(s) at {address} from ids {list(ids)}"
+        ran_out = [False]
+
+        def attempt():
+            result = group.txPacket()
+            if result != COMM_SUCCESS:
+                return ({}, []), result, 0
+            replies: dict[int, tuple[bytes, int]] = {}
+            heard = 0  # the servos' status packets received, valid or garbled: one each
+            while heard < len(wanted):
+                rx, result = self.packets.rxPacket(self.port, False)
+                if result == COMM_SUCCESS:
+                    dxl_id, err = rx[PKT_ID], rx[PKT_ERROR]
+                    data = bytes(rx[PKT_PARAMETER0 + 1:PKT_PARAMETER0 + 1 + length])
+                    if dxl_id in wanted and dxl_id not in replies and err & 0x7F:
+                        heard += 1  # a refusal: no answer; its sender is asked again alone, to raise it
+                    elif dxl_id in wanted and dxl_id not in replies and len(data) == length:
+                        replies[dxl_id] = (data, err)
+                        heard += 1
+                    elif self.port.isPacketTimeout():  # a stale status, and the window is over
+                        ran_out[0] = True
+                        break
+                    # else a stale status (a late reply to an earlier instruction): keep listening
+                elif result == COMM_RX_CORRUPT and not self.port.isPacketTimeout():
+                    heard += 1  # a whole packet with a bad CRC: its sender is asked again alone
+                else:  # the window ran out, perhaps in the middle of a packet
+                    ran_out[0] = True
+                    break
+            return (replies, [i for i in ids if i not in replies]), COMM_SUCCESS, 0
+        (replies, missing), _ = self._transact(what, None, attempt, 0.0, retry=False)
+        if ran_out[0]:
+            self._settle(what, None)
+        return replies, missing

@@ -19,6 +19,7 @@ silently. Simplification: a new goal during a motion restarts the profile from r
 
 Fault injection (thread-safe, from the test): :meth:`DynamixelEmulator.drop_replies`,
 :meth:`~DynamixelEmulator.corrupt_replies`, :meth:`~DynamixelEmulator.delay_replies`,
+:meth:`~DynamixelEmulator.fault_rates` (each reply dropped or corrupted at random, from a seed),
 :meth:`~DynamixelEmulator.latch_error`, :meth:`~DynamixelEmulator.latch_on_next_move`,
 :meth:`~DynamixelEmulator.set_temperature`, :meth:`~DynamixelEmulator.set_voltage`,
 :meth:`~DynamixelEmulator.peek` / :meth:`~DynamixelEmulator.poke`.
@@ -27,6 +28,7 @@ Fault injection (thread-safe, from the test): :meth:`DynamixelEmulator.drop_repl
 from __future__ import annotations
 
 import logging
+import random
 from collections import deque
 import termios
 import threading
@@ -107,9 +109,12 @@ class DynamixelEmulator(PtyEmulator):
         self._parser = p.PacketParser()
         self._last_rx_s = 0.0
         self._faults: dict[str, dict[int | None, list]] = {"drop": {}, "corrupt": {}, "delay": {}}
+        self._rates: dict[int | None, tuple[float, float, random.Random]] = {}
         # bounded: a `gonio emulate` left running for days must not grow without limit
         self.log: deque[LoggedPacket] = deque(maxlen=LOG_PACKETS)
         self.packets_in = self.packets_out = self.replies_dropped = self._bytes_out = 0
+        #: Replies sent with a wrong CRC (counted and random), not part of :meth:`stats`.
+        self.replies_corrupted = 0
         super().__init__()
 
     # -- inspection ---------------------------------------------------------------------------
@@ -200,6 +205,34 @@ class DynamixelEmulator(PtyEmulator):
         """
         self._arm("delay", dxl_id, [count, delay_s])
 
+    def fault_rates(self, corrupt: float = 0.0, drop: float = 0.0, *, seed: int | None = 0,
+                    dxl_id: int | None = None) -> None:
+        """From now on drop each reply (of ``dxl_id``, or of anyone) with probability ``drop``
+        and send it with a wrong CRC with probability ``corrupt``; ``0, 0`` switches it off.
+
+        The draws come from ``random.Random(seed)``, one per reply in the order the replies are
+        made, so a driver that asks the same questions meets the same faults. A servo's own
+        rates replace the bus-wide ones for it; the counted faults (:meth:`drop_replies`,
+        :meth:`corrupt_replies`) are taken first.
+        """
+        if not (0.0 <= corrupt <= 1.0 and 0.0 <= drop <= 1.0 and corrupt + drop <= 1.0):
+            raise ValueError(f"dynamixel emulator: fault rates corrupt {corrupt:g}, drop {drop:g} must be "
+                             "probabilities adding up to at most 1")
+        with self._lock:
+            if corrupt == drop == 0.0:
+                self._rates.pop(dxl_id, None)
+            else:
+                self._rates[dxl_id] = (float(corrupt), float(drop), random.Random(seed))
+
+    def _draw(self, dxl_id: int) -> str | None:
+        """'drop', 'corrupt' or None for the next reply of ``dxl_id`` under :meth:`fault_rates`."""
+        rates = self._rates.get(dxl_id) or self._rates.get(None)
+        if rates is None:
+            return None
+        corrupt, drop, rng = rates
+        u = rng.random()
+        return "drop" if u < drop else "corrupt" if u < drop + corrupt else None
+
     def _arm(self, kind: str, dxl_id: int | None, entry: list) -> None:
         with self._lock:
             self._faults[kind][dxl_id] = entry
@@ -250,9 +283,16 @@ class DynamixelEmulator(PtyEmulator):
         raw = p.build_status(servo.id, err | servo.err(), params)
         delay = self._take("delay", servo.id)
         if self._take("drop", servo.id):
+            fault = "drop"
+        elif self._take("corrupt", servo.id):
+            fault = "corrupt"
+        else:
+            fault = self._draw(servo.id)
+        if fault == "drop":
             self.replies_dropped += 1
             raw = b""
-        elif self._take("corrupt", servo.id):
+        elif fault == "corrupt":
+            self.replies_corrupted += 1
             raw = raw[:-1] + bytes([raw[-1] ^ 0xFF])
         return servo, raw, delay[1] if delay else 0.0
 
