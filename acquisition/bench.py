@@ -168,7 +168,8 @@ def _open_detector(rig: RigConfig, clock: Clock, stack: ExitStack):
     if det.driver == "keithley6485":
         from drivers.keithley6485 import Keithley6485
 
-        meter = stack.enter_context(Keithley6485(o["port"], o["baudrate"], o["timeout_s"], clock=clock, name="detector"))
+        meter = stack.enter_context(Keithley6485(o["port"], o["baudrate"], o["timeout_s"], clock=clock, name="detector",
+                                                  line_frequency_hz=o.get("line_frequency_hz", 50)))
         if o["zero_correct"]:
             meter.zero_correct()  # ends with zero check off
         else:

@@ -231,6 +231,8 @@ class Runner:
         state = {}
         if world is not None:
             state = {"light_on_since_s": world.light_on_since_s, "moves": world.moves}
+        if getattr(self, "_integration_s", None) is not None:  # the meter's integration, as read back
+            state["integration_s"] = self._integration_s
         temperatures = {}
         status = getattr(bench.axes, "status", None)
         if callable(status):
@@ -252,8 +254,15 @@ class Runner:
         self._last_white_t = last_white_t
         self._restore_world(last)
         det = self.bench.detector
-        if not self._camera and hasattr(det, "set_integration_s"):
-            det.set_integration_s(self.campaign.exposures_s[0])
+        self._integration_s = None
+        if not self._camera and hasattr(det, "set_integration_s"):  # drivers.roles.Integrating; before anything moves
+            exposure = self.campaign.exposures_s[0]
+            try:
+                got = det.set_integration_s(exposure)
+            except LimitError as exc:
+                raise ValueError(f"{self.campaign.path}: capture.exposures_s: {exposure:g} s cannot be the detector's "
+                                 f"integration time: {exc}") from exc
+            self._integration_s = float(exposure if got is None else got)
         if self.bench.light is not None:  # a shutter starts closed: open it, or every sample is dark
             try:
                 self.bench.light.on(10.0)

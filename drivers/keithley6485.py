@@ -17,6 +17,10 @@ COMM → RS-232 → TX TERM LF; the baud rate likewise, 300 ... 57600).
 - Ranges 2 nA ... 20 mA in decades (``RANG 2e-9`` ... ``RANG 2e-2``) or ``RANG:AUTO ON``;
   integration time ``NPLC`` 0.01 ... 60 power-line cycles (the 60 Hz limits; at 50 Hz the
   instrument's maximum is 50 and it will report the error).
+- :meth:`Keithley6485.set_integration_s` sets the integration time in seconds, as a campaign's
+  exposure: NPLC = seconds × mains frequency (``line_frequency_hz``, 50 or 60, which the
+  instrument cannot be asked), validated against :func:`nplc_limits` before anything is sent,
+  then set and read back with :meth:`Keithley6485.set_nplc`.
 - Configuration commands have no reply; after each one this driver asks ``SYST:ERR?``,
   drains the error queue and raises :class:`Keithley6485Error` if the instrument reports
   anything, then reads the setting back.
@@ -47,6 +51,7 @@ log = logging.getLogger(__name__)
 
 RANGES_A: tuple[float, ...] = (2e-9, 2e-8, 2e-7, 2e-6, 2e-5, 2e-4, 2e-3, 2e-2)
 NPLC_MIN, NPLC_MAX = 0.01, 60.0
+LINE_FREQUENCIES_HZ = (50, 60)
 OVERFLOW_A = 9.9e37  # the instrument's overflow value; anything this large is not a current
 NAN_CODE = 9.91e37  # what the instrument sends for "no valid data"
 STATUS_OFLO = 1 << 0
@@ -56,6 +61,17 @@ _MAX_ERRORS = 10  # the instrument's queue depth: never loop forever on a babbli
 _NUMBER = r"[+-]?(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?"
 _READ_RE = re.compile(rf"^({_NUMBER})([A-Za-z]*),({_NUMBER}),({_NUMBER})$")
 _ERR_RE = re.compile(r'^([+-]?\d+),"(.*)"$')
+
+
+def nplc_limits(line_frequency_hz: int) -> tuple[float, float]:
+    """The instrument's NPLC range on ``line_frequency_hz`` mains: 0.01 ... 60 at 60 Hz, 0.01 ... 50 at 50 Hz.
+
+    The one statement of these limits: the driver's :meth:`Keithley6485.set_integration_s`
+    and the emulator both use it.
+    """
+    if line_frequency_hz not in LINE_FREQUENCIES_HZ:
+        raise ValueError(f"line_frequency_hz {line_frequency_hz!r} must be 50 or 60")
+    return NPLC_MIN, 60.0 if line_frequency_hz == 60 else 50.0
 
 
 class Keithley6485Error(HardwareFault):
@@ -125,6 +141,8 @@ class Keithley6485(ClosesSafely):
         Time source for ``Reading.time_s`` (share a VirtualClock with an emulator).
     name : str
         The detector's name in the rig.
+    line_frequency_hz : {50, 60}
+        The mains frequency, for :meth:`set_integration_s` (NPLC = seconds × frequency).
 
     Raises
     ------
@@ -143,10 +161,14 @@ class Keithley6485(ClosesSafely):
         clock: Clock = SYSTEM_CLOCK,
         *,
         name: str = "picoammeter",
+        line_frequency_hz: int = 50,
     ) -> None:
         self.name = name
         self.port = port
         self.device = f"keithley6485 {name} ({port})"
+        if line_frequency_hz not in LINE_FREQUENCIES_HZ or isinstance(line_frequency_hz, bool):
+            raise ValueError(f"{self.device}: line_frequency_hz {line_frequency_hz!r} must be 50 or 60")
+        self.line_frequency_hz = int(line_frequency_hz)
         self.timeout_s = check_timeout(self.device, timeout_s)
         self.clock = clock
         self._lock = threading.RLock()
@@ -338,6 +360,37 @@ class Keithley6485(ClosesSafely):
                 raise HardwareFault(self.device, f"NPLC reads back {back:g} after setting {n:g}")
             self._nplc = back
         return back
+
+    def integration_limits_s(self) -> tuple[float, float]:
+        """The integration times [s] :meth:`set_integration_s` accepts on this mains frequency."""
+        lo, hi = nplc_limits(self.line_frequency_hz)
+        return lo / self.line_frequency_hz, hi / self.line_frequency_hz
+
+    def set_integration_s(self, seconds: float, timeout_s: float | None = None) -> float:
+        """Integrate each reading over ``seconds``: NPLC = seconds × mains frequency, read back.
+
+        Returns the integration time read back [s] (the NPLC read back / mains frequency).
+
+        Raises
+        ------
+        LimitError
+            ``seconds`` outside :meth:`integration_limits_s` (NPLC 0.01 ... 50 at 50 Hz,
+            0.01 ... 60 at 60 Hz); nothing is sent.
+        Keithley6485Error, HardwareFault
+            The instrument refuses the NPLC or reads back another.
+        """
+        s = float(seconds)
+        f = self.line_frequency_hz
+        lo_n, hi_n = nplc_limits(f)
+        lo, hi = lo_n / f, hi_n / f
+        # a hair of tolerance: 1/60 s at 60 Hz is NPLC 1, whatever the float rounding says
+        if not (math.isfinite(s) and lo * (1 - 1e-9) <= s <= hi * (1 + 1e-9)):
+            exc = LimitError(self.device, "integration time", s, lo, hi, "s")
+            exc.args = (f"{exc.args[0]} (NPLC {lo_n:g} ... {hi_n:g} at {f} Hz mains)",)
+            raise exc
+        nplc = min(max(s * f, lo_n), hi_n)
+        back = self.set_nplc(float(f"{nplc:.6g}"), timeout_s)
+        return back / f
 
     def set_zero_check(self, on: bool, timeout_s: float | None = None) -> None:
         """Zero check on (input shunted, safe for changing connections) or off (measuring)."""

@@ -30,10 +30,14 @@ handshake; commands end with LF (hardware-verified; CR LF replies are read as we
 - ``F1`` / ``F2`` / ``F3`` filter slow (average of 16) / medium (average of 4) / fast
   (none); ``F?``. ``Z1`` takes the present reading as zero and subtracts it from then on,
   ``Z0`` switches that off; ``Z?``. ``U1`` watts (``U2`` dB, ``U3`` dBm, ``U4`` REL); ``U?``.
+- :meth:`Newport1830C.set_integration_s` sets a campaign's exposure as the averaging
+  filter: the one averaging the most samples (:data:`FILTER_SAMPLES`, ``sample_period_s``
+  apart) whose window still fits in the exposure, sent with ``F`` and read back with ``F?``.
 
 Assumptions we could not check: there is no identification query (``identify`` reports
 the wavelength and units read back instead, which proves a 1830-C answers); command echo
-is off (``E0``, the default); ``R?`` under auto range answers the range in use, so ``R0``
+is off (``E0``, the default); the meter samples every ``sample_period_s`` (0.04 s, a
+constructor parameter, as the emulator does); ``R?`` under auto range answers the range in use, so ``R0``
 itself is verified only through the status byte; units changed on the front panel during
 a session are not noticed (``U1`` is sent and verified once, before the first use).
 
@@ -59,6 +63,8 @@ log = logging.getLogger(__name__)
 ST_PARAM_ERR, ST_CMD_ERR, ST_SATURATED, ST_OVER_RANGE = 1 << 0, 1 << 1, 1 << 2, 1 << 3
 ST_BUSY, ST_READ_DONE = 1 << 5, 1 << 7
 FILTERS = {"slow": 1, "medium": 2, "fast": 3}
+#: Samples each filter averages: F1 slow 16, F2 medium 4, F3 fast none (one sample).
+FILTER_SAMPLES = {1: 16, 2: 4, 3: 1}
 N_RANGES = 8
 
 _NUMBER_RE = re.compile(r"^[+-]?(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?$")
@@ -110,6 +116,9 @@ class Newport1830C:
         The detector's calibrated span, checked before ``W`` is sent.
     busy_poll_s : float
         Clock seconds between retries while the meter reports busy.
+    sample_period_s : float
+        Seconds between the meter's internal samples, which its filter averages
+        (:meth:`set_integration_s`).
     """
 
     def __init__(
@@ -123,6 +132,7 @@ class Newport1830C:
         name: str = "power meter",
         wavelength_limits_nm: tuple[int, int] = (400, 1100),
         busy_poll_s: float = 0.05,
+        sample_period_s: float = 0.04,
     ) -> None:
         self.name = name
         self.port = port
@@ -131,6 +141,9 @@ class Newport1830C:
         self.clock = clock
         self.wavelength_limits_nm = (int(wavelength_limits_nm[0]), int(wavelength_limits_nm[1]))
         self.busy_poll_s = float(busy_poll_s)
+        self.sample_period_s = float(sample_period_s)
+        if not (math.isfinite(self.sample_period_s) and self.sample_period_s > 0):
+            raise ValueError(f"{self.device}: sample_period_s {sample_period_s!r} must be > 0")
         self._lock = threading.RLock()
         self._ready = False  # status cleared and units set to watts
         self._range: int | None = None  # 0 = auto
@@ -314,6 +327,33 @@ class Newport1830C:
                 raise HardwareFault(self.device, f"filter reads back F{back} after 'F{code}'")
             self._filter = code
         return code
+
+    def integration_limits_s(self) -> tuple[float, float]:
+        """The integration times [s] :meth:`set_integration_s` accepts: one sample ... the slow filter's 16."""
+        return min(FILTER_SAMPLES.values()) * self.sample_period_s, max(FILTER_SAMPLES.values()) * self.sample_period_s
+
+    def set_integration_s(self, seconds: float, timeout_s: float | None = None) -> float:
+        """Average over as much of ``seconds`` as the filters allow; returns the window set [s].
+
+        The filter averaging the most samples whose window (samples × ``sample_period_s``)
+        fits in ``seconds``: with 0.04 s, 0.04 ... 0.16 s is fast (0.04 s), 0.16 ... 0.64 s
+        medium (0.16 s), 0.64 s slow. Set with ``F`` and read back.
+
+        Raises
+        ------
+        LimitError
+            ``seconds`` outside :meth:`integration_limits_s`; nothing is sent.
+        """
+        s = float(seconds)
+        lo, hi = self.integration_limits_s()
+        if not (math.isfinite(s) and lo * (1 - 1e-9) <= s <= hi * (1 + 1e-9)):
+            exc = LimitError(self.device, "integration time", s, lo, hi, "s")
+            exc.args = (f"{exc.args[0]} (the filters average 1, 4 or 16 samples {self.sample_period_s:g} s apart)",)
+            raise exc
+        fits = [(n, code) for code, n in FILTER_SAMPLES.items() if n * self.sample_period_s <= s * (1 + 1e-9)]
+        code = max(fits)[1]
+        back = self.set_filter(code, timeout_s)
+        return FILTER_SAMPLES[back] * self.sample_period_s
 
     def zero_correct(self, timeout_s: float | None = None) -> None:
         """``Z1``: take the present reading as zero. Block the light first (e.g. a shutter)."""

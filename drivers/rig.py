@@ -76,7 +76,9 @@ SERIAL_BAUDRATES = (300, 600, 1200, 2400, 4800, 9600, 19200, 38400, 57600, 11520
 # their dark references.
 _SERIAL = {"port": (str, REQUIRED), "baudrate": (int, 9600), "timeout_s": (float, 1.0)}
 DETECTOR_DRIVERS: dict[str, dict[str, tuple[type, Any]]] = {
-    "keithley6485": {**_SERIAL, "range": (object, "auto"), "nplc": (float, 1.0), "zero_correct": (bool, False)},
+    # line_frequency_hz: the mains (50 or 60 Hz); a campaign's exposure sets NPLC = exposure × it
+    "keithley6485": {**_SERIAL, "range": (object, "auto"), "nplc": (float, 1.0), "zero_correct": (bool, False),
+                     "line_frequency_hz": (int, 50)},
     "newport1830c": {**_SERIAL, "wavelength_nm": (int, None)},
     "opencv": {"device": (object, REQUIRED), "backend": (str, "v4l2"), "width": (int, None), "height": (int, None)},
     "raw-tether": {"mode": (str, "folder"), "folder": (str, None), "destination": (str, None)},
@@ -338,6 +340,8 @@ def _device(doc: Table, role: str, drivers: Mapping[str, Mapping[str, tuple[type
     if driver == "keithley6485":
         if positive(options["nplc"]):
             raise t.error("nplc", f"must be > 0; got {options['nplc']!r}")
+        if options["line_frequency_hz"] not in (50, 60):
+            raise t.error("line_frequency_hz", f"expected 50 or 60 (Hz, the mains); got {options['line_frequency_hz']!r}")
     if driver == "opencv" and not isinstance(options["device"], (int, str)):
         raise t.error("device", f"expected a camera index (integer) or a device path (string); got {options['device']!r}")
     if driver == "raw-tether":

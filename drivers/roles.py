@@ -117,6 +117,20 @@ class Detector(Protocol):
 
 
 @runtime_checkable
+class Integrating(Protocol):
+    """A detector whose integration time can be set: the campaign's exposure on a meter.
+
+    The Keithley 6485 (NPLC), the Newport 1830-C (its averaging filter) and the simulated
+    photocell have it; the runner sets it before anything moves and journals what was set.
+    """
+
+    def set_integration_s(self, seconds: float) -> float | None:
+        """Set the integration time of the following readings [s]; return the time actually
+        set, as read back (None: exactly ``seconds``). Outside the meter's range:
+        :class:`~drivers.errors.LimitError`, naming the allowed range; nothing is sent."""
+
+
+@runtime_checkable
 class Camera(Protocol):
     """A camera delivering linear frames (``Frame``) or raw files (``RawCapture``)."""
 

@@ -86,7 +86,8 @@ class EmulatedBench:
                 self._photocell = SimulatedPhotocell(world, photocell_model(rig))
             if rig.detector is not None and rig.detector.driver in ("keithley6485", "newport1830c"):
                 emu_cls = Keithley6485Emulator if rig.detector.driver == "keithley6485" else Newport1830CEmulator
-                self.detector = self._stack.enter_context(emu_cls(self._reading, clock=clock))
+                mains = {"line_frequency_hz": rig.detector.options.get("line_frequency_hz", 50)} if emu_cls is Keithley6485Emulator else {}
+                self.detector = self._stack.enter_context(emu_cls(self._reading, clock=clock, **mains))
                 ports["detector"] = self.detector.port
             if rig.light is not None and rig.light.driver == "serial-shutter":
                 self.light = self._stack.enter_context(ShutterEmulator(clock=clock))

@@ -14,7 +14,8 @@ and zero correct; HARDWARE.md "Photocell / power meters"):
 - ``RANG <amps>`` (picks the smallest range that holds the value, as the instrument does;
   turns auto range off), ``RANG?``, ``RANG:AUTO ON|OFF``, ``RANG:AUTO?``; optional
   ``SENS:``/``CURR:`` prefixes and long forms (``SYSTem:ZCHeck``) are accepted.
-- ``NPLC <n>`` (0.01 ... 60 at 60 Hz, 0.01 ... 50 at 50 Hz), ``NPLC?``. A conversion lasts
+- ``NPLC <n>`` (0.01 ... 60 at 60 Hz, 0.01 ... 50 at 50 Hz: :func:`drivers.keithley6485.nplc_limits`),
+  ``NPLC?``. A conversion lasts
   ``nplc / line_frequency_hz`` seconds of the injected clock: a
   :class:`~simulator.clock.VirtualClock` advances, a :class:`~drivers.clock.SystemClock`
   really waits.
@@ -39,6 +40,7 @@ import threading
 from typing import Callable
 
 from drivers.clock import SYSTEM_CLOCK, Clock
+from drivers.keithley6485 import nplc_limits
 
 from .line import LineEmulator, best_range, fmt_sci, parse_bool
 
@@ -100,7 +102,7 @@ class Keithley6485Emulator(LineEmulator):
         self.reading_source = reading_source
         self.clock = clock
         self.line_frequency_hz = line_frequency_hz
-        self.nplc_max = 60.0 if line_frequency_hz == 60 else 50.0
+        self.nplc_min, self.nplc_max = nplc_limits(line_frequency_hz)  # the driver's statement of the limits
         self.offset_a = float(offset_a)
         self.idn = idn
         self._state_lock = threading.Lock()
@@ -213,7 +215,7 @@ class Keithley6485Emulator(LineEmulator):
             return "1" if self.auto_range else "0"
         if h == "NPLC":
             n = _num_arg(arg)
-            if not 0.01 <= n <= self.nplc_max:
+            if not self.nplc_min <= n <= self.nplc_max:
                 raise ScpiError(-222, "Parameter data out of range")
             self.nplc = n
             return None

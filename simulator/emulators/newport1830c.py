@@ -34,11 +34,11 @@ import threading
 from typing import Callable
 
 from drivers.clock import SYSTEM_CLOCK, Clock
+from drivers.newport1830c import FILTER_SAMPLES  # the driver's statement of the filters
 
 from .line import LineEmulator
 
 ST_PARAM_ERR, ST_CMD_ERR, ST_SATURATED, ST_OVER_RANGE, ST_MAV, ST_BUSY, ST_SRQ, ST_READ_DONE = (1 << i for i in range(8))
-FILTER_SAMPLES = {1: 16, 2: 4, 3: 1}
 N_RANGES = 8
 
 

@@ -21,12 +21,12 @@ from typing import Any, Callable, Iterator
 
 import pytest
 
-from drivers.errors import DeviceError, DeviceTimeoutError, OverRangeError
+from drivers.errors import DeviceError, DeviceTimeoutError, LimitError, OverRangeError
 from drivers.keithley6485 import Keithley6485
 from drivers.light import AlwaysOnLight, SerialShutter
 from drivers.newport1830c import Newport1830C
 from drivers.rig import load_rig
-from drivers.roles import Detector, LightSource, Reading
+from drivers.roles import Detector, Integrating, LightSource, Reading
 from simulator.clock import VirtualClock
 from simulator.emulators.keithley6485 import Keithley6485Emulator
 from simulator.emulators.newport1830c import Newport1830CEmulator
@@ -215,6 +215,18 @@ def test_detector_over_range_raises_then_recovers(det):
     assert det.device.name in str(info.value) and "range" in str(info.value)
     det.set_signal(det.in_range)
     assert det.device.read(timeout_s=REPLY_S).value == pytest.approx(det.in_range, rel=det.rel_tol)
+
+
+def test_detector_integration_time_is_set_and_refused_outside_its_range(det):
+    """A campaign's exposure: every meter integrates over it (what it set, it returns)."""
+    dev = det.device
+    assert isinstance(dev, Integrating)
+    got = dev.set_integration_s(0.1)
+    assert got is None or 0 < got <= 0.1 * (1 + 1e-9)
+    det.set_signal(det.in_range)
+    assert dev.read(timeout_s=REPLY_S).value == pytest.approx(det.in_range, rel=det.rel_tol)
+    with pytest.raises(LimitError, match=r"integration time -1 s is outside the limits"):
+        dev.set_integration_s(-1.0)
 
 
 def test_detector_lost_reply_times_out_within_the_timeout(det):

@@ -354,3 +354,56 @@ def test_context_manager_does_not_mask_the_original_error(emu, clock):
             raise RuntimeError("boom")
     with pytest.raises(NotConnectedError):
         m.identify()
+
+
+# -- integration time (a campaign's exposure) ------------------------------------------------------
+@pytest.mark.parametrize("hz, seconds, nplc, sent", [
+    (50, 0.02, 1.0, "NPLC 1"), (50, 0.1, 5.0, "NPLC 5"), (50, 1.0, 50.0, "NPLC 50"), (50, 0.0002, 0.01, "NPLC 0.01"),
+    (60, 1 / 60, 1.0, "NPLC 1"), (60, 0.1, 6.0, "NPLC 6"), (60, 1.0, 60.0, "NPLC 60"), (60, 0.5, 30.0, "NPLC 30"),
+])
+def test_integration_time_is_nplc_over_the_mains_frequency_read_back(clock, hz, seconds, nplc, sent):
+    with Keithley6485Emulator(lambda now_s: 1e-7, clock=clock, line_frequency_hz=hz) as e, \
+            Keithley6485(e.port, timeout_s=REPLY_S, clock=clock, line_frequency_hz=hz) as m:
+        m.set_zero_check(False)
+        e.clear_log()
+        assert m.set_integration_s(seconds) == pytest.approx(seconds, rel=1e-9)
+        e.expect_exchanges([(sent, None), NO_ERROR, ("NPLC?", f"{nplc:+.6E}")])
+        assert e.nplc == pytest.approx(nplc)  # through the wire, as the instrument holds it
+        t0 = clock.now()
+        r = m.read(REPLY_S)
+        assert clock.now() - t0 == pytest.approx(seconds)  # the emulator integrates what it was set to
+        assert r.meta["nplc"] == pytest.approx(nplc)
+
+
+@pytest.mark.parametrize("hz, bad, limits", [
+    (50, 1.2, r"\[0\.0002, 1\] s \(NPLC 0\.01 \.\.\. 50 at 50 Hz mains\)"),
+    (50, 1e-4, r"\[0\.0002, 1\] s \(NPLC 0\.01 \.\.\. 50 at 50 Hz mains\)"),
+    (60, 1.01, r"\[0\.000166667, 1\] s \(NPLC 0\.01 \.\.\. 60 at 60 Hz mains\)"),
+    (60, 1e-4, r"\[0\.000166667, 1\] s \(NPLC 0\.01 \.\.\. 60 at 60 Hz mains\)"),
+    (50, math.nan, r"\[0\.0002, 1\] s"), (50, 0.0, r"\[0\.0002, 1\] s"), (50, -0.02, r"\[0\.0002, 1\] s"),
+])
+def test_integration_time_out_of_range_sends_nothing(clock, hz, bad, limits):
+    with Keithley6485Emulator(clock=clock, line_frequency_hz=hz) as e, \
+            Keithley6485(e.port, timeout_s=REPLY_S, clock=clock, name="pd", line_frequency_hz=hz) as m:
+        with pytest.raises(LimitError, match=r"^keithley6485 pd .*: integration time .* s is outside the limits " + limits):
+            m.set_integration_s(bad)
+        assert m.integration_limits_s()[1] == pytest.approx(1.0)
+        m.identify()
+        assert e.commands == ["*IDN?"]
+
+
+def test_one_statement_of_the_nplc_limits():
+    from drivers.keithley6485 import nplc_limits
+
+    assert nplc_limits(50) == (0.01, 50.0) and nplc_limits(60) == (0.01, 60.0)
+    with pytest.raises(ValueError, match="must be 50 or 60"):
+        nplc_limits(55)
+    for hz in (50, 60):  # the emulator refuses exactly what the driver does
+        with Keithley6485Emulator(line_frequency_hz=hz) as e:
+            assert (e.nplc_min, e.nplc_max) == nplc_limits(hz)
+
+
+@pytest.mark.parametrize("bad", [55, 0, True, 50.5])
+def test_line_frequency_must_be_50_or_60(bad):
+    with pytest.raises(ValueError, match=r"line_frequency_hz .* must be 50 or 60"):
+        Keithley6485("/dev/null-not-opened", line_frequency_hz=bad)

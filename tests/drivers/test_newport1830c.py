@@ -227,3 +227,44 @@ def test_close_is_idempotent_and_final(meter, emu):
     assert len(emu.commands) == n  # a passive meter: nothing sent on close
     with pytest.raises(NotConnectedError, match="closed"):
         meter.read(REPLY_S)
+
+
+# -- integration time (a campaign's exposure) as the averaging filter -------------------------------
+@pytest.mark.parametrize("seconds, code, window", [
+    (0.04, 3, 0.04), (0.1, 3, 0.04), (0.159, 3, 0.04), (0.16, 2, 0.16), (0.5, 2, 0.16), (0.64, 1, 0.64),
+])
+def test_integration_time_picks_the_longest_filter_that_fits_read_back(meter, emu, seconds, code, window):
+    assert meter.set_integration_s(seconds) == pytest.approx(window)
+    assert pairs(emu) == SETUP + [(f"F{code}", None), ("Q?", "128"), ("F?", str(code))]
+    assert emu.filter == code  # through the wire, as the meter holds it
+    assert meter.read(REPLY_S).meta["filter"] == code
+
+
+def test_the_emulator_averages_what_the_filter_is_set_to(clock):
+    # a ramp of 1 µW/s: the mean of n samples 0.04 s apart lags the present by (n - 1) × 0.02 s
+    with Newport1830CEmulator(lambda now_s: 1e-6 * now_s, clock=clock) as e, \
+            Newport1830C(e.port, timeout_s=REPLY_S, clock=clock) as m:
+        clock.advance(10.0)
+        for seconds, lag_s in ((0.64, 0.3), (0.16, 0.06), (0.04, 0.0)):
+            m.set_integration_s(seconds)
+            assert m.read(REPLY_S).value == pytest.approx(1e-6 * (10.0 - lag_s), rel=1e-3)
+
+
+def test_integration_windows_follow_the_sample_period(clock):
+    with Newport1830CEmulator(clock=clock, sample_period_s=0.1) as e, \
+            Newport1830C(e.port, timeout_s=REPLY_S, clock=clock, sample_period_s=0.1) as m:
+        assert m.integration_limits_s() == pytest.approx((0.1, 1.6))
+        assert m.set_integration_s(1.0) == pytest.approx(0.4) and e.filter == 2
+
+
+@pytest.mark.parametrize("bad", [0.02, 0.039, 0.65, 1.0, 0.0, -0.1, math.nan, math.inf])
+def test_integration_time_out_of_range_sends_nothing(meter, emu, bad):
+    with pytest.raises(LimitError, match=r"^newport1830c pm .*: integration time .* s is outside the limits \[0\.04, 0\.64\] s "
+                                         r"\(the filters average 1, 4 or 16 samples 0\.04 s apart\)"):
+        meter.set_integration_s(bad)
+    assert pairs(emu) == []
+
+
+def test_sample_period_must_be_positive():
+    with pytest.raises(ValueError, match="sample_period_s 0 must be > 0"):
+        Newport1830C("/dev/null-not-opened", sample_period_s=0)

@@ -1,0 +1,113 @@
+"""A campaign's exposure is the real meters' integration time (issue 11): set before anything
+moves, read back through the wire of the emulated meters, journalled with every row."""
+
+import tomllib
+
+import pytest
+
+from acquisition.campaign import parse_campaign
+from acquisition.journal import Journal
+from acquisition.session import run_campaign
+from drivers.rig import parse_rig
+from simulator.clock import VirtualClock
+from simulator.emulators.bench import EmulatedBench
+
+from ..drivers.rig_examples import GEOMETRY, RIG
+
+CAMPAIGN = """
+[campaign]
+name = "integration"
+[grid]
+resolution = 2
+max_zenith_deg = 70.0
+[symmetry]
+isotropic = true
+reciprocal = true
+[capture]
+exposures_s = [EXPOSURE]
+[reference]
+dark_every = 3
+"""
+LAMBERT = GEOMETRY.replace('model = "Lambert"\nalbedo = [0.2, 0.5, 0.8]', 'model = "Lambert"\nalbedo = 0.8')
+KEITHLEY = 'driver = "keithley6485"\nport = "/dev/ttyUSB1"\nbaudrate = 9600\nnplc = 1.0\n'
+NEWPORT = 'driver = "newport1830c"\nport = "/dev/ttyUSB1"\nbaudrate = 9600\n'
+
+
+def rig_with(detector: str):
+    assert KEITHLEY in RIG
+    return parse_rig(tomllib.loads(RIG.replace(KEITHLEY, detector) + LAMBERT), "rig.toml")
+
+
+def campaign_with(exposure_s: float):
+    text = CAMPAIGN.replace("EXPOSURE", repr(exposure_s))
+    return parse_campaign(tomllib.loads(text), "c.toml", text)
+
+
+def journalled_integration_s(folder) -> list:
+    with Journal.open(folder) as j:
+        rows = list(j.rows())
+    assert {r.kind for r in rows} == {"sample", "dark"}
+    return sorted({r.device_state["integration_s"] for r in rows})
+
+
+@pytest.mark.parametrize("hz, exposure_s, nplc", [(50, 0.1, 5.0), (60, 0.1, 6.0), (50, 0.02, 1.0), (60, 0.5, 30.0)])
+def test_keithley_campaign_integrates_over_the_exposure(tmp_path, hz, exposure_s, nplc):
+    rig = rig_with(KEITHLEY + f"line_frequency_hz = {hz}\n")
+    clock = VirtualClock()
+    with EmulatedBench(rig, clock=clock) as bench:
+        assert bench.detector.line_frequency_hz == hz
+        result = run_campaign(campaign_with(exposure_s), bench.rig, tmp_path / "run", clock=clock)
+        assert result.samples_done == result.samples_planned > 0
+        assert bench.detector.nplc == pytest.approx(nplc)  # what the instrument was set to, on its side of the wire
+        assert "NPLC?" in bench.detector.commands  # and read back
+    assert journalled_integration_s(tmp_path / "run") == [pytest.approx(exposure_s)]
+
+
+@pytest.mark.parametrize("exposure_s, code, window_s", [(0.1, 3, 0.04), (0.2, 2, 0.16), (0.64, 1, 0.64)])
+def test_newport_campaign_averages_over_the_exposure(tmp_path, exposure_s, code, window_s):
+    clock = VirtualClock()
+    with EmulatedBench(rig_with(NEWPORT), clock=clock) as bench:
+        result = run_campaign(campaign_with(exposure_s), bench.rig, tmp_path / "run", clock=clock)
+        assert result.samples_done == result.samples_planned > 0
+        assert bench.detector.filter == code and "F?" in bench.detector.commands
+    assert journalled_integration_s(tmp_path / "run") == [pytest.approx(window_s)]
+
+
+@pytest.mark.parametrize("detector, exposure_s, allowed", [
+    (KEITHLEY, 2.0, r"keithley6485 detector .*: integration time 2 s is outside the limits \[0\.0002, 1\] s "
+                    r"\(NPLC 0\.01 \.\.\. 50 at 50 Hz mains\)"),
+    (KEITHLEY + "line_frequency_hz = 60\n", 0.0001, r"keithley6485 .*outside the limits \[0\.000166667, 1\] s \(NPLC 0\.01 \.\.\. 60 at 60 Hz"),
+    (NEWPORT, 0.02, r"newport1830c detector .*: integration time 0\.02 s is outside the limits \[0\.04, 0\.64\] s"),
+], ids=["keithley-50Hz-too-long", "keithley-60Hz-too-short", "newport-too-short"])
+def test_an_exposure_the_meter_cannot_integrate_is_refused_before_anything_moves(tmp_path, detector, exposure_s, allowed):
+    clock = VirtualClock()
+    with EmulatedBench(rig_with(detector), clock=clock) as bench:
+        before = bench.joints_deg()
+        with pytest.raises(ValueError, match=rf"^c\.toml: capture\.exposures_s: {exposure_s:g} s cannot be the detector's "
+                                             rf"integration time: {allowed}"):
+            run_campaign(campaign_with(exposure_s), bench.rig, tmp_path / "run", clock=clock)
+        assert bench.joints_deg() == before  # nothing moved
+        assert bench.light.state == "CLOSED"  # the shutter never opened
+    with Journal.open(tmp_path / "run") as j:
+        assert j.count("sample") == 0 and j.count("dark") == 0
+
+
+def test_line_frequency_is_a_validated_rig_option():
+    from drivers.config import ConfigError
+
+    assert rig_with(KEITHLEY).detector.options["line_frequency_hz"] == 50  # the default
+    with pytest.raises(ConfigError, match=r"detector\.line_frequency_hz: expected 50 or 60 \(Hz, the mains\); got 55"):
+        rig_with(KEITHLEY + "line_frequency_hz = 55\n")
+
+
+def test_gonio_run_refuses_the_exposure_with_exit_2(tmp_path, capsys):
+    from acquisition.cli import main
+    from drivers.rig import dump_rig
+
+    campaign_file = tmp_path / "c.toml"
+    campaign_file.write_text(CAMPAIGN.replace("EXPOSURE", "2.0"))
+    with EmulatedBench(rig_with(KEITHLEY)) as bench:
+        (tmp_path / "bench.toml").write_text(dump_rig(bench.rig))
+        assert main(["run", str(campaign_file), "--rig", str(tmp_path / "bench.toml"), "--out", str(tmp_path / "run")]) == 2
+    err = capsys.readouterr().err
+    assert "capture.exposures_s: 2 s cannot be the detector's integration time" in err and "[0.0002, 1] s" in err
