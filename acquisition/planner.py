@@ -224,6 +224,26 @@ def check_capture(campaign: Campaign, rig: RigConfig) -> None:
     if takes_darks(campaign, rig) and rig.light is not None and rig.light.driver == "always-on":
         raise ValueError(f"{campaign.path}: reference.dark_every: the rig's light is always on (no shutter), so no dark "
                          f"measurement is possible; set dark_every = 0 or add a shutter")
+    limits = meter_integration_limits_s(rig)
+    exposure = campaign.exposures_s[0]
+    # a hair of tolerance, as the drivers allow: 1/60 s at 60 Hz is NPLC 1 whatever the rounding
+    if limits is not None and not limits[0] * (1 - 1e-9) <= exposure <= limits[1] * (1 + 1e-9):
+        raise ValueError(f"{campaign.path}: capture.exposures_s: {exposure:g} s cannot be the {driver} detector's "
+                         f"integration time; it takes {limits[0]:g} ... {limits[1]:g} s on this rig")
+
+
+def meter_integration_limits_s(rig: RigConfig) -> tuple[float, float] | None:
+    """The integration times [s] the rig's meter can be set to (None: not a real meter)."""
+    d = rig.detector
+    if d.driver == "keithley6485":
+        from drivers.keithley6485 import integration_limits_s
+
+        return integration_limits_s(d.options.get("line_frequency_hz", 50))
+    if d.driver == "newport1830c":
+        from drivers.newport1830c import integration_limits_s
+
+        return integration_limits_s()
+    return None
 
 
 def check_run(campaign: Campaign, rig: RigConfig) -> None:

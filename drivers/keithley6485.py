@@ -74,6 +74,13 @@ def nplc_limits(line_frequency_hz: int) -> tuple[float, float]:
     return NPLC_MIN, 60.0 if line_frequency_hz == 60 else 50.0
 
 
+def integration_limits_s(line_frequency_hz: int) -> tuple[float, float]:
+    """The integration times [s] the instrument can take on ``line_frequency_hz`` mains (its
+    NPLC range over the mains period): what a campaign's exposure is checked against."""
+    lo, hi = nplc_limits(line_frequency_hz)
+    return lo / line_frequency_hz, hi / line_frequency_hz
+
+
 class Keithley6485Error(HardwareFault):
     """The instrument reported errors in ``SYST:ERR?`` after ``command``.
 
@@ -363,8 +370,7 @@ class Keithley6485(ClosesSafely):
 
     def integration_limits_s(self) -> tuple[float, float]:
         """The integration times [s] :meth:`set_integration_s` accepts on this mains frequency."""
-        lo, hi = nplc_limits(self.line_frequency_hz)
-        return lo / self.line_frequency_hz, hi / self.line_frequency_hz
+        return integration_limits_s(self.line_frequency_hz)
 
     def set_integration_s(self, seconds: float, timeout_s: float | None = None) -> float:
         """Integrate each reading over ``seconds``: NPLC = seconds × mains frequency, read back.

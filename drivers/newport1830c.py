@@ -65,10 +65,18 @@ ST_BUSY, ST_READ_DONE = 1 << 5, 1 << 7
 FILTERS = {"slow": 1, "medium": 2, "fast": 3}
 #: Samples each filter averages: F1 slow 16, F2 medium 4, F3 fast none (one sample).
 FILTER_SAMPLES = {1: 16, 2: 4, 3: 1}
+#: Seconds between the meter's samples, which its filters average (the emulator's; a real
+#: 1830-C's is assumed the same).
+SAMPLE_PERIOD_S = 0.04
 N_RANGES = 8
 
 _NUMBER_RE = re.compile(r"^[+-]?(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?$")
 _INT_RE = re.compile(r"^[+-]?\d+$")
+
+
+def integration_limits_s(sample_period_s: float = SAMPLE_PERIOD_S) -> tuple[float, float]:
+    """The integration times [s] the filters can average over: one sample ... the slow filter's 16."""
+    return min(FILTER_SAMPLES.values()) * sample_period_s, max(FILTER_SAMPLES.values()) * sample_period_s
 
 
 class Newport1830CError(HardwareFault):
@@ -132,7 +140,7 @@ class Newport1830C:
         name: str = "power meter",
         wavelength_limits_nm: tuple[int, int] = (400, 1100),
         busy_poll_s: float = 0.05,
-        sample_period_s: float = 0.04,
+        sample_period_s: float = SAMPLE_PERIOD_S,
     ) -> None:
         self.name = name
         self.port = port
@@ -330,7 +338,7 @@ class Newport1830C:
 
     def integration_limits_s(self) -> tuple[float, float]:
         """The integration times [s] :meth:`set_integration_s` accepts: one sample ... the slow filter's 16."""
-        return min(FILTER_SAMPLES.values()) * self.sample_period_s, max(FILTER_SAMPLES.values()) * self.sample_period_s
+        return integration_limits_s(self.sample_period_s)
 
     def set_integration_s(self, seconds: float, timeout_s: float | None = None) -> float:
         """Average over as much of ``seconds`` as the filters allow; returns the window set [s].

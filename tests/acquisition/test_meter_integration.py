@@ -74,22 +74,19 @@ def test_newport_campaign_averages_over_the_exposure(tmp_path, exposure_s, code,
 
 
 @pytest.mark.parametrize("detector, exposure_s, allowed", [
-    (KEITHLEY, 2.0, r"keithley6485 detector .*: integration time 2 s is outside the limits \[0\.0002, 1\] s "
-                    r"\(NPLC 0\.01 \.\.\. 50 at 50 Hz mains\)"),
-    (KEITHLEY + "line_frequency_hz = 60\n", 0.0001, r"keithley6485 .*outside the limits \[0\.000166667, 1\] s \(NPLC 0\.01 \.\.\. 60 at 60 Hz"),
-    (NEWPORT, 0.02, r"newport1830c detector .*: integration time 0\.02 s is outside the limits \[0\.04, 0\.64\] s"),
+    (KEITHLEY, 2.0, r"keithley6485 detector's integration time; it takes 0\.0002 \.\.\. 1 s on this rig"),
+    (KEITHLEY + "line_frequency_hz = 60\n", 0.0001, r"keithley6485 detector's integration time; it takes 0\.000166667 \.\.\. 1 s"),
+    (NEWPORT, 0.02, r"newport1830c detector's integration time; it takes 0\.04 \.\.\. 0\.64 s"),
 ], ids=["keithley-50Hz-too-long", "keithley-60Hz-too-short", "newport-too-short"])
 def test_an_exposure_the_meter_cannot_integrate_is_refused_before_anything_moves(tmp_path, detector, exposure_s, allowed):
     clock = VirtualClock()
     with EmulatedBench(rig_with(detector), clock=clock) as bench:
         before = bench.joints_deg()
-        with pytest.raises(ValueError, match=rf"^c\.toml: capture\.exposures_s: {exposure_s:g} s cannot be the detector's "
-                                             rf"integration time: {allowed}"):
+        with pytest.raises(ValueError, match=rf"^c\.toml: capture\.exposures_s: {exposure_s:g} s cannot be the {allowed}"):
             run_campaign(campaign_with(exposure_s), bench.rig, tmp_path / "run", clock=clock)
         assert bench.joints_deg() == before  # nothing moved
         assert bench.light.state == "CLOSED"  # the shutter never opened
-    with Journal.open(tmp_path / "run") as j:
-        assert j.count("sample") == 0 and j.count("dark") == 0
+    assert not (tmp_path / "run").exists()  # refused by the planner, before the folder is written
 
 
 def test_line_frequency_is_a_validated_rig_option():
@@ -110,4 +107,22 @@ def test_gonio_run_refuses_the_exposure_with_exit_2(tmp_path, capsys):
         (tmp_path / "bench.toml").write_text(dump_rig(bench.rig))
         assert main(["run", str(campaign_file), "--rig", str(tmp_path / "bench.toml"), "--out", str(tmp_path / "run")]) == 2
     err = capsys.readouterr().err
-    assert "capture.exposures_s: 2 s cannot be the detector's integration time" in err and "[0.0002, 1] s" in err
+    assert "capture.exposures_s: 2 s cannot be the keithley6485 detector's integration time" in err
+    assert "0.0002 ... 1 s" in err and err.count("\n") == 1
+
+
+@pytest.mark.parametrize("driver,exposure,limits", [("keithley6485", "2.0", "0.0002 ... 1 s"),
+                                                    ("newport1830c", "0.01", "0.04 ... 0.64 s")])
+def test_gonio_plan_refuses_an_exposure_the_meter_cannot_take(tmp_path, capsys, driver, exposure, limits):
+    from acquisition.cli import main
+
+    from ..drivers.rig_examples import GEOMETRY, RIG
+
+    rig = tmp_path / "rig.toml"
+    rig.write_text((RIG + GEOMETRY).replace('driver = "keithley6485"', f'driver = "{driver}"').replace(
+        "nplc = 1.0\n", "" if driver == "newport1830c" else "nplc = 1.0\n"))
+    campaign = tmp_path / "c.toml"
+    campaign.write_text(f'[campaign]\nname = "x"\n[grid]\nresolution = 2\n[capture]\nexposures_s = [{exposure}]\n')
+    assert main(["plan", str(campaign), "--rig", str(rig)]) == 2
+    err = capsys.readouterr().err
+    assert "capture.exposures_s" in err and limits in err and err.count("\n") == 1
