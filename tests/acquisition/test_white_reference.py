@@ -150,6 +150,20 @@ def test_a_real_bench_without_a_white_mode_refuses_to_start(tmp_path):
     assert not (tmp_path / "run").exists()  # nothing written
 
 
+def test_gonio_run_on_a_real_bench_without_a_white_mode_exits_2_in_one_line(tmp_path, capsys):
+    from acquisition.cli import main
+
+    campaign_file = tmp_path / "c.toml"
+    campaign_file.write_text(CAMPAIGN)
+    with EmulatedBench(rig(LAMBERT)) as bench:
+        rig_file = tmp_path / "bench.toml"
+        rig_file.write_text(dump_rig(bench.rig))
+        assert main(["run", str(campaign_file), "--rig", str(rig_file), "--out", str(tmp_path / "run")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "white_mode" in err and "Traceback" not in err
+    assert not (tmp_path / "run").exists()
+
+
 def test_changer_mode_needs_a_changer_in_the_rig(tmp_path):
     r = rig(LAMBERT, changer=False)
     with EmulatedBench(r, clock=VirtualClock()) as bench:
