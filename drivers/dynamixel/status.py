@@ -73,11 +73,15 @@ _BLOCKS = (("Model Number", "Firmware Version"), ("Torque Enable", "Hardware Err
 
 def _read_blocks(link: SdkLink, ids: list[int], timeout_s: float = 1.0) -> dict[int, dict[str, int]]:
     """The status registers of every servo in ``ids``: one Sync Read per block for all of them
-    (3 round trips on the wire, where one read per block and servo would take 3 per servo)."""
+    (3 round trips on the wire, where one read per block and servo would take 3 per servo);
+    a servo whose reply was lost or garbled is read alone, with the link's retries."""
     values: dict[int, dict[str, int]] = {i: {} for i in ids}
     for first, last in _BLOCKS:
         a, b = XM430_W350[first], XM430_W350[last]
-        replies = link.sync_read(a.address, b.address + b.size - a.address, ids, timeout_s)
+        length = b.address + b.size - a.address
+        replies, missing = link.sync_read_answers(a.address, length, ids)
+        for dxl_id in missing:  # a reply lost or garbled: that servo is asked again on its own
+            replies[dxl_id] = link.read(dxl_id, a.address, length, timeout_s)
         for dxl_id, (data, _) in replies.items():
             table = MODELS_BY_NUMBER.get(values[dxl_id].get("Model Number", 0), XM430_W350)
             values[dxl_id].update(table.decode(a.address, data))

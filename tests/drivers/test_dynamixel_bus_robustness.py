@@ -179,3 +179,18 @@ def test_fault_rates_are_seeded_and_checked(clock):
         for corrupt, drop in ((0.7, 0.4), (-0.1, 0.0), (0.0, float("nan"))):
             with pytest.raises(ValueError, match="must be probabilities"):
                 emu.fault_rates(corrupt, drop)
+
+
+@pytest.mark.parametrize("fault", ["drop", "corrupt"])
+def test_ping_all_reads_a_servo_whose_status_reply_was_lost_alone(emu, fault):
+    from drivers.dynamixel import ping_all
+
+    emu.set_position(3, 1024)
+    (emu.drop_replies if fault == "drop" else emu.corrupt_replies)(1, dxl_id=3)  # in the first Sync Read
+    found = ping_all(emu.port, emu.baudrate, IDS)
+    assert [s.id for s in found] == list(IDS)  # every servo reported, none taken for absent
+    assert all(s.model == "XM430-W350" and s.firmware == 46 for s in found)
+    assert next(s for s in found if s.id == 3).position_deg == 90.0
+    # one Sync Read per register block, never resent; the servo that missed one read alone
+    assert len(emu.received(p.SYNC_READ)) == 3
+    assert [k.id for k in emu.received(p.READ)] == [3] and not emu.received(p.PING)
