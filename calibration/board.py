@@ -1,6 +1,6 @@
 """ChArUco boards: their description, reading calibration images, and finding the board.
 
-Detection is OpenCV 5's (HARDWARE.md): ``cv2.aruco.CharucoDetector(board).detectBoard(img)``
+Detection is OpenCV 5's (docs/hardware.md): ``cv2.aruco.CharucoDetector(board).detectBoard(img)``
 then ``board.matchImagePoints(corners, ids)`` for the board-frame coordinates. Board frame
 (OpenCV's): origin at the top-left outer corner, x along the columns of squares, y along the
 rows, z into the board.
@@ -202,7 +202,7 @@ def _load_raw(path: Path) -> np.ndarray:
         raise CalibrationError(f"{path}: reading raw files needs rawpy (pip install 'gonio[camera]')") from None
     try:
         with rawpy.imread(str(path)) as raw:
-            # linear, no auto brightness, no rescaling (adjust_maximum_thr=0, HARDWARE.md)
+            # linear, no auto brightness, no rescaling (adjust_maximum_thr=0, docs/hardware.md)
             return raw.postprocess(gamma=(1, 1), no_auto_bright=True, output_bps=16, user_wb=[1, 1, 1, 1],
                                    output_color=rawpy.ColorSpace.raw, adjust_maximum_thr=0)
     except (rawpy.LibRawError, OSError) as exc:

@@ -1,7 +1,7 @@
 """The sample's pose relative to the camera, from a ChArUco board lying on the sample holder,
 and the per-pixel directions ωi, ωo that processing needs.
 
-Sample frame (FORMULAS.md; the BRDF's local frame): origin at the board's centre, normal +z
+Sample frame (docs/conventions.md; the BRDF's local frame): origin at the board's centre, normal +z
 out of the board, x along the board's x (its columns of squares), y = z × x (so along the
 board's −y, towards its top edge as printed). Board frame → sample frame:
 X_s = R_sb X_b + t_sb with R_sb = diag(1, −1, −1) and t_sb = (−W/2, H/2, 0), W × H the

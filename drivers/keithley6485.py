@@ -1,6 +1,6 @@
 """Keithley 6485 picoammeter (photodiode current) over RS-232: the :class:`~drivers.roles.Detector` role.
 
-Protocol (Keithley 6485 Instruction Manual; HARDWARE.md "Photocell / power meters"):
+Protocol (Keithley 6485 Instruction Manual; docs/hardware.md "Photocell and power meters"):
 ASCII SCPI over RS-232, 8N1, no handshake, LF terminator (set on the front panel:
 COMM → RS-232 → TX TERM LF; the baud rate likewise, 300 ... 57600).
 

@@ -7,7 +7,7 @@ status byte, and readings without a unit.
 Protocol — what we rely on and where it comes from
 ---------------------------------------------------
 Newport 1830-C User's Manual (section on computer interfacing; its ``Q?`` page is
-quoted below), HARDWARE.md, and two public drivers that were run against real meters
+quoted below), docs/hardware.md, and two public drivers that were run against real meters
 (rust-daq's hardware notes, pymodaq_plugins_urashg). RS-232 at 9600 baud, 8N1, no
 handshake; commands end with LF (hardware-verified; CR LF replies are read as well).
 

@@ -1,6 +1,6 @@
 """Directions on the hemisphere above a flat sample.
 
-Conventions (FORMULAS.md): local frame with the normal n = +z; a direction is a unit vector
+Conventions (docs/conventions.md): local frame with the normal n = +z; a direction is a unit vector
 (x, y, z) with cos θ = z and φ = atan2(y, x). **Both ωi and ωo point away from the
 surface** (ωi towards the light, ωo towards the detector), as in pbrt and Mitsuba; the
 slides' incoming ray −ωi therefore appears here as ωi, and (−ωi · n) as (ωi · n).

@@ -28,7 +28,7 @@ where the black level and the response are least trustworthy. Then:
   unsaturated exposure alone — the most sensitive one — and is flagged in ``dark``.
 
 8-bit cameras (:func:`recover_response`, :func:`linearize`): Debevec & Malik 1997 through
-OpenCV's ``createCalibrateDebevec`` (8-bit input only, HARDWARE.md).
+OpenCV's ``createCalibrateDebevec`` (8-bit input only, docs/hardware.md).
 """
 
 from __future__ import annotations

@@ -14,8 +14,8 @@ Conventions pinned down here (and tested):
 - Work is done in float64; the result has the floating dtype of the inputs (float32 in,
   float32 out — accurate to float32, since nothing was computed in float32).
 
-References: the lecture slides (chapter 12, FORMULAS.md); Cook & Torrance 1982; Lewis 1994
-(modified Phong normalization); Walter et al. 2007.
+References: the lecture slides (chapter 12; our conventions: docs/conventions.md); Cook &
+Torrance 1982; Lewis 1994 (modified Phong normalization); Walter et al. 2007.
 """
 
 from __future__ import annotations

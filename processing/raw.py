@@ -13,7 +13,7 @@ pixel's black level is ``black[raw_colors_visible]``. (For a DNG written with GB
 per-position blacks (b0, b1, b2, b3), LibRaw reports (b2, b3, b1, b0).)
 
 ``demosaic=True`` also returns LibRaw's demosaiced image in the camera's raw colour space,
-linear (HARDWARE.md: gamma (1, 1), no auto brightness, unit white balance, 16 bits,
+linear (docs/hardware.md: gamma (1, 1), no auto brightness, unit white balance, 16 bits,
 ``adjust_maximum_thr=0`` — the default 0.75 rescales silently), normalized the same way.
 LibRaw subtracts each colour's black but scales every colour by 1/(white − min black); to
 make the result exactly the per-colour normalization above, the mosaic handed to LibRaw is

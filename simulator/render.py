@@ -1,6 +1,6 @@
 """Rendering a flat BRDF sample as a pinhole camera sees it: pure, vectorized functions.
 
-Scene (sample frame = the BRDF's local frame, FORMULAS.md): a square sample of side
+Scene (sample frame = the BRDF's local frame, docs/conventions.md): a square sample of side
 ``sample_size_m`` centred at the origin in the plane z = 0, normal +z; a point light of
 radiant intensity I [W/sr] at ``L_p``; a pinhole camera with centre C. Per pixel:
 

@@ -21,7 +21,7 @@ overheating, ...) is cleared by a reboot, the servo is reconfigured and the move
 once for it; a second fault raises :class:`~drivers.errors.HardwareFault`.
 
 Protocol facts: ROBOTIS e-manual, Protocol 2.0 and the X-series control tables; the SDK's
-behaviour: HARDWARE.md.
+behaviour: docs/hardware.md.
 """
 
 from __future__ import annotations

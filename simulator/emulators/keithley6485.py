@@ -1,7 +1,7 @@
 """Keithley 6485 picoammeter on a pty, speaking its SCPI subset over "RS-232".
 
 What is modelled (Keithley 6485 Instruction Manual, sections on SCPI, ranges, zero check
-and zero correct; HARDWARE.md "Photocell / power meters"):
+and zero correct; docs/hardware.md "Photocell and power meters"):
 
 - ``*IDN?``, ``*RST``, ``*CLS``, ``*OPC?``; ``SYST:ERR?`` with an error queue (10 deep,
   ``-350,"Queue overflow"``). An unknown header queues ``-113,"Undefined header"``; a bad

@@ -6,7 +6,7 @@ background thread reads the master side and hands every chunk of bytes to
 :meth:`on_bytes`, which subclasses implement (framing is theirs); replies go back with
 :meth:`send`.
 
-Pitfalls handled here (HARDWARE.md): reading the master raises EIO once every slave fd is
+Pitfalls handled here (docs/hardware.md): reading the master raises EIO once every slave fd is
 closed, so we keep our own slave fd open for the emulator's lifetime; ptys buffer unread
 data, unlike a UART, so a subclass that wants "a dropped reply" simply does not send one.
 """

@@ -100,7 +100,7 @@ def test_blank_saturated_and_boardless_images_give_their_reason(views, texture):
 
 def test_a_legacy_board_read_as_a_new_one_says_to_check_the_legacy_flag():
     # boards with an even number of rows differ between OpenCV < 4.6 and later: the markers
-    # are found, the corners silently not (HARDWARE.md)
+    # are found, the corners silently not (docs/hardware.md)
     from simulator.charuco import CharucoSpec
 
     old = CharucoSpec(squares_x=6, squares_y=4, square_m=0.04, marker_m=0.03, legacy=True)

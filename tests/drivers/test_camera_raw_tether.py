@@ -17,7 +17,7 @@ from drivers.errors import DeviceError, DeviceTimeoutError, LimitError, NotConne
 from drivers.roles import Camera, RawCapture
 from simulator.clock import VirtualClock
 
-from ..waiting import HANG_S
+from ..waiting import HANG_S, NO_REPLY_S
 
 FAKE_GPHOTO2 = Path(__file__).with_name("camera_fake_gphoto2.py")
 
@@ -335,7 +335,7 @@ def test_gphoto2_hanging_capture_times_out(fake: FakeGPhoto2, tmp_path: Path) ->
     cam = GPhoto2Camera(tmp_path / "out", "dslr")
     cam.set_exposure(0.01, 100, timeout_s=HANG_S)
     with pytest.raises(DeviceTimeoutError, match="capture did not finish within"):
-        cam.capture(0.01, timeout_s=0.2)
+        cam.capture(0.01, timeout_s=NO_REPLY_S)  # the fake never finishes: a slow machine only waits longer
     assert list((tmp_path / "out").iterdir()) == []
 
 

@@ -41,7 +41,7 @@ def random_pairs(n, seed=0, max_zenith_deg=90.0):
 
 
 def bin_centre_of(index):
-    """Directions at the centre of flat bins, from the layout in HARDWARE.md (written out
+    """Directions at the centre of flat bins, from the layout in docs/hardware.md (written out
     independently of the module)."""
     ih, rest = np.divmod(index, 180 * 90)
     idd, ipd = np.divmod(rest, 180)

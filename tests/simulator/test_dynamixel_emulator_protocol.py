@@ -6,7 +6,7 @@ from hypothesis import strategies as st
 
 from simulator.emulators import dynamixel_protocol as p
 
-# ROBOTIS e-manual, Protocol 2.0 (also in HARDWARE.md).
+# ROBOTIS e-manual, Protocol 2.0 (also in docs/hardware.md).
 VECTORS = {
     "ping": "FF FF FD 00 01 03 00 01 19 4E",
     "ping reply": "FF FF FD 00 01 07 00 55 00 06 04 26 65 5D",
