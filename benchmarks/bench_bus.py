@@ -33,7 +33,7 @@ from drivers.axis_config import AxisConfig
 from drivers.clock import SYSTEM_CLOCK
 from drivers.dynamixel import DynamixelBus
 from drivers.dynamixel.units import profile_acceleration_units, profile_time_s, profile_velocity_units
-from drivers.errors import DeviceError
+from drivers.errors import DeviceError, DeviceTimeoutError
 from simulator.clock import VirtualClock
 from simulator.emulators import dynamixel_protocol as p
 from simulator.emulators.dynamixel import DynamixelEmulator, SimServo
@@ -51,10 +51,16 @@ FAULT_ALLOWANCE_S = 0.05
 
 
 class WholeSyncReadRetried(DynamixelBus):
-    """The bus with the link's Sync Read, sent again whole (retries times) on any bad reply."""
+    """The bus as it was: the whole Sync Read sent again (the link's retries) on any bad reply."""
 
     def _read_each(self, address, length, servos, timeout_s=1.0):
-        return self._link.sync_read(address, length, [s.id for s in servos], timeout_s), []
+        ids = [s.id for s in servos]
+        for _ in range(self._link.retries + 1):
+            replies, missing = self._link.sync_read_answers(address, length, ids)
+            if not missing:
+                return replies, []
+        raise DeviceTimeoutError(self._link.device(missing[0]), f"sync read at {address}: no valid reply "
+                                 f"after {self._link.retries + 1} attempt(s)")
 
 
 def servos(baud: int, return_delay: int = FACTORY_RETURN_DELAY) -> list[SimServo]:

@@ -1,7 +1,7 @@
 """One serial port driven through the ROBOTIS SDK (dynamixel_sdk 4.1.0, Protocol 2.0).
 
 Everything that touches the SDK goes through :class:`SdkLink`, which adds what the SDK lacks
-(HARDWARE.md, "The Python SDK"):
+(docs/hardware.md, "Dynamixel Protocol 2.0 and the Python SDK"):
 
 - one re-entrant lock per port, since the SDK is not thread-safe;
 - the SDK's ``port.is_using`` flag reset before every transaction: an exception between
@@ -9,7 +9,8 @@ Everything that touches the SDK goes through :class:`SdkLink`, which adds what t
 - bounded retries on COMM_RX_TIMEOUT / COMM_RX_CORRUPT, then an error naming the port, the
   servo id, the instruction and the SDK's result text;
 - status-packet ERR bytes surfaced instead of dropped (``GroupSyncRead.rxPacket`` discards
-  them, so sync reads are received here with ``readRx`` to see each servo's alert bit);
+  them, so sync-read replies are received here packet by packet, to see each servo's alert
+  bit and to keep the replies that came when one did not);
 - signed values and whole-block reads decoded through :mod:`.control_table`;
 - over a pseudo-terminal (an emulator on this machine, not a wire), every reply window
   stretched by :data:`PTY_REPLY_ALLOWANCE_S`: the SDK's window is a UART's (bytes x 10 /
@@ -299,47 +300,12 @@ class SdkLink:
         ids = ", ".join(map(str, data))
         self._transact(f"sync write at {address} to ids {ids}", None, attempt, 0.0, retry=False)
 
-    def sync_read(self, address: int, length: int, ids: Sequence[int],
-                  timeout_s: float = 1.0) -> dict[int, tuple[bytes, int]]:
-        """One Sync Read (0x82); returns {id: (bytes, ERR byte)} for every id, or raises.
-
-        The packet is built and sent by the SDK's GroupSyncRead; the replies are received with
-        ``readRx`` because GroupSyncRead's own receive loop throws the ERR bytes away.
-        """
-        group = GroupSyncRead(self.port, self.packets, address, length)
-        for dxl_id in ids:
-            group.addParam(dxl_id)
-        failed: list[int | None] = [None]
-
-        def attempt():
-            result = group.txPacket()
-            if result != COMM_SUCCESS:
-                return {}, result, 0
-            replies: dict[int, tuple[bytes, int]] = {}
-            for dxl_id in ids:
-                data, result, err = self.packets.readRx(self.port, dxl_id, length)
-                if result == COMM_SUCCESS and len(data) != length and not err & 0x7F:
-                    result = COMM_RX_CORRUPT
-                if result != COMM_SUCCESS:
-                    failed[0] = dxl_id
-                    return {}, result, 0
-                replies[dxl_id] = (bytes(data), err)
-            return replies, COMM_SUCCESS, 0
-        try:
-            return self._transact(f"sync read {length} byte(s) at {address} from ids {list(ids)}", None,
-                                  attempt, timeout_s)[0]
-        except (DeviceTimeoutError, ProtocolError) as exc:
-            if failed[0] is None:
-                raise
-            # Re-raise naming the servo that did not answer, not just the bus.
-            raise type(exc)(self.device(failed[0]), str(exc).split(": ", 1)[1]) from exc
-
     def sync_read_answers(self, address: int, length: int,
                           ids: Sequence[int]) -> tuple[dict[int, tuple[bytes, int]], list[int]]:
         """One Sync Read (0x82), not retried: the replies that came, and the ids that gave none.
 
-        Returns ``({id: (bytes, ERR byte)}, [ids without a valid reply])``. Unlike
-        :meth:`sync_read`, a missing or corrupt reply does not end the receiving: the replies
+        Returns ``({id: (bytes, ERR byte)}, [ids without a valid reply])``. A missing or
+        corrupt reply does not end the receiving: the replies
         after it are still taken (by id), so that only the servos that failed need asking
         again, on their own. Every reply accounted for (valid or garbled), it returns at
         once; if the reply window ran out instead (a servo silent), it settles and flushes
