@@ -78,13 +78,27 @@ def add_radiometric_parsers(calibrate_sub) -> None:
     f.add_argument("--degree", type=int, default=8, help="total degree of the vignetting polynomial (default 8)")
     f.set_defaults(func=cmd_flat)
 
-    w = sub.add_parser("white", help="the white standard's reflectance: a constant or a BRF table",
+    w = sub.add_parser("white", help="the white standard's reflectance (a constant or a BRF table), and its reading on "
+                                     "the rig for white_mode = \"calibration\"",
                        description="Record the white reference (Spectralon): --reflectance R, or --table of BRF against "
-                                   "angle (CSV or TOML: theta_i_deg, theta_o_deg, brf), interpolated in processing.")
+                                   "angle (CSV or TOML: theta_i_deg, theta_o_deg, brf), interpolated in processing. With "
+                                   "--rig RIG --campaign CAMPAIGN.toml and the standard mounted in the sample's place, "
+                                   "also measure it: the arms go to the campaign's white_config_deg, the detector takes "
+                                   "--readings readings at the campaign's exposure (and as many with the light off when "
+                                   "the campaign takes darks), the arms park. That level is the absolute scale of a "
+                                   "campaign with white_mode = \"calibration\" (gonio run --calibration WHITE.toml), "
+                                   "which follows the lamp on the sample itself: measure it right before the run, the "
+                                   "lamp warmed up.")
     g = w.add_mutually_exclusive_group(required=True)
     g.add_argument("--reflectance", type=float, metavar="R", help="constant reflectance factor in (0, 1]")
     g.add_argument("--table", type=Path, metavar="BRF.csv|BRF.toml", help="BRF against (theta_i, theta_o)")
     w.add_argument("--name", default="", help="what the standard is, e.g. 'Spectralon SRS-99 #1234'")
+    w.add_argument("--rig", type=Path, default=None, metavar="RIG.toml", help="measure the mounted standard on this rig")
+    w.add_argument("--simulate", action="store_true", help="with --rig: simulated devices (for a dry run's calibration)")
+    w.add_argument("--campaign", type=Path, default=None, metavar="CAMPAIGN.toml",
+                   help="with --rig: the campaign whose white_config_deg, exposure and darks the measurement follows")
+    w.add_argument("--readings", type=int, default=10, metavar="N",
+                   help="with --rig: readings (a camera: capture sets) of the standard (default 10)")
     w.add_argument("--out", type=Path, default=None, metavar="WHITE.toml|DIR")
     w.set_defaults(func=cmd_white)
 
@@ -403,12 +417,37 @@ def cmd_flat(args) -> int:
 def cmd_white(args) -> int:
     from calibration.flatfield import WhiteReference, save_white, white_from_table
 
+    if (args.rig is None) != (args.campaign is None):
+        raise ValueError("measuring the white standard needs both --rig RIG.toml and --campaign CAMPAIGN.toml")
+    if args.simulate and args.rig is None:
+        raise ValueError("--simulate needs --rig")
     if args.table is not None:
         white = white_from_table(args.table, args.name or None)
     else:
         white = WhiteReference(args.name, args.reflectance)
+    if args.rig is not None:
+        from dataclasses import replace
+
+        from drivers.rig import load_rig
+
+        from .bench import open_bench
+        from .campaign import load_campaign
+        from .planner import check_capture
+        from .white import measure_white_level
+
+        campaign, rig = load_campaign(args.campaign), load_rig(args.rig)
+        check_capture(campaign, rig)
+        white(campaign.white_config_deg[1], campaign.white_config_deg[3])  # a table must cover the geometry
+        with open_bench(rig, simulate=args.simulate) as bench:
+            level = measure_white_level(bench, campaign, white, args.readings)
+        white = replace(white, level=level)
     f = save_white(white, args.out)
     print(f"white calibration {f.id}: wrote {f.path}")
+    if white.level is not None:
+        lv = white.level
+        print(f"  measured at (phi_i, theta_i, phi_o, theta_o) = {tuple(lv.config_deg)} deg with {lv.detector}: "
+              f"{lv.reading:.6g} ± {lv.reading_sem:.2g} {lv.unit}, dark {lv.dark:.4g} {lv.unit} ({lv.readings} readings); "
+              f"for white_mode = \"calibration\": gonio run --calibration {f.path}")
     if white.reflectance is not None:
         print(f"  {white.name or 'white standard'}: constant reflectance factor {white.reflectance:g}")
     else:

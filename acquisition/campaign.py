@@ -35,8 +35,12 @@ sample for a white Lambertian (simulated benches only; their default). A real be
 mode: without one ``gonio run`` refuses to start. ``"operator"`` — for each white the arms
 park and the terminal asks the operator to mount the standard (Enter), then, after the
 measurement, to remount the sample; it needs a terminal (stdin a TTY) and refuses to start
-without one; a dry run (``--simulate``) asks nothing and swaps. (``"calibration"`` is
-planned, not yet built.)
+without one; a dry run (``--simulate``) asks nothing and swaps. ``"calibration"`` — no
+standard during the run: the absolute scale is a white calibration measured beforehand with
+the standard mounted (``gonio calibrate radiometric white --rig RIG --campaign THIS.toml``,
+then ``gonio run --calibration WHITE.toml``), and at the white cadence the runner re-measures
+``white_config_deg`` on the sample itself (``drift`` rows) to follow the lamp; choose a
+configuration where the sample reflects well.
 
 Validated on load: errors name the file, the key and what was expected; unknown keys are
 errors; contradictions (a resolution *and* explicit lists, a zenith beyond 90°) too.
@@ -54,7 +58,7 @@ from drivers.config import Table, load_toml
 
 
 #: How a white standard gets into the beam (``[reference] white_mode``; acquisition.white).
-WHITE_MODES = ("changer", "operator", "swap")
+WHITE_MODES = ("calibration", "changer", "operator", "swap")
 
 
 @dataclass(frozen=True)

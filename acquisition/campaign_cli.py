@@ -43,7 +43,8 @@ def add_parsers(sub) -> None:
     p.add_argument("--new-run", action="store_true", help="move an old run of another campaign aside and start afresh")
     p.add_argument("--calibration", action="append", default=[], type=Path, metavar="CAL.toml",
                    help="a calibration in force (repeatable): its id is recorded with every sample and a copy kept in "
-                        "DIR/calibrations/, where gonio process finds it")
+                        "DIR/calibrations/, where gonio process finds it; a white calibration measured on the rig "
+                        "(gonio calibrate radiometric white --rig) is white_mode = \"calibration\"'s absolute scale")
     p.set_defaults(func=cmd_run)
 
     p = sub.add_parser("export")
@@ -117,14 +118,6 @@ def cmd_run(args) -> int:
     if args.speed and not args.simulate:
         raise ValueError("--speed only applies to a simulated run (--simulate)")
     campaign, rig = load_campaign(args.campaign), load_rig(args.rig)
-    calibration_ids, calibration_texts = [], {}
-    if args.calibration:
-        from calibration.files import read_calibration
-
-        for path in args.calibration:
-            cal = read_calibration(path)
-            calibration_ids.append(cal.id)
-            calibration_texts[cal.id] = Path(path).read_text(encoding="utf-8")
     clock = None
     if args.simulate:
         from simulator.clock import VirtualClock
@@ -132,36 +125,16 @@ def cmd_run(args) -> int:
         clock = VirtualClock(speed=args.speed)
     try:
         result = run_campaign(campaign, rig, args.out, simulate=args.simulate, new_run=args.new_run,
-                              progress=Progress(), clock=clock, calibration_ids=calibration_ids)
+                              progress=Progress(), clock=clock, calibrations=args.calibration)
     except RunInterrupted as exc:
-        _keep_calibrations(args.out, calibration_texts)
         print(f"gonio run: {exc}; arms parked, light off; journal in {args.out}", file=sys.stderr)
         return EXIT_INTERRUPTED
     except RunFault as exc:
-        _keep_calibrations(args.out, calibration_texts)
         print(f"gonio run: {exc}", file=sys.stderr)
         return 1
-    _keep_calibrations(args.out, calibration_texts)
     print(f"{result.samples_done}/{result.samples_planned} samples in {args.out} "
           f"({result.steps_taken} steps this run; hardware time {hms(result.hardware_s)})")
     return 0
-
-
-def _keep_calibrations(folder: Path, texts: dict[str, str]) -> None:
-    """Copies of the calibrations in force, as ``DIR/calibrations/<id>.toml``: ``gonio process``
-    finds them there by the ids the journal records, however the originals are moved or renamed
-    later (an id names its content, so a copy never goes stale). Called once the run has
-    started (done, interrupted or faulted): a refused run writes nothing."""
-    from calibration.files import calibrations_folder, write_text_atomically
-
-    from .journal import Journal
-
-    if not texts or not Journal.path_in(folder).exists():
-        return
-    for cal_id, text in texts.items():
-        path = calibrations_folder(folder) / f"{cal_id}.toml"
-        if not path.exists():
-            write_text_atomically(path, text)
 
 
 def cmd_folder_status(folder: Path) -> int:

@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from processing.captures import CaptureSettings, capture_rate
-from processing.photocell import PhotocellBRDF, ReferenceSeries, photocell_brdf
+from processing.photocell import NO_DARK, DriftFollowedWhite, PhotocellBRDF, ReferenceSeries, photocell_brdf
 
 from .campaign import parse_campaign
 from .executors import executor_for
@@ -65,6 +65,31 @@ def _darks_to_subtract(folder: Path, meta: dict, darks: list) -> list:
     return darks
 
 
+def _calibrated_white(folder: Path, meta: dict, white, drift_series, dark_series, t0_s: float) -> dict:
+    """photocell_brdf's white arguments for a journal whose whites are drift readings on the
+    sample: the level of the white calibration measured before the run, carried along them."""
+    from drivers.rig import parse_rig
+
+    from calibration.white_level import detector_identity
+
+    if white is None or white.level is None:
+        raise ValueError(f"{folder}: the journal follows the lamp on the sample (white_mode = \"calibration\"), so the "
+                         "absolute scale is the white calibration measured before the run; give --white WHITE.toml"
+                         + ("" if white is None else f" (white calibration {white.id} holds no measurement)"))
+    rig = parse_rig(tomllib.loads(meta["rig_text"]), folder / "rig.toml") if meta.get("rig_text") else None
+    if rig is not None and rig.detector is not None:
+        here = detector_identity(rig.detector, meta.get("simulated") == "True")
+        if here != white.level.detector:
+            raise ValueError(f"{folder}: white calibration {white.id} was measured with {white.level.detector}; the "
+                             f"campaign's detector is {here}")
+    level = white.level
+    log.info("%s: absolute scale from white calibration %s (measured %s), the lamp followed on the sample", folder,
+             white.id, level.measured_utc)
+    return {"whites": DriftFollowedWhite(level.net, level.net_sem, drift_series, dark_series, t0_s),
+            "white_darks": NO_DARK, "white_brf": white, "white_theta_i_deg": level.theta_i_deg,
+            "white_theta_o_deg": level.theta_o_deg}
+
+
 def _rate_job(args):
     files, exposures, repeats, settings = args
     return capture_rate(files, exposures, repeats, settings)
@@ -93,8 +118,10 @@ def load_samples(folder: str | Path, *, scheduler=None, capture_settings: Captur
     (``scheduler``). A capture that cannot be decoded is reported and left out.
 
     ``white``: a white-reference calibration (its reflectance factor, constant or a BRF
-    table, replaces the campaign's ``white_reflectance``); ``drift``: a lamp-drift model to
-    use in place of interpolating the white references.
+    table, replaces the campaign's ``white_reflectance``); a journal of ``white_mode =
+    "calibration"`` (drift rows, no whites) needs one with its measured level. ``drift``: a
+    lamp-drift model to use in place of interpolating the white references (or the drift
+    readings).
     """
     folder = Path(folder)
     with Journal.open(folder) as j:
@@ -107,32 +134,34 @@ def load_samples(folder: str | Path, *, scheduler=None, capture_settings: Captur
         raise ValueError(f"{folder}: the journal holds no samples yet")
     camera = any(isinstance(v, str) for r in samples[:1] for vals in r.readings for v in vals)
     whites = [r for r in rows if r.kind == "white"]
-    if not whites:
+    drifts = [r for r in rows if r.kind == "drift"]  # white_mode = "calibration": the lamp followed on the sample
+    if not whites and not drifts:
         raise ValueError(f"{folder}: no white reference in the journal; absolute BRDF values need one "
                          "(set reference.white_every_s in the campaign)")
+    references = whites or drifts
     darks = _darks_to_subtract(folder, meta, [r for r in rows if r.kind == "dark"])
-    rho = campaign.white_reflectance if campaign else 0.99
-    white_theta = whites[0].theta_i
     repeats = campaign.repeats if campaign else len(np.ravel(samples[0].readings))
     if camera:
-        rows = samples + whites + darks
-        all_readings = _camera_readings(folder, rows, repeats, capture_settings, scheduler)
-        readings = all_readings[:len(samples)]
-        white_readings = all_readings[len(samples):len(samples) + len(whites)]
-        dark_readings = all_readings[len(samples) + len(whites):]
+        all_readings = _camera_readings(folder, samples + references + darks, repeats, capture_settings, scheduler)
     else:
-        readings = np.array([np.ravel(r.readings) for r in samples], dtype=float)
-        white_readings = np.array([np.ravel(r.readings) for r in whites], dtype=float)
-        dark_readings = np.array([np.ravel(r.readings) for r in darks], dtype=float)
+        all_readings = np.array([np.ravel(r.readings) for r in samples + references + darks], dtype=float)
+    readings = all_readings[:len(samples)]
+    reference_readings = all_readings[len(samples):len(samples) + len(references)]
+    dark_series = _series(darks, all_readings[len(samples) + len(references):]) if darks else None  # none: nothing subtracted
+    reference_series = _series(references, reference_readings)
+    if len(reference_series.t_s) == 0:
+        raise ValueError(f"{folder}: no usable {references[0].kind} reference (every one failed to decode or saturated)")
+    if drift is not None:
+        reference_series = drift
+    if whites:
+        white_terms = {"whites": reference_series, "white_reflectance": None if white is not None else
+                       (campaign.white_reflectance if campaign else 0.99), "white_brf": white,
+                       "white_theta_i_deg": whites[0].theta_i, "white_theta_o_deg": whites[0].theta_o}
+    else:
+        white_terms = _calibrated_white(folder, meta, white, reference_series, dark_series, drifts[0].t_start_s)
     t = np.array([r.t_start_s for r in samples])
     theta_i = np.array([r.theta_i for r in samples])
-    white_series = _series(whites, white_readings)
-    if len(white_series.t_s) == 0:
-        raise ValueError(f"{folder}: no usable white reference (every one failed to decode or saturated)")
-    brdf = photocell_brdf(readings, t, theta_i, whites=drift if drift is not None else white_series,
-                          darks=_series(darks, dark_readings) if darks else None,  # none: nothing subtracted
-                          white_reflectance=None if white is not None else rho, white_brf=white,
-                          white_theta_i_deg=white_theta, white_theta_o_deg=whites[0].theta_o)
+    brdf = photocell_brdf(readings, t, theta_i, darks=dark_series, **white_terms)
     return CampaignSamples(np.array([r.phi_i for r in samples]), theta_i, np.array([r.phi_o for r in samples]),
                            np.array([r.theta_o for r in samples]), t, brdf,
                            bool(campaign and campaign.isotropic), bool(campaign and campaign.reciprocal),

@@ -94,6 +94,10 @@ def load_pixel_samples(folder: str | Path, *, stride: int = 2, camera=None, pose
     darks = [r for r in rows if r.kind == "dark"]
     if not samples or not isinstance(np.ravel(samples[0].readings)[0], str):
         raise ValueError(f"{folder}: not a camera campaign (no image files in the journal)")
+    if not whites and any(r.kind == "drift" for r in rows):
+        raise ValueError(f"{folder}: per-pixel processing divides by captures of the white standard, and this campaign "
+                         "followed the lamp on the sample instead (white_mode = \"calibration\"): process it without "
+                         "--pixels, or measure with white_mode = \"changer\" or \"operator\"")
     if not whites:
         raise ValueError(f"{folder}: no white reference in the journal; absolute BRDF values need one")
     if camera is not None:

@@ -3,7 +3,8 @@
 The sequence of steps is a pure function of the plan, the campaign's reference cadence
 and the hardware times recorded in the journal: a dark before sample 0 and every
 ``dark_every`` samples, a white reference at the start, whenever ``white_every_s`` of
-hardware time has passed, and at the end. On resume the committed rows say where the
+hardware time has passed, and at the end (with ``white_mode = "calibration"`` these are
+``drift`` rows: the white configuration measured on the sample, :mod:`acquisition.white`). On resume the committed rows say where the
 sequence stands; with a simulated bench the world (arm positions, clock, lamp) is restored
 from the last row, so a resumed campaign yields exactly the rows of an uninterrupted one.
 
@@ -35,12 +36,49 @@ from .planner import Plan
 log = logging.getLogger(__name__)
 
 MOVE_TIMEOUT_S = 300.0
+#: Row kinds of the white cadence: the standard measured, or the sample at the white
+#: configuration (white_mode = "calibration").
+WHITE_KINDS = ("white", "drift")
 
 
 def read_timeout_s(exposure_s: float, camera: bool) -> float:
     """How long a reading may take: the exposure, plus the meter's conversion or the camera's
     readout and download, with a margin (a lost reply must not stall a campaign long)."""
     return (30.0 if camera else 2.0) + 2.0 * exposure_s
+
+
+def set_integration(detector, campaign) -> float | None:
+    """A meter's integration time set from the campaign's exposure (drivers.roles.Integrating),
+    before anything moves; returns the time the meter took (None: not a meter that integrates).
+    An exposure the meter cannot take is a ValueError naming the campaign key."""
+    if detector is None or not hasattr(detector, "read") or not hasattr(detector, "set_integration_s"):
+        return None
+    exposure = campaign.exposures_s[0]
+    try:
+        got = detector.set_integration_s(exposure)
+    except LimitError as exc:
+        raise ValueError(f"{campaign.path}: capture.exposures_s: {exposure:g} s cannot be the detector's "
+                         f"integration time: {exc}") from exc
+    return float(exposure if got is None else got)
+
+
+def store_capture(shot, target: Path) -> Path:
+    """A camera's shot written atomically as ``target`` + the raw file's suffix (or ``.npy``
+    for a frame); a simulated camera's scratch file is removed once copied."""
+    if isinstance(shot, RawCapture):
+        source = Path(shot.path)
+        out = target.with_name(target.name + source.suffix.lower())
+        write_file_atomically(out, source.read_bytes())
+        if source.parent.name.startswith("gonio-camera-"):  # a simulated camera's scratch file
+            source.unlink(missing_ok=True)
+        return out
+    if isinstance(shot, Frame):
+        buf = io.BytesIO()
+        np.save(buf, np.asarray(shot.data, dtype=np.float32))
+        out = target.with_name(target.name + ".npy")
+        write_file_atomically(out, buf.getvalue())
+        return out
+    raise DeviceError("camera", f"capture returned {type(shot).__name__}, expected a Frame or RawCapture")
 
 
 class RunInterrupted(Exception):
@@ -60,7 +98,7 @@ class EpochClock:
 
 @dataclass
 class Step:
-    kind: str  # "sample", "dark" or "white"
+    kind: str  # "sample", "dark", "white" or "drift" (the white configuration on the sample)
     ordinal: int  # plan position of the sample (for references: of the sample they precede)
 
 
@@ -100,11 +138,13 @@ class Runner:
         The operator's prompt in ``white_mode = "operator"`` (default: the terminal).
     calibration_ids : list of str
         Ids of the calibrations in force, recorded in every row.
+    white : calibration.flatfield.WhiteReference or None
+        The white calibration in force; ``white_mode = "calibration"`` needs its measured level.
     """
 
     def __init__(self, plan: Plan, bench, journal: Journal, *, retries: int = 2,
                  progress: Callable[[int, int, float], None] | None = None, calibration_ids=(), software_version="0",
-                 prompt: Callable[[str, str], None] | None = None):
+                 prompt: Callable[[str, str], None] | None = None, white=None):
         self.plan, self.bench, self.journal = plan, bench, journal
         self.campaign = plan.campaign
         self.retries = retries
@@ -124,7 +164,8 @@ class Runner:
 
         from .white import white_strategy
 
-        self.white = white_strategy(self.campaign, plan.rig, bench, MOVE_TIMEOUT_S, journal=journal, prompt=prompt)
+        self.white = white_strategy(self.campaign, plan.rig, bench, MOVE_TIMEOUT_S, journal=journal, prompt=prompt,
+                                    white=white)
         self._darks = takes_darks(self.campaign, plan.rig)
         if self.campaign.dark_every and not self._darks:
             log.info("dark references skipped: the detector declares itself dark-corrected")
@@ -134,7 +175,7 @@ class Runner:
         last = self.journal.last()
         seq = 0 if last is None else last.seq + 1
         done = self.journal.count("sample")
-        whites = [r for r in self.journal.rows("white")]
+        whites = list(self.journal.rows(self.white.kind))
         darks = {r.ordinal for r in self.journal.rows("dark")}
         return last, seq, done, (whites[-1].t_end_s if whites else None), {r.ordinal for r in whites}, darks
 
@@ -160,10 +201,10 @@ class Runner:
             if c.white_every_s and i not in whites:
                 now = self.stamp_clock.now()
                 if self._last_white_t is None or now - self._last_white_t >= c.white_every_s:
-                    yield Step("white", i)
+                    yield Step(self.white.kind, i)
             yield Step("sample", i)
         if c.white_every_s and n not in whites and n > 0:
-            yield Step("white", n)
+            yield Step(self.white.kind, n)
 
     # -- one step -------------------------------------------------------------------------------
     def _capture(self, seq: int) -> tuple[list, list]:
@@ -185,25 +226,12 @@ class Runner:
     def _store(self, shot, stem: str) -> str:
         """Copy a capture into the folder atomically; returns its path relative to the folder."""
         self.captures.mkdir(exist_ok=True)
-        if isinstance(shot, RawCapture):
-            source = Path(shot.path)
-            target = self.captures / f"{stem}{source.suffix.lower()}"
-            write_file_atomically(target, source.read_bytes())
-            if source.parent.name.startswith("gonio-camera-"):  # a simulated camera's scratch file
-                source.unlink(missing_ok=True)
-        elif isinstance(shot, Frame):
-            buf = io.BytesIO()
-            np.save(buf, np.asarray(shot.data, dtype=np.float32))
-            target = self.captures / f"{stem}.npy"
-            write_file_atomically(target, buf.getvalue())
-        else:
-            raise DeviceError("camera", f"capture returned {type(shot).__name__}, expected a Frame or RawCapture")
-        return str(target.relative_to(self.journal.folder))
+        return str(store_capture(shot, self.captures / stem).relative_to(self.journal.folder))
 
     def _do(self, step: Step, seq: int, run_id: int) -> None:
         bench, c = self.bench, self.campaign
         t_start = self.stamp_clock.now()
-        if step.kind == "white":
+        if step.kind in WHITE_KINDS:
             from drivers.kinematics import solve_joints
 
             joints, _ = solve_joints(self.plan.rig.kinematics, *c.white_config_deg, self.plan.rig.limits)
@@ -240,7 +268,7 @@ class Runner:
                 temperatures = {n: s.temperature_C for n, s in status().items()}
             except DeviceError as exc:
                 log.warning("could not read servo temperatures: %s", exc)
-        if step.kind == "white":
+        if step.kind in WHITE_KINDS:
             self._last_white_t = self.stamp_clock.now()
         self.journal.add(Row(
             seq, step.kind, step.ordinal, int(self.plan.grid_index[step.ordinal]) if step.kind == "sample" else None,
@@ -253,16 +281,7 @@ class Runner:
         last, seq, done, last_white_t, whites, darks = self._state()
         self._last_white_t = last_white_t
         self._restore_world(last)
-        det = self.bench.detector
-        self._integration_s = None
-        if not self._camera and hasattr(det, "set_integration_s"):  # drivers.roles.Integrating; before anything moves
-            exposure = self.campaign.exposures_s[0]
-            try:
-                got = det.set_integration_s(exposure)
-            except LimitError as exc:
-                raise ValueError(f"{self.campaign.path}: capture.exposures_s: {exposure:g} s cannot be the detector's "
-                                 f"integration time: {exc}") from exc
-            self._integration_s = float(exposure if got is None else got)
+        self._integration_s = set_integration(self.bench.detector, self.campaign)
         if self.bench.light is not None:  # a shutter starts closed: open it, or every sample is dark
             try:
                 self.bench.light.on(10.0)

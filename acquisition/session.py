@@ -67,7 +67,7 @@ def _reorder(plan: Plan, order: list[int]) -> Plan:
 
 #: What a run keeps in its folder; its products/ describe it, so they go with it.
 RUN_FILES = ("journal.sqlite", "journal.sqlite-wal", "journal.sqlite-shm", "captures", "campaign.toml", "rig.toml",
-             "products")
+             "products", "calibrations")  # calibrations: the copies of those in force (run_campaign)
 
 #: Where a real run moves the dry run it finds in its folder.
 DRY_RUN = "dry-run"
@@ -164,24 +164,65 @@ def open_folder(folder: str | Path, campaign: Campaign, rig: RigConfig, plan: Pl
 
 def run_campaign(campaign: Campaign, rig: RigConfig, folder: str | Path, *, simulate: bool = False,
                  new_run: bool = False, progress=None, clock=None, plan: Plan | None = None, retries: int = 2,
-                 calibration_ids=(), prompt=None) -> RunResult:
+                 calibrations=(), prompt=None) -> RunResult:
     """Plan (unless given), open the folder (resume or start), run to the end.
 
+    ``calibrations``: the calibration files in force (paths): their ids are recorded in every
+    row and copies kept in ``DIR/calibrations/<id>.toml``, where ``gonio process`` finds them;
+    a white calibration among them is ``white_mode = "calibration"``'s absolute scale.
     ``prompt(action, message)``: the operator's prompt in ``white_mode = "operator"`` (default:
-    Enter on the terminal). Raises :class:`~acquisition.runner.RunInterrupted` or :class:`~acquisition.runner.RunFault`
-    with a resumable journal.
+    Enter on the terminal). Raises :class:`~acquisition.runner.RunInterrupted` or
+    :class:`~acquisition.runner.RunFault` with a resumable journal.
     """
     from .white import check_white_mode
 
-    check_white_mode(campaign, rig, simulate, prompt)  # refused before anything is written
+    in_force = _read_calibrations(calibrations)
+    white = _white_calibration(in_force)
+    check_white_mode(campaign, rig, simulate, prompt, white)  # refused before anything is written
     plan = plan or make_plan(campaign, rig)
     journal, plan = open_folder(folder, campaign, rig, plan, new_run=new_run, simulate=simulate)
+    _keep_calibrations(Path(folder), in_force)
     with journal, open_bench(rig, simulate=simulate, clock=clock) as bench:
         runner = Runner(plan, bench, journal, retries=retries, progress=progress, software_version=software_version(),
-                        calibration_ids=calibration_ids, prompt=prompt)
+                        calibration_ids=[cal.id for cal, _ in in_force], prompt=prompt, white=white)
         taken = runner.run()
         last = journal.last()
         return RunResult(Path(folder), taken, journal.count("sample"), len(plan), last.t_end_s if last else 0.0)
+
+
+def _read_calibrations(paths) -> list:
+    """(calibration file, its text) for each path, checked against its id."""
+    from calibration.files import read_calibration
+
+    out = []
+    for path in paths:
+        cal = read_calibration(path)
+        out.append((cal, Path(path).read_text(encoding="utf-8")))
+    return out
+
+
+def _white_calibration(in_force: list):
+    """The white calibration among those in force (None: none); two are a contradiction."""
+    whites = [cal for cal, _ in in_force if cal.kind == "white"]
+    if len(whites) > 1:
+        raise ValueError(f"--calibration: two white calibrations ({', '.join(str(c.path) for c in whites)}); give one")
+    if not whites:
+        return None
+    from calibration.flatfield import load_white
+
+    return load_white(whites[0].path)
+
+
+def _keep_calibrations(folder: Path, in_force: list) -> None:
+    """Copies of the calibrations in force, as ``DIR/calibrations/<id>.toml``: ``gonio process``
+    finds them there by the ids the journal records, however the originals are moved or renamed
+    later (an id names its content, so a copy never goes stale)."""
+    from calibration.files import calibrations_folder, write_text_atomically
+
+    for cal, text in in_force:
+        path = calibrations_folder(folder) / f"{cal.id}.toml"
+        if not path.exists():
+            write_text_atomically(path, text)
 
 
 def folder_status(folder: str | Path) -> dict:

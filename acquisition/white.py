@@ -17,7 +17,15 @@ the sample's place. Who puts it there is a strategy:
   if it was not committed) or the remount is asked for first. The prompt is a callable
   ``prompt(action, message)`` (``action`` "standard" or "sample"); the default reads Enter on
   the terminal, and without one (stdin not a TTY) the run refuses to start. On a simulated
-  bench (a dry run) the operator is not asked: the world swaps its sample.
+  bench (a dry run) the operator is not asked: the world swaps its sample;
+- ``calibration``: no standard during the run. The absolute scale is a white calibration
+  measured beforehand on this rig with the standard mounted (:func:`measure_white_level`,
+  ``gonio calibrate radiometric white --rig``; :mod:`calibration.white_level`), given to the
+  run among its calibrations; each white step measures ``white_config_deg`` on the sample
+  itself and journals it as a ``drift`` row, which processing uses to carry the calibration's
+  level along the lamp's drift. Nothing to mount, nothing to resume but the cadence. A dry run
+  needs a (simulated) white calibration too (``--simulate`` with the calibration command), so
+  that it processes like the real run.
 
 A real bench (no simulated world) with white references and no mode refuses to start
 (:func:`check_white_mode`), before anything is written into the folder.
@@ -25,18 +33,20 @@ A real bench (no simulated world) with white references and no mode refuses to s
 
 from __future__ import annotations
 
+import logging
 from contextlib import contextmanager
 
 from drivers.rig import RigConfig
 
 from .campaign import Campaign
 
+log = logging.getLogger(__name__)
+
 #: The one-line refusal of a real bench without a way to measure a white.
 NO_MODE = ("a real bench needs a way to put the white standard in the beam: set [reference] white_mode in the "
            "campaign to \"changer\" (a sample changer axis in the rig), \"operator\" (mount it by hand when "
            "prompted) or \"calibration\" (a white calibration measured beforehand, drift followed on the sample)")
 
-BUILT = ("changer", "operator", "swap")
 
 #: The journal meta entry saying what is mounted in operator mode.
 MOUNTED = "white_standard"
@@ -54,10 +64,12 @@ def has_world(rig: RigConfig, simulate: bool) -> bool:
         (rig.light is not None and rig.light.driver == "simulated")
 
 
-def check_white_mode(campaign: Campaign, rig: RigConfig, simulate: bool, prompt=None) -> str | None:
+def check_white_mode(campaign: Campaign, rig: RigConfig, simulate: bool, prompt=None, white=None) -> str | None:
     """The white mode this run uses (None: no white references); raises ValueError (one line)
     when the campaign and the rig cannot measure a white. ``prompt``: operator mode's prompt
-    (None: the terminal's, which needs stdin to be a TTY)."""
+    (None: the terminal's, which needs stdin to be a TTY); ``white``: the white calibration
+    among the run's calibrations (:class:`calibration.flatfield.WhiteReference`), which
+    ``"calibration"`` needs with a level measured on this rig's detector."""
     if not campaign.white_every_s:
         return None
     mode = campaign.white_mode
@@ -66,9 +78,6 @@ def check_white_mode(campaign: Campaign, rig: RigConfig, simulate: bool, prompt=
         if not world:
             raise ValueError(f"{campaign.path}: reference.white_every_s: {NO_MODE}")
         return "swap"
-    if mode not in BUILT:
-        raise ValueError(f"{campaign.path}: reference.white_mode: {mode!r} is not built yet; use \"changer\" or "
-                         "\"operator\"")
     if mode == "operator" and world:
         return "swap"  # a dry run: nobody to ask
     if mode == "operator" and prompt is None:
@@ -81,14 +90,34 @@ def check_white_mode(campaign: Campaign, rig: RigConfig, simulate: bool, prompt=
     if mode == "swap" and not world:
         raise ValueError(f"{campaign.path}: reference.white_mode: \"swap\" exists only on simulated benches "
                          "(the simulator swaps its sample); a real bench needs \"changer\"")
+    if mode == "calibration":
+        _check_level(campaign, rig, world, white)
     if mode == "changer" and rig.changer is None:
         raise ValueError(f"{campaign.path}: reference.white_mode: \"changer\" needs a sample changer in the rig "
                          f"{rig.path} ([axes.sample_changer] and [changer] with sample_deg and white_deg)")
     return mode
 
 
+def _check_level(campaign: Campaign, rig: RigConfig, world: bool, white) -> None:
+    from calibration.white_level import detector_identity
+
+    where = f"{campaign.path}: reference.white_mode: \"calibration\""
+    if white is None or white.level is None:
+        found = "" if white is None else f" (white calibration {white.id} holds a reflectance, no measurement)"
+        raise ValueError(f"{where} needs the white standard's reading measured on this rig beforehand{found}: mount the "
+                         f"standard, run `gonio calibrate radiometric white --rig {rig.path} --campaign {campaign.path} "
+                         "--reflectance R`" + (" --simulate" if world else "") +
+                         ", then give the file to the run with --calibration WHITE.toml")
+    if rig.detector is not None and white.level.detector != detector_identity(rig.detector, world):
+        raise ValueError(f"{where}: white calibration {white.id} was measured with {white.level.detector}, this run's "
+                         f"detector is {detector_identity(rig.detector, world)}; measure it again with this detector")
+
+
 class NoWhite:
     """No white references (``white_every_s = 0``)."""
+
+    #: The journal's row kind of a white step.
+    kind = "white"
 
     def prepare(self, bench) -> None:
         pass
@@ -124,6 +153,13 @@ class SwapWhite(NoWhite):
             yield
         finally:
             world.sample = saved
+
+
+class CalibratedWhite(NoWhite):
+    """The sample's own reading at the white configuration, to follow the lamp: the absolute
+    scale is the white calibration's level (module notes); nothing is swapped."""
+
+    kind = "drift"
 
 
 class ChangerWhite(NoWhite):
@@ -178,13 +214,93 @@ class OperatorWhite(NoWhite):
             self._ask(bench, "sample", "remount the sample in place of the white standard")
 
 
-def white_strategy(campaign: Campaign, rig: RigConfig, bench, move_timeout_s: float, *, journal=None, prompt=None):
-    """The strategy for this campaign on this (open) bench."""
-    mode = check_white_mode(campaign, rig, bench.world is not None, prompt)
+def white_strategy(campaign: Campaign, rig: RigConfig, bench, move_timeout_s: float, *, journal=None, prompt=None,
+                   white=None):
+    """The strategy for this campaign on this (open) bench; ``white``: the run's white calibration."""
+    mode = check_white_mode(campaign, rig, bench.world is not None, prompt, white)
     if mode is None:
         return NoWhite()
+    if mode == "calibration":
+        return CalibratedWhite()
     if mode == "changer":
         return ChangerWhite(rig, move_timeout_s)
     if mode == "operator":
         return OperatorWhite(journal, prompt or terminal_prompt, move_timeout_s)
     return SwapWhite(campaign.white_reflectance)
+
+
+def measure_white_level(bench, campaign: Campaign, white, readings: int = 10, *, move_timeout_s: float = 300.0):
+    """The white standard's reading at the campaign's ``white_config_deg`` on an open bench
+    (the standard mounted; a simulated bench puts a white Lambertian of ``white``'s
+    reflectance there): ``readings`` meter readings (a camera: capture sets of the
+    campaign's exposures, reduced to ROI rates), and as many with the light off when the
+    campaign takes darks. The arms park afterwards, for the operator to mount the sample.
+    Returns a :class:`calibration.white_level.WhiteLevel`."""
+    import tempfile
+    from pathlib import Path
+
+    import numpy as np
+
+    from calibration.white_level import WhiteLevel, detector_identity
+    from drivers.kinematics import solve_joints
+
+    from .journal import utc_now
+    from .planner import takes_darks
+    from .runner import read_timeout_s, set_integration, store_capture
+
+    rig, det = bench.rig, bench.detector
+    if det is None or bench.axes is None:
+        raise ValueError(f"{rig.path}: measuring the white level needs the rig's arms and its detector")
+    if readings < 2:
+        raise ValueError(f"--readings {readings}: at least 2 (the level's standard error comes from their spread)")
+    camera = not hasattr(det, "read")
+    integration = set_integration(det, campaign)
+    exposures = campaign.exposures_s if camera else (integration or campaign.exposures_s[0],)
+    joints, _ = solve_joints(rig.kinematics, *campaign.white_config_deg, rig.limits)
+
+    def read_all(scratch: Path, tag: str) -> tuple[np.ndarray, str]:
+        if not camera:
+            values = [det.read(read_timeout_s(exposures[0], False)) for _ in range(readings)]
+            return np.array([v.value for v in values], dtype=float), values[0].unit
+        from processing.captures import capture_rate
+
+        files = [str(store_capture(det.capture(e, read_timeout_s(e, True)), scratch / f"{tag}_e{k}_r{r}"))
+                 for k, e in enumerate(exposures) for r in range(readings)]
+        got = capture_rate(files, exposures, readings)
+        if got.problems or not np.all(np.isfinite(got.rates)):
+            raise ValueError(f"white level: {'; '.join(got.problems) or 'no usable rate'}: the standard's captures are "
+                             "saturated or unreadable; use shorter exposures")
+        return got.rates, "normalized/s"
+
+    world = bench.world
+    saved = None
+    if world is not None:  # a dry run: the simulator's white standard on the holder
+        rho = float(np.asarray(white(campaign.white_config_deg[1], campaign.white_config_deg[3])))
+        saved, world.sample = world.sample, world.reference_sample(min(rho, 1.0))
+    try:
+        with tempfile.TemporaryDirectory(prefix="gonio-white-") as scratch:
+            bench.light.on(10.0)
+            bench.axes.move({k: float(v) for k, v in joints.items()}, move_timeout_s)
+            lit, unit = read_all(Path(scratch), "white")
+            dark = np.zeros(0)
+            if takes_darks(campaign, rig):
+                bench.light.off()
+                try:
+                    dark, _ = read_all(Path(scratch), "dark")
+                finally:
+                    bench.light.on(10.0)
+    finally:
+        if saved is not None:
+            world.sample = saved
+        try:  # out of the way, for the operator to mount the sample
+            bench.axes.park(move_timeout_s)
+        except Exception as exc:  # an error of the measurement matters more
+            log.error("could not park the arms: %s", exc)
+
+    def mean_sem(v):
+        return (float(v.mean()), float(v.std(ddof=1) / np.sqrt(len(v)))) if len(v) else (0.0, 0.0)
+
+    (w, w_sem), (d, d_sem) = mean_sem(lit), mean_sem(dark)
+    return WhiteLevel(tuple(campaign.white_config_deg), w, w_sem, d, d_sem, unit,
+                      detector_identity(rig.detector, world is not None), tuple(float(e) for e in exposures),
+                      readings, utc_now())

@@ -37,6 +37,7 @@ from drivers.config import ConfigError, Table, load_toml
 
 from .files import CalibrationError, CalibrationFile, read_calibration, write_calibration
 from .radiometric import FrameSet, load_maps, write_with_maps
+from .white_level import WhiteLevel
 
 log = logging.getLogger(__name__)
 
@@ -272,6 +273,9 @@ class WhiteReference:
         reflectance factor there (> 0; Spectralon exceeds 1 towards grazing).
     source : str
         The file the table came from.
+    level : calibration.white_level.WhiteLevel, optional
+        The standard's reading measured on the rig beforehand (``white_mode =
+        "calibration"``), stored as ``[white.measured]``.
     """
 
     name: str = ""
@@ -281,6 +285,7 @@ class WhiteReference:
     brf: np.ndarray | None = None
     source: str = ""
     id: str | None = None
+    level: WhiteLevel | None = None
     _interp: Any = field(default=None, init=False, repr=False)
 
     def __post_init__(self) -> None:
@@ -341,6 +346,8 @@ class WhiteReference:
         else:
             body.update(source=self.source, theta_i_deg=self.theta_i_deg.tolist(), theta_o_deg=self.theta_o_deg.tolist(),
                         brf=self.brf.tolist())
+        if self.level is not None:
+            body["measured"] = self.level.to_body()
         return body
 
 
@@ -405,10 +412,11 @@ def load_white(path: str | Path) -> WhiteReference:
     cal = read_calibration(path, "white")
     t = Table(cal.body, path, "white")
     name = t.get("name", str)
+    level = WhiteLevel.from_table(t.table("measured")) if t.has("measured") else None
     if t.has("reflectance"):
-        w = WhiteReference(name, t.get("reflectance", float), id=cal.id)
+        w = WhiteReference(name, t.get("reflectance", float), id=cal.id, level=level)
     else:
         w = WhiteReference(name, None, *(np.array(t.get(k, list), dtype=float) for k in ("theta_i_deg", "theta_o_deg", "brf")),
-                           source=t.get("source", str, ""), id=cal.id)
+                           source=t.get("source", str, ""), id=cal.id, level=level)
     t.finish()
     return w

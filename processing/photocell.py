@@ -17,6 +17,11 @@ A white standard that is not Lambertian (Spectralon departs from ρ_w/π by seve
 away from normal incidence) enters through its reflectance factor at the white
 measurement's geometry: ``white_brf(θw_i, θw_o)`` replaces ρ_w, f_w = R(θw_i, θw_o)/π
 (:class:`calibration.flatfield.WhiteReference` is such a callable).
+
+A white level measured beforehand (``white_mode = "calibration"``, no standard in the beam
+during the run): :class:`DriftFollowedWhite` gives W(t) − D(t) from that level and the
+sample's own readings S(t) at one fixed configuration, (W_cal − D_cal)·(S(t) − D(t))/(S(t₀) −
+D(t₀)); it is already dark-subtracted, so it goes in with ``white_darks=NO_DARK``.
 """
 
 from __future__ import annotations
@@ -50,6 +55,48 @@ class ReferenceSeries:
         if len(self.t_s) == 0:
             raise ValueError("no reference measurements")
         return np.interp(t_s, self.t_s, self.value), np.interp(t_s, self.t_s, self.sem)
+
+
+#: A white series that is already dark-subtracted takes this as its ``white_darks``.
+NO_DARK = ReferenceSeries(np.zeros(1), np.zeros(1), np.zeros(1))
+
+
+@dataclass(frozen=True)
+class DriftFollowedWhite:
+    """The white at time t from a level measured beforehand and drift readings on the sample.
+
+    ``at(t)`` = level · (S(t) − D(t)) / (S(t₀) − D(t₀)), dark-subtracted (module notes), with
+    its standard error: the relative errors of the level, of S(t) − D(t) and of S(t₀) − D(t₀)
+    added in quadrature (at t = t₀ the two drift terms are one reading counted twice: a
+    conservative bound).
+
+    level, level_sem : W_cal − D_cal and its standard error; drift : the drift readings
+    (raw), anything with ``at``; darks : the dark series (None: nothing subtracted); t0_s :
+    the time the level is carried to (the first drift reading).
+    """
+
+    level: float
+    level_sem: float
+    drift: ReferenceSeries
+    darks: ReferenceSeries | None
+    t0_s: float
+
+    def _net(self, t):
+        s, s_sem = self.drift.at(t)
+        if self.darks is None or not len(self.darks.t_s):
+            return np.asarray(s, dtype=float), np.asarray(s_sem, dtype=float)
+        d, d_sem = self.darks.at(t)
+        return s - d, np.hypot(s_sem, d_sem)
+
+    def at(self, t_s) -> tuple[np.ndarray, np.ndarray]:
+        net, net_sem = self._net(np.asarray(t_s, dtype=float))
+        net0, net0_sem = (float(np.ravel(v)[0]) for v in self._net(np.array([self.t0_s])))
+        if not (net0 > 0 and np.all(np.isfinite(net) & (net > 0))):
+            raise ValueError("the drift readings on the sample read no more than the dark signal: the lamp cannot be "
+                             "followed there; choose a reference.white_config_deg where the sample reflects light")
+        value = self.level * net / net0
+        rel = np.sqrt((self.level_sem / self.level) ** 2 + (net_sem / net) ** 2 + (net0_sem / net0) ** 2)
+        return value, value * rel
 
 
 @dataclass(frozen=True)
