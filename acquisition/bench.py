@@ -178,9 +178,10 @@ def _open_detector(rig: RigConfig, clock: Clock, stack: ExitStack):
         meter.set_nplc(o["nplc"])
         return meter
     if det.driver == "newport1830c":
-        from drivers.newport1830c import Newport1830C
+        from drivers.newport1830c import SAMPLE_PERIOD_S, Newport1830C
 
-        meter = stack.enter_context(Newport1830C(o["port"], o["baudrate"], o["timeout_s"], clock=clock, name="detector"))
+        meter = stack.enter_context(Newport1830C(o["port"], o["baudrate"], o["timeout_s"], clock=clock, name="detector",
+                                                 sample_period_s=o.get("sample_period_s", SAMPLE_PERIOD_S)))
         if o["wavelength_nm"] is not None:
             meter.set_wavelength(o["wavelength_nm"])
         return meter

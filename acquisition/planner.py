@@ -11,8 +11,9 @@ estimate of the hardware time.
    model wins — so the plan is never slower than the naive order. O(n log n): a million
    configurations plan in seconds.
 4. Estimate: motion (trapezoid per axis, slowest axis, plus settle time — the model the
-   drivers and the simulator use), captures and references; the naive order's duration and a
-   lower bound on any order, from the same model.
+   drivers and the simulator use), captures (the time the detector really integrates over:
+   on a Newport 1830-C its filter's window, not the exposure asked for) and references; the
+   naive order's duration and a lower bound on any order, from the same model.
 """
 
 from __future__ import annotations
@@ -200,12 +201,13 @@ def lower_bound_motion_s(rig: RigConfig, joints: dict[str, np.ndarray]) -> float
 
 
 def capture_time_s(campaign: Campaign, rig: RigConfig) -> float:
-    """Hardware seconds of one configuration's captures (every exposure, every repeat)."""
+    """Hardware seconds of one configuration's captures (every exposure, every repeat): the
+    time each integrates over (:func:`meter_integration_s`) plus the detector's readout."""
     driver = rig.detector.driver if rig.detector else None
     readout = READOUT_S.get(driver, 0.0)
     if driver.startswith("simulated") and rig.detector.options.get("readout_s") is not None:
         readout = rig.detector.options["readout_s"]
-    return campaign.repeats * sum(e + readout for e in campaign.exposures_s)
+    return campaign.repeats * sum(meter_integration_s(rig, e) + readout for e in campaign.exposures_s)
 
 
 def takes_darks(campaign: Campaign, rig: RigConfig) -> bool:
@@ -240,10 +242,27 @@ def meter_integration_limits_s(rig: RigConfig) -> tuple[float, float] | None:
 
         return integration_limits_s(d.options.get("line_frequency_hz", 50))
     if d.driver == "newport1830c":
-        from drivers.newport1830c import integration_limits_s
+        from drivers.newport1830c import SAMPLE_PERIOD_S, integration_limits_s
 
-        return integration_limits_s()
+        return integration_limits_s(d.options.get("sample_period_s", SAMPLE_PERIOD_S))
     return None
+
+
+def meter_integration_s(rig: RigConfig, exposure_s: float) -> float:
+    """The seconds the rig's detector integrates over for an exposure of ``exposure_s``.
+
+    On a Newport 1830-C the window of the averaging filter its driver picks for the exposure
+    (:func:`drivers.newport1830c.integration_window_s` on the rig's ``sample_period_s``: the
+    filter averaging the most samples that fit, e.g. 0.16 s for 0.5 s); on a Keithley 6485
+    the exposure itself (NPLC = exposure × mains frequency is exact within the NPLC range,
+    which :func:`check_capture` enforces); on anything else the exposure.
+    """
+    d = rig.detector
+    if d is not None and d.driver == "newport1830c":
+        from drivers.newport1830c import SAMPLE_PERIOD_S, integration_window_s
+
+        return integration_window_s(exposure_s, d.options.get("sample_period_s", SAMPLE_PERIOD_S))
+    return float(exposure_s)
 
 
 def check_run(campaign: Campaign, rig: RigConfig) -> None:

@@ -32,12 +32,14 @@ handshake; commands end with LF (hardware-verified; CR LF replies are read as we
   ``Z0`` switches that off; ``Z?``. ``U1`` watts (``U2`` dB, ``U3`` dBm, ``U4`` REL); ``U?``.
 - :meth:`Newport1830C.set_integration_s` sets a campaign's exposure as the averaging
   filter: the one averaging the most samples (:data:`FILTER_SAMPLES`, ``sample_period_s``
-  apart) whose window still fits in the exposure, sent with ``F`` and read back with ``F?``.
+  apart) whose window still fits in the exposure (:func:`integration_window_s`, which the
+  planner's time estimate uses too), sent with ``F`` and read back with ``F?``.
 
 Assumptions we could not check: there is no identification query (``identify`` reports
 the wavelength and units read back instead, which proves a 1830-C answers); command echo
 is off (``E0``, the default); the meter samples every ``sample_period_s`` (0.04 s, a
-constructor parameter, as the emulator does); ``R?`` under auto range answers the range in use, so ``R0``
+constructor parameter and the rig file's ``[detector] sample_period_s``, as the emulator
+does); ``R?`` under auto range answers the range in use, so ``R0``
 itself is verified only through the status byte; units changed on the front panel during
 a session are not noticed (``U1`` is sent and verified once, before the first use).
 
@@ -77,6 +79,45 @@ _INT_RE = re.compile(r"^[+-]?\d+$")
 def integration_limits_s(sample_period_s: float = SAMPLE_PERIOD_S) -> tuple[float, float]:
     """The integration times [s] the filters can average over: one sample ... the slow filter's 16."""
     return min(FILTER_SAMPLES.values()) * sample_period_s, max(FILTER_SAMPLES.values()) * sample_period_s
+
+
+def _within_limits(seconds: float, sample_period_s: float) -> bool:
+    lo, hi = integration_limits_s(sample_period_s)
+    # a hair of tolerance: 0.16 s is the medium filter's window, whatever 4 × 0.04 rounds to
+    return math.isfinite(seconds) and lo * (1 - 1e-9) <= seconds <= hi * (1 + 1e-9)
+
+
+def filter_for_s(seconds: float, sample_period_s: float = SAMPLE_PERIOD_S) -> int:
+    """The filter code (1 slow, 2 medium, 3 fast) that :meth:`Newport1830C.set_integration_s`
+    sets for an exposure of ``seconds``: the one averaging the most samples whose window
+    (samples × ``sample_period_s``) fits in ``seconds``.
+
+    Raises
+    ------
+    ValueError
+        ``seconds`` outside :func:`integration_limits_s`.
+    """
+    s = float(seconds)
+    if not _within_limits(s, sample_period_s):
+        lo, hi = integration_limits_s(sample_period_s)
+        raise ValueError(f"integration time {s:g} s is outside the limits [{lo:g}, {hi:g}] s "
+                         f"(the filters average 1, 4 or 16 samples {sample_period_s:g} s apart)")
+    fits = [(n, code) for code, n in FILTER_SAMPLES.items() if n * sample_period_s <= s * (1 + 1e-9)]
+    return max(fits)[1]
+
+
+def integration_window_s(seconds: float, sample_period_s: float = SAMPLE_PERIOD_S) -> float:
+    """The window [s] the meter averages over for an exposure of ``seconds``: the samples of
+    :func:`filter_for_s` × ``sample_period_s`` (with 0.04 s: 0.5 s -> 0.16 s, the medium
+    filter). What :meth:`Newport1830C.set_integration_s` returns, and what the planner
+    estimates a capture with.
+
+    Raises
+    ------
+    ValueError
+        ``seconds`` outside :func:`integration_limits_s`.
+    """
+    return FILTER_SAMPLES[filter_for_s(seconds, sample_period_s)] * sample_period_s
 
 
 class Newport1830CError(HardwareFault):
@@ -344,8 +385,9 @@ class Newport1830C:
         """Average over as much of ``seconds`` as the filters allow; returns the window set [s].
 
         The filter averaging the most samples whose window (samples × ``sample_period_s``)
-        fits in ``seconds``: with 0.04 s, 0.04 ... 0.16 s is fast (0.04 s), 0.16 ... 0.64 s
-        medium (0.16 s), 0.64 s slow. Set with ``F`` and read back.
+        fits in ``seconds`` (:func:`filter_for_s`): with 0.04 s, 0.04 ... 0.16 s is fast
+        (0.04 s), 0.16 ... 0.64 s medium (0.16 s), 0.64 s slow. Set with ``F`` and read back;
+        the window returned is :func:`integration_window_s` of ``seconds``.
 
         Raises
         ------
@@ -353,14 +395,12 @@ class Newport1830C:
             ``seconds`` outside :meth:`integration_limits_s`; nothing is sent.
         """
         s = float(seconds)
-        lo, hi = self.integration_limits_s()
-        if not (math.isfinite(s) and lo * (1 - 1e-9) <= s <= hi * (1 + 1e-9)):
+        if not _within_limits(s, self.sample_period_s):
+            lo, hi = self.integration_limits_s()
             exc = LimitError(self.device, "integration time", s, lo, hi, "s")
             exc.args = (f"{exc.args[0]} (the filters average 1, 4 or 16 samples {self.sample_period_s:g} s apart)",)
             raise exc
-        fits = [(n, code) for code, n in FILTER_SAMPLES.items() if n * self.sample_period_s <= s * (1 + 1e-9)]
-        code = max(fits)[1]
-        back = self.set_filter(code, timeout_s)
+        back = self.set_filter(filter_for_s(s, self.sample_period_s), timeout_s)  # read back: back is the code sent
         return FILTER_SAMPLES[back] * self.sample_period_s
 
     def zero_correct(self, timeout_s: float | None = None) -> None:

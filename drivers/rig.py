@@ -39,6 +39,11 @@ white_reflectance = 0.99        # the standard's reflectance, for simulated and 
 driver = "keithley6485"         # newport1830c | opencv | raw-tether
 port = "/dev/ttyUSB1"
 baudrate = 9600
+# keithley6485: range = "auto", nplc = 1.0, zero_correct = false, line_frequency_hz = 50 (or
+#   60: the mains; a campaign's exposure sets NPLC = exposure × line_frequency_hz)
+# newport1830c: wavelength_nm, sample_period_s = 0.04 (seconds between the meter's samples,
+#   in (0, 1]; a campaign's exposure picks the averaging filter of 1, 4 or 16 samples whose
+#   window, samples × sample_period_s, is the longest that fits in it)
 
 [light]
 driver = "always-on"            # serial-shutter
@@ -79,7 +84,9 @@ DETECTOR_DRIVERS: dict[str, dict[str, tuple[type, Any]]] = {
     # line_frequency_hz: the mains (50 or 60 Hz); a campaign's exposure sets NPLC = exposure × it
     "keithley6485": {**_SERIAL, "range": (object, "auto"), "nplc": (float, 1.0), "zero_correct": (bool, False),
                      "line_frequency_hz": (int, 50)},
-    "newport1830c": {**_SERIAL, "wavelength_nm": (int, None)},
+    # sample_period_s: seconds between the meter's samples, which its filters average (1, 4 or
+    # 16 of them); a campaign's exposure picks the filter whose window fits (0.04 s: 0.04 ... 0.64 s)
+    "newport1830c": {**_SERIAL, "wavelength_nm": (int, None), "sample_period_s": (float, 0.04)},
     "opencv": {"device": (object, REQUIRED), "backend": (str, "v4l2"), "width": (int, None), "height": (int, None)},
     "raw-tether": {"mode": (str, "folder"), "folder": (str, None), "destination": (str, None)},
     # the simulated camera on the detector arm (simulator.camera.SimulatedCamera), writing DNG raws
@@ -100,6 +107,9 @@ LIGHT_DRIVERS: dict[str, dict[str, tuple[type, Any]]] = {
     "simulated": {"intensity_w_sr": (float, None), "drift_per_hour": (float, None), "warmup_deficit": (float, None),
                   "warmup_tau_s": (float, None), "switchable": (bool, True)},
 }
+#: The longest Newport 1830-C sample period [s] a rig file may give: the meter samples some
+#: 25 times a second, so a period of more than a second is a mistake (milliseconds?).
+NEWPORT_SAMPLE_PERIOD_MAX_S = 1.0
 BUS_DRIVERS = ("dynamixel", "simulated")
 #: Detector drivers that take images (captures are files), not readings.
 CAMERA_DRIVERS = ("opencv", "raw-tether", "simulated-camera")
@@ -331,6 +341,9 @@ def _device(doc: Table, role: str, drivers: Mapping[str, Mapping[str, tuple[type
         rng = options["range"]
         if not (rng == "auto" or (isinstance(rng, (int, float)) and not isinstance(rng, bool) and rng > 0)):
             raise t.error("range", f'expected "auto" or a current range in A (e.g. 2e-9); got {rng!r}')
+    if driver == "newport1830c" and not 0 < options["sample_period_s"] <= NEWPORT_SAMPLE_PERIOD_MAX_S:
+        raise t.error("sample_period_s", f"must lie in (0, {NEWPORT_SAMPLE_PERIOD_MAX_S:g}] s (the meter's sample period, "
+                                         f"0.04 s by default); got {options['sample_period_s']!r}")
     for key, value in options.items():
         if key.endswith(("_a_per_w", "_m2", "_s", "_w_sr")) and value is not None and value < 0:
             raise t.error(key, f"must be >= 0; got {value!r}")

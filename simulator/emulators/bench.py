@@ -2,9 +2,10 @@
 
 ``EmulatedBench(rig)`` starts a Dynamixel bus emulator per ``[bus.*]`` (one servo per axis,
 of the axis's model, starting at its park position), a Keithley 6485 or Newport 1830-C
-emulator for the ``[detector]`` and a shutter emulator for a ``serial-shutter`` light, and
-gives :attr:`rig` — a copy of the rig whose ports point at the ptys. Real drivers opened on
-that rig talk to the emulators byte for byte.
+emulator for the ``[detector]`` (on the rig's ``line_frequency_hz`` or ``sample_period_s``)
+and a shutter emulator for a ``serial-shutter`` light, and gives :attr:`rig` — a copy of
+the rig whose ports point at the ptys. Real drivers opened on that rig talk to the
+emulators byte for byte.
 
 With physics (the default) the meter's input comes from the simulated photocell of
 :mod:`simulator.photocell` at the positions the emulated servos have actually reached, with
@@ -21,6 +22,7 @@ from contextlib import ExitStack
 from drivers.clock import SYSTEM_CLOCK, Clock
 from drivers.dynamixel.control_table import BAUD_RATES
 from drivers.dynamixel.units import angle_to_ticks, ticks_to_angle
+from drivers.newport1830c import SAMPLE_PERIOD_S
 from drivers.rig import RigConfig
 
 from ..bench import photocell_model, simulated_world
@@ -86,8 +88,11 @@ class EmulatedBench:
                 self._photocell = SimulatedPhotocell(world, photocell_model(rig))
             if rig.detector is not None and rig.detector.driver in ("keithley6485", "newport1830c"):
                 emu_cls = Keithley6485Emulator if rig.detector.driver == "keithley6485" else Newport1830CEmulator
-                mains = {"line_frequency_hz": rig.detector.options.get("line_frequency_hz", 50)} if emu_cls is Keithley6485Emulator else {}
-                self.detector = self._stack.enter_context(emu_cls(self._reading, clock=clock, **mains))
+                o = rig.detector.options
+                # the rig's timing, as the drivers opened on it get it: the mains, the sample period
+                timing = ({"line_frequency_hz": o.get("line_frequency_hz", 50)} if emu_cls is Keithley6485Emulator
+                          else {"sample_period_s": o.get("sample_period_s", SAMPLE_PERIOD_S)})
+                self.detector = self._stack.enter_context(emu_cls(self._reading, clock=clock, **timing))
                 ports["detector"] = self.detector.port
             if rig.light is not None and rig.light.driver == "serial-shutter":
                 self.light = self._stack.enter_context(ShutterEmulator(clock=clock))

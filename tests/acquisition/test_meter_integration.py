@@ -7,12 +7,14 @@ import pytest
 
 from acquisition.campaign import parse_campaign
 from acquisition.journal import Journal
+from acquisition.planner import check_capture
 from acquisition.session import run_campaign
 from drivers.rig import parse_rig
 from simulator.clock import VirtualClock
 from simulator.emulators.bench import EmulatedBench
 
 from ..drivers.rig_examples import GEOMETRY, RIG
+from ..numerics import EPS64
 
 CAMPAIGN = """
 [campaign]
@@ -126,3 +128,58 @@ def test_gonio_plan_refuses_an_exposure_the_meter_cannot_take(tmp_path, capsys, 
     assert main(["plan", str(campaign), "--rig", str(rig)]) == 2
     err = capsys.readouterr().err
     assert "capture.exposures_s" in err and limits in err and err.count("\n") == 1
+
+
+@pytest.mark.parametrize("detector, exposure_s, window_s", [
+    (KEITHLEY, 0.1, 0.1),  # NPLC = exposure × mains frequency: the exposure itself
+    (NEWPORT, 0.5, 0.16),  # the medium filter: 4 samples fit in 0.5 s, 16 do not
+    (NEWPORT, 0.1, 0.04),
+    (NEWPORT, 0.64, 0.64),
+    (NEWPORT + "sample_period_s = 0.1\n", 1.0, 0.4),
+], ids=["keithley", "newport-0.5s", "newport-0.1s", "newport-0.64s", "newport-period-0.1s"])
+def test_the_plan_estimates_a_capture_by_the_window_the_meter_integrates_over(detector, exposure_s, window_s):
+    from acquisition.planner import READOUT_S, capture_time_s, make_plan, meter_integration_s
+
+    rig, campaign = rig_with(detector), campaign_with(exposure_s)
+    assert meter_integration_s(rig, exposure_s) == window_s  # samples × period, × a power of two: exact
+    per = capture_time_s(campaign, rig)
+    assert per == window_s + READOUT_S[rig.detector.driver]
+    plan = make_plan(campaign, rig)
+    assert len(plan) > 0
+    assert plan.estimate["capture_s"] == pytest.approx(len(plan) * per, rel=EPS64)  # one product
+
+
+def test_the_rig_sample_period_sets_the_limits_the_plan_checks():
+    rig = rig_with(NEWPORT + "sample_period_s = 0.1\n")
+    with pytest.raises(ValueError, match=r"0\.05 s cannot be the newport1830c detector's integration time; "
+                                         r"it takes 0\.1 \.\.\. 1\.6 s on this rig"):
+        check_capture(campaign_with(0.05), rig)
+    check_capture(campaign_with(1.6), rig)  # longer than the default period's 0.64 s, and fine
+
+
+@pytest.mark.parametrize("period_s", [0.04, 0.1, 0.025])
+def test_the_planner_and_the_driver_agree_on_the_window(period_s):
+    """The bench opens the meter on the rig's sample period; what it sets is what the plan estimated."""
+    from acquisition.bench import open_bench
+    from acquisition.planner import meter_integration_s
+
+    rig = rig_with(NEWPORT + f"sample_period_s = {period_s!r}\n")
+    lo, hi = period_s, 16 * period_s
+    exposures = [lo, hi, 4 * period_s] + [lo + (hi - lo) * k / 23 for k in range(1, 23)]
+    clock = VirtualClock()
+    with EmulatedBench(rig, clock=clock, physics=False) as emulated, \
+            open_bench(emulated.rig, clock=clock, axes=False) as bench:
+        assert bench.detector.sample_period_s == emulated.detector.sample_period_s == period_s
+        for exposure_s in exposures:
+            assert bench.detector.set_integration_s(exposure_s) == meter_integration_s(rig, exposure_s), exposure_s
+
+
+def test_a_newport_campaign_on_a_longer_sample_period_journals_its_window(tmp_path):
+    clock = VirtualClock()
+    rig = rig_with(NEWPORT + "sample_period_s = 0.1\n")
+    with EmulatedBench(rig, clock=clock) as bench:
+        assert bench.detector.sample_period_s == 0.1  # the emulator averages samples 0.1 s apart
+        result = run_campaign(campaign_with(1.0), bench.rig, tmp_path / "run", clock=clock)
+        assert result.samples_done == result.samples_planned > 0
+        assert bench.detector.filter == 2  # medium: 4 × 0.1 s fit in 1 s, 16 do not
+    assert journalled_integration_s(tmp_path / "run") == [0.4]

@@ -8,7 +8,8 @@ not have (``drop_next_reply`` for devices without a wire) are None, and the test
 them skip.
 
 The hardware tests at the end run only with ``--hardware RIG.toml`` (tests/conftest.py);
-they open the ``[detector]`` and ``[light]`` of that rig file (:func:`drivers.rig.load_rig`).
+they open the ``[detector]`` and ``[light]`` of that rig file (:func:`drivers.rig.load_rig`),
+with its options: a meter on the rig's ``line_frequency_hz`` or ``sample_period_s``.
 """
 
 from __future__ import annotations
@@ -25,13 +26,14 @@ from drivers.errors import DeviceError, DeviceTimeoutError, LimitError, OverRang
 from drivers.keithley6485 import Keithley6485
 from drivers.light import AlwaysOnLight, SerialShutter
 from drivers.newport1830c import Newport1830C
-from drivers.rig import load_rig
+from drivers.rig import DeviceConfig, load_rig
 from drivers.roles import Detector, Integrating, LightSource, Reading
 from simulator.clock import VirtualClock
 from simulator.emulators.keithley6485 import Keithley6485Emulator
 from simulator.emulators.newport1830c import Newport1830CEmulator
 from simulator.emulators.shutter import ShutterEmulator
 
+from ..numerics import EPS64
 from ..waiting import REPLY_S
 
 
@@ -311,12 +313,48 @@ def _rig_device(hardware_rig: str, role: str, drivers: tuple[str, ...]):
     return dev
 
 
+def rig_meter(cfg: DeviceConfig, **kwargs) -> Keithley6485 | Newport1830C:
+    """The meter of a rig's ``[detector]``, opened with the rig file's options — its timing
+    too: the Keithley's ``line_frequency_hz``, the Newport's ``sample_period_s``."""
+    o = cfg.options
+    if cfg.driver == "keithley6485":
+        return Keithley6485(o["port"], baudrate=o["baudrate"], timeout_s=o["timeout_s"],
+                            line_frequency_hz=o["line_frequency_hz"], **kwargs)
+    return Newport1830C(o["port"], baudrate=o["baudrate"], timeout_s=o["timeout_s"],
+                        sample_period_s=o["sample_period_s"], **kwargs)
+
+
+@pytest.mark.parametrize("detector, exposure_s, window_s", [
+    ('driver = "keithley6485"\nport = "/dev/ttyUSB1"\nline_frequency_hz = 60\n', 0.1, 0.1),
+    ('driver = "newport1830c"\nport = "/dev/ttyUSB1"\nsample_period_s = 0.1\n', 1.0, 0.4),
+], ids=["keithley6485-60Hz", "newport1830c-0.1s"])
+def test_the_hardware_tests_open_the_meter_with_the_rig_timing(detector, exposure_s, window_s):
+    """What the hardware test below opens, here on the emulated bench of the same rig file."""
+    import tomllib
+
+    from drivers.rig import parse_rig
+    from simulator.emulators.bench import EmulatedBench
+
+    from .rig_examples import RIG
+
+    block = RIG[RIG.index("[detector]"):RIG.index("[light]")]
+    rig = parse_rig(tomllib.loads(RIG.replace(block, "[detector]\n" + detector + "\n")), "bench.toml")
+    clock = VirtualClock()
+    with EmulatedBench(rig, clock=clock, physics=False) as bench, \
+            rig_meter(bench.rig.detector, clock=clock, name="bench detector") as dev:
+        if isinstance(dev, Keithley6485):
+            assert dev.line_frequency_hz == bench.detector.line_frequency_hz == 60
+        else:
+            assert dev.sample_period_s == bench.detector.sample_period_s == 0.1
+        # one rounding: samples × period, or the NPLC read back / mains frequency
+        assert dev.set_integration_s(exposure_s, timeout_s=REPLY_S) == pytest.approx(window_s, rel=EPS64)
+
+
 @pytest.mark.hardware
 def test_hardware_detector_identifies_and_reads(hardware_rig):
     cfg = _rig_device(hardware_rig, "detector", ("keithley6485", "newport1830c"))
     o = cfg.options
-    cls = Keithley6485 if cfg.driver == "keithley6485" else Newport1830C
-    with cls(o["port"], baudrate=o["baudrate"], timeout_s=o["timeout_s"], name="bench detector") as dev:
+    with rig_meter(cfg, name="bench detector") as dev:
         assert dev.identify(timeout_s=2.0)
         if isinstance(dev, Keithley6485):
             dev.zero_correct(timeout_s=20.0)

@@ -9,7 +9,8 @@ import time
 import pytest
 
 from drivers.errors import DeviceError, DeviceTimeoutError, LimitError, NotConnectedError, OverRangeError, ProtocolError
-from drivers.newport1830c import Newport1830C, Newport1830CError, parse_power
+from drivers.newport1830c import (FILTER_SAMPLES, Newport1830C, Newport1830CError, filter_for_s, integration_window_s,
+                                  parse_power)
 from simulator.clock import VirtualClock
 from simulator.emulators.newport1830c import Newport1830CEmulator
 
@@ -255,6 +256,34 @@ def test_integration_windows_follow_the_sample_period(clock):
             Newport1830C(e.port, timeout_s=REPLY_S, clock=clock, sample_period_s=0.1) as m:
         assert m.integration_limits_s() == pytest.approx((0.1, 1.6))
         assert m.set_integration_s(1.0) == pytest.approx(0.4) and e.filter == 2
+
+
+@pytest.mark.parametrize("seconds, code, window_s", [
+    (0.04, 3, 0.04), (0.1, 3, 0.04), (0.159, 3, 0.04), (0.16, 2, 0.16), (0.5, 2, 0.16), (0.639, 2, 0.16), (0.64, 1, 0.64),
+])
+def test_the_window_is_the_filter_averaging_the_most_samples_that_fit(seconds, code, window_s):
+    assert filter_for_s(seconds) == code
+    assert integration_window_s(seconds) == FILTER_SAMPLES[code] * 0.04 == window_s  # × 1, 4, 16: exact
+
+
+@pytest.mark.parametrize("period_s", [0.04, 0.1, 0.025])
+def test_the_driver_sets_the_window_the_module_function_states(clock, period_s):
+    """The planner estimates with :func:`integration_window_s`: the driver must set just that."""
+    lo, hi = FILTER_SAMPLES[3] * period_s, FILTER_SAMPLES[1] * period_s
+    exposures = [lo, hi] + [lo + (hi - lo) * k / 37 for k in range(1, 37)] + [4 * period_s, 4 * period_s * (1 - 1e-6)]
+    with Newport1830CEmulator(clock=clock, sample_period_s=period_s) as e, \
+            Newport1830C(e.port, timeout_s=REPLY_S, clock=clock, sample_period_s=period_s) as m:
+        for seconds in exposures:
+            assert m.set_integration_s(seconds) == integration_window_s(seconds, period_s), seconds
+            assert e.filter == filter_for_s(seconds, period_s), seconds
+            assert integration_window_s(seconds, period_s) <= seconds * (1 + 1e-9)  # it fits in the exposure
+
+
+@pytest.mark.parametrize("bad", [0.039, 0.65, 0.0, -0.1, math.nan, math.inf])
+def test_the_window_of_an_exposure_outside_the_limits_is_refused(bad):
+    with pytest.raises(ValueError, match=r"^integration time .* s is outside the limits \[0\.04, 0\.64\] s \(the filters "
+                                         r"average 1, 4 or 16 samples 0\.04 s apart\)$"):
+        integration_window_s(bad)
 
 
 @pytest.mark.parametrize("bad", [0.02, 0.039, 0.65, 1.0, 0.0, -0.1, math.nan, math.inf])

@@ -117,3 +117,44 @@ def test_an_aperture_as_wide_as_its_distance_is_refused(tmp_path):
     with pytest.raises(ConfigError, match=r"geometry.detector_aperture_m: 0.25 m is not smaller than "
                                           r"detector_distance_m 0.25 m"):
         load_rig(path)
+
+
+NEWPORT = 'driver = "newport1830c"\nport = "/dev/ttyUSB1"\nbaudrate = 9600\n'
+
+
+def newport_rig(extra: str = "") -> str:
+    block = RIG[RIG.index("[detector]"):RIG.index("[light]")]
+    return RIG.replace(block, "[detector]\n" + NEWPORT + extra + "\n")
+
+
+def test_newport_sample_period_defaults_and_round_trips(tmp_path):
+    assert load_rig(write(tmp_path, newport_rig())).detector.options["sample_period_s"] == 0.04
+    rig = load_rig(write(tmp_path, newport_rig("sample_period_s = 0.1\n")))
+    assert rig.detector.options["sample_period_s"] == 0.1
+    again = load_rig(write(tmp_path, dump_rig(rig), "copy.toml"))
+    assert again.detector == rig.detector
+    assert load_rig(write(tmp_path, newport_rig("sample_period_s = 1\n"))).detector.options["sample_period_s"] == 1.0
+
+
+@pytest.mark.parametrize("value, expect", [
+    ("0", "must lie in (0, 1] s (the meter's sample period, 0.04 s by default); got 0.0"),
+    ("-0.04", "must lie in (0, 1] s"),
+    ("40", "must lie in (0, 1] s (the meter's sample period, 0.04 s by default); got 40.0"),
+    ("1.5", "must lie in (0, 1] s"),
+    ("nan", "expected a finite number, got nan"),
+    ("inf", "expected a finite number, got inf"),
+    ('"fast"', "expected a number, got string 'fast'"),
+])
+def test_a_bad_newport_sample_period_is_one_line_naming_file_and_key(tmp_path, value, expect):
+    path = write(tmp_path, newport_rig(f"sample_period_s = {value}\n"))
+    with pytest.raises(ConfigError) as err:
+        load_rig(path)
+    msg = str(err.value)
+    assert msg.startswith(f"{path}: detector.sample_period_s: "), msg
+    assert expect in msg and "\n" not in msg, msg
+
+
+def test_sample_period_is_a_newport_option_only(tmp_path):
+    path = write(tmp_path, RIG.replace("nplc = 1.0\n", "nplc = 1.0\nsample_period_s = 0.04\n"))
+    with pytest.raises(ConfigError, match=r"detector\.sample_period_s: unknown key"):
+        load_rig(path)
