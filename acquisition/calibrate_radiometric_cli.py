@@ -103,8 +103,9 @@ def add_radiometric_parsers(calibrate_sub) -> None:
     w.set_defaults(func=cmd_white)
 
     r = sub.add_parser("drift", help="lamp drift from a campaign's periodic white references",
-                       description="Fit a line or a smoothing spline to the white references of a campaign journal; report "
-                                   "the drift (%%/h, peak-to-peak, residual); processing may use it instead of interpolating.")
+                       description="Fit a line or a smoothing spline to the white references of a campaign journal (with "
+                                   "white_mode = \"calibration\": its drift readings on the sample); report the drift "
+                                   "(%%/h, peak-to-peak, residual); processing may use it instead of interpolating.")
     r.add_argument("folder", type=Path, metavar="CAMPAIGN_DIR")
     r.add_argument("--model", default="linear", choices=("linear", "spline"))
     r.add_argument("--roi-fraction", type=float, default=0.25, help="camera captures: ROI side fraction (default 0.25)")
@@ -458,15 +459,20 @@ def cmd_white(args) -> int:
 
 
 def journal_whites(folder: Path, roi_fraction: float = 0.25) -> dict:
-    """A campaign's white references: times ``t_s``, ``readings`` (n, repeats) — photocell
-    readings, or camera captures reduced to ROI rates — ``names``, ``unit``, and the white's
-    geometry ``theta_i_deg``, ``theta_o_deg``. A capture that cannot be used is an error."""
+    """A campaign's white references (or, with ``white_mode = "calibration"``, its drift
+    readings on the sample): times ``t_s``, ``readings`` (n, repeats) — photocell readings, or
+    camera captures reduced to ROI rates — ``names``, ``unit``, and the geometry
+    ``theta_i_deg``, ``theta_o_deg``. A capture that cannot be used is an error."""
     from calibration.files import CalibrationError
     from processing.captures import CaptureSettings, capture_rate
 
+    from .journal import Journal
+
     folder = Path(folder)
-    rows = _journal_rows(folder, "white")
-    names = [f"white #{r.ordinal} (seq {r.seq})" for r in rows]
+    with Journal.open(folder) as j:  # white_mode = "calibration": the lamp followed on the sample
+        kind = "white" if j.count("white") or not j.count("drift") else "drift"
+    rows = _journal_rows(folder, kind)
+    names = [f"{kind} #{r.ordinal} (seq {r.seq})" for r in rows]
     if rows[0].files:
         settings = CaptureSettings(roi_fraction=roi_fraction)
         readings = []

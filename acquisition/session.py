@@ -178,16 +178,47 @@ def run_campaign(campaign: Campaign, rig: RigConfig, folder: str | Path, *, simu
 
     in_force = _read_calibrations(calibrations)
     white = _white_calibration(in_force)
+    if campaign.white_mode == "calibration" and not new_run:
+        recorded = _recorded_white(Path(folder), campaign, rig, simulate)
+        if recorded is not None:  # resuming: the scale the run started with carries on
+            if white is not None and white.id != recorded.id:
+                raise ValueError(f"{folder}: its rows were measured against white calibration {recorded.id}; resume "
+                                 f"with that one (or without --calibration for it: the run keeps a copy), not {white.id}")
+            white = recorded
     check_white_mode(campaign, rig, simulate, prompt, white)  # refused before anything is written
     plan = plan or make_plan(campaign, rig)
     journal, plan = open_folder(folder, campaign, rig, plan, new_run=new_run, simulate=simulate)
     _keep_calibrations(Path(folder), in_force)
+    ids = [cal.id for cal, _ in in_force] + ([white.id] if white is not None and white.id not in
+                                             [cal.id for cal, _ in in_force] else [])
     with journal, open_bench(rig, simulate=simulate, clock=clock) as bench:
         runner = Runner(plan, bench, journal, retries=retries, progress=progress, software_version=software_version(),
-                        calibration_ids=[cal.id for cal, _ in in_force], prompt=prompt, white=white)
+                        calibration_ids=ids, prompt=prompt, white=white)
         taken = runner.run()
         last = journal.last()
         return RunResult(Path(folder), taken, journal.count("sample"), len(plan), last.t_end_s if last else 0.0)
+
+
+def _recorded_white(folder: Path, campaign: Campaign, rig: RigConfig, simulate: bool):
+    """The white calibration the rows of the resumable run in ``folder`` were measured
+    against (its copy in ``DIR/calibrations``), or None (no such run, or no white)."""
+    from calibration.files import calibrations_folder
+    from calibration.flatfield import load_white
+
+    if not Journal.path_in(folder).exists():
+        return None
+    with Journal.open(folder) as j:
+        if _mismatch(j.meta(), campaign, rig, simulate):
+            return None  # not resumed (refused, or a dry run moved aside)
+        first = next(j.rows(), None)
+    ids = [] if first is None else [i for i in first.calibration_ids if i.startswith("white-")]
+    if not ids:
+        return None
+    path = calibrations_folder(folder) / f"{ids[0]}.toml"
+    if not path.is_file():
+        raise ValueError(f"{folder}: its rows were measured against white calibration {ids[0]}, whose copy "
+                         f"{path} is gone; resume with --calibration for that file")
+    return load_white(path)
 
 
 def _read_calibrations(paths) -> list:

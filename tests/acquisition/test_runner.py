@@ -198,7 +198,7 @@ def test_a_dark_corrected_detector_takes_no_darks(campaign_file, tmp_path):
 def test_calibration_ids_in_force_are_journalled_with_every_sample(campaign_file, tmp_path, capsys):
     from calibration.files import write_calibration
 
-    cal = write_calibration("white", {"reflectance": 0.99}, tmp_path / "calibrations")
+    cal = write_calibration("white", {"name": "Spectralon", "reflectance": 0.99}, tmp_path / "calibrations")
     out = tmp_path / "f"
     assert main(["run", str(campaign_file), "--rig", str(SIM_RIG), "--out", str(out), "--simulate",
                  "--calibration", str(cal.path)]) == 0

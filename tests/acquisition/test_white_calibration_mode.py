@@ -164,8 +164,12 @@ def test_the_command_line_sequence_on_the_emulated_bench(tmp_path, capsys):
         assert main(white + ["--out", str(tmp_path / "white.toml")]) == 0
         assert "gonio run --calibration" in capsys.readouterr().out
         world.sample = sample  # the sample mounted
-        assert main(run + ["--simulate", "--calibration", str(tmp_path / "white.toml")]) == 2  # not the dry run's
-        assert "measured with keithley6485" in capsys.readouterr().err
+        assert main(run + ["--simulate", "--calibration", str(tmp_path / "white.toml")]) == 2  # the dry run's scale
+        assert "measured against white calibration white-" in capsys.readouterr().err
+        other = ["run", str(campaign_file), "--rig", str(bench_file), "--out", str(tmp_path / "other"), "--simulate",
+                 "--calibration", str(tmp_path / "white.toml")]
+        assert main(other) == 2  # a real detector's level is no simulated run's scale
+        assert "measured with keithley6485" in capsys.readouterr().err and not (tmp_path / "other").exists()
         assert main(run + ["--calibration", str(tmp_path / "white.toml")]) == 0  # the real run
     assert main(["process", str(out), "--terms", "1"]) == 0
     assert main(["process", str(out / "dry-run"), "--terms", "1"]) == 0
@@ -174,3 +178,95 @@ def test_the_command_line_sequence_on_the_emulated_bench(tmp_path, capsys):
         (copy,) = (folder / "calibrations").glob("white-*.toml")
         s = load_samples(folder, white=load_white(copy))
         assert np.max(np.abs(s.brdf.f_r * np.pi / 0.3 - 1)) < 0.03, (folder, s.brdf.f_r * np.pi)
+
+
+def test_a_calibration_run_resumes_on_the_scale_it_started_with(tmp_path):
+    """Interrupted, then resumed without --calibration (the run's copy is used): every sample
+    once, every row under the one white calibration; another one on resume is refused."""
+    from dataclasses import replace
+
+    from acquisition.runner import RunInterrupted
+
+    r = rig(LAMBERT, changer=False)
+    c = campaign(MODE)
+    clock = VirtualClock()
+    with EmulatedBench(r, clock=clock) as bench:
+        world = bench._photocell.world
+        world.lamp = LampModel(drift_per_hour=DRIFT_PER_HOUR)
+        sample, world.sample = world.sample, world.reference_sample(0.99)
+        from acquisition.bench import open_bench
+
+        with open_bench(bench.rig, clock=clock) as real:
+            level = measure_white_level(real, c, WhiteReference("Spectralon", 0.99))
+        cal = save_white(WhiteReference("Spectralon", 0.99, level=level), tmp_path / "white.toml")
+        world.sample = sample
+
+        def stop_at_4(done, total, eta_s):
+            if done == 4:
+                raise KeyboardInterrupt
+
+        with pytest.raises(RunInterrupted):
+            run_campaign(c, bench.rig, tmp_path / "run", clock=clock, calibrations=[cal.path], progress=stop_at_4)
+        other = save_white(replace(load_white(cal.path), level=replace(level, reading=2 * level.reading)),
+                           tmp_path / "other.toml")
+        with pytest.raises(ValueError, match=f"measured against white calibration {cal.id}"):
+            run_campaign(c, bench.rig, tmp_path / "run", clock=clock, calibrations=[other.path])
+        result = run_campaign(c, bench.rig, tmp_path / "run", clock=clock)  # the copy carries on
+    assert result.samples_done == result.samples_planned
+    with Journal.open(tmp_path / "run") as j:
+        rows = list(j.rows())
+        runs = j.runs()
+    assert [x["status"] for x in runs] == ["interrupted", "complete"]
+    assert sorted(x.ordinal for x in rows if x.kind == "sample") == list(range(result.samples_planned))
+    assert all(cal.id in x.calibration_ids for x in rows)
+    s = load_samples(tmp_path / "run", white=load_white(tmp_path / "run" / "calibrations" / f"{cal.id}.toml"))
+    assert np.max(np.abs(s.brdf.f_r / truth(r, s) - 1)) < 0.03
+
+
+def test_a_drift_model_of_the_drift_readings_replaces_their_interpolation(tmp_path, capsys):
+    from acquisition.cli import main
+    from calibration.radiometric import load_drift
+
+    r = rig(LAMBERT, changer=False)
+    _, cal = calibrate_then_run(r, campaign(MODE), tmp_path)
+    assert main(["calibrate", "radiometric", "drift", str(tmp_path / "run"), "--out", str(tmp_path / "drift.toml")]) == 0
+    assert "drift" in capsys.readouterr().out
+    model = load_drift(tmp_path / "drift.toml")
+    assert model.drift_percent_per_h < 0  # the lamp dims, as the emulated one does
+    s = load_samples(tmp_path / "run", white=load_white(cal.path), drift=model)
+    assert np.max(np.abs(s.brdf.f_r / truth(r, s) - 1)) < 0.03
+
+
+def test_a_camera_campaign_in_calibration_mode(tmp_path):
+    """The level of a camera is an ROI rate of its exposure bracket; the drift rows are
+    captures of the sample, reduced the same way (a simulated camera, a dry run)."""
+    import tomllib
+
+    from acquisition.bench import open_bench
+    from acquisition.campaign import parse_campaign
+    from drivers.rig import parse_rig
+
+    from .test_camera_campaign import CAMPAIGN as CAMERA_CAMPAIGN
+    from .test_manual import SIM_RIG
+
+    text = SIM_RIG.read_text().replace('[detector]\ndriver = "simulated"',
+                                       '[detector]\ndriver = "simulated-camera"\nwidth = 64\nheight = 48')
+    r = parse_rig(tomllib.loads(text + '\n[sample]\nmodel = "Lambert"\nalbedo = 0.4\nseed = 3\n'), "rig.toml")
+    ctext = CAMERA_CAMPAIGN + "white_config_deg = [0.0, 30.0, 180.0, 20.0]\n" + MODE
+    c = parse_campaign(tomllib.loads(ctext), "c.toml", ctext)
+    white = WhiteReference("Spectralon", 0.99)
+    with open_bench(r, simulate=True) as bench:
+        level = measure_white_level(bench, c, white, readings=2)
+    assert level.unit == "normalized/s" and level.exposures_s == c.exposures_s
+    cal = save_white(WhiteReference("Spectralon", 0.99, level=level), tmp_path / "white.toml")
+    run_campaign(c, r, tmp_path / "f", simulate=True, calibrations=[cal.path])
+    with Journal.open(tmp_path / "f") as j:
+        drifts = list(j.rows("drift"))
+    assert len(drifts) == 2 and all(len(d.files) == 2 for d in drifts)
+    s = load_samples(tmp_path / "f", white=load_white(cal.path))
+    assert np.all(s.brdf.valid)
+    assert np.allclose(s.brdf.f_r, 0.4 / np.pi, rtol=0.03)
+    from acquisition.reduce_pixels import load_pixel_samples
+
+    with pytest.raises(ValueError, match="followed the lamp on the sample"):
+        load_pixel_samples(tmp_path / "f")
