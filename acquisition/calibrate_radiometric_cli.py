@@ -433,11 +433,15 @@ def cmd_white(args) -> int:
 
         from .bench import open_bench
         from .campaign import load_campaign
-        from .planner import check_capture
+        from .planner import check_run
         from .white import measure_white_level
 
         campaign, rig = load_campaign(args.campaign), load_rig(args.rig)
-        check_capture(campaign, rig)
+        if campaign.white_mode != "calibration" or not campaign.white_every_s:
+            raise ValueError(f"{args.campaign}: reference.white_mode: a measured white level is the scale of a campaign "
+                             "with white_mode = \"calibration\" and white_every_s > 0 (its drift cadence); this one has "
+                             f"white_mode = {campaign.white_mode!r}, white_every_s = {campaign.white_every_s:g}")
+        check_run(campaign, rig)  # the white configuration reachable, the exposure one the detector takes
         white(campaign.white_config_deg[1], campaign.white_config_deg[3])  # a table must cover the geometry
         with open_bench(rig, simulate=args.simulate) as bench:
             level = measure_white_level(bench, campaign, white, args.readings)

@@ -17,8 +17,11 @@ Calibrations: by default those in force at run time (the ids the journal records
 row, ``gonio run --calibration``), found by id in ``DIR/calibrations/`` (where ``gonio run``
 keeps a copy), then in the ``calibrations/`` folder beside DIR and in the working directory;
 ``--camera``, ``--pose``, ``--white``, ``--drift``, ``--dark``, ``--linearity`` override one
-kind, ``--no-run-calibrations`` ignores them all. Products are reused when the journal and
-the calibration files' contents (not their paths) are unchanged.
+kind, ``--no-run-calibrations`` ignores them all. A campaign run with ``white_mode =
+"calibration"`` (drift rows, no whites) takes its absolute scale from the white
+calibration's measured level, so it needs that one (the run's own copy, by default).
+Products are reused when the journal and the calibration files' contents (not their paths)
+are unchanged.
 """
 
 from __future__ import annotations
@@ -372,7 +375,8 @@ def add_parsers(sub) -> None:
                         "the nominal pose)")
     p.add_argument("--no-run-calibrations", dest="run_calibrations", action="store_false",
                    help="ignore the calibrations in force at run time (the journal's ids); use only those given")
-    p.add_argument("--white", default=None, metavar="CAL.toml", help="white-reference calibration (constant or BRF table); default: the one in force at run time")
+    p.add_argument("--white", default=None, metavar="CAL.toml", help="white-reference calibration (constant or BRF table, and the measured level a "
+                        "white_mode = \"calibration\" run needs); default: the one in force at run time")
     p.add_argument("--drift", default=None, metavar="CAL.toml", help="lamp-drift calibration (instead of interpolating whites); default: the one in force at run time")
     p.add_argument("--dark", default=None, metavar="CAL.toml", help="camera dark calibration (read noise); default: the one in force at run time")
     p.add_argument("--linearity", default=None, metavar="CAL.toml", help="camera linearity calibration (conversion gain); default: the one in force at run time")

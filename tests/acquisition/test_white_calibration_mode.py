@@ -270,3 +270,22 @@ def test_a_camera_campaign_in_calibration_mode(tmp_path):
 
     with pytest.raises(ValueError, match="followed the lamp on the sample"):
         load_pixel_samples(tmp_path / "f")
+
+
+def test_measuring_the_level_for_a_campaign_of_another_mode_is_refused(tmp_path, capsys):
+    from acquisition.cli import main
+
+    from .test_manual import SIM_RIG
+
+    c = tmp_path / "c.toml"
+    for extra, says in (('white_mode = "changer"\n', "'changer'"), ("", "None")):
+        from .test_white_reference import CAMPAIGN
+
+        c.write_text(CAMPAIGN + extra)
+        assert main(["calibrate", "radiometric", "white", "--reflectance", "0.99", "--rig", str(SIM_RIG), "--simulate",
+                     "--campaign", str(c), "--out", str(tmp_path / "w.toml")]) == 2
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and says in err and 'white_mode = "calibration"' in err
+    assert not (tmp_path / "w.toml").exists()
+    assert main(["calibrate", "radiometric", "white", "--reflectance", "0.99", "--rig", str(SIM_RIG)]) == 2
+    assert "--campaign" in capsys.readouterr().err
