@@ -52,6 +52,13 @@ def add_parsers(sub) -> None:
     q.add_argument("image", type=Path, metavar="IMAGE")
     q.add_argument("--camera", required=True, type=Path, metavar="CAM.toml")
     _board_args(q, required=False)
+    q.add_argument("--detector-phi", default=None, metavar="DEG",
+                   help="where the detector arm stood when IMAGE was taken: its azimuth φo in the sample's frame, deg, "
+                        "as gonio journals it (on a rotating-sample rig detector_azimuth − sample_rotation); on the "
+                        "normal it sets the camera's roll (default 0: the nominal pose)")
+    q.add_argument("--detector-theta", default=None, metavar="DEG",
+                   help="where the detector arm stood when IMAGE was taken: its zenith θo in [0, 90) deg, reached with "
+                        "a positive zenith joint (default 0: the nominal pose, the camera on the sample normal)")
     q.add_argument("--out", type=Path, default=None, metavar="POSE.toml|DIR",
                    help="the calibration file, or a folder for <id>.toml (default: calibrations/)")
     q.set_defaults(func=cmd_pose)
@@ -120,12 +127,32 @@ def cmd_camera(args) -> int:
     return 0
 
 
+def _degrees(option: str, text: str | None, lo: float | None = None, hi: float | None = None) -> float:
+    """``text`` as a finite angle [deg] in [lo, hi) (None: 0); ValueError in one line."""
+    import math
+
+    if text is None:
+        return 0.0
+    try:
+        value = float(text)
+    except ValueError:
+        raise ValueError(f"{option} {text!r}: expected a number of degrees") from None
+    if not math.isfinite(value):
+        raise ValueError(f"{option} {text!r}: expected a finite number of degrees")
+    if lo is not None and not lo <= value < hi:
+        raise ValueError(f"{option} {text}: expected [{lo:g}, {hi:g}) deg")
+    return value
+
+
 def cmd_pose(args) -> int:
+    from dataclasses import replace
+
     from calibration.camera import load_camera
     from calibration.pose import pose_from_image, save_pose
 
+    detector = (_degrees("--detector-phi", args.detector_phi), _degrees("--detector-theta", args.detector_theta, 0.0, 90.0))
     camera = load_camera(args.camera)
-    pose = pose_from_image(args.image, camera, _board(args, camera.board))
+    pose = replace(pose_from_image(args.image, camera, _board(args, camera.board)), detector_deg=detector)
     f = save_pose(pose, args.out)
     c = pose.position_m
     dist = float((c @ c) ** 0.5)
@@ -135,6 +162,8 @@ def cmd_pose(args) -> int:
     print(f"pose calibration {f.id}: wrote {f.path} (camera {camera.id})")
     print(f"  camera at ({c[0]:.4f}, {c[1]:.4f}, {c[2]:.4f}) m in the sample frame: {dist:.4f} m away, {zenith:.2f} deg "
           f"from the normal; {pose.corners} corners, rms {pose.rms_px:.3f} px")
+    print(f"  taken with the detector at φo {detector[0]:g}, θo {detector[1]:g} deg (the nominal camera it is compared "
+          "with)")
     return 0
 
 

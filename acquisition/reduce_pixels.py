@@ -1,8 +1,10 @@
 """Camera campaigns, per pixel: every super-pixel of every capture is a BRDF sample.
 
 For a capture at configuration (ωi, ωo) the camera sits on the detector arm at
-ωo·detector_distance, aimed at the sample centre, and the light at ωi·light_distance (the
-rig's geometry; ``camera`` calibration gives the intrinsics, else the rig's simulated-camera
+ωo·detector_distance, aimed at the sample centre, turned about its axis as the arm carries it
+(the row's detector joints: on the normal, through the pole, on a turntable;
+:func:`drivers.kinematics.detector_camera`), and the light at ωi·light_distance (the rig's
+geometry; ``camera`` calibration gives the intrinsics, else the rig's simulated-camera
 options). Each super-pixel p sees its own point P of the sample, hence its own ωi(p), ωo(p)
 and irradiance E(p) = I cos θi(p)/|L − P|². With the white reference imaged the same way,
 
@@ -28,7 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
-from drivers.kinematics import directions
+from drivers.kinematics import detector_arm_azimuth_deg, detector_camera, directions
 from drivers.rig import parse_rig
 from processing.captures import CaptureSettings, RateMap, capture_rate_map
 
@@ -59,11 +61,35 @@ def _angles(v):
     return np.degrees(np.arctan2(v[..., 1], v[..., 0])), np.degrees(np.arctan2(np.hypot(v[..., 0], v[..., 1]), v[..., 2]))
 
 
-def _aim(position):
-    """Rotation (sample -> camera, OpenCV axes) of a camera at ``position`` aimed at the origin."""
-    from simulator.render import look_at
+def pose_mount(pose, geometry):
+    """Where ``pose`` (a :class:`calibration.pose.SamplePose`) says the sample sits in the
+    nominal frame: the pose compared with the nominal camera at its ``detector_deg`` — a
+    configuration (φo, θo) in the sample's frame, reached with a positive zenith joint, so on
+    the normal the arm's azimuth is φo (:func:`drivers.kinematics.detector_camera`)."""
+    rotation, position = detector_camera(*pose.detector_deg, geometry.detector_distance_m)
+    return pose.mount(rotation, position)
 
-    return look_at(position).rotation
+
+def capture_geometry(camera_matrix, dist_coeffs, geometry, config_deg, u_px, v_px, *, mount=None,
+                     arm_azimuth_deg=None):
+    """Per-pixel geometry of one capture at ``config_deg`` (φi, θi, φo, θo), and each pixel's
+    irradiance per unit lamp intensity, cos θi(p) / |L − P|².
+
+    The camera rides the detector arm (``arm_azimuth_deg``, the arm's azimuth joint in the
+    sample's frame, sets its roll: :func:`drivers.kinematics.detector_camera`), the light is
+    a point at the light distance; with a ``mount`` (:func:`pose_mount`) both move into the
+    sample's own frame before :func:`calibration.pose.pixel_geometry` traces the pixels.
+    """
+    from calibration.pose import pixel_geometry
+
+    phi_i, theta_i, phi_o, theta_o = config_deg
+    rot, cam = detector_camera(phi_o, theta_o, geometry.detector_distance_m, arm_azimuth_deg)
+    light = directions(phi_i, theta_i) * geometry.light_distance_m
+    if mount is not None:  # into the sample's own frame
+        (rot, cam), light = mount.camera(rot, cam), mount.point(light)
+    geo = pixel_geometry(camera_matrix, dist_coeffs, rot, cam, light, u_px=u_px, v_px=v_px)
+    d2 = np.sum((light - geo.point_m) ** 2, axis=-1)
+    return geo, np.clip(geo.wi[..., 2], 0.0, None) / d2
 
 
 def load_pixel_samples(folder: str | Path, *, stride: int = 2, camera=None, pose=None, scheduler=None,
@@ -79,8 +105,6 @@ def load_pixel_samples(folder: str | Path, *, stride: int = 2, camera=None, pose
     pose : calibration.pose.SamplePose, optional
         The sample's calibrated pose; default: the nominal one (see the module notes).
     """
-    from calibration.pose import pixel_geometry
-
     folder = Path(folder)
     with Journal.open(folder) as j:
         meta = j.meta()
@@ -115,8 +139,7 @@ def load_pixel_samples(folder: str | Path, *, stride: int = 2, camera=None, pose
         if tuple(pose.image_size) != (width, height):
             raise ValueError(f"pose {pose.id}: found on {pose.image_size[0]}x{pose.image_size[1]} images, the camera "
                              f"of {folder} is {width}x{height}")
-        at = directions(*pose.detector_deg) * g.detector_distance_m
-        mount = pose.mount(_aim(at), at)
+        mount = pose_mount(pose, g)
         log.info("pose %s: sample tilted %.3f deg from the nominal normal, offset %s mm", pose.id, mount.tilt_deg(),
                  np.round(mount.translation_m * 1e3, 2).tolist())
     everything = samples + whites + darks
@@ -131,15 +154,8 @@ def load_pixel_samples(folder: str | Path, *, stride: int = 2, camera=None, pose
     u_px, v_px = 2.0 * uu + 0.5, 2.0 * vv + 0.5  # super-pixel centres in pixel coordinates
 
     def geometry(row):
-        cam = directions(row.phi_o, row.theta_o) * g.detector_distance_m
-        light = directions(row.phi_i, row.theta_i) * g.light_distance_m
-        rot = _aim(cam)
-        if mount is not None:  # into the sample's own frame
-            (rot, cam), light = mount.camera(rot, cam), mount.point(light)
-        geo = pixel_geometry(k, dist, rot, cam, light, u_px=u_px, v_px=v_px)
-        d2 = np.sum((light - geo.point_m) ** 2, axis=-1)
-        irradiance = np.clip(geo.wi[..., 2], 0.0, None) / d2  # per unit intensity
-        return geo, irradiance
+        return capture_geometry(k, dist, g, (row.phi_i, row.theta_i, row.phi_o, row.theta_o), u_px, v_px, mount=mount,
+                                arm_azimuth_deg=detector_arm_azimuth_deg(rig.kinematics, row.joints))
 
     def at(series_rows, series_maps, t):
         """Time-interpolated map of a reference series (nearest outside it); captures that

@@ -89,7 +89,10 @@ class SamplePose:
     board: BoardSpec
     id: str | None = None
     #: (φo, θo) of the detector arm when the image was taken, deg: the nominal camera pose
-    #: the measured one is compared with (:meth:`mount`). Default: the camera on the normal.
+    #: the measured one is compared with (:meth:`mount`), in the sample's frame (on a
+    #: rotating-sample rig φo = detector_azimuth − sample_rotation), reached with a positive
+    #: zenith joint; on the normal φo is the arm's azimuth, which sets the camera's roll
+    #: (docs/conventions.md). Default: the camera on the normal, the arm at azimuth 0.
     detector_deg: tuple[float, float] = (0.0, 0.0)
 
     def to_body(self) -> dict[str, Any]:

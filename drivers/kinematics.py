@@ -163,6 +163,46 @@ def directions(phi_deg, theta_deg) -> np.ndarray:
     return np.stack(np.broadcast_arrays(s * np.cos(phi), s * np.sin(phi), np.cos(theta)), axis=-1)
 
 
+def detector_arm_azimuth_deg(kinematics: str, joints: Mapping[str, float]) -> float | None:
+    """The detector arm's azimuth joint in the sample's frame [deg] (what turns a camera on
+    the arm about its optical axis): detector_azimuth, less sample_rotation on a
+    rotating-sample rig. None where ``joints`` do not say (a row without them)."""
+    try:
+        a = float(joints["detector_azimuth"])
+        return a - float(joints["sample_rotation"]) if kinematics == "rotating-sample" else a
+    except KeyError:
+        return None
+
+
+def detector_camera(phi_deg: float, theta_deg: float, distance_m: float, arm_azimuth_deg: float | None = None):
+    """The pose of a camera on the detector arm, aimed at the sample centre from the direction
+    (φ, θ) at ``distance_m``: (R (3, 3), C (3,)) with x_c = R (X − C) in the sample frame
+    (OpenCV's camera axes: x right, y down, z forward).
+
+    The camera rides the arm rigidly: its image x axis is the arm's zenith axis, horizontal
+    and square to the arm's plane, (−sin a, cos a, 0) for an arm whose azimuth joint stands at
+    a in the sample's frame (``arm_azimuth_deg``; default φ: an arm that reaches (φ, θ) with a
+    positive zenith joint). Off the normal that is ``simulator.render.look_at``'s camera
+    (up = the normal, the sample's far edge at the image top); through the normal it is
+    continuous, so on the normal (θ = 0, where look_at cannot tell the roll) the camera keeps
+    its arm's azimuth, and an arm swung through the pole (a negative zenith joint, so a = φ +
+    180) sees the image upside down. On a rotating-sample rig a is detector_azimuth −
+    sample_rotation (:func:`detector_arm_azimuth_deg`): turning the sample under a camera on
+    the normal turns the image.
+    """
+    d = directions(phi_deg, theta_deg)
+    f = -d
+    a = np.radians(phi_deg if arm_azimuth_deg is None else arm_azimuth_deg)
+    x = np.array([-np.sin(a), np.cos(a), 0.0])
+    x = x - (x @ f) * f  # the arm's measured azimuth may differ from φ by the servos' resolution
+    norm = np.linalg.norm(x)
+    if not norm > 1e-9:
+        raise ValueError(f"detector camera at ({phi_deg:g}, {theta_deg:g}) deg: the arm azimuth {np.degrees(a):g} deg "
+                         "is square to the arm's direction; it cannot carry the camera there")
+    x = x / norm
+    return np.stack([x, np.cross(f, x), f]), d * float(distance_m)
+
+
 def separation_deg(phi_i, theta_i, phi_o, theta_o) -> np.ndarray:
     """Angle [deg] between ωi and ωo (2·atan2(|a − b|, |a + b|): exact near 0 and 180)."""
     a, b = directions(phi_i, theta_i), directions(phi_o, theta_o)

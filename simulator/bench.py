@@ -64,10 +64,10 @@ class _WorldModel:
 
 def simulated_camera(world: World, rig: RigConfig, folder):
     """A camera on the detector arm, looking at the sample centre, lit by the world's lamp."""
-    from drivers.kinematics import directions
+    from drivers.kinematics import detector_arm_azimuth_deg, detector_camera, directions
 
     from .camera import SimulatedCamera
-    from .render import Intrinsics, PointLight, look_at
+    from .render import CameraPose, Intrinsics, PointLight
 
     o = rig.detector.options if rig.detector is not None else {}
     g = world.geometry
@@ -80,7 +80,10 @@ def simulated_camera(world: World, rig: RigConfig, folder):
             visit["key"] = key
             camera.new_visit()
         phi_i, theta_i, phi_o, theta_o = world.configuration_deg()
-        pose = look_at(directions(phi_o, theta_o) * g.detector_distance_m)
+        # the camera rides the detector arm: its roll follows the arm's azimuth joint (turned
+        # with the sample on a rotating-sample rig, upside down through the pole)
+        arm = detector_arm_azimuth_deg(world.kinematics, world.physical_joints_deg())
+        pose = CameraPose(*detector_camera(phi_o, theta_o, g.detector_distance_m, arm))
         if not world.light_on:
             return pose, None
         intensity = world.lamp.intensity(world.clock.now(), world.light_on_since_s)

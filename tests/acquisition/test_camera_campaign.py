@@ -209,16 +209,15 @@ def _tilted_sample(monkeypatch, q):
 
 def _true_pose(rig, q, width=64, height=48):
     """The pose calibration of the tilted sample, as ``gonio calibrate pose`` would find it with
-    the camera on the normal (the detector arm at θo = 0)."""
+    the camera on the normal (the detector arm at θo = 0, its azimuth at 0: the pose's default
+    ``detector_deg``; on the normal the arm's azimuth sets the camera's roll)."""
     import numpy as np
 
     from calibration.board import BoardSpec
     from calibration.pose import SamplePose
-    from drivers.kinematics import directions
-    from simulator.render import look_at
+    from drivers.kinematics import detector_camera
 
-    c_n = directions(0.0, 0.0) * rig.geometry.detector_distance_m
-    r_n = look_at(c_n).rotation
+    r_n, c_n = detector_camera(0.0, 0.0, rig.geometry.detector_distance_m)
     return SamplePose(r_n @ q, q.T @ c_n, np.zeros(3), np.zeros(3), 0.1, 24, (width, height), None,
                       BoardSpec(7, 5, 0.03, 0.022))
 

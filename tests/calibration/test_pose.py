@@ -198,3 +198,34 @@ def test_the_mount_maps_the_sample_frame_into_the_nominal_one(tmp_path):
     from calibration.files import write_calibration
 
     assert load_pose(write_calibration("pose", body, tmp_path / "old.toml").path).detector_deg == (0.0, 0.0)
+
+
+def test_cli_pose_records_where_the_detector_arm_stood(gonio, camera, pose_view, tmp_path, capsys):
+    cam = save_camera(camera, tmp_path / "CAM.toml").path
+    image = tmp_path / "pose.png"
+    cv2.imwrite(str(image), pose_view.image)
+    out = tmp_path / "POSE.toml"
+    assert gonio(["calibrate", "pose", str(image), "--camera", str(cam), "--out", str(out),
+                  "--detector-phi", "-35.5", "--detector-theta", "20"]) == 0
+    assert "taken with the detector at φo -35.5, θo 20 deg" in capsys.readouterr().out
+    assert load_pose(out).detector_deg == (-35.5, 20.0)
+    assert gonio(["calibrate", "pose", str(image), "--camera", str(cam), "--out", str(tmp_path / "nominal.toml")]) == 0
+    capsys.readouterr()
+    assert load_pose(tmp_path / "nominal.toml").detector_deg == (0.0, 0.0)  # the nominal pose
+
+    for option, value, message in [("--detector-theta", "90", "--detector-theta 90: expected [0, 90) deg"),
+                                   ("--detector-theta", "-1", "--detector-theta -1: expected [0, 90) deg"),
+                                   ("--detector-theta", "nan", "--detector-theta 'nan': expected a finite number"),
+                                   ("--detector-phi", "inf", "--detector-phi 'inf': expected a finite number"),
+                                   ("--detector-phi", "north", "--detector-phi 'north': expected a number of degrees")]:
+        refused = tmp_path / "refused.toml"
+        assert gonio(["calibrate", "pose", str(image), "--camera", str(cam), "--out", str(refused), option, value]) == 2
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and message in err and "Traceback" not in err, err
+        assert not refused.exists()  # refused before anything is written
+
+    assert gonio(["calibrate", "pose", "--help"]) == 0
+    help_text = " ".join(capsys.readouterr().out.split())
+    assert "--detector-phi DEG where the detector arm stood when IMAGE was taken: its azimuth φo" in help_text
+    assert "--detector-theta DEG where the detector arm stood when IMAGE was taken: its zenith θo in [0, 90) deg" in help_text
+    assert help_text.count("default 0: the nominal pose") == 2
