@@ -128,7 +128,8 @@ def log_epsilon(values, mask=None) -> float:
     return float(LOG_EPSILON_FRACTION * np.median(pos)) if pos.size else 1.0
 
 
-def factorize(matrix, terms, *, method: str = "svd", mask=None, seed: int = 0, target_error: float | None = None,
+def factorize(matrix, terms, *, method: str = "svd", mask=None, empty=None, empty_as: str = "zeros", seed: int = 0,
+              target_error: float | None = None,
               nonnegative: bool = False, log_domain: bool = False, epsilon: float | None = None,
               oversampling: int = 10, power_iterations: int = 3, lanczos_solver: str = "arpack",
               regularization: float = 1e-6, tol: float | None = None, max_iter: int = 1000):
@@ -148,6 +149,18 @@ def factorize(matrix, terms, *, method: str = "svd", mask=None, seed: int = 0, t
         See the module notes. With a mask or ``nonnegative`` it computes the initial guess.
     mask : array_like of bool (N, N') or (C, N, N'), optional
         True where the cell was measured. Cells outside it are ignored (they may hold NaN).
+    empty : array_like of bool (N, N'), optional
+        True where the cell is structurally empty (no direction pair of the domain maps
+        there, :mod:`processing.parametrization`): it never counts in the error, and rows or
+        columns that are empty throughout get zero textures. A BRDFMatrix brings its own
+        (its EMPTY cells).
+    empty_as : {"zeros", "unknown"}
+        What the fit makes of the empty cells. "zeros": the BRDF's extension by 0, so a
+        matrix complete but for them goes to the direct method as it is (plain SVD; the
+        jagged edge of the domain costs terms). "unknown": left out of the fit like
+        unmeasured cells (the completion, ``"als"``: fewer terms for the same error, at the
+        cost of its iterations). With unmeasured cells the completion runs anyway and leaves
+        them out.
     seed : int
         Seed of every random choice (randomized test matrix, ARPACK start vector, ALS init).
     target_error : float, optional
@@ -191,11 +204,19 @@ def factorize(matrix, terms, *, method: str = "svd", mask=None, seed: int = 0, t
         with M + ε <= 0; a target error no J reaches.
     """
     if hasattr(matrix, "values") and hasattr(matrix, "state"):  # a BRDFMatrix
-        own = np.asarray(matrix.mask)
+        own_empty = np.asarray(matrix.empty)
+        own = np.asarray(matrix.mask) | own_empty
         mask = own if mask is None else own & _as_mask(mask, own.shape)
+        empty = own_empty if empty is None else own_empty | _as_mask(empty, own.shape)
         matrix = matrix.values
     m = np.asarray(matrix, dtype=np.float64)
-    opts = dict(method=method, seed=seed, target_error=target_error, nonnegative=nonnegative,
+    if empty_as not in ("zeros", "unknown"):
+        raise ValueError(f"factorize: empty_as must be 'zeros' or 'unknown', got {empty_as!r}")
+    if empty is not None:
+        empty = _as_mask(empty, m.shape[-2:])
+        if not empty.any():
+            empty = None
+    opts = dict(method=method, empty=empty, empty_as=empty_as, seed=seed, target_error=target_error, nonnegative=nonnegative,
                 log_domain=log_domain, epsilon=epsilon, oversampling=oversampling,
                 power_iterations=power_iterations, lanczos_solver=lanczos_solver,
                 regularization=regularization, tol=tol, max_iter=max_iter)
@@ -218,7 +239,7 @@ def _as_mask(mask, shape, stack=None) -> np.ndarray:
     return mk
 
 
-def _factorize_2d(m, terms, *, method, mask, seed, target_error, nonnegative, log_domain, epsilon, oversampling,
+def _factorize_2d(m, terms, *, method, mask, empty, empty_as, seed, target_error, nonnegative, log_domain, epsilon, oversampling,
                   power_iterations, lanczos_solver, regularization, tol, max_iter) -> Factorization:
     t0 = time.perf_counter()
     if method not in METHODS:
@@ -248,10 +269,42 @@ def _factorize_2d(m, terms, *, method, mask, seed, target_error, nonnegative, lo
     if not (np.isfinite(regularization) and regularization >= 0) or not (np.isfinite(tol) and tol >= 0):
         raise ValueError(f"factorize: regularization and tol must be finite and >= 0, got {regularization!r}, {tol!r}")
 
+    scored = None  # the cells the error counts (None: every cell)
+    if empty is not None and (empty.all(axis=1).any() or empty.all(axis=0).any()):
+        # whole rows / columns outside the domain: their textures are 0; factorize the rest
+        rows, cols = ~empty.all(axis=1), ~empty.all(axis=0)
+        if not rows.any():
+            raise ValueError("factorize: every cell is structurally empty; nothing to factorize")
+        sub = _factorize_2d(m[np.ix_(rows, cols)], None if terms is None else min(int(terms), int(min(rows.sum(), cols.sum()))),
+                            method=method, mask=None if mask is None else mask[np.ix_(rows, cols)],
+                            empty=empty[np.ix_(rows, cols)], empty_as=empty_as, seed=seed, target_error=target_error,
+                            nonnegative=nonnegative, log_domain=log_domain, epsilon=epsilon, oversampling=oversampling,
+                            power_iterations=power_iterations, lanczos_solver=lanczos_solver,
+                            regularization=regularization, tol=tol, max_iter=max_iter)
+        g = np.zeros((m.shape[0], sub.terms))
+        h = np.zeros((m.shape[1], sub.terms))
+        g[rows], h[cols] = sub.g, sub.h
+        if sub.domain == "log":  # exp(0) − ε = 1 − ε off the domain: harmless, never scored, but say 0 there
+            g[~rows] = h[~cols] = 0.0
+        from dataclasses import replace
+
+        return replace(sub, g=g, h=h, seconds=time.perf_counter() - t0)
+    if empty is not None:
+        m = np.where(empty, 0.0, m)  # structurally empty: 0 whatever was stored there
+        observed = ~empty if mask is None else mask & ~empty
+        if not observed.any():
+            raise ValueError("factorize: every cell is structurally empty; nothing to factorize")
+        scored = observed
+        if empty_as == "unknown" or (mask is not None and not (mask | empty).all()):
+            mask = observed  # a completion: the empty cells are not fitted
+        else:
+            mask = None  # complete but for the empty cells: the direct methods take the zeros
     if mask is not None and mask.all():
         mask = None
     if mask is not None and not mask.any():
         raise ValueError("factorize: the mask marks no cell as measured; nothing to factorize")
+    if scored is None:
+        scored = mask
     _check_finite(m, mask)
     mz = m if mask is None else np.where(mask, m, 0.0)  # zero-filled: unmeasured cells can hold NaN
 
@@ -261,16 +314,16 @@ def _factorize_2d(m, terms, *, method, mask, seed, target_error, nonnegative, lo
         eps = log_epsilon(mz, mask) if epsilon is None else float(epsilon)
         if not (np.isfinite(eps) and eps > 0):
             raise ValueError(f"factorize: epsilon must be finite and > 0 [1/sr], got {epsilon!r}")
-        low = mz + eps <= 0 if mask is None else (mz + eps <= 0) & mask
+        low = mz + eps <= 0 if mask is None else (mz + eps <= 0) & mask  # (an empty cell's 0 is > −ε)
         if low.any():
             raise ValueError(f"factorize: log_domain needs M + ε > 0 (ε = {eps:.3g}); {int(low.sum())} measured "
                              f"cell(s) are <= −ε, minimum {mz[low].min():.3g}; pass a larger epsilon")
         x = np.log(np.where(mask, mz + eps, 1.0)) if mask is not None else np.log(mz + eps)
-    norm = float(np.linalg.norm(mz))
+    norm = float(np.linalg.norm(mz))  # empty cells hold 0: the norm is over the scored cells
     domain = "log" if log_domain else "linear"
     solver = "hals" if nonnegative else ("als" if mask is not None else method)
     ctx = _Context(x, mz, mask, domain, eps, norm, method, seed, oversampling, power_iterations, lanczos_solver,
-                   regularization, tol, max_iter)
+                   regularization, tol, max_iter, scored)
 
     if not np.any(x):  # all-zero (in the domain factorized): exact zero factors, error 0
         j = 1 if terms is None else int(terms)
@@ -334,6 +387,7 @@ class _Context:
     regularization: float
     tol: float
     max_iter: int
+    scored: np.ndarray | None = None  # the cells the error counts (None: all)
     _svd: tuple | None = None
 
     def full_svd(self):
@@ -351,7 +405,7 @@ class _Context:
         return _lanczos(a, j, self.lanczos_solver, self.seed)
 
     def error(self, g, h) -> float:
-        return _relative_error(self.mz, self.mask, g, h, self.domain, self.eps, self.norm)
+        return _relative_error(self.mz, self.scored, g, h, self.domain, self.eps, self.norm)
 
     def solve(self, solver, j) -> _Result:
         if solver in METHODS:
@@ -374,7 +428,7 @@ class _Context:
     def search(self, solver, j_max, target) -> _Result:
         if self.mask is not None:
             j_max = min(j_max, _max_terms(self.mask))
-        if solver == "svd" and self.domain == "linear":
+        if solver == "svd" and self.domain == "linear" and self.scored is None:
             s = self.full_svd()[1]
             tail = np.sqrt(np.cumsum((s * s)[::-1])[::-1])  # tail[j] = √Σ_{i>=j} σ_i², no cancellation
             ok = np.flatnonzero(np.append(tail[1:], 0.0)[: j_max] <= target * self.norm)

@@ -163,6 +163,10 @@ def _rotate_y(v, angle):
     return np.stack(np.broadcast_arrays(c * x + s * z, y, -s * x + c * z), axis=-1)
 
 
+#: θ spacings of a :class:`HemisphereGrid`.
+SPACINGS = ("uniform", "sqrt")
+
+
 @dataclass(frozen=True)
 class HemisphereGrid:
     """The slides' discretization of the hemisphere: R cells in θ and R cells in φ.
@@ -178,16 +182,31 @@ class HemisphereGrid:
         R, the number of steps in θ and in φ (>= 1).
     max_zenith : float
         Upper edge of the last θ cell [rad], in (0, π/2].
+    spacing : {"uniform", "sqrt"}
+        "uniform": θ edges θmax·k/R (the slides'). "sqrt": θ edges θmax·(k/R)², cells
+        uniform in √θ — fine near the pole, as MERL spaces its θh bins to resolve a
+        specular peak; a cell's centre is the midpoint in √θ.
     """
 
     resolution: int
     max_zenith: float = np.pi / 2
+    spacing: str = "uniform"
 
     def __post_init__(self):
         if isinstance(self.resolution, bool) or not isinstance(self.resolution, (int, np.integer)) or self.resolution < 1:
             raise ValueError(f"hemisphere grid: resolution must be an integer >= 1, got {self.resolution!r}")
         if not (0 < self.max_zenith <= np.pi / 2 + 1e-12):
             raise ValueError(f"hemisphere grid: max_zenith must be in (0, pi/2] rad, got {self.max_zenith!r}")
+        if self.spacing not in SPACINGS:
+            raise ValueError(f"hemisphere grid: spacing must be one of {', '.join(SPACINGS)}, got {self.spacing!r}")
+
+    def _theta_of(self, u):
+        """θ at the fraction u ∈ [0, 1] of the θ range (u uniform across cells)."""
+        return self.max_zenith * (u if self.spacing == "uniform" else u * u)
+
+    def _u_of(self, theta):
+        u = np.asarray(theta, dtype=float) / self.max_zenith
+        return u if self.spacing == "uniform" else np.sqrt(np.clip(u, 0.0, None))
 
     @property
     def size(self) -> int:
@@ -196,7 +215,7 @@ class HemisphereGrid:
 
     @property
     def theta_edges(self) -> np.ndarray:
-        return np.linspace(0.0, self.max_zenith, self.resolution + 1)
+        return self._theta_of(np.linspace(0.0, 1.0, self.resolution + 1))
 
     @property
     def phi_edges(self) -> np.ndarray:
@@ -204,8 +223,10 @@ class HemisphereGrid:
 
     @property
     def theta_centers(self) -> np.ndarray:
-        e = self.theta_edges
-        return 0.5 * (e[:-1] + e[1:])
+        if self.spacing == "uniform":
+            e = self.theta_edges
+            return 0.5 * (e[:-1] + e[1:])
+        return self._theta_of((np.arange(self.resolution) + 0.5) / self.resolution)
 
     @property
     def phi_centers(self) -> np.ndarray:
@@ -242,7 +263,7 @@ class HemisphereGrid:
         """Sequential index of the cell containing each direction (..., 3); −1 outside the grid."""
         theta, phi = vector_to_spherical(w)
         R = self.resolution
-        r2 = np.floor(theta / self.max_zenith * R).astype(np.int64)
+        r2 = np.floor(self._u_of(theta) * R).astype(np.int64)
         r2 = np.where(np.isclose(theta, self.max_zenith, rtol=0, atol=1e-12), R - 1, r2)
         r1 = np.floor(np.mod(phi, 2 * np.pi) / (2 * np.pi) * R).astype(np.int64) % R
         inside = (r2 >= 0) & (r2 < R) & np.isfinite(theta)

@@ -28,7 +28,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .geometry import HemisphereGrid
+from .geometry import HemisphereGrid, spherical_to_vector
+from .parametrization import Parametrization, get_parametrization
 
 __all__ = ["CellState", "BRDFMatrix", "brdf_matrix", "grid_for"]
 
@@ -46,6 +47,7 @@ class CellState(enum.IntEnum):
     MISSING = 0  #: nobody measured it, and no declared symmetry supplies it (value NaN)
     MEASURED = 1  #: the mean of the samples binned into this very cell
     SYMMETRY = 2  #: copied from measured cells equivalent under isotropy / reciprocity
+    EMPTY = 3  #: structurally empty: no direction pair of the domain maps there (value 0)
 
 
 def grid_for(resolution: int, max_zenith_deg: float = 90.0) -> HemisphereGrid:
@@ -56,7 +58,7 @@ def grid_for(resolution: int, max_zenith_deg: float = 90.0) -> HemisphereGrid:
     return HemisphereGrid(resolution, np.pi / 2 if z == 90.0 else np.radians(z))
 
 
-def brdf_matrix(model, resolution: int, *, max_zenith_deg: float = 90.0) -> np.ndarray:
+def brdf_matrix(model, resolution: int, *, parametrization="standard", max_zenith_deg: float = 90.0) -> np.ndarray:
     """Evaluate a BRDF model at all N² (ωi, ωo) cell-centre pairs (slides 12.4.2, step 3).
 
     Parameters
@@ -66,15 +68,19 @@ def brdf_matrix(model, resolution: int, *, max_zenith_deg: float = 90.0) -> np.n
         (..., 3) in, f_r [1/sr] of shape (...) or (..., C) out).
     resolution : int
         R, the number of steps in θ and in φ; N = R².
+    parametrization : str or Parametrization
+        What rows and columns stand for (:mod:`processing.parametrization`): "standard"
+        (ωi, ωo; the default) or "half-diff" (ωh, ωd).
     max_zenith_deg : float
-        Upper edge of the last θ cell [deg], in (0, 90].
+        Upper edge of the last θ cell [deg], in (0, 90] (half-diff: the limit on θi and θo).
 
     Returns
     -------
     ndarray, float64, shape (N, N) or (C, N, N)
         ``M[k, l] = f_r(ωi^k → ωo^l)`` with k, l the 0-based sequential cell indices
-        ``R·r1 + r2`` (r1 φ index, r2 θ index). Models with C channels give the
-        channel-first stack (C, N, N).
+        ``R·r1 + r2`` (r1 φ index, r2 θ index) of the row and column grids. Models with C
+        channels give the channel-first stack (C, N, N). Structurally empty cell pairs
+        (``parametrization.valid`` False) hold 0.
 
     Raises
     ------
@@ -82,10 +88,13 @@ def brdf_matrix(model, resolution: int, *, max_zenith_deg: float = 90.0) -> np.n
         If the model returns non-finite values (a matrix with NaN would poison every
         factorization downstream) or an unexpected shape.
     """
+    p = get_parametrization(parametrization)
     grid = grid_for(resolution, max_zenith_deg)
     f = model.eval if hasattr(model, "eval") else model
     if not callable(f):
         raise TypeError(f"brdf_matrix: model must have eval(wi, wo) or be callable, got {type(model).__name__}")
+    if p.name != "standard":
+        return _pairs_matrix(f, model, p, resolution, max_zenith_deg)
     w = grid.directions()  # (N, 3)
     n = grid.size
     rows = max(1, _PAIRS_PER_CHUNK // n)
@@ -109,6 +118,36 @@ def brdf_matrix(model, resolution: int, *, max_zenith_deg: float = 90.0) -> np.n
             out[:, start:stop] = np.moveaxis(block, 2, 0)
     log.debug("brdf_matrix: %r at R=%d (N=%d), max_zenith=%g deg", model, resolution, n, max_zenith_deg)
     return out
+
+
+def _pairs_matrix(f, model, p: Parametrization, resolution: int, max_zenith_deg: float) -> np.ndarray:
+    """brdf_matrix in a parametrization whose cell pairs are not a product of two grids of
+    directions: evaluated at the valid pairs' centres, in chunks; 0 at the empty ones."""
+    wi, wo, valid = p.centres(resolution, max_zenith_deg)
+    rows, cols = valid.shape
+    idx = np.flatnonzero(valid)
+    wi, wo = wi.reshape(-1, 3)[idx], wo.reshape(-1, 3)[idx]
+    out = None
+    for start in range(0, idx.size, _PAIRS_PER_CHUNK):
+        stop = min(start + _PAIRS_PER_CHUNK, idx.size)
+        block = np.asarray(f(wi[start:stop], wo[start:stop]), dtype=np.float64)
+        if block.shape[:1] != (stop - start,) or block.ndim > 2:
+            raise ValueError(f"brdf_matrix: model returned shape {block.shape} for {stop - start} pairs; "
+                             "expected (pairs,) or (pairs, C)")
+        if out is None:
+            out = np.zeros((rows * cols,) if block.ndim == 1 else (block.shape[1], rows * cols))
+        bad = ~np.isfinite(block)
+        if bad.any():
+            cell = idx[start + np.argwhere(bad)[0][0]]
+            raise ValueError(f"brdf_matrix: model {model!r} gave {int(bad.sum())} non-finite value(s), e.g. at cell "
+                             f"pair ({cell // cols}, {cell % cols}) of the {p.name} matrix; expected finite f_r")
+        if block.ndim == 1:
+            out[idx[start:stop]] = block
+        else:
+            out[:, idx[start:stop]] = block.T
+    if out is None:  # no valid pair at all
+        return np.zeros((rows, cols))
+    return out.reshape(out.shape[:-1] + (rows, cols))
 
 
 @dataclass(frozen=True, eq=False)
@@ -135,6 +174,8 @@ class BRDFMatrix:
         :class:`CellState` per cell.
     isotropic, reciprocal : bool
         The symmetries that were declared (and used for filling).
+    parametrization : str
+        What rows and columns stand for (:mod:`processing.parametrization`).
     """
 
     resolution: int
@@ -145,15 +186,27 @@ class BRDFMatrix:
     state: np.ndarray
     isotropic: bool = False
     reciprocal: bool = False
+    parametrization: str = "standard"
 
     @property
     def grid(self) -> HemisphereGrid:
-        return grid_for(self.resolution, self.max_zenith_deg)
+        """The row grid (in the standard parametrization, rows and columns share it)."""
+        return self.grids[0]
+
+    @property
+    def grids(self) -> tuple[HemisphereGrid, HemisphereGrid]:
+        """(row grid, column grid)."""
+        return get_parametrization(self.parametrization).grids(self.resolution, self.max_zenith_deg)
 
     @property
     def mask(self) -> np.ndarray:
         """Boolean (N, N): True where the cell has a value (MEASURED or SYMMETRY)."""
-        return self.state != CellState.MISSING
+        return (self.state == CellState.MEASURED) | (self.state == CellState.SYMMETRY)
+
+    @property
+    def empty(self) -> np.ndarray:
+        """Boolean (N, N): True where the cell is structurally empty (value 0, never data)."""
+        return self.state == CellState.EMPTY
 
     def fraction(self, state: CellState) -> float:
         """Fraction of the N² cells in ``state``."""
@@ -162,7 +215,7 @@ class BRDFMatrix:
     @classmethod
     def from_samples(cls, resolution: int, phi_i_deg, theta_i_deg, phi_o_deg, theta_o_deg, values, *,
                      variances=None, isotropic: bool = False, reciprocal: bool = False,
-                     max_zenith_deg: float = 90.0) -> "BRDFMatrix":
+                     max_zenith_deg: float = 90.0, parametrization="standard") -> "BRDFMatrix":
         """Bin scattered readings into the N×N cells and fill the rest from symmetries.
 
         Parameters
@@ -185,14 +238,18 @@ class BRDFMatrix:
             Declare Helmholtz reciprocity: cell (k, l) ≡ (l, k).
         max_zenith_deg : float
             Upper θ edge of the grid [deg], in (0, 90].
+        parametrization : str or Parametrization
+            The cells samples are binned into: "standard" (ωi, ωo) or "half-diff" (ωh, ωd;
+            isotropy shifts φh, reciprocity shifts φd by 180°, used for an even R).
 
         Returns
         -------
         BRDFMatrix
             Cells with samples are MEASURED (their own mean; a measured cell is never
             overwritten by symmetry); empty cells whose symmetry class holds measured
-            cells get the pooled mean of all those samples (SYMMETRY); the rest are
-            MISSING (NaN).
+            cells get the pooled mean of all those samples (SYMMETRY); structurally empty
+            cell pairs are EMPTY (value 0; a sample that falls into one, beside the domain's
+            edge, is left out and counted in the log); the rest are MISSING (NaN).
 
         Raises
         ------
@@ -224,8 +281,22 @@ class BRDFMatrix:
 
         k = _cells(grid, arrays["phi_i_deg"], arrays["theta_i_deg"], max_zenith_deg, "i")
         l = _cells(grid, arrays["phi_o_deg"], arrays["theta_o_deg"], max_zenith_deg, "o")
-        cell = k * n + l  # flat index into the N×N matrix
+        p = get_parametrization(parametrization)
+        valid = p.valid(R, max_zenith_deg).reshape(-1)
         x = arrays["values"]
+        if p.name != "standard":  # the same checks, then the pair's cells in this parametrization
+            wi = spherical_to_vector(np.radians(arrays["theta_i_deg"]), np.radians(arrays["phi_i_deg"]))
+            wo = spherical_to_vector(np.radians(arrays["theta_o_deg"]), np.radians(arrays["phi_o_deg"]))
+            k, l = p.cells(wi, wo, R, max_zenith_deg)
+        cell = k * n + l  # flat index into the N×N matrix
+        keep = (k >= 0) & (l >= 0)
+        keep[keep] = valid[cell[keep]]
+        if not keep.all():
+            log.info("BRDFMatrix.from_samples: %d of %d samples fall into structurally empty %s cells (beside the "
+                     "domain's edge) and are left out", int((~keep).sum()), keep.size, p.name)
+            cell, x = cell[keep], x[keep]
+            if variances is not None:
+                arrays["variances"] = arrays["variances"][keep]
         cnt = np.bincount(cell, minlength=n * n)
         total = np.bincount(cell, weights=x, minlength=n * n)
         measured = cnt > 0
@@ -238,7 +309,7 @@ class BRDFMatrix:
         values_out, count_out, var_out = mean, cnt.astype(np.int64), var
         state = np.where(measured, CellState.MEASURED, CellState.MISSING).astype(np.uint8)
         if isotropic or reciprocal:
-            cls_id, n_cls = _symmetry_classes(R, isotropic, reciprocal)
+            cls_id, n_cls = p.symmetry_classes(R, isotropic, reciprocal)
             c_cnt = np.bincount(cls_id, weights=cnt, minlength=n_cls)
             c_mean = np.divide(np.bincount(cls_id, weights=total, minlength=n_cls), c_cnt,
                                out=np.zeros(n_cls), where=c_cnt > 0)
@@ -247,16 +318,19 @@ class BRDFMatrix:
             c_m2 = np.bincount(cls_id, weights=m2 + cnt * dev * dev, minlength=n_cls)
             c_vsum = np.bincount(cls_id, weights=vsum, minlength=n_cls) if vsum is not None else None
             c_var = _variance_of_mean(c_cnt, c_m2, c_vsum)
-            fill = ~measured & (c_cnt[cls_id] > 0)
+            fill = ~measured & (c_cnt[cls_id] > 0) & valid
             values_out = np.where(fill, c_mean[cls_id], mean)
             count_out = np.where(fill, c_cnt[cls_id], cnt).astype(np.int64)
             var_out = np.where(fill, c_var[cls_id], var)
             state[fill] = CellState.SYMMETRY
+        values_out = np.where(valid, values_out, 0.0)
+        state[~valid] = CellState.EMPTY
         result = cls(R, float(max_zenith_deg), values_out.reshape(n, n), count_out.reshape(n, n),
-                     var_out.reshape(n, n), state.reshape(n, n), bool(isotropic), bool(reciprocal))
-        log.info("BRDFMatrix.from_samples: %d samples into R=%d: %.1f%% measured, %.1f%% symmetry, %.1f%% missing",
-                 x.size, R, 100 * result.fraction(CellState.MEASURED), 100 * result.fraction(CellState.SYMMETRY),
-                 100 * result.fraction(CellState.MISSING))
+                     var_out.reshape(n, n), state.reshape(n, n), bool(isotropic), bool(reciprocal), p.name)
+        log.info("BRDFMatrix.from_samples: %d samples into R=%d (%s): %.1f%% measured, %.1f%% symmetry, %.1f%% missing"
+                 "%s", x.size, R, p.name, 100 * result.fraction(CellState.MEASURED),
+                 100 * result.fraction(CellState.SYMMETRY), 100 * result.fraction(CellState.MISSING),
+                 f", {100 * result.fraction(CellState.EMPTY):.1f}% structurally empty" if (~valid).any() else "")
         return result
 
 
@@ -281,28 +355,3 @@ def _variance_of_mean(cnt, m2, vsum) -> np.ndarray:
     if vsum is not None:
         return np.divide(vsum, cnt * cnt, out=np.full(cnt.shape, np.nan), where=cnt > 0)
     return np.divide(m2, cnt * (cnt - 1), out=np.full(cnt.shape, np.nan), where=cnt > 1)
-
-
-def _symmetry_classes(R: int, isotropic: bool, reciprocal: bool) -> tuple[np.ndarray, int]:
-    """Class label of each of the N² cells (flat, row-major) and the number of labels.
-
-    Isotropy maps (r1, r2, r3, r4) to the canonical (r2, (r3 − r1) mod R, r4) — the shift
-    s = −r1. Reciprocity swaps (k, l); with both, the label is the smaller of the isotropic
-    labels of the cell and of its swap, (r4, (r1 − r3) mod R, r2), which is constant on the
-    orbit {shifts} × {identity, swap}.
-    """
-    n = R * R
-    if isotropic:
-        r1 = np.arange(R, dtype=np.int64).reshape(R, 1, 1, 1)
-        r2 = np.arange(R, dtype=np.int64).reshape(1, R, 1, 1)
-        r3 = np.arange(R, dtype=np.int64).reshape(1, 1, R, 1)
-        r4 = np.arange(R, dtype=np.int64).reshape(1, 1, 1, R)
-        d = (r3 - r1) % R
-        label = (r2 * R + d) * R + r4
-        if reciprocal:
-            label = np.minimum(label, (r4 * R + (-d) % R) * R + r2)
-        return label.reshape(-1), R**3
-    k = np.arange(n, dtype=np.int64)
-    label = k[:, None] * n + k[None, :]
-    label = np.minimum(label, label.T)
-    return label.reshape(-1), n * n
