@@ -235,10 +235,11 @@ class Runner:
             from drivers.kinematics import solve_joints
 
             joints, _ = solve_joints(self.plan.rig.kinematics, *c.white_config_deg, self.plan.rig.limits)
-            targets = self.white.targets({k: float(v) for k, v in joints.items()})
+            targets = self.white.targets({k: float(v) for k, v in joints.items()}, step.kind)
             config = c.white_config_deg
         elif step.kind == "sample":
-            targets, config = self.plan.targets(step.ordinal), self.plan.configuration(step.ordinal)
+            targets = self.white.targets(dict(self.plan.targets(step.ordinal)), step.kind)
+            config = self.plan.configuration(step.ordinal)
         else:
             targets, config = None, (None, None, None, None)
         world = bench.world

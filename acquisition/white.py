@@ -131,7 +131,8 @@ class NoWhite:
     def finish(self, bench) -> None:
         """After the last step (also when a resumed run finds nothing left to measure)."""
 
-    def targets(self, targets: dict[str, float]) -> dict[str, float]:
+    def targets(self, targets: dict[str, float], kind: str) -> dict[str, float]:
+        """The axes' targets of a step of ``kind`` (the arms' joints given)."""
         return targets
 
     @contextmanager
@@ -173,8 +174,9 @@ class ChangerWhite(NoWhite):
         changer anywhere)."""
         bench.axes.move({self.changer.axis: self.changer.sample_deg}, self.timeout_s)
 
-    def targets(self, targets: dict[str, float]) -> dict[str, float]:
-        return {**targets, self.changer.axis: self.changer.white_deg}  # moves with the arms
+    def targets(self, targets: dict[str, float], kind: str) -> dict[str, float]:
+        # moves with the arms; on a sample step it stays at the sample, and the row says so
+        return {**targets, self.changer.axis: self.changer.white_deg if kind == "white" else self.changer.sample_deg}
 
     @contextmanager
     def standard_in_beam(self, bench, ordinal: int):

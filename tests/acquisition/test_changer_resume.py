@@ -172,11 +172,12 @@ def test_changer_run_killed_after_a_white_resumes_row_for_row(white, how, uninte
     assert [x.readings for x in rows] == [x.readings for x in ref_rows]
     assert [x.run_id for x in rows] == [1] * len(before) + [2] * (len(rows) - len(before))
 
-    # where the changer stood: the journal's white rows say so themselves...
-    for w in (x for x in rows if x.kind == "white"):
-        assert abs(w.joints["sample_changer"] - changer.white_deg) <= 0.2, w
-    # ...and the emulated servo, at every conversion of every row (a sample row's joints hold
-    # only the arms it moved): the standard for a white, the sample for everything else
+    # where the changer stood: the journal's white and sample rows say so themselves...
+    for w in (x for x in rows if x.kind in ("white", "sample")):
+        want = changer.white_deg if w.kind == "white" else changer.sample_deg
+        assert abs(w.joints["sample_changer"] - want) <= 0.2, w
+    # ...and the emulated servo, at every conversion of every row (darks included): the
+    # standard for a white, the sample for everything else
     n = len(c.exposures_s) * c.repeats
     for x in rows:
         seen = readings_of(x, log)
