@@ -15,5 +15,6 @@ export_lazily(__name__, {
     ".factorize": "Factorization factorize",
     ".fit": "FitResult fit_cook_torrance fit_modified_phong",
     ".merl": "MERLBRDF MERLFormatError read_merl write_merl",
+    ".isotropic": "IsotropicTable",
     ".raw": "RawFormatError RawImage read_raw roi_mean",
 }, submodules=("geometry", "models"))

@@ -36,6 +36,7 @@ import numpy as np
 
 from .files import atomic_path
 from .geometry import half_diff_angles, half_diff_to_directions
+from .isotropic import IsotropicTable
 from .models import BRDF
 
 log = logging.getLogger(__name__)
@@ -89,11 +90,14 @@ def bin_centre_directions() -> tuple[np.ndarray, np.ndarray]:
     return half_diff_to_directions(th, 0.0, td, pd)
 
 
-def tabulate(model: BRDF) -> np.ndarray:
+def tabulate(model: BRDF, *, nan_as_missing: bool = False) -> np.ndarray:
     """f_r of ``model`` at the MERL bin centres: (3, 90, 90, 180) [1/sr], −1 where invalid.
 
     A bin is invalid when its centre has ωi or ωo at or below the horizon. A grey model
     (no channel axis) fills all three channels; a model must otherwise have 3 channels.
+    With ``nan_as_missing`` (measured tables, e.g. :class:`processing.isotropic.IsotropicTable`,
+    whose eval is NaN where there is no data) a NaN in any channel marks the bin invalid
+    (−1 in all three); otherwise, and for ±inf always, non-finite values raise ValueError.
     """
     channels = getattr(model, "channels", None)
     if channels not in (None, 3):
@@ -107,6 +111,8 @@ def tabulate(model: BRDF) -> np.ndarray:
         v = valid[sl]
         f = np.asarray(model.eval(wi[sl][v], wo[sl][v]), dtype=float)
         out[sl][v] = f if f.ndim == 2 else f[:, None]
+    if nan_as_missing:
+        out[np.isnan(out).any(axis=1)] = -1.0
     if not np.all(np.isfinite(out)):
         raise ValueError(f"merl: the model {model!r} gave {int((~np.isfinite(out)).sum())} non-finite value(s) at bin centres")
     return np.ascontiguousarray(out.T).reshape((3,) + MERL_SHAPE)
@@ -207,10 +213,14 @@ def write_merl(path: str | os.PathLike[str], brdf_or_table, *, overwrite: bool =
     ----------
     path : path-like
         Destination; its folder must exist.
-    brdf_or_table : BRDF or array (3, 90, 90, 180)
-        A :class:`MERLBRDF` (its table is written as is), any other model (tabulated at
-        the bin centres with :func:`tabulate`), or a table of f_r [1/sr] with negative values
-        for invalid bins.
+    brdf_or_table : BRDF, IsotropicTable or array (3, 90, 90, 180)
+        A :class:`MERLBRDF` (its table is written as is), a measured
+        :class:`processing.isotropic.IsotropicTable` of any resolution (resampled to MERL's
+        bins by evaluating it at MERL's bin centres, in its own interpolation mode; bins
+        where it has no data — NaN — are written as the no-measurement marker −1; a
+        single-channel table fills R, G and B, a 3-channel one its own), any other model
+        (tabulated at the bin centres with :func:`tabulate`), or a table of f_r [1/sr] with
+        negative values for invalid bins.
     overwrite : bool
         Replace an existing file; otherwise an existing ``path`` raises FileExistsError.
 
@@ -222,6 +232,8 @@ def write_merl(path: str | os.PathLike[str], brdf_or_table, *, overwrite: bool =
     path = Path(path)
     if isinstance(brdf_or_table, MERLBRDF):
         table = brdf_or_table.table
+    elif isinstance(brdf_or_table, IsotropicTable):
+        table = tabulate(brdf_or_table, nan_as_missing=True)
     elif isinstance(brdf_or_table, BRDF) or hasattr(brdf_or_table, "eval"):
         table = tabulate(brdf_or_table)
     else:
