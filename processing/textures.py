@@ -1,29 +1,60 @@
 """Texture pairs as images and OpenEXR files; a BRDF evaluated from the files alone.
 
-Slides 12.4.2, step 5: the factors g_j(ωi), h_j(ωo) of :mod:`processing.factorize`
-(vectors of length N = R², indexed by the sequential cell index k = R·r1 + r2) are
-re-sequentialized into R×R images "φ by θ": **image row = φ index r1, image column = θ
-index r2** — exactly ``vector.reshape(R, R)``.
+Slides 12.4.2, step 5: the factors g_j (rows of the matrix), h_j (columns) of
+:mod:`processing.factorize` — vectors of length N = R², indexed by the sequential cell index
+k = R·r1 + r2 of their :class:`~processing.geometry.HemisphereGrid` — are re-sequentialized
+into R×R images "φ by θ": **image row = φ index r1, image column = θ index r2** — exactly
+``vector.reshape(R, R)``.
+
+What the rows and columns stand for is the matrix's parametrization
+(:mod:`processing.parametrization`), recorded with the textures:
+
+- ``standard``: g_j(ωi), h_j(ωo), both on the grid uniform in θ up to the max zenith;
+- ``half-diff``: g_j(ωh) on the half-vector grid (θh edges 90°·(k/R)², cells uniform in
+  √θh, centres at the midpoints in √θh), h_j(ωd) on the difference-vector grid (uniform
+  in θd over [0, 90°]); the max zenith is then the limit on θi and θo, not a grid edge.
 
 File layout (one file per BRDF channel; chosen so that a file is a self-contained,
 atomically written unit even when channels were factorized with different J):
 
 - float32 scanline EXR, R×R pixels (width = θ cells, height = φ cells), ZIP compression;
-- image channels ``g0, h0, g1, h1, …, g{J−1}, h{J−1}``: the light and view textures of
+- image channels ``g0, h0, g1, h1, …, g{J−1}, h{J−1}``: the row and column textures of
   each term;
-- header attributes ``gonio.*`` (:data:`HEADER_KEYS`), with every number whose exact value
-  matters stored as a string (``repr`` of the float64: OpenEXR keeps float attributes in
-  32 bits).
+- header attributes ``gonio.*`` (:data:`HEADER_KEYS`, all required on reading), with every
+  number whose exact value matters stored as a string (``repr`` of the float64: OpenEXR
+  keeps float attributes in 32 bits); ``gonio.image_axes`` and ``gonio.convention`` say in
+  words which vectors the images stand for and how they are binned;
+- ``gonio.parametrization`` (:data:`OPTIONAL_HEADER_KEYS`): the parametrization's name.
+  Files written before it existed lack it and read as "standard". A standard file keeps
+  format version 1 (readable by older readers); any other parametrization is written as
+  version 2, so that an older reader refuses it instead of taking ωh, ωd textures for ωi,
+  ωo ones (a version-2 file must carry the attribute).
 
 One factorization is written to one ``.exr`` file; a channel stack (a sequence of
 factorizations) to a directory with one ``<channel>.exr`` per channel.
 
-Reconstruction (:class:`TextureBRDF`): ``interpolation="nearest"`` uses the value of the
-cell containing each direction — it reproduces g @ h.T exactly at every cell, matrix-like;
-``"bilinear"`` interpolates the textures between cell centres (φ periodic, θ clamped to
-the first and last centres) for a smooth f_r. Directions at or below the horizon give 0
-(as :mod:`processing.models`); above it but beyond the grid's max zenith, NaN (never
-measured); NaN directions give NaN.
+Reconstruction (:class:`TextureBRDF`): each pair (ωi, ωo) is mapped to its (row vector,
+column vector) by the parametrization's ``from_pairs`` (the identity for "standard"); the
+row textures are looked up on the row grid, the column textures on the column grid, and
+f_r = Σ_j g_j(row) h_j(column). The lookup works from the grid itself (its resolution,
+max zenith and θ spacing), in the grid's own cell coordinate — θ/θmax·R ("uniform") or
+√(θ/θmax)·R ("sqrt"): cell r2 spans [r2, r2 + 1) and its centre sits at r2 + ½.
+
+- ``interpolation="nearest"`` uses the value of the cell containing each vector: it
+  reproduces g @ h.T exactly at every cell pair, matrix-like (also at a pair whose cell
+  pair is structurally empty: the textures' value there, whatever the fit left).
+- ``"bilinear"`` interpolates the textures between cell centres, linearly in φ (periodic)
+  and in the grid's own θ coordinate (√θ on a sqrt-spaced grid, so that the weights are
+  those of the grid's spacing), θ clamped to the first and last centres. Where a
+  parametrization has structurally empty cell pairs (half-diff), only the stencil's cell
+  pairs inside the domain are weighted, the weights renormalized (the textures are not
+  fitted there, or fitted to the BRDF's extension by 0); where no pair of positive weight
+  is inside (a pair of the domain at large θh and θd, where the cells are coarse against
+  the domain's edge) the plain weights stand: the textures' values there, as "nearest"
+  has them.
+
+Directions at or below the horizon give 0 (as :mod:`processing.models`); above it but
+beyond the max zenith, NaN (never measured); NaN directions give NaN (NaN wins).
 
 OpenEXR (the ``exr`` extra) is imported inside the functions that need it, so importing
 :mod:`processing` never loads it.
@@ -38,16 +69,20 @@ from pathlib import Path
 import numpy as np
 
 from .files import atomic_path
-from .geometry import as_directions, vector_to_spherical
+from .geometry import HemisphereGrid, as_directions, vector_to_spherical
 from .matrix import grid_for
+from .parametrization import PARAMETRIZATIONS, Parametrization, get_parametrization
 
 __all__ = ["TextureSet", "TextureBRDF", "write_textures", "read_textures", "to_images", "from_images",
-           "INDEXING", "HEADER_KEYS"]
+           "theta_coordinate", "INDEXING", "HEADER_KEYS", "OPTIONAL_HEADER_KEYS"]
 
 log = logging.getLogger(__name__)
 
 FORMAT = "gonio-brdf-textures"
+#: Format version of a standard-parametrization file (unchanged since version 1: older readers take it).
 FORMAT_VERSION = "1"
+#: Format version of a file in any other parametrization: older readers refuse it.
+FORMAT_VERSION_PARAMETRIZED = "2"
 INDEXING = "k = R*r1 + r2 (r1 phi, r2 theta)"
 IMAGE_AXES = "image rows = phi index r1, columns = theta index r2 (0-based cell centres)"
 CONVENTION = "f_r(wi, wo) = sum_j g_j(wi) h_j(wo); g_j = sqrt(sigma_j) u_j, h_j = sqrt(sigma_j) v_j"
@@ -56,6 +91,39 @@ CONVENTION = "f_r(wi, wo) = sum_j g_j(wi) h_j(wo); g_j = sqrt(sigma_j) u_j, h_j 
 HEADER_KEYS = ("format", "format_version", "resolution", "terms", "indexing", "image_axes", "convention",
                "max_zenith_deg", "sigma", "method", "source", "channel", "channel_index", "channel_count",
                "domain", "epsilon", "relative_error")
+#: Header attributes written, optional on reading (older files lack them): key → value when absent.
+OPTIONAL_HEADER_KEYS = {"parametrization": "standard"}
+
+#: Slack on the zenith limit of a direction (relative): a direction computed to lie on the
+#: limit (rounding) is inside, as in :meth:`processing.geometry.HemisphereGrid.cell_of`.
+_ZENITH_RTOL = 1e-12
+
+
+def _ascii(label: str) -> str:
+    return label.replace("ω", "w")
+
+
+def _grid_text(grid: HemisphereGrid) -> str:
+    zmax = repr(float(np.degrees(grid.max_zenith)))
+    if grid.spacing == "sqrt":
+        return (f"theta edges {zmax} deg * (k/R)^2 (cells uniform in sqrt(theta), centres at the sqrt midpoints), "
+                "phi uniform over [0, 360) deg")
+    return f"theta uniform over [0, {zmax}] deg, phi uniform over [0, 360) deg"
+
+
+def _header_texts(p: Parametrization, resolution: int, max_zenith_deg: float, log_domain: bool) -> tuple[str, str]:
+    """(gonio.image_axes, gonio.convention) of a file in parametrization ``p``."""
+    log_text = "; f_r = exp(sum) - epsilon" if log_domain else ""
+    if p.name == "standard":  # the texts of version 1, unchanged
+        return IMAGE_AXES, CONVENTION + log_text
+    rg, cg = p.grids(resolution, max_zenith_deg)
+    r, c = _ascii(p.row_label), _ascii(p.col_label)
+    axes = f"{IMAGE_AXES}; g on the {r} grid: {_grid_text(rg)}; h on the {c} grid: {_grid_text(cg)}"
+    convention = (f"f_r(wi, wo) = sum_j g_j({r}) h_j({c}) with ({r}, {c}) the {p.name} vectors of (wi, wo)"
+                  f"{' (wh = half vector, wd = wi in the frame whose pole is wh)' if p.name == 'half-diff' else ''}; "
+                  f"g_j = sqrt(sigma_j) u_j, h_j = sqrt(sigma_j) v_j; wi, wo within {float(max_zenith_deg)!r} deg"
+                  f"{log_text}")
+    return axes, convention
 
 
 def to_images(factor, resolution: int) -> np.ndarray:
@@ -82,7 +150,8 @@ class TextureSet:
     Attributes
     ----------
     g, h : ndarray (N, J) float64
-        The stored float32 factors, widened.
+        The stored float32 factors, widened: row textures (ωi, or ωh in "half-diff") and
+        column textures (ωo, or ωd).
     sigma : ndarray (J,)
         σ_j (exact, from the header string).
     resolution : int
@@ -94,6 +163,9 @@ class TextureSet:
     relative_error : float
         Of the factorization that was written (against its float64 factors).
     path : Path or None
+    parametrization : str
+        What rows and columns stand for (:mod:`processing.parametrization`); "standard"
+        for files written before it was recorded.
     """
 
     g: np.ndarray
@@ -110,10 +182,16 @@ class TextureSet:
     epsilon: float
     relative_error: float
     path: Path | None = None
+    parametrization: str = "standard"
 
     @property
     def terms(self) -> int:
         return self.g.shape[1]
+
+    @property
+    def grids(self) -> tuple[HemisphereGrid, HemisphereGrid]:
+        """(row grid, column grid) of the textures."""
+        return get_parametrization(self.parametrization).grids(self.resolution, self.max_zenith_deg)
 
     def matrix(self) -> np.ndarray:
         """M̂ (N, N) [1/sr] in the linear domain."""
@@ -121,7 +199,8 @@ class TextureSet:
         return np.exp(np.minimum(m, 700.0)) - self.epsilon if self.domain == "log" else m
 
 
-def write_textures(target, factors, *, max_zenith_deg: float = 90.0, source: str = "", channels=None) -> list[Path]:
+def write_textures(target, factors, *, max_zenith_deg: float = 90.0, source: str = "", channels=None,
+                   parametrization="standard") -> list[Path]:
     """Write texture pairs as float32 OpenEXR files, atomically (temp file, fsync, rename).
 
     Parameters
@@ -132,12 +211,16 @@ def write_textures(target, factors, *, max_zenith_deg: float = 90.0, source: str
     factors : Factorization or sequence of Factorization
         From :func:`processing.factorize.factorize`; N must be a square R².
     max_zenith_deg : float
-        The grid's upper θ edge [deg] (the factorization does not know its grid).
+        The zenith limit [deg] of the matrix (the factorization does not know its grid): the
+        grid's upper θ edge in "standard", the limit on θi and θo in "half-diff".
     source : str
         Free text: where the matrix came from (model repr, measurement id).
     channels : sequence of str, optional
         Channel names; default "Y" for one factorization, "R", "G", "B" for three, else
         "c0", "c1", ….
+    parametrization : str or Parametrization
+        What the matrix's rows and columns stood for (:mod:`processing.parametrization`),
+        recorded as ``gonio.parametrization``.
 
     Returns
     -------
@@ -160,6 +243,10 @@ def write_textures(target, factors, *, max_zenith_deg: float = 90.0, source: str
         raise ValueError(f"write_textures: channel names must be plain file stems, got {bad!r}")
     grid_for(1, max_zenith_deg)  # validates the angle
     target = Path(target)
+    try:
+        par = get_parametrization(parametrization)
+    except ValueError as e:
+        raise ValueError(f"write_textures: {str(target)!r}: {e}") from None
     if single:
         if target.suffix.lower() != ".exr":
             raise ValueError(f"write_textures: one factorization goes to an .exr file, got {str(target)!r}")
@@ -182,16 +269,18 @@ def write_textures(target, factors, *, max_zenith_deg: float = 90.0, source: str
                                  f"(max |value| {np.nanmax(np.abs(factor)):.3g}; float32 ends at 3.4e38)")
             for t, img in enumerate(to_images(f32, R)):
                 pixels[f"{name}{t}"] = img
+        axes, convention = _header_texts(par, R, max_zenith_deg, fac.domain == "log")
         header = {
             "compression": OpenEXR.ZIP_COMPRESSION,
             "type": OpenEXR.scanlineimage,
             "gonio.format": FORMAT,
-            "gonio.format_version": FORMAT_VERSION,
+            "gonio.format_version": FORMAT_VERSION if par.name == "standard" else FORMAT_VERSION_PARAMETRIZED,
+            "gonio.parametrization": par.name,
             "gonio.resolution": R,
             "gonio.terms": j,
             "gonio.indexing": INDEXING,
-            "gonio.image_axes": IMAGE_AXES,
-            "gonio.convention": CONVENTION + ("; f_r = exp(sum) - epsilon" if fac.domain == "log" else ""),
+            "gonio.image_axes": axes,
+            "gonio.convention": convention,
             "gonio.max_zenith_deg": repr(float(max_zenith_deg)),
             "gonio.sigma": " ".join(repr(float(s)) for s in fac.singular_values),
             "gonio.method": str(fac.method),
@@ -205,7 +294,7 @@ def write_textures(target, factors, *, max_zenith_deg: float = 90.0, source: str
         }
         with atomic_path(path, suffix=".tmp.exr") as tmp:
             OpenEXR.File(header, pixels).write(str(tmp))
-        log.info("write_textures: %s: R=%d, J=%d, channel %s", path, R, j, channel)
+        log.info("write_textures: %s: R=%d, J=%d, channel %s, %s", path, R, j, channel, par.name)
         written.append(path)
     return written
 
@@ -225,8 +314,9 @@ def read_textures(path_or_dir):
     Raises
     ------
     ValueError
-        A file lacking a ``gonio.*`` attribute or an image channel, with wrong shapes, or a
-        directory whose files disagree or are incomplete (naming the file and the key).
+        A file lacking a required ``gonio.*`` attribute or an image channel, with wrong
+        shapes or an unknown parametrization, or a directory whose files disagree (grid,
+        domain, parametrization) or are incomplete (naming the file and the key).
     """
     p = Path(path_or_dir)
     if p.is_dir():
@@ -239,11 +329,11 @@ def read_textures(path_or_dir):
         if indices != list(range(first.channel_count)) or any(s.channel_count != first.channel_count for s in sets):
             raise ValueError(f"read_textures: {str(p)!r} holds channel indices {indices}; expected "
                              f"0..{first.channel_count - 1} (one file per channel)")
+        key = lambda t: (t.resolution, t.max_zenith_deg, t.domain, t.parametrization)  # noqa: E731
         for s in sets[1:]:
-            if (s.resolution, s.max_zenith_deg, s.domain) != (first.resolution, first.max_zenith_deg, first.domain):
-                raise ValueError(f"read_textures: {s.path} has resolution/max_zenith_deg/domain "
-                                 f"{(s.resolution, s.max_zenith_deg, s.domain)}, {first.path} has "
-                                 f"{(first.resolution, first.max_zenith_deg, first.domain)}; expected one grid")
+            if key(s) != key(first):
+                raise ValueError(f"read_textures: {s.path} has resolution/max_zenith_deg/domain/parametrization "
+                                 f"{key(s)}, {first.path} has {key(first)}; expected one grid and one parametrization")
         return tuple(sets)
     return _read_one(p)
 
@@ -263,9 +353,18 @@ def _read_one(path: Path) -> TextureSet:
             raise ValueError(f"read_textures: {path}: header attribute gonio.{key} is missing; expected a file "
                              "written by processing.textures.write_textures")
         meta[key] = header[f"gonio.{key}"]
-    if meta["format"] != FORMAT or meta["format_version"] != FORMAT_VERSION:
+    versions = (FORMAT_VERSION, FORMAT_VERSION_PARAMETRIZED)
+    if meta["format"] != FORMAT or meta["format_version"] not in versions:
         raise ValueError(f"read_textures: {path}: format {meta['format']!r} version {meta['format_version']!r}; "
-                         f"expected {FORMAT!r} version {FORMAT_VERSION!r}")
+                         f"expected {FORMAT!r} version {' or '.join(map(repr, versions))}")
+    if meta["format_version"] == FORMAT_VERSION_PARAMETRIZED and "gonio.parametrization" not in header:
+        raise ValueError(f"read_textures: {path}: header attribute gonio.parametrization is missing; a version "
+                         f"{FORMAT_VERSION_PARAMETRIZED!r} file must name its parametrization")
+    for key, default in OPTIONAL_HEADER_KEYS.items():
+        meta[key] = header.get(f"gonio.{key}", default)
+    if meta["parametrization"] not in PARAMETRIZATIONS:
+        raise ValueError(f"read_textures: {path}: gonio.parametrization {meta['parametrization']!r} is unknown; "
+                         f"expected one of {', '.join(map(repr, PARAMETRIZATIONS))}")
     R, J = int(meta["resolution"]), int(meta["terms"])
     try:
         sigma = np.array([float(s) for s in meta["sigma"].split()])
@@ -287,17 +386,20 @@ def _read_one(path: Path) -> TextureSet:
         images[name] = from_images(np.stack(imgs)) if J else np.zeros((R * R, 0))
     return TextureSet(images["g"], images["h"], sigma, R, zmax, str(meta["method"]), str(meta["source"]),
                       str(meta["channel"]), int(meta["channel_index"]), int(meta["channel_count"]),
-                      str(meta["domain"]), eps, err, path)
+                      str(meta["domain"]), eps, err, path, parametrization=str(meta["parametrization"]))
 
 
 class TextureBRDF:
-    """f_r(ωi → ωo) from texture files alone: Σ_j g_j(ωi) h_j(ωo) (or exp(Σ) − ε).
+    """f_r(ωi → ωo) from texture files alone: Σ_j g_j(row) h_j(column) (or exp(Σ) − ε).
+
+    (row, column) = (ωi, ωo) in "standard", (ωh, ωd) in "half-diff" (module notes).
 
     Parameters
     ----------
     textures : TextureSet or sequence of TextureSet
         One per channel (a sequence adds a trailing channel axis to :meth:`eval`, like the
-        RGB parameters of :mod:`processing.models`).
+        RGB parameters of :mod:`processing.models`). All must share one grid (resolution,
+        max zenith) and one parametrization.
     interpolation : {"nearest", "bilinear"}
         See the module notes.
     """
@@ -310,9 +412,15 @@ class TextureBRDF:
         if not self.sets:
             raise ValueError("TextureBRDF: no texture set given")
         first = self.sets[0]
-        if any((s.resolution, s.max_zenith_deg) != (first.resolution, first.max_zenith_deg) for s in self.sets):
-            raise ValueError("TextureBRDF: all channels must share one grid (resolution, max_zenith_deg)")
-        self.grid = grid_for(first.resolution, first.max_zenith_deg)
+        key = lambda t: (t.resolution, t.max_zenith_deg, t.parametrization)  # noqa: E731
+        if any(key(s) != key(first) for s in self.sets):
+            raise ValueError("TextureBRDF: all channels must share one grid and one parametrization (resolution, "
+                             f"max_zenith_deg, parametrization); got {sorted(set(map(key, self.sets)), key=repr)}")
+        self.parametrization = get_parametrization(first.parametrization)
+        self.row_grid, self.col_grid = self.parametrization.grids(first.resolution, first.max_zenith_deg)
+        self.grid = self.row_grid  # (in "standard" rows and columns share it)
+        z = float(first.max_zenith_deg)
+        self.zenith_limit = np.pi / 2 if z == 90.0 else np.radians(z)  #: on θi and θo [rad]
         self.interpolation = interpolation
 
     @classmethod
@@ -321,49 +429,119 @@ class TextureBRDF:
 
     def __repr__(self) -> str:
         s = self.sets[0]
-        return (f"TextureBRDF(R={s.resolution}, channels={[t.channel for t in self.sets]}, "
+        return (f"TextureBRDF(R={s.resolution}, {self.parametrization.name}, channels={[t.channel for t in self.sets]}, "
                 f"terms={[t.terms for t in self.sets]}, {self.interpolation})")
 
     def eval(self, wi, wo) -> np.ndarray:
         """f_r [1/sr] for unit directions (..., 3) broadcast against each other; (...) or (..., C)."""
-        wi = as_directions(wi, "TextureBRDF.eval wi", dtype=np.float64)
-        wo = as_directions(wo, "TextureBRDF.eval wo", dtype=np.float64)
-        (ci, wt_i, ok_i, below_i), (co, wt_o, ok_o, below_o) = self._lookup(wi), self._lookup(wo)
-        shape = np.broadcast_shapes(wi.shape[:-1], wo.shape[:-1])
+        (rc, rw), (cc, cw), pair_w, valid, below, shape = self._stencils(wi, wo)
         out = []
         for s in self.sets:
-            gi = np.einsum("...c,...cj->...j", wt_i, s.g[ci])  # (..., J): interpolated g_j(ωi)
-            ho = np.einsum("...c,...cj->...j", wt_o, s.h[co])
-            f = np.einsum("...j,...j->...", gi, ho)
+            if pair_w is None:  # separable: interpolate g_j(row) and h_j(column), then sum the products
+                gi = np.einsum("...c,...cj->...j", rw, s.g[rc])  # (..., J)
+                ho = np.einsum("...c,...cj->...j", cw, s.h[cc])
+                f = np.einsum("...j,...j->...", gi, ho)
+            else:  # weights on the stencil's cell pairs (some dropped: outside the domain)
+                f = np.einsum("...ab,...aj,...bj->...", pair_w, s.g[rc], s.h[cc])
             if s.domain == "log":
                 f = np.exp(np.minimum(f, 700.0)) - s.epsilon
             out.append(np.broadcast_to(f, shape))
         f = np.stack(out, axis=-1) if self.channels is not None else out[0]
-        valid, below = ok_i & ok_o, below_i | below_o
         c = (lambda a: a[..., None]) if self.channels is not None else (lambda a: a)
-        return np.where(c(below), 0.0, np.where(c(valid), f, np.nan))
+        return np.where(c(valid), f, np.where(c(below), 0.0, np.nan))
 
-    def _lookup(self, w):
-        """Cells (..., 4) and weights (..., 4) of each direction; valid and below-horizon masks."""
-        g = self.grid
-        R = g.resolution
-        theta, phi = vector_to_spherical(np.where(np.isnan(w), 0.0, w))
-        finite = ~np.isnan(w).any(axis=-1)
-        below = finite & (w[..., 2] <= 0)
-        valid = finite & ~below & (theta <= g.max_zenith * (1 + 1e-12))
-        dphi, dth = 2 * np.pi / R, g.max_zenith / R
-        u = np.mod(phi, 2 * np.pi) / dphi
-        v = np.minimum(theta / dth, R - 1e-9)  # θ = max lies in the last cell
-        if self.interpolation == "nearest":
-            i = np.floor(u).astype(np.int64) % R
-            j = np.clip(np.floor(v).astype(np.int64), 0, R - 1)
-            return (R * i + j)[..., None], np.ones(i.shape + (1,)), valid, below
-        u, v = u - 0.5, np.clip(v - 0.5, 0.0, R - 1.0)  # centre coordinates; θ clamped to the end centres
-        i0, j0 = np.floor(u), np.minimum(np.floor(v), R - 2 if R > 1 else 0)
-        a, b = u - i0, v - j0
-        i0 = i0.astype(np.int64) % R
-        j0 = j0.astype(np.int64)
-        i1, j1 = (i0 + 1) % R, np.minimum(j0 + 1, R - 1)
-        cells = np.stack([R * i0 + j0, R * i0 + j1, R * i1 + j0, R * i1 + j1], axis=-1)
-        wts = np.stack([(1 - a) * (1 - b), (1 - a) * b, a * (1 - b), a * b], axis=-1)
-        return cells, wts, valid, below
+    def stencil(self, wi, wo) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The cell pairs :meth:`eval` combines for each pair of directions, and their weights.
+
+        Returns
+        -------
+        rows, cols : ndarray (..., K) int64
+            Row and column cell indices (K = 1 for "nearest", 4 for "bilinear").
+        weights : ndarray (..., K, K)
+            Weight of cell pair (rows[a], cols[b]); they sum to 1. f_r is
+            Σ_ab weights[a, b] · (g @ h.T)[rows[a], cols[b]] (before exp in the log domain)
+            where the pair is valid (see the module notes for the rest).
+        """
+        (rc, rw), (cc, cw), pair_w, _, _, shape = self._stencils(wi, wo)
+        if pair_w is None:
+            pair_w = rw[..., :, None] * cw[..., None, :]
+        k = rc.shape[-1]
+        return (np.broadcast_to(rc, shape + (k,)), np.broadcast_to(cc, shape + (k,)),
+                np.broadcast_to(pair_w, shape + (k, k)))
+
+    def _stencils(self, wi, wo):
+        """(row cells, weights), (column cells, weights), pair weights or None (separable),
+        valid and below-horizon masks, broadcast shape."""
+        wi = as_directions(wi, "TextureBRDF.eval wi", dtype=np.float64)
+        wo = as_directions(wo, "TextureBRDF.eval wo", dtype=np.float64)
+        shape = np.broadcast_shapes(wi.shape[:-1], wo.shape[:-1])
+        nan_i, nan_o = np.isnan(wi).any(axis=-1), np.isnan(wo).any(axis=-1)
+        pole = np.array([0.0, 0.0, 1.0])
+        wi = np.where(nan_i[..., None], pole, wi)  # harmless stand-ins; NaN is put back by the masks
+        wo = np.where(nan_o[..., None], pole, wo)
+        finite = ~(nan_i | nan_o)
+        below = finite & ((wi[..., 2] <= 0) | (wo[..., 2] <= 0))
+        limit = self.zenith_limit * (1 + _ZENITH_RTOL)
+        valid = finite & ~below & (vector_to_spherical(wi)[0] <= limit) & (vector_to_spherical(wo)[0] <= limit)
+        p = self.parametrization
+        # "standard" maps (ωi, ωo) to themselves: keep them unbroadcast (an (N, 1) × (1, N) call
+        # then looks up N directions twice, not N² pairs)
+        rv, cv = (wi, wo) if p.name == "standard" else p.from_pairs(wi, wo)
+        row, col = _lookup(self.row_grid, rv, self.interpolation), _lookup(self.col_grid, cv, self.interpolation)
+        pair_w = None
+        if self.interpolation == "bilinear" and p.name != "standard":
+            pair_w = self._domain_weights(p, row, col)
+        return row, col, pair_w, np.broadcast_to(valid, shape), np.broadcast_to(below, shape), shape
+
+    def _domain_weights(self, p: Parametrization, row, col) -> np.ndarray:
+        """Bilinear weights of the stencil's cell pairs, zero where a pair is structurally
+        empty (its centre's ωi or ωo beyond the zenith limit or below the horizon, as
+        :meth:`Parametrization.valid`), renormalized; the plain weights where no pair of
+        positive weight is inside."""
+        (rc, rw), (cc, cw) = row, col
+        w = rw[..., :, None] * cw[..., None, :]
+        ci, co = p.to_pairs(self.row_grid.directions(rc)[..., :, None, :], self.col_grid.directions(cc)[..., None, :, :])
+        limit = self.zenith_limit * (1 + _ZENITH_RTOL)
+        inside = ((ci[..., 2] > 0) & (co[..., 2] > 0) & (vector_to_spherical(ci)[0] <= limit)
+                  & (vector_to_spherical(co)[0] <= limit))
+        wd = np.where(inside, w, 0.0)
+        total = wd.sum(axis=(-2, -1), keepdims=True)
+        return np.where(total > 0, wd / np.where(total > 0, total, 1.0), w)
+
+
+def theta_coordinate(grid: HemisphereGrid, theta) -> np.ndarray:
+    """The grid's own continuous θ cell coordinate of ``theta`` [rad], in [0, R].
+
+    θ/θmax·R for "uniform" spacing, √(θ/θmax)·R for "sqrt": cell r2 spans [r2, r2 + 1) and
+    its centre (:attr:`HemisphereGrid.theta_centers`) sits at r2 + ½. θ outside [0, θmax] is
+    clamped.
+    """
+    x = np.clip(np.asarray(theta, dtype=float) / grid.max_zenith, 0.0, 1.0)
+    if grid.spacing == "uniform":
+        return x * grid.resolution
+    if grid.spacing == "sqrt":
+        return np.sqrt(x) * grid.resolution
+    raise ValueError(f"theta_coordinate: no lookup for a grid of spacing {grid.spacing!r}")
+
+
+def _lookup(grid: HemisphereGrid, w, interpolation: str):
+    """Cells (..., K) and weights (..., K) of unit vectors w (..., 3) on ``grid``: the
+    containing cell (K = 1), or the four centres around w (K = 4), φ periodic, θ clamped to
+    the end centres, linear in the grid's own θ coordinate."""
+    theta, phi = vector_to_spherical(w)
+    R = grid.resolution
+    u = np.mod(phi, 2 * np.pi) / (2 * np.pi) * R  # φ cell coordinate: cell r1 spans [r1, r1 + 1)
+    v = theta_coordinate(grid, theta)
+    if interpolation == "nearest":
+        i = np.floor(u).astype(np.int64) % R  # (φ → 2π by rounding wraps to cell 0)
+        j = np.clip(np.floor(v).astype(np.int64), 0, R - 1)  # θ = max lies in the last cell
+        return (R * i + j)[..., None], np.ones(i.shape + (1,))
+    u, v = u - 0.5, np.clip(v - 0.5, 0.0, R - 1.0)  # centre coordinates; θ clamped to the end centres
+    i0, j0 = np.floor(u), np.minimum(np.floor(v), R - 2 if R > 1 else 0)
+    a, b = u - i0, v - j0
+    i0 = i0.astype(np.int64) % R
+    j0 = j0.astype(np.int64)
+    i1, j1 = (i0 + 1) % R, np.minimum(j0 + 1, R - 1)
+    cells = np.stack([R * i0 + j0, R * i0 + j1, R * i1 + j0, R * i1 + j1], axis=-1)
+    wts = np.stack([(1 - a) * (1 - b), (1 - a) * b, a * (1 - b), a * b], axis=-1)
+    return cells, wts
