@@ -83,6 +83,10 @@ _LOG_MAX = 230.0
 _DENSE_FILL = 0.05
 _DENSE_MAX = 8192
 
+#: From this many q cells on (R_q = 32), the normal equations are solved by eliminating the
+#: sparse Q block first (:func:`_solve_normal`): R_q = 64 takes 0.3 s instead of 3 s.
+_SCHUR_MIN = 1024
+
 #: Storage formats of :meth:`HomomorphicFactorization.quantized`.
 STORAGES = ("float16", "uint8")
 
@@ -225,12 +229,17 @@ class HomomorphicFactorization:
         """f̂ at the fitted points, in the input's layout: a matrix (N, N') for a matrix or a
         model — every cell pair's centre, fitted or not (a completion), 0 at structurally
         empty ones — or (S,) for samples."""
+        if self._wi is None:
+            raise ValueError("HomomorphicFactorization.reconstruct: no fitted points (built directly, not by "
+                             "homomorphic_factorize); use eval(wi, wo)")
         out = np.zeros(int(np.prod(self._shape)))
         out[self._stored] = self.eval(self._wi, self._wo, interpolation)
         return out.reshape(self._shape)
 
     def _score(self, interpolation: str = "log") -> tuple[float, float]:
-        """(relative error, log residual) at the fitted points."""
+        """(relative error, log residual) at the fitted points (NaN without any)."""
+        if self._wi is None:
+            return float("nan"), float("nan")
         fh = self.eval(self._wi[self._used], self._wo[self._used], interpolation)
         return _errors(self._values, fh, self.epsilon)
 
@@ -242,7 +251,7 @@ class HomomorphicFactorization:
         the same for q). Returns a HomomorphicFactorization whose p, q are the decoded
         values (float64), ``codes`` the stored arrays, ``relative_error`` / ``log_residual``
         those of the rounded factors at the fitted points (``interpolation`` as in
-        :meth:`eval`).
+        :meth:`eval`; NaN for a factorization built directly, without fitted points).
 
         Pointwise, float16 changes p·q·p by at most (1 + 2⁻¹¹)³ − 1 ≈ 1.5·10⁻³ relative
         (uint8: exp(step_p + step_q/2) − 1), so the error moves by at most that times
@@ -276,8 +285,10 @@ class HomomorphicFactorization:
 
 
 def _errors(f: np.ndarray, fh: np.ndarray, eps: float) -> tuple[float, float]:
-    d = f - fh
-    norm, sq = float(np.linalg.norm(f)), float(np.dot(d, d))
+    big = max(float(np.max(np.abs(f), initial=0.0)), float(np.max(np.abs(fh), initial=0.0)))
+    s = big if big > 0 else 1.0  # scaled: squares of 1e200 would overflow
+    d = (f - fh) / s
+    norm, sq = float(np.linalg.norm(f / s)), float(np.dot(d, d))
     rel = (0.0 if sq == 0.0 else float("inf")) if norm == 0.0 else float(np.sqrt(sq) / norm)
     r = np.log(fh + eps) - np.log(f + eps)
     return rel, float(np.sqrt(np.mean(r * r))) if r.size else 0.0
@@ -465,7 +476,11 @@ def _fit(wi, wo, values, w, used, shape, rp, rq, z, epsilon, smoothness, refine,
     if low.any():
         raise ValueError(f"{name}: log(f + ε) needs f > −ε (ε = {eps:.3g}); {int(low.sum())} value(s) are <= −ε, "
                          f"minimum {f.min():.3g}; pass a larger epsilon")
-    y = np.log(f + eps)
+    # Fit t = (f + ε)/scale, scale = max(f + ε), and put log(scale) into Q afterwards: the log
+    # fit is equivariant under it, and the Gauss–Newton weights (t²) cannot overflow.
+    log_scale = float(np.log(np.max(f + eps)))
+    t = np.exp(np.log(f + eps) - log_scale)
+    y = np.log(f + eps) - log_scale
     wts = np.ones(f.size) if w is None else w[used]
     if not (wts.sum() > 0):
         raise ValueError(f"{name}: the weights of the fitted points sum to 0; nothing to fit")
@@ -499,19 +514,7 @@ def _fit(wi, wo, values, w, used, shape, rp, rq, z, epsilon, smoothness, refine,
         scale = float(normal.diagonal().mean()) or 1.0
         normal = (normal + scipy.sparse.csc_matrix(([scale], ([0], [0])), shape=normal.shape)).tocsc()
         rhs = atw @ rhs_data - (reg @ x0 if x0 is not None else 0.0)
-        sol = None
-        if normal.nnz > _DENSE_FILL * n * n and n <= _DENSE_MAX:
-            # every sample couples P cells with Q cells: the normal matrix fills in, and a dense
-            # Cholesky beats SuperLU by orders of magnitude (R_q = 64: 30 s → 0.3 s)
-            try:
-                sol = scipy.linalg.cho_solve(scipy.linalg.cho_factor(normal.toarray(), check_finite=False), rhs,
-                                             check_finite=False)
-            except np.linalg.LinAlgError:
-                sol = np.full(n, np.nan)
-        if sol is None:
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore", scipy.sparse.linalg.MatrixRankWarning)
-                sol = np.asarray(scipy.sparse.linalg.spsolve(normal, rhs), dtype=np.float64)
+        sol = _solve_normal(normal, rhs, npc)
         if not np.isfinite(sol).all():
             raise ValueError(f"{name}: the normal equations are singular (cells no sample touches and smoothness=0?); "
                              f"raise smoothness or lower factor_resolution")
@@ -520,12 +523,13 @@ def _fit(wi, wo, values, w, used, shape, rp, rq, z, epsilon, smoothness, refine,
     x = solve(wts / wts.sum(), y)
     sweeps = 0
     if refine:  # Gauss–Newton on Σ w (exp(A x) − (f + ε))² / Σ w (f + ε)² + reg (module notes)
-        t = f + eps
-        z_norm = float(np.dot(wts, t * t))
+        z_norm = float(np.dot(wts, t * t))  # t <= 1: no overflow; > 0 since the weights sum to > 0
 
         def objective(xx):
-            g = np.exp(np.minimum(A @ xx, 3 * _LOG_MAX))
-            return float(np.dot(wts, (g - t) ** 2)) / z_norm + float(xx @ (reg @ xx)), g
+            with np.errstate(over="ignore", invalid="ignore"):  # an overshooting step: inf, rejected
+                g = np.exp(np.minimum(A @ xx, 3 * _LOG_MAX))
+                obj = float(np.dot(wts, (g - t) ** 2)) / z_norm + float(xx @ (reg @ xx))
+            return (obj if np.isfinite(obj) else np.inf), g
 
         obj, g = objective(x)
         for _ in range(int(refine)):
@@ -541,7 +545,7 @@ def _fit(wi, wo, values, w, used, shape, rp, rq, z, epsilon, smoothness, refine,
             x, obj, g, sweeps = x + step, new_obj, new_g, sweeps + 1
             if converged:
                 break
-    P, Q = x[:npc], x[npc:]
+    P, Q = x[:npc], x[npc:] + log_scale
     c = (0.5 * (Q.max() + Q.min()) - 0.5 * (P.max() + P.min())) / 3.0
     P, Q = np.clip(P + c, -_LOG_MAX, _LOG_MAX), np.clip(Q - 2 * c, -_LOG_MAX, _LOG_MAX)
 
@@ -556,3 +560,35 @@ def _fit(wi, wo, values, w, used, shape, rp, rq, z, epsilon, smoothness, refine,
     log.info("homomorphic_factorize: %d points, p %dx%d, q %dx%d, smoothness %g: relative error %.3g "
              "(log RMS %.3g) in %.3g s", S, rp, rp, rq, rq, smoothness, err, lres, seconds)
     return replace(result, relative_error=err, log_residual=lres, seconds=seconds)
+
+
+def _solve_normal(normal: scipy.sparse.csc_matrix, rhs: np.ndarray, npc: int) -> np.ndarray:
+    """Solve the (symmetric positive definite, unless singular) normal equations; NaN if singular.
+
+    Every sample couples P cells with Q cells, so the matrix fills in. With many Q cells
+    (:data:`_SCHUR_MIN`) the Q block — sparse, since a sample touches 4 neighbouring q cells —
+    is eliminated (Schur complement on the P block, SuperLU for the Q block); otherwise a
+    dense Cholesky where the matrix is dense enough (:data:`_DENSE_FILL`), else SuperLU.
+    """
+    n = normal.shape[0]
+    nq = n - npc
+    try:
+        if nq >= _SCHUR_MIN:
+            pp, pq = normal[:npc, :npc].toarray(), normal[:npc, npc:].tocsr()
+            lu = scipy.sparse.linalg.splu(normal[npc:, npc:].tocsc())
+            x_qp = lu.solve(np.asfortranarray(pq.T.toarray()))  # C⁻¹ Bᵀ, (nq, npc)
+            y_q = lu.solve(rhs[npc:])
+            if pq.nnz > _DENSE_FILL * pq.shape[0] * pq.shape[1]:
+                pq = pq.toarray()  # BLAS for the Schur product: the sparse kernel is 10× slower here
+            schur = pp - pq @ x_qp
+            x_p = scipy.linalg.cho_solve(scipy.linalg.cho_factor(schur, check_finite=False), rhs[:npc] - pq @ y_q,
+                                         check_finite=False)
+            return np.concatenate([x_p, y_q - x_qp @ x_p])
+        if normal.nnz > _DENSE_FILL * n * n and n <= _DENSE_MAX:
+            return scipy.linalg.cho_solve(scipy.linalg.cho_factor(normal.toarray(), check_finite=False), rhs,
+                                          check_finite=False)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", scipy.sparse.linalg.MatrixRankWarning)
+            return np.asarray(scipy.sparse.linalg.spsolve(normal, rhs), dtype=np.float64)
+    except (np.linalg.LinAlgError, RuntimeError):  # Cholesky: not positive definite; SuperLU: singular factor
+        return np.full(n, np.nan)

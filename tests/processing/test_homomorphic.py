@@ -132,6 +132,10 @@ def test_eval_conventions(ct_fit):
     assert np.isfinite(f[:2]).all() and np.all(f[:2] > 0)
     assert f[2] == 0 and f[3] == 0 and np.isnan(f[4]) and np.isnan(f[5])
     assert ct_fit.eval(wi[:, None, :], wi[None, :, :]).shape == (6, 6)
+    built, _, _ = _truth()  # made directly: it evaluates, but has no fitted points
+    assert np.isnan(built.quantized("float16").relative_error)
+    with pytest.raises(ValueError, match="no fitted points"):
+        built.reconstruct()
     with pytest.raises(ValueError, match="unit length"):
         ct_fit.eval(2 * n, n)
     with pytest.raises(ValueError, match="interpolation"):
@@ -299,3 +303,33 @@ def test_bad_data_raise_one_line_errors():
     keep = np.ones(m.shape, bool)
     keep[1, 1] = False
     assert np.isfinite(homomorphic_factorize(_masked(m, keep, R=4)).relative_error)
+
+
+@pytest.mark.parametrize("c", [1e-200, 1e200])
+def test_the_fit_is_scale_equivariant_and_nothing_overflows(c):
+    m = brdf_matrix(CT, 8, max_zenith_deg=ZENITH)
+    base = homomorphic_factorize(m, max_zenith_deg=ZENITH, refine=5)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        h = homomorphic_factorize(c * m, max_zenith_deg=ZENITH, refine=5)
+        rec = h.reconstruct()
+    assert h.epsilon == pytest.approx(c * base.epsilon, rel=1e-15)
+    # the fit runs on (f + ε)/max(f + ε) either way: the same up to the rounding of that division
+    assert h.relative_error == pytest.approx(base.relative_error, rel=1e-9), (h.relative_error, base.relative_error)
+    np.testing.assert_allclose(rec / c, base.reconstruct(), rtol=1e-8, atol=1e-12 * m.max())
+    assert np.isfinite(h.p).all() and np.isfinite(h.q).all() and np.all(h.p > 0) and np.all(h.q > 0)
+
+
+def test_eliminating_the_q_block_solves_the_same_equations(monkeypatch):
+    import processing.homomorphic as hm
+
+    m = brdf_matrix(CT, 8, max_zenith_deg=ZENITH)
+    kwargs = dict(max_zenith_deg=ZENITH, factor_resolution=(8, 32), refine=2)
+    assert 32 * 32 >= hm._SCHUR_MIN
+    schur = homomorphic_factorize(m, **kwargs)
+    monkeypatch.setattr(hm, "_SCHUR_MIN", 10**9)
+    direct = homomorphic_factorize(m, **kwargs)
+    # the same positive definite system, two factorizations: agreement to its conditioning
+    # (smoothness 1e-4 against data weights ~1/S: κ ≲ 1e8, so ~1e-8 relative on the solution)
+    np.testing.assert_allclose(schur.reconstruct(), direct.reconstruct(), rtol=1e-6, atol=1e-9 * m.max())
+    assert schur.relative_error == pytest.approx(direct.relative_error, rel=1e-6)
