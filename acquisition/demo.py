@@ -67,10 +67,18 @@ def run(args: argparse.Namespace) -> int:
     summary = process_folder(args.out, ProcessSettings(terms=4))
     f = summary["factorization"]
     print(f"3. process: BRDF values -> {summary['resolution']**2}x{summary['resolution']**2} matrix ("
-          + ", ".join(f"{v:.0%} {k}" for k, v in summary["cells"].items())
-          + f"), J = {f['terms']} texture pairs ({f['method']}, relative error {f['relative_error']:.1%})")
+          + ", ".join(f"{v:.0%} {k}" for k, v in summary["cells"].items() if v)
+          + f"), J = {f['terms']} texture pairs in the {f['parametrization']} parametrization ({f['domain']}, "
+          f"{f['method']}): relative error {f['relative_error']:.2%}"
+          + (f", {f['sample_error']:.1%} at the measured samples" if f.get("sample_error") is not None else ""))
+    standard = [c for c in f["candidates"] if c["parametrization"] == "standard" and c["sample_error"] is not None]
+    if standard and f["parametrization"] != "standard":
+        best = min(standard, key=lambda c: c["sample_error"])
+        print(f"   (the slides' (ωi, ωo) matrix: {best['relative_error']:.1%}, {best['sample_error']:.1%} at the samples; "
+              "the report compares every parametrization, method and domain)")
 
-    data = np.load(args.out / "products" / "matrix.npz")
+    with np.load(args.out / "products" / "matrix.npz") as npz:
+        data = dict(npz)
     measured = data["state"] != CellState.MISSING
     exact = brdf_matrix(truth, int(data["resolution"]), max_zenith_deg=float(data["max_zenith_deg"]))
     err = np.linalg.norm((data["values"] - exact)[measured]) / np.linalg.norm(exact[measured])

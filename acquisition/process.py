@@ -66,6 +66,10 @@ class ProcessSettings:
     memory_limit_bytes: int | None = None
     #: Use the calibrations in force at run time (the journal's ids) for the kinds not given.
     run_calibrations: bool = True
+    #: The matrix's parametrization ("standard", "half-diff"); None: choose (processing.representation).
+    parametrization: str | None = None
+    #: The factorization's domain ("linear", "log"); None: choose.
+    domain: str | None = None
 
     def __post_init__(self):
         if self.stride < 1:
@@ -81,6 +85,14 @@ class ProcessSettings:
             raise ValueError(f"--terms {self.terms}: need at least one texture pair")
         if self.target_error is not None and not 0 < self.target_error < 1:
             raise ValueError(f"--target-error {self.target_error}: expected a relative error in (0, 1)")
+        from processing.parametrization import PARAMETRIZATIONS
+        from processing.representation import DOMAINS
+
+        if self.parametrization is not None and self.parametrization not in PARAMETRIZATIONS:
+            raise ValueError(f"--parametrization {self.parametrization!r}: expected one of "
+                             f"{', '.join(PARAMETRIZATIONS)} (or auto)")
+        if self.domain is not None and self.domain not in DOMAINS:
+            raise ValueError(f"--domain {self.domain!r}: expected one of {', '.join(DOMAINS)} (or auto)")
 
 
 #: Calibration kinds processing applies -> the setting (and ``gonio process`` flag) that names one.
@@ -215,23 +227,31 @@ def process_folder(folder: str | Path, settings: ProcessSettings = ProcessSettin
         log.info("%d per-pixel samples beyond the grid's %g deg zenith left out", int(np.sum(ok & ~inside)), max_zenith)
         ok = ok & inside
     variances = s.brdf.sigma[ok] ** 2
-    m = BRDFMatrix.from_samples(R, s.phi_i[ok], s.theta_i[ok], s.phi_o[ok], s.theta_o[ok], s.brdf.f_r[ok],
-                                variances=variances if np.all(np.isfinite(variances)) else None,
-                                isotropic=s.isotropic, reciprocal=s.reciprocal, max_zenith_deg=max_zenith)
-    buf = io.BytesIO()
-    np.savez_compressed(buf, values=m.values, count=m.count, variance=m.variance, state=m.state,
-                        resolution=R, max_zenith_deg=max_zenith)
-    write_file_atomically(products / "matrix.npz", buf.getvalue())
+    matrices = {}
+    for name in _parametrizations(settings):  # the standard one always: the report's slices are in (ωi, ωo)
+        matrices[name] = BRDFMatrix.from_samples(
+            R, s.phi_i[ok], s.theta_i[ok], s.phi_o[ok], s.theta_o[ok], s.brdf.f_r[ok],
+            variances=variances if np.all(np.isfinite(variances)) else None, isotropic=s.isotropic,
+            reciprocal=s.reciprocal, max_zenith_deg=max_zenith, parametrization=name)
+    files = []
+    for name, mp in matrices.items():
+        files.append(matrix_file(name))
+        write_matrix(products / files[-1], mp)
+    m = matrices["standard"]
     states = {st.name.lower(): float(m.fraction(st)) for st in CellState}
     log.info("matrix %dx%d: %s", m.values.shape[0], m.values.shape[1],
              ", ".join(f"{k} {v:.1%}" for k, v in states.items()))
 
-    fac = _factorize(m, settings)
-    files = ["matrix.npz"]
+    from drivers.kinematics import directions
+
+    choice = _factorize(matrices, settings, (directions(s.phi_i[ok], s.theta_i[ok]),
+                                             directions(s.phi_o[ok], s.theta_o[ok]), s.brdf.f_r[ok]))
+    fac, chosen = choice.factorization, choice.chosen
     try:
         from processing.textures import write_textures
 
-        write_textures(products / "textures.exr", fac, max_zenith_deg=max_zenith, source=f"campaign {s.campaign_name}")
+        write_textures(products / "textures.exr", fac, max_zenith_deg=max_zenith, source=f"campaign {s.campaign_name}",
+                       parametrization=chosen.parametrization)
         files.append("textures.exr")
     except ImportError:
         log.warning("OpenEXR is not installed (pip install 'gonio[exr]'): textures not written")
@@ -245,7 +265,16 @@ def process_folder(folder: str | Path, settings: ProcessSettings = ProcessSettin
         "resolution": int(R),
         "cells": states,
         "factorization": {"method": fac.method, "terms": int(fac.terms), "relative_error": float(fac.relative_error),
-                          "singular_values": [float(v) for v in np.ravel(fac.singular_values)], "seconds": float(fac.seconds)},
+                          "sample_error": chosen.sample_error if np.isfinite(chosen.sample_error) else None,
+                          "singular_values": [float(v) for v in np.ravel(fac.singular_values)], "seconds": float(fac.seconds),
+                          "parametrization": chosen.parametrization, "domain": chosen.domain, "fit": chosen.fit,
+                          "why": choice.why,
+                          "candidates": [{"parametrization": c.parametrization, "domain": c.domain, "fit": c.fit,
+                                          "method": c.method, "terms": c.terms,
+                                          "relative_error": c.relative_error if c.ok else None,
+                                          "sample_error": c.sample_error if np.isfinite(c.sample_error) else None,
+                                          "seconds": c.seconds if c.ok else None, "note": c.note}
+                                         for c in choice.candidates]},
         "fits": fits,
         "seconds": time.perf_counter() - t0,
     }
@@ -281,10 +310,46 @@ def _memory_bytes() -> int:
         return 8 << 30
 
 
-def _factorize(m: BRDFMatrix, settings: ProcessSettings):
-    """In memory; or, for a fully filled matrix beyond the memory limit, out of core."""
-    from processing.factorize import factorize
+def matrix_file(parametrization: str) -> str:
+    """The products file of the matrix in ``parametrization`` (``matrix.npz``: the standard one)."""
+    return "matrix.npz" if parametrization == "standard" else f"matrix-{parametrization}.npz"
 
+
+def write_matrix(path: Path, m: BRDFMatrix) -> None:
+    buf = io.BytesIO()
+    np.savez_compressed(buf, values=m.values, count=m.count, variance=m.variance, state=m.state,
+                        resolution=m.resolution, max_zenith_deg=m.max_zenith_deg, parametrization=m.parametrization)
+    write_file_atomically(path, buf.getvalue())
+
+
+def _parametrizations(settings: ProcessSettings) -> list[str]:
+    from processing.parametrization import PARAMETRIZATIONS
+
+    if settings.parametrization is None:
+        return list(PARAMETRIZATIONS)
+    return list(dict.fromkeys(["standard", settings.parametrization]))
+
+
+def _factorize(matrices: dict[str, BRDFMatrix], settings: ProcessSettings, samples=None):
+    """The representation chosen among the parametrizations and domains asked for
+    (:mod:`processing.representation`); a fully filled standard matrix beyond the memory
+    limit goes out of core in the linear domain instead (nothing else fits)."""
+    from processing.representation import DOMAINS, Candidate, Choice, choose_representation
+
+    m = matrices["standard"]
+    out_of_core = _factorize_out_of_core(m, settings)
+    if out_of_core is not None:
+        c = Candidate("standard", "linear", "direct", int(out_of_core.terms), float(out_of_core.relative_error),
+                      float(out_of_core.seconds), out_of_core.method)
+        return Choice(m, out_of_core, c, (c,), "the matrix exceeds the memory limit: out of core, standard, linear")
+    names = [settings.parametrization] if settings.parametrization else list(matrices)
+    return choose_representation({n: matrices[n] for n in names}, terms=settings.terms,
+                                 target_error=settings.target_error, method=settings.method,
+                                 domains=[settings.domain] if settings.domain else DOMAINS, samples=samples)
+
+
+def _factorize_out_of_core(m: BRDFMatrix, settings: ProcessSettings):
+    """For a fully filled matrix beyond the memory limit, the out-of-core factorization; else None."""
     limit = settings.memory_limit_bytes or _memory_bytes() // 4
     # the in-memory solvers hold several N×N work arrays; the out-of-core one a few blocks
     if m.values.nbytes * 6 > limit and not np.any(m.state == CellState.MISSING) and settings.terms:
@@ -297,7 +362,7 @@ def _factorize(m: BRDFMatrix, settings: ProcessSettings):
         else:
             log.info("matrix of %.1f GB: factorizing out of core (dask.array randomized SVD)", m.values.nbytes / 1e9)
             return factorize_out_of_core(da.from_array(m.values, chunks=(max(1, len(m.values) // 8), -1)), settings.terms)
-    return factorize(m, settings.terms, method=settings.method, target_error=settings.target_error)
+    return None
 
 
 def _pixel_samples(folder: Path, settings: ProcessSettings, scheduler) -> CampaignSamples:
@@ -363,7 +428,14 @@ def add_parsers(sub) -> None:
     g = p.add_mutually_exclusive_group()
     g.add_argument("--terms", type=int, default=None, metavar="J", help="texture pairs (default 4)")
     g.add_argument("--target-error", type=float, default=None, metavar="E", help="smallest J with relative error <= E")
-    p.add_argument("--method", default="svd", choices=METHODS)
+    p.add_argument("--method", default="svd", choices=METHODS,
+                   help="the direct method (also the completion's starting point; default svd)")
+    p.add_argument("--parametrization", default="auto", choices=("auto", "standard", "half-diff"),
+                   help="rows and columns of the matrix: standard (ωi, ωo, the slides'), half-diff (ωh, ωd: "
+                        "specular lobes of low rank), or auto (default): the one that reaches --target-error with "
+                        "the fewest terms, or has the lowest error at --terms")
+    p.add_argument("--domain", default="auto", choices=("auto", "linear", "log"),
+                   help="factorize f_r or log(f_r + ε); auto (default) chooses as --parametrization does")
     p.add_argument("--resolution", type=int, default=None, metavar="R", help="matrix grid (default: the campaign's)")
     p.add_argument("--pixels", action="store_true",
                    help="camera campaigns: every super-pixel is a BRDF sample with its own directions (default: the central ROI)")
@@ -389,9 +461,16 @@ def cmd_process(args) -> int:
     terms = args.terms if args.terms is not None or args.target_error is not None else 4
     settings = ProcessSettings(terms, args.target_error, args.method, args.resolution, args.pixels, args.stride,
                                str(args.camera) if args.camera else None, args.pose, args.white, args.drift, args.dark,
-                               args.linearity, run_calibrations=args.run_calibrations)
+                               args.linearity, run_calibrations=args.run_calibrations,
+                               parametrization=None if args.parametrization == "auto" else args.parametrization,
+                               domain=None if args.domain == "auto" else args.domain)
     summary = process_folder(args.folder, settings, scheduler=args.scheduler)
     f = summary["factorization"]
     print(f"{summary['samples']} samples -> {args.folder / 'products'}: matrix R = {summary['resolution']}, "
-          f"J = {f['terms']} ({f['method']}) relative error {f['relative_error']:.3%}; report.md")
+          f"J = {f['terms']} ({f.get('parametrization', 'standard')}, {f.get('domain', 'linear')}, {f['method']}) "
+          f"relative error {f['relative_error']:.3%}"
+          + (f", {f['sample_error']:.3%} at the measured samples" if f.get("sample_error") is not None else "")
+          + "; report.md")
+    if f.get("why"):
+        print(f"  why: {f['why']}")
     return 0

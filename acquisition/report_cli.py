@@ -1,12 +1,15 @@
 """``gonio report DIR`` and ``gonio tradeoff CAMPAIGN --rig RIG`` (issue 6 §5).
 
 ``gonio report DIR`` (also the last stage of ``gonio process``) turns ``DIR/products/``
-(``matrix.npz``, the summary in ``manifest.json``, ``fits.json``) into ``report.md`` with
-PNG figures in ``products/figures/``: the singular value spectrum; the relative error
-against J for every method (svd, randomized, lanczos, and the masked completion when
-cells are MISSING); error against wall time for every method and J (one table, one
+(``matrix.npz`` and the matrices of the other parametrizations, ``matrix-half-diff.npz``;
+the summary in ``manifest.json``, ``fits.json``) into ``report.md`` with PNG figures in
+``products/figures/``: the factorization in use (parametrization, domain, method) and why
+it was chosen, every candidate's error; the singular value spectrum; the relative error
+against J for every parametrization × method × domain (svd, randomized, lanczos, and the
+masked completion when cells are MISSING or structurally EMPTY; linear and log), one
+panel per parametrization side by side; error against wall time likewise (one table, one
 plot); f_r in the plane of incidence at up to three θi — measured, reconstructed by the
-factorization in use, and the fitted models; the texture images.
+factorization in use, and the fitted models; the texture images of the one in use.
 
 ``gonio tradeoff CAMPAIGN --rig RIG`` simulates the campaign at several resolutions, with
 and without its symmetry reduction, and tabulates planned hardware hours against the
@@ -46,7 +49,7 @@ COMPLETION = "als (completion)"
 
 
 def method_sweep(values, mask=None, terms: Sequence[int] = SWEEP_TERMS, *, methods: Sequence[str] | None = None,
-                 seed: int = 0):
+                 seed: int = 0, empty=None, log_domain: bool = False, group: str = ""):
     """Factorize at every J with every method; return (runs, notes).
 
     Parameters
@@ -62,6 +65,13 @@ def method_sweep(values, mask=None, terms: Sequence[int] = SWEEP_TERMS, *, metho
     methods : sequence of str, optional
         Default: all of :data:`processing.factorize.METHODS`.
     seed : int
+    empty : array_like of bool (N, N'), optional
+        Structurally empty cells (never scored): zeros to the direct methods, left out by
+        the completion, which is then swept too.
+    log_domain : bool
+        Factorize log(M + ε) (labels get " log").
+    group : str
+        The runs' group (their panel in the figures), e.g. the parametrization.
 
     Returns
     -------
@@ -71,11 +81,15 @@ def method_sweep(values, mask=None, terms: Sequence[int] = SWEEP_TERMS, *, metho
     """
     from processing.factorize import METHODS, factorize
     from processing.report import Run
+    from processing.representation import COMPLETION_TOL
 
     methods = METHODS if methods is None else tuple(methods)
     v = np.asarray(values, dtype=np.float64)
     mk = np.ones(v.shape, dtype=bool) if mask is None else np.asarray(mask, dtype=bool)
-    complete = bool(mk.all())
+    em = np.zeros(v.shape, dtype=bool) if empty is None else np.asarray(empty, dtype=bool)
+    mk = mk & ~em
+    complete = bool((mk | em).all())
+    suffix = " log" if log_domain else ""
     mz = np.where(mk, v, 0.0)
     norm = float(np.linalg.norm(mz))
     n = min(v.shape)
@@ -83,28 +97,33 @@ def method_sweep(values, mask=None, terms: Sequence[int] = SWEEP_TERMS, *, metho
     runs, notes = [], []
 
     def failed(label, j, exc):
-        notes.append(f"{label} at J = {j} failed: {exc}")
-        log.warning("sweep: %s at J = %d failed: %s", label, j, exc)
-        runs.append(Run(label, j, float("nan"), float("nan"), str(exc)))
+        notes.append(f"{group + ' ' if group else ''}{label} at J = {j} failed: {exc}")
+        log.warning("sweep: %s %s at J = %d failed: %s", group, label, j, exc)
+        runs.append(Run(label, j, float("nan"), float("nan"), str(exc), group))
 
     for method in methods:
-        label = method if complete else f"{method} (missing = 0)"
+        label = (method if complete else f"{method} (missing = 0)") + suffix
         usable = [j for j in js if method != "lanczos" or j < n]
         if len(usable) < len(js):
             notes.append(f"{label}: J >= {n} skipped (ARPACK computes at most min(N, N') − 1 terms)")
         for j in usable:
             try:
-                fac = factorize(mz, j, method=method, seed=seed)
+                fac = factorize(mz, j, method=method, seed=seed, log_domain=log_domain)
             except (ValueError, RuntimeError, np.linalg.LinAlgError) as exc:
                 failed(label, j, exc)
                 continue
-            if complete:
+            if mk.all():
                 err = fac.relative_error
             else:  # factorize saw zeros there; the error that matters is over the measured cells
                 d = np.where(mk, mz - fac.reconstruct(), 0.0)
                 err = float(np.linalg.norm(d) / norm) if norm else (0.0 if not d.any() else float("inf"))
-            runs.append(Run(label, j, float(err), float(fac.seconds)))
-    if not complete:
+            runs.append(Run(label, j, float(err), float(fac.seconds), "", group))
+    uncovered = int((~mk.any(axis=1)).sum() - em.all(axis=1).sum() + (~mk.any(axis=0)).sum() - em.all(axis=0).sum())
+    if not mk.all() and uncovered and not em.any():  # rows or columns nobody measured: nothing fits them
+        # (with structurally empty cells factorize gives such rows zero textures instead)
+        notes.append(f"{group + ' ' if group else ''}{COMPLETION + suffix}: not swept, {uncovered} row(s)/column(s) "
+                     "have no measured cell")
+    elif not mk.all():
         # A rank-J completion has J(N + N' − J) unknowns; with fewer measured cells it is not posed.
         feasible = [j for j in js if j * (sum(v.shape) - j) <= int(mk.sum())]
         if len(feasible) < len(js):
@@ -112,11 +131,12 @@ def method_sweep(values, mask=None, terms: Sequence[int] = SWEEP_TERMS, *, metho
                          f"{int(mk.sum())}, than the unknowns of a rank-J matrix)")
         for j in feasible:
             try:
-                fac = factorize(mz, j, method="svd", mask=mk, seed=seed)
+                fac = factorize(mz, j, method="svd", mask=mk | em, empty=em if em.any() else None, empty_as="unknown",
+                                seed=seed, log_domain=log_domain, tol=COMPLETION_TOL)
             except (ValueError, RuntimeError, np.linalg.LinAlgError) as exc:
-                failed(COMPLETION, j, exc)
+                failed(COMPLETION + suffix, j, exc)
                 continue
-            runs.append(Run(COMPLETION, j, float(fac.relative_error), float(fac.seconds)))
+            runs.append(Run(COMPLETION + suffix, j, float(fac.relative_error), float(fac.seconds), "", group))
     return runs, notes
 
 
@@ -190,16 +210,52 @@ def plane_slices(matrix: BRDFMatrix, reconstructed, models: Mapping | None = Non
     return out
 
 
-def _load_matrix(products: Path) -> BRDFMatrix:
-    path = products / "matrix.npz"
+def _load_matrix(products: Path, name: str = "matrix.npz") -> BRDFMatrix:
+    path = products / name
     if not path.exists():
-        raise ValueError(f"{products.parent}: no products/matrix.npz; run `gonio process {products.parent}` first")
+        raise ValueError(f"{products.parent}: no products/{name}; run `gonio process {products.parent}` first")
     with np.load(path) as d:
         missing = [k for k in ("values", "count", "variance", "state", "resolution", "max_zenith_deg") if k not in d]
         if missing:
             raise ValueError(f"{path}: lacks {', '.join(missing)}; expected a matrix written by gonio process")
-        return BRDFMatrix(int(d["resolution"]), float(d["max_zenith_deg"]), d["values"], d["count"], d["variance"],
-                          d["state"])
+        m = BRDFMatrix(int(d["resolution"]), float(d["max_zenith_deg"]), d["values"], d["count"], d["variance"],
+                       d["state"], parametrization=str(d["parametrization"]) if "parametrization" in d else "standard")
+    bad = m.mask & ~np.isfinite(m.values)
+    if bad.any():  # only a damaged file gets here: from_samples never stores them
+        log.warning("%s: %d non-finite filled cell(s) treated as missing", path, int(bad.sum()))
+        m = BRDFMatrix(m.resolution, m.max_zenith_deg, m.values, m.count, m.variance,
+                       np.where(bad, CellState.MISSING, m.state).astype(np.uint8), parametrization=m.parametrization)
+    return m
+
+
+def _load_matrices(products: Path) -> dict[str, BRDFMatrix]:
+    """The standard matrix and those of the other parametrizations gonio process wrote."""
+    out = {"standard": _load_matrix(products)}
+    for path in sorted(products.glob("matrix-*.npz")):
+        m = _load_matrix(products, path.name)
+        out[m.parametrization] = m
+    return out
+
+
+def _at_cells_of(fac, parametrization: str, target: BRDFMatrix) -> np.ndarray:
+    """The factorization (of a matrix in ``parametrization``) evaluated at the cell-pair
+    centres of ``target``'s (standard) grid, nearest cell, as a renderer would from the
+    texture files."""
+    from processing.parametrization import get_parametrization
+    from processing.textures import TextureBRDF, TextureSet
+
+    if parametrization == target.parametrization:
+        return fac.reconstruct()
+    wi, wo, _ = get_parametrization(target.parametrization).centres(target.resolution, target.max_zenith_deg)
+    ts = TextureSet(fac.g, fac.h, np.ravel(fac.singular_values), target.resolution, target.max_zenith_deg, fac.method,
+                    "", "", 0, 1, fac.domain, fac.epsilon, fac.relative_error, parametrization=parametrization)
+    return np.nan_to_num(TextureBRDF(ts, "nearest").eval(wi, wo), nan=0.0)
+
+
+#: The texture images' axes per parametrization: (title, θ label, θ extent [deg] or None for
+#: the grid's zenith limit) of the row (g) and column (h) textures.
+_TEXTURE_AXES = {"half-diff": {"g": ("half vector ωh", "√θh cells (θh = 90°·(x/90)²)", 90.0),
+                               "h": ("difference ωd", "θd [deg]", 90.0)}}
 
 
 def _summary(products: Path) -> dict:
@@ -229,45 +285,64 @@ def folder_report(folder: str | Path, summary: Mapping | None = None) -> list[st
     """
     from processing.factorize import METHODS, factorize
     from processing.report import fmt, write_processing_report
+    from processing.representation import COMPLETION_TOL, DOMAINS
 
     folder = Path(folder)
     if not folder.is_dir():
         raise ValueError(f"{folder}: no such campaign folder")
     products = folder / "products"
-    m = _load_matrix(products)
+    matrices = _load_matrices(products)
+    m = matrices["standard"]
     summary = dict(summary) if summary is not None else _summary(products)
     notes = []
-    bad = m.mask & ~np.isfinite(m.values)
-    if bad.any():  # only a damaged file gets here: from_samples never stores them
-        notes.append(f"{int(bad.sum())} non-finite filled cell(s) in matrix.npz treated as missing")
-        m = BRDFMatrix(m.resolution, m.max_zenith_deg, m.values, m.count, m.variance,
-                       np.where(bad, CellState.MISSING, m.state).astype(np.uint8))
     f = summary.get("factorization", {})
     terms = int(f.get("terms", 4))
     method = f.get("method") if f.get("method") in METHODS else "svd"  # "als"/"hals" ran from an svd start
-    fac = factorize(m, min(terms, m.values.shape[0]), method=method)
-    complete = bool(m.mask.all())
-    mz = np.where(m.mask, m.values, 0.0)
+    p = f.get("parametrization", "standard")
+    if p not in matrices:
+        notes.append(f"the {p} matrix is not in products/: the report refactorizes the standard one")
+        p = "standard"
+    domain, fit = f.get("domain", "linear"), f.get("fit", "direct")
+    chosen = matrices[p]
+    fac = factorize(chosen, min(terms, chosen.values.shape[0]), method=method, log_domain=domain == "log",
+                    empty_as="unknown" if fit == "completion" else "zeros", tol=COMPLETION_TOL)
+    complete = bool(chosen.mask.all())
+    mz = np.where(chosen.mask, chosen.values, 0.0)
     spectrum = np.linalg.svd(mz, compute_uv=False)
-    runs, sweep_notes = method_sweep(m.values, m.mask)
+    runs, sweep_notes = [], []
+    for name, mx in matrices.items():  # every parametrization × method × domain, side by side
+        for d in DOMAINS:
+            r, n = method_sweep(mx.values, mx.mask, empty=mx.empty if mx.empty.any() else None, log_domain=d == "log",
+                                group=name)
+            runs += r
+            sweep_notes += n
     models, fit_notes = fitted_models(summary.get("fits", {}))
-    slices = plane_slices(m, fac.reconstruct(), models)
-    states = ", ".join(f"{st.name.lower()} {m.fraction(st):.1%}" for st in CellState)
+    slices = plane_slices(m, _at_cells_of(fac, p, m), models)
+    states = ", ".join(f"{st.name.lower()} {m.fraction(st):.1%}" for st in CellState if m.fraction(st))
+    label = f"{p}, {domain}, {fac.method}"
     facts = [f"samples: {summary.get('samples', 'n/a')} on an R = {m.resolution} grid (N = {m.resolution ** 2} cells, "
              f"θ up to {m.max_zenith_deg:g}°)",
-             f"cells: {states}",
-             f"factorization in use: {fac.method}, J = {fac.terms}, relative error {fmt(fac.relative_error, '.3%')} "
-             f"({fmt(fac.seconds, '.3g')} s)",
-             "singular values [1/sr]: " + ", ".join(fmt(v, ".4g") for v in np.ravel(fac.singular_values))]
+             f"cells (standard): {states}",
+             f"factorization in use: {label}, J = {fac.terms}, relative error {fmt(fac.relative_error, '.3%')} "
+             f"({fmt(fac.seconds, '.3g')} s)"]
+    if f.get("why"):
+        facts.append(f"why: {f['why']}")
+    cands = [c for c in f.get("candidates", []) if c.get("relative_error") is not None]
+    if cands:
+        facts.append("candidates (J, relative error): " + "; ".join(
+            f"{c['parametrization']} · {c['domain']} · {c['method']} J = {c['terms']} {fmt(c['relative_error'], '.3%')}"
+            for c in sorted(cands, key=lambda c: c["relative_error"])))
+    facts.append("singular values [1/sr]: " + ", ".join(fmt(v, ".4g") for v in np.ravel(fac.singular_values)))
     title = f"{summary.get('campaign') or folder.name}: processing report"
     return write_processing_report(
         products, title=title, facts=facts, spectrum=spectrum, runs=runs, slices=slices,
-        textures={"g": fac.g, "h": fac.h, "sigma": fac.singular_values, "resolution": m.resolution,
-                  "max_zenith_deg": m.max_zenith_deg,
-                  "label": f"The J = {fac.terms} texture pairs of the factorization in use ({fac.method})."},
+        textures={"g": fac.g, "h": fac.h, "sigma": fac.singular_values, "resolution": chosen.resolution,
+                  "max_zenith_deg": chosen.max_zenith_deg, "axes_of": _TEXTURE_AXES.get(p),
+                  "axes_note": "; half-diff: rows ωh in cells uniform in √θh, columns ωd" if p == "half-diff" else "",
+                  "label": f"The J = {fac.terms} texture pairs of the factorization in use ({label})."},
         fits=summary.get("fits", {}), chosen_terms=fac.terms,
-        spectrum_label="" if complete else "missing cells as 0",
-        reconstructed_label=f"reconstructed, J = {fac.terms} ({fac.method})", extra_notes=notes + sweep_notes + fit_notes)
+        spectrum_label=(f"{p}, " if p != "standard" else "") + ("" if complete else "missing cells as 0"),
+        reconstructed_label=f"reconstructed, J = {fac.terms} ({label})", extra_notes=notes + sweep_notes + fit_notes)
 
 
 # ----------------------------------------------------------------------------- command line

@@ -93,6 +93,9 @@ class Factorization:
         Whether the iterative solver met its tolerance before the iteration cap.
     spectrum : ndarray or None
         All singular values computed ("svd": min(N, N') of them), else None.
+    unmeasured : (int, int)
+        Rows and columns that hold no measured cell and are not structurally empty
+        throughout (only with ``empty``): they get zero textures, as the empty ones do.
     """
 
     g: np.ndarray
@@ -108,12 +111,19 @@ class Factorization:
     iterations: int = 0
     converged: bool = True
     spectrum: np.ndarray | None = None
+    unmeasured: tuple[int, int] = (0, 0)
 
     def reconstruct(self, rows=None, cols=None) -> np.ndarray:
         """M̂ in the linear domain [1/sr], optionally for index arrays ``rows`` × ``cols``."""
         g = self.g if rows is None else self.g[rows]
         h = self.h if cols is None else self.h[cols]
         return _to_linear(g @ h.T, self.domain, self.epsilon)
+
+    def at(self, rows, cols) -> np.ndarray:
+        """M̂[rows[s], cols[s]] [1/sr] for index arrays of one shape (cell pairs, not their
+        outer product), in the linear domain."""
+        rows, cols = np.asarray(rows), np.asarray(cols)
+        return _to_linear(np.einsum("...j,...j->...", self.g[rows], self.h[cols]), self.domain, self.epsilon)
 
 
 def log_epsilon(values, mask=None) -> float:
@@ -270,11 +280,17 @@ def _factorize_2d(m, terms, *, method, mask, empty, empty_as, seed, target_error
         raise ValueError(f"factorize: regularization and tol must be finite and >= 0, got {regularization!r}, {tol!r}")
 
     scored = None  # the cells the error counts (None: every cell)
-    if empty is not None and (empty.all(axis=1).any() or empty.all(axis=0).any()):
-        # whole rows / columns outside the domain: their textures are 0; factorize the rest
-        rows, cols = ~empty.all(axis=1), ~empty.all(axis=0)
+    blank = None if empty is None else (empty if mask is None else empty | ~mask)  # no value to fit there
+    if blank is not None and (blank.all(axis=1).any() or blank.all(axis=0).any()):
+        # whole rows / columns outside the domain, or beside its edge with no sample: their
+        # textures are 0 (nothing could say otherwise); factorize the rest
+        rows, cols = ~blank.all(axis=1), ~blank.all(axis=0)
         if not rows.any():
-            raise ValueError("factorize: every cell is structurally empty; nothing to factorize")
+            raise ValueError("factorize: every cell is structurally empty or unmeasured; nothing to factorize")
+        lost = int((~rows & ~empty.all(axis=1)).sum()), int((~cols & ~empty.all(axis=0)).sum())
+        if any(lost):
+            log.info("factorize: %d row(s) and %d column(s) have no measured cell beside the empty ones: zero "
+                     "textures there", *lost)
         sub = _factorize_2d(m[np.ix_(rows, cols)], None if terms is None else min(int(terms), int(min(rows.sum(), cols.sum()))),
                             method=method, mask=None if mask is None else mask[np.ix_(rows, cols)],
                             empty=empty[np.ix_(rows, cols)], empty_as=empty_as, seed=seed, target_error=target_error,
@@ -288,7 +304,7 @@ def _factorize_2d(m, terms, *, method, mask, empty, empty_as, seed, target_error
             g[~rows] = h[~cols] = 0.0
         from dataclasses import replace
 
-        return replace(sub, g=g, h=h, seconds=time.perf_counter() - t0)
+        return replace(sub, g=g, h=h, seconds=time.perf_counter() - t0, unmeasured=lost)
     if empty is not None:
         m = np.where(empty, 0.0, m)  # structurally empty: 0 whatever was stored there
         observed = ~empty if mask is None else mask & ~empty

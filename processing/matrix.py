@@ -248,8 +248,9 @@ class BRDFMatrix:
             Cells with samples are MEASURED (their own mean; a measured cell is never
             overwritten by symmetry); empty cells whose symmetry class holds measured
             cells get the pooled mean of all those samples (SYMMETRY); structurally empty
-            cell pairs are EMPTY (value 0; a sample that falls into one, beside the domain's
-            edge, is left out and counted in the log); the rest are MISSING (NaN).
+            cell pairs are EMPTY (value 0) — those whose centre lies outside the domain and
+            into which no sample falls (a cell beside the domain's edge with samples is
+            MEASURED); the rest are MISSING (NaN).
 
         Raises
         ------
@@ -290,14 +291,14 @@ class BRDFMatrix:
             k, l = p.cells(wi, wo, R, max_zenith_deg)
         cell = k * n + l  # flat index into the N×N matrix
         keep = (k >= 0) & (l >= 0)
-        keep[keep] = valid[cell[keep]]
         if not keep.all():
-            log.info("BRDFMatrix.from_samples: %d of %d samples fall into structurally empty %s cells (beside the "
-                     "domain's edge) and are left out", int((~keep).sum()), keep.size, p.name)
+            log.info("BRDFMatrix.from_samples: %d of %d samples lie off the %s grids and are left out",
+                     int((~keep).sum()), keep.size, p.name)
             cell, x = cell[keep], x[keep]
             if variances is not None:
                 arrays["variances"] = arrays["variances"][keep]
         cnt = np.bincount(cell, minlength=n * n)
+        valid = valid | (cnt > 0)  # a cell beside the domain's edge whose centre lies outside, but with data
         total = np.bincount(cell, weights=x, minlength=n * n)
         measured = cnt > 0
         mean = np.divide(total, cnt, out=np.full(n * n, np.nan), where=measured)

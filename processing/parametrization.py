@@ -27,7 +27,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .geometry import HemisphereGrid, half_diff_angles, half_diff_to_directions, spherical_to_vector
+from .geometry import HemisphereGrid, half_diff_angles, half_diff_to_directions, spherical_to_vector, vector_to_spherical
 
 __all__ = ["Parametrization", "PARAMETRIZATIONS", "get_parametrization"]
 
@@ -95,6 +95,8 @@ class Parametrization:
         direction is beyond the zenith limit."""
         rg, cg = self.grids(resolution, max_zenith_deg)
         rw, cw = self.from_pairs(wi, wo)
+        if self.name != "standard":  # θh, θd <= 90° for any pair above the horizon; rounding may not say so
+            rw, cw = _on_or_above(rw), _on_or_above(cw)
         r, c = rg.cell_of(rw), cg.cell_of(cw)
         if self.name != "standard":
             inside = _inside(np.asarray(wi, float), np.asarray(wo, float), max_zenith_deg)
@@ -169,15 +171,19 @@ def _standard_classes(R: int, isotropic: bool, reciprocal: bool) -> tuple[np.nda
 
 
 def _angles(w) -> tuple[np.ndarray, np.ndarray]:
-    w = np.asarray(w, dtype=float)
-    return np.arccos(np.clip(w[..., 2], -1.0, 1.0)), np.arctan2(w[..., 1], w[..., 0])
+    return vector_to_spherical(w)  # atan2: accurate at the pole, where arccos(z) is not
+
+
+def _on_or_above(w: np.ndarray) -> np.ndarray:
+    w = np.array(w, dtype=float)
+    w[..., 2] = np.maximum(w[..., 2], 0.0)
+    return w
 
 
 def _inside(wi: np.ndarray, wo: np.ndarray, max_zenith_deg: float) -> np.ndarray:
     """Both directions above the horizon and within the zenith limit."""
     limit = np.pi / 2 if float(max_zenith_deg) == 90.0 else np.radians(float(max_zenith_deg))
-    ti = np.arccos(np.clip(wi[..., 2], -1.0, 1.0))
-    to = np.arccos(np.clip(wo[..., 2], -1.0, 1.0))
+    ti, to = vector_to_spherical(wi)[0], vector_to_spherical(wo)[0]
     return (wi[..., 2] > 0) & (wo[..., 2] > 0) & (ti <= limit + _ZENITH_SLACK) & (to <= limit + _ZENITH_SLACK)
 
 

@@ -55,6 +55,8 @@ class Run:
     relative_error: float
     seconds: float
     note: str = ""
+    #: The panel it is drawn in (e.g. the parametrization); runs of one group share a panel.
+    group: str = ""
 
 
 @dataclass(frozen=True)
@@ -269,61 +271,85 @@ def _by_method(runs: Sequence[Run]) -> dict[str, list[Run]]:
 _MARKERS = "osD^vP*X"
 
 
+def _panels(runs: Sequence[Run]) -> dict[str, list[Run]]:
+    """Runs by group, in first-seen order (one panel each, side by side)."""
+    out: dict[str, list[Run]] = {}
+    for r in runs:
+        out.setdefault(r.group, []).append(r)
+    return out or {"": []}
+
+
 def plot_error_vs_terms(runs: Sequence[Run], path) -> list[str]:
-    """Relative error against J, one line per method (log error axis); returns notes."""
-    fig = _figure(6.4, 3.8)
-    ax = fig.add_subplot()
-    groups = _by_method(runs)
-    log_axis = _set_value_scale(ax, [r.relative_error for r in runs], force_log=True)
-    notes, drawn = [], False
-    for n, (method, rs) in enumerate(groups.items()):
-        j = np.array([r.terms for r in rs])
-        e = np.array([r.relative_error for r in rs], dtype=np.float64)
-        ok = _drawable(e, log_axis)
-        notes += _dropped_note(f"relative error of {method}", e, log_axis)
-        if ok.any():
-            # Later methods drawn smaller so that coinciding curves (svd ≈ randomized) stay visible.
-            ax.plot(j[ok], e[ok], marker=_MARKERS[n % len(_MARKERS)], ms=max(7 - 1.5 * n, 3), lw=1.2, label=method)
-            drawn = True
-    if drawn:
-        ax.legend(title="method")
-    else:
-        _empty(ax, "no finite error to draw" + (" (every run failed)" if runs else " (no runs)"))
-    _finish(ax, "terms J", "relative error ‖M − M̂‖_F / ‖M‖_F", "Relative error against the number of terms")
+    """Relative error against J, one line per method (log error axis), one panel per group
+    side by side (sharing the error axis); returns notes."""
+    panels = _panels(runs)
+    fig = _figure(max(6.4, 4.6 * len(panels)), 3.8)
+    axes = fig.subplots(1, len(panels), sharey=True, squeeze=False)[0]
+    notes = []
+    order = list(dict.fromkeys(r.method for r in runs))
+    for ax, (group, rs_all) in zip(axes, panels.items()):
+        groups = _by_method(rs_all)
+        log_axis = _set_value_scale(ax, [r.relative_error for r in runs], force_log=True)
+        drawn = False
+        for n, (method, rs) in enumerate(groups.items()):
+            j = np.array([r.terms for r in rs])
+            e = np.array([r.relative_error for r in rs], dtype=np.float64)
+            ok = _drawable(e, log_axis)
+            notes += _dropped_note(f"relative error of {(group + ' ') if group else ''}{method}", e, log_axis)
+            if ok.any():
+                # Later methods drawn smaller so that coinciding curves (svd ≈ randomized) stay visible.
+                k = order.index(method)  # one colour and marker per method across the panels
+                ax.plot(j[ok], e[ok], marker=_MARKERS[k % len(_MARKERS)], ms=max(7 - 1.5 * n, 3), lw=1.2, label=method,
+                        color=f"C{k % 10}")
+                drawn = True
+        if drawn:
+            ax.legend(title="method", fontsize=7)
+        else:
+            _empty(ax, "no finite error to draw" + (" (every run failed)" if rs_all else " (no runs)"))
+        _finish(ax, "terms J", "relative error ‖M − M̂‖_F / ‖M‖_F" if ax is axes[0] else "",
+                group or "Relative error against the number of terms")
     _save(fig, path)
     return notes
 
 
 def plot_error_vs_time(runs: Sequence[Run], path) -> list[str]:
-    """Relative error against wall time, every method and J (log-log); returns notes."""
-    fig = _figure(8.0, 4.0)
-    ax = fig.add_subplot()
-    groups = _by_method(runs)
-    log_e = _set_value_scale(ax, [r.relative_error for r in runs], force_log=True)
-    log_t = _set_value_scale(ax, [r.seconds for r in runs], "x", force_log=True)
-    notes, drawn = [], False
-    for n, (method, rs) in enumerate(groups.items()):
-        j = np.array([r.terms for r in rs])
-        e = np.array([r.relative_error for r in rs], dtype=np.float64)
-        t = np.array([r.seconds for r in rs], dtype=np.float64)
-        ok = _drawable(e, log_e) & _drawable(t, log_t)
-        lost = int((~ok).sum())
-        if lost:
-            notes.append(f"error against time of {method}: {lost} of {ok.size} run(s) not drawn "
-                         "(error or time NaN, infinite, or <= 0 on a log axis)")
-        if not ok.any():
-            continue
-        # Markers only: wall times jitter, and a line through them in J order would zigzag.
-        (line,) = ax.plot(t[ok], e[ok], marker=_MARKERS[n % len(_MARKERS)], ms=5, ls="none", label=method)
-        for x, y, jj in zip(t[ok], e[ok], j[ok]):
-            ax.annotate(f"{jj}", (x, y), textcoords="offset points", xytext=(4, 3), fontsize=7, color=line.get_color())
-        drawn = True
-    if drawn:
+    """Relative error against wall time, every method and J (log-log), one panel per group;
+    returns notes."""
+    panels = _panels(runs)
+    fig = _figure(max(8.0, 5.0 * len(panels)), 4.0)
+    axes = fig.subplots(1, len(panels), sharey=True, squeeze=False)[0]
+    notes, labelled = [], set()
+    order = list(dict.fromkeys(r.method for r in runs))
+    for ax, (group, rs_all) in zip(axes, panels.items()):
+        groups = _by_method(rs_all)
+        log_e = _set_value_scale(ax, [r.relative_error for r in runs], force_log=True)
+        log_t = _set_value_scale(ax, [r.seconds for r in runs], "x", force_log=True)
+        drawn = False
+        for n, (method, rs) in enumerate(groups.items()):
+            j = np.array([r.terms for r in rs])
+            e = np.array([r.relative_error for r in rs], dtype=np.float64)
+            t = np.array([r.seconds for r in rs], dtype=np.float64)
+            ok = _drawable(e, log_e) & _drawable(t, log_t)
+            lost = int((~ok).sum())
+            if lost:
+                notes.append(f"error against time of {(group + ' ') if group else ''}{method}: {lost} of {ok.size} "
+                             "run(s) not drawn (error or time NaN, infinite, or <= 0 on a log axis)")
+            if not ok.any():
+                continue
+            # Markers only: wall times jitter, and a line through them in J order would zigzag.
+            k = order.index(method)  # one colour and marker per method across the panels
+            (line,) = ax.plot(t[ok], e[ok], marker=_MARKERS[k % len(_MARKERS)], ms=5, ls="none",
+                              label=method if method not in labelled else None, color=f"C{k % 10}")
+            labelled.add(method)
+            for x, y, jj in zip(t[ok], e[ok], j[ok]):
+                ax.annotate(f"{jj}", (x, y), textcoords="offset points", xytext=(4, 3), fontsize=7, color=line.get_color())
+            drawn = True
+        if not drawn:
+            _empty(ax, "no run with a finite error and time")
+        _finish(ax, "wall time of the factorization [s]", "relative error ‖M − M̂‖_F / ‖M‖_F" if ax is axes[0] else "",
+                group or "Error against run time, every method and J")
+    if labelled:
         fig.legend(title="method (labels: J)", loc="outside right upper", fontsize=8)
-    else:
-        _empty(ax, "no run with a finite error and time")
-    _finish(ax, "wall time of the factorization [s]", "relative error ‖M − M̂‖_F / ‖M‖_F",
-            "Error against run time, every method and J")
     _save(fig, path)
     return notes
 
@@ -382,12 +408,14 @@ def plot_slices(slices: Sequence[Slice], path, *, reconstructed_label: str = "re
     return notes
 
 
-def plot_textures(g, h, sigma, resolution: int, path, *, max_zenith_deg: float = 90.0) -> list[str]:
+def plot_textures(g, h, sigma, resolution: int, path, *, max_zenith_deg: float = 90.0,
+                  axes_of: Mapping | None = None) -> list[str]:
     """The texture pairs as R×R images (rows φ, columns θ), g_j above h_j; returns notes.
 
-    ``g``, ``h``: (N, J) light and view textures [√(1/sr)] in the sequential index
+    ``g``, ``h``: (N, J) row and column textures [√(1/sr)] in the sequential index
     k = R·r1 + r2 (N = R²); ``sigma``: σ_j [1/sr] for the titles; ``max_zenith_deg``: the
-    θ extent of the images [deg].
+    θ extent of the images [deg]. ``axes_of``: per texture ("g", "h") a (title, θ label,
+    θ extent) — default the standard parametrization's light ωi / view ωo over θ.
     """
     from .textures import to_images
 
@@ -404,7 +432,11 @@ def plot_textures(g, h, sigma, resolution: int, path, *, max_zenith_deg: float =
         return notes
     axes = fig.subplots(2, shown, squeeze=False)
     images = {"g": to_images(g, R), "h": to_images(h, R)}
+    axes_of = dict(axes_of or {})
+    axes_of.setdefault("g", ("light ωi", "θ [deg]", max_zenith_deg))
+    axes_of.setdefault("h", ("view ωo", "θ [deg]", max_zenith_deg))
     for name, row in (("g", 0), ("h", 1)):
+        title, xlabel, extent = axes_of[name]
         for j in range(shown):
             ax = axes[row, j]
             img = images[name][j]
@@ -415,11 +447,11 @@ def plot_textures(g, h, sigma, resolution: int, path, *, max_zenith_deg: float =
             a = a if a > 0 else 1.0  # an all-zero texture still gets a valid colour range
             # A diverging map centred on 0: the sign of a texture is its information.
             im = ax.imshow(np.where(bad, np.nan, img), origin="lower", aspect="auto", cmap="RdBu_r", vmin=-a, vmax=a,
-                           extent=(0.0, max_zenith_deg, 0.0, 360.0), interpolation="nearest")
+                           extent=(0.0, extent, 0.0, 360.0), interpolation="nearest")
             fig.colorbar(im, ax=ax, shrink=0.85, label="√(1/sr)")
             s = f"σ = {sigma[j]:.3g} 1/sr" if j < sigma.size and np.isfinite(sigma[j]) else "σ n/a"
-            ax.set_title(f"{name}{j} ({'light ωi' if name == 'g' else 'view ωo'}), {s}", fontsize=9)
-            ax.set_xlabel("θ [deg]")
+            ax.set_title(f"{name}{j} ({title}), {s}", fontsize=9)
+            ax.set_xlabel(xlabel)
             if j == 0:
                 ax.set_ylabel("φ [deg]")
     _save(fig, path)
@@ -547,7 +579,8 @@ def write_processing_report(out_dir, *, title: str, facts: Sequence[str], spectr
         "error_vs_time": lambda p: plot_error_vs_time(runs, p),
         "slices": lambda p: plot_slices(slices, p, reconstructed_label=reconstructed_label),
         "textures": lambda p: plot_textures(textures["g"], textures["h"], textures["sigma"], textures["resolution"], p,
-                                            max_zenith_deg=textures.get("max_zenith_deg", 90.0)),
+                                            max_zenith_deg=textures.get("max_zenith_deg", 90.0),
+                                            axes_of=textures.get("axes_of")),
     }
     notes = {k: plot(out / fig[k]) if draw else [] for k, plot in plots.items()}
 
@@ -556,10 +589,13 @@ def write_processing_report(out_dir, *, title: str, facts: Sequence[str], spectr
             return ["> note: figure not drawn: matplotlib is not installed (pip install 'gonio[report]')", ""]
         return [f"![{alt}]({fig[key]})", "", *_notes_md(notes[key])]
 
-    ordered = sorted(runs, key=lambda r: (r.method, r.terms))
-    table, table_notes = markdown_table(["method", "J", "wall time [s]", "relative error"],
-                                        [(r.method, r.terms, r.seconds, r.relative_error) for r in ordered],
-                                        ["", "d", ".3g", ".3e"])
+    ordered = sorted(runs, key=lambda r: (r.group, r.method, r.terms))
+    grouped = any(r.group for r in runs)
+    table, table_notes = markdown_table((["parametrization"] if grouped else []) + ["method", "J", "wall time [s]",
+                                                                                    "relative error"],
+                                        [((r.group,) if grouped else ()) + (r.method, r.terms, r.seconds, r.relative_error)
+                                         for r in ordered],
+                                        ([""] if grouped else []) + ["", "d", ".3g", ".3e"])
     lines = [f"# {title}", "", *[f"- {f}" for f in facts], "",
              "## Singular value spectrum", "", *figure("spectrum", "singular value spectrum"),
              "## Relative error against J", "",
@@ -573,7 +609,8 @@ def write_processing_report(out_dir, *, title: str, facts: Sequence[str], spectr
              "reconstruction at the cells, and the fitted models on a fine line.", "",
              *figure("slices", "BRDF slices"),
              "## Textures", "",
-             f"{textures.get('label', '')} Image rows are φ, columns θ (the slides' re-sequentialization).", "",
+             f"{textures.get('label', '')} Image rows are φ, columns θ (the slides' re-sequentialization"
+             f"{textures.get('axes_note', '')}).", "",
              *figure("textures", "texture images"),
              "## Fits", "", *fit_lines(fits)]
     _write_atomically(out / "report.md", ("\n".join(lines) + "\n").encode())

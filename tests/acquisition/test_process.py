@@ -30,7 +30,8 @@ def processed(tmp_path_factory):
 
 def test_matrix_reproduces_the_analytic_truth_within_the_noise(processed):
     rig, folder, _ = processed
-    data = np.load(folder / "products" / "matrix.npz")
+    with np.load(folder / "products" / "matrix.npz") as npz:
+        data = dict(npz)
     truth = brdf_matrix(sample_from_table(rig.sample).model, int(data["resolution"]), max_zenith_deg=float(data["max_zenith_deg"]))
     measured = data["state"] == CellState.MEASURED
     values, var = data["values"][measured], data["variance"][measured]
@@ -71,12 +72,13 @@ def test_a_matrix_beyond_the_memory_limit_factorizes_out_of_core(processed):
     from acquisition.process import _factorize
     from processing.matrix import BRDFMatrix
 
-    data = np.load(folder / "products" / "matrix.npz")
-    filled = np.where(np.isnan(data["values"]), 0.1, data["values"])
-    m = BRDFMatrix(int(data["resolution"]), float(data["max_zenith_deg"]), filled, data["count"], data["variance"],
-                   np.full(filled.shape, CellState.MEASURED, dtype=data["state"].dtype))
-    fac = _factorize(m, ProcessSettings(terms=4, memory_limit_bytes=1))
-    assert fac.method == "randomized-dask"
+    with np.load(folder / "products" / "matrix.npz") as data:
+        filled = np.where(np.isnan(data["values"]), 0.1, data["values"])
+        m = BRDFMatrix(int(data["resolution"]), float(data["max_zenith_deg"]), filled, data["count"], data["variance"],
+                       np.full(filled.shape, CellState.MEASURED, dtype=data["state"].dtype))
+    choice = _factorize({"standard": m}, ProcessSettings(terms=4, memory_limit_bytes=1))
+    fac = choice.factorization
+    assert fac.method == "randomized-dask" and "out of core" in choice.why
     from processing.factorize import factorize
 
     assert fac.relative_error <= factorize(filled, 4).relative_error * 1.01
@@ -102,8 +104,8 @@ def test_the_white_calibration_in_force_at_run_time_is_applied_by_default(tmp_pa
     def values(*extra):
         assert main(["process", str(folder), "--terms", "1", *extra]) == 0, capsys.readouterr().err
         capsys.readouterr()
-        data = np.load(folder / "products" / "matrix.npz")
-        return data["values"][data["state"] == CellState.MEASURED]
+        with np.load(folder / "products" / "matrix.npz") as data:
+            return data["values"][data["state"] == CellState.MEASURED]
 
     applied, plain = values(), values("--no-run-calibrations")
     assert applied.size > 0

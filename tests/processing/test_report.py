@@ -53,12 +53,15 @@ def test_process_writes_the_full_report_with_every_figure(processed):
     for heading in ("Singular value spectrum", "Relative error against J", "Error against run time",
                     "BRDF slices", "Textures", "Fits"):
         assert f"## {heading}" in md
-    # the error-against-time table: one row per method and J, every method present
-    rows = re.findall(r"^\| (\S[^|]*?) \| (\d+) \| ([^|]+) \| ([^|]+) \|$", md, flags=re.M)
-    methods = {r[0] for r in rows}
+    # the error-against-time table: one row per parametrization, method, domain and J, every one present
+    rows = re.findall(r"^\| (\S[^|]*?) \| (\S[^|]*?) \| (\d+) \| ([^|]+) \| ([^|]+) \|$", md, flags=re.M)
+    assert {r[0] for r in rows} == {"standard", "half-diff"}
+    methods = {r[1] for r in rows if r[0] == "standard"}
     assert {"svd", "randomized", "lanczos"} <= {m.split(" (")[0] for m in methods}
+    assert any(m.endswith(" log") for m in methods)  # the log domain, side by side
     assert summary["cells"]["missing"] > 0  # the demo rig cannot measure retro-reflection ...
     assert "als (completion)" in methods  # ... so the masked completion is swept too
+    assert "why:" in md and summary["factorization"]["why"] in md  # the choice is explained
     assert not re.search(r"\b(nan|inf)\b", md)  # Python's spelling of a non-finite number never shows
     assert "skipped (fewer measured cells" in md  # the completion's J limit is said, not failed
     # the manifest lists the figures, so a rerun with the same inputs sees them as up to date

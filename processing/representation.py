@@ -1,0 +1,239 @@
+"""Choosing the representation: the parametrization, domain and fit that meet the request best.
+
+A measured BRDF can be factorized in several ways that all answer "J texture pairs": in the
+slides' (ωi, ωo) parametrization or in half/difference coordinates
+(:mod:`processing.parametrization`), in the linear or the log domain
+(:func:`processing.factorize.factorize`'s ``log_domain``), and — where the matrix has
+structurally empty cells — with those cells taken as the BRDF's zeros (the direct method,
+plain SVD) or left out of the fit (the completion). :func:`choose_representation` runs every
+candidate and picks:
+
+- with a ``target_error``: the candidate that reaches it with the fewest terms (ties: the
+  faster); none reaching it is an error naming the best;
+- with ``terms``: the candidate with the lowest relative error at that J (ties: the faster).
+
+Every candidate's outcome is kept (:class:`Candidate`), so a report can show them side by
+side, and the choice comes with a sentence saying why. The relative error is the one of
+:mod:`processing.factorize`: ‖M − M̂‖_F / ‖M‖_F over the cells with a value, in the linear
+domain — comparable across parametrizations only as far as the matrices sample the same
+BRDF (each over its own cells).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass
+from typing import Mapping, Sequence
+
+import numpy as np
+
+from .factorize import Factorization, factorize
+from .matrix import BRDFMatrix, CellState
+
+__all__ = ["Candidate", "Choice", "choose_representation", "DOMAINS", "FITS"]
+
+log = logging.getLogger(__name__)
+
+DOMAINS = ("linear", "log")
+#: "direct": empty cells as zeros (the method as asked; a completion where cells are
+#: missing); "completion": empty cells left out of the fit (only where there are some).
+FITS = ("direct", "completion")
+
+
+@dataclass(frozen=True)
+class Candidate:
+    """One way of factorizing, and how it did.
+
+    ``relative_error``: the factorization's, over its own matrix's cells;
+    ``sample_error``: ‖f̂ − f‖/‖f‖ at the measured samples themselves (each looked up in
+    its cell pair, nearest: what a renderer reading the textures would get), which
+    includes the binning and compares across parametrizations; NaN without samples.
+    ``terms`` is None when it did not run (``note`` says why); ``method`` is the algorithm
+    that ran (e.g. "svd", "als").
+    """
+
+    parametrization: str
+    domain: str
+    fit: str
+    terms: int | None
+    relative_error: float
+    seconds: float
+    method: str = ""
+    note: str = ""
+    sample_error: float = float("nan")
+
+    @property
+    def label(self) -> str:
+        return f"{self.parametrization} · {self.domain} · {self.method or self.fit}"
+
+    @property
+    def ok(self) -> bool:
+        return self.terms is not None and math.isfinite(self.relative_error)
+
+    @property
+    def score(self) -> float:
+        """The error the choice ranks by: at the samples when known, else the matrix's."""
+        return self.sample_error if math.isfinite(self.sample_error) else self.relative_error
+
+
+@dataclass(frozen=True, eq=False)
+class Choice:
+    """The chosen factorization, its matrix, every candidate, and why."""
+
+    matrix: BRDFMatrix
+    factorization: Factorization
+    chosen: Candidate
+    candidates: tuple[Candidate, ...]
+    why: str
+
+
+#: J search cap with a target error and no ``terms``.
+MAX_SEARCH_TERMS = 32
+
+
+def choose_representation(matrices: Mapping[str, BRDFMatrix], *, terms: int | None = None,
+                          target_error: float | None = None, method: str = "svd",
+                          domains: Sequence[str] = DOMAINS, fits: Sequence[str] = FITS, samples=None,
+                          seed: int = 0) -> Choice:
+    """Factorize every matrix (one per parametrization) in every domain and fit; choose.
+
+    Parameters
+    ----------
+    matrices : mapping of parametrization name -> BRDFMatrix
+        The same measurements binned in each parametrization to consider.
+    terms : int, optional
+        J; with ``target_error`` the cap of the search (default :data:`MAX_SEARCH_TERMS`).
+    target_error : float, optional
+        Choose the fewest terms that reach it.
+    method : str
+        The direct method ("svd", "randomized", "lanczos"; also the completion's start).
+    domains, fits : sequences
+        Which of :data:`DOMAINS` and :data:`FITS` to try.
+    samples : (wi, wo, f_r), optional
+        The measured samples (unit vectors (S, 3) and f_r (S,)): the choice then ranks by
+        the error at them (:attr:`Candidate.sample_error`), which is comparable across
+        parametrizations; without them by each matrix's own error.
+
+    Raises
+    ------
+    ValueError
+        No candidate could run, or (with ``target_error``) none reaches it; the message
+        names the best one.
+    """
+    if terms is None and target_error is None:
+        raise ValueError("choose_representation: give terms, target_error, or both")
+    if not matrices:
+        raise ValueError("choose_representation: no matrix to factorize")
+    for d in domains:
+        if d not in DOMAINS:
+            raise ValueError(f"domain must be one of {', '.join(DOMAINS)}; got {d!r}")
+    for f in fits:
+        if f not in FITS:
+            raise ValueError(f"fit must be one of {', '.join(FITS)}; got {f!r}")
+    runs: list[tuple[Candidate, Factorization | None]] = []
+    for name, m in matrices.items():
+        # "completion" differs from "direct" only where empty cells would otherwise be zeros:
+        # with missing cells the direct fit is a completion already
+        differs = bool(np.any(m.state == CellState.EMPTY)) and not np.any(m.state == CellState.MISSING)
+        for domain in domains:
+            for fit in fits:
+                if fit == "completion" and not differs:
+                    continue
+                runs.append(_candidate(name, m, domain, fit, terms, target_error, method, seed, samples))
+    done = [(c, f) for c, f in runs if c.ok]
+    candidates = tuple(c for c, _ in runs)
+    what = "error at the samples" if samples is not None else "error"
+    if not done:
+        raise ValueError("no factorization could be computed: " + "; ".join(f"{c.label}: {c.note}" for c in candidates))
+    if target_error is not None:
+        reached = [(c, f) for c, f in done if c.score <= target_error * (1 + 1e-12)]
+        if not reached:
+            best = min(done, key=lambda cf: cf[0].score)[0]
+            raise ValueError(f"no parametrization, domain and fit reaches a relative {what} of {target_error:g} with "
+                             f"J <= {terms or MAX_SEARCH_TERMS}; the best is {best.label} at J = {best.terms}: "
+                             f"{best.score:.3g}")
+        chosen, fac = min(reached, key=lambda cf: (cf[0].terms, cf[0].seconds))
+        others = sorted((c for c, _ in reached if c is not chosen), key=lambda c: (c.terms, c.seconds))
+        why = (f"{chosen.label} reaches the target {target_error:.3g} ({what}) with the fewest terms, J = "
+               f"{chosen.terms} ({chosen.score:.3g})")
+        if others:
+            why += f"; next: {others[0].label} needs J = {others[0].terms}"
+        missed = [c for c, _ in done if c.score > target_error * (1 + 1e-12)]
+        if missed:
+            why += "; not reached by " + ", ".join(c.label for c in missed)
+    else:
+        chosen, fac = min(done, key=lambda cf: (cf[0].score, cf[0].seconds))
+        ranked = sorted((c for c, _ in done if c is not chosen), key=lambda c: c.score)
+        why = f"{chosen.label} has the lowest {what} at J = {chosen.terms}: {chosen.score:.3g}"
+        if ranked:
+            why += f" (next: {ranked[0].label}, {ranked[0].score:.3g}; worst: {ranked[-1].label}, {ranked[-1].score:.3g})"
+    log.info("representation: %s", why)
+    return Choice(matrices[chosen.parametrization], fac, chosen, candidates, why)
+
+
+#: The completion's stopping tolerance here: it creeps below 1e-6 (a relative objective
+#: drop per sweep) for hundreds of sweeps while the error moves by ~1e-4 of itself.
+COMPLETION_TOL = 1e-6
+
+
+def sample_error(fac: Factorization, m: BRDFMatrix, samples) -> float:
+    """‖f̂ − f‖/‖f‖ at the samples (wi, wo, f), each looked up in its cell pair of ``m``'s
+    grids (nearest); a sample off the grids counts with f̂ = 0."""
+    from .parametrization import get_parametrization
+
+    wi, wo, f = samples
+    f = np.asarray(f, dtype=np.float64)
+    r, c = get_parametrization(m.parametrization).cells(wi, wo, m.resolution, m.max_zenith_deg)
+    ok = (r >= 0) & (c >= 0)
+    got = np.zeros_like(f)
+    got[ok] = fac.at(r[ok], c[ok])
+    norm = float(np.linalg.norm(f))
+    d = float(np.linalg.norm(got - f))
+    return d / norm if norm else (0.0 if d == 0.0 else float("inf"))
+
+
+def _factorize(m, j, domain, fit, method, seed, target_error=None):
+    return factorize(m, j, method=method, target_error=target_error, log_domain=domain == "log",
+                     empty_as="zeros" if fit == "direct" else "unknown", seed=seed, tol=COMPLETION_TOL)
+
+
+def _candidate(name: str, m: BRDFMatrix, domain: str, fit: str, terms, target_error, method, seed, samples):
+    def run(j, target=None):
+        fac = _factorize(m, j, domain, fit, method, seed, target)
+        if not math.isfinite(fac.relative_error):
+            raise ValueError("the reconstruction is not finite")
+        err = sample_error(fac, m, samples) if samples is not None else float("nan")
+        return Candidate(name, domain, fit, int(fac.terms), float(fac.relative_error), float(fac.seconds), fac.method,
+                         "", err), fac
+
+    try:
+        if target_error is None:
+            return run(terms)
+        if samples is None:  # the matrix's own error: factorize searches J itself
+            return run(terms, target_error)
+        return _search(run, target_error, min(terms or MAX_SEARCH_TERMS, min(m.values.shape)))
+    except (ValueError, RuntimeError, np.linalg.LinAlgError) as exc:
+        log.info("representation: %s %s %s: %s", name, domain, fit, exc)
+        return Candidate(name, domain, fit, None, float("nan"), float("nan"), "", str(exc)), None
+
+
+def _search(run, target: float, j_max: int):
+    """The smallest J <= j_max whose error at the samples is <= target (J = 1, 2, 4, …, then
+    bisection, assuming the error does not grow with J); the best tried when none is."""
+    tried = {}
+
+    def reaches(j):
+        tried[j] = run(j)
+        return tried[j][0].score <= target * (1 + 1e-12)
+
+    j, fail = 1, 0
+    while not reaches(j):
+        if j >= j_max:
+            return min(tried.values(), key=lambda cf: cf[0].score)
+        fail, j = j, min(2 * j, j_max)
+    ok = j
+    while ok - fail > 1:
+        mid = (ok + fail) // 2
+        ok, fail = (mid, fail) if reaches(mid) else (ok, mid)
+    return tried[ok]

@@ -1,0 +1,71 @@
+"""Choosing the representation: every parametrization × domain × fit tried, the one that
+meets the request chosen, and why (processing.representation)."""
+
+import numpy as np
+import pytest
+
+from processing.geometry import spherical_to_vector
+from processing.matrix import BRDFMatrix
+from processing.models import CookTorrance, Lambert
+from processing.representation import choose_representation, sample_error
+
+DEMO = CookTorrance(0.25, 0.6, 0.25, 1.5, geometry="smith")
+
+
+def measured(model, n=20000, R=8, seed=1, zmax=80.0):
+    rng = np.random.default_rng(seed)
+    ti, to = rng.uniform(0, zmax, n), rng.uniform(0, zmax, n)
+    pi, po = rng.uniform(0, 360, n), rng.uniform(0, 360, n)
+    wi = spherical_to_vector(np.radians(ti), np.radians(pi))
+    wo = spherical_to_vector(np.radians(to), np.radians(po))
+    f = model.eval(wi, wo)
+    mats = {p: BRDFMatrix.from_samples(R, pi, ti, po, to, f, isotropic=True, reciprocal=True, max_zenith_deg=zmax,
+                                       parametrization=p) for p in ("standard", "half-diff")}
+    return mats, (wi, wo, f)
+
+
+def test_a_glossy_sample_is_factorized_in_half_diff_and_the_choice_says_why():
+    mats, samples = measured(DEMO)
+    c = choose_representation(mats, terms=4, samples=samples)
+    assert c.chosen.parametrization == "half-diff" and c.matrix is mats["half-diff"]
+    assert c.factorization.terms == 4
+    assert "lowest error at the samples" in c.why and "standard" in c.why
+    std = [x for x in c.candidates if x.parametrization == "standard"]
+    assert {x.domain for x in c.candidates} == {"linear", "log"}
+    # the slides' matrix is several times worse at the same measurements (scattered samples:
+    # both errors include each grid's binning)
+    assert min(x.sample_error for x in std) > 2.5 * c.chosen.sample_error, c.candidates
+    assert c.chosen.sample_error == pytest.approx(sample_error(c.factorization, c.matrix, samples), rel=1e-12)
+
+
+def test_a_target_error_is_met_with_the_fewest_terms():
+    mats, samples = measured(DEMO)
+    c = choose_representation(mats, target_error=0.25, terms=8, samples=samples)
+    assert c.chosen.sample_error <= 0.25 and "fewest terms" in c.why
+    ran = [x for x in c.candidates if x.ok and x.sample_error <= 0.25]
+    assert c.chosen.terms == min(x.terms for x in ran)
+    with pytest.raises(ValueError, match=r"no parametrization, domain and fit reaches .* the best is"):
+        choose_representation(mats, target_error=1e-9, terms=2, samples=samples)
+
+
+def test_without_samples_each_matrix_is_scored_by_its_own_error():
+    mats, _ = measured(Lambert(0.4))
+    c = choose_representation(mats, terms=1)
+    assert c.chosen.relative_error < 1e-9  # a Lambertian is rank one in either parametrization
+    assert np.isnan(c.chosen.sample_error)
+
+
+def test_a_candidate_that_cannot_run_is_reported_not_fatal():
+    mats, samples = measured(DEMO, n=300, R=8)  # too few samples for some of them
+    c = choose_representation(mats, terms=4, samples=samples)
+    failed = [x for x in c.candidates if not x.ok]
+    assert all(x.note for x in failed)
+    assert c.chosen.ok
+
+
+def test_bad_requests_are_one_line_errors():
+    mats, _ = measured(Lambert(0.4), n=2000)
+    with pytest.raises(ValueError, match="give terms, target_error"):
+        choose_representation(mats)
+    with pytest.raises(ValueError, match="domain must be one of"):
+        choose_representation(mats, terms=1, domains=["cubic"])
