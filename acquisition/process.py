@@ -70,6 +70,9 @@ class ProcessSettings:
     parametrization: str | None = None
     #: The factorization's domain ("linear", "log"); None: choose.
     domain: str | None = None
+    #: Also write products/brdf.binary (MERL) from the samples binned in an isotropic
+    #: (θh, θd, φd) table of this shape; None: not written.
+    merl_shape: tuple[int, int, int] | None = None
 
     def __post_init__(self):
         if self.stride < 1:
@@ -256,6 +259,11 @@ def process_folder(folder: str | Path, settings: ProcessSettings = ProcessSettin
     except ImportError:
         log.warning("OpenEXR is not installed (pip install 'gonio[exr]'): textures not written")
 
+    merl = None
+    if settings.merl_shape is not None:
+        merl = _write_merl(products / "brdf.binary", s, ok, settings.merl_shape, max_zenith, folder)
+        files.append("brdf.binary")
+
     fits = _fits(s, weighting="solid-angle" if settings.pixels else "grid")
     write_file_atomically(products / "fits.json", json.dumps(fits, indent=1).encode())
     files.append("fits.json")
@@ -278,9 +286,30 @@ def process_folder(folder: str | Path, settings: ProcessSettings = ProcessSettin
         "fits": fits,
         "seconds": time.perf_counter() - t0,
     }
+    if merl is not None:
+        summary["merl"] = merl
     files += _report(folder, summary)
     write_file_atomically(manifest_path, json.dumps({"key": key, "files": files, "summary": summary}, indent=1).encode())
     return summary
+
+
+def _write_merl(path: Path, s: CampaignSamples, ok, shape, max_zenith: float, folder: Path) -> dict:
+    """The samples binned in an isotropic (θh, θd, φd) table (processing.isotropic) and
+    resampled to a MERL file; bins without data are MERL's no-measurement marker."""
+    from processing.isotropic import IsotropicTable
+    from processing.matrix import CellState as State
+    from processing.merl import write_merl
+
+    if not s.isotropic:
+        raise ValueError(f"{folder}: --merl: a MERL table is isotropic, and the campaign does not declare "
+                         "[symmetry] isotropic = true")
+    table = IsotropicTable.from_samples(s.phi_i[ok], s.theta_i[ok], s.phi_o[ok], s.theta_o[ok], s.brdf.f_r[ok],
+                                        shape=shape, reciprocal=s.reciprocal, max_zenith_deg=max_zenith)
+    write_merl(path, table, overwrite=True)
+    filled = {st.name.lower(): float(table.fraction(st)) for st in State if table.fraction(st)}
+    log.info("MERL table %s from a %s isotropic table (%s)", path, "x".join(map(str, shape)),
+             ", ".join(f"{k} {v:.1%}" for k, v in filled.items()))
+    return {"file": path.name, "shape": list(shape), "bins": filled}
 
 
 def _calibrations(settings: ProcessSettings) -> dict:
@@ -436,6 +465,10 @@ def add_parsers(sub) -> None:
                         "the fewest terms, or has the lowest error at --terms")
     p.add_argument("--domain", default="auto", choices=("auto", "linear", "log"),
                    help="factorize f_r or log(f_r + ε); auto (default) chooses as --parametrization does")
+    p.add_argument("--merl", nargs="?", const="auto", default=None, metavar="NH,ND,NP",
+                   help="also write products/brdf.binary (MERL) from the measurements of an isotropic campaign, "
+                        "binned in NH x ND x NP (θh, θd, φd) bins (default R,R,R) and resampled to MERL's; bins "
+                        "without data are MERL's -1")
     p.add_argument("--resolution", type=int, default=None, metavar="R", help="matrix grid (default: the campaign's)")
     p.add_argument("--pixels", action="store_true",
                    help="camera campaigns: every super-pixel is a BRDF sample with its own directions (default: the central ROI)")
@@ -457,13 +490,36 @@ def add_parsers(sub) -> None:
     p.set_defaults(func=cmd_process)
 
 
+def _merl_shape(text: str | None, folder: Path, resolution: int | None):
+    if text is None:
+        return None
+    if text == "auto":
+        if resolution is None:
+            import tomllib
+
+            with Journal.open(folder) as j:
+                meta = j.meta()
+            resolution = tomllib.loads(meta.get("campaign_text", "")).get("grid", {}).get("resolution")
+        if resolution is None:
+            raise ValueError("--merl: the campaign lists explicit angles; give the table's shape, e.g. --merl 16,16,16")
+        return (int(resolution),) * 3
+    try:
+        shape = tuple(int(v) for v in text.split(","))
+    except ValueError:
+        shape = ()
+    if len(shape) != 3 or min(shape) < 1:
+        raise ValueError(f"--merl {text!r}: expected three bin counts NH,ND,NP (>= 1), e.g. 16,16,16")
+    return shape
+
+
 def cmd_process(args) -> int:
     terms = args.terms if args.terms is not None or args.target_error is not None else 4
     settings = ProcessSettings(terms, args.target_error, args.method, args.resolution, args.pixels, args.stride,
                                str(args.camera) if args.camera else None, args.pose, args.white, args.drift, args.dark,
                                args.linearity, run_calibrations=args.run_calibrations,
                                parametrization=None if args.parametrization == "auto" else args.parametrization,
-                               domain=None if args.domain == "auto" else args.domain)
+                               domain=None if args.domain == "auto" else args.domain,
+                               merl_shape=_merl_shape(args.merl, args.folder, args.resolution))
     summary = process_folder(args.folder, settings, scheduler=args.scheduler)
     f = summary["factorization"]
     print(f"{summary['samples']} samples -> {args.folder / 'products'}: matrix R = {summary['resolution']}, "

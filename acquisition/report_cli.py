@@ -81,7 +81,7 @@ def method_sweep(values, mask=None, terms: Sequence[int] = SWEEP_TERMS, *, metho
     """
     from processing.factorize import METHODS, factorize
     from processing.report import Run
-    from processing.representation import COMPLETION_TOL
+    from processing.representation import COMPLETION_MAX_ITER, COMPLETION_TOL
 
     methods = METHODS if methods is None else tuple(methods)
     v = np.asarray(values, dtype=np.float64)
@@ -132,7 +132,8 @@ def method_sweep(values, mask=None, terms: Sequence[int] = SWEEP_TERMS, *, metho
         for j in feasible:
             try:
                 fac = factorize(mz, j, method="svd", mask=mk | em, empty=em if em.any() else None, empty_as="unknown",
-                                seed=seed, log_domain=log_domain, tol=COMPLETION_TOL)
+                                seed=seed, log_domain=log_domain, tol=COMPLETION_TOL,
+                                max_iter=COMPLETION_MAX_ITER)
             except (ValueError, RuntimeError, np.linalg.LinAlgError) as exc:
                 failed(COMPLETION + suffix, j, exc)
                 continue
@@ -252,6 +253,32 @@ def _at_cells_of(fac, parametrization: str, target: BRDFMatrix) -> np.ndarray:
     return np.nan_to_num(TextureBRDF(ts, "nearest").eval(wi, wo), nan=0.0)
 
 
+#: Gauss–Newton steps of the homomorphic factorization's refinement in the report (its log
+#: fit weighs the diffuse floor like the peak; a few linear-domain steps fix that).
+HOMOMORPHIC_REFINE = 10
+
+
+def _homomorphic_runs(m: BRDFMatrix):
+    """The homomorphic factorization p(ωi)·q(ωh)·p(ωo) of the standard matrix, as McCool et
+    al. fit it (log domain) and refined in the linear domain: one "term" each, for the
+    comparison (runs in the standard panel, notes)."""
+    import time
+
+    from processing.homomorphic import homomorphic_factorize
+    from processing.report import Run
+
+    runs, notes = [], []
+    for label, refine in (("homomorphic p·q·p", 0), ("homomorphic p·q·p refined", HOMOMORPHIC_REFINE)):
+        t0 = time.perf_counter()
+        try:
+            h = homomorphic_factorize(m, refine=refine)
+        except (ValueError, RuntimeError, np.linalg.LinAlgError) as exc:
+            notes.append(f"{label}: {exc}")
+            continue
+        runs.append(Run(label, 1, float(h.relative_error), time.perf_counter() - t0, "", "standard"))
+    return runs, notes
+
+
 #: The texture images' axes per parametrization: (title, θ label, θ extent [deg] or None for
 #: the grid's zenith limit) of the row (g) and column (h) textures.
 _TEXTURE_AXES = {"half-diff": {"g": ("half vector ωh", "√θh cells (θh = 90°·(x/90)²)", 90.0),
@@ -285,7 +312,7 @@ def folder_report(folder: str | Path, summary: Mapping | None = None) -> list[st
     """
     from processing.factorize import METHODS, factorize
     from processing.report import fmt, write_processing_report
-    from processing.representation import COMPLETION_TOL, DOMAINS
+    from processing.representation import COMPLETION_MAX_ITER, COMPLETION_TOL, DOMAINS
 
     folder = Path(folder)
     if not folder.is_dir():
@@ -305,7 +332,8 @@ def folder_report(folder: str | Path, summary: Mapping | None = None) -> list[st
     domain, fit = f.get("domain", "linear"), f.get("fit", "direct")
     chosen = matrices[p]
     fac = factorize(chosen, min(terms, chosen.values.shape[0]), method=method, log_domain=domain == "log",
-                    empty_as="unknown" if fit == "completion" else "zeros", tol=COMPLETION_TOL)
+                    empty_as="unknown" if fit == "completion" else "zeros", tol=COMPLETION_TOL,
+                    max_iter=COMPLETION_MAX_ITER)
     complete = bool(chosen.mask.all())
     mz = np.where(chosen.mask, chosen.values, 0.0)
     spectrum = np.linalg.svd(mz, compute_uv=False)
@@ -316,6 +344,8 @@ def folder_report(folder: str | Path, summary: Mapping | None = None) -> list[st
                                 group=name)
             runs += r
             sweep_notes += n
+    homomorphic, homo_notes = _homomorphic_runs(m)
+    runs += homomorphic
     models, fit_notes = fitted_models(summary.get("fits", {}))
     slices = plane_slices(m, _at_cells_of(fac, p, m), models)
     states = ", ".join(f"{st.name.lower()} {m.fraction(st):.1%}" for st in CellState if m.fraction(st))
@@ -332,6 +362,9 @@ def folder_report(folder: str | Path, summary: Mapping | None = None) -> list[st
         facts.append("candidates (J, relative error): " + "; ".join(
             f"{c['parametrization']} · {c['domain']} · {c['method']} J = {c['terms']} {fmt(c['relative_error'], '.3%')}"
             for c in sorted(cands, key=lambda c: c["relative_error"])))
+    for r in homomorphic:
+        facts.append(f"{r.method} (McCool et al. 2001; positive factors a renderer can store in 8 bits): relative error "
+                     f"{fmt(r.relative_error, '.3%')} on the standard cells ({fmt(r.seconds, '.3g')} s)")
     facts.append("singular values [1/sr]: " + ", ".join(fmt(v, ".4g") for v in np.ravel(fac.singular_values)))
     title = f"{summary.get('campaign') or folder.name}: processing report"
     return write_processing_report(
@@ -342,7 +375,7 @@ def folder_report(folder: str | Path, summary: Mapping | None = None) -> list[st
                   "label": f"The J = {fac.terms} texture pairs of the factorization in use ({label})."},
         fits=summary.get("fits", {}), chosen_terms=fac.terms,
         spectrum_label=(f"{p}, " if p != "standard" else "") + ("" if complete else "missing cells as 0"),
-        reconstructed_label=f"reconstructed, J = {fac.terms} ({label})", extra_notes=notes + sweep_notes + fit_notes)
+        reconstructed_label=f"reconstructed, J = {fac.terms} ({label})", extra_notes=notes + sweep_notes + homo_notes + fit_notes)
 
 
 # ----------------------------------------------------------------------------- command line

@@ -16,5 +16,8 @@ export_lazily(__name__, {
     ".fit": "FitResult fit_cook_torrance fit_modified_phong",
     ".merl": "MERLBRDF MERLFormatError read_merl write_merl",
     ".isotropic": "IsotropicTable",
+    ".homomorphic": "HomomorphicFactorization homomorphic_factorize",
+    ".parametrization": "PARAMETRIZATIONS Parametrization get_parametrization",
+    ".representation": "choose_representation",
     ".raw": "RawFormatError RawImage read_raw roi_mean",
 }, submodules=("geometry", "models"))

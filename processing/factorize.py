@@ -438,7 +438,8 @@ class _Context:
         fn = als if solver == "als" else hals
         g, h, s, its, ok = fn(self.x, obs, u, s, vt, lam, self.tol, self.max_iter, self.seed)
         if not ok:
-            log.warning("factorize: %s did not reach tol=%g in %d sweeps (J=%d)", solver, self.tol, its, j)
+            log.warning("factorize: %s did not reach tol=%g in %d sweeps (J=%d; relative error %.3g when it stopped)",
+                        solver, self.tol, its, j, self.error(g, h))
         return _Result(g, h, s, self.error(g, h), its, ok)
 
     def search(self, solver, j_max, target) -> _Result:

@@ -172,9 +172,10 @@ def choose_representation(matrices: Mapping[str, BRDFMatrix], *, terms: int | No
     return Choice(matrices[chosen.parametrization], fac, chosen, candidates, why)
 
 
-#: The completion's stopping tolerance here: it creeps below 1e-6 (a relative objective
-#: drop per sweep) for hundreds of sweeps while the error moves by ~1e-4 of itself.
-COMPLETION_TOL = 1e-6
+#: The completion's stopping rule here: a relative objective drop below 1e-5 per sweep, or
+#: 3000 sweeps. Below that it creeps for hundreds of sweeps while the error moves by ~1e-4
+#: of itself (measured on the demo's half-diff matrices), which no choice turns on.
+COMPLETION_TOL, COMPLETION_MAX_ITER = 1e-5, 3000
 
 
 def sample_error(fac: Factorization, m: BRDFMatrix, samples) -> float:
@@ -195,7 +196,8 @@ def sample_error(fac: Factorization, m: BRDFMatrix, samples) -> float:
 
 def _factorize(m, j, domain, fit, method, seed, target_error=None):
     return factorize(m, j, method=method, target_error=target_error, log_domain=domain == "log",
-                     empty_as="zeros" if fit == "direct" else "unknown", seed=seed, tol=COMPLETION_TOL)
+                     empty_as="zeros" if fit == "direct" else "unknown", seed=seed, tol=COMPLETION_TOL,
+                     max_iter=COMPLETION_MAX_ITER)
 
 
 def _candidate(name: str, m: BRDFMatrix, domain: str, fit: str, terms, target_error, method, seed, samples):
