@@ -36,7 +36,7 @@ Bin states (:class:`processing.matrix.CellState`, the conventions of
 :meth:`processing.matrix.BRDFMatrix.from_samples`): MEASURED — the mean of the samples in the
 bin; SYMMETRY — copied from its mirror bin (``mirror=True``); MISSING — no data (NaN);
 EMPTY — structurally empty: the bin centre's ωi or ωo is at or below the horizon or beyond
-the table's ``max_zenith_deg`` (value 0; no measurement can fill it: ωi·n and ωo·n are
+the table's ``max_zenith_deg``, and no sample fell into it (value 0; ωi·n and ωo·n are
 cos θh cos θd ∓ sin θh sin θd cos φd, so at φd = 0 the bins with θh + θd > 90° are empty).
 
 Evaluation (:meth:`IsotropicTable.eval`, the :class:`processing.models.BRDF` contract):
@@ -124,9 +124,8 @@ class IsotropicTable(BRDF):
         The zenith limit on ωi and ωo [deg].
     interpolation : {"linear", "nearest"}
         How :meth:`eval` reads between bins (:meth:`with_interpolation` for the other one).
-    n_samples, n_left_out : int
-        Samples binned, and samples left out because they fell into an EMPTY bin (beside
-        the domain's edge).
+    n_samples : int
+        Samples binned.
     """
 
     albedo_space = "half"
@@ -135,7 +134,7 @@ class IsotropicTable(BRDF):
 
     def __init__(self, values, count, variance, state, *, reciprocal: bool = True, mirror: bool = False,
                  max_zenith_deg: float = 90.0, interpolation: str = "linear", n_samples: int = 0,
-                 n_left_out: int = 0, name: str = ""):
+                 name: str = ""):
         state = np.array(state, dtype=np.uint8)  # copies: frozen below
         shape = _check_shape(state.shape)
         values = np.array(values, dtype=np.float64)
@@ -156,7 +155,7 @@ class IsotropicTable(BRDF):
         self.mirror = bool(mirror)
         self.max_zenith_deg = _check_zenith(max_zenith_deg)
         self.interpolation = interpolation
-        self.n_samples, self.n_left_out = int(n_samples), int(n_left_out)
+        self.n_samples = int(n_samples)
         self.name = name
         self.channels = None if values.ndim == 3 else values.shape[3]
         self._params = {}
@@ -239,10 +238,10 @@ class IsotropicTable(BRDF):
         Returns
         -------
         IsotropicTable
-            Bins with samples MEASURED; MISSING bins whose mirror bin is measured SYMMETRY
-            (with ``mirror``); EMPTY bins 0 (a sample that falls into one, beside the
-            domain's edge, is left out and counted in ``n_left_out`` and the log); the rest
-            MISSING (NaN).
+            Bins with samples MEASURED (a bin beside the domain's edge whose centre lies
+            outside it included, as in BRDFMatrix.from_samples); MISSING bins whose mirror
+            bin is measured SYMMETRY (with ``mirror``); EMPTY bins — centre outside the
+            domain, no sample — 0; the rest MISSING (NaN).
 
         Raises
         ------
@@ -301,16 +300,10 @@ class IsotropicTable(BRDF):
         ih, idd, ip = _bins(shape, *_coords(shape, period, wi, wo))
         cell = (ih * n_d + idd) * n_p + ip
         _, _, valid = cls.centres(shape, reciprocal, zmax)
-        valid = valid.reshape(-1)
-        keep = valid[cell]
         x2 = x.reshape(x.shape[0], 1 if x.ndim == 1 else x.shape[1])  # (S, C')
         v2 = arrays["variances"].reshape(x2.shape) if variances is not None else None
-        if not keep.all():
-            log.info("%s: %d of %d samples fall into structurally empty bins (beside the domain's edge) and are "
-                     "left out", _NAME, int((~keep).sum()), keep.size)
-            cell, x2 = cell[keep], x2[keep]
-            v2 = v2[keep] if v2 is not None else None
         cnt = np.bincount(cell, minlength=n_bins)
+        valid = valid.reshape(-1) | (cnt > 0)  # a bin beside the domain's edge whose centre lies outside, with data
         measured = cnt > 0
         mean, m2 = _mean_and_m2(cell, x2, cnt, measured)
         var = _variance_of_mean(cnt, m2, None if v2 is None else _sums(cell, v2, n_bins))
@@ -328,7 +321,7 @@ class IsotropicTable(BRDF):
         vshape = shape if x.ndim == 1 else shape + (x.shape[1],)
         table = cls(mean.reshape(vshape), count.reshape(shape), var.reshape(vshape), state.reshape(shape),
                     reciprocal=reciprocal, mirror=mirror, max_zenith_deg=zmax, interpolation=interpolation,
-                    n_samples=int(cell.size), n_left_out=int(keep.size - cell.size))
+                    n_samples=int(cell.size))
         log.info("%s: %d samples into %s bins: %.1f%% measured, %.1f%% symmetry, %.1f%% missing, %.1f%% "
                  "structurally empty", _NAME, cell.size, "×".join(map(str, shape)),
                  100 * table.fraction(CellState.MEASURED), 100 * table.fraction(CellState.SYMMETRY),
@@ -381,7 +374,7 @@ class IsotropicTable(BRDF):
         """The same table evaluated in another mode ("linear" or "nearest")."""
         return type(self)(self.values, self.count, self.variance, self.state, reciprocal=self.reciprocal,
                           mirror=self.mirror, max_zenith_deg=self.max_zenith_deg, interpolation=interpolation,
-                          n_samples=self.n_samples, n_left_out=self.n_left_out, name=self.name)
+                          n_samples=self.n_samples, name=self.name)
 
     def __repr__(self) -> str:
         label = f"name={self.name!r}, " if self.name else ""

@@ -49,7 +49,7 @@ def dense():
 
 def test_bin_means_approach_the_model_within_the_bins_own_spread(dense):
     table, model, n_total = dense
-    ok = table.count >= 20
+    ok = (table.count >= 20) & (model.state != CellState.EMPTY)  # the model has no value at an edge bin's centre
     assert ok.sum() > 1000
     s = np.sqrt(table.variance[ok] * table.count[ok])  # the samples' standard deviation in the bin
     diff = np.abs(table.values[ok] - model.values[ok])
@@ -77,16 +77,16 @@ def test_bin_means_converge_within_their_standard_errors(dense):
 
 def test_counts_sum_to_the_samples_kept(dense):
     table, _, n_total = dense
-    assert table.count.sum() == table.n_samples == n_total - table.n_left_out
-    assert table.n_left_out > 0  # a few grazing pairs fall into bins whose centre is below the horizon
+    assert table.count.sum() == table.n_samples == n_total  # every sample binned
     measured = table.state == CellState.MEASURED
     assert np.all(table.count[measured] > 0) and np.all(table.count[~measured] == 0)
-    # every sample left out is in an EMPTY bin, every kept one in a MEASURED bin
+    # every sample is in a MEASURED bin — a few grazing pairs in bins whose centre is below
+    # the horizon, which their data make measured rather than structurally empty
     pi, ti, po, to = uniform_samples(300_000, seed=1)
     ih, idd, ip = table.bin_index(*directions(pi, ti, po, to))
-    state = table.state[ih, idd, ip]
-    assert np.count_nonzero(state == CellState.EMPTY) == table.n_left_out
-    assert np.all((state == CellState.EMPTY) | (state == CellState.MEASURED))
+    assert np.all(table.state[ih, idd, ip] == CellState.MEASURED)
+    _, _, centre_valid = IsotropicTable.centres(table.shape, table.reciprocal, table.max_zenith_deg)
+    assert np.any(measured & ~centre_valid)
 
 
 def test_variance_of_a_constant_bin_is_exactly_zero():
@@ -191,15 +191,16 @@ def test_structurally_empty_bins_are_empty_not_missing(max_zenith_deg):
     ci, co = centre_cosines(SHAPE)
     limit = np.cos(np.radians(max_zenith_deg))
     inside = (ci > max(limit, 0.0)) & (co > max(limit, 0.0)) if max_zenith_deg < 90 else (ci > 0) & (co > 0)
-    np.testing.assert_array_equal(t.state == CellState.EMPTY, ~inside)
+    np.testing.assert_array_equal(t.state == CellState.EMPTY, ~inside & (t.count == 0))  # data make a bin measured
     if max_zenith_deg == 90:
         # θh = 46.5°, θd = 53.4° (bins 11, 9): θh + θd > 90°, so empty at φd ≈ 0 (bin 0, 5.6°)
         # and valid at φd ≈ 90° (bin 8, 95.6°: tan θh tan θd |cos φd| = 0.14 < 1)
         assert t.state[11, 9, 0] == CellState.EMPTY and t.state[11, 9, 8] != CellState.EMPTY
     missing = t.state == CellState.MISSING
     np.testing.assert_array_equal(missing, inside & (t.count == 0))
-    assert np.all(t.values[~inside] == 0) and np.all(np.isnan(t.values[missing]))
-    assert np.all(np.isnan(t.variance[~inside]))
+    empty = t.state == CellState.EMPTY
+    assert np.all(t.values[empty] == 0) and np.all(np.isnan(t.values[missing]))
+    assert np.all(np.isnan(t.variance[empty]))
 
 
 def test_a_table_with_most_bins_missing_gives_nan_only_where_no_corner_has_data():
