@@ -15,9 +15,9 @@ here are shared and noisy, the ratios are the result.
 from __future__ import annotations
 
 import argparse
-import time
 
 import numpy as np
+from timing import best_of
 
 from processing.models import CookTorrance, Lambert, ModifiedPhong
 from simulator.camera import Sensor, SimulatedCamera, digitize, electron_rate, noise_rng
@@ -38,12 +38,7 @@ def hemisphere(rng, n):
 
 
 def best(fn, repeats):
-    t = np.inf
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        t = min(t, time.perf_counter() - t0)
-    return t
+    return best_of(fn, repeats)[0]
 
 
 def main() -> None:

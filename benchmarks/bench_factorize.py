@@ -35,6 +35,7 @@ import sys
 import time
 
 import numpy as np
+from timing import best_of
 
 from processing.factorize import factorize
 from processing.matrix import brdf_matrix
@@ -77,15 +78,6 @@ for name in steps:
     del result
 print(json.dumps(out))
 """
-
-
-def best_of(fn, repeats):
-    best, out = np.inf, None
-    for _ in range(repeats):
-        t = time.perf_counter()
-        out = fn()
-        best = min(best, time.perf_counter() - t)
-    return best, out
 
 
 def speed(R: int, J: int) -> None:

@@ -10,9 +10,9 @@ K repeats.
 from __future__ import annotations
 
 import argparse
-import time
 
 import numpy as np
+from timing import interleaved
 
 from processing.models import CookTorrance, Lambert, ModifiedPhong, Phong
 
@@ -42,12 +42,7 @@ def main() -> None:
     args = ap.parse_args()
     rng = np.random.default_rng(0)
     wi, wo = hemisphere(rng, args.pairs), hemisphere(rng, args.pairs)
-    best = {name: np.inf for name in MODELS}
-    for _ in range(args.repeats):  # interleaved, so drifting machine load hits every model alike
-        for name, model in MODELS.items():
-            t0 = time.perf_counter()
-            model.eval(wi, wo)
-            best[name] = min(best[name], time.perf_counter() - t0)
+    best = interleaved({name: (lambda m=model: m.eval(wi, wo)) for name, model in MODELS.items()}, args.repeats)
     base = best["Lambert"]
     print(f"{args.pairs:,} random direction pairs, best of {args.repeats}")
     print(f"{'model':<40}{'evals/s':>14}{'rate / Lambert':>16}")

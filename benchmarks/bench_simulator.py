@@ -12,22 +12,13 @@ per-pixel directions. Ratios are the result; absolute rates drift on shared mach
 from __future__ import annotations
 
 import argparse
-import time
 
 import numpy as np
+from timing import best_of
 
 from drivers.kinematics import Geometry, directions
 from processing.models import CookTorrance
 from simulator.photocell import PhotocellModel, noisy_reading_a, photocurrent_a
-
-
-def best_of(k, fn):
-    best = np.inf
-    for _ in range(k):
-        t0 = time.perf_counter()
-        fn()
-        best = min(best, time.perf_counter() - t0)
-    return best
 
 
 def bench_photocell(n: int, repeats: int) -> None:
@@ -45,9 +36,9 @@ def bench_photocell(n: int, repeats: int) -> None:
         mean = photocurrent_a(model, geo, cell, phi_i, theta_i, phi_o, theta_o, 4.0)
         noisy_reading_a(mean, cell, 1, phi_i, theta_i, phi_o, theta_o)
 
-    t_read = best_of(repeats, readings)
-    t_eval = best_of(repeats, lambda: model.eval(wi, wo))
-    t_nodes = best_of(max(1, repeats // 2), lambda: model.eval(wi_nodes, wo_nodes))
+    t_read = best_of(readings, repeats)[0]
+    t_eval = best_of(lambda: model.eval(wi, wo), repeats)[0]
+    t_nodes = best_of(lambda: model.eval(wi_nodes, wo_nodes), max(1, repeats // 2))[0]
     print(f"photocell, {n:,} configurations, {nodes} aperture nodes each, best of {repeats}")
     print(f"  readings/s                                  {n / t_read:>14,.0f}")
     print(f"  time vs one bare model.eval per config      {t_read / t_eval:>14.1f}x")

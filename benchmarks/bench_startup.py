@@ -18,7 +18,6 @@ the ratio of medians to the baseline measured in the same run. The bar: both ≤
 from __future__ import annotations
 
 import argparse
-import statistics
 import subprocess
 import sys
 import tempfile
@@ -26,6 +25,7 @@ import time
 from pathlib import Path
 
 from drivers.rig import dump_rig, load_rig
+from timing import interleaved, median
 from simulator.emulators.bench import EmulatedBench
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -53,11 +53,8 @@ def main() -> None:
         }
         for cmd in commands.values():  # warm the file cache and the bytecode
             wall_s(cmd)
-        times: dict[str, list[float]] = {name: [] for name in commands}
-        for _ in range(args.runs):  # interleaved, so drifting machine load hits every command alike
-            for name, cmd in commands.items():
-                times[name].append(wall_s(cmd))
-    medians = {name: statistics.median(t) for name, t in times.items()}
+        run = {name: (lambda c=cmd: subprocess.run(c, check=True, stdout=subprocess.DEVNULL)) for name, cmd in commands.items()}
+        medians = interleaved(run, args.runs, reduce=median)  # a fresh process's best is an outlier
     base = medians['python -c "import numpy"']
     print(f"median of {args.runs} fresh processes each, interleaved")
     print(f"{'command':<40}{'median s':>10}{'ratio':>8}")
