@@ -146,7 +146,8 @@ def memory(J: int) -> None:
               f"largest R ≈ {r_max} (N = {r_max ** 2}, M = {8 * r_max ** 4 / 1e9:.1f} GB)")
 
 
-#: ROI reduction rate / bare decode rate the camera pipeline must reach (issue 11).
+#: ROI reduction rate / bare decode rate the camera pipeline must reach: it keeps up with the
+#: camera when the ROI costs little beyond the decode.
 RAW_RATE_TARGET = 0.7
 
 
