@@ -3,14 +3,18 @@
 ``open_bench(rig)`` returns a :class:`Bench`: ``axes`` (one :class:`~drivers.roles.AxisGroup`
 over all buses), ``detector``, ``light`` and, when anything is simulated, the shared
 ``world``. Closing the bench makes it safe whatever happened: arms stopped, light off,
-then each device closed (servos torque off or parked, as configured).
+then each device closed (servos torque off or parked, as configured). The bench also does
+what measurements share: the light off for a dark (:meth:`Bench.light_off`), the white
+reference on a simulated sample holder (:meth:`Bench.white_in_place`), a simulated camera's
+scratch files removed (:meth:`Bench.discard_scratch`).
 """
 
 from __future__ import annotations
 
 import logging
 from concurrent.futures import ThreadPoolExecutor
-from contextlib import ExitStack
+from contextlib import ExitStack, contextmanager
+from pathlib import Path
 from typing import Mapping
 
 from drivers.clock import SYSTEM_CLOCK, Clock
@@ -76,6 +80,40 @@ class Bench:
         self.rig, self.axes, self.detector, self.light, self.world = rig, axes, detector, light, world
         self.clock = clock
         self._stack = stack
+
+    @contextmanager
+    def light_off(self, timeout_s: float = 10.0):
+        """The light off for the ``with`` block, and back on after it if it was on. An
+        always-on lamp raises :class:`~drivers.errors.DeviceError` on entering."""
+        was_on = self.light.is_on()
+        self.light.off()
+        try:
+            yield
+        finally:
+            if was_on:
+                self.light.on(timeout_s)
+
+    @contextmanager
+    def white_in_place(self, reflectance: float, ordinal: int = 0):
+        """On a simulated bench, a white Lambertian of ``reflectance`` on the sample holder for
+        the ``with`` block (each ``ordinal`` its own noise); a real bench is left alone."""
+        if self.world is None:
+            yield
+            return
+        with self.world.reference_in_place(reflectance, ordinal):
+            yield
+
+    def discard_scratch(self, *paths) -> None:
+        """Remove the files among ``paths`` that a simulated camera wrote into its temporary
+        folder: scratch, once copied or decoded. Other files are kept."""
+        if self.world is None:
+            return
+        from simulator.bench import SCRATCH_PREFIX
+
+        for path in paths:
+            path = Path(path)
+            if path.parent.name.startswith(SCRATCH_PREFIX):
+                path.unlink(missing_ok=True)
 
     def safe_stop(self) -> None:
         """Stop the arms and switch the light off; log (never raise) what fails, so that

@@ -22,6 +22,7 @@ from __future__ import annotations
 import argparse
 import csv
 import logging
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
@@ -156,9 +157,11 @@ def capture_dark(bench, exposures_s, frames: int) -> list:
 def read_dark(bench, readings: int, integration_s=None, timeout_s: float = 30.0) -> dict:
     """Light off, ``readings`` meter readings at each integration time, light back on.
     Returns arrays ``readings``, ``integration_s``, ``t_s`` and the ``unit``."""
+    from drivers.roles import Integrating
+
     det = bench.detector
     settings = list(integration_s) if integration_s else [None]
-    if settings != [None] and not hasattr(det, "set_integration_s"):
+    if settings != [None] and not isinstance(det, Integrating):
         raise ValueError(f"detector {det.name}: integration times cannot be set on it; leave out --integration")
     values, its, times, unit = [], [], [], "A"
     with _light_off(bench):
@@ -179,49 +182,41 @@ def capture_lit(bench, exposures_s, frames: int) -> list:
     simulated bench gets its white reference on the sample holder)."""
     from calibration.radiometric import capture_frames
 
-    world = bench.world
-    saved = None
-    if world is not None:
-        saved, world.sample = world.sample, world.reference_sample(SIMULATED_WHITE)
+    if bench.world is not None:
         log.info("simulated bench: the white reference (%.2f) on the sample holder", SIMULATED_WHITE)
-    try:
+    with bench.white_in_place(SIMULATED_WHITE):
         bench.light.on()
         return _drop_scratch(bench, capture_frames(bench.detector, exposures_s, frames))
-    finally:
-        if saved is not None:
-            world.sample = saved
 
 
 def _drop_scratch(bench, planes: list) -> list:
     """A simulated camera's raw files are scratch (a temporary folder): gone once decoded."""
-    if bench.world is not None:
-        for p in planes:
-            Path(p.name).unlink(missing_ok=True)
+    bench.discard_scratch(*(p.name for p in planes))
     return planes
 
 
-class _light_off:
-    def __init__(self, bench):
-        self.bench = bench
+@contextmanager
+def _light_off(bench):
+    """:meth:`Bench.light_off`; a lamp that cannot be switched off is a CalibrationError
+    saying what to do instead."""
+    from calibration.files import CalibrationError
+    from drivers.errors import DeviceError
 
-    def __enter__(self):
-        from calibration.files import CalibrationError
-        from drivers.errors import DeviceError
-
-        self.was_on = self.bench.light.is_on()
-        try:
-            self.bench.light.off()
-        except DeviceError as exc:
-            raise CalibrationError(f"{exc}; cap the lens (or cover the detector) and calibrate from files instead") from None
-        return self
-
-    def __exit__(self, *exc):
-        if self.was_on:
-            self.bench.light.on()
+    entered = False
+    try:
+        with bench.light_off():
+            entered = True
+            yield
+    except DeviceError as exc:
+        if entered:  # the measurement failed, not the switch
+            raise
+        raise CalibrationError(f"{exc}; cap the lens (or cover the detector) and calibrate from files instead") from None
 
 
 def _is_camera(bench) -> bool:
-    return hasattr(bench.detector, "capture")
+    from drivers.roles import Camera
+
+    return isinstance(bench.detector, Camera)
 
 
 # -- offline inputs -------------------------------------------------------------------------------

@@ -28,7 +28,7 @@ from typing import Callable
 import numpy as np
 
 from drivers.errors import DeviceError, LimitError
-from drivers.roles import Frame, RawCapture
+from drivers.roles import Camera, Detector, Frame, Integrating, RawCapture
 
 from .journal import Journal, Row, utc_now, write_file_atomically
 from .planner import Plan
@@ -51,7 +51,7 @@ def set_integration(detector, campaign) -> float | None:
     """A meter's integration time set from the campaign's exposure (drivers.roles.Integrating),
     before anything moves; returns the time the meter took (None: not a meter that integrates).
     An exposure the meter cannot take is a ValueError naming the campaign key."""
-    if detector is None or not hasattr(detector, "read") or not hasattr(detector, "set_integration_s"):
+    if not (isinstance(detector, Detector) and isinstance(detector, Integrating)):
         return None
     exposure = campaign.exposures_s[0]
     try:
@@ -62,15 +62,16 @@ def set_integration(detector, campaign) -> float | None:
     return float(exposure if got is None else got)
 
 
-def store_capture(shot, target: Path) -> Path:
+def store_capture(shot, target: Path, bench=None) -> Path:
     """A camera's shot written atomically as ``target`` + the raw file's suffix (or ``.npy``
-    for a frame); a simulated camera's scratch file is removed once copied."""
+    for a frame); with the ``bench`` given, a simulated camera's scratch file is removed once
+    copied (:meth:`acquisition.bench.Bench.discard_scratch`)."""
     if isinstance(shot, RawCapture):
         source = Path(shot.path)
         out = target.with_name(target.name + source.suffix.lower())
         write_file_atomically(out, source.read_bytes())
-        if source.parent.name.startswith("gonio-camera-"):  # a simulated camera's scratch file
-            source.unlink(missing_ok=True)
+        if bench is not None:
+            bench.discard_scratch(source)
         return out
     if isinstance(shot, Frame):
         buf = io.BytesIO()
@@ -159,7 +160,7 @@ class Runner:
         else:
             self.stamp_clock = EpochClock()
         self.captures = journal.folder / "captures"
-        self._camera = bench.detector is not None and not hasattr(bench.detector, "read")
+        self._camera = isinstance(bench.detector, Camera)
         from .planner import takes_darks
 
         from .white import white_strategy
@@ -181,16 +182,8 @@ class Runner:
 
     def _restore_world(self, last: Row | None) -> None:
         """A simulated bench continues exactly where the journal stops."""
-        world = self.bench.world
-        if world is None or last is None:
-            return
-        world.joints.update(last.joints)
-        if world.changer is not None:  # every committed step leaves the sample in the beam
-            world.joints[world.changer.axis] = world.changer.sample_deg
-        world.clock.advance(last.t_end_s - world.clock.now())
-        world.light_on = True
-        world.light_on_since_s = last.device_state.get("light_on_since_s", world.light_on_since_s)
-        world.moves = last.device_state.get("moves", world.moves)
+        if self.bench.world is not None and last is not None:  # every committed step leaves the sample in the beam
+            self.bench.world.resume(last.joints, last.t_end_s, last.device_state)
 
     def steps_from(self, done: int, whites: set[int], darks: set[int]):
         """The remaining steps; white cadence decided from the hardware time as it passes."""
@@ -226,7 +219,7 @@ class Runner:
     def _store(self, shot, stem: str) -> str:
         """Copy a capture into the folder atomically; returns its path relative to the folder."""
         self.captures.mkdir(exist_ok=True)
-        return str(store_capture(shot, self.captures / stem).relative_to(self.journal.folder))
+        return str(store_capture(shot, self.captures / stem, self.bench).relative_to(self.journal.folder))
 
     def _do(self, step: Step, seq: int, run_id: int) -> None:
         bench, c = self.bench, self.campaign
@@ -250,16 +243,13 @@ class Runner:
         else:
             positions = bench.axes.move(targets, MOVE_TIMEOUT_S) if targets else bench.axes.positions_deg()
             if step.kind == "dark":
-                bench.light.off()
-                try:
+                with bench.light_off():
                     readings, files = self._capture(seq)
-                finally:
-                    bench.light.on()
             else:
                 readings, files = self._capture(seq)
         state = {}
         if world is not None:
-            state = {"light_on_since_s": world.light_on_since_s, "moves": world.moves}
+            state = world.state()
         if getattr(self, "_integration_s", None) is not None:  # the meter's integration, as read back
             state["integration_s"] = self._integration_s
         temperatures = {}

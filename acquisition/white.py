@@ -148,12 +148,8 @@ class SwapWhite(NoWhite):
 
     @contextmanager
     def standard_in_beam(self, bench, ordinal: int):
-        world = bench.world
-        world.sample, saved = world.reference_sample(self.reflectance, ordinal), world.sample
-        try:
+        with bench.white_in_place(self.reflectance, ordinal):
             yield
-        finally:
-            world.sample = saved
 
 
 class CalibratedWhite(NoWhite):
@@ -245,6 +241,7 @@ def measure_white_level(bench, campaign: Campaign, white, readings: int = 10, *,
 
     from calibration.white_level import WhiteLevel, detector_identity
     from drivers.kinematics import solve_joints
+    from drivers.roles import Camera
 
     from .journal import utc_now
     from .planner import takes_darks
@@ -255,7 +252,7 @@ def measure_white_level(bench, campaign: Campaign, white, readings: int = 10, *,
         raise ValueError(f"{rig.path}: measuring the white level needs the rig's arms and its detector")
     if readings < 2:
         raise ValueError(f"--readings {readings}: at least 2 (the level's standard error comes from their spread)")
-    camera = not hasattr(det, "read")
+    camera = isinstance(det, Camera)
     integration = set_integration(det, campaign)
     exposures = campaign.exposures_s if camera else (integration or campaign.exposures_s[0],)
     joints, _ = solve_joints(rig.kinematics, *campaign.white_config_deg, rig.limits)
@@ -266,7 +263,7 @@ def measure_white_level(bench, campaign: Campaign, white, readings: int = 10, *,
             return np.array([v.value for v in values], dtype=float), values[0].unit
         from processing.captures import capture_rate
 
-        files = [str(store_capture(det.capture(e, read_timeout_s(e, True)), scratch / f"{tag}_e{k}_r{r}"))
+        files = [str(store_capture(det.capture(e, read_timeout_s(e, True)), scratch / f"{tag}_e{k}_r{r}", bench))
                  for k, e in enumerate(exposures) for r in range(readings)]
         got = capture_rate(files, exposures, readings)
         if got.problems or not np.all(np.isfinite(got.rates)):
@@ -275,25 +272,18 @@ def measure_white_level(bench, campaign: Campaign, white, readings: int = 10, *,
         return got.rates, "normalized/s"
 
     world = bench.world
-    saved = None
-    if world is not None:  # a dry run: the simulator's white standard on the holder
-        rho = float(np.asarray(white(campaign.white_config_deg[1], campaign.white_config_deg[3])))
-        saved, world.sample = world.sample, world.reference_sample(min(rho, 1.0))
+    # a dry run: the simulator's white standard on the holder
+    rho = min(float(np.asarray(white(campaign.white_config_deg[1], campaign.white_config_deg[3]))), 1.0)
     try:
-        with tempfile.TemporaryDirectory(prefix="gonio-white-") as scratch:
+        with bench.white_in_place(rho), tempfile.TemporaryDirectory(prefix="gonio-white-") as scratch:
             bench.light.on(10.0)
             bench.axes.move({k: float(v) for k, v in joints.items()}, move_timeout_s)
             lit, unit = read_all(Path(scratch), "white")
             dark = np.zeros(0)
             if takes_darks(campaign, rig):
-                bench.light.off()
-                try:
+                with bench.light_off():
                     dark, _ = read_all(Path(scratch), "dark")
-                finally:
-                    bench.light.on(10.0)
     finally:
-        if saved is not None:
-            world.sample = saved
         try:  # out of the way, for the operator to mount the sample
             bench.axes.park(move_timeout_s)
         except Exception as exc:  # an error of the measurement matters more

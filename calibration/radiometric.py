@@ -46,6 +46,7 @@ from typing import Any, Iterable, Mapping, Sequence
 import numpy as np
 
 from drivers.config import ConfigError, Table
+from drivers.roles import RawCapture
 from processing.files import write_bytes_atomically
 
 from .files import CalibrationError, CalibrationFile, make_id, read_calibration, write_calibration
@@ -134,7 +135,7 @@ def read_plane(path: str | Path, exposure_s: float | None = None, temperature_c:
 
 def plane_from_capture(capture: Any, name: str = "capture") -> Plane:
     """A camera capture (``RawCapture`` with a file, or a linear ``Frame``) as a Plane."""
-    if hasattr(capture, "path"):
+    if isinstance(capture, RawCapture):
         return read_plane(capture.path, capture.exposure_s, capture.meta.get("temperature_c"))
     meta = getattr(capture, "meta", {})
     if meta.get("linear") is False:

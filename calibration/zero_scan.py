@@ -16,6 +16,7 @@ from typing import Mapping
 import numpy as np
 
 from drivers.rig import RigConfig, dump_rig
+from drivers.roles import Detector
 
 from .files import CalibrationError, CalibrationFile, write_calibration, write_text_atomically
 from .peaks import PeakError, fit_peak
@@ -133,7 +134,7 @@ def calibrate_zero(bench, settings: ZeroSettings = ZeroSettings()) -> ZeroCalibr
     rig = bench.rig
     if bench.axes is None:
         raise CalibrationError(f"zero calibration: rig {rig.name!r}: the bench was opened without its axes")
-    if bench.detector is None or not hasattr(bench.detector, "read"):
+    if not isinstance(bench.detector, Detector):
         kind = "none" if bench.detector is None else type(bench.detector).__name__
         raise CalibrationError(f"zero calibration: rig {rig.name!r} needs a point detector with read() (a photocell or "
                                f"power meter) behind the mirror; its detector is {kind}")

@@ -4,6 +4,10 @@ Real drivers and simulated devices satisfy these protocols side by side; neither
 other. Every blocking call takes ``timeout_s``. Every device is a context manager whose
 ``close()`` leaves the hardware safe: servos stopped, then torque off or parked as
 configured; the light off.
+
+What a device is, is asked by type: ``isinstance(det, Camera)``, ``isinstance(det, Detector)``
+(a meter), ``isinstance(det, Integrating)`` (its integration time can be set) — the
+protocols are runtime-checkable — never by probing for one method or another.
 """
 
 from __future__ import annotations

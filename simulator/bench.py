@@ -13,6 +13,10 @@ from .devices import LampModel, SimulatedAxisGroup, SimulatedLight, SimulatedPho
 from .photocell import PhotocellModel
 from .sample import sample_from_table
 
+#: Name prefix of the temporary folder a simulated camera writes its raw files into: scratch,
+#: removed once copied or decoded (:meth:`acquisition.bench.Bench.discard_scratch`).
+SCRATCH_PREFIX = "gonio-camera-"
+
 
 def _options(cls, options, rename=None):
     rename = rename or {}
@@ -107,7 +111,7 @@ def simulated_devices(rig: RigConfig, clock: VirtualClock | None = None, capture
     if rig.detector is not None and rig.detector.driver in CAMERA_DRIVERS:
         import tempfile
 
-        detector = simulated_camera(world, rig, capture_folder or tempfile.mkdtemp(prefix="gonio-camera-"))
+        detector = simulated_camera(world, rig, capture_folder or tempfile.mkdtemp(prefix=SCRATCH_PREFIX))
     else:
         detector = SimulatedPhotocell(world, photocell_model(rig))
     return (world, SimulatedAxisGroup(world), detector, SimulatedLight(world, switchable=switchable))

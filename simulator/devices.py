@@ -9,6 +9,7 @@ unless the clock was given a realtime ``speed``.
 from __future__ import annotations
 
 import logging
+from contextlib import contextmanager
 from dataclasses import dataclass, replace
 from typing import Mapping
 
@@ -90,6 +91,33 @@ class World:
         from processing.models import Lambert
 
         return Sample(Lambert(reflectance), self._sample.seed + 1_000_003 * (ordinal + 1), f"white reference {reflectance:g}")
+
+    @contextmanager
+    def reference_in_place(self, reflectance: float, ordinal: int = 0):
+        """The white reference (:meth:`reference_sample`) on the sample holder for the
+        ``with`` block; the sample back afterwards, whatever happened."""
+        saved = self._sample
+        self._sample = self.reference_sample(reflectance, ordinal)
+        try:
+            yield
+        finally:
+            self._sample = saved
+
+    def state(self) -> dict[str, float]:
+        """What a journal row records of the world, for :meth:`resume`: when the lamp was
+        switched on and how many moves were made (the photocell's noise index)."""
+        return {"light_on_since_s": self.light_on_since_s, "moves": self.moves}
+
+    def resume(self, joints: Mapping[str, float], t_s: float, state: Mapping[str, float]) -> None:
+        """Continue from a recorded moment: the joints where they were (a changer's sample in
+        the beam), the clock at ``t_s``, the lamp on since when :meth:`state` said."""
+        self.joints.update(joints)
+        if self.changer is not None:
+            self.joints[self.changer.axis] = self.changer.sample_deg
+        self.clock.advance(t_s - self.clock.now())
+        self.light_on = True
+        self.light_on_since_s = state.get("light_on_since_s", self.light_on_since_s)
+        self.moves = state.get("moves", self.moves)
 
     def physical_joints_deg(self) -> dict[str, float]:
         """Where the joints physically stand [deg] (see ``true_zero_offset_deg``)."""
