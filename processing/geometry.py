@@ -259,6 +259,39 @@ class HemisphereGrid:
         phi, theta = self.angles(k)
         return spherical_to_vector(theta, phi)
 
+    def theta_coordinate(self, theta) -> np.ndarray:
+        """The grid's own continuous θ cell coordinate of ``theta`` [rad], in [0, R]: θ/θmax·R
+        ("uniform") or √(θ/θmax)·R ("sqrt"), so cell r2 spans [r2, r2 + 1) and its centre sits
+        at r2 + ½. θ outside [0, θmax] is clamped."""
+        x = np.clip(np.asarray(theta, dtype=float) / self.max_zenith, 0.0, 1.0)
+        return (x if self.spacing == "uniform" else np.sqrt(x)) * self.resolution
+
+    def lookup(self, w, interpolation: str = "bilinear") -> tuple[np.ndarray, np.ndarray]:
+        """Cells (..., K) and weights (..., K) of unit vectors w (..., 3): the containing cell
+        (``"nearest"``, K = 1), or the four cell centres around w (``"bilinear"``, K = 4) — φ
+        periodic, θ clamped to the end centres, linear in the grid's own θ coordinate (√θ on a
+        "sqrt" grid). Directions beyond the zenith limit get the last ring's cells: whether
+        that is inside is the caller's question."""
+        theta, phi = vector_to_spherical(w)
+        R = self.resolution
+        u = np.mod(phi, 2 * np.pi) / (2 * np.pi) * R  # φ cell coordinate: cell r1 spans [r1, r1 + 1)
+        v = self.theta_coordinate(theta)
+        if interpolation == "nearest":
+            i = np.floor(u).astype(np.int64) % R  # (φ → 2π by rounding wraps to cell 0)
+            j = np.clip(np.floor(v).astype(np.int64), 0, R - 1)  # θ = max lies in the last cell
+            return (R * i + j)[..., None], np.ones(i.shape + (1,))
+        if interpolation != "bilinear":
+            raise ValueError(f"hemisphere grid: interpolation must be 'nearest' or 'bilinear', got {interpolation!r}")
+        u, v = u - 0.5, np.clip(v - 0.5, 0.0, R - 1.0)  # centre coordinates; θ clamped to the end centres
+        i0, j0 = np.floor(u), np.minimum(np.floor(v), R - 2 if R > 1 else 0)
+        a, b = u - i0, v - j0
+        i0 = i0.astype(np.int64) % R
+        j0 = j0.astype(np.int64)
+        i1, j1 = (i0 + 1) % R, np.minimum(j0 + 1, R - 1)
+        cells = np.stack([R * i0 + j0, R * i0 + j1, R * i1 + j0, R * i1 + j1], axis=-1)
+        weights = np.stack([(1 - a) * (1 - b), (1 - a) * b, a * (1 - b), a * b], axis=-1)
+        return cells, weights
+
     def cell_of(self, w) -> np.ndarray:
         """Sequential index of the cell containing each direction (..., 3); −1 outside the grid."""
         theta, phi = vector_to_spherical(w)

@@ -93,23 +93,9 @@ STORAGES = ("float16", "uint8")
 
 def _grid_lookup(grid: HemisphereGrid, w: np.ndarray):
     """Cells (..., 4) and bilinear weights (..., 4) between cell centres of the directions w
-    (..., 3): φ periodic, the θ coordinate (θ or √θ, the grid's spacing) clamped to the end
-    centres. ``inside`` (...): θ within the grid's zenith limit."""
-    R = grid.resolution
-    theta, phi = vector_to_spherical(w)
-    u = theta / grid.max_zenith
-    if grid.spacing == "sqrt":
-        u = np.sqrt(np.clip(u, 0.0, None))
-    inside = theta <= grid.max_zenith * (1 + 1e-12)
-    v = np.clip(u * R - 0.5, 0.0, R - 1.0)
-    s = np.mod(phi, 2 * np.pi) / (2 * np.pi) * R - 0.5
-    i0, j0 = np.floor(s), np.minimum(np.floor(v), max(R - 2, 0))
-    a, b = s - i0, v - j0
-    i0 = i0.astype(np.int64) % R
-    j0 = j0.astype(np.int64)
-    i1, j1 = (i0 + 1) % R, np.minimum(j0 + 1, R - 1)
-    cells = np.stack([R * i0 + j0, R * i0 + j1, R * i1 + j0, R * i1 + j1], axis=-1)
-    weights = np.stack([(1 - a) * (1 - b), (1 - a) * b, a * (1 - b), a * b], axis=-1)
+    (..., 3) (:meth:`HemisphereGrid.lookup`); ``inside`` (...): θ within the grid's zenith limit."""
+    cells, weights = grid.lookup(w, "bilinear")
+    inside = vector_to_spherical(w)[0] <= grid.max_zenith * (1 + 1e-12)
     return cells, weights, inside
 
 

@@ -487,7 +487,7 @@ class TextureBRDF:
         # "standard" maps (ωi, ωo) to themselves: keep them unbroadcast (an (N, 1) × (1, N) call
         # then looks up N directions twice, not N² pairs)
         rv, cv = (wi, wo) if p.name == "standard" else p.from_pairs(wi, wo)
-        row, col = _lookup(self.row_grid, rv, self.interpolation), _lookup(self.col_grid, cv, self.interpolation)
+        row, col = self.row_grid.lookup(rv, self.interpolation), self.col_grid.lookup(cv, self.interpolation)
         pair_w = None
         if self.interpolation == "bilinear" and p.name != "standard":
             pair_w = self._domain_weights(p, row, col)
@@ -510,38 +510,5 @@ class TextureBRDF:
 
 
 def theta_coordinate(grid: HemisphereGrid, theta) -> np.ndarray:
-    """The grid's own continuous θ cell coordinate of ``theta`` [rad], in [0, R].
-
-    θ/θmax·R for "uniform" spacing, √(θ/θmax)·R for "sqrt": cell r2 spans [r2, r2 + 1) and
-    its centre (:attr:`HemisphereGrid.theta_centers`) sits at r2 + ½. θ outside [0, θmax] is
-    clamped.
-    """
-    x = np.clip(np.asarray(theta, dtype=float) / grid.max_zenith, 0.0, 1.0)
-    if grid.spacing == "uniform":
-        return x * grid.resolution
-    if grid.spacing == "sqrt":
-        return np.sqrt(x) * grid.resolution
-    raise ValueError(f"theta_coordinate: no lookup for a grid of spacing {grid.spacing!r}")
-
-
-def _lookup(grid: HemisphereGrid, w, interpolation: str):
-    """Cells (..., K) and weights (..., K) of unit vectors w (..., 3) on ``grid``: the
-    containing cell (K = 1), or the four centres around w (K = 4), φ periodic, θ clamped to
-    the end centres, linear in the grid's own θ coordinate."""
-    theta, phi = vector_to_spherical(w)
-    R = grid.resolution
-    u = np.mod(phi, 2 * np.pi) / (2 * np.pi) * R  # φ cell coordinate: cell r1 spans [r1, r1 + 1)
-    v = theta_coordinate(grid, theta)
-    if interpolation == "nearest":
-        i = np.floor(u).astype(np.int64) % R  # (φ → 2π by rounding wraps to cell 0)
-        j = np.clip(np.floor(v).astype(np.int64), 0, R - 1)  # θ = max lies in the last cell
-        return (R * i + j)[..., None], np.ones(i.shape + (1,))
-    u, v = u - 0.5, np.clip(v - 0.5, 0.0, R - 1.0)  # centre coordinates; θ clamped to the end centres
-    i0, j0 = np.floor(u), np.minimum(np.floor(v), R - 2 if R > 1 else 0)
-    a, b = u - i0, v - j0
-    i0 = i0.astype(np.int64) % R
-    j0 = j0.astype(np.int64)
-    i1, j1 = (i0 + 1) % R, np.minimum(j0 + 1, R - 1)
-    cells = np.stack([R * i0 + j0, R * i0 + j1, R * i1 + j0, R * i1 + j1], axis=-1)
-    wts = np.stack([(1 - a) * (1 - b), (1 - a) * b, a * (1 - b), a * b], axis=-1)
-    return cells, wts
+    """The grid's own continuous θ cell coordinate (:meth:`HemisphereGrid.theta_coordinate`)."""
+    return grid.theta_coordinate(theta)
