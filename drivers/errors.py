@@ -64,14 +64,20 @@ def check_timeout(device: str, timeout_s: float) -> float:
 
 
 class ClosesSafely:
-    """Context-manager behaviour for devices whose ``close()`` makes the hardware safe.
+    """How every device leaves a ``with`` block: through its own ``close()``.
 
-    Leaving the block calls ``close()``. If the block ended with an exception and closing
-    fails too, the closing error is logged and the original exception propagates — the error
-    that ended the work is the one to report. Subclasses define ``close()`` and ``device``.
+    ``close()`` is the device's own: it makes the hardware safe (zero check on, shutter
+    closed, axes stopped and parked or released) and/or releases the port or capture, and it
+    may be called more than once. Leaving the block calls it. If the block ended with an
+    exception and closing fails with a :class:`DeviceError` too, the closing error is logged
+    and the original exception propagates: the error that ended the work is the one to
+    report. Subclasses define ``close()`` and ``device`` (the label errors name).
     """
 
     device: str
+
+    def close(self) -> None:  # pragma: no cover - every device defines its own
+        raise NotImplementedError
 
     def __enter__(self):
         return self

@@ -36,7 +36,7 @@ import cv2
 import numpy as np
 
 from ..clock import SYSTEM_CLOCK, Clock
-from ..errors import DeviceError, DeviceTimeoutError, LimitError, NotConnectedError
+from ..errors import ClosesSafely, DeviceError, DeviceTimeoutError, LimitError, NotConnectedError
 from ..roles import Frame
 
 log = logging.getLogger(__name__)
@@ -109,7 +109,7 @@ def _same(a: float, b: float) -> bool:
     return math.isfinite(a) and abs(a - b) <= _READBACK_RTOL * max(1.0, abs(b))
 
 
-class OpenCVCamera:
+class OpenCVCamera(ClosesSafely):
     """A :class:`~drivers.roles.Camera` on ``cv2.VideoCapture``, delivering averaged frames.
 
     Parameters
@@ -192,7 +192,7 @@ class OpenCVCamera:
         self.close_timeout_s = close_timeout_s
         self._clock = clock
         self._source: int | str = index_or_path if isinstance(index_or_path, int) else os.fspath(index_or_path)
-        self._device = f"camera {name}"
+        self.device = f"camera {name}"
         self._lock = threading.Lock()
         self._stuck: threading.Thread | None = None  # worker still blocked after a timeout
         self._stuck_what = ""
@@ -207,7 +207,7 @@ class OpenCVCamera:
             self._cap = cv2.VideoCapture(self._source, api, params)
         except cv2.error as exc:  # e.g. a backend refusing an open parameter
             self._closed = True
-            raise NotConnectedError(self._device, f"cannot open {self._source!r} with cv2.{_BACKENDS[backend]}: "
+            raise NotConnectedError(self.device, f"cannot open {self._source!r} with cv2.{_BACKENDS[backend]}: "
                                                   f"{exc}") from None
         if not self._cap.isOpened():
             self._cap.release()
@@ -215,9 +215,9 @@ class OpenCVCamera:
             hint = ""
             if isinstance(self._source, str) and "://" not in self._source and not Path(self._source).exists():
                 hint = " (no such file)"
-            raise NotConnectedError(self._device, f"cannot open {self._source!r} with cv2.{_BACKENDS[backend]}{hint}")
+            raise NotConnectedError(self.device, f"cannot open {self._source!r} with cv2.{_BACKENDS[backend]}{hint}")
         self.backend_name = self._cap.getBackendName()
-        log.info("%s: opened %r with %s", self._device, self._source, self.backend_name)
+        log.info("%s: opened %r with %s", self.device, self._source, self.backend_name)
         try:
             checks: list[tuple[str, float]] = [("CAP_PROP_CONVERT_RGB", 1.0 if convert_rgb else 0.0)]
             if width is not None:
@@ -232,14 +232,6 @@ class OpenCVCamera:
         except BaseException:
             self._release()
             raise
-
-    # -- context manager -----------------------------------------------------------------
-
-    def __enter__(self) -> "OpenCVCamera":
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
 
     def __repr__(self) -> str:
         return f"OpenCVCamera({self._source!r}, name={self.name!r}, backend={self.backend!r})"
@@ -260,14 +252,14 @@ class OpenCVCamera:
                 stuck.join(self.close_timeout_s)
                 if stuck.is_alive():
                     log.error("%s: %s is still blocked after %g s; leaving the capture unreleased",
-                              self._device, self._stuck_what, self.close_timeout_s)
+                              self.device, self._stuck_what, self.close_timeout_s)
                     return
             self._release()
 
     def _release(self) -> None:
         self._closed = True
         self._cap.release()
-        log.info("%s: released", self._device)
+        log.info("%s: released", self.device)
 
     # -- Camera role ---------------------------------------------------------------------
 
@@ -337,9 +329,9 @@ class OpenCVCamera:
             dtype or shape, or an unsupported pixel type came back.
         """
         if frames < 1:
-            raise ValueError(f"{self._device}: frames must be >= 1, got {frames}")
+            raise ValueError(f"{self.device}: frames must be >= 1, got {frames}")
         if not timeout_s > 0:
-            raise ValueError(f"{self._device}: timeout_s must be > 0, got {timeout_s}")
+            raise ValueError(f"{self.device}: timeout_s must be > 0, got {timeout_s}")
         with self._lock:
             self._check_usable()
             deadline = time.monotonic() + timeout_s
@@ -363,7 +355,7 @@ class OpenCVCamera:
             data = mean / _FULL_SCALE[first.dtype]
             linear = first.dtype == np.uint16
             meta: dict[str, Any] = {
-                "device": self._device, "backend": self.backend_name, "source": self._source,
+                "device": self.device, "backend": self.backend_name, "source": self._source,
                 "exposure_requested_s": exposure_s, "exposure_s": exposure_used_s,
                 "exposure_source": source, "gain": gain_used, "frames": frames,
                 "settle_frames": settle, "dtype": str(first.dtype), "shape": tuple(first.shape),
@@ -380,26 +372,26 @@ class OpenCVCamera:
 
     def _check_usable(self) -> None:
         if self._closed:
-            raise DeviceError(self._device, "is closed")
+            raise DeviceError(self.device, "is closed")
         if self._stuck is not None:
             if self._stuck.is_alive():
-                raise DeviceError(self._device, f"{self._stuck_what} is still blocked in the backend; "
+                raise DeviceError(self.device, f"{self._stuck_what} is still blocked in the backend; "
                                                 "close() and reopen the camera")
             self._stuck = None
 
     def _set_exposure(self, exposure_s: float, gain: float, timeout_s: float) -> tuple[float, float]:
         if not self.exposure_control:
-            raise DeviceError(self._device, f"exposure is not controlled by this driver (exposure_control=False); "
+            raise DeviceError(self.device, f"exposure is not controlled by this driver (exposure_control=False); "
                                             f"cannot set {exposure_s:g} s")
         if not (exposure_s > 0 and math.isfinite(exposure_s)):
-            raise ValueError(f"{self._device}: exposure_s must be a positive number, got {exposure_s!r}")
+            raise ValueError(f"{self.device}: exposure_s must be a positive number, got {exposure_s!r}")
         unit = self.exposure_unit
         value = _quantize(unit.to_backend(exposure_s), unit.quantum)
         if value <= 0:
-            raise LimitError(self._device, "exposure", exposure_s, unit.to_seconds(unit.quantum), math.inf, "s")
+            raise LimitError(self.device, "exposure", exposure_s, unit.to_seconds(unit.quantum), math.inf, "s")
         if not _same(unit.to_seconds(value), exposure_s):
             log.info("%s: exposure %g s rounded to %g s (backend value %g)",
-                     self._device, exposure_s, unit.to_seconds(value), value)
+                     self.device, exposure_s, unit.to_seconds(value), value)
         gain_value = _quantize(float(gain), self.gain_quantum)
         settings = [("CAP_PROP_AUTO_EXPOSURE", self.auto_exposure_manual),
                     ("CAP_PROP_EXPOSURE", value), ("CAP_PROP_GAIN", gain_value)]
@@ -407,7 +399,7 @@ class OpenCVCamera:
         readback = (unit.to_seconds(got["CAP_PROP_EXPOSURE"]), got["CAP_PROP_GAIN"])
         self._requested, self._readback = (exposure_s, float(gain)), readback
         self._pending_settle = self.settle_frames
-        log.info("%s: exposure %g s, gain %g (read back)", self._device, *readback)
+        log.info("%s: exposure %g s, gain %g (read back)", self.device, *readback)
         return readback
 
     def _apply(self, settings: Sequence[tuple[str, float]],
@@ -426,7 +418,7 @@ class OpenCVCamera:
                 how = "" if prop not in accepted else f" (set() returned {accepted[prop]})"
                 wrong.append(f"{prop} requested {value:g}, read back {got[prop]:g}{how}")
         if wrong:
-            raise DeviceError(self._device, f"backend {self.backend_name} did not take the settings: "
+            raise DeviceError(self.device, f"backend {self.backend_name} did not take the settings: "
                                             + "; ".join(wrong))
         return got
 
@@ -447,21 +439,21 @@ class OpenCVCamera:
             if cancel.is_set():
                 return None
             if not self._cap.grab():
-                raise DeviceError(self._device, f"grab() returned False at frame {i + 1} of {settle + frames} "
+                raise DeviceError(self.device, f"grab() returned False at frame {i + 1} of {settle + frames} "
                                                 f"from {self._source!r}: device disconnected or end of stream")
             if i < settle:
                 continue
             ok, img = self._cap.retrieve()
             if not ok or img is None:
-                raise DeviceError(self._device, f"retrieve() returned no image at frame {i + 1} from {self._source!r}")
+                raise DeviceError(self.device, f"retrieve() returned no image at frame {i + 1} from {self._source!r}")
             if first is None:
                 if img.dtype not in _FULL_SCALE:
-                    raise DeviceError(self._device, f"unsupported pixel type {img.dtype} (expected uint8 or uint16)")
+                    raise DeviceError(self.device, f"unsupported pixel type {img.dtype} (expected uint8 or uint16)")
                 first = img.copy()
                 total = np.zeros(img.shape, dtype=np.float64)
                 saturated = np.zeros(img.shape, dtype=bool)
             elif img.dtype != first.dtype or img.shape != first.shape:
-                raise DeviceError(self._device, f"frame {i + 1} is {img.dtype} {img.shape}, "
+                raise DeviceError(self.device, f"frame {i + 1} is {img.dtype} {img.shape}, "
                                                 f"the first was {first.dtype} {first.shape}")
             total += img
             saturated |= img == np.iinfo(img.dtype).max
@@ -485,14 +477,14 @@ class OpenCVCamera:
             except BaseException as exc:  # handed to the caller, never lost in the thread
                 box["error"] = exc
 
-        worker = threading.Thread(target=run, name=f"{self._device}: {what}", daemon=True)
+        worker = threading.Thread(target=run, name=f"{self.device}: {what}", daemon=True)
         worker.start()
         worker.join(max(timeout_s, 0.0))
         if worker.is_alive():
             cancel.set()
             self._stuck, self._stuck_what = worker, what
             limit_s = timeout_s if reported_timeout_s is None else reported_timeout_s
-            raise DeviceTimeoutError(self._device, f"{what} did not finish within {limit_s:g} s")
+            raise DeviceTimeoutError(self.device, f"{what} did not finish within {limit_s:g} s")
         if "error" in box:
             raise box["error"]
         return box["value"]

@@ -34,7 +34,7 @@ from pathlib import Path
 from typing import Any
 
 from ..clock import SYSTEM_CLOCK, Clock
-from ..errors import DeviceError, DeviceTimeoutError, LimitError, NotConnectedError
+from ..errors import ClosesSafely, DeviceError, DeviceTimeoutError, LimitError, NotConnectedError
 from ..roles import RawCapture
 
 log = logging.getLogger(__name__)
@@ -117,22 +117,16 @@ def _fsync_dir(path: Path) -> None:
         os.close(fd)
 
 
-class _RawCameraBase:
+class _RawCameraBase(ClosesSafely):
     name: str
-    _device: str
-
-    def __enter__(self) -> "_RawCameraBase":
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
+    device: str
 
     def close(self) -> None:
         """Nothing is held open between calls; present for the Camera role."""
 
     def _check_frames(self, frames: int) -> None:
         if frames != 1:
-            raise ValueError(f"{self._device}: a raw capture is one file; frames must be 1, got {frames}")
+            raise ValueError(f"{self.device}: a raw capture is one file; frames must be 1, got {frames}")
 
 
 class RawFolderCamera(_RawCameraBase):
@@ -176,9 +170,9 @@ class RawFolderCamera(_RawCameraBase):
         self.move = move
         self.poll_s = poll_s
         self._clock = clock
-        self._device = f"camera {name}"
+        self.device = f"camera {name}"
         if not self.folder.is_dir():
-            raise NotConnectedError(self._device, f"watch folder {str(self.folder)!r} does not exist")
+            raise NotConnectedError(self.device, f"watch folder {str(self.folder)!r} does not exist")
 
     def __repr__(self) -> str:
         return f"RawFolderCamera({str(self.folder)!r}, name={self.name!r})"
@@ -193,7 +187,7 @@ class RawFolderCamera(_RawCameraBase):
             ``capture`` records the exposure it is given as ``meta["exposure_source"] ==
             "requested"``.
         """
-        raise DeviceError(self._device, f"folder-watch mode cannot set exposure ({exposure_s:g} s) or gain "
+        raise DeviceError(self.device, f"folder-watch mode cannot set exposure ({exposure_s:g} s) or gain "
                                         f"({gain:g}): set them on the camera or in its tethering software; "
                                         "capture() records the exposure you pass as 'requested'")
 
@@ -227,7 +221,7 @@ class RawFolderCamera(_RawCameraBase):
         start = self._clock.now()
         deadline = start + timeout_s
         baseline = self._scan()
-        log.info("%s: waiting up to %g s for a new raw file in %s", self._device, timeout_s, self.folder)
+        log.info("%s: waiting up to %g s for a new raw file in %s", self.device, timeout_s, self.folder)
         previous: dict[Path, tuple[int, int]] = {}
         while True:
             current = self._scan()
@@ -237,12 +231,12 @@ class RawFolderCamera(_RawCameraBase):
                 path = min(stable, key=lambda p: (fresh[p][1], p.name))  # oldest first
                 if len(fresh) > 1:
                     log.warning("%s: %d new raw files; taking %s, the others will be ignored",
-                                self._device, len(fresh), path.name)
+                                self.device, len(fresh), path.name)
                 return self._finish(path, fresh[path][0], exposure_s, start)
             previous = fresh
             if self._clock.now() >= deadline:
                 growing = f" ({', '.join(sorted(p.name for p in fresh))} still being written)" if fresh else ""
-                raise DeviceTimeoutError(self._device, f"no new complete raw file in {str(self.folder)!r} "
+                raise DeviceTimeoutError(self.device, f"no new complete raw file in {str(self.folder)!r} "
                                                        f"within {timeout_s:g} s{growing}")
             self._clock.sleep(self.poll_s)
 
@@ -252,7 +246,7 @@ class RawFolderCamera(_RawCameraBase):
         try:
             entries = list(os.scandir(self.folder))
         except FileNotFoundError:
-            raise NotConnectedError(self._device, f"watch folder {str(self.folder)!r} disappeared") from None
+            raise NotConnectedError(self.device, f"watch folder {str(self.folder)!r} disappeared") from None
         for entry in entries:
             if not is_raw_file(entry.name):
                 continue
@@ -269,8 +263,8 @@ class RawFolderCamera(_RawCameraBase):
         if self.destination is not None:
             final = transfer_atomically(path, self.destination, path.name, move=self.move)
         now = self._clock.now()
-        log.info("%s: got %s (%d bytes)", self._device, final, size)
-        meta = {"mode": "folder", "device": self._device, "folder": str(self.folder),
+        log.info("%s: got %s (%d bytes)", self.device, final, size)
+        meta = {"mode": "folder", "device": self.device, "folder": str(self.folder),
                 "source_path": str(path), "size_bytes": size, "exposure_requested_s": exposure_s,
                 "exposure_source": "requested", "wait_s": now - start}
         return RawCapture(path=final, exposure_s=exposure_s, time_s=now, meta=meta)
@@ -348,10 +342,10 @@ class GPhoto2Camera(_RawCameraBase):
                  shutter_config: str = "shutterspeed", iso_config: str = "iso", exposure_rtol: float = 0.02,
                  executable: str = "gphoto2", clock: Clock = SYSTEM_CLOCK) -> None:
         self.name = name
-        self._device = f"camera {name}"
+        self.device = f"camera {name}"
         found = shutil.which(executable)
         if found is None:
-            raise NotConnectedError(self._device, f"the {executable!r} command-line tool is not on PATH; install "
+            raise NotConnectedError(self.device, f"the {executable!r} command-line tool is not on PATH; install "
                                                   "gphoto2 (e.g. apt install gphoto2), or use RawFolderCamera "
                                                   "with the camera's own tethering software")
         self.executable = found
@@ -448,11 +442,11 @@ class GPhoto2Camera(_RawCameraBase):
             raws = [p for p in files if is_raw_file(p)]
             if not raws:
                 got = ", ".join(p.name for p in files) or "nothing"
-                raise DeviceError(self._device, f"capture downloaded {got} but no raw file: set the camera's "
+                raise DeviceError(self.device, f"capture downloaded {got} but no raw file: set the camera's "
                                                 "image format to RAW (or RAW+JPEG)")
             raw = raws[0]
             if len(raws) > 1:
-                log.warning("%s: %d raw files from one capture; returning %s", self._device, len(raws), raw.name)
+                log.warning("%s: %d raw files from one capture; returning %s", self.device, len(raws), raw.name)
             size = raw.stat().st_size
             final = transfer_atomically(raw, self.destination, raw.name, move=True)
             companions = [str(transfer_atomically(p, self.destination, final.stem + p.suffix, move=True))
@@ -460,9 +454,9 @@ class GPhoto2Camera(_RawCameraBase):
         finally:
             shutil.rmtree(tmp, ignore_errors=True)
         now = self._clock.now()
-        log.info("%s: captured %s at %s s, ISO %s", self._device, final, shutter_text, iso_text)
+        log.info("%s: captured %s at %s s, ISO %s", self.device, final, shutter_text, iso_text)
         meta: dict[str, Any] = {
-            "mode": "gphoto2", "device": self._device, "exposure_requested_s": exposure_s,
+            "mode": "gphoto2", "device": self.device, "exposure_requested_s": exposure_s,
             "exposure_s": exposure_read_s, "exposure_source": "read back (nominal shutter speed)",
             "shutterspeed": shutter_text, "iso": iso_read, "iso_text": iso_text,
             "camera_filename": raw.name, "size_bytes": size, "companions": companions, "command": args,
@@ -473,10 +467,10 @@ class GPhoto2Camera(_RawCameraBase):
 
     def _set(self, exposure_s: float, iso: str | None, deadline: float) -> tuple[float, float]:
         if not (exposure_s > 0 and math.isfinite(exposure_s)):
-            raise ValueError(f"{self._device}: exposure_s must be a positive number, got {exposure_s!r}")
+            raise ValueError(f"{self.device}: exposure_s must be a positive number, got {exposure_s!r}")
         shutter = self._get(self.shutter_config, deadline)
         if shutter.readonly:
-            raise DeviceError(self._device, f"{self.shutter_config} is read-only: put the camera in manual (M) mode")
+            raise DeviceError(self.device, f"{self.shutter_config} is read-only: put the camera in manual (M) mode")
         choice = self._pick_shutter(shutter, exposure_s)
         values = [f"{self.shutter_config}={choice}"] + ([f"{self.iso_config}={iso}"] if iso is not None else [])
         self._run(self.command(*[a for v in values for a in ("--set-config-value", v)]), deadline, "set-config")
@@ -488,7 +482,7 @@ class GPhoto2Camera(_RawCameraBase):
         if iso is not None and _positive_number(iso_back) != _positive_number(iso):
             wrong.append(f"{self.iso_config} requested {iso!r}, read back {iso_back!r}")
         if wrong:
-            raise DeviceError(self._device, "the camera did not take the settings: " + "; ".join(wrong))
+            raise DeviceError(self.device, "the camera did not take the settings: " + "; ".join(wrong))
         exposure_read_s = parse_shutter_speed(shutter_back)
         assert exposure_read_s is not None  # it equals a parsed choice
         iso_value = _positive_number(iso_back)  # "Auto" gives None
@@ -497,22 +491,22 @@ class GPhoto2Camera(_RawCameraBase):
         if iso is not None:
             self._iso = iso
         self._readback = (exposure_read_s, iso_read, shutter_back, iso_back)
-        log.info("%s: shutter %s (%g s), ISO %s", self._device, shutter_back, exposure_read_s, iso_back)
+        log.info("%s: shutter %s (%g s), ISO %s", self.device, shutter_back, exposure_read_s, iso_back)
         return exposure_read_s, iso_read
 
     def _pick_shutter(self, entry: ConfigEntry, exposure_s: float) -> str:
         speeds = [(s, v) for s in entry.choices if (v := parse_shutter_speed(s)) is not None]
         if not speeds:
-            raise DeviceError(self._device, f"{entry.name} lists no numeric shutter speeds: {entry.choices!r}")
+            raise DeviceError(self.device, f"{entry.name} lists no numeric shutter speeds: {entry.choices!r}")
         values = [v for _, v in speeds]
         low, high = min(values), max(values)
         if not low * (1 - self.exposure_rtol) <= exposure_s <= high * (1 + self.exposure_rtol):
-            raise LimitError(self._device, "exposure", exposure_s, low, high, "s")
+            raise LimitError(self.device, "exposure", exposure_s, low, high, "s")
         best, value = min(speeds, key=lambda sv: abs(math.log(sv[1] / exposure_s)))
         if abs(value - exposure_s) > self.exposure_rtol * exposure_s:
             near = sorted(speeds, key=lambda sv: abs(math.log(sv[1] / exposure_s)))[:2]
             listed = ", ".join(f"{s} ({v:g} s)" for s, v in near)
-            raise DeviceError(self._device, f"exposure {exposure_s:g} s is not one of the camera's shutter speeds "
+            raise DeviceError(self.device, f"exposure {exposure_s:g} s is not one of the camera's shutter speeds "
                                             f"(within {self.exposure_rtol:.0%}); nearest: {listed}")
         return best
 
@@ -521,24 +515,24 @@ class GPhoto2Camera(_RawCameraBase):
         try:
             return parse_get_config(config, out)
         except ValueError as exc:
-            raise DeviceError(self._device, str(exc)) from None
+            raise DeviceError(self.device, str(exc)) from None
 
     def _run(self, args: list[str], deadline: float, what: str) -> str:
         """Run gphoto2 with the time left before ``deadline`` (real time); return its stdout."""
         timeout_s = deadline - time.monotonic()
         if timeout_s <= 0:
-            raise DeviceTimeoutError(self._device, f"no time left for {what}")
-        log.debug("%s: running %s", self._device, args)
+            raise DeviceTimeoutError(self.device, f"no time left for {what}")
+        log.debug("%s: running %s", self.device, args)
         env = {**os.environ, "LC_ALL": "C"}  # untranslated, parseable output
         try:
             proc = subprocess.run(args, stdin=subprocess.DEVNULL, capture_output=True, text=True,
                                   errors="replace", env=env, timeout=timeout_s, check=False)
         except subprocess.TimeoutExpired:
-            raise DeviceTimeoutError(self._device, f"gphoto2 {what} did not finish within {timeout_s:.3g} s "
+            raise DeviceTimeoutError(self.device, f"gphoto2 {what} did not finish within {timeout_s:.3g} s "
                                                    "(killed)") from None
         except OSError as exc:
-            raise NotConnectedError(self._device, f"cannot run {args[0]!r}: {exc}") from None
+            raise NotConnectedError(self.device, f"cannot run {args[0]!r}: {exc}") from None
         if proc.returncode != 0:
             detail = (proc.stderr.strip() or proc.stdout.strip()).splitlines()[-3:]
-            raise DeviceError(self._device, f"gphoto2 {what} failed (exit {proc.returncode}): " + " | ".join(detail))
+            raise DeviceError(self.device, f"gphoto2 {what} failed (exit {proc.returncode}): " + " | ".join(detail))
         return proc.stdout

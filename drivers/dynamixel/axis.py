@@ -9,12 +9,14 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING
 
+from ..errors import ClosesSafely
+
 if TYPE_CHECKING:
     from .bus import DynamixelBus
     from .servo import Servo
 
 
-class DynamixelAxis:
+class DynamixelAxis(ClosesSafely):
     """A joint driven by one X-series servo; angles in degrees at the joint.
 
     Attributes
@@ -31,6 +33,7 @@ class DynamixelAxis:
         self._servo = servo
         self.config = servo.cfg
         self.name = servo.cfg.name
+        self.device = bus._link.device(servo.id)  # "axis NAME (id N on PORT)"
         self.min_deg = servo.cfg.min_deg
         self.max_deg = servo.cfg.max_deg
 
@@ -72,12 +75,6 @@ class DynamixelAxis:
     def close(self) -> None:
         """Stop, then park or torque off as configured; the bus's port stays open. Never raises."""
         self._bus.close_axes([self.name])
-
-    def __enter__(self) -> "DynamixelAxis":
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
 
     def __repr__(self) -> str:
         return f"DynamixelAxis({self.name!r}, id={self.id}, port={self._bus.port!r})"

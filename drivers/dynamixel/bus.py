@@ -32,7 +32,7 @@ from typing import Iterable, Mapping
 
 from ..axis_config import AxisConfig, AxisConfigError
 from ..clock import SYSTEM_CLOCK, Clock
-from ..errors import DeviceError, DeviceTimeoutError, LimitError, NotConnectedError, ProtocolError, check_timeout
+from ..errors import ClosesSafely, DeviceError, DeviceTimeoutError, LimitError, NotConnectedError, ProtocolError, check_timeout
 from .axis import DynamixelAxis
 from .control_table import ERR_ALERT, decode_hardware_error
 from .link import SdkLink, StatusRefused
@@ -61,7 +61,7 @@ class _Move:
     goals_sent: bool = False
 
 
-class DynamixelBus:
+class DynamixelBus(ClosesSafely):
     """Dynamixel servos on one serial port, moving together.
 
     Opens the port and configures every servo on construction (ping and model check,
@@ -108,6 +108,7 @@ class DynamixelBus:
         self._check_unique(port, configs)
         self._servos = {cfg.name: Servo(cfg) for cfg in configs}
         self.port = port
+        self.device = f"dynamixel bus {port}"
         self.baudrate = baudrate
         self.clock = clock
         self.poll_interval_s = float(poll_interval_s)
@@ -162,7 +163,7 @@ class DynamixelBus:
         for name, target in targets_deg.items():
             servo = self._servos.get(name)
             if servo is None:
-                raise DeviceError(f"dynamixel bus {self.port}",
+                raise DeviceError(self.device,
                                   f"unknown axis {name!r}; this bus has {', '.join(self._servos)}")
             cfg = servo.cfg
             if not cfg.min_deg <= target <= cfg.max_deg:  # False for NaN too
@@ -194,7 +195,7 @@ class DynamixelBus:
         HardwareFault
             An axis faulted again after its reboot and retry.
         """
-        check_timeout(f"dynamixel bus {self.port}", timeout_s)
+        check_timeout(self.device, timeout_s)
         self.check(targets_deg)
         if not targets_deg:
             return {}
@@ -413,7 +414,7 @@ class DynamixelBus:
     # -- life cycle ----------------------------------------------------------------------------
     def _ensure_open(self) -> None:
         if self._closed:
-            raise NotConnectedError(f"dynamixel bus {self.port}", "the bus is closed")
+            raise NotConnectedError(self.device, "the bus is closed")
 
     def close_axes(self, names: Iterable[str]) -> None:
         """Leave the named axes safe: stop, then park or torque off as configured. Never raises."""
@@ -459,12 +460,6 @@ class DynamixelBus:
         finally:
             self._closed = True
             self._link.close()
-
-    def __enter__(self) -> "DynamixelBus":
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
 
     def __repr__(self) -> str:
         return f"DynamixelBus({self.port!r}, {self.baudrate}, axes={list(self._servos)})"
