@@ -38,14 +38,12 @@ from __future__ import annotations
 import logging
 import math
 import re
-import threading
-import time
 from typing import Callable
 
 from .clock import SYSTEM_CLOCK, Clock
-from .errors import ClosesSafely, DeviceError, HardwareFault, LimitError, OverRangeError, ProtocolError
+from .errors import DeviceError, HardwareFault, LimitError, OverRangeError, ProtocolError
+from .line_instrument import LineInstrument
 from .roles import Reading
-from .serial_line import SerialLine, check_timeout
 
 log = logging.getLogger(__name__)
 
@@ -131,7 +129,7 @@ def parse_read_reply(device: str, reply: str, describe_range: Callable[[], str] 
     return value, stamp, status
 
 
-class Keithley6485(ClosesSafely):
+class Keithley6485(LineInstrument):
     """A Keithley 6485 picoammeter on a serial port.
 
     Parameters
@@ -157,6 +155,7 @@ class Keithley6485(ClosesSafely):
         If the port cannot be opened. Nothing is sent on construction.
     """
 
+    kind = "keithley6485"
     model = "MODEL 6485"
 
     def __init__(
@@ -170,30 +169,18 @@ class Keithley6485(ClosesSafely):
         name: str = "picoammeter",
         line_frequency_hz: int = 50,
     ) -> None:
-        self.name = name
-        self.port = port
-        self.device = f"keithley6485 {name} ({port})"
         if line_frequency_hz not in LINE_FREQUENCIES_HZ or isinstance(line_frequency_hz, bool):
-            raise ValueError(f"{self.device}: line_frequency_hz {line_frequency_hz!r} must be 50 or 60")
+            raise ValueError(f"{self.label(name, port)}: line_frequency_hz {line_frequency_hz!r} must be 50 or 60")
         self.line_frequency_hz = int(line_frequency_hz)
-        self.timeout_s = check_timeout(self.device, timeout_s)
-        self.clock = clock
-        self._lock = threading.RLock()
         # What we know of the instrument's state (None: not known yet).
         self._range: float | str | None = None
         self._nplc: float | None = None
         self._zero_check: bool | None = None
         self._zero_corrected: bool | None = None
-        self._line = SerialLine(port, device=self.device, baudrate=baudrate, terminator=terminator, read_terminator=terminator)
+        super().__init__(port, name=name, baudrate=baudrate, timeout_s=timeout_s, terminator=terminator,
+                         read_terminator=terminator, clock=clock)
 
     # -- low level ----------------------------------------------------------------------------
-    def _deadline(self, timeout_s: float | None) -> float:
-        return time.monotonic() + check_timeout(self.device, self.timeout_s if timeout_s is None else timeout_s)
-
-    def _left(self, deadline: float) -> float:
-        # A floor of 1 ms so an exhausted budget still gives a clean DeviceTimeoutError.
-        return max(deadline - time.monotonic(), 1e-3)
-
     def _forget(self) -> None:
         self._range = self._nplc = self._zero_check = self._zero_corrected = None
 
@@ -205,7 +192,7 @@ class Keithley6485(ClosesSafely):
         """
         with self._lock:
             self._forget()
-            return self._line.query(command, self.timeout_s if timeout_s is None else timeout_s)
+            return self._line.query(command, self._timeout(timeout_s))
 
     def check_errors(self, after: str, timeout_s: float | None = None) -> None:
         """Drain ``SYST:ERR?``; raise :class:`Keithley6485Error` naming ``after`` if any."""
@@ -244,7 +231,7 @@ class Keithley6485(ClosesSafely):
     def identify(self, timeout_s: float = 1.0) -> str:
         """``*IDN?``; raise :class:`ProtocolError` unless it is a Keithley 6485."""
         with self._lock:  # not self.query: *IDN? changes nothing the driver tracks
-            reply = self._line.query("*IDN?", check_timeout(self.device, timeout_s)).strip()
+            reply = self._line.query("*IDN?", self._timeout(timeout_s)).strip()
         if "KEITHLEY" not in reply.upper() or self.model not in reply.upper():
             raise ProtocolError(self.device, f"*IDN? answered {reply!r}: not a Keithley {self.model.title()}")
         return reply
@@ -424,19 +411,10 @@ class Keithley6485(ClosesSafely):
         log.info("%s: zero correction done", self.device)
 
     # -- life cycle -------------------------------------------------------------------------------
-    def close(self) -> None:
-        """Zero check ON (see module docstring), then close the port; idempotent.
+    def _make_safe(self) -> None:
+        """On :meth:`close`: zero check ON (see the module docstring) before the port closes.
 
         If the instrument does not confirm zero check, the port is closed anyway and the
         error is raised, so the caller knows the meter was not left safe.
         """
-        with self._lock:
-            if not self._line.is_open:
-                return
-            try:
-                self.set_zero_check(True, self.timeout_s)
-            finally:
-                self._line.close()
-
-    def __repr__(self) -> str:
-        return f"Keithley6485({self.port!r}, name={self.name!r})"
+        self.set_zero_check(True, self.timeout_s)

@@ -55,17 +55,15 @@ A minimal Arduino sketch (servo flag on pin 9, no position switch)::
 from __future__ import annotations
 
 import logging
-import threading
-import time
 
 from .clock import SYSTEM_CLOCK, Clock
-from .errors import ClosesSafely, DeviceError, HardwareFault, ProtocolError
-from .serial_line import SerialLine, check_timeout
+from .errors import ClosesSafely, DeviceError, HardwareFault, ProtocolError, check_timeout
+from .line_instrument import LineInstrument
 
 log = logging.getLogger(__name__)
 
 
-class AlwaysOnLight:
+class AlwaysOnLight(ClosesSafely):
     """A lamp without a shutter: always on, and ``off()`` says it cannot be switched off.
 
     Parameters
@@ -102,17 +100,11 @@ class AlwaysOnLight:
     def close(self) -> None:
         """Nothing to close; the lamp stays on (it cannot be switched off from here)."""
 
-    def __enter__(self) -> "AlwaysOnLight":
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
-
     def __repr__(self) -> str:
         return f"AlwaysOnLight({self.name!r})"
 
 
-class SerialShutter(ClosesSafely):
+class SerialShutter(LineInstrument):
     """A shutter on a serial port speaking the protocol in the module docstring.
 
     Parameters
@@ -138,6 +130,8 @@ class SerialShutter(ClosesSafely):
         If the port cannot be opened.
     """
 
+    kind = "shutter"
+
     def __init__(
         self,
         port: str,
@@ -149,13 +143,8 @@ class SerialShutter(ClosesSafely):
         settle_s: float = 0.0,
         name: str = "shutter",
     ) -> None:
-        self.name = name
-        self.port = port
-        self.device = f"shutter {name} ({port})"
-        self.timeout_s = check_timeout(self.device, timeout_s)
-        self.clock = clock
-        self._lock = threading.RLock()
-        self._line = SerialLine(port, device=self.device, baudrate=baudrate, terminator=terminator, read_terminator="\n")
+        super().__init__(port, name=name, baudrate=baudrate, timeout_s=timeout_s, terminator=terminator,
+                         read_terminator="\n", clock=clock)
         if settle_s > 0:
             clock.sleep(settle_s)
 
@@ -173,13 +162,13 @@ class SerialShutter(ClosesSafely):
         return reply
 
     def _move(self, command: str, want: str, timeout_s: float | None) -> None:
-        t = check_timeout(self.device, self.timeout_s if timeout_s is None else timeout_s)
-        deadline = time.monotonic() + t
+        t = self._timeout(timeout_s)
+        deadline = self._deadline(t)
         with self._lock:
             reply = self._ask(command, t)
             if reply != "OK":
                 raise ProtocolError(self.device, f"reply to {command!r} is {reply!r}, expected 'OK'")
-            state = self._state(max(deadline - time.monotonic(), 1e-3))
+            state = self._state(self._left(deadline))
             if state != want:
                 raise HardwareFault(self.device, f"shutter reports {state} after {command} (expected {want}): stuck?")
         log.debug("%s: %s", self.device, want)
@@ -201,21 +190,12 @@ class SerialShutter(ClosesSafely):
     def is_on(self, timeout_s: float | None = None) -> bool:
         """True if the shutter reports OPEN (light on the sample)."""
         with self._lock:
-            return self._state(check_timeout(self.device, self.timeout_s if timeout_s is None else timeout_s)) == "OPEN"
+            return self._state(self._timeout(timeout_s)) == "OPEN"
 
-    def close(self) -> None:
-        """Close the shutter (light off), then the port; idempotent.
+    def _make_safe(self) -> None:
+        """On :meth:`close`: close the shutter (light off) before the port closes.
 
         If the shutter cannot be confirmed closed, the port is closed anyway and the error
         is raised, so the caller knows the light may still be on.
         """
-        with self._lock:
-            if not self._line.is_open:
-                return
-            try:
-                self.off()
-            finally:
-                self._line.close()
-
-    def __repr__(self) -> str:
-        return f"SerialShutter({self.port!r}, name={self.name!r})"
+        self.off()

@@ -52,13 +52,12 @@ from __future__ import annotations
 import logging
 import math
 import re
-import threading
 import time
 
 from .clock import SYSTEM_CLOCK, Clock
 from .errors import DeviceError, DeviceTimeoutError, HardwareFault, LimitError, OverRangeError, ProtocolError
+from .line_instrument import LineInstrument
 from .roles import Reading
-from .serial_line import SerialLine, check_timeout
 
 log = logging.getLogger(__name__)
 
@@ -144,7 +143,7 @@ def parse_power(device: str, reply: str) -> float:
     return float(text)
 
 
-class Newport1830C:
+class Newport1830C(LineInstrument):
     """A Newport 1830-C power meter on a serial port.
 
     Parameters
@@ -168,7 +167,14 @@ class Newport1830C:
     sample_period_s : float
         Seconds between the meter's internal samples, which its filter averages
         (:meth:`set_integration_s`).
+
+    Raises
+    ------
+    NotConnectedError
+        If the port cannot be opened. Nothing is sent on construction.
     """
+
+    kind = "newport1830c"
 
     def __init__(
         self,
@@ -183,31 +189,19 @@ class Newport1830C:
         busy_poll_s: float = 0.05,
         sample_period_s: float = SAMPLE_PERIOD_S,
     ) -> None:
-        self.name = name
-        self.port = port
-        self.device = f"newport1830c {name} ({port})"
-        self.timeout_s = check_timeout(self.device, timeout_s)
-        self.clock = clock
         self.wavelength_limits_nm = (int(wavelength_limits_nm[0]), int(wavelength_limits_nm[1]))
         self.busy_poll_s = float(busy_poll_s)
         self.sample_period_s = float(sample_period_s)
         if not (math.isfinite(self.sample_period_s) and self.sample_period_s > 0):
-            raise ValueError(f"{self.device}: sample_period_s {sample_period_s!r} must be > 0")
-        self._lock = threading.RLock()
+            raise ValueError(f"{self.label(name, port)}: sample_period_s {sample_period_s!r} must be > 0")
         self._ready = False  # status cleared and units set to watts
         self._range: int | None = None  # 0 = auto
         self._wavelength_nm: int | None = None
         self._filter: int | None = None
-        self._line = SerialLine(port, device=self.device, baudrate=baudrate, terminator=terminator, read_terminator="\n")
+        super().__init__(port, name=name, baudrate=baudrate, timeout_s=timeout_s, terminator=terminator,
+                         read_terminator="\n", clock=clock)
 
     # -- low level -------------------------------------------------------------------------------
-    def _deadline(self, timeout_s: float | None) -> float:
-        return time.monotonic() + check_timeout(self.device, self.timeout_s if timeout_s is None else timeout_s)
-
-    @staticmethod
-    def _left(deadline: float) -> float:
-        return max(deadline - time.monotonic(), 1e-3)
-
     def _query_int(self, command: str, timeout_s: float) -> int:
         reply = self._line.query(command, timeout_s).strip()
         if not _INT_RE.match(reply):
@@ -217,7 +211,7 @@ class Newport1830C:
     def status(self, timeout_s: float | None = None) -> int:
         """The status byte (``Q?``), 0 ... 255; see the module docstring for its bits."""
         with self._lock:
-            value = self._query_int("Q?", self.timeout_s if timeout_s is None else timeout_s)
+            value = self._query_int("Q?", self._timeout(timeout_s))
         if not 0 <= value <= 255:
             raise ProtocolError(self.device, f"status byte {value} is outside 0 ... 255")
         return value
@@ -420,17 +414,4 @@ class Newport1830C:
             if back != int(on):
                 raise HardwareFault(self.device, f"zero reads back Z{back} after 'Z{int(on)}'")
 
-    # -- life cycle -------------------------------------------------------------------------------
-    def close(self) -> None:
-        """Close the port (the meter is passive: nothing to make safe); idempotent."""
-        with self._lock:
-            self._line.close()
-
-    def __enter__(self) -> "Newport1830C":
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
-
-    def __repr__(self) -> str:
-        return f"Newport1830C({self.port!r}, name={self.name!r})"
+    # The meter is passive: :meth:`close` (LineInstrument's) only closes the port.
