@@ -1,9 +1,12 @@
-"""ChArUco boards: their description, reading calibration images, and finding the board.
+"""ChArUco boards in calibration images: reading the images and finding the board.
 
-Detection is OpenCV 5's (docs/hardware.md): ``cv2.aruco.CharucoDetector(board).detectBoard(img)``
-then ``board.matchImagePoints(corners, ids)`` for the board-frame coordinates. Board frame
-(OpenCV's): origin at the top-left outer corner, x along the columns of squares, y along the
-rows, z into the board.
+The board's description (:class:`BoardSpec`), its ``cv2.aruco.CharucoBoard`` and its frame
+are :mod:`processing.charuco`'s, shared with the simulator that renders it; here the board is
+read from a calibration file's ``[board]`` table (:func:`board_from_table`) and found in
+images. Detection is OpenCV 5's (docs/hardware.md):
+``cv2.aruco.CharucoDetector(board).detectBoard(img)`` then ``board.matchImagePoints(corners, ids)``
+for the board-frame coordinates (origin at the top-left outer corner, x along the columns of
+squares, y along the rows, z into the board).
 
 Every failure says which image and why: blank, saturated, no markers, markers but no ChArUco
 corners (a wrong board size or legacy flag: OpenCV is silent about it), too few corners,
@@ -13,7 +16,6 @@ corners on one line. OpenCV is imported when a board is made, not with this modu
 from __future__ import annotations
 
 import logging
-import re
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
@@ -22,6 +24,7 @@ from typing import Any
 import numpy as np
 
 from drivers.config import ConfigError, Table
+from processing.charuco import BoardSpec, charuco_board
 
 from .files import CalibrationError
 
@@ -39,106 +42,28 @@ MIN_CORNERS = 6
 COLLINEAR_FRACTION = 0.25
 
 
-@dataclass(frozen=True)
-class BoardSpec:
-    """A ChArUco board as printed.
+def board_from_table(t: Table) -> BoardSpec:
+    """The board of a calibration file's ``[board]`` table (as :meth:`BoardSpec.to_body` writes it).
 
-    Parameters
-    ----------
-    squares_x, squares_y : int
-        Chessboard squares along x (columns) and y (rows), >= 2.
-    square_m, marker_m : float
-        Side of a square and of a marker, m (0 < marker_m < square_m).
-    dictionary : str
-        A ``cv2.aruco`` predefined dictionary name, e.g. ``"DICT_5X5_100"``.
-    legacy : bool
-        Boards printed by OpenCV < 4.6 (or calib.io) need ``setLegacyPattern(True)``.
+    Raises
+    ------
+    ConfigError
+        A missing, mistyped or unknown key, or values :class:`BoardSpec` refuses.
     """
-
-    squares_x: int
-    squares_y: int
-    square_m: float
-    marker_m: float
-    dictionary: str = "DICT_5X5_100"
-    legacy: bool = False
-
-    def __post_init__(self) -> None:
-        for key in ("squares_x", "squares_y"):
-            v = getattr(self, key)
-            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 2:
-                raise ValueError(f"board: {key} must be an integer >= 2 squares, got {v!r}")
-        for key in ("square_m", "marker_m"):
-            v = getattr(self, key)
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not np.isfinite(v) or v <= 0:
-                raise ValueError(f"board: {key} must be a length > 0 m, got {v!r}")
-        if not self.marker_m < self.square_m:
-            raise ValueError(f"board: marker_m {self.marker_m!r} m must be smaller than square_m {self.square_m!r} m")
-        if not re.fullmatch(r"DICT_[A-Z0-9_]+", str(self.dictionary)):
-            raise ValueError(f"board: dictionary {self.dictionary!r} is not a cv2.aruco dictionary name (e.g. DICT_5X5_100)")
-
-    @classmethod
-    def parse(cls, size: str, square_m: float, marker_m: float, dictionary: str = "DICT_5X5_100",
-              legacy: bool = False) -> "BoardSpec":
-        """From the command line's ``SQUARES_XxSQUARES_Y`` (e.g. ``"7x5"``)."""
-        m = re.fullmatch(r"\s*(\d+)\s*[xX×]\s*(\d+)\s*", size)
-        if m is None:
-            raise ValueError(f"--board {size!r}: expected SQUARES_XxSQUARES_Y, e.g. 7x5")
-        return cls(int(m[1]), int(m[2]), float(square_m), float(marker_m), dictionary, legacy)
-
-    @property
-    def width_m(self) -> float:
-        return self.squares_x * self.square_m
-
-    @property
-    def height_m(self) -> float:
-        return self.squares_y * self.square_m
-
-    @property
-    def n_corners(self) -> int:
-        """Inner chessboard corners, the most a view can give."""
-        return (self.squares_x - 1) * (self.squares_y - 1)
-
-    def board(self) -> Any:
-        """The ``cv2.aruco.CharucoBoard`` (cached)."""
-        return _board(self)
-
-    def to_body(self) -> dict[str, Any]:
-        return {"squares_x": int(self.squares_x), "squares_y": int(self.squares_y), "square_m": float(self.square_m),
-                "marker_m": float(self.marker_m), "dictionary": self.dictionary, "legacy": bool(self.legacy)}
-
-    @classmethod
-    def from_table(cls, t: Table) -> "BoardSpec":
-        try:
-            spec = cls(t.get("squares_x", int), t.get("squares_y", int), t.get("square_m", float),
-                       t.get("marker_m", float), t.get("dictionary", str), t.get("legacy", bool))
-        except ValueError as exc:
-            raise ConfigError(t.path, t.where, str(exc)) from None
-        t.finish()
-        return spec
-
-
-@lru_cache(maxsize=8)
-def _board(spec: BoardSpec) -> Any:
-    import cv2
-
-    if not hasattr(cv2.aruco, spec.dictionary):
-        raise ValueError(f"board: cv2.aruco has no dictionary {spec.dictionary!r} (e.g. DICT_5X5_100, DICT_6X6_250)")
-    dictionary = cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, spec.dictionary))
-    n_markers = (spec.squares_x * spec.squares_y) // 2
-    if n_markers > dictionary.bytesList.shape[0]:
-        raise ValueError(f"board: {spec.squares_x}x{spec.squares_y} squares need {n_markers} markers; "
-                         f"{spec.dictionary} has only {dictionary.bytesList.shape[0]}")
-    board = cv2.aruco.CharucoBoard((spec.squares_x, spec.squares_y), spec.square_m, spec.marker_m, dictionary)
-    if spec.legacy:
-        board.setLegacyPattern(True)
-    return board
+    try:
+        spec = BoardSpec(t.get("squares_x", int), t.get("squares_y", int), t.get("square_m", float),
+                         t.get("marker_m", float), t.get("dictionary", str), t.get("legacy", bool))
+    except ValueError as exc:
+        raise ConfigError(t.path, t.where, str(exc)) from None
+    t.finish()
+    return spec
 
 
 @lru_cache(maxsize=8)
 def _detector(spec: BoardSpec) -> Any:
     import cv2
 
-    return cv2.aruco.CharucoDetector(_board(spec))
+    return cv2.aruco.CharucoDetector(charuco_board(spec))
 
 
 @dataclass(frozen=True, eq=False)

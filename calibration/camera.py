@@ -31,8 +31,9 @@ from typing import Any, Iterable, Sequence
 import numpy as np
 
 from drivers.config import ConfigError, Table
+from processing.pinhole import camera_matrix
 
-from .board import BoardSpec, Detection, detect, load_image
+from .board import BoardSpec, Detection, board_from_table, detect, load_image
 from .files import CalibrationError, CalibrationFile, read_calibration, write_calibration
 
 log = logging.getLogger(__name__)
@@ -115,7 +116,7 @@ class CameraCalibration:
     @property
     def matrix(self) -> np.ndarray:
         """The camera matrix K (3, 3)."""
-        return np.array([[self.fx, 0.0, self.cx], [0.0, self.fy, self.cy], [0.0, 0.0, 1.0]])
+        return camera_matrix(self.fx, self.fy, self.cx, self.cy)
 
     def to_body(self) -> dict[str, Any]:
         body: dict[str, Any] = {
@@ -148,7 +149,7 @@ class CameraCalibration:
         spread = t.get("normal_spread_deg", float)
         t.get("conventions", str)
         std = {key: float(v) for key, v in t.get("std", dict).items()}
-        board = BoardSpec.from_table(t.table("board")) if t.has("board") else None
+        board = board_from_table(t.table("board")) if t.has("board") else None
         views = tuple(ViewResult(str(v["name"]), int(v["corners"]), float(v["error_px"]), float(v["tilt_deg"]))
                       for v in t.get("views", list))
         rejected = tuple((str(r["name"]), str(r["reason"])) for r in t.get("rejected", list))

@@ -1,21 +1,18 @@
 """The sample's pose relative to the camera, from a ChArUco board lying on the sample holder,
 and the per-pixel directions ωi, ωo that processing needs.
 
-Sample frame (docs/conventions.md; the BRDF's local frame): origin at the board's centre, normal +z
-out of the board, x along the board's x (its columns of squares), y = z × x (so along the
-board's −y, towards its top edge as printed). Board frame → sample frame:
-X_s = R_sb X_b + t_sb with R_sb = diag(1, −1, −1) and t_sb = (−W/2, H/2, 0), W × H the
-board's squares area (the same convention as :mod:`simulator.charuco`). The board stands in
-for the sample: its printed face must be where the sample's surface will be.
+Sample frame and board frame are :mod:`processing.charuco`'s (the board centred on the sample,
+normal +z out of the board, x along the board's x; :func:`board_to_sample`), the same as the
+simulator renders. The board stands in for the sample: its printed face must be where the
+sample's surface will be.
 
 Camera pose: x_c = R (X_s − C), R (3, 3) sample → camera, C the camera centre in the sample
 frame [m] (OpenCV's x right, y down, z forward).
 
 :func:`pixel_geometry` takes plain arrays (K, distortion, R, C, light position) so that
-processing can call it without this package's types; its lens inverse is pure numpy
-(Newton's method on OpenCV's distortion model, converged to 1e-12, rather than
-``cv2.undistortPoints``' five fixed-point steps, which leave ~0.01 px at the image corners of
-a strongly distorted lens).
+processing can call it without this package's types; its lens inverse is
+:func:`processing.pinhole.pixel_to_normalized` (pure numpy, Newton's method on OpenCV's
+distortion model).
 """
 
 from __future__ import annotations
@@ -28,31 +25,20 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from drivers.config import Table
+from processing.charuco import board_to_sample
+from processing.pinhole import PARALLEL_EPS, normalized_to_rays, pixel_to_normalized
 
-from .board import BoardSpec, Detection, detect, load_image
+from .board import BoardSpec, Detection, board_from_table, detect, load_image
 from .camera import CameraCalibration
 from .files import CalibrationError, CalibrationFile, read_calibration, write_calibration
 
 log = logging.getLogger(__name__)
 
-#: Newton iterations for the lens inverse (quadratic convergence: 3–5 suffice for any lens
-#: whose distortion is invertible over the image).
-_UNDISTORT_ITERATIONS = 20
-#: Residual of the distortion equations (normalized image units) above which the lens is
-#: called not invertible there; 1e-12 is ~1e-9 px at f = 1000 px.
-_UNDISTORT_TOLERANCE = 1e-12
-#: Rays with a downward component below this (unit direction) run parallel to the sample
-#: plane and never meet it at any distance that matters.
-PARALLEL_EPS = 1e-12
 #: RMS reprojection error [px] above which a board pose is refused: the camera calibration
 #: or the board spec does not belong to this image.
 MAX_POSE_RMS_PX = 2.0
-_R_SB = np.diag([1.0, -1.0, -1.0])
-
-
-def board_to_sample(board: BoardSpec) -> tuple[np.ndarray, np.ndarray]:
-    """(R_sb (3, 3), t_sb (3,) m): X_sample = R_sb X_board + t_sb (see the module notes)."""
-    return _R_SB.copy(), np.array([-board.width_m / 2, board.height_m / 2, 0.0])
+#: The lens inverse under its former name here: pixels → normalized undistorted coordinates.
+undistort_normalized = pixel_to_normalized
 
 
 @dataclass(frozen=True, eq=False)
@@ -122,7 +108,7 @@ class SamplePose:
         t.get("conventions", str)
         detector = (t.get("detector_phi_deg", float, 0.0),
                     t.get("detector_theta_deg", float, 0.0, check=lambda v: None if 0 <= v < 90 else "expected [0, 90) deg"))
-        board = BoardSpec.from_table(t.table("board"))
+        board = board_from_table(t.table("board"))
         t.finish()
         if np.abs(rot @ rot.T - np.eye(3)).max() > 1e-9 or np.linalg.det(rot) < 0:
             raise t.error("rotation", "is not a proper rotation matrix")
@@ -234,65 +220,6 @@ class PixelGeometry(NamedTuple):
     mask: np.ndarray  #: (...) bool: the ray meets the plane (inside the sample, if a size was given)
 
 
-def undistort_normalized(u_px, v_px, camera_matrix, dist_coeffs) -> tuple[np.ndarray, np.ndarray]:
-    """Normalized undistorted coordinates (x, y) = (X/Z, Y/Z) of pixel positions (any shape).
-
-    Inverts OpenCV's model x_d = x(1 + k1 r² + k2 r⁴ + k3 r⁶) + 2p1 xy + p2(r² + 2x²),
-    y_d = y(…) + p1(r² + 2y²) + 2p2 xy by Newton's method with the analytic Jacobian.
-
-    Parameters
-    ----------
-    u_px, v_px : array
-        Pixel coordinates (column, row), px; integer values are pixel centres.
-    camera_matrix : array (3, 3)
-        K = [[fx, 0, cx], [0, fy, cy], [0, 0, 1]], px.
-    dist_coeffs : array (4,) or (5,)
-        (k1, k2, p1, p2[, k3]).
-
-    Raises
-    ------
-    ValueError
-        A skewed K, other distortion models, or a lens that folds over (no unique inverse)
-        at some pixel.
-    """
-    k = np.asarray(camera_matrix, dtype=float)
-    d = np.asarray(dist_coeffs, dtype=float).ravel()
-    if k.shape != (3, 3) or not np.all(np.isfinite(k)) or k[0, 0] <= 0 or k[1, 1] <= 0:
-        raise ValueError(f"camera matrix must be a finite (3, 3) K with fx, fy > 0, got {k.tolist()}")
-    if d.size not in (4, 5) or not np.all(np.isfinite(d)):
-        raise ValueError(f"distortion must be 4 or 5 finite coefficients (k1, k2, p1, p2[, k3]), got {d.tolist()}")
-    k1, k2, p1, p2 = d[:4]
-    k3 = d[4] if d.size == 5 else 0.0
-    if k[0, 1] != 0 or np.any(k[1:, 0] != 0) or k[2, 1] != 0 or k[2, 2] != 1:
-        raise ValueError(f"camera matrix must be [[fx, 0, cx], [0, fy, cy], [0, 0, 1]] (OpenCV's projection has no "
-                         f"skew), got {k.tolist()}")
-    xd = (np.asarray(u_px, dtype=float) - k[0, 2]) / k[0, 0]
-    yd = (np.asarray(v_px, dtype=float) - k[1, 2]) / k[1, 1]
-    x, y = xd.copy(), yd.copy()
-    if not np.any(d):
-        return x, y
-    for _ in range(_UNDISTORT_ITERATIONS):
-        r2 = x * x + y * y
-        radial = 1 + r2 * (k1 + r2 * (k2 + r2 * k3))
-        g = k1 + r2 * (2 * k2 + 3 * k3 * r2)  # d radial / d r²
-        fx = x * radial + 2 * p1 * x * y + p2 * (r2 + 2 * x * x) - xd
-        fy = y * radial + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y - yd
-        a = radial + 2 * x * x * g + 2 * p1 * y + 6 * p2 * x
-        b = 2 * x * y * g + 2 * p1 * x + 2 * p2 * y
-        c = radial + 2 * y * y * g + 6 * p1 * y + 2 * p2 * x
-        det = a * c - b * b
-        if np.any(det <= 0):
-            raise ValueError(f"distortion {d.tolist()} folds over inside the image (Jacobian determinant <= 0): no inverse")
-        x = x - (c * fx - b * fy) / det
-        y = y - (a * fy - b * fx) / det
-    r2 = x * x + y * y
-    radial = 1 + r2 * (k1 + r2 * (k2 + r2 * k3))
-    res = np.hypot(x * radial + 2 * p1 * x * y + p2 * (r2 + 2 * x * x) - xd, y * radial + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y - yd)
-    if np.any(res > _UNDISTORT_TOLERANCE * np.maximum(1.0, np.hypot(xd, yd))):
-        raise ValueError(f"distortion {d.tolist()} could not be inverted inside the image (residual {res.max():.3g})")
-    return x, y
-
-
 def pixel_geometry(camera_matrix, dist_coeffs, rotation, position_m, light_position_m, width: int | None = None,
                    height: int | None = None, *, u_px=None, v_px=None, sample_size_m: float | None = None) -> PixelGeometry:
     """Per-pixel ωi and ωo (unit vectors, sample frame) for a camera and a point light.
@@ -338,9 +265,7 @@ def pixel_geometry(camera_matrix, dist_coeffs, rotation, position_m, light_posit
             raise ValueError("pixel_geometry: give width and height, or u_px and v_px")
         v_px, u_px = np.mgrid[0:height, 0:width].astype(float)
     u_px, v_px = np.broadcast_arrays(np.asarray(u_px, dtype=float), np.asarray(v_px, dtype=float))
-    x, y = undistort_normalized(u_px, v_px, camera_matrix, dist_coeffs)
-    inv = 1.0 / np.sqrt(x * x + y * y + 1.0)
-    ray_c = np.stack([x * inv, y * inv, inv], axis=-1)
+    ray_c = normalized_to_rays(*pixel_to_normalized(u_px, v_px, camera_matrix, dist_coeffs))
     ray = ray_c @ r  # Rᵀ d per pixel: camera → sample frame
     down = ray[..., 2] < -PARALLEL_EPS
     t = -c[2] / np.where(down, ray[..., 2], -1.0)

@@ -6,10 +6,10 @@ calibration code sees the same pinhole/distortion conventions as the BRDF simula
 ground truth returned is what ``cv2.calibrateCamera`` estimates: the intrinsics and the
 board's pose in the camera frame (rvec, tvec).
 
-Board frame (OpenCV's): origin at the board's top-left outer corner, x along the columns
-of squares, y along the rows (downwards in ``generateImage``), z into the board. The board
-lies centred on the sample, board x along sample +x, board y along sample −y, so board z
-is sample −z: X_s = R_sb X_b + t_sb with R_sb = diag(1, −1, −1), t_sb = (−W/2, H/2, 0).
+The board's specification, its ``cv2.aruco.CharucoBoard``, its frame and where it lies on the
+sample (:func:`processing.charuco.board_to_sample`: centred, board x along sample +x, board
+z along sample −z) are :mod:`processing.charuco`'s — the very code the calibration uses to
+find it; :class:`CharucoSpec` adds the white paper around the board.
 
 OpenCV is imported when a board is made, not when this module is imported.
 """
@@ -18,10 +18,10 @@ from __future__ import annotations
 
 import logging
 from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
 
+from processing.charuco import BoardSpec, board_to_sample
 from processing.models import Lambert
 
 from .camera import noise_rng
@@ -32,23 +32,18 @@ log = logging.getLogger(__name__)
 #: Albedo of the printed black and of the white paper (matte laser print on paper).
 BLACK_ALBEDO = 0.04
 WHITE_ALBEDO = 0.85
-_R_SB = np.diag([1.0, -1.0, -1.0])
 
 
 @dataclass(frozen=True)
-class CharucoSpec:
-    """A ChArUco board.
+class CharucoSpec(BoardSpec):
+    """A ChArUco board printed on a square sample: a :class:`~processing.charuco.BoardSpec`
+    (with a default board) and the white paper around it.
 
     Parameters
     ----------
-    squares_x, squares_y : int
-        Number of chessboard squares along x and y (>= 2).
-    square_m, marker_m : float
-        Side of a square and of a marker, m (marker < square).
-    dictionary : str
-        Name of a ``cv2.aruco`` predefined dictionary.
-    legacy : bool
-        ``setLegacyPattern(True)``: boards printed by OpenCV < 4.6.
+    squares_x, squares_y, square_m, marker_m, dictionary, legacy
+        As :class:`~processing.charuco.BoardSpec`; default 7 × 5 squares of 30 mm with
+        22 mm markers from ``DICT_5X5_100``.
     margin_m : float
         White paper around the board, m (the sample is the board plus this margin).
     """
@@ -57,44 +52,17 @@ class CharucoSpec:
     squares_y: int = 5
     square_m: float = 0.03
     marker_m: float = 0.022
-    dictionary: str = "DICT_5X5_100"
-    legacy: bool = False
     margin_m: float = 0.01
 
     def __post_init__(self) -> None:
-        if min(self.squares_x, self.squares_y) < 2:
-            raise ValueError(f"charuco: need at least 2×2 squares, got {self.squares_x}×{self.squares_y}")
-        if not (0 < self.marker_m < self.square_m):
-            raise ValueError(f"charuco: need 0 < marker_m < square_m, got {self.marker_m!r} and {self.square_m!r} m")
-        if self.margin_m < 0:
+        super().__post_init__()
+        if not self.margin_m >= 0:
             raise ValueError(f"charuco: margin_m must be >= 0 m, got {self.margin_m!r}")
-
-    @property
-    def width_m(self) -> float:
-        return self.squares_x * self.square_m
-
-    @property
-    def height_m(self) -> float:
-        return self.squares_y * self.square_m
 
     @property
     def sample_size_m(self) -> float:
         """Side of the square sample that holds the board and its margin, m."""
         return max(self.width_m, self.height_m) + 2 * self.margin_m
-
-    def board(self) -> Any:
-        """The ``cv2.aruco.CharucoBoard``."""
-        import cv2
-
-        dictionary = cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, self.dictionary))
-        board = cv2.aruco.CharucoBoard((self.squares_x, self.squares_y), self.square_m, self.marker_m, dictionary)
-        if self.legacy:
-            board.setLegacyPattern(True)
-        return board
-
-    def board_to_sample(self) -> tuple[np.ndarray, np.ndarray]:
-        """(R_sb (3, 3), t_sb (3,) m): X_sample = R_sb X_board + t_sb."""
-        return _R_SB.copy(), np.array([-self.width_m / 2, self.height_m / 2, 0.0])
 
 
 class BoardTexture:
@@ -115,9 +83,10 @@ class BoardTexture:
         self.albedo = np.where(bitmap > 127, WHITE_ALBEDO, BLACK_ALBEDO)
 
     def __call__(self, x_m: np.ndarray, y_m: np.ndarray) -> np.ndarray:
-        # board coordinates of the sample point (the inverse of board_to_sample)
-        col = np.floor((x_m + self.spec.width_m / 2) * self.px_per_m).astype(np.int64)
-        row = np.floor((self.spec.height_m / 2 - y_m) * self.px_per_m).astype(np.int64)
+        # board coordinates of the sample point: X_b = R_sb (X_s − t_sb), R_sb diagonal
+        r_sb, t_sb = board_to_sample(self.spec)
+        col = np.floor((x_m - t_sb[0]) * r_sb[0, 0] * self.px_per_m).astype(np.int64)
+        row = np.floor((y_m - t_sb[1]) * r_sb[1, 1] * self.px_per_m).astype(np.int64)
         h, w = self.albedo.shape
         on = (col >= 0) & (col < w) & (row >= 0) & (row < h)
         return np.where(on, self.albedo[np.clip(row, 0, h - 1), np.clip(col, 0, w - 1)], WHITE_ALBEDO)
@@ -202,7 +171,7 @@ def render_charuco(spec: CharucoSpec, intrinsics: Intrinsics, pose: CameraPose, 
     if noise_dn > 0:
         img = img + noise_dn * noise_rng(seed, key).standard_normal(img.shape)
     image = np.clip(np.rint(img), 0, 255).astype(np.uint8)
-    r_sb, t_sb = spec.board_to_sample()
+    r_sb, t_sb = board_to_sample(spec)
     r_cb = pose.rotation @ r_sb
     t_cb = pose.rotation @ t_sb + pose.tvec
     rvec = CameraPose(r_cb, -r_cb.T @ t_cb).rvec

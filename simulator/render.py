@@ -4,21 +4,23 @@ Scene (sample frame = the BRDF's local frame, docs/conventions.md): a square sam
 ``sample_size_m`` centred at the origin in the plane z = 0, normal +z; a point light of
 radiant intensity I [W/sr] at ``L_p``; a pinhole camera with centre C. Per pixel:
 
-1. the ray through the pixel centre (with radial distortion undone) meets z = 0 at P;
+1. the ray through the pixel centre (with radial distortion undone:
+   :func:`processing.pinhole.invert_distortion`) meets z = 0 at P;
    pixels whose ray misses the sample (or hits its back) see a black background;
 2. ωo = (C − P)/|C − P| and ωi = (L_p − P)/|L_p − P| from the finite distances, so every
    pixel has its own pair of directions (not the centre directions);
-3. irradiance E = I · max(cos θi, 0) / |L_p − P|²  [W/m²] (inverse-square law, slides 12.1:
-   dω = cos θ dA / r²);
-4. radiance towards the camera L = f_r(ωi, ωo) · E  [W/(m² sr)] — the BRDF definition
-   (slides 12.2) for a single collimated-at-P source, optionally times an albedo texture.
+3. irradiance E = I · max(cos θi, 0) / |L_p − P|²  [W/m²] (inverse-square law: the source
+   subtends dω = cos θ dA / r² of the patch dA);
+4. radiance towards the camera L = f_r(ωi, ωo) · E  [W/(m² sr)] — the BRDF's definition
+   for a single source collimated at P, optionally times an albedo texture.
 
 Camera conventions are OpenCV's, so that ground truth can be compared with
 ``cv2.calibrateCamera``/``solvePnP`` directly: camera axes x right, y down, z forward;
 a pose maps sample-frame points X to camera points x_c = R (X − C) = R X + t; pixel
 (row i, column j) has its centre at image coordinates (u, v) = (j, i) (integer coordinates
 are pixel centres, so a centred principal point is ((W − 1)/2, (H − 1)/2)); distortion is
-OpenCV's radial k1, k2 (Brown–Conrady, no tangential terms).
+OpenCV's radial k1, k2 (Brown–Conrady, no tangential terms). K, the lens model and its
+inverse are :mod:`processing.pinhole`'s, the calibration's own.
 
 Off-sample pixels carry NaN directions and points and zero radiance: use ``mask``.
 """
@@ -32,17 +34,11 @@ from typing import Callable
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from processing.pinhole import PARALLEL_EPS, camera_matrix, invert_distortion, normalized_to_rays
+
 #: |R Rᵀ − 1| allowed for a rotation matrix (float64 round-off of composed rotations is
 #: ~1e-15; 1e-9 still rejects a matrix that is not a rotation at all).
 ROTATION_TOLERANCE = 1e-9
-#: Rays with |d_z| below this (unit direction) run parallel to the sample plane: they never
-#: meet it within any distance that matters (1e-12 m camera height → 1 m miss distance).
-PARALLEL_EPS = 1e-12
-#: Newton iterations for undoing radial distortion; converges quadratically from r_d, so
-#: 12 is far more than any invertible lens needs.
-_UNDISTORT_ITERATIONS = 12
-#: Residual (normalized image units) above which the distortion is called not invertible.
-_UNDISTORT_TOLERANCE = 1e-10
 
 Texture = Callable[[np.ndarray, np.ndarray], np.ndarray]
 """Albedo texture: ``texture(x_m, y_m)`` (N,) sample-plane coordinates → factor (N,) ≥ 0
@@ -96,7 +92,7 @@ class Intrinsics:
     @property
     def matrix(self) -> np.ndarray:
         """The camera matrix K (3, 3)."""
-        return np.array([[self.fx, 0.0, self.cx], [0.0, self.fy, self.cy], [0.0, 0.0, 1.0]])
+        return camera_matrix(self.fx, self.fy, self.cx, self.cy)
 
     @property
     def dist_coeffs(self) -> np.ndarray:
@@ -264,35 +260,6 @@ def _vignetting(k: Intrinsics, cos4: bool, poly: tuple[float, ...]) -> np.ndarra
     return f
 
 
-def undistort_normalized(xd: np.ndarray, yd: np.ndarray, k1: float, k2: float) -> tuple[np.ndarray, np.ndarray]:
-    """Invert x_d = x (1 + k1 r² + k2 r⁴) for normalized image coordinates (any shape).
-
-    Newton's method on the radius r (r_d = r + k1 r³ + k2 r⁵ is monotonic for any lens
-    that can be inverted); the direction of (x, y) is that of (x_d, y_d).
-
-    Raises
-    ------
-    ValueError
-        The distortion folds over within the given points (no unique inverse).
-    """
-    rd = np.hypot(xd, yd)
-    if k1 == 0 and k2 == 0:
-        return xd.copy(), yd.copy()
-    r = rd.copy()
-    for _ in range(_UNDISTORT_ITERATIONS):
-        r2 = r * r
-        g = r * (1 + k1 * r2 + k2 * r2 * r2) - rd
-        dg = 1 + 3 * k1 * r2 + 5 * k2 * r2 * r2
-        if np.any(dg <= 0):
-            raise ValueError(f"distortion k1={k1:g}, k2={k2:g} folds over inside the image (dr_d/dr <= 0); no inverse")
-        r = r - g / dg
-    r2 = r * r
-    if np.any(np.abs(r * (1 + k1 * r2 + k2 * r2 * r2) - rd) > _UNDISTORT_TOLERANCE * np.maximum(1.0, rd)):
-        raise ValueError(f"distortion k1={k1:g}, k2={k2:g} could not be inverted inside the image")
-    scale = np.where(rd > 0, r / np.where(rd > 0, rd, 1.0), 1.0)
-    return xd * scale, yd * scale
-
-
 def _subpixel_offsets(supersample: int) -> np.ndarray:
     """Sub-pixel sample offsets (S², 2) in px, a regular grid centred on the pixel centre."""
     o = (np.arange(supersample) + 0.5) / supersample - 0.5
@@ -309,9 +276,7 @@ def _camera_rays(k: Intrinsics, supersample: int) -> np.ndarray:
     v, u = np.mgrid[0 : k.height, 0 : k.width].astype(float)
     out = np.empty((supersample**2, k.height, k.width, 3))
     for s, (du, dv) in enumerate(_subpixel_offsets(supersample)):
-        x, y = undistort_normalized((u + du - k.cx) / k.fx, (v + dv - k.cy) / k.fy, k.k1, k.k2)
-        inv = 1.0 / np.sqrt(x * x + y * y + 1.0)
-        out[s, ..., 0], out[s, ..., 1], out[s, ..., 2] = x * inv, y * inv, inv
+        out[s] = normalized_to_rays(*invert_distortion((u + du - k.cx) / k.fx, (v + dv - k.cy) / k.fy, k.dist_coeffs))
     out.flags.writeable = False
     return out
 

@@ -6,6 +6,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from processing.models import CookTorrance, Lambert, ModifiedPhong
+from processing.pinhole import invert_distortion
 from simulator.render import (
     CameraPose,
     Intrinsics,
@@ -14,7 +15,6 @@ from simulator.render import (
     camera_rays,
     look_at,
     render_sample,
-    undistort_normalized,
 )
 
 S2 = np.sqrt(0.5)
@@ -172,7 +172,7 @@ def test_distorted_rays_reproject_through_opencv_to_their_pixels():
 
 def test_distortion_that_folds_over_is_refused():
     with pytest.raises(ValueError, match="folds over|could not be inverted"):
-        undistort_normalized(np.array([0.9]), np.array([0.0]), -1.0, 0.0)
+        invert_distortion(np.array([0.9]), np.array([0.0]), (-1.0, 0.0, 0.0, 0.0, 0.0))
 
 
 def test_pose_round_trips_through_opencv_vectors():
