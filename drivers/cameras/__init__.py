@@ -2,8 +2,14 @@
 
 - :class:`OpenCVCamera` (``drivers.cameras.opencv``): ``cv2.VideoCapture`` devices, averaged
   linear-scaled frames.
-- :class:`GPhoto2Camera` and :class:`RawFolderCamera` (``drivers.cameras.raw_tether``): raw
-  files from a DSLR, through the ``gphoto2`` tool or a folder written by tethering software.
+- :class:`GPhoto2Camera` (``drivers.cameras.gphoto2``): raw files from a DSLR through the
+  ``gphoto2`` tool.
+- :class:`RawFolderCamera` (``drivers.cameras.raw_folder``): raw files from a folder written
+  by the camera's own tethering software.
+- ``drivers.cameras.raw_files``: what both raw cameras share (:data:`RAW_EXTENSIONS`,
+  :func:`is_raw_file`, atomic transfer, their base class).
+
+The rig file's ``raw-tether`` detector is either raw camera (its ``mode``).
 
 Importing this package does not import ``cv2`` (or ``rawpy``, which no driver uses): the
 OpenCV driver is loaded on first use, by :func:`open_camera` or by touching
@@ -16,7 +22,9 @@ import importlib
 from typing import TYPE_CHECKING, Any
 
 from ..roles import Camera
-from .raw_tether import RAW_EXTENSIONS, GPhoto2Camera, RawFolderCamera, is_raw_file
+from .gphoto2 import GPhoto2Camera
+from .raw_files import RAW_EXTENSIONS, is_raw_file
+from .raw_folder import RawFolderCamera
 
 if TYPE_CHECKING:
     from .opencv import OpenCVCamera
@@ -26,8 +34,8 @@ __all__ = ["CAMERA_KINDS", "GPhoto2Camera", "OpenCVCamera", "RAW_EXTENSIONS", "R
 
 CAMERA_KINDS = {
     "opencv": ("drivers.cameras.opencv", "OpenCVCamera"),
-    "gphoto2": ("drivers.cameras.raw_tether", "GPhoto2Camera"),
-    "raw_folder": ("drivers.cameras.raw_tether", "RawFolderCamera"),
+    "gphoto2": ("drivers.cameras.gphoto2", "GPhoto2Camera"),
+    "raw_folder": ("drivers.cameras.raw_folder", "RawFolderCamera"),
 }
 """``open_camera`` kinds → (module, class)."""
 

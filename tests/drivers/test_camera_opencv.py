@@ -69,7 +69,7 @@ def file_camera(path: Path, **kwargs: Any) -> OpenCVCamera:
 
 
 def test_import_does_not_load_cv2_or_rawpy() -> None:
-    code = ("import sys, drivers, drivers.cameras, drivers.cameras.raw_tether\n"
+    code = ("import sys, drivers, drivers.cameras, drivers.cameras.raw_folder, drivers.cameras.gphoto2\n"
             "print('cv2' in sys.modules, 'rawpy' in sys.modules)\n"
             "drivers.cameras.OpenCVCamera\n"
             "print('cv2' in sys.modules)\n")

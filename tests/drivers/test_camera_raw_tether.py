@@ -12,7 +12,8 @@ from pathlib import Path
 import pytest
 
 from drivers.cameras import GPhoto2Camera, RawFolderCamera, open_camera
-from drivers.cameras.raw_tether import parse_get_config, parse_shutter_speed, transfer_atomically
+from drivers.cameras.gphoto2 import parse_get_config, parse_shutter_speed
+from drivers.cameras.raw_files import transfer_atomically
 from drivers.errors import DeviceError, DeviceTimeoutError, LimitError, NotConnectedError
 from drivers.roles import Camera, RawCapture
 from simulator.clock import VirtualClock
