@@ -50,8 +50,8 @@ driver = "always-on"            # serial-shutter
 ```
 
 Loaded into frozen dataclasses, validated on load: every error names the file, the key and
-what was expected; unknown keys are errors. Nothing here opens a port (see
-:mod:`drivers.bench`).
+what was expected; unknown keys are errors. Nothing here opens a port: that is
+:func:`acquisition.bench.open_bench`'s job.
 """
 
 from __future__ import annotations
