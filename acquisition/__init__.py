@@ -23,5 +23,5 @@ export_lazily(__name__, {
     ".campaign": "Campaign Grid load_campaign parse_campaign",
     ".planner": "Plan make_plan plan_configurations",
     ".runner": "RunFault RunInterrupted Runner",
-    ".session": "RunResult export_csv folder_status run_campaign",
+    ".folder": "RunResult export_csv folder_status run_campaign",
 })

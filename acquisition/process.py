@@ -1,27 +1,12 @@
-"""``gonio process DIR``: a campaign folder -> ``DIR/products/``.
+"""A campaign folder turned into ``DIR/products/``: :func:`process_folder`, what ``gonio
+process`` runs (:mod:`acquisition.cli.process`, where the stages and the calibrations it
+looks for are described).
 
-Stages (each skipped when its inputs and settings are unchanged since the last run, which
-``products/manifest.json`` records):
-
-1. samples: the journal's photocell readings -> f_r per configuration (dark-corrected,
-   white-normalized, drift-corrected; :mod:`acquisition.reduce`);
-2. matrix: the N×N matrix on the campaign's grid, symmetry-filled, with its cell states
-   (``matrix.npz``);
-3. factors: J texture pairs (SVD family; masked cells by completion), written as OpenEXR
-   (``textures.exr``);
-4. fits: modified Phong and Cook–Torrance parameters under the Ngan et al. metric
-   (``fits.json``);
-5. report: ``report.md`` with figures in ``figures/`` (:mod:`acquisition.report_cli`).
-
-Calibrations: by default those in force at run time (the ids the journal records with every
-row, ``gonio run --calibration``), found by id in ``DIR/calibrations/`` (where ``gonio run``
-keeps a copy), then in the ``calibrations/`` folder beside DIR and in the working directory;
-``--camera``, ``--pose``, ``--white``, ``--drift``, ``--dark``, ``--linearity`` override one
-kind, ``--no-run-calibrations`` ignores them all. A campaign run with ``white_mode =
-"calibration"`` (drift rows, no whites) takes its absolute scale from the white
-calibration's measured level, so it needs that one (the run's own copy, by default).
-Products are reused when the journal and the calibration files' contents (not their paths)
-are unchanged.
+Each stage — samples (:mod:`acquisition.reduce`), the matrix (``matrix.npz``), the
+factorization (``textures.exr``), the model fits (``fits.json``), the report
+(:mod:`acquisition.report`) — is skipped when its inputs and settings are unchanged since
+the last run (``products/manifest.json``). The calibrations are resolved by id
+(:func:`resolve_calibrations`) and compared by content, not by path.
 """
 
 from __future__ import annotations
@@ -320,7 +305,7 @@ def _calibrations(settings: ProcessSettings) -> dict:
 
         out["white"] = load_white(settings.white_file)
     if settings.drift_file:
-        from calibration.radiometric import load_drift
+        from calibration.drift import load_drift
 
         out["drift"] = load_drift(settings.drift_file)
     if settings.dark_file or settings.linearity_file:
@@ -444,89 +429,8 @@ def _fits(s, weighting: str = "grid") -> dict:
 
 
 def _report(folder: Path, summary: dict) -> list[str]:
-    """The report stage: ``report.md`` with its figures (:func:`acquisition.report_cli.folder_report`);
+    """The report stage: ``report.md`` with its figures (:func:`acquisition.report.folder_report`);
     returns the files written, relative to ``products/``."""
-    from .report_cli import folder_report
+    from .report import folder_report
 
     return folder_report(folder, summary)
-
-
-def add_parsers(sub) -> None:
-    p = sub.add_parser("process", description=__doc__, formatter_class=__import__("argparse").RawDescriptionHelpFormatter)
-    p.add_argument("folder", type=Path, metavar="DIR")
-    g = p.add_mutually_exclusive_group()
-    g.add_argument("--terms", type=int, default=None, metavar="J", help="texture pairs (default 4)")
-    g.add_argument("--target-error", type=float, default=None, metavar="E", help="smallest J with relative error <= E")
-    p.add_argument("--method", default="svd", choices=METHODS,
-                   help="the direct method (also the completion's starting point; default svd)")
-    p.add_argument("--parametrization", default="auto", choices=("auto", "standard", "half-diff"),
-                   help="rows and columns of the matrix: standard (ωi, ωo, the slides'), half-diff (ωh, ωd: "
-                        "specular lobes of low rank), or auto (default): the one that reaches --target-error with "
-                        "the fewest terms, or has the lowest error at --terms")
-    p.add_argument("--domain", default="auto", choices=("auto", "linear", "log"),
-                   help="factorize f_r or log(f_r + ε); auto (default) chooses as --parametrization does")
-    p.add_argument("--merl", nargs="?", const="auto", default=None, metavar="NH,ND,NP",
-                   help="also write products/brdf.binary (MERL) from the measurements of an isotropic campaign, "
-                        "binned in NH x ND x NP (θh, θd, φd) bins (default R,R,R) and resampled to MERL's; bins "
-                        "without data are MERL's -1")
-    p.add_argument("--resolution", type=int, default=None, metavar="R", help="matrix grid (default: the campaign's)")
-    p.add_argument("--pixels", action="store_true",
-                   help="camera campaigns: every super-pixel is a BRDF sample with its own directions (default: the central ROI)")
-    p.add_argument("--stride", type=int, default=4, help="with --pixels: use every N-th super-pixel (default %(default)d)")
-    p.add_argument("--camera", default=None, metavar="CAM.toml",
-                   help="with --pixels: the camera calibration (default: the one in force at run time)")
-    p.add_argument("--pose", default=None, metavar="POSE.toml",
-                   help="with --pixels: the sample's pose calibration (default: the one in force at run time, else "
-                        "the nominal pose)")
-    p.add_argument("--no-run-calibrations", dest="run_calibrations", action="store_false",
-                   help="ignore the calibrations in force at run time (the journal's ids); use only those given")
-    p.add_argument("--white", default=None, metavar="CAL.toml", help="white-reference calibration (constant or BRF table, and the measured level a "
-                        "white_mode = \"calibration\" run needs); default: the one in force at run time")
-    p.add_argument("--drift", default=None, metavar="CAL.toml", help="lamp-drift calibration (instead of interpolating whites); default: the one in force at run time")
-    p.add_argument("--dark", default=None, metavar="CAL.toml", help="camera dark calibration (read noise); default: the one in force at run time")
-    p.add_argument("--linearity", default=None, metavar="CAL.toml", help="camera linearity calibration (conversion gain); default: the one in force at run time")
-    p.add_argument("--scheduler", default=None, metavar="ADDRESS",
-                   help="run the per-capture work on a Dask distributed scheduler (default: the local cores)")
-    p.set_defaults(func=cmd_process)
-
-
-def _merl_shape(text: str | None, folder: Path, resolution: int | None):
-    if text is None:
-        return None
-    if text == "auto":
-        if resolution is None:
-            import tomllib
-
-            with Journal.open(folder) as j:
-                meta = j.meta()
-            resolution = tomllib.loads(meta.get("campaign_text", "")).get("grid", {}).get("resolution")
-        if resolution is None:
-            raise ValueError("--merl: the campaign lists explicit angles; give the table's shape, e.g. --merl 16,16,16")
-        return (int(resolution),) * 3
-    try:
-        shape = tuple(int(v) for v in text.split(","))
-    except ValueError:
-        shape = ()
-    if len(shape) != 3 or min(shape) < 1:
-        raise ValueError(f"--merl {text!r}: expected three bin counts NH,ND,NP (>= 1), e.g. 16,16,16")
-    return shape
-
-
-def cmd_process(args) -> int:
-    terms = args.terms if args.terms is not None or args.target_error is not None else 4
-    settings = ProcessSettings(terms, args.target_error, args.method, args.resolution, args.pixels, args.stride,
-                               str(args.camera) if args.camera else None, args.pose, args.white, args.drift, args.dark,
-                               args.linearity, run_calibrations=args.run_calibrations,
-                               parametrization=None if args.parametrization == "auto" else args.parametrization,
-                               domain=None if args.domain == "auto" else args.domain,
-                               merl_shape=_merl_shape(args.merl, args.folder, args.resolution))
-    summary = process_folder(args.folder, settings, scheduler=args.scheduler)
-    f = summary["factorization"]
-    print(f"{summary['samples']} samples -> {args.folder / 'products'}: matrix R = {summary['resolution']}, "
-          f"J = {f['terms']} ({f.get('parametrization', 'standard')}, {f.get('domain', 'linear')}, {f['method']}) "
-          f"relative error {f['relative_error']:.3%}"
-          + (f", {f['sample_error']:.3%} at the measured samples" if f.get("sample_error") is not None else "")
-          + "; report.md")
-    if f.get("why"):
-        print(f"  why: {f['why']}")
-    return 0

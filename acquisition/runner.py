@@ -4,9 +4,10 @@ The sequence of steps is a pure function of the plan, the campaign's reference c
 and the hardware times recorded in the journal: a dark before sample 0 and every
 ``dark_every`` samples, a white reference at the start, whenever ``white_every_s`` of
 hardware time has passed, and at the end (with ``white_mode = "calibration"`` these are
-``drift`` rows: the white configuration measured on the sample, :mod:`acquisition.white`). On resume the committed rows say where the
-sequence stands; with a simulated bench the world (arm positions, clock, lamp) is restored
-from the last row, so a resumed campaign yields exactly the rows of an uninterrupted one.
+``drift`` rows: the white configuration measured on the sample, :mod:`acquisition.white`).
+On resume the committed rows say where the sequence stands; with a simulated bench the
+world (arm positions, clock, lamp) resumes from the last row (``World.resume``), so a
+resumed campaign yields exactly the rows of an uninterrupted one.
 
 Ctrl-C or SIGTERM: the current step is finished, then the arms park, the light goes off and
 the devices close (a second Ctrl-C abandons the step in flight). A device fault that

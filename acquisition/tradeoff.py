@@ -3,7 +3,7 @@
 For each setting — grid resolution R and symmetry reduction (the campaign's declared
 symmetries, or none) — the campaign is planned on the rig (hours: the planner's estimate,
 ``plan.estimate["total_s"]``), run on the simulated bench into a temporary folder
-(:func:`~acquisition.session.run_campaign` with ``simulate=True``), reduced to BRDF
+(:func:`~acquisition.folder.run_campaign` with ``simulate=True``), reduced to BRDF
 samples (:func:`~acquisition.reduce.load_samples`) and binned into the symmetry-filled
 matrix (:meth:`processing.matrix.BRDFMatrix.from_samples`). The simulator's sample (the
 rig's ``[sample]`` table, :func:`simulator.sample.sample_from_table`) is the truth.
@@ -279,7 +279,7 @@ def tradeoff_study(campaign: Campaign, rig: RigConfig, resolutions: Sequence[int
 
     from .planner import make_plan
     from .reduce import load_samples
-    from .session import run_campaign
+    from .folder import run_campaign
 
     if campaign.grid.explicit:
         raise ValueError(f"{campaign.path}: the trade-off varies the grid resolution; the campaign lists explicit "

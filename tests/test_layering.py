@@ -34,6 +34,9 @@ AT_IMPORT = {
     "calibration": ["numpy"] + HEAVY,
     "acquisition": ["numpy"] + HEAVY,
     "acquisition.cli": ["numpy"] + HEAVY,
+    # the command modules ``gonio status`` and ``gonio plan/run`` load before anything is measured
+    "acquisition.cli.manual": ["numpy"] + HEAVY,
+    "acquisition.cli.campaign": ["numpy"] + HEAVY,
 }
 
 

@@ -5,8 +5,8 @@ import tomllib
 import pytest
 
 from acquisition.campaign import parse_campaign
+from acquisition.folder import run_campaign
 from acquisition.journal import Journal
-from acquisition.session import run_campaign
 from drivers.rig import parse_rig
 
 from .test_manual import SIM_RIG
@@ -145,7 +145,7 @@ def test_a_resumed_camera_campaign_writes_the_same_images(tmp_path):
     from acquisition.planner import make_plan
     from acquisition.runner import RunInterrupted, Runner
     from acquisition.bench import open_bench
-    from acquisition.session import open_folder
+    from acquisition.folder import open_folder
 
     text = SIM_RIG.read_text().replace('[detector]\ndriver = "simulated"', '[detector]\ndriver = "simulated-camera"\nwidth = 64\nheight = 48')
     rig = parse_rig(tomllib.loads(text), "rig.toml")

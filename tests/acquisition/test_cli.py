@@ -19,7 +19,7 @@ def test_demo_runs_the_whole_job_and_resumes(tmp_path, capsys, monkeypatch):
     assert "within the 1% tolerance" in text
     assert main(["demo", "--out", str(out)]) == 0  # a second run resumes: nothing left to measure
     assert "(0 steps this time" in capsys.readouterr().out
-    from acquisition import demo
+    from acquisition.cli import demo
 
     monkeypatch.setattr(demo, "CHECK_TOLERANCE", 0.0)  # a check that cannot pass makes the demo fail
     assert main(["demo", "--out", str(out)]) == 1
@@ -40,3 +40,19 @@ def test_help_exits_0(capsys):
 def test_console_script_is_installed():
     out = subprocess.run([sys.executable, "-m", "acquisition.cli", "--help"], capture_output=True, text=True)
     assert out.returncode == 0 and "gonio" in out.stdout
+
+
+def test_every_command_module_registers_the_same_way():
+    """Each command group is a module of acquisition.cli with add_parsers(sub); every command
+    it adds has a func."""
+    import argparse
+    import importlib
+
+    from acquisition.cli import COMMANDS, _Registrar
+
+    for module in sorted({m for m, _ in COMMANDS.values()}):
+        sub = argparse.ArgumentParser().add_subparsers()
+        importlib.import_module(f"acquisition.cli.{module}").add_parsers(_Registrar(sub))
+        named = {name for name, (m, _) in COMMANDS.items() if m == module}
+        assert set(sub.choices) == named, module
+        assert all(p.get_default("func") is not None or p._subparsers is not None for p in sub.choices.values())

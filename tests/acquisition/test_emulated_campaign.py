@@ -6,9 +6,9 @@ import tomllib
 import numpy as np
 
 from acquisition.campaign import parse_campaign
+from acquisition.folder import run_campaign
 from acquisition.journal import Journal
 from acquisition.planner import make_plan
-from acquisition.session import run_campaign
 from drivers.rig import parse_rig
 from simulator.clock import VirtualClock
 from simulator.emulators.bench import EmulatedBench

@@ -63,6 +63,6 @@ def test_ports_lists_devices_with_their_latency_or_says_none(capsys):
     lines = capsys.readouterr().out.strip().splitlines()
     assert lines and (lines[0].startswith("no serial ports") or all(
         line.startswith("/dev/") and " latency " in line for line in lines if not line.startswith("advice:")))
-    from acquisition.manual import latency_timer_ms
+    from acquisition.cli.manual import latency_timer_ms
 
     assert latency_timer_ms("/dev/ttyNOPE99") is None

@@ -1,4 +1,4 @@
-"""A campaign's exposure is the real meters' integration time (issue 11): set before anything
+"""A campaign's exposure is the real meters' integration time: set before anything
 moves, read back through the wire of the emulated meters, journalled with every row."""
 
 import tomllib
@@ -6,9 +6,9 @@ import tomllib
 import pytest
 
 from acquisition.campaign import parse_campaign
+from acquisition.folder import run_campaign
 from acquisition.journal import Journal
 from acquisition.planner import check_capture
-from acquisition.session import run_campaign
 from drivers.rig import parse_rig
 from simulator.clock import VirtualClock
 from simulator.emulators.bench import EmulatedBench

@@ -222,7 +222,7 @@ def test_a_simulated_turntable_camera_campaign_of_a_tilted_sample_reduces_with_i
     from acquisition.campaign import parse_campaign
     from acquisition.journal import Journal
     from acquisition.reduce_pixels import load_pixel_samples
-    from acquisition.session import run_campaign
+    from acquisition.folder import run_campaign
     from drivers.kinematics import directions
     from processing.models import CookTorrance
 

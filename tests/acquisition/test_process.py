@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from acquisition.campaign import parse_campaign
+from acquisition.folder import run_campaign
 from acquisition.process import ProcessSettings, process_folder
-from acquisition.session import run_campaign
 from drivers.rig import parse_rig
 from processing.matrix import CellState, brdf_matrix
 from simulator.sample import sample_from_table

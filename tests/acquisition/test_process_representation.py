@@ -11,9 +11,9 @@ import pytest
 
 from acquisition.campaign import parse_campaign
 from acquisition.cli import main
+from acquisition.folder import run_campaign
 from acquisition.process import ProcessSettings, process_folder
 from acquisition.reduce import load_samples
-from acquisition.session import run_campaign
 from drivers.kinematics import directions
 from drivers.rig import parse_rig
 

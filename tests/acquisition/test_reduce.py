@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from acquisition.campaign import parse_campaign
+from acquisition.folder import run_campaign
 from acquisition.reduce import load_samples
-from acquisition.session import run_campaign
 from drivers.kinematics import directions
 from drivers.rig import load_rig, parse_rig
 from simulator.photocell import aperture_integral

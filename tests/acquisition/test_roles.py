@@ -25,8 +25,7 @@ def meters():
 
 
 def cameras():
-    from drivers.cameras.opencv import OpenCVCamera
-    from drivers.cameras.raw_tether import GPhoto2Camera, RawFolderCamera
+    from drivers.cameras import GPhoto2Camera, OpenCVCamera, RawFolderCamera
     from simulator.camera import SimulatedCamera
 
     return [OpenCVCamera, GPhoto2Camera, RawFolderCamera, SimulatedCamera]

@@ -1,4 +1,4 @@
-"""The acquisition trade-off (issue 6 §5): planned hours against the reconstruction error."""
+"""The acquisition trade-off: planned hours against the reconstruction error."""
 
 import argparse
 import dataclasses
@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 
 from acquisition.campaign import parse_campaign
-from acquisition.demo import DEFAULTS
-from acquisition.report_cli import add_parsers, cmd_tradeoff
+from acquisition.cli.demo import DEFAULTS
+from acquisition.cli.report import add_parsers, cmd_tradeoff
 from acquisition.tradeoff import (bilinear_weights, cell_error, parse_resolutions, reconstruction_error,
                                   tradeoff_study, write_tradeoff)
 from drivers.rig import dump_rig, parse_rig

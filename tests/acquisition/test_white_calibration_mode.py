@@ -7,9 +7,9 @@ truth of the photocell."""
 import numpy as np
 import pytest
 
+from acquisition.folder import run_campaign
 from acquisition.journal import Journal
 from acquisition.reduce import load_samples
-from acquisition.session import run_campaign
 from acquisition.white import measure_white_level
 from calibration.flatfield import WhiteReference, load_white, save_white
 from simulator.clock import VirtualClock
@@ -225,7 +225,7 @@ def test_a_calibration_run_resumes_on_the_scale_it_started_with(tmp_path):
 
 def test_a_drift_model_of_the_drift_readings_replaces_their_interpolation(tmp_path, capsys):
     from acquisition.cli import main
-    from calibration.radiometric import load_drift
+    from calibration.drift import load_drift
 
     r = rig(LAMBERT, changer=False)
     _, cal = calibrate_then_run(r, campaign(MODE), tmp_path)

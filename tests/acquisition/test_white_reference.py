@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 
 from acquisition.campaign import parse_campaign
+from acquisition.folder import run_campaign
 from acquisition.journal import Journal
 from acquisition.reduce import load_samples
-from acquisition.session import run_campaign
 from drivers.config import ConfigError
 from drivers.kinematics import directions
 from drivers.rig import dump_rig, parse_rig

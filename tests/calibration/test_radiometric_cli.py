@@ -10,12 +10,12 @@ import pytest
 pytest.importorskip("rawpy")
 
 from acquisition.bench import open_bench  # noqa: E402
-from acquisition.calibrate_radiometric_cli import capture_dark, read_dark  # noqa: E402
-from acquisition.session import run_campaign  # noqa: E402
-from calibration.flatfield import load_flat, load_white  # noqa: E402
+from acquisition.folder import run_campaign  # noqa: E402
+from acquisition.radiometric import capture_dark, read_dark  # noqa: E402
 from calibration.dark import CameraDark, MeterDark, load_dark  # noqa: E402
+from calibration.drift import load_drift  # noqa: E402
+from calibration.flatfield import load_flat, load_white  # noqa: E402
 from calibration.linearity import load_linearity  # noqa: E402
-from calibration.radiometric import load_drift  # noqa: E402
 from drivers.rig import parse_rig  # noqa: E402
 
 from ..acquisition.test_manual import SIM_RIG  # noqa: E402

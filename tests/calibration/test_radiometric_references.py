@@ -8,14 +8,14 @@ import tomllib
 import numpy as np
 import pytest
 
-from acquisition.calibrate_radiometric_cli import journal_whites
 from acquisition.campaign import parse_campaign
+from acquisition.folder import run_campaign
 from acquisition.journal import Journal
 from acquisition.planner import make_plan
-from acquisition.session import run_campaign
+from acquisition.radiometric import journal_whites
+from calibration.drift import fit_drift, load_drift, save_drift
 from calibration.files import CalibrationError
 from calibration.flatfield import WhiteReference, load_white, save_white, white_from_table
-from calibration.radiometric import fit_drift, load_drift, save_drift
 from drivers.config import ConfigError
 from drivers.kinematics import directions
 from drivers.rig import parse_rig

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from acquisition.bench import open_bench
-from acquisition.calibrate_cli import simulated_mirror
+from acquisition.cli.calibrate import simulated_mirror
 from calibration.files import CalibrationError, read_calibration
 from calibration.zero import (PeakMeasurement, ZeroSettings, fit_offsets, plan_stations, predict_peaks_deg)
 from calibration.zero_scan import calibrate_zero

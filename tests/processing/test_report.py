@@ -11,10 +11,11 @@ import numpy as np
 import pytest
 
 from acquisition.campaign import parse_campaign
-from acquisition.demo import DEFAULTS
+from acquisition.cli.demo import DEFAULTS
+from acquisition.cli.report import cmd_report
+from acquisition.folder import run_campaign
 from acquisition.process import ProcessSettings, process_folder
-from acquisition.report_cli import cmd_report, fitted_models, folder_report, method_sweep, plane_slices
-from acquisition.session import run_campaign
+from acquisition.report import fitted_models, folder_report, method_sweep, plane_slices
 from drivers.rig import parse_rig
 from processing import models
 from processing.matrix import BRDFMatrix, CellState, brdf_matrix

@@ -37,11 +37,11 @@ def run(args: argparse.Namespace) -> int:
     from processing.matrix import CellState, brdf_matrix
     from simulator.sample import sample_from_table
 
-    from .campaign import parse_campaign
-    from .campaign_cli import Progress, hms
-    from .planner import make_plan
-    from .process import ProcessSettings, process_folder
-    from .session import run_campaign
+    from ..campaign import parse_campaign
+    from .campaign import Progress, hms
+    from ..planner import make_plan
+    from ..process import ProcessSettings, process_folder
+    from ..folder import run_campaign
 
     rig_text = (DEFAULTS / "demo_rig.toml").read_text()
     campaign_text = (DEFAULTS / "demo_campaign.toml").read_text()

@@ -1,7 +1,11 @@
 """The ``gonio`` command line: subcommands on top of every package.
 
-``main(argv) -> int`` is what the console script and the tests call. Only this module
-prints; errors from the library become one line on stderr and exit code 2.
+``main(argv) -> int`` is what the console script and the tests call. Each command group is
+a module of this package (:data:`COMMANDS` names it) with ``add_parsers(sub)``, which adds
+its commands to the ``gonio`` subparsers and sets each one's ``func(args) -> int``; the
+commands print their results, the library modules they call only log. An error the library
+raises becomes one line on stderr here: exit code 2 for bad input (``ValueError``,
+``OSError``, ``LookupError``, a move outside the limits), 1 for a device fault.
 """
 
 from __future__ import annotations
@@ -19,24 +23,24 @@ EXIT_FAILED = 1
 EXIT_USAGE = 2
 
 
-#: Every command: the module that defines its arguments and runs it, and its line in
-#: ``gonio --help``. A module loads only when one of its commands is asked for, so ``gonio
-#: --help`` and ``gonio status`` import nothing of processing, SciPy or the camera stack.
+#: Every command: the module of this package that defines its arguments and runs it, and its
+#: line in ``gonio --help``. A module loads only when one of its commands is asked for, so
+#: ``gonio --help`` and ``gonio status`` import nothing of processing, SciPy or the camera stack.
 COMMANDS: dict[str, tuple[str, str]] = {
     "demo": ("demo", "a complete simulated campaign: plan, run, process, report"),
-    "plan": ("campaign_cli", "plan a campaign on a rig: counts, order, estimated duration"),
-    "run": ("campaign_cli", "run (or resume) a campaign into a folder"),
-    "export": ("campaign_cli", "export a campaign folder's samples"),
+    "plan": ("campaign", "plan a campaign on a rig: counts, order, estimated duration"),
+    "run": ("campaign", "run (or resume) a campaign into a folder"),
+    "export": ("campaign", "export a campaign folder's samples"),
     "process": ("process", "turn a campaign folder into products/ (matrix, textures, fits, report)"),
-    "report": ("report_cli", "write DIR/products/report.md with figures (spectrum, errors, slices, textures)"),
-    "tradeoff": ("report_cli", "simulate a campaign at several resolutions: planned hours against error"),
+    "report": ("report", "write DIR/products/report.md with figures (spectrum, errors, slices, textures)"),
+    "tradeoff": ("report", "simulate a campaign at several resolutions: planned hours against error"),
     "ports": ("manual", "list serial ports and their USB latency timers"),
     "status": ("manual", "a rig's servos, meter and light (--rig), or a campaign folder's progress (DIR)"),
     "move": ("manual", "move axes together to joint angles, verify, print the positions"),
     "read": ("manual", "take N detector readings: mean and standard deviation"),
     "park": ("manual", "move every axis to its park position"),
     "emulate": ("emulate", "emulate the rig's serial devices on ptys, until interrupted"),
-    "calibrate": ("calibrate_cli", "geometric and radiometric calibrations: camera, pose, arm zeros, radiometry"),
+    "calibrate": ("calibrate", "geometric and radiometric calibrations: camera, pose, arm zeros, radiometry"),
 }
 
 
@@ -107,7 +111,3 @@ def main(argv: Sequence[str] | None = None) -> int:
     except (ValueError, OSError, LookupError) as exc:
         print(f"gonio {args.command}: {exc}", file=sys.stderr)
         return EXIT_USAGE
-
-
-if __name__ == "__main__":  # pragma: no cover
-    sys.exit(main())

@@ -2,7 +2,7 @@
 file with an id (:mod:`calibration.files`), by default into ``calibrations/`` beside the
 campaigns.
 
-Register with ``calibrate_cli.add_parser(sub)`` in :func:`acquisition.cli.build_parser`.
+Registered, like every command module, by its ``add_parsers(sub)`` (:mod:`acquisition.cli`).
 Errors are :class:`calibration.files.CalibrationError` or ``ConfigError`` (both ValueError),
 which ``gonio`` prints as one line with exit code 2.
 """
@@ -27,9 +27,9 @@ def add_parsers(sub) -> None:
                                    "(intrinsics and distortion from ChArUco images), pose (the sample's pose from a board "
                                    "on the holder), zero (arm zero offsets from a mirror; also writes a corrected rig).")
     cal = p.add_subparsers(dest="calibration", metavar="KIND", required=True)
-    from .calibrate_radiometric_cli import add_radiometric_parsers
+    from . import calibrate_radiometric
 
-    add_radiometric_parsers(cal)
+    calibrate_radiometric.add_parsers(cal)
 
     c = cal.add_parser("camera", help="intrinsics and distortion from ChArUco images",
                        description="Calibrate a camera from views of a ChArUco board (OpenCV 5). Views where the board "

@@ -1,5 +1,5 @@
 """``gonio calibrate radiometric dark|linearity|flat|white|drift``: the radiometric
-calibrations (issue 7 §2), each written as a calibration file with an id
+calibrations, each written as a calibration file with an id
 (:mod:`calibration.files`) — by default into ``calibrations/`` in the working directory, or
 beside the campaign for one made from a campaign's journal.
 
@@ -12,8 +12,9 @@ the white reference is put on the sample holder). A meter's linearity needs know
 (calibrated attenuators), so it is offline only; ``drift`` reads a campaign's white
 references.
 
-Register with ``add_radiometric_parsers(calibrate_sub)``, ``calibrate_sub`` the subparsers
-of ``gonio calibrate``. Errors are :class:`calibration.files.CalibrationError` or
+Registered by ``add_parsers(calibrate_sub)``, ``calibrate_sub`` the subparsers of ``gonio
+calibrate`` (:mod:`acquisition.cli.calibrate`). The measurements themselves are
+:mod:`acquisition.radiometric`. Errors are :class:`calibration.files.CalibrationError` or
 ``ConfigError`` (both ValueError), which ``gonio`` prints as one line with exit code 2.
 """
 
@@ -22,18 +23,16 @@ from __future__ import annotations
 import argparse
 import csv
 import logging
-from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
 
+from ..radiometric import (capture_dark, capture_lit, is_camera, journal_rows, journal_whites, read_dark, row_files,
+                           row_temperature)
+
 log = logging.getLogger(__name__)
 
-#: Reflectance of the white reference a simulated bench puts on the sample holder.
-SIMULATED_WHITE = 0.99
-
-
-def add_radiometric_parsers(calibrate_sub) -> None:
+def add_parsers(calibrate_sub) -> None:
     """Add ``radiometric`` and its subcommands to the ``gonio calibrate`` subparsers."""
     p = calibrate_sub.add_parser("radiometric", help="dark, linearity, flat field, white reference, lamp drift",
                                  description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -140,83 +139,9 @@ def _one_source(args, *, csv_ok: bool = False) -> str:
 def _bench(args):
     from drivers.rig import load_rig
 
-    from .bench import open_bench
+    from ..bench import open_bench
 
     return open_bench(load_rig(args.rig), simulate=args.simulate, axes=False)
-
-
-# -- live measurements (on an open bench) ---------------------------------------------------------
-def capture_dark(bench, exposures_s, frames: int) -> list:
-    """Light off, ``frames`` camera frames at each exposure, light back on: the Planes."""
-    from calibration.radiometric import capture_frames
-
-    with _light_off(bench):
-        return _drop_scratch(bench, capture_frames(bench.detector, exposures_s, frames))
-
-
-def read_dark(bench, readings: int, integration_s=None, timeout_s: float = 30.0) -> dict:
-    """Light off, ``readings`` meter readings at each integration time, light back on.
-    Returns arrays ``readings``, ``integration_s``, ``t_s`` and the ``unit``."""
-    from drivers.roles import Integrating
-
-    det = bench.detector
-    settings = list(integration_s) if integration_s else [None]
-    if settings != [None] and not isinstance(det, Integrating):
-        raise ValueError(f"detector {det.name}: integration times cannot be set on it; leave out --integration")
-    values, its, times, unit = [], [], [], "A"
-    with _light_off(bench):
-        for it in settings:
-            if it is not None:
-                det.set_integration_s(it)
-            for _ in range(int(readings)):
-                r = det.read(timeout_s)
-                values.append(r.value)
-                times.append(r.time_s)
-                its.append(r.meta.get("integration_s", np.nan) if it is None else it)
-                unit = r.unit
-    return {"readings": np.array(values), "integration_s": np.array(its, dtype=float), "t_s": np.array(times), "unit": unit}
-
-
-def capture_lit(bench, exposures_s, frames: int) -> list:
-    """Light on, ``frames`` frames at each exposure of the target in front of the camera (a
-    simulated bench gets its white reference on the sample holder)."""
-    from calibration.radiometric import capture_frames
-
-    if bench.world is not None:
-        log.info("simulated bench: the white reference (%.2f) on the sample holder", SIMULATED_WHITE)
-    with bench.white_in_place(SIMULATED_WHITE):
-        bench.light.on()
-        return _drop_scratch(bench, capture_frames(bench.detector, exposures_s, frames))
-
-
-def _drop_scratch(bench, planes: list) -> list:
-    """A simulated camera's raw files are scratch (a temporary folder): gone once decoded."""
-    bench.discard_scratch(*(p.name for p in planes))
-    return planes
-
-
-@contextmanager
-def _light_off(bench):
-    """:meth:`Bench.light_off`; a lamp that cannot be switched off is a CalibrationError
-    saying what to do instead."""
-    from calibration.files import CalibrationError
-    from drivers.errors import DeviceError
-
-    entered = False
-    try:
-        with bench.light_off():
-            entered = True
-            yield
-    except DeviceError as exc:
-        if entered:  # the measurement failed, not the switch
-            raise
-        raise CalibrationError(f"{exc}; cap the lens (or cover the detector) and calibrate from files instead") from None
-
-
-def _is_camera(bench) -> bool:
-    from drivers.roles import Camera
-
-    return isinstance(bench.detector, Camera)
 
 
 # -- offline inputs -------------------------------------------------------------------------------
@@ -244,32 +169,6 @@ def _read_csv(path: Path, required: tuple[str, ...], optional: tuple[str, ...]) 
             except ValueError:
                 raise CalibrationError(f"{path}: data line {n}: {c} = {v.strip()!r} is not a number") from None
     return {c: np.array(v) for c, v in out.items()}
-
-
-def _journal_rows(folder: Path, kind: str):
-    from .journal import Journal
-
-    with Journal.open(folder) as j:
-        rows = list(j.rows(kind))
-    if not rows:
-        raise ValueError(f"{folder}: the journal holds no {kind} references")
-    return rows
-
-
-def _row_files(folder: Path, row) -> list[tuple[Path, float]]:
-    """(file, exposure) of a camera row; files are exposure-major (e·repeats + r)."""
-    repeats = max(1, len(row.files) // max(1, len(row.exposures_s)))
-    return [(folder / f, float(row.exposures_s[k // repeats])) for k, f in enumerate(row.files)]
-
-
-def _temperature(row, key):
-    if key is None:
-        return None
-    if key not in row.temperatures:
-        raise ValueError(f"{row.kind} #{row.seq}: no temperature {key!r} in the journal "
-                         f"(has: {', '.join(row.temperatures) or 'none'})")
-    return float(row.temperatures[key])
-
 
 def _default_out(args, folder: Path | None):
     from calibration.files import calibrations_folder
@@ -300,19 +199,19 @@ def cmd_dark(args) -> int:
         else:
             planes = (read_plane(p) for p in args.files)
     elif source == "--journal":
-        rows = _journal_rows(args.journal, "dark")
+        rows = journal_rows(args.journal, "dark")
         if rows[0].files:
-            planes = (read_plane(f, t, _temperature(r, args.temperature_key))
-                      for r in rows for f, t in _row_files(args.journal, r))
+            planes = (read_plane(f, t, row_temperature(r, args.temperature_key))
+                      for r in rows for f, t in row_files(args.journal, r))
         else:
-            vals = [(v, float(r.exposures_s[e]), r.t_start_s, _temperature(r, args.temperature_key))
+            vals = [(v, float(r.exposures_s[e]), r.t_start_s, row_temperature(r, args.temperature_key))
                     for r in rows for e, rep in enumerate(r.readings) for v in rep]
             v, it, t, temp = zip(*vals)
             meter = meter_dark(v, integration_s=it, t_s=t, temperature_c=None if args.temperature_key is None else temp,
                                name=f"{args.journal} dark references")
     else:
         with _bench(args) as bench:
-            if _is_camera(bench):
+            if is_camera(bench):
                 planes = capture_dark(bench, parse_exposures(args.exposures), args.frames)
             else:
                 its = parse_exposures(args.integration, "--integration") if args.integration else None
@@ -364,7 +263,7 @@ def cmd_linearity(args) -> int:
             if args.exposures is None:
                 raise ValueError("--rig: give --exposures (at least 4, up to saturation), e.g. 0.001,0.003,0.01,0.03,0.1")
             with _bench(args) as bench:
-                if not _is_camera(bench):
+                if not is_camera(bench):
                     raise ValueError(f"{args.rig}: a meter's linearity needs known stimuli (calibrated attenuators); "
                                      "measure them and pass --csv FILE (columns stimulus, reading)")
                 planes = capture_lit(bench, parse_exposures(args.exposures), args.frames)
@@ -398,7 +297,7 @@ def cmd_flat(args) -> int:
         if args.exposure is None or not args.exposure > 0:
             raise ValueError("--rig: give --exposure S (> 0), bright but below saturation")
         with _bench(args) as bench:
-            if not _is_camera(bench):
+            if not is_camera(bench):
                 raise ValueError(f"{args.rig}: the detector is not a camera; a flat field is per pixel")
             planes = capture_lit(bench, [args.exposure], args.frames)
     flat = flat_field(stack_frames(planes, "flat frames"), dark=dark, degree=args.degree)
@@ -426,10 +325,10 @@ def cmd_white(args) -> int:
 
         from drivers.rig import load_rig
 
-        from .bench import open_bench
-        from .campaign import load_campaign
-        from .planner import check_run
-        from .white import measure_white_level
+        from ..bench import open_bench
+        from ..campaign import load_campaign
+        from ..planner import check_run
+        from ..white import measure_white_level
 
         campaign, rig = load_campaign(args.campaign), load_rig(args.rig)
         if campaign.white_mode != "calibration" or not campaign.white_every_s:
@@ -456,42 +355,8 @@ def cmd_white(args) -> int:
               f"BRF {white.brf.min():.4f}-{white.brf.max():.4f}")
     return 0
 
-
-def journal_whites(folder: Path, roi_fraction: float = 0.25) -> dict:
-    """A campaign's white references (or, with ``white_mode = "calibration"``, its drift
-    readings on the sample): times ``t_s``, ``readings`` (n, repeats) — photocell readings, or
-    camera captures reduced to ROI rates — ``names``, ``unit``, and the geometry
-    ``theta_i_deg``, ``theta_o_deg``. A capture that cannot be used is an error."""
-    from calibration.files import CalibrationError
-    from processing.captures import CaptureSettings, capture_rate
-
-    from .journal import Journal
-
-    folder = Path(folder)
-    with Journal.open(folder) as j:  # white_mode = "calibration": the lamp followed on the sample
-        kind = "white" if j.count("white") or not j.count("drift") else "drift"
-    rows = _journal_rows(folder, kind)
-    names = [f"{kind} #{r.ordinal} (seq {r.seq})" for r in rows]
-    if rows[0].files:
-        settings = CaptureSettings(roi_fraction=roi_fraction)
-        readings = []
-        for r, name in zip(rows, names):
-            repeats = max(1, len(r.files) // max(1, len(r.exposures_s)))
-            res = capture_rate([str(folder / f) for f in r.files], r.exposures_s, repeats, settings)
-            if res.problems or not np.all(np.isfinite(res.rates)):
-                raise CalibrationError(f"{folder}: {name}: {'; '.join(res.problems) or 'no usable rate'}: the white "
-                                       "reference is saturated or unreadable; use shorter exposures")
-            readings.append(res.rates)
-        unit = "normalized/s"
-    else:
-        readings = [np.ravel(r.readings) for r in rows]
-        unit = "A"
-    return {"t_s": np.array([r.t_start_s for r in rows]), "readings": np.array(readings, dtype=float), "names": names,
-            "unit": unit, "theta_i_deg": rows[0].theta_i, "theta_o_deg": rows[0].theta_o}
-
-
 def cmd_drift(args) -> int:
-    from calibration.radiometric import fit_drift, save_drift
+    from calibration.drift import fit_drift, save_drift
 
     w = journal_whites(args.folder, args.roi_fraction)
     drift = fit_drift(w["t_s"], w["readings"], model=args.model, names=w["names"], unit=w["unit"],

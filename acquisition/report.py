@@ -1,31 +1,18 @@
-"""``gonio report DIR`` and ``gonio tradeoff CAMPAIGN --rig RIG`` (issue 6 §5).
+"""The processing report of a campaign folder, and the sweeps behind its figures.
 
-``gonio report DIR`` (also the last stage of ``gonio process``) turns ``DIR/products/``
-(``matrix.npz`` and the matrices of the other parametrizations, ``matrix-half-diff.npz``;
-the summary in ``manifest.json``, ``fits.json``) into ``report.md`` with PNG figures in
-``products/figures/``: the factorization in use (parametrization, domain, method) and why
-it was chosen, every candidate's error; the singular value spectrum; the relative error
-against J for every parametrization × method × domain (svd, randomized, lanczos, and the
-masked completion when cells are MISSING or structurally EMPTY; linear and log), one
-panel per parametrization side by side; error against wall time likewise (one table, one
-plot); f_r in the plane of incidence at up to three θi — measured, reconstructed by the
-factorization in use, and the fitted models; the texture images of the one in use.
-
-``gonio tradeoff CAMPAIGN --rig RIG`` simulates the campaign at several resolutions, with
-and without its symmetry reduction, and tabulates planned hardware hours against the
-reconstruction error (defined in :mod:`acquisition.tradeoff`): ``tradeoff.md``,
-``tradeoff.png`` and ``tradeoff.json`` in ``--out``.
-
-The library functions here (:func:`folder_report`, :func:`method_sweep`,
-:func:`plane_slices`) log; only the ``cmd_*`` functions print.
+:func:`folder_report` turns ``DIR/products/`` (the matrices, ``manifest.json``,
+``fits.json``) into ``report.md`` with PNG figures in ``products/figures/`` — what ``gonio
+report`` and the last stage of ``gonio process`` write (the contents are listed in
+:mod:`acquisition.cli.report`). :func:`method_sweep` measures the relative error against J
+of every factorization method, :func:`plane_slices` f_r in the plane of incidence (measured,
+reconstructed, fitted), :func:`fitted_models` rebuilds the models of ``fits.json``. These
+functions log; they print nothing.
 """
 
 from __future__ import annotations
 
-import argparse
 import json
 import logging
-import sys
 from pathlib import Path
 from typing import Mapping, Sequence
 
@@ -35,8 +22,7 @@ from processing.matrix import BRDFMatrix, CellState
 
 log = logging.getLogger(__name__)
 
-__all__ = ["folder_report", "method_sweep", "plane_slices", "fitted_models", "add_parsers", "cmd_report",
-           "cmd_tradeoff", "SWEEP_TERMS"]
+__all__ = ["folder_report", "method_sweep", "plane_slices", "fitted_models", "SWEEP_TERMS"]
 
 #: J values of the sweep (those <= N are run): dense where the error falls fastest. Every
 #: "svd" run is a full O(N³) SVD, so the sweep costs ~8 full SVDs per method.
@@ -376,83 +362,3 @@ def folder_report(folder: str | Path, summary: Mapping | None = None) -> list[st
         fits=summary.get("fits", {}), chosen_terms=fac.terms,
         spectrum_label=(f"{p}, " if p != "standard" else "") + ("" if complete else "missing cells as 0"),
         reconstructed_label=f"reconstructed, J = {fac.terms} ({label})", extra_notes=notes + sweep_notes + homo_notes + fit_notes)
-
-
-# ----------------------------------------------------------------------------- command line
-
-
-def add_parsers(sub) -> None:
-    """Register ``report`` and ``tradeoff`` on the ``gonio`` subparsers."""
-    p = sub.add_parser("report", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("folder", type=Path, metavar="DIR")
-    p.set_defaults(func=cmd_report)
-
-    from .tradeoff import DEFAULT_MAX_SAMPLES, DEFAULT_REFERENCE_RESOLUTION, DEFAULT_RESOLUTIONS, SYMMETRY_CHOICES
-
-    p = sub.add_parser("tradeoff", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("campaign", type=Path, metavar="CAMPAIGN.toml")
-    p.add_argument("--rig", required=True, type=Path, metavar="RIG.toml",
-                   help="the bench; its [sample] is the truth (or --sample)")
-    p.add_argument("--sample", type=Path, metavar="SAMPLE.toml",
-                   help="a file with a [sample] table (the rig's keys: model and its parameters, or MERL), "
-                        "used as the truth in place of the rig's")
-    p.add_argument("--resolutions", default=",".join(map(str, DEFAULT_RESOLUTIONS)), metavar="R,R,...",
-                   help=f"grid resolutions (default {','.join(map(str, DEFAULT_RESOLUTIONS))})")
-    p.add_argument("--symmetry", default="both", choices=SYMMETRY_CHOICES,
-                   help="the campaign's declared symmetry reduction, none, or both (default)")
-    p.add_argument("--reference-resolution", type=int, default=DEFAULT_REFERENCE_RESOLUTION, metavar="R",
-                   help=f"fine reference grid of the error (default {DEFAULT_REFERENCE_RESOLUTION})")
-    p.add_argument("--max-samples", type=int, default=DEFAULT_MAX_SAMPLES, metavar="N",
-                   help=f"plan but do not simulate settings with more configurations (default {DEFAULT_MAX_SAMPLES})")
-    p.add_argument("--out", type=Path, default=Path("gonio-tradeoff"), metavar="DIR",
-                   help="where tradeoff.md, tradeoff.png and tradeoff.json go (default ./gonio-tradeoff)")
-    p.set_defaults(func=cmd_tradeoff)
-
-
-def cmd_report(args) -> int:
-    files = folder_report(args.folder)
-    print(f"wrote {args.folder / 'products' / 'report.md'} and {len(files) - 1} figures in "
-          f"{args.folder / 'products' / 'figures'}")
-    return 0
-
-
-def _with_truth(rig, rig_path: Path, sample_path: Path | None):
-    """The rig with the sample the study takes as the truth: ``--sample``'s, else the rig's own."""
-    import dataclasses
-
-    from drivers.config import load_toml
-    from simulator.sample import sample_from_table
-
-    if sample_path is not None:
-        table = load_toml(sample_path).get("sample")
-        if not isinstance(table, dict):
-            raise ValueError(f"{sample_path}: no [sample] table (expected e.g. [sample] model = \"Lambert\" albedo = 0.5)")
-        rig = dataclasses.replace(rig, sample=table, path=str(sample_path))
-    elif rig.sample is None:
-        raise ValueError(f"{rig_path}: no [sample] table: the trade-off needs the material it simulates as the truth; "
-                         "add a [sample] to the rig or pass --sample SAMPLE.toml")
-    sample_from_table(rig.sample, rig.path)  # a bad table is refused before anything runs
-    return rig
-
-
-def cmd_tradeoff(args) -> int:
-    from drivers.rig import load_rig
-
-    from .campaign import load_campaign
-    from .tradeoff import parse_resolutions, tradeoff_study, tradeoff_table, write_tradeoff
-
-    resolutions = parse_resolutions(args.resolutions)
-    if args.reference_resolution < 2:
-        raise ValueError(f"--reference-resolution {args.reference_resolution}: expected an integer >= 2")
-    if args.campaign.is_dir() or not args.campaign.exists():
-        raise ValueError(f"{args.campaign}: no such campaign file")
-    campaign, rig = load_campaign(args.campaign), load_rig(args.rig)
-    rig = _with_truth(rig, args.rig, args.sample)
-    rows = tradeoff_study(campaign, rig, resolutions, symmetry=args.symmetry,
-                          reference_resolution=args.reference_resolution, max_samples=args.max_samples,
-                          progress=lambda line: print(line, file=sys.stderr, flush=True))
-    files = write_tradeoff(rows, args.out, title=f"{campaign.name} on {rig.name}: measurement time against error",
-                           reference_resolution=args.reference_resolution)
-    print(tradeoff_table(rows)[0])
-    print(f"wrote {', '.join(str(f) for f in files)}")
-    return 0

@@ -16,7 +16,7 @@ from pathlib import Path
 
 from drivers.rig import CAMERA_DRIVERS, RigConfig, load_rig
 
-from .bench import open_bench
+from ..bench import open_bench
 
 MOVE_TIMEOUT_S = 120.0
 
@@ -96,7 +96,7 @@ def cmd_status(args) -> int:
     if (args.folder is None) == (args.rig is None):
         raise ValueError("give either a campaign folder (gonio status DIR) or a rig (gonio status --rig RIG)")
     if args.folder is not None:
-        from .campaign_cli import cmd_folder_status
+        from .campaign import cmd_folder_status
 
         return cmd_folder_status(args.folder)
     rig = load_rig(args.rig)

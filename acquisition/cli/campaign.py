@@ -56,9 +56,9 @@ def add_parsers(sub) -> None:
 def cmd_plan(args) -> int:
     from drivers.rig import load_rig
 
-    from .campaign import load_campaign
-    from .journal import write_file_atomically
-    from .planner import make_plan
+    from ..campaign import load_campaign
+    from ..journal import write_file_atomically
+    from ..planner import make_plan
 
     campaign, rig = load_campaign(args.campaign), load_rig(args.rig)
     t0 = time.perf_counter()
@@ -109,9 +109,9 @@ class Progress:
 def cmd_run(args) -> int:
     from drivers.rig import load_rig
 
-    from .campaign import load_campaign
-    from .runner import RunFault, RunInterrupted
-    from .session import run_campaign
+    from ..campaign import load_campaign
+    from ..runner import RunFault, RunInterrupted
+    from ..folder import run_campaign
 
     if args.speed < 0:
         raise ValueError(f"--speed {args.speed:g}: must be >= 0")
@@ -138,7 +138,7 @@ def cmd_run(args) -> int:
 
 
 def cmd_folder_status(folder: Path) -> int:
-    from .session import folder_status
+    from ..folder import folder_status
 
     s = folder_status(folder)
     print(f"campaign {s['campaign']} in {folder}: {s['done']}/{s['planned']} samples, about {hms(s['estimated_left_s'])} left")
@@ -152,7 +152,7 @@ def cmd_folder_status(folder: Path) -> int:
 
 
 def cmd_export(args) -> int:
-    from .session import export_csv
+    from ..folder import export_csv
 
     n = export_csv(args.folder, args.csv)
     print(f"wrote {n} rows to {args.csv}")

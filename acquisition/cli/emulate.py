@@ -16,7 +16,7 @@ from pathlib import Path
 
 from drivers.rig import dump_rig, load_rig
 
-from .journal import write_file_atomically
+from ..journal import write_file_atomically
 
 
 def add_parsers(sub) -> None:

@@ -1,0 +1,7 @@
+"""``python -m acquisition.cli``: the ``gonio`` command."""
+
+import sys
+
+from . import main
+
+sys.exit(main())
