@@ -24,7 +24,7 @@ import numpy as np
 from processing.charuco import BoardSpec, board_to_sample
 from processing.models import Lambert
 
-from .camera import noise_rng
+from .sensor import noise_rng
 from .render import CameraPose, Intrinsics, PointLight, look_at, render_sample
 
 log = logging.getLogger(__name__)

@@ -15,7 +15,8 @@ from calibration.linearity import camera_linearity, capture_settings, fit_linear
 from calibration.radiometric import read_plane, stack_frames  # noqa: E402
 from drivers.config import ConfigError  # noqa: E402
 from processing.raw import read_raw  # noqa: E402
-from simulator.camera import Sensor, SimulatedCamera, digitize, noise_rng  # noqa: E402
+from simulator.camera import SimulatedCamera  # noqa: E402
+from simulator.sensor import Sensor, digitize, noise_rng  # noqa: E402
 from simulator.clock import VirtualClock  # noqa: E402
 from simulator.dng import write_dng  # noqa: E402
 from simulator.render import Intrinsics, PointLight, Vignetting, look_at  # noqa: E402

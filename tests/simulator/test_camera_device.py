@@ -7,9 +7,10 @@ from scipy.ndimage import binary_dilation, binary_erosion
 from drivers.errors import DeviceError, DeviceTimeoutError, LimitError
 from drivers.roles import Camera, Frame, RawCapture
 from processing.models import CookTorrance, Lambert
-from simulator.camera import DEFAULT_SENSITIVITY, SimulatedCamera, Sensor
+from simulator.camera import SimulatedCamera
 from simulator.clock import VirtualClock
 from simulator.render import Intrinsics, PointLight, look_at
+from simulator.sensor import DEFAULT_SENSITIVITY, Sensor
 
 K = Intrinsics(300.0, 300.0, 80.0, 60.0, 160, 120)
 LIGHT = np.array([0.1, 0.05, 0.3])

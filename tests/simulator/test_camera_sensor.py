@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from simulator.camera import (
+from simulator.sensor import (
     DEFAULT_SENSITIVITY,
     Sensor,
     cfa_colour_map,

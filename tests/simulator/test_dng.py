@@ -8,7 +8,8 @@ import pytest
 rawpy = pytest.importorskip("rawpy")
 
 from processing.models import CookTorrance, Lambert  # noqa: E402
-from simulator.camera import Sensor, SimulatedCamera, electron_rate  # noqa: E402
+from simulator.camera import SimulatedCamera  # noqa: E402
+from simulator.sensor import Sensor, electron_rate  # noqa: E402
 from simulator.clock import VirtualClock  # noqa: E402
 from simulator.dng import write_dng  # noqa: E402
 from simulator.render import Intrinsics, look_at  # noqa: E402
