@@ -92,6 +92,15 @@ class World:
 
         return Sample(Lambert(reflectance), self._sample.seed + 1_000_003 * (ordinal + 1), f"white reference {reflectance:g}")
 
+    def mount(self, model, description: str) -> None:
+        """Put a sample of the BRDF ``model`` on the holder, with the present sample's noise."""
+        self._sample = Sample(model, self._sample.seed, description)
+
+    def misalign_zeros(self, errors_deg: Mapping[str, float]) -> None:
+        """Make the rig file's zero offsets wrong by ``errors_deg`` ({joint: deg}, see
+        ``true_zero_offset_deg``): what ``gonio calibrate zero`` should find."""
+        self.true_zero_offset_deg = {j: self.axes[j].zero_offset_deg - e for j, e in errors_deg.items()}
+
     @contextmanager
     def reference_in_place(self, reflectance: float, ordinal: int = 0):
         """The white reference (:meth:`reference_sample`) on the sample holder for the

@@ -183,10 +183,9 @@ def _parse_errors(items, rig) -> dict[str, float]:
 def simulated_mirror(world, roughness: float = SIMULATED_MIRROR_ROUGHNESS) -> None:
     """Put a near-mirror (aluminium-like conductor) on a simulated world's sample holder."""
     from processing.models import CookTorrance
-    from simulator.sample import Sample
 
     model = CookTorrance(kd=0.0, ks=1.0, roughness=roughness, ior=complex(1.2, 7.0), fresnel="conductor", geometry="smith")
-    world.sample = Sample(model, world.sample.seed, f"mirror for the zero calibration (roughness {roughness:g})")
+    world.mount(model, f"mirror for the zero calibration (roughness {roughness:g})")
     log.info("simulated bench: a mirror (roughness %g) on the sample holder", roughness)
 
 
@@ -207,7 +206,7 @@ def cmd_zero(args) -> int:
     with open_bench(rig, simulate=args.simulate) as bench:
         if bench.world is not None:
             simulated_mirror(bench.world)
-            bench.world.true_zero_offset_deg = {j: rig.axes[j].zero_offset_deg - e for j, e in errors.items()}
+            bench.world.misalign_zeros(errors)
         elif errors:
             raise ValueError("--simulate-zero-error needs a simulated bench (--simulate, or a rig whose bus is simulated)")
         result = calibrate_zero(bench, settings)

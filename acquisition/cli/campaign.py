@@ -24,8 +24,7 @@ def add_parsers(sub) -> None:
                        description="Plan CAMPAIGN on RIG: configurations in the full grid, left out by each reason "
                                    "(symmetry, max-zenith, joint-limits, occlusion, collision), to measure, and the "
                                    "estimated hardware duration against the naive order and a lower bound.")
-    p.add_argument("campaign", type=Path, metavar="CAMPAIGN.toml")
-    p.add_argument("--rig", required=True, type=Path, metavar="RIG.toml")
+    _campaign_on_rig(p)
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     p.add_argument("--out", type=Path, metavar="PLAN.json", help="write the ordered configurations and the estimate")
     p.set_defaults(func=cmd_plan)
@@ -34,8 +33,7 @@ def add_parsers(sub) -> None:
                        description="Run CAMPAIGN on RIG into DIR, one journalled transaction per sample. Running again "
                                    "on the same folder resumes with the first unmeasured configuration. Ctrl-C stops "
                                    "after the current sample (twice: at once), parks the arms and switches the light off.")
-    p.add_argument("campaign", type=Path, metavar="CAMPAIGN.toml")
-    p.add_argument("--rig", required=True, type=Path, metavar="RIG.toml")
+    _campaign_on_rig(p)
     p.add_argument("--out", required=True, type=Path, metavar="DIR")
     p.add_argument("--simulate", action="store_true", help="simulated devices in place of the rig's (a dry run)")
     p.add_argument("--speed", type=float, default=0.0, metavar="X",
@@ -51,6 +49,11 @@ def add_parsers(sub) -> None:
     p.add_argument("folder", type=Path, metavar="DIR")
     p.add_argument("--csv", required=True, type=Path, metavar="OUT.csv")
     p.set_defaults(func=cmd_export)
+
+
+def _campaign_on_rig(p) -> None:
+    p.add_argument("campaign", type=Path, metavar="CAMPAIGN.toml")
+    p.add_argument("--rig", required=True, type=Path, metavar="RIG.toml")
 
 
 def cmd_plan(args) -> int:
