@@ -1,0 +1,922 @@
+"""A live campaign page: ``gonio monitor DIR`` serves a campaign folder's progress.
+
+The page (HTML, JS and CSS in :mod:`acquisition.monitor_page`, no CDN: it works offline)
+polls ``/api/state`` every few seconds and redraws itself: campaign, rig and sample;
+progress, ETA, samples per hour, time per sample against the planner's estimate; the
+current configuration with a drawing of the two arms over the sample; the last readings,
+the dark/white/drift references and the lamp drift; the runs (faults, interruptions);
+live BRDF slices in the plane of incidence and the matrix fill; for a processed folder,
+the report's figures and the factorization's error table.
+
+Why no dependency: the server is :class:`http.server.ThreadingHTTPServer` from the
+standard library. The page needs only a handful of GET routes serving a few kilobytes of
+JSON and images to a few dozen clients at most, on a lab network; a web framework would
+add an install, start-up time and an attack surface for nothing. The drawings are SVG
+written here and the matrix fill a PNG encoded with :mod:`zlib`, so the server does not
+even import matplotlib — it stays light beside a running campaign (``start_in_thread``).
+
+Reading the journal never gets in the runner's way: SQLite in WAL mode lets a reader see
+every committed row while the writer goes on; the monitor opens the journal read-only
+(``file:...?mode=ro``), reads the rows it has not seen yet in one short transaction and
+closes it. One refresh at a time is computed (at most every ``refresh_s``) and shared by
+every client; the heavier products (f_r of the samples, drawings) are recomputed only when
+the journal has changed, at most every ``heavy_s``.
+
+Safe by default: it binds 127.0.0.1; any other address needs a token (one is generated
+and printed once when none is given), checked on every request (``?token=``, an
+``Authorization: Bearer`` header, or the cookie set after a good ``?token=``). Only files
+under the folder's ``products/`` are served, by their resolved path (no ``..``, no
+encoded dots, no absolute paths, no symlinks out). Only GET and HEAD; a malformed, oversized
+or unknown request gets a 4xx, never a traceback.
+"""
+
+from __future__ import annotations
+
+import hmac
+import http
+import http.server
+import ipaddress
+import json
+import logging
+import math
+import secrets
+import socket
+import sqlite3
+import struct
+import tempfile
+import threading
+import time
+import tomllib
+import zlib
+from html import escape
+from pathlib import Path
+from typing import Any, Callable
+from urllib.parse import parse_qs, unquote, urlsplit
+
+log = logging.getLogger(__name__)
+
+JOURNAL_NAME = "journal.sqlite"  # acquisition.journal.JOURNAL_NAME, without importing the journal's deps
+#: Longest request line (method, URL, version) accepted [bytes]; longer: 414.
+MAX_REQUEST_LINE = 4096
+#: Longest header block accepted [bytes]; longer: 431.
+MAX_HEADERS = 8192
+#: Seconds a connection may stay silent before it is closed (no slow-loris thread pile-up).
+CONNECTION_TIMEOUT_S = 10.0
+#: How often the page polls the state [s].
+POLL_S = 2.0
+COOKIE = "gonio_monitor"
+#: What products/ may serve, by suffix.
+CONTENT_TYPES = {".png": "image/png", ".svg": "image/svg+xml", ".json": "application/json",
+                 ".md": "text/markdown; charset=utf-8", ".txt": "text/plain; charset=utf-8"}
+#: Row kinds that are references (see acquisition.runner).
+REFERENCE_KINDS = ("dark", "white", "drift")
+DETECTOR_UNITS = {"keithley6485": "A", "newport1830c": "W", "simulated": "A"}
+
+
+# ------------------------------------------------------------------------------------------
+# Reading the journal (read-only, incremental)
+# ------------------------------------------------------------------------------------------
+
+def connect_read_only(path: Path, timeout_s: float = 1.0) -> sqlite3.Connection:
+    """A read-only connection to a journal: it never writes, so it never blocks the runner."""
+    return sqlite3.connect(f"{Path(path).resolve().as_uri()}?mode=ro", uri=True, timeout=timeout_s,
+                           isolation_level=None, check_same_thread=False)
+
+
+def _mean_std(readings) -> tuple[float | None, float | None, int]:
+    vals = [v for vals in readings for v in vals if isinstance(v, (int, float)) and math.isfinite(v)]
+    if not vals:
+        return None, None, 0
+    m = sum(vals) / len(vals)
+    s = math.sqrt(sum((v - m) ** 2 for v in vals) / (len(vals) - 1)) if len(vals) > 1 else 0.0
+    return m, s, len(vals)
+
+
+class JournalCache:
+    """The rows of a folder's journal, read incrementally and read-only."""
+
+    def __init__(self, folder: Path):
+        self.folder = Path(folder)
+        self.path = self.folder / JOURNAL_NAME
+        self.reset()
+
+    def reset(self) -> None:
+        self.meta: dict[str, str] = {}
+        self.runs: list[dict] = []
+        self.rows: list[dict] = []
+        self.last_seq = -1
+        self.identity: tuple | None = None
+
+    def refresh(self) -> bool:
+        """Read what is new; True when something changed. Raises FileNotFoundError / ValueError."""
+        if not self.path.is_file():
+            self.reset()
+            raise FileNotFoundError(f"no campaign journal ({JOURNAL_NAME}) in {self.folder}")
+        try:
+            conn = connect_read_only(self.path)
+        except sqlite3.Error as exc:
+            raise ValueError(f"{self.path.name} cannot be opened: {exc}") from None
+        try:
+            conn.execute("BEGIN")  # one snapshot for meta, runs and rows; a reader never blocks WAL writers
+            try:
+                meta = dict(conn.execute("SELECT key, value FROM meta"))
+                cur = conn.execute("SELECT run_id, started_utc, stopped_utc, status, message FROM runs ORDER BY run_id")
+                runs = [dict(zip([d[0] for d in cur.description], r)) for r in cur]
+                identity = (meta.get("created_utc"), meta.get("campaign_fingerprint"))
+                top = conn.execute("SELECT max(seq) FROM samples").fetchone()[0]
+                if identity != self.identity or (top if top is not None else -1) < self.last_seq:
+                    self.reset()  # another journal in its place (--new-run): start over
+                cur = conn.execute("SELECT seq, kind, ordinal, config_index, phi_i, theta_i, phi_o, theta_o, joints, "
+                                   "readings, t_start_s, t_end_s, wall_utc, run_id FROM samples WHERE seq > ? "
+                                   "ORDER BY seq", (self.last_seq,))
+                new = cur.fetchall()
+            finally:
+                conn.execute("COMMIT")
+        except sqlite3.DatabaseError as exc:
+            raise ValueError(f"{self.path.name} is not a readable campaign journal ({exc})") from None
+        finally:
+            conn.close()
+        changed = bool(new) or meta != self.meta or runs != self.runs
+        self.meta, self.runs, self.identity = meta, runs, identity
+        for (seq, kind, ordinal, config_index, phi_i, theta_i, phi_o, theta_o, joints, readings, t0, t1, wall,
+             run_id) in new:
+            try:
+                readings = json.loads(readings)
+                joints = json.loads(joints)
+            except (TypeError, ValueError):
+                readings, joints = [], {}
+            mean, std, n = _mean_std(readings)
+            self.rows.append({"seq": seq, "kind": kind, "ordinal": ordinal, "config_index": config_index,
+                              "phi_i": phi_i, "theta_i": theta_i, "phi_o": phi_o, "theta_o": theta_o,
+                              "joints": joints if isinstance(joints, dict) else {}, "mean": mean, "std": std,
+                              "n": n, "camera": any(isinstance(v, str) for vals in readings for v in vals),
+                              "t_start_s": t0, "t_end_s": t1, "wall_utc": wall, "run_id": run_id})
+            self.last_seq = seq
+        return changed
+
+    def backup_to(self, folder: Path) -> None:
+        """A consistent copy of the journal into ``folder`` (SQLite's backup, read-only on ours)."""
+        src = connect_read_only(self.path)
+        dst = sqlite3.connect(Path(folder) / JOURNAL_NAME)
+        try:
+            src.backup(dst)
+        finally:
+            dst.close()
+            src.close()
+
+
+# ------------------------------------------------------------------------------------------
+# Drawings: SVG written here, the matrix fill as a PNG (zlib)
+# ------------------------------------------------------------------------------------------
+
+_FONT = {'class="title"': 'font-size="13" font-family="sans-serif"', 'class="tick"': 'font-size="10" font-family="sans-serif"',
+         'class="label"': 'font-size="11" font-family="sans-serif"', 'class="legend"': 'font-size="11" font-family="sans-serif"',
+         'class="empty"': 'font-size="14" font-family="sans-serif" fill="#999"'}
+
+
+def _styled(svg: str) -> str:
+    """Font attributes on the text (an SVG shown as an image gets no page CSS, and the CSP
+    allows no inline style)."""
+    for cls, attrs in _FONT.items():
+        svg = svg.replace(cls, f"{cls} {attrs}")
+    return svg
+
+
+def png_rgb(pixels) -> bytes:
+    """A PNG of an (H, W, 3) uint8 array (numpy), encoded with zlib."""
+    h, w = pixels.shape[:2]
+    raw = b"".join(b"\x00" + pixels[y].tobytes() for y in range(h))
+
+    def chunk(kind: bytes, data: bytes) -> bytes:
+        return struct.pack(">I", len(data)) + kind + data + struct.pack(">I", zlib.crc32(kind + data) & 0xFFFFFFFF)
+
+    return (b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", struct.pack(">IIBBBBB", w, h, 8, 2, 0, 0, 0))
+            + chunk(b"IDAT", zlib.compress(raw, 6)) + chunk(b"IEND", b""))
+
+
+def _tick_label(t: float, ticks: list[float]) -> str:
+    """A tick's label with as many digits as the tick spacing needs."""
+    step = abs(ticks[1] - ticks[0]) if len(ticks) > 1 else abs(t) or 1.0
+    top = max(abs(x) for x in ticks) or 1.0
+    if 1e-3 <= top < 1e5:
+        return f"{t:.{max(0, -math.floor(math.log10(step)))}f}"
+    return f"{t:.{max(1, math.floor(math.log10(top)) - math.floor(math.log10(step)))}e}"
+
+
+def _ticks(lo: float, hi: float, n: int = 5) -> list[float]:
+    if not (math.isfinite(lo) and math.isfinite(hi)) or hi <= lo:
+        return [lo]
+    step = 10 ** math.floor(math.log10((hi - lo) / n))
+    for m in (1, 2, 5, 10):
+        if (hi - lo) / (step * m) <= n:
+            step *= m
+            break
+    start = math.ceil(lo / step) * step
+    return [start + i * step for i in range(int((hi - start) / step + 1e-9) + 1)]
+
+
+PALETTE = ("#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b", "#e377c2", "#7f7f7f", "#bcbd22",
+           "#17becf")
+
+
+def svg_plot(series: list[tuple[str, list[tuple[float, float]]]], *, title: str, xlabel: str, ylabel: str,
+             width: int = 560, height: int = 300, css_id: str = "", markers: bool = True) -> str:
+    """A line plot (series of (label, [(x, y)])) as an SVG string; an empty plot says so."""
+    ml, mr, mt, mb = 70, 12, 26, 44
+    pw, ph = width - ml - mr, height - mt - mb
+    pts = [(x, y) for _, s in series for x, y in s if math.isfinite(x) and math.isfinite(y)]
+    out = [f'<svg xmlns="http://www.w3.org/2000/svg" {f"id={chr(34)}{css_id}{chr(34)} " if css_id else ""}'
+           f'class="plot" width="{width}" height="{height}" viewBox="0 0 {width} {height}" role="img">',
+           f'<rect width="{width}" height="{height}" fill="white"/>',
+           f'<text x="{width / 2}" y="16" text-anchor="middle" class="title">{escape(title)}</text>']
+    if not pts:
+        out.append(f'<text x="{width / 2}" y="{height / 2}" text-anchor="middle" class="empty">nothing yet</text></svg>')
+        return _styled("".join(out))
+    x0, x1 = min(p[0] for p in pts), max(p[0] for p in pts)
+    y0, y1 = min(p[1] for p in pts), max(p[1] for p in pts)
+    if x1 - x0 < 1e-12:
+        x0, x1 = x0 - 1, x1 + 1
+    pad = (y1 - y0) * 0.08 or abs(y1) * 0.05 or 1.0
+    y0, y1 = y0 - pad, y1 + pad
+
+    def X(x):
+        return ml + (x - x0) / (x1 - x0) * pw
+
+    def Y(y):
+        return mt + ph - (y - y0) / (y1 - y0) * ph
+
+    out.append(f'<rect x="{ml}" y="{mt}" width="{pw}" height="{ph}" fill="none" stroke="#888"/>')
+    xt, yt = _ticks(x0, x1), _ticks(y0, y1)
+    for t in xt:
+        out.append(f'<line x1="{X(t):.1f}" y1="{mt + ph}" x2="{X(t):.1f}" y2="{mt + ph + 4}" stroke="#444"/>'
+                   f'<text x="{X(t):.1f}" y="{mt + ph + 16}" text-anchor="middle" class="tick">{_tick_label(t, xt)}</text>')
+    for t in yt:
+        out.append(f'<line x1="{ml - 4}" y1="{Y(t):.1f}" x2="{ml + pw}" y2="{Y(t):.1f}" stroke="#eee"/>'
+                   f'<text x="{ml - 6}" y="{Y(t) + 4:.1f}" text-anchor="end" class="tick">{_tick_label(t, yt)}</text>')
+    out.append(f'<text x="{ml + pw / 2}" y="{height - 8}" text-anchor="middle" class="label">{escape(xlabel)}</text>'
+               f'<text x="14" y="{mt + ph / 2}" text-anchor="middle" class="label" '
+               f'transform="rotate(-90 14 {mt + ph / 2})">{escape(ylabel)}</text>')
+    for i, (label, s) in enumerate(series):
+        s = [(x, y) for x, y in s if math.isfinite(x) and math.isfinite(y)]
+        if not s:
+            continue
+        c = PALETTE[i % len(PALETTE)]
+        d = " ".join(f"{X(x):.1f},{Y(y):.1f}" for x, y in s)
+        out.append(f'<polyline class="series" fill="none" stroke="{c}" stroke-width="1.5" points="{d}"/>')
+        if markers:
+            out.extend(f'<circle cx="{X(x):.1f}" cy="{Y(y):.1f}" r="2.5" fill="{c}"/>' for x, y in s)
+        ly = mt + 12 + 14 * i
+        if label and ly < mt + ph:
+            out.append(f'<line x1="{ml + pw - 110}" y1="{ly - 4}" x2="{ml + pw - 94}" y2="{ly - 4}" stroke="{c}" '
+                       f'stroke-width="2"/><text x="{ml + pw - 90}" y="{ly}" class="legend">{escape(label)}</text>')
+    out.append("</svg>")
+    return _styled("".join(out))
+
+
+def svg_arms(phi_i, theta_i, phi_o, theta_o, joints: dict) -> str:
+    """The two arms over the sample, in an oblique view: light (orange) and detector (blue)."""
+    w, h, cx, cy, r = 420, 300, 210, 210, 150
+    out = [f'<svg xmlns="http://www.w3.org/2000/svg" id="arms-svg" class="plot" width="{w}" height="{h}" '
+           f'viewBox="0 0 {w} {h}" role="img"><rect width="{w}" height="{h}" fill="white"/>'
+           '<text x="210" y="16" text-anchor="middle" class="title">arms over the sample</text>']
+
+    def proj(theta, phi, rad=r):
+        t, p = math.radians(theta), math.radians(phi)
+        x, y, z = math.sin(t) * math.cos(p), math.sin(t) * math.sin(p), math.cos(t)
+        return cx + rad * (x + 0.35 * y), cy - rad * (z * 0.9 + 0.3 * y)
+
+    # the hemisphere's rim (theta = 90) and the sample
+    rim = " ".join(f"{proj(90, a)[0]:.1f},{proj(90, a)[1]:.1f}" for a in range(0, 361, 10))
+    out.append(f'<polyline points="{rim}" fill="none" stroke="#ccc" stroke-dasharray="4 3"/>')
+    disc = " ".join(f"{proj(90, a, 40)[0]:.1f},{proj(90, a, 40)[1]:.1f}" for a in range(0, 361, 15))
+    out.append(f'<polygon points="{disc}" fill="#bbb" stroke="#666"/>')
+    nx, ny = proj(0, 0, 60)
+    out.append(f'<line x1="{cx}" y1="{cy}" x2="{nx:.1f}" y2="{ny:.1f}" stroke="#999" stroke-dasharray="2 2"/>'
+               f'<text x="{nx + 4:.1f}" y="{ny:.1f}" class="tick">n</text>')
+    for name, th, ph, color in (("light", theta_i, phi_i, "#ff7f0e"), ("detector", theta_o, phi_o, "#1f77b4")):
+        if th is None or ph is None:
+            continue
+        ex, ey = proj(th, ph)
+        fx, fy = proj(90, ph, r * math.sin(math.radians(th)))
+        out.append(f'<line x1="{cx}" y1="{cy}" x2="{fx:.1f}" y2="{fy:.1f}" stroke="{color}" stroke-opacity="0.35"/>'
+                   f'<line x1="{fx:.1f}" y1="{fy:.1f}" x2="{ex:.1f}" y2="{ey:.1f}" stroke="{color}" '
+                   f'stroke-opacity="0.35" stroke-dasharray="3 2"/>'
+                   f'<line class="arm" x1="{cx}" y1="{cy}" x2="{ex:.1f}" y2="{ey:.1f}" stroke="{color}" stroke-width="4"/>'
+                   f'<circle cx="{ex:.1f}" cy="{ey:.1f}" r="8" fill="{color}"/>'
+                   f'<text x="{ex + 10:.1f}" y="{ey - 8:.1f}" class="legend">{name} θ {th:.1f}° φ {ph:.1f}°</text>')
+    y = 36
+    for k, v in sorted(joints.items()):
+        if isinstance(v, (int, float)):
+            out.append(f'<text x="8" y="{y}" class="tick">{escape(k)} {v:.2f}°</text>')
+            y += 13
+    out.append("</svg>")
+    return _styled("".join(out))
+
+
+FILL_COLORS = {0: (214, 39, 40), 1: (31, 119, 180), 2: (140, 200, 240), 3: (235, 235, 235)}  # CellState order
+
+
+# ------------------------------------------------------------------------------------------
+# The state the page shows
+# ------------------------------------------------------------------------------------------
+
+def _wrap(a: float) -> float:
+    return (a + 180.0) % 360.0 - 180.0
+
+
+def _parse_epoch(iso: str | None) -> float | None:
+    from datetime import datetime
+
+    try:
+        return datetime.fromisoformat(iso).timestamp() if iso else None
+    except (TypeError, ValueError):
+        return None
+
+
+class Monitor:
+    """What the page shows of one campaign folder, recomputed from its journal on demand.
+
+    ``refresh_s``: the journal is looked at most this often (every client shares the
+    result); ``heavy_s``: f_r, the slices and the matrix fill at most this often.
+    """
+
+    def __init__(self, folder: str | Path, *, refresh_s: float = 1.0, heavy_s: float = 4.0):
+        self.folder = Path(folder).resolve()
+        self.refresh_s, self.heavy_s = refresh_s, heavy_s
+        self.cache = JournalCache(self.folder)
+        self._refreshing = threading.Lock()
+        self._state_json = b""
+        self._state: dict[str, Any] = {}
+        self._images: dict[str, tuple[str, bytes]] = {}
+        self._checked = -math.inf
+        self._heavy_at = -math.inf
+        self._heavy_key: tuple | None = None
+        self._heavy: dict[str, Any] = {}
+        self.version = 0
+
+    # -- shared, throttled refresh -------------------------------------------------------------
+    def state_json(self) -> bytes:
+        self._maybe_refresh()
+        return self._state_json
+
+    def image(self, name: str) -> tuple[str, bytes] | None:
+        self._maybe_refresh()
+        return self._images.get(name)
+
+    def _maybe_refresh(self) -> None:
+        if time.monotonic() - self._checked < self.refresh_s and self._state_json:
+            return
+        if not self._refreshing.acquire(blocking=not self._state_json):
+            return  # another thread is refreshing: serve what there is
+        try:
+            if time.monotonic() - self._checked < self.refresh_s and self._state_json:
+                return
+            self._refresh()
+            self._checked = time.monotonic()
+        finally:
+            self._refreshing.release()
+
+    def _refresh(self) -> None:
+        try:
+            self.cache.refresh()
+            state = self._compute()
+        except (FileNotFoundError, ValueError) as exc:
+            state = {"error": str(exc), "folder": str(self.folder)}
+            self._images = {}
+        except Exception as exc:  # a page, not a crash: say what went wrong
+            log.exception("monitor: could not read %s", self.folder)
+            state = {"error": f"could not read the campaign: {type(exc).__name__}: {exc}", "folder": str(self.folder)}
+            self._images = {}
+        state["server_time_utc"] = time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
+        state["poll_s"] = POLL_S
+        self.version += 1
+        state["version"] = self.version
+        self._state = state
+        self._state_json = json.dumps(state, allow_nan=False, default=str).encode()
+
+    # -- the numbers ---------------------------------------------------------------------------
+    def _compute(self) -> dict[str, Any]:
+        c = self.cache
+        meta, rows = c.meta, c.rows
+        campaign = _toml(meta.get("campaign_text", ""))
+        rig = _toml(meta.get("rig_text", ""))
+        summary = _json(meta.get("plan_summary")) or {}
+        planned = int(summary.get("to_measure") or 0)
+        estimate_total = (summary.get("estimate_s") or {}).get("total_s")
+        samples = [r for r in rows if r["kind"] == "sample"]
+        done = len(samples)
+        first, last = (rows[0], rows[-1]) if rows else (None, None)
+        hw_per = (last["t_end_s"] - first["t_start_s"]) / done if done and first else None
+        est_per = estimate_total / planned if estimate_total and planned else None
+        # wall-clock pace of the latest run (what the ETA is about); the hardware pace otherwise
+        latest = max((r["run_id"] for r in samples), default=None)
+        run_samples = [r for r in samples if r["run_id"] == latest]
+        walls = [_parse_epoch(r["wall_utc"]) for r in run_samples]
+        walls = [w for w in walls if w is not None]
+        wall_per = (walls[-1] - walls[0]) / (len(walls) - 1) if len(walls) >= 3 and walls[-1] - walls[0] >= 5 else None
+        running = bool(c.runs) and c.runs[-1]["status"] == "running"
+        left = max(planned - done, 0)
+        per = wall_per if wall_per is not None else hw_per if hw_per is not None else est_per
+        eta_s = per * left if per is not None else None
+        detector = rig.get("detector", {}).get("driver", "")
+        unit = DETECTOR_UNITS.get(detector, "")
+        sample_name = (campaign.get("campaign", {}).get("sample") or
+                       " ".join(f"{k} {v}" for k, v in (rig.get("sample") or {}).items()) or "-")
+        # where the arms are: the last row's joints, and the last configuration measured at
+        current = next((r for r in reversed(rows) if r["theta_i"] is not None), None)
+        last_row = rows[-1] if rows else None
+        state: dict[str, Any] = {
+            "folder": str(self.folder),
+            "campaign": meta.get("campaign_name", "-"), "rig": rig.get("rig", {}).get("name", "-"),
+            "kinematics": rig.get("rig", {}).get("kinematics", "two-arm"), "sample": str(sample_name),
+            "simulated": meta.get("simulated") == "True", "created_utc": meta.get("created_utc"),
+            "detector": detector, "unit": unit,
+            "done": done, "planned": planned, "fraction": done / planned if planned else None,
+            "running": running, "finished": planned > 0 and done >= planned,
+            "eta_s": eta_s if left else 0.0, "eta_basis": "wall clock of this run" if wall_per is not None else
+            "hardware time" if hw_per is not None else "planner's estimate",
+            "samples_per_h_wall": 3600 / wall_per if wall_per else None,
+            "samples_per_h_hardware": 3600 / hw_per if hw_per else None,
+            "per_sample_s_hardware": hw_per, "per_sample_s_wall": wall_per, "per_sample_s_estimate": est_per,
+            "estimate_total_s": estimate_total,
+            "current": None if current is None else {k: current[k] for k in (
+                "seq", "kind", "ordinal", "phi_i", "theta_i", "phi_o", "theta_o", "wall_utc")},
+            "joints": last_row["joints"] if last_row else {},
+            "last_readings": [{k: r[k] for k in ("seq", "kind", "ordinal", "phi_i", "theta_i", "phi_o", "theta_o",
+                                                   "mean", "std", "n", "wall_utc", "t_start_s")}
+                              for r in rows[-12:][::-1]],
+            "references": [{k: r[k] for k in ("seq", "kind", "ordinal", "mean", "std", "wall_utc", "t_start_s")}
+                           for r in rows if r["kind"] in REFERENCE_KINDS][-30:][::-1],
+            "reference_counts": {k: sum(r["kind"] == k for r in rows) for k in REFERENCE_KINDS},
+            "runs": c.runs,
+            "faults": [r for r in c.runs if r["status"] == "fault"],
+        }
+        whites = [r for r in rows if r["kind"] in ("white", "drift") and r["mean"] is not None]
+        if whites and whites[0]["mean"]:
+            w0, t0 = whites[0]["mean"], whites[0]["t_start_s"]
+            state["drift_percent"] = 100 * (whites[-1]["mean"] / w0 - 1)
+            drift = [((r["t_start_s"] - t0) / 60, 100 * (r["mean"] / w0 - 1)) for r in whites]
+        else:
+            state["drift_percent"], drift = None, []
+        images: dict[str, tuple[str, bytes]] = {}
+        images["arms.svg"] = ("image/svg+xml", svg_arms(
+            *(current[k] for k in ("phi_i", "theta_i", "phi_o", "theta_o")) if current else (None,) * 4,
+            state["joints"]).encode())
+        images["drift.svg"] = ("image/svg+xml", svg_plot(
+            [(f"{whites[0]['kind'] if whites else 'white'} readings", drift)], css_id="drift-svg",
+            title="lamp drift: white readings relative to the first",
+            xlabel="hardware time since the first white [min]", ylabel="drift [%]").encode())
+        self._heavy_products(campaign, summary, samples, state, images)
+        state["products"] = self._products()
+        state["images"] = {name: f"/img/{name}?v={self.version + 1}" for name in images}
+        self._images = images
+        return state
+
+    def _heavy_products(self, campaign: dict, summary: dict, samples: list, state: dict, images: dict) -> None:
+        """f_r (or raw readings), slices in the plane of incidence, matrix fill: recomputed only
+        when the journal has changed, at most every ``heavy_s``."""
+        key = (self.cache.identity, len(samples), sum(r["kind"] != "sample" for r in self.cache.rows))
+        if key != self._heavy_key and (time.monotonic() - self._heavy_at >= self.heavy_s or not self._heavy or
+                                       state["finished"] or not state["running"]):
+            self._heavy_key, self._heavy_at = key, time.monotonic()
+            try:
+                self._heavy = self._compute_heavy(campaign, samples, state["unit"])
+            except Exception as exc:
+                log.exception("monitor: slices of %s", self.folder)
+                self._heavy = {"values_basis": f"none ({type(exc).__name__}: {exc})", "images": {}}
+        state["values_basis"] = self._heavy.get("values_basis")
+        state["fill"] = self._heavy.get("fill")
+        state["slices_count"] = self._heavy.get("slices_count", 0)
+        images.update(self._heavy.get("images", {}))
+
+    def _compute_heavy(self, campaign: dict, samples: list, unit: str) -> dict:
+        import numpy as np
+
+        out: dict[str, Any] = {"images": {}}
+        values, basis, ylabel = None, "", ""
+        if samples and not any(r["camera"] for r in samples):
+            values, why = self._f_r(len(samples))
+            if values is not None:
+                basis, ylabel = "f_r from acquisition.reduce.load_samples (dark-corrected, white-normalized)", "f_r [1/sr]"
+            else:
+                values = np.array([np.nan if r["mean"] is None else r["mean"] for r in samples])
+                basis, ylabel = f"raw readings (mean of repeats), not f_r: {why}", f"reading [{unit or 'detector units'}]"
+        elif samples:
+            basis = "camera captures: f_r after gonio process (not decoded live)"
+        out["values_basis"] = basis
+        grid = campaign.get("grid", {})
+        R = grid.get("resolution")
+        max_zenith = float(grid.get("max_zenith_deg", 90.0))
+        tol = 180.0 / R if isinstance(R, int) and R > 0 else 5.0
+        series: dict[float, list] = {}
+        if values is not None:
+            for r, v in zip(samples, values):
+                if None in (r["phi_i"], r["theta_i"], r["phi_o"], r["theta_o"]) or not np.isfinite(v):
+                    continue
+                d = _wrap(r["phi_o"] - r["phi_i"])
+                if r["theta_o"] < 1e-6:
+                    x = 0.0
+                elif abs(abs(d) - 180) <= tol:
+                    x = r["theta_o"]  # forward: the specular side
+                elif abs(d) <= tol:
+                    x = -r["theta_o"]  # back towards the light
+                else:
+                    continue
+                series.setdefault(round(r["theta_i"], 1), []).append((x, float(v)))
+        lines = [(f"θi {ti:g}°", sorted(pts)) for ti, pts in sorted(series.items())]
+        out["slices_count"] = sum(len(p) for _, p in lines)
+        out["images"]["slices.svg"] = ("image/svg+xml", svg_plot(
+            lines, css_id="slices-svg", title="slices in the plane of incidence (samples so far)",
+            xlabel="θo [deg] (negative: back towards the light)", ylabel=ylabel or "value").encode())
+        if isinstance(R, int) and R > 0 and samples:
+            from processing.matrix import BRDFMatrix, CellState
+
+            ok = [r for r in samples if None not in (r["phi_i"], r["theta_i"], r["phi_o"], r["theta_o"])]
+            m = BRDFMatrix.from_samples(R, [r["phi_i"] for r in ok], [r["theta_i"] for r in ok],
+                                        [r["phi_o"] for r in ok], [r["theta_o"] for r in ok], np.ones(len(ok)),
+                                        isotropic=bool(campaign.get("symmetry", {}).get("isotropic")),
+                                        reciprocal=bool(campaign.get("symmetry", {}).get("reciprocal")),
+                                        max_zenith_deg=max_zenith)
+            out["fill"] = {"measured": m.fraction(CellState.MEASURED), "symmetry": m.fraction(CellState.SYMMETRY),
+                           "missing": m.fraction(CellState.MISSING), "empty": m.fraction(CellState.EMPTY),
+                           "cells": int(m.state.size), "n": int(m.state.shape[0])}
+            lut = np.zeros((256, 3), dtype=np.uint8)
+            for s, rgb in FILL_COLORS.items():
+                lut[int(s)] = rgb
+            img = lut[m.state]
+            scale = max(1, 384 // m.state.shape[0])
+            img = np.repeat(np.repeat(img, scale, axis=0), scale, axis=1)
+            out["images"]["fill.png"] = ("image/png", png_rgb(np.ascontiguousarray(img)))
+        return out
+
+    def _f_r(self, n_samples: int):
+        """f_r of the samples so far from a consistent copy of the journal (load_samples opens
+        a journal read-write, so it gets a copy, never the runner's file); (values, None) or
+        (None, why not)."""
+        import numpy as np
+
+        if not any(r["kind"] in ("white", "drift") for r in self.cache.rows):
+            return None, "no white reference yet"
+        try:
+            from .reduce import load_samples
+        except ImportError as exc:
+            return None, f"acquisition.reduce unavailable ({exc})"
+        with tempfile.TemporaryDirectory(prefix="gonio-monitor-") as tmp:
+            self.cache.backup_to(Path(tmp))
+            try:
+                s = load_samples(tmp)
+            except Exception as exc:  # e.g. a white calibration needed (white_mode = "calibration")
+                return None, f"load_samples: {exc}"
+        f = np.where(s.brdf.valid, s.brdf.f_r, np.nan) if hasattr(s.brdf, "valid") else s.brdf.f_r
+        f = np.asarray(f, dtype=float).reshape(-1)
+        if f.size < n_samples:  # the copy is newer than our rows: align by position
+            return None, "journal changed while reading"
+        return f[:n_samples], None
+
+    def _products(self) -> dict | None:
+        products = self.folder / "products"
+        if not products.is_dir():
+            return None
+        out: dict[str, Any] = {"figures": [], "report": (products / "report.md").is_file()}
+        figures = products / "figures"
+        if figures.is_dir():
+            out["figures"] = sorted(p.name for p in figures.glob("*.png") if _inside(p, self.folder))
+        manifest = _json_file(products / "manifest.json")
+        summary = manifest.get("summary", {}) if isinstance(manifest, dict) else {}
+        fac = summary.get("factorization") or {}
+        out["summary"] = {k: summary.get(k) for k in ("campaign", "samples", "resolution", "cells", "seconds")}
+        out["factorization"] = {k: fac.get(k) for k in ("parametrization", "domain", "fit", "method", "terms",
+                                                          "relative_error", "sample_error", "why")}
+        out["candidates"] = [{k: c.get(k) for k in ("parametrization", "domain", "fit", "method", "terms",
+                                                     "relative_error", "sample_error", "seconds", "note")}
+                             for c in fac.get("candidates", []) if isinstance(c, dict)]
+        return out
+
+
+def _toml(text: str) -> dict:
+    try:
+        return tomllib.loads(text) if text else {}
+    except tomllib.TOMLDecodeError:
+        return {}
+
+
+def _json(text: str | None):
+    try:
+        return json.loads(text) if text else None
+    except ValueError:
+        return None
+
+
+def _json_file(path: Path):
+    try:
+        return json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return None
+
+
+def _inside(path: Path, folder: Path) -> bool:
+    try:
+        return path.resolve().is_relative_to(folder)
+    except (OSError, RuntimeError):
+        return False
+
+
+def safe_product_path(folder: Path, url_path: str) -> Path | None:
+    """The file under ``folder/products`` that ``url_path`` (after ``/files/``, still
+    percent-encoded) names, or None: no ``..`` or ``.`` segment (encoded or not), no empty
+    segment, no backslash or NUL, nothing whose resolved path leaves the folder (symlinks
+    out), only the suffixes of :data:`CONTENT_TYPES`."""
+    raw = url_path
+    for _ in range(3):  # undo double encoding: %252e%252e -> %2e%2e -> ..
+        decoded = unquote(raw, errors="strict") if "%" in raw else raw
+        if decoded == raw:
+            break
+        raw = decoded
+    else:
+        return None
+    parts = raw.split("/")
+    if not parts or parts[0] != "products" or any(p in ("", ".", "..") or "\\" in p or "\x00" in p or ":" in p
+                                                  for p in parts):
+        return None
+    if Path(parts[-1]).suffix.lower() not in CONTENT_TYPES:
+        return None
+    folder = folder.resolve()
+    candidate = folder.joinpath(*parts)
+    try:
+        real = candidate.resolve(strict=True)
+    except (OSError, RuntimeError):
+        return None
+    if not real.is_relative_to(folder / "products") or not real.is_file():
+        return None
+    return real
+
+
+# ------------------------------------------------------------------------------------------
+# The HTTP server
+# ------------------------------------------------------------------------------------------
+
+def is_loopback(host: str) -> bool:
+    if host in ("localhost", "ip6-localhost"):
+        return True
+    try:
+        return ipaddress.ip_address(host.strip("[]")).is_loopback
+    except ValueError:
+        return False
+
+
+class _Handler(http.server.BaseHTTPRequestHandler):
+    server_version = "gonio-monitor"
+    sys_version = ""
+    protocol_version = "HTTP/1.1"
+    default_request_version = "HTTP/1.1"  # error replies to unparsable requests get a status line
+    timeout = CONNECTION_TIMEOUT_S
+    server: "MonitorServer"
+
+    # -- no tracebacks, no stderr noise ----------------------------------------------------
+    def log_message(self, format, *args):  # noqa: A002 (the base class's name)
+        log.debug("%s %s", self.address_string(), format % args)
+
+    def handle_one_request(self):
+        try:
+            self.raw_requestline = self.rfile.readline(MAX_REQUEST_LINE + 1)
+            if len(self.raw_requestline) > MAX_REQUEST_LINE:
+                self.requestline, self.request_version, self.command = "", "HTTP/1.1", ""
+                self._error(414, "request line too long")
+                return
+            if not self.raw_requestline:
+                self.close_connection = True
+                return
+            if not self.parse_request():  # sends 400 / 431 / 505 itself
+                self.close_connection = True
+                return
+            size = sum(len(k) + len(v) + 4 for k, v in self.headers.items())
+            if size > MAX_HEADERS:
+                self._error(431, "request headers too large")
+                return
+            if getattr(self.headers, "defects", None) or (self.request_version == "HTTP/1.1"
+                                                          and not self.headers.get("Host")):
+                self._error(400, "malformed headers (HTTP/1.1 needs a Host header)")
+                return
+            if self.command in ("GET", "HEAD"):
+                self._serve(head=self.command == "HEAD")
+            else:
+                self._error(405, "only GET and HEAD", extra={"Allow": "GET, HEAD"})
+            self.wfile.flush()
+        except (TimeoutError, socket.timeout, ConnectionError, BrokenPipeError):
+            self.close_connection = True
+        except Exception:  # never a traceback to the client
+            log.exception("monitor: request failed")
+            self.close_connection = True
+            try:
+                self._error(500, "internal error")
+            except Exception:
+                pass
+
+    def send_error(self, code, message=None, explain=None):
+        # the request's own text is not echoed back; an unparsable request gets a 1.1 status line
+        if self.request_version not in ("HTTP/1.0", "HTTP/1.1"):
+            self.request_version = "HTTP/1.1"
+        try:
+            phrase = http.HTTPStatus(code).phrase.lower()
+        except ValueError:
+            phrase = "error"
+        self._error(code, phrase)
+
+    def _error(self, code: int, text: str, extra: dict | None = None) -> None:
+        body = f"{code} {text}\n".encode()
+        self.close_connection = code >= 400 and code not in (401, 403, 404)
+        try:
+            self.send_response(code)
+            self.send_header("Content-Type", "text/plain; charset=utf-8")
+            self.send_header("Content-Length", str(len(body)))
+            self.send_header("X-Content-Type-Options", "nosniff")
+            for k, v in (extra or {}).items():
+                self.send_header(k, v)
+            if self.close_connection:
+                self.send_header("Connection", "close")
+            self.end_headers()
+            if getattr(self, "command", "") != "HEAD":
+                self.wfile.write(body)
+        except OSError:
+            self.close_connection = True
+
+    def _send(self, code: int, ctype: str, body: bytes, head: bool, extra: dict | None = None) -> None:
+        self.send_response(code)
+        self.send_header("Content-Type", ctype)
+        self.send_header("Content-Length", str(len(body)))
+        self.send_header("Cache-Control", "no-store")
+        self.send_header("X-Content-Type-Options", "nosniff")
+        self.send_header("X-Frame-Options", "DENY")
+        self.send_header("Referrer-Policy", "no-referrer")
+        self.send_header("Content-Security-Policy", "default-src 'self'; img-src 'self' data:; style-src 'self'; "
+                                                    "script-src 'self'; frame-ancestors 'none'")
+        for k, v in (extra or {}).items():
+            self.send_header(k, v)
+        self.end_headers()
+        if not head:
+            self.wfile.write(body)
+
+    # -- routes --------------------------------------------------------------------------------
+    def _authorized(self, query: dict) -> tuple[bool, bool]:
+        """(allowed, set the cookie)."""
+        token = self.server.token
+        if token is None:
+            host = (self.headers.get("Host") or "").rsplit(":", 1)[0] if "]" not in (self.headers.get("Host") or "") \
+                else (self.headers.get("Host") or "").split("]")[0] + "]"
+            return (not host or is_loopback(host)), False  # no token: loopback names only (DNS rebinding)
+        given = query.get("token", [None])[0]
+        if given is not None and hmac.compare_digest(given.encode(), token.encode()):
+            return True, True
+        auth = self.headers.get("Authorization") or ""
+        if auth.startswith("Bearer ") and hmac.compare_digest(auth[7:].strip().encode(), token.encode()):
+            return True, False
+        for part in (self.headers.get("Cookie") or "").split(";"):
+            name, _, value = part.strip().partition("=")
+            if name == COOKIE and hmac.compare_digest(value.encode(), token.encode()):
+                return True, False
+        return False, False
+
+    def _serve(self, head: bool) -> None:
+        target = self.path
+        if not target.startswith("/") or target.startswith("//"):  # absolute URLs, scheme-relative paths
+            self._error(404, "not found")
+            return
+        parts = urlsplit(target)
+        try:
+            query = parse_qs(parts.query, max_num_fields=20)
+        except ValueError:
+            self._error(400, "bad query")
+            return
+        allowed, set_cookie = self._authorized(query)
+        if not allowed:
+            self._error(401 if self.server.token else 403, "a valid token is needed" if self.server.token
+                        else "not a loopback host name", extra={"WWW-Authenticate": "Bearer"} if self.server.token else None)
+            return
+        extra = {"Set-Cookie": f"{COOKIE}={self.server.token}; HttpOnly; SameSite=Strict; Path=/"} if set_cookie else {}
+        path = parts.path
+        from .monitor_page import PAGE_CSS, PAGE_HTML, PAGE_JS
+
+        monitor = self.server.monitor
+        if path in ("/", "/index.html"):
+            self._send(200, "text/html; charset=utf-8", PAGE_HTML.encode(), head, extra)
+        elif path == "/monitor.js":
+            self._send(200, "text/javascript; charset=utf-8", PAGE_JS.encode(), head, extra)
+        elif path == "/monitor.css":
+            self._send(200, "text/css; charset=utf-8", PAGE_CSS.encode(), head, extra)
+        elif path == "/api/state":
+            self._send(200, "application/json", monitor.state_json(), head, extra)
+        elif path.startswith("/img/"):
+            got = monitor.image(path[5:])
+            if got is None:
+                self._error(404, "not found")
+            else:
+                self._send(200, got[0], got[1], head, extra)
+        elif path.startswith("/files/"):
+            real = safe_product_path(monitor.folder, path[7:])
+            if real is None:
+                self._error(404, "not found")
+                return
+            try:
+                body = real.read_bytes()
+            except OSError:
+                self._error(404, "not found")
+                return
+            self._send(200, CONTENT_TYPES[real.suffix.lower()], body, head, extra)
+        else:
+            self._error(404, "not found")
+
+
+class MonitorServer(http.server.ThreadingHTTPServer):
+    daemon_threads = True
+    allow_reuse_address = True
+    request_queue_size = 64
+
+    def __init__(self, address, monitor: Monitor, token: str | None):
+        self.monitor, self.token = monitor, token
+        host = address[0]
+        if ":" in host:
+            self.address_family = socket.AF_INET6
+        super().__init__(address, _Handler)
+
+    def handle_error(self, request, client_address):  # never a traceback on stderr
+        log.debug("monitor: error with %s", client_address, exc_info=True)
+
+
+def resolve_token(host: str, token: str | None) -> tuple[str | None, bool]:
+    """(the token in force, whether it was generated): any non-loopback bind needs one."""
+    if token is not None:
+        if len(token) < 8:
+            raise ValueError("--token: at least 8 characters")
+        return token, False
+    if is_loopback(host):
+        return None, False
+    return secrets.token_urlsafe(24), True
+
+
+def make_server(folder: str | Path, host: str = "127.0.0.1", port: int = 8765, token: str | None = None,
+                **monitor_options) -> tuple[MonitorServer, str, bool]:
+    """The server (not yet serving), its URL (with the token) and whether the token was generated."""
+    folder = Path(folder)
+    if not folder.is_dir():
+        raise FileNotFoundError(f"{folder}: no such campaign folder")
+    token, generated = resolve_token(host, token)
+    server = MonitorServer((host, port), Monitor(folder, **monitor_options), token)
+    bound_host, bound_port = server.server_address[:2]
+    shown = host if host not in ("0.0.0.0", "::", "") else socket.gethostname()
+    shown = f"[{shown}]" if ":" in shown else shown
+    url = f"http://{shown}:{bound_port}/" + (f"?token={token}" if token else "")
+    return server, url, generated
+
+
+def start_in_thread(folder: str | Path, host: str = "127.0.0.1", port: int = 8765, token: str | None = None,
+                    **monitor_options) -> tuple[str, Callable[[], None]]:
+    """Serve ``folder`` from a daemon thread (beside a run): returns (url, stop). ``port=0``
+    picks a free port. ``stop()`` shuts the server down and closes its socket."""
+    server, url, _ = make_server(folder, host, port, token, **monitor_options)
+    thread = threading.Thread(target=server.serve_forever, kwargs={"poll_interval": 0.2}, name="gonio-monitor",
+                              daemon=True)
+    thread.start()
+
+    def stop() -> None:
+        server.shutdown()
+        server.server_close()
+        thread.join(timeout=5)
+
+    return url, stop
+
+
+# ------------------------------------------------------------------------------------------
+# The command (registered by acquisition.cli)
+# ------------------------------------------------------------------------------------------
+
+def add_parsers(sub) -> None:
+    p = sub.add_parser("monitor",
+                       description="Serve a live page of the campaign in DIR (running or finished): progress, ETA, "
+                                   "arms, readings, references and lamp drift, faults, BRDF slices, matrix fill; the "
+                                   "report's figures once processed. Reads the journal read-only. Binds 127.0.0.1 "
+                                   "by default; any other --host needs a token (generated and printed if not given).")
+    p.add_argument("folder", type=Path, metavar="DIR")
+    p.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1: this machine only)")
+    p.add_argument("--port", type=int, default=8765, help="port (default 8765; 0: any free port)")
+    p.add_argument("--token", default=None, metavar="T",
+                   help="the token every request must carry (?token=T or Authorization: Bearer T); "
+                        "required off loopback, generated when not given")
+    p.set_defaults(func=cmd_monitor)
+
+
+def cmd_monitor(args) -> int:
+    import sys
+
+    if not 0 <= args.port <= 65535:
+        raise ValueError(f"--port {args.port}: must be in 0..65535")
+    server, url, generated = make_server(args.folder, args.host, args.port, args.token)
+    if generated:
+        print(f"gonio monitor: access token (shown once): {server.token}", file=sys.stderr)
+    print(f"serving {args.folder} at {url}  (Ctrl-C to stop)", flush=True)
+    try:
+        server.serve_forever(poll_interval=0.5)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        server.server_close()
+    return 0
