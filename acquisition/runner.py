@@ -29,7 +29,7 @@ from typing import Callable
 import numpy as np
 
 from drivers.errors import DeviceError, LimitError
-from drivers.roles import Camera, Detector, Frame, Integrating, RawCapture
+from drivers.roles import Camera, Detector, Frame, Integrating, RawCapture, ReportsServoStatus
 
 from .journal import Journal, Row, utc_now, write_file_atomically
 from .planner import Plan
@@ -161,6 +161,7 @@ class Runner:
         else:
             self.stamp_clock = EpochClock()
         self.captures = journal.folder / "captures"
+        self._integration_s: float | None = None  # the meter's, as read back (run sets it)
         self._camera = isinstance(bench.detector, Camera)
         from .planner import takes_darks
 
@@ -251,13 +252,12 @@ class Runner:
         state = {}
         if world is not None:
             state = world.state()
-        if getattr(self, "_integration_s", None) is not None:  # the meter's integration, as read back
+        if self._integration_s is not None:  # the meter's integration, as read back
             state["integration_s"] = self._integration_s
         temperatures = {}
-        status = getattr(bench.axes, "status", None)
-        if callable(status):
+        if isinstance(bench.axes, ReportsServoStatus):
             try:
-                temperatures = {n: s.temperature_C for n, s in status().items()}
+                temperatures = {n: s.temperature_C for n, s in bench.axes.status().items()}
             except DeviceError as exc:
                 log.warning("could not read servo temperatures: %s", exc)
         if step.kind in WHITE_KINDS:

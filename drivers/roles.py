@@ -105,6 +105,14 @@ class AxisGroup(Protocol):
 
 
 @runtime_checkable
+class ReportsServoStatus(Protocol):
+    """Axes that report each servo's state (the Dynamixel bus): ``temperature_C`` among the
+    attributes of each entry; the runner journals the temperatures with every row."""
+
+    def status(self, timeout_s: float = 1.0) -> Mapping[str, Any]: ...
+
+
+@runtime_checkable
 class Detector(Protocol):
     """A photocell behind a meter (picoammeter, power meter)."""
 

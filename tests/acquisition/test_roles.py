@@ -48,3 +48,13 @@ def test_a_simulated_bench_answers_by_type(tmp_path):
     with open_bench(load_rig(ROOT / "examples" / "bench_rig.toml"), simulate=True, axes=False) as bench:
         assert isinstance(bench.detector, Detector) and isinstance(bench.detector, Integrating)
         assert not isinstance(bench.detector, Camera)
+
+
+def test_the_dynamixel_bus_reports_its_servos_and_the_simulated_axes_do_not():
+    from drivers.dynamixel import DynamixelBus
+    from drivers.roles import ReportsServoStatus
+    from simulator.devices import SimulatedAxisGroup
+
+    assert hasattr(DynamixelBus, "status") and not hasattr(SimulatedAxisGroup, "status")
+    with open_bench(load_rig(ROOT / "examples" / "bench_rig.toml"), simulate=True) as bench:
+        assert not isinstance(bench.axes, ReportsServoStatus)
