@@ -237,6 +237,15 @@ class Newport1830C(LineInstrument):
             raise HardwareFault(self.device, f"units read back {units} after 'U1' (1 = watts)")
         self._ready = True
 
+    def _set(self, letter: str, value: int, timeout_s: float | None) -> int:
+        """Send the set command ``<letter><value>`` (after :meth:`_setup`), check the status
+        byte, and return what ``<letter>?`` reads back; the caller compares it."""
+        deadline = self._deadline(timeout_s)
+        with self._lock:
+            self._setup(deadline)
+            self._command(f"{letter}{value}", deadline)
+            return self._query_int(f"{letter}?", self._left(deadline))
+
     # -- Detector role --------------------------------------------------------------------------
     def identify(self, timeout_s: float = 1.0) -> str:
         """Describe the meter from what it answers (it has no identification query)."""
@@ -322,11 +331,8 @@ class Newport1830C(LineInstrument):
             n = int(rng)
             if not 1 <= n <= N_RANGES:
                 raise LimitError(self.device, "range", n, 1, N_RANGES)
-        deadline = self._deadline(timeout_s)
         with self._lock:
-            self._setup(deadline)
-            self._command(f"R{n}", deadline)
-            active = self._query_int("R?", self._left(deadline))
+            active = self._set("R", n, timeout_s)
             if n and active != n:
                 raise HardwareFault(self.device, f"range reads back R{active} after 'R{n}'")
             self._range = n
@@ -341,11 +347,8 @@ class Newport1830C(LineInstrument):
         if not value.is_integer():
             raise ValueError(f"{self.device}: wavelength {value:g} nm must be a whole number of nm (the meter takes integers)")
         n = int(value)
-        deadline = self._deadline(timeout_s)
         with self._lock:
-            self._setup(deadline)
-            self._command(f"W{n}", deadline)
-            back = self._query_int("W?", self._left(deadline))
+            back = self._set("W", n, timeout_s)
             if back != n:
                 raise HardwareFault(self.device, f"wavelength reads back {back} nm after 'W{n}'")
             self._wavelength_nm = n
@@ -361,11 +364,8 @@ class Newport1830C(LineInstrument):
             code = mode
         else:
             raise ValueError(f"{self.device}: filter {mode!r} is not one of {sorted(FILTERS)} (or 1, 2, 3)")
-        deadline = self._deadline(timeout_s)
         with self._lock:
-            self._setup(deadline)
-            self._command(f"F{code}", deadline)
-            back = self._query_int("F?", self._left(deadline))
+            back = self._set("F", code, timeout_s)
             if back != code:
                 raise HardwareFault(self.device, f"filter reads back F{back} after 'F{code}'")
             self._filter = code
@@ -406,11 +406,8 @@ class Newport1830C(LineInstrument):
         self._set_zero(False, timeout_s)
 
     def _set_zero(self, on: bool, timeout_s: float | None) -> None:
-        deadline = self._deadline(timeout_s)
         with self._lock:
-            self._setup(deadline)
-            self._command(f"Z{int(on)}", deadline)
-            back = self._query_int("Z?", self._left(deadline))
+            back = self._set("Z", int(on), timeout_s)
             if back != int(on):
                 raise HardwareFault(self.device, f"zero reads back Z{back} after 'Z{int(on)}'")
 
