@@ -36,7 +36,6 @@ from __future__ import annotations
 
 import math
 import re
-import threading
 from typing import Callable
 
 from drivers.clock import SYSTEM_CLOCK, Clock
@@ -105,7 +104,6 @@ class Keithley6485Emulator(LineEmulator):
         self.nplc_min, self.nplc_max = nplc_limits(line_frequency_hz)  # the driver's statement of the limits
         self.offset_a = float(offset_a)
         self.idn = idn
-        self._state_lock = threading.Lock()
         self._t0 = clock.now()
         self.errors: list[tuple[int, str]] = []
         self.reset()
@@ -156,13 +154,12 @@ class Keithley6485Emulator(LineEmulator):
         return self.last_reading
 
     # -- command dispatch -----------------------------------------------------------------------
-    def handle(self, command: str) -> str | None:
-        with self._state_lock:
-            try:
-                return self._execute(command)
-            except ScpiError as e:
-                self._push_error(e.code, e.text)
-                return None
+    def execute(self, command: str) -> str | None:
+        try:
+            return self._execute(command)
+        except ScpiError as e:
+            self._push_error(e.code, e.text)
+            return None
 
     def _execute(self, command: str) -> str | None:
         header, _, arg = command.partition(" ")

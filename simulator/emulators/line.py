@@ -2,8 +2,9 @@
 
 :class:`LineEmulator` does the framing for ASCII instruments: bytes arrive in arbitrary
 chunks (half a command, or three commands at once), are split at the terminator, and each
-complete line goes to :meth:`LineEmulator.handle`, which subclasses implement and which
-returns the reply text (or None for commands that get no reply).
+complete line goes to :meth:`LineEmulator.handle`, which runs the subclass's
+:meth:`LineEmulator.execute` under the device's state lock (one command at a time, as
+real instruments do) and returns the reply text (or None for commands that get no reply).
 
 Every command is logged with the reply the device meant to give, so tests can check exact
 command/reply exchanges after pymeasure's ``expected_protocol``: :meth:`expect_exchanges`
@@ -50,7 +51,7 @@ LOG_EXCHANGES = 100_000
 
 
 class LineEmulator(PtyEmulator):
-    """Base class for ASCII line instruments. Subclasses implement :meth:`handle`.
+    """Base class for ASCII line instruments. Subclasses implement :meth:`execute`.
 
     Parameters
     ----------
@@ -64,6 +65,7 @@ class LineEmulator(PtyEmulator):
 
     def __init__(self, *, terminator: bytes = b"\n", reply_terminator: bytes = b"\n") -> None:
         # Everything the reader thread touches exists before PtyEmulator starts it.
+        self._state_lock = threading.Lock()  # the device's state; held while a command runs
         self.terminator = terminator
         self.reply_terminator = reply_terminator
         self._rx = bytearray()
@@ -77,9 +79,15 @@ class LineEmulator(PtyEmulator):
         super().__init__()
 
     # -- for subclasses ---------------------------------------------------------------------
-    def handle(self, command: str) -> str | None:  # pragma: no cover - abstract
-        """Act on one command line (stripped of terminator and surrounding blanks)."""
+    def execute(self, command: str) -> str | None:  # pragma: no cover - abstract
+        """Act on one command line (stripped of terminator and surrounding blanks); the
+        reply text, or None for no reply. Called with the state lock held."""
         raise NotImplementedError
+
+    def handle(self, command: str) -> str | None:
+        """:meth:`execute` ``command`` under the state lock."""
+        with self._state_lock:
+            return self.execute(command)
 
     # -- framing ----------------------------------------------------------------------------
     def on_bytes(self, data: bytes) -> None:

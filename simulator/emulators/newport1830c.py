@@ -30,7 +30,6 @@ The signal comes from ``reading_source(now_s) -> watts``, like the Keithley emul
 from __future__ import annotations
 
 import math
-import threading
 from typing import Callable
 
 from drivers.clock import SYSTEM_CLOCK, Clock
@@ -91,7 +90,6 @@ class Newport1830CEmulator(LineEmulator):
         self.range1_full_scale_w = float(range1_full_scale_w)
         self.sample_period_s = float(sample_period_s)
         self.busy_s = float(busy_s)
-        self._state_lock = threading.Lock()
         self.wavelength_nm = int(wavelength_nm)
         self.range = 0  # 0 = auto
         self.active_range = 1
@@ -144,13 +142,12 @@ class Newport1830CEmulator(LineEmulator):
         return f"{10 * math.log10(max(p, 1e-30) / ref):.2f}"
 
     # -- command dispatch -----------------------------------------------------------------------
-    def handle(self, command: str) -> str | None:
-        with self._state_lock:
-            letter, arg = command[0].upper(), command[1:].strip()
-            if arg == "?":
-                return self._query(letter)
-            self._set(letter, arg)
-            return None
+    def execute(self, command: str) -> str | None:
+        letter, arg = command[0].upper(), command[1:].strip()
+        if arg == "?":
+            return self._query(letter)
+        self._set(letter, arg)
+        return None
 
     def _bad_param(self) -> None:
         self.sticky |= ST_PARAM_ERR

@@ -13,8 +13,6 @@ OPEN after CLOSE — what a driver must notice), :meth:`ShutterEmulator.error_ne
 
 from __future__ import annotations
 
-import threading
-
 from drivers.clock import SYSTEM_CLOCK, Clock
 
 from .line import LineEmulator
@@ -42,7 +40,6 @@ class ShutterEmulator(LineEmulator):
         self.state = "CLOSED"
         self.moves = 0
         self._errors: list[str] = []
-        self._state_lock = threading.Lock()
         super().__init__(terminator=b"\n", reply_terminator=b"\n")
 
     def error_next(self, text: str = "jammed") -> None:
@@ -54,16 +51,15 @@ class ShutterEmulator(LineEmulator):
     def is_open(self) -> bool:
         return self.state == "OPEN"
 
-    def handle(self, command: str) -> str | None:
-        with self._state_lock:
-            if self._errors:
-                return f"ERR {self._errors.pop(0)}"
-            if command in ("OPEN", "CLOSE"):
-                self.clock.sleep(self.move_s)
-                if not self.stuck:
-                    self.state = "OPEN" if command == "OPEN" else "CLOSED"
-                    self.moves += 1
-                return "OK"
-            if command == "STATE?":
-                return self.state
-            return "ERR unknown command"
+    def execute(self, command: str) -> str | None:
+        if self._errors:
+            return f"ERR {self._errors.pop(0)}"
+        if command in ("OPEN", "CLOSE"):
+            self.clock.sleep(self.move_s)
+            if not self.stuck:
+                self.state = "OPEN" if command == "OPEN" else "CLOSED"
+                self.moves += 1
+            return "OK"
+        if command == "STATE?":
+            return self.state
+        return "ERR unknown command"
