@@ -14,9 +14,9 @@ board planes are all parallel (Zhang 2000, §3.3: a view parallel to an earlier 
 constraint), measured as the largest angle between the board normals in the camera frame.
 
 Distortion models (``model``): ``"radial2"`` k1, k2 (``CALIB_ZERO_TANGENT_DIST |
-CALIB_FIX_K3``; the default, and exactly the lens model of :mod:`simulator.render`),
+CALIB_FIX_K3``; the default, and exactly the simulator's lens, :class:`simulator.render.Intrinsics`),
 ``"radial3"`` adds k3, ``"brown"`` frees k1, k2, p1, p2, k3. Coefficients are always stored as
-OpenCV's five (k1, k2, p1, p2, k3).
+OpenCV's five (k1, k2, p1, p2, k3); K and the lens model are :mod:`processing.pinhole`'s.
 
 Reference: Z. Zhang, "A flexible new technique for camera calibration", IEEE PAMI 22(11), 2000.
 """
@@ -31,7 +31,7 @@ from typing import Any, Iterable, Sequence
 import numpy as np
 
 from drivers.config import ConfigError, Table
-from processing.pinhole import camera_matrix
+from processing.pinhole import PinholeCamera
 
 from .board import BoardSpec, Detection, board_from_table, detect, load_image
 from .files import CalibrationError, CalibrationFile, read_calibration, write_calibration
@@ -70,16 +70,15 @@ class ViewResult:
 
 
 @dataclass(frozen=True, eq=False)
-class CameraCalibration:
+class CameraCalibration(PinholeCamera):
     """Pinhole intrinsics and distortion (OpenCV conventions: integer pixel coordinates are
     pixel centres; x_d = x(1 + k1 r² + k2 r⁴ + k3 r⁶) + tangential terms).
 
     Attributes
     ----------
-    fx, fy, cx, cy : float
-        Focal lengths and principal point, px.
-    width, height : int
-        Image size, px.
+    fx, fy, cx, cy, width, height
+        As :class:`~processing.pinhole.PinholeCamera`: focal lengths, principal point and
+        image size, px.
     dist : array (5,)
         (k1, k2, p1, p2, k3).
     model : str
@@ -97,12 +96,6 @@ class CameraCalibration:
         The calibration file's id once saved or loaded.
     """
 
-    fx: float
-    fy: float
-    cx: float
-    cy: float
-    width: int
-    height: int
     dist: np.ndarray
     model: str = "radial2"
     rms_px: float = float("nan")
@@ -112,11 +105,6 @@ class CameraCalibration:
     normal_spread_deg: float = float("nan")
     board: BoardSpec | None = None
     id: str | None = None
-
-    @property
-    def matrix(self) -> np.ndarray:
-        """The camera matrix K (3, 3)."""
-        return camera_matrix(self.fx, self.fy, self.cx, self.cy)
 
     def to_body(self) -> dict[str, Any]:
         body: dict[str, Any] = {

@@ -23,6 +23,8 @@ Pure numpy; nothing here needs OpenCV.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 #: Newton iterations at most for the lens inverse (quadratic convergence: 3–5 suffice for any
@@ -42,6 +44,35 @@ PARALLEL_EPS = 1e-12
 def camera_matrix(fx: float, fy: float, cx: float, cy: float) -> np.ndarray:
     """The camera matrix K (3, 3) of focal lengths and principal point, px."""
     return np.array([[fx, 0.0, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]])
+
+
+@dataclass(frozen=True, eq=False)
+class PinholeCamera:
+    """Focal lengths, principal point and image size in pixels (OpenCV: integer coordinates
+    are pixel centres) — what a camera calibration estimates and the simulator renders with;
+    their classes add the lens distortion.
+
+    Parameters
+    ----------
+    fx, fy : float
+        Focal lengths, px.
+    cx, cy : float
+        Principal point, px.
+    width, height : int
+        Image size, px.
+    """
+
+    fx: float
+    fy: float
+    cx: float
+    cy: float
+    width: int
+    height: int
+
+    @property
+    def matrix(self) -> np.ndarray:
+        """The camera matrix K (3, 3)."""
+        return camera_matrix(self.fx, self.fy, self.cx, self.cy)
 
 
 def _coefficients(dist_coeffs) -> tuple[np.ndarray, float, float, float, float, float]:

@@ -34,7 +34,7 @@ from typing import Callable
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from processing.pinhole import PARALLEL_EPS, camera_matrix, invert_distortion, normalized_to_rays
+from processing.pinhole import PARALLEL_EPS, PinholeCamera, invert_distortion, normalized_to_rays
 
 #: |R Rᵀ − 1| allowed for a rotation matrix (float64 round-off of composed rotations is
 #: ~1e-15; 1e-9 still rejects a matrix that is not a rotation at all).
@@ -46,28 +46,20 @@ multiplying f_r (a spatially varying reflectance on top of a shift-invariant BRD
 
 
 @dataclass(frozen=True)
-class Intrinsics:
-    """Pinhole intrinsics in pixels, OpenCV convention (integer coordinates = pixel centres).
+class Intrinsics(PinholeCamera):
+    """Pinhole intrinsics in pixels, OpenCV convention (integer coordinates = pixel centres):
+    a :class:`~processing.pinhole.PinholeCamera` with a radial lens, validated.
 
     Parameters
     ----------
-    fx, fy : float
-        Focal lengths, px (> 0).
-    cx, cy : float
-        Principal point, px.
-    width, height : int
-        Image size, px (>= 1).
+    fx, fy, cx, cy, width, height
+        As :class:`~processing.pinhole.PinholeCamera`: focal lengths (> 0), principal point
+        and image size (>= 1), px.
     k1, k2 : float
         Radial distortion x_d = x (1 + k1 r² + k2 r⁴), r in normalized image units
         (OpenCV's ``distCoeffs = (k1, k2, 0, 0, 0)``).
     """
 
-    fx: float
-    fy: float
-    cx: float
-    cy: float
-    width: int
-    height: int
     k1: float = 0.0
     k2: float = 0.0
 
@@ -88,11 +80,6 @@ class Intrinsics:
     def centred(cls, width: int, height: int, fx: float, fy: float | None = None, **distortion) -> "Intrinsics":
         """Intrinsics with the principal point at the image centre ((W − 1)/2, (H − 1)/2)."""
         return cls(fx, fx if fy is None else fy, (width - 1) / 2, (height - 1) / 2, width, height, **distortion)
-
-    @property
-    def matrix(self) -> np.ndarray:
-        """The camera matrix K (3, 3)."""
-        return camera_matrix(self.fx, self.fy, self.cx, self.cy)
 
     @property
     def dist_coeffs(self) -> np.ndarray:

@@ -91,3 +91,15 @@ def test_spec_validates():
         CharucoSpec(square_m=0.02, marker_m=0.03)
     with pytest.raises(ValueError, match="2×2"):
         CharucoSpec(squares_x=1)
+
+
+def test_the_simulated_board_is_the_calibrations_board():
+    # one board specification and one builder, shared with calibration.board
+    from calibration.board import BoardSpec as CalibrationBoardSpec
+    from processing.charuco import BoardSpec, board_to_sample, charuco_board
+
+    assert CalibrationBoardSpec is BoardSpec and isinstance(SPEC, BoardSpec)
+    assert SPEC.board() is charuco_board(SPEC)
+    r_sb, t_sb = board_to_sample(SPEC)
+    np.testing.assert_array_equal(r_sb, SPEC.board_to_sample()[0])
+    np.testing.assert_array_equal(t_sb, SPEC.board_to_sample()[1])
