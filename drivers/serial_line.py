@@ -2,7 +2,8 @@
 
 The meters and the shutter speak ASCII lines over RS-232. :class:`SerialLine` keeps the
 framing (terminators, decoding) apart from the instrument logic, after pyserial's split of
-framing from I/O, and turns every pyserial failure into one of the drivers' errors
+framing from I/O (what the instruments share above it is
+:class:`~drivers.line_instrument.LineInstrument`), and turns every pyserial failure into one of the drivers' errors
 (:mod:`drivers.errors`), naming the device and the port:
 
 - the port cannot be opened (missing, busy, bad URL) → :class:`~drivers.errors.NotConnectedError`;
