@@ -18,7 +18,7 @@ import contextlib
 import math
 import time
 from dataclasses import dataclass
-from typing import Any, Callable, Iterator
+from typing import Callable, Iterator
 
 import pytest
 
@@ -35,6 +35,7 @@ from simulator.emulators.shutter import ShutterEmulator
 
 from ..numerics import EPS64
 from ..waiting import REPLY_S
+from .line_devices import closing_quietly
 
 
 @dataclass
@@ -63,17 +64,6 @@ class LightRig:
     physically_on: Callable[[], bool]
 
 
-def _closing(device: Any) -> contextlib.AbstractContextManager:
-    @contextlib.contextmanager
-    def cm() -> Iterator[None]:
-        try:
-            yield
-        finally:
-            with contextlib.suppress(DeviceError):  # tests may have left it faulted on purpose
-                device.close()
-    return cm()
-
-
 # -- implementations -------------------------------------------------------------------------------
 @contextlib.contextmanager
 def keithley6485_rig() -> Iterator[DetectorRig]:
@@ -81,7 +71,7 @@ def keithley6485_rig() -> Iterator[DetectorRig]:
     signal = {"A": 0.0}
     with Keithley6485Emulator(lambda now_s: signal["A"], clock=clock, offset_a=2e-12) as emu:
         dev = Keithley6485(emu.port, timeout_s=REPLY_S, clock=clock, name="contract-pa")
-        with _closing(dev):
+        with closing_quietly(dev):
             dev.zero_correct(timeout_s=REPLY_S)
             yield DetectorRig(dev, "A", lambda x: signal.__setitem__("A", x), in_range=1.234567e-7, over_range=1.0,
                               rel_tol=1e-6, drop_next_reply=emu.drop_next_reply)
@@ -94,7 +84,7 @@ def newport1830c_rig() -> Iterator[DetectorRig]:
     signal = {"W": 0.0}
     with Newport1830CEmulator(lambda now_s: signal["W"], clock=clock) as emu:
         dev = Newport1830C(emu.port, timeout_s=REPLY_S, clock=clock, name="contract-pm")
-        with _closing(dev):
+        with closing_quietly(dev):
             yield DetectorRig(dev, "W", lambda x: signal.__setitem__("W", x), in_range=3.21e-6, over_range=1.0,
                               rel_tol=1e-3, drop_next_reply=emu.drop_next_reply)
         assert not emu.internal_errors
@@ -103,7 +93,7 @@ def newport1830c_rig() -> Iterator[DetectorRig]:
 @contextlib.contextmanager
 def always_on_rig() -> Iterator[LightRig]:
     dev = AlwaysOnLight("contract-lamp")
-    with _closing(dev):
+    with closing_quietly(dev):
         yield LightRig(dev, can_switch_off=False, physically_on=lambda: True)
 
 
@@ -112,7 +102,7 @@ def serial_shutter_rig() -> Iterator[LightRig]:
     clock = VirtualClock()
     with ShutterEmulator(clock=clock, move_s=0.2) as emu:
         dev = SerialShutter(emu.port, timeout_s=REPLY_S, clock=clock, name="contract-shutter")
-        with _closing(dev):
+        with closing_quietly(dev):
             yield LightRig(dev, can_switch_off=True, physically_on=lambda: emu.is_open)
         assert not emu.internal_errors
 
@@ -139,7 +129,7 @@ def simulated_photocell_rig() -> Iterator[DetectorRig]:
 
     world = _simulated_world()
     dev = SimulatedPhotocell(world, name="contract-sim")
-    with _closing(dev):
+    with closing_quietly(dev):
         # the photocurrent is proportional to the lamp: set the lamp for the wanted current
         world.lamp = replace(world.lamp, intensity_w_sr=1.0)
         per_unit = dev.current_a()[0] - dev.cell.dark_current_a
@@ -156,7 +146,7 @@ def simulated_light_rig() -> Iterator[LightRig]:
 
     world = _simulated_world()
     dev = SimulatedLight(world, name="contract-sim-lamp")
-    with _closing(dev):
+    with closing_quietly(dev):
         yield LightRig(dev, can_switch_off=True, physically_on=lambda: world.light_on)
 
 

@@ -6,7 +6,6 @@ reordered exchange fails the test.
 
 from __future__ import annotations
 
-import contextlib
 import math
 import time
 
@@ -26,6 +25,7 @@ from simulator.clock import VirtualClock
 from simulator.emulators.keithley6485 import DEFAULT_IDN, Keithley6485Emulator
 
 from ..waiting import HANG_S, NO_REPLY_S, REPLY_S, wait_until
+from .line_devices import closing_quietly, serving
 
 NO_ERROR = ("SYST:ERR?", '0,"No error"')
 DEV = "keithley6485 test (/dev/null)"
@@ -38,18 +38,14 @@ def clock() -> VirtualClock:
 
 @pytest.fixture
 def emu(clock):
-    e = Keithley6485Emulator(lambda now_s: 1.040564e-6, clock=clock)
-    yield e
-    e.close()
-    assert not e.internal_errors
+    with serving(Keithley6485Emulator(lambda now_s: 1.040564e-6, clock=clock)) as e:
+        yield e
 
 
 @pytest.fixture
 def meter(emu, clock):
-    m = Keithley6485(emu.port, timeout_s=REPLY_S, clock=clock, name="pd")
-    yield m
-    with contextlib.suppress(DeviceError):  # the port is closed even when close() raises
-        m.close()
+    with closing_quietly(Keithley6485(emu.port, timeout_s=REPLY_S, clock=clock, name="pd")) as m:
+        yield m
 
 
 @pytest.fixture

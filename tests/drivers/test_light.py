@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import contextlib
 import time
 
 import pytest
@@ -13,6 +12,7 @@ from simulator.clock import VirtualClock
 from simulator.emulators.shutter import ShutterEmulator
 
 from ..waiting import HANG_S, REPLY_S
+from .line_devices import closing_quietly, pairs, serving
 
 
 @pytest.fixture
@@ -22,22 +22,14 @@ def clock() -> VirtualClock:
 
 @pytest.fixture
 def emu(clock):
-    e = ShutterEmulator(clock=clock, move_s=0.3)
-    yield e
-    e.close()
-    assert not e.internal_errors
+    with serving(ShutterEmulator(clock=clock, move_s=0.3)) as e:
+        yield e
 
 
 @pytest.fixture
 def shutter(emu, clock):
-    s = SerialShutter(emu.port, timeout_s=REPLY_S, clock=clock, name="lamp shutter")
-    yield s
-    with contextlib.suppress(DeviceError):
-        s.close()
-
-
-def pairs(emu):
-    return [(x.command, x.reply) for x in emu.exchanges]
+    with closing_quietly(SerialShutter(emu.port, timeout_s=REPLY_S, clock=clock, name="lamp shutter")) as s:
+        yield s
 
 
 # -- AlwaysOnLight ------------------------------------------------------------------------------

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import contextlib
 import math
 import time
 
@@ -15,6 +14,7 @@ from simulator.clock import VirtualClock
 from simulator.emulators.newport1830c import Newport1830CEmulator
 
 from ..waiting import HANG_S, REPLY_S
+from .line_devices import closing_quietly, pairs, serving
 
 DEV = "newport1830c test (/dev/null)"
 SETUP = [("C", None), ("U1", None), ("Q?", "128"), ("U?", "1")]
@@ -27,22 +27,14 @@ def clock() -> VirtualClock:
 
 @pytest.fixture
 def emu(clock):
-    e = Newport1830CEmulator(lambda now_s: 1.5e-6, clock=clock)
-    yield e
-    e.close()
-    assert not e.internal_errors
+    with serving(Newport1830CEmulator(lambda now_s: 1.5e-6, clock=clock)) as e:
+        yield e
 
 
 @pytest.fixture
 def meter(emu, clock):
-    m = Newport1830C(emu.port, timeout_s=REPLY_S, clock=clock, name="pm")
-    yield m
-    with contextlib.suppress(DeviceError):
-        m.close()
-
-
-def pairs(emu):
-    return [(x.command, x.reply) for x in emu.exchanges]
+    with closing_quietly(Newport1830C(emu.port, timeout_s=REPLY_S, clock=clock, name="pm")) as m:
+        yield m
 
 
 # -- exchanges ----------------------------------------------------------------------------------
