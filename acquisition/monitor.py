@@ -62,6 +62,12 @@ MAX_REQUEST_LINE = 4096
 MAX_HEADERS = 8192
 #: Seconds a connection may stay silent before it is closed (no slow-loris thread pile-up).
 CONNECTION_TIMEOUT_S = 10.0
+#: Requests per second the server answers at most, all clients together (50 pages polling
+#: every 2 s ask about 125); beyond it requests wait (asleep: no CPU taken from the runner)
+#: and past ``MAX_QUEUE_S`` of backlog they get 503. A client hammering the server cannot
+#: starve the campaign it watches.
+MAX_REQUESTS_PER_S = 250.0
+MAX_QUEUE_S = 5.0
 #: How often the page polls the state [s].
 POLL_S = 2.0
 COOKIE = "gonio_monitor"
@@ -468,7 +474,8 @@ class Monitor:
             xlabel="hardware time since the first white [min]", ylabel="drift [%]").encode())
         self._heavy_products(campaign, summary, samples, state, images)
         state["products"] = self._products()
-        state["images"] = {name: f"/img/{name}?v={self.version + 1}" for name in images}
+        # an image's URL changes with its content only: clients fetch it again only then
+        state["images"] = {name: f"/img/{name}?v={zlib.crc32(data):08x}" for name, (_, data) in images.items()}
         self._images = images
         return state
 
@@ -697,7 +704,9 @@ class _Handler(http.server.BaseHTTPRequestHandler):
                                                           and not self.headers.get("Host")):
                 self._error(400, "malformed headers (HTTP/1.1 needs a Host header)")
                 return
-            if self.command in ("GET", "HEAD"):
+            if not self.server.rate.wait():
+                self._error(503, "too many requests: try again later", extra={"Retry-After": "5"})
+            elif self.command in ("GET", "HEAD"):
                 self._serve(head=self.command == "HEAD")
             else:
                 self._error(405, "only GET and HEAD", extra={"Allow": "GET, HEAD"})
@@ -722,39 +731,42 @@ class _Handler(http.server.BaseHTTPRequestHandler):
             phrase = "error"
         self._error(code, phrase)
 
+    def setup(self):
+        super().setup()
+        try:  # one write per reply, sent at once (no Nagle / delayed-ACK stall of 40 ms a request)
+            self.connection.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        except OSError:
+            pass
+
+    def _write(self, code: int, headers: list[tuple[str, str]], body: bytes, head: bool) -> None:
+        """The status line, headers and body in one write."""
+        try:
+            phrase = http.HTTPStatus(code).phrase
+        except ValueError:
+            phrase = ""
+        lines = [f"HTTP/1.1 {code} {phrase}", f"Date: {self.date_time_string()}", "Server: gonio-monitor",
+                 f"Content-Length: {len(body)}", *(f"{k}: {v}" for k, v in headers)]
+        if self.close_connection:
+            lines.append("Connection: close")
+        self.wfile.write(("\r\n".join(lines) + "\r\n\r\n").encode("latin-1") + (b"" if head else body))
+        self.log_request(code)
+
     def _error(self, code: int, text: str, extra: dict | None = None) -> None:
         body = f"{code} {text}\n".encode()
-        self.close_connection = code >= 400 and code not in (401, 403, 404)
+        self.close_connection = self.close_connection or (code >= 400 and code not in (401, 403, 404))
         try:
-            self.send_response(code)
-            self.send_header("Content-Type", "text/plain; charset=utf-8")
-            self.send_header("Content-Length", str(len(body)))
-            self.send_header("X-Content-Type-Options", "nosniff")
-            for k, v in (extra or {}).items():
-                self.send_header(k, v)
-            if self.close_connection:
-                self.send_header("Connection", "close")
-            self.end_headers()
-            if getattr(self, "command", "") != "HEAD":
-                self.wfile.write(body)
+            self._write(code, [("Content-Type", "text/plain; charset=utf-8"), ("X-Content-Type-Options", "nosniff"),
+                               *(extra or {}).items()], body, getattr(self, "command", "") == "HEAD")
         except OSError:
             self.close_connection = True
 
+    _SECURITY = [("Cache-Control", "no-store"), ("X-Content-Type-Options", "nosniff"), ("X-Frame-Options", "DENY"),
+                 ("Referrer-Policy", "no-referrer"),
+                 ("Content-Security-Policy", "default-src 'self'; img-src 'self' data:; style-src 'self'; "
+                                             "script-src 'self'; frame-ancestors 'none'")]
+
     def _send(self, code: int, ctype: str, body: bytes, head: bool, extra: dict | None = None) -> None:
-        self.send_response(code)
-        self.send_header("Content-Type", ctype)
-        self.send_header("Content-Length", str(len(body)))
-        self.send_header("Cache-Control", "no-store")
-        self.send_header("X-Content-Type-Options", "nosniff")
-        self.send_header("X-Frame-Options", "DENY")
-        self.send_header("Referrer-Policy", "no-referrer")
-        self.send_header("Content-Security-Policy", "default-src 'self'; img-src 'self' data:; style-src 'self'; "
-                                                    "script-src 'self'; frame-ancestors 'none'")
-        for k, v in (extra or {}).items():
-            self.send_header(k, v)
-        self.end_headers()
-        if not head:
-            self.wfile.write(body)
+        self._write(code, [("Content-Type", ctype), *self._SECURITY, *(extra or {}).items()], body, head)
 
     # -- routes --------------------------------------------------------------------------------
     def _authorized(self, query: dict) -> tuple[bool, bool]:
@@ -826,13 +838,38 @@ class _Handler(http.server.BaseHTTPRequestHandler):
             self._error(404, "not found")
 
 
+class RateLimit:
+    """A shared pace: each request reserves the next slot, ``1 / rate`` seconds after the last."""
+
+    def __init__(self, rate_per_s: float, max_queue_s: float = MAX_QUEUE_S):
+        self.spacing = 1.0 / rate_per_s if rate_per_s > 0 else 0.0
+        self.max_queue_s = max_queue_s
+        self._next = 0.0
+        self._lock = threading.Lock()
+
+    def wait(self) -> bool:
+        """Sleep until this request's slot; False (and no slot taken) if the backlog is too long."""
+        if not self.spacing:
+            return True
+        with self._lock:
+            now = time.monotonic()
+            slot = max(now, self._next)
+            if slot - now > self.max_queue_s:
+                return False
+            self._next = slot + self.spacing
+        if slot > now:
+            time.sleep(slot - now)
+        return True
+
+
 class MonitorServer(http.server.ThreadingHTTPServer):
     daemon_threads = True
     allow_reuse_address = True
     request_queue_size = 64
 
-    def __init__(self, address, monitor: Monitor, token: str | None):
+    def __init__(self, address, monitor: Monitor, token: str | None, max_requests_per_s: float = MAX_REQUESTS_PER_S):
         self.monitor, self.token = monitor, token
+        self.rate = RateLimit(max_requests_per_s)
         host = address[0]
         if ":" in host:
             self.address_family = socket.AF_INET6
@@ -853,14 +890,14 @@ def resolve_token(host: str, token: str | None) -> tuple[str | None, bool]:
     return secrets.token_urlsafe(24), True
 
 
-def make_server(folder: str | Path, host: str = "127.0.0.1", port: int = 8765, token: str | None = None,
-                **monitor_options) -> tuple[MonitorServer, str, bool]:
+def make_server(folder: str | Path, host: str = "127.0.0.1", port: int = 8765, token: str | None = None, *,
+                max_requests_per_s: float = MAX_REQUESTS_PER_S, **monitor_options) -> tuple[MonitorServer, str, bool]:
     """The server (not yet serving), its URL (with the token) and whether the token was generated."""
     folder = Path(folder)
     if not folder.is_dir():
         raise FileNotFoundError(f"{folder}: no such campaign folder")
     token, generated = resolve_token(host, token)
-    server = MonitorServer((host, port), Monitor(folder, **monitor_options), token)
+    server = MonitorServer((host, port), Monitor(folder, **monitor_options), token, max_requests_per_s)
     bound_host, bound_port = server.server_address[:2]
     shown = host if host not in ("0.0.0.0", "::", "") else socket.gethostname()
     shown = f"[{shown}]" if ":" in shown else shown
@@ -871,7 +908,9 @@ def make_server(folder: str | Path, host: str = "127.0.0.1", port: int = 8765, t
 def start_in_thread(folder: str | Path, host: str = "127.0.0.1", port: int = 8765, token: str | None = None,
                     **monitor_options) -> tuple[str, Callable[[], None]]:
     """Serve ``folder`` from a daemon thread (beside a run): returns (url, stop). ``port=0``
-    picks a free port. ``stop()`` shuts the server down and closes its socket."""
+    picks a free port. ``stop()`` shuts the server down and closes its socket.
+    ``monitor_options``: ``max_requests_per_s`` (the server's pace), ``refresh_s`` and
+    ``heavy_s`` (:class:`Monitor`)."""
     server, url, _ = make_server(folder, host, port, token, **monitor_options)
     thread = threading.Thread(target=server.serve_forever, kwargs={"poll_interval": 0.2}, name="gonio-monitor",
                               daemon=True)

@@ -386,3 +386,12 @@ def test_the_command_line_arguments():
     assert (str(args.folder), args.host, args.port, args.token) == ("DIR", "0.0.0.0", 0, "T" * 8)
     with pytest.raises(ValueError):
         monitor.cmd_monitor(argparse.Namespace(folder=Path("DIR"), host="127.0.0.1", port=70000, token=None))
+
+
+def test_the_pace_is_shared_and_a_long_backlog_is_refused():
+    from acquisition.monitor import RateLimit
+
+    pace = RateLimit(1e-3, max_queue_s=5.0)  # one request per 1000 s
+    assert pace.wait()  # the first slot is now
+    assert not pace.wait()  # the next is 1000 s away: refused at once, without sleeping
+    assert RateLimit(0).wait()  # 0: no limit
