@@ -25,7 +25,7 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from drivers.config import Table
-from processing.charuco import board_to_sample
+from processing.charuco import board_to_sample, camera_in_sample  # noqa: F401 (board_to_sample: re-exported)
 from processing.pinhole import PARALLEL_EPS, normalized_to_rays, pixel_to_normalized
 
 from .board import BoardSpec, Detection, board_from_table, detect, load_image
@@ -173,11 +173,7 @@ def estimate_pose(detection: Detection, camera: CameraCalibration, board: BoardS
                                f"{max_rms_px:g} px): wrong camera calibration or board spec for this image?")
     r_cb = cv2.Rodrigues(rvec)[0]
     t_cb = tvec.reshape(3)
-    r_sb, t_sb = board_to_sample(board)
-    # x_c = R_cb X_b + t_cb and X_b = R_sbᵀ (X_s − t_sb)  =>  x_c = R X_s + t with:
-    rotation = r_cb @ r_sb.T
-    t = t_cb - rotation @ t_sb
-    position = -rotation.T @ t
+    rotation, position = camera_in_sample(board, r_cb, t_cb)
     if not position[2] > 0:
         raise CalibrationError(f"{detection.name}: the camera comes out {position[2]:.3f} m below the board plane "
                                "(expected above it): is the board upside down or the legacy flag wrong?")

@@ -11,6 +11,10 @@ its top edge as printed). So board z is sample −z, and X_s = R_sb X_b + t_sb w
 R_sb = diag(1, −1, −1), t_sb = (−W/2, H/2, 0), W × H the board's squares area
 (:func:`board_to_sample`).
 
+Camera poses (OpenCV's): the camera's pose in the sample frame is x_c = R (X_s − C); the
+board's pose in the camera frame (what ``cv2.solvePnP`` finds) x_c = R_cb X_b + t_cb.
+:func:`board_in_camera` and :func:`camera_in_sample` turn one into the other.
+
 The board is built with OpenCV's 4.7+/5 API (``cv2.aruco.CharucoBoard(size, square, marker,
 dictionary)``, ``setLegacyPattern`` for boards printed by OpenCV < 4.6). OpenCV is imported
 when a board is made, not with this module.
@@ -130,3 +134,25 @@ def board_to_sample(board: BoardSpec) -> tuple[np.ndarray, np.ndarray]:
     """(R_sb (3, 3), t_sb (3,) m): X_sample = R_sb X_board + t_sb, the board centred on the
     sample (see the module notes). R_sb is diagonal, so X_board = R_sb (X_sample − t_sb)."""
     return _R_SB.copy(), np.array([-board.width_m / 2, board.height_m / 2, 0.0])
+
+
+def board_in_camera(board: BoardSpec, rotation, position_m) -> tuple[np.ndarray, np.ndarray]:
+    """(R_cb (3, 3), t_cb (3,) m), the board's pose in the camera frame (x_c = R_cb X_b + t_cb),
+    of a camera at C with rotation R in the sample frame (x_c = R (X_s − C)):
+    R_cb = R R_sb, t_cb = R t_sb − R C."""
+    r = np.asarray(rotation, dtype=float)
+    r_sb, t_sb = board_to_sample(board)
+    return r @ r_sb, r @ t_sb - r @ np.asarray(position_m, dtype=float)
+
+
+def camera_in_sample(board: BoardSpec, r_cb, t_cb) -> tuple[np.ndarray, np.ndarray]:
+    """(R (3, 3), C (3,) m), the camera's pose in the sample frame (x_c = R (X_s − C)), of the
+    board's pose (R_cb, t_cb) in the camera frame: the inverse of :func:`board_in_camera`.
+
+    x_c = R_cb X_b + t_cb and X_b = R_sbᵀ (X_s − t_sb) give x_c = R X_s + t with
+    R = R_cb R_sbᵀ, t = t_cb − R t_sb, and C = −Rᵀ t.
+    """
+    r_sb, t_sb = board_to_sample(board)
+    rotation = np.asarray(r_cb, dtype=float) @ r_sb.T
+    t = np.asarray(t_cb, dtype=float) - rotation @ t_sb
+    return rotation, -rotation.T @ t

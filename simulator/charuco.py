@@ -21,7 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from processing.charuco import BoardSpec, board_to_sample
+from processing.charuco import BoardSpec, board_in_camera, board_to_sample
 from processing.models import Lambert
 
 from .sensor import noise_rng
@@ -171,9 +171,7 @@ def render_charuco(spec: CharucoSpec, intrinsics: Intrinsics, pose: CameraPose, 
     if noise_dn > 0:
         img = img + noise_dn * noise_rng(seed, key).standard_normal(img.shape)
     image = np.clip(np.rint(img), 0, 255).astype(np.uint8)
-    r_sb, t_sb = board_to_sample(spec)
-    r_cb = pose.rotation @ r_sb
-    t_cb = pose.rotation @ t_sb + pose.tvec
+    r_cb, t_cb = board_in_camera(spec, pose.rotation, pose.position_m)
     rvec = CameraPose(r_cb, -r_cb.T @ t_cb).rvec
     log.debug("charuco: rendered %s view from %s m, board rvec %s, tvec %s m", key, pose.position_m.tolist(),
               rvec.tolist(), t_cb.tolist())
