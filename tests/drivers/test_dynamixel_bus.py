@@ -5,7 +5,7 @@ import threading
 
 import pytest
 
-from drivers.axis_config import AxisConfig, AxisConfigError
+from drivers.axis_config import AxisConfigError
 from drivers.dynamixel import DynamixelBus, ping_all
 from drivers.dynamixel.units import angle_to_ticks, profile_time_s
 from drivers.errors import DeviceError, DeviceTimeoutError, LimitError, NotConnectedError
@@ -14,14 +14,8 @@ from simulator.clock import VirtualClock
 from simulator.emulators import dynamixel_protocol as p
 from simulator.emulators.dynamixel import DynamixelEmulator, SimServo
 
-BAUD = 57600
-
-
-def cfg(name, dxl_id, model="XM430-W350", **kw):
-    base = dict(name=name, bus="arm", id=dxl_id, model=model, min_deg=-180.0, max_deg=180.0,
-                max_velocity_deg_s=90.0, max_acceleration_deg_s2=360.0)
-    base.update(kw)
-    return AxisConfig(**base)
+from .dynamixel_bench import BAUD, two_servos, zenith_and_azimuth
+from .dynamixel_bench import axis_config as cfg
 
 
 @pytest.fixture
@@ -31,13 +25,13 @@ def clock():
 
 @pytest.fixture
 def emu(clock):
-    with DynamixelEmulator({1: "XM430-W350", 2: "XL430-W250"}, clock=clock) as e:
+    with two_servos(clock) as e:
         yield e
 
 
 @pytest.fixture
 def bus(emu, clock):
-    with DynamixelBus(emu.port, BAUD, [cfg("zenith", 1), cfg("azimuth", 2, "XL430-W250")], clock=clock) as b:
+    with zenith_and_azimuth(emu, clock) as b:
         yield b
 
 

@@ -11,7 +11,6 @@ import pytest
 import serial
 from dynamixel_sdk import COMM_PORT_BUSY
 
-from drivers.axis_config import AxisConfig
 from drivers.dynamixel import DynamixelBus
 from drivers.dynamixel.link import PTY_REPLY_ALLOWANCE_S, SdkLink, is_pseudo_terminal
 from drivers.dynamixel.units import angle_to_ticks
@@ -21,14 +20,13 @@ from simulator.emulators import dynamixel_protocol as p
 from simulator.emulators.dynamixel import DynamixelEmulator, SimServo
 from simulator.emulators.dynamixel_servo import INPUT_VOLTAGE, OVERLOAD
 
-BAUD = 57600
+from .dynamixel_bench import BAUD, axis_config, two_servos, zenith_and_azimuth
 
 
 def cfg(name, dxl_id, model="XM430-W350", **kw):
-    base = dict(name=name, bus="arm", id=dxl_id, model=model, min_deg=-1100.0, max_deg=1100.0,
-                max_velocity_deg_s=240.0, max_acceleration_deg_s2=3600.0)
-    base.update(kw)
-    return AxisConfig(**base)
+    """Wide limits and fast profiles: the moves here are short in virtual time."""
+    return axis_config(name, dxl_id, model, **{"min_deg": -1100.0, "max_deg": 1100.0, "max_velocity_deg_s": 240.0,
+                                               "max_acceleration_deg_s2": 3600.0, **kw})
 
 
 @pytest.fixture
@@ -38,13 +36,13 @@ def clock():
 
 @pytest.fixture
 def emu(clock):
-    with DynamixelEmulator({1: "XM430-W350", 2: "XL430-W250"}, clock=clock) as e:
+    with two_servos(clock) as e:
         yield e
 
 
 @pytest.fixture
 def bus(emu, clock):
-    with DynamixelBus(emu.port, BAUD, [cfg("zenith", 1), cfg("azimuth", 2, "XL430-W250")], clock=clock) as b:
+    with zenith_and_azimuth(emu, clock, cfg) as b:
         emu.clear_log()
         yield b
 
