@@ -309,7 +309,8 @@ def svg_arms(phi_i, theta_i, phi_o, theta_o, joints: dict) -> str:
                    f'stroke-opacity="0.35" stroke-dasharray="3 2"/>'
                    f'<line class="arm" x1="{cx}" y1="{cy}" x2="{ex:.1f}" y2="{ey:.1f}" stroke="{color}" stroke-width="4"/>'
                    f'<circle cx="{ex:.1f}" cy="{ey:.1f}" r="8" fill="{color}"/>'
-                   f'<text x="{ex + 10:.1f}" y="{ey - 8:.1f}" class="legend">{name} θ {th:.1f}° φ {ph:.1f}°</text>')
+                   f'<text x="{ex + (-10 if ex > cx else 10):.1f}" y="{ey - 10:.1f}" class="legend" '
+                   f'text-anchor="{"end" if ex > cx else "start"}">{name} θ {th:.1f}° φ {ph:.1f}°</text>')
     y = 36
     for k, v in sorted(joints.items()):
         if isinstance(v, (int, float)):

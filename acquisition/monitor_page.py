@@ -250,7 +250,8 @@ section { background: white; border: 1px solid #ddd; border-radius: 6px; padding
 section h2 { font-size: 1.1em; margin: 0.3em 0; }
 table.kv th { text-align: left; font-weight: normal; color: #666; padding-right: 1em; }
 table.rows { border-collapse: collapse; font-size: 0.85em; width: 100%; }
-table.rows th, table.rows td { border-bottom: 1px solid #eee; padding: 2px 6px; text-align: right; }
+table.rows th, table.rows td { border-bottom: 1px solid #eee; padding: 2px 6px; text-align: right; white-space: nowrap; }
+section { overflow-x: auto; }
 progress { width: 100%; height: 1.2em; }
 img.plot { max-width: 100%; display: block; margin: 0.4em 0; }
 img.matrix { width: 384px; max-width: 100%; image-rendering: pixelated; border: 1px solid #ccc; }

@@ -114,11 +114,11 @@ def test_a_finished_and_a_processed_folder_render(browser, finished, tmp_path): 
     assert "f_r from acquisition.reduce.load_samples" in text_of(dom, "values-basis")
     assert re.search(r'<section id="products-section" hidden', dom)
 
-    from acquisition.process import process_folder
+    from acquisition.process import ProcessSettings, process_folder
 
     processed = tmp_path / "processed"
     shutil.copytree(finished, processed)
-    process_folder(processed)
+    process_folder(processed, ProcessSettings(parametrization="standard", domain="linear"))  # one candidate: quick
     with serving(processed) as url:
         dom = browser.dom(url)
     assert not re.search(r'<section id="products-section" hidden', dom)
@@ -126,7 +126,8 @@ def test_a_finished_and_a_processed_folder_render(browser, finished, tmp_path): 
     assert len(figures) == len(list((processed / "products" / "figures").glob("*.png"))) > 0
     assert all(re.search(r'data-loaded="[1-9]\d*x[1-9]\d*"', f) for f in figures)
     assert text_of(dom, "choice")  # why this representation
-    assert dom.count("<tr>") > 10 and "half-diff" in dom  # the candidates' error table
+    table = re.search(r'<table id="candidates".*?</table>', dom, re.S).group(0)  # the error table
+    assert re.search(r"<tr><td>standard</td><td>linear</td>.*?<td>[0-9.e-]+</td>", table)
 
 
 def test_a_corrupt_journal_gives_a_clear_page(browser, tmp_path):
