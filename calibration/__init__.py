@@ -1,4 +1,6 @@
-"""Calibration: camera intrinsics, sample pose, arm zero offsets (radiometry: later, issue 7 §2).
+"""Calibration: camera intrinsics, sample pose, arm zero offsets, and the radiometric ones —
+dark signal, linearity, flat field, the white standard (its reflectance and its measured
+level), lamp drift.
 
 Every calibration is a TOML file with an id (:mod:`calibration.files`), kept in a
 ``calibrations/`` folder beside the campaigns, so the journal can record which were in force.
@@ -14,7 +16,7 @@ export_lazily(__name__, {
     ".files": "CalibrationError CalibrationFile calibrations_folder read_calibration write_calibration",
     ".peaks": "Peak PeakError fit_peak",
     ".pose": "PixelGeometry SamplePose board_to_sample estimate_pose load_pose pixel_geometry pose_from_image "
-             "save_pose undistort_normalized",
+             "save_pose",
     ".zero": "FIXED_BY_CONVENTION FITTED_JOINTS PeakMeasurement Station ZeroFit ZeroSettings corrected_rig "
              "fit_offsets plan_stations predict_peaks_deg",
     ".zero_scan": "ZeroCalibration calibrate_zero measure_peaks save_zero",

@@ -37,8 +37,6 @@ log = logging.getLogger(__name__)
 #: RMS reprojection error [px] above which a board pose is refused: the camera calibration
 #: or the board spec does not belong to this image.
 MAX_POSE_RMS_PX = 2.0
-#: The lens inverse under its former name here: pixels → normalized undistorted coordinates.
-undistort_normalized = pixel_to_normalized
 
 
 @dataclass(frozen=True, eq=False)
