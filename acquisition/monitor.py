@@ -391,7 +391,8 @@ class Monitor:
             state = {"error": str(exc), "folder": str(self.folder)}
             self._images = {}
         except Exception as exc:  # a page, not a crash: say what went wrong
-            log.exception("monitor: could not read %s", self.folder)
+            log.warning("monitor: could not read %s: %s", self.folder, exc)
+            log.debug("monitor: the error", exc_info=True)
             state = {"error": f"could not read the campaign: {type(exc).__name__}: {exc}", "folder": str(self.folder)}
             self._images = {}
         state["server_time_utc"] = time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
@@ -490,7 +491,8 @@ class Monitor:
             try:
                 self._heavy = self._compute_heavy(campaign, samples, state["unit"])
             except Exception as exc:
-                log.exception("monitor: slices of %s", self.folder)
+                log.warning("monitor: slices of %s: %s", self.folder, exc)
+                log.debug("monitor: the error", exc_info=True)
                 self._heavy = {"values_basis": f"none ({type(exc).__name__}: {exc})", "images": {}}
         state["values_basis"] = self._heavy.get("values_basis")
         state["fill"] = self._heavy.get("fill")
@@ -636,7 +638,10 @@ def safe_product_path(folder: Path, url_path: str) -> Path | None:
     out), only the suffixes of :data:`CONTENT_TYPES`."""
     raw = url_path
     for _ in range(3):  # undo double encoding: %252e%252e -> %2e%2e -> ..
-        decoded = unquote(raw, errors="strict") if "%" in raw else raw
+        try:
+            decoded = unquote(raw, errors="strict") if "%" in raw else raw
+        except UnicodeDecodeError:
+            return None
         if decoded == raw:
             break
         raw = decoded
@@ -714,8 +719,9 @@ class _Handler(http.server.BaseHTTPRequestHandler):
             self.wfile.flush()
         except (TimeoutError, socket.timeout, ConnectionError, BrokenPipeError):
             self.close_connection = True
-        except Exception:  # never a traceback to the client
-            log.exception("monitor: request failed")
+        except Exception as exc:  # never a traceback, to the client or on the terminal
+            log.warning("monitor: a request failed: %s: %s", type(exc).__name__, exc)
+            log.debug("monitor: the error", exc_info=True)
             self.close_connection = True
             try:
                 self._error(500, "internal error")
@@ -950,9 +956,10 @@ def cmd_monitor(args) -> int:
     if not 0 <= args.port <= 65535:
         raise ValueError(f"--port {args.port}: must be in 0..65535")
     server, url, generated = make_server(args.folder, args.host, args.port, args.token)
-    if generated:
-        print(f"gonio monitor: access token (shown once): {server.token}", file=sys.stderr)
     print(f"serving {args.folder} at {url}  (Ctrl-C to stop)", flush=True)
+    if generated:
+        print("gonio monitor: a token was generated for this address and is shown only here, in the URL; "
+              "every request must carry it", file=sys.stderr)
     try:
         server.serve_forever(poll_interval=0.5)
     except KeyboardInterrupt:

@@ -286,7 +286,8 @@ TRAVERSALS = [
     "/files//etc/passwd", "//etc/passwd", "/files/products/./report.md", "/files/products/figures/../../journal.sqlite",
     "/files/products/link.txt", "/files/products/linkdir/secret.txt", "/files/journal.sqlite", "/../secret.txt",
     "/%2e%2e/secret.txt", "http://127.0.0.1/../secret.txt", "/files/products/%00.png", "/files/products/C:/x.png",
-    "/files/products/report.md%00.png",
+    "/files/products/report.md%00.png", "/files/products/%ff%fe.png", "/files/products/%c0%ae%c0%ae/secret.txt",
+    "/files/products/%u002e%u002e/secret.txt", "/files/products/" + "%2e" * 2 + "%2f" + "secret.txt",
 ]
 
 
