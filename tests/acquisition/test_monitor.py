@@ -396,3 +396,50 @@ def test_the_pace_is_shared_and_a_long_backlog_is_refused():
     assert pace.wait()  # the first slot is now
     assert not pace.wait()  # the next is 1000 s away: refused at once, without sleeping
     assert RateLimit(0).wait()  # 0: no limit
+
+
+def test_a_reader_never_holds_the_writer_up(finished, tmp_path):
+    """WAL: a read transaction held open by the monitor does not delay a commit (timeout 0)."""
+    folder = tmp_path / "run"
+    shutil.copytree(finished, folder)
+    writer = sqlite3.connect(folder / "journal.sqlite", isolation_level=None, timeout=0.0)
+    writer.execute("PRAGMA journal_mode=WAL")
+    reader = connect_read_only(folder / "journal.sqlite")
+    try:
+        reader.execute("BEGIN")
+        before = reader.execute("SELECT count(*) FROM meta").fetchone()[0]
+        writer.execute("BEGIN IMMEDIATE")
+        writer.execute("INSERT INTO meta(key, value) VALUES ('bench', 'x')")
+        writer.execute("COMMIT")  # would raise 'database is locked' if the reader blocked it
+        assert reader.execute("SELECT count(*) FROM meta").fetchone()[0] == before  # its snapshot
+        reader.execute("COMMIT")
+        assert reader.execute("SELECT count(*) FROM meta").fetchone()[0] == before + 1
+    finally:
+        reader.close()
+        writer.close()
+
+
+def test_gonio_monitor_prints_its_url_once_and_stops_on_ctrl_c(finished):
+    import signal
+    import subprocess
+    import sys
+
+    code = ("import argparse, pathlib, sys; from acquisition.monitor import cmd_monitor; "
+            "sys.exit(cmd_monitor(argparse.Namespace(folder=pathlib.Path(sys.argv[1]), host='0.0.0.0', port=0, "
+            "token=None)))")
+    proc = subprocess.Popen([sys.executable, "-c", code, str(finished)], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    try:
+        line = proc.stdout.readline()
+        assert line.startswith(f"serving {finished} at http://") and "?token=" in line, line
+        token = line.split("?token=")[1].split()[0]
+        port = int(line.split("://")[1].split("/")[0].rsplit(":", 1)[1])
+        assert get(port, "/api/state")[0] == 401
+        assert state(port, token)["campaign"] == "grey-test"
+        proc.send_signal(signal.SIGINT)
+        out, err = proc.communicate(timeout=HANG_S)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 0 and "Traceback" not in err and token not in err + out
+    assert "token was generated" in err
