@@ -132,6 +132,40 @@ def read_calibration(path: str | Path, kind: str | None = None) -> CalibrationFi
     return CalibrationFile(cal_id, file_kind, created, body, Path(path))
 
 
+def read_csv_columns(path: str | Path, required: tuple[str, ...], optional: tuple[str, ...] = ()) -> dict:
+    """The numeric columns of a CSV file (a header line naming them; blank lines and ``#``
+    comments skipped) as float arrays, by name; :class:`CalibrationError` naming the file,
+    the line and the column for anything else (a missing or unknown column, a short row, a
+    value that is not a number)."""
+    import csv
+
+    import numpy as np
+
+    path = Path(path)
+    try:
+        lines = [ln for ln in path.read_text(encoding="utf-8").splitlines() if ln.strip() and not ln.lstrip().startswith("#")]
+    except OSError as exc:
+        raise CalibrationError(f"{path}: cannot be read ({exc.strerror})") from None
+    rows = list(csv.reader(lines))
+    header = [c.strip() for c in rows[0]] if rows else []
+    unknown = [c for c in header if c not in required + optional]
+    missing = [c for c in required if c not in header]
+    if unknown or missing:
+        raise CalibrationError(f"{path}: header {header}: expected the columns {', '.join(required)}"
+                               + (f" (optional: {', '.join(optional)})" if optional else "")
+                               + (f"; unknown {unknown[0]!r}" if unknown else ""))
+    out = {c: [] for c in header}
+    for n, row in enumerate(rows[1:], start=2):
+        if len(row) != len(header):
+            raise CalibrationError(f"{path}: data line {n}: {len(row)} values, expected {len(header)}")
+        for c, v in zip(header, row):
+            try:
+                out[c].append(float(v))
+            except ValueError:
+                raise CalibrationError(f"{path}: data line {n}: {c} = {v.strip()!r} is not a number") from None
+    return {c: np.array(v, dtype=float) for c, v in out.items()}
+
+
 def write_text_atomically(path: str | Path, text: str) -> None:
     """Write ``text`` to ``path`` atomically (:mod:`processing.files`), creating its folder."""
     path = Path(path)

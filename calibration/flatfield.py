@@ -24,7 +24,6 @@ it as ``white_brf``.
 
 from __future__ import annotations
 
-import csv
 import logging
 import math
 from dataclasses import dataclass, field
@@ -35,7 +34,7 @@ import numpy as np
 
 from drivers.config import ConfigError, Table, load_toml
 
-from .files import CalibrationError, CalibrationFile, read_calibration, write_calibration
+from .files import CalibrationError, CalibrationFile, read_calibration, read_csv_columns, write_calibration
 from .radiometric import FrameSet, load_maps, write_with_maps
 from .white_level import WhiteLevel
 
@@ -382,24 +381,7 @@ def white_from_table(path: str | Path, name: str | None = None) -> WhiteReferenc
             if not all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in v):
                 raise ConfigError(path, k, "expected an array of numbers")
     else:
-        try:
-            text = path.read_text(encoding="utf-8")
-            lines = [ln for ln in text.splitlines() if ln.strip() and not ln.lstrip().startswith("#")]
-        except OSError as exc:
-            raise CalibrationError(f"{path}: cannot be read ({exc.strerror})") from None
-        rows = list(csv.reader(lines))
-        if not rows or sorted(c.strip() for c in rows[0]) != sorted(cols):
-            raise CalibrationError(f"{path}: header {rows[0] if rows else []}: expected the columns {', '.join(cols)}")
-        header = [c.strip() for c in rows[0]]
-        data = {k: [] for k in cols}
-        for n, row in enumerate(rows[1:], start=2):
-            if len(row) != len(header):
-                raise CalibrationError(f"{path}: data line {n}: {len(row)} values, expected {len(header)}")
-            for k, v in zip(header, row):
-                try:
-                    data[k].append(float(v))
-                except ValueError:
-                    raise CalibrationError(f"{path}: data line {n}: {k} = {v.strip()!r} is not a number") from None
+        data = read_csv_columns(path, cols)
     return WhiteReference(name or path.stem, None, *(np.array(data[k], dtype=float) for k in cols), source=str(path))
 
 

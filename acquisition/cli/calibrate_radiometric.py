@@ -21,7 +21,6 @@ calibrate`` (:mod:`acquisition.cli.calibrate`). The measurements themselves are
 from __future__ import annotations
 
 import argparse
-import csv
 import logging
 from pathlib import Path
 
@@ -145,31 +144,6 @@ def _bench(args):
 
 
 # -- offline inputs -------------------------------------------------------------------------------
-def _read_csv(path: Path, required: tuple[str, ...], optional: tuple[str, ...]) -> dict[str, np.ndarray]:
-    from calibration.files import CalibrationError
-
-    try:
-        lines = [ln for ln in path.read_text(encoding="utf-8").splitlines() if ln.strip() and not ln.lstrip().startswith("#")]
-    except OSError as exc:
-        raise CalibrationError(f"{path}: cannot be read ({exc.strerror})") from None
-    rows = list(csv.reader(lines))
-    header = [c.strip() for c in rows[0]] if rows else []
-    unknown = [c for c in header if c not in required + optional]
-    missing = [c for c in required if c not in header]
-    if unknown or missing:
-        raise CalibrationError(f"{path}: header {header}: expected the columns {', '.join(required)} "
-                               f"(optional: {', '.join(optional)})" + (f"; unknown {unknown[0]!r}" if unknown else ""))
-    out = {c: [] for c in header}
-    for n, row in enumerate(rows[1:], start=2):
-        if len(row) != len(header):
-            raise CalibrationError(f"{path}: data line {n}: {len(row)} values, expected {len(header)}")
-        for c, v in zip(header, row):
-            try:
-                out[c].append(float(v))
-            except ValueError:
-                raise CalibrationError(f"{path}: data line {n}: {c} = {v.strip()!r} is not a number") from None
-    return {c: np.array(v) for c, v in out.items()}
-
 def _default_out(args, folder: Path | None):
     from calibration.files import calibrations_folder
 
@@ -181,6 +155,7 @@ def _default_out(args, folder: Path | None):
 # -- commands -------------------------------------------------------------------------------------
 def cmd_dark(args) -> int:
     from calibration.dark import camera_dark, meter_dark, save_camera_dark, save_meter_dark
+    from calibration.files import read_csv_columns
     from calibration.radiometric import parse_exposures, read_plane, stack_frames
 
     source = _one_source(args)
@@ -189,7 +164,7 @@ def cmd_dark(args) -> int:
         if all(p.suffix.lower() == ".csv" for p in args.files):
             cols = {}
             for path in args.files:
-                for c, v in _read_csv(path, ("reading",), ("integration_s", "t_s", "temperature_c")).items():
+                for c, v in read_csv_columns(path, ("reading",), ("integration_s", "t_s", "temperature_c")).items():
                     cols.setdefault(c, []).append(v)
             cols = {c: np.concatenate(v) for c, v in cols.items()}
             if any(len(v) != len(cols["reading"]) for v in cols.values()):
@@ -246,12 +221,13 @@ def cmd_dark(args) -> int:
 
 
 def cmd_linearity(args) -> int:
+    from calibration.files import read_csv_columns
     from calibration.linearity import camera_linearity, meter_linearity, save_linearity
     from calibration.radiometric import parse_exposures, read_plane, stack_frames
 
     source = _one_source(args, csv_ok=True)
     if source == "--csv":
-        cols = _read_csv(args.csv, ("stimulus", "reading"), ())
+        cols = read_csv_columns(args.csv, ("stimulus", "reading"))
         x = np.unique(cols["stimulus"])
         # repeated stimuli averaged; one over-range reading makes the point over range
         y = np.array([np.mean(cols["reading"][cols["stimulus"] == v]) for v in x])
