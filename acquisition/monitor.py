@@ -344,12 +344,15 @@ class Monitor:
     """What the page shows of one campaign folder, recomputed from its journal on demand.
 
     ``refresh_s``: the journal is looked at most this often (every client shares the
-    result); ``heavy_s``: f_r, the slices and the matrix fill at most this often.
+    result); ``heavy_s``: f_r, the slices and the matrix fill at most this often, and at most
+    ``heavy_share`` of one core's time while a campaign runs (their cost grows with the
+    journal: a long campaign gets them less often, never a slower runner).
     """
 
-    def __init__(self, folder: str | Path, *, refresh_s: float = 1.0, heavy_s: float = 4.0):
+    def __init__(self, folder: str | Path, *, refresh_s: float = 1.0, heavy_s: float = 4.0, heavy_share: float = 0.05):
         self.folder = Path(folder).resolve()
-        self.refresh_s, self.heavy_s = refresh_s, heavy_s
+        self.refresh_s, self.heavy_s, self.heavy_share = refresh_s, heavy_s, heavy_share
+        self._heavy_cost_s = 0.0
         self.cache = JournalCache(self.folder)
         self._refreshing = threading.Lock()
         self._state_json = b""
@@ -485,15 +488,18 @@ class Monitor:
         """f_r (or raw readings), slices in the plane of incidence, matrix fill: recomputed only
         when the journal has changed, at most every ``heavy_s``."""
         key = (self.cache.identity, len(samples), sum(r["kind"] != "sample" for r in self.cache.rows))
-        if key != self._heavy_key and (time.monotonic() - self._heavy_at >= self.heavy_s or not self._heavy or
+        wait_s = max(self.heavy_s, self._heavy_cost_s / self.heavy_share if self.heavy_share else 0.0)
+        if key != self._heavy_key and (time.monotonic() - self._heavy_at >= wait_s or not self._heavy or
                                        state["finished"] or not state["running"]):
             self._heavy_key, self._heavy_at = key, time.monotonic()
+            t0 = time.thread_time()
             try:
                 self._heavy = self._compute_heavy(campaign, samples, state["unit"])
             except Exception as exc:
                 log.warning("monitor: slices of %s: %s", self.folder, exc)
                 log.debug("monitor: the error", exc_info=True)
                 self._heavy = {"values_basis": f"none ({type(exc).__name__}: {exc})", "images": {}}
+            self._heavy_cost_s = time.thread_time() - t0
         state["values_basis"] = self._heavy.get("values_basis")
         state["fill"] = self._heavy.get("fill")
         state["slices_count"] = self._heavy.get("slices_count", 0)
@@ -916,8 +922,8 @@ def start_in_thread(folder: str | Path, host: str = "127.0.0.1", port: int = 876
                     **monitor_options) -> tuple[str, Callable[[], None]]:
     """Serve ``folder`` from a daemon thread (beside a run): returns (url, stop). ``port=0``
     picks a free port. ``stop()`` shuts the server down and closes its socket.
-    ``monitor_options``: ``max_requests_per_s`` (the server's pace), ``refresh_s`` and
-    ``heavy_s`` (:class:`Monitor`)."""
+    ``monitor_options``: ``max_requests_per_s`` (the server's pace), ``refresh_s``,
+    ``heavy_s`` and ``heavy_share`` (:class:`Monitor`)."""
     server, url, _ = make_server(folder, host, port, token, **monitor_options)
     thread = threading.Thread(target=server.serve_forever, kwargs={"poll_interval": 0.2}, name="gonio-monitor",
                               daemon=True)

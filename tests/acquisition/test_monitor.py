@@ -89,7 +89,7 @@ class PausedCampaign:
 @contextlib.contextmanager
 def serving(folder, host="127.0.0.1", token=None):
     """The monitor on a free port, refreshing on every request (no throttling in tests)."""
-    url, stop = start_in_thread(folder, host=host, port=0, token=token, refresh_s=0.0, heavy_s=0.0)
+    url, stop = start_in_thread(folder, host=host, port=0, token=token, refresh_s=0.0, heavy_s=0.0, heavy_share=0.0)
     try:
         yield url
     finally:
@@ -269,7 +269,7 @@ def test_raw_readings_stand_in_before_the_first_white(finished, tmp_path):
     dst.execute("DELETE FROM samples WHERE kind IN ('white', 'drift')")
     dst.commit()
     dst.close()
-    m = Monitor(copy, refresh_s=0, heavy_s=0)
+    m = Monitor(copy, refresh_s=0, heavy_s=0, heavy_share=0)
     s = json.loads(m.state_json())
     assert s["values_basis"].startswith("raw readings") and "no white reference yet" in s["values_basis"]
     assert s["slices_count"] > 0 and s["drift_percent"] is None
