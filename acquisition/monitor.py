@@ -32,6 +32,7 @@ or unknown request gets a 4xx, never a traceback.
 
 from __future__ import annotations
 
+import base64
 import hmac
 import http
 import http.server
@@ -110,6 +111,10 @@ class JournalCache:
         self.meta: dict[str, str] = {}
         self.runs: list[dict] = []
         self.rows: list[dict] = []
+        # kept up as rows come in, so that a refresh costs what is new, not the whole journal
+        self.samples: list[dict] = []
+        self.by_kind: dict[str, list[dict]] = {}
+        self.run_walls: dict[int, list] = {}  # run_id -> [samples, first wall epoch, last wall epoch]
         self.last_seq = -1
         self.identity: tuple | None = None
 
@@ -152,11 +157,19 @@ class JournalCache:
             except (TypeError, ValueError):
                 readings, joints = [], {}
             mean, std, n = _mean_std(readings)
-            self.rows.append({"seq": seq, "kind": kind, "ordinal": ordinal, "config_index": config_index,
-                              "phi_i": phi_i, "theta_i": theta_i, "phi_o": phi_o, "theta_o": theta_o,
-                              "joints": joints if isinstance(joints, dict) else {}, "mean": mean, "std": std,
-                              "n": n, "camera": any(isinstance(v, str) for vals in readings for v in vals),
-                              "t_start_s": t0, "t_end_s": t1, "wall_utc": wall, "run_id": run_id})
+            row = {"seq": seq, "kind": kind, "ordinal": ordinal, "config_index": config_index,
+                   "phi_i": phi_i, "theta_i": theta_i, "phi_o": phi_o, "theta_o": theta_o,
+                   "joints": joints if isinstance(joints, dict) else {}, "mean": mean, "std": std,
+                   "n": n, "camera": any(isinstance(v, str) for vals in readings for v in vals),
+                   "t_start_s": t0, "t_end_s": t1, "wall_utc": wall, "run_id": run_id}
+            self.rows.append(row)
+            self.by_kind.setdefault(kind, []).append(row)
+            if kind == "sample":
+                self.samples.append(row)
+                epoch = _parse_epoch(wall)
+                if epoch is not None:
+                    w = self.run_walls.setdefault(run_id, [0, epoch, epoch])
+                    w[0], w[2] = w[0] + 1, epoch
             self.last_seq = seq
         return changed
 
@@ -320,6 +333,9 @@ def svg_arms(phi_i, theta_i, phi_o, theta_o, joints: dict) -> str:
     return _styled("".join(out))
 
 
+#: Drawings sent inside the state (small, and new with every row).
+INLINE_IMAGES = ("arms.svg", "drift.svg")
+
 FILL_COLORS = {0: (214, 39, 40), 1: (31, 119, 180), 2: (140, 200, 240), 3: (235, 235, 235)}  # CellState order
 
 
@@ -349,10 +365,12 @@ class Monitor:
     journal: a long campaign gets them less often, never a slower runner).
     """
 
-    def __init__(self, folder: str | Path, *, refresh_s: float = 1.0, heavy_s: float = 4.0, heavy_share: float = 0.05):
+    def __init__(self, folder: str | Path, *, refresh_s: float = 2.0, heavy_s: float = 4.0, heavy_share: float = 0.02):
         self.folder = Path(folder).resolve()
         self.refresh_s, self.heavy_s, self.heavy_share = refresh_s, heavy_s, heavy_share
         self._heavy_cost_s = 0.0
+        self._parsed_for: tuple | None = ()
+        self._parsed: tuple = ({}, {}, {})
         self.cache = JournalCache(self.folder)
         self._refreshing = threading.Lock()
         self._state_json = b""
@@ -409,22 +427,21 @@ class Monitor:
     def _compute(self) -> dict[str, Any]:
         c = self.cache
         meta, rows = c.meta, c.rows
-        campaign = _toml(meta.get("campaign_text", ""))
-        rig = _toml(meta.get("rig_text", ""))
-        summary = _json(meta.get("plan_summary")) or {}
+        if self._parsed_for != c.identity:  # the journal's texts, parsed once per journal
+            self._parsed = (_toml(meta.get("campaign_text", "")), _toml(meta.get("rig_text", "")),
+                            _json(meta.get("plan_summary")) or {})
+            self._parsed_for = c.identity
+        campaign, rig, summary = self._parsed
         planned = int(summary.get("to_measure") or 0)
         estimate_total = (summary.get("estimate_s") or {}).get("total_s")
-        samples = [r for r in rows if r["kind"] == "sample"]
+        samples = c.samples
         done = len(samples)
         first, last = (rows[0], rows[-1]) if rows else (None, None)
         hw_per = (last["t_end_s"] - first["t_start_s"]) / done if done and first else None
         est_per = estimate_total / planned if estimate_total and planned else None
         # wall-clock pace of the latest run (what the ETA is about); the hardware pace otherwise
-        latest = max((r["run_id"] for r in samples), default=None)
-        run_samples = [r for r in samples if r["run_id"] == latest]
-        walls = [_parse_epoch(r["wall_utc"]) for r in run_samples]
-        walls = [w for w in walls if w is not None]
-        wall_per = (walls[-1] - walls[0]) / (len(walls) - 1) if len(walls) >= 3 and walls[-1] - walls[0] >= 5 else None
+        n_run, wall_first, wall_last = c.run_walls[max(c.run_walls)] if c.run_walls else (0, 0.0, 0.0)
+        wall_per = (wall_last - wall_first) / (n_run - 1) if n_run >= 3 and wall_last - wall_first >= 5 else None
         running = bool(c.runs) and c.runs[-1]["status"] == "running"
         left = max(planned - done, 0)
         per = wall_per if wall_per is not None else hw_per if hw_per is not None else est_per
@@ -434,7 +451,7 @@ class Monitor:
         sample_name = (campaign.get("campaign", {}).get("sample") or
                        " ".join(f"{k} {v}" for k, v in (rig.get("sample") or {}).items()) or "-")
         # where the arms are: the last row's joints, and the last configuration measured at
-        current = next((r for r in reversed(rows) if r["theta_i"] is not None), None)
+        current = next((r for r in reversed(rows[-50:]) if r["theta_i"] is not None), samples[-1] if samples else None)
         last_row = rows[-1] if rows else None
         state: dict[str, Any] = {
             "folder": str(self.folder),
@@ -457,12 +474,13 @@ class Monitor:
                                                    "mean", "std", "n", "wall_utc", "t_start_s")}
                               for r in rows[-12:][::-1]],
             "references": [{k: r[k] for k in ("seq", "kind", "ordinal", "mean", "std", "wall_utc", "t_start_s")}
-                           for r in rows if r["kind"] in REFERENCE_KINDS][-30:][::-1],
-            "reference_counts": {k: sum(r["kind"] == k for r in rows) for k in REFERENCE_KINDS},
+                           for r in sorted((r for k in REFERENCE_KINDS for r in c.by_kind.get(k, [])[-30:]),
+                                           key=lambda r: r["seq"])[-30:][::-1]],
+            "reference_counts": {k: len(c.by_kind.get(k, [])) for k in REFERENCE_KINDS},
             "runs": c.runs,
             "faults": [r for r in c.runs if r["status"] == "fault"],
         }
-        whites = [r for r in rows if r["kind"] in ("white", "drift") and r["mean"] is not None]
+        whites = [r for k in ("white", "drift") for r in c.by_kind.get(k, []) if r["mean"] is not None]
         if whites and whites[0]["mean"]:
             w0, t0 = whites[0]["mean"], whites[0]["t_start_s"]
             state["drift_percent"] = 100 * (whites[-1]["mean"] / w0 - 1)
@@ -479,15 +497,17 @@ class Monitor:
             xlabel="hardware time since the first white [min]", ylabel="drift [%]").encode())
         self._heavy_products(campaign, summary, samples, state, images)
         state["products"] = self._products()
-        # an image's URL changes with its content only: clients fetch it again only then
-        state["images"] = {name: f"/img/{name}?v={zlib.crc32(data):08x}" for name, (_, data) in images.items()}
+        # the drawings that change with every row come inline (no request of their own: a poll is
+        # one request); the others by a URL that changes with their content only
+        state["images"] = {name: f"data:{ctype};base64,{base64.b64encode(data).decode()}" if name in INLINE_IMAGES
+                           else f"/img/{name}?v={zlib.crc32(data):08x}" for name, (ctype, data) in images.items()}
         self._images = images
         return state
 
     def _heavy_products(self, campaign: dict, summary: dict, samples: list, state: dict, images: dict) -> None:
         """f_r (or raw readings), slices in the plane of incidence, matrix fill: recomputed only
         when the journal has changed, at most every ``heavy_s``."""
-        key = (self.cache.identity, len(samples), sum(r["kind"] != "sample" for r in self.cache.rows))
+        key = (self.cache.identity, len(samples), len(self.cache.rows))
         wait_s = max(self.heavy_s, self._heavy_cost_s / self.heavy_share if self.heavy_share else 0.0)
         if key != self._heavy_key and (time.monotonic() - self._heavy_at >= wait_s or not self._heavy or
                                        state["finished"] or not state["running"]):

@@ -132,7 +132,7 @@ PAGE_JS = r"""'use strict';
     const img = $(id);
     if (!url) { img.hidden = true; return; }
     img.hidden = false;
-    const src = withToken(url);
+    const src = url.startsWith('data:') ? url : withToken(url);
     if (img.getAttribute('src') === src) return;
     img.onload = () => { img.dataset.loaded = img.naturalWidth + 'x' + img.naturalHeight; };
     img.onerror = () => { img.dataset.loaded = 'error'; };

@@ -1,8 +1,8 @@
 """gonio monitor under load: a simulated campaign's samples/s with 50 clients polling the page
 against without them, in the same run.
 
-    .venv/bin/python benchmarks/bench_monitor.py [--clients 50] [--poll-s 2] [--phase-s 2] [--phases 4]
-                                                 [--resolution 24] [--speed 0]
+    .venv/bin/python benchmarks/bench_monitor.py [--clients 50] [--poll-s 2] [--phase-s 2] [--phases 6]
+                                                 [--resolution 28] [--speed 0]
 
 The campaign runs in this process's main thread (a simulated bench, as fast as possible by
 default: the runner is CPU-bound, the case most sensitive to the monitor); the monitor
@@ -64,7 +64,7 @@ def _client(port: int, poll_s: float, active, finished, counts, latencies, index
         state = json.loads(fetch("/api/state"))
         n += 1
         for name, url in (state.get("images") or {}).items():
-            if seen.get(name) != url:
+            if seen.get(name) != url and not url.startswith("data:"):
                 fetch(url)
                 n += 1
                 seen[name] = url
@@ -93,8 +93,8 @@ def main(argv=None) -> int:
     ap.add_argument("--clients", type=int, default=50)
     ap.add_argument("--poll-s", type=float, default=2.0, help="seconds between a client's polls (the page: 2)")
     ap.add_argument("--phase-s", type=float, default=2.0)
-    ap.add_argument("--phases", type=int, default=4, help="phases with clients (as many without, interleaved)")
-    ap.add_argument("--resolution", type=int, default=24, help="the campaign's grid resolution (enough samples)")
+    ap.add_argument("--phases", type=int, default=6, help="phases with clients (as many without, interleaved)")
+    ap.add_argument("--resolution", type=int, default=28, help="the campaign's grid resolution (enough samples)")
     ap.add_argument("--speed", type=float, default=0.0, help="simulated time speed (0: as fast as possible)")
     args = ap.parse_args(argv)
 

@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import argparse
+import base64
 import contextlib
 import json
 import shutil
@@ -180,8 +181,12 @@ def test_a_finished_folder_state_and_images(finished):
         assert s["reference_counts"]["white"] >= 2 and s["drift_percent"] is not None
         assert s["runs"][0]["status"] == "complete" and s["faults"] == [] and s["products"] is None
         assert s["current"] is not None and set(s["joints"]) >= {"light_zenith", "detector_zenith"}
+        assert s["images"]["arms.svg"].startswith("data:image/svg+xml;base64,")  # inline: changes with every row
         for name, path in s["images"].items():
-            status, headers, body = get(port, path)
+            if path.startswith("data:"):
+                status, headers, body = 200, {"content-type": path[5:].split(";")[0]}, base64.b64decode(path.split(",")[1])
+            else:
+                status, headers, body = get(port, path)
             assert status == 200, name
             if name.endswith(".png"):
                 assert headers["content-type"] == "image/png" and min(png_size(body)) > 0
