@@ -122,13 +122,13 @@ def main(argv=None) -> int:
         proc = ctx.Process(target=clients_process, args=(port, args.clients, args.poll_s, active, finished, out))
         proc.start()
 
-        stamps: list[tuple[float, int]] = []
+        stamps: list[tuple[float, int, float, float]] = []  # wall, done, process CPU, the runner thread's CPU
         schedule = {"t0": None}
         total_phases = 2 * args.phases
 
         def progress(done, total, eta_s):
             now = time.perf_counter()
-            stamps.append((now, done))
+            stamps.append((now, done, time.process_time(), time.thread_time()))
             if schedule["t0"] is None:
                 schedule["t0"] = now
             k = int((now - schedule["t0"]) / args.phase_s)
@@ -156,11 +156,15 @@ def main(argv=None) -> int:
 
     t0 = schedule["t0"]
     rates = {"without": [], "with": []}
+    others = {"without": [], "with": []}  # CPU of the process's other threads (the monitor) per wall second
     for k in range(total_phases):
         lo, hi = t0 + k * args.phase_s, t0 + (k + 1) * args.phase_s
-        inside = [d for t, d in stamps if lo <= t < hi]
+        inside = [s for s in stamps if lo <= s[0] < hi]
         if len(inside) >= 2:
-            rates["with" if k % 2 else "without"].append(len(inside) / args.phase_s)
+            which = "with" if k % 2 else "without"
+            rates[which].append(len(inside) / args.phase_s)
+            (w0, _, p0, r0), (w1, _, p1, r1) = inside[0], inside[-1]
+            others[which].append(((p1 - p0) - (r1 - r0)) / (w1 - w0))
     without, with_ = statistics.median(rates["without"]), statistics.median(rates["with"])
     ratio = with_ / without
     print(f"campaign R = {args.resolution}, simulated speed {args.speed or 'as fast as possible'}; "
@@ -169,6 +173,8 @@ def main(argv=None) -> int:
     print(f"  samples/s without clients: {without:8.1f}   (phases: {', '.join(f'{r:.1f}' for r in rates['without'])})")
     print(f"  samples/s with clients:    {with_:8.1f}   (phases: {', '.join(f'{r:.1f}' for r in rates['with'])})")
     print(f"  ratio with / without:      {ratio:8.3f}   (target >= 0.9: {'met' if ratio >= 0.9 else 'NOT met'})")
+    print(f"  CPU of the monitor's threads in the runner's process: {100 * statistics.median(others['with']):.1f} % "
+          f"of a core with clients, {100 * statistics.median(others['without']):.1f} % without")
     print(f"  requests served: {served['requests']}, a client's poll (state + changed images): "
           f"median {1000 * served['median_poll_s']:.1f} ms")
     return 0
