@@ -21,7 +21,7 @@ from drivers.rig import load_rig, parse_rig
 from importlib.resources import files
 
 DEMO_RIG = files("acquisition") / "defaults" / "demo_rig.toml"
-#: The issue's example: the rig file is wrong by these amounts [deg].
+#: A rig file wrong by these amounts [deg] (a worked example: a few tenths of a degree per joint).
 ERRORS = {"light_zenith": 0.7, "detector_zenith": -0.4, "detector_azimuth": 0.3}
 TOLERANCE_DEG = 0.05
 
@@ -60,7 +60,7 @@ class Tilted:
         return self.model.eval(np.einsum("ij,...j->...i", r, wi), np.einsum("ij,...j->...i", r, wo))
 
 
-def test_the_issues_offsets_are_recovered_within_0_05_deg(rig):
+def test_known_offsets_are_recovered_within_0_05_deg(rig):
     result, truth = run(rig, ERRORS)
     fit = result.fit
     for joint, e in ERRORS.items():

@@ -1,4 +1,4 @@
-"""The processing report (issue 6 §5): figures and Markdown for a processed campaign folder,
+"""The processing report: figures and Markdown for a processed campaign folder,
 the method sweep, and the care with numbers (NaN/inf, all-zero and rank-deficient matrices)."""
 
 import argparse
