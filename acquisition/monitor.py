@@ -64,10 +64,10 @@ MAX_HEADERS = 8192
 #: Seconds a connection may stay silent before it is closed (no slow-loris thread pile-up).
 CONNECTION_TIMEOUT_S = 10.0
 #: Requests per second the server answers at most, all clients together (50 pages polling
-#: every 2 s ask about 125); beyond it requests wait (asleep: no CPU taken from the runner)
+#: every 2 s ask about 25, and 2 images each when the slices change); beyond it requests wait (asleep: no CPU taken from the runner)
 #: and past ``MAX_QUEUE_S`` of backlog they get 503. A client hammering the server cannot
 #: starve the campaign it watches.
-MAX_REQUESTS_PER_S = 250.0
+MAX_REQUESTS_PER_S = 100.0
 MAX_QUEUE_S = 5.0
 #: How often the page polls the state [s].
 POLL_S = 2.0
@@ -955,6 +955,67 @@ def start_in_thread(folder: str | Path, host: str = "127.0.0.1", port: int = 876
         thread.join(timeout=5)
 
     return url, stop
+
+
+def _serve_child(folder, host, port, token, options, conn) -> None:
+    """The monitor in a process of its own (see :func:`start_in_process`)."""
+    import os
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the runner's: it stops the monitor by stop()
+    parent = os.getppid()
+    try:
+        server, url, _ = make_server(folder, host, port, token, **options)
+    except Exception as exc:
+        conn.send(("error", f"{type(exc).__name__}: {exc}"))
+        return
+    conn.send(("url", url))
+
+    def orphan_watch():  # the runner gone (even SIGKILLed): stop serving
+        while os.getppid() == parent:
+            time.sleep(1.0)
+        server.shutdown()
+
+    threading.Thread(target=orphan_watch, daemon=True).start()
+    try:
+        server.serve_forever(poll_interval=0.2)
+    finally:
+        server.server_close()
+
+
+def start_in_process(folder: str | Path, host: str = "127.0.0.1", port: int = 8765, token: str | None = None,
+                     **monitor_options) -> tuple[str, Callable[[], None]]:
+    """Like :func:`start_in_thread`, in a separate process: the monitor then never competes
+    with the runner for the interpreter lock, only for a core (the runner's samples/s with
+    50 polling clients: benchmarks/bench_monitor.py --process). The process ignores Ctrl-C
+    (the runner's), stops with ``stop()`` and by itself when the runner's process is gone.
+    Errors in starting (a port in use, no folder) are raised here."""
+    import multiprocessing as mp
+
+    ctx = mp.get_context("spawn")
+    ours, theirs = ctx.Pipe(duplex=False)
+    proc = ctx.Process(target=_serve_child, args=(str(folder), host, port, token, monitor_options, theirs),
+                       name="gonio-monitor", daemon=True)
+    proc.start()
+    theirs.close()
+    try:
+        if not ours.poll(60.0):
+            raise OSError("the monitor's process did not start")
+        kind, value = ours.recv()
+    except EOFError:
+        kind, value = "error", f"the monitor's process ended (exit code {proc.exitcode})"
+    finally:
+        ours.close()
+    if kind == "error":
+        proc.join(5)
+        raise OSError(f"gonio monitor: {value}")
+
+    def stop() -> None:
+        if proc.is_alive():
+            proc.terminate()
+        proc.join(10)
+
+    return value, stop
 
 
 # ------------------------------------------------------------------------------------------

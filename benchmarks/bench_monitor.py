@@ -2,11 +2,12 @@
 against without them, in the same run.
 
     .venv/bin/python benchmarks/bench_monitor.py [--clients 50] [--poll-s 2] [--phase-s 2] [--phases 6]
-                                                 [--resolution 28] [--speed 0]
+                                                 [--resolution 28] [--speed 0] [--process]
 
 The campaign runs in this process's main thread (a simulated bench, as fast as possible by
 default: the runner is CPU-bound, the case most sensitive to the monitor); the monitor
-serves it from a thread of the same process, as ``gonio run --monitor`` would. The clients
+serves it from a thread of the same process (``start_in_thread``; ``--process``: from a
+process of its own, ``start_in_process``), as ``gonio run --monitor`` would. The clients
 are threads of another process (like browsers elsewhere): each keeps a connection open and,
 every ``--poll-s`` (0: as fast as it can), fetches ``/api/state`` and, like the page, each
 image whose URL has changed. Clients are switched on and off in alternating phases of
@@ -96,12 +97,14 @@ def main(argv=None) -> int:
     ap.add_argument("--phases", type=int, default=6, help="phases with clients (as many without, interleaved)")
     ap.add_argument("--resolution", type=int, default=28, help="the campaign's grid resolution (enough samples)")
     ap.add_argument("--speed", type=float, default=0.0, help="simulated time speed (0: as fast as possible)")
+    ap.add_argument("--process", action="store_true",
+                    help="the monitor in a process of its own (start_in_process) instead of a thread of the runner's")
     args = ap.parse_args(argv)
 
     from campaign_examples import CAMPAIGN
 
     from acquisition.campaign import load_campaign
-    from acquisition.monitor import start_in_thread
+    from acquisition.monitor import start_in_process, start_in_thread
     from drivers.rig import load_rig
     from simulator.clock import VirtualClock
 
@@ -117,7 +120,7 @@ def main(argv=None) -> int:
         (tmp / "campaign.toml").write_text(CAMPAIGN.replace("resolution = 4", f"resolution = {args.resolution}"))
         folder = tmp / "run"
         folder.mkdir()
-        url, stop = start_in_thread(folder, port=0)
+        url, stop = (start_in_process if args.process else start_in_thread)(folder, port=0)
         port = int(url.rsplit(":", 1)[1].split("/")[0])
         proc = ctx.Process(target=clients_process, args=(port, args.clients, args.poll_s, active, finished, out))
         proc.start()
@@ -167,14 +170,15 @@ def main(argv=None) -> int:
             others[which].append(((p1 - p0) - (r1 - r0)) / (w1 - w0))
     without, with_ = statistics.median(rates["without"]), statistics.median(rates["with"])
     ratio = with_ / without
-    print(f"campaign R = {args.resolution}, simulated speed {args.speed or 'as fast as possible'}; "
+    print(f"monitor in {'a process of its own' if args.process else 'a thread of the runner'}; "
+          f"campaign R = {args.resolution}, simulated speed {args.speed or 'as fast as possible'}; "
           f"{args.clients} clients polling every {args.poll_s:g} s in {args.phases} phases of {args.phase_s:g} s "
           f"(interleaved with as many without)")
     print(f"  samples/s without clients: {without:8.1f}   (phases: {', '.join(f'{r:.1f}' for r in rates['without'])})")
     print(f"  samples/s with clients:    {with_:8.1f}   (phases: {', '.join(f'{r:.1f}' for r in rates['with'])})")
     print(f"  ratio with / without:      {ratio:8.3f}   (target >= 0.9: {'met' if ratio >= 0.9 else 'NOT met'})")
-    print(f"  CPU of the monitor's threads in the runner's process: {100 * statistics.median(others['with']):.1f} % "
-          f"of a core with clients, {100 * statistics.median(others['without']):.1f} % without")
+    print(f"  CPU of the monitor's threads in the runner's process: {max(0.0, 100 * statistics.median(others['with'])):.1f} % "
+          f"of a core with clients, {max(0.0, 100 * statistics.median(others['without'])):.1f} % without")
     print(f"  requests served: {served['requests']}, a client's poll (state + changed images): "
           f"median {1000 * served['median_poll_s']:.1f} ms")
     return 0

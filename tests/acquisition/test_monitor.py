@@ -448,3 +448,17 @@ def test_gonio_monitor_prints_its_url_once_and_stops_on_ctrl_c(finished):
             proc.kill()
     assert proc.returncode == 0 and "Traceback" not in err and token not in err + out
     assert "token was generated" in err
+
+
+def test_the_monitor_in_a_process_of_its_own(finished, tmp_path):
+    from acquisition.monitor import start_in_process
+
+    url, stop = start_in_process(finished, port=0, refresh_s=0.0)
+    try:
+        assert state(port_of(url))["done"] == 32
+    finally:
+        stop()
+    with pytest.raises(OSError):
+        get(port_of(url), "/api/state")  # gone
+    with pytest.raises(OSError, match="no such campaign folder"):
+        start_in_process(tmp_path / "nowhere", port=0)
