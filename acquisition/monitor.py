@@ -69,6 +69,8 @@ CONNECTION_TIMEOUT_S = 10.0
 #: starve the campaign it watches.
 MAX_REQUESTS_PER_S = 100.0
 MAX_QUEUE_S = 5.0
+#: Connections served at once (a thread each); more are closed at once.
+MAX_CONNECTIONS = 128
 #: How often the page polls the state [s].
 POLL_S = 2.0
 COOKIE = "gonio_monitor"
@@ -900,13 +902,31 @@ class MonitorServer(http.server.ThreadingHTTPServer):
     allow_reuse_address = True
     request_queue_size = 64
 
-    def __init__(self, address, monitor: Monitor, token: str | None, max_requests_per_s: float = MAX_REQUESTS_PER_S):
+    def __init__(self, address, monitor: Monitor, token: str | None, max_requests_per_s: float = MAX_REQUESTS_PER_S,
+                 max_connections: int = MAX_CONNECTIONS):
         self.monitor, self.token = monitor, token
         self.rate = RateLimit(max_requests_per_s)
+        self._slots = threading.BoundedSemaphore(max_connections)
         host = address[0]
         if ":" in host:
             self.address_family = socket.AF_INET6
         super().__init__(address, _Handler)
+
+    def process_request(self, request, client_address):
+        if not self._slots.acquire(blocking=False):  # too many connections open: this one is closed
+            self.shutdown_request(request)
+            return
+        try:
+            super().process_request(request, client_address)
+        except BaseException:
+            self._slots.release()
+            raise
+
+    def process_request_thread(self, request, client_address):
+        try:
+            super().process_request_thread(request, client_address)
+        finally:
+            self._slots.release()
 
     def handle_error(self, request, client_address):  # never a traceback on stderr
         log.debug("monitor: error with %s", client_address, exc_info=True)

@@ -462,3 +462,24 @@ def test_the_monitor_in_a_process_of_its_own(finished, tmp_path):
         get(port_of(url), "/api/state")  # gone
     with pytest.raises(OSError, match="no such campaign folder"):
         start_in_process(tmp_path / "nowhere", port=0)
+
+
+def test_connections_beyond_the_limit_are_closed_and_the_rest_served(finished):
+    server, url, _ = make_server(finished, "127.0.0.1", 0)
+    server._slots = threading.BoundedSemaphore(2)
+    thread = threading.Thread(target=server.serve_forever, kwargs={"poll_interval": 0.05}, daemon=True)
+    thread.start()
+    port = server.server_address[1]
+    idle = [socket.create_connection(("127.0.0.1", port), timeout=10) for _ in range(2)]  # silent: hold their slots
+    try:
+        wait_until(lambda: server._slots._value == 0, "both idle connections to take a slot")
+        with pytest.raises((ConnectionError, IndexError, ValueError)):
+            get(port, "/api/state")  # closed at once, no reply
+        idle[0].close()
+        wait_until(lambda: server._slots._value == 1, "a slot to come free")
+        assert get(port, "/api/state")[0] == 200
+    finally:
+        for s in idle:
+            s.close()
+        server.shutdown()
+        server.server_close()
