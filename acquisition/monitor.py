@@ -22,6 +22,12 @@ closes it. One refresh at a time is computed (at most every ``refresh_s``) and s
 every client; the heavier products (f_r of the samples, drawings) are recomputed only when
 the journal has changed, at most every ``heavy_s``.
 
+Beside a run: :func:`start_in_thread` serves from a thread of the runner's process (cheap:
+about 4 % of a core with 50 clients), :func:`start_in_process` from a process of its own
+(no contention for the interpreter lock at all); benchmarks/bench_monitor.py measures both.
+Requests are paced (:data:`MAX_REQUESTS_PER_S`, all clients together) and connections
+capped (:data:`MAX_CONNECTIONS`), so no client can starve the campaign it watches.
+
 Safe by default: it binds 127.0.0.1; any other address needs a token (one is generated
 and printed once when none is given), checked on every request (``?token=``, an
 ``Authorization: Bearer`` header, or the cookie set after a good ``?token=``). Only files
