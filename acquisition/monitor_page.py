@@ -252,6 +252,7 @@ table.kv th { text-align: left; font-weight: normal; color: #666; padding-right:
 table.rows { border-collapse: collapse; font-size: 0.85em; width: 100%; }
 table.rows th, table.rows td { border-bottom: 1px solid #eee; padding: 2px 6px; text-align: right; white-space: nowrap; }
 section { overflow-x: auto; }
+#readings-section { grid-column: 1 / -1; }
 progress { width: 100%; height: 1.2em; }
 img.plot { max-width: 100%; display: block; margin: 0.4em 0; }
 img.matrix { width: 384px; max-width: 100%; image-rendering: pixelated; border: 1px solid #ccc; }
