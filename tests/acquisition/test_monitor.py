@@ -250,6 +250,11 @@ def test_missing_and_corrupt_journals_give_a_clear_state(tmp_path):
     with serving(corrupt) as url:
         s = state(port_of(url))
         assert "not a readable campaign journal" in s["error"]
+        (corrupt / "journal.sqlite").unlink()  # the folder of a run about to start (gonio run --monitor)
+        assert "no campaign journal" in state(port_of(url))["error"]
+        run_campaign(load_campaign(make_campaign(tmp_path)), load_rig(SIM_RIG), corrupt, simulate=True)
+        s = state(port_of(url))
+        assert "error" not in s and s["done"] == s["planned"] == 32
     with pytest.raises(FileNotFoundError):
         make_server(tmp_path / "nowhere", port=0)
 
