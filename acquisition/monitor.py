@@ -608,14 +608,28 @@ class Monitor:
         with tempfile.TemporaryDirectory(prefix="gonio-monitor-") as tmp:
             self.cache.backup_to(Path(tmp))
             try:
-                s = load_samples(tmp)
-            except Exception as exc:  # e.g. a white calibration needed (white_mode = "calibration")
+                white = self._white_calibration(Path(tmp)) if "drift" in self.cache.by_kind else None
+                s = load_samples(tmp, white=white)
+            except Exception as exc:  # e.g. the white calibration's copy is gone
                 return None, f"load_samples: {exc}"
         f = np.where(s.brdf.valid, s.brdf.f_r, np.nan) if hasattr(s.brdf, "valid") else s.brdf.f_r
         f = np.asarray(f, dtype=float).reshape(-1)
         if f.size < n_samples:  # the copy is newer than our rows: align by position
             return None, "journal changed while reading"
         return f[:n_samples], None
+
+    def _white_calibration(self, copy: Path):
+        """The white calibration a ``white_mode = "calibration"`` run's rows name (its copy in
+        ``DIR/calibrations``: the absolute scale of its drift rows), or None."""
+        from calibration.flatfield import load_white
+
+        from .journal import Journal
+
+        with Journal.open(copy) as j:
+            first = next(j.rows(), None)
+        ids = [i for i in (first.calibration_ids if first is not None else []) if i.startswith("white-")]
+        path = self.folder / "calibrations" / f"{ids[0]}.toml" if ids else None
+        return load_white(path) if path is not None and path.is_file() else None
 
     def _products(self) -> dict | None:
         products = self.folder / "products"
@@ -1042,41 +1056,3 @@ def start_in_process(folder: str | Path, host: str = "127.0.0.1", port: int = 87
         proc.join(10)
 
     return value, stop
-
-
-# ------------------------------------------------------------------------------------------
-# The command (registered by acquisition.cli)
-# ------------------------------------------------------------------------------------------
-
-def add_parsers(sub) -> None:
-    p = sub.add_parser("monitor",
-                       description="Serve a live page of the campaign in DIR (running or finished): progress, ETA, "
-                                   "arms, readings, references and lamp drift, faults, BRDF slices, matrix fill; the "
-                                   "report's figures once processed. Reads the journal read-only. Binds 127.0.0.1 "
-                                   "by default; any other --host needs a token (generated and printed if not given).")
-    p.add_argument("folder", type=Path, metavar="DIR")
-    p.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1: this machine only)")
-    p.add_argument("--port", type=int, default=8765, help="port (default 8765; 0: any free port)")
-    p.add_argument("--token", default=None, metavar="T",
-                   help="the token every request must carry (?token=T or Authorization: Bearer T); "
-                        "required off loopback, generated when not given")
-    p.set_defaults(func=cmd_monitor)
-
-
-def cmd_monitor(args) -> int:
-    import sys
-
-    if not 0 <= args.port <= 65535:
-        raise ValueError(f"--port {args.port}: must be in 0..65535")
-    server, url, generated = make_server(args.folder, args.host, args.port, args.token)
-    print(f"serving {args.folder} at {url}  (Ctrl-C to stop)", flush=True)
-    if generated:
-        print("gonio monitor: a token was generated for this address and is shown only here, in the URL; "
-              "every request must carry it", file=sys.stderr)
-    try:
-        server.serve_forever(poll_interval=0.5)
-    except KeyboardInterrupt:
-        pass
-    finally:
-        server.server_close()
-    return 0

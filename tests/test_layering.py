@@ -37,6 +37,9 @@ AT_IMPORT = {
     # the command modules ``gonio status`` and ``gonio plan/run`` load before anything is measured
     "acquisition.cli.manual": ["numpy"] + HEAVY,
     "acquisition.cli.campaign": ["numpy"] + HEAVY,
+    # the page's server: standard library only (its plots are written by hand)
+    "acquisition.monitor": ["numpy"] + HEAVY,
+    "acquisition.cli.monitor": ["numpy"] + HEAVY,
 }
 
 

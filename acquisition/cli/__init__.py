@@ -40,6 +40,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "read": ("manual", "take N detector readings: mean and standard deviation"),
     "park": ("manual", "move every axis to its park position"),
     "emulate": ("emulate", "emulate the rig's serial devices on ptys, until interrupted"),
+    "monitor": ("monitor", "serve a live page of a campaign folder (running or finished) in a browser"),
     "calibrate": ("calibrate", "geometric and radiometric calibrations: camera, pose, arm zeros, radiometry"),
 }
 

@@ -43,6 +43,9 @@ def add_parsers(sub) -> None:
                    help="a calibration in force (repeatable): its id is recorded with every sample and a copy kept in "
                         "DIR/calibrations/, where gonio process finds it; a white calibration measured on the rig "
                         "(gonio calibrate radiometric white --rig) is white_mode = \"calibration\"'s absolute scale")
+    p.add_argument("--monitor", nargs="?", const=8765, default=None, type=int, metavar="PORT",
+                   help="serve the live page of the run (gonio monitor) on 127.0.0.1:PORT (default 8765) while it "
+                        "runs, in a process of its own")
     p.set_defaults(func=cmd_run)
 
     p = sub.add_parser("export")
@@ -126,6 +129,7 @@ def cmd_run(args) -> int:
         from simulator.clock import VirtualClock
 
         clock = VirtualClock(speed=args.speed)
+    stop_monitor = _start_monitor(args.out, args.monitor) if args.monitor is not None else None
     try:
         result = run_campaign(campaign, rig, args.out, simulate=args.simulate, new_run=args.new_run,
                               progress=Progress(), clock=clock, calibrations=args.calibration)
@@ -135,9 +139,38 @@ def cmd_run(args) -> int:
     except RunFault as exc:
         print(f"gonio run: {exc}", file=sys.stderr)
         return 1
+    finally:
+        if stop_monitor is not None:
+            stop_monitor()
     print(f"{result.samples_done}/{result.samples_planned} samples in {args.out} "
           f"({result.steps_taken} steps this run; hardware time {hms(result.hardware_s)})")
     return 0
+
+
+def _start_monitor(folder: Path, port: int):
+    """The monitor page of ``folder`` in a process of its own (the run's pace is not shared
+    with it); returns its stop(). The folder is made for it to watch — and removed again by
+    stop() if the run never wrote into it (a refused run writes nothing)."""
+    from ..monitor import start_in_process
+
+    if not 0 <= port <= 65535:
+        raise ValueError(f"--monitor {port}: a port in 0..65535")
+    made = not folder.exists()
+    folder.mkdir(parents=True, exist_ok=True)
+    try:
+        url, stop = start_in_process(folder, "127.0.0.1", port)
+    except OSError as exc:
+        if made:
+            folder.rmdir()
+        raise ValueError(f"--monitor {port}: the page cannot be served ({exc})") from None
+    print(f"monitor: {url}", flush=True)
+
+    def stop_and_tidy():
+        stop()
+        if made and folder.is_dir() and not any(folder.iterdir()):
+            folder.rmdir()
+
+    return stop_and_tidy
 
 
 def cmd_folder_status(folder: Path) -> int:

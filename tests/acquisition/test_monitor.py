@@ -388,15 +388,19 @@ class _Sub:
         return self.sub.add_parser(name, **kwargs)
 
 
-def test_the_command_line_arguments():
+def test_the_command_line_arguments(capsys):
+    from acquisition.cli import main
+    from acquisition.cli import monitor as command
+
     sub = _Sub()
-    monitor.add_parsers(sub)
+    command.add_parsers(sub)
     args = sub.parser.parse_args(["monitor", "DIR"])
-    assert (args.host, args.port, args.token, args.func) == ("127.0.0.1", 8765, None, monitor.cmd_monitor)
+    assert (args.host, args.port, args.token, args.func) == ("127.0.0.1", 8765, None, command.cmd_monitor)
     args = sub.parser.parse_args(["monitor", "DIR", "--host", "0.0.0.0", "--port", "0", "--token", "T" * 8])
     assert (str(args.folder), args.host, args.port, args.token) == ("DIR", "0.0.0.0", 0, "T" * 8)
-    with pytest.raises(ValueError):
-        monitor.cmd_monitor(argparse.Namespace(folder=Path("DIR"), host="127.0.0.1", port=70000, token=None))
+    assert main(["monitor", "DIR", "--port", "70000"]) == 2  # one line, exit 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "--port 70000" in err
 
 
 def test_the_pace_is_shared_and_a_long_backlog_is_refused():
@@ -434,11 +438,8 @@ def test_gonio_monitor_prints_its_url_once_and_stops_on_ctrl_c(finished):
     import subprocess
     import sys
 
-    code = ("import argparse, pathlib, sys; from acquisition.monitor import cmd_monitor; "
-            "sys.exit(cmd_monitor(argparse.Namespace(folder=pathlib.Path(sys.argv[1]), host='0.0.0.0', port=0, "
-            "token=None)))")
-    proc = subprocess.Popen([sys.executable, "-c", code, str(finished)], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen([sys.executable, "-m", "acquisition.cli", "monitor", str(finished), "--host", "0.0.0.0",
+                             "--port", "0"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         line = proc.stdout.readline()
         assert line.startswith(f"serving {finished} at http://") and "?token=" in line, line

@@ -1,0 +1,41 @@
+"""``gonio monitor DIR``: a live page of a campaign folder, running or finished
+(:mod:`acquisition.monitor` serves it)."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+
+def add_parsers(sub) -> None:
+    p = sub.add_parser("monitor",
+                       description="Serve a live page of the campaign in DIR (running or finished): progress, ETA, "
+                                   "arms, readings, references and lamp drift, faults, BRDF slices, matrix fill; the "
+                                   "report's figures once processed. Reads the journal read-only. Binds 127.0.0.1 "
+                                   "by default; any other --host needs a token (generated and printed if not given).")
+    p.add_argument("folder", type=Path, metavar="DIR")
+    p.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1: this machine only)")
+    p.add_argument("--port", type=int, default=8765, help="port (default 8765; 0: any free port)")
+    p.add_argument("--token", default=None, metavar="T",
+                   help="the token every request must carry (?token=T or Authorization: Bearer T); "
+                        "required off loopback, generated when not given")
+    p.set_defaults(func=cmd_monitor)
+
+
+def cmd_monitor(args) -> int:
+    from ..monitor import make_server
+
+    if not 0 <= args.port <= 65535:
+        raise ValueError(f"--port {args.port}: must be in 0..65535")
+    server, url, generated = make_server(args.folder, args.host, args.port, args.token)
+    print(f"serving {args.folder} at {url}  (Ctrl-C to stop)", flush=True)
+    if generated:
+        print("gonio monitor: a token was generated for this address and is shown only here, in the URL; "
+              "every request must carry it", file=sys.stderr)
+    try:
+        server.serve_forever(poll_interval=0.5)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        server.server_close()
+    return 0

@@ -1,0 +1,38 @@
+"""``gonio run --monitor``: the page beside a run, in a process of its own, gone with it."""
+
+import socket
+
+from acquisition.cli import main
+
+from .test_monitor import make_campaign
+from .test_manual import SIM_RIG
+
+
+def _refused(port: int) -> bool:
+    with socket.socket() as s:
+        return s.connect_ex(("127.0.0.1", port)) != 0
+
+
+def test_a_run_with_its_monitor(tmp_path, capsys):
+    out = tmp_path / "runs" / "grey"
+    campaign = make_campaign(tmp_path)
+    assert main(["run", str(campaign), "--rig", str(SIM_RIG), "--out", str(out), "--simulate", "--monitor", "0"]) == 0
+    printed = capsys.readouterr().out
+    line = next(x for x in printed.splitlines() if x.startswith("monitor: "))
+    assert line.startswith("monitor: http://127.0.0.1:")
+    port = int(line.split("://")[1].split("/")[0].rsplit(":", 1)[1])
+    assert port > 0 and _refused(port)  # the page stopped with the run
+    assert (out / "journal.sqlite").exists()
+
+
+def test_a_refused_run_leaves_no_folder_behind_its_monitor(tmp_path, capsys):
+    out = tmp_path / "runs" / "bad"
+    out.parent.mkdir()
+    campaign = make_campaign(tmp_path)
+    bad = tmp_path / "bad.toml"  # refused inside the run, once the monitor is up: no white calibration given
+    bad.write_text(campaign.read_text() + 'white_mode = "calibration"\n')
+    assert main(["run", str(bad), "--rig", str(SIM_RIG), "--out", str(out), "--simulate", "--monitor", "0"]) == 2
+    assert "gonio calibrate radiometric white" in capsys.readouterr().err
+    assert not out.exists()  # the folder made for the page is gone again
+    assert main(["run", str(campaign), "--rig", str(SIM_RIG), "--out", str(out), "--monitor", "70000"]) == 2
+    assert "--monitor 70000" in capsys.readouterr().err and not out.exists()
