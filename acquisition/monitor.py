@@ -146,8 +146,8 @@ class JournalCache:
                 if identity != self.identity or (top if top is not None else -1) < self.last_seq:
                     self.reset()  # another journal in its place (--new-run): start over
                 cur = conn.execute("SELECT seq, kind, ordinal, config_index, phi_i, theta_i, phi_o, theta_o, joints, "
-                                   "readings, t_start_s, t_end_s, wall_utc, run_id FROM samples WHERE seq > ? "
-                                   "ORDER BY seq", (self.last_seq,))
+                                   "readings, t_start_s, t_end_s, wall_utc, run_id, device_state FROM samples "
+                                   "WHERE seq > ? ORDER BY seq", (self.last_seq,))
                 new = cur.fetchall()
             finally:
                 conn.execute("COMMIT")
@@ -158,18 +158,23 @@ class JournalCache:
         changed = bool(new) or meta != self.meta or runs != self.runs
         self.meta, self.runs, self.identity = meta, runs, identity
         for (seq, kind, ordinal, config_index, phi_i, theta_i, phi_o, theta_o, joints, readings, t0, t1, wall,
-             run_id) in new:
+             run_id, device_state) in new:
             try:
                 readings = json.loads(readings)
                 joints = json.loads(joints)
             except (TypeError, ValueError):
                 readings, joints = [], {}
+            try:
+                failed = (json.loads(device_state or "{}") or {}).get("failed_attempts", [])
+            except (TypeError, ValueError, AttributeError):
+                failed = []
             mean, std, n = _mean_std(readings)
             row = {"seq": seq, "kind": kind, "ordinal": ordinal, "config_index": config_index,
                    "phi_i": phi_i, "theta_i": theta_i, "phi_o": phi_o, "theta_o": theta_o,
                    "joints": joints if isinstance(joints, dict) else {}, "mean": mean, "std": std,
                    "n": n, "camera": any(isinstance(v, str) for vals in readings for v in vals),
-                   "t_start_s": t0, "t_end_s": t1, "wall_utc": wall, "run_id": run_id}
+                   "t_start_s": t0, "t_end_s": t1, "wall_utc": wall, "run_id": run_id,
+                   "failed_attempts": [str(f) for f in failed] if isinstance(failed, list) else []}
             self.rows.append(row)
             self.by_kind.setdefault(kind, []).append(row)
             if kind == "sample":
@@ -487,6 +492,8 @@ class Monitor:
             "reference_counts": {k: len(c.by_kind.get(k, [])) for k in REFERENCE_KINDS},
             "runs": c.runs,
             "faults": [r for r in c.runs if r["status"] == "fault"],
+            "retries": [{"seq": r["seq"], "kind": r["kind"], "ordinal": r["ordinal"], "failed": r["failed_attempts"]}
+                        for r in c.rows if r["failed_attempts"]][-20:],
         }
         whites = [r for k in ("white", "drift") for r in c.by_kind.get(k, []) if r["mean"] is not None]
         if whites and whites[0]["mean"]:

@@ -194,8 +194,11 @@ PAGE_JS = r"""'use strict';
         ' (' + r.n + ')', local(r.wall_utc)]));
     fillRows('runs', s.runs.map((r) => [r.run_id, local(r.started_utc), r.stopped_utc ? local(r.stopped_utc) : '-',
         r.status, r.message || '']));
-    set('faults', s.faults.length ? s.faults.length + ' run(s) stopped on a fault; retries that succeeded are not journalled'
-        : 'no fault; retries that succeeded are not journalled');
+    const retried = s.retries || [];
+    set('faults', (s.faults.length ? s.faults.length + ' run(s) stopped on a fault' : 'no fault') + '; ' +
+        (retried.length ? retried.length + ' step(s) succeeded after a retry, the last: ' +
+          retried.map((r) => r.kind + ' ' + r.ordinal + ' (' + r.failed.join('; ') + ')').slice(-3).join(', ')
+          : 'no retries'));
     const p = s.products;
     $('products-section').hidden = !p;
     if (p) {

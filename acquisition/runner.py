@@ -169,6 +169,7 @@ class Runner:
 
         self.white = white_strategy(self.campaign, plan.rig, bench, MOVE_TIMEOUT_S, journal=journal, prompt=prompt,
                                     white=white)
+        self._failed: list[str] = []  # the current step's failed attempts
         self._darks = takes_darks(self.campaign, plan.rig)
         if self.campaign.dark_every and not self._darks:
             log.info("dark references skipped: the detector declares itself dark-corrected")
@@ -252,6 +253,8 @@ class Runner:
         state = {}
         if world is not None:
             state = world.state()
+        if self._failed:  # retried: what failed before this attempt succeeded
+            state["failed_attempts"] = list(self._failed)
         if self._integration_s is not None:  # the meter's integration, as read back
             state["integration_s"] = self._integration_s
         temperatures = {}
@@ -287,6 +290,7 @@ class Runner:
             with _StopFlag() as stop:
                 for step in self.steps_from(done, whites, darks):
                     self.white.before(self.bench, step)
+                    self._failed = []  # this step's failed attempts, journalled with its row
                     for attempt in range(self.retries + 1):
                         try:
                             self._do(step, seq, run_id)
@@ -294,6 +298,7 @@ class Runner:
                         except LimitError:
                             raise
                         except DeviceError as exc:
+                            self._failed.append(str(exc))
                             log.warning("%s %d: attempt %d failed: %s", step.kind, step.ordinal, attempt + 1, exc)
                             if attempt == self.retries:
                                 raise RunFault(f"{exc} (after {self.retries + 1} attempts at {step.kind} {step.ordinal}; "

@@ -36,3 +36,36 @@ def test_a_refused_run_leaves_no_folder_behind_its_monitor(tmp_path, capsys):
     assert not out.exists()  # the folder made for the page is gone again
     assert main(["run", str(campaign), "--rig", str(SIM_RIG), "--out", str(out), "--monitor", "70000"]) == 2
     assert "--monitor 70000" in capsys.readouterr().err and not out.exists()
+
+
+def test_a_step_that_succeeded_after_a_retry_is_journalled_and_shown(tmp_path):
+    """A lost meter reply: the runner retries the sample; its row says what failed, and the
+    page lists it under retries."""
+    import tomllib
+
+    from acquisition.campaign import parse_campaign
+    from acquisition.folder import run_campaign
+    from acquisition.journal import Journal
+    from drivers.rig import parse_rig
+    from simulator.clock import VirtualClock
+    from simulator.emulators.bench import EmulatedBench
+
+    from ..drivers.rig_examples import GEOMETRY, RIG
+    from .test_emulated_campaign import CAMPAIGN
+    from .test_monitor import port_of, serving, state
+
+    rig = parse_rig(tomllib.loads(RIG + GEOMETRY), "rig.toml")
+    clock = VirtualClock()
+    with EmulatedBench(rig, clock=clock) as bench:
+        def progress(done, total, eta_s):
+            if done == 3:
+                bench.detector.drop_next_reply()  # the next READ? goes unanswered once
+
+        run_campaign(parse_campaign(tomllib.loads(CAMPAIGN), "c.toml", CAMPAIGN), bench.rig, tmp_path / "run",
+                     clock=clock, progress=progress)
+    with Journal.open(tmp_path / "run") as j:
+        retried = [r for r in j.rows() if r.device_state.get("failed_attempts")]
+    assert len(retried) == 1 and retried[0].kind == "sample" and retried[0].ordinal == 3
+    with serving(tmp_path / "run") as url:
+        shown = state(port_of(url))["retries"]
+    assert [(r["kind"], r["ordinal"]) for r in shown] == [("sample", 3)] and shown[0]["failed"]
