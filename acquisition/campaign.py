@@ -12,6 +12,14 @@ max_zenith_deg = 80.0
 # or explicit lists instead of resolution (every combination is measured):
 # theta_i_deg = [...], phi_i_deg = [...], theta_o_deg = [...], phi_o_deg = [...]
 
+# [design]                        # optional; where the instrument measures (acquisition.designs)
+# kind = "uniform"                # default: the [grid] above, as always
+# kind = "half-diff"              # half/difference cell centres; [grid] then gives max_zenith_deg only
+# theta_h_steps = 8               # θh cells (√-spaced), and with it the matrix resolution of gonio process
+# theta_d_steps = 8
+# phi_d_steps = 8                 # even with reciprocal = true (φd folds to [0, 180°))
+# phi_h_steps = 8                 # only, and required, when isotropic = false
+
 [symmetry]
 isotropic = true                  # only φo − φi matters
 reciprocal = true                 # f(ωi, ωo) = f(ωo, ωi)
@@ -55,6 +63,8 @@ from pathlib import Path
 from typing import Any, Mapping
 
 from drivers.config import Table, load_toml
+
+from .designs import DESIGN_KINDS, Design, parse_design
 
 
 #: How a white standard gets into the beam (``[reference] white_mode``; acquisition.white).
@@ -101,11 +111,16 @@ class Campaign:
     path: str = "<campaign>"
     #: The file's exact text: a changed campaign file is a different campaign.
     text: str = ""
+    #: The sampling design ([design]; acquisition.designs); None: the uniform [grid].
+    design: Design | None = None
 
     @property
     def fingerprint(self) -> str:
         """SHA-256 of the campaign as written (its text, or its fields when built in Python)."""
-        source = self.text or repr({k: v for k, v in self.__dict__.items() if k not in ("path", "text")})
+        fields = {k: v for k, v in self.__dict__.items() if k not in ("path", "text")}
+        if fields.get("design") is None:  # a uniform campaign's fingerprint as before designs existed
+            fields.pop("design", None)
+        source = self.text or repr(fields)
         return hashlib.sha256(source.encode()).hexdigest()
 
 
@@ -132,15 +147,7 @@ def _angle_list(t: Table, key: str, low: float, high: float) -> tuple[float, ...
     return tuple(out)
 
 
-def parse_campaign(data: Mapping[str, Any], path: str | Path = "<campaign>", text: str = "") -> Campaign:
-    doc = Table(data, path)
-    c = doc.table("campaign")
-    name = c.get("name", str, check=lambda v: None if v.strip() else "must not be empty")
-    sample = c.get("sample", str, "")
-    seed = c.get("seed", int, 0, check=lambda v: None if v >= 0 else "must be >= 0")
-    c.finish()
-
-    g = doc.table("grid")
+def _parse_grid(g: Table) -> Grid:
     lists = ("theta_i_deg", "phi_i_deg", "theta_o_deg", "phi_o_deg")
     given = [k for k in lists if g.has(k)]
     if g.has("resolution"):
@@ -160,6 +167,37 @@ def parse_campaign(data: Mapping[str, Any], path: str | Path = "<campaign>", tex
         grid = Grid(None, 90.0, _angle_list(g, "theta_i_deg", 0, 90), _angle_list(g, "phi_i_deg", -360, 360),
                     _angle_list(g, "theta_o_deg", 0, 90), _angle_list(g, "phi_o_deg", -360, 360))
     g.finish()
+    return grid
+
+
+def _parse_design_grid(g: Table | None, kind: str) -> Grid:
+    """[grid] beside a design that places the configurations itself: the zenith limit only."""
+    if g is None:
+        return Grid(None, 90.0)
+    for key in ("resolution", "theta_i_deg", "phi_i_deg", "theta_o_deg", "phi_o_deg"):
+        if g.has(key):
+            raise g.error(key, f'does not apply with [design] kind = "{kind}" (the design places the configurations; '
+                               f'[grid] may give max_zenith_deg only)')
+    max_zenith = g.get("max_zenith_deg", float, 90.0, check=lambda v: None if 0 < v <= 90 else "must lie in (0, 90]")
+    g.finish()
+    return Grid(None, max_zenith)
+
+
+def parse_campaign(data: Mapping[str, Any], path: str | Path = "<campaign>", text: str = "") -> Campaign:
+    doc = Table(data, path)
+    c = doc.table("campaign")
+    name = c.get("name", str, check=lambda v: None if v.strip() else "must not be empty")
+    sample = c.get("sample", str, "")
+    seed = c.get("seed", int, 0, check=lambda v: None if v >= 0 else "must be >= 0")
+    c.finish()
+
+    d = doc.table("design", None)
+    kind = d.get("kind", str, "uniform", choices=DESIGN_KINDS) if d is not None else "uniform"
+    if kind == "uniform":
+        parse_design(d, kind, False, False)  # a half-diff key beside kind = "uniform": said before the grid's errors
+        grid = _parse_grid(doc.table("grid"))
+    else:
+        grid = _parse_design_grid(doc.table("grid", None), kind)
 
     s = doc.table("symmetry", None)
     isotropic = reciprocal = False
@@ -167,6 +205,9 @@ def parse_campaign(data: Mapping[str, Any], path: str | Path = "<campaign>", tex
         isotropic = s.get("isotropic", bool, False)
         reciprocal = s.get("reciprocal", bool, False)
         s.finish()
+    design = parse_design(d, kind, isotropic, reciprocal)
+    if d is not None:
+        d.finish()
 
     cap = doc.table("capture", None)
     exposures, repeats = (0.02,), 1
@@ -199,4 +240,4 @@ def parse_campaign(data: Mapping[str, Any], path: str | Path = "<campaign>", tex
         ref.finish()
     doc.finish()
     return Campaign(name, sample, seed, grid, isotropic, reciprocal, exposures, repeats, dark_every,
-                    white_every, rho, white_cfg, white_mode, str(path), text)
+                    white_every, rho, white_cfg, white_mode, str(path), text, design)

@@ -1,7 +1,10 @@
 """The planner: campaign + rig -> the configurations to measure, in a fast order, with an
 estimate of the hardware time.
 
-1. The grid's configurations (all R⁴ cell pairs, or every combination of explicit lists).
+1. The design's configurations: the grid's (all R⁴ cell pairs, or every combination of
+   explicit lists), or those of a ``[design]`` (:mod:`acquisition.designs`: e.g. half-diff
+   cell centres, whose structurally empty pairs are left out as "below-horizon" or
+   "beyond-zenith-limit").
 2. Left out: one configuration per symmetry class is measured (isotropy: only φo − φi
    matters; reciprocity: ωi and ωo swap), a feasible member where the class has one; the
    rest of the class is left out as "symmetry". Classes with no feasible member are left
@@ -30,6 +33,7 @@ from drivers.rig import CAMERA_DRIVERS, RigConfig
 from processing.geometry import HemisphereGrid
 
 from .campaign import Campaign
+from .designs import STRUCTURAL_REASONS, half_diff_configurations
 
 log = logging.getLogger(__name__)
 
@@ -53,7 +57,7 @@ class Plan:
     phi_o: np.ndarray
     theta_o: np.ndarray
     joints: dict[str, np.ndarray]
-    grid_index: np.ndarray  # position of each configuration in the full (lexicographic) grid
+    grid_index: np.ndarray  # position of each configuration in the full (lexicographic) grid, or design
     full_grid: int
     left_out: dict[str, int]
     estimate: dict[str, float] = field(default_factory=dict)
@@ -68,7 +72,7 @@ class Plan:
         return {name: float(v[i]) for name, v in self.joints.items()}
 
     def summary(self) -> dict:
-        return {
+        out = {
             "campaign": self.campaign.name,
             "rig": self.rig.name,
             "full_grid": self.full_grid,
@@ -76,6 +80,9 @@ class Plan:
             "to_measure": len(self),
             "estimate_s": dict(self.estimate),
         }
+        if self.campaign.design is not None:  # a uniform campaign's summary stays as it was
+            out["design"] = {**self.campaign.design.summary(), "max_zenith_deg": self.campaign.grid.max_zenith_deg}
+        return out
 
     def to_json(self) -> dict:
         rows = [{"phi_i_deg": float(self.phi_i[i]), "theta_i_deg": float(self.theta_i[i]),
@@ -120,9 +127,39 @@ def symmetry_keys(campaign: Campaign, phi_i, theta_i, phi_o, theta_o) -> np.ndar
     return np.where(b_smaller[:, None], b, a)
 
 
-def reduce(campaign: Campaign, reason: np.ndarray, keys: np.ndarray):
+def design_configurations(campaign: Campaign):
+    """(φi, θi, φo, θo) [deg] of the campaign's full design in its order, and the structural
+    code of each (0, or 1 + an index into :data:`acquisition.designs.STRUCTURAL_REASONS`);
+    None for the codes of the uniform grid (nothing there is structurally empty)."""
+    if campaign.design is None:
+        return (*grid_configurations(campaign), None)
+    return half_diff_configurations(campaign.design, campaign.grid.max_zenith_deg, campaign.reciprocal)
+
+
+def classify_design(rig: RigConfig, phi_i, theta_i, phi_o, theta_o, structural=None):
+    """:func:`drivers.kinematics.classify` of the configurations the design did not mark
+    structurally empty; those get the codes ``len(REASONS) - 1 + structural`` (names in
+    :data:`PLAN_REASONS`) and NaN joints."""
+    if structural is None:
+        return classify(rig.kinematics, rig.geometry, rig.limits, phi_i, theta_i, phi_o, theta_o)
+    ok = structural == 0
+    r, j = classify(rig.kinematics, rig.geometry, rig.limits, phi_i[ok], theta_i[ok], phi_o[ok], theta_o[ok])
+    reason = np.where(ok, 0, len(REASONS) - 1 + structural.astype(np.int64)).astype(np.int8)
+    reason[ok] = r
+    joints = {}
+    for name, v in j.items():
+        joints[name] = np.full(len(phi_i), np.nan)
+        joints[name][ok] = v
+    return reason, joints
+
+
+#: Every reason code of a plan: the rig's (drivers.kinematics.REASONS), then the design's.
+PLAN_REASONS = REASONS + STRUCTURAL_REASONS
+
+
+def reduce(campaign: Campaign, reason: np.ndarray, keys: np.ndarray, names=REASONS):
     """Indices of the configurations to measure (one per class, feasible first) and the
-    left-out counts per reason."""
+    left-out counts per reason (``names``: the reason of each code)."""
     n = len(reason)
     infeasible = (reason != 0).astype(np.int64)
     order = np.lexsort([np.arange(n), infeasible] + [keys[:, j] for j in range(keys.shape[1] - 1, -1, -1)])
@@ -137,7 +174,7 @@ def reduce(campaign: Campaign, reason: np.ndarray, keys: np.ndarray):
     member_ok = np.empty(n, dtype=bool)
     member_ok[order] = class_ok[class_id]
     left_out = {"symmetry": int(member_ok.sum() - len(measured))}
-    for code, name in enumerate(REASONS):
+    for code, name in enumerate(names):
         if code:
             left_out[name] = int(np.sum(~member_ok & (reason == code)))
     return np.sort(measured), left_out
@@ -278,11 +315,11 @@ def check_run(campaign: Campaign, rig: RigConfig) -> None:
 def make_plan(campaign: Campaign, rig: RigConfig) -> Plan:
     """Plan a campaign on a rig (see the module notes)."""
     check_run(campaign, rig)
-    phi_i, theta_i, phi_o, theta_o = grid_configurations(campaign)
+    phi_i, theta_i, phi_o, theta_o, structural = design_configurations(campaign)
     full = len(phi_i)
-    reason, joints = classify(rig.kinematics, rig.geometry, rig.limits, phi_i, theta_i, phi_o, theta_o)
+    reason, joints = classify_design(rig, phi_i, theta_i, phi_o, theta_o, structural)
     keys = symmetry_keys(campaign, phi_i, theta_i, phi_o, theta_o)
-    keep, left_out = reduce(campaign, reason, keys)
+    keep, left_out = reduce(campaign, reason, keys, REASONS if structural is None else PLAN_REASONS)
     sel = {n: v[keep] for n, v in joints.items()}
     if len(keep):
         candidates = {"lexicographic": np.arange(len(keep))}

@@ -37,7 +37,7 @@ class ProcessSettings:
     terms: int | None = 4
     target_error: float | None = None
     method: str = "svd"
-    resolution: int | None = None  # default: the campaign grid's
+    resolution: int | None = None  # default: the campaign grid's (a half-diff design: its theta_h_steps)
     pixels: bool = False  # camera campaigns: every super-pixel a sample (else the central ROI)
     stride: int = 4  # with pixels: every stride-th super-pixel in each direction
     camera_file: str | None = None  # with pixels: the camera calibration (intrinsics)
@@ -204,8 +204,11 @@ def process_folder(folder: str | Path, settings: ProcessSettings = ProcessSettin
         meta = j.meta()
     import tomllib
 
-    grid_cfg = tomllib.loads(meta["campaign_text"])["grid"] if meta.get("campaign_text") else {}
-    R = settings.resolution or grid_cfg.get("resolution")
+    from .designs import matrix_resolution
+
+    campaign_cfg = tomllib.loads(meta["campaign_text"]) if meta.get("campaign_text") else {}
+    grid_cfg = campaign_cfg.get("grid", {})
+    R = settings.resolution or matrix_resolution(campaign_cfg)
     if R is None:
         raise ValueError(f"{folder}: the campaign lists explicit angles; give --resolution R for the matrix")
     max_zenith = float(grid_cfg.get("max_zenith_deg", 90.0))

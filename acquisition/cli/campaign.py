@@ -21,8 +21,9 @@ def hms(seconds: float | None) -> str:
 
 def add_parsers(sub) -> None:
     p = sub.add_parser("plan",
-                       description="Plan CAMPAIGN on RIG: configurations in the full grid, left out by each reason "
-                                   "(symmetry, max-zenith, joint-limits, occlusion, collision), to measure, and the "
+                       description="Plan CAMPAIGN on RIG: configurations in the full grid (or the campaign's "
+                                   "[design]), left out by each reason (symmetry, max-zenith, joint-limits, occlusion, "
+                                   "collision; a design's below-horizon, beyond-zenith-limit), to measure, and the "
                                    "estimated hardware duration against the naive order and a lower bound.")
     _campaign_on_rig(p)
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
@@ -78,7 +79,11 @@ def cmd_plan(args) -> int:
         return 0
     e = plan.estimate
     print(f"campaign {campaign.name} on rig {rig.name} ({rig.kinematics}), planned in {seconds:.2f} s")
-    print(f"  configurations in the full grid  {plan.full_grid:>10,}")
+    if campaign.design is not None:
+        print(f"  design: {campaign.design.describe()}, zenith limit {campaign.grid.max_zenith_deg:g} deg")
+        print(f"  configurations in the full design{plan.full_grid:>10,}")
+    else:
+        print(f"  configurations in the full grid  {plan.full_grid:>10,}")
     for reason, n in plan.left_out.items():
         print(f"  left out: {reason:<22} {n:>10,}")
     print(f"  to measure                       {len(plan):>10,}")

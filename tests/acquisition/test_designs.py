@@ -1,0 +1,194 @@
+"""Sampling designs ([design] in the campaign file): half-diff cell centres through the one
+planner, a simulated run and its processing."""
+
+import json
+import tomllib
+from importlib import resources
+
+import numpy as np
+import pytest
+
+from acquisition.campaign import load_campaign, parse_campaign
+from acquisition.cli import main
+from acquisition.designs import Design, half_diff_cell_angles, half_diff_configurations
+from acquisition.planner import PLAN_REASONS, make_plan
+from drivers.config import ConfigError
+from drivers.kinematics import directions, wrap_deg
+from drivers.rig import parse_rig
+from processing.geometry import HemisphereGrid, half_diff_angles
+
+from .campaign_examples import CAMPAIGN
+
+DEFAULTS = resources.files("acquisition") / "defaults"
+RIG = parse_rig(tomllib.loads((DEFAULTS / "demo_rig.toml").read_text()), "demo_rig.toml")
+
+HALF_DIFF = """
+[campaign]
+name = "hd-test"
+seed = 1
+
+[design]
+kind = "half-diff"
+theta_h_steps = 8
+theta_d_steps = 8
+phi_d_steps = 8
+
+[grid]
+max_zenith_deg = 80.0
+
+[symmetry]
+isotropic = true
+reciprocal = true
+
+[capture]
+exposures_s = [0.02]
+repeats = 3
+
+[reference]
+dark_every = 50
+white_every_s = 600
+white_config_deg = [0.0, 10.0, 180.0, 30.0]
+"""
+
+
+def write(tmp_path, text, name="campaign.toml"):
+    p = tmp_path / name
+    p.write_text(text)
+    return p
+
+
+def parse(text):
+    return parse_campaign(tomllib.loads(text), "c.toml", text)
+
+
+def test_a_half_diff_design_parses_and_needs_no_grid_resolution(tmp_path):
+    c = load_campaign(write(tmp_path, HALF_DIFF))
+    assert c.design == Design("half-diff", 8, 8, 8, 1) and c.grid.max_zenith_deg == 80.0
+    no_grid = parse(HALF_DIFF.replace("[grid]\nmax_zenith_deg = 80.0\n", ""))
+    assert no_grid.grid.max_zenith_deg == 90.0 and no_grid.design.size == 512
+    aniso = parse(HALF_DIFF.replace("isotropic = true", "isotropic = false").replace("phi_d_steps = 8",
+                                                                                  "phi_d_steps = 8\nphi_h_steps = 4"))
+    assert aniso.design.phi_h_steps == 4 and aniso.design.size == 4 * 512
+    # the uniform design is the grid, as before: same campaign, same fingerprint
+    plain = parse(CAMPAIGN)
+    assert plain.design is None and parse(CAMPAIGN.replace("[grid]", '[design]\nkind = "uniform"\n\n[grid]')).design is None
+    assert plain.fingerprint == parse(CAMPAIGN).fingerprint
+
+
+BAD = [
+    ('kind = "half-diff"', 'kind = "random"', "c.toml: design.kind: expected one of 'uniform', 'half-diff'"),
+    ('kind = "half-diff"', 'kind = 3', "c.toml: design.kind: expected a string"),
+    ("theta_h_steps = 8\n", "", "c.toml: design.theta_h_steps: is required"),
+    ("theta_d_steps = 8", "theta_d_steps = 0", "c.toml: design.theta_d_steps: must lie in [1, 256]"),
+    ("phi_d_steps = 8", "phi_d_steps = 7", "c.toml: design.phi_d_steps: must be even with [symmetry] reciprocal = true"),
+    ("phi_d_steps = 8", "phi_d_steps = 8\nphi_h_steps = 4", "c.toml: design.phi_h_steps: applies to anisotropic samples"),
+    ("isotropic = true", "isotropic = false", "c.toml: design.phi_h_steps: is required: the sample is not isotropic"),
+    ("phi_d_steps = 8", "phi_d_steps = 8\nsteps = 4", "c.toml: design.steps: unknown key"),
+    ("max_zenith_deg = 80.0", "resolution = 8", 'c.toml: grid.resolution: does not apply with [design] kind = "half-diff"'),
+    ("max_zenith_deg = 80.0", "theta_i_deg = [10]", "c.toml: grid.theta_i_deg: does not apply"),
+    ("max_zenith_deg = 80.0", "max_zenith_deg = 95.0", "c.toml: grid.max_zenith_deg: must lie in (0, 90]"),
+    ('kind = "half-diff"', 'kind = "uniform"', 'c.toml: design.theta_h_steps: applies to kind = "half-diff"'),
+]
+
+
+@pytest.mark.parametrize("old,new,message", BAD)
+def test_design_errors_are_one_line_naming_the_file_and_key(old, new, message):
+    assert old in HALF_DIFF
+    with pytest.raises(ConfigError) as e:
+        parse(HALF_DIFF.replace(old, new, 1))
+    assert message in str(e.value) and "\n" not in str(e.value)
+
+
+def test_a_uniform_design_still_needs_the_grid():
+    with pytest.raises(ConfigError, match="c.toml: grid: is required"):
+        parse(CAMPAIGN.replace("[grid]\nresolution = 4\nmax_zenith_deg = 80.0\n", '[design]\nkind = "uniform"\n'))
+
+
+@pytest.mark.parametrize("reciprocal", [False, True])
+def test_the_configurations_are_the_half_diff_cell_centres(reciprocal):
+    d = Design("half-diff", 6, 5, 8, 3)
+    p_i, t_i, p_o, t_o, code = half_diff_configurations(d, 70.0, reciprocal)
+    assert len(p_i) == d.size == 6 * 5 * 8 * 3
+    th, ph, td, pd = half_diff_cell_angles(d)
+    assert np.allclose(np.unique(th), HemisphereGrid(6, np.pi / 2, "sqrt").theta_centers)
+    assert np.allclose(np.unique(td), HemisphereGrid(5, np.pi / 2).theta_centers)
+    assert np.allclose(np.unique(pd), (np.arange(8) + 0.5) * 2 * np.pi / 8)
+    assert np.allclose(np.unique(ph), (np.arange(3) + 0.5) * 2 * np.pi / 3)
+    # round trip: the half-diff angles of each configuration are its cell's centre
+    up = code != 1  # above the horizon (directions() is of the upper hemisphere)
+    h_t, h_p, d_t, d_p = half_diff_angles(directions(p_i, t_i), directions(p_o, t_o))
+    assert np.allclose(h_t[up], th[up], atol=1e-9) and np.allclose(d_t[up], td[up], atol=1e-9)
+    assert np.allclose(wrap_deg(np.degrees(h_p - ph))[up], 0, atol=1e-7)
+    assert np.allclose(wrap_deg(np.degrees(d_p - pd))[up], 0, atol=1e-7)
+    # the structurally empty ones, by their reason
+    assert np.all((t_i[code == 1] >= 90) | (t_o[code == 1] >= 90))
+    beyond = code == 2
+    assert np.all(((t_i[beyond] > 70) | (t_o[beyond] > 70)) & (t_i[beyond] < 90) & (t_o[beyond] < 90))
+    assert np.all((t_i[code == 0] <= 70 + 1e-9) & (t_o[code == 0] <= 70 + 1e-9))
+    assert (code == 1).any() and beyond.any() and (code == 0).any()
+
+
+def test_plan_counts_add_up_to_the_full_design_and_fold_phi_d():
+    c = parse(HALF_DIFF)
+    plan = make_plan(c, RIG)
+    assert plan.full_grid == c.design.size == 512
+    assert len(plan) + sum(plan.left_out.values()) == plan.full_grid
+    assert set(plan.left_out) == {"symmetry"} | set(PLAN_REASONS[1:])
+    *_, code = half_diff_configurations(c.design, 80.0, True)
+    assert plan.left_out["below-horizon"] == int(np.sum(code == 1)) > 0
+    assert plan.left_out["beyond-zenith-limit"] == int(np.sum(code == 2)) > 0
+    # reciprocity: one of each pair (φd, φd + 180°) is measured, the φd < 180° one where feasible
+    assert plan.left_out["symmetry"] == len(plan)
+    cell_phi_d = (plan.grid_index // 8) % 8
+    assert np.all(cell_phi_d < 4)
+    # grid_index: the position in the full design
+    p_i, t_i, p_o, t_o, _ = half_diff_configurations(c.design, 80.0, True)
+    assert np.allclose(plan.theta_i, t_i[plan.grid_index]) and np.allclose(plan.phi_o, p_o[plan.grid_index])
+    assert len(np.unique(plan.grid_index)) == len(plan)
+    s = plan.summary()
+    assert s["design"]["kind"] == "half-diff" and s["design"]["max_zenith_deg"] == 80.0
+    # without reciprocity every cell pair above the horizon is its own class
+    plain = make_plan(parse(HALF_DIFF.replace("reciprocal = true", "reciprocal = false")), RIG)
+    assert plain.left_out["symmetry"] == 0 and len(plain) == 2 * len(plan)
+
+
+def test_gonio_plan_shows_the_design_and_the_counts(tmp_path, capsys):
+    rig = tmp_path / "rig.toml"
+    rig.write_text((DEFAULTS / "demo_rig.toml").read_text())
+    assert main(["plan", str(write(tmp_path, HALF_DIFF)), "--rig", str(rig)]) == 0
+    out = capsys.readouterr().out
+    assert "design: half-diff cell centres, θh 8 (√-spaced) × θd 8 × φd 8 (φh = 0: isotropic), zenith limit 80 deg" in out
+    assert "configurations in the full design       512" in out
+    assert "left out: below-horizon" in out and "left out: beyond-zenith-limit" in out
+    assert main(["plan", str(write(tmp_path, HALF_DIFF)), "--rig", str(rig), "--json"]) == 0
+    s = json.loads(capsys.readouterr().out)
+    assert s["full_grid"] == 512 and s["to_measure"] + sum(s["left_out"].values()) == 512
+
+
+#: make_plan of the test CAMPAIGN (R = 4) and of the demo campaign (R = 8) on the demo rig, as
+#: planned before designs existed: summary and a hash of the ordered configurations.
+UNIFORM_BEFORE = [
+    (CAMPAIGN, 256, {"symmetry": 208, "max-zenith": 0, "joint-limits": 0, "occlusion": 16, "collision": 0}, 32,
+     72.07643094207555, "f9ce881b57923c9f"),
+    ((DEFAULTS / "demo_campaign.toml").read_text(), 4096,
+     {"symmetry": 3761, "max-zenith": 0, "joint-limits": 0, "occlusion": 80, "collision": 0}, 255, 261.1478715691906,
+     "884cb6e1802523d8"),
+]
+
+
+@pytest.mark.parametrize("text,full,left_out,n,total_s,digest", UNIFORM_BEFORE)
+def test_an_existing_uniform_campaign_plans_exactly_as_before(text, full, left_out, n, total_s, digest):
+    import hashlib
+
+    c = parse(text)
+    plan = make_plan(c, RIG)
+    s = plan.summary()
+    assert "design" not in s and list(s["left_out"].items()) == list(left_out.items())
+    assert (s["full_grid"], s["to_measure"]) == (full, n) and s["estimate_s"]["total_s"] == pytest.approx(total_s, rel=1e-12)
+    h = hashlib.sha256(np.asarray(plan.grid_index, np.int64).tobytes() + np.asarray(plan.phi_i).tobytes()
+                       + np.asarray(plan.theta_o).tobytes()).hexdigest()
+    assert h[:16] == digest
+    # a campaign built in Python keeps its fingerprint (a resumable folder stays resumable)
+    from acquisition.campaign import Campaign, Grid
+
+    assert Campaign("t", grid=Grid(4, 80.0)).fingerprint == "5851ab5ea852a48658e204019d109d5d91c2f63bd48836672103cc8bc8b0b2cc"
