@@ -43,6 +43,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from drivers.errors import DeviceTimeoutError
 from processing.photocell import PhotocellBRDF, ReferenceSeries, photocell_brdf
 
 from .bench import photocell_model, simulated_world
@@ -158,9 +159,10 @@ def simulate_plan(plan, *, rig=None) -> StudyRun:
     visit, index = (-1, None), 0
 
     def move(target: dict) -> None:
-        if axes.move_time_s(target) > MOVE_TIMEOUT_S:
-            raise ValueError(f"fast study path: a move to {target} takes longer than the runner's timeout")
-        axes.move(target, MOVE_TIMEOUT_S)
+        try:
+            axes.move(target, MOVE_TIMEOUT_S)
+        except DeviceTimeoutError as exc:
+            raise ValueError(f"fast study path: {exc}; the simulated runner would fault there") from None
 
     def read() -> None:
         nonlocal visit, index
