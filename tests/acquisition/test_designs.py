@@ -192,3 +192,68 @@ def test_an_existing_uniform_campaign_plans_exactly_as_before(text, full, left_o
     from acquisition.campaign import Campaign, Grid
 
     assert Campaign("t", grid=Grid(4, 80.0)).fingerprint == "5851ab5ea852a48658e204019d109d5d91c2f63bd48836672103cc8bc8b0b2cc"
+
+
+@pytest.fixture(scope="module")
+def two_runs(tmp_path_factory):
+    """The demo rig's glossy Cook–Torrance measured twice, simulated: the small half-diff
+    design above and the demo's uniform R = 8 grid (no fewer configurations), each processed."""
+    from acquisition.folder import run_campaign
+    from acquisition.process import ProcessSettings, process_folder
+
+    out = {}
+    for name, text in (("half-diff", HALF_DIFF), ("uniform", (DEFAULTS / "demo_campaign.toml").read_text())):
+        folder = tmp_path_factory.mktemp(name) / "run"
+        result = run_campaign(parse(text), RIG, folder, simulate=True)
+        out[name] = (folder, result, process_folder(folder, ProcessSettings(terms=4)))
+    return out
+
+
+def test_a_simulated_half_diff_run_is_processed_and_beats_a_uniform_grid(two_runs):
+    from acquisition.journal import Journal
+
+    folder, result, summary = two_runs["half-diff"]
+    plan = make_plan(parse(HALF_DIFF), RIG)
+    assert result.samples_done == result.samples_planned == len(plan)
+    # the journal's config_index is the position in the full design, and the row its configuration
+    p_i, t_i, p_o, t_o, _ = half_diff_configurations(parse(HALF_DIFF).design, 80.0, True)
+    with Journal.open(folder) as j:
+        rows = [r for r in j.rows() if r.kind == "sample"]
+    assert sorted(r.config_index for r in rows) == sorted(int(g) for g in plan.grid_index)
+    for r in rows[:20]:
+        assert (r.phi_i, r.theta_i, r.phi_o, r.theta_o) == pytest.approx(
+            (p_i[r.config_index], t_i[r.config_index], p_o[r.config_index], t_o[r.config_index]), abs=1e-9)
+    # gonio process: the matrix resolution defaults to theta_h_steps; it chooses half-diff
+    assert summary["resolution"] == 8 and summary["samples"] == len(plan)
+    f, u = summary["factorization"], two_runs["uniform"][2]["factorization"]
+    assert f["parametrization"] == "half-diff"
+    n_hd, n_u = result.samples_done, two_runs["uniform"][1].samples_done
+    said = (f"half-diff design: {n_hd} configurations, error at its samples {f['sample_error']:.3g} "
+            f"({f['parametrization']}, {f['fit']}); uniform R = 8 grid: {n_u} configurations, "
+            f"{u['sample_error']:.3g} ({u['parametrization']}, {u['fit']})")
+    assert n_hd <= n_u and f["sample_error"] < u["sample_error"], said
+    # and each representation at the other's samples (neither fitted there): the design's still wins
+    pytest.importorskip("OpenEXR")
+    from acquisition.reduce import load_samples
+    from processing.textures import TextureBRDF
+
+    def at(brdf_of, samples_of):
+        s = load_samples(two_runs[samples_of][0])
+        ok = s.brdf.valid
+        got = TextureBRDF.from_files(two_runs[brdf_of][0] / "products" / "textures.exr").eval(
+            directions(s.phi_i[ok], s.theta_i[ok]), directions(s.phi_o[ok], s.theta_o[ok]))
+        return float(np.linalg.norm(got - s.brdf.f_r[ok]) / np.linalg.norm(s.brdf.f_r[ok]))
+
+    cross_hd, cross_u = at("half-diff", "uniform"), at("uniform", "half-diff")
+    assert cross_hd < cross_u, (f"{said}; the design's textures at the grid's samples {cross_hd:.3g}, "
+                                f"the grid's textures at the design's samples {cross_u:.3g}")
+
+
+def test_gonio_process_on_a_design_folder(two_runs, tmp_path, capsys):
+    import shutil
+
+    copy = tmp_path / "run"
+    shutil.copytree(two_runs["half-diff"][0], copy, ignore=shutil.ignore_patterns("products"))
+    assert main(["process", str(copy), "--terms", "2"]) == 0
+    assert "half-diff" in capsys.readouterr().out
+    assert json.loads((copy / "products" / "manifest.json").read_text())["summary"]["resolution"] == 8
