@@ -2,34 +2,46 @@
 
 For each setting — grid resolution R and symmetry reduction (the campaign's declared
 symmetries, or none) — the campaign is planned on the rig (hours: the planner's estimate,
-``plan.estimate["total_s"]``), run on the simulated bench into a temporary folder
-(:func:`~acquisition.folder.run_campaign` with ``simulate=True``), reduced to BRDF
-samples (:func:`~acquisition.reduce.load_samples`) and binned into the symmetry-filled
-matrix (:meth:`processing.matrix.BRDFMatrix.from_samples`). The simulator's sample (the
-rig's ``[sample]`` table, :func:`simulator.sample.sample_from_table`) is the truth.
+``plan.estimate["total_s"]``), simulated (:func:`simulator.study.simulate_plan`, the fast
+path: the readings the simulated runner would journal, bit for bit, without the journal;
+rigs it does not cover — cameras, changers, collision boxes — go through
+:func:`~acquisition.folder.run_campaign` with ``simulate=True`` and
+:func:`~acquisition.reduce.load_samples` into a temporary folder), and its BRDF samples are
+binned into the symmetry-filled matrix (:meth:`processing.matrix.BRDFMatrix.from_samples`).
+The simulator's sample (the rig's ``[sample]`` table,
+:func:`simulator.sample.sample_from_table`) is the truth.
 
-Reconstruction error (``error``), precisely. A fine reference grid of R_ref cells
-(default 24) up to the campaign's max zenith; a, b run over its N_ref = R_ref² cell
-centres (ωi_a, ωo_b), f_ab = f_r^true(ωi_a, ωo_b) (the mean over channels, as the
-photocell sees it). The estimate f̂_ab is the **bilinear interpolation of the measured
-matrix** between the coarse cell centres (φ periodic, θ clamped to the first and last
-centre — the rule of :class:`processing.textures.TextureBRDF`), in ωi and in ωo:
+Reconstruction error (``error``), precisely: on a **validation set** of M direction pairs
+(default M = 20,000, :func:`validation_pairs`) drawn once with a fixed seed, uniformly in
+solid angle over the hemisphere up to the campaign's max zenith (cos θ uniform, φ uniform,
+ωi and ωo independent) — the same pairs for every setting, finer than any design and
+aligned with none (a grid-based reference would score a design on the same grid as exact).
+f_m = f_r^true(ωi_m, ωo_m) (the mean over channels, as the photocell sees it). The estimate
+f̂_m is the **bilinear interpolation of the measured matrix** between the coarse cell centres
+(φ periodic, θ clamped to the first and last centre — the rule of
+:class:`processing.textures.TextureBRDF`), in ωi and in ωo:
 
-    f̂_ab = Σ_cd P_ac P_bd V_cd M_cd / Σ_cd P_ac P_bd V_cd
+    f̂_m = Σ_cd p_mc q_md V_cd M_cd / Σ_cd p_mc q_md V_cd
 
-with P the (N_ref × N) bilinear weights and V_cd = 1 for MEASURED and SYMMETRY cells, 0
-for MISSING ones — missing stencil cells are dropped and the rest renormalized; a pair
-whose whole stencil is missing has no estimate. Then, with quadrature weights
-W_ab = Ω_a Ω_b cos²θi_a (Ω the fine cells' solid angles; the cosine-weighted L2 metric of
-Ngan, Durand & Matusik 2005 that :mod:`processing.fit` minimizes) over the pairs C with
-an estimate:
+with p_m, q_m the bilinear weights of ωi_m, ωo_m (:func:`bilinear_weights`) and V_cd = 1 for
+MEASURED and SYMMETRY cells, 0 for MISSING ones — missing stencil cells are dropped and the
+rest renormalized; a pair whose whole stencil is missing has no estimate. Then, with
+weights w_m = cos²θi_m (uniform solid-angle samples make the sums Monte-Carlo estimates of
+the integrals of the cosine-weighted L2 metric of Ngan, Durand & Matusik 2005 that
+:mod:`processing.fit` minimizes) over the pairs C with an estimate:
 
-    error = √(Σ_C W_ab (f̂_ab − f_ab)²) / √(Σ_C W_ab f_ab²),   coverage = Σ_C W_ab / Σ W_ab.
+    error = √(Σ_C w_m (f̂_m − f_m)²) / √(Σ_C w_m f_m²),   coverage = Σ_C w_m / Σ w_m.
 
 It measures what the measurement itself resolves — discretization, noise, drift and the
 photocell's aperture together — without a rank truncation (a factorization can only add
-to it). ``cell_error`` is the same metric at the coarse cell centres against
-:func:`processing.matrix.brdf_matrix` (no interpolation): the noise level of the setting.
+to it). With 20,000 pairs its Monte-Carlo spread is about 1/√M ≈ 0.7 % of its value.
+
+``reference_error`` is the former metric, kept as a second column: the same estimate and
+weights on a fine reference grid of R_ref cells (default 24) — the N_ref² cell-centre pairs
+(ωi_a, ωo_b), W_ab = Ω_a Ω_b cos²θi_a — which is exact for a design on that grid (or one
+whose centres it contains). ``cell_error`` is the same metric at the coarse cell centres
+against :func:`processing.matrix.brdf_matrix` (no interpolation): the noise level of the
+setting.
 
 Settings with more configurations than ``max_samples`` are planned but not simulated
 (their errors are NaN, and the table and plot say so).
@@ -58,15 +70,21 @@ from .journal import write_file_atomically
 log = logging.getLogger(__name__)
 
 __all__ = ["TradeoffRow", "tradeoff_study", "parse_resolutions", "bilinear_weights", "reconstruction_error",
-           "cell_error", "write_tradeoff", "DEFAULT_RESOLUTIONS", "DEFAULT_REFERENCE_RESOLUTION", "DEFAULT_MAX_SAMPLES"]
+           "cell_error", "validation_pairs", "matrix_lookup", "truth_at", "validation_error", "write_tradeoff",
+           "DEFAULT_RESOLUTIONS", "DEFAULT_REFERENCE_RESOLUTION", "DEFAULT_MAX_SAMPLES", "DEFAULT_VALIDATION_PAIRS",
+           "DEFAULT_VALIDATION_SEED"]
 
 #: Resolutions of ``gonio tradeoff`` by default: the demo campaign's R = 8 and two coarser.
 DEFAULT_RESOLUTIONS = (4, 6, 8)
 #: R_ref: 24 is a multiple of 3, 4, 6, 8 and 12, so no fine centre lies on a coarse cell edge.
 DEFAULT_REFERENCE_RESOLUTION = 24
-#: Simulation budget per setting [configurations]: the simulated bench takes ~15 ms a
-#: sample, so 1500 keeps a setting under ~25 s and the default study well under a minute.
+#: Simulation budget per setting [configurations]: the fast path (simulator.study) takes
+#: well under a millisecond a sample, so 1500 keeps a setting around a second.
 DEFAULT_MAX_SAMPLES = 1500
+#: M, the validation set's direction pairs (module notes): Monte-Carlo spread ~1/√M.
+DEFAULT_VALIDATION_PAIRS = 20_000
+#: The validation set's seed: the same pairs for every setting and every study.
+DEFAULT_VALIDATION_SEED = 20_240_601
 #: Resolutions a trade-off accepts (R = 1 has no interior to interpolate; above 64 the
 #: simulation of even a symmetric campaign takes hours).
 RESOLUTION_RANGE = (2, 64)
@@ -95,12 +113,15 @@ class TradeoffRow:
     simulated_hours : float
         Hardware time of the simulated run [h] (NaN if not simulated).
     error, cell_error : float
-        See the module notes (NaN if not simulated).
+        See the module notes (NaN if not simulated): on the validation set, at the cells.
     coverage : float
-        Weighted fraction of the reference grid with an estimate (NaN if not simulated).
+        Weighted fraction of the validation set with an estimate (NaN if not simulated).
     wall_s : float
         Wall time of the simulation and evaluation [s].
     note : str
+    reference_error : float
+        The same metric on the reference grid's cell-centre pairs (module notes; NaN if not
+        simulated).
     """
 
     resolution: int
@@ -115,6 +136,7 @@ class TradeoffRow:
     coverage: float = math.nan
     wall_s: float = 0.0
     note: str = ""
+    reference_error: float = math.nan
 
 
 def parse_resolutions(text: str) -> tuple[int, ...]:
@@ -175,6 +197,15 @@ def bilinear_weights(resolution: int, max_zenith_deg: float, directions) -> np.n
     φ is periodic, θ clamped to the first and last centres (as TextureBRDF "bilinear");
     each row sums to 1. Directions must lie on the grid (θ <= max zenith).
     """
+    cells, weights = _stencil(resolution, max_zenith_deg, directions)
+    P = np.zeros((len(cells), grid_for(resolution, max_zenith_deg).size))
+    rows = np.repeat(np.arange(len(cells)), 4)
+    np.add.at(P, (rows, cells.ravel()), weights.ravel())  # add.at: R = 1 or 2 maps two corners onto one cell
+    return P
+
+
+def _stencil(resolution: int, max_zenith_deg: float, directions) -> tuple[np.ndarray, np.ndarray]:
+    """The four cells (M, 4) and bilinear weights (M, 4) of each direction (:func:`bilinear_weights`)."""
     g = grid_for(resolution, max_zenith_deg)
     R = g.resolution
     w = np.asarray(directions, dtype=np.float64)
@@ -188,12 +219,52 @@ def bilinear_weights(resolution: int, max_zenith_deg: float, directions) -> np.n
     i0 = i0.astype(np.int64) % R
     j0 = j0.astype(np.int64)
     i1, j1 = (i0 + 1) % R, np.minimum(j0 + 1, R - 1)
-    P = np.zeros((len(w), g.size))
-    rows = np.arange(len(w))
-    for cells, wt in ((R * i0 + j0, (1 - a) * (1 - bb)), (R * i0 + j1, (1 - a) * bb),
-                      (R * i1 + j0, a * (1 - bb)), (R * i1 + j1, a * bb)):
-        np.add.at(P, (rows, cells), wt)  # add.at: R = 1 or 2 maps two corners onto one cell
-    return P
+    cells = np.stack([R * i0 + j0, R * i0 + j1, R * i1 + j0, R * i1 + j1], axis=1)
+    weights = np.stack([(1 - a) * (1 - bb), (1 - a) * bb, a * (1 - bb), a * bb], axis=1)
+    return cells, weights
+
+
+def validation_pairs(max_zenith_deg: float, n: int = DEFAULT_VALIDATION_PAIRS,
+                     seed: int = DEFAULT_VALIDATION_SEED) -> tuple[np.ndarray, np.ndarray]:
+    """(ωi, ωo), each (n, 3): the validation set (module notes), uniform in solid angle up
+    to ``max_zenith_deg``, ωi and ωo independent; the same for the same arguments."""
+    rng = np.random.default_rng(seed)
+    cos_min = math.cos(math.radians(max_zenith_deg))
+
+    def draw():
+        cos_t = rng.uniform(cos_min, 1.0, n)
+        phi = rng.uniform(0.0, 2 * np.pi, n)
+        sin_t = np.sqrt(np.clip(1.0 - cos_t**2, 0.0, None))
+        return np.stack([sin_t * np.cos(phi), sin_t * np.sin(phi), cos_t], axis=1)
+
+    return draw(), draw()
+
+
+def matrix_lookup(matrix: BRDFMatrix, wi, wo) -> np.ndarray:
+    """f̂ (M,): the measured matrix bilinearly interpolated at the pairs (ωi, ωo), each (M, 3);
+    MISSING stencil cells dropped and the rest renormalized, NaN where the whole stencil is
+    missing (module notes)."""
+    ci, pi = _stencil(matrix.resolution, matrix.max_zenith_deg, wi)
+    co, po = _stencil(matrix.resolution, matrix.max_zenith_deg, wo)
+    a, b = ci[:, :, None], co[:, None, :]  # (M, 4, 4) stencil of the pair
+    w = pi[:, :, None] * po[:, None, :] * matrix.mask[a, b]
+    num = np.sum(w * np.where(matrix.mask[a, b], matrix.values[a, b], 0.0), axis=(1, 2))
+    den = np.sum(w, axis=(1, 2))
+    return np.divide(num, den, out=np.full(num.shape, np.nan), where=den > 0)
+
+
+def truth_at(model, wi, wo) -> np.ndarray:
+    """f_r^true (M,) at the pairs, the mean over channels (a photocell has one band)."""
+    f = np.asarray(model.eval(np.asarray(wi, dtype=float), np.asarray(wo, dtype=float)), dtype=np.float64)
+    return f.mean(axis=-1) if f.ndim == 2 else f
+
+
+def validation_error(estimate, truth, wi) -> tuple[float, float]:
+    """(error, coverage) of estimates (M,) against the truth (M,) at the validation pairs
+    whose incoming directions are ``wi`` (M, 3): weights cos²θi, pairs without an estimate
+    (NaN) left out (module notes)."""
+    cos_i = np.asarray(wi, dtype=np.float64)[:, 2]
+    return _relative(np.asarray(estimate, dtype=np.float64), np.asarray(truth, dtype=np.float64), cos_i**2)
 
 
 def _weights(grid) -> np.ndarray:
@@ -248,7 +319,7 @@ def _truth(model, resolution: int, max_zenith_deg: float) -> np.ndarray:
 def tradeoff_study(campaign: Campaign, rig: RigConfig, resolutions: Sequence[int] = DEFAULT_RESOLUTIONS, *,
                    symmetry: str = "both", reference_resolution: int = DEFAULT_REFERENCE_RESOLUTION,
                    max_samples: int = DEFAULT_MAX_SAMPLES, progress: Callable[[str], None] | None = None,
-                   workdir: str | Path | None = None) -> list[TradeoffRow]:
+                   workdir: str | Path | None = None, validation: int = DEFAULT_VALIDATION_PAIRS) -> list[TradeoffRow]:
     """Plan, simulate and score the campaign at each resolution and symmetry setting.
 
     Parameters
@@ -262,13 +333,16 @@ def tradeoff_study(campaign: Campaign, rig: RigConfig, resolutions: Sequence[int
     symmetry : {"both", "declared", "none"}
         The campaign's declared symmetry reduction and/or none.
     reference_resolution : int
-        R_ref of the fine reference grid (module notes); should exceed every R.
+        R_ref of the fine reference grid of ``reference_error`` (module notes).
     max_samples : int
         Settings with more planned configurations are not simulated.
     progress : callable(str), optional
         Receives one line per setting before and after its simulation.
     workdir : path-like, optional
-        Where the temporary campaign folders go (default: the system's temporary directory).
+        Where the temporary campaign folders go, for rigs the fast path does not cover
+        (default: the system's temporary directory).
+    validation : int
+        M, the validation set's pairs (module notes).
 
     Returns
     -------
@@ -276,10 +350,9 @@ def tradeoff_study(campaign: Campaign, rig: RigConfig, resolutions: Sequence[int
         One per (resolution, symmetry), by symmetry variant then resolution.
     """
     from simulator.sample import sample_from_table
+    from simulator.study import UnsupportedStudy, simulate_plan
 
     from .planner import make_plan
-    from .reduce import load_samples
-    from .folder import run_campaign
 
     if campaign.grid.explicit:
         raise ValueError(f"{campaign.path}: the trade-off varies the grid resolution; the campaign lists explicit "
@@ -292,12 +365,14 @@ def tradeoff_study(campaign: Campaign, rig: RigConfig, resolutions: Sequence[int
     if not isinstance(max_samples, int) or max_samples < 1:
         raise ValueError(f"--max-samples {max_samples!r}: expected an integer >= 1")
     if reference_resolution <= max(resolutions):
-        log.warning("reference grid R_ref = %d is not finer than R = %d: the error there is mostly noise",
-                    reference_resolution, max(resolutions))
+        log.info("reference grid R_ref = %d is not finer than R = %d: its error column says little there; the "
+                 "validation set's does", reference_resolution, max(resolutions))
     say = progress or (lambda line: None)
     zmax = campaign.grid.max_zenith_deg
     truth = sample_from_table(rig.sample, rig.path).model
     truth_ref = _truth(truth, reference_resolution, zmax)
+    wi_val, wo_val = validation_pairs(zmax, validation)
+    truth_val = truth_at(truth, wi_val, wo_val)
     settings = [(int(R), iso, rec) for iso, rec in _variants(campaign, symmetry) for R in sorted(set(resolutions))]
     rows = []
     with tempfile.TemporaryDirectory(prefix="gonio-tradeoff-", dir=workdir) as tmp:
@@ -315,31 +390,47 @@ def tradeoff_study(campaign: Campaign, rig: RigConfig, resolutions: Sequence[int
                 continue
             say(f"{head}; simulating")
             t0 = time.perf_counter()
-            run = run_campaign(c, rig, Path(tmp) / f"R{R}-{sym}", simulate=True, plan=plan)
-            s = load_samples(run.folder)
+            s, hardware_s = _simulate(plan, c, rig, Path(tmp) / f"R{R}-{sym}", simulate_plan, UnsupportedStudy)
             ok = s.brdf.valid
             m = BRDFMatrix.from_samples(R, s.phi_i[ok], s.theta_i[ok], s.phi_o[ok], s.theta_o[ok], s.brdf.f_r[ok],
                                         variances=s.brdf.sigma[ok] ** 2, isotropic=s.isotropic, reciprocal=s.reciprocal,
                                         max_zenith_deg=zmax)
-            err, cov = reconstruction_error(m, truth_ref, reference_resolution)
+            err, cov = validation_error(matrix_lookup(m, wi_val, wo_val), truth_val, wi_val)
+            ref_err, _ = reconstruction_error(m, truth_ref, reference_resolution)
             cerr = cell_error(m, _truth(truth, R, zmax))
             wall = time.perf_counter() - t0
             missing = m.fraction(CellState.MISSING)
             note = f"{missing:.0%} of the cells missing" if missing else ""
-            rows.append(TradeoffRow(R, sym, len(plan), hours, True, int(ok.sum()), run.hardware_s / 3600.0, err, cerr,
-                                    cov, wall, note))
-            line = (f"    error {err:.3%} on the reference grid (coverage {cov:.1%}), {cerr:.3%} at the cells; "
-                    f"{wall:.1f} s")
+            rows.append(TradeoffRow(R, sym, len(plan), hours, True, int(ok.sum()), hardware_s / 3600.0, err, cerr,
+                                    cov, wall, note, ref_err))
+            line = (f"    error {err:.3%} on the validation set (coverage {cov:.1%}), {ref_err:.3%} on the reference "
+                    f"grid, {cerr:.3%} at the cells; {wall:.1f} s")
             say(line)
             log.info("%s: %s", head, line.strip())
     return rows
 
 
+def _simulate(plan, campaign: Campaign, rig: RigConfig, folder: Path, simulate_plan, unsupported):
+    """(samples, hardware seconds) of the plan simulated: the fast path, or — for what only
+    the runner simulates — a simulated run into ``folder`` reduced by load_samples."""
+    try:
+        run = simulate_plan(plan, rig=rig)
+        return run, run.hardware_s
+    except unsupported as exc:
+        log.info("%s; simulating through the runner", exc)
+    from .folder import run_campaign
+    from .reduce import load_samples
+
+    result = run_campaign(campaign, rig, folder, simulate=True, plan=plan)
+    return load_samples(result.folder), result.hardware_s
+
+
 TABLE_COLUMNS = ("R", "symmetry", "configurations", "planned [h]", "simulated [h]", "samples",
-                 "error (reference grid)", "error at the cells", "coverage", "note")
+                 "error (validation set)", "error (reference grid)", "error at the cells", "coverage", "note")
 
 
-def write_tradeoff(rows: Sequence[TradeoffRow], out_dir: str | Path, *, title: str, reference_resolution: int) -> list[Path]:
+def write_tradeoff(rows: Sequence[TradeoffRow], out_dir: str | Path, *, title: str, reference_resolution: int,
+                   validation: int = DEFAULT_VALIDATION_PAIRS) -> list[Path]:
     """``tradeoff.md`` (table, figure, definition), ``tradeoff.png`` and ``tradeoff.json`` in ``out_dir``."""
     import importlib.util
 
@@ -358,17 +449,20 @@ def write_tradeoff(rows: Sequence[TradeoffRow], out_dir: str | Path, *, title: s
     lines = [f"# {title}", "",
              "Per setting: the planned hardware time against the error of the simulated measurement, so that "
              "you can choose how long to measure for the error you need.", "",
-             f"*Error (reference grid)*: the cosine-weighted relative L2 error (Ngan et al. 2005) of the bilinearly "
-             f"interpolated measured matrix against the simulator's analytic BRDF at the "
+             f"*Error (validation set)*: the cosine-weighted relative L2 error (Ngan et al. 2005) of the bilinearly "
+             f"interpolated measured matrix against the simulator's analytic BRDF at {validation:,} fixed random "
+             "direction pairs, uniform in solid angle up to the max zenith and aligned with no grid (weights "
+             "cos²θi). *Error (reference grid)*: the same at the "
              f"{reference_resolution}×{reference_resolution}-cell reference grid's direction pairs (weights "
-             "Ω_a Ω_b cos²θi). *Error at the cells*: the same metric at the measured cells alone (the noise level). "
-             "*Coverage*: weighted fraction of the reference grid with an estimate. Definition in full: "
-             "`acquisition/tradeoff.py`. An error on the reference grid far above the error at the cells means the "
-             "grid is too coarse for the lobe: measure finer rather than longer.", "",
+             "Ω_a Ω_b cos²θi; exact for a design on that grid). *Error at the cells*: the same metric at the measured "
+             "cells alone (the noise level). *Coverage*: weighted fraction of the validation set with an estimate. "
+             "Definition in full: `acquisition/tradeoff.py`. An error on the validation set far above the error at "
+             "the cells means the grid is too coarse for the lobe: measure finer rather than longer.", "",
              table, "", *[f"> note: {n}" for n in table_notes + notes], "",
              *(["![planned hours against reconstruction error](tradeoff.png)", ""] if draw else [])]
     write_file_atomically(out / "tradeoff.md", "\n".join(lines).encode())
-    payload = {"reference_resolution": reference_resolution,
+    payload = {"reference_resolution": reference_resolution, "validation_pairs": validation,
+               "validation_seed": DEFAULT_VALIDATION_SEED,
                "rows": [{k: (v if not (isinstance(v, float) and not math.isfinite(v)) else None) for k, v in d.items()}
                         for d in dicts]}  # JSON has no NaN: a value not simulated is null
     write_file_atomically(out / "tradeoff.json", (json.dumps(payload, indent=1) + "\n").encode())
@@ -380,6 +474,7 @@ def tradeoff_table(rows: Sequence[TradeoffRow]) -> tuple[str, list[str]]:
     from processing.report import markdown_table
 
     cells = [(r.resolution, r.symmetry, r.configurations, r.hours, r.simulated_hours, r.samples if r.simulated else None,
-              100 * r.error, 100 * r.cell_error, 100 * r.coverage, r.note or "") for r in rows]
+              100 * r.error, 100 * r.reference_error, 100 * r.cell_error, 100 * r.coverage, r.note or "")
+             for r in rows]
     header = [c + (" [%]" if c.startswith("error") or c == "coverage" else "") for c in TABLE_COLUMNS]
-    return markdown_table(header, cells, ["d", "", ",d", ".3g", ".3g", ",d", ".3g", ".3g", ".1f", ""])
+    return markdown_table(header, cells, ["d", "", ",d", ".3g", ".3g", ",d", ".3g", ".3g", ".3g", ".1f", ""])

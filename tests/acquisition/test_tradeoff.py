@@ -13,8 +13,9 @@ import pytest
 from acquisition.campaign import parse_campaign
 from acquisition.cli.demo import DEFAULTS
 from acquisition.cli.report import add_parsers, cmd_tradeoff
-from acquisition.tradeoff import (bilinear_weights, cell_error, parse_resolutions, reconstruction_error,
-                                  tradeoff_study, write_tradeoff)
+from acquisition.tradeoff import (_simulate, bilinear_weights, cell_error, matrix_lookup, parse_resolutions,
+                                  reconstruction_error, tradeoff_study, truth_at, validation_error, validation_pairs,
+                                  write_tradeoff)
 from drivers.rig import dump_rig, parse_rig
 from processing import models
 from processing.matrix import BRDFMatrix, CellState, brdf_matrix, grid_for
@@ -52,7 +53,7 @@ def test_one_row_per_setting_with_hours_growing_with_resolution(study):
         assert by[R, "none"].configurations > by[R, "isotropic+reciprocal"].configurations
     # progress: a line before each setting, and a result line after each simulated one
     assert sum(line.startswith("[") for line in lines) == 4
-    assert sum("on the reference grid" in line for line in lines) == 3
+    assert sum("on the validation set" in line and "on the reference grid" in line for line in lines) == 3
 
 
 def test_error_falls_with_resolution_for_a_smooth_sample(study):
@@ -224,3 +225,88 @@ def test_tradeoff_needs_a_sample_as_its_truth(tmp_path, capsys):
     assert main(["tradeoff", str(c), "--rig", str(r), "--sample", str(good), "--resolutions", "3",
                  "--symmetry", "declared", "--out", str(out)]) == 0
     assert (out / "tradeoff.json").exists()
+
+
+def test_the_validation_set_is_fixed_uniform_in_solid_angle_and_within_the_zenith_limit():
+    wi, wo = validation_pairs(80.0, 4000)
+    again = validation_pairs(80.0, 4000)
+    np.testing.assert_array_equal(wi, again[0])
+    np.testing.assert_array_equal(wo, again[1])
+    for w in (wi, wo):
+        np.testing.assert_allclose(np.linalg.norm(w, axis=1), 1.0)
+        assert np.all(w[:, 2] >= np.cos(np.radians(80.0)) - 1e-12)
+        # uniform in solid angle: cos θ uniform on [cos 80°, 1], mean in the middle
+        assert np.mean(w[:, 2]) == pytest.approx(0.5 * (1 + np.cos(np.radians(80.0))), abs=0.02)
+    assert not np.allclose(wi, wo)
+
+
+def test_validation_error_of_an_exact_and_of_a_constant_wrong_reconstruction():
+    truth = models.CookTorrance(0.25, 0.6, 0.25, 1.5, geometry="smith")
+    wi, wo = validation_pairs(80.0, 5000)
+    f = truth_at(truth, wi, wo)
+    assert validation_error(f, f, wi) == (0.0, 1.0)
+    err, cov = validation_error(1.1 * f, f, wi)
+    assert err == pytest.approx(0.1, rel=1e-12) and cov == 1.0
+    est = f.copy()
+    est[: len(f) // 2] = np.nan  # pairs without an estimate are left out of the error, not of the coverage
+    err, cov = validation_error(est, f, wi)
+    assert err == 0.0 and 0.3 < cov < 0.7
+
+
+def test_matrix_lookup_of_a_lambertian_is_exact_and_a_biased_one_errs_by_its_bias():
+    truth = models.Lambert(0.6)
+    wi, wo = validation_pairs(80.0, 3000)
+    values = brdf_matrix(truth, 4, max_zenith_deg=80.0)
+    state = np.full(values.shape, CellState.MEASURED, dtype=np.uint8)
+    state[np.arange(16), np.arange(16)] = CellState.MISSING  # dropped and renormalized
+    m = _matrix(np.where(state == CellState.MISSING, np.nan, values), state)
+    f = truth_at(truth, wi, wo)
+    err, cov = validation_error(matrix_lookup(m, wi, wo), f, wi)
+    assert err < 1e-12 and cov == 1.0
+    err, _ = validation_error(matrix_lookup(_matrix(values * 1.1, np.full_like(state, CellState.MEASURED)), wi, wo),
+                              f, wi)
+    assert err == pytest.approx(0.1, rel=1e-9)
+
+
+def test_a_design_on_the_reference_grid_is_exact_there_but_not_on_the_validation_set():
+    truth = models.ModifiedPhong(0.3, 0.4, 2.0)
+    values = brdf_matrix(truth, 6, max_zenith_deg=80.0)
+    values = values.mean(axis=0) if values.ndim == 3 else values
+    m = _matrix(values, np.full(values.shape, CellState.MEASURED, dtype=np.uint8))
+    ref = brdf_matrix(truth, 6, max_zenith_deg=80.0)
+    assert reconstruction_error(m, ref.mean(axis=0) if ref.ndim == 3 else ref, 6)[0] < 1e-12
+    wi, wo = validation_pairs(80.0, 5000)
+    err, _ = validation_error(matrix_lookup(m, wi, wo), truth_at(truth, wi, wo), wi)
+    assert err > 0.01  # the interpolation between the cells is judged too
+
+
+def test_matrix_lookup_agrees_with_the_dense_bilinear_weights():
+    rng = np.random.default_rng(3)
+    values = rng.uniform(0.1, 1.0, (25, 25))
+    state = np.where(rng.uniform(size=(25, 25)) < 0.2, CellState.MISSING, CellState.MEASURED).astype(np.uint8)
+    m = _matrix(np.where(state == CellState.MISSING, np.nan, values), state)
+    wi, wo = validation_pairs(80.0, 200)
+    Pi, Po = bilinear_weights(5, 80.0, wi), bilinear_weights(5, 80.0, wo)
+    V = m.mask.astype(float)
+    num = np.einsum("mc,cd,md->m", Pi, np.where(m.mask, values, 0.0), Po)
+    den = np.einsum("mc,cd,md->m", Pi, V, Po)
+    np.testing.assert_allclose(matrix_lookup(m, wi, wo), num / den, rtol=1e-12)
+
+
+def test_rigs_the_fast_path_does_not_cover_are_simulated_through_the_runner(tmp_path):
+    from acquisition.planner import make_plan
+    from simulator.study import UnsupportedStudy, simulate_plan
+
+    campaign, rig = _demo()
+    c = dataclasses.replace(campaign, grid=dataclasses.replace(campaign.grid, resolution=3))
+    plan = make_plan(c, rig)
+
+    def refuse(plan, rig=None):
+        raise UnsupportedStudy("not covered")
+
+    slow, hardware_s = _simulate(plan, c, rig, tmp_path / "run", refuse, UnsupportedStudy)
+    assert (tmp_path / "run" / "journal.sqlite").exists()
+    fast, fast_s = _simulate(plan, c, rig, tmp_path / "unused", simulate_plan, UnsupportedStudy)
+    assert not (tmp_path / "unused").exists()
+    np.testing.assert_array_equal(slow.brdf.f_r, fast.brdf.f_r)
+    assert hardware_s == fast_s
