@@ -30,11 +30,17 @@ def _journal_readings(folder, kind):
     return np.array([np.ravel(r.readings) for r in rows]), np.array([r.t_start_s for r in rows])
 
 
-@pytest.mark.parametrize("reference", [{"dark_every": 7, "white_every_s": 30}, {}])
+@pytest.mark.parametrize("reference", [{"dark_every": 7, "white_every_s": 30}, {},
+                                       {"dark_every": 1, "white_every_s": 5, "repeats": 2}])
 def test_fast_path_equals_the_simulated_runner(tmp_path, reference):
     campaign, rig = _demo(**reference)
+    if reference.get("dark_every") == 1:  # the lamp warms up again after every dark; no symmetry: more moves
+        rig = dataclasses.replace(rig, light=dataclasses.replace(
+            rig.light, options={**rig.light.options, "warmup_deficit": 0.05, "warmup_tau_s": 20.0}))
+        campaign = dataclasses.replace(campaign, isotropic=False, reciprocal=False,
+                                       grid=dataclasses.replace(campaign.grid, resolution=3))
     plan = make_plan(campaign, rig)
-    assert 20 < len(plan) < 300
+    assert 20 < len(plan) < 600
     run = run_campaign(campaign, rig, tmp_path / "run", simulate=True, plan=plan)
     slow = load_samples(run.folder)
     fast = simulate_plan(plan)
@@ -56,7 +62,7 @@ def test_fast_path_equals_the_simulated_runner(tmp_path, reference):
     np.testing.assert_array_equal(fast.brdf.f_r, slow.brdf.f_r)  # NaN where invalid, equal as arrays
     np.testing.assert_array_equal(fast.brdf.sigma, slow.brdf.sigma)
     assert fast.hardware_s == run.hardware_s
-    assert (fast.isotropic, fast.reciprocal) == (slow.isotropic, slow.reciprocal)
+    assert (fast.isotropic, fast.reciprocal) == (campaign.isotropic, campaign.reciprocal)
 
 
 def test_dark_corrected_detectors_take_no_darks():
