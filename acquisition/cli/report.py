@@ -13,8 +13,9 @@ factorization in use, and the fitted models; the texture images of the one in us
 
 ``gonio tradeoff CAMPAIGN --rig RIG`` simulates the campaign at several resolutions, with
 and without its symmetry reduction, and tabulates planned hardware hours against the
-reconstruction error (defined in :mod:`acquisition.tradeoff`): ``tradeoff.md``,
-``tradeoff.png`` and ``tradeoff.json`` in ``--out``.
+reconstruction error on a fixed validation set of random direction pairs (defined in
+:mod:`acquisition.tradeoff`; simulated by the fast path :mod:`simulator.study`):
+``tradeoff.md``, ``tradeoff.png`` and ``tradeoff.json`` in ``--out``.
 
 The figures and tables come from :mod:`acquisition.report` (which logs; the commands here
 print what they wrote).
@@ -35,7 +36,8 @@ def add_parsers(sub) -> None:
     p.add_argument("folder", type=Path, metavar="DIR")
     p.set_defaults(func=cmd_report)
 
-    from ..tradeoff import DEFAULT_MAX_SAMPLES, DEFAULT_REFERENCE_RESOLUTION, DEFAULT_RESOLUTIONS, SYMMETRY_CHOICES
+    from ..tradeoff import (DEFAULT_MAX_SAMPLES, DEFAULT_REFERENCE_RESOLUTION, DEFAULT_RESOLUTIONS,
+                            DEFAULT_VALIDATION_PAIRS, SYMMETRY_CHOICES)
 
     p = sub.add_parser("tradeoff", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("campaign", type=Path, metavar="CAMPAIGN.toml")
@@ -49,7 +51,10 @@ def add_parsers(sub) -> None:
     p.add_argument("--symmetry", default="both", choices=SYMMETRY_CHOICES,
                    help="the campaign's declared symmetry reduction, none, or both (default)")
     p.add_argument("--reference-resolution", type=int, default=DEFAULT_REFERENCE_RESOLUTION, metavar="R",
-                   help=f"fine reference grid of the error (default {DEFAULT_REFERENCE_RESOLUTION})")
+                   help=f"fine reference grid of the second error column (default {DEFAULT_REFERENCE_RESOLUTION})")
+    p.add_argument("--validation-pairs", type=int, default=DEFAULT_VALIDATION_PAIRS, metavar="M",
+                   help=f"random direction pairs the error is judged at (default {DEFAULT_VALIDATION_PAIRS:,}; "
+                        "a fixed seed: the same pairs for every setting)")
     p.add_argument("--max-samples", type=int, default=DEFAULT_MAX_SAMPLES, metavar="N",
                    help=f"plan but do not simulate settings with more configurations (default {DEFAULT_MAX_SAMPLES})")
     p.add_argument("--out", type=Path, default=Path("gonio-tradeoff"), metavar="DIR",
@@ -92,15 +97,18 @@ def cmd_tradeoff(args) -> int:
     resolutions = parse_resolutions(args.resolutions)
     if args.reference_resolution < 2:
         raise ValueError(f"--reference-resolution {args.reference_resolution}: expected an integer >= 2")
+    if args.validation_pairs < 100:
+        raise ValueError(f"--validation-pairs {args.validation_pairs}: expected an integer >= 100")
     if args.campaign.is_dir() or not args.campaign.exists():
         raise ValueError(f"{args.campaign}: no such campaign file")
     campaign, rig = load_campaign(args.campaign), load_rig(args.rig)
     rig = _with_truth(rig, args.rig, args.sample)
     rows = tradeoff_study(campaign, rig, resolutions, symmetry=args.symmetry,
                           reference_resolution=args.reference_resolution, max_samples=args.max_samples,
+                          validation=args.validation_pairs,
                           progress=lambda line: print(line, file=sys.stderr, flush=True))
     files = write_tradeoff(rows, args.out, title=f"{campaign.name} on {rig.name}: measurement time against error",
-                           reference_resolution=args.reference_resolution)
+                           reference_resolution=args.reference_resolution, validation=args.validation_pairs)
     print(tradeoff_table(rows)[0])
     print(f"wrote {', '.join(str(f) for f in files)}")
     return 0

@@ -168,6 +168,9 @@ def test_cmd_tradeoff_rejects_bad_input_with_value_errors(tmp_path):
     args = _parser().parse_args(["tradeoff", str(campaign), "--rig", str(rig), "--max-samples", "0"])
     with pytest.raises(ValueError, match="--max-samples 0"):
         cmd_tradeoff(args)
+    args = _parser().parse_args(["tradeoff", str(campaign), "--rig", str(rig), "--validation-pairs", "10"])
+    with pytest.raises(ValueError, match="--validation-pairs 10"):
+        cmd_tradeoff(args)
 
 
 def test_cmd_tradeoff_end_to_end(tmp_path, capsys):
@@ -177,8 +180,9 @@ def test_cmd_tradeoff_end_to_end(tmp_path, capsys):
     r = tmp_path / "rig.toml"
     r.write_text(dump_rig(dataclasses.replace(rig, sample=SMOOTH)))
     args = _parser().parse_args(["tradeoff", str(c), "--rig", str(r), "--resolutions", "3", "--symmetry", "declared",
-                                 "--out", str(tmp_path / "out")])
+                                 "--validation-pairs", "2000", "--out", str(tmp_path / "out")])
     assert cmd_tradeoff(args) == 0
+    assert json.loads((tmp_path / "out" / "tradeoff.json").read_text())["validation_pairs"] == 2000
     out, err = capsys.readouterr()
     assert "[1/1] R = 3, symmetry isotropic+reciprocal" in err  # progress on stderr
     assert re.search(r"^\| 3 \| isotropic\+reciprocal \|", out, flags=re.M)  # the table on stdout
