@@ -257,3 +257,16 @@ def test_gonio_process_on_a_design_folder(two_runs, tmp_path, capsys):
     assert main(["process", str(copy), "--terms", "2"]) == 0
     assert "half-diff" in capsys.readouterr().out
     assert json.loads((copy / "products" / "manifest.json").read_text())["summary"]["resolution"] == 8
+
+
+def test_gonio_run_runs_a_design(tmp_path, capsys):
+    rig = tmp_path / "rig.toml"
+    rig.write_text((DEFAULTS / "demo_rig.toml").read_text())
+    small = HALF_DIFF.replace("theta_h_steps = 8", "theta_h_steps = 3").replace("theta_d_steps = 8", "theta_d_steps = 3") \
+        .replace("phi_d_steps = 8", "phi_d_steps = 4").replace("repeats = 3", "repeats = 1")
+    campaign = write(tmp_path, small)
+    n = len(make_plan(parse(small), RIG))
+    assert main(["run", str(campaign), "--rig", str(rig), "--out", str(tmp_path / "run"), "--simulate"]) == 0
+    assert f"{n}/{n} samples" in capsys.readouterr().out
+    assert main(["run", str(campaign), "--rig", str(rig), "--out", str(tmp_path / "run"), "--simulate"]) == 0
+    assert f"{n}/{n} samples" in capsys.readouterr().out and n > 0  # resumed: nothing left to do
