@@ -418,7 +418,8 @@ def plot_tradeoff(rows: Sequence[Mapping], path) -> list[str]:
     ----------
     rows : sequence of mappings
         Each with ``resolution`` (R), ``symmetry`` (str), ``hours`` (planned [h]),
-        ``error`` (reconstruction error on the reference grid) and ``cell_error`` (error at
+        ``error`` (reconstruction error on the validation set of direction pairs,
+        :mod:`acquisition.tradeoff`) and ``cell_error`` (error at
         the measured cells, the noise level); NaN errors mark settings not simulated.
     path : path-like
     """
@@ -438,7 +439,7 @@ def plot_tradeoff(rows: Sequence[Mapping], path) -> list[str]:
                          f"{fmt(rows[i]['hours'])} h planned)")
         if not ok.any():
             continue
-        (line,) = ax.plot(h[ok], e[ok], marker=_MARKERS[n % len(_MARKERS)], lw=1.4, label=f"{sym}: reference grid")
+        (line,) = ax.plot(h[ok], e[ok], marker=_MARKERS[n % len(_MARKERS)], lw=1.4, label=f"{sym}: validation set")
         cok = ok & _drawable(c, log_e)
         if cok.any():
             ax.plot(h[cok], c[cok], marker=_MARKERS[n % len(_MARKERS)], ms=3, lw=0.8, ls="--", color=line.get_color(),
