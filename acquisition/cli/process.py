@@ -79,9 +79,11 @@ def _merl_shape(text: str | None, folder: Path, resolution: int | None):
         if resolution is None:
             import tomllib
 
+            from ..designs import matrix_resolution
+
             with Journal.open(folder) as j:
                 meta = j.meta()
-            resolution = tomllib.loads(meta.get("campaign_text", "")).get("grid", {}).get("resolution")
+            resolution = matrix_resolution(tomllib.loads(meta.get("campaign_text", "")))
         if resolution is None:
             raise ValueError("--merl: the campaign lists explicit angles; give the table's shape, e.g. --merl 16,16,16")
         return (int(resolution),) * 3
