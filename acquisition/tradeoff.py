@@ -69,7 +69,7 @@ from .journal import write_file_atomically
 
 log = logging.getLogger(__name__)
 
-__all__ = ["TradeoffRow", "tradeoff_study", "parse_resolutions", "bilinear_weights", "reconstruction_error",
+__all__ = ["TradeoffRow", "tradeoff_study", "parse_resolutions", "parse_half_diff_steps", "bilinear_weights", "reconstruction_error",
            "cell_error", "validation_pairs", "matrix_lookup", "truth_at", "validation_error", "write_tradeoff",
            "DEFAULT_RESOLUTIONS", "DEFAULT_REFERENCE_RESOLUTION", "DEFAULT_MAX_SAMPLES", "DEFAULT_VALIDATION_PAIRS",
            "DEFAULT_VALIDATION_SEED"]
@@ -122,6 +122,9 @@ class TradeoffRow:
     reference_error : float
         The same metric on the reference grid's cell-centre pairs (module notes; NaN if not
         simulated).
+    design : str
+        "uniform" (the [grid] at R = ``resolution``) or "half-diff" (θh = θd = φd steps =
+        ``resolution``; :mod:`acquisition.designs`).
     """
 
     resolution: int
@@ -137,24 +140,36 @@ class TradeoffRow:
     wall_s: float = 0.0
     note: str = ""
     reference_error: float = math.nan
+    design: str = "uniform"
 
 
-def parse_resolutions(text: str) -> tuple[int, ...]:
-    """"4,6,8,12" -> (4, 6, 8, 12), sorted and unique; ValueError naming what was wrong."""
+def parse_resolutions(text: str, option: str = "--resolutions") -> tuple[int, ...]:
+    """"4,6,8,12" -> (4, 6, 8, 12), sorted and unique; ValueError naming ``option`` and what was wrong."""
     parts = [p.strip() for p in str(text).split(",")]
     if not parts or any(not p for p in parts):
-        raise ValueError(f"--resolutions {text!r}: expected comma-separated integers such as 4,6,8,12")
+        raise ValueError(f"{option} {text!r}: expected comma-separated integers such as 4,6,8,12")
     out = []
     for p in parts:
         try:
             r = int(p)
         except ValueError:
-            raise ValueError(f"--resolutions {text!r}: {p!r} is not an integer; expected comma-separated "
+            raise ValueError(f"{option} {text!r}: {p!r} is not an integer; expected comma-separated "
                              "integers such as 4,6,8,12") from None
         if not RESOLUTION_RANGE[0] <= r <= RESOLUTION_RANGE[1]:
-            raise ValueError(f"--resolutions {text!r}: {r} is outside [{RESOLUTION_RANGE[0]}, {RESOLUTION_RANGE[1]}]")
+            raise ValueError(f"{option} {text!r}: {r} is outside [{RESOLUTION_RANGE[0]}, {RESOLUTION_RANGE[1]}]")
         out.append(r)
     return tuple(sorted(set(out)))
+
+
+def parse_half_diff_steps(text: str, *, reciprocal: bool = False) -> tuple[int, ...]:
+    """``--half-diff-steps`` "4,6,8,12" -> (4, 6, 8, 12): each the θh = θd = φd step count of a
+    half-diff design; even with a reciprocal campaign (reciprocity pairs φd with φd + 180°)."""
+    steps = parse_resolutions(text, "--half-diff-steps")
+    odd = [n for n in steps if n % 2]
+    if reciprocal and odd:
+        raise ValueError(f"--half-diff-steps {text!r}: {odd[0]} is odd; the campaign is reciprocal, so φd steps must be "
+                         "even (reciprocity pairs φd with φd + 180°)")
+    return steps
 
 
 def _symmetry_name(isotropic: bool, reciprocal: bool) -> str:
@@ -191,6 +206,21 @@ def _variant_campaign(campaign: Campaign, R: int, isotropic: bool, reciprocal: b
     return parse_campaign(tomllib.loads(text), f"{campaign.path} (tradeoff R={R})", text)
 
 
+def _half_diff_campaign(campaign: Campaign, steps: int, isotropic: bool, reciprocal: bool) -> Campaign:
+    """The campaign with ``[design] kind = "half-diff"``, θh = θd = φd = ``steps`` (and φh too
+    for an anisotropic sample); [grid] keeps only the zenith limit."""
+    base = _variant_campaign(campaign, 2, isotropic, reciprocal).text
+    lines = base.split("\n")
+    g = lines.index("[grid]")
+    name = f"{campaign.name}-tradeoff-half-diff{steps}-{_symmetry_name(isotropic, reciprocal)}"
+    lines[1] = f"name = {_toml_str(name)}"
+    del lines[g + 1]  # resolution
+    design = ["[design]", 'kind = "half-diff"', f"theta_h_steps = {steps}", f"theta_d_steps = {steps}",
+              f"phi_d_steps = {steps}", *([] if isotropic else [f"phi_h_steps = {steps}"]), ""]
+    text = "\n".join(lines[:g] + design + lines[g:])
+    return parse_campaign(tomllib.loads(text), f"{campaign.path} (tradeoff half-diff {steps})", text)
+
+
 def bilinear_weights(resolution: int, max_zenith_deg: float, directions) -> np.ndarray:
     """P (M, N): bilinear weights of each direction (M, 3) on the R-grid's cell centres.
 
@@ -204,15 +234,19 @@ def bilinear_weights(resolution: int, max_zenith_deg: float, directions) -> np.n
     return P
 
 
-def _stencil(resolution: int, max_zenith_deg: float, directions) -> tuple[np.ndarray, np.ndarray]:
-    """The four cells (M, 4) and bilinear weights (M, 4) of each direction (:func:`bilinear_weights`)."""
-    g = grid_for(resolution, max_zenith_deg)
+def _stencil(resolution: int, max_zenith_deg: float, directions, grid=None) -> tuple[np.ndarray, np.ndarray]:
+    """The four cells (M, 4) and bilinear weights (M, 4) of each direction (:func:`bilinear_weights`);
+    on ``grid`` (a HemisphereGrid: θ in its own spacing's units, e.g. √θ) in place of the R-grid."""
+    g = grid if grid is not None else grid_for(resolution, max_zenith_deg)
     R = g.resolution
     w = np.asarray(directions, dtype=np.float64)
     theta = np.arccos(np.clip(w[:, 2], -1.0, 1.0))
     phi = np.arctan2(w[:, 1], w[:, 0])
     u = np.mod(phi, 2 * np.pi) / (2 * np.pi / R) - 0.5  # in centre units
-    v = np.clip(theta / (g.max_zenith / R) - 0.5, 0.0, R - 1.0)
+    if g.spacing == "uniform":
+        v = np.clip(theta / (g.max_zenith / R) - 0.5, 0.0, R - 1.0)
+    else:  # "sqrt": the centres are uniform in √θ
+        v = np.clip(np.sqrt(np.clip(theta / g.max_zenith, 0.0, None)) * R - 0.5, 0.0, R - 1.0)
     i0 = np.floor(u)
     j0 = np.minimum(np.floor(v), max(R - 2, 0))
     a, bb = u - i0, v - j0
@@ -243,9 +277,23 @@ def validation_pairs(max_zenith_deg: float, n: int = DEFAULT_VALIDATION_PAIRS,
 def matrix_lookup(matrix: BRDFMatrix, wi, wo) -> np.ndarray:
     """f̂ (M,): the measured matrix bilinearly interpolated at the pairs (ωi, ωo), each (M, 3);
     MISSING stencil cells dropped and the rest renormalized, NaN where the whole stencil is
-    missing (module notes)."""
-    ci, pi = _stencil(matrix.resolution, matrix.max_zenith_deg, wi)
-    co, po = _stencil(matrix.resolution, matrix.max_zenith_deg, wo)
+    missing (module notes).
+
+    A matrix in another parametrization (``"half-diff"``) is interpolated the same way in its
+    own row and column vectors — (ωh, ωd) of each pair on its (√θh, φh) and (θd, φd) grids —
+    which is the rule for a half-diff design; pairs off its domain (beyond the zenith limit)
+    have no estimate."""
+    if matrix.parametrization != "standard":
+        from processing.parametrization import get_parametrization
+
+        p = get_parametrization(matrix.parametrization)
+        rg, cg = p.grids(matrix.resolution, matrix.max_zenith_deg)
+        rw, cw = p.from_pairs(np.asarray(wi, dtype=np.float64), np.asarray(wo, dtype=np.float64))
+        ci, pi = _stencil(matrix.resolution, matrix.max_zenith_deg, rw, rg)
+        co, po = _stencil(matrix.resolution, matrix.max_zenith_deg, cw, cg)
+    else:
+        ci, pi = _stencil(matrix.resolution, matrix.max_zenith_deg, wi)
+        co, po = _stencil(matrix.resolution, matrix.max_zenith_deg, wo)
     a, b = ci[:, :, None], co[:, None, :]  # (M, 4, 4) stencil of the pair
     w = pi[:, :, None] * po[:, None, :] * matrix.mask[a, b]
     num = np.sum(w * np.where(matrix.mask[a, b], matrix.values[a, b], 0.0), axis=(1, 2))
@@ -297,6 +345,11 @@ def reconstruction_error(matrix: BRDFMatrix, truth_reference, reference_resoluti
         R_ref.
     """
     ref = grid_for(reference_resolution, matrix.max_zenith_deg)
+    if matrix.parametrization != "standard":  # the lookup in the matrix's own vectors at every reference pair
+        d = ref.directions()
+        n = len(d)
+        est = matrix_lookup(matrix, np.repeat(d, n, axis=0), np.tile(d, (n, 1))).reshape(n, n)
+        return _relative(est, np.asarray(truth_reference, dtype=np.float64), _weights(ref))
     P = bilinear_weights(matrix.resolution, matrix.max_zenith_deg, ref.directions())
     V = matrix.mask.astype(np.float64)
     num = P @ (np.where(matrix.mask, matrix.values, 0.0)) @ P.T
@@ -306,21 +359,35 @@ def reconstruction_error(matrix: BRDFMatrix, truth_reference, reference_resoluti
 
 
 def cell_error(matrix: BRDFMatrix, truth_cells) -> float:
-    """The same metric at the coarse cell centres, over MEASURED and SYMMETRY cells."""
+    """The same metric at the coarse cell centres, over MEASURED and SYMMETRY cells.
+
+    In another parametrization (half-diff) the weights are Ω_row Ω_col cos²θi of each cell
+    pair's centre (its ωi), over the cell pairs that are not structurally empty."""
     est = np.where(matrix.mask, matrix.values, np.nan)
+    if matrix.parametrization != "standard":
+        from processing.parametrization import get_parametrization
+
+        p = get_parametrization(matrix.parametrization)
+        wi, _, valid = p.centres(matrix.resolution, matrix.max_zenith_deg)
+        om_r, om_c = p.solid_angles(matrix.resolution, matrix.max_zenith_deg)
+        w = np.where(valid, om_r[:, None] * om_c[None, :] * np.clip(wi[..., 2], 0.0, None) ** 2, 0.0)
+        est = np.where(valid, est, np.nan)
+        return _relative(est[valid], np.asarray(truth_cells, dtype=np.float64)[valid], w[valid])[0]
     return _relative(est, np.asarray(truth_cells, dtype=np.float64), _weights(matrix.grid))[0]
 
 
-def _truth(model, resolution: int, max_zenith_deg: float) -> np.ndarray:
-    t = brdf_matrix(model, resolution, max_zenith_deg=max_zenith_deg)
+def _truth(model, resolution: int, max_zenith_deg: float, parametrization: str = "standard") -> np.ndarray:
+    t = brdf_matrix(model, resolution, parametrization=parametrization, max_zenith_deg=max_zenith_deg)
     return t.mean(axis=0) if t.ndim == 3 else t  # a photocell sees the mean over channels
 
 
 def tradeoff_study(campaign: Campaign, rig: RigConfig, resolutions: Sequence[int] = DEFAULT_RESOLUTIONS, *,
                    symmetry: str = "both", reference_resolution: int = DEFAULT_REFERENCE_RESOLUTION,
                    max_samples: int = DEFAULT_MAX_SAMPLES, progress: Callable[[str], None] | None = None,
-                   workdir: str | Path | None = None, validation: int = DEFAULT_VALIDATION_PAIRS) -> list[TradeoffRow]:
-    """Plan, simulate and score the campaign at each resolution and symmetry setting.
+                   workdir: str | Path | None = None, validation: int = DEFAULT_VALIDATION_PAIRS,
+                   half_diff_steps: Sequence[int] = ()) -> list[TradeoffRow]:
+    """Plan, simulate and score the campaign at each resolution and symmetry setting, and
+    the half-diff design at each step count.
 
     Parameters
     ----------
@@ -343,11 +410,16 @@ def tradeoff_study(campaign: Campaign, rig: RigConfig, resolutions: Sequence[int
         (default: the system's temporary directory).
     validation : int
         M, the validation set's pairs (module notes).
+    half_diff_steps : sequence of int
+        Step counts N of half-diff designs (θh = θd = φd = N; φh = N too for an anisotropic
+        campaign), each with the campaign's declared symmetry; its samples are binned into
+        the half-diff matrix at R = N and interpolated in (ωh, ωd) (:func:`matrix_lookup`).
 
     Returns
     -------
     list of TradeoffRow
-        One per (resolution, symmetry), by symmetry variant then resolution.
+        One per (resolution, symmetry), by symmetry variant then resolution (design
+        "uniform"); then one per half-diff step count (design "half-diff").
     """
     from simulator.sample import sample_from_table
     from simulator.study import UnsupportedStudy, simulate_plan
@@ -357,14 +429,19 @@ def tradeoff_study(campaign: Campaign, rig: RigConfig, resolutions: Sequence[int
     if campaign.grid.explicit:
         raise ValueError(f"{campaign.path}: the trade-off varies the grid resolution; the campaign lists explicit "
                          "angles instead of [grid] resolution")
-    if not resolutions:
+    if not resolutions and not half_diff_steps:
         raise ValueError("tradeoff: no resolutions given; expected at least one R, e.g. 4,6,8")
     bad = [r for r in resolutions if not RESOLUTION_RANGE[0] <= int(r) <= RESOLUTION_RANGE[1]]
     if bad:
         raise ValueError(f"tradeoff: resolutions {bad} are outside [{RESOLUTION_RANGE[0]}, {RESOLUTION_RANGE[1]}]")
+    bad = [r for r in half_diff_steps if not RESOLUTION_RANGE[0] <= int(r) <= RESOLUTION_RANGE[1]
+           or (campaign.reciprocal and int(r) % 2)]
+    if bad:
+        raise ValueError(f"tradeoff: half-diff steps {bad} are outside [{RESOLUTION_RANGE[0]}, {RESOLUTION_RANGE[1]}]"
+                         + (" or odd (the campaign is reciprocal: φd steps must be even)" if campaign.reciprocal else ""))
     if not isinstance(max_samples, int) or max_samples < 1:
         raise ValueError(f"--max-samples {max_samples!r}: expected an integer >= 1")
-    if reference_resolution <= max(resolutions):
+    if resolutions and reference_resolution <= max(resolutions):
         log.info("reference grid R_ref = %d is not finer than R = %d: its error column says little there; the "
                  "validation set's does", reference_resolution, max(resolutions))
     say = progress or (lambda line: None)
@@ -373,36 +450,41 @@ def tradeoff_study(campaign: Campaign, rig: RigConfig, resolutions: Sequence[int
     truth_ref = _truth(truth, reference_resolution, zmax)
     wi_val, wo_val = validation_pairs(zmax, validation)
     truth_val = truth_at(truth, wi_val, wo_val)
-    settings = [(int(R), iso, rec) for iso, rec in _variants(campaign, symmetry) for R in sorted(set(resolutions))]
+    settings = [("uniform", int(R), iso, rec) for iso, rec in _variants(campaign, symmetry)
+                for R in sorted(set(resolutions))]
+    settings += [("half-diff", int(N), campaign.isotropic, campaign.reciprocal) for N in sorted(set(half_diff_steps))]
     rows = []
     with tempfile.TemporaryDirectory(prefix="gonio-tradeoff-", dir=workdir) as tmp:
-        for n, (R, iso, rec) in enumerate(settings, 1):
+        for n, (design, R, iso, rec) in enumerate(settings, 1):
             sym = _symmetry_name(iso, rec)
-            c = _variant_campaign(campaign, R, iso, rec)
+            hd = design == "half-diff"
+            c = _half_diff_campaign(campaign, R, iso, rec) if hd else _variant_campaign(campaign, R, iso, rec)
             plan = make_plan(c, rig)
             hours = plan.estimate["total_s"] / 3600.0
-            head = f"[{n}/{len(settings)}] R = {R}, symmetry {sym}: {len(plan):,} configurations, {hours:.3g} h planned"
+            what = f"half-diff {R} steps" if hd else f"R = {R}"
+            head = f"[{n}/{len(settings)}] {what}, symmetry {sym}: {len(plan):,} configurations, {hours:.3g} h planned"
             if len(plan) > max_samples:
                 note = f"planned only: {len(plan):,} configurations exceed the simulation budget of {max_samples:,}"
                 say(f"{head}; {note}")
                 log.info("%s; %s", head, note)
-                rows.append(TradeoffRow(R, sym, len(plan), hours, False, note=note))
+                rows.append(TradeoffRow(R, sym, len(plan), hours, False, note=note, design=design))
                 continue
             say(f"{head}; simulating")
             t0 = time.perf_counter()
-            s, hardware_s = _simulate(plan, c, rig, Path(tmp) / f"R{R}-{sym}", simulate_plan, UnsupportedStudy)
+            s, hardware_s = _simulate(plan, c, rig, Path(tmp) / f"{design}{R}-{sym}", simulate_plan, UnsupportedStudy)
             ok = s.brdf.valid
+            par = "half-diff" if hd else "standard"
             m = BRDFMatrix.from_samples(R, s.phi_i[ok], s.theta_i[ok], s.phi_o[ok], s.theta_o[ok], s.brdf.f_r[ok],
                                         variances=s.brdf.sigma[ok] ** 2, isotropic=s.isotropic, reciprocal=s.reciprocal,
-                                        max_zenith_deg=zmax)
+                                        max_zenith_deg=zmax, **({"parametrization": par} if hd else {}))
             err, cov = validation_error(matrix_lookup(m, wi_val, wo_val), truth_val, wi_val)
             ref_err, _ = reconstruction_error(m, truth_ref, reference_resolution)
-            cerr = cell_error(m, _truth(truth, R, zmax))
+            cerr = cell_error(m, _truth(truth, R, zmax, par))
             wall = time.perf_counter() - t0
             missing = m.fraction(CellState.MISSING)
             note = f"{missing:.0%} of the cells missing" if missing else ""
             rows.append(TradeoffRow(R, sym, len(plan), hours, True, int(ok.sum()), hardware_s / 3600.0, err, cerr,
-                                    cov, wall, note, ref_err))
+                                    cov, wall, note, ref_err, design))
             line = (f"    error {err:.3%} on the validation set (coverage {cov:.1%}), {ref_err:.3%} on the reference "
                     f"grid, {cerr:.3%} at the cells; {wall:.1f} s")
             say(line)
@@ -425,7 +507,7 @@ def _simulate(plan, campaign: Campaign, rig: RigConfig, folder: Path, simulate_p
     return load_samples(result.folder), result.hardware_s
 
 
-TABLE_COLUMNS = ("R", "symmetry", "configurations", "planned [h]", "simulated [h]", "samples",
+TABLE_COLUMNS = ("design", "R / steps", "symmetry", "configurations", "planned [h]", "simulated [h]", "samples",
                  "error (validation set)", "error (reference grid)", "error at the cells", "coverage", "note")
 
 
@@ -473,8 +555,8 @@ def tradeoff_table(rows: Sequence[TradeoffRow]) -> tuple[str, list[str]]:
     """The Markdown table of the rows (and its notes on n/a cells)."""
     from processing.report import markdown_table
 
-    cells = [(r.resolution, r.symmetry, r.configurations, r.hours, r.simulated_hours, r.samples if r.simulated else None,
+    cells = [(r.design, r.resolution, r.symmetry, r.configurations, r.hours, r.simulated_hours, r.samples if r.simulated else None,
               100 * r.error, 100 * r.reference_error, 100 * r.cell_error, 100 * r.coverage, r.note or "")
              for r in rows]
     header = [c + (" [%]" if c.startswith("error") or c == "coverage" else "") for c in TABLE_COLUMNS]
-    return markdown_table(header, cells, ["d", "", ",d", ".3g", ".3g", ",d", ".3g", ".3g", ".3g", ".1f", ""])
+    return markdown_table(header, cells, ["", "d", "", ",d", ".3g", ".3g", ",d", ".3g", ".3g", ".3g", ".1f", ""])

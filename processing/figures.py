@@ -412,15 +412,16 @@ def plot_textures(g, h, sigma, resolution: int, path, *, max_zenith_deg: float =
 
 
 def plot_tradeoff(rows: Sequence[Mapping], path) -> list[str]:
-    """Reconstruction error against planned hardware hours, one line per symmetry setting.
+    """Reconstruction error against planned hardware hours, one line per design and symmetry setting.
 
     Parameters
     ----------
     rows : sequence of mappings
-        Each with ``resolution`` (R), ``symmetry`` (str), ``hours`` (planned [h]),
-        ``error`` (reconstruction error on the validation set of direction pairs,
-        :mod:`acquisition.tradeoff`) and ``cell_error`` (error at
-        the measured cells, the noise level); NaN errors mark settings not simulated.
+        Each with ``resolution`` (R, or a half-diff design's steps), ``symmetry`` (str),
+        ``hours`` (planned [h]), ``error`` (reconstruction error on the validation set of
+        direction pairs, :mod:`acquisition.tradeoff`) and ``cell_error`` (error at the
+        measured cells, the noise level), optionally ``design`` ("uniform", the default, or
+        "half-diff"); NaN errors mark settings not simulated.
     path : path-like
     """
     fig = _figure(6.4, 4.2)
@@ -428,28 +429,32 @@ def plot_tradeoff(rows: Sequence[Mapping], path) -> list[str]:
     hours, err, cell = (np.array([r[k] for r in rows], dtype=np.float64) for k in ("hours", "error", "cell_error"))
     log_e = _set_value_scale(ax, np.concatenate([err, cell]), force_log=True)
     log_h = _set_value_scale(ax, hours, "x", force_log=True)
+    design = [r.get("design", "uniform") for r in rows]
+    several = len(set(design)) > 1
     notes, drawn = [], False
-    for n, sym in enumerate(dict.fromkeys(r["symmetry"] for r in rows)):
-        sel = [i for i, r in enumerate(rows) if r["symmetry"] == sym]
+    for n, (des, sym) in enumerate(dict.fromkeys((d, r["symmetry"]) for d, r in zip(design, rows))):
+        sel = [i for i, r in enumerate(rows) if r["symmetry"] == sym and design[i] == des]
         sel = sorted(sel, key=lambda i: rows[i]["resolution"])
         h, e, c = hours[sel], err[sel], cell[sel]
         ok = _drawable(h, log_h) & _drawable(e, log_e)
+        key = "R" if des == "uniform" else "N"
+        name = f"{des}, {sym}" if several else sym
         for i in np.array(sel)[~ok]:
-            notes.append(f"R = {rows[i]['resolution']}, symmetry {sym}: not drawn (error {fmt(rows[i]['error'])}, "
-                         f"{fmt(rows[i]['hours'])} h planned)")
+            notes.append(f"{'' if des == 'uniform' else des + ' '}{key} = {rows[i]['resolution']}, symmetry {sym}: "
+                         f"not drawn (error {fmt(rows[i]['error'])}, {fmt(rows[i]['hours'])} h planned)")
         if not ok.any():
             continue
-        (line,) = ax.plot(h[ok], e[ok], marker=_MARKERS[n % len(_MARKERS)], lw=1.4, label=f"{sym}: validation set")
+        (line,) = ax.plot(h[ok], e[ok], marker=_MARKERS[n % len(_MARKERS)], lw=1.4, label=f"{name}: validation set")
         cok = ok & _drawable(c, log_e)
         if cok.any():
             ax.plot(h[cok], c[cok], marker=_MARKERS[n % len(_MARKERS)], ms=3, lw=0.8, ls="--", color=line.get_color(),
-                    label=f"{sym}: at the cells (noise)")
+                    label=f"{name}: at the cells (noise)")
         for i, x, y in zip(np.array(sel)[ok], h[ok], e[ok]):
-            ax.annotate(f"R={rows[i]['resolution']}", (x, y), textcoords="offset points", xytext=(5, 4), fontsize=8,
+            ax.annotate(f"{key}={rows[i]['resolution']}", (x, y), textcoords="offset points", xytext=(5, 4), fontsize=8,
                         color=line.get_color())
         drawn = True
     if drawn:
-        ax.legend(title="symmetry reduction", fontsize=8)
+        ax.legend(title="design, symmetry reduction" if several else "symmetry reduction", fontsize=8)
     else:
         _empty(ax, "no setting was simulated")
     ax.margins(x=0.1)  # room for the "R=…" labels of the outermost points

@@ -12,7 +12,9 @@ plot); f_r in the plane of incidence at up to three θi — measured, reconstruc
 factorization in use, and the fitted models; the texture images of the one in use.
 
 ``gonio tradeoff CAMPAIGN --rig RIG`` simulates the campaign at several resolutions, with
-and without its symmetry reduction, and tabulates planned hardware hours against the
+and without its symmetry reduction — and, with ``--half-diff-steps N,N,...``, the half-diff
+design ([design] kind = "half-diff", θh = θd = φd steps = N) with the campaign's symmetry —
+and tabulates planned hardware hours against the
 reconstruction error on a fixed validation set of random direction pairs (defined in
 :mod:`acquisition.tradeoff`; simulated by the fast path :mod:`simulator.study`):
 ``tradeoff.md``, ``tradeoff.png`` and ``tradeoff.json`` in ``--out``.
@@ -48,6 +50,10 @@ def add_parsers(sub) -> None:
                         "used as the truth in place of the rig's")
     p.add_argument("--resolutions", default=",".join(map(str, DEFAULT_RESOLUTIONS)), metavar="R,R,...",
                    help=f"grid resolutions (default {','.join(map(str, DEFAULT_RESOLUTIONS))})")
+    p.add_argument("--half-diff-steps", default="", metavar="N,N,...",
+                   help="also the half-diff design ([design] kind = \"half-diff\") at these step counts, "
+                        "theta_h = theta_d = phi_d steps = N, with the campaign's symmetry (e.g. 4,6,8,12; "
+                        "default: none)")
     p.add_argument("--symmetry", default="both", choices=SYMMETRY_CHOICES,
                    help="the campaign's declared symmetry reduction, none, or both (default)")
     p.add_argument("--reference-resolution", type=int, default=DEFAULT_REFERENCE_RESOLUTION, metavar="R",
@@ -92,9 +98,10 @@ def cmd_tradeoff(args) -> int:
     from drivers.rig import load_rig
 
     from ..campaign import load_campaign
-    from ..tradeoff import parse_resolutions, tradeoff_study, tradeoff_table, write_tradeoff
+    from ..tradeoff import parse_half_diff_steps, parse_resolutions, tradeoff_study, tradeoff_table, write_tradeoff
 
     resolutions = parse_resolutions(args.resolutions)
+    half_diff = parse_half_diff_steps(args.half_diff_steps) if args.half_diff_steps.strip() else ()
     if args.reference_resolution < 2:
         raise ValueError(f"--reference-resolution {args.reference_resolution}: expected an integer >= 2")
     if args.validation_pairs < 100:
@@ -102,8 +109,10 @@ def cmd_tradeoff(args) -> int:
     if args.campaign.is_dir() or not args.campaign.exists():
         raise ValueError(f"{args.campaign}: no such campaign file")
     campaign, rig = load_campaign(args.campaign), load_rig(args.rig)
+    if half_diff:
+        parse_half_diff_steps(args.half_diff_steps, reciprocal=campaign.reciprocal)  # odd steps, reciprocal campaign
     rig = _with_truth(rig, args.rig, args.sample)
-    rows = tradeoff_study(campaign, rig, resolutions, symmetry=args.symmetry,
+    rows = tradeoff_study(campaign, rig, resolutions, symmetry=args.symmetry, half_diff_steps=half_diff,
                           reference_resolution=args.reference_resolution, max_samples=args.max_samples,
                           validation=args.validation_pairs,
                           progress=lambda line: print(line, file=sys.stderr, flush=True))

@@ -13,7 +13,8 @@ import pytest
 from acquisition.campaign import parse_campaign
 from acquisition.cli.demo import DEFAULTS
 from acquisition.cli.report import add_parsers, cmd_tradeoff
-from acquisition.tradeoff import (_simulate, bilinear_weights, cell_error, matrix_lookup, parse_resolutions,
+from acquisition.tradeoff import (_simulate, bilinear_weights, cell_error, matrix_lookup, parse_half_diff_steps,
+                                  parse_resolutions,
                                   reconstruction_error, tradeoff_study, truth_at, validation_error, validation_pairs,
                                   write_tradeoff)
 from drivers.rig import dump_rig, parse_rig
@@ -86,7 +87,7 @@ def test_tradeoff_files_table_and_plot(study, tmp_path):
     assert [f.name for f in files] == ["tradeoff.md", "tradeoff.png", "tradeoff.json"]
     assert (tmp_path / "out" / "tradeoff.png").read_bytes().startswith(b"\x89PNG")
     md = (tmp_path / "out" / "tradeoff.md").read_text()
-    table = [line for line in md.splitlines() if re.match(r"\| \d+ \|", line)]
+    table = [line for line in md.splitlines() if re.match(r"\| uniform \| \d+ \|", line)]
     assert len(table) == len(rows)
     assert "![planned hours against reconstruction error](tradeoff.png)" in md
     assert "> note: R = 6, symmetry none: not drawn" in md  # the unsimulated setting, said so
@@ -185,7 +186,7 @@ def test_cmd_tradeoff_end_to_end(tmp_path, capsys):
     assert json.loads((tmp_path / "out" / "tradeoff.json").read_text())["validation_pairs"] == 2000
     out, err = capsys.readouterr()
     assert "[1/1] R = 3, symmetry isotropic+reciprocal" in err  # progress on stderr
-    assert re.search(r"^\| 3 \| isotropic\+reciprocal \|", out, flags=re.M)  # the table on stdout
+    assert re.search(r"^\| uniform \| 3 \| isotropic\+reciprocal \|", out, flags=re.M)  # the table on stdout
     assert (tmp_path / "out" / "tradeoff.png").stat().st_size > 1000
 
 
@@ -314,3 +315,115 @@ def test_rigs_the_fast_path_does_not_cover_are_simulated_through_the_runner(tmp_
     assert not (tmp_path / "unused").exists()
     np.testing.assert_array_equal(slow.brdf.f_r, fast.brdf.f_r)
     assert hardware_s == fast_s
+
+
+# ----------------------------------------------------------------------------- designs compared
+
+
+@pytest.fixture(scope="module")
+def designs():
+    campaign, rig = _demo()
+    rig = dataclasses.replace(rig, sample=SMOOTH)
+    lines = []
+    rows = tradeoff_study(campaign, rig, (4,), symmetry="declared", half_diff_steps=(4, 8), max_samples=400,
+                          validation=4000, progress=lines.append)
+    return campaign, rig, rows, lines
+
+
+def test_half_diff_designs_give_rows_with_their_label_finite_errors_and_the_plans_hours(designs):
+    from acquisition.planner import make_plan
+    from acquisition.tradeoff import _half_diff_campaign
+
+    campaign, rig, rows, lines = designs
+    assert [(r.design, r.resolution, r.symmetry) for r in rows] == [
+        ("uniform", 4, "isotropic+reciprocal"), ("half-diff", 4, "isotropic+reciprocal"),
+        ("half-diff", 8, "isotropic+reciprocal")]
+    for r in rows[1:]:
+        assert r.simulated and r.samples > 0
+        assert all(math.isfinite(x) for x in (r.error, r.cell_error, r.reference_error, r.coverage))
+        assert 0 < r.error < 1 and r.coverage > 0.9
+        c = _half_diff_campaign(campaign, r.resolution, True, True)
+        assert c.design is not None and c.design.theta_h_steps == c.design.theta_d_steps == c.design.phi_d_steps \
+            == r.resolution
+        plan = make_plan(c, rig)
+        assert r.configurations == len(plan) and r.hours == plan.estimate["total_s"] / 3600.0
+    assert rows[2].error < rows[1].error and rows[2].hours > rows[1].hours
+    assert any(line.startswith("[2/3] half-diff 4 steps") for line in lines)
+
+
+def test_uniform_rows_are_unchanged_by_the_half_diff_designs(designs):
+    campaign, rig, rows, _ = designs
+    alone = tradeoff_study(campaign, rig, (4,), symmetry="declared", max_samples=400, validation=4000)
+    assert len(alone) == 1
+    a, b = dataclasses.asdict(alone[0]), dataclasses.asdict(rows[0])
+    a.pop("wall_s"), b.pop("wall_s")
+    assert a == b
+
+
+def test_the_half_diff_lookup_of_a_lambertian_is_exact():
+    from processing.matrix import BRDFMatrix as M
+    from acquisition.designs import Design, half_diff_configurations
+
+    pi_, ti, po, to, code = half_diff_configurations(Design(theta_h_steps=6, theta_d_steps=6, phi_d_steps=6), 80.0)
+    ok = code == 0
+    m = M.from_samples(6, pi_[ok], ti[ok], po[ok], to[ok], np.full(ok.sum(), 0.2), isotropic=True, reciprocal=True,
+                       max_zenith_deg=80.0, parametrization="half-diff")
+    wi, wo = validation_pairs(80.0, 3000)
+    est = matrix_lookup(m, wi, wo)
+    assert np.nanmax(np.abs(est - 0.2)) < 1e-12 and np.isfinite(est).mean() > 0.9
+    err, cov = validation_error(est, np.full(len(wi), 0.2), wi)
+    assert err < 1e-12 and cov > 0.9
+
+
+def test_tradeoff_files_name_the_design(designs, tmp_path):
+    _, _, rows, _ = designs
+    write_tradeoff(rows, tmp_path, title="t", reference_resolution=24, validation=4000)
+    md = (tmp_path / "tradeoff.md").read_text()
+    assert "| design |" in md and "| half-diff | 8 |" in md and "| uniform | 4 |" in md
+    saved = json.loads((tmp_path / "tradeoff.json").read_text())["rows"]
+    assert [r["design"] for r in saved] == ["uniform", "half-diff", "half-diff"]
+    assert (tmp_path / "tradeoff.png").stat().st_size > 1000
+
+
+@pytest.mark.parametrize("text", ["4;6", "4,,6", "x", "1", "65", ""])
+def test_bad_half_diff_step_lists_are_value_errors(text):
+    with pytest.raises(ValueError, match="--half-diff-steps"):
+        parse_half_diff_steps(text)
+
+
+def test_half_diff_steps_parse_and_odd_steps_are_refused_for_a_reciprocal_campaign():
+    assert parse_half_diff_steps("12,4, 8,4") == (4, 8, 12)
+    assert parse_half_diff_steps("5") == (5,)
+    with pytest.raises(ValueError, match="odd"):
+        parse_half_diff_steps("4,5", reciprocal=True)
+
+
+@pytest.mark.parametrize("steps, says", [("4;6", "comma-separated integers"), ("4,x", "is not an integer"),
+                                         ("4,99", "outside"), ("4,7", "odd")])
+def test_gonio_tradeoff_half_diff_steps_bad_list_is_one_line_and_exit_2(tmp_path, capsys, steps, says):
+    from acquisition.cli import main
+
+    c = tmp_path / "c.toml"
+    c.write_text((DEFAULTS / "demo_campaign.toml").read_text())
+    r = tmp_path / "rig.toml"
+    r.write_text((DEFAULTS / "demo_rig.toml").read_text())
+    code = main(["tradeoff", str(c), "--rig", str(r), "--half-diff-steps", steps, "--out", str(tmp_path / "o")])
+    err = capsys.readouterr().err
+    assert code == 2
+    lines = [line for line in err.splitlines() if line.strip()]
+    assert len(lines) == 1 and "--half-diff-steps" in lines[0] and says in lines[0]
+    assert not (tmp_path / "o").exists()
+
+
+def test_cmd_tradeoff_with_half_diff_designs_end_to_end(tmp_path, capsys):
+    campaign, rig = _demo()
+    c = tmp_path / "c.toml"
+    c.write_text(campaign.text)
+    r = tmp_path / "rig.toml"
+    r.write_text(dump_rig(dataclasses.replace(rig, sample=SMOOTH)))
+    args = _parser().parse_args(["tradeoff", str(c), "--rig", str(r), "--resolutions", "3", "--symmetry", "declared",
+                                 "--half-diff-steps", "4", "--validation-pairs", "2000", "--out", str(tmp_path / "out")])
+    assert cmd_tradeoff(args) == 0
+    out, err = capsys.readouterr()
+    assert "[2/2] half-diff 4 steps, symmetry isotropic+reciprocal" in err
+    assert re.search(r"^\| half-diff \| 4 \| isotropic\+reciprocal \|", out, flags=re.M)
