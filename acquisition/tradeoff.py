@@ -45,6 +45,18 @@ setting.
 
 Settings with more configurations than ``max_samples`` are planned but not simulated
 (their errors are NaN, and the table and plot say so).
+
+**Designs.** The settings above are the uniform design (``design = "uniform"``). With
+``half_diff_steps`` the study adds the half-diff design (:mod:`acquisition.designs`,
+``[design] kind = "half-diff"``) at each step count N — θh = θd = φd = N steps (φh = N too
+for an anisotropic campaign), the campaign's declared symmetry — planned, simulated and
+scored the same way, except that its samples are binned into the half-diff matrix at R = N
+(``BRDFMatrix.from_samples(..., parametrization="half-diff")``: rows ωh on the √θh grid,
+columns ωd) and f̂_m is the same bilinear rule in the matrix's own vectors: (ωh, ωd) of each
+validation pair on the (φh, √θh) and (φd, θd) cell centres (:func:`matrix_lookup`;
+structurally empty and MISSING stencil cells dropped). The error, its weights and the
+validation set are the same for every design. ``cell_error`` of a half-diff design weighs
+its valid cell-pair centres by Ω_h Ω_d cos²θi.
 """
 
 from __future__ import annotations
