@@ -81,7 +81,8 @@ from .journal import write_file_atomically
 
 log = logging.getLogger(__name__)
 
-__all__ = ["TradeoffRow", "tradeoff_study", "parse_resolutions", "parse_half_diff_steps", "bilinear_weights", "reconstruction_error",
+__all__ = ["TradeoffRow", "tradeoff_study", "parse_resolutions", "parse_half_diff_steps", "bilinear_weights",
+           "reconstruction_error",
            "cell_error", "validation_pairs", "matrix_lookup", "truth_at", "validation_error", "write_tradeoff",
            "DEFAULT_RESOLUTIONS", "DEFAULT_REFERENCE_RESOLUTION", "DEFAULT_MAX_SAMPLES", "DEFAULT_VALIDATION_PAIRS",
            "DEFAULT_VALIDATION_SEED"]
@@ -179,8 +180,8 @@ def parse_half_diff_steps(text: str, *, reciprocal: bool = False) -> tuple[int, 
     steps = parse_resolutions(text, "--half-diff-steps")
     odd = [n for n in steps if n % 2]
     if reciprocal and odd:
-        raise ValueError(f"--half-diff-steps {text!r}: {odd[0]} is odd; the campaign is reciprocal, so φd steps must be "
-                         "even (reciprocity pairs φd with φd + 180°)")
+        raise ValueError(f"--half-diff-steps {text!r}: {odd[0]} is odd; the campaign is reciprocal, so φd steps "
+                         "must be even (reciprocity pairs φd with φd + 180°)")
     return steps
 
 
@@ -449,8 +450,8 @@ def tradeoff_study(campaign: Campaign, rig: RigConfig, resolutions: Sequence[int
     bad = [r for r in half_diff_steps if not RESOLUTION_RANGE[0] <= int(r) <= RESOLUTION_RANGE[1]
            or (campaign.reciprocal and int(r) % 2)]
     if bad:
-        raise ValueError(f"tradeoff: half-diff steps {bad} are outside [{RESOLUTION_RANGE[0]}, {RESOLUTION_RANGE[1]}]"
-                         + (" or odd (the campaign is reciprocal: φd steps must be even)" if campaign.reciprocal else ""))
+        odd = " or odd (the campaign is reciprocal: φd steps must be even)" if campaign.reciprocal else ""
+        raise ValueError(f"tradeoff: half-diff steps {bad} are outside [{RESOLUTION_RANGE[0]}, {RESOLUTION_RANGE[1]}]{odd}")
     if not isinstance(max_samples, int) or max_samples < 1:
         raise ValueError(f"--max-samples {max_samples!r}: expected an integer >= 1")
     if resolutions and reference_resolution <= max(resolutions):
@@ -567,7 +568,8 @@ def tradeoff_table(rows: Sequence[TradeoffRow]) -> tuple[str, list[str]]:
     """The Markdown table of the rows (and its notes on n/a cells)."""
     from processing.report import markdown_table
 
-    cells = [(r.design, r.resolution, r.symmetry, r.configurations, r.hours, r.simulated_hours, r.samples if r.simulated else None,
+    cells = [(r.design, r.resolution, r.symmetry, r.configurations, r.hours, r.simulated_hours,
+              r.samples if r.simulated else None,
               100 * r.error, 100 * r.reference_error, 100 * r.cell_error, 100 * r.coverage, r.note or "")
              for r in rows]
     header = [c + (" [%]" if c.startswith("error") or c == "coverage" else "") for c in TABLE_COLUMNS]

@@ -422,7 +422,8 @@ def test_cmd_tradeoff_with_half_diff_designs_end_to_end(tmp_path, capsys):
     r = tmp_path / "rig.toml"
     r.write_text(dump_rig(dataclasses.replace(rig, sample=SMOOTH)))
     args = _parser().parse_args(["tradeoff", str(c), "--rig", str(r), "--resolutions", "3", "--symmetry", "declared",
-                                 "--half-diff-steps", "4", "--validation-pairs", "2000", "--out", str(tmp_path / "out")])
+                                 "--half-diff-steps", "4", "--validation-pairs", "2000",
+                                 "--out", str(tmp_path / "out")])
     assert cmd_tradeoff(args) == 0
     out, err = capsys.readouterr()
     assert "[2/2] half-diff 4 steps, symmetry isotropic+reciprocal" in err
