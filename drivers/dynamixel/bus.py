@@ -20,6 +20,12 @@ A servo whose status carries the hardware alert is examined; a latched error (ov
 overheating, ...) is cleared by a reboot, the servo is reconfigured and the move retried
 once for it; a second fault raises :class:`~drivers.errors.HardwareFault`.
 
+A streamed move (for fly scans) is :meth:`DynamixelBus.start_move`, which sets the profile
+velocity (and acceleration) for the move, sends the goals and returns at once, then
+:meth:`DynamixelBus.stream_positions`, which Sync Reads Moving..Present Position back to back
+(or at a period) and yields timestamped samples until the axes arrive (or a count, or a time
+on the bus clock). A later :meth:`DynamixelBus.move` restores the configured profile first.
+
 Protocol facts: ROBOTIS e-manual, Protocol 2.0 and the X-series control tables; the SDK's
 behaviour: docs/hardware.md.
 """
@@ -27,14 +33,15 @@ behaviour: docs/hardware.md.
 from __future__ import annotations
 
 import logging
+import math
 from dataclasses import dataclass, field
-from typing import Iterable, Mapping
+from typing import Iterable, Iterator, Mapping
 
 from ..axis_config import AxisConfig, AxisConfigError
 from ..clock import SYSTEM_CLOCK, Clock
 from ..errors import ClosesSafely, DeviceError, DeviceTimeoutError, LimitError, NotConnectedError, ProtocolError, check_timeout
 from .axis import DynamixelAxis
-from .control_table import ERR_ALERT, decode_hardware_error
+from .control_table import ACCELERATION_UNIT_RPM2, ERR_ALERT, PROFILE_MAX_UNITS, VELOCITY_UNIT_RPM, decode_hardware_error
 from .link import SdkLink, StatusRefused
 from .servo import Recovery, Servo
 from .status import ServoStatus, read_status
@@ -49,6 +56,74 @@ _CLOSE_MARGIN_S = 2.0  # time allowed beyond the predicted profile when parking 
 #: one round fails once in 120 (0.3 ** 4), and a move makes a dozen such reads; two rounds
 #: fail once in 15 000. A servo that is really gone costs 2 x (retries + 1) reply windows.
 ALONE_ROUNDS = 2
+#: Bus-clock seconds a stream waits for arrival beyond the predicted end of the streamed move
+#: (when no ``timeout_s`` is given).
+STREAM_MARGIN_S = 2.0
+_FLOOR_EPS = 1e-9  # as in .units: a request that is an exact multiple of a unit keeps it
+
+
+@dataclass(frozen=True)
+class StartedMove:
+    """What :meth:`DynamixelBus.start_move` sent: the move as the servos will run it.
+
+    Attributes
+    ----------
+    targets_deg : dict of str to float
+    start_deg : dict of str to float
+        Positions read just before the goals were sent.
+    velocity_deg_s, acceleration_deg_s2 : dict of str to float
+        The profile velocity and acceleration of each axis at the joint, as the register
+        units give them (rounded down from the request, never faster; capped by the servo's
+        Velocity Limit).
+    t_start_s : float
+        Bus clock just before the goals' Sync Write.
+    predicted_s : float
+        The longest axis's profile time from ``start_deg``; the axes should arrive at about
+        ``t_start_s + predicted_s``.
+    """
+
+    targets_deg: dict[str, float]
+    start_deg: dict[str, float]
+    velocity_deg_s: dict[str, float]
+    acceleration_deg_s2: dict[str, float]
+    t_start_s: float
+    predicted_s: float
+
+
+class PositionSample(tuple):
+    """One sample of :meth:`DynamixelBus.stream_positions`: unpacks as ``(t_s, positions_deg)``.
+
+    Attributes
+    ----------
+    t_s : float
+        Bus clock at the middle of the Sync Read's round trip.
+    positions_deg : dict of str to float
+        Present positions, joint degrees, by axis.
+    moving : dict of str to bool
+        Each servo's Moving flag.
+    windows_s : dict of str to (float, float)
+        Per axis, the bus clock before the request and after the reply that gave its
+        position: the instant the servo sampled lies within. The Sync Read's for most; the
+        plain Read's for a servo whose Sync Read reply was lost and that was read alone.
+    times_s : dict of str to float
+        Per axis, the middle of its window (``t_s`` unless it was read alone).
+    """
+
+    def __new__(cls, t_s: float, positions_deg: dict[str, float], moving: dict[str, bool],
+                windows_s: dict[str, tuple[float, float]]):
+        self = super().__new__(cls, (t_s, positions_deg))
+        self.moving = moving
+        self.windows_s = windows_s
+        self.times_s = {name: 0.5 * (a + b) for name, (a, b) in windows_s.items()}
+        return self
+
+    @property
+    def t_s(self) -> float:
+        return self[0]
+
+    @property
+    def positions_deg(self) -> dict[str, float]:
+        return self[1]
 
 
 @dataclass
@@ -114,6 +189,8 @@ class DynamixelBus(ClosesSafely):
         self.poll_interval_s = float(poll_interval_s)
         self.recoveries: list[Recovery] = []
         self._closed = False
+        self._profiled: set[str] = set()  # axes whose profile registers differ from their config
+        self._started: dict[str, float] = {}  # axis -> bus clock when its streamed move should end
         self._link = SdkLink(port, baudrate, retries=retries, names={s.id: s.name for s in self._servos.values()},
                              reply_allowance_s=reply_allowance_s)
         self.axes: dict[str, DynamixelAxis] = {name: DynamixelAxis(self, s) for name, s in self._servos.items()}
@@ -204,6 +281,7 @@ class DynamixelBus(ClosesSafely):
         move = _Move({k: float(v) for k, v in targets_deg.items()})
         with self._link.lock:
             deadline = self.clock.now() + timeout_s
+            self._restore_profiles(servos)
             self._poll(servos, move)  # fresh positions for the prediction; clears stale faults
             predicted = max(self._predict(s, move.targets[s.name]) for s in servos)
             if predicted > timeout_s:
@@ -227,23 +305,32 @@ class DynamixelBus(ClosesSafely):
         for s in servos:
             s.setpoint_deg = float(targets_deg[s.name])
 
-    def _read_each(self, address: int, length: int, servos: list[Servo],
-                   timeout_s: float = 1.0) -> tuple[dict[int, tuple[bytes, int]], list[tuple[Servo, DeviceError]]]:
+    def _read_each(self, address: int, length: int, servos: list[Servo], timeout_s: float = 1.0,
+                   windows: dict[int, tuple[float, float]] | None = None,
+                   ) -> tuple[dict[int, tuple[bytes, int]], list[tuple[Servo, DeviceError]]]:
         """One Sync Read, then plain Reads (retried) of the servos whose reply was missing or
         garbled: ``({id: (bytes, ERR byte)}, [(servo, error) for those that answered neither way])``.
 
         Each such servo gets :data:`ALONE_ROUNDS` rounds of plain Reads (a refusal, one).
         Nothing is raised for a servo (I/O errors of the port aside), so that the caller
-        knows every servo that answered.
+        knows every servo that answered. ``windows``, when given, receives per id that
+        answered the bus clock before the request and after the reply that answered it.
         """
+        t0 = self.clock.now()
         replies, missing = self._link.sync_read_answers(address, length, [s.id for s in servos])
+        if windows is not None:
+            t1 = self.clock.now()
+            windows.update({i: (t0, t1) for i in replies})
         failed: list[tuple[Servo, DeviceError]] = []
         for s in servos:
             if s.id not in missing:
                 continue
             for n in range(1, ALONE_ROUNDS + 1):
                 try:
+                    t0 = self.clock.now()
                     replies[s.id] = self._link.read(s.id, address, length, timeout_s)
+                    if windows is not None:
+                        windows[s.id] = (t0, self.clock.now())
                     break
                 except (DeviceTimeoutError, ProtocolError) as exc:
                     if n == ALONE_ROUNDS or isinstance(exc, StatusRefused):
@@ -271,10 +358,10 @@ class DynamixelBus(ClosesSafely):
         kind = type(failed[0][1])
         return (ProtocolError if kind is StatusRefused else kind)(device, message)
 
-    def _sync_read(self, address: int, length: int, servos: list[Servo],
-                   timeout_s: float = 1.0) -> dict[int, tuple[bytes, int]]:
+    def _sync_read(self, address: int, length: int, servos: list[Servo], timeout_s: float = 1.0,
+                   windows: dict[int, tuple[float, float]] | None = None) -> dict[int, tuple[bytes, int]]:
         """:meth:`_read_each`, raising for the servos that answered neither way."""
-        replies, failed = self._read_each(address, length, servos, timeout_s)
+        replies, failed = self._read_each(address, length, servos, timeout_s, windows)
         if failed:
             raise self._unanswered(address, length, servos, failed)
         return replies
@@ -378,6 +465,273 @@ class DynamixelBus(ClosesSafely):
             if err & ERR_ALERT:
                 log.warning("axis %s: the servo reports a hardware alert (see status())", s.name)
         return out, self._unanswered(item.address, item.size, servos, failed) if failed else None
+
+    # -- streamed moves (fly scans) ----------------------------------------------------------------
+    def _profile_units(self, servo: Servo, velocity_deg_s: float | None,
+                       acceleration_deg_s2: float | None) -> tuple[int, int]:
+        """(velocity units, acceleration units) for a requested joint velocity and acceleration
+        (None: the configured ones), rounded down; LimitError beyond the configured maxima or
+        below one register unit. Sends nothing."""
+        cfg, gear = servo.cfg, abs(servo.cfg.gear_ratio)
+        units = []
+        for value, maximum, per_unit, quantity, unit, configured in (
+                (velocity_deg_s, cfg.max_velocity_deg_s, VELOCITY_UNIT_RPM * 6.0 / gear, "velocity", "deg/s",
+                 servo.velocity_units),
+                (acceleration_deg_s2, cfg.max_acceleration_deg_s2, ACCELERATION_UNIT_RPM2 / 10.0 / gear,
+                 "acceleration", "deg/s^2", servo.acceleration_units)):
+            if value is None:
+                units.append(configured)
+                continue
+            value = float(value)
+            if not per_unit <= value <= maximum:  # False for NaN too
+                raise LimitError(f"axis {servo.name}", quantity, value, per_unit, maximum, unit)
+            units.append(min(math.floor(value / per_unit * (1 + _FLOOR_EPS)), configured, PROFILE_MAX_UNITS))
+        return units[0], units[1]
+
+    @staticmethod
+    def _per_axis(value, names: list[str], what: str) -> dict[str, float | None]:
+        if value is None or not isinstance(value, Mapping):
+            return {n: value for n in names}
+        extra = set(value) - set(names)
+        if extra:
+            raise ValueError(f"{what} given for axes {sorted(extra)} that are not moved ({', '.join(names)})")
+        return {n: value.get(n) for n in names}
+
+    def start_move(self, targets_deg: Mapping[str, float], velocity_deg_s: float | Mapping[str, float] | None = None,
+                   acceleration_deg_s2: float | Mapping[str, float] | None = None) -> StartedMove:
+        """Start a move of the named axes at a given profile velocity and return at once.
+
+        Everything is checked before anything is sent: targets against the soft limits,
+        velocity and acceleration against the configured maxima (and one register unit).
+        Then one Sync Read of the start positions (clearing a fault latched while idle),
+        one Sync Write of Profile Acceleration and Velocity, one of the goals, and one Sync
+        Read of the three back (resent once to a servo that disagrees). It does not wait for
+        arrival: follow the motion with :meth:`stream_positions`. The profile stays set until
+        the next :meth:`move` (which restores the configured one) or ``start_move``.
+
+        Parameters
+        ----------
+        targets_deg : mapping of str to float
+            Joint targets, degrees, by axis name.
+        velocity_deg_s : float or mapping of str to float, optional
+            Profile velocity at the joint, for every axis or per axis; None (or an axis left
+            out) is the configured ``max_velocity_deg_s``. Rounded down to register units.
+        acceleration_deg_s2 : float or mapping of str to float, optional
+            Likewise, the profile acceleration; None is the configured maximum.
+
+        Returns
+        -------
+        StartedMove
+
+        Raises
+        ------
+        LimitError
+            A target, velocity or acceleration outside its limits; nothing was sent.
+        DeviceError
+            An unknown axis (nothing sent), or a servo that answers no read (names it).
+        ProtocolError
+            A servo did not take its profile or goal after two Sync Writes.
+        """
+        self.check(targets_deg)
+        names = list(targets_deg)
+        velocities = self._per_axis(velocity_deg_s, names, "velocity_deg_s")
+        accelerations = self._per_axis(acceleration_deg_s2, names, "acceleration_deg_s2")
+        servos = [self._servos[n] for n in names]
+        profile = {s.name: self._profile_units(s, velocities[s.name], accelerations[s.name]) for s in servos}
+        if not names:
+            return StartedMove({}, {}, {}, {}, self.clock.now(), 0.0)
+        self._ensure_open()
+        move = _Move({k: float(v) for k, v in targets_deg.items()})
+        with self._link.lock:
+            state = self._poll(servos, move)
+            start = {n: state[n][1] for n in names}
+            for s in servos:
+                v_units = min(profile[s.name][0], s.effective_velocity_units)
+                if v_units < profile[s.name][0]:
+                    log.warning("axis %s: Profile Velocity %d is above the servo's Velocity Limit; it will move at %d",
+                                s.name, profile[s.name][0], v_units)
+                profile[s.name] = (v_units, profile[s.name][1])
+            t_start = self.clock.now()
+            self._send_profiles(servos, {n: (p[1], p[0]) for n, p in profile.items()})
+            self._send_goals(servos, move.targets)
+            move.goals_sent = True
+            self._confirm_profiles_and_goals(servos, profile, move.targets)
+            predicted = {s.name: profile_time_s(s.goal_raw(move.targets[s.name]) + s.turn_offset_ticks - s.last_ticks,
+                                                *profile[s.name]) for s in servos}
+        for n in names:
+            self._started[n] = t_start + predicted[n]
+        gears = {s.name: abs(s.cfg.gear_ratio) for s in servos}
+        return StartedMove(
+            targets_deg=dict(move.targets), start_deg=start,
+            velocity_deg_s={n: profile[n][0] * VELOCITY_UNIT_RPM * 6.0 / gears[n] for n in names},
+            acceleration_deg_s2={n: profile[n][1] * ACCELERATION_UNIT_RPM2 / 10.0 / gears[n] for n in names},
+            t_start_s=t_start, predicted_s=max(predicted.values()))
+
+    def _send_profiles(self, servos: list[Servo], units: Mapping[str, tuple[int, int]]) -> None:
+        """One Sync Write of Profile Acceleration (108) and Profile Velocity (112), adjacent;
+        ``units`` is {name: (acceleration, velocity)}."""
+        acc, vel = servos[0].table["Profile Acceleration"], servos[0].table["Profile Velocity"]
+        self._link.sync_write(acc.address, acc.size + vel.size,
+                              {s.id: acc.to_bytes(units[s.name][0]) + vel.to_bytes(units[s.name][1]) for s in servos})
+        for s in servos:
+            if units[s.name] == (s.acceleration_units, s.velocity_units):
+                self._profiled.discard(s.name)
+            else:
+                self._profiled.add(s.name)
+
+    def _restore_profiles(self, servos: list[Servo]) -> None:
+        """Write the configured profile back to the servos a :meth:`start_move` changed."""
+        changed = [s for s in servos if s.name in self._profiled]
+        if changed:
+            self._send_profiles(changed, {s.name: (s.acceleration_units, s.velocity_units) for s in changed})
+
+    def _confirm_profiles_and_goals(self, servos: list[Servo], profile: Mapping[str, tuple[int, int]],
+                                    targets_deg: Mapping[str, float]) -> None:
+        """Read Profile Acceleration..Goal Position back (one Sync Read of 12 bytes); resends
+        profile and goal once to a servo that disagrees (one with the alert bit ignores goals
+        and is left to the stream)."""
+        first, last = servos[0].table["Profile Acceleration"], servos[0].table["Goal Position"]
+        length = last.address + last.size - first.address
+        for attempt in range(2):
+            replies = self._sync_read(first.address, length, servos)
+            wrong = []
+            for s in servos:
+                data, err = replies[s.id]
+                got = s.table.decode(first.address, data)
+                want = (profile[s.name][1], profile[s.name][0], s.goal_raw(targets_deg[s.name]))
+                if (got["Profile Acceleration"], got["Profile Velocity"], got["Goal Position"]) != want \
+                        and not err & ERR_ALERT:
+                    wrong.append(s)
+            if not wrong:
+                return
+            if attempt == 0:
+                log.warning("%s: profile or goal position not taken; sending them again", self._names(wrong))
+                self._send_profiles(wrong, {s.name: (profile[s.name][1], profile[s.name][0]) for s in wrong})
+                self._send_goals(wrong, targets_deg)
+        raise ProtocolError(self._names(wrong), f"the servos did not take their profiles and goal positions "
+                            f"{[targets_deg[s.name] for s in wrong]} deg after two sync writes on {self.port}")
+
+    def stream_positions(self, axes: Iterable[str] | None = None, *, interval_s: float = 0.0,
+                         count: int | None = None, until_s: float | None = None,
+                         timeout_s: float | None = None) -> Iterator[PositionSample]:
+        """Sync Read the present positions of ``axes`` over and over; yield timestamped samples.
+
+        Each sample is one Sync Read of Moving..Present Position (122..135) for all the axes;
+        a servo whose reply is lost or garbled is read alone (as for every Sync Read of the
+        bus), and one that answers neither way ends the stream with a DeviceError naming it.
+        Time is the bus clock: ``t_s`` is the middle of the round trip (see
+        :class:`PositionSample` for each axis's window). The link lock is held for one sample
+        at a time, never between samples; leaving the loop early does not stop the axes
+        (:meth:`stop` does).
+
+        Parameters
+        ----------
+        axes : iterable of str, optional
+            Axis names; by default those of the last :meth:`start_move`, else every axis.
+        interval_s : float
+            Bus-clock period between the starts of two samples; 0 reads back to back.
+        count : int, optional
+            Stop after this many samples.
+        until_s : float, optional
+            Stop once the bus clock reaches this time (no sample starts at or after it).
+        timeout_s : float, optional
+            Without ``count`` and ``until_s`` the stream ends with the sample that sees every
+            axis arrived (stopped, within ``tolerance_deg`` of its last goal); it raises
+            DeviceTimeoutError if that has not happened ``timeout_s`` after the stream began
+            (by default, :data:`STREAM_MARGIN_S` after the predicted end of the streamed move).
+
+        Raises
+        ------
+        DeviceError
+            An unknown axis (at the call, before anything is sent), or a servo that answers
+            neither the Sync Read nor reads alone.
+        HardwareFault
+            A servo latched a hardware error during the stream (no reboot mid-stream: the
+            caller stops and decides).
+        DeviceTimeoutError
+            The axes did not arrive in time (names axes, goals and positions).
+        """
+        if axes is None:
+            names = [n for n in self._started if n in self._servos] or list(self._servos)
+        else:
+            names = list(axes)
+            for n in names:
+                if n not in self._servos:
+                    raise DeviceError(self.device, f"unknown axis {n!r}; this bus has {', '.join(self._servos)}")
+        if not names:
+            raise ValueError(f"{self.device}: no axes to stream")
+        if interval_s < 0 or not math.isfinite(interval_s):
+            raise ValueError(f"{self.device}: interval_s {interval_s:g} must be >= 0")
+        if count is not None and count < 1:
+            raise ValueError(f"{self.device}: count {count} must be >= 1")
+        if timeout_s is not None:
+            check_timeout(self.device, timeout_s)
+        self._ensure_open()
+        return self._stream(names, interval_s, count, until_s, timeout_s)
+
+    def _stream(self, names: list[str], interval_s: float, count: int | None, until_s: float | None,
+                timeout_s: float | None) -> Iterator[PositionSample]:
+        servos = [self._servos[n] for n in names]
+        first, last = servos[0].table[_MOTION_FIRST], servos[0].table[_MOTION_LAST]
+        length = last.address + last.size - first.address
+        by_arrival = count is None and until_s is None
+        now = self.clock.now()
+        if timeout_s is not None:
+            deadline = now + timeout_s
+        else:
+            deadline = max([now] + [self._started.get(n, now) for n in names]) + STREAM_MARGIN_S
+        taken = 0
+        while True:
+            t_request = self.clock.now()
+            if until_s is not None and t_request >= until_s:
+                return
+            self._ensure_open()
+            windows: dict[int, tuple[float, float]] = {}
+            with self._link.lock:
+                replies = self._sync_read(first.address, length, servos, windows=windows)
+                positions, moving = {}, {}
+                for s in servos:
+                    data, err = replies[s.id]
+                    values = s.table.decode(first.address, data)
+                    positions[s.name] = s.observe(values["Present Position"])
+                    moving[s.name] = bool(values["Moving"])
+                    if err & ERR_ALERT:
+                        self._stream_alert(s)
+            sample_windows = {s.name: windows[s.id] for s in servos}
+            # The Sync Read's window is the earliest (every id it answered shares it).
+            t_mid = 0.5 * sum(min(sample_windows.values()))
+            yield PositionSample(t_mid, positions, moving, sample_windows)
+            taken += 1
+            if count is not None and taken >= count:
+                return
+            if by_arrival:
+                pending = [s for s in servos if moving[s.name] or (
+                    s.setpoint_deg is not None and abs(positions[s.name] - s.setpoint_deg) > s.cfg.tolerance_deg)]
+                if not pending:
+                    for s in servos:
+                        self._started.pop(s.name, None)
+                    return
+                if self.clock.now() >= deadline:
+                    detail = "; ".join(f"{s.name}: goal {s.setpoint_deg} deg, at {positions[s.name]:.3f} deg"
+                                       f"{' (moving)' if moving[s.name] else ''}" for s in pending)
+                    raise DeviceTimeoutError(self._names(pending), f"did not arrive by the end of the stream "
+                                             f"(bus clock {deadline:.3f} s): {detail}")
+            if interval_s:
+                wait = t_request + interval_s - self.clock.now()
+                if until_s is not None:
+                    wait = min(wait, until_s - self.clock.now())
+                self.clock.sleep(wait)
+
+    def _stream_alert(self, servo: Servo) -> None:
+        """A servo set the alert bit mid-stream: log a warning, raise HardwareFault if latched."""
+        regs = servo.read(self._link, "Torque Enable", "Hardware Error Status")
+        hw_error = regs["Hardware Error Status"]
+        if hw_error and (not regs["Torque Enable"] or hw_error & servo.shutdown_mask):
+            raise servo.fault(self._link, hw_error, "during a position stream; stop the axes and move again "
+                              "(move() reboots and reconfigures the servo)")
+        if hw_error:
+            log.warning("axis %s: hardware warning %s during a stream, torque still on", servo.name,
+                        ", ".join(decode_hardware_error(hw_error)))
 
     def stop(self, timeout_s: float = 1.0) -> None:
         """Stop every axis where it is (goal := present position, one Sync Write).
