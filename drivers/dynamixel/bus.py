@@ -558,8 +558,8 @@ class DynamixelBus(ClosesSafely):
             self._confirm_profiles_and_goals(servos, profile, move.targets)
             predicted = {s.name: profile_time_s(s.goal_raw(move.targets[s.name]) + s.turn_offset_ticks - s.last_ticks,
                                                 *profile[s.name]) for s in servos}
-        for n in names:
-            self._started[n] = t_start + predicted[n]
+            for n in names:
+                self._started[n] = t_start + predicted[n]
         gears = {s.name: abs(s.cfg.gear_ratio) for s in servos}
         return StartedMove(
             targets_deg=dict(move.targets), start_deg=start,

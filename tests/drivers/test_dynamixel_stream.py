@@ -8,7 +8,7 @@ import pytest
 from drivers.dynamixel import DynamixelBus
 from drivers.dynamixel.control_table import TICKS_PER_TURN
 from drivers.dynamixel.units import angle_to_ticks, ticks_per_s, ticks_per_s2
-from drivers.errors import DeviceError, DeviceTimeoutError, LimitError
+from drivers.errors import DeviceError, DeviceTimeoutError, HardwareFault, LimitError
 from simulator.clock import VirtualClock
 from simulator.emulators import dynamixel_protocol as p
 
@@ -189,3 +189,13 @@ def test_stream_times_out_when_the_axes_do_not_arrive(bus, emu, clock):
         for _ in bus.stream_positions(interval_s=0.05, timeout_s=1.0):
             pass
     assert clock.now() < 1.5 + 1.0
+
+
+def test_a_fault_latched_mid_stream_raises_and_the_next_move_recovers(bus, emu, clock):
+    emu.latch_on_next_move(1)  # overload halfway through the motion: torque off, alert bit set
+    bus.start_move({"zenith": 40.0})
+    with pytest.raises(HardwareFault, match=r"axis zenith: hardware error overload .* during a position stream"):
+        for _ in bus.stream_positions():
+            pass
+    assert bus.move({"zenith": 40.0}, 10.0)["zenith"] == pytest.approx(40.0, abs=0.2)
+    assert [r.axis for r in bus.recoveries] == ["zenith"]
