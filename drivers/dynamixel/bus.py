@@ -627,7 +627,8 @@ class DynamixelBus(ClosesSafely):
         Parameters
         ----------
         axes : iterable of str, optional
-            Axis names; by default those of the last :meth:`start_move`, else every axis.
+            Axis names; by default those of the :meth:`start_move` calls not yet streamed to
+            arrival, else every axis.
         interval_s : float
             Bus-clock period between the starts of two samples; 0 reads back to back.
         count : int, optional
