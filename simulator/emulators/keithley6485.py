@@ -24,6 +24,26 @@ and zero correct; docs/hardware.md "Photocell and power meters"):
   ``+1.040564E-06A,+2.236299E+02,+0.000000E+00``. A reading beyond 105 % of the fixed range
   (or of the 20 mA range under auto range) reads ``±9.9E37`` with status bit 0 (OFLO) set.
   The timestamp is clock seconds since power-on, wrapping at 99,999.99 s as documented.
+- The trigger model, as far as a buffered, timed acquisition needs it (the driver's
+  :meth:`~drivers.keithley6485.Keithley6485.read_buffered`): ``ARM:SOUR IMM|TIM``,
+  ``ARM:TIM <s>`` (0.001 ... 99999.999 s), ``ARM:COUN <n>`` and ``TRIG:COUN <n>`` (1 ... 2500),
+  ``TRIG:DEL <s>`` (0 ... 999.9998 s), ``TRIG:SOUR IMM``, and their queries. ``INIT`` and
+  ``READ?`` run it: ARM:COUN × TRIG:COUN conversions; with ``ARM:SOUR TIM`` the arm events
+  come every ARM:TIM seconds of the clock from the ``INIT`` on (the first at once; an event
+  that comes while a conversion is still running is taken when it ends), each conversion
+  after TRIG:DEL. ``READ?`` answers all of the run's readings, comma-separated. The run is
+  done inside the command, so a command sent meanwhile waits for it to end, as the real
+  instrument queues commands while it measures (with a VirtualClock the run takes no real
+  time). ``ABOR`` is accepted (the emulated meter is always idle between commands).
+- The buffer: ``TRAC:CLE``, ``TRAC:POIN <n>`` (1 ... 2500), ``TRAC:POIN?``,
+  ``TRAC:POIN:ACT?``, ``TRAC:FEED SENS``, ``TRAC:FEED:CONT NEXT|NEV`` (NEXT stores the run's
+  readings until ``TRAC:POIN`` are held, then turns itself back to NEV, as the manual says),
+  ``TRAC:TST:FORM ABS|DELT`` (timestamps from the first reading in the buffer, or from the
+  previous one), ``TRAC:DATA?`` (every stored reading; an empty buffer queues
+  ``-230,"Data corrupt or stale"``). ``*RST`` does not touch the TRACe settings (the manual's
+  note), and resets the trigger model and ``FORM:ELEM``.
+- ``FORM:ELEM`` with any of READ, UNIT, TIME, STAT (default all four) shapes the replies of
+  ``READ?``, ``FETC?`` and ``TRAC:DATA?``.
 
 Power-on state is the ``*RST`` state as the emulator assumes it: zero check ON, zero correct
 OFF, auto range ON, NPLC 6 (5 at 50 Hz).
@@ -56,7 +76,16 @@ _LONG = {
     "SYSTEM": "SYST", "ZCHECK": "ZCH", "ZCORRECT": "ZCOR", "ACQUIRE": "ACQ", "ERROR": "ERR",
     "RANGE": "RANG", "NPLCYCLES": "NPLC", "INITIATE": "INIT", "FETCH": "FETC", "SENSE": "SENS",
     "CURRENT": "CURR", "SENS1": "SENS",
+    "TRIGGER": "TRIG", "COUNT": "COUN", "DELAY": "DEL", "SOURCE": "SOUR", "TIMER": "TIM",
+    "TRACE": "TRAC", "POINTS": "POIN", "ACTUAL": "ACT", "CONTROL": "CONT", "TSTAMP": "TST",
+    "FORMAT": "FORM", "ELEMENTS": "ELEM", "CLEAR": "CLE", "ABORT": "ABOR", "DATA": "DATA",
 }
+BUFFER_MAX = 2500  # TRAC:POIN, ARM:COUN and TRIG:COUN: 1 ... 2500
+ARM_TIMER_S = (0.001, 99999.999)
+TRIG_DELAY_S = (0.0, 999.9998)
+_ELEMENTS = ("READ", "UNIT", "TIME", "STAT")
+_ELEM_ALIASES = {"READ": "READ", "READING": "READ", "UNIT": "UNIT", "UNITS": "UNIT", "TIME": "TIME", "STAT": "STAT",
+                 "STATUS": "STAT"}
 _NUM = re.compile(r"^[+-]?(\d+\.?\d*|\.\d+)([eE][+-]?\d+)?$")
 
 
@@ -106,6 +135,13 @@ class Keithley6485Emulator(LineEmulator):
         self.idn = idn
         self._t0 = clock.now()
         self.errors: list[tuple[int, str]] = []
+        # The buffer's power-on state (*RST leaves it alone). Each entry: (clock time, value, status).
+        self.buffer: list[tuple[float, float, int]] = []
+        self.trace_points = 100
+        self.trace_feed = "SENS"
+        self.trace_control = "NEV"
+        self.trace_tstamp = "ABS"
+        self.runs = 0  # trigger-model runs (INIT or READ?)
         self.reset()
         self.conversions = 0
         super().__init__(terminator=b"\n", reply_terminator=b"\n")
@@ -121,6 +157,13 @@ class Keithley6485Emulator(LineEmulator):
         self.nplc = 6.0 if self.line_frequency_hz == 60 else 5.0
         self.last_reading: str | None = None
         self.last_raw_a: float | None = None  # before zero correction: what SYST:ZCOR:ACQ takes
+        # the trigger model and the output format
+        self.arm_source = "IMM"
+        self.arm_timer_s = 0.1
+        self.arm_count = 1
+        self.trig_count = 1
+        self.trig_delay_s = 0.0
+        self.elements: tuple[str, ...] = _ELEMENTS
 
     def _push_error(self, code: int, text: str) -> None:
         if len(self.errors) >= 10:
@@ -150,8 +193,60 @@ class Keithley6485Emulator(LineEmulator):
             value = math.copysign(OVERFLOW, raw if math.isfinite(raw) else 1.0)
             status |= STATUS_OFLO
         stamp = (now - self._t0) % TIMER_WRAP_S
-        self.last_reading = f"{fmt_sci(value)}A,{fmt_sci(stamp)},{fmt_sci(float(status))}"
+        self.last_reading = self._format(value, stamp, status)
+        if self.trace_control == "NEXT":
+            if len(self.buffer) < self.trace_points:
+                self.buffer.append((now, value, status))
+            if len(self.buffer) >= self.trace_points:
+                self.trace_control = "NEV"  # full: the manual's asterisk annunciator goes off
         return self.last_reading
+
+    def _format(self, value: float, stamp: float, status: int) -> str:
+        """One reading in the ``FORM:ELEM`` elements (UNIT is the ``A`` after the reading)."""
+        parts: list[str] = []
+        for e in _ELEMENTS:
+            if e not in self.elements:
+                continue
+            if e == "READ":
+                parts.append(fmt_sci(value))
+            elif e == "UNIT":
+                if parts and "READ" in self.elements:
+                    parts[-1] += "A"
+                else:
+                    parts.append("A")
+            elif e == "TIME":
+                parts.append(fmt_sci(stamp))
+            else:
+                parts.append(fmt_sci(float(status)))
+        return ",".join(parts)
+
+    def _trigger_run(self) -> list[str]:
+        """Run the trigger model once (``INIT``/``READ?``): its readings, formatted."""
+        self.runs += 1
+        start = self.clock.now()
+        out: list[str] = []
+        for k in range(self.arm_count):
+            if self.arm_source == "TIM":
+                wait = start + k * self.arm_timer_s - self.clock.now()
+                if wait > 0:
+                    self.clock.sleep(wait)
+            for _ in range(self.trig_count):
+                if self.trig_delay_s > 0:
+                    self.clock.sleep(self.trig_delay_s)
+                out.append(self._convert())
+        return out
+
+    def _trace_data(self) -> str:
+        if not self.buffer:
+            raise ScpiError(-230, "Data corrupt or stale")
+        first = self.buffer[0][0]
+        parts = []
+        prev = first
+        for t, value, status in self.buffer:
+            stamp = (t - first) if self.trace_tstamp == "ABS" else (t - prev)
+            prev = t
+            parts.append(self._format(value, stamp, status))
+        return ",".join(parts)
 
     # -- command dispatch -----------------------------------------------------------------------
     def execute(self, command: str) -> str | None:
@@ -219,15 +314,110 @@ class Keithley6485Emulator(LineEmulator):
         if h == "NPLC?":
             return fmt_sci(self.nplc)
         if h == "INIT":
-            self._convert()
+            self._trigger_run()
             return None
         if h == "READ?":
-            return self._convert()
+            return ",".join(self._trigger_run())
+        if h == "ABOR":
+            return None  # always idle between commands: nothing to stop
+        reply = self._trigger_or_trace(h, arg)
+        if reply is not False:
+            return reply
         if h == "FETC?":
             if self.last_reading is None:
                 raise ScpiError(-230, "Data corrupt or stale")
             return self.last_reading
         raise ScpiError(-113, "Undefined header")
+
+
+    def _trigger_or_trace(self, h: str, arg: str) -> str | None | bool:
+        """The ARM/TRIG, TRAC and FORM commands; False when ``h`` is none of them."""
+        if h == "ARM:SOUR":
+            self.arm_source = _choice_arg(arg, {"IMM": "IMM", "IMMEDIATE": "IMM", "TIM": "TIM", "TIMER": "TIM"})
+            return None
+        if h == "ARM:SOUR?":
+            return self.arm_source
+        if h == "ARM:TIM":
+            self.arm_timer_s = _num_in(arg, *ARM_TIMER_S)
+            return None
+        if h == "ARM:TIM?":
+            return fmt_sci(self.arm_timer_s)
+        if h in ("ARM:COUN", "TRIG:COUN", "TRAC:POIN"):
+            n = _num_in(arg, 1, BUFFER_MAX)
+            if not float(n).is_integer():
+                raise ScpiError(-222, "Parameter data out of range")
+            if h == "ARM:COUN":
+                self.arm_count = int(n)
+            elif h == "TRIG:COUN":
+                self.trig_count = int(n)
+            else:
+                self.trace_points = int(n)
+            return None
+        if h == "ARM:COUN?":
+            return fmt_sci(float(self.arm_count))
+        if h == "TRIG:COUN?":
+            return fmt_sci(float(self.trig_count))
+        if h == "TRIG:DEL":
+            self.trig_delay_s = _num_in(arg, *TRIG_DELAY_S)
+            return None
+        if h == "TRIG:DEL?":
+            return fmt_sci(self.trig_delay_s)
+        if h == "TRIG:SOUR":
+            _choice_arg(arg, {"IMM": "IMM", "IMMEDIATE": "IMM"})
+            return None
+        if h == "TRIG:SOUR?":
+            return "IMM"
+        if h == "TRAC:CLE":
+            self.buffer.clear()
+            return None
+        if h == "TRAC:POIN?":
+            return str(self.trace_points)
+        if h == "TRAC:POIN:ACT?":
+            return str(len(self.buffer))
+        if h == "TRAC:FEED":
+            self.trace_feed = _choice_arg(arg, {"SENS": "SENS", "SENS1": "SENS", "SENSE": "SENS", "SENSE1": "SENS"})
+            return None
+        if h == "TRAC:FEED?":
+            return self.trace_feed
+        if h == "TRAC:FEED:CONT":
+            self.trace_control = _choice_arg(arg, {"NEXT": "NEXT", "NEV": "NEV", "NEVER": "NEV"})
+            return None
+        if h == "TRAC:FEED:CONT?":
+            return self.trace_control
+        if h == "TRAC:TST:FORM":
+            self.trace_tstamp = _choice_arg(arg, {"ABS": "ABS", "ABSOLUTE": "ABS", "DELT": "DELT", "DELTA": "DELT"})
+            return None
+        if h == "TRAC:TST:FORM?":
+            return self.trace_tstamp
+        if h == "TRAC:DATA?":
+            return self._trace_data()
+        if h == "FORM:ELEM":
+            if not arg:
+                raise ScpiError(-109, "Missing parameter")
+            names = [_ELEM_ALIASES.get(x.strip().upper()) for x in arg.split(",")]
+            if any(n is None for n in names):
+                raise ScpiError(-224, "Illegal parameter value")
+            self.elements = tuple(e for e in _ELEMENTS if e in names)
+            return None
+        if h == "FORM:ELEM?":
+            return ",".join(self.elements)
+        return False
+
+
+def _choice_arg(arg: str, choices: dict[str, str]) -> str:
+    if not arg:
+        raise ScpiError(-109, "Missing parameter")
+    got = choices.get(arg.strip().upper())
+    if got is None:
+        raise ScpiError(-224, "Illegal parameter value")  # or a choice the emulator does not model
+    return got
+
+
+def _num_in(arg: str, lo: float, hi: float) -> float:
+    n = _num_arg(arg)
+    if not lo <= n <= hi:
+        raise ScpiError(-222, "Parameter data out of range")
+    return n
 
 
 def _normalize(header: str) -> str:
