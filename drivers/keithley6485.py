@@ -25,6 +25,16 @@ COMM → RS-232 → TX TERM LF; the baud rate likewise, 300 ... 57600).
   drains the error queue and raises :class:`Keithley6485Error` if the instrument reports
   anything, then reads the setting back.
 
+Buffered, timed readings (:meth:`Keithley6485.read_buffered`, for fly scans): the arm layer's
+timer paces the readings, the buffer keeps them with the instrument's timestamps. Configured
+(each command checked with ``SYST:ERR?``): ``TRAC:CLE``, ``TRAC:POIN n``, ``TRAC:FEED SENS``,
+``TRAC:TST:FORM ABS``, ``FORM:ELEM READ,UNIT,TIME,STAT``, ``TRIG:SOUR IMM``, ``TRIG:DEL 0``,
+``TRIG:COUN 1``, ``ARM:SOUR TIM``, ``ARM:TIM interval``, ``ARM:COUN n``, ``TRAC:FEED:CONT NEXT``;
+then ``INIT``, ``TRAC:POIN:ACT?`` until it reads ``n``, ``SYST:ERR?``, ``TRAC:DATA?``
+(``reading A,time,status`` per reading; time in seconds from the first stored reading). The
+trigger model is put back afterwards (``ARM:SOUR IMM``, ``ARM:COUN 1``; on a failure ``ABOR``
+and ``TRAC:FEED:CONT NEV`` first), so :meth:`read` works as before.
+
 Safety on close: :meth:`close` turns zero check ON before closing the port. With zero check
 on the input is shunted, which the manual recommends whenever connections are changed; the
 next user of the bench therefore cannot put a transient into the input amplifier by
@@ -38,10 +48,14 @@ from __future__ import annotations
 import logging
 import math
 import re
+import time
+from dataclasses import dataclass, field
 from typing import Callable
 
+import numpy as np
+
 from .clock import SYSTEM_CLOCK, Clock
-from .errors import DeviceError, HardwareFault, LimitError, OverRangeError, ProtocolError
+from .errors import DeviceError, DeviceTimeoutError, HardwareFault, LimitError, OverRangeError, ProtocolError
 from .line_instrument import LineInstrument
 from .roles import Reading
 
@@ -55,6 +69,10 @@ NAN_CODE = 9.91e37  # what the instrument sends for "no valid data"
 STATUS_OFLO = 1 << 0
 _RANGE_REL_TOL = 1e-6  # "2e-9" vs 2.000000E-09 read back: equal within float formatting
 _MAX_ERRORS = 10  # the instrument's queue depth: never loop forever on a babbling device
+
+BUFFER_MAX = 2500  # TRAC:POIN (and ARM:COUN) 1 ... 2500
+ARM_TIMER_S = (0.001, 99999.999)  # ARM:TIM, the interval between buffered readings
+_POLL_S = 0.05  # pause between two TRAC:POIN:ACT? polls while the buffer fills
 
 _NUMBER = r"[+-]?(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?"
 _READ_RE = re.compile(rf"^({_NUMBER})([A-Za-z]*),({_NUMBER}),({_NUMBER})$")
@@ -77,6 +95,27 @@ def integration_limits_s(line_frequency_hz: int) -> tuple[float, float]:
     NPLC range over the mains period): what a campaign's exposure is checked against."""
     lo, hi = nplc_limits(line_frequency_hz)
     return lo / line_frequency_hz, hi / line_frequency_hz
+
+
+@dataclass(frozen=True)
+class BufferedReadings:
+    """Readings taken on the instrument's own timer into its buffer (:meth:`Keithley6485.read_buffered`).
+
+    ``values`` [A] and ``t_s`` (the instrument's timestamps, seconds from the first stored
+    reading, so ``t_s[0] == 0``) have one entry per reading; ``status`` the status words.
+    ``host_time_s`` is :attr:`Keithley6485.clock` just before ``INIT`` (the run starts then).
+    """
+
+    values: np.ndarray
+    t_s: np.ndarray
+    unit: str = "A"
+    status: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    interval_s: float = 0.0
+    host_time_s: float = 0.0
+    meta: dict = field(default_factory=dict)
+
+    def __len__(self) -> int:
+        return len(self.values)
 
 
 class Keithley6485Error(HardwareFault):
@@ -301,6 +340,121 @@ class Keithley6485(LineInstrument):
         if not re.fullmatch(_NUMBER, reply):
             raise ProtocolError(self.device, f"reply to {command!r} is {reply!r}, expected a number")
         return float(reply)
+
+    # -- buffered, timed readings -------------------------------------------------------------------
+    def read_buffered(self, count: int, interval_s: float, timeout_s: float | None = None) -> BufferedReadings:
+        """Take ``count`` readings ``interval_s`` apart on the instrument's timer into its buffer.
+
+        Parameters
+        ----------
+        count : int
+            1 ... 2500 (the buffer's size).
+        interval_s : float
+            The arm timer, 0.001 ... 99999.999 s; it must not be shorter than the integration
+            time (NPLC / mains frequency), or the instrument would skip timer events.
+        timeout_s : float, optional
+            Wall-clock budget from ``INIT`` to the data read; default: the run's own length
+            (``count × interval_s`` + one integration) plus :attr:`timeout_s`. Configuration
+            commands each get :attr:`timeout_s`.
+
+        Returns
+        -------
+        BufferedReadings
+
+        Raises
+        ------
+        LimitError, ValueError
+            ``count`` or ``interval_s`` outside the instrument's limits; nothing is sent.
+        DeviceError
+            Zero check is on; the instrument is not told anything.
+        DeviceTimeoutError, ProtocolError, OverRangeError, Keithley6485Error
+            A reply missing or garbled, an overflowed reading, an instrument error; the
+            instrument is then aborted (``ABOR``, ``TRAC:FEED:CONT NEV``) and its trigger model
+            put back, best effort.
+        """
+        if isinstance(count, bool) or not isinstance(count, (int, np.integer)):
+            raise ValueError(f"{self.device}: buffered reading count {count!r} must be an integer 1 ... {BUFFER_MAX}")
+        n = int(count)
+        if not 1 <= n <= BUFFER_MAX:
+            raise LimitError(self.device, "buffered reading count", n, 1, BUFFER_MAX)
+        dt = float(interval_s)
+        if not (math.isfinite(dt) and ARM_TIMER_S[0] <= dt <= ARM_TIMER_S[1]):
+            raise LimitError(self.device, "buffered reading interval", dt, *ARM_TIMER_S, "s")
+        if timeout_s is not None:
+            self._timeout(timeout_s)  # validated before anything is sent
+        with self._lock:
+            self._line.require_open()
+            if self._zero_check is None:
+                self._zero_check = self._query_bool("SYST:ZCH?", self.timeout_s)
+            if self._zero_check:
+                raise DeviceError(self.device, "zero check is ON (input shunted): buffered readings would not be the "
+                                  "photocurrent; call zero_correct() or set_zero_check(False) first")
+            if self._nplc is None:
+                self._nplc = self._query_float("NPLC?", self.timeout_s)
+            integration = self._nplc / self.line_frequency_hz
+            if dt < integration * (1 - 1e-9):
+                raise ValueError(f"{self.device}: buffered reading interval {dt:g} s is shorter than the integration time "
+                                 f"{integration:g} s (NPLC {self._nplc:g} at {self.line_frequency_hz} Hz)")
+            budget = self._timeout(timeout_s if timeout_s is not None else n * dt + integration + self.timeout_s)
+            try:
+                result = self._buffered_run(n, dt, budget)
+            except BaseException as exc:
+                self._abort_buffered(exc)
+                raise
+            self._restore_trigger_model()
+        return result
+
+    def _buffered_run(self, n: int, dt: float, budget: float) -> BufferedReadings:
+        for step in ("TRAC:CLE", f"TRAC:POIN {n}", "TRAC:FEED SENS", "TRAC:TST:FORM ABS", "FORM:ELEM READ,UNIT,TIME,STAT",
+                     "TRIG:SOUR IMM", "TRIG:DEL 0", "TRIG:COUN 1", "ARM:SOUR TIM", f"ARM:TIM {dt:.6g}", f"ARM:COUN {n}",
+                     "TRAC:FEED:CONT NEXT"):
+            self._command(step, self.timeout_s)
+        host_t0 = self.clock.now()
+        deadline = time.monotonic() + budget
+        self._line.clear_input()
+        self._line.write_line("INIT")
+        while True:  # the instrument may hold the reply until the run ends: each poll gets the time left
+            reply = self._line.query("TRAC:POIN:ACT?", self._left(deadline)).strip()
+            if not re.fullmatch(r"[+-]?\d+(?:\.0*)?(?:[eE][+]?\d+)?", reply):
+                raise ProtocolError(self.device, f"reply to 'TRAC:POIN:ACT?' is {reply!r}, expected a count")
+            stored = int(float(reply))
+            if stored >= n:
+                break
+            if time.monotonic() >= deadline:
+                raise DeviceTimeoutError(self.device, f"buffer holds {stored} of {n} readings after {budget:g} s")
+            self.clock.sleep(min(_POLL_S, dt))
+        self.check_errors("INIT", self._left(deadline))
+        data = self._line.query("TRAC:DATA?", self._left(deadline)).strip()
+        fields = data.split(",")
+        if len(fields) != 3 * n:
+            raise ProtocolError(self.device, f"'TRAC:DATA?' answered {len(fields)} fields, expected {3 * n} "
+                                f"(reading A,time,status for {n} readings): {data[:120]!r}")
+        values, stamps, status = np.empty(n), np.empty(n), np.empty(n, dtype=np.int64)
+        for k in range(n):
+            triple = ",".join(fields[3 * k:3 * k + 3])
+            try:
+                values[k], stamps[k], status[k] = parse_read_reply(self.device, triple, lambda: self._describe_range(deadline))
+            except ProtocolError as e:
+                raise ProtocolError(self.device, f"reading {k + 1} of {n} in 'TRAC:DATA?' is bad: {str(e).removeprefix(self.device + ': ')}") from e
+            except OverRangeError as e:
+                raise OverRangeError(self.device, f"buffered reading {k + 1} of {n}: {str(e).removeprefix(self.device + ': ')}") from e
+        return BufferedReadings(values=values, t_s=stamps, unit="A", status=status, interval_s=dt, host_time_s=host_t0,
+                                meta={"range_a": self._range, "nplc": self._nplc, "zero_corrected": self._zero_corrected})
+
+    def _restore_trigger_model(self) -> None:
+        """Back to one reading per trigger (what :meth:`read` expects), the buffer feed off."""
+        for step in ("TRAC:FEED:CONT NEV", "ARM:SOUR IMM", "ARM:COUN 1"):
+            self._command(step, self.timeout_s)
+
+    def _abort_buffered(self, exc: BaseException) -> None:
+        """After a failed buffered read: ``ABOR``, then the trigger model back; best effort, noted on ``exc``."""
+        try:
+            self._line.clear_input()
+            self._line.write_line("ABOR")
+            self._restore_trigger_model()
+        except DeviceError as e:
+            exc.add_note(f"{self.device}: aborting the buffered read failed too, the meter may not be idle: {e}")
+            self._forget()
 
     # -- configuration -----------------------------------------------------------------------------
     def set_range(self, amps: float | str, timeout_s: float | None = None) -> float | str:

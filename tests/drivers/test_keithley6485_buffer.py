@@ -1,0 +1,191 @@
+"""Keithley 6485 buffered, timed readings (read_buffered) against its emulator over a pty.
+
+The arm timer's interval elapses on the shared VirtualClock, so the readings' times and values
+are exact: each is the source's current at its conversion's end.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from drivers.errors import DeviceError, DeviceTimeoutError, LimitError, ProtocolError
+from drivers.keithley6485 import BufferedReadings, Keithley6485
+from simulator.clock import VirtualClock
+from simulator.emulators.keithley6485 import Keithley6485Emulator
+
+from ..waiting import NO_REPLY_S, REPLY_S
+from .line_devices import closing_quietly, serving
+
+NO_ERROR = ("SYST:ERR?", '0,"No error"')
+
+
+def source(t: float) -> float:
+    return 1e-7 * (1.0 + 0.5 * math.sin(t))
+
+
+@pytest.fixture
+def clock() -> VirtualClock:
+    return VirtualClock()
+
+
+@pytest.fixture
+def emu(clock):
+    with serving(Keithley6485Emulator(source, clock=clock)) as e:
+        yield e
+
+
+@pytest.fixture
+def meter(emu, clock):
+    with closing_quietly(Keithley6485(emu.port, timeout_s=REPLY_S, clock=clock, name="pd", line_frequency_hz=60)) as m:
+        m.set_zero_check(False)
+        m.set_nplc(6)  # 0.1 s at 60 Hz
+        m.set_range(2e-6)
+        emu.clear_log()
+        yield m
+
+
+def drop_reply_to(emu, command: str) -> None:
+    """Drop the reply to the next ``command`` (and only that one)."""
+    handle = emu.handle
+
+    def dropping(cmd: str):
+        reply = handle(cmd)
+        if cmd == command:
+            emu.handle = handle
+            emu.drop_next_reply()
+        return reply
+
+    emu.handle = dropping
+
+
+def garble_reply_to(emu, command: str, wire: bytes | None = None) -> None:
+    handle = emu.handle
+
+    def garbling(cmd: str):
+        reply = handle(cmd)
+        if cmd == command:
+            emu.handle = handle
+            emu.garble_next_reply(wire)
+        return reply
+
+    emu.handle = garbling
+
+
+SETUP = ["TRAC:CLE", "TRAC:POIN 5", "TRAC:FEED SENS", "TRAC:TST:FORM ABS", "FORM:ELEM READ,UNIT,TIME,STAT",
+         "TRIG:SOUR IMM", "TRIG:DEL 0", "TRIG:COUN 1", "ARM:SOUR TIM", "ARM:TIM 0.25", "ARM:COUN 5", "TRAC:FEED:CONT NEXT"]
+RESTORE = ["TRAC:FEED:CONT NEV", "ARM:SOUR IMM", "ARM:COUN 1"]
+
+
+def test_buffered_exchange_bytes(meter, emu):
+    got = meter.read_buffered(5, 0.25)
+    ex = [(x.command, x.reply) for x in emu.exchanges]
+    expected_setup = [y for c in SETUP for y in ((c, None), NO_ERROR)]
+    assert ex[:len(expected_setup)] == expected_setup
+    rest = ex[len(expected_setup):]
+    assert rest[0] == ("INIT", None)
+    assert rest[1] == ("TRAC:POIN:ACT?", "5")  # the emulated run ends inside INIT
+    assert rest[2] == NO_ERROR
+    assert rest[3][0] == "TRAC:DATA?" and rest[3][1].count(",") == 3 * 5 - 1
+    assert rest[4:] == [y for c in RESTORE for y in ((c, None), NO_ERROR)]
+    assert isinstance(got, BufferedReadings) and len(got) == 5 and got.unit == "A"
+
+
+def test_values_and_timestamps_are_the_source_at_the_trigger_times(meter, emu, clock):
+    t_init = clock.now()
+    got = meter.read_buffered(5, 0.25)
+    # arm events at INIT + k·0.25 s, each conversion ends NPLC 6 / 60 Hz = 0.1 s later
+    t_read = t_init + 0.25 * np.arange(5) + 0.1
+    np.testing.assert_allclose(got.t_s, t_read - t_read[0], atol=1e-6)  # ABS: from the first stored reading
+    np.testing.assert_allclose(got.values, [source(t) for t in t_read], rtol=1e-6)
+    assert got.t_s[0] == 0.0 and got.host_time_s == t_init and got.interval_s == 0.25
+    assert (got.status == 0).all()
+    assert not emu.trace_control == "NEXT" and emu.arm_source == "IMM" and emu.arm_count == 1
+
+
+def test_timestamps_are_absolute_whatever_format_was_left_set(meter, emu):
+    emu.trace_tstamp = "DELT"  # whatever was left set, the driver asks for ABS
+    got = meter.read_buffered(3, 0.5)
+    np.testing.assert_allclose(got.t_s, [0.0, 0.5, 1.0], atol=1e-6)
+
+
+def test_buffered_then_ordinary_read_interleave(meter, emu, clock):
+    a = meter.read_buffered(3, 0.2)
+    r = meter.read(REPLY_S)
+    assert r.value == pytest.approx(source(clock.now()), rel=1e-6)
+    assert emu.commands[-1] == "READ?" and emu.exchanges[-1].reply.count(",") == 2  # one reading
+    b = meter.read_buffered(4, 0.2)
+    assert len(a) == 3 and len(b) == 4
+    assert meter.read(REPLY_S).value == pytest.approx(source(clock.now()), rel=1e-6)
+
+
+def test_interval_at_the_integration_time_is_accepted(meter, emu):
+    got = meter.read_buffered(2, 0.1)
+    np.testing.assert_allclose(got.t_s, [0.0, 0.1], atol=1e-6)
+
+
+@pytest.mark.parametrize("count, interval, error, match", [
+    (0, 0.5, LimitError, r"count 0 is outside the limits \[1, 2500\]"),
+    (2501, 0.5, LimitError, r"count 2501 is outside the limits \[1, 2500\]"),
+    (-3, 0.5, LimitError, "count -3"),
+    (2.0, 0.5, ValueError, "must be an integer"),
+    (True, 0.5, ValueError, "must be an integer"),
+    (5, 0.0005, LimitError, r"interval 0.0005 s is outside the limits \[0.001, 100000\] s"),
+    (5, 1e6, LimitError, "interval"),
+    (5, math.nan, LimitError, "interval"),
+    (5, -1.0, LimitError, "interval"),
+])
+def test_limits_are_refused_with_nothing_sent(meter, emu, count, interval, error, match):
+    with pytest.raises(error, match=match) as info:
+        meter.read_buffered(count, interval)
+    assert str(info.value).startswith(meter.device)
+    meter.identify()
+    assert emu.commands == ["*IDN?"]
+
+
+def test_interval_shorter_than_the_integration_is_refused_with_nothing_sent(meter, emu):
+    with pytest.raises(ValueError, match=r"interval 0.05 s is shorter than the integration time 0.1 s \(NPLC 6 at 60 Hz\)"):
+        meter.read_buffered(5, 0.05)
+    assert emu.commands == []
+
+
+def test_zero_check_on_is_refused(meter, emu):
+    meter.set_zero_check(True)
+    emu.clear_log()
+    with pytest.raises(DeviceError, match="zero check is ON"):
+        meter.read_buffered(5, 0.25)
+    assert emu.commands == []
+
+
+def test_dropped_reply_during_the_read_leaves_the_meter_idle_and_names_the_device(meter, emu):
+    drop_reply_to(emu, "TRAC:POIN:ACT?")
+    with pytest.raises(DeviceTimeoutError, match="TRAC:POIN:ACT") as info:
+        meter.read_buffered(5, 0.25, timeout_s=NO_REPLY_S)
+    assert meter.device in str(info.value)
+    after = emu.commands[emu.commands.index("TRAC:POIN:ACT?") + 1:]
+    assert after[0] == "ABOR" and [c for c in after if c != "SYST:ERR?"][1:] == RESTORE
+    assert emu.trace_control == "NEV" and emu.arm_source == "IMM" and emu.arm_count == 1
+    assert meter.read(REPLY_S).value == pytest.approx(source(emu.clock.now()), rel=1e-6)  # the line recovers
+
+
+@pytest.mark.parametrize("wire, match", [(None, "not ASCII"), (b"+1.0E-07A,+0.0E+00", "fields, expected 15"),
+                                         (b"+1.0E-07A,+0.0,+0.0,+1.0E-07V,+0.1,+0.0,+1E-7A,+0.2,+0,+1E-7A,+0.3,+0,+1E-7A,+0.4,+0",
+                                          "reading 2 of 5 .*unit 'V'")])
+def test_garbled_data_reply_aborts_and_names_the_device(meter, emu, wire, match):
+    garble_reply_to(emu, "TRAC:DATA?", wire)
+    with pytest.raises(ProtocolError, match=match) as info:
+        meter.read_buffered(5, 0.25)
+    assert meter.device in str(info.value)
+    assert "ABOR" in emu.commands and emu.commands[-6:][::2] == RESTORE
+    assert emu.trace_control == "NEV" and emu.arm_source == "IMM"
+    assert meter.read(REPLY_S).unit == "A"
+
+
+def test_overflowed_buffered_reading_is_named(meter, emu):
+    emu.reading_source = lambda t: 1e-3 if t > 0.3 else 1e-7  # beyond the 2 µA range from the 2nd reading
+    from drivers.errors import OverRangeError
+    with pytest.raises(OverRangeError, match=r"buffered reading 2 of 3: .*range 2e-06 A"):
+        meter.read_buffered(3, 0.25)
+    assert emu.arm_source == "IMM" and emu.trace_control == "NEV"
