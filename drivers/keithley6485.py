@@ -52,7 +52,6 @@ import time
 from dataclasses import dataclass, field
 from typing import Callable
 
-import numpy as np
 
 from .clock import SYSTEM_CLOCK, Clock
 from .errors import DeviceError, DeviceTimeoutError, HardwareFault, LimitError, OverRangeError, ProtocolError
@@ -97,6 +96,14 @@ def integration_limits_s(line_frequency_hz: int) -> tuple[float, float]:
     return lo / line_frequency_hz, hi / line_frequency_hz
 
 
+def _numpy():
+    """numpy, imported when a buffered reading needs it: ``gonio status`` and single readings
+    start without it (tests/test_layering.py)."""
+    import numpy
+
+    return numpy
+
+
 @dataclass(frozen=True)
 class BufferedReadings:
     """Readings taken on the instrument's own timer into its buffer (:meth:`Keithley6485.read_buffered`).
@@ -109,7 +116,7 @@ class BufferedReadings:
     values: np.ndarray
     t_s: np.ndarray
     unit: str = "A"
-    status: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    status: np.ndarray = field(default_factory=lambda: _numpy().zeros(0, dtype=_numpy().int64))
     interval_s: float = 0.0
     host_time_s: float = 0.0
     meta: dict = field(default_factory=dict)
@@ -372,6 +379,7 @@ class Keithley6485(LineInstrument):
             instrument is then aborted (``ABOR``, ``TRAC:FEED:CONT NEV``) and its trigger model
             put back, best effort.
         """
+        np = _numpy()
         if isinstance(count, bool) or not isinstance(count, (int, np.integer)):
             raise ValueError(f"{self.device}: buffered reading count {count!r} must be an integer 1 ... {BUFFER_MAX}")
         n = int(count)
@@ -429,6 +437,7 @@ class Keithley6485(LineInstrument):
         if len(fields) != 3 * n:
             raise ProtocolError(self.device, f"'TRAC:DATA?' answered {len(fields)} fields, expected {3 * n} "
                                 f"(reading A,time,status for {n} readings): {data[:120]!r}")
+        np = _numpy()
         values, stamps, status = np.empty(n), np.empty(n), np.empty(n, dtype=np.int64)
         for k in range(n):
             triple = ",".join(fields[3 * k:3 * k + 3])
