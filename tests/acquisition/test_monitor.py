@@ -22,7 +22,7 @@ from acquisition.campaign import load_campaign
 from acquisition.monitor import Monitor, connect_read_only, make_server, start_in_thread
 from drivers.rig import load_rig
 
-from ..waiting import HANG_S, wait_until
+from ..waiting import HANG_S, REPLY_S, wait_until
 from .campaign_examples import CAMPAIGN
 from .test_manual import SIM_RIG
 
@@ -103,7 +103,7 @@ def port_of(url: str) -> int:
 
 def raw(port: int, data: bytes, host: str = "127.0.0.1") -> tuple[int, dict, bytes]:
     """Send ``data`` on a fresh connection; (status, headers, body) of the reply."""
-    with socket.create_connection((host, port), timeout=10) as s:
+    with socket.create_connection((host, port), timeout=REPLY_S) as s:
         try:
             s.sendall(data)
         except (BrokenPipeError, ConnectionResetError):
@@ -476,7 +476,7 @@ def test_connections_beyond_the_limit_are_closed_and_the_rest_served(finished):
     thread = threading.Thread(target=server.serve_forever, kwargs={"poll_interval": 0.05}, daemon=True)
     thread.start()
     port = server.server_address[1]
-    idle = [socket.create_connection(("127.0.0.1", port), timeout=10) for _ in range(2)]  # silent: hold their slots
+    idle = [socket.create_connection(("127.0.0.1", port), timeout=REPLY_S) for _ in range(2)]  # silent: hold their slots
     try:
         wait_until(lambda: server._slots._value == 0, "both idle connections to take a slot")
         with pytest.raises((ConnectionError, IndexError, ValueError)):
