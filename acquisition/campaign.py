@@ -34,6 +34,12 @@ white_every_s = 1800              # hardware seconds between white references; 0
 white_reflectance = 0.99          # Spectralon
 white_config_deg = [0.0, 0.0, 180.0, 45.0]   # (φi, θi, φo, θo) of the white measurement
 white_mode = "changer"            # how the white standard gets into the beam (see below)
+
+# [scan]                          # optional; how the arms measure (acquisition.fly)
+# mode = "stop-and-go"            # default: move, settle, read, at every configuration
+# mode = "fly"                    # move along 1D paths while a photocell meter streams readings
+# max_smear_deg = 0.5             # fly: path one integration window may sweep (sets the speed), or
+# velocity_deg_s = 10.0           # fly: the lead joint's speed along each path, explicitly
 ```
 
 ``white_mode`` (with ``white_every_s`` > 0): ``"changer"`` — the rig's sample changer
@@ -69,6 +75,25 @@ from .designs import DESIGN_KINDS, Design, parse_design
 
 #: How a white standard gets into the beam (``[reference] white_mode``; acquisition.white).
 WHITE_MODES = ("calibration", "changer", "operator", "swap")
+#: How the arms measure (``[scan] mode``): stop at each configuration, or move along paths
+#: while the detector streams (acquisition.fly).
+SCAN_MODES = ("stop-and-go", "fly")
+#: A fly scan's default: the path one integration window may sweep [deg of the lead joint].
+DEFAULT_MAX_SMEAR_DEG = 0.5
+
+
+@dataclass(frozen=True)
+class Scan:
+    """``[scan]``: a continuous (fly) scan's speed along its paths.
+
+    ``velocity_deg_s`` is the lead joint's profile velocity; when it is not given, it is
+    ``max_smear_deg`` divided by the detector's integration window (so one reading averages
+    over at most that much of the path), capped by the axes' maxima.
+    """
+
+    mode: str = "fly"
+    velocity_deg_s: float | None = None
+    max_smear_deg: float = DEFAULT_MAX_SMEAR_DEG
 
 
 @dataclass(frozen=True)
@@ -113,13 +138,16 @@ class Campaign:
     text: str = ""
     #: The sampling design ([design]; acquisition.designs); None: the uniform [grid].
     design: Design | None = None
+    #: A fly scan ([scan] mode = "fly"); None: stop and go at every configuration.
+    scan: Scan | None = None
 
     @property
     def fingerprint(self) -> str:
         """SHA-256 of the campaign as written (its text, or its fields when built in Python)."""
         fields = {k: v for k, v in self.__dict__.items() if k not in ("path", "text")}
-        if fields.get("design") is None:  # a uniform campaign's fingerprint as before designs existed
-            fields.pop("design", None)
+        for key in ("design", "scan"):  # a campaign without them: its fingerprint as before they existed
+            if fields.get(key) is None:
+                fields.pop(key, None)
         source = self.text or repr(fields)
         return hashlib.sha256(source.encode()).hexdigest()
 
@@ -238,6 +266,28 @@ def parse_campaign(data: Mapping[str, Any], path: str | Path = "<campaign>", tex
         white_cfg = tuple(float(v) for v in cfg)
         white_mode = ref.get("white_mode", str, None, choices=WHITE_MODES)
         ref.finish()
+    scan = _parse_scan(doc.table("scan", None))
     doc.finish()
     return Campaign(name, sample, seed, grid, isotropic, reciprocal, exposures, repeats, dark_every,
-                    white_every, rho, white_cfg, white_mode, str(path), text, design)
+                    white_every, rho, white_cfg, white_mode, str(path), text, design, scan)
+
+
+def _parse_scan(t: Table | None) -> Scan | None:
+    """``[scan]``; None for stop-and-go (the default, also when written out)."""
+    if t is None:
+        return None
+    mode = t.get("mode", str, "stop-and-go", choices=SCAN_MODES)
+    if mode == "stop-and-go":
+        for key in ("velocity_deg_s", "max_smear_deg"):
+            if t.has(key):
+                raise t.error(key, 'applies to mode = "fly"')
+        t.finish()
+        return None
+    if t.has("velocity_deg_s") and t.has("max_smear_deg"):
+        raise t.error("max_smear_deg", "give either velocity_deg_s or max_smear_deg, not both")
+    velocity = t.get("velocity_deg_s", float, None,
+                     check=lambda v: None if 0 < v <= 1000 else "must lie in (0, 1000] deg/s")
+    smear = t.get("max_smear_deg", float, DEFAULT_MAX_SMEAR_DEG,
+                  check=lambda v: None if 0 < v <= 45 else "must lie in (0, 45] deg")
+    t.finish()
+    return Scan(mode, velocity, smear)
