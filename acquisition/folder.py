@@ -186,6 +186,15 @@ def run_campaign(campaign: Campaign, rig: RigConfig, folder: str | Path, *, simu
                                  f"with that one (or without --calibration for it: the run keeps a copy), not {white.id}")
             white = recorded
     check_white_mode(campaign, rig, simulate, prompt, white)  # refused before anything is written
+    common = dict(simulate=simulate, new_run=new_run, progress=progress, clock=clock, retries=retries, prompt=prompt)
+    if campaign.design is not None and campaign.design.kind == "adaptive":  # stages decided from the data
+        from .adaptive import run_adaptive
+
+        return run_adaptive(campaign, rig, folder, calibrations=in_force, white=white, **common)
+    if campaign.scan is not None:  # continuous scans along paths
+        from .fly_runner import run_fly
+
+        return run_fly(campaign, rig, folder, calibrations=in_force, white=white, plan=plan, **common)
     plan = plan or make_plan(campaign, rig)
     journal, plan = open_folder(folder, campaign, rig, plan, new_run=new_run, simulate=simulate)
     _keep_calibrations(Path(folder), in_force)
