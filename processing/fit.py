@@ -504,7 +504,9 @@ def _linear_fit(params, factory, wi, wo, f2, W, fixed, fixed_linear, nodes):
     yy = np.einsum("kc,kc->c", W, f2 * f2)
 
     def cost(kd, ks):
-        return yy - 2 * (kd * y1 + ks * y2) + kd * kd * a11 + 2 * kd * ks * a12 + ks * ks * a22
+        # each square as k·(k·a): a lobe node almost zero at every sample (a22 ~ 1e-300) gives
+        # ks ~ f/b huge, whose ks² would overflow although ks²·a22 is of the order of the data
+        return yy - 2 * (kd * y1 + ks * y2) + kd * (kd * a11) + 2 * kd * (ks * a12) + ks * (ks * a22)
 
     def ratio(num, den):
         return np.where(den > 0, num / np.where(den > 0, den, 1.0), 0.0)
@@ -522,9 +524,12 @@ def _linear_fit(params, factory, wi, wo, f2, W, fixed, fixed_linear, nodes):
         kd = np.maximum(ratio(y1 - ks * a12, a11), 0.0)
     else:
         det = a11 * a22 - a12 * a12
-        kd_in = ratio(a22 * y1 - a12 * y2, det)
-        ks_in = ratio(a11 * y2 - a12 * y1, det)
-        interior = (det > 0) & (kd_in >= 0) & (ks_in >= 0)
+        # 0 <= det <= a11·a22 (Cauchy–Schwarz); a det within rounding of 0 means the lobe is
+        # the constant (or nothing) at the samples, and its solution is rounding noise
+        solvable = det > 64 * np.finfo(float).eps * a11 * a22
+        kd_in = ratio(a22 * y1 - a12 * y2, np.where(solvable, det, 0.0))
+        ks_in = ratio(a11 * y2 - a12 * y1, np.where(solvable, det, 0.0))
+        interior = solvable & (kd_in >= 0) & (ks_in >= 0)
         candidates = [
             (np.where(interior, kd_in, 0.0), np.where(interior, ks_in, 0.0), interior),
             (np.zeros(shape), np.maximum(ratio(y2, a22), 0.0), np.ones(shape, bool)),
