@@ -16,6 +16,7 @@ export_lazily(__name__, {
     ".fit": "FitResult fit_cook_torrance fit_modified_phong",
     ".merl": "MERLBRDF MERLFormatError read_merl write_merl",
     ".isotropic": "IsotropicTable",
+    ".scattered": "ScatteredBRDF",
     ".homomorphic": "HomomorphicFactorization homomorphic_factorize",
     ".parametrization": "PARAMETRIZATIONS Parametrization get_parametrization",
     ".representation": "choose_representation",

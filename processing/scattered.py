@@ -1,0 +1,604 @@
+"""A BRDF reconstructed from scattered samples by local linear regression (LOESS).
+
+Samples may lie anywhere — half/difference designs, adaptive designs, continuous "fly"
+scans whose tens of thousands of samples lie on 1-D paths. :class:`ScatteredBRDF` turns any
+set of them (φi, θi, φo, θo [deg], f_r [1/sr]) into a :class:`processing.models.BRDF` that
+can be evaluated anywhere near the data, and from which a :class:`processing.matrix.BRDFMatrix`
+or an :class:`processing.isotropic.IsotropicTable` (the MERL layout) can be filled, so that
+the factorizations, fits and file formats downstream take scattered data as they take
+binned data.
+
+Coordinates
+-----------
+Rusinkiewicz's half/difference frame (:func:`processing.geometry.half_diff_angles`), as
+points of a Euclidean space in which a k-d tree finds neighbours:
+
+- **isotropic** (3 degrees of freedom, embedded in 4 coordinates): ``(u, s·ωd)`` with
+  u = w(θh) the warped half-vector zenith and ωd = (sin θd cos φd, sin θd sin φd, cos θd)
+  the difference vector as a unit vector. The vector avoids the seam of φd (period 2π) and
+  the pole θd = 0, where φd is undefined; φh is dropped, so a common rotation of ωi and ωo
+  about n leaves every coordinate — hence the result — unchanged: isotropy holds exactly
+  by construction.
+- **anisotropic** (4 degrees of freedom, 5 coordinates): ``(u cos φh, u sin φh, s·ωd')``:
+  the warped half vector as a point of the unit disk (no seam in φh, no pole at θh = 0),
+  and ωd' = ωi rotated by the *minimal* rotation taking h to n (about h × n, by θh). ωd'
+  is Rusinkiewicz's ωd turned back by φh about n; unlike ωd it is continuous at θh = 0,
+  where φh is undefined (there ωd' = ωi).
+
+**Warp.** The default u = √(θh / 90°) is MERL's θh spacing: equal steps in u crowd
+towards the specular peak, where f changes fastest, so a neighbourhood of k samples is
+narrow in θh there and wide at large θh. A lobe of RMS slope m spans u ≈ √(2m/π); a
+``warp`` callable (θh [rad] → u, monotone, u ∈ [0, 1] over [0, π/2]) may replace it — the
+adaptive design passes the CDF of a fitted lobe.
+
+**Axis scale.** Distances are ``|Δu|² + s²|Δωd|²`` with s = :data:`DIFF_SCALE` (0.5): one
+unit of u is the whole θh range, while |Δωd| ≈ Δθd in radians spans π/2 over θd's range,
+and f varies more slowly in ωd (Fresnel, shadowing, retro-reflection) than in the warped
+θh. s = 0.5 makes the full θd range (≈ 0.8) comparable with the full u range (1), which
+keeps neighbourhoods roughly balanced in number of resolution cells; s between 0.35 and 0.7
+changed the validation errors of the tests' samples by < 20 %, s = 1 (neighbourhoods
+elongated in u) or 0.25 (elongated in ωd) by more.
+
+Symmetries: augmentation, not folding
+-------------------------------------
+A declared symmetry adds symmetric copies of every sample to the point set rather than
+folding queries and samples into a fundamental domain, so a query near the fold's edge has
+its complete neighbourhood on both sides:
+
+- ``reciprocal``: ωi ↔ ωo keeps h and rotates ωd by 180° about h: ωd → (−x, −y, z) (the
+  same for ωd'). The map is an isometry of the embedding that maps the augmented point set
+  onto itself, and the local fit below is equivariant under it, so f(ωi, ωo) = f(ωo, ωi)
+  to rounding.
+- ``mirror`` (default False; isotropy and reciprocity do **not** imply it — see
+  :mod:`processing.isotropic`): reflection in the x–z plane, φ → −φ of both directions:
+  ωd → (x, −y, z), and for the anisotropic case also the half vector's y.
+
+Leave-one-out leaves out a sample *and* its copies.
+
+Local regression
+----------------
+At a query x the k = ``neighbours`` nearest (augmented) samples get tricube weights
+wⱼ = (1 − (dⱼ/h)³)³, h the distance of the k-th (× (1 + 1e-4), so every neighbour keeps a
+positive weight and the estimate is continuous where neighbours tie), and f is fitted by
+weighted linear least squares in *local* coordinates: Δu (or Δ of the disk point) and the
+projection of sΔωd onto the tangent plane of the sphere at the query's ωd — the samples
+lie on a 3-D (4-D) manifold of the 4-D (5-D) embedding, and a fit in the ambient
+coordinates would spend a slope on the normal direction, which only carries curvature.
+The slopes β are ridge-regularized: (X̃ᵀWX̃ + λI) β = X̃ᵀW ỹ with X̃, ỹ centred at their
+weighted means and λ = :data:`RIDGE` · h² · Σw. A direction in which the neighbourhood's
+weighted spread is below √RIDGE · h (3 % of it) gets no slope: a neighbourhood of
+collinear samples (a fly scan's 1-D path) or of a handful of samples falls back smoothly to
+the weighted mean across the path — extrapolated flat, never along a noisy slope — while a
+well-spread neighbourhood is fitted as by plain local linear least squares. The estimate
+is ȳ − β·x̄ (the fit at the query); it is then limited to the neighbours' range widened by
+half of it each way (a guard against wild extrapolation at the edge of the data) and to
+>= 0 (f_r is non-negative; noisy samples may be slightly negative). Everything is batched:
+one k-d tree query and one stack of small (p × p) solves per chunk of queries.
+
+Prior
+-----
+``prior="fit"`` fits a one-channel :class:`processing.models.CookTorrance`
+(:func:`processing.fit.fit_cook_torrance`, weighting "solid-angle", at most
+:data:`FIT_MAX_SAMPLES` samples taken evenly) and regresses the *ratio* g = f / p̃ with
+p̃ = max(prior, floor), multiplying back: f̂ = ĝ · p̃. Where f is a sharp lobe the prior
+captures, g is nearly constant, and a local linear fit of a nearly constant function is
+accurate at a neighbourhood size at which f itself is badly under-resolved. The floor is
+:data:`PRIOR_FLOOR` × the cos²θi-weighted mean of the prior over the samples: it keeps
+g bounded where a prior without a diffuse term is vanishingly small (g would then amplify
+noise), and is far below any part of the BRDF that carries weight in the error metric. A
+BRDF instance given as ``prior`` is used as it is (its channel mean if it has channels).
+With ``prior=None`` f itself is regressed.
+
+Why the linear and not the log domain: regressing log g and exponentiating was measured
+against the linear ratio on the tests' samples; it is biased (exp of a local mean of logs
+is the geometric mean, low by ≈ σ²/2 under noise) and it amplifies relative noise where f
+is small; with the ratio the two domains differ little, and without a prior log f was
+better in the lobe but worse in the tails. The linear domain is kept (``log_domain=True``
+selects the other, for experiments).
+
+Coverage
+--------
+A query whose nearest (augmented) sample is farther than ``coverage_radius`` (in the
+embedding's units: 0.25 ≈ a quarter of the u range, or ≈ 29° of θd) has no data near it:
+:meth:`ScatteredBRDF.eval` returns NaN there **by design**, and :meth:`coverage` gives the
+mask (True where a value is returned). Directions beyond ``max_zenith_deg`` (above the
+horizon) are also not covered. Everything else is finite. At and below the horizon the
+base class's convention holds (0).
+
+Error estimate
+--------------
+:meth:`ScatteredBRDF.loo_residuals` predicts every sample from its neighbours without it
+and its symmetric copies (the same regression, k neighbours after dropping them) and
+returns prediction − value in sample order; :meth:`ScatteredBRDF.error_estimate` turns them
+into √(Σ w r²) / √(Σ w f²) with w = cos²θi, the data-driven counterpart of the validation
+error of :mod:`acquisition.tradeoff`. A LOO residual includes the sample's own noise, so
+with noise σ the estimate is ≈ √(err² + σ²/f²) — an overestimate where noise dominates.
+"""
+
+from __future__ import annotations
+
+import logging
+from typing import Callable
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from .geometry import half_diff_angles, spherical_to_vector
+from .matrix import BRDFMatrix, CellState, grid_for
+from .models import BRDF
+
+__all__ = ["ScatteredBRDF", "DEFAULT_NEIGHBOURS", "DIFF_SCALE", "DEFAULT_COVERAGE_RADIUS", "RIDGE", "PRIOR_FLOOR",
+           "FIT_MAX_SAMPLES"]
+
+log = logging.getLogger(__name__)
+
+#: k, the neighbours of a local fit: enough for a well-determined 4- or 5-parameter linear
+#: fit with noise averaged over ~k samples, few enough to stay local.
+DEFAULT_NEIGHBOURS = 32
+#: s, the scale of the ωd coordinates against the warped θh (module notes).
+DIFF_SCALE = 0.5
+#: Default coverage radius, in embedding units (module notes).
+DEFAULT_COVERAGE_RADIUS = 0.25
+#: Ridge on the local slopes, relative to h² Σw (module notes).
+RIDGE = 1e-3
+#: Floor on the prior in the ratio, relative to its cos²θi-weighted mean over the samples.
+PRIOR_FLOOR = 1e-3
+#: At most this many samples go into the prior's fit (taken evenly over the sample order).
+FIT_MAX_SAMPLES = 10_000
+#: Queries per batch: (chunk, k, p) temporaries.
+_CHUNK = 4096
+#: Relative widening of the bandwidth beyond the k-th neighbour.
+_BANDWIDTH_SLACK = 1e-4
+#: The guard on extrapolation: the neighbours' range widened by this fraction each way.
+_RANGE_GUARD = 0.5
+
+_NAME = "ScatteredBRDF.from_samples"
+
+
+def _sqrt_warp(theta_h):
+    """MERL's u = √(θh / 90°)."""
+    return np.sqrt(np.clip(theta_h / (np.pi / 2), 0.0, None))
+
+
+def _rot_z(v, c, s):
+    x, y, z = v[..., 0], v[..., 1], v[..., 2]
+    return np.stack([c * x - s * y, s * x + c * y, z], axis=-1)
+
+
+def _rot_y(v, c, s):
+    x, y, z = v[..., 0], v[..., 1], v[..., 2]
+    return np.stack([c * x + s * z, y, -s * x + c * z], axis=-1)
+
+
+class ScatteredBRDF(BRDF):
+    """A BRDF reconstructed from scattered samples by local linear regression in the
+    half/difference frame (module notes). Build one with :meth:`from_samples`.
+
+    ``eval(wi, wo)`` follows :class:`processing.models.BRDF` (unit vectors (..., 3) in, f_r
+    [1/sr] out, 0 at or below the horizon, NaN for NaN directions), except that pairs
+    without data near them — see :meth:`coverage` — give NaN by design.
+
+    Attributes
+    ----------
+    isotropic, reciprocal, mirror : bool
+        The declared symmetries.
+    neighbours : int
+        k of the local fits.
+    prior : BRDF or None
+        The model whose ratio is regressed (module notes).
+    coverage_radius : float
+        In embedding units (module notes).
+    max_zenith_deg : float
+        Zenith limit of ωi and ωo [deg]; beyond it (above the horizon) no value.
+    n_samples : int
+        The samples given (before augmentation).
+    """
+
+    albedo_space = "half"
+    #: Measured data promise nothing about ∫ f cos θo dωo.
+    energy_conserving = False
+
+    def __init__(self, wi, wo, values, *, isotropic: bool, reciprocal: bool, mirror: bool, prior, neighbours: int,
+                 warp: Callable | None, max_zenith_deg: float, coverage_radius: float, diff_scale: float,
+                 log_domain: bool):
+        """Internal: use :meth:`from_samples` (it checks the arguments)."""
+        self.isotropic, self.reciprocal, self.mirror = bool(isotropic), bool(reciprocal), bool(mirror)
+        self.neighbours = int(neighbours)
+        self.max_zenith_deg = float(max_zenith_deg)
+        self.coverage_radius = float(coverage_radius)
+        self.diff_scale = float(diff_scale)
+        self.log_domain = bool(log_domain)
+        self._warp = warp or _sqrt_warp
+        self.channels = None
+        self._params = {}
+        self.prior = prior
+        self.n_samples = values.shape[0]
+        self._wi, self._wo, self._values = wi, wo, values
+        self._cos2_i = wi[:, 2] ** 2
+        flat, d = self._coords(wi, wo, "samples")
+        if prior is not None:
+            p = self._prior_at(wi, wo)
+            w = self._cos2_i
+            scale = float(np.sum(w * np.abs(p)) / np.sum(w)) if np.sum(w) > 0 else float(np.mean(np.abs(p)))
+            self.prior_floor = PRIOR_FLOOR * scale if scale > 0 else 1.0
+            target = values / np.maximum(p, self.prior_floor)
+        else:
+            self.prior_floor = 0.0
+            target = values
+        if self.log_domain:
+            pos = target[target > 0]
+            self._log_floor = 1e-6 * (float(np.max(pos)) if pos.size else 1.0)
+            target = np.log(np.maximum(target, self._log_floor))
+        # augmentation by the declared symmetries (module notes)
+        flats, ds = [flat], [d]
+        if self.reciprocal:
+            flats.append(flat)
+            ds.append(d * np.array([-1.0, -1.0, 1.0]))
+        if self.mirror:
+            flip = np.array([1.0, -1.0]) if flat.shape[1] == 2 else np.array([1.0])
+            flats += [f * flip for f in flats]
+            ds += [x * np.array([1.0, -1.0, 1.0]) for x in ds]
+        self.copies = len(flats)
+        self._points = np.concatenate([np.concatenate([f, self.diff_scale * x], axis=1) for f, x in zip(flats, ds)])
+        self._flat_dims = flat.shape[1]
+        self._target = np.tile(target, self.copies)
+        self._origin = np.tile(np.arange(self.n_samples), self.copies)
+        self._tree = cKDTree(self._points)
+        self._loo = None
+
+    # -- coordinates ---------------------------------------------------------------------------
+    def _coords(self, wi, wo, what):
+        """(flat (n, 1 or 2), ωd or ωd' (n, 3)) of direction pairs (module notes)."""
+        theta_h, phi_h, theta_d, phi_d = half_diff_angles(wi, wo)
+        u = np.asarray(self._warp(theta_h), dtype=np.float64)
+        if u.shape != theta_h.shape or not np.all(np.isfinite(u)):
+            raise ValueError(f"ScatteredBRDF: warp must map θh [rad] to finite u of the same shape; got "
+                             f"{'non-finite values' if u.shape == theta_h.shape else f'shape {u.shape}'} for the {what}")
+        d = spherical_to_vector(theta_d, phi_d)
+        if self.isotropic:
+            return u[:, None], d
+        c, s = np.cos(phi_h), np.sin(phi_h)
+        d = _rot_z(d, c, s)  # ωd' = R_z(φh) ωd (module notes)
+        return np.stack([u * c, u * s], axis=1), d
+
+    def _prior_at(self, wi, wo):
+        p = np.asarray(self.prior.eval(wi, wo), dtype=np.float64)
+        if p.ndim == 2:
+            p = p.mean(axis=1)
+        return np.where(np.isfinite(p), p, 0.0)
+
+    # -- construction --------------------------------------------------------------------------
+    @classmethod
+    def from_samples(cls, phi_i_deg, theta_i_deg, phi_o_deg, theta_o_deg, values, *, isotropic: bool,
+                     reciprocal: bool, mirror: bool = False, prior=None, neighbours: int = DEFAULT_NEIGHBOURS,
+                     warp: Callable | None = None, max_zenith_deg: float = 90.0,
+                     coverage_radius: float = DEFAULT_COVERAGE_RADIUS, diff_scale: float = DIFF_SCALE,
+                     log_domain: bool = False) -> "ScatteredBRDF":
+        """Reconstruct a BRDF from scattered readings (module notes).
+
+        Parameters
+        ----------
+        phi_i_deg, theta_i_deg, phi_o_deg, theta_o_deg : array_like (S,)
+            Light and view directions of each sample [deg]: φ any finite angle, θ in
+            [0, ``max_zenith_deg``].
+        values : array_like (S,)
+            f_r readings [1/sr], finite (one channel: reconstruct colour channel by channel).
+        isotropic : bool
+            Declare isotropy: φh is dropped from the coordinates.
+        reciprocal : bool
+            Declare Helmholtz reciprocity: every sample is also used at ωi ↔ ωo.
+        mirror : bool
+            Declare the mirror symmetry φ → −φ (not implied by the other two).
+        prior : None, "fit" or BRDF
+            Regress f itself (None), the ratio to a Cook–Torrance fitted to the samples
+            ("fit"), or the ratio to the given model.
+        neighbours : int
+            k of the local fits (>= 1; fewer samples than k: all of them).
+        warp : callable, optional
+            θh [rad] → u (module notes); default √(θh/90°).
+        max_zenith_deg : float
+            Zenith limit of the samples and of the reconstruction [deg], in (0, 90].
+        coverage_radius : float
+            A query farther than this from every sample has no value (module notes); > 0.
+        diff_scale : float
+            s, the scale of the ωd coordinates (module notes); > 0.
+        log_domain : bool
+            Regress the logarithm of the target instead (module notes; not the default).
+
+        Raises
+        ------
+        ValueError
+            On mismatched shapes, no samples, non-finite angles or values (naming the
+            array, the count and the first offending sample), θ outside
+            [0, max_zenith_deg], neighbours < 1, a non-positive radius or scale, a prior
+            that is neither None, "fit" nor a BRDF.
+        """
+        x = np.asarray(values, dtype=np.float64)
+        if x.ndim != 1:
+            raise ValueError(f"{_NAME}: values has shape {x.shape}; expected (S,) — one channel (reconstruct colour "
+                             "channel by channel)")
+        if x.size == 0:
+            raise ValueError(f"{_NAME}: no samples (values is empty); need at least one")
+        arrays = {name: np.asarray(a, dtype=np.float64) for name, a in (
+            ("phi_i_deg", phi_i_deg), ("theta_i_deg", theta_i_deg), ("phi_o_deg", phi_o_deg),
+            ("theta_o_deg", theta_o_deg))}
+        for name, a in arrays.items():
+            if a.shape != x.shape:
+                raise ValueError(f"{_NAME}: {name} has shape {a.shape}; expected one value per sample, shape {x.shape} "
+                                 "like values (1-D)")
+        arrays["values"] = x
+        for name, a in arrays.items():
+            bad = ~np.isfinite(a)
+            if bad.any():
+                raise ValueError(f"{_NAME}: {name} has {int(bad.sum())} non-finite entries, first at sample "
+                                 f"{int(np.argmax(bad))} ({a[bad][0]!r}); expected finite numbers")
+        zmax = float(max_zenith_deg)
+        if not np.isfinite(zmax) or not (0.0 < zmax <= 90.0):
+            raise ValueError(f"{_NAME}: max_zenith_deg must be in (0, 90] degrees, got {max_zenith_deg!r}")
+        for which in ("i", "o"):
+            t = arrays[f"theta_{which}_deg"]
+            out = (t < 0) | (t > zmax)
+            if out.any():
+                s = int(np.argmax(out))
+                raise ValueError(f"{_NAME}: {int(out.sum())} sample(s) have theta_{which}_deg outside [0, {zmax:g}] "
+                                 f"(first: sample {s}, {t[s]!r} deg); expected zenith angles within the limit")
+        if isinstance(neighbours, bool) or not isinstance(neighbours, (int, np.integer)) or neighbours < 1:
+            raise ValueError(f"{_NAME}: neighbours must be an integer >= 1, got {neighbours!r}")
+        for name, v in (("coverage_radius", coverage_radius), ("diff_scale", diff_scale)):
+            if not (isinstance(v, (int, float, np.floating, np.integer)) and np.isfinite(v) and v > 0):
+                raise ValueError(f"{_NAME}: {name} must be a finite number > 0, got {v!r}")
+        if warp is not None and not callable(warp):
+            raise ValueError(f"{_NAME}: warp must be a callable θh [rad] -> u or None, got {type(warp).__name__}")
+        wi = spherical_to_vector(np.radians(arrays["theta_i_deg"]), np.radians(arrays["phi_i_deg"]))
+        wo = spherical_to_vector(np.radians(arrays["theta_o_deg"]), np.radians(arrays["phi_o_deg"]))
+        if isinstance(prior, str):
+            if prior != "fit":
+                raise ValueError(f"{_NAME}: prior must be None, 'fit' or a BRDF, got {prior!r}")
+            prior = _fit_prior(wi, wo, x)
+        elif prior is not None and not isinstance(prior, BRDF):
+            raise ValueError(f"{_NAME}: prior must be None, 'fit' or a BRDF, got {type(prior).__name__}")
+        out = cls(wi, wo, x, isotropic=isotropic, reciprocal=reciprocal, mirror=mirror, prior=prior,
+                  neighbours=neighbours, warp=warp, max_zenith_deg=zmax, coverage_radius=float(coverage_radius),
+                  diff_scale=float(diff_scale), log_domain=log_domain)
+        log.info("%s: %d samples (%d with symmetric copies), k=%d, prior %s", _NAME, x.size, out._points.shape[0],
+                 out.neighbours, "none" if prior is None else repr(prior))
+        return out
+
+    def __repr__(self) -> str:
+        return (f"ScatteredBRDF(n_samples={self.n_samples}, isotropic={self.isotropic}, reciprocal={self.reciprocal}, "
+                f"mirror={self.mirror}, neighbours={self.neighbours}, prior={self.prior!r})")
+
+    # -- the regression ------------------------------------------------------------------------
+    def _query_points(self, wi, wo):
+        flat, d = self._coords(wi, wo, "queries")
+        return np.concatenate([flat, self.diff_scale * d], axis=1), d
+
+    def _regress(self, q, d_q, exclude=None):
+        """Local linear estimates of the target at points q (m, D) (module notes); with
+        ``exclude`` (m,) sample indices, those samples' points are left out (LOO).
+        Returns (estimate (m,), distance to the nearest used point (m,))."""
+        m = q.shape[0]
+        n_pts = self._points.shape[0]
+        k_avail = n_pts - (self.copies if exclude is not None else 0)
+        k = min(self.neighbours, k_avail)
+        est = np.empty(m)
+        near = np.empty(m)
+        if k < 1:  # LOO of a single sample: nothing else to predict it from
+            est[:] = np.nan
+            near[:] = np.inf
+            return est, near
+        kq = min(k + (self.copies if exclude is not None else 0), n_pts)
+        fd = self._flat_dims
+        for a in range(0, m, _CHUNK):
+            b = min(a + _CHUNK, m)
+            dist, idx = self._tree.query(q[a:b], k=kq)
+            dist, idx = dist.reshape(b - a, kq), idx.reshape(b - a, kq)
+            if exclude is not None:
+                keep = self._origin[idx] != exclude[a:b, None]
+                order = np.argsort(~keep, axis=1, kind="stable")[:, :k]
+                idx = np.take_along_axis(idx, order, axis=1)
+                dist = np.take_along_axis(dist, order, axis=1)
+            else:
+                idx, dist = idx[:, :k], dist[:, :k]
+            h = dist[:, -1] * (1.0 + _BANDWIDTH_SLACK) + 1e-12
+            w = (1.0 - (dist / h[:, None]) ** 3) ** 3
+            y = self._target[idx]
+            pts = self._points[idx]  # (c, k, D)
+            delta = pts - q[a:b, None, :]
+            # tangent basis of the sphere at the query's ωd
+            dq = d_q[a:b]
+            ref = np.where((np.abs(dq[:, 2]) < 0.9)[:, None], np.array([0.0, 0.0, 1.0]), np.array([1.0, 0.0, 0.0]))
+            e1 = np.cross(dq, ref)
+            e1 /= np.linalg.norm(e1, axis=1, keepdims=True)
+            e2 = np.cross(dq, e1)
+            dd = delta[:, :, fd:]
+            X = np.concatenate([delta[:, :, :fd], np.einsum("ckj,cj->ck", dd, e1)[..., None],
+                                np.einsum("ckj,cj->ck", dd, e2)[..., None]], axis=2)  # (c, k, p)
+            sw = w.sum(axis=1)
+            xbar = np.einsum("ck,ckp->cp", w, X) / sw[:, None]
+            ybar = np.einsum("ck,ck->c", w, y) / sw
+            Xc = X - xbar[:, None, :]
+            yc = y - ybar[:, None]
+            p = X.shape[2]
+            A = np.einsum("ck,ckp,ckq->cpq", w, Xc, Xc)
+            lam = RIDGE * h * h * sw + 1e-300
+            A += lam[:, None, None] * np.eye(p)
+            rhs = np.einsum("ck,ckp,ck->cp", w, Xc, yc)
+            beta = np.linalg.solve(A, rhs[..., None])[..., 0]
+            e = ybar - np.einsum("cp,cp->c", beta, xbar)
+            ok = np.isfinite(e)
+            e = np.where(ok, e, ybar)
+            lo, hi = y.min(axis=1), y.max(axis=1)
+            span = _RANGE_GUARD * (hi - lo)
+            est[a:b] = np.clip(e, lo - span, hi + span)
+            near[a:b] = dist[:, 0]
+        return est, near
+
+    def _finish(self, g, wi, wo):
+        """f̂ from the regressed target at the pairs (undo log and the prior's ratio)."""
+        if self.log_domain:
+            g = np.exp(g)
+        if self.prior is not None:
+            g = g * np.maximum(self._prior_at(wi, wo), self.prior_floor)
+        return np.maximum(g, 0.0)
+
+    def _predict(self, wi, wo):
+        """(f̂, covered) at flat arrays of pairs above the horizon."""
+        est = np.full(wi.shape[0], np.nan)
+        limit = np.pi / 2 if self.max_zenith_deg == 90.0 else np.radians(self.max_zenith_deg)
+        inside = (wi[:, 2] >= np.cos(limit) - 1e-12) & (wo[:, 2] >= np.cos(limit) - 1e-12)
+        covered = np.zeros(wi.shape[0], dtype=bool)
+        if inside.any():
+            q, d = self._query_points(wi[inside], wo[inside])
+            g, near = self._regress(q, d)
+            near_ok = near <= self.coverage_radius
+            f = self._finish(g, wi[inside], wo[inside])
+            est[np.flatnonzero(inside)[near_ok]] = f[near_ok]
+            covered[np.flatnonzero(inside)[near_ok]] = True
+        return est, covered
+
+    def _eval(self, wi, wo, cos_i, cos_o, above):
+        shape = above.shape
+        out = np.zeros(shape)
+        idx = np.flatnonzero(above)
+        if idx.size:
+            f, _ = self._predict(wi.reshape(-1, 3)[idx], wo.reshape(-1, 3)[idx])
+            out.reshape(-1)[idx] = f
+        return out
+
+    def coverage(self, wi, wo) -> np.ndarray:
+        """Boolean (...): True where :meth:`eval` returns a value from data — a pair above
+        the horizon, within ``max_zenith_deg``, whose nearest sample (or symmetric copy) is
+        within ``coverage_radius`` — and also at and below the horizon (the value 0 is
+        then known, not missing). False elsewhere, and for NaN directions."""
+        f = self.eval(wi, wo)
+        return np.isfinite(f)
+
+    # -- error estimate ------------------------------------------------------------------------
+    def loo_residuals(self) -> np.ndarray:
+        """Leave-one-out residuals (S,), prediction − value, in sample order.
+
+        Each sample is predicted from its k nearest neighbours other than itself and its
+        own symmetric copies (duplicates measured separately do count as neighbours), with
+        the same regression and prior as :meth:`eval`; no coverage limit. With a single
+        sample there is nothing to predict it from: NaN.
+        """
+        if self._loo is None:
+            q = self._points[: self.n_samples]
+            _, d = self._coords(self._wi, self._wo, "samples")
+            g, _ = self._regress(q, d, exclude=np.arange(self.n_samples))
+            pred = np.full(self.n_samples, np.nan)
+            ok = np.isfinite(g)
+            pred[ok] = self._finish(g[ok], self._wi[ok], self._wo[ok])
+            self._loo = pred - self._values
+            self._loo.flags.writeable = False
+        return self._loo
+
+    def error_estimate(self, weights=None) -> float:
+        """√(Σ w r²) / √(Σ w f²) over the LOO residuals r (module notes); w = cos²θi by
+        default, else an array (S,) of weights >= 0. NaN if no residual exists (one
+        sample); 0 for an all-zero BRDF reproduced exactly; inf if f is 0 but r is not."""
+        r = self.loo_residuals()
+        if weights is None:
+            w = self._cos2_i
+        else:
+            w = np.asarray(weights, dtype=np.float64)
+            if w.shape != r.shape or not np.all(np.isfinite(w)) or np.any(w < 0):
+                raise ValueError(f"ScatteredBRDF.error_estimate: weights must be finite, >= 0 and of shape {r.shape}; "
+                                 f"got shape {w.shape}")
+        ok = np.isfinite(r)
+        if not ok.any():
+            return float("nan")
+        num = float(np.sum(w[ok] * r[ok] ** 2))
+        den = float(np.sum(w[ok] * self._values[ok] ** 2))
+        if den == 0.0:
+            return 0.0 if num == 0.0 else float("inf")
+        return float(np.sqrt(num / den))
+
+    # -- to binned forms -------------------------------------------------------------------------
+    def to_matrix(self, resolution: int, *, parametrization="standard", max_zenith_deg: float | None = None) -> BRDFMatrix:
+        """A :class:`processing.matrix.BRDFMatrix` from the reconstruction at the cell centres.
+
+        Cell pairs whose centre is covered are MEASURED (count: the k neighbours of the
+        fit; variance NaN — not estimated), valid uncovered ones MISSING (NaN), structurally
+        empty ones EMPTY (0), as :meth:`BRDFMatrix.from_samples` states them.
+        ``max_zenith_deg`` defaults to the reconstruction's.
+        """
+        from .parametrization import get_parametrization
+
+        zmax = self.max_zenith_deg if max_zenith_deg is None else float(max_zenith_deg)
+        p = get_parametrization(parametrization)
+        grid_for(resolution, zmax)  # checks resolution and zenith
+        if p.name == "standard":
+            grid = grid_for(resolution, zmax)
+            w = grid.directions()
+            n = grid.size
+            wi = np.broadcast_to(w[:, None, :], (n, n, 3)).reshape(-1, 3)
+            wo = np.broadcast_to(w[None, :, :], (n, n, 3)).reshape(-1, 3)
+            valid = p.valid(resolution, zmax).reshape(-1)
+            shape = (n, n)
+        else:
+            wi, wo, valid = p.centres(resolution, zmax)
+            shape = valid.shape
+            wi, wo, valid = wi.reshape(-1, 3), wo.reshape(-1, 3), valid.reshape(-1)
+        vals = np.zeros(valid.shape)
+        idx = np.flatnonzero(valid)
+        f = self.eval(wi[idx], wo[idx])
+        vals[idx] = f
+        have = np.zeros(valid.shape, dtype=bool)
+        have[idx] = np.isfinite(f)
+        state = np.where(valid, np.where(have, CellState.MEASURED, CellState.MISSING), CellState.EMPTY).astype(np.uint8)
+        count = np.where(have, min(self.neighbours, self._points.shape[0]), 0).astype(np.int64)
+        variance = np.full(valid.shape, np.nan)
+        return BRDFMatrix(int(resolution), zmax, vals.reshape(shape), count.reshape(shape), variance.reshape(shape),
+                          state.reshape(shape), self.isotropic, self.reciprocal, p.name)
+
+    def to_isotropic_table(self, shape=(90, 90, 180)):
+        """An :class:`processing.isotropic.IsotropicTable` (the MERL layout at any
+        resolution) from the reconstruction at the bin centres: covered bins MEASURED,
+        uncovered MISSING, structurally empty EMPTY. Needs ``isotropic``; the table folds φd
+        when ``reciprocal`` was declared. ``shape=(90, 90, 180)`` with reciprocity gives
+        MERL's array (``processing.merl.write_merl`` takes the table)."""
+        from .isotropic import IsotropicTable
+
+        if not self.isotropic:
+            raise ValueError("ScatteredBRDF.to_isotropic_table: the reconstruction was not declared isotropic")
+        wi, wo, valid = IsotropicTable.centres(shape, self.reciprocal, self.max_zenith_deg)
+        tshape = valid.shape
+        wi, wo, valid = wi.reshape(-1, 3), wo.reshape(-1, 3), valid.reshape(-1)
+        vals = np.zeros(valid.shape)
+        idx = np.flatnonzero(valid)
+        f = self.eval(wi[idx], wo[idx])
+        vals[idx] = f
+        have = np.zeros(valid.shape, dtype=bool)
+        have[idx] = np.isfinite(f)
+        state = np.where(valid, np.where(have, CellState.MEASURED, CellState.MISSING), CellState.EMPTY).astype(np.uint8)
+        count = have.astype(np.int64)
+        variance = np.full(valid.shape, np.nan)
+        return IsotropicTable(vals.reshape(tshape), count.reshape(tshape), variance.reshape(tshape),
+                              state.reshape(tshape), reciprocal=self.reciprocal, mirror=self.mirror,
+                              max_zenith_deg=self.max_zenith_deg, n_samples=self.n_samples, name=repr(self))
+
+
+def _fit_prior(wi, wo, f) -> BRDF | None:
+    """A one-channel Cook–Torrance fitted to (at most FIT_MAX_SAMPLES of) the samples; None
+    (no prior) when there are too few samples to fit its four parameters, or nothing to fit."""
+    from .fit import fit_cook_torrance
+
+    n = f.shape[0]
+    if n < 16 or not np.any(f > 0):
+        log.info("%s: prior='fit' with %d samples (%s): regressing f itself", _NAME, n,
+                 "too few to fit" if n < 16 else "all <= 0")
+        return None
+    take = np.unique(np.linspace(0, n - 1, min(n, FIT_MAX_SAMPLES)).round().astype(np.int64))
+    above = (wi[take, 2] > 0) & (wo[take, 2] > 0)
+    take = take[above]
+    if take.size < 16:
+        return None
+    # The fit's initial grid search tries roughness down to 1e-3, whose lobe can be ~0 at
+    # every sample; the exact kd, ks at that node then overflow (an infinite cost, never
+    # chosen). That is the search working, not a failure: overflow is not reported.
+    with np.errstate(over="ignore", under="ignore"):
+        result = fit_cook_torrance(wi[take], wo[take], f[take], weighting="solid-angle")
+    log.info("%s: prior %r (fit residual rms %.3g)", _NAME, result.model, result.residual_rms)
+    return result.model

@@ -1,0 +1,380 @@
+"""ScatteredBRDF: reconstruction of a BRDF from scattered samples (processing/scattered.py).
+
+Accuracy is measured as acquisition.tradeoff does it: the cos²θi-weighted relative L2 error
+on 20,000 validation pairs uniform in solid angle (independent of the samples). Samples are
+uniform in solid angle up to 80° (the validation pairs too), seeds fixed.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from acquisition.tradeoff import truth_at, validation_error, validation_pairs
+from processing.geometry import half_diff_angles, spherical_to_vector, vector_to_spherical
+from processing.isotropic import IsotropicTable
+from processing.matrix import BRDFMatrix, CellState, brdf_matrix
+from processing.models import BRDF, CookTorrance
+from processing.scattered import ScatteredBRDF
+
+ZMAX = 80.0
+#: The demo sample.
+DEMO = CookTorrance(0.25, 0.6, 0.25, 1.5)
+NOISE = 0.01
+ISO = dict(isotropic=True, reciprocal=True)
+
+
+class TwoLobesRetro(BRDF):
+    """Outside the Cook–Torrance family: a sharp (m = 0.08) and a broad (m = 0.4) lobe and
+    a retro-reflective lobe ∝ exp(κ (ωi·ωo − 1)) (κ = 20, peak where ωo = ωi)."""
+
+    channels = None
+    _params: dict = {}
+
+    def __init__(self):
+        self.sharp = CookTorrance(0.15, 0.3, 0.08, 1.5)
+        self.broad = CookTorrance(0.0, 0.4, 0.4, 1.5)
+
+    def _eval(self, wi, wo, cos_i, cos_o, above):
+        c = np.clip(np.einsum("...i,...i->...", wi, wo), -1.0, 1.0)
+        retro = 0.3 * 20.0 / (2 * np.pi) * np.exp(20.0 * (c - 1.0))
+        return self.sharp.eval(wi, wo) + self.broad.eval(wi, wo) + retro
+
+
+def directions(rng, n, zmax=ZMAX):
+    """(φ, θ) [deg] of n directions uniform in solid angle up to zmax."""
+    c = rng.uniform(np.cos(np.radians(zmax)), 1.0, n)
+    return rng.uniform(0.0, 360.0, n), np.degrees(np.arccos(c))
+
+
+def vec(phi_deg, theta_deg):
+    return spherical_to_vector(np.radians(theta_deg), np.radians(phi_deg))
+
+
+def samples(model, n, seed, noise=0.0):
+    """(φi, θi, φo, θo, f): n random pairs, f with relative Gaussian noise ``noise``."""
+    rng = np.random.default_rng(seed)
+    pi, ti = directions(rng, n)
+    po, to = directions(rng, n)
+    f = model.eval(vec(pi, ti), vec(po, to))
+    if noise:
+        f = f * (1.0 + noise * rng.standard_normal(n))
+    return pi, ti, po, to, f
+
+
+@pytest.fixture(scope="module")
+def validation():
+    return validation_pairs(ZMAX)
+
+
+def error_of(brdf, model, validation):
+    wi, wo = validation
+    est = brdf.eval(wi, wo)
+    assert np.all(np.isfinite(est)), "dense samples must cover every validation pair"
+    return validation_error(est, truth_at(model, wi, wo), wi)[0]
+
+
+# ------------------------------------------------------------------------------- accuracy
+
+@pytest.fixture(scope="module")
+def demo_errors(validation):
+    """{(n, prior, noise): (validation error, LOO estimate)} for the demo sample."""
+    out = {}
+    for n in (2000, 10000, 50000):
+        for noise in (0.0, NOISE):
+            data = samples(DEMO, n, seed=n + 1, noise=noise)
+            for prior in (None, "fit"):
+                b = ScatteredBRDF.from_samples(*data, prior=prior, max_zenith_deg=ZMAX, **ISO)
+                out[n, prior, noise] = (error_of(b, DEMO, validation), b.error_estimate())
+    return out
+
+
+@pytest.mark.parametrize("noise", [0.0, NOISE])
+def test_demo_error_decreases_with_samples(demo_errors, noise):
+    for prior in (None, "fit"):
+        errs = [demo_errors[n, prior, noise][0] for n in (2000, 10000, 50000)]
+        if prior is None:
+            assert errs[0] > errs[1] > errs[2], errs
+        else:  # in the family: the fit is exact, what is left is noise averaged over k samples
+            assert max(errs) < (noise if noise else 1e-3), errs
+
+
+@pytest.mark.parametrize("noise", [0.0, NOISE])
+def test_demo_fitted_prior_far_below_no_prior(demo_errors, noise):
+    for n in (2000, 10000, 50000):
+        none, fit = demo_errors[n, None, noise][0], demo_errors[n, "fit", noise][0]
+        assert fit < 0.1 * none, (n, none, fit)
+    # the product's bar: a glossy sample measured in about an hour (~10^4 samples) within 2 %
+    assert demo_errors[10000, "fit", noise][0] < 0.02
+
+
+def test_out_of_family_prior_helps(validation):
+    model = TwoLobesRetro()
+    errs = {}
+    for n in (2000, 10000, 50000):
+        data = samples(model, n, seed=7 * n, noise=NOISE)
+        for prior in (None, "fit"):
+            b = ScatteredBRDF.from_samples(*data, prior=prior, max_zenith_deg=ZMAX, **ISO)
+            errs[n, prior] = error_of(b, model, validation)
+    for n in (2000, 10000, 50000):
+        assert errs[n, "fit"] < 0.6 * errs[n, None], errs
+    assert errs[2000, "fit"] > errs[10000, "fit"] > errs[50000, "fit"], errs
+
+
+# ------------------------------------------------------------------------------- symmetries
+
+def _pairs(n, seed):
+    rng = np.random.default_rng(seed)
+    return vec(*directions(rng, n)), vec(*directions(rng, n))
+
+
+def rel_diff(a, b, same_nan=True):
+    """Largest relative difference where both are finite (NaN must match NaN if ``same_nan``)."""
+    if same_nan:
+        assert np.array_equal(np.isnan(a), np.isnan(b))
+    ok = np.isfinite(a) & np.isfinite(b)
+    return np.max(np.abs(a[ok] - b[ok]) / np.maximum(np.abs(a[ok]), np.abs(b[ok])).clip(1e-300))
+
+
+@pytest.mark.parametrize("isotropic", [True, False])
+def test_reciprocity_holds_to_rounding_when_declared(isotropic):
+    data = samples(DEMO, 3000, seed=11, noise=NOISE)
+    b = ScatteredBRDF.from_samples(*data, isotropic=isotropic, reciprocal=True, prior=None, max_zenith_deg=ZMAX)
+    wi, wo = _pairs(2000, 12)
+    f, g = b.eval(wi, wo), b.eval(wo, wi)
+    assert np.all(np.isfinite(f))
+    # equivariant by construction: only the rounding of the half/difference angles differs
+    assert rel_diff(f, g) < 1e-9
+    # without the declaration the two differ at the level of the reconstruction error
+    nb = ScatteredBRDF.from_samples(*data, isotropic=isotropic, reciprocal=False, prior=None, max_zenith_deg=ZMAX)
+    assert rel_diff(nb.eval(wi, wo), nb.eval(wo, wi), same_nan=False) > 1e-3
+
+
+def test_isotropy_by_construction():
+    data = samples(DEMO, 3000, seed=13)
+    b = ScatteredBRDF.from_samples(*data, prior="fit", max_zenith_deg=ZMAX, **ISO)
+    wi, wo = _pairs(2000, 14)
+    ti, pi = vector_to_spherical(wi)
+    to, po = vector_to_spherical(wo)
+    for turn in (0.3, 2.0, -1.234):
+        f = b.eval(spherical_to_vector(ti, pi + turn), spherical_to_vector(to, po + turn))
+        assert rel_diff(f, b.eval(wi, wo)) < 1e-9
+
+
+def test_mirror_only_when_declared():
+    data = samples(DEMO, 3000, seed=15, noise=NOISE)
+    wi, wo = _pairs(1000, 16)
+    flip = np.array([1.0, -1.0, 1.0])
+    for isotropic in (True, False):
+        m = ScatteredBRDF.from_samples(*data, isotropic=isotropic, reciprocal=True, mirror=True, max_zenith_deg=ZMAX)
+        assert rel_diff(m.eval(wi, wo), m.eval(wi * flip, wo * flip)) < 1e-9
+    plain = ScatteredBRDF.from_samples(*data, max_zenith_deg=ZMAX, **ISO)
+    assert rel_diff(plain.eval(wi, wo), plain.eval(wi * flip, wo * flip)) > 1e-3
+
+
+def test_anisotropic_coordinates_reconstruct_an_isotropic_sample(validation):
+    data = samples(DEMO, 20000, seed=17, noise=NOISE)
+    b = ScatteredBRDF.from_samples(*data, isotropic=False, reciprocal=True, prior="fit", max_zenith_deg=ZMAX)
+    assert error_of(b, DEMO, validation) < 0.02
+
+
+# ------------------------------------------------------------------------------- degenerate data
+
+def sweeps():
+    """Detector sweeps: light at θi ∈ {0, 20, 40, 60}° in φi = 0, detector along θo in the
+    planes φo ∈ {0, 45, 90, 180}° — every sample on one of 16 1-D curves."""
+    ti, po, to = np.meshgrid([0.0, 20.0, 40.0, 60.0], [0.0, 45.0, 90.0, 180.0], np.linspace(0.0, ZMAX, 400),
+                             indexing="ij")
+    ti, po, to = ti.ravel(), po.ravel(), to.ravel()
+    pi = np.zeros_like(ti)
+    return pi, ti, po, to, DEMO.eval(vec(pi, ti), vec(po, to))
+
+
+@pytest.mark.parametrize("prior", [None, "fit"])
+def test_one_dimensional_curves_are_finite_without_warnings(prior, validation):
+    # pytest turns warnings into errors (pyproject.toml); numpy's too:
+    with np.errstate(divide="raise", invalid="raise", over="raise"):
+        b = ScatteredBRDF.from_samples(*sweeps(), prior=prior, max_zenith_deg=ZMAX, **ISO)
+        wi, wo = validation
+        f = b.eval(wi, wo)
+        r = b.loo_residuals()
+    cov = b.coverage(wi, wo)
+    assert np.array_equal(cov, np.isfinite(f))
+    assert cov.mean() > 0.3
+    assert np.all(f[cov] >= 0)
+    if prior is None:  # ridge-damped slopes: never beyond the neighbours' range widened by half each way
+        assert np.max(f[cov]) <= 1.5 * np.max(sweeps()[4])
+    else:  # the model is in the family: the fit recovers it from the sweeps
+        assert validation_error(f, truth_at(DEMO, wi, wo), wi)[0] < 1e-3
+    assert np.all(np.isfinite(r))
+    # on the curves themselves the neighbours are dense: the LOO prediction is close
+    assert b.error_estimate() < 0.05
+
+
+def test_near_mirror_lobe():
+    model = CookTorrance(0.1, 0.9, 1e-3, 1.5)
+    data = samples(model, 5000, seed=19, noise=NOISE)
+    wi, wo = _pairs(5000, 20)
+    for prior in (None, "fit"):
+        b = ScatteredBRDF.from_samples(*data, prior=prior, max_zenith_deg=ZMAX, **ISO)
+        f = b.eval(wi, wo)
+        assert np.all(np.isfinite(f)) and np.all(f >= 0)
+        # the specular peak itself
+        w = vec(30.0, 40.0)
+        peak = b.eval(w, w * np.array([-1.0, -1.0, 1.0]))
+        assert np.isfinite(peak) and peak >= 0
+        assert np.isfinite(b.error_estimate())
+
+
+def test_all_zeros():
+    pi, ti, po, to, _ = samples(DEMO, 500, seed=21)
+    for prior in (None, "fit"):
+        b = ScatteredBRDF.from_samples(pi, ti, po, to, np.zeros(500), prior=prior, max_zenith_deg=ZMAX, **ISO)
+        wi, wo = _pairs(1000, 22)
+        assert np.array_equal(b.eval(wi, wo), np.zeros(1000))
+        assert np.array_equal(b.loo_residuals(), np.zeros(500))
+        assert b.error_estimate() == 0.0
+
+
+def test_single_sample():
+    b = ScatteredBRDF.from_samples([10.0], [30.0], [200.0], [40.0], [0.7], prior="fit", **ISO)
+    assert b.prior is None  # nothing to fit four parameters to
+    wi, wo = vec(10.0, 30.0), vec(200.0, 40.0)
+    assert b.eval(wi, wo) == pytest.approx(0.7, rel=1e-12)
+    assert b.eval(wo, wi) == pytest.approx(0.7, rel=1e-12)  # its reciprocal copy
+    far_i, far_o = vec(0.0, 80.0), vec(0.0, 80.0)
+    assert np.isnan(b.eval(far_i, far_o)) and not b.coverage(far_i, far_o)
+    assert np.isnan(b.loo_residuals()).all() and np.isnan(b.error_estimate())
+
+
+def test_duplicated_samples():
+    data = samples(DEMO, 2000, seed=23)
+    twice = [np.concatenate([a, a, a]) for a in data]
+    b = ScatteredBRDF.from_samples(*twice, max_zenith_deg=ZMAX, **ISO)
+    wi, wo = _pairs(2000, 24)
+    assert np.all(np.isfinite(b.eval(wi, wo)))
+    # a sample's duplicates are other measurements: they are its nearest neighbours in LOO
+    r = b.loo_residuals()
+    assert r.shape == (6000,) and np.all(np.isfinite(r))
+    assert b.error_estimate() < 0.5 * ScatteredBRDF.from_samples(*data, max_zenith_deg=ZMAX, **ISO).error_estimate()
+
+
+def test_grazing_directions():
+    rng = np.random.default_rng(25)
+    n = 3000
+    pi, ti = directions(rng, n, 90.0)
+    po, to = directions(rng, n, 90.0)
+    ti[:300] = 90.0 - 1e-9
+    to[300:600] = 90.0 - 1e-9
+    f = DEMO.eval(vec(pi, ti), vec(po, to))
+    assert np.all(np.isfinite(f))
+    b = ScatteredBRDF.from_samples(pi, ti, po, to, f, prior="fit", **ISO)
+    q = vec(rng.uniform(0, 360, 1000), np.full(1000, 90.0 - 1e-9))
+    g = b.eval(q, vec(*directions(rng, 1000, 90.0)))
+    assert np.all(np.isfinite(g)) and np.all(g >= 0)
+    assert np.all(np.isfinite(b.loo_residuals()))
+
+
+@pytest.mark.parametrize("which", ["phi_i_deg", "theta_i_deg", "phi_o_deg", "theta_o_deg", "values"])
+def test_non_finite_inputs_refused(which):
+    data = dict(zip(["phi_i_deg", "theta_i_deg", "phi_o_deg", "theta_o_deg", "values"], samples(DEMO, 50, seed=27)))
+    data[which] = data[which].copy()
+    data[which][7] = np.nan
+    with pytest.raises(ValueError, match=rf"{which} has 1 non-finite entries, first at sample 7"):
+        ScatteredBRDF.from_samples(*data.values(), **ISO)
+
+
+def test_bad_arguments_refused():
+    data = samples(DEMO, 50, seed=29)
+    with pytest.raises(ValueError, match="neighbours must be an integer >= 1"):
+        ScatteredBRDF.from_samples(*data, neighbours=0, **ISO)
+    with pytest.raises(ValueError, match="neighbours must be an integer >= 1"):
+        ScatteredBRDF.from_samples(*data, neighbours=-3, **ISO)
+    with pytest.raises(ValueError, match="no samples"):
+        ScatteredBRDF.from_samples([], [], [], [], [], **ISO)
+    with pytest.raises(ValueError, match="theta_[io]_deg outside"):
+        ScatteredBRDF.from_samples(*data, max_zenith_deg=30.0, **ISO)
+    with pytest.raises(ValueError, match="prior must be None, 'fit' or a BRDF"):
+        ScatteredBRDF.from_samples(*data, prior="cook-torrance", **ISO)
+    with pytest.raises(ValueError, match="phi_o_deg has shape"):
+        ScatteredBRDF.from_samples(data[0], data[1], data[2][:10], data[3], data[4], **ISO)
+
+
+def test_coverage_nan_is_documented_and_masked():
+    rng = np.random.default_rng(31)
+    pi, ti = directions(rng, 2000, 20.0)  # light and view near the normal only
+    po, to = directions(rng, 2000, 20.0)
+    b = ScatteredBRDF.from_samples(pi, ti, po, to, DEMO.eval(vec(pi, ti), vec(po, to)), **ISO)
+    wi = np.stack([vec(0.0, 10.0), vec(0.0, 75.0), vec(0.0, 90.0)])
+    wo = np.stack([vec(180.0, 10.0), vec(0.0, 75.0), vec(0.0, 100.0)])
+    f, cov = b.eval(wi, wo), b.coverage(wi, wo)
+    assert np.isfinite(f[0]) and cov[0]  # inside the data
+    assert np.isnan(f[1]) and not cov[1]  # θh ≈ 75°: no sample within the coverage radius
+    assert f[2] == 0.0 and cov[2]  # below the horizon: 0, the base class's convention
+    assert np.isnan(b.eval(np.full(3, np.nan), vec(0.0, 10.0)))
+    # beyond max_zenith_deg (above the horizon) nothing either
+    c = ScatteredBRDF.from_samples(*samples(DEMO, 2000, seed=32), max_zenith_deg=ZMAX, **ISO)
+    assert np.isnan(c.eval(vec(0.0, 85.0), vec(180.0, 10.0)))
+
+
+# ------------------------------------------------------------------------------- error estimate
+
+@pytest.mark.parametrize("roughness", [0.12, 0.25, 0.5])
+def test_loo_estimate_tracks_true_error(roughness, validation):
+    model = CookTorrance(0.25, 0.6, roughness, 1.5)
+    for n in (2000, 10000):
+        b = ScatteredBRDF.from_samples(*samples(model, n, seed=n + 33), prior=None, max_zenith_deg=ZMAX, **ISO)
+        true, est = error_of(b, model, validation), b.error_estimate()
+        assert 0.5 < est / true < 2.0, (roughness, n, true, est)
+
+
+def test_loo_tracks_true_error_out_of_family_with_prior(validation):
+    model = TwoLobesRetro()
+    for n in (2000, 10000):
+        b = ScatteredBRDF.from_samples(*samples(model, n, seed=n + 35, noise=NOISE), prior="fit",
+                                       max_zenith_deg=ZMAX, **ISO)
+        true, est = error_of(b, model, validation), b.error_estimate()
+        assert 0.5 < est / true < 2.0, (n, true, est)
+
+
+def test_loo_residuals_are_located():
+    data = samples(DEMO, 5000, seed=37)
+    b = ScatteredBRDF.from_samples(*data, prior=None, max_zenith_deg=ZMAX, **ISO)
+    r = b.loo_residuals()
+    assert r.shape == (5000,) and np.all(np.isfinite(r))
+    theta_h = np.degrees(half_diff_angles(vec(data[0], data[1]), vec(data[2], data[3]))[0])
+    # the residuals are largest where f changes fastest: at the specular peak
+    assert np.sqrt(np.mean(r[theta_h < 10] ** 2)) > 5 * np.sqrt(np.mean(r[theta_h > 40] ** 2))
+    # the sample itself is left out: evaluated with it, the reconstruction is far closer
+    f_in = b.eval(vec(data[0], data[1]), vec(data[2], data[3]))
+    assert np.sqrt(np.mean((f_in - data[4]) ** 2)) < 0.5 * np.sqrt(np.mean(r**2))
+
+
+# ------------------------------------------------------------------------------- binned forms
+
+@pytest.mark.parametrize("parametrization", ["standard", "half-diff"])
+def test_to_matrix(parametrization):
+    data = samples(DEMO, 20000, seed=39)
+    b = ScatteredBRDF.from_samples(*data, prior="fit", max_zenith_deg=ZMAX, **ISO)
+    m = b.to_matrix(8, parametrization=parametrization)
+    assert isinstance(m, BRDFMatrix) and m.parametrization == parametrization
+    truth = brdf_matrix(DEMO, 8, parametrization=parametrization, max_zenith_deg=ZMAX)
+    have = m.state == CellState.MEASURED
+    assert have.mean() > 0.5
+    assert np.all(m.values[m.state == CellState.EMPTY] == 0.0)
+    assert np.all(np.isnan(m.values[m.state == CellState.MISSING]))
+    assert np.allclose(m.values[have], truth[have], rtol=2e-3, atol=1e-6)
+
+
+def test_to_isotropic_table():
+    data = samples(DEMO, 20000, seed=41)
+    b = ScatteredBRDF.from_samples(*data, prior="fit", max_zenith_deg=ZMAX, **ISO)
+    shape = (16, 16, 32)
+    t = b.to_isotropic_table(shape)
+    ref = IsotropicTable.from_model(DEMO, shape, max_zenith_deg=ZMAX)
+    have = t.state == CellState.MEASURED
+    assert have.mean() > 0.4
+    assert np.array_equal(t.state == CellState.EMPTY, ref.state == CellState.EMPTY)
+    assert np.allclose(t.values[have], ref.values[have], rtol=2e-3, atol=1e-6)
+    with pytest.raises(ValueError, match="not declared isotropic"):
+        ScatteredBRDF.from_samples(*data, isotropic=False, reciprocal=True).to_isotropic_table(shape)
