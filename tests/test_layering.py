@@ -39,6 +39,7 @@ AT_IMPORT = {
     "acquisition.cli.campaign": ["numpy"] + HEAVY,
     # the page's server: standard library only (its plots are written by hand)
     "acquisition.monitor": ["numpy"] + HEAVY,
+    "acquisition.monitor_state": ["numpy"] + HEAVY,
     "acquisition.cli.monitor": ["numpy"] + HEAVY,
 }
 
