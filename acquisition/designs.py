@@ -15,6 +15,24 @@ phi_d_steps = 8           # φd cells over [0, 360°); even when [symmetry] reci
 max_zenith_deg = 80.0
 ```
 
+- ``adaptive`` (:mod:`acquisition.adaptive`): stages decided from the data, within a budget
+  of planned hours — a pilot (the retro-reflection line and the specular plane), a
+  Cook–Torrance fit of it, placements warped by the fitted lobe, then refinement where the
+  data's own leave-one-out error is largest, until ``budget_h`` is planned or the estimate
+  reaches ``target_error``. Its keys, with their defaults::
+
+      [design]
+      kind = "adaptive"
+      budget_h = 1.0              # required: planned hardware hours of all stages together
+      # target_error = 0.02       # stop earlier once the data's error estimate is below this
+      pilot_steps = 12            # θ values on each pilot line
+      # pilot_azimuths = 4        # φi values of the pilot: only, and then optional, when isotropic = false
+      first_stage_fraction = 0.4  # share of the budget of the warped stage after the pilot
+      stage_fraction = 0.15       # share of the budget of each refinement stage
+      lobe_weight = 0.7           # θh density: this much the fitted lobe, the rest uniform in √θh
+      prior = "cook-torrance"     # or "none": the reconstruction's prior (a ratio to the fit)
+
+  ``[grid]`` gives at most ``max_zenith_deg``, as for half-diff.
 - ``uniform``: the slides' grid, ``[grid]`` resolution R (or the explicit angle lists); no
   other ``[design]`` key.
 - ``half-diff``: one configuration at the centre of every half/difference cell of
@@ -46,7 +64,15 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 #: The ``[design] kind`` choices.
-DESIGN_KINDS = ("uniform", "half-diff")
+DESIGN_KINDS = ("uniform", "half-diff", "adaptive")
+#: The keys of ``kind = "half-diff"`` and of ``kind = "adaptive"``.
+HALF_DIFF_KEYS = ("theta_h_steps", "theta_d_steps", "phi_d_steps", "phi_h_steps")
+ADAPTIVE_KEYS = ("budget_h", "target_error", "pilot_steps", "pilot_azimuths", "first_stage_fraction", "stage_fraction",
+                 "lobe_weight", "prior")
+#: ``[design] prior`` choices of an adaptive design.
+ADAPTIVE_PRIORS = ("cook-torrance", "none")
+#: The matrix resolution ``gonio process`` bins an adaptive design's samples into by default.
+ADAPTIVE_MATRIX_RESOLUTION = 16
 #: Why a design's configuration is structurally empty, after the rig's reasons in the plan.
 STRUCTURAL_REASONS = ("below-horizon", "beyond-zenith-limit")
 #: Slack on the zenith limit for a centre computed to lie on it [deg].
@@ -82,19 +108,88 @@ class Design:
                 "phi_d_steps": self.phi_d_steps, "phi_h_steps": self.phi_h_steps}
 
 
+@dataclass(frozen=True)
+class AdaptiveDesign:
+    """An adaptive design's settings (module notes; :mod:`acquisition.adaptive` runs it).
+
+    ``budget_h`` bounds the planned hours of all stages together (the planner's estimate of
+    each stage); ``target_error`` (None: none) stops earlier once the data's own error
+    estimate is below it. ``pilot_azimuths`` is 1 (φi = 0) for an isotropic sample.
+    """
+
+    kind: str = "adaptive"
+    budget_h: float = 1.0
+    target_error: float | None = None
+    pilot_steps: int = 12
+    pilot_azimuths: int = 1
+    first_stage_fraction: float = 0.4
+    stage_fraction: float = 0.15
+    lobe_weight: float = 0.7
+    prior: str = "cook-torrance"
+
+    def describe(self) -> str:
+        target = f", or until the estimated error is {self.target_error:.3g}" if self.target_error else ""
+        az = f" at {self.pilot_azimuths} φi" if self.pilot_azimuths > 1 else ""
+        return (f"adaptive: a pilot of {self.pilot_steps} θ steps{az} (retro-reflection line and specular plane), "
+                f"then lobe-warped and refined stages up to {self.budget_h:g} planned h{target}")
+
+    def summary(self) -> dict:
+        return {"kind": self.kind, "budget_h": self.budget_h, "target_error": self.target_error,
+                "pilot_steps": self.pilot_steps, "pilot_azimuths": self.pilot_azimuths,
+                "first_stage_fraction": self.first_stage_fraction, "stage_fraction": self.stage_fraction,
+                "lobe_weight": self.lobe_weight, "prior": self.prior}
+
+
+def _fraction(low_open: bool = True, high: float = 1.0):
+    def check(v: float) -> str | None:
+        return None if (0 < v if low_open else 0 <= v) and v <= high else \
+            f"must lie in {'(' if low_open else '['}0, {high:g}]"
+    return check
+
+
+def _parse_adaptive(t, isotropic: bool) -> AdaptiveDesign:
+    """``kind = "adaptive"``'s keys (module notes)."""
+    for k in HALF_DIFF_KEYS:
+        if t.has(k):
+            raise t.error(k, 'applies to kind = "half-diff"; an adaptive design places its configurations from the data')
+    budget = t.get("budget_h", float, check=lambda v: None if 0 < v <= 1000 else "must lie in (0, 1000] hours")
+    target = t.get("target_error", float, None, check=lambda v: None if 0 < v < 1 else "must lie in (0, 1) "
+                                                                                      "(a relative error, e.g. 0.02)")
+    pilot = t.get("pilot_steps", int, 12, check=lambda v: None if 3 <= v <= 64 else "must lie in [3, 64]")
+    if isotropic:
+        if t.has("pilot_azimuths"):
+            raise t.error("pilot_azimuths", "applies to anisotropic samples; with [symmetry] isotropic = true the "
+                                            "pilot is at φi = 0")
+        az = 1
+    else:
+        az = t.get("pilot_azimuths", int, 4, check=lambda v: None if 1 <= v <= 36 else "must lie in [1, 36]")
+    first = t.get("first_stage_fraction", float, 0.4, check=_fraction())
+    stage = t.get("stage_fraction", float, 0.15, check=_fraction())
+    lobe = t.get("lobe_weight", float, 0.7, check=_fraction(low_open=False, high=0.99))
+    prior = t.get("prior", str, "cook-torrance", choices=ADAPTIVE_PRIORS)
+    return AdaptiveDesign("adaptive", budget, target, pilot, az, first, stage, lobe, prior)
+
+
 def _steps(v: int) -> str | None:
     return None if 1 <= v <= _MAX_STEPS else f"must lie in [1, {_MAX_STEPS}]"
 
 
-def parse_design(t, kind: str, isotropic: bool, reciprocal: bool) -> Design | None:
+def parse_design(t, kind: str, isotropic: bool, reciprocal: bool) -> Design | AdaptiveDesign | None:
     """The ``[design]`` table (a :class:`drivers.config.Table`, its ``kind`` already read);
     None for the uniform grid. Errors name the file and the key."""
-    keys = ("theta_h_steps", "theta_d_steps", "phi_d_steps", "phi_h_steps")
     if kind == "uniform":
-        for k in keys:
+        for k in HALF_DIFF_KEYS:
             if t is not None and t.has(k):
                 raise t.error(k, 'applies to kind = "half-diff"; the uniform design is the [grid]')
+        for k in ADAPTIVE_KEYS:
+            if t is not None and t.has(k):
+                raise t.error(k, 'applies to kind = "adaptive"; the uniform design is the [grid]')
         return None
+    if kind == "adaptive":
+        return _parse_adaptive(t, isotropic)
+    for k in ADAPTIVE_KEYS:
+        if t.has(k):
+            raise t.error(k, f'applies to kind = "adaptive", not kind = "{kind}"')
     th = t.get("theta_h_steps", int, check=_steps)
     td = t.get("theta_d_steps", int, check=_steps)
     pd = t.get("phi_d_steps", int, check=_steps)
@@ -165,5 +260,7 @@ def matrix_resolution(campaign_toml: dict) -> int | None:
     design = campaign_toml.get("design", {})
     if design.get("kind", "uniform") == "half-diff":
         return design.get("theta_h_steps")
+    if design.get("kind", "uniform") == "adaptive":  # scattered samples: binned at a fixed resolution
+        return ADAPTIVE_MATRIX_RESOLUTION
     return campaign_toml.get("grid", {}).get("resolution")
 

@@ -127,12 +127,20 @@ def symmetry_keys(campaign: Campaign, phi_i, theta_i, phi_o, theta_o) -> np.ndar
     return np.where(b_smaller[:, None], b, a)
 
 
-def design_configurations(campaign: Campaign):
+def design_configurations(campaign: Campaign, rig: RigConfig | None = None):
     """(φi, θi, φo, θo) [deg] of the campaign's full design in its order, and the structural
     code of each (0, or 1 + an index into :data:`acquisition.designs.STRUCTURAL_REASONS`);
-    None for the codes of the uniform grid (nothing there is structurally empty)."""
+    None for the codes of the uniform grid (nothing there is structurally empty). An adaptive
+    design's are its pilot's (:func:`acquisition.adaptive.pilot_configurations`: they depend
+    on the rig's separation and zenith limit); its later stages are decided from the data."""
     if campaign.design is None:
         return (*grid_configurations(campaign), None)
+    if campaign.design.kind == "adaptive":
+        from .adaptive import pilot_configurations
+
+        if rig is None:
+            raise ValueError(f"{campaign.path}: an adaptive design's pilot depends on the rig; plan it with the rig")
+        return pilot_configurations(campaign, rig)
     return half_diff_configurations(campaign.design, campaign.grid.max_zenith_deg, campaign.reciprocal)
 
 
@@ -312,10 +320,16 @@ def check_run(campaign: Campaign, rig: RigConfig) -> None:
                              f"measured on rig {rig.name!r}: {REASONS[int(code)]}")
 
 
-def make_plan(campaign: Campaign, rig: RigConfig) -> Plan:
-    """Plan a campaign on a rig (see the module notes)."""
+def make_plan(campaign: Campaign, rig: RigConfig, *, configurations=None) -> Plan:
+    """Plan a campaign on a rig (see the module notes).
+
+    ``configurations``: (φi, θi, φo, θo [deg], structural codes or None) to plan in place of
+    the campaign's full design — an adaptive design's stage (:mod:`acquisition.adaptive`),
+    planned like any design: symmetry classes, feasibility per reason, order, estimate.
+    """
     check_run(campaign, rig)
-    phi_i, theta_i, phi_o, theta_o, structural = design_configurations(campaign)
+    phi_i, theta_i, phi_o, theta_o, structural = (design_configurations(campaign, rig) if configurations is None
+                                                  else configurations)
     full = len(phi_i)
     reason, joints = classify_design(rig, phi_i, theta_i, phi_o, theta_o, structural)
     keys = symmetry_keys(campaign, phi_i, theta_i, phi_o, theta_o)

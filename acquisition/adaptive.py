@@ -1,0 +1,655 @@
+"""The adaptive sampling design: a pilot, a fit of it, lobe-warped placements, then
+refinement where the data's own error estimate is largest, within a budget of planned hours.
+
+``[design] kind = "adaptive"`` (:class:`acquisition.designs.AdaptiveDesign` holds its keys)
+measures in **stages**, each planned by the one planner (:func:`acquisition.planner.make_plan`
+with the stage's configurations: symmetry classes, feasibility per reason, motion order and
+the estimate, whose ``total_s`` is the stage's planned seconds):
+
+1. **pilot** (decided without data): the retro-reflection line and the specular plane at
+   ``pilot_steps`` zeniths t_k from 0 to the zenith limit (the campaign's and the rig's,
+   whichever is lower). The detector cannot sit on the light, so the retro line is measured
+   ``min_separation_deg`` + :data:`RETRO_MARGIN_DEG` beside it, in the plane (θo = θi + that,
+   or θi − that where θi + that is beyond the limit; φo = φi); the specular plane is the
+   t_k × t_k grid at φo = φi + 180° (with reciprocity the planner measures one of each
+   (θi, θo), (θo, θi) pair; θi = θo = 0 there is the light's own direction, left out as
+   occlusion). Isotropic: φi = 0; anisotropic: ``pilot_azimuths`` φi over [0°, 180°).
+2. **fit**: a one-channel Cook–Torrance (:func:`processing.fit.fit_cook_torrance`,
+   "solid-angle" weighting) to every valid sample so far (at most :data:`FIT_MAX_SAMPLES`,
+   taken evenly); a fit that fails or returns non-finite parameters is logged and the stage
+   goes on without a lobe (the warp falls back to MERL's √θh, the reconstruction to no prior).
+3. **warped** (the stage after the pilot, ``first_stage_fraction`` of the budget):
+   half/difference configurations from a scrambled Halton sequence (seeded by the campaign's
+   seed and the stage number) whose θh are quantiles of the density mixing the fitted lobe's
+   normal distribution D(θh) cos θh sin θh (weight ``lobe_weight``) with a floor uniform in
+   √θh; θd uniform in [0°, 90°], φd uniform in [0°, 180°) with reciprocity (it maps φd to
+   φd + 180°) or [0°, 360°), φh uniform too for an anisotropic sample. The mixture's CDF is
+   the *warp* u(θh) (:class:`LobeWarp`). Candidates are taken in sequence order until the
+   stage's share of the budget is bought; the structurally empty ones among them are left
+   out as ``below-horizon`` / ``beyond-zenith-limit`` and the infeasible by the rig's reasons.
+4. **refine** (``stage_fraction`` of the budget each, the last one taking what is left):
+   the samples so far are reconstructed (:class:`processing.scattered.ScatteredBRDF`, warp
+   from the lobe, the fitted Cook–Torrance as the prior of a ratio), and their leave-one-out
+   residuals r_j are aggregated over the **regions** — cells of a coarse grid in (u, θd, φd)
+   (:data:`REGION_STEPS`; and φh for anisotropic samples) — into an estimate of each
+   region's share of the validation error: E_c = Ω_c · mean_c(cos²θi · max(r² − σ², 0)),
+   with Ω_c the region's measure in dωi dωo (the validation pairs are uniform in it) and σ
+   the samples' own standard uncertainty from their repeats (a LOO residual carries the
+   sample's noise, which more samples would not remove). The global estimate is
+   √(Σ E_c / Σ F_c), F_c = Ω_c · mean_c(cos²θi f²) — :func:`region_estimate`. New samples go
+   to the regions by water-filling: a region of error mass E_c with n_c samples is brought to
+   n_c + a_c minimizing Σ E_c (n_c / (n_c + a_c))^γ (γ = 4/d, the bias of a local linear
+   fit in d dimensions), placed at quasi-random points of the region (Halton, seeded by the
+   stage number).
+5. Stages go on until the planned hours of all of them reach ``budget_h`` (a remainder below
+   :data:`MIN_STAGE_FRACTION` of a refinement stage is not spent), or the estimate reaches
+   ``target_error``.
+
+Every decision is :func:`next_stage` — a pure function of the measured samples, the
+campaign, the rig and the stages so far — shared by the runner (:mod:`acquisition.adaptive_run`,
+whose journal records each stage before it runs) and the study (:func:`adaptive_study`). Its
+inputs never include the simulator's truth.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+log = logging.getLogger(__name__)
+
+__all__ = ["Stage", "LobeWarp", "RegionEstimate", "pilot_configurations", "pilot_stage", "next_stage", "fit_lobe",
+           "lobe_warp", "reconstruct", "region_estimate", "build_plan", "adaptive_study", "AdaptiveStudy",
+           "run_adaptive", "RETRO_MARGIN_DEG", "REGION_STEPS", "MIN_STAGE_FRACTION", "FIT_MAX_SAMPLES"]
+
+#: The retro-reflection line's detector is this much beyond the rig's minimum separation [deg].
+RETRO_MARGIN_DEG = 1.0
+#: Regions of the refinement: cells in (u, θd, φd) — φd over [0°, 180°) with reciprocity,
+#: twice the cells over [0°, 360°) without; an anisotropic sample also :data:`REGION_PHI_H` in φh.
+REGION_STEPS = (8, 6, 4)
+REGION_PHI_H = 4
+#: A remainder of the budget below this fraction of a refinement stage is not spent.
+MIN_STAGE_FRACTION = 0.25
+#: At most this many samples go into a stage's Cook–Torrance fit (taken evenly).
+FIT_MAX_SAMPLES = 3000
+#: Nodes of the warp's tabulated CDF over θh ∈ [0, π/2].
+_WARP_NODES = 4097
+#: Sub-points per region axis for its measure Ω_c (midpoint rule).
+_MEASURE_SUB = 6
+#: Budget iterations of a stage: its size rescaled to the planned seconds.
+_SIZE_ITERATIONS = 4
+
+
+# -- stages --------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class Stage:
+    """One stage of an adaptive campaign: what it measures and why (its journal record).
+
+    ``phi_i`` … ``theta_o`` [deg] are the configurations measured, in plan order, and
+    ``grid_index`` their indices, unique over the campaign: ``index_base`` + the position in
+    the stage's candidate list (``candidates`` long, the infeasible and structurally empty
+    ones counted in ``left_out``). ``planned_s`` is the planner's estimate of the stage,
+    ``estimate`` all of it. ``fit`` is the Cook–Torrance fitted to the samples before the
+    stage (None: the pilot, or a failed fit), ``error`` the data's error estimate that led to
+    it (``{"loo": …, "regions": …}``; None for the pilot).
+    """
+
+    number: int
+    kind: str  # "pilot", "warped" or "refine"
+    phi_i: tuple[float, ...]
+    theta_i: tuple[float, ...]
+    phi_o: tuple[float, ...]
+    theta_o: tuple[float, ...]
+    grid_index: tuple[int, ...]
+    index_base: int
+    candidates: int
+    left_out: dict = field(default_factory=dict)
+    planned_s: float = 0.0
+    estimate: dict = field(default_factory=dict)
+    fit: dict | None = None
+    error: dict | None = None
+    note: str = ""
+
+    def __len__(self) -> int:
+        return len(self.phi_i)
+
+    def to_record(self) -> dict:
+        """The JSON-able record (floats round-trip exactly through ``json``)."""
+        return {"stage": self.number, "kind": self.kind, "phi_i_deg": list(self.phi_i),
+                "theta_i_deg": list(self.theta_i), "phi_o_deg": list(self.phi_o), "theta_o_deg": list(self.theta_o),
+                "config_index": list(self.grid_index), "index_base": self.index_base, "candidates": self.candidates,
+                "left_out": dict(self.left_out), "planned_s": self.planned_s, "estimate": dict(self.estimate),
+                "fit": self.fit, "error_estimate": self.error, "note": self.note}
+
+    @classmethod
+    def from_record(cls, r: dict) -> "Stage":
+        return cls(int(r["stage"]), str(r["kind"]), tuple(float(v) for v in r["phi_i_deg"]),
+                   tuple(float(v) for v in r["theta_i_deg"]), tuple(float(v) for v in r["phi_o_deg"]),
+                   tuple(float(v) for v in r["theta_o_deg"]), tuple(int(v) for v in r["config_index"]),
+                   int(r["index_base"]), int(r["candidates"]), dict(r["left_out"]), float(r["planned_s"]),
+                   dict(r["estimate"]), r["fit"], r["error_estimate"], str(r.get("note", "")))
+
+
+def _stage_from_plan(plan, number: int, kind: str, base: int, fit, error, note: str = "") -> Stage:
+    idx = tuple(int(base + g) for g in plan.grid_index)
+    return Stage(number, kind, tuple(float(v) for v in plan.phi_i), tuple(float(v) for v in plan.theta_i),
+                 tuple(float(v) for v in plan.phi_o), tuple(float(v) for v in plan.theta_o), idx, base,
+                 int(plan.full_grid), {k: int(v) for k, v in plan.left_out.items()}, float(plan.estimate["total_s"]),
+                 {k: float(v) for k, v in plan.estimate.items()}, fit, error, note)
+
+
+def _zenith_limit(campaign, rig) -> float:
+    return float(min(campaign.grid.max_zenith_deg, rig.geometry.max_zenith_deg))
+
+
+def pilot_configurations(campaign, rig):
+    """(φi, θi, φo, θo) [deg] of the pilot (module notes) and None for the structural codes
+    (every pilot configuration lies above the horizon; the rig's reasons apply)."""
+    d = campaign.design
+    zmax = _zenith_limit(campaign, rig)
+    t = np.linspace(0.0, zmax, d.pilot_steps)
+    sep = float(rig.geometry.min_separation_deg) + RETRO_MARGIN_DEG
+    retro_o = np.where(t + sep <= zmax, t + sep, t - sep)
+    ti, to = (a.ravel() for a in np.meshgrid(t, t, indexing="ij"))
+    azimuths = np.arange(d.pilot_azimuths) * 180.0 / d.pilot_azimuths
+    parts = []
+    for phi in azimuths:
+        parts.append((np.full(len(t), phi), t, np.full(len(t), phi), retro_o))
+        parts.append((np.full(len(ti), phi), ti, np.full(len(ti), phi + 180.0), to))
+    from drivers.kinematics import wrap_deg
+
+    p_i, t_i, p_o, t_o = (np.concatenate([p[k] for p in parts]) for k in range(4))
+    return wrap_deg(p_i), t_i, wrap_deg(p_o), t_o, None
+
+
+def pilot_stage(campaign, rig) -> Stage:
+    """Stage 0: the pilot, planned (module notes)."""
+    from .planner import make_plan
+
+    plan = make_plan(campaign, rig, configurations=pilot_configurations(campaign, rig))
+    return _stage_from_plan(plan, 0, "pilot", 0, None, None, "retro-reflection line and specular plane")
+
+
+def build_plan(campaign, rig, stages):
+    """The campaign's growing plan: the stages' configurations concatenated in stage order,
+    each stage in its own plan order, with the journal's unique indices (:class:`Stage`);
+    joints from :func:`acquisition.planner.plan_configurations` of the recorded angles, so a
+    plan rebuilt from the journal's records is the plan that ran."""
+    from .planner import Plan, plan_configurations
+
+    parts = []
+    for s in stages:
+        if not len(s):
+            continue
+        p = plan_configurations(campaign, rig, s.phi_i, s.theta_i, s.phi_o, s.theta_o, reorder=False)
+        if len(p) != len(s):
+            raise ValueError(f"{campaign.path}: adaptive stage {s.number} repeats a configuration; its record is corrupt")
+        parts.append(p)
+    names = list(parts[0].joints) if parts else []
+    cat = (lambda key: np.concatenate([getattr(p, key) for p in parts]) if parts else np.zeros(0))
+    left_out: dict[str, int] = {}
+    for s in stages:
+        for k, v in s.left_out.items():
+            left_out[k] = left_out.get(k, 0) + int(v)
+    estimate: dict[str, float] = {}
+    for s in stages:
+        for k, v in s.estimate.items():
+            estimate[k] = estimate.get(k, 0.0) + float(v)
+    index = np.array([g for s in stages for g in s.grid_index], dtype=np.int64)
+    return Plan(campaign, rig, cat("phi_i"), cat("theta_i"), cat("phi_o"), cat("theta_o"),
+                {n: np.concatenate([p.joints[n] for p in parts]) for n in names}, index,
+                int(sum(s.candidates for s in stages)), left_out, estimate)
+
+
+# -- the fit and the warp ------------------------------------------------------------------------
+def _valid(samples):
+    f = np.asarray(samples.brdf.f_r, dtype=np.float64)
+    if f.ndim == 2:
+        f = f.mean(axis=1)
+    ok = np.asarray(samples.brdf.valid, dtype=bool) & np.isfinite(f)
+    return ok, f
+
+
+def _directions(phi_i, theta_i, phi_o, theta_o):
+    from processing.geometry import spherical_to_vector
+
+    wi = spherical_to_vector(np.radians(theta_i), np.radians(phi_i))
+    wo = spherical_to_vector(np.radians(theta_o), np.radians(phi_o))
+    return wi, wo
+
+
+def fit_lobe(samples) -> dict | None:
+    """kd, ks, roughness, ior of a one-channel Cook–Torrance fitted to the valid samples (at
+    most :data:`FIT_MAX_SAMPLES`, taken evenly); None — logged — when there are too few, or
+    the fit fails or gives non-finite or degenerate parameters (module notes)."""
+    from processing.fit import fit_cook_torrance
+
+    ok, f = _valid(samples)
+    idx = np.flatnonzero(ok)
+    if len(idx) < 16 or not np.any(f[idx] > 0):
+        log.warning("adaptive: %d valid samples, too few (or all zero) to fit Cook–Torrance; no lobe this stage",
+                    len(idx))
+        return None
+    take = idx[np.unique(np.linspace(0, len(idx) - 1, min(len(idx), FIT_MAX_SAMPLES)).round().astype(np.int64))]
+    wi, wo = _directions(samples.phi_i[take], samples.theta_i[take], samples.phi_o[take], samples.theta_o[take])
+    try:
+        result = fit_cook_torrance(wi, wo, f[take], weighting="solid-angle")
+    except (ValueError, ArithmeticError, np.linalg.LinAlgError, RuntimeError) as exc:
+        log.warning("adaptive: the Cook–Torrance fit failed (%s); no lobe this stage (√θh warp, no prior)", exc)
+        return None
+    params = {k: float(np.ravel(np.real(result.params[k]))[0]) for k in ("kd", "ks", "roughness", "ior")}
+    if not all(math.isfinite(v) for v in params.values()) or params["ks"] <= 0:
+        log.warning("adaptive: the Cook–Torrance fit gave %s; no lobe this stage (√θh warp, no prior)", params)
+        return None
+    params["residual_rms"] = float(result.residual_rms)
+    return params
+
+
+def _model(fit: dict):
+    from processing.models import CookTorrance
+
+    return CookTorrance(fit["kd"], fit["ks"], fit["roughness"], fit["ior"])  # fit_cook_torrance's defaults
+
+
+class LobeWarp:
+    """u(θh) [rad → [0, 1]]: the CDF of the θh density of the placements (module notes),
+    tabulated; callable (the ``warp`` of :class:`processing.scattered.ScatteredBRDF`) and
+    invertible (:meth:`inverse`: u → θh, the quantiles)."""
+
+    def __init__(self, roughness: float | None, lobe_weight: float):
+        th = np.linspace(0.0, np.pi / 2, _WARP_NODES)
+        floor = np.sqrt(th / (np.pi / 2))
+        alpha = 0.0 if roughness is None else float(lobe_weight)
+        if alpha > 0:
+            m = float(roughness)
+            c = np.cos(th)
+            with np.errstate(over="ignore", divide="ignore", invalid="ignore"):
+                d = np.exp(-(np.tan(th) / m) ** 2) / (np.pi * m * m * c**4)
+            pdf = np.where(np.isfinite(d), d, 0.0) * c * np.sin(th)
+            cdf = np.concatenate([[0.0], np.cumsum(0.5 * (pdf[1:] + pdf[:-1]) * np.diff(th))])
+            if not cdf[-1] > 0:
+                alpha, lobe = 0.0, floor
+            else:
+                lobe = cdf / cdf[-1]
+        else:
+            lobe = floor
+        self.theta_h = th
+        self.u = alpha * lobe + (1.0 - alpha) * floor
+        self.u[-1] = 1.0
+        self.roughness, self.lobe_weight = roughness, alpha
+
+    def __call__(self, theta_h):
+        return np.interp(np.asarray(theta_h, dtype=np.float64), self.theta_h, self.u)
+
+    def inverse(self, u):
+        return np.interp(np.asarray(u, dtype=np.float64), self.u, self.theta_h)
+
+    def __repr__(self) -> str:
+        return f"LobeWarp(roughness={self.roughness!r}, lobe_weight={self.lobe_weight:g})"
+
+
+def lobe_warp(fit: dict | None, lobe_weight: float) -> LobeWarp:
+    """The warp of a fit (None: MERL's √θh)."""
+    return LobeWarp(None if fit is None else fit["roughness"], lobe_weight)
+
+
+def reconstruct(campaign, samples, fit: dict | None, warp: LobeWarp):
+    """:class:`processing.scattered.ScatteredBRDF` of the valid samples: the lobe's warp and,
+    with ``prior = "cook-torrance"`` and a fit, the fitted model as the ratio's prior."""
+    from processing.scattered import ScatteredBRDF
+
+    ok, f = _valid(samples)
+    prior = _model(fit) if (fit is not None and campaign.design.prior == "cook-torrance") else None
+    return ScatteredBRDF.from_samples(samples.phi_i[ok], samples.theta_i[ok], samples.phi_o[ok], samples.theta_o[ok],
+                                      f[ok], isotropic=campaign.isotropic, reciprocal=campaign.reciprocal, prior=prior,
+                                      warp=warp, max_zenith_deg=campaign.grid.max_zenith_deg)
+
+
+# -- regions ---------------------------------------------------------------------------------------
+def _region_shape(campaign) -> tuple[int, ...]:
+    nu, nd, np_ = REGION_STEPS
+    shape = (nu, nd, np_ if campaign.reciprocal else 2 * np_)
+    return shape if campaign.isotropic else shape + (REGION_PHI_H,)
+
+
+def _phi_d_span(campaign) -> float:
+    return np.pi if campaign.reciprocal else 2 * np.pi
+
+
+def _from_unit(campaign, warp: LobeWarp, x):
+    """(θh, φh, θd, φd) [rad] of points x (n, d) of the unit cube: u, θd/90°, φd/span[, φh/360°]."""
+    th = warp.inverse(x[:, 0])
+    td = x[:, 1] * (np.pi / 2)
+    pd = x[:, 2] * _phi_d_span(campaign)
+    ph = x[:, 3] * 2 * np.pi if x.shape[1] > 3 else np.zeros(len(x))
+    return th, ph, td, pd
+
+
+def _to_unit(campaign, warp: LobeWarp, phi_i, theta_i, phi_o, theta_o):
+    """Samples' points in the unit cube of :func:`_from_unit`."""
+    from processing.geometry import half_diff_angles
+
+    wi, wo = _directions(phi_i, theta_i, phi_o, theta_o)
+    th, ph, td, pd = (np.asarray(a, dtype=np.float64) for a in half_diff_angles(wi, wo))
+    cols = [warp(th), np.clip(td / (np.pi / 2), 0, 1), np.mod(pd, _phi_d_span(campaign)) / _phi_d_span(campaign)]
+    if not campaign.isotropic:
+        cols.append(np.mod(ph, 2 * np.pi) / (2 * np.pi))
+    return np.clip(np.stack(cols, axis=1), 0.0, 1.0 - 1e-12)
+
+
+def _structural(campaign, th, ph, td, pd):
+    """(φi, θi, φo, θo) [deg] of half/difference angles and their structural codes
+    (:data:`acquisition.designs.STRUCTURAL_REASONS`: 1 below the horizon, 2 beyond the limit)."""
+    from drivers.kinematics import wrap_deg
+    from processing.geometry import half_diff_to_directions, vector_to_spherical
+
+    wi, wo = half_diff_to_directions(th, ph, td, pd)
+    ti, pi_ = (np.degrees(a) for a in vector_to_spherical(wi))
+    to, po = (np.degrees(a) for a in vector_to_spherical(wo))
+    code = np.zeros(len(th), dtype=np.int8)
+    limit = float(campaign.grid.max_zenith_deg) + 1e-9
+    code[(ti > limit) | (to > limit)] = 2
+    code[(wi[..., 2] <= 0) | (wo[..., 2] <= 0)] = 1
+    return wrap_deg(pi_), ti, wrap_deg(po), to, code
+
+
+@dataclass(frozen=True)
+class RegionEstimate:
+    """The data's error estimate per region (module notes): error mass E (shape of the
+    regions), signal mass F, sample counts n, and the global estimates: ``regions``
+    √(ΣE/ΣF), ``loo`` the plain cos²θi-weighted LOO estimate of the samples."""
+
+    E: np.ndarray
+    F: np.ndarray
+    n: np.ndarray
+    measure: np.ndarray
+    regions: float
+    loo: float
+
+
+def _measures(campaign, warp: LobeWarp, shape) -> np.ndarray:
+    """Ω_c: each region's measure in dωi dωo (valid part only), by the midpoint rule on
+    :data:`_MEASURE_SUB` sub-points per axis: dωi dωo = 4 cos θd dωh dωd."""
+    d = len(shape)
+    s = _MEASURE_SUB
+    grids = [((np.arange(n * s) + 0.5) / (n * s)) for n in shape]
+    mesh = np.meshgrid(*grids, indexing="ij")
+    x = np.stack([m.ravel() for m in mesh], axis=1)
+    th, ph, td, pd = _from_unit(campaign, warp, x)
+    *_, code = _structural(campaign, th, ph, td, pd)
+    # dθh/du from the tabulated warp
+    du = 1e-4
+    dth = (warp.inverse(np.clip(x[:, 0] + du, 0, 1)) - warp.inverse(np.clip(x[:, 0] - du, 0, 1))) / \
+          (np.clip(x[:, 0] + du, 0, 1) - np.clip(x[:, 0] - du, 0, 1))
+    jac = 4 * np.cos(td) * np.sin(td) * np.sin(th) * dth
+    jac = np.where(code == 0, jac, 0.0)
+    cells = jac.reshape([n for k in shape for n in (k, s)])
+    return cells.sum(axis=tuple(range(1, 2 * d, 2))) / s**d
+
+
+def region_estimate(campaign, samples, warp: LobeWarp, recon) -> RegionEstimate:
+    """Aggregate the reconstruction's LOO residuals over the regions (module notes)."""
+    ok, f = _valid(samples)
+    sigma = np.asarray(samples.brdf.sigma, dtype=np.float64)
+    if sigma.ndim == 2:
+        sigma = sigma.mean(axis=1)
+    sigma = np.where(np.isfinite(sigma), sigma, 0.0)[ok]
+    f = f[ok]
+    r = np.asarray(recon.loo_residuals(), dtype=np.float64)
+    w = np.cos(np.radians(samples.theta_i[ok])) ** 2
+    shape = _region_shape(campaign)
+    x = _to_unit(campaign, warp, samples.phi_i[ok], samples.theta_i[ok], samples.phi_o[ok], samples.theta_o[ok])
+    cell = np.ravel_multi_index(tuple(np.minimum((x[:, k] * n).astype(np.int64), n - 1) for k, n in enumerate(shape)),
+                                shape)
+    have = np.isfinite(r)
+    e2 = np.where(have, np.maximum(r**2 - sigma**2, 0.0), 0.0) * w
+    size = int(np.prod(shape))
+    n = np.bincount(cell[have], minlength=size).astype(np.float64)
+    se = np.bincount(cell[have], weights=e2[have], minlength=size)
+    sf = np.bincount(cell[have], weights=(w * f**2)[have], minlength=size)
+    measure = _measures(campaign, warp, shape).ravel()
+    occupied = n > 0
+    E = np.zeros(size)
+    F = np.zeros(size)
+    E[occupied] = measure[occupied] * se[occupied] / n[occupied]
+    F[occupied] = measure[occupied] * sf[occupied] / n[occupied]
+    empty = ~occupied & (measure > 0)
+    if occupied.any():  # an unvisited region: the mean density of the visited ones (its error is unknown)
+        m_occ = measure[occupied].sum()
+        E[empty] = measure[empty] * E[occupied].sum() / m_occ
+        F[empty] = measure[empty] * F[occupied].sum() / m_occ
+    total_f = F.sum()
+    regions = math.sqrt(E.sum() / total_f) if total_f > 0 else math.inf
+    return RegionEstimate(E.reshape(shape), F.reshape(shape), n.reshape(shape), measure.reshape(shape), regions,
+                          float(recon.error_estimate()))
+
+
+def _allocate(E: np.ndarray, n: np.ndarray, total: int, gamma: float) -> np.ndarray:
+    """Integers a_c >= 0 summing to ``total``: water-filling of Σ E_c (n_c/(n_c + a_c))^γ
+    (module notes), n_c taken as at least 1; the largest remainders round."""
+    E, n = E.ravel(), np.maximum(n.ravel(), 1.0)
+    if total <= 0 or not np.any(E > 0):
+        return np.zeros(E.shape, dtype=np.int64)
+
+    def alloc(log_k):
+        return np.maximum(0.0, (np.exp(log_k) * E * n**gamma) ** (1.0 / (1.0 + gamma)) - n)
+
+    lo, hi = -200.0, 200.0
+    for _ in range(200):
+        mid = 0.5 * (lo + hi)
+        if alloc(mid).sum() < total:
+            lo = mid
+        else:
+            hi = mid
+    a = alloc(hi)
+    a *= total / a.sum()
+    base = np.floor(a).astype(np.int64)
+    rest = total - int(base.sum())
+    if rest > 0:
+        order = np.lexsort((np.arange(len(a)), -(a - base)))
+        base[order[:rest]] += 1
+    return base
+
+
+# -- placements ------------------------------------------------------------------------------------
+def _halton(d: int, n: int, seed: int) -> np.ndarray:
+    from scipy.stats import qmc
+
+    return qmc.Halton(d, scramble=True, seed=seed).random(n) if n > 0 else np.zeros((0, d))
+
+
+def _seed(campaign, number: int) -> int:
+    return int(campaign.seed) * 1009 + int(number)
+
+
+def _candidates(campaign, rig, warp, x, group=None, wanted=None):
+    """Configurations of unit-cube points x, cut so that each group (all one group: None)
+    keeps its points up to its ``wanted``-th feasible one (infeasible ones before the cut
+    stay, to be left out by their reasons)."""
+    from .planner import classify_design
+
+    th, ph, td, pd = _from_unit(campaign, warp, x)
+    p_i, t_i, p_o, t_o, code = _structural(campaign, th, ph, td, pd)
+    reason, _ = classify_design(rig, p_i, t_i, p_o, t_o, code)
+    feasible = reason == 0
+    if group is None:
+        group = np.zeros(len(x), dtype=np.int64)
+        wanted = np.array([wanted])
+    keep = np.zeros(len(x), dtype=bool)
+    for g in np.unique(group):
+        members = np.flatnonzero(group == g)
+        rank = np.cumsum(feasible[members])
+        need = int(wanted[g])
+        if need <= 0:
+            continue
+        cut = np.searchsorted(rank, need) + 1  # members up to the need-th feasible one
+        keep[members[:cut]] = True
+    k = np.flatnonzero(keep)
+    return p_i[k], t_i[k], p_o[k], t_o[k], code[k]
+
+
+def _dims(campaign) -> int:
+    return 3 if campaign.isotropic else 4
+
+
+def _warped_points(campaign, number: int, count: int) -> np.ndarray:
+    return _halton(_dims(campaign), count, _seed(campaign, number))
+
+
+def _refine_points(campaign, number: int, alloc: np.ndarray, shape, oversample: np.ndarray):
+    """Unit-cube points in the regions with an allocation, ``oversample`` × as many as
+    wanted (for the structurally empty part), and each one's region."""
+    cells = np.flatnonzero(alloc > 0)
+    counts = np.ceil(alloc[cells] * oversample[cells]).astype(np.int64) + 2
+    q = _halton(len(shape), int(counts.sum()), _seed(campaign, number))
+    group = np.repeat(cells, counts)
+    lower = np.stack(np.unravel_index(group, shape), axis=1).astype(np.float64)
+    x = (lower + q) / np.array(shape, dtype=np.float64)
+    return x, group
+
+
+def _plan_within(campaign, rig, share_s: float, per_config_s: float, make):
+    """The stage's plan whose estimate fits ``share_s``: ``make(count)`` plans ``count``
+    feasible placements; the count is rescaled by planned/share a few times (deterministic)."""
+    count = max(1, int(share_s / max(per_config_s, 1e-3)))
+    plan = make(count)
+    for _ in range(_SIZE_ITERATIONS):
+        total = plan.estimate["total_s"]
+        if total <= share_s and total >= 0.95 * share_s:
+            break
+        new = max(1, int(count * share_s / max(total, 1e-9)))
+        if total <= share_s and new <= count:
+            break
+        if new == count:
+            new = count - 1 if total > share_s else count + 1
+        count = new
+        plan = make(count)
+    while plan.estimate["total_s"] > share_s and count > 1:  # never over the share
+        count = max(1, int(count * 0.97))
+        plan = make(count)
+    return plan
+
+
+def next_stage(campaign, rig, samples, stages) -> Stage | None:
+    """The next stage, or None when the budget is spent or the target error reached.
+
+    A pure function of the measured ``samples`` (an object with ``phi_i`` … ``theta_o``
+    [deg] and ``brdf`` (``f_r``, ``sigma``, ``valid``): :class:`acquisition.reduce.CampaignSamples`
+    or :class:`simulator.study.StudyRun`), the campaign, the rig and the ``stages`` so far
+    (module notes) — the runner and the study call it alike, and a resumed run recomputes it
+    identically.
+    """
+    from .planner import make_plan
+
+    d = campaign.design
+    budget = d.budget_h * 3600.0
+    used = float(sum(s.planned_s for s in stages))
+    remaining = budget - used
+    stage_s = d.stage_fraction * budget
+    if remaining < MIN_STAGE_FRACTION * stage_s:
+        log.info("adaptive: %.0f s of the %.0f s budget left, less than a stage's %.0f %%: done", remaining, budget,
+                 100 * MIN_STAGE_FRACTION)
+        return None
+    number = len(stages)
+    fit = fit_lobe(samples)
+    warp = lobe_warp(fit, d.lobe_weight)
+    ok, _ = _valid(samples)
+    error = None
+    est = None
+    if ok.sum() >= 2:
+        recon = reconstruct(campaign, samples, fit, warp)
+        est = region_estimate(campaign, samples, warp, recon)
+        error = {"loo": est.loo, "regions": est.regions}
+        log.info("adaptive: after stage %d, %d samples: error estimate %.3g (regions), %.3g (LOO)", number - 1,
+                 int(ok.sum()), est.regions, est.loo)
+        if d.target_error is not None and est.regions <= d.target_error:
+            log.info("adaptive: the error estimate %.3g reached the target %.3g: done", est.regions, d.target_error)
+            return None
+    kind = "warped" if number == 1 or est is None else "refine"
+    share = d.first_stage_fraction * budget if kind == "warped" else stage_s
+    share = min(share, remaining)
+    if remaining - share < MIN_STAGE_FRACTION * stage_s:
+        share = remaining  # the tail would not make a stage: spend it now
+    last = stages[-1]
+    per = last.planned_s / max(len(last), 1)
+    base = max(s.index_base + s.candidates for s in stages)
+    if kind == "warped":
+        # enough candidates for the feasible fraction (about a half in half/difference space)
+        def make(count):
+            x = _warped_points(campaign, number, 4 * count + 64)
+            cfg = _candidates(campaign, rig, warp, x, wanted=count)
+            return make_plan(campaign, rig, configurations=cfg)
+
+        note = f"lobe-warped placements ({warp!r})"
+    else:
+        shape = est.E.shape
+        gamma = 4.0 / len(shape)
+        valid_fraction = np.where(est.measure.ravel() > 0, 1.0, 0.0)
+        oversample = np.full(valid_fraction.shape, 3.0)
+
+        def make(count):
+            alloc = _allocate(est.E, est.n, count, gamma)
+            x, group = _refine_points(campaign, number, alloc, shape, oversample)
+            cfg = _candidates(campaign, rig, warp, x, group, alloc)
+            return make_plan(campaign, rig, configurations=cfg)
+
+        top = np.argsort(-est.E.ravel(), kind="stable")[:5]
+        note = (f"refined where the error mass is largest (regions {[int(c) for c in top]} of {est.E.size}, "
+                f"{est.E.ravel()[top].sum() / max(est.E.sum(), 1e-300):.0%} of it)")
+    plan = _plan_within(campaign, rig, share, per, make)
+    if len(plan) == 0:
+        log.info("adaptive: stage %d would measure nothing: done", number)
+        return None
+    return _stage_from_plan(plan, number, kind, base, fit, error, note)
+
+
+# -- the study -----------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class AdaptiveStudy:
+    """An adaptive campaign decided on the fast simulation path: the samples of the final
+    plan (:class:`simulator.study.StudyRun`), the planned hours of all stages, the stages,
+    and the final reconstruction (:func:`reconstruct` with the last fit)."""
+
+    run: object
+    hours: float
+    stages: tuple
+    brdf: object
+    fit: dict | None
+
+
+def adaptive_study(campaign, rig) -> AdaptiveStudy:
+    """The adaptive campaign's decisions on :func:`simulator.study.simulate_plan` runs.
+
+    The same :func:`next_stage` as the runner's, on the readings of the growing plan
+    simulated from the start at each decision (bit-for-bit what a simulated runner would
+    journal for that plan). The one difference from a real (or ``--simulate``) run is the
+    schedule of references at stage boundaries: the runner starts each stage after the
+    previous one's closing white reference (so there is one more white per stage, and the
+    first move of a stage starts from the white configuration), while the study simulates
+    the concatenated plan in one pass, whites falling by the cadence only (and at the end).
+    The readings therefore differ by the lamp drift between those whites, and so may, in
+    principle, the decisions.
+    """
+    from simulator.study import simulate_plan
+
+    stages = [pilot_stage(campaign, rig)]
+    while True:
+        run = simulate_plan(build_plan(campaign, rig, stages), rig=rig)
+        nxt = next_stage(campaign, rig, run, stages)
+        if nxt is None:
+            break
+        stages.append(nxt)
+    fit = fit_lobe(run)
+    brdf = reconstruct(campaign, run, fit, lobe_warp(fit, campaign.design.lobe_weight))
+    hours = sum(s.planned_s for s in stages) / 3600.0
+    return AdaptiveStudy(run, hours, tuple(stages), brdf, fit)
+
+
+def run_adaptive(campaign, rig, folder, **kwargs):
+    """Run (or resume) an adaptive campaign into ``folder``: :func:`acquisition.adaptive_run.run_adaptive`."""
+    from .adaptive_run import run_adaptive as run
+
+    return run(campaign, rig, folder, **kwargs)
