@@ -1,0 +1,240 @@
+"""Fly scans in the simulator: the simulated devices' streamed moves, positions and buffered
+readings (simulator/devices.py), the fast path (simulator/flyscan.py), and the physics of the
+smear checked against stop-and-go readings through processing.smear.
+
+Deterministic: the noise is counter-based (simulator.noise), the clock virtual; nothing sleeps.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from drivers.dynamixel.bus import PositionSample, StartedMove
+from drivers.errors import DeviceError, DeviceTimeoutError, LimitError, OverRangeError
+from drivers.fly import FlySegment
+from drivers.keithley6485 import BufferedReadings
+from drivers.kinematics import joints_to_angles
+from drivers.motion import trapezoid_position
+from drivers.rig import load_rig
+from simulator.bench import simulated_devices
+from simulator.flyscan import ROUND_TRIP_S, simulate_segments
+from simulator.photocell import COUNTS_PER_RANGE, photocurrent_a
+
+ROOT = Path(__file__).resolve().parents[2]
+DEMO = ROOT / "acquisition" / "defaults" / "demo_rig.toml"
+SIM = ROOT / "tests" / "data" / "sim_rig.toml"
+
+#: The light fixed at (0°, 30°), the detector in the plane of incidence on the far side:
+#: detector_zenith from 5° to 55° sweeps θo through the specular direction at 30°.
+LIGHT = {"light_azimuth": 0.0, "light_zenith": 30.0}
+FROM = {**LIGHT, "detector_azimuth": 180.0, "detector_zenith": 5.0}
+TO = {**LIGHT, "detector_azimuth": 180.0, "detector_zenith": 55.0}
+
+
+def bench(path=DEMO, start=FROM):
+    rig = load_rig(path)
+    world, axes, det, light = simulated_devices(rig)
+    axes.move(start, 60.0)
+    return rig, world, axes, det
+
+
+def sweep(v=20.0, a=90.0, start=FROM, end=TO) -> FlySegment:
+    return FlySegment(dict(start), dict(end), v, a)
+
+
+def start(axes, seg: FlySegment):
+    return axes.start_move(seg.end_deg, seg.velocities_deg_s(), seg.accelerations_deg_s2())
+
+
+# -- the simulated devices ---------------------------------------------------------------------
+
+
+def test_start_move_returns_at_once_and_the_world_sees_the_arms_moving():
+    _, world, axes, det = bench()
+    seg = sweep()
+    t0, moves = world.clock.now(), world.moves
+    started = start(axes, seg)
+    assert isinstance(started, StartedMove)
+    assert world.clock.now() == t0 and started.t_start_s == t0
+    assert started.predicted_s == pytest.approx(seg.duration_s, rel=1e-15)
+    assert started.start_deg == FROM and started.targets_deg == TO
+    assert started.velocity_deg_s["detector_zenith"] == 20.0 and world.moves == moves + 1
+    assert world.trajectory is not None and world.trajectory.segment == seg
+    for t in (0.1, 0.5 * seg.duration_s, seg.duration_s - 0.05):  # everything reading the world sees it
+        world.clock.advance(t0 + t - world.clock.now())
+        want = seg.positions_deg(t)
+        assert axes.positions_deg() == pytest.approx({k: float(v) for k, v in want.items()}, abs=1e-12)
+        assert axes.axes["detector_zenith"].position_deg() == pytest.approx(float(want["detector_zenith"]), abs=1e-12)
+        assert world.configuration_deg() == pytest.approx(
+            tuple(float(x) for x in joints_to_angles("two-arm", want)), abs=1e-12)
+    world.clock.advance(1.0)
+    assert world.trajectory is None  # arrived: dropped, the arms still at the end
+    assert axes.positions_deg()["detector_zenith"] == pytest.approx(55.0, abs=1e-12)
+    assert axes.axes["detector_zenith"].setpoint_deg() == 55.0
+
+
+def test_stream_positions_follows_the_trajectory_without_advancing_the_clock():
+    _, world, axes, det = bench()
+    seg = sweep()
+    t0 = start(axes, seg).t_start_s
+    samples = list(axes.stream_positions())  # back to back: one round trip apart, up to the arrival
+    assert world.clock.now() == t0  # the clock is the meter's to advance
+    assert all(isinstance(p, PositionSample) for p in samples)
+    t = np.array([p.t_s for p in samples])
+    assert np.allclose(np.diff(t), ROUND_TRIP_S, rtol=0, atol=1e-12) and t[0] == pytest.approx(t0 + ROUND_TRIP_S / 2)
+    assert t[-1] >= t0 + seg.duration_s > t[-2]  # ends with the sample that sees the arrival
+    assert [p.moving["detector_zenith"] for p in samples] == [True] * (len(t) - 1) + [False]
+    assert not any(p.moving["light_zenith"] for p in samples)  # held
+    z = np.array([p.positions_deg["detector_zenith"] for p in samples])
+    assert np.allclose(z, seg.positions_deg(t - t0)["detector_zenith"], rtol=0, atol=1e-12)
+    assert all(p.windows_s["detector_zenith"][0] < p.t_s < p.windows_s["detector_zenith"][1] for p in samples)
+    # a period, a count, an end time
+    assert len(list(axes.stream_positions(interval_s=0.1, count=3))) == 3
+    late = list(axes.stream_positions(["detector_zenith"], interval_s=0.1, until_s=t0 + 1.0))
+    assert len(late) == 10 and set(late[0].positions_deg) == {"detector_zenith"}
+    with pytest.raises(DeviceTimeoutError, match="did not arrive"):
+        list(axes.stream_positions(interval_s=0.1, timeout_s=0.5))
+    with pytest.raises(DeviceError, match="no axis 'elbow'"):
+        axes.stream_positions(["elbow"])
+    with pytest.raises(ValueError, match="count 0"):
+        axes.stream_positions(count=0)
+    world.clock.advance(seg.duration_s + 1.0)
+    still = list(axes.stream_positions())
+    assert len(still) == 1 and not any(still[0].moving.values())
+
+
+def test_read_buffered_integrates_along_the_move():
+    _, world, axes, det = bench()
+    seg = sweep()
+    t0 = start(axes, seg).t_start_s
+    n, dt = int(np.ceil(seg.duration_s / 0.025)) + 4, 0.025
+    out = det.read_buffered(n, dt)
+    assert isinstance(out, BufferedReadings) and len(out) == n
+    assert out.t_s[0] == 0.0 and np.allclose(out.t_s, np.arange(n) * dt) and out.host_time_s == t0
+    assert out.interval_s == dt and world.clock.now() == pytest.approx(t0 + n * dt, abs=1e-12)
+    centre = out.meta["configuration_deg"]
+    theta_o = centre[:, 3]
+    assert theta_o[0] > 5.0 and np.all(np.diff(theta_o) >= 0) and theta_o[-1] == pytest.approx(55.0)
+    # the peak where the still photocurrent has it (off-specular: f_r grows as 1/cos θo)
+    grid = np.linspace(5.0, 55.0, 501)
+    still = photocurrent_a(world.sample.model, world.geometry, det.cell, 0.0, 30.0, 180.0, grid, 1.0)
+    k = int(np.argmax(out.values))
+    assert abs(theta_o[k] - grid[np.argmax(still)]) < 2.0 and out.values[k] > 1.2 * out.values[0]
+    assert world.trajectory is None  # the buffer outlasted the move
+
+
+def test_stop_mid_move_leaves_the_arms_where_they_are():
+    _, world, axes, det = bench()
+    seg = sweep()
+    t0 = start(axes, seg).t_start_s
+    world.clock.advance(1.0)
+    here = float(seg.positions_deg(1.0)["detector_zenith"])
+    axes.stop()
+    world.clock.advance(5.0)
+    assert world.trajectory is None
+    assert axes.positions_deg()["detector_zenith"] == pytest.approx(here, abs=1e-12)
+    assert axes.axes["detector_zenith"].setpoint_deg() == pytest.approx(here, abs=1e-12)
+    assert 5.0 < here < 55.0
+    # a move ends a streamed one too, from where the arms are at that instant
+    start(axes, sweep(start=axes.positions_deg()))
+    world.clock.advance(0.3)
+    mid = axes.positions_deg()["detector_zenith"]
+    t = world.clock.now()
+    axes.move({"detector_zenith": 40.0}, 30.0)
+    assert axes.positions_deg()["detector_zenith"] == pytest.approx(40.0) and world.clock.now() > t
+    assert here < mid < 55.0
+    axes.axes["detector_zenith"].stop()  # nothing under way: nothing changes
+    assert axes.positions_deg()["detector_zenith"] == pytest.approx(40.0)
+    assert t0 < t
+
+
+def test_limits_and_profiles_are_refused_before_anything_moves():
+    _, world, axes, det = bench(SIM)
+    before, t, moves = dict(world.joints), world.clock.now(), world.moves
+    with pytest.raises(LimitError, match="axis detector_zenith: target 95 deg"):
+        axes.start_move({"detector_zenith": 95.0, "light_zenith": 10.0})
+    with pytest.raises(LimitError, match="axis detector_zenith: velocity 61 deg/s is outside"):
+        axes.start_move({"detector_zenith": 50.0}, 61.0)
+    with pytest.raises(LimitError, match="acceleration"):
+        axes.start_move({"detector_zenith": 50.0}, 10.0, {"detector_zenith": 0.0})
+    with pytest.raises(ValueError, match="not moved"):
+        axes.start_move({"detector_zenith": 50.0}, {"light_zenith": 10.0})
+    with pytest.raises(DeviceError, match="no axis 'elbow'"):
+        axes.start_move({"elbow": 1.0})
+    assert world.joints == before and world.clock.now() == t and world.moves == moves and world.trajectory is None
+
+
+def test_a_profile_not_proportional_to_the_travel_runs_each_axis_on_its_own_trapezoid():
+    _, world, axes, det = bench(SIM)
+    p0 = dict(world.joints)
+    target = {"light_zenith": p0["light_zenith"] + 40.0, "detector_zenith": p0["detector_zenith"] + 10.0}
+    started = axes.start_move(target, 20.0, 40.0)  # one velocity for both: the short one arrives first
+    assert world.trajectory.segment is None
+    assert started.predicted_s == pytest.approx(40.0 / 20.0 + 20.0 / 40.0)
+    world.clock.advance(0.7)
+    got = axes.positions_deg()
+    for k in target:
+        want = p0[k] + float(trapezoid_position(0.7, target[k] - p0[k], 20.0, 40.0))
+        assert got[k] == pytest.approx(want, abs=1e-12)
+    out = det.read_buffered(4, 0.05)  # the photocell reads along it too
+    assert np.all(out.values > 0)
+
+
+def test_the_photocells_visits_stay_consistent():
+    _, world, axes, det = bench(SIM)  # a lamp without drift: the same configuration, the same mean
+    seg = sweep()
+    start(axes, seg)
+    world.clock.advance(seg.duration_s + 0.1)
+    a, b = det.read().value, det.read().value  # at rest: repeats 0 and 1 of this visit
+    start(axes, sweep(start=TO, end=FROM))
+    world.clock.advance(seg.duration_s + 0.1)
+    start(axes, seg)
+    world.clock.advance(seg.duration_s + 0.1)
+    assert det.read().value == a and det.read().value == b  # away and back: the visit starts again
+
+
+def test_read_buffered_with_the_arms_still_reads_what_read_would():
+    rig, world, axes, det = bench(start=TO)
+    ref_rig, ref_world, ref_axes, ref_det = bench(start=TO)
+    n = 8
+    buffered = det.read_buffered(n, det.cell.integration_s + det.cell.readout_s)
+    single = np.array([ref_det.read().value for _ in range(n)])
+    # the same noise keys and repeat indices; the lamp's intensity at the window's centre
+    # rather than its start: the means differ by the lamp's drift over half a window
+    drift = world.lamp.drift_per_hour * (det.cell.integration_s / 2) / 3600.0
+    step = buffered.meta["range_a"] / COUNTS_PER_RANGE
+    assert np.all(np.abs(buffered.values - single) <= np.abs(single) * drift * 1.01 + step)
+    assert world.clock.now() == pytest.approx(ref_world.clock.now())
+    again = det.read_buffered(n, 0.025)  # the visit goes on: other noise
+    assert not np.array_equal(again.values, buffered.values)
+
+
+def test_read_buffered_refuses_bad_requests_before_reading():
+    _, world, axes, det = bench()
+    t = world.clock.now()
+    with pytest.raises(LimitError, match="count 0"):
+        det.read_buffered(0, 0.025)
+    with pytest.raises(LimitError, match="count 2501"):
+        det.read_buffered(2501, 0.025)
+    with pytest.raises(ValueError, match="integer"):
+        det.read_buffered(2.0, 0.025)
+    with pytest.raises(ValueError, match="shorter than the integration time"):
+        det.read_buffered(10, 0.01)
+    with pytest.raises(LimitError, match="interval"):
+        det.read_buffered(10, 0.0)
+    with pytest.raises(DeviceTimeoutError, match="more than the timeout"):
+        det.read_buffered(100, 0.025, timeout_s=1.0)
+    assert world.clock.now() == t
+
+
+def test_a_reading_over_range_raises_as_on_the_meter():
+    _, world, axes, det = bench()
+    det.cell = replace(det.cell, range_a=2e-9)  # fixed range below the specular peak (~3 nA)
+    seg = sweep()
+    start(axes, seg)
+    with pytest.raises(OverRangeError, match=r"buffered reading \d+ of 120"):
+        det.read_buffered(120, 0.025)
