@@ -49,14 +49,13 @@ import logging
 import math
 import re
 import time
-from dataclasses import dataclass, field
 from typing import Callable
 
 
 from .clock import SYSTEM_CLOCK, Clock
 from .errors import DeviceError, DeviceTimeoutError, HardwareFault, LimitError, OverRangeError, ProtocolError
 from .line_instrument import LineInstrument
-from .roles import Reading
+from .roles import BufferedReadings, Reading  # BufferedReadings: re-exported, its home is drivers.roles
 
 log = logging.getLogger(__name__)
 
@@ -102,27 +101,6 @@ def _numpy():
     import numpy
 
     return numpy
-
-
-@dataclass(frozen=True)
-class BufferedReadings:
-    """Readings taken on the instrument's own timer into its buffer (:meth:`Keithley6485.read_buffered`).
-
-    ``values`` [A] and ``t_s`` (the instrument's timestamps, seconds from the first stored
-    reading, so ``t_s[0] == 0``) have one entry per reading; ``status`` the status words.
-    ``host_time_s`` is :attr:`Keithley6485.clock` just before ``INIT`` (the run starts then).
-    """
-
-    values: np.ndarray
-    t_s: np.ndarray
-    unit: str = "A"
-    status: np.ndarray = field(default_factory=lambda: _numpy().zeros(0, dtype=_numpy().int64))
-    interval_s: float = 0.0
-    host_time_s: float = 0.0
-    meta: dict = field(default_factory=dict)
-
-    def __len__(self) -> int:
-        return len(self.values)
 
 
 class Keithley6485Error(HardwareFault):
@@ -218,6 +196,7 @@ class Keithley6485(LineInstrument):
         if line_frequency_hz not in LINE_FREQUENCIES_HZ or isinstance(line_frequency_hz, bool):
             raise ValueError(f"{self.label(name, port)}: line_frequency_hz {line_frequency_hz!r} must be 50 or 60")
         self.line_frequency_hz = int(line_frequency_hz)
+        self.baudrate = int(baudrate)
         # What we know of the instrument's state (None: not known yet).
         self._range: float | str | None = None
         self._nplc: float | None = None
@@ -438,6 +417,10 @@ class Keithley6485(LineInstrument):
             raise ProtocolError(self.device, f"'TRAC:DATA?' answered {len(fields)} fields, expected {3 * n} "
                                 f"(reading A,time,status for {n} readings): {data[:120]!r}")
         np = _numpy()
+        integration = self._nplc / self.line_frequency_hz
+        # The first arm event comes as INIT arrives (its 5 bytes after host_t0), the first
+        # conversion ends one integration later: that is t_s = 0 (ABS stamps count from it).
+        transfer = 5 * 10 / self.baudrate
         values, stamps, status = np.empty(n), np.empty(n), np.empty(n, dtype=np.int64)
         for k in range(n):
             triple = ",".join(fields[3 * k:3 * k + 3])
@@ -448,7 +431,9 @@ class Keithley6485(LineInstrument):
             except OverRangeError as e:
                 raise OverRangeError(self.device, f"buffered reading {k + 1} of {n}: {str(e).removeprefix(self.device + ': ')}") from e
         return BufferedReadings(values=values, t_s=stamps, unit="A", status=status, interval_s=dt, host_time_s=host_t0,
-                                meta={"range_a": self._range, "nplc": self._nplc, "zero_corrected": self._zero_corrected})
+                                meta={"range_a": self._range, "nplc": self._nplc, "zero_corrected": self._zero_corrected},
+                                t0_s=host_t0 + transfer + integration, integration_s=integration,
+                                time_uncertainty_s=transfer)
 
     def _restore_trigger_model(self) -> None:
         """Back to one reading per trigger (what :meth:`read` expects), the buffer feed off."""

@@ -43,6 +43,19 @@ does); ``R?`` under auto range answers the range in use, so ``R0``
 itself is verified only through the status byte; units changed on the front panel during
 a session are not noticed (``U1`` is sent and verified once, before the first use).
 
+Readings at the fastest rate (:meth:`Newport1830C.read_buffered`, the
+:class:`~drivers.roles.BufferedDetector` role, for fly scans). The 1830-C has no reading
+buffer and no timer of its own that a host can read: the driver sets the fast filter
+(``F3``, no averaging, so each reading is one sample of ``sample_period_s``), then asks
+``D?`` (and ``Q?`` for the status byte) once per interval on its own clock, and puts the
+previous filter back afterwards — also after a failure. The meter refreshes its reading
+once per sample period, so an interval shorter than ``sample_period_s`` would only read the
+same sample twice: it is refused before anything is sent. Each reading is timestamped by
+the driver at the middle of its ``D?`` round trip; the sample it answers ended at most a
+sample period before the query arrived, which lies inside the round trip, so the window's
+end is estimated at *mid − period/2* with an uncertainty of ±(period/2 + round trip/2)
+(at 9600 baud, with the default 0.04 s: about ±30 ms, against the Keithley's ~5 ms).
+
 Nothing is sent on construction. The meter is passive, so :meth:`Newport1830C.close` only
 closes the port.
 """
@@ -57,9 +70,16 @@ import time
 from .clock import SYSTEM_CLOCK, Clock
 from .errors import DeviceError, DeviceTimeoutError, HardwareFault, LimitError, OverRangeError, ProtocolError
 from .line_instrument import LineInstrument
-from .roles import Reading
+from .roles import BufferedReadings, Reading
 
 log = logging.getLogger(__name__)
+
+
+def _numpy():
+    """numpy, imported when buffered readings need it: ``gonio status --rig`` starts without it."""
+    import numpy
+
+    return numpy
 
 ST_PARAM_ERR, ST_CMD_ERR, ST_SATURATED, ST_OVER_RANGE = 1 << 0, 1 << 1, 1 << 2, 1 << 3
 ST_BUSY, ST_READ_DONE = 1 << 5, 1 << 7
@@ -70,6 +90,15 @@ FILTER_SAMPLES = {1: 16, 2: 4, 3: 1}
 #: 1830-C's is assumed the same).
 SAMPLE_PERIOD_S = 0.04
 N_RANGES = 8
+#: The fast filter (no averaging): what :meth:`Newport1830C.read_buffered` reads with.
+FAST_FILTER = 3
+#: Readings one :meth:`Newport1830C.read_buffered` may take (the driver keeps them, not the meter).
+BUFFERED_MAX = 100_000
+#: The longest interval between buffered readings [s].
+BUFFERED_INTERVAL_MAX_S = 3600.0
+#: Bytes on the wire per buffered reading: ``D?`` + LF, a reply such as ``+.1234E-6`` + LF,
+#: ``Q?`` + LF, a status such as ``128`` + LF (for the default time budget).
+_BYTES_PER_READING = 3 + 11 + 3 + 4
 
 _NUMBER_RE = re.compile(r"^[+-]?(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?$")
 _INT_RE = re.compile(r"^[+-]?\d+$")
@@ -192,6 +221,7 @@ class Newport1830C(LineInstrument):
         self.wavelength_limits_nm = (int(wavelength_limits_nm[0]), int(wavelength_limits_nm[1]))
         self.busy_poll_s = float(busy_poll_s)
         self.sample_period_s = float(sample_period_s)
+        self.baudrate = int(baudrate)
         if not (math.isfinite(self.sample_period_s) and self.sample_period_s > 0):
             raise ValueError(f"{self.label(name, port)}: sample_period_s {sample_period_s!r} must be > 0")
         self._ready = False  # status cleared and units set to watts
@@ -306,6 +336,130 @@ class Newport1830C(LineInstrument):
                 raise ProtocolError(self.device, f"reading {value!r} is not finite")
             return Reading(value=value, unit="W", time_s=self.clock.now(),
                            meta={"status": st, "range": self._range, "wavelength_nm": self._wavelength_nm, "filter": self._filter})
+
+    # -- readings at the fastest rate (fly scans) ------------------------------------------------
+    def read_buffered(self, count: int, interval_s: float, timeout_s: float | None = None) -> BufferedReadings:
+        """``count`` readings ``interval_s`` apart at the meter's fastest rate, host-timed.
+
+        The meter has no buffer: the fast filter (``F3``, one sample per reading) is set, then
+        each reading is a ``D?`` and a ``Q?`` at ``t_start + k × interval_s`` on the driver's
+        clock (at once when the previous reading ran late), timestamped at the middle of the
+        ``D?`` round trip. The filter in force before is set again afterwards, whatever
+        happened (see the module notes for the timing and its uncertainty).
+
+        Parameters
+        ----------
+        count : int
+            1 ... :data:`BUFFERED_MAX`.
+        interval_s : float
+            At least ``sample_period_s`` (the meter shows a new value once per sample period).
+        timeout_s : float, optional
+            Wall-clock budget of the readings; default: the run's length (``count`` ×
+            the longer of ``interval_s`` and the wire time of a reading) plus
+            :attr:`timeout_s`. Each query waits at most :attr:`timeout_s`.
+
+        Returns
+        -------
+        BufferedReadings
+            ``values`` [W]; ``t_s`` from the first reading's window end; ``t0_s`` that end on
+            the driver's clock; ``integration_s`` one sample period; ``status`` the status
+            bytes (bit 5, busy, marks a reading taken while the meter auto-ranged: it is not
+            to be trusted; ``meta["busy"]`` counts them); ``time_uncertainty_s`` the largest
+            ±bound of a window's end; ``meta["max_lag_s"]`` how late the latest query was.
+
+        Raises
+        ------
+        LimitError, ValueError
+            ``count`` or ``interval_s`` outside the limits; nothing is sent.
+        OverRangeError
+            A reading over range or saturating the detector (names which).
+        DeviceTimeoutError, ProtocolError, Newport1830CError
+            A missing or malformed reply (names which reading), a command error; the filter
+            is put back first, best effort (a failure doing so is noted on the error).
+        """
+        if isinstance(count, bool) or not hasattr(count, "__index__"):
+            raise ValueError(f"{self.device}: buffered reading count {count!r} must be an integer 1 ... {BUFFERED_MAX}")
+        n = int(count)
+        if not 1 <= n <= BUFFERED_MAX:
+            raise LimitError(self.device, "buffered reading count", n, 1, BUFFERED_MAX)
+        dt = float(interval_s)
+        if not (math.isfinite(dt) and self.sample_period_s * (1 - 1e-9) <= dt <= BUFFERED_INTERVAL_MAX_S):
+            exc = LimitError(self.device, "buffered reading interval", dt, self.sample_period_s, BUFFERED_INTERVAL_MAX_S, "s")
+            exc.args = (f"{exc.args[0]} (the meter shows a new reading once per sample period, "
+                        f"{self.sample_period_s:g} s)",)
+            raise exc
+        if timeout_s is not None:
+            self._timeout(timeout_s)  # validated before anything is sent
+        wire_s = _BYTES_PER_READING * 10 / self.baudrate
+        budget = self._timeout(timeout_s if timeout_s is not None else n * max(dt, wire_s) + self.timeout_s)
+        with self._lock:
+            self._line.require_open()
+            deadline = self._deadline(None)
+            self._setup(deadline)
+            previous = self._filter if self._filter is not None else self._query_int("F?", self._left(deadline))
+            if previous != FAST_FILTER:
+                self.set_filter(FAST_FILTER)
+            try:
+                result = self._buffered_run(n, dt, budget)
+            except BaseException as exc:
+                self._put_filter_back(previous, exc)
+                raise
+            self._put_filter_back(previous, None)
+        return result
+
+    def _put_filter_back(self, previous: int, exc: BaseException | None) -> None:
+        """Set the filter in force before a buffered read; after a failure best effort, noted on ``exc``."""
+        if previous == FAST_FILTER and self._filter == FAST_FILTER:
+            return
+        try:
+            self._line.clear_input()  # a late reply to the failed query must not answer F?
+            self.set_filter(previous)
+        except DeviceError as e:
+            if exc is None:
+                raise
+            exc.add_note(f"{self.device}: putting the filter back to F{previous} failed too: {e}")
+            self._filter = None
+
+    def _buffered_run(self, n: int, dt: float, budget: float) -> BufferedReadings:
+        np = _numpy()
+        period = self.sample_period_s
+        values, mids, status = np.empty(n), np.empty(n), np.zeros(n, dtype=np.int64)
+        worst_rtt = max_lag = 0.0
+        busy = 0
+        t_start = self.clock.now()
+        deadline = time.monotonic() + budget
+        for k in range(n):
+            lag = self.clock.now() - (t_start + k * dt)
+            if lag < 0:
+                self.clock.sleep(-lag)
+            max_lag = max(max_lag, lag)
+            try:
+                t_send = self.clock.now()
+                reply = self._line.query("D?", min(self.timeout_s, self._left(deadline)))
+                t_reply = self.clock.now()
+                value = parse_power(self.device, reply)
+                st = self.status(min(self.timeout_s, self._left(deadline)))
+            except (DeviceTimeoutError, ProtocolError) as e:
+                raise type(e)(self.device, f"buffered reading {k + 1} of {n}: {str(e).removeprefix(self.device + ': ')}") from e
+            if st & (ST_SATURATED | ST_OVER_RANGE):
+                self._line.write_line("C")
+                what = "saturates the detector" if st & ST_SATURATED else "exceeds the range"
+                raise OverRangeError(self.device, f"buffered reading {k + 1} of {n}: input {what} ({value:g} W shown) "
+                                     f"on {self._describe_range(deadline)}; status byte {st}")
+            if st & (ST_PARAM_ERR | ST_CMD_ERR):
+                self._line.write_line("C")
+                raise Newport1830CError(self.device, "D?", st)
+            if not math.isfinite(value):
+                raise ProtocolError(self.device, f"buffered reading {k + 1} of {n}: {value!r} is not finite")
+            busy += bool(st & ST_BUSY)
+            values[k], mids[k], status[k] = value, 0.5 * (t_send + t_reply), st
+            worst_rtt = max(worst_rtt, t_reply - t_send)
+        ends = mids - 0.5 * period  # the answered sample ended within a period before the query came
+        return BufferedReadings(values=values, t_s=ends - ends[0], unit="W", status=status, interval_s=dt,
+                                host_time_s=t_start, t0_s=float(ends[0]), integration_s=period,
+                                time_uncertainty_s=0.5 * period + 0.5 * worst_rtt,
+                                meta={"filter": FAST_FILTER, "range": self._range, "wavelength_nm": self._wavelength_nm,
+                                      "busy": busy, "max_lag_s": max_lag, "sample_period_s": period})
 
     def _describe_range(self, deadline: float) -> str:
         try:  # best effort: the over-range report must not become a different error

@@ -6,8 +6,9 @@ other. Every blocking call takes ``timeout_s``. Every device is a context manage
 configured; the light off.
 
 What a device is, is asked by type: ``isinstance(det, Camera)``, ``isinstance(det, Detector)``
-(a meter), ``isinstance(det, Integrating)`` (its integration time can be set) — the
-protocols are runtime-checkable — never by probing for one method or another.
+(a meter), ``isinstance(det, Integrating)`` (its integration time can be set),
+``isinstance(det, BufferedDetector)`` (it streams timed readings back to back, for fly
+scans) — the protocols are runtime-checkable — never by probing for one method or another.
 """
 
 from __future__ import annotations
@@ -33,6 +34,73 @@ class Reading:
     unit: str
     time_s: float
     meta: Mapping[str, Any] = field(default_factory=dict)
+
+
+def _numpy():
+    """numpy, imported when buffered readings are made: ``gonio status --rig`` starts without it."""
+    import numpy
+
+    return numpy
+
+
+def _no_status():
+    np = _numpy()
+    return np.zeros(0, dtype=np.int64)
+
+
+@dataclass(frozen=True)
+class BufferedReadings:
+    """Readings taken back to back at a fixed interval (:meth:`BufferedDetector.read_buffered`).
+
+    The Keithley 6485 takes them on its own arm timer into its buffer, with its own
+    timestamps; the Newport 1830-C, which has no buffer, answers one query per reading and
+    the driver timestamps each round trip. The fields mean the same for both:
+
+    values : ndarray
+        One reading per entry, in ``unit`` (``"A"`` or ``"W"``).
+    t_s : ndarray
+        Seconds from the first reading (``t_s[0] == 0``): the instrument's timestamps, or
+        the driver's estimates of each reading's end (see ``t0_s``).
+    unit : str
+    status : ndarray of int
+        Each reading's status word (the Keithley's) or byte (the Newport's ``Q?``).
+    interval_s : float
+        The requested interval between readings.
+    host_time_s : float
+        The driver's clock when the run started (the Keithley's ``INIT``, the Newport's
+        first query).
+    t0_s : float or None
+        The driver's clock at ``t_s == 0``, i.e. the *end* of the first reading's
+        integration window, as well as the driver knows it (None: unknown, take
+        ``host_time_s``). Reading ``k`` integrated over ``[t0_s + t_s[k] - integration_s,
+        t0_s + t_s[k]]``; this is what a fly scan matches against the streamed positions.
+    integration_s : float
+        The window each reading averages the input over [s] (0: unknown).
+    time_uncertainty_s : float
+        Half-width of the interval that holds each window's end, on the driver's clock
+        (the Keithley: the ``INIT``'s transfer; the Newport: a sample period and a round trip).
+    meta : dict
+        Anything else the instrument reports (range, NPLC, filter ...).
+    """
+
+    values: "np.ndarray"
+    t_s: "np.ndarray"
+    unit: str = "A"
+    status: "np.ndarray" = field(default_factory=_no_status)
+    interval_s: float = 0.0
+    host_time_s: float = 0.0
+    meta: dict = field(default_factory=dict)
+    t0_s: float | None = None
+    integration_s: float = 0.0
+    time_uncertainty_s: float = 0.0
+
+    def __len__(self) -> int:
+        return len(self.values)
+
+    def end_times_s(self) -> "np.ndarray":
+        """Each reading's window end on the driver's clock: ``t0_s + t_s``."""
+        t0 = self.host_time_s if self.t0_s is None else self.t0_s
+        return t0 + _numpy().asarray(self.t_s, dtype=float)
 
 
 @dataclass(frozen=True)
@@ -140,6 +208,18 @@ class Integrating(Protocol):
         """Set the integration time of the following readings [s]; return the time actually
         set, as read back (None: exactly ``seconds``). Outside the meter's range:
         :class:`~drivers.errors.LimitError`, naming the allowed range; nothing is sent."""
+
+
+@runtime_checkable
+class BufferedDetector(Protocol):
+    """A meter that streams readings back to back at a fixed interval, timestamped: what a
+    fly scan reads while the arms move (the Keithley 6485 on its arm timer into its buffer,
+    the Newport 1830-C by host-timed queries at its fastest rate)."""
+
+    def read_buffered(self, count: int, interval_s: float, timeout_s: float | None = None) -> BufferedReadings:
+        """``count`` readings ``interval_s`` apart (:class:`BufferedReadings`). Limits
+        (count, an interval shorter than a reading can be made) are refused before anything
+        is sent; on a failure the meter's settings are put back before the error is raised."""
 
 
 @runtime_checkable

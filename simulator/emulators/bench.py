@@ -12,12 +12,24 @@ With physics (the default) the meter's input comes from the simulated photocell 
 the shutter's state as the light's, and the rig's ``[sample]`` as the BRDF: a whole campaign
 can run through the real drivers, the real SDK and real serial framing against a simulated
 world.
+
+A meter's conversion integrates: the emulators ask :meth:`EmulatedBench._reading` for the
+mean over the window that ends at a time (the Keithley's integration, each of the Newport's
+samples). While the emulated servos move (their trapezoids in time on the shared clock, as
+a start_move's Profile Velocity/Acceleration set them), the mean is taken over nodes in time
+across the window, each at the positions the servos had then: the smear of a fly scan is
+real on the wire-level bench too. A window in which nothing moved reads exactly as a single
+reading at rest always has.
 """
 
 from __future__ import annotations
 
 import logging
+import math
 from contextlib import ExitStack
+from dataclasses import replace
+
+import numpy as np
 
 from drivers.clock import SYSTEM_CLOCK, Clock
 from drivers.dynamixel.control_table import BAUD_RATES
@@ -27,12 +39,21 @@ from drivers.rig import RigConfig
 
 from ..bench import photocell_model, simulated_world
 from ..devices import SimulatedPhotocell
+from ..photocell import noisy_current_a, photocurrent_a
 from .dynamixel import DynamixelEmulator, SimServo
 from .keithley6485 import Keithley6485Emulator
 from .newport1830c import Newport1830CEmulator
 from .shutter import ShutterEmulator
 
 log = logging.getLogger(__name__)
+
+#: Joint travel [deg] between two time nodes of a window's mean while the arms move (the
+#: detector aperture's half angle is ~0.5 deg on the demo rig: a lobe is resolved).
+NODE_TRAVEL_DEG = 0.02
+#: Time nodes of a window's mean while moving: at least, at most.
+MIN_NODES, MAX_NODES = 8, 256
+#: Probes across a window that decide whether anything moved in it.
+_PROBES = 5
 
 
 class _ClockView:
@@ -112,17 +133,58 @@ class EmulatedBench:
                 out[name] = ticks_to_angle(axis, emu.peek(axis.id, "Present Position"))
         return out
 
-    def _reading(self, now_s: float) -> float:
-        """The meter's input: photocurrent [A] (or, for the power meter, optical power [W])."""
+    def joints_at(self, times_s) -> dict[str, list[float]]:
+        """Where the emulated servos were at each clock time of ``times_s`` (recent past or
+        now), as joint angles [deg], from their profiles (unrounded: the shafts)."""
+        out = {}
+        for name, axis in self.source_rig.axes.items():
+            emu = self.buses.get(axis.bus)
+            if emu is not None:
+                out[name] = [ticks_to_angle(axis, t) for t in emu.positions_at(axis.id, times_s)]
+        return out
+
+    def _reading(self, now_s: float, window_s: float = 0.0) -> float:
+        """The meter's input: photocurrent [A] (or, for the power meter, optical power [W]).
+
+        Without ``window_s``: at the servos' present positions. With it: the mean over
+        ``[now_s - window_s, now_s]`` (module notes), with shot noise for that window.
+        """
         if self._photocell is None:
             return 0.0
         world = self._photocell.world
-        world.joints.update(self.joints_deg())
         world.light_on = self.light is None or self.light.state == "OPEN"
-        current, _ = self._photocell.current_a()
+        current = None
+        if window_s > 0:
+            current = self._moving_mean_a(now_s, window_s)
+        if current is None:  # at rest: exactly the reading it always was
+            world.joints.update(self.joints_deg())
+            current, _ = self._photocell.current_a()
         if self.source_rig.detector.driver == "newport1830c":
             return current / self._photocell.cell.responsivity_a_per_w
         return current
+
+    def _moving_mean_a(self, end_s: float, window_s: float) -> float | None:
+        """The noisy mean photocurrent [A] over the window, or None if nothing moved in it."""
+        probes = [end_s - window_s * k / (_PROBES - 1) for k in range(_PROBES)]
+        at = self.joints_at(probes)
+        travel = max((max(v) - min(v) for v in at.values()), default=0.0)
+        if travel <= 1e-9:
+            return None
+        n = min(MAX_NODES, max(MIN_NODES, math.ceil(travel / NODE_TRAVEL_DEG)))
+        times = [end_s - window_s + (j + 0.5) * window_s / n for j in range(n)]
+        nodes = self.joints_at(times + [end_s - 0.5 * window_s])
+        world, cell = self._photocell.world, self._photocell.cell
+        configs = []
+        for j in range(n + 1):
+            world.joints.update({name: v[j] for name, v in nodes.items()})
+            configs.append(world.configuration_deg())
+        mid = configs.pop()  # the window's middle: its sample (a changer) and its noise key
+        columns = list(zip(*configs))
+        mean = float(np.mean(photocurrent_a(world.sample.model, world.geometry, cell, *(np.asarray(c) for c in columns),
+                                            world.irradiance_w_m2())))
+        noisy = noisy_current_a(mean, replace(cell, integration_s=window_s), world.sample.seed, *mid, index=0)
+        world.joints.update({name: v[-2] for name, v in nodes.items()})  # the window's last node
+        return float(noisy)
 
     def close(self) -> None:
         self._stack.close()

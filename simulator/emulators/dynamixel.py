@@ -156,6 +156,16 @@ class DynamixelEmulator(PtyEmulator):
             s.update(self.clock.now())
             return s.get(name)
 
+    def positions_at(self, dxl_id: int, times_s) -> list[float]:
+        """Present Position [ticks, unrounded: the shaft] at each clock time of ``times_s``
+        in the recent past (or now): what a meter integrating while the arms move sees.
+        Faults due by now are fired first, so a servo that latched stops where it did."""
+        with self._lock:
+            s = self.servo(dxl_id)
+            s.update(self.clock.now())
+            offset = s.get("Homing Offset") - s.count_base
+            return [s.shaft_at(float(t)) + offset for t in times_s]
+
     def poke(self, dxl_id: int, name: str, value: int) -> None:
         """Set a register behind the protocol's back (no access or range checks)."""
         with self._lock:
@@ -168,6 +178,7 @@ class DynamixelEmulator(PtyEmulator):
             s = self.servo(dxl_id)
             s.profile = None
             s.shaft = float(ticks + s.count_base - s.get("Homing Offset"))
+            s._mark(self.clock.now())
             s.update(self.clock.now())
 
     def set_temperature(self, dxl_id: int, celsius: float) -> None:

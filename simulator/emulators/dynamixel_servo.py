@@ -7,6 +7,7 @@ Used by :class:`simulator.emulators.dynamixel.DynamixelEmulator`, which owns the
 from __future__ import annotations
 
 import math
+from collections import deque
 from typing import Mapping
 
 from drivers.dynamixel.control_table import (
@@ -24,6 +25,9 @@ from . import dynamixel_protocol as p
 
 
 OVERLOAD, OVERHEATING, ELECTRICAL_SHOCK, MOTOR_ENCODER, INPUT_VOLTAGE = 1 << 5, 1 << 2, 1 << 4, 1 << 3, 1 << 0
+#: Changes of motion kept for :meth:`SimServo.shaft_at` (a meter's window looks back less
+#: than a second; a fly segment is one change, a stop-and-go move one).
+TRACK_LENGTH = 64
 
 
 class _Profile:
@@ -102,6 +106,10 @@ class SimServo:
         self.faults_on_move: list[int] = []             # bits latched midway through coming moves
         self.boot_until = -math.inf
         self.latched_bits = 0
+        #: The shaft's recent motion, for :meth:`shaft_at`: (from time, profile or None, shaft
+        #: then), one entry per change of motion (a start, a stop, a latch, a reboot).
+        self.track: deque[tuple[float, _Profile | None, float]] = deque(maxlen=TRACK_LENGTH)
+        self._mark(-math.inf)
 
     # -- registers ------------------------------------------------------------------------------
     def _set(self, name: str, value: int) -> None:
@@ -123,6 +131,19 @@ class SimServo:
     @property
     def return_delay_s(self) -> float:
         return self.get("Return Delay Time") * RETURN_DELAY_UNIT_S
+
+    def _mark(self, now: float) -> None:
+        """Note a change of motion at ``now`` (the profile in force from then on, or rest)."""
+        self.track.append((now, self.profile, self.shaft))
+
+    def shaft_at(self, t: float) -> float:
+        """The shaft [ticks, unrounded] at clock time ``t`` in the recent past (or now), from
+        the motion noted since; call :meth:`update` to ``now`` first so that faults due by
+        then have stopped it. Before the oldest entry kept: that entry's start."""
+        for t0, profile, shaft in reversed(self.track):
+            if t >= t0:
+                return profile.at(t)[0] if profile is not None else shaft
+        return self.track[0][2]
 
     def present_ticks(self) -> int:
         return round(self.shaft) - self.count_base + self.get("Homing Offset")
@@ -176,6 +197,7 @@ class SimServo:
         """Latch a hardware error: torque off, motion frozen, goals ignored, until a reboot."""
         self._advance(now)
         self.profile = None
+        self._mark(now)
         self.latch_at = None
         self.latched_bits |= bits
         self._set("Hardware Error Status", self.get("Hardware Error Status") | bits)
@@ -245,6 +267,7 @@ class SimServo:
             else:
                 self._advance(now)
                 self.profile = None
+                self._mark(now)
         elif name == "Goal Position" and self.get("Torque Enable"):
             self._start_motion(value, now)
 
@@ -257,6 +280,7 @@ class SimServo:
         a = ticks_per_s2(pa) if pa else math.inf
         goal_shaft = goal + self.count_base - self.get("Homing Offset")
         self.profile = _Profile(self.shaft, goal_shaft, now, v, a)
+        self._mark(now)
         if self.faults_on_move and self.profile.duration > 0:
             self.latch_at = (now + 0.5 * self.profile.duration, self.faults_on_move.pop(0))
 
@@ -264,6 +288,7 @@ class SimServo:
         """RAM back to defaults, latched errors cleared, turn count reset to one turn."""
         self.update(now)
         self.profile = None
+        self._mark(now)
         self.latch_at = None
         keep = {it.name: self.get(it.name) for it in self.table.items if it.area == "EEPROM"}
         keep.update({n: self.get(n) for n in ("Present Temperature", "Present Input Voltage")})

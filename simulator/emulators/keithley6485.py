@@ -48,8 +48,10 @@ and zero correct; docs/hardware.md "Photocell and power meters"):
 Power-on state is the ``*RST`` state as the emulator assumes it: zero check ON, zero correct
 OFF, auto range ON, NPLC 6 (5 at 50 Hz).
 
-The signal comes from ``reading_source(now_s) -> amperes``; the simulated gantry plugs its
-BRDF model in there. ``offset_a`` is the meter's input offset, which zero correction removes.
+The signal comes from ``reading_source(now_s) -> amperes``, or, from a source that takes a
+window, ``reading_source(now_s, window_s)``: the mean over the integration that ends at
+``now_s`` (the EmulatedBench's, which integrates along moving arms, so a fly scan's smear is
+real on the wire); the simulated gantry plugs its BRDF model in there. ``offset_a`` is the meter's input offset, which zero correction removes.
 """
 
 from __future__ import annotations
@@ -61,7 +63,7 @@ from typing import Callable
 from drivers.clock import SYSTEM_CLOCK, Clock
 from drivers.keithley6485 import nplc_limits
 
-from .line import LineEmulator, best_range, fmt_sci, parse_bool
+from .line import LineEmulator, best_range, fmt_sci, parse_bool, window_mean
 
 RANGES_A = (2e-9, 2e-8, 2e-7, 2e-6, 2e-5, 2e-4, 2e-3, 2e-2)
 OVERRANGE = 1.05  # the 6485 reads up to 105 % of full scale before overflow
@@ -173,11 +175,13 @@ class Keithley6485Emulator(LineEmulator):
 
     # -- the measurement ----------------------------------------------------------------------
     def _convert(self) -> str:
-        """One A/D conversion: wait the integration time, then format the reading."""
-        self.clock.sleep(self.nplc / self.line_frequency_hz)
+        """One A/D conversion: wait the integration time, then format the reading: the input
+        averaged over the integration (:func:`~simulator.emulators.line.window_mean`)."""
+        integration = self.nplc / self.line_frequency_hz
+        self.clock.sleep(integration)
         now = self.clock.now()
         self.conversions += 1
-        signal = 0.0 if self.zero_check else float(self.reading_source(now))
+        signal = 0.0 if self.zero_check else window_mean(self.reading_source, now, integration)
         raw = signal + self.offset_a
         self.last_raw_a = raw
         value = raw - (self.zcor_value_a if self.zero_correct else 0.0)

@@ -224,3 +224,28 @@ def best_range(value: float, ranges: Sequence[float], overrange: float) -> float
         if abs(value) <= r * overrange:
             return r
     return None
+
+
+def takes_window(source) -> bool:
+    """Whether a meter emulator's ``reading_source`` takes a window: ``source(t_s, window_s)``,
+    the input's mean over ``[t_s - window_s, t_s]`` (the EmulatedBench's, which integrates
+    along moving arms), rather than only ``source(t_s)``, the input at ``t_s`` (a test's
+    lambda). The emulators call each kind the way it understands."""
+    import inspect
+
+    try:
+        inspect.signature(source).bind(0.0, 0.0)
+    except TypeError:
+        return False
+    except ValueError:  # no signature to inspect (a builtin): the old, one-argument kind
+        return False
+    return True
+
+
+def window_mean(source, end_s: float, window_s: float) -> float:
+    """The input over the window ending at ``end_s``: the source's own mean when it takes a
+    window (:func:`takes_window`), else its value at the window's end (as the emulators have
+    always sampled it)."""
+    if window_s > 0 and takes_window(source):
+        return float(source(end_s, window_s))
+    return float(source(end_s))

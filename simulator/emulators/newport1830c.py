@@ -24,7 +24,16 @@ scale ``range1_full_scale_w * 10**(n-1)``; above the top range the detector satu
 auto range, filter medium, zero off, watts, attenuator off, go. ``R``/``W`` changes keep
 the meter busy for ``busy_s`` clock seconds.
 
-The signal comes from ``reading_source(now_s) -> watts``, like the Keithley emulator's.
+Sampling: the meter samples on a grid of ``sample_period_s`` on the clock; sample ``k`` is
+the input over ``[(k − 1)·P, k·P]`` and a ``D?`` at time ``t`` answers the filter's mean of
+the last ``n`` samples completed by ``t`` (fast: the latest one), so the reading changes
+once per sample period, as a real meter's does, however often it is asked.
+
+The signal comes from ``reading_source(now_s) -> watts``, like the Keithley emulator's; a
+source that takes a window, ``reading_source(end_s, window_s)`` (the EmulatedBench's), gives
+each sample's mean over its period, integrated along moving arms, and is asked once per
+sample (it may be noisy: asking twice would draw the noise twice); a one-argument source is
+read at each sample's end.
 """
 
 from __future__ import annotations
@@ -35,7 +44,10 @@ from typing import Callable
 from drivers.clock import SYSTEM_CLOCK, Clock
 from drivers.newport1830c import FILTER_SAMPLES  # the driver's statement of the filters
 
-from .line import LineEmulator
+from .line import LineEmulator, takes_window, window_mean
+
+#: Samples an emulated meter remembers (its slow filter averages 16).
+_SAMPLES_KEPT = 64
 
 ST_PARAM_ERR, ST_CMD_ERR, ST_SATURATED, ST_OVER_RANGE, ST_MAV, ST_BUSY, ST_SRQ, ST_READ_DONE = (1 << i for i in range(8))
 N_RANGES = 8
@@ -102,17 +114,41 @@ class Newport1830CEmulator(LineEmulator):
         self.sticky = 0
         self.busy_until = -math.inf
         self.held: str | None = None
+        self._samples: dict[int, float] = {}
         super().__init__(terminator=b"\n", reply_terminator=b"\n")
 
     # -- the measurement ------------------------------------------------------------------
+    @property
+    def reading_source(self):
+        return self._source
+
+    @reading_source.setter
+    def reading_source(self, source) -> None:
+        self._source = source
+        self._windowed = takes_window(source)
+        self._samples = {}
+
+    def _sample_w(self, k: int) -> float:
+        """Sample ``k``: the input over ``[(k − 1)·P, k·P]`` (a windowed source's, asked once)."""
+        end = k * self.sample_period_s
+        if not self._windowed:
+            return float(self._source(end))
+        value = self._samples.get(k)
+        if value is None:
+            value = self._samples[k] = window_mean(self._source, end, self.sample_period_s)
+            if len(self._samples) > _SAMPLES_KEPT:
+                del self._samples[min(self._samples)]
+        return value
+
     def full_scale_w(self, rng: int) -> float:
         return self.range1_full_scale_w * 10.0 ** (rng - 1)
 
     def _power_w(self) -> float:
-        """Filtered optical power now (before zero), in watts."""
-        now = self.clock.now()
+        """Filtered optical power now (before zero), in watts: the mean of the filter's last
+        samples completed by now (module notes)."""
+        last = math.floor(self.clock.now() / self.sample_period_s + 1e-9)
         n = FILTER_SAMPLES[self.filter]
-        return sum(float(self.reading_source(now - k * self.sample_period_s)) for k in range(n)) / n
+        return sum(self._sample_w(last - j) for j in range(n)) / n
 
     def _evaluate(self) -> tuple[float, int]:
         """(displayed power in W, condition bits) for the input as it is now."""

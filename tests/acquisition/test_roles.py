@@ -58,3 +58,10 @@ def test_the_dynamixel_bus_reports_its_servos_and_the_simulated_axes_do_not():
     assert hasattr(DynamixelBus, "status") and not hasattr(SimulatedAxisGroup, "status")
     with open_bench(load_rig(ROOT / "examples" / "bench_rig.toml"), simulate=True) as bench:
         assert not isinstance(bench.axes, ReportsServoStatus)
+
+
+@pytest.mark.parametrize("cls", meters()[:2], ids=lambda c: c.__name__)
+def test_both_real_meters_stream_buffered_readings_for_fly_scans(cls):
+    from drivers.roles import BufferedDetector
+
+    assert issubclass(cls, BufferedDetector)
