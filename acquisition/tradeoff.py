@@ -81,7 +81,8 @@ from .journal import write_file_atomically
 
 log = logging.getLogger(__name__)
 
-__all__ = ["TradeoffRow", "tradeoff_study", "parse_resolutions", "parse_half_diff_steps", "bilinear_weights",
+__all__ = ["TradeoffRow", "tradeoff_study", "parse_resolutions", "parse_half_diff_steps", "parse_budgets",
+           "scattered_reconstruction", "bilinear_weights",
            "reconstruction_error",
            "cell_error", "validation_pairs", "matrix_lookup", "truth_at", "validation_error", "write_tradeoff",
            "DEFAULT_RESOLUTIONS", "DEFAULT_REFERENCE_RESOLUTION", "DEFAULT_MAX_SAMPLES", "DEFAULT_VALIDATION_PAIRS",
@@ -136,8 +137,21 @@ class TradeoffRow:
         The same metric on the reference grid's cell-centre pairs (module notes; NaN if not
         simulated).
     design : str
-        "uniform" (the [grid] at R = ``resolution``) or "half-diff" (θh = θd = φd steps =
-        ``resolution``; :mod:`acquisition.designs`).
+        "uniform" (the [grid] at R = ``resolution``), "half-diff" (θh = θd = φd steps =
+        ``resolution``; :mod:`acquisition.designs`) or "adaptive" (``budget_h`` its budget;
+        ``resolution`` 0).
+    scan : str
+        "stop-and-go" or "fly" (the design's configurations swept along paths:
+        :mod:`acquisition.fly`).
+    scattered_error, scattered_coverage : float
+        The validation-set error and coverage of the reconstruction from the scattered samples
+        themselves (:class:`processing.scattered.ScatteredBRDF`, a fitted prior): the one
+        reconstruction every design and scan has (module notes).
+    error_estimate : float
+        What the data say of that error without the truth: the reconstruction's cos²θi-weighted
+        leave-one-out estimate (NaN if not simulated).
+    budget_h : float
+        An adaptive design's budget [h] (NaN for the others).
     """
 
     resolution: int
@@ -154,6 +168,11 @@ class TradeoffRow:
     note: str = ""
     reference_error: float = math.nan
     design: str = "uniform"
+    scan: str = "stop-and-go"
+    scattered_error: float = math.nan
+    scattered_coverage: float = math.nan
+    error_estimate: float = math.nan
+    budget_h: float = math.nan
 
 
 def parse_resolutions(text: str, option: str = "--resolutions") -> tuple[int, ...]:
@@ -183,6 +202,25 @@ def parse_half_diff_steps(text: str, *, reciprocal: bool = False) -> tuple[int, 
         raise ValueError(f"--half-diff-steps {text!r}: {odd[0]} is odd; the campaign is reciprocal, so φd steps "
                          "must be even (reciprocity pairs φd with φd + 180°)")
     return steps
+
+
+#: Budgets an adaptive trade-off accepts [h].
+BUDGET_RANGE_H = (0.01, 100.0)
+
+
+def parse_budgets(text: str, option: str = "--adaptive-budgets") -> tuple[float, ...]:
+    """"0.25,0.5,1" -> (0.25, 0.5, 1.0), sorted and unique; ValueError naming ``option``."""
+    parts = [p.strip() for p in str(text).split(",")]
+    out = []
+    for p in parts:
+        try:
+            b = float(p)
+        except ValueError:
+            raise ValueError(f"{option} {text!r}: {p!r} is not a number of hours; expected e.g. 0.25,0.5,1") from None
+        if not (math.isfinite(b) and BUDGET_RANGE_H[0] <= b <= BUDGET_RANGE_H[1]):
+            raise ValueError(f"{option} {text!r}: {p} h is outside [{BUDGET_RANGE_H[0]:g}, {BUDGET_RANGE_H[1]:g}] h")
+        out.append(b)
+    return tuple(sorted(set(out)))
 
 
 def _symmetry_name(isotropic: bool, reciprocal: bool) -> str:
@@ -398,7 +436,8 @@ def tradeoff_study(campaign: Campaign, rig: RigConfig, resolutions: Sequence[int
                    symmetry: str = "both", reference_resolution: int = DEFAULT_REFERENCE_RESOLUTION,
                    max_samples: int = DEFAULT_MAX_SAMPLES, progress: Callable[[str], None] | None = None,
                    workdir: str | Path | None = None, validation: int = DEFAULT_VALIDATION_PAIRS,
-                   half_diff_steps: Sequence[int] = ()) -> list[TradeoffRow]:
+                   half_diff_steps: Sequence[int] = (), adaptive_budgets_h: Sequence[float] = (), fly: bool = False,
+                   scattered: bool = True) -> list[TradeoffRow]:
     """Plan, simulate and score the campaign at each resolution and symmetry setting, and
     the half-diff design at each step count.
 
@@ -427,6 +466,16 @@ def tradeoff_study(campaign: Campaign, rig: RigConfig, resolutions: Sequence[int
         Step counts N of half-diff designs (θh = θd = φd = N; φh = N too for an anisotropic
         campaign), each with the campaign's declared symmetry; its samples are binned into
         the half-diff matrix at R = N and interpolated in (ωh, ωd) (:func:`matrix_lookup`).
+    adaptive_budgets_h : sequence of float
+        Budgets [h] of the adaptive design (``[design] kind = "adaptive"``,
+        :mod:`acquisition.adaptive`), each decided stage by stage from its own simulated data
+        (:func:`acquisition.adaptive.adaptive_study`) with the campaign's declared symmetry.
+    fly : bool
+        Also each uniform and half-diff setting as a fly scan (:mod:`acquisition.fly`: its
+        configurations swept along paths while the detector streams), simulated by the fly
+        fast path.
+    scattered : bool
+        Score the reconstruction from the scattered samples too (``scattered_error``).
 
     Returns
     -------
@@ -442,8 +491,8 @@ def tradeoff_study(campaign: Campaign, rig: RigConfig, resolutions: Sequence[int
     if campaign.grid.explicit:
         raise ValueError(f"{campaign.path}: the trade-off varies the grid resolution; the campaign lists explicit "
                          "angles instead of [grid] resolution")
-    if not resolutions and not half_diff_steps:
-        raise ValueError("tradeoff: no resolutions given; expected at least one R, e.g. 4,6,8")
+    if not resolutions and not half_diff_steps and not adaptive_budgets_h:
+        raise ValueError("tradeoff: nothing to study; expected resolutions (e.g. 4,6,8), half-diff steps or adaptive budgets")
     bad = [r for r in resolutions if not RESOLUTION_RANGE[0] <= int(r) <= RESOLUTION_RANGE[1]]
     if bad:
         raise ValueError(f"tradeoff: resolutions {bad} are outside [{RESOLUTION_RANGE[0]}, {RESOLUTION_RANGE[1]}]")
@@ -466,43 +515,116 @@ def tradeoff_study(campaign: Campaign, rig: RigConfig, resolutions: Sequence[int
     settings = [("uniform", int(R), iso, rec) for iso, rec in _variants(campaign, symmetry)
                 for R in sorted(set(resolutions))]
     settings += [("half-diff", int(N), campaign.isotropic, campaign.reciprocal) for N in sorted(set(half_diff_steps))]
+    settings = [(*st, "stop-and-go") for st in settings]
+    settings += [("adaptive", float(b), campaign.isotropic, campaign.reciprocal, "stop-and-go")
+                 for b in sorted(set(adaptive_budgets_h))]
+    if fly:
+        settings += [(*st[:4], "fly") for st in settings if st[0] != "adaptive"]
+    val = (wi_val, wo_val, truth_val)
     rows = []
     with tempfile.TemporaryDirectory(prefix="gonio-tradeoff-", dir=workdir) as tmp:
-        for n, (design, R, iso, rec) in enumerate(settings, 1):
+        for n, (design, R, iso, rec, scan) in enumerate(settings, 1):
             sym = _symmetry_name(iso, rec)
-            hd = design == "half-diff"
-            c = _half_diff_campaign(campaign, R, iso, rec) if hd else _variant_campaign(campaign, R, iso, rec)
-            plan = make_plan(c, rig)
-            hours = plan.estimate["total_s"] / 3600.0
-            what = f"half-diff {R} steps" if hd else f"R = {R}"
-            head = f"[{n}/{len(settings)}] {what}, symmetry {sym}: {len(plan):,} configurations, {hours:.3g} h planned"
-            if len(plan) > max_samples:
-                note = f"planned only: {len(plan):,} configurations exceed the simulation budget of {max_samples:,}"
-                say(f"{head}; {note}")
-                log.info("%s; %s", head, note)
-                rows.append(TradeoffRow(R, sym, len(plan), hours, False, note=note, design=design))
-                continue
-            say(f"{head}; simulating")
+            flying = scan == "fly"
+            what = {"half-diff": f"half-diff {R} steps", "adaptive": f"adaptive, budget {R:g} h"}.get(design, f"R = {R}")
+            what += ", fly scan" if flying else ""
             t0 = time.perf_counter()
-            s, hardware_s = _simulate(plan, c, rig, Path(tmp) / f"{design}{R}-{sym}", simulate_plan, UnsupportedStudy)
-            ok = s.brdf.valid
-            par = "half-diff" if hd else "standard"
-            m = BRDFMatrix.from_samples(R, s.phi_i[ok], s.theta_i[ok], s.phi_o[ok], s.theta_o[ok], s.brdf.f_r[ok],
-                                        variances=s.brdf.sigma[ok] ** 2, isotropic=s.isotropic, reciprocal=s.reciprocal,
-                                        max_zenith_deg=zmax, **({"parametrization": par} if hd else {}))
-            err, cov = validation_error(matrix_lookup(m, wi_val, wo_val), truth_val, wi_val)
-            ref_err, _ = reconstruction_error(m, truth_ref, reference_resolution)
-            cerr = cell_error(m, _truth(truth, R, zmax, par))
-            wall = time.perf_counter() - t0
-            missing = m.fraction(CellState.MISSING)
-            note = f"{missing:.0%} of the cells missing" if missing else ""
-            rows.append(TradeoffRow(R, sym, len(plan), hours, True, int(ok.sum()), hardware_s / 3600.0, err, cerr,
-                                    cov, wall, note, ref_err, design))
-            line = (f"    error {err:.3%} on the validation set (coverage {cov:.1%}), {ref_err:.3%} on the reference "
-                    f"grid, {cerr:.3%} at the cells; {wall:.1f} s")
+            if design == "adaptive":
+                from .adaptive import adaptive_study
+
+                c = _adaptive_campaign(campaign, R)
+                say(f"[{n}/{len(settings)}] {what}, symmetry {sym}: deciding and simulating its stages")
+                s, hours, configurations = adaptive_study(c, rig)
+                hardware_s = s.hardware_s
+                label = 0
+            else:
+                hd = design == "half-diff"
+                c = _half_diff_campaign(campaign, R, iso, rec) if hd else _variant_campaign(campaign, R, iso, rec)
+                plan = make_plan(c, rig)
+                if flying:
+                    from .fly import plan_fly
+
+                    plan = plan_fly(c, rig, plan)
+                hours, configurations, label = plan.estimate["total_s"] / 3600.0, len(plan), R
+                head = f"[{n}/{len(settings)}] {what}, symmetry {sym}: {configurations:,} configurations, {hours:.3g} h planned"
+                if configurations > max_samples:
+                    note = f"planned only: {configurations:,} configurations exceed the simulation budget of {max_samples:,}"
+                    say(f"{head}; {note}")
+                    log.info("%s; %s", head, note)
+                    rows.append(TradeoffRow(R, sym, configurations, hours, False, note=note, design=design, scan=scan))
+                    continue
+                say(f"{head}; simulating")
+                if flying:
+                    from .fly_study import simulate_fly
+
+                    s = simulate_fly(plan, rig=rig)
+                    hardware_s = s.hardware_s
+                else:
+                    s, hardware_s = _simulate(plan, c, rig, Path(tmp) / f"{design}{R}-{sym}", simulate_plan,
+                                              UnsupportedStudy)
+            row = _score(s, design, label, sym, configurations, hours, hardware_s, scan, zmax, val, truth, truth_ref,
+                         reference_resolution, scattered)
+            row = replace(row, wall_s=time.perf_counter() - t0, budget_h=R if design == "adaptive" else math.nan)
+            rows.append(row)
+            line = (f"    error on the validation set {_pct(row.error)} bilinear in the matrix, {_pct(row.scattered_error)} "
+                    f"reconstructed from the samples (estimated from the data: {_pct(row.error_estimate)}); "
+                    f"{_pct(row.reference_error)} on the reference grid, {_pct(row.cell_error)} at the cells; "
+                    f"{row.samples:,} samples; {row.wall_s:.1f} s")
             say(line)
-            log.info("%s: %s", head, line.strip())
+            log.info("%s: %s", what, line.strip())
     return rows
+
+
+def _pct(x: float) -> str:
+    return f"{100 * x:.3g} %" if math.isfinite(x) else "n/a"
+
+
+def _score(s, design: str, R: int, sym: str, configurations: int, hours: float, hardware_s: float, scan: str,
+           zmax: float, val, truth, truth_ref, reference_resolution: int, scattered: bool) -> TradeoffRow:
+    """A simulated setting's row: the matrix errors (uniform and half-diff designs, which have a
+    matrix of their own) and the scattered reconstruction's (every design)."""
+    wi_val, wo_val, truth_val = val
+    ok = s.brdf.valid
+    err = cov = ref_err = cerr = math.nan
+    note = ""
+    if design in ("uniform", "half-diff"):
+        par = "half-diff" if design == "half-diff" else "standard"
+        m = BRDFMatrix.from_samples(R, s.phi_i[ok], s.theta_i[ok], s.phi_o[ok], s.theta_o[ok], s.brdf.f_r[ok],
+                                    variances=s.brdf.sigma[ok] ** 2, isotropic=s.isotropic, reciprocal=s.reciprocal,
+                                    max_zenith_deg=zmax, **({"parametrization": par} if par != "standard" else {}))
+        err, cov = validation_error(matrix_lookup(m, wi_val, wo_val), truth_val, wi_val)
+        ref_err, _ = reconstruction_error(m, truth_ref, reference_resolution)
+        cerr = cell_error(m, _truth(truth, R, zmax, par))
+        missing = m.fraction(CellState.MISSING)
+        note = f"{missing:.0%} of the cells missing" if missing else ""
+    s_err = s_cov = estimate = math.nan
+    if scattered:
+        rec = scattered_reconstruction(s, zmax)
+        s_err, s_cov = validation_error(rec.eval(wi_val, wo_val), truth_val, wi_val)
+        estimate = float(rec.error_estimate())
+    return TradeoffRow(R, sym, configurations, hours, True, int(ok.sum()), hardware_s / 3600.0, err, cerr, cov, 0.0,
+                       note, ref_err, design, scan, s_err, s_cov, estimate)
+
+
+def scattered_reconstruction(s, max_zenith_deg: float):
+    """The BRDF reconstructed from a simulated run's valid samples (module notes)."""
+    from processing.scattered import ScatteredBRDF
+
+    ok = s.brdf.valid
+    return ScatteredBRDF.from_samples(s.phi_i[ok], s.theta_i[ok], s.phi_o[ok], s.theta_o[ok], s.brdf.f_r[ok],
+                                      isotropic=s.isotropic, reciprocal=s.reciprocal, prior="fit",
+                                      max_zenith_deg=max_zenith_deg)
+
+
+def _adaptive_campaign(campaign: Campaign, budget_h: float) -> Campaign:
+    """The campaign with ``[design] kind = "adaptive"`` and this budget, its symmetry as declared."""
+    base = _variant_campaign(campaign, 2, campaign.isotropic, campaign.reciprocal).text
+    lines = base.split("\n")
+    g = lines.index("[grid]")
+    lines[1] = f"name = {_toml_str(f'{campaign.name}-tradeoff-adaptive-{budget_h:g}h')}"
+    del lines[g + 1]  # resolution
+    text = "\n".join(lines[:g] + ["[design]", 'kind = "adaptive"', f"budget_h = {budget_h!r}", ""] + lines[g:])
+    return parse_campaign(tomllib.loads(text), f"{campaign.path} (tradeoff adaptive {budget_h:g} h)", text)
 
 
 def _simulate(plan, campaign: Campaign, rig: RigConfig, folder: Path, simulate_plan, unsupported):
@@ -520,8 +642,9 @@ def _simulate(plan, campaign: Campaign, rig: RigConfig, folder: Path, simulate_p
     return load_samples(result.folder), result.hardware_s
 
 
-TABLE_COLUMNS = ("design", "R / steps", "symmetry", "configurations", "planned [h]", "simulated [h]", "samples",
-                 "error (validation set)", "error (reference grid)", "error at the cells", "coverage", "note")
+TABLE_COLUMNS = ("design", "scan", "R / steps / budget", "symmetry", "configurations", "planned [h]", "simulated [h]",
+                 "samples", "error (matrix, validation set)", "error (from the samples, validation set)",
+                 "error estimated from the data", "error (matrix, reference grid)", "error at the cells", "coverage", "note")
 
 
 def write_tradeoff(rows: Sequence[TradeoffRow], out_dir: str | Path, *, title: str, reference_resolution: int,
@@ -549,7 +672,11 @@ def write_tradeoff(rows: Sequence[TradeoffRow], out_dir: str | Path, *, title: s
              "direction pairs, uniform in solid angle up to the max zenith and aligned with no grid (weights "
              "cos²θi). *Error (reference grid)*: the same at the "
              f"{reference_resolution}×{reference_resolution}-cell reference grid's direction pairs (weights "
-             "Ω_a Ω_b cos²θi; exact for a design on that grid). *Error at the cells*: the same metric at the measured "
+             "Ω_a Ω_b cos²θi; exact for a design on that grid). *Error (from the samples)*: the same on the validation "
+             "set for the BRDF reconstructed from the scattered samples themselves (local regression in warped "
+             "half/difference coordinates on a fitted prior: `processing/scattered.py`), which every design and scan "
+             "has; *estimated from the data*: its leave-one-out estimate, computed without the truth — what a real "
+             "run can tell you of its own error. *Error at the cells*: the same metric at the measured "
              "cells alone (the noise level). *Coverage*: weighted fraction of the validation set with an estimate. "
              "Definition in full: `acquisition/tradeoff.py`. An error on the validation set far above the error at "
              "the cells means the grid is too coarse for the lobe: measure finer rather than longer.", "",
@@ -568,9 +695,12 @@ def tradeoff_table(rows: Sequence[TradeoffRow]) -> tuple[str, list[str]]:
     """The Markdown table of the rows (and its notes on n/a cells)."""
     from processing.report import markdown_table
 
-    cells = [(r.design, r.resolution, r.symmetry, r.configurations, r.hours, r.simulated_hours,
-              r.samples if r.simulated else None,
-              100 * r.error, 100 * r.reference_error, 100 * r.cell_error, 100 * r.coverage, r.note or "")
+    cells = [(r.design, r.scan, f"{r.budget_h:g} h" if r.design == "adaptive" else r.resolution, r.symmetry,
+              r.configurations, r.hours, r.simulated_hours, r.samples if r.simulated else None,
+              100 * r.error, 100 * r.scattered_error, 100 * r.error_estimate, 100 * r.reference_error,
+              100 * r.cell_error, 100 * (r.coverage if math.isfinite(r.coverage) else r.scattered_coverage),
+              r.note or "")
              for r in rows]
     header = [c + (" [%]" if c.startswith("error") or c == "coverage" else "") for c in TABLE_COLUMNS]
-    return markdown_table(header, cells, ["", "d", "", ",d", ".3g", ".3g", ",d", ".3g", ".3g", ".3g", ".1f", ""])
+    return markdown_table(header, cells, ["", "", "", "", ",d", ".3g", ".3g", ",d", ".3g", ".3g", ".3g", ".3g", ".3g",
+                                          ".1f", ""])

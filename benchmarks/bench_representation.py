@@ -32,6 +32,8 @@ import time
 
 import numpy as np
 
+from materials import TwoLobesAndRetro
+
 from processing.factorize import factorize
 from processing.matrix import brdf_matrix
 from processing.models import CookTorrance
@@ -40,24 +42,6 @@ from processing.parametrization import get_parametrization
 TERMS = (1, 2, 4, 8)
 MAX_ZENITH_DEG = 80.0
 BARS = {4: 0.04, 8: 0.005}
-
-
-class TwoLobesAndRetro:
-    """kd/π + two specular lobes + a retro-reflective bump exp(−(1 − ωi·ωo)/w): no model of
-    processing.models has this shape (the retro lobe is around ωo = ωi, not the mirror)."""
-
-    channels = None
-
-    def __init__(self, sharp=CookTorrance(0.15, 0.35, 0.08, 1.5, geometry="smith"),
-                 broad=CookTorrance(0.0, 0.4, 0.4, 1.5, geometry="smith"), retro=0.25, width=0.01):
-        self.sharp, self.broad, self.retro, self.width = sharp, broad, retro, width
-
-    def eval(self, wi, wo):
-        cos = np.einsum("...i,...i->...", wi, wo)
-        return self.sharp.eval(wi, wo) + self.broad.eval(wi, wo) + self.retro * np.exp(-(1.0 - cos) / self.width)
-
-    def __repr__(self):
-        return "TwoLobesAndRetro"
 
 
 def _errors(model, R: int) -> dict[str, dict[int, tuple[float, float]]]:

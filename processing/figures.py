@@ -412,52 +412,67 @@ def plot_textures(g, h, sigma, resolution: int, path, *, max_zenith_deg: float =
 
 
 def plot_tradeoff(rows: Sequence[Mapping], path) -> list[str]:
-    """Reconstruction error against planned hardware hours, one line per design and symmetry setting.
+    """Reconstruction error against planned hardware hours, one line per design, scan and symmetry.
 
     Parameters
     ----------
     rows : sequence of mappings
         Each with ``resolution`` (R, or a half-diff design's steps), ``symmetry`` (str),
-        ``hours`` (planned [h]), ``error`` (reconstruction error on the validation set of
-        direction pairs, :mod:`acquisition.tradeoff`) and ``cell_error`` (error at the
-        measured cells, the noise level), optionally ``design`` ("uniform", the default, or
-        "half-diff"); NaN errors mark settings not simulated.
+        ``hours`` (planned [h]), ``error`` (the matrix's reconstruction error on the validation
+        set of direction pairs, :mod:`acquisition.tradeoff`) and ``cell_error`` (error at the
+        measured cells, the noise level), optionally ``design`` ("uniform", the default,
+        "half-diff" or "adaptive", whose point is labelled by ``budget_h``), ``scan``
+        ("stop-and-go", the default, or "fly") and ``scattered_error`` (the reconstruction from
+        the scattered samples: drawn where it is finite, in place of ``error``); NaN errors
+        mark settings not simulated.
     path : path-like
     """
-    fig = _figure(6.4, 4.2)
+    fig = _figure(7.2, 4.6)
     ax = fig.add_subplot()
-    hours, err, cell = (np.array([r[k] for r in rows], dtype=np.float64) for k in ("hours", "error", "cell_error"))
+    hours, cell = (np.array([r[k] for r in rows], dtype=np.float64) for k in ("hours", "cell_error"))
+    scattered = np.array([r.get("scattered_error", np.nan) for r in rows], dtype=np.float64)
+    matrix = np.array([r["error"] for r in rows], dtype=np.float64)
+    err = np.where(np.isfinite(scattered), scattered, matrix)
     log_e = _set_value_scale(ax, np.concatenate([err, cell]), force_log=True)
     log_h = _set_value_scale(ax, hours, "x", force_log=True)
     design = [r.get("design", "uniform") for r in rows]
-    several = len(set(design)) > 1
+    scan = [r.get("scan", "stop-and-go") for r in rows]
+    groups = list(dict.fromkeys((d, sc, r["symmetry"]) for d, sc, r in zip(design, scan, rows)))
+    several = len({(d, sc) for d, sc, _ in groups}) > 1
     notes, drawn = [], False
-    for n, (des, sym) in enumerate(dict.fromkeys((d, r["symmetry"]) for d, r in zip(design, rows))):
-        sel = [i for i, r in enumerate(rows) if r["symmetry"] == sym and design[i] == des]
-        sel = sorted(sel, key=lambda i: rows[i]["resolution"])
+
+    def label(i):
+        if design[i] == "adaptive":
+            return f"{fmt(rows[i].get('budget_h'))} h"
+        return f"{'R' if design[i] == 'uniform' else 'N'}={rows[i]['resolution']}"
+
+    for n, (des, sc, sym) in enumerate(groups):
+        sel = [i for i, r in enumerate(rows) if r["symmetry"] == sym and design[i] == des and scan[i] == sc]
+        sel = sorted(sel, key=lambda i: hours[i])
         h, e, c = hours[sel], err[sel], cell[sel]
         ok = _drawable(h, log_h) & _drawable(e, log_e)
-        key = "R" if des == "uniform" else "N"
-        name = f"{des}, {sym}" if several else sym
+        name = f"{des}{', fly' if sc == 'fly' else ''}, {sym}" if several else sym
         for i in np.array(sel)[~ok]:
-            notes.append(f"{'' if des == 'uniform' else des + ' '}{key} = {rows[i]['resolution']}, symmetry {sym}: "
-                         f"not drawn (error {fmt(rows[i]['error'])}, {fmt(rows[i]['hours'])} h planned)")
+            what = label(i).replace("=", " = ") if des == "uniform" else f"{des} {label(i).replace('=', ' = ')}"
+            notes.append(f"{what}{' (fly)' if sc == 'fly' else ''}, symmetry {sym}: not drawn "
+                         f"(error {fmt(err[i])}, {fmt(hours[i])} h planned)")
         if not ok.any():
             continue
-        (line,) = ax.plot(h[ok], e[ok], marker=_MARKERS[n % len(_MARKERS)], lw=1.4, label=f"{name}: validation set")
+        how = "from the samples" if np.isfinite(scattered[sel]).any() else "matrix"
+        (line,) = ax.plot(h[ok], e[ok], marker=_MARKERS[n % len(_MARKERS)], lw=1.4, ls=":" if sc == "fly" else "-",
+                          label=f"{name}: validation set ({how})")
         cok = ok & _drawable(c, log_e)
         if cok.any():
             ax.plot(h[cok], c[cok], marker=_MARKERS[n % len(_MARKERS)], ms=3, lw=0.8, ls="--", color=line.get_color(),
                     label=f"{name}: at the cells (noise)")
         for i, x, y in zip(np.array(sel)[ok], h[ok], e[ok]):
-            ax.annotate(f"{key}={rows[i]['resolution']}", (x, y), textcoords="offset points", xytext=(5, 4), fontsize=8,
-                        color=line.get_color())
+            ax.annotate(label(i), (x, y), textcoords="offset points", xytext=(5, 4), fontsize=7, color=line.get_color())
         drawn = True
     if drawn:
-        ax.legend(title="design, symmetry reduction" if several else "symmetry reduction", fontsize=8)
+        ax.legend(title="design, symmetry reduction" if several else "symmetry reduction", fontsize=7)
     else:
         _empty(ax, "no setting was simulated")
-    ax.margins(x=0.1)  # room for the "R=…" labels of the outermost points
+    ax.margins(x=0.1)  # room for the labels of the outermost points
     _finish(ax, "planned hardware time [h]", "relative reconstruction error", "Measurement time against reconstruction error")
     _save(fig, path)
     return notes

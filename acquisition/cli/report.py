@@ -14,10 +14,16 @@ factorization in use, and the fitted models; the texture images of the one in us
 ``gonio tradeoff CAMPAIGN --rig RIG`` simulates the campaign at several resolutions, with
 and without its symmetry reduction — and, with ``--half-diff-steps N,N,...``, the half-diff
 design ([design] kind = "half-diff", θh = θd = φd steps = N) with the campaign's symmetry —
-and tabulates planned hardware hours against the
-reconstruction error on a fixed validation set of random direction pairs (defined in
-:mod:`acquisition.tradeoff`; simulated by the fast path :mod:`simulator.study`):
-``tradeoff.md``, ``tradeoff.png`` and ``tradeoff.json`` in ``--out``.
+with ``--adaptive-budgets H,H,...`` the adaptive design
+([design] kind = "adaptive", budget_h = H: a pilot, a fit, then stages placed where the data
+say the error is largest), and with ``--fly`` every uniform and half-diff setting also as a
+continuous (fly) scan — and tabulates planned hardware hours against the reconstruction
+error on a fixed validation set of random direction pairs (defined in
+:mod:`acquisition.tradeoff`; simulated by the fast paths :mod:`simulator.study` and
+:mod:`acquisition.fly_study`): the bilinear matrix of the uniform and half-diff designs, and
+the reconstruction from the scattered samples that every design has, with its error
+estimated from the data alone beside it. ``tradeoff.md``, ``tradeoff.png`` and
+``tradeoff.json`` in ``--out``.
 
 The figures and tables come from :mod:`acquisition.report` (which logs; the commands here
 print what they wrote).
@@ -49,11 +55,19 @@ def add_parsers(sub) -> None:
                    help="a file with a [sample] table (the rig's keys: model and its parameters, or MERL), "
                         "used as the truth in place of the rig's")
     p.add_argument("--resolutions", default=",".join(map(str, DEFAULT_RESOLUTIONS)), metavar="R,R,...",
-                   help=f"grid resolutions (default {','.join(map(str, DEFAULT_RESOLUTIONS))})")
+                   help=f"grid resolutions (default {','.join(map(str, DEFAULT_RESOLUTIONS))}; an empty string for none, "
+                        "to study other designs alone)")
     p.add_argument("--half-diff-steps", default="", metavar="N,N,...",
                    help="also the half-diff design ([design] kind = \"half-diff\") at these step counts, "
                         "theta_h = theta_d = phi_d steps = N, with the campaign's symmetry (e.g. 4,6,8,12; "
                         "default: none)")
+    p.add_argument("--adaptive-budgets", default="", metavar="H,H,...",
+                   help="also the adaptive design ([design] kind = \"adaptive\") at these budgets in planned "
+                        "hours, e.g. 0.25,0.5,1 (default: none)")
+    p.add_argument("--fly", action="store_true",
+                   help="also every uniform and half-diff setting as a fly scan ([scan] mode = \"fly\")")
+    p.add_argument("--no-scattered", action="store_true",
+                   help="skip the reconstruction from the scattered samples (faster; the matrix errors only)")
     p.add_argument("--symmetry", default="both", choices=SYMMETRY_CHOICES,
                    help="the campaign's declared symmetry reduction, none, or both (default)")
     p.add_argument("--reference-resolution", type=int, default=DEFAULT_REFERENCE_RESOLUTION, metavar="R",
@@ -98,9 +112,11 @@ def cmd_tradeoff(args) -> int:
     from drivers.rig import load_rig
 
     from ..campaign import load_campaign
-    from ..tradeoff import parse_half_diff_steps, parse_resolutions, tradeoff_study, tradeoff_table, write_tradeoff
+    from ..tradeoff import (parse_budgets, parse_half_diff_steps, parse_resolutions, tradeoff_study, tradeoff_table,
+                            write_tradeoff)
 
-    resolutions = parse_resolutions(args.resolutions)
+    resolutions = parse_resolutions(args.resolutions) if args.resolutions.strip() else ()
+    budgets = parse_budgets(args.adaptive_budgets) if args.adaptive_budgets.strip() else ()
     half_diff = parse_half_diff_steps(args.half_diff_steps) if args.half_diff_steps.strip() else ()
     if args.reference_resolution < 2:
         raise ValueError(f"--reference-resolution {args.reference_resolution}: expected an integer >= 2")
@@ -113,6 +129,7 @@ def cmd_tradeoff(args) -> int:
         parse_half_diff_steps(args.half_diff_steps, reciprocal=campaign.reciprocal)  # odd steps, reciprocal campaign
     rig = _with_truth(rig, args.rig, args.sample)
     rows = tradeoff_study(campaign, rig, resolutions, symmetry=args.symmetry, half_diff_steps=half_diff,
+                          adaptive_budgets_h=budgets, fly=args.fly, scattered=not args.no_scattered,
                           reference_resolution=args.reference_resolution, max_samples=args.max_samples,
                           validation=args.validation_pairs,
                           progress=lambda line: print(line, file=sys.stderr, flush=True))

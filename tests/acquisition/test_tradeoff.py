@@ -87,7 +87,7 @@ def test_tradeoff_files_table_and_plot(study, tmp_path):
     assert [f.name for f in files] == ["tradeoff.md", "tradeoff.png", "tradeoff.json"]
     assert (tmp_path / "out" / "tradeoff.png").read_bytes().startswith(b"\x89PNG")
     md = (tmp_path / "out" / "tradeoff.md").read_text()
-    table = [line for line in md.splitlines() if re.match(r"\| uniform \| \d+ \|", line)]
+    table = [line for line in md.splitlines() if re.match(r"\| uniform \| stop-and-go \| \d+ \|", line)]
     assert len(table) == len(rows)
     assert "![planned hours against reconstruction error](tradeoff.png)" in md
     assert "> note: R = 6, symmetry none: not drawn" in md  # the unsimulated setting, said so
@@ -186,7 +186,7 @@ def test_cmd_tradeoff_end_to_end(tmp_path, capsys):
     assert json.loads((tmp_path / "out" / "tradeoff.json").read_text())["validation_pairs"] == 2000
     out, err = capsys.readouterr()
     assert "[1/1] R = 3, symmetry isotropic+reciprocal" in err  # progress on stderr
-    assert re.search(r"^\| uniform \| 3 \| isotropic\+reciprocal \|", out, flags=re.M)  # the table on stdout
+    assert re.search(r"^\| uniform \| stop-and-go \| 3 \| isotropic\+reciprocal \|", out, flags=re.M)  # the table on stdout
     assert (tmp_path / "out" / "tradeoff.png").stat().st_size > 1000
 
 
@@ -379,7 +379,7 @@ def test_tradeoff_files_name_the_design(designs, tmp_path):
     _, _, rows, _ = designs
     write_tradeoff(rows, tmp_path, title="t", reference_resolution=24, validation=4000)
     md = (tmp_path / "tradeoff.md").read_text()
-    assert "| design |" in md and "| half-diff | 8 |" in md and "| uniform | 4 |" in md
+    assert "| design |" in md and "| half-diff | stop-and-go | 8 |" in md and "| uniform | stop-and-go | 4 |" in md
     saved = json.loads((tmp_path / "tradeoff.json").read_text())["rows"]
     assert [r["design"] for r in saved] == ["uniform", "half-diff", "half-diff"]
     assert (tmp_path / "tradeoff.png").stat().st_size > 1000
@@ -427,4 +427,4 @@ def test_cmd_tradeoff_with_half_diff_designs_end_to_end(tmp_path, capsys):
     assert cmd_tradeoff(args) == 0
     out, err = capsys.readouterr()
     assert "[2/2] half-diff 4 steps, symmetry isotropic+reciprocal" in err
-    assert re.search(r"^\| half-diff \| 4 \| isotropic\+reciprocal \|", out, flags=re.M)
+    assert re.search(r"^\| half-diff \| stop-and-go \| 4 \| isotropic\+reciprocal \|", out, flags=re.M)
