@@ -45,7 +45,7 @@ from .control_table import ACCELERATION_UNIT_RPM2, ERR_ALERT, PROFILE_MAX_UNITS,
 from .link import SdkLink, StatusRefused
 from .servo import Recovery, Servo
 from .status import ServoStatus, read_status
-from .units import profile_time_s
+from .units import joint_profile_units, path_deviation_deg, profile_time_s
 
 log = logging.getLogger(__name__)
 
@@ -80,6 +80,11 @@ class StartedMove:
     predicted_s : float
         The longest axis's profile time from ``start_deg``; the axes should arrive at about
         ``t_start_s + predicted_s``.
+    path_deviation_deg : float
+        With two or more axes moving: the worst distance [deg at the joint] of an axis from
+        the straight joint-space line between ``start_deg`` and ``targets_deg``, at the same
+        position of the axis that travels furthest, that the register units sent leave
+        (:func:`~drivers.dynamixel.units.path_deviation_deg`); 0 for one axis.
     """
 
     targets_deg: dict[str, float]
@@ -88,6 +93,7 @@ class StartedMove:
     acceleration_deg_s2: dict[str, float]
     t_start_s: float
     predicted_s: float
+    path_deviation_deg: float = 0.0
 
 
 class PositionSample(tuple):
@@ -468,10 +474,11 @@ class DynamixelBus(ClosesSafely):
 
     # -- streamed moves (fly scans) ----------------------------------------------------------------
     def _profile_units(self, servo: Servo, velocity_deg_s: float | None,
-                       acceleration_deg_s2: float | None) -> tuple[int, int]:
+                       acceleration_deg_s2: float | None, *, below_unit: bool = False) -> tuple[int, int]:
         """(velocity units, acceleration units) for a requested joint velocity and acceleration
         (None: the configured ones), rounded down; LimitError beyond the configured maxima or
-        below one register unit. Sends nothing."""
+        below one register unit — with ``below_unit`` (a straight path, whose slow axes may
+        ask for less than a unit) anything > 0 is allowed and takes one unit. Sends nothing."""
         cfg, gear = servo.cfg, abs(servo.cfg.gear_ratio)
         units = []
         for value, maximum, per_unit, quantity, unit, configured in (
@@ -483,9 +490,10 @@ class DynamixelBus(ClosesSafely):
                 units.append(configured)
                 continue
             value = float(value)
-            if not per_unit <= value <= maximum:  # False for NaN too
-                raise LimitError(f"axis {servo.name}", quantity, value, per_unit, maximum, unit)
-            units.append(min(math.floor(value / per_unit * (1 + _FLOOR_EPS)), configured, PROFILE_MAX_UNITS))
+            lowest = 0.0 if below_unit else per_unit
+            if not (lowest <= value <= maximum and value > 0):  # False for NaN too
+                raise LimitError(f"axis {servo.name}", quantity, value, lowest if below_unit else per_unit, maximum, unit)
+            units.append(max(1, min(math.floor(value / per_unit * (1 + _FLOOR_EPS)), configured, PROFILE_MAX_UNITS)))
         return units[0], units[1]
 
     @staticmethod
@@ -519,6 +527,16 @@ class DynamixelBus(ClosesSafely):
         acceleration_deg_s2 : float or mapping of str to float, optional
             Likewise, the profile acceleration; None is the configured maximum.
 
+            When both are given per axis for two or more axes that move (a straight path,
+            :class:`~drivers.fly.FlySegment`'s ``velocities_deg_s()`` and
+            ``accelerations_deg_s2()``), the register units are chosen together so that their
+            ratios stay those requested (:func:`~drivers.dynamixel.units.joint_profile_units`:
+            the lead axis never faster, possibly down to 75 % of its request; the others at
+            the nearest units to its ratio): rounding each down alone would bend the path.
+            :attr:`StartedMove.path_deviation_deg` reports what the units leave. An axis given
+            both then may ask for less than one register unit (a joint with a small share of
+            the path): it takes one unit, and the deviation says what that costs.
+
         Returns
         -------
         StartedMove
@@ -537,7 +555,10 @@ class DynamixelBus(ClosesSafely):
         velocities = self._per_axis(velocity_deg_s, names, "velocity_deg_s")
         accelerations = self._per_axis(acceleration_deg_s2, names, "acceleration_deg_s2")
         servos = [self._servos[n] for n in names]
-        profile = {s.name: self._profile_units(s, velocities[s.name], accelerations[s.name]) for s in servos}
+        path = isinstance(velocity_deg_s, Mapping) and isinstance(acceleration_deg_s2, Mapping)
+        profile = {s.name: self._profile_units(s, velocities[s.name], accelerations[s.name],
+                                               below_unit=path and velocities[s.name] is not None
+                                               and accelerations[s.name] is not None) for s in servos}
         if not names:
             return StartedMove({}, {}, {}, {}, self.clock.now(), 0.0)
         self._ensure_open()
@@ -545,6 +566,18 @@ class DynamixelBus(ClosesSafely):
         with self._link.lock:
             state = self._poll(servos, move)
             start = {n: state[n][1] for n in names}
+            distances = {s.name: s.goal_raw(move.targets[s.name]) + s.turn_offset_ticks - s.last_ticks for s in servos}
+            travel = {n: move.targets[n] - start[n] for n in names}
+            together = [s for s in servos if distances[s.name] != 0 and velocities[s.name] is not None
+                        and accelerations[s.name] is not None]
+            if len(together) >= 2 and path:
+                requested = {s.name: (float(velocities[s.name]) / self._unit_deg(s, "velocity"),
+                                      float(accelerations[s.name]) / self._unit_deg(s, "acceleration")) for s in together}
+                maxima = {s.name: (min(s.velocity_units, s.effective_velocity_units), s.acceleration_units) for s in together}
+                lead = max(requested, key=lambda k: requested[k][0])
+                units, _ = joint_profile_units(requested, maxima, {k: distances[k] for k in requested},
+                                               {k: travel[k] for k in requested}, lead)
+                profile.update(units)
             for s in servos:
                 v_units = min(profile[s.name][0], s.effective_velocity_units)
                 if v_units < profile[s.name][0]:
@@ -556,16 +589,27 @@ class DynamixelBus(ClosesSafely):
             self._send_goals(servos, move.targets)
             move.goals_sent = True
             self._confirm_profiles_and_goals(servos, profile, move.targets)
-            predicted = {s.name: profile_time_s(s.goal_raw(move.targets[s.name]) + s.turn_offset_ticks - s.last_ticks,
-                                                *profile[s.name]) for s in servos}
+            predicted = {s.name: profile_time_s(distances[s.name], *profile[s.name]) for s in servos}
             for n in names:
                 self._started[n] = t_start + predicted[n]
+        moving = [n for n in names if distances[n] != 0]
+        deviation = 0.0
+        if len(moving) >= 2:
+            lead = max(moving, key=lambda n: abs(distances[n]))
+            deviation = path_deviation_deg({n: distances[n] for n in moving}, {n: travel[n] for n in moving},
+                                           {n: profile[n] for n in moving}, lead)
         gears = {s.name: abs(s.cfg.gear_ratio) for s in servos}
         return StartedMove(
             targets_deg=dict(move.targets), start_deg=start,
             velocity_deg_s={n: profile[n][0] * VELOCITY_UNIT_RPM * 6.0 / gears[n] for n in names},
             acceleration_deg_s2={n: profile[n][1] * ACCELERATION_UNIT_RPM2 / 10.0 / gears[n] for n in names},
-            t_start_s=t_start, predicted_s=max(predicted.values()))
+            t_start_s=t_start, predicted_s=max(predicted.values()), path_deviation_deg=deviation)
+
+    @staticmethod
+    def _unit_deg(servo: Servo, quantity: str) -> float:
+        """One register unit of Profile Velocity [deg/s] or Acceleration [deg/s²] at the joint."""
+        gear = abs(servo.cfg.gear_ratio)
+        return VELOCITY_UNIT_RPM * 6.0 / gear if quantity == "velocity" else ACCELERATION_UNIT_RPM2 / 10.0 / gear
 
     def _send_profiles(self, servos: list[Servo], units: Mapping[str, tuple[int, int]]) -> None:
         """One Sync Write of Profile Acceleration (108) and Profile Velocity (112), adjacent;
@@ -737,6 +781,10 @@ class DynamixelBus(ClosesSafely):
     def stop(self, timeout_s: float = 1.0) -> None:
         """Stop every axis where it is (goal := present position, one Sync Write).
 
+        Safe to call from another thread while :meth:`stream_positions` runs (the link lock is
+        taken between two samples): the stream then ends with the sample that sees the axes at
+        rest at the stop positions, which become their setpoints.
+
         A servo that answers neither the Sync Read of the positions nor plain Reads cannot be
         stopped where it is: the others are stopped all the same, then the error names it.
         """
@@ -750,6 +798,12 @@ class DynamixelBus(ClosesSafely):
                 item = servos[0].table["Goal Position"]
                 self._link.sync_write(item.address, item.size,
                                       {s.id: item.to_bytes(s.last_raw) for s in answered})
+                for s in answered:
+                    # The goal is now where it stood: a position stream that is running ends
+                    # once the axes have come to rest there, rather than waiting for the old
+                    # target until it times out.
+                    s.setpoint_deg = positions[s.name]
+                    self._started.pop(s.name, None)
             if error is not None:
                 raise error
 

@@ -98,3 +98,110 @@ def profile_time_s(distance_ticks: float, velocity_units: int, acceleration_unit
     if d <= v * v / a:  # never reaches v: accelerate half way, decelerate the rest
         return 2.0 * math.sqrt(d / a)
     return d / v + v / a
+
+
+# -- straight paths in joint space (fly scans) -------------------------------------------------
+#: How far below the request a straight path's lead axis may be slowed to find register units
+#: whose ratios keep the axes on the straight line (:func:`joint_profile_units`).
+SLOWEST_FRACTION = 0.75
+#: Time samples of a profile pair for :func:`path_deviation_deg`.
+_DEVIATION_SAMPLES = 200
+
+
+def profile_fraction(t_s: float, distance_ticks: float, velocity_units: int, acceleration_units: int) -> float:
+    """Fraction 0 ... 1 of a rest-to-rest profile's travel done ``t_s`` after its start (the
+    servo's trapezoid, triangle or rectangle from its register units; pure Python)."""
+    d = abs(distance_ticks)
+    if d == 0 or velocity_units <= 0:
+        return 1.0
+    v = ticks_per_s(velocity_units)
+    if t_s <= 0:
+        return 0.0
+    if acceleration_units <= 0:
+        return min(1.0, v * t_s / d)
+    a = ticks_per_s2(acceleration_units)
+    if d <= v * v / a:
+        v = math.sqrt(d * a)
+    ta = v / a
+    total = d / v + ta
+    if t_s >= total:
+        return 1.0
+    if t_s < ta:
+        s = 0.5 * a * t_s * t_s
+    elif t_s < total - ta:
+        s = 0.5 * a * ta * ta + v * (t_s - ta)
+    else:
+        rest = total - t_s
+        s = d - 0.5 * a * rest * rest
+    return s / d
+
+
+def _axis_deviation_deg(distance_ticks: float, travel_deg: float, units: tuple[int, int], lead_distance_ticks: float,
+                        lead_units: tuple[int, int]) -> float:
+    """One axis's worst distance [deg] from where the straight line puts it, at the lead's position."""
+    end = max(profile_time_s(distance_ticks, *units), profile_time_s(lead_distance_ticks, *lead_units))
+    if end <= 0:
+        return 0.0
+    worst = 0.0
+    for j in range(_DEVIATION_SAMPLES + 1):
+        t = end * j / _DEVIATION_SAMPLES
+        f = profile_fraction(t, distance_ticks, *units) - profile_fraction(t, lead_distance_ticks, *lead_units)
+        worst = max(worst, abs(f))
+    return worst * abs(travel_deg)
+
+
+def path_deviation_deg(distances_ticks: dict, travel_deg: dict, units: dict, lead: str) -> float:
+    """The worst distance [deg at the joint] of any axis from the straight joint-space line,
+    at the same position of the ``lead`` axis, while the servos run their profiles from the
+    register ``units`` ({axis: (velocity, acceleration)}) over ``distances_ticks`` (motor
+    ticks) — ``travel_deg`` is each axis's travel at the joint. 0 when the profiles are
+    exact scalings of the lead's."""
+    return max((_axis_deviation_deg(distances_ticks[k], travel_deg[k], units[k], distances_ticks[lead], units[lead])
+                for k in distances_ticks if k != lead), default=0.0)
+
+
+def joint_profile_units(requested: dict, maxima: dict, distances_ticks: dict, travel_deg: dict,
+                        lead: str) -> tuple[dict, float]:
+    """Register units for axes that must stay on a straight joint-space line, and the worst
+    deviation from it (:func:`path_deviation_deg`) they leave.
+
+    The registers are coarse (a velocity unit is 1.374 deg/s of the motor, an acceleration
+    unit 21.5 deg/s²), so rounding each axis down on its own breaks the ratios a straight
+    path needs (7.3 and 3.6 units -> 7 and 3: the second axis 14 % slow, degrees off the
+    line on a long segment). Here the lead's units are searched downwards from the request
+    (never faster, not below :data:`SLOWEST_FRACTION` of it); for each, every other axis
+    takes whichever of the units either side of the lead's times its requested ratio (at
+    least 1, at most its maximum) keeps it closest to the line — each axis's deviation
+    depends only on its own units and the lead's — and the lead units with the smallest
+    worst deviation win (the fastest on a tie).
+
+    Parameters
+    ----------
+    requested : dict of str to (float, float)
+        Per axis, the requested (velocity, acceleration) in register units, unrounded.
+    maxima : dict of str to (int, int)
+        Per axis, the most units allowed (the configured profile).
+    distances_ticks, travel_deg : dict of str to float
+        The move of each axis in motor ticks and at the joint.
+    lead : str
+        The axis whose requested velocity is the largest; the others follow its ratios.
+    """
+    rv, ra = requested[lead]
+    top_v, top_a = (max(1, min(math.floor(x * (1 + _FLOOR_EPS)), m)) for x, m in zip((rv, ra), maxima[lead]))
+    best = None
+    for v_lead in range(top_v, min(top_v, max(1, math.ceil(rv * SLOWEST_FRACTION))) - 1, -1):
+        for a_lead in range(top_a, min(top_a, max(1, math.ceil(ra * SLOWEST_FRACTION))) - 1, -1):
+            units, worst = {lead: (v_lead, a_lead)}, 0.0
+            for k, (v, a) in requested.items():
+                if k == lead:
+                    continue
+                options = {(min(max(1, vu), maxima[k][0]), min(max(1, au), maxima[k][1]))
+                           for vu in (math.floor(v_lead * v / rv), math.ceil(v_lead * v / rv))
+                           for au in (math.floor(a_lead * a / ra), math.ceil(a_lead * a / ra))}
+                scored = sorted((_axis_deviation_deg(distances_ticks[k], travel_deg[k], u, distances_ticks[lead],
+                                                     (v_lead, a_lead)), u) for u in options)
+                units[k] = scored[0][1]
+                worst = max(worst, scored[0][0])
+            if best is None or worst < best[1] - 1e-12:
+                best = (units, worst)
+    return best
