@@ -4,7 +4,7 @@
 and 0.4) + a retro-reflective bump exp(−(1 − ωi·ωo)/w) around ωo = ωi: no model of
 :mod:`processing.models` has this shape. :func:`merl_sample` tabulates it into a MERL
 ``.binary`` file (as a measured material comes) and returns the rig ``[sample]`` table that
-makes the simulator measure it.
+makes the simulator measure it, read multilinearly between the bins.
 """
 
 from __future__ import annotations
@@ -40,4 +40,6 @@ def merl_sample(folder: str | Path, seed: int = 1) -> dict:
     path = Path(folder) / "two-lobes-retro.binary"
     if not path.exists():
         write_merl(path, tabulate(TwoLobesAndRetro()))
-    return {"model": "MERL", "file": str(path.resolve()), "seed": seed}
+    # read between the bins: a continuous material, not MERL's nearest-bin steps (which alone
+    # differ from the smooth source by ~8 % in the validation metric, mostly at grazing θd)
+    return {"model": "MERL", "file": str(path.resolve()), "interpolation": "linear", "seed": seed}

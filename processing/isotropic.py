@@ -370,6 +370,28 @@ class IsotropicTable(BRDF):
                    reciprocal=reciprocal, max_zenith_deg=zmax, interpolation=interpolation,
                    n_samples=int(idx.size), name=repr(model))
 
+    @classmethod
+    def from_merl(cls, merl, interpolation: str = "linear") -> "IsotropicTable":
+        """A MERL table (:class:`processing.merl.MERLBRDF`) in this layout — which is MERL's —
+        so that it can be read between its bins: ``interpolation="linear"`` makes a measured
+        file a continuous material (a simulated sample seen through an aperture should not
+        jump at bin edges), ``"nearest"`` gives MERL's own lookup back.
+
+        Valid bins are MEASURED (count 1, variance unknown: NaN); invalid ones (MERL's
+        negative marker) are MISSING, or MEASURED zeros when the MERLBRDF reads them as zero
+        (``invalid="zero"``), so the two evaluate alike.
+        """
+        table = np.moveaxis(np.asarray(merl.table, dtype=np.float64), 0, -1)  # (90, 90, 180, 3)
+        shape = table.shape[:3]
+        bad = np.any(table < 0, axis=-1)
+        zero = getattr(merl, "invalid", "nan") == "zero"
+        values = np.where(bad[..., None], 0.0 if zero else np.nan, table)
+        state = np.where(bad & ~zero, CellState.MISSING, CellState.MEASURED).astype(np.uint8)
+        count = (state == CellState.MEASURED).astype(np.int64)
+        variance = np.full(values.shape, np.nan)
+        return cls(values, count, variance, state, reciprocal=True, max_zenith_deg=90.0, interpolation=interpolation,
+                   n_samples=int(count.sum()), name=getattr(merl, "name", "") or "MERL")
+
     def with_interpolation(self, interpolation: str) -> "IsotropicTable":
         """The same table evaluated in another mode ("linear" or "nearest")."""
         return type(self)(self.values, self.count, self.variance, self.state, reciprocal=self.reciprocal,

@@ -3,6 +3,7 @@
 ```toml
 [sample]
 model = "CookTorrance"          # Lambert, Phong, ModifiedPhong, CookTorrance — or "MERL" with file = "x.binary"
+                                # (and interpolation = "nearest", MERL's own lookup, or "linear" between bins)
 kd = [0.1, 0.2, 0.3]            # the model's own parameters; arrays are channels (RGB)
 ks = 0.5
 roughness = 0.1
@@ -78,13 +79,22 @@ def _merl_sample(table: dict, path: str) -> Sample:
 
     file = table.pop("file", None)
     seed = table.pop("seed", 0)
+    interpolation = table.pop("interpolation", "nearest")
     if not isinstance(file, str):
         raise ConfigError(path, "sample.file", f"expected the path of a MERL .binary file; got {file!r}")
+    if interpolation not in ("nearest", "linear"):
+        raise ConfigError(path, "sample.interpolation", f'expected "nearest" (MERL\'s lookup) or "linear" (between '
+                                                         f'bins); got {interpolation!r}')
     if table:
-        raise ConfigError(path, f"sample.{next(iter(table))}", "is not a key of a MERL sample (keys: model, file, seed)")
+        raise ConfigError(path, f"sample.{next(iter(table))}",
+                          "is not a key of a MERL sample (keys: model, file, interpolation, seed)")
     full = Path(file) if Path(file).is_absolute() else Path(path).parent / file
     try:
         model = read_merl(full, invalid="zero")
     except (OSError, MERLFormatError) as exc:
         raise ConfigError(path, "sample.file", str(exc)) from None
-    return Sample(model, int(seed), f"MERL {full.name}")
+    if interpolation == "linear":  # a continuous material: multilinear between the bin centres
+        from processing.isotropic import IsotropicTable
+
+        model = IsotropicTable.from_merl(model, "linear")
+    return Sample(model, int(seed), f"MERL {full.name}" + (" (linear between bins)" if interpolation == "linear" else ""))

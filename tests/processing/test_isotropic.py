@@ -349,3 +349,23 @@ def test_from_samples_validates_in_one_line(change, match):
     with pytest.raises(ValueError, match=match) as err:
         IsotropicTable.from_samples(**kwargs)
     assert "\n" not in str(err.value)
+
+
+def test_a_merl_table_read_nearest_is_merls_own_lookup():
+    """IsotropicTable.from_merl is MERL's layout: "nearest" gives MERLBRDF's values bit for
+    bit, invalid bins as the MERLBRDF reads them (NaN: MISSING; zero: 0)."""
+    from processing.merl import MERLBRDF, tabulate
+
+    table = tabulate(CookTorrance(0.2, 0.5, 0.2, 1.5))
+    table[:, 3, 40, :] = -1.0  # a row of invalid bins
+    rng = np.random.default_rng(5)
+    th, td, pd = rng.uniform(0, np.pi / 2, 3000), rng.uniform(0, np.pi / 2, 3000), rng.uniform(0, np.pi, 3000)
+    wi, wo = half_diff_to_directions(th, np.zeros_like(th), td, pd)
+    up = (wi[:, 2] > 0) & (wo[:, 2] > 0)
+    for invalid in ("nan", "zero"):
+        merl = MERLBRDF(table, invalid=invalid)
+        iso = IsotropicTable.from_merl(merl, "nearest")
+        a, b = merl.eval(wi[up], wo[up]), iso.eval(wi[up], wo[up])
+        assert np.array_equal(a, b, equal_nan=True)
+        lin = IsotropicTable.from_merl(merl, "linear").eval(wi[up], wo[up])
+        assert np.all(np.isfinite(lin)) if invalid == "zero" else np.any(np.isfinite(lin))
