@@ -536,8 +536,9 @@ class SimulatedPhotocell:
         lamp's intensity at each instant, its noise that of a stop-and-go reading of that
         integration time and mean current (:mod:`simulator.flyscan`, the same function as
         the fast path :func:`simulator.flyscan.simulate_segments`), then the meter's ranging.
-        The noise is keyed by the segment (its start and end configurations, the buffer's
-        start after the move's in µs, the reading index), so a re-run of the same segment
+        The noise is keyed by the segment (its start and end configurations, the lead
+        axis's velocity and acceleration, the buffer's start after the move's in µs, the
+        reading index), so a re-run of the same segment
         reads the same numbers. With the arms still (no trajectory, or it arrived before t0)
         the readings are those of successive :meth:`read` calls at that configuration (the
         same noise keys and repeat indices; the lamp's intensity at each window's centre

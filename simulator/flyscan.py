@@ -16,12 +16,17 @@ sweep during the window against the finest angular scale of the signal (the BRDF
 the aperture, whichever is wider: the aperture has already averaged anything narrower), so
 a slow window costs two aperture integrals and a fast one through a narrow lobe more. The
 nodes' aperture integrals are one :func:`simulator.photocell.photocurrent_a` call per
-batch.
+batch, at an aperture order chosen the same way (:func:`aperture_nodes`: a lobe much wider
+than the aperture needs a few nodes, not the photocell's 12 × 24), which is what makes 10⁵
+readings take seconds; the quadrature errs by less than :data:`NODE_TOLERANCE` relative
+either way, so a still fly reading and a stop-and-go :meth:`~SimulatedPhotocell.read` agree
+far below the noise.
 
 Noise is that of a stop-and-go reading of the same integration time and mean current —
 shot noise σ² = q Ī / T_int and read noise σ_r — drawn from the counter-based generator
 (:mod:`simulator.noise`) keyed by (tag, sample seed, the segment's start and end
-configurations, the buffer's start after the move's start in µs, reading index): a re-run of
+configurations, its lead joint's velocity and acceleration, the buffer's start after the
+move's start in µs, reading index): a re-run of
 the same segment with the same timing reads the same numbers, another segment other numbers,
 and nothing depends on what was simulated before. Then the meter's ranging
 (:func:`simulator.photocell.meter_reading_a`).
@@ -35,7 +40,7 @@ give the same numbers bit for bit (``tests/simulator/test_flyscan.py``).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Mapping, Sequence
 
 import numpy as np
@@ -57,9 +62,10 @@ ROUND_TRIP_S = 0.005
 #: Most Gauss–Legendre nodes per window (a window sweeping many lobe widths is a design
 #: error the smear model cannot undo anyway).
 MAX_NODES = 32
-#: The relative quadrature error :func:`node_count` aims at: far below the shot noise of any
-#: reading the meter can resolve (≥ 1e-5 relative at 2 nA and 20 ms).
-NODE_TOLERANCE = 1e-7
+#: The relative quadrature error :func:`node_count` and :func:`aperture_nodes` aim at: far
+#: below the shot noise of any reading the meter resolves (the relative shot noise
+#: √(q/(I·T)) is 2e-5 at 3 nA and 0.1 s; the meter's resolution 5e-6 of its range).
+NODE_TOLERANCE = 1e-8
 #: Relative tolerance for per-axis profiles to count as proportional to the travel.
 PROPORTIONAL_RTOL = 1e-9
 _FLY_TAG = 0x466C7953  # "FlyS": fly readings' noise never coincides with stop-and-go keys
@@ -152,25 +158,24 @@ class Trajectory:
 
 
 def feature_scale_deg(model, half_angle_rad: float) -> float:
-    """The finest angular scale [deg] of the aperture-integrated signal, for :func:`node_count`.
+    """The finest angular scale [deg] of the BRDF the readings see, for :func:`node_count`
+    and :func:`aperture_nodes`.
 
-    The BRDF's lobe where the model says it (Cook–Torrance and the other microfacet models:
-    the RMS slope m, whose reflected lobe is √2·m wide — m is taken, a factor √2 on the safe
-    side; Phong: 1/√n; Lambert: a radian), but never below the aperture's half angle (the
-    aperture averages anything narrower). An unknown model gets the aperture's scale, the
-    safe (expensive) choice.
+    The lobe's width where the model says it: Cook–Torrance and the other microfacet models
+    the RMS slope m (their reflected lobe is √2·m wide — m is taken, a factor √2 on the
+    safe side); Phong 1/√n; Lambert a radian. A lobe narrower than the aperture is still the
+    scale in time: the aperture-averaged signal of a sweep across it rises and falls over
+    the lobe's width at the aperture's edges. A model that says nothing gets the aperture's
+    half angle (a guess; the convergence tests cover the models the simulator ships).
     """
-    aperture = math.degrees(half_angle_rad)
     params = getattr(model, "_params", None) or {}
     if "roughness" in params:
-        lobe = math.degrees(float(np.min(params["roughness"])))
-    elif "exponent" in params:
-        lobe = math.degrees(1.0 / math.sqrt(max(float(np.max(params["exponent"])), 1e-12)))
-    elif "albedo" in params and len(params) == 1:
-        lobe = 57.3
-    else:
-        lobe = 0.0
-    return max(aperture, lobe)
+        return math.degrees(float(np.min(params["roughness"])))
+    if "exponent" in params:
+        return math.degrees(1.0 / math.sqrt(max(float(np.max(params["exponent"])), 1e-12)))
+    if "albedo" in params and len(params) == 1:
+        return math.degrees(1.0)
+    return math.degrees(half_angle_rad)
 
 
 def node_count(sweep_deg, scale_deg: float, moving=None) -> np.ndarray:
@@ -192,6 +197,28 @@ def node_count(sweep_deg, scale_deg: float, moving=None) -> np.ndarray:
     return np.minimum(n, MAX_NODES)
 
 
+def aperture_nodes(scale_deg: float, half_angle_rad: float, most: tuple[int, int]) -> tuple[int, int]:
+    """The aperture quadrature's (radial, angular) order for fly readings.
+
+    Across the aperture (half angle α) the BRDF varies on the lobe's scale ℓ
+    (:func:`feature_scale_deg`); with x = α/ℓ the radial Gauss–Legendre rule of n_r nodes
+    errs by about x^(2 n_r)/(2 n_r)! and the angular trapezoid of n_ψ nodes (exact for the
+    harmonics below n_ψ) by x^(n_ψ)/n_ψ!. Each is the smallest below :data:`NODE_TOLERANCE`
+    (n_ψ even, at least 4: the gradient and the curvature exactly), capped at the photocell's
+    own order ``most`` (what a stop-and-go reading uses). A 0.4° aperture on a 14° lobe
+    needs (2, 4) — 8 evaluations instead of 288, the fast path's speed — and a lobe no wider
+    than the aperture the full order.
+    """
+    x = math.degrees(half_angle_rad) / float(scale_deg)
+    if x <= 0:
+        return 1, 4
+    n_r = next((n for n in range(1, most[0]) if 2 * n * math.log(x) - math.lgamma(2 * n + 1) < math.log(NODE_TOLERANCE)),
+               most[0])
+    n_psi = next((n for n in range(4, most[1], 2) if n * math.log(x) - math.lgamma(n + 1) < math.log(NODE_TOLERANCE)),
+                 most[1])
+    return min(n_r, most[0]), min(n_psi, most[1])
+
+
 def _angle_between_deg(a, b) -> np.ndarray:
     return np.degrees(2.0 * np.arctan2(np.linalg.norm(a - b, axis=-1), np.linalg.norm(a + b, axis=-1)))
 
@@ -203,6 +230,8 @@ class _Paths:
 
     positions: object  # callable: t (k, ...), rows (k,) or None -> {joint: array (k, ...)}
     fraction: object  # callable: t (k, ...), rows (k,) or None -> s (k, ...)
+    kinks: object  # callable: t_a (n,) -> clock times (n, K) where the acceleration jumps
+    accelerating: object  # callable: t (k,), rows (k,) -> bool (k,): a piece with s(t) quadratic
 
 
 def _segment_paths(segments: Sequence[FlySegment], seg_index: np.ndarray, t0: np.ndarray,
@@ -236,7 +265,17 @@ def _segment_paths(segments: Sequence[FlySegment], seg_index: np.ndarray, t0: np
         out.update({k: np.full(t.shape, x) for k, x in others.items()})
         return out
 
-    return _Paths(positions, fraction)
+    T = trapezoid_time_s(L, v, a)
+    t_acc = np.minimum(v, np.sqrt(L * a)) / a  # as trapezoid_position has it
+
+    def kinks(t_a):
+        return np.stack([t_start + t_acc, t_start + (T - t_acc), t_start + T], axis=1)
+
+    def accelerating(t, rows):
+        rel = t - t_start[rows]
+        return (rel < t_acc[rows]) | ((rel > T[rows] - t_acc[rows]) & (rel < T[rows]))
+
+    return _Paths(positions, fraction, kinks, accelerating)
 
 
 def _trajectory_paths(trajectory: Trajectory, held: Mapping[str, float]) -> _Paths:
@@ -251,7 +290,25 @@ def _trajectory_paths(trajectory: Trajectory, held: Mapping[str, float]) -> _Pat
         out.update({k: np.full(t.shape, x) for k, x in others.items()})
         return out
 
-    return _Paths(positions, lambda t, rows=None: np.asarray(trajectory.fraction(t), dtype=float))
+    times, spans = [trajectory.t_end_s], []
+    for k in trajectory.moving:
+        d = abs(trajectory.end[k] - trajectory.start[k])
+        v, a = trajectory.velocity_deg_s[k], trajectory.acceleration_deg_s2[k]
+        T, t_acc = float(trapezoid_time_s(d, v, a)), min(v, math.sqrt(d * a)) / a
+        t0 = trajectory.t0_s
+        times += [t0 + t_acc, t0 + (T - t_acc), t0 + T]
+        spans += [(t0, t0 + t_acc), (t0 + (T - t_acc), t0 + T)]
+    times = np.array(times)
+
+    def accelerating(t, rows):
+        t = np.asarray(t, dtype=float)
+        hit = np.zeros(t.shape, dtype=bool)
+        for lo, hi in spans:
+            hit |= (t > lo) & (t < hi)
+        return hit & (t < trajectory.t_end_s)
+
+    return _Paths(positions, lambda t, rows=None: np.asarray(trajectory.fraction(t), dtype=float),
+                  lambda t_a: np.broadcast_to(times, (len(t_a), len(times))), accelerating)
 
 
 def _physical(positions: dict, axes, true_zero: Mapping[str, float]) -> dict:
@@ -313,6 +370,10 @@ def _angles(kinematics, positions, axes, true_zero) -> np.ndarray:
     return np.stack([np.broadcast_to(np.asarray(x, dtype=float), shape) for x in a], axis=-1)
 
 
+#: Convergence studies only (tests): force the time nodes per window and the aperture order.
+_FORCE: dict = {}
+
+
 def _window_means(model, geometry, cell: PhotocellModel, kinematics, axes, true_zero, paths: _Paths,
                   t_a: np.ndarray, irradiance, moving: np.ndarray):
     """Positions at window start/centre/end, node counts and the mean photocurrent of each
@@ -324,19 +385,38 @@ def _window_means(model, geometry, cell: PhotocellModel, kinematics, axes, true_
     wi, wo = directions(ang3[..., 0], ang3[..., 1]), directions(ang3[..., 2], ang3[..., 3])
     sweep = (_angle_between_deg(wi[:, 0], wi[:, 1]) + _angle_between_deg(wi[:, 1], wi[:, 2])
              + _angle_between_deg(wo[:, 0], wo[:, 1]) + _angle_between_deg(wo[:, 1], wo[:, 2]))
-    nodes = node_count(sweep, feature_scale_deg(model, geometry.detector_half_angle_rad), moving & (sweep > 0))
-    mean = np.empty(len(t_a))
-    for m in np.unique(nodes):
-        sel = np.flatnonzero(nodes == m)
-        x, w = np.polynomial.legendre.leggauss(int(m))
-        tn = t_a[sel][:, None] + (0.5 * T) * (x[None, :] + 1.0)  # (k, m)
-        ang = _angles(kinematics, paths.positions(tn, sel), axes, true_zero)
-        current = photocurrent_a(model, geometry, cell, ang[..., 0].ravel(), ang[..., 1].ravel(), ang[..., 2].ravel(),
-                                 ang[..., 3].ravel(), np.asarray(irradiance(tn), dtype=float).ravel()).reshape(tn.shape)
-        acc = (0.5 * w[0]) * current[:, 0]
-        for j in range(1, int(m)):  # a fixed order of additions: the same bits whatever the batch
-            acc = acc + (0.5 * w[j]) * current[:, j]
-        mean[sel] = acc
+    scale = feature_scale_deg(model, geometry.detector_half_angle_rad)
+    nodes = node_count(sweep, scale, moving & (sweep > 0))
+    cell = replace(cell, aperture_nodes=aperture_nodes(scale, geometry.detector_half_angle_rad, cell.aperture_nodes))
+    if _FORCE:
+        nodes = np.full(len(t_a), _FORCE.get("nodes", 0)) if "nodes" in _FORCE else nodes
+        cell = replace(cell, aperture_nodes=_FORCE.get("aperture", cell.aperture_nodes))
+    # The window in pieces between the instants the acceleration jumps (the trapezoid's
+    # corners, an arrival): s(t) is only C¹ there, which Gauss–Legendre across the corner
+    # would integrate to 1e-6, not 1e-8. Each piece gets the window's node count, twice
+    # that where the arms accelerate: s(t) is quadratic there, so a term of order k in s is
+    # of degree 2k in t, and n nodes integrate degree 2n − 1.
+    t_b = t3[:, 2]
+    inside = np.clip(np.asarray(paths.kinks(t_a), dtype=float), t_a[:, None], t_b[:, None])
+    bounds = np.concatenate([t_a[:, None], np.sort(inside, axis=1), t_b[:, None]], axis=1)
+    mean = np.zeros(len(t_a))
+    for q in range(bounds.shape[1] - 1):  # piece by piece, in order: the same additions whatever the batch
+        lo, hi = bounds[:, q], bounds[:, q + 1]
+        rows = np.flatnonzero(hi > lo)
+        per = nodes[rows] * np.where(paths.accelerating(0.5 * (lo[rows] + hi[rows]), rows), 2, 1)
+        for m in np.unique(per):
+            sel = rows[per == m]
+            x, w = np.polynomial.legendre.leggauss(int(m))
+            half = 0.5 * (hi[sel] - lo[sel])
+            tn = lo[sel][:, None] + half[:, None] * (x[None, :] + 1.0)  # (k, m)
+            ang = _angles(kinematics, paths.positions(tn, sel), axes, true_zero)
+            current = photocurrent_a(model, geometry, cell, ang[..., 0].ravel(), ang[..., 1].ravel(),
+                                     ang[..., 2].ravel(), ang[..., 3].ravel(),
+                                     np.asarray(irradiance(tn), dtype=float).ravel()).reshape(tn.shape)
+            acc = (0.5 * w[0]) * current[:, 0]
+            for j in range(1, int(m)):  # a fixed order of additions: the same bits whatever the batch
+                acc = acc + (0.5 * w[j]) * current[:, j]
+            mean[sel] = mean[sel] + ((hi[sel] - lo[sel]) / T) * acc
     return t3, joints3, ang3, nodes, mean
 
 
@@ -358,14 +438,16 @@ def _readings(model, geometry, cell: PhotocellModel, kinematics, axes, true_zero
                        range_a=np.asarray(rng, dtype=float), over_range=np.asarray(over, dtype=bool), nodes=nodes)
 
 
-def segment_noise_hash(seed, start_angles, end_angles, offset_s, index) -> np.ndarray:
+def segment_noise_hash(seed, start_angles, end_angles, profile, offset_s, index) -> np.ndarray:
     """The noise key of fly reading ``index`` of a segment (module notes), vectorized:
     ``start_angles``/``end_angles`` (n, 4) the segment's end configurations [deg],
-    ``offset_s`` the buffer's start after the move's start [s]."""
+    ``profile`` (n, 2) the lead joint's velocity and acceleration (keyed in 1e-6 units),
+    ``offset_s`` the buffer's start after the move's start [s] (keyed in µs)."""
     sa, ea = np.asarray(start_angles, dtype=float), np.asarray(end_angles, dtype=float)
     keys = [angle_key(sa[..., j]) for j in range(4)] + [angle_key(ea[..., j]) for j in range(4)]
+    prof = np.round(np.asarray(profile, dtype=float) * 1e6).astype(np.int64)
     offset_us = np.round(np.asarray(offset_s, dtype=float) * 1e6).astype(np.int64)
-    return hash_keys(_FLY_TAG, seed, *keys, offset_us, index)
+    return hash_keys(_FLY_TAG, seed, *keys, prof[..., 0], prof[..., 1], offset_us, index)
 
 
 def lamp_irradiance(lamp, geometry, light_on, since_s):
@@ -387,7 +469,9 @@ def segment_readings(world, cell: PhotocellModel, segments: Sequence[FlySegment]
     # the segments' end configurations, for the noise key
     ends = _Ends(world, segments, held)
     t_move, t_buf = np.asarray(t_move_s, dtype=float), np.asarray(t_buffer_s, dtype=float)
-    h = segment_noise_hash(seed, ends.start[seg_index], ends.end[seg_index], (t_buf - t_move)[seg_index], index)
+    profile = np.array([[s.velocity_deg_s, s.acceleration_deg_s2] for s in segments], dtype=float)
+    h = segment_noise_hash(seed, ends.start[seg_index], ends.end[seg_index], profile[seg_index],
+                           (t_buf - t_move)[seg_index], index)
     out = _readings(model, world.geometry, cell, world.kinematics, world.axes, world.true_zero_offset_deg, paths,
                     np.asarray(t_a, dtype=float), lamp_irradiance(world.lamp, world.geometry, light_on, since_s),
                     np.asarray(moving, dtype=bool), h)
@@ -430,7 +514,8 @@ def trajectory_readings(world, cell: PhotocellModel, trajectory: Trajectory | No
     if trajectory is None:
         const = dict(held)
         paths = _Paths(lambda t, rows=None: {k: np.full(np.shape(t), x) for k, x in const.items()},
-                       lambda t, rows=None: np.ones(np.shape(t)))
+                       lambda t, rows=None: np.ones(np.shape(t)), lambda t_a: np.zeros((len(t_a), 0)),
+                       lambda t, rows: np.zeros(np.shape(t), dtype=bool))
         return _readings(sample.model, world.geometry, cell, world.kinematics, world.axes, world.true_zero_offset_deg,
                          paths, t_a, irr, np.zeros(len(t_a), dtype=bool), still_key)
     moving = np.ones(len(t_a), dtype=bool)
@@ -439,15 +524,15 @@ def trajectory_readings(world, cell: PhotocellModel, trajectory: Trajectory | No
                                 np.array([trajectory.t0_s]), t_buf, t_a, index, moving, held, world.light_on, since,
                                 model=sample.model, seed=sample.seed)
     ends = _Ends(world, [], held, [trajectory.start], [trajectory.end])
-    h = segment_noise_hash(sample.seed, ends.start[np.zeros(len(index), dtype=np.int64)],
-                           ends.end[np.zeros(len(index), dtype=np.int64)], t_buf[0] - trajectory.t0_s, index)
+    zero = np.zeros(len(index), dtype=np.int64)
+    lead = trajectory.lead
+    profile = np.array([[trajectory.velocity_deg_s[lead], trajectory.acceleration_deg_s2[lead]]])[zero]
+    h = segment_noise_hash(sample.seed, ends.start[zero], ends.end[zero], profile, t_buf[0] - trajectory.t0_s, index)
     return _readings(sample.model, world.geometry, cell, world.kinematics, world.axes, world.true_zero_offset_deg,
                      _trajectory_paths(trajectory, held), t_a, irr, moving, h)
 
 
 def _with(r: FlyReadings, **changes) -> FlyReadings:
-    from dataclasses import replace
-
     return replace(r, **changes)
 
 

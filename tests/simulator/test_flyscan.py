@@ -238,3 +238,114 @@ def test_a_reading_over_range_raises_as_on_the_meter():
     start(axes, seg)
     with pytest.raises(OverRangeError, match=r"buffered reading \d+ of 120"):
         det.read_buffered(120, 0.025)
+
+
+# -- the fast path -----------------------------------------------------------------------------
+
+
+def _devices_run(path, cases):
+    """Each case (segment, offset before the buffer [s], count, interval) run on one simulated
+    bench in turn, as a runner would; returns (values per case, move start times, buffers'
+    starts, lamp on since, the cell)."""
+    _, world, axes, det = bench(path, start=cases[0][0].start_deg)
+    values, t_move, t_buf = [], [], []
+    for seg, offset, count, interval in cases:
+        axes.move(seg.start_deg, 60.0)
+        t_move.append(start(axes, seg).t_start_s)
+        world.clock.advance(offset)
+        t_buf.append(world.clock.now())
+        values.append(det.read_buffered(count, interval))
+        world.clock.advance(seg.duration_s)  # arrived, whatever the buffer's length
+    return values, np.array(t_move), np.array(t_buf), world.light_on_since_s, det.cell
+
+
+CASES = [
+    (sweep(20.0), 0.0, 110, 0.025),  # through the peak, back to back, a little past the arrival
+    (sweep(45.0, 90.0, TO, FROM), 0.013, 60, 0.03),  # back, fast, the buffer started late
+    (FlySegment(FROM, {"light_azimuth": 20.0, "light_zenith": 40.0, "detector_azimuth": 170.0,
+                       "detector_zenith": 45.0}, 30.0, 60.0), 0.0, 80, 0.025),  # three joints at once
+    (sweep(10.0, 40.0, FROM, {**FROM, "detector_zenith": 7.0}), 0.0, 30, 0.025),  # shorter than the buffer
+]
+
+
+def test_the_fast_path_equals_the_devices_path_bit_for_bit():
+    rig = load_rig(DEMO)
+    devices, t_move, t_buf, since, cell = _devices_run(DEMO, CASES)
+    world = simulated_devices(rig)[0]
+    fast = simulate_segments(world, cell, [c[0] for c in CASES], t_move, [c[2] for c in CASES], 0.025,
+                             t_buffer_s=t_buf, light_on_since_s=since)
+    # one interval per call: the second case again on its own
+    fast2 = simulate_segments(world, cell, [CASES[1][0]], t_move[1], CASES[1][2], CASES[1][3], t_buffer_s=t_buf[1],
+                              light_on_since_s=since)
+    for i, got in enumerate(devices):
+        mine = fast2 if i == 1 else fast
+        sel = mine.segment == (0 if i == 1 else i)
+        assert np.array_equal(mine.current_a[sel], got.values), f"case {i}"
+        assert np.array_equal(mine.angles_deg[sel][:, 1, :], got.meta["configuration_deg"]), f"case {i}"
+        assert np.array_equal(mine.t_start_s[sel], got.host_time_s + got.t_s)
+    assert np.all(fast.sigma_a > 0) and not fast.over_range.any()
+
+
+def test_the_fast_path_reports_windows_and_noise_keys_per_segment():
+    rig = load_rig(DEMO)
+    world, _, det, _ = simulated_devices(rig)
+    seg = sweep(20.0)
+    a = simulate_segments(world, det.cell, [seg, seg], [10.0, 50.0], 40, 0.025)
+    first, second = a.segment == 0, a.segment == 1
+    # the same segment re-run: the same noise (values differ only by the lamp's drift)
+    diff = a.current_a[first] - a.current_a[second]
+    assert np.all(np.abs(diff) <= a.mean_a[first] * 0.02 * 40.0 / 3600 + 2 * a.range_a[first] / COUNTS_PER_RANGE)
+    other = simulate_segments(world, det.cell, [sweep(21.0)], 10.0, 40, 0.025)
+    z = (other.current_a - other.mean_a) / other.sigma_a
+    z0 = (a.current_a[first] - a.mean_a[first]) / a.sigma_a[first]
+    assert abs(np.corrcoef(z, z0)[0, 1]) < 0.5  # other keys: independent noise
+    # the window's path fractions and configurations
+    assert np.allclose(a.s[first][:, 0], seg.fraction(a.t_start_s[first] - 10.0), rtol=0, atol=1e-15)
+    assert np.allclose(a.s[first][:, 2], seg.fraction(a.t_end_s[first] - 10.0), rtol=0, atol=1e-15)
+    assert np.all(a.t_end_s - a.t_start_s == pytest.approx(det.cell.integration_s))
+    z_mid = a.joints_deg["detector_zenith"][first][:, 1]
+    assert np.allclose(z_mid, seg.at_fraction(a.s[first][:, 1])["detector_zenith"], rtol=0, atol=1e-12)
+    with pytest.raises(ValueError, match="count"):
+        simulate_segments(world, det.cell, [seg], 0.0, 0, 0.025)
+    with pytest.raises(ValueError, match="shorter than the integration"):
+        simulate_segments(world, det.cell, [seg], 0.0, 10, 0.01)
+    with pytest.raises(ValueError, match="same position"):
+        FlySegment(FROM, FROM, 10.0, 10.0)  # a segment of zero duration is refused where it is made
+
+
+def test_windows_after_the_arrival_read_the_arms_still_at_the_end():
+    rig = load_rig(DEMO)
+    world, _, det, _ = simulated_devices(rig)
+    seg = sweep(10.0, 40.0, FROM, {**FROM, "detector_zenith": 7.0})  # 2 degrees: 0.45 s
+    out = simulate_segments(world, det.cell, [seg], 0.0, 40, 0.025)
+    after = out.t_start_s >= seg.duration_s
+    assert after.sum() > 15 and np.all(out.s[after] == 1.0) and np.all(out.nodes[after] == 1)
+    end = tuple(float(x) for x in joints_to_angles("two-arm", seg.end_deg))
+    centre = out.t_start_s[after] + det.cell.integration_s / 2
+    still = photocurrent_a(world.sample.model, world.geometry, det.cell, *end,
+                           world.lamp.intensity(centre, world.light_on_since_s) / world.geometry.light_distance_m**2)
+    assert np.allclose(out.mean_a[after], still, rtol=10 * 1e-7, atol=0)  # the aperture order's tolerance
+    assert np.all(out.nodes[~after][:-1] >= 2)
+
+
+@pytest.mark.parametrize("roughness, velocity, integration", [(0.25, 45.0, 0.1), (0.25, 20.0, 0.02), (0.05, 45.0, 0.1),
+                                                             (0.004, 20.0, 0.02)])
+def test_the_quadrature_converges(roughness, velocity, integration, monkeypatch):
+    """The node counts chosen from the smear and the aperture order from the lobe are within
+    the stated tolerance of a far finer quadrature (32 time nodes, the photocell's 12 × 24)."""
+    from processing.models import CookTorrance
+    from simulator import flyscan
+
+    rig = load_rig(DEMO)
+    world, _, det, _ = simulated_devices(rig)
+    world.mount(CookTorrance(0.25, 0.6, roughness, 1.5, geometry="smith"), f"roughness {roughness}")
+    cell = replace(det.cell, integration_s=integration)
+    seg = sweep(velocity, 90.0, {**FROM, "detector_zenith": 20.0}, {**FROM, "detector_zenith": 45.0})
+    n = int(seg.duration_s / integration) + 1
+    chosen = simulate_segments(world, cell, [seg], 0.0, n, integration)
+    monkeypatch.setitem(flyscan._FORCE, "nodes", flyscan.MAX_NODES)
+    monkeypatch.setitem(flyscan._FORCE, "aperture", cell.aperture_nodes)
+    fine = simulate_segments(world, cell, [seg], 0.0, n, integration)
+    rel = np.abs(chosen.mean_a - fine.mean_a) / fine.mean_a
+    assert rel.max() < 10 * flyscan.NODE_TOLERANCE, (rel.max(), np.bincount(chosen.nodes))
+    assert np.max(np.abs(chosen.mean_a - fine.mean_a) / fine.sigma_a) < 0.01  # far below the noise
