@@ -197,6 +197,7 @@ class DynamixelBus(ClosesSafely):
         self._closed = False
         self._profiled: set[str] = set()  # axes whose profile registers differ from their config
         self._started: dict[str, float] = {}  # axis -> bus clock when its streamed move should end
+        self._halted: dict[str, float] = {}  # axis -> where stop() told it to hold, until its next goal
         self._link = SdkLink(port, baudrate, retries=retries, names={s.id: s.name for s in self._servos.values()},
                              reply_allowance_s=reply_allowance_s)
         self.axes: dict[str, DynamixelAxis] = {name: DynamixelAxis(self, s) for name, s in self._servos.items()}
@@ -310,6 +311,7 @@ class DynamixelBus(ClosesSafely):
                               {s.id: item.to_bytes(s.goal_raw(targets_deg[s.name])) for s in servos})
         for s in servos:
             s.setpoint_deg = float(targets_deg[s.name])
+            self._halted.pop(s.name, None)
 
     def _read_each(self, address: int, length: int, servos: list[Servo], timeout_s: float = 1.0,
                    windows: dict[int, tuple[float, float]] | None = None,
@@ -750,14 +752,15 @@ class DynamixelBus(ClosesSafely):
             if count is not None and taken >= count:
                 return
             if by_arrival:
+                goals = {s.name: self._halted.get(s.name, s.setpoint_deg) for s in servos}
                 pending = [s for s in servos if moving[s.name] or (
-                    s.setpoint_deg is not None and abs(positions[s.name] - s.setpoint_deg) > s.cfg.tolerance_deg)]
+                    goals[s.name] is not None and abs(positions[s.name] - goals[s.name]) > s.cfg.tolerance_deg)]
                 if not pending:
                     for s in servos:
                         self._started.pop(s.name, None)
                     return
                 if self.clock.now() >= deadline:
-                    detail = "; ".join(f"{s.name}: goal {s.setpoint_deg} deg, at {positions[s.name]:.3f} deg"
+                    detail = "; ".join(f"{s.name}: goal {goals[s.name]} deg, at {positions[s.name]:.3f} deg"
                                        f"{' (moving)' if moving[s.name] else ''}" for s in pending)
                     raise DeviceTimeoutError(self._names(pending), f"did not arrive by the end of the stream "
                                              f"(bus clock {deadline:.3f} s): {detail}")
@@ -783,7 +786,7 @@ class DynamixelBus(ClosesSafely):
 
         Safe to call from another thread while :meth:`stream_positions` runs (the link lock is
         taken between two samples): the stream then ends with the sample that sees the axes at
-        rest at the stop positions, which become their setpoints.
+        rest at the stop positions (``setpoint_deg`` stays the last target sent).
 
         A servo that answers neither the Sync Read of the positions nor plain Reads cannot be
         stopped where it is: the others are stopped all the same, then the error names it.
@@ -801,8 +804,8 @@ class DynamixelBus(ClosesSafely):
                 for s in answered:
                     # The goal is now where it stood: a position stream that is running ends
                     # once the axes have come to rest there, rather than waiting for the old
-                    # target until it times out.
-                    s.setpoint_deg = positions[s.name]
+                    # target until it times out (setpoint_deg stays the last move's target).
+                    self._halted[s.name] = positions[s.name]
                     self._started.pop(s.name, None)
             if error is not None:
                 raise error
