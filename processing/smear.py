@@ -1,0 +1,191 @@
+"""The smear of fly-scan readings: box averages along a path, corrected to second order.
+
+A fly scan (``drivers.fly.FlySegment``) moves the arms along a straight joint-space path,
+parametrized by its path fraction s ∈ [0, 1], while the detector integrates back to back.
+Reading k is the *time* average of the signal f(s) over its window [t_a, t_b]:
+
+    r_k = (1/T) ∫_{t_a}^{t_b} f(s(t)) dt.
+
+Within a window the arms run at constant acceleration (the planner's trapezoid has at most
+a corner or two inside a window; the simulator splits there, this model does not need to),
+so s(t) is quadratic in t and is known from three path fractions: at the window's start,
+its centre in time and its end (s_a, s_m, s_b). Expanding f about the time-weighted centroid
+
+    c = E[s] = (s_a + 4 s_m + s_b)/6                     (Simpson: exact for quadratic s(t))
+
+the first-order term vanishes and
+
+    r = f(c) + ½ f''(c) · V + O(f⁗ w⁴),   V = E[(s − c)²] = w²/12 + q²/45,
+
+with w = s_b − s_a and q = s_a + s_b − 2 s_m (q = 0 at constant speed, where ½V = w²/24:
+the box average's familiar bias). So each reading is assigned the configuration at c, and
+
+    f(c) ≈ r − ½ V f''(c),
+
+with f'' from the three-point non-uniform stencil of neighbouring readings of the same
+segment (the second derivative of the parabola through them; on box averages rather than
+point values it errs at fourth order). The first and last readings of a segment have a
+neighbour on one side only: ``ends="one-sided"`` (default) takes the parabola through that
+reading and its next two (first order in the spacing, at an end where f'' is usually
+small), ``"uncorrected"`` leaves them as they are; either way they are flagged
+(``one_sided`` / ``corrected``). A segment with fewer than three distinct window centres is
+left uncorrected. Readings of a still arm (w = 0: after the arrival) have no smear.
+
+Noise. The corrected value is a linear combination Σ_j b_j r_j of the stencil's readings
+(b_k = 1 − ½ V_k a_k, b_j = −½ V_k a_j for the neighbours, a the stencil's weights), so
+its variance is Σ_j b_j² σ_j²: at constant speed, back to back (spacing h = w · interval /
+integration), the factor is (1 + 2c)² + 2c² with c = (w/h)²/24 ≈ 0.027 for a 20 ms window
+every 25 ms — 11 % more variance. Neighbouring corrected values share readings (their
+correlation is about c), which the returned per-reading variances leave out.
+
+When this is enough. The residual is the fourth-order term, f⁗ w⁴/1920 at constant speed,
+plus the stencil's error, (w²/24)(h²/12) f⁗ on a uniform spacing h — most of it. For a
+Gaussian lobe of width σ_ℓ (in s; |f⁗| ≤ 3 f/σ_ℓ⁴ at its peak) the raw bias is (w/σ_ℓ)²/24
+of the peak and the residual about (w/σ_ℓ)⁴ (1/640 + (h/w)²/96) ≈ (w/σ_ℓ)⁴/60 back to back:
+a window of a tenth of the lobe leaves 4e-4 raw and 2e-6 after the correction. The model
+holds while the smear is small against the lobe — w ≲ σ_ℓ/4, where the residual stays
+below the 5e-5 relative shot noise of a 20 ms reading of a few nA — so the planner must
+choose the velocities so that it is:
+v · T_int ≲ σ_ℓ/4 in joint degrees, slow where the lobe is steep and narrow (the adaptive
+design slows down there), fast on the diffuse background. Beyond that the correction fails
+visibly (tests/processing/test_smear.py, tests/simulator/test_flyscan.py) rather than
+silently: the returned variances do not include the model's residual.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+__all__ = ["Desmeared", "window_moments", "desmear"]
+
+#: Window centres closer than this (in s) count as the same point (the still readings after
+#: an arrival all sit at s = 1).
+SAME_S = 1e-12
+
+
+class Desmeared(NamedTuple):
+    """What :func:`desmear` returns (arrays of the readings' shape, in their order).
+
+    values : corrected readings, estimates of f at ``s_centre``.
+    s_centre : the time-weighted centroid c of each window's path fractions.
+    variances : propagated variances (None when none were given).
+    corrected : True where the value is the second-order estimate (a central or one-sided
+        stencil, or a still reading that needs none); False where left as read.
+    one_sided : True where the stencil was one-sided (a segment's end).
+    correction : what was subtracted, ½ V f''.
+    """
+
+    values: np.ndarray
+    s_centre: np.ndarray
+    variances: np.ndarray | None
+    corrected: np.ndarray
+    one_sided: np.ndarray
+    correction: np.ndarray
+
+
+def window_moments(s_start, s_end, s_mid=None) -> tuple[np.ndarray, np.ndarray]:
+    """(c, V): each window's time-weighted centroid and variance of s (module notes).
+
+    ``s_mid`` is s at the window's centre in time; None assumes constant speed
+    (s_mid = (s_start + s_end)/2, so c is the midpoint and V = w²/12).
+    """
+    a = np.asarray(s_start, dtype=float)
+    b = np.asarray(s_end, dtype=float)
+    m = 0.5 * (a + b) if s_mid is None else np.asarray(s_mid, dtype=float)
+    w = b - a
+    q = a + b - 2.0 * m
+    return (a + 4.0 * m + b) / 6.0, w * w / 12.0 + q * q / 45.0
+
+
+def _parabola_weights(x0, x1, x2):
+    """Weights (a0, a1, a2) with f'' ≈ a0 f(x0) + a1 f(x1) + a2 f(x2) (distinct points)."""
+    return (2.0 / ((x0 - x1) * (x0 - x2)), 2.0 / ((x1 - x0) * (x1 - x2)), 2.0 / ((x2 - x0) * (x2 - x1)))
+
+
+def desmear(values, s_start, s_end, segment_index, variances=None, *, s_mid=None, ends: str = "one-sided") -> Desmeared:
+    """Correct fly-scan readings for their box average along the path, to second order.
+
+    Parameters
+    ----------
+    values : array (n,)
+        The readings, in any unit (a current, a BRDF value: the model is linear).
+    s_start, s_end : array (n,)
+        Path fraction at each window's start and end (along its segment; the caller maps
+        s to joints and angles, e.g. ``FlySegment.at_fraction``).
+    segment_index : array of int (n,)
+        The segment of each reading; stencils never cross segments. Readings of a segment
+        need not be contiguous or ordered.
+    variances : array (n,), optional
+        Each reading's noise variance, propagated to the corrected values.
+    s_mid : array (n,), optional
+        Path fraction at each window's centre in time (module notes); default constant
+        speed. Give it: in the trapezoid's ramps the speed changes within a window.
+    ends : {"one-sided", "uncorrected"}
+        What the first and last readings of a segment get (module notes).
+
+    Returns
+    -------
+    Desmeared
+    """
+    if ends not in ("one-sided", "uncorrected"):
+        raise ValueError(f"desmear: ends must be 'one-sided' or 'uncorrected', got {ends!r}")
+    r = np.asarray(values, dtype=float)
+    n = r.shape[0] if r.ndim else 0
+    arrays = {"s_start": s_start, "s_end": s_end, "segment_index": segment_index}
+    if s_mid is not None:
+        arrays["s_mid"] = s_mid
+    if variances is not None:
+        arrays["variances"] = variances
+    for name, a in arrays.items():
+        if np.shape(a) != (n,):
+            raise ValueError(f"desmear: {name} has shape {np.shape(a)}, expected ({n},) like values")
+    c, V = window_moments(s_start, s_end, s_mid)
+    if np.any(~np.isfinite(c)) or np.any(~np.isfinite(r)):
+        raise ValueError("desmear: values and path fractions must be finite")
+    seg = np.asarray(segment_index)
+    var = None if variances is None else np.asarray(variances, dtype=float)
+
+    corr = np.zeros(n)
+    out_var = None if var is None else var.copy()
+    corrected = V == 0.0  # a still window needs nothing
+    one_sided = np.zeros(n, dtype=bool)
+    for g in np.unique(seg):
+        idx = np.flatnonzero(seg == g)
+        idx = idx[np.argsort(c[idx], kind="stable")]
+        cs = c[idx]
+        # distinct centres: the first reading of each run of equal centres stands for them
+        distinct = np.concatenate([[True], np.diff(cs) > SAME_S])
+        pts = idx[distinct]  # readings used as stencil points, by increasing s
+        xs = c[pts]
+        if len(pts) < 3:
+            continue
+        pos = np.cumsum(distinct) - 1  # each reading's point among pts
+        left, right = pos - 1, pos + 1
+        central = (left >= 0) & (right < len(pts))
+        lo_end, hi_end = left < 0, right >= len(pts)
+        # the three stencil points per reading, as indices into pts
+        p0 = np.where(central, left, np.where(lo_end, pos, pos - 2))
+        p1, p2 = p0 + 1, p0 + 2
+        still = V[idx] == 0.0
+        use = ~still & (central | (ends == "one-sided"))
+        k_rows = idx[use]
+        i0, i1, i2 = pts[p0[use]], pts[p1[use]], pts[p2[use]]
+        a0, a1, a2 = _parabola_weights(xs[p0[use]], xs[p1[use]], xs[p2[use]])
+        half_v = 0.5 * V[k_rows]
+        corr[k_rows] = half_v * (a0 * r[i0] + a1 * r[i1] + a2 * r[i2])
+        corrected[k_rows] = True
+        one_sided[k_rows] = ~central[use]
+        if var is not None:
+            # b_j = δ_jk − ½V a_j over the three points, one of which is the reading itself
+            # (or its equal-centre stand-in, which is then an other reading)
+            total = np.zeros(len(k_rows))
+            self_b = np.ones(len(k_rows))
+            for ij, aj in ((i0, a0), (i1, a1), (i2, a2)):
+                is_self = ij == k_rows
+                self_b = self_b - np.where(is_self, half_v * aj, 0.0)
+                total = total + np.where(is_self, 0.0, (half_v * aj) ** 2 * var[ij])
+            out_var[k_rows] = self_b**2 * var[k_rows] + total
+    return Desmeared(values=r - corr, s_centre=c, variances=out_var, corrected=corrected, one_sided=one_sided,
+                     correction=corr)
