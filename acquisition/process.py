@@ -30,6 +30,10 @@ from .reduce import CampaignSamples, load_samples
 log = logging.getLogger(__name__)
 
 METHODS = ("svd", "randomized", "lanczos")
+#: How the matrix comes from the samples (ProcessSettings.reconstruction).
+RECONSTRUCTIONS = ("binned", "scattered")
+#: The matrix resolution of a design that has no grid of its own (adaptive), by default.
+SCATTERED_RESOLUTION = 16
 
 
 @dataclass(frozen=True)
@@ -58,6 +62,11 @@ class ProcessSettings:
     #: Also write products/brdf.binary (MERL) from the samples binned in an isotropic
     #: (θh, θd, φd) table of this shape; None: not written.
     merl_shape: tuple[int, int, int] | None = None
+    #: How the matrix (and the MERL table) come from the samples: "binned" (the samples
+    #: averaged in their cells), "scattered" (processing.scattered: the BRDF reconstructed
+    #: from the samples, evaluated at the cell centres); None: "scattered" for the designs
+    #: whose samples sit on no grid (adaptive, fly scans), else "binned".
+    reconstruction: str | None = None
 
     def __post_init__(self):
         if self.stride < 1:
@@ -81,6 +90,9 @@ class ProcessSettings:
                              f"{', '.join(PARAMETRIZATIONS)} (or auto)")
         if self.domain is not None and self.domain not in DOMAINS:
             raise ValueError(f"--domain {self.domain!r}: expected one of {', '.join(DOMAINS)} (or auto)")
+        if self.reconstruction is not None and self.reconstruction not in RECONSTRUCTIONS:
+            raise ValueError(f"--reconstruction {self.reconstruction!r}: expected one of {', '.join(RECONSTRUCTIONS)} "
+                             "(or auto)")
 
 
 #: Calibration kinds processing applies -> the setting (and ``gonio process`` flag) that names one.
@@ -208,7 +220,8 @@ def process_folder(folder: str | Path, settings: ProcessSettings = ProcessSettin
 
     campaign_cfg = tomllib.loads(meta["campaign_text"]) if meta.get("campaign_text") else {}
     grid_cfg = campaign_cfg.get("grid", {})
-    R = settings.resolution or matrix_resolution(campaign_cfg)
+    how = settings.reconstruction or reconstruction_for(campaign_cfg)
+    R = settings.resolution or matrix_resolution(campaign_cfg) or (SCATTERED_RESOLUTION if how == "scattered" else None)
     if R is None:
         raise ValueError(f"{folder}: the campaign lists explicit angles; give --resolution R for the matrix")
     max_zenith = float(grid_cfg.get("max_zenith_deg", 90.0))
@@ -219,7 +232,11 @@ def process_folder(folder: str | Path, settings: ProcessSettings = ProcessSettin
         ok = ok & inside
     variances = s.brdf.sigma[ok] ** 2
     matrices = {}
+    rec = _scattered(s, ok, max_zenith) if how == "scattered" else None
     for name in _parametrizations(settings):  # the standard one always: the report's slices are in (ωi, ωo)
+        if rec is not None:
+            matrices[name] = rec.to_matrix(R, parametrization=name, max_zenith_deg=max_zenith)
+            continue
         matrices[name] = BRDFMatrix.from_samples(
             R, s.phi_i[ok], s.theta_i[ok], s.phi_o[ok], s.theta_o[ok], s.brdf.f_r[ok],
             variances=variances if np.all(np.isfinite(variances)) else None, isotropic=s.isotropic,
@@ -249,7 +266,7 @@ def process_folder(folder: str | Path, settings: ProcessSettings = ProcessSettin
 
     merl = None
     if settings.merl_shape is not None:
-        merl = _write_merl(products / "brdf.binary", s, ok, settings.merl_shape, max_zenith, folder)
+        merl = _write_merl(products / "brdf.binary", s, ok, settings.merl_shape, max_zenith, folder, rec)
         files.append("brdf.binary")
 
     fits = _fits(s, weighting="solid-angle" if settings.pixels else "grid")
@@ -273,6 +290,9 @@ def process_folder(folder: str | Path, settings: ProcessSettings = ProcessSettin
                                          for c in choice.candidates]},
         "fits": fits,
         "seconds": time.perf_counter() - t0,
+        "reconstruction": {"method": how, **({} if rec is None else {
+            "error_estimate": _finite(rec.error_estimate()), "neighbours": int(rec.neighbours),
+            "prior": repr(rec.prior) if rec.prior is not None else None})},
     }
     if merl is not None:
         summary["merl"] = merl
@@ -281,9 +301,33 @@ def process_folder(folder: str | Path, settings: ProcessSettings = ProcessSettin
     return summary
 
 
-def _write_merl(path: Path, s: CampaignSamples, ok, shape, max_zenith: float, folder: Path) -> dict:
-    """The samples binned in an isotropic (θh, θd, φd) table (processing.isotropic) and
-    resampled to a MERL file; bins without data are MERL's no-measurement marker."""
+def reconstruction_for(campaign_cfg: dict) -> str:
+    """The default reconstruction of a campaign file's table (ProcessSettings.reconstruction)."""
+    design = campaign_cfg.get("design", {}).get("kind", "uniform")
+    fly = campaign_cfg.get("scan", {}).get("mode", "stop-and-go") == "fly"
+    return "scattered" if design == "adaptive" or fly else "binned"
+
+
+def _scattered(s: CampaignSamples, ok, max_zenith: float):
+    """The BRDF reconstructed from the valid samples (processing.scattered, a fitted prior)."""
+    from processing.scattered import ScatteredBRDF
+
+    rec = ScatteredBRDF.from_samples(s.phi_i[ok], s.theta_i[ok], s.phi_o[ok], s.theta_o[ok], s.brdf.f_r[ok],
+                                     isotropic=s.isotropic, reciprocal=s.reciprocal, prior="fit",
+                                     max_zenith_deg=max_zenith)
+    log.info("reconstructed from %d scattered samples (%s); leave-one-out error estimate %.3g", int(ok.sum()), rec,
+             rec.error_estimate())
+    return rec
+
+
+def _finite(x: float) -> float | None:
+    return float(x) if np.isfinite(x) else None
+
+
+def _write_merl(path: Path, s: CampaignSamples, ok, shape, max_zenith: float, folder: Path, rec=None) -> dict:
+    """The samples binned in an isotropic (θh, θd, φd) table (processing.isotropic) — or the
+    scattered reconstruction ``rec`` at its bin centres — resampled to a MERL file; bins
+    without data are MERL's no-measurement marker."""
     from processing.isotropic import IsotropicTable
     from processing.matrix import CellState as State
     from processing.merl import write_merl
@@ -291,8 +335,11 @@ def _write_merl(path: Path, s: CampaignSamples, ok, shape, max_zenith: float, fo
     if not s.isotropic:
         raise ValueError(f"{folder}: --merl: a MERL table is isotropic, and the campaign does not declare "
                          "[symmetry] isotropic = true")
-    table = IsotropicTable.from_samples(s.phi_i[ok], s.theta_i[ok], s.phi_o[ok], s.theta_o[ok], s.brdf.f_r[ok],
-                                        shape=shape, reciprocal=s.reciprocal, max_zenith_deg=max_zenith)
+    if rec is not None:
+        table = rec.to_isotropic_table(shape)
+    else:
+        table = IsotropicTable.from_samples(s.phi_i[ok], s.theta_i[ok], s.phi_o[ok], s.theta_o[ok], s.brdf.f_r[ok],
+                                            shape=shape, reciprocal=s.reciprocal, max_zenith_deg=max_zenith)
     write_merl(path, table, overwrite=True)
     filled = {st.name.lower(): float(table.fraction(st)) for st in State if table.fraction(st)}
     log.info("MERL table %s from a %s isotropic table (%s)", path, "x".join(map(str, shape)),

@@ -339,6 +339,7 @@ def folder_report(folder: str | Path, summary: Mapping | None = None) -> list[st
     facts = [f"samples: {summary.get('samples', 'n/a')} on an R = {m.resolution} grid (N = {m.resolution ** 2} cells, "
              f"θ up to {m.max_zenith_deg:g}°)",
              f"cells (standard): {states}",
+             *_reconstruction_facts(summary.get("reconstruction", {})),
              f"factorization in use: {label}, J = {fac.terms}, relative error {fmt(fac.relative_error, '.3%')} "
              f"({fmt(fac.seconds, '.3g')} s)"]
     if f.get("why"):
@@ -362,3 +363,14 @@ def folder_report(folder: str | Path, summary: Mapping | None = None) -> list[st
         fits=summary.get("fits", {}), chosen_terms=fac.terms,
         spectrum_label=(f"{p}, " if p != "standard" else "") + ("" if complete else "missing cells as 0"),
         reconstructed_label=f"reconstructed, J = {fac.terms} ({label})", extra_notes=notes + sweep_notes + homo_notes + fit_notes)
+
+
+def _reconstruction_facts(r: dict) -> list[str]:
+    """The report's line on how the matrix came from the samples (none for plain binning)."""
+    from processing.report import fmt
+
+    if r.get("method") != "scattered":
+        return []
+    return [f"matrix from the scattered samples: the BRDF reconstructed by local regression in warped half/difference "
+            f"coordinates ({r.get('neighbours')} neighbours, prior {r.get('prior')}) and evaluated at the cell centres; "
+            f"leave-one-out error estimate {fmt(r.get('error_estimate'), '.3%')}"]

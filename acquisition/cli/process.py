@@ -51,7 +51,13 @@ def add_parsers(sub) -> None:
                    help="also write products/brdf.binary (MERL) from the measurements of an isotropic campaign, "
                         "binned in NH x ND x NP (θh, θd, φd) bins (default R,R,R) and resampled to MERL's; bins "
                         "without data are MERL's -1")
-    p.add_argument("--resolution", type=int, default=None, metavar="R", help="matrix grid (default: the campaign's)")
+    p.add_argument("--reconstruction", default="auto", choices=("auto", "binned", "scattered"),
+                   help="how the matrix and the MERL table come from the samples: binned (averaged in their cells), "
+                        "scattered (the BRDF reconstructed from the samples by local regression on a fitted prior, "
+                        "evaluated at the cell centres; its leave-one-out error estimate goes into the summary), or "
+                        "auto (default): scattered for adaptive designs and fly scans, whose samples sit on no grid")
+    p.add_argument("--resolution", type=int, default=None, metavar="R",
+                   help="matrix grid (default: the campaign's; 16 for an adaptive design)")
     p.add_argument("--pixels", action="store_true",
                    help="camera campaigns: every super-pixel is a BRDF sample with its own directions (default: the central ROI)")
     p.add_argument("--stride", type=int, default=4, help="with --pixels: use every N-th super-pixel (default %(default)d)")
@@ -103,7 +109,8 @@ def cmd_process(args) -> int:
                                args.linearity, run_calibrations=args.run_calibrations,
                                parametrization=None if args.parametrization == "auto" else args.parametrization,
                                domain=None if args.domain == "auto" else args.domain,
-                               merl_shape=_merl_shape(args.merl, args.folder, args.resolution))
+                               merl_shape=_merl_shape(args.merl, args.folder, args.resolution),
+                               reconstruction=None if args.reconstruction == "auto" else args.reconstruction)
     summary = process_folder(args.folder, settings, scheduler=args.scheduler)
     f = summary["factorization"]
     print(f"{summary['samples']} samples -> {args.folder / 'products'}: matrix R = {summary['resolution']}, "
@@ -113,4 +120,9 @@ def cmd_process(args) -> int:
           + "; report.md")
     if f.get("why"):
         print(f"  why: {f['why']}")
+    r = summary.get("reconstruction", {})
+    if r.get("method") == "scattered":
+        est = r.get("error_estimate")
+        print(f"  matrix from the scattered samples ({r.get('neighbours')} neighbours, prior {r.get('prior')}); their "
+              f"leave-one-out error estimate {'n/a' if est is None else format(est, '.3%')}")
     return 0
