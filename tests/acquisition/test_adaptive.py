@@ -1,0 +1,317 @@
+"""The adaptive design: parsing, the pilot through the planner, the stage decisions (pure,
+within the budget), journalled stages and resume after SIGKILL or between stages."""
+
+import csv
+import json
+import signal
+import sqlite3
+import subprocess
+import sys
+import tomllib
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from acquisition import adaptive
+from acquisition.adaptive import (LobeWarp, Stage, adaptive_study, build_plan, fit_lobe, lobe_warp, next_stage,
+                                  pilot_stage)
+from acquisition.adaptive_run import STAGE_KEY, read_stages
+from acquisition.campaign import parse_campaign
+from acquisition.folder import export_csv, run_campaign
+from acquisition.journal import Journal
+from acquisition.planner import make_plan
+from drivers.config import ConfigError
+from drivers.rig import load_rig
+
+from ..waiting import wait_until
+
+DEMO_RIG = Path(__file__).parents[2] / "acquisition" / "defaults" / "demo_rig.toml"
+
+CAMPAIGN = """
+[campaign]
+name = "adaptive-test"
+seed = 3
+
+[design]
+kind = "adaptive"
+budget_h = {budget}
+pilot_steps = 8
+{extra}
+
+[grid]
+max_zenith_deg = 80.0
+
+[symmetry]
+isotropic = true
+reciprocal = true
+
+[capture]
+exposures_s = [0.02]
+repeats = 2
+
+[reference]
+dark_every = 40
+white_every_s = 120
+white_reflectance = 0.99
+white_config_deg = [0.0, 10.0, 180.0, 30.0]
+"""
+
+
+def campaign(budget=0.04, extra="", path="adaptive.toml"):
+    text = CAMPAIGN.format(budget=budget, extra=extra)
+    return parse_campaign(tomllib.loads(text), path, text)
+
+
+@pytest.fixture(scope="module")
+def rig():
+    return load_rig(DEMO_RIG)
+
+
+# -- parsing ---------------------------------------------------------------------------------------
+@pytest.mark.parametrize("extra, key, what", [
+    ("target_error = 1.5", "target_error", "(0, 1)"),
+    ("first_stage_fraction = 2", "first_stage_fraction", "(0, 1]"),
+    ("pilot_azimuths = 4", "pilot_azimuths", "anisotropic"),
+    ("theta_h_steps = 8", "theta_h_steps", "half-diff"),
+    ("stage_fraction = 0", "stage_fraction", "(0, 1]"),
+    ("prior = \"phong\"", "prior", "cook-torrance"),
+    ("budget = 1", "budget", "unknown key"),
+])
+def test_bad_adaptive_keys_are_named(extra, key, what):
+    import re
+
+    with pytest.raises(ConfigError, match=rf"design\.{key}.*{re.escape(what)}"):
+        campaign(extra=extra)
+
+
+def test_budget_is_required_and_positive():
+    text = CAMPAIGN.format(budget=1, extra="").replace("budget_h = 1\n", "")
+    with pytest.raises(ConfigError, match=r"design\.budget_h.*required"):
+        parse_campaign(tomllib.loads(text), "a.toml", text)
+    with pytest.raises(ConfigError, match=r"design\.budget_h.*\(0, 1000\]"):
+        campaign(budget=0)
+
+
+def test_adaptive_keys_beside_other_kinds_are_refused():
+    text = CAMPAIGN.format(budget=1, extra="").replace('kind = "adaptive"', 'kind = "half-diff"\ntheta_h_steps = 4\n'
+                                                       'theta_d_steps = 4\nphi_d_steps = 4')
+    with pytest.raises(ConfigError, match=r"design\.budget_h.*adaptive"):
+        parse_campaign(tomllib.loads(text), "a.toml", text)
+
+
+def test_defaults_and_summary():
+    c = campaign(budget=0.5)
+    d = c.design
+    assert (d.kind, d.budget_h, d.target_error, d.pilot_steps, d.pilot_azimuths, d.prior) == \
+        ("adaptive", 0.5, None, 8, 1, "cook-torrance")
+    assert d.summary()["budget_h"] == 0.5 and "0.5 planned h" in d.describe()
+    aniso = parse_campaign(tomllib.loads(t := CAMPAIGN.format(budget=1, extra="").replace("isotropic = true",
+                                                                                           "isotropic = false")), "a", t)
+    assert aniso.design.pilot_azimuths == 4
+
+
+# -- the pilot -------------------------------------------------------------------------------------
+def test_pilot_is_the_retro_line_and_the_specular_plane_through_the_planner(rig):
+    c = campaign()
+    plan = make_plan(c, rig)  # an adaptive campaign's plan is its pilot's
+    steps, zmax, sep = 8, 80.0, rig.geometry.min_separation_deg + adaptive.RETRO_MARGIN_DEG
+    assert plan.full_grid == steps + steps * steps
+    t = np.linspace(0, zmax, steps)
+    # the specular plane's θi = θo = 0 is the light's own direction: left out by the rig's reason
+    assert plan.left_out["occlusion"] == 1
+    # reciprocity pairs (θi, θo) with (θo, θi) in the plane: one of each measured
+    assert plan.left_out["symmetry"] == steps * (steps - 1) // 2
+    assert len(plan) == steps + steps * (steps + 1) // 2 - 1
+    retro = np.isclose(np.mod(plan.phi_o - plan.phi_i, 360.0), 0.0)
+    assert retro.sum() == steps
+    np.testing.assert_allclose(np.abs(plan.theta_o[retro] - plan.theta_i[retro]), sep)
+    assert np.all(plan.theta_o[retro] <= zmax) and set(np.round(plan.theta_i[retro], 9)) <= set(np.round(t, 9))
+    spec = np.isclose(np.mod(plan.phi_o - plan.phi_i, 360.0), 180.0)
+    assert spec.sum() == len(plan) - steps and np.all(plan.phi_i == 0.0)
+    stage = pilot_stage(c, rig)
+    assert stage.kind == "pilot" and stage.planned_s == plan.estimate["total_s"] and len(stage) == len(plan)
+
+
+def test_anisotropic_pilot_takes_several_azimuths(rig):
+    text = CAMPAIGN.format(budget=1, extra="pilot_azimuths = 3").replace("isotropic = true", "isotropic = false")
+    plan = make_plan(parse_campaign(tomllib.loads(text), "a", text), rig)
+    assert sorted(set(np.round(np.mod(plan.phi_i, 180.0), 9))) == [0.0, 60.0, 120.0]
+
+
+# -- decisions -------------------------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def study(rig):
+    return adaptive_study(campaign(budget=0.06), rig)
+
+
+def test_study_stages_spend_the_budget_with_unique_indices(study):
+    kinds = [s.kind for s in study.stages]
+    assert kinds[:2] == ["pilot", "warped"] and set(kinds[2:]) <= {"refine"} and len(kinds) >= 3
+    budget_s = 0.06 * 3600
+    planned = sum(s.planned_s for s in study.stages)
+    assert planned <= budget_s and study.hours == planned / 3600
+    # what is left is less than the smallest stage the design would start
+    assert budget_s - planned < adaptive.MIN_STAGE_FRACTION * 0.15 * budget_s
+    index = [g for s in study.stages for g in s.grid_index]
+    assert len(set(index)) == len(index) == len(study.run)
+    for s in study.stages[1:]:
+        assert s.fit is not None and s.error["regions"] > 0 and s.error["loo"] > 0
+    assert study.stages[0].error is None
+
+
+def test_next_stage_is_a_pure_function_of_the_data(rig, study):
+    from simulator.study import simulate_plan
+
+    c = campaign(budget=0.06)
+    stages = list(study.stages[:2])
+    run = simulate_plan(build_plan(c, rig, stages), rig=rig)
+    a, b = next_stage(c, rig, run, stages), next_stage(c, rig, run, stages)
+    assert a == b == study.stages[2]
+    assert Stage.from_record(json.loads(json.dumps(a.to_record()))) == a
+
+
+def test_target_error_stops_early(rig, study):
+    reached = study.stages[2].error["regions"]
+    c = campaign(budget=0.06, extra=f"target_error = {reached * 1.0001:.6g}")
+    short = adaptive_study(c, rig)
+    assert len(short.stages) == 2 and short.hours < study.hours
+
+
+def test_a_failed_fit_falls_back_to_the_sqrt_warp(rig, caplog):
+    from processing.photocell import PhotocellBRDF
+
+    class Samples:
+        phi_i = theta_i = phi_o = theta_o = np.zeros(40)
+        brdf = PhotocellBRDF(np.zeros(40), np.zeros(40), np.ones(40, dtype=bool))
+
+    assert fit_lobe(Samples) is None and "no lobe" in caplog.text
+    warp = lobe_warp(None, 0.7)
+    th = np.linspace(0, np.pi / 2, 7)
+    np.testing.assert_allclose(warp(th), np.sqrt(th / (np.pi / 2)), atol=1e-12)
+
+
+def test_the_lobe_warp_crowds_placements_near_the_peak():
+    warp = LobeWarp(0.1, 0.7)
+    th = warp.inverse(np.linspace(0, 1, 101))
+    # 70 % of the mass in the lobe (RMS slope 0.1: θh within a few tenths of a radian)
+    assert warp(np.arctan(0.3)) > 0.7
+    np.testing.assert_allclose(warp(th), np.linspace(0, 1, 101), atol=1e-3)
+
+
+# -- the journalled run and resume ---------------------------------------------------------------------
+def exported(folder, tmp_path, name):
+    out = tmp_path / f"{name}.csv"
+    export_csv(folder, out)
+    with out.open() as f:
+        return list(csv.reader(f))
+
+
+def records(folder):
+    with Journal.open(folder) as j:
+        meta = j.meta()
+    return [meta[STAGE_KEY.format(i)] for i in range(len(read_stages(meta)))]
+
+
+def committed_rows(folder) -> int:
+    path = Journal.path_in(folder)
+    if not path.exists():
+        return 0
+    try:
+        conn = sqlite3.connect(f"{path.as_uri()}?mode=ro", uri=True)
+        try:
+            return int(conn.execute("SELECT count(*) FROM samples").fetchone()[0])
+        finally:
+            conn.close()
+    except sqlite3.OperationalError:
+        return 0
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory, rig):
+    tmp = tmp_path_factory.mktemp("adaptive-ref")
+    path = tmp / "campaign.toml"
+    path.write_text(CAMPAIGN.format(budget=0.05, extra=""))
+    from acquisition.campaign import load_campaign
+
+    c = load_campaign(path)
+    result = run_campaign(c, rig, tmp / "ref", simulate=True)
+    return path, c, tmp / "ref", result
+
+
+def test_an_uninterrupted_run_journals_every_stage_before_it_runs(reference, tmp_path):
+    path, c, ref, result = reference
+    with Journal.open(ref) as j:
+        meta = j.meta()
+        rows = list(j.rows())
+    stages = read_stages(meta)
+    assert [s.kind for s in stages][:2] == ["pilot", "warped"] and len(stages) >= 3
+    samples = [r for r in rows if r.kind == "sample"]
+    assert result.samples_done == result.samples_planned == len(samples) == sum(len(s) for s in stages)
+    # the stages' configurations, in stage order, are the rows' (config indices unique across stages)
+    assert [r.config_index for r in samples] == [g for s in stages for g in s.grid_index]
+    assert [(r.phi_i, r.theta_i, r.phi_o, r.theta_o) for r in samples] == \
+        [cfg for s in stages for cfg in zip(s.phi_i, s.theta_i, s.phi_o, s.theta_o)]
+    assert json.loads(meta["plan_order"]) == [g for s in stages for g in s.grid_index]
+    assert json.loads(meta["plan_summary"])["adaptive"]["stages"] == len(stages)
+    kinds = [r.kind for r in rows]
+    assert kinds[:2] == ["dark", "white"] and kinds[-1] == "white"
+    # a finished adaptive folder: nothing more to measure, the same decisions
+    again = run_campaign(c, rig_of(path), ref, simulate=True)
+    assert again.steps_taken == 0 and records(ref) == [json.dumps(s.to_record()) for s in stages]
+
+
+def rig_of(_path):
+    return load_rig(DEMO_RIG)
+
+
+def test_killed_between_stages_then_resumed_makes_the_same_decisions(reference, tmp_path, monkeypatch):
+    path, c, ref, _ = reference
+    calls = []
+    real = adaptive.next_stage
+
+    def stop_at_second(*args):
+        calls.append(1)
+        if len(calls) == 2:  # stage 1 measured, stage 2 not yet decided: the process dies here
+            raise KeyboardInterrupt
+        return real(*args)
+
+    monkeypatch.setattr(adaptive, "next_stage", stop_at_second)
+    out = tmp_path / "between"
+    with pytest.raises(KeyboardInterrupt):
+        run_campaign(c, load_rig(DEMO_RIG), out, simulate=True)
+    assert len(records(out)) == 2
+    monkeypatch.setattr(adaptive, "next_stage", real)
+    run_campaign(c, load_rig(DEMO_RIG), out, simulate=True)
+    assert records(out) == records(ref)
+    assert exported(out, tmp_path, "between") == exported(ref, tmp_path, "ref")
+
+
+def test_sigkill_during_a_refinement_stage_then_resume_equals_an_uninterrupted_run(reference, tmp_path):
+    path, c, ref, result = reference
+    stages = read_stages(Journal.open(ref).meta())
+    with Journal.open(ref) as j:
+        rows = list(j.rows())
+    first_refine = len(stages[0]) + len(stages[1])
+    start = next(r.seq for r in rows if r.kind == "sample" and r.ordinal == first_refine)
+    out = tmp_path / "killed"
+    cmd = [sys.executable, "-m", "acquisition.cli", "run", str(path), "--rig", str(DEMO_RIG), "--out", str(out),
+           "--simulate", "--speed", f"{result.hardware_s / 3.0:.6g}"]
+    kills = 0
+    # kill once the journal holds a few rows of the first refinement stage, then at two more moments
+    for target in (start + 2, start + 5, len(rows) - 2):
+        proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        try:
+            wait_until(lambda: proc.poll() is not None or committed_rows(out) >= target, f"row {target} or the end")
+        finally:
+            proc.kill()
+            proc.wait()
+        killed = proc.returncode == -signal.SIGKILL
+        kills += killed
+        if killed and target == start + 2:  # the first kill lands in the refinement stage, its record written
+            assert len(records(out)) == 3 and start + 2 <= committed_rows(out) < len(rows)
+    assert kills >= 2
+    assert subprocess.run(cmd[:-2], capture_output=True).returncode == 0
+    assert records(out) == records(ref)
+    assert exported(out, tmp_path, "killed") == exported(ref, tmp_path, "ref")
