@@ -6,7 +6,20 @@ over all buses), ``detector``, ``light`` and, when anything is simulated, the sh
 then each device closed (servos torque off or parked, as configured). The bench also does
 what measurements share: the light off for a dark (:meth:`Bench.light_off`), the white
 reference on a simulated sample holder (:meth:`Bench.white_in_place`), a simulated camera's
-scratch files removed (:meth:`Bench.discard_scratch`).
+scratch files removed (:meth:`Bench.discard_scratch`), and a fly scan's segment
+(:meth:`Bench.fly`: the arms along a :class:`~drivers.fly.FlySegment` while the detector
+streams buffered readings and the axes stream their positions).
+
+One clock for a fly scan. The bench hands the same :class:`~drivers.clock.Clock` to every
+device it opens (the simulated ones share the world's virtual clock), so the meter's
+``BufferedReadings`` times and the bus's ``PositionSample.t_s`` (the middle of each Sync
+Read's round trip; per axis ``times_s``) are on one time base. A reading's window ends at
+``BufferedReadings.end_times_s()`` (``t0_s + t_s``: the driver's estimate of the first
+window's end plus the instrument's own timestamps) and starts one ``integration_s`` earlier;
+a meter that gives no ``t0_s`` has its windows start at ``host_time_s + t_s`` (the clock just
+before the run started). The instrument timer's drift against the host clock over one segment
+(ppm) is not corrected, and the remaining latency (``time_uncertainty_s``: a few ms) is far
+below one integration window.
 """
 
 from __future__ import annotations
@@ -14,8 +27,9 @@ from __future__ import annotations
 import logging
 from concurrent.futures import ThreadPoolExecutor
 from contextlib import ExitStack, contextmanager
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Mapping
+from typing import Any, Mapping
 
 from drivers.clock import SYSTEM_CLOCK, Clock
 from drivers.errors import DeviceError
@@ -61,6 +75,41 @@ class CombinedAxes:
     def positions_deg(self, timeout_s: float = 1.0) -> dict[str, float]:
         return {k: v for g in self.groups for k, v in g.positions_deg(timeout_s).items()}
 
+    def start_move(self, targets_deg: Mapping[str, float], velocity_deg_s=None, acceleration_deg_s2=None):
+        """Start each bus's part of the move (``start_move`` of every group concerned, each
+        checked before any is sent) and return one record: targets, start positions and
+        profiles merged, ``t_start_s`` the earliest start and ``predicted_s`` until the last
+        axis should arrive. Velocities and accelerations: one value for all, or per axis."""
+        from drivers.dynamixel.bus import StartedMove
+
+        parts = self._split(targets_deg)
+        for group, part in parts:
+            group.check(part)
+
+        def share(value, part):
+            return {k: v for k, v in value.items() if k in part} if isinstance(value, Mapping) else value
+
+        try:
+            moves = [g.start_move(p, share(velocity_deg_s, p), share(acceleration_deg_s2, p)) for g, p in parts]
+        except BaseException:
+            self.stop()  # the parts already started must not run on alone
+            raise
+        t0 = min(m.t_start_s for m in moves)
+        merged = {key: {k: v for m in moves for k, v in getattr(m, key).items()}
+                  for key in ("targets_deg", "start_deg", "velocity_deg_s", "acceleration_deg_s2")}
+        return StartedMove(**merged, t_start_s=t0, predicted_s=max(m.t_start_s + m.predicted_s for m in moves) - t0)
+
+    def stream_positions(self, axes=None, **kwargs):
+        """Every concerned bus streamed at once (a thread each), merged: yields each bus's
+        samples (positions of that bus's axes only) once all streams have ended, in time
+        order. Arguments as :meth:`drivers.dynamixel.DynamixelBus.stream_positions`."""
+        names = list(axes) if axes is not None else list(self.axes)
+        parts = [(g, list(p)) for g, p in self._split({n: 0.0 for n in names})]
+        with ThreadPoolExecutor(len(parts)) as pool:
+            futures = [pool.submit(lambda g=g, p=p: list(g.stream_positions(p, **kwargs))) for g, p in parts]
+            samples = [s for f in futures for s in f.result()]
+        yield from sorted(samples, key=lambda s: s[0])
+
     def stop(self, timeout_s: float = 1.0) -> None:
         for g in self.groups:
             g.stop(timeout_s)
@@ -71,6 +120,38 @@ class CombinedAxes:
     def close(self) -> None:
         for g in self.groups:
             g.close()
+
+
+@dataclass(frozen=True)
+class FlyCapture:
+    """What :meth:`Bench.fly` measured along one segment, all times on the bench clock [s].
+
+    values : readings [A] (or the meter's unit), one per integration window.
+    window_start_s : where each reading's window starts (``host_time_s + t_s``).
+    integration_s : the window's length; interval_s : the readings' period.
+    stream_t_s, stream_deg : per moving joint, the position stream's times and positions.
+    started : the :class:`~drivers.dynamixel.bus.StartedMove` (profiles as sent, start time).
+    """
+
+    values: Any
+    window_start_s: Any
+    integration_s: float
+    interval_s: float
+    stream_t_s: dict
+    stream_deg: dict
+    started: Any
+    unit: str = "A"
+
+    def to_json(self) -> dict:
+        """The journal's record of the segment (acquisition.journal, ``segment`` rows)."""
+        s = self.started
+        return {"window_start_s": [float(t) for t in self.window_start_s], "integration_s": float(self.integration_s),
+                "interval_s": float(self.interval_s), "unit": self.unit,
+                "stream": {k: {"t_s": [float(t) for t in self.stream_t_s[k]],
+                               "deg": [float(v) for v in self.stream_deg[k]]} for k in self.stream_t_s},
+                "started": {"targets_deg": dict(s.targets_deg), "start_deg": dict(s.start_deg),
+                            "velocity_deg_s": dict(s.velocity_deg_s), "acceleration_deg_s2": dict(s.acceleration_deg_s2),
+                            "t_start_s": float(s.t_start_s), "predicted_s": float(s.predicted_s)}}
 
 
 class Bench:
@@ -114,6 +195,87 @@ class Bench:
             path = Path(path)
             if path.parent.name.startswith(SCRATCH_PREFIX):
                 path.unlink(missing_ok=True)
+
+    def fly(self, segment, count: int, interval_s: float, timeout_s: float, *,
+            integration_s: float | None = None, stream_interval_s: float | None = None) -> FlyCapture:
+        """Run ``segment`` (a :class:`~drivers.fly.FlySegment`; the arms at its start) while the
+        detector takes ``count`` buffered readings ``interval_s`` apart.
+
+        The segment is checked against the soft limits and the axes' maxima before anything
+        is sent (ValueError naming the joint); then the move starts (``axes.start_move`` of its
+        moving joints at the segment's per-joint profiles), the positions are streamed in a
+        thread (``axes.stream_positions``, every ``stream_interval_s``, default half the
+        reading interval, until the arms arrive) while ``detector.read_buffered`` runs here;
+        both are joined. On any failure — of either, or an interrupt — the arms are stopped
+        (``axes.stop``) before the error propagates. Any axis group with ``start_move`` and
+        ``stream_positions`` and any detector with ``read_buffered`` will do (module notes:
+        one clock). ``integration_s``: the window each reading averages over, when the
+        meter's BufferedReadings do not say (default: the interval).
+        """
+        import threading
+
+        import numpy as np
+
+        det, axes = self.detector, self.axes
+        if not hasattr(det, "read_buffered"):
+            raise DeviceError("detector", f"{type(det).__name__} takes no buffered readings (read_buffered): no fly scan")
+        for name in ("start_move", "stream_positions"):
+            if not hasattr(axes, name):
+                raise DeviceError("axes", f"{type(axes).__name__} has no {name}: no fly scan")
+        axis_cfg = self.rig.axes
+        segment.check_limits(self.rig.limits, {k: a.max_velocity_deg_s for k, a in axis_cfg.items()},
+                             {k: a.max_acceleration_deg_s2 for k, a in axis_cfg.items()})
+        moving = list(segment.moving)
+        period = 0.5 * interval_s if stream_interval_s is None else stream_interval_s
+        stream: list = []
+        failed: list[BaseException] = []
+
+        def follow():
+            try:
+                for sample in axes.stream_positions(moving, interval_s=period, timeout_s=timeout_s):
+                    stream.append(sample)
+            except BaseException as exc:  # the meter runs on: stop the arms now, report after the join
+                failed.append(exc)
+                try:
+                    axes.stop()
+                except Exception as stop_error:
+                    log.error("could not stop the arms: %s", stop_error)
+
+        try:
+            started = axes.start_move({k: float(segment.end_deg[k]) for k in moving}, segment.velocities_deg_s(),
+                                      segment.accelerations_deg_s2())
+            thread = threading.Thread(target=follow, name="fly-positions", daemon=True)
+            thread.start()
+            try:
+                got = det.read_buffered(int(count), float(interval_s), timeout_s)
+            finally:
+                thread.join(timeout_s)
+            if thread.is_alive():
+                raise DeviceError("axes", f"the position stream did not end within {timeout_s:g} s of the segment")
+            if failed:
+                raise failed[0]
+        except BaseException:
+            try:
+                axes.stop()
+            except Exception as exc:  # the error that ended the segment matters more
+                log.error("could not stop the arms: %s", exc)
+            raise
+        t_s = {k: [] for k in moving}
+        deg = {k: [] for k in moving}
+        for sample in stream:
+            times = getattr(sample, "times_s", None) or {}
+            for k, v in sample[1].items():
+                if k in t_s:
+                    t_s[k].append(float(times.get(k, sample[0])))
+                    deg[k].append(float(v))
+        integration = float(getattr(got, "integration_s", 0.0) or integration_s or interval_s)
+        if getattr(got, "t0_s", None) is not None:  # the driver knows where the first window ends
+            starts = got.end_times_s() - integration
+        else:
+            starts = float(got.host_time_s) + np.asarray(got.t_s, dtype=float)
+        return FlyCapture(np.asarray(got.values, dtype=float), starts, integration, float(interval_s),
+                          {k: np.asarray(v) for k, v in t_s.items()}, {k: np.asarray(v) for k, v in deg.items()},
+                          started, getattr(got, "unit", "A"))
 
     def safe_stop(self) -> None:
         """Stop the arms and switch the light off; log (never raise) what fails, so that

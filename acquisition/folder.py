@@ -270,14 +270,16 @@ def folder_status(folder: str | Path) -> dict:
     with Journal.open(Path(folder)) as j:
         meta = j.meta()
         summary = json.loads(meta["plan_summary"])
-        done = j.count("sample")
+        flown = sum(len(rec["configurations"]) for _, rec in j.segments())  # a fly scan's segments
+        done = j.count("sample") + flown
         last = j.last("sample")
+        paced = j.last() if flown else last
         first = next(j.rows(), None)
         runs = j.runs()
     planned = summary["to_measure"]
     left = None
-    if last is not None and first is not None and done:
-        per = (last.t_end_s - first.t_start_s) / done
+    if paced is not None and first is not None and done:
+        per = (paced.t_end_s - first.t_start_s) / done
         left = per * (planned - done)
     elif planned:
         left = summary["estimate_s"]["total_s"]

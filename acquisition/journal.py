@@ -14,8 +14,22 @@ samples(seq, kind, ordinal, config_index, phi_i, theta_i, phi_o, theta_o, joints
         files, exposures_s, t_start_s, t_end_s, wall_utc, temperatures, calibration_ids,
         device_state, run_id)
     ``seq`` is the row's position in the run's deterministic sequence of samples and
-    references; ``kind`` is "sample", "dark" or "white"; ``config_index`` is the plan
-    position of a sample (NULL for references); angles in degrees; JSON columns for lists.
+    references; ``kind`` is "sample", "dark" or "white" (or "drift", the white configuration
+    on the sample); ``config_index`` is the plan position of a sample (NULL for references);
+    angles in degrees; JSON columns for lists.
+
+Fly scans (:mod:`acquisition.fly_runner`) add one row kind, ``segment``: one row — one
+transaction — per segment flown, so a kill leaves a segment either whole or absent. Its
+``readings`` are ``[[v0, v1, …]]`` (every buffered reading, in order), its angles those of the
+segment's start, ``joints`` the positions at its end, ``config_index`` NULL (a segment passes
+through several configurations), and ``device_state["fly"]`` (:data:`FLY_RECORD_KEYS`) holds
+what reduction needs: ``segment`` (:meth:`drivers.fly.FlySegment.to_json`), ``item`` and
+``configurations`` (the fly plan's), ``count``, ``window_start_s`` (each reading's window
+start, bench clock), ``integration_s``, ``interval_s``, ``unit``, ``stream`` ({joint: {"t_s":
+[…], "deg": […]}}, the position stream) and ``started`` (the StartedMove as sent). The schema
+is unchanged, so stop-and-go journals read as before and readers that select ``sample`` rows
+never see a segment; :meth:`Journal.segments` returns them with their record. The fly plan's
+items are in meta ``fly_plan`` (:data:`FLY_PLAN_META`).
 """
 
 from __future__ import annotations
@@ -30,6 +44,11 @@ from typing import Any, Iterator
 from processing.files import write_bytes_atomically
 
 JOURNAL_NAME = "journal.sqlite"
+#: Meta key of a fly scan's plan (acquisition.fly.FlyPlan.to_json).
+FLY_PLAN_META = "fly_plan"
+#: What a ``segment`` row's ``device_state["fly"]`` holds (module notes).
+FLY_RECORD_KEYS = ("item", "segment", "configurations", "count", "window_start_s", "integration_s", "interval_s",
+                   "unit", "stream", "started")
 
 _SCHEMA = """
 CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
@@ -169,6 +188,11 @@ class Journal:
         q = "SELECT seq FROM samples" + (" WHERE kind = ?" if kind else "") + " ORDER BY seq DESC LIMIT 1"
         r = self.conn.execute(q, (kind,) if kind else ()).fetchone()
         return None if r is None else next(self.rows(since_seq=r[0]))
+
+    def segments(self) -> Iterator[tuple[Row, dict]]:
+        """A fly scan's ``segment`` rows, each with its ``device_state["fly"]`` record."""
+        for row in self.rows("segment"):
+            yield row, row.device_state["fly"]
 
     def count(self, kind: str = "sample") -> int:
         return int(self.conn.execute("SELECT count(*) FROM samples WHERE kind = ?", (kind,)).fetchone()[0])

@@ -4,6 +4,18 @@ Reads the samples, darks and whites of the journal — photocell readings, or ca
 reduced to ROI signal rates by :mod:`processing.captures` — and hands them to
 :func:`processing.photocell.photocell_brdf`. Lives in acquisition because it knows the
 journal; the arithmetic is processing's.
+
+A fly scan's ``segment`` rows (:mod:`acquisition.journal`) become samples too, one per
+reading: its window's start and end on the position stream (the joints interpolated in time,
+the StartedMove's start prepended) give the path fractions s₀, s₁ of the window on the
+segment; :func:`processing.smear.desmear` assigns the reading to the window's centre and
+corrects the box average to second order; the configuration at that centre is the sample's.
+Readings whose centre the rig cannot measure there (the detector shadowing the light, a
+zenith limit: :func:`acquisition.fly.path_reasons`) are dropped, counted and logged. f_r then
+comes from the same :func:`~processing.photocell.photocell_brdf` with the run's darks and
+whites as the stop-and-go samples'. One reading has no repeats to give its noise, so its
+standard deviation is estimated from the scatter of the segment's readings about their
+neighbours (:func:`reading_sigma`), which a smooth lobe leaves to the noise.
 """
 
 from __future__ import annotations
@@ -130,7 +142,8 @@ def load_samples(folder: str | Path, *, scheduler=None, capture_settings: Captur
     campaign = parse_campaign(tomllib.loads(meta["campaign_text"]), folder / "campaign.toml", meta["campaign_text"]) \
         if meta.get("campaign_text") else None
     samples = [r for r in rows if r.kind == "sample"]
-    if not samples:
+    segments = [r for r in rows if r.kind == "segment"]
+    if not samples and not segments:
         raise ValueError(f"{folder}: the journal holds no samples yet")
     camera = any(isinstance(v, str) for r in samples[:1] for vals in r.readings for v in vals)
     whites = [r for r in rows if r.kind == "white"]
@@ -140,7 +153,7 @@ def load_samples(folder: str | Path, *, scheduler=None, capture_settings: Captur
                          "(set reference.white_every_s in the campaign)")
     references = whites or drifts
     darks = _darks_to_subtract(folder, meta, [r for r in rows if r.kind == "dark"])
-    repeats = campaign.repeats if campaign else len(np.ravel(samples[0].readings))
+    repeats = campaign.repeats if campaign else len(np.ravel((samples or references)[0].readings))
     if camera:
         all_readings = _camera_readings(folder, samples + references + darks, repeats, capture_settings, scheduler)
     else:
@@ -161,8 +174,130 @@ def load_samples(folder: str | Path, *, scheduler=None, capture_settings: Captur
         white_terms = _calibrated_white(folder, meta, white, reference_series, dark_series, drifts[0].t_start_s)
     t = np.array([r.t_start_s for r in samples])
     theta_i = np.array([r.theta_i for r in samples])
-    brdf = photocell_brdf(readings, t, theta_i, darks=dark_series, **white_terms)
-    return CampaignSamples(np.array([r.phi_i for r in samples]), theta_i, np.array([r.phi_o for r in samples]),
-                           np.array([r.theta_o for r in samples]), t, brdf,
+    angles = [np.array([getattr(r, k) for r in samples], dtype=float) for k in ("phi_i", "theta_i", "phi_o", "theta_o")]
+    brdf = photocell_brdf(readings, t, theta_i, darks=dark_series, **white_terms) if samples else \
+        PhotocellBRDF(np.zeros(0), np.zeros(0), np.zeros(0, dtype=bool))
+    if segments:
+        fly_angles, fly_t, fly_brdf = _fly_samples(folder, meta, segments, dark_series, white_terms)
+        angles = [np.concatenate([a, b]) for a, b in zip(angles, fly_angles)]
+        t = np.concatenate([t, fly_t])
+        brdf = PhotocellBRDF(*(np.concatenate([getattr(brdf, k), getattr(fly_brdf, k)]) for k in ("f_r", "sigma", "valid")))
+    return CampaignSamples(angles[0], angles[1], angles[2], angles[3], t, brdf,
                            bool(campaign and campaign.isotropic), bool(campaign and campaign.reciprocal),
                            meta.get("campaign_name", ""))
+
+
+#: Readings on either side whose scatter estimates a fly reading's noise (:func:`reading_sigma`).
+SIGMA_HALF_WINDOW = 10
+
+
+def reading_sigma(values) -> np.ndarray:
+    """Each reading's standard deviation from the scatter of a segment's readings.
+
+    r_k = y_k − (y_{k−1} + y_{k+1})/2 is the noise of three readings (variance 1.5 σ²) plus the
+    lobe's curvature over two intervals, which is small on a segment sampled finely; σ_k² is
+    the median of r² over the :data:`SIGMA_HALF_WINDOW` readings on either side, divided by
+    1.5 × 0.4549 (the median of a χ²₁), robust to a reading that jumps. Shot noise varies along
+    the lobe, hence the window. Fewer than 3 readings: NaN.
+    """
+    y = np.asarray(values, dtype=float)
+    n = len(y)
+    if n < 3:
+        return np.full(n, np.nan)
+    r2 = (y[1:-1] - 0.5 * (y[:-2] + y[2:])) ** 2
+    r2 = np.concatenate([[r2[0]], r2, [r2[-1]]])
+    h = SIGMA_HALF_WINDOW
+    padded = np.pad(r2, h, mode="edge")
+    windows = np.lib.stride_tricks.sliding_window_view(padded, 2 * h + 1)
+    return np.sqrt(np.median(windows, axis=1) / (1.5 * 0.4549364))
+
+
+def _interp_joints(record: dict, segment, t) -> dict[str, np.ndarray]:
+    """Every joint of the segment at the times ``t``: the moving ones from the position
+    stream (with the StartedMove's start position at its start time), the held ones still."""
+    out = {k: np.full(np.shape(t), float(v)) for k, v in segment.start_deg.items()}
+    started = record["started"]
+    for k, st in record["stream"].items():
+        ts = np.concatenate([[started["t_start_s"]], st["t_s"]])
+        deg = np.concatenate([[started["start_deg"].get(k, segment.start_deg[k])], st["deg"]])
+        order = np.argsort(ts, kind="stable")
+        out[k] = np.interp(t, ts[order], deg[order])
+    return out
+
+
+def _desmear(values, s0, s1, index: int, variances):
+    """:func:`processing.smear.desmear` (the window-centre assignment and its second-order
+    correction) -> (values, s_centre, variances)."""
+    try:
+        from processing.smear import desmear
+    except ImportError:  # not there yet: the window's centre, uncorrected
+        return np.asarray(values, dtype=float), 0.5 * (np.asarray(s0) + np.asarray(s1)), variances
+    got = desmear(values, s0, s1, index, variances=variances)
+    return _smear_result(got, values, s0, s1, variances)
+
+
+def _smear_result(got, values, s0, s1, variances):
+    """desmear's result as (values, s_centre, variances), whatever its spelling."""
+    if isinstance(got, tuple):
+        v, s = got[0], got[1]
+        var = got[2] if len(got) > 2 and got[2] is not None else variances
+        return np.asarray(v, dtype=float), np.asarray(s, dtype=float), var
+    v = getattr(got, "values", None)
+    s = next((getattr(got, k) for k in ("s", "s_centre", "s_center", "centre", "center") if hasattr(got, k)),
+             0.5 * (np.asarray(s0) + np.asarray(s1)))
+    var = getattr(got, "variances", None)
+    return np.asarray(values if v is None else v, dtype=float), np.asarray(s, dtype=float), \
+        variances if var is None else var
+
+
+def _fly_samples(folder: Path, meta: dict, segments, dark_series, white_terms):
+    """A fly folder's segment rows -> (angles (4 arrays), window-centre times, PhotocellBRDF)
+    (module notes)."""
+    from drivers.fly import FlySegment
+    from drivers.kinematics import REASONS, joints_to_angles
+    from drivers.rig import parse_rig
+
+    from .fly import path_reasons
+
+    rig = parse_rig(tomllib.loads(meta["rig_text"]), folder / "rig.toml")
+    parts = {k: [] for k in ("phi_i", "theta_i", "phi_o", "theta_o", "t", "y", "sigma")}
+    dropped: dict[str, int] = {}
+    for row in segments:
+        record = row.device_state["fly"]
+        seg = FlySegment.from_json(record["segment"])
+        y = np.asarray(row.readings[0], dtype=float)
+        t0 = np.asarray(record["window_start_s"], dtype=float)
+        t1 = t0 + float(record["integration_s"])
+        lead = seg.lead
+        span = float(seg.end_deg[lead]) - float(seg.start_deg[lead])
+
+        def fraction(t):
+            return (_interp_joints(record, seg, t)[lead] - float(seg.start_deg[lead])) / span
+
+        sigma = reading_sigma(y)
+        y, s_c, var = _desmear(y, fraction(t0), fraction(t1), int(record["item"]), sigma**2)
+        sigma = np.sqrt(np.asarray(var, dtype=float)) if var is not None else sigma
+        joints = seg.at_fraction(np.clip(s_c, 0.0, 1.0))
+        joints = {k: np.broadcast_to(np.asarray(v, dtype=float), s_c.shape) for k, v in joints.items()}
+        reason = path_reasons(rig, joints)
+        for code in np.unique(reason[reason != 0]):
+            dropped[REASONS[int(code)]] = dropped.get(REASONS[int(code)], 0) + int(np.sum(reason == code))
+        keep = reason == 0
+        angles = joints_to_angles(rig.kinematics, {k: v[keep] for k, v in joints.items()})
+        for key, a in zip(("phi_i", "theta_i", "phi_o", "theta_o"), angles):
+            parts[key].append(np.asarray(a, dtype=float))
+        parts["t"].append(0.5 * (t0 + t1)[keep])
+        parts["y"].append(y[keep])
+        parts["sigma"].append(np.asarray(sigma, dtype=float)[keep])
+    if dropped:
+        log.warning("%s: %d fly reading(s) dropped, their window centre not measurable there (%s)", folder,
+                    sum(dropped.values()), ", ".join(f"{k} {n}" for k, n in sorted(dropped.items())))
+    cat = {k: np.concatenate(v) if v else np.zeros(0) for k, v in parts.items()}
+    brdf = photocell_brdf(cat["y"][:, None], cat["t"], cat["theta_i"], darks=dark_series, **white_terms)
+    # one reading: sem is NaN; its σ carried through the same (linear) map from reading to f_r
+    shifted = photocell_brdf((cat["y"] + cat["sigma"])[:, None], cat["t"], cat["theta_i"], darks=dark_series,
+                             **white_terms)
+    sigma_f = np.where(brdf.valid, np.abs(shifted.f_r - brdf.f_r), np.nan)
+    log.info("%s: %d fly readings from %d segments", folder, len(cat["y"]), len(segments))
+    return [cat[k] for k in ("phi_i", "theta_i", "phi_o", "theta_o")], cat["t"], \
+        PhotocellBRDF(brdf.f_r, sigma_f, brdf.valid)

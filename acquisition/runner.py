@@ -100,8 +100,9 @@ class EpochClock:
 
 @dataclass
 class Step:
-    kind: str  # "sample", "dark", "white" or "drift" (the white configuration on the sample)
+    kind: str  # "sample", "dark", "white" or "drift" (the white configuration on the sample); a fly scan's "segment"
     ordinal: int  # plan position of the sample (for references: of the sample they precede)
+    item: int | None = None  # a fly scan's item (acquisition.fly_runner); None in stop-and-go
 
 
 class _StopFlag:
@@ -225,8 +226,14 @@ class Runner:
         return str(store_capture(shot, self.captures / stem, self.bench).relative_to(self.journal.folder))
 
     def _do(self, step: Step, seq: int, run_id: int) -> None:
-        bench, c = self.bench, self.campaign
+        """Measure one step and commit its row."""
         t_start = self.stamp_clock.now()
+        config, positions, readings, files = self._measure(step, seq)
+        self._commit(step, seq, run_id, t_start, config, positions, readings, files)
+
+    def _measure(self, step: Step, seq: int):
+        """The step's (configuration, positions, readings, files), measured."""
+        bench, c = self.bench, self.campaign
         if step.kind in WHITE_KINDS:
             from drivers.kinematics import solve_joints
 
@@ -238,7 +245,6 @@ class Runner:
             config = self.plan.configuration(step.ordinal)
         else:
             targets, config = None, (None, None, None, None)
-        world = bench.world
         if step.kind == "white":
             with self.white.standard_in_beam(bench, step.ordinal):
                 positions = bench.axes.move(targets, MOVE_TIMEOUT_S)
@@ -250,9 +256,15 @@ class Runner:
                     readings, files = self._capture(seq)
             else:
                 readings, files = self._capture(seq)
-        state = {}
-        if world is not None:
-            state = world.state()
+        return config, positions, readings, files
+
+    def _commit(self, step: Step, seq: int, run_id: int, t_start: float, config, positions, readings, files,
+                extra_state: dict | None = None, config_index: int | None = None) -> None:
+        """The step's row, with the world's state, the retries, the meter's integration, the
+        servos' temperatures and the calibrations in force (one transaction)."""
+        bench, c = self.bench, self.campaign
+        state = {} if bench.world is None else bench.world.state()
+        state.update(extra_state or {})
         if self._failed:  # retried: what failed before this attempt succeeded
             state["failed_attempts"] = list(self._failed)
         if self._integration_s is not None:  # the meter's integration, as read back
@@ -265,10 +277,28 @@ class Runner:
                 log.warning("could not read servo temperatures: %s", exc)
         if step.kind in WHITE_KINDS:
             self._last_white_t = self.stamp_clock.now()
+        if step.kind == "sample":
+            config_index = int(self.plan.grid_index[step.ordinal])
         self.journal.add(Row(
-            seq, step.kind, step.ordinal, int(self.plan.grid_index[step.ordinal]) if step.kind == "sample" else None,
+            seq, step.kind, step.ordinal, config_index,
             *config, positions, readings, files, list(c.exposures_s), t_start, self.stamp_clock.now(), utc_now(),
             temperatures, self.calibration_ids, state, run_id))
+
+    def _finished(self, step: Step) -> int | None:
+        """Configurations measured once ``step`` is committed (None: a reference, no progress)."""
+        return step.ordinal + 1 if step.kind == "sample" else None
+
+    def _report_progress(self, step: Step, done: int, t0: float) -> None:
+        """``progress(finished, total, eta_s)`` after a measuring step; ``done``: what the
+        journal held when this run started (in :meth:`_finished`'s unit)."""
+        finished, total = self._finished(step), len(self.plan)
+        if finished is None:
+            return
+        if finished - done >= 3:  # measured from this run's own pace
+            eta = (time.monotonic() - t0) / (finished - done) * (total - finished)
+        else:  # the planner's estimate until then
+            eta = self.plan.estimate.get("total_s", 0.0) * (total - finished) / max(total, 1)
+        self.progress(finished, total, eta)
 
     # -- the run ----------------------------------------------------------------------------------
     def run(self) -> int:
@@ -284,7 +314,7 @@ class Runner:
                 raise RunFault(f"the light cannot be switched on ({exc}); nothing was measured") from exc
         self.white.prepare(self.bench)
         run_id = self.journal.start_run(self.software_version)
-        taken, total, t0 = 0, len(self.plan), time.monotonic()
+        taken, t0 = 0, time.monotonic()
         status, message = "complete", ""
         try:
             with _StopFlag() as stop:
@@ -306,13 +336,8 @@ class Runner:
                     self.white.after(self.bench, step)
                     seq += 1
                     taken += 1
-                    if step.kind == "sample" and self.progress:
-                        finished = step.ordinal + 1
-                        if finished - done >= 3:  # measured from this run's own pace
-                            eta = (time.monotonic() - t0) / (finished - done) * (total - finished)
-                        else:  # the planner's estimate until then
-                            eta = self.plan.estimate.get("total_s", 0.0) * (total - finished) / max(total, 1)
-                        self.progress(finished, total, eta)
+                    if self.progress:
+                        self._report_progress(step, done, t0)
                     if stop.requested:
                         raise RunInterrupted(f"stopped after {step.kind} {step.ordinal}; run again to resume")
                 self.white.finish(self.bench)

@@ -24,7 +24,10 @@ def add_parsers(sub) -> None:
                        description="Plan CAMPAIGN on RIG: configurations in the full grid (or the campaign's "
                                    "[design]), left out by each reason (symmetry, max-zenith, joint-limits, occlusion, "
                                    "collision; a design's below-horizon, beyond-zenith-limit), to measure, and the "
-                                   "estimated hardware duration against the naive order and a lower bound.")
+                                   "estimated hardware duration against the naive order and a lower bound. A fly campaign "
+                                   "([scan] mode = \"fly\") also gets its paths: segments, stop-and-go points, "
+                                   "readings, velocity, hours and the time per reading against stop-and-go's per "
+                                   "configuration (acquisition.fly).")
     _campaign_on_rig(p)
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     p.add_argument("--out", type=Path, metavar="PLAN.json", help="write the ordered configurations and the estimate")
@@ -33,7 +36,10 @@ def add_parsers(sub) -> None:
     p = sub.add_parser("run",
                        description="Run CAMPAIGN on RIG into DIR, one journalled transaction per sample. Running again "
                                    "on the same folder resumes with the first unmeasured configuration. Ctrl-C stops "
-                                   "after the current sample (twice: at once), parks the arms and switches the light off.")
+                                   "after the current sample (twice: at once), parks the arms and switches the light off. "
+                                   "A fly campaign ([scan] mode = \"fly\") sweeps its paths while the meter streams: "
+                                   "one transaction per segment, and a run killed mid-segment flies that segment "
+                                   "again from its start.")
     _campaign_on_rig(p)
     p.add_argument("--out", required=True, type=Path, metavar="DIR")
     p.add_argument("--simulate", action="store_true", help="simulated devices in place of the rig's (a dry run)")
@@ -70,10 +76,16 @@ def cmd_plan(args) -> int:
     campaign, rig = load_campaign(args.campaign), load_rig(args.rig)
     t0 = time.perf_counter()
     plan = make_plan(campaign, rig)
+    fly = None
+    if campaign.scan is not None:  # a fly scan: its paths, built on the stop-and-go plan
+        from ..fly import plan_fly
+
+        fly = plan_fly(campaign, rig, plan)
     seconds = time.perf_counter() - t0
-    summary = plan.summary()
+    summary = plan.summary() if fly is None else fly.summary()
     if args.out:
-        write_file_atomically(args.out, json.dumps(plan.to_json(), indent=1).encode())
+        doc = plan.to_json() if fly is None else {**plan.to_json(), **fly.summary(), "fly_plan": fly.to_json()}
+        write_file_atomically(args.out, json.dumps(doc, indent=1).encode())
     if args.json:
         print(json.dumps(summary, indent=1))
         return 0
@@ -91,9 +103,28 @@ def cmd_plan(args) -> int:
           f"{hms(e['capture_s'])}, {e['darks']:.0f} darks + {e['whites']:.0f} whites {hms(e['references_s'])})")
     print(f"  naive lexicographic order        {hms(e['naive_order_total_s']):>10}")
     print(f"  lower bound for any order        {hms(e['lower_bound_total_s']):>10}")
+    if fly is not None:
+        _print_fly(fly)
     if args.out:
         print(f"wrote {args.out}")
     return 0
+
+
+def _print_fly(fly) -> None:
+    """The fly scan's lines of ``gonio plan``: paths, readings, hours against stop-and-go."""
+    f = fly.estimate
+    seg = fly.segments
+    v = sorted({round(sg.velocity_deg_s, 3) for sg in seg})
+    print(f"fly scan (stop-and-go above): {len(seg):,} segments, {len(fly.points):,} stop-and-go points, "
+          f"{fly.readings:,} readings every {fly.interval_s * 1000:.4g} ms (integration {fly.integration_s * 1000:.4g} ms)")
+    if seg:
+        print(f"  lead-joint velocity              {', '.join(f'{x:g}' for x in v[:4])}{' ...' if len(v) > 4 else ''} deg/s")
+    print(f"  estimated hardware time          {hms(f['total_s']):>10}  ({f['total_s'] / 3600:.2f} h: moves "
+          f"{hms(f['motion_s'])}, streaming {hms(f['fly_s'])}, points {hms(f['capture_s'] - f['fly_s'])}, "
+          f"{f['darks']:.0f} darks + {f['whites']:.0f} whites {hms(f['references_s'])})")
+    ratio = f["stop_and_go_per_configuration_s"] / f["time_per_reading_s"] if f["time_per_reading_s"] else 0.0
+    print(f"  time per reading                 {f['time_per_reading_s'] * 1000:>8.1f} ms  (stop-and-go "
+          f"{f['stop_and_go_per_configuration_s']:.3g} s per configuration: {ratio:.1f}x)")
 
 
 class Progress:

@@ -1,0 +1,147 @@
+"""The fly runner: a fly plan on a bench, one journal transaction per segment, resumable.
+
+The steps are the fly plan's items (:mod:`acquisition.fly`) in order, with the references
+scheduled as the stop-and-go runner schedules them: a dark before the first item and before
+each item with which the configurations measured pass another multiple of ``dark_every``
+(:func:`acquisition.fly.dark_before`), a white (or drift) reference at the start, whenever
+``white_every_s`` of hardware time has passed, and at the end — the same white strategies
+(:mod:`acquisition.white`), the same retries, Ctrl-C/SIGTERM handling, parking and light off
+(:class:`~acquisition.runner.Runner`, of which :class:`FlyRunner` is a subclass).
+
+A point is a stop-and-go ``sample`` row. A segment is one ``segment`` row (one transaction;
+:mod:`acquisition.journal`): the arms go to its start (the soft limits checked first), then
+:meth:`acquisition.bench.Bench.fly` runs it — on any failure the arms are stopped, and the
+run stops as the stop-and-go runner's does (light off, parked, resumable). A kill mid-segment
+leaves no row for it: the run resumes at that segment and flies it again from its start (the
+simulated photocell's noise is keyed by the segment, so it reads what it would have).
+
+Row references (``ordinal``) count fly items: a reference's ordinal is the item it precedes;
+a point's is its plan position, as in stop-and-go; a segment's is its index among the plan's
+segments. The fly plan's items are kept in the journal's meta (``fly_plan``), so a resumed
+run flies exactly the segments it started with.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+from dataclasses import replace
+from pathlib import Path
+
+from drivers.rig import RigConfig
+
+from .bench import open_bench
+from .campaign import Campaign
+from .fly import FlyPlan, dark_before, plan_fly
+from .journal import FLY_PLAN_META, Journal
+from .planner import Plan, make_plan
+from .runner import MOVE_TIMEOUT_S, Runner, Step
+
+log = logging.getLogger(__name__)
+
+#: Time allowed beyond a segment's own length (its readings, its move) before it is a fault [s].
+FLY_MARGIN_S = 30.0
+
+
+class FlyRunner(Runner):
+    """Runs a :class:`~acquisition.fly.FlyPlan` on an open bench (module notes); the keyword
+    arguments are :class:`~acquisition.runner.Runner`'s."""
+
+    def __init__(self, fly: FlyPlan, bench, journal: Journal, **kwargs):
+        super().__init__(fly.plan, bench, journal, **kwargs)
+        self.fly = fly
+        self._dark_items = dark_before(self.campaign, fly.rig, fly.items)
+        self._covered = [0]  # configurations measured before each item
+        for it in fly.items:
+            self._covered.append(self._covered[-1] + len(it.configurations))
+        self._done_configs = 0
+
+    def _state(self):
+        last, seq, _, last_white_t, whites, darks = super()._state()
+        done = self.journal.count("sample") + self.journal.count("segment")  # items commit in order
+        self._done_configs = self._covered[done]
+        return last, seq, done, last_white_t, whites, darks
+
+    def steps_from(self, done: int, whites: set[int], darks: set[int]):
+        c, items = self.campaign, self.fly.items
+        for i in range(done, len(items)):
+            if i in self._dark_items and i not in darks:
+                yield Step("dark", i, i)
+            if c.white_every_s and i not in whites:
+                now = self.stamp_clock.now()
+                if self._last_white_t is None or now - self._last_white_t >= c.white_every_s:
+                    yield Step(self.white.kind, i, i)
+            it = items[i]
+            yield Step("sample" if it.kind == "point" else "segment", it.ordinal, i)
+        if c.white_every_s and len(items) not in whites and items:
+            yield Step(self.white.kind, len(items), len(items))
+
+    def _do(self, step: Step, seq: int, run_id: int) -> None:
+        if step.kind != "segment":
+            return super()._do(step, seq, run_id)
+        t_start = self.stamp_clock.now()
+        item = self.fly.items[step.item]
+        seg, rig, bench = item.segment, self.fly.rig, self.bench
+        # before anything moves: the segment inside the soft limits and the axes' maxima
+        seg.check_limits(rig.limits, {k: a.max_velocity_deg_s for k, a in rig.axes.items()},
+                         {k: a.max_acceleration_deg_s2 for k, a in rig.axes.items()})
+        bench.axes.move(self.white.targets(dict(seg.start_deg), "sample"), MOVE_TIMEOUT_S)
+        timeout = item.count * self.fly.interval_s + seg.duration_s + FLY_MARGIN_S
+        got = bench.fly(seg, item.count, self.fly.interval_s, timeout,
+                        integration_s=self._integration_s or self.fly.integration_s)
+        from drivers.kinematics import joints_to_angles
+
+        config = tuple(float(v) for v in joints_to_angles(rig.kinematics, dict(seg.start_deg)))
+        record = {"item": step.item, "segment": seg.to_json(), "configurations": list(item.configurations),
+                  "count": item.count, **got.to_json()}
+        self._commit(step, seq, run_id, t_start, config, bench.axes.positions_deg(), [[float(v) for v in got.values]],
+                     [], extra_state={"fly": record})
+
+    def _finished(self, step: Step) -> int | None:
+        return None if step.item is None or step.kind not in ("sample", "segment") else self._covered[step.item + 1]
+
+    def _report_progress(self, step: Step, done: int, t0: float) -> None:
+        super()._report_progress(step, self._done_configs, t0)
+
+
+def _fly_in_journal(journal: Journal, fly: FlyPlan) -> FlyPlan:
+    """The fly plan a resumed journal recorded, or this one recorded now."""
+    meta = journal.meta()
+    if FLY_PLAN_META in meta:
+        return fly.with_items(json.loads(meta[FLY_PLAN_META]))
+    journal.set_meta(FLY_PLAN_META, json.dumps(fly.to_json()))
+    return fly
+
+
+def run_fly(campaign: Campaign, rig: RigConfig, folder: str | Path, *, calibrations=(), white=None,
+            plan: Plan | None = None, simulate: bool = False, new_run: bool = False, progress=None, clock=None,
+            retries: int = 2, prompt=None):
+    """Plan the fly scan (unless a stop-and-go ``plan`` is given to build on), open the folder
+    (resume or start, as :func:`acquisition.folder.run_campaign`), fly to the end.
+
+    ``calibrations``: (file, text) of those in force, ``white``: the white calibration among
+    them (both as :func:`~acquisition.folder.run_campaign` read them). Returns a
+    :class:`~acquisition.folder.RunResult` whose ``samples_done`` counts configurations
+    measured (points, and those the committed segments passed through). Raises
+    :class:`~acquisition.runner.RunInterrupted` or :class:`~acquisition.runner.RunFault` with
+    a resumable journal; ValueError (one line) for a campaign that cannot fly on this rig,
+    before anything is written.
+    """
+    from .folder import RunResult, _keep_calibrations, open_folder, software_version
+
+    plan = plan or make_plan(campaign, rig)
+    fly = plan_fly(campaign, rig, plan)  # refusals (cameras, no streaming) before anything is written
+    journal, plan = open_folder(folder, campaign, rig, replace(plan, estimate=fly.estimate), new_run=new_run,
+                                simulate=simulate)
+    fly = _fly_in_journal(journal, replace(fly, plan=plan))
+    _keep_calibrations(Path(folder), calibrations)
+    ids = [cal.id for cal, _ in calibrations]
+    if white is not None and white.id not in ids:
+        ids.append(white.id)
+    with journal, open_bench(rig, simulate=simulate, clock=clock) as bench:
+        runner = FlyRunner(fly, bench, journal, retries=retries, progress=progress,
+                           software_version=software_version(), calibration_ids=ids, prompt=prompt, white=white)
+        taken = runner.run()
+        done = journal.count("sample") + journal.count("segment")
+        last = journal.last()
+        return RunResult(Path(folder), taken, runner._covered[done], len(plan), last.t_end_s if last else 0.0)

@@ -1,0 +1,330 @@
+"""Fly scans: the plan on the demo rig, runs on the simulated bench, kills, faults, limits, refusals."""
+
+import json
+import math
+import signal
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from acquisition.campaign import load_campaign, parse_campaign
+from acquisition.cli import main
+from acquisition.fly import MAX_READINGS, SAMPLE_DEG, path_reasons, plan_fly
+from acquisition.folder import export_csv, run_campaign
+from acquisition.journal import Journal
+from acquisition.runner import RunFault
+from drivers.errors import DeviceError
+from drivers.fly import FlySegment
+from drivers.rig import load_rig
+
+from ..waiting import wait_until
+from .test_runner import committed_rows
+
+DEFAULTS = Path(__file__).resolve().parents[2] / "acquisition" / "defaults"
+DEMO_RIG = DEFAULTS / "demo_rig.toml"
+FLY = (DEFAULTS / "demo_campaign.toml").read_text().replace('name = "demo-cook-torrance"', 'name = "demo-fly"') \
+    + '\n[scan]\nmode = "fly"\n'
+
+
+@pytest.fixture
+def fly_file(tmp_path):
+    p = tmp_path / "fly.toml"
+    p.write_text(FLY)
+    return p
+
+
+@pytest.fixture(scope="module")
+def demo():
+    import tomllib
+
+    campaign = parse_campaign(tomllib.loads(FLY), "fly.toml", FLY)
+    rig = load_rig(DEMO_RIG)
+    return campaign, rig, plan_fly(campaign, rig)
+
+
+def test_fly_plan_on_the_demo_rig_covers_every_configuration_on_feasible_paths(demo, capsys):
+    campaign, rig, fly = demo
+    plan = fly.plan
+    covered = sorted(c for it in fly.items for c in it.configurations)
+    assert covered == list(range(len(plan)))  # every planned configuration once, by a segment or a point
+    assert len(fly.segments) >= 20 and len(fly.points) <= 10
+    assert fly.interval_s == pytest.approx(0.02 + 0.005)  # the simulated photocell: integration + readout
+    for it in fly.items:
+        if it.kind == "point":
+            continue
+        seg = it.segment
+        assert seg.velocity_deg_s == pytest.approx(0.5 / 0.02)  # max_smear_deg 0.5 over a 20 ms window
+        assert seg.velocity_deg_s <= rig.axes[seg.lead].max_velocity_deg_s
+        assert it.count == math.ceil(seg.duration_s / fly.interval_s) + 1 <= MAX_READINGS
+        s = np.linspace(0.0, 1.0, int(seg.length_deg / SAMPLE_DEG) + 2)
+        assert np.all(path_reasons(rig, seg.at_fraction(s)) == 0)  # feasible along its whole length
+        # from one of its configurations to another (the zenith's sign: the plane's fold)
+        zs = {round(abs(plan.targets(c)["detector_zenith"]), 6) for c in it.configurations}
+        assert len(it.configurations) >= 2
+        assert {round(abs(seg.start_deg["detector_zenith"]), 6), round(abs(seg.end_deg["detector_zenith"]), 6)} <= zs
+    e = fly.estimate
+    assert e["readings"] == fly.readings == sum(it.count for it in fly.items)
+    assert e["total_s"] == pytest.approx(e["motion_s"] + e["capture_s"] + e["references_s"])
+    assert e["darks"] == plan.estimate["darks"] and e["whites"] >= 2
+    ratio = e["stop_and_go_per_configuration_s"] / e["time_per_reading_s"]
+    with capsys.disabled():
+        print(f"\nfly demo: {len(fly.segments)} segments, {len(fly.points)} points, {fly.readings} readings, "
+              f"{e['total_s'] / 3600:.3f} h (stop-and-go {e['stop_and_go_total_s'] / 3600:.3f} h); "
+              f"{e['time_per_reading_s'] * 1e3:.1f} ms per reading vs {e['stop_and_go_per_configuration_s']:.2f} s "
+              f"per stop-and-go configuration: {ratio:.1f}x")
+    assert ratio >= 20
+
+
+def test_a_speed_profile_makes_a_path_consecutive_segments(demo):
+    campaign, rig, fly = demo
+    slow = plan_fly(campaign, rig, fly.plan, speed=lambda s: 0.5 if s < 0.5 else 1.0)
+    assert len(slow.segments) > len(fly.segments)
+    assert {round(s.velocity_deg_s, 6) for s in slow.segments} == {12.5, 25.0}
+    assert slow.estimate["fly_s"] > fly.estimate["fly_s"]
+    assert sorted(c for it in slow.items for c in it.configurations) == list(range(len(fly.plan)))
+    pieces = plan_fly(campaign, rig, fly.plan, speed=[(0.0, 0.25, 1.0), (0.25, 1.0, 0.2)])
+    assert {round(s.velocity_deg_s, 6) for s in pieces.segments} == {25.0, 5.0}
+    with pytest.raises(ValueError, match="covering"):
+        plan_fly(campaign, rig, fly.plan, speed=[(0.0, 0.5, 1.0)])
+
+
+def test_gonio_plan_prints_the_fly_scan(fly_file, tmp_path, capsys):
+    assert main(["plan", str(fly_file), "--rig", str(DEMO_RIG), "--out", str(tmp_path / "p.json")]) == 0
+    out = capsys.readouterr().out
+    assert "segments" in out and "readings every 25 ms" in out and "time per reading" in out and " h" in out
+    doc = json.loads((tmp_path / "p.json").read_text())
+    assert doc["fly"]["segments"] > 0 and doc["fly_plan"]["items"]
+
+
+def test_cameras_and_detectors_that_do_not_stream_are_refused(fly_file, tmp_path, monkeypatch, capsys):
+    import tomllib
+
+    from drivers.rig import parse_rig
+    from simulator.devices import SimulatedPhotocell
+
+    text = DEMO_RIG.read_text().replace('[detector]\ndriver = "simulated"', '[detector]\ndriver = "simulated-camera"')
+    cam = tmp_path / "cam.toml"
+    cam.write_text(text)
+    assert main(["run", str(fly_file), "--rig", str(cam), "--out", str(tmp_path / "c"), "--simulate"]) == 2
+    err = capsys.readouterr().err
+    assert "camera" in err and "stop-and-go" in err and err.count("\n") == 1
+    assert not (tmp_path / "c").exists()  # refused before anything is written
+    monkeypatch.delattr(SimulatedPhotocell, "read_buffered")
+    with pytest.raises(ValueError, match="read_buffered"):
+        plan_fly(load_campaign(fly_file), parse_rig(tomllib.loads(DEMO_RIG.read_text()), DEMO_RIG))
+
+
+def test_gonio_run_then_process_a_fly_folder_agrees_with_stop_and_go(fly_file, tmp_path, capsys):
+    from acquisition.reduce import load_samples
+    from drivers.kinematics import directions
+
+    out = tmp_path / "fly"
+    assert main(["run", str(fly_file), "--rig", str(DEMO_RIG), "--out", str(out), "--simulate"]) == 0
+    assert "255/255 samples" in capsys.readouterr().out
+    with Journal.open(out) as j:
+        kinds = [r.kind for r in j.rows()]
+        segments = list(j.segments())
+        assert kinds[:2] == ["dark", "white"] and kinds[-1] == "white"
+        for row, rec in segments:  # one row per segment, the stream and the windows with it
+            assert len(row.readings[0]) == rec["count"] == len(rec["window_start_s"])
+            assert len(rec["stream"]["detector_zenith"]["t_s"]) > 2 and row.config_index is None
+    assert main(["status", str(out)]) == 0
+    assert "255/255 samples" in capsys.readouterr().out
+    assert main(["process", str(out)]) == 0
+    assert "samples ->" in capsys.readouterr().out
+    sg = tmp_path / "sg"
+    run_campaign(load_campaign(DEFAULTS / "demo_campaign.toml"), load_rig(DEMO_RIG), sg, simulate=True)
+    a, b = load_samples(sg), load_samples(out)
+    assert len(b.t_s) > 20 * len(a.t_s) / 2 and np.all(np.isfinite(b.brdf.sigma[b.brdf.valid]))
+    ai, ao, bi, bo = (directions(p, t) for p, t in ((a.phi_i, a.theta_i), (a.phi_o, a.theta_o),
+                                                    (b.phi_i, b.theta_i), (b.phi_o, b.theta_o)))
+    rel = []
+    for k in range(len(a.t_s)):  # the fly reading nearest each stop-and-go configuration
+        d = np.degrees(np.arccos(np.clip(bi @ ai[k], -1, 1)) + np.arccos(np.clip(bo @ ao[k], -1, 1)))
+        j = int(np.argmin(d))
+        assert d[j] < 0.35  # readings 0.625 deg apart at most along the path
+        rel.append(b.brdf.f_r[j] / a.brdf.f_r[k] - 1.0)
+    rel = np.abs(rel)
+    with capsys.disabled():
+        print(f"\nfly vs stop-and-go at the nearest reading: median {np.median(rel):.2e}, max {rel.max():.2e}")
+    # the noise is ~1e-4; the rest is the lobe's gradient over the distance to the nearest reading
+    assert np.median(rel) < 1e-3 and rel.max() < 1e-2
+
+
+def test_sigkill_mid_segment_then_resume_reads_the_same(fly_file, tmp_path):
+    ref = tmp_path / "ref"
+    assert main(["run", str(fly_file), "--rig", str(DEMO_RIG), "--out", str(ref), "--simulate"]) == 0
+    with Journal.open(ref) as j:
+        rows = list(j.rows())
+    hardware_s = rows[-1].t_end_s
+    out = tmp_path / "killed"
+    rng = np.random.default_rng(3)
+    cmd = [sys.executable, "-m", "acquisition.cli", "run", str(fly_file), "--rig", str(DEMO_RIG), "--out", str(out),
+           "--simulate", "--speed", f"{hardware_s / 3.0:.6g}"]
+    kills = 0
+    while True:  # killed once the journal has grown by 1-6 rows, mostly while a segment streams
+        before = committed_rows(out)
+        target = before + int(rng.integers(1, 7))
+        proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        try:
+            wait_until(lambda: proc.poll() is not None or committed_rows(out) >= target,
+                       f"run {kills + 1} to commit row {target} or finish")
+        finally:
+            proc.kill()
+            proc.wait()
+        if proc.returncode != -signal.SIGKILL:
+            assert proc.returncode == 0
+            break
+        kills += 1
+    assert kills >= 5
+    with Journal.open(out) as j:
+        got = list(j.rows())
+    assert [r.kind for r in got] == [r.kind for r in rows]
+    for a, b in zip(rows, got):
+        assert (a.readings, a.joints, a.t_start_s, a.t_end_s) == (b.readings, b.joints, b.t_start_s, b.t_end_s)
+        assert a.device_state.get("fly") == b.device_state.get("fly")
+    export_csv(out, tmp_path / "k.csv")
+    export_csv(ref, tmp_path / "r.csv")
+    assert (tmp_path / "k.csv").read_text() == (tmp_path / "r.csv").read_text()
+
+
+class _Spy:
+    """Wraps the bench's axes: records stops, start_moves and move targets."""
+
+    def __init__(self, axes):
+        self._axes, self.stops, self.starts, self.moves = axes, 0, [], []
+
+    def __getattr__(self, name):
+        return getattr(self._axes, name)
+
+    def stop(self, timeout_s=1.0):
+        self.stops += 1
+        return self._axes.stop(timeout_s)
+
+    def start_move(self, *args, **kwargs):
+        self.starts.append(args[0])
+        return self._axes.start_move(*args, **kwargs)
+
+    def move(self, targets, timeout_s):
+        self.moves.append(dict(targets))
+        return self._axes.move(targets, timeout_s)
+
+
+def _fly_runner(demo, folder, bench, **kwargs):
+    from dataclasses import replace
+
+    from acquisition.fly_runner import FlyRunner, _fly_in_journal
+    from acquisition.folder import open_folder
+
+    campaign, rig, fly = demo
+    journal, plan = open_folder(folder, campaign, rig, replace(fly.plan, estimate=fly.estimate), simulate=True)
+    fly = _fly_in_journal(journal, replace(fly, plan=plan))
+    return journal, FlyRunner(fly, bench, journal, **kwargs)
+
+
+def test_a_fault_mid_segment_stops_the_arms_switches_off_and_resumes(demo, tmp_path, monkeypatch):
+    from acquisition.bench import open_bench
+    from simulator.devices import SimulatedPhotocell
+
+    campaign, rig, fly = demo
+    calls = {"n": 0}
+    real = SimulatedPhotocell.read_buffered
+
+    def failing(self, count, interval_s, timeout_s=None):
+        calls["n"] += 1
+        if calls["n"] == 3:  # the third segment: the meter fails while the arms move
+            raise DeviceError("detector photocell", "buffer overrun (simulated fault)")
+        return real(self, count, interval_s, timeout_s)
+
+    monkeypatch.setattr(SimulatedPhotocell, "read_buffered", failing)
+    folder = tmp_path / "f"
+    with open_bench(rig, simulate=True) as bench:
+        bench.axes = spy = _Spy(bench.axes)
+        journal, runner = _fly_runner(demo, folder, bench, retries=0)
+        with journal:
+            with pytest.raises(RunFault, match="buffer overrun"):
+                runner.run()
+            assert spy.stops >= 2  # by Bench.fly at the failure, and by the runner's safe stop
+            assert not bench.world.light_on
+            assert journal.runs()[-1]["status"] == "fault"
+            assert journal.count("segment") == 2
+    monkeypatch.setattr(SimulatedPhotocell, "read_buffered", real)
+    result = run_campaign(campaign, rig, folder, simulate=True)
+    assert result.samples_done == result.samples_planned
+    ref = tmp_path / "ref"
+    run_campaign(campaign, rig, ref, simulate=True)
+    with Journal.open(folder) as j, Journal.open(ref) as k:
+        assert [r.readings for r in j.rows("segment")] == [r.readings for r in k.rows("segment")]
+
+
+def test_a_segment_outside_the_soft_limits_is_refused_before_anything_moves(demo, tmp_path):
+    from dataclasses import replace
+
+    from acquisition.bench import open_bench
+
+    campaign, rig, fly = demo
+    k = next(i for i, it in enumerate(fly.items) if it.kind == "segment")
+    seg = fly.items[k].segment
+    bad = FlySegment(dict(seg.start_deg), {**seg.end_deg, "detector_zenith": 95.0}, seg.velocity_deg_s,
+                     seg.acceleration_deg_s2)
+    with open_bench(rig, simulate=True) as bench:
+        bench.axes = spy = _Spy(bench.axes)
+        with pytest.raises(ValueError, match="detector_zenith end 95 deg is outside the soft limits"):
+            bench.fly(bad, 10, fly.interval_s, 60.0)
+        assert spy.starts == [] and spy.moves == []
+        items = list(fly.items)
+        items[k] = replace(items[k], segment=bad)
+        journal, runner = _fly_runner(demo, tmp_path / "f", bench)
+        runner.fly = replace(runner.fly, items=items)
+        with journal, pytest.raises(ValueError, match="outside the soft limits"):
+            runner.run()
+        assert spy.starts == [it.segment.end_deg and {n: it.segment.end_deg[n] for n in it.segment.moving}
+                              for it in items[:k] if it.kind == "segment"]
+        lo, hi = rig.limits["detector_zenith"]
+        assert all(lo <= m.get("detector_zenith", 0.0) <= hi for m in spy.moves)
+        assert not bench.world.light_on
+
+
+class _FakeBus:
+    """One bus's share of the axes: records its start_move, streams two samples."""
+
+    def __init__(self, names, t0):
+        self.axes = {n: None for n in names}
+        self.t0, self.started, self.stopped = t0, None, 0
+
+    def check(self, targets):
+        pass
+
+    def start_move(self, targets, velocity, acceleration):
+        from drivers.dynamixel.bus import StartedMove
+
+        self.started = (dict(targets), velocity, acceleration)
+        return StartedMove(dict(targets), {n: 0.0 for n in targets}, dict(velocity), dict(acceleration), self.t0, 2.0)
+
+    def stream_positions(self, axes, **kwargs):
+        from drivers.dynamixel.bus import PositionSample
+
+        for t in (self.t0 + 0.5, self.t0 + 2.0):
+            yield PositionSample(t, {n: t for n in axes}, {n: False for n in axes}, {n: (t, t) for n in axes})
+
+    def stop(self, timeout_s=1.0):
+        self.stopped += 1
+
+
+def test_combined_axes_start_each_bus_part_and_merge_their_streams():
+    from acquisition.bench import CombinedAxes
+
+    a, b = _FakeBus(["light_zenith"], 10.0), _FakeBus(["detector_zenith"], 10.25)
+    axes = CombinedAxes([a, b])
+    seg = FlySegment({"light_zenith": 0.0, "detector_zenith": 0.0}, {"light_zenith": 10.0, "detector_zenith": 20.0},
+                     20.0, 40.0)
+    started = axes.start_move({k: seg.end_deg[k] for k in seg.moving}, seg.velocities_deg_s(), seg.accelerations_deg_s2())
+    assert a.started[1] == {"light_zenith": 10.0} and b.started[1] == {"detector_zenith": 20.0}
+    assert started.t_start_s == 10.0 and started.predicted_s == pytest.approx(2.25)
+    assert started.targets_deg == {"light_zenith": 10.0, "detector_zenith": 20.0}
+    samples = list(axes.stream_positions(["light_zenith", "detector_zenith"], interval_s=0.01))
+    assert [s.t_s for s in samples] == [10.5, 10.75, 12.0, 12.25]
+    assert set(samples[0].positions_deg) == {"light_zenith"} and set(samples[1].positions_deg) == {"detector_zenith"}
