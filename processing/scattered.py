@@ -127,16 +127,29 @@ from .geometry import half_diff_angles, spherical_to_vector
 from .matrix import BRDFMatrix, CellState, grid_for
 from .models import BRDF
 
-__all__ = ["ScatteredBRDF", "DEFAULT_NEIGHBOURS", "DIFF_SCALE", "DEFAULT_COVERAGE_RADIUS", "RIDGE", "PRIOR_FLOOR",
+__all__ = ["ScatteredBRDF", "DEFAULT_NEIGHBOURS", "DEFAULT_DEGREE", "NEIGHBOUR_CANDIDATES", "SELECT_MAX_SAMPLES", "LOG_FLOOR", "DIFF_SCALE", "DEFAULT_COVERAGE_RADIUS", "RIDGE", "PRIOR_FLOOR",
            "FIT_MAX_SAMPLES"]
 
 log = logging.getLogger(__name__)
 
-#: k, the neighbours of a local fit: enough for a well-determined 4- or 5-parameter linear
-#: fit with noise averaged over ~k samples, few enough to stay local.
-DEFAULT_NEIGHBOURS = 32
+#: k, the neighbours of a local fit, isotropic (3 local coordinates: 10 coefficients of a
+#: quadratic) and anisotropic (4: 15 coefficients): 2.5 samples per coefficient, enough for a
+#: well-determined fit that averages noise, few enough to stay local (module notes).
+DEFAULT_NEIGHBOURS = {True: 25, False: 40}
+#: The k tried when ``neighbours`` is None, isotropic and anisotropic: the smallest gives a
+#: local linear fit (fewer than 2.5 samples per coefficient of a quadratic), the others local
+#: quadratics of growing width (module notes).
+NEIGHBOUR_CANDIDATES = {True: (16, 25, 50, 100), False: (24, 40, 80, 160)}
+#: LOO predictions of at most this many samples (evenly over the sample order) choose k.
+SELECT_MAX_SAMPLES = 4000
+#: The local polynomial's degree by default (module notes).
+DEFAULT_DEGREE = 2
+#: A quadratic needs at least this many neighbours per coefficient; below, the fit is linear.
+_PER_COEFFICIENT = 2
+#: Floor of the log-domain target, relative to its cos²θi-weighted RMS (module notes).
+LOG_FLOOR = 1e-3
 #: s, the scale of the ωd coordinates against the warped θh (module notes).
-DIFF_SCALE = 0.5
+DIFF_SCALE = 0.35
 #: Default coverage radius, in embedding units (module notes).
 DEFAULT_COVERAGE_RADIUS = 0.25
 #: Ridge on the local slopes, relative to h² Σw (module notes).
@@ -200,10 +213,12 @@ class ScatteredBRDF(BRDF):
 
     def __init__(self, wi, wo, values, *, isotropic: bool, reciprocal: bool, mirror: bool, prior, neighbours: int,
                  warp: Callable | None, max_zenith_deg: float, coverage_radius: float, diff_scale: float,
-                 log_domain: bool):
+                 log_domain: bool, degree: int = 1):
         """Internal: use :meth:`from_samples` (it checks the arguments)."""
         self.isotropic, self.reciprocal, self.mirror = bool(isotropic), bool(reciprocal), bool(mirror)
-        self.neighbours = int(neighbours)
+        self._requested_degree = int(degree)
+        self.neighbour_scores: dict[int, float] = {}
+        self._set_neighbours(int(neighbours))
         self.max_zenith_deg = float(max_zenith_deg)
         self.coverage_radius = float(coverage_radius)
         self.diff_scale = float(diff_scale)
@@ -225,10 +240,14 @@ class ScatteredBRDF(BRDF):
         else:
             self.prior_floor = 0.0
             target = values
+        if self.log_domain and not np.any(target > 0):
+            self.log_domain = False  # nothing positive: the linear fit of zeros gives zeros
         if self.log_domain:
-            pos = target[target > 0]
-            self._log_floor = 1e-6 * (float(np.max(pos)) if pos.size else 1.0)
-            target = np.log(np.maximum(target, self._log_floor))
+            w = self._cos2_i if np.sum(self._cos2_i) > 0 else np.ones_like(target)
+            self.log_floor = LOG_FLOOR * float(np.sqrt(np.sum(w * target**2) / np.sum(w)))
+            target = np.log(np.maximum(target, self.log_floor))
+        else:
+            self.log_floor = 0.0
         # augmentation by the declared symmetries (module notes)
         flats, ds = [flat], [d]
         if self.reciprocal:
@@ -245,6 +264,41 @@ class ScatteredBRDF(BRDF):
         self._origin = np.tile(np.arange(self.n_samples), self.copies)
         self._tree = cKDTree(self._points)
         self._loo = None
+
+    def _set_neighbours(self, k: int) -> None:
+        """k and the degree it supports: a quadratic only with neighbours enough to determine it."""
+        p_local = 3 if self.isotropic else 4
+        quad = (p_local + 1) * (p_local + 2) // 2
+        self.neighbours = k
+        self.degree = 2 if self._requested_degree == 2 and k >= _PER_COEFFICIENT * quad else 1
+        self._loo = None
+
+    def _loo_predictions(self, rows) -> np.ndarray:
+        """LOO predictions f̂ of the samples ``rows`` (NaN where none exists)."""
+        q = self._points[rows]  # the first n_samples points are the samples themselves
+        _, d = self._coords(self._wi[rows], self._wo[rows], "samples")
+        g, _ = self._regress(q, d, exclude=rows)
+        pred = np.full(rows.size, np.nan)
+        ok = np.isfinite(g)
+        pred[ok] = self._finish(g[ok], self._wi[rows][ok], self._wo[rows][ok])
+        return pred
+
+    def _choose_neighbours(self, candidates) -> None:
+        """Set k to the candidate with the smallest LOO error estimate over (at most
+        :data:`SELECT_MAX_SAMPLES` of) the samples (module notes)."""
+        n = self.n_samples
+        rows = np.unique(np.linspace(0, n - 1, min(n, SELECT_MAX_SAMPLES)).round().astype(np.int64))
+        w = self._cos2_i[rows]
+        den = float(np.sum(w * self._values[rows] ** 2))
+        scores = []
+        for k in candidates:
+            self._set_neighbours(k)
+            r = self._loo_predictions(rows) - self._values[rows]
+            ok = np.isfinite(r)
+            scores.append(float(np.sum(w[ok] * r[ok] ** 2)) / den if den > 0 and ok.any() else np.inf)
+        best = int(np.argmin(scores)) if np.isfinite(scores).any() else 0
+        self.neighbour_scores = dict(zip(candidates, (float(np.sqrt(v)) for v in scores)))
+        self._set_neighbours(candidates[best])
 
     # -- coordinates ---------------------------------------------------------------------------
     def _coords(self, wi, wo, what):
@@ -270,10 +324,10 @@ class ScatteredBRDF(BRDF):
     # -- construction --------------------------------------------------------------------------
     @classmethod
     def from_samples(cls, phi_i_deg, theta_i_deg, phi_o_deg, theta_o_deg, values, *, isotropic: bool,
-                     reciprocal: bool, mirror: bool = False, prior=None, neighbours: int = DEFAULT_NEIGHBOURS,
+                     reciprocal: bool, mirror: bool = False, prior=None, neighbours: int | None = None,
                      warp: Callable | None = None, max_zenith_deg: float = 90.0,
                      coverage_radius: float = DEFAULT_COVERAGE_RADIUS, diff_scale: float = DIFF_SCALE,
-                     log_domain: bool = False) -> "ScatteredBRDF":
+                     log_domain: bool = True, degree: int = DEFAULT_DEGREE) -> "ScatteredBRDF":
         """Reconstruct a BRDF from scattered readings (module notes).
 
         Parameters
@@ -342,11 +396,17 @@ class ScatteredBRDF(BRDF):
                 s = int(np.argmax(out))
                 raise ValueError(f"{_NAME}: {int(out.sum())} sample(s) have theta_{which}_deg outside [0, {zmax:g}] "
                                  f"(first: sample {s}, {t[s]!r} deg); expected zenith angles within the limit")
+        candidates = None
+        if neighbours is None:
+            candidates = NEIGHBOUR_CANDIDATES[bool(isotropic)]
+            neighbours = candidates[0]
         if isinstance(neighbours, bool) or not isinstance(neighbours, (int, np.integer)) or neighbours < 1:
             raise ValueError(f"{_NAME}: neighbours must be an integer >= 1, got {neighbours!r}")
         for name, v in (("coverage_radius", coverage_radius), ("diff_scale", diff_scale)):
             if not (isinstance(v, (int, float, np.floating, np.integer)) and np.isfinite(v) and v > 0):
                 raise ValueError(f"{_NAME}: {name} must be a finite number > 0, got {v!r}")
+        if degree not in (1, 2) or isinstance(degree, bool):
+            raise ValueError(f"{_NAME}: degree must be 1 (local linear) or 2 (local quadratic), got {degree!r}")
         if warp is not None and not callable(warp):
             raise ValueError(f"{_NAME}: warp must be a callable θh [rad] -> u or None, got {type(warp).__name__}")
         wi = spherical_to_vector(np.radians(arrays["theta_i_deg"]), np.radians(arrays["phi_i_deg"]))
@@ -359,7 +419,9 @@ class ScatteredBRDF(BRDF):
             raise ValueError(f"{_NAME}: prior must be None, 'fit' or a BRDF, got {type(prior).__name__}")
         out = cls(wi, wo, x, isotropic=isotropic, reciprocal=reciprocal, mirror=mirror, prior=prior,
                   neighbours=neighbours, warp=warp, max_zenith_deg=zmax, coverage_radius=float(coverage_radius),
-                  diff_scale=float(diff_scale), log_domain=log_domain)
+                  diff_scale=float(diff_scale), log_domain=log_domain, degree=degree)
+        if candidates is not None:
+            out._choose_neighbours(candidates)
         log.info("%s: %d samples (%d with symmetric copies), k=%d, prior %s", _NAME, x.size, out._points.shape[0],
                  out.neighbours, "none" if prior is None else repr(prior))
         return out
@@ -414,16 +476,23 @@ class ScatteredBRDF(BRDF):
             dd = delta[:, :, fd:]
             X = np.concatenate([delta[:, :, :fd], np.einsum("ckj,cj->ck", dd, e1)[..., None],
                                 np.einsum("ckj,cj->ck", dd, e2)[..., None]], axis=2)  # (c, k, p)
+            p1 = X.shape[2]
+            order = np.ones(p1)
+            if self.degree == 2:
+                a_, b_ = np.triu_indices(p1)
+                X = np.concatenate([X, X[:, :, a_] * X[:, :, b_]], axis=2)
+                order = np.concatenate([order, np.full(a_.size, 2.0)])
             sw = w.sum(axis=1)
             xbar = np.einsum("ck,ckp->cp", w, X) / sw[:, None]
             ybar = np.einsum("ck,ck->c", w, y) / sw
             Xc = X - xbar[:, None, :]
             yc = y - ybar[:, None]
-            p = X.shape[2]
-            A = np.einsum("ck,ckp,ckq->cpq", w, Xc, Xc)
-            lam = RIDGE * h * h * sw + 1e-300
-            A += lam[:, None, None] * np.eye(p)
-            rhs = np.einsum("ck,ckp,ck->cp", w, Xc, yc)
+            Xw = Xc * w[:, :, None]
+            A = np.einsum("ckp,ckq->cpq", Xw, Xc, optimize=True)  # two operands: a batched BLAS product
+            # ridge λ_j = RIDGE · Σw · h^(2·order_j): relative to the size of column j on the scale h
+            lam = RIDGE * sw[:, None] * h[:, None] ** (2.0 * order) + 1e-300
+            A += lam[:, :, None] * np.eye(X.shape[2])
+            rhs = np.einsum("ckp,ck->cp", Xw, yc, optimize=True)
             beta = np.linalg.solve(A, rhs[..., None])[..., 0]
             e = ybar - np.einsum("cp,cp->c", beta, xbar)
             ok = np.isfinite(e)
@@ -437,7 +506,7 @@ class ScatteredBRDF(BRDF):
     def _finish(self, g, wi, wo):
         """f̂ from the regressed target at the pairs (undo log and the prior's ratio)."""
         if self.log_domain:
-            g = np.exp(g)
+            g = np.exp(np.minimum(g, 700.0))
         if self.prior is not None:
             g = g * np.maximum(self._prior_at(wi, wo), self.prior_floor)
         return np.maximum(g, 0.0)
@@ -484,13 +553,7 @@ class ScatteredBRDF(BRDF):
         sample there is nothing to predict it from: NaN.
         """
         if self._loo is None:
-            q = self._points[: self.n_samples]
-            _, d = self._coords(self._wi, self._wo, "samples")
-            g, _ = self._regress(q, d, exclude=np.arange(self.n_samples))
-            pred = np.full(self.n_samples, np.nan)
-            ok = np.isfinite(g)
-            pred[ok] = self._finish(g[ok], self._wi[ok], self._wo[ok])
-            self._loo = pred - self._values
+            self._loo = self._loo_predictions(np.arange(self.n_samples)) - self._values
             self._loo.flags.writeable = False
         return self._loo
 

@@ -22,6 +22,8 @@ ZMAX = 80.0
 DEMO = CookTorrance(0.25, 0.6, 0.25, 1.5)
 NOISE = 0.01
 ISO = dict(isotropic=True, reciprocal=True)
+#: k where a test is not about accuracy (no LOO choice of k): local quadratics.
+FIXED_K = {True: 25, False: 40}
 
 
 class TwoLobesRetro(BRDF):
@@ -78,21 +80,21 @@ def error_of(brdf, model, validation):
 
 @pytest.fixture(scope="module")
 def demo_errors(validation):
-    """{(n, prior, noise): (validation error, LOO estimate)} for the demo sample."""
+    """{(n, prior, noise): validation error} for the demo sample."""
     out = {}
     for n in (2000, 10000, 50000):
         for noise in (0.0, NOISE):
             data = samples(DEMO, n, seed=n + 1, noise=noise)
             for prior in (None, "fit"):
                 b = ScatteredBRDF.from_samples(*data, prior=prior, max_zenith_deg=ZMAX, **ISO)
-                out[n, prior, noise] = (error_of(b, DEMO, validation), b.error_estimate())
+                out[n, prior, noise] = error_of(b, DEMO, validation)
     return out
 
 
 @pytest.mark.parametrize("noise", [0.0, NOISE])
 def test_demo_error_decreases_with_samples(demo_errors, noise):
     for prior in (None, "fit"):
-        errs = [demo_errors[n, prior, noise][0] for n in (2000, 10000, 50000)]
+        errs = [demo_errors[n, prior, noise] for n in (2000, 10000, 50000)]
         if prior is None:
             assert errs[0] > errs[1] > errs[2], errs
         else:  # in the family: the fit is exact, what is left is noise averaged over k samples
@@ -102,10 +104,10 @@ def test_demo_error_decreases_with_samples(demo_errors, noise):
 @pytest.mark.parametrize("noise", [0.0, NOISE])
 def test_demo_fitted_prior_far_below_no_prior(demo_errors, noise):
     for n in (2000, 10000, 50000):
-        none, fit = demo_errors[n, None, noise][0], demo_errors[n, "fit", noise][0]
+        none, fit = demo_errors[n, None, noise], demo_errors[n, "fit", noise]
         assert fit < 0.1 * none, (n, none, fit)
     # the product's bar: a glossy sample measured in about an hour (~10^4 samples) within 2 %
-    assert demo_errors[10000, "fit", noise][0] < 0.02
+    assert demo_errors[10000, "fit", noise] < 0.02
 
 
 def test_out_of_family_prior_helps(validation):
@@ -139,20 +141,20 @@ def rel_diff(a, b, same_nan=True):
 @pytest.mark.parametrize("isotropic", [True, False])
 def test_reciprocity_holds_to_rounding_when_declared(isotropic):
     data = samples(DEMO, 3000, seed=11, noise=NOISE)
-    b = ScatteredBRDF.from_samples(*data, isotropic=isotropic, reciprocal=True, prior=None, max_zenith_deg=ZMAX)
+    b = ScatteredBRDF.from_samples(*data, isotropic=isotropic, reciprocal=True, prior=None, max_zenith_deg=ZMAX, neighbours=FIXED_K[isotropic])
     wi, wo = _pairs(2000, 12)
     f, g = b.eval(wi, wo), b.eval(wo, wi)
     assert np.all(np.isfinite(f))
     # equivariant by construction: only the rounding of the half/difference angles differs
     assert rel_diff(f, g) < 1e-9
     # without the declaration the two differ at the level of the reconstruction error
-    nb = ScatteredBRDF.from_samples(*data, isotropic=isotropic, reciprocal=False, prior=None, max_zenith_deg=ZMAX)
+    nb = ScatteredBRDF.from_samples(*data, isotropic=isotropic, reciprocal=False, prior=None, max_zenith_deg=ZMAX, neighbours=FIXED_K[isotropic])
     assert rel_diff(nb.eval(wi, wo), nb.eval(wo, wi), same_nan=False) > 1e-3
 
 
 def test_isotropy_by_construction():
     data = samples(DEMO, 3000, seed=13)
-    b = ScatteredBRDF.from_samples(*data, prior="fit", max_zenith_deg=ZMAX, **ISO)
+    b = ScatteredBRDF.from_samples(*data, prior="fit", max_zenith_deg=ZMAX, neighbours=FIXED_K[True], **ISO)
     wi, wo = _pairs(2000, 14)
     ti, pi = vector_to_spherical(wi)
     to, po = vector_to_spherical(wo)
@@ -166,15 +168,16 @@ def test_mirror_only_when_declared():
     wi, wo = _pairs(1000, 16)
     flip = np.array([1.0, -1.0, 1.0])
     for isotropic in (True, False):
-        m = ScatteredBRDF.from_samples(*data, isotropic=isotropic, reciprocal=True, mirror=True, max_zenith_deg=ZMAX)
+        m = ScatteredBRDF.from_samples(*data, isotropic=isotropic, reciprocal=True, mirror=True, max_zenith_deg=ZMAX, neighbours=FIXED_K[isotropic])
         assert rel_diff(m.eval(wi, wo), m.eval(wi * flip, wo * flip)) < 1e-9
-    plain = ScatteredBRDF.from_samples(*data, max_zenith_deg=ZMAX, **ISO)
+    plain = ScatteredBRDF.from_samples(*data, max_zenith_deg=ZMAX, neighbours=FIXED_K[True], **ISO)
     assert rel_diff(plain.eval(wi, wo), plain.eval(wi * flip, wo * flip)) > 1e-3
 
 
 def test_anisotropic_coordinates_reconstruct_an_isotropic_sample(validation):
     data = samples(DEMO, 20000, seed=17, noise=NOISE)
-    b = ScatteredBRDF.from_samples(*data, isotropic=False, reciprocal=True, prior="fit", max_zenith_deg=ZMAX)
+    b = ScatteredBRDF.from_samples(*data, isotropic=False, reciprocal=True, prior="fit", max_zenith_deg=ZMAX,
+                                   neighbours=FIXED_K[False])
     assert error_of(b, DEMO, validation) < 0.02
 
 
