@@ -6,10 +6,11 @@ Reading k is the *time* average of the signal f(s) over its window [t_a, t_b]:
 
     r_k = (1/T) ∫_{t_a}^{t_b} f(s(t)) dt.
 
-Within a window the arms run at constant acceleration (the planner's trapezoid has at most
-a corner or two inside a window; the simulator splits there, this model does not need to),
-so s(t) is quadratic in t and is known from three path fractions: at the window's start,
-its centre in time and its end (s_a, s_m, s_b). Expanding f about the time-weighted centroid
+Within most windows the arms run at constant acceleration, so s(t) is quadratic in t and
+is known from three path fractions: at the window's start, its centre in time and its end
+(s_a, s_m, s_b) — a window holding one of the trapezoid's corners (a ramp's end, the
+arrival) is quadratic on each side only, and its moments come exactly from the motion
+(:func:`path_moments`). Expanding f about the time-weighted centroid
 
     c = E[s] = (s_a + 4 s_m + s_b)/6                     (Simpson: exact for quadratic s(t))
 
@@ -58,7 +59,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-__all__ = ["Desmeared", "window_moments", "desmear"]
+__all__ = ["Desmeared", "window_moments", "path_moments", "trapezoid_corners_s", "desmear"]
 
 #: Window centres closer than this (in s) count as the same point (the still readings after
 #: an arrival all sit at s = 1).
@@ -99,12 +100,63 @@ def window_moments(s_start, s_end, s_mid=None) -> tuple[np.ndarray, np.ndarray]:
     return (a + 4.0 * m + b) / 6.0, w * w / 12.0 + q * q / 45.0
 
 
+def path_moments(fraction, t_start, t_end, corners=(), nodes: int = 3) -> tuple[np.ndarray, np.ndarray]:
+    """(c, V): the time-weighted centroid and variance of s over each window, exactly.
+
+    The three-fraction moments of :func:`window_moments` assume constant acceleration
+    within a window; a window holding a corner of the trapezoid (the end of a ramp, the
+    arrival) is quadratic on each side of it only. Here the window is split at the
+    ``corners`` (times, same clock as ``t_start``/``t_end``; for a FlySegment started at
+    t0: t0 + t_acc, t0 + T − t_acc, t0 + T with t_acc = min(v, √(L a))/a, T its duration —
+    :func:`trapezoid_corners_s`) and each piece integrated by Gauss–Legendre, exact for
+    E[s] and E[s²] of a quadratic s(t) with 3 nodes.
+
+    Parameters
+    ----------
+    fraction : callable
+        s(t), vectorized (e.g. ``lambda t: segment.fraction(t - t0)``).
+    t_start, t_end : array (n,)
+    corners : array (K,) or (n, K)
+    """
+    ta = np.asarray(t_start, dtype=float)
+    tb = np.asarray(t_end, dtype=float)
+    k = np.asarray(corners, dtype=float)
+    k = np.broadcast_to(k, ta.shape + k.shape[-1:]) if k.ndim <= 1 else k
+    bounds = np.concatenate([ta[:, None], np.sort(np.clip(k, ta[:, None], tb[:, None]), axis=1), tb[:, None]], axis=1)
+    x, w = np.polynomial.legendre.leggauss(nodes)
+    width = tb - ta
+    pieces = []
+    for q in range(bounds.shape[1] - 1):
+        lo, hi = bounds[:, q], bounds[:, q + 1]
+        half = 0.5 * (hi - lo)
+        sv = np.asarray(fraction(lo[:, None] + half[:, None] * (x[None, :] + 1.0)), dtype=float)
+        pieces.append((half, sv))
+    m1 = sum(half * (sv * w).sum(axis=1) for half, sv in pieces)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        c = np.where(width > 0, m1 / width, np.asarray(fraction(ta), dtype=float))
+        m2 = sum(half * ((sv - c[:, None]) ** 2 * w).sum(axis=1) for half, sv in pieces)  # centred: no cancellation
+        V = np.where(width > 0, m2 / width, 0.0)
+    return c, V
+
+
+def trapezoid_corners_s(length, velocity, acceleration, t0_s=0.0) -> np.ndarray:
+    """The instants [s] where a rest-to-rest trapezoid's acceleration jumps — the end of the
+    ramp up, the start of the ramp down, the arrival (:mod:`drivers.motion`'s profile;
+    a triangle has the first two equal) — for :func:`path_moments`."""
+    L, v, a = (np.asarray(x, dtype=float) for x in (length, velocity, acceleration))
+    v_peak = np.minimum(v, np.sqrt(L * a))
+    t_acc = v_peak / a
+    T = np.where(L < v * v / a, 2.0 * np.sqrt(L / a), L / v + v / a)
+    return np.stack([t0_s + t_acc, t0_s + (T - t_acc), t0_s + T], axis=-1)
+
+
 def _parabola_weights(x0, x1, x2):
     """Weights (a0, a1, a2) with f'' ≈ a0 f(x0) + a1 f(x1) + a2 f(x2) (distinct points)."""
     return (2.0 / ((x0 - x1) * (x0 - x2)), 2.0 / ((x1 - x0) * (x1 - x2)), 2.0 / ((x2 - x0) * (x2 - x1)))
 
 
-def desmear(values, s_start, s_end, segment_index, variances=None, *, s_mid=None, ends: str = "one-sided") -> Desmeared:
+def desmear(values, s_start, s_end, segment_index, variances=None, *, s_mid=None, moments=None,
+            ends: str = "one-sided") -> Desmeared:
     """Correct fly-scan readings for their box average along the path, to second order.
 
     Parameters
@@ -122,6 +174,10 @@ def desmear(values, s_start, s_end, segment_index, variances=None, *, s_mid=None
     s_mid : array (n,), optional
         Path fraction at each window's centre in time (module notes); default constant
         speed. Give it: in the trapezoid's ramps the speed changes within a window.
+    moments : (array (n,), array (n,)), optional
+        Each window's centroid c and variance V of s, when known exactly
+        (:func:`path_moments`: a window holding a corner of the trapezoid); overrides
+        ``s_start``/``s_mid``/``s_end`` for c and V (``s_start``, ``s_end`` still checked).
     ends : {"one-sided", "uncorrected"}
         What the first and last readings of a segment get (module notes).
 
@@ -141,7 +197,12 @@ def desmear(values, s_start, s_end, segment_index, variances=None, *, s_mid=None
     for name, a in arrays.items():
         if np.shape(a) != (n,):
             raise ValueError(f"desmear: {name} has shape {np.shape(a)}, expected ({n},) like values")
-    c, V = window_moments(s_start, s_end, s_mid)
+    if moments is not None:
+        c, V = (np.asarray(m, dtype=float) for m in moments)
+        if c.shape != (n,) or V.shape != (n,):
+            raise ValueError(f"desmear: moments have shapes {c.shape}, {V.shape}, expected ({n},) like values")
+    else:
+        c, V = window_moments(s_start, s_end, s_mid)
     if np.any(~np.isfinite(c)) or np.any(~np.isfinite(r)):
         raise ValueError("desmear: values and path fractions must be finite")
     seg = np.asarray(segment_index)
@@ -149,7 +210,8 @@ def desmear(values, s_start, s_end, segment_index, variances=None, *, s_mid=None
 
     corr = np.zeros(n)
     out_var = None if var is None else var.copy()
-    corrected = V == 0.0  # a still window needs nothing
+    still_all = V <= SAME_S**2  # a still window needs nothing (exact moments leave rounding)
+    corrected = still_all.copy()
     one_sided = np.zeros(n, dtype=bool)
     for g in np.unique(seg):
         idx = np.flatnonzero(seg == g)
@@ -168,7 +230,7 @@ def desmear(values, s_start, s_end, segment_index, variances=None, *, s_mid=None
         # the three stencil points per reading, as indices into pts
         p0 = np.where(central, left, np.where(lo_end, pos, pos - 2))
         p1, p2 = p0 + 1, p0 + 2
-        still = V[idx] == 0.0
+        still = still_all[idx]
         use = ~still & (central | (ends == "one-sided"))
         k_rows = idx[use]
         i0, i1, i2 = pts[p0[use]], pts[p1[use]], pts[p2[use]]

@@ -130,3 +130,34 @@ def test_ends_segments_and_still_readings():
         desmear(r, sa[:-1], sb, np.zeros(20, dtype=int))
     with pytest.raises(ValueError, match="ends"):
         desmear(r, sa, sb, np.zeros(20, dtype=int), ends="both")
+
+
+def test_path_moments_are_exact_across_the_trapezoids_corners():
+    from processing.smear import path_moments, trapezoid_corners_s
+
+    L, v, a = 10.0, 20.0, 90.0  # a cruise between two ramps of 0.222 s; s = distance/L
+    corners = trapezoid_corners_s(L, v, a)
+    t_acc, T = v / a, L / v + v / a
+    assert np.allclose(corners, [t_acc, T - t_acc, T])
+
+    def s_of_t(t):
+        t = np.clip(t, 0.0, T)
+        up = 0.5 * a * t**2
+        cruise = 0.5 * a * t_acc**2 + v * (t - t_acc)
+        down = L - 0.5 * a * (T - t) ** 2
+        return np.where(t <= t_acc, up, np.where(t <= T - t_acc, cruise, down)) / L
+
+    t_a = np.array([0.0, 0.05, 0.2, 0.3, T - 0.25, T - 0.1, T + 0.1])  # ramps, corners, cruise, still
+    t_b = t_a + 0.1
+    c, V = path_moments(s_of_t, t_a, t_b, corners)
+    # a fine reference: the midpoint rule on 200 000 sub-intervals (error ~ 1e-12 here)
+    u = (np.arange(200_000) + 0.5) / 200_000
+    ts = t_a[:, None] + 0.1 * u[None, :]
+    sv = s_of_t(ts)
+    c_ref = sv.mean(axis=1)
+    V_ref = ((sv - c_ref[:, None]) ** 2).mean(axis=1)
+    assert np.allclose(c, c_ref, rtol=0, atol=1e-10)
+    assert np.allclose(V, V_ref, rtol=1e-6, atol=1e-16) and V[-1] < 1e-30  # still: rounding of c only
+    # inside one ramp the three-fraction moments are the same
+    c3, V3 = window_moments(s_of_t(t_a[:1]), s_of_t(t_b[:1]), s_of_t(0.5 * (t_a[:1] + t_b[:1])))
+    assert np.allclose(c3, c[:1], rtol=1e-12) and np.allclose(V3, V[:1], rtol=1e-9)

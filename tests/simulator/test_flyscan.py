@@ -349,3 +349,97 @@ def test_the_quadrature_converges(roughness, velocity, integration, monkeypatch)
     rel = np.abs(chosen.mean_a - fine.mean_a) / fine.mean_a
     assert rel.max() < 10 * flyscan.NODE_TOLERANCE, (rel.max(), np.bincount(chosen.nodes))
     assert np.max(np.abs(chosen.mean_a - fine.mean_a) / fine.sigma_a) < 0.01  # far below the noise
+
+
+# -- the physics: fly readings after the smear model against stop-and-go readings ---------------
+
+#: Planes of incidence for the sweeps (the sample is isotropic: the same lobe, other noise).
+PLANES_DEG = (0.0, 60.0, 120.0, -60.0, -120.0, 180.0)
+#: Confidence of each statistic's acceptance region (two-sided).
+CONFIDENCE = 0.999
+
+
+def _fly_vs_stop_and_go(velocity, integration_s, readout_s=0.005):
+    """z = (fly − stop-and-go)/σ per reading, corrected and raw, for detector-zenith sweeps
+    5° → 55° through the demo sample's specular lobe (light fixed at θi = 30°) in each
+    plane of :data:`PLANES_DEG`; the stop-and-go readings by SimulatedPhotocell.read at the
+    fly windows' centre configurations (what the stop-and-go runner would measure there:
+    independent noise, the same integration time).
+
+    The lamp does not drift here: the two kinds of readings are minutes apart, and a run
+    takes the drift out with its white references (not what is tested)."""
+    from processing.smear import desmear, path_moments, trapezoid_corners_s
+    from simulator.devices import LampModel
+    from simulator.photocell import ELEMENTARY_CHARGE_C, meter_reading_a
+
+    rig = load_rig(DEMO)
+    world, _, det, _ = simulated_devices(rig)
+    world.lamp = LampModel(world.lamp.intensity_w_sr)
+    cell = replace(det.cell, integration_s=integration_s)
+    interval = integration_s + readout_s
+    segs = []
+    for phi in PLANES_DEG:
+        opposite = phi - 180.0 if phi > 0 else phi + 180.0
+        a = {"light_azimuth": phi, "light_zenith": 30.0, "detector_azimuth": opposite, "detector_zenith": 5.0}
+        segs.append(FlySegment(a, {**a, "detector_zenith": 55.0}, velocity, 90.0))
+    counts = [int(s.duration_s / interval) for s in segs]  # the windows while the arms move
+    t0 = 10.0 * np.arange(len(segs))
+    fly = simulate_segments(world, cell, segs, t0, counts, interval)
+    step2 = (fly.range_a / COUNTS_PER_RANGE) ** 2 / 12  # the meter's rounding
+    var = fly.sigma_a**2 + step2
+    c, V = np.empty(len(fly)), np.empty(len(fly))
+    for i, s in enumerate(segs):  # the windows' exact moments along the trapezoid
+        sel = fly.segment == i
+        c[sel], V[sel] = path_moments(lambda t, s=s, t0=t0[i]: s.fraction(t - t0), fly.t_start_s[sel], fly.t_end_s[sel],
+                                      trapezoid_corners_s(s.length_deg, s.velocity_deg_s, s.acceleration_deg_s2, t0[i]))
+    d = desmear(fly.current_a, fly.s[:, 0], fly.s[:, 2], fly.segment, var, moments=(c, V))
+    # stop and go at the centres
+    _, axes2, det2, _ = simulated_devices(rig)
+    axes2.world.lamp = world.lamp
+    det2.set_integration_s(integration_s)
+    sg = np.empty(len(fly))
+    for k in range(len(fly)):
+        joints = segs[fly.segment[k]].at_fraction(d.s_centre[k])
+        axes2.move({j: float(x) for j, x in joints.items()}, 60.0)
+        sg[k] = det2.read().value
+    _, rng, _ = meter_reading_a(sg)
+    sg_var = ELEMENTARY_CHARGE_C * np.abs(sg) / integration_s + det2.cell.read_noise_a**2 + (rng / COUNTS_PER_RANGE) ** 2 / 12
+    z = (d.values - sg) / np.sqrt(d.variances + sg_var)
+    z_raw = (fly.current_a - sg) / np.sqrt(var + sg_var)
+    smear_deg = velocity * integration_s
+    return z, z_raw, smear_deg
+
+
+def _agrees(z) -> tuple[bool, str]:
+    """mean ≈ 0 (|mean| within the normal quantile / √N) and Σz² within the χ²_N quantiles,
+    each at :data:`CONFIDENCE` two-sided. The corrected values of neighbouring windows share
+    readings (correlation ≈ (w/h)²/24 < 0.04), which moves these bounds by far less than
+    their width."""
+    from scipy import stats
+
+    n = len(z)
+    tail = (1 - CONFIDENCE) / 2
+    mean_ok = abs(z.mean()) <= stats.norm.ppf(1 - tail) / np.sqrt(n)
+    chi2 = float(np.sum(z**2))
+    chi_ok = stats.chi2.ppf(tail, n) <= chi2 <= stats.chi2.ppf(1 - tail, n)
+    return bool(mean_ok and chi_ok), f"N={n} mean z {z.mean():+.3f} rms {np.sqrt(chi2 / n):.3f}"
+
+
+@pytest.mark.parametrize("velocity", [5.0, 20.0, 45.0])
+def test_fly_readings_after_the_smear_model_agree_with_stop_and_go(velocity):
+    """5 PLC windows (0.1 s) at up to the joint's 45°/s: up to 4.5° of smear on a lobe ~20°
+    wide. After the correction the fly readings agree with the stop-and-go ones within the
+    noise; at the top velocity the raw readings do not (so the test can fail)."""
+    z, z_raw, smear = _fly_vs_stop_and_go(velocity, 0.1)
+    ok, what = _agrees(z)
+    assert ok, f"{velocity} deg/s ({smear:g} deg of smear): corrected {what}"
+    if velocity == 45.0:
+        bad, what_raw = _agrees(z_raw)
+        assert not bad, f"raw readings at {velocity} deg/s pass: {what_raw}"
+
+
+def test_beyond_the_model_the_correction_fails_visibly():
+    """10 PLC windows at 45°/s: 9° of smear, half the lobe's width — past what a second-order
+    correction can hold (processing.smear: w ≲ σ_ℓ/4); the planner must not go there."""
+    z, _, _ = _fly_vs_stop_and_go(45.0, 0.2)
+    assert not _agrees(z)[0]
