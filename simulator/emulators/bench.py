@@ -60,10 +60,10 @@ class _ClockView:
     """A clock's time since a start, for the simulated world's lamp drift."""
 
     def __init__(self, clock: Clock):
-        self._clock, self._t0 = clock, clock.now()
+        self._clock, self.t0 = clock, clock.now()
 
     def now(self) -> float:
-        return self._clock.now() - self._t0
+        return self._clock.now() - self.t0
 
     def sleep(self, seconds: float) -> None:  # the world never sleeps here: the drivers do
         pass
@@ -143,6 +143,17 @@ class EmulatedBench:
                 out[name] = [ticks_to_angle(axis, t) for t in emu.positions_at(axis.id, times_s)]
         return out
 
+    def irradiance_w_m2(self, t_s: float, *, light_on: bool | None = None) -> float:
+        """E⊥ at the sample [W/m²] at clock time ``t_s`` (the lamp's drift and warm-up then),
+        with the light as it is now (0 with the shutter closed), or as ``light_on`` says."""
+        world = self._photocell.world
+        if light_on is None:
+            light_on = self.light is None or self.light.state == "OPEN"
+        if not light_on:
+            return 0.0
+        t_view = t_s - world.clock.t0
+        return world.lamp.intensity(t_view, world.light_on_since_s) / world.geometry.light_distance_m ** 2
+
     def _reading(self, now_s: float, window_s: float = 0.0) -> float:
         """The meter's input: photocurrent [A] (or, for the power meter, optical power [W]).
 
@@ -181,7 +192,7 @@ class EmulatedBench:
         mid = configs.pop()  # the window's middle: its sample (a changer) and its noise key
         columns = list(zip(*configs))
         mean = float(np.mean(photocurrent_a(world.sample.model, world.geometry, cell, *(np.asarray(c) for c in columns),
-                                            world.irradiance_w_m2())))
+                                            self.irradiance_w_m2(end_s - 0.5 * window_s))))
         noisy = noisy_current_a(mean, replace(cell, integration_s=window_s), world.sample.seed, *mid, index=0)
         world.joints.update({name: v[-2] for name, v in nodes.items()})  # the window's last node
         return float(noisy)
