@@ -22,6 +22,11 @@ readings take seconds; the quadrature errs by less than :data:`NODE_TOLERANCE` r
 either way, so a still fly reading and a stop-and-go :meth:`~SimulatedPhotocell.read` agree
 far below the noise.
 
+Two discontinuities are not split at: a window that crosses the detector head's shadow
+(``min_separation_deg``) or the horizon integrates a step with n nodes (an error of order
+1/n of the step's share of the window: such readings mix lit and dark and are no
+measurement anyway).
+
 Noise is that of a stop-and-go reading of the same integration time and mean current —
 shot noise σ² = q Ī / T_int and read noise σ_r — drawn from the counter-based generator
 (:mod:`simulator.noise`) keyed by (tag, sample seed, the segment's start and end

@@ -443,3 +443,42 @@ def test_beyond_the_model_the_correction_fails_visibly():
     correction can hold (processing.smear: w ≲ σ_ℓ/4); the planner must not go there."""
     z, _, _ = _fly_vs_stop_and_go(45.0, 0.2)
     assert not _agrees(z)[0]
+
+
+def test_grazing_the_pole_and_the_detectors_shadow():
+    """Sweeps to the joints' 85° limit with the light at 84°, through the pole, and through
+    the head's shadow (ωo within min_separation of ωi): finite readings, the dark current
+    where the sample is shadowed for the whole window, the devices path equal to the fast
+    path throughout."""
+    rig = load_rig(DEMO)
+    light = {"light_azimuth": 0.0, "light_zenith": 84.0}
+    grazing = FlySegment({**light, "detector_azimuth": 180.0, "detector_zenith": 60.0},
+                         {**light, "detector_azimuth": 180.0, "detector_zenith": 85.0}, 20.0, 90.0)
+    pole = FlySegment({**FROM, "detector_zenith": -30.0}, {**FROM, "detector_zenith": 30.0}, 30.0, 90.0)
+    shade = {"light_azimuth": 0.0, "light_zenith": 30.0, "detector_azimuth": 0.0}
+    shadow = FlySegment({**shade, "detector_zenith": 20.0}, {**shade, "detector_zenith": 40.0}, 10.0, 90.0)
+    cases = [(grazing, 0.0, 60, 0.025), (pole, 0.0, 100, 0.025), (shadow, 0.0, 100, 0.025)]
+    devices, t_move, t_buf, since, cell = _devices_run(DEMO, cases)
+    world = simulated_devices(rig)[0]
+    fast = simulate_segments(world, cell, [c[0] for c in cases], t_move, [c[2] for c in cases], 0.025,
+                             t_buffer_s=t_buf, light_on_since_s=since)
+    for i, got in enumerate(devices):
+        assert np.array_equal(fast.current_a[fast.segment == i], got.values)
+    assert np.all(np.isfinite(fast.mean_a)) and np.all(fast.mean_a >= det_dark(cell) * (1 - 1e-12))
+    g = fast.segment == 0
+    assert fast.angles_deg[g][-1, 2, 3] == pytest.approx(85.0) and not fast.over_range[g].any()
+    p = fast.segment == 1
+    phi_o = fast.angles_deg[p][:, 1, 2]
+    assert set(np.round(np.abs(phi_o))) == {0.0, 180.0}  # the detector crossed the pole
+    sh = fast.segment == 2
+    ang = fast.angles_deg[sh]
+    from drivers.kinematics import separation_deg
+    sep = np.stack([separation_deg(*ang[:, j, :].T) for j in range(3)], axis=1)
+    inside = np.all(sep < rig.geometry.min_separation_deg, axis=1)
+    assert inside.sum() > 10 and np.allclose(fast.mean_a[sh][inside], det_dark(cell), rtol=1e-12, atol=0)
+    edge = ~inside & np.any(sep < rig.geometry.min_separation_deg, axis=1)
+    assert edge.any() and np.all(fast.mean_a[sh][edge] > 1.01 * det_dark(cell))  # lit for part of the window
+
+
+def det_dark(cell):
+    return cell.dark_current_a
