@@ -1,4 +1,4 @@
-"""A BRDF reconstructed from scattered samples by local linear regression (LOESS).
+"""A BRDF reconstructed from scattered samples by local polynomial regression (LOESS).
 
 Samples may lie anywhere — half/difference designs, adaptive designs, continuous "fly"
 scans whose tens of thousands of samples lie on 1-D paths. :class:`ScatteredBRDF` turns any
@@ -31,13 +31,14 @@ narrow in θh there and wide at large θh. A lobe of RMS slope m spans u ≈ √
 ``warp`` callable (θh [rad] → u, monotone, u ∈ [0, 1] over [0, π/2]) may replace it — the
 adaptive design passes the CDF of a fitted lobe.
 
-**Axis scale.** Distances are ``|Δu|² + s²|Δωd|²`` with s = :data:`DIFF_SCALE` (0.5): one
-unit of u is the whole θh range, while |Δωd| ≈ Δθd in radians spans π/2 over θd's range,
-and f varies more slowly in ωd (Fresnel, shadowing, retro-reflection) than in the warped
-θh. s = 0.5 makes the full θd range (≈ 0.8) comparable with the full u range (1), which
-keeps neighbourhoods roughly balanced in number of resolution cells; s between 0.35 and 0.7
-changed the validation errors of the tests' samples by < 20 %, s = 1 (neighbourhoods
-elongated in u) or 0.25 (elongated in ωd) by more.
+**Axis scale.** Distances are ``|Δu|² + s²|Δωd|²`` with s = :data:`DIFF_SCALE` (0.35):
+one unit of u is the whole θh range, while |Δωd| ≈ Δθd in radians spans π/2 over θd's
+range, and f varies more slowly in ωd (Fresnel, shadowing, retro-reflection) than in the
+warped θh; s < 1 stretches neighbourhoods along ωd and keeps them narrow in u. Measured on
+the tests' samples (10⁴ samples, 1 % noise, the two-lobe + retro-reflection sample with
+the fitted prior, local quadratic, k = 25): validation error 4.6 % at s = 0.25, 4.4–4.6 % at
+0.35, 7.1 % at 0.5; local linear (k = 12): 7.1 % at 0.25, 6.8 % at 0.35, 7.5 % at 0.5,
+12.6 % at 0.7, 27 % at 1.
 
 Symmetries: augmentation, not folding
 -------------------------------------
@@ -59,47 +60,73 @@ Local regression
 ----------------
 At a query x the k = ``neighbours`` nearest (augmented) samples get tricube weights
 wⱼ = (1 − (dⱼ/h)³)³, h the distance of the k-th (× (1 + 1e-4), so every neighbour keeps a
-positive weight and the estimate is continuous where neighbours tie), and f is fitted by
-weighted linear least squares in *local* coordinates: Δu (or Δ of the disk point) and the
-projection of sΔωd onto the tangent plane of the sphere at the query's ωd — the samples
-lie on a 3-D (4-D) manifold of the 4-D (5-D) embedding, and a fit in the ambient
-coordinates would spend a slope on the normal direction, which only carries curvature.
-The slopes β are ridge-regularized: (X̃ᵀWX̃ + λI) β = X̃ᵀW ỹ with X̃, ỹ centred at their
-weighted means and λ = :data:`RIDGE` · h² · Σw. A direction in which the neighbourhood's
-weighted spread is below √RIDGE · h (3 % of it) gets no slope: a neighbourhood of
-collinear samples (a fly scan's 1-D path) or of a handful of samples falls back smoothly to
-the weighted mean across the path — extrapolated flat, never along a noisy slope — while a
-well-spread neighbourhood is fitted as by plain local linear least squares. The estimate
-is ȳ − β·x̄ (the fit at the query); it is then limited to the neighbours' range widened by
-half of it each way (a guard against wild extrapolation at the edge of the data) and to
->= 0 (f_r is non-negative; noisy samples may be slightly negative). Everything is batched:
-one k-d tree query and one stack of small (p × p) solves per chunk of queries.
+positive weight and the estimate is continuous where neighbours tie), and a polynomial of
+degree 2 (1 if k is below 2 samples per coefficient) is fitted by weighted least squares
+in *local* coordinates: Δu (or Δ of the disk point) and the projection of sΔωd onto the
+tangent plane of the sphere at the query's ωd — the samples lie on a 3-D (4-D) manifold of
+the 4-D (5-D) embedding, and a fit in the ambient coordinates would spend a slope on the
+normal direction, which only carries curvature. The coefficients β of the non-constant
+terms are ridge-regularized: (X̃ᵀWX̃ + Λ) β = X̃ᵀW ỹ with X̃, ỹ centred at their weighted
+means and Λ_jj = :data:`RIDGE` · Σw · h^(2·order j) (h² for a slope, h⁴ for a curvature: each
+term against its own size across the neighbourhood). A direction in which the
+neighbourhood's weighted spread is below √RIDGE · h (3 % of it) gets no slope or
+curvature: a neighbourhood of collinear samples (a fly scan's 1-D path) or of a handful of
+samples falls back smoothly to the weighted mean across the path — extrapolated flat, never
+along a noisy slope — while a well-spread neighbourhood is fitted as by plain local
+polynomial least squares. There is no switch between a fit and a fallback, so the estimate
+stays continuous and the symmetries exact. The estimate is ȳ − β·x̄ (the fit at the
+query); it is then limited to the neighbours' range widened by half of it each way (a guard
+against wild extrapolation at the edge of the data) and to >= 0 (f_r is non-negative; noisy
+samples may be slightly negative). Everything is batched: one k-d tree query and one stack
+of small (p × p, p <= 14) solves per chunk of :data:`_CHUNK` queries.
+
+**Why quadratic.** Local linear fits are biased at the lobes' peaks (they flatten them);
+a quadratic removes the leading bias at the cost of more variance. Measured (10⁴ samples,
+1 % noise): two lobes + retro-reflection with the fitted prior 6.8 % (linear, best k) →
+3.5 % (quadratic); the in-family demo sample with the fitted prior 0.37 % → 0.36–0.8 %
+(pure noise averaging: larger k wins there).
+
+**Choice of k.** With ``neighbours=None`` (the default) k is chosen among
+:data:`NEIGHBOUR_CANDIDATES` — a local linear fit on few neighbours and quadratics on 25, 50,
+100 (×1.6 anisotropic) — by the smallest LOO error (below) over at most
+:data:`SELECT_MAX_SAMPLES` samples. Smooth residuals with noise (a prior that fits) pick a
+wide neighbourhood, which averages noise; sharp structure the prior misses picks a narrow
+one; in every case of the tests the choice was the candidate with the smallest true
+validation error or within 15 % of it. The chosen k and the scores are in
+:attr:`ScatteredBRDF.neighbours` and :attr:`ScatteredBRDF.neighbour_scores`.
 
 Prior
 -----
 ``prior="fit"`` fits a one-channel :class:`processing.models.CookTorrance`
 (:func:`processing.fit.fit_cook_torrance`, weighting "solid-angle", at most
-:data:`FIT_MAX_SAMPLES` samples taken evenly) and regresses the *ratio* g = f / p̃ with
-p̃ = max(prior, floor), multiplying back: f̂ = ĝ · p̃. Where f is a sharp lobe the prior
-captures, g is nearly constant, and a local linear fit of a nearly constant function is
-accurate at a neighbourhood size at which f itself is badly under-resolved. The floor is
-:data:`PRIOR_FLOOR` × the cos²θi-weighted mean of the prior over the samples: it keeps
-g bounded where a prior without a diffuse term is vanishingly small (g would then amplify
+:data:`FIT_MAX_SAMPLES` samples taken evenly; fewer than 16 samples or none positive: no
+prior) and regresses the *ratio* g = f / p̃ with p̃ = max(prior, floor), multiplying back:
+f̂ = ĝ · p̃. Where f is a sharp lobe the prior captures, g is nearly constant, and a local
+fit of a nearly constant function is accurate at a neighbourhood size at which f itself is
+badly under-resolved (the 1/(cos θi cos θo) growth of a glossy lobe towards grazing, which
+dominates the cos²θi-weighted error without a prior, is in the prior too). The floor is
+:data:`PRIOR_FLOOR` × the cos²θi-weighted mean of the prior over the samples: it keeps g
+bounded where a prior without a diffuse term is vanishingly small (g would then amplify
 noise), and is far below any part of the BRDF that carries weight in the error metric. A
 BRDF instance given as ``prior`` is used as it is (its channel mean if it has channels).
 With ``prior=None`` f itself is regressed.
 
-Why the linear and not the log domain: regressing log g and exponentiating was measured
-against the linear ratio on the tests' samples; it is biased (exp of a local mean of logs
-is the geometric mean, low by ≈ σ²/2 under noise) and it amplifies relative noise where f
-is small; with the ratio the two domains differ little, and without a prior log f was
-better in the lobe but worse in the tails. The linear domain is kept (``log_domain=True``
-selects the other, for experiments).
+**Log domain** (``log_domain=True``, the default): the regression is of log max(g, floor),
+floor = :data:`LOG_FLOOR` × the cos²θi-weighted RMS of g, and the estimate is exp of the
+fit. Lobes are close to Gaussians in the warped θh, i.e. close to quadratics in log, and a
+ratio to a prior that is off by a factor varies multiplicatively. Measured (10⁴ samples, 1 %
+noise, local quadratic k = 25): the demo sample without prior 15.0 % (linear) → 11.3 %
+(log); two lobes + retro-reflection with the fitted prior 4.5 % → 3.5 %; the in-family
+demo with the fitted prior 0.76 % either way. The cost: exp of a local mean of logs is a
+geometric mean, low by ≈ σ²/2 under relative noise σ (5e-5 at 1 %), and values below the
+floor (noise around 0) are lifted to it (irrelevant in the relative L2 metric). If no
+target is positive the linear domain is used (zeros reconstruct as zeros).
 
 Coverage
 --------
 A query whose nearest (augmented) sample is farther than ``coverage_radius`` (in the
-embedding's units: 0.25 ≈ a quarter of the u range, or ≈ 29° of θd) has no data near it:
+embedding's units: 0.25 = a quarter of the u range, or 0.25/s rad ≈ 41° of θd) has no
+data near it:
 :meth:`ScatteredBRDF.eval` returns NaN there **by design**, and :meth:`coverage` gives the
 mask (True where a value is returned). Directions beyond ``max_zenith_deg`` (above the
 horizon) are also not covered. Everything else is finite. At and below the horizon the
@@ -112,7 +139,11 @@ and its symmetric copies (the same regression, k neighbours after dropping them)
 returns prediction − value in sample order; :meth:`ScatteredBRDF.error_estimate` turns them
 into √(Σ w r²) / √(Σ w f²) with w = cos²θi, the data-driven counterpart of the validation
 error of :mod:`acquisition.tradeoff`. A LOO residual includes the sample's own noise, so
-with noise σ the estimate is ≈ √(err² + σ²/f²) — an overestimate where noise dominates.
+with relative noise σ the estimate is ≈ √(err² + σ²) — an overestimate where noise
+dominates (1 % noise, in-family prior: estimate 1.0 %, true 0.36 %). Where structure is
+unresolved it tracks the true error within a factor ~1.5 (tests: 0.5–2); it is low where
+rare samples carry large residuals (grazing specular peaks without a prior). With k chosen
+by LOO the estimate is slightly optimistic (the minimum over four candidates).
 """
 
 from __future__ import annotations
@@ -196,7 +227,13 @@ class ScatteredBRDF(BRDF):
     isotropic, reciprocal, mirror : bool
         The declared symmetries.
     neighbours : int
-        k of the local fits.
+        k of the local fits (given, or chosen by LOO).
+    degree : int
+        1 (local linear) or 2 (local quadratic), as k allows (module notes).
+    neighbour_scores : dict of int -> float
+        The LOO error of each candidate k when k was chosen (empty when it was given).
+    log_domain : bool
+        Whether the logarithm of the target is regressed (module notes).
     prior : BRDF or None
         The model whose ratio is regressed (module notes).
     coverage_radius : float
@@ -346,8 +383,9 @@ class ScatteredBRDF(BRDF):
         prior : None, "fit" or BRDF
             Regress f itself (None), the ratio to a Cook–Torrance fitted to the samples
             ("fit"), or the ratio to the given model.
-        neighbours : int
-            k of the local fits (>= 1; fewer samples than k: all of them).
+        neighbours : int or None
+            k of the local fits (>= 1; fewer samples than k: all of them); None: chosen
+            by leave-one-out among :data:`NEIGHBOUR_CANDIDATES` (module notes).
         warp : callable, optional
             θh [rad] → u (module notes); default √(θh/90°).
         max_zenith_deg : float
@@ -357,7 +395,11 @@ class ScatteredBRDF(BRDF):
         diff_scale : float
             s, the scale of the ωd coordinates (module notes); > 0.
         log_domain : bool
-            Regress the logarithm of the target instead (module notes; not the default).
+            Regress the logarithm of the target (the default) or the target itself
+            (module notes).
+        degree : {1, 2}
+            Local linear or (the default) quadratic; a quadratic needs k >= 20
+            (isotropic) or 30 (anisotropic) and is otherwise reduced to linear.
 
         Raises
         ------

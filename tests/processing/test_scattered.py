@@ -381,3 +381,32 @@ def test_to_isotropic_table():
     assert np.allclose(t.values[have], ref.values[have], rtol=2e-3, atol=1e-6)
     with pytest.raises(ValueError, match="not declared isotropic"):
         ScatteredBRDF.from_samples(*data, isotropic=False, reciprocal=True).to_isotropic_table(shape)
+
+
+def test_warp_callable():
+    data = samples(DEMO, 3000, seed=43, noise=NOISE)
+    wi, wo = _pairs(1000, 44)
+    default = ScatteredBRDF.from_samples(*data, neighbours=25, max_zenith_deg=ZMAX, **ISO)
+    same = ScatteredBRDF.from_samples(*data, neighbours=25, max_zenith_deg=ZMAX,
+                                      warp=lambda th: np.sqrt(th / (np.pi / 2)), **ISO)
+    assert rel_diff(default.eval(wi, wo), same.eval(wi, wo)) < 1e-9
+    # a lobe-adapted warp: the CDF-like u = 1 − exp(−θh/0.2)
+    lobe = ScatteredBRDF.from_samples(*data, neighbours=25, max_zenith_deg=ZMAX,
+                                      warp=lambda th: -np.expm1(-th / 0.2), **ISO)
+    assert np.all(np.isfinite(lobe.eval(wi, wo)))
+    with pytest.raises(ValueError, match="warp must map"):
+        ScatteredBRDF.from_samples(*data, warp=lambda th: th * np.nan, **ISO)
+    with pytest.raises(ValueError, match="warp must be a callable"):
+        ScatteredBRDF.from_samples(*data, warp=2.0, **ISO)
+    with pytest.raises(ValueError, match="degree must be 1"):
+        ScatteredBRDF.from_samples(*data, degree=3, **ISO)
+
+
+def test_neighbours_chosen_by_loo():
+    # in the family with noise, the ratio to the prior is flat: the widest neighbourhood wins
+    b = ScatteredBRDF.from_samples(*samples(DEMO, 5000, seed=45, noise=NOISE), prior="fit", max_zenith_deg=ZMAX, **ISO)
+    assert b.neighbours == max(b.neighbour_scores) and b.degree == 2
+    # without a prior, the lobe is sharp against the sample spacing: a narrow one wins
+    c = ScatteredBRDF.from_samples(*samples(DEMO, 2000, seed=46), max_zenith_deg=ZMAX, **ISO)
+    assert c.neighbours == min(c.neighbour_scores)
+    assert c.neighbour_scores[c.neighbours] == min(c.neighbour_scores.values())
