@@ -55,35 +55,38 @@ silently: the returned variances do not include the model's residual.
 
 from __future__ import annotations
 
-from typing import NamedTuple
-
 import numpy as np
 
-__all__ = ["Desmeared", "window_moments", "path_moments", "trapezoid_corners_s", "desmear"]
+__all__ = ["Desmeared", "window_moments", "path_moments", "segment_moments", "trapezoid_corners_s", "desmear"]
 
 #: Window centres closer than this (in s) count as the same point (the still readings after
 #: an arrival all sit at s = 1).
 SAME_S = 1e-12
 
 
-class Desmeared(NamedTuple):
-    """What :func:`desmear` returns (arrays of the readings' shape, in their order).
+class Desmeared(tuple):
+    """What :func:`desmear` returns: unpacks as ``(values, s_centre, variances, corrected)``.
 
-    values : corrected readings, estimates of f at ``s_centre``.
+    Attributes (arrays of the readings' shape, in their order)
+    ----------
+    values : the corrected readings, estimates of f at ``s_centre``.
     s_centre : the time-weighted centroid c of each window's path fractions.
-    variances : propagated variances (None when none were given).
+    variances : the propagated variances (None when none were given).
     corrected : True where the value is the second-order estimate (a central or one-sided
         stencil, or a still reading that needs none); False where left as read.
     one_sided : True where the stencil was one-sided (a segment's end).
     correction : what was subtracted, ½ V f''.
     """
 
-    values: np.ndarray
-    s_centre: np.ndarray
-    variances: np.ndarray | None
-    corrected: np.ndarray
-    one_sided: np.ndarray
-    correction: np.ndarray
+    def __new__(cls, values, s_centre, variances, corrected, one_sided, correction):
+        self = super().__new__(cls, (values, s_centre, variances, corrected))
+        self.one_sided, self.correction = one_sided, correction
+        return self
+
+    values = property(lambda self: self[0])
+    s_centre = property(lambda self: self[1])
+    variances = property(lambda self: self[2])
+    corrected = property(lambda self: self[3])
 
 
 def window_moments(s_start, s_end, s_mid=None) -> tuple[np.ndarray, np.ndarray]:
@@ -137,6 +140,14 @@ def path_moments(fraction, t_start, t_end, corners=(), nodes: int = 3) -> tuple[
         m2 = sum(half * ((sv - c[:, None]) ** 2 * w).sum(axis=1) for half, sv in pieces)  # centred: no cancellation
         V = np.where(width > 0, m2 / width, 0.0)
     return c, V
+
+
+def segment_moments(segment, t0_s: float, t_start, t_end) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`path_moments` of windows along a fly segment started at ``t0_s``: anything
+    with ``fraction(t)``, ``length_deg``, ``velocity_deg_s`` and ``acceleration_deg_s2``
+    (a :class:`drivers.fly.FlySegment`), its corners from :func:`trapezoid_corners_s`."""
+    corners = trapezoid_corners_s(segment.length_deg, segment.velocity_deg_s, segment.acceleration_deg_s2, t0_s)
+    return path_moments(lambda t: segment.fraction(np.asarray(t, dtype=float) - t0_s), t_start, t_end, corners)
 
 
 def trapezoid_corners_s(length, velocity, acceleration, t0_s=0.0) -> np.ndarray:

@@ -368,7 +368,7 @@ def _fly_vs_stop_and_go(velocity, integration_s, readout_s=0.005):
 
     The lamp does not drift here: the two kinds of readings are minutes apart, and a run
     takes the drift out with its white references (not what is tested)."""
-    from processing.smear import desmear, path_moments, trapezoid_corners_s
+    from processing.smear import desmear, segment_moments
     from simulator.devices import LampModel
     from simulator.photocell import ELEMENTARY_CHARGE_C, meter_reading_a
 
@@ -390,9 +390,9 @@ def _fly_vs_stop_and_go(velocity, integration_s, readout_s=0.005):
     c, V = np.empty(len(fly)), np.empty(len(fly))
     for i, s in enumerate(segs):  # the windows' exact moments along the trapezoid
         sel = fly.segment == i
-        c[sel], V[sel] = path_moments(lambda t, s=s, t0=t0[i]: s.fraction(t - t0), fly.t_start_s[sel], fly.t_end_s[sel],
-                                      trapezoid_corners_s(s.length_deg, s.velocity_deg_s, s.acceleration_deg_s2, t0[i]))
+        c[sel], V[sel] = segment_moments(s, t0[i], fly.t_start_s[sel], fly.t_end_s[sel])
     d = desmear(fly.current_a, fly.s[:, 0], fly.s[:, 2], fly.segment, var, moments=(c, V))
+    values, centre, variances, corrected = d  # unpacks as the four
     # stop and go at the centres
     _, axes2, det2, _ = simulated_devices(rig)
     axes2.world.lamp = world.lamp
@@ -404,7 +404,8 @@ def _fly_vs_stop_and_go(velocity, integration_s, readout_s=0.005):
         sg[k] = det2.read().value
     _, rng, _ = meter_reading_a(sg)
     sg_var = ELEMENTARY_CHARGE_C * np.abs(sg) / integration_s + det2.cell.read_noise_a**2 + (rng / COUNTS_PER_RANGE) ** 2 / 12
-    z = (d.values - sg) / np.sqrt(d.variances + sg_var)
+    assert corrected.all()
+    z = (values - sg) / np.sqrt(variances + sg_var)
     z_raw = (fly.current_a - sg) / np.sqrt(var + sg_var)
     smear_deg = velocity * integration_s
     return z, z_raw, smear_deg
