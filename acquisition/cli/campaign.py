@@ -93,6 +93,9 @@ def cmd_plan(args) -> int:
     print(f"campaign {campaign.name} on rig {rig.name} ({rig.kinematics}), planned in {seconds:.2f} s")
     if campaign.design is not None:
         print(f"  design: {campaign.design.describe()}, zenith limit {campaign.grid.max_zenith_deg:g} deg")
+        if campaign.design.kind == "adaptive":  # only the pilot is known before anything is measured
+            print(f"  the pilot below; later stages are decided from the data, up to "
+                  f"{campaign.design.budget_h:g} planned h in all")
         print(f"  configurations in the full design{plan.full_grid:>10,}")
     else:
         print(f"  configurations in the full grid  {plan.full_grid:>10,}")
