@@ -29,7 +29,7 @@ max_zenith_deg = 80.0
       # pilot_azimuths = 4        # φi values of the pilot: only, and then optional, when isotropic = false
       first_stage_fraction = 0.4  # share of the budget of the warped stage after the pilot
       stage_fraction = 0.15       # share of the budget of each refinement stage
-      lobe_weight = 0.7           # θh density: this much the fitted lobe, the rest uniform in √θh
+      lobe_weight = 0.5           # θh density: this much the fitted lobe, the rest uniform in √θh
       prior = "cook-torrance"     # or "none": the reconstruction's prior (a ratio to the fit)
 
   ``[grid]`` gives at most ``max_zenith_deg``, as for half-diff.
@@ -124,7 +124,7 @@ class AdaptiveDesign:
     pilot_azimuths: int = 1
     first_stage_fraction: float = 0.4
     stage_fraction: float = 0.15
-    lobe_weight: float = 0.7
+    lobe_weight: float = 0.5
     prior: str = "cook-torrance"
 
     def describe(self) -> str:
@@ -165,7 +165,7 @@ def _parse_adaptive(t, isotropic: bool) -> AdaptiveDesign:
         az = t.get("pilot_azimuths", int, 4, check=lambda v: None if 1 <= v <= 36 else "must lie in [1, 36]")
     first = t.get("first_stage_fraction", float, 0.4, check=_fraction())
     stage = t.get("stage_fraction", float, 0.15, check=_fraction())
-    lobe = t.get("lobe_weight", float, 0.7, check=_fraction(low_open=False, high=0.99))
+    lobe = t.get("lobe_weight", float, 0.5, check=_fraction(low_open=False, high=0.99))
     prior = t.get("prior", str, "cook-torrance", choices=ADAPTIVE_PRIORS)
     return AdaptiveDesign("adaptive", budget, target, pilot, az, first, stage, lobe, prior)
 
