@@ -159,6 +159,10 @@ def test_study_stages_spend_the_budget_with_unique_indices(study):
     for s in study.stages[1:]:
         assert s.fit is not None and s.error["regions"] > 0 and s.error["loo"] > 0
     assert study.stages[0].error is None
+    # half/difference placements: the structurally empty ones are left out by their reasons, as the planner does
+    warped = study.stages[1]
+    assert warped.left_out["below-horizon"] + warped.left_out["beyond-zenith-limit"] > 0
+    assert warped.candidates == len(warped) + sum(warped.left_out.values())
 
 
 def test_next_stage_is_a_pure_function_of_the_data(rig, study):
@@ -315,3 +319,15 @@ def test_sigkill_during_a_refinement_stage_then_resume_equals_an_uninterrupted_r
     assert subprocess.run(cmd[:-2], capture_output=True).returncode == 0
     assert records(out) == records(ref)
     assert exported(out, tmp_path, "killed") == exported(ref, tmp_path, "ref")
+
+
+def test_gonio_process_takes_an_adaptive_folder(reference, tmp_path):
+    import shutil
+
+    from acquisition.cli import main
+
+    _, _, ref, result = reference
+    folder = tmp_path / "copy"
+    shutil.copytree(ref, folder)
+    assert main(["process", str(folder), "--resolution", "4", "--terms", "2"]) == 0
+    assert (folder / "products" / "report.md").is_file()
