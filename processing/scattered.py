@@ -78,7 +78,7 @@ stays continuous and the symmetries exact. The estimate is ȳ − β·x̄ (the f
 query); it is then limited to the neighbours' range widened by half of it each way (a guard
 against wild extrapolation at the edge of the data) and to >= 0 (f_r is non-negative; noisy
 samples may be slightly negative). Everything is batched: one k-d tree query and one stack
-of small (p × p, p <= 14) solves per chunk of :data:`_CHUNK` queries.
+of small (p × p, p <= 14) solves per chunk of :data:`_CHUNK`/k queries.
 
 **Why quadratic.** Local linear fits are biased at the lobes' peaks (they flatten them);
 a quadratic removes the leading bias at the cost of more variance. Measured (10⁴ samples,
@@ -189,8 +189,9 @@ RIDGE = 1e-3
 PRIOR_FLOOR = 1e-3
 #: At most this many samples go into the prior's fit (taken evenly over the sample order).
 FIT_MAX_SAMPLES = 10_000
-#: Queries per batch: (chunk, k, p) temporaries.
-_CHUNK = 4096
+#: Neighbour entries (queries × k) per batch: (queries, k, p) temporaries of a few MB stay
+#: in cache, which matters more than the per-batch overhead.
+_CHUNK = 16384
 #: Relative widening of the bandwidth beyond the k-th neighbour.
 _BANDWIDTH_SLACK = 1e-4
 #: The guard on extrapolation: the neighbours' range widened by this fraction each way.
@@ -493,8 +494,9 @@ class ScatteredBRDF(BRDF):
             return est, near
         kq = min(k + (self.copies if exclude is not None else 0), n_pts)
         fd = self._flat_dims
-        for a in range(0, m, _CHUNK):
-            b = min(a + _CHUNK, m)
+        chunk = max(64, _CHUNK // k)
+        for a in range(0, m, chunk):
+            b = min(a + chunk, m)
             dist, idx = self._tree.query(q[a:b], k=kq)
             dist, idx = dist.reshape(b - a, kq), idx.reshape(b - a, kq)
             if exclude is not None:

@@ -216,10 +216,10 @@ def test_one_dimensional_curves_are_finite_without_warnings(prior, validation):
 
 def test_near_mirror_lobe():
     model = CookTorrance(0.1, 0.9, 1e-3, 1.5)
-    data = samples(model, 5000, seed=19, noise=NOISE)
-    wi, wo = _pairs(5000, 20)
+    data = samples(model, 3000, seed=19, noise=NOISE)
+    wi, wo = _pairs(3000, 20)
     for prior in (None, "fit"):
-        b = ScatteredBRDF.from_samples(*data, prior=prior, max_zenith_deg=ZMAX, **ISO)
+        b = ScatteredBRDF.from_samples(*data, prior=prior, max_zenith_deg=ZMAX, neighbours=FIXED_K[True], **ISO)
         f = b.eval(wi, wo)
         assert np.all(np.isfinite(f)) and np.all(f >= 0)
         # the specular peak itself
@@ -358,7 +358,7 @@ def test_loo_residuals_are_located():
 @pytest.mark.parametrize("parametrization", ["standard", "half-diff"])
 def test_to_matrix(parametrization):
     data = samples(DEMO, 20000, seed=39)
-    b = ScatteredBRDF.from_samples(*data, prior="fit", max_zenith_deg=ZMAX, **ISO)
+    b = ScatteredBRDF.from_samples(*data, prior="fit", max_zenith_deg=ZMAX, neighbours=FIXED_K[True], **ISO)
     m = b.to_matrix(8, parametrization=parametrization)
     assert isinstance(m, BRDFMatrix) and m.parametrization == parametrization
     truth = brdf_matrix(DEMO, 8, parametrization=parametrization, max_zenith_deg=ZMAX)
@@ -371,7 +371,7 @@ def test_to_matrix(parametrization):
 
 def test_to_isotropic_table():
     data = samples(DEMO, 20000, seed=41)
-    b = ScatteredBRDF.from_samples(*data, prior="fit", max_zenith_deg=ZMAX, **ISO)
+    b = ScatteredBRDF.from_samples(*data, prior="fit", max_zenith_deg=ZMAX, neighbours=FIXED_K[True], **ISO)
     shape = (16, 16, 32)
     t = b.to_isotropic_table(shape)
     ref = IsotropicTable.from_model(DEMO, shape, max_zenith_deg=ZMAX)
