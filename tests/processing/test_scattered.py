@@ -410,3 +410,25 @@ def test_neighbours_chosen_by_loo():
     c = ScatteredBRDF.from_samples(*samples(DEMO, 2000, seed=46), max_zenith_deg=ZMAX, **ISO)
     assert c.neighbours == min(c.neighbour_scores)
     assert c.neighbour_scores[c.neighbours] == min(c.neighbour_scores.values())
+
+
+def test_binned_forms_feed_factorization_and_merl(tmp_path):
+    from processing.factorize import factorize
+    from processing.merl import read_merl, write_merl
+
+    data = samples(DEMO, 20000, seed=47)
+    b = ScatteredBRDF.from_samples(*data, prior="fit", max_zenith_deg=ZMAX, neighbours=FIXED_K[True], **ISO)
+    m = b.to_matrix(8)
+    ref = factorize(brdf_matrix(DEMO, 8, max_zenith_deg=ZMAX), 4)
+    fz = factorize(m, 4)
+    assert np.all(np.isfinite(fz.g)) and np.all(np.isfinite(fz.h))
+    assert np.allclose(fz.singular_values, ref.singular_values, rtol=2e-3)
+    shape = (16, 16, 32)
+    ours = read_merl(write_merl(tmp_path / "scattered.binary", b.to_isotropic_table(shape)))
+    truth = read_merl(write_merl(tmp_path / "model.binary", IsotropicTable.from_model(DEMO, shape, max_zenith_deg=ZMAX)))
+    wi, wo = _pairs(2000, 48)
+    f, g = ours.eval(wi, wo), truth.eval(wi, wo)
+    assert np.array_equal(np.isnan(f), np.isnan(g))
+    ok = np.isfinite(g)
+    assert ok.mean() > 0.5
+    assert np.allclose(f[ok], g[ok], rtol=2e-3, atol=1e-6)
