@@ -62,7 +62,7 @@ import numpy as np
 log = logging.getLogger(__name__)
 
 __all__ = ["Stage", "LobeWarp", "RegionEstimate", "pilot_configurations", "pilot_stage", "next_stage", "fit_lobe",
-           "lobe_warp", "reconstruct", "region_estimate", "build_plan", "adaptive_study", "AdaptiveStudy",
+           "lobe_warp", "reconstruct", "region_estimate", "assess", "build_plan", "adaptive_study", "AdaptiveStudy",
            "run_adaptive", "RETRO_MARGIN_DEG", "REGION_STEPS", "MIN_STAGE_FRACTION", "FIT_MAX_SAMPLES"]
 
 #: The retro-reflection line's detector is this much beyond the rig's minimum separation [deg].
@@ -606,6 +606,21 @@ def next_stage(campaign, rig, samples, stages) -> Stage | None:
     return _stage_from_plan(plan, number, kind, base, fit, error, note)
 
 
+def assess(campaign, samples) -> dict:
+    """The reconstruction of all samples and the data's error estimate, as the next decision
+    would see them: ``{"samples", "fit", "error_estimate": {"loo", "regions"}, "brdf"}``
+    (``brdf`` the :class:`processing.scattered.ScatteredBRDF`; the rest JSON-able)."""
+    fit = fit_lobe(samples)
+    warp = lobe_warp(fit, campaign.design.lobe_weight)
+    ok, _ = _valid(samples)
+    out = {"samples": int(ok.sum()), "fit": fit, "error_estimate": None, "brdf": None}
+    if ok.sum() >= 2:
+        recon = reconstruct(campaign, samples, fit, warp)
+        est = region_estimate(campaign, samples, warp, recon)
+        out.update(error_estimate={"loo": est.loo, "regions": est.regions}, brdf=recon)
+    return out
+
+
 # -- the study -----------------------------------------------------------------------------------
 @dataclass(frozen=True)
 class AdaptiveStudy:
@@ -618,6 +633,17 @@ class AdaptiveStudy:
     stages: tuple
     brdf: object
     fit: dict | None
+    #: The data's error estimate after the last stage ({"loo", "regions"}; None: too few samples).
+    estimate: dict | None = None
+
+    def __iter__(self):
+        """``run, hours, stages = adaptive_study(...)``."""
+        return iter((self.run, self.hours, self.stages))
+
+    @property
+    def configurations(self) -> int:
+        """Configurations measured over all stages."""
+        return int(sum(len(s) for s in self.stages))
 
 
 def adaptive_study(campaign, rig) -> AdaptiveStudy:
@@ -642,10 +668,9 @@ def adaptive_study(campaign, rig) -> AdaptiveStudy:
         if nxt is None:
             break
         stages.append(nxt)
-    fit = fit_lobe(run)
-    brdf = reconstruct(campaign, run, fit, lobe_warp(fit, campaign.design.lobe_weight))
+    final = assess(campaign, run)
     hours = sum(s.planned_s for s in stages) / 3600.0
-    return AdaptiveStudy(run, hours, tuple(stages), brdf, fit)
+    return AdaptiveStudy(run, hours, tuple(stages), final["brdf"], final["fit"], final["error_estimate"])
 
 
 def run_adaptive(campaign, rig, folder, **kwargs):

@@ -15,7 +15,9 @@ Journal records (``meta`` table, JSON): ``adaptive_stage_NNN`` for stage NNN —
 order with their config indices, candidates and left-out counts, planned seconds and the
 whole estimate, the fit that placed it, the error estimate that led to it, a note — written
 *before* the stage's first row; ``plan_order`` and ``plan_summary`` updated with it (the
-summary's ``adaptive`` entry: stages and planned hours so far). On resume the recorded
+summary's ``adaptive`` entry: stages and planned hours so far). When no stage follows,
+``adaptive_final`` holds the fit and the error estimate of all the samples
+(:func:`acquisition.adaptive.assess`). On resume the recorded
 stages are taken as they are (the plan is rebuilt from their angles), the unfinished one is
 completed, and later ones are decided from the data, as an uninterrupted run decides them:
 the decision sees the same journal rows either way.
@@ -31,6 +33,8 @@ log = logging.getLogger(__name__)
 
 #: The meta key of stage n's record.
 STAGE_KEY = "adaptive_stage_{:03d}"
+#: The meta key of the assessment after the last stage (fit and error estimate of all samples).
+FINAL_KEY = "adaptive_final"
 
 
 def read_stages(meta: dict) -> list:
@@ -83,7 +87,7 @@ def run_adaptive(campaign, rig, folder, *, calibrations=(), white=None, simulate
                  progress=None, clock=None, retries: int = 2, prompt=None):
     """Run or resume an adaptive campaign (module notes); returns a
     :class:`acquisition.folder.RunResult` (``samples_planned``: all stages decided)."""
-    from .adaptive import Stage, build_plan, next_stage, pilot_stage
+    from .adaptive import Stage, assess, build_plan, next_stage, pilot_stage
     from .bench import open_bench
     from .folder import RunResult, _keep_calibrations, open_folder, software_version
     from .reduce import load_samples
@@ -112,6 +116,9 @@ def run_adaptive(campaign, rig, folder, *, calibrations=(), white=None, simulate
             samples = load_samples(folder, white=white)
             stage = next_stage(campaign, rig, samples, stages)
             if stage is None:
+                final = assess(campaign, samples)
+                journal.set_meta(FINAL_KEY, json.dumps({k: final[k] for k in ("samples", "fit", "error_estimate")}
+                                                       | {"stages": len(stages)}))
                 break
             stage = Stage.from_record(json.loads(json.dumps(stage.to_record())))
             stages.append(stage)

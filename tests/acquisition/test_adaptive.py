@@ -17,7 +17,7 @@ import pytest
 from acquisition import adaptive
 from acquisition.adaptive import (LobeWarp, Stage, adaptive_study, build_plan, fit_lobe, lobe_warp, next_stage,
                                   pilot_stage)
-from acquisition.adaptive_run import STAGE_KEY, read_stages
+from acquisition.adaptive_run import FINAL_KEY, STAGE_KEY, read_stages
 from acquisition.campaign import parse_campaign
 from acquisition.folder import export_csv, run_campaign
 from acquisition.journal import Journal
@@ -215,7 +215,8 @@ def exported(folder, tmp_path, name):
 def records(folder):
     with Journal.open(folder) as j:
         meta = j.meta()
-    return [meta[STAGE_KEY.format(i)] for i in range(len(read_stages(meta)))]
+    final = [meta[FINAL_KEY]] if FINAL_KEY in meta else []  # written once no stage follows
+    return [meta[STAGE_KEY.format(i)] for i in range(len(read_stages(meta)))] + final
 
 
 def committed_rows(folder) -> int:
@@ -263,7 +264,9 @@ def test_an_uninterrupted_run_journals_every_stage_before_it_runs(reference, tmp
     assert kinds[:2] == ["dark", "white"] and kinds[-1] == "white"
     # a finished adaptive folder: nothing more to measure, the same decisions
     again = run_campaign(c, rig_of(path), ref, simulate=True)
-    assert again.steps_taken == 0 and records(ref) == [json.dumps(s.to_record()) for s in stages]
+    final = json.loads(meta[FINAL_KEY])
+    assert final["stages"] == len(stages) and final["samples"] == len(samples) and final["error_estimate"]["regions"] > 0
+    assert again.steps_taken == 0 and records(ref) == [json.dumps(s.to_record()) for s in stages] + [meta[FINAL_KEY]]
 
 
 def rig_of(_path):
@@ -294,8 +297,8 @@ def test_killed_between_stages_then_resumed_makes_the_same_decisions(reference, 
 
 def test_sigkill_during_a_refinement_stage_then_resume_equals_an_uninterrupted_run(reference, tmp_path):
     path, c, ref, result = reference
-    stages = read_stages(Journal.open(ref).meta())
     with Journal.open(ref) as j:
+        stages = read_stages(j.meta())
         rows = list(j.rows())
     first_refine = len(stages[0]) + len(stages[1])
     start = next(r.seq for r in rows if r.kind == "sample" and r.ordinal == first_refine)
