@@ -92,7 +92,7 @@ a quadratic removes the leading bias at the cost of more variance. Measured (10�
 :data:`SELECT_MAX_SAMPLES` samples. Smooth residuals with noise (a prior that fits) pick a
 wide neighbourhood, which averages noise; sharp structure the prior misses picks a narrow
 one; in every case of the tests the choice was the candidate with the smallest true
-validation error or within 15 % of it. The chosen k and the scores are in
+validation error or within 20 % of it. The chosen k and the scores are in
 :attr:`ScatteredBRDF.neighbours` and :attr:`ScatteredBRDF.neighbour_scores`.
 
 Prior
@@ -158,18 +158,15 @@ from .geometry import half_diff_angles, spherical_to_vector
 from .matrix import BRDFMatrix, CellState, grid_for
 from .models import BRDF
 
-__all__ = ["ScatteredBRDF", "DEFAULT_NEIGHBOURS", "DEFAULT_DEGREE", "NEIGHBOUR_CANDIDATES", "SELECT_MAX_SAMPLES", "LOG_FLOOR", "DIFF_SCALE", "DEFAULT_COVERAGE_RADIUS", "RIDGE", "PRIOR_FLOOR",
-           "FIT_MAX_SAMPLES"]
+__all__ = ["ScatteredBRDF", "NEIGHBOUR_CANDIDATES", "SELECT_MAX_SAMPLES", "DEFAULT_DEGREE", "LOG_FLOOR", "DIFF_SCALE",
+           "DEFAULT_COVERAGE_RADIUS", "RIDGE", "PRIOR_FLOOR", "FIT_MAX_SAMPLES"]
 
 log = logging.getLogger(__name__)
 
-#: k, the neighbours of a local fit, isotropic (3 local coordinates: 10 coefficients of a
-#: quadratic) and anisotropic (4: 15 coefficients): 2.5 samples per coefficient, enough for a
-#: well-determined fit that averages noise, few enough to stay local (module notes).
-DEFAULT_NEIGHBOURS = {True: 25, False: 40}
-#: The k tried when ``neighbours`` is None, isotropic and anisotropic: the smallest gives a
-#: local linear fit (fewer than 2.5 samples per coefficient of a quadratic), the others local
-#: quadratics of growing width (module notes).
+#: The k tried when ``neighbours`` is None, isotropic (3 local coordinates: a quadratic has
+#: 10 coefficients) and anisotropic (4: 15): the smallest gives a local linear fit (fewer
+#: than 2 samples per coefficient of a quadratic), the others local quadratics from 2.5
+#: samples per coefficient — determined, and averaging noise — to 10 (module notes).
 NEIGHBOUR_CANDIDATES = {True: (16, 25, 50, 100), False: (24, 40, 80, 160)}
 #: LOO predictions of at most this many samples (evenly over the sample order) choose k.
 SELECT_MAX_SAMPLES = 4000
@@ -183,7 +180,7 @@ LOG_FLOOR = 1e-3
 DIFF_SCALE = 0.35
 #: Default coverage radius, in embedding units (module notes).
 DEFAULT_COVERAGE_RADIUS = 0.25
-#: Ridge on the local slopes, relative to h² Σw (module notes).
+#: Ridge on the local non-constant terms, relative to Σw · h^(2·order) (module notes).
 RIDGE = 1e-3
 #: Floor on the prior in the ratio, relative to its cos²θi-weighted mean over the samples.
 PRIOR_FLOOR = 1e-3
@@ -209,10 +206,6 @@ def _rot_z(v, c, s):
     x, y, z = v[..., 0], v[..., 1], v[..., 2]
     return np.stack([c * x - s * y, s * x + c * y, z], axis=-1)
 
-
-def _rot_y(v, c, s):
-    x, y, z = v[..., 0], v[..., 1], v[..., 2]
-    return np.stack([c * x + s * z, y, -s * x + c * z], axis=-1)
 
 
 class ScatteredBRDF(BRDF):
