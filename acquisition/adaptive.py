@@ -42,8 +42,9 @@ the estimate, whose ``total_s`` is the stage's planned seconds):
    fit in d dimensions), placed at quasi-random points of the region (Halton, seeded by the
    stage number).
 5. Stages go on until the planned hours of all of them reach ``budget_h`` (a remainder below
-   :data:`MIN_STAGE_FRACTION` of a refinement stage is not spent), or the estimate reaches
-   ``target_error``.
+   :data:`MIN_STAGE_FRACTION` of a refinement stage, or one that would buy fewer than
+   :data:`MIN_STAGE_CONFIGURATIONS`, is not spent), or the estimate reaches ``target_error``.
+   A budget below the pilot's planned time is refused (``design.budget_h``).
 
 Every decision is :func:`next_stage` — a pure function of the measured samples, the
 campaign, the rig and the stages so far — shared by the runner (:mod:`acquisition.adaptive_run`,
@@ -63,7 +64,7 @@ log = logging.getLogger(__name__)
 
 __all__ = ["Stage", "LobeWarp", "RegionEstimate", "pilot_configurations", "pilot_stage", "next_stage", "fit_lobe",
            "lobe_warp", "reconstruct", "region_estimate", "assess", "build_plan", "adaptive_study", "AdaptiveStudy",
-           "run_adaptive", "RETRO_MARGIN_DEG", "REGION_STEPS", "MIN_STAGE_FRACTION", "FIT_MAX_SAMPLES"]
+           "run_adaptive", "RETRO_MARGIN_DEG", "REGION_STEPS", "MIN_STAGE_FRACTION", "MIN_STAGE_CONFIGURATIONS", "FIT_MAX_SAMPLES"]
 
 #: The retro-reflection line's detector is this much beyond the rig's minimum separation [deg].
 RETRO_MARGIN_DEG = 1.0
@@ -73,6 +74,8 @@ REGION_STEPS = (8, 6, 4)
 REGION_PHI_H = 4
 #: A remainder of the budget below this fraction of a refinement stage is not spent.
 MIN_STAGE_FRACTION = 0.25
+#: A stage of fewer configurations is not worth its references (and its park): not made.
+MIN_STAGE_CONFIGURATIONS = 8
 #: At most this many samples go into a stage's Cook–Torrance fit (taken evenly).
 FIT_MAX_SAMPLES = 3000
 #: Nodes of the warp's tabulated CDF over θh ∈ [0, π/2].
@@ -170,6 +173,11 @@ def pilot_stage(campaign, rig) -> Stage:
     from .planner import make_plan
 
     plan = make_plan(campaign, rig, configurations=pilot_configurations(campaign, rig))
+    d = campaign.design
+    if plan.estimate["total_s"] > d.budget_h * 3600.0:
+        raise ValueError(f"{campaign.path}: design.budget_h: {d.budget_h:g} h is less than the pilot alone "
+                         f"({plan.estimate['total_s'] / 3600.0:.3g} h planned with pilot_steps = {d.pilot_steps}); raise "
+                         "budget_h or lower pilot_steps")
     return _stage_from_plan(plan, 0, "pilot", 0, None, None, "retro-reflection line and specular plane")
 
 
@@ -600,8 +608,9 @@ def next_stage(campaign, rig, samples, stages) -> Stage | None:
         note = (f"refined where the error mass is largest (regions {[int(c) for c in top]} of {est.E.size}, "
                 f"{est.E.ravel()[top].sum() / max(est.E.sum(), 1e-300):.0%} of it)")
     plan = _plan_within(campaign, rig, share, per, make)
-    if len(plan) == 0:
-        log.info("adaptive: stage %d would measure nothing: done", number)
+    if len(plan) < MIN_STAGE_CONFIGURATIONS:
+        log.info("adaptive: stage %d would measure %d configurations, not worth its references: done", number,
+                 len(plan))
         return None
     return _stage_from_plan(plan, number, kind, base, fit, error, note)
 

@@ -176,6 +176,14 @@ def test_next_stage_is_a_pure_function_of_the_data(rig, study):
     assert Stage.from_record(json.loads(json.dumps(a.to_record()))) == a
 
 
+def test_a_budget_below_the_pilot_is_refused(rig):
+    with pytest.raises(ValueError, match=r"adaptive.toml: design.budget_h: 0.005 h is less than the pilot alone"):
+        adaptive_study(campaign(budget=0.005), rig)
+    with pytest.raises(ValueError, match=r"design.budget_h"):
+        run_campaign(campaign(budget=0.005), rig, Path("never-written"), simulate=True)
+    assert not Path("never-written").exists()
+
+
 def test_target_error_stops_early(rig, study):
     reached = study.stages[2].error["regions"]
     c = campaign(budget=0.06, extra=f"target_error = {reached * 1.0001:.6g}")
@@ -237,7 +245,7 @@ def committed_rows(folder) -> int:
 def reference(tmp_path_factory, rig):
     tmp = tmp_path_factory.mktemp("adaptive-ref")
     path = tmp / "campaign.toml"
-    path.write_text(CAMPAIGN.format(budget=0.05, extra=""))
+    path.write_text(CAMPAIGN.format(budget=0.07, extra=""))
     from acquisition.campaign import load_campaign
 
     c = load_campaign(path)
