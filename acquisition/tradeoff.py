@@ -534,7 +534,8 @@ def tradeoff_study(campaign: Campaign, rig: RigConfig, resolutions: Sequence[int
 
                 c = _adaptive_campaign(campaign, R)
                 say(f"[{n}/{len(settings)}] {what}, symmetry {sym}: deciding and simulating its stages")
-                s, hours, configurations = adaptive_study(c, rig)
+                study = adaptive_study(c, rig)
+                s, hours, configurations = study.run, study.hours, len(study.run.phi_i)
                 hardware_s = s.hardware_s
                 label = 0
             else:
