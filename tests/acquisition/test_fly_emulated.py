@@ -179,3 +179,190 @@ def test_a_fly_segment_on_the_wire_reads_the_photocell_integrated_along_the_movi
             assert abs(got.values[k] - expect) <= slack, f"reading {k}"
         print(f"{'newport' if newport else 'keithley'}: {len(got)} readings, path deviation {started.path_deviation_deg:.3f} deg, "
               f"median |reading - truth along the stream| {np.median(errors):.2e}, max {np.max(errors):.2e}")
+
+
+# -- fly campaigns through the runner (acquisition.fly_runner) on the emulated bench -----------------
+CHANGER_RIG = """
+[axes.sample_changer]
+bus = "main"
+id = 5
+model = "XL430-W250"
+min_deg = 0.0
+max_deg = 180.0
+max_velocity_deg_s = 300.0
+max_acceleration_deg_s2 = 1200.0
+tolerance_deg = 0.2
+
+[changer]
+sample_deg = 0.0
+white_deg = 90.0
+white_reflectance = 0.99
+"""
+GLOSSY = 'model = "CookTorrance"\nkd = 0.3\nks = 0.5\nroughness = 0.3\nior = 1.5\nseed = 4\n'
+FLY_CAMPAIGN = """
+[campaign]
+name = "fly-emulated"
+[grid]
+resolution = RESOLUTION
+max_zenith_deg = 70.0
+[symmetry]
+isotropic = true
+reciprocal = true
+[capture]
+exposures_s = [EXPOSURE]
+[reference]
+dark_every = 5
+white_every_s = 600
+white_reflectance = 0.99
+white_config_deg = [0.0, 10.0, 90.0, 30.0]
+white_mode = "changer"
+[scan]
+mode = "fly"
+max_smear_deg = 1.0
+"""
+
+
+def campaign_rig(detector: str):
+    """The example rig with a sample changer (whites through the real drivers) and a glossy
+    sample, its arms three times as quick between segments (the fly velocity is the
+    campaign's, from max_smear_deg): this runs in real time."""
+    geometry = GEOMETRY.split("[sample]")[0] + "[sample]\n" + GLOSSY
+    text = RIG.replace(KEITHLEY, detector) + CHANGER_RIG
+    for slow, quick in (("max_velocity_deg_s = 30.0", "max_velocity_deg_s = 90.0"),
+                        ("max_velocity_deg_s = 60.0", "max_velocity_deg_s = 120.0"),
+                        ("max_acceleration_deg_s2 = 60.0", "max_acceleration_deg_s2 = 360.0"),
+                        ("max_acceleration_deg_s2 = 120.0", "max_acceleration_deg_s2 = 480.0")):
+        text = text.replace(slow, quick)
+    return parse_rig(tomllib.loads(text + geometry), "rig.toml")
+
+
+def fly_campaign(resolution: int, exposure_s: float, fly: bool = True):
+    from acquisition.campaign import parse_campaign
+
+    text = FLY_CAMPAIGN.replace("RESOLUTION", str(resolution)).replace("EXPOSURE", repr(exposure_s))
+    if not fly:
+        text = text.split("[scan]")[0]
+    return parse_campaign(tomllib.loads(text), "c.toml", text)
+
+
+def aperture_truth(rig, s):
+    from drivers.kinematics import directions
+    from simulator.photocell import aperture_integral
+
+    g = rig.geometry
+    return aperture_integral(simulated_world(rig).sample.model, directions(s.phi_i, s.theta_i),
+                             directions(s.phi_o, s.theta_o), g.detector_half_angle_rad) / g.detector_solid_angle_sr
+
+
+class MidSegment:
+    """The meter's windowed input, wrapped: calls ``fault()`` once, at the ``at``-th conversion
+    that integrated while the arms moved (so: mid-segment, during a buffered run)."""
+
+    def __init__(self, emulated: EmulatedBench, at: int, fault):
+        self.emulated, self.at, self.fault = emulated, at, fault
+        self.source = emulated.detector.reading_source
+        self.moving = 0
+        emulated.detector.reading_source = self
+
+    def __call__(self, end_s: float, window_s: float) -> float:
+        at = self.emulated.joints_at([end_s - window_s, end_s])
+        if any(abs(b - a) > 1e-6 for a, b in at.values()):
+            self.moving += 1
+            if self.moving == self.at:
+                self.fault()
+        return self.source(end_s, window_s)
+
+
+def check_fly_folder(rig, folder, reference, tmp_path, label):
+    """Every reading's configuration from the stream, f_r against the aperture truth and the
+    stop-and-go run at the nearest configurations; returns the figures."""
+    from acquisition.journal import Journal
+    from acquisition.reduce import load_samples
+    from drivers.kinematics import directions
+
+    with Journal.open(folder) as j:
+        segments = list(j.segments())
+    assert segments
+    for row, rec in segments:
+        assert len(row.readings[0]) == rec["count"] == len(rec["window_start_s"])
+        seg = FlySegment.from_json(rec["segment"])
+        for name in seg.moving:  # the stream of every moving joint went with its readings
+            assert len(rec["stream"][name]["t_s"]) > 10
+    b = load_samples(folder)
+    truth = aperture_truth(rig, b)
+    ok = b.brdf.valid
+    assert ok.sum() > 50
+    off = np.abs(b.brdf.f_r[ok] / truth[ok] - 1.0)
+    a = load_samples(reference)
+    ai, ao, bi, bo = (directions(p, t) for p, t in ((a.phi_i, a.theta_i), (a.phi_o, a.theta_o),
+                                                    (b.phi_i, b.theta_i), (b.phi_o, b.theta_o)))
+    rel, dist = [], []
+    for k in range(len(a.t_s)):
+        d = np.degrees(np.arccos(np.clip(bi @ ai[k], -1, 1)) + np.arccos(np.clip(bo @ ao[k], -1, 1)))
+        d[~ok] = np.inf
+        j = int(np.argmin(d))
+        if d[j] < 1.0:  # a stop-and-go configuration the fly paths passed through
+            rel.append(b.brdf.f_r[j] / a.brdf.f_r[k] - 1.0)
+            dist.append(d[j])
+    rel = np.abs(rel)
+    print(f"\n{label}: {len(b.t_s)} fly readings in {len(segments)} segments; f_r vs aperture truth: median "
+          f"{np.median(off):.2e}, max {off.max():.2e}; vs stop-and-go at {len(rel)} nearest configurations "
+          f"(<= {max(dist):.2f} deg away): median {np.median(rel):.2e}, max {rel.max():.2e}")
+    return off, rel
+
+
+def stop_and_go_reference(rig, resolution, exposure_s, folder):
+    from acquisition.folder import run_campaign
+    from simulator.clock import VirtualClock
+
+    clock = VirtualClock()
+    with EmulatedBench(rig, clock=clock) as emulated:
+        run_campaign(fly_campaign(resolution, exposure_s, fly=False), emulated.rig, folder, clock=clock)
+
+
+@pytest.mark.parametrize("detector, exposure_s, resolution, fault", [
+    (KEITHLEY, 0.02, 3, "meter"), (NEWPORT, 0.04, 3, "servo")], ids=["keithley-meter-silent", "newport-servo-silent"])
+def test_a_fly_campaign_on_the_wire_faults_mid_segment_resumes_and_agrees_with_the_truth(
+        tmp_path, detector, exposure_s, resolution, fault):
+    from acquisition.folder import run_campaign
+    from acquisition.journal import Journal
+    from acquisition.runner import RunFault
+
+    rig = campaign_rig(detector)
+    campaign = fly_campaign(resolution, exposure_s)
+    folder = tmp_path / "fly"
+    with EmulatedBench(rig) as emulated:
+        bus = emulated.buses["main"]
+        silent = {}
+
+        def go_silent():
+            if fault == "meter":
+                emulated.detector.drop_next_reply(10**6)  # the meter stops answering mid-run
+            else:  # a servo that moves stops answering
+                silent["id"] = next(a.id for a in rig.axes.values() if bus.peek(a.id, "Moving"))
+                bus.drop_replies(10**6, dxl_id=silent["id"])
+
+        MidSegment(emulated, 15, go_silent)
+        with pytest.raises(RunFault):
+            run_campaign(campaign, emulated.rig, folder, retries=0)
+        # the arms at rest, the light off, the journal resumable
+        assert emulated.light.state == "CLOSED"
+        for a in rig.axes.values():
+            assert bus.servo(a.id).profile is None or bus.peek(a.id, "Moving") == 0
+        with Journal.open(folder) as j:
+            assert j.runs()[-1]["status"] == "fault"
+            done = j.count("segment")
+        if fault == "meter":
+            emulated.detector.clear_faults()
+        else:
+            bus.drop_replies(0, dxl_id=silent["id"])
+        result = run_campaign(campaign, emulated.rig, folder)  # repaired: resume
+        assert result.samples_done == result.samples_planned
+        with Journal.open(folder) as j:
+            assert j.count("segment") > done and j.runs()[-1]["status"] != "fault"
+        assert emulated.light.state == "CLOSED"
+    reference = tmp_path / "stop-and-go"
+    stop_and_go_reference(rig, resolution, exposure_s, reference)
+    off, rel = check_fly_folder(rig, folder, reference, tmp_path, f"{'keithley' if fault == 'meter' else 'newport'}")
+    assert np.median(off) < 0.01 and off.max() < 0.05
+    assert len(rel) >= 3 and np.median(rel) < 0.01 and rel.max() < 0.05
