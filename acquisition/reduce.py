@@ -8,8 +8,10 @@ journal; the arithmetic is processing's.
 A fly scan's ``segment`` rows (:mod:`acquisition.journal`) become samples too, one per
 reading: its window's start and end on the position stream (the joints interpolated in time,
 the StartedMove's start prepended) give the path fractions s₀, s₁ of the window on the
-segment; :func:`processing.smear.desmear` assigns the reading to the window's centre and
-corrects the box average to second order; the configuration at that centre is the sample's.
+segment, and the fraction at the window's centre in time its speed within the window;
+:func:`processing.smear.desmear` assigns the reading to the window's time-weighted centroid
+and corrects the box average to second order (½ V f'' from its neighbours on the same
+segment), propagating the variance; the configuration at that centroid is the sample's.
 Readings whose centre the rig cannot measure there (the detector shadowing the light, a
 zenith limit: :func:`acquisition.fly.path_reasons`) are dropped, counted and logged. f_r then
 comes from the same :func:`~processing.photocell.photocell_brdf` with the run's darks and
@@ -198,7 +200,8 @@ def reading_sigma(values) -> np.ndarray:
     lobe's curvature over two intervals, which is small on a segment sampled finely; σ_k² is
     the median of r² over the :data:`SIGMA_HALF_WINDOW` readings on either side, divided by
     1.5 × 0.4549 (the median of a χ²₁), robust to a reading that jumps. Shot noise varies along
-    the lobe, hence the window. Fewer than 3 readings: NaN.
+    the lobe, hence the window. At least the readings' resolution (their smallest step, /√12);
+    fewer than 3 readings, or readings all equal: NaN.
     """
     y = np.asarray(values, dtype=float)
     n = len(y)
@@ -209,7 +212,12 @@ def reading_sigma(values) -> np.ndarray:
     h = SIGMA_HALF_WINDOW
     padded = np.pad(r2, h, mode="edge")
     windows = np.lib.stride_tricks.sliding_window_view(padded, 2 * h + 1)
-    return np.sqrt(np.median(windows, axis=1) / (1.5 * 0.4549364))
+    sigma = np.sqrt(np.median(windows, axis=1) / (1.5 * 0.4549364))
+    # never below the readings' own resolution (the smallest step between two of them, /√12):
+    # a still arm on a coarse range reads the same digits again, which is not zero noise
+    steps = np.abs(np.diff(y))
+    steps = steps[steps > 0]
+    return np.maximum(sigma, steps.min() / np.sqrt(12.0)) if len(steps) else np.where(sigma > 0, sigma, np.nan)
 
 
 def _interp_joints(record: dict, segment, t) -> dict[str, np.ndarray]:
@@ -225,29 +233,17 @@ def _interp_joints(record: dict, segment, t) -> dict[str, np.ndarray]:
     return out
 
 
-def _desmear(values, s0, s1, index: int, variances):
-    """:func:`processing.smear.desmear` (the window-centre assignment and its second-order
-    correction) -> (values, s_centre, variances)."""
-    try:
-        from processing.smear import desmear
-    except ImportError:  # not there yet: the window's centre, uncorrected
-        return np.asarray(values, dtype=float), 0.5 * (np.asarray(s0) + np.asarray(s1)), variances
-    got = desmear(values, s0, s1, index, variances=variances)
-    return _smear_result(got, values, s0, s1, variances)
-
-
-def _smear_result(got, values, s0, s1, variances):
-    """desmear's result as (values, s_centre, variances), whatever its spelling."""
-    if isinstance(got, tuple):
-        v, s = got[0], got[1]
-        var = got[2] if len(got) > 2 and got[2] is not None else variances
-        return np.asarray(v, dtype=float), np.asarray(s, dtype=float), var
-    v = getattr(got, "values", None)
-    s = next((getattr(got, k) for k in ("s", "s_centre", "s_center", "centre", "center") if hasattr(got, k)),
-             0.5 * (np.asarray(s0) + np.asarray(s1)))
-    var = getattr(got, "variances", None)
-    return np.asarray(values if v is None else v, dtype=float), np.asarray(s, dtype=float), \
-        variances if var is None else var
+def _joints_at_fraction(record: dict, segment, s, fraction) -> dict[str, np.ndarray]:
+    """Every joint where the stream shows the lead joint at path fraction ``s``: the instant
+    found on the stream's (monotone) fraction, the joints interpolated there — so a joint
+    whose profile the servos rounded is where it really was, not where the straight line
+    would put it."""
+    started = record["started"]
+    lead_t = np.concatenate([[started["t_start_s"]], record["stream"][segment.lead]["t_s"]])
+    lead_t = np.sort(lead_t)
+    along = np.maximum.accumulate(np.asarray(fraction(lead_t), dtype=float))  # encoder jitter at rest
+    t = np.interp(np.clip(s, along[0], along[-1]), along, lead_t)
+    return _interp_joints(record, segment, t)
 
 
 def _fly_samples(folder: Path, meta: dict, segments, dark_series, white_terms):
@@ -256,6 +252,7 @@ def _fly_samples(folder: Path, meta: dict, segments, dark_series, white_terms):
     from drivers.fly import FlySegment
     from drivers.kinematics import REASONS, joints_to_angles
     from drivers.rig import parse_rig
+    from processing.smear import desmear
 
     from .fly import path_reasons
 
@@ -274,11 +271,10 @@ def _fly_samples(folder: Path, meta: dict, segments, dark_series, white_terms):
         def fraction(t):
             return (_interp_joints(record, seg, t)[lead] - float(seg.start_deg[lead])) / span
 
-        sigma = reading_sigma(y)
-        y, s_c, var = _desmear(y, fraction(t0), fraction(t1), int(record["item"]), sigma**2)
-        sigma = np.sqrt(np.asarray(var, dtype=float)) if var is not None else sigma
-        joints = seg.at_fraction(np.clip(s_c, 0.0, 1.0))
-        joints = {k: np.broadcast_to(np.asarray(v, dtype=float), s_c.shape) for k, v in joints.items()}
+        got = desmear(y, fraction(t0), fraction(t1), np.full(len(y), int(record["item"])), reading_sigma(y) ** 2,
+                      s_mid=fraction(0.5 * (t0 + t1)))
+        y, s_c, sigma = got.values, got.s_centre, np.sqrt(got.variances)
+        joints = _joints_at_fraction(record, seg, s_c, fraction)
         reason = path_reasons(rig, joints)
         for code in np.unique(reason[reason != 0]):
             dropped[REASONS[int(code)]] = dropped.get(REASONS[int(code)], 0) + int(np.sum(reason == code))

@@ -148,10 +148,25 @@ def test_gonio_run_then_process_a_fly_folder_agrees_with_stop_and_go(fly_file, t
         assert d[j] < 0.35  # readings 0.625 deg apart at most along the path
         rel.append(b.brdf.f_r[j] / a.brdf.f_r[k] - 1.0)
     rel = np.abs(rel)
+    # against the truth at each reading's own configuration: the sample's Cook-Torrance
+    # averaged over the aperture, as the simulated photocell sees it
+    from simulator.photocell import aperture_integral
+    from simulator.sample import sample_from_table
+
+    rig = load_rig(DEMO_RIG)
+    g = rig.geometry
+    truth = aperture_integral(sample_from_table(rig.sample, rig.path).model, bi, bo,
+                              g.detector_half_angle_rad) / g.detector_solid_angle_sr
+    z = (b.brdf.f_r - truth) / b.brdf.sigma
+    off = np.abs(b.brdf.f_r / truth - 1.0)
     with capsys.disabled():
-        print(f"\nfly vs stop-and-go at the nearest reading: median {np.median(rel):.2e}, max {rel.max():.2e}")
+        print(f"\nfly vs stop-and-go at the nearest reading: median {np.median(rel):.2e}, max {rel.max():.2e}; "
+              f"fly vs truth: median {np.median(off):.2e}, max {off.max():.2e}, (f - truth)/sigma: std {np.std(z):.2f}, "
+              f"99th percentile {np.percentile(np.abs(z), 99):.2f}")
     # the noise is ~1e-4; the rest is the lobe's gradient over the distance to the nearest reading
     assert np.median(rel) < 1e-3 and rel.max() < 1e-2
+    # desmeared, each reading is its configuration's value within its (estimated) noise
+    assert off.max() < 1e-3 and 0.8 < np.std(z) < 1.3 and np.percentile(np.abs(z), 99) < 4.0
 
 
 def test_sigkill_mid_segment_then_resume_reads_the_same(fly_file, tmp_path):
@@ -328,3 +343,24 @@ def test_combined_axes_start_each_bus_part_and_merge_their_streams():
     samples = list(axes.stream_positions(["light_zenith", "detector_zenith"], interval_s=0.01))
     assert [s.t_s for s in samples] == [10.5, 10.75, 12.0, 12.25]
     assert set(samples[0].positions_deg) == {"light_zenith"} and set(samples[1].positions_deg) == {"detector_zenith"}
+
+
+def test_readings_whose_centre_is_shadowed_are_dropped_counted_and_logged(fly_file, tmp_path, monkeypatch, caplog):
+    import acquisition.fly as fly_module
+    from acquisition.reduce import load_samples
+    from drivers.kinematics import REASONS
+
+    out = tmp_path / "fly"
+    run_campaign(load_campaign(fly_file), load_rig(DEMO_RIG), out, simulate=True)
+    whole = load_samples(out)
+    real = fly_module.path_reasons
+
+    def shadow_low(rig, joints):  # as if the detector shadowed the light below 10 deg of zenith joint
+        reason = real(rig, joints)
+        return np.where(np.abs(joints["detector_zenith"]) < 10.0, REASONS.index("occlusion"), reason).astype(np.int8)
+
+    monkeypatch.setattr(fly_module, "path_reasons", shadow_low)
+    with caplog.at_level("WARNING"):
+        cut = load_samples(out)
+    n = len(whole.t_s) - len(cut.t_s)
+    assert n > 0 and f"{n} fly reading(s) dropped" in caplog.text and f"occlusion {n}" in caplog.text
