@@ -111,6 +111,13 @@ noise), and is far below any part of the BRDF that carries weight in the error m
 BRDF instance given as ``prior`` is used as it is (its channel mean if it has channels).
 With ``prior=None`` f itself is regressed.
 
+``prior="cosines"`` is the model-free middle way: p = 1/max(cos θi cos θo,
+:data:`COSINE_FLOOR`), i.e. the regression of f cos θi cos θo — the factor every microfacet
+lobe carries, whose growth towards grazing dominates the no-prior error. Measured (1 % noise,
+2·10³ / 10⁴ / 5·10⁴ samples): the demo sample 14.6 / 8.2 / 7.2 % (None) → 7.5 / 4.8 / 2.8 %;
+two lobes + retro-reflection 36 / 19 / 12 % → 21 / 9.7 / 5.5 % (the fitted prior: 10 / 3.5 /
+1.3 %).
+
 **Log domain** (``log_domain=True``, the default): the regression is of log max(g, floor),
 floor = :data:`LOG_FLOOR` × the cos²θi-weighted RMS of g, and the estimate is exp of the
 fit. Lobes are close to Gaussians in the warped θh, i.e. close to quadratics in log, and a
@@ -159,7 +166,7 @@ from .matrix import BRDFMatrix, CellState, grid_for
 from .models import BRDF
 
 __all__ = ["ScatteredBRDF", "NEIGHBOUR_CANDIDATES", "SELECT_MAX_SAMPLES", "DEFAULT_DEGREE", "LOG_FLOOR", "DIFF_SCALE",
-           "DEFAULT_COVERAGE_RADIUS", "RIDGE", "PRIOR_FLOOR", "FIT_MAX_SAMPLES"]
+           "DEFAULT_COVERAGE_RADIUS", "RIDGE", "PRIOR_FLOOR", "FIT_MAX_SAMPLES", "COSINE_FLOOR", "InverseCosines"]
 
 log = logging.getLogger(__name__)
 
@@ -184,6 +191,8 @@ DEFAULT_COVERAGE_RADIUS = 0.25
 RIDGE = 1e-3
 #: Floor on the prior in the ratio, relative to its cos²θi-weighted mean over the samples.
 PRIOR_FLOOR = 1e-3
+#: Floor on cos θi cos θo of ``prior="cosines"`` (both zeniths ≈ 84°; module notes).
+COSINE_FLOOR = 1e-2
 #: At most this many samples go into the prior's fit (taken evenly over the sample order).
 FIT_MAX_SAMPLES = 10_000
 #: Neighbour entries (queries × k) per batch: (queries, k, p) temporaries of a few MB stay
@@ -374,9 +383,9 @@ class ScatteredBRDF(BRDF):
             Declare Helmholtz reciprocity: every sample is also used at ωi ↔ ωo.
         mirror : bool
             Declare the mirror symmetry φ → −φ (not implied by the other two).
-        prior : None, "fit" or BRDF
+        prior : None, "fit", "cosines" or BRDF
             Regress f itself (None), the ratio to a Cook–Torrance fitted to the samples
-            ("fit"), or the ratio to the given model.
+            ("fit"), f cos θi cos θo ("cosines"), or the ratio to the given model.
         neighbours : int or None
             k of the local fits (>= 1; fewer samples than k: all of them); None: chosen
             by leave-one-out among :data:`NEIGHBOUR_CANDIDATES` (module notes).
@@ -448,11 +457,11 @@ class ScatteredBRDF(BRDF):
         wi = spherical_to_vector(np.radians(arrays["theta_i_deg"]), np.radians(arrays["phi_i_deg"]))
         wo = spherical_to_vector(np.radians(arrays["theta_o_deg"]), np.radians(arrays["phi_o_deg"]))
         if isinstance(prior, str):
-            if prior != "fit":
-                raise ValueError(f"{_NAME}: prior must be None, 'fit' or a BRDF, got {prior!r}")
-            prior = _fit_prior(wi, wo, x)
+            if prior not in ("fit", "cosines"):
+                raise ValueError(f"{_NAME}: prior must be None, 'fit', 'cosines' or a BRDF, got {prior!r}")
+            prior = _fit_prior(wi, wo, x) if prior == "fit" else InverseCosines()
         elif prior is not None and not isinstance(prior, BRDF):
-            raise ValueError(f"{_NAME}: prior must be None, 'fit' or a BRDF, got {type(prior).__name__}")
+            raise ValueError(f"{_NAME}: prior must be None, 'fit', 'cosines' or a BRDF, got {type(prior).__name__}")
         out = cls(wi, wo, x, isotropic=isotropic, reciprocal=reciprocal, mirror=mirror, prior=prior,
                   neighbours=neighbours, warp=warp, max_zenith_deg=zmax, coverage_radius=float(coverage_radius),
                   diff_scale=float(diff_scale), log_domain=log_domain, degree=degree)
@@ -678,6 +687,24 @@ class ScatteredBRDF(BRDF):
         return IsotropicTable(vals.reshape(tshape), count.reshape(tshape), variance.reshape(tshape),
                               state.reshape(tshape), reciprocal=self.reciprocal, mirror=self.mirror,
                               max_zenith_deg=self.max_zenith_deg, n_samples=self.n_samples, name=repr(self))
+
+
+class InverseCosines(BRDF):
+    """1 / max(cos θi cos θo, :data:`COSINE_FLOOR`) [1/sr per unit]: the prior of
+    ``prior="cosines"`` (module notes). Reciprocal and isotropic; not a physical BRDF."""
+
+    energy_conserving = False
+    albedo_space = "half"
+
+    def __init__(self):
+        self.channels = None
+        self._params = {}
+
+    def __repr__(self) -> str:
+        return "InverseCosines()"
+
+    def _eval(self, wi, wo, cos_i, cos_o, above):
+        return 1.0 / np.maximum(cos_i * cos_o, COSINE_FLOOR)
 
 
 def _fit_prior(wi, wo, f) -> BRDF | None:

@@ -123,6 +123,14 @@ def test_out_of_family_prior_helps(validation):
     assert errs[2000, "fit"] > errs[10000, "fit"] > errs[50000, "fit"], errs
 
 
+def test_cosine_prior_between_none_and_fit(validation):
+    for model in (DEMO, TwoLobesRetro()):
+        data = samples(model, 10000, seed=49, noise=NOISE)
+        errs = {prior: error_of(ScatteredBRDF.from_samples(*data, prior=prior, max_zenith_deg=ZMAX, **ISO), model,
+                                validation) for prior in (None, "cosines", "fit")}
+        assert errs["fit"] < errs["cosines"] < 0.8 * errs[None], errs
+
+
 # ------------------------------------------------------------------------------- symmetries
 
 def _pairs(n, seed):
@@ -297,7 +305,7 @@ def test_bad_arguments_refused():
         ScatteredBRDF.from_samples([], [], [], [], [], **ISO)
     with pytest.raises(ValueError, match="theta_[io]_deg outside"):
         ScatteredBRDF.from_samples(*data, max_zenith_deg=30.0, **ISO)
-    with pytest.raises(ValueError, match="prior must be None, 'fit' or a BRDF"):
+    with pytest.raises(ValueError, match="prior must be None, 'fit', 'cosines' or a BRDF"):
         ScatteredBRDF.from_samples(*data, prior="cook-torrance", **ISO)
     with pytest.raises(ValueError, match="phi_o_deg has shape"):
         ScatteredBRDF.from_samples(data[0], data[1], data[2][:10], data[3], data[4], **ISO)
