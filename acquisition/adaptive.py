@@ -481,7 +481,7 @@ def _candidates(campaign, rig, warp, x, group=None, wanted=None):
 
     th, ph, td, pd = _from_unit(campaign, warp, x)
     p_i, t_i, p_o, t_o, code = _structural(campaign, th, ph, td, pd)
-    reason, _ = classify_design(rig, p_i, t_i, p_o, t_o, code)
+    reason, joints = classify_design(rig, p_i, t_i, p_o, t_o, code)
     feasible = reason == 0
     if group is None:
         group = np.zeros(len(x), dtype=np.int64)
@@ -496,7 +496,36 @@ def _candidates(campaign, rig, warp, x, group=None, wanted=None):
         cut = np.searchsorted(rank, need) + 1  # members up to the need-th feasible one
         keep[members[:cut]] = True
     k = np.flatnonzero(keep)
+    ok = k[feasible[k]]
+    k = np.concatenate([ok[_tour(rig, {n: v[ok] for n, v in joints.items()})], k[~feasible[k]]])
     return p_i[k], t_i[k], p_o[k], t_o[k], code[k]
+
+
+def _tour(rig, joints: dict) -> np.ndarray:
+    """A greedy nearest-neighbour order of configurations in the rig's motion time (the
+    slowest axis's trapezoid from where the arms stand, from the park position on), for the
+    planner to compare with its own orders: quasi-random placements share no joint values,
+    so its serpentines over distinct values do little for them."""
+    from drivers.motion import trapezoid_time_s
+
+    names = list(joints)
+    n = len(joints[names[0]]) if names else 0
+    if n < 3:
+        return np.arange(n)
+    q = np.stack([np.asarray(joints[k], dtype=np.float64) for k in names], axis=1)
+    v = np.array([rig.axes[k].max_velocity_deg_s for k in names], dtype=np.float64)
+    a = np.array([rig.axes[k].max_acceleration_deg_s2 for k in names], dtype=np.float64)
+    here = np.array([rig.axes[k].park_deg for k in names], dtype=np.float64)
+    left = np.ones(n, dtype=bool)
+    order = np.empty(n, dtype=np.int64)
+    for step in range(n):
+        cost = trapezoid_time_s(q - here, v, a).max(axis=1)
+        cost[~left] = np.inf
+        j = int(np.argmin(cost))
+        order[step] = j
+        left[j] = False
+        here = q[j]
+    return order
 
 
 def _dims(campaign) -> int:
