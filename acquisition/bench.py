@@ -216,8 +216,10 @@ class Bench:
 
         import numpy as np
 
+        from drivers.roles import BufferedDetector
+
         det, axes = self.detector, self.axes
-        if not hasattr(det, "read_buffered"):
+        if not isinstance(det, BufferedDetector):
             raise DeviceError("detector", f"{type(det).__name__} takes no buffered readings (read_buffered): no fly scan")
         for name in ("start_move", "stream_positions"):
             if not hasattr(axes, name):

@@ -168,7 +168,9 @@ def check_fly_detector(campaign: Campaign, rig: RigConfig) -> None:
         import importlib
 
         found = getattr(importlib.import_module(found[0]), found[1], None)
-    if found is None or not hasattr(found, "read_buffered"):
+    # the class's method, as drivers.roles.BufferedDetector asks of an instance (issubclass on
+    # a Protocol caches its answers per class, so it is not asked here)
+    if found is None or not callable(getattr(found, "read_buffered", None)):
         raise ValueError(f"{where} needs a detector that streams buffered readings (read_buffered); the rig "
                          f"{rig.path}'s detector {driver!r} does not (use stop-and-go)")
 

@@ -179,7 +179,7 @@ def test_sigkill_mid_segment_then_resume_reads_the_same(fly_file, tmp_path):
     rng = np.random.default_rng(3)
     cmd = [sys.executable, "-m", "acquisition.cli", "run", str(fly_file), "--rig", str(DEMO_RIG), "--out", str(out),
            "--simulate", "--speed", f"{hardware_s / 3.0:.6g}"]
-    kills = 0
+    kills = before_segment = 0
     while True:  # killed once the journal has grown by 1-6 rows, mostly while a segment streams
         before = committed_rows(out)
         target = before + int(rng.integers(1, 7))
@@ -194,7 +194,9 @@ def test_sigkill_mid_segment_then_resume_reads_the_same(fly_file, tmp_path):
             assert proc.returncode == 0
             break
         kills += 1
-    assert kills >= 5
+        now = committed_rows(out)
+        before_segment += now < len(rows) and rows[now].kind == "segment"  # killed on its way or streaming
+    assert kills >= 5 and before_segment >= 3
     with Journal.open(out) as j:
         got = list(j.rows())
     assert [r.kind for r in got] == [r.kind for r in rows]
@@ -267,8 +269,10 @@ def test_a_fault_mid_segment_stops_the_arms_switches_off_and_resumes(demo, tmp_p
             assert journal.runs()[-1]["status"] == "fault"
             assert journal.count("segment") == 2
     monkeypatch.setattr(SimulatedPhotocell, "read_buffered", real)
-    result = run_campaign(campaign, rig, folder, simulate=True)
+    seen = []
+    result = run_campaign(campaign, rig, folder, simulate=True, progress=lambda done, total, eta: seen.append((done, total)))
     assert result.samples_done == result.samples_planned
+    assert seen[-1] == (255, 255) and [d for d, _ in seen] == sorted(d for d, _ in seen) and seen[0][0] > 0
     ref = tmp_path / "ref"
     run_campaign(campaign, rig, ref, simulate=True)
     with Journal.open(folder) as j, Journal.open(ref) as k:
