@@ -341,7 +341,8 @@ class Keithley6485(LineInstrument):
         timeout_s : float, optional
             Wall-clock budget from ``INIT`` to the data read; default: the run's own length
             (``count × interval_s`` + one integration) plus :attr:`timeout_s`. Configuration
-            commands each get :attr:`timeout_s`.
+            commands each get :attr:`timeout_s`. Whatever the budget, a poll unanswered
+            :attr:`timeout_s` after the run should have ended fails then (the meter is silent).
 
         Returns
         -------
@@ -398,10 +399,14 @@ class Keithley6485(LineInstrument):
             self._command(step, self.timeout_s)
         host_t0 = self.clock.now()
         deadline = time.monotonic() + budget
+        # A meter that has not answered a poll by the run's own end plus its reply timeout is
+        # gone, however generous the caller's budget: say so then, not at the budget's end.
+        silent_after = time.monotonic() + n * dt + self._nplc / self.line_frequency_hz + self.timeout_s
         self._line.clear_input()
         self._line.write_line("INIT")
         while True:  # the instrument may hold the reply until the run ends: each poll gets the time left
-            reply = self._line.query("TRAC:POIN:ACT?", self._left(deadline)).strip()
+            wait = min(self._left(deadline), max(silent_after - time.monotonic(), self.timeout_s))
+            reply = self._line.query("TRAC:POIN:ACT?", wait).strip()
             if not re.fullmatch(r"[+-]?\d+(?:\.0*)?(?:[eE][+]?\d+)?", reply):
                 raise ProtocolError(self.device, f"reply to 'TRAC:POIN:ACT?' is {reply!r}, expected a count")
             stored = int(float(reply))

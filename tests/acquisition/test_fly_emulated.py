@@ -338,17 +338,20 @@ def test_a_fly_campaign_on_the_wire_faults_mid_segment_resumes_and_agrees_with_t
         def go_silent():
             if fault == "meter":
                 emulated.detector.drop_next_reply(10**6)  # the meter stops answering mid-run
-            else:  # a servo that moves stops answering
+            else:  # a servo that moves stops answering: long enough to lose a stream sample
+                # (its Sync Read reply, then two rounds of reads alone, each with three retries)
                 silent["id"] = next(a.id for a in rig.axes.values() if bus.peek(a.id, "Moving"))
-                bus.drop_replies(10**6, dxl_id=silent["id"])
+                bus.drop_replies(1 + 2 * 4, dxl_id=silent["id"])
 
         MidSegment(emulated, 15, go_silent)
         with pytest.raises(RunFault):
             run_campaign(campaign, emulated.rig, folder, retries=0)
-        # the arms at rest, the light off, the journal resumable
+        # the arms stopped and parked, the light off, the journal resumable
         assert emulated.light.state == "CLOSED"
-        for a in rig.axes.values():
-            assert bus.servo(a.id).profile is None or bus.peek(a.id, "Moving") == 0
+        parked = emulated.joints_deg()
+        for name, a in rig.axes.items():
+            assert bus.peek(a.id, "Moving") == 0
+            assert abs(parked[name] - a.park_deg) <= a.tolerance_deg, name
         with Journal.open(folder) as j:
             assert j.runs()[-1]["status"] == "fault"
             done = j.count("segment")

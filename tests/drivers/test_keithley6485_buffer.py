@@ -189,3 +189,19 @@ def test_overflowed_buffered_reading_is_named(meter, emu):
     with pytest.raises(OverRangeError, match=r"buffered reading 2 of 3: .*range 2e-06 A"):
         meter.read_buffered(3, 0.25)
     assert emu.arm_source == "IMM" and emu.trace_control == "NEV"
+
+
+def test_a_meter_silent_mid_run_fails_its_reply_timeout_after_the_run_not_at_a_long_budget(emu, clock):
+    """The 6485 holds a poll's reply until its run ends; a meter that has not answered by then
+    plus its own reply timeout is gone, however long the caller allowed for the run."""
+    import time
+
+    with closing_quietly(Keithley6485(emu.port, timeout_s=NO_REPLY_S, clock=clock, name="pd", line_frequency_hz=60)) as m:
+        m.set_zero_check(False)
+        m.set_nplc(6)
+        drop_reply_to(emu, "TRAC:POIN:ACT?")  # the poll the meter answers at the run's end: lost
+        t = time.monotonic()
+        with pytest.raises(DeviceTimeoutError, match="TRAC:POIN:ACT"):
+            m.read_buffered(3, 0.1, timeout_s=1000.0)
+        assert time.monotonic() - t < 1000.0 / 2  # nowhere near the caller's budget
+        assert "ABOR" in emu.commands  # aborted, the trigger model put back
