@@ -509,7 +509,9 @@ class ScatteredBRDF(BRDF):
             else:
                 idx, dist = idx[:, :k], dist[:, :k]
             h = dist[:, -1] * (1.0 + _BANDWIDTH_SLACK) + 1e-12
-            w = (1.0 - (dist / h[:, None]) ** 3) ** 3
+            r = dist / h[:, None]
+            w = 1.0 - r * r * r
+            w = w * w * w  # tricube, by products (np.power is slow)
             y = self._target[idx]
             pts = self._points[idx]  # (c, k, D)
             delta = pts - q[a:b, None, :]

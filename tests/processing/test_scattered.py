@@ -80,12 +80,14 @@ def error_of(brdf, model, validation):
 
 @pytest.fixture(scope="module")
 def demo_errors(validation):
-    """{(n, prior, noise): validation error} for the demo sample."""
+    """{(n, prior, noise): validation error} for the demo sample. Without noise the fitted
+    prior is the model itself (errors ~1e-9), at any n: one n shows it."""
     out = {}
     for n in (2000, 10000, 50000):
         for noise in (0.0, NOISE):
             data = samples(DEMO, n, seed=n + 1, noise=noise)
-            for prior in (None, "fit"):
+            priors = (None, "fit") if noise or n == 2000 else (None,)
+            for prior in priors + (("cosines",) if noise and n == 10000 else ()):
                 b = ScatteredBRDF.from_samples(*data, prior=prior, max_zenith_deg=ZMAX, **ISO)
                 out[n, prior, noise] = error_of(b, DEMO, validation)
     return out
@@ -93,21 +95,25 @@ def demo_errors(validation):
 
 @pytest.mark.parametrize("noise", [0.0, NOISE])
 def test_demo_error_decreases_with_samples(demo_errors, noise):
-    for prior in (None, "fit"):
-        errs = [demo_errors[n, prior, noise] for n in (2000, 10000, 50000)]
-        if prior is None:
-            assert errs[0] > errs[1] > errs[2], errs
-        else:  # in the family: the fit is exact, what is left is noise averaged over k samples
-            assert max(errs) < (noise if noise else 1e-3), errs
+    errs = [demo_errors[n, None, noise] for n in (2000, 10000, 50000)]
+    assert errs[0] > errs[1] > errs[2], errs
+    # in the family: the fit is exact, what is left is noise averaged over k samples
+    fit = [e for (n, prior, z), e in demo_errors.items() if prior == "fit" and z == noise]
+    assert max(fit) < (noise if noise else 1e-3), fit
 
 
 @pytest.mark.parametrize("noise", [0.0, NOISE])
 def test_demo_fitted_prior_far_below_no_prior(demo_errors, noise):
-    for n in (2000, 10000, 50000):
+    for n in (2000, 10000, 50000) if noise else (2000,):
         none, fit = demo_errors[n, None, noise], demo_errors[n, "fit", noise]
         assert fit < 0.1 * none, (n, none, fit)
     # the product's bar: a glossy sample measured in about an hour (~10^4 samples) within 2 %
-    assert demo_errors[10000, "fit", noise] < 0.02
+    assert demo_errors[10000 if noise else 2000, "fit", noise] < 0.02
+
+
+def test_demo_cosine_prior_between_none_and_fit(demo_errors):
+    errs = {prior: demo_errors[10000, prior, NOISE] for prior in (None, "cosines", "fit")}
+    assert errs["fit"] < errs["cosines"] < 0.8 * errs[None], errs
 
 
 def test_out_of_family_prior_helps(validation):
@@ -115,20 +121,14 @@ def test_out_of_family_prior_helps(validation):
     errs = {}
     for n in (2000, 10000, 50000):
         data = samples(model, n, seed=7 * n, noise=NOISE)
-        for prior in (None, "fit"):
+        for prior in (None, "fit") + (("cosines",) if n == 10000 else ()):
             b = ScatteredBRDF.from_samples(*data, prior=prior, max_zenith_deg=ZMAX, **ISO)
             errs[n, prior] = error_of(b, model, validation)
     for n in (2000, 10000, 50000):
         assert errs[n, "fit"] < 0.6 * errs[n, None], errs
     assert errs[2000, "fit"] > errs[10000, "fit"] > errs[50000, "fit"], errs
-
-
-def test_cosine_prior_between_none_and_fit(validation):
-    for model in (DEMO, TwoLobesRetro()):
-        data = samples(model, 10000, seed=49, noise=NOISE)
-        errs = {prior: error_of(ScatteredBRDF.from_samples(*data, prior=prior, max_zenith_deg=ZMAX, **ISO), model,
-                                validation) for prior in (None, "cosines", "fit")}
-        assert errs["fit"] < errs["cosines"] < 0.8 * errs[None], errs
+    # the model-free prior f cos θi cos θo lies between the two
+    assert errs[10000, "fit"] < errs[10000, "cosines"] < 0.8 * errs[10000, None], errs
 
 
 # ------------------------------------------------------------------------------- symmetries
