@@ -108,7 +108,8 @@ dominates the cos²θi-weighted error without a prior, is in the prior too). The
 :data:`PRIOR_FLOOR` × the cos²θi-weighted mean of the prior over the samples: it keeps g
 bounded where a prior without a diffuse term is vanishingly small (g would then amplify
 noise), and is far below any part of the BRDF that carries weight in the error metric. A
-BRDF instance given as ``prior`` is used as it is (its channel mean if it has channels).
+BRDF instance given as ``prior`` is used as it is (its channel mean if it has channels;
+symmetrized if reciprocity is declared and the model is not reciprocal, e.g. classic Phong).
 With ``prior=None`` f itself is regressed.
 
 ``prior="cosines"`` is the model-free middle way: p = 1/max(cos θi cos θo,
@@ -356,9 +357,17 @@ class ScatteredBRDF(BRDF):
         return np.stack([u * c, u * s], axis=1), d
 
     def _prior_at(self, wi, wo):
-        p = np.asarray(self.prior.eval(wi, wo), dtype=np.float64)
-        if p.ndim == 2:
-            p = p.mean(axis=1)
+        """The prior's value (channel mean; non-finite as 0). A prior that is not reciprocal
+        while reciprocity is declared is used symmetrized, ½(p(ωi, ωo) + p(ωo, ωi)): the
+        symmetric copies of a sample carry its ratio to the prior, which must then be the
+        same at both orientations."""
+        def one(a, b):
+            p = np.asarray(self.prior.eval(a, b), dtype=np.float64)
+            return p.mean(axis=1) if p.ndim == 2 else p
+
+        p = one(wi, wo)
+        if self.reciprocal and not getattr(self.prior, "reciprocal", True):
+            p = 0.5 * (p + one(wo, wi))
         return np.where(np.isfinite(p), p, 0.0)
 
     # -- construction --------------------------------------------------------------------------

@@ -14,7 +14,7 @@ from acquisition.tradeoff import truth_at, validation_error, validation_pairs
 from processing.geometry import half_diff_angles, spherical_to_vector, vector_to_spherical
 from processing.isotropic import IsotropicTable
 from processing.matrix import BRDFMatrix, CellState, brdf_matrix
-from processing.models import BRDF, CookTorrance
+from processing.models import BRDF, CookTorrance, Phong
 from processing.scattered import ScatteredBRDF
 
 ZMAX = 80.0
@@ -155,6 +155,10 @@ def test_reciprocity_holds_to_rounding_when_declared(isotropic):
     assert np.all(np.isfinite(f))
     # equivariant by construction: only the rounding of the half/difference angles differs
     assert rel_diff(f, g) < 1e-9
+    # also with a prior that is not reciprocal itself (classic Phong): it is symmetrized
+    ph = ScatteredBRDF.from_samples(*data, isotropic=isotropic, reciprocal=True, prior=Phong(0.05, 0.3, 20.0),
+                                    max_zenith_deg=ZMAX, neighbours=FIXED_K[isotropic])
+    assert rel_diff(ph.eval(wi, wo), ph.eval(wo, wi)) < 1e-9
     # without the declaration the two differ at the level of the reconstruction error
     nb = ScatteredBRDF.from_samples(*data, isotropic=isotropic, reciprocal=False, prior=None, max_zenith_deg=ZMAX, neighbours=FIXED_K[isotropic])
     assert rel_diff(nb.eval(wi, wo), nb.eval(wo, wi), same_nan=False) > 1e-3
