@@ -54,6 +54,8 @@ from drivers.fly import HELD_DEG, FlySegment
 from drivers.kinematics import directions, joints_to_angles
 from drivers.motion import trapezoid_position, trapezoid_time_s
 
+from processing.smear import path_moments
+
 from .noise import angle_key, hash_keys, normals
 from .photocell import ELEMENTARY_CHARGE_C, PhotocellModel, meter_reading_a, photocurrent_a
 
@@ -348,7 +350,11 @@ class FlyReadings:
     over_range : ndarray of bool (n,)
         Where the meter would report overflow (the devices path raises there).
     nodes : ndarray of int (n,)
-        Gauss–Legendre nodes used for the window.
+        Gauss–Legendre nodes used for the window (per piece; twice that in a ramp).
+    s_centroid, s_variance : ndarray (n,)
+        The window's time-weighted centroid and variance of s, exactly along the motion
+        (:func:`processing.smear.path_moments`): what :func:`processing.smear.desmear`
+        takes as ``moments`` and the configuration each reading is assigned.
     """
 
     segment: np.ndarray
@@ -364,6 +370,8 @@ class FlyReadings:
     range_a: np.ndarray
     over_range: np.ndarray
     nodes: np.ndarray
+    s_centroid: np.ndarray
+    s_variance: np.ndarray
 
     def __len__(self) -> int:
         return len(self.segment)
@@ -437,7 +445,8 @@ def _readings(model, geometry, cell: PhotocellModel, kinematics, axes, true_zero
     current = mean + shot * normals(h, 0) + cell.read_noise_a * normals(h, 1)  # as noisy_current_a
     value, rng, over = meter_reading_a(current, cell.range_a)
     sigma = np.sqrt(shot**2 + cell.read_noise_a**2)
-    return FlyReadings(segment=np.zeros(len(t_a), dtype=np.int64), index=np.arange(len(t_a)), t_start_s=t3[:, 0],
+    centroid, variance = path_moments(paths.fraction, t3[:, 0], t3[:, 2], paths.kinks(t_a))
+    return FlyReadings(s_centroid=centroid, s_variance=variance, segment=np.zeros(len(t_a), dtype=np.int64), index=np.arange(len(t_a)), t_start_s=t3[:, 0],
                        t_end_s=t3[:, 2], s=np.asarray(paths.fraction(t3), dtype=float), joints_deg=joints3,
                        angles_deg=ang3, mean_a=mean, sigma_a=sigma, current_a=np.asarray(value, dtype=float),
                        range_a=np.asarray(rng, dtype=float), over_range=np.asarray(over, dtype=bool), nodes=nodes)

@@ -391,6 +391,7 @@ def _fly_vs_stop_and_go(velocity, integration_s, readout_s=0.005):
     for i, s in enumerate(segs):  # the windows' exact moments along the trapezoid
         sel = fly.segment == i
         c[sel], V[sel] = segment_moments(s, t0[i], fly.t_start_s[sel], fly.t_end_s[sel])
+    assert np.allclose(fly.s_centroid, c, rtol=0, atol=1e-13) and np.allclose(fly.s_variance, V, rtol=1e-9, atol=1e-20)
     d = desmear(fly.current_a, fly.s[:, 0], fly.s[:, 2], fly.segment, var, moments=(c, V))
     values, centre, variances, corrected = d  # unpacks as the four
     # stop and go at the centres
