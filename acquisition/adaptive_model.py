@@ -17,8 +17,9 @@ log = logging.getLogger("acquisition.adaptive")
 FIT_MAX_SAMPLES = 3000
 #: Nodes of the warp's tabulated CDF over θh ∈ [0, π/2].
 _WARP_NODES = 4097
-#: Sub-points per region axis for its measure Ω_c (midpoint rule).
-_MEASURE_SUB = 6
+#: Sub-points per region axis for its measure Ω_c (midpoint rule), by the regions' dimension
+#: (4-D regions of an anisotropic sample: fewer, or the sub-grid runs into millions of points).
+_MEASURE_SUB = {3: 6, 4: 4}
 #: Regions of the refinement: cells in (u, θd, φd) — φd over [0°, 180°) with reciprocity,
 #: twice the cells over [0°, 360°) without; an anisotropic sample also :data:`REGION_PHI_H` in φh.
 REGION_STEPS = (8, 6, 4)
@@ -195,7 +196,7 @@ def _measures(campaign, warp: LobeWarp, shape) -> np.ndarray:
     """Ω_c: each region's measure in dωi dωo (valid part only), by the midpoint rule on
     :data:`_MEASURE_SUB` sub-points per axis: dωi dωo = 4 cos θd dωh dωd."""
     d = len(shape)
-    s = _MEASURE_SUB
+    s = _MEASURE_SUB[d]
     grids = [((np.arange(n * s) + 0.5) / (n * s)) for n in shape]
     mesh = np.meshgrid(*grids, indexing="ij")
     x = np.stack([m.ravel() for m in mesh], axis=1)

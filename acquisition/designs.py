@@ -26,7 +26,7 @@ max_zenith_deg = 80.0
       budget_h = 1.0              # required: planned hardware hours of all stages together
       # target_error = 0.02       # stop earlier once the data's error estimate is below this
       pilot_steps = 12            # θ values on each pilot line
-      # pilot_azimuths = 4        # φi values of the pilot: only, and then optional, when isotropic = false
+      # pilot_azimuths = 2        # φi values of the pilot: only, and then optional, when isotropic = false
       first_stage_fraction = 0.4  # share of the budget of the warped stage after the pilot
       stage_fraction = 0.15       # share of the budget of each refinement stage
       lobe_weight = 0.5           # θh density: this much the fitted lobe, the rest uniform in √θh
@@ -162,7 +162,7 @@ def _parse_adaptive(t, isotropic: bool) -> AdaptiveDesign:
                                             "pilot is at φi = 0")
         az = 1
     else:
-        az = t.get("pilot_azimuths", int, 4, check=lambda v: None if 1 <= v <= 36 else "must lie in [1, 36]")
+        az = t.get("pilot_azimuths", int, 2, check=lambda v: None if 1 <= v <= 36 else "must lie in [1, 36]")
     first = t.get("first_stage_fraction", float, 0.4, check=_fraction())
     stage = t.get("stage_fraction", float, 0.15, check=_fraction())
     lobe = t.get("lobe_weight", float, 0.5, check=_fraction(low_open=False, high=0.99))

@@ -109,7 +109,7 @@ def test_defaults_and_summary():
     assert d.summary()["budget_h"] == 0.5 and "0.5 planned h" in d.describe()
     aniso = parse_campaign(tomllib.loads(t := CAMPAIGN.format(budget=1, extra="").replace("isotropic = true",
                                                                                            "isotropic = false")), "a", t)
-    assert aniso.design.pilot_azimuths == 4
+    assert aniso.design.pilot_azimuths == 2
 
 
 # -- the pilot -------------------------------------------------------------------------------------
