@@ -37,7 +37,7 @@ LAMBERT = GEOMETRY.replace('model = "Lambert"\nalbedo = [0.2, 0.5, 0.8]', 'model
 #: The light arm sweeps its zenith while the detector holds: cos θi changes the signal by a
 #: factor of two along the path, so the readings' timing shows in their values.
 START = {"light_azimuth": 0.0, "light_zenith": 10.0, "detector_azimuth": 40.0, "detector_zenith": 20.0}
-END = dict(START, light_zenith=35.0)
+END = dict(START, light_zenith=28.0)
 
 
 def rig_with(detector: str):
