@@ -372,8 +372,8 @@ def next_stage(campaign, rig, samples, stages) -> Stage | None:
     else:
         shape = est.E.shape
         gamma = 4.0 / len(shape)
-        valid_fraction = np.where(est.measure.ravel() > 0, 1.0, 0.0)
-        oversample = np.full(valid_fraction.shape, 3.0)
+        # candidates for the structurally empty part of a region, and a margin for the rig's reasons
+        oversample = 1.5 / np.maximum(est.valid.ravel(), 0.02)
 
         def make(count):
             alloc = _allocate(est.E, est.n, count, gamma)

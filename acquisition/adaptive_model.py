@@ -188,13 +188,15 @@ class RegionEstimate:
     F: np.ndarray
     n: np.ndarray
     measure: np.ndarray
+    valid: np.ndarray  # the fraction of each region that is not structurally empty
     regions: float
     loo: float
 
 
-def _measures(campaign, warp: LobeWarp, shape) -> np.ndarray:
-    """Ω_c: each region's measure in dωi dωo (valid part only), by the midpoint rule on
-    :data:`_MEASURE_SUB` sub-points per axis: dωi dωo = 4 cos θd dωh dωd."""
+def _measures(campaign, warp: LobeWarp, shape) -> tuple[np.ndarray, np.ndarray]:
+    """Ω_c, each region's measure in dωi dωo (valid part only), by the midpoint rule on
+    :data:`_MEASURE_SUB` sub-points per axis (dωi dωo = 4 cos θd dωh dωd), and the fraction
+    of its sub-points that are not structurally empty."""
     d = len(shape)
     s = _MEASURE_SUB[d]
     grids = [((np.arange(n * s) + 0.5) / (n * s)) for n in shape]
@@ -208,8 +210,9 @@ def _measures(campaign, warp: LobeWarp, shape) -> np.ndarray:
           (np.clip(x[:, 0] + du, 0, 1) - np.clip(x[:, 0] - du, 0, 1))
     jac = 4 * np.cos(td) * np.sin(td) * np.sin(th) * dth
     jac = np.where(code == 0, jac, 0.0)
-    cells = jac.reshape([n for k in shape for n in (k, s)])
-    return cells.sum(axis=tuple(range(1, 2 * d, 2))) / s**d
+    split = [n for k in shape for n in (k, s)]
+    axes = tuple(range(1, 2 * d, 2))
+    return (jac.reshape(split).sum(axis=axes) / s**d, (code == 0).reshape(split).mean(axis=axes))
 
 
 def region_estimate(campaign, samples, warp: LobeWarp, recon) -> RegionEstimate:
@@ -232,7 +235,7 @@ def region_estimate(campaign, samples, warp: LobeWarp, recon) -> RegionEstimate:
     n = np.bincount(cell[have], minlength=size).astype(np.float64)
     se = np.bincount(cell[have], weights=e2[have], minlength=size)
     sf = np.bincount(cell[have], weights=(w * f**2)[have], minlength=size)
-    measure = _measures(campaign, warp, shape).ravel()
+    measure, valid = (a.ravel() for a in _measures(campaign, warp, shape))
     occupied = n > 0
     E = np.zeros(size)
     F = np.zeros(size)
@@ -245,7 +248,8 @@ def region_estimate(campaign, samples, warp: LobeWarp, recon) -> RegionEstimate:
         F[empty] = measure[empty] * F[occupied].sum() / m_occ
     total_f = F.sum()
     regions = math.sqrt(E.sum() / total_f) if total_f > 0 else math.inf
-    return RegionEstimate(E.reshape(shape), F.reshape(shape), n.reshape(shape), measure.reshape(shape), regions,
+    return RegionEstimate(E.reshape(shape), F.reshape(shape), n.reshape(shape), measure.reshape(shape),
+                          valid.reshape(shape), regions,
                           float(recon.error_estimate()))
 
 
