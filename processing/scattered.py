@@ -152,6 +152,23 @@ dominates (1 % noise, in-family prior: estimate 1.0 %, true 0.36 %). Where struc
 unresolved it tracks the true error within a factor ~1.5 (tests: 0.5–2); it is low where
 rare samples carry large residuals (grazing specular peaks without a prior). With k chosen
 by LOO the estimate is slightly optimistic (the minimum over four candidates).
+
+Limitations
+-----------
+- **Dense 1-D paths** (fly scans): a sample's nearest neighbours are its own path's, which
+  predict it well, so the LOO estimate sees the error *along* paths, not *between* them.
+  Measured: detector sweeps (θi ∈ 9 values 0…75°, φi = 0, φo every 10°, θo dense,
+  32,400 samples, 1 % noise): the two-lobe + retro-reflection sample with the fitted prior
+  has a validation error of 35 % (LOO estimate 1.2 %) against 1.8 % from 32,400 random
+  samples — the m = 0.08 lobe is narrower than the 10° between the sweep planes near
+  grazing, and there the fitted prior's shape, not data, fills the gap (in the family the
+  prior is right: 0.6 %). Larger k does not help (33–50 % for k = 25…400). Leave-*path*-out
+  residuals (a path id per sample) would make the estimate honest; not implemented.
+- A fitted prior is fitted to all samples, and LOO does not refit it: a prior with many
+  parameters could overfit unseen by the estimate (a four-parameter Cook–Torrance on
+  thousands of samples does not).
+- ``mirror`` assumes the prior is mirror-symmetric (every model of
+  :mod:`processing.models` is); reciprocity is enforced on the prior (module notes, Prior).
 """
 
 from __future__ import annotations
