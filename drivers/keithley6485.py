@@ -53,7 +53,7 @@ from typing import Callable
 
 
 from .clock import SYSTEM_CLOCK, Clock
-from .errors import DeviceError, DeviceTimeoutError, HardwareFault, LimitError, OverRangeError, ProtocolError
+from .errors import DeviceError, DeviceTimeoutError, HardwareFault, LimitError, NotConnectedError, OverRangeError, ProtocolError
 from .line_instrument import LineInstrument
 from .roles import BufferedReadings, Reading  # BufferedReadings: re-exported, its home is drivers.roles
 
@@ -71,6 +71,8 @@ _MAX_ERRORS = 10  # the instrument's queue depth: never loop forever on a babbli
 BUFFER_MAX = 2500  # TRAC:POIN (and ARM:COUN) 1 ... 2500
 ARM_TIMER_S = (0.001, 99999.999)  # ARM:TIM, the interval between buffered readings
 _POLL_S = 0.05  # pause between two TRAC:POIN:ACT? polls while the buffer fills
+_DATA_BYTES = 43  # a buffered reading in TRAC:DATA?: "+1.234567E-07A,+1.234567E+01,+0.000000E+00,"
+_DATA_BYTES_MAX = 64  # ... and the most one may take before the reply counts as garbage
 
 _NUMBER = r"[+-]?(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?"
 _READ_RE = re.compile(rf"^({_NUMBER})([A-Za-z]*),({_NUMBER}),({_NUMBER})$")
@@ -416,7 +418,7 @@ class Keithley6485(LineInstrument):
                 raise DeviceTimeoutError(self.device, f"buffer holds {stored} of {n} readings after {budget:g} s")
             self.clock.sleep(min(_POLL_S, dt))
         self.check_errors("INIT", self._left(deadline))
-        data = self._line.query("TRAC:DATA?", self._left(deadline)).strip()
+        data = self._query_data(n)
         fields = data.split(",")
         if len(fields) != 3 * n:
             raise ProtocolError(self.device, f"'TRAC:DATA?' answered {len(fields)} fields, expected {3 * n} "
@@ -439,6 +441,35 @@ class Keithley6485(LineInstrument):
                                 meta={"range_a": self._range, "nplc": self._nplc, "zero_corrected": self._zero_corrected},
                                 t0_s=host_t0 + transfer + integration, integration_s=integration,
                                 time_uncertainty_s=transfer)
+
+    def _query_data(self, n: int) -> str:
+        """``TRAC:DATA?`` for ``n`` readings: one line of ~42 bytes per reading (2500 readings
+        are ~105 kB, ~110 s at 9600 baud), longer than :class:`~drivers.serial_line.SerialLine`
+        takes for a reply, so it is read here with its own bounds: :data:`_DATA_BYTES_MAX`
+        per reading, and the bytes' wire time (× 1.5) plus :attr:`timeout_s`."""
+        import serial
+
+        limit = _DATA_BYTES_MAX * n + 64
+        timeout = self.timeout_s + 1.5 * _DATA_BYTES * n * 10 / self.baudrate
+        self._line.clear_input()  # nothing pending in the line: the bytes are read from the port here
+        self._line.write_line("TRAC:DATA?")
+        ser = self._line.require_open()
+        raw = bytearray()
+        end = time.monotonic() + timeout
+        while not raw.endswith(b"\n"):
+            if len(raw) > limit:
+                raise ProtocolError(self.device, f"'TRAC:DATA?' reply longer than {limit} bytes for {n} readings: {bytes(raw[:60])!r}...")
+            if time.monotonic() >= end:
+                raise DeviceTimeoutError(self.device, f"'TRAC:DATA?' for {n} readings incomplete after {timeout:.3g} s "
+                                         f"({len(raw)} bytes received)")
+            try:
+                raw += ser.read(ser.in_waiting or 1)
+            except (serial.SerialException, OSError) as exc:
+                raise NotConnectedError(self.device, f"I/O error reading {self.port!r}: {exc}") from exc
+        try:
+            return raw.decode("ascii").strip()
+        except UnicodeDecodeError as exc:
+            raise ProtocolError(self.device, f"'TRAC:DATA?' reply is not ASCII (garbled line?): {bytes(raw[:60])!r}...") from exc
 
     def _restore_trigger_model(self) -> None:
         """Back to one reading per trigger (what :meth:`read` expects), the buffer feed off."""

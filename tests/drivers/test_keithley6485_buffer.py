@@ -205,3 +205,13 @@ def test_a_meter_silent_mid_run_fails_its_reply_timeout_after_the_run_not_at_a_l
             m.read_buffered(3, 0.1, timeout_s=1000.0)
         assert time.monotonic() - t < 1000.0 / 2  # nowhere near the caller's budget
         assert "ABOR" in emu.commands  # aborted, the trigger model put back
+
+
+def test_a_full_buffer_comes_back_whole_however_long_its_line(meter, emu):
+    """2500 readings are ~100 kB in one TRAC:DATA? line (longer than any other reply), and at
+    9600 baud they take ~110 s: the driver reads that line with its own bound and its own
+    time (the wire time of the bytes), not the run's budget."""
+    got = meter.read_buffered(2500, 0.1)
+    assert len(got) == 2500 and np.allclose(np.diff(got.t_s), 0.1, atol=1e-6)
+    # each the source at its conversion's end (the INIT's transfer takes no virtual time here)
+    assert got.values == pytest.approx([source(t) for t in got.t0_s - got.time_uncertainty_s + got.t_s], rel=1e-5)
