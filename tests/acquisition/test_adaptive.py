@@ -342,3 +342,23 @@ def test_gonio_process_takes_an_adaptive_folder(reference, tmp_path):
     shutil.copytree(ref, folder)
     assert main(["process", str(folder), "--resolution", "4", "--terms", "2"]) == 0
     assert (folder / "products" / "report.md").is_file()
+
+
+def test_water_filling_sends_samples_where_the_error_mass_is():
+    from acquisition.adaptive_model import _allocate
+
+    E = np.array([0.0, 1.0, 4.0, 1.0])
+    n = np.array([5.0, 5.0, 5.0, 20.0])
+    a = _allocate(E, n, 30, 4.0 / 3.0)
+    assert a.sum() == 30 and a[0] == 0
+    # the same error mass spread over more samples already gets fewer; the largest mass the most
+    assert a[2] > a[1] > a[3]
+    # discrete optimality of Σ E (n/(n + a))^γ: no region gains more from one more sample than a
+    # funded region loses by giving up one
+    def cost(k):
+        return E * (n / (n + k)) ** (4 / 3)
+
+    loss = np.where(a > 0, cost(a - 1) - cost(a), np.inf)
+    gain = cost(a) - cost(a + 1)
+    assert gain.max() <= loss.min()
+    np.testing.assert_array_equal(a, _allocate(E, n, 30, 4.0 / 3.0))
