@@ -34,10 +34,11 @@ KEITHLEY = 'driver = "keithley6485"\nport = "/dev/ttyUSB1"\nbaudrate = 9600\nnpl
 NEWPORT = 'driver = "newport1830c"\nport = "/dev/ttyUSB1"\nbaudrate = 9600\n'
 LAMBERT = GEOMETRY.replace('model = "Lambert"\nalbedo = [0.2, 0.5, 0.8]', 'model = "Lambert"\nalbedo = 0.8')
 
-#: The light arm sweeps its zenith while the detector holds: cos θi changes the signal by a
-#: factor of two along the path, so the readings' timing shows in their values.
+#: The light arm sweeps its zenith while the detector's zenith follows at half the rate (two
+#: joints on one straight path, their profile units chosen together): cos θi changes the
+#: signal along the path, so the readings' timing shows in their values.
 START = {"light_azimuth": 0.0, "light_zenith": 10.0, "detector_azimuth": 40.0, "detector_zenith": 20.0}
-END = dict(START, light_zenith=28.0)
+END = dict(START, light_zenith=28.0, detector_zenith=29.0)
 
 
 def rig_with(detector: str):
@@ -130,14 +131,16 @@ def test_a_fly_segment_on_the_wire_reads_the_photocell_integrated_along_the_movi
         segment, started, samples, got = fly_once(emulated, interval_s)
         joints_track = track(emulated)
         truth = Truth(rig, emulated, newport)
-        tick_deg = 360.0 / 4096 / 2.0  # light_zenith: gear 2
+        tick_deg = {name: 360.0 / 4096 / abs(rig.axes[name].gear_ratio) for name in segment.moving}
 
         # 1. The stream saw the servos where they were: each sample within its round trip.
         assert len(samples) > 50 and not any(samples[-1].moving.values())
+        assert set(segment.moving) == {"light_zenith", "detector_zenith"} <= set(samples[0].positions_deg)
         for s in samples[::5]:
-            w0, w1 = s.windows_s["light_zenith"]
-            lo, hi = sorted(joints_track([w0, w1])["light_zenith"])
-            assert lo - tick_deg <= s.positions_deg["light_zenith"] <= hi + tick_deg
+            for name in segment.moving:
+                w0, w1 = s.windows_s[name]
+                lo, hi = sorted(joints_track([w0, w1])[name])
+                assert lo - tick_deg[name] <= s.positions_deg[name] <= hi + tick_deg[name]
 
         # 2. Each reading is the input integrated over its window along the arm's real path.
         moving = [(e, w, v) for e, w, v in windows.log if 0 < e - started.t_start_s < segment.duration_s]
@@ -344,7 +347,8 @@ def test_a_fly_campaign_on_the_wire_faults_mid_segment_resumes_and_agrees_with_t
                 bus.drop_replies(1 + 2 * 4, dxl_id=silent["id"])
 
         MidSegment(emulated, 15, go_silent)
-        with pytest.raises(RunFault):
+        what = r"keithley6485 detector .*TRAC:POIN:ACT\?" if fault == "meter" else r"axis \w+ \(id \d"
+        with pytest.raises(RunFault, match=what + r".* at segment \d+"):
             run_campaign(campaign, emulated.rig, folder, retries=0)
         # the arms stopped and parked, the light off, the journal resumable
         assert emulated.light.state == "CLOSED"
