@@ -162,8 +162,11 @@ Limitations
   has a validation error of 35 % (LOO estimate 1.2 %) against 1.8 % from 32,400 random
   samples — the m = 0.08 lobe is narrower than the 10° between the sweep planes near
   grazing, and there the fitted prior's shape, not data, fills the gap (in the family the
-  prior is right: 0.6 %). Larger k does not help (33–50 % for k = 25…400). Leave-*path*-out
-  residuals (a path id per sample) would make the estimate honest; not implemented.
+  prior is right: 0.6 %). Larger k does not help (33–50 % for k = 25…400). With
+  ``groups`` (a path id per sample) LOO leaves out the whole path: the estimate becomes
+  5.5 % (fitted prior) and 17 % (no prior; true 48 %) — honest about the order of
+  magnitude, still low, because a path's samples predicted from the neighbouring paths
+  are not the validation set's pairs halfway between paths.
 - A fitted prior is fitted to all samples, and LOO does not refit it: a prior with many
   parameters could overfit unseen by the estimate (a four-parameter Cook–Torrance on
   thousands of samples does not).
@@ -271,7 +274,7 @@ class ScatteredBRDF(BRDF):
 
     def __init__(self, wi, wo, values, *, isotropic: bool, reciprocal: bool, mirror: bool, prior, neighbours: int,
                  warp: Callable | None, max_zenith_deg: float, coverage_radius: float, diff_scale: float,
-                 log_domain: bool, degree: int = 1):
+                 log_domain: bool, degree: int = 1, groups=None):
         """Internal: use :meth:`from_samples` (it checks the arguments)."""
         self.isotropic, self.reciprocal, self.mirror = bool(isotropic), bool(reciprocal), bool(mirror)
         self._requested_degree = int(degree)
@@ -319,7 +322,15 @@ class ScatteredBRDF(BRDF):
         self._points = np.concatenate([np.concatenate([f, self.diff_scale * x], axis=1) for f, x in zip(flats, ds)])
         self._flat_dims = flat.shape[1]
         self._target = np.tile(target, self.copies)
-        self._origin = np.tile(np.arange(self.n_samples), self.copies)
+        # LOO leaves out points by key: the sample's index, or its group (a path id)
+        if groups is None:
+            self._sample_key = np.arange(self.n_samples)
+            self._group_hint = 1
+        else:
+            self._sample_key = groups
+            self._group_hint = int(min(np.bincount(groups).max(), 64))
+        self.grouped = groups is not None
+        self._point_key = np.tile(self._sample_key, self.copies)
         self._tree = cKDTree(self._points)
         self._loo = None
 
@@ -335,7 +346,7 @@ class ScatteredBRDF(BRDF):
         """LOO predictions f̂ of the samples ``rows`` (NaN where none exists)."""
         q = self._points[rows]  # the first n_samples points are the samples themselves
         _, d = self._coords(self._wi[rows], self._wo[rows], "samples")
-        g, _ = self._regress(q, d, exclude=rows)
+        g, _ = self._regress(q, d, key=self._sample_key[rows])
         pred = np.full(rows.size, np.nan)
         ok = np.isfinite(g)
         pred[ok] = self._finish(g[ok], self._wi[rows][ok], self._wo[rows][ok])
@@ -393,7 +404,7 @@ class ScatteredBRDF(BRDF):
                      reciprocal: bool, mirror: bool = False, prior=None, neighbours: int | None = None,
                      warp: Callable | None = None, max_zenith_deg: float = 90.0,
                      coverage_radius: float = DEFAULT_COVERAGE_RADIUS, diff_scale: float = DIFF_SCALE,
-                     log_domain: bool = True, degree: int = DEFAULT_DEGREE) -> "ScatteredBRDF":
+                     log_domain: bool = True, degree: int = DEFAULT_DEGREE, groups=None) -> "ScatteredBRDF":
         """Reconstruct a BRDF from scattered readings (module notes).
 
         Parameters
@@ -429,6 +440,11 @@ class ScatteredBRDF(BRDF):
         degree : {1, 2}
             Local linear or (the default) quadratic; a quadratic needs k >= 20
             (isotropic) or 30 (anisotropic) and is otherwise reduced to linear.
+        groups : array_like (S,), optional
+            A path id per sample (e.g. one per fly-scan segment; any integers or
+            labels): leave-one-out then leaves out the sample's whole group, so that the
+            error estimate (and the choice of k) sees the error between paths, not only
+            along them (module notes, Limitations). The reconstruction itself is the same.
 
         Raises
         ------
@@ -480,6 +496,15 @@ class ScatteredBRDF(BRDF):
             raise ValueError(f"{_NAME}: degree must be 1 (local linear) or 2 (local quadratic), got {degree!r}")
         if warp is not None and not callable(warp):
             raise ValueError(f"{_NAME}: warp must be a callable θh [rad] -> u or None, got {type(warp).__name__}")
+        if groups is not None:
+            g = np.asarray(groups)
+            if g.shape != x.shape:
+                raise ValueError(f"{_NAME}: groups has shape {g.shape}; expected one path id per sample, shape {x.shape}")
+            if g.dtype.kind == "f" and not np.all(np.isfinite(g)):
+                bad = ~np.isfinite(g)
+                raise ValueError(f"{_NAME}: groups has {int(bad.sum())} non-finite entries, first at sample "
+                                 f"{int(np.argmax(bad))}; expected path ids")
+            groups = np.unique(g, return_inverse=True)[1].reshape(-1).astype(np.int64)
         wi = spherical_to_vector(np.radians(arrays["theta_i_deg"]), np.radians(arrays["phi_i_deg"]))
         wo = spherical_to_vector(np.radians(arrays["theta_o_deg"]), np.radians(arrays["phi_o_deg"]))
         if isinstance(prior, str):
@@ -490,7 +515,7 @@ class ScatteredBRDF(BRDF):
             raise ValueError(f"{_NAME}: prior must be None, 'fit', 'cosines' or a BRDF, got {type(prior).__name__}")
         out = cls(wi, wo, x, isotropic=isotropic, reciprocal=reciprocal, mirror=mirror, prior=prior,
                   neighbours=neighbours, warp=warp, max_zenith_deg=zmax, coverage_radius=float(coverage_radius),
-                  diff_scale=float(diff_scale), log_domain=log_domain, degree=degree)
+                  diff_scale=float(diff_scale), log_domain=log_domain, degree=degree, groups=groups)
         if candidates is not None:
             out._choose_neighbours(candidates)
         log.info("%s: %d samples (%d with symmetric copies), k=%d, prior %s", _NAME, x.size, out._points.shape[0],
@@ -506,38 +531,58 @@ class ScatteredBRDF(BRDF):
         flat, d = self._coords(wi, wo, "queries")
         return np.concatenate([flat, self.diff_scale * d], axis=1), d
 
-    def _regress(self, q, d_q, exclude=None):
-        """Local linear estimates of the target at points q (m, D) (module notes); with
-        ``exclude`` (m,) sample indices, those samples' points are left out (LOO).
-        Returns (estimate (m,), distance to the nearest used point (m,))."""
+    def _neighbours(self, q, k, key=None):
+        """(dist, idx, valid), each (m, k): the k nearest points to q (m, D) by distance,
+        those whose :attr:`_point_key` equals the query's ``key`` (m,) left out (LOO: the
+        sample, or its group, and their copies). Rows are completed by querying more
+        points, doubling, until k are left or every point was seen; ``valid`` marks the
+        entries that are neighbours (all, without ``key``)."""
+        m, n_pts = q.shape[0], self._points.shape[0]
+        if key is None:
+            dist, idx = self._tree.query(q, k=k)
+            return dist.reshape(m, k), idx.reshape(m, k), np.ones((m, k), dtype=bool)
+        dist_out = np.full((m, k), np.inf)
+        idx_out = np.zeros((m, k), dtype=np.int64)
+        valid_out = np.zeros((m, k), dtype=bool)
+        todo = np.arange(m)
+        kq = min(k + self.copies * self._group_hint, n_pts)
+        while todo.size:
+            dist, idx = self._tree.query(q[todo], k=kq)
+            dist, idx = dist.reshape(todo.size, kq), idx.reshape(todo.size, kq)
+            keep = self._point_key[idx] != key[todo, None]
+            done = (keep.sum(axis=1) >= k) | (kq >= n_pts)
+            order = np.argsort(~keep, axis=1, kind="stable")[:, :k]  # the kept ones first, by distance
+            rows = todo[done]
+            idx_out[rows] = np.take_along_axis(idx, order, axis=1)[done]
+            dist_out[rows] = np.take_along_axis(dist, order, axis=1)[done]
+            valid_out[rows] = np.take_along_axis(keep, order, axis=1)[done]
+            todo = todo[~done]
+            kq = min(2 * kq, n_pts)
+        return dist_out, idx_out, valid_out
+
+    def _regress(self, q, d_q, key=None):
+        """Local polynomial estimates of the target at points q (m, D) (module notes); with
+        ``key`` (m,), the points whose exclusion key equals it are left out (LOO).
+        Returns (estimate (m,), distance to the nearest used point (m,)); NaN and inf where
+        no point is left."""
         m = q.shape[0]
         n_pts = self._points.shape[0]
-        k_avail = n_pts - (self.copies if exclude is not None else 0)
-        k = min(self.neighbours, k_avail)
+        k = min(self.neighbours, n_pts)
         est = np.empty(m)
         near = np.empty(m)
-        if k < 1:  # LOO of a single sample: nothing else to predict it from
-            est[:] = np.nan
-            near[:] = np.inf
-            return est, near
-        kq = min(k + (self.copies if exclude is not None else 0), n_pts)
         fd = self._flat_dims
         chunk = max(64, _CHUNK // k)
         for a in range(0, m, chunk):
             b = min(a + chunk, m)
-            dist, idx = self._tree.query(q[a:b], k=kq)
-            dist, idx = dist.reshape(b - a, kq), idx.reshape(b - a, kq)
-            if exclude is not None:
-                keep = self._origin[idx] != exclude[a:b, None]
-                order = np.argsort(~keep, axis=1, kind="stable")[:, :k]
-                idx = np.take_along_axis(idx, order, axis=1)
-                dist = np.take_along_axis(dist, order, axis=1)
-            else:
-                idx, dist = idx[:, :k], dist[:, :k]
-            h = dist[:, -1] * (1.0 + _BANDWIDTH_SLACK) + 1e-12
+            dist, idx, valid = self._neighbours(q[a:b], k, None if key is None else key[a:b])
+            count = valid.sum(axis=1)
+            have = count > 0
+            last = np.take_along_axis(dist, np.maximum(count - 1, 0)[:, None], axis=1)[:, 0]
+            dist = np.where(valid, dist, 0.0)
+            h = np.where(have, last, 0.0) * (1.0 + _BANDWIDTH_SLACK) + 1e-12
             r = dist / h[:, None]
             w = 1.0 - r * r * r
-            w = w * w * w  # tricube, by products (np.power is slow)
+            w = np.where(valid, w * w * w, 0.0)  # tricube, by products (np.power is slow)
             y = self._target[idx]
             pts = self._points[idx]  # (c, k, D)
             delta = pts - q[a:b, None, :]
@@ -556,7 +601,7 @@ class ScatteredBRDF(BRDF):
                 a_, b_ = np.triu_indices(p1)
                 X = np.concatenate([X, X[:, :, a_] * X[:, :, b_]], axis=2)
                 order = np.concatenate([order, np.full(a_.size, 2.0)])
-            sw = w.sum(axis=1)
+            sw = np.where(have, w.sum(axis=1), 1.0)
             xbar = np.einsum("ck,ckp->cp", w, X) / sw[:, None]
             ybar = np.einsum("ck,ck->c", w, y) / sw
             Xc = X - xbar[:, None, :]
@@ -571,10 +616,11 @@ class ScatteredBRDF(BRDF):
             e = ybar - np.einsum("cp,cp->c", beta, xbar)
             ok = np.isfinite(e)
             e = np.where(ok, e, ybar)
-            lo, hi = y.min(axis=1), y.max(axis=1)
-            span = _RANGE_GUARD * (hi - lo)
-            est[a:b] = np.clip(e, lo - span, hi + span)
-            near[a:b] = dist[:, 0]
+            lo = np.where(valid, y, np.inf).min(axis=1)
+            hi = np.where(valid, y, -np.inf).max(axis=1)
+            span = np.where(have, _RANGE_GUARD * (hi - lo), 0.0)
+            est[a:b] = np.where(have, np.clip(e, np.where(have, lo - span, 0.0), np.where(have, hi + span, 0.0)), np.nan)
+            near[a:b] = np.where(have, dist[:, 0], np.inf)
         return est, near
 
     def _finish(self, g, wi, wo):
@@ -622,9 +668,10 @@ class ScatteredBRDF(BRDF):
         """Leave-one-out residuals (S,), prediction − value, in sample order.
 
         Each sample is predicted from its k nearest neighbours other than itself and its
-        own symmetric copies (duplicates measured separately do count as neighbours), with
+        own symmetric copies — with ``groups``, other than every sample of its group and
+        their copies (duplicates measured separately do count as neighbours), with
         the same regression and prior as :meth:`eval`; no coverage limit. With a single
-        sample there is nothing to predict it from: NaN.
+        sample (or a single group) there is nothing to predict it from: NaN.
         """
         if self._loo is None:
             self._loo = self._loo_predictions(np.arange(self.n_samples)) - self._values

@@ -226,6 +226,26 @@ def test_one_dimensional_curves_are_finite_without_warnings(prior, validation):
     assert b.error_estimate() < 0.05
 
 
+def test_groups_make_loo_see_between_paths():
+    pi, ti, po, to, f = sweeps()
+    path = np.repeat(np.arange(16), 400)  # the sweeps' order: 16 curves of 400 samples
+    plain = ScatteredBRDF.from_samples(pi, ti, po, to, f, max_zenith_deg=ZMAX, neighbours=FIXED_K[True], **ISO)
+    grouped = ScatteredBRDF.from_samples(pi, ti, po, to, f, max_zenith_deg=ZMAX, neighbours=FIXED_K[True],
+                                         groups=path, **ISO)
+    # the same reconstruction
+    wi, wo = _pairs(500, 50)
+    assert np.array_equal(plain.eval(wi, wo), grouped.eval(wi, wo), equal_nan=True)
+    r, e = grouped.loo_residuals(), grouped.error_estimate()
+    assert r.shape == (6400,) and np.all(np.isfinite(r))
+    # along a path the neighbours predict a sample well; from the other paths, far less so
+    assert e > 3 * plain.error_estimate()
+    one = ScatteredBRDF.from_samples(pi[:400], ti[:400], po[:400], to[:400], f[:400], groups=np.zeros(400),
+                                     max_zenith_deg=ZMAX, **ISO)
+    assert np.isnan(one.loo_residuals()).all() and np.isnan(one.error_estimate())
+    with pytest.raises(ValueError, match="groups has shape"):
+        ScatteredBRDF.from_samples(pi, ti, po, to, f, groups=path[:10], **ISO)
+
+
 def test_near_mirror_lobe():
     model = CookTorrance(0.1, 0.9, 1e-3, 1.5)
     data = samples(model, 3000, seed=19, noise=NOISE)
