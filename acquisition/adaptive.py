@@ -385,6 +385,8 @@ def next_stage(campaign, rig, samples, stages) -> Stage | None:
         note = (f"refined where the error mass is largest (regions {[int(c) for c in top]} of {est.E.size}, "
                 f"{est.E.ravel()[top].sum() / max(est.E.sum(), 1e-300):.0%} of it)")
     plan = _plan_within(campaign, rig, share, per, make)
+    if len(plan) < MIN_STAGE_CONFIGURATIONS and share < remaining:  # its references ate the share: all that is left
+        plan = _plan_within(campaign, rig, remaining, per, make)
     if len(plan) < MIN_STAGE_CONFIGURATIONS:
         log.info("adaptive: stage %d would measure %d configurations, not worth its references: done", number,
                  len(plan))
