@@ -364,7 +364,7 @@ def _items_ordered(rig: RigConfig, plan: Plan, runs: list[_Run], velocity: float
         configs = r.configs if fwd else r.configs[::-1]
         a, b = ends(r, fwd)
         length = abs(b[SWEEP_JOINT] - a[SWEEP_JOINT])
-        for s0, s1, factor in _speed_pieces(speed, length):
+        for s0, s1, factor in _speed_pieces(_for_path(speed, rig, a, b, velocity), length):
             for piece in _pieces_within_buffer(rig, a, b, s0, s1, velocity * factor, interval):
                 seg, lo_s, hi_s = piece
                 covered = tuple(c for c, zv in zip(configs, r.sweep if fwd else r.sweep[::-1])
@@ -373,6 +373,24 @@ def _items_ordered(rig: RigConfig, plan: Plan, runs: list[_Run], velocity: float
                 items.append(FlyItem("segment", n_seg, covered, seg, count))
                 n_seg += 1
     return items
+
+
+def _for_path(speed, rig: RigConfig, a: dict, b: dict, velocity: float):
+    """``speed`` as a function of s alone: one that takes two arguments gets the whole path
+    (a FlySegment from ``a`` to ``b``, e.g. to map s to angles with ``at_fraction``) too."""
+    if not callable(speed):
+        return speed
+    import inspect
+
+    try:
+        two = len([p for p in inspect.signature(speed).parameters.values()
+                   if p.kind in (p.POSITIONAL_ONLY, p.POSITIONAL_OR_KEYWORD)]) >= 2
+    except (TypeError, ValueError):  # a builtin without a signature: one argument
+        two = False
+    if not two:
+        return speed
+    path = _segment(rig, a, b, velocity)
+    return lambda s: speed(s, path)
 
 
 def _on(z: float, z0: float, z1: float, s0: float, s1: float) -> bool:
@@ -406,7 +424,9 @@ def plan_fly(campaign: Campaign, rig: RigConfig, plan: Plan | None = None, *,
     plan : Plan, optional
         The stop-and-go plan to build on (default: :func:`make_plan`).
     speed : callable or list of (s_start, s_end, factor), optional
-        The velocity along each path as a factor of the campaign's, by path fraction.
+        The velocity along each path as a factor of the campaign's, by path fraction:
+        ``speed(s)``, or ``speed(s, path)`` with the whole path as a FlySegment (so that the
+        factor may depend on where the path runs: ``path.at_fraction(s)`` gives its joints).
 
     Raises
     ------

@@ -198,7 +198,8 @@ def reading_sigma(values) -> np.ndarray:
 
     r_k = y_k − (y_{k−1} + y_{k+1})/2 is the noise of three readings (variance 1.5 σ²) plus the
     lobe's curvature over two intervals, which is small on a segment sampled finely; σ_k² is
-    the median of r² over the :data:`SIGMA_HALF_WINDOW` readings on either side, divided by
+    the median of r² over the :data:`SIGMA_HALF_WINDOW` readings on either side (near an end,
+    the same number of the nearest ones), divided by
     1.5 × 0.4549 (the median of a χ²₁), robust to a reading that jumps. Shot noise varies along
     the lobe, hence the window. At least the readings' resolution (their smallest step, /√12);
     fewer than 3 readings, or readings all equal: NaN.
@@ -207,12 +208,12 @@ def reading_sigma(values) -> np.ndarray:
     n = len(y)
     if n < 3:
         return np.full(n, np.nan)
-    r2 = (y[1:-1] - 0.5 * (y[:-2] + y[2:])) ** 2
-    r2 = np.concatenate([[r2[0]], r2, [r2[-1]]])
-    h = SIGMA_HALF_WINDOW
-    padded = np.pad(r2, h, mode="edge")
-    windows = np.lib.stride_tricks.sliding_window_view(padded, 2 * h + 1)
-    sigma = np.sqrt(np.median(windows, axis=1) / (1.5 * 0.4549364))
+    r2 = (y[1:-1] - 0.5 * (y[:-2] + y[2:])) ** 2  # r2[j] belongs to reading j + 1
+    width = min(2 * SIGMA_HALF_WINDOW + 1, len(r2))
+    medians = np.median(np.lib.stride_tricks.sliding_window_view(r2, width), axis=1)
+    # near a segment's ends the window slides inward: always `width` residuals, none repeated
+    first = np.clip(np.arange(n) - 1 - SIGMA_HALF_WINDOW, 0, len(r2) - width)
+    sigma = np.sqrt(medians[first] / (1.5 * 0.4549364))
     # never below the readings' own resolution (the smallest step between two of them, /√12):
     # a still arm on a coarse range reads the same digits again, which is not zero noise
     steps = np.abs(np.diff(y))

@@ -85,6 +85,10 @@ def test_a_speed_profile_makes_a_path_consecutive_segments(demo):
     assert {round(s.velocity_deg_s, 6) for s in slow.segments} == {12.5, 25.0}
     assert slow.estimate["fly_s"] > fly.estimate["fly_s"]
     assert sorted(c for it in slow.items for c in it.configurations) == list(range(len(fly.plan)))
+    # a factor by where the path runs: slow where the detector is within 30 deg of the normal
+    near = plan_fly(campaign, rig, fly.plan,
+                    speed=lambda s, path: 0.2 if abs(float(path.at_fraction(s)["detector_zenith"])) < 30 else 1.0)
+    assert {round(s.velocity_deg_s, 6) for s in near.segments} == {5.0, 25.0}
     pieces = plan_fly(campaign, rig, fly.plan, speed=[(0.0, 0.25, 1.0), (0.25, 1.0, 0.2)])
     assert {round(s.velocity_deg_s, 6) for s in pieces.segments} == {25.0, 5.0}
     with pytest.raises(ValueError, match="covering"):
@@ -166,7 +170,7 @@ def test_gonio_run_then_process_a_fly_folder_agrees_with_stop_and_go(fly_file, t
     # the noise is ~1e-4; the rest is the lobe's gradient over the distance to the nearest reading
     assert np.median(rel) < 1e-3 and rel.max() < 1e-2
     # desmeared, each reading is its configuration's value within its (estimated) noise
-    assert off.max() < 1e-3 and 0.8 < np.std(z) < 1.3 and np.percentile(np.abs(z), 99) < 4.0
+    assert off.max() < 1e-3 and 0.8 < np.std(z) < 1.2 and np.percentile(np.abs(z), 99) < 3.5 and np.abs(z).max() < 8
 
 
 def test_sigkill_mid_segment_then_resume_reads_the_same(fly_file, tmp_path):
@@ -368,3 +372,31 @@ def test_readings_whose_centre_is_shadowed_are_dropped_counted_and_logged(fly_fi
         cut = load_samples(out)
     n = len(whole.t_s) - len(cut.t_s)
     assert n > 0 and f"{n} fly reading(s) dropped" in caplog.text and f"occlusion {n}" in caplog.text
+
+
+def test_a_slow_path_is_split_at_the_meter_buffer_and_a_turntable_rig_flies_too(tmp_path):
+    import tomllib
+
+    from drivers.rig import parse_rig
+
+    from .test_pixel_pose_rotating import TURNTABLE
+
+    slow = FLY.replace('mode = "fly"', 'mode = "fly"\nvelocity_deg_s = 0.5')
+    campaign = parse_campaign(tomllib.loads(slow), "slow.toml", slow)
+    rig = load_rig(DEMO_RIG)
+    fly = plan_fly(campaign, rig)
+    assert max(it.count for it in fly.items) <= MAX_READINGS
+    whole = [it for it in fly.items if it.kind == "segment"]
+    # consecutive pieces of one path: each starts where the one before it ended
+    assert any(a.segment.end_deg == b.segment.start_deg for a, b in zip(whole[:-1], whole[1:]))
+    assert sorted(c for it in fly.items for c in it.configurations) == list(range(len(fly.plan)))
+
+    text = TURNTABLE.replace('driver = "simulated-camera"\nwidth = 64\nheight = 48', 'driver = "simulated"') + \
+        '[sample]\nmodel = "CookTorrance"\nkd = 0.25\nks = 0.6\nroughness = 0.25\nior = 1.5\ngeometry = "smith"\nseed = 1\n'
+    turntable = parse_rig(tomllib.loads(text), "turntable.toml")
+    small = FLY.replace("resolution = 8", "resolution = 4")
+    c = parse_campaign(tomllib.loads(small), "small.toml", small)
+    fly = plan_fly(c, turntable)
+    assert fly.segments and all("sample_rotation" not in s.moving for s in fly.segments)
+    result = run_campaign(c, turntable, tmp_path / "t", simulate=True)
+    assert result.samples_done == result.samples_planned == len(fly.plan)
