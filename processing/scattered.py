@@ -237,9 +237,8 @@ def _rot_z(v, c, s):
     return np.stack([c * x - s * y, s * x + c * y, z], axis=-1)
 
 
-
 class ScatteredBRDF(BRDF):
-    """A BRDF reconstructed from scattered samples by local linear regression in the
+    """A BRDF reconstructed from scattered samples by local polynomial regression in the
     half/difference frame (module notes). Build one with :meth:`from_samples`.
 
     ``eval(wi, wo)`` follows :class:`processing.models.BRDF` (unit vectors (..., 3) in, f_r
@@ -258,6 +257,8 @@ class ScatteredBRDF(BRDF):
         The LOO error of each candidate k when k was chosen (empty when it was given).
     log_domain : bool
         Whether the logarithm of the target is regressed (module notes).
+    grouped : bool
+        Whether LOO leaves out whole groups (paths) rather than single samples.
     prior : BRDF or None
         The model whose ratio is regressed (module notes).
     coverage_radius : float
