@@ -53,7 +53,11 @@ the estimate, whose ``total_s`` is the stage's planned seconds):
 Every decision is :func:`next_stage` — a pure function of the measured samples, the
 campaign, the rig and the stages so far — shared by the runner (:mod:`acquisition.adaptive_run`,
 whose journal records each stage before it runs) and the study (:func:`adaptive_study`). Its
-inputs never include the simulator's truth. The fit, the warp, the reconstruction and the
+inputs never include the simulator's truth. Within one software and BLAS configuration it is
+reproducible bit for bit; the fit and the regions' error masses enter the placements rounded
+to :data:`acquisition.adaptive_model.DECISION_DIGITS` significant digits, so that a resume on
+a machine that rounds differently (e.g. another BLAS thread count) decides the same unless a
+value lies on a rounding edge. The fit, the warp, the reconstruction and the
 regions live in :mod:`acquisition.adaptive_model`.
 """
 
@@ -65,7 +69,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .adaptive_model import (FIT_MAX_SAMPLES, REGION_PHI_H, REGION_STEPS, LobeWarp, RegionEstimate, _allocate,
-                             _from_unit, _structural, _valid, fit_lobe, lobe_warp, reconstruct, region_estimate)
+                             _from_unit, _structural, _valid, fit_lobe, lobe_warp, reconstruct, region_estimate,
+                             round_significant)
 
 log = logging.getLogger(__name__)
 
@@ -375,8 +380,10 @@ def next_stage(campaign, rig, samples, stages) -> Stage | None:
         # candidates for the structurally empty part of a region, and a margin for the rig's reasons
         oversample = 1.5 / np.maximum(est.valid.ravel(), 0.02)
 
+        mass = round_significant(est.E)  # what the placements depend on, to DECISION_DIGITS
+
         def make(count):
-            alloc = _allocate(est.E, est.n, count, gamma)
+            alloc = _allocate(mass, est.n, count, gamma)
             x, group = _refine_points(campaign, number, alloc, shape, oversample)
             cfg = _candidates(campaign, rig, warp, x, group, alloc)
             return make_plan(campaign, rig, configurations=cfg)

@@ -67,7 +67,23 @@ def fit_lobe(samples) -> dict | None:
         log.warning("adaptive: the Cook–Torrance fit gave %s; no lobe this stage (√θh warp, no prior)", params)
         return None
     params["residual_rms"] = float(result.residual_rms)
-    return params
+    # to DECISION_DIGITS: a resume on a machine whose BLAS rounds differently (threads) still
+    # places the next stage where the uninterrupted run would, barring a value on a rounding edge
+    return {k: round_significant(v) for k, v in params.items()}
+
+
+#: Significant digits the decisions see of the fit and of the regions' error masses.
+DECISION_DIGITS = 6
+
+
+def round_significant(x, digits: int = DECISION_DIGITS):
+    """``x`` (a float or an array) to ``digits`` significant digits (0 and non-finite kept)."""
+    a = np.asarray(x, dtype=np.float64)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        e = np.where(np.isfinite(a) & (a != 0), np.floor(np.log10(np.abs(np.where(a != 0, a, 1.0)))), 0.0)
+    scale = 10.0 ** (digits - 1 - e)
+    out = np.where(np.isfinite(a) & (a != 0), np.round(a * scale) / scale, a)
+    return float(out) if np.ndim(x) == 0 else out
 
 
 def _model(fit: dict):

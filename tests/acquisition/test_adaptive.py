@@ -362,3 +362,18 @@ def test_water_filling_sends_samples_where_the_error_mass_is():
     gain = cost(a) - cost(a + 1)
     assert gain.max() <= loss.min()
     np.testing.assert_array_equal(a, _allocate(E, n, 30, 4.0 / 3.0))
+
+
+def test_rounding_noise_in_the_data_does_not_move_the_placements(rig, study):
+    """What another BLAS's rounding would do to the fit and the LOO residuals: the decision
+    sees them to DECISION_DIGITS, so the next stage is placed the same."""
+    from processing.photocell import PhotocellBRDF
+    from simulator.study import simulate_plan
+
+    c = campaign(budget=0.06)
+    stages = list(study.stages[:2])
+    run = simulate_plan(build_plan(c, rig, stages), rig=rig)
+    nudged = replace(run, brdf=PhotocellBRDF(run.brdf.f_r * (1 + 1e-12), run.brdf.sigma, run.brdf.valid))
+    a, b = next_stage(c, rig, run, stages), next_stage(c, rig, nudged, stages)
+    assert (a.phi_i, a.theta_i, a.phi_o, a.theta_o, a.grid_index, a.fit) == \
+        (b.phi_i, b.theta_i, b.phi_o, b.theta_o, b.grid_index, b.fit)
