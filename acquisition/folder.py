@@ -187,6 +187,10 @@ def run_campaign(campaign: Campaign, rig: RigConfig, folder: str | Path, *, simu
             white = recorded
     check_white_mode(campaign, rig, simulate, prompt, white)  # refused before anything is written
     common = dict(simulate=simulate, new_run=new_run, progress=progress, clock=clock, retries=retries, prompt=prompt)
+    if campaign.design is not None and campaign.design.kind == "adaptive" and campaign.scan is not None:
+        from .adaptive_fly import run_adaptive_fly  # stages of sweeps decided from the data
+
+        return run_adaptive_fly(campaign, rig, folder, calibrations=in_force, white=white, **common)
     if campaign.design is not None and campaign.design.kind == "adaptive":  # stages decided from the data
         from .adaptive import run_adaptive
 
