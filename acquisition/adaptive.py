@@ -171,9 +171,20 @@ def pilot_configurations(campaign, rig):
     return wrap_deg(p_i), t_i, wrap_deg(p_o), t_o, None
 
 
+def check_adaptive(campaign) -> None:
+    """What an adaptive campaign cannot combine with: refused before anything is measured."""
+    if campaign.design is None or campaign.design.kind != "adaptive":
+        raise ValueError(f"{campaign.path}: design.kind: expected \"adaptive\"")
+    if campaign.scan is not None:
+        raise ValueError(f"{campaign.path}: scan.mode: a fly scan does not combine with [design] kind = \"adaptive\" "
+                         "(its stages stop and go at each configuration); remove [scan] or choose another design")
+
+
 def pilot_stage(campaign, rig) -> Stage:
     """Stage 0: the pilot, planned (module notes)."""
     from .planner import make_plan
+
+    check_adaptive(campaign)
 
     plan = make_plan(campaign, rig, configurations=pilot_configurations(campaign, rig))
     d = campaign.design
@@ -456,6 +467,7 @@ def adaptive_study(campaign, rig) -> AdaptiveStudy:
     """
     from simulator.study import simulate_plan
 
+    check_adaptive(campaign)
     stages = [pilot_stage(campaign, rig)]
     while True:
         run = simulate_plan(build_plan(campaign, rig, stages), rig=rig)

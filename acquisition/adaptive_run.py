@@ -87,12 +87,13 @@ def run_adaptive(campaign, rig, folder, *, calibrations=(), white=None, simulate
                  progress=None, clock=None, retries: int = 2, prompt=None):
     """Run or resume an adaptive campaign (module notes); returns a
     :class:`acquisition.folder.RunResult` (``samples_planned``: all stages decided)."""
-    from .adaptive import Stage, assess, build_plan, next_stage, pilot_stage
+    from .adaptive import Stage, assess, build_plan, check_adaptive, next_stage, pilot_stage
     from .bench import open_bench
     from .folder import RunResult, _keep_calibrations, open_folder, software_version
     from .reduce import load_samples
     from .runner import Runner
 
+    check_adaptive(campaign)
     folder = Path(folder)
     stages = _resumable_stages(folder, campaign, rig, simulate, new_run)
     fresh = not stages

@@ -184,6 +184,14 @@ def test_a_budget_below_the_pilot_is_refused(rig):
     assert not Path("never-written").exists()
 
 
+def test_a_fly_scan_is_refused(rig, tmp_path):
+    text = CAMPAIGN.format(budget=0.1, extra="") + '\n[scan]\nmode = "fly"\n'
+    c = parse_campaign(tomllib.loads(text), "fly.toml", text)
+    with pytest.raises(ValueError, match=r"fly.toml: scan.mode: a fly scan does not combine"):
+        run_campaign(c, rig, tmp_path / "f", simulate=True)
+    assert not (tmp_path / "f").exists()
+
+
 def test_target_error_stops_early(rig, study):
     reached = study.stages[2].error["regions"]
     c = campaign(budget=0.06, extra=f"target_error = {reached * 1.0001:.6g}")
