@@ -542,24 +542,24 @@ def tradeoff_study(campaign: Campaign, rig: RigConfig, resolutions: Sequence[int
                 hd = design == "half-diff"
                 c = _half_diff_campaign(campaign, R, iso, rec) if hd else _variant_campaign(campaign, R, iso, rec)
                 plan = make_plan(c, rig)
+                configurations = n_design = len(plan)  # the budget counts the design's configurations
                 if flying:
                     from .fly import plan_fly
 
-                    plan = plan_fly(c, rig, plan)
-                hours, configurations, label = plan.estimate["total_s"] / 3600.0, len(plan), R
+                    c = _fly_campaign(c)
+                    stop_and_go, plan = plan, plan_fly(c, rig, plan)
+                    configurations = plan.readings + len(plan.points)
+                hours, label = plan.estimate["total_s"] / 3600.0, R
                 head = f"[{n}/{len(settings)}] {what}, symmetry {sym}: {configurations:,} configurations, {hours:.3g} h planned"
-                if configurations > max_samples:
-                    note = f"planned only: {configurations:,} configurations exceed the simulation budget of {max_samples:,}"
+                if n_design > max_samples:
+                    note = f"planned only: {n_design:,} configurations exceed the simulation budget of {max_samples:,}"
                     say(f"{head}; {note}")
                     log.info("%s; %s", head, note)
                     rows.append(TradeoffRow(R, sym, configurations, hours, False, note=note, design=design, scan=scan))
                     continue
                 say(f"{head}; simulating")
-                if flying:
-                    from .fly_study import simulate_fly
-
-                    s = simulate_fly(plan, rig=rig)
-                    hardware_s = s.hardware_s
+                if flying:  # one journal transaction per segment: the fly runner itself is fast enough
+                    s, hardware_s = _simulate_fly(stop_and_go, c, rig, Path(tmp) / f"{design}{R}-{sym}-fly")
                 else:
                     s, hardware_s = _simulate(plan, c, rig, Path(tmp) / f"{design}{R}-{sym}", simulate_plan,
                                               UnsupportedStudy)
@@ -574,6 +574,24 @@ def tradeoff_study(campaign: Campaign, rig: RigConfig, resolutions: Sequence[int
             say(line)
             log.info("%s: %s", what, line.strip())
     return rows
+
+
+def _simulate_fly(plan, campaign: Campaign, rig: RigConfig, folder: Path):
+    """(samples, hardware seconds) of a fly campaign simulated by the fly runner into
+    ``folder`` (built on the stop-and-go ``plan``) and reduced by load_samples: the fly
+    readings are vectorized inside each segment's buffered read, and a segment is one
+    journal transaction, so no separate fast path is needed."""
+    from .folder import run_campaign
+    from .reduce import load_samples
+
+    result = run_campaign(campaign, rig, folder, simulate=True, plan=plan)
+    return load_samples(folder), result.hardware_s
+
+
+def _fly_campaign(campaign: Campaign) -> Campaign:
+    """The campaign with ``[scan] mode = "fly"`` (its default speed: ``max_smear_deg``)."""
+    text = campaign.text.rstrip("\n") + '\n\n[scan]\nmode = "fly"\n'
+    return parse_campaign(tomllib.loads(text), f"{campaign.path} (fly)", text)
 
 
 def _pct(x: float) -> str:

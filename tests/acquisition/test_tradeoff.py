@@ -428,3 +428,37 @@ def test_cmd_tradeoff_with_half_diff_designs_end_to_end(tmp_path, capsys):
     out, err = capsys.readouterr()
     assert "[2/2] half-diff 4 steps, symmetry isotropic+reciprocal" in err
     assert re.search(r"^\| half-diff \| stop-and-go \| 4 \| isotropic\+reciprocal \|", out, flags=re.M)
+
+
+@pytest.fixture(scope="module")
+def flown():
+    """The demo's uniform R = 4 stop-and-go and as a fly scan, and a small adaptive budget."""
+    campaign, rig = _demo()
+    rows = tradeoff_study(campaign, rig, (4,), symmetry="declared", fly=True, adaptive_budgets_h=(0.08,),
+                          validation=4000)
+    return {(r.design, r.scan): r for r in rows}
+
+
+def test_fly_rows_take_less_time_per_sample_and_are_scored_from_their_samples(flown):
+    sg, fly = flown["uniform", "stop-and-go"], flown["uniform", "fly"]
+    assert fly.simulated and fly.samples > 5 * sg.samples  # a reading every window along each path
+    per_fly, per_sg = fly.hours / fly.samples, sg.hours / sg.samples
+    assert per_fly < per_sg / 10
+    for r in (sg, fly):
+        assert 0 < r.scattered_error < 0.1 and 0 < r.error_estimate < 1 and r.scattered_coverage > 0.9
+
+
+def test_an_adaptive_row_spends_its_budget_and_is_scored(flown):
+    a = flown["adaptive", "stop-and-go"]
+    assert a.simulated and a.budget_h == 0.08 and 0 < a.hours <= 0.08 * (1 + 1e-9)
+    assert a.configurations == a.samples or a.samples < a.configurations
+    assert math.isnan(a.error) and 0 < a.scattered_error < 0.1  # no matrix of its own; the samples' reconstruction
+
+
+def test_budgets_parse_and_bad_ones_are_value_errors():
+    from acquisition.tradeoff import parse_budgets
+
+    assert parse_budgets("1, 0.25,0.25") == (0.25, 1.0)
+    for bad in ("", "x", "0", "-1", "nan", "1000"):
+        with pytest.raises(ValueError, match="--adaptive-budgets"):
+            parse_budgets(bad)
