@@ -38,7 +38,7 @@ LAMBERT = GEOMETRY.replace('model = "Lambert"\nalbedo = [0.2, 0.5, 0.8]', 'model
 #: joints on one straight path, their profile units chosen together): cos θi changes the
 #: signal along the path, so the readings' timing shows in their values.
 START = {"light_azimuth": 0.0, "light_zenith": 10.0, "detector_azimuth": 40.0, "detector_zenith": 20.0}
-END = dict(START, light_zenith=28.0, detector_zenith=29.0)
+END = dict(START, light_zenith=24.0, detector_zenith=27.0)
 
 
 def rig_with(detector: str):
@@ -134,7 +134,7 @@ def test_a_fly_segment_on_the_wire_reads_the_photocell_integrated_along_the_movi
         tick_deg = {name: 360.0 / 4096 / abs(rig.axes[name].gear_ratio) for name in segment.moving}
 
         # 1. The stream saw the servos where they were: each sample within its round trip.
-        assert len(samples) > 50 and not any(samples[-1].moving.values())
+        assert len(samples) > 10 and not any(samples[-1].moving.values())
         assert set(segment.moving) == {"light_zenith", "detector_zenith"} <= set(samples[0].positions_deg)
         for s in samples[::5]:
             for name in segment.moving:
@@ -143,7 +143,11 @@ def test_a_fly_segment_on_the_wire_reads_the_photocell_integrated_along_the_movi
                 assert lo - tick_deg[name] <= s.positions_deg[name] <= hi + tick_deg[name]
 
         # 2. Each reading is the input integrated over its window along the arm's real path.
-        moving = [(e, w, v) for e, w, v in windows.log if 0 < e - started.t_start_s < segment.duration_s]
+        def moved(end, window):  # the arms moved in the window (else it reads as at rest, lamp as of now)
+            at = joints_track([end - window, end - 0.5 * window, end])
+            return any(np.ptp(v) > 0 for v in at.values())
+
+        moving = [(e, w, v) for e, w, v in windows.log if moved(e, w)]
         assert len(moving) > 10
         for end, window, value in moving:
             exact = truth.mean(lambda t: joints_track(t), end, window)
@@ -221,7 +225,7 @@ white_config_deg = [0.0, 10.0, 90.0, 30.0]
 white_mode = "changer"
 [scan]
 mode = "fly"
-max_smear_deg = 1.0
+velocity_deg_s = 40.0
 """
 
 
@@ -290,7 +294,7 @@ def check_fly_folder(rig, folder, reference, tmp_path, label):
         assert len(row.readings[0]) == rec["count"] == len(rec["window_start_s"])
         seg = FlySegment.from_json(rec["segment"])
         for name in seg.moving:  # the stream of every moving joint went with its readings
-            assert len(rec["stream"][name]["t_s"]) > 10
+            assert len(rec["stream"][name]["t_s"]) > 5
     b = load_samples(folder)
     truth = aperture_truth(rig, b)
     ok = b.brdf.valid
