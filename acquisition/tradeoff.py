@@ -57,6 +57,25 @@ validation pair on the (φh, √θh) and (φd, θd) cell centres (:func:`matrix_
 structurally empty and MISSING stencil cells dropped). The error, its weights and the
 validation set are the same for every design. ``cell_error`` of a half-diff design weighs
 its valid cell-pair centres by Ω_h Ω_d cos²θi.
+
+With ``adaptive_budgets_h`` the study adds the adaptive design (:mod:`acquisition.adaptive`,
+``[design] kind = "adaptive"``, ``budget_h``): its stages — pilot, fit, lobe-warped
+placements, refinement where the data's own error estimate is largest — are decided on
+simulated runs (:func:`acquisition.adaptive.adaptive_study`, the runner's own decisions);
+its hours are the stages' planned ones. With ``fly`` every uniform and half-diff setting is
+also flown (``[scan] mode = "fly"``, :mod:`acquisition.fly`: runs of configurations along one
+joint become paths swept while the detector streams; what has no such run stays a
+stop-and-go point), simulated by the fly runner itself (a segment is one journal transaction
+and its readings are vectorized, so it needs no separate fast path) and reduced as
+``gonio process`` reduces it (desmeared, :mod:`processing.smear`).
+
+**Reconstruction from the scattered samples** (``scattered_error``): every design — also the
+adaptive one and fly scans, whose samples sit on no grid — is scored by the BRDF
+reconstructed from its own valid samples (:class:`processing.scattered.ScatteredBRDF`: local
+regression in warped half/difference coordinates on a fitted Cook–Torrance prior), evaluated
+at the same validation pairs with the same weights; pairs it does not cover are left out and
+counted in ``scattered_coverage``. ``error_estimate`` is that reconstruction's leave-one-out
+estimate, computed from the samples alone: what a real run can say of its own error.
 """
 
 from __future__ import annotations
