@@ -172,12 +172,14 @@ def pilot_configurations(campaign, rig):
 
 
 def check_adaptive(campaign) -> None:
-    """What an adaptive campaign cannot combine with: refused before anything is measured."""
+    """A campaign the stop-and-go adaptive runner (:func:`run_adaptive`) can run: refused
+    before anything is measured otherwise (a flown adaptive campaign is
+    :mod:`acquisition.adaptive_fly`'s, to which :func:`acquisition.folder.run_campaign` sends it)."""
     if campaign.design is None or campaign.design.kind != "adaptive":
         raise ValueError(f"{campaign.path}: design.kind: expected \"adaptive\"")
     if campaign.scan is not None:
-        raise ValueError(f"{campaign.path}: scan.mode: a fly scan does not combine with [design] kind = \"adaptive\" "
-                         "(its stages stop and go at each configuration); remove [scan] or choose another design")
+        raise ValueError(f"{campaign.path}: scan.mode: the stop-and-go adaptive runner got a fly scan; a flown adaptive "
+                         "campaign is run by acquisition.adaptive_fly (acquisition.folder.run_campaign sends it there)")
 
 
 def pilot_stage(campaign, rig) -> Stage:
@@ -467,7 +469,6 @@ def adaptive_study(campaign, rig) -> AdaptiveStudy:
     """
     from simulator.study import simulate_plan
 
-    check_adaptive(campaign)
     stages = [pilot_stage(campaign, rig)]
     while True:
         run = simulate_plan(build_plan(campaign, rig, stages), rig=rig)

@@ -184,11 +184,13 @@ def test_a_budget_below_the_pilot_is_refused(rig):
     assert not Path("never-written").exists()
 
 
-def test_a_fly_scan_is_refused(rig, tmp_path):
+def test_the_stop_and_go_runner_refuses_a_fly_scan(rig, tmp_path):
+    from acquisition.adaptive import run_adaptive
+
     text = CAMPAIGN.format(budget=0.1, extra="") + '\n[scan]\nmode = "fly"\n'
     c = parse_campaign(tomllib.loads(text), "fly.toml", text)
-    with pytest.raises(ValueError, match=r"fly.toml: scan.mode: a fly scan does not combine"):
-        run_campaign(c, rig, tmp_path / "f", simulate=True)
+    with pytest.raises(ValueError, match=r"fly.toml: scan.mode: the stop-and-go adaptive runner got a fly scan"):
+        run_adaptive(c, rig, tmp_path / "f", simulate=True)
     assert not (tmp_path / "f").exists()
 
 
