@@ -232,7 +232,7 @@ def process_folder(folder: str | Path, settings: ProcessSettings = ProcessSettin
         ok = ok & inside
     variances = s.brdf.sigma[ok] ** 2
     matrices = {}
-    rec = _scattered(s, ok, max_zenith) if how == "scattered" else None
+    rec = _scattered(s, ok, max_zenith, campaign_cfg, meta) if how == "scattered" else None
     for name in _parametrizations(settings):  # the standard one always: the report's slices are in (ωi, ωo)
         if rec is not None:
             matrices[name] = rec.to_matrix(R, parametrization=name, max_zenith_deg=max_zenith)
@@ -308,10 +308,21 @@ def reconstruction_for(campaign_cfg: dict) -> str:
     return "scattered" if design == "adaptive" or fly else "binned"
 
 
-def _scattered(s: CampaignSamples, ok, max_zenith: float):
-    """The BRDF reconstructed from the valid samples (processing.scattered, a fitted prior)."""
+def _scattered(s: CampaignSamples, ok, max_zenith: float, campaign_cfg: dict, meta: dict):
+    """The BRDF reconstructed from the valid samples (processing.scattered, a fitted prior);
+    an adaptive campaign's own (lobe-warped, :func:`acquisition.adaptive.assess`), the one
+    its decisions saw."""
     from processing.scattered import ScatteredBRDF
 
+    if campaign_cfg.get("design", {}).get("kind") == "adaptive":
+        from .adaptive import assess
+        from .campaign import parse_campaign
+
+        campaign = parse_campaign(campaign_cfg, "campaign.toml", meta.get("campaign_text", ""))
+        rec = assess(campaign, s)["brdf"]
+        if rec is not None:
+            log.info("reconstructed %d samples as the adaptive design does (%s)", int(ok.sum()), rec)
+            return rec
     rec = ScatteredBRDF.from_samples(s.phi_i[ok], s.theta_i[ok], s.phi_o[ok], s.theta_o[ok], s.brdf.f_r[ok],
                                      isotropic=s.isotropic, reciprocal=s.reciprocal, prior="fit",
                                      max_zenith_deg=max_zenith)

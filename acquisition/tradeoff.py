@@ -556,6 +556,8 @@ def tradeoff_study(campaign: Campaign, rig: RigConfig, resolutions: Sequence[int
                 study = adaptive_study(c, rig)
                 s, hours, configurations = study.run, study.hours, len(study.run.phi_i)
                 hardware_s = s.hardware_s
+                # the design's own reconstruction (lobe-warped, its fitted prior) and estimate
+                own = (study.brdf, (study.estimate or {}).get("regions"))
                 label = 0
             else:
                 hd = design == "half-diff"
@@ -583,7 +585,7 @@ def tradeoff_study(campaign: Campaign, rig: RigConfig, resolutions: Sequence[int
                     s, hardware_s = _simulate(plan, c, rig, Path(tmp) / f"{design}{R}-{sym}", simulate_plan,
                                               UnsupportedStudy)
             row = _score(s, design, label, sym, configurations, hours, hardware_s, scan, zmax, val, truth, truth_ref,
-                         reference_resolution, scattered)
+                         reference_resolution, scattered, own if design == "adaptive" else None)
             row = replace(row, wall_s=time.perf_counter() - t0, budget_h=R if design == "adaptive" else math.nan)
             rows.append(row)
             line = (f"    error on the validation set {_pct(row.error)} bilinear in the matrix, {_pct(row.scattered_error)} "
@@ -618,9 +620,11 @@ def _pct(x: float) -> str:
 
 
 def _score(s, design: str, R: int, sym: str, configurations: int, hours: float, hardware_s: float, scan: str,
-           zmax: float, val, truth, truth_ref, reference_resolution: int, scattered: bool) -> TradeoffRow:
+           zmax: float, val, truth, truth_ref, reference_resolution: int, scattered: bool, own=None) -> TradeoffRow:
     """A simulated setting's row: the matrix errors (uniform and half-diff designs, which have a
-    matrix of their own) and the scattered reconstruction's (every design)."""
+    matrix of their own) and the scattered reconstruction's (every design; ``own`` = (brdf,
+    estimate): a design's own reconstruction and error estimate, the adaptive design's
+    lobe-warped one, in place of :func:`scattered_reconstruction`)."""
     wi_val, wo_val, truth_val = val
     ok = s.brdf.valid
     err = cov = ref_err = cerr = math.nan
@@ -636,7 +640,11 @@ def _score(s, design: str, R: int, sym: str, configurations: int, hours: float, 
         missing = m.fraction(CellState.MISSING)
         note = f"{missing:.0%} of the cells missing" if missing else ""
     s_err = s_cov = estimate = math.nan
-    if scattered:
+    if own is not None and own[0] is not None:
+        rec = own[0]
+        s_err, s_cov = validation_error(rec.eval(wi_val, wo_val), truth_val, wi_val)
+        estimate = float(own[1]) if own[1] is not None else float(rec.error_estimate())
+    elif scattered:
         rec = scattered_reconstruction(s, zmax)
         s_err, s_cov = validation_error(rec.eval(wi_val, wo_val), truth_val, wi_val)
         estimate = float(rec.error_estimate())
