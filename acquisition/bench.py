@@ -37,6 +37,9 @@ from drivers.rig import RigConfig
 
 log = logging.getLogger(__name__)
 
+#: Points of a fly segment's path checked against the collision boxes.
+FLY_PATH_SAMPLES = 512
+
 
 class CombinedAxes:
     """Several axis groups (one per bus) behind one AxisGroup; buses move concurrently."""
@@ -201,8 +204,9 @@ class Bench:
         """Run ``segment`` (a :class:`~drivers.fly.FlySegment`; the arms at its start) while the
         detector takes ``count`` buffered readings ``interval_s`` apart.
 
-        The segment is checked against the soft limits and the axes' maxima before anything
-        is sent (ValueError naming the joint); then the move starts (``axes.start_move`` of its
+        The segment is checked against the soft limits and the axes' maxima, and its straight
+        path against the rig's collision boxes (a CollisionGuard checks moves, not a
+        ``start_move`` it passes on), before anything is sent (ValueError, one line); then the move starts (``axes.start_move`` of its
         moving joints at the segment's per-joint profiles), the positions are streamed in a
         thread (``axes.stream_positions``, every ``stream_interval_s``, default half the
         reading interval, until the arms arrive) while ``detector.read_buffered`` runs here;
@@ -227,6 +231,11 @@ class Bench:
         axis_cfg = self.rig.axes
         segment.check_limits(self.rig.limits, {k: a.max_velocity_deg_s for k, a in axis_cfg.items()},
                              {k: a.max_acceleration_deg_s2 for k, a in axis_cfg.items()})
+        path = segment.at_fraction(np.linspace(0.0, 1.0, FLY_PATH_SAMPLES))
+        for rule in self.rig.geometry.collisions:  # the straight path, not only its ends
+            if np.any(rule.hits(path)):
+                raise ValueError(f"fly segment from {dict(segment.start_deg)} to {dict(segment.end_deg)} enters the "
+                                 f"collision box {rule.name!r} of {self.rig.path}; nothing was sent")
         moving = list(segment.moving)
         period = 0.5 * interval_s if stream_interval_s is None else stream_interval_s
         stream: list = []

@@ -400,3 +400,22 @@ def test_a_slow_path_is_split_at_the_meter_buffer_and_a_turntable_rig_flies_too(
     assert fly.segments and all("sample_rotation" not in s.moving for s in fly.segments)
     result = run_campaign(c, turntable, tmp_path / "t", simulate=True)
     assert result.samples_done == result.samples_planned == len(fly.plan)
+
+
+def test_a_segment_through_a_collision_box_is_refused_before_anything_is_sent(demo):
+    from dataclasses import replace
+
+    from acquisition.bench import open_bench
+    from drivers.rig_geometry import CollisionRule
+
+    campaign, rig, fly = demo
+    seg = next(it.segment for it in fly.items if it.kind == "segment")
+    z0, z1 = sorted((seg.start_deg["detector_zenith"], seg.end_deg["detector_zenith"]))
+    box = CollisionRule("mid-path", {"detector_zenith": (0.5 * (z0 + z1) - 0.01, 0.5 * (z0 + z1) + 0.01)})
+    boxed = replace(rig, geometry=replace(rig.geometry, collisions=(box,)))
+    with open_bench(rig, simulate=True) as bench:
+        bench.rig = boxed  # the box between the segment's ends, where neither end is
+        bench.axes = spy = _Spy(bench.axes)
+        with pytest.raises(ValueError, match="enters the collision box 'mid-path'"):
+            bench.fly(seg, 10, fly.interval_s, 60.0)
+        assert spy.starts == []
