@@ -70,7 +70,8 @@ class JournalCache:
         # kept up as rows come in, so that a refresh costs what is new, not the whole journal
         self.samples: list[dict] = []
         self.by_kind: dict[str, list[dict]] = {}
-        self.run_walls: dict[int, list] = {}  # run_id -> [samples, first wall epoch, last wall epoch]
+        self.run_walls: dict[int, list] = {}  # run_id -> [configurations, first wall epoch, last wall epoch]
+        self.configurations_done = 0  # sample rows, and the configurations each segment row covers
         self.last_seq = -1
         self.identity: tuple | None = None
 
@@ -113,9 +114,12 @@ class JournalCache:
             except (TypeError, ValueError):
                 readings, joints = [], {}
             try:
-                failed = (json.loads(device_state or "{}") or {}).get("failed_attempts", [])
+                state = json.loads(device_state or "{}") or {}
+                failed = state.get("failed_attempts", [])
+                fly = state.get("fly") if kind == "segment" else None
+                covered = len(fly.get("configurations", [])) if isinstance(fly, dict) else 1
             except (TypeError, ValueError, AttributeError):
-                failed = []
+                failed, covered = [], 1
             mean, std, n = _mean_std(readings)
             row = {"seq": seq, "kind": kind, "ordinal": ordinal, "config_index": config_index,
                    "phi_i": phi_i, "theta_i": theta_i, "phi_o": phi_o, "theta_o": theta_o,
@@ -125,12 +129,14 @@ class JournalCache:
                    "failed_attempts": [str(f) for f in failed] if isinstance(failed, list) else []}
             self.rows.append(row)
             self.by_kind.setdefault(kind, []).append(row)
-            if kind == "sample":
-                self.samples.append(row)
+            if kind in ("sample", "segment"):  # a fly scan's segment row covers several configurations
+                if kind == "sample":
+                    self.samples.append(row)
+                self.configurations_done += covered
                 epoch = _parse_epoch(wall)
                 if epoch is not None:
                     w = self.run_walls.setdefault(run_id, [0, epoch, epoch])
-                    w[0], w[2] = w[0] + 1, epoch
+                    w[0], w[2] = w[0] + covered, epoch
             self.last_seq = seq
         return changed
 
@@ -247,7 +253,7 @@ class Monitor:
         planned = int(summary.get("to_measure") or 0)
         estimate_total = (summary.get("estimate_s") or {}).get("total_s")
         samples = c.samples
-        done = len(samples)
+        done = c.configurations_done
         first, last = (rows[0], rows[-1]) if rows else (None, None)
         hw_per = (last["t_end_s"] - first["t_start_s"]) / done if done and first else None
         est_per = estimate_total / planned if estimate_total and planned else None
