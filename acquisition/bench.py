@@ -144,11 +144,14 @@ class FlyCapture:
     stream_deg: dict
     started: Any
     unit: str = "A"
+    #: Indices of the readings the meter flagged (BufferedReadings.suspect): left out by the reduction.
+    suspect: tuple = ()
 
     def to_json(self) -> dict:
         """The journal's record of the segment (acquisition.journal, ``segment`` rows)."""
         s = self.started
         return {"window_start_s": [float(t) for t in self.window_start_s], "integration_s": float(self.integration_s),
+                **({"suspect": [int(i) for i in self.suspect]} if self.suspect else {}),
                 "interval_s": float(self.interval_s), "unit": self.unit,
                 "stream": {k: {"t_s": [float(t) for t in self.stream_t_s[k]],
                                "deg": [float(v) for v in self.stream_deg[k]]} for k in self.stream_t_s},
@@ -284,9 +287,14 @@ class Bench:
             starts = got.end_times_s() - integration
         else:
             starts = float(got.host_time_s) + np.asarray(got.t_s, dtype=float)
+        suspect = getattr(got, "suspect", None)
+        flagged = tuple(int(i) for i in np.flatnonzero(suspect)) if suspect is not None else ()
+        if flagged:
+            log.warning("fly segment: the meter flagged %d of %d readings (e.g. auto-ranging); the reduction leaves "
+                        "them out", len(flagged), len(got.values))
         return FlyCapture(np.asarray(got.values, dtype=float), starts, integration, float(interval_s),
                           {k: np.asarray(v) for k, v in t_s.items()}, {k: np.asarray(v) for k, v in deg.items()},
-                          started, getattr(got, "unit", "A"))
+                          started, getattr(got, "unit", "A"), flagged)
 
     def safe_stop(self) -> None:
         """Stop the arms and switch the light off; log (never raise) what fails, so that

@@ -265,6 +265,13 @@ def _fly_samples(folder: Path, meta: dict, segments, dark_series, white_terms):
         seg = FlySegment.from_json(record["segment"])
         y = np.asarray(row.readings[0], dtype=float)
         t0 = np.asarray(record["window_start_s"], dtype=float)
+        trusted = np.ones(len(y), dtype=bool)
+        trusted[[i for i in record.get("suspect", []) if 0 <= i < len(y)]] = False
+        if not trusted.all():  # flagged by the meter (auto-ranging): neither a sample nor a neighbour
+            dropped["flagged by the meter"] = dropped.get("flagged by the meter", 0) + int((~trusted).sum())
+            y, t0 = y[trusted], t0[trusted]
+            if not len(y):
+                continue
         t1 = t0 + float(record["integration_s"])
         lead = seg.lead
         span = float(seg.end_deg[lead]) - float(seg.start_deg[lead])
@@ -287,7 +294,7 @@ def _fly_samples(folder: Path, meta: dict, segments, dark_series, white_terms):
         parts["y"].append(y[keep])
         parts["sigma"].append(np.asarray(sigma, dtype=float)[keep])
     if dropped:
-        log.warning("%s: %d fly reading(s) dropped, their window centre not measurable there (%s)", folder,
+        log.warning("%s: %d fly reading(s) dropped: their window centre not measurable there, or flagged (%s)", folder,
                     sum(dropped.values()), ", ".join(f"{k} {n}" for k, n in sorted(dropped.items())))
     cat = {k: np.concatenate(v) if v else np.zeros(0) for k, v in parts.items()}
     brdf = photocell_brdf(cat["y"][:, None], cat["t"], cat["theta_i"], darks=dark_series, **white_terms)

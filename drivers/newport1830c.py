@@ -457,7 +457,7 @@ class Newport1830C(LineInstrument):
         ends = mids - 0.5 * period  # the answered sample ended within a period before the query came
         return BufferedReadings(values=values, t_s=ends - ends[0], unit="W", status=status, interval_s=dt,
                                 host_time_s=t_start, t0_s=float(ends[0]), integration_s=period,
-                                time_uncertainty_s=0.5 * period + 0.5 * worst_rtt,
+                                time_uncertainty_s=0.5 * period + 0.5 * worst_rtt, suspect=(status & ST_BUSY) != 0,
                                 meta={"filter": FAST_FILTER, "range": self._range, "wavelength_nm": self._wavelength_nm,
                                       "busy": busy, "max_lag_s": max_lag, "sample_period_s": period})
 

@@ -79,6 +79,10 @@ class BufferedReadings:
     time_uncertainty_s : float
         Half-width of the interval that holds each window's end, on the driver's clock
         (the Keithley: the ``INIT``'s transfer; the Newport: a sample period and a round trip).
+    suspect : ndarray of bool, optional
+        Readings the instrument itself flagged as not to be trusted (the Newport's *busy*:
+        auto-ranging or powering up while it sampled); None: none flagged. A fly scan's
+        reduction leaves them out.
     meta : dict
         Anything else the instrument reports (range, NPLC, filter ...).
     """
@@ -93,6 +97,7 @@ class BufferedReadings:
     t0_s: float | None = None
     integration_s: float = 0.0
     time_uncertainty_s: float = 0.0
+    suspect: "np.ndarray | None" = None
 
     def __len__(self) -> int:
         return len(self.values)

@@ -149,3 +149,13 @@ def test_a_meter_already_on_the_fast_filter_is_left_on_it(meter, emu):
     emu.clear_log()
     meter.read_buffered(2, 0.04)
     assert [c for c, _ in pairs(emu)] == ["D?", "Q?"] * 2
+
+
+def test_readings_taken_while_the_meter_is_busy_are_flagged_suspect(meter, emu, clock):
+    """A reading answered while the meter reports busy (auto-ranging, powering up) is kept,
+    counted and flagged in ``suspect``: a fly scan's reduction leaves it out."""
+    emu.busy_until = clock.now() + 0.1  # busy through the first readings of the run
+    got = meter.read_buffered(6, 0.08)
+    flagged = got.suspect
+    assert flagged is not None and flagged.dtype == bool and len(flagged) == 6
+    assert flagged[0] and not flagged[-1] and int(flagged.sum()) == got.meta["busy"]

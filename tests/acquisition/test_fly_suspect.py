@@ -1,0 +1,46 @@
+"""Readings a meter flags (the Newport's busy bit while auto-ranging) are journalled with
+their segment and left out by the reduction — as samples and as neighbours of the smear model."""
+
+import json
+import sqlite3
+import tomllib
+from pathlib import Path
+
+import numpy as np
+
+from acquisition.campaign import parse_campaign
+from acquisition.folder import run_campaign
+from acquisition.journal import Journal
+from acquisition.reduce import load_samples
+from drivers.rig import load_rig
+from drivers.roles import BufferedReadings
+
+DEFAULTS = Path(__file__).resolve().parents[2] / "acquisition" / "defaults"
+
+
+def test_flagged_readings_are_left_out_of_the_samples(tmp_path, caplog):
+    text = (DEFAULTS / "demo_campaign.toml").read_text().replace("resolution = 8", "resolution = 4") \
+        + '\n[scan]\nmode = "fly"\n'
+    folder = tmp_path / "fly"
+    run_campaign(parse_campaign(tomllib.loads(text), "fly.toml", text), load_rig(DEFAULTS / "demo_rig.toml"), folder,
+                 simulate=True)
+    before = load_samples(folder)
+    with Journal.open(folder) as j:
+        row, rec = next(iter(j.segments()))
+    n = len(row.readings[0])
+    state = dict(row.device_state)
+    state["fly"] = {**rec, "suspect": [0, n // 2, n - 1]}
+    con = sqlite3.connect(folder / "journal.sqlite")
+    with con:
+        con.execute("UPDATE samples SET device_state = ? WHERE seq = ?", (json.dumps(state), row.seq))
+    con.close()
+    caplog.set_level("WARNING")
+    after = load_samples(folder)
+    assert len(after.phi_i) == len(before.phi_i) - 3
+    assert "flagged by the meter 3" in caplog.text
+    assert np.all(np.isfinite(after.brdf.f_r[after.brdf.valid]))
+
+
+def test_buffered_readings_carry_no_flags_by_default():
+    b = BufferedReadings(values=np.zeros(3), t_s=np.arange(3.0))
+    assert b.suspect is None
