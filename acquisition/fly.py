@@ -34,7 +34,8 @@ feasible configurations, joint targets and order) and builds the paths:
 6. **Estimate.** The planner's keys where they apply (``motion_s``: the moves to each item's
    start with settling; ``capture_s``: the points' captures and the segments' streams;
    ``references_s``, ``darks``, ``whites`` as the fly runner schedules them; ``total_s``),
-   plus ``fly_s`` (the segments' streaming time), ``readings`` and ``time_per_reading_s``
+   plus ``fly_s`` (the segments' streaming time, and on a Keithley 6485 the buffer's read-back
+   after each segment, :func:`transfer_s_per_reading`), ``readings`` and ``time_per_reading_s``
    (the total over every reading), and the stop-and-go plan's ``stop_and_go_total_s`` for
    comparison.
 
@@ -185,6 +186,19 @@ def reading_interval_s(rig: RigConfig, exposure_s: float) -> float:
         readout = d.options.get("readout_s")
         return window + (READOUT_S["simulated"] if readout is None else float(readout))
     return math.ceil((window + METER_MARGIN_S) * 1000.0 - 1e-9) / 1000.0
+
+
+def transfer_s_per_reading(rig: RigConfig) -> float:
+    """Wire time [s] of one buffered reading read back after its segment: the Keithley 6485
+    sends its buffer with ``TRAC:DATA?`` (~43 bytes a reading at the rig's baud rate, default
+    9600: 45 ms — more than a reading's interval; 57600 baud makes it 7.5 ms); the Newport's
+    readings are answered during the run, the simulator's cost nothing."""
+    d = rig.detector
+    if d is None or d.driver != "keithley6485":
+        return 0.0
+    from drivers.keithley6485 import _DATA_BYTES
+
+    return _DATA_BYTES * 10.0 / float(d.options.get("baudrate", 9600))
 
 
 def fly_velocity_deg_s(campaign: Campaign, rig: RigConfig) -> float:
@@ -476,12 +490,13 @@ def estimate_fly(fly: FlyPlan) -> dict[str, float]:
     here = {n: a.park_deg for n, a in rig.axes.items() if n in fly.plan.joints}
     motion = fly_s = 0.0
     per = capture_time_s(c, rig)
+    transfer = transfer_s_per_reading(rig)
     points = 0
     for it in fly.items:
         start = item_start(fly, it)
         motion += _move_s(rig, here, start)
         if it.kind == "segment":
-            fly_s += it.count * fly.interval_s
+            fly_s += it.count * (fly.interval_s + transfer)  # the run, then its buffer read back
         else:
             points += 1
         here = item_end(fly, it)

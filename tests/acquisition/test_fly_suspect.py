@@ -44,3 +44,18 @@ def test_flagged_readings_are_left_out_of_the_samples(tmp_path, caplog):
 def test_buffered_readings_carry_no_flags_by_default():
     b = BufferedReadings(values=np.zeros(3), t_s=np.arange(3.0))
     assert b.suspect is None
+
+
+def test_a_keithleys_buffer_read_back_is_in_the_fly_estimate():
+    """TRAC:DATA? sends ~43 bytes a reading after each segment: at 9600 baud 45 ms, more than a
+    reading's interval — the plan counts it, and a faster line makes it cheaper."""
+    import dataclasses
+
+    from acquisition.fly import transfer_s_per_reading
+
+    rig = load_rig(DEFAULTS / "demo_rig.toml")
+    assert transfer_s_per_reading(rig) == 0.0  # the simulated photocell
+    k = dataclasses.replace(rig, detector=dataclasses.replace(rig.detector, driver="keithley6485", options={}))
+    fast = dataclasses.replace(k, detector=dataclasses.replace(k.detector, options={"baudrate": 57600}))
+    assert transfer_s_per_reading(k) == 43 * 10 / 9600
+    assert transfer_s_per_reading(fast) == 43 * 10 / 57600
