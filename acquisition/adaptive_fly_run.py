@@ -1,0 +1,148 @@
+"""An adaptive fly campaign on the bench: stage after stage through the fly runner on one
+growing fly plan, every stage journalled before it flies, so a resumed campaign decides the same.
+
+:func:`run_adaptive_fly` (called by :func:`acquisition.folder.run_campaign` for ``[design]
+kind = "adaptive"`` with ``[scan] mode = "fly"``) keeps one fly plan — the stages' stop-and-go
+configurations concatenated (indices unique across stages) and their fly items in stage
+order, ordinals shifted (:func:`acquisition.adaptive_fly.build_fly_plan`) — and runs it with
+:class:`acquisition.fly_runner.FlyRunner` once per stage. The fly runner counts the items
+done from the journal's rows (items commit in order), so a runner on the grown plan flies
+only the new stage's items; its references follow the fly runner's schedule over the whole
+plan (a dark by ``dark_every`` configurations, a white at the start, by the cadence and at
+the end of each stage, which is the start of the next: no second white there). Between
+stages the arms park, the samples so far are reduced (:func:`acquisition.reduce.load_samples`)
+and :func:`acquisition.adaptive_fly.next_fly_stage` decides.
+
+Journal records (``meta``, JSON), written in one transaction before the stage's first row:
+``adaptive_fly_stage_NNN`` (:meth:`acquisition.adaptive_fly.FlyStage.to_record`: the sweeps,
+the configurations, the stage's fly items, planned seconds, the fit and error estimate that
+placed it), ``fly_plan`` (the grown plan's items, :meth:`acquisition.fly.FlyPlan.to_json`),
+``plan_order`` and ``plan_summary`` (its ``adaptive`` entry: stages and planned hours). When
+no stage follows, ``adaptive_fly_final`` holds the fit and the error estimate of all samples.
+On resume the recorded stages are taken as they are (their items as recorded), the
+unfinished one is completed, and later ones decided from the same journal rows an
+uninterrupted run would have seen.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+from dataclasses import replace
+from pathlib import Path
+
+from .adaptive_fly import FINAL_KEY, STAGE_KEY
+
+log = logging.getLogger("acquisition.adaptive_fly")
+
+
+def read_fly_stages(meta: dict) -> list:
+    """The stages recorded in a journal's meta, in order (a gap is a corrupt journal)."""
+    from .adaptive_fly import FlyStage
+
+    stages = []
+    while STAGE_KEY.format(len(stages)) in meta:
+        stages.append(FlyStage.from_record(json.loads(meta[STAGE_KEY.format(len(stages))])))
+    known = {STAGE_KEY.format(i) for i in range(len(stages))}
+    extra = [k for k in meta if k.startswith("adaptive_fly_stage_") and k not in known]
+    if extra:
+        raise ValueError(f"journal: adaptive fly stage records out of sequence ({sorted(extra)[0]} after "
+                         f"{len(stages)} stages); the journal is corrupt")
+    return stages
+
+
+def _record(journal, fly, stage, stages) -> None:
+    """The stage's record, the grown fly plan, its order and summary: one transaction."""
+    from .journal import FLY_PLAN_META
+
+    summary = fly.summary()
+    summary["adaptive"] = {"stages": len(stages), "planned_h": sum(s.planned_s for s in stages) / 3600.0,
+                           "kinds": [s.kind for s in stages], "scan": "fly"}
+    entries = [(STAGE_KEY.format(stage.number), json.dumps(stage.to_record())),
+               (FLY_PLAN_META, json.dumps(fly.to_json())),
+               ("plan_order", json.dumps([int(g) for g in fly.plan.grid_index])), ("plan_summary", json.dumps(summary))]
+    conn = journal.conn
+    conn.execute("BEGIN IMMEDIATE")
+    try:
+        conn.executemany("INSERT OR REPLACE INTO meta(key, value) VALUES (?, ?)", entries)
+        conn.execute("COMMIT")
+    except BaseException:
+        conn.execute("ROLLBACK")
+        raise
+
+
+def _resumable_stages(folder: Path, campaign, rig, simulate: bool, new_run: bool) -> list:
+    """The stages of the folder's journal when :func:`acquisition.folder.open_folder` will
+    resume it (same campaign, rig and mode, no ``new_run``); else none."""
+    from .folder import _mismatch
+    from .journal import Journal
+
+    if new_run or not Journal.path_in(folder).exists():
+        return []
+    with Journal.open(folder) as j:
+        meta = j.meta()
+    if _mismatch(meta, campaign, rig, simulate):
+        return []
+    return read_fly_stages(meta)
+
+
+def _roundtrip(stage):
+    from .adaptive_fly import FlyStage
+
+    return FlyStage.from_record(json.loads(json.dumps(stage.to_record())))
+
+
+def run_adaptive_fly(campaign, rig, folder, *, calibrations=(), white=None, simulate: bool = False,
+                     new_run: bool = False, progress=None, clock=None, retries: int = 2, prompt=None):
+    """Run or resume an adaptive fly campaign (module notes); returns a
+    :class:`acquisition.folder.RunResult` (``samples_done``: configurations the flown items
+    passed through, ``samples_planned``: those of all stages decided). Raises
+    :class:`~acquisition.runner.RunInterrupted` / :class:`~acquisition.runner.RunFault` with
+    a resumable journal; ValueError (one line) before anything is written for a campaign
+    that cannot fly on this rig or a budget below the pilot."""
+    from .adaptive_fly import build_fly_plan, check_adaptive_fly, next_fly_stage, pilot_fly_stage
+    from .adaptive_fly_model import assess_fly
+    from .bench import open_bench
+    from .fly import check_fly_detector
+    from .fly_runner import FlyRunner
+    from .folder import RunResult, _keep_calibrations, open_folder, software_version
+    from .reduce import load_samples
+
+    check_adaptive_fly(campaign)
+    check_fly_detector(campaign, rig)
+    folder = Path(folder)
+    stages = _resumable_stages(folder, campaign, rig, simulate, new_run)
+    fresh = not stages
+    if fresh:
+        stages = [_roundtrip(pilot_fly_stage(campaign, rig))]
+    fly = build_fly_plan(campaign, rig, stages)
+    journal, plan = open_folder(folder, campaign, rig, fly.plan, new_run=new_run, simulate=simulate)
+    fly = replace(fly, plan=plan)
+    if fresh:
+        _record(journal, fly, stages[0], stages)
+    _keep_calibrations(folder, calibrations)
+    ids = [cal.id for cal, _ in calibrations]
+    if white is not None and white.id not in ids:
+        ids.append(white.id)
+    taken = 0
+    with journal, open_bench(rig, simulate=simulate, clock=clock) as bench:
+        while True:
+            st = stages[-1]
+            log.info("adaptive fly stage %d (%s): %d sweeps, %d readings, %.0f s planned", st.number, st.kind,
+                     len(st.sweeps), st.readings, st.planned_s)
+            runner = FlyRunner(fly, bench, journal, retries=retries, progress=progress,
+                               software_version=software_version(), calibration_ids=ids, prompt=prompt, white=white)
+            taken += runner.run()
+            samples = load_samples(folder, white=white)
+            got = next_fly_stage(campaign, rig, samples, stages)
+            if got is None:
+                final = assess_fly(campaign, samples)
+                journal.set_meta(FINAL_KEY, json.dumps({k: final[k] for k in ("samples", "fit", "error_estimate")}
+                                                       | {"stages": len(stages)}))
+                break
+            stages.append(_roundtrip(got[0]))
+            fly = build_fly_plan(campaign, rig, stages)
+            _record(journal, fly, stages[-1], stages)
+        done = journal.count("sample") + journal.count("segment")
+        last = journal.last()
+        return RunResult(folder, taken, runner._covered[done], len(fly.plan), last.t_end_s if last else 0.0)
