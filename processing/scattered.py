@@ -726,6 +726,15 @@ class ScatteredBRDF(BRDF):
             wi, wo, valid = p.centres(resolution, zmax)
             shape = valid.shape
             wi, wo, valid = wi.reshape(-1, 3), wo.reshape(-1, 3), valid.reshape(-1)
+        vals, have, state = self._at_centres(wi, wo, valid)
+        count = np.where(have, min(self.neighbours, self._points.shape[0]), 0).astype(np.int64)
+        variance = np.full(valid.shape, np.nan)
+        return BRDFMatrix(int(resolution), zmax, vals.reshape(shape), count.reshape(shape), variance.reshape(shape),
+                          state.reshape(shape), self.isotropic, self.reciprocal, p.name)
+
+    def _at_centres(self, wi, wo, valid):
+        """(values, covered, CellState) of flat cell centres: evaluated where ``valid`` (0
+        elsewhere), MEASURED where covered, MISSING where not, EMPTY where not valid."""
         vals = np.zeros(valid.shape)
         idx = np.flatnonzero(valid)
         f = self.eval(wi[idx], wo[idx])
@@ -733,10 +742,7 @@ class ScatteredBRDF(BRDF):
         have = np.zeros(valid.shape, dtype=bool)
         have[idx] = np.isfinite(f)
         state = np.where(valid, np.where(have, CellState.MEASURED, CellState.MISSING), CellState.EMPTY).astype(np.uint8)
-        count = np.where(have, min(self.neighbours, self._points.shape[0]), 0).astype(np.int64)
-        variance = np.full(valid.shape, np.nan)
-        return BRDFMatrix(int(resolution), zmax, vals.reshape(shape), count.reshape(shape), variance.reshape(shape),
-                          state.reshape(shape), self.isotropic, self.reciprocal, p.name)
+        return vals, have, state
 
     def to_isotropic_table(self, shape=(90, 90, 180)):
         """An :class:`processing.isotropic.IsotropicTable` (the MERL layout at any
@@ -751,13 +757,7 @@ class ScatteredBRDF(BRDF):
         wi, wo, valid = IsotropicTable.centres(shape, self.reciprocal, self.max_zenith_deg)
         tshape = valid.shape
         wi, wo, valid = wi.reshape(-1, 3), wo.reshape(-1, 3), valid.reshape(-1)
-        vals = np.zeros(valid.shape)
-        idx = np.flatnonzero(valid)
-        f = self.eval(wi[idx], wo[idx])
-        vals[idx] = f
-        have = np.zeros(valid.shape, dtype=bool)
-        have[idx] = np.isfinite(f)
-        state = np.where(valid, np.where(have, CellState.MEASURED, CellState.MISSING), CellState.EMPTY).astype(np.uint8)
+        vals, have, state = self._at_centres(wi, wo, valid)
         count = have.astype(np.int64)
         variance = np.full(valid.shape, np.nan)
         return IsotropicTable(vals.reshape(tshape), count.reshape(tshape), variance.reshape(tshape),
