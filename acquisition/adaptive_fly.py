@@ -8,7 +8,8 @@ detector's azimuth joint held, its zenith joint swept through the pole across th
 detector azimuth φi + 180° + ψ (ψ ∈ (−90°, 90°], the plane's azimuth relative to the
 light's specular plane ψ = 0; the plane's other half, beyond the pole, is at φi + ψ, the
 retro side). A sweep is written as configurations every :data:`LINE_STEP_DEG` of signed θo
-(half a step off the pole, so the planes of one light share none) and handed to the one
+(half a step off the pole, so the planes of one light share none; and at the zenith limit
+and just beyond the minimum separation on either side of the light) and handed to the one
 fly planner (:func:`acquisition.fly.plan_fly`), which groups them into the plane's path,
 cuts it where the rig cannot measure (the detector passing the light closer than
 ``min_separation_deg``, the zenith limits, occlusion) and orders the paths.
@@ -27,26 +28,33 @@ cuts it where the rig cannot measure (the detector passing the light closer than
    velocity is κ ℓ / T_int, the worst over each speed piece, capped by the sweep axis's
    maximum and rounded down to a level of :data:`SPEED_LEVELS` per halving (few segments:
    each one starts and ends at rest). A sharper fitted lobe slows down at its peak only.
-4. **refine** (every later stage; the first ``first_stage_fraction`` of the budget, the
-   others ``stage_fraction``, the last what is left): the samples are reconstructed
-   (:class:`processing.scattered.ScatteredBRDF`, the lobe's warp, the fit as the prior)
-   with ``groups`` = the sweep of each sample, so a residual r_j is the sample predicted
-   with its whole path left out — the error *between* paths, which is what new paths
-   remove. Candidate sweeps (θi every :data:`CANDIDATE_THETA_STEP_DEG`, ψ on
-   :data:`CANDIDATE_PSI_DEG` — dense near the specular plane, where a narrow lobe falls
-   between planes —, and for an anisotropic sample φi every
-   :data:`CANDIDATE_PHI_STEP_DEG`) are scored at points every
-   :data:`CANDIDATE_POINT_DEG` along them: a point's error density ê² is the mean of
-   e_j = cos²θi max(r_j² − σ_j², 0) over its :data:`ERROR_NEIGHBOURS` nearest samples in
-   the reconstruction's embedding (u(θh), s·ωd, reciprocal copies), its novelty
-   min(1, d/h)² with d its distance to the nearest sample (or point of a sweep already
-   chosen) and h the median of d at the stage's start; a sweep's gain is the sum over its
-   points. Sweeps are chosen greedily (largest gain, ties to the first candidate), the
-   distances updated after each, until the stage's fly plan fills its share; the stage's
-   planned seconds are :func:`acquisition.fly.estimate_fly`'s ``total_s`` of its own
-   plan. Nothing random: the decisions are a pure function of the data, and the gains are
-   compared rounded to :data:`acquisition.adaptive_model.DECISION_DIGITS` significant
-   digits (a resume under other BLAS rounding decides the same).
+4. **spread** (stage 1, ``first_stage_fraction`` of the budget, the counterpart of the
+   stop-and-go design's lobe-warped stage) and **refine** (every later stage,
+   ``stage_fraction``, the last what is left): the samples are reconstructed
+   (:class:`processing.scattered.ScatteredBRDF`, the lobe's warp, the fit as the prior) with
+   ``groups`` = the sweep of each sample, so a residual r_j is the sample predicted with its
+   whole path left out — the error *between* paths, which is what new paths remove.
+   Candidate sweeps (θi every :data:`CANDIDATE_THETA_STEP_DEG`,
+   ψ on :data:`CANDIDATE_PSI_DEG` — dense near the specular plane, where a narrow lobe falls
+   between planes, most of all near grazing, where a small ψ moves the half vector by
+   ψ sin θ / (2 cos θd) —, for an anisotropic sample φi every
+   :data:`CANDIDATE_PHI_STEP_DEG`) are scored at points
+   every :data:`CANDIDATE_POINT_DEG` along them, in the
+   reconstruction's embedding (u(θh), s·ωd, reciprocal copies; φd faded out within 2° of
+   θh = 0, where it means nothing). A point at distance d from the data gains
+   ê² · min(16, (d/δ̄)⁴): ê² the mean of e_j = cos²θi max(r_j² − σ_j², 0) over its
+   :data:`ERROR_NEIGHBOURS` nearest samples (plus 5 % of
+   the mean, so a region of pure noise is still covered by distance), δ̄ their mean
+   *reach* (each sample's distance to the nearest sample of another path: the distance at
+   which its path-out residual was made; the fourth power is the squared bias of a local
+   linear fit); the spread stage's gain is d² alone (coverage, lobe-warped). A sweep's gain
+   is the sum over its points, divided by its cost (the stages' motion per sweep so far
+   plus its length at the axis maximum); sweeps are chosen greedily (largest, ties to the
+   first candidate), the distances updated after each, until the stage's fly plan fills
+   its share; the stage's planned seconds are :func:`acquisition.fly.estimate_fly`'s
+   ``total_s`` of its own plan. Nothing random: the decisions are a pure function of the
+   data, the scores compared rounded to :data:`acquisition.adaptive_model.DECISION_DIGITS`
+   significant digits (a resume under other BLAS rounding decides the same).
 5. Stages go on until the planned hours reach ``budget_h`` (a remainder below
    :data:`acquisition.adaptive.MIN_STAGE_FRACTION` of a stage is not spent) or the
    region estimate (:func:`acquisition.adaptive.region_estimate` on the path-out
@@ -73,7 +81,9 @@ __all__ = ["FlyStage", "Sweep", "sweep_configurations", "pilot_sweeps", "fly_sta
 
 #: Configurations along a sweep every this many degrees of signed θo (the path's feasibility
 #: and ends; the readings are as dense as the velocity and the reading interval make them).
-LINE_STEP_DEG = 1.0
+LINE_STEP_DEG = 2.5
+#: Configurations are added this far beyond the minimum separation on either side of the light.
+NEAR_LIGHT_MARGIN_DEG = 0.25
 #: κ: the smear per integration window allowed, as a fraction of the lobe's local length
 #: scale ℓ (module notes, 3): half of what H2 measured to hold within the noise.
 SMEAR_PER_SCALE = 0.11
@@ -103,14 +113,24 @@ FINAL_KEY = "adaptive_fly_final"
 @dataclass(frozen=True)
 class Sweep:
     """One sweep: the light at (φi, θi) [deg], the detector's plane at ψ [deg] from the light's
-    specular plane (module notes)."""
+    specular plane (module notes); ``half`` 0 the whole plane, +1 its specular half only
+    (φo = φi + 180° + ψ), −1 its retro half (φo = φi + ψ). Two halves of one plane chosen
+    are flown as one path through the pole (the fly planner groups a plane's configurations)."""
 
     phi_i: float
     theta_i: float
     psi: float
+    half: int = 0
 
-    def key(self) -> tuple[float, float, float]:
-        return (round(self.phi_i, 6), round(self.theta_i, 6), round(self.psi, 6))
+    def key(self) -> tuple:
+        return (round(self.phi_i, 6), round(self.theta_i, 6), round(self.psi, 6), int(self.half))
+
+    def to_json(self) -> list:
+        return [self.phi_i, self.theta_i, self.psi, self.half]
+
+    @classmethod
+    def from_json(cls, v) -> "Sweep":
+        return cls(float(v[0]), float(v[1]), float(v[2]), int(v[3]) if len(v) > 3 else 0)
 
 
 @dataclass(frozen=True)
@@ -148,14 +168,14 @@ class FlyStage:
         return len(self.configurations[0]) if self.configurations else 0
 
     def to_record(self) -> dict:
-        return {"stage": self.number, "kind": self.kind, "sweeps": [[s.phi_i, s.theta_i, s.psi] for s in self.sweeps],
+        return {"stage": self.number, "kind": self.kind, "sweeps": [s.to_json() for s in self.sweeps],
                 "configurations_deg": [list(c) for c in self.configurations], "index_base": self.index_base,
                 "items": list(self.items), "planned_s": self.planned_s, "readings": self.readings,
                 "estimate": dict(self.estimate), "fit": self.fit, "error_estimate": self.error, "note": self.note}
 
     @classmethod
     def from_record(cls, r: dict) -> "FlyStage":
-        return cls(int(r["stage"]), str(r["kind"]), tuple(Sweep(*(float(v) for v in s)) for s in r["sweeps"]),
+        return cls(int(r["stage"]), str(r["kind"]), tuple(Sweep.from_json(s) for s in r["sweeps"]),
                    tuple(tuple(float(v) for v in c) for c in r["configurations_deg"]), int(r["index_base"]),
                    tuple(r["items"]), float(r["planned_s"]), int(r["readings"]), dict(r["estimate"]), r["fit"],
                    r["error_estimate"], str(r.get("note", "")))
@@ -179,10 +199,18 @@ def sweep_configurations(campaign, rig, sweeps, step_deg: float = LINE_STEP_DEG)
     from drivers.kinematics import wrap_deg
 
     zmax = _zenith_limit(campaign, rig)
-    half = np.arange(0.5 * step_deg, zmax + 1e-9, step_deg)
-    t = np.concatenate([-half[::-1], half])
+    grid = np.arange(0.5 * step_deg, zmax + 1e-9, step_deg)
+    grid = np.union1d(grid, [zmax])
+    sep = float(rig.geometry.min_separation_deg) + NEAR_LIGHT_MARGIN_DEG
     parts = []
     for k, s in enumerate(sweeps):
+        # both sides of the light on the retro half, just beyond the minimum separation: a
+        # coarse step would otherwise end the path short of the retro-reflection direction
+        near = [v for v in (s.theta_i - sep, s.theta_i + sep) if 0.0 < v <= zmax]
+        side = np.union1d(grid, near)
+        t = np.concatenate([-side[::-1], side])
+        if s.half:
+            t = t[t * s.half > 0]
         fwd = t >= 0
         phi_o = np.where(fwd, s.phi_i + 180.0 + s.psi, s.phi_i + s.psi)
         parts.append((np.full(len(t), s.phi_i), np.full(len(t), s.theta_i), phi_o, np.abs(t), np.full(len(t), k)))

@@ -7,7 +7,7 @@ from __future__ import annotations
 import logging
 import math
 import tempfile
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -18,6 +18,12 @@ from .adaptive_fly import (CANDIDATE_PHI_STEP_DEG, CANDIDATE_POINT_DEG, CANDIDAT
 
 log = logging.getLogger("acquisition.adaptive_fly")
 
+#: Whether half planes are candidates too (each weighed by its cost against the whole plane).
+#: Measured (validation error at 0.1 / 0.25 h): the demo sample 2.1 / 0.52 % whole planes only,
+#: 1.07 / 0.23 % halves only, 2.0 / 0.25 % both; the two-lobe + retro MERL sample 5.5 / 1.4 %,
+#: 12 / 4.9 %, 11 / 2.6 % — halves leave the retro-reflection region (5–20° from ωi) between
+#: paths, and the path-out residuals do not see it in time. Off: whole planes.
+CANDIDATE_HALVES = False
 #: Neighbours searched for a sample's nearest sample of another path (its path-out reach δ).
 PATH_OUT_NEIGHBOURS = 64
 #: A candidate point's gain is ê² · min(cap, (d/δ̄)^p): the squared error grows with the
@@ -95,12 +101,18 @@ def candidate_sweeps(campaign, rig) -> list[Sweep]:
     thetas = np.arange(0.0, zmax + 1e-9, CANDIDATE_THETA_STEP_DEG)
     psis = sorted({p for a in CANDIDATE_PSI_DEG for p in (a, -a) if -90.0 < p <= 90.0})
     phis = [0.0] if campaign.isotropic else list(np.arange(0.0, 360.0 - 1e-9, CANDIDATE_PHI_STEP_DEG))
-    return [Sweep(float(p), float(t), float(s)) for p in phis for t in thetas for s in psis]
+    halves = (0, 1, -1) if CANDIDATE_HALVES else (0,)
+    return [Sweep(float(p), float(t), float(s), h) for p in phis for t in thetas for s in psis for h in halves]
 
 
-def _choose(campaign, rig, samples, warp, recon, taken_sweeps, count_max: int, spread: bool = False):
+def _choose(campaign, rig, samples, warp, recon, taken_sweeps, count_max: int, spread: bool = False,
+            move_s: float = 1.0):
     """The greedy order of candidate sweeps (module notes, 4), up to ``count_max``; ``spread``:
-    coverage alone (every point's gain its squared distance d² from the data)."""
+    coverage alone (every point's gain its squared distance d² from the data). A candidate's
+    gain is weighed against its cost in seconds: ``move_s`` (the stages' motion per sweep so
+    far) plus its length at the sweep axis's maximum velocity — a whole plane against one of
+    its halves."""
+    from .fly import SWEEP_JOINT
     from scipy.spatial import cKDTree
 
     from drivers.kinematics import classify
@@ -125,7 +137,7 @@ def _choose(campaign, rig, samples, warp, recon, taken_sweeps, count_max: int, s
     other = groups[nj] != groups[:n, None]
     first = np.where(other.any(axis=1), np.argmax(other, axis=1), kk - 1)
     delta = np.tile(dj[np.arange(n), first], copies)
-    taken = {s.key() for s in taken_sweeps}
+    taken = {replace(s, half=h).key() for s in taken_sweeps for h in ((0, 1, -1) if s.half == 0 else (s.half,))}
     cands = [s for s in candidate_sweeps(campaign, rig) if s.key() not in taken]
     (p_i, t_i, p_o, t_o), which = sweep_configurations(campaign, rig, cands, CANDIDATE_POINT_DEG)
     reason, _ = classify(rig.kinematics, rig.geometry, rig.limits, p_i, t_i, p_o, t_o)
@@ -143,16 +155,24 @@ def _choose(campaign, rig, samples, warp, recon, taken_sweeps, count_max: int, s
     chosen: list[int] = []
     alive = np.ones(len(cands), dtype=bool)
     alive[np.setdiff1d(np.arange(len(cands)), np.unique(which))] = False
+    length = np.bincount(which, minlength=len(cands)) * CANDIDATE_POINT_DEG
+    cost = move_s + length / float(rig.axes[SWEEP_JOINT].max_velocity_deg_s)
+    halves = {}
+    index = {c.key(): k for k, c in enumerate(cands)}
+    for k, c in enumerate(cands):
+        if c.half == 0:
+            halves[k] = [index[h] for h in (replace(c, half=1).key(), replace(c, half=-1).key()) if h in index]
     # the new points of a chosen sweep reduce the distances of candidate points near them
     for _ in range(min(count_max, int(alive.sum()))):
         gain_pt = d**2 if spread else density * np.minimum(GAIN_CAP, (d / reach) ** GAIN_POWER)
-        gain = round_significant(np.bincount(which, weights=gain_pt, minlength=len(cands)))
+        gain = round_significant(np.bincount(which, weights=gain_pt, minlength=len(cands)) / cost)
         gain[~alive] = -1.0
         best = int(np.argmax(gain))
         if gain[best] <= 0:
             break
         chosen.append(best)
         alive[best] = False
+        alive[halves.get(best, [])] = False  # a whole plane: its halves are flown
         mine = np.flatnonzero(which == best)
         if len(mine):
             dd, _ = cKDTree(xc[mine]).query(xc, distance_upper_bound=np.inf if spread else radius)
@@ -198,8 +218,9 @@ def next_fly_stage(campaign, rig, samples, stages):
     taken = [s for st in stages for s in st.sweeps]
     per = max(sum(st.planned_s for st in stages) / max(sum(len(st.sweeps) for st in stages), 1), 1.0)
     spread = number == 1
+    move = sum(st.estimate.get("motion_s", 0.0) for st in stages) / max(sum(len(st.sweeps) for st in stages), 1)
     order, _, _ = _choose(campaign, rig, samples, warp, recon, taken, min(MAX_SWEEPS_PER_STAGE, int(3 * share / per) + 8),
-                          spread)
+                          spread, max(move, float(rig.settle_s)))
     if not order:
         log.info("adaptive fly: no candidate sweep would lower the error estimate: done")
         return None
@@ -220,7 +241,7 @@ def next_fly_stage(campaign, rig, samples, stages):
             break
         new = max(1, min(len(order), int(count * share / max(stage.planned_s, 1e-9))))
         if new == count:
-            new = count - 1 if stage.planned_s > share else min(len(order), count + 1)
+            new = max(1, count - 1) if stage.planned_s > share else min(len(order), count + 1)
         if new == count:
             break
         count = new

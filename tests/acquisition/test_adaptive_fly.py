@@ -137,6 +137,18 @@ def test_the_velocity_profile_slows_down_where_the_lobe_is_steep(rig):
     assert speed_profile(c, rig, None) is None  # the pilot: the campaign's own speed
 
 
+def test_path_ids_are_the_sweep_planes():
+    from types import SimpleNamespace
+
+    # one plane (ψ = 10°) on both sides of the pole, another plane, another light zenith
+    phi_i = np.array([0.0, 0.0, 0.0, 0.0, 0.0])
+    theta_i = np.array([30.0, 30.0, 30.0, 30.0, 40.0])
+    phi_o = np.array([190.0, 10.0, 190.0, 200.0, 190.0])
+    theta_o = np.array([50.0, 20.0, 70.0, 50.0, 50.0])
+    ids = adaptive_fly_model.path_ids(SimpleNamespace(phi_i=phi_i, theta_i=theta_i, phi_o=phi_o, theta_o=theta_o))
+    assert ids[0] == ids[1] == ids[2] and len({ids[0], ids[3], ids[4]}) == 3
+
+
 # -- the journalled run ----------------------------------------------------------------------------------
 def exported(folder, tmp_path, name):
     out = tmp_path / f"{name}.csv"
@@ -207,8 +219,7 @@ def test_a_refinement_stage_is_placed_by_the_data(reference, rig):
     samples = load_samples(ref)
     wide = campaign(budget=0.2)  # a stage of ~15 sweeps on the same data
     first, _ = adaptive_fly_model.next_fly_stage(wide, rig, samples, stages[:2])
-    again, _ = adaptive_fly_model.next_fly_stage(wide, rig, samples, stages[:2])
-    assert first.kind == "refine" and first.to_record() == again.to_record()  # a pure function of the data
+    assert first.kind == "refine"  # (a pure function of the data: the resume tests)
     assert first.error["regions"] > 0 and len(first.sweeps) >= 10
     # a bump the reconstruction cannot predict from the neighbouring paths, on the pilot path at
     # θi = 32°, θo 52…68° off specular: the refinement sends more sweeps there
