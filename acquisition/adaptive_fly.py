@@ -60,6 +60,24 @@ cuts it where the rig cannot measure (the detector passing the light closer than
    region estimate (:func:`acquisition.adaptive.region_estimate` on the path-out
    residuals) reaches ``target_error``.
 
+Measured (the demo rig and campaign, ``[design] kind = "adaptive"``, ``[scan] mode = "fly"``;
+the validation error of :mod:`acquisition.tradeoff`, 20,000 pairs to 80°, of the study's own
+reconstruction; stop-and-go adaptive on the same campaign without ``[scan]``):
+
+=========  ==================  =====================  ====================  ======================
+budget     demo, fly           demo, stop-and-go      MERL 2 lobes, fly     MERL, stop-and-go
+=========  ==================  =====================  ====================  ======================
+0.1 h      1.66 % (8.9k)       1.26 % (273)           5.9 % (8.7k)          7.2 % (269)
+0.25 h     0.44 % (25k)        0.86 % (915)           1.24 % (24k)          2.5 % (885)
+0.5 h      0.20 % (53k)        0.54 % (2.2k)          1.03 % (51k)          1.41 % (2.1k)
+1 h        0.27 % (112k)       0.31 % (5.0k)          1.08 % (107k)         0.92 % (4.7k)
+=========  ==================  =====================  ====================  ======================
+
+(samples in brackets). From 0.25 h on the sweeps beat stop-and-go by about 2×, the sharp
+(m = 0.08) lobe included — the refinement puts planes ψ = 0.5…9° from the specular plane at
+θi = 65…80° —, but they level off beyond 0.5 h (the reconstruction's k: 50 by the path-out
+LOO; k = 100 gives 0.82 % on the MERL sample at 0.5 h), and at 0.1 h the ~45 sweeps are too few.
+
 The runner is :mod:`acquisition.adaptive_fly_run` (one growing fly plan in one folder, every
 stage journalled before it runs); :func:`adaptive_fly_study` is that runner, simulated into a
 temporary folder.

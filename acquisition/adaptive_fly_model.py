@@ -5,7 +5,6 @@ notes are the reference)."""
 from __future__ import annotations
 
 import logging
-import math
 import tempfile
 from dataclasses import dataclass, replace
 from pathlib import Path
