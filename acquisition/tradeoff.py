@@ -62,10 +62,11 @@ With ``adaptive_budgets_h`` the study adds the adaptive design (:mod:`acquisitio
 ``[design] kind = "adaptive"``, ``budget_h``): its stages — pilot, fit, lobe-warped
 placements, refinement where the data's own error estimate is largest — are decided on
 simulated runs (:func:`acquisition.adaptive.adaptive_study`, the runner's own decisions);
-its hours are the stages' planned ones. With ``fly`` every uniform and half-diff setting is
-also flown (``[scan] mode = "fly"``, :mod:`acquisition.fly`: runs of configurations along one
-joint become paths swept while the detector streams; what has no such run stays a
-stop-and-go point), simulated by the fly runner itself (a segment is one journal transaction
+its hours are the stages' planned ones. With ``fly`` every setting is also flown
+(``[scan] mode = "fly"``, :mod:`acquisition.fly`: runs of configurations along one joint
+become paths swept while the detector streams; what has no such run stays a stop-and-go
+point; the adaptive design's stages are sweeps, :func:`acquisition.adaptive_fly.adaptive_fly_study`),
+simulated by the fly runner itself (a segment is one journal transaction
 and its readings are vectorized, so it needs no separate fast path) and reduced as
 ``gonio process`` reduces it (desmeared, :mod:`processing.smear`).
 
@@ -490,9 +491,9 @@ def tradeoff_study(campaign: Campaign, rig: RigConfig, resolutions: Sequence[int
         :mod:`acquisition.adaptive`), each decided stage by stage from its own simulated data
         (:func:`acquisition.adaptive.adaptive_study`) with the campaign's declared symmetry.
     fly : bool
-        Also each uniform and half-diff setting as a fly scan (:mod:`acquisition.fly`: its
-        configurations swept along paths while the detector streams), simulated by the fly
-        fast path.
+        Also each setting as a fly scan (:mod:`acquisition.fly`: its configurations swept
+        along paths while the detector streams; the adaptive design's stages as sweeps,
+        :mod:`acquisition.adaptive_fly`), simulated by the fly runner.
     scattered : bool
         Score the reconstruction from the scattered samples too (``scattered_error``).
 
@@ -538,7 +539,7 @@ def tradeoff_study(campaign: Campaign, rig: RigConfig, resolutions: Sequence[int
     settings += [("adaptive", float(b), campaign.isotropic, campaign.reciprocal, "stop-and-go")
                  for b in sorted(set(adaptive_budgets_h))]
     if fly:
-        settings += [(*st[:4], "fly") for st in settings if st[0] != "adaptive"]
+        settings += [(*st[:4], "fly") for st in settings]
     val = (wi_val, wo_val, truth_val)
     rows = []
     with tempfile.TemporaryDirectory(prefix="gonio-tradeoff-", dir=workdir) as tmp:
@@ -550,10 +551,15 @@ def tradeoff_study(campaign: Campaign, rig: RigConfig, resolutions: Sequence[int
             t0 = time.perf_counter()
             if design == "adaptive":
                 from .adaptive import adaptive_study
+                from .adaptive_fly import adaptive_fly_study
 
                 c = _adaptive_campaign(campaign, R)
                 say(f"[{n}/{len(settings)}] {what}, symmetry {sym}: deciding and simulating its stages")
-                study = adaptive_study(c, rig)
+                if flying:  # stages of sweeps, simulated by their own runner
+                    c = _fly_campaign(c)
+                    study = adaptive_fly_study(c, rig, Path(tmp) / f"adaptive{R:g}-{sym}-fly")
+                else:
+                    study = adaptive_study(c, rig)
                 s, hours, configurations = study.run, study.hours, len(study.run.phi_i)
                 hardware_s = s.hardware_s
                 # the design's own reconstruction (lobe-warped, its fitted prior) and estimate

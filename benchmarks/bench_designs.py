@@ -10,8 +10,8 @@ The demo rig and campaign (``acquisition/defaults``; isotropic + reciprocal) thr
 Cook–Torrance sample, and one outside every analytic family given to the simulator as a
 MERL file (:mod:`materials`: two lobes of different roughness + a retro-reflective peak).
 Designs: the uniform [grid] at each R, the half-diff design at each N (θh = θd = φd = N),
-the adaptive design at each budget, and (unless ``--no-fly``) the uniform and half-diff
-settings as fly scans. Per setting: configurations, planned hours (the plan's estimate) and
+the adaptive design at each budget, and (unless ``--no-fly``) every setting as a fly scan
+(the adaptive design as stages of sweeps). Per setting: configurations, planned hours (the plan's estimate) and
 the error on the validation set (:mod:`acquisition.tradeoff`) of the matrix (uniform,
 half-diff) and of the reconstruction from the scattered samples (every design), with the
 error the data estimate for themselves.
@@ -141,9 +141,12 @@ def _ratios(rows) -> list[float]:
 
 def _fly_ratios(rows) -> None:
     """Planned time per sample, stop-and-go over fly, per design setting simulated both ways."""
-    key = {(r.design, r.resolution): r for r in rows if r.scan == "stop-and-go" and r.simulated}
+    def setting(r):
+        return r.design, r.resolution, r.budget_h if r.design == "adaptive" else None
+
+    key = {setting(r): r for r in rows if r.scan == "stop-and-go" and r.simulated}
     for r in rows:
-        s = key.get((r.design, r.resolution))
+        s = key.get(setting(r))
         if r.scan != "fly" or s is None or not r.samples or not s.samples:
             continue
         per_fly, per_sg = 3600 * r.hours / r.samples, 3600 * s.hours / s.samples

@@ -16,11 +16,11 @@ and without its symmetry reduction — and, with ``--half-diff-steps N,N,...``, 
 design ([design] kind = "half-diff", θh = θd = φd steps = N) with the campaign's symmetry —
 with ``--adaptive-budgets H,H,...`` the adaptive design
 ([design] kind = "adaptive", budget_h = H: a pilot, a fit, then stages placed where the data
-say the error is largest), and with ``--fly`` every uniform and half-diff setting also as a
-continuous (fly) scan — and tabulates planned hardware hours against the reconstruction
+say the error is largest), and with ``--fly`` every setting also as a continuous (fly) scan
+(the adaptive design as stages of sweeps) — and tabulates planned hardware hours against the reconstruction
 error on a fixed validation set of random direction pairs (defined in
 :mod:`acquisition.tradeoff`; simulated by the fast paths :mod:`simulator.study` and
-:mod:`acquisition.fly_study`): the bilinear matrix of the uniform and half-diff designs, and
+:mod:`acquisition.fly_runner`): the bilinear matrix of the uniform and half-diff designs, and
 the reconstruction from the scattered samples that every design has, with its error
 estimated from the data alone beside it. ``tradeoff.md``, ``tradeoff.png`` and
 ``tradeoff.json`` in ``--out``.
@@ -65,7 +65,8 @@ def add_parsers(sub) -> None:
                    help="also the adaptive design ([design] kind = \"adaptive\") at these budgets in planned "
                         "hours, e.g. 0.25,0.5,1 (default: none)")
     p.add_argument("--fly", action="store_true",
-                   help="also every uniform and half-diff setting as a fly scan ([scan] mode = \"fly\")")
+                   help="also every setting as a fly scan ([scan] mode = \"fly\"; the adaptive design as stages of "
+                        "sweeps)")
     p.add_argument("--no-scattered", action="store_true",
                    help="skip the reconstruction from the scattered samples (faster; the matrix errors only)")
     p.add_argument("--symmetry", default="both", choices=SYMMETRY_CHOICES,

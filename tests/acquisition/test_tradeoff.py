@@ -448,11 +448,14 @@ def test_fly_rows_take_less_time_per_sample_and_are_scored_from_their_samples(fl
         assert 0 < r.scattered_error < 0.1 and 0 < r.error_estimate < 1 and r.scattered_coverage > 0.9
 
 
-def test_an_adaptive_row_spends_its_budget_and_is_scored(flown):
-    a = flown["adaptive", "stop-and-go"]
-    assert a.simulated and a.budget_h == 0.08 and 0 < a.hours <= 0.08 * (1 + 1e-9)
-    assert a.configurations == a.samples or a.samples < a.configurations
-    assert math.isnan(a.error) and 0 < a.scattered_error < 0.1  # no matrix of its own; the samples' reconstruction
+def test_an_adaptive_row_spends_its_budget_and_is_scored_stop_and_go_and_flown(flown):
+    for scan in ("stop-and-go", "fly"):
+        a = flown["adaptive", scan]
+        assert a.simulated and a.budget_h == 0.08 and 0 < a.hours <= 0.08 * (1 + 1e-9)
+        assert a.samples <= a.configurations
+        assert math.isnan(a.error) and 0 < a.scattered_error < 0.1  # no matrix of its own; the samples' reconstruction
+        assert 0 < a.error_estimate < 1
+    assert flown["adaptive", "fly"].samples > 5 * flown["adaptive", "stop-and-go"].samples  # sweeps stream
 
 
 def test_budgets_parse_and_bad_ones_are_value_errors():
