@@ -75,9 +75,16 @@ def cmd_plan(args) -> int:
 
     campaign, rig = load_campaign(args.campaign), load_rig(args.rig)
     t0 = time.perf_counter()
-    plan = make_plan(campaign, rig)
     fly = None
-    if campaign.scan is not None:  # a fly scan: its paths, built on the stop-and-go plan
+    adaptive = campaign.design is not None and campaign.design.kind == "adaptive"
+    if adaptive and campaign.scan is not None:  # the flown pilot: sweeps in the specular plane
+        from ..adaptive_fly import build_fly_plan, pilot_fly_stage
+
+        fly = build_fly_plan(campaign, rig, [pilot_fly_stage(campaign, rig)])
+        plan = fly.plan
+    else:
+        plan = make_plan(campaign, rig)
+    if campaign.scan is not None and fly is None:  # a fly scan: its paths, built on the stop-and-go plan
         from ..fly import plan_fly
 
         fly = plan_fly(campaign, rig, plan)
@@ -94,18 +101,24 @@ def cmd_plan(args) -> int:
     if campaign.design is not None:
         print(f"  design: {campaign.design.describe()}, zenith limit {campaign.grid.max_zenith_deg:g} deg")
         if campaign.design.kind == "adaptive":  # only the pilot is known before anything is measured
-            print(f"  the pilot below; later stages are decided from the data, up to "
-                  f"{campaign.design.budget_h:g} planned h in all")
+            print(f"  the pilot below{' (flown: sweeps in the specular plane)' if fly is not None else ''}; later "
+                  f"stages are decided from the data, up to {campaign.design.budget_h:g} planned h in all")
         print(f"  configurations in the full design{plan.full_grid:>10,}")
     else:
         print(f"  configurations in the full grid  {plan.full_grid:>10,}")
+    if adaptive and fly is not None:  # the pilot's sweeps: no stop-and-go plan to compare with
+        _print_fly(fly, stop_and_go=False)
+        if args.out:
+            print(f"wrote {args.out}")
+        return 0
     for reason, n in plan.left_out.items():
         print(f"  left out: {reason:<22} {n:>10,}")
     print(f"  to measure                       {len(plan):>10,}")
     print(f"  estimated hardware time          {hms(e['total_s']):>10}  (motion {hms(e['motion_s'])}, captures "
           f"{hms(e['capture_s'])}, {e['darks']:.0f} darks + {e['whites']:.0f} whites {hms(e['references_s'])})")
-    print(f"  naive lexicographic order        {hms(e['naive_order_total_s']):>10}")
-    print(f"  lower bound for any order        {hms(e['lower_bound_total_s']):>10}")
+    if "naive_order_total_s" in e:  # a flown adaptive pilot's plan is its sweeps' points, in sweep order
+        print(f"  naive lexicographic order        {hms(e['naive_order_total_s']):>10}")
+        print(f"  lower bound for any order        {hms(e['lower_bound_total_s']):>10}")
     if fly is not None:
         _print_fly(fly)
     if args.out:
@@ -113,18 +126,22 @@ def cmd_plan(args) -> int:
     return 0
 
 
-def _print_fly(fly) -> None:
-    """The fly scan's lines of ``gonio plan``: paths, readings, hours against stop-and-go."""
+def _print_fly(fly, stop_and_go: bool = True) -> None:
+    """The fly scan's lines of ``gonio plan``: paths, readings, hours against stop-and-go
+    (``stop_and_go``: the lines above are a stop-and-go plan of the same configurations)."""
     f = fly.estimate
     seg = fly.segments
     v = sorted({round(sg.velocity_deg_s, 3) for sg in seg})
-    print(f"fly scan (stop-and-go above): {len(seg):,} segments, {len(fly.points):,} stop-and-go points, "
+    print(f"fly scan{' (stop-and-go above)' if stop_and_go else ''}: {len(seg):,} segments, {len(fly.points):,} stop-and-go points, "
           f"{fly.readings:,} readings every {fly.interval_s * 1000:.4g} ms (integration {fly.integration_s * 1000:.4g} ms)")
     if seg:
         print(f"  lead-joint velocity              {', '.join(f'{x:g}' for x in v[:4])}{' ...' if len(v) > 4 else ''} deg/s")
     print(f"  estimated hardware time          {hms(f['total_s']):>10}  ({f['total_s'] / 3600:.2f} h: moves "
           f"{hms(f['motion_s'])}, streaming {hms(f['fly_s'])}, points {hms(f['capture_s'] - f['fly_s'])}, "
           f"{f['darks']:.0f} darks + {f['whites']:.0f} whites {hms(f['references_s'])})")
+    if not stop_and_go:
+        print(f"  time per reading                 {f['time_per_reading_s'] * 1000:>8.1f} ms")
+        return
     ratio = f["stop_and_go_per_configuration_s"] / f["time_per_reading_s"] if f["time_per_reading_s"] else 0.0
     print(f"  time per reading                 {f['time_per_reading_s'] * 1000:>8.1f} ms  (stop-and-go "
           f"{f['stop_and_go_per_configuration_s']:.3g} s per configuration: {ratio:.1f}x)")

@@ -299,3 +299,14 @@ def test_gonio_run_and_process_an_adaptive_fly_folder(reference, tmp_path):
     assert main(["run", str(path), "--rig", str(DEMO_RIG), "--out", str(out), "--simulate"]) == 0
     assert main(["process", str(out), "--resolution", "4", "--terms", "2"]) == 0
     assert (out / "products" / "report.md").is_file()
+
+
+def test_gonio_plan_prints_the_flown_pilot(tmp_path, capsys):
+    from acquisition.cli import main
+
+    path = tmp_path / "af.toml"
+    path.write_text(campaign().text)
+    assert main(["plan", str(path), "--rig", str(DEMO_RIG)]) == 0
+    out = capsys.readouterr().out
+    assert "flown: sweeps in the specular plane" in out and "segments" in out and "time per reading" in out
+    assert "stop-and-go above" not in out
