@@ -414,16 +414,18 @@ def next_stage(campaign, rig, samples, stages) -> Stage | None:
     return _stage_from_plan(plan, number, kind, base, fit, error, note)
 
 
-def assess(campaign, samples) -> dict:
+def assess(campaign, samples, reconstruction=None) -> dict:
     """The reconstruction of all samples and the data's error estimate, as the next decision
     would see them: ``{"samples", "fit", "error_estimate": {"loo", "regions"}, "brdf"}``
-    (``brdf`` the :class:`processing.scattered.ScatteredBRDF`; the rest JSON-able)."""
+    (``brdf`` the :class:`processing.scattered.ScatteredBRDF`; the rest JSON-able).
+    ``reconstruction(campaign, samples, fit, warp)``: how the samples are reconstructed
+    (default :func:`reconstruct`; fly scans leave whole paths out, ``reconstruct_grouped``)."""
     fit = fit_lobe(samples)
     warp = lobe_warp(fit, campaign.design.lobe_weight)
     ok, _ = _valid(samples)
     out = {"samples": int(ok.sum()), "fit": fit, "error_estimate": None, "brdf": None}
     if ok.sum() >= 2:
-        recon = reconstruct(campaign, samples, fit, warp)
+        recon = (reconstruction or reconstruct)(campaign, samples, fit, warp)
         est = region_estimate(campaign, samples, warp, recon)
         out.update(error_estimate={"loo": est.loo, "regions": est.regions}, brdf=recon)
     return out

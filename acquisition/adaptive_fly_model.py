@@ -257,18 +257,9 @@ def next_fly_stage(campaign, rig, samples, stages):
 def assess_fly(campaign, samples) -> dict:
     """The grouped reconstruction of all samples and the data's error estimate:
     ``{"samples", "fit", "error_estimate": {"loo", "regions"}, "brdf"}``."""
-    from .adaptive import fit_lobe, lobe_warp, region_estimate
-    from .adaptive_model import _valid
+    from .adaptive import assess
 
-    fit = fit_lobe(samples)
-    warp = lobe_warp(fit, campaign.design.lobe_weight)
-    ok, _ = _valid(samples)
-    out = {"samples": int(ok.sum()), "fit": fit, "error_estimate": None, "brdf": None}
-    if ok.sum() >= 2:
-        recon = reconstruct_grouped(campaign, samples, fit, warp)
-        est = region_estimate(campaign, samples, warp, recon)
-        out.update(error_estimate={"loo": est.loo, "regions": est.regions}, brdf=recon)
-    return out
+    return assess(campaign, samples, reconstruct_grouped)
 
 
 @dataclass(frozen=True)

@@ -58,29 +58,16 @@ def _record(journal, plan, stage, stages) -> None:
                            "kinds": [s.kind for s in stages]}
     entries = [(STAGE_KEY.format(stage.number), json.dumps(stage.to_record())),
                ("plan_order", json.dumps([int(g) for g in plan.grid_index])), ("plan_summary", json.dumps(summary))]
-    conn = journal.conn  # one transaction: a resume never finds a record without its plan order
-    conn.execute("BEGIN IMMEDIATE")
-    try:
-        conn.executemany("INSERT OR REPLACE INTO meta(key, value) VALUES (?, ?)", entries)
-        conn.execute("COMMIT")
-    except BaseException:
-        conn.execute("ROLLBACK")
-        raise
+    journal.set_meta_many(entries)  # one transaction: a resume never finds a record without its plan order
 
 
 def _resumable_stages(folder: Path, campaign, rig, simulate: bool, new_run: bool) -> list:
     """The stages recorded in the folder's journal when :func:`acquisition.folder.open_folder`
     will resume it (same campaign, rig and mode, no ``new_run``); else none."""
-    from .folder import _mismatch
-    from .journal import Journal
+    from .folder import resumable_meta
 
-    if new_run or not Journal.path_in(folder).exists():
-        return []
-    with Journal.open(folder) as j:
-        meta = j.meta()
-    if _mismatch(meta, campaign, rig, simulate):
-        return []
-    return read_stages(meta)
+    meta = resumable_meta(folder, campaign, rig, simulate, new_run)
+    return read_stages(meta) if meta is not None else []
 
 
 def run_adaptive(campaign, rig, folder, *, calibrations=(), white=None, simulate: bool = False, new_run: bool = False,

@@ -101,6 +101,16 @@ def rig_fingerprint(rig: RigConfig) -> str:
     return hashlib.sha256(dump_rig(anonymous).encode()).hexdigest()
 
 
+def resumable_meta(folder: str | Path, campaign: Campaign, rig: RigConfig, simulate: bool, new_run: bool) -> dict | None:
+    """The meta of the folder's journal when :func:`open_folder` will resume it (same
+    campaign, rig and mode, no ``new_run``); None when it will start afresh."""
+    if new_run or not Journal.path_in(Path(folder)).exists():
+        return None
+    with Journal.open(Path(folder)) as j:
+        meta = j.meta()
+    return None if _mismatch(meta, campaign, rig, simulate) else meta
+
+
 def _mismatch(meta: dict, campaign: Campaign, rig: RigConfig, simulate: bool) -> str | None:
     """Why the journal's run cannot be resumed by this one, or None."""
     if meta.get("campaign_fingerprint") != campaign.fingerprint:

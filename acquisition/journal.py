@@ -150,6 +150,18 @@ class Journal:
         """Write one meta entry (committed at once)."""
         self.conn.execute("INSERT OR REPLACE INTO meta(key, value) VALUES (?, ?)", (key, value))
 
+    def set_meta_many(self, entries) -> None:
+        """Write several meta entries (key, value) in one transaction: all of them or none, so
+        a resume never finds, e.g., a stage's record without the plan order it extends."""
+        conn = self.conn
+        conn.execute("BEGIN IMMEDIATE")
+        try:
+            conn.executemany("INSERT OR REPLACE INTO meta(key, value) VALUES (?, ?)", list(entries))
+            conn.execute("COMMIT")
+        except BaseException:
+            conn.execute("ROLLBACK")
+            raise
+
     def start_run(self, software_version: str) -> int:
         cur = self.conn.execute("INSERT INTO runs(started_utc, status, software_version) VALUES (?, 'running', ?)",
                                 (utc_now(), software_version))
