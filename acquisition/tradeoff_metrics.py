@@ -1,0 +1,179 @@
+"""The trade-off study's error metrics: the validation set, the matrix's bilinear lookup, and
+the cosine-weighted relative L2 error on it, on a reference grid and at the cells.
+
+The definitions, in full, are the notes of :mod:`acquisition.tradeoff` (which re-exports
+these functions); they live apart so that the study's loop and its table stay readable.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from processing.matrix import BRDFMatrix, brdf_matrix, grid_for
+
+#: M, the validation set's direction pairs (acquisition.tradeoff notes): Monte-Carlo spread ~1/√M.
+DEFAULT_VALIDATION_PAIRS = 20_000
+#: The validation set's seed: the same pairs for every setting and every study.
+DEFAULT_VALIDATION_SEED = 20_240_601
+
+
+def bilinear_weights(resolution: int, max_zenith_deg: float, directions) -> np.ndarray:
+    """P (M, N): bilinear weights of each direction (M, 3) on the R-grid's cell centres.
+
+    φ is periodic, θ clamped to the first and last centres (as TextureBRDF "bilinear");
+    each row sums to 1. Directions must lie on the grid (θ <= max zenith).
+    """
+    cells, weights = _stencil(resolution, max_zenith_deg, directions)
+    P = np.zeros((len(cells), grid_for(resolution, max_zenith_deg).size))
+    rows = np.repeat(np.arange(len(cells)), 4)
+    np.add.at(P, (rows, cells.ravel()), weights.ravel())  # add.at: R = 1 or 2 maps two corners onto one cell
+    return P
+
+
+def _stencil(resolution: int, max_zenith_deg: float, directions, grid=None) -> tuple[np.ndarray, np.ndarray]:
+    """The four cells (M, 4) and bilinear weights (M, 4) of each direction (:func:`bilinear_weights`);
+    on ``grid`` (a HemisphereGrid: θ in its own spacing's units, e.g. √θ) in place of the R-grid."""
+    g = grid if grid is not None else grid_for(resolution, max_zenith_deg)
+    R = g.resolution
+    w = np.asarray(directions, dtype=np.float64)
+    theta = np.arccos(np.clip(w[:, 2], -1.0, 1.0))
+    phi = np.arctan2(w[:, 1], w[:, 0])
+    u = np.mod(phi, 2 * np.pi) / (2 * np.pi / R) - 0.5  # in centre units
+    if g.spacing == "uniform":
+        v = np.clip(theta / (g.max_zenith / R) - 0.5, 0.0, R - 1.0)
+    else:  # "sqrt": the centres are uniform in √θ
+        v = np.clip(np.sqrt(np.clip(theta / g.max_zenith, 0.0, None)) * R - 0.5, 0.0, R - 1.0)
+    i0 = np.floor(u)
+    j0 = np.minimum(np.floor(v), max(R - 2, 0))
+    a, bb = u - i0, v - j0
+    i0 = i0.astype(np.int64) % R
+    j0 = j0.astype(np.int64)
+    i1, j1 = (i0 + 1) % R, np.minimum(j0 + 1, R - 1)
+    cells = np.stack([R * i0 + j0, R * i0 + j1, R * i1 + j0, R * i1 + j1], axis=1)
+    weights = np.stack([(1 - a) * (1 - bb), (1 - a) * bb, a * (1 - bb), a * bb], axis=1)
+    return cells, weights
+
+
+def validation_pairs(max_zenith_deg: float, n: int = DEFAULT_VALIDATION_PAIRS,
+                     seed: int = DEFAULT_VALIDATION_SEED) -> tuple[np.ndarray, np.ndarray]:
+    """(ωi, ωo), each (n, 3): the validation set (acquisition.tradeoff notes), uniform in solid angle up
+    to ``max_zenith_deg``, ωi and ωo independent; the same for the same arguments."""
+    rng = np.random.default_rng(seed)
+    cos_min = math.cos(math.radians(max_zenith_deg))
+
+    def draw():
+        cos_t = rng.uniform(cos_min, 1.0, n)
+        phi = rng.uniform(0.0, 2 * np.pi, n)
+        sin_t = np.sqrt(np.clip(1.0 - cos_t**2, 0.0, None))
+        return np.stack([sin_t * np.cos(phi), sin_t * np.sin(phi), cos_t], axis=1)
+
+    return draw(), draw()
+
+
+def matrix_lookup(matrix: BRDFMatrix, wi, wo) -> np.ndarray:
+    """f̂ (M,): the measured matrix bilinearly interpolated at the pairs (ωi, ωo), each (M, 3);
+    MISSING stencil cells dropped and the rest renormalized, NaN where the whole stencil is
+    missing (acquisition.tradeoff notes).
+
+    A matrix in another parametrization (``"half-diff"``) is interpolated the same way in its
+    own row and column vectors — (ωh, ωd) of each pair on its (√θh, φh) and (θd, φd) grids —
+    which is the rule for a half-diff design; pairs off its domain (beyond the zenith limit)
+    have no estimate."""
+    if matrix.parametrization != "standard":
+        from processing.parametrization import get_parametrization
+
+        p = get_parametrization(matrix.parametrization)
+        rg, cg = p.grids(matrix.resolution, matrix.max_zenith_deg)
+        rw, cw = p.from_pairs(np.asarray(wi, dtype=np.float64), np.asarray(wo, dtype=np.float64))
+        ci, pi = _stencil(matrix.resolution, matrix.max_zenith_deg, rw, rg)
+        co, po = _stencil(matrix.resolution, matrix.max_zenith_deg, cw, cg)
+    else:
+        ci, pi = _stencil(matrix.resolution, matrix.max_zenith_deg, wi)
+        co, po = _stencil(matrix.resolution, matrix.max_zenith_deg, wo)
+    a, b = ci[:, :, None], co[:, None, :]  # (M, 4, 4) stencil of the pair
+    w = pi[:, :, None] * po[:, None, :] * matrix.mask[a, b]
+    num = np.sum(w * np.where(matrix.mask[a, b], matrix.values[a, b], 0.0), axis=(1, 2))
+    den = np.sum(w, axis=(1, 2))
+    return np.divide(num, den, out=np.full(num.shape, np.nan), where=den > 0)
+
+
+def truth_at(model, wi, wo) -> np.ndarray:
+    """f_r^true (M,) at the pairs, the mean over channels (a photocell has one band)."""
+    f = np.asarray(model.eval(np.asarray(wi, dtype=float), np.asarray(wo, dtype=float)), dtype=np.float64)
+    return f.mean(axis=-1) if f.ndim == 2 else f
+
+
+def validation_error(estimate, truth, wi) -> tuple[float, float]:
+    """(error, coverage) of estimates (M,) against the truth (M,) at the validation pairs
+    whose incoming directions are ``wi`` (M, 3): weights cos²θi, pairs without an estimate
+    (NaN) left out (acquisition.tradeoff notes)."""
+    cos_i = np.asarray(wi, dtype=np.float64)[:, 2]
+    return _relative(np.asarray(estimate, dtype=np.float64), np.asarray(truth, dtype=np.float64), cos_i**2)
+
+
+def _weights(grid) -> np.ndarray:
+    """W_ab = Ω_a Ω_b cos²θi_a on a grid's cell centres (N, N)."""
+    om = grid.solid_angles()
+    cos_i = grid.directions()[:, 2]
+    return (om * cos_i**2)[:, None] * om[None, :]
+
+
+def _relative(est, truth, weights) -> tuple[float, float]:
+    have = np.isfinite(est)
+    num = float(np.sum(np.where(have, weights * (est - truth) ** 2, 0.0)))
+    den = float(np.sum(np.where(have, weights * truth**2, 0.0)))
+    coverage = float(np.sum(weights[have]) / np.sum(weights)) if weights.size else math.nan
+    if den == 0.0:
+        return (0.0 if num == 0.0 else math.inf), coverage
+    return math.sqrt(num / den), coverage
+
+
+def reconstruction_error(matrix: BRDFMatrix, truth_reference, reference_resolution: int) -> tuple[float, float]:
+    """(error, coverage) of a measured matrix against the truth on the reference grid.
+
+    Parameters
+    ----------
+    matrix : BRDFMatrix
+        Measured, symmetry-filled; MISSING cells are dropped from the stencils.
+    truth_reference : ndarray (N_ref, N_ref)
+        f_r^true at the reference grid's cell-centre pairs [1/sr] (same max zenith).
+    reference_resolution : int
+        R_ref.
+    """
+    ref = grid_for(reference_resolution, matrix.max_zenith_deg)
+    if matrix.parametrization != "standard":  # the lookup in the matrix's own vectors at every reference pair
+        d = ref.directions()
+        n = len(d)
+        est = matrix_lookup(matrix, np.repeat(d, n, axis=0), np.tile(d, (n, 1))).reshape(n, n)
+        return _relative(est, np.asarray(truth_reference, dtype=np.float64), _weights(ref))
+    P = bilinear_weights(matrix.resolution, matrix.max_zenith_deg, ref.directions())
+    V = matrix.mask.astype(np.float64)
+    num = P @ (np.where(matrix.mask, matrix.values, 0.0)) @ P.T
+    den = P @ V @ P.T
+    est = np.divide(num, den, out=np.full(num.shape, np.nan), where=den > 0)
+    return _relative(est, np.asarray(truth_reference, dtype=np.float64), _weights(ref))
+
+
+def cell_error(matrix: BRDFMatrix, truth_cells) -> float:
+    """The same metric at the coarse cell centres, over MEASURED and SYMMETRY cells.
+
+    In another parametrization (half-diff) the weights are Ω_row Ω_col cos²θi of each cell
+    pair's centre (its ωi), over the cell pairs that are not structurally empty."""
+    est = np.where(matrix.mask, matrix.values, np.nan)
+    if matrix.parametrization != "standard":
+        from processing.parametrization import get_parametrization
+
+        p = get_parametrization(matrix.parametrization)
+        wi, _, valid = p.centres(matrix.resolution, matrix.max_zenith_deg)
+        om_r, om_c = p.solid_angles(matrix.resolution, matrix.max_zenith_deg)
+        w = np.where(valid, om_r[:, None] * om_c[None, :] * np.clip(wi[..., 2], 0.0, None) ** 2, 0.0)
+        est = np.where(valid, est, np.nan)
+        return _relative(est[valid], np.asarray(truth_cells, dtype=np.float64)[valid], w[valid])[0]
+    return _relative(est, np.asarray(truth_cells, dtype=np.float64), _weights(matrix.grid))[0]
+
+
+def _truth(model, resolution: int, max_zenith_deg: float, parametrization: str = "standard") -> np.ndarray:
+    t = brdf_matrix(model, resolution, parametrization=parametrization, max_zenith_deg=max_zenith_deg)
+    return t.mean(axis=0) if t.ndim == 3 else t  # a photocell sees the mean over channels
