@@ -92,7 +92,7 @@ def run_adaptive_fly(campaign, rig, folder, *, calibrations=(), white=None, simu
     from .bench import open_bench
     from .fly import check_fly_detector
     from .fly_runner import FlyRunner
-    from .folder import RunResult, _keep_calibrations, open_folder, software_version
+    from .folder import RunResult, calibrations_in_force, open_folder, software_version
     from .reduce import load_samples
 
     check_adaptive_fly(campaign)
@@ -107,10 +107,7 @@ def run_adaptive_fly(campaign, rig, folder, *, calibrations=(), white=None, simu
     fly = replace(fly, plan=plan)
     if fresh:
         _record(journal, fly, stages[0], stages)
-    _keep_calibrations(folder, calibrations)
-    ids = [cal.id for cal, _ in calibrations]
-    if white is not None and white.id not in ids:
-        ids.append(white.id)
+    ids = calibrations_in_force(Path(folder), calibrations, white)
     taken = 0
     with journal, open_bench(rig, simulate=simulate, clock=clock) as bench:
         while True:
@@ -130,6 +127,5 @@ def run_adaptive_fly(campaign, rig, folder, *, calibrations=(), white=None, simu
             stages.append(_roundtrip(got[0]))
             fly = build_fly_plan(campaign, rig, stages)
             _record(journal, fly, stages[-1], stages)
-        done = journal.count("sample") + journal.count("segment")
         last = journal.last()
-        return RunResult(folder, taken, runner._covered[done], len(fly.plan), last.t_end_s if last else 0.0)
+        return RunResult(folder, taken, runner.configurations_done(), len(fly.plan), last.t_end_s if last else 0.0)

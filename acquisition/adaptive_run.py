@@ -76,7 +76,7 @@ def run_adaptive(campaign, rig, folder, *, calibrations=(), white=None, simulate
     :class:`acquisition.folder.RunResult` (``samples_planned``: all stages decided)."""
     from .adaptive import Stage, assess, build_plan, check_adaptive, next_stage, pilot_stage
     from .bench import open_bench
-    from .folder import RunResult, _keep_calibrations, open_folder, software_version
+    from .folder import RunResult, calibrations_in_force, open_folder, software_version
     from .reduce import load_samples
     from .runner import Runner
 
@@ -90,9 +90,7 @@ def run_adaptive(campaign, rig, folder, *, calibrations=(), white=None, simulate
     journal, plan = open_folder(folder, campaign, rig, plan, new_run=new_run, simulate=simulate)
     if fresh:
         _record(journal, plan, stages[0], stages)
-    _keep_calibrations(folder, calibrations)
-    ids = [cal.id for cal, _ in calibrations] + ([white.id] if white is not None and white.id not in
-                                                 [cal.id for cal, _ in calibrations] else [])
+    ids = calibrations_in_force(Path(folder), calibrations, white)
     taken = 0
     with journal, open_bench(rig, simulate=simulate, clock=clock) as bench:
         while True:

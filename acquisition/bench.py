@@ -202,6 +202,21 @@ class Bench:
             if path.parent.name.startswith(SCRATCH_PREFIX):
                 path.unlink(missing_ok=True)
 
+    def check_fly(self, segment) -> None:
+        """Refuse a fly segment before anything moves: its ends inside the soft limits, its
+        profile within the axes' maxima, and its straight path — not only its ends — clear of
+        the rig's collision boxes (ValueError naming what)."""
+        import numpy as np
+
+        axis_cfg = self.rig.axes
+        segment.check_limits(self.rig.limits, {k: a.max_velocity_deg_s for k, a in axis_cfg.items()},
+                             {k: a.max_acceleration_deg_s2 for k, a in axis_cfg.items()})
+        path = segment.at_fraction(np.linspace(0.0, 1.0, FLY_PATH_SAMPLES))
+        for rule in self.rig.geometry.collisions:
+            if np.any(rule.hits(path)):
+                raise ValueError(f"fly segment from {dict(segment.start_deg)} to {dict(segment.end_deg)} enters the "
+                                 f"collision box {rule.name!r} of {self.rig.path}; nothing was sent")
+
     def fly(self, segment, count: int, interval_s: float, timeout_s: float, *,
             integration_s: float | None = None, stream_interval_s: float | None = None) -> FlyCapture:
         """Run ``segment`` (a :class:`~drivers.fly.FlySegment`; the arms at its start) while the
@@ -231,14 +246,7 @@ class Bench:
         for name in ("start_move", "stream_positions"):
             if not hasattr(axes, name):
                 raise DeviceError("axes", f"{type(axes).__name__} has no {name}: no fly scan")
-        axis_cfg = self.rig.axes
-        segment.check_limits(self.rig.limits, {k: a.max_velocity_deg_s for k, a in axis_cfg.items()},
-                             {k: a.max_acceleration_deg_s2 for k, a in axis_cfg.items()})
-        path = segment.at_fraction(np.linspace(0.0, 1.0, FLY_PATH_SAMPLES))
-        for rule in self.rig.geometry.collisions:  # the straight path, not only its ends
-            if np.any(rule.hits(path)):
-                raise ValueError(f"fly segment from {dict(segment.start_deg)} to {dict(segment.end_deg)} enters the "
-                                 f"collision box {rule.name!r} of {self.rig.path}; nothing was sent")
+        self.check_fly(segment)
         moving = list(segment.moving)
         period = 0.5 * interval_s if stream_interval_s is None else stream_interval_s
         stream: list = []

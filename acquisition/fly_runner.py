@@ -54,12 +54,10 @@ class FlyRunner(Runner):
         self._covered = [0]  # configurations measured before each item
         for it in fly.items:
             self._covered.append(self._covered[-1] + len(it.configurations))
-        self._done_configs = 0
 
     def _state(self):
         last, seq, _, last_white_t, whites, darks = super()._state()
         done = self.journal.count("sample") + self.journal.count("segment")  # items commit in order
-        self._done_configs = self._covered[done]
         return last, seq, done, last_white_t, whites, darks
 
     def steps_from(self, done: int, whites: set[int], darks: set[int]):
@@ -82,9 +80,7 @@ class FlyRunner(Runner):
         t_start = self.stamp_clock.now()
         item = self.fly.items[step.item]
         seg, rig, bench = item.segment, self.fly.rig, self.bench
-        # before anything moves: the segment inside the soft limits and the axes' maxima
-        seg.check_limits(rig.limits, {k: a.max_velocity_deg_s for k, a in rig.axes.items()},
-                         {k: a.max_acceleration_deg_s2 for k, a in rig.axes.items()})
+        bench.check_fly(seg)  # before anything moves, even to the segment's start
         bench.axes.move(self.white.targets(dict(seg.start_deg), "sample"), MOVE_TIMEOUT_S)
         timeout = item.count * self.fly.interval_s + seg.duration_s + FLY_MARGIN_S
         got = bench.fly(seg, item.count, self.fly.interval_s, timeout,
@@ -101,7 +97,11 @@ class FlyRunner(Runner):
         return None if step.item is None or step.kind not in ("sample", "segment") else self._covered[step.item + 1]
 
     def _report_progress(self, step: Step, done: int, t0: float) -> None:
-        super()._report_progress(step, self._done_configs, t0)
+        super()._report_progress(step, self._covered[done], t0)
+
+    def configurations_done(self) -> int:
+        """Configurations the journal's committed items passed through (items commit in order)."""
+        return self._covered[self.journal.count("sample") + self.journal.count("segment")]
 
 
 def _fly_in_journal(journal: Journal, fly: FlyPlan) -> FlyPlan:
@@ -127,21 +127,17 @@ def run_fly(campaign: Campaign, rig: RigConfig, folder: str | Path, *, calibrati
     a resumable journal; ValueError (one line) for a campaign that cannot fly on this rig,
     before anything is written.
     """
-    from .folder import RunResult, _keep_calibrations, open_folder, software_version
+    from .folder import RunResult, calibrations_in_force, open_folder, software_version
 
     plan = plan or make_plan(campaign, rig)
     fly = plan_fly(campaign, rig, plan)  # refusals (cameras, no streaming) before anything is written
     journal, plan = open_folder(folder, campaign, rig, replace(plan, estimate=fly.estimate), new_run=new_run,
                                 simulate=simulate)
     fly = _fly_in_journal(journal, replace(fly, plan=plan))
-    _keep_calibrations(Path(folder), calibrations)
-    ids = [cal.id for cal, _ in calibrations]
-    if white is not None and white.id not in ids:
-        ids.append(white.id)
+    ids = calibrations_in_force(Path(folder), calibrations, white)
     with journal, open_bench(rig, simulate=simulate, clock=clock) as bench:
         runner = FlyRunner(fly, bench, journal, retries=retries, progress=progress,
                            software_version=software_version(), calibration_ids=ids, prompt=prompt, white=white)
         taken = runner.run()
-        done = journal.count("sample") + journal.count("segment")
         last = journal.last()
-        return RunResult(Path(folder), taken, runner._covered[done], len(plan), last.t_end_s if last else 0.0)
+        return RunResult(Path(folder), taken, runner.configurations_done(), len(plan), last.t_end_s if last else 0.0)

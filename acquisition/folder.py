@@ -211,9 +211,7 @@ def run_campaign(campaign: Campaign, rig: RigConfig, folder: str | Path, *, simu
         return run_fly(campaign, rig, folder, calibrations=in_force, white=white, plan=plan, **common)
     plan = plan or make_plan(campaign, rig)
     journal, plan = open_folder(folder, campaign, rig, plan, new_run=new_run, simulate=simulate)
-    _keep_calibrations(Path(folder), in_force)
-    ids = [cal.id for cal, _ in in_force] + ([white.id] if white is not None and white.id not in
-                                             [cal.id for cal, _ in in_force] else [])
+    ids = calibrations_in_force(Path(folder), in_force, white)
     with journal, open_bench(rig, simulate=simulate, clock=clock) as bench:
         runner = Runner(plan, bench, journal, retries=retries, progress=progress, software_version=software_version(),
                         calibration_ids=ids, prompt=prompt, white=white)
@@ -265,6 +263,17 @@ def _white_calibration(in_force: list):
     from calibration.flatfield import load_white
 
     return load_white(whites[0].path)
+
+
+def calibrations_in_force(folder: Path, in_force: list, white=None) -> list[str]:
+    """Keep copies of the calibrations in force in the folder (:func:`_keep_calibrations`) and
+    return the ids every row records: theirs, and the white calibration's when it is not among
+    them (a resumed run's recorded white, kept already)."""
+    _keep_calibrations(Path(folder), in_force)
+    ids = [cal.id for cal, _ in in_force]
+    if white is not None and white.id not in ids:
+        ids.append(white.id)
+    return ids
 
 
 def _keep_calibrations(folder: Path, in_force: list) -> None:

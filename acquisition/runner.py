@@ -259,7 +259,7 @@ class Runner:
         return config, positions, readings, files
 
     def _commit(self, step: Step, seq: int, run_id: int, t_start: float, config, positions, readings, files,
-                extra_state: dict | None = None, config_index: int | None = None) -> None:
+                extra_state: dict | None = None) -> None:
         """The step's row, with the world's state, the retries, the meter's integration, the
         servos' temperatures and the calibrations in force (one transaction)."""
         bench, c = self.bench, self.campaign
@@ -277,8 +277,7 @@ class Runner:
                 log.warning("could not read servo temperatures: %s", exc)
         if step.kind in WHITE_KINDS:
             self._last_white_t = self.stamp_clock.now()
-        if step.kind == "sample":
-            config_index = int(self.plan.grid_index[step.ordinal])
+        config_index = int(self.plan.grid_index[step.ordinal]) if step.kind == "sample" else None
         self.journal.add(Row(
             seq, step.kind, step.ordinal, config_index,
             *config, positions, readings, files, list(c.exposures_s), t_start, self.stamp_clock.now(), utc_now(),

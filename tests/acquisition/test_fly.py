@@ -402,7 +402,7 @@ def test_a_slow_path_is_split_at_the_meter_buffer_and_a_turntable_rig_flies_too(
     assert result.samples_done == result.samples_planned == len(fly.plan)
 
 
-def test_a_segment_through_a_collision_box_is_refused_before_anything_is_sent(demo):
+def test_a_segment_through_a_collision_box_is_refused_before_anything_is_sent(demo, tmp_path):
     from dataclasses import replace
 
     from acquisition.bench import open_bench
@@ -419,3 +419,11 @@ def test_a_segment_through_a_collision_box_is_refused_before_anything_is_sent(de
         with pytest.raises(ValueError, match="enters the collision box 'mid-path'"):
             bench.fly(seg, 10, fly.interval_s, 60.0)
         assert spy.starts == []
+        # the runner asks before it moves the arms even to the segment's start
+        from acquisition.runner import Step
+
+        k = next(i for i, it in enumerate(fly.items) if it.kind == "segment")
+        journal, runner = _fly_runner(demo, tmp_path / "boxed", bench)
+        with journal, pytest.raises(ValueError, match="enters the collision box 'mid-path'"):
+            runner._do(Step("segment", fly.items[k].ordinal, k), 0, 0)
+        assert spy.moves == [] and spy.starts == []
