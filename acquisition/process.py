@@ -314,18 +314,25 @@ def _scattered(s: CampaignSamples, ok, max_zenith: float, campaign_cfg: dict, me
     its decisions saw."""
     from processing.scattered import ScatteredBRDF
 
+    fly = campaign_cfg.get("scan", {}).get("mode") == "fly"
     if campaign_cfg.get("design", {}).get("kind") == "adaptive":
         from .adaptive import assess
+        from .adaptive_fly_model import assess_fly
         from .campaign import parse_campaign
 
         campaign = parse_campaign(campaign_cfg, "campaign.toml", meta.get("campaign_text", ""))
-        rec = assess(campaign, s)["brdf"]
+        rec = (assess_fly if fly else assess)(campaign, s)["brdf"]
         if rec is not None:
             log.info("reconstructed %d samples as the adaptive design does (%s)", int(ok.sum()), rec)
             return rec
+    groups = None
+    if fly:  # the leave-one-out estimate leaves whole sweeps out (a path predicts itself too well)
+        from .adaptive_fly_model import path_ids
+
+        groups = path_ids(s)[ok]
     rec = ScatteredBRDF.from_samples(s.phi_i[ok], s.theta_i[ok], s.phi_o[ok], s.theta_o[ok], s.brdf.f_r[ok],
                                      isotropic=s.isotropic, reciprocal=s.reciprocal, prior="fit",
-                                     max_zenith_deg=max_zenith)
+                                     max_zenith_deg=max_zenith, groups=groups)
     log.info("reconstructed from %d scattered samples (%s); leave-one-out error estimate %.3g", int(ok.sum()), rec,
              rec.error_estimate())
     return rec

@@ -489,21 +489,28 @@ def _score(s, design: str, R: int, sym: str, configurations: int, hours: float, 
         s_err, s_cov = validation_error(rec.eval(wi_val, wo_val), truth_val, wi_val)
         estimate = float(own[1]) if own[1] is not None else float(rec.error_estimate())
     elif scattered:
-        rec = scattered_reconstruction(s, zmax)
+        rec = scattered_reconstruction(s, zmax, by_path=scan == "fly")
         s_err, s_cov = validation_error(rec.eval(wi_val, wo_val), truth_val, wi_val)
         estimate = float(rec.error_estimate())
     return TradeoffRow(R, sym, configurations, hours, True, int(ok.sum()), hardware_s / 3600.0, err, cerr, cov, 0.0,
                        note, ref_err, design, scan, s_err, s_cov, estimate)
 
 
-def scattered_reconstruction(s, max_zenith_deg: float):
-    """The BRDF reconstructed from a simulated run's valid samples (module notes)."""
+def scattered_reconstruction(s, max_zenith_deg: float, *, by_path: bool = False):
+    """The BRDF reconstructed from a simulated run's valid samples (module notes); ``by_path``
+    (fly scans): its leave-one-out estimate leaves whole sweeps out — a reading's neighbours on
+    its own path would predict it too well (:func:`acquisition.adaptive_fly_model.path_ids`)."""
     from processing.scattered import ScatteredBRDF
 
     ok = s.brdf.valid
+    groups = None
+    if by_path:
+        from .adaptive_fly_model import path_ids
+
+        groups = path_ids(s)[ok]
     return ScatteredBRDF.from_samples(s.phi_i[ok], s.theta_i[ok], s.phi_o[ok], s.theta_o[ok], s.brdf.f_r[ok],
                                       isotropic=s.isotropic, reciprocal=s.reciprocal, prior="fit",
-                                      max_zenith_deg=max_zenith_deg)
+                                      max_zenith_deg=max_zenith_deg, groups=groups)
 
 
 def _adaptive_campaign(campaign: Campaign, budget_h: float) -> Campaign:
