@@ -93,8 +93,8 @@ import numpy as np
 
 log = logging.getLogger(__name__)
 
-__all__ = ["FlyStage", "Sweep", "sweep_configurations", "pilot_sweeps", "fly_stage", "speed_profile", "path_ids",
-           "reconstruct_grouped", "next_fly_stage", "assess_fly", "adaptive_fly_study", "run_adaptive_fly",
+__all__ = ["FlyStage", "Sweep", "sweep_configurations", "pilot_sweeps", "fly_stage", "speed_profile",
+           "next_fly_stage", "adaptive_fly_study", "run_adaptive_fly",
            "check_adaptive_fly", "LINE_STEP_DEG", "SMEAR_PER_SCALE", "CANDIDATE_PSI_DEG"]
 
 #: Configurations along a sweep every this many degrees of signed θo (the path's feasibility
@@ -370,27 +370,6 @@ def next_fly_stage(campaign, rig, samples, stages):
     from .adaptive_fly_model import next_fly_stage as decide
 
     return decide(campaign, rig, samples, stages)
-
-
-def path_ids(samples):
-    """Each sample's sweep: :func:`acquisition.adaptive_fly_model.path_ids`."""
-    from .adaptive_fly_model import path_ids as ids
-
-    return ids(samples)
-
-
-def reconstruct_grouped(campaign, samples, fit, warp):
-    """The path-out reconstruction: :func:`acquisition.adaptive_fly_model.reconstruct_grouped`."""
-    from .adaptive_fly_model import reconstruct_grouped as rec
-
-    return rec(campaign, samples, fit, warp)
-
-
-def assess_fly(campaign, samples) -> dict:
-    """The final assessment: :func:`acquisition.adaptive_fly_model.assess_fly`."""
-    from .adaptive_fly_model import assess_fly as assess
-
-    return assess(campaign, samples)
 
 
 def adaptive_fly_study(campaign, rig, folder=None):

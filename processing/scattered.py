@@ -714,18 +714,9 @@ class ScatteredBRDF(BRDF):
         zmax = self.max_zenith_deg if max_zenith_deg is None else float(max_zenith_deg)
         p = get_parametrization(parametrization)
         grid_for(resolution, zmax)  # checks resolution and zenith
-        if p.name == "standard":
-            grid = grid_for(resolution, zmax)
-            w = grid.directions()
-            n = grid.size
-            wi = np.broadcast_to(w[:, None, :], (n, n, 3)).reshape(-1, 3)
-            wo = np.broadcast_to(w[None, :, :], (n, n, 3)).reshape(-1, 3)
-            valid = p.valid(resolution, zmax).reshape(-1)
-            shape = (n, n)
-        else:
-            wi, wo, valid = p.centres(resolution, zmax)
-            shape = valid.shape
-            wi, wo, valid = wi.reshape(-1, 3), wo.reshape(-1, 3), valid.reshape(-1)
+        wi, wo, valid = p.centres(resolution, zmax)
+        shape = valid.shape
+        wi, wo, valid = wi.reshape(-1, 3), wo.reshape(-1, 3), valid.reshape(-1)
         vals, have, state = self._at_centres(wi, wo, valid)
         count = np.where(have, min(self.neighbours, self._points.shape[0]), 0).astype(np.int64)
         variance = np.full(valid.shape, np.nan)

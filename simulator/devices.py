@@ -28,7 +28,7 @@ import numpy as np
 from drivers.axis_config import AxisConfig
 from drivers.errors import DeviceError, DeviceTimeoutError, LimitError, OverRangeError, check_timeout
 from drivers.kinematics import Geometry, joints_to_angles
-from drivers.motion import trapezoid_position, trapezoid_time_s
+from drivers.motion import move_time_s, trapezoid_position
 from drivers.roles import Reading
 
 from .clock import VirtualClock
@@ -252,12 +252,11 @@ class SimulatedAxisGroup:
             self.axes[name].check(target)
 
     def move_time_s(self, targets_deg: Mapping[str, float]) -> float:
-        """The hardware time the move would take (slowest axis plus settle time)."""
-        t = 0.0
-        for name, target in targets_deg.items():
-            cfg = self.world.axes[name]
-            t = max(t, float(trapezoid_time_s(target - self.world.joints[name], cfg.max_velocity_deg_s, cfg.max_acceleration_deg_s2)))
-        return t + self.world.settle_s
+        """The hardware time the move would take (slowest axis plus settle time): the drivers'
+        and the planner's motion model (:func:`drivers.motion.move_time_s`)."""
+        axes = self.world.axes
+        return float(move_time_s(self.world.joints, targets_deg, {n: axes[n].max_velocity_deg_s for n in targets_deg},
+                                 {n: axes[n].max_acceleration_deg_s2 for n in targets_deg}, self.world.settle_s))
 
     def move(self, targets_deg: Mapping[str, float], timeout_s: float) -> dict[str, float]:
         if self.closed:

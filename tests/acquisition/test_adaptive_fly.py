@@ -267,8 +267,6 @@ def test_sigkill_mid_stage_then_resume_makes_the_same_stages_and_rows(reference,
 
 
 def test_killed_between_stages_then_resumed_decides_the_same(reference, tmp_path, monkeypatch, rig):
-    from acquisition import adaptive_fly
-
     _, c, ref, _ = reference
     real = adaptive_fly_model.next_fly_stage
     calls = []
@@ -285,7 +283,6 @@ def test_killed_between_stages_then_resumed_decides_the_same(reference, tmp_path
         run_campaign(c, rig, out, simulate=True)
     assert len(records(out)) == 2
     monkeypatch.setattr(adaptive_fly_model, "next_fly_stage", real)
-    assert adaptive_fly.next_fly_stage is not None
     run_campaign(c, rig, out, simulate=True)
     assert records(out) == records(ref)
     assert exported(out, tmp_path, "between") == exported(ref, tmp_path, "ref")
