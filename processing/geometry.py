@@ -163,6 +163,18 @@ def _rotate_y(v, angle):
     return np.stack(np.broadcast_arrays(c * x + s * z, y, -s * x + c * z), axis=-1)
 
 
+#: How close [cells] a cell coordinate must be to an edge to be taken as on it: far above
+#: the ulp-level noise of a direction's angles (~1e-15 rad, ~1e-12 cells even at R = 1000)
+#: and far below any meaningful angular difference (1e-9 cells is < 1e-8 deg at any R).
+EDGE_SNAP = 1e-9
+
+
+def _snap_to_edges(x):
+    x = np.asarray(x, dtype=float)
+    edge = np.rint(x)
+    return np.where(np.abs(x - edge) <= EDGE_SNAP, edge, x)
+
+
 #: θ spacings of a :class:`HemisphereGrid`.
 SPACINGS = ("uniform", "sqrt")
 
@@ -203,10 +215,6 @@ class HemisphereGrid:
     def _theta_of(self, u):
         """θ at the fraction u ∈ [0, 1] of the θ range (u uniform across cells)."""
         return self.max_zenith * (u if self.spacing == "uniform" else u * u)
-
-    def _u_of(self, theta):
-        u = np.asarray(theta, dtype=float) / self.max_zenith
-        return u if self.spacing == "uniform" else np.sqrt(np.clip(u, 0.0, None))
 
     @property
     def size(self) -> int:
@@ -272,16 +280,15 @@ class HemisphereGrid:
         periodic, θ clamped to the end centres, linear in the grid's own θ coordinate (√θ on a
         "sqrt" grid). Directions beyond the zenith limit get the last ring's cells: whether
         that is inside is the caller's question."""
+        if interpolation == "nearest":
+            k = self._containing_cell(vector_to_spherical(w))
+            return k[..., None], np.ones(k.shape + (1,))
+        if interpolation != "bilinear":
+            raise ValueError(f"hemisphere grid: interpolation must be 'nearest' or 'bilinear', got {interpolation!r}")
         theta, phi = vector_to_spherical(w)
         R = self.resolution
         u = np.mod(phi, 2 * np.pi) / (2 * np.pi) * R  # φ cell coordinate: cell r1 spans [r1, r1 + 1)
         v = self.theta_coordinate(theta)
-        if interpolation == "nearest":
-            i = np.floor(u).astype(np.int64) % R  # (φ → 2π by rounding wraps to cell 0)
-            j = np.clip(np.floor(v).astype(np.int64), 0, R - 1)  # θ = max lies in the last cell
-            return (R * i + j)[..., None], np.ones(i.shape + (1,))
-        if interpolation != "bilinear":
-            raise ValueError(f"hemisphere grid: interpolation must be 'nearest' or 'bilinear', got {interpolation!r}")
         u, v = u - 0.5, np.clip(v - 0.5, 0.0, R - 1.0)  # centre coordinates; θ clamped to the end centres
         i0, j0 = np.floor(u), np.minimum(np.floor(v), R - 2 if R > 1 else 0)
         a, b = u - i0, v - j0
@@ -295,12 +302,28 @@ class HemisphereGrid:
     def cell_of(self, w) -> np.ndarray:
         """Sequential index of the cell containing each direction (..., 3); −1 outside the grid."""
         theta, phi = vector_to_spherical(w)
+        inside = np.isfinite(theta) & np.isfinite(phi) & (theta <= self.max_zenith + 1e-12)
+        return np.where(inside, self._containing_cell((theta, phi)), -1)
+
+    def _containing_cell(self, angles) -> np.ndarray:
+        """The sequential index of the cell containing (θ, φ) [rad]: the one rule of binning
+        (:meth:`cell_of`) and of the renderer-side lookup (:meth:`lookup` "nearest"), so a
+        sample is read back from the cell it was binned into.
+
+        A coordinate within :data:`EDGE_SNAP` cells of an edge is taken to lie on it (and so
+        in the cell above): samples on a measurement grid often sit exactly on an edge (an
+        in-plane pair has φd = π, an edge for even R), where the last ulp of sin, cos and
+        atan2 — which differs between CPUs' SIMD paths and between a vector and its
+        renormalized copy — would otherwise pick the cell. θ beyond the grid's range is
+        clamped into the end cells; NaN gives cell 0 (callers mask it)."""
+        theta, phi = angles
         R = self.resolution
-        r2 = np.floor(self._u_of(theta) * R).astype(np.int64)
-        r2 = np.where(np.isclose(theta, self.max_zenith, rtol=0, atol=1e-12), R - 1, r2)
-        r1 = np.floor(np.mod(phi, 2 * np.pi) / (2 * np.pi) * R).astype(np.int64) % R
-        inside = (r2 >= 0) & (r2 < R) & np.isfinite(theta)
-        return np.where(inside, R * r1 + np.clip(r2, 0, R - 1), -1)
+        u = _snap_to_edges(np.mod(phi, 2 * np.pi) / (2 * np.pi) * R)  # φ cell coordinate: r1 spans [r1, r1 + 1)
+        v = _snap_to_edges(self.theta_coordinate(theta))
+        u, v = np.where(np.isfinite(u), u, 0.0), np.where(np.isfinite(v), v, 0.0)
+        i = np.floor(u).astype(np.int64) % R  # (φ → 2π by rounding wraps to cell 0)
+        j = np.clip(np.floor(v).astype(np.int64), 0, R - 1)  # θ = max lies in the last cell
+        return R * i + j
 
     def solid_angles(self) -> np.ndarray:
         """Solid angle [sr] of each cell (N,), in index order; they sum to 2π(1 − cos θmax).

@@ -9,8 +9,13 @@ plain SVD) or left out of the fit (the completion). :func:`choose_representation
 candidate and picks:
 
 - with a ``target_error``: the candidate that reaches it with the fewest terms (ties: the
-  faster); none reaching it is an error naming the best;
-- with ``terms``: the candidate with the lowest relative error at that J (ties: the faster).
+  first in the order tried); none reaching it is an error naming the best;
+- with ``terms``: the candidate with the lowest relative error at that J; errors within
+  :data:`SAME_ERROR_RTOL` of the lowest are a tie, won by the first in the order tried
+  (parametrizations as given, linear before log, direct before completion).
+
+Ties never go by time or by the last digits of a convergence-limited fit: the choice
+must be the same on every machine, or so must the product.
 
 Every candidate's outcome is kept (:class:`Candidate`), so a report can show them side by
 side, and the choice comes with a sentence saying why. The relative error is the one of
@@ -46,8 +51,8 @@ class Candidate:
     """One way of factorizing, and how it did.
 
     ``relative_error``: the factorization's, over its own matrix's cells;
-    ``sample_error``: ‖f̂ − f‖/‖f‖ at the measured samples themselves (each looked up in
-    its cell pair, nearest: what a renderer reading the textures would get), which
+    ``sample_error``: ‖f̂ − f‖/‖f‖ at the measured samples themselves (the textures as
+    written, float32, looked up as a renderer reads them: :func:`sample_error`), which
     includes the binning and compares across parametrizations; NaN without samples.
     ``terms`` is None when it did not run (``note`` says why); ``method`` is the algorithm
     that ran (e.g. "svd", "als").
@@ -87,6 +92,12 @@ class Choice:
     candidates: tuple[Candidate, ...]
     why: str
 
+
+#: Errors within this fraction of the lowest are a tie. The completion stops at a relative
+#: objective drop of :data:`COMPLETION_TOL` per sweep, where its error still moves by ~1e-4
+#: of itself over further sweeps (and by as much between CPUs' rounding): 1e-3 of the error
+#: is beyond that, and below any difference a user would choose a representation for.
+SAME_ERROR_RTOL = 1e-3
 
 #: J search cap with a target error and no ``terms``.
 MAX_SEARCH_TERMS = 32
@@ -153,8 +164,8 @@ def choose_representation(matrices: Mapping[str, BRDFMatrix], *, terms: int | No
             raise ValueError(f"no parametrization, domain and fit reaches a relative {what} of {target_error:g} with "
                              f"J <= {terms or MAX_SEARCH_TERMS}; the best is {best.label} at J = {best.terms}: "
                              f"{best.score:.3g}")
-        chosen, fac = min(reached, key=lambda cf: (cf[0].terms, cf[0].seconds))
-        others = sorted((c for c, _ in reached if c is not chosen), key=lambda c: (c.terms, c.seconds))
+        chosen, fac = min(reached, key=lambda cf: cf[0].terms)  # min keeps the first of equals
+        others = sorted((c for c, _ in reached if c is not chosen), key=lambda c: c.terms)
         why = (f"{chosen.label} reaches the target {target_error:.3g} ({what}) with the fewest terms, J = "
                f"{chosen.terms} ({chosen.score:.3g})")
         if others:
@@ -163,9 +174,13 @@ def choose_representation(matrices: Mapping[str, BRDFMatrix], *, terms: int | No
         if missed:
             why += "; not reached by " + ", ".join(c.label for c in missed)
     else:
-        chosen, fac = min(done, key=lambda cf: (cf[0].score, cf[0].seconds))
+        lowest = min(c.score for c, _ in done)
+        chosen, fac = next(cf for cf in done if cf[0].score <= lowest * (1 + SAME_ERROR_RTOL))
         ranked = sorted((c for c, _ in done if c is not chosen), key=lambda c: c.score)
         why = f"{chosen.label} has the lowest {what} at J = {chosen.terms}: {chosen.score:.3g}"
+        if chosen.score > lowest:
+            why = (f"{chosen.label} has the lowest {what} at J = {chosen.terms} within {SAME_ERROR_RTOL:.1%} "
+                   f"(tried first): {chosen.score:.4g}")
         if ranked:
             why += f" (next: {ranked[0].label}, {ranked[0].score:.3g}; worst: {ranked[-1].label}, {ranked[-1].score:.3g})"
     log.info("representation: %s", why)
@@ -179,16 +194,18 @@ COMPLETION_TOL, COMPLETION_MAX_ITER = 1e-5, 3000
 
 
 def sample_error(fac: Factorization, m: BRDFMatrix, samples) -> float:
-    """‖f̂ − f‖/‖f‖ at the samples (wi, wo, f), each looked up in its cell pair of ``m``'s
-    grids (nearest); a sample off the grids counts with f̂ = 0."""
-    from .parametrization import get_parametrization
+    """‖f̂ − f‖/‖f‖ at the samples (wi, wo, f), f̂ read from the factorization's textures
+    exactly as they are written (:func:`processing.textures.texture_set`: float32) and as
+    a renderer reads them (:class:`processing.textures.TextureBRDF`, nearest cell): the
+    error of the file a user takes away, not of the float64 factors. A sample the
+    textures do not cover (beyond the zenith limit) counts with f̂ = 0."""
+    from .textures import TextureBRDF, texture_set
 
     wi, wo, f = samples
     f = np.asarray(f, dtype=np.float64)
-    r, c = get_parametrization(m.parametrization).cells(wi, wo, m.resolution, m.max_zenith_deg)
-    ok = (r >= 0) & (c >= 0)
-    got = np.zeros_like(f)
-    got[ok] = fac.at(r[ok], c[ok])
+    brdf = TextureBRDF(texture_set(fac, max_zenith_deg=m.max_zenith_deg, parametrization=m.parametrization))
+    got = brdf.eval(wi, wo)
+    got = np.where(np.isnan(got), 0.0, got)
     norm = float(np.linalg.norm(f))
     d = float(np.linalg.norm(got - f))
     return d / norm if norm else (0.0 if d == 0.0 else float("inf"))

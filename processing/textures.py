@@ -73,7 +73,7 @@ from .geometry import HemisphereGrid, as_directions, vector_to_spherical
 from .matrix import grid_for
 from .parametrization import PARAMETRIZATIONS, Parametrization, get_parametrization
 
-__all__ = ["TextureSet", "TextureBRDF", "write_textures", "read_textures", "to_images", "from_images",
+__all__ = ["TextureSet", "TextureBRDF", "texture_set", "write_textures", "read_textures", "to_images", "from_images",
            "theta_coordinate", "INDEXING", "HEADER_KEYS", "OPTIONAL_HEADER_KEYS"]
 
 log = logging.getLogger(__name__)
@@ -199,6 +199,31 @@ class TextureSet:
         return np.exp(np.minimum(m, 700.0)) - self.epsilon if self.domain == "log" else m
 
 
+def texture_set(fac, *, max_zenith_deg: float = 90.0, parametrization="standard", channel: str = "Y",
+                source: str = "", what: str = "texture_set") -> TextureSet:
+    """The textures of a factorization exactly as :func:`write_textures` stores them and
+    :func:`read_textures` reads them back (float32 factors, widened), without a file: what
+    an error of "the textures" is computed on, so that the figure is the file's.
+
+    ValueError when the factors are not (N, J) with N = R², or not finite in float32."""
+    n, j = fac.g.shape
+    R = int(round(np.sqrt(n)))
+    if R * R != n or fac.h.shape != (n, j):
+        raise ValueError(f"{what}: factors g {fac.g.shape}, h {fac.h.shape}; "
+                         "expected both (N, J) with N = R² (a square hemisphere grid)")
+    stored = {}
+    for name, factor in (("g", fac.g), ("h", fac.h)):
+        f32 = np.asarray(factor, dtype=np.float32)
+        if not np.isfinite(f32).all():
+            raise ValueError(f"{what}: factor {name} is not finite in float32 "
+                             f"(max |value| {np.nanmax(np.abs(factor)):.3g}; float32 ends at 3.4e38)")
+        stored[name] = f32.astype(np.float64)
+    return TextureSet(stored["g"], stored["h"], np.asarray(fac.singular_values, dtype=np.float64).ravel(), R,
+                      float(max_zenith_deg), str(fac.method), str(source), str(channel), 0, 1, str(fac.domain),
+                      float(fac.epsilon), float(fac.relative_error), None,
+                      parametrization=get_parametrization(parametrization).name)
+
+
 def write_textures(target, factors, *, max_zenith_deg: float = 90.0, source: str = "", channels=None,
                    parametrization="standard") -> list[Path]:
     """Write texture pairs as float32 OpenEXR files, atomically (temp file, fsync, rename).
@@ -256,18 +281,12 @@ def write_textures(target, factors, *, max_zenith_deg: float = 90.0, source: str
         paths = [target / f"{c}.exr" for c in channels]
     written = []
     for idx, (fac, channel, path) in enumerate(zip(facs, channels, paths)):
-        n, j = fac.g.shape
-        R = int(round(np.sqrt(n)))
-        if R * R != n or fac.h.shape != (n, j):
-            raise ValueError(f"write_textures: channel {channel!r}: factors g {fac.g.shape}, h {fac.h.shape}; "
-                             "expected both (N, J) with N = R² (a square hemisphere grid)")
+        stored = texture_set(fac, max_zenith_deg=max_zenith_deg, parametrization=par, channel=channel,
+                             what=f"write_textures: channel {channel!r}")
+        R, j = stored.resolution, stored.terms
         pixels = {}
-        for name, factor in (("g", fac.g), ("h", fac.h)):
-            f32 = np.asarray(factor, dtype=np.float32)
-            if not np.isfinite(f32).all():
-                raise ValueError(f"write_textures: channel {channel!r}: factor {name} is not finite in float32 "
-                                 f"(max |value| {np.nanmax(np.abs(factor)):.3g}; float32 ends at 3.4e38)")
-            for t, img in enumerate(to_images(f32, R)):
+        for name, factor in (("g", stored.g), ("h", stored.h)):
+            for t, img in enumerate(to_images(factor.astype(np.float32), R)):  # exact: the values are float32's
                 pixels[f"{name}{t}"] = img
         axes, convention = _header_texts(par, R, max_zenith_deg, fac.domain == "log")
         header = {

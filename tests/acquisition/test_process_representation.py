@@ -58,7 +58,9 @@ def test_the_glossy_demo_is_factorized_in_half_diff_and_the_textures_say_so(fold
     ok = s.brdf.valid
     got = brdf.eval(directions(s.phi_i[ok], s.theta_i[ok]), directions(s.phi_o[ok], s.theta_o[ok]))
     err = np.linalg.norm(got - s.brdf.f_r[ok]) / np.linalg.norm(s.brdf.f_r[ok])
-    assert err == pytest.approx(f["sample_error"], rel=1e-3)  # float32 storage
+    # the summary's figure is the error of this very file, read as a renderer reads it: the
+    # same float32 textures and the same cell lookup, so only a sum's order may differ
+    assert err == pytest.approx(f["sample_error"], rel=1e-12)
     md = (products / "report.md").read_text()
     assert "factorization in use: half-diff" in md and "homomorphic p·q·p" in md
 

@@ -94,6 +94,39 @@ def test_grid_cell_of_inverts_directions():
     assert g.cell_of(spherical_to_vector(np.radians(80), 0.0)) >= 0  # the outer edge belongs to the grid
 
 
+@pytest.mark.parametrize("spacing", ["uniform", "sqrt"])
+def test_a_direction_on_a_cell_edge_is_binned_and_looked_up_in_one_cell_whatever_its_last_ulps(spacing):
+    # an in-plane pair has φd = π, an edge for even R; sin/cos/atan2 differ in the last ulp
+    # between CPUs' SIMD paths, so the edge must not leave the cell to the rounding
+    g = HemisphereGrid(8, np.radians(80), spacing)
+    edges_phi = np.linspace(0, 2 * np.pi, 9)
+    theta_edges = g.theta_edges[1:-1]
+    phi = np.concatenate([edges_phi, edges_phi - 2 * np.pi])[:, None] * (1 + np.array([-4, -1, 0, 1, 4]) * 1e-16)
+    phi = phi + np.array([-3, 0, 3])[:, None, None] * 1e-16  # absolute ulps too (at φ = 0)
+    th = g.theta_centers[2]
+    w = spherical_to_vector(th, phi)
+    cells = g.cell_of(w)
+    expected = g.cell_of(spherical_to_vector(th, np.mod(np.round(phi / (np.pi / 4)) * np.pi / 4, 2 * np.pi)))
+    assert np.array_equal(cells, expected)
+    assert np.array_equal(g.lookup(w, "nearest")[0][..., 0], cells)
+    t = theta_edges[:, None] * (1 + np.array([-2, 0, 2]) * 1e-16)
+    wt = spherical_to_vector(t, np.full_like(t, 0.3))
+    r2 = g.cell_of(wt) % 8
+    assert np.array_equal(r2, np.broadcast_to(np.arange(1, 8)[:, None], t.shape))  # the cell above each edge
+    assert np.array_equal(g.lookup(wt, "nearest")[0][..., 0], g.cell_of(wt))
+
+
+def test_nearest_lookup_and_binning_agree_everywhere_inside_and_differ_only_in_what_is_outside():
+    rng = np.random.default_rng(3)
+    g = HemisphereGrid(11, np.radians(70), "sqrt")
+    w = spherical_to_vector(rng.uniform(0, np.radians(85), 5000), rng.uniform(-np.pi, np.pi, 5000))
+    k = g.cell_of(w)
+    near = g.lookup(w, "nearest")[0][..., 0]
+    inside = k >= 0
+    assert np.array_equal(k[inside], near[inside]) and np.all(near[~inside] % 11 == 10)  # clamped to the last ring
+    assert g.cell_of(np.array([np.nan, np.nan, np.nan])) == -1
+
+
 @pytest.mark.parametrize("R,max_zenith", [(1, np.pi / 2), (8, np.pi / 2), (33, np.radians(80))])
 def test_grid_solid_angles_sum_to_the_cap(R, max_zenith):
     g = HemisphereGrid(R, max_zenith)

@@ -69,3 +69,26 @@ def test_bad_requests_are_one_line_errors():
         choose_representation(mats)
     with pytest.raises(ValueError, match="domain must be one of"):
         choose_representation(mats, terms=1, domains=["cubic"])
+
+
+def test_near_ties_go_to_the_first_candidate_tried_never_to_the_clock(monkeypatch):
+    # errors within SAME_ERROR_RTOL differ by the last sweeps of a convergence-limited fit
+    # (and by CPU rounding): the choice, and so the product, must not turn on them or on time
+    import processing.representation as rep
+
+    scores = {("half-diff", "linear"): 0.0237667, ("half-diff", "log"): 0.0237631,
+              ("standard", "linear"): 0.29, ("standard", "log"): 0.75}
+    seconds = {("half-diff", "linear"): 9.0, ("half-diff", "log"): 0.1, ("standard", "linear"): 0.1,
+               ("standard", "log"): 0.1}
+
+    def fake(name, m, domain, fit, *args):
+        return rep.Candidate(name, domain, fit, 4, 0.001, seconds[name, domain], "als", "", scores[name, domain]), object()
+
+    monkeypatch.setattr(rep, "_candidate", fake)
+    mats, _ = measured(Lambert(0.4), n=2000)
+    c = choose_representation({"standard": mats["standard"], "half-diff": mats["half-diff"]}, terms=4, samples=())
+    assert (c.chosen.parametrization, c.chosen.domain) == ("half-diff", "linear")
+    assert "within 0.1%" in c.why
+    scores["half-diff", "log"] = 0.0237667 * (1 - 2 * rep.SAME_ERROR_RTOL)  # a real difference wins
+    c = choose_representation({"standard": mats["standard"], "half-diff": mats["half-diff"]}, terms=4, samples=())
+    assert (c.chosen.parametrization, c.chosen.domain) == ("half-diff", "log") and "within" not in c.why
