@@ -32,6 +32,7 @@ from dataclasses import replace
 from pathlib import Path
 
 from .adaptive_fly import FINAL_KEY, STAGE_KEY
+from .folder_lock import holding_folder
 
 log = logging.getLogger("acquisition.adaptive_fly")
 
@@ -79,6 +80,7 @@ def _roundtrip(stage):
     return FlyStage.from_record(json.loads(json.dumps(stage.to_record())))
 
 
+@holding_folder  # one runner per folder (acquisition.folder_lock)
 def run_adaptive_fly(campaign, rig, folder, *, calibrations=(), white=None, simulate: bool = False,
                      new_run: bool = False, progress=None, clock=None, retries: int = 2, prompt=None):
     """Run or resume an adaptive fly campaign (module notes); returns a
@@ -92,7 +94,7 @@ def run_adaptive_fly(campaign, rig, folder, *, calibrations=(), white=None, simu
     from .bench import open_bench
     from .fly import check_fly_detector
     from .fly_runner import FlyRunner
-    from .folder import RunResult, calibrations_in_force, open_folder, software_version
+    from .folder import calibrations_in_force, open_folder, run_result, runs_so_far, software_version
     from .reduce import load_samples
 
     check_adaptive_fly(campaign)
@@ -108,6 +110,7 @@ def run_adaptive_fly(campaign, rig, folder, *, calibrations=(), white=None, simu
     if fresh:
         _record(journal, fly, stages[0], stages)
     ids = calibrations_in_force(Path(folder), calibrations, white)
+    since = runs_so_far(journal)
     taken = 0
     with journal, open_bench(rig, simulate=simulate, clock=clock) as bench:
         while True:
@@ -127,5 +130,4 @@ def run_adaptive_fly(campaign, rig, folder, *, calibrations=(), white=None, simu
             stages.append(_roundtrip(got[0]))
             fly = build_fly_plan(campaign, rig, stages)
             _record(journal, fly, stages[-1], stages)
-        last = journal.last()
-        return RunResult(folder, taken, runner.configurations_done(), len(fly.plan), last.t_end_s if last else 0.0)
+        return run_result(folder, journal, taken, runner.configurations_done(), len(fly.plan), since)

@@ -29,6 +29,8 @@ import json
 import logging
 from pathlib import Path
 
+from .folder_lock import holding_folder
+
 log = logging.getLogger(__name__)
 
 #: The meta key of stage n's record.
@@ -70,13 +72,14 @@ def _resumable_stages(folder: Path, campaign, rig, simulate: bool, new_run: bool
     return read_stages(meta) if meta is not None else []
 
 
+@holding_folder  # one runner per folder (acquisition.folder_lock)
 def run_adaptive(campaign, rig, folder, *, calibrations=(), white=None, simulate: bool = False, new_run: bool = False,
                  progress=None, clock=None, retries: int = 2, prompt=None):
     """Run or resume an adaptive campaign (module notes); returns a
     :class:`acquisition.folder.RunResult` (``samples_planned``: all stages decided)."""
     from .adaptive import Stage, assess, build_plan, check_adaptive, next_stage, pilot_stage
     from .bench import open_bench
-    from .folder import RunResult, calibrations_in_force, open_folder, software_version
+    from .folder import calibrations_in_force, open_folder, run_result, runs_so_far, software_version
     from .reduce import load_samples
     from .runner import Runner
 
@@ -91,6 +94,7 @@ def run_adaptive(campaign, rig, folder, *, calibrations=(), white=None, simulate
     if fresh:
         _record(journal, plan, stages[0], stages)
     ids = calibrations_in_force(Path(folder), calibrations, white)
+    since = runs_so_far(journal)
     taken = 0
     with journal, open_bench(rig, simulate=simulate, clock=clock) as bench:
         while True:
@@ -110,5 +114,4 @@ def run_adaptive(campaign, rig, folder, *, calibrations=(), white=None, simulate
             stages.append(stage)
             plan = build_plan(campaign, rig, stages)
             _record(journal, plan, stage, stages)
-        last = journal.last()
-        return RunResult(folder, taken, journal.count("sample"), len(plan), last.t_end_s if last else 0.0)
+        return run_result(folder, journal, taken, journal.count("sample"), len(plan), since)

@@ -33,6 +33,7 @@ from drivers.rig import RigConfig
 from .bench import open_bench
 from .campaign import Campaign
 from .fly import FlyPlan, dark_before, plan_fly
+from .folder_lock import holding_folder
 from .journal import FLY_PLAN_META, Journal
 from .planner import Plan, make_plan
 from .runner import MOVE_TIMEOUT_S, Runner, Step
@@ -113,6 +114,7 @@ def _fly_in_journal(journal: Journal, fly: FlyPlan) -> FlyPlan:
     return fly
 
 
+@holding_folder  # one runner per folder (acquisition.folder_lock)
 def run_fly(campaign: Campaign, rig: RigConfig, folder: str | Path, *, calibrations=(), white=None,
             plan: Plan | None = None, simulate: bool = False, new_run: bool = False, progress=None, clock=None,
             retries: int = 2, prompt=None):
@@ -127,7 +129,7 @@ def run_fly(campaign: Campaign, rig: RigConfig, folder: str | Path, *, calibrati
     a resumable journal; ValueError (one line) for a campaign that cannot fly on this rig,
     before anything is written.
     """
-    from .folder import RunResult, calibrations_in_force, open_folder, software_version
+    from .folder import calibrations_in_force, open_folder, run_result, runs_so_far, software_version
 
     plan = plan or make_plan(campaign, rig)
     fly = plan_fly(campaign, rig, plan)  # refusals (cameras, no streaming) before anything is written
@@ -135,9 +137,9 @@ def run_fly(campaign: Campaign, rig: RigConfig, folder: str | Path, *, calibrati
                                 simulate=simulate)
     fly = _fly_in_journal(journal, replace(fly, plan=plan))
     ids = calibrations_in_force(Path(folder), calibrations, white)
+    since = runs_so_far(journal)
     with journal, open_bench(rig, simulate=simulate, clock=clock) as bench:
         runner = FlyRunner(fly, bench, journal, retries=retries, progress=progress,
                            software_version=software_version(), calibration_ids=ids, prompt=prompt, white=white)
         taken = runner.run()
-        last = journal.last()
-        return RunResult(Path(folder), taken, runner.configurations_done(), len(plan), last.t_end_s if last else 0.0)
+        return run_result(folder, journal, taken, runner.configurations_done(), len(plan), since)

@@ -28,6 +28,7 @@ from drivers.rig import RigConfig, dump_rig
 
 from .bench import open_bench
 from .campaign import Campaign
+from .folder_lock import holding_folder
 from .journal import Journal, utc_now, write_file_atomically
 from .planner import Plan, make_plan
 from .runner import Runner
@@ -46,11 +47,41 @@ def software_version() -> str:
 
 @dataclass(frozen=True)
 class RunResult:
+    """What a call of :func:`run_campaign` did. ``hardware_s``: the hardware time of this
+    session (its runs' spans, :func:`hardware_times`); ``campaign_hardware_s``: that of every
+    session of the campaign so far (the same for a run that did not resume)."""
+
     folder: Path
     steps_taken: int
     samples_done: int
     samples_planned: int
     hardware_s: float
+    campaign_hardware_s: float = 0.0
+
+
+def runs_so_far(journal: Journal) -> int:
+    """The journal's last run id (0: none yet): the runs after it are this session's
+    (:func:`run_result`)."""
+    return int(journal.conn.execute("SELECT coalesce(max(run_id), 0) FROM runs").fetchone()[0])
+
+
+def hardware_times(journal: Journal, since_run: int = 0) -> tuple[float, float]:
+    """(the runs after ``since_run``, all runs) hardware time [s]: each run's span, from its
+    first step's start to its last step's end, summed over runs.
+
+    A duration whatever the journal's clock: a real bench stamps epoch seconds, a simulated
+    one its virtual clock (which a resume continues). The time between runs — the bench idle
+    until a run is resumed — is not hardware time and is not counted."""
+    spans = journal.conn.execute("SELECT run_id, max(t_end_s) - min(t_start_s) FROM samples GROUP BY run_id").fetchall()
+    session = sum(span for run, span in spans if run > since_run)
+    return float(session), float(sum(span for _, span in spans))
+
+
+def run_result(folder: Path, journal: Journal, taken: int, done: int, planned: int, since_run: int) -> RunResult:
+    """The :class:`RunResult` of a session whose runs came after run ``since_run``
+    (:func:`runs_so_far` when the session started)."""
+    session, total = hardware_times(journal, since_run)
+    return RunResult(Path(folder), taken, done, planned, session, total)
 
 
 def _reorder(plan: Plan, order: list[int]) -> Plan:
@@ -85,8 +116,9 @@ def _move_aside(folder: Path, aside: Path | None = None) -> Path:
     return aside
 
 
-def _check_sample(rig: RigConfig) -> None:
-    """A bad ``[sample]`` is an error in the rig file, found before anything is written."""
+def check_sample(rig: RigConfig) -> None:
+    """A bad ``[sample]`` is an error in the rig file, found before anything is written
+    (``gonio run`` and ``gonio plan`` both check it: the rig is validated whole)."""
     if rig.sample is not None:
         from simulator.sample import sample_from_table
 
@@ -135,8 +167,8 @@ def open_folder(folder: str | Path, campaign: Campaign, rig: RigConfig, plan: Pl
     Nothing is written before the rig's ``[sample]`` has been validated.
     """
     folder = Path(folder)
-    _check_sample(rig)
-    if Journal.path_in(folder).exists():
+    check_sample(rig)
+    if Journal.path_in(folder).exists() and not (new_run and Journal.is_empty(folder)):  # an empty one: started anew
         with Journal.open(folder) as j:
             meta = j.meta()
         if meta.get("simulated") == "True" and not simulate:
@@ -172,6 +204,7 @@ def open_folder(folder: str | Path, campaign: Campaign, rig: RigConfig, plan: Pl
     return journal, plan
 
 
+@holding_folder  # one runner per folder, held before anything in it is read or written
 def run_campaign(campaign: Campaign, rig: RigConfig, folder: str | Path, *, simulate: bool = False,
                  new_run: bool = False, progress=None, clock=None, plan: Plan | None = None, retries: int = 2,
                  calibrations=(), prompt=None) -> RunResult:
@@ -212,12 +245,12 @@ def run_campaign(campaign: Campaign, rig: RigConfig, folder: str | Path, *, simu
     plan = plan or make_plan(campaign, rig)
     journal, plan = open_folder(folder, campaign, rig, plan, new_run=new_run, simulate=simulate)
     ids = calibrations_in_force(Path(folder), in_force, white)
+    since = runs_so_far(journal)
     with journal, open_bench(rig, simulate=simulate, clock=clock) as bench:
         runner = Runner(plan, bench, journal, retries=retries, progress=progress, software_version=software_version(),
                         calibration_ids=ids, prompt=prompt, white=white)
         taken = runner.run()
-        last = journal.last()
-        return RunResult(Path(folder), taken, journal.count("sample"), len(plan), last.t_end_s if last else 0.0)
+        return run_result(folder, journal, taken, journal.count("sample"), len(plan), since)
 
 
 def _recorded_white(folder: Path, campaign: Campaign, rig: RigConfig, simulate: bool):

@@ -7,6 +7,8 @@ import sys
 import time
 from pathlib import Path
 
+from .arguments import new_file, number, tcp_port
+
 # The planner, the runner and numpy load inside the commands: ``gonio --help`` stays lean.
 
 EXIT_INTERRUPTED = 130
@@ -30,7 +32,7 @@ def add_parsers(sub) -> None:
                                    "configuration (acquisition.fly).")
     _campaign_on_rig(p)
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
-    p.add_argument("--out", type=Path, metavar="PLAN.json", help="write the ordered configurations and the estimate")
+    p.add_argument("--out", type=new_file, metavar="PLAN.json", help="write the ordered configurations and the estimate")
     p.set_defaults(func=cmd_plan)
 
     p = sub.add_parser("run",
@@ -43,21 +45,26 @@ def add_parsers(sub) -> None:
     _campaign_on_rig(p)
     p.add_argument("--out", required=True, type=Path, metavar="DIR")
     p.add_argument("--simulate", action="store_true", help="simulated devices in place of the rig's (a dry run)")
-    p.add_argument("--speed", type=float, default=0.0, metavar="X",
+    p.add_argument("--speed", type=number(0), default=0.0, metavar="X",
                    help="with --simulate: run at X times real time (default: as fast as possible)")
     p.add_argument("--new-run", action="store_true", help="move an old run of another campaign aside and start afresh")
     p.add_argument("--calibration", action="append", default=[], type=Path, metavar="CAL.toml",
                    help="a calibration in force (repeatable): its id is recorded with every sample and a copy kept in "
                         "DIR/calibrations/, where gonio process finds it; a white calibration measured on the rig "
                         "(gonio calibrate radiometric white --rig) is white_mode = \"calibration\"'s absolute scale")
-    p.add_argument("--monitor", nargs="?", const=8765, default=None, type=int, metavar="PORT",
+    p.add_argument("--monitor", nargs="?", const=8765, default=None, type=tcp_port, metavar="PORT",
                    help="serve the live page of the run (gonio monitor) on 127.0.0.1:PORT (default 8765) while it "
                         "runs, in a process of its own")
     p.set_defaults(func=cmd_run)
 
-    p = sub.add_parser("export")
-    p.add_argument("folder", type=Path, metavar="DIR")
-    p.add_argument("--csv", required=True, type=Path, metavar="OUT.csv")
+    p = sub.add_parser("export",
+                       description="Write the journal of the campaign folder DIR as CSV: one row per sample and "
+                                   "reference (seq, kind, ordinal, the four angles in degrees, the readings, files and "
+                                   "exposures as JSON lists, start and end times). Reads the journal only; the file "
+                                   "is written whole or not at all. Example: gonio export runs/paint --csv paint.csv")
+    p.add_argument("folder", type=Path, metavar="DIR", help="a campaign folder (with journal.sqlite)")
+    p.add_argument("--csv", required=True, type=new_file, metavar="OUT.csv",
+                   help="the CSV file to write (its folder must exist)")
     p.set_defaults(func=cmd_export)
 
 
@@ -70,10 +77,12 @@ def cmd_plan(args) -> int:
     from drivers.rig import load_rig
 
     from ..campaign import load_campaign
+    from ..folder import check_sample
     from ..journal import write_file_atomically
     from ..planner import make_plan
 
     campaign, rig = load_campaign(args.campaign), load_rig(args.rig)
+    check_sample(rig)  # the rig whole, as gonio run checks it
     t0 = time.perf_counter()
     fly = None
     adaptive = campaign.design is not None and campaign.design.kind == "adaptive"
@@ -199,8 +208,16 @@ def cmd_run(args) -> int:
         if stop_monitor is not None:
             stop_monitor()
     print(f"{result.samples_done}/{result.samples_planned} samples in {args.out} "
-          f"({result.steps_taken} steps this run; hardware time {hms(result.hardware_s)})")
+          f"({result.steps_taken} steps this run; {hardware_time(result)})")
     return 0
+
+
+def hardware_time(result) -> str:
+    """The run's hardware time as a duration: this session's, and the campaign's in all when
+    the session resumed an earlier one (acquisition.folder.hardware_times)."""
+    if hms(result.campaign_hardware_s) == hms(result.hardware_s):
+        return f"hardware time {hms(result.hardware_s)}"
+    return f"hardware time {hms(result.hardware_s)} this run, {hms(result.campaign_hardware_s)} in all"
 
 
 def _start_monitor(folder: Path, port: int):
@@ -209,8 +226,6 @@ def _start_monitor(folder: Path, port: int):
     stop() if the run never wrote into it (a refused run writes nothing)."""
     from ..monitor import start_in_process
 
-    if not 0 <= port <= 65535:
-        raise ValueError(f"--monitor {port}: a port in 0..65535")
     made = not folder.exists()
     folder.mkdir(parents=True, exist_ok=True)
     try:
@@ -218,7 +233,9 @@ def _start_monitor(folder: Path, port: int):
     except OSError as exc:
         if made:
             folder.rmdir()
-        raise ValueError(f"--monitor {port}: the page cannot be served ({exc})") from None
+        from .monitor import serve_error
+
+        raise serve_error("--monitor", "127.0.0.1", port, exc) from None
     print(f"monitor: {url}", flush=True)
 
     def stop_and_tidy():
@@ -231,15 +248,29 @@ def _start_monitor(folder: Path, port: int):
 
 def cmd_folder_status(folder: Path) -> int:
     from ..folder import folder_status
+    from ..folder_lock import interrupted_by, running
 
     s = folder_status(folder)
+    holder = running(folder)  # "running" only while a live process holds the folder's lock
     print(f"campaign {s['campaign']} in {folder}: {s['done']}/{s['planned']} samples, about {hms(s['estimated_left_s'])} left")
     if s["last_sample"]:
         ls = s["last_sample"]
         print(f"  last sample #{ls['ordinal']}: phi_i {ls['phi_i_deg']:.2f} theta_i {ls['theta_i_deg']:.2f} "
               f"phi_o {ls['phi_o_deg']:.2f} theta_o {ls['theta_o_deg']:.2f} deg")
+    last = s["runs"][-1]["run_id"] if s["runs"] else None
     for r in s["runs"]:
-        print(f"  run {r['run_id']}: {r['started_utc']} – {r['stopped_utc'] or 'running'}  {r['status']}  {r['message'] or ''}")
+        if r["stopped_utc"]:
+            state = f"{r['stopped_utc']}  {r['status']}  {r['message'] or ''}"
+        elif holder is not None and r["run_id"] == last:
+            state = "running"
+        else:  # no live process holds the folder: the run was cut short (killed, crashed, a power cut)
+            state = "interrupted (its process is gone); resumable: run the same gonio run command again"
+        print(f"  run {r['run_id']}: {r['started_utc']} – {state}")
+    gone = None if holder is not None else interrupted_by(folder)
+    if holder is not None:
+        print(f"  running now: {holder.describe()}")
+    elif gone is not None:
+        print(f"  its last runner, {gone.describe()}, ended without letting go of the folder (killed?)")
     return 0
 
 
