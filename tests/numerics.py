@@ -71,3 +71,26 @@ def assert_within(actual, desired, atol, what: str = "") -> None:
         i = np.unravel_index(np.argmax(ratio), ratio.shape)
         raise AssertionError(f"{what}: {int(bad.sum())} of {err.size} elements beyond their bound; worst at {i}: "
                              f"actual {actual[i]!r}, desired {desired[i]!r}, |error| {err[i]:.3g} > bound {atol[i]:.3g}")
+
+
+def assert_no_failing_cases(failures, n_cases: int, what: str, key=None, show: int = 30) -> None:
+    """Fail once, naming every failing case, when a test checks many cases in one go.
+
+    ``failures`` holds one ``(case, value, bound)`` per failed check: ``case`` says which
+    case and check (a tuple or a string), ``value`` what was found, ``bound`` what was
+    expected. A case may fail several checks; ``key(case)`` gives the case they belong to
+    (default: the whole ``case``), so the message counts cases, not checks:
+    "37 of 13417 cases failed (52 checks): ..." with the first ``show`` checks listed.
+    """
+    if not failures:
+        return
+    key = key or (lambda case: case)
+    n_failed = len({key(case) for case, _, _ in failures})
+
+    def name(case):
+        return ", ".join(map(str, case)) if isinstance(case, tuple) else str(case)
+
+    lines = [f"  {name(case)}: got {value}, expected {bound}" for case, value, bound in failures[:show]]
+    if len(failures) > show:
+        lines.append(f"  ... and {len(failures) - show} more checks")
+    raise AssertionError(f"{what}: {n_failed} of {n_cases} cases failed ({len(failures)} checks):\n" + "\n".join(lines))

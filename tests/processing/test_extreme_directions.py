@@ -7,6 +7,8 @@ floor strictly above the horizon (never inf), exactly 0 — silently — at or b
 out for NaN in (documented propagation: ``as_directions`` passes NaN through), for float64
 and float32 input (float32 in, float32 out) and per-channel (RGB) parameters. Warnings are
 errors in this suite, and numpy floating-point errors raise here (underflow to 0 excepted).
+Each matrix is a few tests that evaluate all its cases in broadcast calls and, failing,
+list every failing case (tests/numerics.py ``assert_no_failing_cases``), not the first.
 """
 
 import numpy as np
@@ -17,6 +19,8 @@ from processing.fresnel import MAX_INDEX, fresnel_conductor, fresnel_dielectric,
 from processing.geometry import COS_ULPS, as_cosines
 from processing.microfacet import MIN_ROUGHNESS, beckmann, g_smith_beckmann, g_vcavity, gaussian, smith_g1_from
 from processing.models import CookTorrance, Lambert, ModifiedPhong, Phong
+
+from ..numerics import assert_no_failing_cases
 
 
 @pytest.fixture(autouse=True)
@@ -111,30 +115,108 @@ def _kind(name, dtype):
     return kind
 
 
-def _check(f, kind_i, kind_o, floor, dtype, shape):
-    assert f.dtype == dtype and f.shape == shape
-    if "nan" in (kind_i, kind_o):  # NaN in either direction: NaN out, in every channel
-        assert np.all(np.isnan(f)), f
-    elif kind_i == "above" and kind_o == "above":
-        assert np.all(np.isfinite(f)), f
-        assert np.all(f >= np.asarray(floor, dtype) * (1 - 1e-6)), (f, floor)
-    else:  # at or below the horizon: exactly (+)0
-        assert np.all(f == 0) and not np.any(np.signbit(f)), f
+# --- every model at every direction pair: every case in a few vectorized calls ------------------
+# A case is (model, ωi class, ωo class, dtype), checked in three forms: f(ωi → ωo) and the roles
+# swapped, over the four partners of the ωo class, and a single-vector call at the mirror pair.
+# The first two are one broadcast call per model (every class pair at once); the single-vector
+# call stays one call per pair (its 0-d path is its own). A failure lists every failing case.
+
+NAMES = list(DIRECTIONS)
+PARTNERS = ("same", "mirror", "perpendicular", "generic")  # the order of _partners
+MIRROR = PARTNERS.index("mirror")
+CLASS_VECTORS = np.stack([DIRECTIONS[name][0] for name in NAMES])  # (12, 3): ωi of each class
+PARTNER_VECTORS = np.stack([_partners(DIRECTIONS[name][0]) for name in NAMES])  # (12, 4, 3)
+PAIRS = (len(NAMES), len(NAMES))
+
+
+def _evaluate(fn, *args):
+    """fn(*args), or the exception it raised (numpy floating-point errors raise in this module)."""
+    try:
+        return fn(*args)
+    except Exception as e:  # every failure is reported with its case, not the first one alone
+        return e
+
+
+def _pair_kinds(dtype):
+    """(12, 12) what f_r must be at each (ωi class, ωo class): "nan" if either is NaN, "above"
+    if both are strictly above the horizon in ``dtype``, else "off"."""
+    kind = np.array([_kind(name, dtype) for name in NAMES])
+    ki, ko = kind[:, None], kind[None, :]
+    return np.where((ki == "nan") | (ko == "nan"), "nan", np.where((ki == "above") & (ko == "above"), "above", "off"))
+
+
+def _grid(model, dtype, swapped):
+    """f_r at every (ωi class, ωo class, partner) from one call, (12, 12, 4) + channels, and
+    {(i, j): what went wrong} for the pairs that raise — found, if the call raised, pair by
+    pair (one ωi against its four ωo, a call of its own)."""
+    wi, wo = CLASS_VECTORS.astype(dtype)[:, None, None, :], PARTNER_VECTORS.astype(dtype)[None]
+    f = _evaluate(model.eval, *((wo, wi) if swapped else (wi, wo)))
+    if not isinstance(f, Exception):
+        return f, {}
+    chan = () if model.channels is None else (model.channels,)
+    grid, errors = np.full(PAIRS + (len(PARTNERS),) + chan, np.nan, dtype), {}
+    for i, j in np.ndindex(PAIRS):
+        a, b = CLASS_VECTORS[i].astype(dtype), PARTNER_VECTORS[j].astype(dtype)
+        r = _evaluate(model.eval, *((b, a) if swapped else (a, b)))
+        if isinstance(r, Exception) or r.dtype != dtype or r.shape != grid.shape[2:]:
+            errors[i, j] = repr(r) if isinstance(r, Exception) else f"dtype {r.dtype}, shape {r.shape}"
+        else:
+            grid[i, j] = r
+    if not errors:  # a batch must not fail where each of its pairs passes
+        errors = dict.fromkeys(np.ndindex(PAIRS), f"the batched call raised {f!r}, no pair alone does")
+    return grid, errors
+
+
+def _singles(model, dtype):
+    """f_r(ωi → mirror partner of ωo) by single-vector calls, (12, 12) + channels, and
+    {(i, j): what went wrong} (an exception, or a dtype or shape other than the model's)."""
+    chan = () if model.channels is None else (model.channels,)
+    f, errors = np.full(PAIRS + chan, np.nan, dtype), {}
+    for i, j in np.ndindex(PAIRS):
+        r = _evaluate(model.eval, CLASS_VECTORS[i].astype(dtype), PARTNER_VECTORS[j, MIRROR].astype(dtype))
+        if isinstance(r, Exception) or r.dtype != dtype or r.shape != chan:
+            errors[i, j] = repr(r) if isinstance(r, Exception) else f"dtype {r.dtype}, shape {r.shape}"
+        else:
+            f[i, j] = r
+    return f, errors
+
+
+def _convention_failures(model_name, form, f, kinds, floor, dtype, errors, partners):
+    """(case, value, bound) for every call that went wrong (``errors``) and every entry of f
+    (12, 12[, 4 partners][, C]) breaking the convention of its pair's kind (module notes)."""
+    failures = [((model_name, NAMES[i], NAMES[j], form), what, f"a {np.dtype(dtype).name} result")
+                for (i, j), what in errors.items()]
+    k = kinds.reshape(PAIRS + (1,) * (f.ndim - 2))
+    floor = np.asarray(floor, dtype) * (1 - 1e-6)
+    ok = np.where(k == "nan", np.isnan(f), np.where(k == "above", np.isfinite(f) & (f >= floor), (f == 0) & ~np.signbit(f)))
+    for i, j in errors:
+        ok[i, j] = True  # reported above
+    floor = np.broadcast_to(floor, f.shape)
+    for idx in map(tuple, np.argwhere(~ok)):
+        where = form + (f", ωo partner {PARTNERS[idx[2]]}" if partners else "") + (
+            f", channel {idx[-1]}" if len(idx) > 2 + partners else "")
+        kind = kinds[idx[:2]]
+        expected = "NaN" if kind == "nan" else "+0.0" if kind == "off" else f"finite and >= {floor[idx]}"
+        failures.append(((model_name, NAMES[idx[0]], NAMES[idx[1]], where), str(f[idx]), expected))
+    return failures
 
 
 @pytest.mark.parametrize("dtype", [np.float64, np.float32], ids=["f64", "f32"])
-@pytest.mark.parametrize("wo_name", DIRECTIONS)
-@pytest.mark.parametrize("wi_name", DIRECTIONS)
-@pytest.mark.parametrize("model_name", ZOO)
-def test_every_model_at_every_direction_pair(model_name, wi_name, wo_name, dtype):
-    model, floor = ZOO[model_name]
-    wi = DIRECTIONS[wi_name][0].astype(dtype)
-    wo = _partners(DIRECTIONS[wo_name][0]).astype(dtype)
-    ki, ko = _kind(wi_name, dtype), _kind(wo_name, dtype)
-    chan = () if model.channels is None else (model.channels,)
-    _check(model.eval(wi, wo), ki, ko, floor, dtype, (4,) + chan)  # one ωi against four ωo
-    _check(model.eval(wo, wi), ko, ki, floor, dtype, (4,) + chan)  # the roles swapped
-    _check(model.eval(wi, wo[1]), ki, ko, floor, dtype, chan)  # single vectors: the mirror pair
+def test_every_model_at_every_direction_pair(dtype):
+    kinds = _pair_kinds(dtype)
+    failures = []
+    for name, (model, floor) in ZOO.items():
+        chan = () if model.channels is None else (model.channels,)
+        for form, swapped in (("f(ωi→ωo)", False), ("f(ωo→ωi)", True)):
+            f, errors = _grid(model, dtype, swapped)
+            if f.dtype != dtype or f.shape != PAIRS + (len(PARTNERS),) + chan:
+                errors = dict.fromkeys(np.ndindex(PAIRS), f"dtype {f.dtype}, shape {f.shape}")
+                f = np.full(PAIRS + (len(PARTNERS),) + chan, np.nan, dtype)
+            failures += _convention_failures(name, form, f, kinds, floor, dtype, errors, partners=True)
+        f, errors = _singles(model, dtype)
+        failures += _convention_failures(name, "f(ωi→ωo) of single vectors", f, kinds, floor, dtype, errors, partners=False)
+    assert_no_failing_cases(failures, len(ZOO) * kinds.size, f"f_r of every model at every (ωi, ωo) class pair, "
+                            f"{np.dtype(dtype).name} (model, ωi class, ωo class, form)", key=lambda case: case[:3])
 
 
 # --- the reported bug, at its cause ---------------------------------------------------------------
@@ -173,22 +255,62 @@ def test_vcavity_at_the_grazing_mirror_pair_does_not_overflow():
     assert g_vcavity(wi, wo, UP) == 1.0
 
 
-@pytest.mark.parametrize("fresnel", ["exact", "schlick"])
-@pytest.mark.parametrize("ior", [1e-300, 1e-12, 1 / 1.5, 1.0, 1.5, MAX_INDEX])
-def test_fresnel_at_grazing_cosines_and_extreme_indices(fresnel, ior):
-    fn = fresnel_dielectric if fresnel == "exact" else fresnel_schlick
-    c = np.array([0.0, 5e-324, 1e-300, 1e-12, 0.5, 1.0 - 1e-16, 1.0])
-    f = fn(c, ior)  # TIR at a tiny cosine used to overflow (n² − 1)/c²; n² underflowed in Schlick
-    assert np.all((f >= 0) & (f <= 1))
-    if ior < 1:
-        assert np.all(f[:4] == 1.0)  # beyond the critical angle
+GRAZING_COSINES = np.array([0.0, 5e-324, 1e-300, 1e-12, 0.5, 1.0 - 1e-16, 1.0])
+CONDUCTOR_COSINES = np.array([0.0, 5e-324, 1e-300, 1e-12, 0.5, 1.0])
+BEYOND_CRITICAL = 4  # the first four cosines are beyond the critical angle of every ior < 1 here
+IORS = np.array([1e-300, 1e-12, 1 / 1.5, 1.0, 1.5, MAX_INDEX])
+ETAS = np.array([1e-300, 0.2, 1.0, 3.0, MAX_INDEX])
+KS = np.array([0.0, 1e-300, 3.0, MAX_INDEX])
 
 
-@pytest.mark.parametrize("eta", [1e-300, 0.2, 1.0, 3.0, MAX_INDEX])
-@pytest.mark.parametrize("k", [0.0, 1e-300, 3.0, MAX_INDEX])
-def test_conductor_at_grazing_cosines_and_extreme_indices(eta, k):
-    f = fresnel_conductor(np.array([0.0, 5e-324, 1e-300, 1e-12, 0.5, 1.0]), eta, k)
-    assert np.all((f >= 0) & (f <= 1))
+def _by_parameter(fn, grid_args, one_args, shape):
+    """fn over every parameter at once, (parameters..., cosines), and {index: exception}: if
+    the broadcast call raised, parameter by parameter (a batch must not fail where each passes)."""
+    f = _evaluate(fn, *grid_args)
+    if not isinstance(f, Exception):
+        return f, {}
+    grid, errors = np.full(shape, np.nan), {}
+    for idx in np.ndindex(shape[:-1]):
+        r = _evaluate(fn, *one_args(idx))
+        if isinstance(r, Exception):
+            errors[idx] = repr(r)
+        else:
+            grid[idx] = r
+    return grid, errors or dict.fromkeys(np.ndindex(shape[:-1]), f"the batched call raised {f!r}, no parameter alone does")
+
+
+def _reflectance_failures(case, cosines, f, errors, must_be_one):
+    """(case, value, bound) for every call that raised and every F outside [0, 1] (or != 1 where
+    ``must_be_one``), f (parameters..., cosines)."""
+    failures = [(case(idx) + ("any cosine",), what, "no exception") for idx, what in errors.items()]
+    ok = (f >= 0) & (f <= 1) & np.where(must_be_one, f == 1.0, True)
+    for idx in np.ndindex(f.shape[:-1]):
+        ok[idx] |= idx in errors  # reported above
+    for *idx, c in np.argwhere(~ok):
+        expected = "1.0 (beyond the critical angle)" if must_be_one[tuple(idx) + (c,)] else "in [0, 1]"
+        failures.append((case(tuple(idx)) + (f"cos {float(cosines[c])!r}",), str(f[tuple(idx) + (c,)]), expected))
+    return failures
+
+
+def test_fresnel_at_grazing_cosines_and_extreme_indices():
+    # TIR at a tiny cosine used to overflow (n² − 1)/c²; n² underflowed in Schlick
+    must_be_one = (IORS[:, None] < 1) & (np.arange(len(GRAZING_COSINES)) < BEYOND_CRITICAL)
+    failures = []
+    for name, fn in (("exact", fresnel_dielectric), ("schlick", fresnel_schlick)):
+        f, errors = _by_parameter(fn, (GRAZING_COSINES, IORS[:, None]), lambda idx: (GRAZING_COSINES, IORS[idx[0]]),
+                                  (len(IORS), len(GRAZING_COSINES)))
+        failures += _reflectance_failures(lambda idx: (name, f"ior {float(IORS[idx[0]])!r}"), GRAZING_COSINES, f, errors, must_be_one)
+    assert_no_failing_cases(failures, 2 * len(IORS), "dielectric Fresnel (fresnel, ior)", key=lambda case: case[:2])
+
+
+def test_conductor_at_grazing_cosines_and_extreme_indices():
+    c = CONDUCTOR_COSINES
+    shape = (len(ETAS), len(KS), len(c))
+    f, errors = _by_parameter(fresnel_conductor, (c, ETAS[:, None, None], KS[None, :, None]),
+                              lambda idx: (c, ETAS[idx[0]], KS[idx[1]]), shape)
+    failures = _reflectance_failures(lambda idx: (f"eta {float(ETAS[idx[0]])!r}", f"k {float(KS[idx[1]])!r}"), c, f, errors,
+                                     np.zeros(shape, bool))
+    assert_no_failing_cases(failures, len(ETAS) * len(KS), "conductor Fresnel (eta, k)", key=lambda case: case[:2])
 
 
 def test_indices_beyond_max_index_are_rejected():
@@ -217,23 +339,63 @@ def _within_energy_bound(model):
     return model.energy_conserving and np.all(budget <= 1) and np.all((m >= 1e-4) & (m <= 1))
 
 
+def _albedos(model, dtype, classes, single):
+    """directional_albedo at the ωi of ``classes`` (indices into NAMES), (n,) + channels: in
+    one call, or as single vectors (``single``, or to find which ωi make the one call raise);
+    and {position: what went wrong} (an exception, or a dtype or shape other than expected)."""
+    chan = () if model.channels is None else (model.channels,)
+    vectors = CLASS_VECTORS[classes].astype(dtype)
+    a = np.full((len(classes),) + chan, np.nan)
+    if not single:
+        batch = _evaluate(directional_albedo, model, vectors)
+        if not isinstance(batch, Exception):
+            if batch.dtype == np.float64 and batch.shape == a.shape:
+                return batch, {}
+            return a, dict.fromkeys(range(len(classes)), f"the one call gave dtype {batch.dtype}, shape {batch.shape}")
+    errors = {}
+    for n, v in enumerate(vectors):
+        r = _evaluate(directional_albedo, model, v)
+        if isinstance(r, Exception) or r.dtype != np.float64 or r.shape != chan:
+            errors[n] = repr(r) if isinstance(r, Exception) else f"dtype {r.dtype}, shape {r.shape}"
+        else:
+            a[n] = r
+    if not single and not errors:  # a batch must not fail where each of its directions passes
+        errors = dict.fromkeys(range(len(classes)), f"the one call raised {batch!r}, no ωi alone does")
+    return a, errors
+
+
+def _albedo_failures(model_name, form, a, kinds, bounded, errors):
+    """(case, value, bound) for every call that went wrong and every albedo (n[, C]) breaking
+    the convention of its ωi's kind (NaN; +0; finite, >= 0 and, if ``bounded``, <= 1 + 1e-6)."""
+    failures = [((model_name, name, form), what, "a float64 result") for name, what in errors.items()]
+    k = kinds.reshape(kinds.shape + (1,) * (a.ndim - 1))
+    above = np.isfinite(a) & (a >= 0) & ((a <= 1 + 1e-6) if bounded else True)
+    ok = np.where(k == "nan", np.isnan(a), np.where(k == "above", above, (a == 0) & ~np.signbit(a)))
+    ok[list(errors)] = True  # reported above
+    expected = {"nan": "NaN", "off": "+0.0", "above": "finite and in [0, 1 + 1e-6]" if bounded else "finite and >= 0"}
+    for idx in map(tuple, np.argwhere(~ok)):
+        where = form + (f", channel {idx[1]}" if len(idx) > 1 else "")
+        failures.append(((model_name, idx[0], where), str(a[idx]), expected[kinds[idx[0]]]))
+    return failures
+
+
 @pytest.mark.parametrize("dtype", [np.float64, np.float32], ids=["f64", "f32"])
-@pytest.mark.parametrize("wi_name", DIRECTIONS)
-@pytest.mark.parametrize("model_name", ALBEDO_MODELS)
-def test_directional_albedo_at_every_incidence_class(model_name, wi_name, dtype):
-    model, _ = ZOO[model_name]
-    wi = DIRECTIONS[wi_name][0].astype(dtype)
-    a = directional_albedo(model, wi)
-    assert a.dtype == np.float64 and a.shape == (() if model.channels is None else (model.channels,))
-    kind = _kind(wi_name, dtype)
-    if kind == "nan":
-        assert np.all(np.isnan(a))
-    elif kind == "off":
-        assert np.all(a == 0) and not np.any(np.signbit(a))
-    else:
-        assert np.all(np.isfinite(a)) and np.all(a >= 0)
-        if _within_energy_bound(model):
-            assert np.all(a <= 1 + 1e-6)
+def test_directional_albedo_at_every_incidence_class(dtype):
+    """Every model at every incidence class in one call (the quadrature integrates each ωi on
+    its own), and as single vectors (the 0-d result) at every class not integrated and at the
+    normal. A case is (model, ωi class, dtype); a failure lists every failing one."""
+    kinds = np.array([_kind(name, dtype) for name in NAMES])
+    single = [i for i, kind in enumerate(kinds) if kind != "above"] + [NAMES.index("normal")]
+    failures = []
+    for model_name in ALBEDO_MODELS:
+        model = ZOO[model_name][0]
+        bounded = _within_energy_bound(model)
+        for form, classes in (("one call for all classes", list(range(len(NAMES)))), ("single vector", single)):
+            a, errors = _albedos(model, dtype, classes, single=form == "single vector")
+            found = _albedo_failures(model_name, form, a, kinds[classes], bounded, errors)
+            failures += [((m, NAMES[classes[n]], where), value, bound) for (m, n, where), value, bound in found]
+    assert_no_failing_cases(failures, len(ALBEDO_MODELS) * len(NAMES), f"directional albedo of every model at every "
+                            f"incidence class, {np.dtype(dtype).name} (model, ωi class, form)", key=lambda case: case[:2])
 
 
 def test_directional_albedo_of_a_batch_mixing_every_class():
