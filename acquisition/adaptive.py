@@ -183,12 +183,13 @@ def check_adaptive(campaign) -> None:
 
 
 def pilot_stage(campaign, rig) -> Stage:
-    """Stage 0: the pilot, planned (module notes)."""
-    from .planner import make_plan
+    """Stage 0: the pilot, planned (module notes); an empty one is refused."""
+    from .planner import check_something_to_measure, make_plan
 
     check_adaptive(campaign)
 
     plan = make_plan(campaign, rig, configurations=pilot_configurations(campaign, rig))
+    check_something_to_measure(plan)  # no pilot: nothing to decide the later stages from
     d = campaign.design
     if plan.estimate["total_s"] > d.budget_h * 3600.0:
         raise ValueError(f"{campaign.path}: design.budget_h: {d.budget_h:g} h is less than the pilot alone "

@@ -30,7 +30,7 @@ from .bench import open_bench
 from .campaign import Campaign
 from .folder_lock import holding_folder
 from .journal import Journal, utc_now, write_file_atomically
-from .planner import Plan, make_plan
+from .planner import Plan, check_something_to_measure, make_plan
 from .runner import Runner
 
 log = logging.getLogger(__name__)
@@ -238,11 +238,12 @@ def run_campaign(campaign: Campaign, rig: RigConfig, folder: str | Path, *, simu
         from .adaptive import run_adaptive
 
         return run_adaptive(campaign, rig, folder, calibrations=in_force, white=white, **common)
+    plan = plan or make_plan(campaign, rig)
+    check_something_to_measure(plan)  # an empty campaign is refused before anything is written
     if campaign.scan is not None:  # continuous scans along paths
         from .fly_runner import run_fly
 
         return run_fly(campaign, rig, folder, calibrations=in_force, white=white, plan=plan, **common)
-    plan = plan or make_plan(campaign, rig)
     journal, plan = open_folder(folder, campaign, rig, plan, new_run=new_run, simulate=simulate)
     ids = calibrations_in_force(Path(folder), in_force, white)
     since = runs_so_far(journal)

@@ -355,6 +355,34 @@ def make_plan(campaign: Campaign, rig: RigConfig, *, configurations=None) -> Pla
     return plan
 
 
+def design_keys(campaign: Campaign) -> str:
+    """The campaign file's keys that decide where it measures, with their values (for a
+    message about what they leave)."""
+    d, g = campaign.design, campaign.grid
+    zenith = f"[grid] max_zenith_deg = {g.max_zenith_deg:g}"
+    if d is None:
+        if g.explicit:
+            return "[grid] theta_i_deg, phi_i_deg, theta_o_deg, phi_o_deg"
+        return f"[grid] resolution = {g.resolution}, max_zenith_deg = {g.max_zenith_deg:g}"
+    if d.kind == "adaptive":
+        return f"[design] pilot_steps = {d.pilot_steps} with {zenith}"
+    steps = ", ".join(f"{k} = {getattr(d, k)}" for k in ("theta_h_steps", "theta_d_steps", "phi_d_steps", "phi_h_steps")
+                      if k != "phi_h_steps" or d.phi_h_steps > 1)
+    return f"[design] {steps} with {zenith}"
+
+
+def check_something_to_measure(plan: Plan) -> None:
+    """Refuse a plan with no configuration: a campaign whose grid (or design) the symmetry and
+    the rig leave empty would otherwise "succeed" with 0 of 0 samples. One line naming the
+    campaign file, its keys and what left every configuration out."""
+    if len(plan):
+        return
+    reasons = ", ".join(f"{reason} {n:,}" for reason, n in plan.left_out.items() if n)
+    raise ValueError(f"{plan.campaign.path}: {design_keys(plan.campaign)} leaves no configuration to measure on rig "
+                     f"{plan.rig.name!r} ({plan.rig.path}): all {plan.full_grid:,} left out ({reasons or 'none planned'}); "
+                     "expected a grid or design with at least one configuration the rig can measure")
+
+
 def plan_configurations(campaign: Campaign, rig: RigConfig, phi_i_deg, theta_i_deg, phi_o_deg, theta_o_deg, *,
                         reorder: bool = True) -> Plan:
     """A plan for an arbitrary list of configurations [deg] (the scripted API's custom sequences).

@@ -79,7 +79,7 @@ def cmd_plan(args) -> int:
     from ..campaign import load_campaign
     from ..folder import check_sample
     from ..journal import write_file_atomically
-    from ..planner import make_plan
+    from ..planner import check_something_to_measure, make_plan
 
     campaign, rig = load_campaign(args.campaign), load_rig(args.rig)
     check_sample(rig)  # the rig whole, as gonio run checks it
@@ -93,6 +93,7 @@ def cmd_plan(args) -> int:
         plan = fly.plan
     else:
         plan = make_plan(campaign, rig)
+    check_something_to_measure(plan)  # an empty campaign: one line, exit 2, nothing written
     if campaign.scan is not None and fly is None:  # a fly scan: its paths, built on the stop-and-go plan
         from ..fly import plan_fly
 
