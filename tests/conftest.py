@@ -1,7 +1,11 @@
-"""Suite-wide settings: derandomized Hypothesis by default, opt-in hardware tests."""
+"""Suite-wide settings: derandomized Hypothesis by default, a fixed seed per test, opt-in
+hardware tests."""
 
 import os
+import random
+import zlib
 
+import numpy as np
 import pytest
 from hypothesis import HealthCheck, settings
 
@@ -13,6 +17,18 @@ _UNTIMED = dict(deadline=None, suppress_health_check=[HealthCheck.too_slow])
 settings.register_profile("ci", derandomize=True, max_examples=60, **_UNTIMED)
 settings.register_profile("dev", max_examples=300, **_UNTIMED)
 settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "ci"))
+
+
+@pytest.fixture(autouse=True)
+def _seed_per_test(request):
+    """The global RNGs seeded from the test's own id, so that no result depends on which
+    tests ran before it in the same process (``make test`` splits the suite over xdist
+    workers, and the split is not fixed). The project's code draws from its own seeded
+    generators; this guards a stray ``random.random()``. crc32, not ``hash()``: stable
+    across processes."""
+    seed = zlib.crc32(request.node.nodeid.encode())
+    random.seed(seed)
+    np.random.seed(seed)
 
 
 def pytest_addoption(parser):

@@ -201,11 +201,15 @@ def two_runs(tmp_path_factory):
     from acquisition.folder import run_campaign
     from acquisition.process import ProcessSettings, process_folder
 
+    from ..folders import copy_of, simulated_demo_folder
+
     out = {}
-    for name, text in (("half-diff", HALF_DIFF), ("uniform", (DEFAULTS / "demo_campaign.toml").read_text())):
-        folder = tmp_path_factory.mktemp(name) / "run"
-        result = run_campaign(parse(text), RIG, folder, simulate=True)
-        out[name] = (folder, result, process_folder(folder, ProcessSettings(terms=4)))
+    folder = tmp_path_factory.mktemp("half-diff") / "run"
+    result = run_campaign(parse(HALF_DIFF), RIG, folder, simulate=True)
+    out["half-diff"] = (folder, result, process_folder(folder, ProcessSettings(terms=4)))
+    folder = copy_of(simulated_demo_folder(tmp_path_factory), tmp_path_factory.mktemp("uniform") / "run")
+    result = run_campaign(parse((DEFAULTS / "demo_campaign.toml").read_text()), RIG, folder, simulate=True)  # resumes: nothing left
+    out["uniform"] = (folder, result, process_folder(folder, ProcessSettings(terms=4)))
     return out
 
 

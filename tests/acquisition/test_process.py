@@ -11,6 +11,8 @@ from acquisition.campaign import parse_campaign
 from acquisition.folder import run_campaign
 from acquisition.process import ProcessSettings, process_folder
 from drivers.rig import parse_rig
+
+from ..folders import copy_of, simulated_demo_folder
 from processing.matrix import CellState, brdf_matrix
 from simulator.sample import sample_from_table
 
@@ -20,10 +22,7 @@ DEFAULTS = resources.files("acquisition") / "defaults"
 @pytest.fixture(scope="module")
 def processed(tmp_path_factory):
     rig = parse_rig(tomllib.loads((DEFAULTS / "demo_rig.toml").read_text()), "demo_rig.toml")
-    text = (DEFAULTS / "demo_campaign.toml").read_text()
-    campaign = parse_campaign(tomllib.loads(text), "demo_campaign.toml", text)
-    folder = tmp_path_factory.mktemp("ct") / "run"
-    run_campaign(campaign, rig, folder, simulate=True)
+    folder = copy_of(simulated_demo_folder(tmp_path_factory), tmp_path_factory.mktemp("ct") / "run")
     summary = process_folder(folder, ProcessSettings(terms=4))
     return rig, folder, summary
 

@@ -17,23 +17,14 @@ from acquisition.reduce import load_samples
 from drivers.kinematics import directions
 from drivers.rig import parse_rig
 
+from ..folders import copy_of, simulated_demo_folder
+
 DEFAULTS = resources.files("acquisition") / "defaults"
 
 
-@pytest.fixture(scope="module")
-def demo_run(tmp_path_factory):
-    rig = parse_rig(tomllib.loads((DEFAULTS / "demo_rig.toml").read_text()), "demo_rig.toml")
-    text = (DEFAULTS / "demo_campaign.toml").read_text()
-    folder = tmp_path_factory.mktemp("demo") / "run"
-    run_campaign(parse_campaign(tomllib.loads(text), "demo_campaign.toml", text), rig, folder, simulate=True)
-    return folder
-
-
 @pytest.fixture
-def folder(demo_run, tmp_path):
-    copy = tmp_path / "run"
-    shutil.copytree(demo_run, copy)
-    return copy
+def folder(tmp_path_factory, tmp_path):
+    return copy_of(simulated_demo_folder(tmp_path_factory), tmp_path / "run")
 
 
 def test_the_glossy_demo_is_factorized_in_half_diff_and_the_textures_say_so(folder, capsys):
