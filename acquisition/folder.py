@@ -324,7 +324,7 @@ def _keep_calibrations(folder: Path, in_force: list) -> None:
 
 def folder_status(folder: str | Path) -> dict:
     """Campaign, progress, last sample, faults and estimated time left of a folder."""
-    with Journal.open(Path(folder)) as j:
+    with Journal.open(Path(folder), read_only=True) as j:
         meta = j.meta()
         summary = json.loads(meta["plan_summary"])
         flown = sum(len(rec["configurations"]) for _, rec in j.segments())  # a fly scan's segments
@@ -357,7 +357,7 @@ def export_csv(folder: str | Path, out: str | Path) -> int:
     w = csv.writer(buf, lineterminator="\n")
     w.writerow(EXPORT_COLUMNS)
     n = 0
-    with Journal.open(Path(folder)) as j:
+    with Journal.open(Path(folder), read_only=True) as j:
         for r in j.rows():
             w.writerow([r.seq, r.kind, r.ordinal, r.phi_i, r.theta_i, r.phi_o, r.theta_o, json.dumps(r.readings),
                         json.dumps(r.files), json.dumps(r.exposures_s), repr(r.t_start_s), repr(r.t_end_s)])

@@ -132,14 +132,55 @@ class Journal:
         return cls(folder, conn)
 
     @classmethod
-    def open(cls, folder: Path) -> "Journal":
+    def _connect_read_only(cls, path: Path) -> sqlite3.Connection:
+        """A connection that writes nothing into the folder, for commands that only read: an
+        archived, shared or read-only folder reads as it is and stays exactly as it was.
+
+        Without a ``-wal`` (or with an empty one) no run has the journal open and every
+        committed row is in the main file: it opens ``immutable=1`` — no locks, no ``-wal`` or
+        ``-shm`` created, readable where nothing can be written. With one (a run in progress,
+        or one killed before it checkpointed) its rows are needed: ``mode=ro`` reads it through
+        the ``-shm``, SQLite's index of it (a lock table, not data); without a ``-shm``, which
+        a reader would have to create, a private copy of the journal and its ``-wal`` is read
+        instead (copied into memory, the temporary files gone at once)."""
+        uri = path.resolve().as_uri()
+        wal, shm = Path(f"{path}-wal"), Path(f"{path}-shm")
+        if not wal.exists() or wal.stat().st_size == 0:
+            return sqlite3.connect(f"{uri}?mode=ro&immutable=1", uri=True, isolation_level=None, timeout=10.0)
+        if shm.exists():
+            conn = sqlite3.connect(f"{uri}?mode=ro", uri=True, isolation_level=None, timeout=10.0)
+            try:
+                conn.execute("SELECT count(*) FROM meta").fetchone()
+                return conn
+            except sqlite3.OperationalError:  # e.g. a -shm it may not read: the copy below
+                conn.close()
+        import shutil
+        import tempfile
+
+        with tempfile.TemporaryDirectory(prefix="gonio-journal-") as tmp:
+            copy = Path(tmp) / JOURNAL_NAME
+            shutil.copyfile(path, copy)
+            shutil.copyfile(wal, Path(f"{copy}-wal"))
+            src = sqlite3.connect(copy, isolation_level=None)
+            try:
+                memory = sqlite3.connect(":memory:", isolation_level=None)
+                src.backup(memory)  # the -wal's rows replayed into the copy on the way
+            finally:
+                src.close()
+        return memory
+
+    @classmethod
+    def open(cls, folder: Path, *, read_only: bool = False) -> "Journal":
+        """The folder's journal; ``read_only``: for commands that only read it, a connection
+        that writes nothing into the folder (:meth:`_connect_read_only`), so a read-only or
+        archived folder opens too."""
         path = cls.path_in(folder)
         if not path.exists():
             raise FileNotFoundError(f"{folder}: no campaign journal ({JOURNAL_NAME}) here")
         try:
-            conn = cls._connect(path)
+            conn = cls._connect_read_only(path) if read_only else cls._connect(path)
             conn.execute("SELECT count(*) FROM samples").fetchone()
-        except sqlite3.DatabaseError as exc:
+        except (sqlite3.DatabaseError, OSError) as exc:  # OSError: the read-only copy could not be made
             raise ValueError(f"{path}: not a readable campaign journal ({exc})") from None
         return cls(Path(folder), conn)
 

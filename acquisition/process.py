@@ -137,7 +137,7 @@ def resolve_calibrations(folder: Path, settings: ProcessSettings) -> ProcessSett
 
     if not settings.run_calibrations:
         return settings
-    with Journal.open(folder) as j:
+    with Journal.open(folder, read_only=True) as j:
         ids = sorted({i for r in j.rows() for i in r.calibration_ids})
     by_kind: dict[str, list[str]] = {}
     for cal_id in ids:
@@ -184,23 +184,41 @@ def reuse_key(folder: Path, settings: ProcessSettings) -> str:
 
 
 def _journal_digest(folder: Path) -> str:
-    with Journal.open(folder) as j:
+    with Journal.open(folder, read_only=True) as j:
         h = hashlib.sha256(j.meta()["campaign_fingerprint"].encode())
         for r in j.rows():
             h.update(json.dumps([r.seq, r.readings, r.t_start_s]).encode())
     return h.hexdigest()
 
 
-def process_folder(folder: str | Path, settings: ProcessSettings = ProcessSettings(), *, scheduler=None) -> dict:
+def products_folder(folder: Path, out: str | Path | None = None) -> Path:
+    """Where the products of ``folder`` go: ``out``, else ``DIR/products``; refused in one line
+    when they cannot be written there (a read-only, archived or shared folder: give ``--out``),
+    before anything is computed. The campaign folder itself is only read."""
+    products = Path(out) if out is not None else Path(folder) / "products"
+    existing = products
+    while not existing.exists() and existing.parent != existing:
+        existing = existing.parent  # the products folder will be made in there
+    if not os.access(existing, os.W_OK):
+        if out is None:
+            raise ValueError(f"{folder}: the folder is read-only (products cannot be written to {products}); give "
+                             "--out OUT to write them elsewhere")
+        raise ValueError(f"--out {out}: cannot write the products there ({existing} is read-only)")
+    return products
+
+
+def process_folder(folder: str | Path, settings: ProcessSettings = ProcessSettings(), *, scheduler=None,
+                   products: str | Path | None = None) -> dict:
     """Run the stages; returns the summary written to ``report.md`` and the manifest.
 
     ``scheduler``: a Dask scheduler address (or Client) for the per-capture work; where the
-    work runs does not change the results, so it is not part of the reuse key.
+    work runs does not change the results, so it is not part of the reuse key. ``products``:
+    where the products go (default ``DIR/products``; :func:`products_folder`) — the campaign
+    folder itself is only read, so an archived, read-only one is processed into another.
     """
     folder = Path(folder)
-    Journal.open(folder).close()  # a clear error for a folder that holds no campaign
-    products = folder / "products"
-    products.mkdir(exist_ok=True)
+    Journal.open(folder, read_only=True).close()  # a clear error for a folder that holds no campaign
+    products = products_folder(folder, products)  # made when the first product is written: a refused run leaves none
     manifest_path = products / "manifest.json"
     old = json.loads(manifest_path.read_text()) if manifest_path.exists() else {}
     settings = resolve_calibrations(folder, settings)
@@ -212,7 +230,7 @@ def process_folder(folder: str | Path, settings: ProcessSettings = ProcessSettin
     t0 = time.perf_counter()
     s = _pixel_samples(folder, settings, scheduler) if settings.pixels else load_samples(folder, scheduler=scheduler,
                                                                                        **_calibrations(settings))
-    with Journal.open(folder) as j:
+    with Journal.open(folder, read_only=True) as j:
         meta = j.meta()
     import tomllib
 
@@ -244,6 +262,7 @@ def process_folder(folder: str | Path, settings: ProcessSettings = ProcessSettin
     files = []
     for name, mp in matrices.items():
         files.append(matrix_file(name))
+    products.mkdir(parents=True, exist_ok=True)
         write_matrix(products / files[-1], mp)
     m = matrices["standard"]
     states = {st.name.lower(): float(m.fraction(st)) for st in CellState}
@@ -296,7 +315,7 @@ def process_folder(folder: str | Path, settings: ProcessSettings = ProcessSettin
     }
     if merl is not None:
         summary["merl"] = merl
-    files += _report(folder, summary)
+    files += _report(folder, summary, products)
     write_file_atomically(manifest_path, json.dumps({"key": key, "files": files, "summary": summary}, indent=1).encode())
     return summary
 
@@ -466,7 +485,7 @@ def _pixel_samples(folder: Path, settings: ProcessSettings, scheduler) -> Campai
 
         pose = load_pose(settings.pose_file)
     p = load_pixel_samples(folder, stride=settings.stride, camera=camera, pose=pose, scheduler=scheduler)
-    with Journal.open(folder) as j:
+    with Journal.open(folder, read_only=True) as j:
         meta = j.meta()
     sym = tomllib.loads(meta["campaign_text"]).get("symmetry", {})
     return CampaignSamples(p.phi_i, p.theta_i, p.phi_o, p.theta_o, np.zeros(len(p.f_r)),
@@ -496,9 +515,9 @@ def _fits(s, weighting: str = "grid") -> dict:
     return out
 
 
-def _report(folder: Path, summary: dict) -> list[str]:
+def _report(folder: Path, summary: dict, products: Path) -> list[str]:
     """The report stage: ``report.md`` with its figures (:func:`acquisition.report.folder_report`);
-    returns the files written, relative to ``products/``."""
+    returns the files written, relative to ``products``."""
     from .report import folder_report
 
-    return folder_report(folder, summary)
+    return folder_report(folder, summary, products=products)

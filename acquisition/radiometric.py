@@ -104,7 +104,7 @@ def is_camera(bench) -> bool:
 def journal_rows(folder: Path, kind: str):
     from .journal import Journal
 
-    with Journal.open(folder) as j:
+    with Journal.open(folder, read_only=True) as j:
         rows = list(j.rows(kind))
     if not rows:
         raise ValueError(f"{folder}: the journal holds no {kind} references")
@@ -137,7 +137,7 @@ def journal_whites(folder: Path, roi_fraction: float = 0.25) -> dict:
     from .journal import Journal
 
     folder = Path(folder)
-    with Journal.open(folder) as j:  # white_mode = "calibration": the lamp followed on the sample
+    with Journal.open(folder, read_only=True) as j:  # white_mode = "calibration": the lamp followed on the sample
         kind = "white" if j.count("white") or not j.count("drift") else "drift"
     rows = journal_rows(folder, kind)
     names = [f"{kind} #{r.ordinal} (seq {r.seq})" for r in rows]

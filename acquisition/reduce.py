@@ -138,7 +138,7 @@ def load_samples(folder: str | Path, *, scheduler=None, capture_settings: Captur
     readings).
     """
     folder = Path(folder)
-    with Journal.open(folder) as j:
+    with Journal.open(folder, read_only=True) as j:
         meta = j.meta()
         rows = list(j.rows())
     campaign = parse_campaign(tomllib.loads(meta["campaign_text"]), folder / "campaign.toml", meta["campaign_text"]) \

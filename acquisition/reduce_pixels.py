@@ -106,7 +106,7 @@ def load_pixel_samples(folder: str | Path, *, stride: int = 2, camera=None, pose
         The sample's calibrated pose; default: the nominal one (see the module notes).
     """
     folder = Path(folder)
-    with Journal.open(folder) as j:
+    with Journal.open(folder, read_only=True) as j:
         meta = j.meta()
         rows = list(j.rows())
     rig = parse_rig(tomllib.loads(meta["rig_text"]), folder / "rig.toml")

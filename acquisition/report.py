@@ -280,7 +280,7 @@ def _summary(products: Path) -> dict:
     return {"factorization": {"method": "svd", "terms": 4}, "fits": json.loads(fits.read_text()) if fits.exists() else {}}
 
 
-def folder_report(folder: str | Path, summary: Mapping | None = None) -> list[str]:
+def folder_report(folder: str | Path, summary: Mapping | None = None, *, products: str | Path | None = None) -> list[str]:
     """Write ``products/report.md`` and its figures for a processed campaign folder.
 
     Parameters
@@ -290,23 +290,33 @@ def folder_report(folder: str | Path, summary: Mapping | None = None) -> list[st
     summary : mapping, optional
         The summary of :func:`acquisition.process.process_folder`; default: the one in
         ``products/manifest.json``.
+    products : path-like, optional
+        Where the report goes (default ``DIR/products``; a read-only folder needs another,
+        :func:`acquisition.process.products_folder`). The products it reports on are read
+        from there, or from ``DIR/products`` when it holds none (``gonio process --out``
+        wrote them there, or the folder's own are reported elsewhere).
 
     Returns
     -------
     list of str
-        The files written, relative to ``products/``.
+        The files written, relative to ``products``.
     """
     from processing.factorize import METHODS, factorize
     from processing.report import fmt, write_processing_report
     from processing.representation import COMPLETION_MAX_ITER, COMPLETION_TOL, DOMAINS
 
+    from .process import products_folder
+
     folder = Path(folder)
     if not folder.is_dir():
         raise ValueError(f"{folder}: no such campaign folder")
-    products = folder / "products"
-    matrices = _load_matrices(products)
+    out = products_folder(folder, products)
+    source = out if products is None or (out / "matrix.npz").exists() else folder / "products"
+    matrices = _load_matrices(source)
     m = matrices["standard"]
-    summary = dict(summary) if summary is not None else _summary(products)
+    summary = dict(summary) if summary is not None else _summary(source)
+    products = out
+    products.mkdir(parents=True, exist_ok=True)
     notes = []
     f = summary.get("factorization", {})
     terms = int(f.get("terms", 4))

@@ -1,4 +1,5 @@
-"""``gonio process DIR``: a campaign folder -> ``DIR/products/``.
+"""``gonio process DIR``: a campaign folder -> ``DIR/products/`` (or ``--out OUT``: the
+folder is only read, so an archived or read-only one is processed into OUT).
 
 Stages (each skipped when its inputs and settings are unchanged since the last run, which
 ``products/manifest.json`` records):
@@ -37,6 +38,9 @@ def add_parsers(sub) -> None:
     p = sub.add_parser("process", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("folder", type=Path, metavar="DIR")
     g = p.add_mutually_exclusive_group()
+    p.add_argument("--out", type=Path, default=None, metavar="OUT",
+                   help="where the products go (default DIR/products); DIR itself is only read, so an archived or "
+                        "read-only campaign folder is processed with --out")
     g.add_argument("--terms", type=int, default=None, metavar="J", help="texture pairs (default 4)")
     g.add_argument("--target-error", type=float, default=None, metavar="E", help="smallest J with relative error <= E")
     p.add_argument("--method", default="svd", choices=METHODS,
@@ -87,7 +91,7 @@ def _merl_shape(text: str | None, folder: Path, resolution: int | None):
 
             from ..designs import matrix_resolution
 
-            with Journal.open(folder) as j:
+            with Journal.open(folder, read_only=True) as j:
                 meta = j.meta()
             resolution = matrix_resolution(tomllib.loads(meta.get("campaign_text", "")))
         if resolution is None:
@@ -111,9 +115,9 @@ def cmd_process(args) -> int:
                                domain=None if args.domain == "auto" else args.domain,
                                merl_shape=_merl_shape(args.merl, args.folder, args.resolution),
                                reconstruction=None if args.reconstruction == "auto" else args.reconstruction)
-    summary = process_folder(args.folder, settings, scheduler=args.scheduler)
+    summary = process_folder(args.folder, settings, scheduler=args.scheduler, products=args.out)
     f = summary["factorization"]
-    print(f"{summary['samples']} samples -> {args.folder / 'products'}: matrix R = {summary['resolution']}, "
+    print(f"{summary['samples']} samples -> {args.out or args.folder / 'products'}: matrix R = {summary['resolution']}, "
           f"J = {f['terms']} ({f.get('parametrization', 'standard')}, {f.get('domain', 'linear')}, {f['method']}) "
           f"relative error {f['relative_error']:.3%}"
           + (f", {f['sample_error']:.3%} at the measured samples" if f.get("sample_error") is not None else "")

@@ -9,7 +9,8 @@ against J for every parametrization × method × domain (svd, randomized, lanczo
 masked completion when cells are MISSING or structurally EMPTY; linear and log), one
 panel per parametrization side by side; error against wall time likewise (one table, one
 plot); f_r in the plane of incidence at up to three θi — measured, reconstructed by the
-factorization in use, and the fitted models; the texture images of the one in use.
+factorization in use, and the fitted models; the texture images of the one in use. With
+``--out OUT`` the report goes there instead (DIR is only read: an archived, read-only one).
 
 ``gonio tradeoff CAMPAIGN --rig RIG`` simulates the campaign at several resolutions, with
 and without its symmetry reduction — and, with ``--half-diff-steps N,N,...``, the half-diff
@@ -47,6 +48,9 @@ def add_parsers(sub) -> None:
     from ..tradeoff import (DEFAULT_MAX_SAMPLES, DEFAULT_REFERENCE_RESOLUTION, DEFAULT_RESOLUTIONS,
                             DEFAULT_VALIDATION_PAIRS, SYMMETRY_CHOICES)
 
+    p.add_argument("--out", type=Path, default=None, metavar="OUT",
+                   help="where report.md and figures/ go (default DIR/products), reporting on the products there "
+                        "(gonio process --out OUT) or else on DIR/products; a read-only DIR needs it")
     p = sub.add_parser("tradeoff", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("campaign", type=Path, metavar="CAMPAIGN.toml")
     p.add_argument("--rig", required=True, type=Path, metavar="RIG.toml",
@@ -84,9 +88,9 @@ def add_parsers(sub) -> None:
 
 
 def cmd_report(args) -> int:
-    files = folder_report(args.folder)
-    print(f"wrote {args.folder / 'products' / 'report.md'} and {len(files) - 1} figures in "
-          f"{args.folder / 'products' / 'figures'}")
+    files = folder_report(args.folder, products=args.out)
+    out = args.out or args.folder / "products"
+    print(f"wrote {out / 'report.md'} and {len(files) - 1} figures in {out / 'figures'}")
     return 0
 
 
