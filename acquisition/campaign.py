@@ -68,9 +68,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Mapping
 
-from drivers.config import Table, load_toml
+from drivers.config import Table, loads_toml, read_config_text
 
-from .designs import DESIGN_KINDS, Design, parse_design
+from .designs import ADAPTIVE_KEYS, DESIGN_KINDS, HALF_DIFF_KEYS, Design, parse_design
 
 
 #: How a white standard gets into the beam (``[reference] white_mode``; acquisition.white).
@@ -80,6 +80,19 @@ WHITE_MODES = ("calibration", "changer", "operator", "swap")
 SCAN_MODES = ("stop-and-go", "fly")
 #: A fly scan's default: the path one integration window may sweep [deg of the lead joint].
 DEFAULT_MAX_SMEAR_DEG = 0.5
+
+#: Every key of every table of a campaign file: a key outside these is refused as unknown,
+#: naming the table and the key it most resembles, before any value is checked.
+KEYS = {
+    "": ("campaign", "grid", "design", "symmetry", "capture", "reference", "scan"),
+    "campaign": ("name", "sample", "seed"),
+    "grid": ("resolution", "max_zenith_deg", "theta_i_deg", "phi_i_deg", "theta_o_deg", "phi_o_deg"),
+    "design": ("kind",) + HALF_DIFF_KEYS + ADAPTIVE_KEYS,
+    "symmetry": ("isotropic", "reciprocal"),
+    "capture": ("exposures_s", "repeats"),
+    "reference": ("dark_every", "white_every_s", "white_reflectance", "white_config_deg", "white_mode"),
+    "scan": ("mode", "velocity_deg_s", "max_smear_deg"),
+}
 
 
 @dataclass(frozen=True)
@@ -154,9 +167,8 @@ class Campaign:
 
 def load_campaign(path: str | Path) -> Campaign:
     """Read and validate a campaign file; raises :class:`~drivers.config.ConfigError`."""
-    path = Path(path)
-    data = load_toml(path)
-    return parse_campaign(data, path, path.read_text(encoding="utf-8"))
+    text = read_config_text(path)
+    return parse_campaign(loads_toml(text, path), path, text)
 
 
 def _angle_list(t: Table, key: str, low: float, high: float) -> tuple[float, ...]:
@@ -212,22 +224,22 @@ def _parse_design_grid(g: Table | None, kind: str) -> Grid:
 
 
 def parse_campaign(data: Mapping[str, Any], path: str | Path = "<campaign>", text: str = "") -> Campaign:
-    doc = Table(data, path)
-    c = doc.table("campaign")
+    doc = Table(data, path, keys=KEYS[""])
+    c = doc.table("campaign", keys=KEYS["campaign"])
     name = c.get("name", str, check=lambda v: None if v.strip() else "must not be empty")
     sample = c.get("sample", str, "")
     seed = c.get("seed", int, 0, check=lambda v: None if v >= 0 else "must be >= 0")
     c.finish()
 
-    d = doc.table("design", None)
+    d = doc.table("design", None, keys=KEYS["design"])
     kind = d.get("kind", str, "uniform", choices=DESIGN_KINDS) if d is not None else "uniform"
     if kind == "uniform":
         parse_design(d, kind, False, False)  # a half-diff key beside kind = "uniform": said before the grid's errors
-        grid = _parse_grid(doc.table("grid"))
+        grid = _parse_grid(doc.table("grid", keys=KEYS["grid"]))
     else:
-        grid = _parse_design_grid(doc.table("grid", None), kind)
+        grid = _parse_design_grid(doc.table("grid", None, keys=KEYS["grid"]), kind)
 
-    s = doc.table("symmetry", None)
+    s = doc.table("symmetry", None, keys=KEYS["symmetry"])
     isotropic = reciprocal = False
     if s is not None:
         isotropic = s.get("isotropic", bool, False)
@@ -237,7 +249,7 @@ def parse_campaign(data: Mapping[str, Any], path: str | Path = "<campaign>", tex
     if d is not None:
         d.finish()
 
-    cap = doc.table("capture", None)
+    cap = doc.table("capture", None, keys=KEYS["capture"])
     exposures, repeats = (0.02,), 1
     if cap is not None:
         raw = cap.get("exposures_s", list, [0.02])
@@ -252,7 +264,7 @@ def parse_campaign(data: Mapping[str, Any], path: str | Path = "<campaign>", tex
         repeats = cap.get("repeats", int, 1, check=lambda v: None if 1 <= v <= 1000 else "must lie in [1, 1000]")
         cap.finish()
 
-    ref = doc.table("reference", None)
+    ref = doc.table("reference", None, keys=KEYS["reference"])
     dark_every, white_every, rho, white_cfg, white_mode = 0, 0.0, 0.99, (0.0, 0.0, 180.0, 45.0), None
     if ref is not None:
         dark_every = ref.get("dark_every", int, 0, check=lambda v: None if v >= 0 else "must be >= 0 (0 = no darks)")
@@ -266,7 +278,7 @@ def parse_campaign(data: Mapping[str, Any], path: str | Path = "<campaign>", tex
         white_cfg = tuple(float(v) for v in cfg)
         white_mode = ref.get("white_mode", str, None, choices=WHITE_MODES)
         ref.finish()
-    scan = _parse_scan(doc.table("scan", None))
+    scan = _parse_scan(doc.table("scan", None, keys=KEYS["scan"]))
     doc.finish()
     return Campaign(name, sample, seed, grid, isotropic, reciprocal, exposures, repeats, dark_every,
                     white_every, rho, white_cfg, white_mode, str(path), text, design, scan)

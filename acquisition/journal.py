@@ -112,6 +112,14 @@ class Journal:
         return Path(folder) / JOURNAL_NAME
 
     @classmethod
+    def is_empty(cls, folder: Path) -> bool:
+        """Whether the folder's journal is a file of zero bytes: an empty journal (SQLite's
+        empty database; a run was stopped before its first write), which ``gonio run
+        --new-run`` starts and nothing else opens."""
+        path = cls.path_in(folder)
+        return path.is_file() and path.stat().st_size == 0
+
+    @classmethod
     def _connect(cls, path: Path) -> sqlite3.Connection:
         conn = sqlite3.connect(path, isolation_level=None, timeout=10.0)
         conn.execute("PRAGMA journal_mode=WAL")
@@ -177,6 +185,9 @@ class Journal:
         path = cls.path_in(folder)
         if not path.exists():
             raise FileNotFoundError(f"{folder}: no campaign journal ({JOURNAL_NAME}) here")
+        if cls.is_empty(folder):  # before connecting: SQLite would write a header into it
+            raise ValueError(f"{path}: an empty journal (0 bytes, nothing measured); start the run with gonio run "
+                             f"CAMPAIGN.toml --rig RIG.toml --out {folder} --new-run")
         try:
             conn = cls._connect_read_only(path) if read_only else cls._connect(path)
             conn.execute("SELECT count(*) FROM samples").fetchone()

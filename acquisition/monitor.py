@@ -400,8 +400,8 @@ def _serve_child(folder, host, port, token, options, conn) -> None:
     parent = os.getppid()
     try:
         server, url, _ = make_server(folder, host, port, token, **options)
-    except Exception as exc:
-        conn.send(("error", f"{type(exc).__name__}: {exc}"))
+    except Exception as exc:  # the errno too: the parent says "address in use" from it
+        conn.send(("error", (getattr(exc, "errno", None), f"{type(exc).__name__}: {exc}")))
         return
     conn.send(("url", url))
 
@@ -442,7 +442,8 @@ def start_in_process(folder: str | Path, host: str = "127.0.0.1", port: int = 87
         ours.close()
     if kind == "error":
         proc.join(5)
-        raise OSError(f"gonio monitor: {value}")
+        code, text = value if isinstance(value, tuple) else (None, value)
+        raise OSError(code, f"gonio monitor: {text}") if code else OSError(f"gonio monitor: {text}")
 
     def stop() -> None:
         if proc.is_alive():

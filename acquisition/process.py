@@ -82,6 +82,8 @@ class ProcessSettings:
             raise ValueError(f"--terms {self.terms}: need at least one texture pair")
         if self.target_error is not None and not 0 < self.target_error < 1:
             raise ValueError(f"--target-error {self.target_error}: expected a relative error in (0, 1)")
+        if self.resolution is not None and not 1 <= self.resolution <= 256:  # 0 would be taken as "the campaign's"
+            raise ValueError(f"--resolution {self.resolution}: expected an integer in [1, 256]")
         from processing.parametrization import PARAMETRIZATIONS
         from processing.representation import DOMAINS
 
@@ -260,9 +262,9 @@ def process_folder(folder: str | Path, settings: ProcessSettings = ProcessSettin
             variances=variances if np.all(np.isfinite(variances)) else None, isotropic=s.isotropic,
             reciprocal=s.reciprocal, max_zenith_deg=max_zenith, parametrization=name)
     files = []
+    products.mkdir(parents=True, exist_ok=True)
     for name, mp in matrices.items():
         files.append(matrix_file(name))
-    products.mkdir(parents=True, exist_ok=True)
         write_matrix(products / files[-1], mp)
     m = matrices["standard"]
     states = {st.name.lower(): float(m.fraction(st)) for st in CellState}

@@ -241,17 +241,6 @@ def capture_frames(camera, exposures_s: Sequence[float], frames: int, *, timeout
     return planes
 
 
-def parse_exposures(text: str, what: str = "--exposures") -> tuple[float, ...]:
-    """'0.01,0.1,1' -> (0.01, 0.1, 1.0); every value finite and > 0 s."""
-    try:
-        values = tuple(float(v) for v in text.split(","))
-    except ValueError:
-        raise ValueError(f"{what} {text!r}: expected seconds separated by commas, e.g. 0.01,0.1,1") from None
-    if not values or not all(np.isfinite(v) and v > 0 for v in values):
-        raise ValueError(f"{what} {text!r}: every exposure must be finite and > 0 s")
-    return values
-
-
 # -- calibration files with maps ------------------------------------------------------------------
 def _npy_bytes(a: np.ndarray) -> bytes:
     buf = io.BytesIO()

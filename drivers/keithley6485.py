@@ -62,6 +62,8 @@ log = logging.getLogger(__name__)
 RANGES_A: tuple[float, ...] = (2e-9, 2e-8, 2e-7, 2e-6, 2e-5, 2e-4, 2e-3, 2e-2)
 NPLC_MIN, NPLC_MAX = 0.01, 60.0
 LINE_FREQUENCIES_HZ = (50, 60)
+#: The RS-232 baud rates the front panel offers (COMM → RS-232 → BAUD): 115200 is not one.
+BAUDRATES = (300, 600, 1200, 2400, 4800, 9600, 19200, 38400, 57600)
 OVERFLOW_A = 9.9e37  # the instrument's overflow value; anything this large is not a current
 NAN_CODE = 9.91e37  # what the instrument sends for "no valid data"
 STATUS_OFLO = 1 << 0

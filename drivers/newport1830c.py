@@ -90,6 +90,8 @@ FILTER_SAMPLES = {1: 16, 2: 4, 3: 1}
 #: 1830-C's is assumed the same).
 SAMPLE_PERIOD_S = 0.04
 N_RANGES = 8
+#: The RS-232 rate the meter talks at (docs/hardware.md: 9600 8N1; the manual offers no other).
+BAUDRATES = (9600,)
 #: The fast filter (no averaging): what :meth:`Newport1830C.read_buffered` reads with.
 FAST_FILTER = 3
 #: Readings one :meth:`Newport1830C.read_buffered` may take (the driver keeps them, not the meter).

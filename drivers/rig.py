@@ -56,13 +56,13 @@ what was expected; unknown keys are errors. Nothing here opens a port: that is
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any, Mapping
 
 from .axis_config import AxisConfig, AxisConfigError
 from .dynamixel.control_table import MODELS as SERVO_MODELS
-from .config import REQUIRED, ConfigError, Table, load_toml, positive
+from .config import REQUIRED, ConfigError, Table, did_you_mean, load_toml
 from .rig_geometry import KINEMATICS_JOINTS as KINEMATICS_AXES
 from .rig_geometry import CollisionRule, Geometry
 
@@ -72,7 +72,7 @@ CHANGER_AXIS = "sample_changer"
 
 #: Baud rates a Dynamixel X-series servo can be set to (its Baud Rate register's values).
 DYNAMIXEL_BAUDRATES = (9600, 57600, 115200, 1000000, 2000000, 3000000, 4000000, 4500000)
-#: Baud rates of the RS-232 meters and the shutter (the Keithley 6485 offers 300–57600).
+#: Baud rates of a serial shutter (the meters state their own: keithley6485.BAUDRATES, newport1830c.BAUDRATES).
 SERIAL_BAUDRATES = (300, 600, 1200, 2400, 4800, 9600, 19200, 38400, 57600, 115200)
 
 # Per driver: option -> (TOML type, default or REQUIRED). The option names are the drivers'
@@ -107,10 +107,33 @@ LIGHT_DRIVERS: dict[str, dict[str, tuple[type, Any]]] = {
     "simulated": {"intensity_w_sr": (float, None), "drift_per_hour": (float, None), "warmup_deficit": (float, None),
                   "warmup_tau_s": (float, None), "switchable": (bool, True)},
 }
+#: The longest distance from the sample [m] a rig file's [geometry] may give: no goniometer
+#: arm is 10 m long, so a larger value is in other units (millimetres: 600 for 0.6 m).
+MAX_DISTANCE_M = 10.0
+#: The widest detector aperture [m] a rig file may give (half a metre: millimetres, surely).
+MAX_APERTURE_M = 0.5
+
 #: The longest Newport 1830-C sample period [s] a rig file may give: the meter samples some
 #: 25 times a second, so a period of more than a second is a mistake (milliseconds?).
 NEWPORT_SAMPLE_PERIOD_MAX_S = 1.0
 BUS_DRIVERS = ("dynamixel", "simulated")
+
+#: Every key a rig file's tables may have: a key outside these is refused as unknown, naming
+#: the table and the key it most resembles, before any value is checked. ``[bus]`` and
+#: ``[axes]`` hold one table per bus and per axis; ``[sample]`` is checked by the simulator.
+KEYS = {
+    "": ("rig", "bus", "axes", "changer", "detector", "light", "geometry", "sample"),
+    "rig": ("name", "kinematics", "settle_s"),
+    "bus": ("driver", "port", "baudrate"),
+    "axis": tuple(f.name for f in fields(AxisConfig) if f.name != "name"),
+    "changer": ("sample_deg", "white_deg", "white_reflectance"),
+    "geometry": ("light_distance_m", "detector_distance_m", "detector_aperture_m", "min_separation_deg",
+                 "max_zenith_deg", "collision"),
+    # a device table: its driver and the options of every driver (those of another driver
+    # than the one named are refused once the driver is known)
+    "detector": ("driver", *sorted({k for o in DETECTOR_DRIVERS.values() for k in o})),
+    "light": ("driver", *sorted({k for o in LIGHT_DRIVERS.values() for k in o})),
+}
 #: Detector drivers that take images (captures are files), not readings.
 CAMERA_DRIVERS = ("opencv", "raw-tether", "simulated-camera")
 
@@ -191,8 +214,8 @@ def load_rig(path: str | Path) -> RigConfig:
 
 
 def parse_rig(data: Mapping[str, Any], path: str | Path = "<rig>") -> RigConfig:
-    doc = Table(data, path)
-    rig = doc.table("rig")
+    doc = Table(data, path, keys=KEYS[""])
+    rig = doc.table("rig", keys=KEYS["rig"])
     name = rig.get("name", str)
     kinematics = rig.get("kinematics", str, "two-arm", choices=tuple(KINEMATICS_AXES))
     settle_s = rig.get("settle_s", float, 0.0, check=lambda v: None if v >= 0 else "must be >= 0")
@@ -201,7 +224,7 @@ def parse_rig(data: Mapping[str, Any], path: str | Path = "<rig>") -> RigConfig:
     buses = {}
     bus_tables = doc.table("bus")
     for bus_name in bus_tables.data:
-        t = bus_tables.table(bus_name)
+        t = bus_tables.table(bus_name, keys=KEYS["bus"])
         driver = t.get("driver", str, "dynamixel", choices=BUS_DRIVERS)
         port = t.get("port", str) if driver == "dynamixel" else t.get("port", str, None)
         buses[bus_name] = BusConfig(bus_name, port, t.get("baudrate", int, 57600, choices=DYNAMIXEL_BAUDRATES), driver)
@@ -210,9 +233,10 @@ def parse_rig(data: Mapping[str, Any], path: str | Path = "<rig>") -> RigConfig:
     axes: dict[str, AxisConfig] = {}
     axes_table = doc.table("axes")
     for axis_name in axes_table.data:
-        t = axes_table.table(axis_name)
         if axis_name not in AXIS_NAMES:
-            raise axes_table.error(axis_name, f"unknown axis (expected one of {', '.join(AXIS_NAMES)})")
+            raise axes_table.error(axis_name, f"unknown axis{did_you_mean(axis_name, AXIS_NAMES)} "
+                                              f"(expected one of {', '.join(AXIS_NAMES)})")
+        t = axes_table.table(axis_name, keys=KEYS["axis"])
         if not isinstance(t.data.get("bus", ""), str) or not isinstance(t.data.get("model", ""), str):
             raise t.error("bus" if not isinstance(t.data.get("bus", ""), str) else "model", "expected a string")
         try:
@@ -253,11 +277,24 @@ def parse_rig(data: Mapping[str, Any], path: str | Path = "<rig>") -> RigConfig:
     sample = doc.table("sample", None)
     sample = dict(sample.data) if sample is not None else None
     doc.finish()
-    return RigConfig(name, kinematics, buses, axes, detector, light, geometry, settle_s, sample, str(path), changer)
+    config = RigConfig(name, kinematics, buses, axes, detector, light, geometry, settle_s, sample, str(path), changer)
+    _check_ports_apart(config)
+    return config
+
+
+def _check_ports_apart(rig: RigConfig) -> None:
+    """Every serial port belongs to one device: two buses, or a bus and a meter, on one port
+    would talk over each other (and the second open of the port fails on the bench)."""
+    owner: dict[str, str] = {}
+    for role, port in rig.serial_ports().items():
+        if port in owner:
+            raise ConfigError(rig.path, f"{role}.port", f"{port!r} is already the port of [{owner[port]}]: every bus "
+                                                        "and device needs a serial port of its own")
+        owner[port] = role
 
 
 def _changer(doc: Table, axes: Mapping[str, AxisConfig]) -> ChangerConfig | None:
-    t = doc.table("changer", None)
+    t = doc.table("changer", None, keys=KEYS["changer"])
     axis = axes.get(CHANGER_AXIS)
     if t is None:
         if axis is not None:
@@ -281,13 +318,14 @@ def _changer(doc: Table, axes: Mapping[str, AxisConfig]) -> ChangerConfig | None
 
 
 def _geometry(doc: Table, joints: tuple[str, ...]) -> Geometry:
-    t = doc.table("geometry", None)
+    t = doc.table("geometry", None, keys=KEYS["geometry"])
     if t is None:
         return Geometry()
     d = Geometry()
     g = {}
-    for key in ("light_distance_m", "detector_distance_m", "detector_aperture_m"):
-        g[key] = t.get(key, float, getattr(d, key), check=positive)
+    for key, most in (("light_distance_m", MAX_DISTANCE_M), ("detector_distance_m", MAX_DISTANCE_M),
+                      ("detector_aperture_m", MAX_APERTURE_M)):
+        g[key] = t.get(key, float, getattr(d, key), check=lambda v, most=most: _metres(v, most))
     g["min_separation_deg"] = t.get("min_separation_deg", float, d.min_separation_deg,
                                     check=lambda v: None if 0 <= v < 180 else "must lie in [0, 180)")
     g["max_zenith_deg"] = t.get("max_zenith_deg", float, d.max_zenith_deg,
@@ -319,8 +357,18 @@ def _geometry(doc: Table, joints: tuple[str, ...]) -> Geometry:
     return Geometry(**g, collisions=tuple(rules))
 
 
+def _metres(value: float, most: float) -> str | None:
+    """Why ``value`` is not a plausible length in metres (at most ``most``), or None."""
+    if not value > 0:
+        return "must be > 0 (metres)"
+    if value > most:
+        mm = f": the value is in metres, {value:g} mm would be {value / 1000:g}" if value / 1000 <= most else ""
+        return f"must be at most {most:g} m on a bench{mm}"
+    return None
+
+
 def _device(doc: Table, role: str, drivers: Mapping[str, Mapping[str, tuple[type, Any]]]) -> DeviceConfig | None:
-    t = doc.table(role, None)
+    t = doc.table(role, None, keys=KEYS[role])
     if t is None:
         return None
     driver = t.get("driver", str, choices=tuple(drivers))
@@ -333,8 +381,10 @@ def _device(doc: Table, role: str, drivers: Mapping[str, Mapping[str, tuple[type
         else:
             value = t.get(key, kind, default)
         options[key] = value
-    if "baudrate" in options and options["baudrate"] not in SERIAL_BAUDRATES:
-        raise t.error("baudrate", f"expected one of {', '.join(map(str, SERIAL_BAUDRATES))}; got {options['baudrate']!r}")
+    baudrates = _baudrates(driver)
+    if "baudrate" in options and options["baudrate"] not in baudrates:
+        raise t.error("baudrate", f"expected one of {', '.join(map(str, baudrates))} (what {driver} supports); "
+                                  f"got {options['baudrate']!r}")
     if "timeout_s" in options and options["timeout_s"] <= 0:
         raise t.error("timeout_s", f"must be > 0; got {options['timeout_s']!r}")
     if driver in ("keithley6485", "simulated") and "range" in options:
@@ -351,10 +401,15 @@ def _device(doc: Table, role: str, drivers: Mapping[str, Mapping[str, tuple[type
         if options.get(key) is not None and not options[key] > 0:
             raise t.error(key, f"must be > 0; got {options[key]!r}")
     if driver == "keithley6485":
-        if positive(options["nplc"]):
-            raise t.error("nplc", f"must be > 0; got {options['nplc']!r}")
-        if options["line_frequency_hz"] not in (50, 60):
-            raise t.error("line_frequency_hz", f"expected 50 or 60 (Hz, the mains); got {options['line_frequency_hz']!r}")
+        from .keithley6485 import LINE_FREQUENCIES_HZ, nplc_limits
+
+        mains = options["line_frequency_hz"]
+        if mains not in LINE_FREQUENCIES_HZ:
+            raise t.error("line_frequency_hz", f"expected 50 or 60 (Hz, the mains); got {mains!r}")
+        low, high = nplc_limits(mains)
+        if not low <= options["nplc"] <= high:
+            raise t.error("nplc", f"must lie in [{low:g}, {high:g}] power-line cycles (the Keithley 6485's range at "
+                                  f"line_frequency_hz = {mains}); got {options['nplc']!r}")
     if driver == "opencv" and not isinstance(options["device"], (int, str)):
         raise t.error("device", f"expected a camera index (integer) or a device path (string); got {options['device']!r}")
     if driver == "raw-tether":
@@ -366,6 +421,17 @@ def _device(doc: Table, role: str, drivers: Mapping[str, Mapping[str, tuple[type
             raise t.error("destination", "is required in gphoto2 mode (where downloaded raw files go)")
     t.finish()
     return DeviceConfig(driver, options)
+
+
+def _baudrates(driver: str) -> tuple[int, ...]:
+    """The baud rates a serial detector or light driver supports (its module states them)."""
+    if driver == "keithley6485":
+        from .keithley6485 import BAUDRATES
+    elif driver == "newport1830c":
+        from .newport1830c import BAUDRATES
+    else:
+        BAUDRATES = SERIAL_BAUDRATES
+    return BAUDRATES
 
 
 def dump_rig(rig: RigConfig) -> str:

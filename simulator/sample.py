@@ -22,7 +22,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from drivers.config import ConfigError
+from drivers.config import ConfigError, did_you_mean
 from processing import models
 
 #: The models a [sample] table may name.
@@ -60,7 +60,8 @@ def sample_from_table(table: Mapping[str, Any] | None, path: str = "<rig>") -> S
     params = inspect.signature(cls).parameters
     for key in table:
         if key not in params:
-            raise ConfigError(path, f"sample.{key}", f"is not a parameter of {name} (parameters: {', '.join(params)}, seed)")
+            raise ConfigError(path, f"sample.{key}", f"is not a parameter of {name}{did_you_mean(key, [*params, 'seed'])} "
+                                                     f"(parameters: {', '.join(params)}, seed)")
     missing = [p for p, spec in params.items() if spec.default is inspect.Parameter.empty and p not in table]
     if missing:
         raise ConfigError(path, f"sample.{missing[0]}", f"is required by {name}")

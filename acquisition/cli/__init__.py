@@ -13,6 +13,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import logging
+import re
 import sys
 from typing import Iterable, Sequence
 
@@ -45,6 +46,39 @@ COMMANDS: dict[str, tuple[str, str]] = {
 }
 
 
+#: reST markup in the docstrings the descriptions are built from: ``literal``, :role:`target`
+#: (``~a.b.c`` shows ``c``; ``Title <target>`` shows the title), `interpreted`, and a literal
+#: block's ``::``.
+_ROLE = re.compile(r":[a-z]+(?::[a-z]+)?:`~?([^`<]*?)\s*(?:<[^`>]*>)?`")
+_LITERAL = re.compile(r"``(.+?)``", re.S)
+_INTERPRETED = re.compile(r"`([^`\n]+)`")
+
+
+def plain_text(text: str) -> str:
+    """``text`` without reST markup, as a terminal should show it: the one cleaning of every
+    ``--help`` (:class:`GonioParser`)."""
+    def role(m: re.Match) -> str:
+        target = m.group(1)
+        return target.rsplit(".", 1)[-1] if m.group(0).split("`", 1)[1].startswith("~") else target
+
+    text = _ROLE.sub(role, text)
+    text = _LITERAL.sub(r"\1", text)
+    text = _INTERPRETED.sub(r"\1", text)
+    return re.sub(r"(\S)::$", r"\1:", text, flags=re.M)
+
+
+class GonioParser(argparse.ArgumentParser):
+    """The parser of ``gonio`` and of each of its commands (subparsers are made of the same
+    class): help without reST markup, and a usage error in one line naming the flag —
+    ``gonio process: --resolution: expected an integer >= 1, got 0`` — exit code 2."""
+
+    def format_help(self) -> str:
+        return plain_text(super().format_help())
+
+    def error(self, message: str):
+        self.exit(EXIT_USAGE, f"{self.prog}: {message.removeprefix('argument ')} (see {self.prog} --help)\n")
+
+
 class _Registrar:
     """What a command module's ``add_parsers(sub)`` is given: the subparsers action, with
     each command's help line taken from :data:`COMMANDS`."""
@@ -61,7 +95,7 @@ def build_parser(commands: Iterable[str] | None = None) -> argparse.ArgumentPars
 
     The other commands are listed by name and help line only, without importing their module.
     """
-    parser = argparse.ArgumentParser(
+    parser = GonioParser(
         prog="gonio",
         description="Acquisition and control for gonio-reflectometers. "
                     "`gonio COMMAND --help` explains each command.",

@@ -12,6 +12,8 @@ from __future__ import annotations
 import logging
 from pathlib import Path
 
+from .arguments import integer, number, number_list, positive
+
 log = logging.getLogger(__name__)
 
 #: The near-mirror put on a simulated bench's sample holder for ``calibrate zero``: a
@@ -39,9 +41,9 @@ def add_parsers(sub) -> None:
     _board_args(c, required=True)
     c.add_argument("--model", default="radial2", choices=("radial2", "radial3", "brown"),
                    help="free distortion coefficients: k1,k2 (default) | k1,k2,k3 | k1,k2,p1,p2,k3")
-    c.add_argument("--reject-factor", type=float, default=3.0, metavar="K",
+    c.add_argument("--reject-factor", type=number(1, low_open=True), default=3.0, metavar="K",
                    help="reject views whose RMS error exceeds K x the median (default 3)")
-    c.add_argument("--min-views", type=int, default=4, metavar="N", help="usable views required (default 4)")
+    c.add_argument("--min-views", type=integer(3), default=4, metavar="N", help="usable views required (>= 3; default 4)")
     c.add_argument("--out", type=Path, default=None, metavar="CAM.toml|DIR",
                    help="the calibration file, or a folder for <id>.toml (default: calibrations/)")
     c.set_defaults(func=cmd_camera)
@@ -52,11 +54,11 @@ def add_parsers(sub) -> None:
     q.add_argument("image", type=Path, metavar="IMAGE")
     q.add_argument("--camera", required=True, type=Path, metavar="CAM.toml")
     _board_args(q, required=False)
-    q.add_argument("--detector-phi", default=None, metavar="DEG",
+    q.add_argument("--detector-phi", type=number(unit="deg"), default=None, metavar="DEG",
                    help="where the detector arm stood when IMAGE was taken: its azimuth φo in the sample's frame, deg, "
                         "as gonio journals it (on a rotating-sample rig detector_azimuth − sample_rotation); on the "
                         "normal it sets the camera's roll (default 0: the nominal pose)")
-    q.add_argument("--detector-theta", default=None, metavar="DEG",
+    q.add_argument("--detector-theta", type=number(0, 90, high_open=True, unit="deg"), default=None, metavar="DEG",
                    help="where the detector arm stood when IMAGE was taken: its zenith θo in [0, 90) deg, reached with "
                         "a positive zenith joint (default 0: the nominal pose, the camera on the sample normal)")
     q.add_argument("--out", type=Path, default=None, metavar="POSE.toml|DIR",
@@ -74,10 +76,11 @@ def add_parsers(sub) -> None:
     z.add_argument("--record", type=Path, default=None, metavar="ZERO.toml|DIR",
                    help="the zero calibration file, or a folder for <id>.toml (default: calibrations/)")
     z.add_argument("--simulate", action="store_true", help="simulated devices in place of the rig's")
-    z.add_argument("--zeniths", default="20,40", metavar="DEG,DEG", help="light zenith angles of the stations (default 20,40)")
-    z.add_argument("--window-deg", type=float, default=3.0, help="half-width of each scan, deg of arc (default 3)")
-    z.add_argument("--step-deg", type=float, default=0.2, help="scan step, deg of arc (default 0.2)")
-    z.add_argument("--readings", type=int, default=1, metavar="N", help="readings averaged per point (default 1)")
+    z.add_argument("--zeniths", type=number_list(5, 90, high_open=True, unit="deg", example="20,40"), default="20,40",
+                   metavar="DEG,DEG", help="light zenith angles of the stations (default 20,40)")
+    z.add_argument("--window-deg", type=positive("deg"), default=3.0, help="half-width of each scan, deg of arc (default 3)")
+    z.add_argument("--step-deg", type=positive("deg"), default=0.2, help="scan step, deg of arc (default 0.2)")
+    z.add_argument("--readings", type=integer(1), default=1, metavar="N", help="readings averaged per point (default 1)")
     z.add_argument("--level-mirror", action="store_true",
                    help="take the mirror as level (do not fit its tilt): for rigs without negative zenith joints")
     z.add_argument("--simulate-zero-error", action="append", default=[], metavar="JOINT=DEG",
@@ -89,8 +92,8 @@ def add_parsers(sub) -> None:
 def _board_args(p, required: bool) -> None:
     p.add_argument("--board", required=required, default=None, metavar="SQUARES_XxSQUARES_Y",
                    help="chessboard squares, e.g. 7x5" + ("" if required else " (default: the camera calibration's board)"))
-    p.add_argument("--square-m", type=float, required=required, default=None, metavar="S", help="square side, m")
-    p.add_argument("--marker-m", type=float, required=required, default=None, metavar="M", help="marker side, m")
+    p.add_argument("--square-m", type=positive("m"), required=required, default=None, metavar="S", help="square side, m")
+    p.add_argument("--marker-m", type=positive("m"), required=required, default=None, metavar="M", help="marker side, m")
     p.add_argument("--dict", dest="dictionary", default=None, metavar="DICT", help="ArUco dictionary (default DICT_5X5_100)")
     p.add_argument("--legacy", action="store_true", default=None, help="a board printed by OpenCV < 4.6 or calib.io")
 
@@ -196,11 +199,7 @@ def cmd_zero(args) -> int:
     from drivers.rig import load_rig
 
     rig = load_rig(args.rig)
-    try:
-        zeniths = tuple(float(v) for v in args.zeniths.split(","))
-    except ValueError:
-        raise ValueError(f"--zeniths {args.zeniths!r}: expected degrees separated by commas, e.g. 20,40") from None
-    settings = ZeroSettings(zeniths_deg=zeniths, window_deg=args.window_deg, step_deg=args.step_deg,
+    settings = ZeroSettings(zeniths_deg=args.zeniths, window_deg=args.window_deg, step_deg=args.step_deg,
                             readings=args.readings, fit_tilt=not args.level_mirror)
     errors = _parse_errors(args.simulate_zero_error, rig)
     with open_bench(rig, simulate=args.simulate) as bench:

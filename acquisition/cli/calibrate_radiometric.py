@@ -28,6 +28,10 @@ import numpy as np
 
 from ..radiometric import (capture_dark, capture_lit, is_camera, journal_rows, journal_whites, read_dark, row_files,
                            row_temperature)
+from .arguments import integer, number, number_list, positive
+
+#: An exposure or integration series [s]: every value finite and > 0.
+_seconds = number_list(0, low_open=True, unit="s", example="0.01,0.1,1")
 
 log = logging.getLogger(__name__)
 
@@ -42,14 +46,14 @@ def add_parsers(calibrate_sub) -> None:
                                    "drift (meter); flag hot pixels. FILES: raw/DNG frames, or CSV of meter readings "
                                    "(columns reading[, integration_s, t_s, temperature_c]).")
     _sources(d)
-    d.add_argument("--exposures", default="0.01,0.5,1,2", metavar="S,S,...",
+    d.add_argument("--exposures", type=_seconds, default="0.01,0.5,1,2", metavar="S,S,...",
                    help="live camera: exposures, s (default 0.01,0.5,1,2)")
-    d.add_argument("--frames", type=int, default=4, metavar="N", help="live camera: frames per exposure (default 4)")
-    d.add_argument("--integration", default=None, metavar="S,S,...", help="live meter: integration times, s (default: as set)")
-    d.add_argument("--readings", type=int, default=50, metavar="N",
+    d.add_argument("--frames", type=integer(1), default=4, metavar="N", help="live camera: frames per exposure (default 4)")
+    d.add_argument("--integration", type=_seconds, default=None, metavar="S,S,...", help="live meter: integration times, s (default: as set)")
+    d.add_argument("--readings", type=integer(3), default=50, metavar="N",
                    help="live meter: readings per integration time (default 50)")
-    d.add_argument("--hot-sigma", type=float, default=6.0, metavar="K", help="hot: rate > median + K robust sigma (default 6)")
-    d.add_argument("--max-level", type=float, default=0.02, metavar="F",
+    d.add_argument("--hot-sigma", type=positive(), default=6.0, metavar="K", help="hot: rate > median + K robust sigma (default 6)")
+    d.add_argument("--max-level", type=number(0, 1, low_open=True), default=0.02, metavar="F",
                    help="refuse a dark frame whose median exceeds F of full scale (default 0.02)")
     d.add_argument("--temperature-key", default=None, metavar="KEY", help="--journal: the temperatures entry to fit against")
     d.set_defaults(func=cmd_dark)
@@ -60,10 +64,10 @@ def add_parsers(calibrate_sub) -> None:
                                     "columns stimulus, reading (a known relative input, e.g. calibrated attenuators).")
     _sources(li, journal=False)
     li.add_argument("--csv", type=Path, default=None, metavar="FILE", help="meter readings against known stimuli")
-    li.add_argument("--exposures", default=None, metavar="S,S,...", help="live: exposures, s (at least 4)")
-    li.add_argument("--frames", type=int, default=2, metavar="N", help="live: frames per exposure (default 2)")
-    li.add_argument("--tolerance", type=float, default=0.01, help="largest deviation from linear in the range (default 0.01)")
-    li.add_argument("--roi-fraction", type=float, default=0.25, help="central ROI side / shorter image side (default 0.25)")
+    li.add_argument("--exposures", type=_seconds, default=None, metavar="S,S,...", help="live: exposures, s (at least 4)")
+    li.add_argument("--frames", type=integer(1), default=2, metavar="N", help="live: frames per exposure (default 2)")
+    li.add_argument("--tolerance", type=number(0, 1, low_open=True, high_open=True), default=0.01, help="largest deviation from linear in the range (default 0.01)")
+    li.add_argument("--roi-fraction", type=number(0, 1, low_open=True), default=0.25, help="central ROI side / shorter image side (default 0.25)")
     li.add_argument("--unit", default="A", help="--csv: the readings' unit (default A)")
     li.set_defaults(func=cmd_linearity)
 
@@ -72,9 +76,9 @@ def add_parsers(calibrate_sub) -> None:
                                    "per CFA position and a smooth vignetting model; processing divides by it.")
     _sources(f, journal=False)
     f.add_argument("--dark", type=Path, default=None, metavar="DARK.toml", help="a dark calibration to subtract")
-    f.add_argument("--exposure", type=float, default=None, metavar="S", help="live: exposure, s")
-    f.add_argument("--frames", type=int, default=8, metavar="N", help="live: frames (default 8)")
-    f.add_argument("--degree", type=int, default=8, help="total degree of the vignetting polynomial (default 8)")
+    f.add_argument("--exposure", type=positive("s"), default=None, metavar="S", help="live: exposure, s")
+    f.add_argument("--frames", type=integer(1), default=8, metavar="N", help="live: frames (default 8)")
+    f.add_argument("--degree", type=integer(0, 16), default=8, help="total degree of the vignetting polynomial (default 8)")
     f.set_defaults(func=cmd_flat)
 
     w = sub.add_parser("white", help="the white standard's reflectance (a constant or a BRF table), and its reading on "
@@ -89,14 +93,14 @@ def add_parsers(calibrate_sub) -> None:
                                    "which follows the lamp on the sample itself: measure it right before the run, the "
                                    "lamp warmed up.")
     g = w.add_mutually_exclusive_group(required=True)
-    g.add_argument("--reflectance", type=float, metavar="R", help="constant reflectance factor in (0, 1]")
+    g.add_argument("--reflectance", type=number(0, 1, low_open=True), metavar="R", help="constant reflectance factor in (0, 1]")
     g.add_argument("--table", type=Path, metavar="BRF.csv|BRF.toml", help="BRF against (theta_i, theta_o)")
     w.add_argument("--name", default="", help="what the standard is, e.g. 'Spectralon SRS-99 #1234'")
     w.add_argument("--rig", type=Path, default=None, metavar="RIG.toml", help="measure the mounted standard on this rig")
     w.add_argument("--simulate", action="store_true", help="with --rig: simulated devices (for a dry run's calibration)")
     w.add_argument("--campaign", type=Path, default=None, metavar="CAMPAIGN.toml",
                    help="with --rig: the campaign whose white_config_deg, exposure and darks the measurement follows")
-    w.add_argument("--readings", type=int, default=10, metavar="N",
+    w.add_argument("--readings", type=integer(1), default=10, metavar="N",
                    help="with --rig: readings (a camera: capture sets) of the standard (default 10)")
     w.add_argument("--out", type=Path, default=None, metavar="WHITE.toml|DIR")
     w.set_defaults(func=cmd_white)
@@ -107,7 +111,7 @@ def add_parsers(calibrate_sub) -> None:
                                    "(%%/h, peak-to-peak, residual); processing may use it instead of interpolating.")
     r.add_argument("folder", type=Path, metavar="CAMPAIGN_DIR")
     r.add_argument("--model", default="linear", choices=("linear", "spline"))
-    r.add_argument("--roi-fraction", type=float, default=0.25, help="camera captures: ROI side fraction (default 0.25)")
+    r.add_argument("--roi-fraction", type=number(0, 1, low_open=True), default=0.25, help="camera captures: ROI side fraction (default 0.25)")
     r.add_argument("--out", type=Path, default=None, metavar="DRIFT.toml|DIR",
                    help="default: calibrations/ beside the campaign folder")
     r.set_defaults(func=cmd_drift)
@@ -156,7 +160,7 @@ def _default_out(args, folder: Path | None):
 def cmd_dark(args) -> int:
     from calibration.dark import camera_dark, meter_dark, save_camera_dark, save_meter_dark
     from calibration.files import read_csv_columns
-    from calibration.radiometric import parse_exposures, read_plane, stack_frames
+    from calibration.radiometric import read_plane, stack_frames
 
     source = _one_source(args)
     planes = meter = None
@@ -187,9 +191,9 @@ def cmd_dark(args) -> int:
     else:
         with _bench(args) as bench:
             if is_camera(bench):
-                planes = capture_dark(bench, parse_exposures(args.exposures), args.frames)
+                planes = capture_dark(bench, args.exposures, args.frames)
             else:
-                its = parse_exposures(args.integration, "--integration") if args.integration else None
+                its = args.integration
                 got = read_dark(bench, args.readings, its)
                 meter = meter_dark(got["readings"], integration_s=got["integration_s"], t_s=got["t_s"], unit=got["unit"],
                                    name=f"{args.rig} (live)")
@@ -223,7 +227,7 @@ def cmd_dark(args) -> int:
 def cmd_linearity(args) -> int:
     from calibration.files import read_csv_columns
     from calibration.linearity import camera_linearity, meter_linearity, save_linearity
-    from calibration.radiometric import parse_exposures, read_plane, stack_frames
+    from calibration.radiometric import read_plane, stack_frames
 
     source = _one_source(args, csv_ok=True)
     if source == "--csv":
@@ -242,7 +246,7 @@ def cmd_linearity(args) -> int:
                 if not is_camera(bench):
                     raise ValueError(f"{args.rig}: a meter's linearity needs known stimuli (calibrated attenuators); "
                                      "measure them and pass --csv FILE (columns stimulus, reading)")
-                planes = capture_lit(bench, parse_exposures(args.exposures), args.frames)
+                planes = capture_lit(bench, args.exposures, args.frames)
         lin = camera_linearity(stack_frames(planes, "linearity frames"), roi_fraction=args.roi_fraction,
                                tolerance=args.tolerance)
     f = save_linearity(lin, args.out)

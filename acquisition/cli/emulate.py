@@ -17,6 +17,7 @@ from pathlib import Path
 from drivers.rig import dump_rig, load_rig
 
 from ..journal import write_file_atomically
+from .arguments import positive
 
 
 def add_parsers(sub) -> None:
@@ -25,7 +26,7 @@ def add_parsers(sub) -> None:
     p.add_argument("--write-rig", required=True, type=Path, metavar="OUT.toml",
                    help="where to write the copy of the rig that points at the emulators")
     p.add_argument("--no-physics", action="store_true", help="the meter reads 0 A instead of the simulated photocell")
-    p.add_argument("--duration-s", type=float, default=None, help="stop after this long (default: until Ctrl-C)")
+    p.add_argument("--duration-s", type=positive("s"), default=None, help="stop after this long (default: until Ctrl-C)")
     p.set_defaults(func=run)
 
 

@@ -17,12 +17,16 @@ from pathlib import Path
 from drivers.rig import CAMERA_DRIVERS, RigConfig, load_rig
 
 from ..bench import open_bench
+from .arguments import integer, positive
 
 MOVE_TIMEOUT_S = 120.0
 
 
 def add_parsers(sub) -> None:
-    p = sub.add_parser("ports")
+    p = sub.add_parser("ports",
+                       description="List the serial ports of this machine (device, description, USB ids) with their "
+                                   "USB latency timer, and advise 1 ms where it is longer: a 16 ms timer makes "
+                                   "every servo reply wait 16 ms. Opens nothing. Example: gonio ports")
     p.set_defaults(func=cmd_ports)
 
     p = sub.add_parser("status",
@@ -39,20 +43,30 @@ def add_parsers(sub) -> None:
                                    "axis arrived within its tolerance.")
     _rig_arg(p)
     p.add_argument("targets", nargs="+", metavar="AXIS=DEG", help="e.g. light_zenith=30 detector_azimuth=-120.5")
-    p.add_argument("--timeout-s", type=float, default=MOVE_TIMEOUT_S, help="give up after this long (default %(default)g)")
+    p.add_argument("--timeout-s", type=positive("s"), default=MOVE_TIMEOUT_S,
+                   help="give up after this long (default %(default)g)")
     p.set_defaults(func=cmd_move)
 
-    p = sub.add_parser("read")
+    p = sub.add_parser("read",
+                       description="Take N readings with the rig's photocell meter (Keithley 6485, Newport 1830-C or "
+                                   "the simulated one), the light on (or --light off, for the dark signal), and print "
+                                   "each, their mean and standard deviation; the light is off afterwards. No axis "
+                                   "moves. Example: gonio read --rig bench.toml --n 20 --light off")
     _rig_arg(p)
-    p.add_argument("--n", type=int, default=10, help="number of readings (default %(default)d)")
-    p.add_argument("--timeout-s", type=float, default=10.0, help="timeout per reading (default %(default)g)")
+    p.add_argument("--n", type=integer(1), default=10, metavar="N", help="number of readings (default %(default)d)")
+    p.add_argument("--timeout-s", type=positive("s"), default=10.0, help="timeout per reading (default %(default)g)")
     p.add_argument("--light", choices=("on", "off"), default="on",
                    help="switch the light (shutter) on or off for the readings (default on; off afterwards)")
     p.set_defaults(func=cmd_read)
 
-    p = sub.add_parser("park")
+    p = sub.add_parser("park",
+                       description="Move every axis of the rig together to its park_deg (the rig file's rest "
+                                   "position), checked against the soft limits first, and print where each arrived; "
+                                   "exit code 0 only when all arrived within their tolerance. Example: gonio park "
+                                   "--rig bench.toml")
     _rig_arg(p)
-    p.add_argument("--timeout-s", type=float, default=MOVE_TIMEOUT_S)
+    p.add_argument("--timeout-s", type=positive("s"), default=MOVE_TIMEOUT_S,
+                   help="give up after this long (default %(default)g)")
     p.set_defaults(func=cmd_park)
 
 
@@ -173,6 +187,9 @@ def parse_targets(texts: list[str], rig: RigConfig) -> dict[str, float]:
             raise ValueError(f"target {text!r}: {value!r} is not a number of degrees") from None
         if not math.isfinite(deg):
             raise ValueError(f"target {text!r}: {value!r} is not a finite angle")
+        if name in targets:  # a repeated axis is a typo for another one, not "the last one wins"
+            raise ValueError(f"target {text!r}: axis {name} is given twice ({name}={targets[name]:g} and "
+                             f"{name}={deg:g}); give each axis once")
         targets[name] = deg
     return targets
 

@@ -32,17 +32,19 @@ from pathlib import Path
 
 from ..journal import Journal
 from ..process import METHODS, ProcessSettings, process_folder
+from .arguments import integer, number
 
 
 def add_parsers(sub) -> None:
     p = sub.add_parser("process", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("folder", type=Path, metavar="DIR")
-    g = p.add_mutually_exclusive_group()
     p.add_argument("--out", type=Path, default=None, metavar="OUT",
                    help="where the products go (default DIR/products); DIR itself is only read, so an archived or "
                         "read-only campaign folder is processed with --out")
-    g.add_argument("--terms", type=int, default=None, metavar="J", help="texture pairs (default 4)")
-    g.add_argument("--target-error", type=float, default=None, metavar="E", help="smallest J with relative error <= E")
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--terms", type=integer(1), default=None, metavar="J", help="texture pairs (default 4)")
+    g.add_argument("--target-error", type=number(0, 1, low_open=True, high_open=True), default=None, metavar="E",
+                   help="smallest J with relative error <= E (in (0, 1), e.g. 0.02)")
     p.add_argument("--method", default="svd", choices=METHODS,
                    help="the direct method (also the completion's starting point; default svd)")
     p.add_argument("--parametrization", default="auto", choices=("auto", "standard", "half-diff"),
@@ -60,11 +62,11 @@ def add_parsers(sub) -> None:
                         "scattered (the BRDF reconstructed from the samples by local regression on a fitted prior, "
                         "evaluated at the cell centres; its leave-one-out error estimate goes into the summary), or "
                         "auto (default): scattered for adaptive designs and fly scans, whose samples sit on no grid")
-    p.add_argument("--resolution", type=int, default=None, metavar="R",
+    p.add_argument("--resolution", type=integer(1, 256), default=None, metavar="R",
                    help="matrix grid (default: the campaign's; 16 for an adaptive design)")
     p.add_argument("--pixels", action="store_true",
                    help="camera campaigns: every super-pixel is a BRDF sample with its own directions (default: the central ROI)")
-    p.add_argument("--stride", type=int, default=4, help="with --pixels: use every N-th super-pixel (default %(default)d)")
+    p.add_argument("--stride", type=integer(1), default=4, metavar="N", help="with --pixels: use every N-th super-pixel (default %(default)d)")
     p.add_argument("--camera", default=None, metavar="CAM.toml",
                    help="with --pixels: the camera calibration (default: the one in force at run time)")
     p.add_argument("--pose", default=None, metavar="POSE.toml",

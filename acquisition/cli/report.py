@@ -24,9 +24,7 @@ error on a fixed validation set of random direction pairs (defined in
 :mod:`acquisition.fly_runner`): the bilinear matrix of the uniform and half-diff designs, and
 the reconstruction from the scattered samples that every design has, with its error
 estimated from the data alone beside it. ``tradeoff.md``, ``tradeoff.png`` and
-``tradeoff.json`` in ``--out``. A setting that fails does not lose the others: they are
-written, each failed one is a line with its error, and the exit code is 1 (2 when every
-failure is a setting that cannot be, e.g. a budget below the pilot).
+``tradeoff.json`` in ``--out``.
 
 The figures and tables come from :mod:`acquisition.report` (which logs; the commands here
 print what they wrote).
@@ -39,21 +37,28 @@ import sys
 from pathlib import Path
 
 from ..report import folder_report
+from .arguments import integer
+
+#: Each command's own description: its paragraph of the notes above.
+_TITLE, REPORT_DESCRIPTION, TRADEOFF_DESCRIPTION, _SOURCES = __doc__.strip().split("\n\n")
 
 
 def add_parsers(sub) -> None:
     """Register ``report`` and ``tradeoff`` on the ``gonio`` subparsers."""
-    p = sub.add_parser("report", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = sub.add_parser("report", description=REPORT_DESCRIPTION + "\n\nExample: gonio report runs/paint",
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("folder", type=Path, metavar="DIR")
+    p.add_argument("--out", type=Path, default=None, metavar="OUT",
+                   help="where report.md and figures/ go (default DIR/products), reporting on the products there "
+                        "(gonio process --out OUT) or else on DIR/products; a read-only DIR needs it")
     p.set_defaults(func=cmd_report)
 
     from ..tradeoff import (DEFAULT_MAX_SAMPLES, DEFAULT_REFERENCE_RESOLUTION, DEFAULT_RESOLUTIONS,
                             DEFAULT_VALIDATION_PAIRS, SYMMETRY_CHOICES)
 
-    p.add_argument("--out", type=Path, default=None, metavar="OUT",
-                   help="where report.md and figures/ go (default DIR/products), reporting on the products there "
-                        "(gonio process --out OUT) or else on DIR/products; a read-only DIR needs it")
-    p = sub.add_parser("tradeoff", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = sub.add_parser("tradeoff", description=TRADEOFF_DESCRIPTION + "\n\nExample: gonio tradeoff paint.toml --rig "
+                                                                     "bench.toml --half-diff-steps 8,16 --fly",
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("campaign", type=Path, metavar="CAMPAIGN.toml")
     p.add_argument("--rig", required=True, type=Path, metavar="RIG.toml",
                    help="the bench; its [sample] is the truth (or --sample)")
@@ -77,12 +82,12 @@ def add_parsers(sub) -> None:
                    help="skip the reconstruction from the scattered samples (faster; the matrix errors only)")
     p.add_argument("--symmetry", default="both", choices=SYMMETRY_CHOICES,
                    help="the campaign's declared symmetry reduction, none, or both (default)")
-    p.add_argument("--reference-resolution", type=int, default=DEFAULT_REFERENCE_RESOLUTION, metavar="R",
+    p.add_argument("--reference-resolution", type=integer(2), default=DEFAULT_REFERENCE_RESOLUTION, metavar="R",
                    help=f"fine reference grid of the second error column (default {DEFAULT_REFERENCE_RESOLUTION})")
-    p.add_argument("--validation-pairs", type=int, default=DEFAULT_VALIDATION_PAIRS, metavar="M",
+    p.add_argument("--validation-pairs", type=integer(100), default=DEFAULT_VALIDATION_PAIRS, metavar="M",
                    help=f"random direction pairs the error is judged at (default {DEFAULT_VALIDATION_PAIRS:,}; "
                         "a fixed seed: the same pairs for every setting)")
-    p.add_argument("--max-samples", type=int, default=DEFAULT_MAX_SAMPLES, metavar="N",
+    p.add_argument("--max-samples", type=integer(1), default=DEFAULT_MAX_SAMPLES, metavar="N",
                    help=f"plan but do not simulate settings with more configurations (default {DEFAULT_MAX_SAMPLES})")
     p.add_argument("--out", type=Path, default=Path("gonio-tradeoff"), metavar="DIR",
                    help="where tradeoff.md, tradeoff.png and tradeoff.json go (default ./gonio-tradeoff)")
@@ -119,8 +124,8 @@ def cmd_tradeoff(args) -> int:
     from drivers.rig import load_rig
 
     from ..campaign import load_campaign
-    from ..tradeoff import (parse_budgets, parse_half_diff_steps, parse_resolutions, setting_label, tradeoff_study,
-                            tradeoff_table, write_tradeoff)
+    from ..tradeoff import (parse_budgets, parse_half_diff_steps, parse_resolutions, tradeoff_study, tradeoff_table,
+                            write_tradeoff)
 
     resolutions = parse_resolutions(args.resolutions) if args.resolutions.strip() else ()
     budgets = parse_budgets(args.adaptive_budgets) if args.adaptive_budgets.strip() else ()
@@ -144,10 +149,4 @@ def cmd_tradeoff(args) -> int:
                            reference_resolution=args.reference_resolution, validation=args.validation_pairs)
     print(tradeoff_table(rows)[0])
     print(f"wrote {', '.join(str(f) for f in files)}")
-    failed = [r for r in rows if r.failed]
-    for r in failed:  # the finished settings are written above; these are not
-        print(f"gonio tradeoff: {setting_label(r)}: failed: {r.failed}", file=sys.stderr)
-    if failed:
-        print(f"gonio tradeoff: {len(failed)} of {len(rows)} settings failed; the others are in {args.out}",
-              file=sys.stderr)
-    return 0 if not failed else 2 if all(r.failed_on_input for r in failed) else 1
+    return 0

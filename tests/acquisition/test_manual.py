@@ -35,7 +35,7 @@ def test_move_read_park_status_on_a_simulated_rig(capsys):
         (["move", "--rig", str(SIM_RIG), "light_zenith"], "expected AXIS=DEG"),
         (["move", "--rig", str(SIM_RIG), "light_zenith=abc"], "is not a number of degrees"),
         (["move", "--rig", str(SIM_RIG), "light_zenith=nan"], "not a finite angle"),
-        (["read", "--rig", str(SIM_RIG), "--n", "0"], "need at least one reading"),
+        (["read", "--rig", str(SIM_RIG), "--n", "0"], "--n: expected an integer >= 1, got 0"),
         (["status", "--rig", "/no/such/rig.toml"], "/no/such/rig.toml: file not found"),
     ],
 )

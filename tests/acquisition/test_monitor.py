@@ -400,7 +400,7 @@ def test_the_command_line_arguments(capsys):
     assert (str(args.folder), args.host, args.port, args.token) == ("DIR", "0.0.0.0", 0, "T" * 8)
     assert main(["monitor", "DIR", "--port", "70000"]) == 2  # one line, exit 2
     err = capsys.readouterr().err
-    assert err.count("\n") == 1 and "--port 70000" in err
+    assert err.count("\n") == 1 and "--port: expected an integer in [0, 65535], got 70000" in err
 
 
 def test_the_pace_is_shared_and_a_long_backlog_is_refused():

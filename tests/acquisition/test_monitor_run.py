@@ -35,7 +35,7 @@ def test_a_refused_run_leaves_no_folder_behind_its_monitor(tmp_path, capsys):
     assert "gonio calibrate radiometric white" in capsys.readouterr().err
     assert not out.exists()  # the folder made for the page is gone again
     assert main(["run", str(campaign), "--rig", str(SIM_RIG), "--out", str(out), "--monitor", "70000"]) == 2
-    assert "--monitor 70000" in capsys.readouterr().err and not out.exists()
+    assert "--monitor: expected an integer in [0, 65535], got 70000" in capsys.readouterr().err and not out.exists()
 
 
 def test_a_step_that_succeeded_after_a_retry_is_journalled_and_shown(tmp_path):

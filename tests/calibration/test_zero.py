@@ -275,8 +275,8 @@ def test_cli_zero_writes_the_corrected_rig_and_the_record(gonio, tmp_path, capsy
 def test_cli_zero_errors_are_one_line_exit_2(gonio, tmp_path, capsys):
     base = ["calibrate", "zero", "--rig", str(DEMO_RIG), "--out", str(tmp_path / "c.toml"), "--simulate"]
     for extra, expected in [(["--simulate-zero-error", "elbow=1"], "expected JOINT=DEG with JOINT one of"),
-                            (["--zeniths", "20,abc"], "--zeniths '20,abc': expected degrees"),
-                            (["--zeniths", "95"], "zeniths_deg (95.0,) must be angles in [5, 90) deg"),
+                            (["--zeniths", "20,abc"], "--zeniths: expected numbers in [5, 90) deg separated by commas"),
+                            (["--zeniths", "95"], "--zeniths: expected numbers in [5, 90) deg"),
                             (["--step-deg", "2"], "window_deg 3 must be >= 3 x step_deg 2")]:
         assert gonio(base + extra) == 2
         err = capsys.readouterr().err

@@ -38,7 +38,7 @@ def test_dump_round_trips_and_ports_can_be_replaced(tmp_path):
         (("max_deg = 85.0\nmax_velocity_deg_s = 30.0", "max_deg = 85.0\nmax_velocity_deg_s = -30.0"), "axes.light_zenith.max_velocity_deg_s", "> 0"),
         (("id = 2\n", "id = 1\n"), "axes.light_zenith.id", "already used by axes.light_azimuth"),
         (("id = 2\n", "id = 300\n"), "axes.light_zenith.id", "[0, 252]"),
-        (('model = "XM430-W350"\ngear_ratio', 'model = "XM430-W350"\ncolour = "red"\ngear_ratio'), "axes.light_zenith.colour", "not a known key"),
+        (('model = "XM430-W350"\ngear_ratio', 'model = "XM430-W350"\ncolour = "red"\ngear_ratio'), "axes.light_zenith.colour", "unknown key in [axes.light_zenith]"),
         (("[axes.detector_zenith]", "[axes.detector_height]"), "axes.detector_height", "unknown axis"),
         (('kinematics = "two-arm"', 'kinematics = "six-axis"'), "rig.kinematics", "expected one of 'two-arm', 'rotating-sample'"),
         (("baudrate = 57600", "baudrate = 12345"), "bus.main.baudrate", "expected one of"),
