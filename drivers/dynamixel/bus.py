@@ -9,12 +9,14 @@ servo in a loop would burn a core), then Sync Reads of Moving and Present Positi
 ``poll_interval_s`` until every axis is within its tolerance and stopped, or the timeout
 passes.
 
-Every Sync Read (start positions, goals read back, arrival polls, positions, stop) is sent
-once, not retried: a servo whose reply is missing or garbled is then asked alone, with plain
-Reads (:data:`ALONE_ROUNDS` rounds of the link's retries). One bad reply among four servos
-so costs one plain Read, not the whole Sync Read again, and a noisy bus that spoils some
-reply of most Sync Reads still moves. Only a servo that answers neither way fails the move,
-and the error names it; :meth:`DynamixelBus.stop` still stops the servos that do answer.
+Every transaction with a reply, opening included, is retried by the one policy of
+:mod:`.retry`. A Sync Read (start positions, goals read back, arrival polls, positions, stop)
+is sent once, as each servo's first attempt: a servo whose reply is missing or garbled is
+then asked alone, with plain Reads, for the policy's remaining attempts. One bad reply among
+four servos so costs one plain Read, not the whole Sync Read again, and a noisy bus that
+spoils some reply of most Sync Reads still moves. Only a servo that answers neither way
+fails the move, and the error names it; :meth:`DynamixelBus.stop` still stops the servos
+that do answer.
 
 A servo whose status carries the hardware alert is examined; a latched error (overload,
 overheating, ...) is cleared by a reboot, the servo is reconfigured and the move retried
@@ -51,11 +53,6 @@ log = logging.getLogger(__name__)
 
 _MOTION_FIRST, _MOTION_LAST = "Moving", "Present Position"  # 122..135, one block per poll
 _CLOSE_MARGIN_S = 2.0  # time allowed beyond the predicted profile when parking on close
-#: Rounds of plain Reads (each with the link's retries) for a servo whose reply to a Sync Read
-#: was missing or garbled, before it counts as not answering. Two: with 30 % of replies lost
-#: one round fails once in 120 (0.3 ** 4), and a move makes a dozen such reads; two rounds
-#: fail once in 15 000. A servo that is really gone costs 2 x (retries + 1) reply windows.
-ALONE_ROUNDS = 2
 #: Bus-clock seconds a stream waits for arrival beyond the predicted end of the streamed move
 #: (when no ``timeout_s`` is given).
 STREAM_MARGIN_S = 2.0
@@ -159,8 +156,9 @@ class DynamixelBus(ClosesSafely):
         The axes on this bus; names and ids must be unique and all share one ``bus`` name.
     clock : Clock
         Time for profile waits, polls and timeouts (a shared VirtualClock in simulations).
-    retries : int
-        Extra attempts after a missing or corrupt reply.
+    retries : int, optional
+        Extra attempts after a missing or corrupt reply, for every transaction (opening
+        included); by default the policy's (:data:`.retry.ATTEMPTS` attempts in all).
     poll_interval_s : float
         Seconds between arrival polls once the predicted profile time has passed.
     reply_allowance_s : float, optional
@@ -180,7 +178,7 @@ class DynamixelBus(ClosesSafely):
     """
 
     def __init__(self, port: str, baudrate: int, axes: Iterable[AxisConfig], clock: Clock = SYSTEM_CLOCK,
-                 retries: int = 3, *, poll_interval_s: float = 0.02, reply_allowance_s: float | None = None):
+                 retries: int | None = None, *, poll_interval_s: float = 0.02, reply_allowance_s: float | None = None):
         configs = list(axes)
         if not configs:
             raise ValueError(f"dynamixel bus {port}: no axes given")
@@ -316,11 +314,11 @@ class DynamixelBus(ClosesSafely):
     def _read_each(self, address: int, length: int, servos: list[Servo], timeout_s: float = 1.0,
                    windows: dict[int, tuple[float, float]] | None = None,
                    ) -> tuple[dict[int, tuple[bytes, int]], list[tuple[Servo, DeviceError]]]:
-        """One Sync Read, then plain Reads (retried) of the servos whose reply was missing or
-        garbled: ``({id: (bytes, ERR byte)}, [(servo, error) for those that answered neither way])``.
+        """One Sync Read, then plain Reads of the servos whose reply was missing or garbled:
+        ``({id: (bytes, ERR byte)}, [(servo, error) for those that answered neither way])``.
 
-        Each such servo gets :data:`ALONE_ROUNDS` rounds of plain Reads (a refusal, one).
-        Nothing is raised for a servo (I/O errors of the port aside), so that the caller
+        Each such servo gets the retry policy's remaining attempts as plain Reads
+        (:meth:`~.link.SdkLink.read_alone`; a refusal ends them). Nothing is raised for a servo (I/O errors of the port aside), so that the caller
         knows every servo that answered. ``windows``, when given, receives per id that
         answered the bus clock before the request and after the reply that answered it.
         """
@@ -333,27 +331,20 @@ class DynamixelBus(ClosesSafely):
         for s in servos:
             if s.id not in missing:
                 continue
-            for n in range(1, ALONE_ROUNDS + 1):
-                try:
-                    t0 = self.clock.now()
-                    replies[s.id] = self._link.read(s.id, address, length, timeout_s)
-                    if windows is not None:
-                        windows[s.id] = (t0, self.clock.now())
-                    break
-                except (DeviceTimeoutError, ProtocolError) as exc:
-                    if n == ALONE_ROUNDS or isinstance(exc, StatusRefused):
-                        failed.append((s, exc))
-                        break
-                    log.info("%s: no valid reply to a sync read nor to a read alone (%s); asking again",
-                             self._link.device(s.id), exc)
+            try:
+                t0 = self.clock.now()
+                replies[s.id] = self._link.read_alone(s.id, address, length, timeout_s)
+                if windows is not None:
+                    windows[s.id] = (t0, self.clock.now())
+            except (DeviceTimeoutError, ProtocolError) as exc:
+                failed.append((s, exc))
         return replies, failed
 
     def _unanswered(self, address: int, length: int, servos: list[Servo],
                     failed: list[tuple[Servo, DeviceError]]) -> DeviceError:
         """The error for servos that answered neither a Sync Read nor plain Reads; names them."""
         link = self._link
-        what = (f"sync read {length} byte(s) at {address} from ids {[s.id for s in servos]}: no valid reply, "
-                f"nor to {ALONE_ROUNDS} round(s) of reads alone; the last:")
+        what = f"sync read {length} byte(s) at {address} from ids {[s.id for s in servos]}: no valid reply, nor alone:"
         details = [(s, str(exc)[len(exc.device) + 2:]) for s, exc in failed]
         if len(failed) == 1:
             (s, detail), = details

@@ -6,8 +6,9 @@ Everything that touches the SDK goes through :class:`SdkLink`, which adds what t
 - one re-entrant lock per port, since the SDK is not thread-safe;
 - the SDK's ``port.is_using`` flag reset before every transaction: an exception between
   send and receive leaves it True, after which every call answers COMM_PORT_BUSY;
-- bounded retries on COMM_RX_TIMEOUT / COMM_RX_CORRUPT, then an error naming the port, the
-  servo id, the instruction and the SDK's result text;
+- every transaction with a reply retried by the one policy of :mod:`.retry` (opening
+  included), draining the input before each retry, then an error naming the port, the servo
+  id, the instruction and the SDK's result text;
 - status-packet ERR bytes surfaced instead of dropped (``GroupSyncRead.rxPacket`` discards
   them, so sync-read replies are received here packet by packet, to see each servo's alert
   bit and to keep the replies that came when one did not);
@@ -44,15 +45,11 @@ from dynamixel_sdk.protocol2_packet_handler import PKT_ERROR, PKT_ID, PKT_PARAME
 
 from ..errors import DeviceTimeoutError, NotConnectedError, ProtocolError
 from .control_table import decode_status_error
+from .retry import DRAIN_ROUNDS, QUIET_S, RetryPolicy
 
 log = logging.getLogger(__name__)
 
 T = TypeVar("T")
-
-_RETRYABLE = (COMM_RX_TIMEOUT, COMM_RX_CORRUPT, COMM_RX_FAIL)
-# Before a retry, wait about one SDK reply timeout (2 x 16 ms latency timer + 2 ms) and flush
-# the input, so a reply that was merely late is not taken as the answer to the retry.
-_SETTLE_S = 0.035
 
 #: Added to every reply window (and to the settle before a retry) when the port is a
 #: pseudo-terminal. Its far end is then a program on this machine — an emulator — whose
@@ -111,34 +108,41 @@ class SdkLink:
         Serial device path (``/dev/ttyUSB0``, or a pty slave such as ``/dev/pts/7``).
     baudrate : int
         Bits per second; must equal the servos' Baud Rate (8) setting.
-    retries : int
-        Extra attempts after a missing or corrupt reply (total attempts = retries + 1).
+    retries : int, optional
+        Extra attempts after a missing or corrupt reply (total attempts = retries + 1); by
+        default the policy's (:data:`.retry.ATTEMPTS` attempts).
     names : mapping of int to str
         Axis name per servo id, used in error messages.
     reply_allowance_s : float, optional
         Extra seconds added to every reply window and to the settle before a retry
         (:attr:`reply_window_extra_s`); default :data:`PTY_REPLY_ALLOWANCE_S` on a
         pseudo-terminal, 0 on a real port.
+
+    Attributes
+    ----------
+    policy : RetryPolicy
+        How every transaction is retried (:mod:`.retry`).
     """
 
-    def __init__(self, port: str, baudrate: int, *, retries: int = 3, names: Mapping[int, str] | None = None,
-                 reply_allowance_s: float | None = None):
-        if retries < 0:
-            raise ValueError(f"dynamixel bus {port}: retries {retries} must be >= 0")
+    def __init__(self, port: str, baudrate: int, *, retries: int | None = None,
+                 names: Mapping[int, str] | None = None, reply_allowance_s: float | None = None):
         if reply_allowance_s is None:
             reply_allowance_s = PTY_REPLY_ALLOWANCE_S if is_pseudo_terminal(port) else 0.0
         if not reply_allowance_s >= 0:
             raise ValueError(f"dynamixel bus {port}: reply_allowance_s {reply_allowance_s} must be >= 0")
+        try:
+            self.policy = RetryPolicy.with_retries(retries, float(reply_allowance_s))
+        except ValueError as exc:
+            raise ValueError(f"dynamixel bus {port}: {exc}") from None
         self.port_name = port
         self.baudrate = baudrate
-        self.retries = retries
         self.names = dict(names or {})
         self.lock = threading.RLock()
         self.reply_window_extra_s = float(reply_allowance_s)
-        #: Real seconds waited after a failed attempt before the input is flushed and the
+        #: Real seconds waited after a failed attempt before the input is drained and the
         #: instruction sent again: about one reply window, so that a reply that was merely
-        #: late lands (and is flushed) before the retry, not after it.
-        self.settle_s = _SETTLE_S + self.reply_window_extra_s
+        #: late lands (and is discarded) before the retry, not after it.
+        self.settle_s = self.policy.settle_s
         self.port = _PortHandler(port, 1000.0 * self.reply_window_extra_s)
         self.packets = PacketHandler(2.0)
         self.transactions = 0  # instruction packets sent, for diagnostics and benchmarks
@@ -173,6 +177,11 @@ class SdkLink:
     def is_open(self) -> bool:
         return bool(self.port.is_open and self.port.ser is not None and self.port.ser.is_open)
 
+    @property
+    def retries(self) -> int:
+        """Extra attempts per transaction after the first (the policy's)."""
+        return self.policy.attempts - 1
+
     def device(self, dxl_id: int | None) -> str:
         """How errors name a servo: its axis, id and port."""
         if dxl_id is None:
@@ -183,18 +192,17 @@ class SdkLink:
 
     # -- the transaction loop -----------------------------------------------------------------
     def _transact(self, what: str, dxl_id: int | None, attempt: Callable[[], tuple[T, int, int]],
-                  timeout_s: float, retry: bool = True) -> tuple[T, int]:
-        """Run ``attempt`` (one SDK call returning value, comm result, ERR) with retries.
+                  timeout_s: float, retry: bool = True, attempts: int | None = None) -> tuple[T, int]:
+        """Run ``attempt`` (one SDK call returning value, comm result, ERR) under :attr:`policy`.
 
         Returns the value and the status ERR byte (whose bit 7 is the hardware alert).
-        ``timeout_s`` bounds the retries in real time: the SDK's own reply timeout is real time
-        (bytes x 10 / baud + 34 ms) whatever clock the caller uses. The reply allowance of a
-        pseudo-terminal stretches each attempt's window and settle, and so the bound as well.
+        ``retry=False``: one attempt (instructions that get no reply, or are not idempotent:
+        :mod:`.retry`); ``attempts`` overrides the policy's count. ``timeout_s`` bounds the
+        retries in real time: the SDK's own reply timeout is real time (bytes x 10 / baud +
+        34 ms) whatever clock the caller uses; a pseudo-terminal's reply allowance stretches
+        each attempt's window and settle, and so the bound as well.
         """
-        attempts = self.retries + 1 if retry else 1
-        deadline = time.monotonic() + timeout_s + attempts * 2 * self.reply_window_extra_s
-        result = COMM_SUCCESS
-        for n in range(1, attempts + 1):
+        def locked_attempt():
             with self.lock:
                 if not self.is_open:
                     raise NotConnectedError(self.device(dxl_id), f"{what}: the port {self.port_name} is closed")
@@ -202,25 +210,21 @@ class SdkLink:
                 self.port.is_using = False
                 self.transactions += 1
                 try:
-                    value, result, err = attempt()
+                    return attempt()
                 except _IO_ERRORS as exc:
                     raise NotConnectedError(self.device(dxl_id),
                                             f"{what}: serial I/O on {self.port_name} failed: {exc}") from exc
                 finally:
                     self.port.is_using = False
-            if result == COMM_SUCCESS:
-                if err & 0x7F:
-                    raise StatusRefused(self.device(dxl_id),
-                                        f"{what} refused: {decode_status_error(err)} (ERR 0x{err:02X})", err)
-                return value, err
-            if result not in _RETRYABLE:
-                break
-            if n < attempts and time.monotonic() < deadline:
-                log.debug("%s: %s failed (%s), attempt %d of %d", self.device(dxl_id), what,
-                          self.packets.getTxRxResult(result), n, attempts)
-                self._settle(what, dxl_id)
-            else:
-                break
+
+        value, result, err, n = self.policy.run(locked_attempt, lambda result: self.drain(what, dxl_id, result),
+                                                attempts=1 if not retry else attempts, timeout_s=timeout_s,
+                                                what=f"{self.device(dxl_id)}: {what}")
+        if result == COMM_SUCCESS:
+            if err & 0x7F:
+                raise StatusRefused(self.device(dxl_id),
+                                    f"{what} refused: {decode_status_error(err)} (ERR 0x{err:02X})", err)
+            return value, err
         text = self.packets.getTxRxResult(result) or f"result {result}"
         message = f"{what}: {text} after {n} attempt(s) at {self.baudrate} baud"
         if result == COMM_RX_TIMEOUT:
@@ -229,11 +233,20 @@ class SdkLink:
             raise ProtocolError(self.device(dxl_id), message)
         raise NotConnectedError(self.device(dxl_id), message)
 
-    def _settle(self, what: str, dxl_id: int | None) -> None:
-        """Wait out a reply that may merely be late, then flush the input."""
-        time.sleep(self.settle_s)  # wire time, hence real time whatever the caller's clock
+    def drain(self, what: str, dxl_id: int | None, result: int = COMM_RX_TIMEOUT) -> None:
+        """Before a retry: wait out a reply that may merely be late (:attr:`settle_s`, after
+        ``result`` COMM_RX_TIMEOUT: nothing came) or the tail of a garbled one
+        (:data:`.retry.QUIET_S`, after anything else), then discard input until the line has
+        been quiet for :data:`.retry.QUIET_S`, so that neither answers the retry."""
+        # wire time, hence real time whatever the caller's clock
+        time.sleep(self.settle_s if result == COMM_RX_TIMEOUT else self.policy.wait_before_drain_s(result))
         with self.lock:
             try:
+                for _ in range(DRAIN_ROUNDS):
+                    if not self.port.getBytesAvailable():
+                        break
+                    self.port.clearPort()
+                    time.sleep(QUIET_S)
                 self.port.clearPort()
             except _IO_ERRORS as exc:
                 raise NotConnectedError(self.device(dxl_id), f"{what}: serial I/O on "
@@ -258,18 +271,36 @@ class SdkLink:
             return {}
         return found
 
-    def read(self, dxl_id: int, address: int, length: int, timeout_s: float = 1.0) -> tuple[bytes, int]:
-        """Read ``length`` bytes from ``address``; returns the bytes and the ERR byte."""
+    def read(self, dxl_id: int, address: int, length: int, timeout_s: float = 1.0, *,
+             attempts: int | None = None) -> tuple[bytes, int]:
+        """Read ``length`` bytes from ``address``; returns the bytes and the ERR byte.
+
+        ``attempts``: instead of the policy's count (:meth:`read_alone`)."""
         def attempt():
             data, result, err = self.packets.readTxRx(self.port, dxl_id, address, length)
             if result == COMM_SUCCESS and len(data) != length and not err & 0x7F:
                 # A stale status (e.g. a late reply to an earlier write) answered the read.
                 result = COMM_RX_CORRUPT
             return bytes(data), result, err
-        return self._transact(f"read {length} byte(s) at {address}", dxl_id, attempt, timeout_s)
+        return self._transact(f"read {length} byte(s) at {address}", dxl_id, attempt, timeout_s, attempts=attempts)
+
+    def read_alone(self, dxl_id: int, address: int, length: int, timeout_s: float = 1.0) -> tuple[bytes, int]:
+        """The plain Reads of a servo whose reply to a Sync Read was missing or garbled: the
+        Sync Read was its first attempt, these are the rest of the policy's (:mod:`.retry`).
+
+        Raises as :meth:`read`; with a policy of one attempt, DeviceTimeoutError at once."""
+        left = self.policy.attempts - 1
+        if left < 1:
+            raise DeviceTimeoutError(self.device(dxl_id), f"read {length} byte(s) at {address}: no valid reply to "
+                                     f"the sync read after 1 attempt(s) at {self.baudrate} baud")
+        return self.read(dxl_id, address, length, timeout_s, attempts=left)
 
     def write(self, dxl_id: int, address: int, data: bytes, timeout_s: float = 1.0) -> int:
-        """Write bytes at ``address`` and wait for the status; returns the ERR byte."""
+        """Write bytes at ``address`` and wait for the status; returns the ERR byte.
+
+        Retried like every transaction: a write of register values is idempotent (the same
+        bytes written twice leave the servo as once did; Goal Position included, the same goal
+        being the same target), so sending it again after a lost status is safe (:mod:`.retry`)."""
         def attempt():
             result, err = self.packets.writeTxRx(self.port, dxl_id, address, len(data), list(data))
             return None, result, err
@@ -281,12 +312,25 @@ class SdkLink:
             return None, self.packets.writeTxOnly(self.port, dxl_id, address, len(data), list(data)), 0
         self._transact(f"write {data.hex(' ')} at {address} (no reply)", dxl_id, attempt, 0.0, retry=False)
 
-    def reboot(self, dxl_id: int, timeout_s: float = 1.0) -> int:
-        """Reboot instruction (0x08); clears latched hardware errors. Returns the ERR byte."""
+    def reboot(self, dxl_id: int, timeout_s: float = 1.0) -> int | None:
+        """Reboot instruction (0x08); clears latched hardware errors. Returns the ERR byte, or
+        None when no valid status came back (it may or may not have rebooted).
+
+        Sent once, never retried: a reboot is not idempotent (sent again while the firmware
+        restarts, it goes unanswered, or reboots the servo twice; :mod:`.retry`). Whether it
+        took is for the ping and register reads that follow to tell (``Servo.recover``).
+        """
         def attempt():
             result, err = self.packets.reboot(self.port, dxl_id)
             return None, result, err
-        return self._transact("reboot", dxl_id, attempt, timeout_s)[1]
+        try:
+            return self._transact("reboot", dxl_id, attempt, timeout_s, retry=False)[1]
+        except StatusRefused:
+            raise
+        except (DeviceTimeoutError, ProtocolError) as exc:
+            log.info("%s: no valid status to the reboot (%s); the ping after it will tell", self.device(dxl_id), exc)
+            self.drain("reboot", dxl_id)
+            return None
 
     def sync_write(self, address: int, length: int, data: Mapping[int, bytes]) -> None:
         """One Sync Write (0x83) packet of ``length`` bytes per servo; no replies."""
@@ -346,5 +390,5 @@ class SdkLink:
             return (replies, [i for i in ids if i not in replies]), COMM_SUCCESS, 0
         (replies, missing), _ = self._transact(what, None, attempt, 0.0, retry=False)
         if ran_out[0]:
-            self._settle(what, None)
+            self.drain(what, None)
         return replies, missing

@@ -217,10 +217,17 @@ class Servo:
         errors = decode_hardware_error(hw_error)
         log.warning("axis %s: hardware error %s (status 0x%02X) on id %d at %s; rebooting the servo",
                     self.name, ", ".join(errors), hw_error, self.id, link.port_name)
-        link.reboot(self.id)
-        clock.sleep(REBOOT_SETTLE_S)
-        link.ping(self.id, timeout_s=2.0)
-        left = self.configure(link)
+        # A reboot is sent once, never retried (not idempotent: drivers.dynamixel.retry). Its
+        # status lost or garbled, it may not have arrived at all: then, and only then, an error
+        # still latched after it earns one more reboot before it counts as persisting.
+        for reboots in (1, 2):
+            acknowledged = link.reboot(self.id) is not None
+            clock.sleep(REBOOT_SETTLE_S)
+            link.ping(self.id, timeout_s=2.0)
+            left = self.configure(link)
+            if not left or acknowledged or reboots == 2:
+                break
+            log.warning("axis %s: no status to the reboot and the error is still latched; rebooting again", self.name)
         if left:
             raise self.fault(link, left, "persists after a reboot")
         self.unwrap_after_reboot(self.last_raw)

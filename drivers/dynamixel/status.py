@@ -74,14 +74,15 @@ _BLOCKS = (("Model Number", "Firmware Version"), ("Torque Enable", "Hardware Err
 def _read_blocks(link: SdkLink, ids: list[int], timeout_s: float = 1.0) -> dict[int, dict[str, int]]:
     """The status registers of every servo in ``ids``: one Sync Read per block for all of them
     (3 round trips on the wire, where one read per block and servo would take 3 per servo);
-    a servo whose reply was lost or garbled is read alone, with the link's retries."""
+    a servo whose reply was lost or garbled is read alone, for the retry policy's remaining
+    attempts (:meth:`~.link.SdkLink.read_alone`)."""
     values: dict[int, dict[str, int]] = {i: {} for i in ids}
     for first, last in _BLOCKS:
         a, b = XM430_W350[first], XM430_W350[last]
         length = b.address + b.size - a.address
         replies, missing = link.sync_read_answers(a.address, length, ids)
         for dxl_id in missing:  # a reply lost or garbled: that servo is asked again on its own
-            replies[dxl_id] = link.read(dxl_id, a.address, length, timeout_s)
+            replies[dxl_id] = link.read_alone(dxl_id, a.address, length, timeout_s)
         for dxl_id, (data, _) in replies.items():
             table = MODELS_BY_NUMBER.get(values[dxl_id].get("Model Number", 0), XM430_W350)
             values[dxl_id].update(table.decode(a.address, data))
@@ -104,7 +105,8 @@ def read_status(link: SdkLink, servo: "Servo", timeout_s: float = 1.0) -> ServoS
     return _status(servo.name, servo.id, v["Model Number"], servo.observe(v["Present Position"]), v)
 
 
-def ping_all(port: str, baudrate: int, ids: Iterable[int] | None = None, *, retries: int = 1) -> list[ServoStatus]:
+def ping_all(port: str, baudrate: int, ids: Iterable[int] | None = None, *,
+             retries: int | None = None) -> list[ServoStatus]:
     """Find the servos answering on a port and report each.
 
     Parameters
@@ -118,8 +120,9 @@ def ping_all(port: str, baudrate: int, ids: Iterable[int] | None = None, *, retr
         does not answer, each is pinged to find which (an absent id costs about 35 ms per
         attempt on a wire, more over a pty: :data:`.link.PTY_REPLY_ALLOWANCE_S`). None sends
         one broadcast ping (the SDK then waits its whole window, about 0.8 s at 1 Mbps).
-    retries : int
-        Extra attempts per missing reply.
+    retries : int, optional
+        Extra attempts per missing reply; by default the retry policy's
+        (:mod:`drivers.dynamixel.retry`), as for every transaction.
 
     Returns
     -------

@@ -43,6 +43,7 @@ from ..photocell import noisy_current_a, photocurrent_a
 from .dynamixel import DynamixelEmulator, SimServo
 from .keithley6485 import Keithley6485Emulator
 from .newport1830c import Newport1830CEmulator
+from .reply_faults import ReplyFaults
 from .shutter import ShutterEmulator
 
 log = logging.getLogger(__name__)
@@ -81,9 +82,13 @@ class EmulatedBench:
         drivers in tests.
     physics : bool
         Feed the meter from the simulated photocell (else it reads 0 A).
+    bus_faults : ReplyFaults, optional
+        Reply faults on every Dynamixel bus from its first reply on (each bus its own
+        stream of draws: the seed plus the bus's index).
     """
 
-    def __init__(self, rig: RigConfig, *, clock: Clock = SYSTEM_CLOCK, physics: bool = True):
+    def __init__(self, rig: RigConfig, *, clock: Clock = SYSTEM_CLOCK, physics: bool = True,
+                 bus_faults: ReplyFaults | None = None):
         self.source_rig = rig
         self.clock = clock
         self.buses: dict[str, DynamixelEmulator] = {}
@@ -99,7 +104,12 @@ class EmulatedBench:
                 servos = [SimServo(a.id, a.model, position_ticks=angle_to_ticks(a, a.park_deg),
                                    registers={"Baud Rate": codes[bus.baudrate]})
                           for a in rig.axes.values() if a.bus == bus.name]
-                emu = self._stack.enter_context(DynamixelEmulator(servos, baudrate=bus.baudrate, clock=clock))
+                faults = None
+                if bus_faults is not None and bus_faults.active:
+                    seed = None if bus_faults.seed is None else bus_faults.seed + len(self.buses)
+                    faults = replace(bus_faults, seed=seed)
+                emu = self._stack.enter_context(DynamixelEmulator(servos, baudrate=bus.baudrate, clock=clock,
+                                                                  faults=faults))
                 self.buses[bus.name] = emu
                 ports[f"bus.{bus.name}"] = emu.port
             self._photocell = None

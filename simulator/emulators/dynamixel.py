@@ -19,7 +19,9 @@ silently. Simplification: a new goal during a motion restarts the profile from r
 
 Fault injection (thread-safe, from the test): :meth:`DynamixelEmulator.drop_replies`,
 :meth:`~DynamixelEmulator.corrupt_replies`, :meth:`~DynamixelEmulator.delay_replies`,
-:meth:`~DynamixelEmulator.fault_rates` (each reply dropped or corrupted at random, from a seed),
+:meth:`~DynamixelEmulator.fault_rates` (each reply dropped, corrupted in one random byte or cut
+short at random, from a seed: :class:`~simulator.emulators.reply_faults.ReplyFaults`, which the
+``faults`` argument puts in force from the very first reply, the driver's opening included),
 :meth:`~DynamixelEmulator.latch_error`, :meth:`~DynamixelEmulator.latch_on_next_move`,
 :meth:`~DynamixelEmulator.set_temperature`, :meth:`~DynamixelEmulator.set_voltage`,
 :meth:`~DynamixelEmulator.peek` / :meth:`~DynamixelEmulator.poke`.
@@ -28,7 +30,6 @@ Fault injection (thread-safe, from the test): :meth:`DynamixelEmulator.drop_repl
 from __future__ import annotations
 
 import logging
-import random
 from collections import deque
 import termios
 import threading
@@ -42,6 +43,7 @@ from drivers.dynamixel.control_table import BAUD_RATES
 from . import dynamixel_protocol as p
 from .dynamixel_servo import OVERLOAD, SimServo  # SimServo is part of this module's API
 from .pty import PtyEmulator
+from .reply_faults import FaultDraws, ReplyFaults
 
 log = logging.getLogger(__name__)
 
@@ -84,13 +86,16 @@ class DynamixelEmulator(PtyEmulator):
         Pass the wire time (bytes x 10 / baud) of each packet and reply on ``wire_clock``
         before replying, as a real half-duplex bus would. The Return Delay Time is always
         honoured.
+    faults : ReplyFaults, optional
+        Reply faults on the whole bus from the first reply on (as :meth:`fault_rates` would
+        set them, but before any packet can arrive: the driver's opening meets them too).
     """
 
     name = "dynamixel"
 
     def __init__(self, servos: Mapping[int, str] | Iterable[SimServo], *, baudrate: int = 57600,
                  clock: Clock = SYSTEM_CLOCK, wire_clock: Clock | None = None, boot_time_s: float = 0.1,
-                 pace: bool = True):
+                 pace: bool = True, faults: ReplyFaults | None = None):
         codes = {bps: code for code, bps in BAUD_RATES.items()}
         if isinstance(servos, Mapping):
             if baudrate not in codes:
@@ -109,12 +114,16 @@ class DynamixelEmulator(PtyEmulator):
         self._parser = p.PacketParser()
         self._last_rx_s = 0.0
         self._faults: dict[str, dict[int | None, list]] = {"drop": {}, "corrupt": {}, "delay": {}}
-        self._rates: dict[int | None, tuple[float, float, random.Random]] = {}
+        self._rates: dict[int | None, FaultDraws] = {}
+        if faults is not None and faults.active:  # in force before the reader thread starts
+            self._rates[None] = faults.draws()
         # bounded: a `gonio emulate` left running for days must not grow without limit
         self.log: deque[LoggedPacket] = deque(maxlen=LOG_PACKETS)
         self.packets_in = self.packets_out = self.replies_dropped = self._bytes_out = 0
         #: Replies sent with a wrong CRC (counted and random), not part of :meth:`stats`.
         self.replies_corrupted = 0
+        #: Replies cut short at random (:class:`ReplyFaults` ``truncate``).
+        self.replies_truncated = 0
         super().__init__()
 
     # -- inspection ---------------------------------------------------------------------------
@@ -216,33 +225,28 @@ class DynamixelEmulator(PtyEmulator):
         """
         self._arm("delay", dxl_id, [count, delay_s])
 
-    def fault_rates(self, corrupt: float = 0.0, drop: float = 0.0, *, seed: int | None = 0,
-                    dxl_id: int | None = None) -> None:
-        """From now on drop each reply (of ``dxl_id``, or of anyone) with probability ``drop``
-        and send it with a wrong CRC with probability ``corrupt``; ``0, 0`` switches it off.
+    def fault_rates(self, corrupt: float = 0.0, drop: float = 0.0, *, truncate: float = 0.0,
+                    seed: int | None = 0, dxl_id: int | None = None) -> None:
+        """From now on drop each reply (of ``dxl_id``, or of anyone) with probability ``drop``,
+        send it with one random byte changed (its CRC then fails) with probability ``corrupt``,
+        and cut it short with probability ``truncate``; all 0 switches it off
+        (:class:`~simulator.emulators.reply_faults.ReplyFaults`).
 
-        The draws come from ``random.Random(seed)``, one per reply in the order the replies are
-        made, so a driver that asks the same questions meets the same faults. A servo's own
-        rates replace the bus-wide ones for it; the counted faults (:meth:`drop_replies`,
+        The draws come from ``random.Random(seed)``, in the order the replies are made, so a
+        driver that asks the same questions meets the same faults. A servo's own rates replace
+        the bus-wide ones for it; the counted faults (:meth:`drop_replies`,
         :meth:`corrupt_replies`) are taken first.
         """
-        if not (0.0 <= corrupt <= 1.0 and 0.0 <= drop <= 1.0 and corrupt + drop <= 1.0):
-            raise ValueError(f"dynamixel emulator: fault rates corrupt {corrupt:g}, drop {drop:g} must be "
-                             "probabilities adding up to at most 1")
+        model = ReplyFaults(corrupt, drop, truncate, seed)
         with self._lock:
-            if corrupt == drop == 0.0:
+            if not model.active:
                 self._rates.pop(dxl_id, None)
             else:
-                self._rates[dxl_id] = (float(corrupt), float(drop), random.Random(seed))
+                self._rates[dxl_id] = model.draws()
 
-    def _draw(self, dxl_id: int) -> str | None:
-        """'drop', 'corrupt' or None for the next reply of ``dxl_id`` under :meth:`fault_rates`."""
-        rates = self._rates.get(dxl_id) or self._rates.get(None)
-        if rates is None:
-            return None
-        corrupt, drop, rng = rates
-        u = rng.random()
-        return "drop" if u < drop else "corrupt" if u < drop + corrupt else None
+    def _draws(self, dxl_id: int) -> FaultDraws | None:
+        """The fault draws in force for the replies of ``dxl_id`` (:meth:`fault_rates`), if any."""
+        return self._rates.get(dxl_id) or self._rates.get(None)
 
     def _arm(self, kind: str, dxl_id: int | None, entry: list) -> None:
         with self._lock:
@@ -294,17 +298,22 @@ class DynamixelEmulator(PtyEmulator):
         raw = p.build_status(servo.id, err | servo.err(), params)
         delay = self._take("delay", servo.id)
         if self._take("drop", servo.id):
-            fault = "drop"
-        elif self._take("corrupt", servo.id):
-            fault = "corrupt"
-        else:
-            fault = self._draw(servo.id)
-        if fault == "drop":
             self.replies_dropped += 1
             raw = b""
-        elif fault == "corrupt":
+        elif self._take("corrupt", servo.id):
             self.replies_corrupted += 1
-            raw = raw[:-1] + bytes([raw[-1] ^ 0xFF])
+            raw = raw[:-1] + bytes([raw[-1] ^ 0xFF])  # counted: exactly a wrong CRC
+        else:
+            draws = self._draws(servo.id)
+            fault = draws.kind() if draws is not None else None
+            if fault is not None:
+                raw = draws.apply(fault, raw)
+                if fault == "drop":
+                    self.replies_dropped += 1
+                elif fault == "corrupt":
+                    self.replies_corrupted += 1
+                else:
+                    self.replies_truncated += 1
         return servo, raw, delay[1] if delay else 0.0
 
     def _handle(self, packet: p.Packet, line_baud: int | None) -> list[tuple[SimServo, bytes, float]]:

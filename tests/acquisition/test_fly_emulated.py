@@ -19,6 +19,7 @@ import numpy as np
 import pytest
 
 from acquisition.bench import open_bench
+from drivers.dynamixel.retry import ATTEMPTS
 from drivers.fly import FlySegment
 from drivers.kinematics import joints_to_angles
 from drivers.rig import parse_rig
@@ -346,9 +347,9 @@ def test_a_fly_campaign_on_the_wire_faults_mid_segment_resumes_and_agrees_with_t
             if fault == "meter":
                 emulated.detector.drop_next_reply(10**6)  # the meter stops answering mid-run
             else:  # a servo that moves stops answering: long enough to lose a stream sample
-                # (its Sync Read reply, then two rounds of reads alone, each with three retries)
+                # (its Sync Read reply, then the retry policy's other attempts as reads alone)
                 silent["id"] = next(a.id for a in rig.axes.values() if bus.peek(a.id, "Moving"))
-                bus.drop_replies(1 + 2 * 4, dxl_id=silent["id"])
+                bus.drop_replies(ATTEMPTS, dxl_id=silent["id"])
 
         MidSegment(emulated, 15, go_silent)
         what = r"keithley6485 detector .*TRAC:POIN:ACT\?" if fault == "meter" else r"axis \w+ \(id \d"

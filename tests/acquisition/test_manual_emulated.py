@@ -9,7 +9,7 @@ from drivers.rig import dump_rig, parse_rig
 from simulator.emulators.bench import EmulatedBench
 
 from ..drivers.rig_examples import GEOMETRY, RIG
-from ..waiting import HANG_S, wait_until
+from ..waiting import HANG_S, REPLY_S, wait_until
 
 
 @pytest.fixture
@@ -81,3 +81,32 @@ def test_gonio_emulate_writes_a_rig_that_every_command_can_use(tmp_path, capsys)
         proc.terminate()  # SIGTERM: the emulators stop cleanly
         stdout, _ = proc.communicate(timeout=HANG_S)
     assert proc.returncode == 0 and "emulators stopped" in stdout
+
+
+def test_gonio_emulate_faults_make_the_buses_noisy_from_the_first_reply_and_bad_ones_are_one_line(tmp_path, capsys):
+    source = tmp_path / "bench.toml"
+    source.write_text(RIG + GEOMETRY)
+    out = tmp_path / "virtual.toml"
+    assert main(["emulate", "--rig", str(source), "--write-rig", str(out), "--faults", "corrupt=0.2,drop=1.5"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "--faults 'corrupt=0.2,drop=1.5': drop must be a probability" in err
+    assert not out.exists()  # nothing started, nothing written
+    assert main(["emulate", "--rig", str(source), "--write-rig", str(out), "--faults", "corrupt=0.2,drop=0.1,seed=3",
+                 "--duration-s", "0.01"]) == 0
+    assert "reply faults on the Dynamixel buses from the first reply: corrupt=0.2,drop=0.1,seed=3" in capsys.readouterr().out
+
+
+def test_the_emulated_bench_puts_the_faults_on_every_bus_from_its_first_reply():
+    import serial
+
+    from simulator.emulators import dynamixel_protocol as p
+    from simulator.emulators.reply_faults import ReplyFaults
+
+    rig = parse_rig(tomllib.loads(RIG + GEOMETRY), "rig.toml")
+    servo = rig.axes["light_zenith"]
+    with EmulatedBench(rig, physics=False, bus_faults=ReplyFaults(corrupt=1.0)) as b, \
+            serial.Serial(b.rig.buses[servo.bus].port, rig.buses[servo.bus].baudrate, timeout=REPLY_S) as line:
+        line.write(p.build_packet(servo.id, p.PING))
+        reply = line.read(14)  # the very first reply the bus makes
+        assert len(reply) == 14 and p.crc16(reply[:-2]) != int.from_bytes(reply[-2:], "little")
+        assert b.buses[servo.bus].replies_corrupted == 1

@@ -20,11 +20,13 @@ def axis_config(name: str, dxl_id: int, model: str = "XM430-W350", *, bus: str =
                       max_velocity_deg_s=max_velocity_deg_s, max_acceleration_deg_s2=max_acceleration_deg_s2, **kw)
 
 
-def two_servos(clock: VirtualClock) -> DynamixelEmulator:
-    """The emulated bus with :data:`SERVOS` (close it, e.g. in a ``with``)."""
-    return DynamixelEmulator(dict(SERVOS), clock=clock)
+def two_servos(clock: VirtualClock, **emulator_kw) -> DynamixelEmulator:
+    """The emulated bus with :data:`SERVOS` (close it, e.g. in a ``with``); ``emulator_kw``
+    go to :class:`DynamixelEmulator` (e.g. ``faults``)."""
+    return DynamixelEmulator(dict(SERVOS), clock=clock, **emulator_kw)
 
 
-def zenith_and_azimuth(emu: DynamixelEmulator, clock: VirtualClock, cfg=axis_config) -> DynamixelBus:
-    """The bus driving :func:`two_servos` as axes ``zenith`` (id 1) and ``azimuth`` (id 2), configured by ``cfg``."""
-    return DynamixelBus(emu.port, BAUD, [cfg("zenith", 1), cfg("azimuth", 2, SERVOS[2])], clock=clock)
+def zenith_and_azimuth(emu: DynamixelEmulator, clock: VirtualClock, cfg=axis_config, **bus_kw) -> DynamixelBus:
+    """The bus driving :func:`two_servos` as axes ``zenith`` (id 1) and ``azimuth`` (id 2), configured by ``cfg``;
+    ``bus_kw`` go to :class:`DynamixelBus` (e.g. ``reply_allowance_s``)."""
+    return DynamixelBus(emu.port, BAUD, [cfg("zenith", 1), cfg("azimuth", 2, SERVOS[2])], clock=clock, **bus_kw)

@@ -1,7 +1,8 @@
 """Bus robustness: moves of four servos through seeded random reply faults on the emulator.
 
-A Sync Read is sent once; the servos whose reply is missing or garbled are read alone
-(:data:`drivers.dynamixel.bus.ALONE_ROUNDS` rounds of plain Reads, with the link's retries).
+A Sync Read is sent once, each servo's first attempt; the servos whose reply is missing or
+garbled are read alone, with plain Reads, for the rest of the retry policy's attempts
+(:data:`drivers.dynamixel.retry.ATTEMPTS` in all).
 
 Motion time is virtual; real time passes only in the SDK's reply windows and in the settles
 before retries, each stretched over a pty by :data:`drivers.dynamixel.link.PTY_REPLY_ALLOWANCE_S`
@@ -10,8 +11,8 @@ before retries, each stretched over a pty by :data:`drivers.dynamixel.link.PTY_R
 (a reply window of about 0.14 s), which a loaded machine can only turn into more lost
 replies, never into fewer. None of their assertions rests on the exact sequence of faults
 seeded: a late reply means one more read alone and then other draws, and the bus fails a
-move at 30 % of replies lost about once in 4 000 (a dozen reads per move, each failing only
-if 1 + 2 x 4 attempts in a row do, 0.3 ** 9), and at 45 % once in 100. What must be exact
+move at 30 % of replies lost about once in 14 000 (a dozen reads per move, each failing only
+if all 10 attempts do, 0.3 ** 10), and at 45 % once in 250. What must be exact
 (a Sync Read never sent twice for one bad reply) is checked with single faults at the full
 allowance.
 """
@@ -21,14 +22,16 @@ import serial
 
 from drivers.axis_config import AxisConfig
 from drivers.dynamixel import DynamixelBus
-from drivers.dynamixel.bus import ALONE_ROUNDS
+from drivers.dynamixel.retry import ATTEMPTS
 from drivers.dynamixel.units import angle_to_ticks
 from drivers.errors import DeviceTimeoutError
 from simulator.clock import VirtualClock
 from simulator.emulators import dynamixel_protocol as p
 from simulator.emulators.dynamixel import DynamixelEmulator
+from simulator.emulators.reply_faults import ReplyFaults
 
 from ..waiting import REPLY_S, wait_until
+from . import dynamixel_bench
 
 BAUD = 57600
 IDS = (1, 2, 3, 4)
@@ -126,11 +129,10 @@ def test_a_servo_that_never_answers_fails_the_move_naming_it_amid_faults_on_the_
         bus.move(POSES[0], 10.0)
     message = str(info.value)
     assert message.startswith(f"axis j3 (id 3 on {emu.port}): sync read 14 byte(s) at {MOTION} from ids [1, 2, 3, 4]: "
-                              f"no valid reply, nor to {ALONE_ROUNDS} round(s) of reads alone; "
-                              f"the last: read 14 byte(s) at {MOTION}:")
-    assert message.endswith("There is no status packet! after 4 attempt(s) at 57600 baud")
+                              f"no valid reply, nor alone: read 14 byte(s) at {MOTION}:")
+    assert message.endswith(f"There is no status packet! after {ATTEMPTS - 1} attempt(s) at 57600 baud")
     assert not any(name in message for name in ("j1", "j2", "j4"))
-    assert len(reads(emu, 3)) == 4 * ALONE_ROUNDS
+    assert len(reads(emu, 3)) == ATTEMPTS - 1  # the Sync Read was its first attempt
     assert not emu.received(p.SYNC_WRITE)  # it failed before any goal was sent: nothing moves
     assert [emu.peek(i, "Goal Position") for i in IDS] == [0, 0, 0, 0]
     emu.set_position(3, 512)
@@ -155,6 +157,34 @@ def test_stop_stops_the_servos_that_answer_and_names_the_one_that_does_not(quick
     clock.advance(5.0)
     assert [emu.peek(i, "Present Position") for i in (1, 2, 4)] == held
     assert emu.peek(3, "Present Position") == 2000  # the silent one went on (it still listens)
+
+
+# -- faults from the first reply: opening included ---------------------------------------------------
+def test_nine_gonio_moves_each_opening_the_bus_anew_on_a_bus_noisy_from_its_first_reply(clock):
+    """What ``gonio move`` does nine times against ``gonio emulate --faults corrupt=0.2,drop=0.1``:
+    open the bus (ping, model check, the control-table reads, the torque, mode and profile
+    writes), move, read the positions back, close — every reply, from the very first ping on,
+    corrupted in one random byte with probability 0.2 or dropped with probability 0.1. With
+    the four attempts the link had before the one retry policy, an opening read failed about
+    one move in three; with the policy's ten a move fails once in 5 000 (module notes), so
+    9/9 does not rest on the seeded sequence."""
+    poses = [{"zenith": (-1) ** k * (20.0 + 7.0 * k), "azimuth": (-1) ** k * (35.0 - 4.0 * k)} for k in range(9)]
+    faults = ReplyFaults(corrupt=0.2, drop=0.1, seed=1)
+    opening_faults = 0
+    with dynamixel_bench.two_servos(clock, faults=faults) as emu:
+        for targets in poses:
+            before = emu.replies_dropped + emu.replies_corrupted
+            with dynamixel_bench.zenith_and_azimuth(emu, clock, reply_allowance_s=ALLOWANCE_S) as bus:
+                opening_faults += emu.replies_dropped + emu.replies_corrupted - before
+                got = bus.move(targets, 10.0)
+                assert got == pytest.approx(targets, abs=0.2)
+                assert bus.positions_deg() == pytest.approx(targets, abs=0.2)  # verified, as gonio move prints it
+                for name, dxl_id in (("zenith", 1), ("azimuth", 2)):  # where the servos really are
+                    assert emu.peek(dxl_id, "Present Position") == angle_to_ticks(bus.axes[name].config, targets[name])
+        made = emu.packets_out + emu.replies_dropped
+        assert emu.replies_dropped > 0.05 * made and emu.replies_corrupted > 0.1 * made  # the faults were there
+    # ... and met every opening: some 0.3 x 20 replies of each were spoiled
+    assert opening_faults >= 9 * 2
 
 
 # -- the emulator's fault rates ------------------------------------------------------------------------

@@ -13,6 +13,7 @@ from dynamixel_sdk import COMM_PORT_BUSY
 
 from drivers.dynamixel import DynamixelBus
 from drivers.dynamixel.link import PTY_REPLY_ALLOWANCE_S, SdkLink, is_pseudo_terminal
+from drivers.dynamixel.retry import ATTEMPTS
 from drivers.dynamixel.units import angle_to_ticks
 from drivers.errors import DeviceTimeoutError, HardwareFault, NotConnectedError, ProtocolError
 from simulator.clock import VirtualClock
@@ -64,8 +65,8 @@ def test_persistent_drop_names_port_id_and_sdk_result(bus, emu):
         bus.axes["zenith"].position_deg()
     message = str(info.value)
     assert message.startswith(f"axis zenith (id 1 on {emu.port}): read 4 byte(s) at 132")
-    assert "There is no status packet" in message and "after 4 attempt(s) at 57600 baud" in message
-    assert len(reads(emu)) == 4  # retries=3
+    assert "There is no status packet" in message and f"after {ATTEMPTS} attempt(s) at 57600 baud" in message
+    assert len(reads(emu)) == ATTEMPTS  # the retry policy's, every transaction alike
     emu.drop_replies(0, dxl_id=1)  # let close() talk to it
 
 
@@ -83,7 +84,7 @@ def test_corrupt_crc_is_retried_and_persistent_corruption_is_a_protocol_error(bu
     assert bus.axes["azimuth"].position_deg() == 0.0
     assert len(reads(emu)) == 2
     emu.corrupt_replies(100, dxl_id=2)
-    with pytest.raises(ProtocolError, match=r"axis azimuth \(id 2 on .*Incorrect status packet! after 4 attempt"):
+    with pytest.raises(ProtocolError, match=rf"axis azimuth \(id 2 on .*Incorrect status packet! after {ATTEMPTS} attempt"):
         bus.axes["azimuth"].position_deg()
     emu.corrupt_replies(0, dxl_id=2)
 

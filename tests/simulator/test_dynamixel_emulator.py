@@ -352,3 +352,65 @@ def test_duplicate_ids_and_bad_baud_rejected(clock):
         DynamixelEmulator([SimServo(1), SimServo(1)], clock=clock)
     with pytest.raises(ValueError, match="baud rate 12345"):
         DynamixelEmulator({1: "XM430-W350"}, baudrate=12345, clock=clock)
+
+
+# -- reply faults as an independent device makes them ------------------------------------------------------
+def test_reply_faults_act_from_the_first_reply_on_each_byte_and_as_the_seeded_model_says(clock):
+    """With ``faults`` the very first reply is already subject to them, and each reply is
+    what the model's own seeded draws make of it: dropped, one byte anywhere changed (so its
+    CRC fails), or cut short. Replaying the model's draws predicts every byte the emulator
+    sends: the faults know nothing of who asks or why."""
+    from simulator.emulators.reply_faults import ReplyFaults
+
+    faults = ReplyFaults(corrupt=0.3, drop=0.1, truncate=0.1, seed=4)
+    model = faults.draws()
+    with DynamixelEmulator([SimServo(1, "XM430-W350")], clock=clock, faults=faults) as emu, \
+            serial.Serial(emu.port, 57600, timeout=REPLY_S) as line:
+        good = p.build_status(1, 0, emu.servo(1).get("Model Number").to_bytes(2, "little")
+                              + bytes([emu.servo(1).get("Firmware Version")]))
+        kinds, where = [], set()
+        for _ in range(80):
+            kind = model.kind()
+            expected = model.apply(kind, good) if kind else good
+            line.write(p.build_packet(1, p.PING))
+            assert line.read(len(expected)) == expected
+            if len(expected) < len(good):  # dropped or cut short: nothing more comes
+                line.timeout = NO_REPLY_S
+                assert line.read(1) == b""
+                line.timeout = REPLY_S
+            if kind == "corrupt":
+                diff = [k for k in range(len(good)) if expected[k] != good[k]]
+                assert len(diff) == 1 and p.crc16(expected[:-2]) != int.from_bytes(expected[-2:], "little")
+                where.add(diff[0])
+            if kind == "truncate":
+                assert 0 < len(expected) < len(good) and good.startswith(expected)
+            kinds.append(kind)
+        assert kinds[0] is not None  # this seed spoils the very first reply: the model was in force
+        assert emu.replies_dropped == kinds.count("drop") > 0
+        assert emu.replies_corrupted == kinds.count("corrupt") > 10
+        assert emu.replies_truncated == kinds.count("truncate") > 0
+        assert min(where) < len(good) - 2  # not only the CRC: headers, ids, lengths, parameters
+        emu.fault_rates(0.0, 0.0)  # fault_rates switches the bus-wide model off, as it sets one
+        line.write(p.build_packet(1, p.PING))
+        assert line.read(len(good)) == good
+
+
+def test_reply_faults_are_checked_and_parsed_as_gonio_emulate_takes_them():
+    import re
+
+    from simulator.emulators.reply_faults import ReplyFaults, parse_faults
+
+    assert parse_faults("corrupt=0.2,drop=0.1") == ReplyFaults(corrupt=0.2, drop=0.1, seed=0)
+    assert parse_faults(" drop=0.5 , truncate=0.25, seed=7") == ReplyFaults(drop=0.5, truncate=0.25, seed=7)
+    assert parse_faults("corrupt=0.2,drop=0.1").describe() == "corrupt=0.2,drop=0.1,seed=0"
+    for text, why in (("corrupt=2", "corrupt must be a probability between 0 and 1, got '2'"),
+                      ("corrupt=0.7,drop=0.4", "must be probabilities adding up to at most 1"),
+                      ("noise=0.1", "KEY one of corrupt, drop, truncate, seed"),
+                      ("drop", "expected KEY=VALUE pairs"),
+                      ("drop=0.1,drop=0.2", "drop is given twice"),
+                      ("seed=x", "seed must be an integer"),
+                      ("drop=nan", "drop must be a probability")):
+        with pytest.raises(ValueError, match=r"^--faults '.*': .*" + re.escape(why)):
+            parse_faults(text)
+    with pytest.raises(ValueError, match="must be probabilities"):
+        ReplyFaults(corrupt=-0.1)
