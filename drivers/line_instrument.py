@@ -14,7 +14,8 @@ keeps their common part in one place:
 - closing: :meth:`~LineInstrument.close` makes the instrument safe
   (:meth:`~LineInstrument._make_safe`, each instrument's own), then closes the port even if
   that failed, and raises the failure so the caller knows; leaving a ``with`` block closes
-  through :class:`~drivers.errors.ClosesSafely` (the original error wins).
+  through :class:`~drivers.errors.ClosesSafely` (the original error wins);
+  :meth:`~LineInstrument.release` closes the port and leaves the instrument as it is.
 """
 
 from __future__ import annotations
@@ -122,6 +123,13 @@ class LineInstrument(ClosesSafely):
                 self._make_safe()
             finally:
                 self._line.close()
+
+    def release(self) -> None:
+        """Close the port and leave the instrument as it is (no :meth:`_make_safe`): for a
+        process that only looked at it, or whose bench failed to open elsewhere and so must
+        change nothing here. Idempotent."""
+        with self._lock:
+            self._line.close()
 
     def __repr__(self) -> str:
         return f"{type(self).__name__}({self.port!r}, name={self.name!r})"

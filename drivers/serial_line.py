@@ -30,6 +30,7 @@ import time
 import serial
 
 from .errors import DeviceTimeoutError, NotConnectedError, ProtocolError, check_timeout
+from .ownership import hold_port
 
 log = logging.getLogger(__name__)
 
@@ -70,6 +71,9 @@ class SerialLine:
 
     Raises
     ------
+    Busy
+        Another process holds the port (:mod:`drivers.ownership`: its PID, command line and
+        since when); nothing was opened or sent.
     NotConnectedError
         When the port cannot be opened; the message names the port and pyserial's reason.
     """
@@ -93,6 +97,8 @@ class SerialLine:
         self._term_in = read_terminator.encode("ascii")
         self._pending = bytearray()
         self._lock = threading.RLock()
+        self._ser = None
+        self._hold = hold_port(port, device)  # before the port opens: a refusal sends nothing
         try:
             self._ser = serial.serial_for_url(
                 port,
@@ -107,6 +113,7 @@ class SerialLine:
                 exclusive=exclusive,
             )
         except (serial.SerialException, OSError, ValueError) as exc:
+            self._hold.release()
             raise NotConnectedError(device, f"cannot open serial port {port!r}: {exc}") from exc
         log.debug("%s: opened %s at %d baud", device, port, baudrate)
 
@@ -240,6 +247,7 @@ class SerialLine:
                 finally:
                     _close_spy_log(self._ser)
                     self._ser = None
+                    self._hold.release()
                     log.debug("%s: closed %s", self.device, self.port)
 
     def __enter__(self) -> "SerialLine":

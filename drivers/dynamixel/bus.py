@@ -165,6 +165,10 @@ class DynamixelBus(ClosesSafely):
         Extra real seconds for every reply window and retry settle
         (:class:`~drivers.dynamixel.link.SdkLink`); by default the link's own choice, which
         allows for the scheduler over a pseudo-terminal and nothing on a wire.
+    configure : bool
+        False opens (and holds) the port only, sending nothing: the servos are left as they
+        are until :meth:`configure`, and :meth:`release` lets go of the port without touching
+        them (a bench whose other devices failed to open changes nothing here).
 
     Raises
     ------
@@ -178,7 +182,8 @@ class DynamixelBus(ClosesSafely):
     """
 
     def __init__(self, port: str, baudrate: int, axes: Iterable[AxisConfig], clock: Clock = SYSTEM_CLOCK,
-                 retries: int | None = None, *, poll_interval_s: float = 0.02, reply_allowance_s: float | None = None):
+                 retries: int | None = None, *, poll_interval_s: float = 0.02, reply_allowance_s: float | None = None,
+                 configure: bool = True):
         configs = list(axes)
         if not configs:
             raise ValueError(f"dynamixel bus {port}: no axes given")
@@ -193,6 +198,7 @@ class DynamixelBus(ClosesSafely):
         self.poll_interval_s = float(poll_interval_s)
         self.recoveries: list[Recovery] = []
         self._closed = False
+        self._configured = False  # every servo configured by configure(): close() then makes them safe
         self._profiled: set[str] = set()  # axes whose profile registers differ from their config
         self._started: dict[str, float] = {}  # axis -> bus clock when its streamed move should end
         self._halted: dict[str, float] = {}  # axis -> where stop() told it to hold, until its next goal
@@ -200,14 +206,22 @@ class DynamixelBus(ClosesSafely):
                              reply_allowance_s=reply_allowance_s)
         self.axes: dict[str, DynamixelAxis] = {name: DynamixelAxis(self, s) for name, s in self._servos.items()}
         self._link.open()
+        if configure:
+            self.configure()
+
+    def configure(self) -> None:
+        """Ping every servo and check its model (nothing changes yet), then configure each
+        (class notes). On a failure the port is closed, the servos left as they are then."""
         try:
             with self._link.lock:
                 for servo in self._servos.values():
+                    self._find_servo(servo)
+                for servo in self._servos.values():
                     self._open_servo(servo)
         except BaseException:
-            self._link.close()
-            self._closed = True
+            self.release()
             raise
+        self._configured = True
 
     @staticmethod
     def _check_unique(port: str, configs: list[AxisConfig]) -> None:
@@ -223,13 +237,15 @@ class DynamixelBus(ClosesSafely):
             names.add(cfg.name)
             ids[cfg.id] = cfg.name
 
-    def _open_servo(self, servo: Servo) -> None:
+    def _find_servo(self, servo: Servo) -> None:
         try:
             model_number, _ = self._link.ping(servo.id)
         except DeviceTimeoutError as exc:
             raise NotConnectedError(f"axis {servo.name}", f"no Dynamixel answers at id {servo.id} on {self.port} at "
                                     f"{self.baudrate} baud ({exc}); check power, wiring, id and baud rate") from exc
         servo.check_model(self._link, model_number)
+
+    def _open_servo(self, servo: Servo) -> None:
         hw_error = servo.configure(self._link)
         if hw_error:  # latched before we came: clear it now rather than on the first move
             self.recoveries.append(servo.recover(self._link, self.clock, hw_error))
@@ -818,6 +834,8 @@ class DynamixelBus(ClosesSafely):
     def _ensure_open(self) -> None:
         if self._closed:
             raise NotConnectedError(self.device, "the bus is closed")
+        if not self._configured:
+            raise NotConnectedError(self.device, "the bus is open but its servos are not configured (configure())")
 
     def close_axes(self, names: Iterable[str]) -> None:
         """Leave the named axes safe: stop, then park or torque off as configured. Never raises."""
@@ -858,11 +876,20 @@ class DynamixelBus(ClosesSafely):
         """
         if self._closed:
             return
+        if not self._configured:  # nothing was changed here: nothing to undo
+            self.release()
+            return
         try:
             self.close_axes(list(self._servos))
         finally:
             self._closed = True
             self._link.close()
+
+    def release(self) -> None:
+        """Close the port and leave every servo as it is (no stop, no torque off): for a bench
+        whose opening failed elsewhere, which must change nothing here. Never raises."""
+        self._closed = True
+        self._link.close()
 
     def __repr__(self) -> str:
         return f"DynamixelBus({self.port!r}, {self.baudrate}, axes={list(self._servos)})"

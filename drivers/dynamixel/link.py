@@ -44,6 +44,7 @@ from dynamixel_sdk import (
 from dynamixel_sdk.protocol2_packet_handler import PKT_ERROR, PKT_ID, PKT_PARAMETER0
 
 from ..errors import DeviceTimeoutError, NotConnectedError, ProtocolError
+from ..ownership import Hold, hold_port
 from .control_table import decode_status_error
 from .retry import DRAIN_ROUNDS, QUIET_S, RetryPolicy
 
@@ -146,15 +147,22 @@ class SdkLink:
         self.port = _PortHandler(port, 1000.0 * self.reply_window_extra_s)
         self.packets = PacketHandler(2.0)
         self.transactions = 0  # instruction packets sent, for diagnostics and benchmarks
+        self._hold = Hold(None)  # this process's hold of the port (drivers.ownership) while open
 
     # -- life cycle ---------------------------------------------------------------------------
     def open(self) -> None:
-        """Open the port at ``baudrate`` (the SDK's own default is 1 Mbps, not the servos' 57600)."""
+        """Open the port at ``baudrate`` (the SDK's own default is 1 Mbps, not the servos' 57600).
+
+        The port is held first (:mod:`drivers.ownership`): when another process has it,
+        :class:`~drivers.ownership.Busy` names that process and nothing is sent.
+        """
         with self.lock:
+            self._hold = hold_port(self.port_name, f"dynamixel bus {self.port_name}")
             try:
                 # setBaudRate opens the port (openPort would first open it at 1 Mbps).
                 ok = self.port.setBaudRate(self.baudrate)
             except (serial.SerialException, OSError, ValueError) as exc:
+                self._hold.release()
                 raise NotConnectedError(f"dynamixel bus {self.port_name}",
                                         f"cannot open the port at {self.baudrate} baud: {exc}") from exc
             if not ok:
@@ -166,12 +174,14 @@ class SdkLink:
         """Close the port; never raises (a broken port is logged)."""
         with self.lock:
             if self.port.ser is None:
+                self._hold.release()
                 return
             try:
                 self.port.closePort()
             except Exception as exc:  # closing a dead port must not mask the original error
                 log.warning("dynamixel bus %s: closing the port failed: %s", self.port_name, exc)
             self.port.is_open = False
+            self._hold.release()
 
     @property
     def is_open(self) -> bool:
