@@ -13,8 +13,6 @@ journal and captures aside (nothing is deleted).
 
 from __future__ import annotations
 
-import csv
-import io
 import json
 import logging
 import shutil
@@ -29,6 +27,7 @@ from drivers.rig import RigConfig, dump_rig
 from .bench import open_bench
 from .campaign import Campaign
 from .folder_lock import holding_folder
+from .export import export_csv  # noqa: F401 (the scripted API's name; the CSV is acquisition.export's)
 from .journal import Journal, utc_now, write_file_atomically
 from .planner import Plan, check_something_to_measure, make_plan
 from .runner import Runner
@@ -346,21 +345,3 @@ def folder_status(folder: str | Path) -> dict:
             "faults": [r for r in runs if r["status"] == "fault"],
             "runs": runs, "estimated_left_s": left}
 
-
-EXPORT_COLUMNS = ("seq", "kind", "ordinal", "phi_i_deg", "theta_i_deg", "phi_o_deg", "theta_o_deg", "readings",
-                  "files", "exposures_s", "t_start_s", "t_end_s")
-
-
-def export_csv(folder: str | Path, out: str | Path) -> int:
-    """One row per sample and reference; readings and files as JSON lists. Returns the row count."""
-    buf = io.StringIO()
-    w = csv.writer(buf, lineterminator="\n")
-    w.writerow(EXPORT_COLUMNS)
-    n = 0
-    with Journal.open(Path(folder), read_only=True) as j:
-        for r in j.rows():
-            w.writerow([r.seq, r.kind, r.ordinal, r.phi_i, r.theta_i, r.phi_o, r.theta_o, json.dumps(r.readings),
-                        json.dumps(r.files), json.dumps(r.exposures_s), repr(r.t_start_s), repr(r.t_end_s)])
-            n += 1
-    write_file_atomically(Path(out), buf.getvalue().encode())
-    return n

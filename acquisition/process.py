@@ -386,6 +386,13 @@ def _write_merl(path: Path, s: CampaignSamples, ok, shape, max_zenith: float, fo
     return {"file": path.name, "shape": list(shape), "bins": filled}
 
 
+def run_time_calibrations(folder: Path) -> dict:
+    """The radiometric calibrations in force at run time (:func:`resolve_calibrations`), as
+    :func:`~acquisition.reduce.load_samples`' arguments: the f_r that ``gonio process`` computes
+    by default (``gonio export`` uses it too)."""
+    return _calibrations(resolve_calibrations(Path(folder), ProcessSettings()))
+
+
 def _calibrations(settings: ProcessSettings) -> dict:
     """The radiometric calibrations named in the settings, as load_samples' arguments."""
     out = {}

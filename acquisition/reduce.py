@@ -52,6 +52,11 @@ class CampaignSamples:
     isotropic: bool
     reciprocal: bool
     campaign_name: str
+    #: The journal row of each sample (its ``seq``; a fly reading: its segment's), and the
+    #: reading's index among that row's readings (a fly reading: in its segment's buffer;
+    #: -1 for a stop-and-go sample, whose readings are its repeats). None: not from a journal.
+    seq: np.ndarray | None = None
+    reading: np.ndarray | None = None
 
 
 def _series(rows, readings) -> ReferenceSeries:
@@ -179,14 +184,17 @@ def load_samples(folder: str | Path, *, scheduler=None, capture_settings: Captur
     angles = [np.array([getattr(r, k) for r in samples], dtype=float) for k in ("phi_i", "theta_i", "phi_o", "theta_o")]
     brdf = photocell_brdf(readings, t, theta_i, darks=dark_series, **white_terms) if samples else \
         PhotocellBRDF(np.zeros(0), np.zeros(0), np.zeros(0, dtype=bool))
+    seq = np.array([r.seq for r in samples], dtype=np.int64)
+    index = np.full(len(samples), -1, dtype=np.int64)
     if segments:
-        fly_angles, fly_t, fly_brdf = _fly_samples(folder, meta, segments, dark_series, white_terms)
+        fly_angles, fly_t, fly_brdf, fly_seq, fly_index = _fly_samples(folder, meta, segments, dark_series, white_terms)
         angles = [np.concatenate([a, b]) for a, b in zip(angles, fly_angles)]
         t = np.concatenate([t, fly_t])
         brdf = PhotocellBRDF(*(np.concatenate([getattr(brdf, k), getattr(fly_brdf, k)]) for k in ("f_r", "sigma", "valid")))
+        seq, index = np.concatenate([seq, fly_seq]), np.concatenate([index, fly_index])
     return CampaignSamples(angles[0], angles[1], angles[2], angles[3], t, brdf,
                            bool(campaign and campaign.isotropic), bool(campaign and campaign.reciprocal),
-                           meta.get("campaign_name", ""))
+                           meta.get("campaign_name", ""), seq, index)
 
 
 #: Readings on either side whose scatter estimates a fly reading's noise (:func:`reading_sigma`).
@@ -248,8 +256,8 @@ def _joints_at_fraction(record: dict, segment, s, fraction) -> dict[str, np.ndar
 
 
 def _fly_samples(folder: Path, meta: dict, segments, dark_series, white_terms):
-    """A fly folder's segment rows -> (angles (4 arrays), window-centre times, PhotocellBRDF)
-    (module notes)."""
+    """A fly folder's segment rows -> (angles (4 arrays), window-centre times, PhotocellBRDF,
+    each reading's segment seq and index in its buffer) (module notes)."""
     from drivers.fly import FlySegment
     from drivers.kinematics import REASONS, joints_to_angles
     from drivers.rig import parse_rig
@@ -258,7 +266,7 @@ def _fly_samples(folder: Path, meta: dict, segments, dark_series, white_terms):
     from .fly import path_reasons
 
     rig = parse_rig(tomllib.loads(meta["rig_text"]), folder / "rig.toml")
-    parts = {k: [] for k in ("phi_i", "theta_i", "phi_o", "theta_o", "t", "y", "sigma")}
+    parts = {k: [] for k in ("phi_i", "theta_i", "phi_o", "theta_o", "t", "y", "sigma", "seq", "index")}
     dropped: dict[str, int] = {}
     for row in segments:
         record = row.device_state["fly"]
@@ -267,6 +275,7 @@ def _fly_samples(folder: Path, meta: dict, segments, dark_series, white_terms):
         t0 = np.asarray(record["window_start_s"], dtype=float)
         trusted = np.ones(len(y), dtype=bool)
         trusted[[i for i in record.get("suspect", []) if 0 <= i < len(y)]] = False
+        index = np.flatnonzero(trusted)  # each reading's place in the segment's buffer
         if not trusted.all():  # flagged by the meter (auto-ranging): neither a sample nor a neighbour
             dropped["flagged by the meter"] = dropped.get("flagged by the meter", 0) + int((~trusted).sum())
             y, t0 = y[trusted], t0[trusted]
@@ -293,10 +302,13 @@ def _fly_samples(folder: Path, meta: dict, segments, dark_series, white_terms):
         parts["t"].append(0.5 * (t0 + t1)[keep])
         parts["y"].append(y[keep])
         parts["sigma"].append(np.asarray(sigma, dtype=float)[keep])
+        parts["seq"].append(np.full(int(keep.sum()), row.seq, dtype=np.int64))
+        parts["index"].append(index[keep])
     if dropped:
         log.warning("%s: %d fly reading(s) dropped: their window centre not measurable there, or flagged (%s)", folder,
                     sum(dropped.values()), ", ".join(f"{k} {n}" for k, n in sorted(dropped.items())))
-    cat = {k: np.concatenate(v) if v else np.zeros(0) for k, v in parts.items()}
+    cat = {k: np.concatenate(v) if v else np.zeros(0, dtype=np.int64 if k in ("seq", "index") else float)
+           for k, v in parts.items()}
     brdf = photocell_brdf(cat["y"][:, None], cat["t"], cat["theta_i"], darks=dark_series, **white_terms)
     # one reading: sem is NaN; its σ carried through the same (linear) map from reading to f_r
     shifted = photocell_brdf((cat["y"] + cat["sigma"])[:, None], cat["t"], cat["theta_i"], darks=dark_series,
@@ -304,4 +316,4 @@ def _fly_samples(folder: Path, meta: dict, segments, dark_series, white_terms):
     sigma_f = np.where(brdf.valid, np.abs(shifted.f_r - brdf.f_r), np.nan)
     log.info("%s: %d fly readings from %d segments", folder, len(cat["y"]), len(segments))
     return [cat[k] for k in ("phi_i", "theta_i", "phi_o", "theta_o")], cat["t"], \
-        PhotocellBRDF(brdf.f_r, sigma_f, brdf.valid)
+        PhotocellBRDF(brdf.f_r, sigma_f, brdf.valid), cat["seq"], cat["index"]

@@ -45,7 +45,10 @@ against :func:`processing.matrix.brdf_matrix` (no interpolation): the noise leve
 setting.
 
 Settings with more configurations than ``max_samples`` are planned but not simulated
-(their errors are NaN, and the table and plot say so).
+(their errors are NaN, and the table and plot say so). A setting that fails (a budget below
+the pilot, a design the rig leaves empty, a simulation that raises) is one row that says why
+(``failed``): the study goes on, and what it writes holds the finished settings and a line
+for each failed one.
 
 **Designs.** The settings above are the uniform design (``design = "uniform"``). With
 ``half_diff_steps`` the study adds the half-diff design (:mod:`acquisition.designs`,
@@ -103,7 +106,7 @@ from .tradeoff_metrics import (DEFAULT_VALIDATION_PAIRS, DEFAULT_VALIDATION_SEED
 
 log = logging.getLogger(__name__)
 
-__all__ = ["TradeoffRow", "tradeoff_study", "parse_resolutions", "parse_half_diff_steps", "parse_budgets",
+__all__ = ["TradeoffRow", "tradeoff_study", "finished", "setting_label", "parse_resolutions", "parse_half_diff_steps", "parse_budgets",
            "scattered_reconstruction", "bilinear_weights",
            "reconstruction_error",
            "cell_error", "validation_pairs", "matrix_lookup", "truth_at", "validation_error", "write_tradeoff",
@@ -170,6 +173,13 @@ class TradeoffRow:
         leave-one-out estimate (NaN if not simulated).
     budget_h : float
         An adaptive design's budget [h] (NaN for the others).
+    failed : str
+        Why the setting could not be studied, in one line ("" when it was): the other
+        settings' rows are kept, and the table, the figure and the JSON hold the finished
+        ones (:func:`finished`) with a line for each failed one.
+    failed_on_input : bool
+        Whether that was a ValueError — the setting asks for what cannot be (a budget below
+        the pilot, a design the rig leaves empty) — rather than a failure while studying it.
     """
 
     resolution: int
@@ -191,6 +201,36 @@ class TradeoffRow:
     scattered_coverage: float = math.nan
     error_estimate: float = math.nan
     budget_h: float = math.nan
+    failed: str = ""
+    failed_on_input: bool = False
+
+
+def _what(design: str, R, scan: str) -> str:
+    """A setting's design as the progress lines name it: "R = 4", "half-diff 8 steps, fly scan", …"""
+    what = {"half-diff": f"half-diff {R} steps", "adaptive": f"adaptive, budget {R:g} h"}.get(design, f"R = {R}")
+    return what + (", fly scan" if scan == "fly" else "")
+
+
+def setting_label(row: TradeoffRow) -> str:
+    """The setting a row is of: "R = 4, symmetry none", "adaptive, budget 1 h, symmetry …", …"""
+    R = row.budget_h if row.design == "adaptive" else row.resolution
+    return f"{_what(row.design, R, row.scan)}, symmetry {row.symmetry}"
+
+
+def _failed_row(design: str, R, iso: bool, rec: bool, scan: str, exc: Exception) -> TradeoffRow:
+    """The row of a setting that failed with ``exc`` (its error in one line)."""
+    message = " ".join(str(exc).split()) or type(exc).__name__
+    if not isinstance(exc, ValueError):
+        message = f"{type(exc).__name__}: {message}"
+    adaptive = design == "adaptive"
+    return TradeoffRow(0 if adaptive else int(R), _symmetry_name(iso, rec), 0, math.nan, False, design=design,
+                       scan=scan, budget_h=float(R) if adaptive else math.nan, note="failed", failed=message,
+                       failed_on_input=isinstance(exc, ValueError))
+
+
+def finished(rows: Sequence[TradeoffRow]) -> list[TradeoffRow]:
+    """The rows of the settings that did not fail (planned-only ones included)."""
+    return [r for r in rows if not r.failed]
 
 
 def parse_resolutions(text: str, option: str = "--resolutions") -> tuple[int, ...]:
@@ -339,7 +379,8 @@ def tradeoff_study(campaign: Campaign, rig: RigConfig, resolutions: Sequence[int
     -------
     list of TradeoffRow
         One per (resolution, symmetry), by symmetry variant then resolution (design
-        "uniform"); then one per half-diff step count (design "half-diff").
+        "uniform"); then one per half-diff step count (design "half-diff"). A setting that
+        fails does not end the study: its row says why (``failed``) and the others go on.
     """
     from simulator.sample import sample_from_table
     from simulator.study import UnsupportedStudy, simulate_plan
@@ -379,65 +420,73 @@ def tradeoff_study(campaign: Campaign, rig: RigConfig, resolutions: Sequence[int
     if fly:
         settings += [(*st[:4], "fly") for st in settings]
     val = (wi_val, wo_val, truth_val)
+
+    def study_setting(n: int, design: str, R, iso: bool, rec: bool, scan: str, tmp: str) -> TradeoffRow:
+        """One setting planned, simulated and scored (its row)."""
+        sym = _symmetry_name(iso, rec)
+        flying = scan == "fly"
+        what = _what(design, R, scan)
+        t0 = time.perf_counter()
+        if design == "adaptive":
+            from .adaptive import adaptive_study
+            from .adaptive_fly import adaptive_fly_study
+
+            c = _adaptive_campaign(campaign, R)
+            say(f"[{n}/{len(settings)}] {what}, symmetry {sym}: deciding and simulating its stages")
+            if flying:  # stages of sweeps, simulated by their own runner
+                c = _fly_campaign(c)
+                study = adaptive_fly_study(c, rig, Path(tmp) / f"adaptive{R:g}-{sym}-fly")
+            else:
+                study = adaptive_study(c, rig)
+            s, hours, configurations = study.run, study.hours, len(study.run.phi_i)
+            hardware_s = s.hardware_s
+            # the design's own reconstruction (lobe-warped, its fitted prior) and estimate
+            own = (study.brdf, (study.estimate or {}).get("regions"))
+            label = 0
+        else:
+            hd = design == "half-diff"
+            c = _half_diff_campaign(campaign, R, iso, rec) if hd else _variant_campaign(campaign, R, iso, rec)
+            plan = make_plan(c, rig)
+            configurations = n_design = len(plan)  # the budget counts the design's configurations
+            if flying:
+                from .fly import plan_fly
+
+                c = _fly_campaign(c)
+                stop_and_go, plan = plan, plan_fly(c, rig, plan)
+                configurations = plan.readings + len(plan.points)
+            hours, label = plan.estimate["total_s"] / 3600.0, R
+            head = f"[{n}/{len(settings)}] {what}, symmetry {sym}: {configurations:,} configurations, {hours:.3g} h planned"
+            if n_design > max_samples:
+                note = f"planned only: {n_design:,} configurations exceed the simulation budget of {max_samples:,}"
+                say(f"{head}; {note}")
+                log.info("%s; %s", head, note)
+                return TradeoffRow(R, sym, configurations, hours, False, note=note, design=design, scan=scan)
+            say(f"{head}; simulating")
+            if flying:  # one journal transaction per segment: the fly runner itself is fast enough
+                s, hardware_s = _simulate_fly(stop_and_go, c, rig, Path(tmp) / f"{design}{R}-{sym}-fly")
+            else:
+                s, hardware_s = _simulate(plan, c, rig, Path(tmp) / f"{design}{R}-{sym}", simulate_plan,
+                                          UnsupportedStudy)
+        row = _score(s, design, label, sym, configurations, hours, hardware_s, scan, zmax, val, truth, truth_ref,
+                     reference_resolution, scattered, own if design == "adaptive" else None)
+        row = replace(row, wall_s=time.perf_counter() - t0, budget_h=R if design == "adaptive" else math.nan)
+        line = (f"    error on the validation set {_pct(row.error)} bilinear in the matrix, {_pct(row.scattered_error)} "
+                f"reconstructed from the samples (estimated from the data: {_pct(row.error_estimate)}); "
+                f"{_pct(row.reference_error)} on the reference grid, {_pct(row.cell_error)} at the cells; "
+                f"{row.samples:,} samples; {row.wall_s:.1f} s")
+        say(line)
+        log.info("%s: %s", what, line.strip())
+        return row
+
     rows = []
     with tempfile.TemporaryDirectory(prefix="gonio-tradeoff-", dir=workdir) as tmp:
         for n, (design, R, iso, rec, scan) in enumerate(settings, 1):
-            sym = _symmetry_name(iso, rec)
-            flying = scan == "fly"
-            what = {"half-diff": f"half-diff {R} steps", "adaptive": f"adaptive, budget {R:g} h"}.get(design, f"R = {R}")
-            what += ", fly scan" if flying else ""
-            t0 = time.perf_counter()
-            if design == "adaptive":
-                from .adaptive import adaptive_study
-                from .adaptive_fly import adaptive_fly_study
-
-                c = _adaptive_campaign(campaign, R)
-                say(f"[{n}/{len(settings)}] {what}, symmetry {sym}: deciding and simulating its stages")
-                if flying:  # stages of sweeps, simulated by their own runner
-                    c = _fly_campaign(c)
-                    study = adaptive_fly_study(c, rig, Path(tmp) / f"adaptive{R:g}-{sym}-fly")
-                else:
-                    study = adaptive_study(c, rig)
-                s, hours, configurations = study.run, study.hours, len(study.run.phi_i)
-                hardware_s = s.hardware_s
-                # the design's own reconstruction (lobe-warped, its fitted prior) and estimate
-                own = (study.brdf, (study.estimate or {}).get("regions"))
-                label = 0
-            else:
-                hd = design == "half-diff"
-                c = _half_diff_campaign(campaign, R, iso, rec) if hd else _variant_campaign(campaign, R, iso, rec)
-                plan = make_plan(c, rig)
-                configurations = n_design = len(plan)  # the budget counts the design's configurations
-                if flying:
-                    from .fly import plan_fly
-
-                    c = _fly_campaign(c)
-                    stop_and_go, plan = plan, plan_fly(c, rig, plan)
-                    configurations = plan.readings + len(plan.points)
-                hours, label = plan.estimate["total_s"] / 3600.0, R
-                head = f"[{n}/{len(settings)}] {what}, symmetry {sym}: {configurations:,} configurations, {hours:.3g} h planned"
-                if n_design > max_samples:
-                    note = f"planned only: {n_design:,} configurations exceed the simulation budget of {max_samples:,}"
-                    say(f"{head}; {note}")
-                    log.info("%s; %s", head, note)
-                    rows.append(TradeoffRow(R, sym, configurations, hours, False, note=note, design=design, scan=scan))
-                    continue
-                say(f"{head}; simulating")
-                if flying:  # one journal transaction per segment: the fly runner itself is fast enough
-                    s, hardware_s = _simulate_fly(stop_and_go, c, rig, Path(tmp) / f"{design}{R}-{sym}-fly")
-                else:
-                    s, hardware_s = _simulate(plan, c, rig, Path(tmp) / f"{design}{R}-{sym}", simulate_plan,
-                                              UnsupportedStudy)
-            row = _score(s, design, label, sym, configurations, hours, hardware_s, scan, zmax, val, truth, truth_ref,
-                         reference_resolution, scattered, own if design == "adaptive" else None)
-            row = replace(row, wall_s=time.perf_counter() - t0, budget_h=R if design == "adaptive" else math.nan)
-            rows.append(row)
-            line = (f"    error on the validation set {_pct(row.error)} bilinear in the matrix, {_pct(row.scattered_error)} "
-                    f"reconstructed from the samples (estimated from the data: {_pct(row.error_estimate)}); "
-                    f"{_pct(row.reference_error)} on the reference grid, {_pct(row.cell_error)} at the cells; "
-                    f"{row.samples:,} samples; {row.wall_s:.1f} s")
-            say(line)
-            log.info("%s: %s", what, line.strip())
+            try:
+                rows.append(study_setting(n, design, R, iso, rec, scan, tmp))
+            except Exception as exc:  # the other settings' rows are kept: the study says which failed and why
+                rows.append(_failed_row(design, R, iso, rec, scan, exc))
+                say(f"[{n}/{len(settings)}] {setting_label(rows[-1])}: failed: {rows[-1].failed}")
+                log.debug("trade-off setting %s failed", setting_label(rows[-1]), exc_info=True)
     return rows
 
 
@@ -546,13 +595,16 @@ TABLE_COLUMNS = ("design", "scan", "R / steps / budget", "symmetry", "configurat
 
 def write_tradeoff(rows: Sequence[TradeoffRow], out_dir: str | Path, *, title: str, reference_resolution: int,
                    validation: int = DEFAULT_VALIDATION_PAIRS) -> list[Path]:
-    """``tradeoff.md`` (table, figure, definition), ``tradeoff.png`` and ``tradeoff.json`` in ``out_dir``."""
+    """``tradeoff.md`` (table, figure, definition), ``tradeoff.png`` and ``tradeoff.json`` in ``out_dir``:
+    the finished rows, and a line (a ``failed`` entry) for each setting that failed."""
     import importlib.util
 
     from processing.report import plot_tradeoff
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
+    failed = [r for r in rows if r.failed]
+    rows = finished(rows)
     dicts = [asdict(r) for r in rows]
     draw = importlib.util.find_spec("matplotlib") is not None
     if draw:
@@ -577,21 +629,26 @@ def write_tradeoff(rows: Sequence[TradeoffRow], out_dir: str | Path, *, title: s
              "cells alone (the noise level). *Coverage*: weighted fraction of the validation set with an estimate. "
              "Definition in full: `acquisition/tradeoff.py`. An error on the validation set far above the error at "
              "the cells means the grid is too coarse for the lobe: measure finer rather than longer.", "",
-             table, "", *[f"> note: {n}" for n in table_notes + notes], "",
+             table, "", *[f"> note: {n}" for n in table_notes + notes],
+             *[f"> failed: {setting_label(r)}: {r.failed}" for r in failed], "",
              *(["![planned hours against reconstruction error](tradeoff.png)", ""] if draw else [])]
     write_file_atomically(out / "tradeoff.md", "\n".join(lines).encode())
     payload = {"reference_resolution": reference_resolution, "validation_pairs": validation,
                "validation_seed": DEFAULT_VALIDATION_SEED,
                "rows": [{k: (v if not (isinstance(v, float) and not math.isfinite(v)) else None) for k, v in d.items()}
-                        for d in dicts]}  # JSON has no NaN: a value not simulated is null
+                        for d in dicts],  # JSON has no NaN: a value not simulated is null
+               "failed": [{"setting": setting_label(r), "design": r.design, "scan": r.scan, "symmetry": r.symmetry,
+                           "resolution": r.resolution, "budget_h": r.budget_h if r.design == "adaptive" else None,
+                           "error": r.failed} for r in failed]}
     write_file_atomically(out / "tradeoff.json", (json.dumps(payload, indent=1) + "\n").encode())
     return [out / "tradeoff.md", *([out / "tradeoff.png"] if draw else []), out / "tradeoff.json"]
 
 
 def tradeoff_table(rows: Sequence[TradeoffRow]) -> tuple[str, list[str]]:
-    """The Markdown table of the rows (and its notes on n/a cells)."""
+    """The Markdown table of the finished rows (and its notes on n/a cells)."""
     from processing.report import markdown_table
 
+    rows = finished(rows)
     cells = [(r.design, r.scan, f"{r.budget_h:g} h" if r.design == "adaptive" else r.resolution, r.symmetry,
               r.configurations, r.hours, r.simulated_hours, r.samples if r.simulated else None,
               100 * r.error, 100 * r.scattered_error, 100 * r.error_estimate, 100 * r.reference_error,

@@ -24,7 +24,9 @@ error on a fixed validation set of random direction pairs (defined in
 :mod:`acquisition.fly_runner`): the bilinear matrix of the uniform and half-diff designs, and
 the reconstruction from the scattered samples that every design has, with its error
 estimated from the data alone beside it. ``tradeoff.md``, ``tradeoff.png`` and
-``tradeoff.json`` in ``--out``.
+``tradeoff.json`` in ``--out``. A setting that fails does not lose the others: they are
+written, each failed one is a line with its error, and the exit code is 1 (2 when every
+failure is a setting that cannot be, e.g. a budget below the pilot).
 
 The figures and tables come from :mod:`acquisition.report` (which logs; the commands here
 print what they wrote).
@@ -124,8 +126,8 @@ def cmd_tradeoff(args) -> int:
     from drivers.rig import load_rig
 
     from ..campaign import load_campaign
-    from ..tradeoff import (parse_budgets, parse_half_diff_steps, parse_resolutions, tradeoff_study, tradeoff_table,
-                            write_tradeoff)
+    from ..tradeoff import (parse_budgets, parse_half_diff_steps, parse_resolutions, setting_label, tradeoff_study,
+                            tradeoff_table, write_tradeoff)
 
     resolutions = parse_resolutions(args.resolutions) if args.resolutions.strip() else ()
     budgets = parse_budgets(args.adaptive_budgets) if args.adaptive_budgets.strip() else ()
@@ -149,4 +151,10 @@ def cmd_tradeoff(args) -> int:
                            reference_resolution=args.reference_resolution, validation=args.validation_pairs)
     print(tradeoff_table(rows)[0])
     print(f"wrote {', '.join(str(f) for f in files)}")
-    return 0
+    failed = [r for r in rows if r.failed]
+    for r in failed:  # the finished settings are written above; these are not
+        print(f"gonio tradeoff: {setting_label(r)}: failed: {r.failed}", file=sys.stderr)
+    if failed:
+        print(f"gonio tradeoff: {len(failed)} of {len(rows)} settings failed; the others are in {args.out}",
+              file=sys.stderr)
+    return 0 if not failed else 2 if all(r.failed_on_input for r in failed) else 1

@@ -224,10 +224,13 @@ def test_the_lobe_warp_crowds_placements_near_the_peak():
 
 # -- the journalled run and resume ---------------------------------------------------------------------
 def exported(folder, tmp_path, name):
+    """The folder's export without its wall-clock column: the runs compared ran at other times."""
     out = tmp_path / f"{name}.csv"
     export_csv(folder, out)
     with out.open() as f:
-        return list(csv.reader(f))
+        rows = list(csv.reader(f))
+    wall = rows[0].index("time_utc")
+    return [row[:wall] + row[wall + 1:] for row in rows]
 
 
 def records(folder):

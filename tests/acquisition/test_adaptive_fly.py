@@ -151,10 +151,13 @@ def test_path_ids_are_the_sweep_planes():
 
 # -- the journalled run ----------------------------------------------------------------------------------
 def exported(folder, tmp_path, name):
+    """The folder's export without its wall-clock column: the runs compared ran at other times."""
     out = tmp_path / f"{name}.csv"
     export_csv(folder, out)
     with out.open() as f:
-        return list(csv.reader(f))
+        rows = list(csv.reader(f))
+    wall = rows[0].index("time_utc")
+    return [row[:wall] + row[wall + 1:] for row in rows]
 
 
 def records(folder):

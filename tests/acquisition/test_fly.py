@@ -209,7 +209,13 @@ def test_sigkill_mid_segment_then_resume_reads_the_same(fly_file, tmp_path):
         assert a.device_state.get("fly") == b.device_state.get("fly")
     export_csv(out, tmp_path / "k.csv")
     export_csv(ref, tmp_path / "r.csv")
-    assert (tmp_path / "k.csv").read_text() == (tmp_path / "r.csv").read_text()
+    killed, whole = ((tmp_path / n).read_text().splitlines() for n in ("k.csv", "r.csv"))
+    wall = killed[0].split(",").index("time_utc")  # the runs ran at other times: all else is the same
+
+    def without_wall(lines):
+        return [",".join(cell for i, cell in enumerate(line.split(",")) if i != wall) for line in lines]
+
+    assert without_wall(killed) == without_wall(whole)
 
 
 class _Spy:

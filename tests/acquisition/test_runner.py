@@ -31,10 +31,13 @@ def campaign_file(tmp_path):
 
 
 def exported(folder, tmp_path, name):
+    """The folder's export without its wall-clock column: the runs compared ran at other times."""
     out = tmp_path / f"{name}.csv"
     export_csv(folder, out)
     with out.open() as f:
-        return list(csv.reader(f))
+        rows = list(csv.reader(f))
+    wall = rows[0].index("time_utc")
+    return [row[:wall] + row[wall + 1:] for row in rows]
 
 
 def test_uninterrupted_run_measures_every_planned_configuration_once(campaign_file, tmp_path):
@@ -78,7 +81,8 @@ def test_sigkill_at_random_moments_then_resume_equals_an_uninterrupted_run(campa
     ref = tmp_path / "ref"
     assert main(["run", str(campaign_file), "--rig", str(SIM_RIG), "--out", str(ref), "--simulate"]) == 0
     expected = exported(ref, tmp_path, "ref")
-    hardware_s = float(expected[-1][-1])
+    with Journal.open(ref) as j:
+        hardware_s = j.last().t_end_s
     out = tmp_path / "killed"
     rng = np.random.default_rng(5)
     # Each run is killed once the journal has grown by 1-4 rows: the kills land all through the
@@ -162,7 +166,7 @@ def test_status_and_export_of_a_folder(campaign_file, tmp_path, capsys):
     assert main(["export", str(out), "--csv", str(tmp_path / "x.csv")]) == 0
     with (tmp_path / "x.csv").open() as f:
         rows = list(csv.reader(f))
-    assert rows[0][:3] == ["seq", "kind", "ordinal"] and len(rows) > 10
+    assert rows[0][:3] == ["seq", "kind", "time_utc"] and len(rows) > 10
     assert main(["status", str(tmp_path / "nothing")]) == 2
     assert main(["status"]) == 2
 

@@ -15,8 +15,8 @@ from acquisition.cli.demo import DEFAULTS
 from acquisition.cli.report import add_parsers, cmd_tradeoff
 from acquisition.tradeoff import (_simulate, bilinear_weights, cell_error, matrix_lookup, parse_half_diff_steps,
                                   parse_resolutions,
-                                  reconstruction_error, tradeoff_study, truth_at, validation_error, validation_pairs,
-                                  write_tradeoff)
+                                  reconstruction_error, tradeoff_study, tradeoff_table, truth_at, validation_error,
+                                  validation_pairs, write_tradeoff)
 from drivers.rig import dump_rig, parse_rig
 from processing import models
 from processing.matrix import BRDFMatrix, CellState, brdf_matrix, grid_for
@@ -465,3 +465,43 @@ def test_budgets_parse_and_bad_ones_are_value_errors():
     for bad in ("", "x", "0", "-1", "nan", "1000"):
         with pytest.raises(ValueError, match="--adaptive-budgets"):
             parse_budgets(bad)
+
+
+def test_a_failed_setting_keeps_the_finished_ones_and_says_why(tmp_path, capsys):
+    """A budget below the adaptive pilot cannot be studied: the grid's row is still computed and
+    written, the failed setting is a line with its error, and the exit code says so."""
+    campaign, rig = _demo()
+    c = tmp_path / "c.toml"
+    c.write_text(campaign.text)
+    r = tmp_path / "rig.toml"
+    r.write_text(dump_rig(dataclasses.replace(rig, sample=SMOOTH)))
+    out = tmp_path / "out"
+    args = _parser().parse_args(["tradeoff", str(c), "--rig", str(r), "--resolutions", "3", "--symmetry", "declared",
+                                 "--adaptive-budgets", "0.01", "--validation-pairs", "1000", "--no-scattered",
+                                 "--out", str(out)])
+    assert cmd_tradeoff(args) == 2  # every failure a setting that cannot be: bad input
+    stdout, err = capsys.readouterr()
+    failed = "adaptive, budget 0.01 h, symmetry isotropic+reciprocal: failed: "
+    assert re.search(r"^\| uniform \| stop-and-go \| 3 \| isotropic\+reciprocal \|", stdout, flags=re.M)
+    lines = [line for line in err.splitlines() if line.startswith("gonio tradeoff: ")]
+    assert len(lines) == 2 and failed in lines[0] and "design.budget_h: 0.01 h is less than the pilot" in lines[0]
+    assert "1 of 2 settings failed" in lines[1]
+    doc = json.loads((out / "tradeoff.json").read_text())
+    assert [(row["design"], row["resolution"]) for row in doc["rows"]] == [("uniform", 3)]
+    assert doc["rows"][0]["error"] is not None and math.isfinite(doc["rows"][0]["error"])
+    (entry,) = doc["failed"]
+    assert entry["design"] == "adaptive" and entry["budget_h"] == 0.01 and "less than the pilot" in entry["error"]
+    md = (out / "tradeoff.md").read_text()
+    assert "| uniform | stop-and-go | 3 |" in md
+    assert "> failed: adaptive, budget 0.01 h, symmetry isotropic+reciprocal: " in md and "less than the pilot" in md
+    assert (out / "tradeoff.png").stat().st_size > 1000  # the figure of the finished row
+
+
+def test_a_failed_setting_is_a_row_that_says_why_and_the_study_goes_on():
+    campaign, rig = _demo()
+    rows = tradeoff_study(campaign, dataclasses.replace(rig, sample=SMOOTH), (3,), symmetry="declared",
+                          adaptive_budgets_h=(0.01,), validation=1000, scattered=False)
+    ok, bad = rows
+    assert not ok.failed and ok.simulated and math.isfinite(ok.error)
+    assert bad.failed_on_input and "budget_h" in bad.failed and not bad.simulated and bad.design == "adaptive"
+    assert tradeoff_table(rows)[0].count("\n| ") == tradeoff_table([ok])[0].count("\n| ")  # the failed one left out
