@@ -343,16 +343,27 @@ class Bench:
             log.error("while closing the bench after %s: %s", exc, close_error)
 
 
-def open_bench(rig: RigConfig, *, simulate: bool = False, clock: Clock | None = None, axes: bool = True) -> Bench:
+def open_bench(rig: RigConfig, *, simulate: bool = False, clock: Clock | None = None, axes: bool = True,
+               detector: bool = True, light: bool = True) -> Bench:
     """Open the rig's devices. ``simulate`` replaces every driver by its simulated twin;
-    ``axes=False`` leaves the servos alone (``bench.axes`` is then None).
+    ``axes=False`` leaves the servos alone (``bench.axes`` is then None), ``detector=False``
+    and ``light=False`` the meter (or camera) and the light (``bench.detector``,
+    ``bench.light`` None): the arms move with the meter or the shutter off or unplugged.
 
-    A device that cannot be opened closes the ones already open before the error propagates.
+    In three steps, so that a bench that cannot be opened changes nothing on any device:
+    every serial port is held first (:mod:`drivers.ownership`: a port another process holds
+    is refused, naming that process, before anything is sent on any port); then every device
+    is opened, sending nothing; then they are configured, the detector before the servos
+    (whose torque is what matters most). A failure on the way releases what was opened —
+    ports closed, devices left as they are: no torque off, no shutter moved — and lets go of
+    the ports; from then on closing the bench makes every device safe.
     """
     buses = list(rig.buses.values()) if axes else []
     sim_buses = [b for b in buses if simulate or b.driver == "simulated"]
-    det_sim = rig.detector is not None and (simulate or rig.detector.driver.startswith("simulated"))
-    light_sim = rig.light is not None and (simulate or rig.light.driver == "simulated")
+    real_buses = [b for b in buses if b not in sim_buses]
+    has_det, has_light = detector and rig.detector is not None, light and rig.light is not None
+    det_sim = has_det and (simulate or rig.detector.driver.startswith("simulated"))
+    light_sim = has_light and (simulate or rig.light.driver == "simulated")
     world = sim_axes = sim_det = sim_light = None
     if sim_buses or det_sim or light_sim:
         from simulator.bench import simulated_devices
@@ -363,55 +374,76 @@ def open_bench(rig: RigConfig, *, simulate: bool = False, clock: Clock | None = 
             clock = world.clock
     clock = clock or SYSTEM_CLOCK
     stack = ExitStack()
+    opened: list = []  # real devices opened, not yet the bench's: released as they are if opening fails
     try:
-        groups = []
-        if sim_buses:
-            groups.append(stack.enter_context(sim_axes))
-        for bus in buses:
-            if bus in sim_buses:
-                continue
+        from drivers.ownership import hold_port
+
+        for device, port in _serial_ports(rig, real_buses, has_det and not det_sim, has_light and not light_sim):
+            stack.enter_context(hold_port(port, device))
+        groups = [stack.enter_context(sim_axes)] if sim_buses else []
+        for bus in real_buses:
             from drivers.dynamixel import DynamixelBus
 
             on_bus = [a for a in rig.axes.values() if a.bus == bus.name]
-            groups.append(stack.enter_context(DynamixelBus(bus.port, bus.baudrate, on_bus, clock=clock)))
+            opened.append(DynamixelBus(bus.port, bus.baudrate, on_bus, clock=clock, configure=False))
+        unconfigured = list(opened)
+        groups += unconfigured
+        the_detector = the_light = None
+        if has_det:
+            the_detector = stack.enter_context(sim_det) if det_sim else _open_detector(rig, clock, stack, opened)
+        if has_light:
+            the_light = stack.enter_context(sim_light) if light_sim else _open_light(rig, clock, opened)
+        # Every port is open and nothing was sent: now the devices change state, the servos last.
+        if has_det and not det_sim:
+            _configure_detector(rig, the_detector)
+        for bus in unconfigured:
+            bus.configure()
         group = None if not groups else groups[0] if len(groups) == 1 else CombinedAxes(groups)
         if group is not None and rig.geometry.collisions:
             from drivers.guard import CollisionGuard
 
             group = CollisionGuard(group, rig)
-        detector = stack.enter_context(sim_det) if det_sim else _open_detector(rig, clock, stack)
-        light = stack.enter_context(sim_light) if light_sim else _open_light(rig, clock, stack)
     except BaseException:
+        for device in reversed(opened):
+            device.release()
         stack.close()
         raise
-    return Bench(rig, group, detector, light, world, stack, clock)
+    for device in opened:  # the bench's now: closing it makes them safe
+        stack.enter_context(device)
+    return Bench(rig, group, the_detector, the_light, world, stack, clock)
 
 
-def _open_detector(rig: RigConfig, clock: Clock, stack: ExitStack):
+def _serial_ports(rig: RigConfig, buses, detector: bool, light: bool):
+    """(device label, port) of every serial port the bench opens: the real buses, a line
+    meter's, a serial shutter's (cameras have none)."""
+    for bus in buses:
+        yield f"dynamixel bus {bus.port}", bus.port
+    if detector and rig.detector.driver in ("keithley6485", "newport1830c"):
+        yield f"{rig.detector.driver} detector ({rig.detector.options['port']})", rig.detector.options["port"]
+    if light and rig.light.driver == "serial-shutter":
+        from drivers.light import SerialShutter
+
+        port = rig.light.options["port"]
+        yield SerialShutter.label("light", port), port
+
+
+def _open_detector(rig: RigConfig, clock: Clock, stack: ExitStack, opened: list):
+    """The detector, opened: a line meter sends nothing yet (:func:`_configure_detector`) and
+    joins ``opened``; a camera is opened into ``stack``."""
     det = rig.detector
-    if det is None:
-        return None
     o = det.options
     if det.driver == "keithley6485":
         from drivers.keithley6485 import Keithley6485
 
-        meter = stack.enter_context(Keithley6485(o["port"], o["baudrate"], o["timeout_s"], clock=clock, name="detector",
-                                                  line_frequency_hz=o.get("line_frequency_hz", 50)))
-        if o["zero_correct"]:
-            meter.zero_correct()  # ends with zero check off
-        else:
-            meter.set_zero_check(False)  # the 6485 powers up with its input shunted
-        meter.set_range(o["range"])
-        meter.set_nplc(o["nplc"])
-        return meter
+        opened.append(Keithley6485(o["port"], o["baudrate"], o["timeout_s"], clock=clock, name="detector",
+                                   line_frequency_hz=o.get("line_frequency_hz", 50)))
+        return opened[-1]
     if det.driver == "newport1830c":
         from drivers.newport1830c import SAMPLE_PERIOD_S, Newport1830C
 
-        meter = stack.enter_context(Newport1830C(o["port"], o["baudrate"], o["timeout_s"], clock=clock, name="detector",
-                                                 sample_period_s=o.get("sample_period_s", SAMPLE_PERIOD_S)))
-        if o["wavelength_nm"] is not None:
-            meter.set_wavelength(o["wavelength_nm"])
-        return meter
+        opened.append(Newport1830C(o["port"], o["baudrate"], o["timeout_s"], clock=clock, name="detector",
+                                   sample_period_s=o.get("sample_period_s", SAMPLE_PERIOD_S)))
+        return opened[-1]
     from drivers.cameras import open_camera
 
     if det.driver == "opencv":
@@ -422,14 +454,28 @@ def _open_detector(rig: RigConfig, clock: Clock, stack: ExitStack):
     return stack.enter_context(open_camera("raw_folder", folder=o["folder"], destination=o["destination"], clock=clock))
 
 
-def _open_light(rig: RigConfig, clock: Clock, stack: ExitStack):
+def _configure_detector(rig: RigConfig, meter) -> None:
+    """A line meter set up as the rig says (a camera needs nothing)."""
+    det = rig.detector
+    o = det.options
+    if det.driver == "keithley6485":
+        if o["zero_correct"]:
+            meter.zero_correct()  # ends with zero check off
+        else:
+            meter.set_zero_check(False)  # the 6485 powers up with its input shunted
+        meter.set_range(o["range"])
+        meter.set_nplc(o["nplc"])
+    elif det.driver == "newport1830c" and o["wavelength_nm"] is not None:
+        meter.set_wavelength(o["wavelength_nm"])
+
+
+def _open_light(rig: RigConfig, clock: Clock, opened: list):
     light = rig.light
-    if light is None:
-        return None
     from drivers.light import AlwaysOnLight, SerialShutter
 
     if light.driver == "always-on":
-        return stack.enter_context(AlwaysOnLight("light"))
+        return AlwaysOnLight("light")  # nothing to open or close
     o = light.options
-    return stack.enter_context(SerialShutter(o["port"], o["baudrate"], o["timeout_s"], clock=clock,
-                                             settle_s=o["settle_s"], name="light"))
+    opened.append(SerialShutter(o["port"], o["baudrate"], o["timeout_s"], clock=clock, settle_s=o["settle_s"],
+                                name="light"))
+    return opened[-1]

@@ -32,7 +32,10 @@ def add_parsers(sub) -> None:
     p = sub.add_parser("status",
                        description="gonio status --rig RIG: every servo pinged (model, firmware, position, temperature, "
                                    "error status), the meter's identity and one reading, the light's state; nothing "
-                                   "moves. gonio status DIR: a campaign folder's progress, last sample, faults, time left.")
+                                   "moves and nothing is set (queries only); a device that is off, unplugged or held by "
+                                   "another gonio (named) is a line of its own, exit code 1. gonio status DIR: a "
+                                   "campaign folder's progress, last sample, faults, time left, and whether a live "
+                                   "process runs into it (named) or its last run was interrupted.")
     p.add_argument("folder", nargs="?", type=Path, metavar="DIR", help="a campaign folder")
     p.add_argument("--rig", type=Path, metavar="RIG.toml", help="the rig file")
     p.set_defaults(func=cmd_status)
@@ -40,7 +43,9 @@ def add_parsers(sub) -> None:
     p = sub.add_parser("move",
                        description="Move the named axes simultaneously. Every target is checked against the "
                                    "axis's soft limits before anything is sent. Exit code 0 only when every "
-                                   "axis arrived within its tolerance.")
+                                   "axis arrived within its tolerance. Opens only the servo buses: works with the "
+                                   "meter and the shutter off or unplugged; a bus another gonio holds (a running "
+                                   "campaign) is refused, naming it, before anything is sent.")
     _rig_arg(p)
     p.add_argument("targets", nargs="+", metavar="AXIS=DEG", help="e.g. light_zenith=30 detector_azimuth=-120.5")
     p.add_argument("--timeout-s", type=positive("s"), default=MOVE_TIMEOUT_S,
@@ -118,6 +123,7 @@ def cmd_status(args) -> int:
     # Every serial port is its own wire: the buses and the meter and light are asked at once,
     # and their reports printed in order.
     tasks = [(_bus_status, rig, bus) for bus in rig.buses.values()] + [(_detector_and_light_status, rig)]
+    # Each part on its own: a meter that is off or unplugged leaves the arms' report whole.
     with ThreadPoolExecutor(max_workers=len(tasks)) as pool:
         futures = [pool.submit(*task) for task in tasks]
         ok = True
@@ -140,8 +146,12 @@ def _bus_status(rig: RigConfig, bus) -> tuple[list[str], bool]:
             at = group.positions_deg()
         return [f"  {a.name:<17} simulated             position {at[a.name]:9.3f} deg" for a in axes], True
     from drivers.dynamixel import ping_all
+    from drivers.errors import DeviceError
 
-    found = {s.id: s for s in ping_all(bus.port, bus.baudrate, [a.id for a in axes])}
+    try:  # read-only: pings and reads, nothing written
+        found = {s.id: s for s in ping_all(bus.port, bus.baudrate, [a.id for a in axes])}
+    except DeviceError as exc:  # absent, unplugged, or held by another process (named)
+        return [f"  bus {bus.name}: not reachable ({exc})"], False
     lines, ok = [], True
     for a in axes:
         s = found.get(a.id)
@@ -159,17 +169,21 @@ def _bus_status(rig: RigConfig, bus) -> tuple[list[str], bool]:
 
 
 def _detector_and_light_status(rig: RigConfig) -> tuple[list[str], bool]:
-    lines = []
-    with open_bench(rig, axes=False) as bench:  # the servos are reported by _bus_status, untouched
-        if bench.detector is not None and rig.detector.driver in CAMERA_DRIVERS:
-            lines.append(f"  detector {rig.detector.driver}: camera {bench.detector.name} opened")
-        elif bench.detector is not None:
-            ident = bench.detector.identify(5.0)
-            reading = bench.detector.read(10.0)
-            lines.append(f"  detector {rig.detector.driver}: {ident}; one reading {reading.value:.6g} {reading.unit}")
-        if bench.light is not None:
-            lines.append(f"  light {rig.light.driver}: {'on' if bench.light.is_on() else 'off'}")
-    return lines, True
+    """The meter's and the light's lines, looked at without changing them (acquisition.bench_status)."""
+    from drivers.errors import DeviceError
+
+    from ..bench_status import describe_detector, describe_light
+
+    lines, ok = [], True
+    for role, spec, describe in (("detector", rig.detector, describe_detector), ("light", rig.light, describe_light)):
+        if spec is None:
+            continue
+        try:
+            lines.append(f"  {role} {spec.driver}: {describe(rig)}")
+        except DeviceError as exc:  # off, unplugged, or held by another process (named)
+            lines.append(f"  {role} {spec.driver}: not reachable ({exc})")
+            ok = False
+    return lines, ok
 
 
 # -- move / park / read -------------------------------------------------------------------------
@@ -211,14 +225,14 @@ def cmd_move(args) -> int:
         a = rig.axes[name]
         if not a.min_deg <= deg <= a.max_deg:
             raise ValueError(f"axis {name}: target {deg:g} deg is outside the limits [{a.min_deg:g}, {a.max_deg:g}] deg")
-    with open_bench(rig) as bench:
+    with open_bench(rig, detector=False, light=False) as bench:  # the arms only: the meter may be off
         positions = bench.axes.move(targets, args.timeout_s)
         return 0 if _report_positions(rig, targets, positions) else 1
 
 
 def cmd_park(args) -> int:
     rig = load_rig(args.rig)
-    with open_bench(rig) as bench:
+    with open_bench(rig, detector=False, light=False) as bench:  # the arms only: the meter may be off
         positions = bench.axes.park(args.timeout_s)
         return 0 if _report_positions(rig, {n: a.park_deg for n, a in rig.axes.items()}, positions) else 1
 
