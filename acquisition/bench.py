@@ -2,8 +2,10 @@
 
 ``open_bench(rig)`` returns a :class:`Bench`: ``axes`` (one :class:`~drivers.roles.AxisGroup`
 over all buses), ``detector``, ``light`` and, when anything is simulated, the shared
-``world``. Closing the bench makes it safe whatever happened: arms stopped, light off,
-then each device closed (servos torque off or parked, as configured). The bench also does
+``world``. Closing the bench makes it safe whatever happened: arms stopped, light off, the
+axes that park on close parked (not after :meth:`Bench.abort`), the arms and the light read
+back into :attr:`Bench.final_state` (:mod:`acquisition.safe_state`: what a stopped run's last
+line says), then each device closed (servos torque off as configured). The bench also does
 what measurements share: the light off for a dark (:meth:`Bench.light_off`), the white
 reference on a simulated sample holder (:meth:`Bench.white_in_place`), a simulated camera's
 scratch files removed (:meth:`Bench.discard_scratch`), and a fly scan's segment
@@ -114,8 +116,23 @@ class CombinedAxes:
         yield from sorted(samples, key=lambda s: s[0])
 
     def stop(self, timeout_s: float = 1.0) -> None:
+        """Stop every group, each tried even if another fails; then the first error raised."""
+        errors = []
         for g in self.groups:
-            g.stop(timeout_s)
+            try:
+                g.stop(timeout_s)
+            except Exception as exc:  # the other buses must be stopped all the same
+                errors.append(exc)
+        if errors:
+            raise errors[0]
+
+    def abort(self) -> None:
+        """Abort every group that can (``abort()``: a flag each bus's waits act on, stopping
+        its axes where they are, in whichever thread moves them)."""
+        for g in self.groups:
+            abort = getattr(g, "abort", None)
+            if abort is not None:
+                abort()
 
     def park(self, timeout_s: float) -> dict[str, float]:
         return {k: v for g in self.groups for k, v in g.park(timeout_s).items()}
@@ -167,6 +184,11 @@ class Bench:
         self.rig, self.axes, self.detector, self.light, self.world = rig, axes, detector, light, world
         self.clock = clock
         self._stack = stack
+        #: abort() was called: the arms stay where they were stopped (nothing parks them).
+        self.aborted = False
+        #: What close() read back (acquisition.safe_state.SafeState); None until closed.
+        self.final_state = None
+        self._light_off_error = ""  # why the last light.off() failed, for the final state
 
     @contextmanager
     def light_off(self, timeout_s: float = 10.0):
@@ -304,6 +326,17 @@ class Bench:
                           {k: np.asarray(v) for k, v in t_s.items()}, {k: np.asarray(v) for k, v in deg.items()},
                           started, getattr(got, "unit", "A"), flagged)
 
+    def abort(self) -> None:
+        """Abort the arms' motion (a second Ctrl-C): axes that can be aborted (a Dynamixel
+        bus: :meth:`drivers.dynamixel.DynamixelBus.abort`) stop where they are within a
+        fraction of a second of any wait, in whichever thread moves them, and take no further
+        goal; closing the bench then parks nothing. Only sets flags: safe from a signal
+        handler (the stop itself is sent by the waits, and by :meth:`safe_stop`)."""
+        self.aborted = True
+        abort = getattr(self.axes, "abort", None) if self.axes is not None else None
+        if abort is not None:
+            abort()
+
     def safe_stop(self) -> None:
         """Stop the arms and switch the light off; log (never raise) what fails, so that
         every safety action is tried."""
@@ -315,20 +348,37 @@ class Bench:
         if self.light is not None:
             try:
                 self.light.off()
+                self._light_off_error = ""
             except DeviceError as exc:  # e.g. an always-on lamp cannot be switched off
+                self._light_off_error = str(exc)
                 log.info("%s", exc)
             except Exception as exc:
+                self._light_off_error = str(exc)
                 log.error("could not switch the light off: %s", exc)
 
-    def close(self) -> None:
+    def close(self):
+        """Make the bench safe, read it back, close every device; returns what was read back.
+
+        The arms stop and the light goes off (:meth:`safe_stop`); the axes configured to park
+        on close are parked here, through the collision guard if there is one, unless the
+        bench was aborted; then the arms' positions (and torque) and the light's state are
+        read back into :attr:`final_state` (:func:`acquisition.safe_state.read_safe_state`)
+        before every device is closed (each closes even if another fails). A second call
+        returns the first's reading."""
+        if self.final_state is not None:
+            return self.final_state
+        from .safe_state import read_safe_state
+
         self.safe_stop()
         parked = {n: a.park_deg for n, a in self.rig.axes.items() if a.on_close == "park"}
-        if parked and self.axes is not None and hasattr(self.axes, "blocking_rule"):
-            try:  # park through the collision guard before the drivers park on their own
+        if parked and self.axes is not None and not self.aborted:
+            try:  # here rather than in the drivers' close: through the guard, and before the reading
                 self.axes.move(parked, 300.0)
             except Exception as exc:
-                log.error("could not park through the collision guard: %s", exc)
+                log.error("could not park the arms on close: %s", exc)
+        self.final_state = read_safe_state(self.rig, self.axes, self.light, self._light_off_error)
         self._stack.close()  # every device is closed even if one of them fails
+        return self.final_state
 
     def __enter__(self) -> "Bench":
         return self
@@ -338,9 +388,11 @@ class Bench:
             self.close()
             return
         try:
-            self.close()
+            state = self.close()
         except Exception as close_error:  # the error that ended the run is the one to report
             log.error("while closing the bench after %s: %s", exc, close_error)
+            return
+        exc.safe_state = state  # what the error's last line can say was read back (gonio run)
 
 
 def open_bench(rig: RigConfig, *, simulate: bool = False, clock: Clock | None = None, axes: bool = True,

@@ -9,10 +9,17 @@ On resume the committed rows say where the sequence stands; with a simulated ben
 world (arm positions, clock, lamp) resumes from the last row (``World.resume``), so a
 resumed campaign yields exactly the rows of an uninterrupted one.
 
-Ctrl-C or SIGTERM: the current step is finished, then the arms park, the light goes off and
-the devices close (a second Ctrl-C abandons the step in flight). A device fault that
-survives the drivers' own recovery and ``retries`` attempts stops the run the same way,
-with a message naming the device and the fault.
+Ctrl-C or SIGTERM (:class:`StopSignals`): the current step is finished (a failed attempt is
+not retried once a stop was asked), then the arms stop, the light goes off, the arms park and
+the devices close. A second Ctrl-C or SIGTERM aborts: the step in flight is abandoned, the
+servos stop where they are (:meth:`acquisition.bench.Bench.abort`: every wait of a move
+acts on it within a fraction of a second), the light goes off and nothing parks; a signal
+while the run is already stopping (parking, closing) aborts the same way. A device fault
+that survives the drivers' own recovery and ``retries`` attempts stops the run like the first
+Ctrl-C, with a message naming the device and the fault; a torque found off
+(:class:`~drivers.errors.TorqueOff`) is not retried. Whichever way it stops, the bench reads
+the arms and the light back before it closes (:mod:`acquisition.safe_state`), and the
+exception carries that reading as ``safe_state``: ``gonio run``'s last line.
 """
 
 from __future__ import annotations
@@ -28,7 +35,7 @@ from typing import Callable
 
 import numpy as np
 
-from drivers.errors import DeviceError, LimitError
+from drivers.errors import DeviceError, LimitError, MoveAborted, TorqueOff
 from drivers.roles import Camera, Detector, Frame, Integrating, RawCapture, ReportsServoStatus
 
 from .journal import Journal, Row, utc_now, write_file_atomically
@@ -105,28 +112,63 @@ class Step:
     item: int | None = None  # a fly scan's item (acquisition.fly_runner); None in stop-and-go
 
 
-class _StopFlag:
-    """SIGINT / SIGTERM: first ask to stop after the current step, then abandon it."""
+class StopSignals:
+    """SIGINT and SIGTERM while a run is on (module notes).
+
+    The first asks the run to stop after the current step (:attr:`requested`); the second
+    aborts (:attr:`aborted`): every bench being watched is aborted (:meth:`Bench.abort`, flags
+    only) and, while steps run, a KeyboardInterrupt abandons the step in flight. Once the run
+    is making itself safe (:attr:`stopping`: parking, closing the bench) any signal aborts and
+    none raises, so the safety actions and the reading back always complete.
+
+    Installed for the ``with`` block, in the main thread only. Scopes nest: inside an
+    installed one (``gonio run`` installs one around the whole run, bench closing included)
+    ``with StopSignals() as s`` gives the installed one, so a runner and its command share
+    one state.
+    """
 
     def __init__(self):
         self.requested = False
-        self._old = {}
+        self.aborted = False
+        self.stopping = False
+        self._benches: list = []
+        self._old: dict = {}
+
+    def watch(self, bench) -> None:
+        """Abort ``bench`` on the second signal (at once if that has come already)."""
+        if bench not in self._benches:
+            self._benches.append(bench)
+        if self.aborted:
+            bench.abort()
 
     def _handler(self, signum, frame):
-        if self.requested:
-            raise KeyboardInterrupt
-        self.requested = True
-        log.warning("stopping after the current sample (again to abandon it)")
+        if not (self.requested or self.stopping):
+            self.requested = True
+            log.warning("stopping after the current step (again to abort: the arms stop where they are)")
+            return
+        first = not self.aborted
+        self.aborted = True
+        for bench in self._benches:
+            bench.abort()
+        if first:
+            log.warning("aborting: the arms stop where they are, the light goes off")
+            if not self.stopping:
+                raise KeyboardInterrupt
 
-    def __enter__(self):
-        if threading.current_thread() is threading.main_thread():
-            for sig in (signal.SIGINT, signal.SIGTERM):
-                self._old[sig] = signal.signal(sig, self._handler)
+    def __enter__(self) -> "StopSignals":
+        if threading.current_thread() is not threading.main_thread():
+            return self
+        installed = getattr(signal.getsignal(signal.SIGINT), "__self__", None)
+        if isinstance(installed, StopSignals):
+            return installed
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            self._old[sig] = signal.signal(sig, self._handler)
         return self
 
-    def __exit__(self, *exc):
+    def __exit__(self, *exc) -> None:
         for sig, old in self._old.items():
             signal.signal(sig, old)
+        self._old.clear()
 
 
 class Runner:
@@ -315,23 +357,15 @@ class Runner:
         run_id = self.journal.start_run(self.software_version)
         taken, t0 = 0, time.monotonic()
         status, message = "complete", ""
-        try:
-            with _StopFlag() as stop:
+        with StopSignals() as stop:
+            stop.watch(self.bench)
+            stop.stopping = False
+            try:
                 for step in self.steps_from(done, whites, darks):
+                    if stop.aborted or stop.requested:  # asked before this step began (while preparing)
+                        raise RunInterrupted(f"stopped before {step.kind} {step.ordinal}; run again to resume")
                     self.white.before(self.bench, step)
-                    self._failed = []  # this step's failed attempts, journalled with its row
-                    for attempt in range(self.retries + 1):
-                        try:
-                            self._do(step, seq, run_id)
-                            break
-                        except LimitError:
-                            raise
-                        except DeviceError as exc:
-                            self._failed.append(str(exc))
-                            log.warning("%s %d: attempt %d failed: %s", step.kind, step.ordinal, attempt + 1, exc)
-                            if attempt == self.retries:
-                                raise RunFault(f"{exc} (after {self.retries + 1} attempts at {step.kind} {step.ordinal}; "
-                                               "repair and run again to resume)") from exc
+                    self._attempts(step, seq, run_id, stop)
                     self.white.after(self.bench, step)
                     seq += 1
                     taken += 1
@@ -340,21 +374,59 @@ class Runner:
                     if stop.requested:
                         raise RunInterrupted(f"stopped after {step.kind} {step.ordinal}; run again to resume")
                 self.white.finish(self.bench)
-        except KeyboardInterrupt:
-            status, message = "interrupted", "abandoned the step in flight"
-            raise RunInterrupted("interrupted; the step in flight was abandoned; run again to resume") from None
-        except RunInterrupted as exc:
-            status, message = "interrupted", str(exc)
-            raise
-        except BaseException as exc:
-            status, message = "fault", str(exc)
-            raise
-        finally:
-            # the journal first: whatever happens while parking, it says how the run ended
-            self.journal.end_run(run_id, status, message)
-            self.bench.safe_stop()
-            try:
-                self.bench.axes.park(MOVE_TIMEOUT_S)
-            except Exception as exc:  # the run's own error matters more
-                log.error("could not park the arms: %s", exc)
+            except (KeyboardInterrupt, MoveAborted):
+                status, message = "interrupted", "abandoned the step in flight"
+                what = "aborted" if stop.aborted else "interrupted"
+                raise RunInterrupted(f"{what}; the step in flight was abandoned; run again to resume") from None
+            except RunInterrupted as exc:
+                status, message = "interrupted", str(exc)
+                raise
+            except BaseException as exc:
+                status, message = "fault", str(exc)
+                raise
+            finally:
+                stop.stopping = True  # from here a signal aborts and never raises
+                # the journal first: whatever happens while parking, it says how the run ended
+                self.journal.end_run(run_id, status, message)
+                self._make_safe(stop)
         return taken
+
+    def _attempts(self, step: Step, seq: int, run_id: int, stop: StopSignals) -> None:
+        """Measure and commit ``step``, with ``retries`` more attempts after a device fault.
+
+        Not retried: a move outside the limits (raised as it is), a torque found off (no
+        attempt can move the arm: RunFault at once), and any failure once a stop was asked
+        (RunInterrupted: the step is measured again on resume)."""
+        self._failed = []  # this step's failed attempts, journalled with its row
+        for attempt in range(self.retries + 1):
+            try:
+                self._do(step, seq, run_id)
+                return
+            except (LimitError, MoveAborted):
+                raise
+            except TorqueOff as exc:
+                raise RunFault(f"{exc} (at {step.kind} {step.ordinal}, not retried; run again to resume)") from exc
+            except DeviceError as exc:
+                self._failed.append(str(exc))
+                log.warning("%s %d: attempt %d failed: %s", step.kind, step.ordinal, attempt + 1, exc)
+                if stop.requested:
+                    raise RunInterrupted(f"stopped at {step.kind} {step.ordinal}, whose attempt failed ({exc}); "
+                                         "not retried, a stop was asked; run again to resume") from exc
+                if attempt == self.retries:
+                    raise RunFault(f"{exc} (after {self.retries + 1} attempts at {step.kind} {step.ordinal}; "
+                                   "repair and run again to resume)") from exc
+
+    def _make_safe(self, stop: StopSignals) -> None:
+        """The arms stopped and the light off, then the arms parked, unless the run was
+        aborted (a signal during the park aborts it: the arms stop where they are). Logs,
+        never raises: the run's own error matters more."""
+        self.bench.safe_stop()
+        if stop.aborted:
+            return
+        try:
+            self.bench.axes.park(MOVE_TIMEOUT_S)
+        except MoveAborted:
+            log.info("parking aborted: the arms were stopped where they were")
+            self.bench.safe_stop()
+        except Exception as exc:
+            log.error("could not park the arms: %s", exc)

@@ -39,6 +39,22 @@ class HardwareFault(DeviceError):
     """The device reports a fault of its own (e.g. a servo's latched overload)."""
 
 
+class MotionStalled(HardwareFault):
+    """An axis stopped short of its target and made no progress: it will not arrive by waiting
+    (torque on, but not moving: blocked, or a goal it does not follow). Another attempt may help."""
+
+
+class TorqueOff(MotionStalled):
+    """An axis cannot move because its torque is off (switched off by another program or by
+    hand, with no hardware error latched): retrying the move cannot help; opening the bus
+    again switches the torque back on."""
+
+
+class MoveAborted(DeviceError):
+    """A move or a position stream was cut short because the axes were aborted (a second
+    Ctrl-C): the axes were stopped where they were, and no further move is sent."""
+
+
 class OverRangeError(DeviceError):
     """A meter reading is beyond its current range (e.g. the Keithley's ±9.9E37)."""
 

@@ -26,7 +26,7 @@ from typing import Mapping
 import numpy as np
 
 from drivers.axis_config import AxisConfig
-from drivers.errors import DeviceError, DeviceTimeoutError, LimitError, OverRangeError, check_timeout
+from drivers.errors import DeviceError, DeviceTimeoutError, LimitError, MoveAborted, OverRangeError, check_timeout
 from drivers.kinematics import Geometry, joints_to_angles
 from drivers.motion import move_time_s, trapezoid_position
 from drivers.roles import Reading
@@ -244,6 +244,7 @@ class SimulatedAxisGroup:
         self.world, self.name = world, name
         self.axes = {n: SimulatedAxis(self, cfg) for n, cfg in world.axes.items()}
         self.closed = False
+        self.aborted = False  # abort(): no further move, no park on close (as on the servos)
 
     def check(self, targets_deg: Mapping[str, float]) -> None:
         for name, target in targets_deg.items():
@@ -261,6 +262,8 @@ class SimulatedAxisGroup:
     def move(self, targets_deg: Mapping[str, float], timeout_s: float) -> dict[str, float]:
         if self.closed:
             raise DeviceError(f"axes {self.name}", "is closed")
+        if self.aborted:
+            raise MoveAborted(f"axes {self.name}", "the axes were aborted: no move is made")
         check_timeout(f"axes {self.name}", timeout_s)
         self.check(targets_deg)
         self.world.end_trajectory()  # a streamed move under way: from where it has the arms now
@@ -337,6 +340,8 @@ class SimulatedAxisGroup:
 
         if self.closed:
             raise DeviceError(f"axes {self.name}", "is closed")
+        if self.aborted:
+            raise MoveAborted(f"axes {self.name}", "the axes were aborted: no move is made")
         self.check(targets_deg)
         names = list(targets_deg)
         v = self._profile(velocity_deg_s, names, "velocity_deg_s", "max_velocity_deg_s", "deg/s")
@@ -453,10 +458,16 @@ class SimulatedAxisGroup:
     def park(self, timeout_s: float) -> dict[str, float]:
         return self.move({n: cfg.park_deg for n, cfg in self.world.axes.items()}, timeout_s)
 
+    def abort(self) -> None:
+        """As :meth:`drivers.dynamixel.DynamixelBus.abort`: no move is made from then on,
+        and closing parks nothing (:meth:`stop` ends a streamed move under way; a ``move`` is
+        atomic in virtual time, so none is ever half-way). Only sets a flag."""
+        self.aborted = True
+
     def close(self) -> None:
         if self.closed:
             return
-        parked = {n: c.park_deg for n, c in self.world.axes.items() if c.on_close == "park"}
+        parked = {} if self.aborted else {n: c.park_deg for n, c in self.world.axes.items() if c.on_close == "park"}
         if parked:
             try:
                 self.move(parked, timeout_s=3600.0)

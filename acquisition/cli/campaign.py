@@ -37,8 +37,12 @@ def add_parsers(sub) -> None:
 
     p = sub.add_parser("run",
                        description="Run CAMPAIGN on RIG into DIR, one journalled transaction per sample. Running again "
-                                   "on the same folder resumes with the first unmeasured configuration. Ctrl-C stops "
-                                   "after the current sample (twice: at once), parks the arms and switches the light off. "
+                                   "on the same folder resumes with the first unmeasured configuration. Ctrl-C (or SIGTERM) stops "
+                                   "after the current sample, parks the arms and switches the light off; a second one "
+                                   "aborts: the servos stop where they are, the light goes off, nothing parks. The last "
+                                   "line of a run that stops says what was read back afterwards: the arms' positions "
+                                   "(at park, or where they are, or unreadable) and the light's state. A torque found off "
+                                   "fails the run at once, not retried. "
                                    "A fly campaign ([scan] mode = \"fly\") sweeps its paths while the meter streams: "
                                    "one transaction per segment, and a run killed mid-segment flies that segment "
                                    "again from its start. One run per DIR and one owner per serial port: a DIR or "
@@ -60,10 +64,18 @@ def add_parsers(sub) -> None:
     p.set_defaults(func=cmd_run)
 
     p = sub.add_parser("export",
-                       description="Write the journal of the campaign folder DIR as CSV: one row per sample and "
-                                   "reference (seq, kind, ordinal, the four angles in degrees, the readings, files and "
-                                   "exposures as JSON lists, start and end times). Reads the journal only; the file "
-                                   "is written whole or not at all. Example: gonio export runs/paint --csv paint.csv")
+                       description="Write the campaign folder DIR as CSV for a spreadsheet: one row per BRDF sample "
+                                   "(a fly scan: per reading) and per reference, in journal order. Columns: seq, kind "
+                                   "(sample, dark, white, drift), time_utc (ISO 8601, when the row was committed), "
+                                   "theta_i_deg, phi_i_deg, theta_o_deg, phi_o_deg, f_r_per_sr and f_r_sigma_per_sr "
+                                   "(the BRDF and its standard uncertainty, reduced as gonio process reduces it, with "
+                                   "the calibrations in force at run time), valid (1/0), ordinal, reading_index (a fly "
+                                   "reading's in its segment), clock_s (the journal's clock), exposure_1_s..., then "
+                                   "the raw readings reading_1_A... (W for a power meter; a camera's file_1...). An "
+                                   "empty cell is no value; f_r is empty for references, and for every row while the "
+                                   "journal holds no white reference (the command says why). Reads the journal only; "
+                                   "the file is written whole or not at all. Example: gonio export runs/paint --csv "
+                                   "paint.csv")
     p.add_argument("folder", type=Path, metavar="DIR", help="a campaign folder (with journal.sqlite)")
     p.add_argument("--csv", required=True, type=new_file, metavar="OUT.csv",
                    help="the CSV file to write (its folder must exist)")
@@ -181,10 +193,11 @@ class Progress:
 
 
 def cmd_run(args) -> int:
+    from drivers.errors import DeviceError, LimitError
     from drivers.rig import load_rig
 
     from ..campaign import load_campaign
-    from ..runner import RunFault, RunInterrupted
+    from ..runner import RunFault, RunInterrupted, StopSignals
     from ..folder import run_campaign
 
     if args.speed < 0:
@@ -199,20 +212,35 @@ def cmd_run(args) -> int:
         clock = VirtualClock(speed=args.speed)
     stop_monitor = _start_monitor(args.out, args.monitor) if args.monitor is not None else None
     try:
-        result = run_campaign(campaign, rig, args.out, simulate=args.simulate, new_run=args.new_run,
-                              progress=Progress(), clock=clock, calibrations=args.calibration)
+        with StopSignals():  # the whole run, the bench's closing included: a second signal aborts
+            result = run_campaign(campaign, rig, args.out, simulate=args.simulate, new_run=args.new_run,
+                                  progress=Progress(), clock=clock, calibrations=args.calibration)
     except RunInterrupted as exc:
-        print(f"gonio run: {exc}; arms parked, light off; journal in {args.out}", file=sys.stderr)
+        print(final_line(exc, args.out), file=sys.stderr)
         return EXIT_INTERRUPTED
     except RunFault as exc:
-        print(f"gonio run: {exc}", file=sys.stderr)
+        print(final_line(exc, args.out), file=sys.stderr)
         return 1
+    except DeviceError as exc:
+        if getattr(exc, "safe_state", None) is None:  # not from a bench that was open: the usual one line
+            raise
+        print(final_line(exc, args.out), file=sys.stderr)
+        return 2 if isinstance(exc, LimitError) else 1
     finally:
         if stop_monitor is not None:
             stop_monitor()
     print(f"{result.samples_done}/{result.samples_planned} samples in {args.out} "
           f"({result.steps_taken} steps this run; {hardware_time(result)})")
     return 0
+
+
+def final_line(exc, folder: Path) -> str:
+    """The last line of a run that stopped: why, what the bench read back once it had made
+    itself safe (acquisition.safe_state: the arms' positions, the light's state; never what
+    was only attempted), and where the journal is."""
+    state = getattr(exc, "safe_state", None)
+    read = f"; read back: {state.describe()}" if state is not None else ""
+    return f"gonio run: {exc}{read}; journal in {folder}"
 
 
 def hardware_time(result) -> str:
@@ -280,6 +308,8 @@ def cmd_folder_status(folder: Path) -> int:
 def cmd_export(args) -> int:
     from ..folder import export_csv
 
-    n = export_csv(args.folder, args.csv)
-    print(f"wrote {n} rows to {args.csv}")
+    got = export_csv(args.folder, args.csv)
+    print(f"wrote {got.rows} rows ({got.samples} BRDF samples) to {args.csv}")
+    if got.no_f_r:
+        print(f"gonio export: f_r left empty: {got.no_f_r}", file=sys.stderr)
     return 0

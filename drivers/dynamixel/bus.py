@@ -3,11 +3,24 @@
 One :class:`DynamixelBus` owns one serial port. A move is a Sync Read of the start positions
 (for the prediction, and to clear a fault latched while idle), one Sync Write of every goal
 position, a Sync Read of the goals back (a Sync Write has no status, so a servo that missed
-it would otherwise only show up as a timeout), then a sleep on the injected clock for the
-predicted trapezoidal profile time (the SDK busy-waits on every reply, so polling a moving
-servo in a loop would burn a core), then Sync Reads of Moving and Present Position at
-``poll_interval_s`` until every axis is within its tolerance and stopped, or the timeout
-passes.
+it would otherwise only show up as a timeout), then sleeps on the injected clock through the
+predicted trapezoidal profile time with a Sync Read of Moving and Present Position every
+:data:`WATCH_INTERVAL_S` (the SDK busy-waits on every reply, so polling a moving servo in a
+tight loop would burn a core), then such Sync Reads at ``poll_interval_s`` until every axis
+is within its tolerance and stopped, or the timeout passes.
+
+A move that cannot arrive fails fast: an axis short of its target that stands still (not
+Moving, within its tolerance of where it stood) for :data:`STALL_S` is stopped and its Torque
+Enable and Hardware Error Status read; the move raises
+:class:`~drivers.errors.TorqueOff` (torque switched off, e.g. by another program: waiting or
+retrying cannot help) or :class:`~drivers.errors.MotionStalled` naming the axis, its target,
+its position and what was read, instead of waiting out the timeout. A later move of an axis
+found with its torque off reads Torque Enable first and, still off, is refused at once.
+
+:meth:`DynamixelBus.abort` (a second Ctrl-C) only sets a flag: every wait of a move or a
+stream is sliced to :data:`ABORT_POLL_S` of the bus clock, and the first slice that finds the
+flag stops every axis where it is (goal := present position) and raises
+:class:`~drivers.errors.MoveAborted`; no goal is sent after it, and closing does not park.
 
 Every transaction with a reply, opening included, is retried by the one policy of
 :mod:`.retry`. A Sync Read (start positions, goals read back, arrival polls, positions, stop)
@@ -36,12 +49,14 @@ from __future__ import annotations
 
 import logging
 import math
+import threading
 from dataclasses import dataclass, field
 from typing import Iterable, Iterator, Mapping
 
 from ..axis_config import AxisConfig, AxisConfigError
 from ..clock import SYSTEM_CLOCK, Clock
-from ..errors import ClosesSafely, DeviceError, DeviceTimeoutError, LimitError, NotConnectedError, ProtocolError, check_timeout
+from ..errors import (ClosesSafely, DeviceError, DeviceTimeoutError, LimitError, MotionStalled, MoveAborted,
+                      NotConnectedError, ProtocolError, TorqueOff, check_timeout)
 from .axis import DynamixelAxis
 from .control_table import ACCELERATION_UNIT_RPM2, ERR_ALERT, PROFILE_MAX_UNITS, VELOCITY_UNIT_RPM, decode_hardware_error
 from .link import SdkLink, StatusRefused
@@ -53,6 +68,15 @@ log = logging.getLogger(__name__)
 
 _MOTION_FIRST, _MOTION_LAST = "Moving", "Present Position"  # 122..135, one block per poll
 _CLOSE_MARGIN_S = 2.0  # time allowed beyond the predicted profile when parking on close
+#: Bus-clock seconds between the progress polls of a move while its profile runs: an axis that
+#: does not move is seen then, not only after the profile (one Sync Read a second costs nothing).
+WATCH_INTERVAL_S = 1.0
+#: Bus-clock seconds an axis short of its target may stand still (not Moving, within its
+#: tolerance of where it stood) before the move fails (TorqueOff / MotionStalled) rather than
+#: waiting for its timeout. A joint slower than tolerance_deg per STALL_S would be taken for stalled.
+STALL_S = 2.0
+#: The longest slice of any wait of a move or stream on the bus clock: abort() is acted on within it.
+ABORT_POLL_S = 0.05
 #: Bus-clock seconds a stream waits for arrival beyond the predicted end of the streamed move
 #: (when no ``timeout_s`` is given).
 STREAM_MARGIN_S = 2.0
@@ -202,6 +226,8 @@ class DynamixelBus(ClosesSafely):
         self._profiled: set[str] = set()  # axes whose profile registers differ from their config
         self._started: dict[str, float] = {}  # axis -> bus clock when its streamed move should end
         self._halted: dict[str, float] = {}  # axis -> where stop() told it to hold, until its next goal
+        self._aborted = threading.Event()  # abort(): no further goal, every wait ends
+        self._torque_off: set[str] = set()  # axes a move found with the torque off: read again before a goal
         self._link = SdkLink(port, baudrate, retries=retries, names={s.id: s.name for s in self._servos.values()},
                              reply_allowance_s=reply_allowance_s)
         self.axes: dict[str, DynamixelAxis] = {name: DynamixelAxis(self, s) for name, s in self._servos.items()}
@@ -292,27 +318,37 @@ class DynamixelBus(ClosesSafely):
             not arrive in time (names axes, targets and positions).
         HardwareFault
             An axis faulted again after its reboot and retry.
+        TorqueOff, MotionStalled
+            An axis stood still short of its target for :data:`STALL_S` (module notes): it was
+            stopped; the error names it, its target, its position and its Torque Enable.
+        MoveAborted
+            :meth:`abort` was called: before the goals (nothing sent) or during the wait (every
+            axis stopped where it was).
         """
         check_timeout(self.device, timeout_s)
         self.check(targets_deg)
         if not targets_deg:
             return {}
         self._ensure_open()
+        self._refuse_if_aborted()
         servos = [self._servos[name] for name in targets_deg]
         move = _Move({k: float(v) for k, v in targets_deg.items()})
         with self._link.lock:
             deadline = self.clock.now() + timeout_s
             self._restore_profiles(servos)
-            self._poll(servos, move)  # fresh positions for the prediction; clears stale faults
+            start = self._poll(servos, move)  # fresh positions for the prediction; clears stale faults
             predicted = max(self._predict(s, move.targets[s.name]) for s in servos)
             if predicted > timeout_s:
                 raise DeviceTimeoutError(self._names(servos), f"the move needs {predicted:.3g} s by its profile, "
                                          f"more than the timeout {timeout_s:g} s; no goal was sent")
+            self._refuse_torque_off(servos)
+            self._refuse_if_aborted()
             self._send_goals(servos, move.targets)
             move.goals_sent = True
+            sent = self.clock.now()
             self._confirm_goals(servos, move.targets)
-            self.clock.sleep(predicted)
-            return self._wait_arrival(servos, move, deadline, timeout_s)
+            still = {s.name: (start[s.name][1], sent) for s in servos}
+            return self._wait_arrival(servos, move, deadline, timeout_s, sent + predicted, still)
 
     def _predict(self, servo: Servo, target_deg: float) -> float:
         """Profile time, seconds, from the last reading to ``target_deg``."""
@@ -432,27 +468,118 @@ class DynamixelBus(ClosesSafely):
             # Retry the move once, for this servo alone.
             item = servo.table["Goal Position"]
             self._link.write(servo.id, item.address, item.to_bytes(servo.goal_raw(target)))
-            self.clock.sleep(self._predict(servo, target))
+            self._sleep(self._predict(servo, target))
         return True
 
-    def _wait_arrival(self, servos: list[Servo], move: "_Move", deadline: float, timeout_s: float) -> dict[str, float]:
+    def _wait_arrival(self, servos: list[Servo], move: "_Move", deadline: float, timeout_s: float,
+                      profile_end: float, still: dict[str, tuple[float, float]]) -> dict[str, float]:
+        """Poll until every axis has arrived: every :data:`WATCH_INTERVAL_S` until
+        ``profile_end`` (bus clock), then every ``poll_interval_s``. ``still``: per axis, the
+        position it stood at and since when (updated here); one that stands still short of its
+        target for :data:`STALL_S` fails the move (:meth:`_stalled`)."""
         pending = list(servos)
         positions: dict[str, float] = {}
+        now = self.clock.now()
+        self._sleep(min(WATCH_INTERVAL_S, profile_end - now, deadline - now))
         while True:
             state = self._poll(pending, move)
+            now = self.clock.now()
             for s in list(pending):
                 moving, deg = state[s.name]
                 positions[s.name] = deg
                 if not moving and abs(deg - move.targets[s.name]) <= s.cfg.tolerance_deg:
                     pending.remove(s)
+                elif moving or abs(deg - still[s.name][0]) > s.cfg.tolerance_deg:
+                    still[s.name] = (deg, now)
             if not pending:
                 return {s.name: positions[s.name] for s in servos}
-            now = self.clock.now()
+            stalled = [s for s in pending if now - still[s.name][1] >= STALL_S]
+            if stalled:
+                raise self._stalled(stalled, move, positions)
             if now >= deadline:
                 detail = "; ".join(f"{s.name}: target {move.targets[s.name]:g} deg, at {positions[s.name]:.3f} deg"
                                    f"{' (moving)' if state[s.name][0] else ''}" for s in pending)
                 raise DeviceTimeoutError(self._names(pending), f"did not arrive within {timeout_s:g} s: {detail}")
-            self.clock.sleep(min(self.poll_interval_s, deadline - now))
+            gap = self.poll_interval_s if now >= profile_end else min(WATCH_INTERVAL_S, profile_end - now)
+            self._sleep(min(gap, deadline - now))
+
+    def _stalled(self, stalled: list[Servo], move: "_Move", positions: Mapping[str, float]) -> MotionStalled:
+        """The error for axes that stand still short of their targets, with what their Torque
+        Enable and Hardware Error Status read; they are stopped first (goal := present), so
+        that a torque switched back on does not send them on alone."""
+        details, torque_off = [], []
+        for s in stalled:
+            try:
+                regs = s.read(self._link, "Torque Enable", "Hardware Error Status")
+            except DeviceError as exc:
+                why = f"not moving (Torque Enable could not be read: {exc})"
+            else:
+                hw_error = regs["Hardware Error Status"]
+                why = "not moving, torque on" if regs["Torque Enable"] else "torque off (Torque Enable reads 0)"
+                if hw_error:
+                    why += f", hardware error {', '.join(decode_hardware_error(hw_error))}"
+                if not regs["Torque Enable"]:
+                    torque_off.append(s)
+            details.append(f"{s.name}: target {move.targets[s.name]:g} deg, at {positions[s.name]:.3f} deg, {why}")
+        try:
+            self._stop(stalled)
+        except DeviceError as exc:
+            log.error("%s: could not stop the stalled axes: %s", self.device, exc)
+        self._torque_off.update(s.name for s in torque_off)
+        if torque_off:
+            return TorqueOff(self._names(stalled), f"cannot arrive, no progress for {STALL_S:g} s: {'; '.join(details)}; "
+                             "the torque was switched off (by another program, or by hand?): opening the bus again "
+                             "(any gonio command on the rig) switches it back on")
+        return MotionStalled(self._names(stalled), f"cannot arrive, no progress for {STALL_S:g} s: {'; '.join(details)}; "
+                             "blocked, or not following its goal?")
+
+    def _refuse_torque_off(self, servos: list[Servo]) -> None:
+        """An axis a move found with its torque off has its Torque Enable read again before
+        the next goal: still off, the move is refused at once (nothing sent), rather than
+        after another :data:`STALL_S`."""
+        off = []
+        for s in [s for s in servos if s.name in self._torque_off]:
+            if s.read(self._link, "Torque Enable")["Torque Enable"]:
+                self._torque_off.discard(s.name)
+            else:
+                off.append(s)
+        if off:
+            raise TorqueOff(self._names(off), "the torque is still off (Torque Enable reads 0): no goal was sent; "
+                            "opening the bus again (any gonio command on the rig) switches it back on")
+
+    def abort(self) -> None:
+        """Abort every move and stream on this bus (a second Ctrl-C): each wait ends within
+        :data:`ABORT_POLL_S` of the bus clock by stopping every axis where it is and raising
+        :class:`~drivers.errors.MoveAborted`; no goal is sent from then on (``move`` and
+        ``start_move`` raise it at once), and :meth:`close` stops the axes without parking
+        them. Only sets a flag: safe from any thread and from a signal handler. :meth:`stop`
+        still works."""
+        self._aborted.set()
+
+    @property
+    def aborted(self) -> bool:
+        """Whether :meth:`abort` was called."""
+        return self._aborted.is_set()
+
+    def _refuse_if_aborted(self) -> None:
+        if self._aborted.is_set():
+            raise MoveAborted(self.device, "the axes were aborted: no goal is sent (open the bus again to move)")
+
+    def _sleep(self, seconds: float) -> None:
+        """Let ``seconds`` pass on the bus clock in slices of at most :data:`ABORT_POLL_S`;
+        after :meth:`abort`, stop every axis where it is and raise MoveAborted instead."""
+        end = self.clock.now() + seconds
+        while True:
+            if self._aborted.is_set():
+                try:
+                    self._stop(list(self._servos.values()))
+                except DeviceError as exc:
+                    raise MoveAborted(self.device, f"aborted, but not every axis could be stopped: {exc}") from exc
+                raise MoveAborted(self.device, "aborted: every axis stopped where it was")
+            left = end - self.clock.now()
+            if left <= 0:
+                return
+            self.clock.sleep(min(left, ABORT_POLL_S))
 
     def positions_deg(self, timeout_s: float = 1.0) -> dict[str, float]:
         """Read-back joint positions, degrees, of every axis (one Sync Read of Present Position)."""
@@ -558,6 +685,8 @@ class DynamixelBus(ClosesSafely):
             An unknown axis (nothing sent), or a servo that answers no read (names it).
         ProtocolError
             A servo did not take its profile or goal after two Sync Writes.
+        MoveAborted
+            :meth:`abort` was called: nothing is sent.
         """
         self.check(targets_deg)
         names = list(targets_deg)
@@ -571,6 +700,7 @@ class DynamixelBus(ClosesSafely):
         if not names:
             return StartedMove({}, {}, {}, {}, self.clock.now(), 0.0)
         self._ensure_open()
+        self._refuse_if_aborted()
         move = _Move({k: float(v) for k, v in targets_deg.items()})
         with self._link.lock:
             state = self._poll(servos, move)
@@ -704,6 +834,8 @@ class DynamixelBus(ClosesSafely):
             caller stops and decides).
         DeviceTimeoutError
             The axes did not arrive in time (names axes, goals and positions).
+        MoveAborted
+            :meth:`abort` was called during the stream: every axis was stopped where it was.
         """
         if axes is None:
             names = [n for n in self._started if n in self._servos] or list(self._servos)
@@ -775,7 +907,7 @@ class DynamixelBus(ClosesSafely):
                 wait = t_request + interval_s - self.clock.now()
                 if until_s is not None:
                     wait = min(wait, until_s - self.clock.now())
-                self.clock.sleep(wait)
+                self._sleep(wait)
 
     def _stream_alert(self, servo: Servo) -> None:
         """A servo set the alert bit mid-stream: log a warning, raise HardwareFault if latched."""
@@ -851,6 +983,10 @@ class DynamixelBus(ClosesSafely):
             except Exception as exc:  # a dead servo must not keep the others from being made safe
                 log.warning("dynamixel bus %s: stopping on close failed: %s", self.port, exc)
             parking = [s for s in servos if s.cfg.on_close == "park"]
+            if parking and self._aborted.is_set():  # aborted: the axes stay where they were stopped
+                log.info("dynamixel bus %s: aborted, so %s not parked on close", self.port,
+                         ", ".join(s.name for s in parking))
+                parking = []
             if parking:
                 targets = {s.name: s.cfg.park_deg for s in parking}
                 try:

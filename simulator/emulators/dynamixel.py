@@ -24,14 +24,14 @@ short at random, from a seed: :class:`~simulator.emulators.reply_faults.ReplyFau
 ``faults`` argument puts in force from the very first reply, the driver's opening included),
 :meth:`~DynamixelEmulator.latch_error`, :meth:`~DynamixelEmulator.latch_on_next_move`,
 :meth:`~DynamixelEmulator.set_temperature`, :meth:`~DynamixelEmulator.set_voltage`,
-:meth:`~DynamixelEmulator.peek` / :meth:`~DynamixelEmulator.poke`.
+:meth:`~DynamixelEmulator.peek` / :meth:`~DynamixelEmulator.poke`, and
+:meth:`~DynamixelEmulator.write_register` (another program's Write, e.g. the torque off).
 """
 
 from __future__ import annotations
 
 import logging
 from collections import deque
-import termios
 import threading
 import time
 from dataclasses import dataclass
@@ -54,7 +54,6 @@ LOG_PACKETS = 100_000
 # a program on a possibly loaded machine, which the scheduler can stop half-way through a
 # packet written in pieces for hundreds of milliseconds.
 _STALE_PARTIAL_S = 1.0
-_TERMIOS_SPEEDS = {getattr(termios, n): int(n[1:]) for n in dir(termios) if n[:1] == "B" and n[1:].isdigit()}
 
 
 @dataclass(frozen=True)
@@ -180,6 +179,17 @@ class DynamixelEmulator(PtyEmulator):
         with self._lock:
             self.servo(dxl_id)._set(name, value)
 
+    def write_register(self, dxl_id: int, name: str, value: int) -> None:
+        """A Write of one register from another program on the bus (or a hand on the servo):
+        applied as the servo applies a Write instruction — Torque Enable 0 stops the shaft —
+        with its access and range checks (ValueError if it refuses)."""
+        with self._lock:
+            s = self.servo(dxl_id)
+            item = s.table[name]
+            err = s.write(item.address, item.to_bytes(int(value)), self.clock.now())
+        if err:
+            raise ValueError(f"dynamixel emulator: servo {dxl_id} refused {name} = {value} (error {err})")
+
     # -- physical world and faults ----------------------------------------------------------------
     def set_position(self, dxl_id: int, ticks: int) -> None:
         """Put the shaft where Present Position reads ``ticks`` (as if turned by hand); stops it."""
@@ -261,12 +271,6 @@ class DynamixelEmulator(PtyEmulator):
         return None
 
     # -- the wire ------------------------------------------------------------------------------------
-    def _line_baud(self) -> int | None:
-        try:
-            return _TERMIOS_SPEEDS.get(termios.tcgetattr(self._slave)[4])
-        except (termios.error, OSError):
-            return None
-
     def on_bytes(self, data: bytes) -> None:
         with self._lock:
             wall = time.monotonic()
@@ -274,7 +278,7 @@ class DynamixelEmulator(PtyEmulator):
                 self._parser.reset()
             self._last_rx_s = wall
             packets = self._parser.feed(data)
-            line_baud = self._line_baud()
+            line_baud = self.line_baud()
         bit_s = 10.0 / (line_baud or self.baudrate)  # 8N1: ten bits per byte
         for packet in packets:
             if self.pace:  # the servo acts once the last byte has arrived
