@@ -64,10 +64,18 @@ def add_parsers(sub) -> None:
     p.set_defaults(func=cmd_run)
 
     p = sub.add_parser("export",
-                       description="Write the journal of the campaign folder DIR as CSV: one row per sample and "
-                                   "reference (seq, kind, ordinal, the four angles in degrees, the readings, files and "
-                                   "exposures as JSON lists, start and end times). Reads the journal only; the file "
-                                   "is written whole or not at all. Example: gonio export runs/paint --csv paint.csv")
+                       description="Write the campaign folder DIR as CSV for a spreadsheet: one row per BRDF sample "
+                                   "(a fly scan: per reading) and per reference, in journal order. Columns: seq, kind "
+                                   "(sample, dark, white, drift), time_utc (ISO 8601, when the row was committed), "
+                                   "theta_i_deg, phi_i_deg, theta_o_deg, phi_o_deg, f_r_per_sr and f_r_sigma_per_sr "
+                                   "(the BRDF and its standard uncertainty, reduced as gonio process reduces it, with "
+                                   "the calibrations in force at run time), valid (1/0), ordinal, reading_index (a fly "
+                                   "reading's in its segment), clock_s (the journal's clock), exposure_1_s..., then "
+                                   "the raw readings reading_1_A... (W for a power meter; a camera's file_1...). An "
+                                   "empty cell is no value; f_r is empty for references, and for every row while the "
+                                   "journal holds no white reference (the command says why). Reads the journal only; "
+                                   "the file is written whole or not at all. Example: gonio export runs/paint --csv "
+                                   "paint.csv")
     p.add_argument("folder", type=Path, metavar="DIR", help="a campaign folder (with journal.sqlite)")
     p.add_argument("--csv", required=True, type=new_file, metavar="OUT.csv",
                    help="the CSV file to write (its folder must exist)")
@@ -300,6 +308,8 @@ def cmd_folder_status(folder: Path) -> int:
 def cmd_export(args) -> int:
     from ..folder import export_csv
 
-    n = export_csv(args.folder, args.csv)
-    print(f"wrote {n} rows to {args.csv}")
+    got = export_csv(args.folder, args.csv)
+    print(f"wrote {got.rows} rows ({got.samples} BRDF samples) to {args.csv}")
+    if got.no_f_r:
+        print(f"gonio export: f_r left empty: {got.no_f_r}", file=sys.stderr)
     return 0

@@ -52,6 +52,18 @@ def test_the_reading_commands_write_nothing_into_the_folder(finished, tmp_path, 
     assert "samples -> " + str(tmp_path / "products") in capsys.readouterr().out
 
 
+def test_a_report_elsewhere_reads_the_folders_own_products(finished, tmp_path, capsys):
+    folder = tmp_path / "f"
+    shutil.copytree(finished, folder)
+    assert main(["process", str(folder), "--terms", "1"]) == 0  # DIR/products, as usual
+    before = fingerprint(folder)
+    out = tmp_path / "report"
+    assert main(["report", str(folder), "--out", str(out)]) == 0  # OUT holds no products: DIR's are reported
+    assert (out / "report.md").is_file() and not (out / "matrix.npz").exists()
+    assert f"wrote {out / 'report.md'}" in capsys.readouterr().out
+    assert fingerprint(folder) == before
+
+
 def test_a_journal_left_with_its_wal_is_read_whole_read_only(finished, tmp_path):
     """A run killed before SQLite checkpointed leaves rows only in the -wal: a read-only reader
     needs them (through the -shm, or, without one, from a private copy)."""
