@@ -25,6 +25,7 @@ import zlib
 from pathlib import Path
 from typing import Any
 
+from . import folder_lock
 from .monitor_drawing import png_rgb, svg_arms, svg_plot
 
 log = logging.getLogger(__name__)
@@ -260,7 +261,9 @@ class Monitor:
         # wall-clock pace of the latest run (what the ETA is about); the hardware pace otherwise
         n_run, wall_first, wall_last = c.run_walls[max(c.run_walls)] if c.run_walls else (0, 0.0, 0.0)
         wall_per = (wall_last - wall_first) / (n_run - 1) if n_run >= 3 and wall_last - wall_first >= 5 else None
-        running = bool(c.runs) and c.runs[-1]["status"] == "running"
+        # the journal says "running" until its run ends; only a live holder of the folder's
+        # lock makes it true (a SIGKILLed run leaves "running" in the journal)
+        running = bool(c.runs) and c.runs[-1]["status"] == "running" and folder_lock.running(self.folder) is not None
         left = max(planned - done, 0)
         per = wall_per if wall_per is not None else hw_per if hw_per is not None else est_per
         eta_s = per * left if per is not None else None

@@ -182,6 +182,12 @@ def test_a_run_owns_its_bench_and_its_folder_until_it_is_killed(bench, tmp_path,
         status = capsys.readouterr().out
         assert "running" not in status and "interrupted" in status and "resumable" in status
         assert f"PID {run.pid} (gonio run " in status  # who was cut short
+        import json
+
+        from acquisition.monitor_state import Monitor
+
+        page = json.loads(Monitor(out, refresh_s=0, heavy_s=0, heavy_share=0).state_json())
+        assert page["runs"][-1]["status"] == "running" and page["running"] is False  # the journal's word alone is not taken
         assert main(["move", "--rig", str(rig), "detector_zenith=2"]) == 0  # its locks died with it
         with hold_folder(out):  # the folder's too: the same command resumes
             pass

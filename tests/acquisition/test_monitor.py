@@ -228,7 +228,9 @@ def test_a_processed_folder_shows_the_figures_and_the_error_table(finished, tmp_
         port = port_of(url)
         p = state(port)["products"]
         assert p["report"] and "slices.png" in p["figures"]
-        assert p["candidates"] and all(c["sample_error"] is not None for c in p["candidates"])
+        # every candidate that ran has its error at the samples; one that could not run says why
+        assert p["candidates"] and any(c["terms"] for c in p["candidates"])
+        assert all(c["sample_error"] is not None if c["terms"] else c["note"] for c in p["candidates"])
         assert p["factorization"]["parametrization"] in {c["parametrization"] for c in p["candidates"]}
         for name in p["figures"]:
             status, headers, body = get(port, f"/files/products/figures/{name}")
