@@ -57,7 +57,9 @@ then ``gonio run --calibration WHITE.toml``), and at the white cadence the runne
 configuration where the sample reflects well.
 
 Validated on load: errors name the file, the key and what was expected; unknown keys are
-errors; contradictions (a resolution *and* explicit lists, a zenith beyond 90°) too.
+errors, said before any other (``budget_hours`` is an unknown key of ``[design]``, "did you
+mean budget_h?", not a missing ``budget_h``); contradictions (a resolution *and* explicit
+lists, a zenith beyond 90°) too. The file is UTF-8, a byte-order mark allowed.
 """
 
 from __future__ import annotations

@@ -35,9 +35,9 @@ def read_config_text(path: str | Path) -> str:
     except FileNotFoundError:
         raise ConfigError(path, "", "file not found") from None
     except IsADirectoryError:
-        raise ConfigError(path, "", "is a folder, not a file") from None
+        raise ConfigError(path, "", "cannot be read: a folder, not a file") from None
     except UnicodeDecodeError as exc:
-        raise ConfigError(path, "", f"is not UTF-8 text (byte {exc.start}: {exc.reason})") from None
+        raise ConfigError(path, "", f"cannot be read: not UTF-8 text (byte {exc.start}: {exc.reason})") from None
     except OSError as exc:
         raise ConfigError(path, "", f"cannot be read ({exc.strerror or exc})") from None
     return text.removeprefix("\ufeff")

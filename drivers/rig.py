@@ -38,9 +38,9 @@ white_reflectance = 0.99        # the standard's reflectance, for simulated and 
 [detector]
 driver = "keithley6485"         # newport1830c | opencv | raw-tether
 port = "/dev/ttyUSB1"
-baudrate = 9600
-# keithley6485: range = "auto", nplc = 1.0, zero_correct = false, line_frequency_hz = 50 (or
-#   60: the mains; a campaign's exposure sets NPLC = exposure × line_frequency_hz)
+baudrate = 9600                 # keithley6485: 300 ... 57600 (its front panel's); newport1830c: 9600
+# keithley6485: range = "auto", nplc = 1.0 (0.01 ... 50 at 50 Hz, 60 at 60 Hz), zero_correct = false,
+#   line_frequency_hz = 50 (or 60: the mains; a campaign's exposure sets NPLC = exposure × line_frequency_hz)
 # newport1830c: wavelength_nm, sample_period_s = 0.04 (seconds between the meter's samples,
 #   in (0, 1]; a campaign's exposure picks the averaging filter of 1, 4 or 16 samples whose
 #   window, samples × sample_period_s, is the longest that fits in it)
@@ -50,7 +50,9 @@ driver = "always-on"            # serial-shutter
 ```
 
 Loaded into frozen dataclasses, validated on load: every error names the file, the key and
-what was expected; unknown keys are errors. Nothing here opens a port: that is
+what was expected; unknown keys are errors, said before any other (with the key they most
+resemble); every bus and device has a serial port of its own; ``[geometry]`` lengths are in
+metres, at most 10 m (a distance) and 0.5 m (the aperture), so millimetres are caught. Nothing here opens a port: that is
 :func:`acquisition.bench.open_bench`'s job.
 """
 

@@ -49,7 +49,9 @@ def integer(low: int | None = None, high: int | None = None) -> Callable[[str], 
 def number(low: float | None = None, high: float | None = None, *, low_open: bool = False,
            high_open: bool = False, unit: str = "") -> Callable[[str], float]:
     """A finite number in the interval from low to high, each end closed unless ``*_open``."""
-    expected = f"a number {_range_text(low, high, low_open, high_open)}".rstrip() + (f" {unit}" if unit else "")
+    bounds = _range_text(low, high, low_open, high_open)
+    expected = f"a number {bounds}{f' {unit}' if unit else ''}" if bounds else \
+        f"a finite number{f' ({unit})' if unit else ''}"
 
     def parse(text: str) -> float:
         try:

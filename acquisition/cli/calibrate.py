@@ -130,30 +130,13 @@ def cmd_camera(args) -> int:
     return 0
 
 
-def _degrees(option: str, text: str | None, lo: float | None = None, hi: float | None = None) -> float:
-    """``text`` as a finite angle [deg] in [lo, hi) (None: 0); ValueError in one line."""
-    import math
-
-    if text is None:
-        return 0.0
-    try:
-        value = float(text)
-    except ValueError:
-        raise ValueError(f"{option} {text!r}: expected a number of degrees") from None
-    if not math.isfinite(value):
-        raise ValueError(f"{option} {text!r}: expected a finite number of degrees")
-    if lo is not None and not lo <= value < hi:
-        raise ValueError(f"{option} {text}: expected [{lo:g}, {hi:g}) deg")
-    return value
-
-
 def cmd_pose(args) -> int:
     from dataclasses import replace
 
     from calibration.camera import load_camera
     from calibration.pose import pose_from_image, save_pose
 
-    detector = (_degrees("--detector-phi", args.detector_phi), _degrees("--detector-theta", args.detector_theta, 0.0, 90.0))
+    detector = (args.detector_phi or 0.0, args.detector_theta or 0.0)  # checked when parsed; None: the nominal pose
     camera = load_camera(args.camera)
     pose = replace(pose_from_image(args.image, camera, _board(args, camera.board)), detector_deg=detector)
     f = save_pose(pose, args.out)

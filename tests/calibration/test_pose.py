@@ -218,11 +218,11 @@ def test_cli_pose_records_where_the_detector_arm_stood(gonio, camera, pose_view,
     capsys.readouterr()
     assert load_pose(tmp_path / "nominal.toml").detector_deg == (0.0, 0.0)  # the nominal pose
 
-    for option, value, message in [("--detector-theta", "90", "--detector-theta 90: expected [0, 90) deg"),
-                                   ("--detector-theta", "-1", "--detector-theta -1: expected [0, 90) deg"),
-                                   ("--detector-theta", "nan", "--detector-theta 'nan': expected a finite number"),
-                                   ("--detector-phi", "inf", "--detector-phi 'inf': expected a finite number"),
-                                   ("--detector-phi", "north", "--detector-phi 'north': expected a number of degrees")]:
+    for option, value, message in [("--detector-theta", "90", "--detector-theta: expected a number in [0, 90) deg, got 90"),
+                                   ("--detector-theta", "-1", "--detector-theta: expected a number in [0, 90) deg, got -1"),
+                                   ("--detector-theta", "nan", "--detector-theta: expected a number in [0, 90) deg, got nan"),
+                                   ("--detector-phi", "inf", "--detector-phi: expected a finite number (deg), got inf"),
+                                   ("--detector-phi", "north", "--detector-phi: expected a finite number (deg), got 'north'")]:
         refused = tmp_path / "refused.toml"
         assert gonio(["calibrate", "pose", str(image), "--camera", str(cam), "--out", str(refused), option, value]) == 2
         err = capsys.readouterr().err
