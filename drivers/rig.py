@@ -344,7 +344,9 @@ def _geometry(doc: Table, joints: tuple[str, ...]) -> Geometry:
             two_arm = "light_azimuth" in joints
             if joint not in joints and not (joint == "delta_azimuth" and two_arm):
                 also = ", or delta_azimuth" if two_arm else "; delta_azimuth needs the two-arm kinematics"
-                raise r.error(joint, f"is not a joint of this rig (joints: {', '.join(joints)}{also})")
+                named = (*joints, "delta_azimuth") if two_arm else joints
+                raise r.error(joint, f"is not a joint of this rig{did_you_mean(joint, named)} (joints: "
+                                     f"{', '.join(joints)}{also})")
             value = r.get(joint, list, check=lambda v: None if len(v) == 2 and all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in v) and v[0] <= v[1] else "expected [low_deg, high_deg]")
             ranges[joint] = (float(value[0]), float(value[1]))
         if not ranges:

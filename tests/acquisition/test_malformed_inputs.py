@@ -209,6 +209,8 @@ CASES = [
     rig_case("unknown sample model", edit(R, 'model = "CookTorrance"', 'model = "Cook"'), "sample.model"),
     rig_case("negative sample seed", edit(R, "seed = 1", "seed = -1"), "sample.seed"),
     rig_case("collision on no joint", R + "\n[[geometry.collision]]\nelbow = [0, 10]\n", "geometry.collision[0].elbow"),
+    rig_case("collision on a misspelt joint", R + "\n[[geometry.collision]]\nlight_zenit = [70, 90]\n",
+             "geometry.collision[0].light_zenit", "light_zenith?"),
     rig_case("collision range reversed", R + "\n[[geometry.collision]]\nlight_zenith = [90, 70]\n",
              "geometry.collision[0].light_zenith"),
     rig_case("collision around park", R + "\n[[geometry.collision]]\nlight_zenith = [0, 20]\n", "geometry.collision"),
