@@ -16,6 +16,7 @@ import base64
 import json
 import logging
 import math
+import os
 import sqlite3
 import tempfile
 import threading
@@ -42,8 +43,14 @@ DETECTOR_UNITS = {"keithley6485": "A", "newport1830c": "W", "simulated": "A"}
 # ------------------------------------------------------------------------------------------
 
 def connect_read_only(path: Path, timeout_s: float = 1.0) -> sqlite3.Connection:
-    """A read-only connection to a journal: it never writes, so it never blocks the runner."""
-    return sqlite3.connect(f"{Path(path).resolve().as_uri()}?mode=ro", uri=True, timeout=timeout_s,
+    """A read-only connection to a journal: it never writes, so it never blocks the runner.
+
+    In a folder nobody can write (an archive, a read-only mount) no run can be adding rows:
+    ``immutable=1`` reads it without the ``-shm`` a WAL reader would otherwise create. Where
+    a run may be writing, ``mode=ro`` follows it live (through the ``-wal`` and ``-shm``)."""
+    path = Path(path).resolve()
+    frozen = not os.access(path.parent, os.W_OK)
+    return sqlite3.connect(f"{path.as_uri()}?mode=ro{'&immutable=1' if frozen else ''}", uri=True, timeout=timeout_s,
                            isolation_level=None, check_same_thread=False)
 
 

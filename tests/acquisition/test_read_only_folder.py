@@ -147,3 +147,33 @@ def test_a_really_read_only_folder_is_read_and_reprocessed_elsewhere(finished, t
     finally:
         _restore_permissions(folder)
     assert fingerprint(folder) == before
+
+
+def test_the_monitor_reads_a_really_read_only_folder_and_writes_nothing_into_it(finished, tmp_path):
+    folder = tmp_path / "archive" / "f"
+    shutil.copytree(finished, folder)
+    before = fingerprint(folder)
+    probe = ("import json, sys; from acquisition.monitor_state import Monitor; "
+             "s = json.loads(Monitor(sys.argv[1], refresh_s=0, heavy_s=0, heavy_share=0).state_json()); "
+             "print(s['done'], s['running'])")
+    if os.geteuid() != 0:
+        for p in [folder, *folder.rglob("*")]:
+            p.chmod(p.stat().st_mode & ~0o222)
+        command = [sys.executable, "-c", probe, str(folder)]
+    else:
+        unshare = shutil.which("unshare")
+        if unshare is None:
+            pytest.skip("running as root (chmod does not stop root) and unshare(1) is not installed")
+        mount = (f'mount --bind "{folder}" "{folder}" && mount -o remount,bind,ro "{folder}" || exit 99; '
+                 f'touch "{folder}/probe" 2>/dev/null && exit 98; exec "$@"')
+        command = [unshare, "-m", "--propagation", "private", "sh", "-c", mount, "sh", sys.executable, "-c", probe,
+                   str(folder)]
+    try:
+        got = subprocess.run(command, capture_output=True, text=True)
+    finally:
+        _restore_permissions(folder)
+    if got.returncode == 99:
+        pytest.skip(f"a read-only bind mount is refused: {got.stderr.strip()}")
+    assert got.returncode == 0, got.stderr
+    assert got.stdout.split() == ["32", "False"]
+    assert fingerprint(folder) == before
