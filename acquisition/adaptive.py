@@ -158,12 +158,18 @@ def pilot_configurations(campaign, rig):
     zmax = _zenith_limit(campaign, rig)
     t = np.linspace(0.0, zmax, d.pilot_steps)
     sep = float(rig.geometry.min_separation_deg) + RETRO_MARGIN_DEG
-    retro_o = np.where(t + sep <= zmax, t + sep, t - sep)
+    # the detector sep beside the light in the plane of incidence: above it where that fits
+    # under the limit, else below it — past the pole (t < sep) on the other side, φ + 180°,
+    # never a negative zenith; where neither fits (a limit under the separation) no retro point
+    above = t + sep <= zmax
+    retro_o = np.where(above, t + sep, np.abs(t - sep))
+    retro_flip = np.where(above | (t >= sep), 0.0, 180.0)
+    fits = retro_o <= zmax
     ti, to = (a.ravel() for a in np.meshgrid(t, t, indexing="ij"))
     azimuths = np.arange(d.pilot_azimuths) * 180.0 / d.pilot_azimuths
     parts = []
     for phi in azimuths:
-        parts.append((np.full(len(t), phi), t, np.full(len(t), phi), retro_o))
+        parts.append((np.full(fits.sum(), phi), t[fits], phi + retro_flip[fits], retro_o[fits]))
         parts.append((np.full(len(ti), phi), ti, np.full(len(ti), phi + 180.0), to))
     from drivers.kinematics import wrap_deg
 

@@ -134,6 +134,21 @@ def test_pilot_is_the_retro_line_and_the_specular_plane_through_the_planner(rig)
     assert stage.kind == "pilot" and stage.planned_s == plan.estimate["total_s"] and len(stage) == len(plan)
 
 
+def test_a_zenith_limit_below_the_separation_puts_the_retro_points_past_the_pole_never_below_zero(rig):
+    from drivers.kinematics import directions
+
+    sep = rig.geometry.min_separation_deg + adaptive.RETRO_MARGIN_DEG
+    zmax = 0.75 * sep  # t + sep never fits; t - sep < 0 for every pilot zenith t
+    text = CAMPAIGN.format(budget=1, extra="").replace("max_zenith_deg = 80.0", f"max_zenith_deg = {zmax!r}")
+    p_i, t_i, p_o, t_o, _ = adaptive.pilot_configurations(parse_campaign(tomllib.loads(text), "a", text), rig)
+    assert np.all(t_o >= 0) and np.all(t_o <= zmax) and np.all(t_i <= zmax)
+    t = np.linspace(0.0, zmax, 8)
+    n_retro = int(np.sum(np.abs(t - sep) <= zmax))  # the retro line comes first: the pilot zeniths where it fits
+    assert n_retro > 0
+    gap = np.degrees(np.arccos(np.clip(np.sum(directions(p_i, t_i) * directions(p_o, t_o), axis=-1), -1, 1)))
+    np.testing.assert_allclose(gap[:n_retro], sep, atol=1e-6)  # arccos near 1: ~1e-8 rad of float64
+
+
 def test_anisotropic_pilot_takes_several_azimuths(rig):
     text = CAMPAIGN.format(budget=1, extra="pilot_azimuths = 3").replace("isotropic = true", "isotropic = false")
     plan = make_plan(parse_campaign(tomllib.loads(text), "a", text), rig)
