@@ -9,8 +9,9 @@ predicted trapezoidal profile time with a Sync Read of Moving and Present Positi
 tight loop would burn a core), then such Sync Reads at ``poll_interval_s`` until every axis
 is within its tolerance and stopped, or the timeout passes.
 
-A move that cannot arrive fails fast: an axis short of its target that stands still (not
-Moving, within its tolerance of where it stood) for :data:`STALL_S` is stopped and its Torque
+A move that cannot arrive fails fast (a stream waiting for arrival too): an axis short of
+its target that stands still (not Moving, within its tolerance of where it stood) for
+:data:`STALL_S` is stopped and its Torque
 Enable and Hardware Error Status read; the move raises
 :class:`~drivers.errors.TorqueOff` (torque switched off, e.g. by another program: waiting or
 retrying cannot help) or :class:`~drivers.errors.MotionStalled` naming the axis, its target,
@@ -495,7 +496,7 @@ class DynamixelBus(ClosesSafely):
                 return {s.name: positions[s.name] for s in servos}
             stalled = [s for s in pending if now - still[s.name][1] >= STALL_S]
             if stalled:
-                raise self._stalled(stalled, move, positions)
+                raise self._stalled(stalled, move.targets, positions)
             if now >= deadline:
                 detail = "; ".join(f"{s.name}: target {move.targets[s.name]:g} deg, at {positions[s.name]:.3f} deg"
                                    f"{' (moving)' if state[s.name][0] else ''}" for s in pending)
@@ -503,7 +504,7 @@ class DynamixelBus(ClosesSafely):
             gap = self.poll_interval_s if now >= profile_end else min(WATCH_INTERVAL_S, profile_end - now)
             self._sleep(min(gap, deadline - now))
 
-    def _stalled(self, stalled: list[Servo], move: "_Move", positions: Mapping[str, float]) -> MotionStalled:
+    def _stalled(self, stalled: list[Servo], targets: Mapping[str, float], positions: Mapping[str, float]) -> MotionStalled:
         """The error for axes that stand still short of their targets, with what their Torque
         Enable and Hardware Error Status read; they are stopped first (goal := present), so
         that a torque switched back on does not send them on alone."""
@@ -520,7 +521,7 @@ class DynamixelBus(ClosesSafely):
                     why += f", hardware error {', '.join(decode_hardware_error(hw_error))}"
                 if not regs["Torque Enable"]:
                     torque_off.append(s)
-            details.append(f"{s.name}: target {move.targets[s.name]:g} deg, at {positions[s.name]:.3f} deg, {why}")
+            details.append(f"{s.name}: target {targets[s.name]:g} deg, at {positions[s.name]:.3f} deg, {why}")
         try:
             self._stop(stalled)
         except DeviceError as exc:
@@ -834,6 +835,9 @@ class DynamixelBus(ClosesSafely):
             caller stops and decides).
         DeviceTimeoutError
             The axes did not arrive in time (names axes, goals and positions).
+        TorqueOff, MotionStalled
+            Waiting for arrival, an axis stood still short of its goal for :data:`STALL_S`
+            (as in :meth:`move`): it was stopped.
         MoveAborted
             :meth:`abort` was called during the stream: every axis was stopped where it was.
         """
@@ -867,6 +871,7 @@ class DynamixelBus(ClosesSafely):
         else:
             deadline = max([now] + [self._started.get(n, now) for n in names]) + STREAM_MARGIN_S
         taken = 0
+        still: dict[str, tuple[float, float]] = {}  # axis -> (where it stood, since when): stall detection
         while True:
             t_request = self.clock.now()
             if until_s is not None and t_request >= until_s:
@@ -898,6 +903,14 @@ class DynamixelBus(ClosesSafely):
                     for s in servos:
                         self._started.pop(s.name, None)
                     return
+                now = self.clock.now()
+                for s in pending:  # standing still short of the goal: a stall, as in move()
+                    ref = still.get(s.name)
+                    if moving[s.name] or ref is None or abs(positions[s.name] - ref[0]) > s.cfg.tolerance_deg:
+                        still[s.name] = (positions[s.name], now)
+                stalled = [s for s in pending if now - still[s.name][1] >= STALL_S]
+                if stalled:
+                    raise self._stalled(stalled, goals, positions)
                 if self.clock.now() >= deadline:
                     detail = "; ".join(f"{s.name}: goal {goals[s.name]} deg, at {positions[s.name]:.3f} deg"
                                        f"{' (moving)' if moving[s.name] else ''}" for s in pending)

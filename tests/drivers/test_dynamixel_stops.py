@@ -89,6 +89,16 @@ def test_a_torque_switched_off_mid_move_fails_the_move_at_once_naming_the_axis(b
     assert clock.now() - t0 < 8.0
 
 
+def test_a_torque_switched_off_mid_stream_ends_the_stream_at_once(bus, emu, clock):
+    """A fly scan's move: start_move, then the positions streamed until arrival."""
+    bus.start_move({"zenith": FAR_DEG})
+    clock.at_s, clock.alarm = clock.now() + 2.0, lambda: emu.write_register(1, "Torque Enable", 0)
+    with pytest.raises(TorqueOff, match="axis zenith: .*torque off"):
+        list(bus.stream_positions(["zenith"], interval_s=0.1))
+    assert clock.now() - clock.rang_at <= STALL_S + 0.1 + ABORT_POLL_S  # not the stream's margin after the profile
+    assert bus.axes["zenith"].position_deg() < FAR_DEG / 2
+
+
 def test_a_move_with_the_torque_already_off_fails_without_waiting_out_the_profile(bus, emu, clock):
     emu.write_register(2, "Torque Enable", 0)
     t0 = clock.now()
