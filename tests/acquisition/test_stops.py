@@ -69,6 +69,13 @@ def finish(proc) -> int:
         raise AssertionError("gonio run did not exit") from None
 
 
+def outcome(err, rc: int, expected: int) -> tuple[str, str]:
+    """The run's stderr and its last line, once its exit code is the one expected."""
+    text = err.read_text()
+    assert rc == expected, text
+    return text, text.strip().splitlines()[-1]
+
+
 def ids(emu_bench):
     return {name: a.id for name, a in emu_bench.source_rig.axes.items()}
 
@@ -111,9 +118,7 @@ def test_a_second_ctrl_c_stops_the_servos_where_they_are_and_the_last_line_says_
         proc.send_signal(signal.SIGINT)
     finally:
         rc = finish(proc)
-    text = err.read_text()
-    last = text.strip().splitlines()[-1]
-    assert rc == 130, text
+    text, last = outcome(err, rc, 130)
     assert last.startswith("gonio run: aborted; the step in flight was abandoned") and "and light off" in last
     # what the servos report: at rest where they were stopped, the goal no longer the old target
     wait_until(lambda: not any(bus.peek(i, "Moving") for i in servo_ids.values()), "the servos at rest")
@@ -142,9 +147,7 @@ def test_sigterm_stops_after_the_step_parks_and_says_so_as_read_back(bench, tmp_
         proc.send_signal(signal.SIGTERM)
     finally:
         rc = finish(proc)
-    text = err.read_text()
-    last = text.strip().splitlines()[-1]
-    assert rc == 130, text
+    text, last = outcome(err, rc, 130)
     assert re.match(r"gonio run: stopped after (sample|dark) \d+; run again to resume; read back: arms at park and "
                     r"light off; journal in ", last), last
     here = emu.joints_deg()
@@ -168,9 +171,7 @@ def test_a_torque_switched_off_under_a_run_fails_it_at_once_and_the_last_line_sa
             bus.write_register(i, "Torque Enable", 0)
     finally:
         rc = finish(proc)  # within HANG_S: the old driver waited 300 s, three times
-    text = err.read_text()
-    last = text.strip().splitlines()[-1]
-    assert rc == 1, text
+    text, last = outcome(err, rc, 1)
     assert "torque off (Torque Enable reads 0)" in last and "not retried" in last and "and light off" in last
     assert "could not park" in text  # tried, failed, and not claimed
     claimed = claimed_positions(last)
