@@ -388,11 +388,11 @@ class Bench:
             self.close()
             return
         try:
-            state = self.close()
+            self.close()
         except Exception as close_error:  # the error that ended the run is the one to report
             log.error("while closing the bench after %s: %s", exc, close_error)
-            return
-        exc.safe_state = state  # what the error's last line can say was read back (gonio run)
+        if self.final_state is not None:  # read back before the devices closed, even if one failed to
+            exc.safe_state = self.final_state  # what the error's last line can say was read back (gonio run)
 
 
 def open_bench(rig: RigConfig, *, simulate: bool = False, clock: Clock | None = None, axes: bool = True,

@@ -14,6 +14,7 @@ import re
 import signal
 import subprocess
 import sys
+import threading
 import tomllib
 
 import pytest
@@ -188,3 +189,39 @@ def test_a_torque_switched_off_under_a_run_fails_it_at_once_and_the_last_line_sa
         run = j.runs()[-1]
         assert run["status"] == "fault" and "not retried" in run["message"]
     assert_resumes_without_loss(args, tmp_path)  # opening the bus again switched the torque back on
+
+
+def test_a_failed_attempt_is_not_retried_once_a_stop_was_asked(tmp_path):
+    """In process, on a virtual clock: the meter goes silent and Ctrl-C comes; the step's
+    failed attempt ends the run (interrupted, resumable), with no second attempt."""
+    from acquisition.campaign import parse_campaign
+    from acquisition.folder import run_campaign
+    from acquisition.runner import RunInterrupted
+    from simulator.clock import VirtualClock
+
+    rig = parse_rig(tomllib.loads(RIG + GEOMETRY.replace("albedo = [0.2, 0.5, 0.8]", "albedo = 0.8")), "rig.toml")
+    campaign = parse_campaign(tomllib.loads(CAMPAIGN), "c.toml", CAMPAIGN)
+    clock = VirtualClock()
+    with EmulatedBench(rig, clock=clock) as bench:
+        def ctrl_c_once_the_meter_is_asked(asked_before):
+            wait_until(lambda: len(bench.detector.exchanges) > asked_before, "the next step's reading asked for")
+            signal.raise_signal(signal.SIGINT)  # the operator asks to stop while the attempt waits
+
+        operator = []
+
+        def progress(done, total, eta_s):
+            if done == 1:
+                bench.detector.drop_next_reply(1000)  # the meter goes silent
+                operator.append(threading.Thread(target=ctrl_c_once_the_meter_is_asked,
+                                                 args=(len(bench.detector.exchanges),)))
+                operator[0].start()
+
+        with pytest.raises(RunInterrupted, match=r"stopped at (sample|dark) \d+, whose attempt failed \(.*no reply.*\); "
+                                                 r"not retried, a stop was asked") as stopped:
+            run_campaign(campaign, bench.rig, tmp_path / "run", clock=clock, progress=progress, retries=2)
+        operator[0].join()
+        assert stopped.value.safe_state.parked and bench.light.state == "CLOSED"
+        with Journal.open(tmp_path / "run") as j:
+            assert j.runs()[-1]["status"] == "interrupted" and j.count("sample") == 1
+        bench.detector.clear_faults()
+        assert run_campaign(campaign, bench.rig, tmp_path / "run", clock=clock).samples_done == 4
