@@ -5,7 +5,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from processing.factorize import LOG_EPSILON_FRACTION, factorize, log_epsilon
+from processing.factorize import _DEFAULT_TOL, LOG_EPSILON_FRACTION, factorize, log_epsilon
 from processing.matrix import BRDFMatrix, brdf_matrix, grid_for
 from processing.models import CookTorrance
 
@@ -48,6 +48,11 @@ def test_svd_meets_eckart_young_and_the_others_come_within_one_percent(request, 
             assert abs(f.relative_error - optimal) <= 1e-10
             assert f.spectrum.shape == (min(m.shape),)
         else:  # never below the optimum, but for rounding: both are O(eps·√N) off (absolute, as fractions of ‖M‖)
+            # Above it, a bar and not a derived bound: randomized runs a fixed q = 3 passes (no
+            # stopping rule), ARPACK converges to machine precision. Measured over the default
+            # and the restricted CPU/BLAS configurations (issue 20): randomized ≤ 8.1e-4 above
+            # the optimum (ct_matrix J = 3; the rest ≤ 7.1e-4), lanczos ≤ 2e-15, the same on
+            # all four to 1e-12 — 12× inside the 1 %.
             assert optimal - 1e-12 <= f.relative_error <= 1.01 * optimal
         assert f.seconds > 0 and np.all(np.diff(f.singular_values) <= 0)
 
@@ -103,6 +108,11 @@ def test_masked_completion_recovers_a_low_rank_matrix(fraction):
     f = factorize(m, r, mask=mask, method="randomized")
     assert f.method == "als" and f.init_method == "randomized" and f.converged
     assert np.isfinite(f.g).all() and np.isfinite(f.h).all()
+    # What is left of an exact rank-r matrix is the ridge's bias, λ = regularization·‖X_Ω‖
+    # against σ·p on the measured fraction p: ~regularization/p (1e-6/p at the default); the
+    # stopping rule (objective drop < tol = 1e-8 a sweep, the als default) adds ~tol/2 more.
+    # Measured 2.6e-6 (p = 0.5) and 1.3e-5 (p = 0.1) on every CPU configuration: the bar is
+    # 8× the worst of them.
     assert f.relative_error < 1e-4
     assert np.linalg.norm(f.reconstruct() - truth) / np.linalg.norm(truth) < 1e-4
 
@@ -135,16 +145,31 @@ def test_brdf_matrix_object_brings_its_mask():
     f = factorize(bm, 4)
     assert f.method == "als"
     direct = factorize(np.where(bm.mask, bm.values, 0.0), 4, mask=bm.mask)
-    np.testing.assert_allclose(f.g, direct.g)
+    # the same zero-filled cells, mask and seed: the same computation, sweep for sweep (1000
+    # here, the cap), so identical — not close to within some fraction of a stopping tolerance
+    np.testing.assert_array_equal(f.g, direct.g)
+    assert f.iterations == direct.iterations
 
 
 def test_nonnegative_factors(ct_matrix):
     f = factorize(ct_matrix, 4, nonnegative=True)
     assert f.method == "hals" and (f.g >= 0).all() and (f.h >= 0).all()
+    # A bar (no Eckart–Young for non-negative factors): HALS ends in a local optimum that
+    # depends on its NNDSVD start, and the isotropic matrix's degenerate σ pairs leave that
+    # start's basis to the LAPACK kernel. Measured (issue 20): 1.0063, 1.0059 and 1.0050 ×
+    # the optimum (88, 119 and 73 sweeps) on the default, the SIMD-restricted and the
+    # Prescott-BLAS configurations, the same limits at tol 1e-10; one HALS sweep gives
+    # 1.025–1.028. So 1.02 still fails a HALS that did not iterate, and its margin over the
+    # converged ones (1.4 %) is 10× their spread (0.13 %).
     assert f.relative_error <= 1.02 * eckart_young(ct_matrix, 4)
     # J = 1: the best rank-1 approximation of a positive matrix is non-negative (Perron).
     one = factorize(ct_matrix, 1, nonnegative=True)
-    assert one.relative_error == pytest.approx(eckart_young(ct_matrix, 1), rel=1e-6)
+    # Derived from the stopping rule: HALS stops when the objective falls by less than tol
+    # (relative) in a sweep; rank-1 alternating least squares converges linearly at a rate
+    # ρ ~ (σ2/σ1)⁴ (≈ 0.01 here; any ρ <= 1/2 will do), so the objective is then within
+    # tol·ρ/(1 − ρ) <= tol of its limit, and the error (its square root) within tol/2. The
+    # ridge moves the limit by (λ/σ1)²/(2 e²) ≈ 8e-13 (what is measured, on every CPU).
+    assert one.relative_error == pytest.approx(eckart_young(ct_matrix, 1), rel=_DEFAULT_TOL["hals"])
 
 
 def test_nonnegative_completion_of_a_nonnegative_low_rank_matrix():
@@ -247,7 +272,10 @@ def test_nan_and_inf_are_reported_unless_masked_out():
         factorize(m, 1)
     mask = np.isfinite(m)
     f = factorize(m, 1, mask=mask)
-    assert f.relative_error < 1e-5 and np.allclose(f.reconstruct(), 1.0, rtol=1e-5)  # ridge bias ~1e-6
+    # the ridge's bias, λ/σ1 = regularization (1e-6 at the default) for an all-ones matrix, plus
+    # at most tol/2 (5e-9) from the stopping rule: measured 1.04e-6 (error) and 1.35e-6 (worst
+    # cell) on every CPU configuration, 7× inside the bars
+    assert f.relative_error < 1e-5 and np.allclose(f.reconstruct(), 1.0, rtol=1e-5)
     mask[1, 2] = True
     with pytest.raises(ValueError, match=r"1 non-finite measured cell"):
         factorize(m, 1, mask=mask)

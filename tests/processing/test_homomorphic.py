@@ -314,7 +314,16 @@ def test_the_fit_is_scale_equivariant_and_nothing_overflows(c):
         h = homomorphic_factorize(c * m, max_zenith_deg=ZENITH, refine=5)
         rec = h.reconstruct()
     assert h.epsilon == pytest.approx(c * base.epsilon, rel=1e-15)
-    # the fit runs on (f + ε)/max(f + ε) either way: the same up to the rounding of that division
+    # The fit runs on (f + ε)/max(f + ε) either way: the same up to the rounding of that
+    # division, provided both runs take the same Gauss–Newton sweeps. They do: refine = 5 ends
+    # at the cap, far from the stall test (a relative objective drop below 1e-10): the error
+    # still moves by 3e-4 of itself between 5 and 10 sweeps here, so no stopping decision can
+    # differ between them (one sweep more or less would move the reconstruction by far more
+    # than rounding).
+    assert h.iterations == base.iterations == 5
+    # then rounding only (~1e-16) through 5 normal-equation solves of κ ≲ 1e8 (see
+    # test_eliminating_the_q_block_solves_the_same_equations): measured 1e-14 (error) and
+    # 1.3e-13 (reconstruction) relative, on every CPU configuration (issue 20)
     assert h.relative_error == pytest.approx(base.relative_error, rel=1e-9), (h.relative_error, base.relative_error)
     np.testing.assert_allclose(rec / c, base.reconstruct(), rtol=1e-8, atol=1e-12 * m.max())
     assert np.isfinite(h.p).all() and np.isfinite(h.q).all() and np.all(h.p > 0) and np.all(h.q > 0)
@@ -329,7 +338,11 @@ def test_eliminating_the_q_block_solves_the_same_equations(monkeypatch):
     schur = homomorphic_factorize(m, **kwargs)
     monkeypatch.setattr(hm, "_SCHUR_MIN", 10**9)
     direct = homomorphic_factorize(m, **kwargs)
+    # both end at the refine cap (2 sweeps; a third still takes the error from 0.197 to 0.192,
+    # far from the stall test): the same sweeps, so only the solver's rounding differs
+    assert schur.iterations == direct.iterations == 2
     # the same positive definite system, two factorizations: agreement to its conditioning
-    # (smoothness 1e-4 against data weights ~1/S: κ ≲ 1e8, so ~1e-8 relative on the solution)
+    # (smoothness 1e-4 against data weights ~1/S: κ ≲ 1e8, so ~1e-8 relative on the solution;
+    # measured 2.3e-12 on the reconstruction, 2.4e-14 on the error, on every CPU configuration)
     np.testing.assert_allclose(schur.reconstruct(), direct.reconstruct(), rtol=1e-6, atol=1e-9 * m.max())
     assert schur.relative_error == pytest.approx(direct.relative_error, rel=1e-6)

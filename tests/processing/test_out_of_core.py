@@ -22,6 +22,9 @@ def test_out_of_core_error_is_within_1_percent_of_optimal(J):
     m = brdf_matrix(MODEL, 16, max_zenith_deg=80.0)
     optimal = factorize(m, J).relative_error
     got = factorize_out_of_core(model_matrix(MODEL, 16, max_zenith_deg=80.0, block_rows=64), J)
+    # a bar, not a stopping tolerance: the randomized range finder runs a fixed number of power
+    # iterations; measured at the optimum to 1e-14 for J = 1, 4, 8 on every CPU configuration
+    # (issue 20), far inside the 1 %
     assert got.relative_error <= optimal * 1.01 + 1e-12
     # the blockwise error formula agrees with the dense one
     dense = np.linalg.norm(m - got.g @ got.h.T) / np.linalg.norm(m)

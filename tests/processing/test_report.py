@@ -77,7 +77,7 @@ def test_gonio_report_regenerates_the_report(processed, capsys):
     products = folder / "products"
     for f in FIGURES.values():
         (products / "figures" / f).unlink()
-    assert cmd_report(argparse.Namespace(folder=folder)) == 0
+    assert cmd_report(argparse.Namespace(folder=folder, out=None)) == 0
     assert "report.md" in capsys.readouterr().out
     assert all(_png_ok(products / "figures" / f) for f in FIGURES.values())
 
@@ -114,7 +114,10 @@ def test_sweep_with_missing_cells_scores_the_measured_cells_only():
     assert all(np.isfinite(r.relative_error) for r in runs)
     als = {r.terms: r.relative_error for r in runs if r.method == "als (completion)"}
     zero = {r.terms: r.relative_error for r in runs if r.method == "svd (missing = 0)"}
-    assert als[4] < zero[4]  # fitting the measured cells beats pretending the rest are 0
+    # fitting the measured cells beats pretending the rest are 0: the completion stops at
+    # COMPLETION_TOL, where its error moves by ~1e-4 of itself; measured 0.2984 against 0.3254
+    # (8 % apart) on every CPU configuration (issue 20)
+    assert als[4] < zero[4]
 
 
 @pytest.mark.parametrize("kind", ["zeros", "rank1"])

@@ -435,6 +435,10 @@ def test_warp_callable():
 
 
 def test_neighbours_chosen_by_loo():
+    # A choice by the smallest LOO score, with the fitted prior's least-squares fit (stopping
+    # at ftol = 1e-12) upstream: it must not turn on the last digits. Measured (issue 20): the
+    # winner's score is 5.2 % (k = 100 with the prior) and 2.9 % (k = 16 without) below the
+    # next candidate's, and the scores agree to 1e-12 across the CPU configurations.
     # in the family with noise, the ratio to the prior is flat: the widest neighbourhood wins
     b = ScatteredBRDF.from_samples(*samples(DEMO, 5000, seed=45, noise=NOISE), prior="fit", max_zenith_deg=ZMAX, **ISO)
     assert b.neighbours == max(b.neighbour_scores) and b.degree == 2
