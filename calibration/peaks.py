@@ -19,6 +19,8 @@ MIN_SNR = 10.0
 #: Baseline refinements (each removes the fitted peak's tails from the wings; a Gaussian on
 #: a constant converges linearly, by ~10x per step when the window is >= 3 σ).
 _BASELINE_ITERATIONS = 40
+#: The refinement stops once the baseline moves by at most this fraction of the peak height.
+BASELINE_RTOL = 1e-13
 
 
 class PeakError(CalibrationError):
@@ -116,7 +118,7 @@ def fit_peak(positions, readings, fraction: float = 0.2) -> Peak:
         if wings.size < 3:
             break
         new = float(np.median(wings))
-        if abs(new - baseline) <= 1e-13 * h:
+        if abs(new - baseline) <= BASELINE_RTOL * h:
             break
         baseline = new
     noise = 1.4826 * float(np.median(np.abs(wings - np.median(wings)))) if wings.size >= 3 else 0.0

@@ -72,6 +72,9 @@ PARAMETERS = FITTED_JOINTS + ("mirror_tilt_x", "mirror_tilt_y")
 OBSERVABLE_RCOND = 1e-6
 #: Residual RMS [deg] above which the fit is reported as not matching the model.
 MAX_RESIDUAL_DEG = 0.02
+#: Gauss–Newton stops once no parameter moves by more than this [rad] in a step (the
+#: convergence is quadratic: what is left after such a step is far smaller), or after 20 steps.
+STEP_TOLERANCE_RAD = 1e-13
 
 
 @dataclass(frozen=True)
@@ -320,7 +323,7 @@ def fit_offsets(kinematics: str, measurements: Sequence[PeakMeasurement], fit_ti
             raise CalibrationError(f"zero calibration: the peaks cannot determine {combo}")
         step = np.linalg.lstsq(jac, -res, rcond=None)[0]
         params[free] += step
-        if np.max(np.abs(step)) < 1e-13:
+        if np.max(np.abs(step)) < STEP_TOLERANCE_RAD:
             break
     res = _residuals(params, kinematics, rows)
     jac = _jacobian(params, kinematics, rows, free)

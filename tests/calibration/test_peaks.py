@@ -5,7 +5,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from calibration.peaks import PeakError, fit_peak
+from calibration.peaks import BASELINE_RTOL, PeakError, fit_peak
 
 STEP = 0.2
 
@@ -18,9 +18,15 @@ def gaussian(x, centre, sigma=0.8, height=1e-5, baseline=0.0):
 def test_a_gaussian_is_located_exactly_between_the_steps(centre, sigma):
     x = np.arange(-15, 16) * STEP
     p = fit_peak(x, gaussian(x, centre, sigma))
+    # The baseline refinement stops once the baseline moves by <= BASELINE_RTOL·h (h = 1e-5),
+    # converging ~10× a step, so it is then within ~BASELINE_RTOL·h of its limit (0 here); the
+    # fitted tails' rounding gives as much (measured <= 1.2e-13·h on every CPU configuration,
+    # issue 20). A baseline error δ moves the fitted logs by <= δ/(0.2 h) (the fit's lowest
+    # point): 5e-13 relative, so the vertex by ~5e-13 σ and σ, height by ~5e-12. The bars
+    # below are >= 2000× that (measured: 3e-14 on the position, 1e-13 relative on σ, height).
     assert p.position == pytest.approx(centre, abs=1e-9)
     assert p.sigma == pytest.approx(sigma, rel=1e-6) and p.height == pytest.approx(1e-5, rel=1e-6)
-    assert abs(p.baseline) < 1e-14
+    assert abs(p.baseline) < 1e4 * BASELINE_RTOL * 1e-5
 
 
 def test_noise_and_a_background_cost_a_small_fraction_of_the_step():

@@ -14,7 +14,8 @@ import pytest
 from acquisition.bench import open_bench
 from acquisition.cli.calibrate import simulated_mirror
 from calibration.files import CalibrationError, read_calibration
-from calibration.zero import (PeakMeasurement, ZeroSettings, fit_offsets, plan_stations, predict_peaks_deg)
+from calibration.zero import (STEP_TOLERANCE_RAD, PeakMeasurement, ZeroSettings, fit_offsets, plan_stations,
+                              predict_peaks_deg)
 from calibration.zero_scan import calibrate_zero
 from drivers.kinematics import joints_to_angles
 from drivers.rig import load_rig, parse_rig
@@ -189,10 +190,16 @@ def test_the_fit_inverts_the_model_exactly(rig, kinematics_rig):
     r = rig if kinematics_rig == "demo" else parse_rig(tomllib.loads(ROTATING), "turntable.toml")
     offsets = {"light_zenith": 1.3, "detector_azimuth": -2.1, "detector_zenith": 0.8}
     fit = fit_offsets(r.kinematics, synthetic(r, offsets, (0.6, -0.4)))
+    # Derived from the stopping rule: Gauss–Newton on exact (zero-residual) data converges
+    # quadratically, so once a step moves no parameter by more than STEP_TOLERANCE_RAD the
+    # error left is far below that; what remains is rounding (measured <= 8e-15 deg on every
+    # CPU configuration, issue 20). The peaks' residuals are J·error with |J| <= 2 per
+    # parameter (a tilt moves the reflection twice), five parameters: <= 10 × the step.
+    tol = float(np.degrees(STEP_TOLERANCE_RAD))
     for joint, value in offsets.items():
-        assert fit.offsets_deg[joint] == pytest.approx(value, abs=1e-9)
-    np.testing.assert_allclose(fit.mirror_tilt_deg, (0.6, -0.4), atol=1e-9)
-    assert fit.residual_rms_deg < 1e-9
+        assert fit.offsets_deg[joint] == pytest.approx(value, abs=tol)
+    np.testing.assert_allclose(fit.mirror_tilt_deg, (0.6, -0.4), rtol=0, atol=tol)
+    assert fit.residual_rms_deg < 10 * tol
 
 
 def test_what_a_mirror_cannot_see_is_refused_before_anything_moves(rig):
