@@ -80,6 +80,8 @@ def test_a_matrix_beyond_the_memory_limit_factorizes_out_of_core(processed):
     assert fac.method == "randomized-dask" and "out of core" in choice.why
     from processing.factorize import factorize
 
+    # a bar on a fixed-pass randomized SVD (no stopping rule): measured at the optimum to 1e-15
+    # on every CPU configuration (issue 20)
     assert fac.relative_error <= factorize(filled, 4).relative_error * 1.01
 
 
