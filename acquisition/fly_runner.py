@@ -28,6 +28,7 @@ import logging
 from dataclasses import replace
 from pathlib import Path
 
+from drivers.readback import readback_deadline_s
 from drivers.rig import RigConfig
 
 from .bench import open_bench
@@ -40,8 +41,17 @@ from .runner import MOVE_TIMEOUT_S, Runner, Step
 
 log = logging.getLogger(__name__)
 
-#: Time allowed beyond a segment's own length (its readings, its move) before it is a fault [s].
+#: Time allowed beyond a segment's own length (its readings, its move) at the loaded-host
+#: margin before it is a fault [s] (the floor of drivers.readback.readback_deadline_s).
 FLY_MARGIN_S = 30.0
+
+
+def segment_deadline_s(count: int, interval_s: float, duration_s: float) -> float:
+    """Wall-clock seconds a fly segment may take on the bench (:meth:`~acquisition.bench.Bench.fly`'s
+    timeout): its readings (``count`` × ``interval_s``) and its move (``duration_s``) at the
+    loaded-host margin, floored at :data:`FLY_MARGIN_S` (:func:`drivers.readback.readback_deadline_s`;
+    the meter's read-back of its buffer has its own, the driver's)."""
+    return readback_deadline_s(count, per_reading_s=interval_s, fixed_s=duration_s, floor_s=FLY_MARGIN_S)
 
 
 class FlyRunner(Runner):
@@ -83,7 +93,7 @@ class FlyRunner(Runner):
         seg, rig, bench = item.segment, self.fly.rig, self.bench
         bench.check_fly(seg)  # before anything moves, even to the segment's start
         bench.axes.move(self.white.targets(dict(seg.start_deg), "sample"), MOVE_TIMEOUT_S)
-        timeout = item.count * self.fly.interval_s + seg.duration_s + FLY_MARGIN_S
+        timeout = segment_deadline_s(item.count, self.fly.interval_s, seg.duration_s)
         got = bench.fly(seg, item.count, self.fly.interval_s, timeout,
                         integration_s=self._integration_s or self.fly.integration_s)
         from drivers.kinematics import joints_to_angles

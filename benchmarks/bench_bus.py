@@ -11,16 +11,22 @@ of reply faults:
    includes the emulator's thread; the driver thread's own share from ``time.thread_time``).
 2. *End to end.* Everything in real time: wall time of a move against its profile time plus
    the same wire bound, which shows what polling adds.
-3. *Reply faults.* Moves completed out of :data:`FAULT_MOVES` when each status packet is
-   dropped, or sent with a bad CRC, at random at a given rate (seeded,
-   :meth:`~simulator.emulators.dynamixel.DynamixelEmulator.fault_rates`), and instructions sent
-   per move relative to the fault-free move; against the same moves with a Sync Read that is
-   sent again whole on a bad reply (as the bus did before it read the servos that missed one
-   alone). Motion time virtual; the pty's reply allowance shortened to
-   :data:`FAULT_ALLOWANCE_S`, which changes nothing but the run time on a quiet machine (on a
-   busy one, a reply later than that would count as one more lost).
+3. *Reply faults from the first reply.* What ``gonio move`` does against ``gonio emulate
+   --faults``: :data:`FAULT_MOVES` move-equivalents per fault rate, each opening the bus
+   anew (ping, model check, the control-table reads, the torque, mode and profile writes),
+   moving all four axes, reading the positions back (verify) and closing, on an emulator
+   whose every reply, from the first one on, is dropped or has one random byte corrupted at
+   random at the given rate (seeded, :class:`~simulator.emulators.reply_faults.ReplyFaults`).
+   Printed: the move-equivalents that completed and verified, and the instructions and wall
+   time per move-equivalent as ratios to the fault-free ones measured in the same run
+   (:mod:`benchmarks.timing`), for the one retry policy
+   (:data:`drivers.dynamixel.retry.ATTEMPTS` attempts per transaction) against the four
+   attempts the link had before it. The bar: 9/9 at 20 % corrupted + 10 % dropped. Motion
+   time virtual; the pty's reply allowance shortened to :data:`FAULT_ALLOWANCE_S`, which
+   changes nothing but the run time on a quiet machine (on a busy one, a reply later than
+   that would count as one more lost).
 
-Run: ``.venv/bin/python benchmarks/bench_bus.py`` (about 10 s, plus a minute and a half for
+Run: ``.venv/bin/python benchmarks/bench_bus.py`` (about 10 s, plus about four minutes for
 table 3; ``--faults`` prints table 3 alone). Not part of the test suite.
 """
 
@@ -32,11 +38,13 @@ import time
 from drivers.axis_config import AxisConfig
 from drivers.clock import SYSTEM_CLOCK
 from drivers.dynamixel import DynamixelBus
+from drivers.dynamixel.retry import ATTEMPTS
 from drivers.dynamixel.units import profile_acceleration_units, profile_time_s, profile_velocity_units
-from drivers.errors import DeviceError, DeviceTimeoutError
+from drivers.errors import DeviceError
 from simulator.clock import VirtualClock
-from simulator.emulators import dynamixel_protocol as p
 from simulator.emulators.dynamixel import DynamixelEmulator, SimServo
+from simulator.emulators.reply_faults import ReplyFaults
+from timing import best_of
 
 IDS = (1, 2, 3, 4)
 POSES = ({f"j{i}": 10.0 * i for i in IDS}, {f"j{i}": -10.0 * i for i in IDS})
@@ -44,23 +52,13 @@ MOVES = {57600: 20, 1_000_000: 60}
 REAL_MOVES = 3
 BAUD_CODES = {57600: 1, 1_000_000: 3}
 FACTORY_RETURN_DELAY = 250  # x 2 us
-FAULT_RATES = ((0.0, 0.0), (0.05, 0.025), (0.10, 0.05), (0.20, 0.10), (0.30, 0.15), (0.40, 0.20))  # corrupt, drop
-FAULT_MOVES = 20
+FAULT_RATES = ((0.0, 0.0), (0.05, 0.025), (0.10, 0.05), (0.20, 0.10), (0.30, 0.15))  # corrupt, drop
+FAULT_MOVES = 9
 FAULT_SEED = 11
 FAULT_ALLOWANCE_S = 0.05
-
-
-class WholeSyncReadRetried(DynamixelBus):
-    """The bus as it was: the whole Sync Read sent again (the link's retries) on any bad reply."""
-
-    def _read_each(self, address, length, servos, timeout_s=1.0):
-        ids = [s.id for s in servos]
-        for _ in range(self._link.retries + 1):
-            replies, missing = self._link.sync_read_answers(address, length, ids)
-            if not missing:
-                return replies, []
-        raise DeviceTimeoutError(self._link.device(missing[0]), f"sync read at {address}: no valid reply "
-                                 f"after {self._link.retries + 1} attempt(s)")
+#: The retry counts compared: the policy's, and the four attempts the link had before it.
+FAULT_POLICIES = {"policy": None, "4 tries": 3}
+BAR = (0.20, 0.10)  # corrupt, drop: every move-equivalent must complete
 
 
 def servos(baud: int, return_delay: int = FACTORY_RETURN_DELAY) -> list[SimServo]:
@@ -107,52 +105,68 @@ def end_to_end(baud: int, moves: int) -> dict[str, float]:
     return {"profile_s": profile, "wire_s": wire_s, "wall_s": wall, "packets_in": d["packets_in"]}
 
 
-def under_faults(bus_class: type[DynamixelBus], corrupt: float, drop: float, moves: int) -> dict[str, float]:
-    """Moves of all four axes (each to a new place) at the given reply fault rates."""
+def gonio_moves(retries: int | None, corrupt: float, drop: float, moves: int) -> dict[str, float]:
+    """``moves`` move-equivalents of ``gonio move`` (open the bus anew, move all four axes, read
+    the positions back, close) on a bus whose replies are faulty from the first one on."""
     clock = VirtualClock()
-    with DynamixelEmulator(servos(57600), clock=clock) as emu, \
-            bus_class(emu.port, 57600, axes(), clock=clock, reply_allowance_s=FAULT_ALLOWANCE_S) as bus:
-        emu.clear_log()
-        emu.fault_rates(corrupt, drop, seed=FAULT_SEED)
-        link = bus._link
-        sent0, completed = link.transactions, 0
-        made0, dropped0, corrupted0 = (emu.stats()["packets_out"] + emu.replies_dropped, emu.replies_dropped,
-                                       emu.replies_corrupted)
-        for k in range(moves):
-            targets = {name: (-1) ** k * (deg + 2.0 * (k % 5)) for name, deg in POSES[0].items()}
-            try:
-                got = bus.move(targets, 10.0)
-            except DeviceError:
-                continue
-            completed += all(abs(got[n] - targets[n]) <= bus.axes[n].config.tolerance_deg for n in targets)
-        sent = link.transactions - sent0
-        alone = len(emu.received(p.READ))
-        replies = emu.stats()["packets_out"] + emu.replies_dropped - made0  # made while faults were on
-        dropped, corrupted = emu.replies_dropped - dropped0, emu.replies_corrupted - corrupted0
-        emu.fault_rates(0.0, 0.0)  # let close() talk to the servos
-    return {"completed": completed, "sent": sent / moves, "alone": alone / moves,
-            "dropped": dropped / max(replies, 1), "corrupted": corrupted / max(replies, 1)}
+    faults = ReplyFaults(corrupt=corrupt, drop=drop, seed=FAULT_SEED)
+    completed, sent, failures = 0, 0, []
+    with DynamixelEmulator(servos(57600), clock=clock, faults=faults) as emu:
+        def run():
+            nonlocal completed, sent
+            for k in range(moves):
+                targets = {name: (-1) ** k * (deg + 2.0 * (k % 5)) for name, deg in POSES[0].items()}
+                bus = None
+                try:
+                    bus = DynamixelBus(emu.port, 57600, axes(), clock=clock, retries=retries,
+                                       reply_allowance_s=FAULT_ALLOWANCE_S)
+                    got = bus.move(targets, 10.0)
+                    back = bus.positions_deg()
+                    completed += all(abs(got[n] - targets[n]) <= bus.axes[n].config.tolerance_deg
+                                     and abs(back[n] - targets[n]) <= bus.axes[n].config.tolerance_deg for n in targets)
+                except DeviceError as exc:
+                    failures.append(str(exc))
+                finally:
+                    if bus is not None:
+                        sent += bus._link.transactions
+                        bus.close()
+        wall, _ = best_of(run)
+        made = emu.stats()["packets_out"] + emu.replies_dropped
+        dropped, corrupted = emu.replies_dropped, emu.replies_corrupted
+    return {"completed": completed, "sent": sent / moves, "wall": wall / moves, "failures": failures,
+            "dropped": dropped / max(made, 1), "corrupted": corrupted / max(made, 1)}
 
 
 def fault_table() -> None:
-    print(f"Moves completed against reply faults ({len(IDS)} servos, 57600 baud, {FAULT_MOVES} moves per rate, "
-          f"seed {FAULT_SEED})")
-    print("alone: the servos missing from a Sync Read are read alone (the bus); whole: the Sync Read is sent again")
-    print(f"{'injected %':>15} {'measured %':>15} {'moves completed':>17} {'instructions/move':>19} "
-          f"{'reads alone':>12}")
-    print(f"{'corrupt':>8} {'drop':>6} {'corrupt':>8} {'drop':>6} {'alone':>8} {'whole':>8} {'alone':>9} {'whole':>9} "
-          f"{'per move':>12}")
-    base = {}
+    print(f"gonio move against reply faults from the first reply ({len(IDS)} servos, 57600 baud, {FAULT_MOVES} "
+          f"move-equivalents per rate: open the bus, move, verify, close; seed {FAULT_SEED})")
+    print(f"policy: the one retry policy, {ATTEMPTS} attempts per transaction; 4 tries: the link's count before it")
+    names = list(FAULT_POLICIES)
+    print(f"{'injected %':>15} {'measured %':>15} {'moves completed':>17} {'instructions/move':>19} {'wall/move':>19}")
+    print(f"{'corrupt':>8} {'drop':>6} {'corrupt':>8} {'drop':>6} " + "".join(f"{n:>9}" for n in names) + " "
+          + "".join(f"{n:>10}" for n in names) + " " + "".join(f"{n:>10}" for n in names))
+    base: dict[str, dict[str, float]] = {}
+    bar_met = None
     for corrupt, drop in FAULT_RATES:
-        now = under_faults(DynamixelBus, corrupt, drop, FAULT_MOVES)
-        before = under_faults(WholeSyncReadRetried, corrupt, drop, FAULT_MOVES)
+        rows = {name: gonio_moves(retries, corrupt, drop, FAULT_MOVES) for name, retries in FAULT_POLICIES.items()}
         if not base:
-            base = {"now": now["sent"], "before": before["sent"]}
-        print(f"{100 * corrupt:>8.1f} {100 * drop:>6.1f} {100 * now['corrupted']:>8.1f} {100 * now['dropped']:>6.1f} "
-              f"{now['completed']:>5d}/{FAULT_MOVES:<2d} {before['completed']:>5d}/{FAULT_MOVES:<2d} "
-              f"{now['sent'] / base['now']:>8.2f}x {before['sent'] / base['before']:>8.2f}x {now['alone']:>12.2f}")
-    print(f"instructions/move: sent per move attempted (a failed move ends early), relative to the fault-free move "
-          f"({base['now']:.0f} instructions); measured %: of the replies the servos made, for 'alone'")
+            base = rows
+        first = rows[names[0]]
+        print(f"{100 * corrupt:>8.1f} {100 * drop:>6.1f} {100 * first['corrupted']:>8.1f} {100 * first['dropped']:>6.1f} "
+              + "".join(f"{rows[n]['completed']:>6d}/{FAULT_MOVES:<2d}" for n in names) + " "
+              + "".join(f"{rows[n]['sent'] / base[n]['sent']:>9.2f}x" for n in names) + " "
+              + "".join(f"{rows[n]['wall'] / base[n]['wall']:>9.2f}x" for n in names))
+        for n in names:
+            for failure in rows[n]["failures"][:2]:
+                print(f"{'':>17}{n} failed: {failure}")
+        if (corrupt, drop) == BAR:
+            bar_met = first["completed"] == FAULT_MOVES
+    print(f"instructions/move and wall/move: per move-equivalent attempted, relative to the fault-free one of the same "
+          f"column ({base[names[0]]['sent']:.0f} instructions for the policy); measured %: of the replies the servos "
+          f"made, for the policy")
+    if bar_met is not None:
+        print(f"bar: {FAULT_MOVES}/{FAULT_MOVES} move-equivalents at {100 * BAR[0]:g} % corrupted + {100 * BAR[1]:g} % "
+              f"dropped from the first reply: {'met' if bar_met else 'NOT MET'}")
 
 
 def main() -> None:

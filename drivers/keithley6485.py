@@ -55,6 +55,7 @@ from typing import Callable
 from .clock import SYSTEM_CLOCK, Clock
 from .errors import DeviceError, DeviceTimeoutError, HardwareFault, LimitError, NotConnectedError, OverRangeError, ProtocolError
 from .line_instrument import LineInstrument
+from .readback import readback_deadline_s
 from .roles import BufferedReadings, Reading  # BufferedReadings: re-exported, its home is drivers.roles
 
 log = logging.getLogger(__name__)
@@ -75,6 +76,8 @@ ARM_TIMER_S = (0.001, 99999.999)  # ARM:TIM, the interval between buffered readi
 _POLL_S = 0.05  # pause between two TRAC:POIN:ACT? polls while the buffer fills
 _DATA_BYTES = 43  # a buffered reading in TRAC:DATA?: "+1.234567E-07A,+1.234567E+01,+0.000000E+00,"
 _DATA_BYTES_MAX = 64  # ... and the most one may take before the reply counts as garbage
+_DATA_OVERHEAD_BYTES = len("TRAC:DATA?\n") + 1  # the query, and the reply's terminator
+_RUN_BYTES = len("INIT\n") + len("TRAC:POIN:ACT?\n") + len("2500\n")  # INIT, a poll and its reply
 
 _NUMBER = r"[+-]?(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?"
 _READ_RE = re.compile(rf"^({_NUMBER})([A-Za-z]*),({_NUMBER}),({_NUMBER})$")
@@ -343,10 +346,14 @@ class Keithley6485(LineInstrument):
             The arm timer, 0.001 ... 99999.999 s; it must not be shorter than the integration
             time (NPLC / mains frequency), or the instrument would skip timer events.
         timeout_s : float, optional
-            Wall-clock budget from ``INIT`` to the data read; default: the run's own length
-            (``count × interval_s`` + one integration) plus :attr:`timeout_s`. Configuration
-            commands each get :attr:`timeout_s`. Whatever the budget, a poll unanswered
-            :attr:`timeout_s` after the run should have ended fails then (the meter is silent).
+            Wall-clock budget from ``INIT`` to the data read; default: :meth:`run_deadline_s`
+            (the run's own length, ``count × interval_s`` + one integration, and its bytes,
+            at the loaded-host margin of :func:`drivers.readback.readback_deadline_s`) plus
+            :attr:`timeout_s` for one more poll.
+            Configuration commands each get :attr:`timeout_s`. Whatever the budget, a poll
+            unanswered by :meth:`run_deadline_s` is sent once more (its reply line may have
+            been lost; the meter idle answers within :attr:`timeout_s`) before the meter
+            counts as silent. ``TRAC:DATA?`` gets :meth:`data_deadline_s`.
 
         Returns
         -------
@@ -387,7 +394,9 @@ class Keithley6485(LineInstrument):
             if dt < integration * (1 - 1e-9):
                 raise ValueError(f"{self.device}: buffered reading interval {dt:g} s is shorter than the integration time "
                                  f"{integration:g} s (NPLC {self._nplc:g} at {self.line_frequency_hz} Hz)")
-            budget = self._timeout(timeout_s if timeout_s is not None else n * dt + integration + self.timeout_s)
+            # by default the run's deadline, and one more poll's reply timeout (not fatal at once)
+            budget = self._timeout(timeout_s if timeout_s is not None else
+                                   self.run_deadline_s(n, dt, integration) + self.timeout_s)
             try:
                 result = self._buffered_run(n, dt, budget)
             except BaseException as exc:
@@ -396,6 +405,21 @@ class Keithley6485(LineInstrument):
             self._restore_trigger_model()
         return result
 
+    def run_deadline_s(self, count: int, interval_s: float, integration_s: float) -> float:
+        """Wall-clock seconds from ``INIT`` to the poll that finds ``count`` readings stored:
+        the arm timer's ``count`` intervals and one integration (the meter's own timing),
+        ``INIT``'s, a poll's and its reply's bytes at the baud rate, at the loaded-host margin
+        (:func:`drivers.readback.readback_deadline_s`), with :attr:`timeout_s` as its floor."""
+        return readback_deadline_s(count, per_reading_s=interval_s, fixed_s=integration_s, overhead_bytes=_RUN_BYTES,
+                                   baudrate=self.baudrate, floor_s=self.timeout_s)
+
+    def data_deadline_s(self, count: int) -> float:
+        """Wall-clock seconds for ``TRAC:DATA?`` of ``count`` readings to come back: ~43 bytes
+        a reading at the baud rate (290 readings, 12.5 kB: 13 s at 9600 baud), at the
+        loaded-host margin, with :attr:`timeout_s` as its floor (:func:`drivers.readback.readback_deadline_s`)."""
+        return readback_deadline_s(count, bytes_per_reading=_DATA_BYTES, overhead_bytes=_DATA_OVERHEAD_BYTES,
+                                   baudrate=self.baudrate, floor_s=self.timeout_s)
+
     def _buffered_run(self, n: int, dt: float, budget: float) -> BufferedReadings:
         for step in ("TRAC:CLE", f"TRAC:POIN {n}", "TRAC:FEED SENS", "TRAC:TST:FORM ABS", "FORM:ELEM READ,UNIT,TIME,STAT",
                      "TRIG:SOUR IMM", "TRIG:DEL 0", "TRIG:COUN 1", "ARM:SOUR TIM", f"ARM:TIM {dt:.6g}", f"ARM:COUN {n}",
@@ -403,14 +427,31 @@ class Keithley6485(LineInstrument):
             self._command(step, self.timeout_s)
         host_t0 = self.clock.now()
         deadline = time.monotonic() + budget
-        # A meter that has not answered a poll by the run's own end plus its reply timeout is
-        # gone, however generous the caller's budget: say so then, not at the budget's end.
-        silent_after = time.monotonic() + n * dt + self._nplc / self.line_frequency_hz + self.timeout_s
+        # A meter that has not answered a poll by the run's derived deadline (its own length and
+        # bytes, at the loaded-host margin) is asked once more, then it is gone, however generous
+        # the caller's budget: say so then, not at the budget's end.
+        silent_after = time.monotonic() + self.run_deadline_s(n, dt, self._nplc / self.line_frequency_hz)
+        asked_again = late_reply_possible = False
         self._line.clear_input()
+        t_init = time.monotonic()
         self._line.write_line("INIT")
         while True:  # the instrument may hold the reply until the run ends: each poll gets the time left
             wait = min(self._left(deadline), max(silent_after - time.monotonic(), self.timeout_s))
-            reply = self._line.query("TRAC:POIN:ACT?", wait).strip()
+            try:
+                reply = self._line.query("TRAC:POIN:ACT?", wait).strip()
+            except DeviceTimeoutError:
+                if asked_again or time.monotonic() >= deadline:
+                    raise
+                # Not fatal at once: a poll's reply line lost on the wire leaves the meter idle
+                # and answering; one more poll, with the meter's own reply timeout, tells.
+                log.warning("%s: no reply to 'TRAC:POIN:ACT?' %.3g s after INIT (a run of %d readings, %g s apart); "
+                            "asking once more", self.device, time.monotonic() - t_init, n, dt)
+                asked_again = late_reply_possible = True
+                silent_after = time.monotonic() + self.timeout_s
+                continue
+            if late_reply_possible:
+                self._swallow_late_reply("TRAC:POIN:ACT?")
+                late_reply_possible = False
             if not re.fullmatch(r"[+-]?\d+(?:\.0*)?(?:[eE][+]?\d+)?", reply):
                 raise ProtocolError(self.device, f"reply to 'TRAC:POIN:ACT?' is {reply!r}, expected a count")
             stored = int(float(reply))
@@ -444,15 +485,25 @@ class Keithley6485(LineInstrument):
                                 t0_s=host_t0 + transfer + integration, integration_s=integration,
                                 time_uncertainty_s=transfer)
 
+    def _swallow_late_reply(self, command: str) -> None:
+        """After a query was sent again: the first one's reply may have been late, not lost, and
+        would then follow the answer just read; read it now (a count, harmless) rather than let
+        it answer the next command. Waits at most the line time of a short reply and 50 ms."""
+        try:
+            extra = self._line.read_line(0.05 + 32 * 10 / self.baudrate, waiting_for=f"a late reply to {command!r}")
+            log.info("%s: the late reply to the first %r came too: %r", self.device, command, extra)
+        except DeviceTimeoutError:
+            pass  # it was lost, not late
+
     def _query_data(self, n: int) -> str:
         """``TRAC:DATA?`` for ``n`` readings: one line of ~42 bytes per reading (2500 readings
         are ~105 kB, ~110 s at 9600 baud), longer than :class:`~drivers.serial_line.SerialLine`
         takes for a reply, so it is read here with its own bounds: :data:`_DATA_BYTES_MAX`
-        per reading, and the bytes' wire time (× 1.5) plus :attr:`timeout_s`."""
+        per reading, and :meth:`data_deadline_s` (the bytes' wire time at the loaded-host margin)."""
         import serial
 
         limit = _DATA_BYTES_MAX * n + 64
-        timeout = self.timeout_s + 1.5 * _DATA_BYTES * n * 10 / self.baudrate
+        timeout = self.data_deadline_s(n)
         self._line.clear_input()  # nothing pending in the line: the bytes are read from the port here
         self._line.write_line("TRAC:DATA?")
         ser = self._line.require_open()

@@ -70,6 +70,7 @@ import time
 from .clock import SYSTEM_CLOCK, Clock
 from .errors import DeviceError, DeviceTimeoutError, HardwareFault, LimitError, OverRangeError, ProtocolError
 from .line_instrument import LineInstrument
+from .readback import readback_deadline_s
 from .roles import BufferedReadings, Reading
 
 log = logging.getLogger(__name__)
@@ -357,8 +358,10 @@ class Newport1830C(LineInstrument):
             At least ``sample_period_s`` (the meter shows a new value once per sample period).
         timeout_s : float, optional
             Wall-clock budget of the readings; default: the run's length (``count`` ×
-            the longer of ``interval_s`` and the wire time of a reading) plus
-            :attr:`timeout_s`. Each query waits at most :attr:`timeout_s`.
+            the longer of ``interval_s`` and the wire time of a reading) at the loaded-host
+            margin, with :attr:`timeout_s` as its floor
+            (:func:`drivers.readback.readback_deadline_s`). Each query waits at most
+            :attr:`timeout_s`.
 
         Returns
         -------
@@ -392,8 +395,7 @@ class Newport1830C(LineInstrument):
             raise exc
         if timeout_s is not None:
             self._timeout(timeout_s)  # validated before anything is sent
-        wire_s = _BYTES_PER_READING * 10 / self.baudrate
-        budget = self._timeout(timeout_s if timeout_s is not None else n * max(dt, wire_s) + self.timeout_s)
+        budget = self._timeout(timeout_s if timeout_s is not None else self.run_deadline_s(n, dt))
         with self._lock:
             self._line.require_open()
             deadline = self._deadline(None)
@@ -408,6 +410,14 @@ class Newport1830C(LineInstrument):
                 raise
             self._put_filter_back(previous, None)
         return result
+
+    def run_deadline_s(self, count: int, interval_s: float) -> float:
+        """Wall-clock seconds for ``count`` host-timed readings ``interval_s`` apart: each the
+        longer of the interval and its queries' wire time (they go out on the interval's
+        clock, so the two overlap), at the loaded-host margin, with :attr:`timeout_s` as its
+        floor (:func:`drivers.readback.readback_deadline_s`)."""
+        wire_s = _BYTES_PER_READING * 10 / self.baudrate
+        return readback_deadline_s(count, per_reading_s=max(interval_s, wire_s), floor_s=self.timeout_s)
 
     def _put_filter_back(self, previous: int, exc: BaseException | None) -> None:
         """Set the filter in force before a buffered read; after a failure best effort, noted on ``exc``."""

@@ -4,7 +4,8 @@ Starts a wire-level emulator on a pseudo-terminal for every serial device the ri
 (Dynamixel servo buses, the Keithley 6485 or Newport 1830-C meter, the serial shutter),
 writes a copy of the rig whose ports point at the ptys, and runs until interrupted. With
 the rig's ``[sample]`` (default: a grey Lambertian) the meter reads what the simulated
-photocell sees at the positions the emulated servos have reached.
+photocell sees at the positions the emulated servos have reached. The meter and the shutter
+answer at the rig's baud rate (a Keithley's buffer of 290 readings takes its 13 s at 9600 baud).
 
 --faults corrupt=0.2,drop=0.1 makes every Dynamixel bus a noisy one from its first reply on
 (the drivers' opening reads included): each reply is dropped, has one random byte changed, or
@@ -48,7 +49,7 @@ def run(args) -> int:
     stop = threading.Event()
     previous = signal.signal(signal.SIGTERM, lambda *_: stop.set()) if threading.current_thread() is threading.main_thread() else None
     try:
-        with EmulatedBench(rig, physics=not args.no_physics, bus_faults=faults) as bench:
+        with EmulatedBench(rig, physics=not args.no_physics, bus_faults=faults, pace_lines=True) as bench:
             write_file_atomically(args.write_rig, dump_rig(bench.rig).encode())
             for role, port in bench.ports.items():
                 print(f"{role:<12} {port}")

@@ -85,10 +85,14 @@ class EmulatedBench:
     bus_faults : ReplyFaults, optional
         Reply faults on every Dynamixel bus from its first reply on (each bus its own
         stream of draws: the seed plus the bus's index).
+    pace_lines : bool
+        The meter and the shutter send their replies at the line's baud rate, as on a wire
+        (:attr:`~simulator.emulators.line.LineEmulator.pace`; real time, so for a bench on the
+        system clock, as ``gonio emulate`` runs it).
     """
 
     def __init__(self, rig: RigConfig, *, clock: Clock = SYSTEM_CLOCK, physics: bool = True,
-                 bus_faults: ReplyFaults | None = None):
+                 bus_faults: ReplyFaults | None = None, pace_lines: bool = False):
         self.source_rig = rig
         self.clock = clock
         self.buses: dict[str, DynamixelEmulator] = {}
@@ -128,6 +132,9 @@ class EmulatedBench:
             if rig.light is not None and rig.light.driver == "serial-shutter":
                 self.light = self._stack.enter_context(ShutterEmulator(clock=clock))
                 ports["light"] = self.light.port
+            for line in (self.detector, self.light):
+                if line is not None:
+                    line.pace = pace_lines
         except BaseException:
             self._stack.close()
             raise

@@ -32,7 +32,6 @@ from __future__ import annotations
 
 import logging
 from collections import deque
-import termios
 import threading
 import time
 from dataclasses import dataclass
@@ -55,7 +54,6 @@ LOG_PACKETS = 100_000
 # a program on a possibly loaded machine, which the scheduler can stop half-way through a
 # packet written in pieces for hundreds of milliseconds.
 _STALE_PARTIAL_S = 1.0
-_TERMIOS_SPEEDS = {getattr(termios, n): int(n[1:]) for n in dir(termios) if n[:1] == "B" and n[1:].isdigit()}
 
 
 @dataclass(frozen=True)
@@ -273,12 +271,6 @@ class DynamixelEmulator(PtyEmulator):
         return None
 
     # -- the wire ------------------------------------------------------------------------------------
-    def _line_baud(self) -> int | None:
-        try:
-            return _TERMIOS_SPEEDS.get(termios.tcgetattr(self._slave)[4])
-        except (termios.error, OSError):
-            return None
-
     def on_bytes(self, data: bytes) -> None:
         with self._lock:
             wall = time.monotonic()
@@ -286,7 +278,7 @@ class DynamixelEmulator(PtyEmulator):
                 self._parser.reset()
             self._last_rx_s = wall
             packets = self._parser.feed(data)
-            line_baud = self._line_baud()
+            line_baud = self.line_baud()
         bit_s = 10.0 / (line_baud or self.baudrate)  # 8N1: ten bits per byte
         for packet in packets:
             if self.pace:  # the servo acts once the last byte has arrived

@@ -174,12 +174,21 @@ class Keithley6485Emulator(LineEmulator):
             self.errors.append((code, text))
 
     # -- the measurement ----------------------------------------------------------------------
-    def _convert(self) -> str:
+    def _convert(self, begin_s: float | None = None) -> str:
         """One A/D conversion: wait the integration time, then format the reading: the input
-        averaged over the integration (:func:`~simulator.emulators.line.window_mean`)."""
+        averaged over the integration (:func:`~simulator.emulators.line.window_mean`).
+
+        ``begin_s``: when the conversion began on the instrument's own timing (an arm timer's
+        event): it ends one integration after that, however late this emulator's thread got
+        here, and the reading is stamped then. Default: it begins now."""
         integration = self.nplc / self.line_frequency_hz
-        self.clock.sleep(integration)
-        now = self.clock.now()
+        if begin_s is None:
+            self.clock.sleep(integration)
+            now = self.clock.now()
+        else:
+            now = begin_s + integration
+            if now > self.clock.now():
+                self.clock.sleep(now - self.clock.now())
         self.conversions += 1
         signal = 0.0 if self.zero_check else window_mean(self.reading_source, now, integration)
         raw = signal + self.offset_a
@@ -225,19 +234,31 @@ class Keithley6485Emulator(LineEmulator):
         return ",".join(parts)
 
     def _trigger_run(self) -> list[str]:
-        """Run the trigger model once (``INIT``/``READ?``): its readings, formatted."""
+        """Run the trigger model once (``INIT``/``READ?``): its readings, formatted.
+
+        With ``ARM:SOUR TIM`` the conversions keep the instrument's own timing: each begins at
+        its timer event (or, if a conversion still runs then, when that one ends) plus
+        TRIG:DEL, on that schedule and not after whatever time this emulator took to compute
+        the previous reading: a loaded host delays the replies, never the meter's clock."""
         self.runs += 1
         start = self.clock.now()
+        integration = self.nplc / self.line_frequency_hz
+        busy_until = start  # when the previous conversion ends, on the instrument's schedule
         out: list[str] = []
         for k in range(self.arm_count):
-            if self.arm_source == "TIM":
-                wait = start + k * self.arm_timer_s - self.clock.now()
-                if wait > 0:
-                    self.clock.sleep(wait)
+            if self.arm_source != "TIM":
+                for _ in range(self.trig_count):
+                    if self.trig_delay_s > 0:
+                        self.clock.sleep(self.trig_delay_s)
+                    out.append(self._convert())
+                continue
+            event = start + k * self.arm_timer_s
+            if event > self.clock.now():
+                self.clock.sleep(event - self.clock.now())
             for _ in range(self.trig_count):
-                if self.trig_delay_s > 0:
-                    self.clock.sleep(self.trig_delay_s)
-                out.append(self._convert())
+                begin = max(event, busy_until) + self.trig_delay_s
+                out.append(self._convert(begin))
+                busy_until = event = begin + integration  # the arm's further triggers follow at once
         return out
 
     def _trace_data(self) -> str:

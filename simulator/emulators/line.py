@@ -18,12 +18,20 @@ Fault injection (all thread-safe, each applies to replies, in order of arrival):
 - :attr:`reply_delay_s` — every reply waits this many *real* seconds first, since what it
   tests is the driver's wall-clock timeout. The device handles commands one at a time, as
   real instruments do, so a delayed reply also delays everything behind it.
+
+Line timing: with :attr:`LineEmulator.pace` a reply goes out at the line's baud rate (the
+speed the driver set on the pty, 8N1: bytes × 10 / baud of real time, written in chunks of
+:data:`PACE_CHUNK` bytes, each when its last byte would have left a UART), after the
+command's own bytes' time: a 4 kB ``TRAC:DATA?`` takes its 4.4 s at 9600 baud, as on a wire.
+Off by default (replies at once, for tests on a virtual clock); ``gonio emulate`` paces.
+Each exchange records the line time its reply took (:attr:`Exchange.wire_s`).
 """
 
 from __future__ import annotations
 
 import logging
 import threading
+import time
 from collections import deque
 from dataclasses import dataclass
 from typing import Iterable, Sequence
@@ -44,10 +52,16 @@ class Exchange:
     command: str
     reply: str | None
     fault: str | None = None
+    #: Real seconds the reply spent on the line when paced (its bytes × 10 / baud), else 0.
+    wire_s: float = 0.0
 
 
 #: Exchanges kept in an emulator's log (for tests and diagnostics).
 LOG_EXCHANGES = 100_000
+#: Bytes written to the pty at once when pacing a reply (67 ms of line at 9600 baud).
+PACE_CHUNK = 64
+#: The line speed assumed when the pty's cannot be read.
+DEFAULT_BAUD = 9600
 
 
 class LineEmulator(PtyEmulator):
@@ -75,6 +89,8 @@ class LineEmulator(PtyEmulator):
         self._drop = 0
         self._garble: list[bytes | None] = []
         self.reply_delay_s = 0.0
+        #: Send replies at the line's baud rate (module notes); off: at once.
+        self.pace = False
         self.internal_errors: list[str] = []
         super().__init__()
 
@@ -112,21 +128,33 @@ class LineEmulator(PtyEmulator):
         fault = None
         wire: bytes | None = None
         if reply is not None:
-            wire = reply.encode("ascii", errors="replace")
+            wire = reply.encode("ascii", errors="replace") + self.reply_terminator
             with self._cond:
                 if self._drop > 0:
                     self._drop -= 1
                     fault, wire = "dropped", None
                 elif self._garble:
-                    fault, wire = "garbled", _garble(wire, self._garble.pop(0))
+                    fault, wire = "garbled", _garble(wire[:-len(self.reply_terminator)],
+                                                     self._garble.pop(0)) + self.reply_terminator
+        byte_s = 10.0 / (self.line_baud() or DEFAULT_BAUD) if self.pace else 0.0
         with self._cond:
-            self._log.append(Exchange(command, reply, fault))
+            self._log.append(Exchange(command, reply, fault, len(wire) * byte_s if wire else 0.0))
             self._cond.notify_all()
         if wire is None:
             return
         if self.reply_delay_s > 0 and self._closing.wait(self.reply_delay_s):
             return  # closing: the reply would go nowhere
-        self.send(wire + self.reply_terminator)
+        if not self.pace:
+            self.send(wire)
+            return
+        # the command's own bytes came in at the line's speed too: the reply starts after them
+        start = time.monotonic() + (len(command) + len(self.terminator)) * byte_s
+        for k in range(0, len(wire), PACE_CHUNK):
+            chunk = wire[k:k + PACE_CHUNK]
+            wait = start + (k + len(chunk)) * byte_s - time.monotonic()
+            if wait > 0 and self._closing.wait(wait):
+                return  # closing
+            self.send(chunk)
 
     # -- fault injection ---------------------------------------------------------------------
     def drop_next_reply(self, n: int = 1) -> None:

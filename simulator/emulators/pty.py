@@ -24,6 +24,8 @@ import tty
 log = logging.getLogger(__name__)
 
 _POLL_S = 0.05  # how often the reader thread checks for shutdown while idle
+# termios speed constants (B9600, ...) -> bits per second
+_TERMIOS_SPEEDS = {getattr(termios, n): int(n[1:]) for n in dir(termios) if n[:1] == "B" and n[1:].isdigit()}
 
 
 class PtyEmulator:
@@ -60,6 +62,14 @@ class PtyEmulator:
                 n = os.write(self._master, view)
                 view = view[n:]
             self.bytes_out += len(data)
+
+    def line_baud(self) -> int | None:
+        """The line speed the driver set on its end (pyserial and the SDK set the pty's
+        termios as a UART's), bits per second; None if it cannot be read."""
+        try:
+            return _TERMIOS_SPEEDS.get(termios.tcgetattr(self._slave)[4])
+        except (termios.error, OSError):
+            return None
 
     # -- life cycle -----------------------------------------------------------------------
     def _run(self) -> None:

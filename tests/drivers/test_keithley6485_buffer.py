@@ -191,20 +191,71 @@ def test_overflowed_buffered_reading_is_named(meter, emu):
     assert emu.arm_source == "IMM" and emu.trace_control == "NEV"
 
 
-def test_a_meter_silent_mid_run_fails_its_reply_timeout_after_the_run_not_at_a_long_budget(emu, clock):
-    """The 6485 holds a poll's reply until its run ends; a meter that has not answered by then
-    plus its own reply timeout is gone, however long the caller allowed for the run."""
+def test_a_meter_silent_mid_run_fails_after_its_run_s_deadline_and_one_more_poll_not_at_a_long_budget(emu, clock):
+    """The 6485 holds a poll's reply until its run ends; a meter that has not answered by the
+    run's derived deadline is asked once more, and silent then too it is gone, however long
+    the caller allowed for the run."""
     import time
 
     with closing_quietly(Keithley6485(emu.port, timeout_s=NO_REPLY_S, clock=clock, name="pd", line_frequency_hz=60)) as m:
         m.set_zero_check(False)
         m.set_nplc(6)
-        drop_reply_to(emu, "TRAC:POIN:ACT?")  # the poll the meter answers at the run's end: lost
+        handle = emu.handle
+
+        def silent_to_polls(cmd):
+            if cmd == "TRAC:POIN:ACT?":
+                emu.drop_next_reply()
+            return handle(cmd)
+        emu.handle = silent_to_polls  # the meter stops answering polls mid-run
         t = time.monotonic()
         with pytest.raises(DeviceTimeoutError, match="TRAC:POIN:ACT"):
             m.read_buffered(3, 0.1, timeout_s=1000.0)
         assert time.monotonic() - t < 1000.0 / 2  # nowhere near the caller's budget
+        assert emu.commands.count("TRAC:POIN:ACT?") == 2  # asked once more, no more
+        emu.handle = handle
         assert "ABOR" in emu.commands  # aborted, the trigger model put back
+
+
+def test_on_the_system_clock_the_emulated_arm_timer_keeps_its_schedule_however_slow_a_reading_computes():
+    """The 6485's arm timer fires on its own clock: each conversion begins at its event, not
+    after the emulator has finished computing the previous reading (a busy host's emulator
+    did, and 290 readings took 7.11 s for their 6.09). Here every reading costs the emulator
+    20 ms of real time, more than the 13 ms the 30 ms interval leaves beside the 16.7 ms
+    integration: the stamps are the timer's all the same."""
+    import time
+
+    def costly(t: float) -> float:
+        time.sleep(0.02)  # what computing one reading costs the emulator (a loaded host: more)
+        return 1e-7
+
+    with serving(Keithley6485Emulator(costly)) as emu, \
+            closing_quietly(Keithley6485(emu.port, timeout_s=REPLY_S, name="pd", line_frequency_hz=60)) as m:
+        m.set_zero_check(False)
+        m.set_nplc(1)
+        m.set_range(2e-6)
+        got = m.read_buffered(10, 0.03)
+    np.testing.assert_allclose(np.diff(got.t_s), 0.03, atol=1e-6)  # the stamps carry 7 significant digits
+
+
+def test_a_lost_reply_to_a_poll_is_not_fatal_the_meter_is_asked_once_more(emu, clock, caplog):
+    """A poll's reply line lost on the wire (the meter answered, the line did not carry it):
+    once the run's deadline has passed without it, one more poll finds the buffer full."""
+    with closing_quietly(Keithley6485(emu.port, timeout_s=NO_REPLY_S, clock=clock, name="pd", line_frequency_hz=60)) as m:
+        m.set_zero_check(False)
+        m.set_nplc(6)
+        handle = emu.handle
+
+        def losing_the_first_poll_reply(cmd):
+            if cmd == "TRAC:POIN:ACT?":
+                emu.handle = handle
+                emu.drop_next_reply()
+                m.timeout_s = REPLY_S  # for the poll after it, whose reply must come
+            return handle(cmd)
+        emu.handle = losing_the_first_poll_reply
+        got = m.read_buffered(3, 0.1)
+        assert len(got) == 3 and emu.commands.count("TRAC:POIN:ACT?") == 2
+        assert "asking once more" in caplog.text
+        assert m.read(REPLY_S).unit == "A"  # nothing stale left to answer the next command
 
 
 def test_a_full_buffer_comes_back_whole_however_long_its_line(meter, emu):
