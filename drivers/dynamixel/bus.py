@@ -348,8 +348,10 @@ class DynamixelBus(ClosesSafely):
             move.goals_sent = True
             sent = self.clock.now()
             self._confirm_goals(servos, move.targets)
+            # The goals read back: the servos have started by now, so the profile ends no sooner.
+            profile_end = self.clock.now() + predicted
             still = {s.name: (start[s.name][1], sent) for s in servos}
-            return self._wait_arrival(servos, move, deadline, timeout_s, sent + predicted, still)
+            return self._wait_arrival(servos, move, deadline, timeout_s, profile_end, still)
 
     def _predict(self, servo: Servo, target_deg: float) -> float:
         """Profile time, seconds, from the last reading to ``target_deg``."""
