@@ -47,31 +47,29 @@ def meter(emu, clock):
         yield m
 
 
-def drop_reply_to(emu, command: str) -> None:
-    """Drop the reply to the next ``command`` (and only that one)."""
+def on_command(emu, command: str, act, *, every: bool = False) -> None:
+    """Call ``act()`` as the emulator handles the next ``command`` (or, with ``every``, each
+    one), before its reply goes out: e.g. ``emu.drop_next_reply`` drops that reply."""
     handle = emu.handle
 
-    def dropping(cmd: str):
+    def acting(cmd: str):
         reply = handle(cmd)
         if cmd == command:
-            emu.handle = handle
-            emu.drop_next_reply()
+            if not every:
+                emu.handle = handle
+            act()
         return reply
 
-    emu.handle = dropping
+    emu.handle = acting
+
+
+def drop_reply_to(emu, command: str) -> None:
+    """Drop the reply to the next ``command`` (and only that one)."""
+    on_command(emu, command, emu.drop_next_reply)
 
 
 def garble_reply_to(emu, command: str, wire: bytes | None = None) -> None:
-    handle = emu.handle
-
-    def garbling(cmd: str):
-        reply = handle(cmd)
-        if cmd == command:
-            emu.handle = handle
-            emu.garble_next_reply(wire)
-        return reply
-
-    emu.handle = garbling
+    on_command(emu, command, lambda: emu.garble_next_reply(wire))
 
 
 SETUP = ["TRAC:CLE", "TRAC:POIN 5", "TRAC:FEED SENS", "TRAC:TST:FORM ABS", "FORM:ELEM READ,UNIT,TIME,STAT",
@@ -201,12 +199,7 @@ def test_a_meter_silent_mid_run_fails_after_its_run_s_deadline_and_one_more_poll
         m.set_zero_check(False)
         m.set_nplc(6)
         handle = emu.handle
-
-        def silent_to_polls(cmd):
-            if cmd == "TRAC:POIN:ACT?":
-                emu.drop_next_reply()
-            return handle(cmd)
-        emu.handle = silent_to_polls  # the meter stops answering polls mid-run
+        on_command(emu, "TRAC:POIN:ACT?", emu.drop_next_reply, every=True)  # the meter stops answering polls
         t = time.monotonic()
         with pytest.raises(DeviceTimeoutError, match="TRAC:POIN:ACT"):
             m.read_buffered(3, 0.1, timeout_s=1000.0)
@@ -243,15 +236,11 @@ def test_a_lost_reply_to_a_poll_is_not_fatal_the_meter_is_asked_once_more(emu, c
     with closing_quietly(Keithley6485(emu.port, timeout_s=NO_REPLY_S, clock=clock, name="pd", line_frequency_hz=60)) as m:
         m.set_zero_check(False)
         m.set_nplc(6)
-        handle = emu.handle
 
-        def losing_the_first_poll_reply(cmd):
-            if cmd == "TRAC:POIN:ACT?":
-                emu.handle = handle
-                emu.drop_next_reply()
-                m.timeout_s = REPLY_S  # for the poll after it, whose reply must come
-            return handle(cmd)
-        emu.handle = losing_the_first_poll_reply
+        def lose_the_reply():
+            emu.drop_next_reply()
+            m.timeout_s = REPLY_S  # for the poll after it, whose reply must come
+        on_command(emu, "TRAC:POIN:ACT?", lose_the_reply)
         got = m.read_buffered(3, 0.1)
         assert len(got) == 3 and emu.commands.count("TRAC:POIN:ACT?") == 2
         assert "asking once more" in caplog.text
