@@ -36,6 +36,12 @@ WI, WO = grid_pairs(n_theta=6, n_phi=12)
 
 
 def assert_params(result, expected, rtol):
+    """The fitted parameters against the truth of noise-free data. The fit stops at trf's
+    ftol = xtol = gtol = 1e-12 (processing.fit); a zero-residual problem converges
+    quadratically there, so the parameters are then within ~1e-12 relative, plus rounding
+    amplified by the conditioning of the stiff lobes. Measured (issue 20): <= 4e-13 relative
+    (<= 4e-7 of these bars) on the default and the restricted SIMD and OpenBLAS configurations:
+    the bars (1e-7, 1e-6) leave that conditioning room, and nothing a CPU changes comes near."""
     for key, value in expected.items():
         np.testing.assert_allclose(result.params[key], value, rtol=rtol, atol=rtol * 1e-3, err_msg=key)
 
