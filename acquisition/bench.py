@@ -387,6 +387,8 @@ class Bench:
         if exc is None:
             self.close()
             return
+        if isinstance(exc, KeyboardInterrupt):  # Ctrl-C that no run took (gonio move, park):
+            self.abort()  # the arms stop where they are; closing parks nothing
         try:
             self.close()
         except Exception as close_error:  # the error that ended the run is the one to report

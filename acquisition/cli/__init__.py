@@ -134,8 +134,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         return EXIT_USAGE
     try:
         return int(args.func(args))
-    except KeyboardInterrupt:
-        print("gonio: interrupted", file=sys.stderr)
+    except KeyboardInterrupt as exc:
+        state = getattr(exc, "safe_state", None)  # a bench was open: what it read back once stopped
+        print("gonio: interrupted" + (f"; read back: {state.describe()}" if state is not None else ""), file=sys.stderr)
         return 130
     except LimitError as exc:  # bad input: a move outside the soft limits
         print(f"gonio {args.command}: {exc}", file=sys.stderr)

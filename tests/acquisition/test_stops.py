@@ -225,3 +225,31 @@ def test_a_failed_attempt_is_not_retried_once_a_stop_was_asked(tmp_path):
             assert j.runs()[-1]["status"] == "interrupted" and j.count("sample") == 1
         bench.detector.clear_faults()
         assert run_campaign(campaign, bench.rig, tmp_path / "run", clock=clock).samples_done == 4
+
+
+def test_ctrl_c_in_gonio_move_stops_the_arms_where_they_are_and_parks_nothing(bench, tmp_path):
+    emu, args = bench
+    bus, servo_ids = emu.buses["main"], ids(emu)
+    rig = args[args.index("--rig") + 1]
+    for i in servo_ids.values():  # a slow move: the signal lands in it
+        bus.poke(i, "Velocity Limit", 3)
+    # light_zenith parks (to 10 deg) when a bench closes normally: an interrupted move must not
+    proc, err = start(["move", "--rig", rig, "detector_azimuth=120", "light_zenith=60"], tmp_path, "move")
+    try:
+        wait_until(lambda: (emu.joints_deg()["detector_azimuth"] > 5.0 and emu.joints_deg()["light_zenith"] > 12.0)
+                   or proc.poll() is not None, "the move to be under way")
+        axis = emu.source_rig.axes["detector_azimuth"]
+        target = bus.peek(axis.id, "Goal Position")
+        proc.send_signal(signal.SIGINT)
+    finally:
+        rc = finish(proc)
+    text, last = outcome(err, rc, 130)
+    assert last.startswith("gonio: interrupted; read back: arms NOT at park") and "Traceback" not in text
+    wait_until(lambda: not any(bus.peek(i, "Moving") for i in servo_ids.values()), "the servos at rest")
+    goal = bus.peek(axis.id, "Goal Position")
+    assert goal != target and abs(bus.peek(axis.id, "Present Position") - goal) <= 2  # stopped, not parked
+    here = emu.joints_deg()
+    assert 5.0 < here["detector_azimuth"] < 120.0 - 1.0
+    assert 12.0 <= here["light_zenith"] < 60.0 - 1.0  # left where it stopped: not parked back to 10 deg
+    for name, deg in claimed_positions(last).items():
+        assert deg == pytest.approx(here[name], abs=emu.source_rig.axes[name].tolerance_deg), name
