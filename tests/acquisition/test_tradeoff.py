@@ -1,7 +1,9 @@
 """The acquisition trade-off: planned hours against the reconstruction error."""
 
 import argparse
+import contextlib
 import dataclasses
+import io
 import json
 import math
 import re
@@ -166,12 +168,14 @@ def test_cmd_tradeoff_rejects_bad_input_with_value_errors(tmp_path):
     args = _parser().parse_args(["tradeoff", str(tmp_path / "missing.toml"), "--rig", str(rig)])
     with pytest.raises(ValueError, match="no such campaign file"):
         cmd_tradeoff(args)
-    args = _parser().parse_args(["tradeoff", str(campaign), "--rig", str(rig), "--max-samples", "0"])
-    with pytest.raises(ValueError, match="--max-samples 0"):
-        cmd_tradeoff(args)
-    args = _parser().parse_args(["tradeoff", str(campaign), "--rig", str(rig), "--validation-pairs", "10"])
-    with pytest.raises(ValueError, match="--validation-pairs 10"):
-        cmd_tradeoff(args)
+    # numeric flags out of range are refused as the command line is read: one line, exit 2
+    from acquisition.cli import main
+
+    for flag, value in (("--max-samples", "0"), ("--validation-pairs", "10")):
+        with contextlib.redirect_stderr(io.StringIO()) as err:
+            assert main(["tradeoff", str(campaign), "--rig", str(rig), flag, value]) == 2
+        lines = err.getvalue().strip().splitlines()
+        assert len(lines) == 1 and f"{flag}: expected an integer" in lines[0] and value in lines[0], lines
 
 
 def test_cmd_tradeoff_end_to_end(tmp_path, capsys):
