@@ -36,24 +36,7 @@ def _stencil(resolution: int, max_zenith_deg: float, directions, grid=None) -> t
     """The four cells (M, 4) and bilinear weights (M, 4) of each direction (:func:`bilinear_weights`);
     on ``grid`` (a HemisphereGrid: θ in its own spacing's units, e.g. √θ) in place of the R-grid."""
     g = grid if grid is not None else grid_for(resolution, max_zenith_deg)
-    R = g.resolution
-    w = np.asarray(directions, dtype=np.float64)
-    theta = np.arccos(np.clip(w[:, 2], -1.0, 1.0))
-    phi = np.arctan2(w[:, 1], w[:, 0])
-    u = np.mod(phi, 2 * np.pi) / (2 * np.pi / R) - 0.5  # in centre units
-    if g.spacing == "uniform":
-        v = np.clip(theta / (g.max_zenith / R) - 0.5, 0.0, R - 1.0)
-    else:  # "sqrt": the centres are uniform in √θ
-        v = np.clip(np.sqrt(np.clip(theta / g.max_zenith, 0.0, None)) * R - 0.5, 0.0, R - 1.0)
-    i0 = np.floor(u)
-    j0 = np.minimum(np.floor(v), max(R - 2, 0))
-    a, bb = u - i0, v - j0
-    i0 = i0.astype(np.int64) % R
-    j0 = j0.astype(np.int64)
-    i1, j1 = (i0 + 1) % R, np.minimum(j0 + 1, R - 1)
-    cells = np.stack([R * i0 + j0, R * i0 + j1, R * i1 + j0, R * i1 + j1], axis=1)
-    weights = np.stack([(1 - a) * (1 - bb), (1 - a) * bb, a * (1 - bb), a * bb], axis=1)
-    return cells, weights
+    return g.lookup(np.asarray(directions, dtype=np.float64), "bilinear")  # the renderer-side lookup's own stencil
 
 
 def validation_pairs(max_zenith_deg: float, n: int = DEFAULT_VALIDATION_PAIRS,

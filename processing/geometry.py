@@ -289,7 +289,10 @@ class HemisphereGrid:
         R = self.resolution
         u = np.mod(phi, 2 * np.pi) / (2 * np.pi) * R  # φ cell coordinate: cell r1 spans [r1, r1 + 1)
         v = self.theta_coordinate(theta)
-        u, v = u - 0.5, np.clip(v - 0.5, 0.0, R - 1.0)  # centre coordinates; θ clamped to the end centres
+        # centre coordinates; θ clamped to the end centres. A direction within EDGE_SNAP of a
+        # centre is on it: all its weight there, not 1 − 1e-16 and a 1e-16 that the last ulp
+        # gives to a neighbour or not (whether a pair has an estimate must not depend on it)
+        u, v = _snap_to_edges(u - 0.5), _snap_to_edges(np.clip(v - 0.5, 0.0, R - 1.0))
         i0, j0 = np.floor(u), np.minimum(np.floor(v), R - 2 if R > 1 else 0)
         a, b = u - i0, v - j0
         i0 = i0.astype(np.int64) % R

@@ -121,9 +121,21 @@ def test_reconstruction_error_is_zero_for_a_constant_brdf_even_with_missing_cell
     values = np.where(state == CellState.MISSING, np.nan, values)
     err, cov = reconstruction_error(_matrix(values, state), brdf_matrix(truth, 12, max_zenith_deg=80.0), 12)
     assert err < 1e-12  # missing stencil cells are dropped and the rest renormalized
-    # only pairs of fine directions both at the centre of one diagonal cell (R_ref = 3 R puts
-    # fine centres on coarse ones) have no other stencil cell: 16 cells' worth of a few pairs
-    assert 0.999 < cov < 1.0
+    # only pairs whose two fine directions put all their weight on one and the same diagonal
+    # cell have no estimate: R_ref = 3 R puts fine φ and θ index 3k + 1 on coarse centres, and
+    # θ below the first or above the last coarse centre is clamped onto it (fine θ 0 and 11)
+    from acquisition.tradeoff_metrics import _weights
+    from processing.geometry import HemisphereGrid
+
+    ref = HemisphereGrid(12, np.radians(80.0))
+    phi_k, theta_k = ref.split(np.arange(ref.size))
+    on_one = (phi_k % 3 == 1) & ((theta_k % 3 == 1) | (theta_k == 0) | (theta_k == 11))
+    coarse = 4 * (phi_k // 3) + np.minimum(theta_k // 3, 3)
+    uncovered = on_one[:, None] & on_one[None, :] & (coarse[:, None] == coarse[None, :])
+    w = _weights(ref)
+    assert uncovered.sum() == 4 * (2**2 + 1 + 1 + 2**2)  # per φ: rings 0 and 3 hold 2 such fine directions, 1 and 2 one
+    # exact: weights exactly 0 and 1 at centres (no last-ulp neighbour), the same on every CPU
+    assert cov == pytest.approx(1.0 - w[uncovered].sum() / w.sum(), rel=1e-12)
     assert cell_error(_matrix(values, state), brdf_matrix(truth, 4, max_zenith_deg=80.0)) < 1e-12
 
 
