@@ -200,6 +200,11 @@ NEIGHBOUR_CANDIDATES = {True: (16, 25, 50, 100), False: (24, 40, 80, 160)}
 SELECT_MAX_SAMPLES = 4000
 #: The local polynomial's degree by default (module notes).
 DEFAULT_DEGREE = 2
+#: LOO scores of two k within this fraction of each other are a tie (the first k tried wins):
+#: far above their rounding spread between CPUs and BLAS kernels (~1e-12, measured), far below
+#: any difference the choice of k is for.
+SAME_SCORE_RTOL = 1e-6
+
 #: A quadratic needs at least this many neighbours per coefficient; below, the fit is linear.
 _PER_COEFFICIENT = 2
 #: Floor of the log-domain target, relative to its cos²θi-weighted RMS (module notes).
@@ -366,7 +371,10 @@ class ScatteredBRDF(BRDF):
             r = self._loo_predictions(rows) - self._values[rows]
             ok = np.isfinite(r)
             scores.append(float(np.sum(w[ok] * r[ok] ** 2)) / den if den > 0 and ok.any() else np.inf)
-        best = int(np.argmin(scores)) if np.isfinite(scores).any() else 0
+        # a score within SAME_SCORE_RTOL of the lowest ties, and the first candidate of the tie
+        # wins: the scores agree across CPUs only to ~1e-12, and the choice must not follow that
+        lowest = min(scores)
+        best = next(i for i, v in enumerate(scores) if v <= lowest * (1 + SAME_SCORE_RTOL)) if np.isfinite(lowest) else 0
         self.neighbour_scores = dict(zip(candidates, (float(np.sqrt(v)) for v in scores)))
         self._set_neighbours(candidates[best])
 

@@ -468,3 +468,21 @@ def test_binned_forms_feed_factorization_and_merl(tmp_path):
     ok = np.isfinite(g)
     assert ok.mean() > 0.5
     assert np.allclose(f[ok], g[ok], rtol=2e-3, atol=1e-6)
+
+
+def test_a_near_tie_of_loo_scores_goes_to_the_first_k_tried(monkeypatch):
+    # LOO scores agree across CPUs only to ~1e-12: a difference below SAME_SCORE_RTOL must not
+    # choose k (the first candidate wins), a real one must
+    import processing.scattered as sc
+
+    b = ScatteredBRDF.from_samples(*samples(Phong(0.3, 0.2, 20), 400, 5), prior=None, max_zenith_deg=ZMAX, **ISO,
+                                   neighbours=25)
+    truth = b._values.copy()
+    scale = {}
+    monkeypatch.setattr(b, "_loo_predictions", lambda rows: truth[rows] * (1 + scale[b.neighbours]))
+    scale.update({25: 0.01 * (1 + 1e-9), 50: 0.01})
+    b._choose_neighbours([25, 50])
+    assert b.neighbours == 25
+    scale.update({25: 0.01 * (1 + 10 * sc.SAME_SCORE_RTOL), 50: 0.01})
+    b._choose_neighbours([25, 50])
+    assert b.neighbours == 50
