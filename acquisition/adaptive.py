@@ -68,9 +68,22 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .adaptive_model import (FIT_MAX_SAMPLES, REGION_PHI_H, REGION_STEPS, LobeWarp, RegionEstimate, _allocate,
-                             _from_unit, _structural, _valid, fit_lobe, lobe_warp, reconstruct, region_estimate,
-                             round_significant)
+from .adaptive_model import (
+    FIT_MAX_SAMPLES,
+    REGION_PHI_H,
+    REGION_STEPS,
+    LobeWarp,
+    RegionEstimate,
+    _allocate,
+    _from_unit,
+    _structural,
+    _valid,
+    fit_lobe,
+    lobe_warp,
+    reconstruct,
+    region_estimate,
+    round_significant,
+)
 
 log = logging.getLogger(__name__)
 

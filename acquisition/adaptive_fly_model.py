@@ -11,9 +11,18 @@ from pathlib import Path
 
 import numpy as np
 
-from .adaptive_fly import (CANDIDATE_PHI_STEP_DEG, CANDIDATE_POINT_DEG, CANDIDATE_PSI_DEG, CANDIDATE_THETA_STEP_DEG,
-                           ERROR_NEIGHBOURS, MAX_SWEEPS_PER_STAGE, Sweep, _zenith_limit, fly_stage,
-                           sweep_configurations)
+from .adaptive_fly import (
+    CANDIDATE_PHI_STEP_DEG,
+    CANDIDATE_POINT_DEG,
+    CANDIDATE_PSI_DEG,
+    CANDIDATE_THETA_STEP_DEG,
+    ERROR_NEIGHBOURS,
+    MAX_SWEEPS_PER_STAGE,
+    Sweep,
+    _zenith_limit,
+    fly_stage,
+    sweep_configurations,
+)
 
 log = logging.getLogger("acquisition.adaptive_fly")
 
@@ -111,12 +120,12 @@ def _choose(campaign, rig, samples, warp, recon, taken_sweeps, count_max: int, s
     gain is weighed against its cost in seconds: ``move_s`` (the stages' motion per sweep so
     far) plus its length at the sweep axis's maximum velocity — a whole plane against one of
     its halves."""
-    from .fly import SWEEP_JOINT
     from scipy.spatial import cKDTree
 
     from drivers.kinematics import classify
 
     from .adaptive_model import _valid, round_significant
+    from .fly import SWEEP_JOINT
 
     ok, f = _valid(samples)
     sigma = np.asarray(samples.brdf.sigma, dtype=np.float64)

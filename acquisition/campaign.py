@@ -74,7 +74,6 @@ from drivers.config import Table, loads_toml, read_config_text
 
 from .designs import ADAPTIVE_KEYS, DESIGN_KINDS, HALF_DIFF_KEYS, Design, parse_design
 
-
 #: How a white standard gets into the beam (``[reference] white_mode``; acquisition.white).
 WHITE_MODES = ("calibration", "changer", "operator", "swap")
 #: How the arms measure (``[scan] mode``): stop at each configuration, or move along paths

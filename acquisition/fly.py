@@ -59,8 +59,7 @@ from drivers.motion import trapezoid_time_s
 from drivers.rig import CAMERA_DRIVERS, RigConfig
 
 from .campaign import Campaign
-from .planner import (LIGHT_SWITCH_S, READOUT_S, Plan, capture_time_s, make_plan, meter_integration_s,
-                      serpentine_order, takes_darks)
+from .planner import LIGHT_SWITCH_S, READOUT_S, Plan, capture_time_s, make_plan, meter_integration_s, serpentine_order, takes_darks
 
 log = logging.getLogger(__name__)
 

@@ -26,8 +26,8 @@ from drivers.rig import RigConfig, dump_rig
 
 from .bench import open_bench
 from .campaign import Campaign
-from .folder_lock import holding_folder
 from .export import export_csv  # noqa: F401 (the scripted API's name; the CSV is acquisition.export's)
+from .folder_lock import holding_folder
 from .journal import Journal, utc_now, write_file_atomically
 from .planner import Plan, check_something_to_measure, make_plan
 from .runner import Runner

@@ -39,7 +39,6 @@ import hmac
 import http
 import http.server
 import ipaddress
-import json
 import logging
 import secrets
 import socket

@@ -87,9 +87,8 @@ def _darks_to_subtract(folder: Path, meta: dict, darks: list) -> list:
 def _calibrated_white(folder: Path, meta: dict, white, drift_series, dark_series, t0_s: float) -> dict:
     """photocell_brdf's white arguments for a journal whose whites are drift readings on the
     sample: the level of the white calibration measured before the run, carried along them."""
-    from drivers.rig import parse_rig
-
     from calibration.white_level import detector_identity
+    from drivers.rig import parse_rig
 
     if white is None or white.level is None:
         raise ValueError(f"{folder}: the journal follows the lamp on the sample (white_mode = \"calibration\"), so the "

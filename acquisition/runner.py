@@ -207,7 +207,6 @@ class Runner:
         self._integration_s: float | None = None  # the meter's, as read back (run sets it)
         self._camera = isinstance(bench.detector, Camera)
         from .planner import takes_darks
-
         from .white import white_strategy
 
         self.white = white_strategy(self.campaign, plan.rig, bench, MOVE_TIMEOUT_S, journal=journal, prompt=prompt,

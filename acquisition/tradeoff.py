@@ -100,9 +100,18 @@ from processing.matrix import BRDFMatrix, CellState
 
 from .campaign import Campaign, Grid, parse_campaign
 from .journal import write_file_atomically
-from .tradeoff_metrics import (DEFAULT_VALIDATION_PAIRS, DEFAULT_VALIDATION_SEED, _truth,  # noqa: F401 (the API)
-                               bilinear_weights, cell_error, matrix_lookup, reconstruction_error, truth_at,
-                               validation_error, validation_pairs)
+from .tradeoff_metrics import (  # noqa: F401 (the API)
+    DEFAULT_VALIDATION_PAIRS,
+    DEFAULT_VALIDATION_SEED,
+    _truth,
+    bilinear_weights,
+    cell_error,
+    matrix_lookup,
+    reconstruction_error,
+    truth_at,
+    validation_error,
+    validation_pairs,
+)
 
 log = logging.getLogger(__name__)
 

@@ -35,6 +35,8 @@ from __future__ import annotations
 import sys
 import time
 
+from timing import best_of
+
 from drivers.axis_config import AxisConfig
 from drivers.clock import SYSTEM_CLOCK
 from drivers.dynamixel import DynamixelBus
@@ -44,7 +46,6 @@ from drivers.errors import DeviceError
 from simulator.clock import VirtualClock
 from simulator.emulators.dynamixel import DynamixelEmulator, SimServo
 from simulator.emulators.reply_faults import ReplyFaults
-from timing import best_of
 
 IDS = (1, 2, 3, 4)
 POSES = ({f"j{i}": 10.0 * i for i in IDS}, {f"j{i}": -10.0 * i for i in IDS})

@@ -31,7 +31,6 @@ import importlib.util
 import time
 
 import numpy as np
-
 from materials import TwoLobesAndRetro
 
 from processing.factorize import factorize
@@ -94,7 +93,7 @@ def report(name: str, model, R: int) -> None:
         print(f"  {'homomorphic p·q·p':<{width}}{100 * homo[0]:>9.3f}   (one product of positive factors)")
     ratio = [errors["standard"][j][0] / max(errors["half-diff"][j][0], 1e-300) for j in TERMS]
     print(f"  {'standard / half-diff':<{width}}" + "".join(f"{r:>9.1f}" for r in ratio))
-    print(f"  wall time / standard plain SVD at the same J (baseline, this run):")
+    print("  wall time / standard plain SVD at the same J (baseline, this run):")
     for label, by_j in errors.items():
         if label.startswith("standard"):
             continue

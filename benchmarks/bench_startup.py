@@ -24,8 +24,9 @@ import tempfile
 import time
 from pathlib import Path
 
-from drivers.rig import dump_rig, load_rig
 from timing import interleaved, median
+
+from drivers.rig import dump_rig, load_rig
 from simulator.emulators.bench import EmulatedBench
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -34,8 +34,8 @@ import numpy as np
 
 from drivers.config import Table
 
-from .files import CalibrationError, CalibrationFile, read_calibration, write_calibration
 from .dark import OVERFLOW, QUANTIZATION_VAR_DN2, CameraDark
+from .files import CalibrationError, CalibrationFile, read_calibration, write_calibration
 from .radiometric import FrameSet
 
 log = logging.getLogger(__name__)

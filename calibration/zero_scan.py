@@ -20,8 +20,18 @@ from drivers.roles import Detector
 
 from .files import CalibrationError, CalibrationFile, write_calibration, write_text_atomically
 from .peaks import PeakError, fit_peak
-from .zero import (FIXED_BY_CONVENTION, PeakMeasurement, Station, ZeroFit, ZeroSettings, _azimuth_scale, _scan_points,
-                   corrected_rig, fit_offsets, plan_stations)
+from .zero import (
+    FIXED_BY_CONVENTION,
+    PeakMeasurement,
+    Station,
+    ZeroFit,
+    ZeroSettings,
+    _azimuth_scale,
+    _scan_points,
+    corrected_rig,
+    fit_offsets,
+    plan_stations,
+)
 
 log = logging.getLogger(__name__)
 

@@ -51,7 +51,6 @@ import re
 import time
 from typing import Callable
 
-
 from .clock import SYSTEM_CLOCK, Clock
 from .errors import DeviceError, DeviceTimeoutError, HardwareFault, LimitError, NotConnectedError, OverRangeError, ProtocolError
 from .line_instrument import LineInstrument

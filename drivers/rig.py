@@ -63,8 +63,8 @@ from pathlib import Path
 from typing import Any, Mapping
 
 from .axis_config import AxisConfig, AxisConfigError
-from .dynamixel.control_table import MODELS as SERVO_MODELS
 from .config import REQUIRED, ConfigError, Table, did_you_mean, load_toml
+from .dynamixel.control_table import MODELS as SERVO_MODELS
 from .rig_geometry import KINEMATICS_JOINTS as KINEMATICS_AXES
 from .rig_geometry import CollisionRule, Geometry
 

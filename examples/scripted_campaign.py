@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from acquisition import Campaign, Grid, parse_campaign, plan_configurations, run_campaign
+from acquisition import Campaign, Grid, plan_configurations, run_campaign
 from acquisition.reduce import load_samples
 from drivers.rig import parse_rig
 

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 
+
 def als(x, mask, u, s, vt, lam, tol, max_iter, seed):
     """Regularized ALS on the measured cells: min Σ_Ω (x − g·h)² + λ(‖G‖² + ‖H‖²).
 

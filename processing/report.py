@@ -16,8 +16,19 @@ from typing import Mapping, Sequence
 
 import numpy as np
 
-from .figures import (FIGURE_DPI, Run, Slice, _write_atomically, fmt, plot_error_vs_terms, plot_error_vs_time,  # noqa: F401
-                      plot_slices, plot_spectrum, plot_textures, plot_tradeoff)
+from .figures import (  # noqa: F401
+    FIGURE_DPI,
+    Run,
+    Slice,
+    _write_atomically,
+    fmt,
+    plot_error_vs_terms,
+    plot_error_vs_time,
+    plot_slices,
+    plot_spectrum,
+    plot_textures,
+    plot_tradeoff,
+)
 
 __all__ = ["write_processing_report", "markdown_table", "fmt", "fit_lines", "FIGURES", "Run", "Slice"]
 

@@ -24,8 +24,8 @@ import numpy as np
 from processing.charuco import BoardSpec, board_in_camera, board_to_sample
 from processing.models import Lambert
 
-from .sensor import noise_rng
 from .render import CameraPose, Intrinsics, PointLight, look_at, render_sample
+from .sensor import noise_rng
 
 log = logging.getLogger(__name__)
 

@@ -53,7 +53,6 @@ import numpy as np
 from drivers.fly import HELD_DEG, FlySegment
 from drivers.kinematics import directions, joints_to_angles
 from drivers.motion import trapezoid_position, trapezoid_time_s
-
 from processing.smear import path_moments
 
 from .noise import angle_key, hash_keys, normals

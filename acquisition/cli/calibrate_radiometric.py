@@ -26,8 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..radiometric import (capture_dark, capture_lit, is_camera, journal_rows, journal_whites, read_dark, row_files,
-                           row_temperature)
+from ..radiometric import capture_dark, capture_lit, is_camera, journal_rows, journal_whites, read_dark, row_files, row_temperature
 from .arguments import integer, number, number_list, positive
 
 #: An exposure or integration series [s]: every value finite and > 0.
@@ -263,8 +262,8 @@ def cmd_linearity(args) -> int:
 
 
 def cmd_flat(args) -> int:
-    from calibration.flatfield import flat_field, save_flat
     from calibration.dark import CameraDark, load_dark
+    from calibration.flatfield import flat_field, save_flat
     from calibration.radiometric import read_plane, stack_frames
 
     source = _one_source(args)

@@ -197,8 +197,8 @@ def cmd_run(args) -> int:
     from drivers.rig import load_rig
 
     from ..campaign import load_campaign
-    from ..runner import RunFault, RunInterrupted, StopSignals
     from ..folder import run_campaign
+    from ..runner import RunFault, RunInterrupted, StopSignals
 
     if args.speed < 0:
         raise ValueError(f"--speed {args.speed:g}: must be >= 0")

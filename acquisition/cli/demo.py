@@ -38,10 +38,10 @@ def run(args: argparse.Namespace) -> int:
     from simulator.sample import sample_from_table
 
     from ..campaign import parse_campaign
-    from .campaign import Progress, hms
+    from ..folder import run_campaign
     from ..planner import make_plan
     from ..process import ProcessSettings, process_folder
-    from ..folder import run_campaign
+    from .campaign import Progress, hms
 
     rig_text = (DEFAULTS / "demo_rig.toml").read_text()
     campaign_text = (DEFAULTS / "demo_campaign.toml").read_text()

@@ -55,8 +55,13 @@ def add_parsers(sub) -> None:
                         "(gonio process --out OUT) or else on DIR/products; a read-only DIR needs it")
     p.set_defaults(func=cmd_report)
 
-    from ..tradeoff import (DEFAULT_MAX_SAMPLES, DEFAULT_REFERENCE_RESOLUTION, DEFAULT_RESOLUTIONS,
-                            DEFAULT_VALIDATION_PAIRS, SYMMETRY_CHOICES)
+    from ..tradeoff import (
+        DEFAULT_MAX_SAMPLES,
+        DEFAULT_REFERENCE_RESOLUTION,
+        DEFAULT_RESOLUTIONS,
+        DEFAULT_VALIDATION_PAIRS,
+        SYMMETRY_CHOICES,
+    )
 
     p = sub.add_parser("tradeoff", description=TRADEOFF_DESCRIPTION + "\n\nExample: gonio tradeoff paint.toml --rig "
                                                                      "bench.toml --half-diff-steps 8,16 --fly",
@@ -126,8 +131,15 @@ def cmd_tradeoff(args) -> int:
     from drivers.rig import load_rig
 
     from ..campaign import load_campaign
-    from ..tradeoff import (parse_budgets, parse_half_diff_steps, parse_resolutions, setting_label, tradeoff_study,
-                            tradeoff_table, write_tradeoff)
+    from ..tradeoff import (
+        parse_budgets,
+        parse_half_diff_steps,
+        parse_resolutions,
+        setting_label,
+        tradeoff_study,
+        tradeoff_table,
+        write_tradeoff,
+    )
 
     resolutions = parse_resolutions(args.resolutions) if args.resolutions.strip() else ()
     budgets = parse_budgets(args.adaptive_budgets) if args.adaptive_budgets.strip() else ()

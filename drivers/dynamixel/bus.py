@@ -56,8 +56,18 @@ from typing import Iterable, Iterator, Mapping
 
 from ..axis_config import AxisConfig, AxisConfigError
 from ..clock import SYSTEM_CLOCK, Clock
-from ..errors import (ClosesSafely, DeviceError, DeviceTimeoutError, LimitError, MotionStalled, MoveAborted,
-                      NotConnectedError, ProtocolError, TorqueOff, check_timeout)
+from ..errors import (
+    ClosesSafely,
+    DeviceError,
+    DeviceTimeoutError,
+    LimitError,
+    MotionStalled,
+    MoveAborted,
+    NotConnectedError,
+    ProtocolError,
+    TorqueOff,
+    check_timeout,
+)
 from .axis import DynamixelAxis
 from .control_table import ACCELERATION_UNIT_RPM2, ERR_ALERT, PROFILE_MAX_UNITS, VELOCITY_UNIT_RPM, decode_hardware_error
 from .link import SdkLink, StatusRefused

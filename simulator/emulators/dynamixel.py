@@ -31,9 +31,9 @@ short at random, from a seed: :class:`~simulator.emulators.reply_faults.ReplyFau
 from __future__ import annotations
 
 import logging
-from collections import deque
 import threading
 import time
+from collections import deque
 from dataclasses import dataclass
 from typing import Iterable, Mapping
 

@@ -23,7 +23,6 @@ from drivers.dynamixel.units import ticks_per_s, ticks_per_s2
 
 from . import dynamixel_protocol as p
 
-
 OVERLOAD, OVERHEATING, ELECTRICAL_SHOCK, MOTOR_ENCODER, INPUT_VOLTAGE = 1 << 5, 1 << 2, 1 << 4, 1 << 3, 1 << 0
 #: Changes of motion kept for :meth:`SimServo.shaft_at` (a meter's window looks back less
 #: than a second; a fly segment is one change, a stop-and-go move one).

@@ -15,8 +15,7 @@ import numpy as np
 import pytest
 
 from acquisition import adaptive
-from acquisition.adaptive import (LobeWarp, Stage, adaptive_study, build_plan, fit_lobe, lobe_warp, next_stage,
-                                  pilot_stage)
+from acquisition.adaptive import LobeWarp, Stage, adaptive_study, build_plan, fit_lobe, lobe_warp, next_stage, pilot_stage
 from acquisition.adaptive_run import FINAL_KEY, STAGE_KEY, read_stages
 from acquisition.campaign import parse_campaign
 from acquisition.folder import export_csv, run_campaign

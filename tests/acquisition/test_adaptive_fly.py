@@ -16,8 +16,7 @@ import numpy as np
 import pytest
 
 from acquisition import adaptive_fly_model
-from acquisition.adaptive_fly import (FINAL_KEY, SMEAR_PER_SCALE, STAGE_KEY, Sweep, build_fly_plan, fly_stage,
-                                      pilot_fly_stage, speed_profile)
+from acquisition.adaptive_fly import FINAL_KEY, SMEAR_PER_SCALE, STAGE_KEY, Sweep, build_fly_plan, fly_stage, pilot_fly_stage, speed_profile
 from acquisition.adaptive_fly_run import read_fly_stages
 from acquisition.campaign import load_campaign, parse_campaign
 from acquisition.fly import SWEEP_JOINT, path_reasons

@@ -142,10 +142,10 @@ def test_a_resumed_camera_campaign_writes_the_same_images(tmp_path):
 
     import numpy as np
 
-    from acquisition.planner import make_plan
-    from acquisition.runner import RunInterrupted, Runner
     from acquisition.bench import open_bench
     from acquisition.folder import open_folder
+    from acquisition.planner import make_plan
+    from acquisition.runner import RunInterrupted, Runner
 
     text = SIM_RIG.read_text().replace('[detector]\ndriver = "simulated"', '[detector]\ndriver = "simulated-camera"\nwidth = 64\nheight = 48')
     rig = parse_rig(tomllib.loads(text), "rig.toml")

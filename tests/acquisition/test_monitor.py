@@ -17,7 +17,6 @@ from pathlib import Path
 
 import pytest
 
-from acquisition import monitor
 from acquisition.campaign import load_campaign
 from acquisition.monitor import Monitor, connect_read_only, make_server, start_in_thread
 from drivers.rig import load_rig

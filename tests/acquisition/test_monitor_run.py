@@ -4,8 +4,8 @@ import socket
 
 from acquisition.cli import main
 
-from .test_monitor import make_campaign
 from .test_manual import SIM_RIG
+from .test_monitor import make_campaign
 
 
 def _refused(port: int) -> bool:

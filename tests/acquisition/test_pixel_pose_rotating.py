@@ -220,9 +220,9 @@ def test_a_simulated_turntable_camera_campaign_of_a_tilted_sample_reduces_with_i
     tilted on the stage, and the pose found on the normal gives the BRDF at each pixel's own
     directions."""
     from acquisition.campaign import parse_campaign
+    from acquisition.folder import run_campaign
     from acquisition.journal import Journal
     from acquisition.reduce_pixels import load_pixel_samples
-    from acquisition.folder import run_campaign
     from drivers.kinematics import directions
     from processing.models import CookTorrance
 

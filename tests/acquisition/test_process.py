@@ -7,14 +7,12 @@ from importlib import resources
 import numpy as np
 import pytest
 
-from acquisition.campaign import parse_campaign
-from acquisition.folder import run_campaign
 from acquisition.process import ProcessSettings, process_folder
 from drivers.rig import parse_rig
-
-from ..folders import copy_of, simulated_demo_folder
 from processing.matrix import CellState, brdf_matrix
 from simulator.sample import sample_from_table
+
+from ..folders import copy_of, simulated_demo_folder
 
 DEFAULTS = resources.files("acquisition") / "defaults"
 

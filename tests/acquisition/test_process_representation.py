@@ -2,20 +2,15 @@
 parametrization, written into textures a renderer can evaluate from the files alone."""
 
 import json
-import shutil
-import tomllib
 from importlib import resources
 
 import numpy as np
 import pytest
 
-from acquisition.campaign import parse_campaign
 from acquisition.cli import main
-from acquisition.folder import run_campaign
 from acquisition.process import ProcessSettings, process_folder
 from acquisition.reduce import load_samples
 from drivers.kinematics import directions
-from drivers.rig import parse_rig
 
 from ..folders import copy_of, simulated_demo_folder
 

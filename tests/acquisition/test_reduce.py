@@ -9,7 +9,7 @@ from acquisition.campaign import parse_campaign
 from acquisition.folder import run_campaign
 from acquisition.reduce import load_samples
 from drivers.kinematics import directions
-from drivers.rig import load_rig, parse_rig
+from drivers.rig import parse_rig
 from simulator.photocell import aperture_integral
 
 from .test_manual import SIM_RIG

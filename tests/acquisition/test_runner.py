@@ -1,12 +1,10 @@
 """The runner: resume after SIGKILL and Ctrl-C, refusal of a changed campaign, faults."""
 
 import csv
-import os
 import signal
 import sqlite3
 import subprocess
 import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -120,9 +118,9 @@ def test_sigkill_at_random_moments_then_resume_equals_an_uninterrupted_run(campa
 
 def test_ctrl_c_stops_after_the_sample_parks_and_switches_off(campaign_file, tmp_path):
     from acquisition.bench import open_bench
+    from acquisition.folder import open_folder
     from acquisition.planner import make_plan
     from acquisition.runner import Runner
-    from acquisition.folder import open_folder
 
     c, rig = load_campaign(campaign_file), load_rig(SIM_RIG)
     plan = make_plan(c, rig)

@@ -15,10 +15,21 @@ import pytest
 from acquisition.campaign import parse_campaign
 from acquisition.cli.demo import DEFAULTS
 from acquisition.cli.report import add_parsers, cmd_tradeoff
-from acquisition.tradeoff import (_simulate, bilinear_weights, cell_error, matrix_lookup, parse_half_diff_steps,
-                                  parse_resolutions,
-                                  reconstruction_error, tradeoff_study, tradeoff_table, truth_at, validation_error,
-                                  validation_pairs, write_tradeoff)
+from acquisition.tradeoff import (
+    _simulate,
+    bilinear_weights,
+    cell_error,
+    matrix_lookup,
+    parse_half_diff_steps,
+    parse_resolutions,
+    reconstruction_error,
+    tradeoff_study,
+    tradeoff_table,
+    truth_at,
+    validation_error,
+    validation_pairs,
+    write_tradeoff,
+)
 from drivers.rig import dump_rig, parse_rig
 from processing import models
 from processing.matrix import BRDFMatrix, CellState, brdf_matrix, grid_for
@@ -377,8 +388,8 @@ def test_uniform_rows_are_unchanged_by_the_half_diff_designs(designs):
 
 
 def test_the_half_diff_lookup_of_a_lambertian_is_exact():
-    from processing.matrix import BRDFMatrix as M
     from acquisition.designs import Design, half_diff_configurations
+    from processing.matrix import BRDFMatrix as M
 
     pi_, ti, po, to, code = half_diff_configurations(Design(theta_h_steps=6, theta_d_steps=6, phi_d_steps=6), 80.0)
     ok = code == 0

@@ -8,8 +8,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from calibration.files import (ConfigError, calibrations_folder, dumps_toml, make_id, read_calibration,
-                               write_calibration)
+from calibration.files import ConfigError, calibrations_folder, dumps_toml, make_id, read_calibration, write_calibration
 
 WHEN = datetime(2026, 7, 14, 10, 15, 0, tzinfo=timezone.utc)
 BODY = {"fx": 610.25, "width": 640, "ok": True, "name": 'a "quoted" name', "distortion": [-0.08, 0.02, 0.0],

@@ -8,18 +8,18 @@ import pytest
 
 pytest.importorskip("rawpy")
 
+from calibration.dark import camera_dark, load_dark, meter_dark, save_camera_dark  # noqa: E402
 from calibration.files import CalibrationError  # noqa: E402
 from calibration.flatfield import correct_mosaic, flat_field, load_flat, save_flat  # noqa: E402
-from calibration.dark import camera_dark, load_dark, meter_dark, save_camera_dark  # noqa: E402
 from calibration.linearity import camera_linearity, capture_settings, fit_linearity, meter_linearity  # noqa: E402
 from calibration.radiometric import read_plane, stack_frames  # noqa: E402
 from drivers.config import ConfigError  # noqa: E402
 from processing.raw import read_raw  # noqa: E402
 from simulator.camera import SimulatedCamera  # noqa: E402
-from simulator.sensor import Sensor, digitize, noise_rng  # noqa: E402
 from simulator.clock import VirtualClock  # noqa: E402
 from simulator.dng import write_dng  # noqa: E402
 from simulator.render import Intrinsics, PointLight, Vignetting, look_at  # noqa: E402
+from simulator.sensor import Sensor, digitize, noise_rng  # noqa: E402
 
 H, W = 120, 160
 #: The truth: 60 e-/s dark current, 3 e- read noise, 1.5 e-/DN (the simulator's defaults but for the dark current).
@@ -302,7 +302,8 @@ def test_a_vignetting_model_with_more_terms_than_the_frame_can_fix_is_refused():
     assert flat_field(stack_frames(planes), degree=2).gain.shape == (10, 10)
 
 
-from hypothesis import given, strategies as st  # noqa: E402
+from hypothesis import given  # noqa: E402
+from hypothesis import strategies as st
 
 
 @given(slope=st.floats(10.0, 1e5), offset_frac=st.floats(-0.004, 0.004), n=st.integers(10, 40),

@@ -7,6 +7,7 @@ corrected rig has zero_offset_deg = truth.
 
 import tomllib
 from dataclasses import replace
+from importlib.resources import files
 
 import numpy as np
 import pytest
@@ -14,12 +15,10 @@ import pytest
 from acquisition.bench import open_bench
 from acquisition.cli.calibrate import simulated_mirror
 from calibration.files import CalibrationError, read_calibration
-from calibration.zero import (STEP_TOLERANCE_RAD, PeakMeasurement, ZeroSettings, fit_offsets, plan_stations,
-                              predict_peaks_deg)
+from calibration.zero import STEP_TOLERANCE_RAD, PeakMeasurement, ZeroSettings, fit_offsets, plan_stations, predict_peaks_deg
 from calibration.zero_scan import calibrate_zero
 from drivers.kinematics import joints_to_angles
 from drivers.rig import load_rig, parse_rig
-from importlib.resources import files
 
 DEMO_RIG = files("acquisition") / "defaults" / "demo_rig.toml"
 #: A rig file wrong by these amounts [deg] (a worked example: a few tenths of a degree per joint).

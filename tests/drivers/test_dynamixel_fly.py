@@ -9,7 +9,7 @@ import threading
 
 import pytest
 
-from drivers.dynamixel import DynamixelBus, PositionSample, StartedMove
+from drivers.dynamixel import PositionSample, StartedMove
 from drivers.dynamixel.control_table import TICKS_PER_TURN
 from drivers.dynamixel.units import path_deviation_deg
 from drivers.fly import FlySegment

@@ -4,8 +4,18 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from drivers.kinematics import (
-    COLLISION, FEASIBLE, JOINT_LIMITS, MAX_ZENITH, OCCLUSION, CollisionRule, Geometry, classify,
-    joints_to_angles, separation_deg, solve_joints, wrap_deg,
+    COLLISION,
+    FEASIBLE,
+    JOINT_LIMITS,
+    MAX_ZENITH,
+    OCCLUSION,
+    CollisionRule,
+    Geometry,
+    classify,
+    joints_to_angles,
+    separation_deg,
+    solve_joints,
+    wrap_deg,
 )
 from drivers.motion import move_time_s, trapezoid_position, trapezoid_time_s
 

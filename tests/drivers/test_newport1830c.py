@@ -8,8 +8,7 @@ import time
 import pytest
 
 from drivers.errors import DeviceError, DeviceTimeoutError, LimitError, NotConnectedError, OverRangeError, ProtocolError
-from drivers.newport1830c import (FILTER_SAMPLES, Newport1830C, Newport1830CError, filter_for_s, integration_window_s,
-                                  parse_power)
+from drivers.newport1830c import FILTER_SAMPLES, Newport1830C, Newport1830CError, filter_for_s, integration_window_s, parse_power
 from simulator.clock import VirtualClock
 from simulator.emulators.newport1830c import Newport1830CEmulator
 

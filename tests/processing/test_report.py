@@ -19,8 +19,17 @@ from acquisition.report import fitted_models, folder_report, method_sweep, plane
 from drivers.rig import parse_rig
 from processing import models
 from processing.matrix import BRDFMatrix, CellState, brdf_matrix
-from processing.report import (FIGURES, Run, Slice, markdown_table, plot_error_vs_time, plot_slices, plot_spectrum,
-                               plot_textures, write_processing_report)
+from processing.report import (
+    FIGURES,
+    Run,
+    Slice,
+    markdown_table,
+    plot_error_vs_time,
+    plot_slices,
+    plot_spectrum,
+    plot_textures,
+    write_processing_report,
+)
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 

@@ -13,8 +13,7 @@ import OpenEXR  # noqa: E402
 from processing.factorize import factorize  # noqa: E402
 from processing.matrix import brdf_matrix, grid_for  # noqa: E402
 from processing.models import CookTorrance  # noqa: E402
-from processing.textures import (  # noqa: E402
-    INDEXING, TextureBRDF, from_images, read_textures, to_images, write_textures)
+from processing.textures import INDEXING, TextureBRDF, from_images, read_textures, to_images, write_textures  # noqa: E402
 
 from ..numerics import EPS64, assert_within, float32_texture_atol, product_sum_atol  # noqa: E402
 

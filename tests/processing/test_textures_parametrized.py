@@ -31,8 +31,7 @@ from processing.geometry import HemisphereGrid, mirror, spherical_to_vector  # n
 from processing.matrix import brdf_matrix  # noqa: E402
 from processing.models import CookTorrance  # noqa: E402
 from processing.parametrization import get_parametrization  # noqa: E402
-from processing.textures import (  # noqa: E402
-    IMAGE_AXES, TextureBRDF, TextureSet, read_textures, theta_coordinate, write_textures)
+from processing.textures import IMAGE_AXES, TextureBRDF, TextureSet, read_textures, theta_coordinate, write_textures  # noqa: E402
 
 from ..numerics import EPS32, EPS64, assert_within, float32_texture_atol, product_sum_atol  # noqa: E402
 

@@ -9,10 +9,10 @@ rawpy = pytest.importorskip("rawpy")
 
 from processing.models import CookTorrance, Lambert  # noqa: E402
 from simulator.camera import SimulatedCamera  # noqa: E402
-from simulator.sensor import Sensor, electron_rate  # noqa: E402
 from simulator.clock import VirtualClock  # noqa: E402
 from simulator.dng import write_dng  # noqa: E402
 from simulator.render import Intrinsics, look_at  # noqa: E402
+from simulator.sensor import Sensor, electron_rate  # noqa: E402
 
 from ..numerics import EPS32  # noqa: E402
 

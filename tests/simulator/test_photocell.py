@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from drivers.errors import DeviceTimeoutError, LimitError, OverRangeError
+from drivers.errors import DeviceTimeoutError, OverRangeError
 from drivers.kinematics import Geometry, directions
 from processing.models import Lambert
 from simulator.devices import SimulatedAxisGroup, SimulatedLight, SimulatedPhotocell
