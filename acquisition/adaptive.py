@@ -233,7 +233,10 @@ def build_plan(campaign, rig, stages):
             raise ValueError(f"{campaign.path}: adaptive stage {s.number} repeats a configuration; its record is corrupt")
         parts.append(p)
     names = list(parts[0].joints) if parts else []
-    cat = (lambda key: np.concatenate([getattr(p, key) for p in parts]) if parts else np.zeros(0))
+
+    def cat(key):
+        return np.concatenate([getattr(p, key) for p in parts]) if parts else np.zeros(0)
+
     left_out: dict[str, int] = {}
     for s in stages:
         for k, v in s.left_out.items():
@@ -408,6 +411,7 @@ def next_stage(campaign, rig, samples, stages) -> Stage | None:
 
         note = f"lobe-warped placements ({warp!r})"
     else:
+        assert est is not None  # "refine" only follows an error estimate
         shape = est.E.shape
         gamma = 4.0 / len(shape)
         # candidates for the structurally empty part of a region, and a margin for the rig's reasons

@@ -289,7 +289,7 @@ def speed_profile(campaign, rig, fit: dict | None):
         level = math.floor(SPEED_LEVELS * math.log2(vmax / max(worst, 1e-9)) + 1e-9)
         return vmax * 2.0 ** (-level / SPEED_LEVELS) / v0
 
-    speed.fit = fit  # for the record
+    speed.fit = fit  # type: ignore[attr-defined]  # for the record (mypy knows no function attributes)
     return speed
 
 
@@ -335,7 +335,10 @@ def build_fly_plan(campaign, rig, stages):
         segs += sum(1 for d in st.items if d["kind"] == "segment")
         offset += len(p)
     names = list(parts[0].joints)
-    cat = (lambda key: np.concatenate([getattr(p, key) for p in parts]))
+
+    def cat(key):
+        return np.concatenate([getattr(p, key) for p in parts])
+
     index = np.concatenate([st.index_base + np.arange(st.n_configurations) for st in stages]).astype(np.int64)
     estimate: dict[str, float] = {}
     for st in stages:

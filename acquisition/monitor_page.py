@@ -176,8 +176,9 @@ PAGE_JS = r"""'use strict';
         ((s.per_sample_s_hardware && s.per_sample_s_estimate) ?
           ' (measured / planned: ' + (s.per_sample_s_hardware / s.per_sample_s_estimate).toFixed(2) + ')' : ''));
     const c = s.current;
-    set('current', c ? (c.kind === 'sample' ? 'sample ' + c.ordinal : c.kind + ' reference before sample ' + c.ordinal) + ': θi ' + deg(c.theta_i) + ', φi ' + deg(c.phi_i) + ', θo ' +
-        deg(c.theta_o) + ', φo ' + deg(c.phi_o) + ' at ' + local(c.wall_utc) : 'no sample yet');
+    set('current', c ? (c.kind === 'sample' ? 'sample ' + c.ordinal : c.kind + ' reference before sample ' + c.ordinal) +
+        ': θi ' + deg(c.theta_i) + ', φi ' + deg(c.phi_i) + ', θo ' + deg(c.theta_o) + ', φo ' + deg(c.phi_o) +
+        ' at ' + local(c.wall_utc) : 'no sample yet');
     set('values-basis', (s.values_basis || 'no samples yet') + '; ' + s.slices_count + ' points in the plane of incidence');
     const f = s.fill;
     set('fill', f ? f.n + ' × ' + f.n + ' cells: ' + pct(f.measured) + ' measured, ' + pct(f.symmetry) +

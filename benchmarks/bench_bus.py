@@ -180,7 +180,8 @@ def main() -> None:
     runs = [(baud, moves, FACTORY_RETURN_DELAY) for baud, moves in MOVES.items()] + [(1_000_000, 60, 0)]
     for baud, moves, return_delay in runs:
         r = bus_cost(baud, moves, return_delay)
-        print(f"{baud:>9} {2 * return_delay:>6} {r['packets_in']:>7.1f} {r['packets_out']:>8.1f} {r['bytes_in']:>6.0f} {r['bytes_out']:>6.0f} "
+        print(f"{baud:>9} {2 * return_delay:>6} {r['packets_in']:>7.1f} {r['packets_out']:>8.1f} "
+              f"{r['bytes_in']:>6.0f} {r['bytes_out']:>6.0f} "
               f"{r['wire_s'] * 1e3:>8.2f} {r['wall_s'] * 1e3:>8.2f} {r['wall_s'] / r['wire_s']:>9.2f} "
               f"{r['cpu_s'] * 1e3:>7.2f} {r['thread_s'] * 1e3:>10.2f} {r['cpu_s'] / r['wall_s']:>8.2f}")
     print()

@@ -181,7 +181,7 @@ def raw_throughput(n_files: int = 24, repeats: int = 7) -> None:
 
         def bare(f):  # open + unpack: the first raw_image_visible access unpacks; a view, not copied
             with rawpy.imread(f) as raw:
-                raw.raw_image_visible
+                raw.raw_image_visible  # noqa: B018 (the access is the work timed)
 
         def bare_copy(f):  # what this benchmark called "bare decode" before: + a full-frame uint16 copy
             with rawpy.imread(f) as raw:

@@ -96,7 +96,8 @@ class SamplePose:
         t = Table(cal.body, cal.path or "<pose>", "pose")
         camera_id = t.get("camera_id", str)
         size = (t.get("image_width", int), t.get("image_height", int))
-        rot = np.array(t.get("rotation", list, check=lambda v: None if np.shape(v) == (3, 3) else "expected 3 rows of 3 numbers"), dtype=float)
+        rot = np.array(t.get("rotation", list, check=lambda v: None if np.shape(v) == (3, 3) else "expected 3 rows of 3 numbers"),
+                       dtype=float)
         vec = lambda v: None if np.shape(v) == (3,) else "expected 3 numbers"  # noqa: E731
         c = np.array(t.get("camera_position_m", list, check=vec), dtype=float)
         rvec = np.array(t.get("board_rvec", list, check=vec), dtype=float)

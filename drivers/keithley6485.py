@@ -476,7 +476,8 @@ class Keithley6485(LineInstrument):
             try:
                 values[k], stamps[k], status[k] = parse_read_reply(self.device, triple, lambda: self._describe_range(deadline))
             except ProtocolError as e:
-                raise ProtocolError(self.device, f"reading {k + 1} of {n} in 'TRAC:DATA?' is bad: {str(e).removeprefix(self.device + ': ')}") from e
+                why = str(e).removeprefix(self.device + ": ")
+                raise ProtocolError(self.device, f"reading {k + 1} of {n} in 'TRAC:DATA?' is bad: {why}") from e
             except OverRangeError as e:
                 raise OverRangeError(self.device, f"buffered reading {k + 1} of {n}: {str(e).removeprefix(self.device + ': ')}") from e
         return BufferedReadings(values=values, t_s=stamps, unit="A", status=status, interval_s=dt, host_time_s=host_t0,

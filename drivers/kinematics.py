@@ -140,8 +140,10 @@ def solve_joints(kinematics: str, phi_i, theta_i, phi_o, theta_o, limits: Mappin
 
         return _pick(list(_full_candidates(kinematics, phi_i, theta_i, phi_o, theta_o, flip)), limits, prefer, reject)
     if kinematics == "two-arm":
-        light, ok_l = _pick([{"light_azimuth": a, "light_zenith": z} for a, z in _arm_candidates(phi_i, theta_i, flip["light_zenith"])], limits, prefer)
-        det, ok_d = _pick([{"detector_azimuth": a, "detector_zenith": z} for a, z in _arm_candidates(phi_o, theta_o, flip["detector_zenith"])], limits, prefer)
+        light, ok_l = _pick([{"light_azimuth": a, "light_zenith": z}
+                             for a, z in _arm_candidates(phi_i, theta_i, flip["light_zenith"])], limits, prefer)
+        det, ok_d = _pick([{"detector_azimuth": a, "detector_zenith": z}
+                           for a, z in _arm_candidates(phi_o, theta_o, flip["detector_zenith"])], limits, prefer)
         return {**light, **det}, ok_l & ok_d
     if kinematics == "rotating-sample":
         # light at lab azimuth 0 (zenith +θi) or 180 (zenith −θi): ρ = light_az − φi

@@ -325,7 +325,8 @@ class Newport1830C(LineInstrument):
                 if st & (ST_SATURATED | ST_OVER_RANGE):
                     self._line.write_line("C")
                     what = "saturates the detector" if st & ST_SATURATED else "exceeds the range"
-                    raise OverRangeError(self.device, f"input {what} ({value:g} W shown) on {self._describe_range(deadline)}; status byte {st}")
+                    raise OverRangeError(self.device,
+                                         f"input {what} ({value:g} W shown) on {self._describe_range(deadline)}; status byte {st}")
                 if st & (ST_PARAM_ERR | ST_CMD_ERR):
                     self._line.write_line("C")
                     raise Newport1830CError(self.device, "D?", st)

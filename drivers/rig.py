@@ -210,6 +210,12 @@ class RigConfig:
         return replace(self, buses=buses, **devices)
 
 
+def _low_high_check(v) -> str | None:
+    """None for a [low_deg, high_deg] pair of numbers with low <= high, else what was expected."""
+    ok = len(v) == 2 and all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in v) and v[0] <= v[1]
+    return None if ok else "expected [low_deg, high_deg]"
+
+
 def load_rig(path: str | Path) -> RigConfig:
     """Read and validate a rig file; raises :class:`~drivers.config.ConfigError`."""
     return parse_rig(load_toml(path), path)
@@ -347,7 +353,7 @@ def _geometry(doc: Table, joints: tuple[str, ...]) -> Geometry:
                 named = (*joints, "delta_azimuth") if two_arm else joints
                 raise r.error(joint, f"is not a joint of this rig{did_you_mean(joint, named)} (joints: "
                                      f"{', '.join(joints)}{also})")
-            value = r.get(joint, list, check=lambda v: None if len(v) == 2 and all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in v) and v[0] <= v[1] else "expected [low_deg, high_deg]")
+            value = r.get(joint, list, check=_low_high_check)
             ranges[joint] = (float(value[0]), float(value[1]))
         if not ranges:
             raise r.error("", "needs at least one joint range, e.g. light_zenith = [70, 90]")

@@ -205,7 +205,8 @@ class SerialLine:
                     partial = bytes(self._pending)
                     self._pending.clear()
                     got = f"; received only {partial!r}" if partial else ""
-                    raise DeviceTimeoutError(self.device, f"no reply line on {self.port!r} within {timeout_s:g} s waiting for {waiting_for}{got}")
+                    raise DeviceTimeoutError(self.device,
+                                             f"no reply line on {self.port!r} within {timeout_s:g} s waiting for {waiting_for}{got}")
                 try:
                     chunk = ser.read(ser.in_waiting or 1)
                 except (serial.SerialException, OSError) as exc:

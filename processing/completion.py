@@ -26,7 +26,7 @@ def als(x, mask, u, s, vt, lam, tol, max_iter, seed):
     g, h = _spectral_init(u, s, vt, seed)
     lam_eye = lam * np.eye(g.shape[1])
     f_prev, converged, it = np.inf, False, 0
-    for it in range(1, max_iter + 1):
+    for it in range(1, max_iter + 1):  # noqa: B007 (it: the sweeps run, reported after the loop)
         g = _ridge_rows(w, x, h, lam_eye)
         h = _ridge_rows(w.T, x.T, g, lam_eye)
         # Fix the gauge (g D, h D⁻¹) each sweep: the balanced SVD form has the least
@@ -88,7 +88,7 @@ def hals(x, mask, u, s, vt, lam, tol, max_iter, seed):
     e = None if w is None else w * (x - g @ h.T)
     x2 = float(np.einsum("ij,ij->", x, x))
     f_prev, converged, it = np.inf, False, 0
-    for it in range(1, max_iter + 1):
+    for it in range(1, max_iter + 1):  # noqa: B007 (it: the sweeps run, reported after the loop)
         if w is None:
             _hals_dense(x.T, h, g, lam)
             xh = _hals_dense(x, g, h, lam)

@@ -18,11 +18,14 @@ import logging
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Mapping, Sequence
+from typing import TYPE_CHECKING, Mapping, Sequence
 
 import numpy as np
 
 from .files import write_bytes_atomically
+
+if TYPE_CHECKING:  # matplotlib itself is imported where a figure is drawn (module notes)
+    from matplotlib.artist import Artist
 
 __all__ = ["Run", "Slice", "plot_spectrum", "plot_error_vs_terms", "plot_error_vs_time", "plot_slices",
            "plot_textures", "plot_tradeoff", "fmt", "FIGURE_DPI"]
@@ -275,7 +278,7 @@ def plot_error_vs_time(runs: Sequence[Run], path) -> list[str]:
         log_e = _set_value_scale(ax, [r.relative_error for r in runs], force_log=True)
         log_t = _set_value_scale(ax, [r.seconds for r in runs], "x", force_log=True)
         drawn = False
-        for n, (method, rs) in enumerate(groups.items()):
+        for method, rs in groups.items():
             j = np.array([r.terms for r in rs])
             e = np.array([r.relative_error for r in rs], dtype=np.float64)
             t = np.array([r.seconds for r in rs], dtype=np.float64)
@@ -310,9 +313,9 @@ def plot_slices(slices: Sequence[Slice], path, *, reconstructed_label: str = "re
     fig = _figure(min(4.2 * n, 13.0), 4.0)
     axes = fig.subplots(1, n, sharey=True, squeeze=False)[0]
     notes: list[str] = []
-    every = [np.ravel(s.measured) for s in slices] + [np.ravel(s.reconstructed) for s in slices]
-    every += [np.ravel(v) for s in slices for _, v in s.fitted.values()]
-    every = np.concatenate(every) if every else np.zeros(0)
+    drawn = [np.ravel(s.measured) for s in slices] + [np.ravel(s.reconstructed) for s in slices]
+    drawn += [np.ravel(v) for s in slices for _, v in s.fitted.values()]
+    every = np.concatenate(drawn) if drawn else np.zeros(0)
     log_axis = _set_value_scale(axes[0], every)
     if not slices:
         _empty(axes[0], "no plane-of-incidence slice has a measured cell")
@@ -348,7 +351,7 @@ def plot_slices(slices: Sequence[Slice], path, *, reconstructed_label: str = "re
         ax.axvline(s.theta_i_deg, color="0.6", ls=":", lw=1)  # the specular direction θo = θi (forward)
         _finish(ax, "θo [deg]  (< 0: light's side, > 0: forward)", "f_r [1/sr]" if ax is axes[0] else "",
                 f"{where}  (forward Δφ = {s.delta_phi_deg:.0f}°)")
-    legend = {}
+    legend: dict[str, Artist] = {}
     for ax in axes:  # a label may appear in one panel only (e.g. no symmetry-filled cell at θi = 5°)
         for hnd, lab in zip(*ax.get_legend_handles_labels()):
             legend.setdefault(lab, hnd)

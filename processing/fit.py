@@ -180,7 +180,8 @@ def fit_modified_phong(wi, wo, f, *, sigma=None, weighting="grid", fixed: Mappin
 
 def fit_cook_torrance(wi, wo, f, *, sigma=None, weighting="grid", fixed: Mapping[str, Any] | None = None,
                       initial: Mapping[str, Any] | None = None, channels: str = "shared-lobe",
-                      uncertainty: str = "sandwich", distribution: str = "beckmann", fresnel: str = "exact", geometry: str = "v-cavity") -> FitResult:
+                      uncertainty: str = "sandwich", distribution: str = "beckmann", fresnel: str = "exact",
+                      geometry: str = "v-cavity") -> FitResult:
     """Fit :class:`~processing.models.CookTorrance` (kd, ks, roughness, ior) to samples.
 
     Parameters are those of :func:`fit_modified_phong`, plus the model's options
@@ -320,7 +321,7 @@ def _fit_group(fname, params, factory, wi, wo, f2, W, n_chan, fixed, initial, un
     """One least-squares problem: f2, W (N, C'); linear parameters per channel if n_chan."""
     n, cc = f2.shape
     # free coordinates: (parameter, channel index or None)
-    slots = []
+    slots: list[tuple[_Param, int | None]] = []
     for p in params:
         if p.name in fixed:
             continue

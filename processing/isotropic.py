@@ -81,7 +81,8 @@ def _check_shape(shape) -> tuple[int, int, int]:
         dims = ()
     if len(dims) != 3 or any(isinstance(d, bool) or not isinstance(d, (int, np.integer)) or d < 1 for d in dims):
         raise ValueError(f"IsotropicTable: shape must be three integers (n_h, n_d, n_p) >= 1, got {shape!r}")
-    return tuple(int(d) for d in dims)
+    n_h, n_d, n_p = (int(d) for d in dims)
+    return n_h, n_d, n_p
 
 
 def _check_zenith(max_zenith_deg) -> float:
@@ -273,13 +274,13 @@ class IsotropicTable(BRDF):
         for name, a in arrays.items():
             bad = ~np.isfinite(a)
             if a.ndim == 2:
-                bad = bad.any(axis=1)
+                bad = np.any(bad, axis=1)
             if bad.any():
                 raise ValueError(f"{_NAME}: {name} has {int(bad.sum())} non-finite entries, first at sample "
                                  f"{int(np.argmax(bad))}; expected finite numbers")
         if variances is not None:
             bad = arrays["variances"] < 0
-            bad = bad.any(axis=1) if bad.ndim == 2 else bad
+            bad = np.any(bad, axis=1) if bad.ndim == 2 else bad
             if bad.any():
                 s = int(np.argmax(bad))
                 raise ValueError(f"{_NAME}: {int(bad.sum())} negative variances, first at sample {s} "
@@ -382,7 +383,6 @@ class IsotropicTable(BRDF):
         (``invalid="zero"``), so the two evaluate alike.
         """
         table = np.moveaxis(np.asarray(merl.table, dtype=np.float64), 0, -1)  # (90, 90, 180, 3)
-        shape = table.shape[:3]
         bad = np.any(table < 0, axis=-1)
         zero = getattr(merl, "invalid", "nan") == "zero"
         values = np.where(bad[..., None], 0.0 if zero else np.nan, table)

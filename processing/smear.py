@@ -237,7 +237,7 @@ def desmear(values, s_start, s_end, segment_index, variances=None, *, s_mid=None
         pos = np.cumsum(distinct) - 1  # each reading's point among pts
         left, right = pos - 1, pos + 1
         central = (left >= 0) & (right < len(pts))
-        lo_end, hi_end = left < 0, right >= len(pts)
+        lo_end = left < 0  # (else central, or at the high end: the two points below)
         # the three stencil points per reading, as indices into pts
         p0 = np.where(central, left, np.where(lo_end, pos, pos - 2))
         p1, p2 = p0 + 1, p0 + 2
@@ -251,6 +251,7 @@ def desmear(values, s_start, s_end, segment_index, variances=None, *, s_mid=None
         corrected[k_rows] = True
         one_sided[k_rows] = ~central[use]
         if var is not None:
+            assert out_var is not None  # a copy of var, made above
             # b_j = δ_jk − ½V a_j over the three points, one of which is the reading itself
             # (or its equal-centre stand-in, which is then an other reading)
             total = np.zeros(len(k_rows))

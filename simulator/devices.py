@@ -111,7 +111,7 @@ class World:
     @property
     def trajectory(self) -> Trajectory | None:
         """The ongoing trajectory (None when the arms stand still)."""
-        self.joints  # drops an arrived one
+        self.joints  # noqa: B018 (reading it drops an arrived trajectory)
         return self._trajectory
 
     def start_trajectory(self, trajectory: Trajectory | None) -> None:
@@ -648,7 +648,8 @@ class SimulatedLight:
     def off(self, timeout_s: float = 1.0) -> None:
         check_timeout(f"light {self.name}", timeout_s)
         if not self.switchable:
-            raise DeviceError(f"light {self.name}", "is always on and cannot be switched off (no shutter): dark measurements are impossible")
+            raise DeviceError(f"light {self.name}",
+                              "is always on and cannot be switched off (no shutter): dark measurements are impossible")
         self.world.light_on = False
 
     def is_on(self, timeout_s: float = 1.0) -> bool:

@@ -445,7 +445,8 @@ def _readings(model, geometry, cell: PhotocellModel, kinematics, axes, true_zero
     value, rng, over = meter_reading_a(current, cell.range_a)
     sigma = np.sqrt(shot**2 + cell.read_noise_a**2)
     centroid, variance = path_moments(paths.fraction, t3[:, 0], t3[:, 2], paths.kinks(t_a))
-    return FlyReadings(s_centroid=centroid, s_variance=variance, segment=np.zeros(len(t_a), dtype=np.int64), index=np.arange(len(t_a)), t_start_s=t3[:, 0],
+    return FlyReadings(s_centroid=centroid, s_variance=variance, segment=np.zeros(len(t_a), dtype=np.int64), index=np.arange(len(t_a)),
+                       t_start_s=t3[:, 0],
                        t_end_s=t3[:, 2], s=np.asarray(paths.fraction(t3), dtype=float), joints_deg=joints3,
                        angles_deg=ang3, mean_a=mean, sigma_a=sigma, current_a=np.asarray(value, dtype=float),
                        range_a=np.asarray(rng, dtype=float), over_range=np.asarray(over, dtype=bool), nodes=nodes)

@@ -48,7 +48,8 @@ def add_parsers(calibrate_sub) -> None:
     d.add_argument("--exposures", type=_seconds, default="0.01,0.5,1,2", metavar="S,S,...",
                    help="live camera: exposures, s (default 0.01,0.5,1,2)")
     d.add_argument("--frames", type=integer(1), default=4, metavar="N", help="live camera: frames per exposure (default 4)")
-    d.add_argument("--integration", type=_seconds, default=None, metavar="S,S,...", help="live meter: integration times, s (default: as set)")
+    d.add_argument("--integration", type=_seconds, default=None, metavar="S,S,...",
+                   help="live meter: integration times, s (default: as set)")
     d.add_argument("--readings", type=integer(3), default=50, metavar="N",
                    help="live meter: readings per integration time (default 50)")
     d.add_argument("--hot-sigma", type=positive(), default=6.0, metavar="K", help="hot: rate > median + K robust sigma (default 6)")
@@ -65,8 +66,10 @@ def add_parsers(calibrate_sub) -> None:
     li.add_argument("--csv", type=Path, default=None, metavar="FILE", help="meter readings against known stimuli")
     li.add_argument("--exposures", type=_seconds, default=None, metavar="S,S,...", help="live: exposures, s (at least 4)")
     li.add_argument("--frames", type=integer(1), default=2, metavar="N", help="live: frames per exposure (default 2)")
-    li.add_argument("--tolerance", type=number(0, 1, low_open=True, high_open=True), default=0.01, help="largest deviation from linear in the range (default 0.01)")
-    li.add_argument("--roi-fraction", type=number(0, 1, low_open=True), default=0.25, help="central ROI side / shorter image side (default 0.25)")
+    li.add_argument("--tolerance", type=number(0, 1, low_open=True, high_open=True), default=0.01,
+                    help="largest deviation from linear in the range (default 0.01)")
+    li.add_argument("--roi-fraction", type=number(0, 1, low_open=True), default=0.25,
+                    help="central ROI side / shorter image side (default 0.25)")
     li.add_argument("--unit", default="A", help="--csv: the readings' unit (default A)")
     li.set_defaults(func=cmd_linearity)
 
@@ -110,7 +113,8 @@ def add_parsers(calibrate_sub) -> None:
                                    "(%%/h, peak-to-peak, residual); processing may use it instead of interpolating.")
     r.add_argument("folder", type=Path, metavar="CAMPAIGN_DIR")
     r.add_argument("--model", default="linear", choices=("linear", "spline"))
-    r.add_argument("--roi-fraction", type=number(0, 1, low_open=True), default=0.25, help="camera captures: ROI side fraction (default 0.25)")
+    r.add_argument("--roi-fraction", type=number(0, 1, low_open=True), default=0.25,
+                   help="camera captures: ROI side fraction (default 0.25)")
     r.add_argument("--out", type=Path, default=None, metavar="DRIFT.toml|DIR",
                    help="default: calibrations/ beside the campaign folder")
     r.set_defaults(func=cmd_drift)

@@ -66,7 +66,8 @@ def add_parsers(sub) -> None:
                    help="matrix grid (default: the campaign's; 16 for an adaptive design)")
     p.add_argument("--pixels", action="store_true",
                    help="camera campaigns: every super-pixel is a BRDF sample with its own directions (default: the central ROI)")
-    p.add_argument("--stride", type=integer(1), default=4, metavar="N", help="with --pixels: use every N-th super-pixel (default %(default)d)")
+    p.add_argument("--stride", type=integer(1), default=4, metavar="N",
+                   help="with --pixels: use every N-th super-pixel (default %(default)d)")
     p.add_argument("--camera", default=None, metavar="CAM.toml",
                    help="with --pixels: the camera calibration (default: the one in force at run time)")
     p.add_argument("--pose", default=None, metavar="POSE.toml",
@@ -74,11 +75,15 @@ def add_parsers(sub) -> None:
                         "the nominal pose)")
     p.add_argument("--no-run-calibrations", dest="run_calibrations", action="store_false",
                    help="ignore the calibrations in force at run time (the journal's ids); use only those given")
-    p.add_argument("--white", default=None, metavar="CAL.toml", help="white-reference calibration (constant or BRF table, and the measured level a "
+    p.add_argument("--white", default=None, metavar="CAL.toml",
+                   help="white-reference calibration (constant or BRF table, and the measured level a "
                         "white_mode = \"calibration\" run needs); default: the one in force at run time")
-    p.add_argument("--drift", default=None, metavar="CAL.toml", help="lamp-drift calibration (instead of interpolating whites); default: the one in force at run time")
-    p.add_argument("--dark", default=None, metavar="CAL.toml", help="camera dark calibration (read noise); default: the one in force at run time")
-    p.add_argument("--linearity", default=None, metavar="CAL.toml", help="camera linearity calibration (conversion gain); default: the one in force at run time")
+    p.add_argument("--drift", default=None, metavar="CAL.toml",
+                   help="lamp-drift calibration (instead of interpolating whites); default: the one in force at run time")
+    p.add_argument("--dark", default=None, metavar="CAL.toml",
+                   help="camera dark calibration (read noise); default: the one in force at run time")
+    p.add_argument("--linearity", default=None, metavar="CAL.toml",
+                   help="camera linearity calibration (conversion gain); default: the one in force at run time")
     p.add_argument("--scheduler", default=None, metavar="ADDRESS",
                    help="run the per-capture work on a Dask distributed scheduler (default: the local cores)")
     p.set_defaults(func=cmd_process)

@@ -51,7 +51,8 @@ OFF, auto range ON, NPLC 6 (5 at 50 Hz).
 The signal comes from ``reading_source(now_s) -> amperes``, or, from a source that takes a
 window, ``reading_source(now_s, window_s)``: the mean over the integration that ends at
 ``now_s`` (the EmulatedBench's, which integrates along moving arms, so a fly scan's smear is
-real on the wire); the simulated gantry plugs its BRDF model in there. ``offset_a`` is the meter's input offset, which zero correction removes.
+real on the wire); the simulated gantry plugs its BRDF model in there. ``offset_a`` is the
+meter's input offset, which zero correction removes.
 """
 
 from __future__ import annotations

@@ -11,6 +11,12 @@ from drivers.rig import parse_rig
 
 from .test_manual import SIM_RIG
 
+
+def camera_rig_text() -> str:
+    """The simulated rig with a small simulated camera for its detector."""
+    return SIM_RIG.read_text().replace('[detector]\ndriver = "simulated"',
+                                       '[detector]\ndriver = "simulated-camera"\nwidth = 64\nheight = 48')
+
 CAMPAIGN = """
 [campaign]
 name = "camera"
@@ -28,8 +34,7 @@ white_every_s = 1000
 
 def test_camera_campaign_writes_one_raw_per_exposure_and_they_decode(tmp_path):
     rawpy = pytest.importorskip("rawpy")
-    rig = parse_rig(tomllib.loads(SIM_RIG.read_text().replace('[detector]\ndriver = "simulated"',
-                                                              '[detector]\ndriver = "simulated-camera"\nwidth = 64\nheight = 48')), "rig.toml")
+    rig = parse_rig(tomllib.loads(camera_rig_text()), "rig.toml")
     campaign = parse_campaign(tomllib.loads(CAMPAIGN), "c.toml", CAMPAIGN)
     result = run_campaign(campaign, rig, tmp_path / "f", simulate=True)
     assert result.samples_done == 2
@@ -53,7 +58,7 @@ def test_camera_campaign_writes_one_raw_per_exposure_and_they_decode(tmp_path):
 
 
 def _lambert_camera_run(tmp_path, campaign_text=CAMPAIGN):
-    text = SIM_RIG.read_text().replace('[detector]\ndriver = "simulated"', '[detector]\ndriver = "simulated-camera"\nwidth = 64\nheight = 48')
+    text = camera_rig_text()
     rig = parse_rig(tomllib.loads(text + '\n[sample]\nmodel = "Lambert"\nalbedo = 0.4\nseed = 3\n'), "rig.toml")
     campaign = parse_campaign(tomllib.loads(campaign_text), "c.toml", campaign_text)
     run_campaign(campaign, rig, tmp_path / "f", simulate=True)
@@ -108,7 +113,7 @@ def test_every_pixel_is_a_sample_with_its_own_directions(tmp_path):
     from drivers.kinematics import directions
     from processing.models import CookTorrance
 
-    text = SIM_RIG.read_text().replace('[detector]\ndriver = "simulated"', '[detector]\ndriver = "simulated-camera"\nwidth = 64\nheight = 48')
+    text = camera_rig_text()
     sample = 'model = "CookTorrance"\nkd = 0.3\nks = 0.4\nroughness = 0.3\nior = 1.5\nseed = 5\n'
     rig = parse_rig(tomllib.loads(text + "\n[sample]\n" + sample), "rig.toml")
     campaign = parse_campaign(tomllib.loads(CAMPAIGN), "c.toml", CAMPAIGN)
@@ -147,7 +152,7 @@ def test_a_resumed_camera_campaign_writes_the_same_images(tmp_path):
     from acquisition.planner import make_plan
     from acquisition.runner import RunInterrupted, Runner
 
-    text = SIM_RIG.read_text().replace('[detector]\ndriver = "simulated"', '[detector]\ndriver = "simulated-camera"\nwidth = 64\nheight = 48')
+    text = camera_rig_text()
     rig = parse_rig(tomllib.loads(text), "rig.toml")
     c = CAMPAIGN.replace("white_every_s = 1000", "white_every_s = 1000\ndark_every = 1")
     campaign = parse_campaign(tomllib.loads(c), "c.toml", c)
@@ -227,7 +232,7 @@ GRID_CAMPAIGN = CAMPAIGN.replace("theta_i_deg = [30.0]\nphi_i_deg = [0.0]\ntheta
 
 
 def _tilted_run(tmp_path, monkeypatch, q, campaign_text=CAMPAIGN):
-    text = SIM_RIG.read_text().replace('[detector]\ndriver = "simulated"', '[detector]\ndriver = "simulated-camera"\nwidth = 64\nheight = 48')
+    text = camera_rig_text()
     sample = 'model = "CookTorrance"\nkd = 0.3\nks = 0.4\nroughness = 0.3\nior = 1.5\nseed = 5\n'
     rig = parse_rig(tomllib.loads(text + "\n[sample]\n" + sample), "rig.toml")
     campaign = parse_campaign(tomllib.loads(campaign_text), "c.toml", campaign_text)
@@ -287,7 +292,7 @@ def test_gonio_process_applies_the_calibrations_in_force_at_run_time(tmp_path, m
 
     monkeypatch.chdir(tmp_path)  # no calibrations/ in the working directory but the test's
     q = _rotation_y(TILT_DEG)
-    text = SIM_RIG.read_text().replace('[detector]\ndriver = "simulated"', '[detector]\ndriver = "simulated-camera"\nwidth = 64\nheight = 48')
+    text = camera_rig_text()
     rig_text = text + '\n[sample]\nmodel = "CookTorrance"\nkd = 0.3\nks = 0.4\nroughness = 0.3\nior = 1.5\nseed = 5\n'
     (tmp_path / "rig.toml").write_text(rig_text)
     (tmp_path / "c.toml").write_text(GRID_CAMPAIGN)

@@ -15,6 +15,9 @@ from simulator.emulators.bench import EmulatedBench
 
 from ..drivers.rig_examples import GEOMETRY, RIG
 
+#: The example geometry with a grey Lambertian sample (one albedo for every band).
+GREY_GEOMETRY = GEOMETRY.replace('model = "Lambert"\nalbedo = [0.2, 0.5, 0.8]', 'model = "Lambert"\nalbedo = 0.8')
+
 CAMPAIGN = """
 [campaign]
 name = "emulated"
@@ -32,7 +35,7 @@ dark_every = 5
 
 
 def test_campaign_through_the_emulators_with_faults_completes(tmp_path):
-    rig = parse_rig(tomllib.loads(RIG + GEOMETRY.replace('model = "Lambert"\nalbedo = [0.2, 0.5, 0.8]', 'model = "Lambert"\nalbedo = 0.8')), "rig.toml")
+    rig = parse_rig(tomllib.loads(RIG + GREY_GEOMETRY), "rig.toml")
     campaign = parse_campaign(tomllib.loads(CAMPAIGN), "c.toml", CAMPAIGN)
     clock = VirtualClock()
     with EmulatedBench(rig, clock=clock) as bench:
@@ -68,7 +71,7 @@ def test_a_persistent_fault_stops_the_run_safely_and_it_resumes_after_repair(tmp
 
     from acquisition.runner import RunFault
 
-    rig = parse_rig(tomllib.loads(RIG + GEOMETRY.replace('model = "Lambert"\nalbedo = [0.2, 0.5, 0.8]', 'model = "Lambert"\nalbedo = 0.8')), "rig.toml")
+    rig = parse_rig(tomllib.loads(RIG + GREY_GEOMETRY), "rig.toml")
     campaign = parse_campaign(tomllib.loads(CAMPAIGN), "c.toml", CAMPAIGN)
     clock = VirtualClock()
     with EmulatedBench(rig, clock=clock) as bench:
@@ -91,7 +94,7 @@ def test_a_persistent_fault_stops_the_run_safely_and_it_resumes_after_repair(tmp
 
 
 def test_the_runner_opens_the_shutter_even_without_darks(tmp_path):
-    rig = parse_rig(tomllib.loads(RIG + GEOMETRY.replace('model = "Lambert"\nalbedo = [0.2, 0.5, 0.8]', 'model = "Lambert"\nalbedo = 0.8')), "rig.toml")
+    rig = parse_rig(tomllib.loads(RIG + GREY_GEOMETRY), "rig.toml")
     text = CAMPAIGN.replace("dark_every = 5", "dark_every = 0")
     campaign = parse_campaign(tomllib.loads(text), "c.toml", text)
     clock = VirtualClock()
@@ -110,7 +113,7 @@ def test_readme_dry_run_then_the_real_run_into_the_same_folder(tmp_path, capsys)
 
     from .test_white_reference import CHANGER
 
-    rig = parse_rig(tomllib.loads(RIG + CHANGER + GEOMETRY.replace('model = "Lambert"\nalbedo = [0.2, 0.5, 0.8]', 'model = "Lambert"\nalbedo = 0.8')), "rig.toml")
+    rig = parse_rig(tomllib.loads(RIG + CHANGER + GREY_GEOMETRY), "rig.toml")
     text = CAMPAIGN.replace("resolution = 3", "resolution = 2") + \
         'white_every_s = 600\nwhite_config_deg = [0.0, 10.0, 90.0, 30.0]\nwhite_mode = "changer"\n'
     campaign_file = tmp_path / "paint.toml"

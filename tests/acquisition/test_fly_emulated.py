@@ -159,7 +159,7 @@ def test_a_fly_segment_on_the_wire_reads_the_photocell_integrated_along_the_movi
             #    uncertainty (a bound measured from each round trip: load only widens it).
             ends = got.end_times_s()
             sample_ends = np.array([e for e, _, _ in windows.log])
-            for k, (est, value) in enumerate(zip(ends, got.values)):
+            for k, est in enumerate(ends):
                 near = sample_ends[np.abs(sample_ends - est) <= got.time_uncertainty_s + 1e-9]
                 assert len(near), f"reading {k}: no sample ended within ±{got.time_uncertainty_s:.3f} s of {est:.3f}"
         else:

@@ -53,7 +53,8 @@ def test_malformed_rig_file(tmp_path, capsys):
 
 def test_missing_port_is_a_clear_error_and_a_device_failure(tmp_path, capsys):
     rig = tmp_path / "rig.toml"
-    rig.write_text(SIM_RIG.read_text().replace('[detector]\ndriver = "simulated"', '[detector]\ndriver = "keithley6485"\nport = "/dev/ttyNOPE9"'))
+    rig.write_text(SIM_RIG.read_text().replace('[detector]\ndriver = "simulated"',
+                                               '[detector]\ndriver = "keithley6485"\nport = "/dev/ttyNOPE9"'))
     assert main(["read", "--rig", str(rig)]) == 1  # the README: device failures exit 1
     one_line_error(capsys, "/dev/ttyNOPE9")
 

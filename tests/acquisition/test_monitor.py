@@ -365,8 +365,8 @@ def test_oversized_malformed_and_other_methods_get_a_4xx_never_a_traceback(finis
             status, headers, _ = get(port, "/", method=method)
             assert status == 405 and headers["allow"] == "GET, HEAD", method
         for junk in (b"GARBAGE\r\n\r\n", b"GET\r\n\r\n", b"GET / HTTP/1.1 extra\r\n\r\n", b"\x00\xff\xfe\r\n\r\n",
-                     b"GET / HTTP/x.y\r\nHost: 127.0.0.1\r\n\r\n", b"GET / HTTP/1.1\r\nno colon here\r\n\r\n", "GET /é HTTP/1.1\r\nHost: 127.0.0.1\r\nConnection: close\r\n\r\n"
-                     .encode()):
+                     b"GET / HTTP/x.y\r\nHost: 127.0.0.1\r\n\r\n", b"GET / HTTP/1.1\r\nno colon here\r\n\r\n",
+                     "GET /é HTTP/1.1\r\nHost: 127.0.0.1\r\nConnection: close\r\n\r\n".encode()):
             status = raw(port, junk)[0]
             assert 400 <= status < 500, junk
         status, headers, body = get(port, "/", method="HEAD")

@@ -24,7 +24,8 @@ LISTS = dict(theta_i_deg=[10, 30, 50, 84, 88], phi_i_deg=[0, 45, 90], theta_o_de
 
 def brute_force(campaign, rig):
     """Symmetry classes and reasons by plain Python over every configuration."""
-    configs = list(itertools.product(campaign.grid.phi_i_deg, campaign.grid.theta_i_deg, campaign.grid.phi_o_deg, campaign.grid.theta_o_deg))
+    g = campaign.grid
+    configs = list(itertools.product(g.phi_i_deg, g.theta_i_deg, g.phi_o_deg, g.theta_o_deg))
     def key(c):
         p_i, t_i, p_o, t_o = c
         if campaign.isotropic:

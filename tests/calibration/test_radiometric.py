@@ -5,6 +5,8 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
+from hypothesis import given
+from hypothesis import strategies as st
 
 pytest.importorskip("rawpy")
 
@@ -301,9 +303,6 @@ def test_a_vignetting_model_with_more_terms_than_the_frame_can_fix_is_refused():
         flat_field(stack_frames(planes))
     assert flat_field(stack_frames(planes), degree=2).gain.shape == (10, 10)
 
-
-from hypothesis import given  # noqa: E402
-from hypothesis import strategies as st
 
 
 @given(slope=st.floats(10.0, 1e5), offset_frac=st.floats(-0.004, 0.004), n=st.integers(10, 40),

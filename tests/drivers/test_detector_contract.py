@@ -191,7 +191,8 @@ def test_detector_reads_the_signal_in_si_units(det):
 @pytest.mark.parametrize("fraction", [0.0, 0.01, 0.5, -0.001])
 def test_detector_follows_the_signal(det, fraction):
     det.set_signal(det.in_range * fraction)
-    assert det.device.read(timeout_s=REPLY_S).value == pytest.approx(det.in_range * fraction, rel=det.rel_tol, abs=det.in_range * det.rel_tol * 1e-3)
+    expected = det.in_range * fraction
+    assert det.device.read(timeout_s=REPLY_S).value == pytest.approx(expected, rel=det.rel_tol, abs=det.in_range * det.rel_tol * 1e-3)
 
 
 def test_detector_reading_times_do_not_go_backwards(det):

@@ -21,7 +21,8 @@ from drivers.motion import move_time_s, trapezoid_position, trapezoid_time_s
 
 LIMITS = {
     "two-arm": {"light_azimuth": (-170, 170), "light_zenith": (-85, 85), "detector_azimuth": (-170, 170), "detector_zenith": (0, 85)},
-    "rotating-sample": {"sample_rotation": (-180, 180), "light_zenith": (0, 85), "detector_azimuth": (-175, 175), "detector_zenith": (-85, 85)},
+    "rotating-sample": {"sample_rotation": (-180, 180), "light_zenith": (0, 85), "detector_azimuth": (-175, 175),
+                        "detector_zenith": (-85, 85)},
 }
 # limits that reach every direction within 85° zenith (the flipping arms cover ±180°)
 REACH_ALL = {

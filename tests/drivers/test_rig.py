@@ -35,10 +35,12 @@ def test_dump_round_trips_and_ports_can_be_replaced(tmp_path):
 @pytest.mark.parametrize(
     "change,key,expect",
     [
-        (("max_deg = 85.0\nmax_velocity_deg_s = 30.0", "max_deg = 85.0\nmax_velocity_deg_s = -30.0"), "axes.light_zenith.max_velocity_deg_s", "> 0"),
+        (("max_deg = 85.0\nmax_velocity_deg_s = 30.0", "max_deg = 85.0\nmax_velocity_deg_s = -30.0"),
+         "axes.light_zenith.max_velocity_deg_s", "> 0"),
         (("id = 2\n", "id = 1\n"), "axes.light_zenith.id", "already used by axes.light_azimuth"),
         (("id = 2\n", "id = 300\n"), "axes.light_zenith.id", "[0, 252]"),
-        (('model = "XM430-W350"\ngear_ratio', 'model = "XM430-W350"\ncolour = "red"\ngear_ratio'), "axes.light_zenith.colour", "unknown key in [axes.light_zenith]"),
+        (('model = "XM430-W350"\ngear_ratio', 'model = "XM430-W350"\ncolour = "red"\ngear_ratio'), "axes.light_zenith.colour",
+         "unknown key in [axes.light_zenith]"),
         (("[axes.detector_zenith]", "[axes.detector_height]"), "axes.detector_height", "unknown axis"),
         (('kinematics = "two-arm"', 'kinematics = "six-axis"'), "rig.kinematics", "expected one of 'two-arm', 'rotating-sample'"),
         (("baudrate = 57600", "baudrate = 12345"), "bus.main.baudrate", "expected one of"),
@@ -104,7 +106,8 @@ def test_collision_rules_are_checked_against_kinematics_and_park(tmp_path):
                                     "light_zenith = [0.0, 20.0]")
     with pytest.raises(ConfigError, match="contains the park position"):
         load_rig(write(tmp_path, RIG + parks_inside))
-    rotating = RIG.replace('kinematics = "two-arm"', 'kinematics = "rotating-sample"').replace("[axes.light_azimuth]", "[axes.sample_rotation]")
+    rotating = (RIG.replace('kinematics = "two-arm"', 'kinematics = "rotating-sample"')
+                .replace("[axes.light_azimuth]", "[axes.sample_rotation]"))
     with pytest.raises(ConfigError, match="delta_azimuth needs the two-arm kinematics"):
         load_rig(write(tmp_path, rotating + GEOMETRY))
     with pytest.raises(ConfigError, match=r"detector.integration_s: must be > 0"):

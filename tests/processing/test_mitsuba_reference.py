@@ -77,7 +77,8 @@ def test_rough_conductor(row):
     assert f * np.cos(np.radians(row["theta_o"])) * _walter_over_exact(row) == pytest.approx(row["eval_f_cos"], rel=RTOL)
 
 
-@pytest.mark.parametrize("row", REF["roughplastic_black_diffuse"], ids=lambda r: f"a{r['alpha']}-{r['theta_i']}-{r['theta_o']}-{r['phi_o']}")
+@pytest.mark.parametrize("row", REF["roughplastic_black_diffuse"],
+                         ids=lambda r: f"a{r['alpha']}-{r['theta_i']}-{r['theta_o']}-{r['phi_o']}")
 def test_rough_plastic_specular_lobe(row):
     model = CookTorrance(0.0, 1.0, row["alpha"], row["int_ior"], fresnel="exact", geometry="smith")
     wi, wo = _directions(row)

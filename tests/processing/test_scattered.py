@@ -149,7 +149,8 @@ def rel_diff(a, b, same_nan=True):
 @pytest.mark.parametrize("isotropic", [True, False])
 def test_reciprocity_holds_to_rounding_when_declared(isotropic):
     data = samples(DEMO, 3000, seed=11, noise=NOISE)
-    b = ScatteredBRDF.from_samples(*data, isotropic=isotropic, reciprocal=True, prior=None, max_zenith_deg=ZMAX, neighbours=FIXED_K[isotropic])
+    b = ScatteredBRDF.from_samples(*data, isotropic=isotropic, reciprocal=True, prior=None,
+                                   max_zenith_deg=ZMAX, neighbours=FIXED_K[isotropic])
     wi, wo = _pairs(2000, 12)
     f, g = b.eval(wi, wo), b.eval(wo, wi)
     assert np.all(np.isfinite(f))
@@ -160,7 +161,8 @@ def test_reciprocity_holds_to_rounding_when_declared(isotropic):
                                     max_zenith_deg=ZMAX, neighbours=FIXED_K[isotropic])
     assert rel_diff(ph.eval(wi, wo), ph.eval(wo, wi)) < 1e-9
     # without the declaration the two differ at the level of the reconstruction error
-    nb = ScatteredBRDF.from_samples(*data, isotropic=isotropic, reciprocal=False, prior=None, max_zenith_deg=ZMAX, neighbours=FIXED_K[isotropic])
+    nb = ScatteredBRDF.from_samples(*data, isotropic=isotropic, reciprocal=False, prior=None,
+                                   max_zenith_deg=ZMAX, neighbours=FIXED_K[isotropic])
     assert rel_diff(nb.eval(wi, wo), nb.eval(wo, wi), same_nan=False) > 1e-3
 
 
@@ -180,7 +182,8 @@ def test_mirror_only_when_declared():
     wi, wo = _pairs(1000, 16)
     flip = np.array([1.0, -1.0, 1.0])
     for isotropic in (True, False):
-        m = ScatteredBRDF.from_samples(*data, isotropic=isotropic, reciprocal=True, mirror=True, max_zenith_deg=ZMAX, neighbours=FIXED_K[isotropic])
+        m = ScatteredBRDF.from_samples(*data, isotropic=isotropic, reciprocal=True, mirror=True,
+                                       max_zenith_deg=ZMAX, neighbours=FIXED_K[isotropic])
         assert rel_diff(m.eval(wi, wo), m.eval(wi * flip, wo * flip)) < 1e-9
     plain = ScatteredBRDF.from_samples(*data, max_zenith_deg=ZMAX, neighbours=FIXED_K[True], **ISO)
     assert rel_diff(plain.eval(wi, wo), plain.eval(wi * flip, wo * flip)) > 1e-3

@@ -16,7 +16,8 @@ def test_lambert_reads_the_analytic_value_within_noise():
     axes, cell_dev = SimulatedAxisGroup(w), SimulatedPhotocell(w, cell)
     axes.move({"light_azimuth": 0.0, "light_zenith": 40.0, "detector_azimuth": 180.0, "detector_zenith": 30.0}, 60.0)
     e = w.lamp.intensity_w_sr / geo.light_distance_m**2
-    expected = rho / np.pi * e * np.cos(np.radians(40)) * geo.detector_solid_angle_sr * cell.view_area_m2 * cell.responsivity_a_per_w + cell.dark_current_a
+    expected = (rho / np.pi * e * np.cos(np.radians(40)) * geo.detector_solid_angle_sr * cell.view_area_m2
+                * cell.responsivity_a_per_w + cell.dark_current_a)
     readings = np.array([cell_dev.read(1.0).value for _ in range(200)])
     sigma = np.sqrt(1.602e-19 * expected / cell.integration_s + cell.read_noise_a**2)
     assert abs(readings.mean() - expected) < 4 * sigma / np.sqrt(200)
@@ -28,7 +29,8 @@ def _fine_aperture_integral(model, wi, wo, alpha, n=1200):
     u = np.linspace(-np.tan(alpha), np.tan(alpha), n)
     U, V = np.meshgrid(u, u, indexing="ij")
     inside = U**2 + V**2 <= np.tan(alpha) ** 2
-    t = np.cross(wo, [0, 0, 1.0]); t /= np.linalg.norm(t)
+    t = np.cross(wo, [0, 0, 1.0])
+    t /= np.linalg.norm(t)
     b = np.cross(wo, t)
     d = wo + U[..., None] * t + V[..., None] * b
     norm = np.linalg.norm(d, axis=-1)
@@ -104,7 +106,8 @@ def test_lamp_drift_and_warmup():
 
     w = world(lamp=LampModel(drift_per_hour=0.05, warmup_deficit=0.1, warmup_tau_s=10.0))
     light = SimulatedLight(w)
-    light.off(); light.on()
+    light.off()
+    light.on()
     e0 = w.irradiance_w_m2()
     assert e0 == pytest.approx(0.9 / 0.5**2)
     w.clock.advance(3600.0)
