@@ -28,7 +28,7 @@ from typing import Sequence
 import numpy as np
 
 from .hdr import merge_hdr
-from .raw import RawFormatError, read_raw
+from .raw import RawFormatError, RawImage, read_raw
 
 log = logging.getLogger(__name__)
 
@@ -67,7 +67,7 @@ class _Frame:
     frame_shape: tuple[int, int] | None = None
 
 
-def _read(path, box=None) -> "_Frame | object":
+def _read(path, box=None) -> _Frame | RawImage:
     """A raw file through :func:`read_raw`, or a linear ``.npy`` frame (values in [0, 1]).
 
     ``box``: a function of the frame's (height, width) giving the (row0, row1, col0, col1)
@@ -85,7 +85,7 @@ def _read(path, box=None) -> "_Frame | object":
         raise RawFormatError(f"{path}: expected a finite (H, W) or (H, W, C) frame, got shape {data.shape}")
     saturated = img >= 0.999
     if img.ndim == 3:  # a pixel with any clipped channel is saturated
-        img, saturated = img.mean(axis=2), saturated.any(axis=2)
+        img, saturated = img.mean(axis=2), np.any(saturated, axis=2)
     shape = img.shape
     if box is not None:
         r0, r1, c0, c1 = box(*shape)
@@ -143,6 +143,7 @@ def capture_rate(files: Sequence[str | Path], exposures_s: Sequence[float], repe
                 raw = _read(files[e * repeats + r], box)  # the ROI's super-pixels only
                 images.append(_superpixels(raw.mosaic))
                 saturated.append(_saturated_superpixels(raw.saturated))
+                assert raw.frame_shape is not None  # read_raw and _read always record the frame's size
                 shapes.append(raw.frame_shape)
                 gain = (raw.white_level - float(np.mean(raw.black_levels))) * settings.e_per_dn
         except (RawFormatError, OSError) as exc:
@@ -156,6 +157,7 @@ def capture_rate(files: Sequence[str | Path], exposures_s: Sequence[float], repe
             continue
         stack, sat_stack = np.stack(images), np.stack(saturated)  # the ROI's super-pixels
         if merged:
+            assert gain is not None  # set by each of the (>= 2) exposures read above
             hdr = merge_hdr(stack, exposures, read_noise=settings.read_noise_e, gain=gain, saturated=sat_stack)
             # averaging only the pixels that stayed below saturation would bias the ROI low
             if hdr.no_valid.any():

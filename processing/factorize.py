@@ -270,10 +270,10 @@ def _factorize_2d(m, terms, *, method, mask, empty, empty_as, seed, target_error
         raise ValueError("factorize: give terms, or terms=None together with target_error")
     if target_error is not None and not (np.isfinite(target_error) and target_error >= 0):
         raise ValueError(f"factorize: target_error must be a finite relative error >= 0, got {target_error!r}")
-    for name, v, low in (("oversampling", oversampling, 0), ("power_iterations", power_iterations, 0),
-                         ("max_iter", max_iter, 1)):
-        if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < low:
-            raise ValueError(f"factorize: {name} must be an integer >= {low}, got {v!r}")
+    for name, v, least in (("oversampling", oversampling, 0), ("power_iterations", power_iterations, 0),
+                           ("max_iter", max_iter, 1)):
+        if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < least:
+            raise ValueError(f"factorize: {name} must be an integer >= {least}, got {v!r}")
     if tol is None:
         tol = _DEFAULT_TOL["hals" if nonnegative else "als"]
     if not (np.isfinite(regularization) and regularization >= 0) or not (np.isfinite(tol) and tol >= 0):
@@ -448,11 +448,11 @@ class _Context:
         if solver == "svd" and self.domain == "linear" and self.scored is None:
             s = self.full_svd()[1]
             tail = np.sqrt(np.cumsum((s * s)[::-1])[::-1])  # tail[j] = √Σ_{i>=j} σ_i², no cancellation
-            ok = np.flatnonzero(np.append(tail[1:], 0.0)[: j_max] <= target * self.norm)
-            if ok.size == 0:
+            reached = np.flatnonzero(np.append(tail[1:], 0.0)[: j_max] <= target * self.norm)
+            if reached.size == 0:
                 raise ValueError(f"factorize: no J <= {j_max} reaches relative error {target:g} "
                                  f"(best {tail[j_max] / self.norm if j_max < s.size else 0.0:.3g})")
-            return self.solve(solver, int(ok[0]) + 1)
+            return self.solve(solver, int(reached[0]) + 1)
         results = {}
 
         def run(j):

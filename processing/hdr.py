@@ -73,7 +73,7 @@ class HDRResult:
     exposures_used: np.ndarray
 
 
-def merge_hdr(images, exposures_s, *, read_noise: float, gain: float, saturation: float = 0.95,
+def merge_hdr(images, exposures_s, *, read_noise: float | np.ndarray, gain: float | np.ndarray, saturation: float = 0.95,
               black_threshold: float | None = None, saturated=None, iterations: int = 2) -> HDRResult:
     """Merge a bracket of normalized linear images (module notes).
 
@@ -139,9 +139,9 @@ def merge_hdr(images, exposures_s, *, read_noise: float, gain: float, saturation
         return (gain * np.maximum(mu, 0.0) + read_noise**2) / gain**2
 
     unsat = ~clipped
-    no_valid = ~unsat.any(axis=0)
+    no_valid = ~np.any(unsat, axis=0)
     usable = unsat & (x > thr)
-    dark = ~usable.any(axis=0) & ~no_valid
+    dark = ~np.any(usable, axis=0) & ~no_valid
     # dark pixels: only the longest unsaturated exposure (argmax over t among unsaturated)
     longest = np.argmax(np.where(unsat, tt, -np.inf), axis=0)
     pick = np.arange(len(t)).reshape(tt.shape) == longest[None]

@@ -169,12 +169,12 @@ class HomomorphicFactorization:
     codes: dict | None = None
     # the fitted points, for reconstruct() and quantized(): directions, values, which of the
     # output cells were fitted, and the output's shape (a matrix, or the samples)
-    _wi: np.ndarray = field(default=None, repr=False)
-    _wo: np.ndarray = field(default=None, repr=False)
-    _values: np.ndarray = field(default=None, repr=False)
-    _stored: np.ndarray = field(default=None, repr=False)
+    _wi: np.ndarray | None = field(default=None, repr=False)
+    _wo: np.ndarray | None = field(default=None, repr=False)
+    _values: np.ndarray | None = field(default=None, repr=False)
+    _stored: np.ndarray | None = field(default=None, repr=False)
     _shape: tuple = field(default=(), repr=False)
-    _used: np.ndarray = field(default=None, repr=False)
+    _used: np.ndarray | None = field(default=None, repr=False)
 
     def eval(self, wi, wo, interpolation: str = "log") -> np.ndarray:
         """f̂ [1/sr] for unit directions (..., 3), broadcast against each other.
@@ -226,6 +226,7 @@ class HomomorphicFactorization:
         """(relative error, log residual) at the fitted points (NaN without any)."""
         if self._wi is None:
             return float("nan"), float("nan")
+        assert self._wo is not None and self._values is not None  # homomorphic_factorize sets all fitted points
         fh = self.eval(self._wi[self._used], self._wo[self._used], interpolation)
         return _errors(self._values, fh, self.epsilon)
 

@@ -116,6 +116,7 @@ def brdf_matrix(model, resolution: int, *, parametrization="standard", max_zenit
             out[start:stop] = block
         else:
             out[:, start:stop] = np.moveaxis(block, 2, 0)
+    assert out is not None  # a HemisphereGrid has >= 1 cell, so the loop filled it
     log.debug("brdf_matrix: %r at R=%d (N=%d), max_zenith=%g deg", model, resolution, n, max_zenith_deg)
     return out
 

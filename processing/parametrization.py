@@ -78,7 +78,8 @@ class Parametrization:
     def to_pairs(self, row_w, col_w) -> tuple[np.ndarray, np.ndarray]:
         """(ωi, ωo) of row and column vectors (..., 3), broadcast."""
         if self.name == "standard":
-            return np.broadcast_arrays(np.asarray(row_w, float), np.asarray(col_w, float))
+            wi, wo = np.broadcast_arrays(np.asarray(row_w, float), np.asarray(col_w, float))
+            return wi, wo
         th, ph = _angles(row_w)
         td, pd = _angles(col_w)
         return half_diff_to_directions(th, ph, td, pd)
@@ -86,7 +87,8 @@ class Parametrization:
     def from_pairs(self, wi, wo) -> tuple[np.ndarray, np.ndarray]:
         """(row vector, column vector) of direction pairs (..., 3)."""
         if self.name == "standard":
-            return np.broadcast_arrays(np.asarray(wi, float), np.asarray(wo, float))
+            row_w, col_w = np.broadcast_arrays(np.asarray(wi, float), np.asarray(wo, float))
+            return row_w, col_w
         th, ph, td, pd = half_diff_angles(wi, wo)
         return spherical_to_vector(th, ph), spherical_to_vector(td, pd)
 

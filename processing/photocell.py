@@ -156,6 +156,7 @@ def photocell_brdf(readings, t_s, theta_i_deg, *, whites: ReferenceSeries, darks
             raise ValueError(f"white_brf({white_theta_i_deg!r}, {white_theta_o_deg!r}) = {rho!r}: expected a reflectance "
                              "factor > 0")
     else:
+        assert white_reflectance is not None  # exactly one of the two was given (checked above)
         rho = white_reflectance
         if not 0 < rho <= 1:
             raise ValueError(f"white reflectance {white_reflectance!r} must lie in (0, 1]")

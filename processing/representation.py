@@ -103,6 +103,12 @@ SAME_ERROR_RTOL = 1e-3
 MAX_SEARCH_TERMS = 32
 
 
+def _terms_of(c: Candidate) -> int:
+    """J of a candidate that ran (only those, ``c.ok``, are ranked by their terms)."""
+    assert c.terms is not None
+    return c.terms
+
+
 def choose_representation(matrices: Mapping[str, BRDFMatrix], *, terms: int | None = None,
                           target_error: float | None = None, method: str = "svd",
                           domains: Sequence[str] = DOMAINS, fits: Sequence[str] = FITS, samples=None,
@@ -164,8 +170,8 @@ def choose_representation(matrices: Mapping[str, BRDFMatrix], *, terms: int | No
             raise ValueError(f"no parametrization, domain and fit reaches a relative {what} of {target_error:g} with "
                              f"J <= {terms or MAX_SEARCH_TERMS}; the best is {best.label} at J = {best.terms}: "
                              f"{best.score:.3g}")
-        chosen, fac = min(reached, key=lambda cf: cf[0].terms)  # min keeps the first of equals
-        others = sorted((c for c, _ in reached if c is not chosen), key=lambda c: c.terms)
+        chosen, fac = min(reached, key=lambda cf: _terms_of(cf[0]))  # min keeps the first of equals
+        others = sorted((c for c, _ in reached if c is not chosen), key=_terms_of)
         why = (f"{chosen.label} reaches the target {target_error:.3g} ({what}) with the fewest terms, J = "
                f"{chosen.terms} ({chosen.score:.3g})")
         if others:
@@ -184,6 +190,7 @@ def choose_representation(matrices: Mapping[str, BRDFMatrix], *, terms: int | No
         if ranked:
             why += f" (next: {ranked[0].label}, {ranked[0].score:.3g}; worst: {ranked[-1].label}, {ranked[-1].score:.3g})"
     log.info("representation: %s", why)
+    assert fac is not None  # a candidate that ran (c.ok) comes with its factorization
     return Choice(matrices[chosen.parametrization], fac, chosen, candidates, why)
 
 

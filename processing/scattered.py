@@ -338,7 +338,7 @@ class ScatteredBRDF(BRDF):
         self.grouped = groups is not None
         self._point_key = np.tile(self._sample_key, self.copies)
         self._tree = cKDTree(self._points)
-        self._loo = None
+        self._loo: np.ndarray | None = None  # the leave-one-out residuals, computed on first use
 
     def _set_neighbours(self, k: int) -> None:
         """k and the degree it supports: a quadratic only with neighbours enough to determine it."""
@@ -487,10 +487,10 @@ class ScatteredBRDF(BRDF):
             raise ValueError(f"{_NAME}: max_zenith_deg must be in (0, 90] degrees, got {max_zenith_deg!r}")
         for which in ("i", "o"):
             t = arrays[f"theta_{which}_deg"]
-            out = (t < 0) | (t > zmax)
-            if out.any():
-                s = int(np.argmax(out))
-                raise ValueError(f"{_NAME}: {int(out.sum())} sample(s) have theta_{which}_deg outside [0, {zmax:g}] "
+            outside = (t < 0) | (t > zmax)
+            if outside.any():
+                s = int(np.argmax(outside))
+                raise ValueError(f"{_NAME}: {int(outside.sum())} sample(s) have theta_{which}_deg outside [0, {zmax:g}] "
                                  f"(first: sample {s}, {t[s]!r} deg); expected zenith angles within the limit")
         candidates = None
         if neighbours is None:
