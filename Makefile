@@ -25,11 +25,14 @@ demo: $(VENV)/.installed-core
 	$(BIN)/gonio demo
 
 # One BLAS thread per process: the suite's matrices are small, and BLAS threads fighting
-# over two cores cost more than they save. Two xdist workers, each taking whole files
+# over two cores cost more than they save. ruff (lint, import order) and mypy must be clean
+# first (configured in pyproject.toml). Two xdist workers, each taking whole files
 # (--dist loadfile: a module's expensive fixtures are built once); the ten slowest tests are
 # listed at the end, so the next person sees where the time goes.
 TEST_WORKERS ?= 2
 test: $(VENV)/.installed-test
+	$(BIN)/ruff check .
+	$(BIN)/mypy
 	OPENBLAS_NUM_THREADS=1 OMP_NUM_THREADS=1 $(BIN)/python -m pytest -q -n $(TEST_WORKERS) --dist loadfile --durations=10
 
 bench: $(VENV)/.installed-core
