@@ -193,18 +193,16 @@ def test_a_meter_silent_mid_run_fails_after_its_run_s_deadline_and_one_more_poll
     """The 6485 holds a poll's reply until its run ends; a meter that has not answered by the
     run's derived deadline is asked once more, and silent then too it is gone, however long
     the caller allowed for the run."""
-    import time
-
     with closing_quietly(Keithley6485(emu.port, timeout_s=NO_REPLY_S, clock=clock, name="pd", line_frequency_hz=60)) as m:
         m.set_zero_check(False)
         m.set_nplc(6)
         handle = emu.handle
         on_command(emu, "TRAC:POIN:ACT?", emu.drop_next_reply, every=True)  # the meter stops answering polls
-        t = time.monotonic()
         with pytest.raises(DeviceTimeoutError, match="TRAC:POIN:ACT"):
             m.read_buffered(3, 0.1, timeout_s=1000.0)
-        assert time.monotonic() - t < 1000.0 / 2  # nowhere near the caller's budget
-        assert emu.commands.count("TRAC:POIN:ACT?") == 2  # asked once more, no more
+        # asked once more, no more: a driver spending the caller's 1000 s would poll on (the
+        # mechanism, not the wall clock, says it gave up at the run's own deadline)
+        assert emu.commands.count("TRAC:POIN:ACT?") == 2
         emu.handle = handle
         assert "ABOR" in emu.commands  # aborted, the trigger model put back
 
