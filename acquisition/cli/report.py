@@ -137,9 +137,8 @@ def cmd_tradeoff(args) -> int:
         parse_resolutions,
         setting_label,
         tradeoff_study,
-        tradeoff_table,
-        write_tradeoff,
     )
+    from ..tradeoff_output import tradeoff_table, write_tradeoff
 
     resolutions = parse_resolutions(args.resolutions) if args.resolutions.strip() else ()
     budgets = parse_budgets(args.adaptive_budgets) if args.adaptive_budgets.strip() else ()

@@ -24,12 +24,11 @@ from acquisition.tradeoff import (
     parse_resolutions,
     reconstruction_error,
     tradeoff_study,
-    tradeoff_table,
     truth_at,
     validation_error,
     validation_pairs,
-    write_tradeoff,
 )
+from acquisition.tradeoff_output import tradeoff_table, write_tradeoff
 from drivers.rig import dump_rig, parse_rig
 from processing import models
 from processing.matrix import BRDFMatrix, CellState, brdf_matrix, grid_for
