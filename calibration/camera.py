@@ -231,7 +231,9 @@ def calibrate(detections: Sequence[Detection], *, model: str = "radial2", reject
         objs = [d.object_m.astype(np.float32).reshape(-1, 1, 3) for d in active]
         imgs = [d.corners_px.astype(np.float32).reshape(-1, 1, 2) for d in active]
         try:
-            rms, k, dist, rvecs, _, std, _, errors = cv2.calibrateCameraExtended(objs, imgs, size, None, None, flags=flags)
+            # None for the camera matrix and distortion: start from scratch (OpenCV's stubs only allow arrays there)
+            rms, k, dist, rvecs, _, std, _, errors = cv2.calibrateCameraExtended(  # type: ignore[call-overload]
+                objs, imgs, size, None, None, flags=flags)
         except cv2.error as exc:
             raise CalibrationError(f"camera calibration: OpenCV failed on {len(active)} views "
                                    f"({str(exc).strip().splitlines()[-1]})") from None
@@ -272,10 +274,9 @@ def calibrate_images(images: Sequence[str | Path | tuple[str, np.ndarray]], boar
     searched for the board; an image that fails is rejected with its reason, not fatal."""
     detections, rejected = [], []
     for item in images:
-        name, image = (item[0], item[1]) if isinstance(item, tuple) else (str(item), None)
+        name = item[0] if isinstance(item, tuple) else str(item)
         try:
-            if image is None:
-                image = load_image(item)
+            image = item[1] if isinstance(item, tuple) else load_image(item)
             detections.append(detect(image, board, name))
         except CalibrationError as exc:
             reason = str(exc).removeprefix(f"{name}: ")

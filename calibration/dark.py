@@ -310,13 +310,13 @@ def _load_dark(path: str | Path) -> CameraDark | MeterDark:
     t = Table(cal.body, path, "dark")
     kind = t.get("detector", str, choices=("camera", "meter"))
     if kind == "meter":
-        d = MeterDark(t.get("unit", str), t.get("dark", float), t.get("dark_sem", float), t.get("noise", float),
+        m = MeterDark(t.get("unit", str), t.get("dark", float), t.get("dark_sem", float), t.get("noise", float),
                       t.get("readings", int), t.get("drift_per_h", float, None),
                       t.get("temperature_coefficient_per_k", float, None),
                       tuple(dict(s) for s in t.get("settings", list)), t.get("drift_sem_per_h", float, None),
                       t.get("temperature_coefficient_sem_per_k", float, None), tuple(t.get("sources", list)), cal.id)
         t.finish()
-        return d
+        return m
     maps = load_maps(cal)
     for key in ("shape", "level_dn", "median_offset_dn", "median_rate_dn_per_s", "hot_count", "hot_rows", "hot_cols", "maps"):
         t.take_raw(key)

@@ -154,7 +154,7 @@ def read_csv_columns(path: str | Path, required: tuple[str, ...], optional: tupl
         raise CalibrationError(f"{path}: header {header}: expected the columns {', '.join(required)}"
                                + (f" (optional: {', '.join(optional)})" if optional else "")
                                + (f"; unknown {unknown[0]!r}" if unknown else ""))
-    out = {c: [] for c in header}
+    out: dict[str, list[float]] = {c: [] for c in header}
     for n, row in enumerate(rows[1:], start=2):
         if len(row) != len(header):
             raise CalibrationError(f"{path}: data line {n}: {len(row)} values, expected {len(header)}")

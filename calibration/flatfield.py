@@ -240,10 +240,11 @@ def correct_mosaic(mosaic, exposure_s: float, level_dn, *, dark=None, flat: Flat
     """
     x = np.asarray(mosaic, dtype=float)
     flagged = np.zeros(x.shape, bool)
-    for cal, name in ((dark, "dark"), (flat, "flat")):
-        shape = None if cal is None else (cal.rate_dn_per_s if name == "dark" else cal.gain).shape
-        if shape is not None and shape != x.shape:
-            raise ValueError(f"{name} calibration {cal.id or ''} is for {shape[1]}x{shape[0]} px frames, the frame is "
+    given = ([("dark", dark.id, dark.rate_dn_per_s.shape)] if dark is not None else []) + \
+        ([("flat", flat.id, flat.gain.shape)] if flat is not None else [])
+    for name, cal_id, shape in given:
+        if shape != x.shape:
+            raise ValueError(f"{name} calibration {cal_id or ''} is for {shape[1]}x{shape[0]} px frames, the frame is "
                              f"{x.shape[1]}x{x.shape[0]}")
     if dark is not None:
         x = x - (dark.offset_dn + dark.rate_dn_per_s * float(exposure_s)) / np.asarray(level_dn, dtype=float)
@@ -331,6 +332,7 @@ class WhiteReference:
             out = np.full(ti.shape, float(self._interp))
         outside = ~np.isfinite(out)
         if outside.any():
+            assert self.theta_i_deg is not None and self.theta_o_deg is not None  # a table: no constant reflectance
             k = np.argwhere(outside)[0]
             raise ValueError(f"white reference {self.source or self.name}: no BRF at theta_i {ti[tuple(k)]:g} deg, theta_o "
                              f"{to[tuple(k)]:g} deg: outside the table (theta_i {self.theta_i_deg.min():g}-"
@@ -343,6 +345,7 @@ class WhiteReference:
         if self.reflectance is not None:
             body["reflectance"] = float(self.reflectance)
         else:
+            assert self.theta_i_deg is not None and self.theta_o_deg is not None and self.brf is not None  # a table
             body.update(source=self.source, theta_i_deg=self.theta_i_deg.tolist(), theta_o_deg=self.theta_o_deg.tolist(),
                         brf=self.brf.tolist())
         if self.level is not None:
@@ -382,7 +385,8 @@ def white_from_table(path: str | Path, name: str | None = None) -> WhiteReferenc
                 raise ConfigError(path, k, "expected an array of numbers")
     else:
         data = read_csv_columns(path, cols)
-    return WhiteReference(name or path.stem, None, *(np.array(data[k], dtype=float) for k in cols), source=str(path))
+    theta_i, theta_o, brf = (np.array(data[k], dtype=float) for k in cols)
+    return WhiteReference(name or path.stem, None, theta_i, theta_o, brf, source=str(path))
 
 
 def save_white(white: WhiteReference, out: str | Path | None = None) -> CalibrationFile:
@@ -398,7 +402,7 @@ def load_white(path: str | Path) -> WhiteReference:
     if t.has("reflectance"):
         w = WhiteReference(name, t.get("reflectance", float), id=cal.id, level=level)
     else:
-        w = WhiteReference(name, None, *(np.array(t.get(k, list), dtype=float) for k in ("theta_i_deg", "theta_o_deg", "brf")),
-                           source=t.get("source", str, ""), id=cal.id, level=level)
+        theta_i, theta_o, brf = (np.array(t.get(k, list), dtype=float) for k in ("theta_i_deg", "theta_o_deg", "brf"))
+        w = WhiteReference(name, None, theta_i, theta_o, brf, source=t.get("source", str, ""), id=cal.id, level=level)
     t.finish()
     return w

@@ -312,10 +312,11 @@ def load_linearity(path: str | Path) -> Linearity:
     cal = read_calibration(path, "linearity")
     t = Table(cal.body, path, "linearity")
     fits = tuple(LinearityFit.from_table(Table(f, path, f"linearity.fits[{k}]")) for k, f in enumerate(t.get("fits", list)))
-    roi = t.get("roi", list, None)
+    roi = t.get("roi", list, None, check=lambda v: None if len(v) == 4 else "expected [row0, row1, col0, col1]")
+    box = None if roi is None else (int(roi[0]), int(roi[1]), int(roi[2]), int(roi[3]))
     lin = Linearity(t.get("detector", str, choices=("camera", "meter")), t.get("unit", str), fits,
                     t.get("e_per_dn", float, None), t.get("e_per_dn_sem", float, None),
-                    t.get("ptc_read_noise_dn", float, None), None if roi is None else tuple(int(v) for v in roi),
+                    t.get("ptc_read_noise_dn", float, None), box,
                     tuple(t.get("sources", list)), cal.id)
     t.finish()
     return lin

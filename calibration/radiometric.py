@@ -276,6 +276,8 @@ def load_maps(cal: CalibrationFile) -> dict[str, np.ndarray]:
     """The maps a calibration file lists, each checked against its recorded SHA-256."""
     out = {}
     for name, spec in dict(cal.body.get("maps", {})).items():
+        if cal.path is None:  # maps live beside their calibration file: one made in memory has none
+            raise ValueError(f"{cal.kind} calibration {cal.id}: lists the map {name!r} but was not read from a file")
         p = map_path(cal.path, name)
         try:
             blob = p.read_bytes()

@@ -102,7 +102,8 @@ class WhiteLevel:
         cfg = t.get("config_deg", list)
         if len(cfg) != 4 or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in cfg):
             raise t.error("config_deg", f"expected [phi_i, theta_i, phi_o, theta_o] in degrees; got {cfg!r}")
-        level = cls(tuple(float(v) for v in cfg), t.get("reading", float), t.get("reading_sem", float),
+        phi_i, theta_i, phi_o, theta_o = (float(v) for v in cfg)
+        level = cls((phi_i, theta_i, phi_o, theta_o), t.get("reading", float), t.get("reading_sem", float),
                     t.get("dark", float), t.get("dark_sem", float), t.get("unit", str), t.get("detector", str),
                     tuple(float(e) for e in t.get("exposures_s", list)), t.get("readings", int), t.get("measured_utc", str))
         t.finish()

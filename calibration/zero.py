@@ -163,8 +163,8 @@ class PeakMeasurement:
     held_deg: float
     peak_deg: float
     width_deg: float
-    positions_deg: np.ndarray = field(repr=False, default=None)
-    readings: np.ndarray = field(repr=False, default=None)
+    positions_deg: np.ndarray | None = field(repr=False, default=None)
+    readings: np.ndarray | None = field(repr=False, default=None)
     held_joints_deg: Mapping[str, float] | None = None
 
     def held_joint_deg(self, name: str) -> float:
@@ -392,6 +392,7 @@ def _candidates(rig: RigConfig, outer_pair, settings: ZeroSettings, signs: tuple
                             a = a_wide
                             scans.append("detector_azimuth")
                     if scans:
+                        assert a is not None  # a scan is added only with the azimuth within the limits
                         out.append(Station(label, held, a, zen, tuple(scans)))
                     else:
                         log.info("zero calibration: station %s does not fit the rig's limits or collision rules", label)

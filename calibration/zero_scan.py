@@ -112,6 +112,7 @@ def _scan(bench, station: Station, scanned: str, held_joint: str, held_deg: floa
                   peak.position, peak.sigma, peak.points)
         return PeakMeasurement(station, scanned, float(np.mean(held)), peak.position, peak.sigma, reached, readings,
                                {n: float(there[n]) for n in station.held})
+    assert last is not None  # the loop runs at least once and ends only with a return or on a PeakError
     hint = " (is the mirror on the holder, the light on and the detector connected?)" if last.unbracketed == 0 else ""
     raise CalibrationError(f"zero calibration: station {station.label}: {scanned} scan around {centre:.3f} deg: {last}{hint}")
 

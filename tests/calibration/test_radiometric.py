@@ -13,7 +13,14 @@ pytest.importorskip("rawpy")
 from calibration.dark import camera_dark, load_dark, meter_dark, save_camera_dark  # noqa: E402
 from calibration.files import CalibrationError  # noqa: E402
 from calibration.flatfield import correct_mosaic, flat_field, load_flat, save_flat  # noqa: E402
-from calibration.linearity import camera_linearity, capture_settings, fit_linearity, meter_linearity  # noqa: E402
+from calibration.linearity import (  # noqa: E402
+    camera_linearity,
+    capture_settings,
+    fit_linearity,
+    load_linearity,
+    meter_linearity,
+    save_linearity,
+)
 from calibration.radiometric import read_plane, stack_frames  # noqa: E402
 from drivers.config import ConfigError  # noqa: E402
 from processing.raw import read_raw  # noqa: E402
@@ -226,6 +233,16 @@ def test_meter_linearity_ends_where_the_range_overflows():
     assert fit.slope == pytest.approx(1.5e-7, rel=1e-4)
     assert fit.linear_max == pytest.approx(1.5e-7 * 1.3, rel=1e-3)  # the last reading in range
     assert fit.saturation_x == pytest.approx(1.4)
+
+
+def test_a_linearity_file_roi_is_four_indices(tmp_path):
+    x = np.linspace(0.1, 1.0, 10)
+    lin = meter_linearity(x, 1.5e-7 * x)
+    saved = save_linearity(replace(lin, roi=(10, 50, 20, 60)), tmp_path / "box.toml")
+    assert load_linearity(saved.path).roi == (10, 50, 20, 60)
+    three = save_linearity(replace(lin, roi=(10, 50, 20)), tmp_path / "three.toml")
+    with pytest.raises(ConfigError, match=r"three\.toml: linearity\.roi: expected \[row0, row1, col0, col1\]; got \[10, 50, 20\]"):
+        load_linearity(three.path)
 
 
 # -- flat field -----------------------------------------------------------------------------------
