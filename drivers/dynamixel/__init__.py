@@ -5,6 +5,13 @@ Public API: :class:`DynamixelBus` (an :class:`~drivers.roles.AxisGroup`; its ``a
 return a :class:`StartedMove` and yield :class:`PositionSample`), :func:`ping_all` and
 :class:`ServoStatus` for ``gonio status``, :class:`Recovery` records of fault recoveries,
 and the control tables in :mod:`.control_table`.
+
+Inside, a module each: :mod:`.link` (the SDK on one port) and :mod:`.retry` (its one retry
+policy), :mod:`.sync_read` (Sync Reads falling back on plain Reads), :mod:`.servo` (one
+servo's set-up, turn bookkeeping and recovery), :mod:`.units` (joint units <-> register
+units), :mod:`.status` (health reports); the bus in layers: :mod:`.core` (state, checks,
+stop, abort), :mod:`.motion` (moves and their wait for arrival), :mod:`.streaming` (fly-scan
+moves and position streams), :mod:`.bus` (opening via :mod:`.opening`, status, closing).
 """
 
 from .axis import DynamixelAxis

@@ -19,7 +19,7 @@ Everything that touches the SDK goes through :class:`SdkLink`, which adds what t
   scheduler, which on a loaded machine can take a couple of hundred milliseconds.
 
 The SDK waits for replies by busy-polling the port, so this module never polls for motion:
-that is :mod:`.bus`'s job, which sleeps on the injected clock between polls.
+that is :mod:`.motion`'s job, which sleeps on the injected clock between polls.
 """
 
 from __future__ import annotations

@@ -15,6 +15,7 @@ from __future__ import annotations
 import math
 
 from ..axis_config import AxisConfig, AxisConfigError
+from ..errors import LimitError
 from .control_table import ACCELERATION_UNIT_RPM2, PROFILE_MAX_UNITS, TICKS_PER_TURN, VELOCITY_UNIT_RPM
 
 # Relative slack when flooring a unit count: a limit that is an exact multiple of the unit
@@ -46,6 +47,16 @@ def _floor_units(value: float) -> int:
     return math.floor(value * (1 + _FLOOR_EPS))
 
 
+def velocity_unit_deg_s(cfg: AxisConfig) -> float:
+    """One unit of Profile Velocity (0.229 rev/min of the motor) at the joint, deg/s."""
+    return VELOCITY_UNIT_RPM * 6.0 / abs(cfg.gear_ratio)
+
+
+def acceleration_unit_deg_s2(cfg: AxisConfig) -> float:
+    """One unit of Profile Acceleration (214.577 rev/min² of the motor) at the joint, deg/s²."""
+    return ACCELERATION_UNIT_RPM2 / 10.0 / abs(cfg.gear_ratio)
+
+
 def profile_velocity_units(cfg: AxisConfig) -> int:
     """Profile Velocity (112) for the axis's ``max_velocity_deg_s``, rounded down.
 
@@ -58,7 +69,7 @@ def profile_velocity_units(cfg: AxisConfig) -> int:
     rpm = cfg.max_velocity_deg_s * abs(cfg.gear_ratio) / 6.0  # deg/s -> rev/min
     units = _floor_units(rpm / VELOCITY_UNIT_RPM)
     if units < 1:
-        smallest = VELOCITY_UNIT_RPM * 6.0 / abs(cfg.gear_ratio)
+        smallest = velocity_unit_deg_s(cfg)
         raise AxisConfigError(cfg.name, "max_velocity_deg_s", f"{cfg.max_velocity_deg_s:g} deg/s is below "
                               f"the servo's smallest profile velocity {smallest:.4g} deg/s at the joint")
     return min(units, PROFILE_MAX_UNITS)
@@ -75,10 +86,39 @@ def profile_acceleration_units(cfg: AxisConfig) -> int:
     rpm2 = cfg.max_acceleration_deg_s2 * abs(cfg.gear_ratio) * 10.0  # deg/s² -> rev/min²
     units = _floor_units(rpm2 / ACCELERATION_UNIT_RPM2)
     if units < 1:
-        smallest = ACCELERATION_UNIT_RPM2 / 10.0 / abs(cfg.gear_ratio)
+        smallest = acceleration_unit_deg_s2(cfg)
         raise AxisConfigError(cfg.name, "max_acceleration_deg_s2", f"{cfg.max_acceleration_deg_s2:g} deg/s^2 "
                               f"is below the servo's smallest profile acceleration {smallest:.4g} deg/s^2 at the joint")
     return min(units, PROFILE_MAX_UNITS)
+
+
+def requested_profile_units(cfg: AxisConfig, velocity_deg_s: float | None, acceleration_deg_s2: float | None,
+                            configured: tuple[int, int], *, below_unit: bool = False) -> tuple[int, int]:
+    """(velocity units, acceleration units) for a requested joint velocity and acceleration
+    (None: the ``configured`` (velocity, acceleration) units), rounded down and never above
+    the configured ones.
+
+    Raises
+    ------
+    LimitError
+        A request beyond the configured maxima or below one register unit — with
+        ``below_unit`` (a straight path, whose slow axes may ask for less than a unit)
+        anything > 0 is allowed and takes one unit.
+    """
+    units = []
+    for value, maximum, per_unit, quantity, unit, most in (
+            (velocity_deg_s, cfg.max_velocity_deg_s, velocity_unit_deg_s(cfg), "velocity", "deg/s", configured[0]),
+            (acceleration_deg_s2, cfg.max_acceleration_deg_s2, acceleration_unit_deg_s2(cfg), "acceleration",
+             "deg/s^2", configured[1])):
+        if value is None:
+            units.append(most)
+            continue
+        value = float(value)
+        lowest = 0.0 if below_unit else per_unit
+        if not (lowest <= value <= maximum and value > 0):  # False for NaN too
+            raise LimitError(f"axis {cfg.name}", quantity, value, lowest, maximum, unit)
+        units.append(max(1, min(_floor_units(value / per_unit), most, PROFILE_MAX_UNITS)))
+    return units[0], units[1]
 
 
 def profile_time_s(distance_ticks: float, velocity_units: int, acceleration_units: int) -> float:
