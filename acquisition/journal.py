@@ -140,7 +140,7 @@ class Journal:
         return cls(folder, conn)
 
     @classmethod
-    def _connect_read_only(cls, path: Path) -> sqlite3.Connection:
+    def _connect_read_only(cls, path: Path, *, check_same_thread: bool = True) -> sqlite3.Connection:
         """A connection that writes nothing into the folder, for commands that only read: an
         archived, shared or read-only folder reads as it is and stays exactly as it was.
 
@@ -154,9 +154,11 @@ class Journal:
         uri = path.resolve().as_uri()
         wal, shm = Path(f"{path}-wal"), Path(f"{path}-shm")
         if not wal.exists() or wal.stat().st_size == 0:
-            return sqlite3.connect(f"{uri}?mode=ro&immutable=1", uri=True, isolation_level=None, timeout=10.0)
+            return sqlite3.connect(f"{uri}?mode=ro&immutable=1", uri=True, isolation_level=None, timeout=10.0,
+                                   check_same_thread=check_same_thread)
         if shm.exists():
-            conn = sqlite3.connect(f"{uri}?mode=ro", uri=True, isolation_level=None, timeout=10.0)
+            conn = sqlite3.connect(f"{uri}?mode=ro", uri=True, isolation_level=None, timeout=10.0,
+                                   check_same_thread=check_same_thread)
             try:
                 conn.execute("SELECT count(*) FROM meta").fetchone()
                 return conn
@@ -171,7 +173,7 @@ class Journal:
             shutil.copyfile(wal, Path(f"{copy}-wal"))
             src = sqlite3.connect(copy, isolation_level=None)
             try:
-                memory = sqlite3.connect(":memory:", isolation_level=None)
+                memory = sqlite3.connect(":memory:", isolation_level=None, check_same_thread=check_same_thread)
                 src.backup(memory)  # the -wal's rows replayed into the copy on the way
             finally:
                 src.close()
@@ -217,7 +219,9 @@ class Journal:
     def start_run(self, software_version: str) -> int:
         cur = self.conn.execute("INSERT INTO runs(started_utc, status, software_version) VALUES (?, 'running', ?)",
                                 (utc_now(), software_version))
-        return int(cur.lastrowid)
+        run_id = cur.lastrowid
+        assert run_id is not None  # sqlite3 sets it after an INSERT
+        return int(run_id)
 
     def end_run(self, run_id: int, status: str, message: str = "") -> None:
         self.conn.execute("UPDATE runs SET stopped_utc = ?, status = ?, message = ? WHERE run_id = ?",

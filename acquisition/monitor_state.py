@@ -46,12 +46,16 @@ def connect_read_only(path: Path, timeout_s: float = 1.0) -> sqlite3.Connection:
     """A read-only connection to a journal: it never writes, so it never blocks the runner.
 
     In a folder nobody can write (an archive, a read-only mount) no run can be adding rows:
-    ``immutable=1`` reads it without the ``-shm`` a WAL reader would otherwise create. Where
-    a run may be writing, ``mode=ro`` follows it live (through the ``-wal`` and ``-shm``)."""
+    it is read as every reading command reads it (:meth:`Journal._connect_read_only`: nothing
+    created, a ``-wal`` a killed run left included). Where a run may be writing, ``mode=ro``
+    follows it live (through the ``-wal`` and ``-shm``)."""
     path = Path(path).resolve()
-    frozen = not os.access(path.parent, os.W_OK)
-    return sqlite3.connect(f"{path.as_uri()}?mode=ro{'&immutable=1' if frozen else ''}", uri=True, timeout=timeout_s,
-                           isolation_level=None, check_same_thread=False)
+    if not os.access(path.parent, os.W_OK):
+        from .journal import Journal  # only here: the monitor's start-up stays light
+
+        return Journal._connect_read_only(path, check_same_thread=False)
+    return sqlite3.connect(f"{path.as_uri()}?mode=ro", uri=True, timeout=timeout_s, isolation_level=None,
+                           check_same_thread=False)
 
 
 def _mean_std(readings) -> tuple[float | None, float | None, int]:
@@ -263,7 +267,7 @@ class Monitor:
         samples = c.samples
         done = c.configurations_done
         first, last = (rows[0], rows[-1]) if rows else (None, None)
-        hw_per = (last["t_end_s"] - first["t_start_s"]) / done if done and first else None
+        hw_per = (last["t_end_s"] - first["t_start_s"]) / done if done and first and last else None
         est_per = estimate_total / planned if estimate_total and planned else None
         # wall-clock pace of the latest run (what the ETA is about); the hardware pace otherwise
         n_run, wall_first, wall_last = c.run_walls[max(c.run_walls)] if c.run_walls else (0, 0.0, 0.0)
@@ -318,9 +322,8 @@ class Monitor:
         else:
             state["drift_percent"], drift = None, []
         images: dict[str, tuple[str, bytes]] = {}
-        images["arms.svg"] = ("image/svg+xml", svg_arms(
-            *(current[k] for k in ("phi_i", "theta_i", "phi_o", "theta_o")) if current else (None,) * 4,
-            state["joints"]).encode())
+        phi_i, theta_i, phi_o, theta_o = [current[k] for k in ("phi_i", "theta_i", "phi_o", "theta_o")] if current else [None] * 4
+        images["arms.svg"] = ("image/svg+xml", svg_arms(phi_i, theta_i, phi_o, theta_o, state["joints"]).encode())
         images["drift.svg"] = ("image/svg+xml", svg_plot(
             [(f"{whites[0]['kind'] if whites else 'white'} readings", drift)], css_id="drift-svg",
             title="lamp drift: white readings relative to the first",

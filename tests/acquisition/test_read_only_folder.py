@@ -149,13 +149,19 @@ def test_a_really_read_only_folder_is_read_and_reprocessed_elsewhere(finished, t
     assert fingerprint(folder) == before
 
 
-def test_the_monitor_reads_a_really_read_only_folder_and_writes_nothing_into_it(finished, tmp_path):
+@pytest.mark.parametrize("left_wal", [False, True], ids=["checkpointed", "a -wal left without its -shm"])
+def test_the_monitor_reads_a_really_read_only_folder_and_writes_nothing_into_it(finished, tmp_path, left_wal):
     folder = tmp_path / "archive" / "f"
     shutil.copytree(finished, folder)
+    if left_wal:  # a run killed before SQLite checkpointed, the folder archived without the -shm
+        script = ("import os, sys\nfrom pathlib import Path\nfrom acquisition.journal import Journal\n"
+                  "j = Journal.open(Path(sys.argv[1]))\nj.set_meta('campaign_name', 'only-in-the-wal')\nos._exit(0)\n")
+        subprocess.run([sys.executable, "-c", script, str(folder)], check=True)
+        Path(f"{Journal.path_in(folder)}-shm").unlink()
     before = fingerprint(folder)
     probe = ("import json, sys; from acquisition.monitor_state import Monitor; "
              "s = json.loads(Monitor(sys.argv[1], refresh_s=0, heavy_s=0, heavy_share=0).state_json()); "
-             "print(s['done'], s['running'])")
+             "print(s['done'], s['running'], s['campaign'])")
     if os.geteuid() != 0:
         for p in [folder, *folder.rglob("*")]:
             p.chmod(p.stat().st_mode & ~0o222)
@@ -175,5 +181,6 @@ def test_the_monitor_reads_a_really_read_only_folder_and_writes_nothing_into_it(
     if got.returncode == 99:
         pytest.skip(f"a read-only bind mount is refused: {got.stderr.strip()}")
     assert got.returncode == 0, got.stderr
-    assert got.stdout.split() == ["32", "False"]
+    done, running, name = got.stdout.split()
+    assert (done, running) == ("32", "False") and (name == "only-in-the-wal") == left_wal
     assert fingerprint(folder) == before
