@@ -163,10 +163,6 @@ class Table:
             raise unknown_key_error(self.path, self.where, unknown[0], self._taken)
 
 
-def positive(value: float) -> str | None:
-    return None if value > 0 else "must be > 0"
-
-
 _TOML_TYPES = ((bool, "boolean"), (int, "integer"), (float, "float"), (str, "string"),
                (list, "array"), (dict, "table"))
 

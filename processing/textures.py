@@ -200,7 +200,7 @@ class TextureSet:
 
 
 def texture_set(fac, *, max_zenith_deg: float = 90.0, parametrization="standard", channel: str = "Y",
-                source: str = "", what: str = "texture_set") -> TextureSet:
+                what: str = "texture_set") -> TextureSet:
     """The textures of a factorization exactly as :func:`write_textures` stores them and
     :func:`read_textures` reads them back (float32 factors, widened), without a file: what
     an error of "the textures" is computed on, so that the figure is the file's.
@@ -219,7 +219,7 @@ def texture_set(fac, *, max_zenith_deg: float = 90.0, parametrization="standard"
                              f"(max |value| {np.nanmax(np.abs(factor)):.3g}; float32 ends at 3.4e38)")
         stored[name] = f32.astype(np.float64)
     return TextureSet(stored["g"], stored["h"], np.asarray(fac.singular_values, dtype=np.float64).ravel(), R,
-                      float(max_zenith_deg), str(fac.method), str(source), str(channel), 0, 1, str(fac.domain),
+                      float(max_zenith_deg), str(fac.method), "", str(channel), 0, 1, str(fac.domain),
                       float(fac.epsilon), float(fac.relative_error), None,
                       parametrization=get_parametrization(parametrization).name)
 

@@ -91,6 +91,7 @@ def cmd_plan(args) -> int:
     from drivers.rig import load_rig
 
     from ..campaign import load_campaign
+    from ..designs import AdaptiveDesign
     from ..folder import check_sample
     from ..journal import write_file_atomically
     from ..planner import check_something_to_measure, make_plan
@@ -124,7 +125,7 @@ def cmd_plan(args) -> int:
     print(f"campaign {campaign.name} on rig {rig.name} ({rig.kinematics}), planned in {seconds:.2f} s")
     if campaign.design is not None:
         print(f"  design: {campaign.design.describe()}, zenith limit {campaign.grid.max_zenith_deg:g} deg")
-        if campaign.design.kind == "adaptive":  # only the pilot is known before anything is measured
+        if isinstance(campaign.design, AdaptiveDesign):  # only the pilot is known before anything is measured
             print(f"  the pilot below{' (flown: sweeps in the specular plane)' if fly is not None else ''}; later "
                   f"stages are decided from the data, up to {campaign.design.budget_h:g} planned h in all")
         print(f"  configurations in the full design{plan.full_grid:>10,}")
@@ -200,8 +201,6 @@ def cmd_run(args) -> int:
     from ..folder import run_campaign
     from ..runner import RunFault, RunInterrupted, StopSignals
 
-    if args.speed < 0:
-        raise ValueError(f"--speed {args.speed:g}: must be >= 0")
     if args.speed and not args.simulate:
         raise ValueError("--speed only applies to a simulated run (--simulate)")
     campaign, rig = load_campaign(args.campaign), load_rig(args.rig)

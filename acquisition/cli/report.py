@@ -41,8 +41,10 @@ from pathlib import Path
 from ..report import folder_report
 from .arguments import integer
 
-#: Each command's own description: its paragraph of the notes above.
-_TITLE, REPORT_DESCRIPTION, TRADEOFF_DESCRIPTION, _SOURCES = __doc__.strip().split("\n\n")
+#: Each command's own description: the paragraph of the notes above that starts with its usage.
+_PARAGRAPHS = (__doc__ or "").strip().split("\n\n")
+REPORT_DESCRIPTION = next(p for p in _PARAGRAPHS if p.startswith("``gonio report DIR`` ("))
+TRADEOFF_DESCRIPTION = next(p for p in _PARAGRAPHS if p.startswith("``gonio tradeoff CAMPAIGN --rig RIG`` simulates"))
 
 
 def add_parsers(sub) -> None:

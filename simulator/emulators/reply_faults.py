@@ -24,6 +24,7 @@ from __future__ import annotations
 import math
 import random
 from dataclasses import dataclass
+from typing import Any
 
 #: The fault kinds, in the order a uniform draw assigns them.
 KINDS = ("drop", "corrupt", "truncate")
@@ -57,9 +58,10 @@ class ReplyFaults:
     def active(self) -> bool:
         return self.corrupt + self.drop + self.truncate > 0.0
 
-    def draws(self, offset: int = 0) -> "FaultDraws":
-        """The seeded draws of this model (``offset`` added to the seed: one stream per device)."""
-        return FaultDraws(self, None if self.seed is None else self.seed + offset)
+    def draws(self) -> "FaultDraws":
+        """A stream of this model's seeded draws (a device that needs its own stream gets a
+        model of its own seed: ``dataclasses.replace(model, seed=...)``)."""
+        return FaultDraws(self, self.seed)
 
     def describe(self) -> str:
         parts = [f"{k}={getattr(self, k):g}" for k in ("corrupt", "drop", "truncate") if getattr(self, k)]
@@ -101,7 +103,7 @@ class FaultDraws:
 def parse_faults(text: str, *, flag: str = "--faults") -> ReplyFaults:
     """``"corrupt=0.2,drop=0.1"`` (any of corrupt, drop, truncate as probabilities, and seed as
     an integer; the rest 0, seed 0) as a :class:`ReplyFaults`; ValueError naming ``flag``."""
-    values: dict[str, float | int] = {}
+    values: dict[str, Any] = {}  # ReplyFaults' keywords: probabilities (float) and the seed (int)
     for item in (p.strip() for p in text.split(",")):
         key, eq, value = item.partition("=")
         key = key.strip()
