@@ -397,7 +397,7 @@ class Keithley6485(LineInstrument):
             budget = self._timeout(timeout_s if timeout_s is not None else
                                    self.run_deadline_s(n, dt, integration) + self.timeout_s)
             try:
-                result = self._buffered_run(n, dt, budget)
+                result = self._buffered_run(n, dt, integration, budget)
             except BaseException as exc:
                 self._abort_buffered(exc)
                 raise
@@ -419,7 +419,8 @@ class Keithley6485(LineInstrument):
         return readback_deadline_s(count, bytes_per_reading=_DATA_BYTES, overhead_bytes=_DATA_OVERHEAD_BYTES,
                                    baudrate=self.baudrate, floor_s=self.timeout_s)
 
-    def _buffered_run(self, n: int, dt: float, budget: float) -> BufferedReadings:
+    def _buffered_run(self, n: int, dt: float, integration: float, budget: float) -> BufferedReadings:
+        """The run of :meth:`read_buffered` once checked: ``integration`` [s] is NPLC / line frequency."""
         for step in ("TRAC:CLE", f"TRAC:POIN {n}", "TRAC:FEED SENS", "TRAC:TST:FORM ABS", "FORM:ELEM READ,UNIT,TIME,STAT",
                      "TRIG:SOUR IMM", "TRIG:DEL 0", "TRIG:COUN 1", "ARM:SOUR TIM", f"ARM:TIM {dt:.6g}", f"ARM:COUN {n}",
                      "TRAC:FEED:CONT NEXT"):
@@ -429,7 +430,7 @@ class Keithley6485(LineInstrument):
         # A meter that has not answered a poll by the run's derived deadline (its own length and
         # bytes, at the loaded-host margin) is asked once more, then it is gone, however generous
         # the caller's budget: say so then, not at the budget's end.
-        silent_after = time.monotonic() + self.run_deadline_s(n, dt, self._nplc / self.line_frequency_hz)
+        silent_after = time.monotonic() + self.run_deadline_s(n, dt, integration)
         asked_again = late_reply_possible = False
         self._line.clear_input()
         t_init = time.monotonic()
@@ -466,7 +467,6 @@ class Keithley6485(LineInstrument):
             raise ProtocolError(self.device, f"'TRAC:DATA?' answered {len(fields)} fields, expected {3 * n} "
                                 f"(reading A,time,status for {n} readings): {data[:120]!r}")
         np = _numpy()
-        integration = self._nplc / self.line_frequency_hz
         # The first arm event comes as INIT arrives (its 5 bytes after host_t0), the first
         # conversion ends one integration later: that is t_s = 0 (ABS stamps count from it).
         transfer = 5 * 10 / self.baudrate

@@ -42,8 +42,9 @@ from .errors import NotConnectedError
 
 try:
     import fcntl
+    _HAVE_FLOCK = True
 except ImportError:  # pragma: no cover - not POSIX: no advisory locks, nothing held
-    fcntl = None
+    _HAVE_FLOCK = False
 
 #: Seconds an acquirer keeps trying while the file is locked but names no live holder: a
 #: holder between locking and writing its record, or :func:`holder` peeking (microseconds).
@@ -152,7 +153,7 @@ def hold(path: Path, device: str, *, nothing: str = "nothing was sent") -> Hold:
     NotConnectedError
         The lock file cannot be made (e.g. its folder is not writable).
     """
-    if fcntl is None:  # pragma: no cover
+    if not _HAVE_FLOCK:  # pragma: no cover
         return Hold(None)
     key = os.path.abspath(path)
     with _registry_lock:
@@ -253,7 +254,7 @@ def _peek(path: Path) -> tuple[bool, Holder | None] | None:
 
 def holder(path: Path) -> Holder | None:
     """Who holds the lock file ``path`` now (this process included), or None when nobody does."""
-    peek = _peek(path) if fcntl is not None else None
+    peek = _peek(path) if _HAVE_FLOCK else None
     if peek is None or not peek[0]:
         return None
     return peek[1] or Holder(None, "", "")
@@ -262,5 +263,5 @@ def holder(path: Path) -> Holder | None:
 def left_behind(path: Path) -> Holder | None:
     """The holder recorded in ``path`` when nobody holds it any more: a process that ended
     without letting go (killed, crashed, a power cut); None when there is no such record."""
-    peek = _peek(path) if fcntl is not None else None
+    peek = _peek(path) if _HAVE_FLOCK else None
     return None if peek is None or peek[0] else peek[1]

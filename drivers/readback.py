@@ -70,8 +70,10 @@ def readback_deadline_s(count: int, *, floor_s: float, bytes_per_reading: float 
     if floor_s <= 0:
         raise ValueError(f"readback deadline: floor_s {floor_s!r} must be > 0")
     wire_bytes = count * bytes_per_reading + overhead_bytes
-    if wire_bytes and not (baudrate and math.isfinite(baudrate) and baudrate > 0):
-        raise ValueError(f"readback deadline: {wire_bytes:g} bytes need a baud rate > 0, got {baudrate!r}")
-    wire_s = wire_bytes * BITS_PER_BYTE / baudrate if wire_bytes else 0.0
+    wire_s = 0.0
+    if wire_bytes:
+        if not (baudrate and math.isfinite(baudrate) and baudrate > 0):
+            raise ValueError(f"readback deadline: {wire_bytes:g} bytes need a baud rate > 0, got {baudrate!r}")
+        wire_s = wire_bytes * BITS_PER_BYTE / baudrate
     meter_s = count * per_reading_s + fixed_s
     return LOADED_HOST_FACTOR * (wire_s + meter_s) + floor_s

@@ -59,6 +59,7 @@ metres, at most 10 m (a distance) and 0.5 m (the aperture), so millimetres are c
 from __future__ import annotations
 
 from dataclasses import dataclass, field, fields, replace
+from functools import partial
 from pathlib import Path
 from typing import Any, Mapping
 
@@ -192,7 +193,8 @@ class RigConfig:
 
     def serial_ports(self) -> dict[str, str]:
         """Every serial port the rig names: ``{"bus.main": port, "detector": port, ...}``."""
-        ports = {f"bus.{b.name}": b.port for b in self.buses.values() if b.driver != "simulated"}
+        # A dynamixel bus's port is required by the rig file; a simulated bus's is not a port.
+        ports = {f"bus.{b.name}": b.port for b in self.buses.values() if b.driver != "simulated" and b.port is not None}
         for role, dev in (("detector", self.detector), ("light", self.light)):
             if dev is not None and "port" in dev.options:
                 ports[role] = dev.options["port"]
@@ -333,7 +335,7 @@ def _geometry(doc: Table, joints: tuple[str, ...]) -> Geometry:
     g = {}
     for key, most in (("light_distance_m", MAX_DISTANCE_M), ("detector_distance_m", MAX_DISTANCE_M),
                       ("detector_aperture_m", MAX_APERTURE_M)):
-        g[key] = t.get(key, float, getattr(d, key), check=lambda v, most=most: _metres(v, most))
+        g[key] = t.get(key, float, getattr(d, key), check=partial(_metres, most=most))
     g["min_separation_deg"] = t.get("min_separation_deg", float, d.min_separation_deg,
                                     check=lambda v: None if 0 <= v < 180 else "must lie in [0, 180)")
     g["max_zenith_deg"] = t.get("max_zenith_deg", float, d.max_zenith_deg,
@@ -436,12 +438,12 @@ def _device(doc: Table, role: str, drivers: Mapping[str, Mapping[str, tuple[type
 def _baudrates(driver: str) -> tuple[int, ...]:
     """The baud rates a serial detector or light driver supports (its module states them)."""
     if driver == "keithley6485":
-        from .keithley6485 import BAUDRATES
-    elif driver == "newport1830c":
-        from .newport1830c import BAUDRATES
-    else:
-        BAUDRATES = SERIAL_BAUDRATES
-    return BAUDRATES
+        from .keithley6485 import BAUDRATES as keithley
+        return keithley
+    if driver == "newport1830c":
+        from .newport1830c import BAUDRATES as newport
+        return newport
+    return SERIAL_BAUDRATES
 
 
 def dump_rig(rig: RigConfig) -> str:

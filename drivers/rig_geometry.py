@@ -32,9 +32,11 @@ class CollisionRule:
     name: str
     ranges: Mapping[str, tuple[float, float]]
 
-    def hits(self, joints: Mapping[str, "np.ndarray"]) -> "np.ndarray":
+    def hits(self, joints: Mapping[str, "float | np.ndarray"]) -> "np.ndarray | bool":
+        """Whether the joints (degrees: floats, or arrays that broadcast) are inside the box."""
         inside = None
         for joint, (lo, hi) in self.ranges.items():
+            v: float | np.ndarray
             if joint == "delta_azimuth":
                 from .kinematics import wrap_deg  # numpy, only when a plan or a move is checked
 
@@ -43,6 +45,7 @@ class CollisionRule:
                 v = joints[joint]
             box = (v >= lo) & (v <= hi)
             inside = box if inside is None else inside & box
+        assert inside is not None, f"collision rule {self.name!r} has no joint ranges"  # the rig file refuses one
         return inside
 
 

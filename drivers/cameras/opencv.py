@@ -62,7 +62,8 @@ class ExposureUnit(Protocol):
     compared exactly and the exposure recorded is the one the device uses.
     """
 
-    quantum: float
+    @property
+    def quantum(self) -> float: ...  # read-only: a frozen dataclass's field satisfies it
 
     def to_backend(self, exposure_s: float) -> float: ...
     def to_seconds(self, value: float) -> float: ...
@@ -348,9 +349,12 @@ class OpenCVCamera(ClosesSafely):
                 exposure_used_s, gain_used, source = exposure_s, math.nan, "stated by caller"
             remaining_s = deadline - time.monotonic()
             settle = self._pending_settle
-            mean, first, saturated = self._call(
+            grabbed = self._call(
                 lambda cancel: self._grab_average(frames, settle, cancel),
                 remaining_s, f"capture of {frames} frame(s) (+{settle} settle)", reported_timeout_s=timeout_s)
+            # None only once cancelled, and _call cancels only after it has raised its timeout.
+            assert grabbed is not None
+            mean, first, saturated = grabbed
             self._pending_settle = 0
             data = mean / _FULL_SCALE[first.dtype]
             linear = first.dtype == np.uint16
@@ -435,6 +439,7 @@ class OpenCVCamera(ClosesSafely):
         total: np.ndarray | None = None
         first: np.ndarray | None = None
         saturated: np.ndarray | None = None
+        top = 0  # the pixel type's largest value (its full scale): saturation
         for i in range(settle + frames):
             if cancel.is_set():
                 return None
@@ -452,11 +457,13 @@ class OpenCVCamera(ClosesSafely):
                 first = img.copy()
                 total = np.zeros(img.shape, dtype=np.float64)
                 saturated = np.zeros(img.shape, dtype=bool)
+                top = int(_FULL_SCALE[img.dtype])
             elif img.dtype != first.dtype or img.shape != first.shape:
                 raise DeviceError(self.device, f"frame {i + 1} is {img.dtype} {img.shape}, "
                                                 f"the first was {first.dtype} {first.shape}")
+            assert total is not None and saturated is not None  # made with the first frame
             total += img
-            saturated |= img == np.iinfo(img.dtype).max
+            saturated |= img == top
         assert total is not None and first is not None and saturated is not None
         return total / frames, first, int(np.count_nonzero(saturated))
 

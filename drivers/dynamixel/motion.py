@@ -139,8 +139,7 @@ class BusMotion(BusCore):
 
     def _predict(self, servo: Servo, target_deg: float) -> float:
         """Profile time, seconds, from the last reading to ``target_deg``."""
-        distance = servo.goal_raw(target_deg) + servo.turn_offset_ticks - servo.last_ticks
-        return profile_time_s(distance, servo.effective_velocity_units, servo.acceleration_units)
+        return profile_time_s(servo.distance_ticks(target_deg), servo.effective_velocity_units, servo.acceleration_units)
 
     def _send_goals(self, servos: list[Servo], targets_deg: Mapping[str, float]) -> None:
         item = servos[0].table["Goal Position"]

@@ -96,6 +96,12 @@ class Servo:
         """Goal Position register value for a joint target (degrees)."""
         return angle_to_ticks(self.cfg, target_deg) - self.turn_offset_ticks
 
+    def distance_ticks(self, target_deg: float) -> int:
+        """Motor ticks from the last reading to a joint target (degrees): what a move to it travels."""
+        # Every move and streamed move reads the positions before it predicts (configure reads too).
+        assert self.last_ticks is not None, f"axis {self.name}: no position read yet"
+        return self.goal_raw(target_deg) + self.turn_offset_ticks - self.last_ticks
+
     def observe(self, raw_ticks: int) -> float:
         """Record a Present Position reading; returns the joint angle in degrees."""
         self.last_raw = raw_ticks

@@ -91,6 +91,10 @@ class PositionSample(tuple):
         Per axis, the middle of its window (``t_s`` unless it was read alone).
     """
 
+    moving: dict[str, bool]
+    windows_s: dict[str, tuple[float, float]]
+    times_s: dict[str, float]
+
     def __new__(cls, t_s: float, positions_deg: dict[str, float], moving: dict[str, bool],
                 windows_s: dict[str, tuple[float, float]]):
         self = super().__new__(cls, (t_s, positions_deg))
@@ -173,10 +177,11 @@ class BusStreaming(BusMotion):
         accelerations = self._per_axis(acceleration_deg_s2, names, "acceleration_deg_s2")
         servos = [self._servos[n] for n in names]
         path = isinstance(velocity_deg_s, Mapping) and isinstance(acceleration_deg_s2, Mapping)
+        # The axes given both a velocity and an acceleration: on a path, their units are chosen together.
+        both = {n: (v, a) for n in names if (v := velocities[n]) is not None and (a := accelerations[n]) is not None}
         profile = {s.name: requested_profile_units(s.cfg, velocities[s.name], accelerations[s.name],
                                                    (s.velocity_units, s.acceleration_units),
-                                                   below_unit=path and velocities[s.name] is not None
-                                                   and accelerations[s.name] is not None) for s in servos}
+                                                   below_unit=path and s.name in both) for s in servos}
         if not names:
             return StartedMove({}, {}, {}, {}, self.clock.now(), 0.0)
         self._ensure_open()
@@ -185,13 +190,12 @@ class BusStreaming(BusMotion):
         with self._link.lock:
             state = self._poll(servos, move)
             start = {n: state[n][1] for n in names}
-            distances = {s.name: s.goal_raw(move.targets[s.name]) + s.turn_offset_ticks - s.last_ticks for s in servos}
+            distances = {s.name: s.distance_ticks(move.targets[s.name]) for s in servos}
             travel = {n: move.targets[n] - start[n] for n in names}
-            together = [s for s in servos if distances[s.name] != 0 and velocities[s.name] is not None
-                        and accelerations[s.name] is not None]
+            together = [s for s in servos if distances[s.name] != 0 and s.name in both]
             if len(together) >= 2 and path:
-                requested = {s.name: (float(velocities[s.name]) / velocity_unit_deg_s(s.cfg),
-                                      float(accelerations[s.name]) / acceleration_unit_deg_s2(s.cfg)) for s in together}
+                requested = {s.name: (float(both[s.name][0]) / velocity_unit_deg_s(s.cfg),
+                                      float(both[s.name][1]) / acceleration_unit_deg_s2(s.cfg)) for s in together}
                 maxima = {s.name: (min(s.velocity_units, s.effective_velocity_units), s.acceleration_units) for s in together}
                 lead = max(requested, key=lambda k: requested[k][0])
                 units, _ = joint_profile_units(requested, maxima, {k: distances[k] for k in requested},
@@ -351,8 +355,9 @@ class BusStreaming(BusMotion):
                 return
             if by_arrival:
                 goals = {s.name: self._halted.get(s.name, s.setpoint_deg) for s in servos}
+                known = {n: g for n, g in goals.items() if g is not None}  # an axis never sent a goal has none
                 pending = [s for s in servos if moving[s.name] or (
-                    goals[s.name] is not None and abs(positions[s.name] - goals[s.name]) > s.cfg.tolerance_deg)]
+                    s.name in known and abs(positions[s.name] - known[s.name]) > s.cfg.tolerance_deg)]
                 if not pending:
                     for s in servos:
                         self._started.pop(s.name, None)
@@ -363,8 +368,8 @@ class BusStreaming(BusMotion):
                     if moving[s.name] or ref is None or abs(positions[s.name] - ref[0]) > s.cfg.tolerance_deg:
                         still[s.name] = (positions[s.name], now)
                 stalled = [s for s in pending if now - still[s.name][1] >= STALL_S]
-                if stalled:
-                    raise self._stalled(stalled, goals, positions)
+                if stalled:  # not moving, so pending for being short of a known goal
+                    raise self._stalled(stalled, known, positions)
                 if self.clock.now() >= deadline:
                     detail = "; ".join(f"{s.name}: goal {goals[s.name]} deg, at {positions[s.name]:.3f} deg"
                                        f"{' (moving)' if moving[s.name] else ''}" for s in pending)

@@ -244,4 +244,5 @@ def joint_profile_units(requested: dict, maxima: dict, distances_ticks: dict, tr
                 worst = max(worst, scored[0][0])
             if best is None or worst < best[1] - 1e-12:
                 best = (units, worst)
+    assert best is not None  # both ranges start at the top units, so the first pair tried is kept
     return best
