@@ -118,6 +118,13 @@ def _command_in(argv: Sequence[str]) -> str | None:
     return next((a for a in argv if not a.startswith("-")), None)
 
 
+def read_back(exc: BaseException) -> str:
+    """``"; read back: ..."``: what the bench read back once it had made itself safe, when the
+    error came through an open bench (acquisition.safe_state); else nothing."""
+    state = getattr(exc, "safe_state", None)
+    return f"; read back: {state.describe()}" if state is not None else ""
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     parser = build_parser([_command_in(argv) or ""])
@@ -135,14 +142,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         return int(args.func(args))
     except KeyboardInterrupt as exc:
-        state = getattr(exc, "safe_state", None)  # a bench was open: what it read back once stopped
-        print("gonio: interrupted" + (f"; read back: {state.describe()}" if state is not None else ""), file=sys.stderr)
+        print(f"gonio: interrupted{read_back(exc)}", file=sys.stderr)
         return 130
     except LimitError as exc:  # bad input: a move outside the soft limits
-        print(f"gonio {args.command}: {exc}", file=sys.stderr)
+        print(f"gonio {args.command}: {exc}{read_back(exc)}", file=sys.stderr)
         return EXIT_USAGE
     except DeviceError as exc:  # the hardware failed: not there, timeouts, faults, protocol errors
-        print(f"gonio {args.command}: {exc}", file=sys.stderr)
+        print(f"gonio {args.command}: {exc}{read_back(exc)}", file=sys.stderr)
         return EXIT_FAILED
     except (ValueError, OSError, LookupError) as exc:
         print(f"gonio {args.command}: {exc}", file=sys.stderr)

@@ -237,9 +237,9 @@ def final_line(exc, folder: Path) -> str:
     """The last line of a run that stopped: why, what the bench read back once it had made
     itself safe (acquisition.safe_state: the arms' positions, the light's state; never what
     was only attempted), and where the journal is."""
-    state = getattr(exc, "safe_state", None)
-    read = f"; read back: {state.describe()}" if state is not None else ""
-    return f"gonio run: {exc}{read}; journal in {folder}"
+    from . import read_back
+
+    return f"gonio run: {exc}{read_back(exc)}; journal in {folder}"
 
 
 def hardware_time(result) -> str:
