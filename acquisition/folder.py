@@ -76,7 +76,7 @@ def hardware_times(journal: Journal, since_run: int = 0) -> tuple[float, float]:
     return float(session), float(sum(span for _, span in spans))
 
 
-def run_result(folder: Path, journal: Journal, taken: int, done: int, planned: int, since_run: int) -> RunResult:
+def run_result(folder: str | Path, journal: Journal, taken: int, done: int, planned: int, since_run: int) -> RunResult:
     """The :class:`RunResult` of a session whose runs came after run ``since_run``
     (:func:`runs_so_far` when the session started)."""
     session, total = hardware_times(journal, since_run)
@@ -329,14 +329,12 @@ def folder_status(folder: str | Path) -> dict:
         flown = sum(len(rec["configurations"]) for _, rec in j.segments())  # a fly scan's segments
         done = j.count("sample") + flown
         last = j.last("sample")
-        paced = j.last() if flown else last
-        first = next(j.rows(), None)
+        hardware_s = hardware_times(j)[1]  # the runs' spans: not the nights between them
         runs = j.runs()
     planned = summary["to_measure"]
     left = None
-    if paced is not None and first is not None and done:
-        per = (paced.t_end_s - first.t_start_s) / done
-        left = per * (planned - done)
+    if done and hardware_s > 0:
+        left = hardware_s / done * (planned - done)
     elif planned:
         left = summary["estimate_s"]["total_s"]
     return {"campaign": meta["campaign_name"], "done": done, "planned": planned,

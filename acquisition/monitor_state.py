@@ -83,6 +83,9 @@ class JournalCache:
         self.samples: list[dict] = []
         self.by_kind: dict[str, list[dict]] = {}
         self.run_walls: dict[int, list] = {}  # run_id -> [configurations, first wall epoch, last wall epoch]
+        #: run_id -> [first step's start, last step's end] on the journal's clock: the runs'
+        #: spans, whose sum is the hardware time (acquisition.folder.hardware_times)
+        self.run_spans: dict[int, list] = {}
         self.configurations_done = 0  # sample rows, and the configurations each segment row covers
         self.last_seq = -1
         self.identity: tuple | None = None
@@ -141,6 +144,8 @@ class JournalCache:
                    "failed_attempts": [str(f) for f in failed] if isinstance(failed, list) else []}
             self.rows.append(row)
             self.by_kind.setdefault(kind, []).append(row)
+            span = self.run_spans.setdefault(run_id, [t0, t1])
+            span[0], span[1] = min(span[0], t0), max(span[1], t1)
             if kind in ("sample", "segment"):  # a fly scan's segment row covers several configurations
                 if kind == "sample":
                     self.samples.append(row)
@@ -266,8 +271,10 @@ class Monitor:
         estimate_total = (summary.get("estimate_s") or {}).get("total_s")
         samples = c.samples
         done = c.configurations_done
-        first, last = (rows[0], rows[-1]) if rows else (None, None)
-        hw_per = (last["t_end_s"] - first["t_start_s"]) / done if done and first and last else None
+        # the runs' spans summed (acquisition.folder.hardware_times): the time between a run and
+        # its resume is not hardware time
+        hardware_s = sum(b - a for a, b in c.run_spans.values())
+        hw_per = hardware_s / done if done and hardware_s > 0 else None
         est_per = estimate_total / planned if estimate_total and planned else None
         # wall-clock pace of the latest run (what the ETA is about); the hardware pace otherwise
         n_run, wall_first, wall_last = c.run_walls[max(c.run_walls)] if c.run_walls else (0, 0.0, 0.0)

@@ -92,3 +92,33 @@ def _campaign(tmp_path):
     path = tmp_path / "campaign.toml"
     path.write_text(CAMPAIGN)
     return path
+
+
+def test_the_time_left_is_paced_by_the_runs_spans_not_the_night_between_them(tmp_path):
+    """Status and the monitor page pace the time left by the hardware time (the runs' spans),
+    as gonio run reports it: a resume the next morning does not make the campaign look slow."""
+    import json
+    import sqlite3
+
+    from acquisition.folder import folder_status
+    from acquisition.monitor_state import Monitor
+
+    c, rig = load_campaign(_campaign(tmp_path)), load_rig(SIM_RIG)
+    folder = tmp_path / "f"
+    for stop in (4, 8):  # two sessions, each stopped by Ctrl-C
+        def stop_at(done, total, eta_s, stop=stop):
+            if done == stop:
+                raise KeyboardInterrupt
+
+        with pytest.raises(RunInterrupted):
+            run_campaign(c, rig, folder, simulate=True, progress=stop_at)
+    with sqlite3.connect(folder / "journal.sqlite") as db:  # the second session a night later
+        db.execute("UPDATE samples SET t_start_s = t_start_s + 86400, t_end_s = t_end_s + 86400 "
+                   "WHERE run_id = (SELECT max(run_id) FROM samples)")
+    with Journal.open(folder, read_only=True) as j:
+        hardware_s = hardware_times(j)[1]
+    s = folder_status(folder)
+    assert 0 < hardware_s < 3600 and s["done"] == 8
+    assert s["estimated_left_s"] == pytest.approx(hardware_s / 8 * (s["planned"] - 8), rel=1e-12)
+    page = json.loads(Monitor(folder, refresh_s=0, heavy_s=0, heavy_share=0).state_json())
+    assert page["per_sample_s_hardware"] == pytest.approx(hardware_s / 8, rel=1e-12)
