@@ -283,6 +283,7 @@ class SimulatedCamera:
             else:
                 img = img16 / 65535.0
             total = img if total is None else total + img
+        assert total is not None  # capture takes frames >= 1
         return total / len(raws)
 
     def _write(self, raw: np.ndarray, exposure_s: float, gain: float) -> Path:

@@ -156,7 +156,7 @@ def render_charuco(spec: CharucoSpec, intrinsics: Intrinsics, pose: CameraPose, 
     """
     import cv2
 
-    light = light or PointLight((0.0, 0.0, 1.0), 1.0)
+    light = light or PointLight(np.array([0.0, 0.0, 1.0]), 1.0)
     texture = texture or BoardTexture(spec)
     result = render_sample(Lambert(1.0), intrinsics, pose, light, spec.sample_size_m,
                            texture=texture, supersample=supersample)

@@ -21,11 +21,12 @@ import logging
 import math
 from contextlib import contextmanager
 from dataclasses import dataclass, replace
-from typing import Mapping
+from typing import Any, Mapping
 
 import numpy as np
 
 from drivers.axis_config import AxisConfig
+from drivers.clock import Clock
 from drivers.errors import DeviceError, DeviceTimeoutError, LimitError, MoveAborted, OverRangeError, check_timeout
 from drivers.kinematics import Geometry, joints_to_angles
 from drivers.motion import move_time_s, trapezoid_position
@@ -71,7 +72,8 @@ class World:
         self.axes = dict(axes)
         self.geometry = geometry
         self.sample = sample
-        self.clock = clock if clock is not None else VirtualClock()
+        # a VirtualClock; an emulated bench's world reads its emulators' clock through a view
+        self.clock: Clock = clock if clock is not None else VirtualClock()
         self.lamp = lamp
         self.settle_s = settle_s
         self._trajectory: Trajectory | None = None
@@ -179,10 +181,11 @@ class World:
         self.joints.update(joints)
         if self.changer is not None:
             self.joints[self.changer.axis] = self.changer.sample_deg
+        assert isinstance(self.clock, VirtualClock)  # a resumed world is a simulated bench's, on its own clock
         self.clock.advance(t_s - self.clock.now())
         self.light_on = True
         self.light_on_since_s = state.get("light_on_since_s", self.light_on_since_s)
-        self.moves = state.get("moves", self.moves)
+        self.moves = int(state.get("moves", self.moves))  # a count (the journal's JSON keeps it an int)
 
     def physical_joints_deg(self) -> dict[str, float]:
         """Where the joints physically stand [deg] (see ``true_zero_offset_deg``)."""
@@ -191,7 +194,8 @@ class World:
 
     def configuration_deg(self) -> tuple[float, float, float, float]:
         """(φi, θi, φo, θo) [deg] of the arms' present (physical) positions."""
-        return tuple(float(v) for v in joints_to_angles(self.kinematics, self.physical_joints_deg()))
+        phi_i, theta_i, phi_o, theta_o = (float(v) for v in joints_to_angles(self.kinematics, self.physical_joints_deg()))
+        return phi_i, theta_i, phi_o, theta_o
 
     def irradiance_w_m2(self) -> float:
         """E⊥ at the sample, normal to the beam [W/m²]; 0 with the light off."""
@@ -495,7 +499,7 @@ class SimulatedPhotocell:
     def __init__(self, world: World, cell: PhotocellModel = PhotocellModel(), name: str = "photocell"):
         self.world, self.cell, self.name = world, cell, name
         self.closed = False
-        self._visit = (-1, None)
+        self._visit: tuple = (-1, None)  # (moves, configuration, light on, seed) of the last readings
         self._index = 0
 
     def identify(self, timeout_s: float = 1.0) -> str:
@@ -612,7 +616,7 @@ class SimulatedPhotocell:
         if np.any(out.over_range):
             k = int(np.flatnonzero(out.over_range)[0])
             raise OverRangeError(where, f"buffered reading {k + 1} of {n}: reading over range (> {float(out.range_a[k]):g} A)")
-        extra = {}
+        extra: dict[str, Any] = {}
         names = {f.name for f in dataclasses.fields(BufferedReadings)}
         if "t0_s" in names:  # t_s == 0 is the end of the first window (drivers.roles.BufferedReadings)
             extra = {"t0_s": t0 + cell.integration_s, "integration_s": cell.integration_s, "time_uncertainty_s": 0.0}

@@ -71,7 +71,7 @@ def write_dng(
     raw: np.ndarray,
     *,
     cfa_pattern: str = "RGGB",
-    black_level_dn: float | Sequence[float] = 0,
+    black_level_dn: float | Sequence[float] | np.ndarray = 0,
     white_level_dn: int = 65535,
     exposure_s: float | None = None,
     iso: float | None = None,
@@ -175,7 +175,7 @@ def _append_exif_ifd(fh, exposure_s: float | None, iso: float | None) -> None:
     turn IFD 0's placeholder entry into the ExifIFD pointer to it."""
     fh.seek(0)
     with tifffile.TiffFile(fh) as tif:
-        entry = tif.pages[0].tags[_EXIF_PLACEHOLDER]
+        entry = tif.pages.first.tags[_EXIF_PLACEHOLDER]
         entry_offset, value_offset = entry.offset, entry.valueoffset
     entries: list[tuple[int, int, int, bytes]] = []  # (tag, type, count, payload)
     if exposure_s is not None:

@@ -46,7 +46,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, replace
-from typing import Mapping, Sequence
+from typing import Callable, Mapping, Sequence
 
 import numpy as np
 
@@ -234,10 +234,10 @@ class _Paths:
     """Per reading, how its joints move: ``positions(t, rows)`` for times shaped (k,) or
     (k, m) of the readings ``rows`` (None: all n readings)."""
 
-    positions: object  # callable: t (k, ...), rows (k,) or None -> {joint: array (k, ...)}
-    fraction: object  # callable: t (k, ...), rows (k,) or None -> s (k, ...)
-    kinks: object  # callable: t_a (n,) -> clock times (n, K) where the acceleration jumps
-    accelerating: object  # callable: t (k,), rows (k,) -> bool (k,): a piece with s(t) quadratic
+    positions: Callable[..., dict[str, np.ndarray]]  # t (k, ...), rows (k,) or None -> {joint: array (k, ...)}
+    fraction: Callable[..., np.ndarray]  # t (k, ...), rows (k,) or None -> s (k, ...)
+    kinks: Callable[[np.ndarray], np.ndarray]  # t_a (n,) -> clock times (n, K) where the acceleration jumps
+    accelerating: Callable[[np.ndarray, np.ndarray], np.ndarray]  # t (k,), rows (k,) -> bool (k,): a piece with s(t) quadratic
 
 
 def _segment_paths(segments: Sequence[FlySegment], seg_index: np.ndarray, t0: np.ndarray,
@@ -296,15 +296,15 @@ def _trajectory_paths(trajectory: Trajectory, held: Mapping[str, float]) -> _Pat
         out.update({k: np.full(t.shape, x) for k, x in others.items()})
         return out
 
-    times, spans = [trajectory.t_end_s], []
+    corners, spans = [trajectory.t_end_s], []
     for k in trajectory.moving:
         d = abs(trajectory.end[k] - trajectory.start[k])
         v, a = trajectory.velocity_deg_s[k], trajectory.acceleration_deg_s2[k]
         T, t_acc = float(trapezoid_time_s(d, v, a)), min(v, math.sqrt(d * a)) / a
         t0 = trajectory.t0_s
-        times += [t0 + t_acc, t0 + (T - t_acc), t0 + T]
+        corners += [t0 + t_acc, t0 + (T - t_acc), t0 + T]
         spans += [(t0, t0 + t_acc), (t0 + (T - t_acc), t0 + T)]
-    times = np.array(times)
+    times = np.array(corners)
 
     def accelerating(t, rows):
         t = np.asarray(t, dtype=float)
@@ -540,6 +540,7 @@ def trajectory_readings(world, cell: PhotocellModel, trajectory: Trajectory | No
     ends = _Ends(world, [], held, [trajectory.start], [trajectory.end])
     zero = np.zeros(len(index), dtype=np.int64)
     lead = trajectory.lead
+    assert lead is not None  # the world keeps moving trajectories only (SimulatedAxisGroup.start_move)
     profile = np.array([[trajectory.velocity_deg_s[lead], trajectory.acceleration_deg_s2[lead]]])[zero]
     h = segment_noise_hash(sample.seed, ends.start[zero], ends.end[zero], profile, t_buf[0] - trajectory.t0_s, index)
     return _readings(sample.model, world.geometry, cell, world.kinematics, world.axes, world.true_zero_offset_deg,

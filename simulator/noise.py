@@ -54,6 +54,6 @@ def normals(h: np.ndarray, stream: int) -> np.ndarray:
     return np.sqrt(-2.0 * np.log(u1)) * np.cos(2.0 * np.pi * u2)
 
 
-def configuration_hash(seed: int, phi_i, theta_i, phi_o, theta_o, index=0) -> np.ndarray:
+def configuration_hash(seed: int | np.ndarray, phi_i, theta_i, phi_o, theta_o, index=0) -> np.ndarray:
     """The noise key of a reading: seed, the configuration [deg] and the repeat index."""
     return hash_keys(seed, angle_key(phi_i), angle_key(theta_i), angle_key(phi_o), angle_key(theta_o), index)

@@ -167,7 +167,7 @@ def look_at(camera_position, target=(0.0, 0.0, 0.0), up=(0.0, 0.0, 1.0)) -> Came
         x = np.cross(f, u)
         nx = np.linalg.norm(x)
         # 1e-9: sin of the angle between axis and up; below it the image roll is ill-defined
-        if nx > 1e-9 * max(np.linalg.norm(u), 1e-300):
+        if nx > 1e-9 * max(float(np.linalg.norm(u)), 1e-300):
             break
     x = x / nx
     y = np.cross(f, x)

@@ -91,7 +91,7 @@ def _merl_sample(table: dict, path: str) -> Sample:
                           "is not a key of a MERL sample (keys: model, file, interpolation, seed)")
     full = Path(file) if Path(file).is_absolute() else Path(path).parent / file
     try:
-        model = read_merl(full, invalid="zero")
+        model: models.BRDF = read_merl(full, invalid="zero")
     except (OSError, MERLFormatError) as exc:
         raise ConfigError(path, "sample.file", str(exc)) from None
     if interpolation == "linear":  # a continuous material: multilinear between the bin centres

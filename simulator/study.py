@@ -134,7 +134,8 @@ class _Schedule:
         self.names = list(plan.joints)  # the axes a step moves
         self.targets = (np.stack([np.asarray(plan.joints[k], dtype=float) for k in self.names], axis=1)
                         if self.names else np.zeros((len(plan), 0)))
-        white, _ = solve_joints(rig.kinematics, *plan.campaign.white_config_deg, rig.limits)
+        phi_i, theta_i, phi_o, theta_o = plan.campaign.white_config_deg
+        white, _ = solve_joints(rig.kinematics, phi_i, theta_i, phi_o, theta_o, rig.limits)
         self.white_row = np.array([float(white[k]) for k in self.names])
         self.v = np.array([world.axes[k].max_velocity_deg_s for k in self.names], dtype=float)
         self.a = np.array([world.axes[k].max_acceleration_deg_s2 for k in self.names], dtype=float)
@@ -325,12 +326,12 @@ def simulate_plan(plan, *, rig=None) -> StudyRun:
         sel = kinds == kind
         if not sel.any():
             continue
-        c = config[sel]  # the arms do not move within a step
+        c = config[sel].T  # rows φi, θi, φo, θo; the arms do not move within a step
         # (readings, steps): each reading's irradiance against its step's integral
-        mean[sel] = photocurrent_a(model, world.geometry, cell, *c.T, irradiance[sel].T).T
-    cfg = np.repeat(config, per_step, axis=0)
+        mean[sel] = photocurrent_a(model, world.geometry, cell, c[0], c[1], c[2], c[3], irradiance[sel].T).T
+    cfg = np.repeat(config, per_step, axis=0).T
     seed_r = np.repeat(seeds, per_step)
-    current = noisy_current_a(mean.ravel(), cell, seed_r, *cfg.T, index=index.ravel())
+    current = noisy_current_a(mean.ravel(), cell, seed_r, cfg[0], cfg[1], cfg[2], cfg[3], index=index.ravel())
     value, rng, over = meter_reading_a(current, cell.range_a)
     if np.any(over):
         raise ValueError(f"fast study path: a reading over the meter's range (> {float(np.max(rng)):g} A); "

@@ -163,7 +163,9 @@ class EmulatedBench:
     def irradiance_w_m2(self, t_s: float, *, light_on: bool | None = None) -> float:
         """E⊥ at the sample [W/m²] at clock time ``t_s`` (the lamp's drift and warm-up then),
         with the light as it is now (0 with the shutter closed), or as ``light_on`` says."""
+        assert self._photocell is not None, "irradiance_w_m2 needs the simulated photocell (physics=True)"
         world = self._photocell.world
+        assert isinstance(world.clock, _ClockView)  # as __init__ set it
         if light_on is None:
             light_on = self.light is None or self.light.state == "OPEN"
         if not light_on:
@@ -179,6 +181,7 @@ class EmulatedBench:
         """
         if self._photocell is None:
             return 0.0
+        assert self.source_rig.detector is not None  # the photocell is made only for a rig with a detector
         world = self._photocell.world
         world.light_on = self.light is None or self.light.state == "OPEN"
         current = None
@@ -201,14 +204,15 @@ class EmulatedBench:
         n = min(MAX_NODES, max(MIN_NODES, math.ceil(travel / NODE_TRAVEL_DEG)))
         times = [end_s - window_s + (j + 0.5) * window_s / n for j in range(n)]
         nodes = self.joints_at(times + [end_s - 0.5 * window_s])
+        assert self._photocell is not None  # _reading returns early without it
         world, cell = self._photocell.world, self._photocell.cell
         configs = []
         for j in range(n + 1):
             world.joints.update({name: v[j] for name, v in nodes.items()})
             configs.append(world.configuration_deg())
         mid = configs.pop()  # the window's middle: its sample (a changer) and its noise key
-        columns = list(zip(*configs))
-        mean = float(np.mean(photocurrent_a(world.sample.model, world.geometry, cell, *(np.asarray(c) for c in columns),
+        phi_i, theta_i, phi_o, theta_o = (np.asarray(c) for c in zip(*configs))
+        mean = float(np.mean(photocurrent_a(world.sample.model, world.geometry, cell, phi_i, theta_i, phi_o, theta_o,
                                             self.irradiance_w_m2(end_s - 0.5 * window_s))))
         noisy = noisy_current_a(mean, replace(cell, integration_s=window_s), world.sample.seed, *mid, index=0)
         world.joints.update({name: v[-2] for name, v in nodes.items()})  # the window's last node

@@ -310,7 +310,7 @@ class DynamixelEmulator(PtyEmulator):
         else:
             draws = self._draws(servo.id)
             fault = draws.kind() if draws is not None else None
-            if fault is not None:
+            if draws is not None and fault is not None:
                 raw = draws.apply(fault, raw)
                 if fault == "drop":
                     self.replies_dropped += 1
@@ -362,7 +362,7 @@ class DynamixelEmulator(PtyEmulator):
 
     @staticmethod
     def _action(servo: SimServo, now: float) -> int:
-        registered = getattr(servo, "registered", None)
+        registered = servo.registered
         if not registered:
             return 0
         servo.registered = None
@@ -374,9 +374,9 @@ class DynamixelEmulator(PtyEmulator):
         replies = []
         if inst == p.PING:
             for i in sorted(listening):
-                s = listening[i]
-                replies.append(self._reply(s, 0, s.get("Model Number").to_bytes(2, "little")
-                                           + bytes([s.get("Firmware Version")])))
+                servo = listening[i]
+                replies.append(self._reply(servo, 0, servo.get("Model Number").to_bytes(2, "little")
+                                           + bytes([servo.get("Firmware Version")])))
         elif inst in (p.SYNC_READ, p.SYNC_WRITE) and len(params) >= 4:
             address, length = int.from_bytes(params[:2], "little"), int.from_bytes(params[2:4], "little")
             if inst == p.SYNC_READ:

@@ -103,6 +103,7 @@ class SimServo:
         self.profile: _Profile | None = None
         self.latch_at: tuple[float, int] | None = None  # (time, bits) of a scheduled fault
         self.faults_on_move: list[int] = []             # bits latched midway through coming moves
+        self.registered: bytes | None = None            # a REG_WRITE's parameters, until ACTION
         self.boot_until = -math.inf
         self.latched_bits = 0
         #: The shaft's recent motion, for :meth:`shaft_at`: (from time, profile or None, shaft

@@ -59,7 +59,7 @@ from __future__ import annotations
 
 import math
 import re
-from typing import Callable
+from typing import Callable, Literal
 
 from drivers.clock import SYSTEM_CLOCK, Clock
 from drivers.keithley6485 import nplc_limits
@@ -315,6 +315,7 @@ class Keithley6485Emulator(LineEmulator):
                 raise ScpiError(-221, "Settings conflict")
             if self.last_raw_a is None:
                 self._convert()
+            assert self.last_raw_a is not None  # _convert records it
             self.zcor_value_a = self.last_raw_a
             return None
         if h == "RANG":
@@ -356,7 +357,7 @@ class Keithley6485Emulator(LineEmulator):
         raise ScpiError(-113, "Undefined header")
 
 
-    def _trigger_or_trace(self, h: str, arg: str) -> str | None | bool:
+    def _trigger_or_trace(self, h: str, arg: str) -> str | None | Literal[False]:
         """The ARM/TRIG, TRAC and FORM commands; False when ``h`` is none of them."""
         if h == "ARM:SOUR":
             self.arm_source = _choice_arg(arg, {"IMM": "IMM", "IMMEDIATE": "IMM", "TIM": "TIM", "TIMER": "TIM"})
