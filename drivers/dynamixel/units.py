@@ -28,8 +28,8 @@ def angle_to_ticks(cfg: AxisConfig, angle_deg: float) -> int:
     return round(cfg.motor_turns(angle_deg) * TICKS_PER_TURN)
 
 
-def ticks_to_angle(cfg: AxisConfig, ticks: int) -> float:
-    """Joint angle in degrees for a motor position in ticks."""
+def ticks_to_angle(cfg: AxisConfig, ticks: float) -> float:
+    """Joint angle in degrees for a motor position in ticks (a register's, or an unrounded shaft's)."""
     return cfg.joint_deg(ticks / TICKS_PER_TURN)
 
 
