@@ -35,7 +35,7 @@ from typing import Any, Mapping
 
 from drivers.clock import SYSTEM_CLOCK, Clock
 from drivers.errors import DeviceError
-from drivers.rig import RigConfig
+from drivers.rig import BusConfig, DeviceConfig, RigConfig
 
 log = logging.getLogger(__name__)
 
@@ -52,7 +52,7 @@ class CombinedAxes:
         self._owner = {name: g for g in groups for name in g.axes}
 
     def _split(self, targets: Mapping[str, float]):
-        per = {}
+        per: dict[int, tuple[Any, dict[str, float]]] = {}
         for name, value in targets.items():
             if name not in self._owner:
                 raise DeviceError("axes", f"no axis {name!r} (axes: {', '.join(self.axes)})")
@@ -100,9 +100,13 @@ class CombinedAxes:
             self.stop()  # the parts already started must not run on alone
             raise
         t0 = min(m.t_start_s for m in moves)
-        merged = {key: {k: v for m in moves for k, v in getattr(m, key).items()}
-                  for key in ("targets_deg", "start_deg", "velocity_deg_s", "acceleration_deg_s2")}
-        return StartedMove(**merged, t_start_s=t0, predicted_s=max(m.t_start_s + m.predicted_s for m in moves) - t0)
+
+        def merged(key: str) -> dict[str, float]:
+            return {k: v for m in moves for k, v in getattr(m, key).items()}
+
+        return StartedMove(targets_deg=merged("targets_deg"), start_deg=merged("start_deg"),
+                           velocity_deg_s=merged("velocity_deg_s"), acceleration_deg_s2=merged("acceleration_deg_s2"),
+                           t_start_s=t0, predicted_s=max(m.t_start_s + m.predicted_s for m in moves) - t0)
 
     def stream_positions(self, axes=None, **kwargs):
         """Every concerned bus streamed at once (a thread each), merged: yields each bus's
@@ -304,8 +308,8 @@ class Bench:
             except Exception as exc:  # the error that ended the segment matters more
                 log.error("could not stop the arms: %s", exc)
             raise
-        t_s = {k: [] for k in moving}
-        deg = {k: [] for k in moving}
+        t_s: dict[str, list[float]] = {k: [] for k in moving}
+        deg: dict[str, list[float]] = {k: [] for k in moving}
         for sample in stream:
             times = getattr(sample, "times_s", None) or {}
             for k, v in sample[1].items():
@@ -415,9 +419,10 @@ def open_bench(rig: RigConfig, *, simulate: bool = False, clock: Clock | None = 
     buses = list(rig.buses.values()) if axes else []
     sim_buses = [b for b in buses if simulate or b.driver == "simulated"]
     real_buses = [b for b in buses if b not in sim_buses]
-    has_det, has_light = detector and rig.detector is not None, light and rig.light is not None
-    det_sim = has_det and (simulate or rig.detector.driver.startswith("simulated"))
-    light_sim = has_light and (simulate or rig.light.driver == "simulated")
+    det_config = rig.detector if detector else None  # the detector and the light to open (None: not these)
+    light_config = rig.light if light else None
+    det_sim = det_config is not None and (simulate or det_config.driver.startswith("simulated"))
+    light_sim = light_config is not None and (simulate or light_config.driver == "simulated")
     world = sim_axes = sim_det = sim_light = None
     if sim_buses or det_sim or light_sim:
         from simulator.bench import simulated_devices
@@ -432,24 +437,35 @@ def open_bench(rig: RigConfig, *, simulate: bool = False, clock: Clock | None = 
     try:
         from drivers.ownership import hold_port
 
-        for device, port in _serial_ports(rig, real_buses, has_det and not det_sim, has_light and not light_sim):
+        for device, port in _serial_ports(rig, real_buses, None if det_sim else det_config, None if light_sim else light_config):
             stack.enter_context(hold_port(port, device))
-        groups = [stack.enter_context(sim_axes)] if sim_buses else []
+        groups: list = []
+        if sim_buses:
+            assert sim_axes is not None  # simulated_devices made it, above
+            groups.append(stack.enter_context(sim_axes))
         for bus in real_buses:
             from drivers.dynamixel import DynamixelBus
 
             on_bus = [a for a in rig.axes.values() if a.bus == bus.name]
-            opened.append(DynamixelBus(bus.port, bus.baudrate, on_bus, clock=clock, configure=False))
+            opened.append(DynamixelBus(_bus_port(rig, bus), bus.baudrate, on_bus, clock=clock, configure=False))
         unconfigured = list(opened)
         groups += unconfigured
         the_detector = the_light = None
-        if has_det:
-            the_detector = stack.enter_context(sim_det) if det_sim else _open_detector(rig, clock, stack, opened)
-        if has_light:
-            the_light = stack.enter_context(sim_light) if light_sim else _open_light(rig, clock, opened)
+        if det_config is not None:
+            if det_sim:
+                assert sim_det is not None  # simulated_devices made it, above
+                the_detector = stack.enter_context(sim_det)
+            else:
+                the_detector = _open_detector(det_config, clock, stack, opened)
+        if light_config is not None:
+            if light_sim:
+                assert sim_light is not None  # simulated_devices made it, above
+                the_light = stack.enter_context(sim_light)
+            else:
+                the_light = _open_light(light_config, clock, opened)
         # Every port is open and nothing was sent: now the devices change state, the servos last.
-        if has_det and not det_sim:
-            _configure_detector(rig, the_detector)
+        if det_config is not None and not det_sim:
+            _configure_detector(det_config, the_detector)
         for bus in unconfigured:
             bus.configure()
         group = None if not groups else groups[0] if len(groups) == 1 else CombinedAxes(groups)
@@ -467,24 +483,31 @@ def open_bench(rig: RigConfig, *, simulate: bool = False, clock: Clock | None = 
     return Bench(rig, group, the_detector, the_light, world, stack, clock)
 
 
-def _serial_ports(rig: RigConfig, buses, detector: bool, light: bool):
+def _serial_ports(rig: RigConfig, buses, detector: DeviceConfig | None, light: DeviceConfig | None):
     """(device label, port) of every serial port the bench opens: the real buses, a line
-    meter's, a serial shutter's (cameras have none)."""
+    meter's, a serial shutter's (cameras have none). ``detector``, ``light``: the real ones
+    opened (None: none)."""
     for bus in buses:
-        yield f"dynamixel bus {bus.port}", bus.port
-    if detector and rig.detector.driver in ("keithley6485", "newport1830c"):
-        yield f"{rig.detector.driver} detector ({rig.detector.options['port']})", rig.detector.options["port"]
-    if light and rig.light.driver == "serial-shutter":
+        yield f"dynamixel bus {bus.port}", _bus_port(rig, bus)
+    if detector is not None and detector.driver in ("keithley6485", "newport1830c"):
+        yield f"{detector.driver} detector ({detector.options['port']})", detector.options["port"]
+    if light is not None and light.driver == "serial-shutter":
         from drivers.light import SerialShutter
 
-        port = rig.light.options["port"]
+        port = light.options["port"]
         yield SerialShutter.label("light", port), port
 
 
-def _open_detector(rig: RigConfig, clock: Clock, stack: ExitStack, opened: list):
+def _bus_port(rig: RigConfig, bus: BusConfig) -> str:
+    """A real bus's serial port (the rig reader requires one; a RigConfig made in code may lack it)."""
+    if bus.port is None:
+        raise ValueError(f"{rig.path}: [bus.{bus.name}]: a {bus.driver} bus needs a port")
+    return bus.port
+
+
+def _open_detector(det: DeviceConfig, clock: Clock, stack: ExitStack, opened: list):
     """The detector, opened: a line meter sends nothing yet (:func:`_configure_detector`) and
     joins ``opened``; a camera is opened into ``stack``."""
-    det = rig.detector
     o = det.options
     if det.driver == "keithley6485":
         from drivers.keithley6485 import Keithley6485
@@ -508,9 +531,8 @@ def _open_detector(rig: RigConfig, clock: Clock, stack: ExitStack, opened: list)
     return stack.enter_context(open_camera("raw_folder", folder=o["folder"], destination=o["destination"], clock=clock))
 
 
-def _configure_detector(rig: RigConfig, meter) -> None:
+def _configure_detector(det: DeviceConfig, meter) -> None:
     """A line meter set up as the rig says (a camera needs nothing)."""
-    det = rig.detector
     o = det.options
     if det.driver == "keithley6485":
         if o["zero_correct"]:
@@ -523,8 +545,7 @@ def _configure_detector(rig: RigConfig, meter) -> None:
         meter.set_wavelength(o["wavelength_nm"])
 
 
-def _open_light(rig: RigConfig, clock: Clock, opened: list):
-    light = rig.light
+def _open_light(light: DeviceConfig, clock: Clock, opened: list):
     from drivers.light import AlwaysOnLight, SerialShutter
 
     if light.driver == "always-on":

@@ -24,8 +24,12 @@ def describe_detector(rig: RigConfig) -> str:
     ------
     drivers.errors.DeviceError
         It cannot be opened (absent, unplugged, held by another process) or does not answer.
+    ValueError
+        The rig has no detector.
     """
     det = rig.detector
+    if det is None:
+        raise ValueError(f"{rig.path}: the rig has no [detector]")
     o = det.options
     if det.driver == "keithley6485":
         from drivers.keithley6485 import Keithley6485
@@ -43,12 +47,12 @@ def describe_detector(rig: RigConfig) -> str:
     if det.driver == "newport1830c":
         from drivers.newport1830c import SAMPLE_PERIOD_S, Newport1830C
 
-        meter = Newport1830C(o["port"], o["baudrate"], o["timeout_s"], name="detector",
-                             sample_period_s=o.get("sample_period_s", SAMPLE_PERIOD_S))
+        newport = Newport1830C(o["port"], o["baudrate"], o["timeout_s"], name="detector",
+                               sample_period_s=o.get("sample_period_s", SAMPLE_PERIOD_S))
         try:  # a reading first clears its status and selects watts: gonio read does that
-            return meter.identify(IDENTIFY_S)
+            return newport.identify(IDENTIFY_S)
         finally:
-            meter.release()
+            newport.release()
     from .bench import open_bench
 
     with open_bench(rig, axes=False, light=False) as bench:  # a camera or a simulated meter
@@ -60,8 +64,11 @@ def describe_detector(rig: RigConfig) -> str:
 
 def describe_light(rig: RigConfig) -> str:
     """``"on"`` or ``"off"`` (a serial shutter's state as it reports it), ``"always on"``, or
-    the simulated light's; raises :class:`~drivers.errors.DeviceError` as :func:`describe_detector`."""
+    the simulated light's; raises :class:`~drivers.errors.DeviceError` as :func:`describe_detector`,
+    ValueError if the rig has no light."""
     light = rig.light
+    if light is None:
+        raise ValueError(f"{rig.path}: the rig has no [light]")
     if light.driver == "always-on":
         return "always on (no shutter)"
     if light.driver == "serial-shutter":
