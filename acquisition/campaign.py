@@ -72,7 +72,7 @@ from typing import Any, Mapping
 
 from drivers.config import Table, loads_toml, read_config_text
 
-from .designs import ADAPTIVE_KEYS, DESIGN_KINDS, HALF_DIFF_KEYS, Design, parse_design
+from .designs import ADAPTIVE_KEYS, DESIGN_KINDS, HALF_DIFF_KEYS, AdaptiveDesign, Design, parse_design
 
 #: How a white standard gets into the beam (``[reference] white_mode``; acquisition.white).
 WHITE_MODES = ("calibration", "changer", "operator", "swap")
@@ -151,7 +151,7 @@ class Campaign:
     #: The file's exact text: a changed campaign file is a different campaign.
     text: str = ""
     #: The sampling design ([design]; acquisition.designs); None: the uniform [grid].
-    design: Design | None = None
+    design: Design | AdaptiveDesign | None = None
     #: A fly scan ([scan] mode = "fly"); None: stop and go at every configuration.
     scan: Scan | None = None
 
@@ -251,7 +251,8 @@ def parse_campaign(data: Mapping[str, Any], path: str | Path = "<campaign>", tex
         d.finish()
 
     cap = doc.table("capture", None, keys=KEYS["capture"])
-    exposures, repeats = (0.02,), 1
+    exposures: tuple[float, ...] = (0.02,)
+    repeats = 1
     if cap is not None:
         raw = cap.get("exposures_s", list, [0.02])
         if not raw:
@@ -276,7 +277,7 @@ def parse_campaign(data: Mapping[str, Any], path: str | Path = "<campaign>", tex
             raise ref.error("white_config_deg", f"expected [phi_i, theta_i, phi_o, theta_o] in degrees; got {cfg!r}")
         if not (0 <= cfg[1] <= 90 and 0 <= cfg[3] <= 90):
             raise ref.error("white_config_deg", f"zenith angles must lie in [0, 90] deg; got {cfg!r}")
-        white_cfg = tuple(float(v) for v in cfg)
+        white_cfg = (float(cfg[0]), float(cfg[1]), float(cfg[2]), float(cfg[3]))  # four: checked above
         white_mode = ref.get("white_mode", str, None, choices=WHITE_MODES)
         ref.finish()
     scan = _parse_scan(doc.table("scan", None, keys=KEYS["scan"]))

@@ -103,6 +103,13 @@ class FlyItem:
             out["segment"] = self.segment.to_json()
         return out
 
+    @property
+    def flown_segment(self) -> FlySegment:
+        """A segment item's segment (a point has none: an error to ask)."""
+        if self.segment is None:
+            raise ValueError(f"fly plan: {self.kind} item {self.ordinal} has no segment; its record is corrupt")
+        return self.segment
+
     @classmethod
     def from_json(cls, d) -> "FlyItem":
         seg = FlySegment.from_json(d["segment"]) if d.get("segment") else None
@@ -129,7 +136,7 @@ class FlyPlan:
 
     @property
     def segments(self) -> list[FlySegment]:
-        return [it.segment for it in self.items if it.kind == "segment"]
+        return [it.flown_segment for it in self.items if it.kind == "segment"]
 
     @property
     def points(self) -> list[int]:
@@ -163,7 +170,7 @@ def check_fly_detector(campaign: Campaign, rig: RigConfig) -> None:
     if driver in CAMERA_DRIVERS:
         raise ValueError(f"{where} streams a photocell meter while the arms move; the rig's detector {driver!r} is a "
                          "camera, which measures stop-and-go only (remove [scan] or set mode = \"stop-and-go\")")
-    found = STREAMING_DRIVERS.get(driver)
+    found = STREAMING_DRIVERS.get(driver) if driver is not None else None
     if found is not None:
         import importlib
 
@@ -180,6 +187,8 @@ def reading_interval_s(rig: RigConfig, exposure_s: float) -> float:
     simulated photocell; on a real meter its integration window plus :data:`METER_MARGIN_S`
     (the Keithley's arm timer must not be shorter than the integration), in whole ms."""
     d = rig.detector
+    if d is None:  # check_fly_detector refuses such a rig first
+        raise ValueError(f"{rig.path}: the rig has no [detector]; nothing could be measured")
     window = meter_integration_s(rig, exposure_s)
     if d.driver.startswith("simulated"):
         readout = d.options.get("readout_s")
@@ -204,6 +213,8 @@ def fly_velocity_deg_s(campaign: Campaign, rig: RigConfig) -> float:
     """The lead joint's velocity asked for: ``velocity_deg_s``, or ``max_smear_deg`` over the
     integration window (each segment caps it by its axes)."""
     scan = campaign.scan
+    if scan is None:
+        raise ValueError(f"{campaign.path}: no [scan]: a stop-and-go campaign has no fly velocity")
     if scan.velocity_deg_s is not None:
         return float(scan.velocity_deg_s)
     return float(scan.max_smear_deg) / meter_integration_s(rig, campaign.exposures_s[0])
@@ -265,7 +276,7 @@ def _speed_pieces(speed, length_deg: float) -> list[tuple[float, float, float]]:
         if not raw or abs(raw[0][0]) > 1e-9 or abs(raw[-1][1] - 1.0) > 1e-9 or \
                 any(abs(p[1] - q[0]) > 1e-9 for p, q in zip(raw[:-1], raw[1:])):
             raise ValueError(f"fly speed pieces {raw!r}: expected consecutive (s_start, s_end, factor) covering [0, 1]")
-    out = []
+    out: list[tuple[float, float, float]] = []
     for a, b, f in raw:
         if not (math.isfinite(f) and f > 0):
             raise ValueError(f"fly speed factor {f!r} at path fraction {a:g} ... {b:g}: expected a positive number")

@@ -89,8 +89,9 @@ class FlyRunner(Runner):
         if step.kind != "segment":
             return super()._do(step, seq, run_id)
         t_start = self.stamp_clock.now()
+        assert step.item is not None  # steps_from gives every segment step its item
         item = self.fly.items[step.item]
-        seg, rig, bench = item.segment, self.fly.rig, self.bench
+        seg, rig, bench = item.flown_segment, self.fly.rig, self.bench
         bench.check_fly(seg)  # before anything moves, even to the segment's start
         bench.axes.move(self.white.targets(dict(seg.start_deg), "sample"), MOVE_TIMEOUT_S)
         timeout = segment_deadline_s(item.count, self.fly.interval_s, seg.duration_s)

@@ -33,7 +33,7 @@ from drivers.rig import CAMERA_DRIVERS, RigConfig
 from processing.geometry import HemisphereGrid
 
 from .campaign import Campaign
-from .designs import STRUCTURAL_REASONS, half_diff_configurations
+from .designs import STRUCTURAL_REASONS, AdaptiveDesign, half_diff_configurations
 
 log = logging.getLogger(__name__)
 
@@ -94,7 +94,7 @@ class Plan:
 def grid_configurations(campaign: Campaign):
     """(φi, θi, φo, θo) [deg] of the whole grid, in lexicographic (naive) order."""
     g = campaign.grid
-    if not g.explicit:
+    if g.resolution is not None:  # not g.explicit
         cells = HemisphereGrid(g.resolution, np.radians(g.max_zenith_deg))
         phi, theta = (np.degrees(a) for a in cells.angles())
         k, l = np.divmod(np.arange(cells.size**2), cells.size)  # rows ωi (k), columns ωo (l)
@@ -135,7 +135,7 @@ def design_configurations(campaign: Campaign, rig: RigConfig | None = None):
     on the rig's separation and zenith limit); its later stages are decided from the data."""
     if campaign.design is None:
         return (*grid_configurations(campaign), None)
-    if campaign.design.kind == "adaptive":
+    if isinstance(campaign.design, AdaptiveDesign):
         from .adaptive import pilot_configurations
 
         if rig is None:
@@ -248,10 +248,12 @@ def lower_bound_motion_s(rig: RigConfig, joints: dict[str, np.ndarray]) -> float
 def capture_time_s(campaign: Campaign, rig: RigConfig) -> float:
     """Hardware seconds of one configuration's captures (every exposure, every repeat): the
     time each integrates over (:func:`meter_integration_s`) plus the detector's readout."""
-    driver = rig.detector.driver if rig.detector else None
-    readout = READOUT_S.get(driver, 0.0)
-    if driver.startswith("simulated") and rig.detector.options.get("readout_s") is not None:
-        readout = rig.detector.options["readout_s"]
+    det = rig.detector
+    if det is None:  # check_capture refuses such a rig first
+        raise ValueError(f"{rig.path}: the rig has no [detector]; nothing could be measured")
+    readout = READOUT_S.get(det.driver, 0.0)
+    if det.driver.startswith("simulated") and det.options.get("readout_s") is not None:
+        readout = det.options["readout_s"]
     return campaign.repeats * sum(meter_integration_s(rig, e) + readout for e in campaign.exposures_s)
 
 
@@ -282,14 +284,15 @@ def check_capture(campaign: Campaign, rig: RigConfig) -> None:
 def meter_integration_limits_s(rig: RigConfig) -> tuple[float, float] | None:
     """The integration times [s] the rig's meter can be set to (None: not a real meter)."""
     d = rig.detector
-    if d.driver == "keithley6485":
-        from drivers.keithley6485 import integration_limits_s
+    if d is not None and d.driver == "keithley6485":
+        from drivers.keithley6485 import integration_limits_s as keithley_limits_s
 
-        return integration_limits_s(d.options.get("line_frequency_hz", 50))
-    if d.driver == "newport1830c":
-        from drivers.newport1830c import SAMPLE_PERIOD_S, integration_limits_s
+        return keithley_limits_s(d.options.get("line_frequency_hz", 50))
+    if d is not None and d.driver == "newport1830c":
+        from drivers.newport1830c import SAMPLE_PERIOD_S
+        from drivers.newport1830c import integration_limits_s as newport_limits_s
 
-        return integration_limits_s(d.options.get("sample_period_s", SAMPLE_PERIOD_S))
+        return newport_limits_s(d.options.get("sample_period_s", SAMPLE_PERIOD_S))
     return None
 
 
@@ -343,7 +346,7 @@ def make_plan(campaign: Campaign, rig: RigConfig, *, configurations=None) -> Pla
                 break
             candidates["serpentine " + ">".join(nesting)] = serpentine_order(sel, nesting)
         times = {k: path_motion_s(rig, sel, o) for k, o in candidates.items()}
-        best = min(times, key=times.get)
+        best = min(times, key=times.__getitem__)
         order = candidates[best]
         log.info("plan order: %s (%.0f s of motion; lexicographic %.0f s)", best, times[best], times["lexicographic"])
     else:
@@ -364,7 +367,7 @@ def design_keys(campaign: Campaign) -> str:
         if g.explicit:
             return "[grid] theta_i_deg, phi_i_deg, theta_o_deg, phi_o_deg"
         return f"[grid] resolution = {g.resolution}, max_zenith_deg = {g.max_zenith_deg:g}"
-    if d.kind == "adaptive":
+    if isinstance(d, AdaptiveDesign):
         return f"[design] pilot_steps = {d.pilot_steps} with {zenith}"
     steps = ", ".join(f"{k} = {getattr(d, k)}" for k in ("theta_h_steps", "theta_d_steps", "phi_d_steps", "phi_h_steps")
                       if k != "phi_h_steps" or d.phi_h_steps > 1)

@@ -275,6 +275,7 @@ class Runner:
     def _measure(self, step: Step, seq: int):
         """The step's (configuration, positions, readings, files), measured."""
         bench, c = self.bench, self.campaign
+        config: tuple[float | None, float | None, float | None, float | None]  # (φi, θi, φo, θo); None: a dark
         if step.kind in WHITE_KINDS:
             from drivers.kinematics import solve_joints
 
@@ -319,9 +320,10 @@ class Runner:
         if step.kind in WHITE_KINDS:
             self._last_white_t = self.stamp_clock.now()
         config_index = int(self.plan.grid_index[step.ordinal]) if step.kind == "sample" else None
+        phi_i, theta_i, phi_o, theta_o = config
         self.journal.add(Row(
             seq, step.kind, step.ordinal, config_index,
-            *config, positions, readings, files, list(c.exposures_s), t_start, self.stamp_clock.now(), utc_now(),
+            phi_i, theta_i, phi_o, theta_o, positions, readings, files, list(c.exposures_s), t_start, self.stamp_clock.now(), utc_now(),
             temperatures, self.calibration_ids, state, run_id))
 
     def _finished(self, step: Step) -> int | None:
@@ -332,7 +334,7 @@ class Runner:
         """``progress(finished, total, eta_s)`` after a measuring step; ``done``: what the
         journal held when this run started (in :meth:`_finished`'s unit)."""
         finished, total = self._finished(step), len(self.plan)
-        if finished is None:
+        if finished is None or self.progress is None:
             return
         if finished - done >= 3:  # measured from this run's own pace
             eta = (time.monotonic() - t0) / (finished - done) * (total - finished)

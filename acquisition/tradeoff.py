@@ -419,10 +419,11 @@ def tradeoff_study(campaign: Campaign, rig: RigConfig, resolutions: Sequence[int
     truth_ref = _truth(truth, reference_resolution, zmax)
     wi_val, wo_val = validation_pairs(zmax, validation)
     truth_val = truth_at(truth, wi_val, wo_val)
-    settings = [("uniform", int(R), iso, rec) for iso, rec in _variants(campaign, symmetry)
-                for R in sorted(set(resolutions))]
-    settings += [("half-diff", int(N), campaign.isotropic, campaign.reciprocal) for N in sorted(set(half_diff_steps))]
-    settings = [(*st, "stop-and-go") for st in settings]
+    fixed_designs = [("uniform", int(R), iso, rec) for iso, rec in _variants(campaign, symmetry)
+                     for R in sorted(set(resolutions))]
+    fixed_designs += [("half-diff", int(N), campaign.isotropic, campaign.reciprocal) for N in sorted(set(half_diff_steps))]
+    # (design, R / steps / budget [h], isotropic, reciprocal, scan)
+    settings: list[tuple[str, float, bool, bool, str]] = [(*st, "stop-and-go") for st in fixed_designs]
     settings += [("adaptive", float(b), campaign.isotropic, campaign.reciprocal, "stop-and-go")
                  for b in sorted(set(adaptive_budgets_h))]
     if fly:
@@ -456,13 +457,14 @@ def tradeoff_study(campaign: Campaign, rig: RigConfig, resolutions: Sequence[int
             c = _half_diff_campaign(campaign, R, iso, rec) if hd else _variant_campaign(campaign, R, iso, rec)
             plan = make_plan(c, rig)
             configurations = n_design = len(plan)  # the budget counts the design's configurations
+            estimate = plan.estimate
             if flying:
                 from .fly import plan_fly
 
                 c = _fly_campaign(c)
-                stop_and_go, plan = plan, plan_fly(c, rig, plan)
-                configurations = plan.readings + len(plan.points)
-            hours, label = plan.estimate["total_s"] / 3600.0, R
+                fly_plan = plan_fly(c, rig, plan)
+                configurations, estimate = fly_plan.readings + len(fly_plan.points), fly_plan.estimate
+            hours, label = estimate["total_s"] / 3600.0, R
             head = f"[{n}/{len(settings)}] {what}, symmetry {sym}: {configurations:,} configurations, {hours:.3g} h planned"
             if n_design > max_samples:
                 note = f"planned only: {n_design:,} configurations exceed the simulation budget of {max_samples:,}"
@@ -471,7 +473,7 @@ def tradeoff_study(campaign: Campaign, rig: RigConfig, resolutions: Sequence[int
                 return TradeoffRow(R, sym, configurations, hours, False, note=note, design=design, scan=scan)
             say(f"{head}; simulating")
             if flying:  # one journal transaction per segment: the fly runner itself is fast enough
-                s, hardware_s = _simulate_fly(stop_and_go, c, rig, Path(tmp) / f"{design}{R}-{sym}-fly")
+                s, hardware_s = _simulate_fly(plan, c, rig, Path(tmp) / f"{design}{R}-{sym}-fly")  # the stop-and-go plan
             else:
                 s, hardware_s = _simulate(plan, c, rig, Path(tmp) / f"{design}{R}-{sym}", simulate_plan,
                                           UnsupportedStudy)

@@ -163,6 +163,8 @@ class ChangerWhite(NoWhite):
     """The rig's sample changer: the standard turned into the beam, the sample turned back."""
 
     def __init__(self, rig: RigConfig, move_timeout_s: float):
+        if rig.changer is None:  # check_white_mode refuses "changer" on such a rig first
+            raise ValueError(f"{rig.path}: a changer white reference needs [axes.sample_changer] and [changer]")
         self.changer, self.timeout_s = rig.changer, move_timeout_s
 
     def prepare(self, bench) -> None:
@@ -293,6 +295,6 @@ def measure_white_level(bench, campaign: Campaign, white, readings: int = 10, *,
         return (float(v.mean()), float(v.std(ddof=1) / np.sqrt(len(v)))) if len(v) else (0.0, 0.0)
 
     (w, w_sem), (d, d_sem) = mean_sem(lit), mean_sem(dark)
-    return WhiteLevel(tuple(campaign.white_config_deg), w, w_sem, d, d_sem, unit,
+    return WhiteLevel(campaign.white_config_deg, w, w_sem, d, d_sem, unit,
                       detector_identity(rig.detector, world is not None), tuple(float(e) for e in exposures),
                       readings, utc_now())

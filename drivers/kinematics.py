@@ -48,7 +48,7 @@ def _arm(azimuth, zenith):
     return wrap_deg(np.where(zenith < 0, azimuth + 180.0, azimuth)), np.abs(zenith)
 
 
-def joints_to_angles(kinematics: str, joints: Mapping[str, np.ndarray]):
+def joints_to_angles(kinematics: str, joints: Mapping[str, float | np.ndarray]):
     """(φi, θi, φo, θo) [deg] of joint positions (arrays broadcast); φ wrapped to (−180, 180]."""
     if kinematics == "two-arm":
         phi_i, theta_i = _arm(joints["light_azimuth"], joints["light_zenith"])
