@@ -41,7 +41,7 @@ def read_fly_stages(meta: dict) -> list:
     """The stages recorded in a journal's meta, in order (a gap is a corrupt journal)."""
     from .adaptive_fly import FlyStage
 
-    stages = []
+    stages: list[FlyStage] = []
     while STAGE_KEY.format(len(stages)) in meta:
         stages.append(FlyStage.from_record(json.loads(meta[STAGE_KEY.format(len(stages))])))
     known = {STAGE_KEY.format(i) for i in range(len(stages))}

@@ -101,7 +101,7 @@ class LobeWarp:
         th = np.linspace(0.0, np.pi / 2, _WARP_NODES)
         floor = np.sqrt(th / (np.pi / 2))
         alpha = 0.0 if roughness is None else float(lobe_weight)
-        if alpha > 0:
+        if roughness is not None and alpha > 0:
             m = float(roughness)
             c = np.cos(th)
             with np.errstate(over="ignore", divide="ignore", invalid="ignore"):

@@ -43,7 +43,7 @@ def read_stages(meta: dict) -> list:
     """The stages recorded in a journal's meta, in order (a gap is a corrupt journal)."""
     from .adaptive import Stage
 
-    stages = []
+    stages: list[Stage] = []
     while STAGE_KEY.format(len(stages)) in meta:
         stages.append(Stage.from_record(json.loads(meta[STAGE_KEY.format(len(stages))])))
     extra = [k for k in meta if k.startswith("adaptive_stage_") and k not in {STAGE_KEY.format(i) for i in range(len(stages))}]

@@ -12,7 +12,10 @@ import logging
 import os
 from concurrent.futures import Executor, ProcessPoolExecutor
 from contextlib import contextmanager
-from typing import Iterator
+from typing import TYPE_CHECKING, Iterator
+
+if TYPE_CHECKING:
+    from dask.distributed import Client
 
 log = logging.getLogger(__name__)
 
@@ -35,7 +38,7 @@ class InlineExecutor(Executor):
 
 
 @contextmanager
-def executor_for(n_items: int, scheduler: str | None = None, workers: int | None = None) -> Iterator[Executor]:
+def executor_for(n_items: int, scheduler: str | Client | None = None, workers: int | None = None) -> Iterator[Executor]:
     """An executor for ``n_items`` independent tasks.
 
     Parameters

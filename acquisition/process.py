@@ -19,6 +19,7 @@ import os
 import time
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -107,7 +108,7 @@ def calibration_search_path(folder: Path) -> list[Path]:
     """Where the calibrations in force at run time are looked for, in order."""
     from calibration.files import calibrations_folder
 
-    out = []
+    out: list[Path] = []
     for p in (calibrations_folder(folder), calibrations_folder(folder.resolve().parent), calibrations_folder(Path.cwd())):
         if p.resolve() not in [q.resolve() for q in out]:
             out.append(p)
@@ -144,7 +145,7 @@ def resolve_calibrations(folder: Path, settings: ProcessSettings) -> ProcessSett
     by_kind: dict[str, list[str]] = {}
     for cal_id in ids:
         by_kind.setdefault(cal_id.split("-", 1)[0], []).append(cal_id)
-    found = {}
+    found: dict[str, Any] = {}  # setting -> file; Any: replace(**found) takes any field, mypy cannot tie names to fields
     folders = calibration_search_path(folder)
     for kind, kind_ids in by_kind.items():
         name = CALIBRATION_SETTINGS.get(kind)
@@ -395,7 +396,7 @@ def run_time_calibrations(folder: Path) -> dict:
 
 def _calibrations(settings: ProcessSettings) -> dict:
     """The radiometric calibrations named in the settings, as load_samples' arguments."""
-    out = {}
+    out: dict[str, Any] = {}
     if settings.white_file:
         from calibration.flatfield import load_white
 
@@ -405,10 +406,12 @@ def _calibrations(settings: ProcessSettings) -> dict:
 
         out["drift"] = load_drift(settings.drift_file)
     if settings.dark_file or settings.linearity_file:
-        from calibration.dark import load_dark
+        from calibration.dark import CameraDark, load_dark
         from calibration.linearity import capture_settings, load_linearity
 
-        out["capture_settings"] = capture_settings(load_dark(settings.dark_file) if settings.dark_file else None,
+        dark = load_dark(settings.dark_file) if settings.dark_file else None
+        # a meter's dark has no read noise: capture_settings takes a camera's alone (it passed over a meter's)
+        out["capture_settings"] = capture_settings(dark if isinstance(dark, CameraDark) else None,
                                                    load_linearity(settings.linearity_file) if settings.linearity_file else None)
     return out
 
@@ -511,7 +514,7 @@ def _fits(s, weighting: str = "grid") -> dict:
     f, sigma = s.brdf.f_r[ok], s.brdf.sigma[ok]
     # without an estimate for every sample (one repeat) the fit is unweighted
     sigma = sigma if np.all(np.isfinite(sigma) & (sigma > 0)) else None
-    out = {}
+    out: dict[str, dict[str, Any]] = {}
     for name, fitter in (("ModifiedPhong", fit_modified_phong), ("CookTorrance", fit_cook_torrance)):
         try:
             r = fitter(wi, wo, f, sigma=sigma, weighting=weighting)

@@ -265,7 +265,7 @@ def _fly_samples(folder: Path, meta: dict, segments, dark_series, white_terms):
     from .fly import path_reasons
 
     rig = parse_rig(tomllib.loads(meta["rig_text"]), folder / "rig.toml")
-    parts = {k: [] for k in ("phi_i", "theta_i", "phi_o", "theta_o", "t", "y", "sigma", "seq", "index")}
+    parts: dict[str, list[np.ndarray]] = {k: [] for k in ("phi_i", "theta_i", "phi_o", "theta_o", "t", "y", "sigma", "seq", "index")}
     dropped: dict[str, int] = {}
     for row in segments:
         record = row.device_state["fly"]

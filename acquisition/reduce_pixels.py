@@ -175,7 +175,7 @@ def load_pixel_samples(folder: str | Path, *, stride: int = 2, camera=None, pose
     dark_maps = maps[len(samples) + len(whites):]
     w_geo, w_irr = geometry(next(r for r, m in zip(whites, white_maps) if m.rate.size) if any(m.rate.size for m in white_maps)
                             else whites[0])
-    out = {k: [] for k in ("phi_i", "theta_i", "phi_o", "theta_o", "f_r", "sigma")}
+    out: dict[str, list[np.ndarray]] = {k: [] for k in ("phi_i", "theta_i", "phi_o", "theta_o", "f_r", "sigma")}
     for row, m in zip(samples, maps[:len(samples)]):
         if not m.rate.size:
             continue

@@ -87,7 +87,9 @@ def read_safe_state(rig, axes, light, light_off_error: str = "") -> SafeState:
     ``axes``: the bench's AxisGroup (or None), ``light``: its LightSource (or None),
     ``light_off_error``: what switching the light off raised, if it did.
     """
-    positions, error, off_park, torque_off = None, None, (), ()
+    positions, error = None, None
+    off_park: tuple[str, ...] = ()
+    torque_off: tuple[str, ...] = ()
     if axes is not None:
         try:
             positions = {n: float(v) for n, v in axes.positions_deg().items()}

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+from collections.abc import Iterable
 from pathlib import Path
 
 import numpy as np
@@ -163,17 +164,18 @@ def _default_out(args, folder: Path | None):
 def cmd_dark(args) -> int:
     from calibration.dark import camera_dark, meter_dark, save_camera_dark, save_meter_dark
     from calibration.files import read_csv_columns
-    from calibration.radiometric import read_plane, stack_frames
+    from calibration.radiometric import Plane, read_plane, stack_frames
 
     source = _one_source(args)
-    planes = meter = None
+    planes: Iterable[Plane] | None = None
+    meter = None
     if source == "FILE":
         if all(p.suffix.lower() == ".csv" for p in args.files):
-            cols = {}
+            per_file: dict[str, list[np.ndarray]] = {}
             for path in args.files:
                 for c, v in read_csv_columns(path, ("reading",), ("integration_s", "t_s", "temperature_c")).items():
-                    cols.setdefault(c, []).append(v)
-            cols = {c: np.concatenate(v) for c, v in cols.items()}
+                    per_file.setdefault(c, []).append(v)
+            cols = {c: np.concatenate(v) for c, v in per_file.items()}
             if any(len(v) != len(cols["reading"]) for v in cols.values()):
                 raise ValueError("dark CSV files: give every file the same columns")
             meter = meter_dark(cols["reading"], integration_s=cols.get("integration_s"), t_s=cols.get("t_s"),
@@ -214,6 +216,7 @@ def cmd_dark(args) -> int:
         for s in meter.settings:
             print(f"    {s['integration_s']:g} s: mean {s['mean']:.5g}, noise {s['noise']:.3g} ({s['readings']} readings)")
         return 0
+    assert planes is not None  # every source above gives a meter's readings or a camera's planes
     dark = camera_dark(stack_frames(planes, "dark frames"), hot_sigma=args.hot_sigma, max_level=args.max_level)
     f = save_camera_dark(dark, out)
     read = "not measured (one frame per exposure)" if dark.read_noise_dn is None else f"{dark.read_noise_dn:.3f} DN RMS"
@@ -230,7 +233,7 @@ def cmd_dark(args) -> int:
 def cmd_linearity(args) -> int:
     from calibration.files import read_csv_columns
     from calibration.linearity import camera_linearity, meter_linearity, save_linearity
-    from calibration.radiometric import read_plane, stack_frames
+    from calibration.radiometric import Plane, read_plane, stack_frames
 
     source = _one_source(args, csv_ok=True)
     if source == "--csv":
@@ -240,6 +243,7 @@ def cmd_linearity(args) -> int:
         y = np.array([np.mean(cols["reading"][cols["stimulus"] == v]) for v in x])
         lin = meter_linearity(x, y, tolerance=args.tolerance, unit=args.unit, name=str(args.csv))
     else:
+        planes: Iterable[Plane]
         if source == "FILE":
             planes = (read_plane(p) for p in args.files)
         else:
@@ -268,12 +272,13 @@ def cmd_linearity(args) -> int:
 def cmd_flat(args) -> int:
     from calibration.dark import CameraDark, load_dark
     from calibration.flatfield import flat_field, save_flat
-    from calibration.radiometric import read_plane, stack_frames
+    from calibration.radiometric import Plane, read_plane, stack_frames
 
     source = _one_source(args)
     dark = load_dark(args.dark) if args.dark is not None else None
     if dark is not None and not isinstance(dark, CameraDark):
         raise ValueError(f"--dark {args.dark}: a meter's dark calibration; the flat field needs a camera's")
+    planes: Iterable[Plane]
     if source == "FILE":
         planes = (read_plane(p) for p in args.files)
     else:
@@ -333,6 +338,8 @@ def cmd_white(args) -> int:
     if white.reflectance is not None:
         print(f"  {white.name or 'white standard'}: constant reflectance factor {white.reflectance:g}")
     else:
+        # WhiteReference has a reflectance or a whole table (its __post_init__ refuses anything else)
+        assert white.brf is not None and white.theta_i_deg is not None and white.theta_o_deg is not None
         print(f"  {white.name}: BRF table of {len(white.brf)} points, theta_i {white.theta_i_deg.min():g}-"
               f"{white.theta_i_deg.max():g} deg, theta_o {white.theta_o_deg.min():g}-{white.theta_o_deg.max():g} deg, "
               f"BRF {white.brf.min():.4f}-{white.brf.max():.4f}")

@@ -188,7 +188,7 @@ def _detector_and_light_status(rig: RigConfig) -> tuple[list[str], bool]:
 
 # -- move / park / read -------------------------------------------------------------------------
 def parse_targets(texts: list[str], rig: RigConfig) -> dict[str, float]:
-    targets = {}
+    targets: dict[str, float] = {}
     for text in texts:
         name, sep, value = text.partition("=")
         if not sep:
