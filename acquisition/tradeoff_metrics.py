@@ -7,16 +7,15 @@ these functions); they live apart so that the study's loop and its table stay re
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
 from processing.matrix import BRDFMatrix, brdf_matrix, grid_for
+from processing.product_error import DEFAULT_PAIRS, DEFAULT_SEED, weighted_relative_error
+from processing.product_error import validation_pairs as validation_pairs  # re-exported (acquisition.tradeoff)
 
-#: M, the validation set's direction pairs (acquisition.tradeoff notes): Monte-Carlo spread ~1/√M.
-DEFAULT_VALIDATION_PAIRS = 20_000
-#: The validation set's seed: the same pairs for every setting and every study.
-DEFAULT_VALIDATION_SEED = 20_240_601
+#: The validation set (processing.product_error): M pairs and their seed.
+DEFAULT_VALIDATION_PAIRS = DEFAULT_PAIRS
+DEFAULT_VALIDATION_SEED = DEFAULT_SEED
 
 
 def bilinear_weights(resolution: int, max_zenith_deg: float, directions) -> np.ndarray:
@@ -37,22 +36,6 @@ def _stencil(resolution: int, max_zenith_deg: float, directions, grid=None) -> t
     on ``grid`` (a HemisphereGrid: θ in its own spacing's units, e.g. √θ) in place of the R-grid."""
     g = grid if grid is not None else grid_for(resolution, max_zenith_deg)
     return g.lookup(np.asarray(directions, dtype=np.float64), "bilinear")  # the renderer-side lookup's own stencil
-
-
-def validation_pairs(max_zenith_deg: float, n: int = DEFAULT_VALIDATION_PAIRS,
-                     seed: int = DEFAULT_VALIDATION_SEED) -> tuple[np.ndarray, np.ndarray]:
-    """(ωi, ωo), each (n, 3): the validation set (acquisition.tradeoff notes), uniform in solid angle up
-    to ``max_zenith_deg``, ωi and ωo independent; the same for the same arguments."""
-    rng = np.random.default_rng(seed)
-    cos_min = math.cos(math.radians(max_zenith_deg))
-
-    def draw():
-        cos_t = rng.uniform(cos_min, 1.0, n)
-        phi = rng.uniform(0.0, 2 * np.pi, n)
-        sin_t = np.sqrt(np.clip(1.0 - cos_t**2, 0.0, None))
-        return np.stack([sin_t * np.cos(phi), sin_t * np.sin(phi), cos_t], axis=1)
-
-    return draw(), draw()
 
 
 def matrix_lookup(matrix: BRDFMatrix, wi, wo) -> np.ndarray:
@@ -93,7 +76,7 @@ def validation_error(estimate, truth, wi) -> tuple[float, float]:
     whose incoming directions are ``wi`` (M, 3): weights cos²θi, pairs without an estimate
     (NaN) left out (acquisition.tradeoff notes)."""
     cos_i = np.asarray(wi, dtype=np.float64)[:, 2]
-    return _relative(np.asarray(estimate, dtype=np.float64), np.asarray(truth, dtype=np.float64), cos_i**2)
+    return weighted_relative_error(np.asarray(estimate, dtype=np.float64), np.asarray(truth, dtype=np.float64), cos_i**2)
 
 
 def _weights(grid) -> np.ndarray:
@@ -101,16 +84,6 @@ def _weights(grid) -> np.ndarray:
     om = grid.solid_angles()
     cos_i = grid.directions()[:, 2]
     return (om * cos_i**2)[:, None] * om[None, :]
-
-
-def _relative(est, truth, weights) -> tuple[float, float]:
-    have = np.isfinite(est)
-    num = float(np.sum(np.where(have, weights * (est - truth) ** 2, 0.0)))
-    den = float(np.sum(np.where(have, weights * truth**2, 0.0)))
-    coverage = float(np.sum(weights[have]) / np.sum(weights)) if weights.size else math.nan
-    if den == 0.0:
-        return (0.0 if num == 0.0 else math.inf), coverage
-    return math.sqrt(num / den), coverage
 
 
 def reconstruction_error(matrix: BRDFMatrix, truth_reference, reference_resolution: int) -> tuple[float, float]:
@@ -130,13 +103,13 @@ def reconstruction_error(matrix: BRDFMatrix, truth_reference, reference_resoluti
         d = ref.directions()
         n = len(d)
         est = matrix_lookup(matrix, np.repeat(d, n, axis=0), np.tile(d, (n, 1))).reshape(n, n)
-        return _relative(est, np.asarray(truth_reference, dtype=np.float64), _weights(ref))
+        return weighted_relative_error(est, np.asarray(truth_reference, dtype=np.float64), _weights(ref))
     P = bilinear_weights(matrix.resolution, matrix.max_zenith_deg, ref.directions())
     V = matrix.mask.astype(np.float64)
     num = P @ (np.where(matrix.mask, matrix.values, 0.0)) @ P.T
     den = P @ V @ P.T
     est = np.divide(num, den, out=np.full(num.shape, np.nan), where=den > 0)
-    return _relative(est, np.asarray(truth_reference, dtype=np.float64), _weights(ref))
+    return weighted_relative_error(est, np.asarray(truth_reference, dtype=np.float64), _weights(ref))
 
 
 def cell_error(matrix: BRDFMatrix, truth_cells) -> float:
@@ -153,8 +126,8 @@ def cell_error(matrix: BRDFMatrix, truth_cells) -> float:
         om_r, om_c = p.solid_angles(matrix.resolution, matrix.max_zenith_deg)
         w = np.where(valid, om_r[:, None] * om_c[None, :] * np.clip(wi[..., 2], 0.0, None) ** 2, 0.0)
         est = np.where(valid, est, np.nan)
-        return _relative(est[valid], np.asarray(truth_cells, dtype=np.float64)[valid], w[valid])[0]
-    return _relative(est, np.asarray(truth_cells, dtype=np.float64), _weights(matrix.grid))[0]
+        return weighted_relative_error(est[valid], np.asarray(truth_cells, dtype=np.float64)[valid], w[valid])[0]
+    return weighted_relative_error(est, np.asarray(truth_cells, dtype=np.float64), _weights(matrix.grid))[0]
 
 
 def _truth(model, resolution: int, max_zenith_deg: float, parametrization: str = "standard") -> np.ndarray:

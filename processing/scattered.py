@@ -708,6 +708,33 @@ class ScatteredBRDF(BRDF):
             return 0.0 if num == 0.0 else float("inf")
         return float(np.sqrt(num / den))
 
+    def held_out_residuals(self, groups) -> np.ndarray:
+        """Residuals (S,), prediction − value, of each sample predicted with every sample of
+        its group in ``groups`` (S,) — and their symmetric copies — left out: k-fold over
+        whole groups (e.g. adaptive stages, fly paths), with this reconstruction's k, degree,
+        prior and warp (chosen from all the data: a small leak, four prior parameters and one
+        k against S samples). NaN where nothing is left to predict from (a single group)."""
+        g = np.asarray(groups)
+        if g.shape != (self.n_samples,):
+            raise ValueError(f"{_NAME}.held_out_residuals: groups has shape {g.shape}; expected ({self.n_samples},)")
+        keys = np.unique(g, return_inverse=True)[1].reshape(-1).astype(np.int64)
+        twin = ScatteredBRDF(self._wi, self._wo, self._values, isotropic=self.isotropic, reciprocal=self.reciprocal,
+                             mirror=self.mirror, prior=self.prior, neighbours=self.neighbours, warp=self._warp,
+                             max_zenith_deg=self.max_zenith_deg, coverage_radius=self.coverage_radius,
+                             diff_scale=self.diff_scale, log_domain=self.log_domain, degree=self._requested_degree,
+                             groups=keys)
+        return twin.loo_residuals()
+
+    def nearest_samples(self, wi, wo) -> np.ndarray:
+        """The index (M,) of the sample nearest each pair (M, 3) in the reconstruction's own
+        embedding, symmetric copies included (a pair near a sample's reciprocal copy belongs
+        to that sample): the sample whose neighbourhood stands for the pair."""
+        wi = np.asarray(wi, dtype=np.float64).reshape(-1, 3)
+        wo = np.asarray(wo, dtype=np.float64).reshape(-1, 3)
+        q, _ = self._query_points(wi, wo)
+        _, idx = self._tree.query(q, k=1)
+        return np.asarray(idx, dtype=np.int64).reshape(-1) % self.n_samples  # copies are stacked in sample order
+
     # -- to binned forms -------------------------------------------------------------------------
     def to_matrix(self, resolution: int, *, parametrization="standard", max_zenith_deg: float | None = None) -> BRDFMatrix:
         """A :class:`processing.matrix.BRDFMatrix` from the reconstruction at the cell centres.
