@@ -751,10 +751,15 @@ class ScatteredBRDF(BRDF):
         grid_for(resolution, zmax)  # checks resolution and zenith
         wi, wo, valid = p.centres(resolution, zmax)
         shape = valid.shape
-        wi, wo, valid = wi.reshape(-1, 3), wo.reshape(-1, 3), valid.reshape(-1)
-        vals, have, state = self._at_centres(wi, wo, valid)
+        # Isotropic, in half-diff rows: a row's cell is (φh index r1, θh index r2), k = R·r1 + r2,
+        # and neither f nor the zeniths of a pair depend on φh — every r1 repeats the rows
+        # of r1 = 0 (up to the rounding of the rotation by φh). So R³ evaluations, not R⁴.
+        rows = resolution if (self.isotropic and p.name == "half-diff") else shape[0]
+        wi, wo, valid = wi[:rows].reshape(-1, 3), wo[:rows].reshape(-1, 3), valid[:rows].reshape(-1)
+        vals, have, state = (np.tile(a.reshape(rows, shape[1]), (shape[0] // rows, 1)).reshape(-1)
+                             for a in self._at_centres(wi, wo, valid))
         count = np.where(have, min(self.neighbours, self._points.shape[0]), 0).astype(np.int64)
-        variance = np.full(valid.shape, np.nan)
+        variance = np.full(vals.shape, np.nan)
         return BRDFMatrix(int(resolution), zmax, vals.reshape(shape), count.reshape(shape), variance.reshape(shape),
                           state.reshape(shape), self.isotropic, self.reciprocal, p.name)
 

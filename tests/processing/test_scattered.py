@@ -489,3 +489,24 @@ def test_a_near_tie_of_loo_scores_goes_to_the_first_k_tried(monkeypatch):
     scale.update({25: 0.01 * (1 + 10 * sc.SAME_SCORE_RTOL), 50: 0.01})
     b._choose_neighbours([25, 50])
     assert b.neighbours == 50
+
+
+def test_isotropic_half_diff_matrix_is_every_cell_evaluated_once_per_theta_h():
+    """to_matrix evaluates R³ cell pairs, not R⁴, for an isotropic half-diff matrix: the same
+    values (to the rounding of the rotation by φh) and states as evaluating every cell."""
+    from processing.geometry import vector_to_spherical
+    from processing.models import CookTorrance
+    from processing.parametrization import get_parametrization
+    from processing.product_error import validation_pairs
+
+    wi, wo = validation_pairs(80.0, 800, seed=5)
+    f = CookTorrance(0.3, 0.5, 0.3, 1.5).eval(wi, wo)
+    (ti, pi), (to, po) = vector_to_spherical(wi), vector_to_spherical(wo)
+    rec = ScatteredBRDF.from_samples(*(np.degrees(a) for a in (pi, ti, po, to)), f, isotropic=True, reciprocal=True,
+                                     max_zenith_deg=80.0)
+    m = rec.to_matrix(8, parametrization="half-diff")
+    cwi, cwo, valid = get_parametrization("half-diff").centres(8, 80.0)
+    each = np.where(valid, rec.eval(cwi, cwo), 0.0)  # NaN: valid but not covered (MISSING)
+    np.testing.assert_allclose(m.values, each, rtol=1e-12, atol=1e-12 * np.nanmax(np.abs(each)))
+    assert np.array_equal(m.state == CellState.EMPTY, ~valid)
+    assert np.array_equal(m.state == CellState.MISSING, np.isnan(each)) and np.isnan(each).any()
