@@ -5,8 +5,10 @@
 report`` and the last stage of ``gonio process`` write (the contents are listed in
 :mod:`acquisition.cli.report`). :func:`method_sweep` measures the relative error against J
 of every factorization method, :func:`plane_slices` f_r in the plane of incidence (measured,
-reconstructed, fitted), :func:`fitted_models` rebuilds the models of ``fits.json``. These
-functions log; they print nothing.
+reconstructed, fitted), :func:`fitted_models` rebuilds the models of ``fits.json``,
+:func:`preview_section` renders the products as spheres (:mod:`processing.preview`) for the
+report's "Rendered previews" section (``folder_report`` puts the lines of
+``summary["preview"]`` there). These functions log; they print nothing.
 """
 
 from __future__ import annotations
@@ -22,7 +24,8 @@ from processing.matrix import BRDFMatrix, CellState
 
 log = logging.getLogger(__name__)
 
-__all__ = ["folder_report", "method_sweep", "plane_slices", "fitted_models", "SWEEP_TERMS"]
+__all__ = ["folder_report", "method_sweep", "plane_slices", "fitted_models", "preview_section", "SWEEP_TERMS",
+           "PREVIEW_FIGURE"]
 
 #: J values of the sweep (those <= N are run): dense where the error falls fastest. Every
 #: "svd" run is a full O(N³) SVD, so the sweep costs ~8 full SVDs per method.
@@ -289,7 +292,8 @@ def folder_report(folder: str | Path, summary: Mapping | None = None, *, product
         A campaign folder with ``products/matrix.npz`` (``gonio process`` writes it).
     summary : mapping, optional
         The summary of :func:`acquisition.process.process_folder`; default: the one in
-        ``products/manifest.json``.
+        ``products/manifest.json``. Its ``"preview"``, Markdown lines from
+        :func:`preview_section`, if any, go after the facts (and the figure into the files).
     products : path-like, optional
         Where the report goes (default ``DIR/products``; a read-only folder needs another,
         :func:`acquisition.process.products_folder`). The products it reports on are read
@@ -364,7 +368,8 @@ def folder_report(folder: str | Path, summary: Mapping | None = None, *, product
                      f"{fmt(r.relative_error, '.3%')} on the standard cells ({fmt(r.seconds, '.3g')} s)")
     facts.append("singular values [1/sr]: " + ", ".join(fmt(v, ".4g") for v in np.ravel(fac.singular_values)))
     title = f"{summary.get('campaign') or folder.name}: processing report"
-    return write_processing_report(
+    preview = list(summary.get("preview", ()))  # preview_section's lines, when the caller rendered the products
+    written = write_processing_report(
         products, title=title, facts=facts, spectrum=spectrum, runs=runs, slices=slices,
         textures={"g": fac.g, "h": fac.h, "sigma": fac.singular_values, "resolution": chosen.resolution,
                   "max_zenith_deg": chosen.max_zenith_deg, "axes_of": _TEXTURE_AXES.get(p),
@@ -372,7 +377,9 @@ def folder_report(folder: str | Path, summary: Mapping | None = None, *, product
                   "label": f"The J = {fac.terms} texture pairs of the factorization in use ({label})."},
         fits=summary.get("fits", {}), chosen_terms=fac.terms,
         spectrum_label=(f"{p}, " if p != "standard" else "") + ("" if complete else "missing cells as 0"),
-        reconstructed_label=f"reconstructed, J = {fac.terms} ({label})", extra_notes=notes + sweep_notes + homo_notes + fit_notes)
+        reconstructed_label=f"reconstructed, J = {fac.terms} ({label})", extra_notes=notes + sweep_notes + homo_notes + fit_notes,
+        sections=preview)
+    return written + ([PREVIEW_FIGURE] if preview and (products / PREVIEW_FIGURE).exists() else [])
 
 
 def _reconstruction_facts(r: dict) -> list[str]:
@@ -384,3 +391,68 @@ def _reconstruction_facts(r: dict) -> list[str]:
     return [f"matrix from the scattered samples: the BRDF reconstructed by local regression in warped half/difference "
             f"coordinates ({r.get('neighbours')} neighbours, prior {r.get('prior')}) and evaluated at the cell centres; "
             f"leave-one-out error estimate {fmt(r.get('error_estimate'), '.3%')}"]
+
+
+#: The rendered previews, relative to products/ (as the report links it).
+PREVIEW_FIGURE = "figures/preview.png"
+
+
+def preview_section(products: str | Path, brdfs: Mapping, truth=None) -> list[str]:
+    """Render ``brdfs`` as spheres into ``products/figures/preview.png``; return the Markdown
+    lines of the report's "Rendered previews" section.
+
+    Parameters
+    ----------
+    products : path-like
+        The products folder the report is written into (``report.md`` links the figure
+        relative to it).
+    brdfs : mapping of str -> object with ``eval(wi, wo)``
+        The products to show, by the name of the file they came from, e.g.
+        ``{"reconstruction": ScatteredBRDF, "textures.exr": TextureBRDF.from_files(...),
+        "brdf.binary": read_merl(...)}`` (:mod:`processing.preview`: anything with eval).
+    truth : BRDF, optional
+        The analytic sample when it is known (a simulated run): its column, each product's
+        relative-error images and a table of the images' relative L2 errors.
+
+    Returns
+    -------
+    list of str
+        Markdown lines (for ``summary["preview"]``, which :func:`folder_report` places after
+        the report's facts); a note instead of the figure when matplotlib is missing or
+        there is nothing to render.
+    """
+    import importlib.util
+
+    from processing.preview import POINT_LIGHT_DIRECTION, STUDIO, preview_figure, preview_settings
+    from processing.report import _notes_md, markdown_table
+
+    lines = ["## Rendered previews", ""]
+    if not brdfs:
+        return lines + ["> note: no product to render", ""]
+    if importlib.util.find_spec("matplotlib") is None:
+        log.warning("matplotlib is not installed (pip install 'gonio[report]'): no rendered previews")
+        return lines + ["> note: figure not drawn: matplotlib is not installed (pip install 'gonio[report]')", ""]
+    size, directions, settings = preview_settings(list(brdfs.values()) + ([truth] if truth is not None else []))
+    notes: list[str] = []
+    errors = preview_figure(Path(products) / PREVIEW_FIGURE, brdfs, truth, notes=notes)
+    point_deg = float(np.degrees(np.arccos(POINT_LIGHT_DIRECTION[2])))
+    sun_deg = float(np.degrees(np.arccos(STUDIO.sun_direction[2])))
+    lines += [f"A unit sphere of each product seen by an orthographic camera ({settings}; tangents along the circles "
+              f"of latitude about the vertical). Top: a distant point light {point_deg:.0f}° from the view (upper left). "
+              f"Below: a studio environment — a gradient from {STUDIO.nadir:g} (down) to {STUDIO.zenith:g} (up) "
+              f"W/(m² sr) integrated with {directions} cosine-distributed directions per pixel (exact for a diffuse "
+              f"surface; a glossy lobe shows the quadrature as pixel noise), and a sun {sun_deg:.0f}° from the view "
+              "(upper right). One exposure per row ("
+              + ("the truth's" if truth is not None else "the first image's") + " 99th percentile is white), sRGB."
+              + (" Under each product: its relative error |f − t| / max(t, 1 % of the truth's 99th percentile)." if
+                 truth is not None else ""), "",
+              f"![rendered previews]({PREVIEW_FIGURE})", ""]
+    if errors:
+        table, table_notes = markdown_table(["product", "point light", "environment"],
+                                            [(name, e["point"], e["environment"]) for name, e in errors.items()],
+                                            ["", ".2%", ".2%"])
+        lines += ["Relative L2 error of each image against the truth's, over the sphere:", "", table, ""]
+        notes += table_notes
+    log.info("previews: %s, %d product(s), %d x %d px, %d directions", PREVIEW_FIGURE, len(brdfs), size, size,
+             directions)
+    return lines + _notes_md(notes)

@@ -96,7 +96,7 @@ def write_processing_report(out_dir, *, title: str, facts: Sequence[str], spectr
                             slices: Sequence[Slice], textures: Mapping, fits: Mapping[str, Mapping],
                             chosen_terms: int | None = None, spectrum_label: str = "",
                             reconstructed_label: str = "reconstructed", figures_dir: str = "figures",
-                            extra_notes: Sequence[str] = ()) -> list[str]:
+                            extra_notes: Sequence[str] = (), sections: Sequence[str] = ()) -> list[str]:
     """Write ``report.md`` and its PNGs into ``out_dir``; return the paths written, relative to it.
 
     Parameters
@@ -122,6 +122,9 @@ def write_processing_report(out_dir, *, title: str, facts: Sequence[str], spectr
         Subdirectory of ``out_dir`` for the PNGs (the Markdown links are relative).
     extra_notes : sequence of str
         Notes from building the inputs (e.g. runs that failed), listed under the table.
+    sections : sequence of str
+        Markdown lines placed after the facts, e.g. the rendered previews
+        (:func:`acquisition.report.preview_section`, which draws its own figure).
     """
     out = Path(out_dir)
     fig = {k: f"{figures_dir}/{v}" for k, v in FIGURES.items()}
@@ -151,7 +154,7 @@ def write_processing_report(out_dir, *, title: str, facts: Sequence[str], spectr
                                         [((r.group,) if grouped else ()) + (r.method, r.terms, r.seconds, r.relative_error)
                                          for r in ordered],
                                         ([""] if grouped else []) + ["", "d", ".3g", ".3e"])
-    lines = [f"# {title}", "", *[f"- {f}" for f in facts], "",
+    lines = [f"# {title}", "", *[f"- {f}" for f in facts], "", *sections,
              "## Singular value spectrum", "", *figure("spectrum", "singular value spectrum"),
              "## Relative error against J", "",
              "‖M − M̂‖_F / ‖M‖_F over the measured cells, for every method "

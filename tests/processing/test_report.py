@@ -91,6 +91,33 @@ def test_gonio_report_regenerates_the_report(processed, capsys):
     assert all(_png_ok(products / "figures" / f) for f in FIGURES.values())
 
 
+def test_the_report_shows_the_previews_the_caller_rendered(processed):
+    """acquisition.report.preview_section's lines in summary["preview"]: after the facts, the
+    figure listed with the files; without them the report is as before."""
+    from acquisition.report import PREVIEW_FIGURE, preview_section
+    from processing.textures import TextureBRDF
+    from simulator.sample import sample_from_table
+
+    folder, summary = processed
+    products = folder / "products"
+    rig = parse_rig(tomllib.loads((DEFAULTS / "demo_rig.toml").read_text()), "demo_rig.toml")
+    fits, _ = fitted_models(summary["fits"])
+    brdfs = {"textures.exr": TextureBRDF.from_files(products / "textures.exr"), **fits}
+    lines = preview_section(products, brdfs, sample_from_table(rig.sample, rig.path).model)
+    assert lines[0] == "## Rendered previews" and f"![rendered previews]({PREVIEW_FIGURE})" in lines
+    assert _png_ok(products / PREVIEW_FIGURE)
+    table = re.findall(r"^\| (?:textures\.exr|CookTorrance|ModifiedPhong) \| \d+\.\d\d% \| \d+\.\d\d% \|$",
+                       "\n".join(lines), flags=re.M)
+    assert len(table) == len(brdfs)  # one row of relative errors per product
+    files = folder_report(folder, {**summary, "preview": lines})
+    assert PREVIEW_FIGURE in files
+    md = (products / "report.md").read_text()
+    assert md.index("## Rendered previews") < md.index("## Singular value spectrum")  # the picture first
+    assert all(row in md for row in table)
+    assert PREVIEW_FIGURE not in folder_report(folder, summary)
+    assert "## Rendered previews" not in (products / "report.md").read_text()
+
+
 def test_report_of_missing_folder_or_products_is_a_value_error(tmp_path):
     with pytest.raises(ValueError, match="no such campaign folder"):
         folder_report(tmp_path / "nowhere")
