@@ -26,6 +26,7 @@ import numpy as np
 from processing.matrix import BRDFMatrix, CellState
 
 from .journal import Journal, write_file_atomically
+from .products_staging import check_replaceable, holding_products, leftovers, recover, staged_products
 from .reduce import CampaignSamples, load_samples
 
 log = logging.getLogger(__name__)
@@ -218,18 +219,40 @@ def process_folder(folder: str | Path, settings: ProcessSettings = ProcessSettin
     work runs does not change the results, so it is not part of the reuse key. ``products``:
     where the products go (default ``DIR/products``; :func:`products_folder`) — the campaign
     folder itself is only read, so an archived, read-only one is processed into another.
+    The products folder is ``gonio process``'s own: every run builds a new one beside it and
+    swaps it in whole (:mod:`acquisition.products_staging`), so a run killed at any moment
+    leaves the previous products as they were; an ``--out`` holding anything but products is refused.
     """
     folder = Path(folder)
     Journal.open(folder, read_only=True).close()  # a clear error for a folder that holds no campaign
-    products = products_folder(folder, products)  # made when the first product is written: a refused run leaves none
-    manifest_path = products / "manifest.json"
-    old = json.loads(manifest_path.read_text()) if manifest_path.exists() else {}
+    out, products = products, products_folder(folder, products)
+    check_replaceable(products, "--out" if out is not None else None)  # replaced whole: never someone's other folder
     settings = resolve_calibrations(folder, settings)
     key = reuse_key(folder, settings)
+    if not leftovers(products) and (summary := _up_to_date(products, key)) is not None:
+        return summary  # nothing touched
+    with holding_products(products):  # one update at a time; what a killed run left is the holder's to tidy
+        recover(products)
+        if (summary := _up_to_date(products, key)) is not None:
+            return summary
+        with staged_products(products) as stage:  # built beside, swapped in whole: a kill leaves the old products
+            summary = _write_products(folder, settings, key, stage, scheduler)
+    return summary
+
+
+def _up_to_date(products: Path, key: str) -> dict | None:
+    """The last run's summary if its products are those of ``key`` and all there, else None."""
+    manifest_path = products / "manifest.json"
+    old = json.loads(manifest_path.read_text()) if manifest_path.exists() else {}
     if old.get("key") == key and all((products / f).exists() for f in old.get("files", [])):
         log.info("products are up to date (same journal, settings and calibrations): nothing to do")
         return old["summary"]
+    return None
 
+
+def _write_products(folder: Path, settings: ProcessSettings, key: str, products: Path, scheduler) -> dict:
+    """The stages, every product written into ``products``: the staging folder that
+    :func:`process_folder` swaps into place whole (:mod:`acquisition.products_staging`)."""
     t0 = time.perf_counter()
     s = _pixel_samples(folder, settings, scheduler) if settings.pixels else load_samples(folder, scheduler=scheduler,
                                                                                        **_calibrations(settings))
@@ -263,7 +286,6 @@ def process_folder(folder: str | Path, settings: ProcessSettings = ProcessSettin
             variances=variances if np.all(np.isfinite(variances)) else None, isotropic=s.isotropic,
             reciprocal=s.reciprocal, max_zenith_deg=max_zenith, parametrization=name)
     files = []
-    products.mkdir(parents=True, exist_ok=True)
     for name, mp in matrices.items():
         files.append(matrix_file(name))
         write_matrix(products / files[-1], mp)
@@ -319,7 +341,7 @@ def process_folder(folder: str | Path, settings: ProcessSettings = ProcessSettin
     if merl is not None:
         summary["merl"] = merl
     files += _report(folder, summary, products)
-    write_file_atomically(manifest_path, json.dumps({"key": key, "files": files, "summary": summary}, indent=1).encode())
+    write_file_atomically(products / "manifest.json", json.dumps({"key": key, "files": files, "summary": summary}, indent=1).encode())
     return summary
 
 
