@@ -23,6 +23,11 @@ kind, ``--no-run-calibrations`` ignores them all. A campaign run with ``white_mo
 calibration's measured level, so it needs that one (the run's own copy, by default).
 Products are reused when the journal and the calibration files' contents (not their paths)
 are unchanged.
+
+The products folder belongs to ``gonio process``: each run builds the new products in a
+hidden folder beside it and swaps them in whole, so a run killed at any point leaves the
+previous products as they were (the next run removes what it left); files put into it by hand
+go with the old products. An ``--out`` that holds other files and no ``manifest.json`` is refused.
 """
 
 from __future__ import annotations
@@ -39,8 +44,9 @@ def add_parsers(sub) -> None:
     p = sub.add_parser("process", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("folder", type=Path, metavar="DIR")
     p.add_argument("--out", type=Path, default=None, metavar="OUT",
-                   help="where the products go (default DIR/products); DIR itself is only read, so an archived or "
-                        "read-only campaign folder is processed with --out")
+                   help="where the products go (default DIR/products), replaced whole; DIR itself is only read, so an "
+                        "archived or read-only campaign folder is processed with --out; a folder that holds other "
+                        "files and no manifest.json is refused")
     g = p.add_mutually_exclusive_group()
     g.add_argument("--terms", type=integer(1), default=None, metavar="J", help="texture pairs (default 4)")
     g.add_argument("--target-error", type=number(0, 1, low_open=True, high_open=True), default=None, metavar="E",
