@@ -754,10 +754,22 @@ class ScatteredBRDF(BRDF):
         # Isotropic, in half-diff rows: a row's cell is (φh index r1, θh index r2), k = R·r1 + r2,
         # and neither f nor the zeniths of a pair depend on φh — every r1 repeats the rows
         # of r1 = 0 (up to the rounding of the rotation by φh). So R³ evaluations, not R⁴.
-        rows = resolution if (self.isotropic and p.name == "half-diff") else shape[0]
+        # Isotropic, standard: f depends on φo − φi alone, and the φ cells are uniform, so row
+        # (r1, r2), column (r3, r4) is row (0, r2), column ((r3 − r1) mod R, r4): the first R
+        # rows (R³ evaluations) give every row.
+        rows = resolution if self.isotropic and p.name in ("standard", "half-diff") else shape[0]
         wi, wo, valid = wi[:rows].reshape(-1, 3), wo[:rows].reshape(-1, 3), valid[:rows].reshape(-1)
-        vals, have, state = (np.tile(a.reshape(rows, shape[1]), (shape[0] // rows, 1)).reshape(-1)
-                             for a in self._at_centres(wi, wo, valid))
+        if self.isotropic and p.name == "standard":
+            R = resolution
+            r1 = np.arange(R).reshape(R, 1, 1, 1)
+            r2 = np.arange(R).reshape(1, R, 1, 1)
+            r3 = np.arange(R).reshape(1, 1, R, 1)
+            r4 = np.arange(R).reshape(1, 1, 1, R)
+            vals, have, state = (a.reshape(R, R, R)[r2, (r3 - r1) % R, r4].reshape(-1)
+                                 for a in self._at_centres(wi, wo, valid))
+        else:
+            vals, have, state = (np.tile(a.reshape(rows, shape[1]), (shape[0] // rows, 1)).reshape(-1)
+                                 for a in self._at_centres(wi, wo, valid))
         count = np.where(have, min(self.neighbours, self._points.shape[0]), 0).astype(np.int64)
         variance = np.full(vals.shape, np.nan)
         return BRDFMatrix(int(resolution), zmax, vals.reshape(shape), count.reshape(shape), variance.reshape(shape),

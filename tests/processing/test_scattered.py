@@ -510,3 +510,29 @@ def test_isotropic_half_diff_matrix_is_every_cell_evaluated_once_per_theta_h():
     np.testing.assert_allclose(m.values, each, rtol=1e-12, atol=1e-12 * np.nanmax(np.abs(each)))
     assert np.array_equal(m.state == CellState.EMPTY, ~valid)
     assert np.array_equal(m.state == CellState.MISSING, np.isnan(each)) and np.isnan(each).any()
+
+
+@pytest.mark.parametrize("reciprocal", [True, False])
+def test_isotropic_standard_matrix_is_every_cell_evaluated_once_per_relative_azimuth(reciprocal):
+    """to_matrix evaluates R³ cell pairs, not R⁴, for an isotropic standard matrix (row
+    (r1, r2), column (r3, r4) is row (0, r2), column ((r3 − r1) mod R, r4)): the same values,
+    to the rounding of the rotation by φi, and states as evaluating every cell."""
+    from processing.parametrization import get_parametrization
+    from processing.product_error import validation_pairs
+
+    wi, wo = validation_pairs(70.0, 300, seed=7)
+    f = CookTorrance(0.3, 0.5, 0.3, 1.5).eval(wi, wo)
+    (ti, pi), (to, po) = vector_to_spherical(wi), vector_to_spherical(wo)
+    rec = ScatteredBRDF.from_samples(*(np.degrees(a) for a in (pi, ti, po, to)), f, isotropic=True,
+                                     reciprocal=reciprocal, max_zenith_deg=70.0, coverage_radius=0.08, neighbours=25)
+    queries, predict = [], rec._predict
+    rec._predict = lambda a, b: (queries.append(len(a)), predict(a, b))[1]  # counts the pairs evaluated
+    m = rec.to_matrix(6, max_zenith_deg=80.0)  # beyond the reconstruction's 70°: those cells uncovered too
+    del rec._predict
+    assert sum(queries) == 6**3
+    cwi, cwo, _ = get_parametrization("standard").centres(6, 80.0)
+    each = rec.eval(cwi, cwo)  # NaN: not covered (MISSING)
+    assert np.isnan(each).any() and np.isfinite(each).any()
+    np.testing.assert_allclose(m.values, each, rtol=1e-12, atol=1e-12 * np.nanmax(np.abs(each)))
+    assert np.array_equal(m.state == CellState.MISSING, np.isnan(each))
+    assert np.array_equal(m.state == CellState.MEASURED, np.isfinite(each))
