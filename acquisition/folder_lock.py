@@ -22,6 +22,7 @@ from contextlib import contextmanager
 from pathlib import Path
 
 from drivers.ownership import Holder, hold, holder, left_behind
+from processing.files import making_folder
 
 #: The lock file, in the campaign folder.
 LOCK_NAME = ".gonio-run.lock"
@@ -44,21 +45,8 @@ def hold_folder(folder: str | Path):
         Another process runs into ``folder`` (a DeviceError: exit 1).
     """
     folder = Path(folder)
-    made = []
-    at = folder.absolute()
-    while not at.exists():
-        made.append(at)
-        at = at.parent
-    folder.mkdir(parents=True, exist_ok=True)
-    try:
-        with hold(lock_path(folder), f"campaign folder {folder}", nothing="nothing was written or sent"):
-            yield
-    finally:
-        for path in made:  # innermost first
-            try:
-                path.rmdir()
-            except OSError:  # not empty: the run wrote into it
-                break
+    with making_folder(folder), hold(lock_path(folder), f"campaign folder {folder}", nothing="nothing was written or sent"):
+        yield
 
 
 def holding_folder(run):

@@ -42,7 +42,7 @@ from pathlib import Path
 from typing import Iterator
 
 from drivers.ownership import hold
-from processing.files import fsync_dir
+from processing.files import fsync_dir, making_folder
 
 log = logging.getLogger(__name__)
 
@@ -88,21 +88,8 @@ def holding_products(dest: str | Path) -> Iterator[None]:
         Another process is updating ``dest`` (a DeviceError: one line naming it).
     """
     dest = Path(dest)
-    made = []
-    at = dest.parent.absolute()
-    while not at.exists():
-        made.append(at)
-        at = at.parent
-    dest.parent.mkdir(parents=True, exist_ok=True)
-    try:
-        with hold(lock_file(dest), f"products folder {dest}", nothing="nothing was written"):
-            yield
-    finally:
-        for path in made:  # innermost first
-            try:
-                path.rmdir()
-            except OSError:  # not empty: the products are in there
-                break
+    with making_folder(dest.parent), hold(lock_file(dest), f"products folder {dest}", nothing="nothing was written"):
+        yield
 
 
 def check_replaceable(dest: str | Path, flag: str | None = None) -> None:

@@ -55,3 +55,25 @@ def write_bytes_atomically(path: str | os.PathLike[str], data: bytes) -> Path:
     with atomic_path(path) as tmp:
         tmp.write_bytes(data)
     return Path(path)
+
+
+@contextmanager
+def making_folder(folder: str | os.PathLike[str]) -> Iterator[Path]:
+    """Make ``folder`` (and its missing parents) for the ``with`` block; those made here that
+    are still empty at its end are removed again, innermost first: a block that wrote nothing
+    (a refused or failed run) leaves no folders behind."""
+    folder = Path(folder)
+    made = []
+    at = folder.absolute()
+    while not at.exists():
+        made.append(at)
+        at = at.parent
+    folder.mkdir(parents=True, exist_ok=True)
+    try:
+        yield folder
+    finally:
+        for path in made:
+            try:
+                path.rmdir()
+            except OSError:  # not empty: the block wrote into it
+                break

@@ -31,7 +31,15 @@ import pytest
 from acquisition import products_staging
 from acquisition.cli import main
 from acquisition.process import ProcessSettings, process_folder
-from acquisition.products_staging import check_replaceable, leftovers, lock_file, recover, staged_products, swap_into_place
+from acquisition.products_staging import (
+    check_replaceable,
+    holding_products,
+    leftovers,
+    lock_file,
+    recover,
+    staged_products,
+    swap_into_place,
+)
 from drivers.ownership import Busy
 
 from ..folders import copy_of, simulated_demo_folder
@@ -341,3 +349,12 @@ def test_recovery_removes_an_old_folder_once_the_new_products_are_in_place(tmp_p
     old = make(tmp_path / ".products-old-4242-abcd", **{"manifest.json": "previous"})
     recover(tmp_path / "products")
     assert (tmp_path / "products" / "manifest.json").read_text() == "new" and not old.exists()
+
+
+def test_a_failed_run_into_a_new_out_leaves_no_folders(tmp_path):
+    dest = tmp_path / "new" / "deeper" / "products"
+    with pytest.raises(ValueError, match="found late"):
+        with holding_products(dest), staged_products(dest) as stage:
+            assert stage.parent == dest.parent and lock_file(dest).exists()
+            raise ValueError("bad input found late")
+    assert list(tmp_path.iterdir()) == []
