@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import json
 import logging
+import time
 from pathlib import Path
 from typing import Mapping, Sequence
 
@@ -27,8 +28,8 @@ log = logging.getLogger(__name__)
 __all__ = ["folder_report", "method_sweep", "plane_slices", "fitted_models", "preview_section", "SWEEP_TERMS",
            "PREVIEW_FIGURE"]
 
-#: J values of the sweep (those <= N are run): dense where the error falls fastest. Every
-#: "svd" run is a full O(N³) SVD, so the sweep costs ~8 full SVDs per method.
+#: J values of the sweep (those <= N are run): dense where the error falls fastest. The
+#: "svd" runs share one full O(N³) SVD (:func:`_svd_sweep`); the others run once per J.
 SWEEP_TERMS = (1, 2, 3, 4, 6, 8, 12, 16)
 
 #: Points of each fitted model's line in a slice (θo from −max to +max zenith).
@@ -95,6 +96,15 @@ def method_sweep(values, mask=None, terms: Sequence[int] = SWEEP_TERMS, *, metho
         usable = [j for j in js if method != "lanczos" or j < n]
         if len(usable) < len(js):
             notes.append(f"{label}: J >= {n} skipped (ARPACK computes at most min(N, N') − 1 terms)")
+        if method == "svd" and usable:
+            try:  # one full SVD serves every J (_svd_sweep)
+                svd_runs = _svd_sweep(mz, mk, norm, usable, seed, log_domain)
+            except (ValueError, RuntimeError, np.linalg.LinAlgError) as exc:
+                for j in usable:
+                    failed(label, j, exc)
+                continue
+            runs += [Run(label, j, err, seconds, "", group) for j, err, seconds in svd_runs]
+            continue
         for j in usable:
             try:
                 fac = factorize(mz, j, method=method, seed=seed, log_domain=log_domain)
@@ -104,8 +114,7 @@ def method_sweep(values, mask=None, terms: Sequence[int] = SWEEP_TERMS, *, metho
             if mk.all():
                 err = fac.relative_error
             else:  # factorize saw zeros there; the error that matters is over the measured cells
-                d = np.where(mk, mz - fac.reconstruct(), 0.0)
-                err = float(np.linalg.norm(d) / norm) if norm else (0.0 if not d.any() else float("inf"))
+                err = _error_over(mk, mz, fac.reconstruct(), norm)
             runs.append(Run(label, j, float(err), float(fac.seconds), "", group))
     uncovered = int((~mk.any(axis=1)).sum() - em.all(axis=1).sum() + (~mk.any(axis=0)).sum() - em.all(axis=0).sum())
     if not mk.all() and uncovered and not em.any():  # rows or columns nobody measured: nothing fits them
@@ -128,6 +137,30 @@ def method_sweep(values, mask=None, terms: Sequence[int] = SWEEP_TERMS, *, metho
                 continue
             runs.append(Run(COMPLETION + suffix, j, float(fac.relative_error), float(fac.seconds), "", group))
     return runs, notes
+
+
+def _error_over(mk, mz, reconstructed, norm: float) -> float:
+    """‖M − M̂‖_F / ‖M‖_F over the cells ``mk`` (``norm``: ‖M‖_F there); 0 for 0 / 0."""
+    d = np.where(mk, mz - reconstructed, 0.0)
+    return float(np.linalg.norm(d) / norm) if norm else (0.0 if not d.any() else float("inf"))
+
+
+def _svd_sweep(mz, mk, norm: float, js: Sequence[int], seed: int, log_domain: bool) -> list[tuple[int, float, float]]:
+    """(J, relative error over ``mk``, seconds) of the "svd" method at every J in ``js``, from
+    one factorization at the largest: its first J terms are factorize's rank-J result bit
+    for bit (the same decomposition of the same matrix, cut at J; signs are fixed column by
+    column), so the sweep pays one O(N³) SVD instead of one per J. Each J is given that SVD's
+    time, which is what a rank-J "svd" factorization costs."""
+    from dataclasses import replace
+
+    from processing.factorize import factorize
+
+    full = factorize(mz, max(js), method="svd", seed=seed, log_domain=log_domain)
+    out = []
+    for j in js:
+        fac = replace(full, g=full.g[:, :j], h=full.h[:, :j], singular_values=full.singular_values[:j], terms=j)
+        out.append((j, _error_over(mk, mz, fac.reconstruct(), norm), float(full.seconds)))
+    return out
 
 
 def fitted_models(fits: Mapping[str, Mapping]):
@@ -247,16 +280,38 @@ def _at_cells_of(fac, parametrization: str, target: BRDFMatrix) -> np.ndarray:
 HOMOMORPHIC_REFINE = 10
 
 
+#: The homomorphic comparison runs unasked only on standard matrices of at most this many
+#: cells (R <= 16): its sparse least squares grow with the cells — both runs take ~0.5 s at
+#: R = 16, ~3 s at R = 24, ~15 s at R = 32 (measured, one BLAS thread), where the rest of the
+#: report takes a few seconds. Larger ones: on request (``folder_report(homomorphic=True)``,
+#: ``gonio report DIR --homomorphic``).
+HOMOMORPHIC_MAX_CELLS = 2**16
+
+
+def _homomorphic_wanted(m: BRDFMatrix, requested: bool | None) -> bool:
+    """Run the comparison: as ``requested``, or (None) when the matrix is small enough to be cheap."""
+    return requested if requested is not None else m.values.size <= HOMOMORPHIC_MAX_CELLS
+
+
+def _homomorphic_skipped(m: BRDFMatrix, requested: bool | None) -> str:
+    """The report's line for a homomorphic comparison that did not run, and how to ask for it."""
+    n = m.values.shape[0]
+    why = "not asked for" if requested is False else (f"not run on the {n}×{n} standard matrix ({m.values.size:,} "
+                                                      f"cells, more than {HOMOMORPHIC_MAX_CELLS:,}: its fit grows "
+                                                      "with the cells)")
+    return (f"homomorphic p·q·p (McCool et al. 2001): {why}; `gonio report DIR --homomorphic` (with the same "
+            "--out, if any) adds it")
+
+
 def _homomorphic_runs(m: BRDFMatrix):
     """The homomorphic factorization p(ωi)·q(ωh)·p(ωo) of the standard matrix, as McCool et
     al. fit it (log domain) and refined in the linear domain: one "term" each, for the
     comparison (runs in the standard panel, notes)."""
-    import time
-
     from processing.homomorphic import homomorphic_factorize
     from processing.report import Run
 
     runs, notes = [], []
+    log.info("report: homomorphic factorization of the %d×%d standard matrix (two fits)", *m.values.shape)
     for label, refine in (("homomorphic p·q·p", 0), ("homomorphic p·q·p refined", HOMOMORPHIC_REFINE)):
         t0 = time.perf_counter()
         try:
@@ -283,7 +338,8 @@ def _summary(products: Path) -> dict:
     return {"factorization": {"method": "svd", "terms": 4}, "fits": json.loads(fits.read_text()) if fits.exists() else {}}
 
 
-def folder_report(folder: str | Path, summary: Mapping | None = None, *, products: str | Path | None = None) -> list[str]:
+def folder_report(folder: str | Path, summary: Mapping | None = None, *, products: str | Path | None = None,
+                  homomorphic: bool | None = None) -> list[str]:
     """Write ``products/report.md`` and its figures for a processed campaign folder.
 
     Parameters
@@ -299,6 +355,10 @@ def folder_report(folder: str | Path, summary: Mapping | None = None, *, product
         :func:`acquisition.process.products_folder`). The products it reports on are read
         from there, or from ``DIR/products`` when it holds none (``gonio process --out``
         wrote them there, or the folder's own are reported elsewhere).
+    homomorphic : bool, optional
+        Run the homomorphic comparison (True), or not (False); default: when the standard
+        matrix has at most :data:`HOMOMORPHIC_MAX_CELLS` cells. The report says when it
+        did not run, and how to ask for it.
 
     Returns
     -------
@@ -340,12 +400,20 @@ def folder_report(folder: str | Path, summary: Mapping | None = None, *, product
     runs, sweep_notes = [], []
     for name, mx in matrices.items():  # every parametrization × method × domain, side by side
         for d in DOMAINS:
+            t0 = time.perf_counter()
             r, n = method_sweep(mx.values, mx.mask, empty=mx.empty if mx.empty.any() else None, log_domain=d == "log",
                                 group=name)
+            log.info("report: method sweep of the %s matrix (%d×%d, %s): %d runs in %.1f s", name, *mx.values.shape, d,
+                     len(r), time.perf_counter() - t0)
             runs += r
             sweep_notes += n
-    homomorphic, homo_notes = _homomorphic_runs(m)
-    runs += homomorphic
+    skipped = None
+    if _homomorphic_wanted(m, homomorphic):
+        homomorphic_runs, homo_notes = _homomorphic_runs(m)
+    else:
+        homomorphic_runs, homo_notes, skipped = [], [], _homomorphic_skipped(m, homomorphic)
+        log.info("report: %s", skipped)
+    runs += homomorphic_runs
     models, fit_notes = fitted_models(summary.get("fits", {}))
     slices = plane_slices(m, _at_cells_of(fac, p, m), models)
     states = ", ".join(f"{st.name.lower()} {m.fraction(st):.1%}" for st in CellState if m.fraction(st))
@@ -363,7 +431,9 @@ def folder_report(folder: str | Path, summary: Mapping | None = None, *, product
         facts.append("candidates (J, relative error): " + "; ".join(
             f"{c['parametrization']} · {c['domain']} · {c['method']} J = {c['terms']} {fmt(c['relative_error'], '.3%')}"
             for c in sorted(cands, key=lambda c: c["relative_error"])))
-    for r in homomorphic:
+    if skipped:
+        facts.append(skipped)
+    for r in homomorphic_runs:
         facts.append(f"{r.method} (McCool et al. 2001; positive factors a renderer can store in 8 bits): relative error "
                      f"{fmt(r.relative_error, '.3%')} on the standard cells ({fmt(r.seconds, '.3g')} s)")
     facts.append("singular values [1/sr]: " + ", ".join(fmt(v, ".4g") for v in np.ravel(fac.singular_values)))

@@ -8,8 +8,10 @@ it was chosen, every candidate's error; the singular value spectrum; the relativ
 against J for every parametrization × method × domain (svd, randomized, lanczos, and the
 masked completion when cells are MISSING or structurally EMPTY; linear and log), one
 panel per parametrization side by side; error against wall time likewise (one table, one
-plot); f_r in the plane of incidence at up to three θi — measured, reconstructed by the
-factorization in use, and the fitted models; the texture images of the one in use. With
+plot), with McCool et al.'s homomorphic factorization beside them when the standard matrix
+has at most 256×256 cells (``--homomorphic``: also beyond); f_r in the plane of incidence at
+up to three θi — measured, reconstructed by the factorization in use, and the fitted models;
+the texture images of the one in use. With
 ``--out OUT`` the report goes there instead (DIR is only read: an archived, read-only one).
 
 ``gonio tradeoff CAMPAIGN --rig RIG`` simulates the campaign at several resolutions, with
@@ -55,6 +57,10 @@ def add_parsers(sub) -> None:
     p.add_argument("--out", type=Path, default=None, metavar="OUT",
                    help="where report.md and figures/ go (default DIR/products), reporting on the products there "
                         "(gonio process --out OUT) or else on DIR/products; a read-only DIR needs it")
+    p.add_argument("--homomorphic", action="store_true",
+                   help="also McCool et al.'s homomorphic factorization p(ωi)·q(ωh)·p(ωo) for comparison on a "
+                        "standard matrix larger than 256×256 cells (R > 16), where it is not run by default "
+                        "(~15 s at R = 32)")
     p.set_defaults(func=cmd_report)
 
     from ..tradeoff import (
@@ -104,7 +110,7 @@ def add_parsers(sub) -> None:
 
 
 def cmd_report(args) -> int:
-    files = folder_report(args.folder, products=args.out)
+    files = folder_report(args.folder, products=args.out, homomorphic=True if getattr(args, "homomorphic", False) else None)
     out = args.out or args.folder / "products"
     print(f"wrote {out / 'report.md'} and {len(files) - 1} figures in {out / 'figures'}")
     return 0

@@ -253,3 +253,40 @@ def test_report_without_matplotlib_still_writes_markdown(tmp_path, monkeypatch):
     assert files == ["report.md"]
     md = (tmp_path / "report.md").read_text()
     assert "matplotlib is not installed" in md and "| svd | 1 |" in md
+
+
+@pytest.mark.parametrize("log_domain", [False, True])
+def test_the_svd_sweep_is_one_svd_cut_at_every_j(log_domain):
+    """method_sweep's "svd" runs come from one full SVD (their time is its time) and equal a
+    factorize at each J, to the rounding of the error's sum."""
+    from processing.factorize import factorize
+
+    m = brdf_matrix(models.CookTorrance(0.2, 0.6, 0.2, 1.5), 5, max_zenith_deg=80.0)
+    runs, _ = method_sweep(m, terms=(1, 2, 4, 8), methods=("svd",), log_domain=log_domain)
+    assert [r.terms for r in runs] == [1, 2, 4, 8] and len({r.seconds for r in runs}) == 1
+    for r in runs:
+        each = factorize(m, r.terms, method="svd", log_domain=log_domain).relative_error
+        assert r.relative_error == pytest.approx(each, rel=1e-12)
+
+
+def test_the_homomorphic_comparison_runs_when_cheap_or_asked(processed, monkeypatch, tmp_path):
+    """By default only on a standard matrix of at most HOMOMORPHIC_MAX_CELLS cells; beyond it
+    the report says it was skipped and how to ask (gonio report --homomorphic)."""
+    from acquisition import report
+    from acquisition.cli import main
+
+    folder, summary = processed
+    assert "homomorphic p·q·p (McCool et al. 2001; positive" in (folder / "products" / "report.md").read_text()  # 256 cells
+    monkeypatch.setattr(report, "HOMOMORPHIC_MAX_CELLS", 255)
+    out = tmp_path / "elsewhere"  # the fixture's own report stays as it is
+    md = out / "report.md"
+    folder_report(folder, summary, products=out)
+    text = md.read_text()
+    assert "homomorphic p·q·p (McCool et al. 2001): not run on the 16×16 standard matrix" in text
+    assert "`gonio report DIR --homomorphic`" in text and "| homomorphic" not in text
+    assert main(["report", str(folder), "--out", str(out), "--homomorphic"]) == 0
+    text = md.read_text()
+    assert "homomorphic p·q·p (McCool et al. 2001; positive" in text and "not run on" not in text
+    assert "| homomorphic p·q·p |" in text  # in the error-against-time table too
+    folder_report(folder, summary, products=out, homomorphic=False)
+    assert "homomorphic p·q·p (McCool et al. 2001): not asked for" in md.read_text()
