@@ -21,4 +21,5 @@ export_lazily(__name__, {
     ".parametrization": "PARAMETRIZATIONS Parametrization get_parametrization",
     ".representation": "choose_representation",
     ".raw": "RawFormatError RawImage read_raw roi_mean",
+    ".rgl_bsdf": "RGLBSDF write_rgl_bsdf",
 }, submodules=("geometry", "models"))

@@ -124,6 +124,12 @@ class Marginal2D:
             out = out + wt * table[(s,) + index]
         return out
 
+    def _patch_values(self, corners, row, col):
+        """The data at a patch's corners (col, row), (col + 1, row), (col, row + 1), (col + 1, row + 1)."""
+        d = self._data
+        return (self._lookup(d, corners, row, col), self._lookup(d, corners, row, col + 1),
+                self._lookup(d, corners, row + 1, col), self._lookup(d, corners, row + 1, col + 1))
+
     def _prepare(self, u, params):
         u = np.asarray(u, dtype=np.float64)
         if u.shape[-1:] != (2,):
@@ -147,11 +153,7 @@ class Marginal2D:
         """The (normalized) bilinear interpolant at points u (..., 2) = (x, y)."""
         shape, u, corners = self._prepare(u, params)
         col, row, fx, fy = self._patch(u)
-        d = self._data
-        v00 = self._lookup(d, corners, row, col)
-        v10 = self._lookup(d, corners, row, col + 1)
-        v01 = self._lookup(d, corners, row + 1, col)
-        v11 = self._lookup(d, corners, row + 1, col + 1)
+        v00, v10, v01, v11 = self._patch_values(corners, row, col)
         return _lerp(_lerp(v00, v10, fx), _lerp(v01, v11, fx), fy).reshape(shape)
 
     def invert(self, u, params=()) -> tuple[np.ndarray, np.ndarray]:
@@ -160,11 +162,8 @@ class Marginal2D:
             raise ValueError("Marginal2D.invert: built with sampling=False")
         shape, u, corners = self._prepare(u, params)
         col, row, fx, fy = self._patch(u)
-        d, cond, marg = self._data, self._cond, self._marg
-        v00 = self._lookup(d, corners, row, col)
-        v10 = self._lookup(d, corners, row, col + 1)
-        v01 = self._lookup(d, corners, row + 1, col)
-        v11 = self._lookup(d, corners, row + 1, col + 1)
+        cond, marg = self._cond, self._marg
+        v00, v10, v01, v11 = self._patch_values(corners, row, col)
         c0, c1 = _lerp(v00, v01, fy), _lerp(v10, v11, fy)
         pdf = _lerp(c0, c1, fx)
         x = _invert_segment(fx, 1.0 / (self.W - 1), c0, c1)
@@ -189,7 +188,7 @@ class Marginal2D:
             raise ValueError("Marginal2D.sample: built with sampling=False")
         shape, s, corners = self._prepare(s, params)
         n = s.shape[0]
-        d, cond, marg = self._data, self._cond, self._marg
+        cond, marg = self._cond, self._marg
         x, y = np.clip(s[:, 0], 0.0, 1.0), np.clip(s[:, 1], 0.0, 1.0)
         if not self.normalize:
             y = y * self._lookup(marg, corners, np.full(n, self.H - 2))
@@ -206,10 +205,7 @@ class Marginal2D:
                               for k in range(self.W - 1)], axis=1)
         col = np.minimum(np.sum(cond_cols[:, :-1] < x[:, None], axis=1), self.W - 2)
         x = x - np.where(col > 0, cond_cols[np.arange(n), np.maximum(col - 1, 0)], 0.0)
-        v00 = self._lookup(d, corners, row, col)
-        v10 = self._lookup(d, corners, row, col + 1)
-        v01 = self._lookup(d, corners, row + 1, col)
-        v11 = self._lookup(d, corners, row + 1, col + 1)
+        v00, v10, v01, v11 = self._patch_values(corners, row, col)
         c0, c1 = _lerp(v00, v01, fy), _lerp(v10, v11, fy)
         fx = np.clip(_sample_segment(x, self.W - 1, c0, c1), 0.0, 1.0)
         u = np.stack([(col + fx) / (self.W - 1), (row + fy) / (self.H - 1)], axis=-1)

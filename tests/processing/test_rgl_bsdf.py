@@ -411,6 +411,31 @@ def test_mitsuba_reads_the_file_as_rglbsdf_does(mi, exports, anisotropic, case):
     assert export_error(theirs / wo[:, 2], model.eval(wi, wo), wi) <= bar
 
 
+def test_mitsuba_reads_files_we_do_not_write_as_rglbsdf_does(mi, anisotropic, tmp_path):
+    """Two variants of the format the database has and our writer does not make: spectra
+    without the Jacobian (``jacobian`` 0), and an anisotropic file holding half the azimuths
+    of incidence (φi over [−180°, 0°]: Mitsuba's "reduction" 2, ωi mirrored into it)."""
+    lobe, path = anisotropic["lobe"]
+    fields = read_tensor_file(path)
+    half = fields["phi_i"].size // 2 + 1  # −180° … 0°
+    assert fields["phi_i"][half - 1] == 0.0
+    variants = {
+        "no-jacobian": {**fields, "jacobian": np.array([0], dtype=np.uint8)},
+        "half-azimuths": {**fields, "phi_i": fields["phi_i"][:half], "vndf": fields["vndf"][:half],
+                          "spectra": fields["spectra"][:half], "luminance": fields["luminance"][:half]},
+    }
+    wi, wo = random_pairs(seed=12)
+    for name, variant in variants.items():
+        file = write_tensor_file(tmp_path / f"{name}.bsdf", variant)
+        rgl = RGLBSDF.from_file(file)
+        ours = rgl.eval(wi, wo) * wo[:, 2]
+        np.testing.assert_allclose(mitsuba_eval(mi, file, wi, wo), ours, rtol=MITSUBA_RTOL,
+                                   atol=MITSUBA_RTOL * 1e-6 * np.max(ours), err_msg=name)
+    assert rgl.reduction == 2
+    # the lobe is symmetric under y -> −y and x -> −x: half the azimuths hold all of it
+    assert export_error(rgl.eval(wi, wo), lobe.eval(wi, wo), wi) <= ANISOTROPIC_ERROR["lobe"]
+
+
 def test_mitsuba_reads_an_rgb_export_spectrally(mi, tmp_path):
     path = write_rgl_bsdf(tmp_path / "rgb.bsdf", CookTorrance([0.6, 0.3, 0.1], [0.5, 0.5, 0.5], 0.3, 1.5), isotropic=True)
     wi, wo = random_pairs(seed=11, n=2000)
