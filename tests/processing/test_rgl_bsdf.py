@@ -392,7 +392,7 @@ def mitsuba_eval(mi, path, wi, wo, wavelengths=None):
 #: Mitsuba evaluates in float32: the angles, the warp's inversion (a dozen table lookups and
 #: a quadratic) and the bilinear reads each round by ~eps32, and a rounding in the warped
 #: coordinates is amplified by the spectra's slope across a cell. 1000 eps32 (1.2e-4) bounds
-#: that with room; measured: at most 1.6e-5 (130 eps32), median 2 eps32. A misread table, an
+#: that with room; measured: at most 2.4e-5 (200 eps32), median 2 eps32. A misread table, an
 #: axis swapped or a wrong interpolation shows as errors of 1e-3 and more.
 MITSUBA_RTOL = 1000 * EPS32
 
