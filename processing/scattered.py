@@ -177,6 +177,7 @@ Limitations
 from __future__ import annotations
 
 import logging
+import time
 from typing import Callable
 
 import numpy as np
@@ -224,12 +225,36 @@ FIT_MAX_SAMPLES = 10_000
 #: Neighbour entries (queries × k) per batch: (queries, k, p) temporaries of a few MB stay
 #: in cache, which matters more than the per-batch overhead.
 _CHUNK = 16384
+#: Evaluations of at least this many pairs log their progress (count, elapsed, ETA) ...
+_PROGRESS_MIN = 200_000
+#: ... at most this often [s].
+_PROGRESS_EVERY_S = 5.0
 #: Relative widening of the bandwidth beyond the k-th neighbour.
 _BANDWIDTH_SLACK = 1e-4
 #: The guard on extrapolation: the neighbours' range widened by this fraction each way.
 _RANGE_GUARD = 0.5
 
 _NAME = "ScatteredBRDF.from_samples"
+
+
+class _Progress:
+    """``progress(done)`` logs "what: done of total, elapsed, ETA" at most every
+    :data:`_PROGRESS_EVERY_S` seconds, and once at the end (library code logs; the command
+    line shows it with ``-v``)."""
+
+    def __init__(self, total: int, what: str):
+        self.total, self.what = int(total), what
+        self.t0 = self.last = time.perf_counter()
+
+    def __call__(self, done: int) -> None:
+        now = time.perf_counter()
+        if now - self.last < _PROGRESS_EVERY_S and done < self.total:
+            return
+        self.last = now
+        spent = now - self.t0
+        eta = spent * (self.total - done) / max(done, 1)
+        log.info("%s: %d of %d pairs, %.0f s%s", self.what, done, self.total, spent,
+                 f", ~{eta:.0f} s left" if done < self.total else " (done)")
 
 
 def _sqrt_warp(theta_h):
@@ -337,7 +362,10 @@ class ScatteredBRDF(BRDF):
             self._group_hint = int(min(np.bincount(groups).max(), 64))
         self.grouped = groups is not None
         self._point_key = np.tile(self._sample_key, self.copies)
-        self._tree = cKDTree(self._points)
+        # sliding-midpoint splits and 32 points a leaf: ~20 % faster k = 25 queries on these
+        # point sets (measured, 2·10⁴ points on the 3-D manifold of the 4-D embedding) than
+        # the default median splits and 16; the neighbours are the same (exact search)
+        self._tree = cKDTree(self._points, leafsize=32, balanced_tree=False)
         self._loo: np.ndarray | None = None  # the leave-one-out residuals, computed on first use
 
     def _set_neighbours(self, k: int) -> None:
@@ -581,8 +609,15 @@ class ScatteredBRDF(BRDF):
         near = np.empty(m)
         fd = self._flat_dims
         chunk = max(64, _CHUNK // k)
+        p1 = fd + 2  # local coordinates: the flat ones and two along the sphere of ωd
+        a_, b_ = np.triu_indices(p1) if self.degree == 2 else (np.zeros(0, int), np.zeros(0, int))
+        p = p1 + a_.size
+        order2 = 2.0 * np.concatenate([np.ones(p1), np.full(a_.size, 2.0)])  # 2·order of each column
+        diag = np.arange(p)
+        progress = _Progress(m, "ScatteredBRDF: local fits") if m >= _PROGRESS_MIN else None
         for a in range(0, m, chunk):
             b = min(a + chunk, m)
+            c = b - a
             dist, idx, valid = self._neighbours(q[a:b], k, None if key is None else key[a:b])
             count = valid.sum(axis=1)
             have = count > 0
@@ -593,35 +628,31 @@ class ScatteredBRDF(BRDF):
             w = 1.0 - r * r * r
             w = np.where(valid, w * w * w, 0.0)  # tricube, by products (np.power is slow)
             y = self._target[idx]
-            pts = self._points[idx]  # (c, k, D)
-            delta = pts - q[a:b, None, :]
+            delta = self._points[idx] - q[a:b, None, :]  # (c, k, D)
             # tangent basis of the sphere at the query's ωd
             dq = d_q[a:b]
             ref = np.where((np.abs(dq[:, 2]) < 0.9)[:, None], np.array([0.0, 0.0, 1.0]), np.array([1.0, 0.0, 0.0]))
             e1 = np.cross(dq, ref)
             e1 /= np.linalg.norm(e1, axis=1, keepdims=True)
             e2 = np.cross(dq, e1)
-            dd = delta[:, :, fd:]
-            X = np.concatenate([delta[:, :, :fd], np.einsum("ckj,cj->ck", dd, e1)[..., None],
-                                np.einsum("ckj,cj->ck", dd, e2)[..., None]], axis=2)  # (c, k, p)
-            p1 = X.shape[2]
-            order = np.ones(p1)
-            if self.degree == 2:
-                a_, b_ = np.triu_indices(p1)
-                X = np.concatenate([X, X[:, :, a_] * X[:, :, b_]], axis=2)
-                order = np.concatenate([order, np.full(a_.size, 2.0)])
+            # the design matrix (c, k, p) filled in place: linear terms, then their products
+            X = np.empty((c, k, p))
+            X[:, :, :fd] = delta[:, :, :fd]
+            np.matmul(delta[:, :, fd:], np.stack([e1, e2], axis=2), out=X[:, :, fd:p1])
+            if a_.size:
+                np.multiply(X[:, :, a_], X[:, :, b_], out=X[:, :, p1:])
             sw = np.where(have, w.sum(axis=1), 1.0)
-            xbar = np.einsum("ck,ckp->cp", w, X) / sw[:, None]
+            xbar = np.matmul(w[:, None, :], X)[:, 0, :] / sw[:, None]
             ybar = np.einsum("ck,ck->c", w, y) / sw
-            Xc = X - xbar[:, None, :]
+            X -= xbar[:, None, :]  # centred
             yc = y - ybar[:, None]
-            Xw = Xc * w[:, :, None]
-            A = np.einsum("ckp,ckq->cpq", Xw, Xc, optimize=True)  # two operands: a batched BLAS product
+            Xw = X * w[:, :, None]
+            XwT = Xw.transpose(0, 2, 1)
+            A = np.matmul(XwT, X)  # a batched BLAS product
             # ridge λ_j = RIDGE · Σw · h^(2·order_j): relative to the size of column j on the scale h
-            lam = RIDGE * sw[:, None] * h[:, None] ** (2.0 * order) + 1e-300
-            A += lam[:, :, None] * np.eye(X.shape[2])
-            rhs = np.einsum("ckp,ck->cp", Xw, yc, optimize=True)
-            beta = np.linalg.solve(A, rhs[..., None])[..., 0]
+            A[:, diag, diag] += RIDGE * sw[:, None] * h[:, None] ** order2 + 1e-300
+            rhs = np.matmul(XwT, yc[:, :, None])
+            beta = np.linalg.solve(A, rhs)[..., 0]
             e = ybar - np.einsum("cp,cp->c", beta, xbar)
             ok = np.isfinite(e)
             e = np.where(ok, e, ybar)
@@ -630,6 +661,8 @@ class ScatteredBRDF(BRDF):
             span = np.where(have, _RANGE_GUARD * (hi - lo), 0.0)
             est[a:b] = np.where(have, np.clip(e, np.where(have, lo - span, 0.0), np.where(have, hi + span, 0.0)), np.nan)
             near[a:b] = np.where(have, dist[:, 0], np.inf)
+            if progress is not None:
+                progress(b)
         return est, near
 
     def _finish(self, g, wi, wo):

@@ -536,3 +536,26 @@ def test_isotropic_standard_matrix_is_every_cell_evaluated_once_per_relative_azi
     np.testing.assert_allclose(m.values, each, rtol=1e-12, atol=1e-12 * np.nanmax(np.abs(each)))
     assert np.array_equal(m.state == CellState.MISSING, np.isnan(each))
     assert np.array_equal(m.state == CellState.MEASURED, np.isfinite(each))
+
+
+def test_a_large_evaluation_logs_its_progress(monkeypatch, caplog):
+    """Evaluations of at least _PROGRESS_MIN pairs log count, elapsed time and what is left
+    (gonio -v shows them), and end with a line that says done."""
+    import logging
+
+    import processing.scattered as sc
+    from processing.product_error import validation_pairs
+
+    wi, wo = validation_pairs(80.0, 200, seed=3)
+    f = CookTorrance(0.3, 0.5, 0.3, 1.5).eval(wi, wo)
+    (ti, pi), (to, po) = vector_to_spherical(wi), vector_to_spherical(wo)
+    rec = ScatteredBRDF.from_samples(*(np.degrees(a) for a in (pi, ti, po, to)), f, isotropic=True, reciprocal=True,
+                                     max_zenith_deg=80.0, neighbours=25)
+    qi, qo = validation_pairs(80.0, 3000, seed=4)
+    monkeypatch.setattr(sc, "_PROGRESS_MIN", 2000)
+    with caplog.at_level(logging.INFO, logger="processing.scattered"):
+        rec.eval(qi[:1000], qo[:1000])
+        assert not any("local fits" in r.getMessage() for r in caplog.records)  # small: silent
+        rec.eval(qi, qo)
+    lines = [r.getMessage() for r in caplog.records if "local fits" in r.getMessage()]
+    assert lines and lines[-1].startswith("ScatteredBRDF: local fits: 3000 of 3000 pairs") and lines[-1].endswith("(done)")
