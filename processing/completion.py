@@ -25,10 +25,11 @@ def als(x, mask, u, s, vt, lam, tol, max_iter, seed):
     w = mask.astype(np.float64)
     g, h = _spectral_init(u, s, vt, seed)
     lam_eye = lam * np.eye(g.shape[1])
+    rows, cols = _patterns(mask), _patterns(mask.T)  # the mask is the same every sweep
     f_prev, converged, it = np.inf, False, 0
     for it in range(1, max_iter + 1):  # noqa: B007 (it: the sweeps run, reported after the loop)
-        g = _ridge_rows(w, x, h, lam_eye)
-        h = _ridge_rows(w.T, x.T, g, lam_eye)
+        g = _ridge_rows(w, x, h, lam_eye, rows)
+        h = _ridge_rows(w.T, x.T, g, lam_eye, cols)
         # Fix the gauge (g D, h D⁻¹) each sweep: the balanced SVD form has the least
         # ‖G‖² + ‖H‖² for the same product, and left alone ALS creeps towards it for
         # thousands of sweeps while the fit no longer changes.
@@ -42,10 +43,30 @@ def als(x, mask, u, s, vt, lam, tol, max_iter, seed):
     return g, h, s, it, converged
 
 
-def _ridge_rows(w, x, h, lam_eye):
-    """Row-wise ridge solutions a_i = (Σ_c w_ic h_c h_cᵀ + λI)⁻¹ Σ_c w_ic x_ic h_c, all rows at once."""
+def _patterns(mask):
+    """(the distinct rows of the boolean ``mask`` as 0/1 floats, each row's index into them),
+    or None when fewer than half the rows repeat one. Measured masks often repeat a few
+    patterns — an isotropic half-diff matrix has the same mask in every φh row (25 distinct
+    of 960 rows at R = 32) — and a row's normal matrix depends on its pattern alone."""
+    packed = np.packbits(mask, axis=1)
+    key = np.ascontiguousarray(packed).view(np.dtype((np.void, packed.shape[1]))).ravel()
+    _, first, inverse = np.unique(key, return_index=True, return_inverse=True)
+    if 2 * first.size > mask.shape[0]:
+        return None
+    return mask[first].astype(np.float64), inverse.reshape(-1)
+
+
+def _ridge_rows(w, x, h, lam_eye, patterns=None):
+    """Row-wise ridge solutions a_i = (Σ_c w_ic h_c h_cᵀ + λI)⁻¹ Σ_c w_ic x_ic h_c, all rows at
+    once; with ``patterns`` (:func:`_patterns` of w) the normal matrices once per distinct row
+    of w — the O(N² J²) product of a sweep — and gathered."""
     n, j = h.shape
-    gram = (w @ (h[:, :, None] * h[:, None, :]).reshape(n, j * j)).reshape(-1, j, j) + lam_eye
+    hh = (h[:, :, None] * h[:, None, :]).reshape(n, j * j)
+    if patterns is None:
+        gram = (w @ hh).reshape(-1, j, j) + lam_eye
+    else:
+        distinct, index = patterns
+        gram = ((distinct @ hh).reshape(-1, j, j) + lam_eye)[index]
     try:
         return np.linalg.solve(gram, (x @ h)[..., None])[..., 0]
     except np.linalg.LinAlgError:

@@ -326,3 +326,23 @@ def test_svd_error_is_eckart_young_for_any_matrix(n1, n2, j, seed):
     f = factorize(m, j)
     assert abs(f.relative_error - eckart_young(m, j)) < 1e-10
     assert 0.0 <= f.relative_error <= 1.0
+
+
+def test_completion_computes_each_mask_pattern_once_with_the_same_result(ct_matrix, monkeypatch):
+    """A mask whose rows repeat a few patterns (as an isotropic half-diff matrix's do) gets one
+    normal matrix per pattern in the ALS sweeps: the completion is the one computed row by row,
+    to rounding; a mask of distinct rows is solved row by row."""
+    from processing import completion
+
+    rng = np.random.default_rng(3)
+    n = ct_matrix.shape[0]
+    patterns = rng.random((4, n)) > 0.3
+    patterns[0, ~patterns.any(axis=0)] = True  # every column measured somewhere
+    mask = patterns[np.concatenate([np.arange(4), rng.integers(0, 4, n - 4)])]  # each row one of the 4
+    assert completion._patterns(mask)[0].shape == (4, n)
+    assert completion._patterns(rng.random((n, n)) > 0.3) is None  # nothing repeats: row by row
+    fast = factorize(np.where(mask, ct_matrix, 0.0), 4, mask=mask, tol=1e-10, max_iter=400)
+    monkeypatch.setattr(completion, "_patterns", lambda m: None)
+    plain = factorize(np.where(mask, ct_matrix, 0.0), 4, mask=mask, tol=1e-10, max_iter=400)
+    assert fast.iterations == plain.iterations
+    np.testing.assert_allclose(fast.reconstruct(), plain.reconstruct(), rtol=1e-9, atol=1e-9 * np.abs(ct_matrix).max())
