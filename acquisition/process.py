@@ -34,13 +34,16 @@ log = logging.getLogger(__name__)
 METHODS = ("svd", "randomized", "lanczos")
 #: How the matrix comes from the samples (ProcessSettings.reconstruction).
 RECONSTRUCTIONS = ("binned", "scattered")
-#: The matrix resolution of a design that has no grid of its own (adaptive), by default.
-SCATTERED_RESOLUTION = 16
+#: The most texture pairs the automatic choice of J tries.
+MAX_TERMS = 32
+#: The textures' target against the reference reconstruction when the data cannot tell
+#: the measurement's own error (acquisition.products.TARGET_FRACTION of it otherwise).
+DEFAULT_TEXTURE_TARGET = 0.01
 
 
 @dataclass(frozen=True)
 class ProcessSettings:
-    terms: int | None = 4
+    terms: int | None = None  # None: the fewest reaching the target (acquisition.products)
     target_error: float | None = None
     method: str = "svd"
     resolution: int | None = None  # default: the campaign grid's (a half-diff design: its theta_h_steps)
@@ -265,26 +268,56 @@ def _write_products(folder: Path, settings: ProcessSettings, key: str, products:
     campaign_cfg = tomllib.loads(meta["campaign_text"]) if meta.get("campaign_text") else {}
     grid_cfg = campaign_cfg.get("grid", {})
     how = settings.reconstruction or reconstruction_for(campaign_cfg)
-    R = settings.resolution or matrix_resolution(campaign_cfg) or (SCATTERED_RESOLUTION if how == "scattered" else None)
-    if R is None:
-        raise ValueError(f"{folder}: the campaign lists explicit angles; give --resolution R for the matrix")
     max_zenith = float(grid_cfg.get("max_zenith_deg", 90.0))
     ok = s.brdf.valid
     inside = (s.theta_i <= max_zenith) & (s.theta_o <= max_zenith)
     if settings.pixels and np.any(ok & ~inside):  # a pixel's own direction may lie past the grid's edge
         log.info("%d per-pixel samples beyond the grid's %g deg zenith left out", int(np.sum(ok & ~inside)), max_zenith)
         ok = ok & inside
-    variances = s.brdf.sigma[ok] ** 2
-    matrices = {}
+    from drivers.kinematics import directions
+    from processing.representation import DOMAINS
+
+    from .products import TARGET_FRACTION, choose_textures, make_judge, reference_reconstruction, sample_groups, simulated_truth
+
     rec = _scattered(s, ok, max_zenith, campaign_cfg, meta) if how == "scattered" else None
-    for name in _parametrizations(settings):  # the standard one always: the report's slices are in (ωi, ωo)
-        if rec is not None:
-            matrices[name] = rec.to_matrix(R, parametrization=name, max_zenith_deg=max_zenith)
-            continue
-        matrices[name] = BRDFMatrix.from_samples(
+    truth = simulated_truth(meta)
+    reference = reference_reconstruction(s, ok, rec, max_zenith)
+    judge = make_judge(s, ok, reference, sample_groups(s, ok, campaign_cfg, meta), max_zenith, truth)
+    # the reconstruction is a product only when the products come from it; else the judge's tool
+    errors = {"reconstruction" if rec is not None else "reference reconstruction":
+              judge.judge("reconstruction", judge.at(reference), tabulated=False)}
+    measured = next(iter(errors.values())).held_out
+    target = settings.target_error
+    if target is None and settings.terms is None:
+        target = TARGET_FRACTION * measured if measured else DEFAULT_TEXTURE_TARGET
+    samples = (directions(s.phi_i[ok], s.theta_i[ok]), directions(s.phi_o[ok], s.theta_o[ok]), s.brdf.f_r[ok])
+    if rec is not None:
+        tex = choose_textures(rec, judge, terms=settings.terms, target=target, resolution=settings.resolution,
+                              parametrizations=_parametrizations(settings),
+                              domains=[settings.domain] if settings.domain else DOMAINS, method=settings.method,
+                              max_zenith_deg=max_zenith)
+        choice, R, matrices = tex.choice, tex.resolution, dict(tex.matrices)
+        textures_note = {"resolution": R, "target": target, "reached": tex.reached, "tried": tex.tried}
+        if "standard" not in matrices:  # the report's slices are in (ωi, ωo); R⁴ evaluations: at most this R
+            from .products import STANDARD_MAX_RESOLUTION
+
+            matrices["standard"] = rec.to_matrix(min(R, STANDARD_MAX_RESOLUTION), max_zenith_deg=max_zenith)
+    else:
+        grid_r = settings.resolution or matrix_resolution(campaign_cfg)
+        if grid_r is None:
+            raise ValueError(f"{folder}: the campaign lists explicit angles; give --resolution R for the matrix")
+        R = grid_r
+        variances = s.brdf.sigma[ok] ** 2
+        matrices = {name: BRDFMatrix.from_samples(
             R, s.phi_i[ok], s.theta_i[ok], s.phi_o[ok], s.theta_o[ok], s.brdf.f_r[ok],
             variances=variances if np.all(np.isfinite(variances)) else None, isotropic=s.isotropic,
             reciprocal=s.reciprocal, max_zenith_deg=max_zenith, parametrization=name)
+            for name in _parametrizations(settings)}  # the standard one always: the report's slices are in (ωi, ωo)
+        # ranked by the textures' held-out error; a target is the matrix's own error (binning is not J's to fix)
+        choice = _factorize(matrices, settings, samples, judge=_texture_score(judge, max_zenith, binned=True),
+                            target=target)
+        textures_note = {"resolution": R, "target": target,
+                         "reached": target is None or choice.chosen.target_score <= target * (1 + 1e-12)}
     files = []
     for name, mp in matrices.items():
         files.append(matrix_file(name))
@@ -293,11 +326,8 @@ def _write_products(folder: Path, settings: ProcessSettings, key: str, products:
     states = {st.name.lower(): float(m.fraction(st)) for st in CellState}
     log.info("matrix %dx%d: %s", m.values.shape[0], m.values.shape[1],
              ", ".join(f"{k} {v:.1%}" for k, v in states.items()))
-
-    from drivers.kinematics import directions
-
-    choice = _factorize(matrices, settings, (directions(s.phi_i[ok], s.theta_i[ok]),
-                                             directions(s.phi_o[ok], s.theta_o[ok]), s.brdf.f_r[ok]))
+    for name, mp in matrices.items():
+        errors[matrix_file(name)] = _judge_matrix(mp, judge, truth)
     fac, chosen = choice.factorization, choice.chosen
     try:
         from processing.textures import write_textures
@@ -305,6 +335,7 @@ def _write_products(folder: Path, settings: ProcessSettings, key: str, products:
         write_textures(products / "textures.exr", fac, max_zenith_deg=max_zenith, source=f"campaign {s.campaign_name}",
                        parametrization=chosen.parametrization)
         files.append("textures.exr")
+        errors["textures.exr"] = _judge_textures(fac, choice.matrix, chosen, judge, truth)
     except ImportError:
         log.warning("OpenEXR is not installed (pip install 'gonio[exr]'): textures not written")
 
@@ -312,17 +343,36 @@ def _write_products(folder: Path, settings: ProcessSettings, key: str, products:
     if settings.merl_shape is not None:
         merl = _write_merl(products / "brdf.binary", s, ok, settings.merl_shape, max_zenith, folder, rec)
         files.append("brdf.binary")
+        errors["brdf.binary"] = _judge_merl(products / "brdf.binary", judge, truth)
 
-    fits = _fits(s, weighting="solid-angle" if settings.pixels else "grid")
+    from .products import write_export
+
+    errors["brdf.bsdf"], export_size = write_export(
+        products / "brdf.bsdf", reference, isotropic=s.isotropic, judge=judge, target=target, truth=truth,
+        description=f"gonio: campaign {s.campaign_name}, {int(ok.sum())} samples, "
+                    f"{'the' if rec is not None else 'a'} scattered reconstruction")
+    files.append("brdf.bsdf")
+    fits, models = _fits(s, weighting="solid-angle" if settings.pixels else "grid")
     write_file_atomically(products / "fits.json", json.dumps(fits, indent=1).encode())
     files.append("fits.json")
+    for name, model in models.items():
+        errors[f"fits.json {name}"] = judge.judge(f"fits.json {name}", judge.at(model), tabulated=False)
+    for name, e in errors.items():
+        log.info("%s: %s", name, e.describe())
     summary = {
         "campaign": s.campaign_name,
         "samples": int(ok.sum()),
         "resolution": int(R),
         "cells": states,
+        "products": {name: e.to_json() for name, e in errors.items()},
+        "textures": textures_note,
+        "export": {"file": "brdf.bsdf", "format": "RGL tensor (Dupuy & Jakob 2018; Mitsuba 3 and pbrt-v4 'measured')",
+                   "from": "reconstruction" if rec is not None else "reference reconstruction", **export_size},
+        "simulated": truth is not None,
         "factorization": {"method": fac.method, "terms": int(fac.terms), "relative_error": float(fac.relative_error),
                           "sample_error": chosen.sample_error if np.isfinite(chosen.sample_error) else None,
+                          "product_error": _finite(chosen.product_error),
+                          "format_error": _finite(chosen.format_error),
                           "singular_values": [float(v) for v in np.ravel(fac.singular_values)], "seconds": float(fac.seconds),
                           "parametrization": chosen.parametrization, "domain": chosen.domain, "fit": chosen.fit,
                           "why": choice.why,
@@ -330,6 +380,8 @@ def _write_products(folder: Path, settings: ProcessSettings, key: str, products:
                                           "method": c.method, "terms": c.terms,
                                           "relative_error": c.relative_error if c.ok else None,
                                           "sample_error": c.sample_error if np.isfinite(c.sample_error) else None,
+                                          "product_error": _finite(c.product_error),
+                                          "format_error": _finite(c.format_error),
                                           "seconds": c.seconds if c.ok else None, "note": c.note}
                                          for c in choice.candidates]},
         "fits": fits,
@@ -397,8 +449,11 @@ def _write_merl(path: Path, s: CampaignSamples, ok, shape, max_zenith: float, fo
     if not s.isotropic:
         raise ValueError(f"{folder}: --merl: a MERL table is isotropic, and the campaign does not declare "
                          "[symmetry] isotropic = true")
+    filled_bins = 0
     if rec is not None:
-        table = rec.to_isotropic_table(shape)
+        from .products import table_filled_from_prior
+
+        table, filled_bins = table_filled_from_prior(rec, rec.to_isotropic_table(shape))
     else:
         table = IsotropicTable.from_samples(s.phi_i[ok], s.theta_i[ok], s.phi_o[ok], s.theta_o[ok], s.brdf.f_r[ok],
                                             shape=shape, reciprocal=s.reciprocal, max_zenith_deg=max_zenith)
@@ -406,7 +461,7 @@ def _write_merl(path: Path, s: CampaignSamples, ok, shape, max_zenith: float, fo
     filled = {st.name.lower(): float(table.fraction(st)) for st in State if table.fraction(st)}
     log.info("MERL table %s from a %s isotropic table (%s)", path, "x".join(map(str, shape)),
              ", ".join(f"{k} {v:.1%}" for k, v in filled.items()))
-    return {"file": path.name, "shape": list(shape), "bins": filled}
+    return {"file": path.name, "shape": list(shape), "bins": filled, "filled_from_prior": filled_bins}
 
 
 def run_time_calibrations(folder: Path) -> dict:
@@ -465,7 +520,8 @@ def _parametrizations(settings: ProcessSettings) -> list[str]:
     return list(dict.fromkeys(["standard", settings.parametrization]))
 
 
-def _factorize(matrices: dict[str, BRDFMatrix], settings: ProcessSettings, samples=None):
+def _factorize(matrices: dict[str, BRDFMatrix], settings: ProcessSettings, samples=None, *, judge=None,
+               target: float | None = None):
     """The representation chosen among the parametrizations and domains asked for
     (:mod:`processing.representation`); a fully filled standard matrix beyond the memory
     limit goes out of core in the linear domain instead (nothing else fits)."""
@@ -478,9 +534,58 @@ def _factorize(matrices: dict[str, BRDFMatrix], settings: ProcessSettings, sampl
                       float(out_of_core.seconds), out_of_core.method)
         return Choice(m, out_of_core, c, (c,), "the matrix exceeds the memory limit: out of core, standard, linear")
     names = [settings.parametrization] if settings.parametrization else list(matrices)
-    return choose_representation({n: matrices[n] for n in names}, terms=settings.terms,
-                                 target_error=settings.target_error, method=settings.method,
-                                 domains=[settings.domain] if settings.domain else DOMAINS, samples=samples)
+    terms = settings.terms
+    if terms is None:  # the fewest terms reaching the target, at most as many as the matrix allows
+        terms = min(MAX_TERMS, *m.values.shape)
+    return choose_representation({n: matrices[n] for n in names}, terms=terms,
+                                 target_error=target if settings.terms is None or settings.target_error else None,
+                                 method=settings.method, domains=[settings.domain] if settings.domain else DOMAINS,
+                                 samples=samples, judge=judge, or_best=settings.target_error is None)
+
+
+def _texture_score(judge, max_zenith: float, binned: bool = False):
+    """The representation choice's judge: a candidate's textures, as written and read
+    bilinearly, held out, and against the reference reconstruction (acquisition.products) —
+    or, for a binned matrix, the factorization's own error against that matrix."""
+    from .products import texture_values
+
+    def score(fac, m):
+        e = judge.judge("textures", texture_values(fac, m.parametrization, max_zenith, judge))
+        return e.held_out, (fac.relative_error if binned else e.against_reconstruction)
+
+    return score
+
+
+def _judge_matrix(m: BRDFMatrix, judge, truth):
+    """matrix.npz read bilinearly between its cell centres; floor: the truth at those centres."""
+    from .products import matrix_values, truth_matrix
+
+    floor = None
+    if truth is not None:
+        floor = matrix_values(truth_matrix(truth, m.resolution, m.parametrization, m.max_zenith_deg), judge)
+    return judge.judge(matrix_file(m.parametrization), matrix_values(m, judge), floor_values=floor)
+
+
+def _judge_textures(fac, m: BRDFMatrix, chosen, judge, truth):
+    """textures.exr as written, read bilinearly; floor: the truth tabulated and factorized alike."""
+    from .products import texture_floor, texture_values
+
+    floor = None
+    if truth is not None:
+        floor = texture_floor(truth, m.resolution, m.parametrization, chosen.domain, int(fac.terms), m.max_zenith_deg,
+                              judge)
+    return judge.judge("textures.exr", texture_values(fac, m.parametrization, m.max_zenith_deg, judge),
+                       floor_values=floor)
+
+
+def _judge_merl(path: Path, judge, truth):
+    """brdf.binary as written, read by MERL's nearest bin; floor: the truth at the bin centres."""
+    from processing.merl import read_merl
+
+    from .products import merl_values_of
+
+    floor = merl_values_of(truth, judge) if truth is not None else None
+    return judge.judge("brdf.binary", judge.at(read_merl(path, invalid="zero")), floor_values=floor)
 
 
 def _factorize_out_of_core(m: BRDFMatrix, settings: ProcessSettings):
@@ -527,7 +632,8 @@ def _pixel_samples(folder: Path, settings: ProcessSettings, scheduler) -> Campai
                            bool(sym.get("reciprocal", False)), meta.get("campaign_name", ""))
 
 
-def _fits(s, weighting: str = "grid") -> dict:
+def _fits(s, weighting: str = "grid") -> tuple[dict, dict]:
+    """fits.json's content, and the fitted models by name (to judge them)."""
     from drivers.kinematics import directions
     from processing.fit import fit_cook_torrance, fit_modified_phong
 
@@ -537,6 +643,7 @@ def _fits(s, weighting: str = "grid") -> dict:
     # without an estimate for every sample (one repeat) the fit is unweighted
     sigma = sigma if np.all(np.isfinite(sigma) & (sigma > 0)) else None
     out: dict[str, dict[str, Any]] = {}
+    models = {}
     for name, fitter in (("ModifiedPhong", fit_modified_phong), ("CookTorrance", fit_cook_torrance)):
         try:
             r = fitter(wi, wo, f, sigma=sigma, weighting=weighting)
@@ -546,7 +653,8 @@ def _fits(s, weighting: str = "grid") -> dict:
         out[name] = {"params": {k: np.asarray(v).tolist() for k, v in r.params.items()},
                      "uncertainties": {k: np.asarray(v).tolist() for k, v in r.uncertainties.items()},
                      "residual_rms": float(r.residual_rms), "singular": bool(r.singular), "samples": int(r.n_samples)}
-    return out
+        models[name] = r.model
+    return out, models
 
 
 def _report(folder: Path, summary: dict, products: Path) -> list[str]:

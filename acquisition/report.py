@@ -418,7 +418,10 @@ def folder_report(folder: str | Path, summary: Mapping | None = None, *, product
     slices = plane_slices(m, _at_cells_of(fac, p, m), models)
     states = ", ".join(f"{st.name.lower()} {m.fraction(st):.1%}" for st in CellState if m.fraction(st))
     label = f"{p}, {domain}, {fac.method}"
-    facts = [f"samples: {summary.get('samples', 'n/a')} on an R = {m.resolution} grid (N = {m.resolution ** 2} cells, "
+    from .products import product_facts
+
+    facts = [*product_facts(summary),
+             f"samples: {summary.get('samples', 'n/a')} on an R = {m.resolution} grid (N = {m.resolution ** 2} cells, "
              f"θ up to {m.max_zenith_deg:g}°)",
              f"cells (standard): {states}",
              *_reconstruction_facts(summary.get("reconstruction", {})),

@@ -101,8 +101,9 @@ class ProductError:
     ``against_reconstruction``: the product against the reference reconstruction (the
     format's cost on these data); ``floor``: the format's own floor — the truth tabulated
     in the format in simulation, else the reconstruction re-tabulated (= ``against_reconstruction``),
-    as ``floor_source`` says; ``truth``: the true error (simulation only, else None);
-    ``coverage``: the weight of the validation pairs judged.
+    as ``floor_source`` says; ``truth``: the true error over the pairs judged (simulation
+    only, else None), ``truth_all`` over every pair (the uncovered ones too, where the data
+    say nothing); ``coverage``: the weight of the validation pairs judged.
     """
 
     product: str
@@ -113,13 +114,14 @@ class ProductError:
     coverage: float
     truth: float | None = None
     note: str = ""
+    truth_all: float | None = None
 
     def to_json(self) -> dict:
         fin = lambda x: None if x is None or not math.isfinite(x) else float(x)  # noqa: E731
         return {"product": self.product, "held_out": fin(self.held_out),
                 "against_reconstruction": fin(self.against_reconstruction), "floor": fin(self.floor),
                 "floor_source": self.floor_source, "coverage": fin(self.coverage), "truth": fin(self.truth),
-                "note": self.note}
+                "truth_all": fin(self.truth_all), "note": self.note}
 
     def describe(self) -> str:
         """One phrase: "1.23 % (held out; format floor 0.9 %, truth 1.1 %)"."""
@@ -171,18 +173,24 @@ class ProductJudge:
         """A product's values (M,) at the validation pairs, by its own ``eval`` (channel mean)."""
         return _mean_channel(brdf.eval(self.wi, self.wo))
 
-    def judge(self, product: str, values, floor_values=None) -> ProductError:
+    def judge(self, product: str, values, floor_values=None, tabulated: bool = True) -> ProductError:
         """The error of a product whose values at the validation pairs are ``values`` (M,)
         (:meth:`at`); ``floor_values``: the truth tabulated in the product's format, at the
-        same pairs (simulation), for the floor."""
+        same pairs (simulation), for the floor. ``tabulated=False``: a product that is no
+        tabulation (a fitted model, the reconstruction itself) has no format floor."""
+        with np.errstate(over="ignore", invalid="ignore"):  # an overflowing product is judged inf, not a warning
+            return self._judge(product, values, floor_values, tabulated)
+
+    def _judge(self, product: str, values, floor_values, tabulated: bool) -> ProductError:
         p = np.asarray(values, dtype=np.float64)
-        p = np.where(np.isfinite(p), p, 0.0)  # no value: a renderer reads 0
+        p = np.where(np.isnan(p), 0.0, p)  # no value: a renderer reads 0 (an infinite one stays inf)
         j = self.judged
         w = self.weights[j]
         F = self.reference_at[j]
         den = float(np.sum(w * F**2))
         dev = p[j] - F
         against = math.sqrt(float(np.sum(w * dev**2)) / den) if den > 0 else math.inf
+        against = against if math.isfinite(against) else math.inf
         note = ""
         held: float | None = None
         if self.coverage < MIN_COVERAGE:
@@ -198,16 +206,22 @@ class ProductJudge:
             held = math.sqrt(max(num, 0.0) / den)
         truth = floor = None
         source = "reconstruction re-tabulated"
+        truth_all = None
         if self.truth_at is not None:
-            truth = weighted_relative_error(p, self.truth_at, self.weights)[0]
+            # like with like: the true error over the pairs judged (the coverage says how many),
+            # and over all of them (what a renderer meets, the uncovered pairs included)
+            truth = weighted_relative_error(p[j], self.truth_at[j], w)[0]
+            truth_all = weighted_relative_error(p, self.truth_at, self.weights)[0]
             if floor_values is not None:
                 fv = np.asarray(floor_values, dtype=np.float64)
-                floor = weighted_relative_error(np.where(np.isfinite(fv), fv, 0.0), self.truth_at, self.weights)[0]
+                floor = weighted_relative_error(np.where(np.isfinite(fv[j]), fv[j], 0.0), self.truth_at[j], w)[0]
                 source = "truth tabulated"
-        if floor is None:
+        if not tabulated:
+            floor, source = None, ""
+        elif floor is None:
             floor = against
             source = "reconstruction re-tabulated"
-        return ProductError(product, held, against, floor, source, self.coverage, truth, note)
+        return ProductError(product, held, against, floor, source, self.coverage, truth, note, truth_all)
 
 
 def _mean_channel(f) -> np.ndarray:

@@ -67,6 +67,11 @@ class Candidate:
     method: str = ""
     note: str = ""
     sample_error: float = float("nan")
+    #: With a judge (:func:`choose_representation`): the textures' held-out error on the
+    #: validation set (:mod:`processing.product_error`; NaN: the data cannot tell), and their
+    #: error against the reference reconstruction they were made from (the format's cost).
+    product_error: float = float("nan")
+    format_error: float = float("nan")
 
     @property
     def label(self) -> str:
@@ -78,8 +83,18 @@ class Candidate:
 
     @property
     def score(self) -> float:
-        """The error the choice ranks by: at the samples when known, else the matrix's."""
-        return self.sample_error if math.isfinite(self.sample_error) else self.relative_error
+        """The error the choice ranks by: the held-out product error when judged, else the
+        error at the samples when known, else the matrix's."""
+        for e in (self.product_error, self.sample_error):
+            if math.isfinite(e):
+                return e
+        return self.relative_error
+
+    @property
+    def target_score(self) -> float:
+        """The error a target is checked against: against the reconstruction when judged
+        (the format's cost, which J and R control), else :attr:`score`."""
+        return self.format_error if math.isfinite(self.format_error) else self.score
 
 
 @dataclass(frozen=True, eq=False)
@@ -112,7 +127,7 @@ def _terms_of(c: Candidate) -> int:
 def choose_representation(matrices: Mapping[str, BRDFMatrix], *, terms: int | None = None,
                           target_error: float | None = None, method: str = "svd",
                           domains: Sequence[str] = DOMAINS, fits: Sequence[str] = FITS, samples=None,
-                          seed: int = 0) -> Choice:
+                          seed: int = 0, judge=None, or_best: bool = False) -> Choice:
     """Factorize every matrix (one per parametrization) in every domain and fit; choose.
 
     Parameters
@@ -131,6 +146,13 @@ def choose_representation(matrices: Mapping[str, BRDFMatrix], *, terms: int | No
         The measured samples (unit vectors (S, 3) and f_r (S,)): the choice then ranks by
         the error at them (:attr:`Candidate.sample_error`), which is comparable across
         parametrizations; without them by each matrix's own error.
+    judge : callable (Factorization, BRDFMatrix) -> (held_out, against_reconstruction), optional
+        The textures' errors as a renderer reads them (acquisition.products): the choice
+        then ranks by the held-out one and a ``target_error`` is checked against the
+        other (:attr:`Candidate.target_score`).
+    or_best : bool
+        With ``target_error``: when no candidate reaches it, choose the one closest to it
+        (the ``why`` says the target was missed) instead of raising.
 
     Raises
     ------
@@ -157,26 +179,34 @@ def choose_representation(matrices: Mapping[str, BRDFMatrix], *, terms: int | No
             for fit in fits:
                 if fit == "completion" and not differs:
                     continue
-                runs.append(_candidate(name, m, domain, fit, terms, target_error, method, seed, samples))
+                runs.append(_candidate(name, m, domain, fit, terms, target_error, method, seed, samples, judge))
     done = [(c, f) for c, f in runs if c.ok]
     candidates = tuple(c for c, _ in runs)
-    what = "error at the samples" if samples is not None else "error"
+    what = "held-out error" if judge is not None else "error at the samples" if samples is not None else "error"
+    aim = "error against the reconstruction" if judge is not None else what
     if not done:
         raise ValueError("no factorization could be computed: " + "; ".join(f"{c.label}: {c.note}" for c in candidates))
     if target_error is not None:
-        reached = [(c, f) for c, f in done if c.score <= target_error * (1 + 1e-12)]
+        reached = [(c, f) for c, f in done if c.target_score <= target_error * (1 + 1e-12)]
+        if not reached and or_best:
+            chosen, fac = min(done, key=lambda cf: cf[0].target_score)
+            why = (f"no candidate reaches the target {target_error:.3g} ({aim}) with J <= {terms or MAX_SEARCH_TERMS}; "
+                   f"the closest: {chosen.label} at J = {chosen.terms} ({chosen.target_score:.3g})")
+            log.info("representation: %s", why)
+            assert fac is not None  # a candidate that ran (c.ok) comes with its factorization
+            return Choice(matrices[chosen.parametrization], fac, chosen, candidates, why)
         if not reached:
-            best = min(done, key=lambda cf: cf[0].score)[0]
-            raise ValueError(f"no parametrization, domain and fit reaches a relative {what} of {target_error:g} with "
+            best = min(done, key=lambda cf: cf[0].target_score)[0]
+            raise ValueError(f"no parametrization, domain and fit reaches a relative {aim} of {target_error:g} with "
                              f"J <= {terms or MAX_SEARCH_TERMS}; the best is {best.label} at J = {best.terms}: "
-                             f"{best.score:.3g}")
+                             f"{best.target_score:.3g}")
         chosen, fac = min(reached, key=lambda cf: _terms_of(cf[0]))  # min keeps the first of equals
         others = sorted((c for c, _ in reached if c is not chosen), key=_terms_of)
-        why = (f"{chosen.label} reaches the target {target_error:.3g} ({what}) with the fewest terms, J = "
-               f"{chosen.terms} ({chosen.score:.3g})")
+        why = (f"{chosen.label} reaches the target {target_error:.3g} ({aim}) with the fewest terms, J = "
+               f"{chosen.terms} ({chosen.target_score:.3g})")
         if others:
             why += f"; next: {others[0].label} needs J = {others[0].terms}"
-        missed = [c for c, _ in done if c.score > target_error * (1 + 1e-12)]
+        missed = [c for c, _ in done if c.target_score > target_error * (1 + 1e-12)]
         if missed:
             why += "; not reached by " + ", ".join(c.label for c in missed)
     else:
@@ -224,24 +254,50 @@ def _factorize(m, j, domain, fit, method, seed, target_error=None):
                      max_iter=COMPLETION_MAX_ITER)
 
 
-def _candidate(name: str, m: BRDFMatrix, domain: str, fit: str, terms, target_error, method, seed, samples):
+def _candidate(name: str, m: BRDFMatrix, domain: str, fit: str, terms, target_error, method, seed, samples,
+               judge=None):
+    # A J search over a plain SVD (nothing missing, empty cells as zeros) truncates one
+    # factorization at the largest J instead of factorizing again for every J tried: the
+    # rank-j truncation of an SVD is the rank-j SVD.
+    full: list[Factorization] = []
+    reuse = target_error is not None and method == "svd" and fit == "direct" and not np.any(m.state == CellState.MISSING)
+
     def run(j, target=None):
-        fac = _factorize(m, j, domain, fit, method, seed, target)
+        if reuse and target is None:
+            if not full:
+                full.append(_factorize(m, min(terms or MAX_SEARCH_TERMS, min(m.values.shape)), domain, fit, method, seed))
+            fac = _truncated(full[0], j, m) if j < full[0].terms else full[0]
+        else:
+            fac = _factorize(m, j, domain, fit, method, seed, target)
         if not math.isfinite(fac.relative_error):
             raise ValueError("the reconstruction is not finite")
         err = sample_error(fac, m, samples) if samples is not None else float("nan")
+        held, against = judge(fac, m) if judge is not None else (None, None)
         return Candidate(name, domain, fit, int(fac.terms), float(fac.relative_error), float(fac.seconds), fac.method,
-                         "", err), fac
+                         "", err, float("nan") if held is None else float(held),
+                         float("nan") if against is None else float(against)), fac
 
     try:
         if target_error is None:
             return run(terms)
-        if samples is None:  # the matrix's own error: factorize searches J itself
+        if samples is None and judge is None:  # the matrix's own error: factorize searches J itself
             return run(terms, target_error)
         return _search(run, target_error, min(terms or MAX_SEARCH_TERMS, min(m.values.shape)))
     except (ValueError, RuntimeError, np.linalg.LinAlgError) as exc:
         log.info("representation: %s %s %s: %s", name, domain, fit, exc)
         return Candidate(name, domain, fit, None, float("nan"), float("nan"), "", str(exc)), None
+
+
+def _truncated(fac: Factorization, j: int, m: BRDFMatrix) -> Factorization:
+    """The first ``j`` terms of an SVD factorization of ``m``, its relative error recomputed
+    over the cells with a value (empty ones as the zeros a direct fit takes them for)."""
+    from dataclasses import replace
+
+    t = replace(fac, g=fac.g[:, :j], h=fac.h[:, :j], singular_values=fac.singular_values[:j], terms=j)
+    target = np.where(m.state == CellState.EMPTY, 0.0, np.nan_to_num(m.values))
+    norm = float(np.linalg.norm(target))
+    d = float(np.linalg.norm(target - t.reconstruct()))
+    return replace(t, relative_error=d / norm if norm else (0.0 if d == 0.0 else float("inf")))
 
 
 def _search(run, target: float, j_max: int):
@@ -251,12 +307,12 @@ def _search(run, target: float, j_max: int):
 
     def reaches(j):
         tried[j] = run(j)
-        return tried[j][0].score <= target * (1 + 1e-12)
+        return tried[j][0].target_score <= target * (1 + 1e-12)
 
     j, fail = 1, 0
     while not reaches(j):
         if j >= j_max:
-            return min(tried.values(), key=lambda cf: cf[0].score)
+            return min(tried.values(), key=lambda cf: cf[0].target_score)
         fail, j = j, min(2 * j, j_max)
     ok = j
     while ok - fail > 1:

@@ -17,10 +17,10 @@ from pathlib import Path
 
 DEFAULTS = resources.files("acquisition") / "defaults"
 
-#: The check's bar: the measured matrix within 1 % (relative Frobenius error over the filled
-#: cells) of the analytic truth. The demo's photocell noise and lamp drift, corrected by the
-#: white references, leave a few hundredths of a percent; 1 % means something broke.
-CHECK_TOLERANCE = 0.01
+#: The check's bar: every product's stated (held-out) error within this factor of its true
+#: error against the analytic truth, both ways. The demo judges what it writes — the matrix,
+#: the textures as a renderer reads them, the fits — not the matrix against its own cells.
+HONESTY_FACTOR = 1.5
 
 
 def add_parsers(sub) -> None:
@@ -34,7 +34,6 @@ def run(args: argparse.Namespace) -> int:
     import numpy as np
 
     from drivers.rig import parse_rig
-    from processing.matrix import CellState, brdf_matrix
     from simulator.sample import sample_from_table
 
     from ..campaign import parse_campaign
@@ -64,27 +63,27 @@ def run(args: argparse.Namespace) -> int:
     print(f"2. run: {result.samples_done}/{result.samples_planned} samples journalled in {args.out} "
           f"({result.steps_taken} steps this time; {hms(result.hardware_s)} of simulated hardware time)")
 
-    summary = process_folder(args.out, ProcessSettings(terms=4))
+    summary = process_folder(args.out, ProcessSettings())
     f = summary["factorization"]
     print(f"3. process: BRDF values -> {summary['resolution']**2}x{summary['resolution']**2} matrix ("
           + ", ".join(f"{v:.0%} {k}" for k, v in summary["cells"].items() if v)
           + f"), J = {f['terms']} texture pairs in the {f['parametrization']} parametrization ({f['domain']}, "
-          f"{f['method']}): relative error {f['relative_error']:.2%}"
-          + (f", {f['sample_error']:.1%} at the measured samples" if f.get("sample_error") is not None else ""))
-    standard = [c for c in f["candidates"] if c["parametrization"] == "standard" and c["sample_error"] is not None]
-    if standard and f["parametrization"] != "standard":
-        best = min(standard, key=lambda c: c["sample_error"])
-        print(f"   (the slides' (ωi, ωo) matrix: {best['relative_error']:.1%}, {best['sample_error']:.1%} at the samples; "
-              "the report compares every parametrization, method and domain)")
+          f"{f['method']})")
+    from ..products import describe_error
 
-    with np.load(args.out / "products" / "matrix.npz") as npz:
-        data = dict(npz)
-    measured = data["state"] != CellState.MISSING
-    exact = brdf_matrix(truth, int(data["resolution"]), max_zenith_deg=float(data["max_zenith_deg"]))
-    err = np.linalg.norm((data["values"] - exact)[measured]) / np.linalg.norm(exact[measured])
-    passed = bool(err <= CHECK_TOLERANCE)
-    print(f"4. check: measured matrix against the analytic truth: relative error {err:.2%} over the filled cells "
-          f"({'within' if passed else 'FAILED: above'} the {CHECK_TOLERANCE:.0%} tolerance)")
+    print("   each product's error at 20,000 random direction pairs, estimated from data it did not see "
+          "[and against the analytic truth]:")
+    passed, missed = True, []
+    for name, e in summary["products"].items():
+        print(f"     {name:<26} {describe_error(e)}")
+        held, true = e.get("held_out"), e.get("truth")
+        if name == "reference reconstruction":  # the judge's tool, not a product written
+            continue
+        if held is None or true is None or not (true / HONESTY_FACTOR <= held <= true * HONESTY_FACTOR):
+            passed = False
+            missed.append(name)
+    print(f"4. check: every stated error within a factor {HONESTY_FACTOR:g} of the true one: "
+          + ("passed" if passed else f"FAILED for {', '.join(missed)}"))
     ct = summary["fits"].get("CookTorrance", {})
     if "params" in ct:
         fitted = ", ".join(f"{k} {np.round(v, 3).tolist()}" for k, v in ct["params"].items())

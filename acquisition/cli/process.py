@@ -95,18 +95,23 @@ def add_parsers(sub) -> None:
     p.set_defaults(func=cmd_process)
 
 
-def _merl_shape(text: str | None, folder: Path, resolution: int | None):
+def _merl_shape(text: str | None, folder: Path, resolution: int | None, reconstruction: str = "auto"):
     if text is None:
         return None
     if text == "auto":
-        if resolution is None:
-            import tomllib
+        import tomllib
 
+        from ..process import reconstruction_for
+        from ..products import MERL_NATIVE
+
+        with Journal.open(folder, read_only=True) as j:
+            campaign_cfg = tomllib.loads(j.meta().get("campaign_text", ""))
+        if (reconstruction_for(campaign_cfg) if reconstruction == "auto" else reconstruction) == "scattered":
+            return MERL_NATIVE  # a reconstruction is tabulated at MERL's own resolution
+        if resolution is None:
             from ..designs import matrix_resolution
 
-            with Journal.open(folder, read_only=True) as j:
-                meta = j.meta()
-            resolution = matrix_resolution(tomllib.loads(meta.get("campaign_text", "")))
+            resolution = matrix_resolution(campaign_cfg)
         if resolution is None:
             raise ValueError("--merl: the campaign lists explicit angles; give the table's shape, e.g. --merl 16,16,16")
         return (int(resolution),) * 3
@@ -120,26 +125,41 @@ def _merl_shape(text: str | None, folder: Path, resolution: int | None):
 
 
 def cmd_process(args) -> int:
-    terms = args.terms if args.terms is not None or args.target_error is not None else 4
+    terms = args.terms
     settings = ProcessSettings(terms, args.target_error, args.method, args.resolution, args.pixels, args.stride,
                                str(args.camera) if args.camera else None, args.pose, args.white, args.drift, args.dark,
                                args.linearity, run_calibrations=args.run_calibrations,
                                parametrization=None if args.parametrization == "auto" else args.parametrization,
                                domain=None if args.domain == "auto" else args.domain,
-                               merl_shape=_merl_shape(args.merl, args.folder, args.resolution),
+                               merl_shape=_merl_shape(args.merl, args.folder, args.resolution, args.reconstruction),
                                reconstruction=None if args.reconstruction == "auto" else args.reconstruction)
     summary = process_folder(args.folder, settings, scheduler=args.scheduler, products=args.out)
+    for line in product_lines(summary, args.out or args.folder / "products"):
+        print(line)
+    return 0
+
+
+def product_lines(summary: dict, where) -> list[str]:
+    """What ``gonio process`` (and ``gonio demo``) print: each product with its stated error."""
     f = summary["factorization"]
-    print(f"{summary['samples']} samples -> {args.out or args.folder / 'products'}: matrix R = {summary['resolution']}, "
-          f"J = {f['terms']} ({f.get('parametrization', 'standard')}, {f.get('domain', 'linear')}, {f['method']}) "
-          f"relative error {f['relative_error']:.3%}"
-          + (f", {f['sample_error']:.3%} at the measured samples" if f.get("sample_error") is not None else "")
-          + "; report.md")
+    t = summary.get("textures", {})
+    out = [f"{summary['samples']} samples -> {where}: matrix R = {summary['resolution']}, J = {f['terms']} "
+           f"({f.get('parametrization', 'standard')}, {f.get('domain', 'linear')}, {f['method']}); report.md",
+           "  errors at 20,000 random direction pairs (uniform in solid angle, cos²θi-weighted), held out from the "
+           "products' data:"]
+    from ..products import describe_error
+
+    for name, e in summary.get("products", {}).items():
+        out.append(f"    {name:<26} {describe_error(e)}")
+    if t.get("target") is not None and not t.get("reached", True):
+        out.append(f"  textures: the target {t['target']:.2%} against the reconstruction was not reached "
+                   f"({t.get('tried', '')})")
     if f.get("why"):
-        print(f"  why: {f['why']}")
+        out.append(f"  why: {f['why']}")
     r = summary.get("reconstruction", {})
     if r.get("method") == "scattered":
         est = r.get("error_estimate")
-        print(f"  matrix from the scattered samples ({r.get('neighbours')} neighbours, prior {r.get('prior')}); their "
-              f"leave-one-out error estimate {'n/a' if est is None else format(est, '.3%')}")
-    return 0
+        out.append(f"  products from the scattered samples' reconstruction ({r.get('neighbours')} neighbours, prior "
+                   f"{r.get('prior')}); its leave-one-out error estimate at the samples "
+                   f"{'n/a' if est is None else format(est, '.3%')}")
+    return out

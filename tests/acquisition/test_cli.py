@@ -14,16 +14,17 @@ def test_demo_runs_the_whole_job_and_resumes(tmp_path, capsys, monkeypatch):
     assert "nan" not in text.lower()
     for name in ("matrix.npz", "textures.exr", "fits.json", "report.md"):
         assert (out / "products" / name).exists()
-    err = float(re.search(r"relative error ([0-9.]+)% over the filled cells", text).group(1))
-    assert err < 1.0  # the simulated measurement reproduces the analytic truth
-    assert "within the 1% tolerance" in text
+    # every product it writes is stated with its held-out error, beside the true one
+    stated = dict(re.findall(r"^\s+(matrix\.npz|textures\.exr|fits\.json CookTorrance)\s+([0-9.]+)%", text, re.M))
+    assert set(stated) == {"matrix.npz", "textures.exr", "fits.json CookTorrance"}, text
+    assert "4. check: every stated error within a factor 1.5 of the true one: passed" in text
     assert main(["demo", "--out", str(out)]) == 0  # a second run resumes: nothing left to measure
     assert "(0 steps this time" in capsys.readouterr().out
     from acquisition.cli import demo
 
-    monkeypatch.setattr(demo, "CHECK_TOLERANCE", 0.0)  # a check that cannot pass makes the demo fail
+    monkeypatch.setattr(demo, "HONESTY_FACTOR", 1.0)  # a check that cannot pass makes the demo fail
     assert main(["demo", "--out", str(out)]) == 1
-    assert "FAILED: above the 0% tolerance" in capsys.readouterr().out
+    assert "FAILED for matrix.npz" in capsys.readouterr().out
 
 
 def test_usage_errors_exit_2(capsys):

@@ -11,6 +11,7 @@ from acquisition.cli import main
 from acquisition.process import ProcessSettings, process_folder
 from acquisition.reduce import load_samples
 from drivers.kinematics import directions
+from processing.representation import SAME_ERROR_RTOL
 
 from ..folders import copy_of, simulated_demo_folder
 
@@ -25,7 +26,7 @@ def folder(tmp_path_factory, tmp_path):
 def test_the_glossy_demo_is_factorized_in_half_diff_and_the_textures_say_so(folder, capsys):
     assert main(["process", str(folder), "--terms", "4"]) == 0
     out = capsys.readouterr().out
-    assert "half-diff" in out and "why:" in out and "at the measured samples" in out
+    assert "half-diff" in out and "why:" in out and "held-out error" in out and "textures.exr" in out
     products = folder / "products"
     summary = json.loads((products / "manifest.json").read_text())["summary"]
     f = summary["factorization"]
@@ -33,6 +34,9 @@ def test_the_glossy_demo_is_factorized_in_half_diff_and_the_textures_say_so(fold
     assert f["relative_error"] <= 0.05  # the bar on the demo
     standard = min(c["sample_error"] for c in f["candidates"] if c["parametrization"] == "standard")
     assert standard > 10 * f["sample_error"], f["candidates"]
+    # the choice ranks by the textures' held-out error (as a renderer reads them), the one stated
+    held = [c["product_error"] for c in f["candidates"] if c["product_error"] is not None]
+    assert f["product_error"] <= min(held) * (1 + SAME_ERROR_RTOL) and summary["products"]["textures.exr"]["held_out"] is not None
     assert (products / "matrix.npz").exists() and (products / "matrix-half-diff.npz").exists()
     # a renderer reading textures.exr alone gets the measured BRDF back at the samples
     pytest.importorskip("OpenEXR")
@@ -63,7 +67,8 @@ def test_a_named_parametrization_and_domain_are_used(folder):
 def test_a_target_error_picks_the_fewest_terms(folder):
     s = process_folder(folder, ProcessSettings(terms=None, target_error=0.05))
     f = s["factorization"]
-    assert f["sample_error"] <= 0.05 and "fewest terms" in f["why"]
+    # binned: the target is the factorization's own error against its matrix (J's to fix)
+    assert f["relative_error"] <= 0.05 and "fewest terms" in f["why"]
 
 
 def test_a_merl_file_from_the_measurements(folder, capsys):

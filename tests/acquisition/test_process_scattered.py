@@ -54,7 +54,7 @@ def test_the_cli_says_how_and_writes_a_merl_table_from_the_reconstruction(demo, 
     folder, _ = demo
     assert main(["process", str(folder), "--reconstruction", "scattered", "--terms", "2", "--merl", "8,8,8"]) == 0
     out = capsys.readouterr().out
-    assert "matrix from the scattered samples" in out and "leave-one-out error estimate" in out
+    assert "from the scattered samples" in out and "leave-one-out error estimate" in out
     summary = json.loads((folder / "products" / "manifest.json").read_text())["summary"]
     assert summary["merl"]["file"] == "brdf.binary" and (folder / "products" / "brdf.binary").exists()
     assert "matrix from the scattered samples" in (folder / "products" / "report.md").read_text()
