@@ -134,7 +134,8 @@ def _tidy_log_ticks(ax) -> None:
             continue
         axis.set_major_formatter(plain)
         axis.set_minor_locator(LogLocator(subs=(2.0, 5.0)))
-        axis.set_minor_formatter(plain if math.log10(max(lim) / min(lim)) < 2 else NullFormatter())
+        # the decades as a difference of logs: max/min overflows on an axis down to denormals
+        axis.set_minor_formatter(plain if math.log10(max(lim)) - math.log10(min(lim)) < 2 else NullFormatter())
 
 
 def _drawable(values, log_axis: bool) -> np.ndarray:

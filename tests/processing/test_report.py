@@ -290,3 +290,11 @@ def test_the_homomorphic_comparison_runs_when_cheap_or_asked(processed, monkeypa
     assert "| homomorphic p·q·p |" in text  # in the error-against-time table too
     folder_report(folder, summary, products=out, homomorphic=False)
     assert "homomorphic p·q·p (McCool et al. 2001): not asked for" in md.read_text()
+
+
+def test_a_spectrum_down_to_denormals_is_drawn_without_overflow(tmp_path):
+    """An exactly low-rank matrix (an isotropic reconstruction's, symmetric to the last bit)
+    has singular values down to denormals: the log axis spans > 308 decades, which the tick
+    tidying measures without dividing (the suite turns the overflow warning into an error)."""
+    notes = plot_spectrum(np.array([1.0, 1e-3, 1e-200, 5e-324]), tmp_path / "s.png")
+    assert _png_ok(tmp_path / "s.png") and not notes
