@@ -35,7 +35,7 @@ METHODS = ("svd", "randomized", "lanczos")
 #: How the matrix comes from the samples (ProcessSettings.reconstruction).
 RECONSTRUCTIONS = ("binned", "scattered")
 #: The most texture pairs the automatic choice of J tries.
-MAX_TERMS = 32
+MAX_TERMS = 64
 #: The textures' target against the reference reconstruction when the data cannot tell
 #: the measurement's own error (acquisition.products.TARGET_FRACTION of it otherwise).
 DEFAULT_TEXTURE_TARGET = 0.01
@@ -562,7 +562,7 @@ def _judge_matrix(m: BRDFMatrix, judge, truth):
 
     floor = None
     if truth is not None:
-        floor = matrix_values(truth_matrix(truth, m.resolution, m.parametrization, m.max_zenith_deg), judge)
+        floor = matrix_values(truth_matrix(truth, m.resolution, m.parametrization, m.max_zenith_deg, m.isotropic), judge)
     return judge.judge(matrix_file(m.parametrization), matrix_values(m, judge), floor_values=floor)
 
 
@@ -573,7 +573,7 @@ def _judge_textures(fac, m: BRDFMatrix, chosen, judge, truth):
     floor = None
     if truth is not None:
         floor = texture_floor(truth, m.resolution, m.parametrization, chosen.domain, int(fac.terms), m.max_zenith_deg,
-                              judge)
+                              judge, m.isotropic)
     return judge.judge("textures.exr", texture_values(fac, m.parametrization, m.max_zenith_deg, judge),
                        floor_values=floor)
 

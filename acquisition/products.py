@@ -32,10 +32,11 @@ from processing.representation import Choice
 
 log = logging.getLogger(__name__)
 
-#: The texture resolutions tried, coarse to fine, until the target is reached. R = 48 in
-#: half-diff is a 2304 × 2304 matrix (its SVD a few seconds); the standard parametrization,
-#: R⁴ evaluations of the reconstruction, is only tried up to :data:`STANDARD_MAX_RESOLUTION`.
-RESOLUTION_LADDER = (16, 24, 32, 48)
+#: The texture resolutions tried, coarse to fine, until the target is reached. An isotropic
+#: half-diff matrix is factorized from its R distinct rows (processing.representation), so
+#: R = 64 costs ~R³ evaluations of the reconstruction and an R × R² SVD; the standard
+#: parametrization (an R² × R² SVD) is only tried up to :data:`STANDARD_MAX_RESOLUTION`.
+RESOLUTION_LADDER = (16, 24, 32, 48, 64)
 STANDARD_MAX_RESOLUTION = 24
 #: The textures' target against the reconstruction, as a fraction of the measurement's own
 #: held-out error: the product then adds at most ~12 % to it (in quadrature).
@@ -43,7 +44,7 @@ TARGET_FRACTION = 0.5
 #: MERL's own layout (θh, θd, φd): the table a reconstruction is tabulated at by default.
 MERL_NATIVE = (90, 90, 180)
 #: Most terms the search tries at one resolution.
-MAX_TERMS = 32
+MAX_TERMS = 64
 
 
 def sample_groups(s, ok, campaign_cfg: dict, meta: dict) -> np.ndarray:
@@ -138,27 +139,37 @@ class _At:
         return self.model.eval(self.wi, self.wo)
 
 
-def truth_matrix(truth, R: int, parametrization: str, max_zenith_deg: float):
+def truth_matrix(truth, R: int, parametrization: str, max_zenith_deg: float, isotropic: bool = False):
     """The truth at a matrix's cell centres, as a fully measured :class:`BRDFMatrix` (the
-    channel mean of a coloured truth: a photocell has one band)."""
+    channel mean of a coloured truth: a photocell has one band); ``isotropic``: the truth
+    is (the campaign declares it), so a half-diff matrix's rows repeat over φh."""
     from processing.matrix import BRDFMatrix, CellState, brdf_matrix
     from processing.parametrization import get_parametrization
 
-    values = brdf_matrix(truth, R, max_zenith_deg=max_zenith_deg, parametrization=parametrization)
-    values = values.mean(axis=0) if values.ndim == 3 else values
-    valid = get_parametrization(parametrization).valid(R, max_zenith_deg)
+    p = get_parametrization(parametrization)
+    if isotropic and parametrization == "half-diff":  # rows repeat over φh: R³ evaluations, tiled
+        wi, wo, valid = p.centres(R, max_zenith_deg, rows=R)
+        f = np.asarray(truth.eval(wi, wo), dtype=np.float64)
+        f = np.where(valid, f.mean(axis=-1) if f.ndim == 3 else f, 0.0)
+        values, valid = np.tile(f, (R, 1)), np.tile(valid, (R, 1))
+    else:
+        values = brdf_matrix(truth, R, max_zenith_deg=max_zenith_deg, parametrization=parametrization)
+        values = values.mean(axis=0) if values.ndim == 3 else values
+        valid = p.valid(R, max_zenith_deg)
     state = np.where(valid, CellState.MEASURED, CellState.EMPTY).astype(np.uint8)
     return BRDFMatrix(R, max_zenith_deg, values, valid.astype(np.int64), np.full(values.shape, np.nan), state,
                       False, False, parametrization)
 
 
 def texture_floor(truth, R: int, parametrization: str, domain: str, terms: int, max_zenith_deg: float,
-                  judge: ProductJudge) -> np.ndarray:
+                  judge: ProductJudge, isotropic: bool = False) -> np.ndarray:
     """The truth tabulated as these textures are (same grid, J and domain), at the pairs."""
     from processing.factorize import factorize
+    from processing.representation import factorize_distinct_rows, repeated_rows
 
-    m = truth_matrix(truth, R, parametrization, max_zenith_deg)
-    return texture_values(factorize(m, terms, log_domain=domain == "log"), parametrization, max_zenith_deg, judge)
+    m = truth_matrix(truth, R, parametrization, max_zenith_deg, isotropic)
+    fac = factorize_distinct_rows(m, terms, domain) if repeated_rows(m) else factorize(m, terms, log_domain=domain == "log")
+    return texture_values(fac, parametrization, max_zenith_deg, judge)
 
 
 # -- the textures' choice --------------------------------------------------------------------------

@@ -286,6 +286,9 @@ HOMOMORPHIC_REFINE = 10
 #: report takes a few seconds. Larger ones: on request (``folder_report(homomorphic=True)``,
 #: ``gonio report DIR --homomorphic``).
 HOMOMORPHIC_MAX_CELLS = 2**16
+#: The method sweep (every method × domain) runs on matrices of at most this many cells
+#: (R <= 38): beyond, its completions take minutes and no choice depends on them.
+SWEEP_MAX_CELLS = 2**21
 
 
 def _homomorphic_wanted(m: BRDFMatrix, requested: bool | None) -> bool:
@@ -367,7 +370,14 @@ def folder_report(folder: str | Path, summary: Mapping | None = None, *, product
     """
     from processing.factorize import METHODS, factorize
     from processing.report import fmt, write_processing_report
-    from processing.representation import COMPLETION_MAX_ITER, COMPLETION_TOL, DOMAINS
+    from processing.representation import (
+        COMPLETION_MAX_ITER,
+        COMPLETION_TOL,
+        DOMAINS,
+        factorize_distinct_rows,
+        matrix_spectrum,
+        repeated_rows,
+    )
 
     from .process import products_folder
 
@@ -391,14 +401,22 @@ def folder_report(folder: str | Path, summary: Mapping | None = None, *, product
         p = "standard"
     domain, fit = f.get("domain", "linear"), f.get("fit", "direct")
     chosen = matrices[p]
-    fac = factorize(chosen, min(terms, chosen.values.shape[0]), method=method, log_domain=domain == "log",
-                    empty_as="unknown" if fit == "completion" else "zeros", tol=COMPLETION_TOL,
-                    max_iter=COMPLETION_MAX_ITER)
+    if fit == "direct" and repeated_rows(chosen):  # an isotropic half-diff matrix: from its R distinct rows
+        fac = factorize_distinct_rows(chosen, min(terms, chosen.resolution), domain, method)
+    else:
+        fac = factorize(chosen, min(terms, chosen.values.shape[0]), method=method, log_domain=domain == "log",
+                        empty_as="unknown" if fit == "completion" else "zeros", tol=COMPLETION_TOL,
+                        max_iter=COMPLETION_MAX_ITER)
     complete = bool(chosen.mask.all())
-    mz = np.where(chosen.mask, chosen.values, 0.0)
-    spectrum = np.linalg.svd(mz, compute_uv=False)
+    spectrum = matrix_spectrum(chosen)
     runs, sweep_notes = [], []
     for name, mx in matrices.items():  # every parametrization × method × domain, side by side
+        if mx.values.size > SWEEP_MAX_CELLS:
+            sweep_notes.append(f"method sweep of the {name} matrix ({mx.values.shape[0]:,}×{mx.values.shape[1]:,}) "
+                               f"skipped: more than {SWEEP_MAX_CELLS:,} cells (its completion runs alone would take "
+                               "minutes); the factorization in use and its candidates are above")
+            log.info("report: %s", sweep_notes[-1])
+            continue
         for d in DOMAINS:
             t0 = time.perf_counter()
             r, n = method_sweep(mx.values, mx.mask, empty=mx.empty if mx.empty.any() else None, log_domain=d == "log",

@@ -106,11 +106,13 @@ class Parametrization:
         bad = (r < 0) | (c < 0)
         return np.where(bad, -1, r), np.where(bad, -1, c)
 
-    def centres(self, resolution: int, max_zenith_deg: float = 90.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def centres(self, resolution: int, max_zenith_deg: float = 90.0, rows: int | None = None
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """ωi, ωo (rows, cols, 3) of every cell pair's centre and ``valid`` (rows, cols):
-        False where the pair is structurally empty."""
+        False where the pair is structurally empty. ``rows``: only the first ``rows`` rows
+        (those an isotropic matrix repeats: :meth:`processing.scattered.ScatteredBRDF.to_matrix`)."""
         rg, cg = self.grids(resolution, max_zenith_deg)
-        wi, wo = self.to_pairs(rg.directions()[:, None, :], cg.directions()[None, :, :])
+        wi, wo = self.to_pairs(rg.directions()[:rows, None, :], cg.directions()[None, :, :])
         if self.name == "standard":
             return wi, wo, np.ones(wi.shape[:2], dtype=bool)
         return wi, wo, _inside(wi, wo, max_zenith_deg)

@@ -249,9 +249,59 @@ def sample_error(fac: Factorization, m: BRDFMatrix, samples) -> float:
 
 
 def _factorize(m, j, domain, fit, method, seed, target_error=None):
+    if fit == "direct" and target_error is None and repeated_rows(m):
+        return factorize_distinct_rows(m, j, domain, method, seed)
     return factorize(m, j, method=method, target_error=target_error, log_domain=domain == "log",
                      empty_as="zeros" if fit == "direct" else "unknown", seed=seed, tol=COMPLETION_TOL,
                      max_iter=COMPLETION_MAX_ITER)
+
+
+def repeated_rows(m: BRDFMatrix) -> bool:
+    """Whether ``m`` is an isotropic half-diff matrix with every cell known (none MISSING):
+    its row cell (φh index r1, θh index r2), k = R·r1 + r2, then repeats the rows of r1 = 0
+    for every r1 (an isotropic BRDF does not depend on φh), which
+    :func:`factorize_distinct_rows` exploits. Checked (to 1e-12 relative), not assumed."""
+    R = m.resolution  # the isotropic flag is not asked: a matrix read back from matrix-*.npz lacks it
+    if m.parametrization != "half-diff" or m.values.shape[0] != R * R:
+        return False
+    if np.any(m.state == CellState.MISSING):
+        return False
+    v = np.where(m.state == CellState.EMPTY, 0.0, m.values).reshape(R, R, -1)
+    st = m.state.reshape(R, R, -1)
+    if not np.array_equal(st, np.broadcast_to(st[:1], st.shape)):
+        return False
+    # equal to the rounding of the rotation by φh (a model evaluated at every cell), or exactly (tiled)
+    return bool(np.allclose(v, v[:1], rtol=1e-12, atol=1e-12 * float(np.abs(v).max(initial=0.0))))
+
+
+def factorize_distinct_rows(m: BRDFMatrix, j: int, domain: str, method: str = "svd", seed: int = 0) -> Factorization:
+    """The factorization of a matrix whose rows are R copies of R distinct rows A
+    (:func:`repeated_rows`): M = E·A with E the (R², R) expansion, E^T E = R·I, so the best
+    rank-J approximation of M (in either domain: the logarithm acts cell by cell) is E times
+    that of A, its relative error the same, its singular values √R times A's; J <= R, the
+    rank of M. An R × R² factorization instead of R² × R²: R = 64 in a fraction of a second."""
+    from dataclasses import replace
+
+    R = m.resolution
+    a = np.where(m.state == CellState.EMPTY, 0.0, m.values)[:R]
+    empty = (m.state == CellState.EMPTY)[:R]
+    fac = factorize(a, min(int(j), R), method=method, empty=empty if empty.any() else None, empty_as="zeros",
+                    log_domain=domain == "log", seed=seed)
+    scale = R ** 0.25  # g h^T = E g_A h_A^T, split as √σ on both sides
+    root = math.sqrt(R)
+    return replace(fac, g=np.tile(fac.g, (R, 1)) / scale, h=fac.h * scale, singular_values=fac.singular_values * root,
+                   spectrum=None if fac.spectrum is None else fac.spectrum * root)
+
+
+def matrix_spectrum(m: BRDFMatrix) -> np.ndarray:
+    """All singular values of ``m`` (missing cells as 0): from its distinct rows when they
+    repeat (:func:`repeated_rows`; √R times theirs, the rest 0), else one SVD."""
+    mz = np.where(m.mask, m.values, 0.0)
+    if repeated_rows(m):
+        R = m.resolution
+        sv = np.linalg.svd(mz[:R], compute_uv=False) * math.sqrt(R)
+        return np.concatenate([sv, np.zeros(min(mz.shape) - sv.size)])
+    return np.linalg.svd(mz, compute_uv=False)
 
 
 def _candidate(name: str, m: BRDFMatrix, domain: str, fit: str, terms, target_error, method, seed, samples,

@@ -782,8 +782,8 @@ class ScatteredBRDF(BRDF):
         zmax = self.max_zenith_deg if max_zenith_deg is None else float(max_zenith_deg)
         p = get_parametrization(parametrization)
         grid_for(resolution, zmax)  # checks resolution and zenith
-        wi, wo, valid = p.centres(resolution, zmax)
-        shape = valid.shape
+        shape = p.shape(resolution)
+        wi, wo, valid = p.centres(resolution, zmax, rows=resolution if self.isotropic else None)
         # Isotropic, in half-diff rows: a row's cell is (φh index r1, θh index r2), k = R·r1 + r2,
         # and neither f nor the zeniths of a pair depend on φh — every r1 repeats the rows
         # of r1 = 0 (up to the rounding of the rotation by φh). So R³ evaluations, not R⁴.

@@ -92,3 +92,34 @@ def test_near_ties_go_to_the_first_candidate_tried_never_to_the_clock(monkeypatc
     scores["half-diff", "log"] = 0.0237667 * (1 - 2 * rep.SAME_ERROR_RTOL)  # a real difference wins
     c = choose_representation({"standard": mats["standard"], "half-diff": mats["half-diff"]}, terms=4, samples=())
     assert (c.chosen.parametrization, c.chosen.domain) == ("half-diff", "log") and "within" not in c.why
+
+
+def test_an_isotropic_half_diff_matrix_is_factorized_from_its_distinct_rows():
+    """Rows repeat over φh: factorizing the R distinct rows gives the R²-row factorization
+    (same product, error and singular values to rounding); a row that differs is noticed."""
+    from processing.factorize import factorize
+    from processing.matrix import BRDFMatrix, CellState, brdf_matrix
+    from processing.models import CookTorrance
+    from processing.parametrization import get_parametrization
+    from processing.representation import _factorize, repeated_rows
+
+    R = 12
+    values = brdf_matrix(CookTorrance(0.2, 0.6, 0.25, 1.5), R, parametrization="half-diff", max_zenith_deg=80.0)
+    valid = get_parametrization("half-diff").valid(R, 80.0)
+    state = np.where(valid, CellState.MEASURED, CellState.EMPTY).astype(np.uint8)
+    m = BRDFMatrix(R, 80.0, values, valid.astype(np.int64), np.full(values.shape, np.nan), state, True, True, "half-diff")
+    assert repeated_rows(m)
+    for domain in ("linear", "log"):
+        fast = _factorize(m, 6, domain, "direct", "svd", 0)
+        slow = factorize(m, 6, log_domain=domain == "log")
+        scale = np.abs(slow.reconstruct()).max()
+        np.testing.assert_allclose(fast.reconstruct(), slow.reconstruct(), rtol=0, atol=1e-12 * scale)
+        assert fast.relative_error == pytest.approx(slow.relative_error, rel=1e-9)
+        np.testing.assert_allclose(fast.singular_values, slow.singular_values, rtol=1e-10)
+        assert fast.g.shape == slow.g.shape and fast.terms == 6
+    bumped = values.copy()
+    bumped[R + 1, np.flatnonzero(valid[R + 1])[0]] *= 1.01  # one φh row no longer a copy
+    assert not repeated_rows(BRDFMatrix(R, 80.0, bumped, m.count, m.variance, state, True, True, "half-diff"))
+    # the rows are checked, not the flag (a matrix read back from its file lacks it)
+    assert repeated_rows(BRDFMatrix(R, 80.0, values, m.count, m.variance, state, False, True, "half-diff"))
+    assert not repeated_rows(BRDFMatrix(R, 80.0, values, m.count, m.variance, state, True, True, "standard"))
