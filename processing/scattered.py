@@ -789,7 +789,10 @@ class ScatteredBRDF(BRDF):
         # of r1 = 0 (up to the rounding of the rotation by φh). So R³ evaluations, not R⁴.
         # Isotropic, standard: f depends on φo − φi alone, and the φ cells are uniform, so row
         # (r1, r2), column (r3, r4) is row (0, r2), column ((r3 − r1) mod R, r4): the first R
-        # rows (R³ evaluations) give every row.
+        # rows (R³ evaluations) give every row. (A specular pair, θi = θo and Δφ = 180°, has
+        # θh = 0 and no φd: eval's ωd there follows the rounding of φh, which differs between
+        # rotations — by up to ~1 % in f̂, measured at R = 32 — so every rotation of one takes
+        # the r1 = 0 value, as isotropy says it must.)
         rows = resolution if self.isotropic and p.name in ("standard", "half-diff") else shape[0]
         wi, wo, valid = wi[:rows].reshape(-1, 3), wo[:rows].reshape(-1, 3), valid[:rows].reshape(-1)
         if self.isotropic and p.name == "standard":

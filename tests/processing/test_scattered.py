@@ -516,7 +516,8 @@ def test_isotropic_half_diff_matrix_is_every_cell_evaluated_once_per_theta_h():
 def test_isotropic_standard_matrix_is_every_cell_evaluated_once_per_relative_azimuth(reciprocal):
     """to_matrix evaluates R³ cell pairs, not R⁴, for an isotropic standard matrix (row
     (r1, r2), column (r3, r4) is row (0, r2), column ((r3 − r1) mod R, r4)): the same values,
-    to the rounding of the rotation by φi, and states as evaluating every cell."""
+    to the rounding of the rotation by φi, and states as evaluating every cell — but at the
+    specular pairs, which take their r1 = 0 row's."""
     from processing.parametrization import get_parametrization
     from processing.product_error import validation_pairs
 
@@ -533,9 +534,20 @@ def test_isotropic_standard_matrix_is_every_cell_evaluated_once_per_relative_azi
     cwi, cwo, _ = get_parametrization("standard").centres(6, 80.0)
     each = rec.eval(cwi, cwo)  # NaN: not covered (MISSING)
     assert np.isnan(each).any() and np.isfinite(each).any()
-    np.testing.assert_allclose(m.values, each, rtol=1e-12, atol=1e-12 * np.nanmax(np.abs(each)))
-    assert np.array_equal(m.state == CellState.MISSING, np.isnan(each))
-    assert np.array_equal(m.state == CellState.MEASURED, np.isfinite(each))
+    # Specular pairs (θi = θo, Δφ = 180°: θh = 0) have no φd; the rounding of φh decides the
+    # ωd each is evaluated at, which a rotation may change. The matrix gives every rotation
+    # of one the value of its r1 = 0 row (isotropy); the other cells equal eval to rounding.
+    k = np.arange(36)
+    r1, r2, r3, r4 = (k // 6)[:, None], (k % 6)[:, None], (k // 6)[None, :], (k % 6)[None, :]
+    specular = (r2 == r4) & ((r3 - r1) % 6 == 3)
+    other = ~specular
+    np.testing.assert_allclose(m.values[other], each[other], rtol=1e-12, atol=1e-12 * np.nanmax(np.abs(each)))
+    assert np.array_equal(m.state[other] == CellState.MISSING, np.isnan(each[other]))
+    assert np.array_equal(m.state[other] == CellState.MEASURED, np.isfinite(each[other]))
+    rows, cols = np.nonzero(specular)
+    t = rows % 6
+    np.testing.assert_array_equal(m.values[rows, cols], m.values[t, 18 + t])  # row (0, t), column (3, t)
+    np.testing.assert_array_equal(m.state[rows, cols], m.state[t, 18 + t])
 
 
 def test_a_large_evaluation_logs_its_progress(monkeypatch, caplog):
