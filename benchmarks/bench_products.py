@@ -139,6 +139,11 @@ def _pct(x, width: int = 9) -> str:
     return f"{100 * x:{width}.2f}" if x is not None and math.isfinite(x) else f"{'—':>{width}}"
 
 
+def _cover(c) -> str:
+    """The coverage to 0.001 %: a few uncovered pairs can hold most of ``true all``."""
+    return f"{100 * c:7.3f}%" if c is not None and math.isfinite(c) else f"{'—':>8}"
+
+
 def _ratio(a, b, width: int = 11) -> str:
     return f"{a / b:{width}.2f}" if a is not None and b else f"{'—':>{width}}"
 
@@ -185,7 +190,7 @@ def print_table(products: dict, bars: dict | None) -> list[str]:
         print(f"  {name:<28} {_pct(e.get('held_out'), 10)} {_pct(e.get('truth'))} "
               f"{_ratio(e.get('held_out'), e.get('truth'))} {_pct(e.get('floor'))} "
               f"{_ratio(e.get('truth'), e.get('floor'), 10)} {_pct(e.get('against_reconstruction'), 10)} "
-              f"{_pct(e.get('coverage'), 7)}% "
+              f"{_cover(e.get('coverage'))} "
               f"{_pct(e.get('truth_all'), 12)} {'PASS' if ok else 'FAIL':>5}  {tail}{note}")
         if not ok:
             held, true = e.get("held_out"), e.get("truth")
