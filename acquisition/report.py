@@ -36,6 +36,13 @@ SWEEP_TERMS = (1, 2, 3, 4, 6, 8, 12, 16)
 SLICE_POINTS = 161
 
 COMPLETION = "als (completion)"
+#: The completion sweep's starting point: a randomized SVD of the zero-filled matrix, not a
+#: full one per J (the full SVD was most of a completion's time at R = 32, ~0.15 s a J). ALS
+#: converges to the same fit from either: measured on a 10,157-sample adaptive folder's
+#: half-diff matrix at R = 32, J = 1…16, both domains, the same sweeps and errors within
+#: 1e-7 relative but one (2.6e-4, log J = 8: a stop at COMPLETION_TOL, far below the 1e-3 of
+#: processing.representation.SAME_ERROR_RTOL); the sweep's two half-diff panels 7.4 -> 5 s.
+COMPLETION_START = "randomized"
 
 
 def method_sweep(values, mask=None, terms: Sequence[int] = SWEEP_TERMS, *, methods: Sequence[str] | None = None,
@@ -49,7 +56,8 @@ def method_sweep(values, mask=None, terms: Sequence[int] = SWEEP_TERMS, *, metho
     mask : array_like of bool (N, N'), optional
         True where measured (MEASURED or SYMMETRY). With unmeasured cells the direct
         methods factorize the matrix with those cells set to 0 (labelled "missing = 0")
-        and the masked completion (ALS, svd start) is swept too.
+        and the masked completion (ALS from a randomized SVD start, :data:`COMPLETION_START`)
+        is swept too.
     terms : sequence of int
         The J values; those above min(N, N') are skipped (lanczos/ARPACK: above min − 1).
     methods : sequence of str, optional
@@ -129,7 +137,7 @@ def method_sweep(values, mask=None, terms: Sequence[int] = SWEEP_TERMS, *, metho
                          f"{int(mk.sum())}, than the unknowns of a rank-J matrix)")
         for j in feasible:
             try:
-                fac = factorize(mz, j, method="svd", mask=mk | em, empty=em if em.any() else None, empty_as="unknown",
+                fac = factorize(mz, j, method=COMPLETION_START, mask=mk | em, empty=em if em.any() else None, empty_as="unknown",
                                 seed=seed, log_domain=log_domain, tol=COMPLETION_TOL,
                                 max_iter=COMPLETION_MAX_ITER)
             except (ValueError, RuntimeError, np.linalg.LinAlgError) as exc:
