@@ -392,6 +392,7 @@ def _write_products(folder: Path, settings: ProcessSettings, key: str, products:
     }
     if merl is not None:
         summary["merl"] = merl
+    summary["preview"] = _previews(products, files, reference, models, truth, rec is not None)
     files += _report(folder, summary, products)
     write_file_atomically(products / "manifest.json", json.dumps({"key": key, "files": files, "summary": summary}, indent=1).encode())
     return summary
@@ -655,6 +656,29 @@ def _fits(s, weighting: str = "grid") -> tuple[dict, dict]:
                      "residual_rms": float(r.residual_rms), "singular": bool(r.singular), "samples": int(r.n_samples)}
         models[name] = r.model
     return out, models
+
+
+def _previews(products: Path, files: list[str], reference, models: dict, truth, from_reconstruction: bool) -> list[str]:
+    """The report's rendered previews (acquisition.report.preview_section): the
+    reconstruction and each product as its reader reads the file, beside the truth when
+    the run was simulated."""
+    from processing.merl import read_merl
+    from processing.rgl_bsdf import RGLBSDF
+
+    from .report import preview_section
+
+    brdfs: dict[str, Any] = {"reconstruction" if from_reconstruction else "reference reconstruction": reference}
+    if "textures.exr" in files:
+        from processing.textures import TextureBRDF
+
+        brdfs["textures.exr"] = TextureBRDF.from_files(products / "textures.exr", "bilinear")
+    if "brdf.binary" in files:
+        brdfs["brdf.binary"] = read_merl(products / "brdf.binary", invalid="zero")
+    if "brdf.bsdf" in files:
+        brdfs["brdf.bsdf"] = RGLBSDF.from_file(products / "brdf.bsdf")
+    if "CookTorrance" in models:
+        brdfs["fits.json CookTorrance"] = models["CookTorrance"]
+    return preview_section(products, brdfs, truth)
 
 
 def _report(folder: Path, summary: dict, products: Path) -> list[str]:

@@ -277,6 +277,26 @@ def table_filled_from_prior(rec, table):
                           mirror=table.mirror, max_zenith_deg=90.0, n_samples=table.n_samples, name=table.name), int(fill.sum())
 
 
+@dataclass(frozen=True)
+class FilledFromPrior:
+    """The reconstruction where it has a value, its fitted prior where it has none (beyond
+    the samples' coverage or the zenith limit): what a renderer's table needs at every node,
+    as :func:`filled_from_prior` gives a matrix. Without a prior, the holes stay NaN."""
+
+    rec: object
+
+    def eval(self, wi, wo):
+        f = np.asarray(self.rec.eval(wi, wo), dtype=np.float64)
+        prior = getattr(self.rec, "prior", None)
+        hole = np.isnan(f)
+        if prior is None or not hole.any():
+            return f
+        wi, wo = np.broadcast_arrays(np.asarray(wi, dtype=np.float64), np.asarray(wo, dtype=np.float64))
+        p = np.asarray(prior.eval(wi[hole], wo[hole]), dtype=np.float64)
+        f[hole] = p.mean(axis=-1) if p.ndim == 2 else p
+        return f
+
+
 #: The export's table sizes tried, coarse to fine, until its error against the reconstruction
 #: is within the target (processing.rgl_bsdf; its cost and error: docs/export.md).
 EXPORT_LADDER = ((32, 48), (64, 96))
@@ -298,8 +318,8 @@ def write_export(path, reference, *, isotropic: bool, judge: ProductJudge, targe
     ladder = EXPORT_LADDER if isotropic else ((base.theta_i, base.warp),)
     for k, (slices, warp) in enumerate(ladder):
         size = replace(base, theta_i=slices, warp=warp)
-        write_rgl_bsdf(path, reference, isotropic=isotropic, description=description, resolution=size,
-                       missing="nearest", overwrite=True)
+        write_rgl_bsdf(path, FilledFromPrior(reference), isotropic=isotropic, description=description,
+                       resolution=size, missing="nearest", overwrite=True)
         values = judge.at(RGLBSDF.from_file(path))
         floor = None
         if truth is not None:

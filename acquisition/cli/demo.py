@@ -2,10 +2,13 @@
 
 A complete dry run: the simulated two-arm gonio-reflectometer (``defaults/demo_rig.toml``,
 a photocell and a shuttered lamp, a Cook–Torrance plastic as the sample) runs the default
-campaign (``defaults/demo_campaign.toml``): planned with symmetry and reachability, run
-sample by sample into a resumable journal with dark and white references, processed into
-BRDF values, the N×N matrix, texture pairs (OpenEXR), model fits and a report — and
-checked against the analytic truth the simulator was given.
+campaign (``defaults/demo_adaptive.toml``): the adaptive design — a pilot over the
+hemisphere, then stages decided from the data within a quarter of an hour of hardware time —
+sample by sample into a resumable journal with dark and white references; processed into the
+scattered reconstruction and the products a lab takes away (the matrices, OpenEXR texture
+pairs, a MERL table, an RGL ``.bsdf`` for Mitsuba 3 and pbrt-v4, model fits, a report with
+rendered previews); each product's error stated as its readers will see it, estimated from
+data it did not see, and checked against the analytic truth the simulator was given.
 """
 
 from __future__ import annotations
@@ -43,32 +46,30 @@ def run(args: argparse.Namespace) -> int:
     from .campaign import Progress, hms
 
     rig_text = (DEFAULTS / "demo_rig.toml").read_text()
-    campaign_text = (DEFAULTS / "demo_campaign.toml").read_text()
+    campaign_text = (DEFAULTS / "demo_adaptive.toml").read_text()
     rig = parse_rig(tomllib.loads(rig_text), "defaults/demo_rig.toml")
-    campaign = parse_campaign(tomllib.loads(campaign_text), "defaults/demo_campaign.toml", campaign_text)
+    campaign = parse_campaign(tomllib.loads(campaign_text), "defaults/demo_adaptive.toml", campaign_text)
     truth = sample_from_table(rig.sample, rig.path).model
     print("gonio demo: a simulated campaign on the embedded default bench, end to end.")
     print(f"  bench   {rig.name}: {rig.kinematics}, simulated servos, photocell and lamp")
     print(f"  sample  {truth!r}")
 
     plan = make_plan(campaign, rig)
-    e = plan.estimate
-    print(f"\n1. plan: {plan.full_grid:,} configurations in the R = {campaign.grid.resolution} grid; "
-          + ", ".join(f"{n:,} left out by {k}" for k, n in plan.left_out.items() if n)
-          + f"; {len(plan):,} to measure")
-    print(f"   estimated hardware time {hms(e['total_s'])} (naive order {hms(e['naive_order_total_s'])}, "
-          f"lower bound {hms(e['lower_bound_total_s'])})")
+    design = campaign.design
+    print(f"\n1. plan: the adaptive design, {design.budget_h:g} h of hardware time: a pilot of {len(plan):,} "
+          f"configurations (estimated {hms(plan.estimate['total_s'])}), then stages decided from the data")
 
-    result = run_campaign(campaign, rig, args.out, simulate=True, progress=Progress(), plan=plan)
+    result = run_campaign(campaign, rig, args.out, simulate=True, progress=Progress())
     print(f"2. run: {result.samples_done}/{result.samples_planned} samples journalled in {args.out} "
           f"({result.steps_taken} steps this time; {hms(result.hardware_s)} of simulated hardware time)")
 
-    summary = process_folder(args.out, ProcessSettings())
+    from ..products import MERL_NATIVE
+
+    summary = process_folder(args.out, ProcessSettings(merl_shape=MERL_NATIVE))
     f = summary["factorization"]
-    print(f"3. process: BRDF values -> {summary['resolution']**2}x{summary['resolution']**2} matrix ("
-          + ", ".join(f"{v:.0%} {k}" for k, v in summary["cells"].items() if v)
-          + f"), J = {f['terms']} texture pairs in the {f['parametrization']} parametrization ({f['domain']}, "
-          f"{f['method']})")
+    print(f"3. process: {summary['samples']:,} BRDF values -> their scattered reconstruction -> J = {f['terms']} "
+          f"texture pairs at R = {summary['resolution']} in the {f['parametrization']} parametrization ({f['domain']}, "
+          f"{f['method']}), MERL, RGL .bsdf, fits")
     from ..products import describe_error
 
     print("   each product's error at 20,000 random direction pairs, estimated from data it did not see "
@@ -88,7 +89,7 @@ def run(args: argparse.Namespace) -> int:
     if "params" in ct:
         fitted = ", ".join(f"{k} {np.round(v, 3).tolist()}" for k, v in ct["params"].items())
         print(f"   Cook–Torrance fit: {fitted}")
-    print(f"\nresults: {args.out}/journal.sqlite (samples), {args.out}/products/ (matrix.npz, textures.exr, "
-          f"fits.json, report.md with figures/)")
+    print(f"\nresults: {args.out}/journal.sqlite (samples), {args.out}/products/ (matrix-half-diff.npz, textures.exr, "
+          f"brdf.binary, brdf.bsdf, fits.json, report.md with figures/)")
     print(f"next: gonio status {args.out}; gonio export {args.out} --csv samples.csv; see README.md")
     return 0 if passed else 1

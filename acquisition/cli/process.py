@@ -9,10 +9,15 @@ Stages (each skipped when its inputs and settings are unchanged since the last r
 2. matrix: the N×N matrix on the campaign's grid, symmetry-filled, with its cell states
    (``matrix.npz``);
 3. factors: J texture pairs (SVD family; masked cells by completion), written as OpenEXR
-   (``textures.exr``);
+   (``textures.exr``); the RGL ``brdf.bsdf`` for Mitsuba 3 and pbrt-v4 (docs/export.md);
 4. fits: modified Phong and Cook–Torrance parameters under the Ngan et al. metric
    (``fits.json``);
-5. report: ``report.md`` with figures in ``figures/`` (:mod:`acquisition.report`).
+5. report: ``report.md`` with figures in ``figures/`` (:mod:`acquisition.report`), rendered previews.
+
+Every product's error is stated as its readers will see it: at 20,000 random direction
+pairs (uniform in solid angle, cos²θi-weighted), estimated from data the product did not see
+(k-fold over adaptive stages, fly paths or configurations), beside the format's own floor
+and, for a simulated run, the true error (docs/products.md).
 
 Calibrations: by default those in force at run time (the ids the journal records with every
 row, ``gonio run --calibration``), found by id in ``DIR/calibrations/`` (where ``gonio run``
@@ -48,9 +53,13 @@ def add_parsers(sub) -> None:
                         "archived or read-only campaign folder is processed with --out; a folder that holds other "
                         "files and no manifest.json is refused")
     g = p.add_mutually_exclusive_group()
-    g.add_argument("--terms", type=integer(1), default=None, metavar="J", help="texture pairs (default 4)")
+    g.add_argument("--terms", type=integer(1), default=None, metavar="J",
+                   help="texture pairs (default: the fewest that bring the textures within the target, below)")
     g.add_argument("--target-error", type=number(0, 1, low_open=True, high_open=True), default=None, metavar="E",
-                   help="smallest J with relative error <= E (in (0, 1), e.g. 0.02)")
+                   help="the textures' target (in (0, 1), e.g. 0.02): their error against the reconstruction they are "
+                        "made from (a grid campaign: the factorization's against its matrix); default: half the "
+                        "measurement's own held-out error. Resolution and J are chosen to reach it; a missed target "
+                        "is said")
     p.add_argument("--method", default="svd", choices=METHODS,
                    help="the direct method (also the completion's starting point; default svd)")
     p.add_argument("--parametrization", default="auto", choices=("auto", "standard", "half-diff"),
@@ -60,16 +69,18 @@ def add_parsers(sub) -> None:
     p.add_argument("--domain", default="auto", choices=("auto", "linear", "log"),
                    help="factorize f_r or log(f_r + ε); auto (default) chooses as --parametrization does")
     p.add_argument("--merl", nargs="?", const="auto", default=None, metavar="NH,ND,NP",
-                   help="also write products/brdf.binary (MERL) from the measurements of an isotropic campaign, "
-                        "binned in NH x ND x NP (θh, θd, φd) bins (default R,R,R) and resampled to MERL's; bins "
-                        "without data are MERL's -1")
+                   help="also write products/brdf.binary (MERL) of an isotropic campaign: from a reconstruction "
+                        "tabulated at MERL's own 90,90,180 (default), or the measurements binned in NH x ND x NP "
+                        "(θh, θd, φd) bins (a grid campaign's default R,R,R) and resampled to MERL's; bins without "
+                        "data are MERL's -1 (from a reconstruction: its fitted prior's value)")
     p.add_argument("--reconstruction", default="auto", choices=("auto", "binned", "scattered"),
                    help="how the matrix and the MERL table come from the samples: binned (averaged in their cells), "
                         "scattered (the BRDF reconstructed from the samples by local regression on a fitted prior, "
                         "evaluated at the cell centres; its leave-one-out error estimate goes into the summary), or "
                         "auto (default): scattered for adaptive designs and fly scans, whose samples sit on no grid")
     p.add_argument("--resolution", type=integer(1, 256), default=None, metavar="R",
-                   help="matrix grid (default: the campaign's; 16 for an adaptive design)")
+                   help="matrix and texture grid (default: the campaign's; from a reconstruction, the first of "
+                        "16, 24, 32, 48, 64 that reaches the target)")
     p.add_argument("--pixels", action="store_true",
                    help="camera campaigns: every super-pixel is a BRDF sample with its own directions (default: the central ROI)")
     p.add_argument("--stride", type=integer(1), default=4, metavar="N",

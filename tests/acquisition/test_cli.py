@@ -12,7 +12,7 @@ def test_demo_runs_the_whole_job_and_resumes(tmp_path, capsys, monkeypatch):
     for step in ("1. plan", "2. run", "3. process", "4. check", "Cook–Torrance fit"):
         assert step in text
     assert "nan" not in text.lower()
-    for name in ("matrix.npz", "textures.exr", "fits.json", "report.md"):
+    for name in ("matrix.npz", "textures.exr", "brdf.binary", "brdf.bsdf", "fits.json", "report.md", "figures/preview.png"):
         assert (out / "products" / name).exists()
     # every product it writes is stated with its held-out error, beside the true one
     stated = dict(re.findall(r"^\s+(matrix\.npz|textures\.exr|fits\.json CookTorrance)\s+([0-9.]+)%", text, re.M))
@@ -24,7 +24,7 @@ def test_demo_runs_the_whole_job_and_resumes(tmp_path, capsys, monkeypatch):
 
     monkeypatch.setattr(demo, "HONESTY_FACTOR", 1.0)  # a check that cannot pass makes the demo fail
     assert main(["demo", "--out", str(out)]) == 1
-    assert "FAILED for matrix.npz" in capsys.readouterr().out
+    assert "4. check: every stated error within a factor 1 of the true one: FAILED for" in capsys.readouterr().out
 
 
 def test_usage_errors_exit_2(capsys):

@@ -57,7 +57,8 @@ def test_process_writes_the_full_report_with_every_figure(processed):
     products = folder / "products"
     md = (products / "report.md").read_text()
     links = re.findall(r"!\[[^\]]*\]\(([^)]+)\)", md)
-    assert sorted(links) == sorted(f"figures/{f}" for f in FIGURES.values())
+    # gonio process renders the previews too (acquisition.report.preview_section)
+    assert sorted(links) == sorted([*(f"figures/{f}" for f in FIGURES.values()), "figures/preview.png"])
     for link in links:
         assert _png_ok(products / link), link
     for heading in ("Singular value spectrum", "Relative error against J", "Error against run time",
@@ -114,7 +115,8 @@ def test_the_report_shows_the_previews_the_caller_rendered(processed):
     md = (products / "report.md").read_text()
     assert md.index("## Rendered previews") < md.index("## Singular value spectrum")  # the picture first
     assert all(row in md for row in table)
-    assert PREVIEW_FIGURE not in folder_report(folder, summary)
+    without = {k: v for k, v in summary.items() if k != "preview"}  # (gonio process renders its own)
+    assert PREVIEW_FIGURE not in folder_report(folder, without)
     assert "## Rendered previews" not in (products / "report.md").read_text()
 
 
