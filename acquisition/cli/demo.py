@@ -40,6 +40,7 @@ def run(args: argparse.Namespace) -> int:
     from simulator.sample import sample_from_table
 
     from ..campaign import parse_campaign
+    from ..designs import AdaptiveDesign
     from ..folder import run_campaign
     from ..planner import make_plan
     from ..process import ProcessSettings, process_folder
@@ -56,6 +57,7 @@ def run(args: argparse.Namespace) -> int:
 
     plan = make_plan(campaign, rig)
     design = campaign.design
+    assert isinstance(design, AdaptiveDesign)  # the embedded campaign's
     print(f"\n1. plan: the adaptive design, {design.budget_h:g} h of hardware time: a pilot of {len(plan):,} "
           f"configurations (estimated {hms(plan.estimate['total_s'])}), then stages decided from the data")
 
