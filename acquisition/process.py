@@ -554,6 +554,7 @@ def _texture_score(judge, max_zenith: float, binned: bool = False):
         e = judge.judge("textures", texture_values(fac, m.parametrization, max_zenith, judge))
         return e.held_out, (fac.relative_error if binned else e.against_reconstruction)
 
+    score.target_label = "the factorization's error against its matrix" if binned else "error against the reconstruction"  # type: ignore[attr-defined]
     return score
 
 

@@ -98,7 +98,9 @@ def make_judge(s, ok, reference, groups, max_zenith_deg: float, truth=None) -> P
     log.info("held out by %d groups: %d of %d samples predicted", len(np.unique(groups)), int(np.isfinite(held).sum()),
              held.size)
     sigma = np.asarray(s.brdf.sigma, dtype=np.float64)[ok]
-    return ProductJudge(reference, held, sigma, max_zenith_deg=max_zenith_deg, truth=truth)
+    ti, to = float(np.max(s.theta_i[ok])), float(np.max(s.theta_o[ok]))
+    sampled = (max(ti, to),) * 2 if s.reciprocal else (ti, to)  # reciprocity swaps them
+    return ProductJudge(reference, held, sigma, max_zenith_deg=max_zenith_deg, truth=truth, sampled_zenith_deg=sampled)
 
 
 # -- each product at the validation pairs ----------------------------------------------------------

@@ -32,7 +32,11 @@ So the estimate is
 
     ê(P) = √( max(Σ w (P − F + r_s)² − Σ w σ_s², 0) / Σ w F² ),
 
-over the pairs where the reconstruction has a value (its coverage). A pair the product has
+over the pairs where the reconstruction has a value and both zeniths lie within the ones
+sampled (its coverage: beyond the outermost samples — the grazing band of a grid whose last
+cell centre is at 75° — the reconstruction, its fitted prior and a fitted model extrapolate
+alike, so the data cannot tell their error there; the true error over all pairs is given
+beside, in simulation). A pair the product has
 no value at counts as P = 0 (what a renderer reads from a missing bin). ``against
 reconstruction``, √(Σ w (P − F)² / Σ w F²), is the format's own cost on these data: the
 reconstruction re-tabulated in the product's format (the **format floor** on real data);
@@ -59,6 +63,9 @@ __all__ = ["ProductError", "ProductJudge", "validation_pairs", "weighted_relativ
 DEFAULT_PAIRS = 20_000
 #: The validation set's seed: the same pairs for every product, setting and study.
 DEFAULT_SEED = 20_240_601
+#: Pairs up to this much beyond the outermost sampled zenith are judged (a sample's
+#: neighbourhood reaches past it by about half a grid step).
+ZENITH_SLACK_DEG = 0.5
 #: Below this fraction of the weighted validation measure covered by the reconstruction,
 #: the data cannot tell a product's error: no estimate.
 MIN_COVERAGE = 0.5
@@ -150,10 +157,15 @@ class ProductJudge:
         The validation set's zenith limit (the products' own).
     truth : object with ``eval(wi, wo)``, optional
         The true BRDF (simulation): the true errors and the format floors are then known.
+    sampled_zenith_deg : (float, float), optional
+        The largest θi and θo sampled [deg]: pairs beyond them are not judged (module
+        notes: there the reconstruction, its prior and a fitted model extrapolate alike, and
+        the held-out residuals of samples inside cannot tell their error); the coverage says
+        how much of the validation measure that leaves out.
     """
 
     def __init__(self, reference, held_out, sigma, *, max_zenith_deg: float, pairs: int = DEFAULT_PAIRS,
-                 seed: int = DEFAULT_SEED, truth=None):
+                 seed: int = DEFAULT_SEED, truth=None, sampled_zenith_deg: tuple[float, float] | None = None):
         self.wi, self.wo = validation_pairs(max_zenith_deg, pairs, seed)
         self.weights = self.wi[:, 2] ** 2
         self.max_zenith_deg = float(max_zenith_deg)
@@ -164,6 +176,9 @@ class ProductJudge:
         s = np.where(np.isfinite(s), s, 0.0)
         self._r, self._noise = r[owner], s[owner] ** 2
         self.judged = np.isfinite(self.reference_at)
+        if sampled_zenith_deg is not None:  # beyond the outermost samples every product extrapolates alike
+            zi, zo = (math.cos(math.radians(min(float(z) + ZENITH_SLACK_DEG, 90.0))) for z in sampled_zenith_deg)
+            self.judged &= (self.wi[:, 2] >= zi) & (self.wo[:, 2] >= zo)
         w_all = float(np.sum(self.weights))
         self.coverage = float(np.sum(self.weights[self.judged]) / w_all) if w_all > 0 else 0.0
         self._have_residuals = bool(np.any(np.isfinite(self._r[self.judged])))

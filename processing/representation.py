@@ -183,7 +183,7 @@ def choose_representation(matrices: Mapping[str, BRDFMatrix], *, terms: int | No
     done = [(c, f) for c, f in runs if c.ok]
     candidates = tuple(c for c, _ in runs)
     what = "held-out error" if judge is not None else "error at the samples" if samples is not None else "error"
-    aim = "error against the reconstruction" if judge is not None else what
+    aim = getattr(judge, "target_label", "error against the reconstruction") if judge is not None else what
     if not done:
         raise ValueError("no factorization could be computed: " + "; ".join(f"{c.label}: {c.note}" for c in candidates))
     if target_error is not None:

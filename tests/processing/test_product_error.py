@@ -123,3 +123,16 @@ def test_nearest_samples_maps_a_reciprocal_pair_to_the_same_sample(clean):
     b = rec.nearest_samples(judge.wo[:50], judge.wi[:50])
     np.testing.assert_array_equal(a, b)
     assert a.min() >= 0 and a.max() < rec.n_samples
+
+
+def test_pairs_beyond_the_outermost_samples_are_not_judged(clean):
+    rec, judge = clean
+    r = rec.held_out_residuals(np.arange(rec.n_samples) % 5)
+    inner = ProductJudge(rec, r, np.zeros(rec.n_samples), max_zenith_deg=ZMAX, truth=TRUTH,
+                         sampled_zenith_deg=(60.0, 70.0))
+    zi = np.degrees(np.arccos(inner.wi[:, 2]))
+    zo = np.degrees(np.arccos(inner.wo[:, 2]))
+    assert not np.any(inner.judged & ((zi > 60.5) | (zo > 70.5)))
+    assert 0.5 < inner.coverage < judge.coverage
+    e = inner.judge("r", inner.at(rec))
+    assert e.truth_all is not None and e.truth is not None and e.held_out is not None
