@@ -23,28 +23,9 @@ from processing.scattered import ScatteredBRDF
 from ..folders import built_once, copy_of
 
 DEFAULTS = resources.files("acquisition") / "defaults"
-ADAPTIVE = """
-[campaign]
-name = "products-test"
-seed = 3
-[design]
-kind = "adaptive"
-budget_h = 0.06
-pilot_steps = 8
-[grid]
-max_zenith_deg = 80.0
-[symmetry]
-isotropic = true
-reciprocal = true
-[capture]
-exposures_s = [0.02]
-repeats = 2
-[reference]
-dark_every = 40
-white_every_s = 120
-white_reflectance = 0.99
-white_config_deg = [0.0, 10.0, 180.0, 30.0]
-"""
+# the demo's adaptive campaign on a smaller budget: a pilot and a few stages
+ADAPTIVE = (DEFAULTS / "demo_adaptive.toml").read_text().replace("budget_h = 0.25", "budget_h = 0.06")
+assert "budget_h = 0.06" in ADAPTIVE
 
 
 @pytest.fixture(scope="module")
@@ -53,7 +34,7 @@ def adaptive_folder(tmp_path_factory):
         rig = load_rig(DEFAULTS / "demo_rig.toml")
         run_campaign(parse_campaign(tomllib.loads(ADAPTIVE), "adaptive.toml", ADAPTIVE), rig, path, simulate=True)
 
-    return built_once(tmp_path_factory, "products-adaptive-0.06h", build)
+    return built_once(tmp_path_factory, "products-demo-adaptive-0.06h", build)
 
 
 def _meta(folder):
