@@ -7,10 +7,10 @@ Its stated error is the held-out estimate of :mod:`processing.product_error` on 
 validation set (uniform in solid angle, cos²θi-weighted), made against the campaign's
 **reference reconstruction** (the scattered reconstruction the products come from, or — for
 a binned campaign — one built from the same samples for the judgement alone), with the
-samples held out by whole groups (:func:`sample_groups`): an adaptive campaign's stages,
-a fly scan's paths, otherwise each configuration. Beside it: the format's floor (the truth
-tabulated in the format when the run was simulated; the reconstruction re-tabulated
-otherwise) and, in simulation, the true error.
+samples held out by whole groups (:func:`sample_groups`): a fly scan's paths, otherwise
+five folds of the configurations. Beside it: the format's floor (the truth tabulated in the
+format when the run was simulated; the reconstruction re-tabulated otherwise) and, in
+simulation, the true error.
 
 Textures from a reconstruction are made at the resolution and with the terms that bring
 their error against the reconstruction to at most :data:`TARGET_FRACTION` of the
@@ -47,26 +47,27 @@ MERL_NATIVE = (90, 90, 180)
 MAX_TERMS = 64
 
 
+#: k of the k-fold over configurations: each sample is predicted from the 80 % of the
+#: configurations outside its fold.
+FOLDS = 5
+
+
 def sample_groups(s, ok, campaign_cfg: dict, meta: dict) -> np.ndarray:
-    """The group of each valid sample that is held out together: a fly path, an adaptive
-    stage, else the configuration itself (its repeats are one sample already)."""
+    """The fold of each valid sample, held out together: a fly scan's paths each whole (the
+    readings along a sweep predict each other too well), otherwise :data:`FOLDS` folds of
+    the configurations, dealt at random (seeded: the same every run).
+
+    Not an adaptive campaign's stages: a stage holds up to a third of the samples, in the
+    regions the previous ones chose, so predicting it from the others is predicting from
+    another design — measured on the demo rig, whole stages held out stated the
+    reconstruction's error 1.4× (914 samples) and 2.6× (10,157 samples) its true one, five
+    folds of configurations 1.05× and 1.28×."""
     n = int(np.sum(ok))
     if campaign_cfg.get("scan", {}).get("mode") == "fly":
         from .adaptive_fly_model import path_ids
 
         return path_ids(s)[ok]
-    if campaign_cfg.get("design", {}).get("kind") == "adaptive":
-        from .adaptive_run import read_stages
-
-        stages = read_stages(meta)
-        if stages:
-            key: dict[tuple[float, ...], int] = {}
-            for st in stages:
-                for a in zip(st.phi_i, st.theta_i, st.phi_o, st.theta_o):
-                    key.setdefault(tuple(round(float(v), 9) for v in a), st.number)
-            angles = zip(s.phi_i[ok], s.theta_i[ok], s.phi_o[ok], s.theta_o[ok])
-            return np.array([key.get(tuple(round(float(v), 9) for v in a), -1) for a in angles], dtype=np.int64)
-    return np.arange(n)
+    return np.random.default_rng(FOLDS).permutation(n) % FOLDS
 
 
 def simulated_truth(meta: dict):

@@ -20,7 +20,7 @@ exactly, with the product's own lookup, at the validation pairs. The second, the
 reconstruction's error, is taken from the **held-out** residual r_s of the sample s(m)
 nearest v_m in the reconstruction's embedding (:meth:`ScatteredBRDF.nearest_samples`): r_s is
 the prediction of sample s from the others with s's whole group left out — k-fold over
-adaptive stages, fly paths, or configurations
+fly paths, or folds of configurations
 (:meth:`ScatteredBRDF.held_out_residuals`). So each validation pair stands for a point of the
 uniform measure, and its nearest sample for what the data say about the error there: the
 density of the design (dense near the lobe for an adaptive one) does not weight the

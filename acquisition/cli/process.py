@@ -16,7 +16,7 @@ Stages (each skipped when its inputs and settings are unchanged since the last r
 
 Every product's error is stated as its readers will see it: at 20,000 random direction
 pairs (uniform in solid angle, cos²θi-weighted), estimated from data the product did not see
-(k-fold over adaptive stages, fly paths or configurations), beside the format's own floor
+(five folds of the configurations; a fly scan's paths whole), beside the format's own floor
 and, for a simulated run, the true error (docs/products.md).
 
 Calibrations: by default those in force at run time (the ids the journal records with every

@@ -42,18 +42,28 @@ def _meta(folder):
         return j.meta()
 
 
-def test_an_adaptive_campaign_is_held_out_stage_by_stage(adaptive_folder):
+def test_configurations_are_held_out_in_five_folds_that_cut_across_the_stages(adaptive_folder):
     from acquisition.adaptive_run import read_stages
+    from acquisition.products import FOLDS
 
     meta = _meta(adaptive_folder)
     s = load_samples(adaptive_folder)
     ok = s.brdf.valid
     groups = sample_groups(s, ok, tomllib.loads(meta["campaign_text"]), meta)
-    stages = read_stages(meta)
-    assert set(groups.tolist()) == {st.number for st in stages} and len(stages) >= 2
-    assert np.bincount(groups).tolist() == [len(st) for st in stages]  # every configuration in its own stage
-    # a grid campaign: each configuration alone
-    assert np.array_equal(sample_groups(s, ok, {}, {}), np.arange(int(ok.sum())))
+    counts = np.bincount(groups)
+    assert len(counts) == FOLDS and counts.max() - counts.min() <= 1  # balanced
+    np.testing.assert_array_equal(groups, sample_groups(s, ok, tomllib.loads(meta["campaign_text"]), meta))  # seeded
+    stage_of = np.concatenate([np.full(len(st), st.number) for st in read_stages(meta)])
+    assert len(stage_of) == groups.size
+    for number in set(stage_of.tolist()):  # a stage is no fold: every one of some size feeds every fold
+        if np.sum(stage_of == number) >= 5 * FOLDS:
+            assert set(groups[stage_of == number].tolist()) == set(range(FOLDS)), number
+    assert max(np.sum(stage_of == n) for n in set(stage_of.tolist())) >= 5 * FOLDS
+    # a fly scan: its paths whole
+    from acquisition.adaptive_fly_model import path_ids
+
+    fly = sample_groups(s, ok, {"scan": {"mode": "fly"}}, meta)
+    np.testing.assert_array_equal(fly, path_ids(s)[ok])
 
 
 def test_the_truth_is_known_only_for_a_simulated_run(adaptive_folder):
