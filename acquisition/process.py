@@ -345,10 +345,11 @@ def _write_products(folder: Path, settings: ProcessSettings, key: str, products:
         files.append("brdf.binary")
         errors["brdf.binary"] = _judge_merl(products / "brdf.binary", judge, truth)
 
-    from .products import write_export
+    from .products import EXPORT_LADDER, GRID_EXPORT_SIZES, write_export
 
     errors["brdf.bsdf"], export_size = write_export(
         products / "brdf.bsdf", reference, isotropic=s.isotropic, judge=judge, target=target, truth=truth,
+        sizes=len(EXPORT_LADDER) if rec is not None else GRID_EXPORT_SIZES,
         description=f"gonio: campaign {s.campaign_name}, {int(ok.sum())} samples, "
                     f"{'the' if rec is not None else 'a'} scattered reconstruction")
     files.append("brdf.bsdf")

@@ -302,11 +302,15 @@ class FilledFromPrior:
 
 #: The export's table sizes tried, coarse to fine, until its error against the reconstruction
 #: is within the target (processing.rgl_bsdf; its cost and error: docs/export.md).
-EXPORT_LADDER = ((32, 48), (64, 96))
+EXPORT_LADDER = ((32, 48), (64, 96), (96, 144))
+#: The export of a grid campaign (made from the judge's reference reconstruction, not from the
+#: products' own source) stops at the second size: measured on the demo's adaptive folder,
+#: (64, 96) is 1.40 % from the truth (floor 1.04 %) in 1.4 s, (96, 144) 1.17 % (0.72 %) in 4.7 s.
+GRID_EXPORT_SIZES = 2
 
 
 def write_export(path, reference, *, isotropic: bool, judge: ProductJudge, target: float | None, truth=None,
-                 description: str = ""):
+                 description: str = "", sizes: int = len(EXPORT_LADDER)):
     """``brdf.bsdf`` (the RGL tensor format Mitsuba 3 and pbrt-v4 load) from the reference
     reconstruction, at the first size of :data:`EXPORT_LADDER` whose error against it is
     within ``target``; judged as the renderer reads it (:class:`processing.rgl_bsdf.RGLBSDF`).
@@ -318,7 +322,7 @@ def write_export(path, reference, *, isotropic: bool, judge: ProductJudge, targe
     from processing.rgl_bsdf import ANISOTROPIC_RESOLUTION, ISOTROPIC_RESOLUTION, RGLBSDF, write_rgl_bsdf
 
     base = ISOTROPIC_RESOLUTION if isotropic else ANISOTROPIC_RESOLUTION
-    ladder = EXPORT_LADDER if isotropic else ((base.theta_i, base.warp),)
+    ladder = EXPORT_LADDER[:sizes] if isotropic else ((base.theta_i, base.warp),)
     for k, (slices, warp) in enumerate(ladder):
         size = replace(base, theta_i=slices, warp=warp)
         write_rgl_bsdf(path, FilledFromPrior(reference), isotropic=isotropic, description=description,

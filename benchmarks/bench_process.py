@@ -22,7 +22,9 @@ each called as it calls it and in its order:
 - ``fits``: modified Phong and Cook–Torrance;
 - ``report``: :func:`acquisition.report.folder_report`, and inside it (timed apart, not
   added) the method sweep of each matrix × domain and the homomorphic runs;
-- ``process_folder`` as a whole, with ``--merl 90,90,180`` (so that it runs every stage above).
+- ``process_folder`` as a whole, with ``--merl 90,90,180`` (so that it runs every stage above),
+  at R and J = 4 as given, and with the defaults (R and J chosen for the target, up to R = 64;
+  the export and the previews too): what ``gonio process DIR --merl`` runs.
 
 Every time is printed absolute (for orientation) and as a ratio to the baseline measured in
 the same run: a plain :func:`processing.factorize.factorize` of the same standard matrix
@@ -197,6 +199,13 @@ def main() -> None:
         summary = stages.run("process_folder (whole)", lambda: process_folder(folder, settings, products=work / "whole"))
         print(f"  ({summary['samples']} samples; chosen {summary['factorization']['parametrization']}, "
               f"{summary['factorization']['domain']}, {summary['factorization']['method']})")
+        # what a user runs: R and J chosen for the target (up to R = 64), MERL, the export, the previews
+        auto = stages.run("process_folder (defaults)", lambda: process_folder(
+            folder, ProcessSettings(merl_shape=MERL_SHAPE), products=work / "defaults"))
+        t = auto["textures"]
+        print(f"  (defaults: R = {t['resolution']}, J = {auto['factorization']['terms']}; "
+              + "; ".join(f"{k} {v['held_out']:.2%} held out" for k, v in auto["products"].items()
+                          if v.get("held_out") is not None) + ")")
         print("stage by stage:", flush=True)
         staged(folder, args.resolution, work / "staged", stages, summary)
         from acquisition.report import _load_matrix
