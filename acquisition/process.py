@@ -180,14 +180,22 @@ def _file_digest(path: str) -> str:
         raise ValueError(f"{path}: cannot read the calibration ({exc.strerror or exc})") from None
 
 
+#: The products' own version: raised when what gonio process writes changes (2: every
+#: product's error stated, the export, the previews), so that products an older gonio
+#: wrote are made anew rather than reported as up to date.
+PRODUCTS_VERSION = 2
+
+
 def reuse_key(folder: Path, settings: ProcessSettings) -> str:
-    """What the products depend on: the journal's contents, the settings, and the calibration
-    files by content (the same file moved elsewhere is the same calibration; an edited one is not)."""
+    """What the products depend on: the journal's contents, the settings, the calibration
+    files by content (the same file moved elsewhere is the same calibration; an edited one is
+    not), and :data:`PRODUCTS_VERSION`."""
     values = dict(settings.__dict__)
     for name in CALIBRATION_SETTINGS.values():
         if values[name]:
             values[name] = "sha256:" + _file_digest(values[name])
-    return hashlib.sha256(json.dumps([_journal_digest(folder), values], sort_keys=True).encode()).hexdigest()
+    return hashlib.sha256(json.dumps([_journal_digest(folder), values, PRODUCTS_VERSION],
+                                     sort_keys=True).encode()).hexdigest()
 
 
 def _journal_digest(folder: Path) -> str:
