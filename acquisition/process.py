@@ -688,7 +688,8 @@ def _previews(products: Path, files: list[str], reference, models: dict, truth, 
         brdfs["brdf.bsdf"] = RGLBSDF.from_file(products / "brdf.bsdf")
     if "CookTorrance" in models:
         brdfs["fits.json CookTorrance"] = models["CookTorrance"]
-    return preview_section(products, brdfs, truth)
+    # and the export as Mitsuba 3 renders it, when Mitsuba is installed
+    return preview_section(products, brdfs, truth, mitsuba_export=products / "brdf.bsdf" if "brdf.bsdf" in files else None)
 
 
 def _report(folder: Path, summary: dict, products: Path) -> list[str]:

@@ -494,9 +494,40 @@ def _reconstruction_facts(r: dict) -> list[str]:
 
 #: The rendered previews, relative to products/ (as the report links it).
 PREVIEW_FIGURE = "figures/preview.png"
+#: The column of the export as Mitsuba 3 renders it.
+MITSUBA_COLUMN = "brdf.bsdf (Mitsuba 3)"
 
 
-def preview_section(products: str | Path, brdfs: Mapping, truth=None) -> list[str]:
+def _mitsuba_column(export: Path, size: int, notes: list[str]) -> dict:
+    """{MITSUBA_COLUMN: images} of :func:`processing.preview_mitsuba.preview_images_mitsuba`,
+    or {} and a note: the column is optional, so a missing or failing Mitsuba is said, not raised."""
+    from processing.preview_mitsuba import POINT_SPP, SKY_SPP, VARIANT, mitsuba_version, preview_images_mitsuba
+
+    started = time.perf_counter()
+    try:
+        images = preview_images_mitsuba(export, size=size)
+    except RuntimeError as exc:  # Mitsuba's own errors (the file it refused, a plugin); ours are ValueError
+        log.warning("previews: Mitsuba 3 could not render %s: %s", export, exc)
+        notes.append(f"{export.name} not rendered in Mitsuba 3: {str(exc).splitlines()[0] if str(exc) else exc!r}")
+        return {}
+    if images is None:
+        notes.append(f"{export.name} not rendered in Mitsuba 3: it is not installed (pip install mitsuba) or has no "
+                     f"{VARIANT} variant")
+        return {}
+    log.info("previews: %s rendered by Mitsuba %s in %.1f s", export.name, mitsuba_version(),
+             time.perf_counter() - started)
+    notes.append(f"renderers: every column but the last is gonio's own (processing.preview: rays through the pixel "
+                 f"centres, the lights in closed form, the sky by quadrature, each product as its reader evaluates it "
+                 f"with the light as ωi); \"{MITSUBA_COLUMN}\" is Mitsuba {mitsuba_version()} ({VARIANT}, its "
+                 f"'measured' plugin reading {export.name}, direct illumination, {POINT_SPP} samples a pixel under the "
+                 f"point light and the sun, {SKY_SPP} under the sky) — the file as a renderer reads it, with the view "
+                 "as ωi. Its error images also hold its sampling noise, and under the environment the truth's "
+                 "quadrature noise at the limb, which our columns share with the truth (the same directions) and "
+                 "Mitsuba's does not")
+    return {MITSUBA_COLUMN: images}
+
+
+def preview_section(products: str | Path, brdfs: Mapping, truth=None, mitsuba_export: Path | None = None) -> list[str]:
     """Render ``brdfs`` as spheres into ``products/figures/preview.png``; return the Markdown
     lines of the report's "Rendered previews" section.
 
@@ -512,6 +543,10 @@ def preview_section(products: str | Path, brdfs: Mapping, truth=None) -> list[st
     truth : BRDF, optional
         The analytic sample when it is known (a simulated run): its column, each product's
         relative-error images and a table of the images' relative L2 errors.
+    mitsuba_export : path, optional
+        An RGL ``brdf.bsdf``: when Mitsuba 3 is installed, a last column of it as Mitsuba
+        renders it (:mod:`processing.preview_mitsuba`) and a note saying which renderer made
+        which column; without Mitsuba a note instead.
 
     Returns
     -------
@@ -533,7 +568,8 @@ def preview_section(products: str | Path, brdfs: Mapping, truth=None) -> list[st
         return lines + ["> note: figure not drawn: matplotlib is not installed (pip install 'gonio[report]')", ""]
     size, directions, settings = preview_settings(list(brdfs.values()) + ([truth] if truth is not None else []))
     notes: list[str] = []
-    errors = preview_figure(Path(products) / PREVIEW_FIGURE, brdfs, truth, notes=notes)
+    rendered = {} if mitsuba_export is None else _mitsuba_column(Path(mitsuba_export), size, notes)
+    errors = preview_figure(Path(products) / PREVIEW_FIGURE, brdfs, truth, notes=notes, rendered=rendered)
     point_deg = float(np.degrees(np.arccos(POINT_LIGHT_DIRECTION[2])))
     sun_deg = float(np.degrees(np.arccos(STUDIO.sun_direction[2])))
     lines += [f"A unit sphere of each product seen by an orthographic camera ({settings}; tangents along the circles "

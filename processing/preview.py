@@ -275,29 +275,36 @@ def _environment(brdf, frames, env: Environment, directions: int, seed: int, wha
     return sun + sky, missing, channels, n_sun + P * K
 
 
-def _render(brdf, *, size: int, light: str, light_direction=None, irradiance: float = 1.0,
-            environment: Environment = STUDIO, directions: int = DEFAULT_DIRECTIONS, rotation_deg: float = 0.0,
-            seed: int = 0) -> _Render:
-    what = "render_sphere"
-    size = _check_size(size)
+def _scene(what: str, size, light: str, light_direction, irradiance, environment) -> tuple[int, np.ndarray]:
+    """The checked scene arguments of a render (this module's and processing.preview_mitsuba's):
+    (size, the unit point-light direction)."""
+    size = _check_size(size, what)
     if light not in LIGHTS:
         raise ValueError(f"{what}: light must be one of {', '.join(map(repr, LIGHTS))}, got {light!r}")
-    if not callable(getattr(brdf, "eval", None)):
-        raise ValueError(f"{what}: brdf must have an eval(wi, wo) method, got {type(brdf).__name__}")
     if not (isinstance(irradiance, (int, float, np.floating, np.integer)) and math.isfinite(irradiance) and irradiance >= 0):
         raise ValueError(f"{what}: irradiance must be a finite number >= 0 [W/m²], got {irradiance!r}")
     if not isinstance(environment, Environment):
         raise ValueError(f"{what}: environment must be a processing.preview.Environment, got {type(environment).__name__}")
+    lvec = POINT_LIGHT_DIRECTION if light_direction is None else np.asarray(light_direction, dtype=np.float64)
+    norm = float(np.linalg.norm(lvec)) if lvec.shape == (3,) else float("nan")
+    if not (math.isfinite(norm) and norm > 0):
+        raise ValueError(f"{what}: light_direction must be a non-zero finite 3-vector (camera frame: x right, "
+                         f"y up, z towards the camera), got {light_direction!r}")
+    return size, lvec / norm
+
+
+def _render(brdf, *, size: int, light: str, light_direction=None, irradiance: float = 1.0,
+            environment: Environment = STUDIO, directions: int = DEFAULT_DIRECTIONS, rotation_deg: float = 0.0,
+            seed: int = 0) -> _Render:
+    what = "render_sphere"
+    size, lvec = _scene(what, size, light, light_direction, irradiance, environment)
+    if not callable(getattr(brdf, "eval", None)):
+        raise ValueError(f"{what}: brdf must have an eval(wi, wo) method, got {type(brdf).__name__}")
     if not (isinstance(rotation_deg, (int, float, np.floating, np.integer)) and math.isfinite(rotation_deg)):
         raise ValueError(f"{what}: rotation_deg must be a finite angle [deg], got {rotation_deg!r}")
     frames = shading_frames(sphere_normals(size), float(rotation_deg))
     if light == "point":
-        lvec = POINT_LIGHT_DIRECTION if light_direction is None else np.asarray(light_direction, dtype=np.float64)
-        norm = float(np.linalg.norm(lvec)) if lvec.shape == (3,) else float("nan")
-        if not (math.isfinite(norm) and norm > 0):
-            raise ValueError(f"{what}: light_direction must be a non-zero finite 3-vector (camera frame: x right, "
-                             f"y up, z towards the camera), got {light_direction!r}")
-        values, missing, channels, n = _point(brdf, frames, lvec / norm, float(irradiance), what)
+        values, missing, channels, n = _point(brdf, frames, lvec, float(irradiance), what)
     else:
         values, missing, channels, n = _environment(brdf, frames, environment, directions, int(seed), what)
     mask = sphere_mask(size)
@@ -417,11 +424,12 @@ def tonemap(image: np.ndarray, exposure: float) -> np.ndarray:
 
 def preview_figure(path, brdfs: Mapping[str, object], truth=None, *, size: int | None = None,
                    directions: int | None = None, environment: Environment = STUDIO, seed: int = 0,
-                   notes: list[str] | None = None) -> dict[str, dict[str, float]]:
+                   notes: list[str] | None = None,
+                   rendered: Mapping[str, Mapping[str, np.ndarray]] | None = None) -> dict[str, dict[str, float]]:
     """A PNG grid of rendered spheres: one column per BRDF (and the truth's first, when
-    given), rows the point light and the environment; with a truth, below each render its
-    relative-error image (|f − t| / max(t, floor), log colour scale) and the image's relative
-    L2 error in its title.
+    given; then one per image pair of ``rendered``), rows the point light and the
+    environment; with a truth, below each render its relative-error image
+    (|f − t| / max(t, floor), log colour scale) and the image's relative L2 error in its title.
 
     Every image of a row shares one exposure — the truth's (else the first BRDF's) 99th
     percentile maps to white — and the sRGB transfer curve.
@@ -439,6 +447,10 @@ def preview_figure(path, brdfs: Mapping[str, object], truth=None, *, size: int |
     seed : int
     notes : list, optional
         Notes on the renders (evaluations without a value, channel mismatches) are appended.
+    rendered : mapping of str -> {"point": image, "environment": image}, optional
+        Columns rendered elsewhere of this figure's scene and size (radiance, NaN off the
+        sphere, e.g. :func:`processing.preview_mitsuba.preview_images_mitsuba`'s), shown and
+        judged against the truth like the BRDFs'.
 
     Returns
     -------
@@ -448,14 +460,22 @@ def preview_figure(path, brdfs: Mapping[str, object], truth=None, *, size: int |
     """
     from matplotlib.colors import LogNorm
 
-    brdfs = dict(brdfs)
-    if not brdfs:
+    brdfs, rendered = dict(brdfs), dict(rendered or {})
+    if not brdfs and not rendered:
         raise ValueError("preview_figure: no BRDF to render; pass at least one name -> BRDF")
     auto_size, auto_dirs, _ = preview_settings(list(brdfs.values()) + ([truth] if truth is not None else []))
     size = auto_size if size is None else _check_size(size, "preview_figure")
     directions = auto_dirs if directions is None else directions
-    if truth is not None and "truth" in brdfs:
+    if truth is not None and "truth" in brdfs | rendered:
         raise ValueError("preview_figure: 'truth' names the truth's column; give that BRDF another name")
+    for name, images in rendered.items():
+        if name in brdfs:
+            raise ValueError(f"preview_figure: {name!r} names both a BRDF and a rendered column")
+        shapes = {light: np.shape(images[light]) if isinstance(images, Mapping) and light in images else None
+                  for light in LIGHTS}
+        if any(s is None or s[:2] != (size, size) or len(s) not in (2, 3) for s in shapes.values()):
+            raise ValueError(f"preview_figure: rendered {name!r} must hold a (size, size) or (size, size, C) image "
+                             f"for each of {', '.join(map(repr, LIGHTS))} at size {size}; got shapes {shapes}")
     columns = ({"truth": truth} if truth is not None else {}) | brdfs
     renders: dict[str, dict[str, np.ndarray]] = {}
     for name, brdf in columns.items():
@@ -466,12 +486,16 @@ def preview_figure(path, brdfs: Mapping[str, object], truth=None, *, size: int |
             if r.missing and notes is not None:
                 notes.append(f"{name}, {light}: {r.missing} of {r.evaluations} evaluations above the horizon had no "
                              "value (beyond the product's zenith limit or coverage) and count as 0")
-    reference = "truth" if truth is not None else next(iter(brdfs))
+    for name, images in rendered.items():
+        renders[name] = {light: np.asarray(images[light], dtype=np.float64) for light in LIGHTS}
+    columns |= dict.fromkeys(rendered)
+    products = list(brdfs) + list(rendered)
+    reference = "truth" if truth is not None else products[0]
     exposure = {light: _exposure(renders[reference][light]) for light in LIGHTS}
     errors: dict[str, dict[str, float]] = {}
     maps: dict[str, dict[str, np.ndarray]] = {}
     if truth is not None:
-        for name in brdfs:
+        for name in products:
             errors[name], maps[name] = {}, {}
             for light in LIGHTS:
                 maps[name][light], errors[name][light] = relative_error(renders[name][light], renders["truth"][light])

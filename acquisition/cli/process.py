@@ -12,7 +12,8 @@ Stages (each skipped when its inputs and settings are unchanged since the last r
    (``textures.exr``); the RGL ``brdf.bsdf`` for Mitsuba 3 and pbrt-v4 (docs/export.md);
 4. fits: modified Phong and Cook–Torrance parameters under the Ngan et al. metric
    (``fits.json``);
-5. report: ``report.md`` with figures in ``figures/`` (:mod:`acquisition.report`), rendered previews.
+5. report: ``report.md`` with figures in ``figures/`` (:mod:`acquisition.report`), rendered previews
+   (with Mitsuba 3 installed, ``brdf.bsdf`` also as Mitsuba renders it).
 
 Every product's error is stated as its readers will see it: at 20,000 random direction
 pairs (uniform in solid angle, cos²θi-weighted), estimated from data the product did not see
