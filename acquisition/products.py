@@ -35,7 +35,8 @@ log = logging.getLogger(__name__)
 #: The texture resolutions tried, coarse to fine, until the target is reached. An isotropic
 #: half-diff matrix is factorized from its R distinct rows (processing.representation), so
 #: R = 64 costs ~R³ evaluations of the reconstruction and an R × R² SVD; the standard
-#: parametrization (an R² × R² SVD) is only tried up to :data:`STANDARD_MAX_RESOLUTION`.
+#: parametrization (an R² × R² SVD) — and every one of an anisotropic reconstruction, whose rows
+#: do not repeat — only up to :data:`STANDARD_MAX_RESOLUTION`.
 RESOLUTION_LADDER = (16, 24, 32, 48, 64)
 STANDARD_MAX_RESOLUTION = 24
 #: The textures' target against the reconstruction, as a fraction of the measurement's own
@@ -203,6 +204,8 @@ def choose_textures(rec, judge: ProductJudge, *, terms: int | None, target: floa
         return e.held_out, e.against_reconstruction
 
     ladder = (resolution,) if resolution else RESOLUTION_LADDER
+    if not rec.isotropic and not resolution:  # no repeated rows: R⁴ evaluations and an R² × R² SVD each
+        ladder = tuple(R for R in ladder if R <= STANDARD_MAX_RESOLUTION)
     best = None
     notes = []
     for R in ladder:
