@@ -32,7 +32,8 @@ from processing.representation import Choice
 
 log = logging.getLogger(__name__)
 
-#: The texture resolutions tried, coarse to fine, until the target is reached. An isotropic
+#: The texture resolutions: the coarsest that reaches the target is written, the finest when
+#: none does (tried finest first: one resolution when the target is out of reach). An isotropic
 #: half-diff matrix is factorized from its R distinct rows (processing.representation), so
 #: R = 64 costs ~R³ evaluations of the reconstruction and an R × R² SVD; the standard
 #: parametrization (an R² × R² SVD) — and every one of an anisotropic reconstruction, whose rows
@@ -195,36 +196,37 @@ def choose_textures(rec, judge: ProductJudge, *, terms: int | None, target: floa
                     parametrizations, domains, method: str, max_zenith_deg: float) -> TextureChoice:
     """The textures from reconstruction ``rec``: with ``terms`` that J, else the fewest terms
     whose error against the reconstruction is <= ``target``; at ``resolution``, else the
-    first of :data:`RESOLUTION_LADDER` where the target is reached (module notes). Candidates
-    are ranked by their held-out error."""
+    coarsest of :data:`RESOLUTION_LADDER` where the target is reached, the finest when none
+    does (module notes). Candidates are ranked by their held-out error."""
     from processing.representation import choose_representation
 
     def score(fac, m):
         e = judge.judge("textures", texture_values(fac, m.parametrization, max_zenith_deg, judge))
         return e.held_out, e.against_reconstruction
 
-    ladder = (resolution,) if resolution else RESOLUTION_LADDER
+    ladder: tuple[int, ...] = (resolution,) if resolution else RESOLUTION_LADDER
     if not rec.isotropic and not resolution:  # no repeated rows: R⁴ evaluations and an R² × R² SVD each
         ladder = tuple(R for R in ladder if R <= STANDARD_MAX_RESOLUTION)
+    # Finest first: a finer grid is no worse (its error against the reconstruction falls with
+    # R), so when the finest misses the target it is the one written, at the cost of one
+    # resolution; when it reaches it, coarser ones are tried while they still do.
     best = None
     notes = []
-    for R in ladder:
+    for R in sorted(ladder, reverse=True):
         names = [p for p in parametrizations if p != "standard" or R <= STANDARD_MAX_RESOLUTION or resolution]
         matrices = {p: filled_from_prior(rec, rec.to_matrix(R, parametrization=p, max_zenith_deg=max_zenith_deg))
                     for p in names}
+        if not _reaches_somewhere(matrices):
+            break
         j_max = min(terms or MAX_TERMS, R * R)
         choice = choose_representation(matrices, terms=terms or j_max, target_error=None if terms else target,
-                                       method=method, domains=domains, fits=("direct",), judge=score,
-                                       or_best=True) \
-            if _reaches_somewhere(matrices) else None
-        if choice is None:
-            continue
+                                       method=method, domains=domains, fits=("direct",), judge=score, or_best=True)
         c = choice.chosen
         notes.append(f"R = {R}: {c.label} J = {c.terms}, {c.format_error:.2%} against the reconstruction")
         reached = target is not None and c.format_error <= target * (1 + 1e-12)
-        if best is None or c.score < best[0].chosen.score or reached:
+        if best is None or reached:
             best = (choice, matrices, R, reached)
-        if reached or terms is not None and target is None:
+        if not reached:
             break
     if best is None:
         raise ValueError("no texture resolution could be factorized (the reconstruction covers no cell)")
@@ -303,8 +305,8 @@ class FilledFromPrior:
         return f
 
 
-#: The export's table sizes tried, coarse to fine, until its error against the reconstruction
-#: is within the target (processing.rgl_bsdf; its cost and error: docs/export.md).
+#: The export's table sizes, coarse to fine; the coarsest within the target is written, the
+#: finest when none is (processing.rgl_bsdf; its cost and error: docs/export.md).
 EXPORT_LADDER = ((32, 48), (64, 96), (96, 144))
 #: The export of a grid campaign (made from the judge's reference reconstruction, not from the
 #: products' own source) stops at the second size: measured on the demo's adaptive folder,
@@ -315,8 +317,9 @@ GRID_EXPORT_SIZES = 2
 def write_export(path, reference, *, isotropic: bool, judge: ProductJudge, target: float | None, truth=None,
                  description: str = "", sizes: int = len(EXPORT_LADDER)):
     """``brdf.bsdf`` (the RGL tensor format Mitsuba 3 and pbrt-v4 load) from the reference
-    reconstruction, at the first size of :data:`EXPORT_LADDER` whose error against it is
-    within ``target``; judged as the renderer reads it (:class:`processing.rgl_bsdf.RGLBSDF`).
+    reconstruction, at the coarsest size of :data:`EXPORT_LADDER` whose error against it is
+    within ``target`` (the finest when none is); judged as the renderer reads it
+    (:class:`processing.rgl_bsdf.RGLBSDF`).
     Returns (ProductError, the sizes written)."""
     import tempfile
     from dataclasses import replace
@@ -326,20 +329,32 @@ def write_export(path, reference, *, isotropic: bool, judge: ProductJudge, targe
 
     base = ISOTROPIC_RESOLUTION if isotropic else ANISOTROPIC_RESOLUTION
     ladder = EXPORT_LADDER[:sizes] if isotropic else ((base.theta_i, base.warp),)
-    for k, (slices, warp) in enumerate(ladder):
+    path = Path(path)
+    kept = None
+    for slices, warp in reversed(ladder):  # finest first, coarser while the target holds (as the textures)
         size = replace(base, theta_i=slices, warp=warp)
-        write_rgl_bsdf(path, FilledFromPrior(reference), isotropic=isotropic, description=description,
+        trial = path.with_name(f".{path.name}.{slices}x{warp}")
+        write_rgl_bsdf(trial, FilledFromPrior(reference), isotropic=isotropic, description=description,
                        resolution=size, missing="nearest", overwrite=True)
-        values = judge.at(RGLBSDF.from_file(path))
+        values = judge.at(RGLBSDF.from_file(trial))
         floor = None
         if truth is not None:
             with tempfile.TemporaryDirectory() as tmp:
                 tpath = write_rgl_bsdf(Path(tmp) / "truth.bsdf", truth, isotropic=isotropic, resolution=size)
                 floor = judge.at(RGLBSDF.from_file(tpath))
-        e = judge.judge(Path(path).name, values, floor_values=floor)
-        if target is None or e.against_reconstruction <= target or k == len(ladder) - 1:
-            return e, {"theta_i": slices, "warp": warp, "phi_i": size.phi_i if not isotropic else 1}
-    raise AssertionError("unreachable: the ladder's last size returns")
+        e = judge.judge(path.name, values, floor_values=floor)
+        reached = target is not None and e.against_reconstruction <= target
+        if kept is None or reached:
+            if kept is not None:
+                kept[2].unlink()
+            kept = (e, {"theta_i": slices, "warp": warp, "phi_i": size.phi_i if not isotropic else 1}, trial)
+        else:
+            trial.unlink()
+        if not reached:
+            break
+    assert kept is not None  # the ladder has a size
+    kept[2].replace(path)
+    return kept[0], kept[1]
 
 
 def _reaches_somewhere(matrices) -> bool:
