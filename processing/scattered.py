@@ -751,6 +751,8 @@ class ScatteredBRDF(BRDF):
         if g.shape != (self.n_samples,):
             raise ValueError(f"{_NAME}.held_out_residuals: groups has shape {g.shape}; expected ({self.n_samples},)")
         keys = np.unique(g, return_inverse=True)[1].reshape(-1).astype(np.int64)
+        if np.array_equal(keys, self._sample_key):  # its own grouping (or one sample a group): its own LOO
+            return self.loo_residuals()
         twin = ScatteredBRDF(self._wi, self._wo, self._values, isotropic=self.isotropic, reciprocal=self.reciprocal,
                              mirror=self.mirror, prior=self.prior, neighbours=self.neighbours, warp=self._warp,
                              max_zenith_deg=self.max_zenith_deg, coverage_radius=self.coverage_radius,
