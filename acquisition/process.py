@@ -285,7 +285,19 @@ def _write_products(folder: Path, settings: ProcessSettings, key: str, products:
     from drivers.kinematics import directions
     from processing.representation import DOMAINS
 
-    from .products import TARGET_FRACTION, choose_textures, make_judge, reference_reconstruction, sample_groups, simulated_truth
+    from .products import (
+        TARGET_FRACTION,
+        choose_textures,
+        judge_matrix,
+        judge_merl,
+        judge_textures,
+        make_judge,
+        previews,
+        reference_reconstruction,
+        sample_groups,
+        simulated_truth,
+        texture_score,
+    )
 
     rec = _scattered(s, ok, max_zenith, campaign_cfg, meta) if how == "scattered" else None
     truth = simulated_truth(meta)
@@ -322,7 +334,7 @@ def _write_products(folder: Path, settings: ProcessSettings, key: str, products:
             reciprocal=s.reciprocal, max_zenith_deg=max_zenith, parametrization=name)
             for name in _parametrizations(settings)}  # the standard one always: the report's slices are in (ωi, ωo)
         # ranked by the textures' held-out error; a target is the matrix's own error (binning is not J's to fix)
-        choice = _factorize(matrices, settings, samples, judge=_texture_score(judge, max_zenith, binned=True),
+        choice = _factorize(matrices, settings, samples, judge=texture_score(judge, max_zenith, binned=True),
                             target=target)
         textures_note = {"resolution": R, "target": target,
                          "reached": target is None or choice.chosen.target_score <= target * (1 + 1e-12)}
@@ -335,7 +347,7 @@ def _write_products(folder: Path, settings: ProcessSettings, key: str, products:
     log.info("matrix %dx%d: %s", m.values.shape[0], m.values.shape[1],
              ", ".join(f"{k} {v:.1%}" for k, v in states.items()))
     for name, mp in matrices.items():
-        errors[matrix_file(name)] = _judge_matrix(mp, judge, truth)
+        errors[matrix_file(name)] = judge_matrix(matrix_file(name), mp, judge, truth)
     fac, chosen = choice.factorization, choice.chosen
     try:
         from processing.textures import write_textures
@@ -343,7 +355,7 @@ def _write_products(folder: Path, settings: ProcessSettings, key: str, products:
         write_textures(products / "textures.exr", fac, max_zenith_deg=max_zenith, source=f"campaign {s.campaign_name}",
                        parametrization=chosen.parametrization)
         files.append("textures.exr")
-        errors["textures.exr"] = _judge_textures(fac, choice.matrix, chosen, judge, truth)
+        errors["textures.exr"] = judge_textures(fac, choice.matrix, chosen, judge, truth)
     except ImportError:
         log.warning("OpenEXR is not installed (pip install 'gonio[exr]'): textures not written")
 
@@ -351,7 +363,7 @@ def _write_products(folder: Path, settings: ProcessSettings, key: str, products:
     if settings.merl_shape is not None:
         merl = _write_merl(products / "brdf.binary", s, ok, settings.merl_shape, max_zenith, folder, rec)
         files.append("brdf.binary")
-        errors["brdf.binary"] = _judge_merl(products / "brdf.binary", judge, truth)
+        errors["brdf.binary"] = judge_merl(products / "brdf.binary", judge, truth)
 
     from .products import EXPORT_LADDER, GRID_EXPORT_SIZES, write_export
 
@@ -401,7 +413,7 @@ def _write_products(folder: Path, settings: ProcessSettings, key: str, products:
     }
     if merl is not None:
         summary["merl"] = merl
-    summary["preview"] = _previews(products, files, reference, models, truth, rec is not None)
+    summary["preview"] = previews(products, files, reference, models, truth, rec is not None)
     files += _report(folder, summary, products)
     write_file_atomically(products / "manifest.json", json.dumps({"key": key, "files": files, "summary": summary}, indent=1).encode())
     return summary
@@ -553,52 +565,6 @@ def _factorize(matrices: dict[str, BRDFMatrix], settings: ProcessSettings, sampl
                                  samples=samples, judge=judge, or_best=settings.target_error is None)
 
 
-def _texture_score(judge, max_zenith: float, binned: bool = False):
-    """The representation choice's judge: a candidate's textures, as written and read
-    bilinearly, held out, and against the reference reconstruction (acquisition.products) —
-    or, for a binned matrix, the factorization's own error against that matrix."""
-    from .products import texture_values
-
-    def score(fac, m):
-        e = judge.judge("textures", texture_values(fac, m.parametrization, max_zenith, judge))
-        return e.held_out, (fac.relative_error if binned else e.against_reconstruction)
-
-    score.target_label = "the factorization's error against its matrix" if binned else "error against the reconstruction"  # type: ignore[attr-defined]
-    return score
-
-
-def _judge_matrix(m: BRDFMatrix, judge, truth):
-    """matrix.npz read bilinearly between its cell centres; floor: the truth at those centres."""
-    from .products import matrix_values, truth_matrix
-
-    floor = None
-    if truth is not None:
-        floor = matrix_values(truth_matrix(truth, m.resolution, m.parametrization, m.max_zenith_deg, m.isotropic), judge)
-    return judge.judge(matrix_file(m.parametrization), matrix_values(m, judge), floor_values=floor)
-
-
-def _judge_textures(fac, m: BRDFMatrix, chosen, judge, truth):
-    """textures.exr as written, read bilinearly; floor: the truth tabulated and factorized alike."""
-    from .products import texture_floor, texture_values
-
-    floor = None
-    if truth is not None:
-        floor = texture_floor(truth, m.resolution, m.parametrization, chosen.domain, int(fac.terms), m.max_zenith_deg,
-                              judge, m.isotropic)
-    return judge.judge("textures.exr", texture_values(fac, m.parametrization, m.max_zenith_deg, judge),
-                       floor_values=floor)
-
-
-def _judge_merl(path: Path, judge, truth):
-    """brdf.binary as written, read by MERL's nearest bin; floor: the truth at the bin centres."""
-    from processing.merl import read_merl
-
-    from .products import merl_values_of
-
-    floor = merl_values_of(truth, judge) if truth is not None else None
-    return judge.judge("brdf.binary", judge.at(read_merl(path, invalid="zero")), floor_values=floor)
-
-
 def _factorize_out_of_core(m: BRDFMatrix, settings: ProcessSettings):
     """For a fully filled matrix beyond the memory limit, the out-of-core factorization; else None."""
     limit = settings.memory_limit_bytes or _memory_bytes() // 4
@@ -666,30 +632,6 @@ def _fits(s, weighting: str = "grid") -> tuple[dict, dict]:
                      "residual_rms": float(r.residual_rms), "singular": bool(r.singular), "samples": int(r.n_samples)}
         models[name] = r.model
     return out, models
-
-
-def _previews(products: Path, files: list[str], reference, models: dict, truth, from_reconstruction: bool) -> list[str]:
-    """The report's rendered previews (acquisition.report.preview_section): the
-    reconstruction and each product as its reader reads the file, beside the truth when
-    the run was simulated."""
-    from processing.merl import read_merl
-    from processing.rgl_bsdf import RGLBSDF
-
-    from .report import preview_section
-
-    brdfs: dict[str, Any] = {"reconstruction" if from_reconstruction else "reference reconstruction": reference}
-    if "textures.exr" in files:
-        from processing.textures import TextureBRDF
-
-        brdfs["textures.exr"] = TextureBRDF.from_files(products / "textures.exr", "bilinear")
-    if "brdf.binary" in files:
-        brdfs["brdf.binary"] = read_merl(products / "brdf.binary", invalid="zero")
-    if "brdf.bsdf" in files:
-        brdfs["brdf.bsdf"] = RGLBSDF.from_file(products / "brdf.bsdf")
-    if "CookTorrance" in models:
-        brdfs["fits.json CookTorrance"] = models["CookTorrance"]
-    # and the export as Mitsuba 3 renders it, when Mitsuba is installed
-    return preview_section(products, brdfs, truth, mitsuba_export=products / "brdf.bsdf" if "brdf.bsdf" in files else None)
 
 
 def _report(folder: Path, summary: dict, products: Path) -> list[str]:

@@ -24,6 +24,7 @@ from __future__ import annotations
 import logging
 import tomllib
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -177,6 +178,69 @@ def texture_floor(truth, R: int, parametrization: str, domain: str, terms: int, 
     return texture_values(fac, parametrization, max_zenith_deg, judge)
 
 
+# -- each product judged ------------------------------------------------------------------------
+def texture_score(judge, max_zenith: float, binned: bool = False):
+    """The representation choice's judge: a candidate's textures, as written and read
+    bilinearly, held out, and against the reference reconstruction (acquisition.products) —
+    or, for a binned matrix, the factorization's own error against that matrix."""
+    def score(fac, m):
+        e = judge.judge("textures", texture_values(fac, m.parametrization, max_zenith, judge))
+        return e.held_out, (fac.relative_error if binned else e.against_reconstruction)
+
+    score.target_label = "the factorization's error against its matrix" if binned else "error against the reconstruction"  # type: ignore[attr-defined]
+    return score
+
+
+def judge_matrix(name: str, m, judge: ProductJudge, truth):
+    """A matrix product (its file ``name``) read bilinearly between its cell centres; floor: the truth at those centres."""
+    floor = None
+    if truth is not None:
+        floor = matrix_values(truth_matrix(truth, m.resolution, m.parametrization, m.max_zenith_deg, m.isotropic), judge)
+    return judge.judge(name, matrix_values(m, judge), floor_values=floor)
+
+
+def judge_textures(fac, m, chosen, judge: ProductJudge, truth):
+    """textures.exr as written, read bilinearly; floor: the truth tabulated and factorized alike."""
+    floor = None
+    if truth is not None:
+        floor = texture_floor(truth, m.resolution, m.parametrization, chosen.domain, int(fac.terms), m.max_zenith_deg,
+                              judge, m.isotropic)
+    return judge.judge("textures.exr", texture_values(fac, m.parametrization, m.max_zenith_deg, judge),
+                       floor_values=floor)
+
+
+def judge_merl(path, judge: ProductJudge, truth):
+    """brdf.binary as written, read by MERL's nearest bin; floor: the truth at the bin centres."""
+    from processing.merl import read_merl
+
+    floor = merl_values_of(truth, judge) if truth is not None else None
+    return judge.judge("brdf.binary", judge.at(read_merl(path, invalid="zero")), floor_values=floor)
+
+
+def previews(products, files: list[str], reference, models: dict, truth, from_reconstruction: bool) -> list[str]:
+    """The report's rendered previews (acquisition.report.preview_section): the
+    reconstruction and each product as its reader reads the file, beside the truth when
+    the run was simulated."""
+    from processing.merl import read_merl
+    from processing.rgl_bsdf import RGLBSDF
+
+    from .report import preview_section
+
+    brdfs: dict[str, Any] = {"reconstruction" if from_reconstruction else "reference reconstruction": reference}
+    if "textures.exr" in files:
+        from processing.textures import TextureBRDF
+
+        brdfs["textures.exr"] = TextureBRDF.from_files(products / "textures.exr", "bilinear")
+    if "brdf.binary" in files:
+        brdfs["brdf.binary"] = read_merl(products / "brdf.binary", invalid="zero")
+    if "brdf.bsdf" in files:
+        brdfs["brdf.bsdf"] = RGLBSDF.from_file(products / "brdf.bsdf")
+    if "CookTorrance" in models:
+        brdfs["fits.json CookTorrance"] = models["CookTorrance"]
+    # and the export as Mitsuba 3 renders it, when Mitsuba is installed
+    return preview_section(products, brdfs, truth, mitsuba_export=products / "brdf.bsdf" if "brdf.bsdf" in files else None)
+
+
 # -- the textures' choice --------------------------------------------------------------------------
 @dataclass(frozen=True)
 class TextureChoice:
@@ -200,10 +264,7 @@ def choose_textures(rec, judge: ProductJudge, *, terms: int | None, target: floa
     does (module notes). Candidates are ranked by their held-out error."""
     from processing.representation import choose_representation
 
-    def score(fac, m):
-        e = judge.judge("textures", texture_values(fac, m.parametrization, max_zenith_deg, judge))
-        return e.held_out, e.against_reconstruction
-
+    score = texture_score(judge, max_zenith_deg)
     ladder: tuple[int, ...] = (resolution,) if resolution else RESOLUTION_LADDER
     if not rec.isotropic and not resolution:  # no repeated rows: R⁴ evaluations and an R² × R² SVD each
         ladder = tuple(R for R in ladder if R <= STANDARD_MAX_RESOLUTION)

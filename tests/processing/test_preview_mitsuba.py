@@ -216,14 +216,14 @@ def test_a_rendered_column_is_judged_like_a_brdf_and_checked(tmp_path):
 
 
 def test_gonio_process_passes_its_export_to_the_previews(mi, lambert_file, tmp_path):
-    """acquisition.process._previews: the export it wrote gets Mitsuba's column; none without one."""
+    """acquisition.products.previews: the export it wrote gets Mitsuba's column; none without one."""
     import shutil
 
-    from acquisition.process import _previews
+    from acquisition.products import previews
     from acquisition.report import MITSUBA_COLUMN
 
     shutil.copy(lambert_file, tmp_path / "brdf.bsdf")
-    with_export = "\n".join(_previews(tmp_path, ["brdf.bsdf"], LAMBERT, {}, LAMBERT, True))
+    with_export = "\n".join(previews(tmp_path, ["brdf.bsdf"], LAMBERT, {}, LAMBERT, True))
     assert f"| {MITSUBA_COLUMN} |" in with_export and "| brdf.bsdf |" in with_export
-    without = "\n".join(_previews(tmp_path, [], LAMBERT, {}, LAMBERT, True))
+    without = "\n".join(previews(tmp_path, [], LAMBERT, {}, LAMBERT, True))
     assert MITSUBA_COLUMN not in without
