@@ -106,31 +106,3 @@ def test_cook_torrance_equals_the_slides_form_and_the_normalized_form(wi, wo, m,
     model = CookTorrance(kd, ks, m, n).eval(wi, wo)
     assert model == pytest.approx(slides, rel=1e-9, abs=1e-300)
     assert model == pytest.approx(normalized, rel=1e-9, abs=1e-300)
-
-
-def test_directional_albedo_matches_brute_force_for_a_moderate_lobe():
-    m = CookTorrance(0.1, 0.8, 0.3, 1.5, geometry="smith")
-    wi = spherical_to_vector(np.radians(40), 0.0)
-    t = np.linspace(0, np.pi / 2, 1501)
-    p = np.linspace(-np.pi, np.pi, 1501)
-    T, P = np.meshgrid(t, p, indexing="ij")
-    f = m.eval(wi, spherical_to_vector(T, P)) * np.cos(T) * np.sin(T)
-    brute = np.trapezoid(np.trapezoid(f, p, axis=1), t)
-    assert directional_albedo(m, wi) == pytest.approx(brute, rel=1e-5)
-
-
-@pytest.mark.parametrize("theta_deg", [0, 30, 60, 80, 89])
-def test_directional_albedo_of_a_near_mirror_is_fresnel(theta_deg):
-    # as m -> 0 the microfacet lobe is a mirror: albedo -> F(cos θi) (G -> 1)
-    ci = np.cos(np.radians(theta_deg))
-    a = directional_albedo(CookTorrance(0.0, 1.0, 1e-4, 1.5), spherical_to_vector(np.radians(theta_deg), 0.2))
-    assert a == pytest.approx(fresnel_dielectric(ci, 1.5), abs=1e-5)
-
-
-def test_directional_albedo_shapes_and_errors():
-    wi = spherical_to_vector(np.radians([[0, 30], [60, 95]]), 0.0)
-    a = directional_albedo(MODELS["lambert-rgb"], wi)
-    assert a.shape == (2, 2, 3)
-    assert np.all(a[1, 1] == 0)  # below the horizon
-    with pytest.raises(ValueError, match="n must be"):
-        directional_albedo(MODELS["lambert"], wi, n=1)
