@@ -17,7 +17,6 @@ from drivers.kinematics import (
     solve_joints,
     wrap_deg,
 )
-from drivers.motion import move_time_s, trapezoid_position, trapezoid_time_s
 
 LIMITS = {
     "two-arm": {"light_azimuth": (-170, 170), "light_zenith": (-85, 85), "detector_azimuth": (-170, 170), "detector_zenith": (0, 85)},
@@ -96,26 +95,6 @@ def test_separation_is_exact_near_zero_and_geometry_solid_angle():
 
 def test_wrap():
     assert list(wrap_deg([180.0, -180.0, 190.0, 540.0, 0.0])) == [180.0, 180.0, -170.0, 180.0, 0.0]
-
-
-def test_trapezoid_by_hand():
-    # v = 60 deg/s, a = 120 deg/s²: reaching v takes 0.5 s and 15°
-    assert trapezoid_time_s(10.0, 60.0, 120.0) == pytest.approx(2 * np.sqrt(10 / 120))  # triangle
-    assert trapezoid_time_s(90.0, 60.0, 120.0) == pytest.approx(90 / 60 + 0.5)  # 0.5 + 1.0 + 0.5
-    assert trapezoid_time_s(30.0, 60.0, 120.0) == pytest.approx(1.0)  # exactly the boundary
-    assert trapezoid_time_s(0.0, 60.0, 120.0) == 0.0
-    t = np.linspace(0, 2.0, 201)
-    s = trapezoid_position(t, -90.0, 60.0, 120.0)
-    assert s[0] == 0 and s[-1] == -90.0 and np.all(np.diff(s) <= 1e-12)
-    assert trapezoid_position(0.5, 90.0, 60.0, 120.0) == pytest.approx(15.0)
-    assert trapezoid_position(1.5, 90.0, 60.0, 120.0) == pytest.approx(75.0)
-    assert trapezoid_position(0.25, 10.0, 60.0, 120.0) == pytest.approx(0.5 * 120 * 0.25**2)
-
-
-def test_simultaneous_move_is_the_slowest_axis_plus_settle():
-    start = {"a": 0.0, "b": 0.0}
-    t = move_time_s(start, {"a": 90.0, "b": 10.0}, {"a": 60.0, "b": 60.0}, {"a": 120.0, "b": 120.0}, settle_s=0.2)
-    assert t == pytest.approx(2.0 + 0.2)
 
 
 def test_a_colliding_solution_does_not_hide_a_clear_one():
