@@ -1,5 +1,5 @@
 """RGL .bsdf export (processing.rgl_bsdf): the file against its source BRDF, the file as Mitsuba 3
-reads it, the tensor file format, bad input.
+reads it, bad input (the tensor file format itself: test_tensor_file.py).
 
 Errors of the export are measured as the cos²θi-weighted relative L2 error over 10⁴ direction
 pairs drawn uniformly in solid angle up to 80° zenith (:func:`export_error`).
@@ -153,28 +153,6 @@ def test_file_holds_the_fields_the_renderers_read(exports):
     np.testing.assert_array_equal(fields["spectra"][:, :, 0], fields["spectra"][:, :, 1])  # flat: photocell data
     assert bytes(fields["description"]).decode() == "lambert"
     assert np.all(fields["luminance"] >= 0) and np.all(fields["ndf"] > 0) and np.all(fields["sigma"] > 0)
-
-
-def test_tensor_file_round_trip(tmp_path):
-    rng = np.random.default_rng(0)
-    fields = {
-        "text": "façade ∂",
-        "bytes": np.arange(5, dtype=np.uint8),
-        "i16": rng.integers(-1000, 1000, (3, 4)).astype(np.int16),
-        "f32": rng.normal(size=(2, 3, 5)).astype(np.float32),
-        "f64": rng.normal(size=(7,)),
-        "u64": np.array([2**63 + 5], dtype=np.uint64),
-        "scalar": np.array(1.5, dtype=np.float32),
-        "big_endian": np.arange(6, dtype=">i4").reshape(2, 3),
-    }
-    path = write_tensor_file(tmp_path / "t.tensor", fields)
-    back = read_tensor_file(path)
-    assert list(back) == list(fields)
-    assert bytes(back["text"]).decode() == fields["text"]
-    for name in list(fields)[1:]:
-        np.testing.assert_array_equal(back[name], fields[name])
-        assert back[name].dtype == np.dtype(fields[name].dtype).newbyteorder("<")
-    assert list(tmp_path.iterdir()) == [path]  # written through a temporary file, nothing left over
 
 
 # -- anisotropic ------------------------------------------------------------------------------------
