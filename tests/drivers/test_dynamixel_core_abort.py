@@ -1,4 +1,6 @@
-"""Moves that cannot arrive fail fast, and an abort stops the servos where they are.
+"""An abort stops the servos where they are (drivers/dynamixel/core.py, BusCore.abort): every wait
+of a move or a stream sees the flag within ABORT_POLL_S, no goal is sent after it, and closing
+does not park.
 
 The real driver and SDK against the emulated servos over a pty. Time is a VirtualClock
 shared with the emulator, except where a move runs in a thread of its own (real time): the
@@ -12,38 +14,24 @@ import pytest
 
 from drivers.clock import SYSTEM_CLOCK
 from drivers.dynamixel import DynamixelBus
-from drivers.dynamixel.bus import ABORT_POLL_S, STALL_S
+from drivers.dynamixel.bus import ABORT_POLL_S
 from drivers.dynamixel.units import angle_to_ticks, ticks_to_angle
-from drivers.errors import MotionStalled, MoveAborted, TorqueOff
-from simulator.clock import VirtualClock
+from drivers.errors import MoveAborted
 from simulator.emulators import dynamixel_protocol as p
 from simulator.emulators.dynamixel import DynamixelEmulator
 
 from ..waiting import wait_until
-from .dynamixel_bench import BAUD, SERVOS, axis_config, two_servos, zenith_and_azimuth
-
-#: A long move: 900 deg at 120 deg/s, about 8 s of profile.
-FAR_DEG, SPEED = 900.0, 120.0
-
-
-def cfg(name, dxl_id, model="XM430-W350", **kw):
-    return axis_config(name, dxl_id, model, **{"min_deg": -1000.0, "max_deg": 1000.0, "max_velocity_deg_s": SPEED,
-                                               "max_acceleration_deg_s2": 1200.0, **kw})
-
-
-class ClockWithAlarm(VirtualClock):
-    """A VirtualClock that calls ``alarm()`` once, in the sleeping thread, when its time
-    first reaches ``at_s`` (as a signal handler or another program would, mid-wait)."""
-
-    def __init__(self):
-        super().__init__()
-        self.at_s, self.alarm, self.rang_at = None, None, None
-
-    def sleep(self, seconds):
-        super().sleep(seconds)
-        if self.alarm is not None and self.now() >= self.at_s:
-            alarm, self.alarm, self.rang_at = self.alarm, None, self.now()
-            alarm()
+from .dynamixel_bench import (
+    BAUD,
+    FAR_DEG,
+    SERVOS,
+    ClockWithAlarm,
+    axis_config,
+    far_axis_config,
+    goal_deg,
+    two_servos,
+    zenith_and_azimuth,
+)
 
 
 @pytest.fixture
@@ -59,7 +47,7 @@ def emu(clock):
 
 @pytest.fixture
 def bus(emu, clock):
-    with zenith_and_azimuth(emu, clock, cfg) as b:
+    with zenith_and_azimuth(emu, clock, far_axis_config) as b:
         emu.clear_log()
         yield b
 
@@ -70,65 +58,6 @@ def come_to_rest(bus, clock):
     packets in order) before the clock is moved on."""
     bus.positions_deg()
     clock.sleep(1.0)
-
-
-def goal_deg(emu, bus, name):
-    return ticks_to_angle(bus.axes[name].config, emu.peek(bus.axes[name].id, "Goal Position"))
-
-
-def test_a_torque_switched_off_mid_move_fails_the_move_at_once_naming_the_axis(bus, emu, clock):
-    clock.at_s, clock.alarm = clock.now() + 2.0, lambda: emu.write_register(1, "Torque Enable", 0)
-    t0 = clock.now()
-    with pytest.raises(TorqueOff, match=r"axis zenith: .*target 900 deg, at .* deg, torque off \(Torque Enable reads 0\)"):
-        bus.move({"zenith": FAR_DEG}, timeout_s=300.0)
-    # it gave up STALL_S after the servo stopped, long before the ~8 s profile (let alone the timeout) was over
-    assert clock.now() - clock.rang_at <= STALL_S + 1.0 + ABORT_POLL_S
-    stopped = bus.axes["zenith"].position_deg()
-    assert stopped < FAR_DEG / 2
-    assert goal_deg(emu, bus, "zenith") == pytest.approx(stopped, abs=0.1)  # its goal is where it stands
-    assert clock.now() - t0 < 8.0
-
-
-def test_a_torque_switched_off_mid_stream_ends_the_stream_at_once(bus, emu, clock):
-    """A fly scan's move: start_move, then the positions streamed until arrival."""
-    bus.start_move({"zenith": FAR_DEG})
-    clock.at_s, clock.alarm = clock.now() + 2.0, lambda: emu.write_register(1, "Torque Enable", 0)
-    with pytest.raises(TorqueOff, match="axis zenith: .*torque off"):
-        list(bus.stream_positions(["zenith"], interval_s=0.1))
-    assert clock.now() - clock.rang_at <= STALL_S + 0.1 + ABORT_POLL_S  # not the stream's margin after the profile
-    assert bus.axes["zenith"].position_deg() < FAR_DEG / 2
-
-
-def test_a_move_with_the_torque_already_off_fails_without_waiting_out_the_profile(bus, emu, clock):
-    emu.write_register(2, "Torque Enable", 0)
-    t0 = clock.now()
-    with pytest.raises(TorqueOff, match="axis azimuth: .*torque off") as err:
-        bus.move({"zenith": 30.0, "azimuth": FAR_DEG}, timeout_s=300.0)
-    assert "zenith" not in str(err.value)  # the zenith arrived: only the azimuth is named
-    assert clock.now() - t0 <= STALL_S + 1.0 + ABORT_POLL_S
-    assert bus.axes["zenith"].position_deg() == pytest.approx(30.0, abs=0.1)
-    emu.clear_log()  # once found off, the torque is read before the next goal: still off, nothing is sent
-    with pytest.raises(TorqueOff, match="axis azimuth: the torque is still off .*no goal was sent"):
-        bus.move({"azimuth": 0.0}, timeout_s=300.0)
-    assert not emu.received(p.SYNC_WRITE)
-    emu.write_register(2, "Torque Enable", 1)  # switched back on: the axis moves again
-    assert bus.move({"azimuth": 10.0}, timeout_s=300.0)["azimuth"] == pytest.approx(10.0, abs=0.1)
-
-
-def test_a_servo_that_does_not_follow_its_goal_is_a_stall_with_the_torque_on(bus, emu, clock, monkeypatch):
-    servo = emu.servo(1)
-    real = servo.write
-
-    def deaf(address, data, now):  # takes the goal into its register, does not move
-        if address == servo.table["Goal Position"].address:
-            servo._set("Goal Position", int.from_bytes(data, "little", signed=True))
-            return 0
-        return real(address, data, now)
-
-    monkeypatch.setattr(servo, "write", deaf)
-    with pytest.raises(MotionStalled, match="axis zenith: .*not moving, torque on") as err:
-        bus.move({"zenith": 45.0}, timeout_s=300.0)
-    assert not isinstance(err.value, TorqueOff)  # another attempt may help: the runner retries this one
 
 
 def test_abort_mid_move_stops_every_servo_where_it_is_and_refuses_further_moves(bus, emu, clock):
@@ -162,7 +91,7 @@ def test_abort_mid_stream_stops_the_streamed_move(bus, emu, clock):
 
 
 def test_an_aborted_bus_is_not_parked_on_close(emu, clock):
-    park = lambda name, i, model="XM430-W350", **kw: cfg(name, i, model, park_deg=0.0, on_close="park", **kw)  # noqa: E731
+    park = lambda name, i, model="XM430-W350", **kw: far_axis_config(name, i, model, park_deg=0.0, on_close="park", **kw)  # noqa: E731
     bus = zenith_and_azimuth(emu, clock, park)
     clock.at_s, clock.alarm = clock.now() + 2.0, bus.abort
     with pytest.raises(MoveAborted):
