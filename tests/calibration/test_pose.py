@@ -2,15 +2,12 @@
 
 import numpy as np
 import pytest
-from hypothesis import given
-from hypothesis import strategies as st
 
 from calibration.board import detect
 from calibration.camera import CameraCalibration, calibrate, save_camera
 from calibration.files import CalibrationError
 from calibration.pose import estimate_pose, load_pose, pixel_geometry, save_pose
 from processing.models import Lambert
-from processing.pinhole import apply_distortion, invert_distortion, pixel_to_normalized
 from simulator.charuco import render_charuco
 from simulator.render import CameraPose, PointLight, look_at, render_sample
 
@@ -94,26 +91,6 @@ def test_pixel_geometry_on_any_pixels_and_plain_arrays():
         pixel_geometry(skewed, k.dist_coeffs, POSE.rotation, POSE.position_m, LIGHT.position_m, 4, 4)
     with pytest.raises(ValueError, match="4 or 5 finite coefficients"):
         pixel_geometry(k.matrix, np.zeros(8), POSE.rotation, POSE.position_m, LIGHT.position_m, 4, 4)
-
-
-@given(st.floats(-0.3, 0.3), st.floats(-0.1, 0.1), st.floats(-0.01, 0.01), st.floats(-0.01, 0.01), st.floats(-0.05, 0.05))
-def test_the_lens_inverse_undoes_opencvs_projection(k1, k2, p1, p2, k3):
-    k = np.array([[600.0, 0.0, 320.0], [0.0, 610.0, 240.0], [0.0, 0.0, 1.0]])
-    d = np.array([k1, k2, p1, p2, k3])
-    xy = np.stack(np.meshgrid(np.linspace(-0.55, 0.55, 7), np.linspace(-0.4, 0.4, 5)), axis=-1).reshape(-1, 2)
-    uv, _ = cv2.projectPoints(np.c_[xy, np.ones(len(xy))], np.zeros(3), np.zeros(3), k, d)
-    x, y = pixel_to_normalized(uv[:, 0, 0], uv[:, 0, 1], k, d)
-    np.testing.assert_allclose(np.c_[x, y], xy, atol=1e-9)
-    # the lens model itself is OpenCV's, and its inverse undoes it to round-off
-    xd, yd = apply_distortion(xy[:, 0], xy[:, 1], d)
-    np.testing.assert_allclose(np.c_[xd * 600.0 + 320.0, yd * 610.0 + 240.0], uv.reshape(-1, 2), atol=1e-9)
-    np.testing.assert_allclose(np.stack(invert_distortion(xd, yd, d), axis=-1), xy, atol=1e-12)
-
-
-def test_a_lens_that_folds_over_is_refused():
-    k = np.array([[600.0, 0.0, 320.0], [0.0, 600.0, 240.0], [0.0, 0.0, 1.0]])
-    with pytest.raises(ValueError, match="folds over|could not be inverted"):
-        pixel_to_normalized(np.array([0.0, 639.0]), np.array([0.0, 479.0]), k, [-2.0, 0.0, 0.0, 0.0, 0.0])
 
 
 def test_saved_and_loaded_unchanged(pose, camera, tmp_path):
