@@ -49,13 +49,14 @@ import logging
 import math
 import re
 import time
-from typing import Callable
+from dataclasses import dataclass
+from typing import Any, Callable, Mapping
 
 from .clock import SYSTEM_CLOCK, Clock
 from .errors import DeviceError, DeviceTimeoutError, HardwareFault, LimitError, NotConnectedError, OverRangeError, ProtocolError
 from .line_instrument import LineInstrument
 from .readback import readback_deadline_s
-from .roles import BufferedReadings, Reading  # BufferedReadings: re-exported, its home is drivers.roles
+from .roles import BufferedReadings, DetectorTiming, Reading  # BufferedReadings: re-exported, its home is drivers.roles
 
 log = logging.getLogger(__name__)
 
@@ -77,6 +78,8 @@ _DATA_BYTES = 43  # a buffered reading in TRAC:DATA?: "+1.234567E-07A,+1.234567E
 _DATA_BYTES_MAX = 64  # ... and the most one may take before the reply counts as garbage
 _DATA_OVERHEAD_BYTES = len("TRAC:DATA?\n") + 1  # the query, and the reply's terminator
 _RUN_BYTES = len("INIT\n") + len("TRAC:POIN:ACT?\n") + len("2500\n")  # INIT, a poll and its reply
+#: Seconds a reading costs beyond its integration (the ``READ?`` exchange): the planner's estimate.
+READOUT_S = 0.01
 
 _NUMBER = r"[+-]?(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?"
 _READ_RE = re.compile(rf"^({_NUMBER})([A-Za-z]*),({_NUMBER}),({_NUMBER})$")
@@ -99,6 +102,29 @@ def integration_limits_s(line_frequency_hz: int) -> tuple[float, float]:
     NPLC range over the mains period): what a campaign's exposure is checked against."""
     lo, hi = nplc_limits(line_frequency_hz)
     return lo / line_frequency_hz, hi / line_frequency_hz
+
+
+def init_transfer_s(baudrate: float) -> float:
+    """Wire time [s] of ``INIT`` at ``baudrate`` (10 bits a byte): the first arm event comes as
+    it arrives, so a buffered run's first integration starts this long after it is sent."""
+    return len("INIT\n") * 10 / baudrate
+
+
+def readback_s_per_reading(baudrate: float) -> float:
+    """Wire time [s] of one buffered reading in ``TRAC:DATA?`` at ``baudrate`` (~43 bytes:
+    45 ms at 9600 baud, 7.5 ms at 57600)."""
+    return _DATA_BYTES * 10.0 / float(baudrate)
+
+
+@dataclass(frozen=True)
+class NplcTiming(DetectorTiming):
+    """A Keithley 6485's timing: it integrates the exposure itself (NPLC = exposure × the
+    mains frequency, exact within the NPLC range of :func:`integration_limits_s`)."""
+
+    line_frequency_hz: int = 50
+
+    def integration_limits_s(self) -> tuple[float, float]:
+        return integration_limits_s(self.line_frequency_hz)
 
 
 def _numpy():
@@ -187,6 +213,15 @@ class Keithley6485(LineInstrument):
 
     kind = "keithley6485"
     model = "MODEL 6485"
+
+    @staticmethod
+    def timing(options: Mapping[str, Any]) -> NplcTiming:
+        """The timing of a Keithley 6485 with the rig file's ``[detector]`` ``options``
+        (``baudrate``, ``line_frequency_hz``; their defaults when absent); opens nothing."""
+        baudrate = options.get("baudrate", 9600)
+        return NplcTiming(readout_s=READOUT_S, trigger_latency_s=init_transfer_s(baudrate),
+                          readback_s_per_reading=readback_s_per_reading(baudrate), streams_buffered=True,
+                          line_frequency_hz=options.get("line_frequency_hz", 50))
 
     def __init__(
         self,
@@ -469,7 +504,7 @@ class Keithley6485(LineInstrument):
         np = _numpy()
         # The first arm event comes as INIT arrives (its 5 bytes after host_t0), the first
         # conversion ends one integration later: that is t_s = 0 (ABS stamps count from it).
-        transfer = 5 * 10 / self.baudrate
+        transfer = init_transfer_s(self.baudrate)
         values, stamps, status = np.empty(n), np.empty(n), np.empty(n, dtype=np.int64)
         for k in range(n):
             triple = ",".join(fields[3 * k:3 * k + 3])

@@ -66,12 +66,14 @@ import logging
 import math
 import re
 import time
+from dataclasses import dataclass
+from typing import Any, Mapping
 
 from .clock import SYSTEM_CLOCK, Clock
 from .errors import DeviceError, DeviceTimeoutError, HardwareFault, LimitError, OverRangeError, ProtocolError
 from .line_instrument import LineInstrument
 from .readback import readback_deadline_s
-from .roles import BufferedReadings, Reading
+from .roles import BufferedReadings, DetectorTiming, Reading
 
 log = logging.getLogger(__name__)
 
@@ -102,6 +104,9 @@ BUFFERED_INTERVAL_MAX_S = 3600.0
 #: Bytes on the wire per buffered reading: ``D?`` + LF, a reply such as ``+.1234E-6`` + LF,
 #: ``Q?`` + LF, a status such as ``128`` + LF (for the default time budget).
 _BYTES_PER_READING = 3 + 11 + 3 + 4
+#: Seconds a reading costs beyond its integration (``D?`` and ``Q?`` at 9600 baud, the busy
+#: check): the planner's estimate.
+READOUT_S = 0.1
 
 _NUMBER_RE = re.compile(r"^[+-]?(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?$")
 _INT_RE = re.compile(r"^[+-]?\d+$")
@@ -149,6 +154,20 @@ def integration_window_s(seconds: float, sample_period_s: float = SAMPLE_PERIOD_
         ``seconds`` outside :func:`integration_limits_s`.
     """
     return FILTER_SAMPLES[filter_for_s(seconds, sample_period_s)] * sample_period_s
+
+
+@dataclass(frozen=True)
+class FilterTiming(DetectorTiming):
+    """A Newport 1830-C's timing: it integrates over its averaging filter's window
+    (:func:`integration_window_s` on ``sample_period_s``), not the whole exposure."""
+
+    sample_period_s: float = SAMPLE_PERIOD_S
+
+    def integration_s(self, exposure_s: float) -> float:
+        return integration_window_s(exposure_s, self.sample_period_s)
+
+    def integration_limits_s(self) -> tuple[float, float]:
+        return integration_limits_s(self.sample_period_s)
 
 
 class Newport1830CError(HardwareFault):
@@ -207,6 +226,13 @@ class Newport1830C(LineInstrument):
     """
 
     kind = "newport1830c"
+
+    @staticmethod
+    def timing(options: Mapping[str, Any]) -> FilterTiming:
+        """The timing of a Newport 1830-C with the rig file's ``[detector]`` ``options``
+        (``sample_period_s``; its default when absent); opens nothing."""
+        return FilterTiming(readout_s=READOUT_S, streams_buffered=True,
+                            sample_period_s=options.get("sample_period_s", SAMPLE_PERIOD_S))
 
     def __init__(
         self,

@@ -65,6 +65,7 @@ from typing import Any, Mapping
 
 from .axis_config import AxisConfig, AxisConfigError
 from .config import REQUIRED, ConfigError, Table, did_you_mean, load_toml
+from .detector_timing import SIMULATED_CAMERA_READOUT_S
 from .dynamixel.control_table import MODELS as SERVO_MODELS
 from .rig_geometry import KINEMATICS_JOINTS as KINEMATICS_AXES
 from .rig_geometry import CollisionRule, Geometry
@@ -94,7 +95,7 @@ DETECTOR_DRIVERS: dict[str, dict[str, tuple[type, Any]]] = {
     "raw-tether": {"mode": (str, "folder"), "folder": (str, None), "destination": (str, None)},
     # the simulated camera on the detector arm (simulator.camera.SimulatedCamera), writing DNG raws
     "simulated-camera": {"width": (int, 320), "height": (int, 240), "focal_px": (float, 1200.0),
-                         "sample_size_m": (float, 0.05), "readout_s": (float, 0.05)},
+                         "sample_size_m": (float, 0.05), "readout_s": (float, SIMULATED_CAMERA_READOUT_S)},
     # the simulated photocell (simulator.photocell.PhotocellModel); defaults there
     "simulated": {"responsivity_a_per_w": (float, None), "view_area_m2": (float, None), "dark_current_a": (float, None),
                   "read_noise_a": (float, None), "integration_s": (float, None), "readout_s": (float, None),

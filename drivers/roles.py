@@ -13,6 +13,7 @@ scans) — the protocols are runtime-checkable — never by probing for one meth
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Mapping, Protocol, runtime_checkable
@@ -106,6 +107,65 @@ class BufferedReadings:
         """Each reading's window end on the driver's clock: ``t0_s + t_s``."""
         t0 = self.host_time_s if self.t0_s is None else self.t0_s
         return t0 + _numpy().asarray(self.t_s, dtype=float)
+
+
+#: A real meter's buffered reading interval over its integration window [s], before rounding
+#: up to whole milliseconds: the Keithley's arm timer must not be shorter than the integration.
+BUFFERED_MARGIN_S = 0.001
+
+
+@dataclass(frozen=True)
+class DetectorTiming:
+    """How long a detector's captures take, known from the rig file alone (no device opened):
+    what the planner estimates a capture with and a fly scan paces its readings by.
+
+    Each driver class describes its own (``Keithley6485.timing(options)``, ...); the one
+    lookup by driver name is :func:`drivers.detector_timing.detector_timing`. A meter whose
+    integration is not simply the exposure subclasses this (the Newport's averaging filter).
+
+    readout_s : float
+        Seconds each capture costs beyond the time it integrates over (the reply's transfer,
+        a camera's readout and download).
+    trigger_latency_s : float
+        From the host's start of a buffered run to the start of the first integration: the
+        Keithley's ``INIT`` on the wire (0: none, or not known).
+    readback_s_per_reading : float
+        Wire time of one buffered reading read back after its run (the Keithley sends its
+        buffer with ``TRAC:DATA?``); 0 where readings come back as they are taken.
+    streams_buffered : bool
+        It takes timed readings back to back (:class:`BufferedDetector`): a fly scan can use it.
+    camera : bool
+        It takes images (frames or raw files), not readings.
+    back_to_back : bool
+        Its captures follow each other with no timer, each integration + readout (the
+        simulated detectors, on the world's clock); otherwise a meter's timer paces its
+        buffered readings (:meth:`reading_interval_s`).
+    """
+
+    readout_s: float = 0.0
+    trigger_latency_s: float = 0.0
+    readback_s_per_reading: float = 0.0
+    streams_buffered: bool = False
+    camera: bool = False
+    back_to_back: bool = False
+
+    def integration_s(self, exposure_s: float) -> float:
+        """The seconds really integrated over for an exposure of ``exposure_s``: the exposure."""
+        return float(exposure_s)
+
+    def integration_limits_s(self) -> tuple[float, float] | None:
+        """The integration times [s] the meter can be set to (None: not a real meter)."""
+        return None
+
+    def reading_interval_s(self, exposure_s: float) -> float:
+        """The interval [s] of back-to-back buffered readings: integration + readout when
+        :attr:`back_to_back`; else the integration window plus :data:`BUFFERED_MARGIN_S`, in
+        whole ms (what a meter's timer is set to). Only a detector that :attr:`streams_buffered`
+        takes such readings; a fly scan refuses the others before it asks."""
+        window = self.integration_s(exposure_s)
+        if self.back_to_back:
+            return window + self.readout_s
+        return math.ceil((window + BUFFERED_MARGIN_S) * 1000.0 - 1e-9) / 1000.0
 
 
 @dataclass(frozen=True)

@@ -11,8 +11,14 @@ from __future__ import annotations
 import os
 import shutil
 from pathlib import Path
+from typing import Any, Mapping
 
 from ..errors import ClosesSafely
+from ..roles import DetectorTiming
+
+#: Seconds a raw capture costs beyond its exposure (the camera writing the file, its
+#: download or transfer): the planner's estimate.
+READOUT_S = 1.5
 
 RAW_EXTENSIONS = frozenset({
     ".dng", ".cr2", ".cr3", ".crw", ".nef", ".nrw", ".arw", ".srf", ".sr2", ".raf", ".orf",
@@ -81,6 +87,11 @@ class RawCamera(ClosesSafely):
 
     name: str
     device: str
+
+    @staticmethod
+    def timing(options: Mapping[str, Any]) -> DetectorTiming:
+        """A raw camera's timing (either ``mode`` of the rig's ``raw-tether`` detector); opens nothing."""
+        return DetectorTiming(readout_s=READOUT_S, camera=True)
 
     def close(self) -> None:
         """Nothing is held open between calls; present for the Camera role."""
