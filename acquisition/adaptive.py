@@ -364,7 +364,7 @@ def next_stage(campaign, rig, samples, stages) -> Stage | None:
 
     A pure function of the measured ``samples`` (an object with ``phi_i`` … ``theta_o``
     [deg] and ``brdf`` (``f_r``, ``sigma``, ``valid``): :class:`acquisition.reduce.CampaignSamples`
-    or :class:`simulator.study.StudyRun`), the campaign, the rig and the ``stages`` so far
+    or :class:`acquisition.fast_study.StudyRun`), the campaign, the rig and the ``stages`` so far
     (module notes) — the runner and the study call it alike, and a resumed run recomputes it
     identically.
     """
@@ -459,7 +459,7 @@ def assess(campaign, samples, reconstruction=None) -> dict:
 @dataclass(frozen=True)
 class AdaptiveStudy:
     """An adaptive campaign decided on the fast simulation path: the samples of the final
-    plan (:class:`simulator.study.StudyRun`), the planned hours of all stages, the stages,
+    plan (:class:`acquisition.fast_study.StudyRun`), the planned hours of all stages, the stages,
     and the final reconstruction (:func:`reconstruct` with the last fit)."""
 
     run: object
@@ -481,7 +481,7 @@ class AdaptiveStudy:
 
 
 def adaptive_study(campaign, rig) -> AdaptiveStudy:
-    """The adaptive campaign's decisions on :func:`simulator.study.simulate_plan` runs.
+    """The adaptive campaign's decisions on :func:`acquisition.fast_study.simulate_plan` runs.
 
     The same :func:`next_stage` as the runner's, on the readings of the growing plan
     simulated from the start at each decision (bit-for-bit what a simulated runner would
@@ -493,7 +493,7 @@ def adaptive_study(campaign, rig) -> AdaptiveStudy:
     The readings therefore differ by the lamp drift between those whites, and so may, in
     principle, the decisions.
     """
-    from simulator.study import simulate_plan
+    from acquisition.fast_study import simulate_plan
 
     stages = [pilot_stage(campaign, rig)]
     while True:

@@ -55,11 +55,13 @@ import numpy as np
 
 from drivers.fly import FlySegment
 from drivers.kinematics import REASONS, classify, joints_to_angles, wrap_deg
-from drivers.motion import trapezoid_time_s
+from drivers.motion import move_time_s
 from drivers.rig import CAMERA_DRIVERS, RigConfig
 
 from .campaign import Campaign
-from .planner import LIGHT_SWITCH_S, READOUT_S, Plan, capture_time_s, make_plan, meter_integration_s, serpentine_order, takes_darks
+from .planner import READOUT_S, Plan, capture_time_s, make_plan, meter_integration_s, serpentine_order
+from .schedule import dark_before as dark_before_items
+from .schedule import reference_counts, reference_time_s
 
 log = logging.getLogger(__name__)
 
@@ -341,9 +343,8 @@ def _runs(rig: RigConfig, plan: Plan) -> list[_Run]:
 
 def _move_s(rig: RigConfig, a: dict, b: dict) -> float:
     """The motion model's time from joints ``a`` to ``b`` (slowest axis), settling included."""
-    t = max((float(trapezoid_time_s(b[k] - a[k], rig.axes[k].max_velocity_deg_s, rig.axes[k].max_acceleration_deg_s2))
-             for k in b), default=0.0)
-    return t + rig.settle_s
+    return float(move_time_s(a, b, {k: rig.axes[k].max_velocity_deg_s for k in b},
+                             {k: rig.axes[k].max_acceleration_deg_s2 for k in b}, rig.settle_s))
 
 
 def _items_ordered(rig: RigConfig, plan: Plan, runs: list[_Run], velocity: float, interval: float,
@@ -484,14 +485,7 @@ def item_end(fly: FlyPlan, item: FlyItem) -> dict[str, float]:
 def dark_before(campaign: Campaign, rig: RigConfig, items: Sequence[FlyItem]) -> set[int]:
     """The items a dark reference precedes: the first, and each item with which the
     configurations measured so far pass another multiple of ``dark_every``."""
-    if not takes_darks(campaign, rig) or not items:
-        return set()
-    out, done = {0}, 0
-    for i, it in enumerate(items):
-        if i and done // campaign.dark_every > (done - len(items[i - 1].configurations)) // campaign.dark_every:
-            out.add(i)
-        done += len(it.configurations)
-    return out
+    return dark_before_items(campaign, rig, [len(it.configurations) for it in items])
 
 
 def estimate_fly(fly: FlyPlan) -> dict[str, float]:
@@ -511,13 +505,8 @@ def estimate_fly(fly: FlyPlan) -> dict[str, float]:
             points += 1
         here = item_end(fly, it)
     capture = points * per + fly_s
-    darks = len(dark_before(c, rig, fly.items))
-    whites = 2 + int((motion + capture) // c.white_every_s) if c.white_every_s and fly.items else 0
-    white_move = 0.0
-    if whites:  # to the white configuration and back, bounded by the slowest axis's half range
-        white_move = 2 * max(float(trapezoid_time_s(0.5 * (a.max_deg - a.min_deg), a.max_velocity_deg_s,
-                                                         a.max_acceleration_deg_s2)) for a in rig.axes.values()) + 2 * rig.settle_s
-    references = darks * (per + 2 * LIGHT_SWITCH_S) + whites * (per + white_move)
+    darks, whites = reference_counts(c, rig, [len(it.configurations) for it in fly.items], motion + capture)
+    references = reference_time_s(rig, darks, whites, per)
     total = motion + capture + references
     readings = fly.readings
     return {"motion_s": motion, "capture_s": capture, "references_s": references, "total_s": total,

@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import json
 import logging
+from collections.abc import Container
 from dataclasses import replace
 from pathlib import Path
 
@@ -37,7 +38,8 @@ from .fly import FlyPlan, dark_before, plan_fly
 from .folder_lock import holding_folder
 from .journal import FLY_PLAN_META, Journal
 from .planner import Plan, make_plan
-from .runner import MOVE_TIMEOUT_S, Runner, Step
+from .runner import Runner, Step
+from .schedule import DARK, ITEM, MOVE_TIMEOUT_S
 
 log = logging.getLogger(__name__)
 
@@ -71,19 +73,14 @@ class FlyRunner(Runner):
         done = self.journal.count("sample") + self.journal.count("segment")  # items commit in order
         return last, seq, done, last_white_t, whites, darks
 
-    def steps_from(self, done: int, whites: set[int], darks: set[int]):
-        c, items = self.campaign, self.fly.items
-        for i in range(done, len(items)):
-            if i in self._dark_items and i not in darks:
-                yield Step("dark", i, i)
-            if c.white_every_s and i not in whites:
-                now = self.stamp_clock.now()
-                if self._last_white_t is None or now - self._last_white_t >= c.white_every_s:
-                    yield Step(self.white.kind, i, i)
-            it = items[i]
-            yield Step("sample" if it.kind == "point" else "segment", it.ordinal, i)
-        if c.white_every_s and len(items) not in whites and items:
-            yield Step(self.white.kind, len(items), len(items))
+    def _items(self) -> tuple[int, Container[int]]:
+        return len(self.fly.items), self._dark_items
+
+    def _step(self, kind: str, i: int) -> Step:
+        if kind != ITEM:
+            return Step("dark" if kind == DARK else self.white.kind, i, i)
+        it = self.fly.items[i]
+        return Step("sample" if it.kind == "point" else "segment", it.ordinal, i)
 
     def _do(self, step: Step, seq: int, run_id: int) -> None:
         if step.kind != "segment":

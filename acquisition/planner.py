@@ -34,6 +34,7 @@ from processing.geometry import HemisphereGrid
 
 from .campaign import Campaign
 from .designs import STRUCTURAL_REASONS, AdaptiveDesign, half_diff_configurations
+from .schedule import reference_counts, reference_time_s, takes_darks
 
 log = logging.getLogger(__name__)
 
@@ -42,8 +43,6 @@ ANGLE_QUANTUM_DEG = 1e-6
 #: Readout / overhead per capture [s], by detector driver (on top of the exposure).
 READOUT_S = {"keithley6485": 0.01, "newport1830c": 0.1, "opencv": 0.05, "raw-tether": 1.5, "simulated": 0.005,
              "simulated-camera": 0.05, None: 0.0}
-#: Time to switch the light for a dark measurement (shutter travel) [s].
-LIGHT_SWITCH_S = 0.05
 
 
 @dataclass
@@ -257,11 +256,6 @@ def capture_time_s(campaign: Campaign, rig: RigConfig) -> float:
     return campaign.repeats * sum(meter_integration_s(rig, e) + readout for e in campaign.exposures_s)
 
 
-def takes_darks(campaign: Campaign, rig: RigConfig) -> bool:
-    """Whether the run takes dark references: asked for, and not done by the detector itself."""
-    return bool(campaign.dark_every) and not (rig.detector and rig.detector.options.get("dark_corrected", False))
-
-
 def check_capture(campaign: Campaign, rig: RigConfig) -> None:
     """Contradictions between the campaign's capture settings and the rig's devices."""
     driver = rig.detector.driver if rig.detector else None
@@ -418,29 +412,12 @@ def plan_configurations(campaign: Campaign, rig: RigConfig, phi_i_deg, theta_i_d
     return plan
 
 
-def reference_schedule(campaign: Campaign, n_samples: int, motion_s: float, capture_s: float,
-                       darks_wanted: bool = True) -> tuple[int, int]:
-    """(darks, whites) the runner will take for ``n_samples`` (whites at the start, every
-    white_every_s of hardware time, and at the end, so that drift is bracketed)."""
-    darks = 0 if not (campaign.dark_every and darks_wanted) else 1 + (n_samples - 1) // campaign.dark_every
-    whites = 0
-    if campaign.white_every_s:
-        whites = 2 + int((motion_s + n_samples * capture_s) // campaign.white_every_s)
-    return darks, whites
-
-
 def estimate(plan: Plan, motion_s: float, naive_motion_s: float, bound_motion_s: float) -> dict[str, float]:
     c, rig = plan.campaign, plan.rig
     per = capture_time_s(c, rig)
     capture = len(plan) * per
-    darks, whites = reference_schedule(c, len(plan), motion_s, per, takes_darks(c, rig))
-    # a white reference: a move to its configuration and back (bounded by the slowest
-    # axis's full range) plus its captures
-    white_move = 0.0
-    if whites:
-        white_move = 2 * max(float(trapezoid_time_s(0.5 * (a.max_deg - a.min_deg), a.max_velocity_deg_s,
-                                                         a.max_acceleration_deg_s2)) for a in rig.axes.values()) + 2 * rig.settle_s
-    references = darks * (per + 2 * LIGHT_SWITCH_S) + whites * (per + white_move)
+    darks, whites = reference_counts(c, rig, len(plan), motion_s + capture)
+    references = reference_time_s(rig, darks, whites, per)
     return {
         "motion_s": motion_s,
         "capture_s": capture,

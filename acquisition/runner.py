@@ -31,7 +31,7 @@ import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable
+from typing import Callable, Container
 
 import numpy as np
 
@@ -40,10 +40,10 @@ from drivers.roles import Camera, Detector, Frame, Integrating, RawCapture, Repo
 
 from .journal import Journal, Row, utc_now, write_file_atomically
 from .planner import Plan
+from .schedule import DARK, ITEM, MOVE_TIMEOUT_S, dark_items, reference_steps, takes_darks
 
 log = logging.getLogger(__name__)
 
-MOVE_TIMEOUT_S = 300.0
 #: Row kinds of the white cadence: the standard measured, or the sample at the white
 #: configuration (white_mode = "calibration").
 WHITE_KINDS = ("white", "drift")
@@ -206,14 +206,12 @@ class Runner:
         self.captures = journal.folder / "captures"
         self._integration_s: float | None = None  # the meter's, as read back (run sets it)
         self._camera = isinstance(bench.detector, Camera)
-        from .planner import takes_darks
         from .white import white_strategy
 
         self.white = white_strategy(self.campaign, plan.rig, bench, MOVE_TIMEOUT_S, journal=journal, prompt=prompt,
                                     white=white)
         self._failed: list[str] = []  # the current step's failed attempts
-        self._darks = takes_darks(self.campaign, plan.rig)
-        if self.campaign.dark_every and not self._darks:
+        if self.campaign.dark_every and not takes_darks(self.campaign, plan.rig):
             log.info("dark references skipped: the detector declares itself dark-corrected")
 
     # -- the deterministic sequence ---------------------------------------------------------
@@ -230,19 +228,21 @@ class Runner:
         if self.bench.world is not None and last is not None:  # every committed step leaves the sample in the beam
             self.bench.world.resume(last.joints, last.t_end_s, last.device_state)
 
+    def _items(self) -> tuple[int, Container[int]]:
+        """(the run's measuring items, those a dark precedes): here one a configuration."""
+        return len(self.plan), dark_items(self.campaign, self.plan.rig, len(self.plan))
+
+    def _step(self, kind: str, i: int) -> Step:
+        """Item ``i``'s step (``kind`` ITEM) or the reference that precedes it."""
+        return Step("sample" if kind == ITEM else "dark" if kind == DARK else self.white.kind, i)
+
     def steps_from(self, done: int, whites: set[int], darks: set[int]):
-        """The remaining steps; white cadence decided from the hardware time as it passes."""
-        c, n = self.campaign, len(self.plan)
-        for i in range(done, n):
-            if self._darks and i % c.dark_every == 0 and i not in darks:
-                yield Step("dark", i)
-            if c.white_every_s and i not in whites:
-                now = self.stamp_clock.now()
-                if self._last_white_t is None or now - self._last_white_t >= c.white_every_s:
-                    yield Step(self.white.kind, i)
-            yield Step("sample", i)
-        if c.white_every_s and n not in whites and n > 0:
-            yield Step(self.white.kind, n)
+        """The remaining steps by the cadence of :mod:`acquisition.schedule` (the white one
+        decided from the hardware time as it passes)."""
+        n, dark_before = self._items()
+        for kind, i in reference_steps(self.campaign, n, done, dark_before, darks, whites,
+                                       lambda: self._last_white_t, self.stamp_clock.now):
+            yield self._step(kind, i)
 
     # -- one step -------------------------------------------------------------------------------
     def _capture(self, seq: int) -> tuple[list, list]:

@@ -2,7 +2,7 @@
 
 For each setting — grid resolution R and symmetry reduction (the campaign's declared
 symmetries, or none) — the campaign is planned on the rig (hours: the planner's estimate,
-``plan.estimate["total_s"]``), simulated (:func:`simulator.study.simulate_plan`, the fast
+``plan.estimate["total_s"]``), simulated (:func:`acquisition.fast_study.simulate_plan`, the fast
 path: the readings the simulated runner would journal, bit for bit, without the journal;
 rigs it does not cover — cameras, changers, collision boxes — go through
 :func:`~acquisition.folder.run_campaign` with ``simulate=True`` and
@@ -125,7 +125,7 @@ __all__ = ["TradeoffRow", "tradeoff_study", "finished", "setting_label", "parse_
 DEFAULT_RESOLUTIONS = (4, 6, 8)
 #: R_ref: 24 is a multiple of 3, 4, 6, 8 and 12, so no fine centre lies on a coarse cell edge.
 DEFAULT_REFERENCE_RESOLUTION = 24
-#: Simulation budget per setting [configurations]: the fast path (simulator.study) takes
+#: Simulation budget per setting [configurations]: the fast path (acquisition.fast_study) takes
 #: well under a millisecond a sample, so 1500 keeps a setting around a second.
 DEFAULT_MAX_SAMPLES = 1500
 #: Resolutions a trade-off accepts (R = 1 has no interior to interpolate; above 64 the
@@ -390,8 +390,8 @@ def tradeoff_study(campaign: Campaign, rig: RigConfig, resolutions: Sequence[int
         "uniform"); then one per half-diff step count (design "half-diff"). A setting that
         fails does not end the study: its row says why (``failed``) and the others go on.
     """
+    from acquisition.fast_study import UnsupportedStudy, simulate_plan
     from simulator.sample import sample_from_table
-    from simulator.study import UnsupportedStudy, simulate_plan
 
     from .planner import make_plan
 

@@ -246,8 +246,8 @@ def measure_white_level(bench, campaign: Campaign, white, readings: int = 10, *,
     from drivers.roles import Camera
 
     from .journal import utc_now
-    from .planner import takes_darks
     from .runner import read_timeout_s, set_integration, store_capture
+    from .schedule import takes_darks
 
     rig, det = bench.rig, bench.detector
     if det is None or bench.axes is None:

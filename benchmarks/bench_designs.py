@@ -28,7 +28,7 @@ A setting's *error* below is its best reconstruction's (the smaller of the two).
   on the same design (bar: >= 20x lower);
 - the bars "error <= 2 % within <= 1 planned hour" (demo) and "<= 5 % within 1 h" (MERL).
 
-``--speed``: the fast path (:func:`simulator.study.simulate_plan`) against the simulated
+``--speed``: the fast path (:func:`acquisition.fast_study.simulate_plan`) against the simulated
 runner (``run_campaign(..., simulate=True)`` then ``load_samples``), interleaved; samples per
 second of each, their ratio, and whether f_r is equal bit for bit (bar: >= 20x).
 """
@@ -198,10 +198,10 @@ def compare(args) -> None:
 
 
 def speed(args) -> None:
+    from acquisition.fast_study import simulate_plan
     from acquisition.folder import run_campaign
     from acquisition.planner import make_plan
     from acquisition.reduce import load_samples
-    from simulator.study import simulate_plan
 
     campaign, rig = _demo(args.resolution)
     plan = make_plan(campaign, rig)
@@ -225,7 +225,7 @@ def speed(args) -> None:
     n = len(plan)
     print(f"demo campaign at R = {args.resolution}: {n:,} samples, {campaign.repeats} repeats, best of {args.repeats}")
     print(f"  simulated runner + load_samples   {n / times['runner']:>10,.0f} samples/s")
-    print(f"  simulator.study.simulate_plan     {n / times['fast']:>10,.0f} samples/s")
+    print(f"  acquisition.fast_study.simulate_plan     {n / times['fast']:>10,.0f} samples/s")
     print(f"  ratio fast / runner               {times['runner'] / times['fast']:>10.1f}x")
     print(f"  f_r equal bit for bit             {'yes' if same else 'NO'}")
 

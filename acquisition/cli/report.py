@@ -22,7 +22,7 @@ with ``--adaptive-budgets H,H,...`` the adaptive design
 say the error is largest), and with ``--fly`` every setting also as a continuous (fly) scan
 (the adaptive design as stages of sweeps) — and tabulates planned hardware hours against the reconstruction
 error on a fixed validation set of random direction pairs (defined in
-:mod:`acquisition.tradeoff`; simulated by the fast paths :mod:`simulator.study` and
+:mod:`acquisition.tradeoff`; simulated by the fast paths :mod:`acquisition.fast_study` and
 :mod:`acquisition.fly_runner`): the bilinear matrix of the uniform and half-diff designs, and
 the reconstruction from the scattered samples that every design has, with its error
 estimated from the data alone beside it. ``tradeoff.md``, ``tradeoff.png`` and

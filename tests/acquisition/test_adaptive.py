@@ -180,7 +180,7 @@ def test_study_stages_spend_the_budget_with_unique_indices(study):
 
 
 def test_next_stage_is_a_pure_function_of_the_data(rig, study):
-    from simulator.study import simulate_plan
+    from acquisition.fast_study import simulate_plan
 
     c = campaign(budget=0.06)
     stages = list(study.stages[:2])
@@ -394,8 +394,8 @@ def test_water_filling_sends_samples_where_the_error_mass_is():
 def test_rounding_noise_in_the_data_does_not_move_the_placements(rig, study):
     """What another BLAS's rounding would do to the fit and the LOO residuals: the decision
     sees them to DECISION_DIGITS, so the next stage is placed the same."""
+    from acquisition.fast_study import simulate_plan
     from processing.photocell import PhotocellBRDF
-    from simulator.study import simulate_plan
 
     c = campaign(budget=0.06)
     stages = list(study.stages[:2])

@@ -325,8 +325,8 @@ def test_matrix_lookup_agrees_with_the_dense_bilinear_weights():
 
 
 def test_rigs_the_fast_path_does_not_cover_are_simulated_through_the_runner(tmp_path):
+    from acquisition.fast_study import UnsupportedStudy, simulate_plan
     from acquisition.planner import make_plan
-    from simulator.study import UnsupportedStudy, simulate_plan
 
     campaign, rig = _demo()
     c = dataclasses.replace(campaign, grid=dataclasses.replace(campaign.grid, resolution=3))

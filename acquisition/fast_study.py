@@ -46,14 +46,12 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from processing.photocell import PhotocellBRDF, ReferenceSeries, photocell_brdf
+from simulator.bench import photocell_model, simulated_world
+from simulator.photocell import meter_reading_a, noisy_current_a, photocurrent_a
 
-from .bench import photocell_model, simulated_world
-from .photocell import meter_reading_a, noisy_current_a, photocurrent_a
+from .schedule import MOVE_TIMEOUT_S, dark_mask, takes_darks, white_due
 
-__all__ = ["StudyRun", "UnsupportedStudy", "simulate_plan", "MOVE_TIMEOUT_S"]
-
-#: The runner's move timeout [s] (acquisition.runner.MOVE_TIMEOUT_S): a longer move faults there.
-MOVE_TIMEOUT_S = 300.0
+__all__ = ["StudyRun", "UnsupportedStudy", "simulate_plan"]
 
 
 class UnsupportedStudy(ValueError):
@@ -83,11 +81,6 @@ class StudyRun:
 
     def __len__(self) -> int:
         return len(self.phi_i)
-
-
-def _takes_darks(campaign, rig) -> bool:
-    # acquisition.planner.takes_darks (the simulator may not import acquisition)
-    return bool(campaign.dark_every) and not (rig.detector and rig.detector.options.get("dark_corrected", False))
 
 
 def _check(campaign, rig) -> None:
@@ -124,11 +117,10 @@ class _Schedule:
     cumulative sum (``np.cumsum`` adds in order, as the clock does).
     """
 
-    def __init__(self, plan, rig, world, per_step: int, duration: float, darks_on: bool):
+    def __init__(self, plan, rig, world, per_step: int, duration: float):
         from drivers.kinematics import solve_joints
 
-        self.plan, self.world, self.per_step, self.duration, self.darks_on = plan, world, per_step, duration, darks_on
-        self.dark_every = plan.campaign.dark_every
+        self.plan, self.rig, self.world, self.per_step, self.duration = plan, rig, world, per_step, duration
         self.kinematics = world.kinematics
         self.all_axes = list(world.joints)
         self.names = list(plan.joints)  # the axes a step moves
@@ -154,7 +146,7 @@ class _Schedule:
         if only_dark:
             return np.array([DARK]), np.array([j0])
         o = np.arange(j0 + 1, min(j1, len(self.plan)))
-        dark = self.darks_on & (o % self.dark_every == 0) if self.darks_on else np.zeros(len(o), dtype=bool)
+        dark = dark_mask(self.plan.campaign, self.rig, o)
         per = 1 + dark.astype(np.int64)  # steps per ordinal
         kinds = np.full(int(per.sum()), SAMPLE)
         ordinals = np.repeat(o, per)
@@ -228,7 +220,7 @@ class _Schedule:
         """The ordinal of the next white (Runner.steps_from), from a window that starts with a white."""
         kinds, ordinals = steps
         last_white = out["t_end"][0]
-        due = (kinds == SAMPLE) & (ordinals > ordinals[0]) & (out["t_start"] - last_white >= every_s)
+        due = (kinds == SAMPLE) & (ordinals > ordinals[0]) & white_due(last_white, out["t_start"], every_s)
         hit = np.flatnonzero(due)
         return int(ordinals[hit[0]]) if len(hit) else None
 
@@ -283,12 +275,12 @@ def simulate_plan(plan, *, rig=None) -> StudyRun:
     switchable = light is None or light.driver != "always-on"
     if light is not None and light.driver == "simulated":
         switchable = bool(light.options.get("switchable", True))
-    darks_on = _takes_darks(campaign, rig)
+    darks_on = takes_darks(campaign, rig)
     if darks_on and not switchable:
         raise ValueError(f"{campaign.path}: reference.dark_every: the rig's light cannot be switched off")
     cell = replace(photocell_model(rig), integration_s=float(campaign.exposures_s[0]))  # the runner's set_integration
     sched = _Schedule(plan, rig, world, len(campaign.exposures_s) * campaign.repeats,
-                      cell.integration_s + cell.readout_s, darks_on)
+                      cell.integration_s + cell.readout_s)
     n = len(plan)
     white_seed = lambda ordinal: world.reference_sample(campaign.white_reflectance, ordinal).seed  # noqa: E731
     if n:
