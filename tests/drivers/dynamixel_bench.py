@@ -34,6 +34,12 @@ def zenith_and_azimuth(emu: DynamixelEmulator, clock: VirtualClock, cfg=axis_con
     return DynamixelBus(emu.port, BAUD, [cfg("zenith", 1), cfg("azimuth", 2, SERVOS[2])], clock=clock, **bus_kw)
 
 
+
+def wide_axis_config(name: str, dxl_id: int, model: str = "XM430-W350", **kw) -> AxisConfig:
+    """An :func:`axis_config` with wide limits and fast profiles (the fault tests: short moves in virtual time)."""
+    return axis_config(name, dxl_id, model, **{"min_deg": -1100.0, "max_deg": 1100.0, "max_velocity_deg_s": 240.0,
+                                               "max_acceleration_deg_s2": 3600.0, **kw})
+
 #: A long move (the stall and abort tests): 900 deg at 120 deg/s, about 8 s of profile.
 FAR_DEG, FAR_SPEED = 900.0, 120.0
 

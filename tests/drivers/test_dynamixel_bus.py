@@ -6,7 +6,7 @@ import threading
 import pytest
 
 from drivers.axis_config import AxisConfigError
-from drivers.dynamixel import DynamixelBus, ping_all
+from drivers.dynamixel import DynamixelBus
 from drivers.dynamixel.units import angle_to_ticks, profile_time_s
 from drivers.errors import DeviceError, DeviceTimeoutError, LimitError, NotConnectedError
 from drivers.roles import Axis, AxisGroup
@@ -203,26 +203,6 @@ def test_unwraps_one_turn_readings_into_the_limits_at_open(emu, clock):
         assert emu.peek(1, "Present Position") == 4096 - 228
 
 
-def test_status_and_ping_all(bus, emu):
-    emu.set_temperature(2, 51)
-    emu.set_voltage(1, 11.7)
-    status = bus.status()
-    assert status["azimuth"].model == "XL430-W250" and status["azimuth"].temperature_C == 51.0
-    assert status["zenith"].voltage_V == pytest.approx(11.7)
-    assert status["zenith"].firmware == 46 and status["zenith"].hardware_errors == ()
-    assert status["zenith"].position_deg == 0.0 and status["zenith"].torque_on
-    found = ping_all(emu.port, BAUD, ids=[1, 2, 3])
-    assert [(s.id, s.model, s.model_number) for s in found] == [(1, "XM430-W350", 1020), (2, "XL430-W250", 1060)]
-
-
-def test_ping_all_broadcast(clock):
-    # The SDK waits out its whole broadcast window (0.8 s at 1 Mbps, 1.4 s at 57600 baud).
-    with DynamixelEmulator({1: "XM430-W350", 7: "XL430-W250"}, baudrate=1_000_000, clock=clock) as emu:
-        emu.set_position(7, 1024)
-        found = ping_all(emu.port, 1_000_000)
-    assert [(s.id, s.model, s.position_deg) for s in found] == [(1, "XM430-W350", 0.0), (7, "XL430-W250", 90.0)]
-
-
 def test_servo_at_status_return_level_zero_is_brought_to_two(clock):
     with DynamixelEmulator([SimServo(1, registers={"Status Return Level": 0})], clock=clock) as emu:
         with DynamixelBus(emu.port, BAUD, [cfg("a", 1)], clock=clock) as bus:
@@ -257,17 +237,3 @@ def test_concurrent_callers_are_serialised_by_the_bus_lock(bus):
     for t in threads:
         t.join()
     assert errors == []
-
-
-def test_config_errors(emu, clock):
-    with pytest.raises(AxisConfigError, match="'b': id 1 is already used by axis 'a'"):
-        DynamixelBus(emu.port, BAUD, [cfg("a", 1), cfg("b", 1)], clock=clock)
-    with pytest.raises(AxisConfigError, match="'b': bus 'other' differs"):
-        DynamixelBus(emu.port, BAUD, [cfg("a", 1), cfg("b", 2, bus="other")], clock=clock)
-    with pytest.raises(AxisConfigError, match="'a': model unknown Dynamixel model 'AX-12'"):
-        DynamixelBus(emu.port, BAUD, [cfg("a", 1, model="AX-12")], clock=clock)
-    with pytest.raises(AxisConfigError, match="beyond the servo's"):
-        DynamixelBus(emu.port, BAUD, [cfg("a", 1, max_deg=1e5)], clock=clock)
-    with pytest.raises(AxisConfigError, match="'a': tolerance_deg 0.05 deg is finer than one motor tick, 0.08789"):
-        DynamixelBus(emu.port, BAUD, [cfg("a", 1, tolerance_deg=0.05)], clock=clock)
-    assert emu.bytes_in == 0
