@@ -39,7 +39,7 @@ def write_tradeoff(rows: Sequence[TradeoffRow], out_dir: str | Path, *, title: s
     dicts = [asdict(r) for r in rows]
     draw = importlib.util.find_spec("matplotlib") is not None
     if draw:
-        notes = plot_tradeoff(dicts, out / "tradeoff.png")
+        notes = plot_tradeoff([_figure_row(r, d) for r, d in zip(rows, dicts)], out / "tradeoff.png")
     else:
         log.warning("matplotlib is not installed (pip install 'gonio[report]'): tradeoff.png not drawn")
         notes = ["the plot is not drawn: matplotlib is not installed (pip install 'gonio[report]')"]
@@ -73,6 +73,21 @@ def write_tradeoff(rows: Sequence[TradeoffRow], out_dir: str | Path, *, title: s
                            "error": r.failed} for r in failed]}
     write_file_atomically(out / "tradeoff.json", (json.dumps(payload, indent=1) + "\n").encode())
     return [out / "tradeoff.md", *([out / "tradeoff.png"] if draw else []), out / "tradeoff.json"]
+
+
+def _figure_row(row: TradeoffRow, values: dict) -> dict:
+    """A row as the figure takes it (processing knows no designs): its point's label ("R=8",
+    "N=8" steps of a half-diff design, an adaptive design's "0.5 h" budget), its line (design
+    and scan), dotted for a fly scan, and its setting's name for a note."""
+    from processing.report import fmt
+
+    fly = row.scan == "fly"
+    if row.design == "adaptive":
+        label = f"{fmt(row.budget_h)} h"
+    else:
+        label = f"{'R' if row.design == 'uniform' else 'N'}={row.resolution}"
+    return {**values, "label": label, "series": row.design + (", fly" if fly else ""), "dotted": fly,
+            "setting": setting_label(row)}
 
 
 def tradeoff_table(rows: Sequence[TradeoffRow]) -> tuple[str, list[str]]:

@@ -16,9 +16,10 @@ from __future__ import annotations
 import io
 import logging
 import math
+import os
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Mapping, Sequence
+from typing import TYPE_CHECKING, Any, Mapping, Sequence
 
 import numpy as np
 
@@ -415,20 +416,21 @@ def plot_textures(g, h, sigma, resolution: int, path, *, max_zenith_deg: float =
 # ----------------------------------------------------------------------------- trade-off figure
 
 
-def plot_tradeoff(rows: Sequence[Mapping], path) -> list[str]:
-    """Reconstruction error against planned hardware hours, one line per design, scan and symmetry.
+def plot_tradeoff(rows: Sequence[Mapping[str, Any]], path: str | os.PathLike[str]) -> list[str]:
+    """Reconstruction error against planned hardware hours, one line per series and symmetry.
 
     Parameters
     ----------
     rows : sequence of mappings
-        Each with ``resolution`` (R, or a half-diff design's steps), ``symmetry`` (str),
-        ``hours`` (planned [h]), ``error`` (the matrix's reconstruction error on the validation
-        set of direction pairs, :mod:`acquisition.tradeoff`) and ``cell_error`` (error at the
-        measured cells, the noise level), optionally ``design`` ("uniform", the default,
-        "half-diff" or "adaptive", whose point is labelled by ``budget_h``), ``scan``
-        ("stop-and-go", the default, or "fly") and ``scattered_error`` (the reconstruction from
-        the scattered samples: drawn where it is finite, in place of ``error``); NaN errors
-        mark settings not simulated.
+        Each with ``hours`` (planned [h]), ``error`` (the matrix's reconstruction error on the
+        validation set of direction pairs, :mod:`acquisition.tradeoff`), ``cell_error`` (error
+        at the measured cells, the noise level) and ``symmetry`` (str); optionally ``label``
+        (the point's annotation, e.g. "R=8"; default ``resolution`` as text), ``series`` (the
+        line the point belongs to besides its symmetry, e.g. the sampling "half-diff, fly";
+        default ""), ``setting`` (how a note names the point; default its label and symmetry),
+        ``dotted`` (bool: the series is drawn dotted, e.g. a scan that moves while measuring)
+        and ``scattered_error`` (the reconstruction from the scattered samples: drawn where it
+        is finite, in place of ``error``); NaN errors mark settings not simulated.
     path : path-like
     """
     fig = _figure(7.2, 4.6)
@@ -439,38 +441,32 @@ def plot_tradeoff(rows: Sequence[Mapping], path) -> list[str]:
     err = np.where(np.isfinite(scattered), scattered, matrix)
     log_e = _set_value_scale(ax, np.concatenate([err, cell]), force_log=True)
     log_h = _set_value_scale(ax, hours, "x", force_log=True)
-    design = [r.get("design", "uniform") for r in rows]
-    scan = [r.get("scan", "stop-and-go") for r in rows]
-    groups = list(dict.fromkeys((d, sc, r["symmetry"]) for d, sc, r in zip(design, scan, rows)))
-    several = len({(d, sc) for d, sc, _ in groups}) > 1
-    notes, drawn = [], False
-
-    def label(i):
-        if design[i] == "adaptive":
-            return f"{fmt(rows[i].get('budget_h'))} h"
-        return f"{'R' if design[i] == 'uniform' else 'N'}={rows[i]['resolution']}"
-
-    for n, (des, sc, sym) in enumerate(groups):
-        sel = [i for i, r in enumerate(rows) if r["symmetry"] == sym and design[i] == des and scan[i] == sc]
-        sel = sorted(sel, key=lambda i: hours[i])
+    labels = [str(r.get("label", r.get("resolution", ""))) for r in rows]
+    series = [str(r.get("series", "")) for r in rows]
+    dotted = [bool(r.get("dotted", False)) for r in rows]
+    groups = list(dict.fromkeys((s, r["symmetry"]) for s, r in zip(series, rows)))
+    several = len({s for s, _ in groups}) > 1
+    notes: list[str] = []
+    drawn = False
+    for n, (ser, sym) in enumerate(groups):
+        sel = sorted((i for i, r in enumerate(rows) if r["symmetry"] == sym and series[i] == ser), key=lambda i: hours[i])
         h, e, c = hours[sel], err[sel], cell[sel]
         ok = _drawable(h, log_h) & _drawable(e, log_e)
-        name = f"{des}{', fly' if sc == 'fly' else ''}, {sym}" if several else sym
+        name = f"{ser}, {sym}" if several else sym
         for i in np.array(sel)[~ok]:
-            what = label(i).replace("=", " = ") if des == "uniform" else f"{des} {label(i).replace('=', ' = ')}"
-            notes.append(f"{what}{' (fly)' if sc == 'fly' else ''}, symmetry {sym}: not drawn "
-                         f"(error {fmt(err[i])}, {fmt(hours[i])} h planned)")
+            setting = rows[i].get("setting", f"{labels[i]}, symmetry {sym}")
+            notes.append(f"{setting}: not drawn (error {fmt(err[i])}, {fmt(hours[i])} h planned)")
         if not ok.any():
             continue
         how = "from the samples" if np.isfinite(scattered[sel]).any() else "matrix"
-        (line,) = ax.plot(h[ok], e[ok], marker=_MARKERS[n % len(_MARKERS)], lw=1.4, ls=":" if sc == "fly" else "-",
+        (line,) = ax.plot(h[ok], e[ok], marker=_MARKERS[n % len(_MARKERS)], lw=1.4, ls=":" if dotted[sel[0]] else "-",
                           label=f"{name}: validation set ({how})")
         cok = ok & _drawable(c, log_e)
         if cok.any():
             ax.plot(h[cok], c[cok], marker=_MARKERS[n % len(_MARKERS)], ms=3, lw=0.8, ls="--", color=line.get_color(),
                     label=f"{name}: at the cells (noise)")
         for i, x, y in zip(np.array(sel)[ok], h[ok], e[ok]):
-            ax.annotate(label(i), (x, y), textcoords="offset points", xytext=(5, 4), fontsize=7, color=line.get_color())
+            ax.annotate(labels[i], (x, y), textcoords="offset points", xytext=(5, 4), fontsize=7, color=line.get_color())
         drawn = True
     if drawn:
         ax.legend(title="design, symmetry reduction" if several else "symmetry reduction", fontsize=7)
