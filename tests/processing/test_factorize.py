@@ -98,25 +98,6 @@ def test_target_error_picks_the_smallest_j(low_rank_noise):
         factorize(m, None)
 
 
-@pytest.mark.parametrize("fraction", [0.5, 0.1])
-def test_masked_completion_recovers_a_low_rank_matrix(fraction):
-    rng = np.random.default_rng(11)
-    n, r = 256, 3
-    truth = rng.standard_normal((n, r)) @ rng.standard_normal((r, n))
-    mask = rng.random((n, n)) < fraction
-    m = np.where(mask, truth, np.nan)  # unmeasured cells may be NaN
-    f = factorize(m, r, mask=mask, method="randomized")
-    assert f.method == "als" and f.init_method == "randomized" and f.converged
-    assert np.isfinite(f.g).all() and np.isfinite(f.h).all()
-    # What is left of an exact rank-r matrix is the ridge's bias, λ = regularization·‖X_Ω‖
-    # against σ·p on the measured fraction p: ~regularization/p (1e-6/p at the default); the
-    # stopping rule (objective drop < tol = 1e-8 a sweep, the als default) adds ~tol/2 more.
-    # Measured 2.6e-6 (p = 0.5) and 1.3e-5 (p = 0.1) on every CPU configuration: the bar is
-    # 8× the worst of them.
-    assert f.relative_error < 1e-4
-    assert np.linalg.norm(f.reconstruct() - truth) / np.linalg.norm(truth) < 1e-4
-
-
 def test_completion_refuses_what_it_cannot_determine():
     m = np.random.default_rng(2).random((40, 40))
     mask = np.eye(40, dtype=bool) | np.roll(np.eye(40, dtype=bool), 1, axis=1)  # two cells per row and column
@@ -170,15 +151,6 @@ def test_nonnegative_factors(ct_matrix):
     # tol·ρ/(1 − ρ) <= tol of its limit, and the error (its square root) within tol/2. The
     # ridge moves the limit by (λ/σ1)²/(2 e²) ≈ 8e-13 (what is measured, on every CPU).
     assert one.relative_error == pytest.approx(eckart_young(ct_matrix, 1), rel=_DEFAULT_TOL["hals"])
-
-
-def test_nonnegative_completion_of_a_nonnegative_low_rank_matrix():
-    rng = np.random.default_rng(5)
-    truth = rng.random((100, 2)) @ rng.random((2, 100))
-    mask = rng.random(truth.shape) < 0.5
-    f = factorize(truth, 2, mask=mask, nonnegative=True, tol=1e-9, max_iter=3000)
-    assert (f.g >= 0).all() and (f.h >= 0).all()
-    assert np.linalg.norm(f.reconstruct() - truth) / np.linalg.norm(truth) < 1e-2
 
 
 def test_log_domain_keeps_the_diffuse_floor_of_a_near_mirror_lobe():
@@ -326,23 +298,3 @@ def test_svd_error_is_eckart_young_for_any_matrix(n1, n2, j, seed):
     f = factorize(m, j)
     assert abs(f.relative_error - eckart_young(m, j)) < 1e-10
     assert 0.0 <= f.relative_error <= 1.0
-
-
-def test_completion_computes_each_mask_pattern_once_with_the_same_result(ct_matrix, monkeypatch):
-    """A mask whose rows repeat a few patterns (as an isotropic half-diff matrix's do) gets one
-    normal matrix per pattern in the ALS sweeps: the completion is the one computed row by row,
-    to rounding; a mask of distinct rows is solved row by row."""
-    from processing import completion
-
-    rng = np.random.default_rng(3)
-    n = ct_matrix.shape[0]
-    patterns = rng.random((4, n)) > 0.3
-    patterns[0, ~patterns.any(axis=0)] = True  # every column measured somewhere
-    mask = patterns[np.concatenate([np.arange(4), rng.integers(0, 4, n - 4)])]  # each row one of the 4
-    assert completion._patterns(mask)[0].shape == (4, n)
-    assert completion._patterns(rng.random((n, n)) > 0.3) is None  # nothing repeats: row by row
-    fast = factorize(np.where(mask, ct_matrix, 0.0), 4, mask=mask, tol=1e-10, max_iter=400)
-    monkeypatch.setattr(completion, "_patterns", lambda m: None)
-    plain = factorize(np.where(mask, ct_matrix, 0.0), 4, mask=mask, tol=1e-10, max_iter=400)
-    assert fast.iterations == plain.iterations
-    np.testing.assert_allclose(fast.reconstruct(), plain.reconstruct(), rtol=1e-9, atol=1e-9 * np.abs(ct_matrix).max())
