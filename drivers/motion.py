@@ -3,7 +3,9 @@
 Each axis follows a trapezoidal velocity profile (accelerate at a_max, cruise at v_max,
 decelerate at a_max) — a triangle when the move is too short to reach v_max. Axes move
 simultaneously, so a move lasts as long as its slowest axis, plus a settle time. One model,
-so that a dry run's duration is the real bench's.
+so that a dry run's duration is the real bench's: :func:`trapezoid_corners` is the one
+statement of the trapezoid, which the Dynamixel driver uses in its register units too
+(:mod:`drivers.dynamixel.units`).
 """
 
 from __future__ import annotations
@@ -25,6 +27,18 @@ def trapezoid_time_s(distance, v_max, a_max) -> np.ndarray:
     return np.where(triangle, 2.0 * np.sqrt(d / a), d / v + v / a)
 
 
+def trapezoid_corners(distance, v_max, a_max) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The corners of a rest-to-rest move over ``distance``, vectorized: ``(t_acc, t_total,
+    v_peak)`` — the acceleration ends at ``t_acc`` [s], the deceleration starts at ``t_total −
+    t_acc`` and ends the move at ``t_total`` (:func:`trapezoid_time_s`), and ``v_peak`` is the
+    velocity between (v_max, or less in a triangle)."""
+    d = np.abs(np.asarray(distance, dtype=float))
+    v = np.asarray(v_max, dtype=float)
+    a = np.asarray(a_max, dtype=float)
+    v_peak = np.minimum(v, np.sqrt(d * a))  # a triangle peaks below v_max
+    return v_peak / a, trapezoid_time_s(d, v, a), v_peak
+
+
 def trapezoid_position(t, distance, v_max, a_max) -> np.ndarray:
     """Distance covered [same unit] at time ``t`` [s] after the start of the move (vectorized).
 
@@ -33,11 +47,8 @@ def trapezoid_position(t, distance, v_max, a_max) -> np.ndarray:
     t = np.asarray(t, dtype=float)
     d_signed = np.asarray(distance, dtype=float)
     d = np.abs(d_signed)
-    v = np.asarray(v_max, dtype=float)
     a = np.asarray(a_max, dtype=float)
-    v_peak = np.minimum(v, np.sqrt(d * a))  # a triangle peaks below v_max
-    t_acc = v_peak / a
-    t_total = trapezoid_time_s(d, v, a)
+    t_acc, t_total, v_peak = trapezoid_corners(d, v_max, a)
     t_c = np.clip(t, 0.0, t_total)
     accel = 0.5 * a * t_c**2
     cruise = 0.5 * a * t_acc**2 + v_peak * (t_c - t_acc)

@@ -8,15 +8,22 @@ Profile Velocity is in 0.229 rev/min per unit and Profile Acceleration in 214.57
 per unit (ROBOTIS e-manual, X-series control table); both are rounded *down* so the servo is
 never faster than the configured limit, and an axis whose limit is below one unit is refused
 (0 would mean "unlimited").
+
+A profile's timing is :mod:`drivers.motion`'s trapezoid in ticks, ticks/s and ticks/s²
+(imported when a profile is timed: numpy, which ``gonio status`` does without).
 """
 
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING
 
 from ..axis_config import AxisConfig, AxisConfigError
 from ..errors import LimitError
 from .control_table import ACCELERATION_UNIT_RPM2, PROFILE_MAX_UNITS, TICKS_PER_TURN, VELOCITY_UNIT_RPM
+
+if TYPE_CHECKING:
+    import numpy as np
 
 # Relative slack when flooring a unit count: a limit that is an exact multiple of the unit
 # must not lose a unit to binary rounding (e.g. 1.374 deg/s -> 0.99999999 units).
@@ -125,8 +132,9 @@ def profile_time_s(distance_ticks: float, velocity_units: int, acceleration_unit
     """Duration of a velocity-based profile from rest to rest, seconds.
 
     Trapezoidal when both units are nonzero (triangular when the distance is too short to
-    reach the velocity), rectangular when the acceleration is 0 (e-manual, Profile
-    Velocity(112)). A velocity of 0 ("no profile") returns 0.
+    reach the velocity: :func:`drivers.motion.trapezoid_time_s`), rectangular when the
+    acceleration is 0 (e-manual, Profile Velocity(112)). A velocity of 0 ("no profile")
+    returns 0.
     """
     d = abs(distance_ticks)
     if velocity_units <= 0 or d == 0:
@@ -134,10 +142,9 @@ def profile_time_s(distance_ticks: float, velocity_units: int, acceleration_unit
     v = ticks_per_s(velocity_units)
     if acceleration_units <= 0:
         return d / v
-    a = ticks_per_s2(acceleration_units)
-    if d <= v * v / a:  # never reaches v: accelerate half way, decelerate the rest
-        return 2.0 * math.sqrt(d / a)
-    return d / v + v / a
+    from ..motion import trapezoid_time_s
+
+    return float(trapezoid_time_s(d, v, ticks_per_s2(acceleration_units)))
 
 
 # -- straight paths in joint space (fly scans) -------------------------------------------------
@@ -148,46 +155,37 @@ SLOWEST_FRACTION = 0.75
 _DEVIATION_SAMPLES = 200
 
 
-def profile_fraction(t_s: float, distance_ticks: float, velocity_units: int, acceleration_units: int) -> float:
-    """Fraction 0 ... 1 of a rest-to-rest profile's travel done ``t_s`` after its start (the
-    servo's trapezoid, triangle or rectangle from its register units; pure Python)."""
+def profile_fraction(t_s: float | np.ndarray, distance_ticks: float, velocity_units: int,
+                     acceleration_units: int) -> np.ndarray:
+    """Fraction 0 ... 1 of a rest-to-rest profile's travel done ``t_s`` after its start,
+    vectorized over ``t_s``: the servo's trapezoid or triangle from its register units
+    (:func:`drivers.motion.trapezoid_position`), a rectangle when the acceleration is 0."""
+    import numpy as np
+
+    from ..motion import trapezoid_position
+
+    t = np.asarray(t_s, dtype=float)
     d = abs(distance_ticks)
     if d == 0 or velocity_units <= 0:
-        return 1.0
+        return np.ones_like(t)
     v = ticks_per_s(velocity_units)
-    if t_s <= 0:
-        return 0.0
     if acceleration_units <= 0:
-        return min(1.0, v * t_s / d)
-    a = ticks_per_s2(acceleration_units)
-    if d <= v * v / a:
-        v = math.sqrt(d * a)
-    ta = v / a
-    total = d / v + ta
-    if t_s >= total:
-        return 1.0
-    if t_s < ta:
-        s = 0.5 * a * t_s * t_s
-    elif t_s < total - ta:
-        s = 0.5 * a * ta * ta + v * (t_s - ta)
-    else:
-        rest = total - t_s
-        s = d - 0.5 * a * rest * rest
-    return s / d
+        return np.clip(v * t / d, 0.0, 1.0)
+    fraction: np.ndarray = trapezoid_position(t, d, v, ticks_per_s2(acceleration_units)) / d
+    return fraction
 
 
 def _axis_deviation_deg(distance_ticks: float, travel_deg: float, units: tuple[int, int], lead_distance_ticks: float,
                         lead_units: tuple[int, int]) -> float:
     """One axis's worst distance [deg] from where the straight line puts it, at the lead's position."""
+    import numpy as np
+
     end = max(profile_time_s(distance_ticks, *units), profile_time_s(lead_distance_ticks, *lead_units))
     if end <= 0:
         return 0.0
-    worst = 0.0
-    for j in range(_DEVIATION_SAMPLES + 1):
-        t = end * j / _DEVIATION_SAMPLES
-        f = profile_fraction(t, distance_ticks, *units) - profile_fraction(t, lead_distance_ticks, *lead_units)
-        worst = max(worst, abs(f))
-    return worst * abs(travel_deg)
+    t = end * np.arange(_DEVIATION_SAMPLES + 1) / _DEVIATION_SAMPLES
+    f = profile_fraction(t, distance_ticks, *units) - profile_fraction(t, lead_distance_ticks, *lead_units)
+    return float(np.max(np.abs(f))) * abs(travel_deg)
 
 
 def path_deviation_deg(distances_ticks: dict, travel_deg: dict, units: dict, lead: str) -> float:
