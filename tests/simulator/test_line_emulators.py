@@ -2,56 +2,18 @@
 
 from __future__ import annotations
 
-import contextlib
 import time
 
 import pytest
-import serial
 
 from drivers.clock import SYSTEM_CLOCK
 from simulator.clock import VirtualClock
 from simulator.emulators.keithley6485 import DEFAULT_IDN, Keithley6485Emulator
 from simulator.emulators.line import Exchange
 from simulator.emulators.newport1830c import Newport1830CEmulator, fmt_watts
-from simulator.emulators.shutter import ShutterEmulator
 
-from ..waiting import HANG_S, NO_REPLY_S, REPLY_S, wait_until
-
-
-@contextlib.contextmanager
-def emulator(cls, *args, **kwargs):
-    e = cls(*args, **kwargs)
-    try:
-        yield e
-    finally:
-        e.close()
-    assert not e.internal_errors
-
-
-@contextlib.contextmanager
-def wire(port: str):
-    s = serial.Serial(port, 9600, timeout=REPLY_S)  # readline returns as soon as the line is in
-    try:
-        yield s
-    finally:
-        s.close()
-
-
-def ask(s: serial.Serial, line: str, timeout: float | None = None) -> str:
-    """Send ``line``, return the reply line ("" if none came within ``timeout``, default REPLY_S)."""
-    previous = s.timeout
-    if timeout is not None:
-        s.timeout = timeout
-    try:
-        s.write(line.encode("ascii") + b"\n")
-        return s.readline().decode("ascii").rstrip("\n")
-    finally:
-        s.timeout = previous
-
-
-def no_reply(s: serial.Serial, line: str) -> bool:
-    """Whether ``line`` gets no reply (listening NO_REPLY_S: a slow machine cannot make one come)."""
-    return ask(s, line, timeout=NO_REPLY_S) == ""
+from ..waiting import HANG_S, NO_REPLY_S, wait_until
+from .line_wire import ask, emulator, no_reply, wire
 
 
 @pytest.fixture
@@ -276,17 +238,3 @@ def test_newport_units_zero_hold(clock):
         assert ask(s, "D?") == held
         s.write(b"G1\n")
         assert ask(s, "D?") == "+.2E-2"
-
-
-# -- shutter model ----------------------------------------------------------------------------------
-def test_shutter_protocol_and_stuck_fault(clock):
-    with emulator(ShutterEmulator, clock=clock, move_s=0.25) as e, wire(e.port) as s:
-        assert ask(s, "STATE?") == "CLOSED"
-        assert ask(s, "OPEN") == "OK" and ask(s, "STATE?") == "OPEN"
-        assert clock.now() == pytest.approx(0.25)
-        assert ask(s, "open") == "ERR unknown command"
-        e.stuck = True
-        assert ask(s, "CLOSE") == "OK" and ask(s, "STATE?") == "OPEN"
-        e.error_next("jammed")
-        assert ask(s, "CLOSE") == "ERR jammed"
-        assert e.moves == 1
