@@ -12,10 +12,8 @@ from simulator.emulators.dynamixel import DynamixelEmulator, SimServo
 from simulator.emulators.reply_faults import KINDS, FaultDraws, ReplyFaults, parse_faults
 
 from ..waiting import REPLY_S
+from .dynamixel_wire import NO_REPLY_S
 
-# How long to listen for a reply that must not come, once the emulator has taken the packet
-# in (a reply would follow at once); a slow machine can only make it listen longer.
-NO_REPLY_S = 0.05
 #: A status packet of the length a ping's reply has (14 bytes).
 REPLY = p.build_status(1, 0, bytes([0x26, 0x04, 0x2E]))
 
