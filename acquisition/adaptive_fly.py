@@ -250,17 +250,17 @@ def pilot_sweeps(campaign, rig) -> list[Sweep]:
 def speed_profile(campaign, rig, fit: dict | None):
     """The ``speed(s, path)`` hook of :func:`acquisition.fly.plan_fly` for a fitted lobe
     (module notes, 3); None (the campaign's speed) without a fit."""
+    from drivers.detector_timing import detector_timing
     from drivers.kinematics import joints_to_angles
     from processing.models import CookTorrance
 
     from .adaptive_model import _directions
     from .fly import SPEED_PIECE_DEG, SWEEP_JOINT, fly_velocity_deg_s
-    from .planner import meter_integration_s
 
     if fit is None:
         return None
     model = CookTorrance(fit["kd"], fit["ks"], fit["roughness"], fit["ior"])
-    t_int = meter_integration_s(rig, campaign.exposures_s[0])
+    t_int = detector_timing(rig.detector).integration_s(campaign.exposures_s[0])
     v0 = fly_velocity_deg_s(campaign, rig)
     vmax = float(rig.axes[SWEEP_JOINT].max_velocity_deg_s)
     cache: dict = {}
@@ -319,8 +319,10 @@ def build_fly_plan(campaign, rig, stages):
     """The campaign's growing fly plan: the stages' plans concatenated (their recorded angles,
     indices ``index_base`` + position) and their recorded items, ordinals shifted — so a plan
     rebuilt from the journal's records is the plan that ran."""
-    from .fly import FlyItem, FlyPlan, estimate_fly, reading_interval_s
-    from .planner import Plan, meter_integration_s, plan_configurations
+    from drivers.detector_timing import detector_timing
+
+    from .fly import FlyItem, FlyPlan, estimate_fly
+    from .planner import Plan, plan_configurations
 
     parts, items, offset, segs = [], [], 0, 0
     for st in stages:
@@ -348,7 +350,8 @@ def build_fly_plan(campaign, rig, stages):
                 {n: np.concatenate([p.joints[n] for p in parts]) for n in names}, index,
                 int(sum(st.n_configurations for st in stages)), {}, estimate)
     exposure = campaign.exposures_s[0]
-    fly = FlyPlan(plan, items, meter_integration_s(rig, exposure), reading_interval_s(rig, exposure))
+    timing = detector_timing(rig.detector)
+    fly = FlyPlan(plan, items, timing.integration_s(exposure), timing.reading_interval_s(exposure))
     fly.estimate = estimate_fly(fly)
     plan.estimate = dict(fly.estimate)
     return fly

@@ -18,7 +18,7 @@ feasible configurations, joint targets and order) and builds the paths:
    (:class:`drivers.fly.FlySegment`, passing through all of them); a configuration alone in
    its run stays a stop-and-go point.
 3. **Velocity.** ``[scan] velocity_deg_s``, or ``max_smear_deg`` over the integration window
-   (:func:`acquisition.planner.meter_integration_s`), capped by every moving axis's maximum
+   (:meth:`drivers.roles.DetectorTiming.integration_s`), capped by every moving axis's maximum
    scaled by its share of the lead's travel (the FlySegment's scaling); the acceleration
    likewise. A ``speed`` hook (``speed(s) -> factor`` of the path fraction s ∈ [0, 1], or a list
    of ``(s_start, s_end, factor)`` pieces; the adaptive design slows down where the lobe is
@@ -29,13 +29,13 @@ feasible configurations, joint targets and order) and builds the paths:
    segment is then flown from whichever end is nearer to where the arms stand.
 5. **Readings.** Back to back: the interval is the integration plus the readout for the
    simulated photocell, the meter's shortest buffered interval for a real meter
-   (:func:`reading_interval_s`); ``count = ceil(duration / interval) + 1``, at most
+   (:meth:`drivers.roles.DetectorTiming.reading_interval_s`); ``count = ceil(duration / interval) + 1``, at most
    :data:`MAX_READINGS` (the Keithley 6485's buffer) — a longer segment is split.
 6. **Estimate.** The planner's keys where they apply (``motion_s``: the moves to each item's
    start with settling; ``capture_s``: the points' captures and the segments' streams;
    ``references_s``, ``darks``, ``whites`` as the fly runner schedules them; ``total_s``),
    plus ``fly_s`` (the segments' streaming time, and on a Keithley 6485 the buffer's read-back
-   after each segment, :func:`transfer_s_per_reading`), ``readings`` and ``time_per_reading_s``
+   after each segment, :attr:`drivers.roles.DetectorTiming.readback_s_per_reading`), ``readings`` and ``time_per_reading_s``
    (the total over every reading), and the stop-and-go plan's ``stop_and_go_total_s`` for
    comparison.
 
@@ -53,13 +53,14 @@ from typing import Callable, Sequence
 
 import numpy as np
 
+from drivers.detector_timing import detector_timing
 from drivers.fly import FlySegment
 from drivers.kinematics import REASONS, classify, joints_to_angles, wrap_deg
 from drivers.motion import move_time_s
-from drivers.rig import CAMERA_DRIVERS, RigConfig
+from drivers.rig import RigConfig
 
 from .campaign import Campaign
-from .planner import READOUT_S, Plan, capture_time_s, make_plan, meter_integration_s, serpentine_order
+from .planner import Plan, capture_time_s, make_plan, serpentine_order
 from .schedule import dark_before as dark_before_items
 from .schedule import reference_counts, reference_time_s
 
@@ -74,12 +75,6 @@ SAMPLE_DEG = 0.1
 SPEED_PIECE_DEG = 5.0
 #: Readings per segment at most (the Keithley 6485's buffer); longer segments are split.
 MAX_READINGS = 2500
-#: Margin on a real meter's buffered interval over its integration time [s].
-METER_MARGIN_S = 0.001
-#: Detector drivers whose devices stream buffered readings (read_buffered).
-STREAMING_DRIVERS = {"simulated": ("simulator.devices", "SimulatedPhotocell"),
-                     "keithley6485": ("drivers.keithley6485", "Keithley6485"),
-                     "newport1830c": ("drivers.newport1830c", "Newport1830C")}
 
 
 @dataclass(frozen=True)
@@ -169,46 +164,13 @@ def check_fly_detector(campaign: Campaign, rig: RigConfig) -> None:
     ``read_buffered``. One line naming the campaign key and the rig's detector."""
     driver = rig.detector.driver if rig.detector is not None else None
     where = f'{campaign.path}: scan.mode: "fly"'
-    if driver in CAMERA_DRIVERS:
+    timing = detector_timing(rig.detector)
+    if timing.camera:
         raise ValueError(f"{where} streams a photocell meter while the arms move; the rig's detector {driver!r} is a "
                          "camera, which measures stop-and-go only (remove [scan] or set mode = \"stop-and-go\")")
-    found = STREAMING_DRIVERS.get(driver) if driver is not None else None
-    if found is not None:
-        import importlib
-
-        found = getattr(importlib.import_module(found[0]), found[1], None)
-    # the class's method, as drivers.roles.BufferedDetector asks of an instance (issubclass on
-    # a Protocol caches its answers per class, so it is not asked here)
-    if found is None or not callable(getattr(found, "read_buffered", None)):
+    if not timing.streams_buffered:
         raise ValueError(f"{where} needs a detector that streams buffered readings (read_buffered); the rig "
                          f"{rig.path}'s detector {driver!r} does not (use stop-and-go)")
-
-
-def reading_interval_s(rig: RigConfig, exposure_s: float) -> float:
-    """The interval [s] of back-to-back buffered readings: integration + readout on the
-    simulated photocell; on a real meter its integration window plus :data:`METER_MARGIN_S`
-    (the Keithley's arm timer must not be shorter than the integration), in whole ms."""
-    d = rig.detector
-    if d is None:  # check_fly_detector refuses such a rig first
-        raise ValueError(f"{rig.path}: the rig has no [detector]; nothing could be measured")
-    window = meter_integration_s(rig, exposure_s)
-    if d.driver.startswith("simulated"):
-        readout = d.options.get("readout_s")
-        return window + (READOUT_S["simulated"] if readout is None else float(readout))
-    return math.ceil((window + METER_MARGIN_S) * 1000.0 - 1e-9) / 1000.0
-
-
-def transfer_s_per_reading(rig: RigConfig) -> float:
-    """Wire time [s] of one buffered reading read back after its segment: the Keithley 6485
-    sends its buffer with ``TRAC:DATA?`` (~43 bytes a reading at the rig's baud rate, default
-    9600: 45 ms — more than a reading's interval; 57600 baud makes it 7.5 ms); the Newport's
-    readings are answered during the run, the simulator's cost nothing."""
-    d = rig.detector
-    if d is None or d.driver != "keithley6485":
-        return 0.0
-    from drivers.keithley6485 import _DATA_BYTES
-
-    return _DATA_BYTES * 10.0 / float(d.options.get("baudrate", 9600))
 
 
 def fly_velocity_deg_s(campaign: Campaign, rig: RigConfig) -> float:
@@ -219,7 +181,7 @@ def fly_velocity_deg_s(campaign: Campaign, rig: RigConfig) -> float:
         raise ValueError(f"{campaign.path}: no [scan]: a stop-and-go campaign has no fly velocity")
     if scan.velocity_deg_s is not None:
         return float(scan.velocity_deg_s)
-    return float(scan.max_smear_deg) / meter_integration_s(rig, campaign.exposures_s[0])
+    return float(scan.max_smear_deg) / detector_timing(rig.detector).integration_s(campaign.exposures_s[0])
 
 
 def _segment(rig: RigConfig, start: dict, end: dict, velocity: float) -> FlySegment:
@@ -463,8 +425,8 @@ def plan_fly(campaign: Campaign, rig: RigConfig, plan: Plan | None = None, *,
     check_fly_detector(campaign, rig)
     plan = plan if plan is not None else make_plan(campaign, rig)
     exposure = campaign.exposures_s[0]
-    integration = meter_integration_s(rig, exposure)
-    interval = reading_interval_s(rig, exposure)
+    timing = detector_timing(rig.detector)
+    integration, interval = timing.integration_s(exposure), timing.reading_interval_s(exposure)
     velocity = fly_velocity_deg_s(campaign, rig)
     items = _items_ordered(rig, plan, _runs(rig, plan), velocity, interval, speed) if len(plan) else []
     fly = FlyPlan(plan, items, integration, interval)
@@ -494,7 +456,7 @@ def estimate_fly(fly: FlyPlan) -> dict[str, float]:
     here = {n: a.park_deg for n, a in rig.axes.items() if n in fly.plan.joints}
     motion = fly_s = 0.0
     per = capture_time_s(c, rig)
-    transfer = transfer_s_per_reading(rig)
+    transfer = detector_timing(rig.detector).readback_s_per_reading
     points = 0
     for it in fly.items:
         start = item_start(fly, it)

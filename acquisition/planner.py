@@ -27,9 +27,10 @@ from itertools import permutations
 
 import numpy as np
 
+from drivers.detector_timing import detector_timing
 from drivers.kinematics import REASONS, classify, wrap_deg
 from drivers.motion import trapezoid_time_s
-from drivers.rig import CAMERA_DRIVERS, RigConfig
+from drivers.rig import RigConfig
 from processing.geometry import HemisphereGrid
 
 from .campaign import Campaign
@@ -40,9 +41,6 @@ log = logging.getLogger(__name__)
 
 #: Angles are compared at this resolution [deg] when finding symmetric configurations.
 ANGLE_QUANTUM_DEG = 1e-6
-#: Readout / overhead per capture [s], by detector driver (on top of the exposure).
-READOUT_S = {"keithley6485": 0.01, "newport1830c": 0.1, "opencv": 0.05, "raw-tether": 1.5, "simulated": 0.005,
-             "simulated-camera": 0.05, None: 0.0}
 
 
 @dataclass
@@ -246,14 +244,12 @@ def lower_bound_motion_s(rig: RigConfig, joints: dict[str, np.ndarray]) -> float
 
 def capture_time_s(campaign: Campaign, rig: RigConfig) -> float:
     """Hardware seconds of one configuration's captures (every exposure, every repeat): the
-    time each integrates over (:func:`meter_integration_s`) plus the detector's readout."""
-    det = rig.detector
-    if det is None:  # check_capture refuses such a rig first
+    time each integrates over plus the detector's readout, as the detector describes itself
+    (:func:`drivers.detector_timing.detector_timing`)."""
+    if rig.detector is None:  # check_capture refuses such a rig first
         raise ValueError(f"{rig.path}: the rig has no [detector]; nothing could be measured")
-    readout = READOUT_S.get(det.driver, 0.0)
-    if det.driver.startswith("simulated") and det.options.get("readout_s") is not None:
-        readout = det.options["readout_s"]
-    return campaign.repeats * sum(meter_integration_s(rig, e) + readout for e in campaign.exposures_s)
+    timing = detector_timing(rig.detector)
+    return campaign.repeats * sum(timing.integration_s(e) + timing.readout_s for e in campaign.exposures_s)
 
 
 def check_capture(campaign: Campaign, rig: RigConfig) -> None:
@@ -261,50 +257,19 @@ def check_capture(campaign: Campaign, rig: RigConfig) -> None:
     driver = rig.detector.driver if rig.detector else None
     if driver is None:
         raise ValueError(f"{rig.path}: the rig has no [detector]; nothing could be measured")
-    if len(campaign.exposures_s) > 1 and driver not in CAMERA_DRIVERS:
+    timing = detector_timing(rig.detector)
+    if len(campaign.exposures_s) > 1 and not timing.camera:
         raise ValueError(f"{campaign.path}: capture.exposures_s: an exposure bracket {list(campaign.exposures_s)} needs a "
                          f"camera; the rig's detector {driver!r} takes one integration time")
     if takes_darks(campaign, rig) and rig.light is not None and rig.light.driver == "always-on":
         raise ValueError(f"{campaign.path}: reference.dark_every: the rig's light is always on (no shutter), so no dark "
                          f"measurement is possible; set dark_every = 0 or add a shutter")
-    limits = meter_integration_limits_s(rig)
+    limits = timing.integration_limits_s()
     exposure = campaign.exposures_s[0]
     # a hair of tolerance, as the drivers allow: 1/60 s at 60 Hz is NPLC 1 whatever the rounding
     if limits is not None and not limits[0] * (1 - 1e-9) <= exposure <= limits[1] * (1 + 1e-9):
         raise ValueError(f"{campaign.path}: capture.exposures_s: {exposure:g} s cannot be the {driver} detector's "
                          f"integration time; it takes {limits[0]:g} ... {limits[1]:g} s on this rig")
-
-
-def meter_integration_limits_s(rig: RigConfig) -> tuple[float, float] | None:
-    """The integration times [s] the rig's meter can be set to (None: not a real meter)."""
-    d = rig.detector
-    if d is not None and d.driver == "keithley6485":
-        from drivers.keithley6485 import integration_limits_s as keithley_limits_s
-
-        return keithley_limits_s(d.options.get("line_frequency_hz", 50))
-    if d is not None and d.driver == "newport1830c":
-        from drivers.newport1830c import SAMPLE_PERIOD_S
-        from drivers.newport1830c import integration_limits_s as newport_limits_s
-
-        return newport_limits_s(d.options.get("sample_period_s", SAMPLE_PERIOD_S))
-    return None
-
-
-def meter_integration_s(rig: RigConfig, exposure_s: float) -> float:
-    """The seconds the rig's detector integrates over for an exposure of ``exposure_s``.
-
-    On a Newport 1830-C the window of the averaging filter its driver picks for the exposure
-    (:func:`drivers.newport1830c.integration_window_s` on the rig's ``sample_period_s``: the
-    filter averaging the most samples that fit, e.g. 0.16 s for 0.5 s); on a Keithley 6485
-    the exposure itself (NPLC = exposure × mains frequency is exact within the NPLC range,
-    which :func:`check_capture` enforces); on anything else the exposure.
-    """
-    d = rig.detector
-    if d is not None and d.driver == "newport1830c":
-        from drivers.newport1830c import SAMPLE_PERIOD_S, integration_window_s
-
-        return integration_window_s(exposure_s, d.options.get("sample_period_s", SAMPLE_PERIOD_S))
-    return float(exposure_s)
 
 
 def check_run(campaign: Campaign, rig: RigConfig) -> None:

@@ -111,11 +111,11 @@ def test_a_budget_below_the_pilot_is_refused(rig):
 
 
 def test_the_velocity_profile_slows_down_where_the_lobe_is_steep(rig):
-    from acquisition.planner import meter_integration_s
+    from drivers.detector_timing import detector_timing
 
     c = campaign()
     vmax = rig.axes[SWEEP_JOINT].max_velocity_deg_s
-    t_int = meter_integration_s(rig, c.exposures_s[0])
+    t_int = detector_timing(rig.detector).integration_s(c.exposures_s[0])
     sweep = [Sweep(0.0, 30.0, 0.0)]
     sharp = {"kd": 0.2, "ks": 0.6, "roughness": 0.03, "ior": 1.5}
     _, fly = fly_stage(c, rig, sweep, 1, "refine", 0, sharp, None)

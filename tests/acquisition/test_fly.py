@@ -106,8 +106,9 @@ def test_gonio_plan_prints_the_fly_scan(fly_file, tmp_path, capsys):
 def test_cameras_and_detectors_that_do_not_stream_are_refused(fly_file, tmp_path, monkeypatch, capsys):
     import tomllib
 
+    from drivers import detector_timing
     from drivers.rig import parse_rig
-    from simulator.devices import SimulatedPhotocell
+    from drivers.roles import DetectorTiming
 
     text = DEMO_RIG.read_text().replace('[detector]\ndriver = "simulated"', '[detector]\ndriver = "simulated-camera"')
     cam = tmp_path / "cam.toml"
@@ -116,7 +117,8 @@ def test_cameras_and_detectors_that_do_not_stream_are_refused(fly_file, tmp_path
     err = capsys.readouterr().err
     assert "camera" in err and "stop-and-go" in err and err.count("\n") == 1
     assert not (tmp_path / "c").exists()  # refused before anything is written
-    monkeypatch.delattr(SimulatedPhotocell, "read_buffered")
+    # a photocell that describes itself as not streaming (every real one streams)
+    monkeypatch.setitem(detector_timing.TIMED_HERE, "simulated", lambda options: DetectorTiming())
     with pytest.raises(ValueError, match="read_buffered"):
         plan_fly(load_campaign(fly_file), parse_rig(tomllib.loads(DEMO_RIG.read_text()), DEMO_RIG))
 

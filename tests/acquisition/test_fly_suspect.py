@@ -51,7 +51,10 @@ def test_a_keithleys_buffer_read_back_is_in_the_fly_estimate():
     reading's interval — the plan counts it, and a faster line makes it cheaper."""
     import dataclasses
 
-    from acquisition.fly import transfer_s_per_reading
+    from drivers.detector_timing import detector_timing
+
+    def transfer_s_per_reading(rig):
+        return detector_timing(rig.detector).readback_s_per_reading
 
     rig = load_rig(DEFAULTS / "demo_rig.toml")
     assert transfer_s_per_reading(rig) == 0.0  # the simulated photocell

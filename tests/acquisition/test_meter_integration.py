@@ -138,12 +138,14 @@ def test_gonio_plan_refuses_an_exposure_the_meter_cannot_take(tmp_path, capsys, 
     (NEWPORT + "sample_period_s = 0.1\n", 1.0, 0.4),
 ], ids=["keithley", "newport-0.5s", "newport-0.1s", "newport-0.64s", "newport-period-0.1s"])
 def test_the_plan_estimates_a_capture_by_the_window_the_meter_integrates_over(detector, exposure_s, window_s):
-    from acquisition.planner import READOUT_S, capture_time_s, make_plan, meter_integration_s
+    from acquisition.planner import capture_time_s, make_plan
+    from drivers.detector_timing import detector_timing
 
     rig, campaign = rig_with(detector), campaign_with(exposure_s)
-    assert meter_integration_s(rig, exposure_s) == window_s  # samples × period, × a power of two: exact
+    timing = detector_timing(rig.detector)
+    assert timing.integration_s(exposure_s) == window_s  # samples × period, × a power of two: exact
     per = capture_time_s(campaign, rig)
-    assert per == window_s + READOUT_S[rig.detector.driver]
+    assert per == window_s + {"keithley6485": 0.01, "newport1830c": 0.1}[rig.detector.driver]
     plan = make_plan(campaign, rig)
     assert len(plan) > 0
     assert plan.estimate["capture_s"] == pytest.approx(len(plan) * per, rel=EPS64)  # one product
@@ -161,7 +163,7 @@ def test_the_rig_sample_period_sets_the_limits_the_plan_checks():
 def test_the_planner_and_the_driver_agree_on_the_window(period_s):
     """The bench opens the meter on the rig's sample period; what it sets is what the plan estimated."""
     from acquisition.bench import open_bench
-    from acquisition.planner import meter_integration_s
+    from drivers.detector_timing import detector_timing
 
     rig = rig_with(NEWPORT + f"sample_period_s = {period_s!r}\n")
     lo, hi = period_s, 16 * period_s
@@ -171,7 +173,7 @@ def test_the_planner_and_the_driver_agree_on_the_window(period_s):
             open_bench(emulated.rig, clock=clock, axes=False) as bench:
         assert bench.detector.sample_period_s == emulated.detector.sample_period_s == period_s
         for exposure_s in exposures:
-            assert bench.detector.set_integration_s(exposure_s) == meter_integration_s(rig, exposure_s), exposure_s
+            assert bench.detector.set_integration_s(exposure_s) == detector_timing(rig.detector).integration_s(exposure_s), exposure_s
 
 
 def test_a_newport_campaign_on_a_longer_sample_period_journals_its_window(tmp_path):
