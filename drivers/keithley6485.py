@@ -190,18 +190,10 @@ class Keithley6485(LineInstrument):
 
     Parameters
     ----------
-    port : str
-        Device path or pyserial URL.
-    baudrate : int
-        Must match the front-panel setting (bit/s).
-    timeout_s : float
-        Default wall-clock timeout for configuration commands and :meth:`identify`.
-    terminator : str
-        Line terminator, as set on the instrument (LF recommended).
-    clock : Clock
-        Time source for ``Reading.time_s`` (share a VirtualClock with an emulator).
-    name : str
-        The detector's name in the rig.
+    port, baudrate, timeout_s, terminator, clock, name
+        As :class:`~drivers.line_instrument.LineInstrument`'s: the baud rate must match the
+        front panel's, the terminator too (LF recommended); ``timeout_s`` is the default for
+        configuration commands and :meth:`identify`.
     line_frequency_hz : {50, 60}
         The mains frequency, for :meth:`set_integration_s` (NPLC = seconds × frequency).
 
@@ -237,7 +229,6 @@ class Keithley6485(LineInstrument):
         if line_frequency_hz not in LINE_FREQUENCIES_HZ or isinstance(line_frequency_hz, bool):
             raise ValueError(f"{self.label(name, port)}: line_frequency_hz {line_frequency_hz!r} must be 50 or 60")
         self.line_frequency_hz = int(line_frequency_hz)
-        self.baudrate = int(baudrate)
         # What we know of the instrument's state (None: not known yet).
         self._range: float | str | None = None
         self._nplc: float | None = None
@@ -357,16 +348,10 @@ class Keithley6485(LineInstrument):
             return "range (unknown)"
 
     def _query_bool(self, command: str, timeout_s: float) -> bool:
-        reply = self._line.query(command, timeout_s).strip()
-        if reply not in ("0", "1"):
-            raise ProtocolError(self.device, f"reply to {command!r} is {reply!r}, expected '0' or '1'")
-        return reply == "1"
+        return self._query_reply(command, timeout_s, ("0", "1").__contains__, "'0' or '1'") == "1"
 
     def _query_float(self, command: str, timeout_s: float) -> float:
-        reply = self._line.query(command, timeout_s).strip()
-        if not re.fullmatch(_NUMBER, reply):
-            raise ProtocolError(self.device, f"reply to {command!r} is {reply!r}, expected a number")
-        return float(reply)
+        return float(self._query_reply(command, timeout_s, lambda r: re.fullmatch(_NUMBER, r) is not None, "a number"))
 
     # -- buffered, timed readings -------------------------------------------------------------------
     def read_buffered(self, count: int, interval_s: float, timeout_s: float | None = None) -> BufferedReadings:
@@ -404,12 +389,7 @@ class Keithley6485(LineInstrument):
             instrument is then aborted (``ABOR``, ``TRAC:FEED:CONT NEV``) and its trigger model
             put back, best effort.
         """
-        np = _numpy()
-        if isinstance(count, bool) or not isinstance(count, (int, np.integer)):
-            raise ValueError(f"{self.device}: buffered reading count {count!r} must be an integer 1 ... {BUFFER_MAX}")
-        n = int(count)
-        if not 1 <= n <= BUFFER_MAX:
-            raise LimitError(self.device, "buffered reading count", n, 1, BUFFER_MAX)
+        n = self._buffered_count(count, BUFFER_MAX)
         dt = float(interval_s)
         if not (math.isfinite(dt) and ARM_TIMER_S[0] <= dt <= ARM_TIMER_S[1]):
             raise LimitError(self.device, "buffered reading interval", dt, *ARM_TIMER_S, "s")

@@ -57,7 +57,7 @@ from __future__ import annotations
 import logging
 
 from .clock import SYSTEM_CLOCK, Clock
-from .errors import ClosesSafely, DeviceError, HardwareFault, ProtocolError, check_timeout
+from .errors import ClosesSafely, DeviceError, HardwareFault, check_timeout
 from .line_instrument import LineInstrument
 
 log = logging.getLogger(__name__)
@@ -109,20 +109,11 @@ class SerialShutter(LineInstrument):
 
     Parameters
     ----------
-    port : str
-        Device path or pyserial URL.
-    baudrate : int
-        Bit/s.
-    timeout_s : float
-        Default wall-clock timeout per command; must cover the blade's travel.
-    terminator : str
-        Command terminator.
-    clock : Clock
-        Used for ``settle_s``.
+    port, baudrate, timeout_s, terminator, clock, name
+        As :class:`~drivers.line_instrument.LineInstrument`'s: ``timeout_s``, the default
+        per command, must cover the blade's travel; the clock times ``settle_s``.
     settle_s : float
         Seconds to wait after opening the port before the first command (Arduino reset).
-    name : str
-        The light's name in the rig.
 
     Raises
     ------
@@ -158,7 +149,7 @@ class SerialShutter(LineInstrument):
     def _state(self, timeout_s: float) -> str:
         reply = self._ask("STATE?", timeout_s)
         if reply not in ("OPEN", "CLOSED"):
-            raise ProtocolError(self.device, f"reply to 'STATE?' is {reply!r}, expected 'OPEN' or 'CLOSED'")
+            raise self._unexpected_reply("STATE?", reply, "'OPEN' or 'CLOSED'")
         return reply
 
     def _move(self, command: str, want: str, timeout_s: float | None) -> None:
@@ -167,7 +158,7 @@ class SerialShutter(LineInstrument):
         with self._lock:
             reply = self._ask(command, t)
             if reply != "OK":
-                raise ProtocolError(self.device, f"reply to {command!r} is {reply!r}, expected 'OK'")
+                raise self._unexpected_reply(command, reply, "'OK'")
             state = self._state(self._left(deadline))
             if state != want:
                 raise HardwareFault(self.device, f"shutter reports {state} after {command} (expected {want}): stuck?")

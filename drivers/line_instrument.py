@@ -5,9 +5,13 @@ shutter (:mod:`drivers.light`) each hold one line-oriented port. :class:`LineIns
 keeps their common part in one place:
 
 - the identity: ``name``, ``port`` and the ``device`` label every error names,
-  ``"KIND NAME (PORT)"``;
+  ``"KIND NAME (PORT)"``; the line's ``baudrate`` (for the wire time of what is sent);
 - the default timeout ``timeout_s`` (validated) and the :class:`~drivers.clock.Clock`;
 - one lock around every exchange, and the :class:`~drivers.serial_line.SerialLine`;
+- replies checked for their form: :meth:`~LineInstrument._query_reply` and
+  :meth:`~LineInstrument._unexpected_reply` (``"reply to 'CMD' is 'R', expected E"``); a
+  buffered run's reading count checked before anything is sent
+  (:meth:`~LineInstrument._buffered_count`);
 - timeouts: :meth:`~LineInstrument._timeout` (a call's own or the default, validated),
   :meth:`~LineInstrument._deadline` and :meth:`~LineInstrument._left` (wall-clock seconds,
   as the line measures them);
@@ -20,11 +24,13 @@ keeps their common part in one place:
 
 from __future__ import annotations
 
+import operator
 import threading
 import time
+from typing import Callable, SupportsIndex
 
 from .clock import SYSTEM_CLOCK, Clock
-from .errors import ClosesSafely, check_timeout
+from .errors import ClosesSafely, LimitError, ProtocolError, check_timeout
 from .serial_line import SerialLine
 
 #: The smallest time left that :meth:`LineInstrument._left` hands on: an exhausted budget
@@ -38,7 +44,9 @@ class LineInstrument(ClosesSafely):
     Subclasses set :attr:`kind` (the first word of :attr:`device`), check their own
     settings before calling ``super().__init__`` (which opens the port, so a bad setting
     opens nothing), and override :meth:`_make_safe` when closing must leave the hardware in a
-    safe state.
+    safe state. Their constructors take ``port, baudrate, timeout_s, terminator, clock`` in
+    that order, then keyword-only ``name`` and their own settings; the parameters below are
+    documented here once.
 
     Parameters
     ----------
@@ -47,7 +55,7 @@ class LineInstrument(ClosesSafely):
     name : str
         The instrument's name in the rig.
     baudrate : int
-        Bit/s.
+        Bit/s, as set on the instrument.
     timeout_s : float
         Default wall-clock timeout of a command.
     terminator : str
@@ -55,7 +63,7 @@ class LineInstrument(ClosesSafely):
     read_terminator : str
         Ends a reply line (a CR before it is dropped as well).
     clock : Clock
-        Time source for readings and waits.
+        Time source for readings and waits (share a VirtualClock with an emulator).
 
     Raises
     ------
@@ -80,6 +88,7 @@ class LineInstrument(ClosesSafely):
     ) -> None:
         self.name = name
         self.port = port
+        self.baudrate = int(baudrate)
         self.device = self.label(name, port)
         self.timeout_s = check_timeout(self.device, timeout_s)
         self.clock = clock
@@ -91,6 +100,29 @@ class LineInstrument(ClosesSafely):
     def label(cls, name: str, port: str) -> str:
         """The ``device`` label of an instrument ``name`` on ``port``, e.g. ``"keithley6485 pd (/dev/ttyUSB0)"``."""
         return f"{cls.kind} {name} ({port})"
+
+    # -- replies --------------------------------------------------------------------------------
+    def _unexpected_reply(self, command: str, reply: str, expected: str) -> ProtocolError:
+        """The error for a reply to ``command`` not of the form ``expected`` (e.g. ``"an integer"``)."""
+        return ProtocolError(self.device, f"reply to {command!r} is {reply!r}, expected {expected}")
+
+    def _query_reply(self, command: str, timeout_s: float, accepts: Callable[[str], bool], expected: str) -> str:
+        """Send ``command``, return its reply line stripped if ``accepts`` it, else raise
+        :meth:`_unexpected_reply`'s ProtocolError."""
+        reply = self._line.query(command, timeout_s).strip()
+        if not accepts(reply):
+            raise self._unexpected_reply(command, reply, expected)
+        return reply
+
+    def _buffered_count(self, count: object, most: int) -> int:
+        """``count`` readings of a buffered run as an int, checked before anything is sent:
+        ValueError unless an integer (a bool is not one), LimitError outside 1 ... ``most``."""
+        if isinstance(count, bool) or not isinstance(count, SupportsIndex):
+            raise ValueError(f"{self.device}: buffered reading count {count!r} must be an integer 1 ... {most}")
+        n = operator.index(count)
+        if not 1 <= n <= most:
+            raise LimitError(self.device, "buffered reading count", n, 1, most)
+        return n
 
     # -- timeouts (wall-clock, as the line measures them) ------------------------------------
     def _timeout(self, timeout_s: float | None) -> float:

@@ -199,18 +199,10 @@ class Newport1830C(LineInstrument):
 
     Parameters
     ----------
-    port : str
-        Device path or pyserial URL.
-    baudrate : int
-        Bit/s; the meter's RS-232 runs at 9600.
-    timeout_s : float
-        Default wall-clock timeout per query for configuration and :meth:`identify`.
-    terminator : str
-        Command terminator (LF).
-    clock : Clock
-        Time source for ``Reading.time_s`` and for waiting while the meter is busy.
-    name : str
-        The detector's name in the rig.
+    port, baudrate, timeout_s, terminator, clock, name
+        As :class:`~drivers.line_instrument.LineInstrument`'s: the meter's RS-232 runs at
+        9600 baud, its commands end with LF; ``timeout_s`` is the default per query for
+        configuration and :meth:`identify`; the clock also times the waits while it is busy.
     wavelength_limits_nm : (int, int)
         The detector's calibrated span, checked before ``W`` is sent.
     busy_poll_s : float
@@ -250,7 +242,6 @@ class Newport1830C(LineInstrument):
         self.wavelength_limits_nm = (int(wavelength_limits_nm[0]), int(wavelength_limits_nm[1]))
         self.busy_poll_s = float(busy_poll_s)
         self.sample_period_s = float(sample_period_s)
-        self.baudrate = int(baudrate)
         if not (math.isfinite(self.sample_period_s) and self.sample_period_s > 0):
             raise ValueError(f"{self.label(name, port)}: sample_period_s {sample_period_s!r} must be > 0")
         self._ready = False  # status cleared and units set to watts
@@ -262,10 +253,7 @@ class Newport1830C(LineInstrument):
 
     # -- low level -------------------------------------------------------------------------------
     def _query_int(self, command: str, timeout_s: float) -> int:
-        reply = self._line.query(command, timeout_s).strip()
-        if not _INT_RE.match(reply):
-            raise ProtocolError(self.device, f"reply to {command!r} is {reply!r}, expected an integer")
-        return int(reply)
+        return int(self._query_reply(command, timeout_s, lambda r: _INT_RE.match(r) is not None, "an integer"))
 
     def status(self, timeout_s: float | None = None) -> int:
         """The status byte (``Q?``), 0 ... 255; see the module docstring for its bits."""
@@ -409,11 +397,7 @@ class Newport1830C(LineInstrument):
             A missing or malformed reply (names which reading), a command error; the filter
             is put back first, best effort (a failure doing so is noted on the error).
         """
-        if isinstance(count, bool) or not hasattr(count, "__index__"):
-            raise ValueError(f"{self.device}: buffered reading count {count!r} must be an integer 1 ... {BUFFERED_MAX}")
-        n = int(count)
-        if not 1 <= n <= BUFFERED_MAX:
-            raise LimitError(self.device, "buffered reading count", n, 1, BUFFERED_MAX)
+        n = self._buffered_count(count, BUFFERED_MAX)
         dt = float(interval_s)
         if not (math.isfinite(dt) and self.sample_period_s * (1 - 1e-9) <= dt <= BUFFERED_INTERVAL_MAX_S):
             exc = LimitError(self.device, "buffered reading interval", dt, self.sample_period_s, BUFFERED_INTERVAL_MAX_S, "s")
