@@ -1,10 +1,14 @@
 """The radiometric calibration tests' frames: DNG files of the simulator's sensor model with a
-known dark current, read noise and gain, and hot pixels where wanted."""
+known dark current, read noise and gain, and hot pixels where wanted; a simulated vignetted
+camera looking at a uniform target (the flats)."""
 
 import numpy as np
 
 from calibration.radiometric import read_plane, stack_frames
+from simulator.camera import SimulatedCamera
+from simulator.clock import VirtualClock
 from simulator.dng import write_dng
+from simulator.render import Intrinsics, PointLight, Vignetting, look_at
 from simulator.sensor import Sensor, digitize, noise_rng
 
 H, W = 120, 160
@@ -43,3 +47,17 @@ def dark_files(folder, sensor=SENSOR, hot=None, frames=4):
 
 def load(paths):
     return stack_frames(read_plane(p) for p in paths)
+
+
+INTR = Intrinsics.centred(W, H, 200.0)
+VIGNETTING = Vignetting(cos4=True, poly=(-0.15,))  # 43 % darker in the corners
+
+
+def uniform_target_camera(folder, irradiance_w_m2=12.0, vignetting=VIGNETTING, seed=3):
+    """A simulated vignetted camera 0.3 m above a 20 m Lambertian sheet lit from 1 km: uniform radiance."""
+    from processing.models import Lambert
+
+    light = None if irradiance_w_m2 == 0 else PointLight.from_irradiance((0.0, 0.0, 1000.0), irradiance_w_m2)
+    pose = look_at((0.0, 0.0, 0.3))
+    return SimulatedCamera(Lambert(1.0), lambda: (pose, light), VirtualClock(), intrinsics=INTR, folder=folder,
+                           vignetting=vignetting, sample_size_m=20.0, seed=seed)

@@ -12,12 +12,9 @@ from calibration.files import CalibrationError  # noqa: E402
 from calibration.flatfield import correct_mosaic, flat_field, load_flat, save_flat  # noqa: E402
 from calibration.radiometric import stack_frames  # noqa: E402
 from processing.raw import read_raw  # noqa: E402
-from simulator.camera import SimulatedCamera  # noqa: E402
-from simulator.clock import VirtualClock  # noqa: E402
 from simulator.dng import write_dng  # noqa: E402
-from simulator.render import Intrinsics, PointLight, Vignetting, look_at  # noqa: E402
 
-from .radiometric_frames import SENSOR, H, W, dark_files, hot_map, load  # noqa: E402
+from .radiometric_frames import INTR, SENSOR, VIGNETTING, H, W, dark_files, hot_map, load, uniform_target_camera  # noqa: E402
 
 
 def test_correct_mosaic_subtracts_the_dark_and_flags_hot_pixels(tmp_path):
@@ -33,20 +30,6 @@ def test_correct_mosaic_subtracts_the_dark_and_flags_hot_pixels(tmp_path):
     assert np.all(corrected[flagged] == 0)
 
 
-
-
-INTR = Intrinsics.centred(W, H, 200.0)
-VIGNETTING = Vignetting(cos4=True, poly=(-0.15,))  # 43 % darker in the corners
-
-
-def uniform_target_camera(folder, irradiance_w_m2=12.0, vignetting=VIGNETTING, seed=3):
-    """A simulated vignetted camera 0.3 m above a 20 m Lambertian sheet lit from 1 km: uniform radiance."""
-    from processing.models import Lambert
-
-    light = None if irradiance_w_m2 == 0 else PointLight.from_irradiance((0.0, 0.0, 1000.0), irradiance_w_m2)
-    pose = look_at((0.0, 0.0, 0.3))
-    return SimulatedCamera(Lambert(1.0), lambda: (pose, light), VirtualClock(), intrinsics=INTR, folder=folder,
-                           vignetting=vignetting, sample_size_m=20.0, seed=seed)
 
 
 def per_position_mean_one(a):

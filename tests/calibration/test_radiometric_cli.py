@@ -19,7 +19,7 @@ from calibration.linearity import load_linearity  # noqa: E402
 from drivers.rig import parse_rig  # noqa: E402
 
 from ..acquisition.test_manual import SIM_RIG  # noqa: E402
-from .test_radiometric import SENSOR, dark_files, hot_map, uniform_target_camera, write_frames  # noqa: E402
+from .radiometric_frames import SENSOR, dark_files, hot_map, uniform_target_camera, write_frames  # noqa: E402
 from .test_radiometric_references import campaign, rig_with  # noqa: E402
 
 
