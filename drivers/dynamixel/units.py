@@ -64,6 +64,18 @@ def acceleration_unit_deg_s2(cfg: AxisConfig) -> float:
     return ACCELERATION_UNIT_RPM2 / 10.0 / abs(cfg.gear_ratio)
 
 
+def _limit_units(cfg: AxisConfig, key: str, motor_value: float, motor_unit: float, smallest_deg: float,
+                 quantity: str, unit: str) -> int:
+    """A configured limit ``cfg.<key>`` (``motor_value`` at the motor) in register units of
+    ``motor_unit``, rounded down, at most :data:`PROFILE_MAX_UNITS`; below one unit (``smallest_deg``
+    at the joint, in ``unit``) an AxisConfigError naming the key."""
+    units = _floor_units(motor_value / motor_unit)
+    if units < 1:
+        raise AxisConfigError(cfg.name, key, f"{getattr(cfg, key):g} {unit} is below the servo's smallest profile "
+                              f"{quantity} {smallest_deg:.4g} {unit} at the joint")
+    return min(units, PROFILE_MAX_UNITS)
+
+
 def profile_velocity_units(cfg: AxisConfig) -> int:
     """Profile Velocity (112) for the axis's ``max_velocity_deg_s``, rounded down.
 
@@ -74,12 +86,7 @@ def profile_velocity_units(cfg: AxisConfig) -> int:
         honour (0 means "as fast as possible").
     """
     rpm = cfg.max_velocity_deg_s * abs(cfg.gear_ratio) / 6.0  # deg/s -> rev/min
-    units = _floor_units(rpm / VELOCITY_UNIT_RPM)
-    if units < 1:
-        smallest = velocity_unit_deg_s(cfg)
-        raise AxisConfigError(cfg.name, "max_velocity_deg_s", f"{cfg.max_velocity_deg_s:g} deg/s is below "
-                              f"the servo's smallest profile velocity {smallest:.4g} deg/s at the joint")
-    return min(units, PROFILE_MAX_UNITS)
+    return _limit_units(cfg, "max_velocity_deg_s", rpm, VELOCITY_UNIT_RPM, velocity_unit_deg_s(cfg), "velocity", "deg/s")
 
 
 def profile_acceleration_units(cfg: AxisConfig) -> int:
@@ -91,12 +98,8 @@ def profile_acceleration_units(cfg: AxisConfig) -> int:
         If the limit is below one unit (214.577 rev/min² of the motor).
     """
     rpm2 = cfg.max_acceleration_deg_s2 * abs(cfg.gear_ratio) * 10.0  # deg/s² -> rev/min²
-    units = _floor_units(rpm2 / ACCELERATION_UNIT_RPM2)
-    if units < 1:
-        smallest = acceleration_unit_deg_s2(cfg)
-        raise AxisConfigError(cfg.name, "max_acceleration_deg_s2", f"{cfg.max_acceleration_deg_s2:g} deg/s^2 "
-                              f"is below the servo's smallest profile acceleration {smallest:.4g} deg/s^2 at the joint")
-    return min(units, PROFILE_MAX_UNITS)
+    return _limit_units(cfg, "max_acceleration_deg_s2", rpm2, ACCELERATION_UNIT_RPM2, acceleration_unit_deg_s2(cfg),
+                        "acceleration", "deg/s^2")
 
 
 def requested_profile_units(cfg: AxisConfig, velocity_deg_s: float | None, acceleration_deg_s2: float | None,
