@@ -3,10 +3,14 @@
 from __future__ import annotations
 
 import contextlib
+import threading
 from typing import Iterator, TypeVar
 
 from drivers.errors import DeviceError
 from simulator.emulators.line import LineEmulator
+from simulator.emulators.pty import PtyEmulator
+
+from ..waiting import HANG_S
 
 E = TypeVar("E", bound=LineEmulator)
 D = TypeVar("D")
@@ -33,3 +37,27 @@ def closing_quietly(device: D) -> Iterator[D]:
 def pairs(emu: LineEmulator) -> list[tuple[str, str | None]]:
     """The emulator's log as (command, reply) pairs."""
     return [(x.command, x.reply) for x in emu.exchanges]
+
+
+class FarEnd(PtyEmulator):
+    """The other end of the pty: records what arrives, answers ``ASK`` with ``ANSWER``, and
+    sends whatever a test gives it."""
+
+    name = "far-end"
+
+    def __init__(self) -> None:
+        self.received = bytearray()
+        self._arrived = threading.Condition()
+        super().__init__()
+
+    def on_bytes(self, data: bytes) -> None:
+        with self._arrived:
+            self.received += data
+            self._arrived.notify_all()
+        if data.rstrip(b"\r\n").endswith(b"ASK"):
+            self.send(b"ANSWER\r\n")
+
+    def wait_for(self, data: bytes) -> bytes:
+        with self._arrived:
+            assert self._arrived.wait_for(lambda: self.received.endswith(data), HANG_S), bytes(self.received)
+            return bytes(self.received)
