@@ -337,3 +337,30 @@ class HemisphereGrid:
         e = self.theta_edges
         per_theta = 2.0 * np.sin(0.5 * (e[1:] + e[:-1])) * np.sin(0.5 * (e[1:] - e[:-1])) * (2 * np.pi / self.resolution)
         return np.tile(per_theta, self.resolution)
+
+
+# ----------------------------------------------------------------------------- zenith limits
+
+
+def zenith_limit_deg(max_zenith_deg: float, who: str) -> float:
+    """``max_zenith_deg`` [deg] as a float in (0, 90]; otherwise a ValueError naming ``who``
+    (the one check of a zenith limit: matrices, tables, textures and reconstructions share it)."""
+    try:
+        z = float(max_zenith_deg)
+    except (TypeError, ValueError):  # None, "abc": the same one-line refusal as 95
+        z = float("nan")
+    if not np.isfinite(z) or not (0.0 < z <= 90.0):
+        raise ValueError(f"{who}: max_zenith_deg must be in (0, 90] degrees, got {max_zenith_deg!r}")
+    return z
+
+
+def zenith_limit_rad(max_zenith_deg: float) -> float:
+    """The zenith limit [rad] of a checked ``max_zenith_deg`` [deg]: exactly π/2 at 90°, so that
+    comparisons with the horizon are exact."""
+    return np.pi / 2 if max_zenith_deg == 90.0 else float(np.radians(max_zenith_deg))
+
+
+def zenith_grid(resolution: int, max_zenith_deg: float, spacing: str = "uniform", *, who: str) -> HemisphereGrid:
+    """The :class:`HemisphereGrid` of R = ``resolution`` cells up to ``max_zenith_deg`` [deg],
+    the limit checked by :func:`zenith_limit_deg` (its error naming ``who``)."""
+    return HemisphereGrid(resolution, zenith_limit_rad(zenith_limit_deg(max_zenith_deg, who)), spacing)

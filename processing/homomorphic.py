@@ -60,7 +60,7 @@ import scipy.sparse
 import scipy.sparse.linalg
 
 from .factorize import log_epsilon
-from .geometry import HemisphereGrid, as_directions, half_vector, vector_to_spherical
+from .geometry import HemisphereGrid, as_directions, half_vector, vector_to_spherical, zenith_limit_deg, zenith_limit_rad
 from .parametrization import get_parametrization
 
 __all__ = ["HomomorphicFactorization", "homomorphic_factorize", "DEFAULT_SMOOTHNESS", "STORAGES"]
@@ -348,7 +348,7 @@ def homomorphic_factorize(data, resolution: int | None = None, *, factor_resolut
 
     if isinstance(data, tuple) and len(data) == 3:
         wi, wo, values = data
-        z = 90.0 if max_zenith_deg is None else _zenith(max_zenith_deg)
+        z = 90.0 if max_zenith_deg is None else zenith_limit_deg(max_zenith_deg, name)
         wi = as_directions(wi, f"{name} wi", dtype=np.float64)
         wo = as_directions(wo, f"{name} wo", dtype=np.float64)
         values = np.asarray(values, dtype=np.float64)
@@ -357,7 +357,7 @@ def homomorphic_factorize(data, resolution: int | None = None, *, factor_resolut
                              f"{wo.shape}, {values.shape}")
         if np.isnan(wi).any() or np.isnan(wo).any():
             raise ValueError(f"{name}: wi or wo holds NaN directions; expected unit vectors")
-        zlim = np.pi / 2 if z == 90.0 else np.radians(z)
+        zlim = zenith_limit_rad(z)
         for label, w in (("wi", wi), ("wo", wo)):
             bad = (w[:, 2] <= 0) | (vector_to_spherical(w)[0] > zlim + 1e-12)
             if bad.any():
@@ -370,7 +370,7 @@ def homomorphic_factorize(data, resolution: int | None = None, *, factor_resolut
     if hasattr(data, "values") and hasattr(data, "state"):  # a BRDFMatrix
         if resolution is not None and int(resolution) != data.resolution:
             raise ValueError(f"{name}: resolution={resolution!r} disagrees with the BRDFMatrix's R={data.resolution}")
-        z = float(data.max_zenith_deg) if max_zenith_deg is None else _zenith(max_zenith_deg)
+        z = float(data.max_zenith_deg) if max_zenith_deg is None else zenith_limit_deg(max_zenith_deg, name)
         if z != float(data.max_zenith_deg):
             raise ValueError(f"{name}: max_zenith_deg={max_zenith_deg!r} disagrees with the BRDFMatrix's "
                              f"{data.max_zenith_deg:g}")
@@ -382,10 +382,10 @@ def homomorphic_factorize(data, resolution: int | None = None, *, factor_resolut
 
         if resolution is None:
             raise ValueError(f"{name}: a model needs resolution (the R of the matrix it is sampled on)")
-        z = 90.0 if max_zenith_deg is None else _zenith(max_zenith_deg)
+        z = 90.0 if max_zenith_deg is None else zenith_limit_deg(max_zenith_deg, name)
         data = brdf_matrix(data, resolution, parametrization=parametrization, max_zenith_deg=z)
     else:
-        z = 90.0 if max_zenith_deg is None else _zenith(max_zenith_deg)
+        z = 90.0 if max_zenith_deg is None else zenith_limit_deg(max_zenith_deg, name)
     m = np.asarray(data, dtype=np.float64)
     if m.ndim not in (2, 3) or m.shape[-1] != m.shape[-2]:
         raise ValueError(f"{name}: a matrix must be (N, N) or (C, N, N) with N = R², got shape {m.shape}")
@@ -399,13 +399,6 @@ def homomorphic_factorize(data, resolution: int | None = None, *, factor_resolut
         return tuple(_fit_matrix(m[c], valid, R, z, p.name, weights, factor_resolution, epsilon, smoothness, refine,
                                  time.perf_counter(), name) for c in range(m.shape[0]))
     return _fit_matrix(m, valid, R, z, p.name, weights, factor_resolution, epsilon, smoothness, refine, t0, name)
-
-
-def _zenith(z) -> float:
-    z = float(z)
-    if not np.isfinite(z) or not (0.0 < z <= 90.0):
-        raise ValueError(f"homomorphic_factorize: max_zenith_deg must be in (0, 90] degrees, got {z!r}")
-    return z
 
 
 def _factor_resolution(fr, default: int, name: str) -> tuple[int, int]:
@@ -472,8 +465,7 @@ def _fit(wi, wo, values, w, used, shape, rp, rq, z, epsilon, smoothness, refine,
     if not (wts.sum() > 0):
         raise ValueError(f"{name}: the weights of the fitted points sum to 0; nothing to fit")
 
-    zr = np.pi / 2 if z == 90.0 else np.radians(z)
-    p_grid, q_grid = HemisphereGrid(rp, zr), HemisphereGrid(rq, np.pi / 2, "sqrt")
+    p_grid, q_grid = HemisphereGrid(rp, zenith_limit_rad(z)), HemisphereGrid(rq, np.pi / 2, "sqrt")
     npc, nq = p_grid.size, q_grid.size
     fi, fo = wi[used], wo[used]
     ci, ai, _ = _grid_lookup(p_grid, fi)

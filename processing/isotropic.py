@@ -55,9 +55,10 @@ import logging
 
 import numpy as np
 
-from .geometry import half_diff_angles, half_diff_to_directions, spherical_to_vector
+from .geometry import half_diff_angles, half_diff_to_directions, spherical_to_vector, zenith_limit_deg, zenith_limit_rad
 from .matrix import CellState
 from .models import BRDF
+from .samples import bin_sums, binned_mean_and_m2, checked_samples, variance_of_mean
 
 __all__ = ["IsotropicTable", "INTERPOLATIONS"]
 
@@ -83,17 +84,6 @@ def _check_shape(shape) -> tuple[int, int, int]:
         raise ValueError(f"IsotropicTable: shape must be three integers (n_h, n_d, n_p) >= 1, got {shape!r}")
     n_h, n_d, n_p = (int(d) for d in dims)
     return n_h, n_d, n_p
-
-
-def _check_zenith(max_zenith_deg) -> float:
-    z = float(max_zenith_deg)
-    if not np.isfinite(z) or not (0.0 < z <= 90.0):
-        raise ValueError(f"IsotropicTable: max_zenith_deg must be in (0, 90] degrees, got {max_zenith_deg!r}")
-    return z
-
-
-def _zenith_limit(max_zenith_deg: float) -> float:
-    return np.pi / 2 if max_zenith_deg == 90.0 else np.radians(max_zenith_deg)
 
 
 class IsotropicTable(BRDF):
@@ -154,7 +144,7 @@ class IsotropicTable(BRDF):
             a.flags.writeable = False
         self.reciprocal = bool(reciprocal)
         self.mirror = bool(mirror)
-        self.max_zenith_deg = _check_zenith(max_zenith_deg)
+        self.max_zenith_deg = zenith_limit_deg(max_zenith_deg, "IsotropicTable")
         self.interpolation = interpolation
         self.n_samples = int(n_samples)
         self.name = name
@@ -194,7 +184,7 @@ class IsotropicTable(BRDF):
         th, td, pd = cls.centre_angles(shape, reciprocal)
         th, td, pd = np.meshgrid(th, td, pd, indexing="ij")
         wi, wo = half_diff_to_directions(th, 0.0, td, pd)
-        limit = _zenith_limit(_check_zenith(max_zenith_deg))
+        limit = zenith_limit_rad(zenith_limit_deg(max_zenith_deg, "IsotropicTable"))
         valid = (wi[..., 2] > 0) & (wo[..., 2] > 0)
         for w in (wi, wo):
             valid &= np.arctan2(np.hypot(w[..., 0], w[..., 1]), w[..., 2]) <= limit + _ZENITH_SLACK
@@ -252,47 +242,12 @@ class IsotropicTable(BRDF):
             the first offending sample).
         """
         shape = _check_shape(shape)
-        zmax = _check_zenith(max_zenith_deg)
+        zmax = zenith_limit_deg(max_zenith_deg, "IsotropicTable")
         if interpolation not in INTERPOLATIONS:
             raise ValueError(f"{_NAME}: interpolation must be one of {', '.join(INTERPOLATIONS)}; got {interpolation!r}")
-        x = np.asarray(values, dtype=np.float64)
-        if x.ndim not in (1, 2) or (x.ndim == 2 and x.shape[1] == 0):
-            raise ValueError(f"{_NAME}: values has shape {x.shape}; expected (S,) or (S, C)")
-        arrays = {name: np.asarray(a, dtype=np.float64) for name, a in (
-            ("phi_i_deg", phi_i_deg), ("theta_i_deg", theta_i_deg), ("phi_o_deg", phi_o_deg),
-            ("theta_o_deg", theta_o_deg))}
-        for name, a in arrays.items():
-            if a.ndim != 1 or a.shape != x.shape[:1]:
-                raise ValueError(f"{_NAME}: {name} has shape {a.shape}; expected one value per sample, shape "
-                                 f"{x.shape[:1]} like values' first axis (1-D)")
-        arrays["values"] = x
-        if variances is not None:
-            v = np.asarray(variances, dtype=np.float64)
-            if v.shape != x.shape:
-                raise ValueError(f"{_NAME}: variances has shape {v.shape}; expected the shape of values, {x.shape}")
-            arrays["variances"] = v
-        for name, a in arrays.items():
-            bad = ~np.isfinite(a)
-            if a.ndim == 2:
-                bad = np.any(bad, axis=1)
-            if bad.any():
-                raise ValueError(f"{_NAME}: {name} has {int(bad.sum())} non-finite entries, first at sample "
-                                 f"{int(np.argmax(bad))}; expected finite numbers")
-        if variances is not None:
-            bad = arrays["variances"] < 0
-            bad = np.any(bad, axis=1) if bad.ndim == 2 else bad
-            if bad.any():
-                s = int(np.argmax(bad))
-                raise ValueError(f"{_NAME}: {int(bad.sum())} negative variances, first at sample {s} "
-                                 f"({arrays['variances'][s]!r}); expected >= 0")
-        for which in ("i", "o"):
-            t = arrays[f"theta_{which}_deg"]
-            out = (t < 0) | (t > zmax)
-            if out.any():
-                s = int(np.argmax(out))
-                raise ValueError(f"{_NAME}: {int(out.sum())} sample(s) have theta_{which}_deg outside [0, {zmax:g}] "
-                                 f"(first: sample {s}, {t[s]!r} deg); expected zenith angles within the table")
-
+        arrays = checked_samples(_NAME, phi_i_deg, theta_i_deg, phi_o_deg, theta_o_deg, values, variances=variances,
+                                 max_zenith_deg=zmax, channels=True, within="the table")
+        x = arrays["values"]
         wi = spherical_to_vector(np.radians(arrays["theta_i_deg"]), np.radians(arrays["phi_i_deg"]))
         wo = spherical_to_vector(np.radians(arrays["theta_o_deg"]), np.radians(arrays["phi_o_deg"]))
         n_h, n_d, n_p = shape
@@ -306,8 +261,8 @@ class IsotropicTable(BRDF):
         cnt = np.bincount(cell, minlength=n_bins)
         valid = valid.reshape(-1) | (cnt > 0)  # a bin beside the domain's edge whose centre lies outside, with data
         measured = cnt > 0
-        mean, m2 = _mean_and_m2(cell, x2, cnt, measured)
-        var = _variance_of_mean(cnt, m2, None if v2 is None else _sums(cell, v2, n_bins))
+        mean, m2 = binned_mean_and_m2(cell, x2, cnt)
+        var = variance_of_mean(cnt, m2, None if v2 is None else bin_sums(cell, v2, n_bins))
 
         state = np.where(measured, CellState.MEASURED, CellState.MISSING).astype(np.uint8)
         count = cnt.astype(np.int64)
@@ -344,7 +299,7 @@ class IsotropicTable(BRDF):
             If the model gives non-finite values at bin centres, or an unexpected shape.
         """
         shape = _check_shape(shape)
-        zmax = _check_zenith(max_zenith_deg)
+        zmax = zenith_limit_deg(max_zenith_deg, "IsotropicTable")
         if reciprocal is None:
             reciprocal = bool(getattr(model, "reciprocal", True))
         f = model.eval if hasattr(model, "eval") else model
@@ -412,7 +367,7 @@ class IsotropicTable(BRDF):
         for start in range(0, wi.shape[0], _BATCH):
             sl = slice(start, start + _BATCH)
             out[sl] = self._lookup(wi[sl], wo[sl])
-        limit = _zenith_limit(self.max_zenith_deg)
+        limit = zenith_limit_rad(self.max_zenith_deg)
         if limit < np.pi / 2:  # above the horizon but beyond the table: no data
             beyond = np.zeros(wi.shape[0], dtype=bool)
             for w in (wi, wo):
@@ -471,36 +426,3 @@ def _bins(shape, u_h, u_d, u_p):
     idd = np.clip(np.floor(u_d).astype(np.int64), 0, n_d - 1)
     ip = np.floor(u_p).astype(np.int64) % n_p
     return ih, idd, ip
-
-
-def _sums(cell, x2, n_bins) -> np.ndarray:
-    """Per-bin sums (bins, C') of per-sample rows (S, C')."""
-    return np.stack([np.bincount(cell, weights=x2[:, c], minlength=n_bins) for c in range(x2.shape[1])], axis=1)
-
-
-def _mean_and_m2(cell, x2, cnt, measured):
-    """Per-bin mean and M2 = Σ(x − mean)² (bins, C'), in two passes.
-
-    The mean is the plain one refined by the mean of the deviations from it (the second pass
-    of a corrected two-pass algorithm). For a bin of identical values c the refinement makes
-    the mean exactly c: the first mean m₁ is within a few ulps of c, so d = c − m₁ is exact
-    (Sterbenz) and a small multiple of ulp(c); n·d, (n·d)/n and m₁ + d are then exact too. So
-    a constant bin has M2 = 0 exactly; and M2 never comes from Σx² − n·x̄², which cancels
-    for large offsets (1e8 + small noise).
-    """
-    n_bins = cnt.size
-    safe = np.where(measured, cnt, 1).astype(np.float64)[:, None]
-    mean = np.where(measured[:, None], _sums(cell, x2, n_bins) / safe, np.nan)
-    dev = x2 - mean[cell]
-    mean = mean + np.where(measured[:, None], _sums(cell, dev, n_bins) / safe, 0.0)
-    dev = x2 - mean[cell]
-    return mean, _sums(cell, dev * dev, n_bins)
-
-
-def _variance_of_mean(cnt, m2, vsum) -> np.ndarray:
-    """Variance of a mean of ``cnt`` samples (bins, C'): Σv/n² if variances were given, else
-    s²/n = M2/(n(n − 1)); NaN where it cannot be estimated."""
-    n = np.asarray(cnt, dtype=np.float64)[:, None]
-    if vsum is not None:
-        return np.divide(vsum, n * n, out=np.full(vsum.shape, np.nan), where=n > 0)
-    return np.divide(m2, n * (n - 1), out=np.full(m2.shape, np.nan), where=n > 1)

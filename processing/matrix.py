@@ -27,9 +27,11 @@ import logging
 from dataclasses import dataclass
 
 import numpy as np
+import numpy.typing as npt
 
-from .geometry import HemisphereGrid, spherical_to_vector
+from .geometry import HemisphereGrid, spherical_to_vector, zenith_grid
 from .parametrization import Parametrization, get_parametrization
+from .samples import binned_mean_and_m2, checked_samples, variance_of_mean
 
 __all__ = ["CellState", "BRDFMatrix", "brdf_matrix", "grid_for"]
 
@@ -52,10 +54,7 @@ class CellState(enum.IntEnum):
 
 def grid_for(resolution: int, max_zenith_deg: float = 90.0) -> HemisphereGrid:
     """The :class:`HemisphereGrid` of R = ``resolution`` cells up to ``max_zenith_deg`` [deg]."""
-    z = float(max_zenith_deg)
-    if not np.isfinite(z) or not (0.0 < z <= 90.0):
-        raise ValueError(f"BRDF matrix: max_zenith_deg must be in (0, 90] degrees, got {max_zenith_deg!r}")
-    return HemisphereGrid(resolution, np.pi / 2 if z == 90.0 else np.radians(z))
+    return zenith_grid(resolution, max_zenith_deg, who="BRDF matrix")
 
 
 def brdf_matrix(model, resolution: int, *, parametrization="standard", max_zenith_deg: float = 90.0) -> np.ndarray:
@@ -262,27 +261,10 @@ class BRDFMatrix:
         """
         grid = grid_for(resolution, max_zenith_deg)
         R, n = grid.resolution, grid.size
-        arrays = {name: np.asarray(a, dtype=np.float64) for name, a in (
-            ("phi_i_deg", phi_i_deg), ("theta_i_deg", theta_i_deg), ("phi_o_deg", phi_o_deg),
-            ("theta_o_deg", theta_o_deg), ("values", values))}
-        if variances is not None:
-            arrays["variances"] = np.asarray(variances, dtype=np.float64)
-        shape = arrays["values"].shape
-        for name, a in arrays.items():
-            if a.ndim != 1 or a.shape != shape:
-                raise ValueError(f"BRDFMatrix.from_samples: {name} has shape {a.shape}; expected one value per sample, "
-                                 f"shape {shape} like values (1-D)")
-            bad = ~np.isfinite(a)
-            if bad.any():
-                raise ValueError(f"BRDFMatrix.from_samples: {name} has {int(bad.sum())} non-finite entries, "
-                                 f"first at sample {int(np.argmax(bad))}; expected finite numbers")
-        if variances is not None and np.any(arrays["variances"] < 0):
-            bad = arrays["variances"] < 0
-            raise ValueError(f"BRDFMatrix.from_samples: {int(bad.sum())} negative variances, first at sample "
-                             f"{int(np.argmax(bad))} ({arrays['variances'][bad][0]!r}); expected >= 0")
-
-        k = _cells(grid, arrays["phi_i_deg"], arrays["theta_i_deg"], max_zenith_deg, "i")
-        l = _cells(grid, arrays["phi_o_deg"], arrays["theta_o_deg"], max_zenith_deg, "o")
+        arrays = checked_samples("BRDFMatrix.from_samples", phi_i_deg, theta_i_deg, phi_o_deg, theta_o_deg, values,
+                                 variances=variances, max_zenith_deg=max_zenith_deg, within="the grid")
+        k = _cells(grid, arrays["phi_i_deg"], arrays["theta_i_deg"], max_zenith_deg)
+        l = _cells(grid, arrays["phi_o_deg"], arrays["theta_o_deg"], max_zenith_deg)
         p = get_parametrization(parametrization)
         valid = p.valid(R, max_zenith_deg).reshape(-1)
         x = arrays["values"]
@@ -302,11 +284,9 @@ class BRDFMatrix:
         valid = valid | (cnt > 0)  # a cell beside the domain's edge whose centre lies outside, but with data
         total = np.bincount(cell, weights=x, minlength=n * n)
         measured = cnt > 0
-        mean = np.divide(total, cnt, out=np.full(n * n, np.nan), where=measured)
-        # Two passes (deviations from the cell mean) instead of Σx² − n x̄², which cancels.
-        m2 = np.bincount(cell, weights=(x - mean[cell]) ** 2, minlength=n * n)
+        mean, m2 = (a[:, 0] for a in binned_mean_and_m2(cell, x[:, None], cnt))
         vsum = np.bincount(cell, weights=arrays["variances"], minlength=n * n) if variances is not None else None
-        var = _variance_of_mean(cnt, m2, vsum)
+        var = variance_of_mean(cnt, m2, vsum)
 
         values_out, count_out, var_out = mean, cnt.astype(np.int64), var
         state = np.where(measured, CellState.MEASURED, CellState.MISSING).astype(np.uint8)
@@ -319,7 +299,7 @@ class BRDFMatrix:
             dev = np.where(measured, mean - c_mean[cls_id], 0.0)
             c_m2 = np.bincount(cls_id, weights=m2 + cnt * dev * dev, minlength=n_cls)
             c_vsum = np.bincount(cls_id, weights=vsum, minlength=n_cls) if vsum is not None else None
-            c_var = _variance_of_mean(c_cnt, c_m2, c_vsum)
+            c_var = variance_of_mean(c_cnt, c_m2, c_vsum)
             fill = ~measured & (c_cnt[cls_id] > 0) & valid
             values_out = np.where(fill, c_mean[cls_id], mean)
             count_out = np.where(fill, c_cnt[cls_id], cnt).astype(np.int64)
@@ -336,24 +316,13 @@ class BRDFMatrix:
         return result
 
 
-def _cells(grid: HemisphereGrid, phi_deg, theta_deg, max_zenith_deg, which) -> np.ndarray:
-    """Sequential cell index of each (φ, θ) [deg]; raise for θ outside the grid."""
+def _cells(grid: HemisphereGrid, phi_deg: npt.NDArray[np.float64], theta_deg: npt.NDArray[np.float64],
+           max_zenith_deg: float) -> npt.NDArray[np.int64]:
+    """Sequential cell index of each (φ, θ) [deg], θ in [0, ``max_zenith_deg``] (checked_samples)."""
     R = grid.resolution
     zmax = float(max_zenith_deg)
-    out = (theta_deg < 0) | (theta_deg > zmax)
-    if out.any():
-        s = int(np.argmax(out))
-        raise ValueError(f"BRDFMatrix.from_samples: {int(out.sum())} sample(s) have theta_{which}_deg outside "
-                         f"[0, {zmax:g}] (first: sample {s}, {theta_deg[s]!r} deg); expected zenith angles on the grid")
     # Binning in degrees with the same uniform edges as HemisphereGrid (0 … max, 0 … 360).
     r2 = np.minimum(np.floor(theta_deg / zmax * R).astype(np.int64), R - 1)
     r1 = np.floor(np.mod(phi_deg, 360.0) / 360.0 * R).astype(np.int64) % R  # mod can round up to 360.0
     return R * r1 + r2
 
-
-def _variance_of_mean(cnt, m2, vsum) -> np.ndarray:
-    """Variance of a mean of ``cnt`` samples: Σv/n² if variances were given, else s²/n."""
-    cnt = np.asarray(cnt, dtype=np.float64)
-    if vsum is not None:
-        return np.divide(vsum, cnt * cnt, out=np.full(cnt.shape, np.nan), where=cnt > 0)
-    return np.divide(m2, cnt * (cnt - 1), out=np.full(cnt.shape, np.nan), where=cnt > 1)

@@ -27,7 +27,16 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .geometry import HemisphereGrid, half_diff_angles, half_diff_to_directions, spherical_to_vector, vector_to_spherical
+from .geometry import (
+    HemisphereGrid,
+    half_diff_angles,
+    half_diff_to_directions,
+    spherical_to_vector,
+    vector_to_spherical,
+    zenith_grid,
+    zenith_limit_deg,
+    zenith_limit_rad,
+)
 
 __all__ = ["Parametrization", "PARAMETRIZATIONS", "get_parametrization"]
 
@@ -36,13 +45,6 @@ log = logging.getLogger(__name__)
 #: Slack on the zenith limit when deciding a cell centre's validity [rad]: a centre computed
 #: to lie on the limit (rounding) is inside.
 _ZENITH_SLACK = 1e-12
-
-
-def _zenith_grid(resolution: int, max_zenith_deg: float, spacing: str = "uniform") -> HemisphereGrid:
-    z = float(max_zenith_deg)
-    if not np.isfinite(z) or not (0.0 < z <= 90.0):
-        raise ValueError(f"BRDF matrix: max_zenith_deg must be in (0, 90] degrees, got {max_zenith_deg!r}")
-    return HemisphereGrid(resolution, np.pi / 2 if z == 90.0 else np.radians(z), spacing)
 
 
 @dataclass(frozen=True)
@@ -65,9 +67,9 @@ class Parametrization:
     def grids(self, resolution: int, max_zenith_deg: float = 90.0) -> tuple[HemisphereGrid, HemisphereGrid]:
         """(row grid, column grid) at R = ``resolution`` for a zenith limit [deg] on ωi, ωo."""
         if self.name == "standard":
-            g = _zenith_grid(resolution, max_zenith_deg)
+            g = zenith_grid(resolution, max_zenith_deg, who="BRDF matrix")
             return g, g
-        _zenith_grid(resolution, max_zenith_deg)  # validates the limit
+        zenith_limit_deg(max_zenith_deg, "BRDF matrix")
         return HemisphereGrid(resolution, np.pi / 2, "sqrt"), HemisphereGrid(resolution, np.pi / 2)
 
     def shape(self, resolution: int) -> tuple[int, int]:
@@ -186,7 +188,7 @@ def _on_or_above(w: np.ndarray) -> np.ndarray:
 
 def _inside(wi: np.ndarray, wo: np.ndarray, max_zenith_deg: float) -> np.ndarray:
     """Both directions above the horizon and within the zenith limit."""
-    limit = np.pi / 2 if float(max_zenith_deg) == 90.0 else np.radians(float(max_zenith_deg))
+    limit = zenith_limit_rad(float(max_zenith_deg))
     ti, to = vector_to_spherical(wi)[0], vector_to_spherical(wo)[0]
     return (wi[..., 2] > 0) & (wo[..., 2] > 0) & (ti <= limit + _ZENITH_SLACK) & (to <= limit + _ZENITH_SLACK)
 

@@ -146,7 +146,7 @@ Error estimate
 and its symmetric copies (the same regression, k neighbours after dropping them) and
 returns prediction − value in sample order; :meth:`ScatteredBRDF.error_estimate` turns them
 into √(Σ w r²) / √(Σ w f²) with w = cos²θi, the data-driven counterpart of the validation
-error of :mod:`acquisition.tradeoff`. A LOO residual includes the sample's own noise, so
+error of :mod:`acquisition.study.tradeoff`. A LOO residual includes the sample's own noise, so
 with relative noise σ the estimate is ≈ √(err² + σ²) — an overestimate where noise
 dominates (1 % noise, in-family prior: estimate 1.0 %, true 0.36 %). Where structure is
 unresolved it tracks the true error within a factor ~1.5 (tests: 0.5–2); it is low where
@@ -183,9 +183,10 @@ from typing import Callable
 import numpy as np
 from scipy.spatial import cKDTree
 
-from .geometry import half_diff_angles, spherical_to_vector
+from .geometry import half_diff_angles, spherical_to_vector, zenith_limit_deg, zenith_limit_rad
 from .matrix import BRDFMatrix, CellState, grid_for
 from .models import BRDF
+from .samples import checked_samples
 
 __all__ = ["ScatteredBRDF", "NEIGHBOUR_CANDIDATES", "SELECT_MAX_SAMPLES", "DEFAULT_DEGREE", "LOG_FLOOR", "DIFF_SCALE",
            "DEFAULT_COVERAGE_RADIUS", "RIDGE", "PRIOR_FLOOR", "FIT_MAX_SAMPLES", "COSINE_FLOOR", "InverseCosines"]
@@ -491,35 +492,11 @@ class ScatteredBRDF(BRDF):
             [0, max_zenith_deg], neighbours < 1, a non-positive radius or scale, a prior
             that is neither None, "fit" nor a BRDF.
         """
-        x = np.asarray(values, dtype=np.float64)
-        if x.ndim != 1:
-            raise ValueError(f"{_NAME}: values has shape {x.shape}; expected (S,) — one channel (reconstruct colour "
-                             "channel by channel)")
+        arrays = checked_samples(_NAME, phi_i_deg, theta_i_deg, phi_o_deg, theta_o_deg, values,
+                                 max_zenith_deg=max_zenith_deg)
+        x, zmax = arrays["values"], zenith_limit_deg(max_zenith_deg, _NAME)
         if x.size == 0:
             raise ValueError(f"{_NAME}: no samples (values is empty); need at least one")
-        arrays = {name: np.asarray(a, dtype=np.float64) for name, a in (
-            ("phi_i_deg", phi_i_deg), ("theta_i_deg", theta_i_deg), ("phi_o_deg", phi_o_deg),
-            ("theta_o_deg", theta_o_deg))}
-        for name, a in arrays.items():
-            if a.shape != x.shape:
-                raise ValueError(f"{_NAME}: {name} has shape {a.shape}; expected one value per sample, shape {x.shape} "
-                                 "like values (1-D)")
-        arrays["values"] = x
-        for name, a in arrays.items():
-            bad = ~np.isfinite(a)
-            if bad.any():
-                raise ValueError(f"{_NAME}: {name} has {int(bad.sum())} non-finite entries, first at sample "
-                                 f"{int(np.argmax(bad))} ({a[bad][0]!r}); expected finite numbers")
-        zmax = float(max_zenith_deg)
-        if not np.isfinite(zmax) or not (0.0 < zmax <= 90.0):
-            raise ValueError(f"{_NAME}: max_zenith_deg must be in (0, 90] degrees, got {max_zenith_deg!r}")
-        for which in ("i", "o"):
-            t = arrays[f"theta_{which}_deg"]
-            outside = (t < 0) | (t > zmax)
-            if outside.any():
-                s = int(np.argmax(outside))
-                raise ValueError(f"{_NAME}: {int(outside.sum())} sample(s) have theta_{which}_deg outside [0, {zmax:g}] "
-                                 f"(first: sample {s}, {t[s]!r} deg); expected zenith angles within the limit")
         candidates = None
         if neighbours is None:
             candidates = NEIGHBOUR_CANDIDATES[bool(isotropic)]
@@ -676,7 +653,7 @@ class ScatteredBRDF(BRDF):
     def _predict(self, wi, wo):
         """(f̂, covered) at flat arrays of pairs above the horizon."""
         est = np.full(wi.shape[0], np.nan)
-        limit = np.pi / 2 if self.max_zenith_deg == 90.0 else np.radians(self.max_zenith_deg)
+        limit = zenith_limit_rad(self.max_zenith_deg)
         inside = (wi[:, 2] >= np.cos(limit) - 1e-12) & (wo[:, 2] >= np.cos(limit) - 1e-12)
         covered = np.zeros(wi.shape[0], dtype=bool)
         if inside.any():

@@ -69,8 +69,7 @@ from pathlib import Path
 import numpy as np
 
 from .files import atomic_path
-from .geometry import HemisphereGrid, as_directions, vector_to_spherical
-from .matrix import grid_for
+from .geometry import HemisphereGrid, as_directions, vector_to_spherical, zenith_limit_deg, zenith_limit_rad
 from .parametrization import PARAMETRIZATIONS, Parametrization, get_parametrization
 
 __all__ = ["TextureSet", "TextureBRDF", "texture_set", "write_textures", "read_textures", "to_images", "from_images",
@@ -266,7 +265,7 @@ def write_textures(target, factors, *, max_zenith_deg: float = 90.0, source: str
     bad = [c for c in channels if not c or "/" in c or c.startswith(".")]
     if bad:
         raise ValueError(f"write_textures: channel names must be plain file stems, got {bad!r}")
-    grid_for(1, max_zenith_deg)  # validates the angle
+    zenith_limit_deg(max_zenith_deg, "BRDF matrix")
     target = Path(target)
     try:
         par = get_parametrization(parametrization)
@@ -439,7 +438,7 @@ class TextureBRDF:
         self.row_grid, self.col_grid = self.parametrization.grids(first.resolution, first.max_zenith_deg)
         self.grid = self.row_grid  # (in "standard" rows and columns share it)
         z = float(first.max_zenith_deg)
-        self.zenith_limit = np.pi / 2 if z == 90.0 else np.radians(z)  #: on θi and θo [rad]
+        self.zenith_limit = zenith_limit_rad(z)  #: on θi and θo [rad]
         self.interpolation = interpolation
 
     @classmethod

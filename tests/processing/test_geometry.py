@@ -154,3 +154,22 @@ def test_as_directions_normalizes_or_rejects():
         as_directions(np.zeros((3, 2)))
     assert np.isnan(as_directions(np.array([np.nan, 0.0, 1.0]))).all()
     assert as_directions(np.array([0, 0, 1], dtype=np.float32)).dtype == np.float32
+
+
+@pytest.mark.parametrize("bad", [0.0, -5.0, 90.5, float("nan"), float("inf"), None, "eighty"])
+def test_a_zenith_limit_outside_0_90_is_one_line_naming_the_caller(bad):
+    from processing.geometry import zenith_grid, zenith_limit_deg
+
+    with pytest.raises(ValueError, match=r"^the caller: max_zenith_deg must be in \(0, 90\] degrees, got "):
+        zenith_limit_deg(bad, "the caller")
+    with pytest.raises(ValueError, match=r"^grid user: max_zenith_deg must be in"):
+        zenith_grid(4, bad, who="grid user")
+
+
+def test_a_zenith_grid_reaches_the_horizon_exactly_at_90():
+    from processing.geometry import zenith_grid, zenith_limit_deg, zenith_limit_rad
+
+    assert zenith_limit_deg(np.float32(60), "x") == 60.0 and type(zenith_limit_deg(60, "x")) is float
+    assert zenith_limit_rad(90.0) == np.pi / 2 and zenith_limit_rad(45.0) == np.radians(45.0)
+    assert zenith_grid(5, 90, who="x") == HemisphereGrid(5, np.pi / 2)
+    assert zenith_grid(5, 70.0, "sqrt", who="x") == HemisphereGrid(5, np.radians(70.0), "sqrt")

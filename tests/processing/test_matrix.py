@@ -254,3 +254,17 @@ def test_from_samples_at_r32_is_vectorized():
     finally:
         sys.settrace(previous)
     assert m.values.shape == (R * R, R * R) and m.fraction(CellState.MISSING) == 0.0
+
+
+def test_a_cell_of_identical_samples_has_exactly_their_value_and_zero_variance():
+    """The cell statistics are the corrected two-pass ones (processing.samples): a plain mean of
+    values whose sum rounds is a few ulps off, and its spread then is not 0."""
+    rng = np.random.default_rng(11)
+    n = 4000
+    pi, po = rng.uniform(0, 360, n), rng.uniform(0, 360, n)
+    ti, to = rng.uniform(0, 80, n), rng.uniform(0, 80, n)
+    for c in (0.1, 0.7, 1 / 3, 1e8 + 0.3):  # values whose sums round
+        m = BRDFMatrix.from_samples(3, pi, ti, po, to, np.full(n, c), max_zenith_deg=80.0)
+        measured = m.state == CellState.MEASURED
+        several = measured & (m.count > 1)
+        assert several.sum() > 20 and np.all(m.values[measured] == c) and np.all(m.variance[several] == 0.0)
