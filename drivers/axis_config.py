@@ -19,7 +19,7 @@ ON_CLOSE_CHOICES = ("torque-off", "park")
 class AxisConfigError(ValueError):
     """An axis configuration value is invalid. ``axis`` and ``field`` name where."""
 
-    def __init__(self, axis: str, field: str, message: str):
+    def __init__(self, axis: str, field: str, message: str) -> None:
         self.axis, self.field = axis, field
         super().__init__(f"axis {axis!r}: {field} {message}")
 

@@ -19,7 +19,7 @@ class ConfigError(ValueError):
     ``path`` is the file, ``key`` the dotted key (``"axes.light_zenith.min_deg"``).
     """
 
-    def __init__(self, path: str | Path, key: str, message: str):
+    def __init__(self, path: str | Path, key: str, message: str) -> None:
         self.path, self.key = str(path), key
         where = f"{self.path}: {key}: " if key else f"{self.path}: "
         super().__init__(where + message)
@@ -88,7 +88,7 @@ class Table:
     ``budget_h``), and reading a key outside ``keys`` is a programming error.
     """
 
-    def __init__(self, data: Mapping[str, Any], path: str | Path, where: str = "", keys: Iterable[str] | None = None):
+    def __init__(self, data: Mapping[str, Any], path: str | Path, where: str = "", keys: Iterable[str] | None = None) -> None:
         if not isinstance(data, Mapping):
             raise ConfigError(path, where, f"must be a table, got {_describe(data)}")
         self.data, self.path, self.where = data, path, where

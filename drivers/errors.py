@@ -8,12 +8,14 @@ from __future__ import annotations
 
 import logging
 import math
+from types import TracebackType
+from typing import Self
 
 
 class DeviceError(Exception):
     """Root of every hardware error. ``device`` names the device (e.g. ``"axis light_zenith"``)."""
 
-    def __init__(self, device: str, message: str):
+    def __init__(self, device: str, message: str) -> None:
         self.device = device
         super().__init__(f"{device}: {message}")
 
@@ -21,7 +23,7 @@ class DeviceError(Exception):
 class LimitError(DeviceError, ValueError):
     """A requested value lies outside the device's (soft) limits; nothing was sent."""
 
-    def __init__(self, device: str, quantity: str, value: float, low: float, high: float, unit: str = ""):
+    def __init__(self, device: str, quantity: str, value: float, low: float, high: float, unit: str = "") -> None:
         self.quantity, self.value, self.low, self.high = quantity, value, low, high
         u = f" {unit}" if unit else ""
         super().__init__(device, f"{quantity} {value:g}{u} is outside the limits [{low:g}, {high:g}]{u}")
@@ -95,10 +97,11 @@ class ClosesSafely:
     def close(self) -> None:  # pragma: no cover - every device defines its own
         raise NotImplementedError
 
-    def __enter__(self):
+    def __enter__(self) -> Self:
         return self
 
-    def __exit__(self, exc_type, exc, tb) -> None:
+    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
+                 tb: TracebackType | None) -> None:
         if exc_type is None:
             self.close()
             return

@@ -23,6 +23,7 @@ from dataclasses import dataclass, field
 from typing import Mapping
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from .motion import trapezoid_position, trapezoid_time_s
 
@@ -45,7 +46,7 @@ class FlySegment:
     acceleration_deg_s2: float
     _delta: dict = field(init=False, repr=False, compare=False)
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         if set(self.start_deg) != set(self.end_deg):
             raise ValueError(f"fly segment: start names joints {sorted(self.start_deg)}, end {sorted(self.end_deg)}")
         for name in ("velocity_deg_s", "acceleration_deg_s2"):
@@ -87,18 +88,18 @@ class FlySegment:
         """Rest to rest [s] (no settle: readings go on while the arms slow down)."""
         return float(trapezoid_time_s(self.length_deg, self.velocity_deg_s, self.acceleration_deg_s2))
 
-    def fraction(self, t_s) -> np.ndarray:
+    def fraction(self, t_s: ArrayLike) -> np.ndarray:
         """s(t) ∈ [0, 1]: how far along the path at ``t_s`` [s] after the start (vectorized)."""
         L = self.length_deg
         return trapezoid_position(t_s, L, self.velocity_deg_s, self.acceleration_deg_s2) / L
 
-    def positions_deg(self, t_s) -> dict[str, np.ndarray]:
+    def positions_deg(self, t_s: ArrayLike) -> dict[str, np.ndarray]:
         """Every joint's position [deg] at ``t_s`` [s] after the start (vectorized; held joints
         broadcast)."""
         s = self.fraction(t_s)
         return {k: float(self.start_deg[k]) + d * s for k, d in self._delta.items()}
 
-    def at_fraction(self, s) -> dict[str, np.ndarray]:
+    def at_fraction(self, s: ArrayLike) -> dict[str, np.ndarray]:
         """Every joint's position [deg] at path fraction ``s`` ∈ [0, 1]."""
         s = np.asarray(s, dtype=float)
         return {k: float(self.start_deg[k]) + d * s for k, d in self._delta.items()}

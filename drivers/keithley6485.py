@@ -50,6 +50,7 @@ import math
 import re
 import time
 from dataclasses import dataclass
+from types import ModuleType
 from typing import Any, Callable, Mapping
 
 from .clock import SYSTEM_CLOCK, Clock
@@ -127,7 +128,7 @@ class NplcTiming(DetectorTiming):
         return integration_limits_s(self.line_frequency_hz)
 
 
-def _numpy():
+def _numpy() -> ModuleType:
     """numpy, imported when a buffered reading needs it: ``gonio status`` and single readings
     start without it (tests/test_layering.py)."""
     import numpy
@@ -141,7 +142,7 @@ class Keithley6485Error(HardwareFault):
     ``errors`` is the list of ``(code, message)`` pairs drained from the queue.
     """
 
-    def __init__(self, device: str, command: str, errors: list[tuple[int, str]]):
+    def __init__(self, device: str, command: str, errors: list[tuple[int, str]]) -> None:
         self.command, self.errors = command, errors
         shown = "; ".join(f'{c},"{m}"' for c, m in errors)
         super().__init__(device, f"instrument reports {shown} after {command!r}")

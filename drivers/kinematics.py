@@ -23,9 +23,10 @@ that is nearest to a preferred (e.g. the current) position.
 
 from __future__ import annotations
 
-from typing import Mapping
+from typing import Callable, Iterator, Mapping, Sequence
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from .rig_geometry import KINEMATICS_JOINTS, CollisionRule, Geometry  # noqa: F401 (re-exported)
 
@@ -36,19 +37,20 @@ FEASIBLE, MAX_ZENITH, JOINT_LIMITS, OCCLUSION, COLLISION = range(len(REASONS))
 _WRAPS = (-360.0, 0.0, 360.0)
 
 
-def wrap_deg(a) -> np.ndarray:
+def wrap_deg(a: ArrayLike) -> np.ndarray:
     """Angle in (−180, 180]."""
     a = np.asarray(a, dtype=float)
     return 180.0 - np.mod(180.0 - a, 360.0)
 
 
-def _arm(azimuth, zenith):
+def _arm(azimuth: ArrayLike, zenith: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
     """(azimuth, zenith) of an arm with a possibly negative zenith joint -> direction angles."""
     azimuth, zenith = np.asarray(azimuth, dtype=float), np.asarray(zenith, dtype=float)
     return wrap_deg(np.where(zenith < 0, azimuth + 180.0, azimuth)), np.abs(zenith)
 
 
-def joints_to_angles(kinematics: str, joints: Mapping[str, float | np.ndarray]):
+def joints_to_angles(kinematics: str,
+                     joints: Mapping[str, float | np.ndarray]) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """(φi, θi, φo, θo) [deg] of joint positions (arrays broadcast); φ wrapped to (−180, 180]."""
     if kinematics == "two-arm":
         phi_i, theta_i = _arm(joints["light_azimuth"], joints["light_zenith"])
@@ -62,7 +64,7 @@ def joints_to_angles(kinematics: str, joints: Mapping[str, float | np.ndarray]):
     raise ValueError(f"unknown kinematics {kinematics!r} (expected one of {', '.join(KINEMATICS_JOINTS)})")
 
 
-def _arm_candidates(azimuth, zenith, allow_flip: bool):
+def _arm_candidates(azimuth: np.ndarray, zenith: np.ndarray, allow_flip: bool) -> list[tuple[np.ndarray, np.ndarray]]:
     """Joint solutions (azimuth, zenith) for one arm: the 360° wraps, and the pole flip."""
     out = [(azimuth + w, zenith) for w in _WRAPS]
     if allow_flip:
@@ -70,7 +72,9 @@ def _arm_candidates(azimuth, zenith, allow_flip: bool):
     return out
 
 
-def _pick(candidates, limits, prefer, reject=None):
+def _pick(candidates: Sequence[Mapping[str, np.ndarray]], limits: Mapping[str, tuple[float, float]],
+          prefer: Mapping[str, float],
+          reject: Callable[[dict[str, np.ndarray]], np.ndarray] | None = None) -> tuple[dict[str, np.ndarray], np.ndarray]:
     """Per element, the valid candidate nearest to ``prefer``; returns (joints, ok).
 
     ``reject(joints) -> bool array`` marks candidates that are not allowed (collisions)."""
@@ -94,7 +98,8 @@ def _pick(candidates, limits, prefer, reject=None):
     return best, np.isfinite(best_cost)
 
 
-def _full_candidates(kinematics, phi_i, theta_i, phi_o, theta_o, flip):
+def _full_candidates(kinematics: str, phi_i: np.ndarray, theta_i: np.ndarray, phi_o: np.ndarray, theta_o: np.ndarray,
+                     flip: Mapping[str, bool]) -> Iterator[dict[str, np.ndarray]]:
     """Every joint solution of both arms together (for choosing around collision boxes)."""
     if kinematics == "two-arm":
         for la, lz in _arm_candidates(phi_i, theta_i, flip["light_zenith"]):
@@ -109,8 +114,9 @@ def _full_candidates(kinematics, phi_i, theta_i, phi_o, theta_o, flip):
             yield {"sample_rotation": rho, "light_zenith": lz, "detector_azimuth": da, "detector_zenith": dz}
 
 
-def solve_joints(kinematics: str, phi_i, theta_i, phi_o, theta_o, limits: Mapping[str, tuple[float, float]],
-                 prefer: Mapping[str, float] | None = None, collisions=()):
+def solve_joints(kinematics: str, phi_i: ArrayLike, theta_i: ArrayLike, phi_o: ArrayLike, theta_o: ArrayLike,
+                 limits: Mapping[str, tuple[float, float]], prefer: Mapping[str, float] | None = None,
+                 collisions: Sequence[CollisionRule] = ()) -> tuple[dict[str, np.ndarray], np.ndarray]:
     """Joint positions [deg] that put the light at (φi, θi) and the detector at (φo, θo).
 
     Parameters
@@ -132,7 +138,7 @@ def solve_joints(kinematics: str, phi_i, theta_i, phi_o, theta_o, limits: Mappin
     flip = {j: limits[j][0] < 0 for j in ("light_zenith", "detector_zenith")}
     if collisions and kinematics in KINEMATICS_JOINTS:
         # both arms together: a solution that collides must not hide one that does not
-        def reject(joints):
+        def reject(joints: Mapping[str, np.ndarray]) -> np.ndarray:
             hit = np.zeros(np.shape(phi_i), dtype=bool)
             for rule in collisions:
                 hit |= np.asarray(rule.hits(joints), dtype=bool)
@@ -158,7 +164,7 @@ def solve_joints(kinematics: str, phi_i, theta_i, phi_o, theta_o, limits: Mappin
     raise ValueError(f"unknown kinematics {kinematics!r} (expected one of {', '.join(KINEMATICS_JOINTS)})")
 
 
-def directions(phi_deg, theta_deg) -> np.ndarray:
+def directions(phi_deg: ArrayLike, theta_deg: ArrayLike) -> np.ndarray:
     """Unit vectors (..., 3) in the sample frame from azimuth and zenith in degrees."""
     phi, theta = np.radians(phi_deg), np.radians(theta_deg)
     s = np.sin(theta)
@@ -176,7 +182,8 @@ def detector_arm_azimuth_deg(kinematics: str, joints: Mapping[str, float]) -> fl
         return None
 
 
-def detector_camera(phi_deg: float, theta_deg: float, distance_m: float, arm_azimuth_deg: float | None = None):
+def detector_camera(phi_deg: float, theta_deg: float, distance_m: float,
+                    arm_azimuth_deg: float | None = None) -> tuple[np.ndarray, np.ndarray]:
     """The pose of a camera on the detector arm, aimed at the sample centre from the direction
     (φ, θ) at ``distance_m``: (R (3, 3), C (3,)) with x_c = R (X − C) in the sample frame
     (OpenCV's camera axes: x right, y down, z forward).
@@ -205,14 +212,15 @@ def detector_camera(phi_deg: float, theta_deg: float, distance_m: float, arm_azi
     return np.stack([x, np.cross(f, x), f]), d * float(distance_m)
 
 
-def separation_deg(phi_i, theta_i, phi_o, theta_o) -> np.ndarray:
+def separation_deg(phi_i: ArrayLike, theta_i: ArrayLike, phi_o: ArrayLike, theta_o: ArrayLike) -> np.ndarray:
     """Angle [deg] between ωi and ωo (2·atan2(|a − b|, |a + b|): exact near 0 and 180)."""
     a, b = directions(phi_i, theta_i), directions(phi_o, theta_o)
     return np.degrees(2.0 * np.arctan2(np.linalg.norm(a - b, axis=-1), np.linalg.norm(a + b, axis=-1)))
 
 
 def classify(kinematics: str, geometry: Geometry, limits: Mapping[str, tuple[float, float]],
-             phi_i, theta_i, phi_o, theta_o, prefer: Mapping[str, float] | None = None):
+             phi_i: ArrayLike, theta_i: ArrayLike, phi_o: ArrayLike, theta_o: ArrayLike,
+             prefer: Mapping[str, float] | None = None) -> tuple[np.ndarray, dict[str, np.ndarray]]:
     """Whether the rig can measure each configuration, and with which joints.
 
     Returns

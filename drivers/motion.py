@@ -13,9 +13,10 @@ from __future__ import annotations
 from typing import Mapping
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 
-def trapezoid_time_s(distance, v_max, a_max) -> np.ndarray:
+def trapezoid_time_s(distance: ArrayLike, v_max: ArrayLike, a_max: ArrayLike) -> np.ndarray:
     """Duration [s] of a rest-to-rest move over ``distance`` (same unit as v_max·s), vectorized.
 
     t = 2·√(d/a) when d < v²/a (triangle), else d/v + v/a.
@@ -27,7 +28,7 @@ def trapezoid_time_s(distance, v_max, a_max) -> np.ndarray:
     return np.where(triangle, 2.0 * np.sqrt(d / a), d / v + v / a)
 
 
-def trapezoid_corners(distance, v_max, a_max) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def trapezoid_corners(distance: ArrayLike, v_max: ArrayLike, a_max: ArrayLike) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The corners of a rest-to-rest move over ``distance``, vectorized: ``(t_acc, t_total,
     v_peak)`` — the acceleration ends at ``t_acc`` [s], the deceleration starts at ``t_total −
     t_acc`` and ends the move at ``t_total`` (:func:`trapezoid_time_s`), and ``v_peak`` is the
@@ -39,7 +40,7 @@ def trapezoid_corners(distance, v_max, a_max) -> tuple[np.ndarray, np.ndarray, n
     return v_peak / a, trapezoid_time_s(d, v, a), v_peak
 
 
-def trapezoid_position(t, distance, v_max, a_max) -> np.ndarray:
+def trapezoid_position(t: ArrayLike, distance: ArrayLike, v_max: ArrayLike, a_max: ArrayLike) -> np.ndarray:
     """Distance covered [same unit] at time ``t`` [s] after the start of the move (vectorized).
 
     Clamped to the full distance after the move ends; the sign follows ``distance``.
@@ -58,13 +59,14 @@ def trapezoid_position(t, distance, v_max, a_max) -> np.ndarray:
     return np.sign(d_signed) * np.minimum(s, d)
 
 
-def move_time_s(start_deg: Mapping[str, float], target_deg: Mapping[str, float],
-                v_max_deg_s: Mapping[str, float], a_max_deg_s2: Mapping[str, float], settle_s: float = 0.0):
+def move_time_s(start_deg: Mapping[str, ArrayLike], target_deg: Mapping[str, ArrayLike],
+                v_max_deg_s: Mapping[str, float], a_max_deg_s2: Mapping[str, float],
+                settle_s: float = 0.0) -> float | np.ndarray:
     """Duration [s] of a simultaneous move of several axes: the slowest axis, plus ``settle_s``.
 
     Values may be arrays (vectorized over many moves); axes missing from ``target_deg`` stay.
     """
-    slowest = 0.0
+    slowest: float | np.ndarray = 0.0
     for axis, target in target_deg.items():
         t = trapezoid_time_s(np.asarray(target) - np.asarray(start_deg[axis]), v_max_deg_s[axis], a_max_deg_s2[axis])
         slowest = np.maximum(slowest, t)

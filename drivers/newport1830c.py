@@ -67,6 +67,7 @@ import math
 import re
 import time
 from dataclasses import dataclass
+from types import ModuleType
 from typing import Any, Mapping
 
 from .clock import SYSTEM_CLOCK, Clock
@@ -78,7 +79,7 @@ from .roles import BufferedReadings, DetectorTiming, Reading
 log = logging.getLogger(__name__)
 
 
-def _numpy():
+def _numpy() -> ModuleType:
     """numpy, imported when buffered readings need it: ``gonio status --rig`` starts without it."""
     import numpy
 
@@ -173,7 +174,7 @@ class FilterTiming(DetectorTiming):
 class Newport1830CError(HardwareFault):
     """The status byte reports a parameter or command error after ``command``."""
 
-    def __init__(self, device: str, command: str, status: int):
+    def __init__(self, device: str, command: str, status: int) -> None:
         self.command, self.status = command, status
         what = " and ".join(w for b, w in ((ST_PARAM_ERR, "parameter error"), (ST_CMD_ERR, "command error")) if status & b)
         super().__init__(device, f"status byte {status} reports {what} after {command!r}")

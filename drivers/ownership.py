@@ -55,7 +55,7 @@ _RETRY_S = 0.005
 class Busy(NotConnectedError):
     """The port (or folder) is held by another process; nothing was sent or written."""
 
-    def __init__(self, device: str, message: str, holder: "Holder | None"):
+    def __init__(self, device: str, message: str, holder: "Holder | None") -> None:
         self.holder = holder
         super().__init__(device, message)
 
@@ -117,7 +117,7 @@ def port_lock_path(port: str) -> Path | None:
 class Hold:
     """One hold of a lock (see :func:`hold`); :meth:`release` it, or leave its ``with``."""
 
-    def __init__(self, key: str | None):
+    def __init__(self, key: str | None) -> None:
         self._key = key
 
     def release(self) -> None:

@@ -213,7 +213,7 @@ class RigConfig:
         return replace(self, buses=buses, **devices)
 
 
-def _low_high_check(v) -> str | None:
+def _low_high_check(v: Any) -> str | None:
     """None for a [low_deg, high_deg] pair of numbers with low <= high, else what was expected."""
     ok = len(v) == 2 and all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in v) and v[0] <= v[1]
     return None if ok else "expected [low_deg, high_deg]"
@@ -314,7 +314,7 @@ def _changer(doc: Table, axes: Mapping[str, AxisConfig]) -> ChangerConfig | None
     if axis is None:
         raise ConfigError(doc.path, "changer", f"needs an [axes.{CHANGER_AXIS}] to move the changer")
 
-    def inside(v):
+    def inside(v: float) -> str | None:
         return None if axis.min_deg <= v <= axis.max_deg else \
             f"must lie inside the limits of axes.{CHANGER_AXIS} [{axis.min_deg:g}, {axis.max_deg:g}] deg"
 

@@ -16,6 +16,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
+from types import ModuleType
 from typing import TYPE_CHECKING, Any, Mapping, Protocol, runtime_checkable
 
 if TYPE_CHECKING:  # annotations only: a photocell bench never needs numpy here
@@ -37,14 +38,14 @@ class Reading:
     meta: Mapping[str, Any] = field(default_factory=dict)
 
 
-def _numpy():
+def _numpy() -> ModuleType:
     """numpy, imported when buffered readings are made: ``gonio status --rig`` starts without it."""
     import numpy
 
     return numpy
 
 
-def _no_status():
+def _no_status() -> "np.ndarray":
     np = _numpy()
     return np.zeros(0, dtype=np.int64)
 

@@ -28,7 +28,7 @@ class DynamixelAxis(ClosesSafely):
         The axis's configuration.
     """
 
-    def __init__(self, bus: "DynamixelBus", servo: "Servo"):
+    def __init__(self, bus: "DynamixelBus", servo: "Servo") -> None:
         self._bus = bus
         self._servo = servo
         self.config = servo.cfg

@@ -90,7 +90,7 @@ class DynamixelBus(BusStreaming, ClosesSafely):
 
     def __init__(self, port: str, baudrate: int, axes: Iterable[AxisConfig], clock: Clock = SYSTEM_CLOCK,
                  retries: int | None = None, *, poll_interval_s: float = 0.02, reply_allowance_s: float | None = None,
-                 configure: bool = True):
+                 configure: bool = True) -> None:
         configs = list(axes)
         if not configs:
             raise ValueError(f"dynamixel bus {port}: no axes given")

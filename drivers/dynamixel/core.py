@@ -40,7 +40,7 @@ class BusCore:
     """
 
     def __init__(self, port: str, baudrate: int, servos: dict[str, Servo], clock: Clock, *, retries: int | None,
-                 poll_interval_s: float, reply_allowance_s: float | None):
+                 poll_interval_s: float, reply_allowance_s: float | None) -> None:
         self._servos = servos
         self.port = port
         self.device = f"dynamixel bus {port}"

@@ -80,22 +80,22 @@ def is_pseudo_terminal(port: str) -> bool:
 class _PortHandler(PortHandler):
     """The SDK's port handler with ``allowance_ms`` added to every reply window."""
 
-    def __init__(self, port_name: str, allowance_ms: float):
+    def __init__(self, port_name: str, allowance_ms: float) -> None:
         super().__init__(port_name)
         self.allowance_ms = allowance_ms
 
-    def setPacketTimeout(self, packet_length):  # noqa: N802 - the SDK's name
+    def setPacketTimeout(self, packet_length: int) -> None:  # noqa: N802 - the SDK's name
         super().setPacketTimeout(packet_length)
         self.packet_timeout += self.allowance_ms
 
-    def setPacketTimeoutMillis(self, msec):  # noqa: N802 - the SDK's name
+    def setPacketTimeoutMillis(self, msec: float) -> None:  # noqa: N802 - the SDK's name
         super().setPacketTimeoutMillis(msec + self.allowance_ms)
 
 
 class StatusRefused(ProtocolError):
     """A servo answered with an error number in its status (e.g. access error); not retried."""
 
-    def __init__(self, device: str, message: str, err: int):
+    def __init__(self, device: str, message: str, err: int) -> None:
         self.err = err
         super().__init__(device, message)
 
@@ -126,7 +126,7 @@ class SdkLink:
     """
 
     def __init__(self, port: str, baudrate: int, *, retries: int | None = None,
-                 names: Mapping[int, str] | None = None, reply_allowance_s: float | None = None):
+                 names: Mapping[int, str] | None = None, reply_allowance_s: float | None = None) -> None:
         if reply_allowance_s is None:
             reply_allowance_s = PTY_REPLY_ALLOWANCE_S if is_pseudo_terminal(port) else 0.0
         if not reply_allowance_s >= 0:
@@ -212,7 +212,7 @@ class SdkLink:
         34 ms) whatever clock the caller uses; a pseudo-terminal's reply allowance stretches
         each attempt's window and settle, and so the bound as well.
         """
-        def locked_attempt():
+        def locked_attempt() -> tuple[T, int, int]:
             with self.lock:
                 if not self.is_open:
                     raise NotConnectedError(self.device(dxl_id), f"{what}: the port {self.port_name} is closed")
@@ -272,7 +272,7 @@ class SdkLink:
 
         The SDK waits its whole window (about 0.8 s at 1 Mbps, 1.4 s at 57600 baud).
         """
-        def attempt():
+        def attempt() -> tuple[dict[int, tuple[int, int]], int, int]:
             found, result = self.packets.broadcastPing(self.port)
             return {i: (m, fw) for i, (m, fw) in found.items()}, result, 0
         try:
@@ -286,7 +286,7 @@ class SdkLink:
         """Read ``length`` bytes from ``address``; returns the bytes and the ERR byte.
 
         ``attempts``: instead of the policy's count (:meth:`read_alone`)."""
-        def attempt():
+        def attempt() -> tuple[bytes, int, int]:
             data, result, err = self.packets.readTxRx(self.port, dxl_id, address, length)
             if result == COMM_SUCCESS and len(data) != length and not err & 0x7F:
                 # A stale status (e.g. a late reply to an earlier write) answered the read.
@@ -311,14 +311,14 @@ class SdkLink:
         Retried like every transaction: a write of register values is idempotent (the same
         bytes written twice leave the servo as once did; Goal Position included, the same goal
         being the same target), so sending it again after a lost status is safe (:mod:`.retry`)."""
-        def attempt():
+        def attempt() -> tuple[None, int, int]:
             result, err = self.packets.writeTxRx(self.port, dxl_id, address, len(data), list(data))
             return None, result, err
         return self._transact(f"write {data.hex(' ')} at {address}", dxl_id, attempt, timeout_s)[1]
 
     def write_no_reply(self, dxl_id: int, address: int, data: bytes) -> None:
         """Write without waiting for a status (for servos whose Status Return Level is < 2)."""
-        def attempt():
+        def attempt() -> tuple[None, int, int]:
             return None, self.packets.writeTxOnly(self.port, dxl_id, address, len(data), list(data)), 0
         self._transact(f"write {data.hex(' ')} at {address} (no reply)", dxl_id, attempt, 0.0, retry=False)
 
@@ -330,7 +330,7 @@ class SdkLink:
         restarts, it goes unanswered, or reboots the servo twice; :mod:`.retry`). Whether it
         took is for the ping and register reads that follow to tell (``Servo.recover``).
         """
-        def attempt():
+        def attempt() -> tuple[None, int, int]:
             result, err = self.packets.reboot(self.port, dxl_id)
             return None, result, err
         try:
@@ -349,7 +349,7 @@ class SdkLink:
             if len(payload) != length or not group.addParam(dxl_id, list(payload)):
                 raise ValueError(f"sync write at {address}: bad payload {payload!r} for id {dxl_id}")
 
-        def attempt():
+        def attempt() -> tuple[None, int, int]:
             return None, group.txPacket(), 0
         ids = ", ".join(map(str, data))
         self._transact(f"sync write at {address} to ids {ids}", None, attempt, 0.0, retry=False)
@@ -372,7 +372,7 @@ class SdkLink:
         what = f"sync read {length} byte(s) at {address} from ids {list(ids)}"
         ran_out = [False]
 
-        def attempt():
+        def attempt() -> tuple[tuple[dict[int, tuple[bytes, int]], list[int]], int, int]:
             result = group.txPacket()
             if result != COMM_SUCCESS:
                 return ({}, []), result, 0

@@ -96,7 +96,7 @@ class PositionSample(tuple):
     times_s: dict[str, float]
 
     def __new__(cls, t_s: float, positions_deg: dict[str, float], moving: dict[str, bool],
-                windows_s: dict[str, tuple[float, float]]):
+                windows_s: dict[str, tuple[float, float]]) -> PositionSample:
         self = super().__new__(cls, (t_s, positions_deg))
         self.moving = moving
         self.windows_s = windows_s
@@ -116,7 +116,7 @@ class BusStreaming(BusMotion):
     """Streamed moves of the axes of one bus, for fly scans (module notes)."""
 
     @staticmethod
-    def _per_axis(value, names: list[str], what: str) -> dict[str, float | None]:
+    def _per_axis(value: float | Mapping[str, float] | None, names: list[str], what: str) -> dict[str, float | None]:
         if value is None or not isinstance(value, Mapping):
             return {n: value for n in names}
         extra = set(value) - set(names)
