@@ -19,9 +19,9 @@ from processing.lazy import export_lazily
 # Loaded on first use (processing.lazy): ``import acquisition.cli`` stays lean.
 export_lazily(__name__, {
     "drivers.rig": "load_rig",
-    ".bench": "Bench open_bench",
+    ".run.bench": "Bench open_bench",
     ".campaign": "Campaign Grid load_campaign parse_campaign",
     ".planner": "Plan make_plan plan_configurations",
-    ".runner": "RunFault RunInterrupted Runner",
-    ".folder": "RunResult export_csv folder_status run_campaign",
+    ".run.runner": "RunFault RunInterrupted Runner",
+    ".run.folder": "RunResult export_csv folder_status run_campaign",
 })

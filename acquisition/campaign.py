@@ -35,7 +35,7 @@ white_reflectance = 0.99          # Spectralon
 white_config_deg = [0.0, 0.0, 180.0, 45.0]   # (φi, θi, φo, θo) of the white measurement
 white_mode = "changer"            # how the white standard gets into the beam (see below)
 
-# [scan]                          # optional; how the arms measure (acquisition.fly)
+# [scan]                          # optional; how the arms measure (acquisition.scans.fly)
 # mode = "stop-and-go"            # default: move, settle, read, at every configuration
 # mode = "fly"                    # move along 1D paths while a photocell meter streams readings
 # max_smear_deg = 0.5             # fly: path one integration window may sweep (sets the speed), or
@@ -70,14 +70,13 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Mapping
 
+from acquisition.designs import ADAPTIVE_KEYS, DESIGN_KINDS, HALF_DIFF_KEYS, AdaptiveDesign, Design, parse_design
 from drivers.config import Table, loads_toml, read_config_text
 
-from .designs import ADAPTIVE_KEYS, DESIGN_KINDS, HALF_DIFF_KEYS, AdaptiveDesign, Design, parse_design
-
-#: How a white standard gets into the beam (``[reference] white_mode``; acquisition.white).
+#: How a white standard gets into the beam (``[reference] white_mode``; acquisition.run.white).
 WHITE_MODES = ("calibration", "changer", "operator", "swap")
 #: How the arms measure (``[scan] mode``): stop at each configuration, or move along paths
-#: while the detector streams (acquisition.fly).
+#: while the detector streams (acquisition.scans.fly).
 SCAN_MODES = ("stop-and-go", "fly")
 #: A fly scan's default: the path one integration window may sweep [deg of the lead joint].
 DEFAULT_MAX_SMEAR_DEG = 0.5

@@ -27,15 +27,14 @@ from itertools import permutations
 
 import numpy as np
 
+from acquisition.campaign import Campaign
+from acquisition.designs import STRUCTURAL_REASONS, AdaptiveDesign, half_diff_configurations
+from acquisition.run.schedule import reference_counts, reference_time_s, takes_darks
 from drivers.detector_timing import detector_timing
 from drivers.kinematics import REASONS, classify, wrap_deg
 from drivers.motion import trapezoid_time_s
 from drivers.rig import RigConfig
 from processing.geometry import HemisphereGrid
-
-from .campaign import Campaign
-from .designs import STRUCTURAL_REASONS, AdaptiveDesign, half_diff_configurations
-from .schedule import reference_counts, reference_time_s, takes_darks
 
 log = logging.getLogger(__name__)
 
@@ -128,12 +127,12 @@ def design_configurations(campaign: Campaign, rig: RigConfig | None = None):
     """(φi, θi, φo, θo) [deg] of the campaign's full design in its order, and the structural
     code of each (0, or 1 + an index into :data:`acquisition.designs.STRUCTURAL_REASONS`);
     None for the codes of the uniform grid (nothing there is structurally empty). An adaptive
-    design's are its pilot's (:func:`acquisition.adaptive.pilot_configurations`: they depend
+    design's are its pilot's (:func:`acquisition.designs.adaptive_stages.pilot_configurations`: they depend
     on the rig's separation and zenith limit); its later stages are decided from the data."""
     if campaign.design is None:
         return (*grid_configurations(campaign), None)
     if isinstance(campaign.design, AdaptiveDesign):
-        from .adaptive import pilot_configurations
+        from acquisition.designs.adaptive_stages import pilot_configurations
 
         if rig is None:
             raise ValueError(f"{campaign.path}: an adaptive design's pilot depends on the rig; plan it with the rig")
@@ -286,7 +285,7 @@ def make_plan(campaign: Campaign, rig: RigConfig, *, configurations=None) -> Pla
     """Plan a campaign on a rig (see the module notes).
 
     ``configurations``: (φi, θi, φo, θo [deg], structural codes or None) to plan in place of
-    the campaign's full design — an adaptive design's stage (:mod:`acquisition.adaptive`),
+    the campaign's full design — an adaptive design's stage (:mod:`acquisition.designs.adaptive_stages`),
     planned like any design: symmetry classes, feasibility per reason, order, estimate.
     """
     check_run(campaign, rig)

@@ -6,13 +6,13 @@
     .venv/bin/python benchmarks/bench_designs.py --speed [--resolution R] [--repeats K]
 
 The demo rig and campaign (``acquisition/defaults``; isotropic + reciprocal) through
-:func:`acquisition.tradeoff.tradeoff_study`, measuring two materials in turn: the demo's
+:func:`acquisition.study.tradeoff.tradeoff_study`, measuring two materials in turn: the demo's
 Cook–Torrance sample, and one outside every analytic family given to the simulator as a
 MERL file (:mod:`materials`: two lobes of different roughness + a retro-reflective peak).
 Designs: the uniform [grid] at each R, the half-diff design at each N (θh = θd = φd = N),
 the adaptive design at each budget, and (unless ``--no-fly``) every setting as a fly scan
 (the adaptive design as stages of sweeps). Per setting: configurations, planned hours (the plan's estimate) and
-the error on the validation set (:mod:`acquisition.tradeoff`) of the matrix (uniform,
+the error on the validation set (:mod:`acquisition.study.tradeoff`) of the matrix (uniform,
 half-diff) and of the reconstruction from the scattered samples (every design), with the
 error the data estimate for themselves.
 
@@ -28,7 +28,7 @@ A setting's *error* below is its best reconstruction's (the smaller of the two).
   on the same design (bar: >= 20x lower);
 - the bars "error <= 2 % within <= 1 planned hour" (demo) and "<= 5 % within 1 h" (MERL).
 
-``--speed``: the fast path (:func:`acquisition.fast_study.simulate_plan`) against the simulated
+``--speed``: the fast path (:func:`acquisition.study.fast_study.simulate_plan`) against the simulated
 runner (``run_campaign(..., simulate=True)`` then ``load_samples``), interleaved; samples per
 second of each, their ratio, and whether f_r is equal bit for bit (bar: >= 20x).
 """
@@ -49,7 +49,7 @@ from timing import interleaved
 
 from acquisition.campaign import parse_campaign
 from acquisition.cli.demo import DEFAULTS
-from acquisition.tradeoff import parse_budgets, parse_half_diff_steps, parse_resolutions, tradeoff_study
+from acquisition.study.tradeoff import parse_budgets, parse_half_diff_steps, parse_resolutions, tradeoff_study
 from drivers.rig import parse_rig
 
 #: The bars the comparison is held to: the demo's error, the MERL material's, within the hours.
@@ -198,10 +198,10 @@ def compare(args) -> None:
 
 
 def speed(args) -> None:
-    from acquisition.fast_study import simulate_plan
-    from acquisition.folder import run_campaign
     from acquisition.planner import make_plan
-    from acquisition.reduce import load_samples
+    from acquisition.reduction.reduce import load_samples
+    from acquisition.run.folder import run_campaign
+    from acquisition.study.fast_study import simulate_plan
 
     campaign, rig = _demo(args.resolution)
     plan = make_plan(campaign, rig)
@@ -225,7 +225,7 @@ def speed(args) -> None:
     n = len(plan)
     print(f"demo campaign at R = {args.resolution}: {n:,} samples, {campaign.repeats} repeats, best of {args.repeats}")
     print(f"  simulated runner + load_samples   {n / times['runner']:>10,.0f} samples/s")
-    print(f"  acquisition.fast_study.simulate_plan     {n / times['fast']:>10,.0f} samples/s")
+    print(f"  acquisition.study.fast_study.simulate_plan     {n / times['fast']:>10,.0f} samples/s")
     print(f"  ratio fast / runner               {times['runner'] / times['fast']:>10.1f}x")
     print(f"  f_r equal bit for bit             {'yes' if same else 'NO'}")
 

@@ -104,12 +104,12 @@ def main(argv=None) -> int:
     from campaign_examples import CAMPAIGN
 
     from acquisition.campaign import load_campaign
-    from acquisition.monitor import start_in_process, start_in_thread
+    from acquisition.monitor.server import start_in_process, start_in_thread
     from drivers.rig import load_rig
     from simulator.clock import VirtualClock
 
     try:
-        from acquisition.folder import run_campaign
+        from acquisition.run.folder import run_campaign
     except ImportError:  # before the rename
         from acquisition.session import run_campaign
 

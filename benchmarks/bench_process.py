@@ -5,22 +5,22 @@
 The folder: the demo rig (``acquisition/defaults/demo_rig.toml``) measuring an adaptive
 campaign (``[design] kind = "adaptive"``, isotropic and reciprocal, θ up to 80°) whose
 ``budget_h`` buys about ``--samples`` samples, run with ``gonio run --simulate``'s own
-:func:`acquisition.folder.run_campaign`. It is built once and kept in
+:func:`acquisition.run.folder.run_campaign`. It is built once and kept in
 ``benchmarks/.cache/`` (ignored by git; delete it to rebuild), keyed by the campaign's text.
 
-Then, on fresh products folders, the stages of :func:`acquisition.process.process_folder`,
+Then, on fresh products folders, the stages of :func:`acquisition.products.process.process_folder`,
 each called as it calls it and in its order:
 
-- ``load_samples`` (:mod:`acquisition.reduce`, with the calibrations in force at run time);
+- ``load_samples`` (:mod:`acquisition.reduction.reduce`, with the calibrations in force at run time);
 - ``reconstruction``: ``_scattered`` — the adaptive design's own reconstruction
-  (:func:`acquisition.adaptive.assess`: the fit, the choice of k by leave-one-out, the LOO
+  (:func:`acquisition.designs.adaptive_stages.assess`: the fit, the choice of k by leave-one-out, the LOO
   residuals of every sample);
 - ``to_matrix <p>``: the reconstruction at the R⁴ cell-pair centres, per parametrization;
 - ``choose_representation``: every parametrization × domain × fit at J = 4 (``_factorize``);
 - ``write_textures`` (OpenEXR);
 - ``MERL 90x90x180``: ``to_isotropic_table`` at MERL's bin centres and ``write_merl``;
 - ``fits``: modified Phong and Cook–Torrance;
-- ``report``: :func:`acquisition.report.folder_report`, and inside it (timed apart, not
+- ``report``: :func:`acquisition.products.report.folder_report`, and inside it (timed apart, not
   added) the method sweep of each matrix × domain and the homomorphic runs;
 - ``process_folder`` as a whole, with ``--merl 90,90,180`` (so that it runs every stage above),
   at R and J = 4 as given, and with the defaults (R and J chosen for the target, up to R = 64;
@@ -92,7 +92,7 @@ SAMPLES_PER_HOUR = 5400.0
 def adaptive_folder(samples: int) -> Path:
     """The cached simulated adaptive campaign folder of about ``samples`` samples."""
     from acquisition.campaign import parse_campaign
-    from acquisition.folder import run_campaign
+    from acquisition.run.folder import run_campaign
     from drivers.rig import load_rig
 
     text = CAMPAIGN.format(budget_h=max(0.05, samples / SAMPLES_PER_HOUR))
@@ -137,9 +137,9 @@ class Stages:
 
 def staged(folder: Path, R: int, products: Path, stages: Stages, summary: dict) -> None:
     """The stages of process_folder, called as it calls them (module notes)."""
-    from acquisition import process, report
-    from acquisition.journal import Journal
-    from acquisition.reduce import load_samples
+    from acquisition.products import process, report
+    from acquisition.reduction.reduce import load_samples
+    from acquisition.run.journal import Journal
     from drivers.kinematics import directions
     from processing.representation import DOMAINS
     from processing.textures import write_textures
@@ -187,7 +187,7 @@ def main() -> None:
         logging.basicConfig(level=logging.INFO, format="    %(name)s: %(message)s")
     if os.environ.get("OPENBLAS_NUM_THREADS") != "1":
         print("note: OPENBLAS_NUM_THREADS is not 1; the target is stated for one BLAS thread", file=sys.stderr)
-    from acquisition.process import ProcessSettings, process_folder
+    from acquisition.products.process import ProcessSettings, process_folder
 
     folder = adaptive_folder(args.samples)
     work = Path(tempfile.mkdtemp(prefix="bench-process-"))
@@ -208,7 +208,7 @@ def main() -> None:
                           if v.get("held_out") is not None) + ")")
         print("stage by stage:", flush=True)
         staged(folder, args.resolution, work / "staged", stages, summary)
-        from acquisition.report import _load_matrix
+        from acquisition.products.report import _load_matrix
 
         m = _load_matrix(work / "staged")
         stages.baseline(m)

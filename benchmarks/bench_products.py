@@ -3,7 +3,7 @@
     OPENBLAS_NUM_THREADS=1 .venv/bin/python benchmarks/bench_products.py [--cases all|NAME,...] [--budget-h H]
 
 Each case is a campaign folder measured on the demo rig (``acquisition/defaults/demo_rig.toml``)
-by ``gonio run --simulate``'s own :func:`acquisition.folder.run_campaign`, built once and kept
+by ``gonio run --simulate``'s own :func:`acquisition.run.folder.run_campaign`, built once and kept
 in ``benchmarks/.cache/`` (ignored by git; delete it to rebuild), keyed by the campaign's and
 the rig's text:
 
@@ -17,7 +17,7 @@ the rig's text:
   and R = 16, for each material.
 
 Each folder is processed as ``gonio process DIR --merl`` does it (a fresh products folder
-every time: nothing reused), :func:`acquisition.process.process_folder` with the MERL shape
+every time: nothing reused), :func:`acquisition.products.process.process_folder` with the MERL shape
 ``--merl`` without a value gives (MERL's native 90×90×180 for a scattered reconstruction,
 R×R×R for a binned one). Then, per product of ``summary["products"]``
 (:mod:`processing.product_error`): the stated error (held out), the true one (over the
@@ -112,7 +112,7 @@ def rig_text(case: Case) -> str:
 def case_folder(name: str, case: Case) -> Path:
     """The cached simulated campaign folder of ``case`` (built with ``gonio run --simulate``'s runner)."""
     from acquisition.campaign import parse_campaign
-    from acquisition.folder import run_campaign
+    from acquisition.run.folder import run_campaign
     from drivers.rig import load_rig
 
     text, rig = campaign_text(case), rig_text(case)
@@ -213,8 +213,8 @@ def mitsuba_check(folder: Path, products: Path, max_zenith_deg: float) -> str:
     except ImportError:
         return "mitsuba is not importable: the export as Mitsuba reads it is not checked"
     sys.path.insert(0, str(ROOT))  # the tests' own reader of a Mitsuba eval, not a copy of it
-    from acquisition.journal import Journal
-    from acquisition.products import simulated_truth
+    from acquisition.products.judgement import simulated_truth
+    from acquisition.run.journal import Journal
     from processing.product_error import validation_pairs, weighted_relative_error
     from processing.rgl_bsdf import RGLBSDF
     from tests.processing.test_rgl_bsdf import mitsuba_eval
@@ -241,7 +241,7 @@ def mitsuba_check(folder: Path, products: Path, max_zenith_deg: float) -> str:
 
 def run_case(name: str, case: Case, work: Path) -> list[str]:
     from acquisition.cli.process import _merl_shape  # what `gonio process DIR --merl` (no value) takes
-    from acquisition.process import ProcessSettings, process_folder
+    from acquisition.products.process import ProcessSettings, process_folder
 
     folder = case_folder(name, case)
     shape = _merl_shape("auto", folder, None)

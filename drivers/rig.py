@@ -53,7 +53,7 @@ Loaded into frozen dataclasses, validated on load: every error names the file, t
 what was expected; unknown keys are errors, said before any other (with the key they most
 resemble); every bus and device has a serial port of its own; ``[geometry]`` lengths are in
 metres, at most 10 m (a distance) and 0.5 m (the aperture), so millimetres are caught. Nothing here opens a port: that is
-:func:`acquisition.bench.open_bench`'s job.
+:func:`acquisition.run.bench.open_bench`'s job.
 """
 
 from __future__ import annotations

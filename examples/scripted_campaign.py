@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from acquisition import Campaign, Grid, plan_configurations, run_campaign
-from acquisition.reduce import load_samples
+from acquisition.reduction.reduce import load_samples
 from drivers.rig import parse_rig
 
 

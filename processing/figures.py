@@ -423,7 +423,7 @@ def plot_tradeoff(rows: Sequence[Mapping[str, Any]], path: str | os.PathLike[str
     ----------
     rows : sequence of mappings
         Each with ``hours`` (planned [h]), ``error`` (the matrix's reconstruction error on the
-        validation set of direction pairs, :mod:`acquisition.tradeoff`), ``cell_error`` (error
+        validation set of direction pairs, :mod:`acquisition.study.tradeoff`), ``cell_error`` (error
         at the measured cells, the noise level) and ``symmetry`` (str); optionally ``label``
         (the point's annotation, e.g. "R=8"; default ``resolution`` as text), ``series`` (the
         line the point belongs to besides its symmetry, e.g. the sampling "half-diff, fly";

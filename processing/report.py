@@ -124,7 +124,7 @@ def write_processing_report(out_dir, *, title: str, facts: Sequence[str], spectr
         Notes from building the inputs (e.g. runs that failed), listed under the table.
     sections : sequence of str
         Markdown lines placed after the facts, e.g. the rendered previews
-        (:func:`acquisition.report.preview_section`, which draws its own figure).
+        (:func:`acquisition.products.report.preview_section`, which draws its own figure).
     """
     out = Path(out_dir)
     fig = {k: f"{figures_dir}/{v}" for k, v in FIGURES.items()}

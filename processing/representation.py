@@ -147,7 +147,7 @@ def choose_representation(matrices: Mapping[str, BRDFMatrix], *, terms: int | No
         the error at them (:attr:`Candidate.sample_error`), which is comparable across
         parametrizations; without them by each matrix's own error.
     judge : callable (Factorization, BRDFMatrix) -> (held_out, against_reconstruction), optional
-        The textures' errors as a renderer reads them (acquisition.products): the choice
+        The textures' errors as a renderer reads them (acquisition.products.judgement): the choice
         then ranks by the held-out one and a ``target_error`` is checked against the
         other (:attr:`Candidate.target_score`).
     or_best : bool

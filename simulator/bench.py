@@ -14,7 +14,7 @@ from .photocell import PhotocellModel
 from .sample import sample_from_table
 
 #: Name prefix of the temporary folder a simulated camera writes its raw files into: scratch,
-#: removed once copied or decoded (:meth:`acquisition.bench.Bench.discard_scratch`).
+#: removed once copied or decoded (:meth:`acquisition.run.bench.Bench.discard_scratch`).
 SCRATCH_PREFIX = "gonio-camera-"
 
 

@@ -38,8 +38,8 @@ AT_IMPORT = {
     "acquisition.cli.manual": ["numpy"] + HEAVY,
     "acquisition.cli.campaign": ["numpy"] + HEAVY,
     # the page's server: standard library only (its plots are written by hand)
-    "acquisition.monitor": ["numpy"] + HEAVY,
-    "acquisition.monitor_state": ["numpy"] + HEAVY,
+    "acquisition.monitor.server": ["numpy"] + HEAVY,
+    "acquisition.monitor.state": ["numpy"] + HEAVY,
     "acquisition.cli.monitor": ["numpy"] + HEAVY,
 }
 

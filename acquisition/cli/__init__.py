@@ -120,7 +120,7 @@ def _command_in(argv: Sequence[str]) -> str | None:
 
 def read_back(exc: BaseException) -> str:
     """``"; read back: ..."``: what the bench read back once it had made itself safe, when the
-    error came through an open bench (acquisition.safe_state); else nothing."""
+    error came through an open bench (acquisition.run.safe_state); else nothing."""
     state = getattr(exc, "safe_state", None)
     return f"; read back: {state.describe()}" if state is not None else ""
 

@@ -12,7 +12,7 @@ from __future__ import annotations
 import logging
 from pathlib import Path
 
-from .arguments import integer, number, number_list, positive
+from acquisition.cli.arguments import integer, number, number_list, positive
 
 log = logging.getLogger(__name__)
 
@@ -29,7 +29,7 @@ def add_parsers(sub) -> None:
                                    "(intrinsics and distortion from ChArUco images), pose (the sample's pose from a board "
                                    "on the holder), zero (arm zero offsets from a mirror; also writes a corrected rig).")
     cal = p.add_subparsers(dest="calibration", metavar="KIND", required=True)
-    from . import calibrate_radiometric
+    from acquisition.cli import calibrate_radiometric
 
     calibrate_radiometric.add_parsers(cal)
 
@@ -176,7 +176,7 @@ def simulated_mirror(world, roughness: float = SIMULATED_MIRROR_ROUGHNESS) -> No
 
 
 def cmd_zero(args) -> int:
-    from acquisition.bench import open_bench
+    from acquisition.run.bench import open_bench
     from calibration.zero import MAX_RESIDUAL_DEG, ZeroSettings
     from calibration.zero_scan import calibrate_zero, save_zero
     from drivers.rig import load_rig

@@ -14,7 +14,7 @@ references.
 
 Registered by ``add_parsers(calibrate_sub)``, ``calibrate_sub`` the subparsers of ``gonio
 calibrate`` (:mod:`acquisition.cli.calibrate`). The measurements themselves are
-:mod:`acquisition.radiometric`. Errors are :class:`calibration.files.CalibrationError` or
+:mod:`acquisition.reduction.radiometric`. Errors are :class:`calibration.files.CalibrationError` or
 ``ConfigError`` (both ValueError), which ``gonio`` prints as one line with exit code 2.
 """
 
@@ -27,8 +27,17 @@ from pathlib import Path
 
 import numpy as np
 
-from ..radiometric import capture_dark, capture_lit, is_camera, journal_rows, journal_whites, read_dark, row_files, row_temperature
-from .arguments import integer, number, number_list, positive
+from acquisition.cli.arguments import integer, number, number_list, positive
+from acquisition.reduction.radiometric import (
+    capture_dark,
+    capture_lit,
+    is_camera,
+    journal_rows,
+    journal_whites,
+    read_dark,
+    row_files,
+    row_temperature,
+)
 
 #: An exposure or integration series [s]: every value finite and > 0.
 _seconds = number_list(0, low_open=True, unit="s", example="0.01,0.1,1")
@@ -144,9 +153,8 @@ def _one_source(args, *, csv_ok: bool = False) -> str:
 
 
 def _bench(args):
+    from acquisition.run.bench import open_bench
     from drivers.rig import load_rig
-
-    from ..bench import open_bench
 
     return open_bench(load_rig(args.rig), simulate=args.simulate, axes=False)
 
@@ -311,12 +319,11 @@ def cmd_white(args) -> int:
     if args.rig is not None:
         from dataclasses import replace
 
+        from acquisition.campaign import load_campaign
+        from acquisition.planner import check_run
+        from acquisition.run.bench import open_bench
+        from acquisition.run.white import measure_white_level
         from drivers.rig import load_rig
-
-        from ..bench import open_bench
-        from ..campaign import load_campaign
-        from ..planner import check_run
-        from ..white import measure_white_level
 
         campaign, rig = load_campaign(args.campaign), load_rig(args.rig)
         if campaign.white_mode != "calibration" or not campaign.white_every_s:

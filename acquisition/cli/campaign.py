@@ -7,7 +7,7 @@ import sys
 import time
 from pathlib import Path
 
-from .arguments import new_file, number, tcp_port
+from acquisition.cli.arguments import new_file, number, tcp_port
 
 # The planner, the runner and numpy load inside the commands: ``gonio --help`` stays lean.
 
@@ -29,7 +29,7 @@ def add_parsers(sub) -> None:
                                    "estimated hardware duration against the naive order and a lower bound. A fly campaign "
                                    "([scan] mode = \"fly\") also gets its paths: segments, stop-and-go points, "
                                    "readings, velocity, hours and the time per reading against stop-and-go's per "
-                                   "configuration (acquisition.fly).")
+                                   "configuration (acquisition.scans.fly).")
     _campaign_on_rig(p)
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     p.add_argument("--out", type=new_file, metavar="PLAN.json", help="write the ordered configurations and the estimate")
@@ -88,13 +88,12 @@ def _campaign_on_rig(p) -> None:
 
 
 def cmd_plan(args) -> int:
+    from acquisition.campaign import load_campaign
+    from acquisition.designs import AdaptiveDesign
+    from acquisition.planner import check_something_to_measure, make_plan
+    from acquisition.run.folder import check_sample
+    from acquisition.run.journal import write_file_atomically
     from drivers.rig import load_rig
-
-    from ..campaign import load_campaign
-    from ..designs import AdaptiveDesign
-    from ..folder import check_sample
-    from ..journal import write_file_atomically
-    from ..planner import check_something_to_measure, make_plan
 
     campaign, rig = load_campaign(args.campaign), load_rig(args.rig)
     check_sample(rig)  # the rig whole, as gonio run checks it
@@ -102,7 +101,7 @@ def cmd_plan(args) -> int:
     fly = None
     adaptive = campaign.design is not None and campaign.design.kind == "adaptive"
     if adaptive and campaign.scan is not None:  # the flown pilot: sweeps in the specular plane
-        from ..adaptive_fly import build_fly_plan, pilot_fly_stage
+        from acquisition.designs.adaptive_fly import build_fly_plan, pilot_fly_stage
 
         fly = build_fly_plan(campaign, rig, [pilot_fly_stage(campaign, rig)])
         plan = fly.plan
@@ -110,7 +109,7 @@ def cmd_plan(args) -> int:
         plan = make_plan(campaign, rig)
     check_something_to_measure(plan)  # an empty campaign: one line, exit 2, nothing written
     if campaign.scan is not None and fly is None:  # a fly scan: its paths, built on the stop-and-go plan
-        from ..fly import plan_fly
+        from acquisition.scans.fly import plan_fly
 
         fly = plan_fly(campaign, rig, plan)
     seconds = time.perf_counter() - t0
@@ -194,12 +193,11 @@ class Progress:
 
 
 def cmd_run(args) -> int:
+    from acquisition.campaign import load_campaign
+    from acquisition.run.folder import run_campaign
+    from acquisition.run.runner import RunFault, RunInterrupted, StopSignals
     from drivers.errors import DeviceError, LimitError
     from drivers.rig import load_rig
-
-    from ..campaign import load_campaign
-    from ..folder import run_campaign
-    from ..runner import RunFault, RunInterrupted, StopSignals
 
     if args.speed and not args.simulate:
         raise ValueError("--speed only applies to a simulated run (--simulate)")
@@ -235,16 +233,16 @@ def cmd_run(args) -> int:
 
 def final_line(exc, folder: Path) -> str:
     """The last line of a run that stopped: why, what the bench read back once it had made
-    itself safe (acquisition.safe_state: the arms' positions, the light's state; never what
+    itself safe (acquisition.run.safe_state: the arms' positions, the light's state; never what
     was only attempted), and where the journal is."""
-    from . import read_back
+    from acquisition.cli import read_back
 
     return f"gonio run: {exc}{read_back(exc)}; journal in {folder}"
 
 
 def hardware_time(result) -> str:
     """The run's hardware time as a duration: this session's, and the campaign's in all when
-    the session resumed an earlier one (acquisition.folder.hardware_times)."""
+    the session resumed an earlier one (acquisition.run.folder.hardware_times)."""
     if hms(result.campaign_hardware_s) == hms(result.hardware_s):
         return f"hardware time {hms(result.hardware_s)}"
     return f"hardware time {hms(result.hardware_s)} this run, {hms(result.campaign_hardware_s)} in all"
@@ -254,7 +252,7 @@ def _start_monitor(folder: Path, port: int):
     """The monitor page of ``folder`` in a process of its own (the run's pace is not shared
     with it); returns its stop(). The folder is made for it to watch — and removed again by
     stop() if the run never wrote into it (a refused run writes nothing)."""
-    from ..monitor import start_in_process
+    from acquisition.monitor.server import start_in_process
 
     made = not folder.exists()
     folder.mkdir(parents=True, exist_ok=True)
@@ -263,7 +261,7 @@ def _start_monitor(folder: Path, port: int):
     except OSError as exc:
         if made:
             folder.rmdir()
-        from .monitor import serve_error
+        from acquisition.cli.monitor import serve_error
 
         raise serve_error("--monitor", "127.0.0.1", port, exc) from None
     print(f"monitor: {url}", flush=True)
@@ -277,8 +275,8 @@ def _start_monitor(folder: Path, port: int):
 
 
 def cmd_folder_status(folder: Path) -> int:
-    from ..folder import folder_status
-    from ..folder_lock import interrupted_by, running
+    from acquisition.run.folder import folder_status
+    from acquisition.run.folder_lock import interrupted_by, running
 
     s = folder_status(folder)
     holder = running(folder)  # "running" only while a live process holds the folder's lock
@@ -305,7 +303,7 @@ def cmd_folder_status(folder: Path) -> int:
 
 
 def cmd_export(args) -> int:
-    from ..folder import export_csv
+    from acquisition.run.folder import export_csv
 
     got = export_csv(args.folder, args.csv)
     print(f"wrote {got.rows} rows ({got.samples} BRDF samples) to {args.csv}")

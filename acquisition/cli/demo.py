@@ -36,15 +36,14 @@ def add_parsers(sub) -> None:
 def run(args: argparse.Namespace) -> int:
     import numpy as np
 
+    from acquisition.campaign import parse_campaign
+    from acquisition.cli.campaign import Progress, hms
+    from acquisition.designs import AdaptiveDesign
+    from acquisition.planner import make_plan
+    from acquisition.products.process import ProcessSettings, process_folder
+    from acquisition.run.folder import run_campaign
     from drivers.rig import parse_rig
     from simulator.sample import sample_from_table
-
-    from ..campaign import parse_campaign
-    from ..designs import AdaptiveDesign
-    from ..folder import run_campaign
-    from ..planner import make_plan
-    from ..process import ProcessSettings, process_folder
-    from .campaign import Progress, hms
 
     rig_text = (DEFAULTS / "demo_rig.toml").read_text()
     campaign_text = (DEFAULTS / "demo_adaptive.toml").read_text()
@@ -65,14 +64,14 @@ def run(args: argparse.Namespace) -> int:
     print(f"2. run: {result.samples_done}/{result.samples_planned} samples journalled in {args.out} "
           f"({result.steps_taken} steps this time; {hms(result.hardware_s)} of simulated hardware time)")
 
-    from ..products import MERL_NATIVE
+    from acquisition.products.judgement import MERL_NATIVE
 
     summary = process_folder(args.out, ProcessSettings(merl_shape=MERL_NATIVE))
     f = summary["factorization"]
     print(f"3. process: {summary['samples']:,} BRDF values -> their scattered reconstruction -> J = {f['terms']} "
           f"texture pairs at R = {summary['resolution']} in the {f['parametrization']} parametrization ({f['domain']}, "
           f"{f['method']}), MERL, RGL .bsdf, fits")
-    from ..products import describe_error
+    from acquisition.products.judgement import describe_error
 
     print("   each product's error at 20,000 random direction pairs, estimated from data it did not see "
           "[and against the analytic truth]:")

@@ -20,10 +20,9 @@ import signal
 import threading
 from pathlib import Path
 
+from acquisition.cli.arguments import positive
+from acquisition.run.journal import write_file_atomically
 from drivers.rig import dump_rig, load_rig
-
-from ..journal import write_file_atomically
-from .arguments import positive
 
 
 def add_parsers(sub) -> None:

@@ -14,10 +14,9 @@ import statistics
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
+from acquisition.cli.arguments import integer, positive
+from acquisition.run.bench import open_bench
 from drivers.rig import CAMERA_DRIVERS, RigConfig, load_rig
-
-from ..bench import open_bench
-from .arguments import integer, positive
 
 MOVE_TIMEOUT_S = 120.0
 
@@ -115,7 +114,7 @@ def cmd_status(args) -> int:
     if (args.folder is None) == (args.rig is None):
         raise ValueError("give either a campaign folder (gonio status DIR) or a rig (gonio status --rig RIG)")
     if args.folder is not None:
-        from .campaign import cmd_folder_status
+        from acquisition.cli.campaign import cmd_folder_status
 
         return cmd_folder_status(args.folder)
     rig = load_rig(args.rig)
@@ -169,10 +168,9 @@ def _bus_status(rig: RigConfig, bus) -> tuple[list[str], bool]:
 
 
 def _detector_and_light_status(rig: RigConfig) -> tuple[list[str], bool]:
-    """The meter's and the light's lines, looked at without changing them (acquisition.bench_status)."""
+    """The meter's and the light's lines, looked at without changing them (acquisition.run.bench_status)."""
+    from acquisition.run.bench_status import describe_detector, describe_light
     from drivers.errors import DeviceError
-
-    from ..bench_status import describe_detector, describe_light
 
     lines, ok = [], True
     for role, spec, describe in (("detector", rig.detector, describe_detector), ("light", rig.light, describe_light)):

@@ -1,5 +1,5 @@
 """``gonio monitor DIR``: a live page of a campaign folder, running or finished
-(:mod:`acquisition.monitor` serves it)."""
+(:mod:`acquisition.monitor.server` serves it)."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ import socket
 import sys
 from pathlib import Path
 
-from .arguments import tcp_port
+from acquisition.cli.arguments import tcp_port
 
 
 def add_parsers(sub) -> None:
@@ -38,7 +38,7 @@ def serve_error(flag: str, host: str, port: int, exc: OSError) -> ValueError:
 
 
 def cmd_monitor(args) -> int:
-    from ..monitor import make_server
+    from acquisition.monitor.server import make_server
 
     try:
         server, url, generated = make_server(args.folder, args.host, args.port, args.token)

@@ -5,14 +5,14 @@ Stages (each skipped when its inputs and settings are unchanged since the last r
 ``products/manifest.json`` records):
 
 1. samples: the journal's photocell readings -> f_r per configuration (dark-corrected,
-   white-normalized, drift-corrected; :mod:`acquisition.reduce`);
+   white-normalized, drift-corrected; :mod:`acquisition.reduction.reduce`);
 2. matrix: the N×N matrix on the campaign's grid, symmetry-filled, with its cell states
    (``matrix.npz``);
 3. factors: J texture pairs (SVD family; masked cells by completion), written as OpenEXR
    (``textures.exr``); the RGL ``brdf.bsdf`` for Mitsuba 3 and pbrt-v4 (docs/export.md);
 4. fits: modified Phong and Cook–Torrance parameters under the Ngan et al. metric
    (``fits.json``);
-5. report: ``report.md`` with figures in ``figures/`` (:mod:`acquisition.report`), rendered previews
+5. report: ``report.md`` with figures in ``figures/`` (:mod:`acquisition.products.report`), rendered previews
    (with Mitsuba 3 installed, ``brdf.bsdf`` also as Mitsuba renders it).
 
 Every product's error is stated as its readers will see it: at 20,000 random direction
@@ -41,9 +41,9 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from ..journal import Journal
-from ..process import METHODS, ProcessSettings, process_folder
-from .arguments import integer, number
+from acquisition.cli.arguments import integer, number
+from acquisition.products.process import METHODS, ProcessSettings, process_folder
+from acquisition.run.journal import Journal
 
 
 def add_parsers(sub) -> None:
@@ -113,15 +113,15 @@ def _merl_shape(text: str | None, folder: Path, resolution: int | None, reconstr
     if text == "auto":
         import tomllib
 
-        from ..process import reconstruction_for
-        from ..products import MERL_NATIVE
+        from acquisition.products.judgement import MERL_NATIVE
+        from acquisition.products.process import reconstruction_for
 
         with Journal.open(folder, read_only=True) as j:
             campaign_cfg = tomllib.loads(j.meta().get("campaign_text", ""))
         if (reconstruction_for(campaign_cfg) if reconstruction == "auto" else reconstruction) == "scattered":
             return MERL_NATIVE  # a reconstruction is tabulated at MERL's own resolution
         if resolution is None:
-            from ..designs import matrix_resolution
+            from acquisition.designs import matrix_resolution
 
             resolution = matrix_resolution(campaign_cfg)
         if resolution is None:
@@ -159,7 +159,7 @@ def product_lines(summary: dict, where) -> list[str]:
            f"({f.get('parametrization', 'standard')}, {f.get('domain', 'linear')}, {f['method']}); report.md",
            "  errors at 20,000 random direction pairs (uniform in solid angle, cos²θi-weighted), held out from the "
            "products' data:"]
-    from ..products import describe_error
+    from acquisition.products.judgement import describe_error
 
     for name, e in summary.get("products", {}).items():
         out.append(f"    {name:<26} {describe_error(e)}")

@@ -22,15 +22,15 @@ with ``--adaptive-budgets H,H,...`` the adaptive design
 say the error is largest), and with ``--fly`` every setting also as a continuous (fly) scan
 (the adaptive design as stages of sweeps) — and tabulates planned hardware hours against the reconstruction
 error on a fixed validation set of random direction pairs (defined in
-:mod:`acquisition.tradeoff`; simulated by the fast paths :mod:`acquisition.fast_study` and
-:mod:`acquisition.fly_runner`): the bilinear matrix of the uniform and half-diff designs, and
+:mod:`acquisition.study.tradeoff`; simulated by the fast paths :mod:`acquisition.study.fast_study` and
+:mod:`acquisition.run.fly_runner`): the bilinear matrix of the uniform and half-diff designs, and
 the reconstruction from the scattered samples that every design has, with its error
 estimated from the data alone beside it. ``tradeoff.md``, ``tradeoff.png`` and
 ``tradeoff.json`` in ``--out``. A setting that fails does not lose the others: they are
 written, each failed one is a line with its error, and the exit code is 1 (2 when every
 failure is a setting that cannot be, e.g. a budget below the pilot).
 
-The figures and tables come from :mod:`acquisition.report` (which logs; the commands here
+The figures and tables come from :mod:`acquisition.products.report` (which logs; the commands here
 print what they wrote).
 """
 
@@ -40,8 +40,8 @@ import argparse
 import sys
 from pathlib import Path
 
-from ..report import folder_report
-from .arguments import integer
+from acquisition.cli.arguments import integer
+from acquisition.products.report import folder_report
 
 #: Each command's own description: the paragraph of the notes above that starts with its usage.
 _PARAGRAPHS = (__doc__ or "").strip().split("\n\n")
@@ -63,7 +63,7 @@ def add_parsers(sub) -> None:
                         "(~15 s at R = 32)")
     p.set_defaults(func=cmd_report)
 
-    from ..tradeoff import (
+    from acquisition.study.tradeoff import (
         DEFAULT_MAX_SAMPLES,
         DEFAULT_REFERENCE_RESOLUTION,
         DEFAULT_RESOLUTIONS,
@@ -136,17 +136,16 @@ def _with_truth(rig, rig_path: Path, sample_path: Path | None):
 
 
 def cmd_tradeoff(args) -> int:
-    from drivers.rig import load_rig
-
-    from ..campaign import load_campaign
-    from ..tradeoff import (
+    from acquisition.campaign import load_campaign
+    from acquisition.study.tradeoff import (
         parse_budgets,
         parse_half_diff_steps,
         parse_resolutions,
         setting_label,
         tradeoff_study,
     )
-    from ..tradeoff_output import tradeoff_table, write_tradeoff
+    from acquisition.study.tradeoff_output import tradeoff_table, write_tradeoff
+    from drivers.rig import load_rig
 
     resolutions = parse_resolutions(args.resolutions) if args.resolutions.strip() else ()
     budgets = parse_budgets(args.adaptive_budgets) if args.adaptive_budgets.strip() else ()

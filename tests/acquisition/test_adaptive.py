@@ -14,13 +14,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from acquisition import adaptive
-from acquisition.adaptive import LobeWarp, Stage, adaptive_study, build_plan, fit_lobe, lobe_warp, next_stage, pilot_stage
-from acquisition.adaptive_run import FINAL_KEY, STAGE_KEY, read_stages
 from acquisition.campaign import parse_campaign
-from acquisition.folder import export_csv, run_campaign
-from acquisition.journal import Journal
+from acquisition.designs import adaptive_stages as adaptive
+from acquisition.designs.adaptive_stages import LobeWarp, Stage, adaptive_study, build_plan, fit_lobe, lobe_warp, next_stage, pilot_stage
 from acquisition.planner import make_plan
+from acquisition.run.adaptive_run import FINAL_KEY, STAGE_KEY, read_stages
+from acquisition.run.folder import export_csv, run_campaign
+from acquisition.run.journal import Journal
 from drivers.config import ConfigError
 from drivers.rig import load_rig
 
@@ -180,7 +180,7 @@ def test_study_stages_spend_the_budget_with_unique_indices(study):
 
 
 def test_next_stage_is_a_pure_function_of_the_data(rig, study):
-    from acquisition.fast_study import simulate_plan
+    from acquisition.study.fast_study import simulate_plan
 
     c = campaign(budget=0.06)
     stages = list(study.stages[:2])
@@ -199,7 +199,7 @@ def test_a_budget_below_the_pilot_is_refused(rig):
 
 
 def test_the_stop_and_go_runner_refuses_a_fly_scan(rig, tmp_path):
-    from acquisition.adaptive import run_adaptive
+    from acquisition.designs.adaptive_stages import run_adaptive
 
     text = CAMPAIGN.format(budget=0.1, extra="") + '\n[scan]\nmode = "fly"\n'
     c = parse_campaign(tomllib.loads(text), "fly.toml", text)
@@ -372,7 +372,7 @@ def test_gonio_process_takes_an_adaptive_folder(reference, tmp_path):
 
 
 def test_water_filling_sends_samples_where_the_error_mass_is():
-    from acquisition.adaptive_model import _allocate
+    from acquisition.designs.adaptive_model import _allocate
 
     E = np.array([0.0, 1.0, 4.0, 1.0])
     n = np.array([5.0, 5.0, 5.0, 20.0])
@@ -394,7 +394,7 @@ def test_water_filling_sends_samples_where_the_error_mass_is():
 def test_rounding_noise_in_the_data_does_not_move_the_placements(rig, study):
     """What another BLAS's rounding would do to the fit and the LOO residuals: the decision
     sees them to DECISION_DIGITS, so the next stage is placed the same."""
-    from acquisition.fast_study import simulate_plan
+    from acquisition.study.fast_study import simulate_plan
     from processing.photocell import PhotocellBRDF
 
     c = campaign(budget=0.06)

@@ -15,14 +15,23 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from acquisition import adaptive_fly_model
-from acquisition.adaptive_fly import FINAL_KEY, SMEAR_PER_SCALE, STAGE_KEY, Sweep, build_fly_plan, fly_stage, pilot_fly_stage, speed_profile
-from acquisition.adaptive_fly_run import read_fly_stages
 from acquisition.campaign import load_campaign, parse_campaign
-from acquisition.fly import SWEEP_JOINT, path_reasons
-from acquisition.folder import export_csv, run_campaign
-from acquisition.journal import Journal
-from acquisition.reduce import load_samples
+from acquisition.designs import adaptive_fly_model
+from acquisition.designs.adaptive_fly import (
+    FINAL_KEY,
+    SMEAR_PER_SCALE,
+    STAGE_KEY,
+    Sweep,
+    build_fly_plan,
+    fly_stage,
+    pilot_fly_stage,
+    speed_profile,
+)
+from acquisition.reduction.reduce import load_samples
+from acquisition.run.adaptive_fly_run import read_fly_stages
+from acquisition.run.folder import export_csv, run_campaign
+from acquisition.run.journal import Journal
+from acquisition.scans.fly import SWEEP_JOINT, path_reasons
 from drivers.rig import load_rig
 
 from ..waiting import wait_until

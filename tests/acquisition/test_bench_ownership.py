@@ -11,9 +11,9 @@ from pathlib import Path
 
 import pytest
 
-from acquisition.bench import open_bench
 from acquisition.cli import main
-from acquisition.folder_lock import hold_folder
+from acquisition.run.bench import open_bench
+from acquisition.run.folder_lock import hold_folder
 from drivers.errors import DeviceTimeoutError, NotConnectedError
 from drivers.ownership import Busy
 from drivers.rig import dump_rig, parse_rig
@@ -84,7 +84,7 @@ def refused(capsys, *words) -> str:
 
 def test_a_second_process_wanting_the_bench_is_refused_before_it_sends_anything(bench, capsys):
     emu, rig = bench
-    with holding(f"from acquisition.bench import open_bench\nfrom drivers.rig import load_rig\n"
+    with holding(f"from acquisition.run.bench import open_bench\nfrom drivers.rig import load_rig\n"
                  f"b = open_bench(load_rig({str(rig)!r}))") as holder:  # servos configured, meter set up
         before = device_state(emu)
         assert before["torque"] == {i: 1 for i in IDS}
@@ -184,7 +184,7 @@ def test_a_run_owns_its_bench_and_its_folder_until_it_is_killed(bench, tmp_path,
         assert f"PID {run.pid} (gonio run " in status  # who was cut short
         import json
 
-        from acquisition.monitor_state import Monitor
+        from acquisition.monitor.state import Monitor
 
         page = json.loads(Monitor(out, refresh_s=0, heavy_s=0, heavy_share=0).state_json())
         assert page["runs"][-1]["status"] == "running" and page["running"] is False  # the journal's word alone is not taken

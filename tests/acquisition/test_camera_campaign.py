@@ -5,8 +5,8 @@ import tomllib
 import pytest
 
 from acquisition.campaign import parse_campaign
-from acquisition.folder import run_campaign
-from acquisition.journal import Journal
+from acquisition.run.folder import run_campaign
+from acquisition.run.journal import Journal
 from drivers.rig import parse_rig
 
 from .test_manual import SIM_RIG
@@ -68,7 +68,7 @@ def _lambert_camera_run(tmp_path, campaign_text=CAMPAIGN):
 def test_camera_captures_reduce_to_the_true_brdf(tmp_path):
     import numpy as np
 
-    from acquisition.reduce import load_samples
+    from acquisition.reduction.reduce import load_samples
 
     folder = _lambert_camera_run(tmp_path)
     s = load_samples(folder)
@@ -79,7 +79,7 @@ def test_camera_captures_reduce_to_the_true_brdf(tmp_path):
 def test_a_corrupt_capture_is_reported_and_left_out(tmp_path, caplog):
     import numpy as np
 
-    from acquisition.reduce import load_samples
+    from acquisition.reduction.reduce import load_samples
 
     folder = _lambert_camera_run(tmp_path)
     with Journal.open(folder) as j:
@@ -96,7 +96,7 @@ def test_captures_on_a_local_dask_cluster(tmp_path):
     import numpy as np
 
     distributed = pytest.importorskip("dask.distributed")
-    from acquisition.reduce import load_samples
+    from acquisition.reduction.reduce import load_samples
 
     folder = _lambert_camera_run(tmp_path)
     with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=False, dashboard_address=None) as cluster, \
@@ -109,7 +109,7 @@ def test_captures_on_a_local_dask_cluster(tmp_path):
 def test_every_pixel_is_a_sample_with_its_own_directions(tmp_path):
     import numpy as np
 
-    from acquisition.reduce_pixels import load_pixel_samples
+    from acquisition.reduction.reduce_pixels import load_pixel_samples
     from drivers.kinematics import directions
     from processing.models import CookTorrance
 
@@ -147,10 +147,10 @@ def test_a_resumed_camera_campaign_writes_the_same_images(tmp_path):
 
     import numpy as np
 
-    from acquisition.bench import open_bench
-    from acquisition.folder import open_folder
     from acquisition.planner import make_plan
-    from acquisition.runner import RunInterrupted, Runner
+    from acquisition.run.bench import open_bench
+    from acquisition.run.folder import open_folder
+    from acquisition.run.runner import RunInterrupted, Runner
 
     text = camera_rig_text()
     rig = parse_rig(tomllib.loads(text), "rig.toml")
@@ -245,7 +245,7 @@ def _tilted_run(tmp_path, monkeypatch, q, campaign_text=CAMPAIGN):
 def test_the_pose_calibration_gives_the_tilted_samples_own_directions(tmp_path, monkeypatch):
     import numpy as np
 
-    from acquisition.reduce_pixels import load_pixel_samples
+    from acquisition.reduction.reduce_pixels import load_pixel_samples
     from drivers.kinematics import directions
     from processing.models import CookTorrance
 
@@ -331,7 +331,7 @@ def test_products_are_reused_by_the_calibrations_contents_not_their_paths(tmp_pa
 
     import numpy as np
 
-    from acquisition.process import ProcessSettings, process_folder
+    from acquisition.products.process import ProcessSettings, process_folder
     from calibration.pose import save_pose
 
     q = _rotation_y(TILT_DEG)

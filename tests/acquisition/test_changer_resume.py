@@ -17,10 +17,10 @@ import numpy as np
 import pytest
 
 from acquisition.campaign import parse_campaign
-from acquisition.folder import run_campaign
-from acquisition.journal import Journal
-from acquisition.reduce import load_samples
-from acquisition.runner import RunInterrupted
+from acquisition.reduction.reduce import load_samples
+from acquisition.run.folder import run_campaign
+from acquisition.run.journal import Journal
+from acquisition.run.runner import RunInterrupted
 from simulator.clock import VirtualClock
 from simulator.emulators.bench import EmulatedBench
 

@@ -86,9 +86,9 @@ def test_every_help_is_plain_text_and_every_command_has_its_own_description():
     for command in ("export", "ports", "read", "park"):
         assert f"Example: gonio {command}" in descriptions[f"gonio {command}"], command
     # the one cleaning: roles (with ~ and titles), literals, interpreted text, literal blocks
-    assert plain_text("see :mod:`acquisition.fly` and :func:`~drivers.fly.plan`, ``x = 1``, `gonio -h`; keys::") == \
-        "see acquisition.fly and plan, x = 1, gonio -h; keys:"
-    assert plain_text(":class:`the bench <acquisition.bench.Bench>`") == "the bench"
+    assert plain_text("see :mod:`acquisition.scans.fly` and :func:`~drivers.fly.plan`, ``x = 1``, `gonio -h`; keys::") == \
+        "see acquisition.scans.fly and plan, x = 1, gonio -h; keys:"
+    assert plain_text(":class:`the bench <acquisition.run.bench.Bench>`") == "the bench"
 
 
 def test_a_usage_error_is_one_line_naming_the_flag(capsys):

@@ -198,8 +198,8 @@ def test_an_existing_uniform_campaign_plans_exactly_as_before(text, full, left_o
 def two_runs(tmp_path_factory):
     """The demo rig's glossy Cook–Torrance measured twice, simulated: the small half-diff
     design above and the demo's uniform R = 8 grid (no fewer configurations), each processed."""
-    from acquisition.folder import run_campaign
-    from acquisition.process import ProcessSettings, process_folder
+    from acquisition.products.process import ProcessSettings, process_folder
+    from acquisition.run.folder import run_campaign
 
     from ..folders import copy_of, simulated_demo_folder
 
@@ -214,7 +214,7 @@ def two_runs(tmp_path_factory):
 
 
 def test_a_simulated_half_diff_run_is_processed_and_beats_a_uniform_grid(two_runs):
-    from acquisition.journal import Journal
+    from acquisition.run.journal import Journal
 
     folder, result, summary = two_runs["half-diff"]
     plan = make_plan(parse(HALF_DIFF), RIG)
@@ -238,7 +238,7 @@ def test_a_simulated_half_diff_run_is_processed_and_beats_a_uniform_grid(two_run
     assert n_hd <= n_u and f["sample_error"] < u["sample_error"], said
     # and each representation at the other's samples (neither fitted there): the design's still wins
     pytest.importorskip("OpenEXR")
-    from acquisition.reduce import load_samples
+    from acquisition.reduction.reduce import load_samples
     from processing.textures import TextureBRDF
 
     def at(brdf_of, samples_of):

@@ -6,9 +6,9 @@ import tomllib
 import numpy as np
 
 from acquisition.campaign import parse_campaign
-from acquisition.folder import run_campaign
-from acquisition.journal import Journal
 from acquisition.planner import make_plan
+from acquisition.run.folder import run_campaign
+from acquisition.run.journal import Journal
 from drivers.rig import parse_rig
 from simulator.clock import VirtualClock
 from simulator.emulators.bench import EmulatedBench
@@ -69,7 +69,7 @@ def test_campaign_through_the_emulators_with_faults_completes(tmp_path):
 def test_a_persistent_fault_stops_the_run_safely_and_it_resumes_after_repair(tmp_path):
     import pytest
 
-    from acquisition.runner import RunFault
+    from acquisition.run.runner import RunFault
 
     rig = parse_rig(tomllib.loads(RIG + GREY_GEOMETRY), "rig.toml")
     campaign = parse_campaign(tomllib.loads(CAMPAIGN), "c.toml", CAMPAIGN)

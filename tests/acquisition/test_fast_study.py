@@ -8,11 +8,11 @@ import pytest
 
 from acquisition.campaign import parse_campaign
 from acquisition.cli.demo import DEFAULTS
-from acquisition.fast_study import UnsupportedStudy, simulate_plan
-from acquisition.folder import run_campaign
-from acquisition.journal import Journal
 from acquisition.planner import make_plan
-from acquisition.reduce import load_samples
+from acquisition.reduction.reduce import load_samples
+from acquisition.run.folder import run_campaign
+from acquisition.run.journal import Journal
+from acquisition.study.fast_study import UnsupportedStudy, simulate_plan
 from drivers.rig import parse_rig
 
 

@@ -12,10 +12,10 @@ import pytest
 
 from acquisition.campaign import load_campaign, parse_campaign
 from acquisition.cli import main
-from acquisition.fly import MAX_READINGS, SAMPLE_DEG, path_reasons, plan_fly
-from acquisition.folder import export_csv, run_campaign
-from acquisition.journal import Journal
-from acquisition.runner import RunFault
+from acquisition.run.folder import export_csv, run_campaign
+from acquisition.run.journal import Journal
+from acquisition.run.runner import RunFault
+from acquisition.scans.fly import MAX_READINGS, SAMPLE_DEG, path_reasons, plan_fly
 from drivers.errors import DeviceError
 from drivers.fly import FlySegment
 from drivers.rig import load_rig
@@ -124,7 +124,7 @@ def test_cameras_and_detectors_that_do_not_stream_are_refused(fly_file, tmp_path
 
 
 def test_gonio_run_then_process_a_fly_folder_agrees_with_stop_and_go(fly_file, tmp_path, capsys):
-    from acquisition.reduce import load_samples
+    from acquisition.reduction.reduce import load_samples
     from drivers.kinematics import directions
 
     out = tmp_path / "fly"
@@ -245,8 +245,8 @@ class _Spy:
 def _fly_runner(demo, folder, bench, **kwargs):
     from dataclasses import replace
 
-    from acquisition.fly_runner import FlyRunner, _fly_in_journal
-    from acquisition.folder import open_folder
+    from acquisition.run.fly_runner import FlyRunner, _fly_in_journal
+    from acquisition.run.folder import open_folder
 
     campaign, rig, fly = demo
     journal, plan = open_folder(folder, campaign, rig, replace(fly.plan, estimate=fly.estimate), simulate=True)
@@ -255,7 +255,7 @@ def _fly_runner(demo, folder, bench, **kwargs):
 
 
 def test_a_fault_mid_segment_stops_the_arms_switches_off_and_resumes(demo, tmp_path, monkeypatch):
-    from acquisition.bench import open_bench
+    from acquisition.run.bench import open_bench
     from simulator.devices import SimulatedPhotocell
 
     campaign, rig, fly = demo
@@ -294,7 +294,7 @@ def test_a_fault_mid_segment_stops_the_arms_switches_off_and_resumes(demo, tmp_p
 def test_a_segment_outside_the_soft_limits_is_refused_before_anything_moves(demo, tmp_path):
     from dataclasses import replace
 
-    from acquisition.bench import open_bench
+    from acquisition.run.bench import open_bench
 
     campaign, rig, fly = demo
     k = next(i for i, it in enumerate(fly.items) if it.kind == "segment")
@@ -346,7 +346,7 @@ class _FakeBus:
 
 
 def test_combined_axes_start_each_bus_part_and_merge_their_streams():
-    from acquisition.bench import CombinedAxes
+    from acquisition.run.bench import CombinedAxes
 
     a, b = _FakeBus(["light_zenith"], 10.0), _FakeBus(["detector_zenith"], 10.25)
     axes = CombinedAxes([a, b])
@@ -362,8 +362,8 @@ def test_combined_axes_start_each_bus_part_and_merge_their_streams():
 
 
 def test_readings_whose_centre_is_shadowed_are_dropped_counted_and_logged(fly_file, tmp_path, monkeypatch, caplog):
-    import acquisition.fly as fly_module
-    from acquisition.reduce import load_samples
+    import acquisition.scans.fly as fly_module
+    from acquisition.reduction.reduce import load_samples
     from drivers.kinematics import REASONS
 
     out = tmp_path / "fly"
@@ -413,7 +413,7 @@ def test_a_slow_path_is_split_at_the_meter_buffer_and_a_turntable_rig_flies_too(
 def test_a_segment_through_a_collision_box_is_refused_before_anything_is_sent(demo, tmp_path):
     from dataclasses import replace
 
-    from acquisition.bench import open_bench
+    from acquisition.run.bench import open_bench
     from drivers.rig_geometry import CollisionRule
 
     campaign, rig, fly = demo
@@ -428,7 +428,7 @@ def test_a_segment_through_a_collision_box_is_refused_before_anything_is_sent(de
             bench.fly(seg, 10, fly.interval_s, 60.0)
         assert spy.starts == []
         # the runner asks before it moves the arms even to the segment's start
-        from acquisition.runner import Step
+        from acquisition.run.runner import Step
 
         k = next(i for i, it in enumerate(fly.items) if it.kind == "segment")
         journal, runner = _fly_runner(demo, tmp_path / "boxed", bench)

@@ -18,7 +18,7 @@ import tomllib
 import numpy as np
 import pytest
 
-from acquisition.bench import open_bench
+from acquisition.run.bench import open_bench
 from drivers.dynamixel.retry import ATTEMPTS
 from drivers.fly import FlySegment
 from drivers.kinematics import joints_to_angles
@@ -189,7 +189,7 @@ def test_a_fly_segment_on_the_wire_reads_the_photocell_integrated_along_the_movi
               f"median |reading - truth along the stream| {np.median(errors):.2e}, max {np.max(errors):.2e}")
 
 
-# -- fly campaigns through the runner (acquisition.fly_runner) on the emulated bench -----------------
+# -- fly campaigns through the runner (acquisition.run.fly_runner) on the emulated bench -----------------
 CHANGER_RIG = """
 [axes.sample_changer]
 bus = "main"
@@ -284,8 +284,8 @@ class MidSegment:
 def check_fly_folder(rig, folder, reference, tmp_path, label):
     """Every reading's configuration from the stream, f_r against the aperture truth and the
     stop-and-go run at the nearest configurations; returns the figures."""
-    from acquisition.journal import Journal
-    from acquisition.reduce import load_samples
+    from acquisition.reduction.reduce import load_samples
+    from acquisition.run.journal import Journal
     from drivers.kinematics import directions
 
     with Journal.open(folder) as j:
@@ -320,7 +320,7 @@ def check_fly_folder(rig, folder, reference, tmp_path, label):
 
 
 def stop_and_go_reference(rig, resolution, exposure_s, folder):
-    from acquisition.folder import run_campaign
+    from acquisition.run.folder import run_campaign
     from simulator.clock import VirtualClock
 
     clock = VirtualClock()
@@ -332,9 +332,9 @@ def stop_and_go_reference(rig, resolution, exposure_s, folder):
     (KEITHLEY, 0.02, 3, "meter"), (NEWPORT, 0.04, 3, "servo")], ids=["keithley-meter-silent", "newport-servo-silent"])
 def test_a_fly_campaign_on_the_wire_faults_mid_segment_resumes_and_agrees_with_the_truth(
         tmp_path, detector, exposure_s, resolution, fault):
-    from acquisition.folder import run_campaign
-    from acquisition.journal import Journal
-    from acquisition.runner import RunFault
+    from acquisition.run.folder import run_campaign
+    from acquisition.run.journal import Journal
+    from acquisition.run.runner import RunFault
 
     rig = campaign_rig(detector)
     campaign = fly_campaign(resolution, exposure_s)

@@ -17,8 +17,8 @@ import sys
 
 import pytest
 
-from acquisition.bench import open_bench
-from acquisition.fly_runner import FLY_MARGIN_S, segment_deadline_s
+from acquisition.run.bench import open_bench
+from acquisition.run.fly_runner import FLY_MARGIN_S, segment_deadline_s
 from drivers.fly import FlySegment
 from drivers.readback import LOADED_HOST_FACTOR
 from simulator.emulators.bench import EmulatedBench

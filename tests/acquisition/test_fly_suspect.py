@@ -9,9 +9,9 @@ from pathlib import Path
 import numpy as np
 
 from acquisition.campaign import parse_campaign
-from acquisition.folder import run_campaign
-from acquisition.journal import Journal
-from acquisition.reduce import load_samples
+from acquisition.reduction.reduce import load_samples
+from acquisition.run.folder import run_campaign
+from acquisition.run.journal import Journal
 from drivers.rig import load_rig
 from drivers.roles import BufferedReadings
 

@@ -1,16 +1,16 @@
-"""One runner per campaign folder (acquisition.folder_lock), every run kind, against a real
+"""One runner per campaign folder (acquisition.run.folder_lock), every run kind, against a real
 process that holds the folder."""
 
 import tomllib
 
 import pytest
 
-from acquisition.adaptive_fly_run import run_adaptive_fly
-from acquisition.adaptive_run import run_adaptive
 from acquisition.campaign import parse_campaign
-from acquisition.fly_runner import run_fly
-from acquisition.folder import run_campaign
-from acquisition.folder_lock import LOCK_NAME, hold_folder, interrupted_by, running
+from acquisition.run.adaptive_fly_run import run_adaptive_fly
+from acquisition.run.adaptive_run import run_adaptive
+from acquisition.run.fly_runner import run_fly
+from acquisition.run.folder import run_campaign
+from acquisition.run.folder_lock import LOCK_NAME, hold_folder, interrupted_by, running
 from drivers.ownership import Busy
 from drivers.rig import load_rig
 
@@ -36,7 +36,7 @@ def test_every_run_kind_refuses_a_folder_another_process_runs_into(kind, tmp_pat
     folder = tmp_path / "run"
     folder.mkdir()
     (folder / "notes.txt").write_text("the operator's")
-    code = f"from acquisition.folder_lock import hold_folder\nheld = hold_folder({str(folder)!r})\nheld.__enter__()"
+    code = f"from acquisition.run.folder_lock import hold_folder\nheld = hold_folder({str(folder)!r})\nheld.__enter__()"
     with holding(code) as proc:
         assert running(folder).pid == proc.pid
         with pytest.raises(Busy, match=f"campaign folder {folder}: in use by PID {proc.pid} .*nothing was written"):

@@ -9,9 +9,9 @@ import pytest
 
 from acquisition.campaign import load_campaign
 from acquisition.cli import main
-from acquisition.folder import hardware_times, run_campaign
-from acquisition.journal import Journal
-from acquisition.runner import RunInterrupted
+from acquisition.run.folder import hardware_times, run_campaign
+from acquisition.run.journal import Journal
+from acquisition.run.runner import RunInterrupted
 from drivers.rig import dump_rig, load_rig, parse_rig
 from simulator.emulators.bench import EmulatedBench
 
@@ -100,8 +100,8 @@ def test_the_time_left_is_paced_by_the_runs_spans_not_the_night_between_them(tmp
     import json
     import sqlite3
 
-    from acquisition.folder import folder_status
-    from acquisition.monitor_state import Monitor
+    from acquisition.monitor.state import Monitor
+    from acquisition.run.folder import folder_status
 
     c, rig = load_campaign(_campaign(tmp_path)), load_rig(SIM_RIG)
     folder = tmp_path / "f"

@@ -6,9 +6,9 @@ import tomllib
 import pytest
 
 from acquisition.campaign import parse_campaign
-from acquisition.folder import run_campaign
-from acquisition.journal import Journal
 from acquisition.planner import check_capture
+from acquisition.run.folder import run_campaign
+from acquisition.run.journal import Journal
 from drivers.rig import parse_rig
 from simulator.clock import VirtualClock
 from simulator.emulators.bench import EmulatedBench
@@ -162,7 +162,7 @@ def test_the_rig_sample_period_sets_the_limits_the_plan_checks():
 @pytest.mark.parametrize("period_s", [0.04, 0.1, 0.025])
 def test_the_planner_and_the_driver_agree_on_the_window(period_s):
     """The bench opens the meter on the rig's sample period; what it sets is what the plan estimated."""
-    from acquisition.bench import open_bench
+    from acquisition.run.bench import open_bench
     from drivers.detector_timing import detector_timing
 
     rig = rig_with(NEWPORT + f"sample_period_s = {period_s!r}\n")

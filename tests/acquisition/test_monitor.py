@@ -18,15 +18,15 @@ from pathlib import Path
 import pytest
 
 from acquisition.campaign import load_campaign
-from acquisition.monitor import Monitor, connect_read_only, make_server, start_in_thread
+from acquisition.monitor.server import Monitor, connect_read_only, make_server, start_in_thread
 from drivers.rig import load_rig
 
 from ..waiting import HANG_S, REPLY_S, wait_until
 from .campaign_examples import CAMPAIGN
 from .test_manual import SIM_RIG
 
-try:  # acquisition.session is being renamed acquisition.folder
-    from acquisition.folder import run_campaign
+try:  # acquisition.session is being renamed acquisition.run.folder
+    from acquisition.run.folder import run_campaign
 except ImportError:  # pragma: no cover
     from acquisition.session import run_campaign
 
@@ -174,7 +174,7 @@ def test_a_finished_folder_state_and_images(finished):
         assert s["campaign"] == "grey-test" and s["rig"] == "sim" and s["sample"] == "simulated grey"
         assert s["done"] == s["planned"] > 0 and s["finished"] and not s["running"]
         assert s["unit"] == "A" and s["per_sample_s_hardware"] > 0 and s["per_sample_s_estimate"] > 0
-        assert s["values_basis"].startswith("f_r from acquisition.reduce.load_samples")
+        assert s["values_basis"].startswith("f_r from acquisition.reduction.reduce.load_samples")
         assert s["slices_count"] > 0
         assert sum(s["fill"][k] for k in ("measured", "symmetry", "missing", "empty")) == pytest.approx(1.0)
         assert s["reference_counts"]["white"] >= 2 and s["drift_percent"] is not None
@@ -218,7 +218,7 @@ def test_a_running_campaign_is_read_while_it_runs_and_progress_advances(tmp_path
 
 
 def test_a_processed_folder_shows_the_figures_and_the_error_table(finished, tmp_path):
-    from acquisition.process import process_folder
+    from acquisition.products.process import process_folder
 
     folder = tmp_path / "run"
     shutil.copytree(finished, folder)
@@ -405,7 +405,7 @@ def test_the_command_line_arguments(capsys):
 
 
 def test_the_pace_is_shared_and_a_long_backlog_is_refused():
-    from acquisition.monitor import RateLimit
+    from acquisition.monitor.server import RateLimit
 
     pace = RateLimit(1e-3, max_queue_s=5.0)  # one request per 1000 s
     assert pace.wait()  # the first slot is now
@@ -458,7 +458,7 @@ def test_gonio_monitor_prints_its_url_once_and_stops_on_ctrl_c(finished):
 
 
 def test_the_monitor_in_a_process_of_its_own(finished, tmp_path):
-    from acquisition.monitor import start_in_process
+    from acquisition.monitor.server import start_in_process
 
     url, stop = start_in_process(finished, port=0, refresh_s=0.0)
     try:

@@ -111,10 +111,10 @@ def test_a_finished_and_a_processed_folder_render(browser, finished, tmp_path): 
     assert re.search(r'<body[^>]*data-state="finished"', dom)
     assert text_of(dom, "progress").startswith("32 / 32 samples")
     assert text_of(dom, "v-eta") == "finished"
-    assert "f_r from acquisition.reduce.load_samples" in text_of(dom, "values-basis")
+    assert "f_r from acquisition.reduction.reduce.load_samples" in text_of(dom, "values-basis")
     assert re.search(r'<section id="products-section" hidden', dom)
 
-    from acquisition.process import ProcessSettings, process_folder
+    from acquisition.products.process import ProcessSettings, process_folder
 
     processed = tmp_path / "processed"
     shutil.copytree(finished, processed)

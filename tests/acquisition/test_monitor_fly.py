@@ -6,8 +6,8 @@ import tomllib
 from pathlib import Path
 
 from acquisition.campaign import parse_campaign
-from acquisition.folder import run_campaign
-from acquisition.monitor_state import Monitor
+from acquisition.monitor.state import Monitor
+from acquisition.run.folder import run_campaign
 from drivers.rig import load_rig
 
 DEFAULTS = Path(__file__).resolve().parents[2] / "acquisition" / "defaults"

@@ -8,8 +8,8 @@ rides the detector arm, its image x axis along the arm's zenith axis. The pose c
 is that scene's camera seen from the sample, at the stage angle and arm position of the
 pose image, which ``gonio calibrate pose --detector-phi/--detector-theta`` records as the
 configuration (φo, θo) in the sample's frame. Processing's code path
-(:func:`acquisition.reduce_pixels.pose_mount` and :func:`~acquisition.reduce_pixels.capture_geometry`,
-which :func:`~acquisition.reduce_pixels.load_pixel_samples` calls for every capture) must give
+(:func:`acquisition.reduction.reduce_pixels.pose_mount` and :func:`~acquisition.reduction.reduce_pixels.capture_geometry`,
+which :func:`~acquisition.reduction.reduce_pixels.load_pixel_samples` calls for every capture) must give
 every pixel the directions the truth gives it, at every stage angle.
 """
 
@@ -18,7 +18,7 @@ import tomllib
 import numpy as np
 import pytest
 
-from acquisition.reduce_pixels import capture_geometry, pose_mount
+from acquisition.reduction.reduce_pixels import capture_geometry, pose_mount
 from calibration.board import BoardSpec
 from calibration.pose import SamplePose, load_pose, save_pose
 from drivers.kinematics import detector_arm_azimuth_deg, detector_camera, joints_to_angles, wrap_deg
@@ -220,9 +220,9 @@ def test_a_simulated_turntable_camera_campaign_of_a_tilted_sample_reduces_with_i
     tilted on the stage, and the pose found on the normal gives the BRDF at each pixel's own
     directions."""
     from acquisition.campaign import parse_campaign
-    from acquisition.folder import run_campaign
-    from acquisition.journal import Journal
-    from acquisition.reduce_pixels import load_pixel_samples
+    from acquisition.reduction.reduce_pixels import load_pixel_samples
+    from acquisition.run.folder import run_campaign
+    from acquisition.run.journal import Journal
     from drivers.kinematics import directions
     from processing.models import CookTorrance
 

@@ -7,7 +7,7 @@ from importlib import resources
 import numpy as np
 import pytest
 
-from acquisition.process import ProcessSettings, process_folder
+from acquisition.products.process import ProcessSettings, process_folder
 from drivers.rig import parse_rig
 from processing.matrix import CellState, brdf_matrix
 from simulator.sample import sample_from_table
@@ -66,7 +66,7 @@ def test_a_matrix_beyond_the_memory_limit_factorizes_out_of_core(processed):
     small = process_folder(folder, ProcessSettings(terms=4, memory_limit_bytes=1))
     assert small["factorization"]["method"] == "als"
     # a fully filled one goes out of core
-    from acquisition.process import _factorize
+    from acquisition.products.process import _factorize
     from processing.matrix import BRDFMatrix
 
     with np.load(folder / "products" / "matrix.npz") as data:

@@ -28,10 +28,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from acquisition import products_staging
 from acquisition.cli import main
-from acquisition.process import ProcessSettings, process_folder
-from acquisition.products_staging import (
+from acquisition.products import staging as products_staging
+from acquisition.products.process import ProcessSettings, process_folder
+from acquisition.products.staging import (
     check_replaceable,
     holding_products,
     leftovers,
@@ -55,7 +55,7 @@ import os, runpy, signal, sys
 
 point, arg, mode, *args = sys.argv[1:]
 if mode == "fallback":
-    import acquisition.products_staging as staging
+    import acquisition.products.staging as staging
     staging._renameat2 = lambda: None
 STAGING = ".products-staging-"
 state = {"renames": 0, "swapped": False}
@@ -337,7 +337,7 @@ def test_recovery_puts_back_products_a_kill_left_between_the_renames(tmp_path, c
     old = make(tmp_path / ".products-old-4242-abcd", **{"manifest.json": "previous"})
     stale = make(tmp_path / ".products-staging-4242-ef01", **{"matrix.npz": "half"})
     other = make(tmp_path / ".paint-staging-4242-0000")  # another destination's: not ours to touch
-    with caplog.at_level(logging.WARNING, logger="acquisition.products_staging"):
+    with caplog.at_level(logging.WARNING, logger="acquisition.products.staging"):
         recover(tmp_path / "products")
     assert (tmp_path / "products" / "manifest.json").read_text() == "previous" and not old.exists()
     assert not stale.exists() and other.exists()

@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from acquisition.cli import main
-from acquisition.process import ProcessSettings, process_folder
-from acquisition.reduce import load_samples
+from acquisition.products.process import ProcessSettings, process_folder
+from acquisition.reduction.reduce import load_samples
 from drivers.kinematics import directions
 from processing.representation import SAME_ERROR_RTOL
 

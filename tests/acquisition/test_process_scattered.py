@@ -10,8 +10,8 @@ import pytest
 
 from acquisition.campaign import parse_campaign
 from acquisition.cli import main
-from acquisition.folder import run_campaign
-from acquisition.process import ProcessSettings, process_folder, reconstruction_for
+from acquisition.products.process import ProcessSettings, process_folder, reconstruction_for
+from acquisition.run.folder import run_campaign
 from drivers.rig import parse_rig
 from processing.matrix import CellState, brdf_matrix
 from simulator.sample import sample_from_table

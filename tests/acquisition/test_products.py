@@ -1,4 +1,4 @@
-"""acquisition.products: the groups held out together, the truth of a simulated run, the
+"""acquisition.products.judgement: the groups held out together, the truth of a simulated run, the
 holes filled from the prior, and a process run's products judged as their readers see them."""
 
 import json
@@ -9,11 +9,11 @@ import numpy as np
 import pytest
 
 from acquisition.campaign import parse_campaign
-from acquisition.folder import run_campaign
-from acquisition.journal import Journal
-from acquisition.process import ProcessSettings, process_folder
-from acquisition.products import MERL_NATIVE, FilledFromPrior, describe_error, filled_from_prior, sample_groups, simulated_truth
-from acquisition.reduce import load_samples
+from acquisition.products.judgement import MERL_NATIVE, FilledFromPrior, describe_error, filled_from_prior, sample_groups, simulated_truth
+from acquisition.products.process import ProcessSettings, process_folder
+from acquisition.reduction.reduce import load_samples
+from acquisition.run.folder import run_campaign
+from acquisition.run.journal import Journal
 from drivers.rig import load_rig
 from processing.matrix import CellState
 from processing.models import CookTorrance
@@ -43,8 +43,8 @@ def _meta(folder):
 
 
 def test_configurations_are_held_out_in_five_folds_that_cut_across_the_stages(adaptive_folder):
-    from acquisition.adaptive_run import read_stages
-    from acquisition.products import FOLDS
+    from acquisition.products.judgement import FOLDS
+    from acquisition.run.adaptive_run import read_stages
 
     meta = _meta(adaptive_folder)
     s = load_samples(adaptive_folder)
@@ -60,7 +60,7 @@ def test_configurations_are_held_out_in_five_folds_that_cut_across_the_stages(ad
             assert set(groups[stage_of == number].tolist()) == set(range(FOLDS)), number
     assert max(np.sum(stage_of == n) for n in set(stage_of.tolist())) >= 5 * FOLDS
     # a fly scan: its paths whole
-    from acquisition.adaptive_fly_model import path_ids
+    from acquisition.designs.adaptive_fly_model import path_ids
 
     fly = sample_groups(s, ok, {"scan": {"mode": "fly"}}, meta)
     np.testing.assert_array_equal(fly, path_ids(s)[ok])

@@ -13,8 +13,8 @@ import pytest
 
 from acquisition.campaign import load_campaign
 from acquisition.cli import main
-from acquisition.folder import run_campaign
-from acquisition.journal import Journal
+from acquisition.run.folder import run_campaign
+from acquisition.run.journal import Journal
 from drivers.rig import load_rig
 
 from .campaign_examples import CAMPAIGN
@@ -69,7 +69,7 @@ def test_a_journal_left_with_its_wal_is_read_whole_read_only(finished, tmp_path)
     needs them (through the -shm, or, without one, from a private copy)."""
     folder = tmp_path / "f"
     shutil.copytree(finished, folder)
-    script = ("import os, sys\nfrom pathlib import Path\nfrom acquisition.journal import Journal\n"
+    script = ("import os, sys\nfrom pathlib import Path\nfrom acquisition.run.journal import Journal\n"
               "j = Journal.open(Path(sys.argv[1]))\nj.set_meta('left_in_the_wal', 'yes')\nos._exit(0)  # killed: no checkpoint\n")
     subprocess.run([sys.executable, "-c", script, str(folder)], check=True)
     wal, shm = Path(f"{Journal.path_in(folder)}-wal"), Path(f"{Journal.path_in(folder)}-shm")
@@ -154,12 +154,12 @@ def test_the_monitor_reads_a_really_read_only_folder_and_writes_nothing_into_it(
     folder = tmp_path / "archive" / "f"
     shutil.copytree(finished, folder)
     if left_wal:  # a run killed before SQLite checkpointed, the folder archived without the -shm
-        script = ("import os, sys\nfrom pathlib import Path\nfrom acquisition.journal import Journal\n"
+        script = ("import os, sys\nfrom pathlib import Path\nfrom acquisition.run.journal import Journal\n"
                   "j = Journal.open(Path(sys.argv[1]))\nj.set_meta('campaign_name', 'only-in-the-wal')\nos._exit(0)\n")
         subprocess.run([sys.executable, "-c", script, str(folder)], check=True)
         Path(f"{Journal.path_in(folder)}-shm").unlink()
     before = fingerprint(folder)
-    probe = ("import json, sys; from acquisition.monitor_state import Monitor; "
+    probe = ("import json, sys; from acquisition.monitor.state import Monitor; "
              "s = json.loads(Monitor(sys.argv[1], refresh_s=0, heavy_s=0, heavy_share=0).state_json()); "
              "print(s['done'], s['running'], s['campaign'])")
     if os.geteuid() != 0:

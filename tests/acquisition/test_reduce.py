@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from acquisition.campaign import parse_campaign
-from acquisition.folder import run_campaign
-from acquisition.reduce import load_samples
+from acquisition.reduction.reduce import load_samples
+from acquisition.run.folder import run_campaign
 from drivers.kinematics import directions
 from drivers.rig import parse_rig
 from simulator.photocell import aperture_integral
@@ -123,7 +123,7 @@ def test_photocell_campaign_without_darks_is_processed_end_to_end(case, tmp_path
     rig_file.write_text(rig_text)
     folder = tmp_path / "f"
     assert main(["run", str(campaign_file), "--rig", str(rig_file), "--out", str(folder), "--simulate"]) == 0
-    with caplog.at_level(logging.INFO, logger="acquisition.reduce"):
+    with caplog.at_level(logging.INFO, logger="acquisition.reduction.reduce"):
         assert main(["process", str(folder), "--terms", "1"]) == 0
     assert "no dark subtraction" in caplog.text
     s = load_samples(folder)

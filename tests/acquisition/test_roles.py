@@ -5,7 +5,7 @@ from pathlib import Path
 
 import pytest
 
-from acquisition.bench import open_bench
+from acquisition.run.bench import open_bench
 from drivers.rig import load_rig
 from drivers.roles import Camera, Detector, Integrating
 

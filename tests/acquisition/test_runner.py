@@ -11,9 +11,9 @@ import pytest
 
 from acquisition.campaign import load_campaign
 from acquisition.cli import main
-from acquisition.folder import export_csv, run_campaign
-from acquisition.journal import Journal
-from acquisition.runner import RunInterrupted
+from acquisition.run.folder import export_csv, run_campaign
+from acquisition.run.journal import Journal
+from acquisition.run.runner import RunInterrupted
 from drivers.rig import load_rig
 
 from ..waiting import wait_until
@@ -117,10 +117,10 @@ def test_sigkill_at_random_moments_then_resume_equals_an_uninterrupted_run(campa
 
 
 def test_ctrl_c_stops_after_the_sample_parks_and_switches_off(campaign_file, tmp_path):
-    from acquisition.bench import open_bench
-    from acquisition.folder import open_folder
     from acquisition.planner import make_plan
-    from acquisition.runner import Runner
+    from acquisition.run.bench import open_bench
+    from acquisition.run.folder import open_folder
+    from acquisition.run.runner import Runner
 
     c, rig = load_campaign(campaign_file), load_rig(SIM_RIG)
     plan = make_plan(c, rig)
@@ -232,7 +232,7 @@ def test_resume_refuses_another_rig_or_mode_and_new_run_moves_it_aside(campaign_
     assert main(["run", str(campaign_file), "--rig", str(other), "--out", str(out), "--simulate", "--new-run"]) == 0
     assert sum(p.name.startswith("previous-") for p in out.iterdir()) == 1
     # ports do not count: an emulated bench gets new ptys every time
-    from acquisition.folder import rig_fingerprint
+    from acquisition.run.folder import rig_fingerprint
 
     emulated = parse_rig(tomllib.loads(SIM_RIG.read_text().replace('[bus.main]\ndriver = "simulated"',
                                                                    '[bus.main]\nport = "/dev/pts/3"')), "x")

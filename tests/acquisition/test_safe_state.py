@@ -1,4 +1,4 @@
-"""What a stopped run says it read back (acquisition.safe_state), on the simulated bench: the
+"""What a stopped run says it read back (acquisition.run.safe_state), on the simulated bench: the
 claims are compared with the simulated world itself."""
 
 import signal
@@ -6,13 +6,13 @@ import tomllib
 
 import pytest
 
-from acquisition.bench import open_bench
 from acquisition.campaign import load_campaign
 from acquisition.cli.campaign import final_line
-from acquisition.folder import open_folder, run_campaign
 from acquisition.planner import make_plan
-from acquisition.runner import RunInterrupted, Runner
-from acquisition.safe_state import SafeState
+from acquisition.run.bench import open_bench
+from acquisition.run.folder import open_folder, run_campaign
+from acquisition.run.runner import RunInterrupted, Runner
+from acquisition.run.safe_state import SafeState
 from drivers.rig import load_rig, parse_rig
 
 from .campaign_examples import CAMPAIGN

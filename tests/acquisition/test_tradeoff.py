@@ -15,7 +15,7 @@ import pytest
 from acquisition.campaign import parse_campaign
 from acquisition.cli.demo import DEFAULTS
 from acquisition.cli.report import add_parsers, cmd_tradeoff
-from acquisition.tradeoff import (
+from acquisition.study.tradeoff import (
     _simulate,
     bilinear_weights,
     cell_error,
@@ -28,7 +28,7 @@ from acquisition.tradeoff import (
     validation_error,
     validation_pairs,
 )
-from acquisition.tradeoff_output import tradeoff_table, write_tradeoff
+from acquisition.study.tradeoff_output import tradeoff_table, write_tradeoff
 from drivers.rig import dump_rig, parse_rig
 from processing import models
 from processing.matrix import BRDFMatrix, CellState, brdf_matrix, grid_for
@@ -134,7 +134,7 @@ def test_reconstruction_error_is_zero_for_a_constant_brdf_even_with_missing_cell
     # only pairs whose two fine directions put all their weight on one and the same diagonal
     # cell have no estimate: R_ref = 3 R puts fine φ and θ index 3k + 1 on coarse centres, and
     # θ below the first or above the last coarse centre is clamped onto it (fine θ 0 and 11)
-    from acquisition.tradeoff_metrics import _weights
+    from acquisition.study.tradeoff_metrics import _weights
     from processing.geometry import HemisphereGrid
 
     ref = HemisphereGrid(12, np.radians(80.0))
@@ -325,8 +325,8 @@ def test_matrix_lookup_agrees_with_the_dense_bilinear_weights():
 
 
 def test_rigs_the_fast_path_does_not_cover_are_simulated_through_the_runner(tmp_path):
-    from acquisition.fast_study import UnsupportedStudy, simulate_plan
     from acquisition.planner import make_plan
+    from acquisition.study.fast_study import UnsupportedStudy, simulate_plan
 
     campaign, rig = _demo()
     c = dataclasses.replace(campaign, grid=dataclasses.replace(campaign.grid, resolution=3))
@@ -358,7 +358,7 @@ def designs():
 
 def test_half_diff_designs_give_rows_with_their_label_finite_errors_and_the_plans_hours(designs):
     from acquisition.planner import make_plan
-    from acquisition.tradeoff import _half_diff_campaign
+    from acquisition.study.tradeoff import _half_diff_campaign
 
     campaign, rig, rows, lines = designs
     assert [(r.design, r.resolution, r.symmetry) for r in rows] == [
@@ -485,7 +485,7 @@ def test_an_adaptive_row_spends_its_budget_and_is_scored_stop_and_go_and_flown(f
 
 
 def test_budgets_parse_and_bad_ones_are_value_errors():
-    from acquisition.tradeoff import parse_budgets
+    from acquisition.study.tradeoff import parse_budgets
 
     assert parse_budgets("1, 0.25,0.25") == (0.25, 1.0)
     for bad in ("", "x", "0", "-1", "nan", "1000"):

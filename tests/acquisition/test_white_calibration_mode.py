@@ -7,10 +7,10 @@ truth of the photocell."""
 import numpy as np
 import pytest
 
-from acquisition.folder import run_campaign
-from acquisition.journal import Journal
-from acquisition.reduce import load_samples
-from acquisition.white import measure_white_level
+from acquisition.reduction.reduce import load_samples
+from acquisition.run.folder import run_campaign
+from acquisition.run.journal import Journal
+from acquisition.run.white import measure_white_level
 from calibration.flatfield import WhiteReference, load_white, save_white
 from simulator.clock import VirtualClock
 from simulator.devices import LampModel
@@ -32,7 +32,7 @@ def calibrate_then_run(r, c, tmp_path, *, readings=10, drift=DRIFT_PER_HOUR):
         world.lamp = LampModel(drift_per_hour=drift)
         sample = world.sample
         world.sample = world.reference_sample(0.99)
-        from acquisition.bench import open_bench
+        from acquisition.run.bench import open_bench
 
         with open_bench(bench.rig, clock=clock) as real:
             level = measure_white_level(real, c, WhiteReference("Spectralon", 0.99), readings)
@@ -87,7 +87,7 @@ def test_without_following_the_lamp_the_same_run_is_off(tmp_path):
 
 
 def test_gonio_process_finds_the_white_calibration_by_id(tmp_path):
-    from acquisition.process import ProcessSettings, process_folder
+    from acquisition.products.process import ProcessSettings, process_folder
 
     r = rig(LAMBERT, changer=False)
     _, cal = calibrate_then_run(r, campaign(MODE), tmp_path)
@@ -185,7 +185,7 @@ def test_a_calibration_run_resumes_on_the_scale_it_started_with(tmp_path):
     once, every row under the one white calibration; another one on resume is refused."""
     from dataclasses import replace
 
-    from acquisition.runner import RunInterrupted
+    from acquisition.run.runner import RunInterrupted
 
     r = rig(LAMBERT, changer=False)
     c = campaign(MODE)
@@ -194,7 +194,7 @@ def test_a_calibration_run_resumes_on_the_scale_it_started_with(tmp_path):
         world = bench._photocell.world
         world.lamp = LampModel(drift_per_hour=DRIFT_PER_HOUR)
         sample, world.sample = world.sample, world.reference_sample(0.99)
-        from acquisition.bench import open_bench
+        from acquisition.run.bench import open_bench
 
         with open_bench(bench.rig, clock=clock) as real:
             level = measure_white_level(real, c, WhiteReference("Spectralon", 0.99))
@@ -242,8 +242,8 @@ def test_a_camera_campaign_in_calibration_mode(tmp_path):
     captures of the sample, reduced the same way (a simulated camera, a dry run)."""
     import tomllib
 
-    from acquisition.bench import open_bench
     from acquisition.campaign import parse_campaign
+    from acquisition.run.bench import open_bench
     from drivers.rig import parse_rig
 
     from .test_camera_campaign import CAMPAIGN as CAMERA_CAMPAIGN
@@ -266,7 +266,7 @@ def test_a_camera_campaign_in_calibration_mode(tmp_path):
     s = load_samples(tmp_path / "f", white=load_white(cal.path))
     assert np.all(s.brdf.valid)
     assert np.allclose(s.brdf.f_r, 0.4 / np.pi, rtol=0.03)
-    from acquisition.reduce_pixels import load_pixel_samples
+    from acquisition.reduction.reduce_pixels import load_pixel_samples
 
     with pytest.raises(ValueError, match="followed the lamp on the sample"):
         load_pixel_samples(tmp_path / "f")

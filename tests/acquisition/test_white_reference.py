@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 
 from acquisition.campaign import parse_campaign
-from acquisition.folder import run_campaign
-from acquisition.journal import Journal
-from acquisition.reduce import load_samples
+from acquisition.reduction.reduce import load_samples
+from acquisition.run.folder import run_campaign
+from acquisition.run.journal import Journal
 from drivers.config import ConfigError
 from drivers.kinematics import directions
 from drivers.rig import dump_rig, parse_rig
@@ -108,7 +108,7 @@ def test_changer_white_gives_absolute_brdf_through_the_real_drivers(sample, tmp_
 def test_changer_run_resumes_after_a_fault_mid_white(tmp_path):
     """A meter that goes silent while the standard is in the beam: the run stops, the
     changer turns the sample back; after repair the run resumes and processes as if whole."""
-    from acquisition.runner import RunFault
+    from acquisition.run.runner import RunFault
 
     r = rig(LAMBERT)
     c = campaign('white_mode = "changer"\n')
@@ -266,7 +266,7 @@ def test_operator_run_killed_at_a_prompt_resumes_at_the_right_prompt(fail_at, fi
     clock = VirtualClock()
     with EmulatedBench(r, clock=clock) as bench:
         killed = Operator(bench, fail_at=fail_at)
-        from acquisition.runner import RunInterrupted
+        from acquisition.run.runner import RunInterrupted
 
         with pytest.raises(RunInterrupted):  # Ctrl-C at the prompt
             run_campaign(c, bench.rig, tmp_path / "run", clock=clock, prompt=killed)

@@ -9,9 +9,9 @@ import pytest
 
 pytest.importorskip("rawpy")
 
-from acquisition.bench import open_bench  # noqa: E402
-from acquisition.folder import run_campaign  # noqa: E402
-from acquisition.radiometric import capture_dark, read_dark  # noqa: E402
+from acquisition.reduction.radiometric import capture_dark, read_dark  # noqa: E402
+from acquisition.run.bench import open_bench  # noqa: E402
+from acquisition.run.folder import run_campaign  # noqa: E402
 from calibration.dark import CameraDark, MeterDark, load_dark  # noqa: E402
 from calibration.drift import load_drift  # noqa: E402
 from calibration.flatfield import load_flat, load_white  # noqa: E402

@@ -9,10 +9,10 @@ import numpy as np
 import pytest
 
 from acquisition.campaign import parse_campaign
-from acquisition.folder import run_campaign
-from acquisition.journal import Journal
 from acquisition.planner import make_plan
-from acquisition.radiometric import journal_whites
+from acquisition.reduction.radiometric import journal_whites
+from acquisition.run.folder import run_campaign
+from acquisition.run.journal import Journal
 from calibration.drift import fit_drift
 from calibration.files import CalibrationError
 from drivers.kinematics import directions

@@ -12,8 +12,8 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from acquisition.bench import open_bench
 from acquisition.cli.calibrate import simulated_mirror
+from acquisition.run.bench import open_bench
 from calibration.files import CalibrationError, read_calibration
 from calibration.zero import ZeroSettings, plan_stations
 from calibration.zero_scan import calibrate_zero

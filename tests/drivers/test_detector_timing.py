@@ -1,7 +1,7 @@
 """Drivers describe their own timing (drivers.detector_timing, drivers.roles.DetectorTiming).
 
 The values are the planner's and the fly plan's as they were keyed by driver name
-(acquisition/planner.py READOUT_S and meter_integration_s, acquisition/fly.py
+(acquisition/planner.py READOUT_S and meter_integration_s, acquisition/scans/fly.py
 STREAMING_DRIVERS, reading_interval_s and transfer_s_per_reading): the same floats, so no
 estimate moves by a bit. The meters' timing is checked against the drivers on emulated meters
 over real ptys.
@@ -33,7 +33,7 @@ from .rig_examples import RIG
 #: acquisition/planner.py's READOUT_S before the drivers described themselves.
 READOUT_S = {"keithley6485": 0.01, "newport1830c": 0.1, "opencv": 0.05, "raw-tether": 1.5, "simulated": 0.005,
              "simulated-camera": 0.05}
-#: acquisition/fly.py's STREAMING_DRIVERS' keys.
+#: acquisition/scans/fly.py's STREAMING_DRIVERS' keys.
 STREAMING = {"simulated", "keithley6485", "newport1830c"}
 #: A [detector] table per driver, as a rig file gives it.
 DETECTOR_TABLES = {

@@ -106,7 +106,7 @@ def test_an_aborted_bus_is_not_parked_on_close(emu, clock):
 def test_abort_from_another_thread_ends_moves_on_two_buses_in_their_own_threads():
     """Real time: each bus's move runs in a thread of its own (as CombinedAxes runs them),
     holding its port's lock; abort() from here ends both, the servos stopped short."""
-    from acquisition.bench import CombinedAxes
+    from acquisition.run.bench import CombinedAxes
 
     slow = dict(max_velocity_deg_s=10.0, max_acceleration_deg_s2=100.0)  # 170 deg: about 17 s
     with DynamixelEmulator({1: SERVOS[1]}, clock=SYSTEM_CLOCK) as e1, \

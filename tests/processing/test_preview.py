@@ -1,4 +1,4 @@
-"""Rendered previews (processing/preview.py) and their report section (acquisition.report.preview_section).
+"""Rendered previews (processing/preview.py) and their report section (acquisition.products.report.preview_section).
 
 Analytic references: a Lambertian sphere under a directional light is ρ/π · max(0, n·l) · E; under
 the studio environment (a radiance gradient L_e = a + b (up·ω) and a sun) its irradiance has the
@@ -271,7 +271,7 @@ def test_a_figure_with_a_scattered_reconstruction_is_rendered_smaller():
 
 
 def test_the_preview_section_without_products_or_truth(tmp_path):
-    from acquisition.report import PREVIEW_FIGURE, preview_section
+    from acquisition.products.report import PREVIEW_FIGURE, preview_section
 
     assert preview_section(tmp_path, {}) == ["## Rendered previews", "", "> note: no product to render", ""]
     lines = preview_section(tmp_path, {"fit": DEMO})
@@ -282,7 +282,7 @@ def test_the_preview_section_without_products_or_truth(tmp_path):
 def test_the_preview_section_without_matplotlib_is_a_note(tmp_path, monkeypatch):
     import importlib.util
 
-    from acquisition.report import PREVIEW_FIGURE, preview_section
+    from acquisition.products.report import PREVIEW_FIGURE, preview_section
 
     real = importlib.util.find_spec
     monkeypatch.setattr(importlib.util, "find_spec", lambda name, *a: None if name == "matplotlib" else real(name, *a))

@@ -1,5 +1,5 @@
 """The preview's sphere rendered by Mitsuba 3 from an exported brdf.bsdf (processing/preview_mitsuba.py),
-and its column in the report's previews (acquisition.report.preview_section).
+and its column in the report's previews (acquisition.products.report.preview_section).
 
 Every comparison is the relative L2 error over the sphere (processing.preview.relative_error).
 Tolerances:
@@ -170,7 +170,7 @@ def test_bad_input_is_one_line_naming_what(tmp_path, lambert_file):
 
 
 def test_the_report_adds_mitsubas_column_and_says_who_rendered_what(mi, lambert_file, tmp_path):
-    from acquisition.report import MITSUBA_COLUMN, PREVIEW_FIGURE, preview_section
+    from acquisition.products.report import MITSUBA_COLUMN, PREVIEW_FIGURE, preview_section
 
     from .test_preview import png_size
 
@@ -190,7 +190,7 @@ def test_the_report_adds_mitsubas_column_and_says_who_rendered_what(mi, lambert_
 
 
 def test_the_report_without_mitsuba_says_so(lambert_file, tmp_path, monkeypatch):
-    from acquisition.report import MITSUBA_COLUMN, preview_section
+    from acquisition.products.report import MITSUBA_COLUMN, preview_section
 
     monkeypatch.setitem(sys.modules, "mitsuba", None)
     lines = preview_section(tmp_path, {"fit": LAMBERT}, mitsuba_export=lambert_file)
@@ -216,11 +216,11 @@ def test_a_rendered_column_is_judged_like_a_brdf_and_checked(tmp_path):
 
 
 def test_gonio_process_passes_its_export_to_the_previews(mi, lambert_file, tmp_path):
-    """acquisition.products.previews: the export it wrote gets Mitsuba's column; none without one."""
+    """acquisition.products.judgement.previews: the export it wrote gets Mitsuba's column; none without one."""
     import shutil
 
-    from acquisition.products import previews
-    from acquisition.report import MITSUBA_COLUMN
+    from acquisition.products.judgement import previews
+    from acquisition.products.report import MITSUBA_COLUMN
 
     shutil.copy(lambert_file, tmp_path / "brdf.bsdf")
     with_export = "\n".join(previews(tmp_path, ["brdf.bsdf"], LAMBERT, {}, LAMBERT, True))

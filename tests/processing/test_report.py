@@ -13,9 +13,9 @@ import pytest
 from acquisition.campaign import parse_campaign
 from acquisition.cli.demo import DEFAULTS
 from acquisition.cli.report import cmd_report
-from acquisition.folder import run_campaign
-from acquisition.process import ProcessSettings, process_folder
-from acquisition.report import fitted_models, folder_report, method_sweep, plane_slices
+from acquisition.products.process import ProcessSettings, process_folder
+from acquisition.products.report import fitted_models, folder_report, method_sweep, plane_slices
+from acquisition.run.folder import run_campaign
 from drivers.rig import parse_rig
 from processing import models
 from processing.matrix import BRDFMatrix, CellState, brdf_matrix
@@ -57,7 +57,7 @@ def test_process_writes_the_full_report_with_every_figure(processed):
     products = folder / "products"
     md = (products / "report.md").read_text()
     links = re.findall(r"!\[[^\]]*\]\(([^)]+)\)", md)
-    # gonio process renders the previews too (acquisition.report.preview_section)
+    # gonio process renders the previews too (acquisition.products.report.preview_section)
     assert sorted(links) == sorted([*(f"figures/{f}" for f in FIGURES.values()), "figures/preview.png"])
     for link in links:
         assert _png_ok(products / link), link
@@ -93,9 +93,9 @@ def test_gonio_report_regenerates_the_report(processed, capsys):
 
 
 def test_the_report_shows_the_previews_the_caller_rendered(processed):
-    """acquisition.report.preview_section's lines in summary["preview"]: after the facts, the
+    """acquisition.products.report.preview_section's lines in summary["preview"]: after the facts, the
     figure listed with the files; without them the report is as before."""
-    from acquisition.report import PREVIEW_FIGURE, preview_section
+    from acquisition.products.report import PREVIEW_FIGURE, preview_section
     from processing.textures import TextureBRDF
     from simulator.sample import sample_from_table
 
@@ -274,8 +274,8 @@ def test_the_svd_sweep_is_one_svd_cut_at_every_j(log_domain):
 def test_the_homomorphic_comparison_runs_when_cheap_or_asked(processed, monkeypatch, tmp_path):
     """By default only on a standard matrix of at most HOMOMORPHIC_MAX_CELLS cells; beyond it
     the report says it was skipped and how to ask (gonio report --homomorphic)."""
-    from acquisition import report
     from acquisition.cli import main
+    from acquisition.products import report
 
     folder, summary = processed
     assert "homomorphic p·q·p (McCool et al. 2001; positive" in (folder / "products" / "report.md").read_text()  # 256 cells

@@ -1,6 +1,6 @@
 """ScatteredBRDF: reconstruction of a BRDF from scattered samples (processing/scattered.py).
 
-Accuracy is measured as acquisition.tradeoff does it: the cos²θi-weighted relative L2 error
+Accuracy is measured as acquisition.study.tradeoff does it: the cos²θi-weighted relative L2 error
 on 20,000 validation pairs uniform in solid angle (independent of the samples). Samples are
 uniform in solid angle up to 80° (the validation pairs too), seeds fixed.
 """
@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from acquisition.tradeoff import truth_at, validation_error, validation_pairs
+from acquisition.study.tradeoff import truth_at, validation_error, validation_pairs
 from processing.geometry import half_diff_angles, spherical_to_vector, vector_to_spherical
 from processing.isotropic import IsotropicTable
 from processing.matrix import BRDFMatrix, CellState, brdf_matrix
