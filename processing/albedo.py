@@ -15,7 +15,10 @@ at π/2 where max(r·ωo, 0) kinks).
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
+import numpy.typing as npt
 
 from .geometry import as_cosines, as_directions
 
@@ -28,7 +31,7 @@ FINEST_PANEL_RAD = 1e-6
 _BATCH = 8
 
 
-def directional_albedo(model, wi, n: int = 24) -> np.ndarray:
+def directional_albedo(model: Any, wi: npt.ArrayLike, n: int = 24) -> np.ndarray:
     """∫_Ω f_r(ωi → ωo) cos θo dωo for each ωi, accurate to ~1e-6 on smooth and stiff lobes.
 
     Parameters
@@ -89,7 +92,7 @@ def _panel_edges(cos_i: np.ndarray, alpha_max: float, half_space: bool) -> np.nd
     return np.sort(edges, axis=-1)
 
 
-def _albedo_batch(model, wi: np.ndarray, n: int) -> np.ndarray:
+def _albedo_batch(model: Any, wi: np.ndarray, n: int) -> np.ndarray:
     x, w = np.polynomial.legendre.leggauss(n)
     xb, wb = np.polynomial.legendre.leggauss(2 * n)
     half_space = getattr(model, "albedo_space", "mirror") == "half"

@@ -23,7 +23,7 @@ from __future__ import annotations
 import logging
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Sequence
+from typing import Callable, Sequence
 
 import numpy as np
 
@@ -67,7 +67,7 @@ class _Frame:
     frame_shape: tuple[int, int] | None = None
 
 
-def _read(path, box=None) -> _Frame | RawImage:
+def _read(path: str | Path, box: Callable[[int, int], tuple[int, int, int, int]] | None = None) -> _Frame | RawImage:
     """A raw file through :func:`read_raw`, or a linear ``.npy`` frame (values in [0, 1]).
 
     ``box``: a function of the frame's (height, width) giving the (row0, row1, col0, col1)
@@ -106,13 +106,13 @@ def _saturated_superpixels(saturated: np.ndarray) -> np.ndarray:
     return s[0::2, 0::2] | s[0::2, 1::2] | s[1::2, 0::2] | s[1::2, 1::2]
 
 
-def _roi(shape, fraction: float) -> tuple[slice, slice]:
+def _roi(shape: tuple[int, ...], fraction: float) -> tuple[slice, slice]:
     side = max(1, int(round(min(shape) * fraction)))
     r0, c0 = (shape[0] - side) // 2, (shape[1] - side) // 2
     return slice(r0, r0 + side), slice(c0, c0 + side)
 
 
-def _roi_box(fraction: float):
+def _roi_box(fraction: float) -> Callable[[int, int], tuple[int, int, int, int]]:
     """The mosaic box (row0, row1, col0, col1) of the central ROI of super-pixels (:func:`_roi`
     of the super-pixel grid), as a function of the frame's (height, width): super-pixel k is
     mosaic rows/columns 2k, 2k + 1, so the box starts on a CFA cell."""

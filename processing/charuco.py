@@ -28,6 +28,7 @@ from functools import lru_cache
 from typing import Any
 
 import numpy as np
+import numpy.typing as npt
 
 _R_SB = np.diag([1.0, -1.0, -1.0])
 
@@ -136,7 +137,7 @@ def board_to_sample(board: BoardSpec) -> tuple[np.ndarray, np.ndarray]:
     return _R_SB.copy(), np.array([-board.width_m / 2, board.height_m / 2, 0.0])
 
 
-def board_in_camera(board: BoardSpec, rotation, position_m) -> tuple[np.ndarray, np.ndarray]:
+def board_in_camera(board: BoardSpec, rotation: npt.ArrayLike, position_m: npt.ArrayLike) -> tuple[np.ndarray, np.ndarray]:
     """(R_cb (3, 3), t_cb (3,) m), the board's pose in the camera frame (x_c = R_cb X_b + t_cb),
     of a camera at C with rotation R in the sample frame (x_c = R (X_s − C)):
     R_cb = R R_sb, t_cb = R t_sb − R C."""
@@ -145,7 +146,7 @@ def board_in_camera(board: BoardSpec, rotation, position_m) -> tuple[np.ndarray,
     return r @ r_sb, r @ t_sb - r @ np.asarray(position_m, dtype=float)
 
 
-def camera_in_sample(board: BoardSpec, r_cb, t_cb) -> tuple[np.ndarray, np.ndarray]:
+def camera_in_sample(board: BoardSpec, r_cb: npt.ArrayLike, t_cb: npt.ArrayLike) -> tuple[np.ndarray, np.ndarray]:
     """(R (3, 3), C (3,) m), the camera's pose in the sample frame (x_c = R (X_s − C)), of the
     board's pose (R_cb, t_cb) in the camera frame: the inverse of :func:`board_in_camera`.
 

@@ -6,15 +6,19 @@
 - :func:`hals`: hierarchical ALS for non-negative factors (with or without a mask).
 
 Both start from a seeded spectral initialization and stop at a relative-change tolerance or
-an iteration cap; they return (g, h, iterations, converged).
+an iteration cap; they return (g, h, σ, iterations, converged).
 """
 
 from __future__ import annotations
 
 import numpy as np
 
+#: What a solver returns: g (N, J), h (N', J), σ (J,), the sweeps run, whether it converged.
+Solved = tuple[np.ndarray, np.ndarray, np.ndarray, int, bool]
 
-def als(x, mask, u, s, vt, lam, tol, max_iter, seed):
+
+def als(x: np.ndarray, mask: np.ndarray, u: np.ndarray, s: np.ndarray, vt: np.ndarray, lam: float, tol: float,
+        max_iter: int, seed: int) -> Solved:
     """Regularized ALS on the measured cells: min Σ_Ω (x − g·h)² + λ(‖G‖² + ‖H‖²).
 
     Each half-sweep solves every row's J×J ridge system at once (batched), so a sweep costs
@@ -35,15 +39,25 @@ def als(x, mask, u, s, vt, lam, tol, max_iter, seed):
         # thousands of sweeps while the fit no longer changes.
         g, h, s = _orthogonalize(g, h)
         r = w * (x - g @ h.T)  # x is zero-filled, so r vanishes off the mask
-        f = float(np.einsum("ij,ij->", r, r)) + lam * float(np.einsum("ij,ij->", g, g) + np.einsum("ij,ij->", h, h))
-        if np.isfinite(f_prev) and f_prev - f <= tol * f_prev:
+        f = _objective(float(np.einsum("ij,ij->", r, r)), lam, g, h)
+        if _stalled(f_prev, f, tol):
             converged = True
             break
         f_prev = f
     return g, h, s, it, converged
 
 
-def _patterns(mask):
+def _objective(fit: float, lam: float, g: np.ndarray, h: np.ndarray) -> float:
+    """The objective of both solvers: the fit Σ_Ω (x − g·h)² plus the ridge λ(‖G‖² + ‖H‖²)."""
+    return fit + lam * float(np.einsum("ij,ij->", g, g) + np.einsum("ij,ij->", h, h))
+
+
+def _stalled(f_prev: float, f: float, tol: float) -> bool:
+    """Whether the objective fell by less than ``tol`` (relative) in a sweep (never after the first)."""
+    return bool(np.isfinite(f_prev) and f_prev - f <= tol * f_prev)
+
+
+def _patterns(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
     """(the distinct rows of the boolean ``mask`` as 0/1 floats, each row's index into them),
     or None when fewer than half the rows repeat one. Measured masks often repeat a few
     patterns — an isotropic half-diff matrix has the same mask in every φh row (25 distinct
@@ -56,7 +70,8 @@ def _patterns(mask):
     return mask[first].astype(np.float64), inverse.reshape(-1)
 
 
-def _ridge_rows(w, x, h, lam_eye, patterns=None):
+def _ridge_rows(w: np.ndarray, x: np.ndarray, h: np.ndarray, lam_eye: np.ndarray,
+                patterns: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
     """Row-wise ridge solutions a_i = (Σ_c w_ic h_c h_cᵀ + λI)⁻¹ Σ_c w_ic x_ic h_c, all rows at
     once; with ``patterns`` (:func:`_patterns` of w) the normal matrices once per distinct row
     of w — the O(N² J²) product of a sweep — and gathered."""
@@ -74,7 +89,7 @@ def _ridge_rows(w, x, h, lam_eye, patterns=None):
                          "measured cells than terms and regularization=0); raise regularization") from None
 
 
-def _spectral_init(u, s, vt, seed):
+def _spectral_init(u: np.ndarray, s: np.ndarray, vt: np.ndarray, seed: int) -> tuple[np.ndarray, np.ndarray]:
     """g = u√σ, h = v√σ from the zero-filled matrix; dead terms (σ ≈ 0) get a small seeded
     random start, since ALS/HALS cannot move a factor pair that starts at exactly zero."""
     g, h = u * np.sqrt(s), vt.T * np.sqrt(s)
@@ -87,7 +102,7 @@ def _spectral_init(u, s, vt, seed):
     return g, h
 
 
-def _orthogonalize(g, h):
+def _orthogonalize(g: np.ndarray, h: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Rewrite g @ h.T in the SVD convention (orthogonal u, v; g = u√σ) via two thin QRs."""
     qg, rg = np.linalg.qr(g)
     qh, rh = np.linalg.qr(h)
@@ -96,7 +111,8 @@ def _orthogonalize(g, h):
     return u * np.sqrt(s), vt.T * np.sqrt(s), s
 
 
-def hals(x, mask, u, s, vt, lam, tol, max_iter, seed):
+def hals(x: np.ndarray, mask: np.ndarray | None, u: np.ndarray, s: np.ndarray, vt: np.ndarray, lam: float, tol: float,
+         max_iter: int, seed: int) -> Solved:
     """Non-negative factors by hierarchical ALS (Cichocki & Phan 2009; Gillis 2014).
 
     Each column of g (then h) is the exact non-negative ridge minimizer with the other
@@ -115,12 +131,13 @@ def hals(x, mask, u, s, vt, lam, tol, max_iter, seed):
             xh = _hals_dense(x, g, h, lam)
             fit = x2 - 2.0 * float(np.einsum("ij,ij->", g, xh)) + float(np.einsum("ij,ij->", g.T @ g, h.T @ h))
         else:
+            assert e is not None  # kept beside w
             _hals_masked(e, w, g, h, lam)
             _hals_masked(e.T, w.T, h, g, lam)  # e.T is a view: the residual is updated in place
             fit = float(np.einsum("ij,ij->", e, e))
         g, h, sigma = _balance(g, h)  # the gauge, as in _als: same product, least ridge penalty
-        f = max(fit, 0.0) + lam * float(np.einsum("ij,ij->", g, g) + np.einsum("ij,ij->", h, h))
-        if np.isfinite(f_prev) and f_prev - f <= tol * f_prev:
+        f = _objective(max(fit, 0.0), lam, g, h)
+        if _stalled(f_prev, f, tol):
             converged = True
             break
         f_prev = f
@@ -128,7 +145,7 @@ def hals(x, mask, u, s, vt, lam, tol, max_iter, seed):
     return g[:, order], h[:, order], sigma[order], it, converged
 
 
-def _balance(g, h):
+def _balance(g: np.ndarray, h: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Rescale each pair to ‖g_j‖ = ‖h_j‖ = √σ_j with σ_j = ‖g_j‖‖h_j‖ (dead pairs to 0)."""
     a, b = np.linalg.norm(g, axis=0), np.linalg.norm(h, axis=0)
     sigma = a * b
@@ -138,7 +155,7 @@ def _balance(g, h):
     return g, h, sigma
 
 
-def _hals_dense(y, a, b, lam):
+def _hals_dense(y: np.ndarray, a: np.ndarray, b: np.ndarray, lam: float) -> np.ndarray:
     """Update the columns of ``a`` in place for y ≈ a bᵀ; return y @ b (for the objective)."""
     yb, btb = y @ b, b.T @ b
     for t in range(a.shape[1]):  # a loop over the J terms, each update a full vector operation
@@ -147,7 +164,7 @@ def _hals_dense(y, a, b, lam):
     return yb
 
 
-def _hals_masked(e, w, a, b, lam):
+def _hals_masked(e: np.ndarray, w: np.ndarray, a: np.ndarray, b: np.ndarray, lam: float) -> None:
     """Masked HALS column updates of ``a`` for y ≈ a bᵀ with residual e = w∘(y − a bᵀ) kept in step."""
     for t in range(a.shape[1]):
         bt = b[:, t]
@@ -157,7 +174,8 @@ def _hals_masked(e, w, a, b, lam):
         a[:, t] = new
 
 
-def _nndsvd(u, s, vt, x, mask):
+def _nndsvd(u: np.ndarray, s: np.ndarray, vt: np.ndarray, x: np.ndarray,
+            mask: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
     """NNDSVD-a: per term, the dominant sign part of (u_j, v_j); zeros lifted to a small
     positive level so that HALS can still grow them."""
     v = vt.T
@@ -168,7 +186,7 @@ def _nndsvd(u, s, vt, x, mask):
     pos = nup * nvp >= nun * nvn
     sig = np.where(pos, nup * nvp, nun * nvn)
 
-    def unit(p, n):
+    def unit(p: np.ndarray, n: np.ndarray) -> np.ndarray:
         return np.divide(p, n, out=np.zeros_like(p), where=n > 0)
 
     g = np.where(pos, unit(up, nup), unit(un, nun)) * np.sqrt(s * sig)
@@ -178,7 +196,7 @@ def _nndsvd(u, s, vt, x, mask):
     return np.where(g > 0, g, fill), np.where(h > 0, h, fill)
 
 
-def flip_signs(u, vt):
+def flip_signs(u: np.ndarray, vt: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Make Σ u_j > 0 (ties: the largest |entry| positive); v_j follows, u_j σ_j v_jᵀ unchanged."""
     s = np.sign(u.sum(axis=0))
     big = np.sign(u[np.argmax(np.abs(u), axis=0), np.arange(u.shape[1])])

@@ -32,11 +32,16 @@ from __future__ import annotations
 import logging
 import time
 from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any, Callable
 
 import numpy as np
+import numpy.typing as npt
 import scipy.linalg
 
-from .completion import als, flip_signs, hals
+from .completion import Solved, als, flip_signs, hals
+
+if TYPE_CHECKING:
+    from .matrix import BRDFMatrix
 
 __all__ = ["Factorization", "factorize", "log_epsilon", "METHODS"]
 
@@ -113,20 +118,20 @@ class Factorization:
     spectrum: np.ndarray | None = None
     unmeasured: tuple[int, int] = (0, 0)
 
-    def reconstruct(self, rows=None, cols=None) -> np.ndarray:
+    def reconstruct(self, rows: np.ndarray | None = None, cols: np.ndarray | None = None) -> np.ndarray:
         """M̂ in the linear domain [1/sr], optionally for index arrays ``rows`` × ``cols``."""
         g = self.g if rows is None else self.g[rows]
         h = self.h if cols is None else self.h[cols]
         return _to_linear(g @ h.T, self.domain, self.epsilon)
 
-    def at(self, rows, cols) -> np.ndarray:
+    def at(self, rows: npt.ArrayLike, cols: npt.ArrayLike) -> np.ndarray:
         """M̂[rows[s], cols[s]] [1/sr] for index arrays of one shape (cell pairs, not their
         outer product), in the linear domain."""
         rows, cols = np.asarray(rows), np.asarray(cols)
         return _to_linear(np.einsum("...j,...j->...", self.g[rows], self.h[cols]), self.domain, self.epsilon)
 
 
-def log_epsilon(values, mask=None) -> float:
+def log_epsilon(values: npt.ArrayLike, mask: np.ndarray | None = None) -> float:
     """The default ε of the log domain: :data:`LOG_EPSILON_FRACTION` × median positive value.
 
     With no positive measured value (an all-zero matrix) ε = 1: then log(M + 1) = 0 and the
@@ -138,11 +143,13 @@ def log_epsilon(values, mask=None) -> float:
     return float(LOG_EPSILON_FRACTION * np.median(pos)) if pos.size else 1.0
 
 
-def factorize(matrix, terms, *, method: str = "svd", mask=None, empty=None, empty_as: str = "zeros", seed: int = 0,
-              target_error: float | None = None,
+def factorize(matrix: "npt.ArrayLike | BRDFMatrix", terms: int | None, *, method: str = "svd",
+              mask: npt.ArrayLike | None = None, empty: npt.ArrayLike | None = None, empty_as: str = "zeros",
+              seed: int = 0, target_error: float | None = None,
               nonnegative: bool = False, log_domain: bool = False, epsilon: float | None = None,
               oversampling: int = 10, power_iterations: int = 3, lanczos_solver: str = "arpack",
-              regularization: float = 1e-6, tol: float | None = None, max_iter: int = 1000):
+              regularization: float = 1e-6, tol: float | None = None,
+              max_iter: int = 1000) -> Any:  # Factorization, or a tuple of them for a stack (Returns)
     """Factorize a BRDF matrix into J texture pairs, M ≈ g @ h.T.
 
     Parameters
@@ -213,12 +220,13 @@ def factorize(matrix, terms, *, method: str = "svd", mask=None, empty=None, empt
         fewer measured cells than the J(N + N' − J) unknowns of a rank-J matrix; log domain
         with M + ε <= 0; a target error no J reaches.
     """
-    if hasattr(matrix, "values") and hasattr(matrix, "state"):  # a BRDFMatrix
-        own_empty = np.asarray(matrix.empty)
-        own = np.asarray(matrix.mask) | own_empty
+    if hasattr(matrix, "values") and hasattr(matrix, "state"):  # a BRDFMatrix (or one alike)
+        bm: Any = matrix
+        own_empty = np.asarray(bm.empty)
+        own = np.asarray(bm.mask) | own_empty
         mask = own if mask is None else own & _as_mask(mask, own.shape)
         empty = own_empty if empty is None else own_empty | _as_mask(empty, own.shape)
-        matrix = matrix.values
+        matrix = bm.values
     m = np.asarray(matrix, dtype=np.float64)
     if empty_as not in ("zeros", "unknown"):
         raise ValueError(f"factorize: empty_as must be 'zeros' or 'unknown', got {empty_as!r}")
@@ -226,10 +234,11 @@ def factorize(matrix, terms, *, method: str = "svd", mask=None, empty=None, empt
         empty = _as_mask(empty, m.shape[-2:])
         if not empty.any():
             empty = None
-    opts = dict(method=method, empty=empty, empty_as=empty_as, seed=seed, target_error=target_error, nonnegative=nonnegative,
-                log_domain=log_domain, epsilon=epsilon, oversampling=oversampling,
-                power_iterations=power_iterations, lanczos_solver=lanczos_solver,
-                regularization=regularization, tol=tol, max_iter=max_iter)
+    opts: dict[str, Any] = dict(method=method, empty=empty, empty_as=empty_as, seed=seed, target_error=target_error,
+                                nonnegative=nonnegative, log_domain=log_domain, epsilon=epsilon,
+                                oversampling=oversampling, power_iterations=power_iterations,
+                                lanczos_solver=lanczos_solver, regularization=regularization, tol=tol,
+                                max_iter=max_iter)
     if m.ndim == 3:
         masks = [None] * m.shape[0] if mask is None else \
             list(np.broadcast_to(_as_mask(mask, m.shape[-2:], stack=m.shape), m.shape))
@@ -239,7 +248,7 @@ def factorize(matrix, terms, *, method: str = "svd", mask=None, empty=None, empt
     return _factorize_2d(m, terms, mask=None if mask is None else _as_mask(mask, m.shape), **opts)
 
 
-def _as_mask(mask, shape, stack=None) -> np.ndarray:
+def _as_mask(mask: npt.ArrayLike, shape: tuple[int, ...], stack: tuple[int, ...] | None = None) -> np.ndarray:
     mk = np.asarray(mask)
     if mk.dtype != np.bool_:
         raise ValueError(f"factorize: mask must be a boolean array (True = measured cell), got dtype {mk.dtype}")
@@ -249,8 +258,10 @@ def _as_mask(mask, shape, stack=None) -> np.ndarray:
     return mk
 
 
-def _factorize_2d(m, terms, *, method, mask, empty, empty_as, seed, target_error, nonnegative, log_domain, epsilon, oversampling,
-                  power_iterations, lanczos_solver, regularization, tol, max_iter) -> Factorization:
+def _factorize_2d(m: np.ndarray, terms: int | None, *, method: str, mask: np.ndarray | None, empty: np.ndarray | None,
+                  empty_as: str, seed: int, target_error: float | None, nonnegative: bool, log_domain: bool,
+                  epsilon: float | None, oversampling: int, power_iterations: int, lanczos_solver: str,
+                  regularization: float, tol: float | None, max_iter: int) -> Factorization:
     t0 = time.perf_counter()
     if method not in METHODS:
         raise ValueError(f"factorize: method must be one of {', '.join(METHODS)}; got {method!r}")
@@ -281,7 +292,7 @@ def _factorize_2d(m, terms, *, method, mask, empty, empty_as, seed, target_error
 
     scored = None  # the cells the error counts (None: every cell)
     blank = None if empty is None else (empty if mask is None else empty | ~mask)  # no value to fit there
-    if blank is not None and (blank.all(axis=1).any() or blank.all(axis=0).any()):
+    if empty is not None and blank is not None and (blank.all(axis=1).any() or blank.all(axis=0).any()):
         # whole rows / columns outside the domain, or beside its edge with no sample: their
         # textures are 0 (nothing could say otherwise); factorize the rest
         rows, cols = ~blank.all(axis=1), ~blank.all(axis=0)
@@ -348,6 +359,7 @@ def _factorize_2d(m, terms, *, method, mask, empty, empty_as, seed, target_error
     elif terms is not None and target_error is None:
         result = ctx.solve(solver, int(terms))
     else:
+        assert target_error is not None  # terms=None without a target_error was refused above
         result = ctx.search(solver, rank_max if terms is None else int(terms), float(target_error))
     g, h, s = result.g, result.h, result.s
     if not (np.isfinite(g).all() and np.isfinite(h).all()):
@@ -362,7 +374,7 @@ def _factorize_2d(m, terms, *, method, mask, empty, empty_as, seed, target_error
     return out
 
 
-def _check_finite(m, mask):
+def _check_finite(m: np.ndarray, mask: np.ndarray | None) -> None:
     bad = ~np.isfinite(m)
     if mask is not None:
         bad &= mask
@@ -406,12 +418,12 @@ class _Context:
     scored: np.ndarray | None = None  # the cells the error counts (None: all)
     _svd: tuple | None = None
 
-    def full_svd(self):
+    def full_svd(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         if self._svd is None:
             self._svd = _svd(self.x)
         return self._svd
 
-    def truncated(self, a, j, method):
+    def truncated(self, a: np.ndarray, j: int, method: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Top-j singular triplets of ``a`` by ``method`` (sign-normalized, descending)."""
         if method == "svd":
             u, s, vt = self.full_svd() if a is self.x else _svd(a)
@@ -420,10 +432,10 @@ class _Context:
             return _randomized(a, j, self.oversampling, self.power_iterations, self.seed)
         return _lanczos(a, j, self.lanczos_solver, self.seed)
 
-    def error(self, g, h) -> float:
+    def error(self, g: np.ndarray, h: np.ndarray) -> float:
         return _relative_error(self.mz, self.scored, g, h, self.domain, self.eps, self.norm)
 
-    def solve(self, solver, j) -> _Result:
+    def solve(self, solver: str, j: int) -> _Result:
         if solver in METHODS:
             u, s, vt = self.truncated(self.x, j, solver)
             g, h = u * np.sqrt(s), vt.T * np.sqrt(s)
@@ -435,14 +447,14 @@ class _Context:
         p = 1.0 if obs is None else float(obs.mean())
         u, s, vt = self.truncated(self.x / p if obs is not None else self.x, j, self.method)
         lam = self.regularization * float(np.linalg.norm(self.x))
-        fn = als if solver == "als" else hals
+        fn: Callable[..., Solved] = als if solver == "als" else hals  # "als" only with a mask
         g, h, s, its, ok = fn(self.x, obs, u, s, vt, lam, self.tol, self.max_iter, self.seed)
         if not ok:
             log.warning("factorize: %s did not reach tol=%g in %d sweeps (J=%d; relative error %.3g when it stopped)",
                         solver, self.tol, its, j, self.error(g, h))
         return _Result(g, h, s, self.error(g, h), its, ok)
 
-    def search(self, solver, j_max, target) -> _Result:
+    def search(self, solver: str, j_max: int, target: float) -> _Result:
         if self.mask is not None:
             j_max = min(j_max, _max_terms(self.mask))
         if solver == "svd" and self.domain == "linear" and self.scored is None:
@@ -455,7 +467,7 @@ class _Context:
             return self.solve(solver, int(reached[0]) + 1)
         results = {}
 
-        def run(j):
+        def run(j: int) -> bool:
             results[j] = self.solve(solver, j)
             return results[j].error <= target
 
@@ -472,7 +484,7 @@ class _Context:
         return results[ok]
 
 
-def _max_terms(mask) -> int:
+def _max_terms(mask: np.ndarray) -> int:
     """Largest J with J(N + N' − J) <= measured cells (the unknowns of a rank-J matrix)."""
     n1, n2 = mask.shape
     obs = int(mask.sum())
@@ -481,7 +493,7 @@ def _max_terms(mask) -> int:
     return int(j[ok][-1]) if ok.any() else 0
 
 
-def _check_coverage(mask, j):
+def _check_coverage(mask: np.ndarray, j: int) -> None:
     for axis, what in ((1, "rows (light cells ωi)"), (0, "columns (view cells ωo)")):
         empty = np.flatnonzero(~mask.any(axis=axis))
         if empty.size:
@@ -495,11 +507,12 @@ def _check_coverage(mask, j):
                          f"{_max_terms(mask)}) or measure more")
 
 
-def _to_linear(a, domain, eps):
+def _to_linear(a: np.ndarray, domain: str, eps: float) -> np.ndarray:
     return np.exp(np.minimum(a, _LOG_MAX)) - eps if domain == "log" else a
 
 
-def _relative_error(mz, mask, g, h, domain, eps, norm) -> float:
+def _relative_error(mz: np.ndarray, mask: np.ndarray | None, g: np.ndarray, h: np.ndarray, domain: str, eps: float,
+                    norm: float) -> float:
     rows = max(1, _CELLS_PER_BLOCK // max(1, mz.shape[1]))
     sq = 0.0
     for start in range(0, mz.shape[0], rows):  # row blocks: the N² residual never exists at once
@@ -512,7 +525,7 @@ def _relative_error(mz, mask, g, h, domain, eps, norm) -> float:
     return float(np.sqrt(sq) / norm)
 
 
-def _svd(a):
+def _svd(a: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     try:
         u, s, vt = scipy.linalg.svd(a, full_matrices=False, lapack_driver="gesdd", check_finite=False)
     except np.linalg.LinAlgError:  # gesdd's divide and conquer can fail to converge; gesvd is slower but robust
@@ -522,7 +535,8 @@ def _svd(a):
     return u, s, vt
 
 
-def _randomized(a, j, oversampling, power_iterations, seed):
+def _randomized(a: np.ndarray, j: int, oversampling: int, power_iterations: int,
+                seed: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Randomized subspace iteration (Halko, Martinsson & Tropp 2011, Algorithm 4.4).
 
     Re-orthonormalizing after every product keeps the small singular directions from being
@@ -540,7 +554,7 @@ def _randomized(a, j, oversampling, power_iterations, seed):
     return u, s[:j], vt
 
 
-def _lanczos(a, j, solver, seed):
+def _lanczos(a: np.ndarray, j: int, solver: str, seed: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     from scipy.sparse.linalg import ArpackNoConvergence, svds
 
     n = min(a.shape)

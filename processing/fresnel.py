@@ -11,6 +11,7 @@ the conductor formula as in pbrt-v3 (``FrConductor``) and Mitsuba 3 (``fresnel_c
 from __future__ import annotations
 
 import numpy as np
+import numpy.typing as npt
 
 from .geometry import as_cosines
 
@@ -20,12 +21,12 @@ from .geometry import as_cosines
 MAX_INDEX = 1e10
 
 
-def _cosines(cos_theta) -> np.ndarray:
+def _cosines(cos_theta: npt.ArrayLike) -> np.ndarray:
     """cos θ in [0, 1] up to rounding (clamped; further out raises, see :func:`as_cosines`), as float64."""
     return as_cosines(cos_theta, "fresnel: cos_theta", lo=0.0, hi=1.0).astype(float, copy=False)
 
 
-def _positive(x, name: str) -> np.ndarray:
+def _positive(x: npt.ArrayLike, name: str) -> np.ndarray:
     x = np.asarray(x, dtype=float)
     bad = (x <= 0) | (x > MAX_INDEX)  # NaN compares False and passes (NaN out)
     if np.any(bad):
@@ -33,7 +34,7 @@ def _positive(x, name: str) -> np.ndarray:
     return x
 
 
-def fresnel_dielectric(cos_theta, ior) -> np.ndarray:
+def fresnel_dielectric(cos_theta: npt.ArrayLike, ior: npt.ArrayLike) -> np.ndarray:
     """Exact unpolarized Fresnel reflectance of a dielectric interface (the slides' form).
 
     F = ½ ((g − c)/(g + c))² (1 + ((c(g + c) − 1)/(c(g − c) + 1))²), g = √(n² + c² − 1).
@@ -79,7 +80,7 @@ def fresnel_dielectric(cos_theta, ior) -> np.ndarray:
     return np.where(matched, 0.0, np.clip(f, 0.0, 1.0))
 
 
-def fresnel_schlick(cos_theta, ior) -> np.ndarray:
+def fresnel_schlick(cos_theta: npt.ArrayLike, ior: npt.ArrayLike) -> np.ndarray:
     """Schlick's approximation F0 + (1 − F0)(1 − c)⁵, F0 = ((n − 1)/(n + 1))².
 
     For n < 1 the approximation is applied with the cosine of the *transmitted* angle (the
@@ -102,7 +103,7 @@ def fresnel_schlick(cos_theta, ior) -> np.ndarray:
     return np.where(n == 1.0, 0.0, f)
 
 
-def fresnel_conductor(cos_theta, eta, k) -> np.ndarray:
+def fresnel_conductor(cos_theta: npt.ArrayLike, eta: npt.ArrayLike, k: npt.ArrayLike) -> np.ndarray:
     """Unpolarized Fresnel reflectance of a conductor with complex index η + ik.
 
     Parameters

@@ -14,13 +14,14 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+import numpy.typing as npt
 
 #: Tolerance on |v|² − 1 for a vector to count as a unit direction. float32 round-off is
 #: ~1e-7; 2e-3 accepts every honest normalization and rejects e.g. degrees or raw offsets.
 UNIT_TOLERANCE = 2e-3
 
 
-def as_directions(v, name: str = "direction", dtype=None) -> np.ndarray:
+def as_directions(v: npt.ArrayLike, name: str = "direction", dtype: npt.DTypeLike | None = None) -> np.ndarray:
     """Check that ``v`` holds unit vectors (..., 3) and return them renormalized.
 
     Vectors within :data:`UNIT_TOLERANCE` of unit length are rescaled to exactly unit
@@ -53,7 +54,8 @@ def as_directions(v, name: str = "direction", dtype=None) -> np.ndarray:
 COS_ULPS = 4
 
 
-def as_cosines(c, name: str = "cosine", lo: float = -1.0, hi: float = 1.0, ulps: float = COS_ULPS, dtype=None) -> np.ndarray:
+def as_cosines(c: npt.ArrayLike, name: str = "cosine", lo: float = -1.0, hi: float = 1.0, ulps: float = COS_ULPS,
+               dtype: npt.DTypeLike | None = None) -> np.ndarray:
     """Check that ``c`` holds cosines in [lo, hi] up to rounding, and return them clamped.
 
     Values at most ``ulps`` machine epsilons (of the floating dtype of ``c``) outside
@@ -81,14 +83,14 @@ def as_cosines(c, name: str = "cosine", lo: float = -1.0, hi: float = 1.0, ulps:
     return np.clip(c, lo, hi)
 
 
-def spherical_to_vector(theta, phi) -> np.ndarray:
+def spherical_to_vector(theta: npt.ArrayLike, phi: npt.ArrayLike) -> np.ndarray:
     """Unit vectors (..., 3) from zenith ``theta`` and azimuth ``phi`` [rad] (broadcast)."""
     theta, phi = np.broadcast_arrays(np.asarray(theta, dtype=float), np.asarray(phi, dtype=float))
     s = np.sin(theta)
     return np.stack([s * np.cos(phi), s * np.sin(phi), np.cos(theta)], axis=-1)
 
 
-def vector_to_spherical(v) -> tuple[np.ndarray, np.ndarray]:
+def vector_to_spherical(v: npt.ArrayLike) -> tuple[np.ndarray, np.ndarray]:
     """(θ, φ) [rad] of vectors (..., 3); θ ∈ [0, π], φ ∈ (−π, π].
 
     θ is computed as atan2(√(x² + y²), z), which is accurate near the pole and the horizon,
@@ -99,7 +101,7 @@ def vector_to_spherical(v) -> tuple[np.ndarray, np.ndarray]:
     return np.arctan2(np.hypot(x, y), z), np.arctan2(y, x)
 
 
-def angle_between(a, b) -> np.ndarray:
+def angle_between(a: npt.ArrayLike, b: npt.ArrayLike) -> np.ndarray:
     """Angle [rad] between unit vectors, stable for nearly equal and nearly opposite vectors.
 
     Uses 2·atan2(|a − b|, |a + b|) (Kahan), which keeps full precision where arccos(a·b)
@@ -110,7 +112,7 @@ def angle_between(a, b) -> np.ndarray:
     return 2.0 * np.arctan2(np.linalg.norm(a - b, axis=-1), np.linalg.norm(a + b, axis=-1))
 
 
-def half_vector(wi, wo) -> np.ndarray:
+def half_vector(wi: npt.ArrayLike, wo: npt.ArrayLike) -> np.ndarray:
     """h = (ωi + ωo)/|ωi + ωo|; where ωi = −ωo (h undefined) the normal +z is returned."""
     s = np.asarray(wi) + np.asarray(wo)
     norm = np.linalg.norm(s, axis=-1, keepdims=True)
@@ -120,13 +122,13 @@ def half_vector(wi, wo) -> np.ndarray:
     return np.where(degenerate, n, s / np.where(degenerate, 1.0, norm))
 
 
-def mirror(w) -> np.ndarray:
+def mirror(w: npt.ArrayLike) -> np.ndarray:
     """Mirror direction about the normal: r = 2(n·ω)n − ω = (−x, −y, z)."""
     w = np.asarray(w)
     return w * np.array([-1.0, -1.0, 1.0], dtype=w.dtype if np.issubdtype(w.dtype, np.floating) else float)
 
 
-def half_diff_angles(wi, wo) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+def half_diff_angles(wi: npt.ArrayLike, wo: npt.ArrayLike) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Rusinkiewicz's half/difference angles (θh, φh, θd, φd) [rad] (Rusinkiewicz 1998).
 
     h is the half vector; d is ωi expressed in the frame in which h is the pole: ωi rotated
@@ -142,7 +144,8 @@ def half_diff_angles(wi, wo) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.nda
     return theta_h, phi_h, theta_d, phi_d
 
 
-def half_diff_to_directions(theta_h, phi_h, theta_d, phi_d) -> tuple[np.ndarray, np.ndarray]:
+def half_diff_to_directions(theta_h: npt.ArrayLike, phi_h: npt.ArrayLike, theta_d: npt.ArrayLike,
+                            phi_d: npt.ArrayLike) -> tuple[np.ndarray, np.ndarray]:
     """Inverse of :func:`half_diff_angles`: (ωi, ωo) from (θh, φh, θd, φd)."""
     d = spherical_to_vector(theta_d, phi_d)
     h = spherical_to_vector(theta_h, phi_h)
@@ -151,13 +154,13 @@ def half_diff_to_directions(theta_h, phi_h, theta_d, phi_d) -> tuple[np.ndarray,
     return wi, wo
 
 
-def _rotate_z(v, angle):
+def _rotate_z(v: np.ndarray, angle: npt.ArrayLike) -> np.ndarray:
     c, s = np.cos(angle), np.sin(angle)
     x, y, z = v[..., 0], v[..., 1], v[..., 2]
     return np.stack(np.broadcast_arrays(c * x - s * y, s * x + c * y, z), axis=-1)
 
 
-def _rotate_y(v, angle):
+def _rotate_y(v: np.ndarray, angle: npt.ArrayLike) -> np.ndarray:
     c, s = np.cos(angle), np.sin(angle)
     x, y, z = v[..., 0], v[..., 1], v[..., 2]
     return np.stack(np.broadcast_arrays(c * x + s * z, y, -s * x + c * z), axis=-1)
@@ -169,7 +172,7 @@ def _rotate_y(v, angle):
 EDGE_SNAP = 1e-9
 
 
-def _snap_to_edges(x):
+def _snap_to_edges(x: npt.ArrayLike) -> np.ndarray:
     x = np.asarray(x, dtype=float)
     edge = np.rint(x)
     return np.where(np.abs(x - edge) <= EDGE_SNAP, edge, x)
@@ -204,7 +207,7 @@ class HemisphereGrid:
     max_zenith: float = np.pi / 2
     spacing: str = "uniform"
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         if isinstance(self.resolution, bool) or not isinstance(self.resolution, (int, np.integer)) or self.resolution < 1:
             raise ValueError(f"hemisphere grid: resolution must be an integer >= 1, got {self.resolution!r}")
         if not (0 < self.max_zenith <= np.pi / 2 + 1e-12):
@@ -212,7 +215,7 @@ class HemisphereGrid:
         if self.spacing not in SPACINGS:
             raise ValueError(f"hemisphere grid: spacing must be one of {', '.join(SPACINGS)}, got {self.spacing!r}")
 
-    def _theta_of(self, u):
+    def _theta_of(self, u: np.ndarray) -> np.ndarray:
         """θ at the fraction u ∈ [0, 1] of the θ range (u uniform across cells)."""
         return self.max_zenith * (u if self.spacing == "uniform" else u * u)
 
@@ -241,7 +244,7 @@ class HemisphereGrid:
         e = self.phi_edges
         return 0.5 * (e[:-1] + e[1:])
 
-    def index(self, phi_index, theta_index) -> np.ndarray:
+    def index(self, phi_index: npt.ArrayLike, theta_index: npt.ArrayLike) -> np.ndarray:
         """k = R·r1 + r2 from the φ index r1 and the θ index r2 (0-based)."""
         r1, r2 = np.asarray(phi_index), np.asarray(theta_index)
         R = self.resolution
@@ -249,32 +252,32 @@ class HemisphereGrid:
             raise ValueError(f"hemisphere grid: cell indices must lie in [0, {R}), got phi {r1}, theta {r2}")
         return R * r1 + r2
 
-    def split(self, k) -> tuple[np.ndarray, np.ndarray]:
+    def split(self, k: npt.ArrayLike) -> tuple[np.ndarray, np.ndarray]:
         """(r1, r2) = (φ index, θ index) of the sequential index k."""
         k = np.asarray(k)
         if np.any((k < 0) | (k >= self.size)):
             raise ValueError(f"hemisphere grid: index must lie in [0, {self.size}), got {k}")
         return np.divmod(k, self.resolution)
 
-    def angles(self, k=None) -> tuple[np.ndarray, np.ndarray]:
+    def angles(self, k: npt.ArrayLike | None = None) -> tuple[np.ndarray, np.ndarray]:
         """(φ, θ) [rad] of cell centres for indices ``k`` (all N cells in index order by default)."""
         k = np.arange(self.size) if k is None else k
         r1, r2 = self.split(k)
         return self.phi_centers[r1], self.theta_centers[r2]
 
-    def directions(self, k=None) -> np.ndarray:
+    def directions(self, k: npt.ArrayLike | None = None) -> np.ndarray:
         """Unit vectors (..., 3) of cell centres (all N in index order by default)."""
         phi, theta = self.angles(k)
         return spherical_to_vector(theta, phi)
 
-    def theta_coordinate(self, theta) -> np.ndarray:
+    def theta_coordinate(self, theta: npt.ArrayLike) -> np.ndarray:
         """The grid's own continuous θ cell coordinate of ``theta`` [rad], in [0, R]: θ/θmax·R
         ("uniform") or √(θ/θmax)·R ("sqrt"), so cell r2 spans [r2, r2 + 1) and its centre sits
         at r2 + ½. θ outside [0, θmax] is clamped."""
         x = np.clip(np.asarray(theta, dtype=float) / self.max_zenith, 0.0, 1.0)
         return (x if self.spacing == "uniform" else np.sqrt(x)) * self.resolution
 
-    def lookup(self, w, interpolation: str = "bilinear") -> tuple[np.ndarray, np.ndarray]:
+    def lookup(self, w: npt.ArrayLike, interpolation: str = "bilinear") -> tuple[np.ndarray, np.ndarray]:
         """Cells (..., K) and weights (..., K) of unit vectors w (..., 3): the containing cell
         (``"nearest"``, K = 1), or the four cell centres around w (``"bilinear"``, K = 4) — φ
         periodic, θ clamped to the end centres, linear in the grid's own θ coordinate (√θ on a
@@ -302,13 +305,13 @@ class HemisphereGrid:
         weights = np.stack([(1 - a) * (1 - b), (1 - a) * b, a * (1 - b), a * b], axis=-1)
         return cells, weights
 
-    def cell_of(self, w) -> np.ndarray:
+    def cell_of(self, w: npt.ArrayLike) -> np.ndarray:
         """Sequential index of the cell containing each direction (..., 3); −1 outside the grid."""
         theta, phi = vector_to_spherical(w)
         inside = np.isfinite(theta) & np.isfinite(phi) & (theta <= self.max_zenith + 1e-12)
         return np.where(inside, self._containing_cell((theta, phi)), -1)
 
-    def _containing_cell(self, angles) -> np.ndarray:
+    def _containing_cell(self, angles: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
         """The sequential index of the cell containing (θ, φ) [rad]: the one rule of binning
         (:meth:`cell_of`) and of the renderer-side lookup (:meth:`lookup` "nearest"), so a
         sample is read back from the cell it was binned into.

@@ -52,8 +52,10 @@ where it has none).
 from __future__ import annotations
 
 import logging
+from typing import Any
 
 import numpy as np
+import numpy.typing as npt
 
 from .geometry import half_diff_angles, half_diff_to_directions, spherical_to_vector, zenith_limit_deg, zenith_limit_rad
 from .matrix import CellState
@@ -75,9 +77,9 @@ _BATCH = 200_000
 _NAME = "IsotropicTable.from_samples"
 
 
-def _check_shape(shape) -> tuple[int, int, int]:
+def _check_shape(shape: Any) -> tuple[int, int, int]:
     try:
-        dims = tuple(shape)
+        dims: tuple[Any, ...] = tuple(shape)
     except TypeError:
         dims = ()
     if len(dims) != 3 or any(isinstance(d, bool) or not isinstance(d, (int, np.integer)) or d < 1 for d in dims):
@@ -123,9 +125,9 @@ class IsotropicTable(BRDF):
     #: Measured data promise nothing about ∫ f cos θo dωo.
     energy_conserving = False
 
-    def __init__(self, values, count, variance, state, *, reciprocal: bool = True, mirror: bool = False,
-                 max_zenith_deg: float = 90.0, interpolation: str = "linear", n_samples: int = 0,
-                 name: str = ""):
+    def __init__(self, values: npt.ArrayLike, count: npt.ArrayLike, variance: npt.ArrayLike, state: npt.ArrayLike, *,
+                 reciprocal: bool = True, mirror: bool = False, max_zenith_deg: float = 90.0,
+                 interpolation: str = "linear", n_samples: int = 0, name: str = "") -> None:
         state = np.array(state, dtype=np.uint8)  # copies: frozen below
         shape = _check_shape(state.shape)
         values = np.array(values, dtype=np.float64)
@@ -170,7 +172,7 @@ class IsotropicTable(BRDF):
         return float(np.count_nonzero(self.state == state)) / self.state.size
 
     @staticmethod
-    def centre_angles(shape, reciprocal: bool = True) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def centre_angles(shape: tuple[int, int, int], reciprocal: bool = True) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(θh, θd, φd) [rad] of the bin centres along each axis (module notes)."""
         n_h, n_d, n_p = _check_shape(shape)
         period = np.pi if reciprocal else 2 * np.pi
@@ -178,7 +180,8 @@ class IsotropicTable(BRDF):
                 (np.arange(n_p) + 0.5) / n_p * period)
 
     @classmethod
-    def centres(cls, shape, reciprocal: bool = True, max_zenith_deg: float = 90.0):
+    def centres(cls, shape: tuple[int, int, int], reciprocal: bool = True,
+                max_zenith_deg: float = 90.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """ωi, ωo (shape + (3,)) at every bin centre (φh = 0) and ``valid`` (shape): False
         where the bin is structurally empty."""
         th, td, pd = cls.centre_angles(shape, reciprocal)
@@ -190,15 +193,16 @@ class IsotropicTable(BRDF):
             valid &= np.arctan2(np.hypot(w[..., 0], w[..., 1]), w[..., 2]) <= limit + _ZENITH_SLACK
         return wi, wo, valid
 
-    def bin_index(self, wi, wo) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def bin_index(self, wi: np.ndarray, wo: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(i_h, i_d, i_p): the bin each direction pair (..., 3) falls into (module notes);
         directions are not checked here."""
         return _bins(self.shape, *_coords(self.shape, self.period, wi, wo))
 
     # -- construction -----------------------------------------------------------------------
     @classmethod
-    def from_samples(cls, phi_i_deg, theta_i_deg, phi_o_deg, theta_o_deg, values, *, shape=(90, 90, 180),
-                     variances=None, reciprocal: bool = True, mirror: bool = False,
+    def from_samples(cls, phi_i_deg: npt.ArrayLike, theta_i_deg: npt.ArrayLike, phi_o_deg: npt.ArrayLike,
+                     theta_o_deg: npt.ArrayLike, values: npt.ArrayLike, *, shape: tuple[int, int, int] = (90, 90, 180),
+                     variances: npt.ArrayLike | None = None, reciprocal: bool = True, mirror: bool = False,
                      max_zenith_deg: float = 90.0, interpolation: str = "linear") -> "IsotropicTable":
         """Bin scattered readings into (θh, θd, φd) bins (module notes).
 
@@ -285,8 +289,8 @@ class IsotropicTable(BRDF):
         return table
 
     @classmethod
-    def from_model(cls, model, shape=(90, 90, 180), *, reciprocal: bool | None = None, max_zenith_deg: float = 90.0,
-                   interpolation: str = "linear") -> "IsotropicTable":
+    def from_model(cls, model: Any, shape: tuple[int, int, int] = (90, 90, 180), *, reciprocal: bool | None = None,
+                   max_zenith_deg: float = 90.0, interpolation: str = "linear") -> "IsotropicTable":
         """A model's f_r at the bin centres (φh = 0): every valid bin MEASURED with count 1
         and variance 0 (exact values), structurally empty bins EMPTY.
 
@@ -327,8 +331,9 @@ class IsotropicTable(BRDF):
                    n_samples=int(idx.size), name=repr(model))
 
     @classmethod
-    def from_merl(cls, merl, interpolation: str = "linear") -> "IsotropicTable":
-        """A MERL table (:class:`processing.merl.MERLBRDF`) in this layout — which is MERL's —
+    def from_merl(cls, merl: Any, interpolation: str = "linear") -> "IsotropicTable":
+        """A MERL table (:class:`processing.merl.MERLBRDF`, or anything with its ``table``) in
+        this layout — which is MERL's —
         so that it can be read between its bins: ``interpolation="linear"`` makes a measured
         file a continuous material (a simulated sample seen through an aperture should not
         jump at bin edges), ``"nearest"`` gives MERL's own lookup back.
@@ -360,10 +365,11 @@ class IsotropicTable(BRDF):
                 f"missing {self.fraction(CellState.MISSING):.1%})")
 
     # -- evaluation -------------------------------------------------------------------------
-    def _eval(self, wi, wo, cos_i, cos_o, above):
+    def _eval(self, wi: np.ndarray, wo: np.ndarray, cos_i: np.ndarray, cos_o: np.ndarray,
+              above: np.ndarray) -> np.ndarray:
         lead = wi.shape[:-1]
         wi, wo = wi.reshape(-1, 3), wo.reshape(-1, 3)
-        out = np.empty((wi.shape[0], self._flat.shape[1]))
+        out: np.ndarray = np.empty((wi.shape[0], self._flat.shape[1]))
         for start in range(0, wi.shape[0], _BATCH):
             sl = slice(start, start + _BATCH)
             out[sl] = self._lookup(wi[sl], wo[sl])
@@ -376,7 +382,7 @@ class IsotropicTable(BRDF):
         out = out.reshape(lead + out.shape[1:])
         return out if self.channels is not None else out[..., 0]
 
-    def _lookup(self, wi, wo) -> np.ndarray:
+    def _lookup(self, wi: np.ndarray, wo: np.ndarray) -> np.ndarray:
         """(M, C') values of M direction pairs by the table's interpolation mode."""
         n_h, n_d, n_p = self.shape
         u_h, u_d, u_p = _coords(self.shape, self.period, wi, wo)
@@ -407,7 +413,8 @@ class IsotropicTable(BRDF):
         return np.divide(num, den[:, None], out=np.full(num.shape, np.nan), where=has[:, None])
 
 
-def _coords(shape, period, wi, wo):
+def _coords(shape: tuple[int, int, int], period: float, wi: np.ndarray,
+            wo: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Continuous bin coordinates (u_h, u_d, u_p) of direction pairs (M, 3): bin k spans
     [k, k + 1) (u_h = √(θh/90°)·n_h, u_d = θd/90°·n_d, u_p = (φd mod P)/P·n_p)."""
     n_h, n_d, n_p = shape
@@ -418,7 +425,8 @@ def _coords(shape, period, wi, wo):
     return u_h, u_d, u_p
 
 
-def _bins(shape, u_h, u_d, u_p):
+def _bins(shape: tuple[int, int, int], u_h: np.ndarray, u_d: np.ndarray,
+          u_p: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The bin indices of continuous coordinates (floor, clamped: θ = 90° is in the last bin;
     φd wrapped: mod can round up to the period itself, which is bin 0)."""
     n_h, n_d, n_p = shape

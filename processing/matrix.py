@@ -25,6 +25,7 @@ from __future__ import annotations
 import enum
 import logging
 from dataclasses import dataclass
+from typing import Any, Callable
 
 import numpy as np
 import numpy.typing as npt
@@ -57,7 +58,8 @@ def grid_for(resolution: int, max_zenith_deg: float = 90.0) -> HemisphereGrid:
     return zenith_grid(resolution, max_zenith_deg, who="BRDF matrix")
 
 
-def brdf_matrix(model, resolution: int, *, parametrization="standard", max_zenith_deg: float = 90.0) -> np.ndarray:
+def brdf_matrix(model: Any, resolution: int, *, parametrization: str | Parametrization = "standard",
+                max_zenith_deg: float = 90.0) -> np.ndarray:
     """Evaluate a BRDF model at all N² (ωi, ωo) cell-centre pairs (slides 12.4.2, step 3).
 
     Parameters
@@ -120,7 +122,8 @@ def brdf_matrix(model, resolution: int, *, parametrization="standard", max_zenit
     return out
 
 
-def _pairs_matrix(f, model, p: Parametrization, resolution: int, max_zenith_deg: float) -> np.ndarray:
+def _pairs_matrix(f: Callable[[np.ndarray, np.ndarray], npt.ArrayLike], model: Any, p: Parametrization,
+                  resolution: int, max_zenith_deg: float) -> np.ndarray:
     """brdf_matrix in a parametrization whose cell pairs are not a product of two grids of
     directions: evaluated at the valid pairs' centres, in chunks; 0 at the empty ones."""
     wi, wo, valid = p.centres(resolution, max_zenith_deg)
@@ -213,9 +216,10 @@ class BRDFMatrix:
         return float(np.count_nonzero(self.state == state)) / self.state.size
 
     @classmethod
-    def from_samples(cls, resolution: int, phi_i_deg, theta_i_deg, phi_o_deg, theta_o_deg, values, *,
-                     variances=None, isotropic: bool = False, reciprocal: bool = False,
-                     max_zenith_deg: float = 90.0, parametrization="standard") -> "BRDFMatrix":
+    def from_samples(cls, resolution: int, phi_i_deg: npt.ArrayLike, theta_i_deg: npt.ArrayLike,
+                     phi_o_deg: npt.ArrayLike, theta_o_deg: npt.ArrayLike, values: npt.ArrayLike, *,
+                     variances: npt.ArrayLike | None = None, isotropic: bool = False, reciprocal: bool = False,
+                     max_zenith_deg: float = 90.0, parametrization: str | Parametrization = "standard") -> "BRDFMatrix":
         """Bin scattered readings into the N×N cells and fill the rest from symmetries.
 
         Parameters

@@ -31,8 +31,10 @@ from __future__ import annotations
 import logging
 import os
 from pathlib import Path
+from typing import Any
 
 import numpy as np
+import numpy.typing as npt
 
 from .files import atomic_path
 from .geometry import half_diff_angles, half_diff_to_directions
@@ -63,7 +65,7 @@ class MERLFormatError(ValueError):
     """A file that is not a MERL ``.binary`` table; the message names the file."""
 
 
-def merl_index(wi, wo) -> np.ndarray:
+def merl_index(wi: npt.ArrayLike, wo: npt.ArrayLike) -> np.ndarray:
     """Flat MERL bin index (...,) of direction pairs (..., 3) (module notes).
 
     Directions must be unit vectors on the upper hemisphere; nothing is checked here
@@ -142,7 +144,7 @@ class MERLBRDF(BRDF):
     #: Measured data promise nothing about ∫ f cos θo dωo.
     energy_conserving = False
 
-    def __init__(self, table, invalid: str = "nan", name: str = ""):
+    def __init__(self, table: npt.ArrayLike, invalid: str = "nan", name: str = "") -> None:
         table = np.asarray(table, dtype=float)
         if table.shape != (3,) + MERL_SHAPE:
             raise ValueError(f"MERLBRDF: table must have shape {(3,) + MERL_SHAPE}, got {table.shape}")
@@ -163,7 +165,8 @@ class MERLBRDF(BRDF):
     def __repr__(self) -> str:
         return f"MERLBRDF(name={self.name!r}, invalid={self.invalid!r}, valid bins {self.valid_fraction:.1%})"
 
-    def _eval(self, wi, wo, cos_i, cos_o, above):
+    def _eval(self, wi: np.ndarray, wo: np.ndarray, cos_i: np.ndarray, cos_o: np.ndarray,
+              above: np.ndarray) -> np.ndarray:
         # below the horizon the base class writes 0; look those up as the pole to stay in range
         pole = np.array([0.0, 0.0, 1.0])
         wi = np.where(above[..., None], wi, pole)
@@ -206,7 +209,7 @@ def read_merl(path: str | os.PathLike[str], invalid: str = "nan") -> MERLBRDF:
     return brdf
 
 
-def write_merl(path: str | os.PathLike[str], brdf_or_table, *, overwrite: bool = False) -> Path:
+def write_merl(path: str | os.PathLike[str], brdf_or_table: Any, *, overwrite: bool = False) -> Path:
     """Write a MERL ``.binary`` file atomically (temporary file, fsync, rename, fsync folder).
 
     Parameters

@@ -10,6 +10,7 @@ References: Cook & Torrance 1982; Beckmann & Spizzichino 1963; Walter et al. 200
 from __future__ import annotations
 
 import numpy as np
+import numpy.typing as npt
 from scipy.special import erfc
 
 from .geometry import as_cosines
@@ -27,7 +28,7 @@ _MIN_COS_H = 1e-8
 _A_LARGE = 30.0
 
 
-def check_roughness(m, where: str = "roughness") -> np.ndarray:
+def check_roughness(m: npt.ArrayLike, where: str = "roughness") -> np.ndarray:
     m = np.asarray(m, dtype=float)
     if np.any(~np.isfinite(m)) or np.any(m < MIN_ROUGHNESS) or np.any(m > 1e3):
         bad = m.ravel()[np.argmax(~np.isfinite(m.ravel()) | (m.ravel() < MIN_ROUGHNESS) | (m.ravel() > 1e3))]
@@ -35,7 +36,7 @@ def check_roughness(m, where: str = "roughness") -> np.ndarray:
     return m
 
 
-def beckmann_from(cos2_h, sin2_h, m) -> np.ndarray:
+def beckmann_from(cos2_h: np.ndarray, sin2_h: np.ndarray, m: np.ndarray) -> np.ndarray:
     """Normalized Beckmann D from cos²θh and sin²θh (kept apart so near-pole sin² keeps its digits).
 
     D = 0 for cos²θh <= _MIN_COS_H² (a half vector at or below the horizon, where D is 0 to
@@ -48,7 +49,7 @@ def beckmann_from(cos2_h, sin2_h, m) -> np.ndarray:
     return np.where(off, 0.0, d)
 
 
-def beckmann(cos_theta_h, m) -> np.ndarray:
+def beckmann(cos_theta_h: npt.ArrayLike, m: npt.ArrayLike) -> np.ndarray:
     """Normalized Beckmann distribution D(h) [1/sr].
 
     D = exp(−tan²γ/m²) / (π m² cos⁴γ), which satisfies ∫ D(h) cos θh dωh = 1. The slides'
@@ -68,12 +69,12 @@ def beckmann(cos_theta_h, m) -> np.ndarray:
     return beckmann_from(c2, 1.0 - c2, m)
 
 
-def gaussian_from(theta_h, m) -> np.ndarray:
+def gaussian_from(theta_h: np.ndarray, m: np.ndarray) -> np.ndarray:
     """The slides' Gaussian D(γ) = 1/(m√(2π)) · exp(−γ²/(2m²)) from the angle γ itself."""
     return np.exp(-0.5 * (theta_h / m) ** 2) / (m * np.sqrt(2.0 * np.pi))
 
 
-def gaussian(cos_theta_h, m) -> np.ndarray:
+def gaussian(cos_theta_h: npt.ArrayLike, m: npt.ArrayLike) -> np.ndarray:
     """The slides' Gaussian microfacet distribution, D(γ) = 1/(m√(2π)) · exp(−γ²/(2m²)).
 
     Not normalized: ∫ D cos θh dωh ≈ √(2π)·m for small m (a normalized slides' D gives
@@ -88,7 +89,7 @@ def gaussian(cos_theta_h, m) -> np.ndarray:
     return np.where(c <= 0, 0.0, gaussian_from(np.arccos(c), m))  # NaN compares False: NaN out
 
 
-def g_vcavity(wi, wo, h) -> np.ndarray:
+def g_vcavity(wi: npt.ArrayLike, wo: npt.ArrayLike, h: npt.ArrayLike) -> np.ndarray:
     """Shadowing–masking of symmetric V-cavities (Cook & Torrance 1982).
 
     G = min{1, 2(n·h)(n·ωo)/(ωo·h), 2(n·h)(n·ωi)/(ωo·h)} (ωi·h = ωo·h for the half vector).
@@ -107,7 +108,7 @@ def g_vcavity(wi, wo, h) -> np.ndarray:
     return np.where(np.isnan(num + oh), np.nan, g)
 
 
-def smith_g1_from(cos_v, sin_v, m) -> np.ndarray:
+def smith_g1_from(cos_v: npt.ArrayLike, sin_v: npt.ArrayLike, m: np.ndarray) -> np.ndarray:
     """Exact Smith G1 for Beckmann from cos θv and sin θv (sin θv >= 0): 1/(1 + Λ(a)).
 
     Λ(a) = (exp(−a²)/(a√π) − erfc(a)) / 2 with a = 1/(m tan θv) = cos θv/(m sin θv), i.e.
@@ -130,7 +131,7 @@ def smith_g1_from(cos_v, sin_v, m) -> np.ndarray:
     return np.where(below, 0.0, np.where(full, 1.0, g1))
 
 
-def g_smith_beckmann(wi, wo, m) -> np.ndarray:
+def g_smith_beckmann(wi: npt.ArrayLike, wo: npt.ArrayLike, m: npt.ArrayLike) -> np.ndarray:
     """Separable Smith shadowing–masking for Beckmann: G1(ωi)·G1(ωo), exact erf form.
 
     Parameters

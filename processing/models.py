@@ -20,7 +20,10 @@ Torrance 1982; Lewis 1994 (modified Phong normalization); Walter et al. 2007.
 
 from __future__ import annotations
 
+from typing import Callable
+
 import numpy as np
+import numpy.typing as npt
 
 from .albedo import directional_albedo
 from .fresnel import MAX_INDEX, fresnel_conductor, fresnel_dielectric, fresnel_schlick
@@ -65,8 +68,8 @@ class BRDF:
     #: "mirror" (around the mirror direction, in ωo) or "half" (around n, in half vectors).
     albedo_space = "mirror"
 
-    def _set_params(self, **params) -> None:
-        channels = None
+    def _set_params(self, **params: np.ndarray) -> None:
+        channels: int | None = None
         self._params = {}
         for key, value in params.items():
             arr = np.asarray(value)
@@ -81,7 +84,8 @@ class BRDF:
             self._params[key] = arr
         self.channels = channels
 
-    def _real(self, key, value, *, low=0.0, low_open=False, high=np.inf) -> np.ndarray:
+    def _real(self, key: str, value: npt.ArrayLike, *, low: float = 0.0, low_open: bool = False,
+              high: float = np.inf) -> np.ndarray:
         arr = np.asarray(value)
         if np.iscomplexobj(arr) or not np.issubdtype(arr.dtype, np.number):
             raise ValueError(f"{type(self).__name__}: {key} must be a real number (or array), got {value!r}")
@@ -98,7 +102,7 @@ class BRDF:
         """Give a per-direction array the trailing channel axis, if the model has one."""
         return x[..., None] if self.channels is not None else x
 
-    def eval(self, wi, wo) -> np.ndarray:
+    def eval(self, wi: npt.ArrayLike, wo: npt.ArrayLike) -> np.ndarray:
         """f_r(ωi → ωo) [1/sr] for unit directions (..., 3); see the module notes."""
         wi, wo = np.asarray(wi), np.asarray(wo)
         out_dtype = np.result_type(wi.dtype, wo.dtype, np.float16)  # a floating type; float32 stays
@@ -118,7 +122,8 @@ class BRDF:
             f = np.where(self._c(nan), np.nan, f)
         return f.astype(out_dtype, copy=False)
 
-    def _eval(self, wi, wo, cos_i, cos_o, above):  # pragma: no cover - abstract
+    def _eval(self, wi: np.ndarray, wo: np.ndarray, cos_i: np.ndarray, cos_o: np.ndarray,
+              above: np.ndarray) -> np.ndarray:  # pragma: no cover - abstract
         raise NotImplementedError
 
     def __repr__(self) -> str:
@@ -136,13 +141,14 @@ class Lambert(BRDF):
         Reflectance ρ in [0, 1].
     """
 
-    def __init__(self, albedo):
+    def __init__(self, albedo: npt.ArrayLike) -> None:
         rho = self._real("albedo", albedo)
         if np.any(rho > 1):
             raise ValueError(f"Lambert: albedo must lie in [0, 1] (a reflectance), got {rho.tolist()!r}")
         self._set_params(albedo=rho)
 
-    def _eval(self, wi, wo, cos_i, cos_o, above):
+    def _eval(self, wi: np.ndarray, wo: np.ndarray, cos_i: np.ndarray, cos_o: np.ndarray,
+              above: np.ndarray) -> np.ndarray:
         return self._c(np.ones_like(cos_i)) * (self._params["albedo"] / np.pi)
 
 
@@ -166,10 +172,11 @@ class Phong(BRDF):
     reciprocal = False
     energy_conserving = False
 
-    def __init__(self, kd, ks, exponent):
+    def __init__(self, kd: npt.ArrayLike, ks: npt.ArrayLike, exponent: npt.ArrayLike) -> None:
         self._set_params(kd=self._real("kd", kd), ks=self._real("ks", ks), exponent=self._real("exponent", exponent))
 
-    def _eval(self, wi, wo, cos_i, cos_o, above):
+    def _eval(self, wi: np.ndarray, wo: np.ndarray, cos_i: np.ndarray, cos_o: np.ndarray,
+              above: np.ndarray) -> np.ndarray:
         p = self._params
         lobe = _phong_lobe(wi, wo, p["exponent"], self._c)
         return p["kd"] + p["ks"] * lobe / self._c(np.maximum(cos_i, COS_FLOOR))
@@ -191,17 +198,18 @@ class ModifiedPhong(BRDF):
         Lambertian term ks/π.
     """
 
-    def __init__(self, kd, ks, exponent):
+    def __init__(self, kd: npt.ArrayLike, ks: npt.ArrayLike, exponent: npt.ArrayLike) -> None:
         self._set_params(kd=self._real("kd", kd), ks=self._real("ks", ks), exponent=self._real("exponent", exponent))
 
-    def _eval(self, wi, wo, cos_i, cos_o, above):
+    def _eval(self, wi: np.ndarray, wo: np.ndarray, cos_i: np.ndarray, cos_o: np.ndarray,
+              above: np.ndarray) -> np.ndarray:
         p = self._params
         n = p["exponent"]
         lobe = _phong_lobe(wi, wo, n, self._c)
         return p["kd"] / np.pi + p["ks"] * (n + 2.0) / (2.0 * np.pi) * lobe
 
 
-def _half_vector_and_cosine(wi, wo, above):
+def _half_vector_and_cosine(wi: np.ndarray, wo: np.ndarray, above: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """h = (ωi + ωo)/|ωi + ωo| and c = ωi·h where ``above``; h = ωi + ωo and c = 1 elsewhere.
 
     For unit vectors ωi·h = (1 + ωi·ωo)/|s| = |s|/2 exactly (s = ωi + ωo, |s|² = 2 + 2ωi·ωo),
@@ -227,7 +235,7 @@ def _half_vector_and_cosine(wi, wo, above):
     return h, c
 
 
-def _phong_lobe(wi, wo, n, chan):
+def _phong_lobe(wi: np.ndarray, wo: np.ndarray, n: np.ndarray, chan: Callable[[np.ndarray], np.ndarray]) -> np.ndarray:
     """max(r·ωo, 0)ⁿ, evaluated as exp(n · log1p(−|r − ωo|²/2)).
 
     r·ωo = 1 − |r − ωo|²/2 exactly for unit vectors, and the right-hand side keeps the
@@ -276,7 +284,8 @@ class CookTorrance(BRDF):
     FRESNELS = ("exact", "schlick", "conductor")
     GEOMETRIES = ("v-cavity", "smith")
 
-    def __init__(self, kd, ks, roughness, ior, distribution="beckmann", fresnel="exact", geometry="v-cavity"):
+    def __init__(self, kd: npt.ArrayLike, ks: npt.ArrayLike, roughness: npt.ArrayLike, ior: npt.ArrayLike,
+                 distribution: str = "beckmann", fresnel: str = "exact", geometry: str = "v-cavity") -> None:
         for key, value, allowed in (
             ("distribution", distribution, self.DISTRIBUTIONS),
             ("fresnel", fresnel, self.FRESNELS),
@@ -310,7 +319,7 @@ class CookTorrance(BRDF):
         options = f", distribution={self.distribution!r}, fresnel={self.fresnel!r}, geometry={self.geometry!r}"
         return super().__repr__()[:-1] + options + ")"
 
-    def _fresnel(self, c):
+    def _fresnel(self, c: np.ndarray) -> np.ndarray:
         p = self._params
         if self.fresnel == "exact":
             return fresnel_dielectric(c, p["ior"])
@@ -318,7 +327,8 @@ class CookTorrance(BRDF):
             return fresnel_schlick(c, p["ior"])
         return fresnel_conductor(c, p["eta"], p["k"])
 
-    def _eval(self, wi, wo, cos_i, cos_o, above):
+    def _eval(self, wi: np.ndarray, wo: np.ndarray, cos_i: np.ndarray, cos_o: np.ndarray,
+              above: np.ndarray) -> np.ndarray:
         p = self._params
         m = p["roughness"]
         h, c = _half_vector_and_cosine(wi, wo, above)

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import logging
 import time
+from typing import Any
 
 import numpy as np
 
@@ -24,7 +25,7 @@ from .matrix import grid_for
 log = logging.getLogger(__name__)
 
 
-def _dask():
+def _dask() -> Any:
     try:
         import dask.array as da
     except ImportError:
@@ -32,7 +33,7 @@ def _dask():
     return da
 
 
-def model_matrix(model, resolution: int, *, max_zenith_deg: float = 90.0, block_rows: int = 1024):
+def model_matrix(model: Any, resolution: int, *, max_zenith_deg: float = 90.0, block_rows: int = 1024) -> Any:
     """A lazily evaluated dask array (N, N) of ``model`` on the hemisphere cells (single channel).
 
     Each block of ``block_rows`` rows is computed when dask needs it, never the whole matrix.
@@ -55,7 +56,8 @@ def model_matrix(model, resolution: int, *, max_zenith_deg: float = 90.0, block_
     return da.concatenate(blocks, axis=0)
 
 
-def factorize_out_of_core(matrix, terms: int, *, power_iterations: int = 3, oversampling: int = 10, seed: int = 0) -> Factorization:
+def factorize_out_of_core(matrix: Any, terms: int, *, power_iterations: int = 3, oversampling: int = 10,
+                          seed: int = 0) -> Factorization:
     """Rank-J factorization of a dask array (or anything dask.array.asarray takes) without
     ever holding it whole. Returns the same :class:`~processing.factorize.Factorization` as
     :func:`~processing.factorize.factorize` (method "randomized-dask")."""

@@ -26,6 +26,7 @@ import logging
 from dataclasses import dataclass
 
 import numpy as np
+import numpy.typing as npt
 
 from .geometry import (
     HemisphereGrid,
@@ -77,7 +78,7 @@ class Parametrization:
         return resolution**2, resolution**2
 
     # -- maps ----------------------------------------------------------------------------------
-    def to_pairs(self, row_w, col_w) -> tuple[np.ndarray, np.ndarray]:
+    def to_pairs(self, row_w: npt.ArrayLike, col_w: npt.ArrayLike) -> tuple[np.ndarray, np.ndarray]:
         """(ωi, ωo) of row and column vectors (..., 3), broadcast."""
         if self.name == "standard":
             wi, wo = np.broadcast_arrays(np.asarray(row_w, float), np.asarray(col_w, float))
@@ -86,7 +87,7 @@ class Parametrization:
         td, pd = _angles(col_w)
         return half_diff_to_directions(th, ph, td, pd)
 
-    def from_pairs(self, wi, wo) -> tuple[np.ndarray, np.ndarray]:
+    def from_pairs(self, wi: npt.ArrayLike, wo: npt.ArrayLike) -> tuple[np.ndarray, np.ndarray]:
         """(row vector, column vector) of direction pairs (..., 3)."""
         if self.name == "standard":
             row_w, col_w = np.broadcast_arrays(np.asarray(wi, float), np.asarray(wo, float))
@@ -94,7 +95,8 @@ class Parametrization:
         th, ph, td, pd = half_diff_angles(wi, wo)
         return spherical_to_vector(th, ph), spherical_to_vector(td, pd)
 
-    def cells(self, wi, wo, resolution: int, max_zenith_deg: float = 90.0) -> tuple[np.ndarray, np.ndarray]:
+    def cells(self, wi: npt.ArrayLike, wo: npt.ArrayLike, resolution: int,
+              max_zenith_deg: float = 90.0) -> tuple[np.ndarray, np.ndarray]:
         """(row cell, column cell) of each pair; −1 where the pair is off the grids or a
         direction is beyond the zenith limit."""
         rg, cg = self.grids(resolution, max_zenith_deg)
@@ -176,7 +178,7 @@ def _standard_classes(R: int, isotropic: bool, reciprocal: bool) -> tuple[np.nda
     return label.reshape(-1), n * n
 
 
-def _angles(w) -> tuple[np.ndarray, np.ndarray]:
+def _angles(w: npt.ArrayLike) -> tuple[np.ndarray, np.ndarray]:
     return vector_to_spherical(w)  # atan2: accurate at the pole, where arccos(z) is not
 
 

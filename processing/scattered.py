@@ -178,15 +178,23 @@ from __future__ import annotations
 
 import logging
 import time
-from typing import Callable
+from typing import TYPE_CHECKING, Callable, Sequence
 
 import numpy as np
+import numpy.typing as npt
 from scipy.spatial import cKDTree
 
 from .geometry import half_diff_angles, spherical_to_vector, zenith_limit_deg, zenith_limit_rad
 from .matrix import BRDFMatrix, CellState, grid_for
 from .models import BRDF
 from .samples import checked_samples
+
+if TYPE_CHECKING:  # for the annotations; the methods that use them import them
+    from .isotropic import IsotropicTable
+    from .parametrization import Parametrization
+
+#: A warp of the half-vector zenith: θh [rad] (array) -> u (module notes).
+Warp = Callable[[np.ndarray], np.ndarray]
 
 __all__ = ["ScatteredBRDF", "NEIGHBOUR_CANDIDATES", "SELECT_MAX_SAMPLES", "DEFAULT_DEGREE", "LOG_FLOOR", "DIFF_SCALE",
            "DEFAULT_COVERAGE_RADIUS", "RIDGE", "PRIOR_FLOOR", "FIT_MAX_SAMPLES", "COSINE_FLOOR", "InverseCosines"]
@@ -243,7 +251,7 @@ class _Progress:
     :data:`_PROGRESS_EVERY_S` seconds, and once at the end (library code logs; the command
     line shows it with ``-v``)."""
 
-    def __init__(self, total: int, what: str):
+    def __init__(self, total: int, what: str) -> None:
         self.total, self.what = int(total), what
         self.t0 = self.last = time.perf_counter()
 
@@ -258,12 +266,12 @@ class _Progress:
                  f", ~{eta:.0f} s left" if done < self.total else " (done)")
 
 
-def _sqrt_warp(theta_h):
+def _sqrt_warp(theta_h: np.ndarray) -> np.ndarray:
     """MERL's u = √(θh / 90°)."""
     return np.sqrt(np.clip(theta_h / (np.pi / 2), 0.0, None))
 
 
-def _rot_z(v, c, s):
+def _rot_z(v: np.ndarray, c: np.ndarray, s: np.ndarray) -> np.ndarray:
     x, y, z = v[..., 0], v[..., 1], v[..., 2]
     return np.stack([c * x - s * y, s * x + c * y, z], axis=-1)
 
@@ -304,9 +312,10 @@ class ScatteredBRDF(BRDF):
     #: Measured data promise nothing about ∫ f cos θo dωo.
     energy_conserving = False
 
-    def __init__(self, wi, wo, values, *, isotropic: bool, reciprocal: bool, mirror: bool, prior, neighbours: int,
-                 warp: Callable | None, max_zenith_deg: float, coverage_radius: float, diff_scale: float,
-                 log_domain: bool, degree: int = 1, groups=None):
+    def __init__(self, wi: np.ndarray, wo: np.ndarray, values: np.ndarray, *, isotropic: bool, reciprocal: bool,
+                 mirror: bool, prior: BRDF | None, neighbours: int, warp: Warp | None, max_zenith_deg: float,
+                 coverage_radius: float, diff_scale: float, log_domain: bool, degree: int = 1,
+                 groups: np.ndarray | None = None) -> None:
         """Internal: use :meth:`from_samples` (it checks the arguments)."""
         self.isotropic, self.reciprocal, self.mirror = bool(isotropic), bool(reciprocal), bool(mirror)
         self._requested_degree = int(degree)
@@ -377,7 +386,7 @@ class ScatteredBRDF(BRDF):
         self.degree = 2 if self._requested_degree == 2 and k >= _PER_COEFFICIENT * quad else 1
         self._loo = None
 
-    def _loo_predictions(self, rows) -> np.ndarray:
+    def _loo_predictions(self, rows: np.ndarray) -> np.ndarray:
         """LOO predictions f̂ of the samples ``rows`` (NaN where none exists)."""
         q = self._points[rows]  # the first n_samples points are the samples themselves
         _, d = self._coords(self._wi[rows], self._wo[rows], "samples")
@@ -387,7 +396,7 @@ class ScatteredBRDF(BRDF):
         pred[ok] = self._finish(g[ok], self._wi[rows][ok], self._wo[rows][ok])
         return pred
 
-    def _choose_neighbours(self, candidates) -> None:
+    def _choose_neighbours(self, candidates: Sequence[int]) -> None:
         """Set k to the candidate with the smallest LOO error estimate over (at most
         :data:`SELECT_MAX_SAMPLES` of) the samples (module notes)."""
         n = self.n_samples
@@ -408,7 +417,7 @@ class ScatteredBRDF(BRDF):
         self._set_neighbours(candidates[best])
 
     # -- coordinates ---------------------------------------------------------------------------
-    def _coords(self, wi, wo, what):
+    def _coords(self, wi: np.ndarray, wo: np.ndarray, what: str) -> tuple[np.ndarray, np.ndarray]:
         """(flat (n, 1 or 2), ωd or ωd' (n, 3)) of direction pairs (module notes)."""
         theta_h, phi_h, theta_d, phi_d = half_diff_angles(wi, wo)
         u = np.asarray(self._warp(theta_h), dtype=np.float64)
@@ -422,27 +431,33 @@ class ScatteredBRDF(BRDF):
         d = _rot_z(d, c, s)  # ωd' = R_z(φh) ωd (module notes)
         return np.stack([u * c, u * s], axis=1), d
 
-    def _prior_at(self, wi, wo):
+    def _prior_at(self, wi: np.ndarray, wo: np.ndarray) -> np.ndarray:
         """The prior's value (channel mean; non-finite as 0). A prior that is not reciprocal
         while reciprocity is declared is used symmetrized, ½(p(ωi, ωo) + p(ωo, ωi)): the
         symmetric copies of a sample carry its ratio to the prior, which must then be the
-        same at both orientations."""
-        def one(a, b):
-            p = np.asarray(self.prior.eval(a, b), dtype=np.float64)
+        same at both orientations. Without a prior the target is f itself: a ratio to 1."""
+        prior = self.prior
+        if prior is None:
+            return np.ones(wi.shape[0])
+
+        def one(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+            p = np.asarray(prior.eval(a, b), dtype=np.float64)
             return p.mean(axis=1) if p.ndim == 2 else p
 
         p = one(wi, wo)
-        if self.reciprocal and not getattr(self.prior, "reciprocal", True):
+        if self.reciprocal and not getattr(prior, "reciprocal", True):
             p = 0.5 * (p + one(wo, wi))
         return np.where(np.isfinite(p), p, 0.0)
 
     # -- construction --------------------------------------------------------------------------
     @classmethod
-    def from_samples(cls, phi_i_deg, theta_i_deg, phi_o_deg, theta_o_deg, values, *, isotropic: bool,
-                     reciprocal: bool, mirror: bool = False, prior=None, neighbours: int | None = None,
-                     warp: Callable | None = None, max_zenith_deg: float = 90.0,
+    def from_samples(cls, phi_i_deg: npt.ArrayLike, theta_i_deg: npt.ArrayLike, phi_o_deg: npt.ArrayLike,
+                     theta_o_deg: npt.ArrayLike, values: npt.ArrayLike, *, isotropic: bool,
+                     reciprocal: bool, mirror: bool = False, prior: str | BRDF | None = None,
+                     neighbours: int | None = None, warp: Warp | None = None, max_zenith_deg: float = 90.0,
                      coverage_radius: float = DEFAULT_COVERAGE_RADIUS, diff_scale: float = DIFF_SCALE,
-                     log_domain: bool = True, degree: int = DEFAULT_DEGREE, groups=None) -> "ScatteredBRDF":
+                     log_domain: bool = True, degree: int = DEFAULT_DEGREE,
+                     groups: npt.ArrayLike | None = None) -> "ScatteredBRDF":
         """Reconstruct a BRDF from scattered readings (module notes).
 
         Parameters
@@ -541,11 +556,12 @@ class ScatteredBRDF(BRDF):
                 f"mirror={self.mirror}, neighbours={self.neighbours}, prior={self.prior!r})")
 
     # -- the regression ------------------------------------------------------------------------
-    def _query_points(self, wi, wo):
+    def _query_points(self, wi: np.ndarray, wo: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         flat, d = self._coords(wi, wo, "queries")
         return np.concatenate([flat, self.diff_scale * d], axis=1), d
 
-    def _neighbours(self, q, k, key=None):
+    def _neighbours(self, q: np.ndarray, k: int,
+                    key: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(dist, idx, valid), each (m, k): the k nearest points to q (m, D) by distance,
         those whose :attr:`_point_key` equals the query's ``key`` (m,) left out (LOO: the
         sample, or its group, and their copies). Rows are completed by querying more
@@ -574,7 +590,7 @@ class ScatteredBRDF(BRDF):
             kq = min(2 * kq, n_pts)
         return dist_out, idx_out, valid_out
 
-    def _regress(self, q, d_q, key=None):
+    def _regress(self, q: np.ndarray, d_q: np.ndarray, key: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
         """Local polynomial estimates of the target at points q (m, D) (module notes); with
         ``key`` (m,), the points whose exclusion key equals it are left out (LOO).
         Returns (estimate (m,), distance to the nearest used point (m,)); NaN and inf where
@@ -642,7 +658,7 @@ class ScatteredBRDF(BRDF):
                 progress(b)
         return est, near
 
-    def _finish(self, g, wi, wo):
+    def _finish(self, g: np.ndarray, wi: np.ndarray, wo: np.ndarray) -> np.ndarray:
         """f̂ from the regressed target at the pairs (undo log and the prior's ratio)."""
         if self.log_domain:
             g = np.exp(np.minimum(g, 700.0))
@@ -650,7 +666,7 @@ class ScatteredBRDF(BRDF):
             g = g * np.maximum(self._prior_at(wi, wo), self.prior_floor)
         return np.maximum(g, 0.0)
 
-    def _predict(self, wi, wo):
+    def _predict(self, wi: np.ndarray, wo: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(f̂, covered) at flat arrays of pairs above the horizon."""
         est = np.full(wi.shape[0], np.nan)
         limit = zenith_limit_rad(self.max_zenith_deg)
@@ -665,7 +681,8 @@ class ScatteredBRDF(BRDF):
             covered[np.flatnonzero(inside)[near_ok]] = True
         return est, covered
 
-    def _eval(self, wi, wo, cos_i, cos_o, above):
+    def _eval(self, wi: np.ndarray, wo: np.ndarray, cos_i: np.ndarray, cos_o: np.ndarray,
+              above: np.ndarray) -> np.ndarray:
         shape = above.shape
         out = np.zeros(shape)
         idx = np.flatnonzero(above)
@@ -674,7 +691,7 @@ class ScatteredBRDF(BRDF):
             out.reshape(-1)[idx] = f
         return out
 
-    def coverage(self, wi, wo) -> np.ndarray:
+    def coverage(self, wi: npt.ArrayLike, wo: npt.ArrayLike) -> np.ndarray:
         """Boolean (...): True where :meth:`eval` returns a value from data — a pair above
         the horizon, within ``max_zenith_deg``, whose nearest sample (or symmetric copy) is
         within ``coverage_radius`` — and also at and below the horizon (the value 0 is
@@ -697,7 +714,7 @@ class ScatteredBRDF(BRDF):
             self._loo.flags.writeable = False
         return self._loo
 
-    def error_estimate(self, weights=None) -> float:
+    def error_estimate(self, weights: npt.ArrayLike | None = None) -> float:
         """√(Σ w r²) / √(Σ w f²) over the LOO residuals r (module notes); w = cos²θi by
         default, else an array (S,) of weights >= 0. NaN if no residual exists (one
         sample); 0 for an all-zero BRDF reproduced exactly; inf if f is 0 but r is not."""
@@ -718,7 +735,7 @@ class ScatteredBRDF(BRDF):
             return 0.0 if num == 0.0 else float("inf")
         return float(np.sqrt(num / den))
 
-    def held_out_residuals(self, groups) -> np.ndarray:
+    def held_out_residuals(self, groups: npt.ArrayLike) -> np.ndarray:
         """Residuals (S,), prediction − value, of each sample predicted with every sample of
         its group in ``groups`` (S,) — and their symmetric copies — left out: k-fold over
         whole groups (e.g. adaptive stages, fly paths), with this reconstruction's k, degree,
@@ -737,7 +754,7 @@ class ScatteredBRDF(BRDF):
                              groups=keys)
         return twin.loo_residuals()
 
-    def nearest_samples(self, wi, wo) -> np.ndarray:
+    def nearest_samples(self, wi: npt.ArrayLike, wo: npt.ArrayLike) -> np.ndarray:
         """The index (M,) of the sample nearest each pair (M, 3) in the reconstruction's own
         embedding, symmetric copies included (a pair near a sample's reciprocal copy belongs
         to that sample): the sample whose neighbourhood stands for the pair."""
@@ -748,7 +765,8 @@ class ScatteredBRDF(BRDF):
         return np.asarray(idx, dtype=np.int64).reshape(-1) % self.n_samples  # copies are stacked in sample order
 
     # -- to binned forms -------------------------------------------------------------------------
-    def to_matrix(self, resolution: int, *, parametrization="standard", max_zenith_deg: float | None = None) -> BRDFMatrix:
+    def to_matrix(self, resolution: int, *, parametrization: "str | Parametrization" = "standard",
+                  max_zenith_deg: float | None = None) -> BRDFMatrix:
         """A :class:`processing.matrix.BRDFMatrix` from the reconstruction at the cell centres.
 
         Cell pairs whose centre is covered are MEASURED (count: the k neighbours of the
@@ -790,7 +808,7 @@ class ScatteredBRDF(BRDF):
         return BRDFMatrix(int(resolution), zmax, vals.reshape(shape), count.reshape(shape), variance.reshape(shape),
                           state.reshape(shape), self.isotropic, self.reciprocal, p.name)
 
-    def _at_centres(self, wi, wo, valid):
+    def _at_centres(self, wi: np.ndarray, wo: np.ndarray, valid: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(values, covered, CellState) of flat cell centres: evaluated where ``valid`` (0
         elsewhere), MEASURED where covered, MISSING where not, EMPTY where not valid."""
         vals = np.zeros(valid.shape)
@@ -802,7 +820,7 @@ class ScatteredBRDF(BRDF):
         state = np.where(valid, np.where(have, CellState.MEASURED, CellState.MISSING), CellState.EMPTY).astype(np.uint8)
         return vals, have, state
 
-    def to_isotropic_table(self, shape=(90, 90, 180)):
+    def to_isotropic_table(self, shape: tuple[int, int, int] = (90, 90, 180)) -> "IsotropicTable":
         """An :class:`processing.isotropic.IsotropicTable` (the MERL layout at any
         resolution) from the reconstruction at the bin centres: covered bins MEASURED,
         uncovered MISSING, structurally empty EMPTY. Needs ``isotropic``; the table folds φd
@@ -830,18 +848,19 @@ class InverseCosines(BRDF):
     energy_conserving = False
     albedo_space = "half"
 
-    def __init__(self):
+    def __init__(self) -> None:
         self.channels = None
         self._params = {}
 
     def __repr__(self) -> str:
         return "InverseCosines()"
 
-    def _eval(self, wi, wo, cos_i, cos_o, above):
+    def _eval(self, wi: np.ndarray, wo: np.ndarray, cos_i: np.ndarray, cos_o: np.ndarray,
+              above: np.ndarray) -> np.ndarray:
         return 1.0 / np.maximum(cos_i * cos_o, COSINE_FLOOR)
 
 
-def _fit_prior(wi, wo, f) -> BRDF | None:
+def _fit_prior(wi: np.ndarray, wo: np.ndarray, f: np.ndarray) -> BRDF | None:
     """A one-channel Cook–Torrance fitted to (at most FIT_MAX_SAMPLES of) the samples; None
     (no prior) when there are too few samples to fit its four parameters, or nothing to fit."""
     from .fit import fit_cook_torrance
