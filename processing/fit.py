@@ -48,14 +48,20 @@ from __future__ import annotations
 
 import logging
 from dataclasses import dataclass
-from typing import Any, Callable, Mapping
+from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
+import numpy.typing as npt
 from scipy.linalg import block_diag
 from scipy.optimize import least_squares
 
 from .geometry import as_directions
 from .models import BRDF, CookTorrance, ModifiedPhong
+
+#: Parameter values by name: arrays () or (C,).
+Values = dict[str, np.ndarray]
+#: Builds the model from its parameter values.
+Factory = Callable[[Values], BRDF]
 
 log = logging.getLogger(__name__)
 
@@ -141,7 +147,8 @@ class FitResult:
     nfev: int
 
 
-def fit_modified_phong(wi, wo, f, *, sigma=None, weighting="grid", fixed: Mapping[str, Any] | None = None,
+def fit_modified_phong(wi: npt.ArrayLike, wo: npt.ArrayLike, f: npt.ArrayLike, *, sigma: npt.ArrayLike | None = None,
+                       weighting: str | npt.ArrayLike = "grid", fixed: Mapping[str, Any] | None = None,
                        initial: Mapping[str, Any] | None = None, channels: str = "shared-lobe",
                        uncertainty: str = "sandwich") -> FitResult:
     """Fit :class:`~processing.models.ModifiedPhong` (kd, ks, exponent) to samples.
@@ -178,7 +185,8 @@ def fit_modified_phong(wi, wo, f, *, sigma=None, weighting="grid", fixed: Mappin
                 wi, wo, f, sigma, weighting, fixed, initial, channels, uncertainty)
 
 
-def fit_cook_torrance(wi, wo, f, *, sigma=None, weighting="grid", fixed: Mapping[str, Any] | None = None,
+def fit_cook_torrance(wi: npt.ArrayLike, wo: npt.ArrayLike, f: npt.ArrayLike, *, sigma: npt.ArrayLike | None = None,
+                      weighting: str | npt.ArrayLike = "grid", fixed: Mapping[str, Any] | None = None,
                       initial: Mapping[str, Any] | None = None, channels: str = "shared-lobe",
                       uncertainty: str = "sandwich", distribution: str = "beckmann", fresnel: str = "exact",
                       geometry: str = "v-cavity") -> FitResult:
@@ -204,7 +212,7 @@ def fit_cook_torrance(wi, wo, f, *, sigma=None, weighting="grid", fixed: Mapping
         _Param("ior", False, "linear", *IOR_RANGE),
     )
 
-    def factory(v):
+    def factory(v: Values) -> BRDF:
         return CookTorrance(v["kd"], v["ks"], v["roughness"], v["ior"], distribution=distribution,
                             fresnel=fresnel, geometry=geometry)
 
@@ -214,7 +222,8 @@ def fit_cook_torrance(wi, wo, f, *, sigma=None, weighting="grid", fixed: Mapping
 # --------------------------------------------------------------------------- input checks
 
 
-def _prepare(name, wi, wo, f, sigma, weighting):
+def _prepare(name: str, wi: npt.ArrayLike, wo: npt.ArrayLike, f: npt.ArrayLike, sigma: npt.ArrayLike | None,
+             weighting: str | npt.ArrayLike) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, int | None]:
     """Validated float64 arrays: wi, wo (N, 3), f (N, C'), weights W = w cos²θi / σ² (N, C')."""
     f = np.asarray(f, dtype=float)
     if f.ndim not in (1, 2) or f.shape[0] == 0:
@@ -264,8 +273,9 @@ def _prepare(name, wi, wo, f, sigma, weighting):
     return wi[above], wo[above], f2[above], W[above], channels
 
 
-def _check_values(name, params, given, channels, what):
-    out = {}
+def _check_values(name: str, params: Sequence[_Param], given: Mapping[str, Any] | None, channels: int | None,
+                  what: str) -> Values:
+    out: Values = {}
     names = {p.name for p in params}
     for key, value in (given or {}).items():
         if key not in names:
@@ -282,7 +292,9 @@ def _check_values(name, params, given, channels, what):
 # --------------------------------------------------------------------------- the fit
 
 
-def _fit(name, params, factory, wi, wo, f, sigma, weighting, fixed, initial, channels, uncertainty) -> FitResult:
+def _fit(name: str, params: Sequence[_Param], factory: Factory, wi: npt.ArrayLike, wo: npt.ArrayLike, f: npt.ArrayLike,
+         sigma: npt.ArrayLike | None, weighting: str | npt.ArrayLike, fixed: Mapping[str, Any] | None,
+         initial: Mapping[str, Any] | None, channels: str, uncertainty: str) -> FitResult:
     fname = f"fit {name}"
     if channels not in CHANNEL_MODES:
         raise ValueError(f"{fname}: channels must be one of {', '.join(CHANNEL_MODES)}; got {channels!r}")
@@ -317,7 +329,8 @@ def _fit(name, params, factory, wi, wo, f, sigma, weighting, fixed, initial, cha
     )
 
 
-def _fit_group(fname, params, factory, wi, wo, f2, W, n_chan, fixed, initial, uncertainty) -> FitResult:
+def _fit_group(fname: str, params: Sequence[_Param], factory: Factory, wi: np.ndarray, wo: np.ndarray, f2: np.ndarray,
+               W: np.ndarray, n_chan: int | None, fixed: Values, initial: Values, uncertainty: str) -> FitResult:
     """One least-squares problem: f2, W (N, C'); linear parameters per channel if n_chan."""
     n, cc = f2.shape
     # free coordinates: (parameter, channel index or None)
@@ -338,7 +351,7 @@ def _fit_group(fname, params, factory, wi, wo, f2, W, n_chan, fixed, initial, un
     sqrt_w = np.sqrt(W)
     start = _initial_values(params, factory, wi, wo, f2, W, n_chan, fixed, initial)
 
-    def values_of(x):
+    def values_of(x: np.ndarray) -> Values:
         v = dict(fixed)
         for p in params:
             if p.name not in fixed and p.linear and n_chan is not None:
@@ -351,14 +364,14 @@ def _fit_group(fname, params, factory, wi, wo, f2, W, n_chan, fixed, initial, un
                 v[p.name][c] = val
         return v
 
-    def residuals(x):
+    def residuals(x: np.ndarray) -> np.ndarray:
         model = factory(values_of(x))
         return (sqrt_w * (model.eval(wi, wo).reshape(n, cc) - f2)).ravel()
 
     to_x = [_TRANSFORMS[p.transform][0] for p, _ in slots]
     lo = np.array([to_x[k](p.low) if np.isfinite(p.low) else -np.inf for k, (p, _) in enumerate(slots)])
     hi = np.array([to_x[k](p.high) if np.isfinite(p.high) else np.inf for k, (p, _) in enumerate(slots)])
-    x0 = np.array([to_x[k](np.clip(float(start[p.name] if c is None else np.broadcast_to(start[p.name], (n_chan,))[c]),
+    x0 = np.array([to_x[k](np.clip(float(start[p.name] if c is None else np.broadcast_to(start[p.name], (cc,))[c]),
                                    p.low, p.high)) for k, (p, c) in enumerate(slots)])
     res = least_squares(residuals, x0, bounds=(lo, hi), method="trf", x_scale="jac",
                         ftol=1e-12, xtol=1e-12, gtol=1e-12, max_nfev=200 * (n_free + 1))
@@ -391,7 +404,10 @@ def _fit_group(fname, params, factory, wi, wo, f2, W, n_chan, fixed, initial, un
     )
 
 
-def _polish_linear(params, factory, wi, wo, f2, W, fixed, slots, x, values_of, residuals, resid):
+def _polish_linear(params: Sequence[_Param], factory: Factory, wi: np.ndarray, wo: np.ndarray, f2: np.ndarray,
+                   W: np.ndarray, fixed: Values, slots: Sequence[tuple[_Param, int | None]], x: np.ndarray,
+                   values_of: Callable[[np.ndarray], Values], residuals: Callable[[np.ndarray], np.ndarray],
+                   resid: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Re-solve the free kd, ks exactly (NNLS) at the fitted lobe.
 
     trf approaches a bound only asymptotically (kd = 6e-8 for a purely specular sample);
@@ -411,7 +427,8 @@ def _polish_linear(params, factory, wi, wo, f2, W, fixed, slots, x, values_of, r
     return x, resid
 
 
-def _jacobian(residuals, x, r0, lo, hi):
+def _jacobian(residuals: Callable[[np.ndarray], np.ndarray], x: np.ndarray, r0: np.ndarray, lo: np.ndarray,
+              hi: np.ndarray) -> np.ndarray:
     """J at the final x (least_squares' own is at its last iterate, before the polish):
     forward differences, stepping into the box where a bound is near (1e-8 relative error)."""
     cols = []
@@ -424,7 +441,7 @@ def _jacobian(residuals, x, r0, lo, hi):
     return np.stack(cols, axis=1)
 
 
-def _covariance(jac, resid, method):
+def _covariance(jac: np.ndarray, resid: np.ndarray, method: str) -> tuple[np.ndarray, bool, list[int]]:
     """Covariance in fit coordinates by SVD of J, and the null-space coordinates.
 
     "standard": s²·(JᵀJ)⁻¹; "sandwich": (JᵀJ)⁻¹ (Jᵀ diag(r²) J) (JᵀJ)⁻¹ · M/(M − P).
@@ -445,7 +462,8 @@ def _covariance(jac, resid, method):
     return cov, bool((~keep).any()), undetermined
 
 
-def _initial_values(params, factory, wi, wo, f2, W, n_chan, fixed, initial):
+def _initial_values(params: Sequence[_Param], factory: Factory, wi: np.ndarray, wo: np.ndarray, f2: np.ndarray,
+                    W: np.ndarray, n_chan: int | None, fixed: Values, initial: Values) -> Values:
     """Grid search over the free lobe parameters, kd and ks solved exactly at each node."""
     start = {p.name: initial[p.name] for p in params if p.name in initial}
     grids = {}
@@ -472,7 +490,9 @@ def _initial_values(params, factory, wi, wo, f2, W, n_chan, fixed, initial):
     return start
 
 
-def _linear_fit(params, factory, wi, wo, f2, W, fixed, fixed_linear, nodes):
+def _linear_fit(params: Sequence[_Param], factory: Factory, wi: np.ndarray, wo: np.ndarray, f2: np.ndarray,
+                W: np.ndarray, fixed: Values, fixed_linear: Values,
+                nodes: Mapping[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """kd, ks >= 0 minimizing the metric for each node of lobe values: (G, C') each, and the cost.
 
     f ≈ kd·(1/π) + ks·b(lobe), so for a given lobe the metric Σ W (f − f_ref)² is a quadratic
@@ -504,12 +524,12 @@ def _linear_fit(params, factory, wi, wo, f2, W, fixed, fixed_linear, nodes):
     y2 = np.einsum("kc,kgc,kc->gc", W, b_s, f2)
     yy = np.einsum("kc,kc->c", W, f2 * f2)
 
-    def cost(kd, ks):
+    def cost(kd: np.ndarray, ks: np.ndarray) -> np.ndarray:
         # each square as k·(k·a): a lobe node almost zero at every sample (a22 ~ 1e-300) gives
         # ks ~ f/b huge, whose ks² would overflow although ks²·a22 is of the order of the data
         return yy - 2 * (kd * y1 + ks * y2) + kd * (kd * a11) + 2 * kd * (ks * a12) + ks * (ks * a22)
 
-    def ratio(num, den):
+    def ratio(num: np.ndarray, den: np.ndarray) -> np.ndarray:
         return np.where(den > 0, num / np.where(den > 0, den, 1.0), 0.0)
 
     shape = a22.shape

@@ -35,9 +35,10 @@ from __future__ import annotations
 
 import logging
 from dataclasses import dataclass
-from typing import Sequence
+from typing import Iterable, Sequence
 
 import numpy as np
+import numpy.typing as npt
 
 log = logging.getLogger(__name__)
 
@@ -73,8 +74,9 @@ class HDRResult:
     exposures_used: np.ndarray
 
 
-def merge_hdr(images, exposures_s, *, read_noise: float | np.ndarray, gain: float | np.ndarray, saturation: float = 0.95,
-              black_threshold: float | None = None, saturated=None, iterations: int = 2) -> HDRResult:
+def merge_hdr(images: npt.ArrayLike, exposures_s: npt.ArrayLike, *, read_noise: float | np.ndarray,
+              gain: float | np.ndarray, saturation: float = 0.95, black_threshold: float | None = None,
+              saturated: npt.ArrayLike | None = None, iterations: int = 2) -> HDRResult:
     """Merge a bracket of normalized linear images (module notes).
 
     Parameters
@@ -135,7 +137,7 @@ def merge_hdr(images, exposures_s, *, read_noise: float | np.ndarray, gain: floa
         clipped = clipped | extra
     tt = t.reshape((-1,) + (1,) * (x.ndim - 1))
 
-    def variance(mu):
+    def variance(mu: np.ndarray) -> np.ndarray:
         return (gain * np.maximum(mu, 0.0) + read_noise**2) / gain**2
 
     unsat = ~clipped
@@ -151,7 +153,7 @@ def merge_hdr(images, exposures_s, *, read_noise: float | np.ndarray, gain: floa
         log.info("merge_hdr: a single exposure (%g s): HDR merge skipped, rate = x / t", t[0])
         iterations = 0
 
-    def merge(v):
+    def merge(v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         w = np.where(usable, tt * tt / v, 0.0)
         total = w.sum(axis=0)
         safe = np.where(total > 0, total, 1.0)
@@ -170,7 +172,7 @@ def merge_hdr(images, exposures_s, *, read_noise: float | np.ndarray, gain: floa
     return HDRResult(radiance=rate, variance=var, no_valid=no_valid, dark=dark, exposures_used=used)
 
 
-def _as_u8_stack(images_u8, where: str) -> tuple[list[np.ndarray], bool]:
+def _as_u8_stack(images_u8: Iterable[npt.ArrayLike], where: str) -> tuple[list[np.ndarray], bool]:
     imgs = [np.asarray(im) for im in images_u8]
     if not imgs:
         raise ValueError(f"{where}: no images")
@@ -183,8 +185,8 @@ def _as_u8_stack(images_u8, where: str) -> tuple[list[np.ndarray], bool]:
     return imgs, imgs[0].ndim == 2
 
 
-def recover_response(images_u8: Sequence[np.ndarray], exposures_s, *, samples: int = 70, smoothness: float = 10.0,
-                     random: bool = False) -> np.ndarray:
+def recover_response(images_u8: Sequence[np.ndarray], exposures_s: npt.ArrayLike, *, samples: int = 70,
+                     smoothness: float = 10.0, random: bool = False) -> np.ndarray:
     """Camera response of an 8-bit camera from an exposure bracket (Debevec & Malik 1997).
 
     Parameters
@@ -219,7 +221,7 @@ def recover_response(images_u8: Sequence[np.ndarray], exposures_s, *, samples: i
     return response[:, :1] if mono else response
 
 
-def linearize(images_u8, response) -> np.ndarray:
+def linearize(images_u8: npt.ArrayLike, response: npt.ArrayLike) -> np.ndarray:
     """Map 8-bit pixel values through a recovered response: relative exposure, float32.
 
     Parameters

@@ -53,15 +53,17 @@ import logging
 import time
 import warnings
 from dataclasses import dataclass, field, replace
+from typing import Any, Sequence
 
 import numpy as np
+import numpy.typing as npt
 import scipy.linalg
 import scipy.sparse
 import scipy.sparse.linalg
 
 from .factorize import log_epsilon
 from .geometry import HemisphereGrid, as_directions, half_vector, vector_to_spherical, zenith_limit_deg, zenith_limit_rad
-from .parametrization import get_parametrization
+from .parametrization import Parametrization, get_parametrization
 
 __all__ = ["HomomorphicFactorization", "homomorphic_factorize", "DEFAULT_SMOOTHNESS", "STORAGES"]
 
@@ -91,7 +93,7 @@ _SCHUR_MIN = 1024
 STORAGES = ("float16", "uint8")
 
 
-def _grid_lookup(grid: HemisphereGrid, w: np.ndarray):
+def _grid_lookup(grid: HemisphereGrid, w: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Cells (..., 4) and bilinear weights (..., 4) between cell centres of the directions w
     (..., 3) (:meth:`HemisphereGrid.lookup`); ``inside`` (...): θ within the grid's zenith limit."""
     cells, weights = grid.lookup(w, "bilinear")
@@ -176,7 +178,7 @@ class HomomorphicFactorization:
     _shape: tuple = field(default=(), repr=False)
     _used: np.ndarray | None = field(default=None, repr=False)
 
-    def eval(self, wi, wo, interpolation: str = "log") -> np.ndarray:
+    def eval(self, wi: npt.ArrayLike, wo: npt.ArrayLike, interpolation: str = "log") -> np.ndarray:
         """f̂ [1/sr] for unit directions (..., 3), broadcast against each other.
 
         0 wherever ωi or ωo is at or below the horizon (as :mod:`processing.models`); NaN for
@@ -215,7 +217,7 @@ class HomomorphicFactorization:
         """f̂ at the fitted points, in the input's layout: a matrix (N, N') for a matrix or a
         model — every cell pair's centre, fitted or not (a completion), 0 at structurally
         empty ones — or (S,) for samples."""
-        if self._wi is None:
+        if self._wi is None or self._wo is None or self._stored is None:
             raise ValueError("HomomorphicFactorization.reconstruct: no fitted points (built directly, not by "
                              "homomorphic_factorize); use eval(wi, wo)")
         out = np.zeros(int(np.prod(self._shape)))
@@ -281,9 +283,11 @@ def _errors(f: np.ndarray, fh: np.ndarray, eps: float) -> tuple[float, float]:
     return rel, float(np.sqrt(np.mean(r * r))) if r.size else 0.0
 
 
-def homomorphic_factorize(data, resolution: int | None = None, *, factor_resolution=None, epsilon: float | None = None,
-                          smoothness: float = DEFAULT_SMOOTHNESS, max_zenith_deg: float | None = None,
-                          parametrization="standard", weights=None, refine: int = 0):
+def homomorphic_factorize(data: Any, resolution: int | None = None, *, factor_resolution: int | Sequence[int] | None = None,
+                          epsilon: float | None = None, smoothness: float = DEFAULT_SMOOTHNESS,
+                          max_zenith_deg: float | None = None, parametrization: str | Parametrization = "standard",
+                          weights: str | npt.ArrayLike | None = None,
+                          refine: int = 0) -> Any:  # a HomomorphicFactorization, a tuple of them for a stack (Returns)
     """Fit f_r ≈ p(ωi) · q(ωh) · p(ωo) (McCool et al. 2001) in the log domain; see the module notes.
 
     Parameters
@@ -363,9 +367,10 @@ def homomorphic_factorize(data, resolution: int | None = None, *, factor_resolut
             if bad.any():
                 raise ValueError(f"{name}: {int(bad.sum())} sample(s) have {label} at or below the horizon or beyond "
                                  f"max_zenith_deg={z:g} (first: sample {int(np.argmax(bad))}); expected directions on the grid")
-        w = _weights(weights, None, values.shape, name)
+        wts = _weights(weights, None, values.shape, name)
         rp, rq = _factor_resolution(factor_resolution, 16, name)
-        return _fit(wi, wo, values, w, np.ones(values.size, bool), values.shape, rp, rq, z, epsilon, smoothness, refine, t0)
+        return _fit(wi, wo, values, wts, np.ones(values.size, bool), values.shape, rp, rq, z, epsilon, smoothness, refine,
+                    t0)
 
     if hasattr(data, "values") and hasattr(data, "state"):  # a BRDFMatrix
         if resolution is not None and int(resolution) != data.resolution:
@@ -401,15 +406,16 @@ def homomorphic_factorize(data, resolution: int | None = None, *, factor_resolut
     return _fit_matrix(m, valid, R, z, p.name, weights, factor_resolution, epsilon, smoothness, refine, t0, name)
 
 
-def _factor_resolution(fr, default: int, name: str) -> tuple[int, int]:
-    fr = default if fr is None else fr
-    pair = (fr, fr) if np.ndim(fr) == 0 else tuple(fr)
+def _factor_resolution(fr: int | Sequence[int] | None, default: int, name: str) -> tuple[int, int]:
+    given: Any = default if fr is None else fr  # an integer or a pair, checked here
+    pair = (given, given) if np.ndim(given) == 0 else tuple(given)
     if len(pair) != 2 or any(isinstance(r, bool) or not isinstance(r, (int, np.integer)) or r < 1 for r in pair):
-        raise ValueError(f"{name}: factor_resolution must be an integer >= 1 or a pair (R_p, R_q) of them, got {fr!r}")
+        raise ValueError(f"{name}: factor_resolution must be an integer >= 1 or a pair (R_p, R_q) of them, got {given!r}")
     return int(pair[0]), int(pair[1])
 
 
-def _weights(weights, solid_angle, shape, name):
+def _weights(weights: str | npt.ArrayLike | None, solid_angle: np.ndarray | None, shape: tuple[int, ...],
+             name: str) -> np.ndarray | None:
     if weights is None:
         return None
     if isinstance(weights, str):
@@ -425,7 +431,10 @@ def _weights(weights, solid_angle, shape, name):
     return w
 
 
-def _fit_matrix(m, use, R, z, parametrization, weights, factor_resolution, epsilon, smoothness, refine, t0, name):
+def _fit_matrix(m: np.ndarray, use: np.ndarray, R: int, z: float, parametrization: str | Parametrization,
+                weights: str | npt.ArrayLike | None, factor_resolution: int | Sequence[int] | None,
+                epsilon: float | None, smoothness: float, refine: int, t0: float,
+                name: str) -> HomomorphicFactorization:
     p = get_parametrization(parametrization)
     wi, wo, valid = p.centres(R, z)
     use = use & valid
@@ -440,7 +449,9 @@ def _fit_matrix(m, use, R, z, parametrization, weights, factor_resolution, epsil
                 out_idx=out_idx)
 
 
-def _fit(wi, wo, values, w, used, shape, rp, rq, z, epsilon, smoothness, refine, t0, out_idx=None):
+def _fit(wi: np.ndarray, wo: np.ndarray, values: np.ndarray, w: np.ndarray | None, used: np.ndarray,
+         shape: tuple[int, ...], rp: int, rq: int, z: float, epsilon: float | None, smoothness: float, refine: int,
+         t0: float, out_idx: np.ndarray | None = None) -> HomomorphicFactorization:
     """The fit proper. wi, wo, values (n, 3), (n, 3), (n,): the stored points; ``used`` (n,)
     the fitted ones; ``out_idx`` where the stored points go in the flat output (default all)."""
     name = "homomorphic_factorize"
@@ -484,7 +495,7 @@ def _fit(wi, wo, values, w, used, shape, rp, rq, z, epsilon, smoothness, refine,
             blocks.append(d.T @ d / d.shape[0] if d.shape[0] else scipy.sparse.csr_matrix((d.shape[1],) * 2))
         reg = smoothness * scipy.sparse.block_diag(blocks, format="csc")
 
-    def solve(wn, rhs_data, x0=None):
+    def solve(wn: np.ndarray, rhs_data: np.ndarray, x0: np.ndarray | None = None) -> np.ndarray:
         """argmin of Σ wn (A x − ·)² + reg: (AᵀWA + reg + pin) x = rhs. Gauge: P + c, Q − 2c
         fit the same; pin P at cell 0 (the null direction moves every P cell) and re-centre
         afterwards — the pin costs nothing at the optimum (for a step δ: pins δ at 0)."""
@@ -504,7 +515,7 @@ def _fit(wi, wo, values, w, used, shape, rp, rq, z, epsilon, smoothness, refine,
     if refine:  # Gauss–Newton on Σ w (exp(A x) − (f + ε))² / Σ w (f + ε)² + reg (module notes)
         z_norm = float(np.dot(wts, t * t))  # t <= 1: no overflow; > 0 since the weights sum to > 0
 
-        def objective(xx):
+        def objective(xx: np.ndarray) -> tuple[float, np.ndarray]:
             with np.errstate(over="ignore", invalid="ignore"):  # an overshooting step: inf, rejected
                 g = np.exp(np.minimum(A @ xx, 3 * _LOG_MAX))
                 obj = float(np.dot(wts, (g - t) ** 2)) / z_norm + float(xx @ (reg @ xx))

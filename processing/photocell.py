@@ -28,8 +28,10 @@ from __future__ import annotations
 
 import logging
 from dataclasses import dataclass
+from typing import Callable
 
 import numpy as np
+import numpy.typing as npt
 
 log = logging.getLogger(__name__)
 
@@ -43,18 +45,19 @@ class ReferenceSeries:
     sem: np.ndarray
 
     @classmethod
-    def from_repeats(cls, t_s, readings) -> "ReferenceSeries":
+    def from_repeats(cls, t_s: npt.ArrayLike, readings: npt.ArrayLike) -> "ReferenceSeries":
         r = np.atleast_2d(np.asarray(readings, dtype=float))
         n = r.shape[1]
         sem = r.std(axis=1, ddof=1) / np.sqrt(n) if n > 1 else np.zeros(len(r))
         order = np.argsort(np.asarray(t_s, dtype=float))
         return cls(np.asarray(t_s, dtype=float)[order], r.mean(axis=1)[order], sem[order])
 
-    def at(self, t_s) -> tuple[np.ndarray, np.ndarray]:
+    def at(self, t_s: npt.ArrayLike) -> tuple[np.ndarray, np.ndarray]:
         """Linear interpolation in time (nearest value outside the series)."""
         if len(self.t_s) == 0:
             raise ValueError("no reference measurements")
-        return np.interp(t_s, self.t_s, self.value), np.interp(t_s, self.t_s, self.sem)
+        t = np.asarray(t_s, dtype=float)
+        return np.interp(t, self.t_s, self.value), np.interp(t, self.t_s, self.sem)
 
 
 #: A white series that is already dark-subtracted takes this as its ``white_darks``.
@@ -81,14 +84,14 @@ class DriftFollowedWhite:
     darks: ReferenceSeries | None
     t0_s: float
 
-    def _net(self, t):
+    def _net(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         s, s_sem = self.drift.at(t)
         if self.darks is None or not len(self.darks.t_s):
             return np.asarray(s, dtype=float), np.asarray(s_sem, dtype=float)
         d, d_sem = self.darks.at(t)
         return s - d, np.hypot(s_sem, d_sem)
 
-    def at(self, t_s) -> tuple[np.ndarray, np.ndarray]:
+    def at(self, t_s: npt.ArrayLike) -> tuple[np.ndarray, np.ndarray]:
         net, net_sem = self._net(np.asarray(t_s, dtype=float))
         net0, net0_sem = (float(np.ravel(v)[0]) for v in self._net(np.array([self.t0_s])))
         if not (net0 > 0 and np.all(np.isfinite(net) & (net > 0))):
@@ -108,9 +111,10 @@ class PhotocellBRDF:
     valid: np.ndarray
 
 
-def photocell_brdf(readings, t_s, theta_i_deg, *, whites: ReferenceSeries, darks: ReferenceSeries | None,
-                   white_reflectance: float | None = None, white_theta_i_deg: float,
-                   white_darks: ReferenceSeries | None = None, white_brf=None,
+def photocell_brdf(readings: npt.ArrayLike, t_s: npt.ArrayLike, theta_i_deg: npt.ArrayLike, *, whites: ReferenceSeries,
+                   darks: ReferenceSeries | None, white_reflectance: float | None = None, white_theta_i_deg: float,
+                   white_darks: ReferenceSeries | None = None,
+                   white_brf: Callable[[float, float], npt.ArrayLike] | None = None,
                    white_theta_o_deg: float | None = None) -> PhotocellBRDF:
     """BRDF values from photocell readings (see the module notes).
 

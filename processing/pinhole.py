@@ -26,6 +26,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+import numpy.typing as npt
 
 #: Newton iterations at most for the lens inverse (quadratic convergence: 3–5 suffice for any
 #: lens whose distortion is invertible over the image).
@@ -75,7 +76,7 @@ class PinholeCamera:
         return camera_matrix(self.fx, self.fy, self.cx, self.cy)
 
 
-def _coefficients(dist_coeffs) -> tuple[np.ndarray, float, float, float, float, float]:
+def _coefficients(dist_coeffs: npt.ArrayLike) -> tuple[np.ndarray, float, float, float, float, float]:
     d = np.asarray(dist_coeffs, dtype=float).ravel()
     if d.size not in (4, 5) or not np.all(np.isfinite(d)):
         raise ValueError(f"distortion must be 4 or 5 finite coefficients (k1, k2, p1, p2[, k3]), got {d.tolist()}")
@@ -83,7 +84,7 @@ def _coefficients(dist_coeffs) -> tuple[np.ndarray, float, float, float, float, 
     return d, d[0], d[1], d[2], d[3], k3
 
 
-def apply_distortion(x, y, dist_coeffs) -> tuple[np.ndarray, np.ndarray]:
+def apply_distortion(x: npt.ArrayLike, y: npt.ArrayLike, dist_coeffs: npt.ArrayLike) -> tuple[np.ndarray, np.ndarray]:
     """Distorted normalized coordinates (x_d, y_d) of undistorted ones (any shape), OpenCV's
     model (see the module notes; ``dist_coeffs`` (k1, k2, p1, p2[, k3]))."""
     _, k1, k2, p1, p2, k3 = _coefficients(dist_coeffs)
@@ -94,7 +95,7 @@ def apply_distortion(x, y, dist_coeffs) -> tuple[np.ndarray, np.ndarray]:
     return x * radial + 2 * p1 * x * y + p2 * (r2 + 2 * x * x), y * radial + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y
 
 
-def invert_distortion(xd, yd, dist_coeffs) -> tuple[np.ndarray, np.ndarray]:
+def invert_distortion(xd: npt.ArrayLike, yd: npt.ArrayLike, dist_coeffs: npt.ArrayLike) -> tuple[np.ndarray, np.ndarray]:
     """Undistorted normalized coordinates (x, y) of distorted ones (x_d, y_d) (any shape):
     the inverse of :func:`apply_distortion` by Newton's method with the analytic Jacobian.
 
@@ -134,7 +135,8 @@ def invert_distortion(xd, yd, dist_coeffs) -> tuple[np.ndarray, np.ndarray]:
     return x, y
 
 
-def pixel_to_normalized(u_px, v_px, camera_matrix, dist_coeffs) -> tuple[np.ndarray, np.ndarray]:
+def pixel_to_normalized(u_px: npt.ArrayLike, v_px: npt.ArrayLike, camera_matrix: npt.ArrayLike,
+                        dist_coeffs: npt.ArrayLike) -> tuple[np.ndarray, np.ndarray]:
     """Normalized undistorted coordinates (x, y) = (X/Z, Y/Z) of pixel positions (any shape).
 
     Parameters
@@ -164,7 +166,7 @@ def pixel_to_normalized(u_px, v_px, camera_matrix, dist_coeffs) -> tuple[np.ndar
     return invert_distortion(xd, yd, dist_coeffs)
 
 
-def normalized_to_rays(x, y) -> np.ndarray:
+def normalized_to_rays(x: npt.ArrayLike, y: npt.ArrayLike) -> np.ndarray:
     """Unit ray directions (..., 3), camera frame, through normalized coordinates (x, y)."""
     x = np.asarray(x, dtype=float)
     y = np.asarray(y, dtype=float)

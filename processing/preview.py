@@ -68,11 +68,13 @@ from __future__ import annotations
 
 import logging
 import math
+import os
 import sys
 from dataclasses import dataclass
-from typing import Mapping
+from typing import Any, Iterable, Mapping
 
 import numpy as np
+import numpy.typing as npt
 
 from .figures import _figure, _save, fmt
 
@@ -113,7 +115,7 @@ class Environment:
     sun_direction: tuple = tuple(_direction(50.0, 40.0))
     sun_irradiance: float = 2.0
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         for key in ("zenith", "nadir", "sun_irradiance"):
             v = getattr(self, key)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
@@ -153,7 +155,7 @@ EXPOSURE_PERCENTILE = 99.0
 # ----------------------------------------------------------------------------- geometry
 
 
-def _check_size(size, what: str = "render_sphere") -> int:
+def _check_size(size: object, what: str = "render_sphere") -> int:
     if isinstance(size, bool) or not isinstance(size, (int, np.integer)) or size < MIN_SIZE:
         raise ValueError(f"{what}: size must be an integer >= {MIN_SIZE} (pixels across the sphere), got {size!r}")
     return int(size)
@@ -177,7 +179,7 @@ def sphere_normals(size: int) -> np.ndarray:
     return n / np.linalg.norm(n, axis=-1, keepdims=True)
 
 
-def shading_frames(normals, rotation_deg: float = 0.0) -> np.ndarray:
+def shading_frames(normals: npt.ArrayLike, rotation_deg: float = 0.0) -> np.ndarray:
     """(P, 3, 3) rows t, b, n of each pixel's shading frame (module notes): a world vector
     w has local coordinates ``frames @ w``."""
     n = np.asarray(normals, dtype=np.float64)
@@ -217,7 +219,7 @@ class _Render:
     evaluations: int
 
 
-def _evaluate(brdf, wi: np.ndarray, wo: np.ndarray, what: str) -> tuple[np.ndarray, int, bool]:
+def _evaluate(brdf: Any, wi: np.ndarray, wo: np.ndarray, what: str) -> tuple[np.ndarray, int, bool]:
     """f_r at (N, 3) pairs, chunked, as (N, C) (C = 1 without channels); non-finite -> 0.
 
     Returns (values, how many non-finite with both directions above the horizon, whether the
@@ -239,7 +241,8 @@ def _evaluate(brdf, wi: np.ndarray, wo: np.ndarray, what: str) -> tuple[np.ndarr
     return np.where(bad, 0.0, f), missing, bool(channels)
 
 
-def _point(brdf, frames, light: np.ndarray, irradiance: float, what: str):
+def _point(brdf: Any, frames: np.ndarray, light: np.ndarray, irradiance: float,
+           what: str) -> tuple[np.ndarray, int, bool, int]:
     """L = f_r · max(0, cos θi) · E per pixel: (P, C), missing, channels, evaluations."""
     li = frames @ light  # (P, 3) local light directions
     vo = frames[:, :, 2]  # local coordinates of VIEW = +z: the frames' third column
@@ -250,7 +253,8 @@ def _point(brdf, frames, light: np.ndarray, irradiance: float, what: str):
     return out, missing, channels, int(lit.sum())
 
 
-def _environment(brdf, frames, env: Environment, directions: int, seed: int, what: str):
+def _environment(brdf: Any, frames: np.ndarray, env: Environment, directions: int, seed: int,
+                 what: str) -> tuple[np.ndarray, int, bool, int]:
     """The gradient by the quadrature of :func:`environment_directions` plus the sun (module notes)."""
     sun, missing, channels, n_sun = _point(brdf, frames, np.asarray(env.sun_direction, dtype=np.float64),
                                            env.sun_irradiance, what)
@@ -275,7 +279,8 @@ def _environment(brdf, frames, env: Environment, directions: int, seed: int, wha
     return sun + sky, missing, channels, n_sun + P * K
 
 
-def _scene(what: str, size, light: str, light_direction, irradiance, environment) -> tuple[int, np.ndarray]:
+def _scene(what: str, size: object, light: str, light_direction: npt.ArrayLike | None, irradiance: object,
+           environment: object) -> tuple[int, np.ndarray]:
     """The checked scene arguments of a render (this module's and processing.preview_mitsuba's):
     (size, the unit point-light direction)."""
     size = _check_size(size, what)
@@ -293,7 +298,7 @@ def _scene(what: str, size, light: str, light_direction, irradiance, environment
     return size, lvec / norm
 
 
-def _render(brdf, *, size: int, light: str, light_direction=None, irradiance: float = 1.0,
+def _render(brdf: Any, *, size: int, light: str, light_direction: npt.ArrayLike | None = None, irradiance: float = 1.0,
             environment: Environment = STUDIO, directions: int = DEFAULT_DIRECTIONS, rotation_deg: float = 0.0,
             seed: int = 0) -> _Render:
     what = "render_sphere"
@@ -313,9 +318,9 @@ def _render(brdf, *, size: int, light: str, light_direction=None, irradiance: fl
     return _Render(image if channels else image[..., 0], missing, n)
 
 
-def render_sphere(brdf, *, size: int = 128, light: str = "point", light_direction=None, irradiance: float = 1.0,
-                  environment: Environment = STUDIO, directions: int = DEFAULT_DIRECTIONS, rotation_deg: float = 0.0,
-                  seed: int = 0) -> np.ndarray:
+def render_sphere(brdf: Any, *, size: int = 128, light: str = "point", light_direction: npt.ArrayLike | None = None,
+                  irradiance: float = 1.0, environment: Environment = STUDIO, directions: int = DEFAULT_DIRECTIONS,
+                  rotation_deg: float = 0.0, seed: int = 0) -> np.ndarray:
     """Radiance image [W/(m² sr)] of a unit sphere of ``brdf`` (module notes).
 
     Parameters
@@ -355,7 +360,7 @@ def render_sphere(brdf, *, size: int = 128, light: str = "point", light_directio
 # ----------------------------------------------------------------------------- the figure
 
 
-def preview_settings(brdfs) -> tuple[int, int, str]:
+def preview_settings(brdfs: Iterable[object]) -> tuple[int, int, str]:
     """(size, directions, why) for a figure of ``brdfs`` (module notes: the cost of a
     ScatteredBRDF's evaluation); every image of one figure uses the same, so that they are
     compared under one rule."""
@@ -422,7 +427,8 @@ def tonemap(image: np.ndarray, exposure: float) -> np.ndarray:
     return out
 
 
-def preview_figure(path, brdfs: Mapping[str, object], truth=None, *, size: int | None = None,
+def preview_figure(path: str | os.PathLike[str], brdfs: Mapping[str, object], truth: Any = None, *,
+                   size: int | None = None,
                    directions: int | None = None, environment: Environment = STUDIO, seed: int = 0,
                    notes: list[str] | None = None,
                    rendered: Mapping[str, Mapping[str, np.ndarray]] | None = None) -> dict[str, dict[str, float]]:

@@ -67,8 +67,10 @@ from __future__ import annotations
 import logging
 import os
 from pathlib import Path
+from typing import Any
 
 import numpy as np
+import numpy.typing as npt
 
 from .preview import STUDIO, Environment, _scene, sphere_mask
 from .tensor_file import read_tensor_file
@@ -92,7 +94,7 @@ SAMPLER = "multijitter"
 EYE_Z = 3.0
 
 
-def _mitsuba():
+def _mitsuba() -> tuple[Any, str | None]:
     """The ``mitsuba`` module set to :data:`VARIANT` and the variant it had, or (None, reason)."""
     try:
         import mitsuba as mi
@@ -117,7 +119,7 @@ def mitsuba_version() -> str | None:
     return str(mi.__version__)
 
 
-def _pixel_sensor(mi, size: int, pixel_format: str):
+def _pixel_sensor(mi: Any, size: int, pixel_format: str) -> tuple[np.ndarray, Any]:
     """(mask, a ``batch`` of radiancemeters through the pixel centres of :func:`sphere_mask`, in
     row-major order, on one film row) — loaded once, shared by the scenes of one call."""
     mask = sphere_mask(size)
@@ -136,7 +138,7 @@ def _pixel_sensor(mi, size: int, pixel_format: str):
     return mask, sensor
 
 
-def _render(mi, sensor, bsdf, emitter: dict, spp: int, seed: int) -> np.ndarray:
+def _render(mi: Any, sensor: Any, bsdf: Any, emitter: dict, spp: int, seed: int) -> np.ndarray:
     """(P, C) radiance of the pixels under one emitter."""
     scene = mi.load_dict({
         "type": "scene",
@@ -150,12 +152,12 @@ def _render(mi, sensor, bsdf, emitter: dict, spp: int, seed: int) -> np.ndarray:
     return image.reshape(image.shape[1], -1)
 
 
-def _directional(direction, irradiance) -> dict:
+def _directional(direction: npt.ArrayLike, irradiance: float) -> dict:
     return {"type": "directional", "direction": [float(v) for v in -np.asarray(direction, dtype=np.float64)],
             "irradiance": float(irradiance)}
 
 
-def _sky(mi, environment: Environment):
+def _sky(mi: Any, environment: Environment) -> Any:
     """The studio gradient as a latitude–longitude bitmap (module notes)."""
     a, b = environment.gradient
     theta = np.pi * np.arange(SKY_ROWS) / (SKY_ROWS - 1)
@@ -163,7 +165,7 @@ def _sky(mi, environment: Environment):
     return mi.Bitmap(np.ascontiguousarray(np.broadcast_to(row[:, None, None], (SKY_ROWS, SKY_COLUMNS, 3))))
 
 
-def _check_file(what: str, bsdf_path) -> tuple[Path, bool]:
+def _check_file(what: str, bsdf_path: str | os.PathLike[str]) -> tuple[Path, bool]:
     """(path, whether its spectra are flat) of an RGL file, or a one-line ValueError naming it."""
     path = Path(bsdf_path)
     if not path.is_file():
@@ -178,7 +180,7 @@ def _check_file(what: str, bsdf_path) -> tuple[Path, bool]:
     return path, bool(np.all(spectra == spectra[:, :, :1]))
 
 
-def _check_sampling(what: str, spp, seed) -> None:
+def _check_sampling(what: str, spp: object, seed: object) -> None:
     if spp is not None and (isinstance(spp, bool) or not isinstance(spp, (int, np.integer)) or spp < 1):
         raise ValueError(f"{what}: spp must be an integer >= 1 (samples per pixel), got {spp!r}")
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or not 0 <= seed < 2**32:
@@ -223,8 +225,8 @@ def _render_lights(what: str, path: Path, flat: bool, size: int, lights: dict, e
 
 
 def render_sphere_mitsuba(bsdf_path: str | os.PathLike[str], *, size: int = 128, light: str = "point",
-                          light_direction=None, irradiance: float = 1.0, environment: Environment = STUDIO,
-                          spp: int | None = None, seed: int = 0) -> np.ndarray | None:
+                          light_direction: npt.ArrayLike | None = None, irradiance: float = 1.0,
+                          environment: Environment = STUDIO, spp: int | None = None, seed: int = 0) -> np.ndarray | None:
     """Radiance image [W/(m² sr)] of :func:`processing.preview.render_sphere`'s sphere with
     Mitsuba 3's ``measured`` BSDF reading ``bsdf_path`` (module notes), or None without Mitsuba.
 

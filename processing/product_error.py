@@ -52,8 +52,13 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+import numpy.typing as npt
+
+if TYPE_CHECKING:  # the reconstruction judged against; its module loads SciPy's KD-tree
+    from .scattered import ScatteredBRDF
 
 __all__ = ["ProductError", "ProductJudge", "validation_pairs", "weighted_relative_error", "DEFAULT_PAIRS",
            "DEFAULT_SEED", "MIN_COVERAGE"]
@@ -77,7 +82,7 @@ def validation_pairs(max_zenith_deg: float, n: int = DEFAULT_PAIRS, seed: int = 
     rng = np.random.default_rng(seed)
     cos_min = math.cos(math.radians(max_zenith_deg))
 
-    def draw():
+    def draw() -> np.ndarray:
         cos_t = rng.uniform(cos_min, 1.0, n)
         phi = rng.uniform(0.0, 2 * np.pi, n)
         sin_t = np.sqrt(np.clip(1.0 - cos_t**2, 0.0, None))
@@ -86,7 +91,7 @@ def validation_pairs(max_zenith_deg: float, n: int = DEFAULT_PAIRS, seed: int = 
     return draw(), draw()
 
 
-def weighted_relative_error(est, truth, weights) -> tuple[float, float]:
+def weighted_relative_error(est: npt.ArrayLike, truth: npt.ArrayLike, weights: npt.ArrayLike) -> tuple[float, float]:
     """(√(Σ w (est − truth)²) / √(Σ w truth²), coverage): pairs where ``est`` is NaN left out,
     coverage the weight of the rest over all; 0 for an exact all-zero truth, inf for a
     nonzero estimate of it."""
@@ -164,8 +169,9 @@ class ProductJudge:
         how much of the validation measure that leaves out.
     """
 
-    def __init__(self, reference, held_out, sigma, *, max_zenith_deg: float, pairs: int = DEFAULT_PAIRS,
-                 seed: int = DEFAULT_SEED, truth=None, sampled_zenith_deg: tuple[float, float] | None = None):
+    def __init__(self, reference: ScatteredBRDF, held_out: npt.ArrayLike, sigma: npt.ArrayLike, *,
+                 max_zenith_deg: float, pairs: int = DEFAULT_PAIRS, seed: int = DEFAULT_SEED, truth: Any = None,
+                 sampled_zenith_deg: tuple[float, float] | None = None) -> None:
         self.wi, self.wo = validation_pairs(max_zenith_deg, pairs, seed)
         self.weights = self.wi[:, 2] ** 2
         self.max_zenith_deg = float(max_zenith_deg)
@@ -184,11 +190,12 @@ class ProductJudge:
         self._have_residuals = bool(np.any(np.isfinite(self._r[self.judged])))
         self.truth_at = None if truth is None else _mean_channel(truth.eval(self.wi, self.wo))
 
-    def at(self, brdf) -> np.ndarray:
+    def at(self, brdf: Any) -> np.ndarray:
         """A product's values (M,) at the validation pairs, by its own ``eval`` (channel mean)."""
         return _mean_channel(brdf.eval(self.wi, self.wo))
 
-    def judge(self, product: str, values, floor_values=None, tabulated: bool = True) -> ProductError:
+    def judge(self, product: str, values: npt.ArrayLike, floor_values: npt.ArrayLike | None = None,
+              tabulated: bool = True) -> ProductError:
         """The error of a product whose values at the validation pairs are ``values`` (M,)
         (:meth:`at`); ``floor_values``: the truth tabulated in the product's format, at the
         same pairs (simulation), for the floor. ``tabulated=False``: a product that is no
@@ -196,7 +203,8 @@ class ProductJudge:
         with np.errstate(over="ignore", invalid="ignore"):  # an overflowing product is judged inf, not a warning
             return self._judge(product, values, floor_values, tabulated)
 
-    def _judge(self, product: str, values, floor_values, tabulated: bool) -> ProductError:
+    def _judge(self, product: str, values: npt.ArrayLike, floor_values: npt.ArrayLike | None,
+               tabulated: bool) -> ProductError:
         p = np.asarray(values, dtype=np.float64)
         p = np.where(np.isnan(p), 0.0, p)  # no value: a renderer reads 0 (an infinite one stays inf)
         j = self.judged
@@ -239,6 +247,6 @@ class ProductJudge:
         return ProductError(product, held, against, floor, source, self.coverage, truth, note, truth_all)
 
 
-def _mean_channel(f) -> np.ndarray:
+def _mean_channel(f: npt.ArrayLike) -> np.ndarray:
     f = np.asarray(f, dtype=np.float64)
     return f.mean(axis=-1) if f.ndim == 2 else f

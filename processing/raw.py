@@ -47,8 +47,10 @@ import os
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
+import numpy.typing as npt
 
 log = logging.getLogger(__name__)
 
@@ -169,12 +171,13 @@ def read_raw(path: str | os.PathLike[str], *, demosaic: bool = False,
                              "expected a camera raw or DNG file") from None
 
 
-def _message(exc) -> str:
+def _message(exc: BaseException) -> str:
     arg = exc.args[0] if exc.args else ""
     return arg.decode(errors="replace") if isinstance(arg, bytes) else str(arg)
 
 
-def _decode(raw, path: Path, demosaic: bool, rawpy, roi) -> RawImage:
+def _decode(raw: Any, path: Path, demosaic: bool, rawpy: Any,
+            roi: tuple[int, int, int, int] | Callable[[int, int], tuple[int, int, int, int]] | None) -> RawImage:
     visible = raw.raw_image_visible  # a view of LibRaw's buffer; the first access unpacks the file
     h, w = visible.shape[:2]
     box = _check_box(roi(h, w) if callable(roi) else roi, h, w, f"read_raw {path}") if roi is not None else (0, h, 0, w)
@@ -219,7 +222,7 @@ def _decode(raw, path: Path, demosaic: bool, rawpy, roi) -> RawImage:
                     roi=box, frame_shape=(h, w))
 
 
-def _check_box(roi, h: int, w: int, where: str) -> tuple[int, int, int, int]:
+def _check_box(roi: Any, h: int, w: int, where: str) -> tuple[int, int, int, int]:
     """(row0, row1, col0, col1) as ints, a non-empty box inside h × w."""
     try:
         r0, r1, c0, c1 = (operator.index(v) for v in roi)
@@ -240,7 +243,7 @@ def _tile(pattern: np.ndarray, row: int, col: int, height: int, width: int) -> n
     return np.ascontiguousarray(np.tile(start, (-(-height // n), -(-width // m)))[:height, :width])
 
 
-def _float32_value(v) -> float | None:
+def _float32_value(v: float) -> float | None:
     """LibRaw keeps EXIF numbers as float32: 1/100 s comes back as 0.009999999776. The
     shortest decimal that round-trips in float32 is the value the camera wrote."""
     v = float(v)
@@ -249,7 +252,7 @@ def _float32_value(v) -> float | None:
     return float(str(np.float32(v)))
 
 
-def _demosaic(raw, black: np.ndarray, white: int, rawpy) -> np.ndarray:
+def _demosaic(raw: Any, black: np.ndarray, white: int, rawpy: Any) -> np.ndarray:
     # LibRaw: out = (raw − black[c]) / (white − min black), per pixel before demosaicing.
     # Rescale the mosaic in LibRaw's buffer so that out = (raw − black[c]) / (white − black[c]).
     full = raw.raw_image  # writable view of LibRaw's buffer (margins included)
@@ -284,7 +287,8 @@ class RoiStats:
     saturated: np.ndarray
 
 
-def roi_mean(image, roi: tuple[int, int, int, int], *, saturated=None) -> RoiStats:
+def roi_mean(image: "RawImage | npt.ArrayLike", roi: tuple[int, int, int, int], *,
+             saturated: npt.ArrayLike | None = None) -> RoiStats:
     """Mean over a rectangular region — the simple mode: no demosaicing, no merge.
 
     Parameters

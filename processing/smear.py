@@ -55,9 +55,25 @@ silently: the returned variances do not include the model's residual.
 
 from __future__ import annotations
 
+from typing import Callable, Protocol
+
 import numpy as np
+import numpy.typing as npt
 
 __all__ = ["Desmeared", "window_moments", "path_moments", "segment_moments", "trapezoid_corners_s", "desmear"]
+
+class PathSegment(Protocol):
+    """What :func:`segment_moments` reads of a fly segment (a :class:`drivers.fly.FlySegment`;
+    processing does not import drivers)."""
+
+    @property
+    def length_deg(self) -> float: ...
+    @property
+    def velocity_deg_s(self) -> float: ...
+    @property
+    def acceleration_deg_s2(self) -> float: ...
+    def fraction(self, t_s: npt.ArrayLike) -> np.ndarray: ...
+
 
 #: Window centres closer than this (in s) count as the same point (the still readings after
 #: an arrival all sit at s = 1).
@@ -78,7 +94,11 @@ class Desmeared(tuple):
     correction : what was subtracted, ½ V f''.
     """
 
-    def __new__(cls, values, s_centre, variances, corrected, one_sided, correction):
+    one_sided: np.ndarray
+    correction: np.ndarray
+
+    def __new__(cls, values: np.ndarray, s_centre: np.ndarray, variances: np.ndarray | None, corrected: np.ndarray,
+                one_sided: np.ndarray, correction: np.ndarray) -> "Desmeared":
         self = super().__new__(cls, (values, s_centre, variances, corrected))
         self.one_sided, self.correction = one_sided, correction
         return self
@@ -89,7 +109,8 @@ class Desmeared(tuple):
     corrected = property(lambda self: self[3])
 
 
-def window_moments(s_start, s_end, s_mid=None) -> tuple[np.ndarray, np.ndarray]:
+def window_moments(s_start: npt.ArrayLike, s_end: npt.ArrayLike,
+                   s_mid: npt.ArrayLike | None = None) -> tuple[np.ndarray, np.ndarray]:
     """(c, V): each window's time-weighted centroid and variance of s (module notes).
 
     ``s_mid`` is s at the window's centre in time; None assumes constant speed
@@ -103,7 +124,8 @@ def window_moments(s_start, s_end, s_mid=None) -> tuple[np.ndarray, np.ndarray]:
     return (a + 4.0 * m + b) / 6.0, w * w / 12.0 + q * q / 45.0
 
 
-def path_moments(fraction, t_start, t_end, corners=(), nodes: int = 3) -> tuple[np.ndarray, np.ndarray]:
+def path_moments(fraction: Callable[[np.ndarray], npt.ArrayLike], t_start: npt.ArrayLike, t_end: npt.ArrayLike,
+                 corners: npt.ArrayLike = (), nodes: int = 3) -> tuple[np.ndarray, np.ndarray]:
     """(c, V): the time-weighted centroid and variance of s over each window, exactly.
 
     The three-fraction moments of :func:`window_moments` assume constant acceleration
@@ -142,7 +164,8 @@ def path_moments(fraction, t_start, t_end, corners=(), nodes: int = 3) -> tuple[
     return c, V
 
 
-def segment_moments(segment, t0_s: float, t_start, t_end) -> tuple[np.ndarray, np.ndarray]:
+def segment_moments(segment: PathSegment, t0_s: float, t_start: npt.ArrayLike,
+                    t_end: npt.ArrayLike) -> tuple[np.ndarray, np.ndarray]:
     """:func:`path_moments` of windows along a fly segment started at ``t0_s``: anything
     with ``fraction(t)``, ``length_deg``, ``velocity_deg_s`` and ``acceleration_deg_s2``
     (a :class:`drivers.fly.FlySegment`), its corners from :func:`trapezoid_corners_s`."""
@@ -150,7 +173,8 @@ def segment_moments(segment, t0_s: float, t_start, t_end) -> tuple[np.ndarray, n
     return path_moments(lambda t: segment.fraction(np.asarray(t, dtype=float) - t0_s), t_start, t_end, corners)
 
 
-def trapezoid_corners_s(length, velocity, acceleration, t0_s=0.0) -> np.ndarray:
+def trapezoid_corners_s(length: npt.ArrayLike, velocity: npt.ArrayLike, acceleration: npt.ArrayLike,
+                        t0_s: float = 0.0) -> np.ndarray:
     """The instants [s] where a rest-to-rest trapezoid's acceleration jumps — the end of the
     ramp up, the start of the ramp down, the arrival (:mod:`drivers.motion`'s profile;
     a triangle has the first two equal) — for :func:`path_moments`."""
@@ -161,13 +185,14 @@ def trapezoid_corners_s(length, velocity, acceleration, t0_s=0.0) -> np.ndarray:
     return np.stack([t0_s + t_acc, t0_s + (T - t_acc), t0_s + T], axis=-1)
 
 
-def _parabola_weights(x0, x1, x2):
+def _parabola_weights(x0: np.ndarray, x1: np.ndarray, x2: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Weights (a0, a1, a2) with f'' ≈ a0 f(x0) + a1 f(x1) + a2 f(x2) (distinct points)."""
     return (2.0 / ((x0 - x1) * (x0 - x2)), 2.0 / ((x1 - x0) * (x1 - x2)), 2.0 / ((x2 - x0) * (x2 - x1)))
 
 
-def desmear(values, s_start, s_end, segment_index, variances=None, *, s_mid=None, moments=None,
-            ends: str = "one-sided") -> Desmeared:
+def desmear(values: npt.ArrayLike, s_start: npt.ArrayLike, s_end: npt.ArrayLike, segment_index: npt.ArrayLike,
+            variances: npt.ArrayLike | None = None, *, s_mid: npt.ArrayLike | None = None,
+            moments: tuple[npt.ArrayLike, npt.ArrayLike] | None = None, ends: str = "one-sided") -> Desmeared:
     """Correct fly-scan readings for their box average along the path, to second order.
 
     Parameters

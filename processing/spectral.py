@@ -34,6 +34,7 @@ reflectance; pbrt-v4 clamps them itself) — the only case where (a) is not exac
 from __future__ import annotations
 
 import numpy as np
+import numpy.typing as npt
 
 __all__ = ["cie1931_xyz", "luminance_weights", "rgb_projection", "RGBUpsampling", "VISIBLE_NM",
            "XYZ_TO_LINEAR_SRGB", "BAND_EDGES_NM", "BAND_WIDTH_NM"]
@@ -52,12 +53,12 @@ BAND_WIDTH_NM = 10.0
 _FINE_NM = np.arange(VISIBLE_NM[0], VISIBLE_NM[1] + 0.5, 1.0)
 
 
-def _lobe(lam, mu, s_below, s_above):
+def _lobe(lam: np.ndarray, mu: float, s_below: float, s_above: float) -> np.ndarray:
     s = np.where(lam < mu, s_below, s_above)
     return np.exp(-0.5 * ((lam - mu) / s) ** 2)
 
 
-def cie1931_xyz(wavelengths_nm) -> np.ndarray:
+def cie1931_xyz(wavelengths_nm: npt.ArrayLike) -> np.ndarray:
     """x̄, ȳ, z̄ (..., 3) at the wavelengths [nm]: Wyman, Sloan & Shirley 2013's fit (module notes)."""
     lam = np.asarray(wavelengths_nm, dtype=np.float64)
     x = 1.056 * _lobe(lam, 599.8, 37.9, 31.0) + 0.362 * _lobe(lam, 442.0, 16.0, 26.7) - 0.065 * _lobe(lam, 501.1, 20.4, 26.2)
@@ -66,14 +67,14 @@ def cie1931_xyz(wavelengths_nm) -> np.ndarray:
     return np.stack([x, y, z], axis=-1)
 
 
-def check_wavelengths(wavelengths_nm, what: str = "wavelengths") -> np.ndarray:
+def check_wavelengths(wavelengths_nm: npt.ArrayLike, what: str = "wavelengths") -> np.ndarray:
     lam = np.asarray(wavelengths_nm, dtype=np.float64)
     if lam.ndim != 1 or lam.size < 1 or not np.all(np.isfinite(lam)) or np.any(np.diff(lam) <= 0) or np.any(lam <= 0):
         raise ValueError(f"{what}: expected a 1-D array of increasing positive wavelengths [nm], got {np.asarray(wavelengths_nm)!r}")
     return lam
 
 
-def _hat_weights(wavelengths_nm) -> np.ndarray:
+def _hat_weights(wavelengths_nm: npt.ArrayLike) -> np.ndarray:
     """(fine, n): the node spectra's interpolation weights on the 1 nm grid (ends held)."""
     lam = check_wavelengths(wavelengths_nm)
     eye = np.eye(lam.size)
@@ -82,14 +83,14 @@ def _hat_weights(wavelengths_nm) -> np.ndarray:
     return np.stack([np.interp(_FINE_NM, lam, eye[k]) for k in range(lam.size)], axis=1)
 
 
-def luminance_weights(wavelengths_nm) -> np.ndarray:
+def luminance_weights(wavelengths_nm: npt.ArrayLike) -> np.ndarray:
     """(n,): luminance of a node spectrum s is ``weights @ s`` (the ȳ-weighted mean); they sum to 1."""
     ybar = cie1931_xyz(_FINE_NM)[:, 1]
     w = ybar @ _hat_weights(wavelengths_nm)
     return w / np.sum(w)
 
 
-def rgb_projection(wavelengths_nm) -> np.ndarray:
+def rgb_projection(wavelengths_nm: npt.ArrayLike) -> np.ndarray:
     """(3, n): linear sRGB of a node spectrum s (reflectance, equal-energy white) is ``P @ s`` (module notes)."""
     xyz = cie1931_xyz(_FINE_NM).T @ _hat_weights(wavelengths_nm)  # (3, n), the 1 nm sums
     rgb = XYZ_TO_LINEAR_SRGB @ xyz
@@ -111,7 +112,7 @@ class RGBUpsampling:
         The spectra of pure R, G, B: ``bands @ coefficients``.
     """
 
-    def __init__(self, wavelengths_nm):
+    def __init__(self, wavelengths_nm: npt.ArrayLike) -> None:
         lam = check_wavelengths(wavelengths_nm)
         if lam.size < 3:
             raise ValueError(f"RGBUpsampling: an RGB spectrum needs at least 3 wavelengths, got {lam.size}")
@@ -124,7 +125,7 @@ class RGBUpsampling:
         self.coefficients = np.linalg.inv(self.projection @ self.bands)
         self.basis = self.bands @ self.coefficients
 
-    def spectra(self, rgb) -> np.ndarray:
+    def spectra(self, rgb: npt.ArrayLike) -> np.ndarray:
         """Node spectra (..., n) of linear sRGB values (..., 3), negative values clamped to 0."""
         rgb = np.asarray(rgb, dtype=np.float64)
         if rgb.shape[-1:] != (3,):

@@ -63,14 +63,23 @@ OpenEXR (the ``exr`` extra) is imported inside the functions that need it, so im
 from __future__ import annotations
 
 import logging
+import os
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING, Any, Sequence
 
 import numpy as np
+import numpy.typing as npt
 
 from .files import atomic_path
 from .geometry import HemisphereGrid, as_directions, vector_to_spherical, zenith_limit_deg, zenith_limit_rad
 from .parametrization import PARAMETRIZATIONS, Parametrization, get_parametrization
+
+if TYPE_CHECKING:
+    from .factorize import Factorization
+
+#: A grid lookup: cells (..., K) and their weights (..., K) (:meth:`HemisphereGrid.lookup`).
+Lookup = tuple[np.ndarray, np.ndarray]
 
 __all__ = ["TextureSet", "TextureBRDF", "texture_set", "write_textures", "read_textures", "to_images", "from_images",
            "theta_coordinate", "INDEXING", "HEADER_KEYS", "OPTIONAL_HEADER_KEYS"]
@@ -125,7 +134,7 @@ def _header_texts(p: Parametrization, resolution: int, max_zenith_deg: float, lo
     return axes, convention
 
 
-def to_images(factor, resolution: int) -> np.ndarray:
+def to_images(factor: npt.ArrayLike, resolution: int) -> np.ndarray:
     """Factor columns (N, J) → images (J, R, R), row = φ index r1, column = θ index r2."""
     f = np.asarray(factor)
     R = int(resolution)
@@ -134,7 +143,7 @@ def to_images(factor, resolution: int) -> np.ndarray:
     return np.ascontiguousarray(f.T.reshape(f.shape[1], R, R))
 
 
-def from_images(images) -> np.ndarray:
+def from_images(images: npt.ArrayLike) -> np.ndarray:
     """Inverse of :func:`to_images`: images (J, R, R) → factor (N, J)."""
     im = np.asarray(images)
     if im.ndim != 3 or im.shape[1] != im.shape[2]:
@@ -198,8 +207,8 @@ class TextureSet:
         return np.exp(np.minimum(m, 700.0)) - self.epsilon if self.domain == "log" else m
 
 
-def texture_set(fac, *, max_zenith_deg: float = 90.0, parametrization="standard", channel: str = "Y",
-                what: str = "texture_set") -> TextureSet:
+def texture_set(fac: Factorization, *, max_zenith_deg: float = 90.0, parametrization: str | Parametrization = "standard",
+                channel: str = "Y", what: str = "texture_set") -> TextureSet:
     """The textures of a factorization exactly as :func:`write_textures` stores them and
     :func:`read_textures` reads them back (float32 factors, widened), without a file: what
     an error of "the textures" is computed on, so that the figure is the file's.
@@ -223,8 +232,9 @@ def texture_set(fac, *, max_zenith_deg: float = 90.0, parametrization="standard"
                       parametrization=get_parametrization(parametrization).name)
 
 
-def write_textures(target, factors, *, max_zenith_deg: float = 90.0, source: str = "", channels=None,
-                   parametrization="standard") -> list[Path]:
+def write_textures(target: str | os.PathLike[str], factors: Factorization | Sequence[Factorization], *,
+                   max_zenith_deg: float = 90.0, source: str = "", channels: Sequence[str] | None = None,
+                   parametrization: str | Parametrization = "standard") -> list[Path]:
     """Write texture pairs as float32 OpenEXR files, atomically (temp file, fsync, rename).
 
     Parameters
@@ -253,8 +263,9 @@ def write_textures(target, factors, *, max_zenith_deg: float = 90.0, source: str
     """
     import OpenEXR
 
-    single = hasattr(factors, "g")
-    facs = [factors] if single else list(factors)
+    given: Any = factors  # one Factorization (it has g), or a sequence of them
+    single = hasattr(given, "g")
+    facs: list[Factorization] = [given] if single else list(given)
     if not facs:
         raise ValueError("write_textures: no factorization given")
     if channels is None:
@@ -317,7 +328,7 @@ def write_textures(target, factors, *, max_zenith_deg: float = 90.0, source: str
     return written
 
 
-def read_textures(path_or_dir):
+def read_textures(path_or_dir: str | os.PathLike[str]) -> TextureSet | tuple[TextureSet, ...]:
     """Read texture files written by :func:`write_textures`.
 
     Parameters
@@ -422,7 +433,7 @@ class TextureBRDF:
         See the module notes.
     """
 
-    def __init__(self, textures, interpolation: str = "nearest"):
+    def __init__(self, textures: TextureSet | Sequence[TextureSet], interpolation: str = "nearest") -> None:
         if interpolation not in ("nearest", "bilinear"):
             raise ValueError(f"TextureBRDF: interpolation must be 'nearest' or 'bilinear', got {interpolation!r}")
         self.channels = None if isinstance(textures, TextureSet) else len(textures)
@@ -442,7 +453,7 @@ class TextureBRDF:
         self.interpolation = interpolation
 
     @classmethod
-    def from_files(cls, path_or_dir, interpolation: str = "nearest") -> "TextureBRDF":
+    def from_files(cls, path_or_dir: str | os.PathLike[str], interpolation: str = "nearest") -> "TextureBRDF":
         return cls(read_textures(path_or_dir), interpolation)
 
     def __repr__(self) -> str:
@@ -450,7 +461,7 @@ class TextureBRDF:
         return (f"TextureBRDF(R={s.resolution}, {self.parametrization.name}, channels={[t.channel for t in self.sets]}, "
                 f"terms={[t.terms for t in self.sets]}, {self.interpolation})")
 
-    def eval(self, wi, wo) -> np.ndarray:
+    def eval(self, wi: npt.ArrayLike, wo: npt.ArrayLike) -> np.ndarray:
         """f_r [1/sr] for unit directions (..., 3) broadcast against each other; (...) or (..., C)."""
         (rc, rw), (cc, cw), pair_w, valid, below, shape = self._stencils(wi, wo)
         out = []
@@ -468,7 +479,7 @@ class TextureBRDF:
         c = (lambda a: a[..., None]) if self.channels is not None else (lambda a: a)
         return np.where(c(valid), f, np.where(c(below), 0.0, np.nan))
 
-    def stencil(self, wi, wo) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def stencil(self, wi: npt.ArrayLike, wo: npt.ArrayLike) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The cell pairs :meth:`eval` combines for each pair of directions, and their weights.
 
         Returns
@@ -487,7 +498,8 @@ class TextureBRDF:
         return (np.broadcast_to(rc, shape + (k,)), np.broadcast_to(cc, shape + (k,)),
                 np.broadcast_to(pair_w, shape + (k, k)))
 
-    def _stencils(self, wi, wo):
+    def _stencils(self, wi: npt.ArrayLike, wo: npt.ArrayLike) -> tuple[Lookup, Lookup, np.ndarray | None, np.ndarray,
+                                                                      np.ndarray, tuple[int, ...]]:
         """(row cells, weights), (column cells, weights), pair weights or None (separable),
         valid and below-horizon masks, broadcast shape."""
         wi = as_directions(wi, "TextureBRDF.eval wi", dtype=np.float64)
@@ -511,7 +523,7 @@ class TextureBRDF:
             pair_w = self._domain_weights(p, row, col)
         return row, col, pair_w, np.broadcast_to(valid, shape), np.broadcast_to(below, shape), shape
 
-    def _domain_weights(self, p: Parametrization, row, col) -> np.ndarray:
+    def _domain_weights(self, p: Parametrization, row: Lookup, col: Lookup) -> np.ndarray:
         """Bilinear weights of the stencil's cell pairs, zero where a pair is structurally
         empty (its centre's ωi or ωo beyond the zenith limit or below the horizon, as
         :meth:`Parametrization.valid`), renormalized; the plain weights where no pair of
@@ -527,6 +539,6 @@ class TextureBRDF:
         return np.where(total > 0, wd / np.where(total > 0, total, 1.0), w)
 
 
-def theta_coordinate(grid: HemisphereGrid, theta) -> np.ndarray:
+def theta_coordinate(grid: HemisphereGrid, theta: npt.ArrayLike) -> np.ndarray:
     """The grid's own continuous θ cell coordinate (:meth:`HemisphereGrid.theta_coordinate`)."""
     return grid.theta_coordinate(theta)

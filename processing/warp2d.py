@@ -20,16 +20,22 @@ renderers' float32 arithmetic to float32 rounding.
 
 from __future__ import annotations
 
+from typing import Sequence
+
 import numpy as np
+import numpy.typing as npt
+
+#: A scalar or an array, in the interpolations.
+Num = float | np.ndarray
 
 __all__ = ["Marginal2D"]
 
 
-def _lerp(a, b, t):
-    return a + (b - a) * t
+def _lerp(a: Num, b: Num, t: Num) -> np.ndarray:
+    return np.asarray(a + (b - a) * t)
 
 
-def _sample_segment(s, inv_width, v0, v1):
+def _sample_segment(s: np.ndarray, inv_width: float, v0: np.ndarray, v1: np.ndarray) -> np.ndarray:
     """The t in [0, 1] at which ∫0^t of the linear density v0 → v1 (over a patch of width
     1/inv_width) reaches s; the renderers' ``sample_segment``."""
     non_const = np.abs(v0 - v1) > 1e-4 * (v0 + v1)
@@ -39,7 +45,7 @@ def _sample_segment(s, inv_width, v0, v1):
     return np.where(divisor != 0, s / np.where(divisor != 0, divisor, 1.0), s)
 
 
-def _invert_segment(t, width, v0, v1):
+def _invert_segment(t: np.ndarray, width: float, v0: np.ndarray, v1: np.ndarray) -> np.ndarray:
     """∫0^t of the linear density v0 → v1 times the patch width; the renderers' ``invert_segment``."""
     return t * _lerp(v0, v1, 0.5 * t) * width
 
@@ -59,7 +65,8 @@ class Marginal2D:
         Build the CDFs (needed by :meth:`invert` and :meth:`sample`).
     """
 
-    def __init__(self, data, param_values=(), *, normalize: bool = True, sampling: bool = True):
+    def __init__(self, data: npt.ArrayLike, param_values: Sequence[npt.ArrayLike] = (), *, normalize: bool = True,
+                 sampling: bool = True) -> None:
         data = np.asarray(data, dtype=np.float32)
         self.param_values = [np.asarray(p, dtype=np.float32).astype(np.float64) for p in param_values]
         dims = len(self.param_values)
@@ -98,7 +105,7 @@ class Marginal2D:
         self._shape = data.shape[:-2]
 
     # -- parameter interpolation --------------------------------------------------------------
-    def _corners(self, params, n):
+    def _corners(self, params: Sequence[np.ndarray], n: int) -> list[tuple[np.ndarray, np.ndarray]]:
         """[(slice index (n,), weight (n,))] over the 2^D corners of the parameters' cells."""
         corners = [(np.zeros(n, dtype=np.int64), np.ones(n))]
         stride = 1
@@ -117,20 +124,23 @@ class Marginal2D:
         return corners
 
     @staticmethod
-    def _lookup(table, corners, *index):
+    def _lookup(table: np.ndarray, corners: Sequence[tuple[np.ndarray, np.ndarray]],
+                *index: np.ndarray | int) -> np.ndarray:
         """The table's entry at ``index`` (per element), interpolated over the parameter corners."""
-        out = 0.0
+        out = np.zeros(())
         for s, wt in corners:
             out = out + wt * table[(s,) + index]
         return out
 
-    def _patch_values(self, corners, row, col):
+    def _patch_values(self, corners: Sequence[tuple[np.ndarray, np.ndarray]], row: np.ndarray,
+                      col: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """The data at a patch's corners (col, row), (col + 1, row), (col, row + 1), (col + 1, row + 1)."""
         d = self._data
         return (self._lookup(d, corners, row, col), self._lookup(d, corners, row, col + 1),
                 self._lookup(d, corners, row + 1, col), self._lookup(d, corners, row + 1, col + 1))
 
-    def _prepare(self, u, params):
+    def _prepare(self, u: npt.ArrayLike, params: Sequence[npt.ArrayLike]
+                 ) -> tuple[tuple[int, ...], np.ndarray, list[tuple[np.ndarray, np.ndarray]]]:
         u = np.asarray(u, dtype=np.float64)
         if u.shape[-1:] != (2,):
             raise ValueError(f"Marginal2D: points must have shape (..., 2), got {u.shape}")
@@ -141,7 +151,7 @@ class Marginal2D:
         u = u.reshape(-1, 2)
         return shape, u, self._corners(params, u.shape[0])
 
-    def _patch(self, u):
+    def _patch(self, u: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Patch indices (col, row) and the position within the patch, as the renderers clamp them."""
         pos = np.clip(u, 0.0, 1.0) * np.array([self.W - 1, self.H - 1])
         col = np.minimum(pos[:, 0].astype(np.int64), self.W - 2)
@@ -149,14 +159,14 @@ class Marginal2D:
         return col, row, pos[:, 0] - col, pos[:, 1] - row
 
     # -- the three operations ------------------------------------------------------------------
-    def eval(self, u, params=()) -> np.ndarray:
+    def eval(self, u: npt.ArrayLike, params: Sequence[npt.ArrayLike] = ()) -> np.ndarray:
         """The (normalized) bilinear interpolant at points u (..., 2) = (x, y)."""
         shape, u, corners = self._prepare(u, params)
         col, row, fx, fy = self._patch(u)
         v00, v10, v01, v11 = self._patch_values(corners, row, col)
         return _lerp(_lerp(v00, v10, fx), _lerp(v01, v11, fx), fy).reshape(shape)
 
-    def invert(self, u, params=()) -> tuple[np.ndarray, np.ndarray]:
+    def invert(self, u: npt.ArrayLike, params: Sequence[npt.ArrayLike] = ()) -> tuple[np.ndarray, np.ndarray]:
         """The warp u -> sample s (..., 2), and the density at u (the renderers' ``invert``)."""
         if self._cond is None:
             raise ValueError("Marginal2D.invert: built with sampling=False")
@@ -179,7 +189,7 @@ class Marginal2D:
             y = y / self._lookup(marg, corners, self.H - 2)
         return np.stack([x, y], axis=-1).reshape(shape + (2,)), pdf.reshape(shape)
 
-    def sample(self, s, params=()) -> tuple[np.ndarray, np.ndarray]:
+    def sample(self, s: npt.ArrayLike, params: Sequence[npt.ArrayLike] = ()) -> tuple[np.ndarray, np.ndarray]:
         """The inverse of :meth:`invert`: sample s (..., 2) -> u, and the density at u.
 
         Like the renderers' ``sample``, but s is not nudged off 0 and 1 (an exact inverse is
