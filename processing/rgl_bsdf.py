@@ -84,8 +84,10 @@ import logging
 import os
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any, Callable
 
 import numpy as np
+import numpy.typing as npt
 from scipy.ndimage import distance_transform_edt
 
 from .geometry import as_directions
@@ -93,6 +95,9 @@ from .models import BRDF
 from .spectral import RGBUpsampling, check_wavelengths, luminance_weights, rgb_projection
 from .tensor_file import read_tensor_file, write_tensor_file
 from .warp2d import Marginal2D
+
+#: How :meth:`RGLBSDF._masked` turns the looked-up (sample, (φi, θi), D/(4σ) factor, cos θo) into values.
+Compute = Callable[[np.ndarray, tuple[np.ndarray, ...], "np.ndarray | float", np.ndarray], np.ndarray]
 
 log = logging.getLogger(__name__)
 
@@ -137,7 +142,7 @@ class RGLResolution:
     ndf: int = 64
     theta_i_max_deg: float = 88.0
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         for name in ("theta_i", "phi_i", "warp", "vndf", "ndf"):
             value = getattr(self, name)
             low = 1 if name == "theta_i" else (3 if name == "phi_i" else 2)
@@ -160,36 +165,36 @@ ANISOTROPIC_RESOLUTION = RGLResolution(theta_i=16, phi_i=24, warp=32)
 
 
 # -- the format's coordinates (measured.cpp's u2theta, theta2u, ...) -----------------------------
-def _u2theta(u):
+def _u2theta(u: np.ndarray) -> np.ndarray:
     return np.square(u) * (np.pi / 2)
 
 
-def _theta2u(theta):
+def _theta2u(theta: np.ndarray) -> np.ndarray:
     return np.sqrt(theta * (2 / np.pi))
 
 
-def _u2phi(v):
+def _u2phi(v: np.ndarray) -> np.ndarray:
     return (2 * v - 1) * np.pi
 
 
-def _phi2u(phi):
+def _phi2u(phi: np.ndarray) -> np.ndarray:
     return (phi + np.pi) / (2 * np.pi)
 
 
-def _elevation(d):
+def _elevation(d: np.ndarray) -> np.ndarray:
     """θ of unit vectors, as measured.cpp computes it (2 asin(|d − n|/2): exact near the pole)."""
     dist = np.sqrt(d[..., 0] ** 2 + d[..., 1] ** 2 + (d[..., 2] - 1.0) ** 2)
     return 2.0 * np.arcsin(np.clip(0.5 * dist, -1.0, 1.0))
 
 
-def _direction(theta, phi):
+def _direction(theta: npt.ArrayLike, phi: npt.ArrayLike) -> np.ndarray:
     theta, phi = np.broadcast_arrays(np.asarray(theta, dtype=np.float64), np.asarray(phi, dtype=np.float64))
     s = np.sin(theta)
     return np.stack([s * np.cos(phi), s * np.sin(phi), np.cos(theta)], axis=-1)
 
 
 # -- the NDF from retro-reflection (Dupuy et al. 2015) -------------------------------------------
-def _quadrature_weights(u, v):
+def _quadrature_weights(u: np.ndarray, v: np.ndarray) -> np.ndarray:
     """dm weights of the (v, u) grid: dω = 2π² u sin θ du dv, trapezoid in u, periodic in v."""
     du = np.full(u.size, 1.0 / (u.size - 1))
     du[[0, -1]] *= 0.5
@@ -199,7 +204,7 @@ def _quadrature_weights(u, v):
     return dv[:, None] * wu[None, :]
 
 
-def _sigma_isotropic(d_nodes, u_nodes, theta_out):
+def _sigma_isotropic(d_nodes: np.ndarray, u_nodes: np.ndarray, theta_out: np.ndarray) -> np.ndarray:
     """σ(θ) = ∫ D(θm) max(0, ω·m) dm of an isotropic D given at nodes uniform in u (read
     linearly in u, as the file's table is): the azimuthal integral in closed form,
     ∫0^2π max(0, a + b cos φ) dφ = 2(a φ0 + b sin φ0), φ0 = arccos(clip(−a/b)), and the
@@ -216,7 +221,7 @@ def _sigma_isotropic(d_nodes, u_nodes, theta_out):
     return ring @ (d * np.sin(tm) * np.pi * u * w)
 
 
-def _sigma_anisotropic(d_grid, u, v, omega):
+def _sigma_anisotropic(d_grid: np.ndarray, u: np.ndarray, v: np.ndarray, omega: np.ndarray) -> np.ndarray:
     """σ(ω) at directions ω (k, 3) of D on the (v, u) grid, by the grid's quadrature."""
     m = _direction(_u2theta(u)[None, :], _u2phi(v)[:, None]).reshape(-1, 3)
     dw = (d_grid * _quadrature_weights(u, v)).reshape(-1)
@@ -227,7 +232,7 @@ def _sigma_anisotropic(d_grid, u, v, omega):
     return out
 
 
-def _fill_missing(values, what):
+def _fill_missing(values: np.ndarray, what: str) -> np.ndarray:
     """Non-finite retro-reflection values filled from their finite neighbours (module notes):
     anisotropic (v, u) tables first give a θ's missing azimuths the mean of its others; θs
     without any value are interpolated linearly in u from the others (nearest at the ends)."""
@@ -250,7 +255,8 @@ def _fill_missing(values, what):
     return filled.reshape(values.shape)
 
 
-def estimate_ndf(retro, u, v=None, *, iterations: int = POWER_ITERATIONS, floor: float = NDF_FLOOR):
+def estimate_ndf(retro: npt.ArrayLike, u: np.ndarray, v: np.ndarray | None = None, *, iterations: int = POWER_ITERATIONS,
+                 floor: float = NDF_FLOOR) -> tuple[np.ndarray, np.ndarray]:
     """D and σ on the format's grid from retro-reflection values (module notes, step 1).
 
     Parameters
@@ -268,19 +274,22 @@ def estimate_ndf(retro, u, v=None, *, iterations: int = POWER_ITERATIONS, floor:
     theta = _u2theta(u)
     cos = np.cos(theta)
     if retro.ndim == 1:
-        def sigma_of(d):
+        def sigma_of(d: np.ndarray) -> np.ndarray:
             return _sigma_isotropic(d, u, theta)
 
-        def normalize(d):
+        def normalize(d: np.ndarray) -> np.ndarray:
             return d / max(_sigma_isotropic(d, u, np.zeros(1))[0], 1e-300)  # σ(n) = ∫ D cos θm dm
     else:
-        omega = _direction(theta[None, :], _u2phi(v)[:, None]).reshape(-1, 3)
-        weights = _quadrature_weights(u, v)
+        if v is None:
+            raise ValueError("estimate_ndf: an anisotropic (Nv, Nu) retro-reflection table needs its v nodes")
+        grid_v = v
+        omega = _direction(theta[None, :], _u2phi(grid_v)[:, None]).reshape(-1, 3)
+        weights = _quadrature_weights(u, grid_v)
 
-        def sigma_of(d):
-            return _sigma_anisotropic(d, u, v, omega).reshape(d.shape)
+        def sigma_of(d: np.ndarray) -> np.ndarray:
+            return _sigma_anisotropic(d, u, grid_v, omega).reshape(d.shape)
 
-        def normalize(d):
+        def normalize(d: np.ndarray) -> np.ndarray:
             return d / max(float(np.sum(d * cos[None, :] * weights)), 1e-300)
     d = retro * cos
     if not np.any(d > 0):
@@ -295,7 +304,7 @@ def estimate_ndf(retro, u, v=None, *, iterations: int = POWER_ITERATIONS, floor:
 
 
 # -- writing ---------------------------------------------------------------------------------------
-def _channels_of(brdf, path, rgb):
+def _channels_of(brdf: Any, path: Path, rgb: bool | None) -> bool:
     probe = np.asarray(brdf.eval(np.array([0.0, 0.0, 1.0]), np.array([0.0, 0.0, 1.0])))
     if probe.shape == ():
         found = False
@@ -310,7 +319,8 @@ def _channels_of(brdf, path, rgb):
     return found
 
 
-def _evaluate(brdf, wi, wo, path, channels, *, missing_ok: bool = False):
+def _evaluate(brdf: Any, wi: np.ndarray, wo: np.ndarray, path: Path, channels: int, *,
+              missing_ok: bool = False) -> np.ndarray:
     """f_r at pairs (both above the horizon), batched, checked: of the expected shape,
     finite (unless ``missing_ok``: then NaN where not), negatives -> 0."""
     n = wi.shape[0]
@@ -336,7 +346,7 @@ def _evaluate(brdf, wi, wo, path, channels, *, missing_ok: bool = False):
     return out
 
 
-def _fill_holes(values, above, path):
+def _fill_holes(values: np.ndarray, above: np.ndarray, path: Path) -> np.ndarray:
     """Non-finite f_r at nodes above the horizon take the f_r of the nearest finite node of
     their slice's warped grid, or, in a slice without any, of the nearest θi slice's
     (``missing="nearest"``); each node keeps its own cos θo · 4σ/D."""
@@ -353,7 +363,7 @@ def _fill_holes(values, above, path):
         if not donors:
             raise ValueError(f"write_rgl_bsdf {path}: brdf.eval returned no finite value above the horizon at any "
                              f"incident zenith of azimuth slice {a}; nothing to fill its holes from")
-        k = min(donors, key=lambda k: abs(k - b))  # b itself when it has any
+        k = min(donors, key=lambda d: abs(d - b))  # b itself when it has any
         rows, cols = distance_transform_edt(~known[a, k], return_distances=False, return_indices=True)
         hole = holes[a, b]
         out[a, b][hole] = values[a, k][rows[hole], cols[hole]]
@@ -362,7 +372,7 @@ def _fill_holes(values, above, path):
     return out
 
 
-def _slices(resolution: RGLResolution, isotropic: bool):
+def _slices(resolution: RGLResolution, isotropic: bool) -> tuple[np.ndarray, np.ndarray]:
     """φi and θi of the slices (float32, as stored). θi: half uniform, half sine spacing,
     θmax (t + sin(πt/2))/2 for t uniform in [0, 1] — steps shrink towards grazing, where
     Fresnel and shadowing change fastest (on Cook–Torrance m = 0.1 the export's error drops
@@ -376,8 +386,9 @@ def _slices(resolution: RGLResolution, isotropic: bool):
     return phi_i, theta_i
 
 
-def write_rgl_bsdf(path: str | os.PathLike[str], brdf, *, isotropic: bool, description: str = "",
-                   resolution: RGLResolution | None = None, wavelengths=None, rgb: bool | None = None,
+def write_rgl_bsdf(path: str | os.PathLike[str], brdf: Any, *, isotropic: bool, description: str = "",
+                   resolution: RGLResolution | None = None, wavelengths: npt.ArrayLike | None = None,
+                   rgb: bool | None = None,
                    missing: str = "raise", overwrite: bool = False) -> Path:
     """Write ``brdf`` as an RGL ``.bsdf`` tensor file (module notes), atomically.
 
@@ -534,7 +545,7 @@ def write_rgl_bsdf(path: str | os.PathLike[str], brdf, *, isotropic: bool, descr
 
 
 # -- reading and evaluating ------------------------------------------------------------------------
-def _field(fields, name, path, ndim, dtype):
+def _field(fields: dict, name: str, path: Path, ndim: int, dtype: str) -> np.ndarray:
     if name not in fields:
         raise ValueError(f"{path}: not an RGL BSDF file: field {name!r} is missing")
     arr = fields[name]
@@ -570,7 +581,7 @@ class RGLBSDF(BRDF):
     energy_conserving = False
     albedo_space = "half"
 
-    def __init__(self, fields: dict, path: str | os.PathLike[str] = "<fields>"):
+    def __init__(self, fields: dict, path: str | os.PathLike[str] = "<fields>") -> None:
         path = Path(path)
         self.path = path
         self.channels = None
@@ -636,7 +647,7 @@ class RGLBSDF(BRDF):
     def __repr__(self) -> str:
         return f"RGLBSDF({str(self.path)!r})"
 
-    def _lookup(self, wi, wo):
+    def _lookup(self, wi: np.ndarray, wo: np.ndarray) -> tuple[np.ndarray, tuple[np.ndarray, ...], np.ndarray | float]:
         """(sample s, params (φi, θi), D/(4σ) factor) at float64 pairs above the horizon."""
         if self.reduction >= 2:  # measured.cpp: mirror into the part of the azimuths the file holds
             sy = wi[:, 1]
@@ -656,7 +667,8 @@ class RGLBSDF(BRDF):
         factor = self._ndf.eval(u_m) / (4.0 * self._sigma.eval(u_wi)) if self.jacobian else 1.0
         return s, params, factor
 
-    def _masked(self, wi, wo, compute, trailing=()):
+    def _masked(self, wi: npt.ArrayLike, wo: npt.ArrayLike, compute: Compute,
+                trailing: tuple[int, ...] = ()) -> np.ndarray:
         wi, wo = np.asarray(wi), np.asarray(wo)
         out_dtype = np.result_type(wi.dtype, wo.dtype, np.float16)
         wi = as_directions(wi, f"{self!r}.eval wi", dtype=np.float64)
@@ -673,22 +685,24 @@ class RGLBSDF(BRDF):
         out[nan] = np.nan
         return out.reshape(shape + trailing).astype(out_dtype, copy=False)
 
-    def eval(self, wi, wo) -> np.ndarray:
+    def eval(self, wi: npt.ArrayLike, wo: npt.ArrayLike) -> np.ndarray:
         """f_r(ωi → ωo) [1/sr]: the luminance channel (module notes)."""
-        def compute(s, params, factor, cos_o):
+        def compute(s: np.ndarray, params: tuple[np.ndarray, ...], factor: np.ndarray | float,
+                    cos_o: np.ndarray) -> np.ndarray:
             return self._channel.eval(s, params) * factor / cos_o
         return self._masked(wi, wo, compute)
 
-    def eval_spectral(self, wi, wo, wavelengths_nm) -> np.ndarray:
+    def eval_spectral(self, wi: npt.ArrayLike, wo: npt.ArrayLike, wavelengths_nm: npt.ArrayLike) -> np.ndarray:
         """f_r (..., k) at the wavelengths [nm] (interpolated linearly, ends held, as the renderers read them)."""
         lam = np.atleast_1d(np.asarray(wavelengths_nm, dtype=np.float64))
 
-        def compute(s, params, factor, cos_o):
+        def compute(s: np.ndarray, params: tuple[np.ndarray, ...], factor: np.ndarray | float,
+                    cos_o: np.ndarray) -> np.ndarray:
             cols = [self._spectra.eval(s, params + (np.full(s.shape[0], w),)) for w in lam]
             return np.stack(cols, axis=1) * (factor / cos_o)[:, None]
         return self._masked(wi, wo, compute, (lam.size,))
 
-    def eval_rgb(self, wi, wo) -> np.ndarray:
+    def eval_rgb(self, wi: npt.ArrayLike, wo: npt.ArrayLike) -> np.ndarray:
         """f_r as linear sRGB (..., 3): the spectrum's projection (:func:`processing.spectral.rgb_projection`)."""
         projection = rgb_projection(self.wavelengths)
         return self.eval_spectral(wi, wo, self.wavelengths) @ projection.T

@@ -463,3 +463,11 @@ def test_rendered_export_matches_our_prediction_and_mitsubas_own_diffuse(mi, exp
         assert abs(predicted - truth) <= EXPORT_ERROR[name] * truth  # the export's albedo error
     mean, se = render_mean(mi, {"type": "diffuse", "reflectance": {"type": "uniform", "value": 0.6}})
     assert abs(mean - 0.6) <= 5 * se
+
+
+def test_an_anisotropic_ndf_estimate_without_its_v_nodes_is_one_line():
+    from processing.rgl_bsdf import estimate_ndf
+
+    u = np.linspace(0.0, 1.0, 5)
+    with pytest.raises(ValueError, match=r"^estimate_ndf: an anisotropic \(Nv, Nu\) retro-reflection table needs its v"):
+        estimate_ndf(np.ones((4, 5)), u)
