@@ -22,11 +22,14 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any, Mapping, Sequence
 
 import numpy as np
+import numpy.typing as npt
 
 from .files import write_bytes_atomically
 
 if TYPE_CHECKING:  # matplotlib itself is imported where a figure is drawn (module notes)
     from matplotlib.artist import Artist
+    from matplotlib.axes import Axes
+    from matplotlib.figure import Figure
 
 __all__ = ["Run", "Slice", "plot_spectrum", "plot_error_vs_terms", "plot_error_vs_time", "plot_slices",
            "plot_textures", "plot_tradeoff", "fmt", "FIGURE_DPI"]
@@ -98,7 +101,7 @@ class Slice:
 # ----------------------------------------------------------------------------- helpers
 
 
-def _figure(width_in: float, height_in: float):
+def _figure(width_in: float, height_in: float) -> Figure:
     # A bare Figure on an Agg canvas: no pyplot, so no global figure list to leak or close,
     # and no interactive backend is ever selected.
     from matplotlib.backends.backend_agg import FigureCanvasAgg
@@ -109,7 +112,7 @@ def _figure(width_in: float, height_in: float):
     return fig
 
 
-def _save(fig, path) -> Path:
+def _save(fig: Figure, path: str | os.PathLike[str]) -> Path:
     for ax in fig.axes:
         _tidy_log_ticks(ax)
     buf = io.BytesIO()
@@ -117,14 +120,14 @@ def _save(fig, path) -> Path:
     return _write_atomically(path, buf.getvalue())
 
 
-def _write_atomically(path, data: bytes) -> Path:
+def _write_atomically(path: str | os.PathLike[str], data: bytes) -> Path:
     """Replace ``path`` atomically (processing.files), its folder made if need be."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     return write_bytes_atomically(path, data)
 
 
-def _tidy_log_ticks(ax) -> None:
+def _tidy_log_ticks(ax: Axes) -> None:
     """Plain numbers on log axes ("0.02", not "2×10⁻²"), minor labels only at 2 and 5 and only
     when the axis spans under two decades — matplotlib's defaults overlap on short axes."""
     from matplotlib.ticker import FuncFormatter, LogLocator, NullFormatter
@@ -139,13 +142,13 @@ def _tidy_log_ticks(ax) -> None:
         axis.set_minor_formatter(plain if math.log10(max(lim)) - math.log10(min(lim)) < 2 else NullFormatter())
 
 
-def _drawable(values, log_axis: bool) -> np.ndarray:
+def _drawable(values: npt.ArrayLike, log_axis: bool) -> np.ndarray:
     v = np.asarray(values, dtype=np.float64)
     ok = np.isfinite(v)
     return ok & (v > 0) if log_axis else ok
 
 
-def _dropped_note(what: str, values, log_axis: bool) -> list[str]:
+def _dropped_note(what: str, values: npt.ArrayLike, log_axis: bool) -> list[str]:
     """Note on the values of ``what`` that are not drawn (non-finite, or <= 0 on a log axis)."""
     v = np.asarray(values, dtype=np.float64).ravel()
     nan, inf = int(np.isnan(v).sum()), int(np.isinf(v).sum())
@@ -154,18 +157,18 @@ def _dropped_note(what: str, values, log_axis: bool) -> list[str]:
     return [f"{what}: {', '.join(parts)} of {v.size} value(s) not drawn"] if parts else []
 
 
-def _finish(ax, xlabel: str, ylabel: str, title: str) -> None:
+def _finish(ax: Axes, xlabel: str, ylabel: str, title: str) -> None:
     ax.set_xlabel(xlabel)
     ax.set_ylabel(ylabel)
     ax.set_title(title)
     ax.grid(True, which="both", alpha=0.3)
 
 
-def _empty(ax, message: str) -> None:
+def _empty(ax: Axes, message: str) -> None:
     ax.text(0.5, 0.5, message, transform=ax.transAxes, ha="center", va="center", wrap=True)
 
 
-def _set_value_scale(ax, values, axis: str = "y", force_log: bool = False) -> bool:
+def _set_value_scale(ax: Axes, values: npt.ArrayLike, axis: str = "y", force_log: bool = False) -> bool:
     """Log scale when the positive finite values span more than LOG_SCALE_RANGE (or forced
     and possible); returns whether the axis is logarithmic."""
     v = np.asarray(values, dtype=np.float64)
@@ -180,7 +183,8 @@ def _set_value_scale(ax, values, axis: str = "y", force_log: bool = False) -> bo
 # ----------------------------------------------------------------------------- factorization figures
 
 
-def plot_spectrum(singular_values, path, *, chosen_terms: int | None = None, label: str = "") -> list[str]:
+def plot_spectrum(singular_values: npt.ArrayLike, path: str | os.PathLike[str], *, chosen_terms: int | None = None,
+                  label: str = "") -> list[str]:
     """σ_j against j on a log axis; returns notes.
 
     Parameters
@@ -234,7 +238,7 @@ def _panels(runs: Sequence[Run]) -> dict[str, list[Run]]:
     return out or {"": []}
 
 
-def plot_error_vs_terms(runs: Sequence[Run], path) -> list[str]:
+def plot_error_vs_terms(runs: Sequence[Run], path: str | os.PathLike[str]) -> list[str]:
     """Relative error against J, one line per method (log error axis), one panel per group
     side by side (sharing the error axis); returns notes."""
     panels = _panels(runs)
@@ -267,7 +271,7 @@ def plot_error_vs_terms(runs: Sequence[Run], path) -> list[str]:
     return notes
 
 
-def plot_error_vs_time(runs: Sequence[Run], path) -> list[str]:
+def plot_error_vs_time(runs: Sequence[Run], path: str | os.PathLike[str]) -> list[str]:
     """Relative error against wall time, every method and J (log-log), one panel per group;
     returns notes."""
     panels = _panels(runs)
@@ -309,7 +313,8 @@ def plot_error_vs_time(runs: Sequence[Run], path) -> list[str]:
     return notes
 
 
-def plot_slices(slices: Sequence[Slice], path, *, reconstructed_label: str = "reconstructed") -> list[str]:
+def plot_slices(slices: Sequence[Slice], path: str | os.PathLike[str], *,
+                reconstructed_label: str = "reconstructed") -> list[str]:
     """Measured vs reconstructed vs fitted f_r in the plane of incidence, one panel per θi."""
     n = max(len(slices), 1)
     fig = _figure(min(4.2 * n, 13.0), 4.0)
@@ -363,8 +368,9 @@ def plot_slices(slices: Sequence[Slice], path, *, reconstructed_label: str = "re
     return notes
 
 
-def plot_textures(g, h, sigma, resolution: int, path, *, max_zenith_deg: float = 90.0,
-                  axes_of: Mapping | None = None) -> list[str]:
+def plot_textures(g: npt.ArrayLike, h: npt.ArrayLike, sigma: npt.ArrayLike, resolution: int,
+                  path: str | os.PathLike[str], *, max_zenith_deg: float = 90.0,
+                  axes_of: Mapping[str, tuple[str, str, float]] | None = None) -> list[str]:
     """The texture pairs as R×R images (rows φ, columns θ), g_j above h_j; returns notes.
 
     ``g``, ``h``: (N, J) row and column textures [√(1/sr)] in the sequential index
@@ -478,7 +484,7 @@ def plot_tradeoff(rows: Sequence[Mapping[str, Any]], path: str | os.PathLike[str
     return notes
 
 
-def fmt(value, spec: str = ".3g") -> str:
+def fmt(value: Any, spec: str = ".3g") -> str:
     """``format(value, spec)``, or "n/a" for None, NaN and ±inf."""
     if value is None:
         return "n/a"

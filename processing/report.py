@@ -11,10 +11,12 @@ from __future__ import annotations
 import importlib.util
 import logging
 import math
+import os
 from pathlib import Path
-from typing import Mapping, Sequence
+from typing import Any, Mapping, Sequence
 
 import numpy as np
+import numpy.typing as npt
 
 from .figures import (  # noqa: F401
     FIGURE_DPI,
@@ -87,13 +89,14 @@ def fit_lines(fits: Mapping[str, Mapping]) -> list[str]:
     return lines or ["- no fits"]
 
 
-def _rounded(v) -> str:
+def _rounded(v: npt.ArrayLike) -> str:
     a = np.asarray(v, dtype=np.float64)
     return fmt(a) if a.ndim == 0 else "[" + ", ".join(fmt(x) for x in a.ravel()) + "]"
 
 
-def write_processing_report(out_dir, *, title: str, facts: Sequence[str], spectrum, runs: Sequence[Run],
-                            slices: Sequence[Slice], textures: Mapping, fits: Mapping[str, Mapping],
+def write_processing_report(out_dir: str | os.PathLike[str], *, title: str, facts: Sequence[str],
+                            spectrum: npt.ArrayLike, runs: Sequence[Run],
+                            slices: Sequence[Slice], textures: Mapping[str, Any], fits: Mapping[str, Mapping],
                             chosen_terms: int | None = None, spectrum_label: str = "",
                             reconstructed_label: str = "reconstructed", figures_dir: str = "figures",
                             extra_notes: Sequence[str] = (), sections: Sequence[str] = ()) -> list[str]:
@@ -142,7 +145,7 @@ def write_processing_report(out_dir, *, title: str, facts: Sequence[str], spectr
     }
     notes = {k: plot(out / fig[k]) if draw else [] for k, plot in plots.items()}
 
-    def figure(key, alt):
+    def figure(key: str, alt: str) -> list[str]:
         if not draw:
             return ["> note: figure not drawn: matplotlib is not installed (pip install 'gonio[report]')", ""]
         return [f"![{alt}]({fig[key]})", "", *_notes_md(notes[key])]

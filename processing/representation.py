@@ -29,12 +29,18 @@ from __future__ import annotations
 import logging
 import math
 from dataclasses import dataclass
-from typing import Mapping, Sequence
+from typing import Callable, Mapping, Sequence
 
 import numpy as np
+import numpy.typing as npt
 
 from .factorize import Factorization, factorize
 from .matrix import BRDFMatrix, CellState
+
+#: The measured samples a choice is judged at: unit vectors ωi, ωo (S, 3) and f_r (S,).
+Samples = tuple[npt.ArrayLike, npt.ArrayLike, npt.ArrayLike]
+#: The textures' errors as a renderer reads them: (Factorization, BRDFMatrix) -> (held out, against the reconstruction).
+Judge = Callable[[Factorization, BRDFMatrix], tuple[float | None, float | None]]
 
 __all__ = ["Candidate", "Choice", "choose_representation", "DOMAINS", "FITS"]
 
@@ -126,8 +132,8 @@ def _terms_of(c: Candidate) -> int:
 
 def choose_representation(matrices: Mapping[str, BRDFMatrix], *, terms: int | None = None,
                           target_error: float | None = None, method: str = "svd",
-                          domains: Sequence[str] = DOMAINS, fits: Sequence[str] = FITS, samples=None,
-                          seed: int = 0, judge=None, or_best: bool = False) -> Choice:
+                          domains: Sequence[str] = DOMAINS, fits: Sequence[str] = FITS, samples: Samples | None = None,
+                          seed: int = 0, judge: Judge | None = None, or_best: bool = False) -> Choice:
     """Factorize every matrix (one per parametrization) in every domain and fit; choose.
 
     Parameters
@@ -230,7 +236,7 @@ def choose_representation(matrices: Mapping[str, BRDFMatrix], *, terms: int | No
 COMPLETION_TOL, COMPLETION_MAX_ITER = 1e-5, 3000
 
 
-def sample_error(fac: Factorization, m: BRDFMatrix, samples) -> float:
+def sample_error(fac: Factorization, m: BRDFMatrix, samples: Samples) -> float:
     """‖f̂ − f‖/‖f‖ at the samples (wi, wo, f), f̂ read from the factorization's textures
     exactly as they are written (:func:`processing.textures.texture_set`: float32) and as
     a renderer reads them (:class:`processing.textures.TextureBRDF`, nearest cell): the
@@ -248,8 +254,9 @@ def sample_error(fac: Factorization, m: BRDFMatrix, samples) -> float:
     return d / norm if norm else (0.0 if d == 0.0 else float("inf"))
 
 
-def _factorize(m, j, domain, fit, method, seed, target_error=None):
-    if fit == "direct" and target_error is None and repeated_rows(m):
+def _factorize(m: BRDFMatrix, j: int | None, domain: str, fit: str, method: str, seed: int,
+               target_error: float | None = None) -> Factorization:
+    if fit == "direct" and target_error is None and j is not None and repeated_rows(m):
         return factorize_distinct_rows(m, j, domain, method, seed)
     return factorize(m, j, method=method, target_error=target_error, log_domain=domain == "log",
                      empty_as="zeros" if fit == "direct" else "unknown", seed=seed, tol=COMPLETION_TOL,
@@ -304,16 +311,17 @@ def matrix_spectrum(m: BRDFMatrix) -> np.ndarray:
     return np.linalg.svd(mz, compute_uv=False)
 
 
-def _candidate(name: str, m: BRDFMatrix, domain: str, fit: str, terms, target_error, method, seed, samples,
-               judge=None):
+def _candidate(name: str, m: BRDFMatrix, domain: str, fit: str, terms: int | None, target_error: float | None,
+               method: str, seed: int, samples: Samples | None,
+               judge: Judge | None = None) -> tuple[Candidate, Factorization | None]:
     # A J search over a plain SVD (nothing missing, empty cells as zeros) truncates one
     # factorization at the largest J instead of factorizing again for every J tried: the
     # rank-j truncation of an SVD is the rank-j SVD.
     full: list[Factorization] = []
     reuse = target_error is not None and method == "svd" and fit == "direct" and not np.any(m.state == CellState.MISSING)
 
-    def run(j, target=None):
-        if reuse and target is None:
+    def run(j: int | None, target: float | None = None) -> tuple[Candidate, Factorization]:
+        if reuse and target is None and j is not None:  # (j is None only with a target: factorize searches)
             if not full:
                 full.append(_factorize(m, min(terms or MAX_SEARCH_TERMS, min(m.values.shape)), domain, fit, method, seed))
             fac = _truncated(full[0], j, m) if j < full[0].terms else full[0]
@@ -350,12 +358,13 @@ def _truncated(fac: Factorization, j: int, m: BRDFMatrix) -> Factorization:
     return replace(t, relative_error=d / norm if norm else (0.0 if d == 0.0 else float("inf")))
 
 
-def _search(run, target: float, j_max: int):
+def _search(run: Callable[[int], tuple[Candidate, Factorization]], target: float,
+            j_max: int) -> tuple[Candidate, Factorization]:
     """The smallest J <= j_max whose error at the samples is <= target (J = 1, 2, 4, …, then
     bisection, assuming the error does not grow with J); the best tried when none is."""
     tried = {}
 
-    def reaches(j):
+    def reaches(j: int) -> bool:
         tried[j] = run(j)
         return tried[j][0].target_score <= target * (1 + 1e-12)
 
