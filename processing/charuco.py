@@ -137,7 +137,8 @@ def board_to_sample(board: BoardSpec) -> tuple[np.ndarray, np.ndarray]:
     return _R_SB.copy(), np.array([-board.width_m / 2, board.height_m / 2, 0.0])
 
 
-def board_in_camera(board: BoardSpec, rotation: npt.ArrayLike, position_m: npt.ArrayLike) -> tuple[np.ndarray, np.ndarray]:
+def board_in_camera(board: BoardSpec, rotation: npt.ArrayLike,
+                    position_m: npt.ArrayLike) -> tuple[np.ndarray, np.ndarray]:
     """(R_cb (3, 3), t_cb (3,) m), the board's pose in the camera frame (x_c = R_cb X_b + t_cb),
     of a camera at C with rotation R in the sample frame (x_c = R (X_s − C)):
     R_cb = R R_sb, t_cb = R t_sb − R C."""

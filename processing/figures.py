@@ -455,7 +455,8 @@ def plot_tradeoff(rows: Sequence[Mapping[str, Any]], path: str | os.PathLike[str
     notes: list[str] = []
     drawn = False
     for n, (ser, sym) in enumerate(groups):
-        sel = sorted((i for i, r in enumerate(rows) if r["symmetry"] == sym and series[i] == ser), key=lambda i: hours[i])
+        sel = sorted((i for i, r in enumerate(rows) if r["symmetry"] == sym and series[i] == ser),
+                     key=lambda i: hours[i])
         h, e, c = hours[sel], err[sel], cell[sel]
         ok = _drawable(h, log_h) & _drawable(e, log_e)
         name = f"{ser}, {sym}" if several else sym
@@ -472,7 +473,8 @@ def plot_tradeoff(rows: Sequence[Mapping[str, Any]], path: str | os.PathLike[str
             ax.plot(h[cok], c[cok], marker=_MARKERS[n % len(_MARKERS)], ms=3, lw=0.8, ls="--", color=line.get_color(),
                     label=f"{name}: at the cells (noise)")
         for i, x, y in zip(np.array(sel)[ok], h[ok], e[ok]):
-            ax.annotate(labels[i], (x, y), textcoords="offset points", xytext=(5, 4), fontsize=7, color=line.get_color())
+            ax.annotate(labels[i], (x, y), textcoords="offset points", xytext=(5, 4), fontsize=7,
+                        color=line.get_color())
         drawn = True
     if drawn:
         ax.legend(title="design, symmetry reduction" if several else "symmetry reduction", fontsize=7)

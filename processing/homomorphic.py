@@ -62,7 +62,14 @@ import scipy.sparse
 import scipy.sparse.linalg
 
 from .factorize import log_epsilon
-from .geometry import HemisphereGrid, as_directions, half_vector, vector_to_spherical, zenith_limit_deg, zenith_limit_rad
+from .geometry import (
+    HemisphereGrid,
+    as_directions,
+    half_vector,
+    vector_to_spherical,
+    zenith_limit_deg,
+    zenith_limit_rad,
+)
 from .parametrization import Parametrization, get_parametrization
 
 __all__ = ["HomomorphicFactorization", "homomorphic_factorize", "DEFAULT_SMOOTHNESS", "STORAGES"]
@@ -283,7 +290,8 @@ def _errors(f: np.ndarray, fh: np.ndarray, eps: float) -> tuple[float, float]:
     return rel, float(np.sqrt(np.mean(r * r))) if r.size else 0.0
 
 
-def homomorphic_factorize(data: Any, resolution: int | None = None, *, factor_resolution: int | Sequence[int] | None = None,
+def homomorphic_factorize(data: Any, resolution: int | None = None, *,
+                          factor_resolution: int | Sequence[int] | None = None,
                           epsilon: float | None = None, smoothness: float = DEFAULT_SMOOTHNESS,
                           max_zenith_deg: float | None = None, parametrization: str | Parametrization = "standard",
                           weights: str | npt.ArrayLike | None = None,
@@ -369,8 +377,8 @@ def homomorphic_factorize(data: Any, resolution: int | None = None, *, factor_re
                                  f"max_zenith_deg={z:g} (first: sample {int(np.argmax(bad))}); expected directions on the grid")
         wts = _weights(weights, None, values.shape, name)
         rp, rq = _factor_resolution(factor_resolution, 16, name)
-        return _fit(wi, wo, values, wts, np.ones(values.size, bool), values.shape, rp, rq, z, epsilon, smoothness, refine,
-                    t0)
+        return _fit(wi, wo, values, wts, np.ones(values.size, bool), values.shape, rp, rq, z, epsilon, smoothness,
+                    refine, t0)
 
     if hasattr(data, "values") and hasattr(data, "state"):  # a BRDFMatrix
         if resolution is not None and int(resolution) != data.resolution:
@@ -410,7 +418,8 @@ def _factor_resolution(fr: int | Sequence[int] | None, default: int, name: str) 
     given: Any = default if fr is None else fr  # an integer or a pair, checked here
     pair = (given, given) if np.ndim(given) == 0 else tuple(given)
     if len(pair) != 2 or any(isinstance(r, bool) or not isinstance(r, (int, np.integer)) or r < 1 for r in pair):
-        raise ValueError(f"{name}: factor_resolution must be an integer >= 1 or a pair (R_p, R_q) of them, got {given!r}")
+        raise ValueError(f"{name}: factor_resolution must be an integer >= 1 or a pair (R_p, R_q) of them, "
+                         f"got {given!r}")
     return int(pair[0]), int(pair[1])
 
 

@@ -57,7 +57,13 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from .geometry import half_diff_angles, half_diff_to_directions, spherical_to_vector, zenith_limit_deg, zenith_limit_rad
+from .geometry import (
+    half_diff_angles,
+    half_diff_to_directions,
+    spherical_to_vector,
+    zenith_limit_deg,
+    zenith_limit_rad,
+)
 from .matrix import CellState
 from .models import BRDF
 from .samples import bin_sums, binned_mean_and_m2, checked_samples, variance_of_mean
@@ -172,7 +178,8 @@ class IsotropicTable(BRDF):
         return float(np.count_nonzero(self.state == state)) / self.state.size
 
     @staticmethod
-    def centre_angles(shape: tuple[int, int, int], reciprocal: bool = True) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def centre_angles(shape: tuple[int, int, int],
+                      reciprocal: bool = True) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(θh, θd, φd) [rad] of the bin centres along each axis (module notes)."""
         n_h, n_d, n_p = _check_shape(shape)
         period = np.pi if reciprocal else 2 * np.pi

@@ -95,7 +95,8 @@ def apply_distortion(x: npt.ArrayLike, y: npt.ArrayLike, dist_coeffs: npt.ArrayL
     return x * radial + 2 * p1 * x * y + p2 * (r2 + 2 * x * x), y * radial + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y
 
 
-def invert_distortion(xd: npt.ArrayLike, yd: npt.ArrayLike, dist_coeffs: npt.ArrayLike) -> tuple[np.ndarray, np.ndarray]:
+def invert_distortion(xd: npt.ArrayLike, yd: npt.ArrayLike,
+                      dist_coeffs: npt.ArrayLike) -> tuple[np.ndarray, np.ndarray]:
     """Undistorted normalized coordinates (x, y) of distorted ones (x_d, y_d) (any shape):
     the inverse of :func:`apply_distortion` by Newton's method with the analytic Jacobian.
 

@@ -226,7 +226,8 @@ def _render_lights(what: str, path: Path, flat: bool, size: int, lights: dict, e
 
 def render_sphere_mitsuba(bsdf_path: str | os.PathLike[str], *, size: int = 128, light: str = "point",
                           light_direction: npt.ArrayLike | None = None, irradiance: float = 1.0,
-                          environment: Environment = STUDIO, spp: int | None = None, seed: int = 0) -> np.ndarray | None:
+                          environment: Environment = STUDIO, spp: int | None = None,
+                          seed: int = 0) -> np.ndarray | None:
     """Radiance image [W/(m² sr)] of :func:`processing.preview.render_sphere`'s sphere with
     Mitsuba 3's ``measured`` BSDF reading ``bsdf_path`` (module notes), or None without Mitsuba.
 

@@ -255,8 +255,8 @@ def _fill_missing(values: np.ndarray, what: str) -> np.ndarray:
     return filled.reshape(values.shape)
 
 
-def estimate_ndf(retro: npt.ArrayLike, u: np.ndarray, v: np.ndarray | None = None, *, iterations: int = POWER_ITERATIONS,
-                 floor: float = NDF_FLOOR) -> tuple[np.ndarray, np.ndarray]:
+def estimate_ndf(retro: npt.ArrayLike, u: np.ndarray, v: np.ndarray | None = None, *,
+                 iterations: int = POWER_ITERATIONS, floor: float = NDF_FLOOR) -> tuple[np.ndarray, np.ndarray]:
     """D and σ on the format's grid from retro-reflection values (module notes, step 1).
 
     Parameters

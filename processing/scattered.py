@@ -808,7 +808,8 @@ class ScatteredBRDF(BRDF):
         return BRDFMatrix(int(resolution), zmax, vals.reshape(shape), count.reshape(shape), variance.reshape(shape),
                           state.reshape(shape), self.isotropic, self.reciprocal, p.name)
 
-    def _at_centres(self, wi: np.ndarray, wo: np.ndarray, valid: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def _at_centres(self, wi: np.ndarray, wo: np.ndarray,
+                    valid: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(values, covered, CellState) of flat cell centres: evaluated where ``valid`` (0
         elsewhere), MEASURED where covered, MISSING where not, EMPTY where not valid."""
         vals = np.zeros(valid.shape)

@@ -72,7 +72,13 @@ import numpy as np
 import numpy.typing as npt
 
 from .files import atomic_path
-from .geometry import HemisphereGrid, as_directions, vector_to_spherical, zenith_limit_deg, zenith_limit_rad
+from .geometry import (
+    HemisphereGrid,
+    as_directions,
+    vector_to_spherical,
+    zenith_limit_deg,
+    zenith_limit_rad,
+)
 from .parametrization import PARAMETRIZATIONS, Parametrization, get_parametrization
 
 if TYPE_CHECKING:
@@ -207,8 +213,9 @@ class TextureSet:
         return np.exp(np.minimum(m, 700.0)) - self.epsilon if self.domain == "log" else m
 
 
-def texture_set(fac: Factorization, *, max_zenith_deg: float = 90.0, parametrization: str | Parametrization = "standard",
-                channel: str = "Y", what: str = "texture_set") -> TextureSet:
+def texture_set(fac: Factorization, *, max_zenith_deg: float = 90.0,
+                parametrization: str | Parametrization = "standard", channel: str = "Y",
+                what: str = "texture_set") -> TextureSet:
     """The textures of a factorization exactly as :func:`write_textures` stores them and
     :func:`read_textures` reads them back (float32 factors, widened), without a file: what
     an error of "the textures" is computed on, so that the figure is the file's.
