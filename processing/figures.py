@@ -19,7 +19,7 @@ import math
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Mapping, Sequence
+from typing import TYPE_CHECKING, Any, Callable, Mapping, Sequence
 
 import numpy as np
 import numpy.typing as npt
@@ -220,11 +220,17 @@ def plot_spectrum(singular_values: npt.ArrayLike, path: str | os.PathLike[str], 
     return notes
 
 
-def _by_method(runs: Sequence[Run]) -> dict[str, list[Run]]:
+def _grouped(runs: Sequence[Run], key: Callable[[Run], str]) -> dict[str, list[Run]]:
+    """Runs by ``key``, in first-seen order."""
     out: dict[str, list[Run]] = {}
     for r in runs:
-        out.setdefault(r.method, []).append(r)
-    return {m: sorted(rs, key=lambda r: r.terms) for m, rs in out.items()}
+        out.setdefault(key(r), []).append(r)
+    return out
+
+
+def _by_method(runs: Sequence[Run]) -> dict[str, list[Run]]:
+    """Runs by method, each in J order (one line each)."""
+    return {m: sorted(rs, key=lambda r: r.terms) for m, rs in _grouped(runs, lambda r: r.method).items()}
 
 
 _MARKERS = "osD^vP*X"
@@ -232,10 +238,7 @@ _MARKERS = "osD^vP*X"
 
 def _panels(runs: Sequence[Run]) -> dict[str, list[Run]]:
     """Runs by group, in first-seen order (one panel each, side by side)."""
-    out: dict[str, list[Run]] = {}
-    for r in runs:
-        out.setdefault(r.group, []).append(r)
-    return out or {"": []}
+    return _grouped(runs, lambda r: r.group) or {"": []}
 
 
 def plot_error_vs_terms(runs: Sequence[Run], path: str | os.PathLike[str]) -> list[str]:

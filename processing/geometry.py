@@ -33,10 +33,7 @@ def as_directions(v: npt.ArrayLike, name: str = "direction", dtype: npt.DTypeLik
     v = np.asarray(v)
     if v.shape[-1:] != (3,):
         raise ValueError(f"{name}: expected an array of 3-vectors with shape (..., 3), got shape {v.shape}")
-    if dtype is not None:
-        v = v.astype(dtype, copy=False)
-    elif not np.issubdtype(v.dtype, np.floating):
-        v = v.astype(np.float64)
+    v = _floating(v, dtype)
     n2 = np.einsum("...i,...i->...", v, v)
     bad = np.abs(n2 - 1) > UNIT_TOLERANCE  # NaN compares False: NaN passes through
     if np.any(bad):
@@ -46,6 +43,13 @@ def as_directions(v: npt.ArrayLike, name: str = "direction", dtype: npt.DTypeLik
             f"(e.g. |v| = {float(np.sqrt(n2[idx])):.6g} at index {idx}); pass unit direction vectors"
         )
     return v / np.sqrt(n2)[..., None]
+
+
+def _floating(a: np.ndarray, dtype: npt.DTypeLike | None) -> np.ndarray:
+    """``a`` in ``dtype``, or else in its own floating type (float32 stays float32), integers as float64."""
+    if dtype is not None:
+        return a.astype(dtype, copy=False)
+    return a if np.issubdtype(a.dtype, np.floating) else a.astype(np.float64)
 
 
 #: Rounding allowance of :func:`as_cosines`, in units of the dtype's machine epsilon. A
@@ -66,11 +70,7 @@ def as_cosines(c: npt.ArrayLike, name: str = "cosine", lo: float = -1.0, hi: flo
     Integer input is promoted to float64; float32 stays float32 (and gets the float32
     allowance) unless ``dtype`` asks for another floating type.
     """
-    c = np.asarray(c)
-    if dtype is not None:
-        c = c.astype(dtype, copy=False)
-    elif not np.issubdtype(c.dtype, np.floating):
-        c = c.astype(np.float64)
+    c = _floating(np.asarray(c), dtype)
     tol = ulps * np.finfo(c.dtype).eps
     bad = (c < lo - tol) | (c > hi + tol)  # NaN compares False: NaN passes through
     if np.any(bad):
@@ -177,6 +177,10 @@ def _snap_to_edges(x: npt.ArrayLike) -> np.ndarray:
     edge = np.rint(x)
     return np.where(np.abs(x - edge) <= EDGE_SNAP, edge, x)
 
+
+#: Slack on a zenith limit when deciding whether a direction or a cell centre is within it
+#: [rad]: one computed to lie on the limit (rounding) is inside.
+ZENITH_SLACK = 1e-12
 
 #: θ spacings of a :class:`HemisphereGrid`.
 SPACINGS = ("uniform", "sqrt")
@@ -308,7 +312,7 @@ class HemisphereGrid:
     def cell_of(self, w: npt.ArrayLike) -> np.ndarray:
         """Sequential index of the cell containing each direction (..., 3); −1 outside the grid."""
         theta, phi = vector_to_spherical(w)
-        inside = np.isfinite(theta) & np.isfinite(phi) & (theta <= self.max_zenith + 1e-12)
+        inside = np.isfinite(theta) & np.isfinite(phi) & (theta <= self.max_zenith + ZENITH_SLACK)
         return np.where(inside, self._containing_cell((theta, phi)), -1)
 
     def _containing_cell(self, angles: tuple[np.ndarray, np.ndarray]) -> np.ndarray:

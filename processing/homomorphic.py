@@ -63,6 +63,7 @@ import scipy.sparse.linalg
 
 from .factorize import log_epsilon
 from .geometry import (
+    ZENITH_SLACK,
     HemisphereGrid,
     as_directions,
     half_vector,
@@ -371,7 +372,7 @@ def homomorphic_factorize(data: Any, resolution: int | None = None, *,
             raise ValueError(f"{name}: wi or wo holds NaN directions; expected unit vectors")
         zlim = zenith_limit_rad(z)
         for label, w in (("wi", wi), ("wo", wo)):
-            bad = (w[:, 2] <= 0) | (vector_to_spherical(w)[0] > zlim + 1e-12)
+            bad = (w[:, 2] <= 0) | (vector_to_spherical(w)[0] > zlim + ZENITH_SLACK)
             if bad.any():
                 raise ValueError(f"{name}: {int(bad.sum())} sample(s) have {label} at or below the horizon or beyond "
                                  f"max_zenith_deg={z:g} (first: sample {int(np.argmax(bad))}); expected directions on the grid")

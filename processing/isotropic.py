@@ -58,6 +58,7 @@ import numpy as np
 import numpy.typing as npt
 
 from .geometry import (
+    ZENITH_SLACK,
     half_diff_angles,
     half_diff_to_directions,
     spherical_to_vector,
@@ -74,9 +75,6 @@ log = logging.getLogger(__name__)
 
 #: Evaluation modes of an :class:`IsotropicTable`.
 INTERPOLATIONS = ("linear", "nearest")
-#: Slack on the zenith limit when deciding validity [rad] (a centre computed to lie on the
-#: limit, by rounding, is inside) — as :mod:`processing.parametrization`.
-_ZENITH_SLACK = 1e-12
 #: Queries evaluated per batch (8 corners × channels of temporaries each).
 _BATCH = 200_000
 
@@ -197,7 +195,7 @@ class IsotropicTable(BRDF):
         limit = zenith_limit_rad(zenith_limit_deg(max_zenith_deg, "IsotropicTable"))
         valid = (wi[..., 2] > 0) & (wo[..., 2] > 0)
         for w in (wi, wo):
-            valid &= np.arctan2(np.hypot(w[..., 0], w[..., 1]), w[..., 2]) <= limit + _ZENITH_SLACK
+            valid &= np.arctan2(np.hypot(w[..., 0], w[..., 1]), w[..., 2]) <= limit + ZENITH_SLACK
         return wi, wo, valid
 
     def bin_index(self, wi: np.ndarray, wo: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -384,7 +382,7 @@ class IsotropicTable(BRDF):
         if limit < np.pi / 2:  # above the horizon but beyond the table: no data
             beyond = np.zeros(wi.shape[0], dtype=bool)
             for w in (wi, wo):
-                beyond |= np.arctan2(np.hypot(w[:, 0], w[:, 1]), w[:, 2]) > limit + _ZENITH_SLACK
+                beyond |= np.arctan2(np.hypot(w[:, 0], w[:, 1]), w[:, 2]) > limit + ZENITH_SLACK
             out[beyond & above.reshape(-1)] = np.nan
         out = out.reshape(lead + out.shape[1:])
         return out if self.channels is not None else out[..., 0]

@@ -29,6 +29,7 @@ import numpy as np
 import numpy.typing as npt
 
 from .geometry import (
+    ZENITH_SLACK,
     HemisphereGrid,
     half_diff_angles,
     half_diff_to_directions,
@@ -42,10 +43,6 @@ from .geometry import (
 __all__ = ["Parametrization", "PARAMETRIZATIONS", "get_parametrization"]
 
 log = logging.getLogger(__name__)
-
-#: Slack on the zenith limit when deciding a cell centre's validity [rad]: a centre computed
-#: to lie on the limit (rounding) is inside.
-_ZENITH_SLACK = 1e-12
 
 
 @dataclass(frozen=True)
@@ -192,7 +189,7 @@ def _inside(wi: np.ndarray, wo: np.ndarray, max_zenith_deg: float) -> np.ndarray
     """Both directions above the horizon and within the zenith limit."""
     limit = zenith_limit_rad(float(max_zenith_deg))
     ti, to = vector_to_spherical(wi)[0], vector_to_spherical(wo)[0]
-    return (wi[..., 2] > 0) & (wo[..., 2] > 0) & (ti <= limit + _ZENITH_SLACK) & (to <= limit + _ZENITH_SLACK)
+    return (wi[..., 2] > 0) & (wo[..., 2] > 0) & (ti <= limit + ZENITH_SLACK) & (to <= limit + ZENITH_SLACK)
 
 
 STANDARD = Parametrization("standard", "ωi", "ωo")
