@@ -23,5 +23,7 @@ export_lazily(__name__, {
     ".campaign": "Campaign Grid load_campaign parse_campaign",
     ".planner": "Plan make_plan plan_configurations",
     ".run.runner": "RunFault RunInterrupted Runner",
-    ".run.folder": "RunResult export_csv folder_status run_campaign",
+    ".run.folder": "RunResult folder_status",
+    ".run.staged": "run_campaign",
+    ".products.export": "export_csv",
 })

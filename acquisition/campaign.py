@@ -70,7 +70,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Mapping
 
-from acquisition.designs import ADAPTIVE_KEYS, DESIGN_KINDS, HALF_DIFF_KEYS, AdaptiveDesign, Design, parse_design
+from acquisition.designs import DESIGN_KEYS, DESIGN_KINDS, DESIGNS, DesignSettings, UniformDesign, parse_design
 from drivers.config import Table, loads_toml, read_config_text
 
 #: How a white standard gets into the beam (``[reference] white_mode``; acquisition.run.white).
@@ -87,7 +87,7 @@ KEYS = {
     "": ("campaign", "grid", "design", "symmetry", "capture", "reference", "scan"),
     "campaign": ("name", "sample", "seed"),
     "grid": ("resolution", "max_zenith_deg", "theta_i_deg", "phi_i_deg", "theta_o_deg", "phi_o_deg"),
-    "design": ("kind",) + HALF_DIFF_KEYS + ADAPTIVE_KEYS,
+    "design": DESIGN_KEYS,
     "symmetry": ("isotropic", "reciprocal"),
     "capture": ("exposures_s", "repeats"),
     "reference": ("dark_every", "white_every_s", "white_reflectance", "white_config_deg", "white_mode"),
@@ -97,14 +97,15 @@ KEYS = {
 
 @dataclass(frozen=True)
 class Scan:
-    """``[scan]``: a continuous (fly) scan's speed along its paths.
+    """``[scan]``: how the arms measure (``mode``), and a fly scan's speed along its paths.
 
     ``velocity_deg_s`` is the lead joint's profile velocity; when it is not given, it is
     ``max_smear_deg`` divided by the detector's integration window (so one reading averages
-    over at most that much of the path), capped by the axes' maxima.
+    over at most that much of the path), capped by the axes' maxima. Stop-and-go (the
+    default, also without a ``[scan]`` table) has neither.
     """
 
-    mode: str = "fly"
+    mode: str = "stop-and-go"
     velocity_deg_s: float | None = None
     max_smear_deg: float = DEFAULT_MAX_SMEAR_DEG
 
@@ -149,20 +150,32 @@ class Campaign:
     path: str = "<campaign>"
     #: The file's exact text: a changed campaign file is a different campaign.
     text: str = ""
-    #: The sampling design ([design]; acquisition.designs); None: the uniform [grid].
-    design: Design | AdaptiveDesign | None = None
-    #: A fly scan ([scan] mode = "fly"); None: stop and go at every configuration.
-    scan: Scan | None = None
+    #: The sampling design ([design]; acquisition.designs): the uniform [grid] by default.
+    design: DesignSettings = UniformDesign()
+    #: How the arms measure ([scan]): stop and go at every configuration by default.
+    scan: Scan = Scan()
 
     @property
     def fingerprint(self) -> str:
         """SHA-256 of the campaign as written (its text, or its fields when built in Python)."""
         fields = {k: v for k, v in self.__dict__.items() if k not in ("path", "text")}
-        for key in ("design", "scan"):  # a campaign without them: its fingerprint as before they existed
-            if fields.get(key) is None:
-                fields.pop(key, None)
+        # the defaults: a campaign's fingerprint as before designs and scans existed
+        if self.design == UniformDesign():
+            fields.pop("design")
+        if self.scan == Scan():
+            fields.pop("scan")
         source = self.text or repr(fields)
         return hashlib.sha256(source.encode()).hexdigest()
+
+
+def journal_campaign(meta: Mapping[str, str], folder: str | Path) -> Campaign | None:
+    """The campaign a journal's meta holds (its text, as run), parsed; None for a campaign
+    built in Python (no text). Errors name ``folder/campaign.toml``."""
+    text = meta.get("campaign_text", "")
+    if not text:
+        return None
+    where = Path(folder) / "campaign.toml"
+    return parse_campaign(loads_toml(text, where), where, text)
 
 
 def load_campaign(path: str | Path) -> Campaign:
@@ -233,8 +246,8 @@ def parse_campaign(data: Mapping[str, Any], path: str | Path = "<campaign>", tex
 
     d = doc.table("design", None, keys=KEYS["design"])
     kind = d.get("kind", str, "uniform", choices=DESIGN_KINDS) if d is not None else "uniform"
-    if kind == "uniform":
-        parse_design(d, kind, False, False)  # a half-diff key beside kind = "uniform": said before the grid's errors
+    if DESIGNS[kind].USES_GRID:
+        parse_design(d, kind, False, False)  # another design's key beside it: said before the grid's errors
         grid = _parse_grid(doc.table("grid", keys=KEYS["grid"]))
     else:
         grid = _parse_design_grid(doc.table("grid", None, keys=KEYS["grid"]), kind)
@@ -285,17 +298,17 @@ def parse_campaign(data: Mapping[str, Any], path: str | Path = "<campaign>", tex
                     white_every, rho, white_cfg, white_mode, str(path), text, design, scan)
 
 
-def _parse_scan(t: Table | None) -> Scan | None:
-    """``[scan]``; None for stop-and-go (the default, also when written out)."""
+def _parse_scan(t: Table | None) -> Scan:
+    """``[scan]``; stop-and-go without one (the default, also when written out)."""
     if t is None:
-        return None
+        return Scan()
     mode = t.get("mode", str, "stop-and-go", choices=SCAN_MODES)
     if mode == "stop-and-go":
         for key in ("velocity_deg_s", "max_smear_deg"):
             if t.has(key):
                 raise t.error(key, 'applies to mode = "fly"')
         t.finish()
-        return None
+        return Scan()
     if t.has("velocity_deg_s") and t.has("max_smear_deg"):
         raise t.error("max_smear_deg", "give either velocity_deg_s or max_smear_deg, not both")
     velocity = t.get("velocity_deg_s", float, None,

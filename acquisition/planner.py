@@ -28,13 +28,13 @@ from itertools import permutations
 import numpy as np
 
 from acquisition.campaign import Campaign
-from acquisition.designs import STRUCTURAL_REASONS, AdaptiveDesign, half_diff_configurations
+from acquisition.designs import STRUCTURAL_REASONS
+from acquisition.designs.base import Configurations
 from acquisition.run.schedule import reference_counts, reference_time_s, takes_darks
 from drivers.detector_timing import detector_timing
 from drivers.kinematics import REASONS, classify, wrap_deg
 from drivers.motion import trapezoid_time_s
 from drivers.rig import RigConfig
-from processing.geometry import HemisphereGrid
 
 log = logging.getLogger(__name__)
 
@@ -76,8 +76,9 @@ class Plan:
             "to_measure": len(self),
             "estimate_s": dict(self.estimate),
         }
-        if self.campaign.design is not None:  # a uniform campaign's summary stays as it was
-            out["design"] = {**self.campaign.design.summary(), "max_zenith_deg": self.campaign.grid.max_zenith_deg}
+        design = self.campaign.design.summary()
+        if design is not None:  # a uniform campaign's summary stays as it was before designs
+            out["design"] = {**design, "max_zenith_deg": self.campaign.grid.max_zenith_deg}
         return out
 
     def to_json(self) -> dict:
@@ -85,19 +86,6 @@ class Plan:
                  "phi_o_deg": float(self.phi_o[i]), "theta_o_deg": float(self.theta_o[i]),
                  "joints_deg": {n: float(v[i]) for n, v in self.joints.items()}} for i in range(len(self))]
         return {**self.summary(), "configurations": rows}
-
-
-def grid_configurations(campaign: Campaign):
-    """(φi, θi, φo, θo) [deg] of the whole grid, in lexicographic (naive) order."""
-    g = campaign.grid
-    if g.resolution is not None:  # not g.explicit
-        cells = HemisphereGrid(g.resolution, np.radians(g.max_zenith_deg))
-        phi, theta = (np.degrees(a) for a in cells.angles())
-        k, l = np.divmod(np.arange(cells.size**2), cells.size)  # rows ωi (k), columns ωo (l)
-        return wrap_deg(phi[k]), theta[k], wrap_deg(phi[l]), theta[l]
-    mesh = np.meshgrid(g.phi_i_deg, g.theta_i_deg, g.phi_o_deg, g.theta_o_deg, indexing="ij")
-    p_i, t_i, p_o, t_o = (m.ravel() for m in mesh)
-    return wrap_deg(p_i), t_i, wrap_deg(p_o), t_o
 
 
 def _q(a) -> np.ndarray:
@@ -123,21 +111,13 @@ def symmetry_keys(campaign: Campaign, phi_i, theta_i, phi_o, theta_o) -> np.ndar
     return np.where(b_smaller[:, None], b, a)
 
 
-def design_configurations(campaign: Campaign, rig: RigConfig | None = None):
+def design_configurations(campaign: Campaign, rig: RigConfig | None = None) -> Configurations:
     """(φi, θi, φo, θo) [deg] of the campaign's full design in its order, and the structural
-    code of each (0, or 1 + an index into :data:`acquisition.designs.STRUCTURAL_REASONS`);
-    None for the codes of the uniform grid (nothing there is structurally empty). An adaptive
-    design's are its pilot's (:func:`acquisition.designs.adaptive_stages.pilot_configurations`: they depend
-    on the rig's separation and zenith limit); its later stages are decided from the data."""
-    if campaign.design is None:
-        return (*grid_configurations(campaign), None)
-    if isinstance(campaign.design, AdaptiveDesign):
-        from acquisition.designs.adaptive_stages import pilot_configurations
-
-        if rig is None:
-            raise ValueError(f"{campaign.path}: an adaptive design's pilot depends on the rig; plan it with the rig")
-        return pilot_configurations(campaign, rig)
-    return half_diff_configurations(campaign.design, campaign.grid.max_zenith_deg, campaign.reciprocal)
+    code of each (0, or 1 + an index into :data:`acquisition.designs.STRUCTURAL_REASONS`; None:
+    nothing is structurally empty, as on the uniform grid): the design's own
+    (:meth:`acquisition.designs.base.DesignSettings.configurations`; an adaptive design's are
+    its pilot's, which depend on the rig)."""
+    return campaign.design.configurations(campaign, rig)
 
 
 def classify_design(rig: RigConfig, phi_i, theta_i, phi_o, theta_o, structural=None):
@@ -316,22 +296,6 @@ def make_plan(campaign: Campaign, rig: RigConfig, *, configurations=None) -> Pla
     return plan
 
 
-def design_keys(campaign: Campaign) -> str:
-    """The campaign file's keys that decide where it measures, with their values (for a
-    message about what they leave)."""
-    d, g = campaign.design, campaign.grid
-    zenith = f"[grid] max_zenith_deg = {g.max_zenith_deg:g}"
-    if d is None:
-        if g.explicit:
-            return "[grid] theta_i_deg, phi_i_deg, theta_o_deg, phi_o_deg"
-        return f"[grid] resolution = {g.resolution}, max_zenith_deg = {g.max_zenith_deg:g}"
-    if isinstance(d, AdaptiveDesign):
-        return f"[design] pilot_steps = {d.pilot_steps} with {zenith}"
-    steps = ", ".join(f"{k} = {getattr(d, k)}" for k in ("theta_h_steps", "theta_d_steps", "phi_d_steps", "phi_h_steps")
-                      if k != "phi_h_steps" or d.phi_h_steps > 1)
-    return f"[design] {steps} with {zenith}"
-
-
 def check_something_to_measure(plan: Plan) -> None:
     """Refuse a plan with no configuration: a campaign whose grid (or design) the symmetry and
     the rig leave empty would otherwise "succeed" with 0 of 0 samples. One line naming the
@@ -339,7 +303,7 @@ def check_something_to_measure(plan: Plan) -> None:
     if len(plan):
         return
     reasons = ", ".join(f"{reason} {n:,}" for reason, n in plan.left_out.items() if n)
-    raise ValueError(f"{plan.campaign.path}: {design_keys(plan.campaign)} leaves no configuration to measure on rig "
+    raise ValueError(f"{plan.campaign.path}: {plan.campaign.design.keys(plan.campaign)} leaves no configuration to measure on rig "
                      f"{plan.rig.name!r} ({plan.rig.path}): all {plan.full_grid:,} left out ({reasons or 'none planned'}); "
                      "expected a grid or design with at least one configuration the rig can measure")
 

@@ -200,7 +200,7 @@ def compare(args) -> None:
 def speed(args) -> None:
     from acquisition.planner import make_plan
     from acquisition.reduction.reduce import load_samples
-    from acquisition.run.folder import run_campaign
+    from acquisition.run.staged import run_campaign
     from acquisition.study.fast_study import simulate_plan
 
     campaign, rig = _demo(args.resolution)

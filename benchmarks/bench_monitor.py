@@ -109,7 +109,7 @@ def main(argv=None) -> int:
     from simulator.clock import VirtualClock
 
     try:
-        from acquisition.run.folder import run_campaign
+        from acquisition.run.staged import run_campaign
     except ImportError:  # before the rename
         from acquisition.session import run_campaign
 

@@ -5,7 +5,7 @@
 The folder: the demo rig (``acquisition/defaults/demo_rig.toml``) measuring an adaptive
 campaign (``[design] kind = "adaptive"``, isotropic and reciprocal, θ up to 80°) whose
 ``budget_h`` buys about ``--samples`` samples, run with ``gonio run --simulate``'s own
-:func:`acquisition.run.folder.run_campaign`. It is built once and kept in
+:func:`acquisition.run.staged.run_campaign`. It is built once and kept in
 ``benchmarks/.cache/`` (ignored by git; delete it to rebuild), keyed by the campaign's text.
 
 Then, on fresh products folders, the stages of :func:`acquisition.products.process.process_folder`,
@@ -92,7 +92,7 @@ SAMPLES_PER_HOUR = 5400.0
 def adaptive_folder(samples: int) -> Path:
     """The cached simulated adaptive campaign folder of about ``samples`` samples."""
     from acquisition.campaign import parse_campaign
-    from acquisition.run.folder import run_campaign
+    from acquisition.run.staged import run_campaign
     from drivers.rig import load_rig
 
     text = CAMPAIGN.format(budget_h=max(0.05, samples / SAMPLES_PER_HOUR))

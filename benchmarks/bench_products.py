@@ -3,7 +3,7 @@
     OPENBLAS_NUM_THREADS=1 .venv/bin/python benchmarks/bench_products.py [--cases all|NAME,...] [--budget-h H]
 
 Each case is a campaign folder measured on the demo rig (``acquisition/defaults/demo_rig.toml``)
-by ``gonio run --simulate``'s own :func:`acquisition.run.folder.run_campaign`, built once and kept
+by ``gonio run --simulate``'s own :func:`acquisition.run.staged.run_campaign`, built once and kept
 in ``benchmarks/.cache/`` (ignored by git; delete it to rebuild), keyed by the campaign's and
 the rig's text:
 
@@ -112,7 +112,7 @@ def rig_text(case: Case) -> str:
 def case_folder(name: str, case: Case) -> Path:
     """The cached simulated campaign folder of ``case`` (built with ``gonio run --simulate``'s runner)."""
     from acquisition.campaign import parse_campaign
-    from acquisition.run.folder import run_campaign
+    from acquisition.run.staged import run_campaign
     from drivers.rig import load_rig
 
     text, rig = campaign_text(case), rig_text(case)

@@ -20,7 +20,7 @@ holder's PID, command line and since when — before anything is sent.
 - Within one process holds are counted (re-entrant): the bench holds all its ports first,
   then each driver holds its own again as it opens it.
 
-:func:`hold` and :func:`holder` take any lock file: ``acquisition.folder_lock`` uses them
+:func:`hold` and :func:`holder` take any lock file: ``acquisition.run.folder_lock`` uses them
 for the campaign folder's lock.
 """
 

@@ -65,7 +65,7 @@ def simulated_demo_folder(tmp_path_factory, resolution: int | None = None) -> Pa
 
     def build(folder: Path) -> None:
         from acquisition.campaign import parse_campaign
-        from acquisition.run.folder import run_campaign
+        from acquisition.run.staged import run_campaign
         from drivers.rig import parse_rig
 
         rig = parse_rig(tomllib.loads((DEFAULTS / "demo_rig.toml").read_text()), "demo_rig.toml")

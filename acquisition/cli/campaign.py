@@ -89,29 +89,21 @@ def _campaign_on_rig(p) -> None:
 
 def cmd_plan(args) -> int:
     from acquisition.campaign import load_campaign
-    from acquisition.designs import AdaptiveDesign
-    from acquisition.planner import check_something_to_measure, make_plan
+    from acquisition.methods import method_for
+    from acquisition.planner import check_something_to_measure
     from acquisition.run.folder import check_sample
     from acquisition.run.journal import write_file_atomically
+    from acquisition.scans.fly import FlyPlan
     from drivers.rig import load_rig
 
     campaign, rig = load_campaign(args.campaign), load_rig(args.rig)
     check_sample(rig)  # the rig whole, as gonio run checks it
     t0 = time.perf_counter()
-    fly = None
-    adaptive = campaign.design is not None and campaign.design.kind == "adaptive"
-    if adaptive and campaign.scan is not None:  # the flown pilot: sweeps in the specular plane
-        from acquisition.designs.adaptive_fly import build_fly_plan, pilot_fly_stage
-
-        fly = build_fly_plan(campaign, rig, [pilot_fly_stage(campaign, rig)])
-        plan = fly.plan
-    else:
-        plan = make_plan(campaign, rig)
+    method = method_for(campaign)
+    first = method.first_plan(campaign, rig)  # a staged design's: its pilot (flown: sweeps in the specular plane)
+    fly = first if isinstance(first, FlyPlan) else None
+    plan = first.plan if fly is not None else first
     check_something_to_measure(plan)  # an empty campaign: one line, exit 2, nothing written
-    if campaign.scan is not None and fly is None:  # a fly scan: its paths, built on the stop-and-go plan
-        from acquisition.scans.fly import plan_fly
-
-        fly = plan_fly(campaign, rig, plan)
     seconds = time.perf_counter() - t0
     summary = plan.summary() if fly is None else fly.summary()
     if args.out:
@@ -122,15 +114,16 @@ def cmd_plan(args) -> int:
         return 0
     e = plan.estimate
     print(f"campaign {campaign.name} on rig {rig.name} ({rig.kinematics}), planned in {seconds:.2f} s")
-    if campaign.design is not None:
-        print(f"  design: {campaign.design.describe()}, zenith limit {campaign.grid.max_zenith_deg:g} deg")
-        if isinstance(campaign.design, AdaptiveDesign):  # only the pilot is known before anything is measured
+    described = campaign.design.describe()
+    if described is not None:
+        print(f"  design: {described}, zenith limit {campaign.grid.max_zenith_deg:g} deg")
+        if method.staged:  # only the pilot is known before anything is measured
             print(f"  the pilot below{' (flown: sweeps in the specular plane)' if fly is not None else ''}; later "
-                  f"stages are decided from the data, up to {campaign.design.budget_h:g} planned h in all")
+                  "stages are decided from the data, within the design's budget of planned hours")
         print(f"  configurations in the full design{plan.full_grid:>10,}")
     else:
         print(f"  configurations in the full grid  {plan.full_grid:>10,}")
-    if adaptive and fly is not None:  # the pilot's sweeps: no stop-and-go plan to compare with
+    if method.staged and fly is not None:  # the pilot's sweeps: no stop-and-go plan to compare with
         _print_fly(fly, stop_and_go=False)
         if args.out:
             print(f"wrote {args.out}")
@@ -194,8 +187,8 @@ class Progress:
 
 def cmd_run(args) -> int:
     from acquisition.campaign import load_campaign
-    from acquisition.run.folder import run_campaign
     from acquisition.run.runner import RunFault, RunInterrupted, StopSignals
+    from acquisition.run.staged import run_campaign
     from drivers.errors import DeviceError, LimitError
     from drivers.rig import load_rig
 
@@ -303,7 +296,7 @@ def cmd_folder_status(folder: Path) -> int:
 
 
 def cmd_export(args) -> int:
-    from acquisition.run.folder import export_csv
+    from acquisition.products.export import export_csv
 
     got = export_csv(args.folder, args.csv)
     print(f"wrote {got.rows} rows ({got.samples} BRDF samples) to {args.csv}")

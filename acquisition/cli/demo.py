@@ -41,7 +41,7 @@ def run(args: argparse.Namespace) -> int:
     from acquisition.designs import AdaptiveDesign
     from acquisition.planner import make_plan
     from acquisition.products.process import ProcessSettings, process_folder
-    from acquisition.run.folder import run_campaign
+    from acquisition.run.staged import run_campaign
     from drivers.rig import parse_rig
     from simulator.sample import sample_from_table
 

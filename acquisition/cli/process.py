@@ -111,19 +111,16 @@ def _merl_shape(text: str | None, folder: Path, resolution: int | None, reconstr
     if text is None:
         return None
     if text == "auto":
-        import tomllib
-
+        from acquisition.campaign import journal_campaign
         from acquisition.products.judgement import MERL_NATIVE
-        from acquisition.products.process import reconstruction_for
+        from acquisition.products.process import method_of
 
         with Journal.open(folder, read_only=True) as j:
-            campaign_cfg = tomllib.loads(j.meta().get("campaign_text", ""))
-        if (reconstruction_for(campaign_cfg) if reconstruction == "auto" else reconstruction) == "scattered":
+            campaign = journal_campaign(j.meta(), folder)
+        if (method_of(campaign).reconstruction if reconstruction == "auto" else reconstruction) == "scattered":
             return MERL_NATIVE  # a reconstruction is tabulated at MERL's own resolution
-        if resolution is None:
-            from acquisition.designs import matrix_resolution
-
-            resolution = matrix_resolution(campaign_cfg)
+        if resolution is None and campaign is not None:
+            resolution = campaign.design.matrix_resolution(campaign)
         if resolution is None:
             raise ValueError("--merl: the campaign lists explicit angles; give the table's shape, e.g. --merl 16,16,16")
         return (int(resolution),) * 3

@@ -78,7 +78,8 @@ budget     demo, fly           demo, stop-and-go      MERL 2 lobes, fly     MERL
 θi = 65…80° —, but they level off beyond 0.5 h (the reconstruction's k: 50 by the path-out
 LOO; k = 100 gives 0.82 % on the MERL sample at 0.5 h), and at 0.1 h the ~45 sweeps are too few.
 
-The runner is :mod:`acquisition.run.adaptive_fly_run` (one growing fly plan in one folder, every
+The runner is :mod:`acquisition.run.staged` with the policy
+:data:`acquisition.designs.adaptive_fly_model.ADAPTIVE_FLY_STAGES` (one growing fly plan in one folder, every
 stage journalled before it runs); :func:`adaptive_fly_study` is that runner, simulated into a
 temporary folder.
 """
@@ -91,11 +92,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from acquisition.designs.adaptive import zenith_limit
+
 log = logging.getLogger(__name__)
 
 __all__ = ["FlyStage", "Sweep", "sweep_configurations", "pilot_sweeps", "fly_stage", "speed_profile",
-           "next_fly_stage", "adaptive_fly_study", "run_adaptive_fly",
-           "check_adaptive_fly", "LINE_STEP_DEG", "SMEAR_PER_SCALE", "CANDIDATE_PSI_DEG"]
+           "LINE_STEP_DEG", "SMEAR_PER_SCALE", "CANDIDATE_PSI_DEG"]
 
 #: Configurations along a sweep every this many degrees of signed θo (the path's feasibility
 #: and ends; the readings are as dense as the velocity and the reading interval make them).
@@ -124,8 +126,6 @@ ERROR_NEIGHBOURS = 16
 #: Sweeps chosen per stage at most (a guard; the budget ends a stage long before).
 MAX_SWEEPS_PER_STAGE = 2000
 #: Meta key of stage n's record, and of the assessment after the last stage.
-STAGE_KEY = "adaptive_fly_stage_{:03d}"
-FINAL_KEY = "adaptive_fly_final"
 
 
 @dataclass(frozen=True)
@@ -199,24 +199,12 @@ class FlyStage:
                    r["error_estimate"], str(r.get("note", "")))
 
 
-def check_adaptive_fly(campaign) -> None:
-    """An adaptive fly campaign: ``[design] kind = "adaptive"`` and ``[scan] mode = "fly"``."""
-    if campaign.design is None or campaign.design.kind != "adaptive":
-        raise ValueError(f"{campaign.path}: design.kind: expected \"adaptive\"")
-    if campaign.scan is None:
-        raise ValueError(f"{campaign.path}: scan.mode: expected \"fly\" for an adaptive fly campaign")
-
-
-def _zenith_limit(campaign, rig) -> float:
-    return float(min(campaign.grid.max_zenith_deg, rig.geometry.max_zenith_deg))
-
-
 def sweep_configurations(campaign, rig, sweeps, step_deg: float = LINE_STEP_DEG):
     """(φi, θi, φo, θo) [deg] along the sweeps (module notes), and the sweep of each; every
     sweep from −limit to +limit in signed θo, half a step off the pole."""
     from drivers.kinematics import wrap_deg
 
-    zmax = _zenith_limit(campaign, rig)
+    zmax = zenith_limit(campaign, rig)
     grid = np.arange(0.5 * step_deg, zmax + 1e-9, step_deg)
     grid = np.union1d(grid, [zmax])
     sep = float(rig.geometry.min_separation_deg) + NEAR_LIGHT_MARGIN_DEG
@@ -241,7 +229,7 @@ def sweep_configurations(campaign, rig, sweeps, step_deg: float = LINE_STEP_DEG)
 def pilot_sweeps(campaign, rig) -> list[Sweep]:
     """The pilot's sweeps: the specular plane at ``pilot_steps`` θi (and ``pilot_azimuths`` φi)."""
     d = campaign.design
-    t = np.linspace(0.0, _zenith_limit(campaign, rig), d.pilot_steps)
+    t = np.linspace(0.0, zenith_limit(campaign, rig), d.pilot_steps)
     phis = [0.0] if campaign.isotropic else [180.0 * k / d.pilot_azimuths for k in range(d.pilot_azimuths)]
     return [Sweep(float(p), float(th), 0.0) for p in phis for th in t]
 
@@ -356,7 +344,6 @@ def build_fly_plan(campaign, rig, stages):
 
 def pilot_fly_stage(campaign, rig):
     """Stage 0 (module notes, 1); refused when it alone exceeds the budget (``design.budget_h``)."""
-    check_adaptive_fly(campaign)
     stage, _ = fly_stage(campaign, rig, pilot_sweeps(campaign, rig), 0, "pilot", 0, None, None,
                          "specular planes (through the retro-reflection direction)")
     d = campaign.design
@@ -365,25 +352,3 @@ def pilot_fly_stage(campaign, rig):
                          f"({stage.planned_s / 3600.0:.3g} h planned with pilot_steps = {d.pilot_steps}); raise "
                          "budget_h or lower pilot_steps")
     return stage
-
-
-# -- the decisions, the study and the runner (their modules import this one) ------------------
-def next_fly_stage(campaign, rig, samples, stages):
-    """The next stage and its fly plan, or None: :func:`acquisition.designs.adaptive_fly_model.next_fly_stage`."""
-    from acquisition.designs.adaptive_fly_model import next_fly_stage as decide
-
-    return decide(campaign, rig, samples, stages)
-
-
-def adaptive_fly_study(campaign, rig, folder=None):
-    """The adaptive fly campaign simulated by its runner: :func:`acquisition.designs.adaptive_fly_model.adaptive_fly_study`."""
-    from acquisition.designs.adaptive_fly_model import adaptive_fly_study as study
-
-    return study(campaign, rig, folder)
-
-
-def run_adaptive_fly(campaign, rig, folder, **kwargs):
-    """Run or resume an adaptive fly campaign into ``folder``: :func:`acquisition.run.adaptive_fly_run.run_adaptive_fly`."""
-    from acquisition.run.adaptive_fly_run import run_adaptive_fly as run
-
-    return run(campaign, rig, folder, **kwargs)

@@ -5,12 +5,11 @@ notes are the reference)."""
 from __future__ import annotations
 
 import logging
-import tempfile
-from dataclasses import dataclass, replace
-from pathlib import Path
+from dataclasses import replace
 
 import numpy as np
 
+from acquisition.designs.adaptive import zenith_limit
 from acquisition.designs.adaptive_fly import (
     CANDIDATE_PHI_STEP_DEG,
     CANDIDATE_POINT_DEG,
@@ -18,9 +17,11 @@ from acquisition.designs.adaptive_fly import (
     CANDIDATE_THETA_STEP_DEG,
     ERROR_NEIGHBOURS,
     MAX_SWEEPS_PER_STAGE,
+    FlyStage,
     Sweep,
-    _zenith_limit,
+    build_fly_plan,
     fly_stage,
+    pilot_fly_stage,
     sweep_configurations,
 )
 
@@ -103,7 +104,7 @@ def _embed(campaign, warp, phi_i, theta_i, phi_o, theta_o, copies: bool):
 
 def candidate_sweeps(campaign, rig) -> list[Sweep]:
     """The candidate sweeps (module notes, 4), in a fixed order."""
-    zmax = _zenith_limit(campaign, rig)
+    zmax = zenith_limit(campaign, rig)
     thetas = np.arange(0.0, zmax + 1e-9, CANDIDATE_THETA_STEP_DEG)
     psis = sorted({p for a in CANDIDATE_PSI_DEG for p in (a, -a) if -90.0 < p <= 90.0})
     phis = [0.0] if campaign.isotropic else list(np.arange(0.0, 360.0 - 1e-9, CANDIDATE_PHI_STEP_DEG))
@@ -268,47 +269,36 @@ def assess_fly(campaign, samples) -> dict:
     return assess(campaign, samples, reconstruct_grouped)
 
 
-@dataclass(frozen=True)
-class FlyStudyRun:
-    """The samples of a simulated adaptive fly run (angles [deg], ``brdf`` f_r, sigma, valid)
-    and its simulated hardware seconds."""
+class AdaptiveFlyStages:
+    """The adaptive design's stage policy, flown (:mod:`acquisition.run.staged` runs it): the
+    pilot sweeps, the growing fly plan, the next stage's sweeps from the data, the grouped
+    assessment. Journal records: ``adaptive_fly_stage_NNN``
+    (:meth:`acquisition.designs.adaptive_fly.FlyStage.to_record`) and ``adaptive_fly_final``."""
 
-    phi_i: np.ndarray
-    theta_i: np.ndarray
-    phi_o: np.ndarray
-    theta_o: np.ndarray
-    brdf: object
-    isotropic: bool
-    reciprocal: bool
-    hardware_s: float
+    stage_key = "adaptive_fly_stage_{:03d}"
+    final_key = "adaptive_fly_final"
+    log = log
+
+    def pilot(self, campaign, rig) -> FlyStage:
+        return pilot_fly_stage(campaign, rig)
+
+    def from_record(self, record: dict) -> FlyStage:
+        return FlyStage.from_record(record)
+
+    def build(self, campaign, rig, stages):
+        return build_fly_plan(campaign, rig, stages)
+
+    def next(self, campaign, rig, samples, stages) -> FlyStage | None:
+        got = next_fly_stage(campaign, rig, samples, stages)  # looked up when called: tests replace it
+        return None if got is None else got[0]
+
+    def assess(self, campaign, samples) -> dict:
+        return assess_fly(campaign, samples)
+
+    def describe(self, stage: FlyStage, fly) -> str:
+        return (f"adaptive fly stage {stage.number} ({stage.kind}): {len(stage.sweeps)} sweeps, {stage.readings} "
+                f"readings, {stage.planned_s:.0f} s planned")
 
 
-def adaptive_fly_study(campaign, rig, folder=None):
-    """The adaptive fly campaign simulated: :func:`acquisition.designs.adaptive_fly.run_adaptive_fly`
-    with ``simulate=True`` into ``folder`` (default: a temporary folder, removed), its samples
-    (:func:`acquisition.reduction.reduce.load_samples`) and the final assessment, as an
-    :class:`acquisition.designs.adaptive_stages.AdaptiveStudy` (``run`` the samples with ``hardware_s``).
-
-    It is the runner itself, so the schedule (references at stage boundaries, the white
-    cadence, the moves between stages) is a real simulated run's: no difference.
-    """
-    from acquisition.designs.adaptive_stages import AdaptiveStudy
-    from acquisition.reduction.reduce import load_samples
-    from acquisition.run.adaptive_fly_run import read_fly_stages, run_adaptive_fly
-    from acquisition.run.journal import Journal
-
-    def study(where: Path):
-        result = run_adaptive_fly(campaign, rig, where, simulate=True, new_run=True)
-        with Journal.open(where) as j:
-            stages = read_fly_stages(j.meta())
-        s = load_samples(where)
-        final = assess_fly(campaign, s)
-
-        run = FlyStudyRun(s.phi_i, s.theta_i, s.phi_o, s.theta_o, s.brdf, s.isotropic, s.reciprocal, float(result.hardware_s))
-        hours = sum(st.planned_s for st in stages) / 3600.0
-        return AdaptiveStudy(run, hours, tuple(stages), final["brdf"], final["fit"], final["error_estimate"])
-
-    if folder is not None:
-        return study(Path(folder))
-    with tempfile.TemporaryDirectory() as tmp:
-        return study(Path(tmp) / "adaptive-fly")
+#: The flown adaptive design's stage policy.
+ADAPTIVE_FLY_STAGES = AdaptiveFlyStages()

@@ -1,7 +1,7 @@
 """The adaptive sampling design: a pilot, a fit of it, lobe-warped placements, then
 refinement where the data's own error estimate is largest, within a budget of planned hours.
 
-``[design] kind = "adaptive"`` (:class:`acquisition.designs.AdaptiveDesign` holds its keys)
+``[design] kind = "adaptive"`` (:class:`acquisition.designs.adaptive.AdaptiveDesign` holds its keys and plans its pilot)
 measures in **stages**, each planned by the one planner (:func:`acquisition.planner.make_plan`
 with the stage's configurations: symmetry classes, feasibility per reason, motion order and
 the estimate, whose ``total_s`` is the stage's planned seconds):
@@ -51,7 +51,7 @@ the estimate, whose ``total_s`` is the stage's planned seconds):
    A budget below the pilot's planned time is refused (``design.budget_h``).
 
 Every decision is :func:`next_stage` — a pure function of the measured samples, the
-campaign, the rig and the stages so far — shared by the runner (:mod:`acquisition.run.adaptive_run`,
+campaign, the rig and the stages so far — shared by the runner (:mod:`acquisition.run.staged` with the policy :data:`ADAPTIVE_STAGES`,
 whose journal records each stage before it runs) and the study (:func:`adaptive_study`). Its
 inputs never include the simulator's truth. Within one software and BLAS configuration it is
 reproducible bit for bit; the fit and the regions' error masses enter the placements rounded
@@ -65,9 +65,11 @@ from __future__ import annotations
 
 import logging
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
+from acquisition.designs.adaptive import RETRO_MARGIN_DEG, pilot_configurations
 from acquisition.designs.adaptive_model import (
     FIT_MAX_SAMPLES,
     REGION_PHI_H,
@@ -89,11 +91,9 @@ log = logging.getLogger(__name__)
 
 __all__ = ["Stage", "LobeWarp", "RegionEstimate", "pilot_configurations", "pilot_stage", "next_stage", "fit_lobe",
            "lobe_warp", "reconstruct", "region_estimate", "assess", "build_plan", "adaptive_study", "AdaptiveStudy",
-           "run_adaptive", "RETRO_MARGIN_DEG", "REGION_STEPS", "MIN_STAGE_FRACTION", "MIN_STAGE_CONFIGURATIONS", "FIT_MAX_SAMPLES",
+           "ADAPTIVE_STAGES", "RETRO_MARGIN_DEG", "REGION_STEPS", "MIN_STAGE_FRACTION", "MIN_STAGE_CONFIGURATIONS", "FIT_MAX_SAMPLES",
            "REGION_PHI_H"]
 
-#: The retro-reflection line's detector is this much beyond the rig's minimum separation [deg].
-RETRO_MARGIN_DEG = 1.0
 #: A remainder of the budget below this fraction of a refinement stage is not spent.
 MIN_STAGE_FRACTION = 0.25
 #: A stage of fewer configurations is not worth its references (and its park): not made.
@@ -160,52 +160,9 @@ def _stage_from_plan(plan, number: int, kind: str, base: int, fit, error, note: 
                  {k: float(v) for k, v in plan.estimate.items()}, fit, error, note)
 
 
-def _zenith_limit(campaign, rig) -> float:
-    return float(min(campaign.grid.max_zenith_deg, rig.geometry.max_zenith_deg))
-
-
-def pilot_configurations(campaign, rig):
-    """(φi, θi, φo, θo) [deg] of the pilot (module notes) and None for the structural codes
-    (every pilot configuration lies above the horizon; the rig's reasons apply)."""
-    d = campaign.design
-    zmax = _zenith_limit(campaign, rig)
-    t = np.linspace(0.0, zmax, d.pilot_steps)
-    sep = float(rig.geometry.min_separation_deg) + RETRO_MARGIN_DEG
-    # the detector sep beside the light in the plane of incidence: above it where that fits
-    # under the limit, else below it — past the pole (t < sep) on the other side, φ + 180°,
-    # never a negative zenith; where neither fits (a limit under the separation) no retro point
-    above = t + sep <= zmax
-    retro_o = np.where(above, t + sep, np.abs(t - sep))
-    retro_flip = np.where(above | (t >= sep), 0.0, 180.0)
-    fits = retro_o <= zmax
-    ti, to = (a.ravel() for a in np.meshgrid(t, t, indexing="ij"))
-    azimuths = np.arange(d.pilot_azimuths) * 180.0 / d.pilot_azimuths
-    parts = []
-    for phi in azimuths:
-        parts.append((np.full(fits.sum(), phi), t[fits], phi + retro_flip[fits], retro_o[fits]))
-        parts.append((np.full(len(ti), phi), ti, np.full(len(ti), phi + 180.0), to))
-    from drivers.kinematics import wrap_deg
-
-    p_i, t_i, p_o, t_o = (np.concatenate([p[k] for p in parts]) for k in range(4))
-    return wrap_deg(p_i), t_i, wrap_deg(p_o), t_o, None
-
-
-def check_adaptive(campaign) -> None:
-    """A campaign the stop-and-go adaptive runner (:func:`run_adaptive`) can run: refused
-    before anything is measured otherwise (a flown adaptive campaign is
-    :mod:`acquisition.designs.adaptive_fly`'s, to which :func:`acquisition.run.folder.run_campaign` sends it)."""
-    if campaign.design is None or campaign.design.kind != "adaptive":
-        raise ValueError(f"{campaign.path}: design.kind: expected \"adaptive\"")
-    if campaign.scan is not None:
-        raise ValueError(f"{campaign.path}: scan.mode: the stop-and-go adaptive runner got a fly scan; a flown adaptive "
-                         "campaign is run by acquisition.designs.adaptive_fly (acquisition.run.folder.run_campaign sends it there)")
-
-
 def pilot_stage(campaign, rig) -> Stage:
     """Stage 0: the pilot, planned (module notes); an empty one is refused."""
     from acquisition.planner import check_something_to_measure, make_plan
-
-    check_adaptive(campaign)
 
     plan = make_plan(campaign, rig, configurations=pilot_configurations(campaign, rig))
     check_something_to_measure(plan)  # no pilot: nothing to decide the later stages from
@@ -462,7 +419,7 @@ class AdaptiveStudy:
     plan (:class:`acquisition.study.fast_study.StudyRun`), the planned hours of all stages, the stages,
     and the final reconstruction (:func:`reconstruct` with the last fit)."""
 
-    run: object
+    run: Any  # the samples: a StudyRun of the fast path, or a SimulatedRun of the runner
     hours: float
     stages: tuple
     brdf: object
@@ -507,8 +464,34 @@ def adaptive_study(campaign, rig) -> AdaptiveStudy:
     return AdaptiveStudy(run, hours, tuple(stages), final["brdf"], final["fit"], final["error_estimate"])
 
 
-def run_adaptive(campaign, rig, folder, **kwargs):
-    """Run (or resume) an adaptive campaign into ``folder``: :func:`acquisition.run.adaptive_run.run_adaptive`."""
-    from acquisition.run.adaptive_run import run_adaptive as run
+class AdaptiveStages:
+    """The adaptive design's stage policy, stop and go (:mod:`acquisition.run.staged` runs
+    it): the pilot, the growing plan, the next stage from the data, the final assessment.
+    Journal records: ``adaptive_stage_NNN`` (:meth:`Stage.to_record`) and ``adaptive_final``."""
 
-    return run(campaign, rig, folder, **kwargs)
+    stage_key = "adaptive_stage_{:03d}"
+    final_key = "adaptive_final"
+    log = log
+
+    def pilot(self, campaign, rig) -> Stage:
+        return pilot_stage(campaign, rig)
+
+    def from_record(self, record: dict) -> Stage:
+        return Stage.from_record(record)
+
+    def build(self, campaign, rig, stages):
+        return build_plan(campaign, rig, stages)
+
+    def next(self, campaign, rig, samples, stages) -> Stage | None:
+        return next_stage(campaign, rig, samples, stages)
+
+    def assess(self, campaign, samples) -> dict:
+        return assess(campaign, samples)
+
+    def describe(self, stage: Stage, plan) -> str:
+        return (f"adaptive stage {stage.number} ({stage.kind}): {len(stage)} configurations, {stage.planned_s:.0f} s "
+                f"planned; {len(plan)} in the plan")
+
+
+#: The stop-and-go adaptive design's stage policy.
+ADAPTIVE_STAGES = AdaptiveStages()

@@ -55,7 +55,7 @@ MAX_TERMS = 64
 FOLDS = 5
 
 
-def sample_groups(s, ok, campaign_cfg: dict, meta: dict) -> np.ndarray:
+def sample_groups(s, ok, paths: np.ndarray | None) -> np.ndarray:
     """The fold of each valid sample, held out together: a fly scan's paths each whole (the
     readings along a sweep predict each other too well), otherwise :data:`FOLDS` folds of
     the configurations, dealt at random (seeded: the same every run).
@@ -66,10 +66,8 @@ def sample_groups(s, ok, campaign_cfg: dict, meta: dict) -> np.ndarray:
     reconstruction's error 1.4× (914 samples) and 2.6× (10,157 samples) its true one, five
     folds of configurations 1.05× and 1.28×."""
     n = int(np.sum(ok))
-    if campaign_cfg.get("scan", {}).get("mode") == "fly":
-        from acquisition.designs.adaptive_fly_model import path_ids
-
-        return path_ids(s)[ok]
+    if paths is not None:  # the scan's (acquisition.methods.ScanMode.groups): a fly scan's paths
+        return paths[ok]
     return np.random.default_rng(FOLDS).permutation(n) % FOLDS
 
 

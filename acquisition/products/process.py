@@ -23,6 +23,8 @@ from typing import Any
 
 import numpy as np
 
+from acquisition.campaign import Campaign, journal_campaign
+from acquisition.methods import Method, method_for
 from acquisition.products.staging import check_replaceable, holding_products, leftovers, recover, staged_products
 from acquisition.reduction.reduce import CampaignSamples, load_samples
 from acquisition.run.journal import Journal, write_file_atomically
@@ -266,16 +268,10 @@ def _write_products(folder: Path, settings: ProcessSettings, key: str, products:
     t0 = time.perf_counter()
     s = _pixel_samples(folder, settings, scheduler) if settings.pixels else load_samples(folder, scheduler=scheduler,
                                                                                        **_calibrations(settings))
-    with Journal.open(folder, read_only=True) as j:
-        meta = j.meta()
-    import tomllib
-
-    from acquisition.designs import matrix_resolution
-
-    campaign_cfg = tomllib.loads(meta["campaign_text"]) if meta.get("campaign_text") else {}
-    grid_cfg = campaign_cfg.get("grid", {})
-    how = settings.reconstruction or reconstruction_for(campaign_cfg)
-    max_zenith = float(grid_cfg.get("max_zenith_deg", 90.0))
+    meta, campaign = s.meta or {}, s.campaign
+    method = method_of(campaign)
+    how = settings.reconstruction or method.reconstruction
+    max_zenith = float(campaign.grid.max_zenith_deg) if campaign is not None else 90.0
     ok = s.brdf.valid
     inside = (s.theta_i <= max_zenith) & (s.theta_o <= max_zenith)
     if settings.pixels and np.any(ok & ~inside):  # a pixel's own direction may lie past the grid's edge
@@ -297,10 +293,10 @@ def _write_products(folder: Path, settings: ProcessSettings, key: str, products:
     from drivers.kinematics import directions
     from processing.representation import DOMAINS
 
-    rec = _scattered(s, ok, max_zenith, campaign_cfg, meta) if how == "scattered" else None
+    rec = _scattered(s, ok, max_zenith, campaign, method) if how == "scattered" else None
     truth = simulated_truth(meta)
     reference = reference_reconstruction(s, ok, rec, max_zenith)
-    judge = make_judge(s, ok, reference, sample_groups(s, ok, campaign_cfg, meta), max_zenith, truth)
+    judge = make_judge(s, ok, reference, sample_groups(s, ok, method.scan.groups(s)), max_zenith, truth)
     # the reconstruction is a product only when the products come from it; else the judge's tool
     errors = {"reconstruction" if rec is not None else "reference reconstruction":
               judge.judge("reconstruction", judge.at(reference), tabulated=False)}
@@ -321,7 +317,7 @@ def _write_products(folder: Path, settings: ProcessSettings, key: str, products:
 
             matrices["standard"] = rec.to_matrix(min(R, STANDARD_MAX_RESOLUTION), max_zenith_deg=max_zenith)
     else:
-        grid_r = settings.resolution or matrix_resolution(campaign_cfg)
+        grid_r = settings.resolution or (campaign.design.matrix_resolution(campaign) if campaign is not None else None)
         if grid_r is None:
             raise ValueError(f"{folder}: the campaign lists explicit angles; give --resolution R for the matrix")
         R = grid_r
@@ -417,38 +413,26 @@ def _write_products(folder: Path, settings: ProcessSettings, key: str, products:
     return summary
 
 
-def reconstruction_for(campaign_cfg: dict) -> str:
-    """The default reconstruction of a campaign file's table (ProcessSettings.reconstruction)."""
-    design = campaign_cfg.get("design", {}).get("kind", "uniform")
-    fly = campaign_cfg.get("scan", {}).get("mode", "stop-and-go") == "fly"
-    return "scattered" if design == "adaptive" or fly else "binned"
+def method_of(campaign: Campaign | None) -> Method:
+    """A processed campaign's method; a campaign built in Python (no text in its journal) is
+    processed as the uniform grid measured stop-and-go."""
+    return method_for(campaign if campaign is not None else Campaign("<python>"))
 
 
-def _scattered(s: CampaignSamples, ok, max_zenith: float, campaign_cfg: dict, meta: dict):
+def _scattered(s: CampaignSamples, ok, max_zenith: float, campaign: Campaign | None, method: Method):
     """The BRDF reconstructed from the valid samples (processing.scattered, a fitted prior);
-    an adaptive campaign's own (lobe-warped, :func:`acquisition.designs.adaptive_stages.assess`), the one
-    its decisions saw."""
+    a staged design's own (an adaptive campaign's lobe-warped one,
+    :func:`acquisition.designs.adaptive_stages.assess`), the one its decisions saw."""
     from processing.scattered import ScatteredBRDF
 
-    fly = campaign_cfg.get("scan", {}).get("mode") == "fly"
-    if campaign_cfg.get("design", {}).get("kind") == "adaptive":
-        from acquisition.campaign import parse_campaign
-        from acquisition.designs.adaptive_fly_model import assess_fly
-        from acquisition.designs.adaptive_stages import assess
-
-        campaign = parse_campaign(campaign_cfg, "campaign.toml", meta.get("campaign_text", ""))
-        rec = (assess_fly if fly else assess)(campaign, s)["brdf"]
-        if rec is not None:
-            log.info("reconstructed %d samples as the adaptive design does (%s)", int(ok.sum()), rec)
-            return rec
-    groups = None
-    if fly:  # the leave-one-out estimate leaves whole sweeps out (a path predicts itself too well)
-        from acquisition.designs.adaptive_fly_model import path_ids
-
-        groups = path_ids(s)[ok]
+    own = method.reconstruct(campaign, s) if campaign is not None else None
+    if own is not None:
+        log.info("reconstructed %d samples as the %s design does (%s)", int(ok.sum()), method.design, own)
+        return own
+    groups = method.scan.groups(s)  # a fly scan's whole sweeps left out together (a path predicts itself too well)
     rec = ScatteredBRDF.from_samples(s.phi_i[ok], s.theta_i[ok], s.phi_o[ok], s.theta_o[ok], s.brdf.f_r[ok],
                                      isotropic=s.isotropic, reciprocal=s.reciprocal, prior="fit",
-                                     max_zenith_deg=max_zenith, groups=groups)
+                                     max_zenith_deg=max_zenith, groups=None if groups is None else groups[ok])
     log.info("reconstructed from %d scattered samples (%s); leave-one-out error estimate %.3g", int(ok.sum()), rec,
              rec.error_estimate())
     return rec
@@ -582,8 +566,6 @@ def _factorize_out_of_core(m: BRDFMatrix, settings: ProcessSettings):
 
 def _pixel_samples(folder: Path, settings: ProcessSettings, scheduler) -> CampaignSamples:
     """Per-pixel samples of a camera campaign, in the shape of :func:`load_samples`' result."""
-    import tomllib
-
     from acquisition.reduction.reduce_pixels import load_pixel_samples
     from processing.photocell import PhotocellBRDF
 
@@ -600,10 +582,11 @@ def _pixel_samples(folder: Path, settings: ProcessSettings, scheduler) -> Campai
     p = load_pixel_samples(folder, stride=settings.stride, camera=camera, pose=pose, scheduler=scheduler)
     with Journal.open(folder, read_only=True) as j:
         meta = j.meta()
-    sym = tomllib.loads(meta["campaign_text"]).get("symmetry", {})
+    campaign = journal_campaign(meta, folder)
     return CampaignSamples(p.phi_i, p.theta_i, p.phi_o, p.theta_o, np.zeros(len(p.f_r)),
-                           PhotocellBRDF(p.f_r, p.sigma, np.isfinite(p.f_r)), bool(sym.get("isotropic", False)),
-                           bool(sym.get("reciprocal", False)), meta.get("campaign_name", ""))
+                           PhotocellBRDF(p.f_r, p.sigma, np.isfinite(p.f_r)), bool(campaign and campaign.isotropic),
+                           bool(campaign and campaign.reciprocal), meta.get("campaign_name", ""), campaign=campaign,
+                           meta=meta)
 
 
 def _fits(s, weighting: str = "grid") -> tuple[dict, dict]:

@@ -29,8 +29,8 @@ from pathlib import Path
 
 import numpy as np
 
-from acquisition.campaign import parse_campaign
-from acquisition.products.executors import executor_for
+from acquisition.campaign import Campaign, journal_campaign
+from acquisition.reduction.executors import executor_for
 from acquisition.run.journal import Journal
 from processing.captures import CaptureSettings, capture_rate
 from processing.photocell import NO_DARK, DriftFollowedWhite, PhotocellBRDF, ReferenceSeries, photocell_brdf
@@ -56,6 +56,10 @@ class CampaignSamples:
     #: -1 for a stop-and-go sample, whose readings are its repeats). None: not from a journal.
     seq: np.ndarray | None = None
     reading: np.ndarray | None = None
+    #: The campaign as run (None: built in Python, no text in the journal) and the journal's
+    #: meta, as :func:`load_samples` read them: what processing needs of the journal, read once.
+    campaign: Campaign | None = None
+    meta: dict | None = None
 
 
 def _series(rows, readings) -> ReferenceSeries:
@@ -144,8 +148,7 @@ def load_samples(folder: str | Path, *, scheduler=None, capture_settings: Captur
     with Journal.open(folder, read_only=True) as j:
         meta = j.meta()
         rows = list(j.rows())
-    campaign = parse_campaign(tomllib.loads(meta["campaign_text"]), folder / "campaign.toml", meta["campaign_text"]) \
-        if meta.get("campaign_text") else None
+    campaign = journal_campaign(meta, folder)
     samples = [r for r in rows if r.kind == "sample"]
     segments = [r for r in rows if r.kind == "segment"]
     if not samples and not segments:
@@ -192,7 +195,7 @@ def load_samples(folder: str | Path, *, scheduler=None, capture_settings: Captur
         seq, index = np.concatenate([seq, fly_seq]), np.concatenate([index, fly_index])
     return CampaignSamples(angles[0], angles[1], angles[2], angles[3], t, brdf,
                            bool(campaign and campaign.isotropic), bool(campaign and campaign.reciprocal),
-                           meta.get("campaign_name", ""), seq, index)
+                           meta.get("campaign_name", ""), seq, index, campaign, meta)
 
 
 #: Readings on either side whose scatter estimates a fly reading's noise (:func:`reading_sigma`).

@@ -30,7 +30,8 @@ from pathlib import Path
 
 import numpy as np
 
-from acquisition.products.executors import executor_for
+from acquisition.campaign import journal_campaign
+from acquisition.reduction.executors import executor_for
 from acquisition.run.journal import Journal
 from drivers.kinematics import detector_arm_azimuth_deg, detector_camera, directions
 from drivers.rig import parse_rig
@@ -109,9 +110,9 @@ def load_pixel_samples(folder: str | Path, *, stride: int = 2, camera=None, pose
         meta = j.meta()
         rows = list(j.rows())
     rig = parse_rig(tomllib.loads(meta["rig_text"]), folder / "rig.toml")
-    campaign = tomllib.loads(meta["campaign_text"])
-    rho = campaign.get("reference", {}).get("white_reflectance", 0.99)
-    repeats = campaign.get("capture", {}).get("repeats", 1)
+    campaign = journal_campaign(meta, folder)
+    rho = campaign.white_reflectance if campaign is not None else 0.99
+    repeats = campaign.repeats if campaign is not None else 1
     samples = [r for r in rows if r.kind == "sample"]
     whites = [r for r in rows if r.kind == "white"]
     darks = [r for r in rows if r.kind == "dark"]

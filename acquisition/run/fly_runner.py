@@ -26,19 +26,12 @@ from __future__ import annotations
 import json
 import logging
 from collections.abc import Container
-from dataclasses import replace
-from pathlib import Path
 
-from acquisition.campaign import Campaign
-from acquisition.planner import Plan, make_plan
-from acquisition.run.bench import open_bench
-from acquisition.run.folder_lock import holding_folder
 from acquisition.run.journal import FLY_PLAN_META, Journal
 from acquisition.run.runner import Runner, Step
 from acquisition.run.schedule import DARK, ITEM, MOVE_TIMEOUT_S
-from acquisition.scans.fly import FlyPlan, dark_before, plan_fly
+from acquisition.scans.fly import FlyPlan, dark_before
 from drivers.readback import readback_deadline_s
-from drivers.rig import RigConfig
 
 log = logging.getLogger(__name__)
 
@@ -112,41 +105,10 @@ class FlyRunner(Runner):
         return self._covered[self.journal.count("sample") + self.journal.count("segment")]
 
 
-def _fly_in_journal(journal: Journal, fly: FlyPlan) -> FlyPlan:
+def fly_in_journal(journal: Journal, fly: FlyPlan) -> FlyPlan:
     """The fly plan a resumed journal recorded, or this one recorded now."""
     meta = journal.meta()
     if FLY_PLAN_META in meta:
         return fly.with_items(json.loads(meta[FLY_PLAN_META]))
     journal.set_meta(FLY_PLAN_META, json.dumps(fly.to_json()))
     return fly
-
-
-@holding_folder  # one runner per folder (acquisition.run.folder_lock)
-def run_fly(campaign: Campaign, rig: RigConfig, folder: str | Path, *, calibrations=(), white=None,
-            plan: Plan | None = None, simulate: bool = False, new_run: bool = False, progress=None, clock=None,
-            retries: int = 2, prompt=None):
-    """Plan the fly scan (unless a stop-and-go ``plan`` is given to build on), open the folder
-    (resume or start, as :func:`acquisition.run.folder.run_campaign`), fly to the end.
-
-    ``calibrations``: (file, text) of those in force, ``white``: the white calibration among
-    them (both as :func:`~acquisition.run.folder.run_campaign` read them). Returns a
-    :class:`~acquisition.run.folder.RunResult` whose ``samples_done`` counts configurations
-    measured (points, and those the committed segments passed through). Raises
-    :class:`~acquisition.run.runner.RunInterrupted` or :class:`~acquisition.run.runner.RunFault` with
-    a resumable journal; ValueError (one line) for a campaign that cannot fly on this rig,
-    before anything is written.
-    """
-    from acquisition.run.folder import calibrations_in_force, open_folder, run_result, runs_so_far, software_version
-
-    plan = plan or make_plan(campaign, rig)
-    fly = plan_fly(campaign, rig, plan)  # refusals (cameras, no streaming) before anything is written
-    journal, plan = open_folder(folder, campaign, rig, replace(plan, estimate=fly.estimate), new_run=new_run,
-                                simulate=simulate)
-    fly = _fly_in_journal(journal, replace(fly, plan=plan))
-    ids = calibrations_in_force(Path(folder), calibrations, white)
-    since = runs_so_far(journal)
-    with journal, open_bench(rig, simulate=simulate, clock=clock) as bench:
-        runner = FlyRunner(fly, bench, journal, retries=retries, progress=progress,
-                           software_version=software_version(), calibration_ids=ids, prompt=prompt, white=white)
-        taken = runner.run()
-        return run_result(folder, journal, taken, runner.configurations_done(), len(plan), since)

@@ -23,12 +23,8 @@ from pathlib import Path
 import numpy as np
 
 from acquisition.campaign import Campaign
-from acquisition.planner import Plan, check_something_to_measure, make_plan
-from acquisition.products.export import export_csv  # noqa: F401 (the scripted API's name; the CSV is acquisition.products.export's)
-from acquisition.run.bench import open_bench
-from acquisition.run.folder_lock import holding_folder
+from acquisition.planner import Plan
 from acquisition.run.journal import Journal, utc_now, write_file_atomically
-from acquisition.run.runner import Runner
 from drivers.rig import RigConfig, dump_rig
 
 log = logging.getLogger(__name__)
@@ -202,57 +198,7 @@ def open_folder(folder: str | Path, campaign: Campaign, rig: RigConfig, plan: Pl
     return journal, plan
 
 
-@holding_folder  # one runner per folder, held before anything in it is read or written
-def run_campaign(campaign: Campaign, rig: RigConfig, folder: str | Path, *, simulate: bool = False,
-                 new_run: bool = False, progress=None, clock=None, plan: Plan | None = None, retries: int = 2,
-                 calibrations=(), prompt=None) -> RunResult:
-    """Plan (unless given), open the folder (resume or start), run to the end.
-
-    ``calibrations``: the calibration files in force (paths): their ids are recorded in every
-    row and copies kept in ``DIR/calibrations/<id>.toml``, where ``gonio process`` finds them;
-    a white calibration among them is ``white_mode = "calibration"``'s absolute scale.
-    ``prompt(action, message)``: the operator's prompt in ``white_mode = "operator"`` (default:
-    Enter on the terminal). Raises :class:`~acquisition.run.runner.RunInterrupted` or
-    :class:`~acquisition.run.runner.RunFault` with a resumable journal.
-    """
-    from acquisition.run.white import check_white_mode
-
-    in_force = _read_calibrations(calibrations)
-    white = _white_calibration(in_force)
-    if campaign.white_mode == "calibration" and not new_run:
-        recorded = _recorded_white(Path(folder), campaign, rig, simulate)
-        if recorded is not None:  # resuming: the scale the run started with carries on
-            if white is not None and white.id != recorded.id:
-                raise ValueError(f"{folder}: its rows were measured against white calibration {recorded.id}; resume "
-                                 f"with that one (or without --calibration for it: the run keeps a copy), not {white.id}")
-            white = recorded
-    check_white_mode(campaign, rig, simulate, prompt, white)  # refused before anything is written
-    common = dict(simulate=simulate, new_run=new_run, progress=progress, clock=clock, retries=retries, prompt=prompt)
-    if campaign.design is not None and campaign.design.kind == "adaptive" and campaign.scan is not None:
-        from acquisition.designs.adaptive_fly import run_adaptive_fly  # stages of sweeps decided from the data
-
-        return run_adaptive_fly(campaign, rig, folder, calibrations=in_force, white=white, **common)
-    if campaign.design is not None and campaign.design.kind == "adaptive":  # stages decided from the data
-        from acquisition.designs.adaptive_stages import run_adaptive
-
-        return run_adaptive(campaign, rig, folder, calibrations=in_force, white=white, **common)
-    plan = plan or make_plan(campaign, rig)
-    check_something_to_measure(plan)  # an empty campaign is refused before anything is written
-    if campaign.scan is not None:  # continuous scans along paths
-        from acquisition.run.fly_runner import run_fly
-
-        return run_fly(campaign, rig, folder, calibrations=in_force, white=white, plan=plan, **common)
-    journal, plan = open_folder(folder, campaign, rig, plan, new_run=new_run, simulate=simulate)
-    ids = calibrations_in_force(Path(folder), in_force, white)
-    since = runs_so_far(journal)
-    with journal, open_bench(rig, simulate=simulate, clock=clock) as bench:
-        runner = Runner(plan, bench, journal, retries=retries, progress=progress, software_version=software_version(),
-                        calibration_ids=ids, prompt=prompt, white=white)
-        taken = runner.run()
-        return run_result(folder, journal, taken, journal.count("sample"), len(plan), since)
-
-
-def _recorded_white(folder: Path, campaign: Campaign, rig: RigConfig, simulate: bool):
+def recorded_white(folder: Path, campaign: Campaign, rig: RigConfig, simulate: bool):
     """The white calibration the rows of the resumable run in ``folder`` were measured
     against (its copy in ``DIR/calibrations``), or None (no such run, or no white)."""
     from calibration.files import calibrations_folder
@@ -274,7 +220,7 @@ def _recorded_white(folder: Path, campaign: Campaign, rig: RigConfig, simulate: 
     return load_white(path)
 
 
-def _read_calibrations(paths) -> list:
+def read_calibrations(paths) -> list:
     """(calibration file, its text) for each path, checked against its id."""
     from calibration.files import read_calibration
 
@@ -285,7 +231,7 @@ def _read_calibrations(paths) -> list:
     return out
 
 
-def _white_calibration(in_force: list):
+def white_calibration(in_force: list):
     """The white calibration among those in force (None: none); two are a contradiction."""
     whites = [cal for cal, _ in in_force if cal.kind == "white"]
     if len(whites) > 1:

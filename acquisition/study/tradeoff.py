@@ -5,7 +5,7 @@ symmetries, or none) — the campaign is planned on the rig (hours: the planner'
 ``plan.estimate["total_s"]``), simulated (:func:`acquisition.study.fast_study.simulate_plan`, the fast
 path: the readings the simulated runner would journal, bit for bit, without the journal;
 rigs it does not cover — cameras, changers, collision boxes — go through
-:func:`~acquisition.run.folder.run_campaign` with ``simulate=True`` and
+:func:`~acquisition.run.staged.run_campaign` with ``simulate=True`` and
 :func:`~acquisition.reduction.reduce.load_samples` into a temporary folder), and its BRDF samples are
 binned into the symmetry-filled matrix (:meth:`processing.matrix.BRDFMatrix.from_samples`).
 The simulator's sample (the rig's ``[sample]`` table,
@@ -435,14 +435,14 @@ def tradeoff_study(campaign: Campaign, rig: RigConfig, resolutions: Sequence[int
         what = _what(design, R, scan)
         t0 = time.perf_counter()
         if design == "adaptive":
-            from acquisition.designs.adaptive_fly import adaptive_fly_study
             from acquisition.designs.adaptive_stages import adaptive_study
+            from acquisition.study.simulated_runs import staged_study
 
             c = _adaptive_campaign(campaign, R)
             say(f"[{n}/{len(settings)}] {what}, symmetry {sym}: deciding and simulating its stages")
             if flying:  # stages of sweeps, simulated by their own runner
                 c = _fly_campaign(c)
-                study = adaptive_fly_study(c, rig, Path(tmp) / f"adaptive{R:g}-{sym}-fly")
+                study = staged_study(c, rig, Path(tmp) / f"adaptive{R:g}-{sym}-fly")
             else:
                 study = adaptive_study(c, rig)
             s, hours, configurations = study.run, study.hours, len(study.run.phi_i)
@@ -471,7 +471,9 @@ def tradeoff_study(campaign: Campaign, rig: RigConfig, resolutions: Sequence[int
                 return TradeoffRow(R, sym, configurations, hours, False, note=note, design=design, scan=scan)
             say(f"{head}; simulating")
             if flying:  # one journal transaction per segment: the fly runner itself is fast enough
-                s, hardware_s = _simulate_fly(plan, c, rig, Path(tmp) / f"{design}{R}-{sym}-fly")  # the stop-and-go plan
+                from acquisition.study.simulated_runs import simulated_run
+
+                s, hardware_s = simulated_run(c, rig, Path(tmp) / f"{design}{R}-{sym}-fly", plan)  # the stop-and-go plan
             else:
                 s, hardware_s = _simulate(plan, c, rig, Path(tmp) / f"{design}{R}-{sym}", simulate_plan,
                                           UnsupportedStudy)
@@ -496,18 +498,6 @@ def tradeoff_study(campaign: Campaign, rig: RigConfig, resolutions: Sequence[int
                 say(f"[{n}/{len(settings)}] {setting_label(rows[-1])}: failed: {rows[-1].failed}")
                 log.debug("trade-off setting %s failed", setting_label(rows[-1]), exc_info=True)
     return rows
-
-
-def _simulate_fly(plan, campaign: Campaign, rig: RigConfig, folder: Path):
-    """(samples, hardware seconds) of a fly campaign simulated by the fly runner into
-    ``folder`` (built on the stop-and-go ``plan``) and reduced by load_samples: the fly
-    readings are vectorized inside each segment's buffered read, and a segment is one
-    journal transaction, so no separate fast path is needed."""
-    from acquisition.reduction.reduce import load_samples
-    from acquisition.run.folder import run_campaign
-
-    result = run_campaign(campaign, rig, folder, simulate=True, plan=plan)
-    return load_samples(folder), result.hardware_s
 
 
 def _fly_campaign(campaign: Campaign) -> Campaign:
@@ -584,13 +574,11 @@ def _adaptive_campaign(campaign: Campaign, budget_h: float) -> Campaign:
 def _simulate(plan, campaign: Campaign, rig: RigConfig, folder: Path, simulate_plan, unsupported):
     """(samples, hardware seconds) of the plan simulated: the fast path, or — for what only
     the runner simulates — a simulated run into ``folder`` reduced by load_samples."""
+    from acquisition.study.simulated_runs import simulated_run
+
     try:
         run = simulate_plan(plan, rig=rig)
         return run, run.hardware_s
     except unsupported as exc:
         log.info("%s; simulating through the runner", exc)
-    from acquisition.reduction.reduce import load_samples
-    from acquisition.run.folder import run_campaign
-
-    result = run_campaign(campaign, rig, folder, simulate=True, plan=plan)
-    return load_samples(result.folder), result.hardware_s
+    return simulated_run(campaign, rig, folder, plan)

@@ -16,15 +16,32 @@ import pytest
 
 from acquisition.campaign import parse_campaign
 from acquisition.designs import adaptive_stages as adaptive
-from acquisition.designs.adaptive_stages import LobeWarp, Stage, adaptive_study, build_plan, fit_lobe, lobe_warp, next_stage, pilot_stage
+from acquisition.designs.adaptive_stages import (
+    ADAPTIVE_STAGES,
+    LobeWarp,
+    Stage,
+    adaptive_study,
+    build_plan,
+    fit_lobe,
+    lobe_warp,
+    next_stage,
+    pilot_stage,
+)
 from acquisition.planner import make_plan
-from acquisition.run.adaptive_run import FINAL_KEY, STAGE_KEY, read_stages
-from acquisition.run.folder import export_csv, run_campaign
+from acquisition.products.export import export_csv
+from acquisition.run import staged
 from acquisition.run.journal import Journal
+from acquisition.run.staged import run_campaign
 from drivers.config import ConfigError
 from drivers.rig import load_rig
 
 from ..waiting import wait_until
+
+STAGE_KEY, FINAL_KEY = ADAPTIVE_STAGES.stage_key, ADAPTIVE_STAGES.final_key
+
+
+def read_stages(meta):
+    return staged.read_stages(meta, ADAPTIVE_STAGES)
 
 DEMO_RIG = Path(__file__).parents[2] / "acquisition" / "defaults" / "demo_rig.toml"
 
@@ -198,14 +215,17 @@ def test_a_budget_below_the_pilot_is_refused(rig):
     assert not Path("never-written").exists()
 
 
-def test_the_stop_and_go_runner_refuses_a_fly_scan(rig, tmp_path):
-    from acquisition.designs.adaptive_stages import run_adaptive
+def test_an_adaptive_fly_campaign_is_run_by_the_flown_stage_policy(rig):
+    """One method per (design, scan): a fly scan's adaptive campaign gets the flown stages, not
+    the stop-and-go ones (there is no runner of its own to send it to the wrong one)."""
+    from acquisition.designs.adaptive_fly_model import ADAPTIVE_FLY_STAGES
+    from acquisition.methods import method_for
 
     text = CAMPAIGN.format(budget=0.1, extra="") + '\n[scan]\nmode = "fly"\n'
-    c = parse_campaign(tomllib.loads(text), "fly.toml", text)
-    with pytest.raises(ValueError, match=r"fly.toml: scan.mode: the stop-and-go adaptive runner got a fly scan"):
-        run_adaptive(c, rig, tmp_path / "f", simulate=True)
-    assert not (tmp_path / "f").exists()
+    flown = method_for(parse_campaign(tomllib.loads(text), "fly.toml", text))
+    assert flown.policy is ADAPTIVE_FLY_STAGES and flown.scan.mode == "fly" and flown.reconstruction == "scattered"
+    text = CAMPAIGN.format(budget=0.1, extra="")
+    assert method_for(parse_campaign(tomllib.loads(text), "a.toml", text)).policy is ADAPTIVE_STAGES
 
 
 def test_target_error_stops_early(rig, study):

@@ -18,23 +18,29 @@ import pytest
 from acquisition.campaign import load_campaign, parse_campaign
 from acquisition.designs import adaptive_fly_model
 from acquisition.designs.adaptive_fly import (
-    FINAL_KEY,
     SMEAR_PER_SCALE,
-    STAGE_KEY,
     Sweep,
     build_fly_plan,
     fly_stage,
     pilot_fly_stage,
     speed_profile,
 )
+from acquisition.designs.adaptive_fly_model import ADAPTIVE_FLY_STAGES
+from acquisition.products.export import export_csv
 from acquisition.reduction.reduce import load_samples
-from acquisition.run.adaptive_fly_run import read_fly_stages
-from acquisition.run.folder import export_csv, run_campaign
+from acquisition.run import staged
 from acquisition.run.journal import Journal
+from acquisition.run.staged import run_campaign
 from acquisition.scans.fly import SWEEP_JOINT, path_reasons
 from drivers.rig import load_rig
 
 from ..waiting import wait_until
+
+STAGE_KEY, FINAL_KEY = ADAPTIVE_FLY_STAGES.stage_key, ADAPTIVE_FLY_STAGES.final_key
+
+
+def read_fly_stages(meta):
+    return staged.read_stages(meta, ADAPTIVE_FLY_STAGES)
 
 DEMO_RIG = Path(__file__).parents[2] / "acquisition" / "defaults" / "demo_rig.toml"
 

@@ -5,8 +5,8 @@ import tomllib
 import pytest
 
 from acquisition.campaign import parse_campaign
-from acquisition.run.folder import run_campaign
 from acquisition.run.journal import Journal
+from acquisition.run.staged import run_campaign
 from drivers.rig import parse_rig
 
 from .test_manual import SIM_RIG

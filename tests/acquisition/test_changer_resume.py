@@ -18,9 +18,9 @@ import pytest
 
 from acquisition.campaign import parse_campaign
 from acquisition.reduction.reduce import load_samples
-from acquisition.run.folder import run_campaign
 from acquisition.run.journal import Journal
 from acquisition.run.runner import RunInterrupted
+from acquisition.run.staged import run_campaign
 from simulator.clock import VirtualClock
 from simulator.emulators.bench import EmulatedBench
 

@@ -10,7 +10,7 @@ import pytest
 
 from acquisition.campaign import load_campaign, parse_campaign
 from acquisition.cli import main
-from acquisition.designs import Design, half_diff_cell_angles, half_diff_configurations
+from acquisition.designs import HalfDiffDesign, UniformDesign, half_diff_cell_angles, half_diff_configurations
 from acquisition.planner import PLAN_REASONS, make_plan
 from drivers.config import ConfigError
 from drivers.kinematics import directions, wrap_deg
@@ -63,7 +63,7 @@ def parse(text):
 
 def test_a_half_diff_design_parses_and_needs_no_grid_resolution(tmp_path):
     c = load_campaign(write(tmp_path, HALF_DIFF))
-    assert c.design == Design("half-diff", 8, 8, 8, 1) and c.grid.max_zenith_deg == 80.0
+    assert c.design == HalfDiffDesign("half-diff", 8, 8, 8, 1) and c.grid.max_zenith_deg == 80.0
     no_grid = parse(HALF_DIFF.replace("[grid]\nmax_zenith_deg = 80.0\n", ""))
     assert no_grid.grid.max_zenith_deg == 90.0 and no_grid.design.size == 512
     aniso = parse(HALF_DIFF.replace("isotropic = true", "isotropic = false").replace("phi_d_steps = 8",
@@ -71,7 +71,7 @@ def test_a_half_diff_design_parses_and_needs_no_grid_resolution(tmp_path):
     assert aniso.design.phi_h_steps == 4 and aniso.design.size == 4 * 512
     # the uniform design is the grid, as before: same campaign, same fingerprint
     plain = parse(CAMPAIGN)
-    assert plain.design is None and parse(CAMPAIGN.replace("[grid]", '[design]\nkind = "uniform"\n\n[grid]')).design is None
+    assert plain.design == UniformDesign() == parse(CAMPAIGN.replace("[grid]", '[design]\nkind = "uniform"\n\n[grid]')).design
     assert plain.fingerprint == parse(CAMPAIGN).fingerprint
 
 
@@ -106,7 +106,7 @@ def test_a_uniform_design_still_needs_the_grid():
 
 @pytest.mark.parametrize("reciprocal", [False, True])
 def test_the_configurations_are_the_half_diff_cell_centres(reciprocal):
-    d = Design("half-diff", 6, 5, 8, 3)
+    d = HalfDiffDesign("half-diff", 6, 5, 8, 3)
     p_i, t_i, p_o, t_o, code = half_diff_configurations(d, 70.0, reciprocal)
     assert len(p_i) == d.size == 6 * 5 * 8 * 3
     th, ph, td, pd = half_diff_cell_angles(d)
@@ -199,7 +199,7 @@ def two_runs(tmp_path_factory):
     """The demo rig's glossy Cook–Torrance measured twice, simulated: the small half-diff
     design above and the demo's uniform R = 8 grid (no fewer configurations), each processed."""
     from acquisition.products.process import ProcessSettings, process_folder
-    from acquisition.run.folder import run_campaign
+    from acquisition.run.staged import run_campaign
 
     from ..folders import copy_of, simulated_demo_folder
 

@@ -10,10 +10,10 @@ import numpy as np
 
 from acquisition.campaign import load_campaign
 from acquisition.cli import main
-from acquisition.products.export import COLUMNS
+from acquisition.products.export import COLUMNS, export_csv
 from acquisition.reduction.reduce import load_samples
-from acquisition.run.folder import export_csv, run_campaign
 from acquisition.run.journal import Journal
+from acquisition.run.staged import run_campaign
 from drivers.rig import load_rig
 
 from .campaign_examples import CAMPAIGN

@@ -10,8 +10,8 @@ from acquisition.campaign import parse_campaign
 from acquisition.cli.demo import DEFAULTS
 from acquisition.planner import make_plan
 from acquisition.reduction.reduce import load_samples
-from acquisition.run.folder import run_campaign
 from acquisition.run.journal import Journal
+from acquisition.run.staged import run_campaign
 from acquisition.study.fast_study import UnsupportedStudy, simulate_plan
 from drivers.rig import parse_rig
 

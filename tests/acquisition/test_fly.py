@@ -12,9 +12,10 @@ import pytest
 
 from acquisition.campaign import load_campaign, parse_campaign
 from acquisition.cli import main
-from acquisition.run.folder import export_csv, run_campaign
+from acquisition.products.export import export_csv
 from acquisition.run.journal import Journal
 from acquisition.run.runner import RunFault
+from acquisition.run.staged import run_campaign
 from acquisition.scans.fly import MAX_READINGS, SAMPLE_DEG, path_reasons, plan_fly
 from drivers.errors import DeviceError
 from drivers.fly import FlySegment
@@ -245,12 +246,12 @@ class _Spy:
 def _fly_runner(demo, folder, bench, **kwargs):
     from dataclasses import replace
 
-    from acquisition.run.fly_runner import FlyRunner, _fly_in_journal
+    from acquisition.run.fly_runner import FlyRunner, fly_in_journal
     from acquisition.run.folder import open_folder
 
     campaign, rig, fly = demo
     journal, plan = open_folder(folder, campaign, rig, replace(fly.plan, estimate=fly.estimate), simulate=True)
-    fly = _fly_in_journal(journal, replace(fly, plan=plan))
+    fly = fly_in_journal(journal, replace(fly, plan=plan))
     return journal, FlyRunner(fly, bench, journal, **kwargs)
 
 

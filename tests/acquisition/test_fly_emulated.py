@@ -320,7 +320,7 @@ def check_fly_folder(rig, folder, reference, tmp_path, label):
 
 
 def stop_and_go_reference(rig, resolution, exposure_s, folder):
-    from acquisition.run.folder import run_campaign
+    from acquisition.run.staged import run_campaign
     from simulator.clock import VirtualClock
 
     clock = VirtualClock()
@@ -332,9 +332,9 @@ def stop_and_go_reference(rig, resolution, exposure_s, folder):
     (KEITHLEY, 0.02, 3, "meter"), (NEWPORT, 0.04, 3, "servo")], ids=["keithley-meter-silent", "newport-servo-silent"])
 def test_a_fly_campaign_on_the_wire_faults_mid_segment_resumes_and_agrees_with_the_truth(
         tmp_path, detector, exposure_s, resolution, fault):
-    from acquisition.run.folder import run_campaign
     from acquisition.run.journal import Journal
     from acquisition.run.runner import RunFault
+    from acquisition.run.staged import run_campaign
 
     rig = campaign_rig(detector)
     campaign = fly_campaign(resolution, exposure_s)

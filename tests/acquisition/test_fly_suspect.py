@@ -10,8 +10,8 @@ import numpy as np
 
 from acquisition.campaign import parse_campaign
 from acquisition.reduction.reduce import load_samples
-from acquisition.run.folder import run_campaign
 from acquisition.run.journal import Journal
+from acquisition.run.staged import run_campaign
 from drivers.rig import load_rig
 from drivers.roles import BufferedReadings
 

@@ -6,11 +6,8 @@ import tomllib
 import pytest
 
 from acquisition.campaign import parse_campaign
-from acquisition.run.adaptive_fly_run import run_adaptive_fly
-from acquisition.run.adaptive_run import run_adaptive
-from acquisition.run.fly_runner import run_fly
-from acquisition.run.folder import run_campaign
 from acquisition.run.folder_lock import LOCK_NAME, hold_folder, interrupted_by, running
+from acquisition.run.staged import run_campaign
 from drivers.ownership import Busy
 from drivers.rig import load_rig
 
@@ -23,9 +20,6 @@ CAMPAIGNS = {
     "fly": (run_campaign, FLY),
     "adaptive": (run_campaign, test_adaptive.CAMPAIGN.format(budget=0.1, extra="")),
     "adaptive fly": (run_campaign, test_adaptive_fly.CAMPAIGN.format(budget=0.04, extra="")),
-    "fly, its own runner": (run_fly, FLY),
-    "adaptive, its own runner": (run_adaptive, test_adaptive.CAMPAIGN.format(budget=0.1, extra="")),
-    "adaptive fly, its own runner": (run_adaptive_fly, test_adaptive_fly.CAMPAIGN.format(budget=0.04, extra="")),
 }
 
 
@@ -46,10 +40,10 @@ def test_every_run_kind_refuses_a_folder_another_process_runs_into(kind, tmp_pat
 
 
 def test_the_folder_lock_is_free_again_after_the_run_and_leaves_nothing(tmp_path):
-    text = test_adaptive.CAMPAIGN.format(budget=0.1, extra="") + '\n[scan]\nmode = "fly"\n'
+    text = test_adaptive.CAMPAIGN.format(budget=0.001, extra="")
     campaign = parse_campaign(tomllib.loads(text), "c.toml", text)
-    with pytest.raises(ValueError, match="got a fly scan"):  # refused before anything is written: no folder made
-        run_adaptive(campaign, load_rig(DEMO_RIG), tmp_path / "runs" / "new", simulate=True)
+    with pytest.raises(ValueError, match="design.budget_h"):  # refused before anything is written: no folder made
+        run_campaign(campaign, load_rig(DEMO_RIG), tmp_path / "runs" / "new", simulate=True)
     assert not (tmp_path / "runs").exists()
     folder = tmp_path / "held"
     with hold_folder(folder):

@@ -9,9 +9,10 @@ import pytest
 
 from acquisition.campaign import load_campaign
 from acquisition.cli import main
-from acquisition.run.folder import hardware_times, run_campaign
+from acquisition.run.folder import hardware_times
 from acquisition.run.journal import Journal
 from acquisition.run.runner import RunInterrupted
+from acquisition.run.staged import run_campaign
 from drivers.rig import dump_rig, load_rig, parse_rig
 from simulator.emulators.bench import EmulatedBench
 

@@ -7,8 +7,8 @@ import pytest
 
 from acquisition.campaign import parse_campaign
 from acquisition.planner import check_capture
-from acquisition.run.folder import run_campaign
 from acquisition.run.journal import Journal
+from acquisition.run.staged import run_campaign
 from drivers.rig import parse_rig
 from simulator.clock import VirtualClock
 from simulator.emulators.bench import EmulatedBench

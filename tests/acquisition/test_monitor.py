@@ -26,7 +26,7 @@ from .campaign_examples import CAMPAIGN
 from .test_manual import SIM_RIG
 
 try:  # acquisition.session is being renamed acquisition.run.folder
-    from acquisition.run.folder import run_campaign
+    from acquisition.run.staged import run_campaign
 except ImportError:  # pragma: no cover
     from acquisition.session import run_campaign
 

@@ -7,7 +7,7 @@ from pathlib import Path
 
 from acquisition.campaign import parse_campaign
 from acquisition.monitor.state import Monitor
-from acquisition.run.folder import run_campaign
+from acquisition.run.staged import run_campaign
 from drivers.rig import load_rig
 
 DEFAULTS = Path(__file__).resolve().parents[2] / "acquisition" / "defaults"

@@ -44,8 +44,8 @@ def test_a_step_that_succeeded_after_a_retry_is_journalled_and_shown(tmp_path):
     import tomllib
 
     from acquisition.campaign import parse_campaign
-    from acquisition.run.folder import run_campaign
     from acquisition.run.journal import Journal
+    from acquisition.run.staged import run_campaign
     from drivers.rig import parse_rig
     from simulator.clock import VirtualClock
     from simulator.emulators.bench import EmulatedBench

@@ -221,8 +221,8 @@ def test_a_simulated_turntable_camera_campaign_of_a_tilted_sample_reduces_with_i
     directions."""
     from acquisition.campaign import parse_campaign
     from acquisition.reduction.reduce_pixels import load_pixel_samples
-    from acquisition.run.folder import run_campaign
     from acquisition.run.journal import Journal
+    from acquisition.run.staged import run_campaign
     from drivers.kinematics import directions
     from processing.models import CookTorrance
 

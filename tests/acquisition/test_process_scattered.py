@@ -10,8 +10,9 @@ import pytest
 
 from acquisition.campaign import parse_campaign
 from acquisition.cli import main
-from acquisition.products.process import ProcessSettings, process_folder, reconstruction_for
-from acquisition.run.folder import run_campaign
+from acquisition.methods import METHODS
+from acquisition.products.process import ProcessSettings, process_folder
+from acquisition.run.staged import run_campaign
 from drivers.rig import parse_rig
 from processing.matrix import CellState, brdf_matrix
 from simulator.sample import sample_from_table
@@ -68,9 +69,9 @@ def test_a_bad_reconstruction_is_one_line_and_exit_2(demo, capsys):
         ProcessSettings(reconstruction="cubic")
 
 
-@pytest.mark.parametrize("cfg,expected", [
-    ({}, "binned"), ({"design": {"kind": "half-diff"}}, "binned"), ({"design": {"kind": "adaptive"}}, "scattered"),
-    ({"scan": {"mode": "fly"}}, "scattered"), ({"scan": {"mode": "stop-and-go"}}, "binned"),
+@pytest.mark.parametrize("design,scan,expected", [
+    ("uniform", "stop-and-go", "binned"), ("half-diff", "stop-and-go", "binned"), ("adaptive", "stop-and-go", "scattered"),
+    ("uniform", "fly", "scattered"), ("half-diff", "fly", "scattered"), ("adaptive", "fly", "scattered"),
 ])
-def test_the_default_reconstruction_follows_the_design(cfg, expected):
-    assert reconstruction_for(cfg) == expected
+def test_the_default_reconstruction_follows_the_design(design, scan, expected):
+    assert METHODS[(design, scan)].reconstruction == expected

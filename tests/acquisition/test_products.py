@@ -12,8 +12,8 @@ from acquisition.campaign import parse_campaign
 from acquisition.products.judgement import MERL_NATIVE, FilledFromPrior, describe_error, filled_from_prior, sample_groups, simulated_truth
 from acquisition.products.process import ProcessSettings, process_folder
 from acquisition.reduction.reduce import load_samples
-from acquisition.run.folder import run_campaign
 from acquisition.run.journal import Journal
+from acquisition.run.staged import run_campaign
 from drivers.rig import load_rig
 from processing.matrix import CellState
 from processing.models import CookTorrance
@@ -43,17 +43,18 @@ def _meta(folder):
 
 
 def test_configurations_are_held_out_in_five_folds_that_cut_across_the_stages(adaptive_folder):
+    from acquisition.designs.adaptive_stages import ADAPTIVE_STAGES
     from acquisition.products.judgement import FOLDS
-    from acquisition.run.adaptive_run import read_stages
+    from acquisition.run.staged import read_stages
 
     meta = _meta(adaptive_folder)
     s = load_samples(adaptive_folder)
     ok = s.brdf.valid
-    groups = sample_groups(s, ok, tomllib.loads(meta["campaign_text"]), meta)
+    groups = sample_groups(s, ok, None)
     counts = np.bincount(groups)
     assert len(counts) == FOLDS and counts.max() - counts.min() <= 1  # balanced
-    np.testing.assert_array_equal(groups, sample_groups(s, ok, tomllib.loads(meta["campaign_text"]), meta))  # seeded
-    stage_of = np.concatenate([np.full(len(st), st.number) for st in read_stages(meta)])
+    np.testing.assert_array_equal(groups, sample_groups(s, ok, None))  # seeded
+    stage_of = np.concatenate([np.full(len(st), st.number) for st in read_stages(meta, ADAPTIVE_STAGES)])
     assert len(stage_of) == groups.size
     for number in set(stage_of.tolist()):  # a stage is no fold: every one of some size feeds every fold
         if np.sum(stage_of == number) >= 5 * FOLDS:
@@ -61,8 +62,9 @@ def test_configurations_are_held_out_in_five_folds_that_cut_across_the_stages(ad
     assert max(np.sum(stage_of == n) for n in set(stage_of.tolist())) >= 5 * FOLDS
     # a fly scan: its paths whole
     from acquisition.designs.adaptive_fly_model import path_ids
+    from acquisition.methods import SCAN_MODES
 
-    fly = sample_groups(s, ok, {"scan": {"mode": "fly"}}, meta)
+    fly = sample_groups(s, ok, SCAN_MODES["fly"].groups(s))
     np.testing.assert_array_equal(fly, path_ids(s)[ok])
 
 

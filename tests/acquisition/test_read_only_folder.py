@@ -13,8 +13,8 @@ import pytest
 
 from acquisition.campaign import load_campaign
 from acquisition.cli import main
-from acquisition.run.folder import run_campaign
 from acquisition.run.journal import Journal
+from acquisition.run.staged import run_campaign
 from drivers.rig import load_rig
 
 from .campaign_examples import CAMPAIGN

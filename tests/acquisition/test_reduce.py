@@ -7,7 +7,7 @@ import pytest
 
 from acquisition.campaign import parse_campaign
 from acquisition.reduction.reduce import load_samples
-from acquisition.run.folder import run_campaign
+from acquisition.run.staged import run_campaign
 from drivers.kinematics import directions
 from drivers.rig import parse_rig
 from simulator.photocell import aperture_integral

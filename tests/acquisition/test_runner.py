@@ -11,9 +11,10 @@ import pytest
 
 from acquisition.campaign import load_campaign
 from acquisition.cli import main
-from acquisition.run.folder import export_csv, run_campaign
+from acquisition.products.export import export_csv
 from acquisition.run.journal import Journal
 from acquisition.run.runner import RunInterrupted
+from acquisition.run.staged import run_campaign
 from drivers.rig import load_rig
 
 from ..waiting import wait_until

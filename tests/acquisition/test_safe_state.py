@@ -10,9 +10,10 @@ from acquisition.campaign import load_campaign
 from acquisition.cli.campaign import final_line
 from acquisition.planner import make_plan
 from acquisition.run.bench import open_bench
-from acquisition.run.folder import open_folder, run_campaign
+from acquisition.run.folder import open_folder
 from acquisition.run.runner import RunInterrupted, Runner
 from acquisition.run.safe_state import SafeState
+from acquisition.run.staged import run_campaign
 from drivers.rig import load_rig, parse_rig
 
 from .campaign_examples import CAMPAIGN

@@ -195,8 +195,8 @@ def test_a_failed_attempt_is_not_retried_once_a_stop_was_asked(tmp_path):
     """In process, on a virtual clock: the meter goes silent and Ctrl-C comes; the step's
     failed attempt ends the run (interrupted, resumable), with no second attempt."""
     from acquisition.campaign import parse_campaign
-    from acquisition.run.folder import run_campaign
     from acquisition.run.runner import RunInterrupted
+    from acquisition.run.staged import run_campaign
     from simulator.clock import VirtualClock
 
     rig = parse_rig(tomllib.loads(RIG + GEOMETRY.replace("albedo = [0.2, 0.5, 0.8]", "albedo = 0.8")), "rig.toml")

@@ -387,10 +387,10 @@ def test_uniform_rows_are_unchanged_by_the_half_diff_designs(designs):
 
 
 def test_the_half_diff_lookup_of_a_lambertian_is_exact():
-    from acquisition.designs import Design, half_diff_configurations
+    from acquisition.designs import HalfDiffDesign, half_diff_configurations
     from processing.matrix import BRDFMatrix as M
 
-    pi_, ti, po, to, code = half_diff_configurations(Design(theta_h_steps=6, theta_d_steps=6, phi_d_steps=6), 80.0)
+    pi_, ti, po, to, code = half_diff_configurations(HalfDiffDesign(theta_h_steps=6, theta_d_steps=6, phi_d_steps=6), 80.0)
     ok = code == 0
     m = M.from_samples(6, pi_[ok], ti[ok], po[ok], to[ok], np.full(ok.sum(), 0.2), isotropic=True, reciprocal=True,
                        max_zenith_deg=80.0, parametrization="half-diff")

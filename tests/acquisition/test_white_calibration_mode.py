@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from acquisition.reduction.reduce import load_samples
-from acquisition.run.folder import run_campaign
 from acquisition.run.journal import Journal
+from acquisition.run.staged import run_campaign
 from acquisition.run.white import measure_white_level
 from calibration.flatfield import WhiteReference, load_white, save_white
 from simulator.clock import VirtualClock

@@ -9,8 +9,8 @@ import pytest
 
 from acquisition.campaign import parse_campaign
 from acquisition.reduction.reduce import load_samples
-from acquisition.run.folder import run_campaign
 from acquisition.run.journal import Journal
+from acquisition.run.staged import run_campaign
 from drivers.config import ConfigError
 from drivers.kinematics import directions
 from drivers.rig import dump_rig, parse_rig

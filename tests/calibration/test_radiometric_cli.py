@@ -11,7 +11,7 @@ pytest.importorskip("rawpy")
 
 from acquisition.reduction.radiometric import capture_dark, read_dark  # noqa: E402
 from acquisition.run.bench import open_bench  # noqa: E402
-from acquisition.run.folder import run_campaign  # noqa: E402
+from acquisition.run.staged import run_campaign
 from calibration.dark import CameraDark, MeterDark, load_dark  # noqa: E402
 from calibration.drift import load_drift  # noqa: E402
 from calibration.flatfield import load_flat, load_white  # noqa: E402

@@ -11,8 +11,8 @@ import pytest
 from acquisition.campaign import parse_campaign
 from acquisition.planner import make_plan
 from acquisition.reduction.radiometric import journal_whites
-from acquisition.run.folder import run_campaign
 from acquisition.run.journal import Journal
+from acquisition.run.staged import run_campaign
 from calibration.drift import fit_drift
 from calibration.files import CalibrationError
 from drivers.kinematics import directions

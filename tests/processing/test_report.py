@@ -15,7 +15,7 @@ from acquisition.cli.demo import DEFAULTS
 from acquisition.cli.report import cmd_report
 from acquisition.products.process import ProcessSettings, process_folder
 from acquisition.products.report import fitted_models, folder_report, method_sweep, plane_slices
-from acquisition.run.folder import run_campaign
+from acquisition.run.staged import run_campaign
 from drivers.rig import parse_rig
 from processing import models
 from processing.matrix import BRDFMatrix, CellState, brdf_matrix

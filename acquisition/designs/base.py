@@ -1,0 +1,69 @@
+"""What every design supplies (:class:`DesignSettings`), and the structural reasons.
+
+A design is the ``[design]`` table's settings object: parsed from the campaign file, it gives
+the planner its configurations and the rest of gonio what it needs to know about it, so that
+nothing outside the design's module compares kind strings. :mod:`acquisition.methods` pairs
+a design with a scan mode into a method (the runner, the stage policy, the study hooks).
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING, Any, ClassVar, Protocol, Self
+
+if TYPE_CHECKING:
+    import numpy as np
+
+    from drivers.config import Table
+    from drivers.rig import RigConfig
+
+#: Why a design's configuration is structurally empty, after the rig's reasons in the plan.
+STRUCTURAL_REASONS = ("below-horizon", "beyond-zenith-limit")
+#: Slack on the zenith limit for a centre computed to lie on it [deg].
+ZENITH_SLACK_DEG = 1e-9
+
+#: (φi, θi, φo, θo) [deg] of a design's configurations, and the structural code of each (0, or
+#: 1 + an index into :data:`STRUCTURAL_REASONS`; None: none is structurally empty).
+Configurations = tuple["np.ndarray", "np.ndarray", "np.ndarray", "np.ndarray", "np.ndarray | None"]
+
+
+class DesignSettings(Protocol):
+    """A ``[design] kind``'s settings (one module of :mod:`acquisition.designs` each)."""
+
+    @property
+    def kind(self) -> str:
+        """The ``[design] kind`` it is."""
+        ...
+
+    #: Its ``[design]`` keys (besides ``kind``); another design's key beside it is refused.
+    KEYS: ClassVar[tuple[str, ...]]
+    #: What the refusal of another design's key adds (e.g. "; the uniform design is the [grid]").
+    FOREIGN_NOTE: ClassVar[str]
+    #: Whether ``[grid]`` places its configurations (the uniform design); else ``[grid]`` may
+    #: give ``max_zenith_deg`` only.
+    USES_GRID: ClassVar[bool]
+    #: The parametrization of the matrix its configurations bin into cell for cell ("standard",
+    #: "half-diff"); None: scattered placements, reconstructed from the samples.
+    OWN_MATRIX: ClassVar[str | None]
+
+    @classmethod
+    def parse(cls, t: Table | None, isotropic: bool, reciprocal: bool) -> Self: ...
+
+    def configurations(self, campaign: Any, rig: RigConfig | None) -> Configurations:
+        """The full design's configurations in its order (a staged design's: its first stage's)."""
+        ...
+
+    def describe(self) -> str | None:
+        """One line for ``gonio plan``; None for the uniform grid (its lines say it)."""
+        ...
+
+    def summary(self) -> dict[str, Any] | None:
+        """The plan summary's ``design`` entry; None for the uniform grid (as before designs)."""
+        ...
+
+    def keys(self, campaign: Any) -> str:
+        """The campaign file's keys that decide where it measures, with their values."""
+        ...
+
+    def matrix_resolution(self, campaign: Any) -> int | None:
+        """The matrix resolution ``gonio process`` bins the samples into by default."""
+        ...
