@@ -2,6 +2,8 @@
 
 - Layers, read from the source (every ``import``, also those inside functions, since the
   packages import lazily): processing imports no hardware, drivers no processing, and so on.
+- Inside ``acquisition/`` too: every module has a layer (:data:`ACQUISITION_LAYERS`), imports
+  only from its own layer or those below, and no modules import each other in a circle.
 - Start-up, measured in a fresh interpreter: importing a package, ``gonio --help`` and
   ``gonio status --rig`` on a real bench load none of the heavy libraries.
 """
@@ -21,6 +23,31 @@ LAYERS = {
     "drivers": ["processing", "simulator", "acquisition", "calibration"],
     "simulator": ["acquisition", "calibration"],
     "calibration": ["acquisition"],
+}
+
+#: The layers inside acquisition/, bottom first (docs/ARCHITECTURE.md): a module imports only
+#: modules of its own layer or a lower one. A name ending in ".*" is a package's every module.
+ACQUISITION_LAYERS = {
+    "files and settings": ["acquisition", "acquisition.campaign", "acquisition.designs", "acquisition.designs.base",
+                           "acquisition.designs.uniform", "acquisition.designs.half_diff",
+                           "acquisition.designs.random_uniform", "acquisition.designs.adaptive",
+                           "acquisition.designs.adaptive_model", "acquisition.run", "acquisition.run.journal",
+                           "acquisition.run.folder_lock", "acquisition.run.safe_state", "acquisition.products",
+                           "acquisition.products.staging", "acquisition.reduction", "acquisition.reduction.executors",
+                           "acquisition.study", "acquisition.study.tradeoff_metrics", "acquisition.scans",
+                           "acquisition.monitor", "acquisition.monitor.drawing", "acquisition.monitor.page"],
+    "the plan": ["acquisition.run.schedule", "acquisition.planner", "acquisition.scans.fly"],
+    "the bench and the runner": ["acquisition.run.bench", "acquisition.run.bench_status", "acquisition.run.captures",
+                                 "acquisition.run.white", "acquisition.run.runner", "acquisition.run.fly_runner",
+                                 "acquisition.run.folder"],
+    "samples": ["acquisition.reduction.radiometric", "acquisition.reduction.reduce",
+                "acquisition.reduction.reduce_pixels", "acquisition.study.fast_study"],
+    "staged designs": ["acquisition.designs.adaptive_stages", "acquisition.designs.adaptive_fly",
+                       "acquisition.designs.adaptive_fly_model"],
+    "methods": ["acquisition.methods"],
+    "the run loop": ["acquisition.run.staged", "acquisition.monitor.state", "acquisition.monitor.server"],
+    "products and studies": ["acquisition.products.*", "acquisition.study.*"],
+    "the command line": ["acquisition.cli", "acquisition.cli.*"],
 }
 
 HEAVY = ["scipy", "cv2", "rawpy", "OpenEXR", "matplotlib", "dask"]
@@ -64,6 +91,63 @@ def test_imports_point_one_way(package):
         if wrong:
             bad[str(path.relative_to(ROOT))] = sorted(wrong)
     assert not bad, f"{package} imports what it must not: {bad}"
+
+
+def module_name(path: Path) -> str:
+    parts = list(path.relative_to(ROOT).with_suffix("").parts)
+    return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+
+
+def acquisition_imports() -> dict[str, set[str]]:
+    """Module of acquisition/ -> the modules of acquisition/ it imports (anywhere in it)."""
+    modules = {module_name(p): p for p in (ROOT / "acquisition").rglob("*.py")}
+    graph: dict[str, set[str]] = {}
+    for name, path in modules.items():
+        package = name if path.name == "__init__.py" else name.rpartition(".")[0]
+        found = set()
+        for node in ast.walk(ast.parse(path.read_text(), str(path))):
+            if isinstance(node, ast.Import):
+                found.update(a.name for a in node.names)
+            elif isinstance(node, ast.ImportFrom):
+                base = package.split(".")[: len(package.split(".")) - node.level + 1] if node.level else []
+                target = ".".join(base + ([node.module] if node.module else []))
+                found.add(target)
+                found.update(f"{target}.{a.name}" for a in node.names)
+        graph[name] = {m for m in found if m in modules and m != name and not name.startswith(m + ".")}
+    return graph
+
+
+def layer_of(module: str) -> int | None:
+    for i, names in enumerate(ACQUISITION_LAYERS.values()):
+        for n in names:
+            if module == n or (n.endswith(".*") and module.startswith(n[:-1])):
+                return i
+    return None
+
+
+def test_acquisition_modules_import_only_their_own_layer_or_below():
+    graph = acquisition_imports()
+    unplaced = sorted(m for m in graph if layer_of(m) is None)
+    assert not unplaced, f"modules with no layer in ACQUISITION_LAYERS: {unplaced}"
+    names = list(ACQUISITION_LAYERS)
+    upward = sorted(f"{m} ({names[layer_of(m)]}) -> {t} ({names[layer_of(t)]})" for m, ts in graph.items() for t in ts
+                    if layer_of(t) > layer_of(m))
+    assert not upward, "imports pointing up a layer:\n" + "\n".join(upward)
+
+
+def test_no_import_circle_inside_acquisition():
+    graph = acquisition_imports()
+    reach = {m: set(ts) for m, ts in graph.items()}
+    changed = True
+    while changed:  # transitive closure (a few dozen modules)
+        changed = False
+        for m in reach:
+            more = set().union(*(reach[t] for t in reach[m])) - reach[m]
+            if more:
+                reach[m] |= more
+                changed = True
+    circles = sorted(m for m in reach if m in reach[m])
+    assert not circles, f"modules in an import circle: {circles}"
 
 
 def loaded_after(code: str) -> set[str]:

@@ -24,7 +24,6 @@ from __future__ import annotations
 import logging
 import tomllib
 from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
 
@@ -213,29 +212,6 @@ def judge_merl(path, judge: ProductJudge, truth):
 
     floor = merl_values_of(truth, judge) if truth is not None else None
     return judge.judge("brdf.binary", judge.at(read_merl(path, invalid="zero")), floor_values=floor)
-
-
-def previews(products, files: list[str], reference, models: dict, truth, from_reconstruction: bool) -> list[str]:
-    """The report's rendered previews (acquisition.products.report.preview_section): the
-    reconstruction and each product as its reader reads the file, beside the truth when
-    the run was simulated."""
-    from acquisition.products.report import preview_section
-    from processing.merl import read_merl
-    from processing.rgl_bsdf import RGLBSDF
-
-    brdfs: dict[str, Any] = {"reconstruction" if from_reconstruction else "reference reconstruction": reference}
-    if "textures.exr" in files:
-        from processing.textures import TextureBRDF
-
-        brdfs["textures.exr"] = TextureBRDF.from_files(products / "textures.exr", "bilinear")
-    if "brdf.binary" in files:
-        brdfs["brdf.binary"] = read_merl(products / "brdf.binary", invalid="zero")
-    if "brdf.bsdf" in files:
-        brdfs["brdf.bsdf"] = RGLBSDF.from_file(products / "brdf.bsdf")
-    if "CookTorrance" in models:
-        brdfs["fits.json CookTorrance"] = models["CookTorrance"]
-    # and the export as Mitsuba 3 renders it, when Mitsuba is installed
-    return preview_section(products, brdfs, truth, mitsuba_export=products / "brdf.bsdf" if "brdf.bsdf" in files else None)
 
 
 # -- the textures' choice --------------------------------------------------------------------------

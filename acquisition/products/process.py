@@ -25,7 +25,7 @@ import numpy as np
 
 from acquisition.campaign import Campaign, journal_campaign
 from acquisition.methods import Method, method_for
-from acquisition.products.staging import check_replaceable, holding_products, leftovers, recover, staged_products
+from acquisition.products.staging import check_replaceable, holding_products, leftovers, products_folder, recover, staged_products
 from acquisition.reduction.reduce import CampaignSamples, load_samples
 from acquisition.run.journal import Journal, write_file_atomically
 from processing.matrix import BRDFMatrix, CellState
@@ -207,22 +207,6 @@ def _journal_digest(folder: Path) -> str:
     return h.hexdigest()
 
 
-def products_folder(folder: Path, out: str | Path | None = None) -> Path:
-    """Where the products of ``folder`` go: ``out``, else ``DIR/products``; refused in one line
-    when they cannot be written there (a read-only, archived or shared folder: give ``--out``),
-    before anything is computed. The campaign folder itself is only read."""
-    products = Path(out) if out is not None else Path(folder) / "products"
-    existing = products
-    while not existing.exists() and existing.parent != existing:
-        existing = existing.parent  # the products folder will be made in there
-    if not os.access(existing, os.W_OK):
-        if out is None:
-            raise ValueError(f"{folder}: the folder is read-only (products cannot be written to {products}); give "
-                             "--out OUT to write them elsewhere")
-        raise ValueError(f"--out {out}: cannot write the products there ({existing} is read-only)")
-    return products
-
-
 def process_folder(folder: str | Path, settings: ProcessSettings = ProcessSettings(), *, scheduler=None,
                    products: str | Path | None = None) -> dict:
     """Run the stages; returns the summary written to ``report.md`` and the manifest.
@@ -284,7 +268,6 @@ def _write_products(folder: Path, settings: ProcessSettings, key: str, products:
         judge_merl,
         judge_textures,
         make_judge,
-        previews,
         reference_reconstruction,
         sample_groups,
         simulated_truth,
@@ -407,6 +390,8 @@ def _write_products(folder: Path, settings: ProcessSettings, key: str, products:
     }
     if merl is not None:
         summary["merl"] = merl
+    from acquisition.products.report import previews
+
     summary["preview"] = previews(products, files, reference, models, truth, rec is not None)
     files += _report(folder, summary, products)
     write_file_atomically(products / "manifest.json", json.dumps({"key": key, "files": files, "summary": summary}, indent=1).encode())

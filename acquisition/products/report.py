@@ -17,7 +17,7 @@ import json
 import logging
 import time
 from pathlib import Path
-from typing import Mapping, Sequence
+from typing import Any, Mapping, Sequence
 
 import numpy as np
 
@@ -363,7 +363,7 @@ def folder_report(folder: str | Path, summary: Mapping | None = None, *, product
         :func:`preview_section`, if any, go after the facts (and the figure into the files).
     products : path-like, optional
         Where the report goes (default ``DIR/products``; a read-only folder needs another,
-        :func:`acquisition.products.process.products_folder`). The products it reports on are read
+        :func:`acquisition.products.staging.products_folder`). The products it reports on are read
         from there, or from ``DIR/products`` when it holds none (``gonio process --out``
         wrote them there, or the folder's own are reported elsewhere).
     homomorphic : bool, optional
@@ -376,7 +376,7 @@ def folder_report(folder: str | Path, summary: Mapping | None = None, *, product
     list of str
         The files written, relative to ``products``.
     """
-    from acquisition.products.process import products_folder
+    from acquisition.products.staging import products_folder
     from processing.factorize import METHODS, factorize
     from processing.report import fmt, write_processing_report
     from processing.representation import (
@@ -590,3 +590,25 @@ def preview_section(products: str | Path, brdfs: Mapping, truth=None, mitsuba_ex
     log.info("previews: %s, %d product(s), %d x %d px, %d directions", PREVIEW_FIGURE, len(brdfs), size, size,
              directions)
     return lines + _notes_md(notes)
+
+
+def previews(products, files: list[str], reference, models: dict, truth, from_reconstruction: bool) -> list[str]:
+    """The report's rendered previews (acquisition.products.report.preview_section): the
+    reconstruction and each product as its reader reads the file, beside the truth when
+    the run was simulated."""
+    from processing.merl import read_merl
+    from processing.rgl_bsdf import RGLBSDF
+
+    brdfs: dict[str, Any] = {"reconstruction" if from_reconstruction else "reference reconstruction": reference}
+    if "textures.exr" in files:
+        from processing.textures import TextureBRDF
+
+        brdfs["textures.exr"] = TextureBRDF.from_files(products / "textures.exr", "bilinear")
+    if "brdf.binary" in files:
+        brdfs["brdf.binary"] = read_merl(products / "brdf.binary", invalid="zero")
+    if "brdf.bsdf" in files:
+        brdfs["brdf.bsdf"] = RGLBSDF.from_file(products / "brdf.bsdf")
+    if "CookTorrance" in models:
+        brdfs["fits.json CookTorrance"] = models["CookTorrance"]
+    # and the export as Mitsuba 3 renders it, when Mitsuba is installed
+    return preview_section(products, brdfs, truth, mitsuba_export=products / "brdf.bsdf" if "brdf.bsdf" in files else None)

@@ -229,3 +229,19 @@ def _manifest_time(path: Path) -> float:
         return (path / "manifest.json").stat().st_mtime
     except OSError:
         return float("-inf")
+
+
+def products_folder(folder: Path, out: str | Path | None = None) -> Path:
+    """Where the products of ``folder`` go: ``out``, else ``DIR/products``; refused in one line
+    when they cannot be written there (a read-only, archived or shared folder: give ``--out``),
+    before anything is computed. The campaign folder itself is only read."""
+    products = Path(out) if out is not None else Path(folder) / "products"
+    existing = products
+    while not existing.exists() and existing.parent != existing:
+        existing = existing.parent  # the products folder will be made in there
+    if not os.access(existing, os.W_OK):
+        if out is None:
+            raise ValueError(f"{folder}: the folder is read-only (products cannot be written to {products}); give "
+                             "--out OUT to write them elsewhere")
+        raise ValueError(f"--out {out}: cannot write the products there ({existing} is read-only)")
+    return products

@@ -24,69 +24,25 @@ exception carries that reading as ``safe_state``: ``gonio run``'s last line.
 
 from __future__ import annotations
 
-import io
 import logging
 import signal
 import threading
 import time
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Callable, Container
 
-import numpy as np
-
 from acquisition.planner import Plan
-from acquisition.run.journal import Journal, Row, utc_now, write_file_atomically
+from acquisition.run.captures import read_timeout_s, set_integration, store_capture
+from acquisition.run.journal import Journal, Row, utc_now
 from acquisition.run.schedule import DARK, ITEM, MOVE_TIMEOUT_S, dark_items, reference_steps, takes_darks
 from drivers.errors import DeviceError, LimitError, MoveAborted, TorqueOff
-from drivers.roles import Camera, Detector, Frame, Integrating, RawCapture, ReportsServoStatus
+from drivers.roles import Camera, ReportsServoStatus
 
 log = logging.getLogger(__name__)
 
 #: Row kinds of the white cadence: the standard measured, or the sample at the white
 #: configuration (white_mode = "calibration").
 WHITE_KINDS = ("white", "drift")
-
-
-def read_timeout_s(exposure_s: float, camera: bool) -> float:
-    """How long a reading may take: the exposure, plus the meter's conversion or the camera's
-    readout and download, with a margin (a lost reply must not stall a campaign long)."""
-    return (30.0 if camera else 2.0) + 2.0 * exposure_s
-
-
-def set_integration(detector, campaign) -> float | None:
-    """A meter's integration time set from the campaign's exposure (drivers.roles.Integrating),
-    before anything moves; returns the time the meter took (None: not a meter that integrates).
-    An exposure the meter cannot take is a ValueError naming the campaign key."""
-    if not (isinstance(detector, Detector) and isinstance(detector, Integrating)):
-        return None
-    exposure = campaign.exposures_s[0]
-    try:
-        got = detector.set_integration_s(exposure)
-    except LimitError as exc:
-        raise ValueError(f"{campaign.path}: capture.exposures_s: {exposure:g} s cannot be the detector's "
-                         f"integration time: {exc}") from exc
-    return float(exposure if got is None else got)
-
-
-def store_capture(shot, target: Path, bench=None) -> Path:
-    """A camera's shot written atomically as ``target`` + the raw file's suffix (or ``.npy``
-    for a frame); with the ``bench`` given, a simulated camera's scratch file is removed once
-    copied (:meth:`acquisition.run.bench.Bench.discard_scratch`)."""
-    if isinstance(shot, RawCapture):
-        source = Path(shot.path)
-        out = target.with_name(target.name + source.suffix.lower())
-        write_file_atomically(out, source.read_bytes())
-        if bench is not None:
-            bench.discard_scratch(source)
-        return out
-    if isinstance(shot, Frame):
-        buf = io.BytesIO()
-        np.save(buf, np.asarray(shot.data, dtype=np.float32))
-        out = target.with_name(target.name + ".npy")
-        write_file_atomically(out, buf.getvalue())
-        return out
-    raise DeviceError("camera", f"capture returned {type(shot).__name__}, expected a Frame or RawCapture")
 
 
 class RunInterrupted(Exception):

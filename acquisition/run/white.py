@@ -240,8 +240,8 @@ def measure_white_level(bench, campaign: Campaign, white, readings: int = 10, *,
 
     import numpy as np
 
+    from acquisition.run.captures import read_timeout_s, set_integration, store_capture
     from acquisition.run.journal import utc_now
-    from acquisition.run.runner import read_timeout_s, set_integration, store_capture
     from acquisition.run.schedule import takes_darks
     from calibration.white_level import WhiteLevel, detector_identity
     from drivers.kinematics import solve_joints

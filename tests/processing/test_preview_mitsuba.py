@@ -219,8 +219,7 @@ def test_gonio_process_passes_its_export_to_the_previews(mi, lambert_file, tmp_p
     """acquisition.products.judgement.previews: the export it wrote gets Mitsuba's column; none without one."""
     import shutil
 
-    from acquisition.products.judgement import previews
-    from acquisition.products.report import MITSUBA_COLUMN
+    from acquisition.products.report import MITSUBA_COLUMN, previews
 
     shutil.copy(lambert_file, tmp_path / "brdf.bsdf")
     with_export = "\n".join(previews(tmp_path, ["brdf.bsdf"], LAMBERT, {}, LAMBERT, True))
