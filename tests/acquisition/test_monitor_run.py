@@ -4,8 +4,8 @@ import socket
 
 from acquisition.cli import main
 
+from .monitoring import make_campaign
 from .test_manual import SIM_RIG
-from .test_monitor import make_campaign
 
 
 def _refused(port: int) -> bool:
@@ -51,8 +51,8 @@ def test_a_step_that_succeeded_after_a_retry_is_journalled_and_shown(tmp_path):
     from simulator.emulators.bench import EmulatedBench
 
     from ..drivers.rig_examples import GEOMETRY, RIG
+    from .monitoring import port_of, serving, state
     from .test_emulated_campaign import CAMPAIGN
-    from .test_monitor import port_of, serving, state
 
     rig = parse_rig(tomllib.loads(RIG + GEOMETRY), "rig.toml")
     clock = VirtualClock()

@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from ..waiting import HANG_S
-from .test_monitor import PausedCampaign, finished, serving  # noqa: F401 (finished: the fixture)
+from .monitoring import PausedCampaign, finished_folder, serving
 
 CHROMIUM = Path("/usr/bin/chromium")
 pytestmark = pytest.mark.skipif(not CHROMIUM.exists(), reason="headless browser tests need /usr/bin/chromium "
@@ -24,6 +24,11 @@ pytestmark = pytest.mark.skipif(not CHROMIUM.exists(), reason="headless browser 
 FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
          "--disable-background-networking", "--disable-component-update", "--disable-sync",
          "--disable-dev-shm-usage", "--hide-scrollbars", "--mute-audio"]
+
+
+@pytest.fixture(scope="module")
+def finished(tmp_path_factory) -> Path:
+    return finished_folder(tmp_path_factory)
 
 
 class Browser:
@@ -105,7 +110,7 @@ def test_the_page_of_a_running_campaign_follows_it(browser, tmp_path):
     assert pixels.std() > 10 and len(np.unique(pixels.reshape(-1, 3), axis=0)) > 50  # not blank
 
 
-def test_a_finished_and_a_processed_folder_render(browser, finished, tmp_path):  # noqa: F811 (the fixture)
+def test_a_finished_and_a_processed_folder_render(browser, finished, tmp_path):
     with serving(finished) as url:
         dom = browser.dom(url)
     assert re.search(r'<body[^>]*data-state="finished"', dom)
