@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import json
 from dataclasses import dataclass, replace
-from typing import TYPE_CHECKING, Any, Protocol
+from typing import TYPE_CHECKING, Any, ClassVar, Protocol
 
 from acquisition.designs import DESIGNS
 from acquisition.designs.adaptive_fly_model import ADAPTIVE_FLY_STAGES
@@ -52,6 +52,11 @@ class StagePolicy(Protocol):
     def next(self, campaign: Campaign, rig: RigConfig, samples: Any, stages: list) -> Any | None: ...
     def assess(self, campaign: Campaign, samples: Any) -> dict: ...
     def describe(self, stage: Any, scan_plan: Any) -> str: ...
+
+    def study(self, campaign: Campaign, rig: RigConfig) -> Any | None:
+        """The decisions simulated on the fast path (an ``AdaptiveStudy``), or None where only
+        the runner simulates this design's stages (``gonio tradeoff``'s study hook)."""
+        ...
 
 
 class ScanMode(Protocol):
@@ -94,6 +99,17 @@ class ScanMode(Protocol):
     def groups(self, samples: Any) -> np.ndarray | None:
         """Held out together in an error estimate: a fly scan's paths (None: each sample)."""
 
+    def measurements(self, scan_plan: Any) -> int:
+        """Readings of the scan plan (a stop-and-go plan's configurations)."""
+
+    def estimate(self, scan_plan: Any) -> dict[str, float]:
+        """The planner's estimate of the scan plan."""
+
+    #: Whether the fast study path (acquisition.study.fast_study) simulates it; else the runner.
+    fast: ClassVar[bool]
+    #: What a trade-off's lines add to a setting's name ("", ", fly scan").
+    study_suffix: ClassVar[str]
+
 
 @dataclass(frozen=True)
 class StopAndGo:
@@ -133,6 +149,15 @@ class StopAndGo:
 
     def groups(self, samples: Any) -> np.ndarray | None:
         return None
+
+    def measurements(self, scan_plan: Plan) -> int:
+        return len(scan_plan)
+
+    def estimate(self, scan_plan: Plan) -> dict[str, float]:
+        return scan_plan.estimate
+
+    fast: ClassVar[bool] = True
+    study_suffix: ClassVar[str] = ""
 
 
 @dataclass(frozen=True)
@@ -177,6 +202,15 @@ class Fly:
 
         groups: np.ndarray = path_ids(samples)
         return groups
+
+    def measurements(self, scan_plan: FlyPlan) -> int:
+        return scan_plan.readings + len(scan_plan.points)
+
+    def estimate(self, scan_plan: FlyPlan) -> dict[str, float]:
+        return scan_plan.estimate
+
+    fast: ClassVar[bool] = False  # one journal transaction per segment: the fly runner itself is fast enough
+    study_suffix: ClassVar[str] = ", fly scan"
 
 
 #: ``[scan] mode`` -> how it measures.

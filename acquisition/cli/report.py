@@ -19,7 +19,8 @@ and without its symmetry reduction — and, with ``--half-diff-steps N,N,...``, 
 design ([design] kind = "half-diff", θh = θd = φd steps = N) with the campaign's symmetry —
 with ``--adaptive-budgets H,H,...`` the adaptive design
 ([design] kind = "adaptive", budget_h = H: a pilot, a fit, then stages placed where the data
-say the error is largest), and with ``--fly`` every setting also as a continuous (fly) scan
+say the error is largest), with ``--random-counts N,N,...`` the random design ([design] kind =
+"random", count = N: both directions uniform in solid angle, the baseline), and with ``--fly`` every setting also as a continuous (fly) scan
 (the adaptive design as stages of sweeps) — and tabulates planned hardware hours against the reconstruction
 error on a fixed validation set of random direction pairs (defined in
 :mod:`acquisition.study.tradeoff`; simulated by the fast paths :mod:`acquisition.study.fast_study` and
@@ -90,6 +91,10 @@ def add_parsers(sub) -> None:
     p.add_argument("--adaptive-budgets", default="", metavar="H,H,...",
                    help="also the adaptive design ([design] kind = \"adaptive\") at these budgets in planned "
                         "hours, e.g. 0.25,0.5,1 (default: none)")
+    p.add_argument("--random-counts", default="", metavar="N,N,...",
+                   help="also the random design ([design] kind = \"random\": N configurations, the light's and the "
+                        "detector's directions each uniform in solid angle, the Monte-Carlo baseline) at these counts, "
+                        "e.g. 500,2000 (default: none)")
     p.add_argument("--fly", action="store_true",
                    help="also every setting as a fly scan ([scan] mode = \"fly\"; the adaptive design as stages of "
                         "sweeps)")
@@ -139,6 +144,7 @@ def cmd_tradeoff(args) -> int:
     from acquisition.campaign import load_campaign
     from acquisition.study.tradeoff import (
         parse_budgets,
+        parse_counts,
         parse_half_diff_steps,
         parse_resolutions,
         setting_label,
@@ -150,6 +156,7 @@ def cmd_tradeoff(args) -> int:
     resolutions = parse_resolutions(args.resolutions) if args.resolutions.strip() else ()
     budgets = parse_budgets(args.adaptive_budgets) if args.adaptive_budgets.strip() else ()
     half_diff = parse_half_diff_steps(args.half_diff_steps) if args.half_diff_steps.strip() else ()
+    counts = parse_counts(args.random_counts) if args.random_counts.strip() else ()
     if args.reference_resolution < 2:
         raise ValueError(f"--reference-resolution {args.reference_resolution}: expected an integer >= 2")
     if args.validation_pairs < 100:
@@ -161,7 +168,7 @@ def cmd_tradeoff(args) -> int:
         parse_half_diff_steps(args.half_diff_steps, reciprocal=campaign.reciprocal)  # odd steps, reciprocal campaign
     rig = _with_truth(rig, args.rig, args.sample)
     rows = tradeoff_study(campaign, rig, resolutions, symmetry=args.symmetry, half_diff_steps=half_diff,
-                          adaptive_budgets_h=budgets, fly=args.fly, scattered=not args.no_scattered,
+                          adaptive_budgets_h=budgets, random_counts=counts, fly=args.fly, scattered=not args.no_scattered,
                           reference_resolution=args.reference_resolution, max_samples=args.max_samples,
                           validation=args.validation_pairs,
                           progress=lambda line: print(line, file=sys.stderr, flush=True))

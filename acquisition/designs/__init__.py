@@ -72,13 +72,14 @@ from typing import TYPE_CHECKING
 from .adaptive import ADAPTIVE_KEYS, ADAPTIVE_MATRIX_RESOLUTION, ADAPTIVE_PRIORS, AdaptiveDesign
 from .base import STRUCTURAL_REASONS, DesignSettings
 from .half_diff import HALF_DIFF_KEYS, HalfDiffDesign, half_diff_cell_angles, half_diff_configurations
+from .random_uniform import RandomDesign
 from .uniform import UniformDesign
 
 if TYPE_CHECKING:
     from drivers.config import Table
 
 __all__ = ["DESIGNS", "DESIGN_KINDS", "DESIGN_KEYS", "STRUCTURAL_REASONS", "DesignSettings", "UniformDesign",
-           "HalfDiffDesign", "AdaptiveDesign", "HALF_DIFF_KEYS", "ADAPTIVE_KEYS", "ADAPTIVE_PRIORS",
+           "HalfDiffDesign", "AdaptiveDesign", "RandomDesign", "HALF_DIFF_KEYS", "ADAPTIVE_KEYS", "ADAPTIVE_PRIORS",
            "ADAPTIVE_MATRIX_RESOLUTION", "half_diff_cell_angles", "half_diff_configurations", "parse_design"]
 
 #: ``[design] kind`` -> its settings class.
@@ -86,6 +87,7 @@ DESIGNS: dict[str, type[DesignSettings]] = {
     "uniform": UniformDesign,
     "half-diff": HalfDiffDesign,
     "adaptive": AdaptiveDesign,
+    "random": RandomDesign,
 }
 #: The ``[design] kind`` choices.
 DESIGN_KINDS = tuple(DESIGNS)

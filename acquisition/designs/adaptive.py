@@ -7,6 +7,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, Callable, ClassVar
 
+from .base import SCATTERED_MATRIX_RESOLUTION, StudyVariant
+
 if TYPE_CHECKING:
     from drivers.config import Table
     from drivers.rig import RigConfig
@@ -19,7 +21,7 @@ ADAPTIVE_KEYS = ("budget_h", "target_error", "pilot_steps", "pilot_azimuths", "f
 #: ``[design] prior`` choices of an adaptive design.
 ADAPTIVE_PRIORS = ("cook-torrance", "none")
 #: The matrix resolution ``gonio process`` bins an adaptive design's samples into by default.
-ADAPTIVE_MATRIX_RESOLUTION = 16
+ADAPTIVE_MATRIX_RESOLUTION = SCATTERED_MATRIX_RESOLUTION
 #: The retro-reflection line's detector is this much beyond the rig's minimum separation [deg].
 RETRO_MARGIN_DEG = 1.0
 
@@ -47,6 +49,7 @@ class AdaptiveDesign:
     FOREIGN_NOTE: ClassVar[str] = "; an adaptive design places its configurations from the data"
     USES_GRID: ClassVar[bool] = False
     OWN_MATRIX: ClassVar[str | None] = None
+    STUDY_VALUE: ClassVar[str] = "budget_h"
 
     @classmethod
     def parse(cls, t: Table | None, isotropic: bool, reciprocal: bool) -> AdaptiveDesign:
@@ -66,6 +69,21 @@ class AdaptiveDesign:
     def matrix_resolution(self, campaign: Any) -> int | None:
         """:data:`ADAPTIVE_MATRIX_RESOLUTION`: scattered samples, binned at a fixed resolution."""
         return ADAPTIVE_MATRIX_RESOLUTION
+
+    @classmethod
+    def study_variant(cls, value: float, isotropic: bool, symmetry: str) -> StudyVariant:
+        """A budget of ``value`` hours, the campaign's declared symmetry."""
+        return StudyVariant(f"adaptive-{value:g}h", f"adaptive {value:g} h", [], ['kind = "adaptive"', f"budget_h = {value!r}"])
+
+    @classmethod
+    def study_label(cls, value: float) -> str:
+        return f"adaptive, budget {value:g} h"
+
+    @classmethod
+    def study_point(cls, value: float) -> str:
+        from processing.report import fmt
+
+        return f"{fmt(value)} h"
 
     def describe(self) -> str | None:
         target = f", or until the estimated error is {self.target_error:.3g}" if self.target_error else ""

@@ -295,6 +295,9 @@ class AdaptiveFlyStages:
     def assess(self, campaign, samples) -> dict:
         return assess_fly(campaign, samples)
 
+    def study(self, campaign, rig) -> None:
+        return None  # its sweeps are simulated by the runner (acquisition.study.simulated_runs.staged_study)
+
     def describe(self, stage: FlyStage, fly) -> str:
         return (f"adaptive fly stage {stage.number} ({stage.kind}): {len(stage.sweeps)} sweeps, {stage.readings} "
                 f"readings, {stage.planned_s:.0f} s planned")

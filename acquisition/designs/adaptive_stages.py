@@ -488,6 +488,9 @@ class AdaptiveStages:
     def assess(self, campaign, samples) -> dict:
         return assess(campaign, samples)
 
+    def study(self, campaign, rig) -> AdaptiveStudy:
+        return adaptive_study(campaign, rig)
+
     def describe(self, stage: Stage, plan) -> str:
         return (f"adaptive stage {stage.number} ({stage.kind}): {len(stage)} configurations, {stage.planned_s:.0f} s "
                 f"planned; {len(plan)} in the plan")

@@ -8,6 +8,7 @@ a design with a scan mode into a method (the runner, the stage policy, the study
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, ClassVar, Protocol, Self
 
 if TYPE_CHECKING:
@@ -21,9 +22,24 @@ STRUCTURAL_REASONS = ("below-horizon", "beyond-zenith-limit")
 #: Slack on the zenith limit for a centre computed to lie on it [deg].
 ZENITH_SLACK_DEG = 1e-9
 
+#: The matrix resolution ``gonio process`` bins scattered samples into by default.
+SCATTERED_MATRIX_RESOLUTION = 16
+
 #: (φi, θi, φo, θo) [deg] of a design's configurations, and the structural code of each (0, or
 #: 1 + an index into :data:`STRUCTURAL_REASONS`; None: none is structurally empty).
 Configurations = tuple["np.ndarray", "np.ndarray", "np.ndarray", "np.ndarray", "np.ndarray | None"]
+
+
+@dataclass(frozen=True)
+class StudyVariant:
+    """How ``gonio tradeoff`` writes a design at one of its settings into a campaign file
+    (:mod:`acquisition.study.tradeoff`): the tag of its campaign's name and file, its ``[grid]``
+    lines before ``max_zenith_deg`` and its ``[design]`` lines (none: no table)."""
+
+    tag: str
+    where: str
+    grid: list[str]
+    design: list[str]
 
 
 class DesignSettings(Protocol):
@@ -44,6 +60,9 @@ class DesignSettings(Protocol):
     #: The parametrization of the matrix its configurations bin into cell for cell ("standard",
     #: "half-diff"); None: scattered placements, reconstructed from the samples.
     OWN_MATRIX: ClassVar[str | None]
+    #: The :class:`~acquisition.study.tradeoff.TradeoffRow` field a trade-off setting's value
+    #: goes into ("resolution": R, steps or count; "budget_h").
+    STUDY_VALUE: ClassVar[str]
 
     @classmethod
     def parse(cls, t: Table | None, isotropic: bool, reciprocal: bool) -> Self: ...
@@ -66,4 +85,19 @@ class DesignSettings(Protocol):
 
     def matrix_resolution(self, campaign: Any) -> int | None:
         """The matrix resolution ``gonio process`` bins the samples into by default."""
+        ...
+
+    @classmethod
+    def study_variant(cls, value: float, isotropic: bool, symmetry: str) -> StudyVariant:
+        """The design at trade-off setting ``value`` (``symmetry``: the variant's name)."""
+        ...
+
+    @classmethod
+    def study_label(cls, value: float) -> str:
+        """The setting as the trade-off's lines name it ("R = 6", "half-diff 8 steps", …)."""
+        ...
+
+    @classmethod
+    def study_point(cls, value: float) -> str:
+        """The setting's point on the trade-off figure ("R=6", "N=8", "0.5 h", …)."""
         ...

@@ -16,7 +16,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, ClassVar
 
-from .base import ZENITH_SLACK_DEG
+from .base import ZENITH_SLACK_DEG, StudyVariant
 
 if TYPE_CHECKING:
     from drivers.config import Table
@@ -48,6 +48,7 @@ class HalfDiffDesign:
     FOREIGN_NOTE: ClassVar[str] = ', not kind = "half-diff"'
     USES_GRID: ClassVar[bool] = False
     OWN_MATRIX: ClassVar[str | None] = "half-diff"
+    STUDY_VALUE: ClassVar[str] = "resolution"
 
     @property
     def size(self) -> int:
@@ -95,6 +96,22 @@ class HalfDiffDesign:
     def matrix_resolution(self, campaign: Any) -> int | None:
         """``theta_h_steps``: its θh cells become the matrix's."""
         return self.theta_h_steps
+
+    @classmethod
+    def study_variant(cls, value: float, isotropic: bool, symmetry: str) -> StudyVariant:
+        """θh = θd = φd = ``value`` steps (and φh too for an anisotropic sample)."""
+        n = int(value)
+        return StudyVariant(f"half-diff{n}-{symmetry}", f"half-diff {n}", [],
+                            ['kind = "half-diff"', f"theta_h_steps = {n}", f"theta_d_steps = {n}", f"phi_d_steps = {n}",
+                             *([] if isotropic else [f"phi_h_steps = {n}"])])
+
+    @classmethod
+    def study_label(cls, value: float) -> str:
+        return f"half-diff {int(value)} steps"
+
+    @classmethod
+    def study_point(cls, value: float) -> str:
+        return f"N={int(value)}"
 
 
 def half_diff_cell_angles(design: HalfDiffDesign):

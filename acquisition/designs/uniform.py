@@ -12,6 +12,8 @@ if TYPE_CHECKING:
 
     from .base import Configurations
 
+from .base import StudyVariant
+
 
 @dataclass(frozen=True)
 class UniformDesign:
@@ -23,6 +25,7 @@ class UniformDesign:
     FOREIGN_NOTE: ClassVar[str] = "; the uniform design is the [grid]"
     USES_GRID: ClassVar[bool] = True
     OWN_MATRIX: ClassVar[str | None] = "standard"
+    STUDY_VALUE: ClassVar[str] = "resolution"
 
     @classmethod
     def parse(cls, t: Table | None, isotropic: bool, reciprocal: bool) -> UniformDesign:
@@ -61,3 +64,16 @@ class UniformDesign:
         """The [grid] resolution (None for explicit angle lists)."""
         resolution: int | None = campaign.grid.resolution
         return resolution
+
+    @classmethod
+    def study_variant(cls, value: float, isotropic: bool, symmetry: str) -> StudyVariant:
+        R = int(value)
+        return StudyVariant(f"R{R}-{symmetry}", f"R={R}", [f"resolution = {R}"], [])
+
+    @classmethod
+    def study_label(cls, value: float) -> str:
+        return f"R = {int(value)}"
+
+    @classmethod
+    def study_point(cls, value: float) -> str:
+        return f"R={int(value)}"

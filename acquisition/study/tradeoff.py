@@ -95,7 +95,9 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Callable, Sequence
 
-from acquisition.campaign import Campaign, Grid, parse_campaign
+from acquisition.campaign import Campaign, parse_campaign
+from acquisition.designs import DESIGNS
+from acquisition.methods import SCAN_MODES, Method, method_for
 from acquisition.study.tradeoff_metrics import (  # noqa: F401 (the API)
     DEFAULT_VALIDATION_PAIRS,
     DEFAULT_VALIDATION_SEED,
@@ -113,7 +115,8 @@ from processing.matrix import BRDFMatrix, CellState
 
 log = logging.getLogger(__name__)
 
-__all__ = ["TradeoffRow", "tradeoff_study", "finished", "setting_label", "parse_resolutions", "parse_half_diff_steps", "parse_budgets",
+__all__ = ["TradeoffRow", "tradeoff_study", "finished", "setting_label", "parse_resolutions", "parse_half_diff_steps",
+           "parse_budgets", "parse_counts",
            "scattered_reconstruction", "bilinear_weights",
            "reconstruction_error",
            "cell_error", "validation_pairs", "matrix_lookup", "truth_at", "validation_error",
@@ -212,27 +215,36 @@ class TradeoffRow:
     failed_on_input: bool = False
 
 
-def _what(design: str, R, scan: str) -> str:
+def _what(design: str, value, scan: str) -> str:
     """A setting's design as the progress lines name it: "R = 4", "half-diff 8 steps, fly scan", …"""
-    what = {"half-diff": f"half-diff {R} steps", "adaptive": f"adaptive, budget {R:g} h"}.get(design, f"R = {R}")
-    return what + (", fly scan" if scan == "fly" else "")
+    return DESIGNS[design].study_label(value) + SCAN_MODES[scan].study_suffix
+
+
+def setting_value(row: TradeoffRow) -> float:
+    """The row's setting: its design's trade-off value (R, steps, a count or a budget)."""
+    return float(getattr(row, DESIGNS[row.design].STUDY_VALUE))
 
 
 def setting_label(row: TradeoffRow) -> str:
     """The setting a row is of: "R = 4, symmetry none", "adaptive, budget 1 h, symmetry …", …"""
-    R = row.budget_h if row.design == "adaptive" else row.resolution
-    return f"{_what(row.design, R, row.scan)}, symmetry {row.symmetry}"
+    return f"{_what(row.design, setting_value(row), row.scan)}, symmetry {row.symmetry}"
 
 
-def _failed_row(design: str, R, iso: bool, rec: bool, scan: str, exc: Exception) -> TradeoffRow:
+def _row_value(design: str, value: float) -> dict:
+    """The TradeoffRow fields of a setting's value (``resolution`` 0 with a budget)."""
+    if DESIGNS[design].STUDY_VALUE == "budget_h":
+        return {"resolution": 0, "budget_h": float(value)}
+    return {"resolution": int(value), "budget_h": math.nan}
+
+
+def _failed_row(design: str, value, iso: bool, rec: bool, scan: str, exc: Exception) -> TradeoffRow:
     """The row of a setting that failed with ``exc`` (its error in one line)."""
     message = " ".join(str(exc).split()) or type(exc).__name__
     if not isinstance(exc, ValueError):
         message = f"{type(exc).__name__}: {message}"
-    adaptive = design == "adaptive"
-    return TradeoffRow(0 if adaptive else int(R), _symmetry_name(iso, rec), 0, math.nan, False, design=design,
-                       scan=scan, budget_h=float(R) if adaptive else math.nan, note="failed", failed=message,
-                       failed_on_input=isinstance(exc, ValueError))
+    v = _row_value(design, value)
+    return TradeoffRow(v["resolution"], _symmetry_name(iso, rec), 0, math.nan, False, design=design, scan=scan,
+                       budget_h=v["budget_h"], note="failed", failed=message, failed_on_input=isinstance(exc, ValueError))
 
 
 def finished(rows: Sequence[TradeoffRow]) -> list[TradeoffRow]:
@@ -288,6 +300,23 @@ def parse_budgets(text: str, option: str = "--adaptive-budgets") -> tuple[float,
     return tuple(sorted(set(out)))
 
 
+def parse_counts(text: str, option: str = "--random-counts") -> tuple[int, ...]:
+    """"500,2000" -> (500, 2000), sorted and unique: configuration counts of the random
+    design; ValueError naming ``option``."""
+    from acquisition.designs.random_uniform import MAX_COUNT
+
+    out = []
+    for p in (p.strip() for p in str(text).split(",")):
+        try:
+            n = int(p)
+        except ValueError:
+            raise ValueError(f"{option} {text!r}: {p!r} is not an integer; expected counts such as 500,2000") from None
+        if not 1 <= n <= MAX_COUNT:
+            raise ValueError(f"{option} {text!r}: {n} is outside [1, {MAX_COUNT:,}]")
+        out.append(n)
+    return tuple(sorted(set(out)))
+
+
 def _symmetry_name(isotropic: bool, reciprocal: bool) -> str:
     return "+".join(n for n, on in (("isotropic", isotropic), ("reciprocal", reciprocal)) if on) or "none"
 
@@ -306,42 +335,32 @@ def _toml_str(s: str) -> str:
     return json.dumps(s, ensure_ascii=False)  # JSON string escapes are valid TOML basic-string escapes
 
 
-def _variant_campaign(campaign: Campaign, R: int, isotropic: bool, reciprocal: bool) -> Campaign:
-    """The campaign at R with the given symmetry, with its own TOML text: the journal keeps
-    the text, and :func:`~acquisition.reduction.reduce.load_samples` reads grid, symmetry and the white
+def _setting_campaign(campaign: Campaign, design: str, value: float, isotropic: bool, reciprocal: bool) -> Campaign:
+    """The campaign of a setting: the design at ``value`` (its :meth:`study_variant`), with the
+    given symmetry, with its own TOML text: the journal keeps the text, and
+    :func:`~acquisition.reduction.reduce.load_samples` reads grid, symmetry and the white
     reflectance back from it."""
-    c = replace(campaign, grid=Grid(R, campaign.grid.max_zenith_deg), isotropic=isotropic, reciprocal=reciprocal)
+    sym = _symmetry_name(isotropic, reciprocal)
+    v = DESIGNS[design].study_variant(value, isotropic, sym)
+    c = campaign
     text = "\n".join([
-        "[campaign]", f"name = {_toml_str(f'{c.name}-tradeoff-R{R}-{_symmetry_name(isotropic, reciprocal)}')}",
-        f"sample = {_toml_str(c.sample)}", f"seed = {c.seed}", "",
-        "[grid]", f"resolution = {R}", f"max_zenith_deg = {c.grid.max_zenith_deg!r}", "",
+        "[campaign]", f"name = {_toml_str(f'{c.name}-tradeoff-{v.tag}')}", f"sample = {_toml_str(c.sample)}",
+        f"seed = {c.seed}", "",
+        *(["[design]", *v.design, ""] if v.design else []),
+        "[grid]", *v.grid, f"max_zenith_deg = {c.grid.max_zenith_deg!r}", "",
         "[symmetry]", f"isotropic = {str(isotropic).lower()}", f"reciprocal = {str(reciprocal).lower()}", "",
         "[capture]", f"exposures_s = {list(c.exposures_s)!r}", f"repeats = {c.repeats}", "",
         "[reference]", f"dark_every = {c.dark_every}", f"white_every_s = {c.white_every_s!r}",
         f"white_reflectance = {c.white_reflectance!r}", f"white_config_deg = {list(c.white_config_deg)!r}", ""])
-    return parse_campaign(tomllib.loads(text), f"{campaign.path} (tradeoff R={R})", text)
-
-
-def _half_diff_campaign(campaign: Campaign, steps: int, isotropic: bool, reciprocal: bool) -> Campaign:
-    """The campaign with ``[design] kind = "half-diff"``, θh = θd = φd = ``steps`` (and φh too
-    for an anisotropic sample); [grid] keeps only the zenith limit."""
-    base = _variant_campaign(campaign, 2, isotropic, reciprocal).text
-    lines = base.split("\n")
-    g = lines.index("[grid]")
-    name = f"{campaign.name}-tradeoff-half-diff{steps}-{_symmetry_name(isotropic, reciprocal)}"
-    lines[1] = f"name = {_toml_str(name)}"
-    del lines[g + 1]  # resolution
-    design = ["[design]", 'kind = "half-diff"', f"theta_h_steps = {steps}", f"theta_d_steps = {steps}",
-              f"phi_d_steps = {steps}", *([] if isotropic else [f"phi_h_steps = {steps}"]), ""]
-    text = "\n".join(lines[:g] + design + lines[g:])
-    return parse_campaign(tomllib.loads(text), f"{campaign.path} (tradeoff half-diff {steps})", text)
+    return parse_campaign(tomllib.loads(text), f"{campaign.path} (tradeoff {v.where})", text)
 
 
 def tradeoff_study(campaign: Campaign, rig: RigConfig, resolutions: Sequence[int] = DEFAULT_RESOLUTIONS, *,
                    symmetry: str = "both", reference_resolution: int = DEFAULT_REFERENCE_RESOLUTION,
                    max_samples: int = DEFAULT_MAX_SAMPLES, progress: Callable[[str], None] | None = None,
                    workdir: str | Path | None = None, validation: int = DEFAULT_VALIDATION_PAIRS,
-                   half_diff_steps: Sequence[int] = (), adaptive_budgets_h: Sequence[float] = (), fly: bool = False,
+                   half_diff_steps: Sequence[int] = (), adaptive_budgets_h: Sequence[float] = (),
+                   random_counts: Sequence[int] = (), fly: bool = False,
                    scattered: bool = True) -> list[TradeoffRow]:
     """Plan, simulate and score the campaign at each resolution and symmetry setting, and
     the half-diff design at each step count.
@@ -375,6 +394,10 @@ def tradeoff_study(campaign: Campaign, rig: RigConfig, resolutions: Sequence[int
         Budgets [h] of the adaptive design (``[design] kind = "adaptive"``,
         :mod:`acquisition.designs.adaptive_stages`), each decided stage by stage from its own simulated data
         (:func:`acquisition.designs.adaptive_stages.adaptive_study`) with the campaign's declared symmetry.
+    random_counts : sequence of int
+        Configuration counts of the random design (``[design] kind = "random"``,
+        :mod:`acquisition.designs.random_uniform`: ωi and ωo uniform in solid angle, the
+        Monte-Carlo baseline), each with the campaign's declared symmetry.
     fly : bool
         Also each setting as a fly scan (:mod:`acquisition.scans.fly`: its configurations swept
         along paths while the detector streams; the adaptive design's stages as sweeps,
@@ -386,7 +409,8 @@ def tradeoff_study(campaign: Campaign, rig: RigConfig, resolutions: Sequence[int
     -------
     list of TradeoffRow
         One per (resolution, symmetry), by symmetry variant then resolution (design
-        "uniform"); then one per half-diff step count (design "half-diff"). A setting that
+        "uniform"); then one per half-diff step count, adaptive budget and random count; then,
+        with ``fly``, each of them flown. A setting that
         fails does not end the study: its row says why (``failed``) and the others go on.
     """
     from acquisition.planner import make_plan
@@ -396,8 +420,9 @@ def tradeoff_study(campaign: Campaign, rig: RigConfig, resolutions: Sequence[int
     if campaign.grid.explicit:
         raise ValueError(f"{campaign.path}: the trade-off varies the grid resolution; the campaign lists explicit "
                          "angles instead of [grid] resolution")
-    if not resolutions and not half_diff_steps and not adaptive_budgets_h:
-        raise ValueError("tradeoff: nothing to study; expected resolutions (e.g. 4,6,8), half-diff steps or adaptive budgets")
+    if not resolutions and not half_diff_steps and not adaptive_budgets_h and not random_counts:
+        raise ValueError("tradeoff: nothing to study; expected resolutions (e.g. 4,6,8), half-diff steps, adaptive budgets "
+                         "or random counts")
     bad = [r for r in resolutions if not RESOLUTION_RANGE[0] <= int(r) <= RESOLUTION_RANGE[1]]
     if bad:
         raise ValueError(f"tradeoff: resolutions {bad} are outside [{RESOLUTION_RANGE[0]}, {RESOLUTION_RANGE[1]}]")
@@ -417,13 +442,14 @@ def tradeoff_study(campaign: Campaign, rig: RigConfig, resolutions: Sequence[int
     truth_ref = _truth(truth, reference_resolution, zmax)
     wi_val, wo_val = validation_pairs(zmax, validation)
     truth_val = truth_at(truth, wi_val, wo_val)
-    fixed_designs = [("uniform", int(R), iso, rec) for iso, rec in _variants(campaign, symmetry)
-                     for R in sorted(set(resolutions))]
-    fixed_designs += [("half-diff", int(N), campaign.isotropic, campaign.reciprocal) for N in sorted(set(half_diff_steps))]
-    # (design, R / steps / budget [h], isotropic, reciprocal, scan)
-    settings: list[tuple[str, float, bool, bool, str]] = [(*st, "stop-and-go") for st in fixed_designs]
-    settings += [("adaptive", float(b), campaign.isotropic, campaign.reciprocal, "stop-and-go")
-                 for b in sorted(set(adaptive_budgets_h))]
+    # (design, its value, isotropic, reciprocal, scan): the uniform grid in each symmetry variant,
+    # the other designs in the campaign's declared symmetry
+    values: dict[str, list[float]] = {"uniform": sorted(set(resolutions)), "half-diff": sorted(set(half_diff_steps)),
+              "adaptive": sorted(set(adaptive_budgets_h)), "random": sorted(set(random_counts))}
+    settings: list[tuple[str, float, bool, bool, str]] = [
+        ("uniform", int(R), iso, rec, "stop-and-go") for iso, rec in _variants(campaign, symmetry) for R in values["uniform"]]
+    settings += [(design, v, campaign.isotropic, campaign.reciprocal, "stop-and-go")
+                 for design in ("half-diff", "adaptive", "random") for v in values[design]]
     if fly:
         settings += [(*st[:4], "fly") for st in settings]
     val = (wi_val, wo_val, truth_val)
@@ -431,55 +457,48 @@ def tradeoff_study(campaign: Campaign, rig: RigConfig, resolutions: Sequence[int
     def study_setting(n: int, design: str, R, iso: bool, rec: bool, scan: str, tmp: str) -> TradeoffRow:
         """One setting planned, simulated and scored (its row)."""
         sym = _symmetry_name(iso, rec)
-        flying = scan == "fly"
         what = _what(design, R, scan)
         t0 = time.perf_counter()
-        if design == "adaptive":
-            from acquisition.designs.adaptive_stages import adaptive_study
-            from acquisition.study.simulated_runs import staged_study
-
-            c = _adaptive_campaign(campaign, R)
+        c = _setting_campaign(campaign, design, R, iso, rec)
+        if scan != "stop-and-go":
+            c = _scan_campaign(c, scan)
+        method = method_for(c)
+        folder = Path(tmp) / f"{design}{R:g}-{sym}-{scan}"
+        own = None
+        if method.policy is not None:  # stages decided from the data
             say(f"[{n}/{len(settings)}] {what}, symmetry {sym}: deciding and simulating its stages")
-            if flying:  # stages of sweeps, simulated by their own runner
-                c = _fly_campaign(c)
-                study = staged_study(c, rig, Path(tmp) / f"adaptive{R:g}-{sym}-fly")
-            else:
-                study = adaptive_study(c, rig)
+            study = method.policy.study(c, rig) if method.scan.fast else None
+            if study is None:  # simulated by the runner itself
+                from acquisition.study.simulated_runs import staged_study
+
+                study = staged_study(c, rig, folder)
             s, hours, configurations = study.run, study.hours, len(study.run.phi_i)
             hardware_s = s.hardware_s
             # the design's own reconstruction (lobe-warped, its fitted prior) and estimate
             own = (study.brdf, (study.estimate or {}).get("regions"))
-            label = 0
         else:
-            hd = design == "half-diff"
-            c = _half_diff_campaign(campaign, R, iso, rec) if hd else _variant_campaign(campaign, R, iso, rec)
             plan = make_plan(c, rig)
-            configurations = n_design = len(plan)  # the budget counts the design's configurations
-            estimate = plan.estimate
-            if flying:
-                from acquisition.scans.fly import plan_fly
-
-                c = _fly_campaign(c)
-                fly_plan = plan_fly(c, rig, plan)
-                configurations, estimate = fly_plan.readings + len(fly_plan.points), fly_plan.estimate
-            hours, label = estimate["total_s"] / 3600.0, R
+            n_design = len(plan)  # the budget counts the design's configurations
+            scan_plan = method.scan.prepare(c, rig, plan)
+            configurations, estimate = method.scan.measurements(scan_plan), method.scan.estimate(scan_plan)
+            hours = estimate["total_s"] / 3600.0
             head = f"[{n}/{len(settings)}] {what}, symmetry {sym}: {configurations:,} configurations, {hours:.3g} h planned"
             if n_design > max_samples:
                 note = f"planned only: {n_design:,} configurations exceed the simulation budget of {max_samples:,}"
                 say(f"{head}; {note}")
                 log.info("%s; %s", head, note)
-                return TradeoffRow(R, sym, configurations, hours, False, note=note, design=design, scan=scan)
+                return TradeoffRow(configurations=configurations, hours=hours, simulated=False, symmetry=sym, note=note,
+                                   design=design, scan=scan, **_row_value(design, R))
             say(f"{head}; simulating")
-            if flying:  # one journal transaction per segment: the fly runner itself is fast enough
+            if method.scan.fast:
+                s, hardware_s = _simulate(plan, c, rig, folder, simulate_plan, UnsupportedStudy)
+            else:  # one journal transaction per segment: the runner itself, on the stop-and-go plan
                 from acquisition.study.simulated_runs import simulated_run
 
-                s, hardware_s = simulated_run(c, rig, Path(tmp) / f"{design}{R}-{sym}-fly", plan)  # the stop-and-go plan
-            else:
-                s, hardware_s = _simulate(plan, c, rig, Path(tmp) / f"{design}{R}-{sym}", simulate_plan,
-                                          UnsupportedStudy)
-        row = _score(s, design, label, sym, configurations, hours, hardware_s, scan, zmax, val, truth, truth_ref,
-                     reference_resolution, scattered, own if design == "adaptive" else None)
-        row = replace(row, wall_s=time.perf_counter() - t0, budget_h=R if design == "adaptive" else math.nan)
+                s, hardware_s = simulated_run(c, rig, folder, plan)
+        row = _score(s, design, R, sym, configurations, hours, hardware_s, method, zmax, val, truth, truth_ref,
+                     reference_resolution, scattered, own)
+        row = replace(row, wall_s=time.perf_counter() - t0)
         line = (f"    error on the validation set {_pct(row.error)} bilinear in the matrix, {_pct(row.scattered_error)} "
                 f"reconstructed from the samples (estimated from the data: {_pct(row.error_estimate)}); "
                 f"{_pct(row.reference_error)} on the reference grid, {_pct(row.cell_error)} at the cells; "
@@ -500,28 +519,30 @@ def tradeoff_study(campaign: Campaign, rig: RigConfig, resolutions: Sequence[int
     return rows
 
 
-def _fly_campaign(campaign: Campaign) -> Campaign:
-    """The campaign with ``[scan] mode = "fly"`` (its default speed: ``max_smear_deg``)."""
-    text = campaign.text.rstrip("\n") + '\n\n[scan]\nmode = "fly"\n'
-    return parse_campaign(tomllib.loads(text), f"{campaign.path} (fly)", text)
+def _scan_campaign(campaign: Campaign, mode: str) -> Campaign:
+    """The campaign with ``[scan] mode`` (a fly scan at its default speed: ``max_smear_deg``)."""
+    text = campaign.text.rstrip("\n") + f'\n\n[scan]\nmode = "{mode}"\n'
+    return parse_campaign(tomllib.loads(text), f"{campaign.path} ({mode})", text)
 
 
 def _pct(x: float) -> str:
     return f"{100 * x:.3g} %" if math.isfinite(x) else "n/a"
 
 
-def _score(s, design: str, R: int, sym: str, configurations: int, hours: float, hardware_s: float, scan: str,
-           zmax: float, val, truth, truth_ref, reference_resolution: int, scattered: bool, own=None) -> TradeoffRow:
-    """A simulated setting's row: the matrix errors (uniform and half-diff designs, which have a
-    matrix of their own) and the scattered reconstruction's (every design; ``own`` = (brdf,
-    estimate): a design's own reconstruction and error estimate, the adaptive design's
-    lobe-warped one, in place of :func:`scattered_reconstruction`)."""
+def _score(s, design: str, value: float, sym: str, configurations: int, hours: float, hardware_s: float,
+           method: Method, zmax: float, val, truth, truth_ref, reference_resolution: int, scattered: bool,
+           own=None) -> TradeoffRow:
+    """A simulated setting's row: the matrix errors (designs whose configurations are a matrix's
+    cells: ``OWN_MATRIX``, the uniform and half-diff ones) and the scattered reconstruction's
+    (every design; ``own`` = (brdf, estimate): a design's own reconstruction and error
+    estimate, the adaptive design's lobe-warped one, in place of :func:`scattered_reconstruction`)."""
     wi_val, wo_val, truth_val = val
     ok = s.brdf.valid
     err = cov = ref_err = cerr = math.nan
     note = ""
-    if design in ("uniform", "half-diff"):
-        par = "half-diff" if design == "half-diff" else "standard"
+    par = DESIGNS[design].OWN_MATRIX
+    R = int(value)
+    if par is not None:
         m = BRDFMatrix.from_samples(R, s.phi_i[ok], s.theta_i[ok], s.phi_o[ok], s.theta_o[ok], s.brdf.f_r[ok],
                                     variances=s.brdf.sigma[ok] ** 2, isotropic=s.isotropic, reciprocal=s.reciprocal,
                                     max_zenith_deg=zmax, **({"parametrization": par} if par != "standard" else {}))
@@ -536,39 +557,25 @@ def _score(s, design: str, R: int, sym: str, configurations: int, hours: float, 
         s_err, s_cov = validation_error(rec.eval(wi_val, wo_val), truth_val, wi_val)
         estimate = float(own[1]) if own[1] is not None else float(rec.error_estimate())
     elif scattered:
-        rec = scattered_reconstruction(s, zmax, by_path=scan == "fly")
+        rec = scattered_reconstruction(s, zmax, groups=method.scan.groups(s))
         s_err, s_cov = validation_error(rec.eval(wi_val, wo_val), truth_val, wi_val)
         estimate = float(rec.error_estimate())
-    return TradeoffRow(R, sym, configurations, hours, True, int(ok.sum()), hardware_s / 3600.0, err, cerr, cov, 0.0,
-                       note, ref_err, design, scan, s_err, s_cov, estimate)
+    v = _row_value(design, value)
+    return TradeoffRow(v["resolution"], sym, configurations, hours, True, int(ok.sum()), hardware_s / 3600.0, err, cerr,
+                       cov, 0.0, note, ref_err, design, method.scan.mode, s_err, s_cov, estimate, v["budget_h"])
 
 
-def scattered_reconstruction(s, max_zenith_deg: float, *, by_path: bool = False):
-    """The BRDF reconstructed from a simulated run's valid samples (module notes); ``by_path``
-    (fly scans): its leave-one-out estimate leaves whole sweeps out — a reading's neighbours on
-    its own path would predict it too well (:func:`acquisition.designs.adaptive_fly_model.path_ids`)."""
+def scattered_reconstruction(s, max_zenith_deg: float, *, groups=None):
+    """The BRDF reconstructed from a simulated run's valid samples (module notes); ``groups``
+    (a fly scan's paths, :meth:`acquisition.methods.ScanMode.groups`): its leave-one-out
+    estimate leaves whole sweeps out — a reading's neighbours on its own path would predict it
+    too well."""
     from processing.scattered import ScatteredBRDF
 
     ok = s.brdf.valid
-    groups = None
-    if by_path:
-        from acquisition.designs.adaptive_fly_model import path_ids
-
-        groups = path_ids(s)[ok]
     return ScatteredBRDF.from_samples(s.phi_i[ok], s.theta_i[ok], s.phi_o[ok], s.theta_o[ok], s.brdf.f_r[ok],
                                       isotropic=s.isotropic, reciprocal=s.reciprocal, prior="fit",
-                                      max_zenith_deg=max_zenith_deg, groups=groups)
-
-
-def _adaptive_campaign(campaign: Campaign, budget_h: float) -> Campaign:
-    """The campaign with ``[design] kind = "adaptive"`` and this budget, its symmetry as declared."""
-    base = _variant_campaign(campaign, 2, campaign.isotropic, campaign.reciprocal).text
-    lines = base.split("\n")
-    g = lines.index("[grid]")
-    lines[1] = f"name = {_toml_str(f'{campaign.name}-tradeoff-adaptive-{budget_h:g}h')}"
-    del lines[g + 1]  # resolution
-    text = "\n".join(lines[:g] + ["[design]", 'kind = "adaptive"', f"budget_h = {budget_h!r}", ""] + lines[g:])
-    return parse_campaign(tomllib.loads(text), f"{campaign.path} (tradeoff adaptive {budget_h:g} h)", text)
+                                      max_zenith_deg=max_zenith_deg, groups=None if groups is None else groups[ok])
 
 
 def _simulate(plan, campaign: Campaign, rig: RigConfig, folder: Path, simulate_plan, unsupported):

@@ -11,8 +11,17 @@ from dataclasses import asdict
 from pathlib import Path
 from typing import Sequence
 
+from acquisition.designs import DESIGNS
+from acquisition.methods import SCAN_MODES
 from acquisition.run.journal import write_file_atomically
-from acquisition.study.tradeoff import DEFAULT_VALIDATION_PAIRS, DEFAULT_VALIDATION_SEED, TradeoffRow, finished, setting_label
+from acquisition.study.tradeoff import (
+    DEFAULT_VALIDATION_PAIRS,
+    DEFAULT_VALIDATION_SEED,
+    TradeoffRow,
+    finished,
+    setting_label,
+    setting_value,
+)
 
 __all__ = ["TABLE_COLUMNS", "write_tradeoff", "tradeoff_table"]
 
@@ -69,7 +78,7 @@ def write_tradeoff(rows: Sequence[TradeoffRow], out_dir: str | Path, *, title: s
                "rows": [{k: (v if not (isinstance(v, float) and not math.isfinite(v)) else None) for k, v in d.items()}
                         for d in dicts],  # JSON has no NaN: a value not simulated is null
                "failed": [{"setting": setting_label(r), "design": r.design, "scan": r.scan, "symmetry": r.symmetry,
-                           "resolution": r.resolution, "budget_h": r.budget_h if r.design == "adaptive" else None,
+                           "resolution": r.resolution, "budget_h": r.budget_h if math.isfinite(r.budget_h) else None,
                            "error": r.failed} for r in failed]}
     write_file_atomically(out / "tradeoff.json", (json.dumps(payload, indent=1) + "\n").encode())
     return [out / "tradeoff.md", *([out / "tradeoff.png"] if draw else []), out / "tradeoff.json"]
@@ -79,15 +88,9 @@ def _figure_row(row: TradeoffRow, values: dict) -> dict:
     """A row as the figure takes it (processing knows no designs): its point's label ("R=8",
     "N=8" steps of a half-diff design, an adaptive design's "0.5 h" budget), its line (design
     and scan), dotted for a fly scan, and its setting's name for a note."""
-    from processing.report import fmt
-
-    fly = row.scan == "fly"
-    if row.design == "adaptive":
-        label = f"{fmt(row.budget_h)} h"
-    else:
-        label = f"{'R' if row.design == 'uniform' else 'N'}={row.resolution}"
-    return {**values, "label": label, "series": row.design + (", fly" if fly else ""), "dotted": fly,
-            "setting": setting_label(row)}
+    suffix = SCAN_MODES[row.scan].study_suffix  # "" for stop-and-go, whose lines are solid
+    return {**values, "label": DESIGNS[row.design].study_point(setting_value(row)), "series": row.design + suffix,
+            "dotted": bool(suffix), "setting": setting_label(row)}
 
 
 def tradeoff_table(rows: Sequence[TradeoffRow]) -> tuple[str, list[str]]:
@@ -95,7 +98,7 @@ def tradeoff_table(rows: Sequence[TradeoffRow]) -> tuple[str, list[str]]:
     from processing.report import markdown_table
 
     rows = finished(rows)
-    cells = [(r.design, r.scan, f"{r.budget_h:g} h" if r.design == "adaptive" else r.resolution, r.symmetry,
+    cells = [(r.design, r.scan, f"{r.budget_h:g} h" if math.isfinite(r.budget_h) else r.resolution, r.symmetry,
               r.configurations, r.hours, r.simulated_hours, r.samples if r.simulated else None,
               100 * r.error, 100 * r.scattered_error, 100 * r.error_estimate, 100 * r.reference_error,
               100 * r.cell_error, 100 * (r.coverage if math.isfinite(r.coverage) else r.scattered_coverage),

@@ -76,7 +76,7 @@ def test_a_half_diff_design_parses_and_needs_no_grid_resolution(tmp_path):
 
 
 BAD = [
-    ('kind = "half-diff"', 'kind = "random"', "c.toml: design.kind: expected one of 'uniform', 'half-diff'"),
+    ('kind = "half-diff"', 'kind = "sobol"', "c.toml: design.kind: expected one of 'uniform', 'half-diff'"),
     ('kind = "half-diff"', 'kind = 3', "c.toml: design.kind: expected a string"),
     ("theta_h_steps = 8\n", "", "c.toml: design.theta_h_steps: is required"),
     ("theta_d_steps = 8", "theta_d_steps = 0", "c.toml: design.theta_d_steps: must lie in [1, 256]"),

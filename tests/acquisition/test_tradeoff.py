@@ -358,7 +358,7 @@ def designs():
 
 def test_half_diff_designs_give_rows_with_their_label_finite_errors_and_the_plans_hours(designs):
     from acquisition.planner import make_plan
-    from acquisition.study.tradeoff import _half_diff_campaign
+    from acquisition.study.tradeoff import _setting_campaign
 
     campaign, rig, rows, lines = designs
     assert [(r.design, r.resolution, r.symmetry) for r in rows] == [
@@ -368,8 +368,8 @@ def test_half_diff_designs_give_rows_with_their_label_finite_errors_and_the_plan
         assert r.simulated and r.samples > 0
         assert all(math.isfinite(x) for x in (r.error, r.cell_error, r.reference_error, r.coverage))
         assert 0 < r.error < 1 and r.coverage > 0.9
-        c = _half_diff_campaign(campaign, r.resolution, True, True)
-        assert c.design is not None and c.design.theta_h_steps == c.design.theta_d_steps == c.design.phi_d_steps \
+        c = _setting_campaign(campaign, "half-diff", r.resolution, True, True)
+        assert c.design.kind == "half-diff" and c.design.theta_h_steps == c.design.theta_d_steps == c.design.phi_d_steps \
             == r.resolution
         plan = make_plan(c, rig)
         assert r.configurations == len(plan) and r.hours == plan.estimate["total_s"] / 3600.0
