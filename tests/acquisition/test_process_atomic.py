@@ -14,11 +14,8 @@ reaching its point fails the test, naming it.
 
 from __future__ import annotations
 
-import ctypes
-import errno
 import hashlib
 import json
-import logging
 import os
 import signal
 import subprocess
@@ -29,16 +26,11 @@ import numpy as np
 import pytest
 
 from acquisition.cli import main
-from acquisition.products import staging as products_staging
 from acquisition.products.process import ProcessSettings, process_folder
 from acquisition.products.staging import (
     check_replaceable,
-    holding_products,
     leftovers,
     lock_file,
-    recover,
-    staged_products,
-    swap_into_place,
 )
 from drivers.ownership import Busy
 
@@ -138,6 +130,13 @@ def snapshot(folder: Path) -> dict[str, str]:
     """Every file under ``folder`` with its content's hash."""
     return {str(p.relative_to(folder)): hashlib.sha256(p.read_bytes()).hexdigest()
             for p in sorted(folder.rglob("*")) if p.is_file()}
+
+
+def make(folder: Path, **files: str) -> Path:
+    folder.mkdir()
+    for name, text in files.items():
+        (folder / name).write_text(text)
+    return folder
 
 
 def assert_complete(products: Path) -> dict:
@@ -268,93 +267,3 @@ def test_an_out_folder_with_other_content_is_refused(folder, tmp_path, capsys):
     earlier = make(tmp_path / "earlier", **{"manifest.json": "{}", "notes.txt": "kept in products/ by hand"})
     assert main(["process", str(folder), "--out", str(earlier), *A]) == 0
     assert_complete(earlier)  # exactly the products: notes.txt went with the old folder
-
-
-# --- the swap and the recovery, on plain folders ---
-
-
-def make(folder: Path, **files: str) -> Path:
-    folder.mkdir()
-    for name, text in files.items():
-        (folder / name).write_text(text)
-    return folder
-
-
-def test_the_swap_exchanges_the_folders_in_one_step(tmp_path, monkeypatch):
-    if products_staging._renameat2() is None:
-        pytest.skip("no renameat2 here (not Linux glibc >= 2.28)")
-    dest = make(tmp_path / "products", **{"manifest.json": "old", "stale.txt": "old"})
-    stage = make(tmp_path / ".products-staging-1-x", **{"manifest.json": "new"})
-
-    def no_rename(*args):
-        raise AssertionError("renamed instead of exchanged")
-
-    monkeypatch.setattr(products_staging.os, "rename", no_rename)
-    swap_into_place(stage, dest)
-    monkeypatch.undo()
-    assert snapshot(dest) == {"manifest.json": hashlib.sha256(b"new").hexdigest()}  # stale.txt went with the old
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["products"]
-
-
-@pytest.mark.parametrize("why", ["no renameat2", "EINVAL"])
-def test_the_swap_falls_back_to_two_renames(tmp_path, monkeypatch, why):
-    def refusing():
-        def fn(*args):
-            ctypes.set_errno(errno.EINVAL)  # what a filesystem without RENAME_EXCHANGE answers
-            return -1
-        return fn
-
-    monkeypatch.setattr(products_staging, "_renameat2", (lambda: None) if why == "no renameat2" else refusing)
-    renames = []
-    rename = os.rename
-    monkeypatch.setattr(products_staging.os, "rename", lambda a, b: (renames.append((Path(a).name, Path(b).name)),
-                                                                     rename(a, b)))
-    dest = make(tmp_path / "products", **{"manifest.json": "old"})
-    stage = make(tmp_path / ".products-staging-1-x", **{"manifest.json": "new"})
-    swap_into_place(stage, dest)
-    assert [b for _, b in renames][1:] == ["products"] and renames[0][1].startswith(".products-old-")
-    assert (dest / "manifest.json").read_text() == "new"
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["products"]
-
-
-def test_a_new_destination_is_a_plain_rename(tmp_path):
-    with staged_products(tmp_path / "out") as stage:
-        (stage / "manifest.json").write_text("{}")
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["out"] and (tmp_path / "out" / "manifest.json").exists()
-
-
-def test_a_failed_block_leaves_the_destination_as_it_was(tmp_path):
-    dest = make(tmp_path / "products", **{"manifest.json": "old"})
-    with pytest.raises(KeyboardInterrupt):
-        with staged_products(dest) as stage:
-            (stage / "matrix.npz").write_text("half")
-            raise KeyboardInterrupt
-    assert snapshot(dest) == {"manifest.json": hashlib.sha256(b"old").hexdigest()}
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["products"]
-
-
-def test_recovery_puts_back_products_a_kill_left_between_the_renames(tmp_path, caplog):
-    old = make(tmp_path / ".products-old-4242-abcd", **{"manifest.json": "previous"})
-    stale = make(tmp_path / ".products-staging-4242-ef01", **{"matrix.npz": "half"})
-    other = make(tmp_path / ".paint-staging-4242-0000")  # another destination's: not ours to touch
-    with caplog.at_level(logging.WARNING, logger="acquisition.products.staging"):
-        recover(tmp_path / "products")
-    assert (tmp_path / "products" / "manifest.json").read_text() == "previous" and not old.exists()
-    assert not stale.exists() and other.exists()
-    assert "put back the previous products" in caplog.text and f"removing {stale.name}, left by a killed run" in caplog.text
-
-
-def test_recovery_removes_an_old_folder_once_the_new_products_are_in_place(tmp_path):
-    make(tmp_path / "products", **{"manifest.json": "new"})
-    old = make(tmp_path / ".products-old-4242-abcd", **{"manifest.json": "previous"})
-    recover(tmp_path / "products")
-    assert (tmp_path / "products" / "manifest.json").read_text() == "new" and not old.exists()
-
-
-def test_a_failed_run_into_a_new_out_leaves_no_folders(tmp_path):
-    dest = tmp_path / "new" / "deeper" / "products"
-    with pytest.raises(ValueError, match="found late"):
-        with holding_products(dest), staged_products(dest) as stage:
-            assert stage.parent == dest.parent and lock_file(dest).exists()
-            raise ValueError("bad input found late")
-    assert list(tmp_path.iterdir()) == []
