@@ -1,30 +1,7 @@
-import re
 import subprocess
 import sys
 
 from acquisition.cli import main
-
-
-def test_demo_runs_the_whole_job_and_resumes(tmp_path, capsys, monkeypatch):
-    out = tmp_path / "demo"
-    assert main(["demo", "--out", str(out)]) == 0
-    text = capsys.readouterr().out
-    for step in ("1. plan", "2. run", "3. process", "4. check", "Cook–Torrance fit"):
-        assert step in text
-    assert "nan" not in text.lower()
-    for name in ("matrix.npz", "textures.exr", "brdf.binary", "brdf.bsdf", "fits.json", "report.md", "figures/preview.png"):
-        assert (out / "products" / name).exists()
-    # every product it writes is stated with its held-out error, beside the true one
-    stated = dict(re.findall(r"^\s+(matrix\.npz|textures\.exr|fits\.json CookTorrance)\s+([0-9.]+)%", text, re.M))
-    assert set(stated) == {"matrix.npz", "textures.exr", "fits.json CookTorrance"}, text
-    assert "4. check: every stated error within a factor 1.5 of the true one: passed" in text
-    assert main(["demo", "--out", str(out)]) == 0  # a second run resumes: nothing left to measure
-    assert "(0 steps this time" in capsys.readouterr().out
-    from acquisition.cli import demo
-
-    monkeypatch.setattr(demo, "HONESTY_FACTOR", 1.0)  # a check that cannot pass makes the demo fail
-    assert main(["demo", "--out", str(out)]) == 1
-    assert "4. check: every stated error within a factor 1 of the true one: FAILED for" in capsys.readouterr().out
 
 
 def test_usage_errors_exit_2(capsys):

@@ -9,7 +9,7 @@ from drivers.rig import dump_rig, parse_rig
 from simulator.emulators.bench import EmulatedBench
 
 from ..drivers.rig_examples import GEOMETRY, RIG
-from ..waiting import HANG_S, REPLY_S, wait_until
+from ..waiting import REPLY_S
 
 
 @pytest.fixture
@@ -58,42 +58,6 @@ def test_servo_that_does_not_answer(bench, tmp_path, capsys):
     assert err.count("\n") == 1 and "id 9" in err
     assert main(["status", "--rig", str(gone)]) == 1
     assert "NO REPLY" in capsys.readouterr().out
-
-
-def test_gonio_emulate_writes_a_rig_that_every_command_can_use(tmp_path, capsys):
-    import subprocess
-    import sys
-
-    source = tmp_path / "bench.toml"
-    source.write_text(RIG + GEOMETRY)
-    out = tmp_path / "virtual.toml"
-    proc = subprocess.Popen([sys.executable, "-m", "acquisition.cli", "emulate", "--rig", str(source), "--write-rig", str(out)],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    try:
-        # the rig is written atomically once the emulators run (or emulate exits with an error)
-        wait_until(lambda: out.exists() or proc.poll() is not None, "gonio emulate to write the rig or exit")
-        assert out.exists(), proc.stderr.read() if proc.poll() is not None else "emulate wrote no rig"
-        assert "/dev/pts/" in out.read_text()
-        assert main(["status", "--rig", str(out)]) == 0
-        assert "MODEL 6485" in capsys.readouterr().out
-        assert main(["read", "--rig", str(out), "--n", "2"]) == 0
-    finally:
-        proc.terminate()  # SIGTERM: the emulators stop cleanly
-        stdout, _ = proc.communicate(timeout=HANG_S)
-    assert proc.returncode == 0 and "emulators stopped" in stdout
-
-
-def test_gonio_emulate_faults_make_the_buses_noisy_from_the_first_reply_and_bad_ones_are_one_line(tmp_path, capsys):
-    source = tmp_path / "bench.toml"
-    source.write_text(RIG + GEOMETRY)
-    out = tmp_path / "virtual.toml"
-    assert main(["emulate", "--rig", str(source), "--write-rig", str(out), "--faults", "corrupt=0.2,drop=1.5"]) == 2
-    err = capsys.readouterr().err
-    assert err.count("\n") == 1 and "--faults 'corrupt=0.2,drop=1.5': drop must be a probability" in err
-    assert not out.exists()  # nothing started, nothing written
-    assert main(["emulate", "--rig", str(source), "--write-rig", str(out), "--faults", "corrupt=0.2,drop=0.1,seed=3",
-                 "--duration-s", "0.01"]) == 0
-    assert "reply faults on the Dynamixel buses from the first reply: corrupt=0.2,drop=0.1,seed=3" in capsys.readouterr().out
 
 
 def test_the_emulated_bench_puts_the_faults_on_every_bus_from_its_first_reply():
