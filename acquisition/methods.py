@@ -22,10 +22,9 @@ from typing import TYPE_CHECKING, Any, ClassVar, Protocol
 from acquisition.designs import DESIGNS
 from acquisition.designs.adaptive_fly_model import ADAPTIVE_FLY_STAGES
 from acquisition.designs.adaptive_stages import ADAPTIVE_STAGES
-from acquisition.run.fly_runner import FlyRunner, fly_in_journal
 from acquisition.run.journal import FLY_PLAN_META
 from acquisition.run.runner import Runner
-from acquisition.scans.fly import FlyPlan, check_fly_detector, plan_fly
+from acquisition.scans.fly import FlyPlan, check_fly_detector, fly_in_journal, plan_fly
 
 if TYPE_CHECKING:
     import numpy as np
@@ -182,10 +181,9 @@ class Fly:
         return fly_in_journal(journal, scan_plan)
 
     def runner(self, scan_plan: FlyPlan, bench: Any, journal: Journal, **kwargs: Any) -> Runner:
-        return FlyRunner(scan_plan, bench, journal, **kwargs)
+        return Runner(scan_plan.plan, bench, journal, fly=scan_plan, **kwargs)
 
     def done(self, runner: Runner, journal: Journal) -> int:
-        assert isinstance(runner, FlyRunner)  # this scan's runner
         return runner.configurations_done()
 
     def summary(self, scan_plan: FlyPlan) -> dict:

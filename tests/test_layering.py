@@ -38,7 +38,7 @@ ACQUISITION_LAYERS = {
                            "acquisition.monitor", "acquisition.monitor.drawing", "acquisition.monitor.page"],
     "the plan": ["acquisition.run.schedule", "acquisition.planner", "acquisition.scans.fly"],
     "the bench and the runner": ["acquisition.run.bench", "acquisition.run.bench_status", "acquisition.run.captures",
-                                 "acquisition.run.white", "acquisition.run.runner", "acquisition.run.fly_runner",
+                                 "acquisition.run.white", "acquisition.run.runner", "acquisition.scans.flyer",
                                  "acquisition.run.folder"],
     "samples": ["acquisition.reduction.radiometric", "acquisition.reduction.reduce",
                 "acquisition.reduction.reduce_pixels", "acquisition.study.fast_study"],

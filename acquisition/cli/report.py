@@ -24,7 +24,7 @@ say the error is largest), with ``--random-counts N,N,...`` the random design ([
 (the adaptive design as stages of sweeps) — and tabulates planned hardware hours against the reconstruction
 error on a fixed validation set of random direction pairs (defined in
 :mod:`acquisition.study.tradeoff`; simulated by the fast paths :mod:`acquisition.study.fast_study` and
-:mod:`acquisition.run.fly_runner`): the bilinear matrix of the uniform and half-diff designs, and
+:mod:`acquisition.run.runner` for fly scans): the bilinear matrix of the uniform and half-diff designs, and
 the reconstruction from the scattered samples that every design has, with its error
 estimated from the data alone beside it. ``tradeoff.md``, ``tradeoff.png`` and
 ``tradeoff.json`` in ``--out``. A setting that fails does not lose the others: they are

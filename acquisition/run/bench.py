@@ -29,7 +29,6 @@ from __future__ import annotations
 import logging
 from concurrent.futures import ThreadPoolExecutor
 from contextlib import ExitStack, contextmanager
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Mapping
 
@@ -39,8 +38,6 @@ from drivers.rig import BusConfig, DeviceConfig, RigConfig
 
 log = logging.getLogger(__name__)
 
-#: Points of a fly segment's path checked against the collision boxes.
-FLY_PATH_SAMPLES = 512
 
 
 class CombinedAxes:
@@ -146,41 +143,6 @@ class CombinedAxes:
             g.close()
 
 
-@dataclass(frozen=True)
-class FlyCapture:
-    """What :meth:`Bench.fly` measured along one segment, all times on the bench clock [s].
-
-    values : readings [A] (or the meter's unit), one per integration window.
-    window_start_s : where each reading's window starts (``host_time_s + t_s``).
-    integration_s : the window's length; interval_s : the readings' period.
-    stream_t_s, stream_deg : per moving joint, the position stream's times and positions.
-    started : the :class:`~drivers.dynamixel.bus.StartedMove` (profiles as sent, start time).
-    """
-
-    values: Any
-    window_start_s: Any
-    integration_s: float
-    interval_s: float
-    stream_t_s: dict
-    stream_deg: dict
-    started: Any
-    unit: str = "A"
-    #: Indices of the readings the meter flagged (BufferedReadings.suspect): left out by the reduction.
-    suspect: tuple = ()
-
-    def to_json(self) -> dict:
-        """The journal's record of the segment (acquisition.run.journal, ``segment`` rows)."""
-        s = self.started
-        return {"window_start_s": [float(t) for t in self.window_start_s], "integration_s": float(self.integration_s),
-                **({"suspect": [int(i) for i in self.suspect]} if self.suspect else {}),
-                "interval_s": float(self.interval_s), "unit": self.unit,
-                "stream": {k: {"t_s": [float(t) for t in self.stream_t_s[k]],
-                               "deg": [float(v) for v in self.stream_deg[k]]} for k in self.stream_t_s},
-                "started": {"targets_deg": dict(s.targets_deg), "start_deg": dict(s.start_deg),
-                            "velocity_deg_s": dict(s.velocity_deg_s), "acceleration_deg_s2": dict(s.acceleration_deg_s2),
-                            "t_start_s": float(s.t_start_s), "predicted_s": float(s.predicted_s)}}
-
-
 class Bench:
     """The open devices of a rig; a context manager that leaves the hardware safe."""
 
@@ -228,107 +190,29 @@ class Bench:
             if path.parent.name.startswith(SCRATCH_PREFIX):
                 path.unlink(missing_ok=True)
 
-    def check_fly(self, segment) -> None:
-        """Refuse a fly segment before anything moves: its ends inside the soft limits, its
-        profile within the axes' maxima, and its straight path — not only its ends — clear of
-        the rig's collision boxes (ValueError naming what)."""
-        import numpy as np
+    def check_fly(self, segment: Any) -> None:
+        """Refuse a fly segment before anything moves (:func:`acquisition.scans.flyer.check_segment`)."""
+        from acquisition.scans.flyer import check_segment
 
-        axis_cfg = self.rig.axes
-        segment.check_limits(self.rig.limits, {k: a.max_velocity_deg_s for k, a in axis_cfg.items()},
-                             {k: a.max_acceleration_deg_s2 for k, a in axis_cfg.items()})
-        path = segment.at_fraction(np.linspace(0.0, 1.0, FLY_PATH_SAMPLES))
-        for rule in self.rig.geometry.collisions:
-            if np.any(rule.hits(path)):
-                raise ValueError(f"fly segment from {dict(segment.start_deg)} to {dict(segment.end_deg)} enters the "
-                                 f"collision box {rule.name!r} of {self.rig.path}; nothing was sent")
+        check_segment(self.rig, segment)
 
-    def fly(self, segment, count: int, interval_s: float, timeout_s: float, *,
-            integration_s: float | None = None, stream_interval_s: float | None = None) -> FlyCapture:
-        """Run ``segment`` (a :class:`~drivers.fly.FlySegment`; the arms at its start) while the
-        detector takes ``count`` buffered readings ``interval_s`` apart.
+    def flyer(self) -> Any:
+        """The fly scan's device on this bench: :class:`acquisition.scans.flyer.SegmentFlyer`
+        (prepare / kickoff / complete / stop)."""
+        from acquisition.scans.flyer import SegmentFlyer
 
-        The segment is checked against the soft limits and the axes' maxima, and its straight
-        path against the rig's collision boxes (a CollisionGuard checks moves, not a
-        ``start_move`` it passes on), before anything is sent (ValueError, one line); then the move starts (``axes.start_move`` of its
-        moving joints at the segment's per-joint profiles), the positions are streamed in a
-        thread (``axes.stream_positions``, every ``stream_interval_s``, default half the
-        reading interval, until the arms arrive) while ``detector.read_buffered`` runs here;
-        both are joined. On any failure — of either, or an interrupt — the arms are stopped
-        (``axes.stop``) before the error propagates. Any axis group with ``start_move`` and
-        ``stream_positions`` and any detector with ``read_buffered`` will do (module notes:
-        one clock). ``integration_s``: the window each reading averages over, when the
-        meter's BufferedReadings do not say (default: the interval).
-        """
-        import threading
+        return SegmentFlyer(self)
 
-        import numpy as np
-
-        from drivers.roles import BufferedDetector
-
-        det, axes = self.detector, self.axes
-        if not isinstance(det, BufferedDetector):
-            raise DeviceError("detector", f"{type(det).__name__} takes no buffered readings (read_buffered): no fly scan")
-        for name in ("start_move", "stream_positions"):
-            if not hasattr(axes, name):
-                raise DeviceError("axes", f"{type(axes).__name__} has no {name}: no fly scan")
-        self.check_fly(segment)
-        moving = list(segment.moving)
-        period = 0.5 * interval_s if stream_interval_s is None else stream_interval_s
-        stream: list = []
-        failed: list[BaseException] = []
-
-        def follow():
-            try:
-                for sample in axes.stream_positions(moving, interval_s=period, timeout_s=timeout_s):
-                    stream.append(sample)
-            except BaseException as exc:  # the meter runs on: stop the arms now, report after the join
-                failed.append(exc)
-                try:
-                    axes.stop()
-                except Exception as stop_error:
-                    log.error("could not stop the arms: %s", stop_error)
-
-        try:
-            started = axes.start_move({k: float(segment.end_deg[k]) for k in moving}, segment.velocities_deg_s(),
-                                      segment.accelerations_deg_s2())
-            thread = threading.Thread(target=follow, name="fly-positions", daemon=True)
-            thread.start()
-            try:
-                got = det.read_buffered(int(count), float(interval_s), timeout_s)
-            finally:
-                thread.join(timeout_s)
-            if thread.is_alive():
-                raise DeviceError("axes", f"the position stream did not end within {timeout_s:g} s of the segment")
-            if failed:
-                raise failed[0]
-        except BaseException:
-            try:
-                axes.stop()
-            except Exception as exc:  # the error that ended the segment matters more
-                log.error("could not stop the arms: %s", exc)
-            raise
-        t_s: dict[str, list[float]] = {k: [] for k in moving}
-        deg: dict[str, list[float]] = {k: [] for k in moving}
-        for sample in stream:
-            times = getattr(sample, "times_s", None) or {}
-            for k, v in sample[1].items():
-                if k in t_s:
-                    t_s[k].append(float(times.get(k, sample[0])))
-                    deg[k].append(float(v))
-        integration = float(getattr(got, "integration_s", 0.0) or integration_s or interval_s)
-        if getattr(got, "t0_s", None) is not None:  # the driver knows where the first window ends
-            starts = got.end_times_s() - integration
-        else:
-            starts = float(got.host_time_s) + np.asarray(got.t_s, dtype=float)
-        suspect = getattr(got, "suspect", None)
-        flagged = tuple(int(i) for i in np.flatnonzero(suspect)) if suspect is not None else ()
-        if flagged:
-            log.warning("fly segment: the meter flagged %d of %d readings (e.g. auto-ranging); the reduction leaves "
-                        "them out", len(flagged), len(got.values))
-        return FlyCapture(np.asarray(got.values, dtype=float), starts, integration, float(interval_s),
-                          {k: np.asarray(v) for k, v in t_s.items()}, {k: np.asarray(v) for k, v in deg.items()},
-                          started, getattr(got, "unit", "A"), flagged)
+    def fly(self, segment: Any, count: int, interval_s: float, timeout_s: float, *,
+            integration_s: float | None = None, stream_interval_s: float | None = None) -> Any:
+        """Run ``segment`` (the arms at its start) while the detector takes ``count`` buffered
+        readings ``interval_s`` apart: the flyer's lifecycle at once (:meth:`flyer`), its
+        :class:`~acquisition.scans.flyer.FlyCapture` returned."""
+        flyer = self.flyer()
+        flyer.prepare(segment, count, interval_s, timeout_s, integration_s=integration_s,
+                      stream_interval_s=stream_interval_s)
+        flyer.kickoff()
+        return flyer.complete()
 
     def abort(self) -> None:
         """Abort the arms' motion (a second Ctrl-C): axes that can be aborted (a Dynamixel

@@ -18,7 +18,7 @@ samples(seq, kind, ordinal, config_index, phi_i, theta_i, phi_o, theta_o, joints
     on the sample); ``config_index`` is the plan position of a sample (NULL for references);
     angles in degrees; JSON columns for lists.
 
-Fly scans (:mod:`acquisition.run.fly_runner`) add one row kind, ``segment``: one row — one
+Fly scans (:class:`acquisition.run.runner.Runner` with a fly plan) add one row kind, ``segment``: one row — one
 transaction — per segment flown, so a kill leaves a segment either whole or absent. Its
 ``readings`` are ``[[v0, v1, …]]`` (every buffered reading, in order), its angles those of the
 segment's start, ``joints`` the positions at its end, ``config_index`` NULL (a segment passes

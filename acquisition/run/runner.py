@@ -24,17 +24,21 @@ exception carries that reading as ``safe_state``: ``gonio run``'s last line.
 
 from __future__ import annotations
 
+import itertools
 import logging
 import signal
 import threading
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Callable, Container
+from typing import Callable
 
 from acquisition.planner import Plan
 from acquisition.run.captures import read_timeout_s, set_integration, store_capture
 from acquisition.run.journal import Journal, Row, utc_now
 from acquisition.run.schedule import DARK, ITEM, MOVE_TIMEOUT_S, dark_items, reference_steps, takes_darks
+from acquisition.scans.fly import FlyItem, FlyPlan
+from acquisition.scans.flyer import segment_deadline_s
 from drivers.errors import DeviceError, LimitError, MoveAborted, TorqueOff
 from drivers.roles import Camera, ReportsServoStatus
 
@@ -64,7 +68,7 @@ class EpochClock:
 class Step:
     kind: str  # "sample", "dark", "white" or "drift" (the white configuration on the sample); a fly scan's "segment"
     ordinal: int  # plan position of the sample (for references: of the sample they precede)
-    item: int | None = None  # a fly scan's item (acquisition.run.fly_runner); None in stop-and-go
+    item: int | None = None  # the run's item (a point or a fly scan's segment) it is, or precedes
 
 
 class StopSignals:
@@ -126,11 +130,36 @@ class StopSignals:
         self._old.clear()
 
 
+class PointItems(Sequence):
+    """A stop-and-go plan's items: one point a configuration, in plan order (made as asked:
+    a million-configuration plan holds no million items)."""
+
+    def __init__(self, n: int):
+        self.n = n
+
+    def __len__(self) -> int:
+        return self.n
+
+    def __getitem__(self, i):  # an int index only: the runner's
+        if not 0 <= i < self.n:
+            raise IndexError(i)
+        return FlyItem("point", i, (i,))
+
+
 class Runner:
-    """Runs ``plan`` on an open ``bench``, journalling into ``journal``.
+    """Runs ``plan`` on an open ``bench``, journalling into ``journal``: its configurations
+    stop and go, or — with ``fly`` — the fly plan's items, its segments flown by the bench's
+    flyer (:class:`acquisition.scans.flyer.SegmentFlyer`: prepare, the move to the start,
+    kickoff, complete; stopped on any failure), one journal row a segment.
+
+    Row references (``ordinal``) count items: a reference's ordinal is the item it precedes;
+    a point's is its plan position; a segment's its index among the plan's segments. Items
+    commit in order, so the journal's rows say how far a run got.
 
     Parameters
     ----------
+    fly : acquisition.scans.fly.FlyPlan or None
+        A fly scan's plan (its ``plan`` is ``plan``); None: stop and go.
     retries : int
         Attempts per step after a device fault (the drivers' own recovery comes first).
     progress : callable(done, total, eta_s) or None
@@ -142,10 +171,21 @@ class Runner:
         The white calibration in force; ``white_mode = "calibration"`` needs its measured level.
     """
 
-    def __init__(self, plan: Plan, bench, journal: Journal, *, retries: int = 2,
+    def __init__(self, plan: Plan, bench, journal: Journal, *, fly: FlyPlan | None = None, retries: int = 2,
                  progress: Callable[[int, int, float], None] | None = None, calibration_ids=(), software_version="0",
                  prompt: Callable[[str, str], None] | None = None, white=None):
         self.plan, self.bench, self.journal = plan, bench, journal
+        self.fly = fly
+        self.items: Sequence[FlyItem] = fly.items if fly is not None else PointItems(len(plan))
+        # configurations measured before each item; the items a dark precedes
+        self._covered: Sequence[int]
+        if fly is None:
+            self._covered = range(len(plan) + 1)
+            self._dark_before = dark_items(plan.campaign, plan.rig, len(plan))
+        else:
+            sizes = [len(it.configurations) for it in fly.items]
+            self._covered = [0, *itertools.accumulate(sizes)]
+            self._dark_before = dark_items(plan.campaign, plan.rig, sizes)
         self.campaign = plan.campaign
         self.retries = retries
         self.progress = progress
@@ -173,7 +213,7 @@ class Runner:
     def _state(self):
         last = self.journal.last()
         seq = 0 if last is None else last.seq + 1
-        done = self.journal.count("sample")
+        done = self.journal.count("sample") + self.journal.count("segment")  # items commit in order
         whites = list(self.journal.rows(self.white.kind))
         darks = {r.ordinal for r in self.journal.rows("dark")}
         return last, seq, done, (whites[-1].t_end_s if whites else None), {r.ordinal for r in whites}, darks
@@ -183,19 +223,17 @@ class Runner:
         if self.bench.world is not None and last is not None:  # every committed step leaves the sample in the beam
             self.bench.world.resume(last.joints, last.t_end_s, last.device_state)
 
-    def _items(self) -> tuple[int, Container[int]]:
-        """(the run's measuring items, those a dark precedes): here one a configuration."""
-        return len(self.plan), dark_items(self.campaign, self.plan.rig, len(self.plan))
-
     def _step(self, kind: str, i: int) -> Step:
         """Item ``i``'s step (``kind`` ITEM) or the reference that precedes it."""
-        return Step("sample" if kind == ITEM else "dark" if kind == DARK else self.white.kind, i)
+        if kind != ITEM:
+            return Step("dark" if kind == DARK else self.white.kind, i, i)
+        it = self.items[i]
+        return Step("sample" if it.kind == "point" else "segment", it.ordinal, i)
 
     def steps_from(self, done: int, whites: set[int], darks: set[int]):
         """The remaining steps by the cadence of :mod:`acquisition.run.schedule` (the white one
         decided from the hardware time as it passes)."""
-        n, dark_before = self._items()
-        for kind, i in reference_steps(self.campaign, n, done, dark_before, darks, whites,
+        for kind, i in reference_steps(self.campaign, len(self.items), done, self._dark_before, darks, whites,
                                        lambda: self._last_white_t, self.stamp_clock.now):
             yield self._step(kind, i)
 
@@ -223,9 +261,36 @@ class Runner:
 
     def _do(self, step: Step, seq: int, run_id: int) -> None:
         """Measure one step and commit its row."""
+        if step.kind == "segment":
+            return self._fly_segment(step, seq, run_id)
         t_start = self.stamp_clock.now()
         config, positions, readings, files = self._measure(step, seq)
         self._commit(step, seq, run_id, t_start, config, positions, readings, files)
+
+    def _fly_segment(self, step: Step, seq: int, run_id: int) -> None:
+        """Fly one segment with the bench's flyer and commit its one row: prepared (checked
+        before anything moves, even to the start), the arms to its start, kicked off,
+        completed. A kill mid-segment leaves no row: a resumed run flies it again from its
+        start (the simulated photocell's noise is keyed by the segment: it reads what it would
+        have)."""
+        from drivers.kinematics import joints_to_angles
+
+        t_start = self.stamp_clock.now()
+        assert self.fly is not None and step.item is not None  # segment steps are a fly plan's items
+        item = self.fly.items[step.item]
+        seg, rig, bench = item.flown_segment, self.fly.rig, self.bench
+        flyer = bench.flyer()
+        flyer.prepare(seg, item.count, self.fly.interval_s, segment_deadline_s(item.count, self.fly.interval_s,
+                                                                               seg.duration_s),
+                      integration_s=self._integration_s or self.fly.integration_s)
+        bench.axes.move(self.white.targets(dict(seg.start_deg), "sample"), MOVE_TIMEOUT_S)
+        flyer.kickoff()
+        got = flyer.complete()
+        config = tuple(float(v) for v in joints_to_angles(rig.kinematics, dict(seg.start_deg)))
+        record = {"item": step.item, "segment": seg.to_json(), "configurations": list(item.configurations),
+                  "count": item.count, **got.to_json()}
+        self._commit(step, seq, run_id, t_start, config, bench.axes.positions_deg(), [[float(v) for v in got.values]],
+                     [], extra_state={"fly": record})
 
     def _measure(self, step: Step, seq: int):
         """The step's (configuration, positions, readings, files), measured."""
@@ -283,12 +348,16 @@ class Runner:
 
     def _finished(self, step: Step) -> int | None:
         """Configurations measured once ``step`` is committed (None: a reference, no progress)."""
-        return step.ordinal + 1 if step.kind == "sample" else None
+        return None if step.item is None or step.kind not in ("sample", "segment") else self._covered[step.item + 1]
+
+    def configurations_done(self) -> int:
+        """Configurations the journal's committed items passed through (items commit in order)."""
+        return self._covered[self.journal.count("sample") + self.journal.count("segment")]
 
     def _report_progress(self, step: Step, done: int, t0: float) -> None:
-        """``progress(finished, total, eta_s)`` after a measuring step; ``done``: what the
-        journal held when this run started (in :meth:`_finished`'s unit)."""
-        finished, total = self._finished(step), len(self.plan)
+        """``progress(finished, total, eta_s)`` after a measuring step; ``done``: the items the
+        journal held when this run started."""
+        finished, total, done = self._finished(step), len(self.plan), self._covered[done]
         if finished is None or self.progress is None:
             return
         if finished - done >= 3:  # measured from this run's own pace

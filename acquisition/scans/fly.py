@@ -45,6 +45,7 @@ without ``read_buffered``.
 
 from __future__ import annotations
 
+import json
 import logging
 import math
 from dataclasses import dataclass, field, replace
@@ -55,11 +56,13 @@ import numpy as np
 
 from acquisition.campaign import Campaign
 from acquisition.planner import Plan, capture_time_s, make_plan, serpentine_order
+from acquisition.run.journal import FLY_PLAN_META, Journal
 from acquisition.run.schedule import dark_before as dark_before_items
 from acquisition.run.schedule import reference_counts, reference_time_s
 from drivers.detector_timing import detector_timing
 from drivers.fly import FlySegment
-from drivers.kinematics import REASONS, classify, joints_to_angles, wrap_deg
+from drivers.guard import path_point_reasons
+from drivers.kinematics import classify, joints_to_angles, wrap_deg
 from drivers.motion import move_time_s
 from drivers.rig import RigConfig
 
@@ -214,16 +217,8 @@ def path_reasons(rig: RigConfig, joints: dict[str, np.ndarray]) -> np.ndarray:
     own joints against the soft limits and the collision boxes."""
     angles = joints_to_angles(rig.kinematics, joints)
     reason, _ = classify(rig.kinematics, rig.geometry, rig.limits, *angles)
-    reason = np.array(reason, dtype=np.int8)
-    limits = np.zeros(reason.shape, dtype=bool)
-    for k, v in joints.items():
-        lo, hi = rig.limits[k]
-        limits |= (v < lo - 1e-9) | (v > hi + 1e-9)
-    collide = np.zeros(reason.shape, dtype=bool)
-    for rule in rig.geometry.collisions:
-        collide |= np.asarray(rule.hits(joints), dtype=bool)
-    reason = np.where((reason == 0) & limits, REASONS.index("joint-limits"), reason)
-    return np.where((reason == 0) & collide, REASONS.index("collision"), reason).astype(np.int8)
+    reason = np.asarray(reason, dtype=np.int8)
+    return np.where(reason == 0, path_point_reasons(rig, joints), reason).astype(np.int8)
 
 
 def _speed_pieces(speed, length_deg: float) -> list[tuple[float, float, float]]:
@@ -476,3 +471,12 @@ def estimate_fly(fly: FlyPlan) -> dict[str, float]:
             "time_per_reading_s": total / max(readings + points, 1),
             "stop_and_go_total_s": float(fly.plan.estimate.get("total_s", 0.0)),
             "stop_and_go_per_configuration_s": float(fly.plan.estimate.get("total_s", 0.0)) / max(len(fly.plan), 1)}
+
+
+def fly_in_journal(journal: Journal, fly: FlyPlan) -> FlyPlan:
+    """The fly plan a resumed journal recorded, or this one recorded now."""
+    meta = journal.meta()
+    if FLY_PLAN_META in meta:
+        return fly.with_items(json.loads(meta[FLY_PLAN_META]))
+    journal.set_meta(FLY_PLAN_META, json.dumps(fly.to_json()))
+    return fly

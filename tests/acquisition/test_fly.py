@@ -246,13 +246,14 @@ class _Spy:
 def _fly_runner(demo, folder, bench, **kwargs):
     from dataclasses import replace
 
-    from acquisition.run.fly_runner import FlyRunner, fly_in_journal
     from acquisition.run.folder import open_folder
+    from acquisition.run.runner import Runner
+    from acquisition.scans.fly import fly_in_journal
 
     campaign, rig, fly = demo
     journal, plan = open_folder(folder, campaign, rig, replace(fly.plan, estimate=fly.estimate), simulate=True)
     fly = fly_in_journal(journal, replace(fly, plan=plan))
-    return journal, FlyRunner(fly, bench, journal, **kwargs)
+    return journal, Runner(fly.plan, bench, journal, fly=fly, **kwargs)
 
 
 def test_a_fault_mid_segment_stops_the_arms_switches_off_and_resumes(demo, tmp_path, monkeypatch):

@@ -189,7 +189,7 @@ def test_a_fly_segment_on_the_wire_reads_the_photocell_integrated_along_the_movi
               f"median |reading - truth along the stream| {np.median(errors):.2e}, max {np.max(errors):.2e}")
 
 
-# -- fly campaigns through the runner (acquisition.run.fly_runner) on the emulated bench -----------------
+# -- fly campaigns through the runner (acquisition.run.runner) on the emulated bench -----------------
 CHANGER_RIG = """
 [axes.sample_changer]
 bus = "main"

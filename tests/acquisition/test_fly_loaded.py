@@ -18,7 +18,7 @@ import sys
 import pytest
 
 from acquisition.run.bench import open_bench
-from acquisition.run.fly_runner import FLY_MARGIN_S, segment_deadline_s
+from acquisition.scans.flyer import FLY_MARGIN_S, segment_deadline_s
 from drivers.fly import FlySegment
 from drivers.readback import LOADED_HOST_FACTOR
 from simulator.emulators.bench import EmulatedBench
