@@ -151,18 +151,6 @@ def test_the_velocity_profile_slows_down_where_the_lobe_is_steep(rig):
     assert speed_profile(c, rig, None) is None  # the pilot: the campaign's own speed
 
 
-def test_path_ids_are_the_sweep_planes():
-    from types import SimpleNamespace
-
-    # one plane (ψ = 10°) on both sides of the pole, another plane, another light zenith
-    phi_i = np.array([0.0, 0.0, 0.0, 0.0, 0.0])
-    theta_i = np.array([30.0, 30.0, 30.0, 30.0, 40.0])
-    phi_o = np.array([190.0, 10.0, 190.0, 200.0, 190.0])
-    theta_o = np.array([50.0, 20.0, 70.0, 50.0, 50.0])
-    ids = adaptive_fly_model.path_ids(SimpleNamespace(phi_i=phi_i, theta_i=theta_i, phi_o=phi_o, theta_o=theta_o))
-    assert ids[0] == ids[1] == ids[2] and len({ids[0], ids[3], ids[4]}) == 3
-
-
 # -- the journalled run ----------------------------------------------------------------------------------
 def exported(folder, tmp_path, name):
     """The folder's export without its wall-clock column: the runs compared ran at other times."""

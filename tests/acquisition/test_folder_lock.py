@@ -12,13 +12,13 @@ from drivers.ownership import Busy
 from drivers.rig import load_rig
 
 from ..holders import holding
-from . import test_adaptive, test_adaptive_fly
+from . import test_adaptive_fly, test_adaptive_stages
 from .test_fly import DEMO_RIG, FLY
 
 CAMPAIGNS = {
     "stop-and-go": (run_campaign, (DEMO_RIG.parent / "demo_campaign.toml").read_text()),
     "fly": (run_campaign, FLY),
-    "adaptive": (run_campaign, test_adaptive.CAMPAIGN.format(budget=0.1, extra="")),
+    "adaptive": (run_campaign, test_adaptive_stages.CAMPAIGN.format(budget=0.1, extra="")),
     "adaptive fly": (run_campaign, test_adaptive_fly.CAMPAIGN.format(budget=0.04, extra="")),
 }
 
@@ -40,7 +40,7 @@ def test_every_run_kind_refuses_a_folder_another_process_runs_into(kind, tmp_pat
 
 
 def test_the_folder_lock_is_free_again_after_the_run_and_leaves_nothing(tmp_path):
-    text = test_adaptive.CAMPAIGN.format(budget=0.001, extra="")
+    text = test_adaptive_stages.CAMPAIGN.format(budget=0.001, extra="")
     campaign = parse_campaign(tomllib.loads(text), "c.toml", text)
     with pytest.raises(ValueError, match="design.budget_h"):  # refused before anything is written: no folder made
         run_campaign(campaign, load_rig(DEMO_RIG), tmp_path / "runs" / "new", simulate=True)

@@ -1,5 +1,6 @@
-"""The adaptive design: parsing, the pilot through the planner, the stage decisions (pure,
-within the budget), journalled stages and resume after SIGKILL or between stages."""
+"""acquisition.designs.adaptive_stages: the pilot stage through the planner, the stage decisions
+(pure, within the budget), journalled stages and resume after SIGKILL or between stages. (The
+design's keys and pilot configurations: test_designs_adaptive.py; its model: test_adaptive_model.py.)"""
 
 import csv
 import json
@@ -18,12 +19,9 @@ from acquisition.campaign import parse_campaign
 from acquisition.designs import adaptive_stages as adaptive
 from acquisition.designs.adaptive_stages import (
     ADAPTIVE_STAGES,
-    LobeWarp,
     Stage,
     adaptive_study,
     build_plan,
-    fit_lobe,
-    lobe_warp,
     next_stage,
     pilot_stage,
 )
@@ -32,7 +30,6 @@ from acquisition.products.export import export_csv
 from acquisition.run import staged
 from acquisition.run.journal import Journal
 from acquisition.run.staged import run_campaign
-from drivers.config import ConfigError
 from drivers.rig import load_rig
 
 from ..waiting import wait_until
@@ -85,49 +82,6 @@ def rig():
     return load_rig(DEMO_RIG)
 
 
-# -- parsing ---------------------------------------------------------------------------------------
-@pytest.mark.parametrize("extra, key, what", [
-    ("target_error = 1.5", "target_error", "(0, 1)"),
-    ("first_stage_fraction = 2", "first_stage_fraction", "(0, 1]"),
-    ("pilot_azimuths = 4", "pilot_azimuths", "anisotropic"),
-    ("theta_h_steps = 8", "theta_h_steps", "half-diff"),
-    ("stage_fraction = 0", "stage_fraction", "(0, 1]"),
-    ("prior = \"phong\"", "prior", "cook-torrance"),
-    ("budget = 1", "budget", "unknown key"),
-])
-def test_bad_adaptive_keys_are_named(extra, key, what):
-    import re
-
-    with pytest.raises(ConfigError, match=rf"design\.{key}.*{re.escape(what)}"):
-        campaign(extra=extra)
-
-
-def test_budget_is_required_and_positive():
-    text = CAMPAIGN.format(budget=1, extra="").replace("budget_h = 1\n", "")
-    with pytest.raises(ConfigError, match=r"design\.budget_h.*required"):
-        parse_campaign(tomllib.loads(text), "a.toml", text)
-    with pytest.raises(ConfigError, match=r"design\.budget_h.*\(0, 1000\]"):
-        campaign(budget=0)
-
-
-def test_adaptive_keys_beside_other_kinds_are_refused():
-    text = CAMPAIGN.format(budget=1, extra="").replace('kind = "adaptive"', 'kind = "half-diff"\ntheta_h_steps = 4\n'
-                                                       'theta_d_steps = 4\nphi_d_steps = 4')
-    with pytest.raises(ConfigError, match=r"design\.budget_h.*adaptive"):
-        parse_campaign(tomllib.loads(text), "a.toml", text)
-
-
-def test_defaults_and_summary():
-    c = campaign(budget=0.5)
-    d = c.design
-    assert (d.kind, d.budget_h, d.target_error, d.pilot_steps, d.pilot_azimuths, d.prior) == \
-        ("adaptive", 0.5, None, 8, 1, "cook-torrance")
-    assert d.summary()["budget_h"] == 0.5 and "0.5 planned h" in d.describe()
-    aniso = parse_campaign(tomllib.loads(t := CAMPAIGN.format(budget=1, extra="").replace("isotropic = true",
-                                                                                           "isotropic = false")), "a", t)
-    assert aniso.design.pilot_azimuths == 2
-
-
 # -- the pilot -------------------------------------------------------------------------------------
 def test_pilot_is_the_retro_line_and_the_specular_plane_through_the_planner(rig):
     c = campaign()
@@ -148,27 +102,6 @@ def test_pilot_is_the_retro_line_and_the_specular_plane_through_the_planner(rig)
     assert spec.sum() == len(plan) - steps and np.all(plan.phi_i == 0.0)
     stage = pilot_stage(c, rig)
     assert stage.kind == "pilot" and stage.planned_s == plan.estimate["total_s"] and len(stage) == len(plan)
-
-
-def test_a_zenith_limit_below_the_separation_puts_the_retro_points_past_the_pole_never_below_zero(rig):
-    from drivers.kinematics import directions
-
-    sep = rig.geometry.min_separation_deg + adaptive.RETRO_MARGIN_DEG
-    zmax = 0.75 * sep  # t + sep never fits; t - sep < 0 for every pilot zenith t
-    text = CAMPAIGN.format(budget=1, extra="").replace("max_zenith_deg = 80.0", f"max_zenith_deg = {zmax!r}")
-    p_i, t_i, p_o, t_o, _ = adaptive.pilot_configurations(parse_campaign(tomllib.loads(text), "a", text), rig)
-    assert np.all(t_o >= 0) and np.all(t_o <= zmax) and np.all(t_i <= zmax)
-    t = np.linspace(0.0, zmax, 8)
-    n_retro = int(np.sum(np.abs(t - sep) <= zmax))  # the retro line comes first: the pilot zeniths where it fits
-    assert n_retro > 0
-    gap = np.degrees(np.arccos(np.clip(np.sum(directions(p_i, t_i) * directions(p_o, t_o), axis=-1), -1, 1)))
-    np.testing.assert_allclose(gap[:n_retro], sep, atol=1e-6)  # arccos near 1: ~1e-8 rad of float64
-
-
-def test_anisotropic_pilot_takes_several_azimuths(rig):
-    text = CAMPAIGN.format(budget=1, extra="pilot_azimuths = 3").replace("isotropic = true", "isotropic = false")
-    plan = make_plan(parse_campaign(tomllib.loads(text), "a", text), rig)
-    assert sorted(set(np.round(np.mod(plan.phi_i, 180.0), 9))) == [0.0, 60.0, 120.0]
 
 
 # -- decisions -------------------------------------------------------------------------------------
@@ -233,27 +166,6 @@ def test_target_error_stops_early(rig, study):
     c = campaign(budget=0.06, extra=f"target_error = {reached * 1.0001:.6g}")
     short = adaptive_study(c, rig)
     assert len(short.stages) == 2 and short.hours < study.hours
-
-
-def test_a_failed_fit_falls_back_to_the_sqrt_warp(rig, caplog):
-    from processing.photocell import PhotocellBRDF
-
-    class Samples:
-        phi_i = theta_i = phi_o = theta_o = np.zeros(40)
-        brdf = PhotocellBRDF(np.zeros(40), np.zeros(40), np.ones(40, dtype=bool))
-
-    assert fit_lobe(Samples) is None and "no lobe" in caplog.text
-    warp = lobe_warp(None, 0.7)
-    th = np.linspace(0, np.pi / 2, 7)
-    np.testing.assert_allclose(warp(th), np.sqrt(th / (np.pi / 2)), atol=1e-12)
-
-
-def test_the_lobe_warp_crowds_placements_near_the_peak():
-    warp = LobeWarp(0.1, 0.7)
-    th = warp.inverse(np.linspace(0, 1, 101))
-    # 70 % of the mass in the lobe (RMS slope 0.1: θh within a few tenths of a radian)
-    assert warp(np.arctan(0.3)) > 0.7
-    np.testing.assert_allclose(warp(th), np.linspace(0, 1, 101), atol=1e-3)
 
 
 # -- the journalled run and resume ---------------------------------------------------------------------
@@ -389,26 +301,6 @@ def test_gonio_process_takes_an_adaptive_folder(reference, tmp_path):
     shutil.copytree(ref, folder)
     assert main(["process", str(folder), "--resolution", "4", "--terms", "2"]) == 0
     assert (folder / "products" / "report.md").is_file()
-
-
-def test_water_filling_sends_samples_where_the_error_mass_is():
-    from acquisition.designs.adaptive_model import _allocate
-
-    E = np.array([0.0, 1.0, 4.0, 1.0])
-    n = np.array([5.0, 5.0, 5.0, 20.0])
-    a = _allocate(E, n, 30, 4.0 / 3.0)
-    assert a.sum() == 30 and a[0] == 0
-    # the same error mass spread over more samples already gets fewer; the largest mass the most
-    assert a[2] > a[1] > a[3]
-    # discrete optimality of Σ E (n/(n + a))^γ: no region gains more from one more sample than a
-    # funded region loses by giving up one
-    def cost(k):
-        return E * (n / (n + k)) ** (4 / 3)
-
-    loss = np.where(a > 0, cost(a - 1) - cost(a), np.inf)
-    gain = cost(a) - cost(a + 1)
-    assert gain.max() <= loss.min()
-    np.testing.assert_array_equal(a, _allocate(E, n, 30, 4.0 / 3.0))
 
 
 def test_rounding_noise_in_the_data_does_not_move_the_placements(rig, study):
