@@ -104,6 +104,8 @@ class ScanMode(Protocol):
     def estimate(self, scan_plan: Any) -> dict[str, float]:
         """The planner's estimate of the scan plan."""
 
+    #: Whether it measures at the configurations themselves (a fly scan: along paths through them).
+    points: ClassVar[bool]
     #: Whether the fast study path (acquisition.study.fast_study) simulates it; else the runner.
     fast: ClassVar[bool]
     #: What a trade-off's lines add to a setting's name ("", ", fly scan").
@@ -155,6 +157,7 @@ class StopAndGo:
     def estimate(self, scan_plan: Plan) -> dict[str, float]:
         return scan_plan.estimate
 
+    points: ClassVar[bool] = True
     fast: ClassVar[bool] = True
     study_suffix: ClassVar[str] = ""
 
@@ -207,6 +210,7 @@ class Fly:
     def estimate(self, scan_plan: FlyPlan) -> dict[str, float]:
         return scan_plan.estimate
 
+    points: ClassVar[bool] = False
     fast: ClassVar[bool] = False  # one journal transaction per segment: the fly runner itself is fast enough
     study_suffix: ClassVar[str] = ", fly scan"
 
@@ -239,7 +243,7 @@ class Method:
         configurations are that matrix's cells and they are measured as points; else the
         reconstruction from scattered samples ("scattered")."""
         own = DESIGNS[self.design].OWN_MATRIX
-        return "binned" if own is not None and self.scan.mode == "stop-and-go" else "scattered"
+        return "binned" if own is not None and self.scan.points else "scattered"
 
     def first_plan(self, campaign: Campaign, rig: RigConfig) -> Any:
         """What runs first, before any data: the design's plan as the scan measures it, or a

@@ -208,9 +208,9 @@ def main() -> None:
                           if v.get("held_out") is not None) + ")")
         print("stage by stage:", flush=True)
         staged(folder, args.resolution, work / "staged", stages, summary)
-        from acquisition.products.report import _load_matrix
+        from acquisition.products.report import load_matrix
 
-        m = _load_matrix(work / "staged")
+        m = load_matrix(work / "staged")
         stages.baseline(m)
     finally:
         shutil.rmtree(work, ignore_errors=True)

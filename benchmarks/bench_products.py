@@ -240,11 +240,11 @@ def mitsuba_check(folder: Path, products: Path, max_zenith_deg: float) -> str:
 
 
 def run_case(name: str, case: Case, work: Path) -> list[str]:
-    from acquisition.cli.process import _merl_shape  # what `gonio process DIR --merl` (no value) takes
+    from acquisition.cli.process import merl_shape  # what `gonio process DIR --merl` (no value) takes
     from acquisition.products.process import ProcessSettings, process_folder
 
     folder = case_folder(name, case)
-    shape = _merl_shape("auto", folder, None)
+    shape = merl_shape("auto", folder, None)
     products = work / name
     t0 = time.perf_counter()
     summary = process_folder(folder, ProcessSettings(merl_shape=shape), products=products)

@@ -117,12 +117,22 @@ def circles(graph: dict[str, set[str]]) -> list[list[str]]:
     return out
 
 
+def _about_kinds(node: ast.AST) -> bool:
+    """Whether an expression names a design or a scan (``campaign.design.kind``, ``scan``,
+    ``row.design``, ``cfg.get("kind")``...): a kind string compared with it decides by kind;
+    the same string beside a parametrization or a grid spacing does not."""
+    text = ast.unparse(node).lower()
+    return any(w in text for w in ("design", "kind", "scan", "mode"))
+
+
 def kind_branches(path: Path) -> int:
     """Comparisons and isinstance tests that decide by design kind or scan mode."""
     n = 0
     for node in ast.walk(ast.parse(path.read_text(), str(path))):
         if isinstance(node, ast.Compare):
             sides = [node.left, *node.comparators]
+            if not any(_about_kinds(s) for s in sides if not isinstance(s, ast.Constant)):
+                continue
             strings = [s for s in sides if isinstance(s, ast.Constant) and s.value in KIND_STRINGS]
             tuples = [s for s in sides if isinstance(s, (ast.Tuple, ast.Set, ast.List))
                       and any(isinstance(e, ast.Constant) and e.value in KIND_STRINGS for e in s.elts)]

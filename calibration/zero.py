@@ -387,7 +387,7 @@ def _candidates(rig: RigConfig, outer_pair, settings: ZeroSettings, signs: tuple
                     if a is not None and _scan_fits(rig, held, "detector_zenith", zen, a, settings):
                         scans.append("detector_zenith")
                         a_wide = _in_limits(rig, "detector_azimuth", float(wrap_deg(az)),
-                                            (settings.window_deg + settings.approach_deg) * _azimuth_scale(zen))
+                                            (settings.window_deg + settings.approach_deg) * azimuth_scale(zen))
                         if a_wide is not None and _scan_fits(rig, held, "detector_azimuth", a_wide, zen, settings):
                             a = a_wide
                             scans.append("detector_azimuth")
@@ -426,12 +426,12 @@ def plan_stations(rig: RigConfig, settings: ZeroSettings = ZeroSettings()) -> li
     raise AssertionError("unreachable")
 
 
-def _scan_points(centre_deg: float, half_width_deg: float, step_deg: float) -> np.ndarray:
+def scan_points(centre_deg: float, half_width_deg: float, step_deg: float) -> np.ndarray:
     n = int(np.ceil(half_width_deg / step_deg))
     return centre_deg + step_deg * np.arange(-n, n + 1)
 
 
-def _azimuth_scale(zenith_deg: float) -> float:
+def azimuth_scale(zenith_deg: float) -> float:
     """Joint degrees of azimuth per degree of arc at this zenith (1/sin θ, capped near the pole)."""
     return 1.0 / max(abs(np.sin(np.radians(zenith_deg))), 0.05)
 
@@ -440,9 +440,9 @@ def _scan_fits(rig: RigConfig, held: Mapping[str, float], scanned: str, centre: 
                settings: ZeroSettings) -> bool:
     """Every point of the nominal scan (with its approach, and room to re-centre by half a
     window) inside the limits, and no collision rule hit."""
-    scale = 1.0 if scanned == "detector_zenith" else _azimuth_scale(other)
+    scale = 1.0 if scanned == "detector_zenith" else azimuth_scale(other)
     w = (settings.window_deg + settings.approach_deg) * scale
-    points = _scan_points(centre, w, settings.step_deg * scale)
+    points = scan_points(centre, w, settings.step_deg * scale)
     other_name = "detector_azimuth" if scanned == "detector_zenith" else "detector_zenith"
     joints = {n: np.full(points.size, v) for n, v in held.items()}
     joints[scanned] = points

@@ -26,11 +26,11 @@ from .zero import (
     Station,
     ZeroFit,
     ZeroSettings,
-    _azimuth_scale,
-    _scan_points,
+    azimuth_scale,
     corrected_rig,
     fit_offsets,
     plan_stations,
+    scan_points,
 )
 
 log = logging.getLogger(__name__)
@@ -85,7 +85,7 @@ def _scan(bench, station: Station, scanned: str, held_joint: str, held_deg: floa
     """Scan ``scanned`` around ``centre`` (joint deg), re-centring while the peak lies beyond."""
     last = None
     for attempt in range(settings.max_recentre + 1):
-        points = _scan_points(centre, half, step)
+        points = scan_points(centre, half, step)
         start = {**station.held, held_joint: held_deg, scanned: points[0] - settings.approach_deg}
         bench.axes.check(start)  # the whole scan, before it starts
         bench.axes.check({scanned: float(points[-1])})
@@ -125,7 +125,7 @@ def measure_peaks(bench, stations: list[Station], settings: ZeroSettings) -> lis
                   settings.window_deg, settings.step_deg, settings)
         out.append(z)
         if "detector_azimuth" in st.scans:
-            scale = _azimuth_scale(z.peak_deg)
+            scale = azimuth_scale(z.peak_deg)
             out.append(_scan(bench, st, "detector_azimuth", "detector_zenith", z.peak_deg, st.detector_azimuth_deg,
                              settings.window_deg * scale, settings.step_deg * scale, settings))
     return out

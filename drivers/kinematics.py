@@ -28,7 +28,7 @@ from typing import Callable, Iterator, Mapping, Sequence
 import numpy as np
 from numpy.typing import ArrayLike
 
-from .rig_geometry import KINEMATICS_JOINTS, CollisionRule, Geometry  # noqa: F401 (re-exported)
+from .rig_geometry import KINEMATICS_JOINTS, CollisionRule, Geometry  # CollisionRule: re-exported
 
 #: Why a configuration is not measured, by code (0 = feasible). The planner counts these.
 REASONS = ("feasible", "max-zenith", "joint-limits", "occlusion", "collision")

@@ -101,7 +101,7 @@ class Slice:
 # ----------------------------------------------------------------------------- helpers
 
 
-def _figure(width_in: float, height_in: float) -> Figure:
+def new_figure(width_in: float, height_in: float) -> Figure:
     # A bare Figure on an Agg canvas: no pyplot, so no global figure list to leak or close,
     # and no interactive backend is ever selected.
     from matplotlib.backends.backend_agg import FigureCanvasAgg
@@ -112,15 +112,15 @@ def _figure(width_in: float, height_in: float) -> Figure:
     return fig
 
 
-def _save(fig: Figure, path: str | os.PathLike[str]) -> Path:
+def save_figure(fig: Figure, path: str | os.PathLike[str]) -> Path:
     for ax in fig.axes:
         _tidy_log_ticks(ax)
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=FIGURE_DPI)
-    return _write_atomically(path, buf.getvalue())
+    return write_atomically(path, buf.getvalue())
 
 
-def _write_atomically(path: str | os.PathLike[str], data: bytes) -> Path:
+def write_atomically(path: str | os.PathLike[str], data: bytes) -> Path:
     """Replace ``path`` atomically (processing.files), its folder made if need be."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -199,7 +199,7 @@ def plot_spectrum(singular_values: npt.ArrayLike, path: str | os.PathLike[str], 
         What the spectrum is of (e.g. "missing cells as 0"), for the title.
     """
     s = np.asarray(singular_values, dtype=np.float64).ravel()
-    fig = _figure(6.4, 3.8)
+    fig = new_figure(6.4, 3.8)
     ax = fig.add_subplot()
     j = np.arange(1, s.size + 1)
     ok = _drawable(s, log_axis=True)
@@ -216,7 +216,7 @@ def plot_spectrum(singular_values: npt.ArrayLike, path: str | os.PathLike[str], 
         ax.axvline(chosen_terms, color="0.4", ls=":", label=f"J = {chosen_terms} in use")
         ax.legend(loc="upper right")
     _finish(ax, "term j", "singular value σ_j [1/sr]", "Singular value spectrum" + (f" ({label})" if label else ""))
-    _save(fig, path)
+    save_figure(fig, path)
     return notes
 
 
@@ -245,7 +245,7 @@ def plot_error_vs_terms(runs: Sequence[Run], path: str | os.PathLike[str]) -> li
     """Relative error against J, one line per method (log error axis), one panel per group
     side by side (sharing the error axis); returns notes."""
     panels = _panels(runs)
-    fig = _figure(max(6.4, 4.6 * len(panels)), 3.8)
+    fig = new_figure(max(6.4, 4.6 * len(panels)), 3.8)
     axes = fig.subplots(1, len(panels), sharey=True, squeeze=False)[0]
     notes = []
     order = list(dict.fromkeys(r.method for r in runs))
@@ -270,7 +270,7 @@ def plot_error_vs_terms(runs: Sequence[Run], path: str | os.PathLike[str]) -> li
             _empty(ax, "no finite error to draw" + (" (every run failed)" if rs_all else " (no runs)"))
         _finish(ax, "terms J", "relative error ‖M − M̂‖_F / ‖M‖_F" if ax is axes[0] else "",
                 group or "Relative error against the number of terms")
-    _save(fig, path)
+    save_figure(fig, path)
     return notes
 
 
@@ -278,7 +278,7 @@ def plot_error_vs_time(runs: Sequence[Run], path: str | os.PathLike[str]) -> lis
     """Relative error against wall time, every method and J (log-log), one panel per group;
     returns notes."""
     panels = _panels(runs)
-    fig = _figure(max(8.0, 5.0 * len(panels)), 4.0)
+    fig = new_figure(max(8.0, 5.0 * len(panels)), 4.0)
     axes = fig.subplots(1, len(panels), sharey=True, squeeze=False)[0]
     notes, labelled = [], set()
     order = list(dict.fromkeys(r.method for r in runs))
@@ -312,7 +312,7 @@ def plot_error_vs_time(runs: Sequence[Run], path: str | os.PathLike[str]) -> lis
                 group or "Error against run time, every method and J")
     if labelled:
         fig.legend(title="method (labels: J)", loc="outside right upper", fontsize=8)
-    _save(fig, path)
+    save_figure(fig, path)
     return notes
 
 
@@ -320,7 +320,7 @@ def plot_slices(slices: Sequence[Slice], path: str | os.PathLike[str], *,
                 reconstructed_label: str = "reconstructed") -> list[str]:
     """Measured vs reconstructed vs fitted f_r in the plane of incidence, one panel per θi."""
     n = max(len(slices), 1)
-    fig = _figure(min(4.2 * n, 13.0), 4.0)
+    fig = new_figure(min(4.2 * n, 13.0), 4.0)
     axes = fig.subplots(1, n, sharey=True, squeeze=False)[0]
     notes: list[str] = []
     drawn = [np.ravel(s.measured) for s in slices] + [np.ravel(s.reconstructed) for s in slices]
@@ -367,7 +367,7 @@ def plot_slices(slices: Sequence[Slice], path: str | os.PathLike[str], *,
             legend.setdefault(lab, hnd)
     if legend:
         axes[0].legend(list(legend.values()), list(legend), fontsize=8, loc="best")
-    _save(fig, path)
+    save_figure(fig, path)
     return notes
 
 
@@ -389,10 +389,10 @@ def plot_textures(g: npt.ArrayLike, h: npt.ArrayLike, sigma: npt.ArrayLike, reso
     J = g.shape[1] if g.ndim == 2 else 0
     shown = min(J, MAX_TEXTURE_TERMS)
     notes = [f"textures: only the first {shown} of {J} pairs are drawn"] if J > shown else []
-    fig = _figure(max(2.6 * max(shown, 1), 4.0), 5.2)
+    fig = new_figure(max(2.6 * max(shown, 1), 4.0), 5.2)
     if shown == 0:
         _empty(fig.add_subplot(), "no texture pairs")
-        _save(fig, path)
+        save_figure(fig, path)
         return notes
     axes = fig.subplots(2, shown, squeeze=False)
     images = {"g": to_images(g, R), "h": to_images(h, R)}
@@ -418,7 +418,7 @@ def plot_textures(g: npt.ArrayLike, h: npt.ArrayLike, sigma: npt.ArrayLike, reso
             ax.set_xlabel(xlabel)
             if j == 0:
                 ax.set_ylabel("φ [deg]")
-    _save(fig, path)
+    save_figure(fig, path)
     return notes
 
 
@@ -442,7 +442,7 @@ def plot_tradeoff(rows: Sequence[Mapping[str, Any]], path: str | os.PathLike[str
         is finite, in place of ``error``); NaN errors mark settings not simulated.
     path : path-like
     """
-    fig = _figure(7.2, 4.6)
+    fig = new_figure(7.2, 4.6)
     ax = fig.add_subplot()
     hours, cell = (np.array([r[k] for r in rows], dtype=np.float64) for k in ("hours", "cell_error"))
     scattered = np.array([r.get("scattered_error", np.nan) for r in rows], dtype=np.float64)
@@ -485,7 +485,7 @@ def plot_tradeoff(rows: Sequence[Mapping[str, Any]], path: str | os.PathLike[str
         _empty(ax, "no setting was simulated")
     ax.margins(x=0.1)  # room for the labels of the outermost points
     _finish(ax, "planned hardware time [h]", "relative reconstruction error", "Measurement time against reconstruction error")
-    _save(fig, path)
+    save_figure(fig, path)
     return notes
 
 

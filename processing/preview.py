@@ -76,7 +76,7 @@ from typing import Any, Iterable, Mapping
 import numpy as np
 import numpy.typing as npt
 
-from .figures import _figure, _save, fmt
+from .figures import fmt, new_figure, save_figure
 
 __all__ = ["render_sphere", "preview_figure", "preview_settings", "sphere_mask", "sphere_normals",
            "shading_frames", "environment_directions", "Environment", "STUDIO", "POINT_LIGHT_DIRECTION",
@@ -279,7 +279,7 @@ def _environment(brdf: Any, frames: np.ndarray, env: Environment, directions: in
     return sun + sky, missing, channels, n_sun + P * K
 
 
-def _scene(what: str, size: object, light: str, light_direction: npt.ArrayLike | None, irradiance: object,
+def preview_scene(what: str, size: object, light: str, light_direction: npt.ArrayLike | None, irradiance: object,
            environment: object) -> tuple[int, np.ndarray]:
     """The checked scene arguments of a render (this module's and processing.preview_mitsuba's):
     (size, the unit point-light direction)."""
@@ -302,7 +302,7 @@ def _render(brdf: Any, *, size: int, light: str, light_direction: npt.ArrayLike 
             environment: Environment = STUDIO, directions: int = DEFAULT_DIRECTIONS, rotation_deg: float = 0.0,
             seed: int = 0) -> _Render:
     what = "render_sphere"
-    size, lvec = _scene(what, size, light, light_direction, irradiance, environment)
+    size, lvec = preview_scene(what, size, light, light_direction, irradiance, environment)
     if not callable(getattr(brdf, "eval", None)):
         raise ValueError(f"{what}: brdf must have an eval(wi, wo) method, got {type(brdf).__name__}")
     if not (isinstance(rotation_deg, (int, float, np.floating, np.integer)) and math.isfinite(rotation_deg)):
@@ -509,7 +509,7 @@ def preview_figure(path: str | os.PathLike[str], brdfs: Mapping[str, object], tr
             if why and notes is not None:
                 notes.append(f"{name}: {why}")
     rows = [(light, kind) for light in LIGHTS for kind in (("render", "error") if truth is not None else ("render",))]
-    fig = _figure(1.9 * len(columns) + (1.1 if truth is not None else 0.3), 2.0 * len(rows) + 0.3)
+    fig = new_figure(1.9 * len(columns) + (1.1 if truth is not None else 0.3), 2.0 * len(rows) + 0.3)
     axes = fig.subplots(len(rows), len(columns), squeeze=False)
     norm = LogNorm(*ERROR_RANGE, clip=True)
     for i, (light, kind) in enumerate(rows):
@@ -538,5 +538,5 @@ def preview_figure(path: str | os.PathLike[str], brdfs: Mapping[str, object], tr
         if shown is not None:
             fig.colorbar(shown, ax=axes[i, :].tolist(), shrink=0.85, extend="both",
                          label="|f − t| / max(t, 1 %·p99)")
-    _save(fig, path)
+    save_figure(fig, path)
     return errors

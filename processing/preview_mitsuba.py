@@ -72,7 +72,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from .preview import STUDIO, Environment, _scene, sphere_mask
+from .preview import STUDIO, Environment, preview_scene, sphere_mask
 from .tensor_file import read_tensor_file
 
 __all__ = ["render_sphere_mitsuba", "preview_images_mitsuba", "mitsuba_version", "VARIANT", "POINT_SPP", "SKY_SPP",
@@ -250,7 +250,7 @@ def render_sphere_mitsuba(bsdf_path: str | os.PathLike[str], *, size: int = 128,
         NaN off the sphere. None (and a log line) when Mitsuba or its variant is missing.
     """
     what = "render_sphere_mitsuba"
-    size, lvec = _scene(what, size, light, light_direction, irradiance, environment)
+    size, lvec = preview_scene(what, size, light, light_direction, irradiance, environment)
     _check_sampling(what, spp, seed)
     path, flat = _check_file(what, bsdf_path)
     request = ("point", lvec, irradiance) if light == "point" else ("environment",)
@@ -264,7 +264,7 @@ def preview_images_mitsuba(bsdf_path: str | os.PathLike[str], *, size: int, envi
     with the preview's default lights — both from one set of sensors (for
     :func:`processing.preview.preview_figure`'s ``rendered``); None without Mitsuba."""
     what = "preview_images_mitsuba"
-    size, lvec = _scene(what, size, "point", None, 1.0, environment)
+    size, lvec = preview_scene(what, size, "point", None, 1.0, environment)
     _check_sampling(what, None, seed)
     path, flat = _check_file(what, bsdf_path)
     return _render_lights(what, path, flat, size, {"point": ("point", lvec, 1.0), "environment": ("environment",)},

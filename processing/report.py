@@ -22,7 +22,6 @@ from .figures import (  # noqa: F401
     FIGURE_DPI,
     Run,
     Slice,
-    _write_atomically,
     fmt,
     plot_error_vs_terms,
     plot_error_vs_time,
@@ -30,6 +29,7 @@ from .figures import (  # noqa: F401
     plot_spectrum,
     plot_textures,
     plot_tradeoff,
+    write_atomically,
 )
 
 __all__ = ["write_processing_report", "markdown_table", "fmt", "fit_lines", "FIGURES", "Run", "Slice"]
@@ -72,7 +72,7 @@ FIGURES = {"spectrum": "spectrum.png", "error_vs_terms": "error_vs_terms.png", "
            "slices": "slices.png", "textures": "textures.png"}
 
 
-def _notes_md(notes: Sequence[str]) -> list[str]:
+def notes_md(notes: Sequence[str]) -> list[str]:
     return [f"> note: {n}" for n in notes] + ([""] if notes else [])
 
 
@@ -148,7 +148,7 @@ def write_processing_report(out_dir: str | os.PathLike[str], *, title: str, fact
     def figure(key: str, alt: str) -> list[str]:
         if not draw:
             return ["> note: figure not drawn: matplotlib is not installed (pip install 'gonio[report]')", ""]
-        return [f"![{alt}]({fig[key]})", "", *_notes_md(notes[key])]
+        return [f"![{alt}]({fig[key]})", "", *notes_md(notes[key])]
 
     ordered = sorted(runs, key=lambda r: (r.group, r.method, r.terms))
     grouped = any(r.group for r in runs)
@@ -163,7 +163,7 @@ def write_processing_report(out_dir: str | os.PathLike[str], *, title: str, fact
              "‖M − M̂‖_F / ‖M‖_F over the measured cells, for every method "
              "(methods without a mask see the missing cells as 0; the completion fits the measured cells only).", "",
              *figure("error_vs_terms", "relative error against J"),
-             "## Error against run time", "", table, "", *_notes_md(list(table_notes) + list(extra_notes)),
+             "## Error against run time", "", table, "", *notes_md(list(table_notes) + list(extra_notes)),
              *figure("error_vs_time", "error against run time"),
              "## BRDF slices in the plane of incidence", "",
              "Cell values as measured (open markers: filled from a symmetric cell), the factorization's "
@@ -174,7 +174,7 @@ def write_processing_report(out_dir: str | os.PathLike[str], *, title: str, fact
              f"{textures.get('axes_note', '')}).", "",
              *figure("textures", "texture images"),
              "## Fits", "", *fit_lines(fits)]
-    _write_atomically(out / "report.md", ("\n".join(lines) + "\n").encode())
+    write_atomically(out / "report.md", ("\n".join(lines) + "\n").encode())
     n = sum(len(v) for v in notes.values()) + len(table_notes) + len(extra_notes)
     log.info("report: %s with %d figures, %d note(s)", out / "report.md", len(fig) if draw else 0, n)
     return ["report.md", *(fig.values() if draw else ())]

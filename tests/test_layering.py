@@ -4,6 +4,7 @@
   packages import lazily): processing imports no hardware, drivers no processing, and so on.
 - Inside ``acquisition/`` too: every module has a layer (:data:`ACQUISITION_LAYERS`), imports
   only from its own layer or those below, and no modules import each other in a circle.
+- No source module imports another's private (underscore) names.
 - Start-up, measured in a fresh interpreter: importing a package, ``gonio --help`` and
   ``gonio status --rig`` on a real bench load none of the heavy libraries.
 """
@@ -133,6 +134,19 @@ def test_acquisition_modules_import_only_their_own_layer_or_below():
     upward = sorted(f"{m} ({names[layer_of(m)]}) -> {t} ({names[layer_of(t)]})" for m, ts in graph.items() for t in ts
                     if layer_of(t) > layer_of(m))
     assert not upward, "imports pointing up a layer:\n" + "\n".join(upward)
+
+
+def test_no_module_imports_another_modules_private_names():
+    """A name with a leading underscore is its module's own (ruff's PLC2701 checks imports
+    across packages; this one within a package too): shared code is public."""
+    found = []
+    for room in ("processing", "drivers", "simulator", "calibration", "acquisition"):
+        for path in sorted((ROOT / room).rglob("*.py")):
+            for node in ast.walk(ast.parse(path.read_text(), str(path))):
+                if isinstance(node, ast.ImportFrom):
+                    found += [f"{path.relative_to(ROOT)}: {node.module or '.'} {a.name}" for a in node.names
+                              if a.name.startswith("_") and not a.name.startswith("__")]
+    assert not found, "private names imported from another module:\n" + "\n".join(found)
 
 
 def test_no_import_circle_inside_acquisition():

@@ -107,7 +107,7 @@ def add_parsers(sub) -> None:
     p.set_defaults(func=cmd_process)
 
 
-def _merl_shape(text: str | None, folder: Path, resolution: int | None, reconstruction: str = "auto"):
+def merl_shape(text: str | None, folder: Path, resolution: int | None, reconstruction: str = "auto"):
     if text is None:
         return None
     if text == "auto":
@@ -140,7 +140,7 @@ def cmd_process(args) -> int:
                                args.linearity, run_calibrations=args.run_calibrations,
                                parametrization=None if args.parametrization == "auto" else args.parametrization,
                                domain=None if args.domain == "auto" else args.domain,
-                               merl_shape=_merl_shape(args.merl, args.folder, args.resolution, args.reconstruction),
+                               merl_shape=merl_shape(args.merl, args.folder, args.resolution, args.reconstruction),
                                reconstruction=None if args.reconstruction == "auto" else args.reconstruction)
     summary = process_folder(args.folder, settings, scheduler=args.scheduler, products=args.out)
     for line in product_lines(summary, args.out or args.folder / "products"):

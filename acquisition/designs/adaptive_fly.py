@@ -238,7 +238,7 @@ def pilot_sweeps(campaign, rig) -> list[Sweep]:
 def speed_profile(campaign, rig, fit: dict | None):
     """The ``speed(s, path)`` hook of :func:`acquisition.scans.fly.plan_fly` for a fitted lobe
     (module notes, 3); None (the campaign's speed) without a fit."""
-    from acquisition.designs.adaptive_model import _directions
+    from acquisition.designs.adaptive_model import sample_directions
     from acquisition.scans.fly import SPEED_PIECE_DEG, SWEEP_JOINT, fly_velocity_deg_s
     from drivers.detector_timing import detector_timing
     from drivers.kinematics import joints_to_angles
@@ -259,7 +259,7 @@ def speed_profile(campaign, rig, fit: dict | None):
             n = max(5, int(math.ceil(length / PROFILE_STEP_DEG)) + 1)
             s = np.linspace(0.0, 1.0, n)
             angles = joints_to_angles(rig.kinematics, path.at_fraction(s))
-            wi, wo = _directions(*(np.asarray(a, dtype=np.float64) for a in angles))
+            wi, wo = sample_directions(*(np.asarray(a, dtype=np.float64) for a in angles))
             f = np.asarray(model.eval(wi, wo), dtype=np.float64)
             f = f.mean(axis=-1) if f.ndim == 2 else f
             h = length / (n - 1)

@@ -66,11 +66,11 @@ def path_ids(samples) -> np.ndarray:
 def reconstruct_grouped(campaign, samples, fit, warp):
     """:class:`processing.scattered.ScatteredBRDF` of the valid samples (the lobe's warp, the
     fit as the prior as :func:`acquisition.designs.adaptive_stages.reconstruct`), LOO leaving out whole paths."""
-    from acquisition.designs.adaptive_model import _valid
+    from acquisition.designs.adaptive_model import valid_samples
     from processing.models import CookTorrance
     from processing.scattered import ScatteredBRDF
 
-    ok, f = _valid(samples)
+    ok, f = valid_samples(samples)
     prior = CookTorrance(fit["kd"], fit["ks"], fit["roughness"], fit["ior"]) \
         if (fit is not None and campaign.design.prior == "cook-torrance") else None
     return ScatteredBRDF.from_samples(samples.phi_i[ok], samples.theta_i[ok], samples.phi_o[ok], samples.theta_o[ok],
@@ -82,11 +82,11 @@ def reconstruct_grouped(campaign, samples, fit, warp):
 def _embed(campaign, warp, phi_i, theta_i, phi_o, theta_o, copies: bool):
     """Points of the reconstruction's embedding (u(θh), s·ωd; anisotropic: the half vector's
     disk point), with the reciprocal copies (ωd → (−x, −y, z)) when ``copies``."""
-    from acquisition.designs.adaptive_model import _directions
+    from acquisition.designs.adaptive_model import sample_directions
     from processing.geometry import half_diff_angles
     from processing.scattered import DIFF_SCALE
 
-    wi, wo = _directions(phi_i, theta_i, phi_o, theta_o)
+    wi, wo = sample_directions(phi_i, theta_i, phi_o, theta_o)
     th, ph, td, pd = (np.asarray(a, dtype=np.float64) for a in half_diff_angles(wi, wo))
     u = warp(th)
     # φd means nothing at θh = 0 (there ωo is ωi's mirror image): it fades out below
@@ -121,11 +121,11 @@ def _choose(campaign, rig, samples, warp, recon, taken_sweeps, count_max: int, s
     its halves."""
     from scipy.spatial import cKDTree
 
-    from acquisition.designs.adaptive_model import _valid, round_significant
+    from acquisition.designs.adaptive_model import round_significant, valid_samples
     from acquisition.scans.fly import SWEEP_JOINT
     from drivers.kinematics import classify
 
-    ok, f = _valid(samples)
+    ok, f = valid_samples(samples)
     sigma = np.asarray(samples.brdf.sigma, dtype=np.float64)
     sigma = np.where(np.isfinite(sigma), sigma, 0.0)[ok]
     r = np.asarray(recon.loo_residuals(), dtype=np.float64)
@@ -190,7 +190,7 @@ def next_fly_stage(campaign, rig, samples, stages):
     """The next stage (a :class:`acquisition.designs.adaptive_fly.FlyStage`) and its fly plan, or
     None when the budget is spent or the target error reached — a pure function of the
     measured samples, the campaign, the rig and the stages so far (module notes)."""
-    from acquisition.designs.adaptive_model import _valid
+    from acquisition.designs.adaptive_model import valid_samples
     from acquisition.designs.adaptive_stages import MIN_STAGE_FRACTION, fit_lobe, lobe_warp, region_estimate
 
     d = campaign.design
@@ -205,7 +205,7 @@ def next_fly_stage(campaign, rig, samples, stages):
     number = len(stages)
     fit = fit_lobe(samples)
     warp = lobe_warp(fit, d.lobe_weight)
-    ok, _ = _valid(samples)
+    ok, _ = valid_samples(samples)
     if ok.sum() < 2 * ERROR_NEIGHBOURS:
         log.warning("adaptive fly: %d valid samples, too few to place a stage: done", int(ok.sum()))
         return None

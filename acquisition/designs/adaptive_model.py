@@ -27,7 +27,7 @@ REGION_PHI_H = 4
 
 
 # -- the fit and the warp ------------------------------------------------------------------------
-def _valid(samples):
+def valid_samples(samples):
     f = np.asarray(samples.brdf.f_r, dtype=np.float64)
     if f.ndim == 2:
         f = f.mean(axis=1)
@@ -35,7 +35,7 @@ def _valid(samples):
     return ok, f
 
 
-def _directions(phi_i, theta_i, phi_o, theta_o):
+def sample_directions(phi_i, theta_i, phi_o, theta_o):
     from processing.geometry import spherical_to_vector
 
     wi = spherical_to_vector(np.radians(theta_i), np.radians(phi_i))
@@ -49,14 +49,14 @@ def fit_lobe(samples) -> dict | None:
     the fit fails or gives non-finite or degenerate parameters (module notes)."""
     from processing.fit import fit_cook_torrance
 
-    ok, f = _valid(samples)
+    ok, f = valid_samples(samples)
     idx = np.flatnonzero(ok)
     if len(idx) < 16 or not np.any(f[idx] > 0):
         log.warning("adaptive: %d valid samples, too few (or all zero) to fit Cook–Torrance; no lobe this stage",
                     len(idx))
         return None
     take = idx[np.unique(np.linspace(0, len(idx) - 1, min(len(idx), FIT_MAX_SAMPLES)).round().astype(np.int64))]
-    wi, wo = _directions(samples.phi_i[take], samples.theta_i[take], samples.phi_o[take], samples.theta_o[take])
+    wi, wo = sample_directions(samples.phi_i[take], samples.theta_i[take], samples.phi_o[take], samples.theta_o[take])
     try:
         result = fit_cook_torrance(wi, wo, f[take], weighting="solid-angle")
     except (ValueError, ArithmeticError, np.linalg.LinAlgError, RuntimeError) as exc:
@@ -139,7 +139,7 @@ def reconstruct(campaign, samples, fit: dict | None, warp: LobeWarp):
     with ``prior = "cook-torrance"`` and a fit, the fitted model as the ratio's prior."""
     from processing.scattered import ScatteredBRDF
 
-    ok, f = _valid(samples)
+    ok, f = valid_samples(samples)
     prior = _model(fit) if (fit is not None and campaign.design.prior == "cook-torrance") else None
     return ScatteredBRDF.from_samples(samples.phi_i[ok], samples.theta_i[ok], samples.phi_o[ok], samples.theta_o[ok],
                                       f[ok], isotropic=campaign.isotropic, reciprocal=campaign.reciprocal, prior=prior,
@@ -157,7 +157,7 @@ def _phi_d_span(campaign) -> float:
     return np.pi if campaign.reciprocal else 2 * np.pi
 
 
-def _from_unit(campaign, warp: LobeWarp, x):
+def from_unit(campaign, warp: LobeWarp, x):
     """(θh, φh, θd, φd) [rad] of points x (n, d) of the unit cube: u, θd/90°, φd/span[, φh/360°]."""
     th = warp.inverse(x[:, 0])
     td = x[:, 1] * (np.pi / 2)
@@ -167,10 +167,10 @@ def _from_unit(campaign, warp: LobeWarp, x):
 
 
 def _to_unit(campaign, warp: LobeWarp, phi_i, theta_i, phi_o, theta_o):
-    """Samples' points in the unit cube of :func:`_from_unit`."""
+    """Samples' points in the unit cube of :func:`from_unit`."""
     from processing.geometry import half_diff_angles
 
-    wi, wo = _directions(phi_i, theta_i, phi_o, theta_o)
+    wi, wo = sample_directions(phi_i, theta_i, phi_o, theta_o)
     th, ph, td, pd = (np.asarray(a, dtype=np.float64) for a in half_diff_angles(wi, wo))
     cols = [warp(th), np.clip(td / (np.pi / 2), 0, 1), np.mod(pd, _phi_d_span(campaign)) / _phi_d_span(campaign)]
     if not campaign.isotropic:
@@ -178,7 +178,7 @@ def _to_unit(campaign, warp: LobeWarp, phi_i, theta_i, phi_o, theta_o):
     return np.clip(np.stack(cols, axis=1), 0.0, 1.0 - 1e-12)
 
 
-def _structural(campaign, th, ph, td, pd):
+def structural_codes(campaign, th, ph, td, pd):
     """(φi, θi, φo, θo) [deg] of half/difference angles and their structural codes
     (:data:`acquisition.designs.STRUCTURAL_REASONS`: 1 below the horizon, 2 beyond the limit)."""
     from drivers.kinematics import wrap_deg
@@ -218,8 +218,8 @@ def _measures(campaign, warp: LobeWarp, shape) -> tuple[np.ndarray, np.ndarray]:
     grids = [((np.arange(n * s) + 0.5) / (n * s)) for n in shape]
     mesh = np.meshgrid(*grids, indexing="ij")
     x = np.stack([m.ravel() for m in mesh], axis=1)
-    th, ph, td, pd = _from_unit(campaign, warp, x)
-    *_, code = _structural(campaign, th, ph, td, pd)
+    th, ph, td, pd = from_unit(campaign, warp, x)
+    *_, code = structural_codes(campaign, th, ph, td, pd)
     # dθh/du from the tabulated warp
     du = 1e-4
     dth = (warp.inverse(np.clip(x[:, 0] + du, 0, 1)) - warp.inverse(np.clip(x[:, 0] - du, 0, 1))) / \
@@ -233,7 +233,7 @@ def _measures(campaign, warp: LobeWarp, shape) -> tuple[np.ndarray, np.ndarray]:
 
 def region_estimate(campaign, samples, warp: LobeWarp, recon) -> RegionEstimate:
     """Aggregate the reconstruction's LOO residuals over the regions (module notes)."""
-    ok, f = _valid(samples)
+    ok, f = valid_samples(samples)
     sigma = np.asarray(samples.brdf.sigma, dtype=np.float64)
     if sigma.ndim == 2:
         sigma = sigma.mean(axis=1)
@@ -269,7 +269,7 @@ def region_estimate(campaign, samples, warp: LobeWarp, recon) -> RegionEstimate:
                           float(recon.error_estimate()))
 
 
-def _allocate(E: np.ndarray, n: np.ndarray, total: int, gamma: float) -> np.ndarray:
+def allocate(E: np.ndarray, n: np.ndarray, total: int, gamma: float) -> np.ndarray:
     """Integers a_c >= 0 summing to ``total``: water-filling of Σ E_c (n_c/(n_c + a_c))^γ
     (module notes), n_c taken as at least 1; the largest remainders round."""
     E, n = E.ravel(), np.maximum(n.ravel(), 1.0)

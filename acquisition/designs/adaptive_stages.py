@@ -76,15 +76,15 @@ from acquisition.designs.adaptive_model import (
     REGION_STEPS,
     LobeWarp,
     RegionEstimate,
-    _allocate,
-    _from_unit,
-    _structural,
-    _valid,
+    allocate,
     fit_lobe,
+    from_unit,
     lobe_warp,
     reconstruct,
     region_estimate,
     round_significant,
+    structural_codes,
+    valid_samples,
 )
 
 log = logging.getLogger(__name__)
@@ -225,8 +225,8 @@ def _candidates(campaign, rig, warp, x, group=None, wanted=None):
     stay, to be left out by their reasons)."""
     from acquisition.planner import classify_design
 
-    th, ph, td, pd = _from_unit(campaign, warp, x)
-    p_i, t_i, p_o, t_o, code = _structural(campaign, th, ph, td, pd)
+    th, ph, td, pd = from_unit(campaign, warp, x)
+    p_i, t_i, p_o, t_o, code = structural_codes(campaign, th, ph, td, pd)
     reason, joints = classify_design(rig, p_i, t_i, p_o, t_o, code)
     feasible = reason == 0
     if group is None:
@@ -339,7 +339,7 @@ def next_stage(campaign, rig, samples, stages) -> Stage | None:
     number = len(stages)
     fit = fit_lobe(samples)
     warp = lobe_warp(fit, d.lobe_weight)
-    ok, _ = _valid(samples)
+    ok, _ = valid_samples(samples)
     error = None
     est = None
     if ok.sum() >= 2:
@@ -377,7 +377,7 @@ def next_stage(campaign, rig, samples, stages) -> Stage | None:
         mass = round_significant(est.E)  # what the placements depend on, to DECISION_DIGITS
 
         def make(count):
-            alloc = _allocate(mass, est.n, count, gamma)
+            alloc = allocate(mass, est.n, count, gamma)
             x, group = _refine_points(campaign, number, alloc, shape, oversample)
             cfg = _candidates(campaign, rig, warp, x, group, alloc)
             return make_plan(campaign, rig, configurations=cfg)
@@ -403,7 +403,7 @@ def assess(campaign, samples, reconstruction=None) -> dict:
     (default :func:`reconstruct`; fly scans leave whole paths out, ``reconstruct_grouped``)."""
     fit = fit_lobe(samples)
     warp = lobe_warp(fit, campaign.design.lobe_weight)
-    ok, _ = _valid(samples)
+    ok, _ = valid_samples(samples)
     out = {"samples": int(ok.sum()), "fit": fit, "error_estimate": None, "brdf": None}
     if ok.sum() >= 2:
         recon = (reconstruction or reconstruct)(campaign, samples, fit, warp)

@@ -127,7 +127,7 @@ class _Handler(http.server.BaseHTTPRequestHandler):
     server: "MonitorServer"
 
     # -- no tracebacks, no stderr noise ----------------------------------------------------
-    def log_message(self, format, *args):  # noqa: A002 (the base class's name)
+    def log_message(self, format, *args):  # the base class's names
         log.debug("%s %s", self.address_string(), format % args)
 
     def handle_one_request(self):

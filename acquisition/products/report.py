@@ -241,7 +241,7 @@ def plane_slices(matrix: BRDFMatrix, reconstructed, models: Mapping | None = Non
     return out
 
 
-def _load_matrix(products: Path, name: str = "matrix.npz") -> BRDFMatrix:
+def load_matrix(products: Path, name: str = "matrix.npz") -> BRDFMatrix:
     path = products / name
     if not path.exists():
         raise ValueError(f"{products.parent}: no products/{name}; run `gonio process {products.parent}` first")
@@ -261,9 +261,9 @@ def _load_matrix(products: Path, name: str = "matrix.npz") -> BRDFMatrix:
 
 def _load_matrices(products: Path) -> dict[str, BRDFMatrix]:
     """The standard matrix and those of the other parametrizations gonio process wrote."""
-    out = {"standard": _load_matrix(products)}
+    out = {"standard": load_matrix(products)}
     for path in sorted(products.glob("matrix-*.npz")):
-        m = _load_matrix(products, path.name)
+        m = load_matrix(products, path.name)
         out[m.parametrization] = m
     return out
 
@@ -557,7 +557,7 @@ def preview_section(products: str | Path, brdfs: Mapping, truth=None, mitsuba_ex
     import importlib.util
 
     from processing.preview import POINT_LIGHT_DIRECTION, STUDIO, preview_figure, preview_settings
-    from processing.report import _notes_md, markdown_table
+    from processing.report import markdown_table, notes_md
 
     lines = ["## Rendered previews", ""]
     if not brdfs:
@@ -589,7 +589,7 @@ def preview_section(products: str | Path, brdfs: Mapping, truth=None, mitsuba_ex
         notes += table_notes
     log.info("previews: %s, %d product(s), %d x %d px, %d directions", PREVIEW_FIGURE, len(brdfs), size, size,
              directions)
-    return lines + _notes_md(notes)
+    return lines + notes_md(notes)
 
 
 def previews(products, files: list[str], reference, models: dict, truth, from_reconstruction: bool) -> list[str]:

@@ -179,8 +179,6 @@ def fly_velocity_deg_s(campaign: Campaign, rig: RigConfig) -> float:
     """The lead joint's velocity asked for: ``velocity_deg_s``, or ``max_smear_deg`` over the
     integration window (each segment caps it by its axes)."""
     scan = campaign.scan
-    if scan is None:
-        raise ValueError(f"{campaign.path}: no [scan]: a stop-and-go campaign has no fly velocity")
     if scan.velocity_deg_s is not None:
         return float(scan.velocity_deg_s)
     return float(scan.max_smear_deg) / detector_timing(rig.detector).integration_s(campaign.exposures_s[0])
@@ -414,7 +412,7 @@ def plan_fly(campaign: Campaign, rig: RigConfig, plan: Plan | None = None, *,
     ValueError
         Not a fly campaign, a camera, a detector that does not stream (one line each).
     """
-    if campaign.scan is None:
+    if campaign.scan.mode != "fly":  # the fly plan's own input, not a dispatch (acquisition.methods does that)
         raise ValueError(f"{campaign.path}: not a fly scan (no [scan] mode = \"fly\")")
     check_fly_detector(campaign, rig)
     plan = plan if plan is not None else make_plan(campaign, rig)

@@ -98,15 +98,15 @@ from typing import Callable, Sequence
 from acquisition.campaign import Campaign, parse_campaign
 from acquisition.designs import DESIGNS
 from acquisition.methods import SCAN_MODES, Method, method_for
-from acquisition.study.tradeoff_metrics import (  # noqa: F401 (the API)
+from acquisition.study.tradeoff_metrics import (
     DEFAULT_VALIDATION_PAIRS,
     DEFAULT_VALIDATION_SEED,
-    _truth,
     bilinear_weights,
     cell_error,
     matrix_lookup,
     reconstruction_error,
     truth_at,
+    truth_table,
     validation_error,
     validation_pairs,
 )
@@ -439,7 +439,7 @@ def tradeoff_study(campaign: Campaign, rig: RigConfig, resolutions: Sequence[int
     say = progress or (lambda line: None)
     zmax = campaign.grid.max_zenith_deg
     truth = sample_from_table(rig.sample, rig.path).model
-    truth_ref = _truth(truth, reference_resolution, zmax)
+    truth_ref = truth_table(truth, reference_resolution, zmax)
     wi_val, wo_val = validation_pairs(zmax, validation)
     truth_val = truth_at(truth, wi_val, wo_val)
     # (design, its value, isotropic, reciprocal, scan): the uniform grid in each symmetry variant,
@@ -459,9 +459,7 @@ def tradeoff_study(campaign: Campaign, rig: RigConfig, resolutions: Sequence[int
         sym = _symmetry_name(iso, rec)
         what = _what(design, R, scan)
         t0 = time.perf_counter()
-        c = _setting_campaign(campaign, design, R, iso, rec)
-        if scan != "stop-and-go":
-            c = _scan_campaign(c, scan)
+        c = _scan_campaign(_setting_campaign(campaign, design, R, iso, rec), scan)
         method = method_for(c)
         folder = Path(tmp) / f"{design}{R:g}-{sym}-{scan}"
         own = None
@@ -548,7 +546,7 @@ def _score(s, design: str, value: float, sym: str, configurations: int, hours: f
                                     max_zenith_deg=zmax, **({"parametrization": par} if par != "standard" else {}))
         err, cov = validation_error(matrix_lookup(m, wi_val, wo_val), truth_val, wi_val)
         ref_err, _ = reconstruction_error(m, truth_ref, reference_resolution)
-        cerr = cell_error(m, _truth(truth, R, zmax, par))
+        cerr = cell_error(m, truth_table(truth, R, zmax, par))
         missing = m.fraction(CellState.MISSING)
         note = f"{missing:.0%} of the cells missing" if missing else ""
     s_err = s_cov = estimate = math.nan

@@ -130,6 +130,6 @@ def cell_error(matrix: BRDFMatrix, truth_cells) -> float:
     return weighted_relative_error(est, np.asarray(truth_cells, dtype=np.float64), _weights(matrix.grid))[0]
 
 
-def _truth(model, resolution: int, max_zenith_deg: float, parametrization: str = "standard") -> np.ndarray:
+def truth_table(model, resolution: int, max_zenith_deg: float, parametrization: str = "standard") -> np.ndarray:
     t = brdf_matrix(model, resolution, parametrization=parametrization, max_zenith_deg=max_zenith_deg)
     return t.mean(axis=0) if t.ndim == 3 else t  # a photocell sees the mean over channels

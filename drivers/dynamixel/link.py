@@ -84,11 +84,11 @@ class _PortHandler(PortHandler):
         super().__init__(port_name)
         self.allowance_ms = allowance_ms
 
-    def setPacketTimeout(self, packet_length: int) -> None:  # noqa: N802 - the SDK's name
+    def setPacketTimeout(self, packet_length: int) -> None:  # the SDK's name
         super().setPacketTimeout(packet_length)
         self.packet_timeout += self.allowance_ms
 
-    def setPacketTimeoutMillis(self, msec: float) -> None:  # noqa: N802 - the SDK's name
+    def setPacketTimeoutMillis(self, msec: float) -> None:  # the SDK's name
         super().setPacketTimeoutMillis(msec + self.allowance_ms)
 
 

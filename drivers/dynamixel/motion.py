@@ -66,7 +66,7 @@ def motion_block(servos: list[Servo]) -> tuple[int, int]:
 
 
 @dataclass
-class _Move:
+class ProfileMove:
     """Book-keeping of one move: targets, which axes were rebooted, warnings already logged."""
 
     targets: dict[str, float]
@@ -117,7 +117,7 @@ class BusMotion(BusCore):
         self._ensure_open()
         self._refuse_if_aborted()
         servos = [self._servos[name] for name in targets_deg]
-        move = _Move({k: float(v) for k, v in targets_deg.items()})
+        move = ProfileMove({k: float(v) for k, v in targets_deg.items()})
         with self._link.lock:
             deadline = self.clock.now() + timeout_s
             self._restore_profiles(servos)
@@ -166,7 +166,7 @@ class BusMotion(BusCore):
         raise ProtocolError(self._names(wrong), f"the servos did not take their goal positions "
                             f"{[targets_deg[s.name] for s in wrong]} deg after two sync writes on {self.port}")
 
-    def _poll(self, servos: list[Servo], move: "_Move") -> dict[str, tuple[bool, float]]:
+    def _poll(self, servos: list[Servo], move: "ProfileMove") -> dict[str, tuple[bool, float]]:
         """One Sync Read of Moving..Present Position; handles alerts; {name: (moving, deg)}."""
         address, length = motion_block(servos)
         replies = sync_read(self._link, self.clock, address, length, servos)
@@ -179,7 +179,7 @@ class BusMotion(BusCore):
                 state[s.name] = (True, state[s.name][1])  # recovered: its reading is stale, poll again
         return state
 
-    def _on_alert(self, servo: Servo, move: "_Move") -> bool:
+    def _on_alert(self, servo: Servo, move: "ProfileMove") -> bool:
         """Examine a servo that set the alert bit; returns True if it was rebooted."""
         regs = servo.read(self._link, "Torque Enable", "Hardware Error Status")
         hw_error = regs["Hardware Error Status"]
@@ -202,7 +202,7 @@ class BusMotion(BusCore):
             self._sleep(self._predict(servo, target))
         return True
 
-    def _wait_arrival(self, servos: list[Servo], move: "_Move", deadline: float, timeout_s: float,
+    def _wait_arrival(self, servos: list[Servo], move: "ProfileMove", deadline: float, timeout_s: float,
                       profile_end: float, still: dict[str, tuple[float, float]]) -> dict[str, float]:
         """Poll until every axis has arrived: every :data:`WATCH_INTERVAL_S` until
         ``profile_end`` (bus clock), then every ``poll_interval_s``. ``still``: per axis, the

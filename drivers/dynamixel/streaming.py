@@ -19,7 +19,7 @@ from typing import Iterable, Iterator, Mapping
 
 from ..errors import DeviceError, DeviceTimeoutError, ProtocolError, check_timeout
 from .control_table import ACCELERATION_UNIT_RPM2, ERR_ALERT, VELOCITY_UNIT_RPM, decode_hardware_error
-from .motion import STALL_S, BusMotion, _Move, motion_block
+from .motion import STALL_S, BusMotion, ProfileMove, motion_block
 from .servo import Servo
 from .sync_read import sync_read
 from .units import (
@@ -186,7 +186,7 @@ class BusStreaming(BusMotion):
             return StartedMove({}, {}, {}, {}, self.clock.now(), 0.0)
         self._ensure_open()
         self._refuse_if_aborted()
-        move = _Move({k: float(v) for k, v in targets_deg.items()})
+        move = ProfileMove({k: float(v) for k, v in targets_deg.items()})
         with self._link.lock:
             state = self._poll(servos, move)
             start = {n: state[n][1] for n in names}

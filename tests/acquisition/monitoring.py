@@ -48,7 +48,7 @@ class PausedCampaign:
         try:
             run_campaign(load_campaign(make_campaign(self.folder.parent)), load_rig(SIM_RIG), self.folder,
                          simulate=True, progress=self._progress)
-        except BaseException as exc:  # noqa: BLE001 (reported by wait)
+        except BaseException as exc:  # reported by wait
             self.error = exc
         finally:
             self.done.set()

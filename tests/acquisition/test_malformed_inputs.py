@@ -437,7 +437,7 @@ def run_case(case: Case, d: Path, b: Path) -> str | None:
     try:
         with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
             code = main(argv)
-    except BaseException as exc:  # noqa: BLE001 — a case that escapes main is what this test looks for
+    except BaseException as exc:  # a case that escapes main is what this test looks for
         return f"raised {type(exc).__name__}: {exc}\n{traceback.format_exc(limit=-3)}"
     lines = [ln for ln in err.getvalue().splitlines() if ln.strip()]
     problems = []

@@ -8,12 +8,12 @@ import pytest
 
 pytest.importorskip("rawpy")
 
-from calibration.dark import camera_dark, load_dark, meter_dark, save_camera_dark  # noqa: E402
-from calibration.files import CalibrationError  # noqa: E402
-from calibration.radiometric import read_plane, stack_frames  # noqa: E402
-from drivers.config import ConfigError  # noqa: E402
+from calibration.dark import camera_dark, load_dark, meter_dark, save_camera_dark
+from calibration.files import CalibrationError
+from calibration.radiometric import read_plane, stack_frames
+from drivers.config import ConfigError
 
-from .radiometric_frames import DARK_EXPOSURES, SENSOR, H, W, dark_files, hot_map, load, write_frames  # noqa: E402
+from .radiometric_frames import DARK_EXPOSURES, SENSOR, H, W, dark_files, hot_map, load, write_frames
 
 
 def test_dark_current_and_read_noise_of_the_simulated_sensor_are_recovered(tmp_path):

@@ -7,14 +7,14 @@ import pytest
 
 pytest.importorskip("rawpy")
 
-from calibration.dark import camera_dark  # noqa: E402
-from calibration.files import CalibrationError  # noqa: E402
-from calibration.flatfield import correct_mosaic, flat_field, load_flat, save_flat  # noqa: E402
-from calibration.radiometric import stack_frames  # noqa: E402
-from processing.raw import read_raw  # noqa: E402
-from simulator.dng import write_dng  # noqa: E402
+from calibration.dark import camera_dark
+from calibration.files import CalibrationError
+from calibration.flatfield import correct_mosaic, flat_field, load_flat, save_flat
+from calibration.radiometric import stack_frames
+from processing.raw import read_raw
+from simulator.dng import write_dng
 
-from .radiometric_frames import INTR, SENSOR, VIGNETTING, H, W, dark_files, hot_map, load, uniform_target_camera  # noqa: E402
+from .radiometric_frames import INTR, SENSOR, VIGNETTING, H, W, dark_files, hot_map, load, uniform_target_camera
 
 
 def test_correct_mosaic_subtracts_the_dark_and_flags_hot_pixels(tmp_path):

@@ -10,9 +10,9 @@ from hypothesis import strategies as st
 
 pytest.importorskip("rawpy")
 
-from calibration.dark import camera_dark  # noqa: E402
-from calibration.files import CalibrationError  # noqa: E402
-from calibration.linearity import (  # noqa: E402
+from calibration.dark import camera_dark
+from calibration.files import CalibrationError
+from calibration.linearity import (
     camera_linearity,
     capture_settings,
     fit_linearity,
@@ -20,9 +20,9 @@ from calibration.linearity import (  # noqa: E402
     meter_linearity,
     save_linearity,
 )
-from drivers.config import ConfigError  # noqa: E402
+from drivers.config import ConfigError
 
-from .radiometric_frames import SENSOR, H, W, dark_files, load, write_frames  # noqa: E402
+from .radiometric_frames import SENSOR, H, W, dark_files, load, write_frames
 
 
 def linearity_files(folder, sensor, saturation_dn, frames=2):

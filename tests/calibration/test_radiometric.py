@@ -7,10 +7,10 @@ import pytest
 
 pytest.importorskip("rawpy")
 
-from calibration.files import CalibrationError  # noqa: E402
-from simulator.dng import write_dng  # noqa: E402
+from calibration.files import CalibrationError
+from simulator.dng import write_dng
 
-from .radiometric_frames import SENSOR, H, W, load, write_frames  # noqa: E402
+from .radiometric_frames import SENSOR, H, W, load, write_frames
 
 
 def test_frames_of_different_sizes_are_refused(tmp_path):

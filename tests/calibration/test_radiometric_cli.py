@@ -9,18 +9,18 @@ import pytest
 
 pytest.importorskip("rawpy")
 
-from acquisition.reduction.radiometric import capture_dark, read_dark  # noqa: E402
-from acquisition.run.bench import open_bench  # noqa: E402
+from acquisition.reduction.radiometric import capture_dark, read_dark
+from acquisition.run.bench import open_bench
 from acquisition.run.staged import run_campaign
-from calibration.dark import CameraDark, MeterDark, load_dark  # noqa: E402
-from calibration.drift import load_drift  # noqa: E402
-from calibration.flatfield import load_flat, load_white  # noqa: E402
-from calibration.linearity import load_linearity  # noqa: E402
-from drivers.rig import parse_rig  # noqa: E402
+from calibration.dark import CameraDark, MeterDark, load_dark
+from calibration.drift import load_drift
+from calibration.flatfield import load_flat, load_white
+from calibration.linearity import load_linearity
+from drivers.rig import parse_rig
 
-from ..acquisition.test_manual import SIM_RIG  # noqa: E402
-from .radiometric_frames import SENSOR, dark_files, hot_map, uniform_target_camera, write_frames  # noqa: E402
-from .test_radiometric_references import campaign, rig_with  # noqa: E402
+from ..acquisition.test_manual import SIM_RIG
+from .radiometric_frames import SENSOR, dark_files, hot_map, uniform_target_camera, write_frames
+from .test_radiometric_references import campaign, rig_with
 
 
 def only_toml(folder):

@@ -82,7 +82,7 @@ def test_a_function_named_like_its_submodule_keeps_winning(package):
 
 def test_processing_exports_stay_functions_when_their_submodule_is_imported():
     import processing
-    import processing.factorize  # noqa: F401  (the submodule of the same name)
+    import processing.factorize
     from processing import factorize
 
     assert callable(processing.factorize) and processing.factorize is factorize

@@ -3,10 +3,10 @@ import pytest
 
 pytest.importorskip("dask.array")
 
-from processing.factorize import factorize  # noqa: E402
-from processing.matrix import brdf_matrix  # noqa: E402
-from processing.models import CookTorrance  # noqa: E402
-from processing.out_of_core import factorize_out_of_core, model_matrix  # noqa: E402
+from processing.factorize import factorize
+from processing.matrix import brdf_matrix
+from processing.models import CookTorrance
+from processing.out_of_core import factorize_out_of_core, model_matrix
 
 MODEL = CookTorrance(0.2, 0.5, 0.3, 1.5)
 

@@ -8,14 +8,14 @@ import pytest
 
 pytest.importorskip("OpenEXR")
 
-import OpenEXR  # noqa: E402
+import OpenEXR
 
-from processing.factorize import factorize  # noqa: E402
-from processing.matrix import brdf_matrix, grid_for  # noqa: E402
-from processing.models import CookTorrance  # noqa: E402
-from processing.textures import INDEXING, TextureBRDF, from_images, read_textures, to_images, write_textures  # noqa: E402
+from processing.factorize import factorize
+from processing.matrix import brdf_matrix, grid_for
+from processing.models import CookTorrance
+from processing.textures import INDEXING, TextureBRDF, from_images, read_textures, to_images, write_textures
 
-from ..numerics import EPS64, assert_within, float32_texture_atol, product_sum_atol  # noqa: E402
+from ..numerics import EPS64, assert_within, float32_texture_atol, product_sum_atol
 
 MODEL = CookTorrance(0.2, 0.7, 0.3, 1.5)
 

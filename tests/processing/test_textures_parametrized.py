@@ -24,16 +24,16 @@ import pytest
 
 pytest.importorskip("OpenEXR")
 
-import OpenEXR  # noqa: E402
+import OpenEXR
 
-from processing.factorize import factorize  # noqa: E402
-from processing.geometry import HemisphereGrid, mirror, spherical_to_vector  # noqa: E402
-from processing.matrix import brdf_matrix  # noqa: E402
-from processing.models import CookTorrance  # noqa: E402
-from processing.parametrization import get_parametrization  # noqa: E402
-from processing.textures import IMAGE_AXES, TextureBRDF, TextureSet, read_textures, theta_coordinate, write_textures  # noqa: E402
+from processing.factorize import factorize
+from processing.geometry import HemisphereGrid, mirror, spherical_to_vector
+from processing.matrix import brdf_matrix
+from processing.models import CookTorrance
+from processing.parametrization import get_parametrization
+from processing.textures import IMAGE_AXES, TextureBRDF, TextureSet, read_textures, theta_coordinate, write_textures
 
-from ..numerics import EPS32, EPS64, assert_within, float32_texture_atol, product_sum_atol  # noqa: E402
+from ..numerics import EPS32, EPS64, assert_within, float32_texture_atol, product_sum_atol
 
 MODEL = CookTorrance(0.25, 0.6, 0.25, 1.5, geometry="smith")
 HD = get_parametrization("half-diff")
