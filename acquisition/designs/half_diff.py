@@ -19,6 +19,8 @@ from typing import TYPE_CHECKING, Any, ClassVar
 from .base import ZENITH_SLACK_DEG, StudyVariant
 
 if TYPE_CHECKING:
+    import numpy as np
+
     from drivers.config import Table
     from drivers.rig import RigConfig
 
@@ -114,7 +116,7 @@ class HalfDiffDesign:
         return f"N={int(value)}"
 
 
-def half_diff_cell_angles(design: HalfDiffDesign):
+def half_diff_cell_angles(design: HalfDiffDesign) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """(θh, φh, θd, φd) [rad] of every cell centre of the full design, in its order (module
     notes), as flat arrays."""
     import numpy as np
@@ -129,7 +131,8 @@ def half_diff_cell_angles(design: HalfDiffDesign):
     return b.ravel(), a.ravel(), d.ravel(), c.ravel()
 
 
-def half_diff_configurations(design: HalfDiffDesign, max_zenith_deg: float = 90.0, reciprocal: bool = False):
+def half_diff_configurations(design: HalfDiffDesign, max_zenith_deg: float = 90.0,
+                             reciprocal: bool = False) -> Configurations:
     """(φi, θi, φo, θo) [deg] of the design's cell centres (φ wrapped to (−180°, 180°]) and
     each one's structural code: 0, or 1 + the index into :data:`STRUCTURAL_REASONS`."""
     import numpy as np
