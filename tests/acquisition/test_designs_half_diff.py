@@ -1,5 +1,6 @@
-"""Sampling designs ([design] in the campaign file): half-diff cell centres through the one
-planner, a simulated run and its processing."""
+"""acquisition.designs.half_diff: half-diff cell centres ([design] kind = "half-diff") parsed,
+through the one planner, a simulated run and its processing. (The uniform grid:
+test_designs_uniform.py; what every design supplies: test_designs_base.py.)"""
 
 import json
 import tomllib
@@ -99,11 +100,6 @@ def test_design_errors_are_one_line_naming_the_file_and_key(old, new, message):
     assert message in str(e.value) and "\n" not in str(e.value)
 
 
-def test_a_uniform_design_still_needs_the_grid():
-    with pytest.raises(ConfigError, match="c.toml: grid: is required"):
-        parse(CAMPAIGN.replace("[grid]\nresolution = 4\nmax_zenith_deg = 80.0\n", '[design]\nkind = "uniform"\n'))
-
-
 @pytest.mark.parametrize("reciprocal", [False, True])
 def test_the_configurations_are_the_half_diff_cell_centres(reciprocal):
     d = HalfDiffDesign("half-diff", 6, 5, 8, 3)
@@ -163,35 +159,6 @@ def test_gonio_plan_shows_the_design_and_the_counts(tmp_path, capsys):
     assert main(["plan", str(write(tmp_path, HALF_DIFF)), "--rig", str(rig), "--json"]) == 0
     s = json.loads(capsys.readouterr().out)
     assert s["full_grid"] == 512 and s["to_measure"] + sum(s["left_out"].values()) == 512
-
-
-#: make_plan of the test CAMPAIGN (R = 4) and of the demo campaign (R = 8) on the demo rig, as
-#: planned before designs existed: summary and a hash of the ordered configurations.
-UNIFORM_BEFORE = [
-    (CAMPAIGN, 256, {"symmetry": 208, "max-zenith": 0, "joint-limits": 0, "occlusion": 16, "collision": 0}, 32,
-     72.07643094207555, "f9ce881b57923c9f"),
-    ((DEFAULTS / "demo_campaign.toml").read_text(), 4096,
-     {"symmetry": 3761, "max-zenith": 0, "joint-limits": 0, "occlusion": 80, "collision": 0}, 255, 261.1478715691906,
-     "884cb6e1802523d8"),
-]
-
-
-@pytest.mark.parametrize("text,full,left_out,n,total_s,digest", UNIFORM_BEFORE)
-def test_an_existing_uniform_campaign_plans_exactly_as_before(text, full, left_out, n, total_s, digest):
-    import hashlib
-
-    c = parse(text)
-    plan = make_plan(c, RIG)
-    s = plan.summary()
-    assert "design" not in s and list(s["left_out"].items()) == list(left_out.items())
-    assert (s["full_grid"], s["to_measure"]) == (full, n) and s["estimate_s"]["total_s"] == pytest.approx(total_s, rel=1e-12)
-    h = hashlib.sha256(np.asarray(plan.grid_index, np.int64).tobytes() + np.asarray(plan.phi_i).tobytes()
-                       + np.asarray(plan.theta_o).tobytes()).hexdigest()
-    assert h[:16] == digest
-    # a campaign built in Python keeps its fingerprint (a resumable folder stays resumable)
-    from acquisition.campaign import Campaign, Grid
-
-    assert Campaign("t", grid=Grid(4, 80.0)).fingerprint == "5851ab5ea852a48658e204019d109d5d91c2f63bd48836672103cc8bc8b0b2cc"
 
 
 @pytest.fixture(scope="module")
