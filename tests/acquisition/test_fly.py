@@ -389,7 +389,7 @@ def test_a_slow_path_is_split_at_the_meter_buffer_and_a_turntable_rig_flies_too(
 
     from drivers.rig import parse_rig
 
-    from .test_pixel_pose_rotating import TURNTABLE
+    from .test_reduce_pixels_pose_rotating import TURNTABLE
 
     slow = FLY.replace('mode = "fly"', 'mode = "fly"\nvelocity_deg_s = 0.5')
     campaign = parse_campaign(tomllib.loads(slow), "slow.toml", slow)
