@@ -1,7 +1,7 @@
 """acquisition.cli.calibrate_radiometric: what the command module decides before a measurement —
 exactly one source of the ones each kind offers, ``--simulate`` only with ``--rig``, where the
-file goes (beside the campaign for a journal's), the refusals a rig's detector or a campaign
-earns — each one line, exit code 2, nothing written. (The measurements through ``gonio``:
+file goes (beside the campaign for a journal's), what a meter's rig or dark is refused — each
+one line, exit code 2, nothing written. (The measurements through ``gonio``:
 tests/calibration/test_radiometric_cli.py.)"""
 
 from __future__ import annotations
@@ -13,7 +13,6 @@ import pytest
 from acquisition.cli import build_parser, main
 from acquisition.cli.calibrate_radiometric import _default_out, _one_source
 
-from .campaign_examples import CAMPAIGN
 from .test_manual import SIM_RIG
 
 #: A meter's dark readings, as a CSV file of the Keithley's readings with the light off.
@@ -79,19 +78,16 @@ def test_dark_csv_files_need_the_same_columns(tmp_path, capsys):
     assert not (tmp_path / "d.toml").exists()
 
 
-def test_a_white_level_is_measured_only_for_a_campaign_that_uses_it(tmp_path, capsys):
-    campaign = tmp_path / "c.toml"
-    campaign.write_text(CAMPAIGN)  # white_mode not "calibration"
-    refused(capsys, ["white", "--reflectance", "0.99", "--rig", str(SIM_RIG), "--simulate", "--campaign", str(campaign),
-                     "--out", str(tmp_path / "w.toml")],
-            f"{campaign}: reference.white_mode: a measured white level is the scale of a campaign with "
-            'white_mode = "calibration"', "white_mode = None, white_every_s = 20")
+def test_a_white_standard_without_a_rig_is_its_reflectance_alone(tmp_path, capsys):
     refused(capsys, ["white", "--reflectance", "0.99", "--simulate", "--out", str(tmp_path / "w.toml")],
             "--simulate needs --rig")
     assert not (tmp_path / "w.toml").exists()
     assert main(["calibrate", "radiometric", "white", "--reflectance", "0.99", "--name", "SRS-99 #1",
-                 "--out", str(tmp_path / "w.toml")]) == 0  # no rig: the standard's reflectance alone
-    assert "SRS-99 #1: constant reflectance factor 0.99" in capsys.readouterr().out and (tmp_path / "w.toml").is_file()
+                 "--out", str(tmp_path / "w.toml")]) == 0
+    out = capsys.readouterr().out
+    assert "SRS-99 #1: constant reflectance factor 0.99" in out and "measured at" not in out  # no level: no rig
+    assert (tmp_path / "w.toml").is_file()
+    # (a level for a campaign of another white mode is refused: test_white_calibration_mode.py)
 
 
 def test_the_kinds_are_listed(capsys):
