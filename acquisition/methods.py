@@ -22,6 +22,7 @@ from typing import TYPE_CHECKING, Any, ClassVar, Protocol
 from acquisition.designs import DESIGNS
 from acquisition.designs.adaptive_fly_model import ADAPTIVE_FLY_STAGES
 from acquisition.designs.adaptive_stages import ADAPTIVE_STAGES
+from acquisition.designs.base import StagePolicy
 from acquisition.run.journal import FLY_PLAN_META
 from acquisition.run.runner import Runner
 from acquisition.scans.fly import FlyPlan, check_fly_detector, fly_in_journal, plan_fly
@@ -35,27 +36,6 @@ if TYPE_CHECKING:
     from drivers.rig import RigConfig
 
 __all__ = ["Method", "ScanMode", "StagePolicy", "METHODS", "SCAN_MODES", "STAGE_POLICIES", "method_for"]
-
-
-class StagePolicy(Protocol):
-    """A staged design's decisions (:mod:`acquisition.run.staged` runs them): its journal
-    records ``stage_key.format(n)`` (each stage, before it runs) and ``final_key`` (the
-    assessment after the last)."""
-
-    stage_key: str
-    final_key: str
-
-    def pilot(self, campaign: Campaign, rig: RigConfig) -> Any: ...
-    def from_record(self, record: dict) -> Any: ...
-    def build(self, campaign: Campaign, rig: RigConfig, stages: list) -> Any: ...
-    def next(self, campaign: Campaign, rig: RigConfig, samples: Any, stages: list) -> Any | None: ...
-    def assess(self, campaign: Campaign, samples: Any) -> dict: ...
-    def describe(self, stage: Any, scan_plan: Any) -> str: ...
-
-    def study(self, campaign: Campaign, rig: RigConfig) -> Any | None:
-        """The decisions simulated on the fast path (an ``AdaptiveStudy``), or None where only
-        the runner simulates this design's stages (``gonio tradeoff``'s study hook)."""
-        ...
 
 
 class ScanMode(Protocol):

@@ -24,6 +24,7 @@ from acquisition.designs.adaptive_fly import (
     pilot_fly_stage,
     sweep_configurations,
 )
+from acquisition.designs.base import StagePolicy
 
 log = logging.getLogger("acquisition.designs.adaptive_fly")
 
@@ -269,39 +270,21 @@ def assess_fly(campaign, samples) -> dict:
     return assess(campaign, samples, reconstruct_grouped)
 
 
-class AdaptiveFlyStages:
-    """The adaptive design's stage policy, flown (:mod:`acquisition.run.staged` runs it): the
-    pilot sweeps, the growing fly plan, the next stage's sweeps from the data, the grouped
-    assessment. Journal records: ``adaptive_fly_stage_NNN``
-    (:meth:`acquisition.designs.adaptive_fly.FlyStage.to_record`) and ``adaptive_fly_final``."""
-
-    stage_key = "adaptive_fly_stage_{:03d}"
-    final_key = "adaptive_fly_final"
-    log = log
-
-    def pilot(self, campaign, rig) -> FlyStage:
-        return pilot_fly_stage(campaign, rig)
-
-    def from_record(self, record: dict) -> FlyStage:
-        return FlyStage.from_record(record)
-
-    def build(self, campaign, rig, stages):
-        return build_fly_plan(campaign, rig, stages)
-
-    def next(self, campaign, rig, samples, stages) -> FlyStage | None:
-        got = next_fly_stage(campaign, rig, samples, stages)  # looked up when called: tests replace it
-        return None if got is None else got[0]
-
-    def assess(self, campaign, samples) -> dict:
-        return assess_fly(campaign, samples)
-
-    def study(self, campaign, rig) -> None:
-        return None  # its sweeps are simulated by the runner (acquisition.study.simulated_runs.staged_study)
-
-    def describe(self, stage: FlyStage, fly) -> str:
-        return (f"adaptive fly stage {stage.number} ({stage.kind}): {len(stage.sweeps)} sweeps, {stage.readings} "
-                f"readings, {stage.planned_s:.0f} s planned")
+def _next(campaign, rig, samples, stages) -> FlyStage | None:
+    got = next_fly_stage(campaign, rig, samples, stages)  # looked up when called: tests replace it
+    return None if got is None else got[0]
 
 
-#: The flown adaptive design's stage policy.
-ADAPTIVE_FLY_STAGES = AdaptiveFlyStages()
+def _describe(stage: FlyStage, fly) -> str:
+    return (f"adaptive fly stage {stage.number} ({stage.kind}): {len(stage.sweeps)} sweeps, {stage.readings} "
+            f"readings, {stage.planned_s:.0f} s planned")
+
+
+#: The adaptive design's stage policy, flown: the pilot sweeps, the growing fly plan, the next
+#: stage's sweeps from the data, the grouped assessment; no fast study (its sweeps are
+#: simulated by the runner, acquisition.study.simulated_runs.staged_study). Journal records:
+#: ``adaptive_fly_stage_NNN`` (:meth:`acquisition.designs.adaptive_fly.FlyStage.to_record`) and
+#: ``adaptive_fly_final``.
+ADAPTIVE_FLY_STAGES = StagePolicy("adaptive_fly_stage_{:03d}", "adaptive_fly_final", pilot_fly_stage,
+                                  FlyStage.from_record, build_fly_plan, _next, assess_fly,
+                                  lambda campaign, rig: None, _describe)

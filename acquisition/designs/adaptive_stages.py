@@ -86,6 +86,7 @@ from acquisition.designs.adaptive_model import (
     structural_codes,
     valid_samples,
 )
+from acquisition.designs.base import StagePolicy
 
 log = logging.getLogger(__name__)
 
@@ -464,37 +465,14 @@ def adaptive_study(campaign, rig) -> AdaptiveStudy:
     return AdaptiveStudy(run, hours, tuple(stages), final["brdf"], final["fit"], final["error_estimate"])
 
 
-class AdaptiveStages:
-    """The adaptive design's stage policy, stop and go (:mod:`acquisition.run.staged` runs
-    it): the pilot, the growing plan, the next stage from the data, the final assessment.
-    Journal records: ``adaptive_stage_NNN`` (:meth:`Stage.to_record`) and ``adaptive_final``."""
-
-    stage_key = "adaptive_stage_{:03d}"
-    final_key = "adaptive_final"
-    log = log
-
-    def pilot(self, campaign, rig) -> Stage:
-        return pilot_stage(campaign, rig)
-
-    def from_record(self, record: dict) -> Stage:
-        return Stage.from_record(record)
-
-    def build(self, campaign, rig, stages):
-        return build_plan(campaign, rig, stages)
-
-    def next(self, campaign, rig, samples, stages) -> Stage | None:
-        return next_stage(campaign, rig, samples, stages)
-
-    def assess(self, campaign, samples) -> dict:
-        return assess(campaign, samples)
-
-    def study(self, campaign, rig) -> AdaptiveStudy:
-        return adaptive_study(campaign, rig)
-
-    def describe(self, stage: Stage, plan) -> str:
-        return (f"adaptive stage {stage.number} ({stage.kind}): {len(stage)} configurations, {stage.planned_s:.0f} s "
-                f"planned; {len(plan)} in the plan")
+def _describe(stage: Stage, plan) -> str:
+    return (f"adaptive stage {stage.number} ({stage.kind}): {len(stage)} configurations, {stage.planned_s:.0f} s "
+            f"planned; {len(plan)} in the plan")
 
 
-#: The stop-and-go adaptive design's stage policy.
-ADAPTIVE_STAGES = AdaptiveStages()
+#: The adaptive design's stage policy, stop and go: the pilot, the growing plan, the next stage
+#: from the data, the final assessment, the fast study. Journal records: ``adaptive_stage_NNN``
+#: (:meth:`Stage.to_record`) and ``adaptive_final``.
+ADAPTIVE_STAGES = StagePolicy("adaptive_stage_{:03d}", "adaptive_final", pilot_stage, Stage.from_record, build_plan,
+                              lambda c, rig, samples, stages: next_stage(c, rig, samples, stages),
+                              lambda c, samples: assess(c, samples), adaptive_study, _describe)

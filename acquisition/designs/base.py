@@ -9,7 +9,7 @@ a design with a scan mode into a method (the runner, the stage policy, the study
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any, ClassVar, Protocol, Self
+from typing import TYPE_CHECKING, Any, Callable, ClassVar, Protocol, Self
 
 if TYPE_CHECKING:
     import numpy as np
@@ -40,6 +40,31 @@ class StudyVariant:
     where: str
     grid: list[str]
     design: list[str]
+
+
+@dataclass(frozen=True)
+class StagePolicy:
+    """A staged design's decisions, one set per scan mode (:mod:`acquisition.run.staged` runs
+    them; :data:`acquisition.methods.STAGE_POLICIES` pairs them with the scan): its journal
+    records ``stage_key.format(n)`` (each stage, before it runs) and ``final_key`` (the
+    assessment after the last).
+
+    pilot(campaign, rig) -> stage; from_record(dict) -> stage; build(campaign, rig, stages) ->
+    the scan's plan of all stages; next(campaign, rig, samples, stages) -> stage or None;
+    assess(campaign, samples) -> {"samples", "fit", "error_estimate", "brdf"};
+    study(campaign, rig) -> the decisions simulated on the fast path, or None where only the
+    runner simulates them; describe(stage, plan) -> a log line.
+    """
+
+    stage_key: str
+    final_key: str
+    pilot: Callable[[Any, RigConfig], Any]
+    from_record: Callable[[dict], Any]
+    build: Callable[[Any, RigConfig, list], Any]
+    next: Callable[[Any, RigConfig, Any, list], Any]
+    assess: Callable[[Any, Any], dict]
+    study: Callable[[Any, RigConfig], Any]
+    describe: Callable[[Any, Any], str]
 
 
 class DesignSettings(Protocol):

@@ -30,7 +30,8 @@ from pathlib import Path
 from typing import Any
 
 from acquisition.campaign import Campaign
-from acquisition.methods import Method, StagePolicy, method_for
+from acquisition.designs.base import StagePolicy
+from acquisition.methods import Method, method_for
 from acquisition.planner import Plan, check_something_to_measure, make_plan
 from acquisition.reduction.reduce import load_samples
 from acquisition.run.bench import open_bench
