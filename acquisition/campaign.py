@@ -15,6 +15,8 @@ max_zenith_deg = 80.0
 # [design]                        # optional; where the instrument measures (acquisition.designs)
 # kind = "uniform"                # default: the [grid] above, as always
 # kind = "half-diff"              # half/difference cell centres; [grid] then gives max_zenith_deg only
+# kind = "random"                 # count = N configurations uniform in solid angle (the baseline)
+# kind = "adaptive"               # stages decided from the data within budget_h planned hours
 # theta_h_steps = 8               # θh cells (√-spaced), and with it the matrix resolution of gonio process
 # theta_d_steps = 8
 # phi_d_steps = 8                 # even with reciprocal = true (φd folds to [0, 180°))

@@ -39,6 +39,9 @@ max_zenith_deg = 80.0
       prior = "cook-torrance"     # or "none": the reconstruction's prior (a ratio to the fit)
 
   ``[grid]`` gives at most ``max_zenith_deg``, as for half-diff.
+- ``random`` (:mod:`acquisition.designs.random_uniform`): ``count`` configurations with ωi and
+  ωo each uniform in solid angle up to the zenith limit, drawn from the campaign's seed — the
+  Monte-Carlo baseline; ``[grid]`` gives at most ``max_zenith_deg``.
 - ``uniform``: the slides' grid, ``[grid]`` resolution R (or the explicit angle lists); no
   other ``[design]`` key.
 - ``half-diff``: one configuration at the centre of every half/difference cell of
