@@ -52,7 +52,7 @@ import numpy as np
 
 from drivers.fly import HELD_DEG, FlySegment
 from drivers.kinematics import directions, joints_to_angles
-from drivers.motion import trapezoid_position, trapezoid_time_s
+from drivers.motion import trapezoid_corners, trapezoid_position, trapezoid_time_s
 from processing.smear import path_moments
 
 from .noise import angle_key, hash_keys, normals
@@ -271,8 +271,7 @@ def _segment_paths(segments: Sequence[FlySegment], seg_index: np.ndarray, t0: np
         out.update({k: np.full(t.shape, x) for k, x in others.items()})
         return out
 
-    T = trapezoid_time_s(L, v, a)
-    t_acc = np.minimum(v, np.sqrt(L * a)) / a  # as trapezoid_position has it
+    t_acc, T, _ = trapezoid_corners(L, v, a)  # as trapezoid_position has it
 
     def kinks(t_a):
         return np.stack([t_start + t_acc, t_start + (T - t_acc), t_start + T], axis=1)
@@ -300,7 +299,7 @@ def _trajectory_paths(trajectory: Trajectory, held: Mapping[str, float]) -> _Pat
     for k in trajectory.moving:
         d = abs(trajectory.end[k] - trajectory.start[k])
         v, a = trajectory.velocity_deg_s[k], trajectory.acceleration_deg_s2[k]
-        T, t_acc = float(trapezoid_time_s(d, v, a)), min(v, math.sqrt(d * a)) / a
+        t_acc, T = (float(x) for x in trapezoid_corners(d, v, a)[:2])
         t0 = trajectory.t0_s
         corners += [t0 + t_acc, t0 + (T - t_acc), t0 + T]
         spans += [(t0, t0 + t_acc), (t0 + (T - t_acc), t0 + T)]
