@@ -33,7 +33,7 @@ from acquisition.designs.base import Configurations
 from acquisition.run.schedule import reference_counts, reference_time_s, takes_darks
 from drivers.detector_timing import detector_timing
 from drivers.kinematics import REASONS, classify, wrap_deg
-from drivers.motion import trapezoid_time_s
+from drivers.motion import move_time_s, trapezoid_time_s
 from drivers.rig import RigConfig
 
 log = logging.getLogger(__name__)
@@ -169,12 +169,11 @@ def path_motion_s(rig: RigConfig, joints: dict[str, np.ndarray], order: np.ndarr
     if len(order) == 0:
         return 0.0
     start = start or {n: a.park_deg for n, a in rig.axes.items()}
-    slowest = np.zeros(len(order))
-    for name, v in joints.items():
-        a = rig.axes[name]
-        path = np.concatenate([[start[name]], v[order]])
-        slowest = np.maximum(slowest, trapezoid_time_s(np.diff(path), a.max_velocity_deg_s, a.max_acceleration_deg_s2))
-    return float(slowest.sum() + len(order) * rig.settle_s)
+    paths = {name: np.concatenate([[start[name]], v[order]]) for name, v in joints.items()}
+    moves = move_time_s({k: p[:-1] for k, p in paths.items()}, {k: p[1:] for k, p in paths.items()},
+                        {k: rig.axes[k].max_velocity_deg_s for k in paths},
+                        {k: rig.axes[k].max_acceleration_deg_s2 for k in paths})
+    return float(np.sum(moves) + len(order) * rig.settle_s)
 
 
 def serpentine_order(joints: dict[str, np.ndarray], nesting: tuple[str, ...]) -> np.ndarray:
