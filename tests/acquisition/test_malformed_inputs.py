@@ -139,7 +139,7 @@ CASES = [
     campaign_case("unknown white_mode", edit(C, "white_reflectance = 0.99", 'white_reflectance = 0.99\nwhite_mode = "robot"'),
                   "reference.white_mode"),
     campaign_case("isotropic a string", edit(C, "isotropic = true", 'isotropic = "yes"'), "symmetry.isotropic"),
-    campaign_case("unknown design kind", edit(ADAPTIVE, 'kind = "adaptive"', 'kind = "random"'), "design.kind"),
+    campaign_case("unknown design kind", edit(ADAPTIVE, 'kind = "adaptive"', 'kind = "sobol"'), "design.kind"),
     campaign_case("odd phi_d_steps, reciprocal", edit(HALF_DIFF, "phi_d_steps = 2", "phi_d_steps = 3"),
                   "design.phi_d_steps"),
     campaign_case("half-diff without theta_h_steps", edit(HALF_DIFF, "theta_h_steps = 2\n", ""), "design.theta_h_steps"),
