@@ -158,24 +158,16 @@ def annotated(path: Path) -> tuple[int, int]:
     return full, total
 
 
-def obvious_test_names(path: Path) -> set[str]:
-    """The test file stems that would name ``path`` obviously: ``test_<module>`` (or
-    ``test_<module>_<aspect>``), with a subpackage's name in front when there is one
-    (``drivers/dynamixel/bus.py``: ``test_bus``, ``test_dynamixel_bus``)."""
-    rel = path.relative_to(ROOT).with_suffix("").parts[1:]
-    return {"test_" + "_".join(rel[i:]) for i in range(len(rel))}
-
-
 def untested(room: str) -> list[str]:
-    stems = [p.stem for p in (ROOT / "tests").rglob("test_*.py")]
-    out = []
-    for p in sources(room):
-        if p.name in ("__init__.py", "__main__.py"):
-            continue
-        names = obvious_test_names(p)
-        if not any(s in names or any(s.startswith(n + "_") for n in names) for s in stems):
-            out.append(str(p.relative_to(ROOT)))
-    return out
+    """The modules of ``room`` no test file names: tests/test_layout.py's rule, which the suite holds."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("test_layout", ROOT / "tests" / "test_layout.py")
+    assert spec is not None and spec.loader is not None
+    layout = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(layout)
+    found: list[str] = layout.untested(room)
+    return found
 
 
 def main() -> None:

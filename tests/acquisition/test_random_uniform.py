@@ -134,7 +134,7 @@ def test_a_random_campaign_runs_simulated_and_processes_from_its_scattered_sampl
     c = random_campaign(count=120)
     result = run_campaign(c, RIG, tmp_path / "run", simulate=True)
     assert result.samples_done == result.samples_planned == len(make_plan(c, RIG))
-    summary = process_folder(tmp_path / "run", ProcessSettings(merl_shape=None))
+    summary = process_folder(tmp_path / "run", ProcessSettings(merl_shape=None, resolution=8, terms=2))
     products = summary["products"]
     assert "reconstruction" in products and "reference reconstruction" not in products, json.dumps(products)[:300]
     assert (tmp_path / "run" / "products" / "textures.exr").exists()
