@@ -114,9 +114,12 @@ def load_image(path: str | Path) -> np.ndarray:
 
         image = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
         if image is None:
-            raise CalibrationError(f"{path}: cv2.imread cannot read it (expected PNG, JPEG, TIFF, .npy, or a DNG with rawpy)")
-    if image.ndim not in (2, 3) or image.shape[0] < 8 or image.shape[1] < 8 or (image.ndim == 3 and image.shape[2] not in (1, 3, 4)):
-        raise CalibrationError(f"{path}: expected an image (H, W) or (H, W, 1|3|4), got an array of shape {image.shape}")
+            raise CalibrationError(f"{path}: cv2.imread cannot read it "
+                                   "(expected PNG, JPEG, TIFF, .npy, or a DNG with rawpy)")
+    if (image.ndim not in (2, 3) or image.shape[0] < 8 or image.shape[1] < 8
+            or (image.ndim == 3 and image.shape[2] not in (1, 3, 4))):
+        raise CalibrationError(f"{path}: expected an image (H, W) or (H, W, 1|3|4), "
+                               f"got an array of shape {image.shape}")
     return image
 
 
@@ -167,7 +170,8 @@ def exposure_problem(image: np.ndarray) -> str | None:
     if full is not None:
         clipped = float(np.mean(_gray(a) >= full))
         if clipped > SATURATED_FRACTION:
-            return f"saturated: {100 * clipped:.0f}% of the pixels at full scale {full:g} (expected <= {100 * SATURATED_FRACTION:.0f}%)"
+            return (f"saturated: {100 * clipped:.0f}% of the pixels at full scale {full:g} "
+                    f"(expected <= {100 * SATURATED_FRACTION:.0f}%)")
     lo, hi = np.percentile(g, [0.5, 99.5])
     if hi - lo < BLANK_RANGE_FRACTION * scale:
         return (f"blank: pixel values span only {hi - lo:.3g} (0.5-99.5 percentile) of full scale {scale:g} "
@@ -210,7 +214,8 @@ def detect(image: np.ndarray, spec: BoardSpec, name: str = "image", *, min_corne
                                "(is the board in view, in focus, and printed from this dictionary?)")
     if n == 0:
         raise CalibrationError(f"{name}: {n_markers} markers found but no ChArUco corners of a {board_text}: "
-                               "check the board size and the legacy flag (boards from OpenCV < 4.6 or calib.io need --legacy)")
+                               "check the board size and the legacy flag "
+                               "(boards from OpenCV < 4.6 or calib.io need --legacy)")
     if n < min_corners:
         raise CalibrationError(f"{name}: only {n} ChArUco corners found (expected >= {min_corners})")
     obj, img = spec.board().matchImagePoints(corners, ids)
@@ -218,7 +223,8 @@ def detect(image: np.ndarray, spec: BoardSpec, name: str = "image", *, min_corne
     img = np.asarray(img, dtype=float).reshape(-1, 2)
     spread = np.linalg.svd(obj[:, :2] - obj[:, :2].mean(axis=0), compute_uv=False)
     if spread[1] / np.sqrt(len(obj)) < COLLINEAR_FRACTION * spec.square_m:
-        raise CalibrationError(f"{name}: the {n} corners found lie on one line (expected corners spread over the board)")
+        raise CalibrationError(f"{name}: the {n} corners found lie on one line "
+                               "(expected corners spread over the board)")
     h, w = gray.shape
     log.debug("%s: %d markers, %d corners", name, n_markers, n)
     return Detection(name, (int(w), int(h)), np.asarray(ids).ravel().astype(int), img, obj, n_markers)

@@ -127,7 +127,8 @@ class CameraCalibration(PinholeCamera):
         t = Table(cal.body, cal.path or "<camera>", "camera")
         k = {key: t.get(key, float, check=lambda v: None if v > 0 else "must be > 0") for key in ("fx", "fy")}
         k.update({key: t.get(key, float) for key in ("cx", "cy")})
-        size = {key: t.get(key, int, check=lambda v: None if v >= 1 else "must be >= 1 px") for key in ("width", "height")}
+        size = {key: t.get(key, int, check=lambda v: None if v >= 1 else "must be >= 1 px")
+                for key in ("width", "height")}
         dist = t.get("distortion", list, check=lambda v: None if len(v) == 5 and all(
             isinstance(x, (int, float)) and not isinstance(x, bool) and np.isfinite(x) for x in v)
             else "expected 5 finite numbers (k1, k2, p1, p2, k3)")
@@ -225,8 +226,9 @@ def calibrate(detections: Sequence[Detection], *, model: str = "radial2", reject
         persp = np.array([perspective(d) for d in active])
         if persp.max() < MIN_PERSPECTIVE:
             raise CalibrationError(f"camera calibration: all {len(active)} views show the board square-on (perspective "
-                                   f"<= {persp.max():.4f}, expected some >= {MIN_PERSPECTIVE}): the focal length cannot be "
-                                   "determined; tilt the board by 20-45° in different directions between views")
+                                   f"<= {persp.max():.4f}, expected some >= {MIN_PERSPECTIVE}): "
+                                   "the focal length cannot be determined; "
+                                   "tilt the board by 20-45° in different directions between views")
         size = active[0].image_size
         objs = [d.object_m.astype(np.float32).reshape(-1, 1, 3) for d in active]
         imgs = [d.corners_px.astype(np.float32).reshape(-1, 1, 2) for d in active]
@@ -255,8 +257,9 @@ def calibrate(detections: Sequence[Detection], *, model: str = "radial2", reject
     spread = float(np.degrees(np.arccos(cos.min())))
     if spread < min_normal_spread_deg:
         raise CalibrationError(f"camera calibration: the board planes of all {len(active)} views are parallel within "
-                               f"{spread:.1f}° (expected >= {min_normal_spread_deg:g}°): parallel views do not determine "
-                               "the intrinsics (Zhang 2000); tilt the board in different directions between views")
+                               f"{spread:.1f}° (expected >= {min_normal_spread_deg:g}°): "
+                               "parallel views do not determine the intrinsics (Zhang 2000); "
+                               "tilt the board in different directions between views")
     tilts = np.degrees(np.arccos(np.clip(np.abs(normals[:, 2]), 0.0, 1.0)))
     views = tuple(ViewResult(d.name, len(d.ids), float(e), float(t)) for d, e, t in zip(active, errors, tilts))
     dist5 = np.zeros(5)
@@ -269,7 +272,8 @@ def calibrate(detections: Sequence[Detection], *, model: str = "radial2", reject
     return cal
 
 
-def calibrate_images(images: Sequence[str | Path | tuple[str, np.ndarray]], board: BoardSpec, **kwargs) -> CameraCalibration:
+def calibrate_images(images: Sequence[str | Path | tuple[str, np.ndarray]], board: BoardSpec,
+                     **kwargs) -> CameraCalibration:
     """:func:`calibrate` from image files (or (name, array) pairs): each is read, checked and
     searched for the board; an image that fails is rejected with its reason, not fatal."""
     detections, rejected = [], []

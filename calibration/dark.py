@@ -161,7 +161,8 @@ def camera_dark(frames: FrameSet, *, hot_sigma: float = 6.0, max_level: float = 
 
 
 def _read_noise(frames: FrameSet, hot: np.ndarray) -> float | None:
-    pairs = [(g.exposure_s, g.frames - 1, float(g.var_dn2[~hot].mean())) for g in frames.groups if g.var_dn2 is not None]
+    pairs = [(g.exposure_s, g.frames - 1, float(g.var_dn2[~hot].mean()))
+             for g in frames.groups if g.var_dn2 is not None]
     if not pairs:
         log.info("dark: no exposure with two frames or more: read noise not measured")
         return None
@@ -222,9 +223,11 @@ class MeterDark:
     id: str | None = None
 
     def to_body(self) -> dict:
-        body = {"detector": "meter", "unit": self.unit, "dark": self.dark, "dark_sem": self.dark_sem, "noise": self.noise,
-                "readings": self.readings, "settings": list(self.settings), "sources": list(self.sources)}
-        for key in ("drift_per_h", "drift_sem_per_h", "temperature_coefficient_per_k", "temperature_coefficient_sem_per_k"):
+        body = {"detector": "meter", "unit": self.unit, "dark": self.dark, "dark_sem": self.dark_sem,
+                "noise": self.noise, "readings": self.readings, "settings": list(self.settings),
+                "sources": list(self.sources)}
+        for key in ("drift_per_h", "drift_sem_per_h", "temperature_coefficient_per_k",
+                    "temperature_coefficient_sem_per_k"):
             if getattr(self, key) is not None:
                 body[key] = getattr(self, key)
         return body
@@ -262,14 +265,15 @@ def meter_dark(readings, *, integration_s=None, t_s=None, temperature_c=None, un
             continue
         v = np.asarray(values, dtype=float).ravel()
         if v.shape != r.shape:
-            raise CalibrationError(f"{name}: {v.size} {'times' if key == 't' else 'temperatures'} for {r.size} readings")
+            raise CalibrationError(f"{name}: {v.size} {'times' if key == 't' else 'temperatures'} "
+                                   f"for {r.size} readings")
         if np.ptp(v) > 0:  # centred, so that the offset is the mean dark
             columns.append(v - v.mean())
             labels.append(key)
     if len(labels) == 3 and abs(np.corrcoef(columns[1], columns[2])[0, 1]) > 0.98:
         raise CalibrationError(f"{name}: the times and the temperatures change together (correlation "
-                               f"{np.corrcoef(columns[1], columns[2])[0, 1]:+.3f}): a drift and a temperature coefficient "
-                               "cannot be told apart; give only one of them")
+                               f"{np.corrcoef(columns[1], columns[2])[0, 1]:+.3f}): "
+                               "a drift and a temperature coefficient cannot be told apart; give only one of them")
     design = np.stack(columns, axis=1)
     coef, *_ = np.linalg.lstsq(design, r, rcond=None)
     resid = r - design @ coef
@@ -318,9 +322,11 @@ def _load_dark(path: str | Path) -> CameraDark | MeterDark:
         t.finish()
         return m
     maps = load_maps(cal)
-    for key in ("shape", "level_dn", "median_offset_dn", "median_rate_dn_per_s", "hot_count", "hot_rows", "hot_cols", "maps"):
+    for key in ("shape", "level_dn", "median_offset_dn", "median_rate_dn_per_s", "hot_count", "hot_rows", "hot_cols",
+                "maps"):
         t.take_raw(key)
-    d = CameraDark(maps["offset_dn"], maps["rate_dn_per_s"], t.get("read_noise_dn", float, None), maps["hot"].astype(bool),
+    d = CameraDark(maps["offset_dn"], maps["rate_dn_per_s"], t.get("read_noise_dn", float, None),
+                   maps["hot"].astype(bool),
                    t.get("hot_threshold_dn_per_s", float), t.get("hot_sigma", float),
                    tuple(t.get("exposures_s", list)), tuple(t.get("frames", list)),
                    t.get("rate_temperature_coefficient_per_k", float, None), float(cal.body["level_dn"]),

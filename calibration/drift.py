@@ -149,16 +149,18 @@ def fit_drift(t_s, readings, *, model: str = "linear", names: Sequence[str] | No
     bad = ~np.all(np.isfinite(r) & (np.abs(r) < 9e37), axis=1)  # ±9.9E37: a Keithley overflow
     if bad.any():
         k = int(np.argmax(bad))
-        raise CalibrationError(f"{where}: {names[k]} at t = {t[k]:.1f} s has no usable reading ({r[k].tolist()}): the white "
-                               "reference is saturated or over range; use a shorter exposure or a higher range")
+        raise CalibrationError(f"{where}: {names[k]} at t = {t[k]:.1f} s has no usable reading ({r[k].tolist()}): "
+                               "the white reference is saturated or over range; "
+                               "use a shorter exposure or a higher range")
     y = r.mean(axis=1)
     if np.any(y <= 0):
         k = int(np.argmax(y <= 0))
-        raise CalibrationError(f"{where}: {names[k]} at t = {t[k]:.1f} s reads {y[k]:.4g} {unit}: expected a positive signal "
-                               "(light on, reference in place?)")
+        raise CalibrationError(f"{where}: {names[k]} at t = {t[k]:.1f} s reads {y[k]:.4g} {unit}: "
+                               "expected a positive signal (light on, reference in place?)")
     span = float(np.ptp(t))
     if not span > 0:
-        raise CalibrationError(f"{where}: every white reference was taken at t = {t[0]:g} s; a drift needs them spread in time")
+        raise CalibrationError(f"{where}: every white reference was taken at t = {t[0]:g} s; "
+                               "a drift needs them spread in time")
     sem = r.std(axis=1, ddof=1) / np.sqrt(r.shape[1]) if r.shape[1] > 1 else np.zeros(len(t))
     order = np.argsort(t)
     t, y, sem, names = t[order], y[order], sem[order], [names[k] for k in order]
@@ -168,7 +170,8 @@ def fit_drift(t_s, readings, *, model: str = "linear", names: Sequence[str] | No
     params, chi2 = (_fit_line if model == "linear" else _fit_spline)((t - t0) / span, y, w, sem, span)
     drift = DriftModel(model, t, y, sem, t0, span, params, chi2, unit, tuple(names))
     log.info("lamp drift (%s): %+.3f %%/h, peak-to-peak %.3f %% over %.2f h, residual %.3f %% rms (chi2/dof %.2f)",
-             model, drift.drift_percent_per_h, drift.peak_to_peak_percent, span / 3600, drift.residual_rms_percent, chi2)
+             model, drift.drift_percent_per_h, drift.peak_to_peak_percent, span / 3600, drift.residual_rms_percent,
+             chi2)
     if model == "linear" and chi2 > 4 and np.all(sem > 0):
         log.warning("lamp drift: the whites scatter about the line %.1f times more than their noise: the drift is not "
                     "linear (warm-up?); the spline model follows it", np.sqrt(chi2))

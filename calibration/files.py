@@ -143,7 +143,8 @@ def read_csv_columns(path: str | Path, required: tuple[str, ...], optional: tupl
 
     path = Path(path)
     try:
-        lines = [ln for ln in path.read_text(encoding="utf-8").splitlines() if ln.strip() and not ln.lstrip().startswith("#")]
+        lines = [ln for ln in path.read_text(encoding="utf-8").splitlines()
+                 if ln.strip() and not ln.lstrip().startswith("#")]
     except OSError as exc:
         raise CalibrationError(f"{path}: cannot be read ({exc.strerror})") from None
     rows = list(csv.reader(lines))

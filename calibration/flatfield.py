@@ -114,8 +114,8 @@ def _smooth(plane: np.ndarray, use: np.ndarray, degree: int) -> np.ndarray:
     rows, cols = np.arange(0, h, step), np.arange(0, w, step)
     sub_use = use[np.ix_(rows, cols)]
     if sub_use.sum() < 3 * len(terms):  # well over one pixel per coefficient, or the fit is noise
-        raise CalibrationError(f"flat field: {int(sub_use.sum())} usable pixels per CFA position cannot fix a degree-{degree} "
-                               f"vignetting model ({len(terms)} terms); lower the degree")
+        raise CalibrationError(f"flat field: {int(sub_use.sum())} usable pixels per CFA position "
+                               f"cannot fix a degree-{degree} vignetting model ({len(terms)} terms); lower the degree")
     design = np.stack([np.outer(vv[rows, j], vu[cols, i])[sub_use] for j, i in terms], axis=1)
     # normal equations: Legendre products are near-orthogonal on [-1, 1]² (well conditioned),
     # and this is ~100× faster than an SVD least squares of the (pixels × terms) design
@@ -147,8 +147,8 @@ def flat_field(frames: FrameSet, *, dark=None, degree: int = 8, min_level: float
     if isinstance(degree, bool) or not isinstance(degree, int) or degree < 0:
         raise ValueError(f"flat field: degree must be an integer >= 0, got {degree!r}")
     if dark is not None and dark.rate_dn_per_s.shape != frames.shape:
-        raise CalibrationError(f"flat field: the dark calibration {dark.id or ''} is {dark.rate_dn_per_s.shape}, the flats "
-                               f"{frames.shape}: not the same camera mode")
+        raise CalibrationError(f"flat field: the dark calibration {dark.id or ''} is {dark.rate_dn_per_s.shape}, "
+                               f"the flats {frames.shape}: not the same camera mode")
     hot = dark.hot if dark is not None else np.zeros(frames.shape, bool)
     total, weight, levels = np.zeros(frames.shape), 0, []
     mono = frames.colors is None
@@ -156,17 +156,19 @@ def flat_field(frames: FrameSet, *, dark=None, degree: int = 8, min_level: float
         files = ", ".join(g.names[:2]) + (" …" if len(g.names) > 2 else "")
         low = [(n, v) for n, v in zip(g.names, g.levels) if v < min_level]
         if low:
-            raise CalibrationError(f"flat frame {low[0][0]} ({g.exposure_s:g} s): median signal {100 * low[0][1]:.2f} % "
-                                   f"of full scale, expected at least {100 * min_level:g} %: a blank frame "
-                                   "(lens cap on, light off?)")
+            raise CalibrationError(f"flat frame {low[0][0]} ({g.exposure_s:g} s): "
+                                   f"median signal {100 * low[0][1]:.2f} % of full scale, "
+                                   f"expected at least {100 * min_level:g} %: a blank frame (lens cap on, light off?)")
         sat = float(g.saturated.mean())
         if sat > max_saturated:
-            raise CalibrationError(f"flat frames {files} ({g.exposure_s:g} s): {100 * sat:.2f} % of the pixels saturated, "
+            raise CalibrationError(f"flat frames {files} ({g.exposure_s:g} s): "
+                                   f"{100 * sat:.2f} % of the pixels saturated, "
                                    f"expected at most {100 * max_saturated:g} %: use a shorter exposure")
         m = g.mean_dn - (dark.offset_dn + dark.rate_dn_per_s * g.exposure_s if dark is not None else 0.0)
         if np.ptp(m[~hot]) == 0:
-            raise CalibrationError(f"flat frames {files} ({g.exposure_s:g} s): every pixel reads {float(m.flat[0]):g} DN: a "
-                                   "constant image holds no flat field (synthetic, clipped or a stuck sensor)")
+            raise CalibrationError(f"flat frames {files} ({g.exposure_s:g} s): "
+                                   f"every pixel reads {float(m.flat[0]):g} DN: a constant image holds no flat field "
+                                   "(synthetic, clipped or a stuck sensor)")
         for rows, cols in _positions(m.shape, mono):
             sub, keep = m[rows, cols], ~hot[rows, cols]
             m[rows, cols] = sub / sub[keep].mean()
@@ -197,7 +199,8 @@ def flat_field(frames: FrameSet, *, dark=None, degree: int = 8, min_level: float
 
 def save_flat(flat: FlatField, out: str | Path | None = None) -> CalibrationFile:
     """Write a ``flat`` calibration with its gain, vignetting and bad-pixel maps beside it."""
-    return write_with_maps("flat", flat.to_body(), {"gain": flat.gain, "vignetting": flat.vignetting, "bad": flat.bad}, out)
+    return write_with_maps("flat", flat.to_body(), {"gain": flat.gain, "vignetting": flat.vignetting, "bad": flat.bad},
+                           out)
 
 
 def load_flat(path: str | Path) -> FlatField:
@@ -293,15 +296,16 @@ class WhiteReference:
         table = (self.theta_i_deg, self.theta_o_deg, self.brf)
         has_table = all(v is not None for v in table)
         if (self.reflectance is None) != has_table or (not has_table and any(v is not None for v in table)):
-            raise CalibrationError(f"{where}: give either a constant reflectance or a table (theta_i_deg, theta_o_deg, brf)")
+            raise CalibrationError(f"{where}: give either a constant reflectance "
+                                   "or a table (theta_i_deg, theta_o_deg, brf)")
         if self.reflectance is not None:
             if not (math.isfinite(self.reflectance) and 0 < self.reflectance <= 1):
                 raise CalibrationError(f"{where}: reflectance {self.reflectance!r}: expected a number in (0, 1]")
             return
         ti, to, r = (np.asarray(v, dtype=float).ravel() for v in table)
         if not (ti.size == to.size == r.size) or ti.size == 0:
-            raise CalibrationError(f"{where}: theta_i_deg, theta_o_deg and brf must be non-empty and of one length, got "
-                                   f"{ti.size}, {to.size}, {r.size}")
+            raise CalibrationError(f"{where}: theta_i_deg, theta_o_deg and brf must be non-empty and of one length, "
+                                   f"got {ti.size}, {to.size}, {r.size}")
         for key, v in (("theta_i_deg", ti), ("theta_o_deg", to)):
             bad = ~(np.isfinite(v) & (v >= 0) & (v < 90))
             if bad.any():
@@ -334,9 +338,10 @@ class WhiteReference:
         if outside.any():
             assert self.theta_i_deg is not None and self.theta_o_deg is not None  # a table: no constant reflectance
             k = np.argwhere(outside)[0]
-            raise ValueError(f"white reference {self.source or self.name}: no BRF at theta_i {ti[tuple(k)]:g} deg, theta_o "
-                             f"{to[tuple(k)]:g} deg: outside the table (theta_i {self.theta_i_deg.min():g}-"
-                             f"{self.theta_i_deg.max():g}, theta_o {self.theta_o_deg.min():g}-{self.theta_o_deg.max():g} deg, "
+            raise ValueError(f"white reference {self.source or self.name}: "
+                             f"no BRF at theta_i {ti[tuple(k)]:g} deg, theta_o {to[tuple(k)]:g} deg: "
+                             f"outside the table (theta_i {self.theta_i_deg.min():g}-{self.theta_i_deg.max():g}, "
+                             f"theta_o {self.theta_o_deg.min():g}-{self.theta_o_deg.max():g} deg, "
                              "mirrored by reciprocity); extend the table")
         return out
 
@@ -346,8 +351,8 @@ class WhiteReference:
             body["reflectance"] = float(self.reflectance)
         else:
             assert self.theta_i_deg is not None and self.theta_o_deg is not None and self.brf is not None  # a table
-            body.update(source=self.source, theta_i_deg=self.theta_i_deg.tolist(), theta_o_deg=self.theta_o_deg.tolist(),
-                        brf=self.brf.tolist())
+            body.update(source=self.source, theta_i_deg=self.theta_i_deg.tolist(),
+                        theta_o_deg=self.theta_o_deg.tolist(), brf=self.brf.tolist())
         if self.level is not None:
             body["measured"] = self.level.to_body()
         return body
@@ -366,8 +371,9 @@ def _brf_interpolator(ti: np.ndarray, to: np.ndarray, r: np.ndarray, where: str)
     try:
         return LinearNDInterpolator(uniq, mean, fill_value=np.nan)
     except (QhullError, ValueError):
-        raise CalibrationError(f"{where}: the table's (theta_i, theta_o) points lie on one line even with their reciprocal "
-                               "points; a BRF table needs points spanning both angles") from None
+        raise CalibrationError(f"{where}: the table's (theta_i, theta_o) points lie on one line "
+                               "even with their reciprocal points; "
+                               "a BRF table needs points spanning both angles") from None
 
 
 def white_from_table(path: str | Path, name: str | None = None) -> WhiteReference:

@@ -140,8 +140,9 @@ def fit_linearity(x, y, *, saturated=None, tolerance: float = 0.01, fit_below: f
     top = y.max()
     fit = (y <= fit_below * top) & (y > 0) & ~sat
     if fit.sum() < 3:  # a line through two points deviates from neither: it tests nothing
-        raise CalibrationError(f"{where}: only {int(fit.sum())} point(s) below {100 * fit_below:g} % of the largest response "
-                               f"{top:.4g}, expected at least 3; add shorter exposures (or weaker stimuli) to fit the line on")
+        raise CalibrationError(f"{where}: only {int(fit.sum())} point(s) below {100 * fit_below:g} % "
+                               f"of the largest response {top:.4g}, expected at least 3; "
+                               "add shorter exposures (or weaker stimuli) to fit the line on")
     # relative least squares: weights 1/y, so every point's *percentage* deviation counts alike
     wts = 1.0 / y[fit]
     design = np.stack([np.ones(int(fit.sum())), x[fit]], axis=1) * wts[:, None]
@@ -157,7 +158,8 @@ def fit_linearity(x, y, *, saturated=None, tolerance: float = 0.01, fit_below: f
         lo -= 1
     if inside.size == 0 or hi - lo < 2:  # a curve crosses its secant somewhere: one or two points are no range
         raise CalibrationError(f"{where}: the response stays within {100 * tolerance:g} % of a line over fewer than 3 "
-                               f"consecutive points (fitted points deviate by up to {100 * np.abs(dev[fit]).max():.2f} %): "
+                               "consecutive points "
+                               f"(fitted points deviate by up to {100 * np.abs(dev[fit]).max():.2f} %): "
                                "not a linear detector (gamma-encoded 8-bit frames?) or an unstable source")
     if hi + 1 < len(x):  # interpolate where |deviation| crosses the tolerance
         target = math.copysign(tolerance, dev[hi + 1])
@@ -285,14 +287,16 @@ def _photon_transfer(frames: FrameSet, linear_max: float) -> tuple[float | None,
     # (not the measured σ², whose low draws would be overweighted and bias K high)
     (slope, v0), cov = np.polyfit(mu, var, 1, w=np.sqrt(dof) / np.maximum(mu, 1.0), cov=True)
     if not slope > 0:
-        log.warning("linearity: the temporal variance does not grow with the signal (slope %.3g): no conversion gain", slope)
+        log.warning("linearity: the temporal variance does not grow with the signal (slope %.3g): "
+                    "no conversion gain", slope)
         return None, None, None
     if frames.quantized:
         v0 -= QUANTIZATION_VAR_DN2
     return float(1.0 / slope), float(np.sqrt(cov[0, 0]) / slope**2), float(np.sqrt(v0)) if v0 > 0 else None
 
 
-def meter_linearity(stimulus, readings, *, tolerance: float = 0.01, unit: str = "A", name: str = "readings") -> Linearity:
+def meter_linearity(stimulus, readings, *, tolerance: float = 0.01, unit: str = "A",
+                    name: str = "readings") -> Linearity:
     """Linearity of a meter from readings at known relative stimuli (e.g. calibrated neutral
     densities or an inverse-square distance series): ``readings`` (n,) or (n, repeats);
     over-range readings (NaN or ±9.9E37) mark the saturation onset."""
@@ -311,7 +315,8 @@ def save_linearity(lin: Linearity, out: str | Path | None = None) -> Calibration
 def load_linearity(path: str | Path) -> Linearity:
     cal = read_calibration(path, "linearity")
     t = Table(cal.body, path, "linearity")
-    fits = tuple(LinearityFit.from_table(Table(f, path, f"linearity.fits[{k}]")) for k, f in enumerate(t.get("fits", list)))
+    fits = tuple(LinearityFit.from_table(Table(f, path, f"linearity.fits[{k}]"))
+                 for k, f in enumerate(t.get("fits", list)))
     roi = t.get("roi", list, None, check=lambda v: None if len(v) == 4 else "expected [row0, row1, col0, col1]")
     box = None if roi is None else (int(roi[0]), int(roi[1]), int(roi[2]), int(roi[3]))
     lin = Linearity(t.get("detector", str, choices=("camera", "meter")), t.get("unit", str), fits,
