@@ -81,7 +81,8 @@ class SamplePose:
 
     def to_body(self) -> dict[str, Any]:
         return {
-            "camera_id": self.camera_id or "", "image_width": int(self.image_size[0]), "image_height": int(self.image_size[1]),
+            "camera_id": self.camera_id or "", "image_width": int(self.image_size[0]),
+            "image_height": int(self.image_size[1]),
             "rotation": [[float(v) for v in row] for row in self.rotation],
             "camera_position_m": [float(v) for v in self.position_m],
             "board_rvec": [float(v) for v in self.board_rvec], "board_tvec_m": [float(v) for v in self.board_tvec_m],
@@ -96,7 +97,8 @@ class SamplePose:
         t = Table(cal.body, cal.path or "<pose>", "pose")
         camera_id = t.get("camera_id", str)
         size = (t.get("image_width", int), t.get("image_height", int))
-        rot = np.array(t.get("rotation", list, check=lambda v: None if np.shape(v) == (3, 3) else "expected 3 rows of 3 numbers"),
+        rot = np.array(t.get("rotation", list,
+                             check=lambda v: None if np.shape(v) == (3, 3) else "expected 3 rows of 3 numbers"),
                        dtype=float)
         vec = lambda v: None if np.shape(v) == (3,) else "expected 3 numbers"  # noqa: E731
         c = np.array(t.get("camera_position_m", list, check=vec), dtype=float)
@@ -106,7 +108,8 @@ class SamplePose:
         corners = t.get("corners", int)
         t.get("conventions", str)
         detector = (t.get("detector_phi_deg", float, 0.0),
-                    t.get("detector_theta_deg", float, 0.0, check=lambda v: None if 0 <= v < 90 else "expected [0, 90) deg"))
+                    t.get("detector_theta_deg", float, 0.0,
+                          check=lambda v: None if 0 <= v < 90 else "expected [0, 90) deg"))
         board = board_from_table(t.table("board"))
         t.finish()
         if np.abs(rot @ rot.T - np.eye(3)).max() > 1e-9 or np.linalg.det(rot) < 0:
@@ -216,7 +219,8 @@ class PixelGeometry(NamedTuple):
 
 
 def pixel_geometry(camera_matrix, dist_coeffs, rotation, position_m, light_position_m, width: int | None = None,
-                   height: int | None = None, *, u_px=None, v_px=None, sample_size_m: float | None = None) -> PixelGeometry:
+                   height: int | None = None, *, u_px=None, v_px=None,
+                   sample_size_m: float | None = None) -> PixelGeometry:
     """Per-pixel ωi and ωo (unit vectors, sample frame) for a camera and a point light.
 
     Each pixel's ray (through the pixel centre, lens distortion undone) meets the sample
@@ -252,9 +256,11 @@ def pixel_geometry(camera_matrix, dist_coeffs, rotation, position_m, light_posit
     if r.shape != (3, 3) or np.abs(r @ r.T - np.eye(3)).max() > 1e-9 or np.linalg.det(r) < 0:
         raise ValueError("pixel_geometry: rotation must be a proper rotation matrix (3, 3)")
     if c.shape != (3,) or lp.shape != (3,) or not (np.all(np.isfinite(c)) and np.all(np.isfinite(lp))):
-        raise ValueError(f"pixel_geometry: position_m and light_position_m must be finite 3-vectors, got {c.tolist()} and {lp.tolist()}")
+        raise ValueError("pixel_geometry: position_m and light_position_m must be finite 3-vectors, "
+                         f"got {c.tolist()} and {lp.tolist()}")
     if not c[2] > 0:
-        raise ValueError(f"pixel_geometry: the camera must be above the sample plane (C_z > 0 m), got C = {c.tolist()} m")
+        raise ValueError("pixel_geometry: the camera must be above the sample plane (C_z > 0 m), "
+                         f"got C = {c.tolist()} m")
     if u_px is None:
         if width is None or height is None:
             raise ValueError("pixel_geometry: give width and height, or u_px and v_px")

@@ -102,8 +102,8 @@ def read_plane(path: str | Path, exposure_s: float | None = None, temperature_c:
         except (OSError, ValueError) as exc:
             raise CalibrationError(f"{path}: cannot read the frame ({exc})") from None
         if exposure_s is None:
-            raise CalibrationError(f"{path}: a .npy frame carries no exposure time; read it through its campaign journal "
-                                   "(--journal), which records the exposures")
+            raise CalibrationError(f"{path}: a .npy frame carries no exposure time; "
+                                   "read it through its campaign journal (--journal), which records the exposures")
         data = np.asarray(data, dtype=np.float32)
         if data.ndim == 3:  # demosaiced (H, W, C): the channels' mean, a linear grey
             data = data.mean(axis=-1, dtype=np.float32)
@@ -121,7 +121,8 @@ def read_plane(path: str | Path, exposure_s: float | None = None, temperature_c:
         raise CalibrationError(f"{path}: no exposure time in the file's EXIF; read it through its campaign journal "
                                "(--journal), which records the exposures")
     level = (raw.white_level - raw.black_levels[raw.colors]).astype(np.float32)
-    return Plane(str(path), raw.mosaic * level, float(t), raw.saturated, level, raw.colors, raw.color_desc, True, temperature_c)
+    return Plane(str(path), raw.mosaic * level, float(t), raw.saturated, level, raw.colors, raw.color_desc, True,
+                 temperature_c)
 
 
 def plane_from_capture(capture: Any, name: str = "capture") -> Plane:
@@ -282,7 +283,8 @@ def load_maps(cal: CalibrationFile) -> dict[str, np.ndarray]:
         try:
             blob = p.read_bytes()
         except OSError as exc:
-            raise ConfigError(cal.path, f"{cal.kind}.maps.{name}", f"map file {p} cannot be read ({exc.strerror})") from None
+            raise ConfigError(cal.path, f"{cal.kind}.maps.{name}",
+                              f"map file {p} cannot be read ({exc.strerror})") from None
         if hashlib.sha256(blob).hexdigest() != spec.get("sha256"):
             raise ConfigError(cal.path, f"{cal.kind}.maps.{name}", f"{p} does not match the recorded SHA-256: the map "
                               "was replaced after the calibration was written; recalibrate")

@@ -69,9 +69,9 @@ class WhiteLevel:
             if not math.isfinite(getattr(self, key)):
                 raise CalibrationError(f"white level: {key} {getattr(self, key)!r} is not finite")
         if not self.net > 0:
-            raise CalibrationError(f"white level: the standard reads {self.reading:.6g} {self.unit}, no more than the dark "
-                                   f"{self.dark:.6g} {self.unit}: is the lamp on, the standard mounted, the detector "
-                                   "saturated?")
+            raise CalibrationError(f"white level: the standard reads {self.reading:.6g} {self.unit}, "
+                                   f"no more than the dark {self.dark:.6g} {self.unit}: "
+                                   "is the lamp on, the standard mounted, the detector saturated?")
 
     @property
     def net(self) -> float:
@@ -105,7 +105,8 @@ class WhiteLevel:
         phi_i, theta_i, phi_o, theta_o = (float(v) for v in cfg)
         level = cls((phi_i, theta_i, phi_o, theta_o), t.get("reading", float), t.get("reading_sem", float),
                     t.get("dark", float), t.get("dark_sem", float), t.get("unit", str), t.get("detector", str),
-                    tuple(float(e) for e in t.get("exposures_s", list)), t.get("readings", int), t.get("measured_utc", str))
+                    tuple(float(e) for e in t.get("exposures_s", list)), t.get("readings", int),
+                    t.get("measured_utc", str))
         t.finish()
         return level
 

@@ -111,7 +111,8 @@ class ZeroSettings:
             if not getattr(self, key) > 0:
                 raise ValueError(f"zero calibration: {key} {getattr(self, key)!r} must be > 0")
         if self.window_deg < 3 * self.step_deg:
-            raise ValueError(f"zero calibration: window_deg {self.window_deg:g} must be >= 3 x step_deg {self.step_deg:g}")
+            raise ValueError(f"zero calibration: window_deg {self.window_deg:g} "
+                             f"must be >= 3 x step_deg {self.step_deg:g}")
         if self.approach_deg < 0 or self.readings < 1 or self.max_recentre < 0:
             raise ValueError("zero calibration: approach_deg >= 0, readings >= 1 and max_recentre >= 0 expected")
 
@@ -337,10 +338,12 @@ def fit_offsets(kinematics: str, measurements: Sequence[PeakMeasurement], fit_ti
     fit = ZeroFit(kinematics, offsets, stds, (float(deg(params[3])), float(deg(params[4]))),
                   (float(deg(std[3])), float(deg(std[4]))), deg(res), fit_tilt)
     log.info("zero fit: offsets %s deg, mirror tilt %s deg, residual rms %.4f deg",
-             {k: round(v, 4) for k, v in offsets.items()}, np.round(fit.mirror_tilt_deg, 4).tolist(), fit.residual_rms_deg)
+             {k: round(v, 4) for k, v in offsets.items()}, np.round(fit.mirror_tilt_deg, 4).tolist(),
+             fit.residual_rms_deg)
     if fit.residual_rms_deg > MAX_RESIDUAL_DEG:
         log.warning("zero fit: residual rms %.3f deg > %.3f deg: the rig does not follow the model "
-                    "(arms not pointing at the centre, axes not coincident, or a bad scan)", fit.residual_rms_deg, MAX_RESIDUAL_DEG)
+                    "(arms not pointing at the centre, axes not coincident, or a bad scan)",
+                    fit.residual_rms_deg, MAX_RESIDUAL_DEG)
     return fit
 
 

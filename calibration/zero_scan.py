@@ -105,7 +105,8 @@ def _scan(bench, station: Station, scanned: str, held_joint: str, held_deg: floa
             if exc.unbracketed and attempt < settings.max_recentre:
                 # on the maximum: the window moves by up to half its width towards the peak
                 centre = float(points[np.argmax(readings)])
-                log.info("zero calibration: %s: %s; re-centring the %s scan on %.3f deg", station.label, exc, scanned, centre)
+                log.info("zero calibration: %s: %s; re-centring the %s scan on %.3f deg",
+                         station.label, exc, scanned, centre)
                 continue
             break
         log.debug("zero calibration: %s: %s peak at %.4f deg (width %.3f deg, %d points)", station.label, scanned,
@@ -114,7 +115,8 @@ def _scan(bench, station: Station, scanned: str, held_joint: str, held_deg: floa
                                {n: float(there[n]) for n in station.held})
     assert last is not None  # the loop runs at least once and ends only with a return or on a PeakError
     hint = " (is the mirror on the holder, the light on and the detector connected?)" if last.unbracketed == 0 else ""
-    raise CalibrationError(f"zero calibration: station {station.label}: {scanned} scan around {centre:.3f} deg: {last}{hint}")
+    raise CalibrationError(f"zero calibration: station {station.label}: {scanned} scan around {centre:.3f} deg: "
+                           f"{last}{hint}")
 
 
 def measure_peaks(bench, stations: list[Station], settings: ZeroSettings) -> list[PeakMeasurement]:
@@ -158,7 +160,8 @@ def calibrate_zero(bench, settings: ZeroSettings = ZeroSettings()) -> ZeroCalibr
     return ZeroCalibration(rig, corrected_rig(rig, fit), fit, tuple(measurements), settings)
 
 
-def save_zero(result: ZeroCalibration, corrected_out: str | Path, record_out: str | Path | None = None) -> CalibrationFile:
+def save_zero(result: ZeroCalibration, corrected_out: str | Path,
+              record_out: str | Path | None = None) -> CalibrationFile:
     """Write the ``zero`` calibration file (``record_out``, as in :func:`write_calibration`) and
     the corrected rig file (``corrected_out``), which names the calibration's id."""
     cal = write_calibration("zero", result.to_body(), record_out)
