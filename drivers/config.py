@@ -88,7 +88,8 @@ class Table:
     ``budget_h``), and reading a key outside ``keys`` is a programming error.
     """
 
-    def __init__(self, data: Mapping[str, Any], path: str | Path, where: str = "", keys: Iterable[str] | None = None) -> None:
+    def __init__(self, data: Mapping[str, Any], path: str | Path, where: str = "",
+                 keys: Iterable[str] | None = None) -> None:
         if not isinstance(data, Mapping):
             raise ConfigError(path, where, f"must be a table, got {_describe(data)}")
         self.data, self.path, self.where = data, path, where

@@ -132,4 +132,5 @@ class FlySegment:
 
     @classmethod
     def from_json(cls, d: Mapping) -> "FlySegment":
-        return cls(dict(d["start_deg"]), dict(d["end_deg"]), float(d["velocity_deg_s"]), float(d["acceleration_deg_s2"]))
+        return cls(dict(d["start_deg"]), dict(d["end_deg"]), float(d["velocity_deg_s"]),
+                   float(d["acceleration_deg_s2"]))

@@ -75,9 +75,11 @@ def _outside_limits(rig: RigConfig, points: Mapping[str, np.ndarray]) -> dict[st
     return {k: (v < limits[k][0] - LIMIT_SLACK_DEG) | (v > limits[k][1] + LIMIT_SLACK_DEG) for k, v in points.items()}
 
 
-def _inside_boxes(rig: RigConfig, points: Mapping[str, np.ndarray], shape: tuple[int, ...]) -> list[tuple[CollisionRule, np.ndarray]]:
+def _inside_boxes(rig: RigConfig, points: Mapping[str, np.ndarray],
+                  shape: tuple[int, ...]) -> list[tuple[CollisionRule, np.ndarray]]:
     """Per collision rule of the rig, the points inside its box."""
-    return [(rule, np.broadcast_to(np.asarray(rule.hits(points), dtype=bool), shape)) for rule in rig.geometry.collisions]
+    return [(rule, np.broadcast_to(np.asarray(rule.hits(points), dtype=bool), shape))
+            for rule in rig.geometry.collisions]
 
 
 def path_point_reasons(rig: RigConfig, path_joints_deg: Mapping[str, Any]) -> np.ndarray:

@@ -54,7 +54,15 @@ from types import ModuleType
 from typing import Any, Callable, Mapping
 
 from .clock import SYSTEM_CLOCK, Clock
-from .errors import DeviceError, DeviceTimeoutError, HardwareFault, LimitError, NotConnectedError, OverRangeError, ProtocolError
+from .errors import (
+    DeviceError,
+    DeviceTimeoutError,
+    HardwareFault,
+    LimitError,
+    NotConnectedError,
+    OverRangeError,
+    ProtocolError,
+)
 from .line_instrument import LineInstrument
 from .readback import readback_deadline_s
 from .roles import BufferedReadings, DetectorTiming, Reading  # BufferedReadings: re-exported, its home is drivers.roles
@@ -148,7 +156,8 @@ class Keithley6485Error(HardwareFault):
         super().__init__(device, f"instrument reports {shown} after {command!r}")
 
 
-def parse_read_reply(device: str, reply: str, describe_range: Callable[[], str] | None = None) -> tuple[float, float, int]:
+def parse_read_reply(device: str, reply: str,
+                     describe_range: Callable[[], str] | None = None) -> tuple[float, float, int]:
     """Parse a ``READ?`` reply into (amperes, device timestamp s, status word).
 
     Parameters
@@ -170,10 +179,12 @@ def parse_read_reply(device: str, reply: str, describe_range: Callable[[], str] 
     m = _READ_RE.match(reply.strip())
     if m is None:
         what = "empty reply" if not reply.strip() else "malformed reply"
-        raise ProtocolError(device, f"{what} to 'READ?': {reply!r} (expected e.g. '+1.040564E-06A,+2.236299E+02,+1.380000E+02')")
+        raise ProtocolError(device, f"{what} to 'READ?': {reply!r} "
+                                    "(expected e.g. '+1.040564E-06A,+2.236299E+02,+1.380000E+02')")
     value_s, unit, stamp_s, status_s = m.groups()
     if unit != "A":
-        raise ProtocolError(device, f"reading unit {unit!r} is not 'A' (amperes) in reply {reply!r}; is the meter measuring current?")
+        raise ProtocolError(device, f"reading unit {unit!r} is not 'A' (amperes) in reply {reply!r}; "
+                                    "is the meter measuring current?")
     value, stamp, status_f = float(value_s), float(stamp_s), float(status_s)
     if not (status_f.is_integer() and 0 <= status_f < 65536):
         raise ProtocolError(device, f"status word {status_s!r} is not a 16-bit integer in reply {reply!r}")
@@ -261,7 +272,8 @@ class Keithley6485(LineInstrument):
                 reply = self._line.query("SYST:ERR?", self._left(deadline))
                 m = _ERR_RE.match(reply.strip())
                 if m is None:
-                    raise ProtocolError(self.device, f"malformed reply to 'SYST:ERR?': {reply!r} (expected e.g. '0,\"No error\"')")
+                    raise ProtocolError(self.device, f"malformed reply to 'SYST:ERR?': {reply!r} "
+                                                     "(expected e.g. '0,\"No error\"')")
                 code = int(m.group(1))
                 if code == 0:
                     break
@@ -324,7 +336,8 @@ class Keithley6485(LineInstrument):
             if self._zero_check is None:
                 self._zero_check = self._query_bool("SYST:ZCH?", self._left(deadline))
             if self._zero_check:
-                raise DeviceError(self.device, "zero check is ON (input shunted): a reading would not be the photocurrent; "
+                raise DeviceError(self.device, "zero check is ON (input shunted): "
+                                  "a reading would not be the photocurrent; "
                                   "call zero_correct() or set_zero_check(False) first")
             reply = self._line.query("READ?", self._left(deadline))
             value, stamp, status = parse_read_reply(self.device, reply, lambda: self._describe_range(deadline))
@@ -407,7 +420,8 @@ class Keithley6485(LineInstrument):
                 self._nplc = self._query_float("NPLC?", self.timeout_s)
             integration = self._nplc / self.line_frequency_hz
             if dt < integration * (1 - 1e-9):
-                raise ValueError(f"{self.device}: buffered reading interval {dt:g} s is shorter than the integration time "
+                raise ValueError(f"{self.device}: buffered reading interval {dt:g} s "
+                                 "is shorter than the integration time "
                                  f"{integration:g} s (NPLC {self._nplc:g} at {self.line_frequency_hz} Hz)")
             # by default the run's deadline, and one more poll's reply timeout (not fatal at once)
             budget = self._timeout(timeout_s if timeout_s is not None else
@@ -437,9 +451,9 @@ class Keithley6485(LineInstrument):
 
     def _buffered_run(self, n: int, dt: float, integration: float, budget: float) -> BufferedReadings:
         """The run of :meth:`read_buffered` once checked: ``integration`` [s] is NPLC / line frequency."""
-        for step in ("TRAC:CLE", f"TRAC:POIN {n}", "TRAC:FEED SENS", "TRAC:TST:FORM ABS", "FORM:ELEM READ,UNIT,TIME,STAT",
-                     "TRIG:SOUR IMM", "TRIG:DEL 0", "TRIG:COUN 1", "ARM:SOUR TIM", f"ARM:TIM {dt:.6g}", f"ARM:COUN {n}",
-                     "TRAC:FEED:CONT NEXT"):
+        for step in ("TRAC:CLE", f"TRAC:POIN {n}", "TRAC:FEED SENS", "TRAC:TST:FORM ABS",
+                     "FORM:ELEM READ,UNIT,TIME,STAT", "TRIG:SOUR IMM", "TRIG:DEL 0", "TRIG:COUN 1", "ARM:SOUR TIM",
+                     f"ARM:TIM {dt:.6g}", f"ARM:COUN {n}", "TRAC:FEED:CONT NEXT"):
             self._command(step, self.timeout_s)
         host_t0 = self.clock.now()
         deadline = time.monotonic() + budget
@@ -490,14 +504,17 @@ class Keithley6485(LineInstrument):
         for k in range(n):
             triple = ",".join(fields[3 * k:3 * k + 3])
             try:
-                values[k], stamps[k], status[k] = parse_read_reply(self.device, triple, lambda: self._describe_range(deadline))
+                values[k], stamps[k], status[k] = parse_read_reply(self.device, triple,
+                                                                   lambda: self._describe_range(deadline))
             except ProtocolError as e:
                 why = str(e).removeprefix(self.device + ": ")
                 raise ProtocolError(self.device, f"reading {k + 1} of {n} in 'TRAC:DATA?' is bad: {why}") from e
             except OverRangeError as e:
-                raise OverRangeError(self.device, f"buffered reading {k + 1} of {n}: {str(e).removeprefix(self.device + ': ')}") from e
+                raise OverRangeError(self.device, f"buffered reading {k + 1} of {n}: "
+                                                  f"{str(e).removeprefix(self.device + ': ')}") from e
         return BufferedReadings(values=values, t_s=stamps, unit="A", status=status, interval_s=dt, host_time_s=host_t0,
-                                meta={"range_a": self._range, "nplc": self._nplc, "zero_corrected": self._zero_corrected},
+                                meta={"range_a": self._range, "nplc": self._nplc,
+                                      "zero_corrected": self._zero_corrected},
                                 t0_s=host_t0 + transfer + integration, integration_s=integration,
                                 time_uncertainty_s=transfer)
 
@@ -527,7 +544,8 @@ class Keithley6485(LineInstrument):
         end = time.monotonic() + timeout
         while not raw.endswith(b"\n"):
             if len(raw) > limit:
-                raise ProtocolError(self.device, f"'TRAC:DATA?' reply longer than {limit} bytes for {n} readings: {bytes(raw[:60])!r}...")
+                raise ProtocolError(self.device, f"'TRAC:DATA?' reply longer than {limit} bytes for {n} readings: "
+                                                 f"{bytes(raw[:60])!r}...")
             if time.monotonic() >= end:
                 raise DeviceTimeoutError(self.device, f"'TRAC:DATA?' for {n} readings incomplete after {timeout:.3g} s "
                                          f"({len(raw)} bytes received)")
@@ -538,7 +556,8 @@ class Keithley6485(LineInstrument):
         try:
             return raw.decode("ascii").strip()
         except UnicodeDecodeError as exc:
-            raise ProtocolError(self.device, f"'TRAC:DATA?' reply is not ASCII (garbled line?): {bytes(raw[:60])!r}...") from exc
+            raise ProtocolError(self.device, "'TRAC:DATA?' reply is not ASCII (garbled line?): "
+                                             f"{bytes(raw[:60])!r}...") from exc
 
     def _restore_trigger_model(self) -> None:
         """Back to one reading per trigger (what :meth:`read` expects), the buffer feed off."""
@@ -580,7 +599,8 @@ class Keithley6485(LineInstrument):
         match = [r for r in RANGES_A if math.isclose(value, r, rel_tol=_RANGE_REL_TOL)]
         if not match:
             allowed = ", ".join(f"{r:g}" for r in RANGES_A)
-            raise ValueError(f"{self.device}: range {value:g} A is not one of the instrument's ranges [{allowed}] A (or 'auto')")
+            raise ValueError(f"{self.device}: range {value:g} A is not one of the instrument's ranges "
+                             f"[{allowed}] A (or 'auto')")
         rng = match[0]
         deadline = self._deadline(timeout_s)
         with self._lock:
@@ -654,7 +674,8 @@ class Keithley6485(LineInstrument):
         one conversion, so ``timeout_s`` must cover the default integration time.
         The instrument is reset (``*RST``): NPLC returns to its default.
         """
-        steps = ("*RST", "SYST:ZCH ON", "RANG 2e-9", "INIT", "SYST:ZCOR:ACQ", "SYST:ZCOR ON", "RANG:AUTO ON", "SYST:ZCH OFF")
+        steps = ("*RST", "SYST:ZCH ON", "RANG 2e-9", "INIT", "SYST:ZCOR:ACQ", "SYST:ZCOR ON", "RANG:AUTO ON",
+                 "SYST:ZCH OFF")
         deadline = self._deadline(timeout_s)
         with self._lock:
             self._forget()

@@ -74,7 +74,8 @@ def _arm_candidates(azimuth: np.ndarray, zenith: np.ndarray, allow_flip: bool) -
 
 def _pick(candidates: Sequence[Mapping[str, np.ndarray]], limits: Mapping[str, tuple[float, float]],
           prefer: Mapping[str, float],
-          reject: Callable[[dict[str, np.ndarray]], np.ndarray] | None = None) -> tuple[dict[str, np.ndarray], np.ndarray]:
+          reject: Callable[[dict[str, np.ndarray]], np.ndarray] | None = None
+          ) -> tuple[dict[str, np.ndarray], np.ndarray]:
     """Per element, the valid candidate nearest to ``prefer``; returns (joints, ok).
 
     ``reject(joints) -> bool array`` marks candidates that are not allowed (collisions)."""
@@ -134,7 +135,8 @@ def solve_joints(kinematics: str, phi_i: ArrayLike, theta_i: ArrayLike, phi_o: A
     reachable : ndarray of bool
     """
     prefer = dict(prefer or {})
-    phi_i, theta_i, phi_o, theta_o = np.broadcast_arrays(*(np.asarray(a, dtype=float) for a in (phi_i, theta_i, phi_o, theta_o)))
+    phi_i, theta_i, phi_o, theta_o = np.broadcast_arrays(*(np.asarray(a, dtype=float)
+                                                           for a in (phi_i, theta_i, phi_o, theta_o)))
     flip = {j: limits[j][0] < 0 for j in ("light_zenith", "detector_zenith")}
     if collisions and kinematics in KINEMATICS_JOINTS:
         # both arms together: a solution that collides must not hide one that does not
@@ -159,7 +161,8 @@ def solve_joints(kinematics: str, phi_i: ArrayLike, theta_i: ArrayLike, phi_o: A
         light, ok_l = _pick(rho_cands, limits, prefer)
         rho = np.where(ok_l, light["sample_rotation"], 0.0)
         det, ok_d = _pick([{"detector_azimuth": a, "detector_zenith": z}
-                           for a, z in _arm_candidates(wrap_deg(phi_o + rho), theta_o, flip["detector_zenith"])], limits, prefer)
+                           for a, z in _arm_candidates(wrap_deg(phi_o + rho), theta_o, flip["detector_zenith"])],
+                          limits, prefer)
         return {**light, **det}, ok_l & ok_d
     raise ValueError(f"unknown kinematics {kinematics!r} (expected one of {', '.join(KINEMATICS_JOINTS)})")
 
@@ -231,7 +234,8 @@ def classify(kinematics: str, geometry: Geometry, limits: Mapping[str, tuple[flo
     joints : {joint: ndarray}
         The chosen joint solution (NaN where none is within the limits).
     """
-    phi_i, theta_i, phi_o, theta_o = np.broadcast_arrays(*(np.asarray(a, dtype=float) for a in (phi_i, theta_i, phi_o, theta_o)))
+    phi_i, theta_i, phi_o, theta_o = np.broadcast_arrays(*(np.asarray(a, dtype=float)
+                                                           for a in (phi_i, theta_i, phi_o, theta_o)))
     joints, reachable = solve_joints(kinematics, phi_i, theta_i, phi_o, theta_o, limits, prefer)
     reason = np.zeros(phi_i.shape, dtype=np.int8)
     if geometry.collisions:

@@ -139,7 +139,8 @@ class BusMotion(BusCore):
 
     def _predict(self, servo: Servo, target_deg: float) -> float:
         """Profile time, seconds, from the last reading to ``target_deg``."""
-        return profile_time_s(servo.distance_ticks(target_deg), servo.effective_velocity_units, servo.acceleration_units)
+        return profile_time_s(servo.distance_ticks(target_deg), servo.effective_velocity_units,
+                              servo.acceleration_units)
 
     def _send_goals(self, servos: list[Servo], targets_deg: Mapping[str, float]) -> None:
         item = servos[0].table["Goal Position"]
@@ -157,7 +158,8 @@ class BusMotion(BusCore):
         for attempt in range(2):
             replies = sync_read(self._link, self.clock, item.address, item.size, servos)
             wrong = [s for s in servos if not replies[s.id][1] & ERR_ALERT
-                     and s.table.decode(item.address, replies[s.id][0])["Goal Position"] != s.goal_raw(targets_deg[s.name])]
+                     and s.table.decode(item.address, replies[s.id][0])["Goal Position"]
+                     != s.goal_raw(targets_deg[s.name])]
             if not wrong:
                 return
             if attempt == 0:
@@ -234,7 +236,8 @@ class BusMotion(BusCore):
             gap = self.poll_interval_s if now >= profile_end else min(WATCH_INTERVAL_S, profile_end - now)
             self._sleep(min(gap, deadline - now))
 
-    def _stalled(self, stalled: list[Servo], targets: Mapping[str, float], positions: Mapping[str, float]) -> MotionStalled:
+    def _stalled(self, stalled: list[Servo], targets: Mapping[str, float],
+                 positions: Mapping[str, float]) -> MotionStalled:
         """The error for axes that stand still short of their targets, with what their Torque
         Enable and Hardware Error Status read; they are stopped first (goal := present), so
         that a torque switched back on does not send them on alone."""
@@ -258,11 +261,12 @@ class BusMotion(BusCore):
             log.error("%s: could not stop the stalled axes: %s", self.device, exc)
         self._torque_off.update(s.name for s in torque_off)
         if torque_off:
-            return TorqueOff(self._names(stalled), f"cannot arrive, no progress for {STALL_S:g} s: {'; '.join(details)}; "
+            return TorqueOff(self._names(stalled), f"cannot arrive, no progress for {STALL_S:g} s: "
+                             f"{'; '.join(details)}; "
                              "the torque was switched off (by another program, or by hand?): opening the bus again "
                              "(any gonio command on the rig) switches it back on")
-        return MotionStalled(self._names(stalled), f"cannot arrive, no progress for {STALL_S:g} s: {'; '.join(details)}; "
-                             "blocked, or not following its goal?")
+        return MotionStalled(self._names(stalled), f"cannot arrive, no progress for {STALL_S:g} s: "
+                             f"{'; '.join(details)}; blocked, or not following its goal?")
 
     def _refuse_torque_off(self, servos: list[Servo]) -> None:
         """An axis a move found with its torque off has its Torque Enable read again before

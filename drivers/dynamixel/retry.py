@@ -127,8 +127,9 @@ class RetryPolicy:
             what: str = "transaction") -> tuple[T, int, int, int]:
         """Call ``attempt`` (one SDK exchange: value, comm result, status ERR byte) until it
         succeeds, fails in a way not worth retrying, or the attempts or the time run out;
-        ``drain(result)`` before every retry, with the failed attempt's result. Returns ``(value, result, err, attempts made)``: the
-        caller turns a result other than COMM_SUCCESS into its error.
+        ``drain(result)`` before every retry, with the failed attempt's result. Returns
+        ``(value, result, err, attempts made)``: the caller turns a result other than
+        COMM_SUCCESS into its error.
 
         ``attempts`` overrides :attr:`attempts` (a Sync Read's servos read alone get the ones
         left after the Sync Read); ``timeout_s`` bounds them in real time (:meth:`budget_s`).

@@ -81,7 +81,8 @@ class Servo:
             ticks = angle_to_ticks(self.cfg, getattr(self.cfg, key))
             if abs(ticks) > EXTENDED_POSITION_LIMIT_TICKS:
                 raise AxisConfigError(self.cfg.name, key, f"{getattr(self.cfg, key):g} deg is motor position "
-                                      f"{ticks} ticks, beyond the servo's ±{EXTENDED_POSITION_LIMIT_TICKS} (±256 turns)")
+                                      f"{ticks} ticks, beyond the servo's ±{EXTENDED_POSITION_LIMIT_TICKS} "
+                                      "(±256 turns)")
 
     @property
     def name(self) -> str:

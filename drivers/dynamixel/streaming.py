@@ -196,7 +196,8 @@ class BusStreaming(BusMotion):
             if len(together) >= 2 and path:
                 requested = {s.name: (float(both[s.name][0]) / velocity_unit_deg_s(s.cfg),
                                       float(both[s.name][1]) / acceleration_unit_deg_s2(s.cfg)) for s in together}
-                maxima = {s.name: (min(s.velocity_units, s.effective_velocity_units), s.acceleration_units) for s in together}
+                maxima = {s.name: (min(s.velocity_units, s.effective_velocity_units), s.acceleration_units)
+                          for s in together}
                 lead = max(requested, key=lambda k: requested[k][0])
                 units, _ = joint_profile_units(requested, maxima, {k: distances[k] for k in requested},
                                                {k: travel[k] for k in requested}, lead)

@@ -86,7 +86,8 @@ def profile_velocity_units(cfg: AxisConfig) -> int:
         honour (0 means "as fast as possible").
     """
     rpm = cfg.max_velocity_deg_s * abs(cfg.gear_ratio) / 6.0  # deg/s -> rev/min
-    return _limit_units(cfg, "max_velocity_deg_s", rpm, VELOCITY_UNIT_RPM, velocity_unit_deg_s(cfg), "velocity", "deg/s")
+    return _limit_units(cfg, "max_velocity_deg_s", rpm, VELOCITY_UNIT_RPM, velocity_unit_deg_s(cfg), "velocity",
+                        "deg/s")
 
 
 def profile_acceleration_units(cfg: AxisConfig) -> int:
