@@ -90,8 +90,9 @@ class AlwaysOnLight(ClosesSafely):
             (:class:`SerialShutter`) or block the beam by hand.
         """
         check_timeout(self.device, timeout_s)
-        raise DeviceError(self.device, "this light cannot be switched off (always on, no shutter): dark measurements are "
-                          "impossible; add a shutter or take dark readings with the beam blocked by hand")
+        raise DeviceError(self.device, "this light cannot be switched off (always on, no shutter): "
+                          "dark measurements are impossible; "
+                          "add a shutter or take dark readings with the beam blocked by hand")
 
     def is_on(self, timeout_s: float = 1.0) -> bool:
         check_timeout(self.device, timeout_s)

@@ -28,7 +28,8 @@ def trapezoid_time_s(distance: ArrayLike, v_max: ArrayLike, a_max: ArrayLike) ->
     return np.where(triangle, 2.0 * np.sqrt(d / a), d / v + v / a)
 
 
-def trapezoid_corners(distance: ArrayLike, v_max: ArrayLike, a_max: ArrayLike) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def trapezoid_corners(distance: ArrayLike, v_max: ArrayLike,
+                      a_max: ArrayLike) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The corners of a rest-to-rest move over ``distance``, vectorized: ``(t_acc, t_total,
     v_peak)`` — the acceleration ends at ``t_acc`` [s], the deceleration starts at ``t_total −
     t_acc`` and ends the move at ``t_total`` (:func:`trapezoid_time_s`), and ``v_peak`` is the

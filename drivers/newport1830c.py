@@ -176,7 +176,8 @@ class Newport1830CError(HardwareFault):
 
     def __init__(self, device: str, command: str, status: int) -> None:
         self.command, self.status = command, status
-        what = " and ".join(w for b, w in ((ST_PARAM_ERR, "parameter error"), (ST_CMD_ERR, "command error")) if status & b)
+        what = " and ".join(w for b, w in ((ST_PARAM_ERR, "parameter error"), (ST_CMD_ERR, "command error"))
+                            if status & b)
         super().__init__(device, f"status byte {status} reports {what} after {command!r}")
 
 
@@ -335,13 +336,14 @@ class Newport1830C(LineInstrument):
                         raise
                     # The deadline passed during the look after a busy one: still busy, as far
                     # as anyone can tell (which look ran out of time depends on the machine).
-                    raise DeviceTimeoutError(self.device, f"still busy (auto-ranging or settling) after {timeout_s:g} s; "
-                                                          f"status byte {busy_st}") from exc
+                    raise DeviceTimeoutError(self.device, "still busy (auto-ranging or settling) after "
+                                                          f"{timeout_s:g} s; status byte {busy_st}") from exc
                 if st & (ST_SATURATED | ST_OVER_RANGE):
                     self._line.write_line("C")
                     what = "saturates the detector" if st & ST_SATURATED else "exceeds the range"
                     raise OverRangeError(self.device,
-                                         f"input {what} ({value:g} W shown) on {self._describe_range(deadline)}; status byte {st}")
+                                         f"input {what} ({value:g} W shown) on {self._describe_range(deadline)}; "
+                                         f"status byte {st}")
                 if st & (ST_PARAM_ERR | ST_CMD_ERR):
                     self._line.write_line("C")
                     raise Newport1830CError(self.device, "D?", st)
@@ -349,12 +351,14 @@ class Newport1830C(LineInstrument):
                     break
                 busy_st = st
                 if time.monotonic() + self.busy_poll_s >= deadline:
-                    raise DeviceTimeoutError(self.device, f"still busy (auto-ranging or settling) after {timeout_s:g} s; status byte {st}")
+                    raise DeviceTimeoutError(self.device, "still busy (auto-ranging or settling) after "
+                                                          f"{timeout_s:g} s; status byte {st}")
                 self.clock.sleep(self.busy_poll_s)
             if not math.isfinite(value):
                 raise ProtocolError(self.device, f"reading {value!r} is not finite")
             return Reading(value=value, unit="W", time_s=self.clock.now(),
-                           meta={"status": st, "range": self._range, "wavelength_nm": self._wavelength_nm, "filter": self._filter})
+                           meta={"status": st, "range": self._range, "wavelength_nm": self._wavelength_nm,
+                                 "filter": self._filter})
 
     # -- readings at the fastest rate (fly scans) ------------------------------------------------
     def read_buffered(self, count: int, interval_s: float, timeout_s: float | None = None) -> BufferedReadings:
@@ -401,7 +405,8 @@ class Newport1830C(LineInstrument):
         n = self._buffered_count(count, BUFFERED_MAX)
         dt = float(interval_s)
         if not (math.isfinite(dt) and self.sample_period_s * (1 - 1e-9) <= dt <= BUFFERED_INTERVAL_MAX_S):
-            exc = LimitError(self.device, "buffered reading interval", dt, self.sample_period_s, BUFFERED_INTERVAL_MAX_S, "s")
+            exc = LimitError(self.device, "buffered reading interval", dt, self.sample_period_s,
+                             BUFFERED_INTERVAL_MAX_S, "s")
             exc.args = (f"{exc.args[0]} (the meter shows a new reading once per sample period, "
                         f"{self.sample_period_s:g} s)",)
             raise exc
@@ -464,7 +469,8 @@ class Newport1830C(LineInstrument):
                 value = parse_power(self.device, reply)
                 st = self.status(min(self.timeout_s, self._left(deadline)))
             except (DeviceTimeoutError, ProtocolError) as e:
-                raise type(e)(self.device, f"buffered reading {k + 1} of {n}: {str(e).removeprefix(self.device + ': ')}") from e
+                raise type(e)(self.device, f"buffered reading {k + 1} of {n}: "
+                                           f"{str(e).removeprefix(self.device + ': ')}") from e
             if st & (ST_SATURATED | ST_OVER_RANGE):
                 self._line.write_line("C")
                 what = "saturates the detector" if st & ST_SATURATED else "exceeds the range"
@@ -523,7 +529,8 @@ class Newport1830C(LineInstrument):
         if not (math.isfinite(value) and lo <= value <= hi):
             raise LimitError(self.device, "wavelength", value, lo, hi, "nm")
         if not value.is_integer():
-            raise ValueError(f"{self.device}: wavelength {value:g} nm must be a whole number of nm (the meter takes integers)")
+            raise ValueError(f"{self.device}: wavelength {value:g} nm must be a whole number of nm "
+                             "(the meter takes integers)")
         n = int(value)
         with self._lock:
             back = self._set("W", n, timeout_s)

@@ -69,7 +69,8 @@ class Holder:
     since: str
 
     def describe(self) -> str:
-        """E.g. ``PID 4242 (gonio run paint.toml --rig bench.toml --out runs/paint) since 2025-06-01T10:00:00+02:00``."""
+        """E.g. ``PID 4242 (gonio run paint.toml --rig bench.toml --out runs/paint) since
+        2025-06-01T10:00:00+02:00``."""
         if self.pid is None:
             return "another process (it has not recorded who it is yet)"
         return f"PID {self.pid} ({self.command}) since {self.since}"

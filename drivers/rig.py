@@ -52,8 +52,8 @@ driver = "always-on"            # serial-shutter
 Loaded into frozen dataclasses, validated on load: every error names the file, the key and
 what was expected; unknown keys are errors, said before any other (with the key they most
 resemble); every bus and device has a serial port of its own; ``[geometry]`` lengths are in
-metres, at most 10 m (a distance) and 0.5 m (the aperture), so millimetres are caught. Nothing here opens a port: that is
-:func:`acquisition.run.bench.open_bench`'s job.
+metres, at most 10 m (a distance) and 0.5 m (the aperture), so millimetres are caught. Nothing
+here opens a port: that is :func:`acquisition.run.bench.open_bench`'s job.
 """
 
 from __future__ import annotations
@@ -70,7 +70,8 @@ from .dynamixel.control_table import MODELS as SERVO_MODELS
 from .rig_geometry import KINEMATICS_JOINTS as KINEMATICS_AXES
 from .rig_geometry import CollisionRule, Geometry
 
-AXIS_NAMES = ("light_azimuth", "light_zenith", "detector_azimuth", "detector_zenith", "sample_rotation", "sample_changer")
+AXIS_NAMES = ("light_azimuth", "light_zenith", "detector_azimuth", "detector_zenith", "sample_rotation",
+              "sample_changer")
 #: The sample changer's axis: not a joint of the kinematics; its positions are in ``[changer]``.
 CHANGER_AXIS = "sample_changer"
 
@@ -266,15 +267,18 @@ def parse_rig(data: Mapping[str, Any], path: str | Path = "<rig>") -> RigConfig:
     needed = KINEMATICS_AXES[kinematics]
     missing = [a for a in needed if a not in axes]
     if missing:
-        raise ConfigError(path, "axes", f"kinematics {kinematics!r} needs [axes.{missing[0]}] (needs {', '.join(needed)})")
+        raise ConfigError(path, "axes", f"kinematics {kinematics!r} needs [axes.{missing[0]}] "
+                                        f"(needs {', '.join(needed)})")
     extra = [a for a in axes if a not in needed and a != CHANGER_AXIS]
     if extra:
-        raise ConfigError(path, f"axes.{extra[0]}", f"is not a joint of kinematics {kinematics!r} (joints: {', '.join(needed)})")
+        raise ConfigError(path, f"axes.{extra[0]}", f"is not a joint of kinematics {kinematics!r} "
+                                                    f"(joints: {', '.join(needed)})")
     ids: dict[tuple[str, int], str] = {}
     for cfg in axes.values():
         other = ids.setdefault((cfg.bus, cfg.id), cfg.name)
         if other != cfg.name:
-            raise ConfigError(path, f"axes.{cfg.name}.id", f"{cfg.id} is already used by axes.{other} on bus {cfg.bus!r}")
+            raise ConfigError(path, f"axes.{cfg.name}.id",
+                              f"{cfg.id} is already used by axes.{other} on bus {cfg.bus!r}")
 
     changer = _changer(doc, axes)
     detector = _device(doc, "detector", DETECTOR_DRIVERS)
@@ -405,8 +409,9 @@ def _device(doc: Table, role: str, drivers: Mapping[str, Mapping[str, tuple[type
         if not (rng == "auto" or (isinstance(rng, (int, float)) and not isinstance(rng, bool) and rng > 0)):
             raise t.error("range", f'expected "auto" or a current range in A (e.g. 2e-9); got {rng!r}')
     if driver == "newport1830c" and not 0 < options["sample_period_s"] <= NEWPORT_SAMPLE_PERIOD_MAX_S:
-        raise t.error("sample_period_s", f"must lie in (0, {NEWPORT_SAMPLE_PERIOD_MAX_S:g}] s (the meter's sample period, "
-                                         f"0.04 s by default); got {options['sample_period_s']!r}")
+        raise t.error("sample_period_s", f"must lie in (0, {NEWPORT_SAMPLE_PERIOD_MAX_S:g}] s "
+                                         "(the meter's sample period, 0.04 s by default); "
+                                         f"got {options['sample_period_s']!r}")
     for key, value in options.items():
         if key.endswith(("_a_per_w", "_m2", "_s", "_w_sr")) and value is not None and value < 0:
             raise t.error(key, f"must be >= 0; got {value!r}")
@@ -424,7 +429,8 @@ def _device(doc: Table, role: str, drivers: Mapping[str, Mapping[str, tuple[type
             raise t.error("nplc", f"must lie in [{low:g}, {high:g}] power-line cycles (the Keithley 6485's range at "
                                   f"line_frequency_hz = {mains}); got {options['nplc']!r}")
     if driver == "opencv" and not isinstance(options["device"], (int, str)):
-        raise t.error("device", f"expected a camera index (integer) or a device path (string); got {options['device']!r}")
+        raise t.error("device", "expected a camera index (integer) or a device path (string); "
+                                f"got {options['device']!r}")
     if driver == "raw-tether":
         if options["mode"] not in ("folder", "gphoto2"):
             raise t.error("mode", f"expected 'folder' or 'gphoto2'; got {options['mode']!r}")
@@ -449,7 +455,8 @@ def _baudrates(driver: str) -> tuple[int, ...]:
 
 def dump_rig(rig: RigConfig) -> str:
     """The rig as TOML text that :func:`load_rig` reads back to an equal :class:`RigConfig`."""
-    lines = ["[rig]", f"name = {_toml(rig.name)}", f"kinematics = {_toml(rig.kinematics)}", f"settle_s = {_toml(rig.settle_s)}"]
+    lines = ["[rig]", f"name = {_toml(rig.name)}", f"kinematics = {_toml(rig.kinematics)}",
+             f"settle_s = {_toml(rig.settle_s)}"]
     for bus in rig.buses.values():
         lines += ["", f"[bus.{bus.name}]", f"driver = {_toml(bus.driver)}", f"baudrate = {bus.baudrate}"]
         if bus.port is not None:

@@ -200,13 +200,15 @@ class SerialLine:
                 if len(self._pending) > MAX_LINE_BYTES:
                     head = bytes(self._pending[:60])
                     self._pending.clear()
-                    raise ProtocolError(self.device, f"reply longer than {MAX_LINE_BYTES} bytes without a terminator: {head!r}...")
+                    raise ProtocolError(self.device, f"reply longer than {MAX_LINE_BYTES} bytes without a terminator: "
+                                                     f"{head!r}...")
                 if time.monotonic() >= deadline:
                     partial = bytes(self._pending)
                     self._pending.clear()
                     got = f"; received only {partial!r}" if partial else ""
                     raise DeviceTimeoutError(self.device,
-                                             f"no reply line on {self.port!r} within {timeout_s:g} s waiting for {waiting_for}{got}")
+                                             f"no reply line on {self.port!r} within {timeout_s:g} s "
+                                             f"waiting for {waiting_for}{got}")
                 try:
                     chunk = ser.read(ser.in_waiting or 1)
                 except (serial.SerialException, OSError) as exc:
@@ -269,5 +271,6 @@ def _close_spy_log(ser: object) -> None:
     (a ResourceWarning) per port; stderr, its default, is left alone.
     """
     out = getattr(getattr(ser, "formatter", None), "output", None)
-    if out is not None and out not in (sys.stderr, sys.stdout, sys.__stderr__, sys.__stdout__) and hasattr(out, "close"):
+    if (out is not None and out not in (sys.stderr, sys.stdout, sys.__stderr__, sys.__stdout__)
+            and hasattr(out, "close")):
         out.close()
