@@ -40,12 +40,14 @@ def photocell_model(rig: RigConfig) -> PhotocellModel:
 
 def lamp_model(rig: RigConfig) -> LampModel:
     light = rig.light
-    return LampModel(**_options(LampModel, light.options)) if light is not None and light.driver == "simulated" else LampModel()
+    return (LampModel(**_options(LampModel, light.options)) if light is not None and light.driver == "simulated"
+            else LampModel())
 
 
 def simulated_world(rig: RigConfig, clock: VirtualClock | None = None) -> World:
     sample = sample_from_table(rig.sample, rig.path)
-    return World(rig.kinematics, rig.axes, rig.geometry, sample, clock or VirtualClock(), lamp_model(rig), rig.settle_s, rig.changer)
+    return World(rig.kinematics, rig.axes, rig.geometry, sample, clock or VirtualClock(), lamp_model(rig), rig.settle_s,
+                 rig.changer)
 
 
 class _WorldModel:
@@ -94,7 +96,8 @@ def simulated_camera(world: World, rig: RigConfig, folder):
         return pose, PointLight(directions(phi_i, theta_i) * g.light_distance_m, intensity)
 
     camera = SimulatedCamera(_WorldModel(world), pose_source, world.clock,
-                             intrinsics=Intrinsics.centred(o.get("width", 320), o.get("height", 240), o.get("focal_px", 1200.0)),
+                             intrinsics=Intrinsics.centred(o.get("width", 320), o.get("height", 240),
+                                                           o.get("focal_px", 1200.0)),
                              folder=folder, output="dng", seed=world.sample.seed, name="simulated",
                              sample_size_m=o.get("sample_size_m", 0.05), readout_s=o.get("readout_s", 0.05))
     return camera

@@ -121,7 +121,8 @@ class SimulatedCamera:
         self.model, self.pose_source, self.clock = model, pose_source, clock
         self.intrinsics = intrinsics or Intrinsics.centred(320, 240, 400.0)
         if output == "dng" and (self.intrinsics.width % 2 or self.intrinsics.height % 2):
-            raise ValueError(f"{self._device}: DNG output needs an even image size, got {self.intrinsics.width}x{self.intrinsics.height}")
+            raise ValueError(f"{self._device}: DNG output needs an even image size, "
+                             f"got {self.intrinsics.width}x{self.intrinsics.height}")
         self.sensor, self.output, self.seed = sensor, output, int(seed)
         self.folder = None if folder is None else Path(folder)
         self.sample_size_m, self.vignetting = float(sample_size_m), vignetting
@@ -130,7 +131,8 @@ class SimulatedCamera:
         self.gain_limits = (float(gain_limits[0]), float(gain_limits[1]))
         self.readout_s, self.gamma_8bit = float(readout_s), float(gamma_8bit)
         self.texture, self.supersample = texture, supersample
-        self._settings = _Settings(min(max(1e-2, self.exposure_limits_s[0]), self.exposure_limits_s[1]), self.gain_limits[0])
+        self._settings = _Settings(min(max(1e-2, self.exposure_limits_s[0]), self.exposure_limits_s[1]),
+                                   self.gain_limits[0])
         self._closed = False
         self._count = 0
         self._cache: tuple[tuple[bytes, int], RenderResult, np.ndarray] | None = None
@@ -211,8 +213,9 @@ class SimulatedCamera:
         duration_s = frames * (exposure_s + self.readout_s)
         if duration_s > timeout_s:
             self.clock.sleep(timeout_s)
-            raise DeviceTimeoutError(self._device, f"{frames} frame(s) of {exposure_s:g} s + {self.readout_s:g} s readout "
-                                                   f"need {duration_s:g} s, more than the timeout {timeout_s:g} s")
+            raise DeviceTimeoutError(self._device, f"{frames} frame(s) of {exposure_s:g} s "
+                                                   f"+ {self.readout_s:g} s readout need {duration_s:g} s, "
+                                                   f"more than the timeout {timeout_s:g} s")
         pose, light = self._scene()
         scene_key = _scene_key(pose, light)
         # a swapped sample (e.g. a white reference behind a proxy's ``current``) re-renders
@@ -261,7 +264,8 @@ class SimulatedCamera:
                      "channel_order": "gray" if self.sensor.cfa_pattern is None else "BGR",
                      "full_scale": 65535.0 if self.output == "frame16" else 255.0})
         if self.output == "frame8":
-            meta["response"] = f"v = round(255 * x**(1/{self.gamma_8bit:g})), x linear in [0, 1] (simulator.sensor.encode_8bit)"
+            meta["response"] = (f"v = round(255 * x**(1/{self.gamma_8bit:g})), x linear in [0, 1] "
+                                "(simulator.sensor.encode_8bit)")
         return Frame(data=data, exposure_s=exposure_s, gain=gain, time_s=self.clock.now(), meta=meta)
 
     def _scene(self) -> tuple[CameraPose, PointLight | None]:

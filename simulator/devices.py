@@ -147,7 +147,8 @@ class World:
         in the sample's place; each reference measurement gets its own noise."""
         from processing.models import Lambert
 
-        return Sample(Lambert(reflectance), self._sample.seed + 1_000_003 * (ordinal + 1), f"white reference {reflectance:g}")
+        return Sample(Lambert(reflectance), self._sample.seed + 1_000_003 * (ordinal + 1),
+                      f"white reference {reflectance:g}")
 
     def mount(self, model, description: str) -> None:
         """Put a sample of the BRDF ``model`` on the holder, with the present sample's noise."""
@@ -194,7 +195,8 @@ class World:
 
     def configuration_deg(self) -> tuple[float, float, float, float]:
         """(φi, θi, φo, θo) [deg] of the arms' present (physical) positions."""
-        phi_i, theta_i, phi_o, theta_o = (float(v) for v in joints_to_angles(self.kinematics, self.physical_joints_deg()))
+        phi_i, theta_i, phi_o, theta_o = (float(v)
+                                          for v in joints_to_angles(self.kinematics, self.physical_joints_deg()))
         return phi_i, theta_i, phi_o, theta_o
 
     def irradiance_w_m2(self) -> float:
@@ -518,7 +520,8 @@ class SimulatedPhotocell:
         visit = (self.world.moves, config, self.world.light_on, self.world.sample.seed)
         if visit != self._visit:
             self._visit, self._index = visit, 0
-        mean = photocurrent_a(self.world.sample.model, self.world.geometry, self.cell, *config, self.world.irradiance_w_m2())
+        mean = photocurrent_a(self.world.sample.model, self.world.geometry, self.cell, *config,
+                              self.world.irradiance_w_m2())
         value = noisy_current_a(mean, self.cell, self.world.sample.seed, *config, index=self._index)
         self._index += 1
         return float(value), config
@@ -530,7 +533,8 @@ class SimulatedPhotocell:
         cell = self.cell
         duration = cell.integration_s + cell.readout_s
         if duration > timeout_s:
-            raise DeviceTimeoutError(f"detector {self.name}", f"a reading takes {duration:g} s, more than the timeout {timeout_s:g} s")
+            raise DeviceTimeoutError(f"detector {self.name}",
+                                     f"a reading takes {duration:g} s, more than the timeout {timeout_s:g} s")
         current, config = self.current_a()  # the irradiance at the start of the integration
         value, rng, over = meter_reading_a(current, cell.range_a)
         self.world.clock.sleep(duration)
@@ -615,7 +619,8 @@ class SimulatedPhotocell:
         world.clock.sleep(n * dt)
         if np.any(out.over_range):
             k = int(np.flatnonzero(out.over_range)[0])
-            raise OverRangeError(where, f"buffered reading {k + 1} of {n}: reading over range (> {float(out.range_a[k]):g} A)")
+            raise OverRangeError(where, f"buffered reading {k + 1} of {n}: "
+                                        f"reading over range (> {float(out.range_a[k]):g} A)")
         extra: dict[str, Any] = {}
         names = {f.name for f in dataclasses.fields(BufferedReadings)}
         if "t0_s" in names:  # t_s == 0 is the end of the first window (drivers.roles.BufferedReadings)

@@ -218,7 +218,8 @@ def aperture_nodes(scale_deg: float, half_angle_rad: float, most: tuple[int, int
     x = math.degrees(half_angle_rad) / float(scale_deg)
     if x <= 0:
         return 1, 4
-    n_r = next((n for n in range(1, most[0]) if 2 * n * math.log(x) - math.lgamma(2 * n + 1) < math.log(NODE_TOLERANCE)),
+    n_r = next((n for n in range(1, most[0])
+                if 2 * n * math.log(x) - math.lgamma(2 * n + 1) < math.log(NODE_TOLERANCE)),
                most[0])
     n_psi = next((n for n in range(4, most[1], 2) if n * math.log(x) - math.lgamma(n + 1) < math.log(NODE_TOLERANCE)),
                  most[1])
@@ -237,7 +238,8 @@ class _Paths:
     positions: Callable[..., dict[str, np.ndarray]]  # t (k, ...), rows (k,) or None -> {joint: array (k, ...)}
     fraction: Callable[..., np.ndarray]  # t (k, ...), rows (k,) or None -> s (k, ...)
     kinks: Callable[[np.ndarray], np.ndarray]  # t_a (n,) -> clock times (n, K) where the acceleration jumps
-    accelerating: Callable[[np.ndarray, np.ndarray], np.ndarray]  # t (k,), rows (k,) -> bool (k,): a piece with s(t) quadratic
+    # t (k,), rows (k,) -> bool (k,): a piece with s(t) quadratic
+    accelerating: Callable[[np.ndarray, np.ndarray], np.ndarray]
 
 
 def _segment_paths(segments: Sequence[FlySegment], seg_index: np.ndarray, t0: np.ndarray,
@@ -444,7 +446,8 @@ def _readings(model, geometry, cell: PhotocellModel, kinematics, axes, true_zero
     value, rng, over = meter_reading_a(current, cell.range_a)
     sigma = np.sqrt(shot**2 + cell.read_noise_a**2)
     centroid, variance = path_moments(paths.fraction, t3[:, 0], t3[:, 2], paths.kinks(t_a))
-    return FlyReadings(s_centroid=centroid, s_variance=variance, segment=np.zeros(len(t_a), dtype=np.int64), index=np.arange(len(t_a)),
+    return FlyReadings(s_centroid=centroid, s_variance=variance, segment=np.zeros(len(t_a), dtype=np.int64),
+                       index=np.arange(len(t_a)),
                        t_start_s=t3[:, 0],
                        t_end_s=t3[:, 2], s=np.asarray(paths.fraction(t3), dtype=float), joints_deg=joints3,
                        angles_deg=ang3, mean_a=mean, sigma_a=sigma, current_a=np.asarray(value, dtype=float),
@@ -590,7 +593,8 @@ def simulate_segments(world, cell: PhotocellModel, segments: Sequence[FlySegment
         raise ValueError(f"simulate_segments: count must be >= 1 per segment, got {counts.min()}")
     _check_interval(interval_s, cell.integration_s, "simulate_segments")
     t_move = np.broadcast_to(np.asarray(t_start_s, dtype=float), (n_seg,)).copy()
-    t_buf = t_move.copy() if t_buffer_s is None else np.broadcast_to(np.asarray(t_buffer_s, dtype=float), (n_seg,)).copy()
+    t_buf = (t_move.copy() if t_buffer_s is None
+             else np.broadcast_to(np.asarray(t_buffer_s, dtype=float), (n_seg,)).copy())
     seg_index = np.repeat(np.arange(n_seg), counts)
     first = np.cumsum(counts) - counts
     index = np.arange(int(counts.sum())) - np.repeat(first, counts)

@@ -123,7 +123,8 @@ def photocurrent_a(model, geometry: Geometry, cell: PhotocellModel, phi_i, theta
     return cell.responsivity_a_per_w * power_w + cell.dark_current_a
 
 
-def noisy_current_a(mean_a, cell: PhotocellModel, seed: int | np.ndarray, phi_i, theta_i, phi_o, theta_o, index=0) -> np.ndarray:
+def noisy_current_a(mean_a, cell: PhotocellModel, seed: int | np.ndarray, phi_i, theta_i, phi_o, theta_o,
+                    index=0) -> np.ndarray:
     """The current [A] with shot and read noise keyed by (seed, configuration, repeat index)."""
     mean_a = np.asarray(mean_a, dtype=float)
     h = configuration_hash(seed, phi_i, theta_i, phi_o, theta_o, index)

@@ -112,7 +112,8 @@ class CameraPose:
             raise ValueError("camera pose: rotation and position_m must be finite")
         err = float(np.abs(r @ r.T - np.eye(3)).max())
         if err > ROTATION_TOLERANCE or np.linalg.det(r) < 0:
-            raise ValueError(f"camera pose: rotation is not a proper rotation (|R Rᵀ − 1| = {err:.3g}, det = {np.linalg.det(r):.3g})")
+            raise ValueError("camera pose: rotation is not a proper rotation "
+                             f"(|R Rᵀ − 1| = {err:.3g}, det = {np.linalg.det(r):.3g})")
         r.flags.writeable = False
         c.flags.writeable = False
         object.__setattr__(self, "rotation", r)

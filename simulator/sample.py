@@ -56,12 +56,14 @@ def sample_from_table(table: Mapping[str, Any] | None, path: str = "<rig>") -> S
         try:
             table["ior"] = np.asarray(table.get("ior", 1.0), dtype=float) + 1j * np.asarray(imag, dtype=float)
         except (TypeError, ValueError):
-            raise ConfigError(path, "sample.ior_imag", f"expected a number or an array of numbers; got {imag!r}") from None
+            raise ConfigError(path, "sample.ior_imag",
+                              f"expected a number or an array of numbers; got {imag!r}") from None
     params = inspect.signature(cls).parameters
     for key in table:
         if key not in params:
-            raise ConfigError(path, f"sample.{key}", f"is not a parameter of {name}{did_you_mean(key, [*params, 'seed'])} "
-                                                     f"(parameters: {', '.join(params)}, seed)")
+            raise ConfigError(path, f"sample.{key}",
+                              f"is not a parameter of {name}{did_you_mean(key, [*params, 'seed'])} "
+                              f"(parameters: {', '.join(params)}, seed)")
     missing = [p for p, spec in params.items() if spec.default is inspect.Parameter.empty and p not in table]
     if missing:
         raise ConfigError(path, f"sample.{missing[0]}", f"is required by {name}")
@@ -98,4 +100,5 @@ def _merl_sample(table: dict, path: str) -> Sample:
         from processing.isotropic import IsotropicTable
 
         model = IsotropicTable.from_merl(model, "linear")
-    return Sample(model, int(seed), f"MERL {full.name}" + (" (linear between bins)" if interpolation == "linear" else ""))
+    return Sample(model, int(seed),
+                  f"MERL {full.name}" + (" (linear between bins)" if interpolation == "linear" else ""))

@@ -93,14 +93,16 @@ class Sensor:
 
     def __post_init__(self) -> None:
         if self.cfa_pattern is not None and self.cfa_pattern.upper() not in CFA_PATTERNS:
-            raise ValueError(f"sensor: cfa_pattern must be one of {', '.join(CFA_PATTERNS)} or None, got {self.cfa_pattern!r}")
+            raise ValueError(f"sensor: cfa_pattern must be one of {', '.join(CFA_PATTERNS)} or None, "
+                             f"got {self.cfa_pattern!r}")
         if self.cfa_pattern is not None:
             object.__setattr__(self, "cfa_pattern", self.cfa_pattern.upper())
         if not (isinstance(self.white_level_dn, (int, np.integer)) and 0 < self.white_level_dn <= 65535):
             raise ValueError(f"sensor: white_level_dn must be an integer in (0, 65535], got {self.white_level_dn!r}")
         black = self.black_levels()
         if np.any(black < 0) or np.any(black >= self.white_level_dn):
-            raise ValueError(f"sensor: black levels {black.tolist()} must lie in [0, white level {self.white_level_dn})")
+            raise ValueError(f"sensor: black levels {black.tolist()} "
+                             f"must lie in [0, white level {self.white_level_dn})")
         sens = np.asarray(self.sensitivity, dtype=float)
         if sens.shape not in ((), (3,)) or np.any(~np.isfinite(sens)) or np.any(sens < 0):
             raise ValueError(f"sensor: sensitivity must be one or 3 finite values >= 0, got {self.sensitivity!r}")
@@ -119,7 +121,8 @@ class Sensor:
         if b.ndim == 0:
             return np.full(4, float(b))
         if b.shape != (4,):
-            raise ValueError(f"sensor: black_level_dn must be one value or 4 (one per 2×2 position), got {self.black_level_dn!r}")
+            raise ValueError("sensor: black_level_dn must be one value or 4 (one per 2×2 position), "
+                             f"got {self.black_level_dn!r}")
         return b
 
     def black_map(self, height: int, width: int) -> np.ndarray:
