@@ -69,7 +69,8 @@ def destuff(body: bytes) -> bytes:
     i = 0
     while i < len(body):
         out.append(body[i])
-        if body[i] == 0xFD and out[-3:-1] == b"\xff\xff" and len(out) >= 3 and i + 1 < len(body) and body[i + 1] == 0xFD:
+        if (body[i] == 0xFD and out[-3:-1] == b"\xff\xff" and len(out) >= 3
+                and i + 1 < len(body) and body[i + 1] == 0xFD):
             i += 1  # skip the stuffing byte
         i += 1
     return bytes(out)

@@ -85,7 +85,8 @@ class SimServo:
     """
 
     def __init__(self, dxl_id: int, model: str = "XM430-W350", *, firmware: int = 46, position_ticks: int = 0,
-                 temperature_C: float = 32.0, voltage_V: float | None = None, registers: Mapping[str, int] | None = None):
+                 temperature_C: float = 32.0, voltage_V: float | None = None,
+                 registers: Mapping[str, int] | None = None):
         self.table = model_table(model)
         self.mem = bytearray(self.table.size)
         for item in self.table.items:
@@ -174,7 +175,8 @@ class SimServo:
         self._set("Moving Status", (kind << 4) | (0b10 if moving else 0) | int(arrived))
         self._set("Realtime Tick", int(now * 1000) % 32768)
         if self.profile is not None:
-            self._set("Position Trajectory", round(self.profile.at(now)[0]) - self.count_base + self.get("Homing Offset"))
+            self._set("Position Trajectory",
+                      round(self.profile.at(now)[0]) - self.count_base + self.get("Homing Offset"))
 
     def _advance(self, now: float) -> None:
         if self.profile is not None:

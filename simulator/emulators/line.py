@@ -215,9 +215,11 @@ class LineEmulator(PtyEmulator):
             while pos < len(log_) and not (log_[pos].command == cmd and (any_reply or log_[pos].reply == reply)):
                 pos += 1
             if pos == len(log_):
-                shown = "\n".join(f"  {e.command!r} -> {e.reply!r}" + (f" [{e.fault}]" if e.fault else "") for e in log_)
+                shown = "\n".join(f"  {e.command!r} -> {e.reply!r}" + (f" [{e.fault}]" if e.fault else "")
+                                  for e in log_)
                 want = repr(cmd) if any_reply else f"{cmd!r} -> {reply!r}"
-                raise AssertionError(f"{self.name}: expected exchange {want} not found (in order); log:\n{shown or '  (empty)'}")
+                raise AssertionError(f"{self.name}: expected exchange {want} not found (in order); "
+                                     f"log:\n{shown or '  (empty)'}")
             pos += 1
 
 

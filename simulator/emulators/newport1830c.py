@@ -49,7 +49,8 @@ from .line import LineEmulator, takes_window, window_mean
 #: Samples an emulated meter remembers (its slow filter averages 16).
 _SAMPLES_KEPT = 64
 
-ST_PARAM_ERR, ST_CMD_ERR, ST_SATURATED, ST_OVER_RANGE, ST_MAV, ST_BUSY, ST_SRQ, ST_READ_DONE = (1 << i for i in range(8))
+(ST_PARAM_ERR, ST_CMD_ERR, ST_SATURATED, ST_OVER_RANGE, ST_MAV, ST_BUSY, ST_SRQ,
+ ST_READ_DONE) = (1 << i for i in range(8))
 N_RANGES = 8
 
 
