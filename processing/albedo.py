@@ -5,7 +5,8 @@ Phong exponent 1e6). This rule puts polar coordinates (α, β) around the axis o
 where the lobe is round (``model.albedo_space``): around the mirror direction r in ωo for
 Phong lobes (``"mirror"``), around n in half-vector space for microfacet lobes (``"half"``;
 ωo = 2(ωi·h)h − ωi, dωo = 4(ωi·h) dωh — in ωo space a grazing microfacet lobe is an
-ellipse squeezed by cos θi, which no polar grid around r resolves). In both, the horizon z(ωo) = 0 cuts each ring α = const in one symmetric
+ellipse squeezed by cos θi, which no polar grid around r resolves). In both, the horizon
+z(ωo) = 0 cuts each ring α = const in one symmetric
 arc |β| <= β_max(α), known in closed form. The integrand is therefore smooth on every
 ring, and Gauss–Legendre in β converges fast. In α the rule is composite Gauss–Legendre on
 panels whose widths double from :data:`FINEST_PANEL_RAD` up to π, so a lobe of any width
@@ -70,7 +71,8 @@ def directional_albedo(model: Any, wi: npt.ArrayLike, n: int = 24) -> np.ndarray
     result[nan] = np.nan
     todo = flat[above]
     if len(todo):
-        result[above] = np.concatenate([_albedo_batch(model, todo[i : i + _BATCH], int(n)) for i in range(0, len(todo), _BATCH)])
+        result[above] = np.concatenate([_albedo_batch(model, todo[i : i + _BATCH], int(n))
+                                        for i in range(0, len(todo), _BATCH)])
     return result.reshape(lead + result.shape[1:])
 
 

@@ -132,7 +132,8 @@ def capture_rate(files: Sequence[str | Path], exposures_s: Sequence[float], repe
     """
     exposures = np.asarray(exposures_s, dtype=float)
     if len(files) != len(exposures) * repeats:
-        return CaptureRate(np.full(repeats, np.nan), (f"expected {len(exposures) * repeats} files, found {len(files)}",), False)
+        return CaptureRate(np.full(repeats, np.nan),
+                           (f"expected {len(exposures) * repeats} files, found {len(files)}",), False)
     rates, problems = [], []
     merged = len(exposures) > 1
     box = _roi_box(settings.roi_fraction)

@@ -68,7 +68,8 @@ class BoardSpec:
         if not self.marker_m < self.square_m:
             raise ValueError(f"board: marker_m {self.marker_m!r} m must be smaller than square_m {self.square_m!r} m")
         if not re.fullmatch(r"DICT_[A-Z0-9_]+", str(self.dictionary)):
-            raise ValueError(f"board: dictionary {self.dictionary!r} is not a cv2.aruco dictionary name (e.g. DICT_5X5_100)")
+            raise ValueError(f"board: dictionary {self.dictionary!r} is not a cv2.aruco dictionary name "
+                             "(e.g. DICT_5X5_100)")
 
     @classmethod
     def parse(cls, size: str, square_m: float, marker_m: float, dictionary: str = "DICT_5X5_100",

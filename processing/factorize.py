@@ -302,7 +302,8 @@ def _factorize_2d(m: np.ndarray, terms: int | None, *, method: str, mask: np.nda
         if any(lost):
             log.info("factorize: %d row(s) and %d column(s) have no measured cell beside the empty ones: zero "
                      "textures there", *lost)
-        sub = _factorize_2d(m[np.ix_(rows, cols)], None if terms is None else min(int(terms), int(min(rows.sum(), cols.sum()))),
+        sub = _factorize_2d(m[np.ix_(rows, cols)],
+                            None if terms is None else min(int(terms), int(min(rows.sum(), cols.sum()))),
                             method=method, mask=None if mask is None else mask[np.ix_(rows, cols)],
                             empty=empty[np.ix_(rows, cols)], empty_as=empty_as, seed=seed, target_error=target_error,
                             nonnegative=nonnegative, log_domain=log_domain, epsilon=epsilon, oversampling=oversampling,

@@ -304,7 +304,8 @@ def plot_error_vs_time(runs: Sequence[Run], path: str | os.PathLike[str]) -> lis
                               label=method if method not in labelled else None, color=f"C{k % 10}")
             labelled.add(method)
             for x, y, jj in zip(t[ok], e[ok], j[ok]):
-                ax.annotate(f"{jj}", (x, y), textcoords="offset points", xytext=(4, 3), fontsize=7, color=line.get_color())
+                ax.annotate(f"{jj}", (x, y), textcoords="offset points", xytext=(4, 3), fontsize=7,
+                            color=line.get_color())
             drawn = True
         if not drawn:
             _empty(ax, "no run with a finite error and time")
@@ -484,7 +485,8 @@ def plot_tradeoff(rows: Sequence[Mapping[str, Any]], path: str | os.PathLike[str
     else:
         _empty(ax, "no setting was simulated")
     ax.margins(x=0.1)  # room for the labels of the outermost points
-    _finish(ax, "planned hardware time [h]", "relative reconstruction error", "Measurement time against reconstruction error")
+    _finish(ax, "planned hardware time [h]", "relative reconstruction error",
+            "Measurement time against reconstruction error")
     save_figure(fig, path)
     return notes
 

@@ -204,7 +204,8 @@ def fit_cook_torrance(wi: npt.ArrayLike, wo: npt.ArrayLike, f: npt.ArrayLike, *,
         if value not in allowed:
             raise ValueError(f"fit_cook_torrance: {key} must be one of {', '.join(allowed)}; got {value!r}")
     if fresnel == "conductor" and "ior" not in (fixed or {}):
-        raise ValueError("fit_cook_torrance: fresnel='conductor' needs the complex ior in fixed (e.g. fixed={'ior': 0.2 + 3j})")
+        raise ValueError("fit_cook_torrance: fresnel='conductor' needs the complex ior in fixed "
+                         "(e.g. fixed={'ior': 0.2 + 3j})")
     params = (
         _Param("kd", True, "linear", 0.0, np.inf),
         _Param("ks", True, "linear", 0.0, np.inf),
@@ -239,7 +240,8 @@ def _prepare(name: str, wi: npt.ArrayLike, wo: npt.ArrayLike, f: npt.ArrayLike, 
     wi = as_directions(wi, f"{name}: wi")
     wo = as_directions(wo, f"{name}: wo")
     if not np.all(np.isfinite(f)):
-        raise ValueError(f"{name}: f has {int((~np.isfinite(f)).sum())} non-finite value(s); drop or mask them before fitting")
+        raise ValueError(f"{name}: f has {int((~np.isfinite(f)).sum())} non-finite value(s); "
+                         "drop or mask them before fitting")
     channels = None if f.ndim == 1 else f.shape[1]
     f2 = f.reshape(n, -1)
     if sigma is None:
@@ -251,20 +253,24 @@ def _prepare(name: str, wi: npt.ArrayLike, wo: npt.ArrayLike, f: npt.ArrayLike, 
         try:
             s = np.broadcast_to(s, f.shape)
         except ValueError:
-            raise ValueError(f"{name}: sigma of shape {np.shape(sigma)} does not broadcast to f's shape {f.shape}") from None
+            raise ValueError(f"{name}: sigma of shape {np.shape(sigma)} "
+                             f"does not broadcast to f's shape {f.shape}") from None
         if not np.all(np.isfinite(s) & (s > 0)):
             raise ValueError(f"{name}: sigma must be finite and > 0 everywhere")
         s = s.reshape(n, -1)
     cos_i, cos_o = wi[:, 2], wo[:, 2]
     if isinstance(weighting, str):
         if weighting not in WEIGHTINGS:
-            raise ValueError(f"{name}: weighting must be one of {', '.join(WEIGHTINGS)} or an array of weights; got {weighting!r}")
-        w = {"grid": lambda: np.hypot(wi[:, 0], wi[:, 1]) * np.hypot(wo[:, 0], wo[:, 1]) * cos_i**2,  # sin θi sin θo cos²θi
+            raise ValueError(f"{name}: weighting must be one of {', '.join(WEIGHTINGS)} or an array of weights; "
+                             f"got {weighting!r}")
+        w = {"grid": lambda: np.hypot(wi[:, 0], wi[:, 1]) * np.hypot(wo[:, 0], wo[:, 1])
+                             * cos_i**2,  # sin θi sin θo cos²θi
              "solid-angle": lambda: cos_i**2, "none": lambda: np.ones(n)}[weighting]()
     else:
         w = np.asarray(weighting, dtype=float)
         if w.shape != (n,) or not np.all(np.isfinite(w) & (w >= 0)):
-            raise ValueError(f"{name}: a weighting array must have shape ({n},) with finite values >= 0, got shape {w.shape}")
+            raise ValueError(f"{name}: a weighting array must have shape ({n},) with finite values >= 0, "
+                             f"got shape {w.shape}")
         w = w * cos_i**2
     above = (cos_i > 0) & (cos_o > 0)
     if not above.all():
@@ -279,10 +285,12 @@ def _check_values(name: str, params: Sequence[_Param], given: Mapping[str, Any] 
     names = {p.name for p in params}
     for key, value in (given or {}).items():
         if key not in names:
-            raise ValueError(f"{name}: {what} has unknown parameter {key!r} (parameters: {', '.join(p.name for p in params)})")
+            raise ValueError(f"{name}: {what} has unknown parameter {key!r} "
+                             f"(parameters: {', '.join(p.name for p in params)})")
         arr = np.asarray(value)
         if arr.ndim > 1 or (arr.ndim == 1 and arr.shape[0] != (channels or 0)):
-            raise ValueError(f"{name}: {what}[{key!r}] must be a scalar or have one value per channel ({channels}), got shape {arr.shape}")
+            raise ValueError(f"{name}: {what}[{key!r}] must be a scalar or have one value per channel ({channels}), "
+                             f"got shape {arr.shape}")
         if not np.all(np.isfinite(arr)):
             raise ValueError(f"{name}: {what}[{key!r}] must be finite, got {arr.tolist()!r}")
         out[key] = arr
@@ -346,8 +354,8 @@ def _fit_group(fname: str, params: Sequence[_Param], factory: Factory, wi: np.nd
     if n_free == 0:
         raise ValueError(f"{fname}: every parameter is fixed; nothing to fit")
     if m <= n_free:
-        raise ValueError(f"{fname}: {n} usable sample(s) × {cc} channel(s) = {m} residuals cannot determine {n_free} parameters; "
-                         "need more samples above the horizon")
+        raise ValueError(f"{fname}: {n} usable sample(s) × {cc} channel(s) = {m} residuals "
+                         f"cannot determine {n_free} parameters; need more samples above the horizon")
     sqrt_w = np.sqrt(W)
     start = _initial_values(params, factory, wi, wo, f2, W, n_chan, fixed, initial)
 

@@ -212,7 +212,8 @@ class HemisphereGrid:
     spacing: str = "uniform"
 
     def __post_init__(self) -> None:
-        if isinstance(self.resolution, bool) or not isinstance(self.resolution, (int, np.integer)) or self.resolution < 1:
+        if (isinstance(self.resolution, bool) or not isinstance(self.resolution, (int, np.integer))
+                or self.resolution < 1):
             raise ValueError(f"hemisphere grid: resolution must be an integer >= 1, got {self.resolution!r}")
         if not (0 < self.max_zenith <= np.pi / 2 + 1e-12):
             raise ValueError(f"hemisphere grid: max_zenith must be in (0, pi/2] rad, got {self.max_zenith!r}")
@@ -342,7 +343,8 @@ class HemisphereGrid:
         2 sin((θ0 + θ1)/2) sin((θ1 − θ0)/2) so that thin cells near the pole keep their digits.
         """
         e = self.theta_edges
-        per_theta = 2.0 * np.sin(0.5 * (e[1:] + e[:-1])) * np.sin(0.5 * (e[1:] - e[:-1])) * (2 * np.pi / self.resolution)
+        per_theta = (2.0 * np.sin(0.5 * (e[1:] + e[:-1])) * np.sin(0.5 * (e[1:] - e[:-1]))
+                     * (2 * np.pi / self.resolution))
         return np.tile(per_theta, self.resolution)
 
 

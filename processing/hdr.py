@@ -106,7 +106,8 @@ def merge_hdr(images: npt.ArrayLike, exposures_s: npt.ArrayLike, *, read_noise: 
     x = np.asarray(images, dtype=float)
     t = np.asarray(exposures_s, dtype=float)
     if t.ndim != 1 or t.size == 0 or x.shape[:1] != t.shape:
-        raise ValueError(f"merge_hdr: need one exposure time per image; got {t.shape} times for images of shape {x.shape}")
+        raise ValueError("merge_hdr: need one exposure time per image; "
+                         f"got {t.shape} times for images of shape {x.shape}")
     if not np.all(np.isfinite(t) & (t > 0)):
         raise ValueError(f"merge_hdr: exposure times must be finite and > 0 s, got {t.tolist()}")
     if not np.all(np.isfinite(x)):
@@ -117,7 +118,8 @@ def merge_hdr(images: npt.ArrayLike, exposures_s: npt.ArrayLike, *, read_noise: 
         try:
             np.broadcast_to(arr, x.shape[1:])
         except ValueError:
-            raise ValueError(f"merge_hdr: {key} of shape {arr.shape} does not broadcast to the image shape {x.shape[1:]}") from None
+            raise ValueError(f"merge_hdr: {key} of shape {arr.shape} "
+                             f"does not broadcast to the image shape {x.shape[1:]}") from None
         if not np.all(np.isfinite(arr) & (arr > 0)):
             raise ValueError(f"merge_hdr: {key} must be finite and > 0, got {value!r}")
         noise[key] = arr
@@ -213,7 +215,8 @@ def recover_response(images_u8: Sequence[np.ndarray], exposures_s: npt.ArrayLike
     imgs, mono = _as_u8_stack(images_u8, "recover_response")
     t = np.asarray(exposures_s, dtype=np.float32)
     if t.shape != (len(imgs),) or not np.all(np.isfinite(t) & (t > 0)):
-        raise ValueError(f"recover_response: need {len(imgs)} finite exposure times > 0 s, got {np.asarray(exposures_s).tolist()}")
+        raise ValueError(f"recover_response: need {len(imgs)} finite exposure times > 0 s, "
+                         f"got {np.asarray(exposures_s).tolist()}")
     if mono:  # OpenCV calibrates 3-channel images; a grey bracket goes in as three equal planes
         imgs = [np.repeat(im[..., None], 3, axis=-1) for im in imgs]
     response = cv2.createCalibrateDebevec(int(samples), float(smoothness), bool(random)).process(imgs, t)
