@@ -196,7 +196,8 @@ class HomomorphicFactorization:
         model) or "linear" (blend p and q themselves; module notes).
         """
         if interpolation not in ("log", "linear"):
-            raise ValueError(f"HomomorphicFactorization.eval: interpolation must be 'log' or 'linear', got {interpolation!r}")
+            raise ValueError("HomomorphicFactorization.eval: interpolation must be 'log' or 'linear', "
+                             f"got {interpolation!r}")
         wi = as_directions(wi, "HomomorphicFactorization.eval wi", dtype=np.float64)
         wo = as_directions(wo, "HomomorphicFactorization.eval wo", dtype=np.float64)
         wi, wo = np.broadcast_arrays(wi, wo)
@@ -352,7 +353,8 @@ def homomorphic_factorize(data: Any, resolution: int | None = None, *,
     """
     t0 = time.perf_counter()
     name = "homomorphic_factorize"
-    if not (isinstance(smoothness, (int, float, np.floating, np.integer)) and np.isfinite(smoothness) and smoothness >= 0):
+    if not (isinstance(smoothness, (int, float, np.floating, np.integer)) and np.isfinite(smoothness)
+            and smoothness >= 0):
         raise ValueError(f"{name}: smoothness must be a finite number >= 0, got {smoothness!r}")
     if isinstance(refine, bool) or not isinstance(refine, (int, np.integer)) or refine < 0:
         raise ValueError(f"{name}: refine must be an integer >= 0 (Gauss–Newton sweeps), got {refine!r}")
@@ -375,7 +377,8 @@ def homomorphic_factorize(data: Any, resolution: int | None = None, *,
             bad = (w[:, 2] <= 0) | (vector_to_spherical(w)[0] > zlim + ZENITH_SLACK)
             if bad.any():
                 raise ValueError(f"{name}: {int(bad.sum())} sample(s) have {label} at or below the horizon or beyond "
-                                 f"max_zenith_deg={z:g} (first: sample {int(np.argmax(bad))}); expected directions on the grid")
+                                 f"max_zenith_deg={z:g} (first: sample {int(np.argmax(bad))}); "
+                                 "expected directions on the grid")
         wts = _weights(weights, None, values.shape, name)
         rp, rq = _factor_resolution(factor_resolution, 16, name)
         return _fit(wi, wo, values, wts, np.ones(values.size, bool), values.shape, rp, rq, z, epsilon, smoothness,

@@ -143,7 +143,8 @@ class IsotropicTable(BRDF):
             raise ValueError(f"IsotropicTable: count {count.shape} and variance {variance.shape} must have the shapes "
                              f"{shape} and {values.shape}")
         if interpolation not in INTERPOLATIONS:
-            raise ValueError(f"IsotropicTable: interpolation must be one of {', '.join(INTERPOLATIONS)}; got {interpolation!r}")
+            raise ValueError(f"IsotropicTable: interpolation must be one of {', '.join(INTERPOLATIONS)}; "
+                             f"got {interpolation!r}")
         self.shape = shape
         self.values, self.count, self.variance, self.state = values, count, variance, state
         for a in (values, count, variance, state):
@@ -253,7 +254,8 @@ class IsotropicTable(BRDF):
         shape = _check_shape(shape)
         zmax = zenith_limit_deg(max_zenith_deg, "IsotropicTable")
         if interpolation not in INTERPOLATIONS:
-            raise ValueError(f"{_NAME}: interpolation must be one of {', '.join(INTERPOLATIONS)}; got {interpolation!r}")
+            raise ValueError(f"{_NAME}: interpolation must be one of {', '.join(INTERPOLATIONS)}; "
+                             f"got {interpolation!r}")
         arrays = checked_samples(_NAME, phi_i_deg, theta_i_deg, phi_o_deg, theta_o_deg, values, variances=variances,
                                  max_zenith_deg=zmax, channels=True, within="the table")
         x = arrays["values"]
@@ -313,18 +315,19 @@ class IsotropicTable(BRDF):
             reciprocal = bool(getattr(model, "reciprocal", True))
         f = model.eval if hasattr(model, "eval") else model
         if not callable(f):
-            raise TypeError(f"IsotropicTable.from_model: model must have eval(wi, wo) or be callable, got {type(model).__name__}")
+            raise TypeError("IsotropicTable.from_model: model must have eval(wi, wo) or be callable, "
+                            f"got {type(model).__name__}")
         wi, wo, valid = cls.centres(shape, reciprocal, zmax)
         idx = np.flatnonzero(valid)
         vals = np.asarray(f(wi.reshape(-1, 3)[idx], wo.reshape(-1, 3)[idx]), dtype=np.float64)
         if vals.shape[:1] != idx.shape or vals.ndim > 2:
-            raise ValueError(f"IsotropicTable.from_model: model returned shape {vals.shape} for {idx.size} bin centres; "
-                             "expected (pairs,) or (pairs, C)")
+            raise ValueError(f"IsotropicTable.from_model: model returned shape {vals.shape} "
+                             f"for {idx.size} bin centres; expected (pairs,) or (pairs, C)")
         bad = ~np.isfinite(vals)
         if bad.any():
             b = np.unravel_index(idx[np.argwhere(bad)[0][0]], shape)
-            raise ValueError(f"IsotropicTable.from_model: model {model!r} gave {int(bad.sum())} non-finite value(s) at bin "
-                             f"centres, e.g. bin {tuple(int(i) for i in b)}; expected finite f_r")
+            raise ValueError(f"IsotropicTable.from_model: model {model!r} gave {int(bad.sum())} non-finite value(s) "
+                             f"at bin centres, e.g. bin {tuple(int(i) for i in b)}; expected finite f_r")
         n_bins = int(np.prod(shape))
         out = np.zeros((n_bins,) + vals.shape[1:])
         out[idx] = vals

@@ -116,7 +116,8 @@ def tabulate(model: BRDF, *, nan_as_missing: bool = False) -> np.ndarray:
     if nan_as_missing:
         out[np.isnan(out).any(axis=1)] = -1.0
     if not np.all(np.isfinite(out)):
-        raise ValueError(f"merl: the model {model!r} gave {int((~np.isfinite(out)).sum())} non-finite value(s) at bin centres")
+        raise ValueError(f"merl: the model {model!r} gave {int((~np.isfinite(out)).sum())} non-finite value(s) "
+                         "at bin centres")
     return np.ascontiguousarray(out.T).reshape((3,) + MERL_SHAPE)
 
 
@@ -151,7 +152,8 @@ class MERLBRDF(BRDF):
         if invalid not in INVALID_MODES:
             raise ValueError(f"MERLBRDF: invalid must be one of {', '.join(INVALID_MODES)}; got {invalid!r}")
         if not np.all(np.isfinite(table)):
-            raise ValueError(f"MERLBRDF: table has {int((~np.isfinite(table)).sum())} non-finite value(s); mark missing bins with −1")
+            raise ValueError(f"MERLBRDF: table has {int((~np.isfinite(table)).sum())} non-finite value(s); "
+                             "mark missing bins with −1")
         self.table = table
         self.invalid = invalid
         self.name = name
@@ -195,12 +197,14 @@ def read_merl(path: str | os.PathLike[str], invalid: str = "nan") -> MERLBRDF:
     with open(path, "rb") as fh:
         dims = np.frombuffer(fh.read(3 * _HEADER.itemsize), dtype=_HEADER)
         if tuple(int(d) for d in dims) != MERL_SHAPE:
-            raise MERLFormatError(f"{path}: not a MERL .binary BRDF: expected dims {MERL_SHAPE}, the header says {tuple(dims.tolist())}")
+            raise MERLFormatError(f"{path}: not a MERL .binary BRDF: expected dims {MERL_SHAPE}, "
+                                  f"the header says {tuple(dims.tolist())}")
         data = np.frombuffer(fh.read(), dtype=_DATA)
     if data.size != 3 * _N_BINS:  # the file changed between stat and read
         raise MERLFormatError(f"{path}: expected {3 * _N_BINS} float64 values after the header, read {data.size}")
     if not np.all(np.isfinite(data)):
-        raise MERLFormatError(f"{path}: {int((~np.isfinite(data)).sum())} non-finite value(s) in the table (corrupt file?)")
+        raise MERLFormatError(f"{path}: {int((~np.isfinite(data)).sum())} non-finite value(s) in the table "
+                              "(corrupt file?)")
     stored = data.reshape((3,) + MERL_SHAPE)
     # −1 marks invalid bins; scaling would turn it into −1/1500, still negative, still invalid
     table = stored * MERL_SCALE[:, None, None, None]

@@ -74,11 +74,13 @@ class BRDF:
         for key, value in params.items():
             arr = np.asarray(value)
             if arr.ndim > 1 or arr.size == 0:
-                raise ValueError(f"{type(self).__name__}: {key} must be a scalar or a 1-D array of channels, got shape {arr.shape}")
+                raise ValueError(f"{type(self).__name__}: {key} must be a scalar or a 1-D array of channels, "
+                                 f"got shape {arr.shape}")
             if arr.ndim == 1:
                 if channels not in (None, arr.shape[0]):
                     raise ValueError(
-                        f"{type(self).__name__}: {key} has {arr.shape[0]} channels but an earlier parameter has {channels}"
+                        f"{type(self).__name__}: {key} has {arr.shape[0]} channels "
+                        f"but an earlier parameter has {channels}"
                     )
                 channels = arr.shape[0]
             self._params[key] = arr
@@ -305,7 +307,8 @@ class CookTorrance(BRDF):
         else:
             if np.iscomplexobj(ior) and np.any(ior.imag != 0):
                 raise ValueError(
-                    f"CookTorrance: fresnel={fresnel!r} takes a real ior; got {ior.tolist()!r} (use fresnel='conductor' for n + ik)"
+                    f"CookTorrance: fresnel={fresnel!r} takes a real ior; got {ior.tolist()!r} "
+                    "(use fresnel='conductor' for n + ik)"
                 )
             ior_params = {"ior": self._real("ior", np.real(ior), low=0.0, low_open=True, high=MAX_INDEX)}
         self._set_params(

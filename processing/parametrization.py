@@ -206,4 +206,5 @@ def get_parametrization(p: "str | Parametrization") -> Parametrization:
     try:
         return PARAMETRIZATIONS[p]
     except (KeyError, TypeError):
-        raise ValueError(f"parametrization must be one of {', '.join(map(repr, PARAMETRIZATIONS))}; got {p!r}") from None
+        raise ValueError(f"parametrization must be one of {', '.join(map(repr, PARAMETRIZATIONS))}; "
+                         f"got {p!r}") from None

@@ -157,8 +157,8 @@ def photocell_brdf(readings: npt.ArrayLike, t_s: npt.ArrayLike, theta_i_deg: npt
             raise ValueError("white_brf needs white_theta_o_deg, the viewing zenith of the white measurement")
         rho = float(np.asarray(white_brf(white_theta_i_deg, white_theta_o_deg)))
         if not (np.isfinite(rho) and rho > 0):
-            raise ValueError(f"white_brf({white_theta_i_deg!r}, {white_theta_o_deg!r}) = {rho!r}: expected a reflectance "
-                             "factor > 0")
+            raise ValueError(f"white_brf({white_theta_i_deg!r}, {white_theta_o_deg!r}) = {rho!r}: "
+                             "expected a reflectance factor > 0")
     else:
         assert white_reflectance is not None  # exactly one of the two was given (checked above)
         rho = white_reflectance
@@ -179,8 +179,8 @@ def photocell_brdf(readings: npt.ArrayLike, t_s: npt.ArrayLike, theta_i_deg: npt
     w_dark, w_dark_sem = wd.at(t) if wd is not None and len(wd.t_s) else (np.zeros_like(t), np.zeros_like(t))
     white = w_raw - w_dark
     if np.any(np.isfinite(white) & (white <= 0)):
-        raise ValueError("the white reference reads no more than the dark signal: is the lamp on, the reference in place, "
-                         "the detector saturated?")
+        raise ValueError("the white reference reads no more than the dark signal: "
+                         "is the lamp on, the reference in place, the detector saturated?")
     signal = mean - dark
     scale = rho / np.pi * cos_w
     valid = finite & np.isfinite(signal) & np.isfinite(white) & (cos_i > 1e-9)

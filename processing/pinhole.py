@@ -124,7 +124,8 @@ def invert_distortion(xd: npt.ArrayLike, yd: npt.ArrayLike,
         c = radial + 2 * y * y * g + 6 * p1 * y + 2 * p2 * x
         det = a * c - b * b
         if np.any(det <= 0):
-            raise ValueError(f"distortion {d.tolist()} folds over inside the image (Jacobian determinant <= 0): no inverse")
+            raise ValueError(f"distortion {d.tolist()} folds over inside the image "
+                             "(Jacobian determinant <= 0): no inverse")
         if not np.any(np.abs(fx) + np.abs(fy) > _UNDISTORT_CONVERGED * scale):
             break
         x = x - (c * fx - b * fy) / det

@@ -286,10 +286,12 @@ def preview_scene(what: str, size: object, light: str, light_direction: npt.Arra
     size = _check_size(size, what)
     if light not in LIGHTS:
         raise ValueError(f"{what}: light must be one of {', '.join(map(repr, LIGHTS))}, got {light!r}")
-    if not (isinstance(irradiance, (int, float, np.floating, np.integer)) and math.isfinite(irradiance) and irradiance >= 0):
+    if not (isinstance(irradiance, (int, float, np.floating, np.integer)) and math.isfinite(irradiance)
+            and irradiance >= 0):
         raise ValueError(f"{what}: irradiance must be a finite number >= 0 [W/m²], got {irradiance!r}")
     if not isinstance(environment, Environment):
-        raise ValueError(f"{what}: environment must be a processing.preview.Environment, got {type(environment).__name__}")
+        raise ValueError(f"{what}: environment must be a processing.preview.Environment, "
+                         f"got {type(environment).__name__}")
     lvec = POINT_LIGHT_DIRECTION if light_direction is None else np.asarray(light_direction, dtype=np.float64)
     norm = float(np.linalg.norm(lvec)) if lvec.shape == (3,) else float("nan")
     if not (math.isfinite(norm) and norm > 0):
