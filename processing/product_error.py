@@ -76,7 +76,8 @@ ZENITH_SLACK_DEG = 0.5
 MIN_COVERAGE = 0.5
 
 
-def validation_pairs(max_zenith_deg: float, n: int = DEFAULT_PAIRS, seed: int = DEFAULT_SEED) -> tuple[np.ndarray, np.ndarray]:
+def validation_pairs(max_zenith_deg: float, n: int = DEFAULT_PAIRS,
+                     seed: int = DEFAULT_SEED) -> tuple[np.ndarray, np.ndarray]:
     """(ωi, ωo), each (n, 3): uniform in solid angle up to ``max_zenith_deg``, ωi and ωo
     independent; the same for the same arguments."""
     rng = np.random.default_rng(seed)

@@ -330,7 +330,8 @@ def roi_mean(image: "RawImage | npt.ArrayLike", roi: tuple[int, int, int, int], 
             raise ValueError(f"roi_mean {where}: roi (row0, row1, col0, col1) = {tuple(roi)} must be a non-empty box "
                              f"inside the box {box} this image was decoded for (read_raw(..., roi=...))")
     elif not (0 <= r0 < r1 <= h and 0 <= c0 < c1 <= w):
-        raise ValueError(f"roi_mean {where}: roi (row0, row1, col0, col1) = {tuple(roi)} must be a non-empty box inside {h}×{w}")
+        raise ValueError(f"roi_mean {where}: roi (row0, row1, col0, col1) = {tuple(roi)} "
+                         f"must be a non-empty box inside {h}×{w}")
     d, s = data[r0:r1, c0:c1], sat[r0:r1, c0:c1]
     if groups is not None:
         masks = [g[r0:r1, c0:c1] for g in groups]

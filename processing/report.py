@@ -36,7 +36,8 @@ __all__ = ["write_processing_report", "markdown_table", "fmt", "fit_lines", "FIG
 
 log = logging.getLogger(__name__)
 
-def markdown_table(headers: Sequence[str], rows: Sequence[Sequence], formats: Sequence[str] | None = None) -> tuple[str, list[str]]:
+def markdown_table(headers: Sequence[str], rows: Sequence[Sequence],
+                   formats: Sequence[str] | None = None) -> tuple[str, list[str]]:
     """(table, notes): a Markdown table of ``rows`` under ``headers``.
 
     Numbers are formatted by ``formats`` (one spec per column; "" for ``str()``); None, NaN
@@ -154,7 +155,8 @@ def write_processing_report(out_dir: str | os.PathLike[str], *, title: str, fact
     grouped = any(r.group for r in runs)
     table, table_notes = markdown_table((["parametrization"] if grouped else []) + ["method", "J", "wall time [s]",
                                                                                     "relative error"],
-                                        [((r.group,) if grouped else ()) + (r.method, r.terms, r.seconds, r.relative_error)
+                                        [((r.group,) if grouped else ())
+                                         + (r.method, r.terms, r.seconds, r.relative_error)
                                          for r in ordered],
                                         ([""] if grouped else []) + ["", "d", ".3g", ".3e"])
     lines = [f"# {title}", "", *[f"- {f}" for f in facts], "", *sections,

@@ -224,7 +224,8 @@ def choose_representation(matrices: Mapping[str, BRDFMatrix], *, terms: int | No
             why = (f"{chosen.label} has the lowest {what} at J = {chosen.terms} within {SAME_ERROR_RTOL:.1%} "
                    f"(tried first): {chosen.score:.4g}")
         if ranked:
-            why += f" (next: {ranked[0].label}, {ranked[0].score:.3g}; worst: {ranked[-1].label}, {ranked[-1].score:.3g})"
+            why += (f" (next: {ranked[0].label}, {ranked[0].score:.3g}; "
+                    f"worst: {ranked[-1].label}, {ranked[-1].score:.3g})")
     log.info("representation: %s", why)
     assert fac is not None  # a candidate that ran (c.ok) comes with its factorization
     return Choice(matrices[chosen.parametrization], fac, chosen, candidates, why)
@@ -318,12 +319,14 @@ def _candidate(name: str, m: BRDFMatrix, domain: str, fit: str, terms: int | Non
     # factorization at the largest J instead of factorizing again for every J tried: the
     # rank-j truncation of an SVD is the rank-j SVD.
     full: list[Factorization] = []
-    reuse = target_error is not None and method == "svd" and fit == "direct" and not np.any(m.state == CellState.MISSING)
+    reuse = (target_error is not None and method == "svd" and fit == "direct"
+             and not np.any(m.state == CellState.MISSING))
 
     def run(j: int | None, target: float | None = None) -> tuple[Candidate, Factorization]:
         if reuse and target is None and j is not None:  # (j is None only with a target: factorize searches)
             if not full:
-                full.append(_factorize(m, min(terms or MAX_SEARCH_TERMS, min(m.values.shape)), domain, fit, method, seed))
+                full.append(_factorize(m, min(terms or MAX_SEARCH_TERMS, min(m.values.shape)), domain, fit, method,
+                                       seed))
             fac = _truncated(full[0], j, m) if j < full[0].terms else full[0]
         else:
             fac = _factorize(m, j, domain, fit, method, seed, target)

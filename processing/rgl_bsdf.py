@@ -340,8 +340,9 @@ def _evaluate(brdf: Any, wi: np.ndarray, wo: np.ndarray, path: Path, channels: i
             ti, pi = np.degrees(_elevation(wi[k])), np.degrees(np.arctan2(wi[k, 1], wi[k, 0]))
             to, po = np.degrees(_elevation(wo[k])), np.degrees(np.arctan2(wo[k, 1], wo[k, 0]))
             raise ValueError(f"write_rgl_bsdf {path}: brdf.eval returned {int(bad.sum())} non-finite value(s) above "
-                             f"the horizon (e.g. at θi={ti:.2f}°, φi={pi:.2f}°, θo={to:.2f}°, φo={po:.2f}°); the export "
-                             "needs f_r over the whole hemisphere (missing='nearest' fills holes from their neighbours)")
+                             f"the horizon (e.g. at θi={ti:.2f}°, φi={pi:.2f}°, θo={to:.2f}°, φo={po:.2f}°); "
+                             "the export needs f_r over the whole hemisphere "
+                             "(missing='nearest' fills holes from their neighbours)")
         out[start:stop] = np.maximum(f, 0.0)
     return out
 
@@ -653,7 +654,8 @@ class RGLBSDF(BRDF):
             sy = wi[:, 1]
             sx = wi[:, 0] if self.reduction == 4 else sy
             # drjit's mulsign_neg(a, b): a if b's sign bit is set, else −a
-            flip = np.stack([np.where(np.signbit(sx), 1.0, -1.0), np.where(np.signbit(sy), 1.0, -1.0), np.ones_like(sy)], axis=1)
+            flip = np.stack([np.where(np.signbit(sx), 1.0, -1.0), np.where(np.signbit(sy), 1.0, -1.0),
+                             np.ones_like(sy)], axis=1)
             wi, wo = wi * flip, wo * flip
         m = wi + wo
         m = m / np.linalg.norm(m, axis=1, keepdims=True)

@@ -412,7 +412,8 @@ class ScatteredBRDF(BRDF):
         # a score within SAME_SCORE_RTOL of the lowest ties, and the first candidate of the tie
         # wins: the scores agree across CPUs only to ~1e-12, and the choice must not follow that
         lowest = min(scores)
-        best = next(i for i, v in enumerate(scores) if v <= lowest * (1 + SAME_SCORE_RTOL)) if np.isfinite(lowest) else 0
+        best = (next(i for i, v in enumerate(scores) if v <= lowest * (1 + SAME_SCORE_RTOL)) if np.isfinite(lowest)
+                else 0)
         self.neighbour_scores = dict(zip(candidates, (float(np.sqrt(v)) for v in scores)))
         self._set_neighbours(candidates[best])
 
@@ -423,7 +424,8 @@ class ScatteredBRDF(BRDF):
         u = np.asarray(self._warp(theta_h), dtype=np.float64)
         if u.shape != theta_h.shape or not np.all(np.isfinite(u)):
             raise ValueError(f"ScatteredBRDF: warp must map θh [rad] to finite u of the same shape; got "
-                             f"{'non-finite values' if u.shape == theta_h.shape else f'shape {u.shape}'} for the {what}")
+                             f"{'non-finite values' if u.shape == theta_h.shape else f'shape {u.shape}'} "
+                             f"for the {what}")
         d = spherical_to_vector(theta_d, phi_d)
         if self.isotropic:
             return u[:, None], d
@@ -528,7 +530,8 @@ class ScatteredBRDF(BRDF):
         if groups is not None:
             g = np.asarray(groups)
             if g.shape != x.shape:
-                raise ValueError(f"{_NAME}: groups has shape {g.shape}; expected one path id per sample, shape {x.shape}")
+                raise ValueError(f"{_NAME}: groups has shape {g.shape}; "
+                                 f"expected one path id per sample, shape {x.shape}")
             if g.dtype.kind == "f" and not np.all(np.isfinite(g)):
                 bad = ~np.isfinite(g)
                 raise ValueError(f"{_NAME}: groups has {int(bad.sum())} non-finite entries, first at sample "
@@ -652,7 +655,8 @@ class ScatteredBRDF(BRDF):
             lo = np.where(valid, y, np.inf).min(axis=1)
             hi = np.where(valid, y, -np.inf).max(axis=1)
             span = np.where(have, _RANGE_GUARD * (hi - lo), 0.0)
-            est[a:b] = np.where(have, np.clip(e, np.where(have, lo - span, 0.0), np.where(have, hi + span, 0.0)), np.nan)
+            est[a:b] = np.where(have, np.clip(e, np.where(have, lo - span, 0.0), np.where(have, hi + span, 0.0)),
+                                np.nan)
             near[a:b] = np.where(have, dist[:, 0], np.inf)
             if progress is not None:
                 progress(b)

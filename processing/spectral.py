@@ -61,7 +61,8 @@ def _lobe(lam: np.ndarray, mu: float, s_below: float, s_above: float) -> np.ndar
 def cie1931_xyz(wavelengths_nm: npt.ArrayLike) -> np.ndarray:
     """x̄, ȳ, z̄ (..., 3) at the wavelengths [nm]: Wyman, Sloan & Shirley 2013's fit (module notes)."""
     lam = np.asarray(wavelengths_nm, dtype=np.float64)
-    x = 1.056 * _lobe(lam, 599.8, 37.9, 31.0) + 0.362 * _lobe(lam, 442.0, 16.0, 26.7) - 0.065 * _lobe(lam, 501.1, 20.4, 26.2)
+    x = (1.056 * _lobe(lam, 599.8, 37.9, 31.0) + 0.362 * _lobe(lam, 442.0, 16.0, 26.7)
+         - 0.065 * _lobe(lam, 501.1, 20.4, 26.2))
     y = 0.821 * _lobe(lam, 568.8, 46.9, 40.5) + 0.286 * _lobe(lam, 530.9, 16.3, 31.1)
     z = 1.217 * _lobe(lam, 437.0, 11.8, 36.0) + 0.681 * _lobe(lam, 459.0, 26.0, 13.8)
     return np.stack([x, y, z], axis=-1)
@@ -70,7 +71,8 @@ def cie1931_xyz(wavelengths_nm: npt.ArrayLike) -> np.ndarray:
 def check_wavelengths(wavelengths_nm: npt.ArrayLike, what: str = "wavelengths") -> np.ndarray:
     lam = np.asarray(wavelengths_nm, dtype=np.float64)
     if lam.ndim != 1 or lam.size < 1 or not np.all(np.isfinite(lam)) or np.any(np.diff(lam) <= 0) or np.any(lam <= 0):
-        raise ValueError(f"{what}: expected a 1-D array of increasing positive wavelengths [nm], got {np.asarray(wavelengths_nm)!r}")
+        raise ValueError(f"{what}: expected a 1-D array of increasing positive wavelengths [nm], "
+                         f"got {np.asarray(wavelengths_nm)!r}")
     return lam
 
 

@@ -465,7 +465,8 @@ class TextureBRDF:
 
     def __repr__(self) -> str:
         s = self.sets[0]
-        return (f"TextureBRDF(R={s.resolution}, {self.parametrization.name}, channels={[t.channel for t in self.sets]}, "
+        return (f"TextureBRDF(R={s.resolution}, {self.parametrization.name}, "
+                f"channels={[t.channel for t in self.sets]}, "
                 f"terms={[t.terms for t in self.sets]}, {self.interpolation})")
 
     def eval(self, wi: npt.ArrayLike, wo: npt.ArrayLike) -> np.ndarray:
@@ -537,7 +538,8 @@ class TextureBRDF:
         positive weight is inside."""
         (rc, rw), (cc, cw) = row, col
         w = rw[..., :, None] * cw[..., None, :]
-        ci, co = p.to_pairs(self.row_grid.directions(rc)[..., :, None, :], self.col_grid.directions(cc)[..., None, :, :])
+        ci, co = p.to_pairs(self.row_grid.directions(rc)[..., :, None, :],
+                            self.col_grid.directions(cc)[..., None, :, :])
         limit = self.zenith_limit * (1 + _ZENITH_RTOL)
         inside = ((ci[..., 2] > 0) & (co[..., 2] > 0) & (vector_to_spherical(ci)[0] <= limit)
                   & (vector_to_spherical(co)[0] <= limit))
