@@ -192,13 +192,10 @@ def next_fly_stage(campaign, rig, samples, stages):
     None when the budget is spent or the target error reached — a pure function of the
     measured samples, the campaign, the rig and the stages so far (module notes)."""
     from acquisition.designs.adaptive_model import valid_samples
-    from acquisition.designs.adaptive_stages import MIN_STAGE_FRACTION, fit_lobe, lobe_warp, region_estimate
+    from acquisition.designs.adaptive_stages import MIN_STAGE_FRACTION, budget_left, fit_lobe, lobe_warp, region_estimate
 
     d = campaign.design
-    budget = d.budget_h * 3600.0
-    used = float(sum(s.planned_s for s in stages))
-    remaining = budget - used
-    stage_s = d.stage_fraction * budget
+    budget, remaining, stage_s = budget_left(campaign, stages)
     if remaining < MIN_STAGE_FRACTION * stage_s:
         log.info("adaptive fly: %.0f s of the %.0f s budget left, less than %.0f %% of a stage: done", remaining,
                  budget, 100 * MIN_STAGE_FRACTION)

@@ -317,6 +317,13 @@ def _plan_within(campaign, rig, share_s: float, per_config_s: float, make):
     return plan
 
 
+def budget_left(campaign, stages) -> tuple[float, float, float]:
+    """(the budget, what the stages so far leave of it, a refinement stage's share) [s]."""
+    d = campaign.design
+    budget = d.budget_h * 3600.0
+    return budget, budget - float(sum(s.planned_s for s in stages)), d.stage_fraction * budget
+
+
 def next_stage(campaign, rig, samples, stages) -> Stage | None:
     """The next stage, or None when the budget is spent or the target error reached.
 
@@ -329,10 +336,7 @@ def next_stage(campaign, rig, samples, stages) -> Stage | None:
     from acquisition.planner import make_plan
 
     d = campaign.design
-    budget = d.budget_h * 3600.0
-    used = float(sum(s.planned_s for s in stages))
-    remaining = budget - used
-    stage_s = d.stage_fraction * budget
+    budget, remaining, stage_s = budget_left(campaign, stages)
     if remaining < MIN_STAGE_FRACTION * stage_s:
         log.info("adaptive: %.0f s of the %.0f s budget left, less than a stage's %.0f %%: done", remaining, budget,
                  100 * MIN_STAGE_FRACTION)
