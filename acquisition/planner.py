@@ -99,7 +99,8 @@ def symmetry_keys(campaign: Campaign, phi_i, theta_i, phi_o, theta_o) -> np.ndar
         a = np.stack([_q(theta_i), _q(theta_o), d], axis=1)
         b = np.stack([_q(theta_o), _q(theta_i), (-d) % _q(360.0)], axis=1)
     else:
-        a = np.stack([_q(np.mod(phi_i, 360.0)) % _q(360.0), _q(theta_i), _q(np.mod(phi_o, 360.0)) % _q(360.0), _q(theta_o)], axis=1)
+        a = np.stack([_q(np.mod(phi_i, 360.0)) % _q(360.0), _q(theta_i), _q(np.mod(phi_o, 360.0)) % _q(360.0),
+                      _q(theta_o)], axis=1)
         b = a[:, [2, 3, 0, 1]]
     if not campaign.reciprocal:
         return a
@@ -164,7 +165,8 @@ def reduce(campaign: Campaign, reason: np.ndarray, keys: np.ndarray, names=REASO
     return np.sort(measured), left_out
 
 
-def path_motion_s(rig: RigConfig, joints: dict[str, np.ndarray], order: np.ndarray, start: dict[str, float] | None = None) -> float:
+def path_motion_s(rig: RigConfig, joints: dict[str, np.ndarray], order: np.ndarray,
+                  start: dict[str, float] | None = None) -> float:
     """Hardware seconds of motion to visit configurations in ``order`` (from ``start``)."""
     if len(order) == 0:
         return 0.0
@@ -237,11 +239,11 @@ def check_capture(campaign: Campaign, rig: RigConfig) -> None:
         raise ValueError(f"{rig.path}: the rig has no [detector]; nothing could be measured")
     timing = detector_timing(rig.detector)
     if len(campaign.exposures_s) > 1 and not timing.camera:
-        raise ValueError(f"{campaign.path}: capture.exposures_s: an exposure bracket {list(campaign.exposures_s)} needs a "
-                         f"camera; the rig's detector {driver!r} takes one integration time")
+        raise ValueError(f"{campaign.path}: capture.exposures_s: an exposure bracket {list(campaign.exposures_s)} "
+                         f"needs a camera; the rig's detector {driver!r} takes one integration time")
     if takes_darks(campaign, rig) and rig.light is not None and rig.light.driver == "always-on":
-        raise ValueError(f"{campaign.path}: reference.dark_every: the rig's light is always on (no shutter), so no dark "
-                         f"measurement is possible; set dark_every = 0 or add a shutter")
+        raise ValueError(f"{campaign.path}: reference.dark_every: the rig's light is always on (no shutter), "
+                         f"so no dark measurement is possible; set dark_every = 0 or add a shutter")
     limits = timing.integration_limits_s()
     exposure = campaign.exposures_s[0]
     # a hair of tolerance, as the drivers allow: 1/60 s at 60 Hz is NPLC 1 whatever the rounding
@@ -289,8 +291,8 @@ def make_plan(campaign: Campaign, rig: RigConfig, *, configurations=None) -> Pla
     else:
         order, times, best = np.arange(0), {"lexicographic": 0.0}, "lexicographic"
     idx = keep[order]
-    plan = Plan(campaign, rig, phi_i[idx], theta_i[idx], phi_o[idx], theta_o[idx], {n: v[idx] for n, v in joints.items()},
-                idx, full, left_out)
+    plan = Plan(campaign, rig, phi_i[idx], theta_i[idx], phi_o[idx], theta_o[idx],
+                {n: v[idx] for n, v in joints.items()}, idx, full, left_out)
     plan.estimate = estimate(plan, times[best], times["lexicographic"], lower_bound_motion_s(rig, plan.joints))
     return plan
 
@@ -302,8 +304,9 @@ def check_something_to_measure(plan: Plan) -> None:
     if len(plan):
         return
     reasons = ", ".join(f"{reason} {n:,}" for reason, n in plan.left_out.items() if n)
-    raise ValueError(f"{plan.campaign.path}: {plan.campaign.design.keys(plan.campaign)} leaves no configuration to measure on rig "
-                     f"{plan.rig.name!r} ({plan.rig.path}): all {plan.full_grid:,} left out ({reasons or 'none planned'}); "
+    raise ValueError(f"{plan.campaign.path}: {plan.campaign.design.keys(plan.campaign)} leaves no configuration "
+                     f"to measure on rig {plan.rig.name!r} ({plan.rig.path}): all {plan.full_grid:,} left out "
+                     f"({reasons or 'none planned'}); "
                      "expected a grid or design with at least one configuration the rig can measure")
 
 
@@ -315,14 +318,16 @@ def plan_configurations(campaign: Campaign, rig: RigConfig, phi_i_deg, theta_i_d
     not); duplicates are measured once. ``reorder=False`` keeps the given order.
     """
     check_run(campaign, rig)
-    phi_i, theta_i, phi_o, theta_o = (np.atleast_1d(np.asarray(a, dtype=float)) for a in (phi_i_deg, theta_i_deg, phi_o_deg, theta_o_deg))
+    phi_i, theta_i, phi_o, theta_o = (np.atleast_1d(np.asarray(a, dtype=float))
+                                      for a in (phi_i_deg, theta_i_deg, phi_o_deg, theta_o_deg))
     phi_i, theta_i, phi_o, theta_o = np.broadcast_arrays(wrap_deg(phi_i), theta_i, wrap_deg(phi_o), theta_o)
     reason, joints = classify(rig.kinematics, rig.geometry, rig.limits, phi_i, theta_i, phi_o, theta_o)
     bad = np.flatnonzero(reason)
     if len(bad):
         i = int(bad[0])
         raise ValueError(f"configuration {i} (phi_i {phi_i[i]:g}, theta_i {theta_i[i]:g}, phi_o {phi_o[i]:g}, "
-                         f"theta_o {theta_o[i]:g} deg) cannot be measured on rig {rig.name!r}: {REASONS[int(reason[i])]}")
+                         f"theta_o {theta_o[i]:g} deg) cannot be measured on rig {rig.name!r}: "
+                         f"{REASONS[int(reason[i])]}")
     keys = np.stack([_q(phi_i), _q(theta_i), _q(phi_o), _q(theta_o)], axis=1)
     _, first = np.unique(keys, axis=0, return_index=True)
     keep = np.sort(first)
@@ -332,10 +337,11 @@ def plan_configurations(campaign: Campaign, rig: RigConfig, phi_i_deg, theta_i_d
         candidates = [order] + [serpentine_order(sel, nest) for nest in list(permutations(sel))[:6]]
         order = min(candidates, key=lambda o: path_motion_s(rig, sel, o))
     idx = keep[order]
-    plan = Plan(campaign, rig, phi_i[idx], theta_i[idx], phi_o[idx], theta_o[idx], {n: v[idx] for n, v in joints.items()},
-                idx, len(phi_i), {"duplicate": int(len(phi_i) - len(keep))})
+    plan = Plan(campaign, rig, phi_i[idx], theta_i[idx], phi_o[idx], theta_o[idx],
+                {n: v[idx] for n, v in joints.items()}, idx, len(phi_i), {"duplicate": int(len(phi_i) - len(keep))})
     motion = path_motion_s(rig, plan.joints, np.arange(len(plan)))
-    plan.estimate = estimate(plan, motion, path_motion_s(rig, sel, np.arange(len(keep))), lower_bound_motion_s(rig, plan.joints))
+    plan.estimate = estimate(plan, motion, path_motion_s(rig, sel, np.arange(len(keep))),
+                             lower_bound_motion_s(rig, plan.joints))
     return plan
 
 

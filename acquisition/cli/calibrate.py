@@ -24,10 +24,11 @@ SIMULATED_MIRROR_ROUGHNESS = 0.01
 def add_parsers(sub) -> None:
     """Add ``calibrate`` and its subcommands to the ``gonio`` subparsers ``sub``."""
     p = sub.add_parser("calibrate",
-                       description="Geometric and radiometric calibrations. Each writes a calibration file with an id (kind, UTC time, "
-                                   "content hash), by default into calibrations/ beside the campaigns: camera "
-                                   "(intrinsics and distortion from ChArUco images), pose (the sample's pose from a board "
-                                   "on the holder), zero (arm zero offsets from a mirror; also writes a corrected rig).")
+                       description="Geometric and radiometric calibrations. Each writes a calibration file with an id "
+                                   "(kind, UTC time, content hash), by default into calibrations/ beside the "
+                                   "campaigns: camera (intrinsics and distortion from ChArUco images), pose (the "
+                                   "sample's pose from a board on the holder), zero (arm zero offsets from a mirror; "
+                                   "also writes a corrected rig).")
     cal = p.add_subparsers(dest="calibration", metavar="KIND", required=True)
     from acquisition.cli import calibrate_radiometric
 
@@ -35,15 +36,16 @@ def add_parsers(sub) -> None:
 
     c = cal.add_parser("camera", help="intrinsics and distortion from ChArUco images",
                        description="Calibrate a camera from views of a ChArUco board (OpenCV 5). Views where the board "
-                                   "is not found, or whose reprojection error is far above the others', are rejected and "
-                                   "listed with the reason.")
+                                   "is not found, or whose reprojection error is far above the others', are rejected "
+                                   "and listed with the reason.")
     c.add_argument("images", nargs="+", type=Path, metavar="IMAGE", help="PNG/JPEG/TIFF, .npy, or DNG (with rawpy)")
     _board_args(c, required=True)
     c.add_argument("--model", default="radial2", choices=("radial2", "radial3", "brown"),
                    help="free distortion coefficients: k1,k2 (default) | k1,k2,k3 | k1,k2,p1,p2,k3")
     c.add_argument("--reject-factor", type=number(1, low_open=True), default=3.0, metavar="K",
                    help="reject views whose RMS error exceeds K x the median (default 3)")
-    c.add_argument("--min-views", type=integer(3), default=4, metavar="N", help="usable views required (>= 3; default 4)")
+    c.add_argument("--min-views", type=integer(3), default=4, metavar="N",
+                   help="usable views required (>= 3; default 4)")
     c.add_argument("--out", type=Path, default=None, metavar="CAM.toml|DIR",
                    help="the calibration file, or a folder for <id>.toml (default: calibrations/)")
     c.set_defaults(func=cmd_camera)
@@ -67,10 +69,10 @@ def add_parsers(sub) -> None:
 
     z = cal.add_parser("zero", help="arm zero offsets from specular peaks on a mirror; writes a corrected rig",
                        description="Scan the detector across the specular peak of a mirror on the sample holder at "
-                                   "several light positions, fit the zero offsets of light_zenith, detector_azimuth and "
-                                   "detector_zenith (light_azimuth / sample_rotation defines azimuth 0 and is kept) and "
-                                   "the mirror's tilt, and write the corrected rig file. On a simulated bench a "
-                                   "near-mirror is put on the sample holder.")
+                                   "several light positions, fit the zero offsets of light_zenith, detector_azimuth "
+                                   "and detector_zenith (light_azimuth / sample_rotation defines azimuth 0 and is "
+                                   "kept) and the mirror's tilt, and write the corrected rig file. On a simulated "
+                                   "bench a near-mirror is put on the sample holder.")
     z.add_argument("--rig", required=True, type=Path, metavar="RIG.toml")
     z.add_argument("--out", required=True, type=Path, metavar="CORRECTED.toml", help="the corrected rig file")
     z.add_argument("--record", type=Path, default=None, metavar="ZERO.toml|DIR",
@@ -78,9 +80,11 @@ def add_parsers(sub) -> None:
     z.add_argument("--simulate", action="store_true", help="simulated devices in place of the rig's")
     z.add_argument("--zeniths", type=number_list(5, 90, high_open=True, unit="deg", example="20,40"), default="20,40",
                    metavar="DEG,DEG", help="light zenith angles of the stations (default 20,40)")
-    z.add_argument("--window-deg", type=positive("deg"), default=3.0, help="half-width of each scan, deg of arc (default 3)")
+    z.add_argument("--window-deg", type=positive("deg"), default=3.0,
+                   help="half-width of each scan, deg of arc (default 3)")
     z.add_argument("--step-deg", type=positive("deg"), default=0.2, help="scan step, deg of arc (default 0.2)")
-    z.add_argument("--readings", type=integer(1), default=1, metavar="N", help="readings averaged per point (default 1)")
+    z.add_argument("--readings", type=integer(1), default=1, metavar="N",
+                   help="readings averaged per point (default 1)")
     z.add_argument("--level-mirror", action="store_true",
                    help="take the mirror as level (do not fit its tilt): for rigs without negative zenith joints")
     z.add_argument("--simulate-zero-error", action="append", default=[], metavar="JOINT=DEG",
@@ -91,10 +95,14 @@ def add_parsers(sub) -> None:
 
 def _board_args(p, required: bool) -> None:
     p.add_argument("--board", required=required, default=None, metavar="SQUARES_XxSQUARES_Y",
-                   help="chessboard squares, e.g. 7x5" + ("" if required else " (default: the camera calibration's board)"))
-    p.add_argument("--square-m", type=positive("m"), required=required, default=None, metavar="S", help="square side, m")
-    p.add_argument("--marker-m", type=positive("m"), required=required, default=None, metavar="M", help="marker side, m")
-    p.add_argument("--dict", dest="dictionary", default=None, metavar="DICT", help="ArUco dictionary (default DICT_5X5_100)")
+                   help="chessboard squares, e.g. 7x5"
+                        + ("" if required else " (default: the camera calibration's board)"))
+    p.add_argument("--square-m", type=positive("m"), required=required, default=None, metavar="S",
+                   help="square side, m")
+    p.add_argument("--marker-m", type=positive("m"), required=required, default=None, metavar="M",
+                   help="marker side, m")
+    p.add_argument("--dict", dest="dictionary", default=None, metavar="DICT",
+                   help="ArUco dictionary (default DICT_5X5_100)")
     p.add_argument("--legacy", action="store_true", default=None, help="a board printed by OpenCV < 4.6 or calib.io")
 
 
@@ -109,7 +117,8 @@ def _board(args, fallback=None):
     if not all(given):
         raise ValueError("give --board, --square-m and --marker-m together (the camera calibration names no board)"
                          if fallback is None else "give --board, --square-m and --marker-m together")
-    return BoardSpec.parse(args.board, args.square_m, args.marker_m, args.dictionary or "DICT_5X5_100", bool(args.legacy))
+    return BoardSpec.parse(args.board, args.square_m, args.marker_m, args.dictionary or "DICT_5X5_100",
+                           bool(args.legacy))
 
 
 def cmd_camera(args) -> int:
@@ -122,7 +131,8 @@ def cmd_camera(args) -> int:
     print(f"  fx {cal.fx:.3f} ± {cal.std.get('fx', 0):.3f}  fy {cal.fy:.3f} ± {cal.std.get('fy', 0):.3f}  "
           f"cx {cal.cx:.3f} ± {cal.std.get('cx', 0):.3f}  cy {cal.cy:.3f} ± {cal.std.get('cy', 0):.3f} px")
     print(f"  distortion (k1, k2, p1, p2, k3) {', '.join(f'{v:.5g}' for v in cal.dist)}  [{cal.model}]")
-    print(f"  rms {cal.rms_px:.3f} px over {len(cal.views)} views; board normals spread {cal.normal_spread_deg:.1f} deg")
+    print(f"  rms {cal.rms_px:.3f} px over {len(cal.views)} views; "
+          f"board normals spread {cal.normal_spread_deg:.1f} deg")
     for v in cal.views:
         print(f"    {v.name}: {v.error_px:.3f} px, {v.corners} corners, tilt {v.tilt_deg:.1f} deg")
     for name, reason in cal.rejected:
@@ -146,8 +156,8 @@ def cmd_pose(args) -> int:
 
     zenith = float(np.degrees(np.arccos(c[2] / dist)))
     print(f"pose calibration {f.id}: wrote {f.path} (camera {camera.id})")
-    print(f"  camera at ({c[0]:.4f}, {c[1]:.4f}, {c[2]:.4f}) m in the sample frame: {dist:.4f} m away, {zenith:.2f} deg "
-          f"from the normal; {pose.corners} corners, rms {pose.rms_px:.3f} px")
+    print(f"  camera at ({c[0]:.4f}, {c[1]:.4f}, {c[2]:.4f}) m in the sample frame: {dist:.4f} m away, "
+          f"{zenith:.2f} deg from the normal; {pose.corners} corners, rms {pose.rms_px:.3f} px")
     print(f"  taken with the detector at φo {detector[0]:g}, θo {detector[1]:g} deg (the nominal camera it is compared "
           "with)")
     return 0
@@ -158,7 +168,8 @@ def _parse_errors(items, rig) -> dict[str, float]:
     for item in items:
         name, sep, value = item.partition("=")
         if not sep or name not in rig.axes:
-            raise ValueError(f"--simulate-zero-error {item!r}: expected JOINT=DEG with JOINT one of {', '.join(rig.axes)}")
+            raise ValueError(f"--simulate-zero-error {item!r}: expected JOINT=DEG with JOINT one of "
+                             f"{', '.join(rig.axes)}")
         try:
             out[name] = float(value)
         except ValueError:
@@ -170,7 +181,8 @@ def simulated_mirror(world, roughness: float = SIMULATED_MIRROR_ROUGHNESS) -> No
     """Put a near-mirror (aluminium-like conductor) on a simulated world's sample holder."""
     from processing.models import CookTorrance
 
-    model = CookTorrance(kd=0.0, ks=1.0, roughness=roughness, ior=complex(1.2, 7.0), fresnel="conductor", geometry="smith")
+    model = CookTorrance(kd=0.0, ks=1.0, roughness=roughness, ior=complex(1.2, 7.0), fresnel="conductor",
+                         geometry="smith")
     world.mount(model, f"mirror for the zero calibration (roughness {roughness:g})")
     log.info("simulated bench: a mirror (roughness %g) on the sample holder", roughness)
 
@@ -190,7 +202,8 @@ def cmd_zero(args) -> int:
             simulated_mirror(bench.world)
             bench.world.misalign_zeros(errors)
         elif errors:
-            raise ValueError("--simulate-zero-error needs a simulated bench (--simulate, or a rig whose bus is simulated)")
+            raise ValueError("--simulate-zero-error needs a simulated bench "
+                             "(--simulate, or a rig whose bus is simulated)")
         result = calibrate_zero(bench, settings)
     cal = save_zero(result, args.out, args.record)
     fit = result.fit
@@ -202,7 +215,8 @@ def cmd_zero(args) -> int:
         if joint == fit.fixed_joint:
             print(f"  {joint:<17} kept {old:+.4f} deg (defines azimuth 0)")
         else:
-            print(f"  {joint:<17} {delta:+.4f} ± {fit.std_deg[joint]:.4f} deg: zero_offset_deg {old:+.4f} -> {new:+.4f}")
+            print(f"  {joint:<17} {delta:+.4f} ± {fit.std_deg[joint]:.4f} deg: "
+                  f"zero_offset_deg {old:+.4f} -> {new:+.4f}")
     if fit.fit_tilt:
         tx, ty = fit.mirror_tilt_deg
         print(f"  mirror tilt from the azimuth axis: x {tx:+.4f}, y {ty:+.4f} deg")

@@ -51,30 +51,35 @@ def add_parsers(calibrate_sub) -> None:
     sub = p.add_subparsers(dest="radiometric", metavar="KIND", required=True)
 
     d = sub.add_parser("dark", help="dark signal against exposure, read noise, hot pixels (camera) or a meter's dark",
-                       description="Fit offset + rate x exposure per pixel (camera) or the dark reading's mean, noise and "
-                                   "drift (meter); flag hot pixels. FILES: raw/DNG frames, or CSV of meter readings "
-                                   "(columns reading[, integration_s, t_s, temperature_c]).")
+                       description="Fit offset + rate x exposure per pixel (camera) or the dark reading's mean, noise "
+                                   "and drift (meter); flag hot pixels. FILES: raw/DNG frames, or CSV of meter "
+                                   "readings (columns reading[, integration_s, t_s, temperature_c]).")
     _sources(d)
     d.add_argument("--exposures", type=_seconds, default="0.01,0.5,1,2", metavar="S,S,...",
                    help="live camera: exposures, s (default 0.01,0.5,1,2)")
-    d.add_argument("--frames", type=integer(1), default=4, metavar="N", help="live camera: frames per exposure (default 4)")
+    d.add_argument("--frames", type=integer(1), default=4, metavar="N",
+                   help="live camera: frames per exposure (default 4)")
     d.add_argument("--integration", type=_seconds, default=None, metavar="S,S,...",
                    help="live meter: integration times, s (default: as set)")
     d.add_argument("--readings", type=integer(3), default=50, metavar="N",
                    help="live meter: readings per integration time (default 50)")
-    d.add_argument("--hot-sigma", type=positive(), default=6.0, metavar="K", help="hot: rate > median + K robust sigma (default 6)")
+    d.add_argument("--hot-sigma", type=positive(), default=6.0, metavar="K",
+                   help="hot: rate > median + K robust sigma (default 6)")
     d.add_argument("--max-level", type=number(0, 1, low_open=True), default=0.02, metavar="F",
                    help="refuse a dark frame whose median exceeds F of full scale (default 0.02)")
-    d.add_argument("--temperature-key", default=None, metavar="KEY", help="--journal: the temperatures entry to fit against")
+    d.add_argument("--temperature-key", default=None, metavar="KEY",
+                   help="--journal: the temperatures entry to fit against")
     d.set_defaults(func=cmd_dark)
 
     li = sub.add_parser("linearity", help="response against exposure, usable linear range, saturation, conversion gain",
-                        description="Camera: ROI means per colour against exposure (two frames or more per exposure also "
-                                    "give the photon transfer curve and the conversion gain in e-/DN). Meter: --csv with "
-                                    "columns stimulus, reading (a known relative input, e.g. calibrated attenuators).")
+                        description="Camera: ROI means per colour against exposure (two frames or more per exposure "
+                                    "also give the photon transfer curve and the conversion gain in e-/DN). Meter: "
+                                    "--csv with columns stimulus, reading (a known relative input, e.g. calibrated "
+                                    "attenuators).")
     _sources(li, journal=False)
     li.add_argument("--csv", type=Path, default=None, metavar="FILE", help="meter readings against known stimuli")
-    li.add_argument("--exposures", type=_seconds, default=None, metavar="S,S,...", help="live: exposures, s (at least 4)")
+    li.add_argument("--exposures", type=_seconds, default=None, metavar="S,S,...",
+                    help="live: exposures, s (at least 4)")
     li.add_argument("--frames", type=integer(1), default=2, metavar="N", help="live: frames per exposure (default 2)")
     li.add_argument("--tolerance", type=number(0, 1, low_open=True, high_open=True), default=0.01,
                     help="largest deviation from linear in the range (default 0.01)")
@@ -84,32 +89,36 @@ def add_parsers(calibrate_sub) -> None:
     li.set_defaults(func=cmd_linearity)
 
     f = sub.add_parser("flat", help="flat field (per-pixel gain, vignetting) from a uniformly lit target",
-                       description="Average frames of a uniform Lambertian target, less the dark, into a gain map of mean 1 "
-                                   "per CFA position and a smooth vignetting model; processing divides by it.")
+                       description="Average frames of a uniform Lambertian target, less the dark, into a gain map of "
+                                   "mean 1 per CFA position and a smooth vignetting model; processing divides by it.")
     _sources(f, journal=False)
     f.add_argument("--dark", type=Path, default=None, metavar="DARK.toml", help="a dark calibration to subtract")
     f.add_argument("--exposure", type=positive("s"), default=None, metavar="S", help="live: exposure, s")
     f.add_argument("--frames", type=integer(1), default=8, metavar="N", help="live: frames (default 8)")
-    f.add_argument("--degree", type=integer(0, 16), default=8, help="total degree of the vignetting polynomial (default 8)")
+    f.add_argument("--degree", type=integer(0, 16), default=8,
+                   help="total degree of the vignetting polynomial (default 8)")
     f.set_defaults(func=cmd_flat)
 
     w = sub.add_parser("white", help="the white standard's reflectance (a constant or a BRF table), and its reading on "
                                      "the rig for white_mode = \"calibration\"",
-                       description="Record the white reference (Spectralon): --reflectance R, or --table of BRF against "
-                                   "angle (CSV or TOML: theta_i_deg, theta_o_deg, brf), interpolated in processing. With "
-                                   "--rig RIG --campaign CAMPAIGN.toml and the standard mounted in the sample's place, "
-                                   "also measure it: the arms go to the campaign's white_config_deg, the detector takes "
-                                   "--readings readings at the campaign's exposure (and as many with the light off when "
-                                   "the campaign takes darks), the arms park. That level is the absolute scale of a "
-                                   "campaign with white_mode = \"calibration\" (gonio run --calibration WHITE.toml), "
-                                   "which follows the lamp on the sample itself: measure it right before the run, the "
-                                   "lamp warmed up.")
+                       description="Record the white reference (Spectralon): --reflectance R, or --table of BRF "
+                                   "against angle (CSV or TOML: theta_i_deg, theta_o_deg, brf), interpolated in "
+                                   "processing. With --rig RIG --campaign CAMPAIGN.toml and the standard mounted in "
+                                   "the sample's place, also measure it: the arms go to the campaign's "
+                                   "white_config_deg, the detector takes --readings readings at the campaign's "
+                                   "exposure (and as many with the light off when the campaign takes darks), the arms "
+                                   "park. That level is the absolute scale of a campaign with white_mode = "
+                                   "\"calibration\" (gonio run --calibration WHITE.toml), which follows the lamp on "
+                                   "the sample itself: measure it right before the run, the lamp warmed up.")
     g = w.add_mutually_exclusive_group(required=True)
-    g.add_argument("--reflectance", type=number(0, 1, low_open=True), metavar="R", help="constant reflectance factor in (0, 1]")
+    g.add_argument("--reflectance", type=number(0, 1, low_open=True), metavar="R",
+                   help="constant reflectance factor in (0, 1]")
     g.add_argument("--table", type=Path, metavar="BRF.csv|BRF.toml", help="BRF against (theta_i, theta_o)")
     w.add_argument("--name", default="", help="what the standard is, e.g. 'Spectralon SRS-99 #1234'")
-    w.add_argument("--rig", type=Path, default=None, metavar="RIG.toml", help="measure the mounted standard on this rig")
-    w.add_argument("--simulate", action="store_true", help="with --rig: simulated devices (for a dry run's calibration)")
+    w.add_argument("--rig", type=Path, default=None, metavar="RIG.toml",
+                   help="measure the mounted standard on this rig")
+    w.add_argument("--simulate", action="store_true",
+                   help="with --rig: simulated devices (for a dry run's calibration)")
     w.add_argument("--campaign", type=Path, default=None, metavar="CAMPAIGN.toml",
                    help="with --rig: the campaign whose white_config_deg, exposure and darks the measurement follows")
     w.add_argument("--readings", type=integer(1), default=10, metavar="N",
@@ -118,9 +127,10 @@ def add_parsers(calibrate_sub) -> None:
     w.set_defaults(func=cmd_white)
 
     r = sub.add_parser("drift", help="lamp drift from a campaign's periodic white references",
-                       description="Fit a line or a smoothing spline to the white references of a campaign journal (with "
-                                   "white_mode = \"calibration\": its drift readings on the sample); report the drift "
-                                   "(%%/h, peak-to-peak, residual); processing may use it instead of interpolating.")
+                       description="Fit a line or a smoothing spline to the white references of a campaign journal "
+                                   "(with white_mode = \"calibration\": its drift readings on the sample); report the "
+                                   "drift (%%/h, peak-to-peak, residual); processing may use it instead of "
+                                   "interpolating.")
     r.add_argument("folder", type=Path, metavar="CAMPAIGN_DIR")
     r.add_argument("--model", default="linear", choices=("linear", "spline"))
     r.add_argument("--roi-fraction", type=number(0, 1, low_open=True), default=0.25,
@@ -133,7 +143,8 @@ def add_parsers(calibrate_sub) -> None:
 def _sources(p, journal: bool = True) -> None:
     p.add_argument("files", nargs="*", type=Path, metavar="FILE")
     if journal:
-        p.add_argument("--journal", type=Path, default=None, metavar="CAMPAIGN_DIR", help="a campaign's dark references")
+        p.add_argument("--journal", type=Path, default=None, metavar="CAMPAIGN_DIR",
+                       help="a campaign's dark references")
     p.add_argument("--rig", type=Path, default=None, metavar="RIG.toml", help="measure live on this rig")
     p.add_argument("--simulate", action="store_true", help="with --rig: simulated devices in place of the rig's")
     p.add_argument("--out", type=Path, default=None, metavar="FILE.toml|DIR",
@@ -208,21 +219,22 @@ def cmd_dark(args) -> int:
             else:
                 its = args.integration
                 got = read_dark(bench, args.readings, its)
-                meter = meter_dark(got["readings"], integration_s=got["integration_s"], t_s=got["t_s"], unit=got["unit"],
-                                   name=f"{args.rig} (live)")
+                meter = meter_dark(got["readings"], integration_s=got["integration_s"], t_s=got["t_s"],
+                                   unit=got["unit"], name=f"{args.rig} (live)")
     out = _default_out(args, getattr(args, "journal", None))
     if meter is not None:
         f = save_meter_dark(meter, out)
         print(f"dark calibration {f.id}: wrote {f.path}")
-        print(f"  meter dark {meter.dark:.5g} ± {meter.dark_sem:.2g} {meter.unit}, noise {meter.noise:.3g} {meter.unit} RMS "
-              f"over {meter.readings} readings")
+        print(f"  meter dark {meter.dark:.5g} ± {meter.dark_sem:.2g} {meter.unit}, "
+              f"noise {meter.noise:.3g} {meter.unit} RMS over {meter.readings} readings")
         if meter.drift_per_h is not None:
             print(f"  drift {meter.drift_per_h:+.3g} ± {meter.drift_sem_per_h:.2g} {meter.unit}/h")
         if meter.temperature_coefficient_per_k is not None:
             print(f"  temperature coefficient {meter.temperature_coefficient_per_k:+.3g} ± "
                   f"{meter.temperature_coefficient_sem_per_k:.2g} {meter.unit}/K")
         for s in meter.settings:
-            print(f"    {s['integration_s']:g} s: mean {s['mean']:.5g}, noise {s['noise']:.3g} ({s['readings']} readings)")
+            print(f"    {s['integration_s']:g} s: mean {s['mean']:.5g}, noise {s['noise']:.3g} "
+                  f"({s['readings']} readings)")
         return 0
     assert planes is not None  # every source above gives a meter's readings or a camera's planes
     dark = camera_dark(stack_frames(planes, "dark frames"), hot_sigma=args.hot_sigma, max_level=args.max_level)
@@ -256,7 +268,8 @@ def cmd_linearity(args) -> int:
             planes = (read_plane(p) for p in args.files)
         else:
             if args.exposures is None:
-                raise ValueError("--rig: give --exposures (at least 4, up to saturation), e.g. 0.001,0.003,0.01,0.03,0.1")
+                raise ValueError("--rig: give --exposures (at least 4, up to saturation), "
+                                 "e.g. 0.001,0.003,0.01,0.03,0.1")
             with _bench(args) as bench:
                 if not is_camera(bench):
                     raise ValueError(f"{args.rig}: a meter's linearity needs known stimuli (calibrated attenuators); "
@@ -268,12 +281,13 @@ def cmd_linearity(args) -> int:
     print(f"linearity calibration {f.id}: wrote {f.path}")
     for fit in lin.fits:
         sat = "not reached" if fit.saturation_x is None else f"from {fit.saturation_x:g}"
-        print(f"  {fit.channel}: linear within {100 * fit.tolerance:g} % from {fit.linear_min:.5g} to {fit.linear_max:.5g} "
-              f"{lin.unit} (stimulus {fit.linear_max_x:.4g}); saturation {sat}; worst deviation inside "
+        print(f"  {fit.channel}: linear within {100 * fit.tolerance:g} % from {fit.linear_min:.5g} "
+              f"to {fit.linear_max:.5g} {lin.unit} (stimulus {fit.linear_max_x:.4g}); "
+              f"saturation {sat}; worst deviation inside "
               f"{100 * np.abs(fit.deviation[(fit.y >= fit.linear_min) & (fit.y <= fit.linear_max)]).max():.2f} %")
     if lin.e_per_dn is not None:
-        print(f"  conversion gain {lin.e_per_dn:.4f} ± {lin.e_per_dn_sem:.4f} e-/DN (photon transfer); linear range top "
-              f"{lin.full_well_e:.0f} e-")
+        print(f"  conversion gain {lin.e_per_dn:.4f} ± {lin.e_per_dn_sem:.4f} e-/DN (photon transfer); "
+              f"linear range top {lin.full_well_e:.0f} e-")
     return 0
 
 
@@ -299,8 +313,8 @@ def cmd_flat(args) -> int:
     flat = flat_field(stack_frames(planes, "flat frames"), dark=dark, degree=args.degree)
     f = save_flat(flat, args.out)
     print(f"flat calibration {f.id}: wrote {f.path} (+ maps beside it)")
-    print(f"  level {100 * flat.level:.1f} % of full scale; vignetting: corners {flat.corner_falloff_percent:.2f} % below the "
-          f"centre; PRNU {flat.prnu_percent:.3f} % RMS; {int(flat.bad.sum())} pixels flagged"
+    print(f"  level {100 * flat.level:.1f} % of full scale; vignetting: corners {flat.corner_falloff_percent:.2f} % "
+          f"below the centre; PRNU {flat.prnu_percent:.3f} % RMS; {int(flat.bad.sum())} pixels flagged"
           + (f"; dark {flat.dark_id} subtracted" if flat.dark_id else "; no dark subtracted"))
     return 0
 
@@ -327,9 +341,10 @@ def cmd_white(args) -> int:
 
         campaign, rig = load_campaign(args.campaign), load_rig(args.rig)
         if campaign.white_mode != "calibration" or not campaign.white_every_s:
-            raise ValueError(f"{args.campaign}: reference.white_mode: a measured white level is the scale of a campaign "
-                             "with white_mode = \"calibration\" and white_every_s > 0 (its drift cadence); this one has "
-                             f"white_mode = {campaign.white_mode!r}, white_every_s = {campaign.white_every_s:g}")
+            raise ValueError(f"{args.campaign}: reference.white_mode: a measured white level is the scale of a "
+                             "campaign with white_mode = \"calibration\" and white_every_s > 0 (its drift cadence); "
+                             f"this one has white_mode = {campaign.white_mode!r}, "
+                             f"white_every_s = {campaign.white_every_s:g}")
         check_run(campaign, rig)  # the white configuration reachable, the exposure one the detector takes
         white(campaign.white_config_deg[1], campaign.white_config_deg[3])  # a table must cover the geometry
         with open_bench(rig, simulate=args.simulate) as bench:
@@ -340,8 +355,8 @@ def cmd_white(args) -> int:
     if white.level is not None:
         lv = white.level
         print(f"  measured at (phi_i, theta_i, phi_o, theta_o) = {tuple(lv.config_deg)} deg with {lv.detector}: "
-              f"{lv.reading:.6g} ± {lv.reading_sem:.2g} {lv.unit}, dark {lv.dark:.4g} {lv.unit} ({lv.readings} readings); "
-              f"for white_mode = \"calibration\": gonio run --calibration {f.path}")
+              f"{lv.reading:.6g} ± {lv.reading_sem:.2g} {lv.unit}, dark {lv.dark:.4g} {lv.unit} "
+              f"({lv.readings} readings); for white_mode = \"calibration\": gonio run --calibration {f.path}")
     if white.reflectance is not None:
         print(f"  {white.name or 'white standard'}: constant reflectance factor {white.reflectance:g}")
     else:
@@ -360,8 +375,9 @@ def cmd_drift(args) -> int:
                       where=f"{args.folder} white references")
     f = save_drift(drift, _default_out(args, args.folder))
     print(f"drift calibration {f.id}: wrote {f.path}")
-    print(f"  lamp drift ({drift.model}) {drift.drift_percent_per_h:+.3f} %/h, peak-to-peak {drift.peak_to_peak_percent:.3f} % "
-          f"over {drift.span_s / 3600:.2f} h from {len(drift.t_s)} white references")
+    print(f"  lamp drift ({drift.model}) {drift.drift_percent_per_h:+.3f} %/h, "
+          f"peak-to-peak {drift.peak_to_peak_percent:.3f} % over {drift.span_s / 3600:.2f} h "
+          f"from {len(drift.t_s)} white references")
     print(f"  residual {drift.residual_rms_percent:.3f} % RMS" +
           (f" (chi2/dof {drift.chi2_red:.2f})" if drift.chi2_red > 0 else ""))
     return 0

@@ -26,23 +26,24 @@ def add_parsers(sub) -> None:
                        description="Plan CAMPAIGN on RIG: configurations in the full grid (or the campaign's "
                                    "[design]), left out by each reason (symmetry, max-zenith, joint-limits, occlusion, "
                                    "collision; a design's below-horizon, beyond-zenith-limit), to measure, and the "
-                                   "estimated hardware duration against the naive order and a lower bound. A fly campaign "
-                                   "([scan] mode = \"fly\") also gets its paths: segments, stop-and-go points, "
-                                   "readings, velocity, hours and the time per reading against stop-and-go's per "
-                                   "configuration (acquisition.scans.fly).")
+                                   "estimated hardware duration against the naive order and a lower bound. A fly "
+                                   "campaign ([scan] mode = \"fly\") also gets its paths: segments, stop-and-go "
+                                   "points, readings, velocity, hours and the time per reading against stop-and-go's "
+                                   "per configuration (acquisition.scans.fly).")
     _campaign_on_rig(p)
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
-    p.add_argument("--out", type=new_file, metavar="PLAN.json", help="write the ordered configurations and the estimate")
+    p.add_argument("--out", type=new_file, metavar="PLAN.json",
+                   help="write the ordered configurations and the estimate")
     p.set_defaults(func=cmd_plan)
 
     p = sub.add_parser("run",
                        description="Run CAMPAIGN on RIG into DIR, one journalled transaction per sample. Running again "
-                                   "on the same folder resumes with the first unmeasured configuration. Ctrl-C (or SIGTERM) stops "
-                                   "after the current sample, parks the arms and switches the light off; a second one "
-                                   "aborts: the servos stop where they are, the light goes off, nothing parks. The last "
-                                   "line of a run that stops says what was read back afterwards: the arms' positions "
-                                   "(at park, or where they are, or unreadable) and the light's state. A torque found off "
-                                   "fails the run at once, not retried. "
+                                   "on the same folder resumes with the first unmeasured configuration. Ctrl-C (or "
+                                   "SIGTERM) stops after the current sample, parks the arms and switches the light "
+                                   "off; a second one aborts: the servos stop where they are, the light goes off, "
+                                   "nothing parks. The last line of a run that stops says what was read back "
+                                   "afterwards: the arms' positions (at park, or where they are, or unreadable) and "
+                                   "the light's state. A torque found off fails the run at once, not retried. "
                                    "A fly campaign ([scan] mode = \"fly\") sweeps its paths while the meter streams: "
                                    "one transaction per segment, and a run killed mid-segment flies that segment "
                                    "again from its start. One run per DIR and one owner per serial port: a DIR or "
@@ -149,10 +150,12 @@ def _print_fly(fly, stop_and_go: bool = True) -> None:
     f = fly.estimate
     seg = fly.segments
     v = sorted({round(sg.velocity_deg_s, 3) for sg in seg})
-    print(f"fly scan{' (stop-and-go above)' if stop_and_go else ''}: {len(seg):,} segments, {len(fly.points):,} stop-and-go points, "
-          f"{fly.readings:,} readings every {fly.interval_s * 1000:.4g} ms (integration {fly.integration_s * 1000:.4g} ms)")
+    print(f"fly scan{' (stop-and-go above)' if stop_and_go else ''}: {len(seg):,} segments, "
+          f"{len(fly.points):,} stop-and-go points, {fly.readings:,} readings every {fly.interval_s * 1000:.4g} ms "
+          f"(integration {fly.integration_s * 1000:.4g} ms)")
     if seg:
-        print(f"  lead-joint velocity              {', '.join(f'{x:g}' for x in v[:4])}{' ...' if len(v) > 4 else ''} deg/s")
+        print(f"  lead-joint velocity              {', '.join(f'{x:g}' for x in v[:4])}"
+              f"{' ...' if len(v) > 4 else ''} deg/s")
     print(f"  estimated hardware time          {hms(f['total_s']):>10}  ({f['total_s'] / 3600:.2f} h: moves "
           f"{hms(f['motion_s'])}, streaming {hms(f['fly_s'])}, points {hms(f['capture_s'] - f['fly_s'])}, "
           f"{f['darks']:.0f} darks + {f['whites']:.0f} whites {hms(f['references_s'])})")
@@ -273,7 +276,8 @@ def cmd_folder_status(folder: Path) -> int:
 
     s = folder_status(folder)
     holder = running(folder)  # "running" only while a live process holds the folder's lock
-    print(f"campaign {s['campaign']} in {folder}: {s['done']}/{s['planned']} samples, about {hms(s['estimated_left_s'])} left")
+    print(f"campaign {s['campaign']} in {folder}: {s['done']}/{s['planned']} samples, "
+          f"about {hms(s['estimated_left_s'])} left")
     if s["last_sample"]:
         ls = s["last_sample"]
         print(f"  last sample #{ls['ordinal']}: phi_i {ls['phi_i_deg']:.2f} theta_i {ls['theta_i_deg']:.2f} "

@@ -99,7 +99,10 @@ PAGE_JS = r"""'use strict';
     return url + (url.indexOf('?') >= 0 ? '&' : '?') + 'token=' + encodeURIComponent(token);
   }
   const $ = (id) => document.getElementById(id);
-  function set(id, text) { const e = $(id); if (e) e.textContent = (text === null || text === undefined) ? '-' : String(text); }
+  function set(id, text) {
+    const e = $(id);
+    if (e) e.textContent = (text === null || text === undefined) ? '-' : String(text);
+  }
   function hms(s) {
     if (s === null || s === undefined || !isFinite(s)) return '-';
     s = Math.round(s);
@@ -158,7 +161,8 @@ PAGE_JS = r"""'use strict';
     document.body.dataset.done = s.done;
     set('campaign', s.campaign);
     set('v-campaign', s.campaign);
-    set('v-rig', s.rig + ' (' + s.kinematics + (s.simulated ? ', simulated' : '') + ', detector ' + (s.detector || '-') + ')');
+    set('v-rig', s.rig + ' (' + s.kinematics + (s.simulated ? ', simulated' : '') + ', detector ' +
+        (s.detector || '-') + ')');
     set('v-sample', s.sample);
     set('v-folder', s.folder);
     set('v-created', local(s.created_utc));
@@ -166,7 +170,8 @@ PAGE_JS = r"""'use strict';
     set('status-line', state + ': ' + s.done + ' / ' + s.planned + ' samples');
     $('bar').value = s.fraction || 0;
     set('progress', s.done + ' / ' + s.planned + ' samples (' + pct(s.fraction) + ')');
-    const finish = (s.eta_s && s.running) ? ', done about ' + new Date(Date.now() + 1000 * s.eta_s).toLocaleString() : '';
+    const finish = (s.eta_s && s.running) ?
+        ', done about ' + new Date(Date.now() + 1000 * s.eta_s).toLocaleString() : '';
     set('v-eta', s.finished ? 'finished' : hms(s.eta_s) + ' (h:mm:ss, from the ' + s.eta_basis + ')' + finish);
     set('v-rate', (s.samples_per_h_wall ? num(s.samples_per_h_wall, 3) + ' samples/h (wall clock), ' : '') +
         (s.samples_per_h_hardware ? num(s.samples_per_h_hardware, 3) + ' samples/h (hardware time)' : '-'));
@@ -176,23 +181,26 @@ PAGE_JS = r"""'use strict';
         ((s.per_sample_s_hardware && s.per_sample_s_estimate) ?
           ' (measured / planned: ' + (s.per_sample_s_hardware / s.per_sample_s_estimate).toFixed(2) + ')' : ''));
     const c = s.current;
-    set('current', c ? (c.kind === 'sample' ? 'sample ' + c.ordinal : c.kind + ' reference before sample ' + c.ordinal) +
+    set('current', c ?
+        (c.kind === 'sample' ? 'sample ' + c.ordinal : c.kind + ' reference before sample ' + c.ordinal) +
         ': θi ' + deg(c.theta_i) + ', φi ' + deg(c.phi_i) + ', θo ' + deg(c.theta_o) + ', φo ' + deg(c.phi_o) +
         ' at ' + local(c.wall_utc) : 'no sample yet');
-    set('values-basis', (s.values_basis || 'no samples yet') + '; ' + s.slices_count + ' points in the plane of incidence');
+    set('values-basis', (s.values_basis || 'no samples yet') + '; ' + s.slices_count +
+        ' points in the plane of incidence');
     const f = s.fill;
     set('fill', f ? f.n + ' × ' + f.n + ' cells: ' + pct(f.measured) + ' measured, ' + pct(f.symmetry) +
         ' by symmetry, ' + pct(f.missing) + ' missing, ' + pct(f.empty) + ' outside the domain' : 'no matrix yet');
     const rc = s.reference_counts;
-    set('drift', rc.dark + ' darks, ' + rc.white + ' whites, ' + rc.drift + ' drift readings; lamp drift since the first: ' +
+    set('drift', rc.dark + ' darks, ' + rc.white + ' whites, ' + rc.drift +
+        ' drift readings; lamp drift since the first: ' +
         (s.drift_percent === null ? '-' : s.drift_percent.toFixed(3) + ' %'));
     for (const [name, id] of [['arms.svg', 'img-arms'], ['slices.svg', 'img-slices'], ['fill.png', 'img-fill'],
                               ['drift.svg', 'img-drift']]) image(id, s.images[name]);
     fillRows('references', s.references.map((r) => [r.seq, r.kind, r.ordinal, local(r.wall_utc), num(r.mean) + unit +
         (r.std ? ' ± ' + num(r.std, 2) : '')]));
-    fillRows('readings', s.last_readings.map((r) => [r.seq, r.kind, r.kind === 'sample' ? r.ordinal : '', deg(r.theta_i),
-        deg(r.phi_i), deg(r.theta_o), deg(r.phi_o), num(r.mean) + unit + (r.std ? ' ± ' + num(r.std, 2) : '') +
-        ' (' + r.n + ')', local(r.wall_utc)]));
+    fillRows('readings', s.last_readings.map((r) => [r.seq, r.kind, r.kind === 'sample' ? r.ordinal : '',
+        deg(r.theta_i), deg(r.phi_i), deg(r.theta_o), deg(r.phi_o),
+        num(r.mean) + unit + (r.std ? ' ± ' + num(r.std, 2) : '') + ' (' + r.n + ')', local(r.wall_utc)]));
     fillRows('runs', s.runs.map((r) => [r.run_id, local(r.started_utc), r.stopped_utc ? local(r.stopped_utc) : '-',
         r.status, r.message || '']));
     const retried = s.retries || [];
@@ -254,7 +262,9 @@ section { background: white; border: 1px solid #ddd; border-radius: 6px; padding
 section h2 { font-size: 1.1em; margin: 0.3em 0; }
 table.kv th { text-align: left; font-weight: normal; color: #666; padding-right: 1em; }
 table.rows { border-collapse: collapse; font-size: 0.85em; width: 100%; }
-table.rows th, table.rows td { border-bottom: 1px solid #eee; padding: 2px 6px; text-align: right; white-space: nowrap; }
+table.rows th, table.rows td {
+  border-bottom: 1px solid #eee; padding: 2px 6px; text-align: right; white-space: nowrap;
+}
 section { overflow-x: auto; }
 #readings-section { grid-column: 1 / -1; }
 progress { width: 100%; height: 1.2em; }

@@ -25,7 +25,14 @@ import numpy as np
 
 from acquisition.campaign import Campaign, journal_campaign
 from acquisition.methods import Method, method_for
-from acquisition.products.staging import check_replaceable, holding_products, leftovers, products_folder, recover, staged_products
+from acquisition.products.staging import (
+    check_replaceable,
+    holding_products,
+    leftovers,
+    products_folder,
+    recover,
+    staged_products,
+)
 from acquisition.reduction.reduce import CampaignSamples, load_samples
 from acquisition.run.journal import Journal, write_file_atomically
 from processing.matrix import BRDFMatrix, CellState
@@ -114,7 +121,8 @@ def calibration_search_path(folder: Path) -> list[Path]:
     from calibration.files import calibrations_folder
 
     out: list[Path] = []
-    for p in (calibrations_folder(folder), calibrations_folder(folder.resolve().parent), calibrations_folder(Path.cwd())):
+    for p in (calibrations_folder(folder), calibrations_folder(folder.resolve().parent),
+              calibrations_folder(Path.cwd())):
         if p.resolve() not in [q.resolve() for q in out]:
             out.append(p)
     return out
@@ -150,7 +158,8 @@ def resolve_calibrations(folder: Path, settings: ProcessSettings) -> ProcessSett
     by_kind: dict[str, list[str]] = {}
     for cal_id in ids:
         by_kind.setdefault(cal_id.split("-", 1)[0], []).append(cal_id)
-    found: dict[str, Any] = {}  # setting -> file; Any: replace(**found) takes any field, mypy cannot tie names to fields
+    # setting -> file; Any: replace(**found) takes any field, mypy cannot tie names to fields
+    found: dict[str, Any] = {}
     folders = calibration_search_path(folder)
     for kind, kind_ids in by_kind.items():
         name = CALIBRATION_SETTINGS.get(kind)
@@ -371,7 +380,8 @@ def _write_products(folder: Path, settings: ProcessSettings, key: str, products:
                           "sample_error": chosen.sample_error if np.isfinite(chosen.sample_error) else None,
                           "product_error": _finite(chosen.product_error),
                           "format_error": _finite(chosen.format_error),
-                          "singular_values": [float(v) for v in np.ravel(fac.singular_values)], "seconds": float(fac.seconds),
+                          "singular_values": [float(v) for v in np.ravel(fac.singular_values)],
+                          "seconds": float(fac.seconds),
                           "parametrization": chosen.parametrization, "domain": chosen.domain, "fit": chosen.fit,
                           "why": choice.why,
                           "candidates": [{"parametrization": c.parametrization, "domain": c.domain, "fit": c.fit,
@@ -394,7 +404,8 @@ def _write_products(folder: Path, settings: ProcessSettings, key: str, products:
 
     summary["preview"] = previews(products, files, reference, models, truth, rec is not None)
     files += _report(folder, summary, products)
-    write_file_atomically(products / "manifest.json", json.dumps({"key": key, "files": files, "summary": summary}, indent=1).encode())
+    write_file_atomically(products / "manifest.json",
+                          json.dumps({"key": key, "files": files, "summary": summary}, indent=1).encode())
     return summary
 
 
@@ -477,8 +488,9 @@ def _calibrations(settings: ProcessSettings) -> dict:
 
         dark = load_dark(settings.dark_file) if settings.dark_file else None
         # a meter's dark has no read noise: capture_settings takes a camera's alone (it passed over a meter's)
-        out["capture_settings"] = capture_settings(dark if isinstance(dark, CameraDark) else None,
-                                                   load_linearity(settings.linearity_file) if settings.linearity_file else None)
+        out["capture_settings"] = capture_settings(
+            dark if isinstance(dark, CameraDark) else None,
+            load_linearity(settings.linearity_file) if settings.linearity_file else None)
     return out
 
 
@@ -545,7 +557,8 @@ def _factorize_out_of_core(m: BRDFMatrix, settings: ProcessSettings):
             log.warning("the matrix is large but dask is not installed (pip install 'gonio[cluster]'): in memory")
         else:
             log.info("matrix of %.1f GB: factorizing out of core (dask.array randomized SVD)", m.values.nbytes / 1e9)
-            return factorize_out_of_core(da.from_array(m.values, chunks=(max(1, len(m.values) // 8), -1)), settings.terms)
+            return factorize_out_of_core(da.from_array(m.values, chunks=(max(1, len(m.values) // 8), -1)),
+                                         settings.terms)
     return None
 
 

@@ -137,8 +137,8 @@ def method_sweep(values, mask=None, terms: Sequence[int] = SWEEP_TERMS, *, metho
                          f"{int(mk.sum())}, than the unknowns of a rank-J matrix)")
         for j in feasible:
             try:
-                fac = factorize(mz, j, method=COMPLETION_START, mask=mk | em, empty=em if em.any() else None, empty_as="unknown",
-                                seed=seed, log_domain=log_domain, tol=COMPLETION_TOL,
+                fac = factorize(mz, j, method=COMPLETION_START, mask=mk | em, empty=em if em.any() else None,
+                                empty_as="unknown", seed=seed, log_domain=log_domain, tol=COMPLETION_TOL,
                                 max_iter=COMPLETION_MAX_ITER)
             except (ValueError, RuntimeError, np.linalg.LinAlgError) as exc:
                 failed(COMPLETION + suffix, j, exc)
@@ -346,7 +346,8 @@ def _summary(products: Path) -> dict:
         return json.loads(manifest.read_text())["summary"]
     log.warning("%s: no manifest.json; reporting with J = 4 (svd) and the fits in fits.json", products)
     fits = products / "fits.json"
-    return {"factorization": {"method": "svd", "terms": 4}, "fits": json.loads(fits.read_text()) if fits.exists() else {}}
+    return {"factorization": {"method": "svd", "terms": 4},
+            "fits": json.loads(fits.read_text()) if fits.exists() else {}}
 
 
 def folder_report(folder: str | Path, summary: Mapping | None = None, *, products: str | Path | None = None,
@@ -462,8 +463,8 @@ def folder_report(folder: str | Path, summary: Mapping | None = None, *, product
     if skipped:
         facts.append(skipped)
     for r in homomorphic_runs:
-        facts.append(f"{r.method} (McCool et al. 2001; positive factors a renderer can store in 8 bits): relative error "
-                     f"{fmt(r.relative_error, '.3%')} on the standard cells ({fmt(r.seconds, '.3g')} s)")
+        facts.append(f"{r.method} (McCool et al. 2001; positive factors a renderer can store in 8 bits): "
+                     f"relative error {fmt(r.relative_error, '.3%')} on the standard cells ({fmt(r.seconds, '.3g')} s)")
     facts.append("singular values [1/sr]: " + ", ".join(fmt(v, ".4g") for v in np.ravel(fac.singular_values)))
     title = f"{summary.get('campaign') or folder.name}: processing report"
     preview = list(summary.get("preview", ()))  # preview_section's lines, when the caller rendered the products
@@ -475,8 +476,8 @@ def folder_report(folder: str | Path, summary: Mapping | None = None, *, product
                   "label": f"The J = {fac.terms} texture pairs of the factorization in use ({label})."},
         fits=summary.get("fits", {}), chosen_terms=fac.terms,
         spectrum_label=(f"{p}, " if p != "standard" else "") + ("" if complete else "missing cells as 0"),
-        reconstructed_label=f"reconstructed, J = {fac.terms} ({label})", extra_notes=notes + sweep_notes + homo_notes + fit_notes,
-        sections=preview)
+        reconstructed_label=f"reconstructed, J = {fac.terms} ({label})",
+        extra_notes=notes + sweep_notes + homo_notes + fit_notes, sections=preview)
     return written + ([PREVIEW_FIGURE] if preview and (products / PREVIEW_FIGURE).exists() else [])
 
 
@@ -487,8 +488,8 @@ def _reconstruction_facts(r: dict) -> list[str]:
     if r.get("method") != "scattered":
         return []
     return [f"matrix from the scattered samples: the BRDF reconstructed by local regression in warped half/difference "
-            f"coordinates ({r.get('neighbours')} neighbours, prior {r.get('prior')}) and evaluated at the cell centres; "
-            f"leave-one-out error estimate {fmt(r.get('error_estimate'), '.3%')}"]
+            f"coordinates ({r.get('neighbours')} neighbours, prior {r.get('prior')}) and evaluated at the cell "
+            f"centres; leave-one-out error estimate {fmt(r.get('error_estimate'), '.3%')}"]
 
 
 #: The rendered previews, relative to products/ (as the report links it).
@@ -572,11 +573,11 @@ def preview_section(products: str | Path, brdfs: Mapping, truth=None, mitsuba_ex
     point_deg = float(np.degrees(np.arccos(POINT_LIGHT_DIRECTION[2])))
     sun_deg = float(np.degrees(np.arccos(STUDIO.sun_direction[2])))
     lines += [f"A unit sphere of each product seen by an orthographic camera ({settings}; tangents along the circles "
-              f"of latitude about the vertical). Top: a distant point light {point_deg:.0f}° from the view (upper left). "
-              f"Below: a studio environment — a gradient from {STUDIO.nadir:g} (down) to {STUDIO.zenith:g} (up) "
-              f"W/(m² sr) integrated with {directions} cosine-distributed directions per pixel (exact for a diffuse "
-              f"surface; a glossy lobe shows the quadrature as pixel noise), and a sun {sun_deg:.0f}° from the view "
-              "(upper right). One exposure per row ("
+              f"of latitude about the vertical). Top: a distant point light {point_deg:.0f}° from the view "
+              f"(upper left). Below: a studio environment — a gradient from {STUDIO.nadir:g} (down) to "
+              f"{STUDIO.zenith:g} (up) W/(m² sr) integrated with {directions} cosine-distributed directions per pixel "
+              f"(exact for a diffuse surface; a glossy lobe shows the quadrature as pixel noise), and a sun "
+              f"{sun_deg:.0f}° from the view (upper right). One exposure per row ("
               + ("the truth's" if truth is not None else "the first image's") + " 99th percentile is white), sRGB."
               + (" Under each product: its relative error |f − t| / max(t, 1 % of the truth's 99th percentile)." if
                  truth is not None else ""), "",
@@ -611,4 +612,5 @@ def previews(products, files: list[str], reference, models: dict, truth, from_re
     if "CookTorrance" in models:
         brdfs["fits.json CookTorrance"] = models["CookTorrance"]
     # and the export as Mitsuba 3 renders it, when Mitsuba is installed
-    return preview_section(products, brdfs, truth, mitsuba_export=products / "brdf.bsdf" if "brdf.bsdf" in files else None)
+    return preview_section(products, brdfs, truth,
+                           mitsuba_export=products / "brdf.bsdf" if "brdf.bsdf" in files else None)
