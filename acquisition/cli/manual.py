@@ -29,12 +29,12 @@ def add_parsers(sub) -> None:
     p.set_defaults(func=cmd_ports)
 
     p = sub.add_parser("status",
-                       description="gonio status --rig RIG: every servo pinged (model, firmware, position, temperature, "
-                                   "error status), the meter's identity and one reading, the light's state; nothing "
-                                   "moves and nothing is set (queries only); a device that is off, unplugged or held by "
-                                   "another gonio (named) is a line of its own, exit code 1. gonio status DIR: a "
-                                   "campaign folder's progress, last sample, faults, time left, and whether a live "
-                                   "process runs into it (named) or its last run was interrupted.")
+                       description="gonio status --rig RIG: every servo pinged (model, firmware, position, "
+                                   "temperature, error status), the meter's identity and one reading, the light's "
+                                   "state; nothing moves and nothing is set (queries only); a device that is off, "
+                                   "unplugged or held by another gonio (named) is a line of its own, exit code 1. "
+                                   "gonio status DIR: a campaign folder's progress, last sample, faults, time left, "
+                                   "and whether a live process runs into it (named) or its last run was interrupted.")
     p.add_argument("folder", nargs="?", type=Path, metavar="DIR", help="a campaign folder")
     p.add_argument("--rig", type=Path, metavar="RIG.toml", help="the rig file")
     p.set_defaults(func=cmd_status)
@@ -163,7 +163,8 @@ def _bus_status(rig: RigConfig, bus) -> tuple[list[str], bool]:
         model = s.model if s.model == a.model else f"{s.model} (rig says {a.model}!)"
         ok &= s.model == a.model and not s.hardware_errors
         lines.append(f"  {a.name:<17} id {a.id:<3} {model:<11} fw {s.firmware:<3} position {joint:9.3f} deg  "
-                     f"{s.temperature_C:4.0f} °C  {s.voltage_V:4.1f} V  torque {'on' if s.torque_on else 'off'}  {errors}")
+                     f"{s.temperature_C:4.0f} °C  {s.voltage_V:4.1f} V  "
+                     f"torque {'on' if s.torque_on else 'off'}  {errors}")
     return lines, ok
 
 
@@ -222,7 +223,8 @@ def cmd_move(args) -> int:
     for name, deg in targets.items():  # before anything is opened or sent
         a = rig.axes[name]
         if not a.min_deg <= deg <= a.max_deg:
-            raise ValueError(f"axis {name}: target {deg:g} deg is outside the limits [{a.min_deg:g}, {a.max_deg:g}] deg")
+            raise ValueError(f"axis {name}: target {deg:g} deg is outside the limits "
+                             f"[{a.min_deg:g}, {a.max_deg:g}] deg")
     with open_bench(rig, detector=False, light=False) as bench:  # the arms only: the meter may be off
         positions = bench.axes.move(targets, args.timeout_s)
         return 0 if _report_positions(rig, targets, positions) else 1
@@ -242,7 +244,8 @@ def cmd_read(args) -> int:
     if rig.detector is None:
         raise ValueError(f"{rig.path}: the rig has no [detector]")
     if rig.detector.driver in CAMERA_DRIVERS:
-        raise ValueError(f"{rig.path}: detector {rig.detector.driver!r} is a camera; gonio read needs a photocell meter")
+        raise ValueError(f"{rig.path}: detector {rig.detector.driver!r} is a camera; "
+                         "gonio read needs a photocell meter")
     with open_bench(rig, axes=False) as bench:
         if bench.light is not None:
             bench.light.on() if args.light == "on" else bench.light.off()

@@ -20,9 +20,10 @@ design ([design] kind = "half-diff", θh = θd = φd steps = N) with the campaig
 with ``--adaptive-budgets H,H,...`` the adaptive design
 ([design] kind = "adaptive", budget_h = H: a pilot, a fit, then stages placed where the data
 say the error is largest), with ``--random-counts N,N,...`` the random design ([design] kind =
-"random", count = N: both directions uniform in solid angle, the baseline), and with ``--fly`` every setting also as a continuous (fly) scan
-(the adaptive design as stages of sweeps) — and tabulates planned hardware hours against the reconstruction
-error on a fixed validation set of random direction pairs (defined in
+"random", count = N: both directions uniform in solid angle, the baseline), and with ``--fly``
+every setting also as a continuous (fly) scan (the adaptive design as stages of sweeps) — and
+tabulates planned hardware hours against the reconstruction error on a fixed validation set
+of random direction pairs (defined in
 :mod:`acquisition.study.tradeoff`; simulated by the fast paths :mod:`acquisition.study.fast_study` and
 :mod:`acquisition.run.runner` for fly scans): the bilinear matrix of the uniform and half-diff designs, and
 the reconstruction from the scattered samples that every design has, with its error
@@ -82,8 +83,8 @@ def add_parsers(sub) -> None:
                    help="a file with a [sample] table (the rig's keys: model and its parameters, or MERL), "
                         "used as the truth in place of the rig's")
     p.add_argument("--resolutions", default=",".join(map(str, DEFAULT_RESOLUTIONS)), metavar="R,R,...",
-                   help=f"grid resolutions (default {','.join(map(str, DEFAULT_RESOLUTIONS))}; an empty string for none, "
-                        "to study other designs alone)")
+                   help=f"grid resolutions (default {','.join(map(str, DEFAULT_RESOLUTIONS))}; "
+                        "an empty string for none, to study other designs alone)")
     p.add_argument("--half-diff-steps", default="", metavar="N,N,...",
                    help="also the half-diff design ([design] kind = \"half-diff\") at these step counts, "
                         "theta_h = theta_d = phi_d steps = N, with the campaign's symmetry (e.g. 4,6,8,12; "
@@ -115,7 +116,8 @@ def add_parsers(sub) -> None:
 
 
 def cmd_report(args) -> int:
-    files = folder_report(args.folder, products=args.out, homomorphic=True if getattr(args, "homomorphic", False) else None)
+    files = folder_report(args.folder, products=args.out,
+                          homomorphic=True if getattr(args, "homomorphic", False) else None)
     out = args.out or args.folder / "products"
     print(f"wrote {out / 'report.md'} and {len(files) - 1} figures in {out / 'figures'}")
     return 0
@@ -131,7 +133,8 @@ def _with_truth(rig, rig_path: Path, sample_path: Path | None):
     if sample_path is not None:
         table = load_toml(sample_path).get("sample")
         if not isinstance(table, dict):
-            raise ValueError(f"{sample_path}: no [sample] table (expected e.g. [sample] model = \"Lambert\" albedo = 0.5)")
+            raise ValueError(f"{sample_path}: no [sample] table "
+                             "(expected e.g. [sample] model = \"Lambert\" albedo = 0.5)")
         rig = dataclasses.replace(rig, sample=table, path=str(sample_path))
     elif rig.sample is None:
         raise ValueError(f"{rig_path}: no [sample] table: the trade-off needs the material it simulates as the truth; "
@@ -168,9 +171,9 @@ def cmd_tradeoff(args) -> int:
         parse_half_diff_steps(args.half_diff_steps, reciprocal=campaign.reciprocal)  # odd steps, reciprocal campaign
     rig = _with_truth(rig, args.rig, args.sample)
     rows = tradeoff_study(campaign, rig, resolutions, symmetry=args.symmetry, half_diff_steps=half_diff,
-                          adaptive_budgets_h=budgets, random_counts=counts, fly=args.fly, scattered=not args.no_scattered,
-                          reference_resolution=args.reference_resolution, max_samples=args.max_samples,
-                          validation=args.validation_pairs,
+                          adaptive_budgets_h=budgets, random_counts=counts, fly=args.fly,
+                          scattered=not args.no_scattered, reference_resolution=args.reference_resolution,
+                          max_samples=args.max_samples, validation=args.validation_pairs,
                           progress=lambda line: print(line, file=sys.stderr, flush=True))
     files = write_tradeoff(rows, args.out, title=f"{campaign.name} on {rig.name}: measurement time against error",
                            reference_resolution=args.reference_resolution, validation=args.validation_pairs)

@@ -8,8 +8,10 @@ import struct
 import zlib
 from html import escape
 
-_FONT = {'class="title"': 'font-size="13" font-family="sans-serif"', 'class="tick"': 'font-size="10" font-family="sans-serif"',
-         'class="label"': 'font-size="11" font-family="sans-serif"', 'class="legend"': 'font-size="11" font-family="sans-serif"',
+_FONT = {'class="title"': 'font-size="13" font-family="sans-serif"',
+         'class="tick"': 'font-size="10" font-family="sans-serif"',
+         'class="label"': 'font-size="11" font-family="sans-serif"',
+         'class="legend"': 'font-size="11" font-family="sans-serif"',
          'class="empty"': 'font-size="14" font-family="sans-serif" fill="#999"'}
 
 
@@ -69,7 +71,8 @@ def svg_plot(series: list[tuple[str, list[tuple[float, float]]]], *, title: str,
            f'<rect width="{width}" height="{height}" fill="white"/>',
            f'<text x="{width / 2}" y="16" text-anchor="middle" class="title">{escape(title)}</text>']
     if not pts:
-        out.append(f'<text x="{width / 2}" y="{height / 2}" text-anchor="middle" class="empty">nothing yet</text></svg>')
+        out.append(f'<text x="{width / 2}" y="{height / 2}" text-anchor="middle" class="empty">nothing yet</text>'
+                   '</svg>')
         return _styled("".join(out))
     x0, x1 = min(p[0] for p in pts), max(p[0] for p in pts)
     y0, y1 = min(p[1] for p in pts), max(p[1] for p in pts)
@@ -88,7 +91,8 @@ def svg_plot(series: list[tuple[str, list[tuple[float, float]]]], *, title: str,
     xt, yt = _ticks(x0, x1), _ticks(y0, y1)
     for t in xt:
         out.append(f'<line x1="{X(t):.1f}" y1="{mt + ph}" x2="{X(t):.1f}" y2="{mt + ph + 4}" stroke="#444"/>'
-                   f'<text x="{X(t):.1f}" y="{mt + ph + 16}" text-anchor="middle" class="tick">{_tick_label(t, xt)}</text>')
+                   f'<text x="{X(t):.1f}" y="{mt + ph + 16}" text-anchor="middle" class="tick">'
+                   f'{_tick_label(t, xt)}</text>')
     for t in yt:
         out.append(f'<line x1="{ml - 4}" y1="{Y(t):.1f}" x2="{ml + pw}" y2="{Y(t):.1f}" stroke="#eee"/>'
                    f'<text x="{ml - 6}" y="{Y(t) + 4:.1f}" text-anchor="end" class="tick">{_tick_label(t, yt)}</text>')
@@ -140,7 +144,8 @@ def svg_arms(phi_i, theta_i, phi_o, theta_o, joints: dict) -> str:
         out.append(f'<line x1="{cx}" y1="{cy}" x2="{fx:.1f}" y2="{fy:.1f}" stroke="{color}" stroke-opacity="0.35"/>'
                    f'<line x1="{fx:.1f}" y1="{fy:.1f}" x2="{ex:.1f}" y2="{ey:.1f}" stroke="{color}" '
                    f'stroke-opacity="0.35" stroke-dasharray="3 2"/>'
-                   f'<line class="arm" x1="{cx}" y1="{cy}" x2="{ex:.1f}" y2="{ey:.1f}" stroke="{color}" stroke-width="4"/>'
+                   f'<line class="arm" x1="{cx}" y1="{cy}" x2="{ex:.1f}" y2="{ey:.1f}" stroke="{color}" '
+                   'stroke-width="4"/>'
                    f'<circle cx="{ex:.1f}" cy="{ey:.1f}" r="8" fill="{color}"/>'
                    f'<text x="{ex + (-10 if ex > cx else 10):.1f}" y="{ey - 10:.1f}" class="legend" '
                    f'text-anchor="{"end" if ex > cx else "start"}">{name} θ {th:.1f}° φ {ph:.1f}°</text>')

@@ -171,7 +171,8 @@ def texture_floor(truth, R: int, parametrization: str, domain: str, terms: int, 
     from processing.representation import factorize_distinct_rows, repeated_rows
 
     m = truth_matrix(truth, R, parametrization, max_zenith_deg, isotropic)
-    fac = factorize_distinct_rows(m, terms, domain) if repeated_rows(m) else factorize(m, terms, log_domain=domain == "log")
+    fac = (factorize_distinct_rows(m, terms, domain) if repeated_rows(m)
+           else factorize(m, terms, log_domain=domain == "log"))
     return texture_values(fac, parametrization, max_zenith_deg, judge)
 
 
@@ -184,15 +185,18 @@ def texture_score(judge, max_zenith: float, binned: bool = False):
         e = judge.judge("textures", texture_values(fac, m.parametrization, max_zenith, judge))
         return e.held_out, (fac.relative_error if binned else e.against_reconstruction)
 
-    score.target_label = "the factorization's error against its matrix" if binned else "error against the reconstruction"  # type: ignore[attr-defined]
+    score.target_label = ("the factorization's error against its matrix" if binned  # type: ignore[attr-defined]
+                          else "error against the reconstruction")
     return score
 
 
 def judge_matrix(name: str, m, judge: ProductJudge, truth):
-    """A matrix product (its file ``name``) read bilinearly between its cell centres; floor: the truth at those centres."""
+    """A matrix product (its file ``name``) read bilinearly between its cell centres; floor: the
+    truth at those centres."""
     floor = None
     if truth is not None:
-        floor = matrix_values(truth_matrix(truth, m.resolution, m.parametrization, m.max_zenith_deg, m.isotropic), judge)
+        floor = matrix_values(truth_matrix(truth, m.resolution, m.parametrization, m.max_zenith_deg, m.isotropic),
+                              judge)
     return judge.judge(name, matrix_values(m, judge), floor_values=floor)
 
 
@@ -316,7 +320,8 @@ def table_filled_from_prior(rec, table):
     log.info("MERL table: %d of %d bins without data (beyond the coverage or the %g deg zenith limit) take the "
              "prior's values", int(fill.sum()), fill.size, rec.max_zenith_deg)
     return IsotropicTable(values, np.where(fill, 0, table.count), table.variance, state, reciprocal=table.reciprocal,
-                          mirror=table.mirror, max_zenith_deg=90.0, n_samples=table.n_samples, name=table.name), int(fill.sum())
+                          mirror=table.mirror, max_zenith_deg=90.0, n_samples=table.n_samples,
+                          name=table.name), int(fill.sum())
 
 
 @dataclass(frozen=True)

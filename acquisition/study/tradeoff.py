@@ -244,7 +244,8 @@ def _failed_row(design: str, value, iso: bool, rec: bool, scan: str, exc: Except
         message = f"{type(exc).__name__}: {message}"
     v = _row_value(design, value)
     return TradeoffRow(v["resolution"], _symmetry_name(iso, rec), 0, math.nan, False, design=design, scan=scan,
-                       budget_h=v["budget_h"], note="failed", failed=message, failed_on_input=isinstance(exc, ValueError))
+                       budget_h=v["budget_h"], note="failed", failed=message,
+                       failed_on_input=isinstance(exc, ValueError))
 
 
 def finished(rows: Sequence[TradeoffRow]) -> list[TradeoffRow]:
@@ -421,8 +422,8 @@ def tradeoff_study(campaign: Campaign, rig: RigConfig, resolutions: Sequence[int
         raise ValueError(f"{campaign.path}: the trade-off varies the grid resolution; the campaign lists explicit "
                          "angles instead of [grid] resolution")
     if not resolutions and not half_diff_steps and not adaptive_budgets_h and not random_counts:
-        raise ValueError("tradeoff: nothing to study; expected resolutions (e.g. 4,6,8), half-diff steps, adaptive budgets "
-                         "or random counts")
+        raise ValueError("tradeoff: nothing to study; expected resolutions (e.g. 4,6,8), half-diff steps, "
+                         "adaptive budgets or random counts")
     bad = [r for r in resolutions if not RESOLUTION_RANGE[0] <= int(r) <= RESOLUTION_RANGE[1]]
     if bad:
         raise ValueError(f"tradeoff: resolutions {bad} are outside [{RESOLUTION_RANGE[0]}, {RESOLUTION_RANGE[1]}]")
@@ -430,7 +431,8 @@ def tradeoff_study(campaign: Campaign, rig: RigConfig, resolutions: Sequence[int
            or (campaign.reciprocal and int(r) % 2)]
     if bad:
         odd = " or odd (the campaign is reciprocal: φd steps must be even)" if campaign.reciprocal else ""
-        raise ValueError(f"tradeoff: half-diff steps {bad} are outside [{RESOLUTION_RANGE[0]}, {RESOLUTION_RANGE[1]}]{odd}")
+        raise ValueError(f"tradeoff: half-diff steps {bad} are outside "
+                         f"[{RESOLUTION_RANGE[0]}, {RESOLUTION_RANGE[1]}]{odd}")
     if not isinstance(max_samples, int) or max_samples < 1:
         raise ValueError(f"--max-samples {max_samples!r}: expected an integer >= 1")
     if resolutions and reference_resolution <= max(resolutions):
@@ -447,7 +449,8 @@ def tradeoff_study(campaign: Campaign, rig: RigConfig, resolutions: Sequence[int
     values: dict[str, list[float]] = {"uniform": sorted(set(resolutions)), "half-diff": sorted(set(half_diff_steps)),
               "adaptive": sorted(set(adaptive_budgets_h)), "random": sorted(set(random_counts))}
     settings: list[tuple[str, float, bool, bool, str]] = [
-        ("uniform", int(R), iso, rec, "stop-and-go") for iso, rec in _variants(campaign, symmetry) for R in values["uniform"]]
+        ("uniform", int(R), iso, rec, "stop-and-go")
+        for iso, rec in _variants(campaign, symmetry) for R in values["uniform"]]
     settings += [(design, v, campaign.isotropic, campaign.reciprocal, "stop-and-go")
                  for design in ("half-diff", "adaptive", "random") for v in values[design]]
     if fly:
@@ -480,7 +483,8 @@ def tradeoff_study(campaign: Campaign, rig: RigConfig, resolutions: Sequence[int
             scan_plan = method.scan.prepare(c, rig, plan)
             configurations, estimate = method.scan.measurements(scan_plan), method.scan.estimate(scan_plan)
             hours = estimate["total_s"] / 3600.0
-            head = f"[{n}/{len(settings)}] {what}, symmetry {sym}: {configurations:,} configurations, {hours:.3g} h planned"
+            head = (f"[{n}/{len(settings)}] {what}, symmetry {sym}: {configurations:,} configurations, "
+                    f"{hours:.3g} h planned")
             if n_design > max_samples:
                 note = f"planned only: {n_design:,} configurations exceed the simulation budget of {max_samples:,}"
                 say(f"{head}; {note}")
@@ -497,8 +501,9 @@ def tradeoff_study(campaign: Campaign, rig: RigConfig, resolutions: Sequence[int
         row = _score(s, design, R, sym, configurations, hours, hardware_s, method, zmax, val, truth, truth_ref,
                      reference_resolution, scattered, own)
         row = replace(row, wall_s=time.perf_counter() - t0)
-        line = (f"    error on the validation set {_pct(row.error)} bilinear in the matrix, {_pct(row.scattered_error)} "
-                f"reconstructed from the samples (estimated from the data: {_pct(row.error_estimate)}); "
+        line = (f"    error on the validation set {_pct(row.error)} bilinear in the matrix, "
+                f"{_pct(row.scattered_error)} reconstructed from the samples "
+                f"(estimated from the data: {_pct(row.error_estimate)}); "
                 f"{_pct(row.reference_error)} on the reference grid, {_pct(row.cell_error)} at the cells; "
                 f"{row.samples:,} samples; {row.wall_s:.1f} s")
         say(line)
