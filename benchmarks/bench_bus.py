@@ -5,10 +5,11 @@ of reply faults:
 
 1. *Bus cost.* Motion time is virtual (the driver and the emulated servos share a
    VirtualClock, so the profile wait costs nothing) while the emulator passes wire time and
-   the servos' Return Delay Time in real time (factory 500 us, and 0 at 1 Mbps). Per move: packets and bytes each way, wall
-   time against the wire-time lower bound measured in the same run (bytes x 10 / baud plus
-   one return delay per reply), and CPU time (``time.process_time``, whole process, which
-   includes the emulator's thread; the driver thread's own share from ``time.thread_time``).
+   the servos' Return Delay Time in real time (factory 500 us, and 0 at 1 Mbps). Per move:
+   packets and bytes each way, wall time against the wire-time lower bound measured in the
+   same run (bytes x 10 / baud plus one return delay per reply), and CPU time
+   (``time.process_time``, whole process, which includes the emulator's thread; the driver
+   thread's own share from ``time.thread_time``).
 2. *End to end.* Everything in real time: wall time of a move against its profile time plus
    the same wire bound, which shows what polling adds.
 3. *Reply faults from the first reply.* What ``gonio move`` does against ``gonio emulate
@@ -153,7 +154,8 @@ def fault_table() -> None:
         if not base:
             base = rows
         first = rows[names[0]]
-        print(f"{100 * corrupt:>8.1f} {100 * drop:>6.1f} {100 * first['corrupted']:>8.1f} {100 * first['dropped']:>6.1f} "
+        print(f"{100 * corrupt:>8.1f} {100 * drop:>6.1f} "
+              f"{100 * first['corrupted']:>8.1f} {100 * first['dropped']:>6.1f} "
               + "".join(f"{rows[n]['completed']:>6d}/{FAULT_MOVES:<2d}" for n in names) + " "
               + "".join(f"{rows[n]['sent'] / base[n]['sent']:>9.2f}x" for n in names) + " "
               + "".join(f"{rows[n]['wall'] / base[n]['wall']:>9.2f}x" for n in names))

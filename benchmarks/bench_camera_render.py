@@ -79,7 +79,8 @@ def main() -> None:
         t_cap = best(lambda: cam.capture(0.01, 10.0), args.repeats)
         print(f"{name:<20}{n / t_model:>14,.0f}{1 / t_render:>12.2f}{1 / t_raw:>13.2f}{1 / t_cap:>13.2f}"
               f"{t_render / t_model:>14.2f}{t_raw / t_model:>15.2f}{t_cap / t_model:>15.2f}")
-    print(f"(sample covers {render_sample(Lambert(0.5), k, look_at([0.02, -0.1, 0.28]), light, size_m).mask.mean():.0%} "
+    print("(sample covers "
+          f"{render_sample(Lambert(0.5), k, look_at([0.02, -0.1, 0.28]), light, size_m).mask.mean():.0%} "
           "of the frame)")
 
 

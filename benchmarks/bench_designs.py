@@ -130,7 +130,8 @@ def _ratios(rows) -> list[float]:
             if not math.isfinite(h_d):
                 continue  # a point the design's own running minimum passes by
             if math.isfinite(h_u):
-                print(f"  {_name(r):<22} at {100 * e:6.2f} %: uniform {h_u:.3f} h, this {h_d:.3f} h -> {h_u / h_d:.1f}x")
+                print(f"  {_name(r):<22} at {100 * e:6.2f} %: uniform {h_u:.3f} h, this {h_d:.3f} h "
+                      f"-> {h_u / h_d:.1f}x")
                 found.append(h_u / h_d)
             elif len(eu) and e < eu.min():
                 print(f"  {_name(r):<22} at {100 * e:6.2f} %: the uniform grid never gets there (best "
@@ -161,13 +162,15 @@ def compare(args) -> None:
 
     campaign, rig = _demo()
     resolutions = parse_resolutions(args.resolutions) if args.resolutions.strip() else ()
-    steps = parse_half_diff_steps(args.half_diff_steps, reciprocal=campaign.reciprocal) if args.half_diff_steps.strip() else ()
+    steps = (parse_half_diff_steps(args.half_diff_steps, reciprocal=campaign.reciprocal)
+             if args.half_diff_steps.strip() else ())
     budgets = parse_budgets(args.adaptive_budgets) if args.adaptive_budgets.strip() else ()
     materials = {"demo": None, "merl": "merl"}
     chosen = list(materials) if args.material == "both" else [args.material]
     with _tempfile.TemporaryDirectory(prefix="bench-designs-") as tmp:
         for material in chosen:
-            r_ig = rig if material == "demo" else replace(rig, sample=merl_sample(tmp), path=str(Path(tmp) / "rig.toml"))
+            r_ig = (rig if material == "demo"
+                    else replace(rig, sample=merl_sample(tmp), path=str(Path(tmp) / "rig.toml")))
             bar = BAR_ERROR if material == "demo" else BAR_ERROR_MERL
             t0 = time.perf_counter()
             rows = tradeoff_study(campaign, r_ig, resolutions, symmetry="declared", half_diff_steps=steps,

@@ -63,7 +63,8 @@ def reset():
     with open("/proc/self/clear_refs", "w") as f:
         f.write("5")
 
-R, J, args, zmax, steps = int(sys.argv[1]), int(sys.argv[2]), json.loads(sys.argv[3]), float(sys.argv[4]), sys.argv[5].split(",")
+R, J, args, zmax, steps = (int(sys.argv[1]), int(sys.argv[2]), json.loads(sys.argv[3]), float(sys.argv[4]),
+                           sys.argv[5].split(","))
 runs = {"randomized": lambda m: factorize(m, J, method="randomized"),
         "lanczos": lambda m: factorize(m, J, method="lanczos"),
         "numpy full SVD": lambda m: np.linalg.svd(m, full_matrices=False)}
@@ -216,7 +217,8 @@ def raw_throughput(n_files: int = 24, repeats: int = 7) -> None:
             print(f"  {label:52s} {rate[name]:8.1f} files/s  {rate_cpu[name]:8.1f} files/s CPU")
         ok = min(ratio, ratio_cpu) >= RAW_RATE_TARGET
         print(f"  ROI reduction rate / bare decode rate = {ratio:.3f} (CPU time {ratio_cpu:.3f}; higher is better, "
-              f"1 = no cost beyond the decode) -> {'MEETS' if ok else 'DOES NOT MEET'} the target >= {RAW_RATE_TARGET:g}")
+              f"1 = no cost beyond the decode) -> {'MEETS' if ok else 'DOES NOT MEET'} "
+              f"the target >= {RAW_RATE_TARGET:g}")
 
 
 def main() -> None:

@@ -25,7 +25,8 @@ MODELS = {
     "CookTorrance gaussian/exact/v-cavity": CookTorrance(0.2, 0.5, 0.2, 1.5, distribution="gaussian"),
     "CookTorrance conductor/smith": CookTorrance(0.0, 1.0, 0.2, 0.2 + 3.0j, fresnel="conductor", geometry="smith"),
     "ModifiedPhong RGB": ModifiedPhong([0.1, 0.2, 0.3], [0.5, 0.4, 0.3], 50.0),
-    "CookTorrance conductor RGB": CookTorrance(0.0, 1.0, 0.2, [0.27 + 3.6j, 0.68 + 2.6j, 1.2 + 2.3j], fresnel="conductor"),
+    "CookTorrance conductor RGB": CookTorrance(0.0, 1.0, 0.2, [0.27 + 3.6j, 0.68 + 2.6j, 1.2 + 2.3j],
+                                               fresnel="conductor"),
 }
 
 

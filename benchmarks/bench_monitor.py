@@ -79,7 +79,8 @@ def _client(port: int, poll_s: float, active, finished, counts, latencies, index
 
 def clients_process(port: int, clients: int, poll_s: float, active, finished, out) -> None:
     counts, latencies = [0] * clients, [0.0] * clients
-    threads = [threading.Thread(target=_client, args=(port, poll_s, active, finished, counts, latencies, i), daemon=True)
+    threads = [threading.Thread(target=_client, args=(port, poll_s, active, finished, counts, latencies, i),
+                                daemon=True)
                for i in range(clients)]
     for t in threads:
         t.start()
@@ -177,8 +178,9 @@ def main(argv=None) -> int:
     print(f"  samples/s without clients: {without:8.1f}   (phases: {', '.join(f'{r:.1f}' for r in rates['without'])})")
     print(f"  samples/s with clients:    {with_:8.1f}   (phases: {', '.join(f'{r:.1f}' for r in rates['with'])})")
     print(f"  ratio with / without:      {ratio:8.3f}   (target >= 0.9: {'met' if ratio >= 0.9 else 'NOT met'})")
-    print(f"  CPU of the monitor's threads in the runner's process: {max(0.0, 100 * statistics.median(others['with'])):.1f} % "
-          f"of a core with clients, {max(0.0, 100 * statistics.median(others['without'])):.1f} % without")
+    print(f"  CPU of the monitor's threads in the runner's process: "
+          f"{max(0.0, 100 * statistics.median(others['with'])):.1f} % of a core with clients, "
+          f"{max(0.0, 100 * statistics.median(others['without'])):.1f} % without")
     print(f"  requests served: {served['requests']}, a client's poll (state + changed images): "
           f"median {1000 * served['median_poll_s']:.1f} ms")
     return 0

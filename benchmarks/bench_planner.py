@@ -36,7 +36,8 @@ def main() -> None:
     print("\nplan quality (hardware time, same motion model)")
     print(f"{'campaign':<34}{'to measure':>11}{'planned h':>11}{'naive/plan':>12}{'plan/bound':>12}")
     for label, c in (("default (R=8, isotropic+reciprocal)", default),
-                     ("full anisotropic R=16", replace(default, grid=Grid(16, 80.0), isotropic=False, reciprocal=False))):
+                     ("full anisotropic R=16",
+                      replace(default, grid=Grid(16, 80.0), isotropic=False, reciprocal=False))):
         plan = make_plan(c, rig)
         e = plan.estimate
         print(f"{label:<34}{len(plan):>11,}{e['total_s'] / 3600:>11.2f}{e['naive_order_total_s'] / e['total_s']:>12.3f}"

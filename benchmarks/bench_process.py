@@ -196,7 +196,8 @@ def main() -> None:
               f"{','.join(map(str, MERL_SHAPE))}:", flush=True)
         stages = Stages()
         settings = ProcessSettings(terms=TERMS, resolution=args.resolution, merl_shape=MERL_SHAPE)
-        summary = stages.run("process_folder (whole)", lambda: process_folder(folder, settings, products=work / "whole"))
+        summary = stages.run("process_folder (whole)",
+                             lambda: process_folder(folder, settings, products=work / "whole"))
         print(f"  ({summary['samples']} samples; chosen {summary['factorization']['parametrization']}, "
               f"{summary['factorization']['domain']}, {summary['factorization']['method']})")
         # what a user runs: R and J chosen for the target (up to R = 64), MERL, the export, the previews

@@ -181,7 +181,8 @@ def print_table(products: dict, bars: dict | None) -> list[str]:
 
     failed = []
     print(f"  {'product':<28} {'stated [%]':>10} {'true [%]':>9} {'stated/true':>11} {'floor [%]':>9} "
-          f"{'true/floor':>10} {'vs rec [%]':>10} {'coverage':>8} {'true all [%]':>12} {f'{HONESTY_FACTOR:g}x':>5}  issue bar")
+          f"{'true/floor':>10} {'vs rec [%]':>10} {'coverage':>8} {'true all [%]':>12} "
+          f"{f'{HONESTY_FACTOR:g}x':>5}  issue bar")
     for name, e in products.items():
         ok = honest(e)
         bar = (bars or {}).get(name)

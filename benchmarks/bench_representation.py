@@ -110,7 +110,8 @@ def report(name: str, model, R: int) -> None:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--resolution", type=int, default=16)
-    ap.add_argument("--no-merl", action="store_true", help="skip the out-of-family MERL material (its table takes ~10 s)")
+    ap.add_argument("--no-merl", action="store_true",
+                    help="skip the out-of-family MERL material (its table takes ~10 s)")
     args = ap.parse_args()
     report("demo material (Cook–Torrance kd 0.25, ks 0.6, m 0.25, n 1.5, Smith)",
            CookTorrance(0.25, 0.6, 0.25, 1.5, geometry="smith"), args.resolution)

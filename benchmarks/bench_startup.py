@@ -54,7 +54,8 @@ def main() -> None:
         }
         for cmd in commands.values():  # warm the file cache and the bytecode
             wall_s(cmd)
-        run = {name: (lambda c=cmd: subprocess.run(c, check=True, stdout=subprocess.DEVNULL)) for name, cmd in commands.items()}
+        run = {name: (lambda c=cmd: subprocess.run(c, check=True, stdout=subprocess.DEVNULL))
+               for name, cmd in commands.items()}
         medians = interleaved(run, args.runs, reduce=median)  # a fresh process's best is an outlier
     base = medians['python -c "import numpy"']
     print(f"median of {args.runs} fresh processes each, interleaved")

@@ -196,7 +196,8 @@ def main() -> None:
             f, t = annotated(p)
             full, total = full + f, total + t
         print(f"fully annotated functions in {room}/: {full}/{total} ({100 * full / max(total, 1):.0f} %)")
-    long_lines = sum(1 for room in ROOMS for p in sources(room) for line in p.read_text().splitlines() if len(line) > 120)
+    long_lines = sum(1 for room in ROOMS for p in sources(room) for line in p.read_text().splitlines()
+                     if len(line) > 120)
     print(f"source lines over 120 characters: {long_lines}")
     missing = [m for room in ROOMS for m in untested(room)]
     print(f"source modules no test file names: {len(missing)}" + "".join(f"\n  {m}" for m in missing))
