@@ -209,16 +209,19 @@ def _parse_grid(g: Table) -> Grid:
         if given:
             raise g.error(given[0], "cannot be combined with resolution (give either a resolution or all four lists)")
         resolution = g.get("resolution", int, check=lambda v: None if 1 <= v <= 256 else "must lie in [1, 256]")
-        max_zenith = g.get("max_zenith_deg", float, 90.0, check=lambda v: None if 0 < v <= 90 else "must lie in (0, 90]")
+        max_zenith = g.get("max_zenith_deg", float, 90.0,
+                           check=lambda v: None if 0 < v <= 90 else "must lie in (0, 90]")
         grid = Grid(resolution, max_zenith)
     else:
         if not given:
-            raise g.error("resolution", "is required (or the four lists theta_i_deg, phi_i_deg, theta_o_deg, phi_o_deg)")
+            raise g.error("resolution",
+                          "is required (or the four lists theta_i_deg, phi_i_deg, theta_o_deg, phi_o_deg)")
         missing = [k for k in lists if k not in given]
         if missing:
             raise g.error(missing[0], "is required with the other explicit lists")
         if g.has("max_zenith_deg"):
-            raise g.error("max_zenith_deg", "applies to a resolution grid; with explicit lists, list the zeniths you want")
+            raise g.error("max_zenith_deg",
+                          "applies to a resolution grid; with explicit lists, list the zeniths you want")
         grid = Grid(None, 90.0, _angle_list(g, "theta_i_deg", 0, 90), _angle_list(g, "phi_i_deg", -360, 360),
                     _angle_list(g, "theta_o_deg", 0, 90), _angle_list(g, "phi_o_deg", -360, 360))
     g.finish()
@@ -284,7 +287,8 @@ def parse_campaign(data: Mapping[str, Any], path: str | Path = "<campaign>", tex
     dark_every, white_every, rho, white_cfg, white_mode = 0, 0.0, 0.99, (0.0, 0.0, 180.0, 45.0), None
     if ref is not None:
         dark_every = ref.get("dark_every", int, 0, check=lambda v: None if v >= 0 else "must be >= 0 (0 = no darks)")
-        white_every = ref.get("white_every_s", float, 0.0, check=lambda v: None if v >= 0 else "must be >= 0 (0 = no white references)")
+        white_every = ref.get("white_every_s", float, 0.0,
+                              check=lambda v: None if v >= 0 else "must be >= 0 (0 = no white references)")
         rho = ref.get("white_reflectance", float, 0.99, check=lambda v: None if 0 < v <= 1 else "must lie in (0, 1]")
         cfg = ref.get("white_config_deg", list, list(white_cfg))
         if len(cfg) != 4 or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in cfg):

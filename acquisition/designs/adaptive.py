@@ -64,7 +64,8 @@ class AdaptiveDesign:
         return pilot_configurations(campaign, rig)
 
     def keys(self, campaign: Any) -> str:
-        return f"[design] pilot_steps = {self.pilot_steps} with [grid] max_zenith_deg = {campaign.grid.max_zenith_deg:g}"
+        return (f"[design] pilot_steps = {self.pilot_steps} "
+                f"with [grid] max_zenith_deg = {campaign.grid.max_zenith_deg:g}")
 
     def matrix_resolution(self, campaign: Any) -> int | None:
         """:data:`ADAPTIVE_MATRIX_RESOLUTION`: scattered samples, binned at a fixed resolution."""
@@ -73,7 +74,8 @@ class AdaptiveDesign:
     @classmethod
     def study_variant(cls, value: float, isotropic: bool, symmetry: str) -> StudyVariant:
         """A budget of ``value`` hours, the campaign's declared symmetry."""
-        return StudyVariant(f"adaptive-{value:g}h", f"adaptive {value:g} h", [], ['kind = "adaptive"', f"budget_h = {value!r}"])
+        return StudyVariant(f"adaptive-{value:g}h", f"adaptive {value:g} h", [],
+                            ['kind = "adaptive"', f"budget_h = {value!r}"])
 
     @classmethod
     def study_label(cls, value: float) -> str:

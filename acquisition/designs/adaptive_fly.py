@@ -313,7 +313,8 @@ def build_fly_plan(campaign, rig, stages):
     for st in stages:
         p = plan_configurations(campaign, rig, *st.configurations, reorder=False)
         if len(p) != st.n_configurations:
-            raise ValueError(f"{campaign.path}: adaptive fly stage {st.number} repeats a configuration; its record is corrupt")
+            raise ValueError(f"{campaign.path}: adaptive fly stage {st.number} repeats a configuration; "
+                             "its record is corrupt")
         parts.append(p)
         for d in st.items:
             it = FlyItem.from_json(d)

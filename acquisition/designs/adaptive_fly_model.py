@@ -158,7 +158,8 @@ def _choose(campaign, rig, samples, warp, recon, taken_sweeps, count_max: int, s
     density = round_significant(density + DENSITY_FLOOR * float(density.mean()))
     reach = round_significant(np.maximum(delta[nn].mean(axis=1), 1e-9))
     d = round_significant(dist[:, 0])
-    radius = GAIN_CAP ** (1.0 / GAIN_POWER) * float(reach.max()) if len(reach) else 1.0  # beyond it the cap holds anyway
+    # beyond it the cap holds anyway
+    radius = GAIN_CAP ** (1.0 / GAIN_POWER) * float(reach.max()) if len(reach) else 1.0
     chosen: list[int] = []
     alive = np.ones(len(cands), dtype=bool)
     alive[np.setdiff1d(np.arange(len(cands)), np.unique(which))] = False
@@ -192,7 +193,13 @@ def next_fly_stage(campaign, rig, samples, stages):
     None when the budget is spent or the target error reached — a pure function of the
     measured samples, the campaign, the rig and the stages so far (module notes)."""
     from acquisition.designs.adaptive_model import valid_samples
-    from acquisition.designs.adaptive_stages import MIN_STAGE_FRACTION, budget_left, fit_lobe, lobe_warp, region_estimate
+    from acquisition.designs.adaptive_stages import (
+        MIN_STAGE_FRACTION,
+        budget_left,
+        fit_lobe,
+        lobe_warp,
+        region_estimate,
+    )
 
     d = campaign.design
     budget, remaining, stage_s = budget_left(campaign, stages)
@@ -223,8 +230,8 @@ def next_fly_stage(campaign, rig, samples, stages):
     per = max(sum(st.planned_s for st in stages) / max(sum(len(st.sweeps) for st in stages), 1), 1.0)
     spread = number == 1
     move = sum(st.estimate.get("motion_s", 0.0) for st in stages) / max(sum(len(st.sweeps) for st in stages), 1)
-    order, _, _ = _choose(campaign, rig, samples, warp, recon, taken, min(MAX_SWEEPS_PER_STAGE, int(3 * share / per) + 8),
-                          spread, max(move, float(rig.settle_s)))
+    order, _, _ = _choose(campaign, rig, samples, warp, recon, taken,
+                          min(MAX_SWEEPS_PER_STAGE, int(3 * share / per) + 8), spread, max(move, float(rig.settle_s)))
     if not order:
         log.info("adaptive fly: no candidate sweep would lower the error estimate: done")
         return None
@@ -236,7 +243,8 @@ def next_fly_stage(campaign, rig, samples, stages):
     def make(count):
         sw = order[:count]
         near = sum(1 for s in sw if abs(s.psi) <= 5.0)
-        return fly_stage(campaign, rig, sw, number, "spread" if spread else "refine", base, fit, error, note.format(len(sw), near))
+        return fly_stage(campaign, rig, sw, number, "spread" if spread else "refine", base, fit, error,
+                         note.format(len(sw), near))
 
     count = max(1, min(len(order), int(share / per)))
     stage, fly = make(count)

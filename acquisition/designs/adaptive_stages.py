@@ -51,8 +51,9 @@ the estimate, whose ``total_s`` is the stage's planned seconds):
    A budget below the pilot's planned time is refused (``design.budget_h``).
 
 Every decision is :func:`next_stage` — a pure function of the measured samples, the
-campaign, the rig and the stages so far — shared by the runner (:mod:`acquisition.run.staged` with the policy :data:`ADAPTIVE_STAGES`,
-whose journal records each stage before it runs) and the study (:func:`adaptive_study`). Its
+campaign, the rig and the stages so far — shared by the runner (:mod:`acquisition.run.staged`
+with the policy :data:`ADAPTIVE_STAGES`, whose journal records each stage before it runs) and
+the study (:func:`adaptive_study`). Its
 inputs never include the simulator's truth. Within one software and BLAS configuration it is
 reproducible bit for bit; the fit and the regions' error masses enter the placements rounded
 to :data:`acquisition.designs.adaptive_model.DECISION_DIGITS` significant digits, so that a resume on
@@ -92,8 +93,8 @@ log = logging.getLogger(__name__)
 
 __all__ = ["Stage", "LobeWarp", "RegionEstimate", "pilot_configurations", "pilot_stage", "next_stage", "fit_lobe",
            "lobe_warp", "reconstruct", "region_estimate", "assess", "build_plan", "adaptive_study", "AdaptiveStudy",
-           "ADAPTIVE_STAGES", "RETRO_MARGIN_DEG", "REGION_STEPS", "MIN_STAGE_FRACTION", "MIN_STAGE_CONFIGURATIONS", "FIT_MAX_SAMPLES",
-           "REGION_PHI_H"]
+           "ADAPTIVE_STAGES", "RETRO_MARGIN_DEG", "REGION_STEPS", "MIN_STAGE_FRACTION", "MIN_STAGE_CONFIGURATIONS",
+           "FIT_MAX_SAMPLES", "REGION_PHI_H"]
 
 #: A remainder of the budget below this fraction of a refinement stage is not spent.
 MIN_STAGE_FRACTION = 0.25
@@ -170,8 +171,8 @@ def pilot_stage(campaign, rig) -> Stage:
     d = campaign.design
     if plan.estimate["total_s"] > d.budget_h * 3600.0:
         raise ValueError(f"{campaign.path}: design.budget_h: {d.budget_h:g} h is less than the pilot alone "
-                         f"({plan.estimate['total_s'] / 3600.0:.3g} h planned with pilot_steps = {d.pilot_steps}); raise "
-                         "budget_h or lower pilot_steps")
+                         f"({plan.estimate['total_s'] / 3600.0:.3g} h planned with pilot_steps = {d.pilot_steps}); "
+                         "raise budget_h or lower pilot_steps")
     return _stage_from_plan(plan, 0, "pilot", 0, None, None, "retro-reflection line and specular plane")
 
 
@@ -188,7 +189,8 @@ def build_plan(campaign, rig, stages):
             continue
         p = plan_configurations(campaign, rig, s.phi_i, s.theta_i, s.phi_o, s.theta_o, reorder=False)
         if len(p) != len(s):
-            raise ValueError(f"{campaign.path}: adaptive stage {s.number} repeats a configuration; its record is corrupt")
+            raise ValueError(f"{campaign.path}: adaptive stage {s.number} repeats a configuration; "
+                             "its record is corrupt")
         parts.append(p)
     names = list(parts[0].joints) if parts else []
 

@@ -92,7 +92,8 @@ class HalfDiffDesign:
                 "phi_d_steps": self.phi_d_steps, "phi_h_steps": self.phi_h_steps}
 
     def keys(self, campaign: Any) -> str:
-        steps = ", ".join(f"{k} = {getattr(self, k)}" for k in HALF_DIFF_KEYS if k != "phi_h_steps" or self.phi_h_steps > 1)
+        steps = ", ".join(f"{k} = {getattr(self, k)}" for k in HALF_DIFF_KEYS
+                          if k != "phi_h_steps" or self.phi_h_steps > 1)
         return f"[design] {steps} with [grid] max_zenith_deg = {campaign.grid.max_zenith_deg:g}"
 
     def matrix_resolution(self, campaign: Any) -> int | None:

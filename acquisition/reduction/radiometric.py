@@ -54,7 +54,8 @@ def read_dark(bench, readings: int, integration_s=None, timeout_s: float = 30.0)
                 times.append(r.time_s)
                 its.append(r.meta.get("integration_s", np.nan) if it is None else it)
                 unit = r.unit
-    return {"readings": np.array(values), "integration_s": np.array(its, dtype=float), "t_s": np.array(times), "unit": unit}
+    return {"readings": np.array(values), "integration_s": np.array(its, dtype=float), "t_s": np.array(times),
+            "unit": unit}
 
 
 def capture_lit(bench, exposures_s, frames: int) -> list:
@@ -90,7 +91,8 @@ def _light_off(bench):
     except DeviceError as exc:
         if entered:  # the measurement failed, not the switch
             raise
-        raise CalibrationError(f"{exc}; cap the lens (or cover the detector) and calibrate from files instead") from None
+        raise CalibrationError(f"{exc}; cap the lens (or cover the detector) "
+                               "and calibrate from files instead") from None
 
 
 def is_camera(bench) -> bool:

@@ -168,10 +168,12 @@ def load_samples(folder: str | Path, *, scheduler=None, capture_settings: Captur
         all_readings = np.array([np.ravel(r.readings) for r in samples + references + darks], dtype=float)
     readings = all_readings[:len(samples)]
     reference_readings = all_readings[len(samples):len(samples) + len(references)]
-    dark_series = _series(darks, all_readings[len(samples) + len(references):]) if darks else None  # none: nothing subtracted
+    # none: nothing subtracted
+    dark_series = _series(darks, all_readings[len(samples) + len(references):]) if darks else None
     reference_series = _series(references, reference_readings)
     if len(reference_series.t_s) == 0:
-        raise ValueError(f"{folder}: no usable {references[0].kind} reference (every one failed to decode or saturated)")
+        raise ValueError(f"{folder}: no usable {references[0].kind} reference "
+                         "(every one failed to decode or saturated)")
     if drift is not None:
         reference_series = drift
     if whites:
@@ -191,7 +193,8 @@ def load_samples(folder: str | Path, *, scheduler=None, capture_settings: Captur
         fly_angles, fly_t, fly_brdf, fly_seq, fly_index = _fly_samples(folder, meta, segments, dark_series, white_terms)
         angles = [np.concatenate([a, b]) for a, b in zip(angles, fly_angles)]
         t = np.concatenate([t, fly_t])
-        brdf = PhotocellBRDF(*(np.concatenate([getattr(brdf, k), getattr(fly_brdf, k)]) for k in ("f_r", "sigma", "valid")))
+        brdf = PhotocellBRDF(*(np.concatenate([getattr(brdf, k), getattr(fly_brdf, k)])
+                               for k in ("f_r", "sigma", "valid")))
         seq, index = np.concatenate([seq, fly_seq]), np.concatenate([index, fly_index])
     return CampaignSamples(angles[0], angles[1], angles[2], angles[3], t, brdf,
                            bool(campaign and campaign.isotropic), bool(campaign and campaign.reciprocal),
@@ -266,7 +269,8 @@ def _fly_samples(folder: Path, meta: dict, segments, dark_series, white_terms):
     from processing.smear import desmear
 
     rig = parse_rig(tomllib.loads(meta["rig_text"]), folder / "rig.toml")
-    parts: dict[str, list[np.ndarray]] = {k: [] for k in ("phi_i", "theta_i", "phi_o", "theta_o", "t", "y", "sigma", "seq", "index")}
+    parts: dict[str, list[np.ndarray]] = {k: [] for k in ("phi_i", "theta_i", "phi_o", "theta_o", "t", "y", "sigma",
+                                                          "seq", "index")}
     dropped: dict[str, int] = {}
     for row in segments:
         record = row.device_state["fly"]

@@ -58,7 +58,8 @@ def _map_job(args):
 
 
 def _angles(v):
-    return np.degrees(np.arctan2(v[..., 1], v[..., 0])), np.degrees(np.arctan2(np.hypot(v[..., 0], v[..., 1]), v[..., 2]))
+    return (np.degrees(np.arctan2(v[..., 1], v[..., 0])),
+            np.degrees(np.arctan2(np.hypot(v[..., 0], v[..., 1]), v[..., 2])))
 
 
 def pose_mount(pose, geometry):
@@ -162,7 +163,8 @@ def load_pixel_samples(folder: str | Path, *, stride: int = 2, camera=None, pose
         failed to decode are left out."""
         usable = [(r, m) for r, m in zip(series_rows, series_maps) if m.rate.size]
         if not usable:
-            raise ValueError(f"{folder}: no usable {series_rows[0].kind} reference capture (every one failed to decode)")
+            raise ValueError(f"{folder}: no usable {series_rows[0].kind} reference capture "
+                             "(every one failed to decode)")
         times = np.array([r.t_start_s for r, _ in usable])
         stack = np.stack([m.rate[vv, uu] for _, m in usable])
         if len(times) == 1:
@@ -173,8 +175,8 @@ def load_pixel_samples(folder: str | Path, *, stride: int = 2, camera=None, pose
 
     white_maps = maps[len(samples):len(samples) + len(whites)]
     dark_maps = maps[len(samples) + len(whites):]
-    w_geo, w_irr = geometry(next(r for r, m in zip(whites, white_maps) if m.rate.size) if any(m.rate.size for m in white_maps)
-                            else whites[0])
+    w_geo, w_irr = geometry(next(r for r, m in zip(whites, white_maps) if m.rate.size)
+                            if any(m.rate.size for m in white_maps) else whites[0])
     out: dict[str, list[np.ndarray]] = {k: [] for k in ("phi_i", "theta_i", "phi_o", "theta_o", "f_r", "sigma")}
     for row, m in zip(samples, maps[:len(samples)]):
         if not m.rate.size:

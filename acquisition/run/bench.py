@@ -321,7 +321,8 @@ def open_bench(rig: RigConfig, *, simulate: bool = False, clock: Clock | None = 
     try:
         from drivers.ownership import hold_port
 
-        for device, port in _serial_ports(rig, real_buses, None if det_sim else det_config, None if light_sim else light_config):
+        for device, port in _serial_ports(rig, real_buses, None if det_sim else det_config,
+                                          None if light_sim else light_config):
             stack.enter_context(hold_port(port, device))
         groups: list = []
         if sim_buses:

@@ -127,7 +127,8 @@ def rig_fingerprint(rig: RigConfig) -> str:
     return hashlib.sha256(dump_rig(anonymous).encode()).hexdigest()
 
 
-def resumable_meta(folder: str | Path, campaign: Campaign, rig: RigConfig, simulate: bool, new_run: bool) -> dict | None:
+def resumable_meta(folder: str | Path, campaign: Campaign, rig: RigConfig, simulate: bool,
+                   new_run: bool) -> dict | None:
     """The meta of the folder's journal when :func:`open_folder` will resume it (same
     campaign, rig and mode, no ``new_run``); None when it will start afresh."""
     if new_run or not Journal.path_in(Path(folder)).exists():
@@ -173,7 +174,8 @@ def open_folder(folder: str | Path, campaign: Campaign, rig: RigConfig, plan: Pl
         else:
             mismatch = _mismatch(meta, campaign, rig, simulate)
             if mismatch and not new_run:
-                raise ValueError(f"{folder}: {mismatch}; refusing to mix them (use --new-run to move the old run aside)")
+                raise ValueError(f"{folder}: {mismatch}; refusing to mix them "
+                                 "(use --new-run to move the old run aside)")
             if mismatch or new_run:
                 _move_aside(folder)
             else:
@@ -283,8 +285,9 @@ def folder_status(folder: str | Path) -> dict:
     elif planned:
         left = summary["estimate_s"]["total_s"]
     return {"campaign": meta["campaign_name"], "done": done, "planned": planned,
-            "last_sample": None if last is None else {"ordinal": last.ordinal, "phi_i_deg": last.phi_i, "theta_i_deg": last.theta_i,
-                                                       "phi_o_deg": last.phi_o, "theta_o_deg": last.theta_o, "readings": last.readings},
+            "last_sample": None if last is None else {"ordinal": last.ordinal, "phi_i_deg": last.phi_i,
+                                                       "theta_i_deg": last.theta_i, "phi_o_deg": last.phi_o,
+                                                       "theta_o_deg": last.theta_o, "readings": last.readings},
             "faults": [r for r in runs if r["status"] == "fault"],
             "runs": runs, "estimated_left_s": left}
 

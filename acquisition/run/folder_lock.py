@@ -45,7 +45,8 @@ def hold_folder(folder: str | Path):
         Another process runs into ``folder`` (a DeviceError: exit 1).
     """
     folder = Path(folder)
-    with making_folder(folder), hold(lock_path(folder), f"campaign folder {folder}", nothing="nothing was written or sent"):
+    with making_folder(folder), hold(lock_path(folder), f"campaign folder {folder}",
+                                     nothing="nothing was written or sent"):
         yield
 
 

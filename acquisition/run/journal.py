@@ -228,7 +228,8 @@ class Journal:
                           (utc_now(), status, message, run_id))
 
     def runs(self) -> list[dict[str, Any]]:
-        cur = self.conn.execute("SELECT run_id, started_utc, stopped_utc, status, message, software_version FROM runs ORDER BY run_id")
+        cur = self.conn.execute("SELECT run_id, started_utc, stopped_utc, status, message, software_version "
+                                "FROM runs ORDER BY run_id")
         cols = [d[0] for d in cur.description]
         return [dict(zip(cols, r)) for r in cur]
 

@@ -343,8 +343,8 @@ class Runner:
         phi_i, theta_i, phi_o, theta_o = config
         self.journal.add(Row(
             seq, step.kind, step.ordinal, config_index,
-            phi_i, theta_i, phi_o, theta_o, positions, readings, files, list(c.exposures_s), t_start, self.stamp_clock.now(), utc_now(),
-            temperatures, self.calibration_ids, state, run_id))
+            phi_i, theta_i, phi_o, theta_o, positions, readings, files, list(c.exposures_s),
+            t_start, self.stamp_clock.now(), utc_now(), temperatures, self.calibration_ids, state, run_id))
 
     def _finished(self, step: Step) -> int | None:
         """Configurations measured once ``step`` is committed (None: a reference, no progress)."""

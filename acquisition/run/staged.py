@@ -79,8 +79,9 @@ def run_campaign(campaign: Campaign, rig: RigConfig, folder: str | Path, *, simu
         recorded = recorded_white(Path(folder), campaign, rig, simulate)
         if recorded is not None:  # resuming: the scale the run started with carries on
             if white is not None and white.id != recorded.id:
-                raise ValueError(f"{folder}: its rows were measured against white calibration {recorded.id}; resume "
-                                 f"with that one (or without --calibration for it: the run keeps a copy), not {white.id}")
+                raise ValueError(f"{folder}: its rows were measured against white calibration {recorded.id}; "
+                                 "resume with that one (or without --calibration for it: the run keeps a copy), "
+                                 f"not {white.id}")
             white = recorded
     check_white_mode(campaign, rig, simulate, prompt, white)  # refused before anything is written
     method = method_for(campaign)
@@ -121,8 +122,9 @@ def run_campaign(campaign: Campaign, rig: RigConfig, folder: str | Path, *, simu
             stage = policy.next(campaign, rig, samples, stages)
             if stage is None:
                 final = policy.assess(campaign, samples)
-                journal.set_meta(policy.final_key, json.dumps({k: final[k] for k in ("samples", "fit", "error_estimate")}
-                                                              | {"stages": len(stages)}))
+                journal.set_meta(policy.final_key,
+                                 json.dumps({k: final[k] for k in ("samples", "fit", "error_estimate")}
+                                            | {"stages": len(stages)}))
                 break
             stages.append(_roundtrip(policy, stage))
             scan_plan = policy.build(campaign, rig, stages)

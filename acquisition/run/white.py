@@ -103,9 +103,9 @@ def _check_level(campaign: Campaign, rig: RigConfig, world: bool, white) -> None
     where = f"{campaign.path}: reference.white_mode: \"calibration\""
     if white is None or white.level is None:
         found = "" if white is None else f" (white calibration {white.id} holds a reflectance, no measurement)"
-        raise ValueError(f"{where} needs the white standard's reading measured on this rig beforehand{found}: mount the "
-                         f"standard, run `gonio calibrate radiometric white --rig {rig.path} --campaign {campaign.path} "
-                         "--reflectance R`" + (" --simulate" if world else "") +
+        raise ValueError(f"{where} needs the white standard's reading measured on this rig beforehand{found}: "
+                         f"mount the standard, run `gonio calibrate radiometric white --rig {rig.path} "
+                         f"--campaign {campaign.path} --reflectance R`" + (" --simulate" if world else "") +
                          ", then give the file to the run with --calibration WHITE.toml")
     if rig.detector is not None and white.level.detector != detector_identity(rig.detector, world):
         raise ValueError(f"{where}: white calibration {white.id} was measured with {white.level.detector}, this run's "

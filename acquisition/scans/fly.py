@@ -35,9 +35,9 @@ feasible configurations, joint targets and order) and builds the paths:
    start with settling; ``capture_s``: the points' captures and the segments' streams;
    ``references_s``, ``darks``, ``whites`` as the fly runner schedules them; ``total_s``),
    plus ``fly_s`` (the segments' streaming time, and on a Keithley 6485 the buffer's read-back
-   after each segment, :attr:`drivers.roles.DetectorTiming.readback_s_per_reading`), ``readings`` and ``time_per_reading_s``
-   (the total over every reading), and the stop-and-go plan's ``stop_and_go_total_s`` for
-   comparison.
+   after each segment, :attr:`drivers.roles.DetectorTiming.readback_s_per_reading`), ``readings``
+   and ``time_per_reading_s`` (the total over every reading), and the stop-and-go plan's
+   ``stop_and_go_total_s`` for comparison.
 
 Cameras are refused (a camera frame needs the arms at rest: stop-and-go), as are detectors
 without ``read_buffered``.
@@ -192,7 +192,8 @@ def _segment(rig: RigConfig, start: dict, end: dict, velocity: float) -> FlySegm
     # a hair under the caps: scaled back per joint (× |δ|/L) they must not round above a maximum
     v = min([velocity] + [rig.axes[k].max_velocity_deg_s * (lead / delta[k]) * (1 - 1e-12) for k in moving])
     a = min(rig.axes[k].max_acceleration_deg_s2 * (lead / delta[k]) * (1 - 1e-12) for k in moving)
-    return FlySegment({k: float(x) for k, x in start.items()}, {k: float(x) for k, x in end.items()}, float(v), float(a))
+    return FlySegment({k: float(x) for k, x in start.items()}, {k: float(x) for k, x in end.items()},
+                      float(v), float(a))
 
 
 def _fold(rig: RigConfig, joints: dict[str, float]) -> dict[str, float]:

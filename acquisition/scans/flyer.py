@@ -75,7 +75,8 @@ class FlyCapture:
                 "stream": {k: {"t_s": [float(t) for t in self.stream_t_s[k]],
                                "deg": [float(v) for v in self.stream_deg[k]]} for k in self.stream_t_s},
                 "started": {"targets_deg": dict(s.targets_deg), "start_deg": dict(s.start_deg),
-                            "velocity_deg_s": dict(s.velocity_deg_s), "acceleration_deg_s2": dict(s.acceleration_deg_s2),
+                            "velocity_deg_s": dict(s.velocity_deg_s),
+                            "acceleration_deg_s2": dict(s.acceleration_deg_s2),
                             "t_start_s": float(s.t_start_s), "predicted_s": float(s.predicted_s)}}
 
 
@@ -116,12 +117,14 @@ class SegmentFlyer:
         stream's period (default half the reading interval)."""
         det, axes = self.bench.detector, self.bench.axes
         if not isinstance(det, BufferedDetector):
-            raise DeviceError("detector", f"{type(det).__name__} takes no buffered readings (read_buffered): no fly scan")
+            raise DeviceError("detector",
+                              f"{type(det).__name__} takes no buffered readings (read_buffered): no fly scan")
         for name in ("start_move", "stream_positions"):
             if not hasattr(axes, name):
                 raise DeviceError("axes", f"{type(axes).__name__} has no {name}: no fly scan")
         check_segment(self.bench.rig, segment)
-        self._segment, self._count, self._interval_s, self._timeout_s = segment, int(count), float(interval_s), timeout_s
+        self._segment, self._count, self._interval_s, self._timeout_s = (
+            segment, int(count), float(interval_s), timeout_s)
         self._integration_s = integration_s
         self._period = 0.5 * interval_s if stream_interval_s is None else stream_interval_s
 
@@ -163,7 +166,8 @@ class SegmentFlyer:
                 if self._thread is not None:
                     self._thread.join(self._timeout_s)
             if self._thread is not None and self._thread.is_alive():
-                raise DeviceError("axes", f"the position stream did not end within {self._timeout_s:g} s of the segment")
+                raise DeviceError("axes",
+                                  f"the position stream did not end within {self._timeout_s:g} s of the segment")
             if self._failed:
                 raise self._failed[0]
         except BaseException:
