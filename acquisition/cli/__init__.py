@@ -102,7 +102,8 @@ def build_parser(commands: Iterable[str] | None = None) -> argparse.ArgumentPars
     )
     parser.add_argument("-v", "--verbose", action="count", default=0, help="more log output (-vv for debug)")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
-    full = {COMMANDS[c][0] for c in COMMANDS} if commands is None else {COMMANDS[c][0] for c in commands if c in COMMANDS}
+    full = ({COMMANDS[c][0] for c in COMMANDS} if commands is None
+            else {COMMANDS[c][0] for c in commands if c in COMMANDS})
     registered: set[str] = set()
     for name, (module, text) in COMMANDS.items():
         if module not in full:

@@ -33,7 +33,8 @@ def add_parsers(sub) -> None:
     p.add_argument("--no-physics", action="store_true", help="the meter reads 0 A instead of the simulated photocell")
     p.add_argument("--faults", default=None, metavar="corrupt=P,drop=P[,truncate=P][,seed=N]",
                    help="reply faults on every Dynamixel bus from the first reply on, e.g. corrupt=0.2,drop=0.1")
-    p.add_argument("--duration-s", type=positive("s"), default=None, help="stop after this long (default: until Ctrl-C)")
+    p.add_argument("--duration-s", type=positive("s"), default=None,
+                   help="stop after this long (default: until Ctrl-C)")
     p.set_defaults(func=run)
 
 
@@ -46,7 +47,8 @@ def run(args) -> int:
     if not args.write_rig.parent.is_dir():
         raise ValueError(f"--write-rig {args.write_rig}: the folder {args.write_rig.parent} does not exist")
     stop = threading.Event()
-    previous = signal.signal(signal.SIGTERM, lambda *_: stop.set()) if threading.current_thread() is threading.main_thread() else None
+    previous = (signal.signal(signal.SIGTERM, lambda *_: stop.set())
+                if threading.current_thread() is threading.main_thread() else None)
     try:
         with EmulatedBench(rig, physics=not args.no_physics, bus_faults=faults, pace_lines=True) as bench:
             write_file_atomically(args.write_rig, dump_rig(bench.rig).encode())

@@ -83,7 +83,8 @@ def add_parsers(sub) -> None:
                    help="matrix and texture grid (default: the campaign's; from a reconstruction, the first of "
                         "16, 24, 32, 48, 64 that reaches the target)")
     p.add_argument("--pixels", action="store_true",
-                   help="camera campaigns: every super-pixel is a BRDF sample with its own directions (default: the central ROI)")
+                   help="camera campaigns: every super-pixel is a BRDF sample with its own directions "
+                        "(default: the central ROI)")
     p.add_argument("--stride", type=integer(1), default=4, metavar="N",
                    help="with --pixels: use every N-th super-pixel (default %(default)d)")
     p.add_argument("--camera", default=None, metavar="CAM.toml",
@@ -97,7 +98,8 @@ def add_parsers(sub) -> None:
                    help="white-reference calibration (constant or BRF table, and the measured level a "
                         "white_mode = \"calibration\" run needs); default: the one in force at run time")
     p.add_argument("--drift", default=None, metavar="CAL.toml",
-                   help="lamp-drift calibration (instead of interpolating whites); default: the one in force at run time")
+                   help="lamp-drift calibration (instead of interpolating whites); "
+                        "default: the one in force at run time")
     p.add_argument("--dark", default=None, metavar="CAL.toml",
                    help="camera dark calibration (read noise); default: the one in force at run time")
     p.add_argument("--linearity", default=None, metavar="CAL.toml",

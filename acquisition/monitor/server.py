@@ -59,9 +59,9 @@ MAX_HEADERS = 8192
 #: Seconds a connection may stay silent before it is closed (no slow-loris thread pile-up).
 CONNECTION_TIMEOUT_S = 10.0
 #: Requests per second the server answers at most, all clients together (50 pages polling
-#: every 2 s ask about 25, and 2 images each when the slices change); beyond it requests wait (asleep: no CPU taken from the runner)
-#: and past ``MAX_QUEUE_S`` of backlog they get 503. A client hammering the server cannot
-#: starve the campaign it watches.
+#: every 2 s ask about 25, and 2 images each when the slices change); beyond it requests wait
+#: (asleep: no CPU taken from the runner) and past ``MAX_QUEUE_S`` of backlog they get 503. A
+#: client hammering the server cannot starve the campaign it watches.
 MAX_REQUESTS_PER_S = 100.0
 MAX_QUEUE_S = 5.0
 #: Connections served at once (a thread each); more are closed at once.
@@ -250,7 +250,8 @@ class _Handler(http.server.BaseHTTPRequestHandler):
         allowed, set_cookie = self._authorized(query)
         if not allowed:
             self._error(401 if self.server.token else 403, "a valid token is needed" if self.server.token
-                        else "not a loopback host name", extra={"WWW-Authenticate": "Bearer"} if self.server.token else None)
+                        else "not a loopback host name",
+                        extra={"WWW-Authenticate": "Bearer"} if self.server.token else None)
             return
         extra = {"Set-Cookie": f"{COOKIE}={self.server.token}; HttpOnly; SameSite=Strict; Path=/"} if set_cookie else {}
         path = parts.path

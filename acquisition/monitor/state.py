@@ -329,7 +329,8 @@ class Monitor:
         else:
             state["drift_percent"], drift = None, []
         images: dict[str, tuple[str, bytes]] = {}
-        phi_i, theta_i, phi_o, theta_o = [current[k] for k in ("phi_i", "theta_i", "phi_o", "theta_o")] if current else [None] * 4
+        phi_i, theta_i, phi_o, theta_o = ([current[k] for k in ("phi_i", "theta_i", "phi_o", "theta_o")] if current
+                                          else [None] * 4)
         images["arms.svg"] = ("image/svg+xml", svg_arms(phi_i, theta_i, phi_o, theta_o, state["joints"]).encode())
         images["drift.svg"] = ("image/svg+xml", svg_plot(
             [(f"{whites[0]['kind'] if whites else 'white'} readings", drift)], css_id="drift-svg",
@@ -373,10 +374,12 @@ class Monitor:
         if samples and not any(r["camera"] for r in samples):
             values, why = self._f_r(len(samples))
             if values is not None:
-                basis, ylabel = "f_r from acquisition.reduction.reduce.load_samples (dark-corrected, white-normalized)", "f_r [1/sr]"
+                basis, ylabel = ("f_r from acquisition.reduction.reduce.load_samples "
+                                 "(dark-corrected, white-normalized)", "f_r [1/sr]")
             else:
                 values = np.array([np.nan if r["mean"] is None else r["mean"] for r in samples])
-                basis, ylabel = f"raw readings (mean of repeats), not f_r: {why}", f"reading [{unit or 'detector units'}]"
+                basis, ylabel = (f"raw readings (mean of repeats), not f_r: {why}",
+                                 f"reading [{unit or 'detector units'}]")
         elif samples:
             basis = "camera captures: f_r after gonio process (not decoded live)"
         out["values_basis"] = basis

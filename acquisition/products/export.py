@@ -141,7 +141,8 @@ def export_csv(folder: str | Path, out: str | Path) -> Exported:
                 angles = (samples.theta_i[k], samples.phi_i[k], samples.theta_o[k], samples.phi_o[k])
                 w.writerow([*head, *map(_number, angles), _number(samples.brdf.f_r[k]), _number(samples.brdf.sigma[k]),
                             int(bool(samples.brdf.valid[k])), r.ordinal, index if index >= 0 else "",
-                            _number(samples.t_s[k]), *tail, *_cells(values if index < 0 else [values[index]], n_values)])
+                            _number(samples.t_s[k]), *tail,
+                            *_cells(values if index < 0 else [values[index]], n_values)])
                 n += 1
                 n_samples += 1
     write_file_atomically(Path(out), buf.getvalue().encode())

@@ -118,7 +118,8 @@ def recover(dest: str | Path) -> None:
         back = max(olds, key=_manifest_time)  # one in practice; several only if someone removed dest by hand
         os.rename(back, dest)
         fsync_dir(dest.parent)
-        log.warning("%s: put back the previous products from %s (a run was killed while swapping them)", dest, back.name)
+        log.warning("%s: put back the previous products from %s (a run was killed while swapping them)",
+                    dest, back.name)
         found.remove(back)
     for path in found:
         log.warning("%s: removing %s, left by a killed run", dest, path.name)

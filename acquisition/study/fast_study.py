@@ -174,8 +174,8 @@ class _Schedule:
             delta = T - prev
             dur = np.maximum(0.0, trapezoid_time_s(delta, self.v, self.a).max(axis=1, initial=0.0)) + self.settle
             if np.any(dur > MOVE_TIMEOUT_S):
-                raise ValueError(f"fast study path: a move takes {float(dur.max()):.3f} s, more than the runner's timeout "
-                                 f"{MOVE_TIMEOUT_S:g} s; the simulated runner would fault there")
+                raise ValueError(f"fast study path: a move takes {float(dur.max()):.3f} s, more than the runner's "
+                                 f"timeout {MOVE_TIMEOUT_S:g} s; the simulated runner would fault there")
             el = np.minimum(dur, MOVE_TIMEOUT_S)
             new = prev + trapezoid_position(el[:, None], delta, self.v, self.a)
             if np.array_equal(new, P):
@@ -205,7 +205,8 @@ class _Schedule:
         for n, k in enumerate(self.names):
             full[k] = joints_m[:, n]
         # the world's joints are the physical ones (no simulated zero errors in a fresh world)
-        config = np.stack([np.asarray(a, dtype=float) * np.ones(K) for a in joints_to_angles(self.kinematics, full)], axis=1)
+        config = np.stack([np.asarray(a, dtype=float) * np.ones(K) for a in joints_to_angles(self.kinematics, full)],
+                          axis=1)
         seeds = np.where(kinds == WHITE, 0, self.sample_seed).astype(np.int64)
         for q in np.flatnonzero(kinds == WHITE):
             seeds[q] = white_seed(int(ordinals[q]))
@@ -339,8 +340,9 @@ def simulate_plan(plan, *, rig=None) -> StudyRun:
     phi_o, theta_o = plan.phi_o[order], plan.theta_o[order]
     t_s, readings = t_start_a[is_s], values[is_s]
     w = campaign.white_config_deg
-    brdf = photocell_brdf(readings, t_s, theta_i, darks=darks, whites=whites, white_reflectance=campaign.white_reflectance,
-                          white_brf=None, white_theta_i_deg=w[1], white_theta_o_deg=w[3])
+    brdf = photocell_brdf(readings, t_s, theta_i, darks=darks, whites=whites,
+                          white_reflectance=campaign.white_reflectance, white_brf=None, white_theta_i_deg=w[1],
+                          white_theta_o_deg=w[3])
     return StudyRun(np.asarray(phi_i, dtype=float), np.asarray(theta_i, dtype=float), np.asarray(phi_o, dtype=float),
                     np.asarray(theta_o, dtype=float), t_s, readings, brdf, whites, darks, float(hardware_s),
                     bool(campaign.isotropic), bool(campaign.reciprocal))

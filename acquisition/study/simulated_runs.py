@@ -38,7 +38,8 @@ class SimulatedRun:
     hardware_s: float
 
 
-def simulated_run(campaign: Campaign, rig: RigConfig, folder: Path, plan: Plan | None = None) -> tuple[CampaignSamples, float]:
+def simulated_run(campaign: Campaign, rig: RigConfig, folder: Path,
+                  plan: Plan | None = None) -> tuple[CampaignSamples, float]:
     """(samples, hardware seconds) of ``campaign`` run simulated into ``folder`` (on the
     stop-and-go ``plan`` when given) and reduced by load_samples."""
     result = run_campaign(campaign, rig, folder, simulate=True, plan=plan)

@@ -76,7 +76,8 @@ def validation_error(estimate, truth, wi) -> tuple[float, float]:
     whose incoming directions are ``wi`` (M, 3): weights cos²θi, pairs without an estimate
     (NaN) left out (acquisition.study.tradeoff notes)."""
     cos_i = np.asarray(wi, dtype=np.float64)[:, 2]
-    return weighted_relative_error(np.asarray(estimate, dtype=np.float64), np.asarray(truth, dtype=np.float64), cos_i**2)
+    return weighted_relative_error(np.asarray(estimate, dtype=np.float64), np.asarray(truth, dtype=np.float64),
+                                   cos_i**2)
 
 
 def _weights(grid) -> np.ndarray:

@@ -30,7 +30,8 @@ log = logging.getLogger(__name__)
 
 TABLE_COLUMNS = ("design", "scan", "R / steps / budget", "symmetry", "configurations", "planned [h]", "simulated [h]",
                  "samples", "error (matrix, validation set)", "error (from the samples, validation set)",
-                 "error estimated from the data", "error (matrix, reference grid)", "error at the cells", "coverage", "note")
+                 "error estimated from the data", "error (matrix, reference grid)", "error at the cells", "coverage",
+                 "note")
 
 
 def write_tradeoff(rows: Sequence[TradeoffRow], out_dir: str | Path, *, title: str, reference_resolution: int,
@@ -67,8 +68,8 @@ def write_tradeoff(rows: Sequence[TradeoffRow], out_dir: str | Path, *, title: s
              "has; *estimated from the data*: its leave-one-out estimate, computed without the truth — what a real "
              "run can tell you of its own error. *Error at the cells*: the same metric at the measured "
              "cells alone (the noise level). *Coverage*: weighted fraction of the validation set with an estimate. "
-             "Definition in full: `acquisition/study/tradeoff.py`. An error on the validation set far above the error at "
-             "the cells means the grid is too coarse for the lobe: measure finer rather than longer.", "",
+             "Definition in full: `acquisition/study/tradeoff.py`. An error on the validation set far above the error "
+             "at the cells means the grid is too coarse for the lobe: measure finer rather than longer.", "",
              table, "", *[f"> note: {n}" for n in table_notes + notes],
              *[f"> failed: {setting_label(r)}: {r.failed}" for r in failed], "",
              *(["![planned hours against reconstruction error](tradeoff.png)", ""] if draw else [])]
