@@ -14,6 +14,7 @@ import struct
 
 import numpy as np
 import pytest
+from tests.numerics import EPS64, assert_within
 
 from processing.models import BRDF, CookTorrance, Lambert, Phong
 from processing.preview import (
@@ -29,7 +30,6 @@ from processing.preview import (
     shading_frames,
     sphere_normals,
 )
-from tests.numerics import EPS64, assert_within
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 DEMO = CookTorrance(0.25, 0.6, 0.25, 1.5)

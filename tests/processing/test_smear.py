@@ -10,9 +10,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from tests.numerics import EPS64
 
 from processing.smear import desmear, window_moments
-from tests.numerics import EPS64
 
 
 def box_averages(f, t_a, T, s_of_t, nodes=40):
