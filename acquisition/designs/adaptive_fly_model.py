@@ -188,10 +188,12 @@ def _choose(campaign, rig, samples, warp, recon, taken_sweeps, count_max: int, s
     return [cands[k] for k in chosen], density, d
 
 
-def next_fly_stage(campaign, rig, samples, stages):
+def next_fly_stage(campaign, rig, samples, stages, final: dict | None = None):
     """The next stage (a :class:`acquisition.designs.adaptive_fly.FlyStage`) and its fly plan, or
     None when the budget is spent or the target error reached — a pure function of the
-    measured samples, the campaign, the rig and the stages so far (module notes)."""
+    measured samples, the campaign, the rig and the stages so far (module notes). ``final``:
+    filled with :func:`assess_fly`'s result when deciding that no stage follows needed the
+    reconstruction of all samples (the target reached)."""
     from acquisition.designs.adaptive_model import valid_samples
     from acquisition.designs.adaptive_stages import (
         MIN_STAGE_FRACTION,
@@ -221,6 +223,8 @@ def next_fly_stage(campaign, rig, samples, stages):
              number - 1, int(ok.sum()), est.regions, est.loo)
     if d.target_error is not None and est.regions <= d.target_error:
         log.info("adaptive fly: the error estimate %.3g reached the target %.3g: done", est.regions, d.target_error)
+        if final is not None:  # what assess_fly would return: the same fit, reconstruction and estimate
+            final.update(samples=int(ok.sum()), fit=fit, error_estimate=error, brdf=recon)
         return None
     share = (d.first_stage_fraction if number == 1 else d.stage_fraction) * budget
     share = min(share, remaining)
@@ -275,9 +279,10 @@ def assess_fly(campaign, samples) -> dict:
     return assess(campaign, samples, reconstruct_grouped)
 
 
-def _next(campaign, rig, samples, stages) -> FlyStage | None:
-    got = next_fly_stage(campaign, rig, samples, stages)  # looked up when called: tests replace it
-    return None if got is None else got[0]
+def _decide(campaign, rig, samples, stages) -> tuple[FlyStage | None, dict | None]:
+    final: dict = {}
+    got = next_fly_stage(campaign, rig, samples, stages, final)  # looked up when called: tests replace it
+    return (got[0], None) if got is not None else (None, final or assess_fly(campaign, samples))
 
 
 def _describe(stage: FlyStage, fly) -> str:
@@ -291,5 +296,5 @@ def _describe(stage: FlyStage, fly) -> str:
 #: ``adaptive_fly_stage_NNN`` (:meth:`acquisition.designs.adaptive_fly.FlyStage.to_record`) and
 #: ``adaptive_fly_final``.
 ADAPTIVE_FLY_STAGES = StagePolicy("adaptive_fly_stage_{:03d}", "adaptive_fly_final", pilot_fly_stage,
-                                  FlyStage.from_record, build_fly_plan, _next, assess_fly,
+                                  FlyStage.from_record, build_fly_plan, _decide, assess_fly,
                                   lambda campaign, rig: None, _describe)

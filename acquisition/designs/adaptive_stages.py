@@ -326,14 +326,16 @@ def budget_left(campaign, stages) -> tuple[float, float, float]:
     return budget, budget - float(sum(s.planned_s for s in stages)), d.stage_fraction * budget
 
 
-def next_stage(campaign, rig, samples, stages) -> Stage | None:
+def next_stage(campaign, rig, samples, stages, final: dict | None = None) -> Stage | None:
     """The next stage, or None when the budget is spent or the target error reached.
 
     A pure function of the measured ``samples`` (an object with ``phi_i`` … ``theta_o``
     [deg] and ``brdf`` (``f_r``, ``sigma``, ``valid``): :class:`acquisition.reduction.reduce.CampaignSamples`
     or :class:`acquisition.study.fast_study.StudyRun`), the campaign, the rig and the ``stages`` so far
     (module notes) — the runner and the study call it alike, and a resumed run recomputes it
-    identically.
+    identically. ``final``: filled with :func:`assess`'s result when the decision that no stage
+    follows needed the reconstruction of all samples (the target reached), so it is not built
+    again to record it.
     """
     from acquisition.planner import make_plan
 
@@ -357,6 +359,8 @@ def next_stage(campaign, rig, samples, stages) -> Stage | None:
                  int(ok.sum()), est.regions, est.loo)
         if d.target_error is not None and est.regions <= d.target_error:
             log.info("adaptive: the error estimate %.3g reached the target %.3g: done", est.regions, d.target_error)
+            if final is not None:  # what assess would return: the same fit, reconstruction and estimate
+                final.update(samples=int(ok.sum()), fit=fit, error_estimate=error, brdf=recon)
             return None
     kind = "warped" if number == 1 or est is None else "refine"
     share = d.first_stage_fraction * budget if kind == "warped" else stage_s
@@ -479,6 +483,11 @@ def _describe(stage: Stage, plan) -> str:
 #: The adaptive design's stage policy, stop and go: the pilot, the growing plan, the next stage
 #: from the data, the final assessment, the fast study. Journal records: ``adaptive_stage_NNN``
 #: (:meth:`Stage.to_record`) and ``adaptive_final``.
+def _decide(campaign, rig, samples, stages) -> tuple[Stage | None, dict | None]:
+    final: dict = {}
+    stage = next_stage(campaign, rig, samples, stages, final)  # looked up when called: tests may replace it
+    return (stage, None) if stage is not None else (None, final or assess(campaign, samples))
+
+
 ADAPTIVE_STAGES = StagePolicy("adaptive_stage_{:03d}", "adaptive_final", pilot_stage, Stage.from_record, build_plan,
-                              lambda c, rig, samples, stages: next_stage(c, rig, samples, stages),
-                              lambda c, samples: assess(c, samples), adaptive_study, _describe)
+                              _decide, lambda c, samples: assess(c, samples), adaptive_study, _describe)

@@ -50,8 +50,10 @@ class StagePolicy:
     assessment after the last).
 
     pilot(campaign, rig) -> stage; from_record(dict) -> stage; build(campaign, rig, stages) ->
-    the scan's plan of all stages; next(campaign, rig, samples, stages) -> stage or None;
-    assess(campaign, samples) -> {"samples", "fit", "error_estimate", "brdf"};
+    the scan's plan of all stages; decide(campaign, rig, samples, stages) -> (the next stage,
+    None), or (None, the final assessment) when no stage follows (built once: the decision's
+    own when it needed one); assess(campaign, samples) -> {"samples", "fit", "error_estimate",
+    "brdf"};
     study(campaign, rig) -> the decisions simulated on the fast path, or None where only the
     runner simulates them; describe(stage, plan) -> a log line.
     """
@@ -61,7 +63,7 @@ class StagePolicy:
     pilot: Callable[[Any, RigConfig], Any]
     from_record: Callable[[dict], Any]
     build: Callable[[Any, RigConfig, list], Any]
-    next: Callable[[Any, RigConfig, Any, list], Any]
+    decide: Callable[[Any, RigConfig, Any, list], tuple[Any, dict | None]]
     assess: Callable[[Any, Any], dict]
     study: Callable[[Any, RigConfig], Any]
     describe: Callable[[Any, Any], str]

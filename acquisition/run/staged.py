@@ -119,9 +119,9 @@ def run_campaign(campaign: Campaign, rig: RigConfig, folder: str | Path, *, simu
             if policy is None:
                 break
             samples = load_samples(folder, white=white)
-            stage = policy.next(campaign, rig, samples, stages)
+            stage, final = policy.decide(campaign, rig, samples, stages)
             if stage is None:
-                final = policy.assess(campaign, samples)
+                assert final is not None  # decide's contract: the final assessment when no stage follows
                 journal.set_meta(policy.final_key,
                                  json.dumps({k: final[k] for k in ("samples", "fit", "error_estimate")}
                                             | {"stages": len(stages)}))

@@ -54,7 +54,6 @@ def test_no_stage_follows_once_the_budget_is_spent(rig, caplog):
     with caplog.at_level(logging.INFO, logger="acquisition.designs.adaptive_fly"):
         assert next_fly_stage(c, rig, None, [spent]) is None  # decided before any data is looked at
     assert "budget left, less than" in caplog.text
-    assert ADAPTIVE_FLY_STAGES.next(c, rig, None, [spent]) is None
 
 
 def test_too_few_samples_place_no_stage(rig, caplog):
@@ -83,4 +82,12 @@ def test_the_flown_policy_is_the_pilot_sweeps_their_records_and_the_fly_plan(rig
     assert ADAPTIVE_FLY_STAGES.final_key == "adaptive_fly_final"
     # the next stage is the module's next_fly_stage, looked up when asked (the resume tests replace it)
     monkeypatch.setattr(adaptive_fly_model, "next_fly_stage", lambda *args: ("stage", "its fly plan"))
-    assert ADAPTIVE_FLY_STAGES.next(c, rig, None, [pilot]) == "stage"
+    assert ADAPTIVE_FLY_STAGES.decide(c, rig, None, [pilot]) == ("stage", None)
+    built = {"samples": 1, "fit": None, "error_estimate": {"loo": 0.1, "regions": 0.1}, "brdf": "its reconstruction"}
+
+    def reached(campaign, rig, samples, stages, final):  # the target reached: the decision built the assessment
+        final.update(built)
+
+    monkeypatch.setattr(adaptive_fly_model, "next_fly_stage", reached)
+    monkeypatch.setattr(adaptive_fly_model, "assess_fly", lambda *args: pytest.fail("the assessment built again"))
+    assert ADAPTIVE_FLY_STAGES.decide(c, rig, None, [pilot]) == (None, built)

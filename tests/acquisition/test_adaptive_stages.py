@@ -168,6 +168,31 @@ def test_target_error_stops_early(rig, study):
     assert len(short.stages) == 2 and short.hours < study.hours
 
 
+def test_a_target_reached_hands_its_assessment_to_the_record_not_built_again(rig, study, monkeypatch):
+    """The decision that no stage follows built the reconstruction of all samples; the run loop
+    records that one (ADAPTIVE_STAGES.decide), equal to what assess builds."""
+    from acquisition.designs.adaptive_stages import ADAPTIVE_STAGES, assess
+    from acquisition.study.fast_study import simulate_plan
+
+    reached = study.stages[2].error["regions"]
+    c = campaign(budget=0.06, extra=f"target_error = {reached * 1.0001:.6g}")
+    short = adaptive_study(c, rig)
+    run = simulate_plan(build_plan(c, rig, list(short.stages)), rig=rig)
+    expected = assess(c, run)
+    monkeypatch.setattr(adaptive, "assess", lambda *args: pytest.fail("the final assessment built again"))
+    stage, final = ADAPTIVE_STAGES.decide(c, rig, run, list(short.stages))
+    assert stage is None and final is not None
+    assert {k: final[k] for k in ("samples", "fit", "error_estimate")} == \
+        {k: expected[k] for k in ("samples", "fit", "error_estimate")}
+    assert final["error_estimate"]["regions"] <= reached * 1.0001
+    wi = np.array([[0.3, 0.1, 0.95], [0.0, 0.5, 0.87]])
+    wo = np.array([[-0.3, -0.1, 0.95], [0.2, -0.4, 0.89]])
+    np.testing.assert_array_equal(final["brdf"].eval(wi / np.linalg.norm(wi, axis=1, keepdims=True),
+                                                      wo / np.linalg.norm(wo, axis=1, keepdims=True)),
+                                  expected["brdf"].eval(wi / np.linalg.norm(wi, axis=1, keepdims=True),
+                                                        wo / np.linalg.norm(wo, axis=1, keepdims=True)))
+
+
 # -- the journalled run and resume ---------------------------------------------------------------------
 def exported(folder, tmp_path, name):
     """The folder's export without its wall-clock column: the runs compared ran at other times."""
