@@ -225,6 +225,12 @@ class Method:
         own = DESIGNS[self.design].OWN_MATRIX
         return "binned" if own is not None and self.scan.points else "scattered"
 
+    def matrix_resolution(self, campaign: Campaign) -> int | None:
+        """The matrix resolution ``gonio process`` bins the samples into by default (the
+        design's: a grid's R, a half-diff design's θh steps, a fixed one for scattered samples;
+        None for explicit angle lists)."""
+        return campaign.design.matrix_resolution(campaign)
+
     def first_plan(self, campaign: Campaign, rig: RigConfig) -> Any:
         """What runs first, before any data: the design's plan as the scan measures it, or a
         staged design's first stage (refusals before anything is written)."""

@@ -122,7 +122,7 @@ def merl_shape(text: str | None, folder: Path, resolution: int | None, reconstru
         if (method_of(campaign).reconstruction if reconstruction == "auto" else reconstruction) == "scattered":
             return MERL_NATIVE  # a reconstruction is tabulated at MERL's own resolution
         if resolution is None and campaign is not None:
-            resolution = campaign.design.matrix_resolution(campaign)
+            resolution = method_of(campaign).matrix_resolution(campaign)
         if resolution is None:
             raise ValueError("--merl: the campaign lists explicit angles; give the table's shape, e.g. --merl 16,16,16")
         return (int(resolution),) * 3

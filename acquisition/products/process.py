@@ -309,7 +309,7 @@ def _write_products(folder: Path, settings: ProcessSettings, key: str, products:
 
             matrices["standard"] = rec.to_matrix(min(R, STANDARD_MAX_RESOLUTION), max_zenith_deg=max_zenith)
     else:
-        grid_r = settings.resolution or (campaign.design.matrix_resolution(campaign) if campaign is not None else None)
+        grid_r = settings.resolution or (method.matrix_resolution(campaign) if campaign is not None else None)
         if grid_r is None:
             raise ValueError(f"{folder}: the campaign lists explicit angles; give --resolution R for the matrix")
         R = grid_r

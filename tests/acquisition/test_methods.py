@@ -132,3 +132,9 @@ def test_a_fly_scan_records_its_plan_and_holds_out_whole_paths(rig):
     groups = scan.groups(samples)
     np.testing.assert_array_equal(groups, path_ids(samples))
     assert groups[0] == groups[1] and len(set(groups.tolist())) == 3
+
+
+@pytest.mark.parametrize("text,expected", [(UNIFORM, 4), (FLY, 4), (HALF_DIFF, 4), (ADAPTIVE, 16)])
+def test_the_default_matrix_resolution_is_the_designs(text, expected):
+    c = parse(text)
+    assert method_for(c).matrix_resolution(c) == c.design.matrix_resolution(c) == expected
