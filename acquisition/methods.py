@@ -23,9 +23,10 @@ from acquisition.designs import DESIGNS
 from acquisition.designs.adaptive_fly_model import ADAPTIVE_FLY_STAGES
 from acquisition.designs.adaptive_stages import ADAPTIVE_STAGES
 from acquisition.designs.base import StagePolicy
+from acquisition.planner import check_something_to_measure, make_plan
 from acquisition.run.journal import FLY_PLAN_META
 from acquisition.run.runner import Runner
-from acquisition.scans.fly import FlyPlan, check_fly_detector, fly_in_journal, plan_fly
+from acquisition.scans.fly import FlyPlan, check_fly_detector, fly_in_journal, path_ids, plan_fly
 
 if TYPE_CHECKING:
     import numpy as np
@@ -179,10 +180,7 @@ class Fly:
         return {"scan": self.mode}
 
     def groups(self, samples: Any) -> np.ndarray | None:
-        from acquisition.designs.adaptive_fly_model import path_ids
-
-        groups: np.ndarray = path_ids(samples)
-        return groups
+        return path_ids(samples)
 
     def measurements(self, scan_plan: FlyPlan) -> int:
         return scan_plan.readings + len(scan_plan.points)
@@ -234,8 +232,6 @@ class Method:
     def first_plan(self, campaign: Campaign, rig: RigConfig) -> Any:
         """What runs first, before any data: the design's plan as the scan measures it, or a
         staged design's first stage (refusals before anything is written)."""
-        from acquisition.planner import check_something_to_measure, make_plan
-
         if self.policy is not None:
             self.scan.check(campaign, rig)
             return self.policy.build(campaign, rig, [self.policy.pilot(campaign, rig)])

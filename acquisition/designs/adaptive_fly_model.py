@@ -25,6 +25,7 @@ from acquisition.designs.adaptive_fly import (
     sweep_configurations,
 )
 from acquisition.designs.base import StagePolicy
+from acquisition.scans.fly import path_ids
 
 log = logging.getLogger("acquisition.designs.adaptive_fly")
 
@@ -46,24 +47,6 @@ GAIN_CAP = 16.0
 DENSITY_FLOOR = 0.05
 #: Below this θh [deg] the placement's embedding fades φd out (:func:`_embed`).
 SPECULAR_BAND_DEG = 2.0
-#: Path ids are the sweep's (φi, θi, ψ) on this grid [deg] (the held joints are exact).
-PATH_QUANTUM_DEG = 0.01
-
-
-def path_ids(samples) -> np.ndarray:
-    """Each sample's sweep as an integer id: (φi, θi, ψ) quantized (ψ folded into (−90°, 90°],
-    so both halves of a plane are one path); a stop-and-go point is a path of its own kind."""
-    from drivers.kinematics import wrap_deg
-
-    psi = np.asarray(wrap_deg(np.asarray(samples.phi_o) - np.asarray(samples.phi_i) - 180.0), dtype=np.float64)
-    flip = (psi <= -90.0) | (psi > 90.0)
-    psi = np.where(flip, wrap_deg(psi + 180.0), psi)
-    psi = np.where(np.asarray(samples.theta_o) < 0.05, 0.0, psi)  # at the pole every plane meets: any id
-    key = np.stack([np.round(np.asarray(a, dtype=np.float64) / PATH_QUANTUM_DEG) for a in
-                    (wrap_deg(samples.phi_i), samples.theta_i, psi)], axis=1)
-    return np.unique(key, axis=0, return_inverse=True)[1].reshape(-1).astype(np.int64)
-
-
 def reconstruct_grouped(campaign, samples, fit, warp):
     """:class:`processing.scattered.ScatteredBRDF` of the valid samples (the lobe's warp, the
     fit as the prior as :func:`acquisition.designs.adaptive_stages.reconstruct`), LOO leaving out whole paths."""

@@ -466,11 +466,11 @@ def adaptive_study(campaign, rig) -> AdaptiveStudy:
     stages = [pilot_stage(campaign, rig)]
     while True:
         run = simulate_plan(build_plan(campaign, rig, stages), rig=rig)
-        nxt = next_stage(campaign, rig, run, stages)
+        nxt, final = _decide(campaign, rig, run, stages)  # the final assessment built once, as the run loop's
         if nxt is None:
             break
         stages.append(nxt)
-    final = assess(campaign, run)
+    assert final is not None  # _decide's contract when no stage follows
     hours = sum(s.planned_s for s in stages) / 3600.0
     return AdaptiveStudy(run, hours, tuple(stages), final["brdf"], final["fit"], final["error_estimate"])
 

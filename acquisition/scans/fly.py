@@ -472,6 +472,22 @@ def estimate_fly(fly: FlyPlan) -> dict[str, float]:
             "stop_and_go_per_configuration_s": float(fly.plan.estimate.get("total_s", 0.0)) / max(len(fly.plan), 1)}
 
 
+#: Path ids are the sweep's (φi, θi, ψ) on this grid [deg] (the held joints are exact).
+PATH_QUANTUM_DEG = 0.01
+
+
+def path_ids(samples) -> np.ndarray:
+    """Each sample's sweep as an integer id: (φi, θi, ψ) quantized (ψ folded into (−90°, 90°],
+    so both halves of a plane are one path); a stop-and-go point is a path of its own kind."""
+    psi = np.asarray(wrap_deg(np.asarray(samples.phi_o) - np.asarray(samples.phi_i) - 180.0), dtype=np.float64)
+    flip = (psi <= -90.0) | (psi > 90.0)
+    psi = np.where(flip, wrap_deg(psi + 180.0), psi)
+    psi = np.where(np.asarray(samples.theta_o) < 0.05, 0.0, psi)  # at the pole every plane meets: any id
+    key = np.stack([np.round(np.asarray(a, dtype=np.float64) / PATH_QUANTUM_DEG) for a in
+                    (wrap_deg(samples.phi_i), samples.theta_i, psi)], axis=1)
+    return np.unique(key, axis=0, return_inverse=True)[1].reshape(-1).astype(np.int64)
+
+
 def fly_in_journal(journal: Journal, fly: FlyPlan) -> FlyPlan:
     """The fly plan a resumed journal recorded, or this one recorded now."""
     meta = journal.meta()
